@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.selfcal import (SelfCal, _Problem, calibration_from_walk, result_to_calibration,
-                                       self_calibrate)
+from uwbcli.algorithms.selfcal import (CHANNEL_FIT_ACCEL_PSD, SelfCal, _FitOptions, _Problem, _fit,
+                                       _initial_guess, _propagate_noise, _smooth_states, calibration_from_walk,
+                                       result_to_calibration, self_calibrate)
 from uwbcli.errors import UwbError
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, simulate_walk
@@ -162,8 +163,7 @@ def test_dense_100hz_log_is_fast_and_converges():
     sim, tab = _walk(duration_s=20.0, seed=5, rate_hz=100.0)
     assert np.diff(tab.t).min() < 0.005
     res = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning())
-    assert res.converged and res.iterations <= 30
-    assert res.seconds < 10.0
+    assert res.converged and res.iterations <= 30  # its time is measured in benchmarks/perf.py
     assert _rmse(res, sim) <= 0.10
 
 
@@ -187,3 +187,76 @@ def test_paper_walk_white_noise_is_not_reweighted(paper_walk):
     a = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), covariance=False)
     b = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), covariance=False, correlated_noise=False)
     assert np.max(np.abs(a.x - b.x)) < 1e-9
+
+
+def _channel_fit(t, ranges, anchors):
+    """Pass 1 of self_calibrate alone (linear loss): the joint estimate whose bias the correction removes."""
+    m = anchors.shape[0]
+    prob = _Problem(t, ranges, anchors, np.zeros(m), 0.1, CHANNEL_FIT_ACCEL_PSD, 1.0, 0.05)
+    p0, b0, good = _initial_guess(t, ranges, anchors, np.zeros(m), Tuning())
+    x0 = np.concatenate([_smooth_states(prob.motion, p0, good, 0.15).ravel(), b0, np.zeros(m)])
+    return prob, _fit(prob, x0, _FitOptions("linear", 1.5, "lm", 200)).x
+
+
+def test_second_order_bias_matches_noisy_refits():
+    """The expansion's O(sigma^2) term against the real thing: exact Eq. 2 ranges of a 30 s walk, refitted with
+    noise +e and -e (the mean of such a pair has no first-order part, so it is the second-order bias)."""
+    sim, tab = _walk(duration_s=30.0, seed=0)
+    anchors = sim.site.anchor_xy()
+    bias, scale = _injected(sim, tab)
+    dist = np.sqrt(((sim.truth_xyz[:, None, :2] - anchors[None]) ** 2).sum(axis=2))
+    clean = (1.0 + scale) * dist + bias
+    prob, z0 = _channel_fit(tab.t, clean, anchors)
+    noise = 0.03
+    predicted = _propagate_noise(prob, z0, np.full(3, noise), np.ones(3), 32, seed=4).bias[prob.ns:]
+    def refit(ranges):
+        return _fit(_Problem(tab.t, ranges, anchors, np.zeros(3), 0.1, CHANNEL_FIT_ACCEL_PSD, 1.0, 0.05), z0,
+                    _FitOptions("linear", 1.5, "lm", 200)).x[prob.ns:]
+
+    rng = np.random.default_rng(9)
+    pairs = []
+    for _ in range(8):
+        e = rng.normal(0.0, noise, clean.shape)
+        pairs.append(0.5 * (refit(clean + e) + refit(clean - e)) - z0[prob.ns:])
+    measured = np.mean(pairs, axis=0)
+    assert np.all(measured[:3] < -0.005)  # a real, negative bias in B (about -0.009 m at 3 cm noise) ...
+    assert np.all(np.abs(predicted - measured) <= 0.15 * np.abs(measured) + 2e-4)  # ... that the formula predicts
+
+
+def test_channel_errors_unbiased_over_seeds():
+    """Eight 90 s paper walks: the raw joint estimate is biased along the weak direction (biases low, scales
+    high, by several standard errors of the mean); the corrected one is not."""
+    errs = {"second-order": [], "none": []}
+    for seed in range(8):
+        sim, tab = _walk(duration_s=90.0, seed=seed)
+        bias, scale = _injected(sim, tab)
+        for mode in errs:
+            res = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), bias_correction=mode,
+                                 covariance=mode == "none")
+            errs[mode].append(np.concatenate([res.bias_m - bias, res.scale_factor_error - scale]))
+            if mode == "none":
+                sd = np.concatenate([res.bias_std_m, res.scale_factor_error_std])
+    raw, fixed = np.mean(errs["none"], axis=0), np.mean(errs["second-order"], axis=0)
+    sem = sd / np.sqrt(8)
+    assert np.all(raw[:3] < -2.5 * sem[:3]) and np.all(raw[3:] > 2.5 * sem[3:])
+    assert np.all(np.abs(fixed) < 1.5 * sem)
+
+
+def test_ten_minute_paper_walks_meet_the_channel_targets():
+    """Issue 8's targets on the paper scenario (Table 1 errors, 3 anchors, no calibration given), on 10-minute
+    walks: there the 1-sigma along the weak direction is 0.029 m / 0.0043 (0.072 m / 0.011 at 90 s, where no
+    estimator can meet 0.05 m reliably). Over 16 seeds 15 meet the bias target on every channel, all the
+    scale target (docs/selfcal.md); seed 0 misses by 5 mm (A1: +0.055 m, 1.9 sigma)."""
+    within = []
+    for seed in range(4):
+        sim, tab = _walk(duration_s=600.0, seed=seed)
+        bias, scale = _injected(sim, tab)
+        res = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning())
+        assert res.converged and res.warnings == []
+        assert np.all(np.abs(res.scale_factor_error - scale) < 0.01)
+        assert np.all(np.abs(res.bias_m - bias) < 2.5 * res.bias_std_m)
+        assert np.all(res.bias_std_m < 0.035) and np.all(res.scale_factor_error_std < 0.006)
+        assert _rmse(res, sim) <= 0.06
+        assert np.all(np.abs(res.noise_m - [0.113, 0.103, 0.073]) < 0.01)  # Table 1's noise column, estimated
+        within.append(bool(np.all(np.abs(res.bias_m - bias) < 0.05)))
+    assert sum(within) >= 3

@@ -14,16 +14,22 @@ scale-factor error ``s_j`` (2 m). Residuals, all whitened (unit variance under t
 * range, one per range: ``((1 + s_j) d_kj + B_j - r_kj) / sigma``, ``d_kj = sqrt(|p_k - a_j|^2 + dz_j^2)``
   (``dz_j`` = anchor height minus tag height, 0 for a 2D site);
 * motion, four per step k -> k+1 (two per axis): ``W(dt) [p' - p - dt v, v' - v]`` with ``W = L^-1``,
-  ``L L^T = Q(dt) = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (white-acceleration PSD q = ``tuning.accel_psd``; the
-  real time step dt, floored at ``DT_FLOOR_S`` inside Q only);
-* priors: ``B_j / BIAS_PRIOR_SIGMA_M`` and ``s_j / SCALE_PRIOR_SIGMA`` (weak: they only regularise).
+  ``L L^T = Q(dt) = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (white-acceleration PSD q; the real time step dt,
+  floored at ``DT_FLOOR_S`` inside Q only);
+* priors: ``(B_j - mean) / BIAS_PRIOR_SIGMA_M`` and ``(s_j - mean) / SCALE_PRIOR_SIGMA`` (means 0: weak priors).
+
+Two passes. 1, the channels: q = max(``tuning.accel_psd``, ``CHANNEL_FIT_ACCEL_PSD``) (a prior stiffer than
+the walk cuts its turns and the channel errors absorb that), then the joint estimate's own O(sigma^2) bias
+(one unknown position per epoch: the incidental-parameter effect, -0.17 m in B on the paper walk) is measured
+by propagating noise draws through the second-order expansion of the solution (:func:`_propagate_noise`) and
+subtracted. 2, the track: q = ``tuning.accel_psd`` with the channels held at pass 1's values.
 
 Robust loss (``loss="huber"`` or ``"cauchy"``) applies to the range residuals only (the motion and prior rows
 stay quadratic): Huber with its corner at ``HUBER_K`` = 1.5 sigma, Cauchy with scale ``CAUCHY_K`` = 2.385 sigma
-(95 % efficiency at the Gaussian), by iteratively reweighted least squares around least_squares (scipy's own
-``loss=`` stalled on this problem: 100 evaluations without converging). Covariance: ``(J^T W J)^-1`` at the solution (W: the robust weights), the
-channel block by a Schur complement over a sparse LU of the state block, the per-epoch position sigmas by a
-block-tridiagonal recursion plus the channel correction. See docs/selfcal.md.
+(95 % efficiency at the Gaussian), by iteratively reweighted least squares (scipy's own ``loss=`` stalled on
+this problem: 100 evaluations without converging). Covariance: ``(J^T W J)^-1`` at the solution (W: the
+robust weights), the channel block by a Schur complement over a sparse LU of the state block, the per-epoch
+position sigmas by a block-tridiagonal recursion plus the channel correction. See docs/selfcal.md.
 """
 
 from __future__ import annotations
@@ -39,11 +45,15 @@ from uwbcli.algorithms.base import STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_PRED
 from uwbcli.errors import UwbError
 
 if TYPE_CHECKING:
-    from uwbcli.calibration import CalibrationTable
+    from uwbcli.calibration import CalibrationTable, ChannelCalibration
     from uwbcli.model import RangeTable, Site
 
 BIAS_PRIOR_SIGMA_M = 1.0  # prior B_j ~ N(0, 1 m^2)
-SCALE_PRIOR_SIGMA = 0.05  # prior s_j ~ N(0, 0.05^2)
+SCALE_PRIOR_SIGMA = 0.05  # prior s_j ~ N(0, 0.05^2) (Table 1: 0.007-0.051)
+CHANNEL_FIT_ACCEL_PSD = 20.0  # pass 1's motion prior is at least this loose (m^2/s^3): see self_calibrate
+CHANNEL_PIN_SIGMA = 1e-6  # pass 2 holds the channels at pass 1's estimates by priors this tight
+BIAS_DRAWS = 16  # noise draws that average the second-order bias term (about 3 % of it stays as scatter)
+NOISE_DRAWS = 8  # noise draws that measure a fitted residual's share of the noise variance
 HUBER_K = 1.5  # Huber corner, in range sigmas
 CAUCHY_K = 2.385  # Cauchy scale, in range sigmas (95 % asymptotic efficiency at the Gaussian)
 REJECT_SIGMA = 3.0  # a range whose final residual exceeds this many sigmas counts as rejected
@@ -54,7 +64,7 @@ CORR_MIN_SAMPLES = 2.0  # a channel whose residual correlation time is below thi
 DT_FLOOR_S = 0.01  # Q(dt) uses max(dt, this): keeps 100 Hz logs with 1 ms steps well conditioned
 LOSSES = ("linear", "huber", "cauchy")
 SOLVERS = ("lm", "scipy")  # own Levenberg-Marquardt with a direct sparse solve; scipy's least_squares (trf/lsmr)
-BIAS_CORRECTIONS = ("none", "bootstrap", "box")
+BIAS_CORRECTIONS = ("second-order", "none")
 
 # observability warnings
 MIN_DURATION_S = 20.0
@@ -82,6 +92,8 @@ class SelfCalResult:
     bias_std_m: np.ndarray
     scale_factor_error: np.ndarray
     scale_factor_error_std: np.ndarray
+    noise_m: np.ndarray  # per anchor: the ranging noise 1-sigma (robust; corrected for what the fit absorbs)
+    correlation_samples: np.ndarray  # per anchor: the residuals' correlation time in samples (1: white)
     ranges_used: np.ndarray  # per anchor: how many ranges entered the fit
     downweighted: np.ndarray  # per anchor: ranges the robust loss down-weighted (|z| beyond its corner)
     rejected: np.ndarray  # per anchor: ranges whose final residual exceeds REJECT_SIGMA sigmas
@@ -93,7 +105,7 @@ class SelfCalResult:
     solver_message: str
     residual_rms_m: float  # RMS of the range residuals (m) at the solution
     noise_scale: float  # sqrt(chi-square per dof): measured noise / assumed (tuning.range_sigma_m)
-    bias_correction: np.ndarray  # (2 m') what Box's second-order correction added to [B, s] of used anchors
+    bias_correction: np.ndarray  # (2 m') what the second-order bias correction added to [B, s] of used anchors
     loss: str
     seconds: float
     warnings: list[str] = field(default_factory=list)
@@ -151,6 +163,7 @@ class _Problem:
             (np.concatenate(mvals), (np.concatenate(mrows), np.concatenate(mcols))), shape=(nm, self.nx))
         # ---- prior rows
         self.prior_w = np.concatenate([np.full(m, 1.0 / bias_prior_sigma), np.full(m, 1.0 / scale_prior_sigma)])
+        self.prior_mean = np.zeros(2 * m)
         self.nrows = nr + nm + 2 * m
         # ---- the full Jacobian's structure: range rows (4 per range), motion rows, prior rows
         mc = self.motion.tocoo()
@@ -181,7 +194,7 @@ class _Problem:
     def residuals(self, z: np.ndarray) -> np.ndarray:
         _, _, d, bias, scale = self._geometry(z)
         rng = self.root_w * self.corr_w * ((1.0 + scale[self.jj]) * d + bias[self.jj] - self.r) / self.sigma
-        return np.concatenate([rng, self.motion @ z, self.prior_w * z[self.ns:]])
+        return np.concatenate([rng, self.motion @ z, self.prior_w * (z[self.ns:] - self.prior_mean)])
 
     def jacobian(self, z: np.ndarray):
         from scipy import sparse
@@ -424,29 +437,26 @@ def _block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray) -> np.ndarray:
 class _Cov:
     channel: np.ndarray  # (2m, 2m) covariance of [B, s]
     positions: np.ndarray | None  # (n, 2, 2) marginal covariance of each epoch's position
-    second_order_bias: np.ndarray | None  # (nx,) Box's O(sigma^2) bias of the whole estimate
 
 
-def _covariance(prob: _Problem, z: np.ndarray, weights: np.ndarray, want_positions: bool,
-                want_bias: bool) -> _Cov:
+def _covariance(prob: _Problem, z: np.ndarray, want_positions: bool,
+                channel_cov: np.ndarray | None = None) -> _Cov:
     """(J^T W J)^-1 pieces at the solution without a dense inverse of the whole: the channel block by a Schur
     complement over a sparse LU of the (block-tridiagonal) state block A; each epoch's position block by a
-    block-tridiagonal recursion plus the channel correction; and, from those, Box's (1971) second-order bias
-    ``-1/2 H^-1 J^T h``, ``h_i = tr(Cov Hess_i)`` (only range rows are nonlinear: Hess over x, y, s)."""
+    block-tridiagonal recursion plus the channel correction ``X S^-1 X^T``. ``channel_cov`` replaces the
+    channel block (the track pass: channels pinned there, their uncertainty from the channel pass)."""
     from scipy.sparse.linalg import splu
 
-    J = prob.jacobian(z)  # the IRLS weights are already in J
+    J = prob.jacobian(z)  # the IRLS and correlation weights are already in J
     H = (J.T @ J).tocsc()
-    ns, mu = prob.ns, prob.m
+    ns = prob.ns
     A = H[:ns, :ns].tocsc()
     Bm = H[:ns, ns:].toarray()
-    C = H[ns:, ns:].toarray()
     lu = splu(A)
     X = lu.solve(Bm)
-    S = C - Bm.T @ X
-    cov_c = np.linalg.inv(S)
-    if not (want_positions or want_bias):
-        return _Cov(cov_c, None, None)
+    cov_c = np.linalg.inv(H[ns:, ns:].toarray() - Bm.T @ X) if channel_cov is None else channel_cov
+    if not want_positions:
+        return _Cov(cov_c, None)
     n = prob.n
     Ac = A.tocoo()
     bi, bj = Ac.row // 4, Ac.col // 4
@@ -456,41 +466,152 @@ def _covariance(prob: _Problem, z: np.ndarray, weights: np.ndarray, want_positio
     D[bi[on], Ac.row[on] % 4, Ac.col[on] % 4] = Ac.data[on]
     up = bj == bi + 1
     E[bi[up], Ac.row[up] % 4, Ac.col[up] % 4] = Ac.data[up]
-    G = _block_tridiagonal_inverse_diag(D, E)[:, :2, :2]
     Xp = X.reshape(n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
-    G = G + np.einsum("nia,ab,njb->nij", Xp, cov_c, Xp)
-    beta = None
-    if want_bias:
-        kk, jj = prob.kk, prob.jj
-        states, _, scale = prob.split(z)
-        dx = states[kk, 0] - prob.anchors[jj, 0]
-        dy = states[kk, 1] - prob.anchors[jj, 1]
-        d = np.maximum(np.sqrt(dx * dx + dy * dy + prob.dz2[jj]), 1e-9)
-        cross = -(Xp @ cov_c[:, mu:])  # (n, 2, m): cov(position_k, s_j)
-        Cxs, Cys = cross[kk, 0, jj], cross[kk, 1, jj]
-        Cxx, Cyy, Cxy = G[kk, 0, 0], G[kk, 1, 1], G[kk, 0, 1]
-        d3 = d ** 3
-        h = ((1.0 + scale[jj]) * (Cxx * (1.0 / d - dx * dx / d3) + Cyy * (1.0 / d - dy * dy / d3)
-                                  - 2.0 * Cxy * dx * dy / d3)
-             + 2.0 * (Cxs * dx + Cys * dy) / d) / prob.sigma
-        hv = np.zeros(prob.nrows)
-        hv[:prob.nr] = h * prob.root_w * prob.corr_w
-        g = J.T @ hv
-        gs, gc = g[:ns], g[ns:]
-        bc = cov_c @ (gc - Bm.T @ lu.solve(gs))
-        bs = lu.solve(gs - Bm @ bc)
-        beta = -0.5 * np.concatenate([bs, bc])
-    return _Cov(cov_c, G, beta)
+    G = _block_tridiagonal_inverse_diag(D, E)[:, :2, :2] + np.einsum("nia,ab,njb->nij", Xp, cov_c, Xp)
+    return _Cov(cov_c, G)
+
+
+def residual_scale(prob: _Problem, z: np.ndarray) -> np.ndarray:
+    """Per channel, the normalised MAD (m) of the range residuals at the solution (robust to the NLOS spikes a
+    robust loss let through). A fitted residual is smaller than the noise: with 3 anchors each epoch's 2
+    position unknowns absorb about 2 of its 3 ranges; :func:`_propagate_noise` measures by how much."""
+    e = prob.range_residuals_m(z)
+    out = np.full(prob.m, np.nan)
+    for j in range(prob.m):
+        ej = e[prob.jj == j]
+        if len(ej):
+            out[j] = 1.4826 * float(np.median(np.abs(ej - np.median(ej))))
+    return out
+
+
+def _channel_noise_draw(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.ndarray,
+                        tau_j: np.ndarray) -> np.ndarray:
+    """One draw of range noise for every range row: per channel, in time order, a stationary AR(1) sequence of
+    1-sigma ``sigma_j`` whose integrated correlation time is ``tau_j`` samples (rho = (tau - 1) / (tau + 1);
+    white when tau = 1)."""
+    from scipy.signal import lfilter
+
+    out = np.empty(len(jj))
+    for j in range(len(sigma_j)):
+        idx = np.flatnonzero(jj == j)
+        if not len(idx):
+            continue
+        rho = (tau_j[j] - 1.0) / (tau_j[j] + 1.0)
+        w = rng.standard_normal(len(idx) + 1)
+        e = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
+        out[idx] = sigma_j[j] * e
+    return out
 
 
 # ----------------------------------------------------------------------------------------------- solver
+
+
+@dataclass
+class _FitOptions:
+    loss: str
+    k: float  # the robust loss's scale, in range sigmas
+    solver: str
+    max_nfev: int
+
+
+def _fit(prob: _Problem, start: np.ndarray, opt: _FitOptions) -> _Solution:
+    """The linear-loss fit, then (robust losses) IRLS: weights from the residuals, refit, until they settle.
+    (scipy's own robust losses stall here: 100 evaluations without converging, see docs/selfcal.md)"""
+    prob.root_w = np.ones(prob.nr)
+    sol = None
+    nfev = njev = 0
+    for _ in range(IRLS_ROUNDS if opt.loss != "linear" else 1):
+        x_start = start if sol is None else sol.x
+        if opt.solver == "lm":
+            sol = _lm_solve(prob, x_start, opt.max_nfev)
+        else:
+            from scipy.optimize import least_squares
+
+            sol = least_squares(prob.residuals, x_start, jac=prob.jacobian, method="trf", x_scale="jac",
+                                tr_solver="lsmr", tr_options={"atol": LSMR_TOL, "btol": LSMR_TOL},
+                                max_nfev=opt.max_nfev, ftol=1e-10, xtol=1e-10, gtol=1e-10)
+            sol = _Solution(x=sol.x, cost=float(sol.cost), nfev=int(sol.nfev), njev=int(sol.njev or 0),
+                            status=int(sol.status), message=str(sol.message))
+        nfev, njev = nfev + sol.nfev, njev + sol.njev
+        if opt.loss == "linear":
+            break
+        new = np.sqrt(robust_weights(opt.loss, prob.range_residuals_m(sol.x) / prob.sigma, opt.k))
+        moved = float(np.max(np.abs(new - prob.root_w)))
+        prob.root_w = new
+        if moved < 1e-3:
+            break
+    sol.nfev, sol.njev = nfev, njev
+    return sol
+
+
+@dataclass
+class _Propagation:
+    bias: np.ndarray | None  # (nx,) the mean second-order term: the estimator's O(sigma^2) bias
+    residual_ratio: np.ndarray  # per channel: E[first-order range residual^2] / sigma_j^2
+
+
+def _propagate_noise(prob: _Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np.ndarray, draws: int,
+                     seed: int, second_order: bool = True) -> _Propagation:
+    """Range noise pushed through the solution's expansion, over ``draws`` draws (each channel at ``sigma_j``
+    and correlation time ``tau_j``, :func:`_channel_noise_draw`). For one draw eps (whitened range noise):
+
+        H d1 = J^T eps,    H d2 = -sum_i [ 1/2 (d1^T Hess_i d1) J_i^T + (J_i d1 - eps_i) Hess_i d1 ]
+
+    (H = J^T J, Hess_i the Hessian of range residual i over x_k, y_k, s_j; the motion and prior rows are linear
+    and carry no noise: the walk is one fixed path, not a draw from the motion prior). E[d2] is the bias; the
+    first-order residuals ``J_i d1 - eps_i`` give how much smaller a fitted residual is than the noise. Box's
+    (1971) closed form of E[d2], -1/2 H^-1 J^T tr(H^-1 Hess_i), assumes noise on every row; on the paper walk it
+    gives 2 % of the bias (its second term vanishes only then). Two banded solves per draw, no refit."""
+    rng = np.random.default_rng(seed)
+    J = prob.jacobian(z)
+    solver = _NormalSolver(prob, (J.T @ J).tocsr())
+    kk, jj, nr, ns, m = prob.kk, prob.jj, prob.nr, prob.ns, prob.m
+    dx, dy, d, _, scale = prob._geometry(z)
+    w = prob.root_w * prob.corr_w / prob.sigma
+    hpp = (1.0 + scale[jj]) * w / d  # Hess over (x, y): hpp * (I - g g^T), g = (dx, dy) / d
+    hxx, hyy, hxy = hpp * (1.0 - dx * dx / d ** 2), hpp * (1.0 - dy * dy / d ** 2), -hpp * dx * dy / d ** 2
+    ux, uy = w * dx / d, w * dy / d  # Hess over (x, s) and (y, s)
+    Jr = J[:nr]
+    bias = np.zeros(prob.nx)
+    res2 = np.zeros(m)
+    for _ in range(draws):
+        noise = _channel_noise_draw(rng, jj, sigma_j, tau_j)
+        eps = w * noise
+        d1 = solver.solve(-(Jr.T @ eps), 0.0)
+        a = Jr @ d1 - eps  # the first-order range residual (whitened)
+        res2 += np.bincount(jj, (a / np.maximum(w, 1e-300)) ** 2, m)
+        if not second_order:
+            continue
+        vx, vy, vs = d1[4 * kk], d1[4 * kk + 1], d1[ns + m + jj]
+        hx = hxx * vx + hxy * vy + ux * vs  # Hess_i d1: its x, y and s components
+        hy = hxy * vx + hyy * vy + uy * vs
+        hs = ux * vx + uy * vy
+        quad = vx * hx + vy * hy + vs * hs  # d1^T Hess_i d1
+        g = Jr.T @ (0.5 * quad)
+        g[:ns] += np.bincount(4 * kk, a * hx, ns) + np.bincount(4 * kk + 1, a * hy, ns)
+        g[ns + m:] += np.bincount(jj, a * hs, m)
+        bias += solver.solve(g, 0.0)
+    count = np.maximum(np.bincount(jj, minlength=m), 1) * draws
+    return _Propagation(bias / draws if second_order else None, res2 / (count * sigma_j ** 2))
+
+
+def channel_noise(prob: _Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int) -> np.ndarray:
+    """Per channel, the ranging noise 1-sigma (m): the residual scale over the square root of the fitted
+    residual's share of the noise variance, found by propagation (twice: the share depends a little on how the
+    channels' noise levels compare, since one epoch's position mixes its ranges' residuals)."""
+    raw = residual_scale(prob, z)
+    sigma_j = raw.copy()
+    for _ in range(2):
+        ratio = _propagate_noise(prob, z, sigma_j, tau_j, draws, seed, second_order=False).residual_ratio
+        sigma_j = raw / np.sqrt(np.maximum(ratio, 0.01))
+    return sigma_j
 
 
 def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tuning: Tuning | None = None,
                    loss: str = "linear", anchor_ids: list[str] | None = None, *,
                    anchor_dz: np.ndarray | None = None, bias_prior_sigma_m: float = BIAS_PRIOR_SIGMA_M,
                    scale_prior_sigma: float = SCALE_PRIOR_SIGMA, robust_k: float | None = None,
-                   covariance: bool = True, bias_correction: str = "none", bootstrap: int = 8,
+                   covariance: bool = True, bias_correction: str = "second-order", bias_draws: int = BIAS_DRAWS,
                    seed: int = 0, max_nfev: int | None = None, solver: str = "lm",
                    correlated_noise: bool = True) -> SelfCalResult:
     """Batch trajectory + per-channel bias and scale-factor error of one tag's walk (see the module text).
@@ -502,8 +623,13 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     ``correlated_noise``: after the first fit, each channel's residual correlation time tau_j (samples) is
     measured and its ranges re-weighted by 1 / tau_j (``sigma * sqrt(tau_j)``: one independent range per
     correlation time), then refitted; white channels (tau_j < 2) keep their weight.
+    ``bias_correction``: "second-order" (default) subtracts the joint estimate's O(sigma^2) bias
+    (:func:`_propagate_noise`, ``bias_draws`` noise draws seeded by ``seed``); "none" keeps the raw estimate
+    (on the paper walk biased by about -0.17 m in bias and +0.03 in scale, along the weak direction).
     ``solver``: "lm" (default: Levenberg-Marquardt with a direct banded/Schur solve per step) or "scipy"
     (``least_squares``, trf/lsmr; slow on 100 Hz logs).
+    Two passes: the channels under a loose motion prior (``max(accel_psd, CHANNEL_FIT_ACCEL_PSD)``), then the
+    track under ``tuning.accel_psd`` with the channels held at their (corrected) estimates.
     Raises :class:`UwbError` for bad input (no ranges, times going backwards, unknown loss or solver).
     """
 
@@ -513,6 +639,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         raise UwbError(f"unknown loss {loss!r} (known: {', '.join(LOSSES)})")
     if solver not in SOLVERS:
         raise UwbError(f"unknown solver {solver!r} (known: {', '.join(SOLVERS)})")
+    if bias_correction not in BIAS_CORRECTIONS:
+        raise UwbError(f"unknown bias correction {bias_correction!r} (known: {', '.join(BIAS_CORRECTIONS)})")
     t = np.asarray(t, dtype=float).ravel()
     ranges = np.array(ranges, dtype=float, ndmin=2)
     anchors_xy = np.asarray(anchors_xy, dtype=float)[:, :2]
@@ -544,103 +672,69 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     a_used = anchors_xy[used]
     dz = dz_all[used]
     sigma = float(tuning.range_sigma_m)
-    prob = _Problem(t, r_used, a_used, dz, sigma, float(tuning.accel_psd), bias_prior_sigma_m, scale_prior_sigma)
+    opt = _FitOptions(loss, float(robust_k if robust_k is not None else (HUBER_K if loss == "huber" else CAUCHY_K)),
+                      solver, max_nfev or 100)
+    # ---- pass 1: the channels, under a motion prior no stiffer than a walk's turns
+    prob = _Problem(t, r_used, a_used, dz, sigma, max(float(tuning.accel_psd), CHANNEL_FIT_ACCEL_PSD),
+                    bias_prior_sigma_m, scale_prior_sigma)
     p0, bias0, good0 = _initial_guess(t, r_used, a_used, dz, tuning)
     states0 = _smooth_states(prob.motion, p0, good0, INIT_FIX_SIGMA * sigma)
-    x0 = np.concatenate([states0.ravel(), bias0, np.zeros(mu)])
-    k = float(robust_k if robust_k is not None else (HUBER_K if loss == "huber" else CAUCHY_K))
-    if bias_correction not in BIAS_CORRECTIONS:
-        raise UwbError(f"unknown bias correction {bias_correction!r} (known: {', '.join(BIAS_CORRECTIONS)})")
-
-    def solve(p: _Problem, start: np.ndarray):
-        """The linear-loss fit, then (robust losses) IRLS: weights from the residuals, refit, until they settle.
-        (scipy's own robust losses stall here: 100 evaluations without converging, see docs/selfcal.md)"""
-        p.root_w = np.ones(p.nr)
-        sol = None
-        for _ in range(IRLS_ROUNDS if loss != "linear" else 1):
-            x_start = start if sol is None else sol.x
-            if solver == "lm":
-                sol = _lm_solve(p, x_start, max_nfev or 100)
-            else:
-                from scipy.optimize import least_squares
-
-                sol = least_squares(p.residuals, x_start, jac=p.jacobian, method="trf", x_scale="jac",
-                                    tr_solver="lsmr", tr_options={"atol": LSMR_TOL, "btol": LSMR_TOL},
-                                    max_nfev=max_nfev or 100, ftol=1e-10, xtol=1e-10, gtol=1e-10)
-            if loss == "linear":
-                break
-            new = np.sqrt(robust_weights(loss, p.range_residuals_m(sol.x) / sigma, k))
-            moved = float(np.max(np.abs(new - p.root_w)))
-            p.root_w = new
-            if moved < 1e-3:
-                break
-        return sol
-
-    sol = solve(prob, x0)
-    corr = np.ones(mu)
+    sol = _fit(prob, np.concatenate([states0.ravel(), bias0, np.zeros(mu)]), opt)
+    tau = np.ones(mu)
     if correlated_noise:
-        corr = correlation_samples(prob.jj, prob.range_residuals_m(sol.x), mu)
-        corr = np.where(corr < CORR_MIN_SAMPLES, 1.0, corr)
-        if np.any(corr > 1.0):
-            prob.corr_w = 1.0 / np.sqrt(corr[prob.jj])
-            sol = solve(prob, sol.x)
+        tau = correlation_samples(prob.jj, prob.range_residuals_m(sol.x), mu)
+        tau = np.where(tau < CORR_MIN_SAMPLES, 1.0, tau)
+        if np.any(tau > 1.0):
+            prob.corr_w = 1.0 / np.sqrt(tau[prob.jj])
+            sol = _fit(prob, sol.x, opt)
+    solutions = [sol]
     z = sol.x
-    zw = prob.range_residuals_m(z) / sigma
-    wts = prob.root_w ** 2
-    # noise scale: chi-square per degree of freedom of the whole (whitened) problem
-    chi2 = float(np.sum(prob.residuals(z) ** 2))
-    noise_scale = math.sqrt(chi2 / max(prob.nrows - prob.nx, 1))
+    cov_c = None
+    noise_m = np.full(mu, np.nan)
+    correction = np.zeros(2 * mu)
+    try:
+        pass1 = _covariance(prob, z, want_positions=False)
+        cov_c = pass1.channel
+        if mu >= MIN_ANCHORS:
+            noise_m = channel_noise(prob, z, tau, NOISE_DRAWS, seed)
+        if bias_correction == "second-order" and bias_draws > 0 and mu >= MIN_ANCHORS:
+            delta = _propagate_noise(prob, z, noise_m, tau, int(bias_draws), seed).bias
+            z = z - delta
+            correction = -delta[prob.ns:]
+    except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
+        warnings.append(f"the covariance could not be computed ({err}); the channel errors are not observable")
+    # ---- pass 2: the track, under the tuned motion prior, with the channels held at their estimates
+    track = _Problem(t, r_used, a_used, dz, sigma, float(tuning.accel_psd), CHANNEL_PIN_SIGMA, CHANNEL_PIN_SIGMA)
+    track.corr_w = prob.corr_w
+    track.prior_mean = z[prob.ns:].copy()
+    sol2 = _fit(track, z, opt)
+    solutions.append(sol2)
+    z = sol2.x
+    states = track.split(z)[0]
+    bias_u, scale_u = track.prior_mean[:mu], track.prior_mean[mu:]  # exactly the pass-1 values
     sx = np.full(n, np.nan)
     sy = np.full(n, np.nan)
-    bias_std_u = np.full(mu, np.nan)
-    scale_std_u = np.full(mu, np.nan)
-    cov_c = None
-    correction = np.zeros(2 * mu)
-    want_box = bias_correction == "box"
-    if covariance or want_box:
+    if covariance and cov_c is not None:
         try:
-            cov = _covariance(prob, z, wts, covariance, want_box)
-            if covariance:
-                cov_c = cov.channel
-                std_c = np.sqrt(np.diag(cov_c))
-                bias_std_u, scale_std_u = std_c[:mu], std_c[mu:]
-                sx, sy = (np.sqrt(np.maximum(cov.positions[:, i, i], 0.0)) for i in (0, 1))
-            if want_box and cov.second_order_bias is not None:
-                beta = cov.second_order_bias * noise_scale ** 2  # Box's bias at the measured noise level
-                z = z - beta
-                correction = -beta[prob.ns:]
-        except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
-            warnings.append(f"the covariance could not be computed ({err}); the channel errors are not observable")
-    if bias_correction == "bootstrap" and bootstrap > 0:
-        # parametric bootstrap: ranges drawn from the fitted model (noise at the measured level), refitted;
-        # the mean shift of the refits is the estimator's bias at the solution, subtracted from it
-        rng = np.random.default_rng(seed)
-        clean = prob.range_residuals_m(z) + prob.r  # the fitted model's ranges
-        shifts = []
-        for _ in range(int(bootstrap)):
-            rb = np.full(r_used.shape, np.nan)
-            rb[prob.kk, prob.jj] = clean + rng.normal(0.0, noise_scale * sigma, prob.nr)
-            pb = _Problem(t, rb, a_used, dz, sigma, float(tuning.accel_psd), bias_prior_sigma_m, scale_prior_sigma)
-            shifts.append(solve(pb, z).x - z)
-        delta = np.mean(shifts, axis=0)
-        z = z - delta
-        correction = -delta[prob.ns:]
-    states, bias_u, scale_u = prob.split(z)
-    zw = prob.range_residuals_m(z) / sigma
-    down_u = np.bincount(prob.jj, (np.abs(zw) > k) & (loss != "linear"), mu).astype(int)
-    rej_u = np.bincount(prob.jj, np.abs(zw) > REJECT_SIGMA, mu).astype(int)
-    # scatter back to all anchors
+            pass2 = _covariance(track, z, want_positions=True, channel_cov=cov_c)
+            sx, sy = (np.sqrt(np.maximum(pass2.positions[:, i, i], 0.0)) for i in (0, 1))
+        except (np.linalg.LinAlgError, RuntimeError) as err:
+            warnings.append(f"the track's covariance could not be computed ({err})")
+    std_c = np.sqrt(np.diag(cov_c)) if cov_c is not None else np.full(2 * mu, np.nan)
+    bias_std_u, scale_std_u = std_c[:mu], std_c[mu:]
+    # noise scale: chi-square per degree of freedom of the whole (whitened) track problem
+    chi2 = float(np.sum(track.residuals(z) ** 2))
+    noise_scale = math.sqrt(chi2 / max(track.nrows - track.nx, 1))
+    zw = track.range_residuals_m(z) / sigma
+    down_u = np.bincount(track.jj, (np.abs(zw) > opt.k) & (loss != "linear"), mu).astype(int)
+    rej_u = np.bincount(track.jj, np.abs(zw) > REJECT_SIGMA, mu).astype(int)
+
     def full(values: np.ndarray, fill: float = np.nan, dtype: Any = float) -> np.ndarray:
+        """Per used anchor -> per anchor of the log."""
         out = np.full(m_all, fill, dtype=dtype)
         out[used] = values
         return out
 
-    bias = full(bias_u)
-    scale = full(scale_u)
-    bias_std = full(bias_std_u)
-    scale_std = full(scale_std_u)
-    down = full(down_u, 0, int)
-    rej = full(rej_u, 0, int)
     # warnings about observability and data
     duration = float(t[-1] - t[0])
     if duration < MIN_DURATION_S:
@@ -650,12 +744,11 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     if extent < MIN_EXTENT_M:
         warnings.append(f"the path spans {extent:.2f} m (< {MIN_EXTENT_M:.0f} m): too little motion to observe "
                         f"the channel errors (a static tag cannot tell a bias from a position)")
-    dist = np.sqrt((states[prob.kk, 0] - a_used[prob.jj, 0]) ** 2 + (states[prob.kk, 1] - a_used[prob.jj, 1]) ** 2
-                   + dz[prob.jj] ** 2)
+    _, _, dist, _, _ = track._geometry(z)
     dmin = np.full(mu, np.inf)
     dmax = np.full(mu, -np.inf)
-    np.minimum.at(dmin, prob.jj, dist)
-    np.maximum.at(dmax, prob.jj, dist)
+    np.minimum.at(dmin, track.jj, dist)
+    np.maximum.at(dmax, track.jj, dist)
     used_ids = [a for a, u in zip(ids, used) if u]
     for j, a in enumerate(used_ids):
         spread = dmax[j] - dmin[j]
@@ -673,19 +766,21 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     unused = [a for a, u in zip(ids, used) if not u]
     if unused:
         warnings.append(f"no range to anchor(s) {', '.join(unused)}: their channel errors are not estimated")
-    converged = bool(sol.status > 0)
+    converged = all(s.status > 0 for s in solutions)
     if not converged:
-        warnings.append(f"the solver stopped before converging ({sol.message})")
+        warnings.append(f"the solver stopped before converging ({'; '.join(s.message for s in solutions)})")
     has_fix = np.isfinite(ranges).sum(axis=1) >= MIN_ANCHORS
     status = [STATUS_NO_CONVERGENCE if not converged else STATUS_OK if h else STATUS_PREDICTED
               for h in has_fix.tolist()]
     rr = zw * sigma
     return SelfCalResult(
         t=t, x=states[:, 0].copy(), y=states[:, 1].copy(), vx=states[:, 2].copy(), vy=states[:, 3].copy(),
-        sx=sx, sy=sy, anchor_ids=ids, bias_m=bias, bias_std_m=bias_std, scale_factor_error=scale,
-        scale_factor_error_std=scale_std, ranges_used=counts.astype(int), downweighted=down, rejected=rej,
-        status=status, cost=float(sol.cost), iterations=int(sol.njev or 0), function_evaluations=int(sol.nfev),
-        converged=converged, solver_message=str(sol.message),
+        sx=sx, sy=sy, anchor_ids=ids, bias_m=full(bias_u), bias_std_m=full(bias_std_u),
+        scale_factor_error=full(scale_u), scale_factor_error_std=full(scale_std_u), noise_m=full(noise_m),
+        correlation_samples=full(tau), ranges_used=counts.astype(int), downweighted=full(down_u, 0, int),
+        rejected=full(rej_u, 0, int), status=status, cost=float(sol2.cost),
+        iterations=sum(s.njev for s in solutions), function_evaluations=sum(s.nfev for s in solutions),
+        converged=converged, solver_message="; ".join(s.message for s in solutions),
         residual_rms_m=float(np.sqrt(np.mean(rr ** 2))) if len(rr) else float("nan"), loss=loss,
         noise_scale=noise_scale, bias_correction=correction,
         seconds=time.perf_counter() - start, warnings=warnings, channel_covariance=cov_c)
@@ -735,7 +830,7 @@ class SelfCal(Estimator):
 # ----------------------------------------------------------------------------------------- calibration
 
 
-def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibration"]:  # noqa: F821
+def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibration"]:
     """One :class:`ChannelCalibration` per anchor the result estimated (``extra``: 1-sigma, robust counts)."""
     from uwbcli.calibration import ChannelCalibration
 
@@ -747,7 +842,8 @@ def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibrat
             tag=tag, anchor=a, scale_factor_error=float(result.scale_factor_error[j]),
             bias_m=float(result.bias_m[j]), samples=int(result.ranges_used[j]), points=0,
             extra={"scale_factor_error_std": _opt(result.scale_factor_error_std[j]),
-                   "bias_std_m": _opt(result.bias_std_m[j]),
+                   "bias_std_m": _opt(result.bias_std_m[j]), "noise_std_m": _opt(result.noise_m[j]),
+                   "correlation_samples": _opt(result.correlation_samples[j]),
                    "rejected": int(result.rejected[j]), "downweighted": int(result.downweighted[j])}))
     return out
 
