@@ -342,18 +342,30 @@ class _NormalSolver:
         self.C = H[ns:, ns:].toarray()
         self.ns = ns
         self.diag = np.maximum(H.diagonal(), 1e-12)
+        self._factored: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
-    def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
+    def _factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The banded Cholesky factor of A + mu D, A^-1 B and the Schur complement; the last one is kept, so
+        repeated solves at one damping (the noise propagation's) factor once."""
         from scipy.linalg import cho_solve_banded, cholesky_banded
 
+        if self._factored is not None and self._factored[0] == mu:
+            return self._factored[1]
         ns, u = self.ns, self.band
         ab = self.ab.copy()
         ab[u] += mu * self.diag[:ns]
         cf = cholesky_banded(ab, lower=False, check_finite=False)
-        X = cho_solve_banded((cf, False), np.column_stack([self.B, g[:ns]]), check_finite=False)
-        XB, Xg = X[:, :-1], X[:, -1]
+        XB = cho_solve_banded((cf, False), self.B, check_finite=False)
         S = self.C + np.diag(mu * self.diag[ns:]) - self.B.T @ XB
-        dc = np.linalg.solve(S, -g[ns:] + self.B.T @ Xg)
+        self._factored = (mu, (cf, XB, S))
+        return cf, XB, S
+
+    def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
+        from scipy.linalg import cho_solve_banded
+
+        cf, XB, S = self._factor(mu)
+        Xg = cho_solve_banded((cf, False), g[:self.ns], check_finite=False)
+        dc = np.linalg.solve(S, -g[self.ns:] + self.B.T @ Xg)
         ds = -Xg - XB @ dc
         return np.concatenate([ds, dc])
 
@@ -738,7 +750,7 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     # warnings about observability and data
     duration = float(t[-1] - t[0])
     if duration < MIN_DURATION_S:
-        warnings.append(f"the walk lasts {duration:.1f} s (< {MIN_DURATION_S:.0f} s): too short to separate the "
+        warnings.append(f"the walk lasts {duration:.2f} s (< {MIN_DURATION_S:.0f} s): too short to separate the "
                         f"channel biases and scale-factor errors from the track")
     extent = float(math.hypot(np.ptp(states[:, 0]), np.ptp(states[:, 1])))
     if extent < MIN_EXTENT_M:
