@@ -22,6 +22,10 @@
    (``read_range_log``: MCAP records, JSON, epochs), in this process.
 3. ``help``: `uwb --help` wall time (median of runs).
 4. ``memory``: max RSS of the `uwb localize --algo ckf-c` subprocess on a one-minute and the one-hour log.
+5. ``selfcal``: the batch self-calibration (docs/selfcal.md) on the paper scenario (3 anchors, Table 1
+   errors): 10 minutes at 10 Hz (issue 8: "in a few seconds") and 20 s at 100 Hz (dense steps), both passes,
+   noise propagation and covariance, with our LM/banded solver against the same problem solved by
+   ``scipy.optimize.least_squares`` (trf, lsmr: ``solver="scipy"``); one warm-up, median of 3.
 
 Numbers are printed, never asserted: a timing belongs here, not in the unit tests.
 """
@@ -337,9 +341,34 @@ def environment() -> None:
         print(f"  blas: {blas.get('name')} {blas.get('version')}: {blas.get('openblas configuration', '')}")
 
 
+def selfcal_table() -> list[dict]:
+    from uwbcli.algorithms.selfcal import self_calibrate
+
+    print("selfcal: paper scenario (3 anchors, Table 1 errors), linear loss; seconds per whole log, median of 3")
+    print(f"{'log':26s} {'epochs':>7s} {'ours s':>8s} {'scipy trf/lsmr s':>17s} {'ratio':>7s} {'target':>9s}")
+    results = []
+    for label, kw in (("10 min at 10 Hz", {"duration_s": 600.0}), ("20 s at 100 Hz", {"duration_s": 20.0,
+                                                                                     "rate_hz": 100.0})):
+        sim = simulate_walk(Scenario(seed=1, **kw))
+        table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
+        anchors = sim.site.anchor_xy()
+        times = {}
+        for solver in ("lm", "scipy"):
+            def run(solver=solver):
+                self_calibrate(table.t, table.ranges, anchors, Tuning(), solver=solver)
+
+            times[solver] = median_time(run, 3)
+        ok = "ok" if label.startswith("20") or times["lm"] < 5.0 else "MISSED"
+        target = "-" if label.startswith("20") else "< 5 s"
+        print(f"{label:26s} {len(table):7d} {times['lm']:8.2f} {times['scipy']:17.2f} "
+              f"{times['scipy'] / times['lm']:7.1f} {target:>9s} {ok if target != '-' else ''}")
+        results.append({"log": label, "epochs": len(table), "ours_s": times["lm"], "scipy_s": times["scipy"]})
+    return results
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--only", default="methods,e2e,help,memory", help="comma-separated sections")
+    ap.add_argument("--only", default="methods,e2e,help,memory,selfcal", help="comma-separated sections")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of simulated walk for the table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=7)
@@ -367,6 +396,8 @@ def main() -> None:
                 shutil.rmtree(tmp, ignore_errors=True)
     if "help" in sections:
         help_time(15)
+    if "selfcal" in sections:
+        selfcal_table()
 
 
 if __name__ == "__main__":

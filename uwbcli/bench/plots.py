@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 
 PAPER_ORDER = ("ils", "ds", "dsrm", "ils-c", "ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c")
 TAG_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+FAMILY_COLOURS = {"model-free": "tab:blue", "filter": "tab:orange", "smoother": "tab:green", "batch": "tab:purple"}
 DPI = 80
 KIND_NAMES = {"trajectory": "truth trajectory", "path": "reference path", "points": "reference points"}
 
@@ -212,20 +213,28 @@ def plot_error_cdf(result: "BenchResult", path: str) -> str:
 
 
 def plot_timing(result: "BenchResult", path: str) -> str:
-    """Fig. 6: the median time per epoch of each method (bar chart, microseconds)."""
+    """Fig. 6: the median time per epoch of each method (bar chart, microseconds), coloured by family; a log
+    axis when the slowest method is over 50x the fastest (a batch method beside vectorised ones)."""
+    from matplotlib.patches import Patch
+
     plt = _pyplot()
     methods = _order(result)
     values = [m.stats.get("time_per_epoch_us", float("nan")) for m in methods]
     fig, ax = plt.subplots(figsize=(7.5, 4.0))
-    colours = ["tab:blue" if m.family != "filter" else "tab:orange" for m in methods]
+    colours = [FAMILY_COLOURS.get(m.family, "tab:gray") for m in methods]
     bars = ax.bar([m.name.upper() for m in methods], values, color=colours)
     for b, v in zip(bars, values):
         if v == v:
             ax.annotate(f"{v:.1f}" if v < 100 else f"{v:.0f}", (b.get_x() + b.get_width() / 2, b.get_height()),
                         ha="center", va="bottom", fontsize=8)
+    finite = [v for v in values if v == v and v > 0]
+    if finite and max(finite) > 50 * min(finite):
+        ax.set_yscale("log")
     ax.set_ylabel("time per epoch (µs)")
-    ax.set_title(f"Computation time per epoch (median of {result.repeat} runs; blue: model-free, "
-                 "orange: filters)", fontsize=10)
+    ax.set_title(f"Computation time per epoch (median of {result.repeat} runs)", fontsize=10)
+    families = list(dict.fromkeys(m.family for m in methods))
+    ax.legend(handles=[Patch(color=FAMILY_COLOURS.get(f, "tab:gray"), label=f) for f in families], fontsize=8,
+              loc="upper left")
     ax.tick_params(axis="x", labelsize=8)
     ax.grid(True, axis="y", lw=0.3)
     ax.margins(y=0.12)
