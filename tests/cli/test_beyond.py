@@ -103,6 +103,9 @@ def test_calibrate_from_walk(uwb, tmp_path):
     cal = read_calibration(str(out))
     assert {(c.tag, c.anchor) for c in cal.channels} == {("T0", "A0"), ("T0", "A1"), ("T0", "A2")}
     assert all(abs(c.bias_m) < 1.5 and abs(c.scale_factor_error) < 0.2 for c in cal.channels)
+    # before / after against the estimated track: Table 1's biases show before, the fit leaves mean 0 after
+    assert all(c.before.mean_m > 0.2 and abs(c.after.mean_m) < 0.01 and c.after.std_m < c.before.std_m
+               for c in cal.channels)
     assert b"Channel-wise calibration" in r.stderr
     # the table it wrote is one `uwb localize --calibration` reads
     loc = uwb("localize", WALK, "--site", SITE, "--algo", "ekf", "--calibration", out)

@@ -94,6 +94,8 @@ class SelfCalResult:
     scale_factor_error_std: np.ndarray
     noise_m: np.ndarray  # per anchor: the ranging noise 1-sigma (robust; corrected for what the fit absorbs)
     correlation_samples: np.ndarray  # per anchor: the residuals' correlation time in samples (1: white)
+    before: np.ndarray  # (m, 2) per anchor: mean, std of measured - distance from the track (NaN: no ranges)
+    after: np.ndarray  # (m, 2) the same after Eq. 5 with the estimated errors
     ranges_used: np.ndarray  # per anchor: how many ranges entered the fit
     downweighted: np.ndarray  # per anchor: ranges the robust loss down-weighted (|z| beyond its corner)
     rejected: np.ndarray  # per anchor: ranges whose final residual exceeds REJECT_SIGMA sigmas
@@ -785,11 +787,20 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     status = [STATUS_NO_CONVERGENCE if not converged else STATUS_OK if h else STATUS_PREDICTED
               for h in has_fix.tolist()]
     rr = zw * sigma
+    # the walk's before/after statistics: measured - distance from the estimated track, raw and after Eq. 5
+    raw = track.r - dist
+    after = (track.r - bias_u[track.jj]) / (1.0 + scale_u[track.jj]) - dist
+    before_u, after_u = (np.array([[np.mean(e[track.jj == j]), np.std(e[track.jj == j], ddof=1)]
+                                   if np.count_nonzero(track.jj == j) > 1 else [np.nan, np.nan] for j in range(mu)])
+                         for e in (raw, after))
+    before_all = np.full((m_all, 2), np.nan)
+    after_all = np.full((m_all, 2), np.nan)
+    before_all[used], after_all[used] = before_u, after_u
     return SelfCalResult(
         t=t, x=states[:, 0].copy(), y=states[:, 1].copy(), vx=states[:, 2].copy(), vy=states[:, 3].copy(),
         sx=sx, sy=sy, anchor_ids=ids, bias_m=full(bias_u), bias_std_m=full(bias_std_u),
         scale_factor_error=full(scale_u), scale_factor_error_std=full(scale_std_u), noise_m=full(noise_m),
-        correlation_samples=full(tau), ranges_used=counts.astype(int), downweighted=full(down_u, 0, int),
+        correlation_samples=full(tau), before=before_all, after=after_all, ranges_used=counts.astype(int), downweighted=full(down_u, 0, int),
         rejected=full(rej_u, 0, int), status=status, cost=float(sol2.cost),
         iterations=sum(s.njev for s in solutions), function_evaluations=sum(s.nfev for s in solutions),
         converged=converged, solver_message="; ".join(s.message for s in solutions),
@@ -843,8 +854,12 @@ class SelfCal(Estimator):
 
 
 def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibration"]:
-    """One :class:`ChannelCalibration` per anchor the result estimated (``extra``: 1-sigma, robust counts)."""
-    from uwbcli.calibration import ChannelCalibration
+    """One :class:`ChannelCalibration` per anchor the result estimated (``extra``: 1-sigma, noise, robust counts;
+    ``before`` / ``after``: the ranges against the estimated track, not against a survey)."""
+    from uwbcli.calibration import ChannelCalibration, ErrorStats
+
+    def stats(row: np.ndarray) -> ErrorStats | None:
+        return ErrorStats(float(row[0]), float(row[1])) if np.all(np.isfinite(row)) else None
 
     out = []
     for j, a in enumerate(result.anchor_ids):
@@ -853,6 +868,7 @@ def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibrat
         out.append(ChannelCalibration(
             tag=tag, anchor=a, scale_factor_error=float(result.scale_factor_error[j]),
             bias_m=float(result.bias_m[j]), samples=int(result.ranges_used[j]), points=0,
+            before=stats(result.before[j]), after=stats(result.after[j]),
             extra={"scale_factor_error_std": _opt(result.scale_factor_error_std[j]),
                    "bias_std_m": _opt(result.bias_std_m[j]), "noise_std_m": _opt(result.noise_m[j]),
                    "correlation_samples": _opt(result.correlation_samples[j]),
