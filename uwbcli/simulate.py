@@ -21,6 +21,8 @@ from uwbcli.model import Epoch, Site
 if TYPE_CHECKING:
     import numpy as np
 
+    from uwbcli.calibration import CalibrationTable
+
 # Table 1 of the paper: scale-factor error, bias (m), and ranging-noise std after calibration (m)
 PAPER_CHANNEL_ERRORS: tuple[tuple[float, float, float], ...] = (
     (0.00744, 0.25933, 0.11301),
@@ -120,6 +122,15 @@ class Simulation:
     truth_xyz: "np.ndarray"  # (n, 2) or (n, 3)
     path_xy: "np.ndarray"  # the walking loop as a closed polyline (k, 2)
     errors: dict[tuple[str, str], ChannelErrors]
+
+    def errors_table(self) -> "CalibrationTable":
+        """The injected errors as a calibration table (``uwb simulate``'s errors.json: the ideal calibration)."""
+        from uwbcli.calibration import CalibrationTable, ChannelCalibration
+
+        return CalibrationTable(
+            channels=[ChannelCalibration(tag=g, anchor=a, scale_factor_error=e.scale_factor_error, bias_m=e.bias_m,
+                                         extra={"noise_std_m": e.noise_std_m}) for (g, a), e in self.errors.items()],
+            extra={"method": "injected by uwb simulate"})
 
 
 def layout_anchors(count: int, layout: str = "paper", size: tuple[float, float] = (10.0, 8.0),

@@ -71,3 +71,39 @@ def test_gates():
 def test_spread():
     assert report.spread([1.0, 3.0, float("nan")]) == {"mean": 2.0, "std": 1.0, "min": 1.0, "max": 3.0}
     assert report.spread([]) == {"mean": None, "std": None, "min": None, "max": None}
+
+
+def test_channel_errors_of_a_self_calibrating_track_and_composition_with_an_applied_table():
+    from uwbcli.bench.runner import channel_errors
+    from uwbcli.calibration import CalibrationTable, ChannelCalibration
+
+    t = np.array([0.0, 1.0, 2.0])
+    table = RangeTable(t=t, tags=["T0", "T1", "T0"], anchors=["A0"], ranges=np.full((3, 1), 2.0), points=[None] * 3)
+    truth = CalibrationTable([ChannelCalibration("T0", "A0", 0.010, 0.30), ChannelCalibration("T1", "A0", 0.02, 0.1)])
+    cols = {"x": t, "y": t, "bias_A0": np.array([0.32, 0.13, 0.28]), "scale_A0": np.array([0.012, 0.0, 0.007])}
+    # each tag's last row: T0 (0.28, 0.007) -> 0.02 / 0.003; T1 (0.13, 0.0) -> 0.03 / 0.02
+    assert channel_errors(cols, table, truth) == pytest.approx((0.03, 0.02))
+    assert channel_errors({"x": t, "y": t, "bias_A0": t}, table, truth) is None  # no scale: not a channel fit
+    # ranges compensated first (Eq. 5): the method saw what was left, composed back to the raw channel
+    applied = CalibrationTable([ChannelCalibration("T0", "A0", 0.008, 0.25), ChannelCalibration("T1", "A0", 0.0, 0.0)])
+    left = {"x": t, "y": t, "bias_A0": np.array([np.nan, 0.1, (0.30 - 0.25) / 1.008]),
+            "scale_A0": np.array([np.nan, 0.02, 1.010 / 1.008 - 1.0])}
+    b, s = channel_errors(left, table, truth, applied)
+    assert b == pytest.approx(0.0, abs=1e-12) and s == pytest.approx(0.0, abs=1e-12)
+
+
+def test_optional_channel_figures_in_json_table_and_gates():
+    res = tiny_result()
+    assert report.optional_keys(res.methods) == []
+    res.method("ils").stats["channel_bias_max_m"] = 0.04
+    res.method("ils").stats["channel_scale_max"] = 0.003
+    doc = report.to_json(res)
+    assert [list(m)[-2:] for m in doc["methods"]] == [["channel_bias_max_m", "channel_scale_max"]] * 2
+    assert {m["name"]: m["channel_bias_max_m"] for m in doc["methods"]} == {"ils": 0.04, "ekf-c": None}
+    headers, rows = report.table_rows(res)
+    assert headers[-2:] == ["chan B err m", "chan dSF err"] and rows[-1][-2:] == ["-", "-"]
+    # a channel gate tests the methods that report the figure, and fails when none does
+    assert report.gate_failures(res, [("channel_bias_max_m", 0.05)]) == []
+    assert report.gate_failures(res, [("channel_bias_max_m", 0.01)]) == ["ils: channel_bias_max_m = 0.04 > 0.01"]
+    assert report.gate_failures(tiny_result(), [("channel_scale_max", 0.01)]) == [
+        "no method reports channel_scale_max, limit 0.01"]

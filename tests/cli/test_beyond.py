@@ -140,3 +140,24 @@ def test_calibrate_from_a_ten_minute_walk_recovers_the_injected_errors(uwb, tmp_
         assert ch.extra["bias_std_m"] < 0.035 and abs(ch.bias_m - truth.bias_m) < 3 * ch.extra["bias_std_m"], key
         assert abs(ch.scale_factor_error - truth.scale_factor_error) < 0.01, key
         assert abs(fitted[key].extra["noise_std_m"] - truth.extra["noise_std_m"]) < 0.015, key
+
+
+def test_bench_scores_the_channels_against_their_truth(uwb):
+    """`--channel-truth` (here uwb simulate's injected errors.json): selfcal gets its worst channel errors, a
+    method that estimates no channel gets null; a channel gate tests selfcal; a simulated bench needs no option."""
+    args = ("bench", WALK, "--site", SITE, "--truth", str(SIM / "truth.csv"), "--repeat", "1",
+            "--channel-truth", str(SIM / "errors.json"))
+    r = uwb(*args, "--algo", "selfcal,ckf-c", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    methods = {m["name"]: m for m in json.loads(r.stdout)["methods"]}
+    assert 0 < methods["selfcal"]["channel_bias_max_m"] < 0.05 and 0 < methods["selfcal"]["channel_scale_max"] < 0.01
+    assert methods["ckf-c"]["channel_bias_max_m"] is None
+    assert uwb(*args, "--algo", "selfcal,ckf-c", "--fail-above", "channel_bias_max_m=0.05").returncode == 0
+    tripped = uwb(*args, "--algo", "selfcal", "--fail-above", "channel_bias_max_m=0.001")
+    assert tripped.returncode == 3 and b"selfcal: channel_bias_max_m" in tripped.stderr
+    none = uwb(*args, "--algo", "ckf-c", "--fail-above", "channel_scale_max=0.01")
+    assert none.returncode == 3 and b"no method reports channel_scale_max" in none.stderr
+    sim = uwb("bench", "--simulate", "--duration", "30", "--algo", "selfcal", "--repeat", "1", "--json", "-")
+    assert sim.returncode == 0, sim.stderr
+    assert json.loads(sim.stdout)["methods"][0]["channel_scale_max"] is not None
+    assert uwb("bench", "--simulate", "--channel-truth", str(SIM / "errors.json")).returncode == 2

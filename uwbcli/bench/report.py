@@ -11,8 +11,10 @@ JSON, format ``uwb-bench/1`` (docs/bench.md)::
      "ranking": "rmse_m",
      "methods": [{"name": "ckf-c", "family": "filter", "epochs": .., "fix_share": .., "rmse_m": .., ...}]}
 
-Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is written as null. When a method
-reports rejected ranges (a robust loss), every method gets a last key ``rejected`` (its total, or null).
+Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is written as null. Optional figures
+(:data:`~uwbcli.bench.stats.OPTIONAL_KEYS`): when a method reports rejected ranges (a robust loss, a gate),
+every method gets a key ``rejected`` (its total, or null); when the channels' true errors are known and a method
+estimates them (selfcal), every method gets ``channel_bias_max_m`` and ``channel_scale_max`` (or null).
 ``--smooth`` rows are methods named ``<filter>+rts`` (family "smoother") with the same keys. Methods are
 listed best first (by RMSE). Monte Carlo, format ``uwb-bench-monte-carlo/1``: the same method keys, each
 figure an object ``{"mean", "std", "min", "max"}`` over the runs.
@@ -24,9 +26,8 @@ import math
 from typing import TYPE_CHECKING, Any, Sequence
 
 from uwbcli.bench.result import REPEAT_BUDGET_S
-from uwbcli.bench.stats import ALL_STATS, STAT_LABELS, Stat
-
-REJECTED = "rejected"  # optional method key (and stats key): ranges a robust method rejected over the log
+from uwbcli.bench.stats import (ALL_STATS, CHANNEL_BIAS_MAX, OPTIONAL_KEYS, OPTIONAL_LABELS, REJECTED, STAT_LABELS,
+                                Stat)
 
 if TYPE_CHECKING:
     from uwbcli.bench.result import BenchResult, MonteCarloResult
@@ -52,24 +53,26 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def has_rejected(methods: Sequence[Any]) -> bool:
-    """Whether any method reports rejected ranges (robust methods): the report then has a ``rejected`` key /
-    column for every method (null / "-" for those without)."""
-    return any(REJECTED in m.stats for m in methods)
+def optional_keys(methods: Sequence[Any]) -> list[str]:
+    """The optional figures (:data:`OPTIONAL_KEYS`: rejected ranges, channel errors) that some method has: the
+    report then has that key / column for every method (null / "-" for those without)."""
+    return [k for k in OPTIONAL_KEYS if any(k in m.stats for m in methods)]
 
 
-def _rejected(m: Any) -> int | None:
-    v = m.stats.get(REJECTED)
-    return None if v is None or v != v else int(v)
+def _optional(m: Any, key: str) -> int | float | None:
+    v = m.stats.get(key)
+    if v is None or v != v:
+        return None
+    return int(v) if key == REJECTED else float(v)
 
 
-def _method_doc(m: Any, with_rejected: bool = False) -> dict[str, Any]:
+def _method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
     doc: dict[str, Any] = {"name": m.name, "family": m.family}
     for s in ALL_STATS:
         v = m.stats.get(s.value, float("nan"))
         doc[s.value] = int(v) if s is Stat.EPOCHS and v == v else _clean(float(v))
-    if with_rejected:
-        doc[REJECTED] = _rejected(m)
+    for key in optional:
+        doc[key] = _optional(m, key)
     return doc
 
 
@@ -92,7 +95,7 @@ def to_json(result: "BenchResult") -> dict[str, Any]:
                                 "stops repeating once its runs took repeat_budget_s"},
         "crlb": {"range_sigma_m": result.range_sigma_m},
         "ranking": Stat.RMSE.value,
-        "methods": [_method_doc(m, has_rejected(result.methods)) for m in result.ranked()],
+        "methods": [_method_doc(m, optional_keys(result.methods)) for m in result.ranked()],
     }
 
 
@@ -112,12 +115,18 @@ def table_rows(result: "BenchResult", stats: Sequence[Stat] = TABLE_STATS) -> tu
     """Headers and rows (strings) of the terminal table, best RMSE first."""
     headers = ["method"] + [STAT_LABELS[s] for s in stats]
     rows = [[m.name] + [_fmt(s, m.stats.get(s.value)) for s in stats] for m in result.ranked()]
-    if has_rejected(result.methods):
-        headers.append(REJECTED)
+    for key in optional_keys(result.methods):
+        headers.append(OPTIONAL_LABELS[key])
         for row, m in zip(rows, result.ranked()):
-            v = _rejected(m)
-            row.append("-" if v is None else str(v))
+            v = _optional(m, key)
+            row.append(_fmt_optional(key, v))
     return headers, rows
+
+
+def _fmt_optional(key: str, v: float | None) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return str(int(v)) if key == REJECTED else f"{v:.3f}" if key == CHANNEL_BIAS_MAX else f"{v:.4f}"
 
 
 def _markdown_table(headers: list[str], rows: list[list[str]]) -> str:
@@ -154,10 +163,17 @@ def to_markdown(result: "BenchResult") -> str:
 
 
 def gate_failures(result: "BenchResult", gates: Sequence[tuple[str, float]]) -> list[str]:
-    """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too."""
+    """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too. An
+    optional figure (rejected ranges, channel errors) is tested on the methods that report it, and fails
+    only when none does."""
     out = []
-    for m in result.methods:
-        for name, limit in gates:
+    for name, limit in gates:
+        methods = result.methods
+        if name in OPTIONAL_KEYS:
+            methods = [m for m in methods if name in m.stats]
+            if not methods:
+                out.append(f"no method reports {name}, limit {limit:g}")
+        for m in methods:
             v = m.stats.get(name, float("nan"))
             if v is None or math.isnan(v):
                 out.append(f"{m.name}: {name} is not available (no fix?), limit {limit:g}")
@@ -187,6 +203,12 @@ def _mc_ranked(result: "MonteCarloResult") -> list[str]:
     return sorted(result.methods, key=order)
 
 
+def _mc_keys(result: "MonteCarloResult") -> list[str]:
+    """Every figure of the Monte Carlo methods: the :class:`Stat` keys, then the optional ones some run had."""
+    present = [k for k in OPTIONAL_KEYS if any(result.values[name].get(k) for name in result.methods)]
+    return [s.value for s in ALL_STATS] + present
+
+
 def mc_to_json(result: "MonteCarloResult") -> dict[str, Any]:
     return {
         "format": MC_FORMAT,
@@ -195,7 +217,7 @@ def mc_to_json(result: "MonteCarloResult") -> dict[str, Any]:
         "scenario": dict(result.scenario),
         "timing": {"repeat": result.repeat, "unit": "us"},
         "ranking": Stat.RMSE.value,
-        "methods": [{"name": name, **{s.value: spread(result.values[name].get(s.value, [])) for s in ALL_STATS}}
+        "methods": [{"name": name, **{k: spread(result.values[name].get(k, [])) for k in _mc_keys(result)}}
                     for name in _mc_ranked(result)],
     }
 
@@ -206,17 +228,20 @@ MC_TABLE_STATS: tuple[Stat, ...] = (Stat.RMSE, Stat.P95, Stat.MAX, Stat.FIX_SHAR
 def mc_table_rows(result: "MonteCarloResult",
                   stats: Sequence[Stat] = MC_TABLE_STATS) -> tuple[list[str], list[list[str]]]:
     """Rows 'mean +- std [min, max]' per figure, best mean RMSE first."""
-    headers = ["method"] + [STAT_LABELS[s] + " mean±std [min, max]" for s in stats]
+    optional = _mc_keys(result)[len(ALL_STATS):]
+    headers = ["method"] + [label + " mean±std [min, max]"
+                            for label in [STAT_LABELS[s] for s in stats] + [OPTIONAL_LABELS[k] for k in optional]]
     rows = []
     for name in _mc_ranked(result):
         row = [name]
-        for s in stats:
-            sp = spread(result.values[name].get(s.value, []))
+        cells = [(s.value, lambda v, s=s: _fmt(s, v)) for s in stats]
+        cells += [(k, lambda v, k=k: _fmt_optional(k, v)) for k in optional]
+        for key, fmt in cells:
+            sp = spread(result.values[name].get(key, []))
             if sp["mean"] is None:
                 row.append("-")
             else:
-                row.append(f"{_fmt(s, sp['mean'])} ± {_fmt(s, sp['std'])} "
-                           f"[{_fmt(s, sp['min'])}, {_fmt(s, sp['max'])}]")
+                row.append(f"{fmt(sp['mean'])} ± {fmt(sp['std'])} [{fmt(sp['min'])}, {fmt(sp['max'])}]")
         rows.append(row)
     return headers, rows
 
@@ -231,10 +256,15 @@ def mc_to_markdown(result: "MonteCarloResult") -> str:
 
 
 def mc_gate_failures(result: "MonteCarloResult", gates: Sequence[tuple[str, float]]) -> list[str]:
-    """Gates on the mean over the runs."""
+    """Gates on the mean over the runs (optional figures: on the methods that report them, as a single run's)."""
     out = []
-    for name in result.methods:
-        for key, limit in gates:
+    for key, limit in gates:
+        names = result.methods
+        if key in OPTIONAL_KEYS:
+            names = [n for n in names if result.values[n].get(key)]
+            if not names:
+                out.append(f"no method reports {key}, limit {limit:g}")
+        for name in names:
             mean = spread(result.values[name].get(key, []))["mean"]
             if mean is None:
                 out.append(f"{name}: {key} is not available, limit {limit:g}")

@@ -15,9 +15,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 from uwbcli.bench.crlb import bias_model_for, crlb_epochs, posterior_crlb, rms
-from uwbcli.bench.report import REJECTED  # stats key: ranges a robust method rejected over the log
 from uwbcli.bench.result import REPEAT_BUDGET_S, BenchResult, MethodResult, MonteCarloResult, TruthInfo
-from uwbcli.bench.stats import Stat, error_stats
+from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, Stat, error_stats
 from uwbcli.bench.truth_match import TruthMatch, match_path, match_points, match_trajectory
 from uwbcli.errors import UwbError
 
@@ -40,6 +39,7 @@ class TruthSpec:
     path: "np.ndarray | None" = None
     path_source: str | None = None
     tolerance_s: float | None = None
+    channels: "CalibrationTable | None" = None  # the channels' true errors (methods that estimate them: scored)
 
 
 @dataclass
@@ -113,8 +113,42 @@ class _Bounds:
         return rms(self._cache[key])
 
 
+def channel_errors(columns: Mapping[str, Any], table: "RangeTable", truth: "CalibrationTable",
+                   applied: "CalibrationTable | None" = None) -> tuple[float, float] | None:
+    """Worst |estimated - true| bias and scale-factor error over the channels of a track with per-channel
+    ``bias_<A>`` and ``scale_<A>`` columns (selfcal), each tag's last finite row; None for other tracks. With
+    ``applied`` (the calibration the method's ranges were compensated with, Eq. 5) the estimate is of what was
+    left, so it is composed back: ``1 + s = (1 + s_applied)(1 + s_left)``, ``B = B_applied + (1 + s_applied)
+    B_left``."""
+    import numpy as np
+
+    anchors = [k[len("scale_"):] for k in columns if k.startswith("scale_") and f"bias_{k[len('scale_'):]}" in columns]
+    if not anchors:
+        return None
+    tags = np.asarray(table.tags, dtype=object)
+    worst_b = worst_s = -1.0
+    for tag in dict.fromkeys(table.tags):
+        rows = np.flatnonzero(tags == tag)
+        for a in anchors:
+            true = truth.lookup(tag, a)
+            b = np.asarray(columns[f"bias_{a}"], dtype=float)[rows]
+            sf = np.asarray(columns[f"scale_{a}"], dtype=float)[rows]
+            ok = np.isfinite(b) & np.isfinite(sf)
+            if true is None or not ok.any():
+                continue
+            est_b, est_s = float(b[ok][-1]), float(sf[ok][-1])
+            done = applied.lookup(tag, a) if applied is not None else None
+            if done is not None:
+                est_b = done.bias_m + (1.0 + done.scale_factor_error) * est_b
+                est_s = (1.0 + done.scale_factor_error) * (1.0 + est_s) - 1.0
+            worst_b = max(worst_b, abs(est_b - true.bias_m))
+            worst_s = max(worst_s, abs(est_s - true.scale_factor_error))
+    return (worst_b, worst_s) if worst_b >= 0 else None
+
+
 def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: _Bounds,
-          tuning: "Tuning", epochs_timed: int | None = None) -> MethodResult:
+          tuning: "Tuning", epochs_timed: int | None = None, channels: "CalibrationTable | None" = None,
+          applied: "CalibrationTable | None" = None) -> MethodResult:
     """Every figure of one method's track (see :mod:`uwbcli.bench.stats`)."""
     import numpy as np
 
@@ -135,6 +169,9 @@ def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: _B
     stats[Stat.PCRLB.value] = bounds.posterior(bias, tuning) if track.family == "filter" else float("nan")
     if "rejected" in cols:  # robust methods: ranges rejected over the whole log
         stats[REJECTED] = float(np.nansum(np.asarray(cols["rejected"], dtype=float)))
+    chan = channel_errors(cols, table, channels, applied) if channels is not None else None
+    if chan is not None:
+        stats[CHANNEL_BIAS_MAX], stats[CHANNEL_SCALE_MAX] = chan
     bias_cols = {k: np.asarray(v, dtype=float) for k, v in cols.items() if k == "bias" or k.startswith("bias_")}
     return MethodResult(name=track.name, family=track.family, stats=stats, t=np.asarray(table.t, dtype=float),
                         tags=list(table.tags), xy=xy, status=list(cols.get("status", [])), errors=errors,
@@ -143,10 +180,12 @@ def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: _B
 
 def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site", spec: TruthSpec, *,
                  log: str, site_name: str, tuning: "Tuning", repeat: int, calibration: str | None = None,
-                 tag_height: float | None = None, available: "np.ndarray | None" = None) -> BenchResult:
+                 tag_height: float | None = None, available: "np.ndarray | None" = None,
+                 applied: "CalibrationTable | None" = None) -> BenchResult:
     """Score already computed tracks (the part of a bench that needs no estimator).
 
-    ``available`` (n, site anchors) marks the ranges each epoch had (default: from the table).
+    ``available`` (n, site anchors) marks the ranges each epoch had (default: from the table). ``applied``: the
+    calibration the tracks' ranges were compensated with (for the channel errors, ``spec.channels``).
     """
     import numpy as np
 
@@ -159,7 +198,8 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
             if a in column:
                 available[:, j] = np.isfinite(table.ranges[:, column[a]])
     bounds = _Bounds(table, anchors, available, match, tag_height if site.dim == 3 else None)
-    methods = [score(tr, table, match, bounds, tuning) for tr in tracks]
+    channels = spec.channels if site.dim == 2 else None  # 3D: the methods see horizontal ranges, not Eq. 2's
+    methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied) for tr in tracks]
     result = BenchResult(log=log, site=site_name, truth=info, methods=methods,
                          anchors=anchors, anchor_ids=list(site.anchor_ids),
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,
@@ -177,6 +217,9 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
     else:
         used = {p for p in table.points if p is not None}
         result.points_xy = {p: c for p, c in site.reference_points.items() if p in used}
+    if spec.channels is not None and site.dim != 2:
+        result.warnings.append("the channels' true errors are not scored on a 3D site: the methods estimate the "
+                               "errors of the horizontal ranges, not of Eq. 2's raw ones")
     unmatched = info.epochs - info.matched
     if unmatched:
         result.warnings.append(f"{unmatched} of {info.epochs} epochs had no truth to compare to and were not scored")
@@ -245,7 +288,7 @@ def run_bench(table: "RangeTable", site: "Site", spec: TruthSpec, methods: Seque
         tracks.append(time_method(prepared, base, tuning, repeat, smooth=base != name))
     result = bench_tracks(tracks, table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
                           calibration=calibration_name, tag_height=height if site.dim == 3 else None,
-                          available=np.isfinite(prepared.ranges))
+                          available=np.isfinite(prepared.ranges), applied=calibration)
     for tag, anchor in prepared.missing_channels:
         result.warnings.append(f"calibration table has no channel {tag}-{anchor}: its ranges were used "
                                "uncompensated")
@@ -276,9 +319,9 @@ def run_monte_carlo(scenario_for_seed: "Callable[[int], Any]", seeds: Sequence[i
         tracks = {g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
         truth = TruthTrajectory(source=f"simulation (seed {seed})", tracks=tracks, dim=sim.truth_xyz.shape[1],
                                 rows=len(sim.truth_t))
-        result = run_bench(table, sim.site, TruthSpec(trajectory=truth), methods, log=f"seed {seed}",
-                           site_name="simulated", tuning=tuning, tag_height=scn.tag_height, repeat=repeat,
-                           smooth=smooth)
+        spec = TruthSpec(trajectory=truth, channels=sim.errors_table())
+        result = run_bench(table, sim.site, spec, methods, log=f"seed {seed}", site_name="simulated", tuning=tuning,
+                           tag_height=scn.tag_height, repeat=repeat, smooth=smooth)
         for m in result.methods:
             for key, v in m.stats.items():
                 values[m.name].setdefault(key, []).append(v)

@@ -45,8 +45,15 @@ class Stat(str, Enum):
 ERROR_STATS: tuple[Stat, ...] = (Stat.EPOCHS, Stat.FIX_SHARE, Stat.RMSE, Stat.MEAN, Stat.MEDIAN, Stat.STD,
                                  Stat.P95, Stat.MAX, Stat.CEP50, Stat.CEP95)
 ALL_STATS: tuple[Stat, ...] = tuple(Stat)
+# optional per-method figures: in a report only when some method has them (then every method gets the key)
+REJECTED = "rejected"  # ranges a robust method or a gated filter rejected over the log
+CHANNEL_BIAS_MAX = "channel_bias_max_m"  # |estimated - true| bias, worst channel (needs the channels' truth)
+CHANNEL_SCALE_MAX = "channel_scale_max"  # |estimated - true| scale-factor error, worst channel
+OPTIONAL_KEYS: tuple[str, ...] = (REJECTED, CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX)
+OPTIONAL_LABELS: dict[str, str] = {REJECTED: "rejected", CHANNEL_BIAS_MAX: "chan B err m",
+                                   CHANNEL_SCALE_MAX: "chan dSF err"}
 # the figures a --fail-above gate may test (any numeric per-method figure)
-GATEABLE: tuple[str, ...] = tuple(s.value for s in Stat)
+GATEABLE: tuple[str, ...] = tuple(s.value for s in Stat) + OPTIONAL_KEYS
 
 STAT_LABELS: dict[Stat, str] = {
     Stat.EPOCHS: "epochs", Stat.FIX_SHARE: "fix %", Stat.RMSE: "RMSE m", Stat.MEAN: "mean m",

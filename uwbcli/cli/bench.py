@@ -83,6 +83,10 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--algo", "algo", default="all", show_default=True, metavar="LIST|all",
               help="Comma-separated methods (see `uwb methods`).")
 @click.option("--calibration", "calibration_path", metavar="CAL.json", help="Compensate ranges with Eq. 5 first.")
+@click.option("--channel-truth", "channel_truth_path", metavar="CAL.json",
+              help="The channels' true errors (a calibration table: uwb simulate's errors.json, or a reference-point "
+                   "calibration): methods that estimate every channel (selfcal) get channel_bias_max_m and "
+                   "channel_scale_max. A simulated bench uses its injected errors.")
 @click.option("--tag-height", type=float, default=None, metavar="M", help="Tag height (m) for 3D anchors.")
 @click.option("--range-sigma", type=_POSITIVE, default=None, metavar="M",
               help="Ranging noise sigma of the methods and of the Cramer-Rao bound [default: 0.1].")
@@ -108,8 +112,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @gate_option
 @robust_option
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
-            max_gap: float | None, algo: str, calibration_path: str | None, tag_height: float | None,
-            range_sigma: float | None, json_path: str | None, markdown_path: str | None, plot_dir: str | None,
+            max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
+            tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None, plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], smooth: bool, gate: float | None,
             robust: str | None) -> int:
@@ -130,9 +134,9 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         raise click.UsageError("give a LOG (or --simulate / --monte-carlo N)")
     if truth_path and path_path:
         raise click.UsageError("give --truth or --path, not both")
-    if simulated and (truth_path or path_path or site_path or calibration_path):
+    if simulated and (truth_path or path_path or site_path or calibration_path or channel_truth_path):
         raise click.UsageError("a simulated bench uses the simulation's own site and truth: drop "
-                               "--site/--truth/--path/--calibration")
+                               "--site/--truth/--path/--calibration/--channel-truth")
     if not simulated and not site_path:
         raise click.UsageError("Missing option '--site'.")
     if (runs or 1) > 1 and plot_dir:
@@ -150,8 +154,8 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
                             json_path, markdown_path, table_to_stderr, smooth)
-    result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path, tag_height,
-                     tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth)
+    result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
+                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth)
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
@@ -162,9 +166,9 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
 
 
 def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
-            max_gap: float | None, methods: list[str], calibration_path: str | None, tag_height: float | None,
-            tuning: Any, repeat: int, seed: int, duration: float, rate: float, noise: float | None,
-            nlos_rate: float, smooth: bool = False) -> Any:
+            max_gap: float | None, methods: list[str], calibration_path: str | None,
+            channel_truth_path: str | None, tag_height: float | None, tuning: Any, repeat: int, seed: int,
+            duration: float, rate: float, noise: float | None, nlos_rate: float, smooth: bool = False) -> Any:
     from uwbcli.bench.runner import TruthSpec, run_bench
 
     progress = lambda line: log(f"uwb bench: {line}")  # noqa: E731
@@ -181,7 +185,8 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
         tags = np.asarray(sim.truth_tag, dtype=object)
         tracks = {g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
         truth = TruthTrajectory(f"simulation (seed {seed})", tracks, sim.truth_xyz.shape[1], len(sim.truth_t))
-        return run_bench(table, sim.site, TruthSpec(trajectory=truth, tolerance_s=max_gap), methods,
+        spec = TruthSpec(trajectory=truth, tolerance_s=max_gap, channels=sim.errors_table())
+        return run_bench(table, sim.site, spec, methods,
                          log=f"simulated paper scenario (seed {seed})", site_name="simulated", tuning=tuning,
                          repeat=repeat, progress=progress, smooth=smooth)
 
@@ -198,6 +203,8 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
         spec = TruthSpec(path=read_path_csv(path_path), path_source=path_path)
     else:
         spec = TruthSpec()
+    if channel_truth_path:
+        spec.channels = read_calibration(channel_truth_path)
     table = load_range_table(log_path)
     return run_bench(table, site, spec, methods, log=log_path, site_name=site_path or "", tuning=tuning,
                      calibration=calibration, calibration_name=calibration_path, tag_height=tag_height,

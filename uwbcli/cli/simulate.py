@@ -126,7 +126,6 @@ def _write_log(sim, path: str, fmt: str) -> None:
 
 
 def _write_all(sim, out_dir: str, stem: str, log_format: str, mode: str) -> None:
-    from uwbcli.calibration import CalibrationTable, ChannelCalibration
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.site import write_site
     from uwbcli.io.truth import write_path_csv, write_truth_csv
@@ -148,9 +147,5 @@ def _write_all(sim, out_dir: str, stem: str, log_format: str, mode: str) -> None
     write_truth_csv(target("truth.csv"), sim.truth_t, sim.truth_xyz, sim.truth_tag if multi_tag else None)
     if mode == "walk":
         write_path_csv(target("path.csv"), sim.path_xy)
-    table = CalibrationTable(
-        channels=[ChannelCalibration(tag=g, anchor=a, scale_factor_error=e.scale_factor_error, bias_m=e.bias_m,
-                                     extra={"noise_std_m": e.noise_std_m}) for (g, a), e in sim.errors.items()],
-        extra={"method": "injected by uwb simulate"})
-    write_calibration(table, target("errors.json"))
+    write_calibration(sim.errors_table(), target("errors.json"))
     log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}) -> {out_dir}/: {', '.join(written)}")
