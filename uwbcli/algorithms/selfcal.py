@@ -605,8 +605,9 @@ def _propagate_noise(prob: _Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: 
         g[:ns] += np.bincount(4 * kk, a * hx, ns) + np.bincount(4 * kk + 1, a * hy, ns)
         g[ns + m:] += np.bincount(jj, a * hs, m)
         bias += solver.solve(g, 0.0)
-    count = np.maximum(np.bincount(jj, minlength=m), 1) * draws
-    return _Propagation(bias / draws if second_order else None, res2 / (count * sigma_j ** 2))
+    var = np.maximum(np.bincount(jj, minlength=m), 1) * draws * sigma_j ** 2
+    ratio = np.divide(res2, var, out=np.ones(m), where=var > 0)  # a noise-free channel: 1 (nothing to scale)
+    return _Propagation(bias / draws if second_order else None, ratio)
 
 
 def channel_noise(prob: _Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int) -> np.ndarray:
