@@ -220,7 +220,7 @@ def test_second_order_bias_matches_noisy_refits():
         pairs.append(0.5 * (refit(clean + e) + refit(clean - e)) - z0[prob.ns:])
     measured = np.mean(pairs, axis=0)
     assert np.all(measured[:3] < -0.005)  # a real, negative bias in B (about -0.009 m at 3 cm noise) ...
-    assert np.all(np.abs(predicted - measured) <= 0.15 * np.abs(measured) + 2e-4)  # ... that the formula predicts
+    assert np.all(np.abs(predicted - measured) <= 0.10 * np.abs(measured) + 1e-4)  # ... that the formula predicts
 
 
 def test_channel_errors_unbiased_over_seeds():
@@ -260,3 +260,30 @@ def test_ten_minute_paper_walks_meet_the_channel_targets():
         assert np.all(np.abs(res.noise_m - [0.113, 0.103, 0.073]) < 0.01)  # Table 1's noise column, estimated
         within.append(bool(np.all(np.abs(res.bias_m - bias) < 0.05)))
     assert sum(within) >= 3
+
+
+def test_estimator_rows_out_of_time_order_come_back_in_their_order(paper_walk):
+    sim, tab = paper_walk
+    est = SelfCal(sim.site.anchor_xy(), Tuning(), tab.anchors)
+    ref = est.run(tab.t, tab.ranges)
+    swap = np.arange(len(tab.t))
+    swap[[10, 11]] = [11, 10]  # two rows swapped, as a merged capture may have them
+    out = SelfCal(sim.site.anchor_xy(), Tuning(), tab.anchors).run(tab.t[swap], tab.ranges[swap])
+    assert np.array_equal(out["x"], ref["x"][swap]) and out["status"] == [ref["status"][k] for k in swap]
+
+
+def test_anchor_with_too_few_ranges_is_left_out_and_said():
+    sim, tab = _walk(duration_s=30.0, seed=1)
+    r = tab.ranges.copy()
+    r[:, 2] = np.nan
+    r[100:105, 2] = tab.ranges[100:105, 2]
+    res = self_calibrate(tab.t, r, sim.site.anchor_xy(), Tuning())
+    assert np.isnan(res.bias_m[2]) and np.isnan(res.noise_m[2])
+    assert any("only 5 range(s)" in w for w in res.warnings) and any("only 2 anchor" in w for w in res.warnings)
+    r[100:120, 2] = tab.ranges[100:120, 2]  # 20 ranges: used, but 280 epochs see 2 anchors only
+    res = self_calibrate(tab.t, r, sim.site.anchor_xy(), Tuning())
+    assert any("only 20 of 300 epochs" in w for w in res.warnings)
+    with pytest.raises(UwbError, match="anchor_dz needs 3"):
+        self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), anchor_dz=[0.0, 1.0])
+    with pytest.raises(UwbError, match="must be positive"):
+        self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), "huber", robust_k=0.0)

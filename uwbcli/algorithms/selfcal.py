@@ -70,6 +70,9 @@ BIAS_CORRECTIONS = ("second-order", "none")
 MIN_DURATION_S = 20.0
 MIN_EXTENT_M = 1.0
 MIN_ANCHORS = 3
+MIN_CHANNEL_RANGES = 20  # an anchor with fewer ranges is left out (its bias and scale cannot be told apart)
+MIN_SOLVABLE_SHARE = 0.5  # below this share of epochs with >= 3 anchors the track rests on the motion prior
+MAX_PLAUSIBLE_SCALE = 0.5  # |s_j| beyond it (UWB channels are within +-0.1): the fit went astray
 MIN_DISTANCE_SPREAD_M = 1.0  # per channel: max - min tag-anchor distance; below it s_j and B_j trade
 BIAS_STD_WARN_M = 0.05
 SCALE_STD_WARN = 0.01
@@ -362,6 +365,10 @@ class _NormalSolver:
         self._factored = (mu, (cf, XB, S))
         return cf, XB, S
 
+    def channel_covariance(self) -> np.ndarray:
+        """The channel block of (J^T J)^-1: the inverse Schur complement (undamped)."""
+        return np.linalg.inv(self._factor(0.0)[2])
+
     def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
         from scipy.linalg import cho_solve_banded
 
@@ -447,31 +454,17 @@ def _block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray) -> np.ndarray:
     return np.linalg.inv(Sf + Sb - D)
 
 
-@dataclass
-class _Cov:
-    channel: np.ndarray  # (2m, 2m) covariance of [B, s]
-    positions: np.ndarray | None  # (n, 2, 2) marginal covariance of each epoch's position
-
-
-def _covariance(prob: _Problem, z: np.ndarray, want_positions: bool,
-                channel_cov: np.ndarray | None = None) -> _Cov:
-    """(J^T W J)^-1 pieces at the solution without a dense inverse of the whole: the channel block by a Schur
-    complement over a sparse LU of the (block-tridiagonal) state block A; each epoch's position block by a
-    block-tridiagonal recursion plus the channel correction ``X S^-1 X^T``. ``channel_cov`` replaces the
-    channel block (the track pass: channels pinned there, their uncertainty from the channel pass)."""
+def _position_covariance(prob: _Problem, z: np.ndarray, channel_cov: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) each epoch's position block of (J^T W J)^-1 without a dense inverse: a block-tridiagonal
+    recursion over the state block A plus the channels' share ``X C X^T`` (X = A^-1 B from a sparse LU of A; C
+    the channel covariance, from the channel pass: in the track pass the channels are pinned)."""
     from scipy.sparse.linalg import splu
 
     J = prob.jacobian(z)  # the IRLS and correlation weights are already in J
     H = (J.T @ J).tocsc()
-    ns = prob.ns
+    ns, n = prob.ns, prob.n
     A = H[:ns, :ns].tocsc()
-    Bm = H[:ns, ns:].toarray()
-    lu = splu(A)
-    X = lu.solve(Bm)
-    cov_c = np.linalg.inv(H[ns:, ns:].toarray() - Bm.T @ X) if channel_cov is None else channel_cov
-    if not want_positions:
-        return _Cov(cov_c, None)
-    n = prob.n
+    X = splu(A).solve(H[:ns, ns:].toarray())
     Ac = A.tocoo()
     bi, bj = Ac.row // 4, Ac.col // 4
     D = np.zeros((n, 4, 4))
@@ -481,20 +474,21 @@ def _covariance(prob: _Problem, z: np.ndarray, want_positions: bool,
     up = bj == bi + 1
     E[bi[up], Ac.row[up] % 4, Ac.col[up] % 4] = Ac.data[up]
     Xp = X.reshape(n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
-    G = _block_tridiagonal_inverse_diag(D, E)[:, :2, :2] + np.einsum("nia,ab,njb->nij", Xp, cov_c, Xp)
-    return _Cov(cov_c, G)
+    return _block_tridiagonal_inverse_diag(D, E)[:, :2, :2] + np.einsum("nia,ab,njb->nij", Xp, channel_cov, Xp)
 
 
 def residual_scale(prob: _Problem, z: np.ndarray) -> np.ndarray:
     """Per channel, the normalised MAD (m) of the range residuals at the solution (robust to the NLOS spikes a
     robust loss let through). A fitted residual is smaller than the noise: with 3 anchors each epoch's 2
     position unknowns absorb about 2 of its 3 ranges; :func:`_propagate_noise` measures by how much."""
+    from uwbcli.calibration import MAD_TO_SIGMA
+
     e = prob.range_residuals_m(z)
     out = np.full(prob.m, np.nan)
     for j in range(prob.m):
         ej = e[prob.jj == j]
-        if len(ej):
-            out[j] = 1.4826 * float(np.median(np.abs(ej - np.median(ej))))
+        if len(ej) >= MIN_CHANNEL_RANGES:
+            out[j] = MAD_TO_SIGMA * float(np.median(np.abs(ej - np.median(ej))))
     return out
 
 
@@ -534,7 +528,7 @@ def _fit(prob: _Problem, start: np.ndarray, opt: _FitOptions) -> _Solution:
     prob.root_w = np.ones(prob.nr)
     sol = None
     nfev = njev = 0
-    for _ in range(IRLS_ROUNDS if opt.loss != "linear" else 1):
+    for rounds in range(IRLS_ROUNDS if opt.loss != "linear" else 1):
         x_start = start if sol is None else sol.x
         if opt.solver == "lm":
             sol = _lm_solve(prob, x_start, opt.max_nfev)
@@ -550,10 +544,9 @@ def _fit(prob: _Problem, start: np.ndarray, opt: _FitOptions) -> _Solution:
         if opt.loss == "linear":
             break
         new = np.sqrt(robust_weights(opt.loss, prob.range_residuals_m(sol.x) / prob.sigma, opt.k))
-        moved = float(np.max(np.abs(new - prob.root_w)))
+        if float(np.max(np.abs(new - prob.root_w))) < 1e-3 or rounds == IRLS_ROUNDS - 1:
+            break  # the weights stay those the solution minimised (the covariance and propagation use them)
         prob.root_w = new
-        if moved < 1e-3:
-            break
     sol.nfev, sol.njev = nfev, njev
     return sol
 
@@ -565,7 +558,7 @@ class _Propagation:
 
 
 def _propagate_noise(prob: _Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np.ndarray, draws: int,
-                     seed: int, second_order: bool = True) -> _Propagation:
+                     seed: int, second_order: bool = True, solver: _NormalSolver | None = None) -> _Propagation:
     """Range noise pushed through the solution's expansion, over ``draws`` draws (each channel at ``sigma_j``
     and correlation time ``tau_j``, :func:`_channel_noise_draw`). For one draw eps (whitened range noise):
 
@@ -575,10 +568,11 @@ def _propagate_noise(prob: _Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: 
     and carry no noise: the walk is one fixed path, not a draw from the motion prior). E[d2] is the bias; the
     first-order residuals ``J_i d1 - eps_i`` give how much smaller a fitted residual is than the noise. Box's
     (1971) closed form of E[d2], -1/2 H^-1 J^T tr(H^-1 Hess_i), assumes noise on every row; on the paper walk it
-    gives 2 % of the bias (its second term vanishes only then). Two banded solves per draw, no refit."""
+    gives 2 % of the bias (its second term vanishes only then). Two banded solves per draw, no refit; ``solver``:
+    the normal matrix at ``z`` already factored (:func:`_normal_solver`)."""
     rng = np.random.default_rng(seed)
     J = prob.jacobian(z)
-    solver = _NormalSolver(prob, (J.T @ J).tocsr())
+    solver = solver or _NormalSolver(prob, (J.T @ J).tocsr())
     kk, jj, nr, ns, m = prob.kk, prob.jj, prob.nr, prob.ns, prob.m
     dx, dy, d, _, scale = prob._geometry(z)
     w = prob.root_w * prob.corr_w / prob.sigma
@@ -610,16 +604,17 @@ def _propagate_noise(prob: _Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: 
     return _Propagation(bias / draws if second_order else None, ratio)
 
 
-def channel_noise(prob: _Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int) -> np.ndarray:
+def channel_noise(prob: _Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int,
+                  solver: _NormalSolver | None = None) -> np.ndarray:
     """Per channel, the ranging noise 1-sigma (m): the residual scale over the square root of the fitted
     residual's share of the noise variance, found by propagation (twice: the share depends a little on how the
     channels' noise levels compare, since one epoch's position mixes its ranges' residuals)."""
     raw = residual_scale(prob, z)
-    sigma_j = raw.copy()
+    sigma_j = np.nan_to_num(raw)  # a channel with too few ranges: no noise drawn, NaN reported
     for _ in range(2):
-        ratio = _propagate_noise(prob, z, sigma_j, tau_j, draws, seed, second_order=False).residual_ratio
-        sigma_j = raw / np.sqrt(np.maximum(ratio, 0.01))
-    return sigma_j
+        ratio = _propagate_noise(prob, z, sigma_j, tau_j, draws, seed, False, solver).residual_ratio
+        sigma_j = np.nan_to_num(raw) / np.sqrt(np.maximum(ratio, 0.01))
+    return np.where(np.isfinite(raw), sigma_j, np.nan)
 
 
 def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tuning: Tuning | None = None,
@@ -666,6 +661,10 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         raise UwbError(f"{anchors_xy.shape[0]} anchors but {m_all} range columns")
     ids = list(anchor_ids) if anchor_ids is not None else [f"A{j}" for j in range(m_all)]
     dz_all = np.zeros(m_all) if anchor_dz is None else np.asarray(anchor_dz, dtype=float).ravel()
+    if len(dz_all) != m_all or not np.all(np.isfinite(dz_all)):
+        raise UwbError(f"anchor_dz needs {m_all} finite heights (anchor minus tag), got {anchor_dz!r}")
+    if robust_k is not None and not robust_k > 0:
+        raise UwbError(f"the robust loss's scale must be positive, got {robust_k}")
     if n == 0:
         raise UwbError("selfcal needs a log with epochs; this one is empty")
     if not np.all(np.isfinite(t)):
@@ -675,13 +674,25 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         raise UwbError(f"selfcal needs epochs in time order; time goes backwards at epoch {int(back[0]) + 1}")
     ranges = np.where(ranges >= 0, ranges, np.nan)  # negative or NaN: no range
     counts = np.isfinite(ranges).sum(axis=0)
-    used = counts > 0
-    if not used.any():
+    if not counts.any():
         raise UwbError("selfcal: the log holds no range")
+    used = counts >= MIN_CHANNEL_RANGES
+    if not used.any():
+        raise UwbError(f"selfcal needs at least {MIN_CHANNEL_RANGES} ranges to an anchor; this log has at most "
+                       f"{int(counts.max())}")
     warnings: list[str] = []
+    for a, c in zip(ids, counts.tolist()):
+        if 0 < c < MIN_CHANNEL_RANGES:
+            warnings.append(f"anchor {a}: only {c} range(s) (< {MIN_CHANNEL_RANGES}): its channel errors are not "
+                            f"estimated and its ranges are left out")
+    ranges = np.where(used[None, :], ranges, np.nan)
+    solvable = int(np.count_nonzero(np.isfinite(ranges).sum(axis=1) >= MIN_ANCHORS))
+    if int(used.sum()) >= MIN_ANCHORS and solvable < MIN_SOLVABLE_SHARE * n:
+        warnings.append(f"only {solvable} of {n} epochs have ranges to {MIN_ANCHORS} or more anchors: the track "
+                        f"between them rests on the motion prior and the channel errors are not observable")
     mu = int(used.sum())
     if mu < MIN_ANCHORS:
-        warnings.append(f"only {mu} anchor(s) have ranges; selfcal needs at least {MIN_ANCHORS} to fix a 2D "
+        warnings.append(f"only {mu} anchor(s) have {MIN_CHANNEL_RANGES} or more ranges; selfcal needs at least {MIN_ANCHORS} to fix a 2D "
                         f"position, the track and the channel errors are not observable")
     r_used = ranges[:, used]
     a_used = anchors_xy[used]
@@ -708,12 +719,13 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     noise_m = np.full(mu, np.nan)
     correction = np.zeros(2 * mu)
     try:
-        pass1 = _covariance(prob, z, want_positions=False)
-        cov_c = pass1.channel
+        J1 = prob.jacobian(z)
+        normal = _NormalSolver(prob, (J1.T @ J1).tocsr())  # factored once: covariance, noise, bias
+        cov_c = normal.channel_covariance()
         if mu >= MIN_ANCHORS:
-            noise_m = channel_noise(prob, z, tau, NOISE_DRAWS, seed)
+            noise_m = channel_noise(prob, z, tau, NOISE_DRAWS, seed, normal)
         if bias_correction == "second-order" and bias_draws > 0 and mu >= MIN_ANCHORS:
-            delta = _propagate_noise(prob, z, noise_m, tau, int(bias_draws), seed).bias
+            delta = _propagate_noise(prob, z, np.nan_to_num(noise_m), tau, int(bias_draws), seed, True, normal).bias
             z = z - delta
             correction = -delta[prob.ns:]
     except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
@@ -731,8 +743,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     sy = np.full(n, np.nan)
     if covariance and cov_c is not None:
         try:
-            pass2 = _covariance(track, z, want_positions=True, channel_cov=cov_c)
-            sx, sy = (np.sqrt(np.maximum(pass2.positions[:, i, i], 0.0)) for i in (0, 1))
+            pos = _position_covariance(track, z, cov_c)
+            sx, sy = (np.sqrt(np.maximum(pos[:, i, i], 0.0)) for i in (0, 1))
         except (np.linalg.LinAlgError, RuntimeError) as err:
             warnings.append(f"the track's covariance could not be computed ({err})")
     std_c = np.sqrt(np.diag(cov_c)) if cov_c is not None else np.full(2 * mu, np.nan)
@@ -778,7 +790,11 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         if share > REJECTED_SHARE_WARN:
             warnings.append(f"anchor {a}: {rej_u[j]} of {counts[used][j]} ranges ({100 * share:.0f} %) are beyond "
                             f"{REJECT_SIGMA:.0f} sigma of the model (NLOS? wrong site?)")
-    unused = [a for a, u in zip(ids, used) if not u]
+    for a, sj in zip(used_ids, scale_u.tolist()):
+        if not abs(sj) <= MAX_PLAUSIBLE_SCALE:
+            warnings.append(f"anchor {a}: the fit went astray (scale-factor error {sj:+.3f}; UWB channels are within "
+                            f"+-0.1): this is not a usable calibration")
+    unused = [a for a, c in zip(ids, counts.tolist()) if c == 0]
     if unused:
         warnings.append(f"no range to anchor(s) {', '.join(unused)}: their channel errors are not estimated")
     converged = all(s.status > 0 for s in solutions)
@@ -839,15 +855,22 @@ class SelfCal(Estimator):
         raise UwbError("selfcal works on a whole log; it cannot run on a live stream")
 
     def run(self, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
-        res = self_calibrate(t, ranges, self.anchors, self.tuning, self.loss, self.anchor_ids)
+        """The whole log at once; rows out in the order they came in (solved in time order: a log whose rows
+        are not, e.g. merged captures, is sorted first). ``self.result`` keeps the time-ordered solution."""
+        t = np.asarray(t, dtype=float)
+        order = np.argsort(t, kind="stable")
+        res = self_calibrate(t[order], np.asarray(ranges, dtype=float)[order], self.anchors, self.tuning, self.loss,
+                             self.anchor_ids)
         self.result = res
+        back = np.empty_like(order)
+        back[order] = np.arange(len(order))
         n = len(res.x)
-        out: dict[str, Any] = {"x": res.x, "y": res.y, "vx": res.vx, "vy": res.vy}
+        out: dict[str, Any] = {"x": res.x[back], "y": res.y[back], "vx": res.vx[back], "vy": res.vy[back]}
         for j, a in enumerate(self.anchor_ids):
             out[f"bias_{a}"] = np.full(n, res.bias_m[j])
         for j, a in enumerate(self.anchor_ids):
             out[f"scale_{a}"] = np.full(n, res.scale_factor_error[j])
-        out["sx"], out["sy"], out["status"] = res.sx, res.sy, list(res.status)
+        out["sx"], out["sy"], out["status"] = res.sx[back], res.sy[back], [res.status[k] for k in back]
         return out
 
 

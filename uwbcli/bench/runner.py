@@ -220,6 +220,11 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
     if spec.channels is not None and site.dim != 2:
         result.warnings.append("the channels' true errors are not scored on a 3D site: the methods estimate the "
                                "errors of the horizontal ranges, not of Eq. 2's raw ones")
+    elif spec.channels is not None and any(any(k.startswith("scale_") for k in tr.columns) for tr in tracks) \
+            and not any(CHANNEL_BIAS_MAX in m.stats for m in methods):
+        known = ", ".join(f"{c.tag}-{c.anchor}" for c in spec.channels.channels) or "none"
+        result.warnings.append(f"the channels' true errors name none of the log's channels (tags "
+                               f"{', '.join(table.tag_ids())}; the table has {known}): nothing scored")
     unmatched = info.epochs - info.matched
     if unmatched:
         result.warnings.append(f"{unmatched} of {info.epochs} epochs had no truth to compare to and were not scored")

@@ -124,11 +124,14 @@ def _print_table(cal) -> None:  # type: ignore[no-untyped-def]
         console.width = max(console.width, 160)
     method = cal.extra.get("method", "least-squares")
     title = f"Channel-wise calibration ({method}; model: measured = (1 + dSF) true + B)"
-    table = Table(title=title, title_justify="left")
+    walk = cal.extra.get("method") == "self-calibration from a walk"
+    caption = ("before / after: measured minus the distance from the estimated track (a walk has no surveyed "
+               "distances: the after mean is 0 by construction, the after std is below the noise)") if walk else None
+    table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
     for name in ("channel", "dSF", "sd(dSF)", "B (m)", "sd(B) (m)", "before mean", "before std",
                  "after mean", "after std", "samples", "points"):
         table.add_column(name, justify="left" if name == "channel" else "right")
-    robust = method == "huber"
+    robust = method == "huber" or (walk and cal.extra.get("loss") in ("huber", "cauchy"))
     if robust:
         table.add_column("w<1", justify="right")  # samples the Huber weights reduced
 
