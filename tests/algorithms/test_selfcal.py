@@ -287,3 +287,21 @@ def test_anchor_with_too_few_ranges_is_left_out_and_said():
         self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), anchor_dz=[0.0, 1.0])
     with pytest.raises(UwbError, match="must be positive"):
         self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), "huber", robust_k=0.0)
+
+
+def test_a_few_known_positions_pin_the_weak_direction():
+    """90 s walk, the tag's position known (a surveyed point) in three 1 s windows: the channels' 1-sigma drops
+    from about 0.07 m to 0.03 m and the issue's targets are met at 90 s (16-seed figures in docs/selfcal.md)."""
+    sim, tab = _walk(duration_s=90.0, seed=3)
+    bias, scale = _injected(sim, tab)
+    rel = tab.t - tab.t[0]
+    known = np.full((len(tab.t), 2), np.nan)
+    for start in (0.0, 30.0, 60.0):
+        sel = (rel >= start) & (rel < start + 1.0)
+        known[sel] = sim.truth_xyz[sel, :2]
+    alone = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning())
+    pinned = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), Tuning(), known_xy=known)
+    assert np.all(alone.bias_std_m[:2] > 0.06) and np.all(pinned.bias_std_m < 0.035)
+    assert np.all(pinned.scale_factor_error_std < 0.006)
+    assert np.all(np.abs(pinned.bias_m - bias) < 0.05) and np.all(np.abs(pinned.scale_factor_error - scale) < 0.01)
+    assert _rmse(pinned, sim) < 0.06

@@ -111,7 +111,7 @@ def test_calibrate_from_walk(uwb, tmp_path):
     loc = uwb("localize", WALK, "--site", SITE, "--algo", "ekf", "--calibration", out)
     assert loc.returncode == 0, loc.stderr
     both = uwb("calibrate", WALK, "--from-walk", WALK, "--site", SITE)
-    assert both.returncode == 2
+    assert both.returncode == 2 and b"given both as --from-walk and as a reference-point LOG" in both.stderr
 
 
 def test_selfcal_reads_a_whole_stream_from_stdin(uwb):
@@ -161,3 +161,29 @@ def test_bench_scores_the_channels_against_their_truth(uwb):
     assert sim.returncode == 0, sim.stderr
     assert json.loads(sim.stdout)["methods"][0]["channel_scale_max"] is not None
     assert uwb("bench", "--simulate", "--channel-truth", str(SIM / "errors.json")).returncode == 2
+
+
+def test_calibrate_from_walk_joined_by_reference_point_sessions(uwb, tmp_path):
+    """A 90 s walk alone leaves the channels at 1-sigma ~0.07 m; 5 s on each of 3 surveyed points (recorded
+    before the walk, `uwb simulate --start`) join it as epochs at known positions and pin them."""
+    walk, cal = tmp_path / "walk", tmp_path / "cal"
+    assert uwb("simulate", "-d", walk, "--duration", "90", "--seed", "3", "--log-format", "mcap").returncode == 0
+    r = uwb("simulate", "-d", cal, "--mode", "calibration", "--points", "3", "--epochs-per-point", "50",
+            "--seed", "3", "--start", "1765583900", "--log-format", "mcap")
+    assert r.returncode == 0, r.stderr
+    site = cal / "site.json"  # the same room and anchors, with the 3 points the session stood on
+    out = tmp_path / "cal.json"
+    r = uwb("calibrate", "--from-walk", walk / "walk.mcap", cal / "calibration.mcap", "--site", site, "-o", out, "-q")
+    assert r.returncode == 0, r.stderr
+    injected = {(c.tag, c.anchor): c for c in read_calibration(str(walk / "errors.json")).channels}
+    for ch in read_calibration(str(out)).channels:
+        truth = injected[(ch.tag, ch.anchor)]
+        assert ch.points == 3 and ch.extra["bias_std_m"] < 0.03
+        assert abs(ch.bias_m - truth.bias_m) < 0.05 and abs(ch.scale_factor_error - truth.scale_factor_error) < 0.01
+    alone = uwb("calibrate", "--from-walk", walk / "walk.mcap", "--site", site, "-o", tmp_path / "alone.json", "-q")
+    assert alone.returncode == 0 and b"weakly observable" in alone.stderr
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps({"anchors": json.loads(site.read_text())["anchors"]}))
+    r = uwb("calibrate", "--from-walk", walk / "walk.mcap", cal / "calibration.mcap", "--site", bare)
+    assert r.returncode == 1 and b"P01, P02, P03 of the log are not reference points of the site" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -52,6 +52,7 @@ BIAS_PRIOR_SIGMA_M = 1.0  # prior B_j ~ N(0, 1 m^2)
 SCALE_PRIOR_SIGMA = 0.05  # prior s_j ~ N(0, 0.05^2) (Table 1: 0.007-0.051)
 CHANNEL_FIT_ACCEL_PSD = 20.0  # pass 1's motion prior is at least this loose (m^2/s^3): see self_calibrate
 CHANNEL_PIN_SIGMA = 1e-6  # pass 2 holds the channels at pass 1's estimates by priors this tight
+KNOWN_SIGMA_M = 0.02  # 1-sigma of a surveyed point's position (a tag stood on a marked spot)
 BIAS_DRAWS = 16  # noise draws that average the second-order bias term (about 3 % of it stays as scatter)
 NOISE_DRAWS = 8  # noise draws that measure a fitted residual's share of the noise variance
 HUBER_K = 1.5  # Huber corner, in range sigmas
@@ -124,7 +125,8 @@ class _Problem:
     """Residuals and the analytic sparse Jacobian of one tag's walk (structure built once)."""
 
     def __init__(self, t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
-                 sigma: float, accel_psd: float, bias_prior_sigma: float, scale_prior_sigma: float) -> None:
+                 sigma: float, accel_psd: float, bias_prior_sigma: float, scale_prior_sigma: float,
+                 known_xy: np.ndarray | None = None, known_sigma_m: float = 0.02) -> None:
         from scipy import sparse
 
         self.n = n = len(t)
@@ -166,18 +168,26 @@ class _Problem:
         self.nm = nm = 4 * (n - 1)
         self.motion = sparse.csr_matrix(
             (np.concatenate(mvals), (np.concatenate(mrows), np.concatenate(mcols))), shape=(nm, self.nx))
+        # ---- known-position rows (epochs on a surveyed point): (x_k - px) / s, (y_k - py) / s; linear, constant
+        known = np.zeros((0, 2)) if known_xy is None else np.asarray(known_xy, dtype=float)
+        self.known_k = np.flatnonzero(np.isfinite(known).all(axis=1)) if len(known) else np.zeros(0, dtype=int)
+        self.nk = nk = 2 * len(self.known_k)
+        self.known_w = 1.0 / known_sigma_m
+        self.known_target = self.known_w * known[self.known_k].ravel() if nk else np.zeros(0)
+        known_cols = np.column_stack([4 * self.known_k, 4 * self.known_k + 1]).ravel()
         # ---- prior rows
         self.prior_w = np.concatenate([np.full(m, 1.0 / bias_prior_sigma), np.full(m, 1.0 / scale_prior_sigma)])
         self.prior_mean = np.zeros(2 * m)
-        self.nrows = nr + nm + 2 * m
-        # ---- the full Jacobian's structure: range rows (4 per range), motion rows, prior rows
+        self.nrows = nr + nm + nk + 2 * m
+        # ---- the full Jacobian's structure: range rows (4 per range), motion, known-position and prior rows
         mc = self.motion.tocoo()
         rr = np.arange(nr)
-        rows = np.concatenate([np.repeat(rr, 4), nr + mc.row, nr + nm + np.arange(2 * m)])
+        rows = np.concatenate([np.repeat(rr, 4), nr + mc.row, nr + nm + np.arange(nk), nr + nm + nk + np.arange(2 * m)])
         cols = np.concatenate([
             np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + m + self.jj]).ravel(),
-            mc.col, self.ns + np.arange(2 * m)])
-        self._motion_vals = mc.data
+            mc.col, known_cols, self.ns + np.arange(2 * m)])
+        self._linear_vals = np.concatenate([mc.data, np.full(nk, self.known_w)])  # motion, then known rows
+        self._known_cols = known_cols
         order = sparse.csr_matrix((np.arange(len(rows), dtype=float) + 1.0, (rows, cols)),
                                   shape=(self.nrows, self.nx))
         order.sort_indices()
@@ -199,7 +209,8 @@ class _Problem:
     def residuals(self, z: np.ndarray) -> np.ndarray:
         _, _, d, bias, scale = self._geometry(z)
         rng = self.root_w * self.corr_w * ((1.0 + scale[self.jj]) * d + bias[self.jj] - self.r) / self.sigma
-        return np.concatenate([rng, self.motion @ z, self.prior_w * (z[self.ns:] - self.prior_mean)])
+        return np.concatenate([rng, self.motion @ z, self.known_w * z[self._known_cols] - self.known_target,
+                               self.prior_w * (z[self.ns:] - self.prior_mean)])
 
     def jacobian(self, z: np.ndarray):
         from scipy import sparse
@@ -208,7 +219,7 @@ class _Problem:
         w = self.root_w * self.corr_w / self.sigma
         g = (1.0 + scale[self.jj]) * w / d
         rvals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
-        vals = np.concatenate([rvals, self._motion_vals, self.prior_w])
+        vals = np.concatenate([rvals, self._linear_vals, self.prior_w])
         return sparse.csr_matrix((vals[self._perm], self._indices, self._indptr), shape=(self.nrows, self.nx))
 
     def range_residuals_m(self, z: np.ndarray) -> np.ndarray:
@@ -623,7 +634,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
                    scale_prior_sigma: float = SCALE_PRIOR_SIGMA, robust_k: float | None = None,
                    covariance: bool = True, bias_correction: str = "second-order", bias_draws: int = BIAS_DRAWS,
                    seed: int = 0, max_nfev: int | None = None, solver: str = "lm",
-                   correlated_noise: bool = True) -> SelfCalResult:
+                   correlated_noise: bool = True, known_xy: np.ndarray | None = None,
+                   known_sigma_m: float = KNOWN_SIGMA_M) -> SelfCalResult:
     """Batch trajectory + per-channel bias and scale-factor error of one tag's walk (see the module text).
 
     ``t`` (n,) seconds, non-decreasing; ``ranges`` (n, m) metres, NaN = no range; ``anchors_xy`` (m, 2).
@@ -638,6 +650,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     (on the paper walk biased by about -0.17 m in bias and +0.03 in scale, along the weak direction).
     ``solver``: "lm" (default: Levenberg-Marquardt with a direct banded/Schur solve per step) or "scipy"
     (``least_squares``, trf/lsmr; slow on 100 Hz logs).
+    ``known_xy`` (n, 2): the surveyed position of epochs the tag stood on a reference point (NaN elsewhere), as
+    rows ``(x_k - px) / known_sigma_m``, ``(y_k - py) / known_sigma_m``.
     Two passes: the channels under a loose motion prior (``max(accel_psd, CHANNEL_FIT_ACCEL_PSD)``), then the
     track under ``tuning.accel_psd`` with the channels held at their (corrected) estimates.
     Raises :class:`UwbError` for bad input (no ranges, times going backwards, unknown loss or solver).
@@ -702,7 +716,7 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
                       solver, max_nfev or 100)
     # ---- pass 1: the channels, under a motion prior no stiffer than a walk's turns
     prob = _Problem(t, r_used, a_used, dz, sigma, max(float(tuning.accel_psd), CHANNEL_FIT_ACCEL_PSD),
-                    bias_prior_sigma_m, scale_prior_sigma)
+                    bias_prior_sigma_m, scale_prior_sigma, known_xy, known_sigma_m)
     p0, bias0, good0 = _initial_guess(t, r_used, a_used, dz, tuning)
     states0 = _smooth_states(prob.motion, p0, good0, INIT_FIX_SIGMA * sigma)
     sol = _fit(prob, np.concatenate([states0.ravel(), bias0, np.zeros(mu)]), opt)
@@ -731,7 +745,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
         warnings.append(f"the covariance could not be computed ({err}); the channel errors are not observable")
     # ---- pass 2: the track, under the tuned motion prior, with the channels held at their estimates
-    track = _Problem(t, r_used, a_used, dz, sigma, float(tuning.accel_psd), CHANNEL_PIN_SIGMA, CHANNEL_PIN_SIGMA)
+    track = _Problem(t, r_used, a_used, dz, sigma, float(tuning.accel_psd), CHANNEL_PIN_SIGMA, CHANNEL_PIN_SIGMA,
+                     known_xy, known_sigma_m)
     track.corr_w = prob.corr_w
     track.prior_mean = z[prob.ns:].copy()
     sol2 = _fit(track, z, opt)
@@ -920,8 +935,10 @@ def calibration_from_walk(table: "RangeTable", site: "Site", tuning: Tuning | No
 
     Channels are (tag, anchor). With 3D anchors the model uses the 3D distance with the tag at the site's
     ``tag_height`` (or ``tag_height``), so the table holds the errors of the raw ranges, as Eq. 5 applies them
-    (before the horizontal reduction). Warnings are prefixed with the tag. Raises :class:`UwbError` for an
-    anchor the site lacks, 3D anchors without a tag height, or an empty log.
+    (before the horizontal reduction). Epochs with a ``point`` label (a reference-point session joined to the
+    walk) are at that point's surveyed position (``known_xy``, 1-sigma ``KNOWN_SIGMA_M``): a few of them pin the
+    weak direction that a walk alone leaves. Warnings are prefixed with the tag. Raises :class:`UwbError` for an
+    anchor the site lacks, a point it lacks, 3D anchors without a tag height, or an empty log.
     """
     from uwbcli.calibration import CalibrationTable
 
@@ -941,6 +958,10 @@ def calibration_from_walk(table: "RangeTable", site: "Site", tuning: Tuning | No
             raise UwbError("the site's anchors have z but no tag height is known: add \"tag_height\" to the site "
                            "file or pass --tag-height", source=source)
         dz = site.anchor_array()[:, 2] - float(h)
+    unknown_points = sorted({p for p in table.points if p is not None and p not in site.reference_points})
+    if unknown_points:
+        raise UwbError(f"point(s) {', '.join(unknown_points)} of the log are not reference points of the site "
+                       f"(site points: {', '.join(site.reference_points) or 'none'})", source=source)
     channels = []
     warnings: list[str] = []
     per_tag: dict[str, Any] = {}
@@ -951,8 +972,15 @@ def calibration_from_walk(table: "RangeTable", site: "Site", tuning: Tuning | No
             if a in site.anchors:
                 r[:, ids.index(a)] = sub.ranges[:, k]
         order = np.argsort(sub.t, kind="stable")
-        res = self_calibrate(sub.t[order], r[order], xy, tuning, loss, ids, anchor_dz=dz, covariance=True)
-        channels.extend(result_to_channels(res, tag))
+        points = [sub.points[k] for k in order]
+        known = np.array([site.reference_points[p][:2] if p is not None else (np.nan, np.nan) for p in points],
+                         dtype=float)
+        res = self_calibrate(sub.t[order], r[order], xy, tuning, loss, ids, anchor_dz=dz, covariance=True,
+                             known_xy=known if np.isfinite(known).any() else None)
+        tag_channels = result_to_channels(res, tag)
+        for ch in tag_channels:
+            ch.points = len({p for p in points if p is not None})
+        channels.extend(tag_channels)
         warnings.extend(f"tag {tag}: {w}" for w in res.warnings)
         per_tag[tag] = {"epochs": len(sub), "duration_s": float(sub.t.max() - sub.t.min()),
                         "range_residual_rms_m": res.residual_rms_m, "converged": res.converged}

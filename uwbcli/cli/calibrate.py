@@ -16,8 +16,8 @@ from uwbcli.errors import UwbError
 @click.argument("logs", nargs=-1, required=False, metavar="LOG...")
 @site_option()
 @click.option("--from-walk", "walk_path", metavar="WALK",
-              help="Self-calibrate from an ordinary walk log instead (no reference points; selfcal, "
-                   "docs/selfcal.md).")
+              help="Self-calibrate from an ordinary walk log instead (selfcal, docs/selfcal.md); reference-point "
+                   "LOGs given too join it as epochs at known positions.")
 @click.option("--loss", type=click.Choice(["linear", "huber", "cauchy"]), default="huber", show_default=True,
               help="With --from-walk: the loss on the range residuals.")
 @click.option("--tag-height", type=float, default=None, metavar="M",
@@ -46,18 +46,23 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
 
     \b
     --from-walk WALK instead fits every channel's scale-factor error and bias from an ordinary walk (no
-    reference points): one batch estimate of the whole track and the channel errors (selfcal, loss --loss).
+    reference points needed): one batch estimate of the whole track and the channel errors (selfcal, loss
+    --loss). Reference-point LOGs given with it (or point-labelled epochs in WALK) join the walk as epochs at
+    their surveyed positions: a few seconds on 2-3 points make a short walk as good as a long one.
     Its observability warnings go to stderr.
 
     \b
     Examples:
       uwb calibrate p01.mcap p02.mcap p03.mcap --site site.json -o cal.json
       uwb calibrate --from-walk walk.mcap --site site.json -o cal.json
+      uwb calibrate --from-walk walk.mcap p01.mcap p07.mcap --site site.json -o cal.json
     """
     if walk_path is not None:
-        if logs:
-            raise click.UsageError("give reference-point LOGs or --from-walk WALK, not both")
-        _from_walk(walk_path, site_path, output, loss, tag_height, quiet)
+        if sum(1 for p in (walk_path, *logs) if p == "-") > 1:
+            raise click.UsageError("stdin (-) can be read only once")
+        if walk_path != "-" and walk_path in logs:
+            raise click.UsageError(f"{walk_path} is given both as --from-walk and as a reference-point LOG")
+        _from_walk(walk_path, logs, site_path, output, loss, tag_height, quiet)
         return
     if not logs:
         raise click.UsageError("give reference-point LOG... (or --from-walk WALK)")
@@ -97,8 +102,8 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
         _print_table(cal)
 
 
-def _from_walk(walk_path: str, site_path: str, output: str, loss: str, tag_height: float | None,
-               quiet: bool) -> None:
+def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: str, loss: str,
+               tag_height: float | None, quiet: bool) -> None:
     from uwbcli.algorithms.selfcal import calibration_from_walk
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.rangelog import load_range_table
@@ -106,9 +111,9 @@ def _from_walk(walk_path: str, site_path: str, output: str, loss: str, tag_heigh
     from uwbcli.io.streams import display_name
 
     site = read_site(site_path)
-    table = load_range_table(walk_path)
-    cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height,
-                                          source=display_name(walk_path))
+    table = load_range_table([walk_path, *logs])
+    names = ", ".join(display_name(p) for p in (walk_path, *logs))
+    cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
     for w in warnings:
         warn(w)
     write_calibration(cal, output)

@@ -54,11 +54,15 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--points", type=click.IntRange(2, 200), default=10, show_default=True, help="Reference points (calibration).")
 @click.option("--epochs-per-point", type=click.IntRange(1), default=70, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--start", "start_s", type=float, default=None, metavar="T",
+              help="Time of the first epoch, Unix seconds [default: 1765584000, 2025-12-13 00:00 UTC]; e.g. to "
+                   "put a calibration session before a walk.")
 def command(out_dir: str, mode: str, log_format: str, output: str | None, anchor_count: int, layout: str,
             room: tuple[float, float], anchor_height: float | None, tag_height: float | None, tag_count: int,
             rate: float, duration: float, speed: float, noise: str | None, sf_text: str | None,
             bias_text: str | None, no_errors: bool, nlos_rate: float, nlos_mean: float, dropout: float,
-            epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int) -> None:
+            epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int,
+            start_s: float | None) -> None:
     """Write a simulated scenario with known truth.
 
     Ranges follow the paper's Eq. (2), (1 + dSF) r + B + noise, with Table 1's per-channel errors by
@@ -85,6 +89,8 @@ def command(out_dir: str, mode: str, log_format: str, output: str | None, anchor
                    loop=(0.2 * w, 0.19 * h, 0.8 * w, 0.69 * h), nlos_rate=nlos_rate, nlos_mean_m=nlos_mean,
                    dropout_rate=dropout, epoch_loss_rate=epoch_loss, time_jitter_s=jitter,
                    tag_height=tag_height, seed=seed)
+    if start_s is not None:
+        scn.t0 = start_s
     noise_list, sf_list, bias_list = (_floats(noise, "--noise"), _floats(sf_text, "--scale-factor-error"),
                                       _floats(bias_text, "--bias"))
     for values, name in ((noise_list, "--noise"), (sf_list, "--scale-factor-error"), (bias_list, "--bias")):
