@@ -147,12 +147,11 @@ def test_bench_scores_the_channels_against_their_truth(uwb):
     method that estimates no channel gets null; a channel gate tests selfcal; a simulated bench needs no option."""
     args = ("bench", WALK, "--site", SITE, "--truth", str(SIM / "truth.csv"), "--repeat", "1",
             "--channel-truth", str(SIM / "errors.json"))
-    r = uwb(*args, "--algo", "selfcal,ckf-c", "--json", "-")
-    assert r.returncode == 0, r.stderr
+    r = uwb(*args, "--algo", "selfcal,ckf-c", "--json", "-", "--fail-above", "channel_bias_max_m=0.05")
+    assert r.returncode == 0, r.stderr  # the gate passes: ckf-c, which reports no channel, is not tested
     methods = {m["name"]: m for m in json.loads(r.stdout)["methods"]}
     assert 0 < methods["selfcal"]["channel_bias_max_m"] < 0.05 and 0 < methods["selfcal"]["channel_scale_max"] < 0.01
     assert methods["ckf-c"]["channel_bias_max_m"] is None
-    assert uwb(*args, "--algo", "selfcal,ckf-c", "--fail-above", "channel_bias_max_m=0.05").returncode == 0
     tripped = uwb(*args, "--algo", "selfcal", "--fail-above", "channel_bias_max_m=0.001")
     assert tripped.returncode == 3 and b"selfcal: channel_bias_max_m" in tripped.stderr
     none = uwb(*args, "--algo", "ckf-c", "--fail-above", "channel_scale_max=0.01")
