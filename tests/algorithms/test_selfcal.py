@@ -305,3 +305,41 @@ def test_a_few_known_positions_pin_the_weak_direction():
     assert np.all(pinned.scale_factor_error_std < 0.006)
     assert np.all(np.abs(pinned.bias_m - bias) < 0.05) and np.all(np.abs(pinned.scale_factor_error - scale) < 0.01)
     assert _rmse(pinned, sim) < 0.06
+
+
+def test_joined_points_are_checked_against_the_ranges_and_the_log():
+    sim, tab = _walk(duration_s=30.0, seed=2)
+    site = sim.site  # the walk's site holds the room's reference points P01..P10
+
+    def labelled(points):
+        return RangeTable(t=tab.t, tags=list(tab.tags), anchors=list(tab.anchors), ranges=tab.ranges, points=points)
+
+    far = [None] * len(tab.t)
+    far[100] = "P10"  # the tag was metres away from P10 at that epoch
+    _, warnings = calibration_from_walk(labelled(far), site, Tuning())
+    assert any("the ranges on the surveyed point at" in w and "miss it by" in w for w in warnings)
+    every_other = [("P01" if k % 2 else None) for k in range(len(tab.t))]  # a point session at the walk's times
+    _, warnings = calibration_from_walk(labelled(every_other), site, Tuning())
+    assert any("interleave with the walk" in w for w in warnings)
+    twice = RangeTable(t=np.concatenate([tab.t, tab.t]), tags=list(tab.tags) * 2, anchors=list(tab.anchors),
+                       ranges=np.vstack([tab.ranges, tab.ranges]), points=[None] * (2 * len(tab.t)))
+    with pytest.raises(UwbError, match="appear twice"):
+        calibration_from_walk(twice, site, Tuning())
+    with pytest.raises(UwbError, match=r"known_xy needs one \(x, y\) row per epoch"):
+        self_calibrate(tab.t, tab.ranges, site.anchor_xy(), Tuning(), known_xy=np.zeros((len(tab.t) + 1, 2)))
+    with pytest.raises(UwbError, match="1-sigma must be a positive number"):
+        self_calibrate(tab.t, tab.ranges, site.anchor_xy(), Tuning(), known_xy=np.full((len(tab.t), 2), np.nan),
+                       known_sigma_m=0.0)
+
+
+def test_joined_points_at_another_height_than_the_tag_are_said():
+    from uwbcli.model import Site
+
+    sim, tab = _walk(duration_s=20.0, seed=4, anchors={"A0": (0.0, 0.0, 2.0), "A1": (10.0, 0.0, 2.3),
+                                                       "A2": (5.0, 8.0, 2.0)}, tag_height=1.0)
+    site = Site(anchors=sim.site.anchors, reference_points={"P01": (2.0, 2.0, 1.6)}, tag_height=1.0)
+    points = [None] * len(tab.t)
+    points[0] = "P01"
+    _, warnings = calibration_from_walk(RangeTable(t=tab.t, tags=list(tab.tags), anchors=list(tab.anchors),
+                                                   ranges=tab.ranges, points=points), site, Tuning())
+    assert any("point P01 is at z = 1.60 m but the tag height is 1.00 m" in w for w in warnings)

@@ -82,13 +82,16 @@ def test_channel_errors_of_a_self_calibrating_track_and_composition_with_an_appl
     truth = CalibrationTable([ChannelCalibration("T0", "A0", 0.010, 0.30), ChannelCalibration("T1", "A0", 0.02, 0.1)])
     cols = {"x": t, "y": t, "bias_A0": np.array([0.32, 0.13, 0.28]), "scale_A0": np.array([0.012, 0.0, 0.007])}
     # each tag's last row: T0 (0.28, 0.007) -> 0.02 / 0.003; T1 (0.13, 0.0) -> 0.03 / 0.02
-    assert channel_errors(cols, table, truth) == pytest.approx((0.03, 0.02))
+    assert channel_errors(cols, table, truth)[:2] == pytest.approx((0.03, 0.02))
+    partial = CalibrationTable([truth.channels[0]])  # T1-A0 missing: scored on T0-A0 only, and said
+    assert channel_errors(cols, table, partial)[2] == ["T1-A0"]
+    assert channel_errors(cols, table, partial)[:2] == pytest.approx((0.02, 0.003))
     assert channel_errors({"x": t, "y": t, "bias_A0": t}, table, truth) is None  # no scale: not a channel fit
     # ranges compensated first (Eq. 5): the method saw what was left, composed back to the raw channel
     applied = CalibrationTable([ChannelCalibration("T0", "A0", 0.008, 0.25), ChannelCalibration("T1", "A0", 0.0, 0.0)])
     left = {"x": t, "y": t, "bias_A0": np.array([np.nan, 0.1, (0.30 - 0.25) / 1.008]),
             "scale_A0": np.array([np.nan, 0.02, 1.010 / 1.008 - 1.0])}
-    b, s = channel_errors(left, table, truth, applied)
+    b, s, _ = channel_errors(left, table, truth, applied)
     assert b == pytest.approx(0.0, abs=1e-12) and s == pytest.approx(0.0, abs=1e-12)
 
 

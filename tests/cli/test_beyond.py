@@ -186,3 +186,13 @@ def test_calibrate_from_walk_joined_by_reference_point_sessions(uwb, tmp_path):
     r = uwb("calibrate", "--from-walk", walk / "walk.mcap", cal / "calibration.mcap", "--site", bare)
     assert r.returncode == 1 and b"P01, P02, P03 of the log are not reference points of the site" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_from_walk_rejects_a_log_given_twice_and_says_when_a_log_has_no_points(uwb, tmp_path):
+    twin = tmp_path / "walk.mcap"
+    twin.write_bytes((SIM / "walk.mcap").read_bytes())
+    r = uwb("calibrate", "--from-walk", str(SIM / "walk.mcap"), twin, "--site", SITE, "-o", tmp_path / "c.json")
+    assert r.returncode == 1
+    assert b"no epoch has a point label: its epochs count as more walk" in r.stderr
+    assert b"appear twice" in r.stderr and b"Traceback" not in r.stderr
+    assert uwb("simulate", "-d", tmp_path / "x", "--start", "nan").returncode == 2

@@ -53,6 +53,7 @@ SCALE_PRIOR_SIGMA = 0.05  # prior s_j ~ N(0, 0.05^2) (Table 1: 0.007-0.051)
 CHANNEL_FIT_ACCEL_PSD = 20.0  # pass 1's motion prior is at least this loose (m^2/s^3): see self_calibrate
 CHANNEL_PIN_SIGMA = 1e-6  # pass 2 holds the channels at pass 1's estimates by priors this tight
 KNOWN_SIGMA_M = 0.02  # 1-sigma of a surveyed point's position (a tag stood on a marked spot)
+KNOWN_DISAGREE_SIGMAS = 3.0  # a surveyed point whose ranges miss it by more (median, in range sigmas): warned
 BIAS_DRAWS = 16  # noise draws that average the second-order bias term (about 3 % of it stays as scatter)
 NOISE_DRAWS = 8  # noise draws that measure a fitted residual's share of the noise variance
 HUBER_K = 1.5  # Huber corner, in range sigmas
@@ -679,6 +680,12 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         raise UwbError(f"anchor_dz needs {m_all} finite heights (anchor minus tag), got {anchor_dz!r}")
     if robust_k is not None and not robust_k > 0:
         raise UwbError(f"the robust loss's scale must be positive, got {robust_k}")
+    if known_xy is not None:
+        known_xy = np.asarray(known_xy, dtype=float)
+        if known_xy.shape != (n, 2):
+            raise UwbError(f"known_xy needs one (x, y) row per epoch, shape ({n}, 2); got {known_xy.shape}")
+        if not (math.isfinite(known_sigma_m) and known_sigma_m > 0):
+            raise UwbError(f"the known positions' 1-sigma must be a positive number, got {known_sigma_m}")
     if n == 0:
         raise UwbError("selfcal needs a log with epochs; this one is empty")
     if not np.all(np.isfinite(t)):
@@ -809,6 +816,18 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         if not abs(sj) <= MAX_PLAUSIBLE_SCALE:
             warnings.append(f"anchor {a}: the fit went astray (scale-factor error {sj:+.3f}; UWB channels are within "
                             f"+-0.1): this is not a usable calibration")
+    if track.nk:  # the ranges on each surveyed point against the point: a wrong label or site shows here
+        spot = np.full((n, 2), np.nan)
+        spot[track.known_k] = track.known_target.reshape(-1, 2) / track.known_w
+        on = np.isfinite(spot[track.kk, 0])
+        points_xy, group = np.unique(np.round(spot[track.kk[on]], 6), axis=0, return_inverse=True)
+        miss = np.abs(zw[on]) * sigma
+        median_miss = np.array([np.median(miss[group.ravel() == g]) for g in range(len(points_xy))])
+        g = int(np.argmax(median_miss))
+        if median_miss[g] > KNOWN_DISAGREE_SIGMAS * sigma:
+            warnings.append(f"the ranges on the surveyed point at ({points_xy[g][0]:.2f}, {points_xy[g][1]:.2f}) miss "
+                            f"it by {median_miss[g]:.2f} m (median): a wrong point label or site coordinates? The "
+                            f"channel errors are then wrong too")
     unused = [a for a, c in zip(ids, counts.tolist()) if c == 0]
     if unused:
         warnings.append(f"no range to anchor(s) {', '.join(unused)}: their channel errors are not estimated")
@@ -928,10 +947,31 @@ def _opt(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def _point_epoch_warnings(points: list[str | None], site: "Site", tag_height: float | None) -> list[str]:
+    """What is off about a tag's point-labelled epochs joined to a walk: labels that switch back and forth (a
+    point session recorded at the same time as the walk, so the two interleave), or, on a 3D site, points at
+    another height than the tag's (the model has one tag height per tag)."""
+    out = []
+    labels = [p is not None for p in points]
+    switches = sum(1 for a, b in zip(points, points[1:]) if a != b)
+    distinct = {p for p in points if p is not None}
+    if any(labels) and not all(labels) and switches > 2 * len(distinct) + 2:
+        out.append(f"the point-labelled epochs interleave with the walk ({switches} label changes for "
+                   f"{len(distinct)} point(s)): were the sessions recorded at the same time? Their times must not "
+                   f"overlap")
+    if tag_height is not None:
+        for p in sorted(distinct):
+            xyz = site.reference_points[p]
+            if len(xyz) > 2 and abs(xyz[2] - tag_height) > 0.05:
+                out.append(f"point {p} is at z = {xyz[2]:.2f} m but the tag height is {tag_height:.2f} m: its "
+                           f"epochs are modelled at the tag height")
+    return out
+
+
 def calibration_from_walk(table: "RangeTable", site: "Site", tuning: Tuning | None = None, loss: str = "huber",
                           tag_height: float | None = None, source: str | None = None
                           ) -> tuple["CalibrationTable", list[str]]:
-    """The calibration table of a walk log (no reference points): :func:`self_calibrate` per tag.
+    """The calibration table of a walk log (reference points optional): :func:`self_calibrate` per tag.
 
     Channels are (tag, anchor). With 3D anchors the model uses the 3D distance with the tag at the site's
     ``tag_height`` (or ``tag_height``), so the table holds the errors of the raw ranges, as Eq. 5 applies them
@@ -972,10 +1012,17 @@ def calibration_from_walk(table: "RangeTable", site: "Site", tuning: Tuning | No
             if a in site.anchors:
                 r[:, ids.index(a)] = sub.ranges[:, k]
         order = np.argsort(sub.t, kind="stable")
+        ts, rs = sub.t[order], r[order]
+        same = np.flatnonzero((np.diff(ts) == 0) & np.all((rs[1:] == rs[:-1]) | (np.isnan(rs[1:]) & np.isnan(rs[:-1])),
+                                                             axis=1))
+        if len(same):
+            raise UwbError(f"tag {tag}: {len(same)} epoch(s) appear twice (first at t={ts[same[0]]:.6f}): is one "
+                           f"log given twice (e.g. walk.csv and walk.mcap)?", source=source)
         points = [sub.points[k] for k in order]
         known = np.array([site.reference_points[p][:2] if p is not None else (np.nan, np.nan) for p in points],
                          dtype=float)
-        res = self_calibrate(sub.t[order], r[order], xy, tuning, loss, ids, anchor_dz=dz, covariance=True,
+        warnings.extend(f"tag {tag}: {w}" for w in _point_epoch_warnings(points, site, h if site.dim == 3 else None))
+        res = self_calibrate(ts, rs, xy, tuning, loss, ids, anchor_dz=dz, covariance=True,
                              known_xy=known if np.isfinite(known).any() else None)
         tag_channels = result_to_channels(res, tag)
         for ch in tag_channels:

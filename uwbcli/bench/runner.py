@@ -114,9 +114,10 @@ class _Bounds:
 
 
 def channel_errors(columns: Mapping[str, Any], table: "RangeTable", truth: "CalibrationTable",
-                   applied: "CalibrationTable | None" = None) -> tuple[float, float] | None:
+                   applied: "CalibrationTable | None" = None) -> tuple[float, float, list[str]] | None:
     """Worst |estimated - true| bias and scale-factor error over the channels of a track with per-channel
-    ``bias_<A>`` and ``scale_<A>`` columns (selfcal), each tag's last finite row; None for other tracks. With
+    ``bias_<A>`` and ``scale_<A>`` columns (selfcal), each tag's last finite row, and the estimated channels
+    ``truth`` lacks ("T0-A3"); None for other tracks (or when no estimated channel is in ``truth``). With
     ``applied`` (the calibration the method's ranges were compensated with, Eq. 5) the estimate is of what was
     left, so it is composed back: ``1 + s = (1 + s_applied)(1 + s_left)``, ``B = B_applied + (1 + s_applied)
     B_left``."""
@@ -127,6 +128,7 @@ def channel_errors(columns: Mapping[str, Any], table: "RangeTable", truth: "Cali
         return None
     tags = np.asarray(table.tags, dtype=object)
     worst_b = worst_s = -1.0
+    lacking: list[str] = []
     for tag in dict.fromkeys(table.tags):
         rows = np.flatnonzero(tags == tag)
         for a in anchors:
@@ -134,7 +136,10 @@ def channel_errors(columns: Mapping[str, Any], table: "RangeTable", truth: "Cali
             b = np.asarray(columns[f"bias_{a}"], dtype=float)[rows]
             sf = np.asarray(columns[f"scale_{a}"], dtype=float)[rows]
             ok = np.isfinite(b) & np.isfinite(sf)
-            if true is None or not ok.any():
+            if not ok.any():
+                continue
+            if true is None:
+                lacking.append(f"{tag}-{a}")
                 continue
             est_b, est_s = float(b[ok][-1]), float(sf[ok][-1])
             done = applied.lookup(tag, a) if applied is not None else None
@@ -143,13 +148,14 @@ def channel_errors(columns: Mapping[str, Any], table: "RangeTable", truth: "Cali
                 est_s = (1.0 + done.scale_factor_error) * (1.0 + est_s) - 1.0
             worst_b = max(worst_b, abs(est_b - true.bias_m))
             worst_s = max(worst_s, abs(est_s - true.scale_factor_error))
-    return (worst_b, worst_s) if worst_b >= 0 else None
+    return (worst_b, worst_s, lacking) if worst_b >= 0 else None
 
 
 def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: _Bounds,
           tuning: "Tuning", epochs_timed: int | None = None, channels: "CalibrationTable | None" = None,
-          applied: "CalibrationTable | None" = None) -> MethodResult:
-    """Every figure of one method's track (see :mod:`uwbcli.bench.stats`)."""
+          applied: "CalibrationTable | None" = None, notes: list[str] | None = None) -> MethodResult:
+    """Every figure of one method's track (see :mod:`uwbcli.bench.stats`); ``notes`` gets what the report
+    should warn about (channels the channel truth lacks)."""
     import numpy as np
 
     cols = track.columns
@@ -171,7 +177,10 @@ def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: _B
         stats[REJECTED] = float(np.nansum(np.asarray(cols["rejected"], dtype=float)))
     chan = channel_errors(cols, table, channels, applied) if channels is not None else None
     if chan is not None:
-        stats[CHANNEL_BIAS_MAX], stats[CHANNEL_SCALE_MAX] = chan
+        stats[CHANNEL_BIAS_MAX], stats[CHANNEL_SCALE_MAX], lacking = chan
+        if lacking and notes is not None:
+            notes.append(f"{track.name}: channel(s) {', '.join(lacking)} have no true errors in the table: the "
+                         f"channel figures cover the others only")
     bias_cols = {k: np.asarray(v, dtype=float) for k, v in cols.items() if k == "bias" or k.startswith("bias_")}
     return MethodResult(name=track.name, family=track.family, stats=stats, t=np.asarray(table.t, dtype=float),
                         tags=list(table.tags), xy=xy, status=list(cols.get("status", [])), errors=errors,
@@ -199,12 +208,14 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
                 available[:, j] = np.isfinite(table.ranges[:, column[a]])
     bounds = _Bounds(table, anchors, available, match, tag_height if site.dim == 3 else None)
     channels = spec.channels if site.dim == 2 else None  # 3D: the methods see horizontal ranges, not Eq. 2's
-    methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied) for tr in tracks]
+    notes: list[str] = []
+    methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied, notes=notes)
+               for tr in tracks]
     result = BenchResult(log=log, site=site_name, truth=info, methods=methods,
                          anchors=anchors, anchor_ids=list(site.anchor_ids),
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,
                          range_sigma_m=tuning.range_sigma_m, calibration=calibration, tag_height=tag_height,
-                         warnings=list(info.notes))
+                         warnings=list(info.notes) + notes)
     if spec.trajectory is not None:
         ts, tg, xs = [], [], []
         for tag, (t, xyz) in spec.trajectory.tracks.items():

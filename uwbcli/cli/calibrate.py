@@ -106,12 +106,19 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
                tag_height: float | None, quiet: bool) -> None:
     from uwbcli.algorithms.selfcal import calibration_from_walk
     from uwbcli.io.calibration_file import write_calibration
-    from uwbcli.io.rangelog import load_range_table
+    from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import display_name
+    from uwbcli.model import RangeTable
 
     site = read_site(site_path)
-    table = load_range_table([walk_path, *logs])
+    epochs = []
+    for k, path in enumerate((walk_path, *logs)):
+        part = list(read_range_log(path))
+        if k and all(e.point is None for e in part):
+            warn(f"{display_name(path)}: no epoch has a point label: its epochs count as more walk")
+        epochs.extend(part)
+    table = RangeTable.from_epochs(epochs)
     names = ", ".join(display_name(p) for p in (walk_path, *logs))
     cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
     for w in warnings:
@@ -130,8 +137,8 @@ def _print_table(cal) -> None:  # type: ignore[no-untyped-def]
     method = cal.extra.get("method", "least-squares")
     title = f"Channel-wise calibration ({method}; model: measured = (1 + dSF) true + B)"
     walk = cal.extra.get("method") == "self-calibration from a walk"
-    caption = ("before / after: measured minus the distance from the estimated track (a walk has no surveyed "
-               "distances: the after mean is 0 by construction, the after std is below the noise)") if walk else None
+    caption = ("before / after: measured minus the distance from the estimated track, not from surveyed points "
+               "(the after mean is 0 by construction, the after std is below the noise)") if walk else None
     table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
     for name in ("channel", "dSF", "sd(dSF)", "B (m)", "sd(B) (m)", "before mean", "before std",
                  "after mean", "after std", "samples", "points"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 import click
@@ -90,6 +91,8 @@ def command(out_dir: str, mode: str, log_format: str, output: str | None, anchor
                    dropout_rate=dropout, epoch_loss_rate=epoch_loss, time_jitter_s=jitter,
                    tag_height=tag_height, seed=seed)
     if start_s is not None:
+        if not math.isfinite(start_s):
+            raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
         scn.t0 = start_s
     noise_list, sf_list, bias_list = (_floats(noise, "--noise"), _floats(sf_text, "--scale-factor-error"),
                                       _floats(bias_text, "--bias"))
