@@ -86,6 +86,18 @@ def _cells(path: str) -> Iterator[tuple[int, list[str]]]:
             text.detach()
 
 
+def _header(path: str, expected: str) -> tuple[str, Iterator[tuple[int, list[str]]], list[str], tuple[str, ...]]:
+    """(display name, the remaining rows, the header as written, lower-cased) of a CSV; an empty file is one
+    error line saying which header was ``expected``."""
+    source = display_name(path)
+    rows = _cells(path)
+    try:
+        _, header = next(rows)
+    except StopIteration:
+        raise UwbError(f"empty file: expected a header {expected}", source=source) from None
+    return source, rows, header, tuple(h.lower() for h in header)
+
+
 def read_truth_csv(path: str) -> TruthTrajectory:
     """Read a trajectory ``t,x,y[,z]`` or ``t,tag,x,y[,z]`` (``t`` in seconds, coordinates in metres).
 
@@ -95,13 +107,7 @@ def read_truth_csv(path: str) -> TruthTrajectory:
     """
     import numpy as np
 
-    source = display_name(path)
-    rows = _cells(path)
-    try:
-        _, header = next(rows)
-    except StopIteration:
-        raise UwbError("empty file: expected a header 't,x,y[,z]' or 't,tag,x,y[,z]'", source=source) from None
-    head = tuple(h.lower() for h in header)
+    source, rows, header, head = _header(path, "'t,x,y[,z]' or 't,tag,x,y[,z]'")
     if head == PATH_HEADER:
         raise UwbError("header 'x,y' is a reference path, not a trajectory: pass it with --path",
                        source=source, line=1)
@@ -157,13 +163,7 @@ def read_path_csv(path: str) -> "np.ndarray":
     """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 vertices; (k, 2)."""
     import numpy as np
 
-    source = display_name(path)
-    rows = _cells(path)
-    try:
-        _, header = next(rows)
-    except StopIteration:
-        raise UwbError("empty file: expected a header 'x,y'", source=source) from None
-    head = tuple(h.lower() for h in header)
+    source, rows, header, head = _header(path, "'x,y'")
     if head != PATH_HEADER:
         hint = ": this is a trajectory, pass it with --truth" if head in TRAJECTORY_HEADERS else ""
         raise UwbError(f"header must be 'x,y', found {','.join(header)!r}{hint}", source=source, line=1)
