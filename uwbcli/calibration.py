@@ -9,119 +9,16 @@ docs/calibration.md.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.errors import UwbError
+from uwbcli.model.calibration import CalibrationTable, ChannelCalibration, ErrorStats
 
 if TYPE_CHECKING:
     import numpy as np
 
     from uwbcli.model import RangeTable, Site
-
-MODEL_TEXT = "measured = (1 + scale_factor_error) * true + bias_m"
-FORMAT = "uwb-calibration/1"
-
-
-@dataclass
-class ErrorStats:
-    mean_m: float
-    std_m: float
-
-
-@dataclass
-class ChannelCalibration:
-    """One tag-anchor channel's fitted errors, with the ranging error statistics before and after."""
-
-    tag: str
-    anchor: str
-    scale_factor_error: float
-    bias_m: float
-    samples: int = 0
-    points: int = 0
-    before: ErrorStats | None = None
-    after: ErrorStats | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # e.g. standard errors, robust-fit details
-
-    def compensate(self, measured: "np.ndarray | float") -> "np.ndarray | float":
-        """Eq. (5): (measured - B) / (1 + dSF)."""
-        return (measured - self.bias_m) / (1.0 + self.scale_factor_error)
-
-
-@dataclass
-class CalibrationTable:
-    channels: list[ChannelCalibration]
-    common_bias_m: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # e.g. "method": "least-squares" | "huber" | "walk"
-
-    def lookup(self, tag: str, anchor: str) -> ChannelCalibration | None:
-        for ch in self.channels:
-            if ch.tag == tag and ch.anchor == anchor:
-                return ch
-        return None
-
-    def by_channel(self) -> dict[tuple[str, str], ChannelCalibration]:
-        return {(c.tag, c.anchor): c for c in self.channels}
-
-
-class CalibrationApplier:
-    """Applies Eq. (5) to range rows of one anchor order, remembering channels the table lacks.
-
-    ``missing`` collects (tag, anchor) pairs passed through unchanged, so the CLI can warn once for each.
-    """
-
-    def __init__(self, table: CalibrationTable, anchors: Iterable[str]) -> None:
-        import numpy as np
-
-        self.table = table
-        self.anchors = list(anchors)
-        self._cache: dict[str, tuple["np.ndarray", "np.ndarray", list[str]]] = {}
-        self.missing: list[tuple[str, str]] = []
-        self._np = np
-
-    def _coefficients(self, tag: str) -> tuple["np.ndarray", "np.ndarray", list[str]]:
-        np = self._np
-        hit = self._cache.get(tag)
-        if hit is None:
-            channels = self.table.by_channel()
-            bias = np.zeros(len(self.anchors))
-            scale = np.ones(len(self.anchors))
-            missing = []
-            for j, a in enumerate(self.anchors):
-                ch = channels.get((tag, a))
-                if ch is None:
-                    missing.append(a)
-                else:
-                    bias[j] = ch.bias_m
-                    scale[j] = 1.0 + ch.scale_factor_error
-            hit = self._cache[tag] = (bias, scale, missing)
-            self.missing.extend((tag, a) for a in missing)
-        return hit
-
-    def apply(self, tag: str, ranges: "np.ndarray") -> "np.ndarray":
-        """Compensate one epoch (m,) or many epochs (n, m) of one tag; NaN stays NaN.
-
-        A range shorter than its channel's bias (the tag within ~B of the anchor) would come out negative:
-        it is clipped to 0.
-        """
-        bias, scale, _ = self._coefficients(tag)
-        return self._np.maximum((ranges - bias) / scale, 0.0)  # Eq. (5); maximum keeps NaN
-
-    def apply_table(self, table: "RangeTable") -> "RangeTable":
-        """A copy of a whole range table with Eq. (5) applied to every epoch, tag by tag."""
-        from uwbcli.model import RangeTable
-
-        np = self._np
-        if list(table.anchors) != self.anchors:
-            raise ValueError("the applier was built for another anchor order")
-        out = table.ranges.copy()
-        tags = np.asarray(table.tags, dtype=object)
-        for tag in table.tag_ids():
-            rows = tags == tag
-            out[rows] = self.apply(tag, table.ranges[rows])
-        return RangeTable(t=table.t.copy(), tags=list(table.tags), anchors=list(table.anchors), ranges=out,
-                          points=list(table.points))
-
 
 # ------------------------------------------------------------------------------------------------- fitting
 #

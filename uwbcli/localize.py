@@ -24,10 +24,10 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 
 from uwbcli.algorithms import METHOD_NAMES, REGISTRY, Estimator, Tuning
-from uwbcli.calibration import CalibrationApplier, CalibrationTable
+from uwbcli.model import CalibrationApplier, CalibrationTable
 from uwbcli.errors import UwbError
-from uwbcli.io.track import Track
-from uwbcli.model import Epoch, RangeTable, Site
+from uwbcli.model import Track
+from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges
 
 BASE_COLUMNS = ["t", "tag", "x", "y"]
 
@@ -44,11 +44,6 @@ def track_columns(method: str, site: Site, tuning: Tuning | None = None) -> list
     add some: ``rejected`` with a robust loss)."""
     est = method_class(method)(site.anchor_xy(), tuning, site.anchor_ids)
     return BASE_COLUMNS + est.columns
-
-
-def horizontal_ranges(ranges: np.ndarray, anchor_z: np.ndarray, tag_height: float) -> np.ndarray:
-    """3D ranges to horizontal ones: sqrt(max(r^2 - (z_a - h)^2, 0)); NaN stays NaN."""
-    return np.sqrt(np.maximum(ranges ** 2 - (anchor_z - tag_height) ** 2, 0.0))
 
 
 class RangePreparer:

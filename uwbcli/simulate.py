@@ -21,7 +21,7 @@ from uwbcli.model import Epoch, Site
 if TYPE_CHECKING:
     import numpy as np
 
-    from uwbcli.calibration import CalibrationTable
+    from uwbcli.model import CalibrationTable
 
 # Table 1 of the paper: scale-factor error, bias (m), and ranging-noise std after calibration (m)
 PAPER_CHANNEL_ERRORS: tuple[tuple[float, float, float], ...] = (
@@ -125,7 +125,7 @@ class Simulation:
 
     def errors_table(self) -> "CalibrationTable":
         """The injected errors as a calibration table (``uwb simulate``'s errors.json: the ideal calibration)."""
-        from uwbcli.calibration import CalibrationTable, ChannelCalibration
+        from uwbcli.model import CalibrationTable, ChannelCalibration
 
         return CalibrationTable(
             channels=[ChannelCalibration(tag=g, anchor=a, scale_factor_error=e.scale_factor_error, bias_m=e.bias_m,

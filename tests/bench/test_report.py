@@ -75,7 +75,7 @@ def test_spread():
 
 def test_channel_errors_of_a_self_calibrating_track_and_composition_with_an_applied_table():
     from uwbcli.bench.runner import channel_errors
-    from uwbcli.calibration import CalibrationTable, ChannelCalibration
+    from uwbcli.model import CalibrationTable, ChannelCalibration
 
     t = np.array([0.0, 1.0, 2.0])
     table = RangeTable(t=t, tags=["T0", "T1", "T0"], anchors=["A0"], ranges=np.full((3, 1), 2.0), points=[None] * 3)

@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from uwbcli.calibration import CalibrationTable, ChannelCalibration, ErrorStats, fit_calibration
+from uwbcli.model import CalibrationTable, ChannelCalibration, ErrorStats
+from uwbcli.calibration import fit_calibration
 from uwbcli.errors import UwbError
 from uwbcli.io.calibration_file import calibration_to_dict, read_calibration, write_calibration
 from uwbcli.model import RangeTable

@@ -45,7 +45,7 @@ from uwbcli.algorithms.base import STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_PRED
 from uwbcli.errors import UwbError
 
 if TYPE_CHECKING:
-    from uwbcli.calibration import CalibrationTable, ChannelCalibration
+    from uwbcli.model import CalibrationTable, ChannelCalibration
     from uwbcli.model import RangeTable, Site
 
 BIAS_PRIOR_SIGMA_M = 1.0  # prior B_j ~ N(0, 1 m^2)
@@ -275,7 +275,7 @@ def _initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz
     def horizontal(r: np.ndarray) -> np.ndarray:
         if not np.any(dz):
             return r
-        from uwbcli.localize import horizontal_ranges
+        from uwbcli.model import horizontal_ranges
 
         return horizontal_ranges(r, dz, 0.0)
 
@@ -914,7 +914,7 @@ class SelfCal(Estimator):
 def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibration"]:
     """One :class:`ChannelCalibration` per anchor the result estimated (``extra``: 1-sigma, noise, robust counts;
     ``before`` / ``after``: the ranges against the estimated track, not against a survey)."""
-    from uwbcli.calibration import ChannelCalibration, ErrorStats
+    from uwbcli.model import ChannelCalibration, ErrorStats
 
     def stats(row: np.ndarray) -> ErrorStats | None:
         return ErrorStats(float(row[0]), float(row[1])) if np.all(np.isfinite(row)) else None
@@ -936,7 +936,7 @@ def result_to_channels(result: SelfCalResult, tag: str) -> list["ChannelCalibrat
 
 def result_to_calibration(result: SelfCalResult, tag: str = "T0") -> "CalibrationTable":
     """A calibration table (uwb-calibration/1) of one tag's self-calibration."""
-    from uwbcli.calibration import CalibrationTable
+    from uwbcli.model import CalibrationTable
 
     return CalibrationTable(channels=result_to_channels(result, tag), common_bias_m=None,
                             extra={"method": "self-calibration from a walk", "loss": result.loss})
@@ -980,7 +980,7 @@ def calibration_from_walk(table: "RangeTable", site: "Site", tuning: Tuning | No
     weak direction that a walk alone leaves. Warnings are prefixed with the tag. Raises :class:`UwbError` for an
     anchor the site lacks, a point it lacks, 3D anchors without a tag height, or an empty log.
     """
-    from uwbcli.calibration import CalibrationTable
+    from uwbcli.model import CalibrationTable
 
     unknown = [a for a in table.anchors if a not in site.anchors and np.isfinite(
         table.ranges[:, table.anchors.index(a)]).any()]

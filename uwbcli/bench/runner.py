@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from uwbcli.algorithms.base import Tuning
-    from uwbcli.calibration import CalibrationTable
+    from uwbcli.model import CalibrationTable
     from uwbcli.io.truth import TruthTrajectory
     from uwbcli.model import RangeTable, Site
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from uwbcli.calibration import FORMAT, MODEL_TEXT, CalibrationTable, ChannelCalibration, ErrorStats
+from uwbcli.model import FORMAT, MODEL_TEXT, CalibrationTable, ChannelCalibration, ErrorStats
 from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
 

@@ -15,7 +15,6 @@ import io
 import math
 import operator
 import time
-from dataclasses import dataclass, field
 from typing import IO, Any, BinaryIO, Callable, Iterable, Iterator
 
 from uwbcli.errors import UwbError
@@ -24,42 +23,10 @@ from uwbcli.io.rangelog import format_number
 from uwbcli.io.schemas import (TOPIC_ANCHORS, TOPIC_POSE, TOPIC_TRACK, TRACK_SCHEMA_NAME, foxglove_time)
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model import Site
+from uwbcli.model.track import TEXT_COLUMNS, Track
 
-TEXT_COLUMNS = ("tag", "status")
 COUNT_COLUMNS = ("rejected",)  # whole numbers: written without decimals
 FRAME_ID = "uwb"
-
-
-@dataclass
-class Track:
-    """A whole track: per-column values in row order (numbers as float arrays; "tag", "status" as lists)."""
-
-    columns: list[str]
-    data: dict[str, Any]
-    missing_channels: list[tuple[str, str]] = field(default_factory=list)
-
-    def __len__(self) -> int:
-        return len(self.data["t"]) if "t" in self.data else 0
-
-    def rows(self) -> Iterator[dict[str, Any]]:
-        for i in range(len(self)):
-            yield {c: self.data[c][i] for c in self.columns}
-
-    @classmethod
-    def from_rows(cls, columns: list[str], rows: Iterable[dict[str, Any]]) -> "Track":
-        import numpy as np
-
-        lists: dict[str, list] = {c: [] for c in columns}
-        for row in rows:
-            for c in columns:
-                lists[c].append(row.get(c))
-        data: dict[str, Any] = {}
-        for c, values in lists.items():
-            if c in TEXT_COLUMNS:
-                data[c] = ["" if v is None else str(v) for v in values]
-            else:
-                data[c] = np.array([np.nan if v is None else float(v) for v in values], dtype=float)
-        return cls(list(columns), data)
 
 
 def _text(value: Any) -> str:

@@ -1,47 +1,13 @@
-"""The data every stage shares: a site, one ranging epoch, and a whole range log as arrays.
-
-These are plain containers with no I/O. ``uwbcli.io`` reads and writes them; ``uwbcli.algorithms`` sees only
-the arrays (anchor coordinates, ranges with NaN for "no range").
-"""
+"""Ranging epochs and whole range logs as arrays (no I/O; ``uwbcli.io`` reads and writes them)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 if TYPE_CHECKING:  # numpy is imported lazily so that `uwb --help` stays fast
     import numpy as np
-
-
-@dataclass(frozen=True)
-class Site:
-    """Anchors by id (2 or 3 coordinates, metres), surveyed reference points, optional tag height."""
-
-    anchors: dict[str, tuple[float, ...]]
-    reference_points: dict[str, tuple[float, ...]] = field(default_factory=dict)
-    tag_height: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # documented free-text keys (e.g. "source")
-
-    @property
-    def anchor_ids(self) -> list[str]:
-        return list(self.anchors)
-
-    @property
-    def dim(self) -> int:
-        """2 or 3: the dimension of every anchor coordinate."""
-        return len(next(iter(self.anchors.values())))
-
-    def anchor_array(self, ids: Iterable[str] | None = None) -> "np.ndarray":
-        """Anchor coordinates as an (m, dim) array, in the order of ``ids`` (default: site order)."""
-        import numpy as np
-
-        ids = self.anchor_ids if ids is None else list(ids)
-        return np.array([self.anchors[a] for a in ids], dtype=float)
-
-    def anchor_xy(self, ids: Iterable[str] | None = None) -> "np.ndarray":
-        """Horizontal anchor coordinates, (m, 2)."""
-        return self.anchor_array(ids)[:, :2]
 
 
 @dataclass
@@ -155,3 +121,10 @@ class RangeTable:
             ranges=self.ranges[idx],
             points=[self.points[i] for i in idx],
         )
+
+
+def horizontal_ranges(ranges: "np.ndarray", anchor_z: "np.ndarray", tag_height: float) -> "np.ndarray":
+    """3D ranges to horizontal ones: sqrt(max(r^2 - (z_a - h)^2, 0)); NaN stays NaN."""
+    import numpy as np
+
+    return np.sqrt(np.maximum(ranges ** 2 - (anchor_z - tag_height) ** 2, 0.0))

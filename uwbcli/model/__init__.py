@@ -1,0 +1,13 @@
+"""The data every stage shares, plain containers with no I/O: a site, ranging epochs and whole range logs,
+calibration tables (Eq. 2 and 5) and tracks. ``uwbcli.io`` reads and writes them; ``uwbcli.algorithms`` sees
+only arrays (anchor coordinates, ranges with NaN for "no range").
+"""
+
+from uwbcli.model.calibration import (FORMAT, MODEL_TEXT, CalibrationApplier, CalibrationTable, ChannelCalibration,
+                                      ErrorStats)
+from uwbcli.model.ranges import Epoch, RangeTable, horizontal_ranges
+from uwbcli.model.site import Site
+from uwbcli.model.track import TEXT_COLUMNS, Track
+
+__all__ = ["FORMAT", "MODEL_TEXT", "TEXT_COLUMNS", "CalibrationApplier", "CalibrationTable", "ChannelCalibration",
+           "Epoch", "ErrorStats", "RangeTable", "Site", "Track", "horizontal_ranges"]
