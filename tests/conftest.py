@@ -11,9 +11,12 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
-# property tests are part of the deterministic suite: the same examples on every run and machine
+# Property tests are part of the deterministic suite: the same examples on every run and machine ("uwb", the
+# default). "fuzz" is the long, random run for hunting (docs/reliability.md):
+#   HYPOTHESIS_PROFILE=fuzz python -m pytest -k "fuzz or property or given"    (or --hypothesis-profile=fuzz)
 settings.register_profile("uwb", derandomize=True, print_blob=True)
-settings.load_profile("uwb")
+settings.register_profile("fuzz", max_examples=20_000, derandomize=False, deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "uwb"))
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLES = REPO / "samples"
