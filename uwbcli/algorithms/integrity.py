@@ -1,0 +1,100 @@
+"""The integrity test every fix passes before it may be called ``ok`` (the contract in docs/algorithms.md).
+
+Two parts, both vectorised over epochs:
+
+* **Consistency** (where the ranges over-determine the fix): the post-fit range residuals e_i = r_i - h_i(x^)
+  of the ranges the method used, normalised by the test's sigma, give the statistic
+  ``T = sum_i e_i^2 / sigma_t^2``, chi-square with ``dof = ranges - unknowns`` degrees of freedom under the
+  model. ``T > chi2_isf(alpha, dof)`` fails the fix. ``sigma_t = max(range_sigma, sigma_floor_m)``: the floor
+  keeps the unmodelled channel biases of an uncalibrated real log (0.1-0.3 m on DW1000 kits) from failing
+  good fixes, while a wrong minimum or an absurd range leaves residuals of metres. With no redundancy
+  (dof = 0) only the plausibility part applies.
+* **Plausibility**: the position within the anchors' bounding box grown by a margin, every bias within
+  ``max_bias_m``, every scale-factor error within ``max_scale_error``.
+
+A fix that fails either gets status ``suspect`` (``STATUS_SUSPECT``): its numbers are still written (a user
+may want to see them) but scripts that keep ``status == ok`` drop it, and the filters never (re)start on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
+STATUS_SUSPECT = "suspect"  # the fix failed its integrity test (consistency or plausibility)
+
+ALPHA = 1e-3  # false-alarm probability of the consistency test per fix, under the model
+SIGMA_FLOOR_M = 0.25  # the consistency test's sigma is at least this (m): uncalibrated channel biases pass
+MARGIN_M = 3.0  # a position may lie this far outside the anchors' bounding box (m) ...
+MARGIN_SHARE = 0.5  # ... or this share of the box's longer side, whichever is larger
+MAX_BIAS_M = 2.0  # |bias| above this (common or per channel) is not a UWB channel bias (m)
+MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
+
+
+@dataclass(frozen=True)
+class IntegrityLimits:
+    """The integrity test's thresholds (documented defaults; ``uwb localize`` options set them)."""
+
+    alpha: float = ALPHA
+    sigma_floor_m: float = SIGMA_FLOOR_M
+    margin_m: float = MARGIN_M
+    margin_share: float = MARGIN_SHARE
+    max_bias_m: float = MAX_BIAS_M
+    max_scale_error: float = MAX_SCALE_ERROR
+
+    def test_sigma(self, range_sigma_m: float) -> float:
+        """The consistency test's sigma: the method's range sigma, at least ``sigma_floor_m``."""
+        return max(float(range_sigma_m), self.sigma_floor_m)
+
+
+@lru_cache(maxsize=256)
+def chi2_threshold(dof: int, alpha: float) -> float:
+    """The (1 - alpha) quantile of chi-square with ``dof`` degrees of freedom (inf for dof <= 0)."""
+    if dof <= 0:
+        return float("inf")
+    from scipy.special import chdtri
+
+    return float(chdtri(dof, alpha))
+
+
+def consistent(residuals: "np.ndarray", used: "np.ndarray", unknowns: int, range_sigma_m: float,
+               limits: IntegrityLimits) -> "np.ndarray":
+    """Per epoch (n,): True where the post-fit residuals (n, m) of the ``used`` ranges (n, m bool) pass the
+    chi-square test with ``ranges - unknowns`` degrees of freedom; epochs without redundancy pass."""
+    import numpy as np
+
+    sigma = limits.test_sigma(range_sigma_m)
+    e = np.where(used, np.nan_to_num(residuals), 0.0) / sigma
+    T = np.einsum("nm,nm->n", e, e)
+    dof = used.sum(axis=1) - unknowns
+    thresholds = np.array([chi2_threshold(int(d), limits.alpha) for d in range(int(dof.max(initial=0)) + 1)])
+    return np.where(dof > 0, T <= thresholds[np.maximum(dof, 0)], True)
+
+
+def site_box(anchors: "np.ndarray", limits: IntegrityLimits) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) a plausible position lies in: the anchors' box grown by the margin."""
+    lo = anchors[:, :2].min(axis=0)
+    hi = anchors[:, :2].max(axis=0)
+    margin = max(limits.margin_m, limits.margin_share * float((hi - lo).max()))
+    return float(lo[0] - margin), float(hi[0] + margin), float(lo[1] - margin), float(hi[1] + margin)
+
+
+def plausible(x: "np.ndarray", y: "np.ndarray", box: tuple[float, float, float, float],
+              limits: IntegrityLimits, biases: "np.ndarray | None" = None,
+              scale_errors: "np.ndarray | None" = None) -> "np.ndarray":
+    """Per epoch: True where the position is inside ``box`` and every bias (n,) or (n, k) and scale-factor
+    error is within its limit. NaN positions are not plausible."""
+    import numpy as np
+
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ok = (x >= box[0]) & (x <= box[1]) & (y >= box[2]) & (y <= box[3])
+    for values, limit in ((biases, limits.max_bias_m), (scale_errors, limits.max_scale_error)):
+        if values is not None:
+            v = np.abs(np.asarray(values, dtype=float)).reshape(len(x), -1)
+            ok &= ~(v > limit).any(axis=1)  # NaN (a channel without an estimate) does not fail
+    return ok
