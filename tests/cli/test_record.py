@@ -251,7 +251,7 @@ def test_usage_errors_and_list_ports(tmp_path):
 
 
 def test_board_guess_table():
-    from uwbcli.cli.record import board_guess
+    from uwbcli.record import board_guess
 
     assert board_guess(0x0483, 0x5740).startswith("EVK1000")
     assert board_guess(0x1366, 0x0105).startswith("DWM1001-DEV")

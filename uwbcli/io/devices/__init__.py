@@ -14,31 +14,31 @@ it), ``rtls`` (DecaRangeRTLS PC-app log files), ``dwm1001`` (DWM1001 shell ``lec
 from __future__ import annotations
 
 import re
-from typing import Any
+from typing import Any, get_args
 
 from uwbcli.io.devices.base import LineParser, SeqTracker
 from uwbcli.io.devices.dwm1001 import Dwm1001Parser
 from uwbcli.io.devices.framing import LineFramer
-from uwbcli.io.devices.records import AnchorRanges, DeviceLine, Record, TagRanges
+from uwbcli.io.devices.records import AnchorRanges, DeviceFormat, DeviceLine, Record, ReportKind, TagRanges
 from uwbcli.io.devices.rtls_log import RtlsLogParser, date_from_filename
 from uwbcli.io.devices.trek1000 import Trek1000Parser, format_report
 
-PARSERS: dict[str, type[LineParser]] = {
+PARSERS: dict[DeviceFormat, type[LineParser]] = {
     "trek1000": Trek1000Parser,
     "rtls": RtlsLogParser,
     "dwm1001": Dwm1001Parser,
 }
-FORMAT_NAMES = tuple(PARSERS)
+FORMAT_NAMES: tuple[DeviceFormat, ...] = get_args(DeviceFormat)
 
 # One signature per format: a line that only that format prints
-_SIGNATURES: dict[str, re.Pattern[bytes]] = {
+_SIGNATURES: dict[DeviceFormat, re.Pattern[bytes]] = {
     "trek1000": re.compile(rb"m[cra] [0-9A-Fa-f]{2} [0-9A-Fa-f]{8} [0-9A-Fa-f]{8}"),
     "rtls": re.compile(rb"(?m)^T:\d{9}:(RR|RA|LE|AP|DecaRangeRTLS):"),
     "dwm1001": re.compile(rb"DIST,\d+,AN\d|dwm> |POS,-?\d+\.\d+,"),
 }
 
 
-def detect_format(sample: bytes) -> str | None:
+def detect_format(sample: bytes) -> DeviceFormat | None:
     """The format whose signature occurs most in ``sample`` (complete lines only), None if none does."""
     body = sample[: sample.rfind(b"\n") + 1] if b"\n" in sample else sample
     scores = {name: len(p.findall(body)) for name, p in _SIGNATURES.items()}
@@ -46,7 +46,7 @@ def detect_format(sample: bytes) -> str | None:
     return best if scores[best] else None
 
 
-def make_parser(fmt: str, **options: Any) -> LineParser:
+def make_parser(fmt: DeviceFormat, **options: Any) -> LineParser:
     """A parser for ``fmt``; options are the parser's (``start``, ``date``, ``period``, ``tag``), the
     ones it does not take are ignored."""
     import inspect
@@ -57,7 +57,7 @@ def make_parser(fmt: str, **options: Any) -> LineParser:
 
 
 __all__ = [
-    "AnchorRanges", "DeviceLine", "Dwm1001Parser", "FORMAT_NAMES", "LineFramer", "LineParser", "PARSERS",
-    "Record", "RtlsLogParser", "SeqTracker", "TagRanges", "Trek1000Parser", "date_from_filename",
+    "AnchorRanges", "DeviceFormat", "DeviceLine", "Dwm1001Parser", "FORMAT_NAMES", "LineFramer", "LineParser", "PARSERS",
+    "Record", "ReportKind", "RtlsLogParser", "SeqTracker", "TagRanges", "Trek1000Parser", "date_from_filename",
     "detect_format", "format_report", "make_parser",
 ]

@@ -7,7 +7,13 @@ Parsers never raise on input bytes: anything they cannot use becomes a :class:`D
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any, Literal, Union
+
+# The line formats a parser exists for (``make_parser``, ``uwb record --format``)
+DeviceFormat = Literal["trek1000", "rtls", "dwm1001"]
+
+# What a tag report carries: bias-corrected ranges (``/uwb/ranges``) or raw ones (``/uwb/raw_ranges``)
+ReportKind = Literal["ranges", "raw_ranges"]
 
 # foxglove.Log levels
 DEBUG, INFO, WARNING, ERROR = 1, 2, 3, 4
@@ -21,7 +27,7 @@ class TagRanges:
     ``time`` is the parser's own time base in seconds (see each parser), None when the input has none.
     """
 
-    kind: str
+    kind: ReportKind
     tag: str
     ranges: dict[str, float]
     device: dict[str, Any]

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from typing import Any, Iterator, Literal, Sequence
 
 from uwbcli.io.devices.base import LineParser, SeqTracker
 from uwbcli.io.devices.records import INFO, WARNING, AnchorRanges, DeviceLine, Record, TagRanges
@@ -37,7 +37,7 @@ class Layout:
     """One report type: what it carries and how the firmware prints it."""
 
     mid: str
-    kind: str  # "ranges" | "raw_ranges" | "anchor_ranges"
+    kind: Literal["ranges", "raw_ranges", "anchor_ranges"]
     description: str
     printf: str
     debug: tuple[tuple[str, int], ...]  # DEBUG field split: (name, hex digits), in print order
