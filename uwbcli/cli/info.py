@@ -13,7 +13,7 @@ import click
 def command(log_path: str, as_json: bool) -> None:
     """Summarise a range log (MCAP or CSV, a file or -) on stdout."""
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
-    from uwbcli.logsummary import summarise
+    from uwbcli.io.summary import summarise
 
     info = RangeLogInfo(log_path)
     summary = summarise(read_range_log(log_path, info), info)

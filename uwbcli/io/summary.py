@@ -1,4 +1,5 @@
-"""Summary statistics of a range log (for `uwb info`): per tag rate and gaps, per anchor range counts."""
+"""Summary statistics of a range log (for `uwb info`): per tag rate and gaps, per anchor range counts, and
+what the reader found besides epochs (format, other MCAP topics, metadata, truncation)."""
 
 from __future__ import annotations
 
