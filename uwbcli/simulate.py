@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, Sequence
 
 from uwbcli.errors import UwbError
 from uwbcli.model import Epoch, Site
@@ -21,6 +21,7 @@ from uwbcli.model import Epoch, Site
 if TYPE_CHECKING:
     import numpy as np
 
+    from uwbcli.io.rangelog import RangeLogFormat
     from uwbcli.model import CalibrationTable
 
 # Table 1 of the paper: scale-factor error, bias (m), and ranging-noise std after calibration (m)
@@ -33,6 +34,11 @@ PAPER_CHANNEL_ERRORS: tuple[tuple[float, float, float], ...] = (
 # The paper's room: three anchors around a walking area (the paper gives no coordinates; Fig. 2/4 show a
 # room of about this size with the anchors at its edges).
 PAPER_ANCHORS: dict[str, tuple[float, float]] = {"A0": (0.0, 0.0), "A1": (10.0, 0.0), "A2": (5.0, 8.0)}
+
+# What to simulate, how the anchors stand, which log files to write
+SimMode = Literal["walk", "calibration"]
+Layout = Literal["paper", "corners", "circle"]
+LogFormats = Literal["mcap", "csv", "both"]
 
 DEFAULT_T0 = 1_765_584_000.0  # 2025-12-13 00:00:00 UTC: simulated logs carry Unix-like times
 
@@ -98,6 +104,21 @@ class Scenario:
             given = ChannelErrors(given.scale_factor_error, given.bias_m, self.noise_std_m)
         return given
 
+    def override_errors(self, noise: Sequence[float] | None = None, scale_factor_error: Sequence[float] | None = None,
+                        bias: Sequence[float] | None = None, no_errors: bool = False) -> None:
+        """Set every channel's errors from per-anchor values (cycled when fewer are given; ``None`` keeps
+        Table 1's); ``no_errors`` zeroes scale-factor error and bias (noise only)."""
+        def pick(values: Sequence[float] | None, j: int, default: float) -> float:
+            return default if values is None else values[j % len(values)]
+
+        for tag in self.tags:
+            for j, a in enumerate(self.anchors):
+                base = self.channel_errors(tag, a)
+                self.errors[(tag, a)] = ChannelErrors(
+                    0.0 if no_errors else pick(scale_factor_error, j, base.scale_factor_error),
+                    0.0 if no_errors else pick(bias, j, base.bias_m),
+                    pick(noise, j, base.noise_std_m))
+
     def site(self, reference_points: dict[str, tuple[float, ...]] | None = None) -> Site:
         return Site(
             anchors=dict(self.anchors),
@@ -132,8 +153,44 @@ class Simulation:
                                          extra={"noise_std_m": e.noise_std_m}) for (g, a), e in self.errors.items()],
             extra={"method": "injected by uwb simulate"})
 
+    def write_log(self, path: str, fmt: "RangeLogFormat") -> None:
+        """The range log alone, CSV (site anchor order) or MCAP, to a path or ``-``."""
+        from uwbcli.io.rangelog import write_range_log
 
-def layout_anchors(count: int, layout: str = "paper", size: tuple[float, float] = (10.0, 8.0),
+        write_range_log(self.epochs, path, fmt, self.site.anchor_ids if fmt == "csv" else None)
+
+    def write_files(self, out_dir: str, mode: SimMode, log_formats: LogFormats = "both") -> list[str]:
+        """site.json, the log (``walk`` or ``calibration`` .mcap / .csv), truth.csv, path.csv (walk) and
+        errors.json into ``out_dir`` (created); returns the names written, in order."""
+        import os
+
+        from uwbcli.io.calibration_file import write_calibration
+        from uwbcli.io.site import write_site
+        from uwbcli.io.truth import write_path_csv, write_truth_csv
+
+        try:
+            os.makedirs(out_dir, exist_ok=True)
+        except OSError as err:
+            raise UwbError(f"cannot create the folder: {err.strerror}", source=out_dir) from None
+        written: list[str] = []
+
+        def target(name: str) -> str:
+            written.append(name)
+            return os.path.join(out_dir, name)
+
+        write_site(self.site, target("site.json"))
+        formats: tuple[RangeLogFormat, ...] = ("mcap", "csv") if log_formats == "both" else (log_formats,)
+        for fmt in formats:
+            self.write_log(target(f"{mode}.{fmt}"), fmt)
+        multi_tag = len(set(self.truth_tag)) > 1
+        write_truth_csv(target("truth.csv"), self.truth_t, self.truth_xyz, self.truth_tag if multi_tag else None)
+        if mode == "walk":
+            write_path_csv(target("path.csv"), self.path_xy)
+        write_calibration(self.errors_table(), target("errors.json"))
+        return written
+
+
+def layout_anchors(count: int, layout: Layout = "paper", size: tuple[float, float] = (10.0, 8.0),
                    height: float | None = None) -> dict[str, tuple[float, ...]]:
     """Anchor positions: ``paper`` (3 anchors as above, more on the room's edges), ``corners``, ``circle``."""
     w, h = size

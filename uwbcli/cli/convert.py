@@ -23,33 +23,18 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
       uwb convert walk.mcap -o walk.csv
       awk -F, 'NR==1 || $3 < 5' walk.csv | uwb convert - -o near-A0.mcap
     """
-    from uwbcli.io.rangelog import (CsvRangeLogWriter, RangeLogInfo, mcap_range_log_writer,
-                                    read_range_log)
+    from uwbcli.io.rangelog import RangeLogInfo, csv_anchor_columns, read_range_log, write_range_log
     from uwbcli.io.site import read_site
-    from uwbcli.io.streams import open_binary_output, open_text_output
 
     out_format = choose_format(output, fmt, default="csv")
     info = RangeLogInfo(log_path)
     epochs = read_range_log(log_path, info)
-    count = 0
     if out_format == "mcap":
-        with open_binary_output(output) as stream, mcap_range_log_writer(stream) as writer:
-            for epoch in epochs:
-                writer.write(epoch)
-                count += 1
+        count = write_range_log(epochs, output, "mcap")
     else:
         buffered = list(epochs)  # CSV needs every anchor column in its header
-        count = len(buffered)
-        if site_path:
-            anchors = read_site(site_path).anchor_ids
-            seen = {a for e in buffered for a in e.ranges}
-            anchors += sorted(seen - set(anchors))
-        else:
-            anchors = info.anchors or list(dict.fromkeys(a for e in buffered for a in e.ranges))
-        with open_text_output(output) as out:
-            writer = CsvRangeLogWriter(out, anchors, with_point=any(e.point for e in buffered),
-                                       with_raw=any(e.raw for e in buffered))
-            for epoch in buffered:
-                writer.write(epoch)
+        site_anchors = read_site(site_path).anchor_ids if site_path else None
+        columns = csv_anchor_columns(buffered, site_anchors, info.anchors)
+        count = write_range_log(buffered, output, "csv", columns)
     note = " (input was cut short: kept every complete chunk)" if info.mcap.truncated else ""
     log(f"uwb convert: {count} epochs {info.format} -> {out_format}{note}")

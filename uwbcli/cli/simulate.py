@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-import os
+from typing import get_args
 
 import click
 
 from uwbcli.cli.common import log
-from uwbcli.errors import UwbError
+from uwbcli.simulate import Layout, LogFormats, SimMode
 
 
 def _floats(text: str | None, name: str) -> list[float] | None:
@@ -23,13 +23,13 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.command("simulate")
 @click.option("--out-dir", "-d", default="sim", show_default=True, metavar="DIR",
               help="Folder for site.json, the log, truth.csv, path.csv and errors.json.")
-@click.option("--mode", type=click.Choice(["walk", "calibration"]), default="walk", show_default=True,
+@click.option("--mode", type=click.Choice(get_args(SimMode)), default="walk", show_default=True,
               help="walk: the paper's walking test; calibration: reference-point sessions (section 4.1).")
-@click.option("--log-format", type=click.Choice(["mcap", "csv", "both"]), default="both", show_default=True)
+@click.option("--log-format", type=click.Choice(get_args(LogFormats)), default="both", show_default=True)
 @click.option("-o", "--output", default=None, metavar="LOG",
               help="Write only the range log here (- for stdout; format from --log-format, csv or mcap).")
 @click.option("--anchors", "anchor_count", type=click.IntRange(3, 64), default=3, show_default=True)
-@click.option("--layout", type=click.Choice(["paper", "corners", "circle"]), default="paper", show_default=True)
+@click.option("--layout", type=click.Choice(get_args(Layout)), default="paper", show_default=True)
 @click.option("--room", nargs=2, type=float, default=(10.0, 8.0), show_default=True, metavar="W H",
               help="Room size in metres (anchor layout and loop).")
 @click.option("--anchor-height", type=float, default=None, help="Give anchors z (m): a 3D site.")
@@ -58,7 +58,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--start", "start_s", type=float, default=None, metavar="T",
               help="Time of the first epoch, Unix seconds [default: 1765584000, 2025-12-13 00:00 UTC]; e.g. to "
                    "put a calibration session before a walk.")
-def command(out_dir: str, mode: str, log_format: str, output: str | None, anchor_count: int, layout: str,
+def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | None, anchor_count: int, layout: Layout,
             room: tuple[float, float], anchor_height: float | None, tag_height: float | None, tag_count: int,
             rate: float, duration: float, speed: float, noise: str | None, sf_text: str | None,
             bias_text: str | None, no_errors: bool, nlos_rate: float, nlos_mean: float, dropout: float,
@@ -77,7 +77,7 @@ def command(out_dir: str, mode: str, log_format: str, output: str | None, anchor
       uwb simulate -d cal --mode calibration --points 10 --epochs-per-point 70
       uwb simulate --anchors 4 --layout corners --nlos-rate 0.03 --seed 7 -o - --log-format csv
     """
-    from uwbcli.simulate import ChannelErrors, Scenario, layout_anchors, simulate_calibration, simulate_walk
+    from uwbcli.simulate import Scenario, layout_anchors, simulate_calibration, simulate_walk
 
     anchors = layout_anchors(anchor_count, layout, room, anchor_height)
     if anchor_height is not None and tag_height is None:
@@ -100,61 +100,12 @@ def command(out_dir: str, mode: str, log_format: str, output: str | None, anchor
         if values is not None and len(values) not in (1, anchor_count):
             raise click.BadParameter(f"give 1 or {anchor_count} values, got {len(values)}", param_hint=name)
     if noise_list or sf_list or bias_list or no_errors:
-        for tag in tags:
-            for j, a in enumerate(anchors):
-                base = scn.channel_errors(tag, a)
-                pick = (lambda vals, default: default if vals is None else vals[j % len(vals)])
-                scn.errors[(tag, a)] = ChannelErrors(
-                    0.0 if no_errors else pick(sf_list, base.scale_factor_error),
-                    0.0 if no_errors else pick(bias_list, base.bias_m),
-                    pick(noise_list, base.noise_std_m))
+        scn.override_errors(noise_list, sf_list, bias_list, no_errors)
 
     sim = simulate_walk(scn) if mode == "walk" else simulate_calibration(scn, points, epochs_per_point)
-    stem = "walk" if mode == "walk" else "calibration"
     if output is not None:
-        fmt = "csv" if log_format == "csv" else "mcap"
-        _write_log(sim, output, fmt)
+        sim.write_log(output, "csv" if log_format == "csv" else "mcap")
         log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}, seed {seed}) -> {output}")
         return
-    _write_all(sim, out_dir, stem, log_format, mode)
-
-
-def _write_log(sim, path: str, fmt: str) -> None:
-    from uwbcli.io.rangelog import CsvRangeLogWriter, mcap_range_log_writer
-    from uwbcli.io.streams import open_binary_output, open_text_output
-
-    if fmt == "csv":
-        with open_text_output(path) as out:
-            writer = CsvRangeLogWriter(out, sim.site.anchor_ids, with_point=any(e.point for e in sim.epochs))
-            for epoch in sim.epochs:
-                writer.write(epoch)
-    else:
-        with open_binary_output(path) as stream, mcap_range_log_writer(stream) as writer:
-            for epoch in sim.epochs:
-                writer.write(epoch)
-
-
-def _write_all(sim, out_dir: str, stem: str, log_format: str, mode: str) -> None:
-    from uwbcli.io.calibration_file import write_calibration
-    from uwbcli.io.site import write_site
-    from uwbcli.io.truth import write_path_csv, write_truth_csv
-
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-    except OSError as err:
-        raise UwbError(f"cannot create the folder: {err.strerror}", source=out_dir) from None
-    written = []
-
-    def target(name: str) -> str:
-        written.append(name)
-        return os.path.join(out_dir, name)
-
-    write_site(sim.site, target("site.json"))
-    for fmt in (("mcap", "csv") if log_format == "both" else (log_format,)):
-        _write_log(sim, target(f"{stem}.{fmt}"), fmt)
-    multi_tag = len(set(sim.truth_tag)) > 1
-    write_truth_csv(target("truth.csv"), sim.truth_t, sim.truth_xyz, sim.truth_tag if multi_tag else None)
-    if mode == "walk":
-        write_path_csv(target("path.csv"), sim.path_xy)
-    write_calibration(sim.errors_table(), target("errors.json"))
+    written = sim.write_files(out_dir, mode, log_format)
     log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}) -> {out_dir}/: {', '.join(written)}")

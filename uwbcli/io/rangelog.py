@@ -14,15 +14,18 @@ import io
 import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, BinaryIO, Iterable, Iterator
+from typing import IO, BinaryIO, Iterable, Iterator, Literal, Sequence
 
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TOPIC_RANGES
-from uwbcli.io.streams import display_name, is_mcap, open_binary_input
+from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
 from uwbcli.model import Epoch, RangeTable
 
 RESERVED_COLUMNS = ("t", "tag", "point", "raw")
+
+# The two range-log formats (either is accepted wherever a range log is read)
+RangeLogFormat = Literal["csv", "mcap"]
 
 
 @dataclass
@@ -217,3 +220,38 @@ def mcap_range_log_writer(stream: BinaryIO) -> Iterator[McapRangeLogWriter]:
         yield writer
     finally:
         writer.finish()
+
+
+def csv_anchor_columns(epochs: Sequence[Epoch], site_anchors: Sequence[str] | None = None,
+                       header_anchors: Sequence[str] | None = None) -> list[str]:
+    """The anchor columns of a CSV written from ``epochs``: the site's order (then any other anchor, sorted)
+    when a site is given, else ``header_anchors`` (a CSV input's columns), else the order anchors first
+    appear."""
+    if site_anchors is not None:
+        seen = {a for e in epochs for a in e.ranges}
+        return list(site_anchors) + sorted(seen - set(site_anchors))
+    if header_anchors:
+        return list(header_anchors)
+    return list(dict.fromkeys(a for e in epochs for a in e.ranges))
+
+
+def write_range_log(epochs: Iterable[Epoch], path: str, fmt: RangeLogFormat,
+                    anchors: Sequence[str] | None = None) -> int:
+    """Write epochs to ``path`` (or ``-``) as MCAP (streamed) or CSV (read whole: the header needs every
+    anchor column; ``anchors`` or :func:`csv_anchor_columns`; point and raw columns when any epoch has
+    them). Returns how many epochs were written."""
+    count = 0
+    if fmt == "mcap":
+        with open_binary_output(path) as stream, mcap_range_log_writer(stream) as writer:
+            for epoch in epochs:
+                writer.write(epoch)
+                count += 1
+        return count
+    buffered = list(epochs)
+    columns = list(anchors) if anchors is not None else csv_anchor_columns(buffered)
+    with open_text_output(path) as out:
+        csv_writer = CsvRangeLogWriter(out, columns, with_point=any(e.point for e in buffered),
+                                       with_raw=any(e.raw for e in buffered))
+        for epoch in buffered:
+            csv_writer.write(epoch)
+    return len(buffered)
