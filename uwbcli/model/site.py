@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Iterable
 
+from uwbcli.errors import UwbError
+
 if TYPE_CHECKING:  # numpy is imported lazily so that `uwb --help` stays fast
     import numpy as np
 
@@ -37,3 +39,35 @@ class Site:
     def anchor_xy(self, ids: Iterable[str] | None = None) -> "np.ndarray":
         """Horizontal anchor coordinates, (m, 2)."""
         return self.anchor_array(ids)[:, :2]
+
+    # -- checks every stage makes against a site (one home for their messages) ---------------------------
+    def resolve_tag_height(self, given: float | None = None, source: str | None = None) -> float | None:
+        """The tag height to reduce 3D ranges with: ``given`` (``--tag-height``), else the site's; None for
+        a 2D site. A 3D site with neither, or a height given for a 2D site, is a :class:`UwbError`."""
+        if self.dim == 3:
+            h = given if given is not None else self.tag_height
+            if h is None:
+                raise UwbError("the site's anchors have z but no tag height is known: "
+                               "add \"tag_height\" to the site file or pass --tag-height", source=source)
+            return float(h)
+        if given is not None:
+            raise UwbError("a tag height needs anchors with z (the site's anchors are 2D)", field="--tag-height")
+        return None
+
+    def unknown_anchor(self, anchor: str) -> UwbError:
+        """The error for a range to an anchor the site does not have (one epoch's view)."""
+        return UwbError(f"a range to anchor {anchor!r}, which the site does not have "
+                        f"(site anchors: {', '.join(self.anchor_ids)})")
+
+    def check_anchor(self, anchor: str) -> None:
+        """Raise :meth:`unknown_anchor` unless the site has ``anchor``."""
+        if anchor not in self.anchors:
+            raise self.unknown_anchor(anchor)
+
+    def check_anchors(self, anchors: Iterable[str], source: str | None = None) -> None:
+        """A whole log's view: raise a :class:`UwbError` naming every anchor of ``anchors`` (in order) that
+        the site does not define."""
+        unknown = [a for a in anchors if a not in self.anchors]
+        if unknown:
+            raise UwbError(f"the log has ranges to anchor(s) {', '.join(unknown)} that the site does not "
+                           f"define (site anchors: {', '.join(self.anchor_ids)})", source=source)
