@@ -25,48 +25,37 @@ _DEVICE_FIELDS: dict[str, Any] = {
     "description": "The device's own fields for this report (TREK1000: mask, seq, nranges, tick, ...)",
     "additionalProperties": True,
 }
+_RANGES_FIELD: dict[str, Any] = {"type": "object", "additionalProperties": {"type": "number"}}
 
-RANGES_SCHEMA: dict[str, Any] = {
-    "title": RANGES_SCHEMA_NAME,
-    "description": "One ranging epoch of one tag: ranges in metres to each anchor that answered",
-    "type": "object",
-    "properties": {
-        "t": {"type": "number", "description": "epoch time, seconds (device or host clock)"},
-        "tag": {"type": "string"},
-        "point": {"type": "string", "description": "surveyed reference point the tag stood on"},
-        "ranges": {"type": "object", "additionalProperties": {"type": "number"}},
-        "raw": {"type": "string", "description": "the device line(s) this epoch was parsed from"},
-        "device": _DEVICE_FIELDS,
-    },
-    "required": ["t", "tag", "ranges"],
-}
 
-ANCHOR_RANGES_SCHEMA: dict[str, Any] = {
-    "title": ANCHOR_RANGES_SCHEMA_NAME,
-    "description": "Anchor-anchor ranges in metres, keyed 'A0-A1'",
-    "type": "object",
-    "properties": {
-        "t": {"type": "number"},
-        "ranges": {"type": "object", "additionalProperties": {"type": "number"}},
-        "raw": {"type": "string"},
-        "device": _DEVICE_FIELDS,
-    },
-    "required": ["t", "ranges"],
-}
+def _object_schema(title: str, description: str, properties: dict[str, Any], required: list[str]) -> dict[str, Any]:
+    return {"title": title, "description": description, "type": "object", "properties": properties,
+            "required": required}
 
-RAW_RANGES_SCHEMA: dict[str, Any] = {
-    "title": RAW_RANGES_SCHEMA_NAME,
-    "description": "One report of one tag's raw (not bias-corrected) ranges in metres, e.g. TREK1000 `mr`",
-    "type": "object",
-    "properties": {
-        "t": {"type": "number", "description": "report time, seconds (same base as /uwb/ranges)"},
-        "tag": {"type": "string"},
-        "ranges": {"type": "object", "additionalProperties": {"type": "number"}},
-        "raw": {"type": "string", "description": "the device line(s) this report was parsed from"},
-        "device": _DEVICE_FIELDS,
-    },
-    "required": ["t", "tag", "ranges"],
-}
+
+RANGES_SCHEMA = _object_schema(
+    RANGES_SCHEMA_NAME, "One ranging epoch of one tag: ranges in metres to each anchor that answered",
+    {"t": {"type": "number", "description": "epoch time, seconds (device or host clock)"},
+     "tag": {"type": "string"},
+     "point": {"type": "string", "description": "surveyed reference point the tag stood on"},
+     "ranges": _RANGES_FIELD,
+     "raw": {"type": "string", "description": "the device line(s) this epoch was parsed from"},
+     "device": _DEVICE_FIELDS},
+    ["t", "tag", "ranges"])
+
+ANCHOR_RANGES_SCHEMA = _object_schema(
+    ANCHOR_RANGES_SCHEMA_NAME, "Anchor-anchor ranges in metres, keyed 'A0-A1'",
+    {"t": {"type": "number"}, "ranges": _RANGES_FIELD, "raw": {"type": "string"}, "device": _DEVICE_FIELDS},
+    ["t", "ranges"])
+
+RAW_RANGES_SCHEMA = _object_schema(
+    RAW_RANGES_SCHEMA_NAME, "One report of one tag's raw (not bias-corrected) ranges in metres, e.g. TREK1000 `mr`",
+    {"t": {"type": "number", "description": "report time, seconds (same base as /uwb/ranges)"},
+     "tag": {"type": "string"},
+     "ranges": _RANGES_FIELD,
+     "raw": {"type": "string", "description": "the device line(s) this report was parsed from"},
+     "device": _DEVICE_FIELDS},
+    ["t", "tag", "ranges"])
 
 TRACK_SCHEMA: dict[str, Any] = {
     "title": TRACK_SCHEMA_NAME,

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import re
 from collections import Counter
-from typing import Iterator
+from typing import Callable, Iterable, Iterator
 
 from uwbcli.io.devices.framing import MAX_LINE, LineFramer, decode_line
 from uwbcli.io.devices.records import WARNING, DeviceLine, Record
@@ -36,22 +37,20 @@ class LineParser:
         self.counters["overlong_lines"] = self.framer.overlong
 
     def finish(self) -> Iterator[Record]:
-        tail = self.framer.flush()
-        if tail:
-            self.counters["truncated"] += 1
-            self.counters["bad_lines"] += 1
-            yield DeviceLine(decode_line(tail), "truncated", WARNING, bad=True,
-                             extra={"note": "end of input inside a line"})
+        yield from self._cut_tail("end of input inside a line")
         yield from self._safe(self.flush_pending)
 
     def reopen(self) -> Iterator[Record]:
+        yield from self._cut_tail("port lost inside a line")
+        self._first_line = True
+
+    def _cut_tail(self, note: str) -> Iterator[Record]:
+        """The partial line the framer holds, if any, as a truncated line (counted)."""
         tail = self.framer.flush()
         if tail:
             self.counters["truncated"] += 1
             self.counters["bad_lines"] += 1
-            yield DeviceLine(decode_line(tail), "truncated", WARNING, bad=True,
-                             extra={"note": "port lost inside a line"})
-        self._first_line = True
+            yield DeviceLine(decode_line(tail), "truncated", WARNING, bad=True, extra={"note": note})
 
     # -- per line --------------------------------------------------------------------------------------
     def _line(self, raw: bytes) -> Iterator[Record]:
@@ -70,7 +69,7 @@ class LineParser:
             records = [DeviceLine(text, "parser_error", WARNING, bad=True, extra={"error": repr(err)})]
         yield from records
 
-    def _safe(self, fn) -> Iterator[Record]:  # type: ignore[no-untyped-def]
+    def _safe(self, fn: Callable[[], Iterable[Record]]) -> Iterator[Record]:
         try:
             records = list(fn())
         except Exception as err:
@@ -93,6 +92,16 @@ class LineParser:
         self.counters["unknown_lines"] += 1
         self.counters["bad_lines"] += 1
         return DeviceLine(text, "unknown", WARNING, bad=True)
+
+    @staticmethod
+    def split_reports(start: re.Pattern[str], text: str) -> tuple[str, list[str]] | None:
+        """A line cut where ``start`` matches (where a report begins: a merged line holds several): the text
+        before the first report and each report's piece; None when no report begins in the line."""
+        starts = [m.start() for m in start.finditer(text)]
+        if not starts:
+            return None
+        bounds = starts + [len(text)]
+        return text[: starts[0]], [text[a:b] for a, b in zip(bounds, bounds[1:])]
 
     def parse_line(self, text: str, first: bool) -> Iterator[Record]:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -56,16 +56,15 @@ class Dwm1001Parser(LineParser):
         self._index = 0
 
     def parse_line(self, text: str, first: bool) -> Iterator[Record]:
-        starts = [m.start() for m in _DIST.finditer(text)]
-        if not starts:
+        split = self.split_reports(_DIST, text)
+        if split is None:
             yield self._other(text, first)
             return
-        head = text[: starts[0]]
+        head, pieces = split
         if head.strip() and not head.strip().startswith("dwm>"):
             self.counters["garbage_bytes"] += len(head)
-        bounds = starts + [len(text)]
-        for a, b in zip(bounds, bounds[1:]):
-            yield self._dist(text[a:b].strip(), first)
+        for piece in pieces:
+            yield self._dist(piece.strip(), first)
 
     def _other(self, text: str, first: bool) -> DeviceLine:
         s = text.strip()

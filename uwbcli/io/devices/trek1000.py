@@ -133,20 +133,19 @@ class Trek1000Parser(LineParser):
 
     # -- lines -----------------------------------------------------------------------------------------
     def parse_line(self, text: str, first: bool) -> Iterator[Record]:
-        starts = [m.start() for m in _START.finditer(text)]
-        if not starts:
+        split = self.split_reports(_START, text)
+        if split is None:
             yield self._other(text, first)
             return
-        prefix = text[: starts[0]]
+        prefix, pieces = split
         if prefix.strip():
             self.counters["garbage_bytes"] += len(_ESCAPED.sub("?", prefix))  # \xNN was one byte
             if first:
                 yield self.reject(prefix, "truncated", first, note="cut line before a report")
             else:
                 yield DeviceLine(prefix, "garbage", WARNING, extra={"note": "bytes skipped before a report"})
-        bounds = starts + [len(text)]
-        for i, (a, b) in enumerate(zip(bounds, bounds[1:])):
-            yield from self._report(text[a:b].rstrip("\r\n"), first and i == 0 and not prefix.strip())
+        for i, piece in enumerate(pieces):
+            yield from self._report(piece.rstrip("\r\n"), first and i == 0 and not prefix.strip())
 
     def _other(self, text: str, first: bool) -> DeviceLine:
         for reason, pattern, level, meaning in KNOWN_LINES:
