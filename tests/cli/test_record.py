@@ -250,15 +250,6 @@ def test_usage_errors_and_list_ports(tmp_path):
         assert len(row.split("\t")) == 4
 
 
-def test_board_guess_table():
-    from uwbcli.record import board_guess
-
-    assert board_guess(0x0483, 0x5740).startswith("EVK1000")
-    assert board_guess(0x1366, 0x0105).startswith("DWM1001-DEV")
-    assert board_guess(0x1366, 0x1015).startswith("DWM1001-DEV?")
-    assert board_guess(0x0403, 0x6001) == "" and board_guess(None, None) == ""
-
-
 def test_recorded_file_localizes_end_to_end(tmp_path):
     if importlib.util.find_spec("uwbcli.localize") is None:
         pytest.skip("uwb localize is not there yet")

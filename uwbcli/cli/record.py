@@ -6,13 +6,16 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, get_args
+from typing import TYPE_CHECKING, Any, get_args
 
 import click
 
 from uwbcli.cli.common import log, output_option
 from uwbcli.errors import UwbError
 from uwbcli.record.inputs import FormatChoice
+
+if TYPE_CHECKING:
+    from uwbcli.record import Status
 
 PLAIN_STATUS_EVERY_S = 5.0
 
@@ -46,7 +49,7 @@ class StatusView:
                              redirect_stdout=False, redirect_stderr=False)
             self.live.start()
 
-    def __call__(self, status: Any) -> None:
+    def __call__(self, status: Status) -> None:
         if not self.enabled:
             return
         line = status.line(self.source)

@@ -33,7 +33,7 @@ class RangeLogInfo:
     """What a read found besides epochs: the format, MCAP metadata and truncation, CSV anchor columns."""
 
     source: str
-    format: str = ""
+    format: RangeLogFormat | Literal[""] = ""  # "" until the read has begun
     anchors: list[str] = field(default_factory=list)
     mcap: McapReadState = field(default_factory=McapReadState)
     other_topics: dict[str, int] = field(default_factory=dict)
