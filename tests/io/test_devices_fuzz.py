@@ -73,7 +73,7 @@ def test_detect_never_raises(data):
 def test_format_then_parse_round_trips(ranges, nranges, seq, tick, role, tag, anchor):
     line = format_report("mc", ranges, nranges=nranges, seq=seq, tick=tick, role=role, tag=tag, anchor=anchor)
     p = make_parser("trek1000")
-    p._first_line = False
+    p.starts_at_line_start()
     (r,) = [x for x in p.feed(line) if isinstance(x, TagRanges)]
     expect = {f"A{k}": v / 1000 for k, v in enumerate(ranges) if v is not None and v < 0x80000000}
     assert r.ranges == expect and r.tag == f"T{tag}" and r.device["seq"] == seq and r.device["tick_ms"] == tick

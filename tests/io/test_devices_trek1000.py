@@ -19,7 +19,7 @@ MA = b"ma 0e 00000000 000006d9 0000069c 0000026b 6cbd 51 00a0641e a0:0\r\n"
 def parse(data: bytes, parser: Trek1000Parser | None = None, first_ok: bool = True) -> list:
     p = parser or Trek1000Parser()
     if first_ok:
-        p._first_line = False  # these inputs do not start mid-line
+        p.starts_at_line_start()  # these inputs do not start mid-line
     return [*p.feed(data), *p.finish()]
 
 
@@ -67,11 +67,11 @@ def test_split_anywhere_gives_the_same_records():
     whole = parse(stream)
     for cut in range(1, len(stream)):
         p = Trek1000Parser()
-        p._first_line = False
+        p.starts_at_line_start()
         pieces = [*p.feed(stream[:cut]), *p.feed(b""), *p.feed(stream[cut:]), *p.finish()]
         assert pieces == whole, cut
     byte_by_byte = Trek1000Parser()
-    byte_by_byte._first_line = False
+    byte_by_byte.starts_at_line_start()
     got = [r for i in range(len(stream)) for r in byte_by_byte.feed(stream[i:i + 1])]
     assert got == whole
 
@@ -89,7 +89,7 @@ def test_first_line_truncated_garbage_and_stray_lines_are_counted_not_fatal():
 
 def test_malformed_and_partial_tail():
     p = Trek1000Parser()
-    p._first_line = False
+    p.starts_at_line_start()
     records = [*p.feed(MC[:40] + b"\r\n" + MC + MC[:20]), *p.finish()]
     reasons = [r.reason for r in records if isinstance(r, DeviceLine)]
     assert reasons == ["malformed", "truncated"]
@@ -122,7 +122,7 @@ def test_merged_lines_are_split():
 
 def test_seq_gaps_wrap_and_duplicates():
     p = Trek1000Parser()
-    p._first_line = False
+    p.starts_at_line_start()
     seqs = [0xFD, 0xFE, 0xFF, 0x00, 0x03, 0x03, 0x04]
     data = b"".join(format_report("mc", [1, 2, 3, 4], nranges=i + 10, seq=s, tick=1000 + 100 * i)
                     for i, s in enumerate(seqs))
@@ -139,7 +139,7 @@ def test_seq_gaps_wrap_and_duplicates():
 
 def test_board_reset_is_counted_and_time_keeps_going():
     p = Trek1000Parser(start=100.0)
-    p._first_line = False
+    p.starts_at_line_start()
     before = b"".join(format_report("mc", [1, 2, 3, 4], nranges=0x2000 + i, seq=0x40 + i, tick=50_000 + 100 * i)
                       for i in range(5))
     after = b"".join(format_report("mc", [1, 2, 3, 4], nranges=i, seq=i, tick=300 + 100 * i) for i in range(5))

@@ -40,6 +40,11 @@ class LineParser:
         yield from self._cut_tail("end of input inside a line")
         yield from self._safe(self.flush_pending)
 
+    def starts_at_line_start(self) -> None:
+        """Say the stream begins at a line start (not a port opened mid-line): its first line is judged
+        like any other instead of being expected to be cut."""
+        self._first_line = False
+
     def reopen(self) -> Iterator[Record]:
         yield from self._cut_tail("port lost inside a line")
         self._first_line = True
