@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from typing import Any, Iterator, Literal, Sequence
 
 from uwbcli.io.devices.base import LineParser, SeqTracker
 from uwbcli.io.devices.records import INFO, WARNING, AnchorRanges, DeviceLine, Record, TagRanges
@@ -37,7 +37,7 @@ class Layout:
     """One report type: what it carries and how the firmware prints it."""
 
     mid: str
-    kind: str  # "ranges" | "raw_ranges" | "anchor_ranges"
+    kind: Literal["ranges", "raw_ranges", "anchor_ranges"]
     description: str
     printf: str
     debug: tuple[tuple[str, int], ...]  # DEBUG field split: (name, hex digits), in print order
@@ -133,20 +133,19 @@ class Trek1000Parser(LineParser):
 
     # -- lines -----------------------------------------------------------------------------------------
     def parse_line(self, text: str, first: bool) -> Iterator[Record]:
-        starts = [m.start() for m in _START.finditer(text)]
-        if not starts:
+        split = self.split_reports(_START, text)
+        if split is None:
             yield self._other(text, first)
             return
-        prefix = text[: starts[0]]
+        prefix, pieces = split
         if prefix.strip():
             self.counters["garbage_bytes"] += len(_ESCAPED.sub("?", prefix))  # \xNN was one byte
             if first:
                 yield self.reject(prefix, "truncated", first, note="cut line before a report")
             else:
                 yield DeviceLine(prefix, "garbage", WARNING, extra={"note": "bytes skipped before a report"})
-        bounds = starts + [len(text)]
-        for i, (a, b) in enumerate(zip(bounds, bounds[1:])):
-            yield from self._report(text[a:b].rstrip("\r\n"), first and i == 0 and not prefix.strip())
+        for i, piece in enumerate(pieces):
+            yield from self._report(piece.rstrip("\r\n"), first and i == 0 and not prefix.strip())
 
     def _other(self, text: str, first: bool) -> DeviceLine:
         for reason, pattern, level, meaning in KNOWN_LINES:
