@@ -25,15 +25,6 @@ robust_option = click.option(
     help="Model-free methods (and selfcal): robust loss against NLOS outliers; adds a `rejected` column.")
 
 
-def check_smooth(method: str, smooth: bool) -> None:
-    """--smooth with a method that is not a filter is a usage error."""
-    from uwbcli.localize import can_smooth
-
-    if smooth and not can_smooth(method):
-        raise click.UsageError(f"--smooth applies to the filter methods (ekf, ekf-ec, ekf-c, ckf, ckf-c), "
-                               f"not to {method}")
-
-
 @click.command("localize", epilog="""\b
 Examples:
   uwb localize walk.mcap --site site.json --algo ckf-c -o track.csv
@@ -78,61 +69,45 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     The batch method selfcal likewise reads the whole log (a file or -) before it writes a row.
     """
     from uwbcli.io.calibration_file import read_calibration
-    import numpy as np
-
-    from uwbcli.io.rangelog import RangeLogInfo, load_range_table, read_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import open_binary_output, open_text_output
     from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
-    from uwbcli.localize import Localizer, localize_as_available, localize_chunks, localize_table, method_class
+    from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError
 
     site = read_site(site_path)
     calibration = read_calibration(calibration_path) if calibration_path else None
     tuning = Tuning(range_sigma_m=range_sigma, accel_psd=accel_psd, bias_prior_m=bias_prior,
                     bias_sigma_m=bias_sigma, bias_walk=bias_walk, velocity_sigma_mps=velocity_sigma,
                     gate_sigma=gate, robust_loss=robust)
-    check_smooth(method, smooth)
-    loc = Localizer(site, method, tuning, calibration, tag_height, history=False)  # rows only: flat memory
+    try:
+        loc = LocalizeRun(site, method, tuning, calibration, tag_height, smooth=smooth,
+                          streaming=output == "-" or log_path == "-")
+    except SmoothNeedsFilterError as err:  # the library's rule, a usage error here (exit 2)
+        raise click.UsageError(err.message) from None
     fmt = choose_format(output, fmt)
-    offline = smooth or method_class(method).family == "batch"  # smoothing and selfcal need the whole log
-    live = (output == "-" or log_path == "-") and not offline
-    info = RangeLogInfo(log_path)
-    infos = [info]
+    live = loc.mode == "live"
     start = time.perf_counter()
 
-    def missing(channels) -> None:
-        for tag, anchor in channels:
+    def missing() -> None:
+        for tag, anchor in loc.new_missing_channels():
             warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
 
     def run(writer) -> None:
-        if live:  # each row out as soon as its epoch is done; what has already arrived goes in one chunk
-            for row in localize_as_available(read_range_log(log_path, info), loc):
-                missing(loc.new_missing_channels())
-                writer.write(row)
-        elif not offline:  # a file: the same numbers, a bounded chunk at a time, vectorised where it can be
-            for row in localize_chunks(read_range_log(log_path, info), loc):
-                missing(loc.new_missing_channels())
-                writer.write(row)
-        else:  # smoothing or a batch method: the whole log at once
-            table = load_range_table(log_path, infos=infos)
-            track = localize_table(table, site, method, tuning, calibration, tag_height, smooth=smooth)
-            missing(track.missing_channels)
-            loc.count = len(track)
-            loc.estimators = dict.fromkeys(track.data["tag"])
-            loc.fixes = int(np.isfinite(track.data["x"]).sum())
-            for row in track.rows():
-                writer.write(row)
+        for row in loc.rows(log_path):
+            missing()
+            writer.write(row)
+        missing()
         writer.finish()
 
     if fmt == "mcap":
         with open_binary_output(output) as stream:
-            run(McapTrackWriter(stream, site, loc.columns, loc.prepare.tag_height, 1.0 if live else None))
+            run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
     else:
         with open_text_output(output) as out:
             run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
-    info = infos[-1]
-    if info.mcap.truncated:
-        warn(f"{info.source} ended early (cut-off MCAP): used its {loc.count} complete epochs")
-    share = f" ({100.0 * loc.fixes / loc.count:.1f}%)" if loc.count else ""
-    log(f"uwb: localize {method}{'+rts' if smooth else ''}: {loc.count} epochs, {len(loc.estimators)} tag(s), {loc.fixes} fixes{share}, "
+    s = loc.summary
+    if s.truncated:
+        warn(f"{s.source} ended early (cut-off MCAP): used its {s.epochs} complete epochs")
+    share = f" ({100.0 * s.fix_share:.1f}%)" if s.fix_share is not None else ""
+    log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}, "
         f"{time.perf_counter() - start:.2f} s")

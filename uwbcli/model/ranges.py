@@ -73,21 +73,19 @@ class RangeTable:
         import numpy as np
 
         epochs = list(epochs)
-        if anchors is None:
-            seen: dict[str, None] = {}
-            for e in epochs:
-                for a in e.ranges:
-                    seen.setdefault(a, None)
-            anchor_ids = list(seen)
-        else:
-            anchor_ids = list(anchors)
+        anchor_ids = list(dict.fromkeys(a for e in epochs for a in e.ranges)) if anchors is None else list(anchors)
+        known = anchors is None  # every anchor of an epoch then has a column
         column = {a: j for j, a in enumerate(anchor_ids)}
-        ranges = np.full((len(epochs), len(anchor_ids)), np.nan)
-        for i, e in enumerate(epochs):
+        blank = [math.nan] * len(anchor_ids)
+        rows = []  # rows of floats made one array at once (not one numpy item assignment per range)
+        for e in epochs:
+            row = blank.copy()
             for a, r in e.ranges.items():
-                j = column.get(a)
+                j = column[a] if known else column.get(a)
                 if j is not None:
-                    ranges[i, j] = r
+                    row[j] = r
+            rows.append(row)
+        ranges = np.array(rows, dtype=float).reshape(len(epochs), len(anchor_ids))
         return cls(
             t=np.array([e.t for e in epochs], dtype=float),
             tags=[e.tag for e in epochs],

@@ -1,0 +1,87 @@
+"""Whole logs (or chunks of one) through each tag's estimator: ``run`` per tag, the rows back in input order.
+
+:func:`run_per_tag` is the one place where a multi-tag log is split by tag and its columns put back in the
+log's order; :func:`run_method` (what ``uwb bench`` times) and the chunked stream of :mod:`.run` use it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.localize.methods import check_smooth, estimator_columns, method_class
+from uwbcli.localize.ranges import PreparedRanges, prepare_ranges
+from uwbcli.model import CalibrationTable, RangeTable, Site, Track
+
+RunFn = Callable[[Estimator, np.ndarray, np.ndarray], dict[str, Any]]
+
+
+def _run(est: Estimator, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
+    return est.run(t, ranges)
+
+
+def _smooth_run(est: Estimator, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
+    from uwbcli.algorithms.smoother import smooth_run
+
+    return smooth_run(est, t, ranges)
+
+
+def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimator: Callable[[str], Estimator],
+                run: RunFn = _run) -> dict[str, Any]:
+    """Each tag's epochs (first-seen order) through ``run(estimator(tag), t, ranges)``; its output columns in
+    input order: numbers as float arrays, ``status`` a list. One tag: its columns as they come."""
+    groups = list(dict.fromkeys(tags))
+    if len(groups) == 1:
+        return run(estimator(groups[0]), t, ranges)
+    n = len(tags)
+    tag_of = np.array(tags, dtype=object)
+    data: dict[str, Any] = {}
+    for tag in groups:
+        rows = np.flatnonzero(tag_of == tag)
+        out = run(estimator(tag), t[rows], ranges[rows])
+        for c, values in out.items():
+            if c == "status":
+                status = data.setdefault(c, [""] * n)
+                for i, s in zip(rows.tolist(), values):
+                    status[i] = s
+            else:
+                data.setdefault(c, np.full(n, np.nan))[rows] = values
+    return data
+
+
+def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = None, smooth: bool = False) -> Track:
+    """One estimator per tag, each over its whole log with ``run``; results scattered back to input order.
+
+    ``smooth``: a filter's track is then its Rauch-Tung-Striebel smoothed one (same columns; offline, see
+    :mod:`uwbcli.algorithms.smoother`); a method that is not a filter is an error
+    (:class:`~uwbcli.localize.methods.SmoothNeedsFilterError`).
+    """
+    cls = method_class(method)
+    check_smooth(method, smooth)
+    estimators: list[Estimator] = []
+
+    def estimator(tag: str) -> Estimator:
+        estimators.append(cls(prepared.anchors_xy, tuning, prepared.anchor_ids))
+        return estimators[-1]
+
+    n = len(prepared.t)
+    out = run_per_tag(prepared.t, prepared.tags, prepared.ranges, estimator, _smooth_run if smooth else _run) \
+        if n else {}
+    columns = estimator_columns(estimators[0] if estimators else estimator(""))
+    data: dict[str, Any] = {}
+    for c in columns[2:]:  # the track's column order; a column the method left out is blank
+        default: Any = [""] * n if c == "status" else np.full(n, np.nan)
+        data[c] = out.get(c, default)
+    data["t"] = prepared.t
+    data["tag"] = list(prepared.tags)
+    return Track(columns, data, prepared.missing_channels)
+
+
+def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | None = None,
+                   calibration: CalibrationTable | None = None, tag_height: float | None = None,
+                   smooth: bool = False) -> Track:
+    """A whole range table at once (vectorised where the method allows); rows in the table's order.
+    ``smooth``: filters' tracks RTS-smoothed (see :func:`run_method`)."""
+    return run_method(prepare_ranges(table, site, calibration, tag_height), method, tuning, smooth)

@@ -1,0 +1,48 @@
+"""The localize stage's rules about a method name: its class, its track's columns, whether it can be smoothed."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from uwbcli.algorithms import METHOD_NAMES, REGISTRY
+from uwbcli.errors import UwbError
+
+if TYPE_CHECKING:
+    from uwbcli.algorithms import Estimator, Tuning
+    from uwbcli.model import Site
+
+BASE_COLUMNS = ["t", "tag", "x", "y"]  # every track starts with these (docs/formats.md), the method's own follow
+
+
+class SmoothNeedsFilterError(UwbError):
+    """``--smooth`` asked of a method that is not a filter (the CLI makes it a usage error, exit 2)."""
+
+
+def method_class(method: str) -> type[Estimator]:
+    try:
+        return REGISTRY[method]
+    except KeyError:
+        raise UwbError(f"unknown method {method!r} (known: {', '.join(METHOD_NAMES)})") from None
+
+
+def estimator_columns(est: Estimator) -> list[str]:
+    """The columns of a track an estimator gives: t, tag, x, y, then the estimator's own."""
+    return BASE_COLUMNS + est.columns
+
+
+def track_columns(method: str, site: Site, tuning: Tuning | None = None) -> list[str]:
+    """The columns of a track of ``method`` on ``site``: t, tag, x, y, then the method's own (``tuning`` can
+    add some: ``rejected`` with a robust loss)."""
+    return estimator_columns(method_class(method)(site.anchor_xy(), tuning, site.anchor_ids))
+
+
+def can_smooth(method: str) -> bool:
+    """Whether ``method`` keeps the per-epoch history a Rauch-Tung-Striebel smoother needs (the filters)."""
+    return method_class(method).family == "filter"
+
+
+def check_smooth(method: str, smooth: bool) -> None:
+    """The one rule of smoothing: only a filter can be smoothed (:class:`SmoothNeedsFilterError` otherwise)."""
+    if smooth and not can_smooth(method):
+        filters = ", ".join(n for n in METHOD_NAMES if can_smooth(n))
+        raise SmoothNeedsFilterError(f"--smooth applies to the filter methods ({filters}), not to {method}")

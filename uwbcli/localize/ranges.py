@@ -1,0 +1,105 @@
+"""Ranges as the estimators see them: in the site's anchor order (NaN = no range), compensated with the
+calibration table (Eq. 5) if one is given, then, when the anchors have z, reduced to horizontal ranges
+``r_h = sqrt(max(r^2 - (z_a - h)^2, 0))`` with the tag height h.
+
+A range to an anchor the site does not have is an error (:class:`UwbError` naming it): a log and a site that
+disagree are almost always the wrong site file. Channels the calibration table lacks pass through
+uncompensated and are listed in ``missing_channels``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+
+from uwbcli.errors import UwbError
+from uwbcli.model import CalibrationApplier, CalibrationTable, Epoch, RangeTable, Site, horizontal_ranges
+
+
+def resolve_tag_height(site: Site, tag_height: float | None = None) -> float | None:
+    """The tag height the horizontal reduction uses: the caller's, else the site's; None on a 2D site (where
+    a height is an error, as is a 3D site without one)."""
+    if site.dim == 3:
+        h = tag_height if tag_height is not None else site.tag_height
+        if h is None:
+            raise UwbError("the site's anchors have z but no tag height is known: "
+                           "add \"tag_height\" to the site file or pass --tag-height")
+        return float(h)
+    if tag_height is not None:
+        raise UwbError("a tag height needs anchors with z (the site's anchors are 2D)", field="--tag-height")
+    return None
+
+
+class RangePreparer:
+    """Site-ordered range arrays from epochs or tables: calibration (Eq. 5), then the horizontal reduction."""
+
+    def __init__(self, site: Site, calibration: CalibrationTable | None = None,
+                 tag_height: float | None = None) -> None:
+        self.site = site
+        self.anchor_ids = site.anchor_ids
+        self.anchors_xy = site.anchor_xy()
+        self._column = {a: j for j, a in enumerate(self.anchor_ids)}
+        self.applier = CalibrationApplier(calibration, self.anchor_ids) if calibration is not None else None
+        self.tag_height = resolve_tag_height(site, tag_height)
+        self.anchor_z: np.ndarray | None = site.anchor_array()[:, 2] if self.tag_height is not None else None
+
+    @property
+    def missing_channels(self) -> list[tuple[str, str]]:
+        """(tag, anchor) channels the calibration table has no entry for, in order of discovery."""
+        return list(self.applier.missing) if self.applier is not None else []
+
+    def column(self, anchor: str, ranged: bool = True) -> int | None:
+        """The site column of ``anchor``; an anchor the site lacks is an error when it has a range (``ranged``),
+        else None."""
+        j = self._column.get(anchor)
+        if j is None and ranged:
+            raise UwbError(f"a range to anchor {anchor!r}, which the site does not have "
+                           f"(site anchors: {', '.join(self.anchor_ids)})")
+        return j
+
+    def _finish(self, tag: str, r: np.ndarray) -> np.ndarray:
+        if self.applier is not None:
+            r = self.applier.apply(tag, r)  # Eq. 5, before the reduction
+        if self.anchor_z is not None:
+            r = horizontal_ranges(r, self.anchor_z, self.tag_height)  # type: ignore[arg-type]
+        return r
+
+    def epoch(self, epoch: Epoch) -> np.ndarray:
+        r = np.full(len(self.anchor_ids), np.nan)
+        for a, value in epoch.ranges.items():
+            r[self.column(a)] = value
+        return self._finish(epoch.tag, r)
+
+    def table(self, table: RangeTable) -> np.ndarray:
+        r = np.full((len(table), len(self.anchor_ids)), np.nan)
+        for k, a in enumerate(table.anchors):
+            j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
+            if j is not None:
+                r[:, j] = table.ranges[:, k]
+        tags = np.array(table.tags, dtype=object)
+        for tag in table.tag_ids():
+            rows = tags == tag
+            r[rows] = self._finish(tag, r[rows])
+        return r
+
+
+@dataclass
+class PreparedRanges:
+    """What an estimator's ``run`` needs, per tag: times and site-ordered horizontal ranges."""
+
+    anchor_ids: list[str]
+    anchors_xy: np.ndarray
+    t: np.ndarray
+    tags: list[str]
+    ranges: np.ndarray  # (n, m), calibrated and reduced
+    missing_channels: list[tuple[str, str]]
+    tag_height: float | None = None  # the height the ranges were reduced with (None: 2D site)
+
+
+def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable | None = None,
+                   tag_height: float | None = None) -> PreparedRanges:
+    """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it."""
+    prep = RangePreparer(site, calibration, tag_height)
+    ranges = prep.table(table)
+    return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
+                          ranges, prep.missing_channels, prep.tag_height)

@@ -1,0 +1,256 @@
+"""The localize stage's entry point, :class:`LocalizeRun`: a range log in, one track row per epoch out, and a
+:class:`LocalizeSummary` (epochs, tags, fixes, missing calibration channels) the library fills.
+
+Three ways through a log, the same rows each way (each tag's estimator carries on from one chunk to the next):
+
+- ``"chunked"`` (a file): a bounded chunk of epochs at a time through each tag's vectorised ``run``
+  (:func:`localize_chunks`); memory is bounded by the chunk, not the log;
+- ``"live"`` (a pipe in or out): a reader thread parses epochs into a queue and each round takes every epoch
+  parsed so far through the same chunks (:func:`localize_as_available`): a live board's epoch is written as
+  soon as it arrives, a whole file piped in goes at the chunked speed;
+- ``"offline"`` (``smooth``, or a batch method such as selfcal): the whole log is read first, then
+  :func:`~uwbcli.localize.batch.localize_table`.
+
+:class:`Localizer` is the streaming core (one estimator per tag, created at the tag's first epoch);
+:func:`localize_epochs` gives its rows one epoch at a time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import islice
+from typing import Any, Iterable, Iterator, Literal
+
+import numpy as np
+
+from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.localize.batch import localize_table, run_per_tag
+from uwbcli.localize.methods import check_smooth, method_class, track_columns
+from uwbcli.localize.ranges import RangePreparer
+from uwbcli.model import CalibrationTable, Epoch, RangeTable, Site, Track
+
+Mode = Literal["chunked", "live", "offline"]
+CHUNK = 4096  # epochs per vectorised run of the chunked and live paths
+
+
+class Localizer:
+    """Streaming localization of a multi-tag log: ``process(epoch)`` -> one output row (a dict)."""
+
+    def __init__(self, site: Site, method: str, tuning: Tuning | None = None,
+                 calibration: CalibrationTable | None = None, tag_height: float | None = None,
+                 history: bool = True) -> None:
+        self.method = method
+        self.history = history  # False: filters keep no per-epoch history (memory stays flat on long logs)
+        self.cls = method_class(method)
+        self.tuning = tuning or Tuning()
+        self.prepare = RangePreparer(site, calibration, tag_height)
+        self.estimators: dict[str, Estimator] = {}
+        self.columns = track_columns(method, site, self.tuning)
+        self.count = 0
+        self.fixes = 0
+        self._reported = 0
+
+    def estimator(self, tag: str) -> Estimator:
+        est = self.estimators.get(tag)
+        if est is None:
+            est = self.estimators[tag] = self.cls(self.prepare.anchors_xy, self.tuning, self.prepare.anchor_ids)
+            if not self.history and hasattr(est, "keep_history"):
+                est.keep_history = False
+        return est
+
+    def process(self, epoch: Epoch) -> dict[str, Any]:
+        ranges = self.prepare.epoch(epoch)
+        out = self.estimator(epoch.tag).step(epoch.t, ranges)
+        self._counted([out["x"]])
+        return {"t": epoch.t, "tag": epoch.tag, **out}
+
+    def _counted(self, x: list[float]) -> None:
+        self.count += len(x)
+        self.fixes += sum(1 for v in x if v == v)
+
+    @property
+    def missing_channels(self) -> list[tuple[str, str]]:
+        return self.prepare.missing_channels
+
+    def new_missing_channels(self) -> list[tuple[str, str]]:
+        """Channels found missing from the calibration table since the last call (warn once each)."""
+        missing = self.prepare.missing_channels
+        new = missing[self._reported:]
+        self._reported = len(missing)
+        return new
+
+
+def localize_chunks(epochs: Iterable[Epoch], loc: Localizer, chunk: int = CHUNK) -> Iterator[dict[str, Any]]:
+    """Rows in input order, as :meth:`Localizer.process` gives them, but a chunk of epochs at a time through each
+    tag's vectorised ``run`` (the tag's estimator carries on from one chunk to the next, so the rows are those
+    of one ``run`` over the whole log). Memory is bounded by the chunk, not the log."""
+    it = iter(epochs)
+    columns = loc.columns[2:]
+    keys = ["t", "tag"] + columns
+    while True:
+        block = list(islice(it, chunk))
+        if not block:
+            return
+        table = RangeTable.from_epochs(block)
+        out = run_per_tag(table.t, table.tags, loc.prepare.table(table), loc.estimator)
+        data = [out[c] if c == "status" else out[c].tolist() for c in columns]
+        loc._counted(data[0])
+        for values in zip(table.t.tolist(), table.tags, *data):
+            yield dict(zip(keys, values))
+
+
+class _ReaderFailed:
+    def __init__(self, error: BaseException) -> None:
+        self.error = error
+
+
+_END = object()
+
+
+def localize_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int = CHUNK
+                          ) -> Iterator[dict[str, Any]]:
+    """Rows in input order for a stream (stdin): a reader thread parses epochs into a queue, and each round
+    takes every epoch parsed so far (up to ``max_chunk``) through :func:`localize_chunks`. A live board's epoch
+    is thus localized and written as soon as it arrives, while a whole file piped in goes at the chunked,
+    vectorised speed; the rows are the same either way (each tag's estimator carries on across chunks).
+    An error while reading comes after the rows of every epoch read before it."""
+    import queue
+    import threading
+
+    pending: "queue.Queue[Any]" = queue.Queue(maxsize=4 * max_chunk)
+
+    def read() -> None:
+        try:
+            for epoch in epochs:
+                pending.put(epoch)
+        except BaseException as err:  # handed to the consumer, which raises it in its own thread
+            pending.put(_ReaderFailed(err))
+        else:
+            pending.put(_END)
+
+    threading.Thread(target=read, name="uwb-reader", daemon=True).start()
+    while True:
+        item = pending.get()
+        block: list[Epoch] = []
+        while isinstance(item, Epoch):
+            block.append(item)
+            if len(block) >= max_chunk:
+                item = None
+                break
+            try:
+                item = pending.get_nowait()
+            except queue.Empty:
+                item = None
+        if block:
+            yield from localize_chunks(block, loc, chunk=max_chunk)
+        if isinstance(item, _ReaderFailed):
+            raise item.error
+        if item is _END:
+            return
+
+
+def localize_epochs(epochs: Iterable[Epoch], site: Site, method: str, tuning: Tuning | None = None,
+                    calibration: CalibrationTable | None = None, tag_height: float | None = None
+                    ) -> Iterator[dict[str, Any]]:
+    """Rows (dicts with :func:`track_columns`) in input order, one per epoch, each as soon as it is done."""
+    loc = Localizer(site, method, tuning, calibration, tag_height)
+    for epoch in epochs:
+        yield loc.process(epoch)
+
+
+@dataclass
+class LocalizeSummary:
+    """What a localize run did, for its summary line: filled by :class:`LocalizeRun` as the rows go."""
+
+    method: str
+    smooth: bool
+    mode: Mode
+    epochs: int = 0
+    tags: list[str] = field(default_factory=list)
+    fixes: int = 0
+    missing_channels: list[tuple[str, str]] = field(default_factory=list)
+    source: str | None = None  # the log's display name, once it is being read
+    truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
+
+    @property
+    def name(self) -> str:
+        """The method as the summary names it: ``ckf-c``, or ``ckf-c+rts`` smoothed."""
+        return self.method + ("+rts" if self.smooth else "")
+
+    @property
+    def fix_share(self) -> float | None:
+        """Fixes per epoch (None without epochs)."""
+        return self.fixes / self.epochs if self.epochs else None
+
+
+class LocalizeRun:
+    """One ``uwb localize`` run: ``rows(log)`` yields the track rows (dicts with :attr:`columns`), each as soon
+    as it is done (``"offline"``: once the whole log is read); :attr:`summary` says what was done so far.
+
+    ``streaming``: the log comes from, or the rows go to, a pipe, so that rows should come out as epochs arrive
+    (mode ``"live"``; a file is ``"chunked"``). Smoothing and batch methods are ``"offline"`` either way. Every
+    check (method, smoothing, tag height) is made here, before any row.
+    """
+
+    def __init__(self, site: Site, method: str, tuning: Tuning | None = None,
+                 calibration: CalibrationTable | None = None, tag_height: float | None = None,
+                 smooth: bool = False, streaming: bool = False) -> None:
+        method_class(method)
+        check_smooth(method, smooth)
+        self._site, self._tuning, self._calibration, self._tag_height = site, tuning, calibration, tag_height
+        self._loc = Localizer(site, method, tuning, calibration, tag_height, history=False)  # flat memory
+        offline = smooth or method_class(method).family == "batch"  # smoothing and selfcal need the whole log
+        self.mode: Mode = "offline" if offline else "live" if streaming else "chunked"
+        self._track: Track | None = None
+        self._reported = 0
+        self._info: Any = None
+        self._summary = LocalizeSummary(method, smooth, self.mode)
+
+    @property
+    def columns(self) -> list[str]:
+        return self._loc.columns
+
+    @property
+    def tag_height(self) -> float | None:
+        """The tag height the ranges are reduced with (None on a 2D site)."""
+        return self._loc.prepare.tag_height
+
+    def rows(self, log_path: str) -> Iterator[dict[str, Any]]:
+        """The rows of the range log ``log_path`` (MCAP or CSV, a path or ``-``), in input order."""
+        from uwbcli.io.rangelog import RangeLogInfo, load_range_table, read_range_log
+
+        loc = self._loc
+        if self.mode == "offline":
+            infos: list[RangeLogInfo] = []
+            table = load_range_table(log_path, infos=infos)
+            self._info = infos[-1]
+            self._track = localize_table(table, self._site, loc.method, self._tuning, self._calibration,
+                                         self._tag_height, smooth=self._summary.smooth)
+            yield from self._track.rows()
+            return
+        self._info = RangeLogInfo(log_path)
+        epochs = read_range_log(log_path, self._info)
+        yield from (localize_as_available(epochs, loc) if self.mode == "live" else localize_chunks(epochs, loc))
+
+    @property
+    def summary(self) -> LocalizeSummary:
+        s = self._summary
+        if self._track is not None:
+            track = self._track
+            s.epochs, s.tags = len(track), list(dict.fromkeys(track.data["tag"]))
+            s.fixes = int(np.isfinite(track.data["x"]).sum())
+            s.missing_channels = list(track.missing_channels)
+        else:
+            s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.estimators), self._loc.fixes
+            s.missing_channels = self._loc.missing_channels
+        if self._info is not None:
+            s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
+        return s
+
+    def new_missing_channels(self) -> list[tuple[str, str]]:
+        """Channels found missing from the calibration table since the last call (warn once each)."""
+        if self._track is None:
+            return self._loc.new_missing_channels()
+        new = self._track.missing_channels[self._reported:]
+        self._reported = len(self._track.missing_channels)
+        return new
