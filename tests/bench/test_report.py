@@ -6,7 +6,9 @@ import pytest
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.bench import report
-from uwbcli.bench.runner import MethodTrack, TruthSpec, bench_tracks
+from uwbcli.bench.runner import bench_tracks
+from uwbcli.bench.timing import MethodTrack
+from uwbcli.bench.truth_match import TruthSpec
 from uwbcli.io.truth import TruthTrajectory
 from uwbcli.model import RangeTable, Site
 
@@ -74,7 +76,7 @@ def test_spread():
 
 
 def test_channel_errors_of_a_self_calibrating_track_and_composition_with_an_applied_table():
-    from uwbcli.bench.runner import channel_errors
+    from uwbcli.bench.channels import channel_errors
     from uwbcli.model import CalibrationTable, ChannelCalibration
 
     t = np.array([0.0, 1.0, 2.0])

@@ -10,6 +10,8 @@ from uwbcli.bench.stats import Stat
 if TYPE_CHECKING:
     import numpy as np
 
+    from uwbcli.bench.truth_match import TruthKind
+
 
 REPEAT_BUDGET_S = 5.0  # timing: a method stops repeating once its runs took this long (seconds)
 
@@ -18,7 +20,7 @@ REPEAT_BUDGET_S = 5.0  # timing: a method stops repeating once its runs took thi
 class TruthInfo:
     """How the estimates were scored: ``kind`` trajectory | path | points, epochs matched, the gap allowed."""
 
-    kind: str
+    kind: "TruthKind"
     source: str | None
     matched: int
     epochs: int

@@ -15,19 +15,33 @@ site's coordinates of that point; unlabelled epochs are left out.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Literal, Sequence
 
+from uwbcli.bench.result import TruthInfo
 from uwbcli.errors import UwbError
 
 if TYPE_CHECKING:
     import numpy as np
 
     from uwbcli.io.truth import TruthTrajectory
-    from uwbcli.model import Site
+    from uwbcli.model import CalibrationTable, RangeTable, Site
+
+TruthKind = Literal["trajectory", "path", "points"]
 
 DEFAULT_MIN_GAP_S = 0.5  # the default tolerance is max(0.5 s, 5 x the truth's median sample step)
 GAP_STEPS = 5.0
 SAME_TIME_S = 1e-6  # an estimate this close to a truth sample is at that sample (timestamps rounded to 1 us)
+
+
+@dataclass
+class TruthSpec:
+    """What to score against: a trajectory, a path polyline, or (neither) the log's reference points."""
+
+    trajectory: "TruthTrajectory | None" = None
+    path: "np.ndarray | None" = None
+    path_source: str | None = None
+    tolerance_s: float | None = None
+    channels: "CalibrationTable | None" = None  # the channels' true errors (methods that estimate them: scored)
 
 
 @dataclass
@@ -38,7 +52,7 @@ class TruthMatch:
     For a path, ``xy`` is NaN and the error is computed from the estimate by :meth:`errors`.
     """
 
-    kind: str
+    kind: TruthKind
     matched: "np.ndarray"
     xy: "np.ndarray"
     tolerance_s: float | None = None
@@ -178,3 +192,18 @@ def distance_to_path(xy: "np.ndarray", path: "np.ndarray", chunk: int = 4096) ->
         dist[idx] = np.sqrt(dd[rows, best])
         near[idx] = q[rows, best]
     return dist, near
+
+
+def match_truth(spec: TruthSpec, table: "RangeTable", site: "Site") -> tuple[TruthMatch, TruthInfo]:
+    """The truth of every epoch of ``table`` as ``spec`` gives it, and how it was matched."""
+    n = len(table)
+    if spec.trajectory is not None:
+        m = match_trajectory(spec.trajectory, table.t, table.tags, spec.tolerance_s)
+        info = TruthInfo("trajectory", spec.trajectory.source, m.count, n, m.tolerance_s, list(spec.trajectory.notes))
+    elif spec.path is not None:
+        m = match_path(spec.path, n)
+        info = TruthInfo("path", spec.path_source, m.count, n)
+    else:
+        m = match_points(site, table.points)
+        info = TruthInfo("points", "site reference points", m.count, n)
+    return m, info

@@ -169,26 +169,16 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
             channel_truth_path: str | None, tag_height: float | None, tuning: Any, repeat: int, seed: int,
             duration: float, rate: float, noise: float | None, nlos_rate: float, smooth: bool = False) -> Any:
-    from uwbcli.bench.runner import TruthSpec, run_bench
+    from uwbcli.bench.runner import run_bench
+    from uwbcli.bench.truth_match import TruthSpec
 
     progress = lambda line: log(f"uwb bench: {line}")  # noqa: E731
     if log_path is None:  # one simulated run, scored against its own truth
-        import numpy as np
+        from uwbcli.bench.montecarlo import bench_simulation
 
-        from uwbcli.io.truth import TruthTrajectory
-        from uwbcli.model import RangeTable
-        from uwbcli.simulate import simulate_walk
-
-        scn = _scenario(seed, duration, rate, noise, nlos_rate)
-        sim = simulate_walk(scn)
-        table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
-        tags = np.asarray(sim.truth_tag, dtype=object)
-        tracks = {g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
-        truth = TruthTrajectory(f"simulation (seed {seed})", tracks, sim.truth_xyz.shape[1], len(sim.truth_t))
-        spec = TruthSpec(trajectory=truth, tolerance_s=max_gap, channels=sim.errors_table())
-        return run_bench(table, sim.site, spec, methods,
-                         log=f"simulated paper scenario (seed {seed})", site_name="simulated", tuning=tuning,
-                         repeat=repeat, progress=progress, smooth=smooth)
+        return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate), seed, methods,
+                                log=f"simulated paper scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
+                                repeat=repeat, progress=progress, smooth=smooth)
 
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.rangelog import load_range_table
@@ -245,7 +235,7 @@ def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Any
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False) -> int:
     from uwbcli.bench import report
-    from uwbcli.bench.runner import run_monte_carlo
+    from uwbcli.bench.montecarlo import run_monte_carlo
 
     info = {"name": "paper walk (uwbcli.simulate defaults)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}

@@ -1,0 +1,59 @@
+"""Monte Carlo benches: the simulated scenario (``uwbcli.simulate``) regenerated per seed, every method
+benched against the simulation's own truth, every figure collected per run."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+
+from uwbcli.bench.result import BenchResult, MonteCarloResult
+from uwbcli.bench.runner import run_bench
+from uwbcli.bench.stats import Stat
+from uwbcli.bench.timing import bench_names
+from uwbcli.bench.truth_match import TruthSpec
+
+if TYPE_CHECKING:
+    from uwbcli.algorithms.base import Tuning
+    from uwbcli.simulate import Scenario
+
+
+def bench_simulation(scn: "Scenario", seed: int, methods: Sequence[str], *, log: str,
+                     tolerance_s: float | None = None, tuning: "Tuning | None" = None, repeat: int = 1,
+                     progress: Callable[[str], None] | None = None, smooth: bool = False) -> BenchResult:
+    """Simulate ``scn`` (``uwbcli.simulate.simulate_walk``) and bench ``methods`` on it against the
+    simulation's own truth (trajectory per tag, the injected channel errors)."""
+    import numpy as np
+
+    from uwbcli.io.truth import TruthTrajectory
+    from uwbcli.model import RangeTable
+    from uwbcli.simulate import simulate_walk
+
+    sim = simulate_walk(scn)
+    table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
+    tags = np.asarray(sim.truth_tag, dtype=object)
+    tracks = {g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
+    truth = TruthTrajectory(source=f"simulation (seed {seed})", tracks=tracks, dim=sim.truth_xyz.shape[1],
+                            rows=len(sim.truth_t))
+    spec = TruthSpec(trajectory=truth, tolerance_s=tolerance_s, channels=sim.errors_table())
+    return run_bench(table, sim.site, spec, methods, log=log, site_name="simulated", tuning=tuning,
+                     repeat=repeat, progress=progress, smooth=smooth)
+
+
+def run_monte_carlo(scenario_for_seed: "Callable[[int], Scenario]", seeds: Sequence[int], methods: Sequence[str], *,
+                    tuning: "Tuning | None" = None, repeat: int = 1, scenario_info: Mapping[str, Any] | None = None,
+                    progress: Callable[[str], None] | None = None, smooth: bool = False) -> MonteCarloResult:
+    """Simulate the scenario once per seed (``uwbcli.simulate.simulate_walk``), bench every method against
+    the simulation's own truth, and collect every figure per run."""
+    names = bench_names(methods, smooth)
+    values: dict[str, dict[str, list[float]]] = {m: {s.value: [] for s in Stat} for m in names}
+    warnings: list[str] = []
+    for k, seed in enumerate(seeds):
+        if progress:
+            progress(f"run {k + 1}/{len(seeds)} (seed {seed})")
+        result = bench_simulation(scenario_for_seed(seed), seed, methods, log=f"seed {seed}", tuning=tuning,
+                                  repeat=repeat, smooth=smooth)
+        for m in result.methods:
+            for key, v in m.stats.items():
+                values[m.name].setdefault(key, []).append(v)
+        warnings.extend(w for w in result.warnings if w not in warnings)
+    return MonteCarloResult(runs=len(seeds), seeds=list(seeds), methods=names, values=values,
+                            scenario=dict(scenario_info or {}), repeat=repeat, warnings=warnings)
