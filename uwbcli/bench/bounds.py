@@ -10,6 +10,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.crlb import BiasModel
     from uwbcli.bench.truth_match import TruthMatch
     from uwbcli.model import RangeTable
 
@@ -29,7 +30,7 @@ class Bounds:
         self.tags = np.asarray(table.tags, dtype=object)[match.matched]
         self._cache: dict[tuple, "np.ndarray"] = {}
 
-    def snapshot(self, bias: str, sigma: float, bias_sigma: float, est_xy: "np.ndarray") -> "np.ndarray":
+    def snapshot(self, bias: "BiasModel", sigma: float, bias_sigma: float, est_xy: "np.ndarray") -> "np.ndarray":
         key = ("snap", bias, sigma, bias_sigma)
         if self.match.kind != "path" and key in self._cache:
             return self._cache[key]
@@ -39,7 +40,7 @@ class Bounds:
         self._cache[key] = out
         return out
 
-    def posterior(self, bias: str, tuning: "Tuning") -> float:
+    def posterior(self, bias: "BiasModel", tuning: "Tuning") -> float:
         """RMS of the CV posterior bound along each tag's truth (trajectory truth only, else NaN)."""
         import numpy as np
 

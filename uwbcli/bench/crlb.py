@@ -19,17 +19,18 @@ the truth follows the model.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, get_args
 
 from uwbcli.errors import UwbError
 
 if TYPE_CHECKING:
     import numpy as np
 
-BIAS_MODELS = ("none", "common", "per_channel")
+BiasModel = Literal["none", "common", "per_channel"]  # which bias unknowns the bound has
+BIAS_MODELS: tuple[str, ...] = get_args(BiasModel)
 
 
-def bias_model_for(method: str) -> str:
+def bias_model_for(method: str) -> BiasModel:
     """Which bias the method estimates: ``-c`` methods one common bias, ``-ec`` one per channel."""
     if method.endswith("-ec"):
         return "per_channel"
@@ -73,7 +74,7 @@ def _position_bound(J: "np.ndarray") -> "np.ndarray":
 
 
 def crlb_epochs(p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: "float | np.ndarray",
-                bias: str = "none", *, tag_height: float | None = None, bias_sigma_m: float | None = None,
+                bias: BiasModel = "none", *, tag_height: float | None = None, bias_sigma_m: float | None = None,
                 available: "np.ndarray | None" = None) -> "np.ndarray":
     """The per-epoch bound (metres, horizontal RMS) at each truth position; see the module text.
 
@@ -116,7 +117,7 @@ def rms(values: "np.ndarray") -> float:
     return float(np.sqrt(np.mean(v ** 2))) if v.size else float("nan")
 
 
-def posterior_crlb(t: "np.ndarray", p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: float, bias: str = "none",
+def posterior_crlb(t: "np.ndarray", p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: float, bias: BiasModel = "none",
                    *, accel_psd: float, tag_height: float | None = None, position_sigma_m: float = 10.0,
                    velocity_sigma_mps: float = 1.0, bias_sigma_m: float = 0.5, bias_walk: float = 0.0,
                    available: "np.ndarray | None" = None) -> "np.ndarray":

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 from uwbcli.bench.bounds import Bounds
 from uwbcli.bench.channels import channel_errors
-from uwbcli.bench.crlb import bias_model_for, rms
+from uwbcli.bench.crlb import BiasModel, bias_model_for, rms
 from uwbcli.bench.result import BenchResult, MethodResult
 from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, Stat, error_stats
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
@@ -43,7 +43,7 @@ def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: Bo
     # the snapshot bound with per-channel biases rests on their prior alone (J is singular without it), which a
     # filter soon leaves behind: -ec methods get the known-bias bound (the limit once the biases converged)
     # and their per-channel model only in the posterior bound
-    snap_bias = "common" if bias == "common" else "none"
+    snap_bias: BiasModel = "common" if bias == "common" else "none"
     bound = bounds.snapshot(snap_bias, tuning.range_sigma_m, tuning.bias_sigma_m, xy)
     stats[Stat.CRLB.value] = rms(bound)
     stats[Stat.PCRLB.value] = bounds.posterior(bias, tuning) if track.family == "filter" else float("nan")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any, Callable
+from typing import Any, Callable, Literal, cast, get_args
 
 import click
 
@@ -38,10 +38,14 @@ def output_option(default: str = "-", help_text: str = "Output file, or - for st
                         help=help_text)
 
 
-def choose_format(path: str, explicit: str | None, default: str = "csv") -> str:
+OutputFormat = Literal["csv", "mcap"]  # what a track (or converted log) is written as
+OUTPUT_FORMATS: tuple[str, ...] = get_args(OutputFormat)
+
+
+def choose_format(path: str, explicit: str | None, default: OutputFormat = "csv") -> OutputFormat:
     """``csv`` or ``mcap``: explicit ``--format`` wins, else the file extension, else ``default``."""
     if explicit:
-        return explicit.lower()
+        return cast(OutputFormat, explicit.lower())
     ext = os.path.splitext(path)[1].lower()
     if ext == ".mcap":
         return "mcap"
@@ -54,6 +58,6 @@ def choose_format(path: str, explicit: str | None, default: str = "csv") -> str:
 
 
 format_option = click.option(
-    "--format", "fmt", type=click.Choice(["csv", "mcap"], case_sensitive=False), default=None,
+    "--format", "fmt", type=click.Choice(list(OUTPUT_FORMATS), case_sensitive=False), default=None,
     help="Output format (default: from the extension; csv for stdout).",
 )

@@ -10,16 +10,12 @@ import click
 @click.command("methods")
 def command() -> None:
     """List the localization methods with their output columns, and the tuning defaults."""
-    import numpy as np
-
-    from uwbcli.algorithms import REGISTRY
     from uwbcli.algorithms.base import Tuning
+    from uwbcli.localize import BASE_COLUMNS, method_catalogue
 
-    rows = [("name", "family", "equations", "columns after t,tag,x,y", "summary")]
-    for name, cls in REGISTRY.items():
-        est = cls(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), None, ["<anchor>"] * 3)
-        columns = ",".join(dict.fromkeys(est.columns))
-        rows.append((name, cls.family, cls.equations, columns, cls.summary))
+    rows = [("name", "family", "equations", f"columns after {','.join(BASE_COLUMNS)}", "summary")]
+    for m in method_catalogue():
+        rows.append((m.name, m.family, m.equations, ",".join(m.columns), m.summary))
     widths = [max(len(r[k]) for r in rows) for k in range(4)]
     for r in rows:
         click.echo("  ".join(r[k].ljust(widths[k]) for k in range(4)) + "  " + r[4])

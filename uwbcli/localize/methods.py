@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from uwbcli.algorithms import METHOD_NAMES, REGISTRY
@@ -46,3 +47,25 @@ def check_smooth(method: str, smooth: bool) -> None:
     if smooth and not can_smooth(method):
         filters = ", ".join(n for n in METHOD_NAMES if can_smooth(n))
         raise SmoothNeedsFilterError(f"--smooth applies to the filter methods ({filters}), not to {method}")
+
+
+@dataclass(frozen=True)
+class MethodInfo:
+    """What ``uwb methods`` lists of one method."""
+
+    name: str
+    family: str
+    equations: str
+    columns: list[str]  # its own columns, after BASE_COLUMNS (each once)
+    summary: str
+
+
+def method_catalogue() -> list[MethodInfo]:
+    """Every registered method in registry order, its own columns read off an estimator on a toy site."""
+    import numpy as np
+
+    out = []
+    for name, cls in REGISTRY.items():
+        est = cls(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), None, ["<anchor>"] * 3)
+        out.append(MethodInfo(name, cls.family, cls.equations, list(dict.fromkeys(est.columns)), cls.summary))
+    return out
