@@ -30,6 +30,11 @@ BiasModel = Literal["none", "common", "per_channel"]  # which bias unknowns the 
 BIAS_MODELS: tuple[str, ...] = get_args(BiasModel)
 
 
+def _check_bias(bias: str) -> None:
+    if bias not in BIAS_MODELS:
+        raise ValueError(f"bias must be one of {BIAS_MODELS}, got {bias!r}")
+
+
 def bias_model_for(method: str) -> BiasModel:
     """Which bias the method estimates: ``-c`` methods one common bias, ``-ec`` one per channel."""
     if method.endswith("-ec"):
@@ -83,8 +88,7 @@ def crlb_epochs(p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: "float | np.
     """
     import numpy as np
 
-    if bias not in BIAS_MODELS:
-        raise ValueError(f"bias must be one of {BIAS_MODELS}, got {bias!r}")
+    _check_bias(bias)
     anchors = np.asarray(anchors, dtype=float)
     m = len(anchors)
     u = _measurement_rows(p_xy, anchors, tag_height)  # (n, m, 2)
@@ -128,8 +132,7 @@ def posterior_crlb(t: "np.ndarray", p_xy: "np.ndarray", anchors: "np.ndarray", s
     """
     import numpy as np
 
-    if bias not in BIAS_MODELS:
-        raise ValueError(f"bias must be one of {BIAS_MODELS}, got {bias!r}")
+    _check_bias(bias)
     anchors = np.asarray(anchors, dtype=float)
     m = len(anchors)
     nb = {"none": 0, "common": 1, "per_channel": m}[bias]

@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Any
+from typing import Any, Callable
 
 import click
 
-from uwbcli.cli.common import log, warn
-from uwbcli.cli.localize import gate_option, robust_option
-
-_POSITIVE = click.FloatRange(min=0.0, min_open=True)
+from uwbcli.cli.common import POSITIVE, gate_option, log, robust_option, warn
 
 
 def _methods(text: str) -> list[str]:
@@ -55,6 +52,17 @@ def _print_table(headers: list[str], rows: list[list[str]], title: str, caption:
             ).print(table)
 
 
+def _emit(headers: list[str], rows: list[list[str]], title: str, caption: str, table_to_stderr: bool,
+          json_path: str | None, to_json: Callable[[], Any], markdown_path: str | None,
+          to_markdown: Callable[[], str]) -> None:
+    """The table (stdout, or stderr when a report takes stdout), then the JSON and markdown reports asked for."""
+    _print_table(headers, rows, title, caption, table_to_stderr)
+    if json_path:
+        _write_text(json_path, json.dumps(to_json(), indent=2) + "\n")
+    if markdown_path:
+        _write_text(markdown_path, to_markdown())
+
+
 def _write_text(path: str, text: str) -> None:
     from uwbcli.io.streams import open_text_output
 
@@ -88,7 +96,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
                    "calibration): methods that estimate every channel (selfcal) get channel_bias_max_m and "
                    "channel_scale_max. A simulated bench uses its injected errors.")
 @click.option("--tag-height", type=float, default=None, metavar="M", help="Tag height (m) for 3D anchors.")
-@click.option("--range-sigma", type=_POSITIVE, default=None, metavar="M",
+@click.option("--range-sigma", type=POSITIVE, default=None, metavar="M",
               help="Ranging noise sigma of the methods and of the Cramer-Rao bound [default: 0.1].")
 @click.option("--json", "json_path", metavar="OUT", help="Write the JSON report (- for stdout).")
 @click.option("--markdown", "markdown_path", metavar="OUT", help="Write a markdown report (- for stdout).")
@@ -99,9 +107,9 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--monte-carlo", "runs", type=click.IntRange(min=1), default=None, metavar="N",
               help="With --simulate (implied): N seeds, mean/std/min/max of every figure.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Simulation: the first seed.")
-@click.option("--duration", type=_POSITIVE, default=60.0, show_default=True, help="Simulation: seconds.")
-@click.option("--rate", type=_POSITIVE, default=10.0, show_default=True, help="Simulation: epochs per second.")
-@click.option("--noise", type=_POSITIVE, default=None, metavar="M",
+@click.option("--duration", type=POSITIVE, default=60.0, show_default=True, help="Simulation: seconds.")
+@click.option("--rate", type=POSITIVE, default=10.0, show_default=True, help="Simulation: epochs per second.")
+@click.option("--noise", type=POSITIVE, default=None, metavar="M",
               help="Simulation: ranging noise of every channel [default: Table 1's].")
 @click.option("--nlos-rate", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
               help="Simulation: share of ranges with an NLOS excess.")
@@ -210,13 +218,10 @@ def _finish(result: Any, gates: list[tuple[str, float]], json_path: str | None, 
     t = result.truth
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     headers, rows = report.table_rows(result)
-    _print_table(headers, rows, f"uwb bench {result.log}",
-                 f"{t.matched} of {t.epochs} epochs scored against the {t.kind}{tol}; us/epoch: median of "
-                 f"{result.repeat} run(s); CRLB: range sigma {result.range_sigma_m:g} m", table_to_stderr)
-    if json_path:
-        _write_text(json_path, json.dumps(report.to_json(result), indent=2) + "\n")
-    if markdown_path:
-        _write_text(markdown_path, report.to_markdown(result))
+    _emit(headers, rows, f"uwb bench {result.log}",
+          f"{t.matched} of {t.epochs} epochs scored against the {t.kind}{tol}; us/epoch: median of "
+          f"{result.repeat} run(s); CRLB: range sigma {result.range_sigma_m:g} m", table_to_stderr,
+          json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result))
     if plot_dir:
         from uwbcli.bench.plots import write_all
 
@@ -246,11 +251,8 @@ def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Any
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)
-    _print_table(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
-                 f"the paper scenario, seeds {seeds[0]}..{seeds[-1]}; each figure: mean ± std [min, max] over "
-                 "the runs", table_to_stderr)
-    if json_path:
-        _write_text(json_path, json.dumps(report.mc_to_json(result), indent=2) + "\n")
-    if markdown_path:
-        _write_text(markdown_path, report.mc_to_markdown(result))
+    _emit(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
+          f"the paper scenario, seeds {seeds[0]}..{seeds[-1]}; each figure: mean ± std [min, max] over the runs",
+          table_to_stderr, json_path, lambda: report.mc_to_json(result), markdown_path,
+          lambda: report.mc_to_markdown(result))
     return _gate(report.mc_gate_failures(result, gates))

@@ -61,3 +61,11 @@ format_option = click.option(
     "--format", "fmt", type=click.Choice(list(OUTPUT_FORMATS), case_sensitive=False), default=None,
     help="Output format (default: from the extension; csv for stdout).",
 )
+
+POSITIVE = click.FloatRange(min=0.0, min_open=True)
+gate_option = click.option(
+    "--gate", type=POSITIVE, default=None, metavar="K",
+    help="Filters: innovation gate, reject a range whose innovation exceeds K sigmas [default: no gate].")
+robust_option = click.option(
+    "--robust", type=click.Choice(["huber", "cauchy"]), default=None,
+    help="Model-free methods (and selfcal): robust loss against NLOS outliers; adds a `rejected` column.")

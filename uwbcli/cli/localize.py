@@ -8,21 +8,15 @@ import click
 
 from uwbcli.algorithms import METHOD_NAMES
 from uwbcli.algorithms.base import Tuning
-from uwbcli.cli.common import choose_format, format_option, log, output_option, site_option, warn
+from uwbcli.cli.common import (POSITIVE, choose_format, format_option, gate_option, log, output_option,
+                               robust_option, site_option, warn)
 
 _D = Tuning()
-_POSITIVE = click.FloatRange(min=0.0, min_open=True)
 _NON_NEGATIVE = click.FloatRange(min=0.0)
 
 smooth_option = click.option(
     "--smooth", is_flag=True,
     help="Filters: Rauch-Tung-Striebel smoothing of the whole log (offline; LOG - is read to its end first).")
-gate_option = click.option(
-    "--gate", type=_POSITIVE, default=None, metavar="K",
-    help="Filters: innovation gate, reject a range whose innovation exceeds K sigmas [default: no gate].")
-robust_option = click.option(
-    "--robust", type=click.Choice(["huber", "cauchy"]), default=None,
-    help="Model-free methods (and selfcal): robust loss against NLOS outliers; adds a `rejected` column.")
 
 
 @click.command("localize", epilog="""\b
@@ -40,17 +34,17 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
               help="Tag height (m) for 3D anchors; default: the site's tag_height.")
 @output_option()
 @format_option
-@click.option("--range-sigma", type=_POSITIVE, default=_D.range_sigma_m, show_default=True, metavar="M",
+@click.option("--range-sigma", type=POSITIVE, default=_D.range_sigma_m, show_default=True, metavar="M",
               help="1-sigma ranging noise (R = sigma^2 I).")
-@click.option("--accel-psd", type=_POSITIVE, default=_D.accel_psd, show_default=True, metavar="Q",
+@click.option("--accel-psd", type=POSITIVE, default=_D.accel_psd, show_default=True, metavar="Q",
               help="Filters: white-acceleration PSD of the constant-velocity model (m^2/s^3).")
 @click.option("--bias-prior", type=float, default=None, metavar="M",
               help="Bias filters: initial bias (default: ILS-C's at the first fix).")
-@click.option("--bias-sigma", type=_POSITIVE, default=_D.bias_sigma_m, show_default=True, metavar="M",
+@click.option("--bias-sigma", type=POSITIVE, default=_D.bias_sigma_m, show_default=True, metavar="M",
               help="Bias filters: 1-sigma of the initial bias.")
 @click.option("--bias-walk", type=_NON_NEGATIVE, default=_D.bias_walk, show_default=True, metavar="PSD",
               help="Bias filters: bias random-walk PSD (m^2/s).")
-@click.option("--velocity-sigma", type=_POSITIVE, default=_D.velocity_sigma_mps, show_default=True, metavar="M/S",
+@click.option("--velocity-sigma", type=POSITIVE, default=_D.velocity_sigma_mps, show_default=True, metavar="M/S",
               help="Filters: 1-sigma of the initial velocity.")
 @smooth_option
 @gate_option
