@@ -133,3 +133,60 @@ def test_as_available_reports_a_read_error_after_the_rows_before_it(two_tags):
         for row in localize_as_available(broken(), Localizer(sim.site, "ekf-c")):
             rows.append(row)
     assert len(rows) == 25
+
+
+@pytest.mark.parametrize("name", ["ils", "ekf-c"])
+def test_chunks_equal_one_run_per_tag(two_tags, name):
+    """The chunked stream (small chunks, two interleaved tags) gives the rows of one ``run`` per tag."""
+    from uwbcli.localize import localize_chunks
+
+    sim = two_tags
+    loc = Localizer(sim.site, name)
+    rows = list(localize_chunks(sim.epochs, loc, chunk=17))
+    track = localize_table(RangeTable.from_epochs(sim.epochs), sim.site, name)
+    assert [r["tag"] for r in rows] == track.data["tag"]
+    np.testing.assert_allclose([r["x"] for r in rows], track.data["x"], atol=1e-9)
+    assert [r["status"] for r in rows] == track.data["status"]
+    assert loc.count == len(rows) and loc.fixes == int(np.isfinite(track.data["x"]).sum())
+
+
+def test_from_epochs_with_given_anchors_drops_the_others():
+    epochs = [Epoch(0.0, "T", {"A1": 1.0, "A9": 2.0}), Epoch(0.1, "T", {"A0": 3.0})]
+    table = RangeTable.from_epochs(epochs, ["A0", "A1"])
+    assert table.anchors == ["A0", "A1"]
+    np.testing.assert_array_equal(table.ranges, [[np.nan, 1.0], [3.0, np.nan]])
+    assert RangeTable.from_epochs(epochs).anchors == ["A1", "A9", "A0"]
+    assert RangeTable.from_epochs([]).ranges.shape == (0, 0)
+
+
+@pytest.mark.parametrize("method, smooth, mode", [("ils", False, "chunked"), ("ekf-c", True, "offline"),
+                                                  ("selfcal", False, "offline")])
+def test_localize_run_fills_its_summary(tmp_path, two_tags, method, smooth, mode):
+    from uwbcli.io.rangelog import CsvRangeLogWriter
+    from uwbcli.localize import LocalizeRun
+
+    sim = two_tags
+    log = tmp_path / "two.csv"
+    with open(log, "w") as out:
+        writer = CsvRangeLogWriter(out, sim.site.anchor_ids, with_point=False)
+        for e in sim.epochs:
+            writer.write(e)
+    run = LocalizeRun(sim.site, method, smooth=smooth)
+    assert run.mode == mode
+    rows = list(run.rows(str(log)))
+    s = run.summary
+    assert s.epochs == len(rows) == len(sim.epochs) and s.tags == ["T0", "T1"]
+    assert s.fixes == sum(1 for r in rows if r["x"] == r["x"]) and s.fix_share == s.fixes / s.epochs
+    assert s.name == method + ("+rts" if smooth else "") and not s.truncated and s.missing_channels == []
+    assert list(rows[0]) == run.columns
+
+
+def test_smoothing_a_model_free_method_is_one_rule(two_tags):
+    from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, prepare_ranges, run_method
+
+    with pytest.raises(SmoothNeedsFilterError, match="--smooth applies to the filter methods .*not to dsrm"):
+        LocalizeRun(two_tags.site, "dsrm", smooth=True)
+    prepared = prepare_ranges(RangeTable.from_epochs(two_tags.epochs), two_tags.site)
+    with pytest.raises(SmoothNeedsFilterError):
+        run_method(prepared, "ils", smooth=True)
+    assert LocalizeRun(two_tags.site, "ekf", streaming=True).mode == "live"

@@ -30,7 +30,8 @@ def bench_simulation(scn: "Scenario", seed: int, methods: Sequence[str], *, log:
     sim = simulate_walk(scn)
     table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
     tags = np.asarray(sim.truth_tag, dtype=object)
-    tracks = {g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
+    tracks: dict[str | None, tuple[np.ndarray, np.ndarray]] = {
+        g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
     truth = TruthTrajectory(source=f"simulation (seed {seed})", tracks=tracks, dim=sim.truth_xyz.shape[1],
                             rows=len(sim.truth_t))
     spec = TruthSpec(trajectory=truth, tolerance_s=tolerance_s, channels=sim.errors_table())

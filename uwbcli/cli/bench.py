@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import click
 
 from uwbcli.cli.common import POSITIVE, gate_option, log, robust_option, warn
+
+if TYPE_CHECKING:
+    from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.result import BenchResult
+    from uwbcli.simulate import Scenario
 
 
 def _methods(text: str) -> list[str]:
@@ -121,7 +126,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @robust_option
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
-            tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None, plot_dir: str | None,
+            tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
+            plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], smooth: bool, gate: float | None,
             robust: str | None) -> int:
@@ -167,7 +173,7 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
-def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float) -> Any:
+def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float) -> "Scenario":
     from uwbcli.simulate import Scenario
 
     return Scenario(seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise, nlos_rate=nlos_rate)
@@ -175,8 +181,9 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
 
 def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
-            channel_truth_path: str | None, tag_height: float | None, tuning: Any, repeat: int, seed: int,
-            duration: float, rate: float, noise: float | None, nlos_rate: float, smooth: bool = False) -> Any:
+            channel_truth_path: str | None, tag_height: float | None, tuning: "Tuning", repeat: int, seed: int,
+            duration: float, rate: float, noise: float | None, nlos_rate: float,
+            smooth: bool = False) -> "BenchResult":
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
 
@@ -209,7 +216,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
                      repeat=repeat, progress=progress, smooth=smooth)
 
 
-def _finish(result: Any, gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
+def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
             plot_dir: str | None, table_to_stderr: bool) -> int:
     from uwbcli.bench import report
 
@@ -236,7 +243,7 @@ def _gate(failures: list[str]) -> int:
     return 3 if failures else 0
 
 
-def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Any, runs: int, seed: int,
+def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: "Tuning", runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False) -> int:
     from uwbcli.bench import report
