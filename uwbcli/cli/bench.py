@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import click
 
-from uwbcli.cli.common import log, warn
-from uwbcli.cli.localize import gate_option, robust_option
+from uwbcli.cli.common import POSITIVE, gate_option, log, robust_option, warn
 
-_POSITIVE = click.FloatRange(min=0.0, min_open=True)
+if TYPE_CHECKING:
+    from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.result import BenchResult
+    from uwbcli.simulate import Scenario
 
 
 def _methods(text: str) -> list[str]:
@@ -55,6 +57,17 @@ def _print_table(headers: list[str], rows: list[list[str]], title: str, caption:
             ).print(table)
 
 
+def _emit(headers: list[str], rows: list[list[str]], title: str, caption: str, table_to_stderr: bool,
+          json_path: str | None, to_json: Callable[[], Any], markdown_path: str | None,
+          to_markdown: Callable[[], str]) -> None:
+    """The table (stdout, or stderr when a report takes stdout), then the JSON and markdown reports asked for."""
+    _print_table(headers, rows, title, caption, table_to_stderr)
+    if json_path:
+        _write_text(json_path, json.dumps(to_json(), indent=2) + "\n")
+    if markdown_path:
+        _write_text(markdown_path, to_markdown())
+
+
 def _write_text(path: str, text: str) -> None:
     from uwbcli.io.streams import open_text_output
 
@@ -88,7 +101,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
                    "calibration): methods that estimate every channel (selfcal) get channel_bias_max_m and "
                    "channel_scale_max. A simulated bench uses its injected errors.")
 @click.option("--tag-height", type=float, default=None, metavar="M", help="Tag height (m) for 3D anchors.")
-@click.option("--range-sigma", type=_POSITIVE, default=None, metavar="M",
+@click.option("--range-sigma", type=POSITIVE, default=None, metavar="M",
               help="Ranging noise sigma of the methods and of the Cramer-Rao bound [default: 0.1].")
 @click.option("--json", "json_path", metavar="OUT", help="Write the JSON report (- for stdout).")
 @click.option("--markdown", "markdown_path", metavar="OUT", help="Write a markdown report (- for stdout).")
@@ -99,9 +112,9 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--monte-carlo", "runs", type=click.IntRange(min=1), default=None, metavar="N",
               help="With --simulate (implied): N seeds, mean/std/min/max of every figure.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Simulation: the first seed.")
-@click.option("--duration", type=_POSITIVE, default=60.0, show_default=True, help="Simulation: seconds.")
-@click.option("--rate", type=_POSITIVE, default=10.0, show_default=True, help="Simulation: epochs per second.")
-@click.option("--noise", type=_POSITIVE, default=None, metavar="M",
+@click.option("--duration", type=POSITIVE, default=60.0, show_default=True, help="Simulation: seconds.")
+@click.option("--rate", type=POSITIVE, default=10.0, show_default=True, help="Simulation: epochs per second.")
+@click.option("--noise", type=POSITIVE, default=None, metavar="M",
               help="Simulation: ranging noise of every channel [default: Table 1's].")
 @click.option("--nlos-rate", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
               help="Simulation: share of ranges with an NLOS excess.")
@@ -113,7 +126,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @robust_option
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
-            tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None, plot_dir: str | None,
+            tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
+            plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], smooth: bool, gate: float | None,
             robust: str | None) -> int:
@@ -159,7 +173,7 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
-def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float) -> Any:
+def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float) -> "Scenario":
     from uwbcli.simulate import Scenario
 
     return Scenario(seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise, nlos_rate=nlos_rate)
@@ -167,28 +181,19 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
 
 def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
-            channel_truth_path: str | None, tag_height: float | None, tuning: Any, repeat: int, seed: int,
-            duration: float, rate: float, noise: float | None, nlos_rate: float, smooth: bool = False) -> Any:
-    from uwbcli.bench.runner import TruthSpec, run_bench
+            channel_truth_path: str | None, tag_height: float | None, tuning: "Tuning", repeat: int, seed: int,
+            duration: float, rate: float, noise: float | None, nlos_rate: float,
+            smooth: bool = False) -> "BenchResult":
+    from uwbcli.bench.runner import run_bench
+    from uwbcli.bench.truth_match import TruthSpec
 
     progress = lambda line: log(f"uwb bench: {line}")  # noqa: E731
     if log_path is None:  # one simulated run, scored against its own truth
-        import numpy as np
+        from uwbcli.bench.montecarlo import bench_simulation
 
-        from uwbcli.io.truth import TruthTrajectory
-        from uwbcli.model import RangeTable
-        from uwbcli.simulate import simulate_walk
-
-        scn = _scenario(seed, duration, rate, noise, nlos_rate)
-        sim = simulate_walk(scn)
-        table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
-        tags = np.asarray(sim.truth_tag, dtype=object)
-        tracks = {g: (sim.truth_t[tags == g], sim.truth_xyz[tags == g]) for g in dict.fromkeys(sim.truth_tag)}
-        truth = TruthTrajectory(f"simulation (seed {seed})", tracks, sim.truth_xyz.shape[1], len(sim.truth_t))
-        spec = TruthSpec(trajectory=truth, tolerance_s=max_gap, channels=sim.errors_table())
-        return run_bench(table, sim.site, spec, methods,
-                         log=f"simulated paper scenario (seed {seed})", site_name="simulated", tuning=tuning,
-                         repeat=repeat, progress=progress, smooth=smooth)
+        return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate), seed, methods,
+                                log=f"simulated paper scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
+                                repeat=repeat, progress=progress, smooth=smooth)
 
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.rangelog import load_range_table
@@ -211,7 +216,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
                      repeat=repeat, progress=progress, smooth=smooth)
 
 
-def _finish(result: Any, gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
+def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
             plot_dir: str | None, table_to_stderr: bool) -> int:
     from uwbcli.bench import report
 
@@ -220,13 +225,10 @@ def _finish(result: Any, gates: list[tuple[str, float]], json_path: str | None, 
     t = result.truth
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     headers, rows = report.table_rows(result)
-    _print_table(headers, rows, f"uwb bench {result.log}",
-                 f"{t.matched} of {t.epochs} epochs scored against the {t.kind}{tol}; us/epoch: median of "
-                 f"{result.repeat} run(s); CRLB: range sigma {result.range_sigma_m:g} m", table_to_stderr)
-    if json_path:
-        _write_text(json_path, json.dumps(report.to_json(result), indent=2) + "\n")
-    if markdown_path:
-        _write_text(markdown_path, report.to_markdown(result))
+    _emit(headers, rows, f"uwb bench {result.log}",
+          f"{t.matched} of {t.epochs} epochs scored against the {t.kind}{tol}; us/epoch: median of "
+          f"{result.repeat} run(s); CRLB: range sigma {result.range_sigma_m:g} m", table_to_stderr,
+          json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result))
     if plot_dir:
         from uwbcli.bench.plots import write_all
 
@@ -241,11 +243,11 @@ def _gate(failures: list[str]) -> int:
     return 3 if failures else 0
 
 
-def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Any, runs: int, seed: int,
+def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: "Tuning", runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False) -> int:
     from uwbcli.bench import report
-    from uwbcli.bench.runner import run_monte_carlo
+    from uwbcli.bench.montecarlo import run_monte_carlo
 
     info = {"name": "paper walk (uwbcli.simulate defaults)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}
@@ -256,11 +258,8 @@ def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Any
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)
-    _print_table(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
-                 f"the paper scenario, seeds {seeds[0]}..{seeds[-1]}; each figure: mean ± std [min, max] over "
-                 "the runs", table_to_stderr)
-    if json_path:
-        _write_text(json_path, json.dumps(report.mc_to_json(result), indent=2) + "\n")
-    if markdown_path:
-        _write_text(markdown_path, report.mc_to_markdown(result))
+    _emit(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
+          f"the paper scenario, seeds {seeds[0]}..{seeds[-1]}; each figure: mean ± std [min, max] over the runs",
+          table_to_stderr, json_path, lambda: report.mc_to_json(result), markdown_path,
+          lambda: report.mc_to_markdown(result))
     return _gate(report.mc_gate_failures(result, gates))
