@@ -12,22 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
 
-from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationApplier, CalibrationTable, Epoch, RangeTable, Site, horizontal_ranges
-
-
-def resolve_tag_height(site: Site, tag_height: float | None = None) -> float | None:
-    """The tag height the horizontal reduction uses: the caller's, else the site's; None on a 2D site (where
-    a height is an error, as is a 3D site without one)."""
-    if site.dim == 3:
-        h = tag_height if tag_height is not None else site.tag_height
-        if h is None:
-            raise UwbError("the site's anchors have z but no tag height is known: "
-                           "add \"tag_height\" to the site file or pass --tag-height")
-        return float(h)
-    if tag_height is not None:
-        raise UwbError("a tag height needs anchors with z (the site's anchors are 2D)", field="--tag-height")
-    return None
 
 
 class RangePreparer:
@@ -40,7 +25,7 @@ class RangePreparer:
         self.anchors_xy = site.anchor_xy()
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
         self.applier = CalibrationApplier(calibration, self.anchor_ids) if calibration is not None else None
-        self.tag_height = resolve_tag_height(site, tag_height)
+        self.tag_height = site.resolve_tag_height(tag_height)
         self.anchor_z: np.ndarray | None = site.anchor_array()[:, 2] if self.tag_height is not None else None
 
     @property
@@ -53,8 +38,7 @@ class RangePreparer:
         else None."""
         j = self._column.get(anchor)
         if j is None and ranged:
-            raise UwbError(f"a range to anchor {anchor!r}, which the site does not have "
-                           f"(site anchors: {', '.join(self.anchor_ids)})")
+            raise self.site.unknown_anchor(anchor)
         return j
 
     def _finish(self, tag: str, r: np.ndarray) -> np.ndarray:
