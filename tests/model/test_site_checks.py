@@ -36,7 +36,10 @@ def test_unknown_anchor_reads_as_localizes():
     SITE_2D.check_anchor("A1")
     with pytest.raises(UwbError) as ours:
         SITE_2D.check_anchor("B9")
-    assert str(ours.value) == str(RangePreparer(SITE_2D).unknown_anchor("B9"))
+    with pytest.raises(UwbError) as localize:
+        RangePreparer(SITE_2D).column("B9")
+    assert str(ours.value) == str(localize.value) == (
+        "a range to anchor 'B9', which the site does not have (site anchors: A0, A1, A2)")
 
 
 def test_unknown_anchors_of_a_log_are_named_in_order():
