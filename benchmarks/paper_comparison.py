@@ -18,7 +18,7 @@ import numpy as np
 
 from uwbcli.algorithms import PAPER_METHOD_NAMES, REGISTRY
 from uwbcli.model import CalibrationTable, ChannelCalibration
-from uwbcli.calibration import fit_calibration
+from uwbcli.calibrate import fit_calibration
 from uwbcli.localize import prepare_ranges
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, simulate_calibration, simulate_walk

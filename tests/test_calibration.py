@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uwbcli.model import CalibrationApplier, CalibrationTable, ChannelCalibration
-from uwbcli.calibration import fit_calibration, fit_channel, reference_distances
+from uwbcli.calibrate import fit_calibration, fit_channel, reference_distances
 from uwbcli.errors import UwbError
 from uwbcli.model import Epoch, RangeTable, Site
 from uwbcli.simulate import PAPER_CHANNEL_ERRORS, Scenario, simulate_calibration, simulate_walk

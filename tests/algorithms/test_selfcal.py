@@ -1,4 +1,5 @@
-"""selfcal: batch trajectory + per-anchor bias / scale-factor error (uwbcli.algorithms.selfcal)."""
+"""selfcal: batch trajectory + per-anchor bias / scale-factor error (uwbcli.algorithms.selfcal; the walk
+calibration stage uwbcli.calibrate.walk)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,11 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.selfcal import (CHANNEL_FIT_ACCEL_PSD, SelfCal, _FitOptions, _Problem, _fit,
-                                       _initial_guess, _propagate_noise, _smooth_states, calibration_from_walk,
-                                       result_to_calibration, self_calibrate)
+from uwbcli.algorithms.selfcal import CHANNEL_FIT_ACCEL_PSD, SelfCal, self_calibrate
+from uwbcli.algorithms.selfcal.covariance import propagate_noise
+from uwbcli.algorithms.selfcal.problem import Problem, initial_guess, smooth_states
+from uwbcli.algorithms.selfcal.solver import FitOptions, fit
+from uwbcli.calibrate import calibration_from_walk, result_to_calibration
 from uwbcli.errors import UwbError
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, simulate_walk
@@ -43,7 +46,7 @@ def test_analytic_jacobian_matches_central_differences():
     t = np.cumsum(rng.uniform(0.005, 0.2, n))
     ranges = rng.uniform(2.0, 9.0, (n, 4))
     ranges[1, 2] = np.nan
-    prob = _Problem(t, ranges, anchors, dz, 0.1, 0.5, 1.0, 0.05)
+    prob = Problem(t, ranges, anchors, dz, 0.1, 0.5, 1.0, 0.05)
     z = np.concatenate([np.column_stack([rng.uniform(1, 9, n), rng.uniform(1, 7, n), rng.normal(0, 1, (n, 2))]
                                         ).ravel(), rng.normal(0.3, 0.1, 4), rng.normal(0.0, 0.02, 4)])
     J = prob.jacobian(z)
@@ -192,10 +195,10 @@ def test_paper_walk_white_noise_is_not_reweighted(paper_walk):
 def _channel_fit(t, ranges, anchors):
     """Pass 1 of self_calibrate alone (linear loss): the joint estimate whose bias the correction removes."""
     m = anchors.shape[0]
-    prob = _Problem(t, ranges, anchors, np.zeros(m), 0.1, CHANNEL_FIT_ACCEL_PSD, 1.0, 0.05)
-    p0, b0, good = _initial_guess(t, ranges, anchors, np.zeros(m), Tuning())
-    x0 = np.concatenate([_smooth_states(prob.motion, p0, good, 0.15).ravel(), b0, np.zeros(m)])
-    return prob, _fit(prob, x0, _FitOptions("linear", 1.5, "lm", 200)).x
+    prob = Problem(t, ranges, anchors, np.zeros(m), 0.1, CHANNEL_FIT_ACCEL_PSD, 1.0, 0.05)
+    p0, b0, good = initial_guess(t, ranges, anchors, np.zeros(m), Tuning())
+    x0 = np.concatenate([smooth_states(prob.motion, p0, good, 0.15).ravel(), b0, np.zeros(m)])
+    return prob, fit(prob, x0, FitOptions("linear", 1.5, "lm", 200)).x
 
 
 def test_second_order_bias_matches_noisy_refits():
@@ -208,10 +211,10 @@ def test_second_order_bias_matches_noisy_refits():
     clean = (1.0 + scale) * dist + bias
     prob, z0 = _channel_fit(tab.t, clean, anchors)
     noise = 0.03
-    predicted = _propagate_noise(prob, z0, np.full(3, noise), np.ones(3), 32, seed=4).bias[prob.ns:]
+    predicted = propagate_noise(prob, z0, np.full(3, noise), np.ones(3), 32, seed=4).bias[prob.ns:]
     def refit(ranges):
-        return _fit(_Problem(tab.t, ranges, anchors, np.zeros(3), 0.1, CHANNEL_FIT_ACCEL_PSD, 1.0, 0.05), z0,
-                    _FitOptions("linear", 1.5, "lm", 200)).x[prob.ns:]
+        return fit(Problem(tab.t, ranges, anchors, np.zeros(3), 0.1, CHANNEL_FIT_ACCEL_PSD, 1.0, 0.05), z0,
+                    FitOptions("linear", 1.5, "lm", 200)).x[prob.ns:]
 
     rng = np.random.default_rng(9)
     pairs = []

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from uwbcli.model import CalibrationTable, ChannelCalibration, ErrorStats
-from uwbcli.calibration import fit_calibration
+from uwbcli.calibrate import fit_calibration
 from uwbcli.errors import UwbError
 from uwbcli.io.calibration_file import calibration_to_dict, read_calibration, write_calibration
 from uwbcli.model import RangeTable

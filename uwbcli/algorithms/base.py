@@ -17,6 +17,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
+from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -42,7 +44,7 @@ class Tuning:
     max_iterations: int = 20  # iterative solvers (ILS, ILS-C)
     tolerance_m: float = 1e-4  # stop iterating when the step is below this
     gate_sigma: float | None = None  # innovation gate in sigmas (None: no gating)
-    robust_loss: str | None = None  # model-free methods: None (least squares), "huber" or "cauchy" (IRLS)
+    robust_loss: Loss | None = None  # model-free methods: None (least squares), "huber" or "cauchy" (IRLS)
     robust_scale_sigmas: float | None = None  # the loss's scale c = k * range_sigma_m; None: k of the loss
 
     def replace(self, **changes: Any) -> "Tuning":
@@ -55,16 +57,13 @@ class Tuning:
         return Tuning(**values)
 
 
-ROBUST_LOSSES = ("huber", "cauchy")
-ROBUST_SCALE_SIGMAS = {"huber": 1.5, "cauchy": 2.385}  # Huber corner; Cauchy scale (95 % Gaussian efficiency)
-REJECT_WEIGHT = 0.5  # a range whose robust weight is below this counts as rejected
-
-
 def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray] | None":
     """IRLS weights of range residuals (metres) for ``tuning.robust_loss``, or None for least squares.
 
-    With u = residual / c, c = k * range_sigma_m: Huber w = min(1, 1/|u|), Cauchy w = 1 / (1 + u^2).
-    A NaN residual (no range) gets weight 1 (the callers mask missing ranges themselves).
+    With a = |residual| / range_sigma_m and k = ``tuning.robust_scale_sigmas`` (default: the loss's
+    :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`): Huber w = min(1, k / a), Cauchy w = 1 / (1 + (a / k)^2)
+    (:func:`~uwbcli.algorithms.robust.irls_weights`). A NaN residual (no range) gets weight 1 (the callers
+    mask missing ranges themselves).
     """
     import numpy as np
 
@@ -73,14 +72,11 @@ def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray
         return None
     if loss not in ROBUST_LOSSES:
         raise ValueError(f"unknown robust loss {loss!r} (known: {', '.join(ROBUST_LOSSES)})")
-    k = tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else ROBUST_SCALE_SIGMAS[loss]
-    c = float(k) * tuning.range_sigma_m
+    k = float(tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else RANGE_LOSS_K[loss])
+    sigma = tuning.range_sigma_m
 
     def weights(residual: "np.ndarray") -> "np.ndarray":
-        u = np.nan_to_num(np.abs(residual) / c, nan=0.0)
-        if loss == "huber":
-            return 1.0 / np.maximum(u, 1.0)
-        return 1.0 / (1.0 + u * u)
+        return irls_weights(loss, np.nan_to_num(np.abs(residual) / sigma, nan=0.0), k)
 
     return weights
 

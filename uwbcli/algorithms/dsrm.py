@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import REJECT_WEIGHT, STATUS_OK, STATUS_SINGULAR, Tuning, robust_weight_function
+from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, Tuning, robust_weight_function
 from uwbcli.algorithms.geometry import MIN_RANGES, ModelFreeEstimator, group_by_mask, invertible, unit_vectors
+from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
 
 _MIN_RANGE = 1e-3  # a zero range would make Q singular
 _MIN_WEIGHT = 1e-6  # a robust weight of 0 would make Q singular
@@ -87,14 +88,18 @@ def dsrm_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, passes:
     previous fix (plain DSRM first). Returns fixes, covariances, solved flags and the final weights (n, m)."""
     sigma = tuning.range_sigma_m
     weight = robust_weight_function(tuning)
-    p, cov, solved = dsrm_solve(anchors, ranges, sigma)
-    w = np.ones(ranges.shape)
-    if weight is None:
-        return p, cov, solved, w
-    for _ in range(passes):
-        w = weight(range_residuals(anchors, ranges, p))
-        p, cov, solved = dsrm_solve(anchors, ranges, sigma, weights=w)
-    return p, cov, solved, weight(range_residuals(anchors, ranges, p))
+    Fix = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+    def solve(w: np.ndarray | None) -> Fix:
+        return dsrm_solve(anchors, ranges, sigma, weights=w)
+
+    def weights_at(fix: Fix) -> np.ndarray:
+        assert weight is not None
+        return weight(range_residuals(anchors, ranges, fix[0]))
+
+    (p, cov, solved), _ = reweighting_loop(solve, weights_at, None, passes if weight is not None else 0)
+    w = np.ones(ranges.shape) if weight is None else weights_at((p, cov, solved))
+    return p, cov, solved, w
 
 
 def robust_columns(columns: list[str], tuning: Tuning) -> list[str]:

@@ -17,7 +17,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_SINGULAR, Tuning, robust_weight_function
+from uwbcli.algorithms.base import (STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_SINGULAR, STATUS_TOO_FEW, Tuning,
+                                    robust_weight_function)
 from uwbcli.algorithms.dsrm import count_rejected, dsrm_robust, range_residuals, robust_columns
 from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, fix_covariance, invertible, jacobian,
                                         normal_matrix)
@@ -77,8 +78,6 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     """:func:`ils_solve` plus the final robust weights (n, m) of ``tuning.robust_loss`` (all 1 without one):
     the start is then the robust DSRM fix, every Gauss-Newton iterate reweights (IRLS) and the covariance is
     (H^T W H)^-1 sigma^2."""
-    from uwbcli.algorithms.base import STATUS_TOO_FEW
-
     sigma = tuning.range_sigma_m
     weight = robust_weight_function(tuning)
     start, _, _, _ = dsrm_robust(anchors, ranges, tuning)

@@ -6,10 +6,15 @@ stderr, so ``uwb calibrate ... -o - > cal.json`` and ``-o cal.json`` show the sa
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import click
 
 from uwbcli.cli.common import log, output_option, site_option, stderr_console, warn
-from uwbcli.errors import UwbError
+
+if TYPE_CHECKING:
+    from uwbcli.algorithms.robust import Loss
+    from uwbcli.model import CalibrationTable
 
 
 @click.command("calibrate")
@@ -31,7 +36,7 @@ from uwbcli.errors import UwbError
 @click.option("--min-points", type=click.IntRange(min=2), default=2, show_default=True,
               help="Reject a channel whose samples come from fewer reference points than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Do not print the summary table on stderr.")
-def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: str, tag_height: float | None,
+def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: Loss, tag_height: float | None,
             output: str, robust: bool, huber_k: float, min_points: int, quiet: bool) -> None:
     """Fit each tag-anchor channel's scale-factor error and bias at surveyed reference points.
 
@@ -66,59 +71,37 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
         return
     if not logs:
         raise click.UsageError("give reference-point LOG... (or --from-walk WALK)")
-    from uwbcli.calibration import fit_calibration
+    from uwbcli.calibrate import calibrate_at_points
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import display_name
-    from uwbcli.model import RangeTable
 
     if sum(1 for p in logs if p == "-") > 1:
         raise click.UsageError("stdin (-) can be read only once")
     site = read_site(site_path)
-    epochs = []
-    unlabelled = 0
-    for path in logs:
-        source = display_name(path)
-        for epoch in read_range_log(path):
-            if epoch.point is None:
-                unlabelled += 1
-                continue
-            if epoch.point not in site.reference_points:
-                raise UwbError(f"point {epoch.point!r} (tag {epoch.tag}, t={epoch.t}) is not a reference point "
-                               f"of {display_name(site_path)}", source=source)
-            epochs.append(epoch)
-    table = RangeTable.from_epochs(epochs)
     names = ", ".join(display_name(p) for p in logs) if len(logs) <= 3 else f"{len(logs)} logs"
-    cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=names)
-    if unlabelled and not quiet:
-        log(f"uwb: ignored {unlabelled} epoch(s) without a point label")
-    fitted = {(c.tag, c.anchor) for c in cal.channels}
-    absent = [f"{t}-{a}" for t in table.tag_ids() for a in site.anchor_ids if (t, a) not in fitted]
-    if absent:
-        warn(f"no range at the reference points for channel(s) {', '.join(absent)}: not in the table")
-    write_calibration(cal, output)
+    result = calibrate_at_points(((display_name(p), read_range_log(p)) for p in logs), site, display_name(site_path),
+                                 robust=robust, huber_k=huber_k, min_points=min_points, source=names)
+    if result.unlabelled and not quiet:
+        log(f"uwb: ignored {result.unlabelled} epoch(s) without a point label")
+    if result.absent_channels:
+        warn(f"no range at the reference points for channel(s) {', '.join(result.absent_channels)}: not in the table")
+    write_calibration(result.table, output)
     if not quiet:
-        _print_table(cal)
+        _print_table(result.table)
 
 
-def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: str, loss: str,
+def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: str, loss: Loss,
                tag_height: float | None, quiet: bool) -> None:
-    from uwbcli.algorithms.selfcal import calibration_from_walk
+    from uwbcli.calibrate import calibration_from_walk, join_walk
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import display_name
-    from uwbcli.model import RangeTable
 
     site = read_site(site_path)
-    epochs = []
-    for k, path in enumerate((walk_path, *logs)):
-        part = list(read_range_log(path))
-        if k and all(e.point is None for e in part):
-            warn(f"{display_name(path)}: no epoch has a point label: its epochs count as more walk")
-        epochs.extend(part)
-    table = RangeTable.from_epochs(epochs)
+    table = join_walk(read_range_log(walk_path), ((display_name(p), read_range_log(p)) for p in logs), warn)
     names = ", ".join(display_name(p) for p in (walk_path, *logs))
     cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
     for w in warnings:
@@ -128,22 +111,25 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
         _print_table(cal)
 
 
-def _print_table(cal) -> None:  # type: ignore[no-untyped-def]
+def _print_table(cal: CalibrationTable) -> None:
     from rich.table import Table
+
+    from uwbcli.algorithms.robust import ROBUST_LOSSES
+    from uwbcli.calibrate import WALK_METHOD
 
     console = stderr_console()
     if not console.is_terminal:
         console.width = max(console.width, 160)
     method = cal.extra.get("method", "least-squares")
     title = f"Channel-wise calibration ({method}; model: measured = (1 + dSF) true + B)"
-    walk = cal.extra.get("method") == "self-calibration from a walk"
+    walk = cal.extra.get("method") == WALK_METHOD
     caption = ("before / after: measured minus the distance from the estimated track, not from surveyed points "
                "(the after mean is 0 by construction, the after std is below the noise)") if walk else None
     table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
     for name in ("channel", "dSF", "sd(dSF)", "B (m)", "sd(B) (m)", "before mean", "before std",
                  "after mean", "after std", "samples", "points"):
         table.add_column(name, justify="left" if name == "channel" else "right")
-    robust = method == "huber" or (walk and cal.extra.get("loss") in ("huber", "cauchy"))
+    robust = method == "huber" or (walk and cal.extra.get("loss") in ROBUST_LOSSES)
     if robust:
         table.add_column("w<1", justify="right")  # samples the Huber weights reduced
 

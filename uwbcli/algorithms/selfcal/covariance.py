@@ -1,0 +1,151 @@
+"""selfcal's uncertainty: the track's position covariance, each channel's noise, and noise propagation.
+
+Covariance: ``(J^T W J)^-1`` at the solution (W: the robust weights), the channel block by a Schur complement
+(:meth:`NormalSolver.channel_covariance`), the per-epoch position sigmas by a block-tridiagonal recursion plus
+the channels' share (:func:`position_covariance`). Noise: the channels' residual MAD scaled up by what the fit
+absorbs (:func:`channel_noise`). Range noise pushed through the solution's second-order expansion gives the
+joint estimate's own O(sigma^2) bias, which pass 1 subtracts (:func:`propagate_noise`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from uwbcli.algorithms.robust import mad_sigma
+from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES
+from uwbcli.algorithms.selfcal.problem import Problem
+from uwbcli.algorithms.selfcal.solver import NormalSolver
+
+
+def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """Diagonal blocks of A^-1 for a symmetric block-tridiagonal A (diagonal D (n,b,b), upper E (n-1,b,b))."""
+    n = len(D)
+    Sf = np.empty_like(D)
+    Sb = np.empty_like(D)
+    Sf[0] = D[0]
+    for k in range(1, n):
+        Sf[k] = D[k] - E[k - 1].T @ np.linalg.solve(Sf[k - 1], E[k - 1])
+    Sb[n - 1] = D[n - 1]
+    for k in range(n - 2, -1, -1):
+        Sb[k] = D[k] - E[k] @ np.linalg.solve(Sb[k + 1], E[k].T)
+    return np.linalg.inv(Sf + Sb - D)
+
+
+def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) each epoch's position block of (J^T W J)^-1 without a dense inverse: a block-tridiagonal
+    recursion over the state block A plus the channels' share ``X C X^T`` (X = A^-1 B from a sparse LU of A; C
+    the channel covariance, from the channel pass: in the track pass the channels are pinned)."""
+    from scipy.sparse.linalg import splu
+
+    J = prob.jacobian(z)  # the IRLS and correlation weights are already in J
+    H = (J.T @ J).tocsc()
+    ns, n = prob.ns, prob.n
+    A = H[:ns, :ns].tocsc()
+    X = splu(A).solve(H[:ns, ns:].toarray())
+    Ac = A.tocoo()
+    bi, bj = Ac.row // 4, Ac.col // 4
+    D = np.zeros((n, 4, 4))
+    E = np.zeros((max(n - 1, 0), 4, 4))
+    on = bi == bj
+    D[bi[on], Ac.row[on] % 4, Ac.col[on] % 4] = Ac.data[on]
+    up = bj == bi + 1
+    E[bi[up], Ac.row[up] % 4, Ac.col[up] % 4] = Ac.data[up]
+    Xp = X.reshape(n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
+    return block_tridiagonal_inverse_diag(D, E)[:, :2, :2] + np.einsum("nia,ab,njb->nij", Xp, channel_cov, Xp)
+
+
+def residual_scale(prob: Problem, z: np.ndarray) -> np.ndarray:
+    """Per channel, the normalised MAD (m) of the range residuals at the solution (robust to the NLOS spikes a
+    robust loss let through). A fitted residual is smaller than the noise: with 3 anchors each epoch's 2
+    position unknowns absorb about 2 of its 3 ranges; :func:`propagate_noise` measures by how much."""
+    count = np.bincount(prob.jj, minlength=prob.m)
+    scale = mad_sigma(prob.range_residuals_m(z), prob.jj, count)
+    return np.where(count >= MIN_CHANNEL_RANGES, scale, np.nan)
+
+
+def channel_noise_draw(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.ndarray,
+                        tau_j: np.ndarray) -> np.ndarray:
+    """One draw of range noise for every range row: per channel, in time order, a stationary AR(1) sequence of
+    1-sigma ``sigma_j`` whose integrated correlation time is ``tau_j`` samples (rho = (tau - 1) / (tau + 1);
+    white when tau = 1)."""
+    from scipy.signal import lfilter
+
+    out = np.empty(len(jj))
+    for j in range(len(sigma_j)):
+        idx = np.flatnonzero(jj == j)
+        if not len(idx):
+            continue
+        rho = (tau_j[j] - 1.0) / (tau_j[j] + 1.0)
+        w = rng.standard_normal(len(idx) + 1)
+        e = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
+        out[idx] = sigma_j[j] * e
+    return out
+
+
+@dataclass
+class Propagation:
+    bias: np.ndarray | None  # (nx,) the mean second-order term: the estimator's O(sigma^2) bias
+    residual_ratio: np.ndarray  # per channel: E[first-order range residual^2] / sigma_j^2
+
+
+def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np.ndarray, draws: int,
+                     seed: int, second_order: bool = True, solver: NormalSolver | None = None) -> Propagation:
+    """Range noise pushed through the solution's expansion, over ``draws`` draws (each channel at ``sigma_j``
+    and correlation time ``tau_j``, :func:`channel_noise_draw`). For one draw eps (whitened range noise):
+
+        H d1 = J^T eps,    H d2 = -sum_i [ 1/2 (d1^T Hess_i d1) J_i^T + (J_i d1 - eps_i) Hess_i d1 ]
+
+    (H = J^T J, Hess_i the Hessian of range residual i over x_k, y_k, s_j; the motion and prior rows are linear
+    and carry no noise: the walk is one fixed path, not a draw from the motion prior). E[d2] is the bias; the
+    first-order residuals ``J_i d1 - eps_i`` give how much smaller a fitted residual is than the noise. Box's
+    (1971) closed form of E[d2], -1/2 H^-1 J^T tr(H^-1 Hess_i), assumes noise on every row; on the paper walk it
+    gives 2 % of the bias (its second term vanishes only then). Two banded solves per draw, no refit; ``solver``:
+    the normal matrix at ``z`` already factored (:class:`NormalSolver`)."""
+    rng = np.random.default_rng(seed)
+    J = prob.jacobian(z)
+    solver = solver or NormalSolver(prob, (J.T @ J).tocsr())
+    kk, jj, nr, ns, m = prob.kk, prob.jj, prob.nr, prob.ns, prob.m
+    dx, dy, d, _, scale = prob.geometry(z)
+    w = prob.root_w * prob.corr_w / prob.sigma
+    hpp = (1.0 + scale[jj]) * w / d  # Hess over (x, y): hpp * (I - g g^T), g = (dx, dy) / d
+    hxx, hyy, hxy = hpp * (1.0 - dx * dx / d ** 2), hpp * (1.0 - dy * dy / d ** 2), -hpp * dx * dy / d ** 2
+    ux, uy = w * dx / d, w * dy / d  # Hess over (x, s) and (y, s)
+    Jr = J[:nr]
+    bias = np.zeros(prob.nx)
+    res2 = np.zeros(m)
+    for _ in range(draws):
+        noise = channel_noise_draw(rng, jj, sigma_j, tau_j)
+        eps = w * noise
+        d1 = solver.solve(-(Jr.T @ eps), 0.0)
+        a = Jr @ d1 - eps  # the first-order range residual (whitened)
+        res2 += np.bincount(jj, (a / np.maximum(w, 1e-300)) ** 2, m)
+        if not second_order:
+            continue
+        vx, vy, vs = d1[4 * kk], d1[4 * kk + 1], d1[ns + m + jj]
+        hx = hxx * vx + hxy * vy + ux * vs  # Hess_i d1: its x, y and s components
+        hy = hxy * vx + hyy * vy + uy * vs
+        hs = ux * vx + uy * vy
+        quad = vx * hx + vy * hy + vs * hs  # d1^T Hess_i d1
+        g = Jr.T @ (0.5 * quad)
+        g[:ns] += np.bincount(4 * kk, a * hx, ns) + np.bincount(4 * kk + 1, a * hy, ns)
+        g[ns + m:] += np.bincount(jj, a * hs, m)
+        bias += solver.solve(g, 0.0)
+    var = np.maximum(np.bincount(jj, minlength=m), 1) * draws * sigma_j ** 2
+    ratio = np.divide(res2, var, out=np.ones(m), where=var > 0)  # a noise-free channel: 1 (nothing to scale)
+    return Propagation(bias / draws if second_order else None, ratio)
+
+
+def channel_noise(prob: Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int,
+                  solver: NormalSolver | None = None) -> np.ndarray:
+    """Per channel, the ranging noise 1-sigma (m): the residual scale over the square root of the fitted
+    residual's share of the noise variance, found by propagation (twice: the share depends a little on how the
+    channels' noise levels compare, since one epoch's position mixes its ranges' residuals)."""
+    raw = residual_scale(prob, z)
+    sigma_j = np.nan_to_num(raw)  # a channel with too few ranges: no noise drawn, NaN reported
+    for _ in range(2):
+        ratio = propagate_noise(prob, z, sigma_j, tau_j, draws, seed, False, solver).residual_ratio
+        sigma_j = np.nan_to_num(raw) / np.sqrt(np.maximum(ratio, 0.01))
+    return np.where(np.isfinite(raw), sigma_j, np.nan)

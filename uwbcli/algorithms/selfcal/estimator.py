@@ -1,0 +1,106 @@
+"""selfcal: one batch estimate of a tag's whole trajectory and of every channel's bias and scale-factor error.
+
+Beyond the paper (issue 8). No reference points: the walk itself calibrates the channels. The model is
+paper Eq. 2 for every tag-anchor range, ``r_kj = (1 + s_j) |p_k - a_j| + B_j + u``, with a constant-velocity
+motion prior between epochs, solved as one sparse nonlinear least-squares problem (:mod:`.problem`) with an
+analytic sparse Jacobian, by Levenberg-Marquardt with a direct banded solve or scipy (:mod:`.solver`).
+
+:func:`self_calibrate` in steps (:mod:`.passes`): the checked input; pass 1, the channels under a loose motion
+prior, then the joint estimate's own O(sigma^2) bias measured by noise propagation and subtracted
+(:mod:`.covariance`); pass 2, the track under ``tuning.accel_psd`` with the channels held; the verdict
+(:mod:`.result`: statistics, statuses, observability warnings).
+
+Robust loss (``loss="huber"`` or ``"cauchy"``) applies to the range residuals only (the motion and prior rows
+stay quadratic): Huber with its corner at ``RANGE_HUBER_K`` = 1.5 sigma, Cauchy with scale ``RANGE_CAUCHY_K`` =
+2.385 sigma (:mod:`uwbcli.algorithms.robust`), by iteratively reweighted least squares. See docs/selfcal.md.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from uwbcli.algorithms.base import Estimator, Tuning
+from uwbcli.algorithms.robust import Loss
+from uwbcli.algorithms.selfcal.options import SelfCalOptions
+from uwbcli.algorithms.selfcal.passes import checked_walk, fit_channels, fit_track
+from uwbcli.algorithms.selfcal.result import SelfCalResult, verdict
+from uwbcli.algorithms.selfcal.solver import FitOptions
+from uwbcli.errors import UwbError
+
+
+def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tuning: Tuning | None = None,
+                   loss: Loss | None = None, anchor_ids: list[str] | None = None, *,
+                   anchor_dz: np.ndarray | None = None, known_xy: np.ndarray | None = None,
+                   options: SelfCalOptions | None = None, **option_fields: Any) -> SelfCalResult:
+    """Batch trajectory + per-channel bias and scale-factor error of one tag's walk (see the module text).
+
+    ``t`` (n,) seconds, non-decreasing; ``ranges`` (n, m) metres, NaN = no range; ``anchors_xy`` (m, 2).
+    ``anchor_dz`` (m,): anchor height minus tag height for 3D ranges (the model then uses the 3D distance, so
+    the channel errors are those of the raw ranges); default 0 (ranges already horizontal).
+    ``known_xy`` (n, 2): the surveyed position of epochs the tag stood on a reference point (NaN elsewhere), as
+    rows ``(x_k - px) / known_sigma_m``, ``(y_k - py) / known_sigma_m``.
+    How it solves: ``options`` (:class:`SelfCalOptions`; default loss "linear"), or any of its fields as
+    keywords (``loss``, ``solver="scipy"``, ``bias_correction="none"``, ``seed``, ...), which override it.
+    Two passes: the channels under a loose motion prior (``max(accel_psd, CHANNEL_FIT_ACCEL_PSD)``), then the
+    track under ``tuning.accel_psd`` with the channels held at their (corrected) estimates.
+    Raises :class:`UwbError` for bad input (no ranges, times going backwards, unknown loss or solver).
+    """
+    start = time.perf_counter()
+    tuning = tuning or Tuning()
+    if loss is not None:
+        option_fields["loss"] = loss
+    options = replace(options or SelfCalOptions(), **option_fields)
+    options.validate()
+    walk = checked_walk(t, ranges, anchors_xy, anchor_ids, anchor_dz, known_xy)
+    fit_options = FitOptions(options.loss, options.loss_k, options.solver, options.evaluations)
+    channels = fit_channels(walk, tuning, options, fit_options)
+    track = fit_track(walk, tuning, options, fit_options, channels)
+    return verdict(walk, channels, track, options, float(tuning.range_sigma_m), time.perf_counter() - start)
+
+
+class SelfCal(Estimator):
+    """The registry's face of :func:`self_calibrate`: a whole log at once (``run``), never a live stream."""
+
+    name = "selfcal"
+    family = "batch"
+    summary = "Batch self-calibration: whole track + per-anchor bias and scale error, CV prior, robust LSQ"
+    equations = "Eq. 2 (+ CV motion prior, beyond the paper)"
+
+    def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None,
+                 loss: Loss | None = None) -> None:
+        super().__init__(anchors, tuning, anchor_ids)
+        self.options = SelfCalOptions(loss=loss or self.tuning.robust_loss or "huber")  # `--robust` chooses
+        self.options.validate()
+        self.loss: Loss = self.options.loss
+        self.result: SelfCalResult | None = None
+
+    @property
+    def columns(self) -> list[str]:
+        return (["vx", "vy"] + [f"bias_{a}" for a in self.anchor_ids]
+                + [f"scale_{a}" for a in self.anchor_ids] + ["sx", "sy", "status"])
+
+    def step(self, t: float, ranges: np.ndarray) -> dict[str, Any]:
+        raise UwbError("selfcal works on a whole log; it cannot run on a live stream")
+
+    def run(self, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
+        """The whole log at once; rows out in the order they came in (solved in time order: a log whose rows
+        are not, e.g. merged captures, is sorted first). ``self.result`` keeps the time-ordered solution."""
+        t = np.asarray(t, dtype=float)
+        order = np.argsort(t, kind="stable")
+        res = self_calibrate(t[order], np.asarray(ranges, dtype=float)[order], self.anchors, self.tuning,
+                             anchor_ids=self.anchor_ids, options=self.options)
+        self.result = res
+        back = np.empty_like(order)
+        back[order] = np.arange(len(order))
+        n = len(res.x)
+        out: dict[str, Any] = {"x": res.x[back], "y": res.y[back], "vx": res.vx[back], "vy": res.vy[back]}
+        for j, a in enumerate(self.anchor_ids):
+            out[f"bias_{a}"] = np.full(n, res.bias_m[j])
+        for j, a in enumerate(self.anchor_ids):
+            out[f"scale_{a}"] = np.full(n, res.scale_factor_error[j])
+        out["sx"], out["sy"], out["status"] = res.sx[back], res.sy[back], [res.status[k] for k in back]
+        return out

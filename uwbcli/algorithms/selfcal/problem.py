@@ -1,0 +1,209 @@
+"""selfcal's sparse problem: the whitened residuals and their analytic sparse Jacobian, and the start.
+
+Unknowns: per epoch k the state ``[x, y, vx, vy]`` (4 n), then per used anchor j its bias ``B_j``, then its
+scale-factor error ``s_j`` (2 m). Residuals, all whitened (unit variance under the model):
+
+* range, one per range: ``((1 + s_j) d_kj + B_j - r_kj) / sigma``, ``d_kj = sqrt(|p_k - a_j|^2 + dz_j^2)``
+  (``dz_j`` = anchor height minus tag height, 0 for a 2D site);
+* motion, four per step k -> k+1 (two per axis): ``W(dt) [p' - p - dt v, v' - v]`` with ``W = L^-1``,
+  ``L L^T = Q(dt) = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (white-acceleration PSD q; the real time step dt,
+  floored at ``DT_FLOOR_S`` inside Q only);
+* known position, two per epoch on a surveyed point: ``(x_k - px) / s``, ``(y_k - py) / s``;
+* priors: ``(B_j - mean) / bias_prior_sigma`` and ``(s_j - mean) / scale_prior_sigma``.
+
+The start (:func:`initial_guess`, :func:`smooth_states`): per-epoch ILS fixes on median-bias-corrected ranges,
+smoothed under the motion rows. Dense logs: :func:`correlation_samples` measures how correlated in time each
+channel's residuals are (the range rows are then re-weighted by ``corr_w``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uwbcli.algorithms.base import Tuning
+from uwbcli.algorithms.ils import ils_solve
+from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M
+from uwbcli.model import horizontal_ranges
+
+
+class Problem:
+    """Residuals and the analytic sparse Jacobian of one tag's walk (structure built once)."""
+
+    def __init__(self, t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
+                 sigma: float, accel_psd: float, bias_prior_sigma: float, scale_prior_sigma: float,
+                 known_xy: np.ndarray | None = None, known_sigma_m: float = KNOWN_SIGMA_M) -> None:
+        from scipy import sparse
+
+        self.n = n = len(t)
+        self.m = m = anchors_xy.shape[0]
+        self.anchors = anchors_xy
+        self.dz2 = dz ** 2
+        self.sigma = sigma
+        valid = np.isfinite(ranges)
+        self.kk, self.jj = np.nonzero(valid)
+        self.r = ranges[self.kk, self.jj]
+        self.nr = nr = len(self.r)
+        self.root_w = np.ones(nr)  # sqrt of the IRLS weights of the range rows (robust losses)
+        self.corr_w = np.ones(nr)  # sqrt of 1 / (correlation time in samples) per range row (dense logs)
+        self.ns = 4 * n  # state unknowns
+        self.nx = 4 * n + 2 * m
+        # ---- motion rows: linear, constant
+        dt = np.diff(t)
+        dtq = np.maximum(dt, DT_FLOOR_S)
+        q = accel_psd
+        l11 = np.sqrt(q * dtq ** 3 / 3.0)
+        l21 = (q * dtq ** 2 / 2.0) / l11
+        l22 = np.sqrt(np.maximum(q * dtq - l21 ** 2, 1e-300))
+        w11, w21, w22 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
+        k = np.arange(n - 1)
+        mrows, mcols, mvals = [], [], []
+        row0 = 0
+        for axis in (0, 1):
+            p0, v0, p1, v1 = 4 * k + axis, 4 * k + 2 + axis, 4 * (k + 1) + axis, 4 * (k + 1) + 2 + axis
+            e1 = row0 + 4 * k + 2 * axis
+            e2 = e1 + 1
+            # e1 = w11 (p1 - p0 - dt v0)
+            mrows += [e1, e1, e1]
+            mcols += [p0, v0, p1]
+            mvals += [-w11, -w11 * dt, w11]
+            # e2 = w21 (p1 - p0 - dt v0) + w22 (v1 - v0)
+            mrows += [e2, e2, e2, e2]
+            mcols += [p0, v0, p1, v1]
+            mvals += [-w21, -w21 * dt - w22, w21, w22]
+        self.nm = nm = 4 * (n - 1)
+        self.motion = sparse.csr_matrix(
+            (np.concatenate(mvals), (np.concatenate(mrows), np.concatenate(mcols))), shape=(nm, self.nx))
+        # ---- known-position rows (epochs on a surveyed point): (x_k - px) / s, (y_k - py) / s; linear, constant
+        known = np.zeros((0, 2)) if known_xy is None else np.asarray(known_xy, dtype=float)
+        self.known_k = np.flatnonzero(np.isfinite(known).all(axis=1)) if len(known) else np.zeros(0, dtype=int)
+        self.nk = nk = 2 * len(self.known_k)
+        self.known_w = 1.0 / known_sigma_m
+        self.known_target = self.known_w * known[self.known_k].ravel() if nk else np.zeros(0)
+        known_cols = np.column_stack([4 * self.known_k, 4 * self.known_k + 1]).ravel()
+        # ---- prior rows
+        self.prior_w = np.concatenate([np.full(m, 1.0 / bias_prior_sigma), np.full(m, 1.0 / scale_prior_sigma)])
+        self.prior_mean = np.zeros(2 * m)
+        self.nrows = nr + nm + nk + 2 * m
+        # ---- the full Jacobian's structure: range rows (4 per range), motion, known-position and prior rows
+        mc = self.motion.tocoo()
+        rr = np.arange(nr)
+        rows = np.concatenate([np.repeat(rr, 4), nr + mc.row, nr + nm + np.arange(nk), nr + nm + nk + np.arange(2 * m)])
+        cols = np.concatenate([
+            np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + m + self.jj]).ravel(),
+            mc.col, known_cols, self.ns + np.arange(2 * m)])
+        self._linear_vals = np.concatenate([mc.data, np.full(nk, self.known_w)])  # motion, then known rows
+        self._known_cols = known_cols
+        order = sparse.csr_matrix((np.arange(len(rows), dtype=float) + 1.0, (rows, cols)),
+                                  shape=(self.nrows, self.nx))
+        order.sort_indices()
+        self._perm = order.data.astype(np.int64) - 1  # CSR slot -> position in our value vector
+        self._indices = order.indices.copy()
+        self._indptr = order.indptr.copy()
+
+    def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        states = z[:self.ns].reshape(self.n, 4)
+        return states, z[self.ns:self.ns + self.m], z[self.ns + self.m:]
+
+    def geometry(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        states, bias, scale = self.split(z)
+        dx = states[self.kk, 0] - self.anchors[self.jj, 0]
+        dy = states[self.kk, 1] - self.anchors[self.jj, 1]
+        d = np.sqrt(dx * dx + dy * dy + self.dz2[self.jj])
+        return dx, dy, np.maximum(d, 1e-9), bias, scale
+
+    def residuals(self, z: np.ndarray) -> np.ndarray:
+        _, _, d, bias, scale = self.geometry(z)
+        rng = self.root_w * self.corr_w * ((1.0 + scale[self.jj]) * d + bias[self.jj] - self.r) / self.sigma
+        return np.concatenate([rng, self.motion @ z, self.known_w * z[self._known_cols] - self.known_target,
+                               self.prior_w * (z[self.ns:] - self.prior_mean)])
+
+    def jacobian(self, z: np.ndarray):
+        from scipy import sparse
+
+        dx, dy, d, _, scale = self.geometry(z)
+        w = self.root_w * self.corr_w / self.sigma
+        g = (1.0 + scale[self.jj]) * w / d
+        rvals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
+        vals = np.concatenate([rvals, self._linear_vals, self.prior_w])
+        return sparse.csr_matrix((vals[self._perm], self._indices, self._indptr), shape=(self.nrows, self.nx))
+
+    def range_residuals_m(self, z: np.ndarray) -> np.ndarray:
+        """Unweighted range residuals (m)."""
+        _, _, d, bias, scale = self.geometry(z)
+        return (1.0 + scale[self.jj]) * d + bias[self.jj] - self.r
+
+
+def correlation_samples(jj: np.ndarray, residuals: np.ndarray, m: int) -> np.ndarray:
+    """Per channel, the integrated autocorrelation time (in samples, >= 1) of the range residuals in time
+    order: ``1 + 2 sum_l rho_l`` over the lags before the autocorrelation first drops to zero or below (at most a
+    quarter of the channel's ranges). 1 for white noise; about 100 on the 100 Hz LIAS logs (about 1 s)."""
+    out = np.ones(m)
+    for j in range(m):
+        e = residuals[jj == j]
+        n = len(e)
+        if n < 16:
+            continue
+        e = e - e.mean()
+        f = np.fft.rfft(e, 2 * n)
+        ac = np.fft.irfft(f * np.conj(f))[: n // 4]
+        if ac[0] <= 0:
+            continue
+        ac = ac / ac[0]
+        stop = np.flatnonzero(ac[1:] <= 0)
+        end = int(stop[0]) + 1 if len(stop) else len(ac)
+        out[j] = max(1.0, 1.0 + 2.0 * float(np.sum(ac[1:end])))
+    return out
+
+
+def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
+                   tuning: Tuning) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-epoch ILS fixes on median-bias-corrected (horizontal) ranges (gaps interpolated) and the channel
+    biases: the median residual at those fixes (three rounds). Returns fixes (n, 2), biases, has-own-fix."""
+    m = anchors_xy.shape[0]
+
+    def horizontal(r: np.ndarray) -> np.ndarray:
+        if not np.any(dz):
+            return r
+        return horizontal_ranges(r, dz, 0.0)
+
+    bias = np.zeros(m)
+    p = None
+    for _ in range(3):
+        fix, _, _ = ils_solve(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
+        good = np.isfinite(fix).all(axis=1)
+        if not good.any():
+            break
+        p = fix[:, :2]
+        d = np.sqrt(((p[:, None, :] - anchors_xy[None, :, :]) ** 2).sum(axis=2) + dz[None, :] ** 2)
+        res = ranges - d
+        with np.errstate(all="ignore"):
+            med = np.nanmedian(np.where(good[:, None], res, np.nan), axis=0)
+        bias = np.where(np.isfinite(med), med, 0.0)
+    n = len(t)
+    if p is None or not np.isfinite(p).all(axis=1).any():
+        # no epoch has an own fix: start everything at the anchors' centroid
+        p = np.tile(anchors_xy.mean(axis=0), (n, 1))
+        bias = np.zeros(m)
+    good = np.isfinite(p).all(axis=1)
+    rel = t - t[0]
+    p = np.column_stack([np.interp(rel, rel[good], p[good, a]) for a in (0, 1)])
+    return p, bias, good
+
+
+def smooth_states(motion, p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
+    """States [x, y, vx, vy] (n, 4) that best fit fixes p (where ``good``, 1-sigma ``sigma_p``) under the
+    motion rows: one sparse linear least-squares solve (what an RTS smoother of the fixes would give)."""
+    from scipy import sparse
+    from scipy.sparse.linalg import splu
+
+    n = len(p)
+    ns = 4 * n
+    Ms = motion[:, :ns]
+    rows = np.flatnonzero(good)
+    cols = np.concatenate([4 * rows, 4 * rows + 1])
+    P = sparse.csr_matrix((np.full(2 * len(rows), 1.0 / sigma_p), (np.arange(2 * len(rows)), cols)),
+                          shape=(2 * len(rows), ns))
+    y = np.concatenate([p[rows, 0], p[rows, 1]]) / sigma_p
+    N = (Ms.T @ Ms + P.T @ P).tocsc()
+    N = N + sparse.identity(ns, format="csc") * 1e-9  # epochs before/after every fix: keep N regular
+    return splu(N).solve(P.T @ y).reshape(n, 4)

@@ -1,0 +1,182 @@
+"""selfcal's solvers: Levenberg-Marquardt with a direct banded-Cholesky + Schur-complement step per iteration
+(:func:`lm_solve`; O(n), immune to the conditioning of 100 Hz motion rows), or scipy's ``least_squares``
+(method "trf", ``x_scale="jac"``, lsmr: :func:`scipy_solve`); :func:`fit` wraps either in IRLS for the robust
+losses (scipy's own ``loss=`` stalled on this problem: 100 evaluations without converging).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from uwbcli.algorithms.robust import Loss, irls_weights, reweighting_loop
+from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LSMR_TOL, Solver
+from uwbcli.algorithms.selfcal.problem import Problem
+
+
+@dataclass
+class Solution:
+    """What the solvers give back (the fields of scipy's OptimizeResult that are used)."""
+
+    x: np.ndarray
+    cost: float
+    nfev: int
+    njev: int
+    status: int  # scipy's codes: 0 evaluation budget spent, 1 gtol, 2 ftol, 3 xtol, 4 ftol and xtol; < 0 failed
+    message: str
+
+
+class NormalSolver:
+    """Direct solve of ``(J^T J + mu diag(J^T J)) delta = -g`` for one LM step.
+
+    The state block A of the normal matrix is banded (block-tridiagonal in the 4-state epochs, half-bandwidth
+    ``band`` <= 7); the 2 m channel unknowns are a dense border B, C. A banded Cholesky of A (LAPACK pbtrf via
+    ``scipy.linalg.cholesky_banded``) solves A [B, g_s] in O(n), then the channel step comes from the small
+    Schur complement ``C - B^T A^-1 B``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
+
+    def __init__(self, prob: Problem, H) -> None:
+        ns = prob.ns
+        A = H[:ns, :ns]
+        Ac = A.tocoo()
+        band = int(np.max(Ac.col - Ac.row)) if Ac.nnz else 0
+        self.ab = np.zeros((band + 1, ns))
+        for k in range(band + 1):
+            self.ab[band - k, k:] = A.diagonal(k)
+        self.band = band
+        self.B = H[:ns, ns:].toarray()
+        self.C = H[ns:, ns:].toarray()
+        self.ns = ns
+        self.diag = np.maximum(H.diagonal(), 1e-12)
+        self._factored: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+    def _factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The banded Cholesky factor of A + mu D, A^-1 B and the Schur complement; the last one is kept, so
+        repeated solves at one damping (the noise propagation's) factor once."""
+        from scipy.linalg import cho_solve_banded, cholesky_banded
+
+        if self._factored is not None and self._factored[0] == mu:
+            return self._factored[1]
+        ns, u = self.ns, self.band
+        ab = self.ab.copy()
+        ab[u] += mu * self.diag[:ns]
+        cf = cholesky_banded(ab, lower=False, check_finite=False)
+        XB = cho_solve_banded((cf, False), self.B, check_finite=False)
+        S = self.C + np.diag(mu * self.diag[ns:]) - self.B.T @ XB
+        self._factored = (mu, (cf, XB, S))
+        return cf, XB, S
+
+    def channel_covariance(self) -> np.ndarray:
+        """The channel block of (J^T J)^-1: the inverse Schur complement (undamped)."""
+        return np.linalg.inv(self._factor(0.0)[2])
+
+    def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
+        from scipy.linalg import cho_solve_banded
+
+        cf, XB, S = self._factor(mu)
+        Xg = cho_solve_banded((cf, False), g[:self.ns], check_finite=False)
+        dc = np.linalg.solve(S, -g[self.ns:] + self.B.T @ Xg)
+        ds = -Xg - XB @ dc
+        return np.concatenate([ds, dc])
+
+
+def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, xtol: float = 1e-10,
+              gtol: float = 1e-10) -> Solution:
+    """Levenberg-Marquardt with Marquardt's diagonal scaling (the analogue of ``x_scale="jac"``), Nielsen's
+    damping update and scipy's stopping tests (ftol on the relative cost drop, xtol on the step, gtol on the
+    gradient's max-norm); each step by :class:`NormalSolver` (direct, no lsmr)."""
+    z = np.array(x0, dtype=float)
+    r = prob.residuals(z)
+    cost = 0.5 * float(r @ r)
+    nfev, njev = 1, 0
+    mu, nu = 1e-6, 2.0
+    status, message = 0, "the evaluation budget was spent"
+    while nfev < max_nfev:
+        J = prob.jacobian(z)
+        njev += 1
+        g = J.T @ r
+        if float(np.max(np.abs(g), initial=0.0)) < gtol:
+            status, message = 1, "gtol: the gradient vanishes"
+            break
+        H = (J.T @ J).tocsr()
+        ns = NormalSolver(prob, H)
+        accepted = False
+        while nfev < max_nfev:
+            try:
+                dz = ns.solve(g, mu)
+            except np.linalg.LinAlgError:
+                mu, nu = mu * nu, nu * 2.0
+                continue
+            z_new = z + dz
+            r_new = prob.residuals(z_new)
+            nfev += 1
+            cost_new = 0.5 * float(r_new @ r_new)
+            pred = 0.5 * float(dz @ (mu * ns.diag * dz - g))  # predicted drop of the damped model
+            drop = cost - cost_new
+            if np.isfinite(cost_new) and drop > 0 and pred > 0:
+                rho = drop / pred
+                mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+                f_ok = drop < ftol * cost
+                x_ok = float(np.linalg.norm(dz)) < xtol * (xtol + float(np.linalg.norm(z)))
+                z, r, cost = z_new, r_new, cost_new
+                accepted = True
+                if f_ok or x_ok:
+                    status = 4 if f_ok and x_ok else 2 if f_ok else 3
+                    message = {2: "ftol: the cost no longer drops", 3: "xtol: the step is negligible",
+                               4: "ftol and xtol"}[status]
+                break
+            if float(np.linalg.norm(dz)) < xtol * (xtol + float(np.linalg.norm(z))):
+                status, message = 3, "xtol: the step is negligible"  # at the minimum to rounding
+                break
+            mu, nu = mu * nu, nu * 2.0
+        if status:
+            break
+        if not accepted:
+            break
+    return Solution(x=z, cost=cost, nfev=nfev, njev=njev, status=status, message=message)
+
+
+def scipy_solve(prob: Problem, x0: np.ndarray, max_nfev: int) -> Solution:
+    """The same problem by ``scipy.optimize.least_squares`` (trf, lsmr with tight tolerances)."""
+    from scipy.optimize import least_squares
+
+    sol = least_squares(prob.residuals, x0, jac=prob.jacobian, method="trf", x_scale="jac",
+                        tr_solver="lsmr", tr_options={"atol": LSMR_TOL, "btol": LSMR_TOL},
+                        max_nfev=max_nfev, ftol=1e-10, xtol=1e-10, gtol=1e-10)
+    return Solution(x=sol.x, cost=float(sol.cost), nfev=int(sol.nfev), njev=int(sol.njev or 0),
+                    status=int(sol.status), message=str(sol.message))
+
+
+@dataclass
+class FitOptions:
+    loss: Loss
+    k: float  # the robust loss's scale, in range sigmas
+    solver: Solver
+    max_nfev: int
+
+
+def fit(prob: Problem, start: np.ndarray, opt: FitOptions) -> Solution:
+    """The linear-loss fit, then (robust losses) IRLS: weights from the residuals, refit, until they settle
+    (at most ``IRLS_ROUNDS`` fits). The problem keeps the weights its solution minimised (``prob.root_w``: the
+    covariance and the noise propagation use them)."""
+    x = start
+    nfev = njev = 0
+
+    def solve(root_w: np.ndarray) -> Solution:
+        nonlocal x, nfev, njev
+        prob.root_w = root_w
+        sol = lm_solve(prob, x, opt.max_nfev) if opt.solver == "lm" else scipy_solve(prob, x, opt.max_nfev)
+        nfev, njev, x = nfev + sol.nfev, njev + sol.njev, sol.x
+        return sol
+
+    def root_weights(sol: Solution) -> np.ndarray:
+        return np.sqrt(irls_weights(opt.loss, prob.range_residuals_m(sol.x) / prob.sigma, opt.k))
+
+    def settled(old: np.ndarray, new: np.ndarray) -> bool:
+        return float(np.max(np.abs(new - old))) < 1e-3
+
+    refits = IRLS_ROUNDS - 1 if opt.loss != "linear" else 0
+    sol, _ = reweighting_loop(solve, root_weights, np.ones(prob.nr), refits, weights_settled=settled)
+    sol.nfev, sol.njev = nfev, njev
+    return sol
