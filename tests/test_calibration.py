@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uwbcli.model import CalibrationApplier, CalibrationTable, ChannelCalibration
-from uwbcli.calibrate import fit_calibration, fit_channel, reference_distances
+from uwbcli.calibrate import calibrate_at_points, fit_calibration, fit_channel, labelled_epochs, reference_distances
 from uwbcli.errors import UwbError
 from uwbcli.model import Epoch, RangeTable, Site
 from uwbcli.simulate import PAPER_CHANNEL_ERRORS, Scenario, simulate_calibration, simulate_walk
@@ -277,3 +277,25 @@ def test_applier_clips_negative_and_applies_tables():
     out = CalibrationApplier(table, rt.anchors).apply_table(rt)
     np.testing.assert_allclose(out.ranges[:, 0], [2.0, 2.3])
     assert rt.ranges[0, 0] == 2.3  # the input is untouched
+
+
+# ------------------------------------------------------------------------------------------ the stage
+
+
+def _epochs(points, anchors=("A0", "A1", "A2"), tag="T0"):
+    return [Epoch(t=float(i), tag=tag, ranges={a: 3.0 + 0.01 * i + 0.3 * (p == "P2") for a in anchors}, point=p)
+            for i, p in enumerate(points)]
+
+
+def test_stage_counts_unlabelled_and_names_absent_channels():
+    res = calibrate_at_points([("a.csv", _epochs([None, "P1", "P2", "P3"], anchors=("A0", "A1")))], small_site(),
+                              "site.json")
+    assert res.unlabelled == 1
+    assert res.absent_channels == ["T0-A2"]
+    assert [(c.tag, c.anchor) for c in res.table.channels] == [("T0", "A0"), ("T0", "A1")]
+
+
+def test_stage_names_an_unknown_label_with_its_epoch_and_the_site():
+    with pytest.raises(UwbError, match=r"point 'P9' \(tag T0, t=1.0\) is not a reference point of site.json") as err:
+        labelled_epochs(_epochs(["P1", "P9"]), small_site(), "site.json", "b.csv")
+    assert err.value.source == "b.csv"

@@ -7,6 +7,7 @@ import pytest
 
 from uwbcli.algorithms import REGISTRY, Tuning
 from uwbcli.algorithms.base import robust_weight_function
+from uwbcli.algorithms.robust import MAD_TO_SIGMA, irls_weights, mad_sigma, reweighting_loop
 from uwbcli.localize import prepare_ranges, run_method
 from uwbcli.model import RangeTable
 from uwbcli.simulate import ChannelErrors, Scenario, simulate_walk
@@ -100,3 +101,30 @@ def test_noise_free_point_is_recovered_and_step_matches_run():
         out = est.run(np.zeros(2), np.vstack([r, r_out]))
         assert np.hypot(out["x"][1] - p[0], out["y"][1] - p[1]) < 0.05
         assert out["rejected"][1] == 1
+
+
+def test_irls_weights_and_mad_sigma():
+    a = np.array([0.0, 1.0, 3.0, -6.0, np.nan])
+    np.testing.assert_allclose(irls_weights("huber", a, 1.5)[:4], [1.0, 1.0, 0.5, 0.25])
+    assert irls_weights("huber", a, 1.5)[4] == 1.0
+    np.testing.assert_allclose(irls_weights("cauchy", a[:4], 3.0), [1.0, 0.9, 0.5, 0.2])
+    np.testing.assert_array_equal(irls_weights("linear", a[:4], 1.0), np.ones(4))
+    v = np.array([1.0, 2.0, 3.0, 10.0, 5.0, 5.0, 5.0])
+    g = np.array([0, 0, 0, 0, 1, 1, 1])
+    sig = mad_sigma(v, g, np.bincount(g))
+    assert sig[0] == MAD_TO_SIGMA * np.median(np.abs(v[:4] - np.median(v[:4]))) and sig[1] == 0.0
+
+
+def test_reweighting_loop_refits_until_settled():
+    calls = []
+
+    def solve(w):
+        calls.append(w)
+        return w / 2.0
+
+    sol, w = reweighting_loop(solve, lambda s: s, 8.0, 10, solution_settled=lambda old, new: abs(new - old) < 1.5)
+    assert calls == [8.0, 4.0, 2.0] and (sol, w) == (1.0, 2.0)
+    sol, w = reweighting_loop(solve, lambda s: s, 8.0, 0)
+    assert (sol, w) == (4.0, 8.0)
+    sol, w = reweighting_loop(solve, lambda s: 8.0, 8.0, 5, weights_settled=lambda old, new: old == new)
+    assert (sol, w) == (4.0, 8.0)

@@ -60,9 +60,9 @@ class Tuning:
 def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray] | None":
     """IRLS weights of range residuals (metres) for ``tuning.robust_loss``, or None for least squares.
 
-    With a = |residual| / range_sigma_m and k = ``tuning.robust_scale_sigmas`` (default: the loss's
-    :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`): Huber w = min(1, k / a), Cauchy w = 1 / (1 + (a / k)^2)
-    (:func:`~uwbcli.algorithms.robust.irls_weights`). A NaN residual (no range) gets weight 1 (the callers
+    With u = residual / c, c = k * range_sigma_m, k = ``tuning.robust_scale_sigmas`` (default: the loss's
+    :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`): Huber w = min(1, 1/|u|), Cauchy w = 1 / (1 + u^2)
+    (:func:`~uwbcli.algorithms.robust.irls_weights` at scale 1). A NaN residual (no range) gets weight 1 (the callers
     mask missing ranges themselves).
     """
     import numpy as np
@@ -72,11 +72,11 @@ def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray
         return None
     if loss not in ROBUST_LOSSES:
         raise ValueError(f"unknown robust loss {loss!r} (known: {', '.join(ROBUST_LOSSES)})")
-    k = float(tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else RANGE_LOSS_K[loss])
-    sigma = tuning.range_sigma_m
+    k = tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else RANGE_LOSS_K[loss]
+    c = float(k) * tuning.range_sigma_m  # the loss's scale in metres: residuals in units of c have k = 1
 
     def weights(residual: "np.ndarray") -> "np.ndarray":
-        return irls_weights(loss, np.nan_to_num(np.abs(residual) / sigma, nan=0.0), k)
+        return irls_weights(loss, np.nan_to_num(np.abs(residual) / c, nan=0.0), 1.0)
 
     return weights
 

@@ -47,7 +47,8 @@ class GroupedFit:
     weight: "np.ndarray"  # per sample: the final IRLS weight (1 for least squares)
 
 
-def _wls(group: "np.ndarray", r: "np.ndarray", y: "np.ndarray", w: "np.ndarray", k: int):
+def _wls(group: "np.ndarray", r: "np.ndarray", y: "np.ndarray", w: "np.ndarray", k: int
+         ) -> tuple["np.ndarray", "np.ndarray"]:
     """Weighted least squares of y = dSF r + B per group, on centred sums (well conditioned)."""
     import numpy as np
 

@@ -18,12 +18,17 @@ channel's residuals are (the range rows are then re-weighted by ``corr_w``).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.ils import ils_solve
 from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M
 from uwbcli.model import horizontal_ranges
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 
 class Problem:
@@ -117,7 +122,7 @@ class Problem:
         return np.concatenate([rng, self.motion @ z, self.known_w * z[self._known_cols] - self.known_target,
                                self.prior_w * (z[self.ns:] - self.prior_mean)])
 
-    def jacobian(self, z: np.ndarray):
+    def jacobian(self, z: np.ndarray) -> "csr_matrix":
         from scipy import sparse
 
         dx, dy, d, _, scale = self.geometry(z)
@@ -190,7 +195,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
     return p, bias, good
 
 
-def smooth_states(motion, p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
+def smooth_states(motion: "csr_matrix", p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
     """States [x, y, vx, vy] (n, 4) that best fit fixes p (where ``good``, 1-sigma ``sigma_p``) under the
     motion rows: one sparse linear least-squares solve (what an RTS smoother of the fixes would give)."""
     from scipy import sparse

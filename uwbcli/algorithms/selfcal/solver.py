@@ -7,12 +7,16 @@ losses (scipy's own ``loss=`` stalled on this problem: 100 evaluations without c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from uwbcli.algorithms.robust import Loss, irls_weights, reweighting_loop
 from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LSMR_TOL, Solver
 from uwbcli.algorithms.selfcal.problem import Problem
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 
 @dataclass
@@ -35,7 +39,7 @@ class NormalSolver:
     ``scipy.linalg.cholesky_banded``) solves A [B, g_s] in O(n), then the channel step comes from the small
     Schur complement ``C - B^T A^-1 B``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
 
-    def __init__(self, prob: Problem, H) -> None:
+    def __init__(self, prob: Problem, H: "csr_matrix") -> None:
         ns = prob.ns
         A = H[:ns, :ns]
         Ac = A.tocoo()
