@@ -8,16 +8,13 @@ one ``np.bincount``. Least squares (the paper) or a Huber M-estimate by IRLS on 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+
+import numpy as np
 
 from uwbcli.algorithms.robust import POINT_FIT_HUBER_K, irls_weights, reweighting_loop, robust_scale
 from uwbcli.calibrate.common import finite_or_none
 from uwbcli.errors import UwbError
 
-if TYPE_CHECKING:
-    import numpy as np
-
-HUBER_K = POINT_FIT_HUBER_K  # Huber's tuning constant: 95 % efficiency at the Gaussian
 DISTINCT_TOLERANCE_M = 1e-6  # true distances closer than this count as one distance (singular fit)
 
 
@@ -37,21 +34,19 @@ class ChannelFit:
 class GroupedFit:
     """What :func:`fit_grouped` gives per group (arrays over groups; ``residual``, ``weight`` per sample)."""
 
-    dsf: "np.ndarray"
-    bias: "np.ndarray"
-    dsf_se: "np.ndarray"  # NaN where undefined
-    bias_se: "np.ndarray"
-    n: "np.ndarray"
-    downweighted: "np.ndarray"
-    residual: "np.ndarray"  # per sample: y - dSF r - B (metres, measured-range units)
-    weight: "np.ndarray"  # per sample: the final IRLS weight (1 for least squares)
+    dsf: np.ndarray
+    bias: np.ndarray
+    dsf_se: np.ndarray  # NaN where undefined
+    bias_se: np.ndarray
+    n: np.ndarray
+    downweighted: np.ndarray
+    residual: np.ndarray  # per sample: y - dSF r - B (metres, measured-range units)
+    weight: np.ndarray  # per sample: the final IRLS weight (1 for least squares)
 
 
-def _wls(group: "np.ndarray", r: "np.ndarray", y: "np.ndarray", w: "np.ndarray", k: int
-         ) -> tuple["np.ndarray", "np.ndarray"]:
+def _wls(group: np.ndarray, r: np.ndarray, y: np.ndarray, w: np.ndarray, k: int
+         ) -> tuple[np.ndarray, np.ndarray]:
     """Weighted least squares of y = dSF r + B per group, on centred sums (well conditioned)."""
-    import numpy as np
-
     sw = np.bincount(group, w, k)
     with np.errstate(invalid="ignore", divide="ignore"):
         mr = np.bincount(group, w * r, k) / sw
@@ -65,11 +60,9 @@ def _wls(group: "np.ndarray", r: "np.ndarray", y: "np.ndarray", w: "np.ndarray",
     return dsf, bias
 
 
-def _huber_weights(e: "np.ndarray", group: "np.ndarray", count: "np.ndarray", k: int,
-                   huber_k: float) -> tuple["np.ndarray", "np.ndarray"]:
+def _huber_weights(e: np.ndarray, group: np.ndarray, count: np.ndarray, k: int,
+                   huber_k: float) -> tuple[np.ndarray, np.ndarray]:
     """Huber weights of residuals ``e`` on each group's robust scale, and that scale per group."""
-    import numpy as np
-
     scale = robust_scale(e, group, count, k)
     s = scale[group]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -77,27 +70,26 @@ def _huber_weights(e: "np.ndarray", group: "np.ndarray", count: "np.ndarray", k:
     return irls_weights("huber", z, huber_k), scale
 
 
-def fit_grouped(group: "np.ndarray", true_m: "np.ndarray", measured_m: "np.ndarray", n_groups: int, *,
-                robust: bool = False, huber_k: float = HUBER_K, max_iterations: int = 50,
+def fit_grouped(group: np.ndarray, true_m: np.ndarray, measured_m: np.ndarray, n_groups: int, *,
+                robust: bool = False, huber_k: float = POINT_FIT_HUBER_K, max_iterations: int = 50,
                 tolerance: float = 1e-12) -> GroupedFit:
     """Eq. (3)-(4) for many channels at once: ``measured - true = dSF * true + B`` per ``group``.
 
     Least squares (the paper), or with ``robust`` a Huber M-estimate by iteratively reweighted least squares:
-    weights ``min(1, k / |e / s|)`` with ``s = 1.4826 * MAD`` of the channel's residuals (:mod:`uwbcli.algorithms.robust`), re-estimated at each
-    iteration (so NLOS excesses, which are positive and large, get weight ~ k s / e). Standard errors: OLS
-    ``s^2 (H^T H)^-1`` with ``s^2 = sum e^2 / (n - 2)``; Huber: Huber's (1981) asymptotic covariance
-    ``K^2 [sum psi^2 / (n - 2)] / mean(psi')^2 * s^2 (H^T H)^-1`` (statsmodels RLM's "H1").
+    weights ``min(1, k / |e / s|)`` with ``s = 1.4826 * MAD`` of the channel's residuals
+    (:mod:`uwbcli.algorithms.robust`), re-estimated at each iteration (so NLOS excesses, which are positive and
+    large, get weight ~ k s / e). Standard errors: OLS ``s^2 (H^T H)^-1`` with ``s^2 = sum e^2 / (n - 2)``;
+    Huber: Huber's (1981) asymptotic covariance ``K^2 [sum psi^2 / (n - 2)] / mean(psi')^2 * s^2 (H^T H)^-1``
+    (statsmodels RLM's "H1").
     Groups with fewer than 2 distinct distances give NaN parameters (callers check :func:`distinct_counts`).
     """
-    import numpy as np
-
     group = np.asarray(group, dtype=np.intp)
     r = np.asarray(true_m, dtype=float)
     y = np.asarray(measured_m, dtype=float) - r
     k = n_groups
     n = np.bincount(group, minlength=k)
-    Fit = tuple["np.ndarray", "np.ndarray"]  # dSF, B per group
-    Weighting = tuple["np.ndarray", "np.ndarray"]  # weights per sample, scale per group
+    Fit = tuple[np.ndarray, np.ndarray]  # dSF, B per group
+    Weighting = tuple[np.ndarray, np.ndarray]  # weights per sample, scale per group
 
     def solve(weighting: Weighting) -> Fit:
         return _wls(group, r, y, weighting[0], k)
@@ -134,14 +126,12 @@ def fit_grouped(group: "np.ndarray", true_m: "np.ndarray", measured_m: "np.ndarr
     return GroupedFit(dsf, bias, dsf_se, bias_se, n, downweighted, e, w)
 
 
-def fit_channel(true_m: "np.ndarray", measured_m: "np.ndarray", *, robust: bool = False,
-                huber_k: float = HUBER_K) -> ChannelFit:
+def fit_channel(true_m: np.ndarray, measured_m: np.ndarray, *, robust: bool = False,
+                huber_k: float = POINT_FIT_HUBER_K) -> ChannelFit:
     """Eq. (4) for one channel: ``measured = (1 + dSF) true + B`` from paired samples (metres).
 
     Raises :class:`UwbError` when the samples hold fewer than two distinct true distances (H is singular).
     """
-    import numpy as np
-
     r = np.asarray(true_m, dtype=float).ravel()
     meas = np.asarray(measured_m, dtype=float).ravel()
     if r.shape != meas.shape:
@@ -153,15 +143,13 @@ def fit_channel(true_m: "np.ndarray", measured_m: "np.ndarray", *, robust: bool 
         raise UwbError("the samples hold fewer than 2 distinct true distances: scale factor and bias are not "
                        "separable (Eq. 4 is singular)")
     g = fit_grouped(group, r, meas, 1, robust=robust, huber_k=huber_k)
-    return ChannelFit(float(g.dsf[0]), float(g.bias[0]), finite_or_none(g.dsf_se[0]), finite_or_none(g.bias_se[0]), int(g.n[0]),
-                      int(g.downweighted[0]))
+    return ChannelFit(float(g.dsf[0]), float(g.bias[0]), finite_or_none(g.dsf_se[0]), finite_or_none(g.bias_se[0]),
+                      int(g.n[0]), int(g.downweighted[0]))
 
 
-def distinct_counts(group: "np.ndarray", values: "np.ndarray", n_groups: int,
-                    tolerance: float = DISTINCT_TOLERANCE_M) -> "np.ndarray":
+def distinct_counts(group: np.ndarray, values: np.ndarray, n_groups: int,
+                    tolerance: float = DISTINCT_TOLERANCE_M) -> np.ndarray:
     """How many distinct values (to ``tolerance``) each group holds."""
-    import numpy as np
-
     if len(values) == 0:
         return np.zeros(n_groups, dtype=int)
     q = np.round(np.asarray(values, dtype=float) / tolerance).astype(np.int64)
@@ -169,18 +157,18 @@ def distinct_counts(group: "np.ndarray", values: "np.ndarray", n_groups: int,
     return np.bincount(pairs[:, 0], minlength=n_groups)
 
 
-def common_bias(err: "np.ndarray", group: "np.ndarray", k: int, robust: bool,
-                 huber_k: float) -> tuple["np.ndarray", "np.ndarray"]:
+def common_bias(err: np.ndarray, group: np.ndarray, k: int, robust: bool,
+                 huber_k: float) -> tuple[np.ndarray, np.ndarray]:
     """One bias per group with dSF = 0: the mean of the errors, or their Huber location (IRLS, MAD scale)."""
-    import numpy as np
-
     count = np.bincount(group, minlength=k)
     n = count.astype(float)
 
-    def solve(w: "np.ndarray | None") -> "np.ndarray":
-        return np.bincount(group, err, k) / n if w is None else np.bincount(group, w * err, k) / np.bincount(group, w, k)
+    def solve(w: "np.ndarray | None") -> np.ndarray:
+        if w is None:
+            return np.bincount(group, err, k) / n
+        return np.bincount(group, w * err, k) / np.bincount(group, w, k)
 
-    def settled(old: "np.ndarray", new: "np.ndarray") -> bool:
+    def settled(old: np.ndarray, new: np.ndarray) -> bool:
         return bool(np.nanmax(np.abs(new - old)) <= 1e-12)
 
     loc, _ = reweighting_loop(solve, lambda loc: _huber_weights(err - loc[group], group, count, k, huber_k)[0],

@@ -12,15 +12,15 @@ docs/calibration.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import Any, Iterable
 
+import numpy as np
+
+from uwbcli.algorithms.robust import POINT_FIT_HUBER_K
 from uwbcli.calibrate.common import finite_or_none
-from uwbcli.calibrate.fit import HUBER_K, GroupedFit, common_bias, distinct_counts, fit_grouped
+from uwbcli.calibrate.fit import GroupedFit, common_bias, distinct_counts, fit_grouped
 from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationTable, ChannelCalibration, Epoch, ErrorStats, RangeTable, Site
-
-if TYPE_CHECKING:
-    import numpy as np
 
 
 @dataclass
@@ -50,7 +50,7 @@ def labelled_epochs(epochs: Iterable[Epoch], site: Site, site_name: str, source:
 
 
 def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: Site, site_name: str, *,
-                        robust: bool = False, huber_k: float = HUBER_K, min_points: int = 2,
+                        robust: bool = False, huber_k: float = POINT_FIT_HUBER_K, min_points: int = 2,
                         source: str | None = None) -> PointCalibration:
     """The stage: point sessions ``(source, epochs)`` in, the calibration table (:func:`fit_calibration` of
     their labelled epochs) out. ``source`` names all the sessions in the fit's errors."""
@@ -67,14 +67,12 @@ def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: S
     return PointCalibration(cal, unlabelled, absent)
 
 
-def reference_distances(table: "RangeTable", site: "Site", source: str | None = None) -> "np.ndarray":
+def reference_distances(table: RangeTable, site: Site, source: str | None = None) -> np.ndarray:
     """True tag-anchor distances (n, m) of a range table's labelled epochs (NaN where unlabelled).
 
     3D when the site's anchors (and so its reference points) have z. Errors name an unknown point label or
     an anchor of the log that the site lacks.
     """
-    import numpy as np
-
     unknown_anchors = [a for a in table.anchors if a not in site.anchors]
     if unknown_anchors:
         raise UwbError(f"the log has ranges to anchor(s) {', '.join(unknown_anchors)} that the site does not "
@@ -99,7 +97,7 @@ def reference_distances(table: "RangeTable", site: "Site", source: str | None = 
     return out
 
 
-def fit_calibration(table: "RangeTable", site: "Site", *, robust: bool = False, huber_k: float = HUBER_K,
+def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, huber_k: float = POINT_FIT_HUBER_K,
                     min_points: int = 2, source: str | None = None) -> CalibrationTable:
     """The calibration table of a labelled range log (section 4.1): Eq. (3)-(4) per channel (tag, anchor).
 
@@ -115,8 +113,6 @@ def fit_calibration(table: "RangeTable", site: "Site", *, robust: bool = False, 
     Raises :class:`UwbError`: no labelled epoch; an unknown label or anchor; a channel whose samples come
     from fewer than ``min_points`` distinct points or 2 distinct true distances (singular fit).
     """
-    import numpy as np
-
     if min_points < 2:
         raise UwbError(f"--min-points must be at least 2 (two distances separate scale factor from bias), "
                        f"got {min_points}")
@@ -163,7 +159,7 @@ def fit_calibration(table: "RangeTable", site: "Site", *, robust: bool = False, 
     err_after = fit.residual / scale[g]  # (y - B)/(1 + dSF) - r, rearranged
     nk = fit.n.astype(float)
 
-    def mean_std(values: "np.ndarray") -> tuple["np.ndarray", "np.ndarray"]:
+    def mean_std(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mean = np.bincount(g, values, len(kept)) / nk
         var = np.bincount(g, (values - mean[g]) ** 2, len(kept)) / np.maximum(nk - 1, 1)
         return mean, np.sqrt(var)
@@ -173,7 +169,8 @@ def fit_calibration(table: "RangeTable", site: "Site", *, robust: bool = False, 
     by_point = _by_point(g, point_of_row[rows], r, fit, err_after, len(kept))
     channels = []
     for i, c in enumerate(kept):
-        extra: dict[str, Any] = {"scale_factor_error_std": finite_or_none(fit.dsf_se[i]), "bias_std_m": finite_or_none(fit.bias_se[i])}
+        extra: dict[str, Any] = {"scale_factor_error_std": finite_or_none(fit.dsf_se[i]),
+                                 "bias_std_m": finite_or_none(fit.bias_se[i])}
         extra.update({key: finite_or_none(values[i]) for key, values in by_point.items()})
         if robust:
             extra["downweighted"] = int(fit.downweighted[i])
@@ -198,8 +195,8 @@ def fit_calibration(table: "RangeTable", site: "Site", *, robust: bool = False, 
     return CalibrationTable(channels=channels, common_bias_m=float(common[0]), extra=table_extra)
 
 
-def _by_point(g: "np.ndarray", point: "np.ndarray", r: "np.ndarray", fit: GroupedFit, err_after: "np.ndarray",
-              k: int) -> dict[str, "np.ndarray"]:
+def _by_point(g: np.ndarray, point: np.ndarray, r: np.ndarray, fit: GroupedFit, err_after: np.ndarray,
+              k: int) -> dict[str, np.ndarray]:
     """What the per-point structure of the residuals says (samples at one point are not independent).
 
     * ``scale_factor_error_std_by_point``, ``bias_std_by_point_m``: cluster-robust (sandwich, clusters =
@@ -208,8 +205,6 @@ def _by_point(g: "np.ndarray", point: "np.ndarray", r: "np.ndarray", fit: Groupe
     * ``between_point_std_m``: the std across points of the per-point mean error after calibration;
       ``within_point_std_m``: the pooled std of the samples around their point's mean (the noise).
     """
-    import numpy as np
-
     keys, cl = np.unique(g.astype(np.int64) * (int(point.max()) + 1) + point, return_inverse=True)
     chan = (keys // (int(point.max()) + 1)).astype(np.intp)
     n_cl = np.bincount(chan, minlength=k).astype(float)
