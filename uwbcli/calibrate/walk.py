@@ -123,11 +123,7 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
 
 def _check_walk(table: RangeTable, site: Site, source: str | None) -> None:
     """A walk with at least one epoch, whose anchors with a range the site has."""
-    unknown = [a for a in table.anchors if a not in site.anchors and np.isfinite(
-        table.ranges[:, table.anchors.index(a)]).any()]
-    if unknown:
-        raise UwbError(f"the log has ranges to anchor(s) {', '.join(unknown)} that the site does not define "
-                       f"(site anchors: {', '.join(site.anchor_ids)})", source=source)
+    site.check_anchors([a for k, a in enumerate(table.anchors) if np.isfinite(table.ranges[:, k]).any()], source)
     if len(table) == 0:
         raise UwbError("the log holds no epoch", source=source)
 
@@ -141,13 +137,10 @@ def _check_points(table: RangeTable, site: Site, source: str | None) -> None:
 
 def _tag_height(site: Site, tag_height: float | None, source: str | None) -> tuple[float | None, np.ndarray]:
     """The tag height (None on a 2D site) and each anchor's height above it (0 on a 2D site)."""
-    if site.dim != 3:
-        return None, np.zeros(len(site.anchor_ids))
-    h = tag_height if tag_height is not None else site.tag_height
+    h = site.resolve_tag_height(tag_height, source)
     if h is None:
-        raise UwbError("the site's anchors have z but no tag height is known: add \"tag_height\" to the site "
-                       "file or pass --tag-height", source=source)
-    return h, site.anchor_array()[:, 2] - float(h)
+        return None, np.zeros(len(site.anchor_ids))
+    return h, site.anchor_array()[:, 2] - h
 
 
 def _tag_walk(sub: RangeTable, site: Site, tag: str, source: str | None
