@@ -71,15 +71,25 @@ def _row_template(columns: list[str]) -> tuple[Callable, Callable, str] | None:
         else:
             parts.append("%r" if c == "t" else "%d" if c in COUNT_COLUMNS else "%.6f")
             numbers.append(i)
-    checks = [f"v[{i}] in safe" for i in texts]
-    if "t" in columns:
-        checks.insert(0, f"type(v[{columns.index('t')}]) is float")
-    if numbers:
-        checks.append(f"(s := {' + '.join(f'v[{i}]' for i in numbers)}) - s == 0.0")
-    namespace: dict[str, Any] = {}
-    exec(f"def ok(v, safe):\n    return {' and '.join(checks) or 'True'}\n", namespace)
+    t_index = columns.index("t") if "t" in columns else None
+    number_getter = operator.itemgetter(*numbers) if len(numbers) > 1 else None
+
+    def ok(v: tuple, safe: dict[Any, None]) -> bool:
+        if t_index is not None and type(v[t_index]) is not float:
+            return False
+        for i in texts:
+            if v[i] not in safe:
+                return False
+        if number_getter is not None:
+            total = sum(number_getter(v))  # NaN or inf in any number: total - total is not 0
+        elif numbers:
+            total = v[numbers[0]] + 0.0
+        else:
+            return True
+        return total - total == 0.0
+
     template = ",".join(parts) + "\n"
-    return operator.itemgetter(*columns), namespace["ok"], template
+    return operator.itemgetter(*columns), ok, template
 
 
 class CsvTrackWriter:
