@@ -48,7 +48,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from uwbcli.algorithms import METHOD_NAMES, REGISTRY, Tuning  # noqa: E402
-from uwbcli.algorithms.motion import cv_process_noise, cv_transition  # noqa: E402
+from uwbcli.algorithms.cv_model import cv_process_noise, cv_transition  # noqa: E402
 from uwbcli.localize import prepare_ranges  # noqa: E402
 from uwbcli.model import RangeTable  # noqa: E402
 from uwbcli.simulate import Scenario, layout_anchors, simulate_walk  # noqa: E402

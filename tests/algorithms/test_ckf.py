@@ -8,7 +8,7 @@ import pytest
 
 from uwbcli.algorithms import REGISTRY
 from uwbcli.algorithms.ckf import CKF
-from uwbcli.algorithms.motion import cv_process_noise, cv_transition
+from uwbcli.algorithms.cv_model import cv_process_noise, cv_transition
 
 
 def test_equals_linear_kalman_filter_on_linear_model():

@@ -7,7 +7,7 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from uwbcli.algorithms import REGISTRY
-from uwbcli.algorithms.motion import cv_process_noise, cv_transition
+from uwbcli.algorithms.cv_model import cv_process_noise, cv_transition
 
 TOL = 1e-9  # metres (and m/s, m): the same arithmetic, so only round-off differs
 

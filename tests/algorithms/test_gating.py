@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms.motion import GATE_RESET_EPOCHS, MAX_GAP_S, STATUS_GATED, STATUS_REINIT
+from uwbcli.algorithms.tracking import GATE_RESET_EPOCHS, MAX_GAP_S, STATUS_GATED, STATUS_REINIT
 from uwbcli.io.rangelog import load_range_table
 from uwbcli.io.site import read_site
 from uwbcli.localize import prepare_ranges, run_method

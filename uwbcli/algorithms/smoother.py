@@ -1,6 +1,6 @@
 """Rauch-Tung-Striebel smoothing of a constant-velocity filter's whole log (beyond the paper, issue 8).
 
-A :class:`~uwbcli.algorithms.motion.TrackingFilter` keeps, per epoch from its first fix, a ``FilterStep``
+A :class:`~uwbcli.algorithms.tracking.TrackingFilter` keeps, per epoch from its first fix, a ``FilterStep``
 (t, dt, F, prior x/P, posterior x/P, status). The CV dynamics are linear, so the RTS backward pass over those
 stored estimates is exact for the linearised filter (for a linear-Gaussian model it is the MAP of the whole
 trajectory given every measurement):
@@ -17,7 +17,8 @@ own. A step starts a segment when it says so (a true ``reset`` / ``segment_start
 stores one), or when its prior is not the previous posterior moved by its own F (``x^-_k != F_k x_{k-1}``:
 an initialisation stores the new start as its prior). Epochs without a step (before the first fix) keep NaN.
 
-Offline only: every smoothed estimate uses the epochs after it. No I/O; numpy and LAPACK only.
+Offline only: every smoothed estimate uses the epochs after it. No I/O. The backward pass over a segment is
+one kernel on the stacked arrays (:func:`rts_segment`, compiled with numba when installed).
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dposv
+
+from uwbcli.algorithms.jit import njit
+from uwbcli.algorithms.linalg import spd_solve
 
 SEGMENT_ATTRIBUTES = ("reset", "segment_start", "reinitialized")  # a step that says it starts a segment
 
@@ -54,11 +57,7 @@ def segment_starts(steps: Sequence[Any], rtol: float = 1e-9) -> list[int]:
     return starts
 
 
-def _spd_solve(S: np.ndarray, B: np.ndarray) -> np.ndarray:
-    _, X, info = dposv(S, B)
-    return X if info == 0 else np.linalg.lstsq(S, B, rcond=None)[0]
-
-
+@njit
 def rts_segment(F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x: np.ndarray, P: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The RTS backward pass over one continuous segment.
@@ -67,14 +66,13 @@ def rts_segment(F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x: np.n
     prediction from step k-1 to k (F[0] and the prior of the first step are not used). Returns x^s (N, n) and
     P^s (N, n, n).
     """
-    xs = np.array(x, dtype=float, copy=True)
-    Ps = np.array(P, dtype=float, copy=True)
+    xs = x.copy()
+    Ps = P.copy()
     for k in range(len(x) - 2, -1, -1):
         # C = P_k F^T (P^-)^-1  <=>  C^T = (P^-)^-1 F P_k  (P^- symmetric positive definite)
-        Ct = _spd_solve(P_prior[k + 1], np.dot(F[k + 1], P[k]))
-        C = Ct.T
-        xs[k] = x[k] + np.dot(C, xs[k + 1] - x_prior[k + 1])
-        Pk = P[k] + np.dot(np.dot(C, Ps[k + 1] - P_prior[k + 1]), Ct)
+        C = spd_solve(P_prior[k + 1], F[k + 1] @ P[k]).T
+        xs[k] = x[k] + C @ (xs[k + 1] - x_prior[k + 1])  # x^s_k = x_k + C_k (x^s_k+1 - x^-_k+1)
+        Pk = P[k] + C @ (Ps[k + 1] - P_prior[k + 1]) @ C.T  # P^s_k = P_k + C_k (P^s_k+1 - P^-_k+1) C_k^T
         Ps[k] = (Pk + Pk.T) / 2
     return xs, Ps
 
@@ -91,7 +89,9 @@ def smooth_steps(steps: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
     xs, Ps = x.copy(), P.copy()
     bounds = segment_starts(steps) + [len(steps)]
     for a, b in zip(bounds[:-1], bounds[1:]):
-        xs[a:b], Ps[a:b] = rts_segment(F[a:b], x_prior[a:b], P_prior[a:b], x[a:b], P[a:b])
+        xs[a:b], Ps[a:b] = rts_segment(np.ascontiguousarray(F[a:b]), np.ascontiguousarray(x_prior[a:b]),
+                                       np.ascontiguousarray(P_prior[a:b]), np.ascontiguousarray(x[a:b]),
+                                       np.ascontiguousarray(P[a:b]))
     return xs, Ps
 
 

@@ -1,0 +1,67 @@
+"""The small dense linear algebra the filters and the smoother share (4-8 states, a few ranges).
+
+Written as loops on float64 arrays so that numba compiles them to a few hundred instructions (``jit.njit``);
+without numba they run as Python (slower, same results).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from uwbcli.algorithms.jit import njit
+
+
+@njit
+def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(C, ok): the lower Cholesky factor A = C C^T; ok is False (C incomplete) when a pivot is not positive."""
+    n = A.shape[0]
+    C = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= C[j, k] * C[j, k]
+        if not d > 0.0:
+            return C, False
+        C[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            e = A[j, i]
+            for k in range(j):
+                e -= C[i, k] * C[j, k]
+            C[i, j] = e / C[j, j]
+    return C, True
+
+
+@njit
+def chol_lower(P: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factor of P; a P that lost definiteness is repaired first (eigenvalues >= 1e-12)."""
+    C, ok = cholesky(P)
+    if ok:
+        return C
+    w, V = np.linalg.eigh((P + P.T) / 2)
+    C, ok = cholesky((V * np.maximum(w, 1e-12)) @ V.T)
+    return C
+
+
+@njit
+def spd_solve(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """S^-1 B for a symmetric positive definite S (m, m) and B (m, k): S = C C^T, then C Y = B, C^T X = Y.
+    An S that does not factor (not positive definite) is solved by least squares."""
+    C, ok = cholesky(S)
+    if not ok:
+        return np.linalg.lstsq(S, B)[0]
+    m, k = B.shape
+    X = np.empty((m, k))
+    for c in range(k):
+        for i in range(m):  # forward: C y = b
+            e = B[i, c]
+            for j in range(i):
+                e -= C[i, j] * X[j, c]
+            X[i, c] = e / C[i, i]
+        for i in range(m - 1, -1, -1):  # back: C^T x = y
+            e = X[i, c]
+            for j in range(i + 1, m):
+                e -= C[j, i] * X[j, c]
+            X[i, c] = e / C[i, i]
+    return X

@@ -1,0 +1,380 @@
+"""What the Kalman filters share: the bias states, the first fix, the restarts, innovation gating, history.
+
+State (paper Eq. 18, 22, 26): ``[x, vx, y, vy]``, then no bias (EKF, CKF), one channel common bias
+(-C, Eq. 26) or one bias per anchor of the site (-EC, Eq. 22). The filters keep the full state (the
+error-state form of Eq. 18-21 with the correction folded in at once is the same filter). The model and the
+time update are in :mod:`uwbcli.algorithms.cv_model`; a subclass (ekf.py, ckf.py) gives ``_epoch``, one
+predict + measurement update on float64 arrays (a numba kernel when numba is installed), and
+``_innovation``. This class is the state machine around it, the one code path of an epoch (``step`` and
+``run`` both go through ``_advance``):
+
+Initialisation: at the first epoch ILS (ILS-C for the bias filters) can solve; position covariance from its
+(H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigma_mps``, biases from ILS-C (or ``bias_prior_m`` when
+given) +- ``bias_sigma_m``. Before that epoch rows are NaN with status ``waiting_for_fix``; an epoch with
+no range only predicts (status ``predicted``).
+
+Re-initialisation (status ``reinitialised``): the same first fix is taken again, at the first solvable epoch,
+
+* after a gap: more than ``MAX_GAP_S`` (5 s) since the last measurement update. Over a long gap the CV
+  model extrapolates the last velocity estimate (0.1-0.3 m/s of noise at a standstill: 60-200 m after
+  6-14 minutes) and its covariance grows as q dt^3/3 (1e6-1e8 m^2), so the first update is linearised tens
+  or hundreds of metres from the tag, where one EKF/CKF step cannot come back and the bias state absorbs
+  the rest (the ~50 m RMSE of ``ekf-c`` on samples/lias/static-ranges.csv). Reference-point sessions,
+  a tag switched off, a lost radio: a fresh fix is right there.
+* with gating (``Tuning.gate_sigma = K``): each range i is tested on its own against the prior,
+  ``nu_i^2 / S_ii >= K^2`` rejects it (nu_i = z_i - h_i(x^-), S_ii = (H P^- H^T + R)_ii for the EKF, the
+  cubature P_zz,ii for the CKF); the update uses the ranges kept. An epoch whose ranges were all rejected
+  only predicts (status ``gated``). After more than ``GATE_RESET_EPOCHS`` (10) epochs in a row in which
+  the gate rejected most of the ranges (all of them, or more than half: a filter that is off track with a
+  covariance grown by Q lets one range through now and then and locks onto a wrong fix), or more than
+  ``GATE_RESET_S`` (2 s) since the first of them, the filter is taken to have diverged and restarts at the
+  next solvable epoch. With gating on, the column ``rejected`` (ranges rejected this epoch) comes before
+  ``status``.
+
+History: every epoch from the first fix on appends a :class:`FilterStep` (t, dt, F, prior and posterior
+x/P, status, reset), what a Rauch-Tung-Striebel smoother needs; a (re)initialisation stores the new start
+as its prior with F = I and ``reset = True``. The steps are recorded as tuples of arrays while the filter
+runs and become ``FilterStep`` objects when ``history`` is read (the same objects on every read);
+``history_arrays()`` gives them stacked. ``keep_history = False`` (streaming ``uwb localize``) keeps none.
+``x, P`` are the current posterior (copies; assigning them sets the state); ``y, S`` the last update's
+innovation and its covariance (empty after a predict-only epoch), as in FilterPy.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING, Estimator, Tuning
+from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
+from uwbcli.algorithms.ils import ils_solve
+
+BiasMode = Literal["none", "common", "each"]  # no bias, one common bias (-C), one per anchor (-EC)
+POS = (0, 2)  # indices of x and y in the state
+STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
+STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (after a gap, or a diverged, gated filter)
+MAX_GAP_S = 5.0  # more than this since the last update: restart from the next solvable epoch
+GATE_RESET_EPOCHS = 10  # more than this many all-rejected epochs in a row: restart
+GATE_RESET_S = 2.0  # or all-rejected for more than this long
+_MIN_FIX_RANGES = 3
+
+EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]  # x^-, P^-, x, P, used, rejected
+
+
+@dataclass
+class FilterStep:
+    """One epoch of a filter: enough to run a Rauch-Tung-Striebel smoother afterwards."""
+
+    t: float
+    dt: float
+    F: np.ndarray
+    x_prior: np.ndarray
+    P_prior: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    status: str
+    reset: bool = False  # a (re)initialisation: starts a new continuous segment
+
+
+class TrackingFilter(Estimator):
+    """A constant-velocity filter on ranges; subclasses implement ``_epoch`` and ``_innovation``."""
+
+    family = "filter"
+    bias_mode: ClassVar[BiasMode] = "none"
+    max_gap_s: ClassVar[float] = MAX_GAP_S
+    gate_reset_epochs: ClassVar[int] = GATE_RESET_EPOCHS
+    gate_reset_s: ClassVar[float] = GATE_RESET_S
+
+    def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None,
+                 anchor_ids: list[str] | None = None) -> None:
+        super().__init__(anchors, tuning, anchor_ids)
+        m = len(self.anchors)
+        self.n_bias: int = {"none": 0, "common": 1, "each": m}[self.bias_mode]
+        self.dim_x: int = 4 + self.n_bias
+        # the state column of each anchor's bias (-1: none), what the kernels' range model adds
+        self._bias_col = np.array([4] * m if self.bias_mode == "common" else
+                                  list(range(4, 4 + m)) if self.bias_mode == "each" else [-1] * m, dtype=np.int64)
+        self._ax = np.ascontiguousarray(self.anchors[:, 0], dtype=float)
+        self._ay = np.ascontiguousarray(self.anchors[:, 1], dtype=float)
+        self.r2: float = float(self.tuning.range_sigma_m) ** 2
+        self._q = float(self.tuning.accel_psd)
+        self._w = float(self.tuning.bias_walk)
+        gate = self.tuning.gate_sigma
+        self.gating = gate is not None
+        self._gate2 = float(gate) ** 2 if gate is not None else math.inf
+        self._x = np.zeros(self.dim_x)
+        self._P = np.eye(self.dim_x)
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (x^-, P^-, z) of the last update
+        self._y: np.ndarray | None = np.zeros(0)
+        self._S: np.ndarray | None = np.zeros((0, 0))
+        self.t: float | None = None
+        self.initialized = False
+        self.keep_history = True
+        self._records: list[tuple] = []  # (t, dt, x_prior, P_prior, x, P, status, reset) per epoch
+        self._steps: list[FilterStep] = []
+        self.rejected = 0  # ranges rejected at the last epoch
+        self.rejected_total = 0  # and since the start
+        self._gated_run = 0  # epochs in a row with most ranges rejected
+        self._gated_since = 0.0
+        self._t_update = 0.0  # time of the last measurement update
+        self._restart = False  # restart at the next solvable epoch
+
+    # ------------------------------------------------------------------ what a filter provides
+    @abstractmethod
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray) -> EpochResult:
+        """Predict over dt, then update with the ranges z (one per anchor, NaN: none; gated when on)."""
+
+    @abstractmethod
+    def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(y, S) of the ranges kept by an update from the prior (x, P) with ranges z."""
+
+    # ------------------------------------------------------------------ state as numpy (FilterPy style)
+    @property
+    def x(self) -> np.ndarray:
+        return self._x.copy()
+
+    @x.setter
+    def x(self, value: Any) -> None:
+        self._x = np.array(value, dtype=float).reshape(self.dim_x)
+
+    @property
+    def P(self) -> np.ndarray:
+        return self._P.copy()
+
+    @P.setter
+    def P(self, value: Any) -> None:
+        P = np.array(value, dtype=float).reshape(self.dim_x, self.dim_x)
+        self._P = (P + P.T) / 2
+
+    def _made_innovation(self) -> None:
+        if self._last is not None:
+            self._y, self._S = self._innovation(*self._last)
+            self._last = None
+
+    @property
+    def y(self) -> np.ndarray:
+        self._made_innovation()
+        return self._y  # type: ignore[return-value]
+
+    @y.setter
+    def y(self, value: Any) -> None:
+        self._made_innovation()
+        self._y = np.asarray(value, dtype=float).reshape(-1)
+
+    @property
+    def S(self) -> np.ndarray:
+        self._made_innovation()
+        return self._S  # type: ignore[return-value]
+
+    @S.setter
+    def S(self, value: Any) -> None:
+        self._made_innovation()
+        self._S = np.asarray(value, dtype=float)
+
+    # ------------------------------------------------------------------ history
+    @property
+    def history(self) -> list[FilterStep]:
+        """One :class:`FilterStep` per epoch from the first fix on (built from the records on first read)."""
+        steps, records = self._steps, self._records
+        for t, dt, xp, Pp, x, P, status, reset in records[len(steps):]:
+            steps.append(FilterStep(t, dt, self.transition(0.0 if reset else dt), xp, Pp, x, P, status, reset))
+        return steps
+
+    def history_arrays(self) -> dict[str, Any]:
+        """The history stacked: t, dt (N,), F, P_prior, P (N, n, n), x_prior, x (N, n), status, reset."""
+        rec, n = self._records, self.dim_x
+        dt = np.array([r[1] for r in rec], dtype=float)
+        reset = np.array([r[7] for r in rec], dtype=bool)
+        F = np.repeat(np.eye(n)[None], len(rec), axis=0)
+        F[:, 0, 1] = F[:, 2, 3] = np.where(reset, 0.0, dt)
+        return {"t": np.array([r[0] for r in rec], dtype=float), "dt": dt, "F": F,
+                "x_prior": np.array([r[2] for r in rec], dtype=float).reshape(-1, n),
+                "P_prior": np.array([r[3] for r in rec], dtype=float).reshape(-1, n, n),
+                "x": np.array([r[4] for r in rec], dtype=float).reshape(-1, n),
+                "P": np.array([r[5] for r in rec], dtype=float).reshape(-1, n, n),
+                "status": [r[6] for r in rec], "reset": reset}
+
+    # ------------------------------------------------------------------ model pieces
+    @property
+    def bias_columns(self) -> list[str]:
+        if self.bias_mode == "common":
+            return ["bias"]
+        if self.bias_mode == "each":
+            return [f"bias_{a}" for a in self.anchor_ids]
+        return []
+
+    @property
+    def columns(self) -> list[str]:
+        return ["vx", "vy"] + self.bias_columns + ["sx", "sy"] + (["rejected"] if self.gating else []) + ["status"]
+
+    def range_model(self, X: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Predicted ranges to anchors ``idx`` for states X (k, dim_x): |p - a| (+ bias), Eq. 19/24/31."""
+        dx = X[:, 0, None] - self._ax[idx]
+        dy = X[:, 2, None] - self._ay[idx]
+        rho = np.sqrt(dx * dx + dy * dy)
+        cols = self._bias_col[idx]
+        return rho + np.where(cols >= 0, X[:, np.maximum(cols, 0)], 0.0)
+
+    def transition(self, dt: float) -> np.ndarray:
+        """:func:`~uwbcli.algorithms.cv_model.cv_transition` for this filter's state."""
+        return cv_transition(float(dt), self.dim_x)
+
+    def process_noise(self, dt: float) -> np.ndarray:
+        """:func:`~uwbcli.algorithms.cv_model.cv_process_noise` for this filter's state and tuning."""
+        return cv_process_noise(float(dt), self._q, self.dim_x, self._w)
+
+    def initialize(self, t: float, x: np.ndarray, P: np.ndarray, status: str = STATUS_OK, dt: float = 0.0) -> None:
+        """Start (or restart) the filter at time t with state x and covariance P."""
+        self.x = x
+        self.P = P
+        self.t = float(t)
+        self._t_update = self.t
+        self.initialized = True
+        self._restart = False
+        self._gated_run = 0
+        self._last, self._y, self._S = None, np.zeros(0), np.zeros((0, 0))
+        if self.keep_history:
+            self._records.append((self.t, dt, self._x, self._P, self._x, self._P, status, True))
+
+    def first_fix(self, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The initial state and covariance from one epoch (ILS, or ILS-C for bias filters); None if unsolvable."""
+        ranges = np.asarray(ranges, dtype=float)
+        if np.count_nonzero(np.isfinite(ranges)) < _MIN_FIX_RANGES:
+            return None
+        tn = self.tuning
+        prior = tn.bias_prior_m
+        with_bias = self.n_bias > 0 and prior is None
+        r = ranges[None, :] if prior is None or self.n_bias == 0 else ranges[None, :] - prior
+        sol, cov, status = ils_solve(self.anchors, r, tn, with_bias)
+        if status[0] != STATUS_OK:
+            return None
+        x = np.zeros(self.dim_x)
+        P = np.zeros((self.dim_x, self.dim_x))
+        x[[0, 2]] = sol[0, :2]
+        P[np.ix_(POS, POS)] = cov[0, :2, :2]
+        P[1, 1] = P[3, 3] = tn.velocity_sigma_mps ** 2
+        if self.n_bias:
+            x[4:] = sol[0, 2] if with_bias else prior
+            P[4:, 4:] = np.eye(self.n_bias) * tn.bias_sigma_m ** 2
+        return x, P
+
+    # ------------------------------------------------------------------ FilterPy-style calls
+    def predict(self, dt: float) -> np.ndarray:
+        """Time update over dt (Eq. 20 / Eq. 27): x = F x, P = F P F^T + Q. Returns F."""
+        self._x, self._P = cv_predict(self._x, self._P, float(dt), self._q, self._w)
+        return self.transition(dt)
+
+    def update(self, idx: np.ndarray, z: np.ndarray) -> None:
+        """Measurement update with ranges z to anchors idx (gated when on); sets x, P, y, S."""
+        r = np.full(len(self.anchors), math.nan)
+        r[np.asarray(idx, dtype=np.intp)] = np.asarray(z, dtype=float)
+        x_prior, P_prior = self._x, self._P
+        _, _, self._x, self._P, used, self.rejected = self._epoch(x_prior, P_prior, 0.0, r)
+        self._last = (x_prior, P_prior, r) if used else None
+        if not used:
+            self._y, self._S = np.zeros(0), np.zeros((0, 0))
+
+    # ------------------------------------------------------------------ one epoch
+    def _advance(self, t: float, r: np.ndarray) -> str:
+        """One epoch on the state; r: one range per anchor (NaN: none), float64. Returns the status."""
+        if not self.initialized:
+            start = self.first_fix(r)
+            if start is None:
+                return STATUS_WAITING
+            self.initialize(t, *start)
+            return STATUS_OK
+        dt = t - self.t  # type: ignore[operator]
+        if dt < 0.0:  # an out-of-order epoch does not run time backwards
+            dt = 0.0
+        else:
+            self.t = t
+        now: float = self.t  # type: ignore[assignment]
+        if self._restart or now - self._t_update > self.max_gap_s:
+            present = int(np.count_nonzero(r == r))
+            if self._restart or present:
+                start = self.first_fix(r) if present >= _MIN_FIX_RANGES else None
+                if start is not None:
+                    self.rejected = 0
+                    self.initialize(now, *start, status=STATUS_REINIT, dt=dt)
+                    return STATUS_REINIT
+                self._restart = True  # not solvable: carry on filtering, restart at the next solvable epoch
+        x_prior, P_prior, self._x, self._P, used, rejected = self._epoch(self._x, self._P, dt, r)
+        self.rejected = rejected
+        self._last = (x_prior, P_prior, r) if used else None
+        if not used:
+            self._y, self._S = np.zeros(0), np.zeros((0, 0))
+        if used + rejected == 0:
+            status = STATUS_PREDICTED
+        elif used:
+            status = STATUS_OK
+            self._t_update = now
+        else:
+            status = STATUS_GATED
+        if rejected:
+            self.rejected_total += rejected
+            if 2 * rejected > used + rejected:  # most (or all) rejected: the filter may have lost the tag
+                if self._gated_run == 0:
+                    self._gated_since = now
+                self._gated_run += 1
+                if self._gated_run > self.gate_reset_epochs or now - self._gated_since > self.gate_reset_s:
+                    self._restart = True
+            else:
+                self._gated_run = 0
+        elif used:
+            self._gated_run = 0
+        if self.keep_history:
+            self._records.append((t, dt, x_prior, P_prior, self._x, self._P, status, False))
+        return status
+
+    def step(self, t: float, ranges: np.ndarray) -> dict[str, Any]:
+        status = self._advance(float(t), _ranges(ranges).reshape(-1))
+        return self.row(status, blank=status == STATUS_WAITING)
+
+    def run(self, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
+        """A whole log of one tag: ``step`` in a loop; the states are gathered and turned into columns once."""
+        R = _ranges(ranges).reshape(len(t), len(self.anchors))
+        states: list[np.ndarray] = []
+        covs: list[np.ndarray] = []
+        rejected: list[float] = []
+        statuses: list[str] = []
+        blank_x, blank_P = np.full(self.dim_x, math.nan), np.full((self.dim_x, self.dim_x), math.nan)
+        for k, ti in enumerate(np.asarray(t, dtype=float).tolist()):
+            status = self._advance(ti, R[k])
+            statuses.append(status)
+            waiting = status == STATUS_WAITING
+            states.append(blank_x if waiting else self._x)
+            covs.append(blank_P if waiting else self._P)
+            rejected.append(math.nan if waiting else self.rejected)
+        X = np.array(states, dtype=float).reshape(-1, self.dim_x)
+        P = np.array(covs, dtype=float).reshape(-1, self.dim_x, self.dim_x)
+        names = ["x", "vx", "y", "vy"] + self.bias_columns
+        out: dict[str, Any] = {name: X[:, i].copy() for i, name in enumerate(names)}
+        out["sx"] = np.sqrt(P[:, 0, 0])
+        out["sy"] = np.sqrt(P[:, 2, 2])
+        if self.gating:
+            out["rejected"] = np.array(rejected, dtype=float)
+        out["status"] = statuses
+        return {k: out[k] for k in ["x", "y"] + self.columns}
+
+    def row(self, status: str, blank: bool = False) -> dict[str, Any]:
+        nan = math.nan
+        x = [nan] * self.dim_x if blank else self._x.tolist()
+        out: dict[str, Any] = {"x": x[0], "y": x[2], "vx": x[1], "vy": x[3]}
+        for k, name in enumerate(self.bias_columns):
+            out[name] = x[4 + k]
+        out["sx"] = nan if blank else math.sqrt(self._P[0, 0])
+        out["sy"] = nan if blank else math.sqrt(self._P[2, 2])
+        if self.gating:
+            out["rejected"] = nan if blank else float(self.rejected)
+        out["status"] = status
+        return out
+
+
+def _ranges(ranges: Any) -> np.ndarray:
+    """Ranges as a writable C-contiguous float64 array (one kernel signature for every caller)."""
+    R = np.ascontiguousarray(ranges, dtype=float)
+    return R if R.flags.writeable else R.copy()
