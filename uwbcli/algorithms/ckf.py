@@ -28,8 +28,8 @@ from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.cv_model import cv_predict
 from uwbcli.algorithms.ekf import gate
 from uwbcli.algorithms.jit import njit
-from uwbcli.algorithms.linalg import chol_lower, spd_solve
-from uwbcli.algorithms.tracking import TrackingFilter
+from uwbcli.algorithms.linalg import chol_lower, dot, spd_solve
+from uwbcli.algorithms.tracking import EpochResult, TrackingFilter, epoch_time, settle, wants_fix
 
 Measurement = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (points (2n, dim_x), anchor idx) -> (2n, k)
 
@@ -68,8 +68,8 @@ def cubature_moments(x: np.ndarray, X: np.ndarray, Z: np.ndarray, r2: float
     z_hat = Z.sum(axis=0) * w  # z^ = mean Z_i
     dZ = Z - z_hat
     dX = X - x
-    Pzz = dZ.T @ dZ * w + r2 * np.eye(Z.shape[1])  # P_zz = mean (Z_i - z^)(Z_i - z^)^T + R
-    Pxz = dX.T @ dZ * w  # P_xz = mean (X_i - x^-)(Z_i - z^)^T
+    Pzz = dot(dZ.T, dZ) * w + r2 * np.eye(Z.shape[1])  # P_zz = mean (Z_i - z^)(Z_i - z^)^T + R
+    Pxz = dot(dX.T, dZ) * w  # P_xz = mean (X_i - x^-)(Z_i - z^)^T
     return z_hat, Pzz, Pxz
 
 
@@ -82,25 +82,37 @@ def cubature_update(x: np.ndarray, P: np.ndarray, X: np.ndarray, Z: np.ndarray, 
     kept, rejected = gate(z, y, Pzz, gate2)
     if len(kept) == 0:
         return x, P, 0, rejected
-    y = y[kept]
-    Pzz = Pzz[kept][:, kept]
-    Pxz = Pxz[:, kept]
+    if len(kept) < len(z):  # the rows and columns of the ranges kept
+        y, Pzz, Pxz = y[kept], Pzz[kept][:, kept], Pxz[:, kept]
     K = spd_solve(Pzz, Pxz.T).T  # Eq. 29: K = P_xz P_zz^-1
-    x = x + K @ y  # Eq. 30: x = x^- + K (z - z^)
-    P = P - K @ Pzz @ K.T  # Eq. 30: P = P^- - K P_zz K^T
+    x = x + dot(K, y)  # Eq. 30: x = x^- + K (z - z^)
+    P = P - dot(dot(K, Pzz), K.T)  # Eq. 30: P = P^- - K P_zz K^T
     return x, (P + P.T) / 2, len(kept), rejected
 
 
 @njit
-def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, ax: np.ndarray, ay: np.ndarray,
-              bias_col: np.ndarray, accel_psd: float, bias_walk: float, r2: float, gate2: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
-    """One epoch on the range model: (x^-, P^-, x, P, used, rejected). Eq. 27, then Eq. 28-30 (31)."""
+def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+    """One epoch on the range model: (x^-, P^-, x, P, used, rejected). Eq. 27, then Eq. 28-30 (31).
+    model: (anchor x, anchor y, bias column per anchor, accel_psd, bias_walk, R = sigma^2, gate K^2)."""
+    ax, ay, bias_col, accel_psd, bias_walk, r2, gate2 = model
     x_prior, P_prior = cv_predict(x, P, dt, accel_psd, bias_walk)
     X = cubature_points(x_prior, P_prior)
     Z = point_ranges(X, ax, ay, bias_col)
     x, P, used, rejected = cubature_update(x_prior, P_prior, X, Z, z, r2, gate2)
     return x_prior, P_prior, x, P, used, rejected
+
+
+@njit
+def ckf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
+              model: tuple, limits: tuple[float, float, float], out: tuple) -> int:
+    """:func:`~uwbcli.algorithms.tracking.track_epochs` with :func:`ckf_epoch` (the same loop, compiled)."""
+    while k < len(t):
+        dt, now = epoch_time(t[k], clock)
+        if k != skip and wants_fix(R[k], now, clock, limits[0]):
+            break
+        settle(k, ckf_epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        k += 1
+    return k
 
 
 class CKF(TrackingFilter):
@@ -123,14 +135,17 @@ class CKF(TrackingFilter):
             Z[:, idx] = self.measurement(X, idx)
         return X, Z
 
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
         if self.measurement is None:
-            return ckf_epoch(x, P, dt, z, self._ax, self._ay, self._bias_col, self._q, self._w, self.r2,
-                             self._gate2)
+            return ckf_epoch(x, P, dt, z, model)
         x_prior, P_prior = cv_predict(x, P, dt, self._q, self._w)
         X, Z = self._points_and_predictions(x_prior, P_prior, z)
         return (x_prior, P_prior) + cubature_update(x_prior, P_prior, X, Z, z, self.r2, self._gate2)
+
+    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: tuple) -> int:
+        if self.measurement is not None:  # a Python h: the same loop in Python
+            return super()._epochs(t, R, k, skip, out)
+        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.measurement is None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from uwbcli.algorithms.jit import njit
+from uwbcli.algorithms.linalg import dot
 
 
 @njit
@@ -47,6 +48,6 @@ def cv_predict(x: np.ndarray, P: np.ndarray, dt: float, accel_psd: float, bias_w
     n = len(x)
     F = cv_transition(dt, n)
     Q = cv_process_noise(dt, accel_psd, n, bias_walk)
-    x = F @ x  # Eq. 20: x^- = F x
-    P = F @ P @ F.T + Q  # Eq. 20: P^- = F P F^T + Q
+    x = dot(F, x)  # Eq. 20: x^- = F x
+    P = dot(dot(F, P), F.T) + Q  # Eq. 20: P^- = F P F^T + Q
     return x, (P + P.T) / 2

@@ -20,8 +20,8 @@ import numpy as np
 
 from uwbcli.algorithms.cv_model import cv_predict
 from uwbcli.algorithms.jit import njit
-from uwbcli.algorithms.linalg import spd_solve
-from uwbcli.algorithms.tracking import TrackingFilter
+from uwbcli.algorithms.linalg import dot, spd_solve
+from uwbcli.algorithms.tracking import EpochResult, TrackingFilter, epoch_time, settle, wants_fix
 
 
 @njit
@@ -67,7 +67,7 @@ def ekf_innovation(x: np.ndarray, P: np.ndarray, z: np.ndarray, ax: np.ndarray, 
     """(y, H, S) at the prior for every anchor: y = z - h(x^-), S = H P^- H^T + R."""
     h, H = range_jacobian(x, ax, ay, bias_col)  # Eq. 19 / 24: linearised at the prior
     y = z - h
-    S = H @ P @ H.T + r2 * np.eye(len(z))
+    S = dot(dot(H, P), H.T) + r2 * np.eye(len(z))
     return y, H, S
 
 
@@ -79,25 +79,36 @@ def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, ax: np.ndarray, ay: 
     kept, rejected = gate(z, y, S, gate2)
     if len(kept) == 0:
         return x, P, 0, rejected
-    H = H[kept]
-    y = y[kept]
-    S = S[kept][:, kept]
-    PHt = P @ H.T
-    K = spd_solve(S, PHt.T).T  # Eq. 21: K = P H^T S^-1
-    x = x + K @ y  # Eq. 21: x = x^- + K (z - h(x^-))
-    I_KH = np.eye(len(x)) - K @ H
-    P = I_KH @ P @ I_KH.T + r2 * (K @ K.T)  # Eq. 21 (Joseph form): P = (I - K H) P (I - K H)^T + K R K^T
+    if len(kept) < len(z):  # the rows of the ranges kept
+        H, y, S = H[kept], y[kept], S[kept][:, kept]
+    K = spd_solve(S, dot(H, P)).T  # Eq. 21: K = P H^T S^-1  (S and P symmetric)
+    x = x + dot(K, y)  # Eq. 21: x = x^- + K (z - h(x^-))
+    I_KH = np.eye(len(x)) - dot(K, H)
+    P = dot(dot(I_KH, P), I_KH.T) + r2 * dot(K, K.T)  # Eq. 21, Joseph form: (I - K H) P (I - K H)^T + K R K^T
     return x, (P + P.T) / 2, len(kept), rejected
 
 
 @njit
-def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, ax: np.ndarray, ay: np.ndarray,
-              bias_col: np.ndarray, accel_psd: float, bias_walk: float, r2: float, gate2: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
-    """One epoch: (x^-, P^-, x, P, used, rejected). Eq. 20 then Eq. 21 (EKF), Eq. 23 then 25 (EKF-EC)."""
+def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+    """One epoch: (x^-, P^-, x, P, used, rejected). Eq. 20 then Eq. 21 (EKF), Eq. 23 then 25 (EKF-EC).
+    model: (anchor x, anchor y, bias column per anchor, accel_psd, bias_walk, R = sigma^2, gate K^2)."""
+    ax, ay, bias_col, accel_psd, bias_walk, r2, gate2 = model
     x_prior, P_prior = cv_predict(x, P, dt, accel_psd, bias_walk)
     x, P, used, rejected = ekf_update(x_prior, P_prior, z, ax, ay, bias_col, r2, gate2)
     return x_prior, P_prior, x, P, used, rejected
+
+
+@njit
+def ekf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
+              model: tuple, limits: tuple[float, float, float], out: tuple) -> int:
+    """:func:`~uwbcli.algorithms.tracking.track_epochs` with :func:`ekf_epoch` (the same loop, compiled)."""
+    while k < len(t):
+        dt, now = epoch_time(t[k], clock)
+        if k != skip and wants_fix(R[k], now, clock, limits[0]):
+            break
+        settle(k, ekf_epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        k += 1
+    return k
 
 
 class EKF(TrackingFilter):
@@ -105,9 +116,11 @@ class EKF(TrackingFilter):
     summary = "Extended Kalman filter, constant velocity, errors ignored"
     equations = "Eq. 18-21"
 
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]:
-        return ekf_epoch(x, P, dt, z, self._ax, self._ay, self._bias_col, self._q, self._w, self.r2, self._gate2)
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+        return ekf_epoch(x, P, dt, z, model)
+
+    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: tuple) -> int:
+        return ekf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         y, _, S = ekf_innovation(x, P, z, self._ax, self._ay, self._bias_col, self.r2)

@@ -30,6 +30,19 @@ _NUMBA = _numba()
 ENABLED: bool = _NUMBA is not None  # whether the kernels below are compiled
 
 
+def overload(python_fn: Callable[..., Any]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Register ``typer(*arg types) -> implementation`` as what compiled kernels run for ``python_fn``
+    (``numba.extending.overload``); nothing without numba (the Python function runs)."""
+    def register(typer: Callable[..., Any]) -> Callable[..., Any]:
+        if _NUMBA is not None:
+            from numba.extending import overload as numba_overload
+
+            numba_overload(python_fn, jit_options={"cache": True})(typer)
+        return typer
+
+    return register
+
+
 def njit(fn: F) -> F:
     """``numba.njit(cache=True)(fn)`` when numba is available and not disabled, else ``fn`` itself."""
     if _NUMBA is None:

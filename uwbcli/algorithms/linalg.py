@@ -10,7 +10,36 @@ import math
 
 import numpy as np
 
-from uwbcli.algorithms.jit import njit
+from uwbcli.algorithms.jit import njit, overload
+
+
+def dot(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B, a matrix or vector product (``np.dot``). Compiled kernels run the loops below instead: on 4-8
+    states they are faster than a BLAS call."""
+    return np.dot(A, B)
+
+
+@overload(dot)
+def _dot_loops(A, B):  # type: ignore[no-untyped-def]  (numba types; its signature must match the implementation's)
+    if A.ndim == 2 and B.ndim == 2:
+        def matrix(A, B):  # type: ignore[no-untyped-def]
+            C = np.zeros((A.shape[0], B.shape[1]))
+            for i in range(A.shape[0]):
+                for k in range(A.shape[1]):
+                    a = A[i, k]
+                    for j in range(B.shape[1]):
+                        C[i, j] += a * B[k, j]
+            return C
+        return matrix
+    if A.ndim == 2 and B.ndim == 1:
+        def vector(A, B):  # type: ignore[no-untyped-def]
+            c = np.zeros(A.shape[0])
+            for i in range(A.shape[0]):
+                for k in range(A.shape[1]):
+                    c[i] += A[i, k] * B[k]
+            return c
+        return vector
+    return None
 
 
 @njit

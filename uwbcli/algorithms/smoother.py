@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from uwbcli.algorithms.jit import njit
-from uwbcli.algorithms.linalg import spd_solve
+from uwbcli.algorithms.linalg import dot, spd_solve
 
 SEGMENT_ATTRIBUTES = ("reset", "segment_start", "reinitialized")  # a step that says it starts a segment
 
@@ -70,9 +70,9 @@ def rts_segment(F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x: np.n
     Ps = P.copy()
     for k in range(len(x) - 2, -1, -1):
         # C = P_k F^T (P^-)^-1  <=>  C^T = (P^-)^-1 F P_k  (P^- symmetric positive definite)
-        C = spd_solve(P_prior[k + 1], F[k + 1] @ P[k]).T
-        xs[k] = x[k] + C @ (xs[k + 1] - x_prior[k + 1])  # x^s_k = x_k + C_k (x^s_k+1 - x^-_k+1)
-        Pk = P[k] + C @ (Ps[k + 1] - P_prior[k + 1]) @ C.T  # P^s_k = P_k + C_k (P^s_k+1 - P^-_k+1) C_k^T
+        C = spd_solve(P_prior[k + 1], dot(F[k + 1], P[k])).T
+        xs[k] = x[k] + dot(C, xs[k + 1] - x_prior[k + 1])  # x^s_k = x_k + C_k (x^s_k+1 - x^-_k+1)
+        Pk = P[k] + dot(dot(C, Ps[k + 1] - P_prior[k + 1]), C.T)  # P^s_k = P_k + C_k (P^s_k+1 - P^-_k+1) C_k^T
         Ps[k] = (Pk + Pk.T) / 2
     return xs, Ps
 

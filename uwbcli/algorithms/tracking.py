@@ -4,9 +4,11 @@ State (paper Eq. 18, 22, 26): ``[x, vx, y, vy]``, then no bias (EKF, CKF), one c
 (-C, Eq. 26) or one bias per anchor of the site (-EC, Eq. 22). The filters keep the full state (the
 error-state form of Eq. 18-21 with the correction folded in at once is the same filter). The model and the
 time update are in :mod:`uwbcli.algorithms.cv_model`; a subclass (ekf.py, ckf.py) gives ``_epoch``, one
-predict + measurement update on float64 arrays (a numba kernel when numba is installed), and
-``_innovation``. This class is the state machine around it, the one code path of an epoch (``step`` and
-``run`` both go through ``_advance``):
+predict + measurement update on float64 arrays (``ekf_epoch``, ``ckf_epoch``), and ``_innovation``. Around
+it, one code path for every epoch (``step`` is ``run`` on one epoch): :func:`track_epochs` runs the epochs
+of a log, :func:`epoch_time`, :func:`wants_fix` and :func:`settle` being the state machine below, until one
+wants a fresh fix (ILS, in Python, ``TrackingFilter._track``). ekf.py and ckf.py compile the same loop with
+their epoch (``ekf_track``, ``ckf_track``) when numba is installed:
 
 Initialisation: at the first epoch ILS (ILS-C for the bias filters) can solve; position covariance from its
 (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigma_mps``, biases from ILS-C (or ``bias_prior_m`` when
@@ -45,13 +47,15 @@ from __future__ import annotations
 import math
 from abc import abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from itertools import repeat
+from typing import Any, Callable, ClassVar, Literal
 
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING, Estimator, Tuning
 from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
 from uwbcli.algorithms.ils import ils_solve
+from uwbcli.algorithms.jit import njit
 
 BiasMode = Literal["none", "common", "each"]  # no bias, one common bias (-C), one per anchor (-EC)
 POS = (0, 2)  # indices of x and y in the state
@@ -63,6 +67,88 @@ GATE_RESET_S = 2.0  # or all-rejected for more than this long
 _MIN_FIX_RANGES = 3
 
 EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]  # x^-, P^-, x, P, used, rejected
+# The filter's clock, one float64 array the kernels keep up to date: the filter time, the time of the last
+# measurement update, the epochs in a row with most ranges rejected and the time of the first of them, and
+# whether a restart is pending (1.0).
+T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART = 0, 1, 2, 3, 4
+# Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
+OK, PREDICTED, GATED, REINIT, WAITING = 0, 1, 2, 3, 4
+STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING)
+
+
+@njit
+def epoch_time(t: float, clock: np.ndarray) -> tuple[float, float]:
+    """(dt, now): the time step to an epoch at t and the filter time after it (an out-of-order epoch does not
+    run time backwards: dt = 0)."""
+    if t < clock[T]:
+        return 0.0, clock[T]
+    return t - clock[T], t
+
+
+@njit
+def wants_fix(z: np.ndarray, now: float, clock: np.ndarray, max_gap_s: float) -> bool:
+    """Whether the epoch should restart from a fresh fix: a restart is pending, or it has ranges and the last
+    update is more than max_gap_s ago."""
+    if clock[RESTART]:
+        return True
+    if now - clock[T_UPDATE] > max_gap_s:
+        for v in z:
+            if v == v:
+                return True
+    return False
+
+
+@njit
+def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
+           limits: tuple[float, float, float], out: tuple) -> None:
+    """Epoch k's filter result into the state (x, P, clock: the gating state machine) and row k of ``out``
+    (status, rejected, dt, x^-, P^-, x, P)."""
+    x_prior, P_prior, x_post, P_post, used, rejected = result
+    _, gate_reset_epochs, gate_reset_s = limits
+    clock[T] = now
+    if used + rejected == 0:
+        status = PREDICTED
+    elif used:
+        status = OK
+        clock[T_UPDATE] = now
+    else:
+        status = GATED  # every range rejected: predicted only
+    if rejected:
+        if 2 * rejected > used + rejected:  # most (or all) rejected: the filter may have lost the tag
+            if clock[GATED_RUN] == 0:
+                clock[GATED_SINCE] = now
+            clock[GATED_RUN] += 1
+            if clock[GATED_RUN] > gate_reset_epochs or now - clock[GATED_SINCE] > gate_reset_s:
+                clock[RESTART] = 1.0
+        else:
+            clock[GATED_RUN] = 0
+    elif used:
+        clock[GATED_RUN] = 0
+    x[:] = x_post
+    P[:] = P_post
+    status_out, rejected_out, dt_out, x_prior_out, P_prior_out, x_out, P_out = out
+    status_out[k] = status
+    rejected_out[k] = rejected
+    dt_out[k] = dt
+    x_prior_out[k] = x_prior
+    P_prior_out[k] = P_prior
+    x_out[k] = x_post
+    P_out[k] = P_post
+
+
+def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray, k: int, skip: int,
+                 x: np.ndarray, P: np.ndarray, clock: np.ndarray, model: tuple, limits: tuple[float, float, float],
+                 out: tuple) -> int:
+    """Epochs k, k+1, ... of a log (t, R: one range per anchor, NaN: none) through ``epoch(x, P, dt, z, model)``
+    until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
+    (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
+    while k < len(t):
+        dt, now = epoch_time(t[k], clock)
+        if k != skip and wants_fix(R[k], now, clock, limits[0]):
+            break
+        settle(k, epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        k += 1
+    return k
 
 
 @dataclass
@@ -81,7 +167,8 @@ class FilterStep:
 
 
 class TrackingFilter(Estimator):
-    """A constant-velocity filter on ranges; subclasses implement ``_epoch`` and ``_innovation``."""
+    """A constant-velocity filter on ranges; subclasses implement ``_epoch`` and ``_innovation`` (and, compiled,
+    ``_epochs``)."""
 
     family = "filter"
     bias_mode: ClassVar[BiasMode] = "none"
@@ -106,33 +193,42 @@ class TrackingFilter(Estimator):
         gate = self.tuning.gate_sigma
         self.gating = gate is not None
         self._gate2 = float(gate) ** 2 if gate is not None else math.inf
+        # what the epoch kernels take: the model, and the limits of the restarts
+        self._model = (self._ax, self._ay, self._bias_col, self._q, self._w, self.r2, self._gate2)
+        self._limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s))
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
+        self._clock = np.zeros(5)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (x^-, P^-, z) of the last update
-        self._y: np.ndarray | None = np.zeros(0)
-        self._S: np.ndarray | None = np.zeros((0, 0))
-        self.t: float | None = None
+        self._y: np.ndarray = np.zeros(0)
+        self._S: np.ndarray = np.zeros((0, 0))
         self.initialized = False
         self.keep_history = True
         self._records: list[tuple] = []  # (t, dt, x_prior, P_prior, x, P, status, reset) per epoch
         self._steps: list[FilterStep] = []
         self.rejected = 0  # ranges rejected at the last epoch
         self.rejected_total = 0  # and since the start
-        self._gated_run = 0  # epochs in a row with most ranges rejected
-        self._gated_since = 0.0
-        self._t_update = 0.0  # time of the last measurement update
-        self._restart = False  # restart at the next solvable epoch
 
     # ------------------------------------------------------------------ what a filter provides
     @abstractmethod
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray) -> EpochResult:
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
         """Predict over dt, then update with the ranges z (one per anchor, NaN: none; gated when on)."""
 
     @abstractmethod
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(y, S) of the ranges kept by an update from the prior (x, P) with ranges z."""
 
+    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: tuple) -> int:
+        """:func:`track_epochs` with this filter's ``_epoch`` (the compiled filters run their kernel)."""
+        return track_epochs(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits,
+                            out)
+
     # ------------------------------------------------------------------ state as numpy (FilterPy style)
+    @property
+    def t(self) -> float | None:
+        """The filter time (None before the first fix)."""
+        return float(self._clock[T]) if self.initialized else None
+
     @property
     def x(self) -> np.ndarray:
         return self._x.copy()
@@ -150,30 +246,33 @@ class TrackingFilter(Estimator):
         P = np.array(value, dtype=float).reshape(self.dim_x, self.dim_x)
         self._P = (P + P.T) / 2
 
-    def _made_innovation(self) -> None:
+    def _make_innovation(self) -> None:
         if self._last is not None:
             self._y, self._S = self._innovation(*self._last)
             self._last = None
 
     @property
     def y(self) -> np.ndarray:
-        self._made_innovation()
-        return self._y  # type: ignore[return-value]
+        self._make_innovation()
+        return self._y
 
     @y.setter
     def y(self, value: Any) -> None:
-        self._made_innovation()
+        self._make_innovation()
         self._y = np.asarray(value, dtype=float).reshape(-1)
 
     @property
     def S(self) -> np.ndarray:
-        self._made_innovation()
-        return self._S  # type: ignore[return-value]
+        self._make_innovation()
+        return self._S
 
     @S.setter
     def S(self, value: Any) -> None:
-        self._made_innovation()
+        self._make_innovation()
         self._S = np.asarray(value, dtype=float)
+
+    def _no_innovation(self) -> None:
+        self._last, self._y, self._S = None, np.zeros(0), np.zeros((0, 0))
 
     # ------------------------------------------------------------------ history
     @property
@@ -231,14 +330,12 @@ class TrackingFilter(Estimator):
         """Start (or restart) the filter at time t with state x and covariance P."""
         self.x = x
         self.P = P
-        self.t = float(t)
-        self._t_update = self.t
+        self._clock[:] = (t, t, 0.0, self._clock[GATED_SINCE], 0.0)
         self.initialized = True
-        self._restart = False
-        self._gated_run = 0
-        self._last, self._y, self._S = None, np.zeros(0), np.zeros((0, 0))
+        self._no_innovation()
         if self.keep_history:
-            self._records.append((self.t, dt, self._x, self._P, self._x, self._P, status, True))
+            xs, Ps = self._x.copy(), self._P.copy()
+            self._records.append((float(t), dt, xs, Ps, xs, Ps, status, True))
 
     def first_fix(self, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The initial state and covariance from one epoch (ILS, or ILS-C for bias filters); None if unsolvable."""
@@ -272,92 +369,77 @@ class TrackingFilter(Estimator):
         """Measurement update with ranges z to anchors idx (gated when on); sets x, P, y, S."""
         r = np.full(len(self.anchors), math.nan)
         r[np.asarray(idx, dtype=np.intp)] = np.asarray(z, dtype=float)
-        x_prior, P_prior = self._x, self._P
-        _, _, self._x, self._P, used, self.rejected = self._epoch(x_prior, P_prior, 0.0, r)
-        self._last = (x_prior, P_prior, r) if used else None
-        if not used:
-            self._y, self._S = np.zeros(0), np.zeros((0, 0))
+        x_prior, P_prior, self._x, self._P, used, self.rejected = self._epoch(self._x, self._P, 0.0, r, self._model)
+        self._no_innovation()
+        if used:
+            self._last = (x_prior, P_prior, r)
 
-    # ------------------------------------------------------------------ one epoch
-    def _advance(self, t: float, r: np.ndarray) -> str:
-        """One epoch on the state; r: one range per anchor (NaN: none), float64. Returns the status."""
-        if not self.initialized:
-            start = self.first_fix(r)
-            if start is None:
-                return STATUS_WAITING
-            self.initialize(t, *start)
-            return STATUS_OK
-        dt = t - self.t  # type: ignore[operator]
-        if dt < 0.0:  # an out-of-order epoch does not run time backwards
-            dt = 0.0
-        else:
-            self.t = t
-        now: float = self.t  # type: ignore[assignment]
-        if self._restart or now - self._t_update > self.max_gap_s:
-            present = int(np.count_nonzero(r == r))
-            if self._restart or present:
-                start = self.first_fix(r) if present >= _MIN_FIX_RANGES else None
+    # ------------------------------------------------------------------ epochs
+    def _track(self, t: np.ndarray, R: np.ndarray) -> tuple:
+        """Every epoch of a log: the kernel's runs of epochs (``_epochs``) and, between them, the epochs that
+        want a fresh fix (before the first one, after a gap, after a diverged gated run). Returns the rows
+        (status codes, rejected, dt, x^-, P^-, x, P), NaN where waiting for the first fix."""
+        N, n = len(t), self.dim_x
+        out = (np.full(N, WAITING, dtype=np.int64), np.zeros(N, dtype=np.int64), np.zeros(N),
+               np.full((N, n), math.nan), np.full((N, n, n), math.nan), np.full((N, n), math.nan),
+               np.full((N, n, n), math.nan))
+        status, rejected, dt_out, _, _, x_out, P_out = out
+        k, skip = 0, -1
+        while k < N:
+            if self.initialized:
+                stop = self._epochs(t, R, k, skip, out)
+                self._keep(t, R, out, k, stop)
+                k, skip = stop, -1
+                if k == N:
+                    break
+            start = self.first_fix(R[k])
+            if not self.initialized:
                 if start is not None:
-                    self.rejected = 0
-                    self.initialize(now, *start, status=STATUS_REINIT, dt=dt)
-                    return STATUS_REINIT
-                self._restart = True  # not solvable: carry on filtering, restart at the next solvable epoch
-        x_prior, P_prior, self._x, self._P, used, rejected = self._epoch(self._x, self._P, dt, r)
-        self.rejected = rejected
-        self._last = (x_prior, P_prior, r) if used else None
-        if not used:
-            self._y, self._S = np.zeros(0), np.zeros((0, 0))
-        if used + rejected == 0:
-            status = STATUS_PREDICTED
-        elif used:
-            status = STATUS_OK
-            self._t_update = now
-        else:
-            status = STATUS_GATED
-        if rejected:
-            self.rejected_total += rejected
-            if 2 * rejected > used + rejected:  # most (or all) rejected: the filter may have lost the tag
-                if self._gated_run == 0:
-                    self._gated_since = now
-                self._gated_run += 1
-                if self._gated_run > self.gate_reset_epochs or now - self._gated_since > self.gate_reset_s:
-                    self._restart = True
-            else:
-                self._gated_run = 0
-        elif used:
-            self._gated_run = 0
+                    self.initialize(t[k], *start)
+                    status[k], x_out[k], P_out[k] = OK, self._x, self._P
+                k += 1
+                continue
+            dt, now = epoch_time(t[k], self._clock)
+            if start is not None:
+                self.rejected = 0
+                self.initialize(now, *start, status=STATUS_REINIT, dt=dt)
+                status[k], rejected[k], dt_out[k], x_out[k], P_out[k] = REINIT, 0, dt, self._x, self._P
+                k += 1
+            else:  # not solvable: carry on filtering, restart at the next solvable epoch
+                self._clock[RESTART] = 1.0
+                skip = k
+        return out
+
+    def _keep(self, t: np.ndarray, R: np.ndarray, out: tuple, a: int, b: int) -> None:
+        """After the kernel ran epochs a..b-1: history, rejected counts, the last update's innovation."""
+        if b <= a:
+            return
+        status, rejected, dt, x_prior, P_prior, x, P = out
+        self.rejected = int(rejected[b - 1])
+        self.rejected_total += int(rejected[a:b].sum())
         if self.keep_history:
-            self._records.append((t, dt, x_prior, P_prior, self._x, self._P, status, False))
-        return status
+            names = [STATUS_NAMES[s] for s in status[a:b].tolist()]
+            self._records.extend(zip(t[a:b].tolist(), dt[a:b].tolist(), x_prior[a:b], P_prior[a:b], x[a:b],
+                                     P[a:b], names, repeat(False)))
+        self._no_innovation()
+        if status[b - 1] == OK:
+            self._last = (x_prior[b - 1], P_prior[b - 1], R[b - 1].copy())
 
     def step(self, t: float, ranges: np.ndarray) -> dict[str, Any]:
-        status = self._advance(float(t), _ranges(ranges).reshape(-1))
-        return self.row(status, blank=status == STATUS_WAITING)
+        status = self._track(np.array([float(t)]), _ranges(ranges).reshape(1, -1))[0][0]
+        return self.row(STATUS_NAMES[status], blank=status == WAITING)
 
     def run(self, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
-        """A whole log of one tag: ``step`` in a loop; the states are gathered and turned into columns once."""
-        R = _ranges(ranges).reshape(len(t), len(self.anchors))
-        states: list[np.ndarray] = []
-        covs: list[np.ndarray] = []
-        rejected: list[float] = []
-        statuses: list[str] = []
-        blank_x, blank_P = np.full(self.dim_x, math.nan), np.full((self.dim_x, self.dim_x), math.nan)
-        for k, ti in enumerate(np.asarray(t, dtype=float).tolist()):
-            status = self._advance(ti, R[k])
-            statuses.append(status)
-            waiting = status == STATUS_WAITING
-            states.append(blank_x if waiting else self._x)
-            covs.append(blank_P if waiting else self._P)
-            rejected.append(math.nan if waiting else self.rejected)
-        X = np.array(states, dtype=float).reshape(-1, self.dim_x)
-        P = np.array(covs, dtype=float).reshape(-1, self.dim_x, self.dim_x)
+        """A whole log of one tag (the same epochs as ``step`` in a loop), as columns."""
+        t = np.ascontiguousarray(t, dtype=float)
+        status, rejected, _, _, _, X, P = self._track(t, _ranges(ranges).reshape(len(t), len(self.anchors)))
         names = ["x", "vx", "y", "vy"] + self.bias_columns
         out: dict[str, Any] = {name: X[:, i].copy() for i, name in enumerate(names)}
         out["sx"] = np.sqrt(P[:, 0, 0])
         out["sy"] = np.sqrt(P[:, 2, 2])
         if self.gating:
-            out["rejected"] = np.array(rejected, dtype=float)
-        out["status"] = statuses
+            out["rejected"] = np.where(status == WAITING, math.nan, rejected.astype(float))
+        out["status"] = [STATUS_NAMES[s] for s in status.tolist()]
         return {k: out[k] for k in ["x", "y"] + self.columns}
 
     def row(self, status: str, blank: bool = False) -> dict[str, Any]:
