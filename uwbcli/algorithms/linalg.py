@@ -1,7 +1,8 @@
 """The small dense linear algebra the filters and the smoother share (4-8 states, a few ranges).
 
-Written as loops on float64 arrays so that numba compiles them to a few hundred instructions (``jit.njit``);
-without numba they run as Python (slower, same results).
+Three primitives, :func:`dot`, :func:`cholesky` and :func:`cho_solve`, are numpy in Python and plain loops in
+compiled kernels (``jit.overload``: on 4-8 states the loops beat a BLAS/LAPACK call and its allocations);
+:func:`chol_lower` and :func:`spd_solve` are written once on top of them.
 """
 
 from __future__ import annotations
@@ -42,24 +43,60 @@ def _dot_loops(A, B):  # type: ignore[no-untyped-def]  (numba types; its signatu
     return None
 
 
-@njit
 def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
-    """(C, ok): the lower Cholesky factor A = C C^T; ok is False (C incomplete) when a pivot is not positive."""
-    n = A.shape[0]
-    C = np.zeros((n, n))
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= C[j, k] * C[j, k]
-        if not d > 0.0:
-            return C, False
-        C[j, j] = math.sqrt(d)
-        for i in range(j + 1, n):
-            e = A[j, i]
+    """(C, ok): the lower Cholesky factor A = C C^T; ok is False (C not usable) when A is not positive definite.
+    numpy's LAPACK in Python; compiled kernels run the loops below."""
+    try:
+        return np.linalg.cholesky(A), True
+    except np.linalg.LinAlgError:
+        return np.zeros_like(A), False
+
+
+@overload(cholesky)
+def _cholesky_loops(A):  # type: ignore[no-untyped-def]
+    def loops(A):  # type: ignore[no-untyped-def]
+        n = A.shape[0]
+        C = np.zeros((n, n))
+        for j in range(n):
+            d = A[j, j]
             for k in range(j):
-                e -= C[i, k] * C[j, k]
-            C[i, j] = e / C[j, j]
-    return C, True
+                d -= C[j, k] * C[j, k]
+            if not d > 0.0:
+                return C, False
+            C[j, j] = math.sqrt(d)
+            for i in range(j + 1, n):
+                e = A[j, i]
+                for k in range(j):
+                    e -= C[i, k] * C[j, k]
+                C[i, j] = e / C[j, j]
+        return C, True
+    return loops
+
+
+def cho_solve(C: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(C C^T)^-1 B for a lower triangular C (m, m) and B (m, k): C Y = B, then C^T X = Y.
+    numpy in Python; compiled kernels run the substitutions below."""
+    return np.linalg.solve(C.T, np.linalg.solve(C, B))
+
+
+@overload(cho_solve)
+def _cho_solve_loops(C, B):  # type: ignore[no-untyped-def]
+    def loops(C, B):  # type: ignore[no-untyped-def]
+        m, k = B.shape
+        X = np.empty((m, k))
+        for c in range(k):
+            for i in range(m):  # forward: C y = b
+                e = B[i, c]
+                for j in range(i):
+                    e -= C[i, j] * X[j, c]
+                X[i, c] = e / C[i, i]
+            for i in range(m - 1, -1, -1):  # back: C^T x = y
+                e = X[i, c]
+                for j in range(i + 1, m):
+                    e -= C[j, i] * X[j, c]
+                X[i, c] = e / C[i, i]
+        return X
+    return loops
 
 
 @njit
@@ -76,21 +113,5 @@ def chol_lower(P: np.ndarray) -> np.ndarray:
 @njit
 def spd_solve(S: np.ndarray, B: np.ndarray) -> np.ndarray:
     """S^-1 B for a symmetric positive definite S (m, m) and B (m, k): S = C C^T, then C Y = B, C^T X = Y.
-    An S that does not factor (not positive definite) is solved by least squares."""
-    C, ok = cholesky(S)
-    if not ok:
-        return np.linalg.lstsq(S, B)[0]
-    m, k = B.shape
-    X = np.empty((m, k))
-    for c in range(k):
-        for i in range(m):  # forward: C y = b
-            e = B[i, c]
-            for j in range(i):
-                e -= C[i, j] * X[j, c]
-            X[i, c] = e / C[i, i]
-        for i in range(m - 1, -1, -1):  # back: C^T x = y
-            e = X[i, c]
-            for j in range(i + 1, m):
-                e -= C[j, i] * X[j, c]
-            X[i, c] = e / C[i, i]
-    return X
+    An S that lost definiteness is repaired first (:func:`chol_lower`)."""
+    return cho_solve(chol_lower(S), B)
