@@ -19,7 +19,7 @@ import pytest
 from uwbcli.algorithms import REGISTRY, Tuning
 from uwbcli.algorithms import jit
 from uwbcli.algorithms.smoother import smooth_run
-from uwbcli.algorithms.tracking import STATUS_NAMES
+from uwbcli.algorithms.epochs import STATUS_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 FILTERS = ["ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c"]

@@ -29,7 +29,8 @@ from uwbcli.algorithms.cv_model import cv_predict
 from uwbcli.algorithms.ekf import gate
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import chol_lower, dot, spd_solve
-from uwbcli.algorithms.tracking import EpochResult, TrackingFilter, epoch_time, settle, wants_fix
+from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
+from uwbcli.algorithms.tracking import TrackingFilter
 
 Measurement = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (points (2n, dim_x), anchor idx) -> (2n, k)
 
@@ -91,7 +92,7 @@ def cubature_update(x: np.ndarray, P: np.ndarray, X: np.ndarray, Z: np.ndarray, 
 
 
 @njit
-def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
     """One epoch on the range model: (x^-, P^-, x, P, used, rejected). Eq. 27, then Eq. 28-30 (31).
     model: (anchor x, anchor y, bias column per anchor, accel_psd, bias_walk, R = sigma^2, gate K^2)."""
     ax, ay, bias_col, accel_psd, bias_walk, r2, gate2 = model
@@ -104,8 +105,8 @@ def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tup
 
 @njit
 def ckf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-              model: tuple, limits: tuple[float, float, float], out: tuple) -> int:
-    """:func:`~uwbcli.algorithms.tracking.track_epochs` with :func:`ckf_epoch` (the same loop, compiled)."""
+              model: Model, limits: Limits, out: Rows) -> int:
+    """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ckf_epoch` (the same loop, compiled)."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock)
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
@@ -135,14 +136,14 @@ class CKF(TrackingFilter):
             Z[:, idx] = self.measurement(X, idx)
         return X, Z
 
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
         if self.measurement is None:
             return ckf_epoch(x, P, dt, z, model)
         x_prior, P_prior = cv_predict(x, P, dt, self._q, self._w)
         X, Z = self._points_and_predictions(x_prior, P_prior, z)
         return (x_prior, P_prior) + cubature_update(x_prior, P_prior, X, Z, z, self.r2, self._gate2)
 
-    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: tuple) -> int:
+    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         if self.measurement is not None:  # a Python h: the same loop in Python
             return super()._epochs(t, R, k, skip, out)
         return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out)

@@ -21,7 +21,8 @@ import numpy as np
 from uwbcli.algorithms.cv_model import cv_predict
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import dot, spd_solve
-from uwbcli.algorithms.tracking import EpochResult, TrackingFilter, epoch_time, settle, wants_fix
+from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
+from uwbcli.algorithms.tracking import TrackingFilter
 
 
 @njit
@@ -89,7 +90,7 @@ def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, ax: np.ndarray, ay: 
 
 
 @njit
-def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
     """One epoch: (x^-, P^-, x, P, used, rejected). Eq. 20 then Eq. 21 (EKF), Eq. 23 then 25 (EKF-EC).
     model: (anchor x, anchor y, bias column per anchor, accel_psd, bias_walk, R = sigma^2, gate K^2)."""
     ax, ay, bias_col, accel_psd, bias_walk, r2, gate2 = model
@@ -100,8 +101,8 @@ def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tup
 
 @njit
 def ekf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-              model: tuple, limits: tuple[float, float, float], out: tuple) -> int:
-    """:func:`~uwbcli.algorithms.tracking.track_epochs` with :func:`ekf_epoch` (the same loop, compiled)."""
+              model: Model, limits: Limits, out: Rows) -> int:
+    """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ekf_epoch` (the same loop, compiled)."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock)
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
@@ -116,10 +117,10 @@ class EKF(TrackingFilter):
     summary = "Extended Kalman filter, constant velocity, errors ignored"
     equations = "Eq. 18-21"
 
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
         return ekf_epoch(x, P, dt, z, model)
 
-    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: tuple) -> int:
+    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         return ekf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -37,7 +37,7 @@ def overload(python_fn: Callable[..., Any]) -> Callable[[Callable[..., Any]], Ca
         if _NUMBA is not None:
             from numba.extending import overload as numba_overload
 
-            numba_overload(python_fn, jit_options={"cache": True})(typer)
+            numba_overload(python_fn, jit_options={"cache": True})(typer)  # type: ignore[typeddict-unknown-key]
         return typer
 
     return register

@@ -17,11 +17,12 @@ from uwbcli.algorithms.jit import njit, overload
 def dot(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A B, a matrix or vector product (``np.dot``). Compiled kernels run the loops below instead: on 4-8
     states they are faster than a BLAS call."""
-    return np.dot(A, B)
+    product: np.ndarray = np.dot(A, B)
+    return product
 
 
 @overload(dot)
-def _dot_loops(A, B):  # type: ignore[no-untyped-def]  (numba types; its signature must match the implementation's)
+def _dot_loops(A, B):  # type: ignore[no-untyped-def]  # numba types; the signature must match the loops'
     if A.ndim == 2 and B.ndim == 2:
         def matrix(A, B):  # type: ignore[no-untyped-def]
             C = np.zeros((A.shape[0], B.shape[1]))

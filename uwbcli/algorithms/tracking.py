@@ -5,10 +5,9 @@ State (paper Eq. 18, 22, 26): ``[x, vx, y, vy]``, then no bias (EKF, CKF), one c
 error-state form of Eq. 18-21 with the correction folded in at once is the same filter). The model and the
 time update are in :mod:`uwbcli.algorithms.cv_model`; a subclass (ekf.py, ckf.py) gives ``_epoch``, one
 predict + measurement update on float64 arrays (``ekf_epoch``, ``ckf_epoch``), and ``_innovation``. Around
-it, one code path for every epoch (``step`` is ``run`` on one epoch): :func:`track_epochs` runs the epochs
-of a log, :func:`epoch_time`, :func:`wants_fix` and :func:`settle` being the state machine below, until one
-wants a fresh fix (ILS, in Python, ``TrackingFilter._track``). ekf.py and ckf.py compile the same loop with
-their epoch (``ekf_track``, ``ckf_track``) when numba is installed:
+it, one code path for every epoch (``step`` is ``run`` on one epoch): the kernels of
+:mod:`uwbcli.algorithms.epochs` run the epochs of a log through the state machine below until one wants a
+fresh fix, which ``TrackingFilter._track`` takes (ILS, in Python):
 
 Initialisation: at the first epoch ILS (ILS-C for the bias filters) can solve; position covariance from its
 (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigma_mps``, biases from ILS-C (or ``bias_prior_m`` when
@@ -48,108 +47,25 @@ import math
 from abc import abstractmethod
 from dataclasses import dataclass
 from itertools import repeat
-from typing import Any, Callable, ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING, Estimator, Tuning
+from uwbcli.algorithms.base import STATUS_OK, Estimator, Tuning
 from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
+from uwbcli.algorithms.epochs import (GATED_SINCE, OK, REINIT, RESTART, STATUS_GATED, STATUS_NAMES, STATUS_REINIT, T,
+                                     WAITING, EpochResult, Limits, Model, Rows, epoch_time, track_epochs)
 from uwbcli.algorithms.ils import ils_solve
-from uwbcli.algorithms.jit import njit
+
+__all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "MAX_GAP_S", "GATE_RESET_EPOCHS",
+           "GATE_RESET_S"]
 
 BiasMode = Literal["none", "common", "each"]  # no bias, one common bias (-C), one per anchor (-EC)
 POS = (0, 2)  # indices of x and y in the state
-STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
-STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (after a gap, or a diverged, gated filter)
 MAX_GAP_S = 5.0  # more than this since the last update: restart from the next solvable epoch
 GATE_RESET_EPOCHS = 10  # more than this many all-rejected epochs in a row: restart
 GATE_RESET_S = 2.0  # or all-rejected for more than this long
 _MIN_FIX_RANGES = 3
-
-EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]  # x^-, P^-, x, P, used, rejected
-# The filter's clock, one float64 array the kernels keep up to date: the filter time, the time of the last
-# measurement update, the epochs in a row with most ranges rejected and the time of the first of them, and
-# whether a restart is pending (1.0).
-T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART = 0, 1, 2, 3, 4
-# Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
-OK, PREDICTED, GATED, REINIT, WAITING = 0, 1, 2, 3, 4
-STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING)
-
-
-@njit
-def epoch_time(t: float, clock: np.ndarray) -> tuple[float, float]:
-    """(dt, now): the time step to an epoch at t and the filter time after it (an out-of-order epoch does not
-    run time backwards: dt = 0)."""
-    if t < clock[T]:
-        return 0.0, clock[T]
-    return t - clock[T], t
-
-
-@njit
-def wants_fix(z: np.ndarray, now: float, clock: np.ndarray, max_gap_s: float) -> bool:
-    """Whether the epoch should restart from a fresh fix: a restart is pending, or it has ranges and the last
-    update is more than max_gap_s ago."""
-    if clock[RESTART]:
-        return True
-    if now - clock[T_UPDATE] > max_gap_s:
-        for v in z:
-            if v == v:
-                return True
-    return False
-
-
-@njit
-def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-           limits: tuple[float, float, float], out: tuple) -> None:
-    """Epoch k's filter result into the state (x, P, clock: the gating state machine) and row k of ``out``
-    (status, rejected, dt, x^-, P^-, x, P)."""
-    x_prior, P_prior, x_post, P_post, used, rejected = result
-    _, gate_reset_epochs, gate_reset_s = limits
-    clock[T] = now
-    if used + rejected == 0:
-        status = PREDICTED
-    elif used:
-        status = OK
-        clock[T_UPDATE] = now
-    else:
-        status = GATED  # every range rejected: predicted only
-    if rejected:
-        if 2 * rejected > used + rejected:  # most (or all) rejected: the filter may have lost the tag
-            if clock[GATED_RUN] == 0:
-                clock[GATED_SINCE] = now
-            clock[GATED_RUN] += 1
-            if clock[GATED_RUN] > gate_reset_epochs or now - clock[GATED_SINCE] > gate_reset_s:
-                clock[RESTART] = 1.0
-        else:
-            clock[GATED_RUN] = 0
-    elif used:
-        clock[GATED_RUN] = 0
-    x[:] = x_post
-    P[:] = P_post
-    status_out, rejected_out, dt_out, x_prior_out, P_prior_out, x_out, P_out = out
-    status_out[k] = status
-    rejected_out[k] = rejected
-    dt_out[k] = dt
-    x_prior_out[k] = x_prior
-    P_prior_out[k] = P_prior
-    x_out[k] = x_post
-    P_out[k] = P_post
-
-
-def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray, k: int, skip: int,
-                 x: np.ndarray, P: np.ndarray, clock: np.ndarray, model: tuple, limits: tuple[float, float, float],
-                 out: tuple) -> int:
-    """Epochs k, k+1, ... of a log (t, R: one range per anchor, NaN: none) through ``epoch(x, P, dt, z, model)``
-    until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
-    (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
-    while k < len(t):
-        dt, now = epoch_time(t[k], clock)
-        if k != skip and wants_fix(R[k], now, clock, limits[0]):
-            break
-        settle(k, epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
-        k += 1
-    return k
-
 
 @dataclass
 class FilterStep:
@@ -194,8 +110,8 @@ class TrackingFilter(Estimator):
         self.gating = gate is not None
         self._gate2 = float(gate) ** 2 if gate is not None else math.inf
         # what the epoch kernels take: the model, and the limits of the restarts
-        self._model = (self._ax, self._ay, self._bias_col, self._q, self._w, self.r2, self._gate2)
-        self._limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s))
+        self._model: Model = (self._ax, self._ay, self._bias_col, self._q, self._w, self.r2, self._gate2)
+        self._limits: Limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s))
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
         self._clock = np.zeros(5)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART
@@ -204,21 +120,21 @@ class TrackingFilter(Estimator):
         self._S: np.ndarray = np.zeros((0, 0))
         self.initialized = False
         self.keep_history = True
-        self._records: list[tuple] = []  # (t, dt, x_prior, P_prior, x, P, status, reset) per epoch
+        self._records: list[tuple[Any, ...]] = []  # (t, dt, x_prior, P_prior, x, P, status, reset) per epoch
         self._steps: list[FilterStep] = []
         self.rejected = 0  # ranges rejected at the last epoch
         self.rejected_total = 0  # and since the start
 
     # ------------------------------------------------------------------ what a filter provides
     @abstractmethod
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: tuple) -> EpochResult:
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
         """Predict over dt, then update with the ranges z (one per anchor, NaN: none; gated when on)."""
 
     @abstractmethod
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(y, S) of the ranges kept by an update from the prior (x, P) with ranges z."""
 
-    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: tuple) -> int:
+    def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         """:func:`track_epochs` with this filter's ``_epoch`` (the compiled filters run their kernel)."""
         return track_epochs(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits,
                             out)
@@ -316,7 +232,8 @@ class TrackingFilter(Estimator):
         dy = X[:, 2, None] - self._ay[idx]
         rho = np.sqrt(dx * dx + dy * dy)
         cols = self._bias_col[idx]
-        return rho + np.where(cols >= 0, X[:, np.maximum(cols, 0)], 0.0)
+        h: np.ndarray = rho + np.where(cols >= 0, X[:, np.maximum(cols, 0)], 0.0)
+        return h
 
     def transition(self, dt: float) -> np.ndarray:
         """:func:`~uwbcli.algorithms.cv_model.cv_transition` for this filter's state."""
@@ -375,7 +292,7 @@ class TrackingFilter(Estimator):
             self._last = (x_prior, P_prior, r)
 
     # ------------------------------------------------------------------ epochs
-    def _track(self, t: np.ndarray, R: np.ndarray) -> tuple:
+    def _track(self, t: np.ndarray, R: np.ndarray) -> Rows:
         """Every epoch of a log: the kernel's runs of epochs (``_epochs``) and, between them, the epochs that
         want a fresh fix (before the first one, after a gap, after a diverged gated run). Returns the rows
         (status codes, rejected, dt, x^-, P^-, x, P), NaN where waiting for the first fix."""
@@ -410,7 +327,7 @@ class TrackingFilter(Estimator):
                 skip = k
         return out
 
-    def _keep(self, t: np.ndarray, R: np.ndarray, out: tuple, a: int, b: int) -> None:
+    def _keep(self, t: np.ndarray, R: np.ndarray, out: Rows, a: int, b: int) -> None:
         """After the kernel ran epochs a..b-1: history, rejected counts, the last update's innovation."""
         if b <= a:
             return

@@ -1,0 +1,108 @@
+"""One epoch of a tracking filter after its first fix: the clock, the restart and gating state machine
+(:mod:`uwbcli.algorithms.tracking` describes it), and the loop over a log's epochs.
+
+``track_epochs(epoch, ...)`` runs epochs through a filter's ``epoch(x, P, dt, z, model)`` (predict + update,
+ekf.py / ckf.py) until one wants a fresh fix (the first fix and the restarts are ILS, in Python:
+``TrackingFilter._track``). ekf.py and ckf.py compile this same loop with their epoch (``ekf_track``,
+``ckf_track``) when numba is installed (numba cannot cache a kernel that takes a function argument).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING
+from uwbcli.algorithms.jit import njit
+
+STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
+STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (after a gap, or a diverged, gated filter)
+EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]  # x^-, P^-, x, P, used, rejected
+# what the epoch kernels take: anchor x, anchor y, bias column per anchor (-1: none), accel_psd, bias_walk,
+# R = sigma^2, the gate K^2 (inf: none)
+Model = tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, float]
+Limits = tuple[float, float, float]  # max_gap_s, gate_reset_epochs, gate_reset_s
+Rows = tuple[np.ndarray, ...]  # per epoch: status code, rejected, dt, x^-, P^-, x, P
+# The filter's clock, one float64 array the kernels keep up to date: the filter time, the time of the last
+# measurement update, the epochs in a row with most ranges rejected and the time of the first of them, and
+# whether a restart is pending (1.0).
+T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART = 0, 1, 2, 3, 4
+# Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
+OK, PREDICTED, GATED, REINIT, WAITING = 0, 1, 2, 3, 4
+STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING)
+
+
+@njit
+def epoch_time(t: float, clock: np.ndarray) -> tuple[float, float]:
+    """(dt, now): the time step to an epoch at t and the filter time after it (an out-of-order epoch does not
+    run time backwards: dt = 0)."""
+    if t < clock[T]:
+        return 0.0, clock[T]
+    return t - clock[T], t
+
+
+@njit
+def wants_fix(z: np.ndarray, now: float, clock: np.ndarray, max_gap_s: float) -> bool:
+    """Whether the epoch should restart from a fresh fix: a restart is pending, or it has ranges and the last
+    update is more than max_gap_s ago."""
+    if clock[RESTART]:
+        return True
+    if now - clock[T_UPDATE] > max_gap_s:
+        for v in z:
+            if v == v:
+                return True
+    return False
+
+
+@njit
+def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
+           limits: Limits, out: Rows) -> None:
+    """Epoch k's filter result into the state (x, P, clock: the gating state machine) and row k of ``out``
+    (status, rejected, dt, x^-, P^-, x, P)."""
+    x_prior, P_prior, x_post, P_post, used, rejected = result
+    _, gate_reset_epochs, gate_reset_s = limits
+    clock[T] = now
+    if used + rejected == 0:
+        status = PREDICTED
+    elif used:
+        status = OK
+        clock[T_UPDATE] = now
+    else:
+        status = GATED  # every range rejected: predicted only
+    if rejected:
+        if 2 * rejected > used + rejected:  # most (or all) rejected: the filter may have lost the tag
+            if clock[GATED_RUN] == 0:
+                clock[GATED_SINCE] = now
+            clock[GATED_RUN] += 1
+            if clock[GATED_RUN] > gate_reset_epochs or now - clock[GATED_SINCE] > gate_reset_s:
+                clock[RESTART] = 1.0
+        else:
+            clock[GATED_RUN] = 0
+    elif used:
+        clock[GATED_RUN] = 0
+    x[:] = x_post
+    P[:] = P_post
+    status_out, rejected_out, dt_out, x_prior_out, P_prior_out, x_out, P_out = out
+    status_out[k] = status
+    rejected_out[k] = rejected
+    dt_out[k] = dt
+    x_prior_out[k] = x_prior
+    P_prior_out[k] = P_prior
+    x_out[k] = x_post
+    P_out[k] = P_post
+
+
+def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray, k: int, skip: int,
+                 x: np.ndarray, P: np.ndarray, clock: np.ndarray, model: Model, limits: Limits,
+                 out: Rows) -> int:
+    """Epochs k, k+1, ... of a log (t, R: one range per anchor, NaN: none) through ``epoch(x, P, dt, z, model)``
+    until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
+    (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
+    while k < len(t):
+        dt, now = epoch_time(t[k], clock)
+        if k != skip and wants_fix(R[k], now, clock, limits[0]):
+            break
+        settle(k, epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        k += 1
+    return k
