@@ -55,6 +55,7 @@ from uwbcli.algorithms.base import STATUS_OK, Estimator, Tuning
 from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
 from uwbcli.algorithms.epochs import (GATED_SINCE, OK, REINIT, RESTART, STATUS_GATED, STATUS_NAMES, STATUS_REINIT, T,
                                      WAITING, EpochResult, Limits, Model, Rows, epoch_time, track_epochs)
+from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.ils import ils_solve
 
 __all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "MAX_GAP_S", "GATE_RESET_EPOCHS",
@@ -65,7 +66,6 @@ POS = (0, 2)  # indices of x and y in the state
 MAX_GAP_S = 5.0  # more than this since the last update: restart from the next solvable epoch
 GATE_RESET_EPOCHS = 10  # more than this many all-rejected epochs in a row: restart
 GATE_RESET_S = 2.0  # or all-rejected for more than this long
-_MIN_FIX_RANGES = 3
 
 @dataclass
 class FilterStep:
@@ -257,7 +257,7 @@ class TrackingFilter(Estimator):
     def first_fix(self, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The initial state and covariance from one epoch (ILS, or ILS-C for bias filters); None if unsolvable."""
         ranges = np.asarray(ranges, dtype=float)
-        if np.count_nonzero(np.isfinite(ranges)) < _MIN_FIX_RANGES:
+        if np.count_nonzero(np.isfinite(ranges)) < MIN_RANGES:
             return None
         tn = self.tuning
         prior = tn.bias_prior_m
