@@ -88,14 +88,20 @@ class Estimator(ABC):
     family: ClassVar[str]  # "model-free" or "filter"
     summary: ClassVar[str]  # one line for `uwb methods`
     equations: ClassVar[str]  # the paper's equation numbers, e.g. "Eq. 27-31"
+    # True: the method models slant ranges, |p - a_i| with the anchor's height above the tag (``anchor_dz``), and
+    # is given the measured (calibrated) ranges as they are; False: it is given ranges reduced to horizontal
+    slant_ranges: ClassVar[bool] = False
 
     def __init__(self, anchors: "np.ndarray", tuning: Tuning | None = None,
-                 anchor_ids: list[str] | None = None) -> None:
+                 anchor_ids: list[str] | None = None, anchor_dz: "np.ndarray | None" = None) -> None:
         import numpy as np
 
         self.anchors = np.asarray(anchors, dtype=float)[:, :2]
         self.tuning = tuning or Tuning()
         self.anchor_ids = anchor_ids or [f"A{j}" for j in range(len(self.anchors))]
+        # each anchor's height above the tag (m): z_a - tag height on a 3D site, 0 on a 2D one
+        self.anchor_dz = (np.zeros(len(self.anchors)) if anchor_dz is None
+                          else np.asarray(anchor_dz, dtype=float).reshape(len(self.anchors)))
 
     @property
     @abstractmethod

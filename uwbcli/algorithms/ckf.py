@@ -122,8 +122,8 @@ class CKF(TrackingFilter):
     equations = "Eq. 27-30"
 
     def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None,
-                 measurement: Measurement | None = None) -> None:
-        super().__init__(anchors, tuning, anchor_ids)
+                 measurement: Measurement | None = None, anchor_dz: np.ndarray | None = None) -> None:
+        super().__init__(anchors, tuning, anchor_ids, anchor_dz)
         self.measurement: Measurement | None = measurement
 
     def _points_and_predictions(self, x: np.ndarray, P: np.ndarray, z: np.ndarray

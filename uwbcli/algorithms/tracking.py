@@ -93,8 +93,8 @@ class TrackingFilter(Estimator):
     gate_reset_s: ClassVar[float] = GATE_RESET_S
 
     def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None,
-                 anchor_ids: list[str] | None = None) -> None:
-        super().__init__(anchors, tuning, anchor_ids)
+                 anchor_ids: list[str] | None = None, anchor_dz: np.ndarray | None = None) -> None:
+        super().__init__(anchors, tuning, anchor_ids, anchor_dz)
         m = len(self.anchors)
         self.n_bias: int = {"none": 0, "common": 1, "each": m}[self.bias_mode]
         self.dim_x: int = 4 + self.n_bias

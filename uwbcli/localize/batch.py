@@ -63,11 +63,12 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     estimators: list[Estimator] = []
 
     def estimator(tag: str) -> Estimator:
-        estimators.append(cls(prepared.anchors_xy, tuning, prepared.anchor_ids))
+        estimators.append(cls(prepared.anchors_xy, tuning, prepared.anchor_ids, anchor_dz=prepared.anchor_dz))
         return estimators[-1]
 
     n = len(prepared.t)
-    out = run_per_tag(prepared.t, prepared.tags, prepared.ranges, estimator, _smooth_run if smooth else _run) \
+    ranges = prepared.ranges_for(cls.slant_ranges)
+    out = run_per_tag(prepared.t, prepared.tags, ranges, estimator, _smooth_run if smooth else _run) \
         if n else {}
     columns = estimator_columns(estimators[0] if estimators else estimator(""))
     data: dict[str, Any] = {}

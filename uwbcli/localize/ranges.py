@@ -27,6 +27,9 @@ class RangePreparer:
         self.applier = CalibrationApplier(calibration, self.anchor_ids) if calibration is not None else None
         self.tag_height = site.resolve_tag_height(tag_height)
         self.anchor_z: np.ndarray | None = site.anchor_array()[:, 2] if self.tag_height is not None else None
+        # each anchor's height above the tag (0 on a 2D site): what a slant-range method models
+        self.anchor_dz = (self.anchor_z - self.tag_height if self.anchor_z is not None and self.tag_height is not None
+                          else np.zeros(len(self.anchor_ids)))
 
     @property
     def missing_channels(self) -> list[tuple[str, str]]:
@@ -41,20 +44,28 @@ class RangePreparer:
             raise self.site.unknown_anchor(anchor)
         return j
 
-    def _finish(self, tag: str, r: np.ndarray) -> np.ndarray:
+    def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:
         if self.applier is not None:
             r = self.applier.apply(tag, r)  # Eq. 5, before the reduction
-        if self.anchor_z is not None:
-            r = horizontal_ranges(r, self.anchor_z, self.tag_height)  # type: ignore[arg-type]
+        if not slant:
+            r = self.horizontal(r)
         return r
 
-    def epoch(self, epoch: Epoch) -> np.ndarray:
+    def horizontal(self, r: np.ndarray) -> np.ndarray:
+        """Calibrated slant ranges reduced to horizontal ones (unchanged on a 2D site)."""
+        if self.anchor_z is None:
+            return r
+        return horizontal_ranges(r, self.anchor_z, self.tag_height)  # type: ignore[arg-type]
+
+    def epoch(self, epoch: Epoch, slant: bool = False) -> np.ndarray:
+        """One epoch's ranges in site order, calibrated; reduced to horizontal unless ``slant``."""
         r = np.full(len(self.anchor_ids), np.nan)
         for a, value in epoch.ranges.items():
             r[self.column(a)] = value
-        return self._finish(epoch.tag, r)
+        return self._finish(epoch.tag, r, slant)
 
-    def table(self, table: RangeTable) -> np.ndarray:
+    def table(self, table: RangeTable, slant: bool = False) -> np.ndarray:
+        """A whole table's ranges in site order, calibrated; reduced to horizontal unless ``slant``."""
         r = np.full((len(table), len(self.anchor_ids)), np.nan)
         for k, a in enumerate(table.anchors):
             j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
@@ -63,7 +74,7 @@ class RangePreparer:
         tags = np.array(table.tags, dtype=object)
         for tag in table.tag_ids():
             rows = tags == tag
-            r[rows] = self._finish(tag, r[rows])
+            r[rows] = self._finish(tag, r[rows], slant)
         return r
 
 
@@ -75,15 +86,23 @@ class PreparedRanges:
     anchors_xy: np.ndarray
     t: np.ndarray
     tags: list[str]
-    ranges: np.ndarray  # (n, m), calibrated and reduced
+    ranges: np.ndarray  # (n, m), calibrated and reduced to horizontal
     missing_channels: list[tuple[str, str]]
     tag_height: float | None = None  # the height the ranges were reduced with (None: 2D site)
+    slant: np.ndarray | None = None  # (n, m), calibrated, not reduced (None: the same as ``ranges``, a 2D site)
+    anchor_dz: np.ndarray | None = None  # (m,) each anchor's height above the tag (None: 0, a 2D site)
+
+    def ranges_for(self, slant_ranges: bool) -> np.ndarray:
+        """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""
+        return self.slant if slant_ranges and self.slant is not None else self.ranges
 
 
 def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable | None = None,
                    tag_height: float | None = None) -> PreparedRanges:
     """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it."""
     prep = RangePreparer(site, calibration, tag_height)
-    ranges = prep.table(table)
+    slant = prep.table(table, slant=True)
+    three_d = prep.anchor_z is not None
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
-                          ranges, prep.missing_channels, prep.tag_height)
+                          prep.horizontal(slant), prep.missing_channels, prep.tag_height,
+                          slant if three_d else None, prep.anchor_dz if three_d else None)

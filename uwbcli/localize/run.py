@@ -53,13 +53,14 @@ class Localizer:
     def estimator(self, tag: str) -> Estimator:
         est = self.estimators.get(tag)
         if est is None:
-            est = self.estimators[tag] = self.cls(self.prepare.anchors_xy, self.tuning, self.prepare.anchor_ids)
+            est = self.estimators[tag] = self.cls(self.prepare.anchors_xy, self.tuning, self.prepare.anchor_ids,
+                                                  anchor_dz=self.prepare.anchor_dz)
             if not self.history and hasattr(est, "keep_history"):
                 est.keep_history = False
         return est
 
     def process(self, epoch: Epoch) -> dict[str, Any]:
-        ranges = self.prepare.epoch(epoch)
+        ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
         out = self.estimator(epoch.tag).step(epoch.t, ranges)
         self._counted([out["x"]])
         return {"t": epoch.t, "tag": epoch.tag, **out}
@@ -92,7 +93,7 @@ def localize_chunks(epochs: Iterable[Epoch], loc: Localizer, chunk: int = CHUNK)
         if not block:
             return
         table = RangeTable.from_epochs(block)
-        out = run_per_tag(table.t, table.tags, loc.prepare.table(table), loc.estimator)
+        out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
         data = [out[c] if c == "status" else out[c].tolist() for c in columns]
         loc._counted(data[0])
         for values in zip(table.t.tolist(), table.tags, *data):

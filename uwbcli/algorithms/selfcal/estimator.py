@@ -71,8 +71,8 @@ class SelfCal(Estimator):
     equations = "Eq. 2 (+ CV motion prior, beyond the paper)"
 
     def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None,
-                 loss: Loss | None = None) -> None:
-        super().__init__(anchors, tuning, anchor_ids)
+                 loss: Loss | None = None, anchor_dz: np.ndarray | None = None) -> None:
+        super().__init__(anchors, tuning, anchor_ids, anchor_dz)
         self.options = SelfCalOptions(loss=loss or self.tuning.robust_loss or "huber")  # `--robust` chooses
         self.options.validate()
         self.loss: Loss = self.options.loss
