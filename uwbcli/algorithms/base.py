@@ -14,9 +14,10 @@ them without re-running the filter.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
+from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights
 
 if TYPE_CHECKING:
@@ -46,6 +47,7 @@ class Tuning:
     gate_sigma: float | None = None  # innovation gate in sigmas (None: no gating)
     robust_loss: Loss | None = None  # model-free methods: None (least squares), "huber" or "cauchy" (IRLS)
     robust_scale_sigmas: float | None = None  # the loss's scale c = k * range_sigma_m; None: k of the loss
+    integrity: IntegrityLimits = field(default_factory=IntegrityLimits)  # what a fix must pass to be "ok"
 
     def replace(self, **changes: Any) -> "Tuning":
         known = {f.name for f in fields(self)}
