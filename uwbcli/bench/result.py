@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from uwbcli.bench.stats import Stat
 
+TruthKind = Literal["trajectory", "path", "points"]  # what the estimates were scored against
+
 if TYPE_CHECKING:
     import numpy as np
-
-    from uwbcli.bench.truth_match import TruthKind
 
 
 REPEAT_BUDGET_S = 5.0  # timing: a method stops repeating once its runs took this long (seconds)
@@ -20,7 +20,7 @@ REPEAT_BUDGET_S = 5.0  # timing: a method stops repeating once its runs took thi
 class TruthInfo:
     """How the estimates were scored: ``kind`` trajectory | path | points, epochs matched, the gap allowed."""
 
-    kind: "TruthKind"
+    kind: TruthKind
     source: str | None
     matched: int
     epochs: int

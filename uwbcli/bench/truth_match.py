@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, Sequence
 
-from uwbcli.bench.result import TruthInfo
+from uwbcli.bench.result import TruthInfo, TruthKind
 from uwbcli.errors import UwbError
 
 if TYPE_CHECKING:
@@ -26,7 +26,6 @@ if TYPE_CHECKING:
     from uwbcli.io.truth import TruthTrajectory
     from uwbcli.model import CalibrationTable, RangeTable, Site
 
-TruthKind = Literal["trajectory", "path", "points"]
 
 DEFAULT_MIN_GAP_S = 0.5  # the default tolerance is max(0.5 s, 5 x the truth's median sample step)
 GAP_STEPS = 5.0
