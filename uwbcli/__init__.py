@@ -1,8 +1,9 @@
 """uwb: IR-UWB indoor localization from two-way-ranging logs.
 
-Stages (each a folder or module): ``io`` (formats), ``algorithms`` (the localization methods),
-``calibration`` (reference-point least squares), ``bench`` (accuracy and timing), ``simulate``.
-The library never prints; ``uwbcli.cli`` owns stdout and stderr.
+The package is laid out as the pipeline (docs/architecture.md): ``cli`` (click only) -> the stages ``record``,
+``calibrate``, ``localize``, ``bench``, ``simulate`` -> ``algorithms`` (the methods, arrays only) and ``io``
+(formats and devices) -> ``model`` (shared types) and ``errors``. The library never prints; ``uwbcli.cli`` owns
+stdout and stderr.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
