@@ -1,4 +1,4 @@
-"""`uwb info`: what a range log holds (tags, anchors, epochs, rate, gaps, device counters)."""
+"""`uwb info`: what a range log holds (tags, anchors, epochs, rate, gaps, time anomalies, device counters)."""
 
 from __future__ import annotations
 
@@ -20,8 +20,13 @@ def command(log_path: str, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         return
+    order = "" if summary["in_time_order"] else " (span max-min: the log is not in time order)"
     click.echo(f"{summary['source']}: {summary['format']}, {summary['epochs']} epochs, "
-               f"{summary['duration_s']:.3f} s")
+               f"{summary['duration_s']:.3f} s{order}")
+    if not summary["in_time_order"]:
+        click.echo(f"  first epoch t={summary['first_t']:.3f}, last epoch t={summary['last_t']:.3f}")
+    for line in summary["time_warnings"]:
+        click.echo(f"  time: {line}")
     for tag, t in summary["tags"].items():
         click.echo(f"  tag {tag}: {t['epochs']} epochs, {t['rate_hz']:.2f} Hz, {t['gaps']} gaps > "
                    f"{t['gap_threshold_s']:.3f} s (longest {t['longest_gap_s']:.3f} s)")

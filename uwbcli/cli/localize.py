@@ -102,6 +102,8 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     s = loc.summary
     if s.truncated:
         warn(f"{s.source} ended early (cut-off MCAP): used its {s.epochs} complete epochs")
+    for line in s.time_warnings:
+        warn(f"{s.source}: {line}")
     share = f" ({100.0 * s.fixes / s.epochs:.1f}%)" if s.epochs else ""
     log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}, "
         f"{time.perf_counter() - start:.2f} s")

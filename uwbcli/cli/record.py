@@ -111,8 +111,8 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
         raise UwbError("refusing to write a binary MCAP to the terminal: pass -o FILE or pipe it to a command")
 
     from uwbcli.io.rangelog import McapRangeLogWriter
-    from uwbcli.io.streams import open_live_binary_output
     from uwbcli.record import RecordOptions, Recorder, open_capture, open_port
+    from uwbcli.record.output import open_record_output
 
     options = RecordOptions(point=point, tag=tag, duration=duration, count=count)
     out_name = "<stdout>" if output == "-" else output
@@ -131,7 +131,7 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     view = StatusView(source.name, enabled=source.live and not quiet)
     try:
-        with open_live_binary_output(output) as out:
+        with open_record_output(output) as out:  # a file takes its name at the first epoch
             recorder = Recorder(source, rec.parser, McapRangeLogWriter(out), options, on_status=view,
                                 output=out)
             if not quiet:
@@ -147,4 +147,18 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
         for s, handler in old.items():
             signal.signal(s, handler)
         rec.close()
+    if not stats.total_epochs:
+        log(f"uwb record: {stats.summary()}")
+        raise UwbError(no_epoch_message(stats, rec.format, output), source=source.name)
     log(f"uwb record: {stats.summary()} -> {out_name}")
+
+
+def no_epoch_message(stats: Any, fmt: str, output: str) -> str:
+    """Why a recording wrote no epoch (and that the output was not written)."""
+    from uwbcli.io.devices import zero_epoch_hint
+
+    hint = zero_epoch_hint(fmt, stats.counters, bytes(stats.bad_sample))  # type: ignore[arg-type]
+    lines = stats.counters["bad_lines"]
+    what = f"no epochs ({lines} bad line(s) as {fmt})" if lines else f"no epochs as {fmt}"
+    kept = "" if output == "-" else f"; {output} not written"
+    return what + (f": {hint}" if hint else "") + kept

@@ -144,6 +144,32 @@ def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoc
         yield from iter_stream_epochs(stream, source, info)
 
 
+def no_epochs_reason(info: RangeLogInfo) -> str:
+    """Why a log that was read to its end gave no epoch, in a few words (for ``<file>: no epochs: ...``)."""
+    if info.format == "csv":
+        return "the CSV has a header but no rows"
+    if info.format == "mcap":
+        if info.other_topics:
+            other = ", ".join(f"{n} on {topic}" for topic, n in info.other_topics.items())
+            hint = ""
+            if any("device_log" in topic for topic in info.other_topics):
+                hint = " (a recording that kept only device lines: see `uwb info` and docs/hardware.md)"
+            return f"the MCAP has no {TOPIC_RANGES} message, only {other}{hint}"
+        return f"the MCAP has no {TOPIC_RANGES} message"
+    return "the log holds no epoch"
+
+
+def require_epochs(epochs: Iterable[Epoch], info: RangeLogInfo) -> Iterator[Epoch]:
+    """The epochs unchanged; at the end, a :class:`UwbError` if there was none (a run that would write nothing
+    fails inside its output's block, so an atomic output leaves any existing file alone)."""
+    count = 0
+    for epoch in epochs:
+        count += 1
+        yield epoch
+    if not count:
+        raise UwbError(f"no epochs: {no_epochs_reason(info)}", source=info.source)
+
+
 def load_range_table(paths: str | Iterable[str], anchors: Iterable[str] | None = None,
                      infos: list[RangeLogInfo] | None = None) -> RangeTable:
     """Read one or more range logs whole into arrays (anchor columns: ``anchors`` or every one seen)."""

@@ -6,19 +6,27 @@ from __future__ import annotations
 from typing import Any, Iterable
 
 from uwbcli.io.rangelog import RangeLogInfo
+from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
 
 
 def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
-    """One pass over the epochs; gaps are steps longer than 3x the tag's median step."""
+    """One pass over the epochs; gaps are steps longer than 3x the tag's median step (each tag's forward steps in
+    file order; a tag's rate is its epochs over the sum of those steps).
+
+    ``time`` holds the file-order checks of :class:`~uwbcli.io.timecheck.TimeCheck` (backward jumps, gaps
+    longer than its limit, sequence wraps); ``duration_s`` is max(t) - min(t), also for a log out of time
+    order (``in_time_order`` false), whose first epoch may be later than its last."""
     import numpy as np
 
     times: dict[str, list[float]] = {}
     anchors: dict[str, list[float]] = {}
     points: dict[str, None] = {}
+    check = TimeCheck()
     count = 0
     for e in epochs:
         count += 1
+        check.step(e.tag, e.t, epoch_seq(e))
         times.setdefault(e.tag, []).append(e.t)
         for a, r in e.ranges.items():
             anchors.setdefault(a, []).append(r)
@@ -27,13 +35,14 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
     tags = {}
     all_t = []
     for tag, ts in times.items():
-        t = np.sort(np.array(ts))
+        t = np.array(ts)
         all_t.append(t)
         dt = np.diff(t)
+        dt = dt[dt >= 0]  # file order; the steps back of a spliced log are the time check's
         median = float(np.median(dt)) if len(dt) else 0.0
         threshold = 3.0 * median
         gaps = dt[dt > threshold] if median > 0 else dt[:0]
-        span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+        span = float(dt.sum()) if len(t) > 1 else 0.0
         tags[tag] = {"epochs": len(t), "rate_hz": (len(t) - 1) / span if span > 0 else 0.0,
                      "gap_threshold_s": threshold, "gaps": int(len(gaps)),
                      "longest_gap_s": float(dt.max()) if len(dt) else 0.0}
@@ -44,6 +53,11 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "epochs": count,
         "start_t": float(flat.min()) if len(flat) else None,
         "duration_s": float(flat.max() - flat.min()) if len(flat) else 0.0,
+        "first_t": check.first_t,
+        "last_t": check.last_t,
+        "in_time_order": check.in_time_order,
+        "time": check.as_dict(),
+        "time_warnings": check.warnings(),
         "tags": tags,
         "anchors": {a: {"ranges": len(r), "min_m": float(min(r)), "max_m": float(max(r))} for a, r in anchors.items()},
         "points": list(points),

@@ -1,5 +1,7 @@
 """The localize stage's entry point, :class:`LocalizeRun`: a range log in, one track row per epoch out, and a
-:class:`LocalizeSummary` (epochs, tags, fixes, missing calibration channels) the library fills.
+:class:`LocalizeSummary` (epochs, tags, fixes, missing calibration channels, the log's time anomalies) the library
+fills. A log with no epochs is a :class:`~uwbcli.errors.UwbError` raised after the last row (there is none), so
+that the CLI's atomic output does not replace a file with an empty track.
 
 Three ways through a log, the same rows each way (each tag's estimator carries on from one chunk to the next):
 
@@ -24,6 +26,7 @@ from typing import Any, Iterable, Iterator, Literal
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.io.timecheck import TimeCheck
 from uwbcli.localize.batch import localize_table, run_per_tag
 from uwbcli.localize.methods import check_smooth, method_class, track_columns
 from uwbcli.localize.ranges import RangePreparer
@@ -171,6 +174,7 @@ class LocalizeSummary:
     missing_channels: list[tuple[str, str]] = field(default_factory=list)
     source: str | None = None  # the log's display name, once it is being read
     truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
+    time_warnings: list[str] = field(default_factory=list)  # backward jumps, long gaps, seq wraps (one line each)
 
     @property
     def name(self) -> str:
@@ -204,6 +208,7 @@ class LocalizeRun:
         self._track: Track | None = None
         self._reported = 0
         self._info: Any = None
+        self._time = TimeCheck()
         self._summary = LocalizeSummary(method, smooth, self.mode)
 
     @property
@@ -217,19 +222,17 @@ class LocalizeRun:
 
     def rows(self, log_path: str) -> Iterator[dict[str, Any]]:
         """The rows of the range log ``log_path`` (MCAP or CSV, a path or ``-``), in input order."""
-        from uwbcli.io.rangelog import RangeLogInfo, load_range_table, read_range_log
+        from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
 
         loc = self._loc
+        self._info = RangeLogInfo(log_path)
+        epochs = require_epochs(self._time.observe(read_range_log(log_path, self._info)), self._info)
         if self.mode == "offline":
-            infos: list[RangeLogInfo] = []
-            table = load_range_table(log_path, infos=infos)
-            self._info = infos[-1]
+            table = RangeTable.from_epochs(list(epochs))
             self._track = localize_table(table, self._site, loc.method, self._tuning, self._calibration,
                                          self._tag_height, smooth=self._summary.smooth)
             yield from self._track.rows()
             return
-        self._info = RangeLogInfo(log_path)
-        epochs = read_range_log(log_path, self._info)
         yield from (localize_as_available(epochs, loc) if self.mode == "live" else localize_chunks(epochs, loc))
 
     @property
@@ -245,6 +248,7 @@ class LocalizeRun:
             s.missing_channels = self._loc.missing_channels
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
+        s.time_warnings = self._time.warnings()
         return s
 
     def new_missing_channels(self) -> list[tuple[str, str]]:

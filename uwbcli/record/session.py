@@ -31,6 +31,7 @@ from uwbcli.record.stats import RateMeter, RecordStats, Status, StopReason
 
 METADATA_NAME = "uwb.record"  # the metadata record of the counters
 NOTICE_NAME = "uwb.record"  # the name of the recorder's own notices on /uwb/device_log
+BAD_SAMPLE_BYTES = 64 * 1024  # the first bad lines kept to say why a recording has no epoch
 
 
 @dataclass
@@ -207,7 +208,11 @@ class Recorder:
         self.writer.write(epoch)
         self._dirty = True
         self._last_t = t
-        self.stats.kept(r.tag, r.ranges, t)
+        seq = r.device.get("seq") if isinstance(r.device, dict) else None
+        self.stats.kept(r.tag, r.ranges, t, seq if isinstance(seq, int) else None)
+        commit = getattr(self.output, "commit", None)
+        if commit is not None:  # the first epoch: the output file now replaces what was at its path
+            commit()
         if self.live:
             self._rates.tick(r.tag)
         if opts.count is not None and self.stats.total_epochs >= opts.count:
@@ -218,6 +223,8 @@ class Recorder:
         self.stats.stop_reason = self.stats.stop_reason or reason
 
     def _device_line(self, line: DeviceLine, t: float) -> None:
+        if line.bad and len(self.stats.bad_sample) < BAD_SAMPLE_BYTES:
+            self.stats.bad_sample += line.text.encode("utf-8", "replace") + b"\n"
         notice = bool(line.extra.get("notice"))
         name = NOTICE_NAME if notice else f"{self.parser.name}/{line.reason}"
         msg = {"timestamp": foxglove_time(t), "level": line.level, "message": line.text, "name": name,
@@ -251,6 +258,7 @@ class Recorder:
             elapsed_s=self.clock() - self.stats.started, connected=self._connected, rates=rates,
             epochs=dict(self.stats.epochs), anchors=list(self.stats.anchors), dropped=c["dropped"],
             bad_lines=c["bad_lines"], reconnects=self.stats.reconnects, resets=c["resets"],
+            time_anomalies=self.stats.time.short(),
         )
 
     def finish(self, extra: dict[str, Any] | None = None) -> RecordStats:

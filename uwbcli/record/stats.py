@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from uwbcli import __version__
+from uwbcli.io.timecheck import TimeCheck
 
 RATE_WINDOW_S = 5.0
 
@@ -30,6 +31,7 @@ class Status:
     bad_lines: int
     reconnects: int
     resets: int
+    time_anomalies: str = ""  # TimeCheck.short(): backward jumps, long gaps, seq wraps ('' when none)
 
     def line(self, source: str) -> str:
         """The status line: per tag rate and count, anchors heard, drops, bad lines, resets, reconnects."""
@@ -38,7 +40,7 @@ class Status:
         state = "recording" if self.connected else "port lost, retrying"
         return (f"{source} {state} {self.elapsed_s:.0f} s | {tags} | anchors {' '.join(self.anchors) or '-'} | "
                 f"drops {self.dropped} | bad lines {self.bad_lines} | resets {self.resets} | "
-                f"reconnects {self.reconnects}")
+                f"reconnects {self.reconnects}" + (f" | time: {self.time_anomalies}" if self.time_anomalies else ""))
 
 
 class RateMeter:
@@ -92,13 +94,17 @@ class RecordStats:
     last_t: float | None = None
     stop_reason: StopReason = ""
     counters: Counter = field(default_factory=Counter)
+    time: TimeCheck = field(default_factory=TimeCheck)  # backward jumps, long gaps, seq wraps of kept epochs
+    bad_sample: bytearray = field(default_factory=bytearray)  # the first bad lines (why no epoch: a hint)
 
     @property
     def total_epochs(self) -> int:
         return sum(self.epochs.values())
 
-    def kept(self, tag: str, anchors: Any, t: float) -> None:
-        """Count one epoch written: its tag, the anchors it ranged to, its time."""
+    def kept(self, tag: str, anchors: Any, t: float, seq: int | None = None) -> None:
+        """Count one epoch written: its tag, the anchors it ranged to, its time (checked for time anomalies
+        with its sequence number, when the device gives one)."""
+        self.time.step(tag, t, seq)
         self.epochs[tag] += 1
         for a in anchors:
             self.anchors.setdefault(a, None)
@@ -132,6 +138,12 @@ class RecordStats:
             "reconnects": self.reconnects,
             "gap_s": round(self.gap_s, 3),
             "stop_reason": self.stop_reason,
+            "time_backward_jumps": self.time.backward.count,
+            "time_backward_largest_s": round(self.time.backward.largest_s, 6),
+            "time_long_gaps": self.time.gaps.count,
+            "time_long_gap_largest_s": round(self.time.gaps.largest_s, 6),
+            "time_seq_wraps": self.time.wraps.count,
+            "time_seq_wrap_reports_missed": self.time.wraps.extra,
             "counters": dict(self.counters),
         }
         for key, value in self.counters.items():
@@ -159,4 +171,5 @@ class RecordStats:
             parts.append(f"{self.filtered} of other tags skipped")
         if self.not_kept:
             parts.append(f"{self.not_kept} past the limit")
+        parts.extend(self.time.warnings())
         return "; ".join(parts) + f" in {self.stopped - self.started:.1f} s"

@@ -14,6 +14,7 @@ it), ``rtls`` (DecaRangeRTLS PC-app log files), ``dwm1001`` (DWM1001 shell ``lec
 from __future__ import annotations
 
 import re
+from collections import Counter
 from typing import Any, get_args
 
 from uwbcli.io.devices.base import LineParser, SeqTracker
@@ -46,6 +47,33 @@ def detect_format(sample: bytes) -> DeviceFormat | None:
     return best if scores[best] else None
 
 
+FORMAT_LABELS: dict[DeviceFormat, str] = {
+    "trek1000": "TREK1000 (EVK1000 serial reports)",
+    "rtls": "DecaRangeRTLS log",
+    "dwm1001": "DWM1001 shell output",
+}
+
+
+def zero_epoch_hint(fmt: DeviceFormat, counters: Counter[str] | dict[str, int], sample: bytes = b"") -> str:
+    """Why a recording parsed as ``fmt`` gave no range report, from the parser's counters and a sample of the
+    lines it could not use (``sample``: their text, newline-separated); '' when nothing more can be said."""
+    other = detect_format(sample) if sample else None
+    if other is not None and other != fmt:
+        return f"the lines look like a {FORMAT_LABELS[other]}: pass --format {other} (or --format auto)"
+    if fmt == "dwm1001" and counters.get("positions", 0) and not counters.get("dist", 0):
+        return ("the tag printed positions only (POS lines: its shell's `lep` mode), no ranges: in the tag's shell "
+                "type `lep` again to stop it, then `lec` (DIST lines with the ranges); see docs/hardware.md")
+    if fmt == "trek1000" and counters.get("ma", 0) and not counters.get("mc", 0):
+        return "only anchor-anchor (ma) reports: no tag is ranging (is a board set to tag mode? see docs/hardware.md)"
+    if fmt == "rtls" and counters.get("RA", 0) and not counters.get("RR", 0):
+        return "only anchor-anchor (RA) lines: no tag-anchor ranges in the log"
+    if counters.get("bad_lines", 0):
+        return f"every line was rejected as not {FORMAT_LABELS[fmt]}: check --format (or try --format auto)"
+    if not counters.get("lines", 0):
+        return "the input holds no complete line"
+    return ""
+
+
 def make_parser(fmt: DeviceFormat, **options: Any) -> LineParser:
     """A parser for ``fmt``; options are the parser's (``start``, ``date``, ``period``, ``tag``), the
     ones it does not take are ignored."""
@@ -59,5 +87,5 @@ def make_parser(fmt: DeviceFormat, **options: Any) -> LineParser:
 __all__ = [
     "AnchorRanges", "DeviceFormat", "DeviceLine", "Dwm1001Parser", "FORMAT_NAMES", "LineFramer", "LineParser", "PARSERS",
     "Record", "ReportKind", "RtlsLogParser", "SeqTracker", "TagRanges", "Trek1000Parser", "date_from_filename",
-    "detect_format", "format_report", "make_parser",
+    "detect_format", "format_report", "make_parser", "zero_epoch_hint", "FORMAT_LABELS",
 ]
