@@ -23,12 +23,13 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
       uwb convert walk.mcap -o walk.csv
       awk -F, 'NR==1 || $3 < 5' walk.csv | uwb convert - -o near-A0.mcap
     """
-    from uwbcli.io.rangelog import RangeLogInfo, csv_anchor_columns, read_range_log, write_range_log
+    from uwbcli.io.rangelog import (RangeLogInfo, csv_anchor_columns, read_range_log, require_epochs,
+                                    write_range_log)
     from uwbcli.io.site import read_site
 
     out_format = choose_format(output, fmt, default="csv")
     info = RangeLogInfo(log_path)
-    epochs = read_range_log(log_path, info)
+    epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
     if out_format == "mcap":
         count = write_range_log(epochs, output, "mcap")
     else:
