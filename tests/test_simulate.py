@@ -62,3 +62,130 @@ def test_cli_writes_every_file_and_3d_sites(tmp_path):
         assert (tmp_path / "s" / name).exists()
     bad = run_uwb("simulate", "-d", tmp_path / "x", "--bias", "0.1,0.2")
     assert bad.returncode == 2 and b"give 1 or 3 values" in bad.stderr
+
+
+# -- issue 13: simulated real-world faults --------------------------------------------------------------------
+
+def _table(sim):
+    import numpy as np
+
+    ids = sim.site.anchor_ids
+    t = np.array([e.t for e in sim.epochs]) - sim.epochs[0].t
+    r = np.array([[e.ranges.get(a, np.nan) for a in ids] for e in sim.epochs])
+    return t, r, ids
+
+
+def test_a_scenario_without_faults_is_the_shipped_sample(uwb):
+    """samples/regenerate.sh builds samples/sim from the default scenario: the faults change none of its bytes."""
+    from tests.conftest import SAMPLES
+
+    r = uwb("simulate", "--seed", "1", "--duration", "60", "-o", "-", "--log-format", "csv")
+    assert r.returncode == 0 and r.stdout == (SAMPLES / "sim" / "walk.csv").read_bytes()
+
+
+def test_faulted_ranges_differ_from_the_clean_walk_only_where_the_faults_are():
+    import numpy as np
+
+    from uwbcli.simulate import BlockedAnchor, NearZeroRanges, Scenario, SpikeBurst, simulate_walk
+
+    clean = simulate_walk(Scenario(seed=4))
+    faulted = simulate_walk(Scenario(seed=4, near_zero=[NearZeroRanges("A0", 0.05)],
+                                     bursts=[SpikeBurst("A1", 20.0, 0.5, 10.0)],
+                                     blocked=[BlockedAnchor("A2", 40.0, 50.0)]))
+    t, r0, ids = _table(clean)
+    _, r1, _ = _table(faulted)
+    diff = r1 - r0
+    changed = np.nan_to_num(np.abs(diff)) > 0
+    near = changed[:, 0]
+    assert 10 <= near.sum() <= 50 and np.all(r1[near, 0] == 0.07)  # about 5 % of 600, each 0.07 m
+    burst = (t >= 20.0) & (t < 20.5)
+    assert np.array_equal(changed[:, 1], burst) and np.allclose(diff[burst, 1], 10.0, atol=1e-6)
+    window = (t >= 40.0) & (t < 50.0)
+    assert np.array_equal(changed[:, 2], window)
+    assert diff[window, 2].min() >= 1.0 - 1e-3 and diff[window, 2].max() <= 2.0 + 1e-3
+    assert np.array_equal(clean.truth_xyz, faulted.truth_xyz)  # the truth stays the true position
+    again = simulate_walk(Scenario(seed=4, near_zero=[NearZeroRanges("A0", 0.05)],
+                                   bursts=[SpikeBurst("A1", 20.0, 0.5, 10.0)], blocked=[BlockedAnchor("A2", 40.0, 50.0)]))
+    assert [e.ranges for e in again.epochs] == [e.ranges for e in faulted.epochs]  # seeded
+
+
+def test_exponential_blocking_over_the_whole_run_is_positive():
+    import numpy as np
+
+    from uwbcli.simulate import BlockedAnchor, Scenario, simulate_walk
+
+    clean = simulate_walk(Scenario(seed=2))
+    blocked = simulate_walk(Scenario(seed=2, blocked=[BlockedAnchor("A1", shape="exponential")]))
+    diff = (_table(blocked)[1] - _table(clean)[1])[:, 1]
+    assert diff.min() >= 1.0 - 1e-3 and 1.3 < diff.mean() < 1.7  # 1 m + exponential of mean 0.5 m
+
+
+def test_gaps_and_backward_jumps_are_where_the_options_say(uwb, tmp_path):
+    import numpy as np
+
+    from uwbcli.io.timecheck import TimeCheck
+    from uwbcli.simulate import DEFAULT_T0, Gap, Scenario, TimeJump, simulate_walk
+
+    sim = simulate_walk(Scenario(seed=3, gaps=[Gap(20.0, 8.0)], time_jumps=[TimeJump(50.0, 10.0)]))
+    t = np.array([e.t for e in sim.epochs]) - DEFAULT_T0
+    assert len(sim.epochs) == len(sim.truth_t) and np.array_equal(sim.truth_t, t + DEFAULT_T0)
+    assert not np.any((t >= 20.0) & (t < 28.0))
+    check = TimeCheck()
+    for e in sim.epochs:
+        check.step(e.tag, e.t)
+    assert check.backward.count == 1 and 9.8 < check.backward.largest_s < 10.0
+    assert t.max() < 50.0 and np.sum(t >= 40.0) > 150  # 50..60 s now at 40..50 s, after 40..50 s
+    assert check.gaps.count == 1 and 8.0 < check.gaps.largest_s < 8.4
+    r = uwb("simulate", "-d", tmp_path, "--gap", "20:8", "--time-jump", "50:10", "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    info = uwb("info", tmp_path / "walk.mcap").stdout.decode()
+    assert "1 backward time jump(s)" in info and "1 gap(s) longer than 5 s" in info
+
+
+def test_a_static_session_stands_still():
+    import numpy as np
+
+    from uwbcli.simulate import Scenario, simulate_walk
+
+    sim = simulate_walk(Scenario(static_xy=(4.0, 3.0), seed=1))
+    assert np.all(sim.truth_xyz == np.array([4.0, 3.0]))
+    ranges = np.array([[e.ranges["A0"]] for e in sim.epochs])
+    assert ranges.std() < 0.2  # noise only
+
+
+def test_the_high_anchors_preset_is_issue_13_item_5():
+    import numpy as np
+
+    from uwbcli.simulate import Scenario, simulate_walk
+
+    scn = Scenario.high_anchors()
+    assert scn.anchors == {"A0": (0.0, 0.0, 3.6), "A1": (6.0, 0.0, 3.6), "A2": (6.0, 6.0, 3.6), "A3": (0.0, 6.0, 3.6)}
+    assert scn.tag_height == 1.0
+    sim = simulate_walk(scn)
+    assert all((e.scale_factor_error, e.bias_m, e.noise_std_m) == (0.0, -0.3, 0.05) for e in sim.errors.values())
+    t, r, ids = _table(sim)
+    a = np.array([sim.site.anchors[k] for k in ids])
+    true = np.sqrt(((sim.truth_xyz[:, None, :2] - a[None, :, :2]) ** 2).sum(axis=2) + 2.6 ** 2)
+    resid = r - (true - 0.3)
+    lone = np.abs(resid) > 1.0
+    near = lone[:, 1] & (r[:, 1] == 0.07)
+    burst = (t >= 30.0) & (t < 30.5)
+    assert 1 <= near.sum() <= 6 and np.array_equal(lone[:, 2], burst) and not lone[:, [0, 3]].any()
+    assert np.allclose(resid[burst, 2], 10.0, atol=0.3)
+    assert abs(np.std(resid[~lone]) - 0.05) < 0.01
+    assert [f["kind"] for f in sim.faults] == ["near_zero", "spike_burst"]
+
+
+def test_simulate_and_bench_take_the_preset(uwb, tmp_path):
+    import json
+
+    r = uwb("simulate", "-d", tmp_path, "--scenario", "high-anchors")
+    assert r.returncode == 0, r.stderr
+    errors = json.loads((tmp_path / "errors.json").read_text())
+    assert errors["faults"][1] == {"kind": "spike_burst", "anchor": "A2", "start_s": 30.0, "duration_s": 0.5,
+                                   "spike_m": 10.0}
+    assert uwb("simulate", "--scenario", "high-anchors", "--anchors", "5", "-d", tmp_path).returncode == 2
+    assert uwb("simulate", "--near-zero", "A9:0.1", "-d", tmp_path).returncode == 1
+    r = uwb("bench", "--simulate", "--scenario", "high-anchors", "--algo", "ils", "--repeat", "1", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    assert "high-anchors" in r.stdout.decode()

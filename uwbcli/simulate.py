@@ -7,13 +7,29 @@ Ranges follow the paper's measurement model, Eq. (2):
 with the per-channel errors of Table 1 by default (channel M-1..M-3 = tag T0 to anchors A0..A2), rounded
 to millimetres as a DW1000 board reports them. Everything is drawn from one seeded generator, so a seed
 gives the same files on every machine.
+
+Real-world faults (issue 13), each placed where its fields say, in seconds from the start of the run, drawn
+from a second generator seeded from the same seed (a scenario without faults draws exactly what it drew
+before they existed, so its files are byte-identical):
+
+- :class:`NearZeroRanges`: a share of one anchor's ranges replaced by a near-zero value (0.07 m);
+- :class:`SpikeBurst`: +K m on every range of one anchor for a duration;
+- :class:`BlockedAnchor`: a positive NLOS excess on one anchor's ranges over a window (or the whole run),
+  uniform in [low, high] (default 1-2 m) or ``low`` plus an exponential of mean ``(high - low) / 2``;
+- :class:`Gap`: no epoch for a duration (the truth has none either);
+- :class:`TimeJump`: from a time on, every epoch's ``t`` is ``back`` seconds earlier (a spliced log); the
+  truth rows keep the log's times in the log's order (each row the true position of its epoch);
+- ``static_xy``: the tag stands still there for the whole run;
+- :meth:`Scenario.high_anchors`: the issue's 3D case (anchors 2.6 m above the tag), a named preset.
+
+The injected faults are listed under ``faults`` in errors.json (the channel errors stay Eq. 2's).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Sequence
 
 from uwbcli.errors import UwbError
 from uwbcli.model import Epoch, Site
@@ -52,9 +68,62 @@ class ChannelErrors:
     noise_std_m: float
 
 
+@dataclass(frozen=True)
+class NearZeroRanges:
+    """A share of one anchor's ranges replaced by ``value_m`` (a lone absurd range among metres)."""
+
+    anchor: str
+    share: float
+    value_m: float = 0.07
+
+
+@dataclass(frozen=True)
+class SpikeBurst:
+    """+``spike_m`` on every range of ``anchor`` from ``start_s`` for ``duration_s`` (seconds from the start)."""
+
+    anchor: str
+    start_s: float
+    duration_s: float
+    spike_m: float = 10.0
+
+
+@dataclass(frozen=True)
+class BlockedAnchor:
+    """An anchor behind an obstacle from ``start_s`` to ``end_s``: every range gets a positive excess, uniform in
+    [``low_m``, ``high_m``] or (``exponential``) ``low_m`` + an exponential of mean ``(high_m - low_m) / 2``."""
+
+    anchor: str
+    start_s: float = 0.0
+    end_s: float = math.inf
+    low_m: float = 1.0
+    high_m: float = 2.0
+    shape: Literal["uniform", "exponential"] = "uniform"
+
+
+@dataclass(frozen=True)
+class Gap:
+    """No epoch from ``start_s`` for ``duration_s`` seconds."""
+
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class TimeJump:
+    """From ``at_s`` on, every epoch's time is ``back_s`` seconds earlier (a spliced log: t jumps back)."""
+
+    at_s: float
+    back_s: float
+
+
+FAULT_SEED = 13  # the faults' generator: default_rng([seed, FAULT_SEED]) (the walk's own stream is untouched)
+HIGH_ANCHORS_Z = 3.6
+HIGH_ANCHORS_TAG_Z = 1.0
+
+
 @dataclass
 class Scenario:
-    """Everything a simulation needs; defaults are the paper's setting."""
+    """Everything a simulation needs; defaults are the paper's setting (no fault)."""
 
     anchors: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(PAPER_ANCHORS))
     tags: list[str] = field(default_factory=lambda: ["T0"])
@@ -73,6 +142,50 @@ class Scenario:
     tag_height: float | None = None  # with 3D anchors: the tag's height (m)
     t0: float = DEFAULT_T0
     seed: int = 0
+    near_zero: list[NearZeroRanges] = field(default_factory=list)
+    bursts: list[SpikeBurst] = field(default_factory=list)
+    blocked: list[BlockedAnchor] = field(default_factory=list)
+    gaps: list[Gap] = field(default_factory=list)
+    time_jumps: list[TimeJump] = field(default_factory=list)
+    static_xy: tuple[float, float] | None = None  # the tag stands still here for the whole run (walk mode)
+
+    @classmethod
+    def high_anchors(cls, **overrides: Any) -> "Scenario":
+        """Issue 13 item 5: 4 anchors at the corners of a 6 x 6 m room, z = 3.6 m, the tag at z = 1.0 m walking
+        a loop inside; every channel a slant-range bias of -0.3 m (no scale-factor error), noise 0.05 m; 0.3 %
+        of A1's ranges replaced by 0.07 m; one 0.5 s burst of +10 m on A2 at 30 s. ``overrides`` are
+        Scenario fields (``tags``, ``seed``, ``duration_s`` ...); fault lists given are added to the preset's."""
+        tags = list(overrides.pop("tags", ["T0"]))
+        z = HIGH_ANCHORS_Z
+        anchors: dict[str, tuple[float, ...]] = {"A0": (0.0, 0.0, z), "A1": (6.0, 0.0, z), "A2": (6.0, 6.0, z),
+                                                 "A3": (0.0, 6.0, z)}
+        errors = {(g, a): ChannelErrors(0.0, -0.3, 0.05) for g in tags for a in anchors}
+        base: dict[str, Any] = dict(anchors=anchors, tags=tags, tag_height=HIGH_ANCHORS_TAG_Z,
+                                    loop=(1.0, 1.0, 5.0, 5.0), errors=errors,
+                                    near_zero=[NearZeroRanges("A1", 0.003, 0.07)],
+                                    bursts=[SpikeBurst("A2", 30.0, 0.5, 10.0)])
+        for name in ("near_zero", "bursts", "blocked", "gaps", "time_jumps"):
+            base[name] = list(base.get(name, [])) + list(overrides.pop(name, []))
+        base.update(overrides)
+        return cls(**base)
+
+    @property
+    def has_faults(self) -> bool:
+        return bool(self.near_zero or self.bursts or self.blocked or self.gaps or self.time_jumps)
+
+    def faults_description(self) -> list[dict[str, Any]]:
+        """The injected faults as errors.json lists them (one dict each: its kind and fields)."""
+        from dataclasses import asdict
+
+        out: list[dict[str, Any]] = []
+        for kind, items in (("near_zero", self.near_zero), ("spike_burst", self.bursts),
+                            ("blocked", self.blocked), ("gap", self.gaps), ("time_jump", self.time_jumps)):
+            for item in items:
+                fields = {k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(item).items()}
+                out.append({"kind": kind, **fields})
+        if self.static_xy is not None:
+            out.append({"kind": "static", "x": self.static_xy[0], "y": self.static_xy[1]})
+        return out
 
     def __post_init__(self) -> None:
         if len(self.anchors) < 3:
@@ -86,6 +199,32 @@ class Scenario:
         dims = {len(a) for a in self.anchors.values()}
         if dims == {3} and self.tag_height is None:
             raise UwbError("3D anchors need a tag height")
+        self._check_faults()
+
+    def _check_faults(self) -> None:
+        def known(anchor: str, what: str) -> None:
+            if anchor not in self.anchors:
+                raise UwbError(f"{what}: unknown anchor {anchor!r} (anchors: {', '.join(self.anchors)})")
+
+        for f in self.near_zero:
+            known(f.anchor, "near-zero ranges")
+            if not 0.0 < f.share < 1.0 or f.value_m < 0:
+                raise UwbError(f"near-zero ranges on {f.anchor}: share must be in (0, 1) and the value >= 0")
+        for b in self.bursts:
+            known(b.anchor, "spike burst")
+            if b.duration_s <= 0:
+                raise UwbError(f"spike burst on {b.anchor}: the duration must be positive, got {b.duration_s}")
+        for k in self.blocked:
+            known(k.anchor, "blocked anchor")
+            if not k.end_s > k.start_s or not 0 <= k.low_m <= k.high_m or k.shape not in ("uniform", "exponential"):
+                raise UwbError(f"blocked anchor {k.anchor}: needs start < end, 0 <= low <= high and a shape "
+                               "uniform or exponential")
+        for g in self.gaps:
+            if g.duration_s <= 0:
+                raise UwbError(f"gap at {g.start_s} s: the duration must be positive, got {g.duration_s}")
+        for j in self.time_jumps:
+            if j.back_s <= 0:
+                raise UwbError(f"time jump at {j.at_s} s: the jump back must be positive, got {j.back_s}")
 
     def channel_errors(self, tag: str, anchor: str) -> ChannelErrors:
         """The errors of one channel: given, else Table 1 (cycled over anchors; other tags perturbed)."""
@@ -143,6 +282,7 @@ class Simulation:
     truth_xyz: "np.ndarray"  # (n, 2) or (n, 3)
     path_xy: "np.ndarray"  # the walking loop as a closed polyline (k, 2)
     errors: dict[tuple[str, str], ChannelErrors]
+    faults: list[dict[str, Any]] = field(default_factory=list)  # Scenario.faults_description() (walk mode)
 
     def errors_table(self) -> "CalibrationTable":
         """The injected errors as a calibration table (``uwb simulate``'s errors.json: the ideal calibration)."""
@@ -151,7 +291,7 @@ class Simulation:
         return CalibrationTable(
             channels=[ChannelCalibration(tag=g, anchor=a, scale_factor_error=e.scale_factor_error, bias_m=e.bias_m,
                                          extra={"noise_std_m": e.noise_std_m}) for (g, a), e in self.errors.items()],
-            extra={"method": "injected by uwb simulate"})
+            extra={"method": "injected by uwb simulate", **({"faults": self.faults} if self.faults else {})})
 
     def write_log(self, path: str, fmt: "RangeLogFormat") -> None:
         """The range log alone, CSV (site anchor order) or MCAP, to a path or ``-``."""
@@ -188,6 +328,20 @@ class Simulation:
             write_path_csv(target("path.csv"), self.path_xy)
         write_calibration(self.errors_table(), target("errors.json"))
         return written
+
+
+# Named scenarios (``uwb simulate --scenario``, ``uwb bench --simulate --scenario``): name -> builder taking
+# Scenario fields as keyword overrides
+SCENARIO_PRESETS: dict[str, Any] = {"paper": Scenario, "high-anchors": Scenario.high_anchors}
+
+
+def scenario_preset(name: str, **overrides: Any) -> Scenario:
+    """The named scenario with ``overrides`` (Scenario fields)."""
+    try:
+        build = SCENARIO_PRESETS[name]
+    except KeyError:
+        raise UwbError(f"unknown scenario {name!r} (known: {', '.join(SCENARIO_PRESETS)})") from None
+    return build(**overrides)
 
 
 def layout_anchors(count: int, layout: Layout = "paper", size: tuple[float, float] = (10.0, 8.0),
@@ -305,7 +459,7 @@ def simulate_walk(scn: Scenario | None = None) -> Simulation:
         speed = scn.speed_mps * (1.0 + 0.15 * np.sin(2 * math.pi * t / 7.0 + phase))
         s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
         s += k * 1.5  # tags start 1.5 m apart along the loop
-        xy = _positions_along(path, s)
+        xy = _positions_along(path, s) if scn.static_xy is None else np.tile(np.array(scn.static_xy, float), (n, 1))
         keep = rng.random(n) >= scn.epoch_loss_rate
         t, xy = t[keep], xy[keep]
         true_r = _horizontal_to_true_ranges(scn, xy, anchor_xyz)
@@ -320,12 +474,53 @@ def simulate_walk(scn: Scenario | None = None) -> Simulation:
     ranges = np.concatenate(all_r)
     order = np.argsort(t, kind="stable")
     tags = [all_tag[i] for i in order]
-    t, xy, ranges = _microseconds(t[order] + scn.t0), xy[order], ranges[order]
+    t, xy, ranges = t[order], xy[order], ranges[order]
+    if scn.has_faults:
+        t, tags, xy, ranges = _inject_faults(scn, t, tags, xy, ranges, anchors)
+    t = _microseconds(t + scn.t0)
     truth = xy if scn.dim == 2 else np.column_stack([xy, np.full(len(xy), scn.tag_height)])
     errors = {(g, a): scn.channel_errors(g, a) for g in scn.tags for a in anchors}
     site = scn.site(reference_points_for(scn))  # the same room's surveyed points as the calibration mode's
     return Simulation(site, _epochs_from(t, tags, ranges, anchors, [None] * len(t)),
-                      t, tags, truth, path, errors)
+                      t, tags, truth, path, errors, scn.faults_description())
+
+
+def _inject_faults(scn: Scenario, t: "np.ndarray", tags: list[str], xy: "np.ndarray", ranges: "np.ndarray",
+                   anchors: list[str]) -> tuple["np.ndarray", list[str], "np.ndarray", "np.ndarray"]:
+    """The scenario's faults on the merged walk (``t`` in seconds from the start, before ``t0``): range faults
+    first (on the times as simulated), then gaps (epochs removed), then backward time jumps."""
+    import numpy as np
+
+    rng = np.random.default_rng([scn.seed, FAULT_SEED])
+    ranges = ranges.copy()
+    n = len(t)
+    col = {a: j for j, a in enumerate(anchors)}
+    for f in scn.near_zero:
+        j = col[f.anchor]
+        hit = (rng.random(n) < f.share) & np.isfinite(ranges[:, j])
+        ranges[hit, j] = f.value_m
+    for b in scn.bursts:
+        j = col[b.anchor]
+        inside = (t >= b.start_s) & (t < b.start_s + b.duration_s) & np.isfinite(ranges[:, j])
+        ranges[inside, j] += b.spike_m
+    for k in scn.blocked:
+        j = col[k.anchor]
+        inside = (t >= k.start_s) & (t < k.end_s) & np.isfinite(ranges[:, j])
+        if k.shape == "uniform":
+            excess = rng.uniform(k.low_m, k.high_m, n)
+        else:
+            excess = k.low_m + rng.exponential(max((k.high_m - k.low_m) / 2.0, 1e-12), n)
+        ranges[inside, j] += excess[inside]
+    ranges = np.round(ranges, 3)
+    keep = np.ones(n, dtype=bool)
+    for g in scn.gaps:
+        keep &= ~((t >= g.start_s) & (t < g.start_s + g.duration_s))
+    t, xy, ranges = t[keep], xy[keep], ranges[keep]
+    tags = [tag for tag, k in zip(tags, keep) if k]
+    shifted = t.copy()
+    for jump in scn.time_jumps:
+        shifted[t >= jump.at_s] -= jump.back_s
+    return shifted, tags, xy, ranges
 
 
 def reference_points_for(scn: Scenario, count: int = 10) -> dict[str, tuple[float, ...]]:

@@ -8,7 +8,60 @@ from typing import get_args
 import click
 
 from uwbcli.cli.common import log
-from uwbcli.simulate import Layout, LogFormats, SimMode
+from uwbcli.simulate import SCENARIO_PRESETS, Layout, LogFormats, SimMode
+
+# options that a preset (--scenario other than paper) fixes itself: giving one with it is a usage error
+PRESET_FIXES = ("anchor_count", "layout", "room", "anchor_height", "tag_height", "noise", "sf_text", "bias_text",
+                "no_errors")
+
+
+def _fields(values: tuple[str, ...], name: str, spec: str, minimum: int, maximum: int) -> list[list[str]]:
+    """``A:B:C`` option values split on ':' (between ``minimum`` and ``maximum`` fields each)."""
+    out = []
+    for v in values:
+        parts = [p.strip() for p in v.split(":")]
+        if not minimum <= len(parts) <= maximum or not all(parts):
+            raise click.BadParameter(f"expected {spec}, got {v!r}", param_hint=name)
+        out.append(parts)
+    return out
+
+
+def _num(text: str, name: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise click.BadParameter(f"{text!r} is not a number", param_hint=name) from None
+    if math.isnan(value):
+        raise click.BadParameter(f"{text!r} is not a number", param_hint=name)
+    return value
+
+
+def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...], blocked: tuple[str, ...],
+                        blocked_excess: tuple[float, float], blocked_shape: str, gap: tuple[str, ...],
+                        time_jump: tuple[str, ...]) -> dict:
+    """The fault options as Scenario fields."""
+    from uwbcli.simulate import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, TimeJump
+
+    out: dict = {}
+    out["near_zero"] = [NearZeroRanges(p[0], _num(p[1], "--near-zero"),
+                                       _num(p[2], "--near-zero") if len(p) > 2 else 0.07)
+                        for p in _fields(near_zero, "--near-zero", "ANCHOR:SHARE[:VALUE]", 2, 3)]
+    out["bursts"] = [SpikeBurst(p[0], _num(p[1], "--spike-burst"), _num(p[2], "--spike-burst"),
+                                _num(p[3], "--spike-burst") if len(p) > 3 else 10.0)
+                     for p in _fields(spike_burst, "--spike-burst", "ANCHOR:START:DURATION[:METRES]", 3, 4)]
+    low, high = blocked_excess
+    blocked_fields = _fields(blocked, "--blocked", "ANCHOR[:START:END]", 1, 3)
+    if any(len(p) == 2 for p in blocked_fields):
+        raise click.BadParameter("expected ANCHOR or ANCHOR:START:END", param_hint="--blocked")
+    out["blocked"] = [BlockedAnchor(p[0], _num(p[1], "--blocked") if len(p) > 1 else 0.0,
+                                    _num(p[2], "--blocked") if len(p) > 1 else math.inf, low, high,
+                                    blocked_shape)  # type: ignore[arg-type]
+                      for p in blocked_fields]
+    out["gaps"] = [Gap(_num(p[0], "--gap"), _num(p[1], "--gap"))
+                   for p in _fields(gap, "--gap", "START:DURATION", 2, 2)]
+    out["time_jumps"] = [TimeJump(_num(p[0], "--time-jump"), _num(p[1], "--time-jump"))
+                         for p in _fields(time_jump, "--time-jump", "AT:BACK", 2, 2)]
+    return out
 
 
 def _floats(text: str | None, name: str) -> list[float] | None:
@@ -58,12 +111,37 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--start", "start_s", type=float, default=None, metavar="T",
               help="Time of the first epoch, Unix seconds [default: 1765584000, 2025-12-13 00:00 UTC]; e.g. to "
                    "put a calibration session before a walk.")
-def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | None, anchor_count: int, layout: Layout,
+@click.option("--scenario", "preset", type=click.Choice(list(SCENARIO_PRESETS)), default="paper", show_default=True,
+              help="A named scenario: paper (the options above), high-anchors (issue 13's 3D case: 4 anchors "
+                   "at z 3.6 m over a 6 x 6 m room, tag at 1.0 m, bias -0.3 m, noise 0.05 m, 0.3 %% of A1's ranges "
+                   "0.07 m, a 0.5 s +10 m burst on A2 at 30 s). Fault options add to a preset's faults.")
+@click.option("--near-zero", multiple=True, metavar="ANCHOR:SHARE[:VALUE]",
+              help="Walk faults (times in s from the start; repeatable): a share of ANCHOR's ranges replaced by "
+                   "VALUE m [0.07].")
+@click.option("--spike-burst", multiple=True, metavar="ANCHOR:START:DURATION[:METRES]",
+              help="+METRES [10] on every ANCHOR range from START for DURATION s.")
+@click.option("--blocked", multiple=True, metavar="ANCHOR[:START:END]",
+              help="ANCHOR blocked (NLOS) over the whole run or START..END s: each range gets a positive excess "
+                   "(--blocked-excess, --blocked-shape).")
+@click.option("--blocked-excess", nargs=2, type=click.FloatRange(min=0), default=(1.0, 2.0), show_default=True,
+              metavar="LOW HIGH", help="Excess of a blocked anchor's ranges (m).")
+@click.option("--blocked-shape", type=click.Choice(["uniform", "exponential"]), default="uniform", show_default=True,
+              help="uniform in LOW..HIGH, or LOW + an exponential of mean (HIGH - LOW) / 2.")
+@click.option("--gap", multiple=True, metavar="START:DURATION", help="No epoch from START for DURATION s.")
+@click.option("--time-jump", multiple=True, metavar="AT:BACK",
+              help="From AT s on, every epoch's t is BACK s earlier (a spliced log: t jumps back).")
+@click.option("--static", "static_xy", nargs=2, type=float, default=None, metavar="X Y",
+              help="The tag stands still at X Y for the whole walk (a static session).")
+@click.pass_context
+def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogFormats, output: str | None,
+            anchor_count: int, layout: Layout,
             room: tuple[float, float], anchor_height: float | None, tag_height: float | None, tag_count: int,
             rate: float, duration: float, speed: float, noise: str | None, sf_text: str | None,
             bias_text: str | None, no_errors: bool, nlos_rate: float, nlos_mean: float, dropout: float,
             epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int,
-            start_s: float | None) -> None:
+            start_s: float | None, preset: str, near_zero: tuple[str, ...], spike_burst: tuple[str, ...],
+            blocked: tuple[str, ...], blocked_excess: tuple[float, float], blocked_shape: str,
+            gap: tuple[str, ...], time_jump: tuple[str, ...], static_xy: tuple[float, float] | None) -> None:
     """Write a simulated scenario with known truth.
 
     Ranges follow the paper's Eq. (2), (1 + dSF) r + B + noise, with Table 1's per-channel errors by
@@ -76,8 +154,36 @@ def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | N
       uwb simulate -d demo
       uwb simulate -d cal --mode calibration --points 10 --epochs-per-point 70
       uwb simulate --anchors 4 --layout corners --nlos-rate 0.03 --seed 7 -o - --log-format csv
+      uwb simulate -d high --scenario high-anchors
+      uwb simulate -d blocked --anchors 4 --layout corners --static 5 4 --blocked A1
+      uwb simulate -d faults --near-zero A0:0.01 --spike-burst A1:20:0.5 --gap 30:8 --time-jump 45:20
+
+    Fault options (and --scenario high-anchors) change the walk only: a calibration session is never faulted.
     """
-    from uwbcli.simulate import Scenario, layout_anchors, simulate_calibration, simulate_walk
+    from uwbcli.simulate import Scenario, layout_anchors, scenario_preset
+
+    if start_s is not None and not math.isfinite(start_s):
+        raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
+    faults = faults_from_options(near_zero, spike_burst, blocked, blocked_excess, blocked_shape, gap, time_jump)
+    if static_xy is not None:
+        faults["static_xy"] = (float(static_xy[0]), float(static_xy[1]))
+    if mode != "walk" and (preset != "paper" or any(faults.values())):
+        raise click.UsageError("--scenario and the fault options simulate a walk (--mode walk)")
+    if preset != "paper":
+        given = [name for name in PRESET_FIXES
+                 if ctx.get_parameter_source(name) not in (click.core.ParameterSource.DEFAULT, None)]
+        if given:
+            flag = "--" + {"anchor_count": "anchors", "sf_text": "scale-factor-error", "bias_text": "bias"}.get(
+                given[0], given[0]).replace("_", "-")
+            raise click.UsageError(f"{flag} cannot be combined with --scenario {preset} (the scenario fixes the "
+                                   "anchors and the channel errors)")
+        scn = scenario_preset(preset, tags=[f"T{k}" for k in range(tag_count)], rate_hz=rate, duration_s=duration,
+                              speed_mps=speed, nlos_rate=nlos_rate, nlos_mean_m=nlos_mean, dropout_rate=dropout,
+                              epoch_loss_rate=epoch_loss, time_jitter_s=jitter, seed=seed,
+                              **({"t0": start_s} if start_s is not None else {}),
+                              **faults)
+        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point)
+        return
 
     anchors = layout_anchors(anchor_count, layout, room, anchor_height)
     if anchor_height is not None and tag_height is None:
@@ -89,10 +195,8 @@ def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | N
     scn = Scenario(anchors=anchors, tags=tags, rate_hz=rate, duration_s=duration, speed_mps=speed,
                    loop=(0.2 * w, 0.19 * h, 0.8 * w, 0.69 * h), nlos_rate=nlos_rate, nlos_mean_m=nlos_mean,
                    dropout_rate=dropout, epoch_loss_rate=epoch_loss, time_jitter_s=jitter,
-                   tag_height=tag_height, seed=seed)
+                   tag_height=tag_height, seed=seed, **faults)
     if start_s is not None:
-        if not math.isfinite(start_s):
-            raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
         scn.t0 = start_s
     noise_list, sf_list, bias_list = (_floats(noise, "--noise"), _floats(sf_text, "--scale-factor-error"),
                                       _floats(bias_text, "--bias"))
@@ -101,6 +205,12 @@ def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | N
             raise click.BadParameter(f"give 1 or {anchor_count} values, got {len(values)}", param_hint=name)
     if noise_list or sf_list or bias_list or no_errors:
         scn.override_errors(noise_list, sf_list, bias_list, no_errors)
+    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point)
+
+
+def _write(scn, mode: SimMode, out_dir: str, log_format: LogFormats, output: str | None, seed: int, points: int,
+           epochs_per_point: int) -> None:
+    from uwbcli.simulate import simulate_calibration, simulate_walk
 
     sim = simulate_walk(scn) if mode == "walk" else simulate_calibration(scn, points, epochs_per_point)
     if output is not None:
