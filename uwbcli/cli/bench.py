@@ -118,6 +118,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="Simulation: ranging noise of every channel [default: Table 1's].")
 @click.option("--nlos-rate", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
               help="Simulation: share of ranges with an NLOS excess.")
+@click.option("--scenario", "preset", type=click.Choice(["paper", "high-anchors"]), default="paper", show_default=True,
+              help="Simulation: the named scenario of `uwb simulate --scenario` (high-anchors: issue 13's 3D case).")
 @click.option("--fail-above", "fail_above", multiple=True, metavar="METRIC=VALUE",
               help="Exit 3 if a method's METRIC (e.g. rmse_m, p95_m) exceeds VALUE; repeatable.")
 @click.option("--smooth", is_flag=True,
@@ -129,8 +131,8 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
             plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
-            noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], smooth: bool, gate: float | None,
-            robust: str | None) -> int:
+            noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], smooth: bool,
+            gate: float | None, robust: str | None) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 
@@ -167,23 +169,26 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         warn("--smooth: none of the methods is a filter; no +rts row")
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
-                            json_path, markdown_path, table_to_stderr, smooth)
+                            json_path, markdown_path, table_to_stderr, smooth, preset)
     result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
-                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth)
+                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
+                     preset)
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
-def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float) -> "Scenario":
-    from uwbcli.simulate import Scenario
+def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float,
+              preset: str = "paper") -> "Scenario":
+    from uwbcli.simulate import scenario_preset
 
-    return Scenario(seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise, nlos_rate=nlos_rate)
+    return scenario_preset(preset, seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise,
+                           nlos_rate=nlos_rate)
 
 
 def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
             channel_truth_path: str | None, tag_height: float | None, tuning: "Tuning", repeat: int, seed: int,
             duration: float, rate: float, noise: float | None, nlos_rate: float,
-            smooth: bool = False) -> "BenchResult":
+            smooth: bool = False, preset: str = "paper") -> "BenchResult":
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
 
@@ -191,8 +196,8 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
     if log_path is None:  # one simulated run, scored against its own truth
         from uwbcli.bench.montecarlo import bench_simulation
 
-        return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate), seed, methods,
-                                log=f"simulated paper scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
+        return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate, preset), seed, methods,
+                                log=f"simulated {preset} scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
                                 repeat=repeat, progress=progress, smooth=smooth)
 
     from uwbcli.io.calibration_file import read_calibration
@@ -245,14 +250,15 @@ def _gate(failures: list[str]) -> int:
 
 def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: "Tuning", runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
-                 json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False) -> int:
+                 json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False,
+                 preset: str = "paper") -> int:
     from uwbcli.bench import report
     from uwbcli.bench.montecarlo import run_monte_carlo
 
     info = {"name": "paper walk (uwbcli.simulate defaults)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}
     seeds = list(range(seed, seed + runs))
-    result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate), seeds, methods,
+    result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
                              tuning=tuning, repeat=repeat, scenario_info=info,
                              progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth)
     for w in result.warnings:
