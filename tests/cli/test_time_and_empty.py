@@ -110,6 +110,10 @@ def test_record_dwm1001_lep_log_says_the_tag_must_print_lec(tmp_path):
     last = r.stderr.decode().strip().splitlines()[-1]
     assert last.startswith("uwb: error:") and "`lec`" in last and "lep" in last
     assert not (tmp_path / "x.mcap").exists()
+    # a listener's lep lines (POS,<idx>,<tagid>,x,y,z,qf,x<hh>) are not even positions to the parser
+    capture.write_bytes(b"dwm> lep\r\n" + b"".join(b"POS,%d,0C2B,1.52,2.31,0.91,63,x0A\r\n" % k for k in range(3)))
+    r = run_uwb("record", "--input", capture, "--format", "dwm1001", "-o", tmp_path / "x.mcap")
+    assert r.returncode == 1 and b"`lec`" in r.stderr.strip().splitlines()[-1]
 
 
 def test_localize_and_convert_of_a_log_without_epochs_exit_1(tmp_path):

@@ -76,8 +76,8 @@ def open_record_output(path: str) -> Iterator[BinaryIO]:
         return
     if os.path.isdir(path):
         raise UwbError("is a directory; give a file name", source=path)
-    out = RecordOutput(path)
+    record_out = RecordOutput(path)
     try:
-        yield out  # type: ignore[misc]
+        yield record_out  # type: ignore[misc]
     finally:
-        out.close()
+        record_out.close()

@@ -60,7 +60,7 @@ def zero_epoch_hint(fmt: DeviceFormat, counters: Counter[str] | dict[str, int], 
     other = detect_format(sample) if sample else None
     if other is not None and other != fmt:
         return f"the lines look like a {FORMAT_LABELS[other]}: pass --format {other} (or --format auto)"
-    if fmt == "dwm1001" and counters.get("positions", 0) and not counters.get("dist", 0):
+    if fmt == "dwm1001" and not counters.get("dist", 0) and (counters.get("positions", 0) or b"POS," in sample):
         return ("the tag printed positions only (POS lines: its shell's `lep` mode), no ranges: in the tag's shell "
                 "type `lep` again to stop it, then `lec` (DIST lines with the ranges); see docs/hardware.md")
     if fmt == "trek1000" and counters.get("ma", 0) and not counters.get("mc", 0):
