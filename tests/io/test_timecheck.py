@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from uwbcli.algorithms.motion import MAX_GAP_S
+from uwbcli.algorithms.tracking import MAX_GAP_S
 from uwbcli.io.timecheck import LONG_GAP_S, TimeCheck
 
 

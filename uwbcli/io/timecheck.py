@@ -29,7 +29,7 @@ from typing import Any, Iterable, Iterator
 
 from uwbcli.model import Epoch
 
-LONG_GAP_S = 5.0  # the filters' restart limit (uwbcli.algorithms.motion.MAX_GAP_S); a test keeps them equal
+LONG_GAP_S = 5.0  # the filters' restart limit (uwbcli.algorithms.tracking.MAX_GAP_S); a test keeps them equal
 SEQ_MODULO = 256  # TREK1000 RSEQ: 8 bits
 PERIOD_WINDOW = 32  # recent steps of a tag whose median is its report period
 

@@ -1,0 +1,59 @@
+"""The real-world faults a simulated walk can carry (issue 13), each placed where its fields say, in seconds
+from the start of the run, drawn from their own generator (see the package docstring)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True)
+class NearZeroRanges:
+    """A share of one anchor's ranges replaced by ``value_m`` (a lone absurd range among metres)."""
+
+    anchor: str
+    share: float
+    value_m: float = 0.07
+
+
+@dataclass(frozen=True)
+class SpikeBurst:
+    """+``spike_m`` on every range of ``anchor`` from ``start_s`` for ``duration_s`` (seconds from the start)."""
+
+    anchor: str
+    start_s: float
+    duration_s: float
+    spike_m: float = 10.0
+
+
+@dataclass(frozen=True)
+class BlockedAnchor:
+    """An anchor behind an obstacle from ``start_s`` to ``end_s``: every range gets a positive excess, uniform in
+    [``low_m``, ``high_m``] or (``exponential``) ``low_m`` + an exponential of mean ``(high_m - low_m) / 2``."""
+
+    anchor: str
+    start_s: float = 0.0
+    end_s: float = math.inf
+    low_m: float = 1.0
+    high_m: float = 2.0
+    shape: Literal["uniform", "exponential"] = "uniform"
+
+
+@dataclass(frozen=True)
+class Gap:
+    """No epoch from ``start_s`` for ``duration_s`` seconds."""
+
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class TimeJump:
+    """From ``at_s`` on, every epoch's time is ``back_s`` seconds earlier (a spliced log: t jumps back)."""
+
+    at_s: float
+    back_s: float
+
+
+FAULT_SEED = 13  # the faults' generator: default_rng([seed, FAULT_SEED]) (the walk's own stream is untouched)
