@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 from uwbcli.bench.result import BenchResult, MonteCarloResult
 from uwbcli.bench.runner import run_bench
-from uwbcli.bench.stats import Stat
+from uwbcli.bench.stats import Scoring, Stat
 from uwbcli.bench.timing import bench_names
 from uwbcli.bench.truth_match import TruthSpec
 
@@ -18,7 +18,8 @@ if TYPE_CHECKING:
 
 def bench_simulation(scn: "Scenario", seed: int, methods: Sequence[str], *, log: str,
                      tolerance_s: float | None = None, tuning: "Tuning | None" = None, repeat: int = 1,
-                     progress: Callable[[str], None] | None = None, smooth: bool = False) -> BenchResult:
+                     progress: Callable[[str], None] | None = None, smooth: bool = False,
+                     scoring: Scoring = "ok") -> BenchResult:
     """Simulate ``scn`` (``uwbcli.simulate.simulate_walk``) and bench ``methods`` on it against the
     simulation's own truth (trajectory per tag, the injected channel errors)."""
     import numpy as np
@@ -36,12 +37,13 @@ def bench_simulation(scn: "Scenario", seed: int, methods: Sequence[str], *, log:
                             rows=len(sim.truth_t))
     spec = TruthSpec(trajectory=truth, tolerance_s=tolerance_s, channels=sim.errors_table())
     return run_bench(table, sim.site, spec, methods, log=log, site_name="simulated", tuning=tuning,
-                     repeat=repeat, progress=progress, smooth=smooth)
+                     repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)
 
 
 def run_monte_carlo(scenario_for_seed: "Callable[[int], Scenario]", seeds: Sequence[int], methods: Sequence[str], *,
                     tuning: "Tuning | None" = None, repeat: int = 1, scenario_info: Mapping[str, Any] | None = None,
-                    progress: Callable[[str], None] | None = None, smooth: bool = False) -> MonteCarloResult:
+                    progress: Callable[[str], None] | None = None, smooth: bool = False,
+                    scoring: Scoring = "ok") -> MonteCarloResult:
     """Simulate the scenario once per seed (``uwbcli.simulate.simulate_walk``), bench every method against
     the simulation's own truth, and collect every figure per run."""
     names = bench_names(methods, smooth)
@@ -51,7 +53,7 @@ def run_monte_carlo(scenario_for_seed: "Callable[[int], Scenario]", seeds: Seque
         if progress:
             progress(f"run {k + 1}/{len(seeds)} (seed {seed})")
         result = bench_simulation(scenario_for_seed(seed), seed, methods, log=f"seed {seed}", tuning=tuning,
-                                  repeat=repeat, smooth=smooth)
+                                  repeat=repeat, smooth=smooth, scoring=scoring)
         for m in result.methods:
             for key, v in m.stats.items():
                 values[m.name].setdefault(key, []).append(v)

@@ -6,12 +6,16 @@ JSON, format ``uwb-bench/1`` (docs/bench.md)::
      "epochs": n, "tags": [...], "anchors": {...},
      "truth": {"kind": "trajectory"|"path"|"points", "source": ..., "matched": k, "epochs": n,
                "tolerance_s": s | null},
+     "scoring": {"fixes": "ok"|"all", "rule": ...},
      "timing": {"repeat": r, "unit": "us", "statistic": "median over repeats"},
-     "crlb": {"range_sigma_m": s},
+     "crlb": {"range_sigma_m": s, "averaging": ...},
      "ranking": "rmse_m",
-     "methods": [{"name": "ckf-c", "family": "filter", "epochs": .., "fix_share": .., "rmse_m": .., ...}]}
+     "methods": [{"name": "ckf-c", "family": "filter", "epochs": .., "fix_share": .., "rmse_m": .., ...,
+                  "crlb_model": "posterior:common", "statuses": {"ok": n, ...}}]}
 
-Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is written as null. Optional figures
+Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is written as null; then
+``crlb_model`` (which bound ``crlb_rmse_m`` is, :mod:`uwbcli.bench.bounds`) and ``statuses`` (matched epochs per
+track status). Optional figures
 (:data:`~uwbcli.bench.stats.OPTIONAL_KEYS`): when a method reports rejected ranges (a robust loss, a gate),
 every method gets a key ``rejected`` (its total, or null); when the channels' true errors are known and a method
 estimates them (selfcal), every method gets ``channel_bias_max_m`` and ``channel_scale_max`` (or null).
@@ -26,8 +30,8 @@ import math
 from typing import TYPE_CHECKING, Any, Sequence
 
 from uwbcli.bench.result import REPEAT_BUDGET_S
-from uwbcli.bench.stats import (ALL_STATS, CHANNEL_BIAS_MAX, OPTIONAL_KEYS, OPTIONAL_LABELS, REJECTED, STAT_LABELS,
-                                Stat)
+from uwbcli.bench.stats import (ALL_STATS, CHANNEL_BIAS_MAX, COUNT_STATS, OPTIONAL_KEYS, OPTIONAL_LABELS, REJECTED,
+                                STAT_LABELS, Stat)
 
 if TYPE_CHECKING:
     from uwbcli.bench.result import BenchResult, MonteCarloResult
@@ -35,14 +39,21 @@ if TYPE_CHECKING:
 FORMAT = "uwb-bench/1"
 MC_FORMAT = "uwb-bench-monte-carlo/1"
 REPORT_KEYS = ("format", "log", "site", "calibration", "tag_height", "epochs", "tags", "anchors", "truth",
-               "timing", "crlb", "ranking", "methods")
+               "scoring", "timing", "crlb", "ranking", "methods")
 TRUTH_KEYS = ("kind", "source", "matched", "epochs", "tolerance_s")
-METHOD_KEYS = ("name", "family") + tuple(s.value for s in ALL_STATS)
+METHOD_KEYS = ("name", "family") + tuple(s.value for s in ALL_STATS) + ("crlb_model", "statuses")
+SCORING_RULES = {
+    "ok": "error figures and crlb_rmse_m over the matched fixes with status ok; suspect and other non-ok fixes "
+          "are counted (suspect_fixes, other_fixes), not scored",
+    "all": "error figures and crlb_rmse_m over every matched fix (finite x, y), whatever its status",
+}
+CRLB_AVERAGING = ("RMS over the scored fixes of the per-epoch bound of each method's own model (crlb_model); "
+                  "scored fixes without a finite bound are counted in crlb_undefined")
 SPREAD_KEYS = ("mean", "std", "min", "max")
 MC_REPORT_KEYS = ("format", "runs", "seeds", "scenario", "timing", "ranking", "methods")
 
-TABLE_STATS: tuple[Stat, ...] = (Stat.EPOCHS, Stat.FIX_SHARE, Stat.RMSE, Stat.MEAN, Stat.MEDIAN, Stat.P95,
-                                 Stat.MAX, Stat.TIME_PER_EPOCH, Stat.CRLB)
+TABLE_STATS: tuple[Stat, ...] = (Stat.EPOCHS, Stat.FIX_SHARE, Stat.OK_FIXES, Stat.RMSE, Stat.MEAN, Stat.MEDIAN,
+                                 Stat.P95, Stat.MAX, Stat.TIME_PER_EPOCH, Stat.CRLB)
 
 
 def _clean(v: Any) -> Any:
@@ -70,7 +81,9 @@ def _method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
     doc: dict[str, Any] = {"name": m.name, "family": m.family}
     for s in ALL_STATS:
         v = m.stats.get(s.value, float("nan"))
-        doc[s.value] = int(v) if s is Stat.EPOCHS and v == v else _clean(float(v))
+        doc[s.value] = int(v) if s in COUNT_STATS and v == v else _clean(float(v))
+    doc["crlb_model"] = getattr(m, "crlb_model", "") or None
+    doc["statuses"] = dict(getattr(m, "statuses", {}) or {})
     for key in optional:
         doc[key] = _optional(m, key)
     return doc
@@ -90,10 +103,11 @@ def to_json(result: "BenchResult") -> dict[str, Any]:
         "anchors": {a: [float(c) for c in xyz] for a, xyz in zip(result.anchor_ids, result.anchors)},
         "truth": {"kind": truth.kind, "source": truth.source, "matched": truth.matched, "epochs": truth.epochs,
                   "tolerance_s": truth.tolerance_s},
+        "scoring": {"fixes": result.scoring, "rule": SCORING_RULES.get(result.scoring, "")},
         "timing": {"repeat": result.repeat, "unit": "us", "repeat_budget_s": REPEAT_BUDGET_S,
                    "statistic": "median over repeats of (batch run time of every tag) / epochs; a method "
                                 "stops repeating once its runs took repeat_budget_s"},
-        "crlb": {"range_sigma_m": result.range_sigma_m},
+        "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
         "ranking": Stat.RMSE.value,
         "methods": [_method_doc(m, optional_keys(result.methods)) for m in result.ranked()],
     }
@@ -102,7 +116,7 @@ def to_json(result: "BenchResult") -> dict[str, Any]:
 def _fmt(s: Stat, v: float | None) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
-    if s is Stat.EPOCHS:
+    if s in COUNT_STATS:
         return str(int(v))
     if s is Stat.FIX_SHARE:
         return f"{100 * v:.1f}"
@@ -111,8 +125,24 @@ def _fmt(s: Stat, v: float | None) -> str:
     return f"{v:.3f}"
 
 
-def table_rows(result: "BenchResult", stats: Sequence[Stat] = TABLE_STATS) -> tuple[list[str], list[list[str]]]:
-    """Headers and rows (strings) of the terminal table, best RMSE first."""
+def conditional_stats(result: "BenchResult") -> list[Stat]:
+    """The table's columns shown only when they say something: suspect / other non-ok fixes and fixes without a
+    finite bound when some method has any, the worst ok error when it differs from ``max_m`` (``--score all``)."""
+    out = []
+    for s in (Stat.SUSPECT_FIXES, Stat.OTHER_FIXES, Stat.CRLB_UNDEFINED):
+        if any(m.stats.get(s.value, 0.0) > 0 for m in result.methods):
+            out.append(s)
+    if any(m.stats.get(Stat.MAX_OK_ERROR.value) != m.stats.get(Stat.MAX.value) and
+           m.stats.get(Stat.MAX_OK_ERROR.value) == m.stats.get(Stat.MAX_OK_ERROR.value) for m in result.methods):
+        out.append(Stat.MAX_OK_ERROR)
+    return out
+
+
+def table_rows(result: "BenchResult", stats: Sequence[Stat] | None = None) -> tuple[list[str], list[list[str]]]:
+    """Headers and rows (strings) of the terminal table, best RMSE first (default columns: :data:`TABLE_STATS`
+    and :func:`conditional_stats`)."""
+    if stats is None:
+        stats = list(TABLE_STATS) + conditional_stats(result)
     headers = ["method"] + [STAT_LABELS[s] for s in stats]
     rows = [[m.name] + [_fmt(s, m.stats.get(s.value)) for s in stats] for m in result.ranked()]
     for key in optional_keys(result.methods):
@@ -149,13 +179,17 @@ def to_markdown(result: "BenchResult") -> str:
         f"- truth: {t.kind} `{t.source}`: {t.matched} of {t.epochs} epochs matched{tol}",
         f"- time per epoch: median of {result.repeat} repeat(s) (fewer for a method whose runs took over "
         f"{REPEAT_BUDGET_S:g} s), microseconds, file I/O excluded",
-        f"- CRLB: per-epoch Cramer-Rao bound at the truth, range sigma {result.range_sigma_m:g} m "
-        "(with a common bias unknown for -c methods); PCRLB: the constant-velocity posterior bound along the "
-        "truth (filters; per-channel biases with their prior for -ec)",
+        f"- scored: {SCORING_RULES.get(result.scoring, result.scoring)}",
+        f"- CRLB: each method's own bound (column `bound model`), range sigma {result.range_sigma_m:g} m: "
+        f"{CRLB_AVERAGING}; PCRLB: the filters' constant-velocity posterior bound (equal to CRLB for a filter "
+        "with a trajectory truth)",
         "",
     ]
     stats = [s for s in ALL_STATS]
     headers, rows = table_rows(result, stats)
+    headers.append("bound model")
+    for row, m in zip(rows, result.ranked()):
+        row.append(m.crlb_model or "-")
     lines.append(_markdown_table(headers, rows))
     if result.warnings:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in result.warnings]

@@ -39,10 +39,13 @@ class MethodResult:
     tags: list[str]
     xy: "np.ndarray"  # (n, 2), NaN where no fix
     status: list[str]
-    errors: "np.ndarray"  # (matched,) horizontal errors of the scored epochs, NaN = no fix
-    crlb: "np.ndarray"  # (matched,) per-epoch bound at the scored epochs
+    errors: "np.ndarray"  # (matched,) horizontal errors of the matched epochs, NaN = no fix
+    crlb: "np.ndarray"  # (matched,) per-epoch bound of the method's own model at the matched epochs
     bias: dict[str, "np.ndarray"] = field(default_factory=dict)  # "bias" or "bias_<anchor>" -> (n,)
     times_us: list[float] = field(default_factory=list)  # time per epoch of each repeat
+    scored: "np.ndarray | None" = None  # (matched,) bool: the fixes the figures and the bound are over
+    crlb_model: str = ""  # which bound crlb is (uwbcli.bench.bounds.BoundModel.label)
+    statuses: dict[str, int] = field(default_factory=dict)  # status -> matched epochs with it
 
     def stat(self, s: Stat | str) -> float:
         return self.stats[str(s)]
@@ -71,6 +74,7 @@ class BenchResult:
     points_xy: dict[str, tuple[float, ...]] | None = None
     warnings: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
+    scoring: str = "ok"  # which fixes were scored: "ok" (status ok) or "all" (every fix)
 
     def ranked(self, key: Stat | str = Stat.RMSE) -> list[MethodResult]:
         """Methods sorted by ``key`` (ascending; methods without a value last)."""

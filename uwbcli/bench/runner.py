@@ -10,11 +10,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Callable, Sequence
 
-from uwbcli.bench.bounds import Bounds
+from uwbcli.bench.bounds import Bounds, own_model
 from uwbcli.bench.channels import channel_errors
-from uwbcli.bench.crlb import BiasModel, bias_model_for, rms
+from uwbcli.bench.crlb import bias_model_for, rms
 from uwbcli.bench.result import BenchResult, MethodResult
-from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, Stat, error_stats
+from uwbcli.bench.stats import (CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SCORINGS, Scoring, Stat,
+                                error_stats)
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
 from uwbcli.bench.truth_match import TruthMatch, TruthSpec, match_truth
 from uwbcli.errors import UwbError
@@ -27,26 +28,46 @@ if TYPE_CHECKING:
 
 def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: Bounds,
           tuning: "Tuning", epochs_timed: int | None = None, channels: "CalibrationTable | None" = None,
-          applied: "CalibrationTable | None" = None, notes: list[str] | None = None) -> MethodResult:
+          applied: "CalibrationTable | None" = None, notes: list[str] | None = None,
+          scoring: Scoring = "ok") -> MethodResult:
     """Every figure of one method's track (see :mod:`uwbcli.bench.stats`); ``notes`` gets what the report
-    should warn about (channels the channel truth lacks)."""
+    should warn about (channels the channel truth lacks). ``scoring``: the error figures and the bound are over
+    the fixes with status ``ok`` ("ok") or over every fix ("all")."""
     import numpy as np
 
+    from uwbcli.algorithms.base import STATUS_OK
+    from uwbcli.algorithms.integrity import STATUS_SUSPECT
+
+    if scoring not in SCORINGS:
+        raise UwbError(f"scoring must be one of {', '.join(SCORINGS)}, got {scoring!r}")
     cols = track.columns
     xy = np.column_stack([np.asarray(cols["x"], dtype=float), np.asarray(cols["y"], dtype=float)])
+    status = np.asarray(list(cols.get("status", [])), dtype=object)
+    if status.size != len(xy):  # a track without statuses: every fix counts as ok
+        status = np.full(len(xy), STATUS_OK, dtype=object)
     errors = match.errors(xy)
-    stats = {s.value: v for s, v in error_stats(errors).items()}
+    st = status[match.matched]
+    fixed = np.isfinite(errors)
+    ok = fixed & (st == STATUS_OK)
+    scored = ok if scoring == "ok" else fixed
+    stats = {s.value: v for s, v in error_stats(errors, scored).items()}
+    stats[Stat.OK_FIXES.value] = float(ok.sum())
+    stats[Stat.SUSPECT_FIXES.value] = float((st == STATUS_SUSPECT).sum())
+    stats[Stat.OTHER_FIXES.value] = float((fixed & (st != STATUS_OK) & (st != STATUS_SUSPECT)).sum())
+    stats[Stat.MAX_OK_ERROR.value] = float(errors[ok].max()) if ok.any() else float("nan")
     n = epochs_timed if epochs_timed is not None else len(table)
     per_epoch_us = [1e6 * s / n for s in track.seconds] if n else []
     stats[Stat.TIME_PER_EPOCH.value] = float(np.median(per_epoch_us)) if per_epoch_us else float("nan")
-    bias = bias_model_for(track.name.removesuffix(SMOOTH_SUFFIX))
-    # the snapshot bound with per-channel biases rests on their prior alone (J is singular without it), which a
-    # filter soon leaves behind: -ec methods get the known-bias bound (the limit once the biases converged)
-    # and their per-channel model only in the posterior bound
-    snap_bias: BiasModel = "common" if bias == "common" else "none"
-    bound = bounds.snapshot(snap_bias, tuning.range_sigma_m, tuning.bias_sigma_m, xy)
-    stats[Stat.CRLB.value] = rms(bound)
-    stats[Stat.PCRLB.value] = bounds.posterior(bias, tuning) if track.family == "filter" else float("nan")
+    # the bound of the method's own model, over exactly the fixes its errors are scored on
+    model = own_model(track.name, track.family, tuning, trajectory=bounds.has_trajectory)
+    bound = bounds.own(model, tuning, xy)
+    stats[Stat.CRLB.value] = rms(bound[scored])
+    stats[Stat.CRLB_UNDEFINED.value] = float((scored & ~np.isfinite(bound)).sum())
+    if track.family == "filter" and bounds.has_trajectory:
+        post = bounds.posterior(bias_model_for(track.name), tuning)
+        stats[Stat.PCRLB.value] = rms(post[scored])
+    else:
+        stats[Stat.PCRLB.value] = float("nan")
     if "rejected" in cols:  # robust methods: ranges rejected over the whole log
         stats[REJECTED] = float(np.nansum(np.asarray(cols["rejected"], dtype=float)))
     chan = channel_errors(cols, table, channels, applied) if channels is not None else None
@@ -56,19 +77,22 @@ def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: Bo
             notes.append(f"{track.name}: channel(s) {', '.join(lacking)} have no true errors in the table: the "
                          f"channel figures cover the others only")
     bias_cols = {k: np.asarray(v, dtype=float) for k, v in cols.items() if k == "bias" or k.startswith("bias_")}
+    counts = {str(k): int(v) for k, v in zip(*np.unique(st.astype(str), return_counts=True))} if st.size else {}
     return MethodResult(name=track.name, family=track.family, stats=stats, t=np.asarray(table.t, dtype=float),
-                        tags=list(table.tags), xy=xy, status=list(cols.get("status", [])), errors=errors,
-                        crlb=bound, bias=bias_cols, times_us=per_epoch_us)
+                        tags=list(table.tags), xy=xy, status=list(status), errors=errors,
+                        crlb=bound, bias=bias_cols, times_us=per_epoch_us, scored=scored, crlb_model=model.label,
+                        statuses=counts)
 
 
 def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site", spec: TruthSpec, *,
                  log: str, site_name: str, tuning: "Tuning", repeat: int, calibration: str | None = None,
                  tag_height: float | None = None, available: "np.ndarray | None" = None,
-                 applied: "CalibrationTable | None" = None) -> BenchResult:
+                 applied: "CalibrationTable | None" = None, scoring: Scoring = "ok") -> BenchResult:
     """Score already computed tracks (the part of a bench that needs no estimator).
 
     ``available`` (n, site anchors) marks the ranges each epoch had (default: from the table). ``applied``: the
     calibration the tracks' ranges were compensated with (for the channel errors, ``spec.channels``).
+    ``scoring``: which fixes are scored (:func:`score`).
     """
     import numpy as np
 
@@ -83,13 +107,13 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
     bounds = Bounds(table, anchors, available, match, tag_height if site.dim == 3 else None)
     channels = spec.channels if site.dim == 2 else None  # 3D: the methods see horizontal ranges, not Eq. 2's
     notes: list[str] = []
-    methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied, notes=notes)
-               for tr in tracks]
+    methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied, notes=notes,
+                     scoring=scoring) for tr in tracks]
     result = BenchResult(log=log, site=site_name, truth=info, methods=methods,
                          anchors=anchors, anchor_ids=list(site.anchor_ids),
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,
                          range_sigma_m=tuning.range_sigma_m, calibration=calibration, tag_height=tag_height,
-                         warnings=list(info.notes) + notes)
+                         warnings=list(info.notes) + notes, scoring=scoring)
     if spec.trajectory is not None:
         ts, tg, xs = [], [], []
         for tag, (t, xyz) in spec.trajectory.tracks.items():
@@ -119,10 +143,12 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
 def run_bench(table: "RangeTable", site: "Site", spec: TruthSpec, methods: Sequence[str], *, log: str,
               site_name: str, tuning: "Tuning | None" = None, calibration: "CalibrationTable | None" = None,
               calibration_name: str | None = None, tag_height: float | None = None, repeat: int = 3,
-              progress: Callable[[str], None] | None = None, smooth: bool = False) -> BenchResult:
+              progress: Callable[[str], None] | None = None, smooth: bool = False,
+              scoring: Scoring = "ok") -> BenchResult:
     """Every method on one log: localized by :mod:`uwbcli.localize` (calibration, tag height, per tag),
     timed over ``repeat`` runs, scored against ``spec``. ``progress`` gets one line per method.
-    ``smooth``: every filter also gives a ``<name>+rts`` row, its Rauch-Tung-Striebel smoothed track."""
+    ``smooth``: every filter also gives a ``<name>+rts`` row, its Rauch-Tung-Striebel smoothed track.
+    ``scoring``: "ok" (the fixes with status ok) or "all" (every fix)."""
     import numpy as np
 
     from uwbcli.algorithms.base import Tuning
@@ -144,7 +170,7 @@ def run_bench(table: "RangeTable", site: "Site", spec: TruthSpec, methods: Seque
         tracks.append(time_method(prepared, base, tuning, repeat, smooth=base != name))
     result = bench_tracks(tracks, table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
                           calibration=calibration_name, tag_height=prepared.tag_height,
-                          available=np.isfinite(prepared.ranges), applied=calibration)
+                          available=np.isfinite(prepared.ranges), applied=calibration, scoring=scoring)
     for tag, anchor in prepared.missing_channels:
         result.warnings.append(f"calibration table has no channel {tag}-{anchor}: its ranges were used "
                                "uncompensated")

@@ -7,14 +7,20 @@ Definitions (``e`` = horizontal errors, metres, of the scored epochs that have a
 * ``cep50_m`` / ``cep95_m``: circular error probable, the radius of the circle around the truth holding
   50 % / 95 % of the fixes, i.e. the 50th / 95th percentile of e (so ``cep50_m == median_m`` and
   ``cep95_m == p95_m`` by definition; both names are kept because both are in common use);
-* ``epochs`` = epochs scored (estimates with a truth to compare to); ``fix_share`` = share of those with a
-  fix (finite x and y); the error statistics are over the fixes only.
+* ``epochs`` = epochs with a truth to compare to; ``fix_share`` = share of those with a fix (finite x and
+  y); the error statistics are over the **scored fixes**: by default the fixes whose status is ``ok`` (what a
+  script keeping ``status == ok`` keeps), with ``scoring="all"`` every fix;
+* ``ok_fixes`` / ``suspect_fixes`` / ``other_fixes``: of those epochs, the fixes with status ``ok``, the epochs
+  with status ``suspect`` (failed the integrity test), and the fixes with any other status (predicted, gated,
+  reinitialised, ...); ``max_ok_error_m`` = the largest error among the ``ok`` fixes, whatever is scored;
+* ``crlb_undefined`` = scored fixes at which the method's own bound is not finite (too few ranges for its
+  unknowns, a singular geometry): ``crlb_rmse_m`` is the RMS over the others.
 """
 
 from __future__ import annotations
 
 from enum import Enum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, get_args
 
 if TYPE_CHECKING:
     import numpy as np
@@ -36,6 +42,11 @@ class Stat(str, Enum):
     TIME_PER_EPOCH = "time_per_epoch_us"
     CRLB = "crlb_rmse_m"
     PCRLB = "pcrlb_rmse_m"
+    CRLB_UNDEFINED = "crlb_undefined"
+    OK_FIXES = "ok_fixes"
+    SUSPECT_FIXES = "suspect_fixes"
+    OTHER_FIXES = "other_fixes"
+    MAX_OK_ERROR = "max_ok_error_m"
 
     def __str__(self) -> str:
         return self.value
@@ -59,21 +70,31 @@ STAT_LABELS: dict[Stat, str] = {
     Stat.EPOCHS: "epochs", Stat.FIX_SHARE: "fix %", Stat.RMSE: "RMSE m", Stat.MEAN: "mean m",
     Stat.MEDIAN: "median m", Stat.STD: "std m", Stat.P95: "p95 m", Stat.MAX: "max m", Stat.CEP50: "CEP50 m",
     Stat.CEP95: "CEP95 m", Stat.TIME_PER_EPOCH: "us/epoch", Stat.CRLB: "CRLB m", Stat.PCRLB: "PCRLB m",
+    Stat.CRLB_UNDEFINED: "no CRLB", Stat.OK_FIXES: "ok", Stat.SUSPECT_FIXES: "suspect",
+    Stat.OTHER_FIXES: "other non-ok", Stat.MAX_OK_ERROR: "max ok m",
 }
+COUNT_STATS: tuple[Stat, ...] = (Stat.EPOCHS, Stat.CRLB_UNDEFINED, Stat.OK_FIXES, Stat.SUSPECT_FIXES,
+                                 Stat.OTHER_FIXES)  # integers in the JSON
+
+Scoring = Literal["ok", "all"]  # which fixes are scored: status ok (the default), or every fix
+SCORINGS: tuple[str, ...] = get_args(Scoring)
 
 
-def error_stats(errors: "np.ndarray") -> dict[Stat, float]:
-    """Statistics of one method's horizontal errors over the scored epochs (NaN = scored but no fix).
+def error_stats(errors: "np.ndarray", scored: "np.ndarray | None" = None) -> dict[Stat, float]:
+    """Statistics of one method's horizontal errors over the matched epochs (NaN = matched but no fix);
+    ``scored`` (bool, same length) selects the fixes the error figures are over (default: every fix).
 
-    With no fix at all the error figures are NaN (reported as null in JSON).
+    With no scored fix the error figures are NaN (reported as null in JSON).
     """
     import numpy as np
 
     e = np.asarray(errors, dtype=float).ravel()
-    scored = e.size
-    fixed = e[np.isfinite(e)]
-    out: dict[Stat, float] = {Stat.EPOCHS: float(scored),
-                              Stat.FIX_SHARE: float(fixed.size / scored) if scored else float("nan")}
+    epochs = e.size
+    finite = np.isfinite(e)
+    use = finite if scored is None else finite & np.asarray(scored, dtype=bool).ravel()
+    fixed = e[use]
+    out: dict[Stat, float] = {Stat.EPOCHS: float(epochs),
+                              Stat.FIX_SHARE: float(finite.sum() / epochs) if epochs else float("nan")}
     if fixed.size == 0:
         for s in ERROR_STATS[2:]:
             out[s] = float("nan")

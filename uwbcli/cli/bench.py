@@ -83,6 +83,7 @@ Examples:
   uwb bench calib.csv --site site.json                 # scored at the labelled reference points
   uwb bench --simulate --monte-carlo 20 --json -       # 20 seeds of the paper's scenario
   uwb bench walk.csv --site site.json --truth truth.csv --fail-above rmse_m=0.5   # exit 3 if worse
+  uwb bench walk.csv --site site.json --truth truth.csv --fail-above max_ok_error_m=1  # an ok fix 1 m off
 \b
 The table goes to stdout, or to stderr when --json - or --markdown - takes stdout.
 Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See docs/bench.md.""")
@@ -120,6 +121,9 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="Simulation: share of ranges with an NLOS excess.")
 @click.option("--fail-above", "fail_above", multiple=True, metavar="METRIC=VALUE",
               help="Exit 3 if a method's METRIC (e.g. rmse_m, p95_m) exceeds VALUE; repeatable.")
+@click.option("--score", "scoring", type=click.Choice(["ok", "all"]), default="ok", show_default=True,
+              help="Which fixes the error figures and the bound are over: those with status ok (what a script "
+                   "keeping status == ok keeps), or every fix whatever its status.")
 @click.option("--smooth", is_flag=True,
               help="Also score every filter RTS-smoothed over the whole log: a row <name>+rts (e.g. ckf-c+rts).")
 @gate_option
@@ -129,8 +133,8 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
             plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
-            noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], smooth: bool, gate: float | None,
-            robust: str | None) -> int:
+            noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], scoring: str, smooth: bool,
+            gate: float | None, robust: str | None) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 
@@ -167,9 +171,10 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         warn("--smooth: none of the methods is a filter; no +rts row")
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
-                            json_path, markdown_path, table_to_stderr, smooth)
+                            json_path, markdown_path, table_to_stderr, smooth, scoring)
     result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
-                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth)
+                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
+                     scoring)
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
@@ -183,7 +188,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
             channel_truth_path: str | None, tag_height: float | None, tuning: "Tuning", repeat: int, seed: int,
             duration: float, rate: float, noise: float | None, nlos_rate: float,
-            smooth: bool = False) -> "BenchResult":
+            smooth: bool = False, scoring: str = "ok") -> "BenchResult":
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
 
@@ -193,7 +198,8 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
 
         return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate), seed, methods,
                                 log=f"simulated paper scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
-                                repeat=repeat, progress=progress, smooth=smooth)
+                                repeat=repeat, progress=progress, smooth=smooth,
+                                scoring=scoring)  # type: ignore[arg-type]
 
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.rangelog import load_range_table
@@ -213,7 +219,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
     table = load_range_table(log_path)
     return run_bench(table, site, spec, methods, log=log_path, site_name=site_path or "", tuning=tuning,
                      calibration=calibration, calibration_name=calibration_path, tag_height=tag_height,
-                     repeat=repeat, progress=progress, smooth=smooth)
+                     repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)  # type: ignore[arg-type]
 
 
 def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
@@ -225,9 +231,7 @@ def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: st
     t = result.truth
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     headers, rows = report.table_rows(result)
-    _emit(headers, rows, f"uwb bench {result.log}",
-          f"{t.matched} of {t.epochs} epochs scored against the {t.kind}{tol}; us/epoch: median of "
-          f"{result.repeat} run(s); CRLB: range sigma {result.range_sigma_m:g} m", table_to_stderr,
+    _emit(headers, rows, f"uwb bench {result.log}", _caption(result, tol), table_to_stderr,
           json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result))
     if plot_dir:
         from uwbcli.bench.plots import write_all
@@ -235,6 +239,21 @@ def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: st
         for path in write_all(result, plot_dir):
             log(f"uwb bench: wrote {path}")
     return _gate(report.gate_failures(result, gates))
+
+
+def _caption(result: "BenchResult", tol: str) -> str:
+    """The table's footnote: what was scored, how the bound was averaged, the fixes without a finite bound."""
+    from uwbcli.bench.stats import Stat
+
+    t = result.truth
+    which = "the fixes with status ok" if result.scoring == "ok" else "every fix (any status)"
+    undefined = [(m.name, int(m.stats.get(Stat.CRLB_UNDEFINED.value, 0))) for m in result.ranked()]
+    undefined = [(n, k) for n, k in undefined if k]
+    note = ("; no finite bound at " + ", ".join(f"{k} ({n})" for n, k in undefined) + " scored fix(es)"
+            if undefined else "")
+    return (f"{t.matched} of {t.epochs} epochs matched to the {t.kind}{tol}; figures over {which}; us/epoch: "
+            f"median of {result.repeat} run(s); CRLB: each method's own bound (crlb_model in the JSON), RMS over "
+            f"the same fixes, range sigma {result.range_sigma_m:g} m{note}")
 
 
 def _gate(failures: list[str]) -> int:
@@ -245,7 +264,8 @@ def _gate(failures: list[str]) -> int:
 
 def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: "Tuning", runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
-                 json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False) -> int:
+                 json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False,
+                 scoring: str = "ok") -> int:
     from uwbcli.bench import report
     from uwbcli.bench.montecarlo import run_monte_carlo
 
@@ -254,7 +274,8 @@ def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: "Tu
     seeds = list(range(seed, seed + runs))
     result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate), seeds, methods,
                              tuning=tuning, repeat=repeat, scenario_info=info,
-                             progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth)
+                             progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth,
+                             scoring=scoring)  # type: ignore[arg-type]
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)
