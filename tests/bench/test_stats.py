@@ -30,7 +30,8 @@ def test_no_fix_gives_nan_not_an_error():
 def test_stat_names_are_stable():
     assert [s.value for s in ALL_STATS] == [
         "epochs", "fix_share", "rmse_m", "mean_m", "median_m", "std_m", "p95_m", "max_m", "cep50_m", "cep95_m",
-        "time_per_epoch_us", "crlb_rmse_m", "pcrlb_rmse_m"]
+        "time_per_epoch_us", "crlb_rmse_m", "pcrlb_rmse_m", "crlb_undefined", "ok_fixes", "suspect_fixes",
+        "other_fixes", "max_ok_error_m"]
 
 
 def test_parse_gate():

@@ -11,10 +11,11 @@ SIM = SAMPLES / "sim"
 LIAS = DATASETS / "lias-dynamic-fast"
 
 REPORT_KEYS = ["format", "log", "site", "calibration", "tag_height", "epochs", "tags", "anchors", "truth",
-               "timing", "crlb", "ranking", "methods"]
+               "scoring", "timing", "crlb", "ranking", "methods"]
 TRUTH_KEYS = ["kind", "source", "matched", "epochs", "tolerance_s"]
 METHOD_KEYS = ["name", "family", "epochs", "fix_share", "rmse_m", "mean_m", "median_m", "std_m", "p95_m", "max_m",
-               "cep50_m", "cep95_m", "time_per_epoch_us", "crlb_rmse_m", "pcrlb_rmse_m"]
+               "cep50_m", "cep95_m", "time_per_epoch_us", "crlb_rmse_m", "pcrlb_rmse_m", "crlb_undefined", "ok_fixes",
+               "suspect_fixes", "other_fixes", "max_ok_error_m", "crlb_model", "statuses"]
 FAST = ["--repeat", "1"]
 
 
@@ -176,3 +177,24 @@ def test_real_lias_clip(uwb, tmp_path):
     by = {m["name"]: m for m in doc["methods"]}
     assert by["ekf-c"]["rmse_m"] < 0.25 and by["ils"]["rmse_m"] < 0.35
     assert by["ekf-c"]["crlb_rmse_m"] < by["ekf-c"]["rmse_m"]
+
+
+def test_statuses_counted_scored_set_explicit_and_worst_ok_fix_gated(uwb):
+    p = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", "ils,ekf-ec", "--json", "-",
+                               "--fail-above", "max_ok_error_m=0.3"))
+    assert p.returncode == 3
+    assert b"fail-above: ils: max_ok_error_m" in p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["scoring"]["fixes"] == "ok" and "status ok" in doc["scoring"]["rule"]
+    assert "crlb_undefined" in doc["crlb"]["averaging"]
+    by = {m["name"]: m for m in doc["methods"]}
+    assert by["ils"]["ok_fixes"] == 600 and by["ils"]["suspect_fixes"] == 0 and by["ils"]["statuses"] == {"ok": 600}
+    assert by["ils"]["max_ok_error_m"] == by["ils"]["max_m"]
+    assert by["ils"]["crlb_model"] == "snapshot:none" and by["ekf-ec"]["crlb_model"] == "posterior:per_channel"
+    assert by["ekf-ec"]["crlb_undefined"] == 0
+    every = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", "ils", "--json", "-",
+                                   "--score", "all"))
+    assert every.returncode == 0, every.stderr.decode()
+    doc_all = json.loads(every.stdout)
+    assert doc_all["scoring"]["fixes"] == "all"
+    assert doc_all["methods"][0]["rmse_m"] == by["ils"]["rmse_m"]  # every fix of this walk is ok
