@@ -184,7 +184,8 @@ def plot_biases(result: "BenchResult", path: str) -> str | None:
 
 
 def plot_error_cdf(result: "BenchResult", path: str) -> str:
-    """Cumulative distribution of the horizontal error of every method (the share of epochs with a fix)."""
+    """Cumulative distribution of the horizontal error of every method's scored fixes (the ``ok`` ones by
+    default), as a share of the matched epochs: a curve that stops below 1 is the epochs not scored."""
     import numpy as np
 
     plt = _pyplot()
@@ -192,7 +193,8 @@ def plot_error_cdf(result: "BenchResult", path: str) -> str:
     styles = ["-", "--", "-.", ":"]
     finite_max = 0.0
     for i, m in enumerate(result.ranked()):
-        e = np.sort(m.errors[np.isfinite(m.errors)])
+        use = np.isfinite(m.errors) if m.scored is None else m.scored & np.isfinite(m.errors)
+        e = np.sort(m.errors[use])
         if e.size == 0:
             continue
         share = np.arange(1, e.size + 1) / max(m.errors.size, 1)
