@@ -25,8 +25,8 @@ import numpy as np
 
 from uwbcli.algorithms.base import Estimator, Tuning
 from uwbcli.algorithms.robust import Loss
-from uwbcli.algorithms.selfcal.options import SelfCalOptions
-from uwbcli.algorithms.selfcal.passes import checked_walk, fit_channels, fit_track
+from uwbcli.algorithms.selfcal.options import MIN_EXTENT_M, MOTION_STATIC, MOTION_STRAIGHT, SelfCalOptions
+from uwbcli.algorithms.selfcal.passes import checked_walk, fit_channels, fit_track, out_of_bounds, start_of
 from uwbcli.algorithms.selfcal.result import SelfCalResult, verdict
 from uwbcli.algorithms.selfcal.solver import FitOptions
 from uwbcli.errors import UwbError
@@ -57,9 +57,37 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     options.validate()
     walk = checked_walk(t, ranges, anchors_xy, anchor_ids, anchor_dz, known_xy)
     fit_options = FitOptions(options.loss, options.loss_k, options.solver, options.evaluations)
-    channels = fit_channels(walk, tuning, options, fit_options)
+    begin = start_of(walk, tuning)
+    held = np.zeros(walk.n_used, dtype=bool)
+    if begin.motion == MOTION_STATIC and known_xy is None:
+        held[:] = True
+        walk.warnings.append(f"the tag hardly moved (its fixes spread {begin.length_m:.2f} m, < {MIN_EXTENT_M:.0f} m): "
+                             f"too little motion to observe the channel errors (a static tag cannot tell a bias from a "
+                             f"position: they are not separable); they are held at 0, not estimated, and the track is "
+                             f"that of the uncalibrated ranges")
+    elif begin.motion == MOTION_STRAIGHT:
+        walk.warnings.append(f"the walk is nearly straight (its fixes spread {begin.width_m:.2f} m across "
+                             f"{begin.length_m:.2f} m of length): the track's sideways offset and the channel errors "
+                             f"trade, so they are weakly observable (walk a loop over the area)")
+    channels = fit_channels(walk, tuning, options, fit_options, begin, held)
+    used_ids = [a for a, u in zip(walk.ids, walk.used) if u]
+    astray = np.zeros(walk.n_used, dtype=bool)
+    for _ in range(walk.n_used):  # the channel furthest beyond the integrity bounds is held at 0, then refit
+        excess = out_of_bounds(channels, options)
+        if not excess.any():
+            break
+        mu, ns, j = walk.n_used, channels.problem.ns, int(np.argmax(excess))
+        walk.warnings.append(
+            f"anchor {used_ids[j]}: the fit went astray (bias {channels.z[ns + j]:+.3f} m, scale-factor error "
+            f"{channels.z[ns + mu + j]:+.4f}; bounds {options.integrity.max_bias_m:g} m, "
+            f"{options.integrity.max_scale_error:g}): its channel errors are held at 0 (NLOS-ridden anchor? wrong "
+            f"site?)")
+        held = held.copy()
+        held[j] = astray[j] = True
+        channels = fit_channels(walk, tuning, options, fit_options, begin, held)
     track = fit_track(walk, tuning, options, fit_options, channels)
-    return verdict(walk, channels, track, options, float(tuning.range_sigma_m), time.perf_counter() - start)
+    return verdict(walk, channels, track, options, float(tuning.range_sigma_m), time.perf_counter() - start,
+                   begin.motion, astray)
 
 
 class SelfCal(Estimator):

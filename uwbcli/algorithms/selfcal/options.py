@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
+from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.robust import LOSSES, RANGE_LOSS_K, Loss
 from uwbcli.errors import UwbError
 
@@ -41,6 +42,15 @@ BIAS_STD_WARN_M = 0.05
 SCALE_STD_WARN = 0.01
 REJECTED_SHARE_WARN = 0.10
 
+# the observability verdict (docs/selfcal.md, "When selfcal refuses")
+STRAIGHT_MIN_WIDTH_M = 0.5  # the walk's fixes spread less than this across their main axis: a nearly straight walk
+STRAIGHT_MIN_WIDTH_SHARE = 0.1  # ... or less than this share of their spread along it
+EXTENT_PERCENTILE = 5.0  # the fixes' spread along an axis: the 5th to 95th percentile (robust to outlying fixes)
+MAX_POSITION_SIGMA_M = 0.35  # a row whose position 1-sigma (channels' share included) exceeds this is suspect
+MOTION_MOVING = "moving"
+MOTION_STRAIGHT = "straight"
+MOTION_STATIC = "static"
+
 
 @dataclass(frozen=True)
 class SelfCalOptions:
@@ -53,7 +63,9 @@ class SelfCalOptions:
     draws seeded by ``seed``); "none" keeps the raw estimate. ``solver``: "lm" (Levenberg-Marquardt with a
     direct banded/Schur solve per step) or "scipy" (``least_squares``, trf/lsmr; slow on 100 Hz logs).
     ``known_sigma_m``: the 1-sigma of the positions given as ``known_xy``. ``covariance``: the track's
-    position sigmas (``sx``, ``sy``; NaN without).
+    position sigmas (``sx``, ``sy``; NaN without). ``integrity``: the bounds a channel estimate must stay
+    within (``max_bias_m``, ``max_scale_error``; a channel beyond them is held at 0 and refitted) and each
+    row's integrity test (:mod:`uwbcli.algorithms.integrity`).
     """
 
     loss: Loss = "linear"
@@ -68,6 +80,7 @@ class SelfCalOptions:
     solver: Solver = "lm"
     correlated_noise: bool = True
     known_sigma_m: float = KNOWN_SIGMA_M
+    integrity: IntegrityLimits = field(default_factory=IntegrityLimits)
 
     def validate(self) -> None:
         """Raises :class:`UwbError` for an unknown loss, solver or bias correction, or a bad scale."""

@@ -14,7 +14,9 @@ from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.selfcal.covariance import channel_noise, position_covariance, propagate_noise
 from uwbcli.algorithms.selfcal.options import (CHANNEL_FIT_ACCEL_PSD, CHANNEL_PIN_SIGMA, CORR_MIN_SAMPLES,
-                                               INIT_FIX_SIGMA, MIN_CHANNEL_RANGES, MIN_SOLVABLE_SHARE, NOISE_DRAWS,
+                                               EXTENT_PERCENTILE, INIT_FIX_SIGMA, MIN_CHANNEL_RANGES, MIN_EXTENT_M,
+                                               MIN_SOLVABLE_SHARE, MOTION_MOVING, MOTION_STATIC, MOTION_STRAIGHT,
+                                               NOISE_DRAWS, STRAIGHT_MIN_WIDTH_M, STRAIGHT_MIN_WIDTH_SHARE,
                                                SelfCalOptions)
 from uwbcli.algorithms.selfcal.problem import Problem, correlation_samples, initial_guess, smooth_states
 from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, Solution, fit
@@ -28,7 +30,7 @@ class Walk:
     t: np.ndarray  # (n,)
     ranges: np.ndarray  # (n, m_all), NaN = no range (and every range of an anchor left out)
     anchors_xy: np.ndarray  # (m_all, 2)
-    dz: np.ndarray  # (m_all,) anchor height minus tag height
+    dz: np.ndarray  # (n, m_all) anchor height minus the tag's height at each epoch
     ids: list[str]
     counts: np.ndarray  # (m_all,) ranges per anchor before leaving any out
     used: np.ndarray  # (m_all,) bool
@@ -42,7 +44,7 @@ class Walk:
     def problem(self, sigma: float, accel_psd: float, bias_prior_sigma: float, scale_prior_sigma: float,
                 known_sigma_m: float) -> Problem:
         """The sparse problem over the used anchors."""
-        return Problem(self.t, self.ranges[:, self.used], self.anchors_xy[self.used], self.dz[self.used], sigma,
+        return Problem(self.t, self.ranges[:, self.used], self.anchors_xy[self.used], self.dz[:, self.used], sigma,
                        accel_psd, bias_prior_sigma, scale_prior_sigma, self.known_xy, known_sigma_m)
 
     def full(self, values: np.ndarray, fill: float = np.nan, dtype: Any = float) -> np.ndarray:
@@ -64,9 +66,11 @@ def checked_walk(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, anch
     if anchors_xy.shape[0] != m_all:
         raise UwbError(f"{anchors_xy.shape[0]} anchors but {m_all} range columns")
     ids = list(anchor_ids) if anchor_ids is not None else [f"A{j}" for j in range(m_all)]
-    dz = np.zeros(m_all) if anchor_dz is None else np.asarray(anchor_dz, dtype=float).ravel()
-    if len(dz) != m_all or not np.all(np.isfinite(dz)):
-        raise UwbError(f"anchor_dz needs {m_all} finite heights (anchor minus tag), got {anchor_dz!r}")
+    dz = np.zeros(m_all) if anchor_dz is None else np.asarray(anchor_dz, dtype=float)
+    if dz.shape not in ((m_all,), (n, m_all)) or not np.all(np.isfinite(dz)):
+        raise UwbError(f"anchor_dz needs {m_all} finite heights (anchor minus tag), or one row of them per epoch "
+                       f"({n}, {m_all}); got shape {dz.shape}")
+    dz = np.broadcast_to(dz, (n, m_all)).copy()
     if known_xy is not None:
         known_xy = np.asarray(known_xy, dtype=float)
         if known_xy.shape != (n, 2):
@@ -103,6 +107,54 @@ def checked_walk(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, anch
 
 
 @dataclass
+class Start:
+    """The start of pass 1 (per-epoch fixes and median biases, :func:`initial_guess`) and what the fixes say
+    about the motion: ``motion`` is "moving", "straight" or "static" (:func:`motion_of`)."""
+
+    p: np.ndarray  # (n, 2) fixes, gaps interpolated
+    bias: np.ndarray  # (m',) median residual per used anchor
+    good: np.ndarray  # (n,) epochs with an own fix
+    motion: str
+    length_m: float  # the fixes' spread along their main axis (5th-95th percentile)
+    width_m: float  # ... and across it
+
+
+def motion_of(p: np.ndarray, good: np.ndarray) -> tuple[str, float, float]:
+    """How the tag moved, from its per-epoch fixes: the spread (5th to 95th percentile) of the fixes along
+    their principal axes. "static": less than ``MIN_EXTENT_M`` along the main axis (a static tag cannot tell a
+    channel bias from a position); "straight": across it less than ``STRAIGHT_MIN_WIDTH_M`` or
+    ``STRAIGHT_MIN_WIDTH_SHARE`` of the length (the track's lateral offset and the biases trade); else
+    "moving"."""
+    q = p[good]
+    if len(q) < 2:
+        return MOTION_STATIC, 0.0, 0.0
+    c = q - np.median(q, axis=0)
+    _, _, vt = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)
+    proj = c @ vt.T
+    lo, hi = np.percentile(proj, [EXTENT_PERCENTILE, 100.0 - EXTENT_PERCENTILE], axis=0)
+    length, width = (float(v) for v in hi - lo)
+    if length < MIN_EXTENT_M:
+        return MOTION_STATIC, length, width
+    if width < max(STRAIGHT_MIN_WIDTH_M, STRAIGHT_MIN_WIDTH_SHARE * length):
+        return MOTION_STRAIGHT, length, width
+    return MOTION_MOVING, length, width
+
+
+def start_of(walk: Walk, tuning: Tuning) -> Start:
+    used = walk.used
+    p0, bias0, good0 = initial_guess(walk.t, walk.ranges[:, used], walk.anchors_xy[used], walk.dz[:, used], tuning)
+    motion, length, width = motion_of(p0, good0)
+    return Start(p0, bias0, good0, motion, length, width)
+
+
+def hold_channels(prob: Problem, held: np.ndarray) -> None:
+    """Pin the ``held`` channels (bool per used anchor) at 0 by priors of ``CHANNEL_PIN_SIGMA``."""
+    h = np.concatenate([held, held])
+    prob.prior_w = np.where(h, 1.0 / CHANNEL_PIN_SIGMA, prob.prior_w)
+    prob.prior_mean = np.where(h, 0.0, prob.prior_mean)
+
+
+@dataclass
 class ChannelPass:
     """Pass 1: the channels under a loose motion prior, corrected for the estimator's own bias."""
 
@@ -113,20 +165,23 @@ class ChannelPass:
     covariance: np.ndarray | None  # (2 m', 2 m') biases then scales; None: could not be computed
     noise_m: np.ndarray  # per used anchor: the ranging noise 1-sigma
     correction: np.ndarray  # (2 m') what the bias correction added to [B, s]
+    held: np.ndarray  # (m',) bool: channels held at 0 (not estimated: a static walk, or beyond the bounds)
 
 
-def fit_channels(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions) -> ChannelPass:
+def fit_channels(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions, start: Start,
+                 held: np.ndarray | None = None) -> ChannelPass:
     """Pass 1: q = max(accel_psd, ``CHANNEL_FIT_ACCEL_PSD``) (a prior stiffer than the walk cuts its turns and
     the channel errors absorb that); with ``correlated_noise`` each channel re-weighted by its correlation time
-    and refitted; then the channel covariance, noise and second-order bias correction."""
+    and refitted; then the channel covariance, noise and second-order bias correction. ``held`` (bool per used
+    anchor): channels pinned at 0 instead of estimated."""
     sigma = float(tuning.range_sigma_m)
     mu = walk.n_used
+    held = np.zeros(mu, dtype=bool) if held is None else np.asarray(held, dtype=bool)
     prob = walk.problem(sigma, max(float(tuning.accel_psd), CHANNEL_FIT_ACCEL_PSD), options.bias_prior_sigma_m,
                         options.scale_prior_sigma, options.known_sigma_m)
-    used = walk.used
-    p0, bias0, good0 = initial_guess(walk.t, walk.ranges[:, used], walk.anchors_xy[used], walk.dz[used], tuning)
-    states0 = smooth_states(prob.motion, p0, good0, INIT_FIX_SIGMA * sigma)
-    sol = fit(prob, np.concatenate([states0.ravel(), bias0, np.zeros(mu)]), fit_options)
+    hold_channels(prob, held)
+    states0 = smooth_states(prob.motion, start.p, start.good, INIT_FIX_SIGMA * sigma)
+    sol = fit(prob, np.concatenate([states0.ravel(), np.where(held, 0.0, start.bias), np.zeros(mu)]), fit_options)
     tau = np.ones(mu)
     if options.correlated_noise:
         tau = correlation_samples(prob.jj, prob.range_residuals_m(sol.x), mu)
@@ -134,9 +189,24 @@ def fit_channels(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_option
         if np.any(tau > 1.0):
             prob.corr_w = 1.0 / np.sqrt(tau[prob.jj])
             sol = fit(prob, sol.x, fit_options)
-    channels = ChannelPass(prob, sol, sol.x, tau, None, np.full(mu, np.nan), np.zeros(2 * mu))
+    channels = ChannelPass(prob, sol, sol.x, tau, None, np.full(mu, np.nan), np.zeros(2 * mu), held)
     _correct_bias(channels, options, walk.warnings)
+    if held.any():  # exactly 0, whatever the correction moved
+        hh = np.concatenate([held, held])
+        channels.z[prob.ns:] = np.where(hh, 0.0, channels.z[prob.ns:])
+        channels.correction = np.where(hh, 0.0, channels.correction)
     return channels
+
+
+def out_of_bounds(channels: ChannelPass, options: SelfCalOptions) -> np.ndarray:
+    """Per used anchor, how far its estimate is beyond the integrity bounds: ``max(|B| / max_bias_m, |s| /
+    max_scale_error)`` where that exceeds 1 (inf where not finite), else 0; held channels 0."""
+    prob, mu = channels.problem, len(channels.tau)
+    bias, scale = channels.z[prob.ns:prob.ns + mu], channels.z[prob.ns + mu:]
+    limits = options.integrity
+    excess = np.maximum(np.abs(bias) / limits.max_bias_m, np.abs(scale) / limits.max_scale_error)
+    excess = np.where(np.isfinite(excess), excess, np.inf)
+    return np.where((excess > 1.0) & ~channels.held, excess, 0.0)
 
 
 def _correct_bias(channels: ChannelPass, options: SelfCalOptions, warnings: list[str]) -> None:
@@ -157,6 +227,7 @@ def _correct_bias(channels: ChannelPass, options: SelfCalOptions, warnings: list
             channels.correction = -delta[prob.ns:]
     except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
         warnings.append(f"the covariance could not be computed ({err}); the channel errors are not observable")
+
 
 
 @dataclass

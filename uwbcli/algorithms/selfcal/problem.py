@@ -3,8 +3,9 @@
 Unknowns: per epoch k the state ``[x, y, vx, vy]`` (4 n), then per used anchor j its bias ``B_j``, then its
 scale-factor error ``s_j`` (2 m). Residuals, all whitened (unit variance under the model):
 
-* range, one per range: ``((1 + s_j) d_kj + B_j - r_kj) / sigma``, ``d_kj = sqrt(|p_k - a_j|^2 + dz_j^2)``
-  (``dz_j`` = anchor height minus tag height, 0 for a 2D site);
+* range, one per range: ``((1 + s_j) d_kj + B_j - r_kj) / sigma``, ``d_kj = sqrt(|p_k - a_j|^2 + dz_kj^2)``
+  (``dz_kj`` = anchor height minus the tag's height at epoch k, 0 for a 2D site: a tag standing on a surveyed
+  point is at that point's z);
 * motion, four per step k -> k+1 (two per axis): ``W(dt) [p' - p - dt v, v' - v]`` with ``W = L^-1``,
   ``L L^T = Q(dt) = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (white-acceleration PSD q; the real time step dt,
   floored at ``DT_FLOOR_S`` inside Q only);
@@ -42,10 +43,11 @@ class Problem:
         self.n = n = len(t)
         self.m = m = anchors_xy.shape[0]
         self.anchors = anchors_xy
-        self.dz2 = dz ** 2
         self.sigma = sigma
         valid = np.isfinite(ranges)
         self.kk, self.jj = np.nonzero(valid)
+        dz = np.broadcast_to(np.asarray(dz, dtype=float), ranges.shape)
+        self.dz2 = dz[self.kk, self.jj] ** 2  # per range row: one anchor height above the tag per epoch
         self.r = ranges[self.kk, self.jj]
         self.nr = nr = len(self.r)
         self.root_w = np.ones(nr)  # sqrt of the IRLS weights of the range rows (robust losses)
@@ -113,7 +115,7 @@ class Problem:
         states, bias, scale = self.split(z)
         dx = states[self.kk, 0] - self.anchors[self.jj, 0]
         dy = states[self.kk, 1] - self.anchors[self.jj, 1]
-        d = np.sqrt(dx * dx + dy * dy + self.dz2[self.jj])
+        d = np.sqrt(dx * dx + dy * dy + self.dz2)
         return dx, dy, np.maximum(d, 1e-9), bias, scale
 
     def residuals(self, z: np.ndarray) -> np.ndarray:
@@ -163,8 +165,10 @@ def correlation_samples(jj: np.ndarray, residuals: np.ndarray, m: int) -> np.nda
 def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
                    tuning: Tuning) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-epoch ILS fixes on median-bias-corrected (horizontal) ranges (gaps interpolated) and the channel
-    biases: the median residual at those fixes (three rounds). Returns fixes (n, 2), biases, has-own-fix."""
+    biases: the median residual at those fixes (three rounds). ``dz``: (m,) or (n, m) anchor heights above
+    the tag. Returns fixes (n, 2), biases, has-own-fix."""
     m = anchors_xy.shape[0]
+    dz = np.broadcast_to(np.asarray(dz, dtype=float), ranges.shape)
 
     def horizontal(r: np.ndarray) -> np.ndarray:
         if not np.any(dz):
@@ -179,7 +183,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
         if not good.any():
             break
         p = fix[:, :2]
-        d = np.sqrt(((p[:, None, :] - anchors_xy[None, :, :]) ** 2).sum(axis=2) + dz[None, :] ** 2)
+        d = np.sqrt(((p[:, None, :] - anchors_xy[None, :, :]) ** 2).sum(axis=2) + dz ** 2)
         res = ranges - d
         with np.errstate(all="ignore"):
             med = np.nanmedian(np.where(good[:, None], res, np.nan), axis=0)

@@ -9,9 +9,11 @@ import numpy as np
 
 from uwbcli.algorithms.base import STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_PREDICTED
 from uwbcli.algorithms.geometry import MIN_RANGES
+from uwbcli.algorithms.integrity import STATUS_SUSPECT, consistent, plausible, site_box
 from uwbcli.algorithms.robust import Loss
 from uwbcli.algorithms.selfcal.options import (BIAS_STD_WARN_M, KNOWN_DISAGREE_SIGMAS, MAX_PLAUSIBLE_SCALE,
-                                               MIN_DISTANCE_SPREAD_M, MIN_DURATION_S, MIN_EXTENT_M, REJECT_SIGMA,
+                                               MAX_POSITION_SIGMA_M, MIN_DISTANCE_SPREAD_M, MIN_DURATION_S,
+                                               MIN_EXTENT_M, MOTION_MOVING, MOTION_STATIC, REJECT_SIGMA,
                                                REJECTED_SHARE_WARN, SCALE_STD_WARN, SelfCalOptions)
 from uwbcli.algorithms.selfcal.passes import ChannelPass, TrackPass, Walk
 from uwbcli.algorithms.selfcal.problem import Problem
@@ -53,12 +55,25 @@ class SelfCalResult:
     seconds: float
     warnings: list[str] = field(default_factory=list)
     channel_covariance: np.ndarray | None = None  # (2 m', 2 m') over used anchors: biases then scales
+    motion: str = MOTION_MOVING  # what the fixes say: "moving", "straight" or "static" (passes.motion_of)
+    held: list[str] = field(default_factory=list)  # anchors whose channel errors were held at 0, not estimated
+    suspect: int = 0  # rows that failed their integrity test (status "suspect")
+
+    @property
+    def observable(self) -> bool:
+        """The verdict in one word: the channels were estimated (none held) and no warning was raised."""
+        return not self.held and not self.warnings
 
 
 def verdict(walk: Walk, channels: ChannelPass, track: TrackPass, options: SelfCalOptions, sigma: float,
-            seconds: float) -> SelfCalResult:
+            seconds: float, motion: str = MOTION_MOVING, astray: np.ndarray | None = None) -> SelfCalResult:
     """The result of both passes: the channels exactly at pass 1's values, the track of pass 2, per-anchor
-    statistics against the track, statuses, and the warnings (``walk.warnings`` grows by the verdict's)."""
+    statistics against the track, statuses, and the warnings (``walk.warnings`` grows by the verdict's).
+
+    A row with a fix is ``ok`` only if it passes its integrity test (:func:`row_integrity`), else ``suspect``;
+    channels held at 0 (``channels.held``) are reported as NaN (not estimated). ``astray`` (bool per used
+    anchor): channels held because their estimate went beyond the bounds; a row with a range to one of them
+    fails its test (the anchor's ranges do not fit the model)."""
     prob, z = track.problem, track.solution.x
     mu = walk.n_used
     states = prob.split(z)[0]
@@ -76,12 +91,22 @@ def verdict(walk: Walk, channels: ChannelPass, track: TrackPass, options: SelfCa
     solutions = [channels.solution, track.solution]
     converged = all(s.status > 0 for s in solutions)
     walk.warnings.extend(_observability_warnings(walk, prob, z, dist, zw, sigma, bias_std_u, scale_std_u, scale_u,
-                                                 rej_u))
+                                                 rej_u, motion == MOTION_STATIC))
     if not converged:
         walk.warnings.append(f"the solver stopped before converging ({'; '.join(s.message for s in solutions)})")
     has_fix = np.isfinite(walk.ranges).sum(axis=1) >= MIN_RANGES
-    status = [STATUS_NO_CONVERGENCE if not converged else STATUS_OK if h else STATUS_PREDICTED
-              for h in has_fix.tolist()]
+    held = channels.held
+    astray = np.zeros(mu, dtype=bool) if astray is None else astray
+    passed, failures = row_integrity(walk, prob, z, sigma, options, track.sx, track.sy, astray)
+    status = [STATUS_NO_CONVERGENCE if not converged else (STATUS_OK if p else STATUS_SUSPECT) if h
+              else STATUS_PREDICTED for h, p in zip(has_fix.tolist(), passed.tolist())]
+    suspect = int(np.count_nonzero(has_fix & ~passed)) if converged else 0
+    if suspect:
+        why = ", ".join(f"{c} {name}" for name, c in failures.items() if c)
+        walk.warnings.append(f"{suspect} of {int(has_fix.sum())} rows with a fix failed their integrity test and are "
+                             f"{STATUS_SUSPECT} ({why})")
+    bias_out, scale_out = np.where(held, np.nan, bias_u), np.where(held, np.nan, scale_u)
+    bias_std_u, scale_std_u = np.where(held, np.nan, bias_std_u), np.where(held, np.nan, scale_std_u)
     rr = zw * sigma
     # the walk's before/after statistics: measured - distance from the estimated track, raw and after Eq. 5
     raw = prob.r - dist
@@ -96,8 +121,8 @@ def verdict(walk: Walk, channels: ChannelPass, track: TrackPass, options: SelfCa
     full = walk.full
     return SelfCalResult(
         t=walk.t, x=states[:, 0].copy(), y=states[:, 1].copy(), vx=states[:, 2].copy(), vy=states[:, 3].copy(),
-        sx=track.sx, sy=track.sy, anchor_ids=walk.ids, bias_m=full(bias_u), bias_std_m=full(bias_std_u),
-        scale_factor_error=full(scale_u), scale_factor_error_std=full(scale_std_u), noise_m=full(channels.noise_m),
+        sx=track.sx, sy=track.sy, anchor_ids=walk.ids, bias_m=full(bias_out), bias_std_m=full(bias_std_u),
+        scale_factor_error=full(scale_out), scale_factor_error_std=full(scale_std_u), noise_m=full(channels.noise_m),
         correlation_samples=full(channels.tau), before=before_all, after=after_all,
         ranges_used=walk.counts.astype(int), downweighted=full(down_u, 0, int), rejected=full(rej_u, 0, int),
         status=status, cost=float(track.solution.cost),
@@ -105,12 +130,45 @@ def verdict(walk: Walk, channels: ChannelPass, track: TrackPass, options: SelfCa
         converged=converged, solver_message="; ".join(s.message for s in solutions),
         residual_rms_m=float(np.sqrt(np.mean(rr ** 2))) if len(rr) else float("nan"), loss=options.loss,
         noise_scale=noise_scale, bias_correction=channels.correction,
-        seconds=seconds, warnings=walk.warnings, channel_covariance=cov_c)
+        seconds=seconds, warnings=walk.warnings, channel_covariance=cov_c, motion=motion,
+        held=[a for a, h in zip([a for a, u in zip(walk.ids, walk.used) if u], held.tolist()) if h], suspect=suspect)
+
+
+def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, options: SelfCalOptions, sx: np.ndarray,
+                  sy: np.ndarray, astray: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """Per epoch (n,): True where the row passes its integrity test, and how many rows failed each part.
+
+    * consistency: the row's post-fit range residuals (every range it has, against the track and the channel
+      estimates) by :func:`uwbcli.algorithms.integrity.consistent` with 2 unknowns (x, y);
+    * plausibility: the position within the anchors' box grown by the margin, every channel estimate within
+      the bounds (:func:`uwbcli.algorithms.integrity.plausible`);
+    * precision: the position 1-sigma (``hypot(sx, sy)``, the channels' uncertainty included) at most
+      ``MAX_POSITION_SIGMA_M`` (a weakly observable walk leaves the track free to slide with the biases);
+    * no range to an anchor whose channel went astray (``astray``: held at 0 because its estimate was beyond
+      the bounds; with 3 anchors one such range can pull a fix metres off and still leave consistent residuals).
+    """
+    limits = options.integrity
+    n, mu = prob.n, prob.m
+    res = np.full((n, mu), np.nan)
+    res[prob.kk, prob.jj] = prob.range_residuals_m(z)
+    ok_ranges = consistent(res, np.isfinite(res), 2, sigma, limits)
+    states, bias, scale = prob.split(z)
+    box = site_box(walk.anchors_xy, limits)
+    ok_place = plausible(states[:, 0], states[:, 1], box, limits, np.broadcast_to(bias, (n, mu)),
+                         np.broadcast_to(scale, (n, mu)))
+    with np.errstate(invalid="ignore"):
+        ok_sigma = ~(np.hypot(sx, sy) > MAX_POSITION_SIGMA_M)
+    ok_anchor = ~(np.isfinite(res) & astray[None, :]).any(axis=1)
+    failures = {"inconsistent ranges": int(np.count_nonzero(~ok_ranges)),
+                "off the site or implausible channels": int(np.count_nonzero(~ok_place)),
+                f"position 1-sigma above {MAX_POSITION_SIGMA_M:g} m": int(np.count_nonzero(~ok_sigma)),
+                "a range to an anchor whose channel went astray": int(np.count_nonzero(~ok_anchor))}
+    return ok_ranges & ok_place & ok_sigma & ok_anchor, failures
 
 
 def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.ndarray, zw: np.ndarray, sigma: float,
                             bias_std_u: np.ndarray, scale_std_u: np.ndarray, scale_u: np.ndarray,
-                            rej_u: np.ndarray) -> list[str]:
+                            rej_u: np.ndarray, static: bool = False) -> list[str]:
     """What the solution says about the data: too short or too static a walk, channels whose distances hardly
     vary, weakly observable or NLOS-ridden channels, a fit gone astray, surveyed points their ranges miss,
     anchors without a range."""
@@ -123,7 +181,7 @@ def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.n
         warnings.append(f"the walk lasts {duration:.2f} s (< {MIN_DURATION_S:.0f} s): too short to separate the "
                         f"channel biases and scale-factor errors from the track")
     extent = float(math.hypot(np.ptp(states[:, 0]), np.ptp(states[:, 1])))
-    if extent < MIN_EXTENT_M:
+    if extent < MIN_EXTENT_M and not static:  # static: said once, by the start (channels held)
         warnings.append(f"the path spans {extent:.2f} m (< {MIN_EXTENT_M:.0f} m): too little motion to observe "
                         f"the channel errors (a static tag cannot tell a bias from a position)")
     dmin = np.full(mu, np.inf)
@@ -132,6 +190,8 @@ def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.n
     np.maximum.at(dmax, prob.jj, dist)
     used_ids = [a for a, u in zip(ids, used) if u]
     for j, a in enumerate(used_ids):
+        if static:  # the channels are held at 0: nothing to say about their observability
+            break
         spread = dmax[j] - dmin[j]
         if spread < MIN_DISTANCE_SPREAD_M:
             warnings.append(f"anchor {a}: its distances span only {spread:.2f} m (< {MIN_DISTANCE_SPREAD_M:.0f} m): "

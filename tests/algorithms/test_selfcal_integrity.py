@@ -1,0 +1,112 @@
+"""selfcal never diverges silently (issue 13, item 2): static and nearly straight walks are detected, channel
+estimates stay within the integrity bounds, and no row is ``ok`` far from the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uwbcli.algorithms.integrity import STATUS_SUSPECT, IntegrityLimits
+from uwbcli.algorithms.selfcal import SelfCal, self_calibrate
+from uwbcli.algorithms.selfcal.options import MOTION_MOVING, MOTION_STATIC, MOTION_STRAIGHT
+from uwbcli.model import RangeTable
+from uwbcli.simulate import Scenario, simulate_walk
+
+# the LIAS-CUHKSZ room (samples/lias/site.json), horizontal
+LIAS = {"A0": (-3.42, 3.01), "A1": (0.0, 3.01), "A2": (3.61, 2.98), "A3": (3.60, 0.0), "A4": (3.57, -3.01),
+        "A5": (-0.01, -2.97), "A6": (-3.47, -2.96), "A7": (-3.49, -0.01)}
+SQUARE = {"A0": (0.0, 0.0), "A1": (10.0, 0.0), "A2": (10.0, 8.0), "A3": (0.0, 8.0)}
+
+
+def _run(blocked: str | None, seed: int = 0, **scenario):
+    """A 60 s simulated session through the SelfCal estimator; ``blocked``: that anchor's ranges get a 1-2 m
+    NLOS excess (uniform, every range: the anchor is behind a wall)."""
+    if scenario.get("anchors") is None:
+        scenario.pop("anchors", None)
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=seed, **scenario))
+    tab = RangeTable.from_epochs(sim.epochs)
+    ids = sim.site.anchor_ids
+    r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
+    if blocked is not None:
+        r[:, ids.index(blocked)] += np.random.default_rng(seed + 100).uniform(1.0, 2.0, len(r))
+    est = SelfCal(sim.site.anchor_xy(), anchor_ids=ids)
+    out = est.run(tab.t, r)
+    err = np.hypot(out["x"] - sim.truth_xyz[:, 0], out["y"] - sim.truth_xyz[:, 1])
+    return est.result, np.array(out["status"]), err, out
+
+
+def _static(**kw):
+    return dict(speed_mps=0.0, **kw)
+
+
+@pytest.mark.parametrize("anchors, blocked", [(LIAS, "A0"), (LIAS, None), (SQUARE, "A0"), (SQUARE, None),
+                                              (None, "A0"), (None, None)])
+def test_static_session_is_refused_and_never_ok_far_off(anchors, blocked):
+    # before: every row ok, 1-5 m off (8 anchors, A0 blocked: 3.3 m; 4 anchors: 4.4 m), channels up to B 5.7 m
+    kw = {"anchors": anchors, "loop": (0.5, 0.3, 2.5, 2.3)} if anchors is LIAS else {"anchors": anchors}
+    res, status, err, out = _run(blocked, **_static(noise_std_m=0.05, **kw))
+    assert res.motion == MOTION_STATIC
+    assert any("too little motion" in w and "held at 0" in w for w in res.warnings)
+    assert res.held == res.anchor_ids and np.isnan(res.bias_m).all()  # not estimated, reported as such
+    assert not np.any((status == "ok") & (err > 1.0))
+    assert np.all(np.isin(status, ["ok", STATUS_SUSPECT]))
+    if blocked:  # the blocked anchor's 1-2 m leave inconsistent residuals on every row
+        assert np.all(status == STATUS_SUSPECT) and res.suspect == len(status)
+        assert any("failed their integrity test" in w for w in res.warnings)
+
+
+def test_straight_walk_is_warned_and_never_ok_far_off():
+    straight = dict(loop=(2.0, 3.0, 8.0, 3.02), corner_radius_m=0.005)
+    res, status, err, _ = _run(None, **straight)
+    assert res.motion == MOTION_STRAIGHT
+    assert any("nearly straight" in w for w in res.warnings)
+    assert not np.any((status == "ok") & (err > 1.0))
+    for anchors in (None, SQUARE):  # one anchor blocked on top: the fit goes astray, the channels are held
+        res, status, err, _ = _run("A0", anchors=anchors, **straight)
+        assert any("went astray" in w for w in res.warnings)
+        assert not np.any((status == "ok") & (err > 1.0))
+
+
+def test_channel_estimates_stay_within_the_bounds():
+    limits = IntegrityLimits()
+    for kw in ({"speed_mps": 0.0, "anchors": SQUARE}, {"loop": (2.0, 3.0, 8.0, 3.02), "corner_radius_m": 0.005},
+               {"anchors": SQUARE}):
+        res, *_ = _run("A0", **kw)
+        b, s = res.bias_m[np.isfinite(res.bias_m)], res.scale_factor_error[np.isfinite(res.scale_factor_error)]
+        assert np.all(np.abs(b) <= limits.max_bias_m) and np.all(np.abs(s) <= limits.max_scale_error)
+
+
+def test_moving_walk_unchanged_by_the_verdict():
+    res, status, err, _ = _run(None)
+    assert res.motion == MOTION_MOVING and not res.held and res.suspect == 0
+    assert np.all(status == "ok") and err.max() < 0.3
+    # a blocked anchor on a loop: its excess is a bias (within the bounds), the track stays good
+    res, status, err, _ = _run("A0", anchors=SQUARE)
+    assert not res.held and 1.0 < res.bias_m[0] < 2.0
+    assert np.sqrt(np.mean(err ** 2)) < 0.1 and not np.any((status == "ok") & (err > 1.0))
+
+
+def test_tighter_bounds_hold_the_channel():
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=0))
+    tab = RangeTable.from_epochs(sim.epochs)
+    # the paper's A2 has B = 0.58 m: with max_bias_m 0.3 it is held at 0 and its rows are suspect
+    res = self_calibrate(tab.t, tab.ranges, sim.site.anchor_xy(), loss="huber",
+                         integrity=IntegrityLimits(max_bias_m=0.3))
+    assert "A2" in res.held and np.isnan(res.bias_m[2])
+    assert any("A2" in w and "went astray" in w for w in res.warnings)
+    assert all(s != "ok" for s in res.status)
+
+
+def test_per_epoch_anchor_heights():
+    # a tag at two heights (0.5 m, then 1.5 m) under anchors at 2.5 m: one dz row per epoch
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=4, noise_std_m=0.02))
+    xy = sim.truth_xyz[:, :2]
+    anchors = sim.site.anchor_xy()
+    n = len(xy)
+    h = np.where(np.arange(n) < n // 2, 0.5, 1.5)
+    dz = 2.5 - h[:, None] * np.ones((1, 3))
+    d = np.sqrt(((xy[:, None, :] - anchors[None]) ** 2).sum(axis=2) + dz ** 2)
+    r = 1.01 * d + 0.2 + np.random.default_rng(0).normal(0.0, 0.02, d.shape)
+    res = self_calibrate(sim.truth_t, r, anchors, anchor_dz=dz)
+    assert np.sqrt(np.mean((res.x - xy[:, 0]) ** 2 + (res.y - xy[:, 1]) ** 2)) < 0.05
+    assert np.allclose(res.bias_m, 0.2, atol=0.05) and np.allclose(res.scale_factor_error, 0.01, atol=0.01)
