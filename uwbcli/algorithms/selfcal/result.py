@@ -189,6 +189,7 @@ def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.n
     np.minimum.at(dmin, prob.jj, dist)
     np.maximum.at(dmax, prob.jj, dist)
     used_ids = [a for a, u in zip(ids, used) if u]
+    weak: list[int] = []
     for j, a in enumerate(used_ids):
         if static:  # the channels are held at 0: nothing to say about their observability
             break
@@ -197,13 +198,22 @@ def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.n
             warnings.append(f"anchor {a}: its distances span only {spread:.2f} m (< {MIN_DISTANCE_SPREAD_M:.0f} m): "
                             f"its scale-factor error and bias are not separable")
         if np.isfinite(bias_std_u[j]) and (bias_std_u[j] > BIAS_STD_WARN_M or scale_std_u[j] > SCALE_STD_WARN):
-            warnings.append(f"anchor {a}: weakly observable: bias 1-sigma {bias_std_u[j]:.3f} m, scale-factor "
-                            f"error 1-sigma {scale_std_u[j]:.4f} (thresholds {BIAS_STD_WARN_M} m, "
-                            f"{SCALE_STD_WARN}); walk longer, over more of the area")
+            weak.append(j)
         share = rej_u[j] / max(counts[used][j], 1)
         if share > REJECTED_SHARE_WARN:
             warnings.append(f"anchor {a}: {rej_u[j]} of {counts[used][j]} ranges ({100 * share:.0f} %) are beyond "
                             f"{REJECT_SIGMA:.0f} sigma of the model (NLOS? wrong site?)")
+    if len(weak) == 1:
+        j = weak[0]
+        warnings.append(f"anchor {used_ids[j]}: weakly observable: bias 1-sigma {bias_std_u[j]:.3f} m, scale-factor "
+                        f"error 1-sigma {scale_std_u[j]:.4f} (thresholds {BIAS_STD_WARN_M} m, {SCALE_STD_WARN}); walk "
+                        f"longer, over more of the area")
+    elif weak:  # one line for all of them (a short walk: every anchor)
+        jb, js = max(weak, key=lambda j: bias_std_u[j]), max(weak, key=lambda j: scale_std_u[j])
+        warnings.append(f"anchors {', '.join(used_ids[j] for j in weak)}: weakly observable: bias 1-sigma up to "
+                        f"{bias_std_u[jb]:.3f} m ({used_ids[jb]}), scale-factor error 1-sigma up to "
+                        f"{scale_std_u[js]:.4f} ({used_ids[js]}) (thresholds {BIAS_STD_WARN_M} m, {SCALE_STD_WARN}); "
+                        f"walk longer, over more of the area")
     for a, sj in zip(used_ids, scale_u.tolist()):
         if not abs(sj) <= MAX_PLAUSIBLE_SCALE:
             warnings.append(f"anchor {a}: the fit went astray (scale-factor error {sj:+.3f}; UWB channels are within "
