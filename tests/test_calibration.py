@@ -203,8 +203,18 @@ def test_singular_channel_named():
 def test_equidistant_points_are_singular_for_that_channel():
     site = Site(anchors={"A0": (0.0, 0.0), "A1": (5.0, 0.0), "A2": (0.0, 5.0)},
                 reference_points={"P1": (3.0, 0.0), "P2": (0.0, 3.0)})  # both 3 m from A0
-    with pytest.raises(UwbError, match="channel T0-A0"):
-        fit_calibration(labelled(["P1", "P2"]), site)
+    # issue 13: only A0's bias is identifiable: it is fitted alone (dSF = 0) and said, instead of an error
+    # (the ranges: true distance + 0.1 m, so that the other channels' fits are plausible)
+    table = RangeTable.from_epochs(
+        Epoch(t=float(i), tag="T0", point=p, ranges={a: float(np.hypot(*np.subtract(site.reference_points[p],
+                                                                                 site.anchors[a]))) + 0.1
+                                                     for a in site.anchors})
+        for i, p in enumerate(["P1", "P2", "P1", "P2"]))
+    warnings: list[str] = []
+    cal = fit_calibration(table, site, warnings=warnings)
+    a0 = cal.lookup("T0", "A0")
+    assert a0.scale_factor_error == 0.0 and a0.bias_m == pytest.approx(0.1) and a0.extra["fit"] == "bias-only"
+    assert len(warnings) == 1 and "channel T0-A0" in warnings[0] and "bias alone" in warnings[0]
 
 
 def test_min_points():
@@ -283,7 +293,13 @@ def test_applier_clips_negative_and_applies_tables():
 
 
 def _epochs(points, anchors=("A0", "A1", "A2"), tag="T0"):
-    return [Epoch(t=float(i), tag=tag, ranges={a: 3.0 + 0.01 * i + 0.3 * (p == "P2") for a in anchors}, point=p)
+    # plausible ranges (true distance + 0.2 m, a few mm apart): issue 13's calibrate refuses absurd fits
+    site = small_site()
+
+    def true(p, a):
+        return float(np.hypot(*np.subtract(site.reference_points[p], site.anchors[a]))) if p in site.reference_points else 3.0
+
+    return [Epoch(t=float(i), tag=tag, ranges={a: true(p, a) + 0.2 + 0.001 * i for a in anchors}, point=p)
             for i, p in enumerate(points)]
 
 

@@ -11,16 +11,24 @@ docs/calibration.md.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 import numpy as np
 
+from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.robust import POINT_FIT_HUBER_K
 from uwbcli.calibrate.common import finite_or_none
 from uwbcli.calibrate.fit import GroupedFit, common_bias, distinct_counts, fit_grouped
 from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationTable, ChannelCalibration, Epoch, ErrorStats, RangeTable, Site
+
+# identifiability of a channel's (dSF, B) (docs/calibration.md, "When a channel is not identifiable")
+MIN_DISTANCE_SPREAD_M = 0.5  # true distances spanning less: dSF is not identifiable, the bias alone is fitted
+MAX_CONDITION = 1e4  # condition number of the channel's column-scaled 2x2 normal matrix above which: the same
+SE_WARN_SCALE = 0.02  # a standard error of dSF above this (iid or by point, the larger): warned
+SE_WARN_BIAS_M = 0.10  # ... of B above this (m): warned
+BIAS_ONLY = "bias-only"  # a channel's extra["fit"] when dSF was not identifiable (dSF = 0)
 
 
 @dataclass
@@ -30,6 +38,7 @@ class PointCalibration:
     table: CalibrationTable
     unlabelled: int  # epochs without a point label: ignored
     absent_channels: list[str]  # "T0-A3": channels of the sessions' tags with no range at the points
+    warnings: list[str] = field(default_factory=list)  # identifiability: bias-only channels, large errors
 
 
 def labelled_epochs(epochs: Iterable[Epoch], site: Site, site_name: str, source: str | None = None
@@ -61,17 +70,20 @@ def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: S
         epochs.extend(labelled)
         unlabelled += ignored
     table = RangeTable.from_epochs(epochs)
-    cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=source)
+    warnings: list[str] = []
+    cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=source,
+                          warnings=warnings)
     fitted = {(c.tag, c.anchor) for c in cal.channels}
     absent = [f"{t}-{a}" for t in table.tag_ids() for a in site.anchor_ids if (t, a) not in fitted]
-    return PointCalibration(cal, unlabelled, absent)
+    return PointCalibration(cal, unlabelled, absent, warnings)
 
 
 def reference_distances(table: RangeTable, site: Site, source: str | None = None) -> np.ndarray:
     """True tag-anchor distances (n, m) of a range table's labelled epochs (NaN where unlabelled).
 
-    3D when the site's anchors (and so its reference points) have z. Errors name an unknown point label or
-    an anchor of the log that the site lacks.
+    3D when the site's anchors have z: from each point's own (x, y, z), so points at several heights may
+    share one session set; a point without z stands at the site's ``tag_height`` (:func:`_point_xyz`).
+    Errors name an unknown point label or an anchor of the log that the site lacks.
     """
     unknown_anchors = [a for a in table.anchors if a not in site.anchors]
     if unknown_anchors:
@@ -88,7 +100,7 @@ def reference_distances(table: RangeTable, site: Site, source: str | None = None
     if not labels:
         return out
     index = {p: i for i, p in enumerate(labels)}
-    coords = np.array([site.reference_points[p] for p in labels], dtype=float)
+    coords = np.array([_point_xyz(site, p, source) for p in labels], dtype=float)
     idx = np.array([index.get(p, -1) if p is not None else -1 for p in table.points], dtype=np.intp)
     anchors = site.anchor_array(table.anchors)
     rows = idx >= 0
@@ -97,8 +109,21 @@ def reference_distances(table: RangeTable, site: Site, source: str | None = None
     return out
 
 
+def _point_xyz(site: Site, point: str, source: str | None) -> tuple[float, ...]:
+    """A reference point's coordinates in the anchors' dimension: on a 3D site a point given as (x, y) is at
+    the site's tag height (:class:`UwbError` if the site has none)."""
+    xyz = tuple(site.reference_points[point])
+    if site.dim == 3 and len(xyz) == 2:
+        if site.tag_height is None:
+            raise UwbError(f"reference point {point!r} has no z and the site has no tag height: give the point's z "
+                           f"or add \"tag_height\" to the site file", source=source)
+        xyz = xyz + (float(site.tag_height),)
+    return xyz
+
+
 def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, huber_k: float = POINT_FIT_HUBER_K,
-                    min_points: int = 2, source: str | None = None) -> CalibrationTable:
+                    min_points: int = 2, source: str | None = None, limits: IntegrityLimits | None = None,
+                    warnings: list[str] | None = None) -> CalibrationTable:
     """The calibration table of a labelled range log (section 4.1): Eq. (3)-(4) per channel (tag, anchor).
 
     Only epochs with a ``point`` label are used; each channel's samples are its non-empty ranges there.
@@ -110,9 +135,18 @@ def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, hube
     with dSF = 0, i.e. the mean of ``measured - true`` (the robust fit: its Huber location) -- what the
     ``-C`` methods estimate. Per tag (each tag's filter has its own) it is in ``extra["common_bias_by_tag_m"]``.
 
+    Identifiability, per channel: where the true distances span less than ``MIN_DISTANCE_SPREAD_M`` (one
+    distance, or points a few cm apart) or the column-scaled normal matrix has a condition number above
+    ``MAX_CONDITION``, dSF is not identifiable: the bias alone is fitted (dSF = 0, ``extra["fit"] =
+    "bias-only"``) and ``warnings`` says so; standard errors above ``SE_WARN_SCALE`` / ``SE_WARN_BIAS_M`` are
+    warned about. A result beyond ``limits`` (``max_scale_error``, ``max_bias_m``) is refused.
+
     Raises :class:`UwbError`: no labelled epoch; an unknown label or anchor; a channel whose samples come
-    from fewer than ``min_points`` distinct points or 2 distinct true distances (singular fit).
+    from fewer than ``min_points`` distinct points (or from one point: 1 distinct true distance); a channel
+    whose fit is implausible (beyond ``limits``, default :class:`IntegrityLimits`).
     """
+    limits = limits or IntegrityLimits()
+    warnings = warnings if warnings is not None else []
     if min_points < 2:
         raise UwbError(f"--min-points must be at least 2 (two distances separate scale factor from bias), "
                        f"got {min_points}")
@@ -140,20 +174,45 @@ def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, hube
     n_dist = distinct_counts(group_all, r, k)
     counts = np.bincount(group_all, minlength=k)
     present = counts > 0
+    spread, condition = _identifiability(group_all, r, k)
+    bias_only = np.zeros(k, dtype=bool)
     for c in np.nonzero(present)[0]:
         name = f"{tags[c // m]}-{anchor_order[c % m]}"
-        if n_dist[c] < 2:
+        if n_dist[c] < 2 and n_points[c] < 2:
             raise UwbError(f"channel {name}: its {counts[c]} samples come from {n_dist[c]} distinct true "
                            f"distance(s); the fit of scale factor and bias needs at least 2 (Eq. 4 is singular): "
                            f"record at more reference points", source=source)
         if n_points[c] < min_points:
             raise UwbError(f"channel {name}: samples at {n_points[c]} reference point(s), fewer than "
                            f"--min-points {min_points}: record at more reference points", source=source)
+        if n_dist[c] < 2 or spread[c] < MIN_DISTANCE_SPREAD_M or not condition[c] <= MAX_CONDITION:
+            bias_only[c] = True
+            warnings.append(f"channel {name}: its true distances span only {spread[c]:.3f} m over {n_points[c]} "
+                            f"point(s) (< {MIN_DISTANCE_SPREAD_M:g} m; normal matrix condition {condition[c]:.2g}): "
+                            f"the scale-factor error is not identifiable, fitted the bias alone (dSF = 0)")
     # renumber present channels densely
     dense = np.cumsum(present) - 1
     g = dense[group_all]
     kept = np.nonzero(present)[0]
     fit = fit_grouped(g, r, y, len(kept), robust=robust, huber_k=huber_k)
+    only = bias_only[kept]
+    if only.any():  # dSF = 0: B is the location of measured - true (mean, or Huber's)
+        loc, loc_se = common_bias(y - r, g, len(kept), robust, huber_k)
+        fit.dsf = np.where(only, 0.0, fit.dsf)
+        fit.bias = np.where(only, loc, fit.bias)
+        fit.dsf_se = np.where(only, np.nan, fit.dsf_se)
+        fit.bias_se = np.where(only, loc_se, fit.bias_se)
+        rows_only = only[g]
+        fit.residual = np.where(rows_only, y - r - fit.bias[g], fit.residual)
+        fit.weight = np.where(rows_only, 1.0, fit.weight)
+    for i, c in enumerate(kept):
+        name = f"{tags[c // m]}-{anchor_order[c % m]}"
+        dsf, b = float(fit.dsf[i]), float(fit.bias[i])
+        if not (abs(dsf) <= limits.max_scale_error and abs(b) <= limits.max_bias_m):
+            raise UwbError(f"channel {name}: the fit gives dSF {dsf:+.4f}, B {b:+.3f} m, beyond the plausible "
+                           f"|dSF| <= {limits.max_scale_error:g}, |B| <= {limits.max_bias_m:g} m (its true distances "
+                           f"span {spread[c]:.2f} m over {n_points[c]} points): record at points spread over more "
+                           f"distances, or check the site and the point labels", source=source)
     err_before = y - r
     scale = 1.0 + fit.dsf
     err_after = fit.residual / scale[g]  # (y - B)/(1 + dSF) - r, rearranged
@@ -167,6 +226,15 @@ def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, hube
     bm, bs = mean_std(err_before)
     am, as_ = mean_std(err_after)
     by_point = _by_point(g, point_of_row[rows], r, fit, err_after, len(kept))
+    for key in ("scale_factor_error_std_by_point", "bias_std_by_point_m"):  # a 2-parameter sandwich: not these
+        by_point[key] = np.where(only, np.nan, by_point[key])
+    for i, c in enumerate(kept):
+        se_s = np.nanmax([fit.dsf_se[i], by_point["scale_factor_error_std_by_point"][i], 0.0])
+        se_b = np.nanmax([fit.bias_se[i], by_point["bias_std_by_point_m"][i], 0.0])
+        if se_s > SE_WARN_SCALE or se_b > SE_WARN_BIAS_M:
+            warnings.append(f"channel {tags[c // m]}-{anchor_order[c % m]}: weakly identified: standard error of "
+                            f"dSF {se_s:.4f}, of B {se_b:.3f} m (thresholds {SE_WARN_SCALE:g}, {SE_WARN_BIAS_M:g} m; "
+                            f"the larger of the iid and by-point ones): record at more points, over more distances")
     channels = []
     for i, c in enumerate(kept):
         extra: dict[str, Any] = {"scale_factor_error_std": finite_or_none(fit.dsf_se[i]),
@@ -174,6 +242,8 @@ def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, hube
         extra.update({key: finite_or_none(values[i]) for key, values in by_point.items()})
         if robust:
             extra["downweighted"] = int(fit.downweighted[i])
+        if only[i]:
+            extra["fit"] = BIAS_ONLY
         channels.append(ChannelCalibration(
             tag=tags[c // m], anchor=anchor_order[c % m],
             scale_factor_error=float(fit.dsf[i]), bias_m=float(fit.bias[i]),
@@ -193,6 +263,23 @@ def fit_calibration(table: RangeTable, site: Site, *, robust: bool = False, hube
         table_extra["huber_k"] = huber_k
         table_extra["scale"] = "1.4826 MAD of the channel's residuals, re-estimated each iteration"
     return CalibrationTable(channels=channels, common_bias_m=float(common[0]), extra=table_extra)
+
+
+def _identifiability(group: np.ndarray, r: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per channel: the span (max - min) of its true distances, and the condition number of its 2x2 normal
+    matrix ``[[sum r^2, sum r], [sum r, n]]`` scaled to unit diagonal, ``(1 + c) / (1 - c)`` with ``c = sum r /
+    sqrt(n sum r^2)`` (about ``4 (mean r / std r)^2``: large when the distances hardly vary)."""
+    lo = np.full(k, np.inf)
+    hi = np.full(k, -np.inf)
+    np.minimum.at(lo, group, r)
+    np.maximum.at(hi, group, r)
+    n = np.bincount(group, minlength=k).astype(float)
+    s1 = np.bincount(group, r, k)
+    s2 = np.bincount(group, r * r, k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.clip(s1 / np.sqrt(n * s2), -1.0, 1.0)
+        condition = np.where(c < 1.0, (1.0 + c) / (1.0 - c), np.inf)
+    return hi - lo, condition
 
 
 def _by_point(g: np.ndarray, point: np.ndarray, r: np.ndarray, fit: GroupedFit, err_after: np.ndarray,
@@ -219,9 +306,9 @@ def _by_point(g: np.ndarray, point: np.ndarray, r: np.ndarray, fit: GroupedFit, 
     m10 = np.bincount(g, w * r, k)
     m00 = np.bincount(g, w, k)
     det = m11 * m00 - m10 * m10
-    # inv = [[m00, -m10], [-m10, m11]] / det ; cov = inv A inv
-    i11, i10, i00 = m00 / det, -m10 / det, m11 / det
     with np.errstate(invalid="ignore", divide="ignore"):
+        # inv = [[m00, -m10], [-m10, m11]] / det ; cov = inv A inv
+        i11, i10, i00 = m00 / det, -m10 / det, m11 / det
         corr = n_cl / (n_cl - 1)
         v_sf = corr * (i11 * i11 * a11 + 2 * i11 * i10 * a10 + i10 * i10 * a00)
         v_b = corr * (i10 * i10 * a11 + 2 * i10 * i00 * a10 + i00 * i00 * a00)

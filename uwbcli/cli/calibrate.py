@@ -85,6 +85,8 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
                                  robust=robust, huber_k=huber_k, min_points=min_points, source=names)
     if result.unlabelled and not quiet:
         log(f"uwb: ignored {result.unlabelled} epoch(s) without a point label")
+    for w in result.warnings:
+        warn(w)
     if result.absent_channels:
         warn(f"no range at the reference points for channel(s) {', '.join(result.absent_channels)}: not in the table")
     write_calibration(result.table, output)
