@@ -335,14 +335,24 @@ def test_joined_points_are_checked_against_the_ranges_and_the_log():
                        known_sigma_m=0.0)
 
 
-def test_joined_points_at_another_height_than_the_tag_are_said():
+def test_joined_points_at_another_height_than_the_tag_use_their_own_z():
+    # issue 13: a point epoch is modelled at the point's own z (it used to be warned about and modelled at the
+    # tag height, which the point's ranges then missed)
     from uwbcli.model import Site
 
-    sim, tab = _walk(duration_s=20.0, seed=4, anchors={"A0": (0.0, 0.0, 2.0), "A1": (10.0, 0.0, 2.3),
-                                                       "A2": (5.0, 8.0, 2.0)}, tag_height=1.0)
+    anchors = {"A0": (0.0, 0.0, 2.0), "A1": (10.0, 0.0, 2.3), "A2": (5.0, 8.0, 2.0)}
+    sim, tab = _walk(duration_s=20.0, seed=4, anchors=anchors, tag_height=1.0)
     site = Site(anchors=sim.site.anchors, reference_points={"P01": (2.0, 2.0, 1.6)}, tag_height=1.0)
-    points = [None] * len(tab.t)
-    points[0] = "P01"
-    _, warnings = calibration_from_walk(RangeTable(t=tab.t, tags=list(tab.tags), anchors=list(tab.anchors),
-                                                   ranges=tab.ranges, points=points), site, Tuning())
-    assert any("point P01 is at z = 1.60 m but the tag height is 1.00 m" in w for w in warnings)
+    a = site.anchor_array()
+    d = np.linalg.norm(np.array([2.0, 2.0, 1.6]) - a, axis=1)
+    errs = [sim.errors[("T0", x)] for x in site.anchor_ids]
+    rng = np.random.default_rng(0)
+    k = 30  # 3 s on the point, after the walk
+    on_point = np.array([(1 + e.scale_factor_error) * d[j] + e.bias_m for j, e in enumerate(errs)])
+    ranges = np.vstack([tab.ranges, on_point + rng.normal(0.0, 0.05, (k, 3))])
+    t = np.concatenate([tab.t, tab.t[-1] + 1.0 + 0.1 * np.arange(k)])
+    points = [None] * len(tab.t) + ["P01"] * k
+    _, warnings = calibration_from_walk(RangeTable(t=t, tags=["T0"] * len(t), anchors=list(tab.anchors),
+                                                   ranges=ranges, points=points), site, Tuning())
+    assert not any("tag height" in w for w in warnings)
+    assert not any("surveyed point" in w for w in warnings)  # its ranges fit the point at z = 1.6 m

@@ -64,7 +64,8 @@ def result_to_calibration(result: SelfCalResult, tag: str = "T0") -> Calibration
 def point_epoch_warnings(points: list[str | None], site: Site, tag_height: float | None) -> list[str]:
     """What is off about a tag's point-labelled epochs joined to a walk: labels that switch back and forth (a
     point session recorded at the same time as the walk, so the two interleave), or, on a 3D site, points at
-    another height than the tag's (the model has one tag height per tag)."""
+    another height than the tag's: each point epoch is modelled at its point's own z, see
+    :func:`calibration_from_walk`)."""
     out = []
     labels = [p is not None for p in points]
     switches = sum(1 for a, b in zip(points, points[1:]) if a != b)
@@ -73,12 +74,6 @@ def point_epoch_warnings(points: list[str | None], site: Site, tag_height: float
         out.append(f"the point-labelled epochs interleave with the walk ({switches} label changes for "
                    f"{len(distinct)} point(s)): were the sessions recorded at the same time? Their times must not "
                    f"overlap")
-    if tag_height is not None:
-        for p in sorted(distinct):
-            xyz = site.reference_points[p]
-            if len(xyz) > 2 and abs(xyz[2] - tag_height) > 0.05:
-                out.append(f"point {p} is at z = {xyz[2]:.2f} m but the tag height is {tag_height:.2f} m: its "
-                           f"epochs are modelled at the tag height")
     return out
 
 
@@ -88,8 +83,9 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
     """The calibration table of a walk log (reference points optional): :func:`self_calibrate` per tag.
 
     Channels are (tag, anchor). With 3D anchors the model uses the 3D distance with the tag at the site's
-    ``tag_height`` (or ``tag_height``), so the table holds the errors of the raw ranges, as Eq. 5 applies them
-    (before the horizontal reduction). Epochs with a ``point`` label (a reference-point session joined to the
+    ``tag_height`` (or ``tag_height``), and an epoch on a reference point at that point's own z (points at
+    several heights may join one walk; a point without z is at the tag height), so the table holds the errors
+    of the raw ranges, as Eq. 5 applies them (before the horizontal reduction). Epochs with a ``point`` label (a reference-point session joined to the
     walk) are at that point's surveyed position (``known_xy``, 1-sigma ``KNOWN_SIGMA_M``): a few of them pin the
     weak direction that a walk alone leaves. Warnings are prefixed with the tag. Raises :class:`UwbError` for an
     anchor the site lacks, a point it lacks, 3D anchors without a tag height, or an empty log.
@@ -108,7 +104,7 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
         known = np.array([site.reference_points[p][:2] if p is not None else (np.nan, np.nan) for p in points],
                          dtype=float)
         warnings.extend(f"tag {tag}: {w}" for w in point_epoch_warnings(points, site, h))
-        res = self_calibrate(ts, rs, xy, tuning, loss, ids, anchor_dz=dz, covariance=True,
+        res = self_calibrate(ts, rs, xy, tuning, loss, ids, anchor_dz=_epoch_dz(site, points, h, dz), covariance=True,
                              known_xy=known if np.isfinite(known).any() else None)
         tag_channels = result_to_channels(res, tag)
         for ch in tag_channels:
@@ -141,6 +137,19 @@ def _tag_height(site: Site, tag_height: float | None, source: str | None) -> tup
     if h is None:
         return None, np.zeros(len(site.anchor_ids))
     return h, site.anchor_array()[:, 2] - h
+
+
+def _epoch_dz(site: Site, points: list[str | None], h: float | None, dz: np.ndarray) -> np.ndarray:
+    """(n, m) each epoch's anchor heights above the tag: ``dz`` (the walk at the tag height ``h``), or on a
+    reference point with z, the anchors' z minus the point's."""
+    out = np.tile(dz, (len(points), 1))
+    if h is None:
+        return out
+    z = site.anchor_array()[:, 2]
+    for k, p in enumerate(points):
+        if p is not None and len(site.reference_points[p]) > 2:
+            out[k] = z - site.reference_points[p][2]
+    return out
 
 
 def _tag_walk(sub: RangeTable, site: Site, tag: str, source: str | None
