@@ -54,7 +54,7 @@ def test_selfcal_and_ekf_ec_get_their_own_models_bound():
     assert ec.stats["rmse_m"] > ec.stats["crlb_rmse_m"]
     # selfcal's epochs without ranges enough are "predicted": counted, not scored
     assert sc.stats["other_fixes"] == sc.statuses.get("predicted", 0) > 0
-    assert sc.stats["ok_fixes"] + sc.stats["other_fixes"] == sc.stats["epochs"]
+    assert sc.stats["ok_fixes"] + sc.stats["suspect_fixes"] + sc.stats["other_fixes"] == sc.stats["epochs"]
 
 
 def test_own_model_of_every_method():
