@@ -17,10 +17,9 @@ import time
 import numpy as np
 
 from uwbcli.algorithms import PAPER_METHOD_NAMES, REGISTRY
-from uwbcli.model import CalibrationTable, ChannelCalibration
 from uwbcli.calibrate import fit_calibration
 from uwbcli.localize import prepare_ranges
-from uwbcli.model import RangeTable
+from uwbcli.model import CalibrationTable, ChannelCalibration, RangeTable
 from uwbcli.simulate import Scenario, simulate_calibration, simulate_walk
 
 
@@ -64,7 +63,7 @@ def main() -> None:
     for name in PAPER_METHOD_NAMES:  # the paper's nine (selfcal is batch-only: docs/selfcal.md)
         cls = REGISTRY[name]
         cells = []
-        for cond, prep in prepared.items():
+        for _cond, prep in prepared.items():
             est = cls(prep.anchors_xy, None, prep.anchor_ids)
             out = est.run(prep.t, prep.ranges)
             cells.append(f"{rmse(out['x'], out['y'], sim.truth_xyz):.3f}")

@@ -199,7 +199,7 @@ def methods_table(duration: float, repeat: int, seed: int) -> list[dict]:
             est.run(t, ranges)
             peer_fn = filterpy_ekf if name.startswith("ekf") else filterpy_ckf
             k0 = int(np.searchsorted(t, est.history[0].t))
-            peer_s = median_time(lambda: peer_fn(est, t, ranges), repeat) / max(1, n - k0 - 1)
+            peer_s = median_time(lambda peer_fn=peer_fn, est=est: peer_fn(est, t, ranges), repeat) / max(1, n - k0 - 1)
             peer = FILTER_PEER[name]
             target = 3.0
         else:
@@ -354,7 +354,7 @@ def selfcal_table() -> list[dict]:
         anchors = sim.site.anchor_xy()
         times = {}
         for solver in ("lm", "scipy"):
-            def run(solver=solver):
+            def run(solver=solver, table=table, anchors=anchors):
                 self_calibrate(table.t, table.ranges, anchors, Tuning(), solver=solver)
 
             times[solver] = median_time(run, 3)

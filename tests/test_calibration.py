@@ -9,10 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uwbcli.model import CalibrationApplier, CalibrationTable, ChannelCalibration
 from uwbcli.calibrate import calibrate_at_points, fit_calibration, fit_channel, labelled_epochs, reference_distances
 from uwbcli.errors import UwbError
-from uwbcli.model import Epoch, RangeTable, Site
+from uwbcli.model import CalibrationApplier, CalibrationTable, ChannelCalibration, Epoch, RangeTable, Site
 from uwbcli.simulate import PAPER_CHANNEL_ERRORS, Scenario, simulate_calibration, simulate_walk
 
 
@@ -297,7 +296,9 @@ def _epochs(points, anchors=("A0", "A1", "A2"), tag="T0"):
     site = small_site()
 
     def true(p, a):
-        return float(np.hypot(*np.subtract(site.reference_points[p], site.anchors[a]))) if p in site.reference_points else 3.0
+        if p not in site.reference_points:
+            return 3.0
+        return float(np.hypot(*np.subtract(site.reference_points[p], site.anchors[a])))
 
     return [Epoch(t=float(i), tag=tag, ranges={a: true(p, a) + 0.2 + 0.001 * i for a in anchors}, point=p)
             for i, p in enumerate(points)]

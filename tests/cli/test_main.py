@@ -34,7 +34,8 @@ def test_usage_errors_exit_2():
 def test_help_does_not_import_the_heavy_modules():
     code = ("import sys; from uwbcli.cli.main import cli\n"
             "try:\n    cli.main(['--help'], standalone_mode=False)\nexcept SystemExit:\n    pass\n"
-            "heavy = [m for m in ('numpy', 'scipy', 'pandas', 'matplotlib', 'mcap', 'serial', 'rich') if m in sys.modules]\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'pandas', 'matplotlib', 'mcap', 'serial', 'rich')\n"
+            "         if m in sys.modules]\n"
             "print('HEAVY:' + ','.join(heavy))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip().splitlines()[-1] == "HEAVY:"

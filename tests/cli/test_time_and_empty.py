@@ -124,7 +124,8 @@ def test_localize_and_convert_of_a_log_without_epochs_exit_1(tmp_path):
         track.write_text("keep me\n")
         r = run_uwb("localize", empty, "--site", SIM / "site.json", "--algo", algo, "-o", track)
         assert r.returncode == 1
-        assert r.stderr.decode().strip().splitlines()[-1] == f"uwb: error: {empty}: no epochs: the CSV has a header but no rows"
+        last = r.stderr.decode().strip().splitlines()[-1]
+        assert last == f"uwb: error: {empty}: no epochs: the CSV has a header but no rows"
         assert track.read_text() == "keep me\n"
     for name in ("out.mcap", "out.csv"):
         r = run_uwb("convert", empty, "-o", tmp_path / name)

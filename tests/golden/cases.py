@@ -44,9 +44,9 @@ def run_case(args: list[str]) -> dict[str, Any]:
     import os
 
     from click.testing import CliRunner
+    from mcap.reader import make_reader
 
     from uwbcli.cli.main import cli
-    from mcap.reader import make_reader
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "track.mcap"
@@ -60,7 +60,7 @@ def run_case(args: list[str]) -> dict[str, Any]:
             raise RuntimeError(f"uwb localize {' '.join(args)}: exit {result.exit_code}: {result.output}")
         rows = []
         with open(out, "rb") as fh:
-            for _, channel, message in make_reader(fh).iter_messages(topics=["/uwb/track"]):
+            for _, _channel, message in make_reader(fh).iter_messages(topics=["/uwb/track"]):
                 rows.append(json.loads(message.data))
     columns: dict[str, list] = {}
     for row in rows:

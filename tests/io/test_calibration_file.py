@@ -6,11 +6,10 @@ import json
 
 import pytest
 
-from uwbcli.model import CalibrationTable, ChannelCalibration, ErrorStats
 from uwbcli.calibrate import fit_calibration
 from uwbcli.errors import UwbError
 from uwbcli.io.calibration_file import calibration_to_dict, read_calibration, write_calibration
-from uwbcli.model import RangeTable
+from uwbcli.model import CalibrationTable, ChannelCalibration, ErrorStats, RangeTable
 from uwbcli.simulate import Scenario, simulate_calibration
 
 DESIGN_EXAMPLE = {

@@ -56,7 +56,8 @@ def test_midnight_rollover_and_date_sources():
 
 
 def test_bad_lines_are_counted():
-    data = (b"T:090531087:DecaRangeRTLS:LogFile\r\nT:990000000:RR:0:0:1:1:1:1\r\nT:100000000:RR:0:0:x:1:1:1\r\nT:100000000:ZZ:1\r\n"
+    data = (b"T:090531087:DecaRangeRTLS:LogFile\r\nT:990000000:RR:0:0:1:1:1:1\r\nT:100000000:RR:0:0:x:1:1:1\r\n"
+            b"T:100000000:ZZ:1\r\n"
             b"random text\r\nT:100000000:RR:0:0:-5:-5:1:1\r\n")
     records, p = run(data)
     assert p.counters["malformed"] == 2 and p.counters["unknown_lines"] == 2

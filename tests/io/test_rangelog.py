@@ -12,8 +12,14 @@ from hypothesis import strategies as st
 from tests.conftest import SAMPLES, run_uwb, uwb_executable
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapReadState
-from uwbcli.io.rangelog import (CsvRangeLogWriter, RangeLogInfo, iter_csv_epochs, iter_stream_epochs,
-                                mcap_range_log_writer, read_range_log)
+from uwbcli.io.rangelog import (
+    CsvRangeLogWriter,
+    RangeLogInfo,
+    iter_csv_epochs,
+    iter_stream_epochs,
+    mcap_range_log_writer,
+    read_range_log,
+)
 from uwbcli.model import Epoch
 
 ANCHORS = ["A0", "A1", "A2", "A3"]
@@ -25,7 +31,8 @@ epoch_strategy = st.builds(
     tag=st.text(alphabet="T0123456789abcXYZ_-", min_size=1, max_size=6),
     ranges=st.dictionaries(st.sampled_from(ANCHORS), finite_range, max_size=4),
     point=st.one_of(st.none(), st.sampled_from(["P01", "P02", "S01_T0"])),
-    raw=st.one_of(st.none(), st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00\r\n"), min_size=1, max_size=70)),
+    raw=st.one_of(st.none(), st.text(alphabet=st.characters(blacklist_categories=("Cs",),
+                                                           blacklist_characters="\x00\r\n"), min_size=1, max_size=70)),
 )
 
 

@@ -50,7 +50,7 @@ class BoundModel:
         return f"{self.kind}:{self.bias}" + ("+scale" if self.scale_sigma is not None else "")
 
 
-def own_model(method: str, family: str, tuning: "Tuning", trajectory: bool = True) -> BoundModel:
+def own_model(method: str, family: str, tuning: Tuning, trajectory: bool = True) -> BoundModel:
     """The bound of ``method``'s own model (see the module text); ``trajectory``: a time-ordered truth exists
     (else the posterior / smoother kinds fall back to the snapshot bound of the same unknowns)."""
     base = method.removesuffix(SMOOTH_SUFFIX)
@@ -72,7 +72,7 @@ def own_model(method: str, family: str, tuning: "Tuning", trajectory: bool = Tru
 class Bounds:
     """The bounds of one bench's matched epochs, computed once per model (and per filter tuning)."""
 
-    def __init__(self, table: "RangeTable", anchors: "np.ndarray", available: "np.ndarray", match: "TruthMatch",
+    def __init__(self, table: RangeTable, anchors: np.ndarray, available: np.ndarray, match: TruthMatch,
                  tag_height: float | None) -> None:
         import numpy as np
 
@@ -82,14 +82,14 @@ class Bounds:
         self.match = match
         self.t = table.t[match.matched]
         self.tags = np.asarray(table.tags, dtype=object)[match.matched]
-        self._cache: dict[tuple, "np.ndarray"] = {}
+        self._cache: dict[tuple, np.ndarray] = {}
 
     @property
     def has_trajectory(self) -> bool:
         return self.match.kind == "trajectory"
 
-    def snapshot(self, bias: BiasModel, sigma: float, bias_sigma: float | None, est_xy: "np.ndarray",
-                 scale_sigma: float | None = None) -> "np.ndarray":
+    def snapshot(self, bias: BiasModel, sigma: float, bias_sigma: float | None, est_xy: np.ndarray,
+                 scale_sigma: float | None = None) -> np.ndarray:
         """The per-epoch snapshot bound at every matched epoch (a path: at the point nearest each estimate)."""
         key = ("snap", bias, sigma, bias_sigma, scale_sigma)
         if self.match.kind != "path" and key in self._cache:
@@ -100,8 +100,8 @@ class Bounds:
         self._cache[key] = out
         return out
 
-    def posterior(self, bias: BiasModel, tuning: "Tuning", *, smooth: bool = False,
-                  bias_sigma: float | None = None, scale_sigma: float | None = None) -> "np.ndarray":
+    def posterior(self, bias: BiasModel, tuning: Tuning, *, smooth: bool = False,
+                  bias_sigma: float | None = None, scale_sigma: float | None = None) -> np.ndarray:
         """The CV posterior (``smooth``: smoother) bound at every matched epoch, along each tag's truth
         (trajectory truth only, else NaN)."""
         import numpy as np
@@ -126,7 +126,7 @@ class Bounds:
             self._cache[key] = out
         return self._cache[key]
 
-    def own(self, model: BoundModel, tuning: "Tuning", est_xy: "np.ndarray") -> "np.ndarray":
+    def own(self, model: BoundModel, tuning: Tuning, est_xy: np.ndarray) -> np.ndarray:
         """The per-epoch bound of ``model`` at every matched epoch (NaN where it is not finite)."""
         if model.kind == "snapshot":
             return self.snapshot(model.bias, tuning.range_sigma_m, model.bias_sigma_m, est_xy, model.scale_sigma)

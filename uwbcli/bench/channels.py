@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable, RangeTable
 
 
-def channel_errors(columns: Mapping[str, Any], table: "RangeTable", truth: "CalibrationTable",
-                   applied: "CalibrationTable | None" = None) -> tuple[float, float, list[str]] | None:
+def channel_errors(columns: Mapping[str, Any], table: RangeTable, truth: CalibrationTable,
+                   applied: CalibrationTable | None = None) -> tuple[float, float, list[str]] | None:
     """Worst |estimated - true| bias and scale-factor error over the channels of a track with per-channel
     ``bias_<A>`` and ``scale_<A>`` columns (selfcal), each tag's last finite row, and the estimated channels
     ``truth`` lacks ("T0-A3"); None for other tracks (or when no estimated channel is in ``truth``). With

@@ -46,7 +46,7 @@ def bias_model_for(method: str) -> BiasModel:
     return "none"
 
 
-def _measurement_rows(p_xy: "np.ndarray", anchors: "np.ndarray", tag_height: float | None) -> "np.ndarray":
+def _measurement_rows(p_xy: np.ndarray, anchors: np.ndarray, tag_height: float | None) -> np.ndarray:
     """(n, m, 2): horizontal parts of the unit vectors from each anchor to each position."""
     import numpy as np
 
@@ -58,7 +58,7 @@ def _measurement_rows(p_xy: "np.ndarray", anchors: "np.ndarray", tag_height: flo
         return d / dist[:, :, None]
 
 
-def _position_bound(J: "np.ndarray") -> "np.ndarray":
+def _position_bound(J: np.ndarray) -> np.ndarray:
     """sqrt(J^-1[0,0] + J^-1[1,1]) for a stack of information matrices (n, k, k); NaN where singular."""
     import numpy as np
 
@@ -77,9 +77,9 @@ def _position_bound(J: "np.ndarray") -> "np.ndarray":
     return out
 
 
-def crlb_epochs(p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: "float | np.ndarray",
+def crlb_epochs(p_xy: np.ndarray, anchors: np.ndarray, sigma_m: float | np.ndarray,
                 bias: BiasModel = "none", *, tag_height: float | None = None, bias_sigma_m: float | None = None,
-                scale_sigma: float | None = None, available: "np.ndarray | None" = None) -> "np.ndarray":
+                scale_sigma: float | None = None, available: np.ndarray | None = None) -> np.ndarray:
     """The per-epoch bound (metres, horizontal RMS) at each truth position; see the module text.
 
     ``sigma_m``: one range sigma for every anchor, or one per anchor (m,). ``available`` (n, m) bool: the
@@ -121,7 +121,7 @@ def crlb_epochs(p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: "float | np.
     return _position_bound(J)
 
 
-def rms(values: "np.ndarray") -> float:
+def rms(values: np.ndarray) -> float:
     """sqrt(mean(v^2)) over the finite values (the bound to compare with an RMSE); NaN if none."""
     import numpy as np
 
@@ -130,7 +130,7 @@ def rms(values: "np.ndarray") -> float:
     return float(np.sqrt(np.mean(v ** 2))) if v.size else float("nan")
 
 
-def _distances(p_xy: "np.ndarray", anchors: "np.ndarray", tag_height: float | None) -> "np.ndarray":
+def _distances(p_xy: np.ndarray, anchors: np.ndarray, tag_height: float | None) -> np.ndarray:
     """(n, m) distances from each position (the tag at ``tag_height`` with 3D anchors) to each anchor."""
     import numpy as np
 
@@ -142,11 +142,11 @@ def _distances(p_xy: "np.ndarray", anchors: "np.ndarray", tag_height: float | No
     return np.sqrt(sq)
 
 
-def posterior_crlb(t: "np.ndarray", p_xy: "np.ndarray", anchors: "np.ndarray", sigma_m: float, bias: BiasModel = "none",
+def posterior_crlb(t: np.ndarray, p_xy: np.ndarray, anchors: np.ndarray, sigma_m: float, bias: BiasModel = "none",
                    *, accel_psd: float, tag_height: float | None = None, position_sigma_m: float = 10.0,
                    velocity_sigma_mps: float = 1.0, bias_sigma_m: float = 0.5, bias_walk: float = 0.0,
                    scale_sigma: float | None = None, smooth: bool = False,
-                   available: "np.ndarray | None" = None) -> "np.ndarray":
+                   available: np.ndarray | None = None) -> np.ndarray:
     """Posterior CRLB of a constant-velocity filter (state x, vx, y, vy [, biases [, scales]]) along one tag's truth.
 
     Written in covariance form (the inverse of J): predict ``P = F P F^T + Q``, then the information of the

@@ -3,7 +3,8 @@ benched against the simulation's own truth, every figure collected per run."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.bench.result import BenchResult, MonteCarloResult
 from uwbcli.bench.runner import run_bench
@@ -16,8 +17,8 @@ if TYPE_CHECKING:
     from uwbcli.simulate import Scenario
 
 
-def bench_simulation(scn: "Scenario", seed: int, methods: Sequence[str], *, log: str,
-                     tolerance_s: float | None = None, tuning: "Tuning | None" = None, repeat: int = 1,
+def bench_simulation(scn: Scenario, seed: int, methods: Sequence[str], *, log: str,
+                     tolerance_s: float | None = None, tuning: Tuning | None = None, repeat: int = 1,
                      progress: Callable[[str], None] | None = None, smooth: bool = False,
                      scoring: Scoring = "ok") -> BenchResult:
     """Simulate ``scn`` (``uwbcli.simulate.simulate_walk``) and bench ``methods`` on it against the
@@ -40,8 +41,8 @@ def bench_simulation(scn: "Scenario", seed: int, methods: Sequence[str], *, log:
                      repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)
 
 
-def run_monte_carlo(scenario_for_seed: "Callable[[int], Scenario]", seeds: Sequence[int], methods: Sequence[str], *,
-                    tuning: "Tuning | None" = None, repeat: int = 1, scenario_info: Mapping[str, Any] | None = None,
+def run_monte_carlo(scenario_for_seed: Callable[[int], Scenario], seeds: Sequence[int], methods: Sequence[str], *,
+                    tuning: Tuning | None = None, repeat: int = 1, scenario_info: Mapping[str, Any] | None = None,
                     progress: Callable[[str], None] | None = None, smooth: bool = False,
                     scoring: Scoring = "ok") -> MonteCarloResult:
     """Simulate the scenario once per seed (``uwbcli.simulate.simulate_walk``), bench every method against

@@ -33,12 +33,12 @@ def _pyplot() -> Any:
     return plt
 
 
-def _order(result: "BenchResult") -> list["MethodResult"]:
+def _order(result: BenchResult) -> list[MethodResult]:
     rank = {n: i for i, n in enumerate(PAPER_ORDER)}
     return sorted(result.methods, key=lambda m: rank.get(m.name, len(rank)))
 
 
-def _draw_truth(ax: Any, result: "BenchResult") -> None:
+def _draw_truth(ax: Any, result: BenchResult) -> None:
     if result.path_xy is not None:
         ax.plot(result.path_xy[:, 0], result.path_xy[:, 1], "-", color="0.35", lw=1.5, label="reference path")
     elif result.truth_xy is not None:
@@ -55,7 +55,7 @@ def _draw_truth(ax: Any, result: "BenchResult") -> None:
         ax.plot([p[0] for p in xy], [p[1] for p in xy], "x", color="k", ms=7, mew=1.5, label="reference points")
 
 
-def _draw_anchors(ax: Any, result: "BenchResult", labels: bool) -> None:
+def _draw_anchors(ax: Any, result: BenchResult, labels: bool) -> None:
     a = result.anchors
     ax.plot(a[:, 0], a[:, 1], "^", color="crimson", ms=8, mec="k", label="anchors", zorder=5)
     if labels:
@@ -63,7 +63,7 @@ def _draw_anchors(ax: Any, result: "BenchResult", labels: bool) -> None:
             ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
 
 
-def _limits(result: "BenchResult") -> tuple[float, float, float, float]:
+def _limits(result: BenchResult) -> tuple[float, float, float, float]:
     """The view: the anchors and the truth with a margin (estimates far outside are clipped, not zoomed)."""
     import numpy as np
 
@@ -80,7 +80,7 @@ def _limits(result: "BenchResult") -> tuple[float, float, float, float]:
     return lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad
 
 
-def _draw_track(ax: Any, m: "MethodResult", tags: list[str], ms: float) -> None:
+def _draw_track(ax: Any, m: MethodResult, tags: list[str], ms: float) -> None:
     import numpy as np
 
     tag_arr = np.asarray(m.tags, dtype=object)
@@ -90,7 +90,7 @@ def _draw_track(ax: Any, m: "MethodResult", tags: list[str], ms: float) -> None:
                 alpha=0.6, label=f"estimate {tag}" if len(tags) > 1 else "estimate")
 
 
-def _title(m: "MethodResult") -> str:
+def _title(m: MethodResult) -> str:
     rmse = m.stats.get("rmse_m", float("nan"))
     text = m.name.upper()
     return f"{text}: RMSE {rmse:.2f} m" if rmse == rmse else f"{text}: no fix"
@@ -105,7 +105,7 @@ def _save(plt: Any, fig: Any, path: str, tight: bool = False) -> str:
     return path
 
 
-def plot_tracks(result: "BenchResult", path: str) -> str:
+def plot_tracks(result: BenchResult, path: str) -> str:
     """Fig. 5a-i: every method's track against the truth and the anchors, one panel each."""
     plt = _pyplot()
     methods = _order(result)
@@ -143,7 +143,7 @@ def plot_tracks(result: "BenchResult", path: str) -> str:
     return _save(plt, fig, path)
 
 
-def plot_biases(result: "BenchResult", path: str) -> str | None:
+def plot_biases(result: BenchResult, path: str) -> str | None:
     """Fig. 5j-k: per-channel bias estimates of EKF-EC and the common bias of ILS-C / EKF-C / CKF-C, over
     time, for the first tag (None when no method estimates a bias)."""
     import numpy as np
@@ -183,7 +183,7 @@ def plot_biases(result: "BenchResult", path: str) -> str | None:
     return _save(plt, fig, path, tight=True)
 
 
-def plot_error_cdf(result: "BenchResult", path: str) -> str:
+def plot_error_cdf(result: BenchResult, path: str) -> str:
     """Cumulative distribution of the horizontal error of every method's scored fixes (the ``ok`` ones by
     default), as a share of the matched epochs: a curve that stops below 1 is the epochs not scored."""
     import numpy as np
@@ -214,7 +214,7 @@ def plot_error_cdf(result: "BenchResult", path: str) -> str:
     return _save(plt, fig, path, tight=True)
 
 
-def plot_timing(result: "BenchResult", path: str) -> str:
+def plot_timing(result: BenchResult, path: str) -> str:
     """Fig. 6: the median time per epoch of each method (bar chart, microseconds), coloured by family; a log
     axis when the slowest method is over 50x the fastest (a batch method beside vectorised ones)."""
     from matplotlib.patches import Patch
@@ -243,7 +243,7 @@ def plot_timing(result: "BenchResult", path: str) -> str:
     return _save(plt, fig, path, tight=True)
 
 
-def write_all(result: "BenchResult", directory: str) -> list[str]:
+def write_all(result: BenchResult, directory: str) -> list[str]:
     """tracks.png, biases.png (when a method estimates a bias), error_cdf.png, time_per_epoch.png."""
     try:
         os.makedirs(directory, exist_ok=True)

@@ -27,11 +27,20 @@ figure an object ``{"mean", "std", "min", "max"}`` over the runs.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.bench.result import REPEAT_BUDGET_S
-from uwbcli.bench.stats import (ALL_STATS, CHANNEL_BIAS_MAX, COUNT_STATS, OPTIONAL_KEYS, OPTIONAL_LABELS, REJECTED,
-                                STAT_LABELS, Stat)
+from uwbcli.bench.stats import (
+    ALL_STATS,
+    CHANNEL_BIAS_MAX,
+    COUNT_STATS,
+    OPTIONAL_KEYS,
+    OPTIONAL_LABELS,
+    REJECTED,
+    STAT_LABELS,
+    Stat,
+)
 
 if TYPE_CHECKING:
     from uwbcli.bench.result import BenchResult, MonteCarloResult
@@ -89,7 +98,7 @@ def _method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
     return doc
 
 
-def to_json(result: "BenchResult") -> dict[str, Any]:
+def to_json(result: BenchResult) -> dict[str, Any]:
     """The report as a JSON-ready dict with the keys of :data:`REPORT_KEYS`, in that order."""
     truth = result.truth
     return {
@@ -125,7 +134,7 @@ def _fmt(s: Stat, v: float | None) -> str:
     return f"{v:.3f}"
 
 
-def conditional_stats(result: "BenchResult") -> list[Stat]:
+def conditional_stats(result: BenchResult) -> list[Stat]:
     """The table's columns shown only when they say something: suspect / other non-ok fixes and fixes without a
     finite bound when some method has any, the worst ok error when it differs from ``max_m`` (``--score all``)."""
     out = []
@@ -138,7 +147,7 @@ def conditional_stats(result: "BenchResult") -> list[Stat]:
     return out
 
 
-def table_rows(result: "BenchResult", stats: Sequence[Stat] | None = None) -> tuple[list[str], list[list[str]]]:
+def table_rows(result: BenchResult, stats: Sequence[Stat] | None = None) -> tuple[list[str], list[list[str]]]:
     """Headers and rows (strings) of the terminal table, best RMSE first (default columns: :data:`TABLE_STATS`
     and :func:`conditional_stats`)."""
     if stats is None:
@@ -165,7 +174,7 @@ def _markdown_table(headers: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def to_markdown(result: "BenchResult") -> str:
+def to_markdown(result: BenchResult) -> str:
     """A markdown report: what was scored against what, then every figure of every method."""
     t = result.truth
     tol = f", tolerance {t.tolerance_s:g} s" if t.tolerance_s is not None else ""
@@ -196,7 +205,7 @@ def to_markdown(result: "BenchResult") -> str:
     return "\n".join(lines) + "\n"
 
 
-def gate_failures(result: "BenchResult", gates: Sequence[tuple[str, float]]) -> list[str]:
+def gate_failures(result: BenchResult, gates: Sequence[tuple[str, float]]) -> list[str]:
     """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too. An
     optional figure (rejected ranges, channel errors) is tested on the methods that report it, and fails
     only when none does."""
@@ -229,7 +238,7 @@ def spread(values: Sequence[float]) -> dict[str, float | None]:
     return {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()), "max": float(v.max())}
 
 
-def _mc_ranked(result: "MonteCarloResult") -> list[str]:
+def _mc_ranked(result: MonteCarloResult) -> list[str]:
     def order(name: str) -> tuple[int, float]:
         mean = spread(result.values[name].get(Stat.RMSE.value, []))["mean"]
         return (1, 0.0) if mean is None else (0, mean)
@@ -237,13 +246,13 @@ def _mc_ranked(result: "MonteCarloResult") -> list[str]:
     return sorted(result.methods, key=order)
 
 
-def _mc_keys(result: "MonteCarloResult") -> list[str]:
+def _mc_keys(result: MonteCarloResult) -> list[str]:
     """Every figure of the Monte Carlo methods: the :class:`Stat` keys, then the optional ones some run had."""
     present = [k for k in OPTIONAL_KEYS if any(result.values[name].get(k) for name in result.methods)]
     return [s.value for s in ALL_STATS] + present
 
 
-def mc_to_json(result: "MonteCarloResult") -> dict[str, Any]:
+def mc_to_json(result: MonteCarloResult) -> dict[str, Any]:
     return {
         "format": MC_FORMAT,
         "runs": result.runs,
@@ -259,7 +268,7 @@ def mc_to_json(result: "MonteCarloResult") -> dict[str, Any]:
 MC_TABLE_STATS: tuple[Stat, ...] = (Stat.RMSE, Stat.P95, Stat.MAX, Stat.FIX_SHARE, Stat.TIME_PER_EPOCH, Stat.CRLB)
 
 
-def mc_table_rows(result: "MonteCarloResult",
+def mc_table_rows(result: MonteCarloResult,
                   stats: Sequence[Stat] = MC_TABLE_STATS) -> tuple[list[str], list[list[str]]]:
     """Rows 'mean +- std [min, max]' per figure, best mean RMSE first."""
     optional = _mc_keys(result)[len(ALL_STATS):]
@@ -280,7 +289,7 @@ def mc_table_rows(result: "MonteCarloResult",
     return headers, rows
 
 
-def mc_to_markdown(result: "MonteCarloResult") -> str:
+def mc_to_markdown(result: MonteCarloResult) -> str:
     scen = ", ".join(f"{k}={v}" for k, v in result.scenario.items())
     lines = [f"# uwb bench: Monte Carlo, {result.runs} simulated runs", "",
              f"- scenario: {scen}", f"- seeds: {', '.join(map(str, result.seeds))}", ""]
@@ -289,7 +298,7 @@ def mc_to_markdown(result: "MonteCarloResult") -> str:
     return "\n".join(lines) + "\n"
 
 
-def mc_gate_failures(result: "MonteCarloResult", gates: Sequence[tuple[str, float]]) -> list[str]:
+def mc_gate_failures(result: MonteCarloResult, gates: Sequence[tuple[str, float]]) -> list[str]:
     """Gates on the mean over the runs (optional figures: on the methods that report them, as a single run's)."""
     out = []
     for key, limit in gates:

@@ -35,15 +35,15 @@ class MethodResult:
     name: str
     family: str
     stats: dict[str, float]
-    t: "np.ndarray"  # every epoch of the log, log order
+    t: np.ndarray  # every epoch of the log, log order
     tags: list[str]
-    xy: "np.ndarray"  # (n, 2), NaN where no fix
+    xy: np.ndarray  # (n, 2), NaN where no fix
     status: list[str]
-    errors: "np.ndarray"  # (matched,) horizontal errors of the matched epochs, NaN = no fix
-    crlb: "np.ndarray"  # (matched,) per-epoch bound of the method's own model at the matched epochs
-    bias: dict[str, "np.ndarray"] = field(default_factory=dict)  # "bias" or "bias_<anchor>" -> (n,)
+    errors: np.ndarray  # (matched,) horizontal errors of the matched epochs, NaN = no fix
+    crlb: np.ndarray  # (matched,) per-epoch bound of the method's own model at the matched epochs
+    bias: dict[str, np.ndarray] = field(default_factory=dict)  # "bias" or "bias_<anchor>" -> (n,)
     times_us: list[float] = field(default_factory=list)  # time per epoch of each repeat
-    scored: "np.ndarray | None" = None  # (matched,) bool: the fixes the figures and the bound are over
+    scored: np.ndarray | None = None  # (matched,) bool: the fixes the figures and the bound are over
     crlb_model: str = ""  # which bound crlb is (uwbcli.bench.bounds.BoundModel.label)
     statuses: dict[str, int] = field(default_factory=dict)  # status -> matched epochs with it
 
@@ -59,7 +59,7 @@ class BenchResult:
     site: str
     truth: TruthInfo
     methods: list[MethodResult]
-    anchors: "np.ndarray"  # (m, 2 or 3)
+    anchors: np.ndarray  # (m, 2 or 3)
     anchor_ids: list[str]
     epochs: int
     tag_list: list[str]
@@ -67,10 +67,10 @@ class BenchResult:
     range_sigma_m: float
     calibration: str | None = None
     tag_height: float | None = None
-    truth_t: "np.ndarray | None" = None  # truth for the plots (trajectory kind): times, tags, xy
+    truth_t: np.ndarray | None = None  # truth for the plots (trajectory kind): times, tags, xy
     truth_tags: list[str | None] | None = None
-    truth_xy: "np.ndarray | None" = None
-    path_xy: "np.ndarray | None" = None
+    truth_xy: np.ndarray | None = None
+    path_xy: np.ndarray | None = None
     points_xy: dict[str, tuple[float, ...]] | None = None
     warnings: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)

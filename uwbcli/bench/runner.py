@@ -8,14 +8,14 @@ the channel figures :mod:`.channels`'s and the timing :mod:`.timing`'s: this mod
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from uwbcli.bench.bounds import Bounds, own_model
 from uwbcli.bench.channels import channel_errors
 from uwbcli.bench.crlb import bias_model_for, rms
 from uwbcli.bench.result import BenchResult, MethodResult
-from uwbcli.bench.stats import (CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SCORINGS, Scoring, Stat,
-                                error_stats)
+from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SCORINGS, Scoring, Stat, error_stats
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
 from uwbcli.bench.truth_match import TruthMatch, TruthSpec, match_truth
 from uwbcli.errors import UwbError
@@ -26,9 +26,9 @@ if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
     from uwbcli.model import CalibrationTable, RangeTable, Site
 
-def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: Bounds,
-          tuning: "Tuning", epochs_timed: int | None = None, channels: "CalibrationTable | None" = None,
-          applied: "CalibrationTable | None" = None, notes: list[str] | None = None,
+def score(track: MethodTrack, table: RangeTable, match: TruthMatch, bounds: Bounds,
+          tuning: Tuning, epochs_timed: int | None = None, channels: CalibrationTable | None = None,
+          applied: CalibrationTable | None = None, notes: list[str] | None = None,
           scoring: Scoring = "ok") -> MethodResult:
     """Every figure of one method's track (see :mod:`uwbcli.bench.stats`); ``notes`` gets what the report
     should warn about (channels the channel truth lacks). ``scoring``: the error figures and the bound are over
@@ -84,10 +84,10 @@ def score(track: MethodTrack, table: "RangeTable", match: TruthMatch, bounds: Bo
                         statuses=counts)
 
 
-def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site", spec: TruthSpec, *,
-                 log: str, site_name: str, tuning: "Tuning", repeat: int, calibration: str | None = None,
-                 tag_height: float | None = None, available: "np.ndarray | None" = None,
-                 applied: "CalibrationTable | None" = None, scoring: Scoring = "ok") -> BenchResult:
+def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, spec: TruthSpec, *,
+                 log: str, site_name: str, tuning: Tuning, repeat: int, calibration: str | None = None,
+                 tag_height: float | None = None, available: np.ndarray | None = None,
+                 applied: CalibrationTable | None = None, scoring: Scoring = "ok") -> BenchResult:
     """Score already computed tracks (the part of a bench that needs no estimator).
 
     ``available`` (n, site anchors) marks the ranges each epoch had (default: from the table). ``applied``: the
@@ -140,8 +140,8 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: "RangeTable", site: "Site
     return result
 
 
-def run_bench(table: "RangeTable", site: "Site", spec: TruthSpec, methods: Sequence[str], *, log: str,
-              site_name: str, tuning: "Tuning | None" = None, calibration: "CalibrationTable | None" = None,
+def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[str], *, log: str,
+              site_name: str, tuning: Tuning | None = None, calibration: CalibrationTable | None = None,
               calibration_name: str | None = None, tag_height: float | None = None, repeat: int = 3,
               progress: Callable[[str], None] | None = None, smooth: bool = False,
               scoring: Scoring = "ok") -> BenchResult:

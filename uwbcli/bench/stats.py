@@ -80,7 +80,7 @@ Scoring = Literal["ok", "all"]  # which fixes are scored: status ok (the default
 SCORINGS: tuple[str, ...] = get_args(Scoring)
 
 
-def error_stats(errors: "np.ndarray", scored: "np.ndarray | None" = None) -> dict[Stat, float]:
+def error_stats(errors: np.ndarray, scored: np.ndarray | None = None) -> dict[Stat, float]:
     """Statistics of one method's horizontal errors over the matched epochs (NaN = matched but no fix);
     ``scored`` (bool, same length) selects the fixes the error figures are over (default: every fix).
 

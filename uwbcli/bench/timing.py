@@ -8,8 +8,9 @@ per method says how many were made).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, Sequence, cast
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 from uwbcli.bench.result import REPEAT_BUDGET_S
 
@@ -31,7 +32,7 @@ class MethodTrack:
     seconds: list[float] = field(default_factory=list)
 
 
-def time_method(prepared: "PreparedRanges", method: str, tuning: "Tuning", repeat: int,
+def time_method(prepared: PreparedRanges, method: str, tuning: Tuning, repeat: int,
                 smooth: bool = False) -> MethodTrack:
     """Run ``method`` on prepared ranges ``repeat`` times (a fresh estimator per tag each time), timing each
     whole run with ``perf_counter``; the last run's output is kept (the methods are deterministic).

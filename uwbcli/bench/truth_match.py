@@ -14,8 +14,9 @@ site's coordinates of that point; unlabelled epochs are left out.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import TYPE_CHECKING
 
 from uwbcli.bench.result import TruthInfo, TruthKind
 from uwbcli.errors import UwbError
@@ -36,11 +37,11 @@ SAME_TIME_S = 1e-6  # an estimate this close to a truth sample is at that sample
 class TruthSpec:
     """What to score against: a trajectory, a path polyline, or (neither) the log's reference points."""
 
-    trajectory: "TruthTrajectory | None" = None
-    path: "np.ndarray | None" = None
+    trajectory: TruthTrajectory | None = None
+    path: np.ndarray | None = None
     path_source: str | None = None
     tolerance_s: float | None = None
-    channels: "CalibrationTable | None" = None  # the channels' true errors (methods that estimate them: scored)
+    channels: CalibrationTable | None = None  # the channels' true errors (methods that estimate them: scored)
 
 
 @dataclass
@@ -52,16 +53,16 @@ class TruthMatch:
     """
 
     kind: TruthKind
-    matched: "np.ndarray"
-    xy: "np.ndarray"
+    matched: np.ndarray
+    xy: np.ndarray
     tolerance_s: float | None = None
-    path: "np.ndarray | None" = None
+    path: np.ndarray | None = None
 
     @property
     def count(self) -> int:
         return int(self.matched.sum())
 
-    def errors(self, est_xy: "np.ndarray") -> "np.ndarray":
+    def errors(self, est_xy: np.ndarray) -> np.ndarray:
         """Horizontal errors of the matched epochs (NaN where the estimate has no fix), in epoch order."""
         import numpy as np
 
@@ -70,7 +71,7 @@ class TruthMatch:
             return distance_to_path(est, self.path)[0]
         return np.hypot(est[:, 0] - self.xy[self.matched, 0], est[:, 1] - self.xy[self.matched, 1])
 
-    def reference_xy(self, est_xy: "np.ndarray") -> "np.ndarray":
+    def reference_xy(self, est_xy: np.ndarray) -> np.ndarray:
         """Where the tag was (best known) at each matched epoch: the truth, or the nearest path point."""
         import numpy as np
 
@@ -79,7 +80,7 @@ class TruthMatch:
         return self.xy[self.matched]
 
 
-def default_tolerance(truth: "TruthTrajectory") -> float:
+def default_tolerance(truth: TruthTrajectory) -> float:
     """max(0.5 s, 5 x the median step between truth samples)."""
     import numpy as np
 
@@ -88,7 +89,7 @@ def default_tolerance(truth: "TruthTrajectory") -> float:
     return max(DEFAULT_MIN_GAP_S, GAP_STEPS * median)
 
 
-def _interpolate(tt: "np.ndarray", xy: "np.ndarray", t: "np.ndarray", tol: float) -> tuple["np.ndarray", "np.ndarray"]:
+def _interpolate(tt: np.ndarray, xy: np.ndarray, t: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     import numpy as np
 
     n = len(tt)
@@ -105,7 +106,7 @@ def _interpolate(tt: "np.ndarray", xy: "np.ndarray", t: "np.ndarray", tol: float
     return out, ok
 
 
-def match_trajectory(truth: "TruthTrajectory", t: "np.ndarray", tags: Sequence[str],
+def match_trajectory(truth: TruthTrajectory, t: np.ndarray, tags: Sequence[str],
                      tolerance_s: float | None = None) -> TruthMatch:
     """Interpolate the truth at every estimate (see the module text). Raises if nothing matches."""
     import numpy as np
@@ -139,7 +140,7 @@ def match_trajectory(truth: "TruthTrajectory", t: "np.ndarray", tags: Sequence[s
     return TruthMatch(kind="trajectory", matched=matched, xy=xy, tolerance_s=tol)
 
 
-def match_path(path_xy: "np.ndarray", n: int) -> TruthMatch:
+def match_path(path_xy: np.ndarray, n: int) -> TruthMatch:
     """Every epoch is scored against the polyline."""
     import numpy as np
 
@@ -147,7 +148,7 @@ def match_path(path_xy: "np.ndarray", n: int) -> TruthMatch:
                       path=np.asarray(path_xy, dtype=float))
 
 
-def match_points(site: "Site", points: Sequence[str | None]) -> TruthMatch:
+def match_points(site: Site, points: Sequence[str | None]) -> TruthMatch:
     """Epochs labelled with a reference point get that point's coordinates; unknown labels are an error."""
     import numpy as np
 
@@ -168,7 +169,7 @@ def match_points(site: "Site", points: Sequence[str | None]) -> TruthMatch:
     return TruthMatch(kind="points", matched=matched, xy=xy)
 
 
-def distance_to_path(xy: "np.ndarray", path: "np.ndarray", chunk: int = 4096) -> tuple["np.ndarray", "np.ndarray"]:
+def distance_to_path(xy: np.ndarray, path: np.ndarray, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
     """Distance from each point (n, 2) to a polyline (k, 2), and the nearest point on it; NaN rows stay NaN."""
     import numpy as np
 
@@ -193,7 +194,7 @@ def distance_to_path(xy: "np.ndarray", path: "np.ndarray", chunk: int = 4096) ->
     return dist, near
 
 
-def match_truth(spec: TruthSpec, table: "RangeTable", site: "Site") -> tuple[TruthMatch, TruthInfo]:
+def match_truth(spec: TruthSpec, table: RangeTable, site: Site) -> tuple[TruthMatch, TruthInfo]:
     """The truth of every epoch of ``table`` as ``spec`` gives it, and how it was matched."""
     n = len(table)
     if spec.trajectory is not None:

@@ -6,10 +6,21 @@ from an ordinary walk (:mod:`.walk`, selfcal; reference-point sessions may join 
 """
 
 from uwbcli.calibrate.fit import ChannelFit, GroupedFit, distinct_counts, fit_channel, fit_grouped
-from uwbcli.calibrate.points import (PointCalibration, calibrate_at_points, fit_calibration, labelled_epochs,
-                                     reference_distances)
-from uwbcli.calibrate.walk import (WALK_METHOD, calibration_from_walk, join_walk, point_epoch_warnings,
-                                   result_to_calibration, result_to_channels)
+from uwbcli.calibrate.points import (
+                                     PointCalibration,
+                                     calibrate_at_points,
+                                     fit_calibration,
+                                     labelled_epochs,
+                                     reference_distances,
+)
+from uwbcli.calibrate.walk import (
+                                     WALK_METHOD,
+                                     calibration_from_walk,
+                                     join_walk,
+                                     point_epoch_warnings,
+                                     result_to_calibration,
+                                     result_to_channels,
+)
 
 __all__ = ["ChannelFit", "GroupedFit", "distinct_counts", "fit_channel", "fit_grouped",
            "PointCalibration", "calibrate_at_points", "fit_calibration", "labelled_epochs", "reference_distances",

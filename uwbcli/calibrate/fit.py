@@ -163,7 +163,7 @@ def common_bias(err: np.ndarray, group: np.ndarray, k: int, robust: bool,
     count = np.bincount(group, minlength=k)
     n = count.astype(float)
 
-    def solve(w: "np.ndarray | None") -> np.ndarray:
+    def solve(w: np.ndarray | None) -> np.ndarray:
         if w is None:
             return np.bincount(group, err, k) / n
         return np.bincount(group, w * err, k) / np.bincount(group, w, k)

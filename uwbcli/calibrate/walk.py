@@ -7,13 +7,14 @@ results into one table (:func:`result_to_calibration` for a single result). See 
 
 from __future__ import annotations
 
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.robust import Loss
-from uwbcli.algorithms.selfcal import KNOWN_SIGMA_M, SelfCalResult, self_calibrate
+from uwbcli.algorithms.selfcal import SelfCalResult, self_calibrate
 from uwbcli.calibrate.common import finite_or_none
 from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationTable, ChannelCalibration, Epoch, ErrorStats, RangeTable, Site
@@ -85,10 +86,11 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
     Channels are (tag, anchor). With 3D anchors the model uses the 3D distance with the tag at the site's
     ``tag_height`` (or ``tag_height``), and an epoch on a reference point at that point's own z (points at
     several heights may join one walk; a point without z is at the tag height), so the table holds the errors
-    of the raw ranges, as Eq. 5 applies them (before the horizontal reduction). Epochs with a ``point`` label (a reference-point session joined to the
-    walk) are at that point's surveyed position (``known_xy``, 1-sigma ``KNOWN_SIGMA_M``): a few of them pin the
-    weak direction that a walk alone leaves. Warnings are prefixed with the tag. Raises :class:`UwbError` for an
-    anchor the site lacks, a point it lacks, 3D anchors without a tag height, or an empty log.
+    of the raw ranges, as Eq. 5 applies them (before the horizontal reduction). Epochs with a ``point`` label (a
+    reference-point session joined to the walk) are at that point's surveyed position (``known_xy``, 1-sigma
+    ``KNOWN_SIGMA_M``): a few of them pin the weak direction that a walk alone leaves. Warnings are prefixed
+    with the tag. Raises :class:`UwbError` for an anchor the site lacks, a point it lacks, 3D anchors without
+    a tag height, or an empty log.
     """
     _check_walk(table, site, source)
     ids = site.anchor_ids

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import TYPE_CHECKING, Any, Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -185,7 +186,7 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
 
 
 def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float,
-              preset: str = "paper") -> "Scenario":
+              preset: str = "paper") -> Scenario:
     from uwbcli.simulate import scenario_preset
 
     return scenario_preset(preset, seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise,
@@ -194,9 +195,9 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
 
 def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
-            channel_truth_path: str | None, tag_height: float | None, tuning: "Tuning", repeat: int, seed: int,
+            channel_truth_path: str | None, tag_height: float | None, tuning: Tuning, repeat: int, seed: int,
             duration: float, rate: float, noise: float | None, nlos_rate: float,
-            smooth: bool = False, preset: str = "paper", scoring: str = "ok") -> "BenchResult":
+            smooth: bool = False, preset: str = "paper", scoring: str = "ok") -> BenchResult:
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
 
@@ -230,7 +231,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
                      repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)  # type: ignore[arg-type]
 
 
-def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
+def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
             plot_dir: str | None, table_to_stderr: bool) -> int:
     from uwbcli.bench import report
 
@@ -249,7 +250,7 @@ def _finish(result: "BenchResult", gates: list[tuple[str, float]], json_path: st
     return _gate(report.gate_failures(result, gates))
 
 
-def _caption(result: "BenchResult", tol: str) -> str:
+def _caption(result: BenchResult, tol: str) -> str:
     """The table's footnote: what was scored, how the bound was averaged, the fixes without a finite bound."""
     from uwbcli.bench.stats import Stat
 
@@ -270,7 +271,7 @@ def _gate(failures: list[str]) -> int:
     return 3 if failures else 0
 
 
-def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: "Tuning", runs: int, seed: int,
+def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Tuning, runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False,
                  preset: str = "paper", scoring: str = "ok") -> int:

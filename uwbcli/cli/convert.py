@@ -23,8 +23,7 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
       uwb convert walk.mcap -o walk.csv
       awk -F, 'NR==1 || $3 < 5' walk.csv | uwb convert - -o near-A0.mcap
     """
-    from uwbcli.io.rangelog import (RangeLogInfo, csv_anchor_columns, read_range_log, require_epochs,
-                                    write_range_log)
+    from uwbcli.io.rangelog import RangeLogInfo, csv_anchor_columns, read_range_log, require_epochs, write_range_log
     from uwbcli.io.site import read_site
 
     out_format = choose_format(output, fmt, default="csv")

@@ -111,7 +111,7 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
         raise UwbError("refusing to write a binary MCAP to the terminal: pass -o FILE or pipe it to a command")
 
     from uwbcli.io.rangelog import McapRangeLogWriter
-    from uwbcli.record import RecordOptions, Recorder, open_capture, open_port
+    from uwbcli.record import Recorder, RecordOptions, open_capture, open_port
     from uwbcli.record.output import open_record_output
 
     options = RecordOptions(point=point, tag=tag, duration=duration, count=count)

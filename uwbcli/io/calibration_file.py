@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from uwbcli.model import FORMAT, MODEL_TEXT, CalibrationTable, ChannelCalibration, ErrorStats
 from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
+from uwbcli.model import FORMAT, MODEL_TEXT, CalibrationTable, ChannelCalibration, ErrorStats
 
 _CHANNEL_KEYS = {"tag", "anchor", "scale_factor_error", "bias_m", "samples", "points", "before", "after"}
 

@@ -13,8 +13,9 @@ import json
 import struct
 import time
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO, Iterator
+from typing import Any, BinaryIO
 
 from uwbcli import __version__
 from uwbcli.errors import UwbError

@@ -12,9 +12,10 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, BinaryIO, Iterable, Iterator, Literal, Sequence
+from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages

@@ -36,7 +36,8 @@ def parse_site(doc: Any, source: str) -> Site:
     unknown = sorted(set(doc) - KNOWN_KEYS)
     if unknown:
         raise UwbError(
-            f"unknown key {unknown[0]!r} (known: anchors, reference_points, tag_height, {', '.join(sorted(TEXT_KEYS))})",
+            f"unknown key {unknown[0]!r} "
+            f"(known: anchors, reference_points, tag_height, {', '.join(sorted(TEXT_KEYS))})",
             source=source,
         )
     anchors_doc = doc.get("anchors")

@@ -6,8 +6,9 @@ import io
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import IO, BinaryIO, Iterator
+from typing import IO, BinaryIO
 
 from uwbcli.errors import UwbError
 

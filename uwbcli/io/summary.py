@@ -3,7 +3,8 @@ what the reader found besides epochs (format, other MCAP topics, metadata, trunc
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 from uwbcli.io.rangelog import RangeLogInfo
 from uwbcli.io.timecheck import TimeCheck, epoch_seq

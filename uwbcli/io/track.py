@@ -15,12 +15,13 @@ import io
 import math
 import operator
 import time
-from typing import IO, Any, BinaryIO, Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from typing import IO, Any, BinaryIO
 
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.rangelog import format_number
-from uwbcli.io.schemas import (TOPIC_ANCHORS, TOPIC_POSE, TOPIC_TRACK, TRACK_SCHEMA_NAME, foxglove_time)
+from uwbcli.io.schemas import TOPIC_ANCHORS, TOPIC_POSE, TOPIC_TRACK, TRACK_SCHEMA_NAME, foxglove_time
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterator, Sequence
+from typing import TYPE_CHECKING
 
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import format_number, parse_number
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
     import numpy as np
 
 
-def write_truth_csv(path: str, t: "np.ndarray", xyz: "np.ndarray", tags: Sequence[str] | None = None) -> None:
+def write_truth_csv(path: str, t: np.ndarray, xyz: np.ndarray, tags: Sequence[str] | None = None) -> None:
     """Write a trajectory: one row per sample; a tag column when ``tags`` is given; z when xyz has 3 columns."""
     dim = xyz.shape[1]
     header = ["t"] + (["tag"] if tags is not None else []) + ["x", "y", "z"][:dim]
@@ -35,7 +36,7 @@ def write_truth_csv(path: str, t: "np.ndarray", xyz: "np.ndarray", tags: Sequenc
             writer.writerow(row)
 
 
-def write_path_csv(path: str, xy: "np.ndarray") -> None:
+def write_path_csv(path: str, xy: np.ndarray) -> None:
     """Write a reference path: an ``x,y`` polyline, one vertex per row."""
     with open_text_output(path) as out:
         writer = csv.writer(out, lineterminator="\n")
@@ -59,7 +60,7 @@ class TruthTrajectory:
     """
 
     source: str
-    tracks: dict[str | None, tuple["np.ndarray", "np.ndarray"]]  # tag -> (t (n,), xyz (n, dim))
+    tracks: dict[str | None, tuple[np.ndarray, np.ndarray]]  # tag -> (t (n,), xyz (n, dim))
     dim: int
     rows: int
     notes: list[str] = field(default_factory=list)
@@ -159,7 +160,7 @@ def read_truth_csv(path: str) -> TruthTrajectory:
     return TruthTrajectory(source=source, tracks=tracks, dim=len(names), rows=count, notes=notes)
 
 
-def read_path_csv(path: str) -> "np.ndarray":
+def read_path_csv(path: str) -> np.ndarray:
     """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 vertices; (k, 2)."""
     import numpy as np
 

@@ -3,8 +3,14 @@ calibration tables (Eq. 2 and 5) and tracks. ``uwbcli.io`` reads and writes them
 only arrays (anchor coordinates, ranges with NaN for "no range").
 """
 
-from uwbcli.model.calibration import (FORMAT, MODEL_TEXT, CalibrationApplier, CalibrationTable, ChannelCalibration,
-                                      ErrorStats)
+from uwbcli.model.calibration import (
+                                      FORMAT,
+                                      MODEL_TEXT,
+                                      CalibrationApplier,
+                                      CalibrationTable,
+                                      ChannelCalibration,
+                                      ErrorStats,
+)
 from uwbcli.model.ranges import Epoch, RangeTable, horizontal_ranges
 from uwbcli.model.site import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track

@@ -6,8 +6,9 @@ Fitting it is the calibrate stage's (``uwbcli.calibration``); reading and writin
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import numpy as np
@@ -38,7 +39,7 @@ class ChannelCalibration:
     after: ErrorStats | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # e.g. standard errors, robust-fit details
 
-    def compensate(self, measured: "np.ndarray | float") -> "np.ndarray | float":
+    def compensate(self, measured: np.ndarray | float) -> np.ndarray | float:
         """Eq. (5): (measured - B) / (1 + dSF)."""
         return (measured - self.bias_m) / (1.0 + self.scale_factor_error)
 
@@ -70,11 +71,11 @@ class CalibrationApplier:
 
         self.table = table
         self.anchors = list(anchors)
-        self._cache: dict[str, tuple["np.ndarray", "np.ndarray", list[str]]] = {}
+        self._cache: dict[str, tuple[np.ndarray, np.ndarray, list[str]]] = {}
         self.missing: list[tuple[str, str]] = []
         self._np = np
 
-    def _coefficients(self, tag: str) -> tuple["np.ndarray", "np.ndarray", list[str]]:
+    def _coefficients(self, tag: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
         np = self._np
         hit = self._cache.get(tag)
         if hit is None:
@@ -93,7 +94,7 @@ class CalibrationApplier:
             self.missing.extend((tag, a) for a in missing)
         return hit
 
-    def apply(self, tag: str, ranges: "np.ndarray") -> "np.ndarray":
+    def apply(self, tag: str, ranges: np.ndarray) -> np.ndarray:
         """Compensate one epoch (m,) or many epochs (n, m) of one tag; NaN stays NaN.
 
         A range shorter than its channel's bias (the tag within ~B of the anchor) would come out negative:
@@ -102,7 +103,7 @@ class CalibrationApplier:
         bias, scale, _ = self._coefficients(tag)
         return self._np.maximum((ranges - bias) / scale, 0.0)  # Eq. (5); maximum keeps NaN
 
-    def apply_table(self, table: "RangeTable") -> "RangeTable":
+    def apply_table(self, table: RangeTable) -> RangeTable:
         """A copy of a whole range table with Eq. (5) applied to every epoch, tag by tag."""
         from uwbcli.model.ranges import RangeTable
 

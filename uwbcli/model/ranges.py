@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # numpy is imported lazily so that `uwb --help` stays fast
     import numpy as np
@@ -39,7 +40,7 @@ class Epoch:
         return msg
 
     @classmethod
-    def from_message(cls, msg: Mapping[str, Any], log_time_ns: int | None = None) -> "Epoch":
+    def from_message(cls, msg: Mapping[str, Any], log_time_ns: int | None = None) -> Epoch:
         return cls(
             t=float(msg["t"]),
             tag=str(msg["tag"]),
@@ -58,17 +59,17 @@ class RangeTable:
     ``tags`` and ``points`` are per-epoch strings (points None where unlabelled). Epochs keep file order.
     """
 
-    t: "np.ndarray"
+    t: np.ndarray
     tags: list[str]
     anchors: list[str]
-    ranges: "np.ndarray"
+    ranges: np.ndarray
     points: list[str | None]
 
     def __len__(self) -> int:
         return len(self.tags)
 
     @classmethod
-    def from_epochs(cls, epochs: Iterable[Epoch], anchors: Iterable[str] | None = None) -> "RangeTable":
+    def from_epochs(cls, epochs: Iterable[Epoch], anchors: Iterable[str] | None = None) -> RangeTable:
         """Collect epochs; the anchor columns are ``anchors`` or every anchor seen, in first-seen order."""
         import numpy as np
 
@@ -108,7 +109,7 @@ class RangeTable:
         """Tags in first-seen order."""
         return list(dict.fromkeys(self.tags))
 
-    def select_tag(self, tag: str) -> "RangeTable":
+    def select_tag(self, tag: str) -> RangeTable:
         import numpy as np
 
         idx = np.array([i for i, g in enumerate(self.tags) if g == tag], dtype=int)
@@ -121,7 +122,7 @@ class RangeTable:
         )
 
 
-def horizontal_ranges(ranges: "np.ndarray", anchor_z: "np.ndarray", tag_height: float) -> "np.ndarray":
+def horizontal_ranges(ranges: np.ndarray, anchor_z: np.ndarray, tag_height: float) -> np.ndarray:
     """3D ranges to horizontal ones: sqrt(max(r^2 - (z_a - h)^2, 0)); NaN stays NaN."""
     import numpy as np
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.errors import UwbError
 
@@ -29,14 +30,14 @@ class Site:
         """2 or 3: the dimension of every anchor coordinate."""
         return len(next(iter(self.anchors.values())))
 
-    def anchor_array(self, ids: Iterable[str] | None = None) -> "np.ndarray":
+    def anchor_array(self, ids: Iterable[str] | None = None) -> np.ndarray:
         """Anchor coordinates as an (m, dim) array, in the order of ``ids`` (default: site order)."""
         import numpy as np
 
         ids = self.anchor_ids if ids is None else list(ids)
         return np.array([self.anchors[a] for a in ids], dtype=float)
 
-    def anchor_xy(self, ids: Iterable[str] | None = None) -> "np.ndarray":
+    def anchor_xy(self, ids: Iterable[str] | None = None) -> np.ndarray:
         """Horizontal anchor coordinates, (m, 2)."""
         return self.anchor_array(ids)[:, :2]
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 TEXT_COLUMNS = ("tag", "status")
 
@@ -24,7 +25,7 @@ class Track:
             yield {c: self.data[c][i] for c in self.columns}
 
     @classmethod
-    def from_rows(cls, columns: list[str], rows: Iterable[dict[str, Any]]) -> "Track":
+    def from_rows(cls, columns: list[str], rows: Iterable[dict[str, Any]]) -> Track:
         import numpy as np
 
         lists: dict[str, list] = {c: [] for c in columns}

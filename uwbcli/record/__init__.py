@@ -22,10 +22,20 @@ pipe sees epochs live. When a port disappears it reopens it with backoff (0.5 s 
 stopped, and records the gap. The library never prints: status goes to an ``on_status`` callback.
 """
 
-from uwbcli.record.inputs import (BOARD_IDS, FormatChoice, PortInfo, RecordInput, board_guess,
-                                  detect_capture_format, list_serial_ports, open_capture, open_port, parse_date,
-                                  parse_start)
-from uwbcli.record.session import METADATA_NAME, NOTICE_NAME, RecordOptions, Recorder
+from uwbcli.record.inputs import (
+                                  BOARD_IDS,
+                                  FormatChoice,
+                                  PortInfo,
+                                  RecordInput,
+                                  board_guess,
+                                  detect_capture_format,
+                                  list_serial_ports,
+                                  open_capture,
+                                  open_port,
+                                  parse_date,
+                                  parse_start,
+)
+from uwbcli.record.session import METADATA_NAME, NOTICE_NAME, Recorder, RecordOptions
 from uwbcli.record.sources import ByteSource, SerialSource, SourceLost, StreamSource
 from uwbcli.record.stats import RateMeter, RecordStats, Status, StopReason
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, BinaryIO, Callable, Iterable
+from typing import Any, BinaryIO
 
 from uwbcli.io.devices import AnchorRanges, DeviceLine, LineParser, Record, TagRanges
 from uwbcli.io.devices.records import WARNING

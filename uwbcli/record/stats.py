@@ -114,7 +114,8 @@ class RecordStats:
 
     def metadata(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """The ``uwb.record`` metadata record: flat keys (MCAP metadata is string to string)."""
-        iso = lambda t: dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat(timespec="milliseconds")
+        def iso(t):
+            return dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat(timespec="milliseconds")
         meta: dict[str, Any] = {
             "uwb_version": __version__,
             "source": self.source,

@@ -7,10 +7,18 @@ propagation), :mod:`.passes` (the steps), :mod:`.result` (the verdict), :mod:`.e
 """
 
 from uwbcli.algorithms.selfcal.estimator import SelfCal, SelfCalWarning, self_calibrate, verdict_warnings
-from uwbcli.algorithms.selfcal.options import (BIAS_CORRECTIONS, CHANNEL_FIT_ACCEL_PSD, KNOWN_SIGMA_M, SOLVERS,
-                                               BiasCorrection, SelfCalOptions, Solver)
+from uwbcli.algorithms.selfcal.options import (
+                                               BIAS_CORRECTIONS,
+                                               CHANNEL_FIT_ACCEL_PSD,
+                                               KNOWN_SIGMA_M,
+                                               SOLVERS,
+                                               BiasCorrection,
+                                               SelfCalOptions,
+                                               Solver,
+)
 from uwbcli.algorithms.selfcal.problem import correlation_samples
 from uwbcli.algorithms.selfcal.result import SelfCalResult
 
-__all__ = ["SelfCal", "SelfCalWarning", "verdict_warnings", "SelfCalOptions", "SelfCalResult", "self_calibrate", "correlation_samples",
+__all__ = ["SelfCal", "SelfCalWarning", "verdict_warnings", "SelfCalOptions", "SelfCalResult", "self_calibrate",
+           "correlation_samples",
            "CHANNEL_FIT_ACCEL_PSD", "KNOWN_SIGMA_M", "SOLVERS", "BIAS_CORRECTIONS", "Solver", "BiasCorrection"]

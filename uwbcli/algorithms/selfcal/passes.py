@@ -13,11 +13,23 @@ import numpy as np
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.selfcal.covariance import channel_noise, position_covariance, propagate_noise
-from uwbcli.algorithms.selfcal.options import (CHANNEL_FIT_ACCEL_PSD, CHANNEL_PIN_SIGMA, CORR_MIN_SAMPLES,
-                                               EXTENT_PERCENTILE, INIT_FIX_SIGMA, MIN_CHANNEL_RANGES, MIN_EXTENT_M,
-                                               MIN_SOLVABLE_SHARE, MOTION_MOVING, MOTION_STATIC, MOTION_STRAIGHT,
-                                               NOISE_DRAWS, STRAIGHT_MIN_WIDTH_M, STRAIGHT_MIN_WIDTH_SHARE,
-                                               SelfCalOptions)
+from uwbcli.algorithms.selfcal.options import (
+    CHANNEL_FIT_ACCEL_PSD,
+    CHANNEL_PIN_SIGMA,
+    CORR_MIN_SAMPLES,
+    EXTENT_PERCENTILE,
+    INIT_FIX_SIGMA,
+    MIN_CHANNEL_RANGES,
+    MIN_EXTENT_M,
+    MIN_SOLVABLE_SHARE,
+    MOTION_MOVING,
+    MOTION_STATIC,
+    MOTION_STRAIGHT,
+    NOISE_DRAWS,
+    STRAIGHT_MIN_WIDTH_M,
+    STRAIGHT_MIN_WIDTH_SHARE,
+    SelfCalOptions,
+)
 from uwbcli.algorithms.selfcal.problem import Problem, correlation_samples, initial_guess, smooth_states
 from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, Solution, fit
 from uwbcli.errors import UwbError

@@ -124,7 +124,7 @@ class Problem:
         return np.concatenate([rng, self.motion @ z, self.known_w * z[self._known_cols] - self.known_target,
                                self.prior_w * (z[self.ns:] - self.prior_mean)])
 
-    def jacobian(self, z: np.ndarray) -> "csr_matrix":
+    def jacobian(self, z: np.ndarray) -> csr_matrix:
         from scipy import sparse
 
         dx, dy, d, _, scale = self.geometry(z)
@@ -199,7 +199,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
     return p, bias, good
 
 
-def smooth_states(motion: "csr_matrix", p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
+def smooth_states(motion: csr_matrix, p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
     """States [x, y, vx, vy] (n, 4) that best fit fixes p (where ``good``, 1-sigma ``sigma_p``) under the
     motion rows: one sparse linear least-squares solve (what an RTS smoother of the fixes would give)."""
     from scipy import sparse

@@ -11,10 +11,21 @@ from uwbcli.algorithms.base import STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_PRED
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.integrity import STATUS_SUSPECT, consistent, plausible, site_box
 from uwbcli.algorithms.robust import Loss
-from uwbcli.algorithms.selfcal.options import (BIAS_STD_WARN_M, KNOWN_DISAGREE_SIGMAS, MAX_PLAUSIBLE_SCALE,
-                                               MAX_POSITION_SIGMA_M, MIN_DISTANCE_SPREAD_M, MIN_DURATION_S,
-                                               MIN_EXTENT_M, MOTION_MOVING, MOTION_STATIC, REJECT_SIGMA,
-                                               REJECTED_SHARE_WARN, SCALE_STD_WARN, SelfCalOptions)
+from uwbcli.algorithms.selfcal.options import (
+    BIAS_STD_WARN_M,
+    KNOWN_DISAGREE_SIGMAS,
+    MAX_PLAUSIBLE_SCALE,
+    MAX_POSITION_SIGMA_M,
+    MIN_DISTANCE_SPREAD_M,
+    MIN_DURATION_S,
+    MIN_EXTENT_M,
+    MOTION_MOVING,
+    MOTION_STATIC,
+    REJECT_SIGMA,
+    REJECTED_SHARE_WARN,
+    SCALE_STD_WARN,
+    SelfCalOptions,
+)
 from uwbcli.algorithms.selfcal.passes import ChannelPass, TrackPass, Walk
 from uwbcli.algorithms.selfcal.problem import Problem
 

@@ -39,7 +39,7 @@ class NormalSolver:
     ``scipy.linalg.cholesky_banded``) solves A [B, g_s] in O(n), then the channel step comes from the small
     Schur complement ``C - B^T A^-1 B``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
 
-    def __init__(self, prob: Problem, H: "csr_matrix") -> None:
+    def __init__(self, prob: Problem, H: csr_matrix) -> None:
         ns = prob.ns
         A = H[:ns, :ns]
         Ac = A.tocoo()

@@ -85,7 +85,8 @@ def make_parser(fmt: DeviceFormat, **options: Any) -> LineParser:
 
 
 __all__ = [
-    "AnchorRanges", "DeviceFormat", "DeviceLine", "Dwm1001Parser", "FORMAT_NAMES", "LineFramer", "LineParser", "PARSERS",
+    "AnchorRanges", "DeviceFormat", "DeviceLine", "Dwm1001Parser", "FORMAT_NAMES", "LineFramer", "LineParser",
+    "PARSERS",
     "Record", "ReportKind", "RtlsLogParser", "SeqTracker", "TagRanges", "Trek1000Parser", "date_from_filename",
     "detect_format", "format_report", "make_parser", "zero_epoch_hint", "FORMAT_LABELS",
 ]

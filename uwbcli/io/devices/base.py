@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from typing import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from uwbcli.io.devices.framing import MAX_LINE, LineFramer, decode_line
 from uwbcli.io.devices.records import WARNING, DeviceLine, Record

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 from uwbcli.io.devices.base import LineParser
 from uwbcli.io.devices.records import INFO, DeviceLine, Record, TagRanges

@@ -7,7 +7,7 @@ and handed on (counted as ``overlong``) so garbage cannot grow the buffer withou
 
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 MAX_LINE = 4096
 

@@ -61,4 +61,4 @@ class DeviceLine:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-Record = Union[TagRanges, AnchorRanges, DeviceLine]
+Record = Union[TagRanges, AnchorRanges, DeviceLine]  # noqa: UP007 (a runtime alias: X | Y needs 3.10 types)

@@ -19,8 +19,9 @@ import calendar
 import datetime as dt
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any, Iterator
+from typing import Any
 
 from uwbcli.io.devices.base import LineParser, SeqTracker
 from uwbcli.io.devices.records import INFO, AnchorRanges, DeviceLine, Record, TagRanges

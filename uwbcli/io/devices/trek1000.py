@@ -25,8 +25,9 @@ DISCOVERY builds with 2-digit tag ids, a trailing space or extra field after ``c
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterator, Literal, Sequence
+from typing import Any, Literal
 
 from uwbcli.io.devices.base import LineParser, SeqTracker
 from uwbcli.io.devices.records import INFO, WARNING, AnchorRanges, DeviceLine, Record, TagRanges
