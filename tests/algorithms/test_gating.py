@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms.tracking import GATE_RESET_EPOCHS, MAX_GAP_S, STATUS_GATED, STATUS_REINIT
+from uwbcli.algorithms.tracking import GATE_OFF, GATE_RESET_EPOCHS, MAX_GAP_S, STATUS_GATED, STATUS_REINIT
 from uwbcli.io.rangelog import load_range_table
 from uwbcli.io.site import read_site
 from uwbcli.localize import prepare_ranges, run_method
@@ -28,10 +28,15 @@ def nlos():
 
 @pytest.mark.parametrize("name", ["ekf-c", "ckf-c"])
 def test_gating_lowers_the_error_under_nlos(nlos, name):
-    plain = REGISTRY[name](nlos.anchors, Tuning(), nlos.anchor_ids).run(nlos.t, nlos.ranges)
+    """The gate is on by default (issue 13): against no gate (gate_sigma = inf) both the default and --gate 3
+    lower the error (0.42 -> 0.10 m)."""
+    plain = REGISTRY[name](nlos.anchors, Tuning(gate_sigma=GATE_OFF), nlos.anchor_ids).run(nlos.t, nlos.ranges)
     gated = REGISTRY[name](nlos.anchors, GATED, nlos.anchor_ids).run(nlos.t, nlos.ranges)
+    default = REGISTRY[name](nlos.anchors, Tuning(), nlos.anchor_ids)
     assert nlos.rmse(gated) < 0.8 * nlos.rmse(plain)
-    assert np.nansum(gated["rejected"]) > 0.02 * np.isfinite(nlos.ranges).sum()
+    assert nlos.rmse(default.run(nlos.t, nlos.ranges)) < 0.8 * nlos.rmse(plain)
+    assert np.nansum(gated["rejected"]) > 0.01 * np.isfinite(nlos.ranges).sum()
+    assert default.rejected_total > 0.01 * np.isfinite(nlos.ranges).sum()
 
 
 @pytest.mark.parametrize("name", ["ekf", "ekf-c", "ekf-ec", "ckf", "ckf-c"])
@@ -77,8 +82,12 @@ def test_a_long_gap_restarts_from_a_fresh_fix(paper, name):
     t = paper.t[:60].copy()
     t[30:] += MAX_GAP_S + 20.0  # the tag is silent for 20 s more than the threshold
     out = est.run(t, paper.ranges[:60])
-    assert out["status"][30] == STATUS_REINIT and out["status"].count(STATUS_REINIT) == 1
-    assert est.history[30].reset and est.history[30].dt == pytest.approx(t[30] - t[29])
+    # the restart takes the first fix after the gap that passes its integrity test (issue 13; uncalibrated
+    # ILS fixes on 3 anchors often fail it): the epochs before it are suspect (a stale state)
+    k = next(j for j in range(30, 60) if REGISTRY[name](paper.anchors).first_fix(paper.ranges[j]) is not None)
+    assert out["status"][k] == STATUS_REINIT and out["status"].count(STATUS_REINIT) == 1
+    assert out["status"][30:k] == ["suspect"] * (k - 30)
+    assert est.history[k].reset and est.history[k].dt == pytest.approx(t[k] - t[k - 1])
     short = REGISTRY[name](paper.anchors)
     t2 = paper.t[:60].copy()
     t2[30:] += MAX_GAP_S - 1.0

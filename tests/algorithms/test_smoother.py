@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+
+from uwbcli.algorithms.tracking import GATE_OFF
 import pytest
 
 from uwbcli.algorithms import Tuning
@@ -22,7 +24,7 @@ def linear_measurement(X, idx):
 def _linear_filter(seed=1, n=25, reset_at=None):
     """A CKF-C on a linear measurement model (then exactly a linear KF), with gaps and missing values."""
     rng = np.random.default_rng(seed)
-    tn = Tuning(range_sigma_m=0.2, accel_psd=0.3, bias_walk=0.01)
+    tn = Tuning(range_sigma_m=0.2, accel_psd=0.3, bias_walk=0.01, gate_sigma=GATE_OFF)  # a linear KF: no gate
     f = CKFC(np.zeros((3, 2)), tn, measurement=linear_measurement)
     m0 = np.array([1.0, 0.2, -0.5, 0.1, 0.3])
     P0 = np.diag([0.5, 1.0, 0.4, 1.0, 0.25])

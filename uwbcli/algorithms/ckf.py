@@ -26,7 +26,7 @@ import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.cv_model import cv_predict
-from uwbcli.algorithms.ekf import gate
+from uwbcli.algorithms.ekf import consistent, gate, learn
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import chol_lower, dot, spd_solve
 from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
@@ -48,14 +48,16 @@ def cubature_points(x: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 
 @njit
-def point_ranges(X: np.ndarray, ax: np.ndarray, ay: np.ndarray, bias_col: np.ndarray) -> np.ndarray:
-    """Z_i = h(X_i) (Eq. 30, 31 with the bias): (2n, m), the range of every point to every anchor."""
+def point_ranges(X: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray, bias_col: np.ndarray
+                 ) -> np.ndarray:
+    """Z_i = h(X_i) (Eq. 2, 30, 31 with the bias): (2n, m), the slant range of every point to every anchor
+    (az2[i]: anchor i's squared height above the tag, 0 on a 2D site)."""
     Z = np.empty((X.shape[0], len(ax)))
     for k in range(X.shape[0]):
         for i in range(len(ax)):
             dx = X[k, 0] - ax[i]
             dy = X[k, 2] - ay[i]
-            Z[k, i] = math.sqrt(dx * dx + dy * dy)
+            Z[k, i] = math.sqrt(dx * dx + dy * dy + az2[i])
             if bias_col[i] >= 0:
                 Z[k, i] += X[k, bias_col[i]]
     return Z
@@ -76,31 +78,34 @@ def cubature_moments(x: np.ndarray, X: np.ndarray, Z: np.ndarray, r2: float
 
 @njit
 def cubature_update(x: np.ndarray, P: np.ndarray, X: np.ndarray, Z: np.ndarray, z: np.ndarray, r2: float,
-                    gate2: float) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """The measurement update with the ranges z (NaN: none): (x, P, used, rejected)."""
+                    gate2: float, stats: np.ndarray, chi2: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int, int]:
+    """The measurement update with the ranges z (NaN: none): (x, P, used, rejected, consistent); the gate
+    and the consistency test as the EKF's (:func:`~uwbcli.algorithms.ekf.gate`), on P_zz."""
     z_hat, Pzz, Pxz = cubature_moments(x, X, Z, r2)
     y = z - z_hat
-    kept, rejected = gate(z, y, Pzz, gate2)
+    kept, rejected = gate(z, y, Pzz, gate2, stats)
     if len(kept) == 0:
-        return x, P, 0, rejected
+        return x, P, 0, rejected, 1
+    ok = consistent(y, Pzz, kept, stats, chi2)
+    learn(y, Pzz, kept, stats)
     if len(kept) < len(z):  # the rows and columns of the ranges kept
         y, Pzz, Pxz = y[kept], Pzz[kept][:, kept], Pxz[:, kept]
     K = spd_solve(Pzz, Pxz.T).T  # Eq. 29: K = P_xz P_zz^-1
     x = x + dot(K, y)  # Eq. 30: x = x^- + K (z - z^)
     P = P - dot(dot(K, Pzz), K.T)  # Eq. 30: P = P^- - K P_zz K^T
-    return x, (P + P.T) / 2, len(kept), rejected
+    return x, (P + P.T) / 2, len(kept), rejected, ok
 
 
 @njit
 def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
-    """One epoch on the range model: (x^-, P^-, x, P, used, rejected). Eq. 27, then Eq. 28-30 (31).
-    model: (anchor x, anchor y, bias column per anchor, accel_psd, bias_walk, R = sigma^2, gate K^2)."""
-    ax, ay, bias_col, accel_psd, bias_walk, r2, gate2 = model
+    """One epoch on the range model: (x^-, P^-, x, P, used, rejected, consistent). Eq. 27, then Eq. 28-30
+    (31). model: see :data:`~uwbcli.algorithms.epochs.Model`."""
+    ax, ay, az2, bias_col, accel_psd, bias_walk, r2, gate2, stats, chi2 = model
     x_prior, P_prior = cv_predict(x, P, dt, accel_psd, bias_walk)
     X = cubature_points(x_prior, P_prior)
-    Z = point_ranges(X, ax, ay, bias_col)
-    x, P, used, rejected = cubature_update(x_prior, P_prior, X, Z, z, r2, gate2)
-    return x_prior, P_prior, x, P, used, rejected
+    Z = point_ranges(X, ax, ay, az2, bias_col)
+    x, P, used, rejected, ok = cubature_update(x_prior, P_prior, X, Z, z, r2, gate2, stats, chi2)
+    return x_prior, P_prior, x, P, used, rejected, ok
 
 
 @njit
@@ -108,7 +113,7 @@ def ckf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P:
               model: Model, limits: Limits, out: Rows) -> int:
     """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ckf_epoch` (the same loop, compiled)."""
     while k < len(t):
-        dt, now = epoch_time(t[k], clock)
+        dt, now = epoch_time(t[k], clock, limits[3])
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
             break
         settle(k, ckf_epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
@@ -125,6 +130,9 @@ class CKF(TrackingFilter):
                  measurement: Measurement | None = None, anchor_dz: np.ndarray | None = None) -> None:
         super().__init__(anchors, tuning, anchor_ids, anchor_dz)
         self.measurement: Measurement | None = measurement
+        if measurement is not None:  # not the range model: the state is not a position on the site
+            inf = math.inf
+            self._limits = self._limits[:4] + (-inf, inf, -inf, inf, inf)
 
     def _points_and_predictions(self, x: np.ndarray, P: np.ndarray, z: np.ndarray
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -141,7 +149,8 @@ class CKF(TrackingFilter):
             return ckf_epoch(x, P, dt, z, model)
         x_prior, P_prior = cv_predict(x, P, dt, self._q, self._w)
         X, Z = self._points_and_predictions(x_prior, P_prior, z)
-        return (x_prior, P_prior) + cubature_update(x_prior, P_prior, X, Z, z, self.r2, self._gate2)
+        return (x_prior, P_prior) + cubature_update(x_prior, P_prior, X, Z, z, self.r2, self._gate2, self._stats,
+                                                    self._chi2)
 
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         if self.measurement is not None:  # a Python h: the same loop in Python
@@ -151,12 +160,12 @@ class CKF(TrackingFilter):
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.measurement is None:
             X = cubature_points(x, P)
-            Z = point_ranges(X, self._ax, self._ay, self._bias_col)
+            Z = point_ranges(X, self._ax, self._ay, self._az2, self._bias_col)
         else:
             X, Z = self._points_and_predictions(x, P, z)
         z_hat, Pzz, _ = cubature_moments(x, X, Z, self.r2)
         y = z - z_hat
-        kept, _ = gate(z, y, Pzz, self._gate2)
+        kept, _ = gate(z, y, Pzz, self._gate2, self._stats)
         return y[kept], Pzz[np.ix_(kept, kept)]
 
 

@@ -14,30 +14,40 @@ from typing import Callable
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING
+from uwbcli.algorithms.integrity import STATUS_SUSPECT  # a fix that failed its integrity test
 from uwbcli.algorithms.jit import njit
 
 STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
-STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (after a gap, or a diverged, gated filter)
-EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int]  # x^-, P^-, x, P, used, rejected
-# what the epoch kernels take: anchor x, anchor y, bias column per anchor (-1: none), accel_psd, bias_walk,
-# R = sigma^2, the gate K^2 (inf: none)
-Model = tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, float]
-Limits = tuple[float, float, float]  # max_gap_s, gate_reset_epochs, gate_reset_s
+STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (after a gap, a time jump, a diverged or implausible state)
+EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int, int]  # x^-, P^-, x, P, used,
+# rejected, consistent (1: the ranges used pass the chi-square test on their innovations, or none was used)
+# What the epoch kernels take: anchor x, anchor y, each anchor's squared height above the tag (0: 2D), bias column
+# per anchor (-1: none), accel_psd, bias_walk, R = sigma^2, the gate K^2 (inf: none), the gate's running
+# per-channel statistics (2, m) (row 0: robust centre of the innovations, row 1: their mean absolute
+# deviation about it; the kernels update it in place), the chi-square thresholds by degrees of freedom (m + 1,)
+Model = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float, float, np.ndarray, np.ndarray]
+# max_gap_s, gate_reset_epochs, gate_reset_s, max_back_s, then the plausible state: x_min, x_max, y_min, y_max
+# (integrity.site_box) and max |bias| (m)
+Limits = tuple[float, float, float, float, float, float, float, float, float]
 Rows = tuple[np.ndarray, ...]  # per epoch: status code, rejected, dt, x^-, P^-, x, P
 # The filter's clock, one float64 array the kernels keep up to date: the filter time, the time of the last
-# measurement update, the epochs in a row with most ranges rejected and the time of the first of them, and
-# whether a restart is pending (1.0).
+# measurement update, the epochs in a row with most ranges rejected (or failing the consistency test) and the
+# time of the first of them, and whether a restart is pending (1.0).
 T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART = 0, 1, 2, 3, 4
 # Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
-OK, PREDICTED, GATED, REINIT, WAITING = 0, 1, 2, 3, 4
-STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING)
+OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
+STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING, STATUS_SUSPECT)
 
 
 @njit
-def epoch_time(t: float, clock: np.ndarray) -> tuple[float, float]:
-    """(dt, now): the time step to an epoch at t and the filter time after it (an out-of-order epoch does not
-    run time backwards: dt = 0)."""
+def epoch_time(t: float, clock: np.ndarray, max_back_s: float) -> tuple[float, float]:
+    """(dt, now): the time step to an epoch at t and the filter time after it. An out-of-order epoch (at most
+    max_back_s before the filter time) does not run time backwards: dt = 0. A jump back by more (a spliced
+    log) sets the clock to t and asks for a restart from a fresh fix."""
     if t < clock[T]:
+        if t < clock[T] - max_back_s:
+            clock[RESTART] = 1.0
+            return 0.0, t
         return 0.0, clock[T]
     return t - clock[T], t
 
@@ -56,22 +66,39 @@ def wants_fix(z: np.ndarray, now: float, clock: np.ndarray, max_gap_s: float) ->
 
 
 @njit
+def plausible_state(x: np.ndarray, x_min: float, x_max: float, y_min: float, y_max: float, max_bias: float
+                    ) -> bool:
+    """Whether a state is plausible: the position within the site's box (integrity.site_box) and every bias
+    state within max_bias (integrity.IntegrityLimits.max_bias_m)."""
+    if not (x_min <= x[0] <= x_max and y_min <= x[2] <= y_max):
+        return False
+    for i in range(4, len(x)):
+        if not abs(x[i]) <= max_bias:
+            return False
+    return True
+
+
+@njit
 def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
            limits: Limits, out: Rows) -> None:
     """Epoch k's filter result into the state (x, P, clock: the gating state machine) and row k of ``out``
     (status, rejected, dt, x^-, P^-, x, P)."""
-    x_prior, P_prior, x_post, P_post, used, rejected = result
-    _, gate_reset_epochs, gate_reset_s = limits
+    x_prior, P_prior, x_post, P_post, used, rejected, consistent = result
+    _, gate_reset_epochs, gate_reset_s, _, x_min, x_max, y_min, y_max, max_bias = limits
+    stale = clock[RESTART] != 0.0  # a fresh fix was wanted and failed: the state is not to be trusted
     clock[T] = now
     if used + rejected == 0:
         status = PREDICTED
     elif used:
-        status = OK
+        status = OK if consistent and not stale else SUSPECT
         clock[T_UPDATE] = now
     else:
         status = GATED  # every range rejected: predicted only
-    if rejected:
-        if 2 * rejected > used + rejected:  # most (or all) rejected: the filter may have lost the tag
+    if not plausible_state(x_post, x_min, x_max, y_min, y_max, max_bias):
+        status = SUSPECT if status != PREDICTED else status
+        clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
+    if rejected or not consistent:
+        if 2 * rejected > used + rejected or not consistent:  # most (or all) rejected, or inconsistent: lost?
             if clock[GATED_RUN] == 0:
                 clock[GATED_SINCE] = now
             clock[GATED_RUN] += 1
@@ -100,7 +127,7 @@ def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray
     until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
     (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
     while k < len(t):
-        dt, now = epoch_time(t[k], clock)
+        dt, now = epoch_time(t[k], clock, limits[3])
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
             break
         settle(k, epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)

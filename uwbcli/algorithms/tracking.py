@@ -53,19 +53,29 @@ import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, Estimator, Tuning
 from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
-from uwbcli.algorithms.epochs import (GATED_SINCE, OK, REINIT, RESTART, STATUS_GATED, STATUS_NAMES, STATUS_REINIT, T,
-                                     WAITING, EpochResult, Limits, Model, Rows, epoch_time, track_epochs)
+from uwbcli.algorithms.epochs import (GATED_SINCE, OK, REINIT, RESTART, STATUS_GATED, STATUS_NAMES, STATUS_REINIT,
+                                     STATUS_SUSPECT, T, WAITING, EpochResult, Limits, Model, Rows, epoch_time,
+                                     plausible_state, track_epochs)
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.ils import ils_solve
+from uwbcli.algorithms.integrity import chi2_threshold, consistent, site_box
 
-__all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "MAX_GAP_S", "GATE_RESET_EPOCHS",
-           "GATE_RESET_S"]
+__all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "STATUS_SUSPECT", "MAX_GAP_S",
+           "MAX_BACK_S", "GATE_RESET_EPOCHS", "GATE_RESET_S", "DEFAULT_GATE_SIGMA", "GATE_OFF"]
 
 BiasMode = Literal["none", "common", "each"]  # no bias, one common bias (-C), one per anchor (-EC)
 POS = (0, 2)  # indices of x and y in the state
 MAX_GAP_S = 5.0  # more than this since the last update: restart from the next solvable epoch
+MAX_BACK_S = 1.0  # an epoch more than this before the filter time is a time jump (spliced log): restart
 GATE_RESET_EPOCHS = 10  # more than this many all-rejected epochs in a row: restart
 GATE_RESET_S = 2.0  # or all-rejected for more than this long
+# The default innovation gate (Tuning.gate_sigma = None): K, in robust sigmas of each channel's innovations
+DEFAULT_GATE_SIGMA = 4.0
+GATE_OFF = math.inf  # Tuning.gate_sigma = GATE_OFF (``--gate inf``): no gate
+GATE_ALPHA = 0.02  # weight of one kept range in its channel's running centre and scale (~50 ranges, 5 s at 10 Hz)
+GATE_CLIP = 2.5  # an innovation enters those statistics clipped to this many sigmas (Huber)
+GATE_SCALE0_M = 0.3  # each channel's robust sigma before it has seen a range (m)
+MAD_TO_SIGMA = math.sqrt(math.pi / 2)  # sigma / mean absolute deviation of a normal distribution
 
 @dataclass
 class FilterStep:
@@ -87,6 +97,7 @@ class TrackingFilter(Estimator):
     ``_epochs``)."""
 
     family = "filter"
+    slant_ranges = True  # the range model is the slant range of Eq. 2 with each anchor's height above the tag
     bias_mode: ClassVar[BiasMode] = "none"
     max_gap_s: ClassVar[float] = MAX_GAP_S
     gate_reset_epochs: ClassVar[int] = GATE_RESET_EPOCHS
@@ -103,15 +114,27 @@ class TrackingFilter(Estimator):
                                   list(range(4, 4 + m)) if self.bias_mode == "each" else [-1] * m, dtype=np.int64)
         self._ax = np.ascontiguousarray(self.anchors[:, 0], dtype=float)
         self._ay = np.ascontiguousarray(self.anchors[:, 1], dtype=float)
+        self._az2 = np.ascontiguousarray(self.anchor_dz, dtype=float) ** 2  # 0 on a 2D site
         self.r2: float = float(self.tuning.range_sigma_m) ** 2
         self._q = float(self.tuning.accel_psd)
         self._w = float(self.tuning.bias_walk)
         gate = self.tuning.gate_sigma
-        self.gating = gate is not None
-        self._gate2 = float(gate) ** 2 if gate is not None else math.inf
-        # what the epoch kernels take: the model, and the limits of the restarts
-        self._model: Model = (self._ax, self._ay, self._bias_col, self._q, self._w, self.r2, self._gate2)
-        self._limits: Limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s))
+        # the gate is always on (DEFAULT_GATE_SIGMA) unless gate_sigma = inf; the rejected column comes with an
+        # explicit finite K (--gate K)
+        self.gate_sigma: float = DEFAULT_GATE_SIGMA if gate is None else float(gate)
+        self.gating = gate is not None and math.isfinite(float(gate))
+        self._gate2 = self.gate_sigma ** 2
+        # the gate's running per-channel statistics: robust centre and mean absolute deviation of the innovations
+        self._stats = np.zeros((2, m))
+        self._stats[1] = GATE_SCALE0_M / MAD_TO_SIGMA
+        limits = self.tuning.integrity
+        self._chi2 = np.array([chi2_threshold(d, limits.alpha) for d in range(m + 1)])
+        self.site_box = site_box(self.anchors, limits)
+        # what the epoch kernels take: the model, and the limits of the restarts and of a plausible state
+        self._model: Model = (self._ax, self._ay, self._az2, self._bias_col, self._q, self._w, self.r2, self._gate2,
+                              self._stats, self._chi2)
+        self._limits: Limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s),
+                                float(MAX_BACK_S), *self.site_box, float(limits.max_bias_m))
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
         self._clock = np.zeros(5)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART
@@ -227,10 +250,11 @@ class TrackingFilter(Estimator):
         return ["vx", "vy"] + self.bias_columns + ["sx", "sy"] + (["rejected"] if self.gating else []) + ["status"]
 
     def range_model(self, X: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """Predicted ranges to anchors ``idx`` for states X (k, dim_x): |p - a| (+ bias), Eq. 19/24/31."""
+        """Predicted ranges to anchors ``idx`` for states X (k, dim_x): the slant range
+        sqrt(|p - a|^2 + dz^2) (+ bias), Eq. 2, 19/24/31 (dz = 0 on a 2D site)."""
         dx = X[:, 0, None] - self._ax[idx]
         dy = X[:, 2, None] - self._ay[idx]
-        rho = np.sqrt(dx * dx + dy * dy)
+        rho = np.sqrt(dx * dx + dy * dy + self._az2[idx])
         cols = self._bias_col[idx]
         h: np.ndarray = rho + np.where(cols >= 0, X[:, np.maximum(cols, 0)], 0.0)
         return h
@@ -255,7 +279,8 @@ class TrackingFilter(Estimator):
             self._records.append((float(t), dt, xs, Ps, xs, Ps, status, True))
 
     def first_fix(self, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """The initial state and covariance from one epoch (ILS, or ILS-C for bias filters); None if unsolvable."""
+        """The initial state and covariance from one epoch (ILS, or ILS-C for bias filters); None if unsolvable
+        or if the fix fails its integrity test (:meth:`fix_passes`): a filter never starts on a bad fix."""
         ranges = np.asarray(ranges, dtype=float)
         if np.count_nonzero(np.isfinite(ranges)) < MIN_RANGES:
             return None
@@ -263,8 +288,13 @@ class TrackingFilter(Estimator):
         prior = tn.bias_prior_m
         with_bias = self.n_bias > 0 and prior is None
         r = ranges[None, :] if prior is None or self.n_bias == 0 else ranges[None, :] - prior
+        three_d = bool(np.any(self._az2 > 0))
+        if three_d:  # ILS models horizontal ranges: reduce the slant ones for the first fix
+            from uwbcli.model import horizontal_ranges
+
+            r = horizontal_ranges(r, self.anchor_dz, 0.0)
         sol, cov, status = ils_solve(self.anchors, r, tn, with_bias)
-        if status[0] != STATUS_OK:
+        if status[0] != STATUS_OK or not self.fix_passes(r[0], sol[0], with_bias):
             return None
         x = np.zeros(self.dim_x)
         P = np.zeros((self.dim_x, self.dim_x))
@@ -272,9 +302,26 @@ class TrackingFilter(Estimator):
         P[np.ix_(POS, POS)] = cov[0, :2, :2]
         P[1, 1] = P[3, 3] = tn.velocity_sigma_mps ** 2
         if self.n_bias:
-            x[4:] = sol[0, 2] if with_bias else prior
+            if with_bias and three_d:  # the bias on the slant ranges: their median residual at the fix
+                slant = np.sqrt((sol[0, 0] - self._ax) ** 2 + (sol[0, 1] - self._ay) ** 2 + self._az2)
+                x[4:] = float(np.nanmedian(ranges - slant))
+            else:
+                x[4:] = sol[0, 2] if with_bias else prior
             P[4:, 4:] = np.eye(self.n_bias) * tn.bias_sigma_m ** 2
+        lim = self._limits
+        if not plausible_state(x, lim[4], lim[5], lim[6], lim[7], lim[8]):
+            return None
         return x, P
+
+    def fix_passes(self, r: np.ndarray, sol: np.ndarray, with_bias: bool) -> bool:
+        """The integrity test of a first fix (:mod:`uwbcli.algorithms.integrity`): its post-fit residuals
+        consistent (chi-square against the test sigma) and the position within the site's box, the bias within
+        ``max_bias_m`` (the plausibility part is :func:`~uwbcli.algorithms.epochs.plausible_state` on the state)."""
+        used = np.isfinite(r)
+        rho = np.hypot(sol[0] - self.anchors[:, 0], sol[1] - self.anchors[:, 1])
+        residual = np.where(used, r - rho - (sol[2] if with_bias else 0.0), 0.0)
+        return bool(consistent(residual[None], used[None], 3 if with_bias else 2, self.tuning.range_sigma_m,
+                               self.tuning.integrity)[0])
 
     # ------------------------------------------------------------------ FilterPy-style calls
     def predict(self, dt: float) -> np.ndarray:
@@ -286,7 +333,8 @@ class TrackingFilter(Estimator):
         """Measurement update with ranges z to anchors idx (gated when on); sets x, P, y, S."""
         r = np.full(len(self.anchors), math.nan)
         r[np.asarray(idx, dtype=np.intp)] = np.asarray(z, dtype=float)
-        x_prior, P_prior, self._x, self._P, used, self.rejected = self._epoch(self._x, self._P, 0.0, r, self._model)
+        x_prior, P_prior, self._x, self._P, used, self.rejected, _ = self._epoch(self._x, self._P, 0.0, r,
+                                                                                  self._model)
         self._no_innovation()
         if used:
             self._last = (x_prior, P_prior, r)
@@ -316,7 +364,7 @@ class TrackingFilter(Estimator):
                     status[k], x_out[k], P_out[k] = OK, self._x, self._P
                 k += 1
                 continue
-            dt, now = epoch_time(t[k], self._clock)
+            dt, now = epoch_time(t[k], self._clock, self._limits[3])
             if start is not None:
                 self.rejected = 0
                 self.initialize(now, *start, status=STATUS_REINIT, dt=dt)
