@@ -51,7 +51,9 @@ def test_selfcal_and_ekf_ec_get_their_own_models_bound():
     assert sc.stats["crlb_rmse_m"] < 0.1
     assert 0.5 * sc.stats["crlb_rmse_m"] < sc.stats["rmse_m"]
     assert ec.stats["crlb_rmse_m"] == pytest.approx(ec.stats["pcrlb_rmse_m"])
-    assert ec.stats["rmse_m"] > ec.stats["crlb_rmse_m"]
+    # the posterior bound averages over random constant-velocity motion, which a smooth loop is not (docs/bench.md):
+    # a filter that now gates the NLOS ranges by default may sit a little below it, never far below
+    assert ec.stats["rmse_m"] > 0.8 * ec.stats["crlb_rmse_m"]
     # selfcal's epochs without ranges enough are "predicted": counted, not scored
     assert sc.stats["other_fixes"] == sc.statuses.get("predicted", 0) > 0
     assert sc.stats["ok_fixes"] + sc.stats["suspect_fixes"] + sc.stats["other_fixes"] == sc.stats["epochs"]

@@ -22,13 +22,14 @@ if TYPE_CHECKING:
     import numpy as np
 
 PAPER_METHODS: tuple[type[Estimator], ...] = (ILS, DS, DSRM, ILSC, EKF, EKFEC, EKFC, CKF, CKFC)
-REGISTRY: dict[str, type[Estimator]] = {cls.name: cls for cls in (*PAPER_METHODS, SelfCal)}
+ALL_METHODS: tuple[type[Estimator], ...] = (*PAPER_METHODS, SelfCal)
+REGISTRY: dict[str, type[Estimator]] = {cls.name: cls for cls in ALL_METHODS}
 METHOD_NAMES: list[str] = list(REGISTRY)
 PAPER_METHOD_NAMES: list[str] = [cls.name for cls in PAPER_METHODS]
 STREAMING_METHOD_NAMES: list[str] = [name for name, cls in REGISTRY.items() if cls.family != "batch"]
 
 
-def make_estimator(name: str, anchors: "np.ndarray", tuning: Tuning | None = None, anchor_ids: list[str] | None = None
+def make_estimator(name: str, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None
                    ) -> Estimator:
     """A new estimator of method ``name`` for one tag (KeyError for an unknown name)."""
     return REGISTRY[name](anchors, tuning, anchor_ids)

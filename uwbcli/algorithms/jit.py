@@ -47,4 +47,4 @@ def njit(fn: F) -> F:
     """``numba.njit(cache=True)(fn)`` when numba is available and not disabled, else ``fn`` itself."""
     if _NUMBA is None:
         return fn
-    return _NUMBA.njit(cache=True, error_model="numpy")(fn)  # type: ignore[no-any-return]
+    return _NUMBA.njit(cache=True, error_model="numpy")(fn)

@@ -22,9 +22,9 @@ def dot(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @overload(dot)
-def _dot_loops(A, B):  # type: ignore[no-untyped-def]  # numba types; the signature must match the loops'
+def _dot_loops(A, B):  # numba types; the signature must match the loops'
     if A.ndim == 2 and B.ndim == 2:
-        def matrix(A, B):  # type: ignore[no-untyped-def]
+        def matrix(A, B):
             C = np.zeros((A.shape[0], B.shape[1]))
             for i in range(A.shape[0]):
                 for k in range(A.shape[1]):
@@ -34,7 +34,7 @@ def _dot_loops(A, B):  # type: ignore[no-untyped-def]  # numba types; the signat
             return C
         return matrix
     if A.ndim == 2 and B.ndim == 1:
-        def vector(A, B):  # type: ignore[no-untyped-def]
+        def vector(A, B):
             c = np.zeros(A.shape[0])
             for i in range(A.shape[0]):
                 for k in range(A.shape[1]):
@@ -54,8 +54,8 @@ def cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:
 
 
 @overload(cholesky)
-def _cholesky_loops(A):  # type: ignore[no-untyped-def]
-    def loops(A):  # type: ignore[no-untyped-def]
+def _cholesky_loops(A):
+    def loops(A):
         n = A.shape[0]
         C = np.zeros((n, n))
         for j in range(n):
@@ -81,8 +81,8 @@ def cho_solve(C: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @overload(cho_solve)
-def _cho_solve_loops(C, B):  # type: ignore[no-untyped-def]
-    def loops(C, B):  # type: ignore[no-untyped-def]
+def _cho_solve_loops(C, B):
+    def loops(C, B):
         m, k = B.shape
         X = np.empty((m, k))
         for c in range(k):

@@ -9,12 +9,10 @@ it, one code path for every epoch (``step`` is ``run`` on one epoch): the kernel
 :mod:`uwbcli.algorithms.epochs` run the epochs of a log through the state machine below until one wants a
 fresh fix, which ``TrackingFilter._track`` takes (ILS, in Python):
 
-Initialisation: at the first epoch ILS (ILS-C for the bias filters) can solve; position covariance from its
-(H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigma_mps``, biases from ILS-C (or ``bias_prior_m`` when
-given) +- ``bias_sigma_m``. Before that epoch rows are NaN with status ``waiting_for_fix``; an epoch with
-no range only predicts (status ``predicted``).
+Initialisation: at the first epoch whose fix passes its integrity test (:mod:`uwbcli.algorithms.first_fix`).
+Before it rows are NaN with status ``waiting_for_fix``; an epoch with no range only predicts (``predicted``).
 
-Re-initialisation (status ``reinitialised``): the same first fix is taken again, at the first solvable epoch,
+Re-initialisation (status ``reinitialised``): the same first fix is taken again, at the first epoch it passes,
 
 * after a gap: more than ``MAX_GAP_S`` (5 s) since the last measurement update. Over a long gap the CV
   model extrapolates the last velocity estimate (0.1-0.3 m/s of noise at a standstill: 60-200 m after
@@ -22,15 +20,14 @@ Re-initialisation (status ``reinitialised``): the same first fix is taken again,
   or hundreds of metres from the tag, where one EKF/CKF step cannot come back and the bias state absorbs
   the rest (the ~50 m RMSE of ``ekf-c`` on samples/lias/static-ranges.csv). Reference-point sessions,
   a tag switched off, a lost radio: a fresh fix is right there.
-* with gating (``Tuning.gate_sigma = K``): each range i is tested on its own against the prior,
-  ``nu_i^2 / S_ii >= K^2`` rejects it (nu_i = z_i - h_i(x^-), S_ii = (H P^- H^T + R)_ii for the EKF, the
-  cubature P_zz,ii for the CKF); the update uses the ranges kept. An epoch whose ranges were all rejected
-  only predicts (status ``gated``). After more than ``GATE_RESET_EPOCHS`` (10) epochs in a row in which
-  the gate rejected most of the ranges (all of them, or more than half: a filter that is off track with a
-  covariance grown by Q lets one range through now and then and locks onto a wrong fix), or more than
-  ``GATE_RESET_S`` (2 s) since the first of them, the filter is taken to have diverged and restarts at the
-  next solvable epoch. With gating on, the column ``rejected`` (ranges rejected this epoch) comes before
-  ``status``.
+* with gating (on by default, ``Tuning.gate_sigma = K``, default 4; ``GATE_OFF`` switches it off): a range
+  is rejected when its innovation, centred on its channel's running robust centre, exceeds K times the larger
+  of sqrt(S_ii) and the channel's robust scale (so a constant channel bias is not an outlier, a 4 m jump is;
+  ekf.py ``gate``). An epoch whose ranges were all rejected only predicts (status ``gated``). After more than
+  ``GATE_RESET_EPOCHS`` (10) epochs in a row in which most ranges were rejected (or inconsistent), or more
+  than ``GATE_RESET_S`` (2 s) since the first of them, the filter restarts at the next fix that passes.
+* after a time jump (an epoch more than ``MAX_BACK_S`` before the filter's time: a spliced log), or when the
+  state is implausible (off the site's box, a bias beyond ``max_bias_m``): status ``suspect`` until then.
 
 History: every epoch from the first fix on appends a :class:`FilterStep` (t, dt, F, prior and posterior
 x/P, status, reset), what a Rauch-Tung-Striebel smoother needs; a (re)initialisation stores the new start
@@ -53,18 +50,31 @@ import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, Estimator, Tuning
 from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
-from uwbcli.algorithms.epochs import (GATED_SINCE, OK, REINIT, RESTART, STATUS_GATED, STATUS_NAMES, STATUS_REINIT,
-                                     STATUS_SUSPECT, T, WAITING, EpochResult, Limits, Model, Rows, epoch_time,
-                                     plausible_state, track_epochs)
-from uwbcli.algorithms.geometry import MIN_RANGES
-from uwbcli.algorithms.ils import ils_solve
-from uwbcli.algorithms.integrity import chi2_threshold, consistent, site_box
+from uwbcli.algorithms.epochs import (
+    GATED_SINCE,
+    OK,
+    REINIT,
+    RESTART,
+    STATUS_GATED,
+    STATUS_NAMES,
+    STATUS_REINIT,
+    STATUS_SUSPECT,
+    WAITING,
+    EpochResult,
+    Limits,
+    Model,
+    Rows,
+    T,
+    epoch_time,
+    track_epochs,
+)
+from uwbcli.algorithms.first_fix import first_fix
+from uwbcli.algorithms.integrity import chi2_threshold, site_box
 
 __all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "STATUS_SUSPECT", "MAX_GAP_S",
            "MAX_BACK_S", "GATE_RESET_EPOCHS", "GATE_RESET_S", "DEFAULT_GATE_SIGMA", "GATE_OFF"]
 
 BiasMode = Literal["none", "common", "each"]  # no bias, one common bias (-C), one per anchor (-EC)
-POS = (0, 2)  # indices of x and y in the state
 MAX_GAP_S = 5.0  # more than this since the last update: restart from the next solvable epoch
 MAX_BACK_S = 1.0  # an epoch more than this before the filter time is a time jump (spliced log): restart
 GATE_RESET_EPOCHS = 10  # more than this many all-rejected epochs in a row: restart
@@ -279,49 +289,10 @@ class TrackingFilter(Estimator):
             self._records.append((float(t), dt, xs, Ps, xs, Ps, status, True))
 
     def first_fix(self, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """The initial state and covariance from one epoch (ILS, or ILS-C for bias filters); None if unsolvable
-        or if the fix fails its integrity test (:meth:`fix_passes`): a filter never starts on a bad fix."""
-        ranges = np.asarray(ranges, dtype=float)
-        if np.count_nonzero(np.isfinite(ranges)) < MIN_RANGES:
-            return None
-        tn = self.tuning
-        prior = tn.bias_prior_m
-        with_bias = self.n_bias > 0 and prior is None
-        r = ranges[None, :] if prior is None or self.n_bias == 0 else ranges[None, :] - prior
-        three_d = bool(np.any(self._az2 > 0))
-        if three_d:  # ILS models horizontal ranges: reduce the slant ones for the first fix
-            from uwbcli.model import horizontal_ranges
-
-            r = horizontal_ranges(r, self.anchor_dz, 0.0)
-        sol, cov, status = ils_solve(self.anchors, r, tn, with_bias)
-        if status[0] != STATUS_OK or not self.fix_passes(r[0], sol[0], with_bias):
-            return None
-        x = np.zeros(self.dim_x)
-        P = np.zeros((self.dim_x, self.dim_x))
-        x[[0, 2]] = sol[0, :2]
-        P[np.ix_(POS, POS)] = cov[0, :2, :2]
-        P[1, 1] = P[3, 3] = tn.velocity_sigma_mps ** 2
-        if self.n_bias:
-            if with_bias and three_d:  # the bias on the slant ranges: their median residual at the fix
-                slant = np.sqrt((sol[0, 0] - self._ax) ** 2 + (sol[0, 1] - self._ay) ** 2 + self._az2)
-                x[4:] = float(np.nanmedian(ranges - slant))
-            else:
-                x[4:] = sol[0, 2] if with_bias else prior
-            P[4:, 4:] = np.eye(self.n_bias) * tn.bias_sigma_m ** 2
-        lim = self._limits
-        if not plausible_state(x, lim[4], lim[5], lim[6], lim[7], lim[8]):
-            return None
-        return x, P
-
-    def fix_passes(self, r: np.ndarray, sol: np.ndarray, with_bias: bool) -> bool:
-        """The integrity test of a first fix (:mod:`uwbcli.algorithms.integrity`): its post-fit residuals
-        consistent (chi-square against the test sigma) and the position within the site's box, the bias within
-        ``max_bias_m`` (the plausibility part is :func:`~uwbcli.algorithms.epochs.plausible_state` on the state)."""
-        used = np.isfinite(r)
-        rho = np.hypot(sol[0] - self.anchors[:, 0], sol[1] - self.anchors[:, 1])
-        residual = np.where(used, r - rho - (sol[2] if with_bias else 0.0), 0.0)
-        return bool(consistent(residual[None], used[None], 3 if with_bias else 2, self.tuning.range_sigma_m,
-                               self.tuning.integrity)[0])
+        """The initial state and covariance from one epoch (:func:`~uwbcli.algorithms.first_fix.first_fix`);
+        None if unsolvable or if the fix fails its integrity test: a filter never starts on a bad fix."""
+        return first_fix(np.asarray(ranges, dtype=float), self.anchors, self.anchor_dz, self.tuning, self.n_bias,
+                         self.dim_x, self._limits)
 
     # ------------------------------------------------------------------ FilterPy-style calls
     def predict(self, dt: float) -> np.ndarray:

@@ -180,7 +180,7 @@ def posterior_crlb(t: np.ndarray, p_xy: np.ndarray, anchors: np.ndarray, sigma_m
         H[:, :, 4:4 + m] = np.eye(m)
     if ns:
         H[:, :, 4 + m:] = np.eye(m)[None] * _distances(p_xy, anchors, tag_height)[:, :, None]
-    ok = np.isfinite(H).all(axis=2)
+    ok = np.asarray(np.isfinite(H).all(axis=2), dtype=bool)
     if available is not None:
         ok &= np.asarray(available, dtype=bool)
     H = np.where(ok[:, :, None], H, 0.0)

@@ -68,6 +68,7 @@ class TruthMatch:
 
         est = np.asarray(est_xy, dtype=float)[self.matched]
         if self.kind == "path":
+            assert self.path is not None  # a path match carries its path
             return distance_to_path(est, self.path)[0]
         return np.hypot(est[:, 0] - self.xy[self.matched, 0], est[:, 1] - self.xy[self.matched, 1])
 
@@ -76,6 +77,7 @@ class TruthMatch:
         import numpy as np
 
         if self.kind == "path":
+            assert self.path is not None
             return distance_to_path(np.asarray(est_xy, dtype=float)[self.matched], self.path)[1]
         return self.xy[self.matched]
 

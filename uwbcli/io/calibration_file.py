@@ -57,13 +57,13 @@ def parse_calibration(doc: Any, source: str) -> CalibrationTable:
         where = f"channels[{i}]"
         if not isinstance(ch, dict):
             raise UwbError("must be an object", source=source, field=where)
-        for key in ("tag", "anchor"):
-            if not isinstance(ch.get(key), str) or not ch[key]:
-                raise UwbError("must be a non-empty string", source=source, field=f"{where}.{key}")
-        key = (ch["tag"], ch["anchor"])
-        if key in seen:
-            raise UwbError(f"channel {key[0]}-{key[1]} appears twice", source=source, field=where)
-        seen.add(key)
+        for name in ("tag", "anchor"):
+            if not isinstance(ch.get(name), str) or not ch[name]:
+                raise UwbError("must be a non-empty string", source=source, field=f"{where}.{name}")
+        channel = (ch["tag"], ch["anchor"])
+        if channel in seen:
+            raise UwbError(f"channel {channel[0]}-{channel[1]} appears twice", source=source, field=where)
+        seen.add(channel)
         sf = _finite(ch.get("scale_factor_error"), source, f"{where}.scale_factor_error")
         if sf <= -1.0:
             raise UwbError("must be greater than -1", source=source, field=f"{where}.scale_factor_error")

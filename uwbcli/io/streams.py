@@ -26,7 +26,7 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
     if path == "-":
         stream = sys.stdin.buffer
         if not isinstance(stream, io.BufferedReader):  # PYTHONUNBUFFERED gives a raw FileIO
-            stream = io.BufferedReader(stream)  # type: ignore[arg-type]
+            stream = io.BufferedReader(stream)
         yield stream
         return
     try:
@@ -38,7 +38,7 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
     except PermissionError:
         raise UwbError("permission denied", source=path) from None
     with handle:
-        yield handle  # type: ignore[misc]
+        yield handle
 
 
 def is_mcap(stream: io.BufferedReader) -> bool:
@@ -117,7 +117,7 @@ def open_binary_output(path: str) -> Iterator[BinaryIO]:
         raise UwbError(f"cannot write here: {err.strerror}", source=path) from None
     try:
         with os.fdopen(fd, "wb") as handle:
-            yield handle  # type: ignore[misc]
+            yield handle
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
         try:
             os.replace(tmp, path)
@@ -143,7 +143,7 @@ def open_live_binary_output(path: str) -> Iterator[BinaryIO]:
     except OSError as err:
         raise UwbError(f"cannot write: {err.strerror}", source=path) from None
     with handle:
-        yield handle  # type: ignore[misc]
+        yield handle
 
 
 @contextmanager
@@ -154,7 +154,7 @@ def open_text_output(path: str) -> Iterator[IO[str]]:
         sys.stdout.flush()
         return
     with open_binary_output(path) as raw:
-        text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")  # type: ignore[arg-type]
+        text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
         yield text
         text.flush()
         text.detach()

@@ -140,23 +140,23 @@ def read_truth_csv(path: str) -> TruthTrajectory:
     notes: list[str] = []
     tracks: dict[str | None, tuple[np.ndarray, np.ndarray]] = {}
     for tag, (ts, xs) in per_tag.items():
-        t = np.asarray(ts, dtype=float)
+        times = np.asarray(ts, dtype=float)
         xyz = np.asarray(xs, dtype=float)
         label = f"tag {tag}: " if tag is not None else ""
-        backwards = int(np.count_nonzero(np.diff(t) < 0))
+        backwards = int(np.count_nonzero(np.diff(times) < 0))
         if backwards:
-            order = np.argsort(t, kind="stable")
-            t, xyz = t[order], xyz[order]
+            order = np.argsort(times, kind="stable")
+            times, xyz = times[order], xyz[order]
             notes.append(f"{source}: {label}{backwards} sample(s) out of time order; sorted by t")
-        unique, inverse, counts = np.unique(t, return_inverse=True, return_counts=True)
-        if len(unique) < len(t):
+        unique, inverse, counts = np.unique(times, return_inverse=True, return_counts=True)
+        if len(unique) < len(times):
             sums = np.zeros((len(unique), xyz.shape[1]))
             np.add.at(sums, inverse, xyz)
             xyz = sums / counts[:, None]
-            notes.append(f"{source}: {label}{len(t) - len(unique)} sample(s) repeat an earlier time; "
+            notes.append(f"{source}: {label}{len(times) - len(unique)} sample(s) repeat an earlier time; "
                          "samples with the same t averaged")
-            t = unique
-        tracks[tag] = (t, xyz)
+            times = unique
+        tracks[tag] = (times, xyz)
     return TruthTrajectory(source=source, tracks=tracks, dim=len(names), rows=count, notes=notes)
 
 

@@ -98,8 +98,7 @@ def _measure(rng: "np.random.Generator", true_range: "np.ndarray", err: ChannelE
         r = r + nlos * rng.exponential(scn.nlos_mean_m, n)
     if scn.dropout_rate > 0:
         r[rng.random(n) < scn.dropout_rate] = np.nan
-    r = np.round(np.maximum(r, 0.0), 3)
-    return r
+    return np.round(np.maximum(r, 0.0), 3)
 
 
 def _microseconds(t: "np.ndarray") -> "np.ndarray":
@@ -192,6 +191,7 @@ def reference_points_for(scn: Scenario, count: int = 10) -> dict[str, tuple[floa
             y = y0 - 0.8 + (y1 - y0 + 1.6) * (r + 0.5 + 0.2 * math.cos(2.3 * k)) / rows
             coords: tuple[float, ...] = (round(x, 3), round(y, 3))
             if scn.dim == 3:
+                assert scn.tag_height is not None  # a 3D scenario has one (Scenario checks it)
                 coords = coords + (scn.tag_height,)
             points[f"P{k + 1:02d}"] = coords
             k += 1

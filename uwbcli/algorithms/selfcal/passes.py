@@ -236,7 +236,7 @@ def _correct_bias(channels: ChannelPass, options: SelfCalOptions, warnings: list
             delta = propagate_noise(prob, z, np.nan_to_num(channels.noise_m), channels.tau, int(options.bias_draws),
                                     options.seed, True, normal).bias
             channels.z = z - delta
-            channels.correction = -delta[prob.ns:]
+            channels.correction = -np.asarray(delta)[prob.ns:]
     except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
         warnings.append(f"the covariance could not be computed ({err}); the channel errors are not observable")
 

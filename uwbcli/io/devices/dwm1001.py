@@ -99,8 +99,8 @@ class Dwm1001Parser(LineParser):
                 return self.reject(seg, "fragments", first, note=f"bad number in anchor block {k}")
             anchor = block["id"].upper()
             anchors[anchor] = [values[0], values[1], values[2]]  # type: ignore[list-item]
-            if values[3] is not None and values[3] >= 0:  # type: ignore[operator]
-                ranges[anchor] = values[3]  # type: ignore[assignment]
+            if values[3] is not None and values[3] >= 0:
+                ranges[anchor] = values[3]
             else:
                 self.counters["invalid_ranges"] += 1
         device: dict[str, Any] = {"format": self.name, "n": n, "anchors": anchors}

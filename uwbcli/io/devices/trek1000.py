@@ -193,16 +193,16 @@ class Trek1000Parser(LineParser):
         if m["extra"] and m["extra"].strip():
             device["extra"] = m["extra"].strip()
 
-        names = layout.range_names or tuple(f"A{k}" for k in range(len(values)))
+        names: tuple[str | None, ...] = layout.range_names or tuple(f"A{k}" for k in range(len(values)))
         ranges: dict[str, float] = {}
         invalid: dict[str, str] = {}
-        for k, (name, value) in enumerate(zip(names, values)):
-            if name is None or not (mask >> k) & 1:
+        for k, (anchor, value) in enumerate(zip(names, values)):
+            if anchor is None or not (mask >> k) & 1:
                 continue
             if value == INVALID_RANGE or value >= 0x80000000:  # "no range", or a negative corrected range
-                invalid[name] = f"{value:08x}"
+                invalid[anchor] = f"{value:08x}"
                 continue
-            ranges[name] = value / 1000.0
+            ranges[anchor] = value / 1000.0
         if invalid:
             device["invalid_ranges"] = invalid
             self.counters["invalid_ranges"] += len(invalid)
