@@ -15,10 +15,10 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING, Any, Callable, ClassVar
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal
 
 from uwbcli.algorithms.integrity import IntegrityLimits
-from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights
+from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights, robust_cost
 
 if TYPE_CHECKING:
     import numpy as np
@@ -45,8 +45,11 @@ class Tuning:
     max_iterations: int = 20  # iterative solvers (ILS, ILS-C)
     tolerance_m: float = 1e-4  # stop iterating when the step is below this
     gate_sigma: float | None = None  # innovation gate in sigmas (None: no gating)
-    robust_loss: Loss | None = None  # model-free methods: None (least squares), "huber" or "cauchy" (IRLS)
-    robust_scale_sigmas: float | None = None  # the loss's scale c = k * range_sigma_m; None: k of the loss
+    # model-free methods: None = the default (DEFAULT_ROBUST_LOSS), "huber" or "cauchy" (IRLS with a consensus
+    # restart), "linear" / "none" = the paper's plain least squares
+    robust_loss: Loss | Literal["none"] | None = None
+    robust_scale_sigmas: float | None = None  # the loss's scale c = k * test sigma; None: k of the loss
+    solve_z: bool = False  # ils, ils-c: the tag height is a third unknown (full 3D; non-coplanar anchors)
     integrity: IntegrityLimits = field(default_factory=IntegrityLimits)  # what a fix must pass to be "ok"
 
     def replace(self, **changes: Any) -> "Tuning":
@@ -59,28 +62,65 @@ class Tuning:
         return Tuning(**values)
 
 
-def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray] | None":
-    """IRLS weights of range residuals (metres) for ``tuning.robust_loss``, or None for least squares.
+DEFAULT_ROBUST_LOSS: Loss = "huber"  # the model-free methods' loss when none is asked for (docs/algorithms.md)
+PLAIN_LOSSES = ("", "none", "linear")  # ``robust_loss`` values that mean plain least squares
 
-    With u = residual / c, c = k * range_sigma_m, k = ``tuning.robust_scale_sigmas`` (default: the loss's
-    :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`): Huber w = min(1, 1/|u|), Cauchy w = 1 / (1 + u^2)
-    (:func:`~uwbcli.algorithms.robust.irls_weights` at scale 1). A NaN residual (no range) gets weight 1 (the callers
-    mask missing ranges themselves).
+
+def robust_loss_of(tuning: Tuning) -> Loss | None:
+    """The robust loss a model-free method uses: ``tuning.robust_loss``, :data:`DEFAULT_ROBUST_LOSS` when it is
+    None, and None (plain least squares) for "none" / "linear"."""
+    loss = tuning.robust_loss
+    if loss is None:
+        return DEFAULT_ROBUST_LOSS
+    if loss in PLAIN_LOSSES:
+        return None
+    if loss not in ROBUST_LOSSES:
+        raise ValueError(f"unknown robust loss {loss!r} (known: none, {', '.join(ROBUST_LOSSES)})")
+    return loss  # type: ignore[return-value]
+
+
+def robust_scale_m(tuning: Tuning) -> float:
+    """The robust loss's scale c (m): ``k * max(range_sigma_m, integrity.sigma_floor_m)``, k =
+    ``tuning.robust_scale_sigmas`` or the loss's :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`. The floor is
+    the integrity test's: the unmodelled channel biases of an uncalibrated log (0.1-0.3 m) are not outliers."""
+    loss = robust_loss_of(tuning) or "huber"
+    k = tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else RANGE_LOSS_K[loss]
+    return float(k) * tuning.integrity.test_sigma(tuning.range_sigma_m)
+
+
+def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray] | None":
+    """IRLS weights of range residuals (metres) for the robust loss of ``tuning`` (:func:`robust_loss_of`), or
+    None for least squares.
+
+    With u = residual / c, c = :func:`robust_scale_m`: Huber w = min(1, 1/|u|), Cauchy w = 1 / (1 + u^2)
+    (:func:`~uwbcli.algorithms.robust.irls_weights` at scale 1). A NaN residual (no range) gets weight 1 (the
+    callers mask missing ranges themselves).
     """
     import numpy as np
 
-    loss = tuning.robust_loss
-    if loss in (None, "", "none", "linear"):
+    loss = robust_loss_of(tuning)
+    if loss is None:
         return None
-    if loss not in ROBUST_LOSSES:
-        raise ValueError(f"unknown robust loss {loss!r} (known: {', '.join(ROBUST_LOSSES)})")
-    k = tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else RANGE_LOSS_K[loss]
-    c = float(k) * tuning.range_sigma_m  # the loss's scale in metres: residuals in units of c have k = 1
+    c = robust_scale_m(tuning)
 
     def weights(residual: "np.ndarray") -> "np.ndarray":
         return irls_weights(loss, np.nan_to_num(np.abs(residual) / c, nan=0.0), 1.0)
 
     return weights
+
+
+def robust_cost_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray]":
+    """Per epoch, the robust cost ``sum_i rho(e_i / c)`` of range residuals (n, m) (NaN: no range, no cost) for
+    the loss of ``tuning`` (least squares: ``sum u^2 / 2``): what the consensus restarts compare."""
+    import numpy as np
+
+    loss = robust_loss_of(tuning) or "linear"
+    c = robust_scale_m(tuning)
+
+    def cost(residual: "np.ndarray") -> "np.ndarray":
+        return robust_cost(loss, np.abs(residual) / c, 1.0).sum(axis=1)
+
+    return cost
 
 
 class Estimator(ABC):
@@ -104,6 +144,9 @@ class Estimator(ABC):
         # each anchor's height above the tag (m): z_a - tag height on a 3D site, 0 on a 2D one
         self.anchor_dz = (np.zeros(len(self.anchors)) if anchor_dz is None
                           else np.asarray(anchor_dz, dtype=float).reshape(len(self.anchors)))
+        # the nominal tag height (m) the anchor_dz were taken from (localize sets it; 0 on a 2D site): a
+        # full 3D method (``Tuning.solve_z``) reports its tag z as this plus its own height offset
+        self.tag_height = 0.0
 
     @property
     @abstractmethod

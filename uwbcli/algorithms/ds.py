@@ -21,6 +21,13 @@ biased Lorentz form), so the choice is made by
 Red Sea zone (the paper's large-error region): the discriminant is near zero, so the roots merge and the
 fix is ill-conditioned. Such epochs keep their fix but get status ``red_sea_zone``: D was clamped, or the
 two candidates lie within ``RED_SEA_SEPARATION_SIGMAS * range_sigma_m`` of each other.
+
+Slant ranges (3D anchors, known tag height): ``r_i^2 - dz_i^2`` replaces ``r_i^2`` in alpha (no clipping), and
+the residuals are those of the slant ranges. Robust (by default, beyond the paper; ``robust_loss="none"``:
+the paper's DS): DS has no iterations to reweight, so the robust loss chooses between candidates: on the
+epochs where the chosen fix rejects a range (Cauchy/Huber weight < 0.5) or is implausible, both roots of
+every leave-one-out subset are scored by their robust cost on all the epoch's ranges, and the plausible
+candidate with the least cost is kept. Integrity as for every method: a fix that fails gets ``suspect``.
 """
 
 from __future__ import annotations
@@ -29,17 +36,24 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR
-from uwbcli.algorithms.geometry import MIN_RANGES, ModelFreeEstimator, fix_covariance, group_by_mask
+from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, robust_cost_function, robust_weight_function
+from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, robust_columns
+from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, ambiguous, fix_covariance, group_by_mask, integrity,
+                                        leave_one_out, mark_suspect, range_residuals, slant_dz)
+from uwbcli.algorithms.integrity import plausible, site_box
+from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 STATUS_RED_SEA = "red_sea_zone"
 RED_SEA_SEPARATION_SIGMAS = 4.0
 
 
-def ds_candidates(anchors: np.ndarray, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ds_candidates(anchors: np.ndarray, ranges: np.ndarray, dz: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Both roots of Eq. 12 for every epoch: candidates (n, 2, 2) [epoch, root, xy], their range
-    residuals (n, 2) and the discriminant (n,) before clamping. NaN where fewer than 3 ranges or collinear."""
+    residuals (n, 2) and the discriminant (n,) before clamping. NaN where fewer than 3 ranges or collinear.
+    ``dz`` (m,): the anchors' heights above the tag (slant ranges)."""
     n = len(ranges)
+    dz2 = np.zeros(ranges.shape[1]) if dz is None else np.asarray(dz, dtype=float) ** 2
     cand = np.full((n, 2, 2), np.nan)
     resid = np.full((n, 2), np.nan)
     disc = np.full(n, np.nan)
@@ -52,7 +66,7 @@ def ds_candidates(anchors: np.ndarray, ranges: np.ndarray) -> tuple[np.ndarray, 
             continue  # collinear anchors
         S_plus = np.linalg.pinv(S)  # (2, k)
         r = ranges[rows][:, idx]
-        alpha = ((S ** 2).sum(axis=1) - r ** 2) / 2
+        alpha = ((S ** 2).sum(axis=1) - (r ** 2 - dz2[idx])) / 2
         u = S_plus.sum(axis=1)  # S+ 1
         v = alpha @ S_plus.T  # (n, 2)
         a = u @ u
@@ -68,7 +82,7 @@ def ds_candidates(anchors: np.ndarray, ranges: np.ndarray) -> tuple[np.ndarray, 
         for k, l in enumerate((l1, l2)):
             p = v + l[:, None] * u
             cand[rows, k] = p + centre
-            d = np.sqrt(((p[:, None, :] - S[None]) ** 2).sum(axis=2))
+            d = np.sqrt(((p[:, None, :] - S[None]) ** 2).sum(axis=2) + dz2[idx])
             resid[rows, k] = np.sqrt(((d - r) ** 2).mean(axis=1))
     return cand, resid, disc
 
@@ -77,6 +91,11 @@ class DS(ModelFreeEstimator):
     name = "ds"
     summary = "Direct (Bancroft-type) closed-form solution, both roots, chosen by residual then continuity"
     equations = "Eq. 12"
+    slant_ranges = True
+
+    @property
+    def columns(self) -> list[str]:
+        return robust_columns(super().columns, self.tuning)
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -85,7 +104,8 @@ class DS(ModelFreeEstimator):
     def solve(self, ranges: np.ndarray) -> dict[str, Any]:
         sigma = self.tuning.range_sigma_m
         out = self.blank(len(ranges))
-        cand, resid, disc = ds_candidates(self.anchors, ranges)
+        dz = slant_dz(self.anchor_dz)
+        cand, resid, disc = ds_candidates(self.anchors, ranges, dz)
         solved = np.isfinite(resid).all(axis=1)
         pick = np.where(resid[:, 1] < resid[:, 0], 1, 0)
         ambiguous = solved & (np.abs(resid[:, 0] - resid[:, 1]) < sigma)
@@ -98,16 +118,57 @@ class DS(ModelFreeEstimator):
                 near = np.argmin(((cand[i] - last) ** 2).sum(axis=1))
                 chosen[i] = cand[i, near]
             last = chosen[i]
+        valid = np.isfinite(ranges)
+        w = np.ones(ranges.shape)
+        clear = np.ones(len(ranges), dtype=bool)
+        weight = robust_weight_function(self.tuning)
+        if weight is not None:
+            chosen, w, clear = self._consensus(ranges, chosen, solved, dz, weight)
+            last = chosen[np.flatnonzero(solved)[-1]] if solved.any() else last
         self.last_fix = None if last is None else np.array(last)
         out["x"], out["y"] = chosen[:, 0], chosen[:, 1]
+        count_rejected(out, ranges, w)
         rows = np.flatnonzero(solved)
-        valid = np.isfinite(ranges)
         if len(rows):
-            self.fill_sigmas(out, rows, fix_covariance(self.anchors, valid[rows], chosen[rows], sigma))
+            self.fill_sigmas(out, rows, fix_covariance(self.anchors, valid[rows], chosen[rows], sigma, dz=dz))
         separation = np.sqrt(((cand[:, 0] - cand[:, 1]) ** 2).sum(axis=1))
         red_sea = (disc < 0) | (separation < RED_SEA_SEPARATION_SIGMAS * sigma)
         status = out["status"]
         enough = valid.sum(axis=1) >= MIN_RANGES
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_SINGULAR if not solved[i] else STATUS_RED_SEA if red_sea[i] else STATUS_OK
+        mark_suspect(status, integrity(self.anchors, ranges, chosen, w, 2, self.tuning, dz=dz) & clear)
         return out
+
+    def _consensus(self, ranges: np.ndarray, chosen: np.ndarray, solved: np.ndarray, dz: np.ndarray | None,
+                   weight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Robust DS: where the chosen fix rejects a range or is implausible, the least-cost plausible root of
+        the leave-one-out subsets (scored on all the epoch's ranges) if it costs less. Fixes, weights and
+        "not ambiguous" per epoch (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
+        limits = self.tuning.integrity
+        box = site_box(self.anchors, limits)
+        valid = np.isfinite(ranges)
+        w = weight(range_residuals(self.anchors, ranges, chosen, dz=dz))
+        need = solved & (((w < REJECT_WEIGHT) & valid).any(axis=1) | ~plausible(chosen[:, 0], chosen[:, 1], box,
+                                                                                limits))
+        rows = np.flatnonzero(need & (valid.sum(axis=1) > MIN_RANGES))
+        if len(rows) == 0:
+            return chosen, w, np.ones(len(ranges), dtype=bool)
+        sub, epoch, _ = leave_one_out(ranges, rows, MIN_RANGES)
+        cand, _, _ = ds_candidates(self.anchors, sub, dz)
+        cand = cand.reshape(-1, 2)  # both roots of every subset
+        epoch = np.repeat(epoch, 2)
+        full = ranges[epoch]
+        cost_of = robust_cost_function(self.tuning)
+        ok = np.isfinite(cand).all(axis=1) & plausible(cand[:, 0], cand[:, 1], box, limits)
+        cost = np.where(ok, cost_of(range_residuals(self.anchors, full, np.nan_to_num(cand), dz=dz)), np.inf)
+        own = np.where(plausible(chosen[rows, 0], chosen[rows, 1], box, limits),
+                       cost_of(range_residuals(self.anchors, ranges[rows], chosen[rows], dz=dz)), np.inf)
+        chosen = chosen.copy()
+        for i, k in _best_candidates(epoch, cost, rows, own):
+            chosen[i] = cand[k]
+            w[i] = weight(range_residuals(self.anchors, ranges[i:i + 1], cand[k:k + 1], dz=dz))[0]
+        # a root consistent with its own subset (which over-determines it by one) is a position the ranges support
+        subs = np.repeat(sub, 2, axis=0)
+        fits = ok & integrity(self.anchors, subs, np.nan_to_num(cand), np.ones(subs.shape), 2, self.tuning, dz=dz)
+        return chosen, w, ~ambiguous(epoch, cand, np.where(fits, 0.0, np.inf), len(ranges), chosen, self.tuning)

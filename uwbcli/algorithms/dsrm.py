@@ -11,9 +11,15 @@ The error of Z_i is ``d_i n_i - d_c n_c`` to first order (Eq. 17, E^D), so its c
 (d = the measured ranges standing in for the true ones). Eq. 13: p = (G^T Q^-1 G)^-1 G^T Q^-1 Z, with
 covariance (G^T Q^-1 G)^-1. With this Q the fix does not depend on which anchor is the reference. Q^-1 is
 taken in closed form (Sherman-Morrison), so a whole log is solved with a few einsums per anchor pattern.
-Robust (``tuning.robust_loss``, beyond the paper): 2 reweighted solves after the plain one, range i's variance
-s^2 / w_i with w_i the Huber or Cauchy weight of its residual ``r_i - |p - a_i|`` at the previous fix; column
-``rejected`` = ranges with weight < 0.5.
+Slant ranges (3D anchors, known tag height): ``r_i^2 - dz_i^2`` stands for the squared horizontal range in
+Z (no clipping: a range shorter than dz is just a large residual), Q keeps the slant ranges (the noise of
+r^2 is 2 r n).
+Robust (by default, Cauchy; beyond the paper): 2 reweighted solves after the plain one, range i's variance
+s^2 / w_i with w_i the Huber or Cauchy weight of its residual ``r_i - h_i(p)`` at the previous fix; then the
+consensus restart on the epochs where a range was rejected or the fix is implausible: the robust DSRM of
+every leave-one-out subset, reweighted once on all the ranges, and the plausible candidate with the least
+robust cost is kept. Column ``rejected`` = ranges with weight < 0.5. Integrity: every fix is tested
+(:func:`~uwbcli.algorithms.geometry.integrity`); a failing one gets status ``suspect``.
 """
 
 from __future__ import annotations
@@ -22,8 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, Tuning, robust_weight_function
-from uwbcli.algorithms.geometry import MIN_RANGES, ModelFreeEstimator, group_by_mask, invertible, unit_vectors
+from uwbcli.algorithms.base import (STATUS_OK, STATUS_SINGULAR, Tuning, robust_cost_function,
+                                    robust_weight_function)
+from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, ambiguous, drop_rejected, group_by_mask, integrity, invertible,
+                                        leave_one_out, mark_suspect, range_residuals, slant_dz)
+from uwbcli.algorithms.integrity import plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
 
 _MIN_RANGE = 1e-3  # a zero range would make Q singular
@@ -32,14 +41,16 @@ ROBUST_PASSES = 2  # robust DSRM: reweighted solves after the plain one
 
 
 def dsrm_solve(anchors: np.ndarray, ranges: np.ndarray, sigma: float,
-               reference: int | None = None, weights: np.ndarray | None = None
+               reference: int | None = None, weights: np.ndarray | None = None, dz: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 13 for every epoch: fixes (n, 2), covariances (n, 2, 2) and a solved flag (n,).
 
     ``reference``: the anchor index used as c where it has a range (default: the first valid anchor).
     ``weights`` (n, m): robust weights, range i's variance s^2 / w_i in Q (default all 1).
+    ``dz`` (m,): the anchors' heights above the tag (slant ranges; ``r^2 - dz^2`` in Z).
     Epochs with fewer than 3 ranges or collinear anchors are not solved (NaN).
     """
+    dz2 = np.zeros(ranges.shape[1]) if dz is None else np.asarray(dz, dtype=float) ** 2
     n = len(ranges)
     p = np.full((n, 2), np.nan)
     cov = np.full((n, 2, 2), np.nan)
@@ -53,7 +64,7 @@ def dsrm_solve(anchors: np.ndarray, ranges: np.ndarray, sigma: float,
         G = anchors[c] - anchors[others]  # (k, 2)
         r = ranges[rows]
         rc, ro = r[:, c], r[:, others]
-        Z = (ro ** 2 - rc[:, None] ** 2 + anchors[c] @ anchors[c] - np.einsum("ki,ki->k", anchors[others],
+        Z = (ro ** 2 - dz2[others] - (rc[:, None] ** 2 - dz2[c]) + anchors[c] @ anchors[c] - np.einsum("ki,ki->k", anchors[others],
                                                                             anchors[others])) / 2  # Eq. 15
         d_inv = 1.0 / (s2 * np.maximum(ro, _MIN_RANGE) ** 2)  # diag part of Q, inverted
         qc = s2 * np.maximum(rc, _MIN_RANGE) ** 2  # the common (reference) part of Q
@@ -74,32 +85,86 @@ def dsrm_solve(anchors: np.ndarray, ranges: np.ndarray, sigma: float,
     return p, cov, solved
 
 
-def range_residuals(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray,
-                    bias: np.ndarray | None = None) -> np.ndarray:
-    """r - |p - a| (- bias) for every epoch and anchor (n, m); NaN where no range or no fix."""
-    rho, _ = unit_vectors(anchors, np.nan_to_num(p[:, :2]))
-    res = ranges - rho - (0.0 if bias is None else bias[:, None])
-    return np.where(np.isfinite(p[:, :2]).all(axis=1)[:, None], res, np.nan)
-
-
-def dsrm_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, passes: int = ROBUST_PASSES
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """DSRM reweighted ``passes`` times with ``tuning.robust_loss`` weights of the range residuals at the
-    previous fix (plain DSRM first). Returns fixes, covariances, solved flags and the final weights (n, m)."""
+def dsrm_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, passes: int = ROBUST_PASSES,
+                dz: np.ndarray | None = None, consensus: bool = True
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """DSRM reweighted ``passes`` times with the robust loss's weights of the range residuals at the
+    previous fix (plain DSRM first), then (``consensus``) the leave-one-out restart where a range was rejected
+    or the fix is implausible. Without a robust loss: plain DSRM. Returns fixes, covariances, solved flags and
+    the final weights (n, m)."""
     sigma = tuning.range_sigma_m
     weight = robust_weight_function(tuning)
+    dz = slant_dz(dz)
     Fix = tuple[np.ndarray, np.ndarray, np.ndarray]
 
-    def solve(w: np.ndarray | None) -> Fix:
-        return dsrm_solve(anchors, ranges, sigma, weights=w)
+    def reweighted(r: np.ndarray, w0: np.ndarray | None, n_passes: int) -> tuple[Fix, np.ndarray]:
+        def solve(w: np.ndarray | None) -> Fix:
+            return dsrm_solve(anchors, r, sigma, weights=w, dz=dz)
 
-    def weights_at(fix: Fix) -> np.ndarray:
-        assert weight is not None
-        return weight(range_residuals(anchors, ranges, fix[0]))
+        def weights_at(fix: Fix) -> np.ndarray:
+            assert weight is not None
+            return weight(range_residuals(anchors, r, fix[0], dz=dz))
 
-    (p, cov, solved), _ = reweighting_loop(solve, weights_at, None, passes if weight is not None else 0)
-    w = np.ones(ranges.shape) if weight is None else weights_at((p, cov, solved))
-    return p, cov, solved, w
+        fix, _ = reweighting_loop(solve, weights_at, w0, n_passes)
+        return fix, (np.ones(r.shape) if weight is None else weights_at(fix))
+
+    (p, cov, solved), w = reweighted(ranges, None, passes if weight is not None else 0)
+    clear = np.ones(len(ranges), dtype=bool)
+    if weight is None or not consensus:
+        return p, cov, solved, w, clear
+    p, cov, w = _refit_without_rejected(anchors, ranges, sigma, dz, p, cov, w)
+    box = site_box(anchors, tuning.integrity)
+    valid = np.isfinite(ranges)
+    need = solved & (((w < REJECT_WEIGHT) & valid).any(axis=1) | ~plausible(p[:, 0], p[:, 1], box, tuning.integrity))
+    rows = np.flatnonzero(need & (valid.sum(axis=1) > MIN_RANGES))
+    if len(rows) == 0:
+        return p, cov, solved, w, clear
+    sub, epoch, _ = leave_one_out(ranges, rows, MIN_RANGES)
+    (cp, _, cs), sw = reweighted(sub, None, passes)  # each subset's own robust fix ...
+    sub_fix = cp
+    full = ranges[epoch]
+    w0 = weight(range_residuals(anchors, full, cp, dz=dz))
+    (cp, ccov, cs2), cw = reweighted(full, w0, 0)  # ... reweighted once on all the epoch's ranges
+    ok = cs & cs2
+    cost_of = robust_cost_function(tuning)
+    cost = np.where(ok & plausible(cp[:, 0], cp[:, 1], box, tuning.integrity),
+                    cost_of(range_residuals(anchors, full, cp, dz=dz)), np.inf)
+    own = np.where(plausible(p[rows, 0], p[rows, 1], box, tuning.integrity),
+                   cost_of(range_residuals(anchors, ranges[rows], p[rows], dz=dz)), np.inf)
+    best = _best_candidates(epoch, cost, rows, own)
+    for i, k in best:
+        p[i], cov[i], w[i] = cp[k], ccov[k], cw[k]
+    p, cov, w = _refit_without_rejected(anchors, ranges, sigma, dz, p, cov, w)
+    sub_ok = cs & integrity(anchors, sub, np.nan_to_num(sub_fix), np.ones(sub.shape), 2, tuning, dz=dz)
+    clear = ~ambiguous(epoch, np.nan_to_num(sub_fix), np.where(sub_ok, 0.0, np.inf), len(p), p, tuning)
+    return p, cov, solved, w, clear
+
+
+def _refit_without_rejected(anchors: np.ndarray, ranges: np.ndarray, sigma: float, dz: np.ndarray | None,
+                            p: np.ndarray, cov: np.ndarray, w: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plain DSRM without the rejected ranges (weight < REJECT_WEIGHT) where enough remain; their weight 0."""
+    kept, rows = drop_rejected(ranges, w, MIN_RANGES)
+    if len(rows):
+        rp, rcov, rs = dsrm_solve(anchors, kept, sigma, dz=dz)
+        i = rows[rs]
+        p, cov, w = p.copy(), cov.copy(), w.copy()
+        p[i], cov[i] = rp[rs], rcov[rs]
+        w[i] = np.where(np.isfinite(kept[rs]), 1.0, 0.0)
+    return p, cov, w
+
+
+def _best_candidates(epoch: np.ndarray, cost: np.ndarray, rows: np.ndarray, own: np.ndarray
+                     ) -> list[tuple[int, int]]:
+    """(epoch, candidate) pairs where a candidate (of ``epoch``, with ``cost``) beats the epoch's own fix
+    (``own`` cost, per ``rows``): the least-cost candidate of each such epoch."""
+    order = np.lexsort((cost, epoch))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = epoch[order][1:] != epoch[order][:-1]
+    winners = order[first]
+    own_of = dict(zip(rows.tolist(), own.tolist()))
+    return [(int(epoch[k]), int(k)) for k in winners.tolist()
+            if np.isfinite(cost[k]) and cost[k] < own_of[int(epoch[k])]]
 
 
 def robust_columns(columns: list[str], tuning: Tuning) -> list[str]:
@@ -125,9 +190,12 @@ class DSRM(ModelFreeEstimator):
     def columns(self) -> list[str]:
         return robust_columns(super().columns, self.tuning)
 
+    slant_ranges = True
+
     def solve(self, ranges: np.ndarray) -> dict[str, Any]:
         out = self.blank(len(ranges))
-        p, cov, solved, w = dsrm_robust(self.anchors, ranges, self.tuning)
+        dz = slant_dz(self.anchor_dz)
+        p, cov, solved, w, clear = dsrm_robust(self.anchors, ranges, self.tuning, dz=dz)
         enough = np.isfinite(ranges).sum(axis=1) >= MIN_RANGES
         out["x"], out["y"] = p[:, 0], p[:, 1]
         count_rejected(out, ranges, w)
@@ -135,4 +203,5 @@ class DSRM(ModelFreeEstimator):
         status = out["status"]
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_OK if solved[i] else STATUS_SINGULAR
+        mark_suspect(status, integrity(self.anchors, ranges, p, w, 2, self.tuning, dz=dz) & clear)
         return out

@@ -1,7 +1,11 @@
 """Pieces every model-free method shares: masks of usable ranges, batched fix covariance, the
 one-epoch/many-epochs plumbing (``step`` is ``run`` on one row).
 
-Arrays: ``anchors`` (m, 2) horizontal anchor coordinates; ``ranges`` (n, m) metres, NaN = no range.
+Arrays: ``anchors`` (m, 2) horizontal anchor coordinates; ``ranges`` (n, m) metres, NaN = no range;
+``dz`` (m,) each anchor's height above the tag (None or zeros: a 2D site). With ``dz`` the ranges are slant
+ranges, Eq. 2 with a known tag height: ``h_i(p) = sqrt(|p - a_i|^2 + dz_i^2)``. Full 3D (unknown tag height)
+passes anchors (m, 3) ``[x, y, dz]`` and positions (n, 3) ``[x, y, q]`` (q: the tag's height above the
+nominal one) with ``dz`` None.
 """
 
 from __future__ import annotations
@@ -11,7 +15,9 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_TOO_FEW, Estimator
+from uwbcli.algorithms.base import STATUS_OK, STATUS_TOO_FEW, Estimator, Tuning
+from uwbcli.algorithms.integrity import STATUS_SUSPECT, consistent, plausible, site_box
+from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIN_RANGES = 3  # every model-free method needs 3 ranges in 2D (2 give two mirror fixes)
 _EPS = 1e-12
@@ -39,17 +45,37 @@ def group_by_mask(ranges: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]
         yield np.flatnonzero(pattern), np.flatnonzero(inverse == g)
 
 
-def unit_vectors(anchors: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distances (n, m) and unit vectors (n, m, 2) from each anchor to each position p (n, 2)."""
+def slant_dz(dz: np.ndarray | None) -> np.ndarray | None:
+    """``dz`` if any anchor is above or below the tag, else None (the 2D formulas, exactly as before)."""
+    return None if dz is None or not np.any(np.asarray(dz)) else np.asarray(dz, dtype=float)
+
+
+def unit_vectors(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Distances (n, m) (slant ones with ``dz``) and their gradients in p (n, m, d) from each anchor to each
+    position p (n, d): ``(p - a_i) / h_i`` (a unit vector in 2D)."""
     d = p[:, None, :] - anchors[None, :, :]
-    rho = np.sqrt(np.einsum("nmi,nmi->nm", d, d))
-    rho = np.maximum(rho, 1e-9)
+    rho2 = np.einsum("nmi,nmi->nm", d, d)
+    if dz is not None:
+        rho2 = rho2 + dz[None, :] ** 2
+    rho = np.maximum(np.sqrt(rho2), 1e-9)
     return rho, d / rho[..., None]
 
 
-def jacobian(anchors: np.ndarray, p: np.ndarray, with_bias: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted distances (n, m) and the range Jacobian H (n, m, 2 or 3) of Eq. 8 (Eq. 10 with bias)."""
-    rho, u = unit_vectors(anchors, p)
+def range_residuals(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray,
+                    bias: np.ndarray | None = None, dz: np.ndarray | None = None) -> np.ndarray:
+    """r - h(p) (- bias) for every epoch and anchor (n, m); NaN where no range or no fix. ``p`` (n, >= d):
+    its first ``anchors.shape[1]`` columns are the position."""
+    k = anchors.shape[1]
+    rho, _ = unit_vectors(anchors, np.nan_to_num(p[:, :k]), dz)
+    res = ranges - rho - (0.0 if bias is None else bias[:, None])
+    return np.where(np.isfinite(p[:, :k]).all(axis=1)[:, None], res, np.nan)
+
+
+def jacobian(anchors: np.ndarray, p: np.ndarray, with_bias: bool, dz: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted distances (n, m) and the range Jacobian H (n, m, d or d + 1) of Eq. 8 (Eq. 10 with bias)."""
+    rho, u = unit_vectors(anchors, p, dz)
     if with_bias:
         u = np.concatenate([u, np.ones(u.shape[:2] + (1,))], axis=2)
     return rho, u
@@ -71,15 +97,80 @@ def invertible(A: np.ndarray) -> np.ndarray:
 
 
 def fix_covariance(anchors: np.ndarray, valid: np.ndarray, p: np.ndarray, sigma: float,
-                   with_bias: bool = False) -> np.ndarray:
-    """(H^T H)^-1 sigma^2 at fixes p (n, 2): the fix covariance (n, k, k); NaN where singular."""
-    _, H = jacobian(anchors, p, with_bias)
+                   with_bias: bool = False, dz: np.ndarray | None = None) -> np.ndarray:
+    """(H^T H)^-1 sigma^2 at fixes p (n, d): the fix covariance (n, k, k); NaN where singular. ``valid`` may
+    be weights (H^T W H)."""
+    _, H = jacobian(anchors, p, with_bias, dz)
     A = normal_matrix(H, valid)
     ok = invertible(A)
     cov = np.full(A.shape, np.nan)
     if ok.any():
         cov[ok] = np.linalg.inv(A[ok]) * sigma ** 2
     return cov
+
+
+def leave_one_out(ranges: np.ndarray, rows: np.ndarray, min_kept: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The leave-one-out subsets of epochs ``rows``: for every range of those epochs that has at least
+    ``min_kept`` others, the epoch's ranges without it. Returns the subsets (K, m), their epoch (K,) and the
+    anchor left out (K,)."""
+    valid = np.isfinite(ranges[rows])
+    e, j = np.nonzero(valid)
+    keep = valid.sum(axis=1)[e] - 1 >= min_kept
+    e, j = e[keep], j[keep]
+    sub = ranges[rows[e]].copy()
+    sub[np.arange(len(e)), j] = np.nan
+    return sub, rows[e], j
+
+
+def drop_rejected(ranges: np.ndarray, weights: np.ndarray, min_kept: int) -> tuple[np.ndarray, np.ndarray]:
+    """The final refit's ranges: those with a robust weight below REJECT_WEIGHT removed (NaN), on the epochs
+    (returned) that keep at least ``min_kept`` ranges: a rejected range then moves the fix not at all."""
+    valid = np.isfinite(ranges)
+    rejected = valid & (weights < REJECT_WEIGHT)
+    rows = np.flatnonzero(rejected.any(axis=1) & ((valid & ~rejected).sum(axis=1) >= min_kept))
+    kept = ranges[rows].copy()
+    kept[rejected[rows]] = np.nan
+    return kept, rows
+
+
+def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
+              tuning: Tuning, bias: np.ndarray | None = None, dz: np.ndarray | None = None,
+              box_anchors: np.ndarray | None = None) -> np.ndarray:
+    """Per epoch (n,): True where the fix p (n, >= 2) passes the integrity test of
+    :mod:`uwbcli.algorithms.integrity`: the chi-square consistency of the post-fit residuals of the ranges
+    used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than unknowns fails), and
+    the position within the site box (of ``box_anchors``, default ``anchors``) and the bias within its limit."""
+    limits = tuning.integrity
+    res = range_residuals(anchors, ranges, p, bias, dz)
+    used = np.isfinite(res) & (weights >= REJECT_WEIGHT)
+    ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & (used.sum(axis=1) >= unknowns)
+    box = site_box(anchors if box_anchors is None else box_anchors, limits)
+    return ok & plausible(p[:, 0], p[:, 1], box, limits, biases=bias)
+
+
+AMBIGUITY_SIGMAS = 4.0  # consensus: another passing candidate this many test sigmas away (at least ...)
+AMBIGUITY_MIN_M = 0.5  # ... this many metres) makes the fix ambiguous: suspect
+
+
+def ambiguous(epoch: np.ndarray, cand_xy: np.ndarray, cost: np.ndarray, n: int, fix_xy: np.ndarray,
+              tuning: Tuning) -> np.ndarray:
+    """Per epoch (n,): True where a consensus candidate of that epoch (``epoch``, positions ``cand_xy``) with a
+    finite cost (it passed the method's checks) lies farther than the ambiguity distance from the epoch's
+    final fix ``fix_xy`` (n, 2): two different position sets of ranges agree, and nothing says which."""
+    limit = max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * tuning.integrity.test_sigma(tuning.range_sigma_m))
+    d = np.sqrt(((cand_xy[:, :2] - fix_xy[epoch, :2]) ** 2).sum(axis=1))
+    far = np.isfinite(cost) & (d > limit)
+    out = np.zeros(n, dtype=bool)
+    out[epoch[far]] = True
+    return out
+
+
+def mark_suspect(status: list[str], passed: np.ndarray) -> None:
+    """``ok`` fixes that failed their integrity test become ``suspect`` (numbers kept)."""
+    for i in np.flatnonzero(~passed).tolist():
+        if status[i] == STATUS_OK:
+            status[i] = STATUS_SUSPECT
 
 
 class ModelFreeEstimator(Estimator):

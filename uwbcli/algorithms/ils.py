@@ -1,41 +1,104 @@
 """ILS and ILS-C: iterative (Gauss-Newton) least squares on the ranges (paper Eq. 7-11).
 
-ILS, Eq. 8-9: linearise ``r_i = |p - a_i|`` at the nominal point p*, solve ``H dp = r~ - r*`` by least
-squares, move p* by dp, repeat until the step is below ``tolerance_m`` (at most ``max_iterations``).
+ILS, Eq. 8-9: linearise ``r_i = h_i(p)`` at the nominal point p*, solve ``H dp = r~ - r*`` by least squares,
+move p* by dp, repeat until the step is below ``tolerance_m`` (at most ``max_iterations``).
 ILS-C, Eq. 10-11: the same with the channel common bias B as a third unknown (a column of ones in H and
-``r* = |p - a_i| + B``). Start: the DSRM closed-form fix (bias: the mean residual there).
-Covariance: (H^T H)^-1 sigma^2 at the solution. Robust (``tuning.robust_loss``, beyond the paper): the start
-is the robust DSRM fix and every Gauss-Newton iterate reweights the ranges (IRLS, Huber or Cauchy weights of
-the residuals at scale k * sigma), up to 3 x ``max_iterations``; covariance (H^T W H)^-1 sigma^2; column
-``rejected`` = ranges with weight < 0.5. A whole log is solved at once: every epoch iterates in
-the same arrays (einsum normal equations), an epoch stops moving once it has converged.
+``r* = h_i(p) + B``). Start: the DSRM closed-form fix (bias: the mean residual there).
+
+True 3D (Eq. 2): with anchors above or below the tag (``anchor_dz``), ``h_i(p) = sqrt(|p - a_i|^2 + dz_i^2)``
+with the known tag height, x and y unknown, B on the slant range; the methods are given the calibrated slant
+ranges (``slant_ranges = True``), so nothing is clipped. ``tuning.solve_z``: full 3D, the tag height is an
+unknown too (state ``[x, y, q]``, q the tag's height above the nominal one; refused when the anchors are
+coplanar or an epoch has too few ranges: those epochs are ``too_few_ranges``).
+
+Robust (by default Huber, ``tuning.robust_loss``; beyond the paper): the start is the DSRM fix and every Gauss-Newton iterate reweights the ranges (IRLS, weights of the residuals at scale c, see
+:func:`~uwbcli.algorithms.base.robust_scale_m`), up to 3 x ``max_iterations``. IRLS can settle in a wrong
+local minimum that down-weights the good ranges, so the **consensus restart**: on the epochs where a range was
+rejected (weight < 0.5) or the fix failed its integrity test, the robust solve is restarted from the fix of
+every leave-one-out subset, and the plausible solution with the least robust cost is kept. Covariance
+(H^T W H)^-1 sigma^2; column ``rejected`` = ranges with weight < 0.5. ``robust_loss="none"``: the paper's
+plain least squares. Integrity: every fix is tested (chi-square of the used ranges' residuals, site box, bias
+bound); a failing fix gets status ``suspect``. A whole log is solved at once: every epoch iterates in the
+same arrays (einsum normal equations), an epoch stops moving once it has converged; the restarts run only on
+the epochs that need them.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
 from uwbcli.algorithms.base import (STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_SINGULAR, STATUS_TOO_FEW, Tuning,
-                                    robust_weight_function)
-from uwbcli.algorithms.dsrm import count_rejected, dsrm_robust, range_residuals, robust_columns
-from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, fix_covariance, invertible, jacobian,
-                                        normal_matrix)
+                                    robust_cost_function, robust_weight_function)
+from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, dsrm_robust, robust_columns
+from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, fix_covariance, integrity, invertible,
+                                        ambiguous, drop_rejected, jacobian, leave_one_out, mark_suspect, normal_matrix, range_residuals,
+                                        slant_dz)
+from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
+MIN_Z_SPREAD_M = 0.3  # --solve-z: the anchors' heights must spread at least this much (m), else coplanar
 
 
-def gauss_newton(anchors: np.ndarray, ranges: np.ndarray, x0: np.ndarray, with_bias: bool,
-                 max_iterations: int, tolerance: float, weight: Callable[[np.ndarray], np.ndarray] | None = None
+@dataclass(frozen=True)
+class RangeModel:
+    """The range model of one solve: ``anchors`` (m, d) with d position unknowns, the anchors' heights above
+    the tag ``dz`` (slant ranges with a known tag height; None: 2D or full 3D) and whether a common bias is
+    the last unknown."""
+
+    anchors: np.ndarray
+    dz: np.ndarray | None
+    with_bias: bool
+
+    @property
+    def npos(self) -> int:
+        return self.anchors.shape[1]
+
+    @property
+    def unknowns(self) -> int:
+        return self.npos + int(self.with_bias)
+
+    def bias(self, x: np.ndarray) -> np.ndarray | None:
+        return x[:, self.npos] if self.with_bias else None
+
+    def residuals(self, ranges: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return range_residuals(self.anchors, ranges, x, self.bias(x), self.dz)
+
+
+def model_for(anchors: np.ndarray, anchor_dz: np.ndarray | None, with_bias: bool, solve_z: bool = False
+              ) -> RangeModel:
+    """The :class:`RangeModel` of a site: 2D, slant ranges with a known tag height, or full 3D
+    (``solve_z``; :class:`UwbError` when the anchors' heights spread less than ``MIN_Z_SPREAD_M``)."""
+    anchors = np.asarray(anchors, dtype=float)[:, :2]
+    if solve_z:
+        dz = np.zeros(len(anchors)) if anchor_dz is None else np.asarray(anchor_dz, dtype=float)
+        spread = float(dz.max() - dz.min()) if len(dz) else 0.0
+        if spread < MIN_Z_SPREAD_M:
+            raise UwbError(f"--solve-z needs anchors at different heights: their z spread {spread:.2f} m "
+                           f"(below {MIN_Z_SPREAD_M} m: coplanar anchors cannot tell the tag's height)")
+        return RangeModel(np.column_stack([anchors, dz]), None, with_bias)
+    return RangeModel(anchors, slant_dz(anchor_dz), with_bias)
+
+
+def min_ranges(model: RangeModel) -> int:
+    """The ranges a fix needs: 3 in 2D (and with a known tag height), unknowns + 1 in full 3D (4, 5 with the
+    bias: an exactly determined 3D fix has two mirror solutions and no check)."""
+    return MIN_RANGES if model.npos == 2 else model.unknowns + 1
+
+
+def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iterations: int, tolerance: float,
+                 weight: Callable[[np.ndarray], np.ndarray] | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. 8-9 (Eq. 10-11 with bias) for every epoch from starts x0 (n, 2 or 3).
+    """Eq. 8-9 (Eq. 10-11 with bias) for every epoch from starts x0 (n, unknowns).
 
     ``weight``: robust IRLS weights of the range residuals (m), recomputed at every iterate (default: 1).
 
     Returns the solutions, a converged flag and a solvable flag (False: singular geometry); rows whose
     start is NaN are left NaN and unsolvable.
     """
+    k = model.npos
     x = np.array(x0, dtype=float)
     valid = np.isfinite(ranges)
     r = np.where(valid, ranges, 0.0)
@@ -46,8 +109,8 @@ def gauss_newton(anchors: np.ndarray, ranges: np.ndarray, x0: np.ndarray, with_b
         if not active.any():
             break
         rows = np.flatnonzero(active)
-        rho, H = jacobian(anchors, x[rows, :2], with_bias)  # Eq. 8 (Eq. 10)
-        predicted = rho + x[rows, 2:3] if with_bias else rho  # Eq. 9b (Eq. 11)
+        rho, H = jacobian(model.anchors, x[rows, :k], model.with_bias, model.dz)  # Eq. 8 (Eq. 10)
+        predicted = rho + x[rows, k:k + 1] if model.with_bias else rho  # Eq. 9b (Eq. 11)
         w = valid[rows]
         if weight is not None:
             w = w * weight(r[rows] - predicted)
@@ -59,48 +122,117 @@ def gauss_newton(anchors: np.ndarray, ranges: np.ndarray, x0: np.ndarray, with_b
         rows, A, g = rows[ok], A[ok], g[ok]
         dx = np.linalg.solve(A, g[..., None])[..., 0]
         x[rows] += dx  # Eq. 9a
-        done = np.sqrt((dx[:, :2] ** 2).sum(axis=1)) < tolerance
+        done = np.sqrt((dx[:, :k] ** 2).sum(axis=1)) < tolerance
         converged[rows[done]] = True
         active[rows[done]] = False
     x[~solvable] = np.nan
     return x, converged, solvable
 
 
-def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool
-              ) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """ILS (or ILS-C) for every epoch: solutions (n, 2 or 3), covariances (n, k, k), statuses."""
-    x, cov, status, _ = ils_robust(anchors, ranges, tuning, with_bias)
+def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
+              anchor_dz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """ILS (or ILS-C) for every epoch: solutions (n, 2 or 3), covariances (n, k, k), statuses (``suspect``
+    where the fix failed its integrity test: a filter must not start on it). ``anchor_dz``: slant ranges."""
+    x, cov, status, _ = ils_robust(anchors, ranges, tuning, with_bias, anchor_dz)
     return x, cov, status
 
 
-def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool
+def _starts(model: RangeModel, ranges: np.ndarray, tuning: Tuning) -> np.ndarray:
+    """Gauss-Newton starts (n, unknowns): the plain DSRM fix (at the nominal tag height), the bias the mean
+    residual there (the robust iterations and the consensus restarts deal with outliers)."""
+    anchors_xy, dz = model.anchors[:, :2], model.dz
+    if model.npos == 3:
+        dz = model.anchors[:, 2]
+    start, _, _, _, _ = dsrm_robust(anchors_xy, ranges, tuning.replace(robust_loss="none"), dz=dz)
+    if model.npos == 3:
+        start = np.column_stack([start, np.zeros(len(start))])
+    if model.with_bias:
+        residual = RangeModel(model.anchors, model.dz, False).residuals(ranges, np.nan_to_num(start))
+        with np.errstate(invalid="ignore"):
+            b0 = np.nanmean(np.where(np.isfinite(ranges).any(axis=1)[:, None], residual, 0.0), axis=1)
+        start = np.column_stack([start, b0])
+    return start
+
+
+def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
+               anchor_dz: np.ndarray | None = None, model: RangeModel | None = None
                ) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:
-    """:func:`ils_solve` plus the final robust weights (n, m) of ``tuning.robust_loss`` (all 1 without one):
-    the start is then the robust DSRM fix, every Gauss-Newton iterate reweights (IRLS) and the covariance is
-    (H^T W H)^-1 sigma^2."""
+    """:func:`ils_solve` plus the final robust weights (n, m) (all 1 without a robust loss): the start is then
+    the robust DSRM fix, every Gauss-Newton iterate reweights (IRLS), the epochs with a rejected range or a
+    failed integrity test are restarted from their leave-one-out fixes, and the covariance is
+    (H^T W H)^-1 sigma^2. Statuses include ``suspect`` (integrity test failed)."""
+    if model is None:
+        model = model_for(anchors, anchor_dz, with_bias)
     sigma = tuning.range_sigma_m
     weight = robust_weight_function(tuning)
-    start, _, _, _ = dsrm_robust(anchors, ranges, tuning)
     valid = np.isfinite(ranges)
-    if with_bias:
-        rho, _ = jacobian(anchors, np.nan_to_num(start), False)
-        residual = np.where(valid, ranges - rho, np.nan)
-        with np.errstate(invalid="ignore"):
-            b0 = np.nanmean(np.where(valid.any(axis=1)[:, None], residual, 0.0), axis=1)
-        start = np.column_stack([start, b0])
+    start = _starts(model, ranges, tuning)
     iterations = tuning.max_iterations * (1 if weight is None else ROBUST_ITERATIONS_FACTOR)
-    x, converged, solvable = gauss_newton(anchors, ranges, start, with_bias, iterations, tuning.tolerance_m, weight)
-    w = np.ones(ranges.shape)
+    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, weight)
+    w = np.ones(ranges.shape) if weight is None else weight(model.residuals(ranges, x))
+    enough = valid.sum(axis=1) >= min_ranges(model)
+    box_anchors = model.anchors[:, :2]
+
+    def passed(xs: np.ndarray, r: np.ndarray, ws: np.ndarray) -> np.ndarray:
+        return integrity(model.anchors, r, xs, ws, model.unknowns, tuning, model.bias(xs), model.dz, box_anchors)
+
+    clear = np.ones(len(x), dtype=bool)
     if weight is not None:
-        w = weight(range_residuals(anchors, ranges, x, x[:, 2] if with_bias else None))
+        ok = passed(x, ranges, w) & converged
+        need = enough & (~ok | ((w < 0.5) & valid).any(axis=1))
+        rows = np.flatnonzero(need & (valid.sum(axis=1) > min_ranges(model)))
+        if len(rows):
+            x, w, converged, solvable, amb = _consensus(model, ranges, tuning, rows, x, w, converged, solvable,
+                                                       iterations, weight, passed)
+            clear = ~amb
+        kept, rows = drop_rejected(ranges, w, min_ranges(model))  # rejected ranges: out, and one plain refit
+        if len(rows):
+            rx, rconv, rsolv = gauss_newton(model, kept, x[rows], tuning.max_iterations, tuning.tolerance_m)
+            good = rsolv & rconv
+            x[rows[good]], converged[rows[good]] = rx[good], True
+            w[rows[good]] = np.where(np.isfinite(kept[good]), 1.0, np.minimum(w[rows[good]], 0.0))
     cov = np.full((len(x), x.shape[1], x.shape[1]), np.nan)
     if solvable.any():
-        cov[solvable] = fix_covariance(anchors, valid[solvable] * w[solvable], x[solvable, :2], sigma, with_bias)
-    enough = valid.sum(axis=1) >= MIN_RANGES
+        cov[solvable] = fix_covariance(model.anchors, valid[solvable] * w[solvable], x[solvable, :model.npos],
+                                       sigma, model.with_bias, model.dz)
     status = [STATUS_TOO_FEW if not e else STATUS_SINGULAR if not s else STATUS_OK if c else STATUS_NO_CONVERGENCE
               for e, s, c in zip(enough.tolist(), solvable.tolist(), converged.tolist())]
     x[~enough] = np.nan
+    mark_suspect(status, passed(x, ranges, w) & clear)
     return x, cov, status, w
+
+
+def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.ndarray, x: np.ndarray,
+               w: np.ndarray, converged: np.ndarray, solvable: np.ndarray, iterations: int,
+               weight: Callable[[np.ndarray], np.ndarray], passed: Callable[..., np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The consensus restart of epochs ``rows``: from each leave-one-out subset's plain fix, the robust solve
+    on all the epoch's ranges; the candidate with the least robust cost among those that pass the integrity
+    test replaces the epoch's fix if it costs less. Also returns, per epoch, whether another passing candidate
+    lies far from the final fix (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
+    sub, epoch, _ = leave_one_out(ranges, rows, min_ranges(model))
+    plain = tuning.replace(robust_loss="none")
+    start = _starts(model, sub, plain)
+    sfix, _, _ = gauss_newton(model, sub, start, tuning.max_iterations, tuning.tolerance_m)  # the subset's fix
+    full = ranges[epoch]
+    found = np.isfinite(sfix).all(axis=1)
+    start = np.where(found[:, None], sfix, x[epoch])
+    # a subset that over-determines its fix and is consistent on its own is a position the ranges support
+    tested = np.isfinite(sub).sum(axis=1) > model.unknowns
+    sub_ok = found & tested & passed(np.nan_to_num(sfix), sub, np.ones(sub.shape))
+    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, weight)
+    cw = weight(model.residuals(full, cx))
+    cost_of = robust_cost_function(tuning)
+    good = csolv & passed(cx, full, cw)
+    cost = np.where(good, cost_of(model.residuals(full, cx)), np.inf)
+    own_ok = solvable[rows] & passed(x[rows], ranges[rows], w[rows])
+    own = np.where(own_ok, cost_of(model.residuals(ranges[rows], x[rows])), np.inf)
+    x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
+    for i, k in _best_candidates(epoch, cost, rows, own):
+        x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
+    amb = ambiguous(epoch, cx, cost, len(x), x, tuning) | ambiguous(epoch, np.nan_to_num(sfix),
+                                                                   np.where(sub_ok, 0.0, np.inf), len(x), x, tuning)
+    return x, w, converged, solvable, amb
 
 
 class ILS(ModelFreeEstimator):
@@ -108,18 +240,33 @@ class ILS(ModelFreeEstimator):
     summary = "Iterative least squares (Gauss-Newton) on the ranges, errors ignored"
     equations = "Eq. 7-9"
     with_bias = False
+    slant_ranges = True
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.model: RangeModel | None = None
 
     @property
     def columns(self) -> list[str]:
-        return robust_columns(super().columns, self.tuning)
+        cols = robust_columns(super().columns, self.tuning)
+        return ["z"] + cols if self.tuning.solve_z else cols
+
+    def range_model(self) -> RangeModel:
+        """The site's range model (built at the first solve: ``solve_z`` on coplanar anchors is an error)."""
+        if self.model is None:
+            self.model = model_for(self.anchors, self.anchor_dz, self.with_bias, self.tuning.solve_z)
+        return self.model
 
     def solve(self, ranges: np.ndarray) -> dict[str, Any]:
         out = self.blank(len(ranges))
-        x, cov, status, w = ils_robust(self.anchors, ranges, self.tuning, self.with_bias)
+        model = self.range_model()
+        x, cov, status, w = ils_robust(self.anchors, ranges, self.tuning, self.with_bias, model=model)
         out["x"], out["y"] = x[:, 0], x[:, 1]
+        if model.npos == 3:
+            out["z"] = x[:, 2] + self.tag_height
         count_rejected(out, ranges, w)
         if self.with_bias:
-            out["bias"] = x[:, 2]
+            out["bias"] = x[:, model.npos]
         self.fill_sigmas(out, np.arange(len(ranges)), cov)
         out["status"] = status
         return out

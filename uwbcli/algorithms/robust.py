@@ -44,6 +44,20 @@ def irls_weights(loss: Loss, a: "np.ndarray", k: float) -> "np.ndarray":
     return np.ones_like(a)
 
 
+def robust_cost(loss: Loss, a: "np.ndarray", k: float) -> "np.ndarray":
+    """The loss ``rho`` of standardised residuals ``a`` at scale ``k`` whose IRLS weights are
+    :func:`irls_weights` (in units of k^2): Huber ``u^2/2`` (|u| <= 1) else ``|u| - 1/2``, Cauchy
+    ``log(1 + u^2) / 2``, linear ``u^2 / 2`` with ``u = a / k``. NaN gives 0 (no range, no cost)."""
+    import numpy as np
+
+    u = np.nan_to_num(np.abs(a) / k, nan=0.0)
+    if loss == "huber":
+        return np.where(u <= 1.0, 0.5 * u * u, u - 0.5)
+    if loss == "cauchy":
+        return 0.5 * np.log1p(u * u)
+    return 0.5 * u * u
+
+
 def group_median(values: "np.ndarray", group: "np.ndarray", count: "np.ndarray") -> "np.ndarray":
     """Median of ``values`` within each group (``count`` samples each; a group with no sample gives NaN)."""
     import numpy as np
