@@ -67,5 +67,60 @@ gate_option = click.option(
     "--gate", type=POSITIVE, default=None, metavar="K",
     help="Filters: innovation gate, reject a range whose innovation exceeds K sigmas [default: no gate].")
 robust_option = click.option(
-    "--robust", type=click.Choice(["huber", "cauchy"]), default=None,
-    help="Model-free methods (and selfcal): robust loss against NLOS outliers; adds a `rejected` column.")
+    "--robust", type=click.Choice(["none", "huber", "cauchy"]), default=None,
+    help="Robust loss of the model-free methods (and selfcal) against outliers [default: huber, with "
+         "leave-one-out consensus restarts; selfcal: its own]; none: the paper's plain least squares.")
+
+
+def robust_loss_value(robust: str | None) -> str | None:
+    """``--robust`` as ``Tuning.robust_loss``: "none" is "linear" (the name every method knows)."""
+    return "linear" if robust == "none" else robust
+
+
+_FINITE_POSITIVE = click.FloatRange(min=0.0, min_open=True, max=1e6)
+_PROBABILITY = click.FloatRange(min=0.0, max=0.5, min_open=True)
+_NON_NEGATIVE_FINITE = click.FloatRange(min=0.0, max=1e6)
+
+
+def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
+    import math
+
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number", ctx=ctx, param=param)
+    return value
+
+
+def integrity_options(command: Callable) -> Callable:
+    """``--integrity-alpha``, ``--integrity-sigma-floor``, ``--site-margin``, ``--max-bias``, ``--max-scale-error``:
+    the limits of the integrity test every fix passes to be ``ok`` (:class:`IntegrityLimits`; validated
+    finite and in range, exit 2 otherwise). Read them with :func:`integrity_limits`."""
+    from uwbcli.algorithms import integrity as d
+
+    options = [
+        click.option("--integrity-alpha", type=_PROBABILITY, default=d.ALPHA, show_default=True, metavar="P", callback=_finite,
+                     help="False-alarm probability of the chi-square consistency test of a fix."),
+        click.option("--integrity-sigma-floor", type=_NON_NEGATIVE_FINITE, default=d.SIGMA_FLOOR_M,
+                     show_default=True, metavar="M", callback=_finite,
+                     help="The consistency test's (and the robust loss's) sigma is at least this."),
+        click.option("--site-margin", type=_NON_NEGATIVE_FINITE, default=d.MARGIN_M, show_default=True,
+                     metavar="M", callback=_finite, help="A fix may lie this far outside the anchors' box (or half its longer side)."),
+        click.option("--max-bias", type=_FINITE_POSITIVE, default=d.MAX_BIAS_M, show_default=True, metavar="M",
+                     callback=_finite, help="A fix whose estimated bias exceeds this is suspect."),
+        click.option("--max-scale-error", type=_FINITE_POSITIVE, default=d.MAX_SCALE_ERROR, show_default=True,
+                     metavar="E", callback=_finite, help="A fix whose estimated scale-factor error exceeds this is suspect."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def integrity_limits(integrity_alpha: float, integrity_sigma_floor: float, site_margin: float, max_bias: float,
+                     max_scale_error: float) -> Any:
+    """The :class:`~uwbcli.algorithms.integrity.IntegrityLimits` of :func:`integrity_options`' values."""
+    from uwbcli.algorithms.integrity import IntegrityLimits
+
+    return IntegrityLimits(alpha=integrity_alpha, sigma_floor_m=integrity_sigma_floor, margin_m=site_margin,
+                           max_bias_m=max_bias, max_scale_error=max_scale_error)
+
+
+INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error")

@@ -8,7 +8,8 @@ import click
 
 from uwbcli.algorithms import METHOD_NAMES
 from uwbcli.algorithms.base import Tuning
-from uwbcli.cli.common import (POSITIVE, choose_format, format_option, gate_option, log, output_option,
+from uwbcli.cli.common import (INTEGRITY_KEYS, POSITIVE, choose_format, format_option, gate_option,
+                               integrity_limits, integrity_options, log, output_option, robust_loss_value,
                                robust_option, site_option, warn)
 
 _D = Tuning()
@@ -17,6 +18,12 @@ _NON_NEGATIVE = click.FloatRange(min=0.0)
 smooth_option = click.option(
     "--smooth", is_flag=True,
     help="Filters: Rauch-Tung-Striebel smoothing of the whole log (offline; LOG - is read to its end first).")
+
+
+def method_family(method: str) -> str:
+    from uwbcli.localize import method_class
+
+    return method_class(method).family
 
 
 @click.command("localize", epilog="""\b
@@ -49,10 +56,14 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @smooth_option
 @gate_option
 @robust_option
+@click.option("--solve-z", is_flag=True,
+              help="ils, ils-c: full 3D, the tag height is an unknown too (anchors at different heights; 4 "
+                   "ranges, 5 with the bias); adds a z column.")
+@integrity_options
 def command(log_path: str, site_path: str, method: str, calibration_path: str | None, tag_height: float | None,
             output: str, fmt: str | None, range_sigma: float, accel_psd: float, bias_prior: float | None,
             bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool, gate: float | None,
-            robust: str | None) -> None:
+            robust: str | None, solve_z: bool, **integrity: float) -> None:
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -72,7 +83,13 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     calibration = read_calibration(calibration_path) if calibration_path else None
     tuning = Tuning(range_sigma_m=range_sigma, accel_psd=accel_psd, bias_prior_m=bias_prior,
                     bias_sigma_m=bias_sigma, bias_walk=bias_walk, velocity_sigma_mps=velocity_sigma,
-                    gate_sigma=gate, robust_loss=robust)
+                    gate_sigma=gate, robust_loss=robust_loss_value(robust), solve_z=solve_z,
+                    integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}))
+    if solve_z and method not in ("ils", "ils-c"):
+        raise click.UsageError(f"--solve-z applies to ils and ils-c, not to {method}")
+    if robust is not None and method_family(method) == "filter":
+        warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
+             "is --gate)")
     try:
         loc = LocalizeRun(site, method, tuning, calibration, tag_height, smooth=smooth,
                           streaming=output == "-" or log_path == "-")
@@ -103,5 +120,6 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     if s.truncated:
         warn(f"{s.source} ended early (cut-off MCAP): used its {s.epochs} complete epochs")
     share = f" ({100.0 * s.fixes / s.epochs:.1f}%)" if s.epochs else ""
-    log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}, "
+    counts = "".join(f", {n} {status}" for status, n in s.status_counts().items() if status != "ok")
+    log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}{counts}, "
         f"{time.perf_counter() - start:.2f} s")

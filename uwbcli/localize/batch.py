@@ -64,6 +64,7 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
 
     def estimator(tag: str) -> Estimator:
         estimators.append(cls(prepared.anchors_xy, tuning, prepared.anchor_ids, anchor_dz=prepared.anchor_dz))
+        estimators[-1].tag_height = prepared.tag_height or 0.0
         return estimators[-1]
 
     n = len(prepared.t)

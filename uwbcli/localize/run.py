@@ -48,6 +48,7 @@ class Localizer:
         self.columns = track_columns(method, site, self.tuning)
         self.count = 0
         self.fixes = 0
+        self.statuses: dict[str, int] = {}
         self._reported = 0
 
     def estimator(self, tag: str) -> Estimator:
@@ -55,6 +56,7 @@ class Localizer:
         if est is None:
             est = self.estimators[tag] = self.cls(self.prepare.anchors_xy, self.tuning, self.prepare.anchor_ids,
                                                   anchor_dz=self.prepare.anchor_dz)
+            est.tag_height = self.prepare.tag_height or 0.0
             if not self.history and hasattr(est, "keep_history"):
                 est.keep_history = False
         return est
@@ -62,12 +64,14 @@ class Localizer:
     def process(self, epoch: Epoch) -> dict[str, Any]:
         ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
         out = self.estimator(epoch.tag).step(epoch.t, ranges)
-        self._counted([out["x"]])
+        self._counted([out["x"]], [out["status"]])
         return {"t": epoch.t, "tag": epoch.tag, **out}
 
-    def _counted(self, x: list[float]) -> None:
+    def _counted(self, x: list[float], status: list[str]) -> None:
         self.count += len(x)
         self.fixes += sum(1 for v in x if v == v)
+        for s in status:
+            self.statuses[s] = self.statuses.get(s, 0) + 1
 
     @property
     def missing_channels(self) -> list[tuple[str, str]]:
@@ -95,7 +99,7 @@ def localize_chunks(epochs: Iterable[Epoch], loc: Localizer, chunk: int = CHUNK)
         table = RangeTable.from_epochs(block)
         out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
         data = [out[c] if c == "status" else out[c].tolist() for c in columns]
-        loc._counted(data[0])
+        loc._counted(data[0], out["status"])
         for values in zip(table.t.tolist(), table.tags, *data):
             yield dict(zip(keys, values))
 
@@ -172,6 +176,11 @@ class LocalizeSummary:
     missing_channels: list[tuple[str, str]] = field(default_factory=list)
     source: str | None = None  # the log's display name, once it is being read
     truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
+    statuses: dict[str, int] = field(default_factory=dict)  # rows per status ("ok", "suspect", ...)
+
+    def status_counts(self) -> dict[str, int]:
+        """Rows per status, ``ok`` first, then the others by count (what the summary line lists)."""
+        return dict(sorted(self.statuses.items(), key=lambda kv: (kv[0] != "ok", -kv[1], kv[0])))
 
     @property
     def name(self) -> str:
@@ -200,6 +209,11 @@ class LocalizeRun:
         check_smooth(method, smooth)
         self._site, self._tuning, self._calibration, self._tag_height = site, tuning, calibration, tag_height
         self._loc = Localizer(site, method, tuning, calibration, tag_height, history=False)  # flat memory
+        if tuning is not None and tuning.solve_z:  # refuse coplanar anchors before any row
+            prep = self._loc.prepare
+            probe = self._loc.cls(prep.anchors_xy, tuning, prep.anchor_ids, anchor_dz=prep.anchor_dz)
+            if hasattr(probe, "range_model"):
+                probe.range_model()
         offline = smooth or method_class(method).family == "batch"  # smoothing and selfcal need the whole log
         self.mode: Mode = "offline" if offline else "live" if streaming else "chunked"
         self._track: Track | None = None
@@ -240,9 +254,13 @@ class LocalizeRun:
             track = self._track
             s.epochs, s.tags = len(track), list(dict.fromkeys(track.data["tag"]))
             s.fixes = int(np.isfinite(track.data["x"]).sum())
+            s.statuses = {}
+            for status in track.data["status"]:
+                s.statuses[status] = s.statuses.get(status, 0) + 1
             s.missing_channels = list(track.missing_channels)
         else:
             s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.estimators), self._loc.fixes
+            s.statuses = dict(self._loc.statuses)
             s.missing_channels = self._loc.missing_channels
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
