@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import click
 
-from uwbcli.cli.common import POSITIVE, gate_option, log, robust_option, warn
+from uwbcli.cli.common import (INTEGRITY_KEYS, POSITIVE, gate_option, integrity_limits, integrity_options, log,
+                               robust_loss_value, robust_option, warn)
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
@@ -124,13 +125,14 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="Also score every filter RTS-smoothed over the whole log: a row <name>+rts (e.g. ckf-c+rts).")
 @gate_option
 @robust_option
+@integrity_options
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
             plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, fail_above: tuple[str, ...], smooth: bool, gate: float | None,
-            robust: str | None) -> int:
+            robust: str | None, **integrity: float) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 
@@ -160,7 +162,8 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     from uwbcli.algorithms.base import Tuning
     from uwbcli.localize import can_smooth
 
-    tuning = Tuning(gate_sigma=gate, robust_loss=robust)
+    tuning = Tuning(gate_sigma=gate, robust_loss=robust_loss_value(robust),
+                    integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}))
     if range_sigma is not None:
         tuning = tuning.replace(range_sigma_m=range_sigma)
     if smooth and not any(can_smooth(m) for m in methods):
