@@ -32,7 +32,8 @@ def test_json_report_keys_are_stable(uwb, tmp_path):
     assert doc["format"] == "uwb-bench/1"
     assert list(doc["truth"]) == TRUTH_KEYS
     assert doc["truth"]["kind"] == "trajectory" and doc["truth"]["matched"] == doc["epochs"] == 600
-    assert [list(m) for m in doc["methods"]] == [METHOD_KEYS] * 3
+    # issue 13: the model-free methods are robust by default, so their `rejected` count is reported
+    assert [[k for k in m if k != "rejected"] for m in doc["methods"]] == [METHOD_KEYS] * 3
     rmse = [m["rmse_m"] for m in doc["methods"]]
     assert rmse == sorted(rmse) and {m["name"] for m in doc["methods"]} == {"ils", "dsrm", "ekf-c"}
     for m in doc["methods"]:

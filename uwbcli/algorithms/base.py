@@ -110,11 +110,13 @@ def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray
 
 
 def robust_cost_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray]":
-    """Per epoch, the robust cost ``sum_i rho(e_i / c)`` of range residuals (n, m) (NaN: no range, no cost) for
-    the loss of ``tuning`` (least squares: ``sum u^2 / 2``): what the consensus restarts compare."""
+    """Per epoch, the cost ``sum_i rho(e_i / c)`` of range residuals (n, m) (NaN: no range, no cost) that the
+    consensus restarts compare candidates by: always the Cauchy rho at the loss's scale c, whatever the IRLS
+    loss. It is redescending: one absurd range costs less than two moderate residuals (with Huber's linear
+    tails a +10 m spike would outweigh two good ranges bent by 2 m each, and the wrong subset would win)."""
     import numpy as np
 
-    loss = robust_loss_of(tuning) or "linear"
+    loss: Loss = "cauchy"
     c = robust_scale_m(tuning)
 
     def cost(residual: "np.ndarray") -> "np.ndarray":

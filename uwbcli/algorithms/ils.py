@@ -39,6 +39,7 @@ from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, fix_cova
 from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
+AMBIGUITY_COST = 1.0  # consensus: a candidate within this Cauchy cost of the chosen fix is as good a fit
 MIN_Z_SPREAD_M = 0.3  # --solve-z: the anchors' heights must spread at least this much (m), else coplanar
 
 
@@ -221,6 +222,11 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     tested = np.isfinite(sub).sum(axis=1) > model.unknowns
     sub_ok = found & tested & passed(np.nan_to_num(sfix), sub, np.ones(sub.shape))
     cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, weight)
+    # the subsets' own fixes are candidates too (the robust pull of a huge outlier can drag a refined one off)
+    cx = np.concatenate([cx, np.where(found[:, None], sfix, np.nan)])
+    cconv = np.concatenate([cconv, found])
+    csolv = np.concatenate([csolv, found])
+    epoch2, full = np.concatenate([epoch, epoch]), np.concatenate([full, full])
     cw = weight(model.residuals(full, cx))
     cost_of = robust_cost_function(tuning)
     good = csolv & passed(cx, full, cw)
@@ -228,10 +234,14 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     own_ok = solvable[rows] & passed(x[rows], ranges[rows], w[rows])
     own = np.where(own_ok, cost_of(model.residuals(ranges[rows], x[rows])), np.inf)
     x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
-    for i, k in _best_candidates(epoch, cost, rows, own):
+    for i, k in _best_candidates(epoch2, cost, rows, own):
         x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
-    amb = ambiguous(epoch, cx, cost, len(x), x, tuning) | ambiguous(epoch, np.nan_to_num(sfix),
-                                                                   np.where(sub_ok, 0.0, np.inf), len(x), x, tuning)
+    # ... and so is a passing candidate nearly as cheap as the chosen fix (within AMBIGUITY_COST)
+    final = np.full(len(x), np.inf)
+    final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
+    close = np.where(cost <= final[epoch2] + AMBIGUITY_COST, cost, np.inf)
+    amb = ambiguous(epoch, np.nan_to_num(sfix), np.where(sub_ok, 0.0, np.inf), len(x), x, tuning) | \
+        ambiguous(epoch2, np.nan_to_num(cx), close, len(x), x, tuning)
     return x, w, converged, solvable, amb
 
 
