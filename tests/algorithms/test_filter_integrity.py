@@ -57,10 +57,14 @@ def test_gate_k_sets_the_threshold_and_inf_switches_it_off():
 
 @pytest.mark.parametrize("name", ["ekf-c", "ckf-c", "ekf-ec"])
 def test_an_absurd_ils_c_fix_is_never_a_start(name):
-    """Item 1's epoch: ILS-C gives (106.05, 100.95) with a common bias of -103.56 m."""
+    """Item 1's epoch: the paper's ILS-C gives (106.05, 100.95) with a common bias of -103.56 m: never a start.
+    The robust ILS-C rejects A1's range and gives the consensus fix of the other three (the tag by A2)."""
     anchors = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 40.0], [0.0, 40.0]])
-    est = REGISTRY[name](anchors)
-    assert est.first_fix(np.array([44.064, 28.606, 0.623, 19.322])) is None
+    z = np.array([44.064, 28.606, 0.623, 19.322])
+    plain = REGISTRY[name](anchors, Tuning(robust_loss="none"))
+    assert plain.first_fix(z) is None
+    start = REGISTRY[name](anchors).first_fix(z)
+    assert start is None or np.hypot(start[0][0] - 19.6, start[0][2] - 39.6) < 1.0
 
 
 def field_40x20() -> FaultCase:

@@ -189,7 +189,10 @@ def test_statuses_counted_scored_set_explicit_and_worst_ok_fix_gated(uwb):
     assert doc["scoring"]["fixes"] == "ok" and "status ok" in doc["scoring"]["rule"]
     assert "crlb_undefined" in doc["crlb"]["averaging"]
     by = {m["name"]: m for m in doc["methods"]}
-    assert by["ils"]["ok_fixes"] == 600 and by["ils"]["suspect_fixes"] == 0 and by["ils"]["statuses"] == {"ok": 600}
+    # the uncalibrated 3-anchor walk: some ILS fixes fail their integrity test or do not converge (not ok)
+    ils = by["ils"]
+    assert ils["ok_fixes"] + ils["suspect_fixes"] + ils["other_fixes"] == 600 == sum(ils["statuses"].values())
+    assert ils["statuses"]["ok"] == ils["ok_fixes"] < 600 and ils["statuses"].get("suspect", 0) == ils["suspect_fixes"]
     assert by["ils"]["max_ok_error_m"] == by["ils"]["max_m"]
     assert by["ils"]["crlb_model"] == "snapshot:none" and by["ekf-ec"]["crlb_model"] == "posterior:per_channel"
     assert by["ekf-ec"]["crlb_undefined"] == 0
@@ -198,4 +201,6 @@ def test_statuses_counted_scored_set_explicit_and_worst_ok_fix_gated(uwb):
     assert every.returncode == 0, every.stderr.decode()
     doc_all = json.loads(every.stdout)
     assert doc_all["scoring"]["fixes"] == "all"
-    assert doc_all["methods"][0]["rmse_m"] == by["ils"]["rmse_m"]  # every fix of this walk is ok
+    scored_all = doc_all["methods"][0]
+    assert scored_all["ok_fixes"] == ils["ok_fixes"]  # the same fixes, scored whatever their status
+    assert scored_all["rmse_m"] != ils["rmse_m"]
