@@ -143,6 +143,7 @@ class Estimator(ABC):
         self.anchors = np.asarray(anchors, dtype=float)[:, :2]
         self.tuning = tuning or Tuning()
         self.anchor_ids = anchor_ids or [f"A{j}" for j in range(len(self.anchors))]
+        self.notes: list[str] = []  # what a run found that the user should hear (one line each; the CLI prints)
         # each anchor's height above the tag (m): z_a - tag height on a 3D site, 0 on a 2D one
         self.anchor_dz = (np.zeros(len(self.anchors)) if anchor_dz is None
                           else np.asarray(anchor_dz, dtype=float).reshape(len(self.anchors)))

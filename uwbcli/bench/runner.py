@@ -114,6 +114,8 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, s
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,
                          range_sigma_m=tuning.range_sigma_m, calibration=calibration, tag_height=tag_height,
                          warnings=list(info.notes) + notes, scoring=scoring)
+    for tr in tracks:  # what each method found (selfcal's verdict), once each
+        result.warnings.extend(n for n in dict.fromkeys(tr.notes) if n not in result.warnings)
     if spec.trajectory is not None:
         ts, tg, xs = [], [], []
         for tag, (t, xyz) in spec.trajectory.tracks.items():

@@ -30,6 +30,7 @@ class MethodTrack:
     family: Family
     columns: dict[str, Any]  # "x", "y", "status", bias columns, ...
     seconds: list[float] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what the method found (Track.notes): the report's warnings
 
 
 def time_method(prepared: PreparedRanges, method: str, tuning: Tuning, repeat: int,
@@ -51,7 +52,8 @@ def time_method(prepared: PreparedRanges, method: str, tuning: Tuning, repeat: i
         if sum(seconds) > REPEAT_BUDGET_S:  # a slow method (selfcal on a long log): its spread is small anyway
             break
     assert track is not None
-    return MethodTrack(method + SMOOTH_SUFFIX if smooth else method, family, dict(track.data), seconds)
+    return MethodTrack(method + SMOOTH_SUFFIX if smooth else method, family, dict(track.data), seconds,
+                       list(track.notes))
 
 
 def bench_names(methods: Sequence[str], smooth: bool) -> list[str]:

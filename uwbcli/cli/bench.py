@@ -178,13 +178,9 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
                             json_path, markdown_path, table_to_stderr, smooth, preset, scoring)
-    from uwbcli.algorithms.selfcal import verdict_warnings
-
-    with verdict_warnings() as verdicts:  # selfcal's verdict: printed and in the report's warnings
-        result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
-                         channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
-                         preset, scoring)
-    result.warnings.extend(verdicts)
+    result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
+                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
+                     preset, scoring)
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
@@ -284,14 +280,10 @@ def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Tun
     info = {"name": f"{preset} scenario (uwbcli.simulate)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}
     seeds = list(range(seed, seed + runs))
-    from uwbcli.algorithms.selfcal import verdict_warnings
-
-    with verdict_warnings() as verdicts:
-        result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
-                                 tuning=tuning, repeat=repeat, scenario_info=info,
-                                 progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth,
-                                 scoring=scoring)  # type: ignore[arg-type]
-    result.warnings.extend(verdicts)
+    result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
+                             tuning=tuning, repeat=repeat, scenario_info=info,
+                             progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth,
+                             scoring=scoring)  # type: ignore[arg-type]
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)

@@ -110,18 +110,15 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
         missing()
         writer.finish()
 
-    from uwbcli.algorithms.selfcal import verdict_warnings
-
-    with verdict_warnings() as verdicts:  # selfcal's verdict (observability, held channels, suspect rows)
-        if fmt == "mcap":
-            with open_binary_output(output) as stream:
-                run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
-        else:
-            with open_text_output(output) as out:
-                run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
-    for w in verdicts:
-        warn(w)
+    if fmt == "mcap":
+        with open_binary_output(output) as stream:
+            run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
+    else:
+        with open_text_output(output) as out:
+            run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
     s = loc.summary
+    for note in s.notes:  # what the method found (selfcal's verdict)
+        warn(note)
     if s.truncated:
         warn(f"{s.source} ended early (cut-off MCAP): used its {s.epochs} complete epochs")
     for line in s.time_warnings:

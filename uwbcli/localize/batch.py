@@ -61,8 +61,10 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     cls = method_class(method)
     check_smooth(method, smooth)
     estimators: list[Estimator] = []
+    tags: list[str] = []
 
     def estimator(tag: str) -> Estimator:
+        tags.append(tag)
         estimators.append(cls(prepared.anchors_xy, tuning, prepared.anchor_ids, anchor_dz=prepared.anchor_dz))
         estimators[-1].tag_height = prepared.tag_height or 0.0
         return estimators[-1]
@@ -78,7 +80,9 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         data[c] = out.get(c, default)
     data["t"] = prepared.t
     data["tag"] = list(prepared.tags)
-    return Track(columns, data, prepared.missing_channels)
+    several = len(tags) > 1
+    notes = [f"tag {tag}: {note}" if several else note for tag, est in zip(tags, estimators) for note in est.notes]
+    return Track(columns, data, prepared.missing_channels, notes)
 
 
 def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | None = None,

@@ -181,6 +181,7 @@ class LocalizeSummary:
     truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
     time_warnings: list[str] = field(default_factory=list)  # backward jumps, long gaps, seq wraps (one line each)
     statuses: dict[str, int] = field(default_factory=dict)  # rows per status ("ok", "suspect", ...)
+    notes: list[str] = field(default_factory=list)  # what the method found (e.g. selfcal's verdict), one line each
 
     def status_counts(self) -> dict[str, int]:
         """Rows per status, ``ok`` first, then the others by count (what the summary line lists)."""
@@ -261,6 +262,7 @@ class LocalizeRun:
             for status in track.data["status"]:
                 s.statuses[status] = s.statuses.get(status, 0) + 1
             s.missing_channels = list(track.missing_channels)
+            s.notes = list(track.notes)
         else:
             s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.estimators), self._loc.fixes
             s.statuses = dict(self._loc.statuses)

@@ -16,6 +16,7 @@ class Track:
     columns: list[str]
     data: dict[str, Any]
     missing_channels: list[tuple[str, str]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what the method wants the user to hear (one line each)
 
     def __len__(self) -> int:
         return len(self.data["t"]) if "t" in self.data else 0

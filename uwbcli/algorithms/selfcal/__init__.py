@@ -6,7 +6,7 @@ start), :mod:`.solver` (Levenberg-Marquardt, scipy, IRLS), :mod:`.covariance` (c
 propagation), :mod:`.passes` (the steps), :mod:`.result` (the verdict), :mod:`.estimator`. See docs/selfcal.md.
 """
 
-from uwbcli.algorithms.selfcal.estimator import SelfCal, SelfCalWarning, self_calibrate, verdict_warnings
+from uwbcli.algorithms.selfcal.estimator import SelfCal, self_calibrate
 from uwbcli.algorithms.selfcal.options import (
                                                BIAS_CORRECTIONS,
                                                CHANNEL_FIT_ACCEL_PSD,
@@ -19,6 +19,6 @@ from uwbcli.algorithms.selfcal.options import (
 from uwbcli.algorithms.selfcal.problem import correlation_samples
 from uwbcli.algorithms.selfcal.result import SelfCalResult
 
-__all__ = ["SelfCal", "SelfCalWarning", "verdict_warnings", "SelfCalOptions", "SelfCalResult", "self_calibrate",
+__all__ = ["SelfCal", "SelfCalOptions", "SelfCalResult", "self_calibrate",
            "correlation_samples",
            "CHANNEL_FIT_ACCEL_PSD", "KNOWN_SIGMA_M", "SOLVERS", "BIAS_CORRECTIONS", "Solver", "BiasCorrection"]

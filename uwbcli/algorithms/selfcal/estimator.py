@@ -18,9 +18,6 @@ stay quadratic): Huber with its corner at ``RANGE_HUBER_K`` = 1.5 sigma, Cauchy 
 from __future__ import annotations
 
 import time
-import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any
 
@@ -93,33 +90,6 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
                    begin.motion, astray)
 
 
-class SelfCalWarning(UserWarning):
-    """One line of selfcal's verdict, raised (Python ``warnings``) by :meth:`SelfCal.run`: the estimator's rows
-    go through the method registry, which has no room for messages, so ``uwb localize`` and ``uwb bench``
-    collect these with :func:`verdict_warnings` and print them on stderr."""
-
-
-@contextmanager
-def verdict_warnings() -> Iterator[list[str]]:
-    """Collect the :class:`SelfCalWarning` messages raised inside the block, each once, in order (the list is
-    filled when the block ends); other warnings pass on as usual."""
-    out: list[str] = []
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", SelfCalWarning)
-        try:
-            yield out
-        finally:
-            others = []
-            for w in caught:
-                if issubclass(w.category, SelfCalWarning):
-                    if str(w.message) not in out:
-                        out.append(str(w.message))
-                else:
-                    others.append(w)
-    for w in others:
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-
-
 class SelfCal(Estimator):
     """The registry's face of :func:`self_calibrate`: a whole log at once (``run``), never a live stream."""
 
@@ -152,8 +122,7 @@ class SelfCal(Estimator):
         res = self_calibrate(t[order], np.asarray(ranges, dtype=float)[order], self.anchors, self.tuning,
                              anchor_ids=self.anchor_ids, options=self.options)
         self.result = res
-        for w in res.warnings:  # the verdict: collected by verdict_warnings (uwb localize, uwb bench)
-            warnings.warn(SelfCalWarning(f"selfcal: {w}"), stacklevel=2)
+        self.notes.extend(f"selfcal: {w}" for w in res.warnings)  # the verdict: uwb localize and bench print it
         back = np.empty_like(order)
         back[order] = np.arange(len(order))
         n = len(res.x)
