@@ -15,8 +15,10 @@ def _commands() -> list[str]:
 
 def test_ci_runs_exactly_the_readme_test_command():
     install_and_run, install_and_test = _commands()
-    ci = (REPO / ".ci" / "run").read_text().strip().splitlines()
-    assert ci[-1] == install_and_test
+    ci = [line for line in (REPO / ".ci" / "run").read_text().strip().splitlines() if not line.startswith("#")]
+    # the test command, as a line of its own, then only the lint and type checks
+    assert install_and_test in ci
+    assert ci[ci.index(install_and_test) + 1:] == [".venv/bin/ruff check .", ".venv/bin/mypy"]
 
 
 def test_the_main_job_names_shipped_samples():

@@ -105,12 +105,12 @@ def test_faulted_ranges_differ_from_the_clean_walk_only_where_the_faults_are():
     assert diff[window, 2].min() >= 1.0 - 1e-3 and diff[window, 2].max() <= 2.0 + 1e-3
     assert np.array_equal(clean.truth_xyz, faulted.truth_xyz)  # the truth stays the true position
     again = simulate_walk(Scenario(seed=4, near_zero=[NearZeroRanges("A0", 0.05)],
-                                   bursts=[SpikeBurst("A1", 20.0, 0.5, 10.0)], blocked=[BlockedAnchor("A2", 40.0, 50.0)]))
+                                   bursts=[SpikeBurst("A1", 20.0, 0.5, 10.0)],
+                                   blocked=[BlockedAnchor("A2", 40.0, 50.0)]))
     assert [e.ranges for e in again.epochs] == [e.ranges for e in faulted.epochs]  # seeded
 
 
 def test_exponential_blocking_over_the_whole_run_is_positive():
-    import numpy as np
 
     from uwbcli.simulate import BlockedAnchor, Scenario, simulate_walk
 

@@ -7,9 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from uwbcli.model import CalibrationTable, ChannelCalibration
 from uwbcli.localize import prepare_ranges
-from uwbcli.model import RangeTable
+from uwbcli.model import CalibrationTable, ChannelCalibration, RangeTable
 from uwbcli.simulate import Scenario, Simulation, simulate_walk
 
 

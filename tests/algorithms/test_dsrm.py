@@ -17,7 +17,7 @@ def test_independent_of_reference_anchor(case, noise):
     anchors, point = case
     ranges = (np.linalg.norm(anchors - point, axis=1) + np.array(noise[: len(anchors)]))[None]
     fixes = [dsrm_solve(anchors, ranges, 0.1, reference=c) for c in range(len(anchors))]
-    for p, cov, ok in fixes[1:]:
+    for p, cov, _ok in fixes[1:]:
         np.testing.assert_allclose(p, fixes[0][0], atol=1e-7 * (1 + np.abs(point).max()))
         np.testing.assert_allclose(cov, fixes[0][1], rtol=1e-6, atol=1e-12)
 

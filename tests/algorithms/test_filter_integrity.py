@@ -8,10 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from tests.algorithms.faults import FaultCase, item3_burst, item3_lone, item5_3d, walk
 from uwbcli.algorithms import REGISTRY, Tuning
 from uwbcli.algorithms.tracking import GATE_OFF, MAX_BACK_S, STATUS_REINIT, STATUS_SUSPECT
-
-from tests.algorithms.faults import FaultCase, item3_burst, item3_lone, item5_3d, walk
 
 FILTERS = ["ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c"]
 OFF = Tuning(gate_sigma=GATE_OFF)

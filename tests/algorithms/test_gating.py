@@ -7,13 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.algorithms.conftest import make_case
 from uwbcli.algorithms import REGISTRY, Tuning
 from uwbcli.algorithms.tracking import GATE_OFF, GATE_RESET_EPOCHS, MAX_GAP_S, STATUS_GATED, STATUS_REINIT
 from uwbcli.io.rangelog import load_range_table
 from uwbcli.io.site import read_site
 from uwbcli.localize import prepare_ranges, run_method
-
-from tests.algorithms.conftest import make_case
 from uwbcli.simulate import Scenario
 
 SAMPLES = Path(__file__).resolve().parents[2] / "samples"

@@ -16,10 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms import jit
-from uwbcli.algorithms.smoother import smooth_run
+from uwbcli.algorithms import REGISTRY, Tuning, jit
 from uwbcli.algorithms.epochs import STATUS_NAMES
+from uwbcli.algorithms.smoother import smooth_run
 
 ROOT = Path(__file__).resolve().parents[2]
 FILTERS = ["ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c"]

@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms import STREAMING_METHOD_NAMES
-from uwbcli.model import CalibrationTable, ChannelCalibration
 from uwbcli.errors import UwbError
-from uwbcli.model import horizontal_ranges
 from uwbcli.localize import Localizer, localize_epochs, localize_table, track_columns
-from uwbcli.model import Epoch, RangeTable, Site
+from uwbcli.model import CalibrationTable, ChannelCalibration, Epoch, RangeTable, Site, horizontal_ranges
 from uwbcli.simulate import Scenario, simulate_walk
 
 

@@ -80,7 +80,8 @@ def test_no_outliers_robust_changes_little():
     sim = simulate_walk(Scenario(seed=2, anchors=anchors, errors=errors, duration_s=20.0))
     prep = prepare_ranges(RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids), sim.site)
     for method in ("ils", "dsrm"):
-        plain, huber = _rmse(run_method(prep, method, PLAIN), sim), _rmse(run_method(prep, method, Tuning(robust_loss="huber")), sim)
+        plain = _rmse(run_method(prep, method, PLAIN), sim)
+        huber = _rmse(run_method(prep, method, Tuning(robust_loss="huber")), sim)
         assert huber < 1.1 * plain
 
 

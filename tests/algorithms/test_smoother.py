@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-
-from uwbcli.algorithms.tracking import GATE_OFF
 import pytest
 
 from uwbcli.algorithms import Tuning
 from uwbcli.algorithms.ckf import CKFC
 from uwbcli.algorithms.smoother import segment_starts, smooth_run, smooth_steps, smooth_track
+from uwbcli.algorithms.tracking import GATE_OFF
 from uwbcli.localize import prepare_ranges, run_method
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, simulate_walk

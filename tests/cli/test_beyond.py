@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from tests.conftest import SAMPLES
 from uwbcli.io.calibration_file import read_calibration
 from uwbcli.io.track import read_track
-
-from tests.conftest import SAMPLES
 
 SIM = SAMPLES / "sim"
 SITE = str(SIM / "site.json")

@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import io
-import subprocess
-
 import json
+import subprocess
 
 import numpy as np
 import pytest
 
+from tests.conftest import SAMPLES, uwb_executable
 from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.rangelog import CsvRangeLogWriter, mcap_range_log_writer
 from uwbcli.io.site import write_site
 from uwbcli.io.track import read_track
 from uwbcli.simulate import Scenario, simulate_walk
-
-from tests.conftest import SAMPLES, uwb_executable
 
 NAMES = ["ils", "ds", "dsrm", "ils-c", "ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c"]
 
@@ -161,7 +159,8 @@ def test_methods_table(uwb):
 def test_output_that_is_a_directory_and_a_tag_height_on_a_2d_site(uwb, tmp_path):
     sim = SAMPLES / "sim"
     r = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "-o", tmp_path)
-    assert r.returncode == 1 and r.stderr.decode().strip() == f"uwb: error: {tmp_path}: is a directory; give a file name"
+    assert r.returncode == 1
+    assert r.stderr.decode().strip() == f"uwb: error: {tmp_path}: is a directory; give a file name"
     r = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "--tag-height", "1")
     assert r.returncode == 1 and b"--tag-height: a tag height needs anchors with z" in r.stderr
     assert b"Traceback" not in r.stderr

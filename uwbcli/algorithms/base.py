@@ -14,8 +14,9 @@ them without re-running the filter.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights, robust_cost
@@ -52,7 +53,7 @@ class Tuning:
     solve_z: bool = False  # ils, ils-c: the tag height is a third unknown (full 3D; non-coplanar anchors)
     integrity: IntegrityLimits = field(default_factory=IntegrityLimits)  # what a fix must pass to be "ok"
 
-    def replace(self, **changes: Any) -> "Tuning":
+    def replace(self, **changes: Any) -> Tuning:
         known = {f.name for f in fields(self)}
         unknown = set(changes) - known
         if unknown:
@@ -76,7 +77,7 @@ def robust_loss_of(tuning: Tuning) -> Loss | None:
         return None
     if loss not in ROBUST_LOSSES:
         raise ValueError(f"unknown robust loss {loss!r} (known: none, {', '.join(ROBUST_LOSSES)})")
-    return loss  # type: ignore[return-value]
+    return loss
 
 
 def robust_scale_m(tuning: Tuning) -> float:
@@ -88,7 +89,7 @@ def robust_scale_m(tuning: Tuning) -> float:
     return float(k) * tuning.integrity.test_sigma(tuning.range_sigma_m)
 
 
-def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray] | None":
+def robust_weight_function(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray] | None:
     """IRLS weights of range residuals (metres) for the robust loss of ``tuning`` (:func:`robust_loss_of`), or
     None for least squares.
 
@@ -103,13 +104,13 @@ def robust_weight_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray
         return None
     c = robust_scale_m(tuning)
 
-    def weights(residual: "np.ndarray") -> "np.ndarray":
+    def weights(residual: np.ndarray) -> np.ndarray:
         return irls_weights(loss, np.nan_to_num(np.abs(residual) / c, nan=0.0), 1.0)
 
     return weights
 
 
-def robust_cost_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray]":
+def robust_cost_function(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray]:
     """Per epoch, the cost ``sum_i rho(e_i / c)`` of range residuals (n, m) (NaN: no range, no cost) that the
     consensus restarts compare candidates by: always the Cauchy rho at the loss's scale c, whatever the IRLS
     loss. It is redescending: one absurd range costs less than two moderate residuals (with Huber's linear
@@ -119,7 +120,7 @@ def robust_cost_function(tuning: Tuning) -> "Callable[[np.ndarray], np.ndarray]"
     loss: Loss = "cauchy"
     c = robust_scale_m(tuning)
 
-    def cost(residual: "np.ndarray") -> "np.ndarray":
+    def cost(residual: np.ndarray) -> np.ndarray:
         return robust_cost(loss, np.abs(residual) / c, 1.0).sum(axis=1)
 
     return cost
@@ -136,8 +137,8 @@ class Estimator(ABC):
     # is given the measured (calibrated) ranges as they are; False: it is given ranges reduced to horizontal
     slant_ranges: ClassVar[bool] = False
 
-    def __init__(self, anchors: "np.ndarray", tuning: Tuning | None = None,
-                 anchor_ids: list[str] | None = None, anchor_dz: "np.ndarray | None" = None) -> None:
+    def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None,
+                 anchor_ids: list[str] | None = None, anchor_dz: np.ndarray | None = None) -> None:
         import numpy as np
 
         self.anchors = np.asarray(anchors, dtype=float)[:, :2]
@@ -157,10 +158,10 @@ class Estimator(ABC):
         """Output columns after t, tag, x, y (always ending in "status")."""
 
     @abstractmethod
-    def step(self, t: float, ranges: "np.ndarray") -> dict[str, Any]:
+    def step(self, t: float, ranges: np.ndarray) -> dict[str, Any]:
         """Process one epoch; returns {"x", "y", *columns} (NaN where unknown)."""
 
-    def run(self, t: "np.ndarray", ranges: "np.ndarray") -> dict[str, Any]:
+    def run(self, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
         """A whole log of one tag: columns as arrays ("status" as a list). Default: ``step`` in a loop."""
         import numpy as np
 

@@ -20,16 +20,16 @@ Kalman filter); the same :func:`cubature_points` and :func:`cubature_update` run
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.cv_model import cv_predict
 from uwbcli.algorithms.ekf import consistent, gate, learn
+from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import chol_lower, dot, spd_solve
-from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
 from uwbcli.algorithms.tracking import TrackingFilter
 
 Measurement = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (points (2n, dim_x), anchor idx) -> (2n, k)

@@ -10,8 +10,8 @@ site's own origin and rotation; the centroid would be wrong, as it makes u = 0):
 
 S+ is the pseudo-inverse of the (k, 2) anchor matrix. Both roots are computed (the stable pair
 ``q = -(b' + sign(b') sqrt(D)) / 2``, ``l1 = q / a``, ``l2 = c / q``); a slightly negative discriminant D is
-clamped to 0 (then both candidates are the double root). Here ``a = |u|^2 > 0`` always (the "a < 0 inside the hull: one root" case belongs to the
-biased Lorentz form), so the choice is made by
+clamped to 0 (then both candidates are the double root). Here ``a = |u|^2 > 0`` always (the "a < 0 inside
+the hull: one root" case belongs to the biased Lorentz form), so the choice is made by
 
 1. the range residual ``rms(|p - s_i| - r_i)`` of the two candidates (2D with 3 or more anchors is
    over-determined by one, so the wrong root leaves a residual), unless the residuals are within
@@ -38,8 +38,18 @@ import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, robust_cost_function, robust_weight_function
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, robust_columns
-from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, ambiguous, fix_covariance, group_by_mask, integrity,
-                                        leave_one_out, mark_suspect, range_residuals, slant_dz)
+from uwbcli.algorithms.geometry import (
+    MIN_RANGES,
+    ModelFreeEstimator,
+    ambiguous,
+    fix_covariance,
+    group_by_mask,
+    integrity,
+    leave_one_out,
+    mark_suspect,
+    range_residuals,
+    slant_dz,
+)
 from uwbcli.algorithms.integrity import plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 

@@ -28,10 +28,20 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import (STATUS_OK, STATUS_SINGULAR, Tuning, robust_cost_function,
-                                    robust_weight_function)
-from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, ambiguous, drop_rejected, group_by_mask, integrity, invertible,
-                                        leave_one_out, mark_suspect, range_residuals, slant_dz)
+from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, Tuning, robust_cost_function, robust_weight_function
+from uwbcli.algorithms.geometry import (
+    MIN_RANGES,
+    ModelFreeEstimator,
+    ambiguous,
+    drop_rejected,
+    group_by_mask,
+    integrity,
+    invertible,
+    leave_one_out,
+    mark_suspect,
+    range_residuals,
+    slant_dz,
+)
 from uwbcli.algorithms.integrity import plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
 
@@ -64,8 +74,8 @@ def dsrm_solve(anchors: np.ndarray, ranges: np.ndarray, sigma: float,
         G = anchors[c] - anchors[others]  # (k, 2)
         r = ranges[rows]
         rc, ro = r[:, c], r[:, others]
-        Z = (ro ** 2 - dz2[others] - (rc[:, None] ** 2 - dz2[c]) + anchors[c] @ anchors[c] - np.einsum("ki,ki->k", anchors[others],
-                                                                            anchors[others])) / 2  # Eq. 15
+        norms = np.einsum("ki,ki->k", anchors[others], anchors[others])
+        Z = (ro ** 2 - dz2[others] - (rc[:, None] ** 2 - dz2[c]) + anchors[c] @ anchors[c] - norms) / 2  # Eq. 15
         d_inv = 1.0 / (s2 * np.maximum(ro, _MIN_RANGE) ** 2)  # diag part of Q, inverted
         qc = s2 * np.maximum(rc, _MIN_RANGE) ** 2  # the common (reference) part of Q
         if weights is not None:

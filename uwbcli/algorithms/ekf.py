@@ -19,9 +19,9 @@ import math
 import numpy as np
 
 from uwbcli.algorithms.cv_model import cv_predict
+from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import dot, spd_solve
-from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
 from uwbcli.algorithms.tracking import GATE_ALPHA, GATE_CLIP, MAD_TO_SIGMA, TrackingFilter
 
 

@@ -9,7 +9,7 @@ ekf.py / ckf.py) until one wants a fresh fix (the first fix and the restarts are
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from uwbcli.algorithms.integrity import STATUS_SUSPECT  # a fix that failed its 
 from uwbcli.algorithms.jit import njit
 
 STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
-STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (after a gap, a time jump, a diverged or implausible state)
+STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (a gap, a time jump, a diverged or implausible state)
 EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int, int]  # x^-, P^-, x, P, used,
 # rejected, consistent (1: the ranges used pass the chi-square test on their innovations, or none was used)
 # What the epoch kernels take: anchor x, anchor y, each anchor's squared height above the tag (0: 2D), bias column

@@ -11,7 +11,8 @@ nominal one) with ``dz`` None.
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 

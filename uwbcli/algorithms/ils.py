@@ -11,7 +11,8 @@ ranges (``slant_ranges = True``), so nothing is clipped. ``tuning.solve_z``: ful
 unknown too (state ``[x, y, q]``, q the tag's height above the nominal one; refused when the anchors are
 coplanar or an epoch has too few ranges: those epochs are ``too_few_ranges``).
 
-Robust (by default Huber, ``tuning.robust_loss``; beyond the paper): the start is the DSRM fix and every Gauss-Newton iterate reweights the ranges (IRLS, weights of the residuals at scale c, see
+Robust (by default Huber, ``tuning.robust_loss``; beyond the paper): the start is the DSRM fix and every
+Gauss-Newton iterate reweights the ranges (IRLS, weights of the residuals at scale c, see
 :func:`~uwbcli.algorithms.base.robust_scale_m`), up to 3 x ``max_iterations``. IRLS can settle in a wrong
 local minimum that down-weights the good ranges, so the **consensus restart**: on the epochs where a range was
 rejected (weight < 0.5) or the fix failed its integrity test, the robust solve is restarted from the fix of
@@ -25,17 +26,37 @@ the epochs that need them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import (STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_SINGULAR, STATUS_TOO_FEW, Tuning,
-                                    robust_cost_function, robust_weight_function)
+from uwbcli.algorithms.base import (
+    STATUS_NO_CONVERGENCE,
+    STATUS_OK,
+    STATUS_SINGULAR,
+    STATUS_TOO_FEW,
+    Tuning,
+    robust_cost_function,
+    robust_weight_function,
+)
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, dsrm_robust, robust_columns
-from uwbcli.algorithms.geometry import (MIN_RANGES, ModelFreeEstimator, fix_covariance, integrity, invertible,
-                                        ambiguous, drop_rejected, jacobian, leave_one_out, mark_suspect, normal_matrix, range_residuals,
-                                        slant_dz)
+from uwbcli.algorithms.geometry import (
+    MIN_RANGES,
+    ModelFreeEstimator,
+    ambiguous,
+    drop_rejected,
+    fix_covariance,
+    integrity,
+    invertible,
+    jacobian,
+    leave_one_out,
+    mark_suspect,
+    normal_matrix,
+    range_residuals,
+    slant_dz,
+)
 from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations

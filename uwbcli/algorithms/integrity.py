@@ -61,8 +61,8 @@ def chi2_threshold(dof: int, alpha: float) -> float:
     return float(chdtri(dof, alpha))
 
 
-def consistent(residuals: "np.ndarray", used: "np.ndarray", unknowns: int, range_sigma_m: float,
-               limits: IntegrityLimits) -> "np.ndarray":
+def consistent(residuals: np.ndarray, used: np.ndarray, unknowns: int, range_sigma_m: float,
+               limits: IntegrityLimits) -> np.ndarray:
     """Per epoch (n,): True where the post-fit residuals (n, m) of the ``used`` ranges (n, m bool) pass the
     chi-square test with ``ranges - unknowns`` degrees of freedom; epochs without redundancy pass."""
     import numpy as np
@@ -75,7 +75,7 @@ def consistent(residuals: "np.ndarray", used: "np.ndarray", unknowns: int, range
     return np.where(dof > 0, T <= thresholds[np.maximum(dof, 0)], True)
 
 
-def site_box(anchors: "np.ndarray", limits: IntegrityLimits) -> tuple[float, float, float, float]:
+def site_box(anchors: np.ndarray, limits: IntegrityLimits) -> tuple[float, float, float, float]:
     """(x_min, x_max, y_min, y_max) a plausible position lies in: the anchors' box grown by the margin."""
     lo = anchors[:, :2].min(axis=0)
     hi = anchors[:, :2].max(axis=0)
@@ -83,9 +83,9 @@ def site_box(anchors: "np.ndarray", limits: IntegrityLimits) -> tuple[float, flo
     return float(lo[0] - margin), float(hi[0] + margin), float(lo[1] - margin), float(hi[1] + margin)
 
 
-def plausible(x: "np.ndarray", y: "np.ndarray", box: tuple[float, float, float, float],
-              limits: IntegrityLimits, biases: "np.ndarray | None" = None,
-              scale_errors: "np.ndarray | None" = None) -> "np.ndarray":
+def plausible(x: np.ndarray, y: np.ndarray, box: tuple[float, float, float, float],
+              limits: IntegrityLimits, biases: np.ndarray | None = None,
+              scale_errors: np.ndarray | None = None) -> np.ndarray:
     """Per epoch: True where the position is inside ``box`` and every bias (n,) or (n, k) and scale-factor
     error is within its limit. NaN positions are not plausible."""
     import numpy as np

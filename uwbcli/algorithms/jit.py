@@ -11,7 +11,8 @@ imported (``uwb --help`` imports neither). A compiled kernel keeps its Python fu
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 

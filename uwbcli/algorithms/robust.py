@@ -12,7 +12,8 @@ recompute the weights at the solution, solve again, until the solution or the we
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, Literal, TypeVar
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Literal, TypeVar
 
 if TYPE_CHECKING:
     import numpy as np
@@ -32,7 +33,7 @@ S = TypeVar("S")  # a solution
 W = TypeVar("W")  # a weighting
 
 
-def irls_weights(loss: Loss, a: "np.ndarray", k: float) -> "np.ndarray":
+def irls_weights(loss: Loss, a: np.ndarray, k: float) -> np.ndarray:
     """IRLS weights (``rho'``) of standardised residuals ``a`` (sign ignored) at scale ``k``; NaN gets 1 (Huber)."""
     import numpy as np
 
@@ -44,7 +45,7 @@ def irls_weights(loss: Loss, a: "np.ndarray", k: float) -> "np.ndarray":
     return np.ones_like(a)
 
 
-def robust_cost(loss: Loss, a: "np.ndarray", k: float) -> "np.ndarray":
+def robust_cost(loss: Loss, a: np.ndarray, k: float) -> np.ndarray:
     """The loss ``rho`` of standardised residuals ``a`` at scale ``k`` whose IRLS weights are
     :func:`irls_weights` (in units of k^2): Huber ``u^2/2`` (|u| <= 1) else ``|u| - 1/2``, Cauchy
     ``log(1 + u^2) / 2``, linear ``u^2 / 2`` with ``u = a / k``. NaN gives 0 (no range, no cost)."""
@@ -58,7 +59,7 @@ def robust_cost(loss: Loss, a: "np.ndarray", k: float) -> "np.ndarray":
     return 0.5 * u * u
 
 
-def group_median(values: "np.ndarray", group: "np.ndarray", count: "np.ndarray") -> "np.ndarray":
+def group_median(values: np.ndarray, group: np.ndarray, count: np.ndarray) -> np.ndarray:
     """Median of ``values`` within each group (``count`` samples each; a group with no sample gives NaN)."""
     import numpy as np
 
@@ -73,7 +74,7 @@ def group_median(values: "np.ndarray", group: "np.ndarray", count: "np.ndarray")
     return out
 
 
-def mad_sigma(values: "np.ndarray", group: "np.ndarray", count: "np.ndarray") -> "np.ndarray":
+def mad_sigma(values: np.ndarray, group: np.ndarray, count: np.ndarray) -> np.ndarray:
     """Per group, the normalised median absolute deviation ``MAD_TO_SIGMA * median(|v - median(v)|)``."""
     import numpy as np
 
@@ -81,7 +82,7 @@ def mad_sigma(values: "np.ndarray", group: "np.ndarray", count: "np.ndarray") ->
     return MAD_TO_SIGMA * group_median(np.abs(values - med[group]), group, count)
 
 
-def robust_scale(residuals: "np.ndarray", group: "np.ndarray", count: "np.ndarray", n_groups: int) -> "np.ndarray":
+def robust_scale(residuals: np.ndarray, group: np.ndarray, count: np.ndarray, n_groups: int) -> np.ndarray:
     """Per group, :func:`mad_sigma` of the residuals; where that is 0 (mostly identical residuals, e.g.
     mm-quantised ranges) their RMS instead."""
     import numpy as np

@@ -24,7 +24,8 @@ one kernel on the stacked arrays (:func:`rts_segment`, compiled with numba when 
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

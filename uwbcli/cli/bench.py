@@ -9,8 +9,17 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from uwbcli.cli.common import (INTEGRITY_KEYS, POSITIVE, gate_option, integrity_limits, integrity_options, log,
-                               robust_loss_value, robust_option, warn)
+from uwbcli.cli.common import (
+    INTEGRITY_KEYS,
+    POSITIVE,
+    gate_option,
+    integrity_limits,
+    integrity_options,
+    log,
+    robust_loss_value,
+    robust_option,
+    warn,
+)
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Literal, cast, get_args
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 import click
 
 from uwbcli.errors import UwbError
+
+if TYPE_CHECKING:
+    from uwbcli.algorithms.robust import Loss
 
 
 def stderr_console() -> Any:
@@ -72,9 +76,11 @@ robust_option = click.option(
          "leave-one-out consensus restarts; selfcal: its own]; none: the paper's plain least squares.")
 
 
-def robust_loss_value(robust: str | None) -> str | None:
+def robust_loss_value(robust: str | None) -> Loss | None:
     """``--robust`` as ``Tuning.robust_loss``: "none" is "linear" (the name every method knows)."""
-    return "linear" if robust == "none" else robust
+    if robust is None:
+        return None
+    return "linear" if robust == "none" else cast("Loss", robust)
 
 
 _FINITE_POSITIVE = click.FloatRange(min=0.0, min_open=True, max=1e6)
@@ -97,17 +103,20 @@ def integrity_options(command: Callable) -> Callable:
     from uwbcli.algorithms import integrity as d
 
     options = [
-        click.option("--integrity-alpha", type=_PROBABILITY, default=d.ALPHA, show_default=True, metavar="P", callback=_finite,
+        click.option("--integrity-alpha", type=_PROBABILITY, default=d.ALPHA, show_default=True, metavar="P",
+                     callback=_finite,
                      help="False-alarm probability of the chi-square consistency test of a fix."),
         click.option("--integrity-sigma-floor", type=_NON_NEGATIVE_FINITE, default=d.SIGMA_FLOOR_M,
                      show_default=True, metavar="M", callback=_finite,
                      help="The consistency test's (and the robust loss's) sigma is at least this."),
         click.option("--site-margin", type=_NON_NEGATIVE_FINITE, default=d.MARGIN_M, show_default=True,
-                     metavar="M", callback=_finite, help="A fix may lie this far outside the anchors' box (or half its longer side)."),
+                     metavar="M", callback=_finite,
+                     help="A fix may lie this far outside the anchors' box (or half its longer side)."),
         click.option("--max-bias", type=_FINITE_POSITIVE, default=d.MAX_BIAS_M, show_default=True, metavar="M",
                      callback=_finite, help="A fix whose estimated bias exceeds this is suspect."),
         click.option("--max-scale-error", type=_FINITE_POSITIVE, default=d.MAX_SCALE_ERROR, show_default=True,
-                     metavar="E", callback=_finite, help="A fix whose estimated scale-factor error exceeds this is suspect."),
+                     metavar="E", callback=_finite,
+                     help="A fix whose estimated scale-factor error exceeds this is suspect."),
     ]
     for option in reversed(options):
         command = option(command)

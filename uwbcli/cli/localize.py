@@ -8,9 +8,21 @@ import click
 
 from uwbcli.algorithms import METHOD_NAMES
 from uwbcli.algorithms.base import Tuning
-from uwbcli.cli.common import (INTEGRITY_KEYS, POSITIVE, choose_format, format_option, gate_option,
-                               integrity_limits, integrity_options, log, output_option, robust_loss_value,
-                               robust_option, site_option, warn)
+from uwbcli.cli.common import (
+    INTEGRITY_KEYS,
+    POSITIVE,
+    choose_format,
+    format_option,
+    gate_option,
+    integrity_limits,
+    integrity_options,
+    log,
+    output_option,
+    robust_loss_value,
+    robust_option,
+    site_option,
+    warn,
+)
 
 _D = Tuning()
 _NON_NEGATIVE = click.FloatRange(min=0.0)

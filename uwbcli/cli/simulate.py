@@ -88,7 +88,8 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--anchor-height", type=float, default=None, help="Give anchors z (m): a 3D site.")
 @click.option("--tag-height", type=float, default=None, help="Tag height (m) with 3D anchors (default 1.0).")
 @click.option("--tags", "tag_count", type=click.IntRange(1, 8), default=1, show_default=True)
-@click.option("--rate", type=click.FloatRange(min=0.1), default=10.0, show_default=True, help="Epochs per second per tag.")
+@click.option("--rate", type=click.FloatRange(min=0.1), default=10.0, show_default=True,
+              help="Epochs per second per tag.")
 @click.option("--duration", type=click.FloatRange(min=0.1), default=60.0, show_default=True, help="Seconds (walk).")
 @click.option("--speed", type=click.FloatRange(min=0.0), default=1.0, show_default=True, help="Walking speed, m/s.")
 @click.option("--noise", default=None, metavar="S[,S...]", help="Ranging noise std per anchor (m); default Table 1.")
@@ -104,8 +105,10 @@ def _floats(text: str | None, name: str) -> list[float] | None:
               help="Share of single ranges missing.")
 @click.option("--epoch-loss", type=click.FloatRange(0, 1, max_open=True), default=0.0, show_default=True,
               help="Share of whole reports lost.")
-@click.option("--jitter", type=click.FloatRange(min=0), default=0.002, show_default=True, help="Timestamp jitter std (s).")
-@click.option("--points", type=click.IntRange(2, 200), default=10, show_default=True, help="Reference points (calibration).")
+@click.option("--jitter", type=click.FloatRange(min=0), default=0.002, show_default=True,
+              help="Timestamp jitter std (s).")
+@click.option("--points", type=click.IntRange(2, 200), default=10, show_default=True,
+              help="Reference points (calibration).")
 @click.option("--epochs-per-point", type=click.IntRange(1), default=70, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--start", "start_s", type=float, default=None, metavar="T",

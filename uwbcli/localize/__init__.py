@@ -9,12 +9,27 @@
 """
 
 from uwbcli.localize.batch import localize_table, run_method, run_per_tag
-from uwbcli.localize.methods import (BASE_COLUMNS, MethodInfo, SmoothNeedsFilterError, can_smooth,
-                                     check_smooth, estimator_columns, method_catalogue, method_class,
-                                     track_columns)
+from uwbcli.localize.methods import (
+                                     BASE_COLUMNS,
+                                     MethodInfo,
+                                     SmoothNeedsFilterError,
+                                     can_smooth,
+                                     check_smooth,
+                                     estimator_columns,
+                                     method_catalogue,
+                                     method_class,
+                                     track_columns,
+)
 from uwbcli.localize.ranges import PreparedRanges, RangePreparer, prepare_ranges
-from uwbcli.localize.run import (LocalizeRun, LocalizeSummary, Localizer, Mode, localize_as_available,
-                                 localize_chunks, localize_epochs)
+from uwbcli.localize.run import (
+                                     Localizer,
+                                     LocalizeRun,
+                                     LocalizeSummary,
+                                     Mode,
+                                     localize_as_available,
+                                     localize_chunks,
+                                     localize_epochs,
+)
 
 __all__ = ["BASE_COLUMNS", "LocalizeRun", "LocalizeSummary", "Localizer", "MethodInfo", "Mode", "PreparedRanges",
            "RangePreparer", "SmoothNeedsFilterError", "can_smooth", "check_smooth", "estimator_columns",

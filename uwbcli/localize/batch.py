@@ -6,7 +6,8 @@ log's order; :func:`run_method` (what ``uwb bench`` times) and the chunked strea
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -10,6 +10,7 @@ uncompensated and are listed in ``missing_channels``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import numpy as np
 
 from uwbcli.model import CalibrationApplier, CalibrationTable, Epoch, RangeTable, Site, horizontal_ranges

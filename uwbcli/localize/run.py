@@ -19,9 +19,10 @@ Three ways through a log, the same rows each way (each tag's estimator carries o
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from itertools import islice
-from typing import Any, Iterable, Iterator, Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -125,7 +126,7 @@ def localize_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: in
     import queue
     import threading
 
-    pending: "queue.Queue[Any]" = queue.Queue(maxsize=4 * max_chunk)
+    pending: queue.Queue[Any] = queue.Queue(maxsize=4 * max_chunk)
 
     def read() -> None:
         try:

@@ -26,9 +26,22 @@ The injected faults are listed under ``faults`` in errors.json (the channel erro
 """
 
 from uwbcli.simulate.faults import FAULT_SEED, BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, TimeJump
-from uwbcli.simulate.scenario import (DEFAULT_T0, HIGH_ANCHORS_TAG_Z, HIGH_ANCHORS_Z, PAPER_ANCHORS, PAPER_CHANNEL_ERRORS,
-                                      SCENARIO_PRESETS, ChannelErrors, Layout, LogFormats, Scenario, SimMode,
-                                      layout_anchors, loop_polyline, scenario_preset)
+from uwbcli.simulate.scenario import (
+                                      DEFAULT_T0,
+                                      HIGH_ANCHORS_TAG_Z,
+                                      HIGH_ANCHORS_Z,
+                                      PAPER_ANCHORS,
+                                      PAPER_CHANNEL_ERRORS,
+                                      SCENARIO_PRESETS,
+                                      ChannelErrors,
+                                      Layout,
+                                      LogFormats,
+                                      Scenario,
+                                      SimMode,
+                                      layout_anchors,
+                                      loop_polyline,
+                                      scenario_preset,
+)
 from uwbcli.simulate.walk import Simulation, reference_points_for, simulate_calibration, simulate_walk
 
 __all__ = ["DEFAULT_T0", "FAULT_SEED", "HIGH_ANCHORS_TAG_Z", "HIGH_ANCHORS_Z", "PAPER_ANCHORS", "PAPER_CHANNEL_ERRORS",

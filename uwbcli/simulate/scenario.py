@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Literal
 
 from uwbcli.errors import UwbError
 from uwbcli.model import Site
@@ -75,7 +76,7 @@ class Scenario:
     static_xy: tuple[float, float] | None = None  # the tag stands still here for the whole run (walk mode)
 
     @classmethod
-    def high_anchors(cls, **overrides: Any) -> "Scenario":
+    def high_anchors(cls, **overrides: Any) -> Scenario:
         """Issue 13 item 5: 4 anchors at the corners of a 6 x 6 m room, z = 3.6 m, the tag at z = 1.0 m walking
         a loop inside; every channel a slant-range bias of -0.3 m (no scale-factor error), noise 0.05 m; 0.3 %
         of A1's ranges replaced by 0.07 m; one 0.5 s burst of +10 m on A2 at 30 s. ``overrides`` are
@@ -235,7 +236,7 @@ def layout_anchors(count: int, layout: Layout = "paper", size: tuple[float, floa
     return {f"A{k}": (round(x, 4), round(y, 4), round(height - 0.3 * (k % 2), 4)) for k, (x, y) in enumerate(xy)}
 
 
-def loop_polyline(loop: tuple[float, float, float, float], radius: float, points_per_corner: int = 12) -> "np.ndarray":
+def loop_polyline(loop: tuple[float, float, float, float], radius: float, points_per_corner: int = 12) -> np.ndarray:
     """A closed rounded rectangle, counter-clockwise from its lower-left straight, as (k, 2) points."""
     import numpy as np
 

@@ -24,14 +24,14 @@ class Simulation:
 
     site: Site
     epochs: list[Epoch]
-    truth_t: "np.ndarray"
+    truth_t: np.ndarray
     truth_tag: list[str]
-    truth_xyz: "np.ndarray"  # (n, 2) or (n, 3)
-    path_xy: "np.ndarray"  # the walking loop as a closed polyline (k, 2)
+    truth_xyz: np.ndarray  # (n, 2) or (n, 3)
+    path_xy: np.ndarray  # the walking loop as a closed polyline (k, 2)
     errors: dict[tuple[str, str], ChannelErrors]
     faults: list[dict[str, Any]] = field(default_factory=list)  # Scenario.faults_description() (walk mode)
 
-    def errors_table(self) -> "CalibrationTable":
+    def errors_table(self) -> CalibrationTable:
         """The injected errors as a calibration table (``uwb simulate``'s errors.json: the ideal calibration)."""
         from uwbcli.model import CalibrationTable, ChannelCalibration
 
@@ -40,7 +40,7 @@ class Simulation:
                                          extra={"noise_std_m": e.noise_std_m}) for (g, a), e in self.errors.items()],
             extra={"method": "injected by uwb simulate", **({"faults": self.faults} if self.faults else {})})
 
-    def write_log(self, path: str, fmt: "RangeLogFormat") -> None:
+    def write_log(self, path: str, fmt: RangeLogFormat) -> None:
         """The range log alone, CSV (site anchor order) or MCAP, to a path or ``-``."""
         from uwbcli.io.rangelog import write_range_log
 
@@ -77,7 +77,7 @@ class Simulation:
         return written
 
 
-def _positions_along(path: "np.ndarray", s: "np.ndarray") -> "np.ndarray":
+def _positions_along(path: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` (wrapped) along a closed polyline."""
     import numpy as np
 
@@ -87,7 +87,7 @@ def _positions_along(path: "np.ndarray", s: "np.ndarray") -> "np.ndarray":
     return np.column_stack([np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1])])
 
 
-def _measure(rng: "np.random.Generator", true_range: "np.ndarray", err: ChannelErrors, scn: Scenario) -> "np.ndarray":
+def _measure(rng: np.random.Generator, true_range: np.ndarray, err: ChannelErrors, scn: Scenario) -> np.ndarray:
     """Eq. (2): (1 + dSF) r + B + u, plus NLOS excess and dropouts; millimetre resolution; NaN = no range."""
     import numpy as np
 
@@ -101,14 +101,14 @@ def _measure(rng: "np.random.Generator", true_range: "np.ndarray", err: ChannelE
     return np.round(np.maximum(r, 0.0), 3)
 
 
-def _microseconds(t: "np.ndarray") -> "np.ndarray":
+def _microseconds(t: np.ndarray) -> np.ndarray:
     """Times as a log holds them (microsecond resolution); the log and its truth share these values."""
     import numpy as np
 
     return np.round(t, 6)
 
 
-def _epochs_from(t: "np.ndarray", tags: list[str], ranges: "np.ndarray", anchors: list[str],
+def _epochs_from(t: np.ndarray, tags: list[str], ranges: np.ndarray, anchors: list[str],
                  points: list[str | None]) -> list[Epoch]:
     out = []
     for i in range(len(t)):
@@ -117,7 +117,7 @@ def _epochs_from(t: "np.ndarray", tags: list[str], ranges: "np.ndarray", anchors
     return out
 
 
-def _horizontal_to_true_ranges(scn: Scenario, xy: "np.ndarray", anchor_xyz: "np.ndarray") -> "np.ndarray":
+def _horizontal_to_true_ranges(scn: Scenario, xy: np.ndarray, anchor_xyz: np.ndarray) -> np.ndarray:
     """True tag-anchor distances (n, m): 3D when the anchors have z (the tag at ``tag_height``)."""
     import numpy as np
 
@@ -233,8 +233,8 @@ def simulate_calibration(scn: Scenario | None = None, points: int = 10, epochs_p
                       np.concatenate(xyz_all), loop_polyline(scn.loop, scn.corner_radius_m), errors)
 
 
-def inject_faults(scn: Scenario, t: "np.ndarray", tags: list[str], xy: "np.ndarray", ranges: "np.ndarray",
-                   anchors: list[str]) -> tuple["np.ndarray", list[str], "np.ndarray", "np.ndarray"]:
+def inject_faults(scn: Scenario, t: np.ndarray, tags: list[str], xy: np.ndarray, ranges: np.ndarray,
+                   anchors: list[str]) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
     """The scenario's faults on the merged walk (``t`` in seconds from the start, before ``t0``): range faults
     first (on the times as simulated), then gaps (epochs removed), then backward time jumps."""
     import numpy as np

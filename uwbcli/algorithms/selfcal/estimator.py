@@ -101,7 +101,8 @@ class SelfCal(Estimator):
     def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None,
                  loss: Loss | None = None, anchor_dz: np.ndarray | None = None) -> None:
         super().__init__(anchors, tuning, anchor_ids, anchor_dz)
-        self.options = SelfCalOptions(loss=loss or self.tuning.robust_loss or "huber")  # `--robust` chooses
+        chosen = loss or self.tuning.robust_loss or "huber"  # `--robust` chooses; "none" is plain least squares
+        self.options = SelfCalOptions(loss="linear" if chosen == "none" else chosen)
         self.options.validate()
         self.loss: Loss = self.options.loss
         self.result: SelfCalResult | None = None
