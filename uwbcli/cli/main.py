@@ -22,6 +22,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "localize": ("localize", "Estimate positions from a range log with one of the methods (CSV or MCAP)."),
     "bench": ("bench", "Run every method on a log: accuracy against truth, time per epoch, plots."),
     "simulate": ("simulate", "Write a simulated site, range log and truth (the paper's scenario by default)."),
+    "survey": ("survey", "Estimate anchor positions from anchor-anchor ranges and walks -> a site file."),
+    "plan": ("plan", "Map the position Cramer-Rao bound over a room for a site's anchors; what-if, suggestions."),
     "convert": ("convert", "Convert a range log between CSV and MCAP, losslessly."),
     "info": ("info", "Summarise a range log: tags, anchors, epochs, rate, gaps, device counters."),
     "methods": ("methods", "List the localization methods with their tuning and defaults."),

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
-from typing import get_args
+from typing import TYPE_CHECKING, get_args
 
 import click
 
 from uwbcli.cli.common import log
 from uwbcli.simulate import Layout, LogFormats, SimMode
+
+if TYPE_CHECKING:
+    from uwbcli.simulate import Scenario
 
 
 def _floats(text: str | None, name: str) -> list[float] | None:
@@ -55,6 +58,12 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--points", type=click.IntRange(2, 200), default=10, show_default=True, help="Reference points (calibration).")
 @click.option("--epochs-per-point", type=click.IntRange(1), default=70, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--anchor-ranges", "aa_noise", type=click.FloatRange(min=0), default=None, metavar="SIGMA",
+              help="Also write anchor_ranges.mcap: ma-style anchor-anchor reports (every pair) with noise SIGMA (m).")
+@click.option("--anchor-ranges-bias", "aa_bias", type=float, default=0.05, show_default=True, metavar="M",
+              help="Common bias of the anchor-anchor reports (m).")
+@click.option("--anchor-ranges-rate", "aa_rate", type=click.FloatRange(min=0.1), default=10.0, show_default=True,
+              metavar="HZ", help="Anchor-anchor reports per second (over --duration).")
 @click.option("--start", "start_s", type=float, default=None, metavar="T",
               help="Time of the first epoch, Unix seconds [default: 1765584000, 2025-12-13 00:00 UTC]; e.g. to "
                    "put a calibration session before a walk.")
@@ -63,7 +72,7 @@ def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | N
             rate: float, duration: float, speed: float, noise: str | None, sf_text: str | None,
             bias_text: str | None, no_errors: bool, nlos_rate: float, nlos_mean: float, dropout: float,
             epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int,
-            start_s: float | None) -> None:
+            start_s: float | None, aa_noise: float | None, aa_bias: float, aa_rate: float) -> None:
     """Write a simulated scenario with known truth.
 
     Ranges follow the paper's Eq. (2), (1 + dSF) r + B + noise, with Table 1's per-channel errors by
@@ -108,4 +117,19 @@ def command(out_dir: str, mode: SimMode, log_format: LogFormats, output: str | N
         log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}, seed {seed}) -> {output}")
         return
     written = sim.write_files(out_dir, mode, log_format)
+    if aa_noise is not None:
+        written.append(_write_anchor_ranges(out_dir, scn, duration, aa_rate, aa_noise, aa_bias))
     log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}) -> {out_dir}/: {', '.join(written)}")
+
+
+def _write_anchor_ranges(out_dir: str, scn: "Scenario", duration: float, rate: float, noise: float,
+                         bias: float) -> str:
+    """anchor_ranges.mcap beside the walk: what `uwb survey` reads (the same time base as the walk)."""
+    import os
+
+    from uwbcli.io.anchor_ranges import write_anchor_ranges
+    from uwbcli.survey.simulated import AnchorRangeErrors, simulate_anchor_ranges
+
+    reports = simulate_anchor_ranges(scn.anchors, duration, rate, scn.t0, AnchorRangeErrors(noise, bias), scn.seed)
+    write_anchor_ranges(reports, os.path.join(out_dir, "anchor_ranges.mcap"))
+    return "anchor_ranges.mcap"

@@ -14,7 +14,8 @@ from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
 from uwbcli.model import Site
 
-KNOWN_KEYS = {"anchors", "reference_points", "tag_height", "source", "description", "name", "frame_id"}
+KNOWN_KEYS = {"anchors", "reference_points", "tag_height", "source", "description", "name", "frame_id", "survey"}
+RECORD_KEYS = {"survey"}  # objects kept as they are (`uwb survey`'s record: frame, uncertainty, verdict)
 TEXT_KEYS = {"source", "description", "name", "frame_id"}
 
 
@@ -36,7 +37,8 @@ def parse_site(doc: Any, source: str) -> Site:
     unknown = sorted(set(doc) - KNOWN_KEYS)
     if unknown:
         raise UwbError(
-            f"unknown key {unknown[0]!r} (known: anchors, reference_points, tag_height, {', '.join(sorted(TEXT_KEYS))})",
+            f"unknown key {unknown[0]!r} (known: anchors, reference_points, tag_height, "
+            f"{', '.join(sorted(TEXT_KEYS | RECORD_KEYS))})",
             source=source,
         )
     anchors_doc = doc.get("anchors")
@@ -79,6 +81,10 @@ def parse_site(doc: Any, source: str) -> Site:
     for key in TEXT_KEYS & set(doc):
         if not isinstance(doc[key], str):
             raise UwbError("must be a string", source=source, field=key)
+        extra[key] = doc[key]
+    for key in RECORD_KEYS & set(doc):
+        if not isinstance(doc[key], dict):
+            raise UwbError("must be an object", source=source, field=key)
         extra[key] = doc[key]
     return Site(anchors=anchors, reference_points=points, tag_height=tag_height, extra=extra)
 

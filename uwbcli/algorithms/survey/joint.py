@@ -1,0 +1,146 @@
+"""The joint survey of a walk: anchors, the tag's track and every channel's scale and bias (Eq. 2) in one
+sparse least-squares problem (:class:`~uwbcli.algorithms.survey.problem.SurveyProblem`), solved by selfcal's
+Levenberg-Marquardt (:func:`~uwbcli.algorithms.selfcal.solver.fit`, Huber IRLS) and its banded/Schur normal
+solver for the covariance.
+
+The start (:func:`start_anchors`): anchors without a start position (no anchor-anchor ranges) are found from
+a first track: per-epoch ILS fixes on the anchors that have one (>= 3, not collinear; selfcal's
+:func:`~uwbcli.algorithms.selfcal.problem.initial_guess`), then each missing anchor by least squares of
+``h_k = |p_k - a| + B`` (horizontal ranges, B its bias) over those fixes, from a grid of starts around the
+track (the cost has local minima mirrored across the track).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uwbcli.algorithms.base import Tuning
+from uwbcli.algorithms.selfcal.options import BIAS_PRIOR_SIGMA_M, CHANNEL_FIT_ACCEL_PSD, SCALE_PRIOR_SIGMA
+from uwbcli.algorithms.selfcal.problem import initial_guess, smooth_states
+from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, fit
+from uwbcli.algorithms.survey.mds import PairStats
+from uwbcli.algorithms.survey.problem import SurveyProblem
+
+START_GRID = 7  # starts per axis for a missing anchor
+START_MARGIN_M = 4.0  # the grid spans the track's box widened by this
+START_FIXES = 600  # fixes used per missing anchor's start (evenly spaced)
+START_ROUNDS = 3  # track -> missing anchors, then again with every anchor
+
+
+@dataclass
+class WalkData:
+    """Stacked walks: times (monotone; segments offset), ranges per channel, the channels' anchors, heights of
+    each channel's anchor above the tag, known positions (NaN rows: unknown) and the segment breaks."""
+
+    t: np.ndarray
+    ranges: np.ndarray  # (n, C)
+    ch_anchor: np.ndarray  # (C,)
+    dz: np.ndarray  # (C,)
+    known_xy: np.ndarray  # (n, 2)
+    breaks: np.ndarray  # epoch k whose step to k + 1 crosses a segment boundary
+
+
+@dataclass
+class JointResult:
+    anchors_xy: np.ndarray
+    cov: np.ndarray  # (A, 2, 2)
+    bias: np.ndarray  # (C,)
+    scale: np.ndarray  # (C,)
+    bias_sigma: np.ndarray
+    scale_sigma: np.ndarray
+    pair_bias: float
+    track: np.ndarray  # (n, 4)
+    residual_rms_m: float
+    converged: bool
+    message: str
+    warnings: list[str] = field(default_factory=list)
+
+
+def locate_anchor(p: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Anchor (2,) and bias from fixes p (n, 2) and horizontal ranges h (n,): multi-start least squares of
+    ``|p - a| + B - h``; returns the best start's solution and its RMS residual."""
+    from scipy.optimize import least_squares
+
+    lo, hi = p.min(axis=0) - START_MARGIN_M, p.max(axis=0) + START_MARGIN_M
+    best = (np.full(2, np.nan), 0.0, np.inf)
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        return np.hypot(p[:, 0] - x[0], p[:, 1] - x[1]) + x[2] - h
+
+    for gx in np.linspace(lo[0], hi[0], START_GRID):
+        for gy in np.linspace(lo[1], hi[1], START_GRID):
+            sol = least_squares(fun, np.array([gx, gy, 0.0]), method="lm", max_nfev=200)
+            rms = float(np.sqrt(np.mean(sol.fun ** 2)))
+            if rms < best[2]:
+                best = (sol.x[:2].copy(), float(sol.x[2]), rms)
+    return best
+
+
+def start_anchors(data: WalkData, anchors_xy: np.ndarray, has_start: np.ndarray, tuning: Tuning,
+                  rounds: int = START_ROUNDS) -> np.ndarray:
+    """Start positions for anchors without one (``has_start`` False), from a track on the others; then
+    ``rounds - 1`` more rounds with the track on every anchor (redundant ranges: the biases are seen)."""
+    out = anchors_xy.copy()
+    known = has_start.copy()
+    for _ in range(rounds):
+        use = np.flatnonzero(known[data.ch_anchor])
+        if len(np.unique(data.ch_anchor[use])) < 3:
+            return out
+        fixes, _, good = initial_guess(data.t, data.ranges[:, use], out[data.ch_anchor[use]], data.dz[use],
+                                       tuning)
+        for a in np.flatnonzero(~has_start):
+            cols = np.flatnonzero(data.ch_anchor == a)
+            pts, hs = [], []
+            for c in cols:
+                ok = good & np.isfinite(data.ranges[:, c])
+                pts.append(fixes[ok])
+                hs.append(np.sqrt(np.maximum(data.ranges[ok, c] ** 2 - data.dz[c] ** 2, 0.0)))
+            p, h = np.concatenate(pts), np.concatenate(hs)
+            if len(h) < 3:
+                continue
+            step = max(1, len(h) // START_FIXES)
+            out[a] = locate_anchor(p[::step], h[::step])[0]
+            known[a] = bool(np.isfinite(out[a]).all())
+    return out
+
+
+def solve_joint(data: WalkData, anchors_xy: np.ndarray, free: np.ndarray, tuning: Tuning,
+                pairs: PairStats | None = None, anchor_dz2: np.ndarray | None = None, pair_bias0: float = 0.0,
+                fit_pair_bias: bool = False, max_nfev: int = 100,
+                scale_prior_sigma: float = SCALE_PRIOR_SIGMA) -> JointResult:
+    """One joint fit from ``anchors_xy`` (every anchor with a start); ``free`` (A, 2) the coordinates estimated."""
+    sigma = tuning.range_sigma_m
+    accel = max(tuning.accel_psd, CHANNEL_FIT_ACCEL_PSD)
+    prob = SurveyProblem(data.t, data.ranges, data.ch_anchor, anchors_xy, free, data.dz, sigma, accel,
+                         BIAS_PRIOR_SIGMA_M, scale_prior_sigma, data.known_xy, data.breaks, pairs, anchor_dz2,
+                         fit_pair_bias)
+    prob.pair_bias0 = pair_bias0
+    p, bias, good = initial_guess(data.t, data.ranges, anchors_xy[data.ch_anchor], data.dz, tuning)
+    states = smooth_states(prob.motion, p, good, 1.5 * sigma)
+    C = len(data.ch_anchor)
+    z0 = np.concatenate([states.ravel(), bias, np.zeros(C), anchors_xy.ravel()[prob.free_cols],
+                         [pair_bias0] if prob.fit_pair_bias else []])
+    sol = fit(prob, z0, FitOptions(loss="huber", k=1.5, solver="lm", max_nfev=max_nfev))
+    z = sol.x
+    J = prob.jacobian(z)
+    ns = NormalSolver(prob, (J.T @ J).tocsr())
+    warnings: list[str] = []
+    try:
+        border = ns.channel_covariance()
+    except np.linalg.LinAlgError:
+        border = np.full((prob.nx - prob.ns,) * 2, np.nan)
+        warnings.append("the joint problem is singular at its solution: some anchor coordinate is not observable")
+    nb = 2 * C
+    full = np.zeros((free.size, free.size))
+    f = prob.free_cols
+    full[np.ix_(f, f)] = border[nb:nb + len(f), nb:nb + len(f)]
+    A = len(anchors_xy)
+    cov = np.stack([full[2 * k:2 * k + 2, 2 * k:2 * k + 2] for k in range(A)])
+    res = prob.range_residuals_m(z)
+    sd = np.sqrt(np.maximum(np.diag(border), 0.0))
+    return JointResult(prob.anchor_positions(z), cov, z[prob.ns:prob.ns + C], z[prob.ns + C:prob.ns + 2 * C],
+                       sd[:C], sd[C:2 * C], prob.pair_bias(z), z[:prob.ns].reshape(-1, 4),
+                       float(np.sqrt(np.mean(res ** 2))) if len(res) else float("nan"), sol.status > 0,
+                       sol.message, warnings)

@@ -1,0 +1,255 @@
+"""`uwb survey`: anchor positions from anchor-anchor ranges and walks, with uncertainty and a verdict.
+
+1. Anchor-anchor ranges (:mod:`uwbcli.algorithms.survey.mds`): pair medians, classical MDS start, the frame
+   (DecaRangeRTLS's, or aligned to the ``--fix`` anchors), least-squares refinement.
+2. Walks (:mod:`uwbcli.algorithms.survey.joint`): anchors, the tag tracks and every channel's scale and bias
+   (Eq. 2) in one sparse problem, the pair rows of step 1 included; anchors held at ``--fix`` coordinates.
+3. The site: anchors (with heights when any is given), the survey's record under ``extra["survey"]``.
+
+Heights are never estimated: a survey on anchors at about one height cannot see them (the range's
+sensitivity to a height difference dz is dz / d, a few millimetres here). They are given (``--fix`` with z,
+``--height``, ``--anchor-height``) or, for anchors without one on a 3D site, assumed at the given heights' mean
+(said in the warnings).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uwbcli.algorithms.base import Tuning
+from uwbcli.algorithms.survey import joint, mds, observe
+from uwbcli.errors import UwbError
+from uwbcli.model import Site
+from uwbcli.survey.inputs import SurveyInputs
+from uwbcli.survey.walk import walk_data
+
+MIN_PAIR_RANGES = 5  # a pair with fewer anchor-anchor ranges is left out
+
+
+@dataclass
+class SurveyOptions:
+    fixed: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    heights: dict[str, float] = field(default_factory=dict)
+    anchor_height: float | None = None
+    tag_height: float | None = None
+    pair_sigma_m: float = 0.1  # anchor-anchor noise when a pair has too few ranges to measure it
+    pair_bias_m: float | None = None  # None: estimated when the pairs are redundant enough, else 0
+    tuning: Tuning = field(default_factory=Tuning)
+    scale_prior_sigma: float = 0.01
+    site: Site | None = None  # reference points (and tag height) for point sessions
+    use_walk: bool = True
+
+
+@dataclass
+class SurveyResult:
+    site: Site
+    rows: list[dict[str, Any]]  # the table: one row per anchor
+    warnings: list[str]
+    verdict: str
+    record: dict[str, Any]  # what goes into the site's extra["survey"]
+
+
+def _heights(ids: list[str], opts: SurveyOptions, warnings: list[str]) -> tuple[np.ndarray | None, str]:
+    z = {a: c[2] for a, c in opts.fixed.items() if len(c) == 3}
+    z.update(opts.heights)
+    unknown = [a for a in z if a not in ids]
+    if unknown:
+        raise UwbError(f"--height names anchor(s) {', '.join(unknown)} that no log ranges to", field="--height")
+    if not z and opts.anchor_height is None:
+        return None, "none (a 2D site)"
+    out = np.array([z.get(a, np.nan) for a in ids])
+    if opts.anchor_height is not None:
+        out = np.where(np.isfinite(out), out, opts.anchor_height)
+        return out, "given"
+    missing = [a for a, v in zip(ids, out) if not np.isfinite(v)]
+    if missing:
+        mean = float(np.nanmean(out))
+        out = np.where(np.isfinite(out), out, mean)
+        warnings.append(f"heights of {', '.join(missing)} not given: assumed {mean:.3f} m (the given heights' mean; "
+                        "heights are not estimated, pass --height ID=Z)")
+        return out, "given for some, assumed for the others"
+    return out, "given"
+
+
+def _pair_stage(inp: SurveyInputs, ids: list[str], z: np.ndarray | None, opts: SurveyOptions,
+                warnings: list[str]) -> tuple[mds.PairStats | None, dict[str, Any]]:
+    aa = inp.anchor_ranges
+    if not aa.ranges:
+        return None, {}
+    index = {a: k for k, a in enumerate(ids)}
+    i = np.array([index[a] for a, _ in aa.pairs])
+    j = np.array([index[b] for _, b in aa.pairs])
+    stats = mds.pair_statistics(i, j, np.array(aa.ranges), opts.pair_sigma_m)
+    few = stats.count < MIN_PAIR_RANGES
+    if few.any():
+        warnings.append(f"{int(few.sum())} anchor pair(s) with fewer than {MIN_PAIR_RANGES} ranges left out")
+        keep = ~few
+        stats = mds.PairStats(*(getattr(stats, f)[keep] for f in ("i", "j", "d", "sigma", "noise", "count")))
+    info = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": {f"{ids[a]}-{ids[b]}": int(n) for a, b, n in
+                                                                       zip(stats.i, stats.j, stats.count)}}
+    return stats, info
+
+
+def _frame_start(xy: np.ndarray, covered: np.ndarray, ids: list[str], opts: SurveyOptions,
+                 warnings: list[str]) -> tuple[np.ndarray, np.ndarray, str]:
+    """Put the MDS coordinates in the frame; return them, the free mask (A, 2) and the frame's name."""
+    fixed_idx = np.array([k for k, a in enumerate(ids) if a in opts.fixed and covered[k]], dtype=int)
+    free = np.ones((len(ids), 2), dtype=bool)
+    free[list(k for k, a in enumerate(ids) if a in opts.fixed)] = False
+    if len(fixed_idx) >= 2:
+        target = np.array([opts.fixed[ids[k]][:2] for k in fixed_idx])
+        reflect = len(fixed_idx) >= 3 and not observe.collinear(target)
+        if not reflect:
+            warnings.append("ambiguous reflection: the fixed anchors are 2 or collinear, so the mirror image of the "
+                            "other anchors across their line fits as well (the unmirrored fit is kept)")
+        out = xy.copy()
+        out[covered] = mds.align(xy[covered], np.searchsorted(np.flatnonzero(covered), fixed_idx), target, reflect)
+        for k in fixed_idx:
+            out[k] = opts.fixed[ids[k]][:2]
+        return out, free, "aligned to the fixed anchors"
+    cov_idx = np.flatnonzero(covered)
+    out = xy.copy()
+    out[cov_idx] = mds.convention_frame(xy[cov_idx])
+    free[cov_idx[0], :] = False  # the frame: first anchor at the origin, the second on +x
+    free[cov_idx[1], 1] = False
+    frame = f"DecaRangeRTLS ({ids[cov_idx[0]]} at the origin, {ids[cov_idx[1]]} on +x, {ids[cov_idx[2]]} at +y)"
+    if len(fixed_idx) == 1:
+        k = fixed_idx[0]
+        out[cov_idx] += np.array(opts.fixed[ids[k]][:2]) - out[k]
+        free[cov_idx[0], :] = free[cov_idx[1], 1] = False
+        free[k] = False
+        warnings.append(f"one fixed anchor ({ids[k]}): the frame is DecaRangeRTLS's rotation, moved to it")
+        frame += f", translated to {ids[k]}"
+    return out, free, frame
+
+
+def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
+    ids = inp.anchor_ids
+    m = len(ids)
+    warnings: list[str] = []
+    z, heights_note = _heights(ids, opts, warnings)
+    dz2 = np.zeros((m, m)) if z is None else (z[:, None] - z[None, :]) ** 2
+    stats, pair_info = _pair_stage(inp, ids, z, opts, warnings)
+    xy = np.full((m, 2), np.nan)
+    for a, c in opts.fixed.items():
+        xy[ids.index(a)] = c[:2]
+    free = np.array([[a not in opts.fixed] * 2 for a in ids])
+    frame = "aligned to the fixed anchors"
+    pair_bias = opts.pair_bias_m if opts.pair_bias_m is not None else 0.0
+    fit_pair_bias = False
+    ambiguous = False
+    refined = None
+    if stats is not None:
+        deg = observe.pair_degree(stats.i, stats.j, m)
+        covered = deg >= 2
+        n_cov = int(covered.sum())
+        if n_cov < 3 or len(stats.d) < 2 * n_cov - 3:
+            raise UwbError(f"too few anchor-anchor ranges: {len(stats.d)} pair(s) among {n_cov} anchor(s); placing "
+                           f"{n_cov} anchors needs at least {max(2 * n_cov - 3, 3)} pairs (each anchor with >= 2)")
+        flips = [ids[k] for k in np.flatnonzero(deg == 2) if ids[k] not in opts.fixed and n_cov > 3]
+        if flips and not (opts.use_walk and len(inp.walk)):
+            ambiguous = True
+            warnings.append(f"ambiguous reflection: {', '.join(flips)} range(s) to only 2 anchors: the mirror "
+                            "position across the line through those 2 fits as well")
+        D = mds.distance_matrix(stats, m)
+        H = np.sqrt(np.maximum((mds.shortest_paths(D) - pair_bias) ** 2 - dz2, 0.0))
+        np.fill_diagonal(H, 0.0)
+        sub = np.ix_(covered, covered)
+        X, eig = mds.classical_mds(H[sub], 2)
+        full = np.full((m, 2), np.nan)
+        full[covered] = X
+        start, free_aa, frame = _frame_start(full, covered, ids, opts, warnings)
+        free = free_aa
+        xy = np.where(np.isnan(xy), start, xy)
+        n_free = int(free[covered].sum())
+        fit_pair_bias = opts.pair_bias_m is None and len(stats.d) - n_free >= 2
+        if opts.pair_bias_m is None and not fit_pair_bias:
+            warnings.append("the anchor-anchor ranges leave no redundancy for their bias: taken as 0 "
+                            "(pass --pair-bias to give it)")
+        refined = mds.refine(np.nan_to_num(xy), dz2, stats, free & covered[:, None], pair_bias, fit_pair_bias)
+        xy[covered] = refined.xy[covered]
+        pair_bias = refined.bias
+        pair_info.update({"bias_m": refined.bias, "bias_sigma_m": refined.bias_sigma,
+                          "bias": "estimated" if fit_pair_bias else "given",
+                          "rms_whitened": refined.rms_whitened,
+                          "residual_rms_m": float(np.sqrt(np.mean(refined.residuals_m ** 2)))})
+    cov = refined.cov if refined is not None else np.full((m, 2, 2), np.nan)
+    walk_info: dict[str, Any] = {}
+    if opts.use_walk and len(inp.walk):
+        cov, xy, walk_info = _walk_stage(inp, ids, xy, free, z, stats, dz2, pair_bias, fit_pair_bias, opts,
+                                         warnings)
+        if walk_info.get("pair_bias_m") is not None and stats is not None:
+            pair_info["bias_m"] = walk_info.pop("pair_bias_m")
+    elif stats is None:
+        raise UwbError("the log(s) hold no anchor-anchor ranges and --no-walk was given: nothing to survey from")
+    missing = [a for a, p in zip(ids, xy) if not np.isfinite(p).all()]
+    if missing:
+        raise UwbError(f"anchor(s) {', '.join(missing)} cannot be placed: no anchor-anchor range to >= 2 others and "
+                       "no walk that ranges to them (with >= 3 anchors at known coordinates)")
+    return _result(ids, xy, z, cov, free, opts, warnings, ambiguous, frame, heights_note, pair_info, walk_info)
+
+
+def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndarray, z: np.ndarray | None,
+                stats: mds.PairStats | None, dz2: np.ndarray, pair_bias: float, fit_pair_bias: bool,
+                opts: SurveyOptions, warnings: list[str]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    data, channels, tag_h = walk_data(inp.walk, ids, z, opts.tag_height, opts.site)
+    has = np.isfinite(xy).all(axis=1)
+    if int(has.sum()) < 3 or observe.collinear(xy[has]):
+        raise UwbError(f"a walk alone needs >= 3 anchors at known coordinates, not collinear (--fix), or "
+                       f"anchor-anchor ranges; known: {', '.join(a for a, h in zip(ids, has) if h) or 'none'}")
+    tuning = opts.tuning
+    start = joint.start_anchors(data, np.nan_to_num(xy, nan=0.0) if has.all() else np.where(has[:, None], xy, 0.0),
+                                has, tuning)
+    if not np.isfinite(start).all():
+        raise UwbError("the walk's start for some anchor failed (too few ranges to it)")
+    res = joint.solve_joint(data, start, free, tuning, stats, dz2, pair_bias, fit_pair_bias,
+                            scale_prior_sigma=opts.scale_prior_sigma)
+    warnings.extend(res.warnings)
+    if not res.converged:
+        warnings.append(f"the joint fit did not converge: {res.message}")
+    info = {"epochs": int(len(data.t)), "tags": sorted(set(inp.walk.tags)), "channels": len(channels),
+            "tag_height": tag_h, "range_residual_rms_m": res.residual_rms_m, "converged": res.converged,
+            "channel_errors": {f"{g}-{a}": {"bias_m": float(b), "scale_factor_error": float(s)}
+                               for (g, a), b, s in zip(channels, res.bias, res.scale)},
+            "pair_bias_m": res.pair_bias if stats is not None else None}
+    return res.cov, res.anchors_xy, info
+
+
+def _result(ids: list[str], xy: np.ndarray, z: np.ndarray | None, cov: np.ndarray, free: np.ndarray,
+            opts: SurveyOptions, warnings: list[str], ambiguous: bool, frame: str, heights_note: str,
+            pair_info: dict[str, Any], walk_info: dict[str, Any]) -> SurveyResult:
+    if observe.collinear(xy):
+        warnings.append("the anchors are (nearly) collinear: positions across their line are weakly determined")
+        ambiguous = True
+    rows, sigmas = [], []
+    for k, a in enumerate(ids):
+        est = bool(free[k].any())
+        major, minor, angle = observe.ellipse(cov[k]) if est else (0.0, 0.0, 0.0)
+        if est:
+            sigmas.append(major)
+        rows.append({"anchor": a, "x": float(xy[k, 0]), "y": float(xy[k, 1]),
+                     "z": None if z is None else float(z[k]),
+                     "status": "fixed" if a in opts.fixed else ("frame" if not free[k].all() else "estimated"),
+                     "sigma_major_m": major, "sigma_minor_m": minor, "angle_deg": angle})
+    v = observe.verdict(sigmas, warnings, ambiguous)
+    record: dict[str, Any] = {"frame": frame, "heights": heights_note, "observability": v,
+                              "anchors": {r["anchor"]: {k: r[k] for k in ("status", "sigma_major_m", "sigma_minor_m",
+                                                                         "angle_deg")} for r in rows},
+                              "warnings": list(warnings)}
+    if pair_info:
+        record["anchor_ranges"] = pair_info
+    if walk_info:
+        record["walk"] = walk_info
+    anchors = {r["anchor"]: ((round(r["x"], 4), round(r["y"], 4)) if z is None else
+                             (round(r["x"], 4), round(r["y"], 4), round(r["z"], 4))) for r in rows}
+    site = opts.site
+    tag_h = walk_info.get("tag_height") if walk_info else None
+    if tag_h is None and z is not None:
+        tag_h = opts.tag_height if opts.tag_height is not None else (site.tag_height if site else None)
+    refs = dict(site.reference_points) if site is not None and site.dim == (2 if z is None else 3) else {}
+    out = Site(anchors=anchors, reference_points=refs, tag_height=tag_h if z is not None else None,
+               extra={"source": "uwb survey", "survey": record})
+    return SurveyResult(out, rows, warnings, v, record)
