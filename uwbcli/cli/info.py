@@ -13,10 +13,16 @@ import click
 def command(log_path: str, as_json: bool) -> None:
     """Summarise a range log (MCAP or CSV, a file or -) on stdout."""
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
+    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES
     from uwbcli.io.summary import summarise
 
     info = RangeLogInfo(log_path)
     summary = summarise(read_range_log(log_path, info), info)
+    if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":  # stdin cannot be read twice
+        from uwbcli.io.anchor_ranges import read_anchor_ranges
+
+        aa = read_anchor_ranges([log_path])
+        summary["anchor_ranges"] = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": aa.counts()}
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         return
@@ -31,6 +37,11 @@ def command(log_path: str, as_json: bool) -> None:
         click.echo(f"  reference points: {', '.join(summary['points'])}")
     for topic, n in summary["other_topics"].items():
         click.echo(f"  topic {topic}: {n} messages")
+    if "anchor_ranges" in summary:
+        aa = summary["anchor_ranges"]
+        pairs = ", ".join(f"{k} {n}" for k, n in aa["pairs"].items())
+        click.echo(f"  anchor-anchor ranges (ma): {aa['ranges']} in {aa['reports']} reports, {len(aa['pairs'])} "
+                   f"pairs ({pairs}): `uwb survey` can place the anchors")
     for name, meta in summary["metadata"].items():
         click.echo(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in meta.items()))
     if summary["truncated"]:

@@ -1,0 +1,118 @@
+"""`uwb plan`: the position Cramér-Rao bound over a room for a site's anchors; what-if; where to add anchors."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from uwbcli.cli.common import POSITIVE, log, site_option, warn
+
+
+def _coords(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in (2, 3):
+        raise click.BadParameter(f"expected X,Y or X,Y,Z, got {text!r}", param_hint="--add")
+    return values
+
+
+@click.command("plan")
+@site_option()
+@click.option("-o", "--output", default=None, metavar="MAP.png", help="Write the heat map here (needs matplotlib).")
+@click.option("--room", nargs=2, type=POSITIVE, default=None, metavar="W H",
+              help="The room, from (0, 0) to (W, H) metres [default: the anchors' bounding box].")
+@click.option("--cell", type=POSITIVE, default=0.25, show_default=True, metavar="M", help="Grid cell size.")
+@click.option("--range-sigma", type=POSITIVE, default=0.1, show_default=True, metavar="M",
+              help="Ranging noise 1-sigma of the bound (bench's default).")
+@click.option("--bias", type=click.Choice(["none", "common", "per_channel"]), default="none", show_default=True,
+              help="Bias model: none (calibrated), one common bias (ILS-C, EKF-C), one per channel (EKF-EC).")
+@click.option("--bias-sigma", type=POSITIVE, default=0.5, show_default=True, metavar="M",
+              help="Prior 1-sigma of each channel's bias (--bias per_channel).")
+@click.option("--tag-height", type=float, default=None, metavar="Z", help="Tag height (3D site) [default: the site's].")
+@click.option("--remove", "remove", multiple=True, metavar="ID", help="What if this anchor is removed (repeatable).")
+@click.option("--add", "add", multiple=True, metavar="X,Y[,Z]", help="What if an anchor is added here (repeatable).")
+@click.option("--suggest", type=click.IntRange(0, 16), default=0, show_default=True, metavar="N",
+              help="Greedily suggest N more anchors (from --candidates, else every 0.5 m along the walls).")
+@click.option("--candidates", "candidates_path", default=None, metavar="FILE",
+              help="Candidate anchor positions: a site JSON (its anchors) or an x,y CSV.")
+@click.option("--at", "at_path", default=None, metavar="TRUTH.csv",
+              help="Evaluate at these positions (a truth trajectory) instead of a grid: its RMS is bench's CRLB.")
+@click.option("--json", "json_path", default=None, metavar="FILE", help="Write the numbers as JSON (- for stdout).")
+def command(site_path: str, output: str | None, room: tuple[float, float] | None, cell: float, range_sigma: float,
+            bias: str, bias_sigma: float, tag_height: float | None, remove: tuple[str, ...], add: tuple[str, ...],
+            suggest: int, candidates_path: str | None, at_path: str | None, json_path: str | None) -> None:
+    """Map the position bound (CRLB, and GDOP) over the room for the site's anchors.
+
+    The bound is the one `uwb bench` reports (same function). Prints mean, p95 and worst cell; with
+    --suggest, where the next anchor(s) lower the mean bound most.
+
+    \b
+    Examples:
+      uwb plan --site site.json --room 10 8 -o map.png
+      uwb plan --site site.json --remove A3 --add 5,8 --suggest 2
+    """
+    import numpy as np
+
+    from uwbcli.io.site import read_site
+    from uwbcli.plan.maps import BoundModel
+    from uwbcli.plan.plot import have_matplotlib, write_map
+    from uwbcli.plan.run import PlanOptions, plan
+
+    site = read_site(site_path)
+    cand, labels = None, None
+    if candidates_path:
+        if candidates_path.lower().endswith(".json"):
+            cs = read_site(candidates_path)
+            cand, labels = cs.anchor_array(), cs.anchor_ids
+        else:
+            from uwbcli.io.truth import read_path_csv
+            cand = read_path_csv(candidates_path)
+    at = None
+    if at_path:
+        from uwbcli.io.truth import read_truth_csv
+        truth = read_truth_csv(at_path)
+        at = np.vstack([xyz[:, :2] for _, xyz in truth.tracks.values()])
+    h = tag_height if tag_height is not None else site.tag_height
+    opts = PlanOptions(room=(0.0, 0.0, room[0], room[1]) if room else None, cell_m=cell,
+                       model=BoundModel(range_sigma, bias, bias_sigma, h if site.dim == 3 else None),  # type: ignore[arg-type]
+                       remove=list(remove), add=[_coords(a) for a in add], suggest=suggest, candidates=cand,
+                       candidate_labels=labels, at=at)
+    if candidates_path and not suggest:
+        opts.suggest = len(cand) if cand is not None else 0
+    res = plan(site, opts)
+    s = res.summary
+    where = f"{len(res.points)} points of {at_path}" if at_path else \
+        f"{len(res.points)} cells of {cell:g} m"
+    click.echo(f"anchors: {', '.join(res.anchor_ids)}; bias {bias}; range sigma {range_sigma:g} m; {where}")
+    click.echo(f"position CRLB: mean {s.mean_m:.4f} m, p95 {s.p95_m:.4f} m, worst {s.worst_m:.4f} m at "
+               f"({s.worst_xy[0]:.2f}, {s.worst_xy[1]:.2f}); rms {res.rms_m:.4f} m; mean GDOP {s.mean_gdop:.2f}; "
+               f"no fix in {100 * s.no_fix_share:.1f} % of the area")
+    for k, p in enumerate(res.suggestions.picks, 1):
+        click.echo(f"suggest {k}: {p.label} at ({', '.join(f'{v:.2f}' for v in p.position)}) -> mean "
+                   f"{p.mean_m:.4f} m, no fix {100 * p.no_fix_share:.1f} %")
+    if json_path:
+        doc = {"anchors": {a: list(map(float, p)) for a, p in zip(res.anchor_ids, res.anchors)},
+               "bias": bias, "range_sigma_m": range_sigma, "bias_sigma_m": bias_sigma, "tag_height": h,
+               "summary": s.to_dict(), "rms_m": res.rms_m,
+               "suggestions": [{"label": p.label, "position": list(p.position), "mean_m": p.mean_m,
+                                "no_fix_share": p.no_fix_share} for p in res.suggestions.picks]}
+        text = json.dumps(doc, indent=2)
+        if json_path == "-":
+            click.echo(text)
+        else:
+            with open(json_path, "w", encoding="utf-8") as f:
+                f.write(text + "\n")
+    if output:
+        if res.grid is None:
+            warn("no map with --at (the bound is evaluated at the given points only)")
+        elif not have_matplotlib():
+            warn("matplotlib is not installed (pip install 'uwbcli[plot]'): no map written, the numbers only")
+        else:
+            added = np.array([p.position for p in res.suggestions.picks]).reshape(-1, res.anchors.shape[1])
+            write_map(output, res.grid.x, res.grid.y, res.bound.reshape(len(res.grid.y), len(res.grid.x)),
+                      res.anchors, res.anchor_ids, added,
+                      f"position CRLB, bias {bias}, sigma {range_sigma:g} m: mean {s.mean_m:.3f} m")
+            log(f"uwb plan: map -> {output}")

@@ -1,0 +1,127 @@
+"""`uwb plan`'s numbers: the position Cramér-Rao bound (and GDOP) over a room for a set of anchors, what-if
+changes, and a greedy placement of new anchors.
+
+The bound is bench's (:func:`uwbcli.bench.crlb.crlb_epochs`, one function for both): at each cell centre p,
+``J = sum_i h_i h_i^T / s^2`` with ``h_i = u_i`` (bias "none"), ``[u_i, 1]`` ("common") or ``[u_i, e_i]``
+("per_channel", with a bias prior), ``bound = sqrt(trace(position block of J^-1))`` (m, horizontal RMS).
+GDOP is the bound in units of the range sigma, ``bound / s``. A cell where the anchors cannot fix the tag
+(J singular) is NaN: counted as "no fix", never averaged.
+
+Greedy placement (:func:`greedy`): of the candidate positions, add the one that gives the fewest no-fix cells,
+then the lowest mean bound; repeat for the next anchor (a greedy choice, not the best set: a standard
+approximation for sensor placement, cf. Krause et al. 2008).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uwbcli.bench.crlb import BiasModel, crlb_epochs
+
+
+@dataclass(frozen=True)
+class BoundModel:
+    sigma_m: float = 0.1
+    bias: BiasModel = "none"
+    bias_sigma_m: float = 0.5
+    tag_height: float | None = None  # 3D anchors: the tag's height
+
+
+@dataclass
+class Grid:
+    x: np.ndarray  # cell centres along x (nx,)
+    y: np.ndarray  # (ny,)
+
+    @property
+    def points(self) -> np.ndarray:
+        X, Y = np.meshgrid(self.x, self.y)
+        return np.column_stack([X.ravel(), Y.ravel()])
+
+
+def room_grid(x0: float, y0: float, x1: float, y1: float, cell: float) -> Grid:
+    nx = max(1, int(round((x1 - x0) / cell)))
+    ny = max(1, int(round((y1 - y0) / cell)))
+    return Grid(x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx, y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny)
+
+
+def bound_at(points: np.ndarray, anchors: np.ndarray, model: BoundModel) -> np.ndarray:
+    """The bound (m) at each point: bench's ``crlb_epochs`` with every anchor ranging."""
+    th = model.tag_height if anchors.shape[1] == 3 else None
+    return crlb_epochs(points, anchors, model.sigma_m, model.bias, tag_height=th, bias_sigma_m=model.bias_sigma_m)
+
+
+@dataclass
+class MapSummary:
+    mean_m: float
+    p95_m: float
+    worst_m: float
+    worst_xy: tuple[float, float]
+    no_fix_share: float
+    mean_gdop: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {"mean_m": self.mean_m, "p95_m": self.p95_m, "worst_m": self.worst_m,
+                "worst_xy": list(self.worst_xy), "no_fix_share": self.no_fix_share, "mean_gdop": self.mean_gdop}
+
+
+def summarise(points: np.ndarray, bound: np.ndarray, sigma: float) -> MapSummary:
+    ok = np.isfinite(bound)
+    if not ok.any():
+        nan = float("nan")
+        return MapSummary(nan, nan, nan, (nan, nan), 1.0, nan)
+    b = bound[ok]
+    k = int(np.argmax(np.where(ok, bound, -np.inf)))
+    return MapSummary(float(b.mean()), float(np.percentile(b, 95)), float(b.max()),
+                      (float(points[k, 0]), float(points[k, 1])), float(1.0 - ok.mean()), float(b.mean() / sigma))
+
+
+def _score(bound: np.ndarray) -> tuple[int, float]:
+    ok = np.isfinite(bound)
+    return int((~ok).sum()), float(bound[ok].mean()) if ok.any() else float("inf")
+
+
+@dataclass
+class Suggestion:
+    position: tuple[float, ...]
+    mean_m: float
+    no_fix_share: float
+    label: str = ""
+
+
+@dataclass
+class GreedyResult:
+    picks: list[Suggestion] = field(default_factory=list)
+
+
+def greedy(points: np.ndarray, anchors: np.ndarray, candidates: np.ndarray, count: int, model: BoundModel,
+           labels: list[str] | None = None) -> GreedyResult:
+    """Add ``count`` anchors one at a time, each the candidate that lowers the map's (no-fix cells, mean bound)
+    most given the ones already added."""
+    out = GreedyResult()
+    current = anchors.copy()
+    left = list(range(len(candidates)))
+    for _ in range(min(count, len(candidates))):
+        best: tuple[tuple[int, float], int, np.ndarray] | None = None
+        for c in left:
+            b = bound_at(points, np.vstack([current, candidates[c]]), model)
+            s = _score(b)
+            if best is None or s < best[0]:
+                best = (s, c, b)
+        assert best is not None
+        (nofix, mean), c, _ = best
+        current = np.vstack([current, candidates[c]])
+        left.remove(c)
+        out.picks.append(Suggestion(tuple(float(v) for v in candidates[c]), mean, nofix / len(points),
+                                    labels[c] if labels else f"N{len(out.picks) + 1}"))
+    return out
+
+
+def wall_candidates(x0: float, y0: float, x1: float, y1: float, step: float, z: float | None) -> np.ndarray:
+    """Candidate anchor positions every ``step`` metres along the room's walls (where anchors are mounted)."""
+    xs = np.linspace(x0, x1, max(2, int(round((x1 - x0) / step)) + 1))
+    ys = np.linspace(y0, y1, max(2, int(round((y1 - y0) / step)) + 1))
+    pts = [(x, y0) for x in xs] + [(x, y1) for x in xs] + [(x0, y) for y in ys[1:-1]] + [(x1, y) for y in ys[1:-1]]
+    arr = np.array(pts, dtype=float)
+    return arr if z is None else np.column_stack([arr, np.full(len(arr), z)])
