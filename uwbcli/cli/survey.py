@@ -24,7 +24,7 @@ from uwbcli.cli.common import POSITIVE, log, output_option, warn
               help="Bias of the anchor-anchor ranges [default: estimated when the pairs allow, else 0].")
 @click.option("--range-sigma", type=POSITIVE, default=0.1, show_default=True, metavar="M",
               help="Tag-anchor ranging noise 1-sigma (the walk's range rows).")
-@click.option("--scale-prior", type=POSITIVE, default=0.01, show_default=True, metavar="S",
+@click.option("--scale-prior", type=POSITIVE, default=0.05, show_default=True, metavar="S",
               help="1-sigma prior of each channel's scale-factor error (walks).")
 @click.option("--no-walk", is_flag=True, help="Use the anchor-anchor ranges only (ignore the logs' tag ranges).")
 def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights: tuple[str, ...],
@@ -46,8 +46,13 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
     from uwbcli.io.site import read_site, write_site
     from uwbcli.survey import SurveyOptions, parse_assignment, read_inputs, survey
 
-    fixed = dict(parse_assignment(f, "--fix", (2, 3)) for f in fixes)
-    zs = {a: v[0] for a, v in (parse_assignment(h, "--height", (1,)) for h in heights)}
+    from uwbcli.errors import UwbError
+
+    try:  # a malformed option value is a usage error (exit 2)
+        fixed = dict(parse_assignment(f, "--fix", (2, 3)) for f in fixes)
+        zs = {a: v[0] for a, v in (parse_assignment(h, "--height", (1,)) for h in heights)}
+    except UwbError as err:
+        raise click.BadParameter(err.message, param_hint=err.field) from None
     site = read_site(site_path) if site_path else None
     inputs = read_inputs(logs, fixed, site.anchor_ids if site else ())
     opts = SurveyOptions(fixed=fixed, heights=zs, anchor_height=anchor_height, tag_height=tag_height,

@@ -38,7 +38,7 @@ class SurveyOptions:
     pair_sigma_m: float = 0.1  # anchor-anchor noise when a pair has too few ranges to measure it
     pair_bias_m: float | None = None  # None: estimated when the pairs are redundant enough, else 0
     tuning: Tuning = field(default_factory=Tuning)
-    scale_prior_sigma: float = 0.01
+    scale_prior_sigma: float = 0.05  # selfcal's SCALE_PRIOR_SIGMA (Table 1: 0.007-0.051)
     site: Site | None = None  # reference points (and tag height) for point sessions
     use_walk: bool = True
 

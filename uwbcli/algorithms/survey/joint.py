@@ -17,9 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.selfcal.options import BIAS_PRIOR_SIGMA_M, CHANNEL_FIT_ACCEL_PSD, SCALE_PRIOR_SIGMA
-from uwbcli.algorithms.selfcal.problem import initial_guess, smooth_states
+from uwbcli.algorithms.selfcal.options import (BIAS_PRIOR_SIGMA_M, CHANNEL_FIT_ACCEL_PSD, CORR_MIN_SAMPLES,
+                                               SCALE_PRIOR_SIGMA)
+from uwbcli.algorithms.selfcal.problem import correlation_samples, initial_guess, smooth_states
 from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, fit
+from uwbcli.algorithms.survey.bias import second_order_bias
 from uwbcli.algorithms.survey.mds import PairStats
 from uwbcli.algorithms.survey.problem import SurveyProblem
 
@@ -109,7 +111,8 @@ def start_anchors(data: WalkData, anchors_xy: np.ndarray, has_start: np.ndarray,
 def solve_joint(data: WalkData, anchors_xy: np.ndarray, free: np.ndarray, tuning: Tuning,
                 pairs: PairStats | None = None, anchor_dz2: np.ndarray | None = None, pair_bias0: float = 0.0,
                 fit_pair_bias: bool = False, max_nfev: int = 100,
-                scale_prior_sigma: float = SCALE_PRIOR_SIGMA) -> JointResult:
+                scale_prior_sigma: float = SCALE_PRIOR_SIGMA, bias_correction: bool = True,
+                correlated: bool = True) -> JointResult:
     """One joint fit from ``anchors_xy`` (every anchor with a start); ``free`` (A, 2) the coordinates estimated."""
     sigma = tuning.range_sigma_m
     accel = max(tuning.accel_psd, CHANNEL_FIT_ACCEL_PSD)
@@ -122,10 +125,21 @@ def solve_joint(data: WalkData, anchors_xy: np.ndarray, free: np.ndarray, tuning
     C = len(data.ch_anchor)
     z0 = np.concatenate([states.ravel(), bias, np.zeros(C), anchors_xy.ravel()[prob.free_cols],
                          [pair_bias0] if prob.fit_pair_bias else []])
-    sol = fit(prob, z0, FitOptions(loss="huber", k=1.5, solver="lm", max_nfev=max_nfev))
+    opts = FitOptions(loss="huber", k=1.5, solver="lm", max_nfev=max_nfev)
+    sol = fit(prob, z0, opts)
     z = sol.x
     J = prob.jacobian(z)
     ns = NormalSolver(prob, (J.T @ J).tocsr())
+    if bias_correction:
+        z = z - second_order_bias(prob, z, solver=ns)
+    tau = correlation_samples(prob.jj, prob.range_residuals_m(z), prob.m)
+    if correlated and float(tau.max()) >= CORR_MIN_SAMPLES:
+        # dense logs (LIAS, 100 Hz: tau ~ 100 samples): the covariance counts each channel's ranges as 1 / tau
+        # independent ones; the estimate keeps the white weights (refitting with 1 / tau let the motion prior
+        # pull the track, and the anchors, off: 0.23 m RMS instead of 0.13 m on the LIAS clip)
+        prob.corr_w = 1.0 / np.sqrt(np.where(tau >= CORR_MIN_SAMPLES, tau, 1.0))[prob.jj]
+        J = prob.jacobian(z)
+        ns = NormalSolver(prob, (J.T @ J).tocsr())
     warnings: list[str] = []
     try:
         border = ns.channel_covariance()
