@@ -1,0 +1,136 @@
+"""`uwb survey` through the installed entry point, on files written by `uwb simulate`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uwbcli.algorithms.survey.mds import kabsch
+
+FIX3 = ["--fix", "A0=0,0", "--fix", "A1=10,0", "--fix", "A2=10,8"]
+
+
+@pytest.fixture(scope="module")
+def sim6(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """6 anchors in a 10 x 8 m room, a 60 s walk, 60 s of anchor-anchor reports at 10 Hz, sigma 0.1 m."""
+    from tests.conftest import run_uwb
+
+    d = tmp_path_factory.mktemp("sim6")
+    p = run_uwb("simulate", "-d", d, "--anchors", "6", "--layout", "corners", "--noise", "0.1",
+                "--anchor-ranges", "0.1", "--seed", "3", "--log-format", "mcap")
+    assert p.returncode == 0, p.stderr.decode()
+    return d
+
+
+def anchors_of(path: Path) -> tuple[list[str], np.ndarray]:
+    doc = json.loads(path.read_text())
+    return list(doc["anchors"]), np.array(list(doc["anchors"].values()))
+
+
+def aligned_rms(est: np.ndarray, truth: np.ndarray) -> float:
+    R, t = kabsch(est[:, :2], truth[:, :2])
+    err = est[:, :2] @ R.T + t - truth[:, :2]
+    return float(np.sqrt(np.mean((err ** 2).sum(axis=1))))
+
+
+def test_anchor_ranges_alone_place_six_anchors_within_3_cm(uwb, sim6: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim6 / "anchor_ranges.mcap", "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    ids, est = anchors_of(out)
+    _, truth = anchors_of(sim6 / "site.json")
+    assert ids == ["A0", "A1", "A2", "A3", "A4", "A5"]
+    assert aligned_rms(est, truth) < 0.03
+    # DecaRangeRTLS's frame: A0 at the origin, A1 on +x, A2 at +y
+    assert np.allclose(est[0], 0.0) and est[1, 1] == 0.0 and est[2, 1] > 0
+    doc = json.loads(out.read_text())["survey"]
+    assert doc["observability"] == "observable" and doc["anchor_ranges"]["bias"] == "estimated"
+    assert abs(doc["anchor_ranges"]["bias_m"] - 0.05) < 0.01
+    assert set(doc["anchors"]["A3"]) >= {"sigma_major_m", "sigma_minor_m", "angle_deg", "status"}
+    err = p.stderr.decode()
+    assert "verdict: observable" in err and "1-sigma major" in err
+    # the site file reads back (the survey record is part of the format)
+    assert uwb("plan", "--site", out, "--cell", "1").returncode == 0
+
+
+def test_walk_with_three_fixed_anchors_finds_the_others(uwb, sim6: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim6 / "walk.mcap", *FIX3, "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    _, est = anchors_of(out)
+    _, truth = anchors_of(sim6 / "site.json")
+    assert np.allclose(est[:3], truth[:3])
+    err = np.linalg.norm(est[3:] - truth[3:], axis=1)
+    rec = json.loads(out.read_text())["survey"]
+    sig = np.array([rec["anchors"][a]["sigma_major_m"] for a in ("A3", "A4", "A5")])
+    assert (err < 4 * sig + 0.02).all(), (err, sig)  # a 60 s walk: within its own uncertainty
+    assert rec["frame"] == "aligned to the fixed anchors" and rec["walk"]["epochs"] == 600
+
+
+def test_walk_and_anchor_ranges_together(uwb, sim6: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim6 / "walk.mcap", sim6 / "anchor_ranges.mcap", "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    _, est = anchors_of(out)
+    _, truth = anchors_of(sim6 / "site.json")
+    assert aligned_rms(est, truth) < 0.03
+    assert "channel_errors" in json.loads(out.read_text())["survey"]["walk"]
+
+
+def test_3d_site_with_given_heights(uwb, tmp_path: Path) -> None:
+    d = tmp_path / "sim"
+    assert uwb("simulate", "-d", d, "--anchors", "8", "--layout", "corners", "--anchor-height", "2.4",
+               "--anchor-ranges", "0.1", "--duration", "30", "--log-format", "mcap").returncode == 0
+    truth = json.loads((d / "site.json").read_text())["anchors"]
+    heights = [x for a, c in truth.items() for x in ("--height", f"{a}={c[2]}")]
+    out = tmp_path / "s.json"
+    p = uwb("survey", d / "anchor_ranges.mcap", *heights, "-o", out, "--no-walk")
+    assert p.returncode == 0, p.stderr.decode()
+    _, est = anchors_of(out)
+    t = np.array(list(truth.values()))
+    assert est.shape == (8, 3) and np.allclose(est[:, 2], t[:, 2])
+    assert aligned_rms(est, t) < 0.03
+
+
+def test_info_counts_the_anchor_ranges(uwb, sim6: Path) -> None:
+    p = uwb("info", sim6 / "anchor_ranges.mcap")
+    assert p.returncode == 0
+    assert "anchor-anchor ranges (ma): 9000 in 600 reports, 15 pairs" in p.stdout.decode()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["walk.mcap", "--fix", "A9=1,2"], "--fix names anchor(s) A9"),
+    (["walk.mcap", "--no-walk"], "no anchor-anchor ranges"),
+    (["walk.mcap", "--fix", "A0=0,0"], "a walk alone needs >= 3 anchors"),
+    (["walk.mcap", "--height", "A7=2"], "--height names anchor(s) A7"),
+])
+def test_bad_input_is_one_line_and_exit_1(uwb, sim6: Path, args: list[str], message: str, tmp_path: Path) -> None:
+    p = uwb("survey", *[str(sim6 / a) if a.endswith(".mcap") else a for a in args], "-o", tmp_path / "s.json")
+    err = p.stderr.decode()
+    assert p.returncode == 1, err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_too_few_anchor_ranges(uwb, tmp_path: Path) -> None:
+    from uwbcli.io.anchor_ranges import write_anchor_ranges
+
+    log = tmp_path / "aa.mcap"
+    write_anchor_ranges([(float(k), {"A0-A1": 5.0, "A1-A2": 4.0, "A2-A3": 3.0}) for k in range(20)], str(log))
+    p = uwb("survey", log, "-o", tmp_path / "s.json")
+    assert p.returncode == 1 and "too few anchor-anchor ranges" in p.stderr.decode()
+
+
+def test_csv_without_walk_or_anchor_ranges(uwb, tmp_path: Path) -> None:
+    log = tmp_path / "empty.csv"
+    log.write_text("t,tag,A0,A1,A2\n")
+    p = uwb("survey", log, "-o", tmp_path / "s.json")
+    assert p.returncode == 1 and "nothing to survey from" in p.stderr.decode()
+
+
+@pytest.mark.parametrize("bad", [["--fix", "A0=1"], ["--fix", "A0"], ["--height", "A0=x"]])
+def test_malformed_option_is_a_usage_error(uwb, sim6: Path, bad: list[str]) -> None:
+    p = uwb("survey", sim6 / "walk.mcap", *bad)
+    assert p.returncode == 2, p.stderr.decode()
