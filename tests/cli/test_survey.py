@@ -134,3 +134,15 @@ def test_csv_without_walk_or_anchor_ranges(uwb, tmp_path: Path) -> None:
 def test_malformed_option_is_a_usage_error(uwb, sim6: Path, bad: list[str]) -> None:
     p = uwb("survey", sim6 / "walk.mcap", *bad)
     assert p.returncode == 2, p.stderr.decode()
+
+
+def test_reference_point_sessions_join_the_walk(uwb, sim6: Path, tmp_path: Path) -> None:
+    cal = tmp_path / "cal"
+    p = uwb("simulate", "-d", cal, "--mode", "calibration", "--anchors", "6", "--layout", "corners", "--noise", "0.1",
+            "--points", "3", "--epochs-per-point", "30", "--start", "1765580000", "--log-format", "mcap")
+    assert p.returncode == 0, p.stderr.decode()
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim6 / "walk.mcap", cal / "calibration.mcap", "--site", cal / "site.json", *FIX3, "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    doc = json.loads(out.read_text())
+    assert doc["survey"]["walk"]["epochs"] == 600 + 90 and len(doc["reference_points"]) == 3

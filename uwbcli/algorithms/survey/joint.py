@@ -29,6 +29,7 @@ START_GRID = 7  # starts per axis for a missing anchor
 START_MARGIN_M = 4.0  # the grid spans the track's box widened by this
 START_FIXES = 600  # fixes used per missing anchor's start (evenly spaced)
 START_ROUNDS = 3  # track -> missing anchors, then again with every anchor
+START_BIAS_SIGMA_M = 0.5  # the start's prior on a located anchor's bias
 
 
 @dataclass
@@ -60,24 +61,29 @@ class JointResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def locate_anchor(p: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, float, float]:
+def locate_anchor(p: np.ndarray, h: np.ndarray, sigma: float = 0.1) -> tuple[np.ndarray, float, float]:
     """Anchor (2,) and bias from fixes p (n, 2) and horizontal ranges h (n,): multi-start least squares of
-    ``|p - a| + B - h``; returns the best start's solution and its RMS residual."""
+    ``|p - a| + B - h`` with a prior ``B ~ N(0, START_BIAS_SIGMA_M^2)`` weighted as much as all the ranges
+    (``sqrt(n) sigma B / START_BIAS_SIGMA_M``): along the valley where moving the anchor towards the track
+    trades with a larger bias, the start takes the small-bias end (a walk that passes near an anchor otherwise
+    started it 1.4 m off, bias 1.4 m, and the joint fit stayed there). Returns the best start's solution and its
+    RMS range residual."""
     from scipy.optimize import least_squares
 
     lo, hi = p.min(axis=0) - START_MARGIN_M, p.max(axis=0) + START_MARGIN_M
     best = (np.full(2, np.nan), 0.0, np.inf)
+    prior_w = np.sqrt(len(h)) * sigma / START_BIAS_SIGMA_M
 
     def fun(x: np.ndarray) -> np.ndarray:
-        return np.hypot(p[:, 0] - x[0], p[:, 1] - x[1]) + x[2] - h
+        return np.append(np.hypot(p[:, 0] - x[0], p[:, 1] - x[1]) + x[2] - h, prior_w * x[2])
 
     for gx in np.linspace(lo[0], hi[0], START_GRID):
         for gy in np.linspace(lo[1], hi[1], START_GRID):
             sol = least_squares(fun, np.array([gx, gy, 0.0]), method="lm", max_nfev=200)
-            rms = float(np.sqrt(np.mean(sol.fun ** 2)))
-            if rms < best[2]:
-                best = (sol.x[:2].copy(), float(sol.x[2]), rms)
-    return best
+            cost = float(np.sum(sol.fun ** 2))
+            if cost < best[2]:
+                best = (sol.x[:2].copy(), float(sol.x[2]), cost)
+    return best[0], best[1], float(np.sqrt(np.mean((fun(np.append(best[0], best[1]))[:-1]) ** 2)))
 
 
 def start_anchors(data: WalkData, anchors_xy: np.ndarray, has_start: np.ndarray, tuning: Tuning,
@@ -103,7 +109,7 @@ def start_anchors(data: WalkData, anchors_xy: np.ndarray, has_start: np.ndarray,
             if len(h) < 3:
                 continue
             step = max(1, len(h) // START_FIXES)
-            out[a] = locate_anchor(p[::step], h[::step])[0]
+            out[a] = locate_anchor(p[::step], h[::step], tuning.range_sigma_m)[0]
             known[a] = bool(np.isfinite(out[a]).all())
     return out
 
