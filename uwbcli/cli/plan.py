@@ -84,14 +84,15 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
         opts.suggest = len(cand) if cand is not None else 0
     res = plan(site, opts)
     s = res.summary
+    say = log if json_path == "-" else click.echo  # stdout carries the JSON then
     where = f"{len(res.points)} points of {at_path}" if at_path else \
         f"{len(res.points)} cells of {cell:g} m"
-    click.echo(f"anchors: {', '.join(res.anchor_ids)}; bias {bias}; range sigma {range_sigma:g} m; {where}")
-    click.echo(f"position CRLB: mean {s.mean_m:.4f} m, p95 {s.p95_m:.4f} m, worst {s.worst_m:.4f} m at "
+    say(f"anchors: {', '.join(res.anchor_ids)}; bias {bias}; range sigma {range_sigma:g} m; {where}")
+    say(f"position CRLB: mean {s.mean_m:.4f} m, p95 {s.p95_m:.4f} m, worst {s.worst_m:.4f} m at "
                f"({s.worst_xy[0]:.2f}, {s.worst_xy[1]:.2f}); rms {res.rms_m:.4f} m; mean GDOP {s.mean_gdop:.2f}; "
                f"no fix in {100 * s.no_fix_share:.1f} % of the area")
     for k, p in enumerate(res.suggestions.picks, 1):
-        click.echo(f"suggest {k}: {p.label} at ({', '.join(f'{v:.2f}' for v in p.position)}) -> mean "
+        say(f"suggest {k}: {p.label} at ({', '.join(f'{v:.2f}' for v in p.position)}) -> mean "
                    f"{p.mean_m:.4f} m, no fix {100 * p.no_fix_share:.1f} %")
     if json_path:
         doc = {"anchors": {a: list(map(float, p)) for a, p in zip(res.anchor_ids, res.anchors)},

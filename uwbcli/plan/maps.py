@@ -21,6 +21,9 @@ import numpy as np
 from uwbcli.bench.crlb import BiasModel, crlb_epochs
 
 
+MIN_SEPARATION_M = 0.5  # a suggested anchor is at least this far from every other
+
+
 @dataclass(frozen=True)
 class BoundModel:
     sigma_m: float = 0.1
@@ -102,14 +105,19 @@ def greedy(points: np.ndarray, anchors: np.ndarray, candidates: np.ndarray, coun
     out = GreedyResult()
     current = anchors.copy()
     left = list(range(len(candidates)))
+
+    def apart(c: int) -> bool:  # a candidate on top of an anchor only doubles its ranges: not a new anchor
+        return bool(np.min(np.linalg.norm(current[:, :2] - candidates[c, :2], axis=1)) >= MIN_SEPARATION_M)
+
     for _ in range(min(count, len(candidates))):
         best: tuple[tuple[int, float], int, np.ndarray] | None = None
-        for c in left:
+        for c in [c for c in left if apart(c)]:
             b = bound_at(points, np.vstack([current, candidates[c]]), model)
             s = _score(b)
             if best is None or s < best[0]:
                 best = (s, c, b)
-        assert best is not None
+        if best is None:
+            break
         (nofix, mean), c, _ = best
         current = np.vstack([current, candidates[c]])
         left.remove(c)
