@@ -23,6 +23,7 @@ import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.survey.mds import kabsch
+from uwbcli.io.anchor_ranges import AnchorRangeLog
 from uwbcli.io.rangelog import load_range_table
 from uwbcli.io.site import read_site
 from uwbcli.io.truth import read_truth_csv
@@ -30,7 +31,6 @@ from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
 from uwbcli.survey import SurveyInputs, SurveyOptions, survey
 from uwbcli.survey.simulated import AnchorRangeErrors, simulate_anchor_ranges
-from uwbcli.io.anchor_ranges import AnchorRangeLog
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ANCHORS = layout_anchors(6, "corners", (10.0, 8.0))

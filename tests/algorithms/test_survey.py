@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.survey import mds, observe
 from uwbcli.algorithms.survey.joint import WalkData, solve_joint, start_anchors
 from uwbcli.algorithms.survey.problem import SurveyProblem
-from uwbcli.algorithms.base import Tuning
 
 ROOM = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0], [5.0, 0.0], [10.0, 4.0]])
 

@@ -43,10 +43,9 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
       uwb survey walk.mcap --fix A0=0,0 --fix A1=10,0 --fix A2=10,8 -o site.json
     """
     from uwbcli.algorithms.base import Tuning
+    from uwbcli.errors import UwbError
     from uwbcli.io.site import read_site, write_site
     from uwbcli.survey import SurveyOptions, parse_assignment, read_inputs, survey
-
-    from uwbcli.errors import UwbError
 
     try:  # a malformed option value is a usage error (exit 2)
         fixed = dict(parse_assignment(f, "--fix", (2, 3)) for f in fixes)

@@ -20,7 +20,6 @@ import numpy as np
 
 from uwbcli.bench.crlb import BiasModel, crlb_epochs
 
-
 MIN_SEPARATION_M = 0.5  # a suggested anchor is at least this far from every other
 
 

@@ -8,8 +8,17 @@ import numpy as np
 
 from uwbcli.errors import UwbError
 from uwbcli.model import Site
-from uwbcli.plan.maps import (BoundModel, GreedyResult, Grid, MapSummary, bound_at, greedy, room_grid, summarise,
-                              wall_candidates)
+from uwbcli.plan.maps import (
+    BoundModel,
+    GreedyResult,
+    Grid,
+    MapSummary,
+    bound_at,
+    greedy,
+    room_grid,
+    summarise,
+    wall_candidates,
+)
 
 ROOM_MARGIN_M = 0.0  # without --room: the anchors' bounding box
 WALL_STEP_M = 0.5

@@ -224,7 +224,8 @@ def _result(ids: list[str], xy: np.ndarray, z: np.ndarray | None, cov: np.ndarra
     if observe.collinear(xy):
         warnings.append("the anchors are (nearly) collinear: positions across their line are weakly determined")
         ambiguous = True
-    rows, sigmas = [], []
+    rows: list[dict[str, Any]] = []
+    sigmas: list[float] = []
     for k, a in enumerate(ids):
         est = bool(free[k].any())
         major, minor, angle = observe.ellipse(cov[k]) if est else (0.0, 0.0, 0.0)
@@ -243,8 +244,9 @@ def _result(ids: list[str], xy: np.ndarray, z: np.ndarray | None, cov: np.ndarra
         record["anchor_ranges"] = pair_info
     if walk_info:
         record["walk"] = walk_info
-    anchors = {r["anchor"]: ((round(r["x"], 4), round(r["y"], 4)) if z is None else
-                             (round(r["x"], 4), round(r["y"], 4), round(r["z"], 4))) for r in rows}
+    anchors: dict[str, tuple[float, ...]] = {
+        str(r["anchor"]): tuple(round(float(r[c]), 4) for c in (("x", "y") if z is None else ("x", "y", "z")))
+        for r in rows}
     site = opts.site
     tag_h = walk_info.get("tag_height") if walk_info else None
     if tag_h is None and z is not None:

@@ -17,8 +17,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.selfcal.options import (BIAS_PRIOR_SIGMA_M, CHANNEL_FIT_ACCEL_PSD, CORR_MIN_SAMPLES,
-                                               SCALE_PRIOR_SIGMA)
+from uwbcli.algorithms.selfcal.options import (
+    BIAS_PRIOR_SIGMA_M,
+    CHANNEL_FIT_ACCEL_PSD,
+    CORR_MIN_SAMPLES,
+    SCALE_PRIOR_SIGMA,
+)
 from uwbcli.algorithms.selfcal.problem import correlation_samples, initial_guess, smooth_states
 from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, fit
 from uwbcli.algorithms.survey.bias import second_order_bias

@@ -44,17 +44,17 @@ def pair_statistics(i: np.ndarray, j: np.ndarray, r: np.ndarray, default_noise: 
     """Robust statistics of each pair's ranges (pairs given as anchor indices; either order)."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     keys = sorted(set(zip(lo.tolist(), hi.tolist())))
-    out = [], [], [], [], [], []
-    for a, b in keys:
+    d, noise, n = np.zeros(len(keys)), np.zeros(len(keys)), np.zeros(len(keys), dtype=int)
+    for k, (a, b) in enumerate(keys):
         v = r[(lo == a) & (hi == b)]
-        med = float(np.median(v))
-        mad = 1.4826 * float(np.median(np.abs(v - med))) if len(v) > 2 else default_noise
-        noise = mad if mad > 0 else default_noise
-        for lst, val in zip(out, (a, b, med, max(MEDIAN_EFFICIENCY * noise / np.sqrt(len(v)), MIN_PAIR_SIGMA_M),
-                                  noise, len(v))):
-            lst.append(val)
-    ai, bj, d, s, noise, n = (np.array(x) for x in out)
-    return PairStats(ai.astype(int), bj.astype(int), d, s, noise, n.astype(int))
+        d[k] = float(np.median(v))
+        mad = 1.4826 * float(np.median(np.abs(v - d[k]))) if len(v) > 2 else default_noise
+        noise[k] = mad if mad > 0 else default_noise
+        n[k] = len(v)
+    ai = np.array([a for a, _ in keys], dtype=int)
+    bj = np.array([b for _, b in keys], dtype=int)
+    sigma = np.maximum(MEDIAN_EFFICIENCY * noise / np.sqrt(np.maximum(n, 1)), MIN_PAIR_SIGMA_M)
+    return PairStats(ai, bj, d, sigma, noise, n)
 
 
 def distance_matrix(stats: PairStats, m: int) -> np.ndarray:
