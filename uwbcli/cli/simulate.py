@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import get_args
+from typing import TYPE_CHECKING, get_args
 
 import click
 
@@ -63,6 +63,9 @@ def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...]
                          for p in _fields(time_jump, "--time-jump", "AT:BACK", 2, 2)]
     return out
 
+if TYPE_CHECKING:
+    from uwbcli.simulate import Scenario
+
 
 def _floats(text: str | None, name: str) -> list[float] | None:
     if text is None:
@@ -111,6 +114,12 @@ def _floats(text: str | None, name: str) -> list[float] | None:
               help="Reference points (calibration).")
 @click.option("--epochs-per-point", type=click.IntRange(1), default=70, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--anchor-ranges", "aa_noise", type=click.FloatRange(min=0), default=None, metavar="SIGMA",
+              help="Also write anchor_ranges.mcap: ma-style anchor-anchor reports (every pair) with noise SIGMA (m).")
+@click.option("--anchor-ranges-bias", "aa_bias", type=float, default=0.05, show_default=True, metavar="M",
+              help="Common bias of the anchor-anchor reports (m).")
+@click.option("--anchor-ranges-rate", "aa_rate", type=click.FloatRange(min=0.1), default=10.0, show_default=True,
+              metavar="HZ", help="Anchor-anchor reports per second (over --duration).")
 @click.option("--start", "start_s", type=float, default=None, metavar="T",
               help="Time of the first epoch, Unix seconds [default: 1765584000, 2025-12-13 00:00 UTC]; e.g. to "
                    "put a calibration session before a walk.")
@@ -144,7 +153,8 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int,
             start_s: float | None, preset: str, near_zero: tuple[str, ...], spike_burst: tuple[str, ...],
             blocked: tuple[str, ...], blocked_excess: tuple[float, float], blocked_shape: str,
-            gap: tuple[str, ...], time_jump: tuple[str, ...], static_xy: tuple[float, float] | None) -> None:
+            gap: tuple[str, ...], time_jump: tuple[str, ...], static_xy: tuple[float, float] | None,
+            aa_noise: float | None, aa_bias: float, aa_rate: float) -> None:
     """Write a simulated scenario with known truth.
 
     Ranges follow the paper's Eq. (2), (1 + dSF) r + B + noise, with Table 1's per-channel errors by
@@ -165,6 +175,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
     """
     from uwbcli.simulate import Scenario, layout_anchors, scenario_preset
 
+    aa = (aa_noise, aa_bias, aa_rate) if aa_noise is not None else None  # anchor-anchor reports beside the walk
     if start_s is not None and not math.isfinite(start_s):
         raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
     faults = faults_from_options(near_zero, spike_burst, blocked, blocked_excess, blocked_shape, gap, time_jump)
@@ -185,7 +196,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
                               epoch_loss_rate=epoch_loss, time_jitter_s=jitter, seed=seed,
                               **({"t0": start_s} if start_s is not None else {}),
                               **faults)
-        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point)
+        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa)
         return
 
     anchors = layout_anchors(anchor_count, layout, room, anchor_height)
@@ -208,11 +219,11 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             raise click.BadParameter(f"give 1 or {anchor_count} values, got {len(values)}", param_hint=name)
     if noise_list or sf_list or bias_list or no_errors:
         scn.override_errors(noise_list, sf_list, bias_list, no_errors)
-    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point)
+    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa)
 
 
-def _write(scn, mode: SimMode, out_dir: str, log_format: LogFormats, output: str | None, seed: int, points: int,
-           epochs_per_point: int) -> None:
+def _write(scn: Scenario, mode: SimMode, out_dir: str, log_format: LogFormats, output: str | None, seed: int,
+           points: int, epochs_per_point: int, anchor_ranges: tuple[float, float, float] | None = None) -> None:
     from uwbcli.simulate import simulate_calibration, simulate_walk
 
     sim = simulate_walk(scn) if mode == "walk" else simulate_calibration(scn, points, epochs_per_point)
@@ -221,4 +232,20 @@ def _write(scn, mode: SimMode, out_dir: str, log_format: LogFormats, output: str
         log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}, seed {seed}) -> {output}")
         return
     written = sim.write_files(out_dir, mode, log_format)
+    if anchor_ranges is not None:
+        noise, bias, rate = anchor_ranges
+        written.append(_write_anchor_ranges(out_dir, scn, scn.duration_s, rate, noise, bias))
     log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}) -> {out_dir}/: {', '.join(written)}")
+
+
+def _write_anchor_ranges(out_dir: str, scn: Scenario, duration: float, rate: float, noise: float,
+                         bias: float) -> str:
+    """anchor_ranges.mcap beside the walk: what `uwb survey` reads (the same time base as the walk)."""
+    import os
+
+    from uwbcli.io.anchor_ranges import write_anchor_ranges
+    from uwbcli.survey.simulated import AnchorRangeErrors, simulate_anchor_ranges
+
+    reports = simulate_anchor_ranges(scn.anchors, duration, rate, scn.t0, AnchorRangeErrors(noise, bias), scn.seed)
+    write_anchor_ranges(reports, os.path.join(out_dir, "anchor_ranges.mcap"))
+    return "anchor_ranges.mcap"
