@@ -97,6 +97,7 @@ class SelfCal(Estimator):
     family = "batch"
     summary = "Batch self-calibration: whole track + per-anchor bias and scale error, CV prior, robust LSQ"
     equations = "Eq. 2 (+ CV motion prior, beyond the paper)"
+    slant_ranges = True  # Eq. 2 on the slant ranges, with each anchor's height above the tag
 
     def __init__(self, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None,
                  loss: Loss | None = None, anchor_dz: np.ndarray | None = None) -> None:
@@ -121,7 +122,7 @@ class SelfCal(Estimator):
         t = np.asarray(t, dtype=float)
         order = np.argsort(t, kind="stable")
         res = self_calibrate(t[order], np.asarray(ranges, dtype=float)[order], self.anchors, self.tuning,
-                             anchor_ids=self.anchor_ids, options=self.options)
+                             anchor_ids=self.anchor_ids, anchor_dz=self.anchor_dz, options=self.options)
         self.result = res
         self.notes.extend(f"selfcal: {w}" for w in res.warnings)  # the verdict: uwb localize and bench print it
         back = np.empty_like(order)
