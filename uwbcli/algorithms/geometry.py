@@ -140,12 +140,14 @@ def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: n
               box_anchors: np.ndarray | None = None) -> np.ndarray:
     """Per epoch (n,): True where the fix p (n, >= 2) passes the integrity test of
     :mod:`uwbcli.algorithms.integrity`: the chi-square consistency of the post-fit residuals of the ranges
-    used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than unknowns fails), and
+    used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than the unknowns, or than
+    ``MIN_RANGES`` (two ranges leave two mirror fixes), fails), and
     the position within the site box (of ``box_anchors``, default ``anchors``) and the bias within its limit."""
     limits = tuning.integrity
     res = range_residuals(anchors, ranges, p, bias, dz)
     used = np.isfinite(res) & (weights >= REJECT_WEIGHT)
-    ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & (used.sum(axis=1) >= unknowns)
+    enough = used.sum(axis=1) >= max(unknowns, MIN_RANGES)
+    ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & enough
     box = site_box(anchors if box_anchors is None else box_anchors, limits)
     return ok & plausible(p[:, 0], p[:, 1], box, limits, biases=bias)
 
