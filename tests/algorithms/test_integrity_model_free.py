@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.localize import run_method
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from trust import high_anchor_case  # noqa: E402
+from uwbcli.localize import prepare_ranges, run_method
+from uwbcli.model import RangeTable
+from uwbcli.simulate import scenario_preset, simulate_walk
 
 ITEM1_ANCHORS = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 40.0], [0.0, 40.0]])
 ITEM1_RANGES = np.array([44.064, 28.606, 0.623, 19.322])  # A1's range is the outlier; truth near (19.6, 39.6)
@@ -55,7 +51,10 @@ def test_ambiguous_consensus_is_suspect():
 
 @pytest.fixture(scope="module")
 def high():
-    return high_anchor_case()
+    """Issue 13 item 5's 3D case: the simulate preset (lone 0.07 m ranges on A1, a +10 m burst on A2)."""
+    sim = simulate_walk(scenario_preset("high-anchors", seed=0))
+    return sim, prepare_ranges(RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids), sim.site), \
+        sim.truth_xyz[:, :2]
 
 
 def test_item5_slant_ils_c_target(high):
