@@ -162,7 +162,7 @@ def test_gate_on_the_worst_ok_fix_and_the_report_keys():
     res = type("R", (), {"methods": [m]})()
     assert report.gate_failures(res, [("max_ok_error_m", 1.0)]) == ["ils-c: max_ok_error_m = 3 > 1"]
     assert report.gate_failures(res, [("max_ok_error_m", 3.5)]) == []
-    doc = report._method_doc(m)
+    doc = report.method_doc(m)
     assert doc["ok_fixes"] == 3 and isinstance(doc["ok_fixes"], int) and doc["crlb_model"] == "snapshot:common"
     assert doc["statuses"]["suspect"] == 1
 

@@ -86,7 +86,7 @@ def _optional(m: Any, key: str) -> int | float | None:
     return int(v) if key == REJECTED else float(v)
 
 
-def _method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
+def method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
     doc: dict[str, Any] = {"name": m.name, "family": m.family}
     for s in ALL_STATS:
         v = m.stats.get(s.value, float("nan"))
@@ -118,7 +118,7 @@ def to_json(result: BenchResult) -> dict[str, Any]:
                                 "stops repeating once its runs took repeat_budget_s"},
         "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
         "ranking": Stat.RMSE.value,
-        "methods": [_method_doc(m, optional_keys(result.methods)) for m in result.ranked()],
+        "methods": [method_doc(m, optional_keys(result.methods)) for m in result.ranked()],
     }
 
 
