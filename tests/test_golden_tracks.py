@@ -26,7 +26,8 @@ def golden() -> dict[str, dict[str, np.ndarray]]:
     return by_case
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c == "lias-selfcal" else c
+                                  for c in sorted(CASES)])
 def test_track_unchanged(case: str, golden: dict[str, dict[str, np.ndarray]]) -> None:
     expected = golden[case]
     track = run_case(CASES[case])

@@ -245,6 +245,7 @@ def test_channel_errors_unbiased_over_seeds():
     assert np.all(np.abs(fixed) < 1.5 * sem)
 
 
+@pytest.mark.slow
 def test_ten_minute_paper_walks_meet_the_channel_targets():
     """Issue 8's targets on the paper scenario (Table 1 errors, 3 anchors, no calibration given), on 10-minute
     walks: there the 1-sigma along the weak direction is 0.029 m / 0.0043 (0.072 m / 0.011 at 90 s, where no

@@ -55,6 +55,7 @@ def test_static_session_is_refused_and_never_ok_far_off(anchors, blocked):
         assert any("failed their integrity test" in w for w in res.warnings)
 
 
+@pytest.mark.slow
 def test_straight_walk_is_warned_and_never_ok_far_off():
     straight = dict(loop=(2.0, 3.0, 8.0, 3.02), corner_radius_m=0.005)
     res, status, err, _ = _run(None, **straight)

@@ -122,6 +122,7 @@ def test_selfcal_reads_a_whole_stream_from_stdin(uwb):
     assert rows[0].startswith("t,tag,x,y,") and "scale_A2" in rows[0] and len(rows) == 601
 
 
+@pytest.mark.slow
 def test_calibrate_from_a_ten_minute_walk_recovers_the_injected_errors(uwb, tmp_path):
     """Issue 8's channel targets end to end: `uwb simulate` (paper scenario, Table 1 errors, 10 minutes), then
     `uwb calibrate --from-walk` (default Huber loss, no reference points) against the injected errors.json."""
@@ -141,6 +142,7 @@ def test_calibrate_from_a_ten_minute_walk_recovers_the_injected_errors(uwb, tmp_
         assert abs(fitted[key].extra["noise_std_m"] - truth.extra["noise_std_m"]) < 0.015, key
 
 
+@pytest.mark.slow
 def test_bench_scores_the_channels_against_their_truth(uwb):
     """`--channel-truth` (here uwb simulate's injected errors.json): selfcal gets its worst channel errors, a
     method that estimates no channel gets null; a channel gate tests selfcal; a simulated bench needs no option."""
@@ -161,6 +163,7 @@ def test_bench_scores_the_channels_against_their_truth(uwb):
     assert uwb("bench", "--simulate", "--channel-truth", str(SIM / "errors.json")).returncode == 2
 
 
+@pytest.mark.slow
 def test_calibrate_from_walk_joined_by_reference_point_sessions(uwb, tmp_path):
     """A 90 s walk alone leaves the channels at 1-sigma ~0.07 m; 5 s on each of 3 surveyed points (recorded
     before the walk, `uwb simulate --start`) join it as epochs at known positions and pin them."""
