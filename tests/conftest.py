@@ -16,7 +16,15 @@ from hypothesis import settings
 #   HYPOTHESIS_PROFILE=fuzz python -m pytest -k "fuzz or property or given"    (or --hypothesis-profile=fuzz)
 settings.register_profile("uwb", derandomize=True, print_blob=True)
 settings.register_profile("fuzz", max_examples=20_000, derandomize=False, deadline=None, print_blob=True)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "uwb"))
+PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "uwb")
+settings.load_profile(PROFILE)
+
+
+def examples(n: int, **options) -> settings:
+    """A test's hypothesis settings: ``n`` examples in the deterministic suite, the fuzz profile's count (and
+    random draws) under ``HYPOTHESIS_PROFILE=fuzz`` (an explicit ``max_examples`` would override a profile)."""
+    count = settings.get_profile("fuzz").max_examples if PROFILE == "fuzz" else n
+    return settings(max_examples=count, deadline=None, **options)
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLES = REPO / "samples"

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.calibrate import calibrate_at_points, fit_calibration, fit_channel, labelled_epochs, reference_distances
 from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationApplier, CalibrationTable, ChannelCalibration, Epoch, RangeTable, Site
@@ -135,7 +136,7 @@ def test_huber_equals_least_squares_without_outliers_noise_free():
 # ------------------------------------------------------------------------------- property: exact recovery
 
 
-@settings(max_examples=200, deadline=None)
+@examples(200)
 @given(
     dsf=st.floats(-0.05, 0.05),
     bias=st.floats(0.0, 1.0),
@@ -154,7 +155,7 @@ def test_noise_free_fit_recovers_parameters(dsf, bias, distances, repeats, robus
     np.testing.assert_allclose(ch.compensate(meas), r, rtol=0, atol=1e-9)
 
 
-@settings(max_examples=200, deadline=None)
+@examples(200)
 @given(dsf=st.floats(-0.05, 0.05), bias=st.floats(0.0, 1.0), r=st.floats(0.0, 100.0))
 def test_eq5_inverts_eq2(dsf, bias, r):
     ch = ChannelCalibration("T0", "A0", dsf, bias)

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.algorithms.ds import DS, ds_candidates
 
 from .strategies import layout_and_point
 
 
-@settings(max_examples=80, deadline=None)
+@examples(80)
 @given(case=layout_and_point(), noise=st.lists(st.floats(-0.2, 0.2), min_size=6, max_size=6))
 def test_both_roots_satisfy_the_equations(case, noise):
     """p = v + l u and |p|^2 = 2 l (frame at the first anchor) for both candidates."""

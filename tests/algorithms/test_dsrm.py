@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.algorithms.dsrm import dsrm_solve
 
 from .strategies import layout_and_point
 
 
-@settings(max_examples=80, deadline=None)
+@examples(80)
 @given(case=layout_and_point(min_anchors=4), noise=st.lists(st.floats(-0.3, 0.3), min_size=6, max_size=6))
 def test_independent_of_reference_anchor(case, noise):
     anchors, point = case

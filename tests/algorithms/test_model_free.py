@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 
+from tests.conftest import examples
 from uwbcli.algorithms import REGISTRY
 
 from .strategies import layout_and_point
@@ -14,7 +15,7 @@ MODEL_FREE = ["ils", "ds", "dsrm", "ils-c"]
 
 
 @pytest.mark.parametrize("name", MODEL_FREE)
-@settings(max_examples=60, deadline=None)
+@examples(60)
 @given(case=layout_and_point())
 def test_noise_free_ranges_give_the_point(name, case):
     anchors, point = case

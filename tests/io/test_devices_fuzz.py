@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.io.devices import PARSERS, detect_format, format_report, make_parser
 from uwbcli.io.devices.records import AnchorRanges, DeviceLine, TagRanges
 
@@ -16,7 +17,7 @@ FRAGMENTS = [b"mc ", b"mr ", b"ma ", b"07 ", b"ffffffff ", b"000004b0 ", b"2cef 
              b"\r\n", b"\n", b"\r", b"T:", b"090531088:", b"RR:", b"0:", b"DIST,", b"AN0,", b"POS,", b"1.5,",
              b"dwm> ", b"\x00", b"\xff", b"nan,", b"-", b":", b","]
 
-FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = examples(150, suppress_health_check=[HealthCheck.too_slow])
 
 streams = st.one_of(
     st.binary(max_size=600),

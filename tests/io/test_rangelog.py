@@ -6,10 +6,10 @@ import io
 import subprocess
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
-from tests.conftest import SAMPLES, run_uwb, uwb_executable
+from tests.conftest import SAMPLES, examples, run_uwb, uwb_executable
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapReadState
 from uwbcli.io.rangelog import (
@@ -58,7 +58,7 @@ def _same(a: Epoch, b: Epoch) -> bool:
     return (a.t, a.tag, a.ranges, a.point, a.raw) == (b.t, b.tag, b.ranges, b.point, b.raw)
 
 
-@settings(max_examples=60, deadline=None)
+@examples(60)
 @given(st.lists(epoch_strategy, max_size=20))
 def test_csv_and_mcap_round_trip_every_value_exactly(epochs):
     text = _csv_text(epochs)
