@@ -2,31 +2,60 @@
 
 Model-free (one epoch at a time): ils, ds, dsrm, ils-c. Constant-velocity Kalman filters: ekf, ekf-ec, ekf-c,
 ckf, ckf-c (the paper's nine). Beyond the paper: selfcal, a batch estimate of a whole log with every channel's
-errors (docs/selfcal.md); it cannot run on a live stream. Importing this package imports numpy (the CLI
-imports it only when a command runs).
+errors (docs/selfcal.md); it cannot run on a live stream.
+
+The registry imports a method's module when the method is first looked up: the names (``METHOD_NAMES``, what
+``--algo`` lists) cost nothing, so ``uwb localize --help`` loads neither numpy nor the filters' compiler, and an
+ILS run does not load the filters (tests/algorithms/test_registry.py keeps the table below true).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import importlib
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Literal
 
 from uwbcli.algorithms.base import Estimator, Tuning
-from uwbcli.algorithms.ckf import CKF, CKFC
-from uwbcli.algorithms.ds import DS
-from uwbcli.algorithms.dsrm import DSRM
-from uwbcli.algorithms.ekf import EKF, EKFC, EKFEC
-from uwbcli.algorithms.ils import ILS, ILSC
-from uwbcli.algorithms.selfcal import SelfCal
 
 if TYPE_CHECKING:
     import numpy as np
 
-PAPER_METHODS: tuple[type[Estimator], ...] = (ILS, DS, DSRM, ILSC, EKF, EKFEC, EKFC, CKF, CKFC)
-ALL_METHODS: tuple[type[Estimator], ...] = (*PAPER_METHODS, SelfCal)
-REGISTRY: dict[str, type[Estimator]] = {cls.name: cls for cls in ALL_METHODS}
-METHOD_NAMES: list[str] = list(REGISTRY)
-PAPER_METHOD_NAMES: list[str] = [cls.name for cls in PAPER_METHODS]
-STREAMING_METHOD_NAMES: list[str] = [name for name, cls in REGISTRY.items() if cls.family != "batch"]
+Family = Literal["model-free", "filter", "batch"]
+
+# name -> (module under uwbcli.algorithms, class, family); the paper's nine first, in its order
+METHODS: dict[str, tuple[str, str, Family]] = {
+    "ils": ("ils", "ILS", "model-free"),
+    "ds": ("ds", "DS", "model-free"),
+    "dsrm": ("dsrm", "DSRM", "model-free"),
+    "ils-c": ("ils", "ILSC", "model-free"),
+    "ekf": ("ekf", "EKF", "filter"),
+    "ekf-ec": ("ekf", "EKFEC", "filter"),
+    "ekf-c": ("ekf", "EKFC", "filter"),
+    "ckf": ("ckf", "CKF", "filter"),
+    "ckf-c": ("ckf", "CKFC", "filter"),
+    "selfcal": ("selfcal", "SelfCal", "batch"),
+}
+
+
+class _Registry(Mapping[str, type[Estimator]]):
+    """``REGISTRY[name]``: the method's class, its module imported on first use."""
+
+    def __getitem__(self, name: str) -> type[Estimator]:
+        module, cls, _ = METHODS[name]
+        found: type[Estimator] = getattr(importlib.import_module(f"uwbcli.algorithms.{module}"), cls)
+        return found
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(METHODS)
+
+    def __len__(self) -> int:
+        return len(METHODS)
+
+
+REGISTRY: Mapping[str, type[Estimator]] = _Registry()
+METHOD_NAMES: list[str] = list(METHODS)
+PAPER_METHOD_NAMES: list[str] = METHOD_NAMES[:9]
+STREAMING_METHOD_NAMES: list[str] = [name for name, (_, _, family) in METHODS.items() if family != "batch"]
 
 
 def make_estimator(name: str, anchors: np.ndarray, tuning: Tuning | None = None, anchor_ids: list[str] | None = None
@@ -35,5 +64,5 @@ def make_estimator(name: str, anchors: np.ndarray, tuning: Tuning | None = None,
     return REGISTRY[name](anchors, tuning, anchor_ids)
 
 
-__all__ = ["REGISTRY", "METHOD_NAMES", "PAPER_METHOD_NAMES", "STREAMING_METHOD_NAMES", "Estimator", "Tuning",
-           "make_estimator"]
+__all__ = ["METHODS", "REGISTRY", "METHOD_NAMES", "PAPER_METHOD_NAMES", "STREAMING_METHOD_NAMES", "Estimator",
+           "Family", "Tuning", "make_estimator"]
