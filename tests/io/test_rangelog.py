@@ -158,7 +158,8 @@ def test_missing_file_and_not_mcap(tmp_path):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"\x89MCAP0\r\n" + b"\xff" * 40)
     result = run_uwb("info", junk)
-    assert result.returncode == 0 and b"cut short" in result.stdout  # a header-less stub: nothing complete
+    # not a file cut short but garbage: a record claiming 2^64 bytes is damage, reported as such (issue 14)
+    assert result.returncode == 0 and b"damaged record at byte 8" in result.stdout
 
 
 def test_mcap_message_that_is_not_a_range_epoch(tmp_path):
@@ -169,7 +170,8 @@ def test_mcap_message_that_is_not_a_range_epoch(tmp_path):
     writer = McapJsonWriter(buf)
     writer.write(TOPIC_RANGES, RANGES_SCHEMA_NAME, {"t": 1.0, "ranges": {}}, log_time_ns=1)
     writer.finish()
-    with pytest.raises(UwbError, match="message 1 on /uwb/ranges is not a uwb.Ranges message"):
+    with pytest.raises(UwbError, match=r"message 1 on /uwb/ranges \(log time 0.000000001 s\): not a uwb.Ranges "
+                                       "message: no 'tag'"):
         list(iter_stream_epochs(io.BufferedReader(io.BytesIO(buf.getvalue())), "bad.mcap"))
 
 

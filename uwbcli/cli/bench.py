@@ -219,7 +219,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
                                 scoring=scoring)  # type: ignore[arg-type]
 
     from uwbcli.io.calibration_file import read_calibration
-    from uwbcli.io.rangelog import load_range_table
+    from uwbcli.io.rangelog import RangeLogInfo, load_range_table
     from uwbcli.io.site import read_site
     from uwbcli.io.truth import read_path_csv, read_truth_csv
 
@@ -233,7 +233,10 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
         spec = TruthSpec()
     if channel_truth_path:
         spec.channels = read_calibration(channel_truth_path)
-    table = load_range_table(log_path)
+    infos: list[RangeLogInfo] = []
+    table = load_range_table(log_path, infos=infos)
+    for line in infos[0].warnings():  # damaged or cut-short MCAP
+        warn(line)
     return run_bench(table, site, spec, methods, log=log_path, site_name=site_path or "", tuning=tuning,
                      calibration=calibration, calibration_name=calibration_path, tag_height=tag_height,
                      repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)  # type: ignore[arg-type]

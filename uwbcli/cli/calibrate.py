@@ -73,7 +73,7 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
         raise click.UsageError("give reference-point LOG... (or --from-walk WALK)")
     from uwbcli.calibrate import calibrate_at_points
     from uwbcli.io.calibration_file import write_calibration
-    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.rangelog import RangeLogInfo, read_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import display_name
 
@@ -81,8 +81,12 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
         raise click.UsageError("stdin (-) can be read only once")
     site = read_site(site_path)
     names = ", ".join(display_name(p) for p in logs) if len(logs) <= 3 else f"{len(logs)} logs"
-    result = calibrate_at_points(((display_name(p), read_range_log(p)) for p in logs), site, display_name(site_path),
-                                 robust=robust, huber_k=huber_k, min_points=min_points, source=names)
+    infos = [RangeLogInfo(display_name(p)) for p in logs]
+    result = calibrate_at_points(((i.source, read_range_log(p, i)) for p, i in zip(logs, infos)), site,
+                                 display_name(site_path), robust=robust, huber_k=huber_k, min_points=min_points,
+                                 source=names)
+    for line in (w for i in infos for w in i.warnings()):  # damaged or cut-short MCAPs
+        warn(line)
     if result.unlabelled and not quiet:
         log(f"uwb: ignored {result.unlabelled} epoch(s) without a point label")
     for w in result.warnings:
@@ -98,12 +102,16 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
                tag_height: float | None, quiet: bool) -> None:
     from uwbcli.calibrate import calibration_from_walk, join_walk
     from uwbcli.io.calibration_file import write_calibration
-    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.rangelog import RangeLogInfo, read_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import display_name
 
     site = read_site(site_path)
-    table = join_walk(read_range_log(walk_path), ((display_name(p), read_range_log(p)) for p in logs), warn)
+    infos = [RangeLogInfo(display_name(p)) for p in (walk_path, *logs)]
+    table = join_walk(read_range_log(walk_path, infos[0]),
+                      ((i.source, read_range_log(p, i)) for p, i in zip(logs, infos[1:])), warn)
+    for line in (w for i in infos for w in i.warnings()):  # damaged or cut-short MCAPs
+        warn(line)
     names = ", ".join(display_name(p) for p in (walk_path, *logs))
     cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
     for w in warnings:

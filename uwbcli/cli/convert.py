@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from uwbcli.cli.common import choose_format, format_option, log, output_option, site_option
+from uwbcli.cli.common import choose_format, format_option, log, output_option, site_option, warn
 
 
 @click.command("convert")
@@ -36,5 +36,7 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
         site_anchors = read_site(site_path).anchor_ids if site_path else None
         columns = csv_anchor_columns(buffered, site_anchors, info.anchors)
         count = write_range_log(buffered, output, "csv", columns)
+    for line in info.damage_warnings():  # damaged chunks skipped (the later ones were read)
+        warn(line)
     note = " (input was cut short: kept every complete chunk)" if info.mcap.truncated else ""
     log(f"uwb convert: {count} epochs {info.format} -> {out_format}{note}")

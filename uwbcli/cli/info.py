@@ -13,10 +13,10 @@ import click
 def command(log_path: str, as_json: bool) -> None:
     """Summarise a range log (MCAP or CSV, a file or -) on stdout."""
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
-    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES
+    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_RANGES
     from uwbcli.io.summary import summarise
 
-    info = RangeLogInfo(log_path)
+    info = RangeLogInfo(log_path, allow_foreign=True)  # a foreign MCAP is listed, not refused
     summary = summarise(read_range_log(log_path, info), info)
     if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":  # stdin cannot be read twice
         from uwbcli.io.anchor_ranges import read_anchor_ranges
@@ -40,8 +40,14 @@ def command(log_path: str, as_json: bool) -> None:
         click.echo(f"  anchor {anchor}: {a['ranges']} ranges, {a['min_m']:.3f} .. {a['max_m']:.3f} m")
     if summary["points"]:
         click.echo(f"  reference points: {', '.join(summary['points'])}")
-    for topic, n in summary["other_topics"].items():
-        click.echo(f"  topic {topic}: {n} messages")
+    for t in summary["topics"]:
+        if t["topic"] == TOPIC_RANGES:
+            continue
+        if t["uwb"]:
+            click.echo(f"  topic {t['topic']}: {t['messages']} messages")
+        else:
+            click.echo(f"  topic {t['topic']}: {t['messages']} messages (schema {t['schema'] or '-'}, "
+                       f"{t['message_encoding'] or '-'}): not uwb's, skipped")
     if "anchor_ranges" in summary:
         aa = summary["anchor_ranges"]
         pairs = ", ".join(f"{k} {n}" for k, n in aa["pairs"].items())
@@ -49,5 +55,5 @@ def command(log_path: str, as_json: bool) -> None:
                    f"pairs ({pairs}): `uwb survey` can place the anchors")
     for name, meta in summary["metadata"].items():
         click.echo(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in meta.items()))
-    if summary["truncated"]:
-        click.echo("  the file is cut short (no summary): every complete chunk was read")
+    for line in summary["warnings"]:  # damaged chunks (skipped, the later ones read), then a cut-short end
+        click.echo(f"  {line.removeprefix(summary['source'] + ': ')}")

@@ -131,6 +131,8 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     s = loc.summary
     for note in s.notes:  # what the method found (selfcal's verdict)
         warn(note)
+    for line in s.damage:
+        warn(line)
     if s.truncated:
         warn(f"{s.source} ended early (cut-off MCAP): used its {s.epochs} complete epochs")
     for line in s.time_warnings:

@@ -60,7 +60,7 @@ def read_anchor_ranges(paths: Iterable[str], out: AnchorRangeLog | None = None) 
         with open_binary_input(path) as stream:
             if not is_mcap(stream):
                 continue
-            for m in iter_mcap_messages(stream, source):
+            for m in iter_mcap_messages(stream, source, topics=(TOPIC_ANCHOR_RANGES,)):
                 if m.topic != TOPIC_ANCHOR_RANGES:
                     continue
                 ranges = m.message.get("ranges") if isinstance(m.message, dict) else None

@@ -11,19 +11,28 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
-from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages
-from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TOPIC_RANGES
+from uwbcli.io.epoch_fields import check_anchor_id, check_finite, check_range, check_tag, epoch_from_message
+from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages, log_time_ns
+from uwbcli.io.schemas import (
+    RANGES_SCHEMA_NAME,
+    TOPIC_ANCHOR_RANGES,
+    TOPIC_ANCHORS,
+    TOPIC_DEVICE_LOG,
+    TOPIC_POSE,
+    TOPIC_RANGES,
+    TOPIC_RAW_RANGES,
+    TOPIC_TRACK,
+)
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
 from uwbcli.model import Epoch, RangeTable
 
-RESERVED_COLUMNS = ("t", "tag", "point", "raw")
+UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
 
 # The two range-log formats (either is accepted wherever a range log is read)
 RangeLogFormat = Literal["csv", "mcap"]
@@ -37,7 +46,29 @@ class RangeLogInfo:
     format: RangeLogFormat | Literal[""] = ""  # "" until the read has begun
     anchors: list[str] = field(default_factory=list)
     mcap: McapReadState = field(default_factory=McapReadState)
-    other_topics: dict[str, int] = field(default_factory=dict)
+    other_topics: dict[str, int] = field(default_factory=dict)  # messages per topic other than /uwb/ranges
+    allow_foreign: bool = False  # an MCAP with no uwb topic at all is listed (`uwb info`), not an error
+
+    def damage_warnings(self) -> list[str]:
+        """One line per damaged part of an MCAP: which chunk, where, why, the epochs lost (empty if sound)."""
+        lines = [f"{self.source}: {d.describe(self.mcap.chunks, TOPIC_RANGES)}" for d in self.mcap.damage]
+        if self.mcap.orphans:
+            lines.append(f"{self.source}: {self.mcap.orphans} messages on channels whose channel record was lost "
+                         "in the damage: skipped")
+        return lines
+
+    def warnings(self) -> list[str]:
+        """:meth:`damage_warnings`, then one line if the file was cut short: what the CLI prints after a read."""
+        lines = self.damage_warnings()
+        if self.mcap.truncated:
+            lines.append(f"{self.source}: the file is cut short (a crash or a cut pipe): every complete chunk "
+                         "was read")
+        return lines
+
+
+def is_uwb_topic(topic: str) -> bool:
+    """A topic uwb writes (docs/formats.md); every other topic of an MCAP is foreign: counted, never decoded."""
+    return topic in UWB_TOPICS or topic.startswith(TOPIC_POSE + "/")
 
 
 def parse_number(text: str, source: str, line: int, column: str) -> float:
@@ -46,9 +77,7 @@ def parse_number(text: str, source: str, line: int, column: str) -> float:
         value = float(text)
     except ValueError:
         raise UwbError(f"{text!r} is not a number", source=source, line=line, field=column) from None
-    if not math.isfinite(value):
-        raise UwbError(f"{text!r} is not a finite number", source=source, line=line, field=column)
-    return value
+    return check_finite(value, repr(text), source, line, column)
 
 
 def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
@@ -69,8 +98,7 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
     if not anchor_cols:
         raise UwbError("header names no anchor column", source=source, line=1)
     for name in anchor_cols:
-        if not name or name in RESERVED_COLUMNS:
-            raise UwbError(f"bad anchor column name {name!r}", source=source, line=1)
+        check_anchor_id(name, source, 1)
     duplicates = {a for a in anchor_cols if anchor_cols.count(a) > 1}
     if duplicates:
         raise UwbError(f"anchor column {sorted(duplicates)[0]!r} appears twice", source=source, line=1)
@@ -86,42 +114,39 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
         if len(row) != width:
             raise UwbError(f"has {len(row)} fields, the header has {width}", source=source, line=line)
         t = parse_number(row[0], source, line, "t")
-        tag = row[1].strip()
-        if not tag:
-            raise UwbError("empty tag", source=source, line=line, field="tag")
+        tag = check_tag(row[1], source, line)
         ranges: dict[str, float] = {}
         for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
             cell = cell.strip()
             if cell:
-                value = parse_number(cell, source, line, anchor)
-                if value < 0:
-                    raise UwbError(f"range {cell} is negative", source=source, line=line, field=anchor)
-                ranges[anchor] = value
+                ranges[anchor] = check_range(parse_number(cell, source, line, anchor), cell, source, line, anchor)
         point = row[2].strip() or None if has_point else None
         raw = row[-1] or None if has_raw else None
         yield Epoch(t=t, tag=tag, ranges=ranges, point=point, raw=raw)
 
 
 def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
-    """The epochs of an MCAP range log (topic ``/uwb/ranges``), streaming, in stream order."""
+    """The epochs of an MCAP range log (topic ``/uwb/ranges``), streaming, in stream order, each checked by
+    the CSV reader's rules (:mod:`uwbcli.io.epoch_fields`). Other topics are counted, not decoded; damaged
+    chunks are skipped and reported in ``info.mcap`` (:meth:`RangeLogInfo.warnings`). A file none of whose
+    topics is uwb's is an error naming its topics (unless ``info.allow_foreign``)."""
     info = info if info is not None else RangeLogInfo(source)
     info.format = "mcap"
     seen: dict[str, None] = {}
-    count = 0
-    for m in iter_mcap_messages(stream, source, info.mcap):
-        if m.topic != TOPIC_RANGES:
-            info.other_topics[m.topic] = info.other_topics.get(m.topic, 0) + 1
-            continue
-        count += 1
-        try:
-            epoch = Epoch.from_message(m.message, log_time_ns=m.log_time_ns)
-        except (KeyError, TypeError, ValueError, AttributeError):
-            raise UwbError(f"message {count} on {TOPIC_RANGES} is not a uwb.Ranges message", source=source) from None
+    state = info.mcap
+    for m in iter_mcap_messages(stream, source, state, topics=(TOPIC_RANGES,)):
+        where = f"{source}: message {m.index} on {m.topic} (log time {m.log_time_ns / 1e9:.9f} s)"
+        epoch = epoch_from_message(m.message, where, RANGES_SCHEMA_NAME, m.log_time_ns)
         for a in epoch.ranges:
             if a not in seen:
                 seen[a] = None
                 info.anchors.append(a)
         yield epoch
+    info.other_topics = {t: ti.messages for t, ti in state.topics.items() if t != TOPIC_RANGES}
+    if state.topics and not any(is_uwb_topic(t) for t in state.topics) and not info.allow_foreign:
+        topics = ", ".join(f"{t.topic} ({t.schema or 'no schema'}, {t.message_encoding}, {t.messages} messages)"
+                           for t in state.topics.values())
+        raise UwbError(f"not a uwb range log: no {TOPIC_RANGES} topic; its topics: {topics}", source=source)
 
 
 def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
@@ -229,7 +254,7 @@ class McapRangeLogWriter:
         self._last_log_time = 0
 
     def write(self, epoch: Epoch) -> None:
-        log_time = epoch.log_time_ns if epoch.log_time_ns is not None else max(0, int(round(epoch.t * 1e9)))
+        log_time = epoch.log_time_ns if epoch.log_time_ns is not None else log_time_ns(epoch.t)
         log_time = self._last_log_time = max(log_time, self._last_log_time)  # MCAP: non-decreasing per channel
         self.mcap.write(TOPIC_RANGES, RANGES_SCHEMA_NAME, epoch.to_message(), log_time_ns=log_time)
 

@@ -1,12 +1,13 @@
 """Summary statistics of a range log (for `uwb info`): per tag rate and gaps, per anchor range counts, and
-what the reader found besides epochs (format, other MCAP topics, metadata, truncation)."""
+what the reader found besides epochs (format, every MCAP topic with its schema and encoding, metadata, damaged
+chunks, truncation)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from typing import Any
 
-from uwbcli.io.rangelog import RangeLogInfo
+from uwbcli.io.rangelog import RangeLogInfo, is_uwb_topic
 from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
 
@@ -66,4 +67,13 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "metadata": dict(info.mcap.metadata),
         "library": info.mcap.library,
         "truncated": info.mcap.truncated,
+        "damaged": info.mcap.damaged,
+        "damage": [{"chunk": d.chunk, "offset": d.offset, "start_log_time_ns": d.start_ns,
+                    "end_log_time_ns": d.end_ns, "reason": d.reason, "lost": d.lost or None,
+                    "rest_lost": d.rest_lost} for d in info.mcap.damage],
+        "chunks": info.mcap.chunks,
+        "warnings": info.warnings(),
+        "topics": [{"topic": t.topic, "schema": t.schema, "schema_encoding": t.schema_encoding,
+                    "message_encoding": t.message_encoding, "messages": t.messages, "uwb": is_uwb_topic(t.topic)}
+                   for t in info.mcap.topics.values()],
     }

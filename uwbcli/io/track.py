@@ -248,7 +248,7 @@ def read_track(path: str) -> Track:
     source = display_name(path)
     with open_binary_input(path) as stream:
         if is_mcap(stream):
-            rows = [m.message for m in iter_mcap_messages(stream, source) if m.topic == TOPIC_TRACK]
+            rows = [m.message for m in iter_mcap_messages(stream, source, topics=(TOPIC_TRACK,))]
             columns = list(rows[0]) if rows else ["t", "tag", "x", "y"]
             return Track.from_rows(columns, rows)
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")

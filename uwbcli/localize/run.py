@@ -180,6 +180,7 @@ class LocalizeSummary:
     missing_channels: list[tuple[str, str]] = field(default_factory=list)
     source: str | None = None  # the log's display name, once it is being read
     truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
+    damage: list[str] = field(default_factory=list)  # damaged MCAP chunks skipped, one line each
     time_warnings: list[str] = field(default_factory=list)  # backward jumps, long gaps, seq wraps (one line each)
     statuses: dict[str, int] = field(default_factory=dict)  # rows per status ("ok", "suspect", ...)
     notes: list[str] = field(default_factory=list)  # what the method found (e.g. selfcal's verdict), one line each
@@ -270,6 +271,7 @@ class LocalizeRun:
             s.missing_channels = self._loc.missing_channels
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
+            s.damage = self._info.damage_warnings()
         s.time_warnings = self._time.warnings()
         return s
 

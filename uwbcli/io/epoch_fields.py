@@ -1,0 +1,97 @@
+"""The rules for an epoch's fields, in one home: the CSV and the MCAP range-log readers both check them here.
+
+- ``t``: a finite number (seconds).
+- ``tag``: a non-empty string (surrounding blanks are dropped, as a CSV cell's are).
+- a range: a finite, non-negative number of metres; its anchor id non-empty and not a reserved column name.
+- ``point``: a string or nothing (blank = nothing); ``raw``: a string or nothing; ``device``: an object.
+
+In MCAP a number must be a JSON number (not ``true``, not a string, not NaN / Infinity, which Python's JSON
+accepts). Errors name where: a CSV's line and column, or an MCAP message's topic, index and log time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from uwbcli.errors import UwbError
+from uwbcli.model import Epoch
+
+RESERVED_COLUMNS = ("t", "tag", "point", "raw")
+
+
+def check_finite(value: float, shown: str, source: str | None, line: int | None, field: str) -> float:
+    if not math.isfinite(value):
+        raise UwbError(f"{shown} is not a finite number", source=source, line=line, field=field)
+    return value
+
+
+def check_range(value: float, shown: str, source: str | None, line: int | None, field: str) -> float:
+    """A range in metres: finite (checked by the caller for CSV cells) and not negative."""
+    if value < 0:
+        raise UwbError(f"range {shown} is negative", source=source, line=line, field=field)
+    return value
+
+
+def check_tag(value: str, source: str | None, line: int | None) -> str:
+    tag = value.strip()
+    if not tag:
+        raise UwbError("empty tag", source=source, line=line, field="tag")
+    return tag
+
+
+def check_anchor_id(name: str, source: str | None, line: int | None, what: str = "anchor column name") -> str:
+    if not name or name in RESERVED_COLUMNS:
+        raise UwbError(f"bad {what} {name!r}", source=source, line=line)
+    return name
+
+
+def json_number(value: Any, source: str, field: str) -> float:
+    """A finite float from a JSON value: numbers only (``true`` and ``"1.5"`` are not numbers here)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UwbError(f"{json_repr(value)} is not a number", source=source, field=field)
+    try:
+        number = float(value)
+    except OverflowError:
+        raise UwbError(f"{json_repr(value)} is too large", source=source, field=field) from None
+    return check_finite(number, json_repr(value), source, None, field)
+
+
+def json_repr(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def epoch_from_message(msg: Any, where: str, schema: str, log_time_ns: int | None = None) -> Epoch:
+    """An :class:`Epoch` from a ``uwb.Ranges`` message, every field checked; ``where`` names the message
+    (``walk.mcap: message 3 on /uwb/ranges (log time 1.000000000 s)``)."""
+    if not isinstance(msg, Mapping):
+        raise UwbError(f"not a {schema} message (a JSON {type(msg).__name__}, not an object)", source=where)
+    for key in ("t", "tag", "ranges"):
+        if key not in msg:
+            raise UwbError(f"not a {schema} message: no {key!r}", source=where)
+    t = json_number(msg["t"], where, "t")
+    tag = msg["tag"]
+    if not isinstance(tag, str):
+        raise UwbError(f"{json_repr(tag)} is not a string", source=where, field="tag")
+    tag = check_tag(tag, where, None)
+    raw_ranges = msg["ranges"]
+    if not isinstance(raw_ranges, Mapping):
+        raise UwbError(f"{json_repr(raw_ranges)} is not an object of ranges", source=where, field="ranges")
+    ranges: dict[str, float] = {}
+    for anchor, value in raw_ranges.items():
+        check_anchor_id(anchor, where, None, "anchor id")
+        field = f"ranges.{anchor}"
+        ranges[anchor] = check_range(json_number(value, where, field), json_repr(value), where, None, field)
+    point = msg.get("point")
+    if point is not None and not isinstance(point, str):
+        raise UwbError(f"{json_repr(point)} is not a string", source=where, field="point")
+    raw = msg.get("raw")
+    if raw is not None and not isinstance(raw, str):
+        raise UwbError(f"{json_repr(raw)} is not a string", source=where, field="raw")
+    device = msg.get("device")
+    if device is not None and not isinstance(device, Mapping):
+        raise UwbError(f"{json_repr(device)} is not an object", source=where, field="device")
+    return Epoch(t=t, tag=tag, ranges=ranges, point=(point.strip() or None) if point is not None else None,
+                 raw=raw or None, device=dict(device) if device is not None else None, log_time_ns=log_time_ns)
