@@ -12,7 +12,7 @@ accepts). Errors name where: a CSV's line and column, or an MCAP message's topic
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from uwbcli.errors import UwbError
@@ -47,7 +47,7 @@ def check_anchor_id(name: str, source: str | None, line: int | None, what: str =
     return name
 
 
-def json_number(value: Any, source: str, field: str) -> float:
+def json_number(value: Any, source: str | None, field: str) -> float:
     """A finite float from a JSON value: numbers only (``true`` and ``"1.5"`` are not numbers here)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UwbError(f"{json_repr(value)} is not a number", source=source, field=field)
@@ -63,15 +63,25 @@ def json_repr(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def epoch_from_message(msg: Any, where: str, schema: str, log_time_ns: int | None = None) -> Epoch:
+def epoch_from_message(msg: Any, where: str | Callable[[], str], schema: str, log_time_ns: int | None = None) -> Epoch:
     """An :class:`Epoch` from a ``uwb.Ranges`` message, every field checked; ``where`` names the message
-    (``walk.mcap: message 3 on /uwb/ranges (log time 1.000000000 s)``)."""
+    (``walk.mcap: message 3 on /uwb/ranges (log time 1.000000000 s)``), or makes that name on an error."""
+    try:
+        return _epoch(msg, schema, log_time_ns)
+    except UwbError as err:
+        raise UwbError(err.message, source=where() if callable(where) else where, field=err.field) from None
+
+
+def _epoch(msg: Any, schema: str, log_time_ns: int | None) -> Epoch:
+    where = None
     if not isinstance(msg, Mapping):
         raise UwbError(f"not a {schema} message (a JSON {type(msg).__name__}, not an object)", source=where)
     for key in ("t", "tag", "ranges"):
         if key not in msg:
             raise UwbError(f"not a {schema} message: no {key!r}", source=where)
-    t = json_number(msg["t"], where, "t")
+    t = msg["t"]
+    if type(t) is not float or not math.isfinite(t):
+        t = json_number(t, where, "t")
     tag = msg["tag"]
     if not isinstance(tag, str):
         raise UwbError(f"{json_repr(tag)} is not a string", source=where, field="tag")
@@ -80,8 +90,13 @@ def epoch_from_message(msg: Any, where: str, schema: str, log_time_ns: int | Non
     if not isinstance(raw_ranges, Mapping):
         raise UwbError(f"{json_repr(raw_ranges)} is not an object of ranges", source=where, field="ranges")
     ranges: dict[str, float] = {}
+    isfinite = math.isfinite
     for anchor, value in raw_ranges.items():
-        check_anchor_id(anchor, where, None, "anchor id")
+        if anchor in RESERVED_COLUMNS or not anchor:
+            check_anchor_id(anchor, where, None, "anchor id")
+        if type(value) is float and isfinite(value) and value >= 0:  # the fast path: a plain good range
+            ranges[anchor] = value
+            continue
         field = f"ranges.{anchor}"
         ranges[anchor] = check_range(json_number(value, where, field), json_repr(value), where, None, field)
     point = msg.get("point")

@@ -135,8 +135,8 @@ def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = 
     seen: dict[str, None] = {}
     state = info.mcap
     for m in iter_mcap_messages(stream, source, state, topics=(TOPIC_RANGES,)):
-        where = f"{source}: message {m.index} on {m.topic} (log time {m.log_time_ns / 1e9:.9f} s)"
-        epoch = epoch_from_message(m.message, where, RANGES_SCHEMA_NAME, m.log_time_ns)
+        epoch = epoch_from_message(m.message, lambda m=m: f"{source}: message {m.index} on {m.topic} (log time "  # type: ignore[misc]
+                                   f"{m.log_time_ns / 1e9:.9f} s)", RANGES_SCHEMA_NAME, m.log_time_ns)
         for a in epoch.ranges:
             if a not in seen:
                 seen[a] = None
