@@ -175,12 +175,15 @@ def test_reading_a_500_mb_bomb_keeps_memory_low(tmp_path):
     assert len(frame) < 64_000
     path = tmp_path / "bomb.mcap"
     path.write_bytes(_with_chunk(_walk_mcap(), 2, _chunk_body(500 << 20, frame)))
+    # the peak RSS of this process alone: VmHWM (ru_maxrss keeps the parent's peak across fork + exec)
     code = ("import resource, sys\nfrom uwbcli.io.rangelog import RangeLogInfo, read_range_log\n"
             "info = RangeLogInfo('b')\nn = len(list(read_range_log(sys.argv[1], info)))\n"
-            "print(n, len(info.mcap.damage), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)")
+            "try:\n    hwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]\n"
+            "except OSError:\n    hwm = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "print(n, len(info.mcap.damage), hwm // 1024)")
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, check=True, timeout=60)
     n, damaged, rss_mb = map(int, out.stdout.split())
-    assert (n, damaged) == (600, 1) and rss_mb < 150, rss_mb  # was 540 MB
+    assert (n, damaged) == (600, 1) and rss_mb < 150, rss_mb  # before: 20 epochs, 527 MB; now 16 MB
 
 
 # ------------------------------------------------------------------------------------------- foreign topics
