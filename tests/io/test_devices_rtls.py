@@ -74,3 +74,22 @@ def test_sample_log():
     assert len(epochs) == 200 and all(len(e.ranges) == 4 for e in epochs)
     assert p.counters["bad_lines"] == 0 and p.counters["AP"] == 4
     assert dt.datetime.fromtimestamp(epochs[0].time, dt.timezone.utc).strftime("%Y-%m-%d %H:%M") == "2017-04-12 10:15"
+
+
+def test_many_distinct_pending_tags_is_linear():
+    """Issue 14 item 9: 16,000 distinct tags took 113 s (every line scanned every pending epoch)."""
+    import time
+
+    n = 20_000
+    data = b"".join(b"T:100000000:RR:%d:0:1100:1000:5:10\r\n" % i for i in range(n))
+    started = time.perf_counter()
+    records, p = run(data)
+    assert time.perf_counter() - started < 5.0
+    assert p.counters["epochs"] == n and len(records) == 2 * n
+
+
+def test_old_epochs_of_other_tags_still_flush_in_order():
+    data = b"".join(b"T:1000%02d000:RR:%d:0:1100:1000:%d:10\r\n" % (s, tag, s) for s in range(3) for tag in range(3))
+    records, p = run(data)
+    ranges = [r for r in records if isinstance(r, TagRanges) and r.kind == "ranges"]
+    assert [(r.tag, r.device["seq"]) for r in ranges] == [(f"T{t}", s) for s in range(3) for t in range(3)]

@@ -19,6 +19,7 @@ import calendar
 import datetime as dt
 import os
 import re
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -89,7 +90,8 @@ class RtlsLogParser(LineParser):
         self._day0 = float(calendar.timegm(self.date.timetuple()))
         self._days = 0
         self._last_tod: float | None = None
-        self._pending: dict[int, _Group] = {}
+        # pending epochs in creation (= time) order: the old ones are at the front, so a line costs O(1)
+        self._pending: OrderedDict[int, _Group] = OrderedDict()
         self.seq = SeqTracker(SEQ_MODULO)
 
     def _absolute(self, tod: float) -> float:
@@ -141,10 +143,23 @@ class RtlsLogParser(LineParser):
             group.raw[anchor] = f["range_mm"] / 1000.0
 
     def _flush_older(self, tag: int, seq: int, t: float) -> Iterator[Record]:
-        for other in list(self._pending):
-            g = self._pending[other]
-            if (other == tag and g.seq != seq) or (other != tag and t - g.time > GROUP_WINDOW_S):
-                yield from self._emit(self._pending.pop(other))
+        """Emit the pending epochs that are complete: this tag's epoch of another seq, and every epoch of
+        another tag older than the window. The pending epochs are kept in creation order (their times do not
+        decrease), so the old ones are a run at the front: linear in the lines, not in lines x pending tags."""
+        done: list[int] = []
+        same = self._pending.get(tag)
+        for other, g in self._pending.items():
+            if other == tag:
+                if g.seq != seq:
+                    done.append(other)
+                continue
+            if t - g.time <= GROUP_WINDOW_S:
+                break
+            done.append(other)
+        if same is not None and same.seq != seq and tag not in done:
+            done.append(tag)
+        for other in done:
+            yield from self._emit(self._pending.pop(other))
 
     def flush_pending(self) -> Iterator[Record]:
         for tag in sorted(self._pending, key=lambda k: self._pending[k].time):
