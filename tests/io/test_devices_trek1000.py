@@ -179,3 +179,45 @@ def test_sample_captures():
     assert {r.tag for r in records if isinstance(r, TagRanges)} == {"T0", "T1"}
     assert sum(isinstance(r, AnchorRanges) for r in records) == 6
     assert a.counters["resets"] == 1 and a.counters["dropped"] == 0
+
+
+def _ticks_stream(ticks: list[int]) -> bytes:
+    return b"".join(format_report("mc", [1, 2, 3, 4], nranges=0x100 + i, seq=i % 256, tick=tk)
+                    for i, tk in enumerate(ticks))
+
+
+def test_one_corrupt_top_digit_does_not_shift_the_capture():
+    """Issue 14 item 8: one tick with top digit c was a 32-bit wrap: every later epoch moved +4,294,967 s."""
+    ticks = [0x00010000 + 100 * i for i in range(10)]
+    ticks[4] = 0xC0000000 | ticks[4]
+    p = Trek1000Parser(start=1000.0)
+    p.starts_at_line_start()
+    records = list(p.feed(_ticks_stream(ticks)))
+    times = [r.time for r in reports(records)]
+    assert max(times) < 1000.0 + 2.0
+    assert times[5:] == pytest.approx([1000.0 + 0.1 * i for i in range(5, 10)])
+    assert p.counters["tick_jumps"] == 1 and p.counters["resets"] == 0
+    warnings = [r for r in records if isinstance(r, DeviceLine)]
+    assert [w.reason for w in warnings] == ["tick_jump"] and "implausible tick jump" in warnings[0].text
+
+
+def test_a_real_wrap_and_a_confirmed_jump_are_taken():
+    wrap = [0xFFFFFF00 + 100 * i for i in range(3)]  # ff..00, ff..64, ff..c8, then past 2^32
+    wrap += [(0xFFFFFF00 + 100 * i) & 0xFFFFFFFF for i in range(3, 6)]
+    p = Trek1000Parser()
+    p.starts_at_line_start()
+    times = [r.time for r in reports(list(p.feed(_ticks_stream(wrap))))]
+    assert times == pytest.approx([0.1 * i for i in range(6)])
+    assert p.counters["tick_jumps"] == 0
+    # a real gap of 10 minutes: the first report after it keeps the previous time, the next confirms it
+    gap = [1000, 1100, 601_100, 601_200, 601_300]
+    q = Trek1000Parser()
+    q.starts_at_line_start()
+    times = [r.time for r in reports(list(q.feed(_ticks_stream(gap))))]
+    assert times == pytest.approx([0.0, 0.1, 0.1, 600.2, 600.3])
+    assert q.counters["tick_jumps"] == 1
+    # a near-top corrupt tick followed by small ones is not a wrap either
+    r = Trek1000Parser()
+    r.starts_at_line_start()
+    times = [x.time for x in reports(list(r.feed(_ticks_stream([5000, 5100, 0xFFFFF000, 5300, 5400]))))]
+    assert max(times) < 1.0 and r.counters["tick_jumps"] == 1

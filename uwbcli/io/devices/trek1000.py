@@ -65,6 +65,9 @@ SEQ_MODULO = 256
 NRANGES_MODULO = 1 << 16
 TICK_MODULO = 1 << 32
 TICK_SLACK_MS = 1000  # a tick going back by less than this is jitter between report types, not a reset
+# A tick more than this ahead of the previous report's (of the same type) is implausible (a corrupt digit:
+# the top digit alone moves it by days) until the next report confirms it (a real gap, e.g. host-side).
+TICK_JUMP_MS = 60_000
 
 # Non-report lines the firmware is known to print: (reason, pattern, level, meaning)
 KNOWN_LINES: tuple[tuple[str, re.Pattern[str], int, str], ...] = (
@@ -115,6 +118,7 @@ class Trek1000Parser(LineParser):
 
     Counters (``self.counters``): ``mc``/``mr``/``ma`` reports, ``seq_gaps`` and ``dropped`` (mc reports
     missed, per tag), ``anchor_dropped`` (ma), ``duplicates``, ``resets`` (NRANGES or tick restarted),
+    ``tick_jumps`` (a tick implausibly far ahead: warned, that report keeps the previous time),
     ``invalid_ranges`` (mask bit set but ffffffff or negative), ``garbage_bytes`` (skipped before a report),
     ``truncated``, ``malformed``, ``unknown_lines``, ``stray_lines``, ``bad_lines`` (all rejects).
     """
@@ -129,6 +133,7 @@ class Trek1000Parser(LineParser):
         self._last_tick: dict[str, int] = {}
         self._last_nranges: dict[str, int] = {}
         self._tick_base: int | None = None
+        self._suspect_tick: dict[str, int] = {}
         self._offset = 0.0
         self._elapsed = 0.0
 
@@ -208,10 +213,16 @@ class Trek1000Parser(LineParser):
             self.counters["invalid_ranges"] += len(invalid)
 
         tick = device.get("tick_ms")
-        notice = self._check_reset(mid, nranges, tick, seg)
-        if notice is not None:
-            yield notice
-        t = self._time(mid, tick)
+        jump = self._tick_jump(mid, tick, seg)
+        if jump is not None:  # not shifted: the report keeps the time base's current time
+            yield jump
+            device["tick_jump"] = True
+            t = self.start + self._elapsed
+        else:
+            notice = self._check_reset(mid, nranges, tick, seg)
+            if notice is not None:
+                yield notice
+            t = self._time(mid, tick)
         self.counters[mid] += 1
         raw = seg.rstrip()
         if layout.kind == "anchor_ranges":
@@ -232,11 +243,30 @@ class Trek1000Parser(LineParser):
         yield TagRanges(kind=layout.kind, tag=f"T{tag_id}", ranges=ranges, device=device, raw=raw, time=t)
 
     # -- resets and time -------------------------------------------------------------------------------
+    def _tick_jump(self, mid: str, tick: int | None, seg: str) -> DeviceLine | None:
+        """A warning when ``tick`` is implausibly far ahead of the last plausible tick of ``mid`` (more than
+        :data:`TICK_JUMP_MS`, counted modulo 2^32 so a wrap from near the top to near zero is a small step):
+        the tick is not taken (neither as the time base nor as the last tick, so a later small tick is not
+        mistaken for a 32-bit wrap). The next report confirms a real jump when it is close after this one."""
+        last = self._last_tick.get(mid)
+        if tick is None or last is None or tick <= last:
+            return None
+        if tick - last <= TICK_JUMP_MS:
+            self._suspect_tick.pop(mid, None)
+            return None
+        suspect = self._suspect_tick.pop(mid, None)
+        if suspect is not None and 0 <= tick - suspect <= TICK_JUMP_MS:
+            return None  # two reports agree: a real jump (reports lost), taken as it is
+        self._suspect_tick[mid] = tick
+        self.counters["tick_jumps"] += 1
+        return DeviceLine(f"implausible tick jump {last:08x} -> {tick:08x} (+{(tick - last) / 1000.0:.0f} s): "
+                          "the report keeps the previous time", "tick_jump", WARNING, extra={"line": seg})
+
     def _check_reset(self, mid: str, nranges: int, tick: int | None, seg: str) -> DeviceLine | None:
         why = ""
         last_tick = self._last_tick.get(mid)
         if tick is not None and last_tick is not None and tick < last_tick:
-            if _wrapped(last_tick, tick, TICK_MODULO):
+            if (tick - last_tick) % TICK_MODULO <= TICK_JUMP_MS:  # a 32-bit wrap: from near the top to small
                 if self._tick_base is not None and mid == "mc":
                     self._tick_base -= TICK_MODULO
             elif last_tick - tick > TICK_SLACK_MS:
@@ -254,6 +284,7 @@ class Trek1000Parser(LineParser):
         self.anchor_seq.clear()
         self._last_nranges = {mid: nranges}
         self._last_tick = {mid: tick} if tick is not None else {}
+        self._suspect_tick.clear()
         self._offset = self._elapsed
         self._tick_base = 0
         return DeviceLine(f"board reset detected ({why})", "reset", WARNING, extra={"notice": True, "line": seg})
