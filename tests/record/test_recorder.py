@@ -161,3 +161,27 @@ def test_stop_event_and_periodic_flush():
     rec.finish()
     os.close(w)
     assert read_back(out)[1].complete
+
+
+def test_garbage_is_stored_within_a_budget_and_counted():
+    """Issue 14 item 9: 1 MB/s of noise grew the MCAP by 1.65 MB/s (every noise line on /uwb/device_log)."""
+    import random
+
+    from uwbcli.record.session import GARBAGE_BURST_BYTES
+
+    rnd = random.Random(3)
+    noise = b"".join(bytes(rnd.choice(b"qwertyuiopzxcv 0123") for _ in range(100)) + b"\r\n"
+                     for _ in range(20_000))  # 2 MB of lines that are no report
+    data = lines(5) + noise + lines(5, start_seq=5, first=5)
+    buf = io.BytesIO()
+    rec = Recorder(StreamSource(io.BytesIO(data), "cap"), make_parser("trek1000"), McapRangeLogWriter(buf))
+    stats = rec.run()
+    rec.finish()
+    assert len(buf.getvalue()) < 2 * GARBAGE_BURST_BYTES + 100_000
+    topics, state = read_back(buf)
+    assert len(topics[TOPIC_RANGES]) == 10
+    kept = len(topics[TOPIC_DEVICE_LOG])
+    assert 0 < kept < 20_000 and stats.device_log_dropped == 20_000 - kept
+    assert f"{stats.device_log_dropped} device log lines not stored" in stats.summary()
+    assert state.metadata[METADATA_NAME]["device_log_dropped"] == str(stats.device_log_dropped)
+    assert "log lines not stored" in rec.status().line("cap")

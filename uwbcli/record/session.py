@@ -33,6 +33,11 @@ from uwbcli.record.stats import RateMeter, RecordStats, Status, StopReason
 METADATA_NAME = "uwb.record"  # the metadata record of the counters
 NOTICE_NAME = "uwb.record"  # the name of the recorder's own notices on /uwb/device_log
 BAD_SAMPLE_BYTES = 64 * 1024  # the first bad lines kept to say why a recording has no epoch
+# The device log (non-report lines: noise, unknown, truncated) is stored within a byte budget: a burst of
+# GARBAGE_BURST_BYTES, refilled at GARBAGE_RATE_BYTES_S per second of the recording (host time live, device
+# time from a capture). Lines over it are counted (device_log_dropped), not stored; notices always are.
+GARBAGE_BURST_BYTES = 256 * 1024
+GARBAGE_RATE_BYTES_S = 16 * 1024
 
 
 @dataclass
@@ -80,6 +85,8 @@ class Recorder:
         self._rates = RateMeter()
         self._connected = True
         self._finished = False
+        self._log_budget = float(GARBAGE_BURST_BYTES)
+        self._log_budget_t: float | None = None
 
     # -- the loop --------------------------------------------------------------------------------------
     def run(self, stop: threading.Event | None = None) -> RecordStats:
@@ -227,11 +234,28 @@ class Recorder:
         if line.bad and len(self.stats.bad_sample) < BAD_SAMPLE_BYTES:
             self.stats.bad_sample += line.text.encode("utf-8", "replace") + b"\n"
         notice = bool(line.extra.get("notice"))
+        if not notice and not self._log_budget_allows(line, t):
+            return
         name = NOTICE_NAME if notice else f"{self.parser.name}/{line.reason}"
         msg = {"timestamp": foxglove_time(t), "level": line.level, "message": line.text, "name": name,
                "file": self.source.name, "line": max(0, self.parser.line_number)}
         self._write(TOPIC_DEVICE_LOG, "foxglove.Log", msg, t)
         self.stats.device_log += 1
+
+    def _log_budget_allows(self, line: DeviceLine, t: float) -> bool:
+        """Whether a device line fits the garbage budget (see :data:`GARBAGE_BURST_BYTES`); counted if not."""
+        size = len(line.text) + 64  # the text plus the foxglove.Log fields around it
+        if self._log_budget_t is not None and t > self._log_budget_t:
+            self._log_budget = min(float(GARBAGE_BURST_BYTES),
+                                   self._log_budget + (t - self._log_budget_t) * GARBAGE_RATE_BYTES_S)
+        if self._log_budget_t is None or t > self._log_budget_t:
+            self._log_budget_t = t
+        if size > self._log_budget:
+            self.stats.device_log_dropped += 1
+            self.stats.device_log_dropped_bytes += len(line.text)
+            return False
+        self._log_budget -= size
+        return True
 
     def _notice(self, text: str, level: int, t: float, **extra: Any) -> None:
         self._device_line(DeviceLine(text, "notice", level, extra={"notice": True, **extra}), t)
@@ -259,7 +283,7 @@ class Recorder:
             elapsed_s=self.clock() - self.stats.started, connected=self._connected, rates=rates,
             epochs=dict(self.stats.epochs), anchors=list(self.stats.anchors), dropped=c["dropped"],
             bad_lines=c["bad_lines"], reconnects=self.stats.reconnects, resets=c["resets"],
-            time_anomalies=self.stats.time.short(),
+            time_anomalies=self.stats.time.short(), log_dropped=self.stats.device_log_dropped,
         )
 
     def finish(self, extra: dict[str, Any] | None = None) -> RecordStats:

@@ -32,6 +32,7 @@ class Status:
     reconnects: int
     resets: int
     time_anomalies: str = ""  # TimeCheck.short(): backward jumps, long gaps, seq wraps ('' when none)
+    log_dropped: int = 0  # device log lines not stored (over the garbage budget), counted
 
     def line(self, source: str) -> str:
         """The status line: per tag rate and count, anchors heard, drops, bad lines, resets, reconnects."""
@@ -40,7 +41,8 @@ class Status:
         state = "recording" if self.connected else "port lost, retrying"
         return (f"{source} {state} {self.elapsed_s:.0f} s | {tags} | anchors {' '.join(self.anchors) or '-'} | "
                 f"drops {self.dropped} | bad lines {self.bad_lines} | resets {self.resets} | "
-                f"reconnects {self.reconnects}" + (f" | time: {self.time_anomalies}" if self.time_anomalies else ""))
+                f"reconnects {self.reconnects}" + (f" | time: {self.time_anomalies}" if self.time_anomalies else "")
+                + (f" | log lines not stored {self.log_dropped}" if self.log_dropped else ""))
 
 
 class RateMeter:
@@ -85,6 +87,8 @@ class RecordStats:
     raw_ranges: int = 0
     anchor_ranges: int = 0
     device_log: int = 0
+    device_log_dropped: int = 0  # device log lines over the garbage budget: counted, not stored
+    device_log_dropped_bytes: int = 0
     filtered: int = 0  # epochs of other tags (--tag)
     not_kept: int = 0  # epochs after --count / --duration was reached
     disconnects: int = 0
@@ -133,6 +137,8 @@ class RecordStats:
             "raw_ranges": self.raw_ranges,
             "anchor_ranges": self.anchor_ranges,
             "device_log": self.device_log,
+            "device_log_dropped": self.device_log_dropped,
+            "device_log_dropped_bytes": self.device_log_dropped_bytes,
             "filtered_epochs": self.filtered,
             "not_kept_epochs": self.not_kept,
             "disconnects": self.disconnects,
@@ -168,6 +174,9 @@ class RecordStats:
             parts.append(f"{self.raw_ranges} raw, {self.anchor_ranges} anchor-anchor")
         if self.device_log:
             parts.append(f"{self.device_log} device log")
+        if self.device_log_dropped:
+            parts.append(f"{self.device_log_dropped} device log lines not stored (over the garbage budget, "
+                         f"{self.device_log_dropped_bytes} bytes)")
         if self.filtered:
             parts.append(f"{self.filtered} of other tags skipped")
         if self.not_kept:
