@@ -15,7 +15,7 @@ from typing import Any
 
 from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
-from uwbcli.model import FORMAT, MODEL_TEXT, CalibrationTable, ChannelCalibration, ErrorStats
+from uwbcli.model import FORMAT, MODEL_TEXT, CalibrationTable, ChannelCalibration, ErrorStats, check_id
 
 _CHANNEL_KEYS = {"tag", "anchor", "scale_factor_error", "bias_m", "samples", "points", "before", "after"}
 
@@ -23,6 +23,8 @@ _CHANNEL_KEYS = {"tag", "anchor", "scale_factor_error", "bias_m", "samples", "po
 def _finite(value: Any, source: str, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise UwbError(f"{value!r} is not a finite number", source=source, field=where)
+    if abs(value) > 1e12:
+        raise UwbError(f"{value!r} is out of range (|x| <= 1e12)", source=source, field=where)
     return float(value)
 
 
@@ -60,6 +62,7 @@ def parse_calibration(doc: Any, source: str) -> CalibrationTable:
         for name in ("tag", "anchor"):
             if not isinstance(ch.get(name), str) or not ch[name]:
                 raise UwbError("must be a non-empty string", source=source, field=f"{where}.{name}")
+            check_id(ch[name], name, source=source, field=f"{where}.{name}")
         channel = (ch["tag"], ch["anchor"])
         if channel in seen:
             raise UwbError(f"channel {channel[0]}-{channel[1]} appears twice", source=source, field=where)

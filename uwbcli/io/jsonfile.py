@@ -1,7 +1,10 @@
 """Reading and writing the JSON documents (site, calibration table, reports): one place for the rules.
 
-Reading rejects duplicate keys (JSON allows them; a surveyed site with two "A0" entries is a mistake) and
-names the line of a syntax error. Writing is indented, ends with a newline and is atomic (or goes to ``-``).
+Reading rejects duplicate keys (JSON allows them; a surveyed site with two "A0" entries is a mistake),
+integers of more than :data:`MAX_INT_DIGITS` digits and nesting deeper than :data:`MAX_DEPTH`, and names the
+line of a syntax error (``NaN``, ``Infinity`` and numbers that overflow to infinity are left to each field's
+check: every number field must be finite).
+Writing is indented, ends with a newline and is atomic (or goes to ``-``).
 """
 
 from __future__ import annotations
@@ -11,6 +14,45 @@ from typing import Any
 
 from uwbcli.errors import UwbError
 from uwbcli.io.streams import display_name, open_binary_input, open_text_output
+
+MAX_INT_DIGITS = 18  # a count or a coordinate never needs more; Python's int() refuses 4300+ digits anyway
+MAX_DEPTH = 64  # nesting levels: a site or calibration file has 4 or 5
+
+
+class _Rejected(ValueError):
+    pass
+
+
+def _parse_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise _Rejected(f"integer {text[:20]}... has {len(text)} digits (at most {MAX_INT_DIGITS})")
+    return int(text)
+
+
+def _depth_exceeds(text: str, limit: int) -> int | None:
+    """The line where the brackets nest deeper than ``limit`` (outside strings), or None."""
+    depth = 0
+    in_string = escaped = False
+    line = 1
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > limit:
+                return line
+        elif ch in "]}":
+            depth -= 1
+        if ch == "\n":
+            line += 1
+    return None
 
 
 def _reject_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
@@ -27,11 +69,22 @@ def read_json(path: str) -> tuple[Any, str]:
     source = display_name(path)
     with open_binary_input(path) as stream:
         text = stream.read().decode("utf-8", errors="replace")
+    return parse_json_text(text, source), source
+
+
+def parse_json_text(text: str, source: str) -> Any:
+    """A JSON document under this module's rules (see the module docstring); one UwbError otherwise."""
+    if text.count("[") + text.count("{") > MAX_DEPTH:
+        deep = _depth_exceeds(text, MAX_DEPTH)
+        if deep is not None:
+            raise UwbError(f"not valid JSON: nested deeper than {MAX_DEPTH} levels", source=source, line=deep)
     try:
-        return json.loads(text, object_pairs_hook=_reject_duplicate_keys), source
+        return json.loads(text, object_pairs_hook=_reject_duplicate_keys, parse_int=_parse_int)
     except json.JSONDecodeError as err:
         raise UwbError(f"not valid JSON: {err.msg}", source=source, line=err.lineno) from None
-    except ValueError as err:  # a duplicate key
+    except RecursionError:
+        raise UwbError(f"not valid JSON: nested deeper than {MAX_DEPTH} levels", source=source) from None
+    except ValueError as err:  # a duplicate key, a huge integer
         raise UwbError(str(err), source=source) from None
 
 

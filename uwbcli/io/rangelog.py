@@ -11,19 +11,20 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, BinaryIO, Literal
+from typing import IO, Any, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TOPIC_RANGES
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
-from uwbcli.model import Epoch, RangeTable
+from uwbcli.model import RESERVED_ANCHOR_IDS, Epoch, RangeTable, check_id
+from uwbcli.model.ids import id_problem
+from uwbcli.model.numbers import parse_finite
 
-RESERVED_COLUMNS = ("t", "tag", "point", "raw")
+RESERVED_COLUMNS = RESERVED_ANCHOR_IDS
 
 # The two range-log formats (either is accepted wherever a range log is read)
 RangeLogFormat = Literal["csv", "mcap"]
@@ -41,21 +42,36 @@ class RangeLogInfo:
 
 
 def parse_number(text: str, source: str, line: int, column: str) -> float:
-    """A finite float from a CSV cell, or a UwbError naming the file, line and column."""
+    """A finite float from a CSV cell (no ``1_000``, ``nan``, ``inf``), or a UwbError naming the file, line
+    and column."""
     try:
-        value = float(text)
-    except ValueError:
-        raise UwbError(f"{text!r} is not a number", source=source, line=line, field=column) from None
-    if not math.isfinite(value):
-        raise UwbError(f"{text!r} is not a finite number", source=source, line=line, field=column)
-    return value
+        return parse_finite(text)
+    except ValueError as err:
+        raise UwbError(str(err), source=source, line=line, field=column) from None
+
+
+def csv_rows(reader: Any, source: str) -> Iterator[list[str]]:
+    """The rows of a ``csv.reader``; its errors (a field over the csv module's 131,072-character limit, a NUL
+    byte, a bad quote) are one :class:`UwbError` naming the line, never a ``_csv.Error`` traceback."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as err:
+            text = str(err)
+            if "field larger than field limit" in text:
+                text = f"a field is longer than {csv.field_size_limit()} characters"
+            raise UwbError(f"not a valid CSV row: {text}", source=source, line=reader.line_num) from None
+        yield row
 
 
 def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Parse a wide CSV range log, validating every row; errors name the line and column."""
     reader = csv.reader(lines)
+    rows = csv_rows(reader, source)
     try:
-        header = next(reader)
+        header = next(rows)
     except StopIteration:
         raise UwbError("empty file: expected a header 't,tag[,point],<anchor ids>'", source=source) from None
     header = [h.strip() for h in header]
@@ -71,6 +87,9 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
     for name in anchor_cols:
         if not name or name in RESERVED_COLUMNS:
             raise UwbError(f"bad anchor column name {name!r}", source=source, line=1)
+        problem = id_problem(name, "anchor")
+        if problem:
+            raise UwbError(f"bad anchor column name: {problem}", source=source, line=1)
     duplicates = {a for a in anchor_cols if anchor_cols.count(a) > 1}
     if duplicates:
         raise UwbError(f"anchor column {sorted(duplicates)[0]!r} appears twice", source=source, line=1)
@@ -79,7 +98,7 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
         info.format = "csv"
     first_anchor = 2 + has_point
     width = len(header)
-    for row in reader:
+    for row in rows:
         line = reader.line_num
         if not row or (len(row) == 1 and not row[0].strip()):
             continue
@@ -89,6 +108,7 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
         tag = row[1].strip()
         if not tag:
             raise UwbError("empty tag", source=source, line=line, field="tag")
+        check_id(tag, "tag", source=source, line=line, field="tag")
         ranges: dict[str, float] = {}
         for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
             cell = cell.strip()
@@ -98,6 +118,8 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
                     raise UwbError(f"range {cell} is negative", source=source, line=line, field=anchor)
                 ranges[anchor] = value
         point = row[2].strip() or None if has_point else None
+        if point is not None:
+            check_id(point, "point", source=source, line=line, field="point")
         raw = row[-1] or None if has_raw else None
         yield Epoch(t=t, tag=tag, ranges=ranges, point=point, raw=raw)
 

@@ -12,11 +12,14 @@ from typing import Any
 
 from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
-from uwbcli.model import Site
+from uwbcli.model import Site, check_id
 
 KNOWN_KEYS = {"anchors", "reference_points", "tag_height", "source", "description", "name", "frame_id", "survey"}
 RECORD_KEYS = {"survey"}  # objects kept as they are (`uwb survey`'s record: frame, uncertainty, verdict)
 TEXT_KEYS = {"source", "description", "name", "frame_id"}
+
+
+MAX_COORDINATE_M = 1e6  # metres: a site is a room or a building, not a continent
 
 
 def _coordinates(value: Any, where: str, source: str) -> tuple[float, ...]:
@@ -26,6 +29,9 @@ def _coordinates(value: Any, where: str, source: str) -> tuple[float, ...]:
     for v in value:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise UwbError(f"coordinate {v!r} is not a finite number", source=source, field=where)
+        if abs(v) > MAX_COORDINATE_M:
+            raise UwbError(f"coordinate {v!r} is out of range (|x| <= {MAX_COORDINATE_M:g} m)", source=source,
+                           field=where)
         coords.append(float(v))
     return tuple(coords)
 
@@ -48,8 +54,7 @@ def parse_site(doc: Any, source: str) -> Site:
     for anchor_id, value in anchors_doc.items():
         if not anchor_id.strip():
             raise UwbError("an anchor id is empty", source=source, field="anchors")
-        if anchor_id in ("t", "tag", "point"):
-            raise UwbError(f"anchor id {anchor_id!r} is reserved (a range log column)", source=source, field="anchors")
+        check_id(anchor_id, "anchor", source=source, field="anchors")
         anchors[anchor_id] = _coordinates(value, f"anchors.{anchor_id}", source)
     if len(anchors) < 3:
         raise UwbError(f"needs at least 3 anchors, has {len(anchors)}", source=source, field="anchors")
@@ -64,6 +69,7 @@ def parse_site(doc: Any, source: str) -> Site:
                        field="reference_points")
     points: dict[str, tuple[float, ...]] = {}
     for point_id, value in points_doc.items():
+        check_id(point_id, "point", source=source, field="reference_points")
         where = f"reference_points.{point_id}"
         coords = _coordinates(value, where, source)
         if len(coords) != dim:
@@ -72,7 +78,8 @@ def parse_site(doc: Any, source: str) -> Site:
 
     tag_height = doc.get("tag_height")
     if tag_height is not None:
-        if isinstance(tag_height, bool) or not isinstance(tag_height, (int, float)) or not math.isfinite(tag_height):
+        if isinstance(tag_height, bool) or not isinstance(tag_height, (int, float)) or not math.isfinite(tag_height) \
+                or abs(tag_height) > MAX_COORDINATE_M:
             raise UwbError(f"{tag_height!r} is not a number (metres)", source=source, field="tag_height")
         tag_height = float(tag_height)
         if dim == 2:

@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from uwbcli.errors import UwbError
-from uwbcli.io.rangelog import format_number, parse_number
+from uwbcli.io.rangelog import csv_rows, format_number, parse_number
 from uwbcli.io.streams import display_name, open_binary_input, open_text_output
+from uwbcli.model import check_id
 
 if TYPE_CHECKING:
     import numpy as np
@@ -76,7 +77,7 @@ def _cells(path: str) -> Iterator[tuple[int, list[str]]]:
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
         try:
             reader = csv.reader(text)
-            for row in reader:
+            for row in csv_rows(reader, display_name(path)):
                 if not row or (len(row) == 1 and not row[0].strip()):
                     continue
                 cells = [c.strip() for c in row]
@@ -130,6 +131,7 @@ def read_truth_csv(path: str) -> TruthTrajectory:
             tag = cells[1]
             if not tag:
                 raise UwbError("empty tag", source=source, line=line, field="tag")
+            check_id(tag, "tag", source=source, line=line, field="tag")
         coords = [parse_number(c, source, line, n) for c, n in zip(cells[first:], names)]
         ts, xs = per_tag.setdefault(tag, ([], []))
         ts.append(t)

@@ -11,9 +11,11 @@ from uwbcli.model.calibration import (
                                       ChannelCalibration,
                                       ErrorStats,
 )
+from uwbcli.model.ids import ID_PATTERN, ID_RULE, RESERVED_ANCHOR_IDS, check_id, id_problem
 from uwbcli.model.ranges import Epoch, RangeTable, horizontal_ranges
 from uwbcli.model.site import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
-__all__ = ["FORMAT", "MODEL_TEXT", "TEXT_COLUMNS", "CalibrationApplier", "CalibrationTable", "ChannelCalibration",
+__all__ = ["ID_PATTERN", "ID_RULE", "RESERVED_ANCHOR_IDS", "check_id", "id_problem",
+           "FORMAT", "MODEL_TEXT", "TEXT_COLUMNS", "CalibrationApplier", "CalibrationTable", "ChannelCalibration",
            "Epoch", "ErrorStats", "RangeTable", "Site", "Track", "horizontal_ranges"]
