@@ -209,12 +209,12 @@ def test_a_real_wrap_and_a_confirmed_jump_are_taken():
     times = [r.time for r in reports(list(p.feed(_ticks_stream(wrap))))]
     assert times == pytest.approx([0.1 * i for i in range(6)])
     assert p.counters["tick_jumps"] == 0
-    # a real gap of 10 minutes: the first report after it keeps the previous time, the next confirms it
-    gap = [1000, 1100, 601_100, 601_200, 601_300]
+    # a real gap of 2 hours: the first report after it keeps the previous time, the next confirms it
+    gap = [1000, 1100, 7_201_100, 7_201_200, 7_201_300]
     q = Trek1000Parser()
     q.starts_at_line_start()
     times = [r.time for r in reports(list(q.feed(_ticks_stream(gap))))]
-    assert times == pytest.approx([0.0, 0.1, 0.1, 600.2, 600.3])
+    assert times == pytest.approx([0.0, 0.1, 0.1, 7200.2, 7200.3])
     assert q.counters["tick_jumps"] == 1
     # a near-top corrupt tick followed by small ones is not a wrap either
     r = Trek1000Parser()

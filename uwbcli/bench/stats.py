@@ -119,8 +119,10 @@ def parse_gate(text: str) -> tuple[str, float]:
         raise ValueError(f"{text!r} is not METRIC=VALUE (e.g. rmse_m=0.5)")
     if name not in GATEABLE:
         raise ValueError(f"unknown metric {name!r} (known: {', '.join(GATEABLE)})")
+    from uwbcli.model.numbers import parse_finite
+
     try:
-        limit = float(value)
-    except ValueError:
-        raise ValueError(f"{value!r} is not a number in {text!r}") from None
+        limit = parse_finite(value)
+    except ValueError as err:
+        raise ValueError(f"{err} in {text[:60]!r}") from None
     return name, limit

@@ -10,9 +10,17 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from uwbcli.cli.common import (
+    FRACTION,
+    HEIGHT,
     INTEGRITY_KEYS,
-    POSITIVE,
+    MAX_RATE_HZ,
+    MAX_SECONDS,
+    SEED,
+    SIGMA,
+    check_simulated_epochs,
+    finite,
     gate_option,
+    integer,
     integrity_limits,
     integrity_options,
     log,
@@ -102,7 +110,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--site", "site_path", metavar="SITE.json", help="Site file (required with LOG).")
 @click.option("--truth", "truth_path", metavar="TRUTH.csv", help="Trajectory t,x,y[,z] or t,tag,x,y[,z].")
 @click.option("--path", "path_path", metavar="PATH.csv", help="Reference path x,y: error = distance to it.")
-@click.option("--max-gap", type=click.FloatRange(min=0.0), default=None, metavar="S",
+@click.option("--max-gap", type=finite(0.0, MAX_SECONDS), default=None, metavar="S",
               help="Truth samples must lie within S seconds on both sides of an estimate "
                    "[default: max(0.5 s, 5 x the truth's median step)].")
 @click.option("--algo", "algo", default="all", show_default=True, metavar="LIST|all",
@@ -112,23 +120,25 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="The channels' true errors (a calibration table: uwb simulate's errors.json, or a reference-point "
                    "calibration): methods that estimate every channel (selfcal) get channel_bias_max_m and "
                    "channel_scale_max. A simulated bench uses its injected errors.")
-@click.option("--tag-height", type=float, default=None, metavar="M", help="Tag height (m) for 3D anchors.")
-@click.option("--range-sigma", type=POSITIVE, default=None, metavar="M",
+@click.option("--tag-height", type=HEIGHT, default=None, metavar="M", help="Tag height (m) for 3D anchors.")
+@click.option("--range-sigma", type=SIGMA, default=None, metavar="M",
               help="Ranging noise sigma of the methods and of the Cramer-Rao bound [default: 0.1].")
 @click.option("--json", "json_path", metavar="OUT", help="Write the JSON report (- for stdout).")
 @click.option("--markdown", "markdown_path", metavar="OUT", help="Write a markdown report (- for stdout).")
 @click.option("--plot", "plot_dir", metavar="DIR", help="Write PNG figures to DIR (needs matplotlib).")
-@click.option("--repeat", type=click.IntRange(min=1), default=3, show_default=True,
+@click.option("--repeat", type=integer(1, 1000), default=3, show_default=True,
               help="Timed runs per method (the median is reported).")
 @click.option("--simulate", is_flag=True, help="Bench the simulated paper scenario instead of a LOG.")
-@click.option("--monte-carlo", "runs", type=click.IntRange(min=1), default=None, metavar="N",
+@click.option("--monte-carlo", "runs", type=integer(1, 10_000), default=None, metavar="N",
               help="With --simulate (implied): N seeds, mean/std/min/max of every figure.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Simulation: the first seed.")
-@click.option("--duration", type=POSITIVE, default=60.0, show_default=True, help="Simulation: seconds.")
-@click.option("--rate", type=POSITIVE, default=10.0, show_default=True, help="Simulation: epochs per second.")
-@click.option("--noise", type=POSITIVE, default=None, metavar="M",
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Simulation: the first seed.")
+@click.option("--duration", type=finite(0.0, MAX_SECONDS, lo_open=True), default=60.0, show_default=True,
+              help="Simulation: seconds (duration x rate at most 2,000,000 epochs).")
+@click.option("--rate", type=finite(0.0, MAX_RATE_HZ, lo_open=True), default=10.0, show_default=True,
+              help="Simulation: epochs per second.")
+@click.option("--noise", type=SIGMA, default=None, metavar="M",
               help="Simulation: ranging noise of every channel [default: Table 1's].")
-@click.option("--nlos-rate", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
+@click.option("--nlos-rate", type=FRACTION, default=0.0, show_default=True,
               help="Simulation: share of ranges with an NLOS excess.")
 @click.option("--scenario", "preset", type=click.Choice(["paper", "high-anchors"]), default="paper", show_default=True,
               help="Simulation: the named scenario of `uwb simulate --scenario` (high-anchors: issue 13's 3D case).")
@@ -171,6 +181,8 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
                                "--site/--truth/--path/--calibration/--channel-truth")
     if not simulated and not site_path:
         raise click.UsageError("Missing option '--site'.")
+    if simulated:
+        check_simulated_epochs(duration, rate)
     if (runs or 1) > 1 and plot_dir:
         raise click.UsageError("--plot draws one run: use it without --monte-carlo (or --monte-carlo 1)")
     table_to_stderr = "-" in (json_path, markdown_path)

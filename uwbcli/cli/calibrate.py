@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from uwbcli.cli.common import log, output_option, site_option, stderr_console, warn
+from uwbcli.cli.common import HEIGHT, finite, integer, log, output_option, site_option, stderr_console, warn
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
@@ -25,15 +25,15 @@ if TYPE_CHECKING:
                    "LOGs given too join it as epochs at known positions.")
 @click.option("--loss", type=click.Choice(["linear", "huber", "cauchy"]), default="huber", show_default=True,
               help="With --from-walk: the loss on the range residuals.")
-@click.option("--tag-height", type=float, default=None, metavar="M",
+@click.option("--tag-height", type=HEIGHT, default=None, metavar="M",
               help="With --from-walk and 3D anchors: the tag height (default: the site's tag_height).")
 @output_option(help_text="Calibration table (JSON), or - for stdout.")
 @click.option("--robust", is_flag=True,
               help="Huber M-estimate (IRLS, k = --huber-k on a 1.4826*MAD scale) instead of least squares: "
                    "resists NLOS outliers.")
-@click.option("--huber-k", type=click.FloatRange(min=0.1), default=1.345, show_default=True,
+@click.option("--huber-k", type=finite(0.1, 100.0), default=1.345, show_default=True,
               help="Huber threshold in robust sigmas (with --robust).")
-@click.option("--min-points", type=click.IntRange(min=2), default=2, show_default=True,
+@click.option("--min-points", type=integer(2, 100_000), default=2, show_default=True,
               help="Reject a channel whose samples come from fewer reference points than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Do not print the summary table on stderr.")
 def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: Loss, tag_height: float | None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Literal, cast, get_args
@@ -66,9 +67,70 @@ format_option = click.option(
     help="Output format (default: from the extension; csv for stdout).",
 )
 
-POSITIVE = click.FloatRange(min=0.0, min_open=True)
+class FiniteFloat(click.FloatRange):
+    """A float option: a finite decimal (no ``nan``, ``inf``, ``1_000``) within a documented range (click
+    prints the range in ``--help``); anything else is a usage error (exit 2)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        from uwbcli.model.numbers import parse_finite
+
+        if isinstance(value, str):
+            try:
+                value = parse_finite(value)
+            except ValueError as err:
+                self.fail(str(err), param, ctx)
+        elif isinstance(value, float) and not math.isfinite(value):
+            self.fail(f"{value} is not a finite number", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+class FiniteInt(click.IntRange):
+    """An integer option: plain decimal digits (no ``1_000``) within a documented range."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        from uwbcli.model.numbers import parse_integer
+
+        if isinstance(value, str):
+            try:
+                value = parse_integer(value)
+            except ValueError as err:
+                self.fail(str(err), param, ctx)
+        return super().convert(value, param, ctx)
+
+
+def finite(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> FiniteFloat:
+    """A :class:`FiniteFloat` in ``[lo, hi]`` (ends open as asked)."""
+    return FiniteFloat(min=lo, max=hi, min_open=lo_open, max_open=hi_open)
+
+
+def integer(lo: int, hi: int) -> FiniteInt:
+    return FiniteInt(min=lo, max=hi)
+
+
+# The ranges every numeric option is checked against (docs/reliability.md, "Parsers and inputs")
+MAX_METRES = 1e6  # a length, sigma or coordinate in metres
+MAX_SECONDS = 1e7  # a duration (about 116 days)
+MAX_RATE_HZ = 1000.0
+MAX_SIM_EPOCHS = 2_000_000  # a simulated run: duration x rate (x tags); more does not fit in memory
+POSITIVE = finite(0.0, MAX_METRES, lo_open=True)
+NON_NEGATIVE = finite(0.0, MAX_METRES)
+SIGNED_METRES = finite(-MAX_METRES, MAX_METRES)
+FRACTION = finite(0.0, 1.0, hi_open=True)
+SEED = integer(0, 2**32 - 1)
+HEIGHT = finite(-1e4, 1e4)  # a tag or anchor height, m
+SIGMA = finite(0.0, 1e3, lo_open=True)  # a 1-sigma in metres (or m/s)
+
+
+def check_simulated_epochs(duration: float, rate: float, tags: int = 1, hint: str = "--duration") -> None:
+    """A usage error when a simulation would make more than :data:`MAX_SIM_EPOCHS` epochs."""
+    if duration * rate * tags > MAX_SIM_EPOCHS:
+        raise click.BadParameter(f"{duration:g} s x {rate:g} Hz x {tags} tag(s) is "
+                                 f"{duration * rate * tags:.3g} epochs (at most {MAX_SIM_EPOCHS:,})",
+                                 param_hint=hint)
+
+
 gate_option = click.option(
-    "--gate", type=POSITIVE, default=None, metavar="K",
+    "--gate", type=finite(0.0, 1e3, lo_open=True), default=None, metavar="K",
     help="Filters: innovation gate, reject a range whose innovation exceeds K sigmas [default: no gate].")
 robust_option = click.option(
     "--robust", type=click.Choice(["none", "huber", "cauchy"]), default=None,
@@ -83,9 +145,9 @@ def robust_loss_value(robust: str | None) -> Loss | None:
     return "linear" if robust == "none" else cast("Loss", robust)
 
 
-_FINITE_POSITIVE = click.FloatRange(min=0.0, min_open=True, max=1e6)
-_PROBABILITY = click.FloatRange(min=0.0, max=0.5, min_open=True)
-_NON_NEGATIVE_FINITE = click.FloatRange(min=0.0, max=1e6)
+_FINITE_POSITIVE = finite(0.0, 1e6, lo_open=True)
+_PROBABILITY = finite(0.0, 0.5, lo_open=True)
+_NON_NEGATIVE_FINITE = finite(0.0, 1e6)
 
 
 def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:

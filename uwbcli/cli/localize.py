@@ -9,9 +9,11 @@ import click
 from uwbcli.algorithms import METHOD_NAMES
 from uwbcli.algorithms.base import Tuning
 from uwbcli.cli.common import (
+    HEIGHT,
     INTEGRITY_KEYS,
-    POSITIVE,
+    SIGMA,
     choose_format,
+    finite,
     format_option,
     gate_option,
     integrity_limits,
@@ -25,7 +27,6 @@ from uwbcli.cli.common import (
 )
 
 _D = Tuning()
-_NON_NEGATIVE = click.FloatRange(min=0.0)
 
 smooth_option = click.option(
     "--smooth", is_flag=True,
@@ -49,21 +50,21 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--algo", "method", required=True, type=click.Choice(METHOD_NAMES), help="Localization method.")
 @click.option("--calibration", "calibration_path", metavar="CAL.json",
               help="Calibration table: each channel's ranges are compensated with Eq. 5 first.")
-@click.option("--tag-height", type=float, default=None, metavar="M",
+@click.option("--tag-height", type=HEIGHT, default=None, metavar="M",
               help="Tag height (m) for 3D anchors; default: the site's tag_height.")
 @output_option()
 @format_option
-@click.option("--range-sigma", type=POSITIVE, default=_D.range_sigma_m, show_default=True, metavar="M",
+@click.option("--range-sigma", type=SIGMA, default=_D.range_sigma_m, show_default=True, metavar="M",
               help="1-sigma ranging noise (R = sigma^2 I).")
-@click.option("--accel-psd", type=POSITIVE, default=_D.accel_psd, show_default=True, metavar="Q",
+@click.option("--accel-psd", type=finite(0.0, 1e6, lo_open=True), default=_D.accel_psd, show_default=True, metavar="Q",
               help="Filters: white-acceleration PSD of the constant-velocity model (m^2/s^3).")
-@click.option("--bias-prior", type=float, default=None, metavar="M",
+@click.option("--bias-prior", type=finite(-1e3, 1e3), default=None, metavar="M",
               help="Bias filters: initial bias (default: ILS-C's at the first fix).")
-@click.option("--bias-sigma", type=POSITIVE, default=_D.bias_sigma_m, show_default=True, metavar="M",
+@click.option("--bias-sigma", type=SIGMA, default=_D.bias_sigma_m, show_default=True, metavar="M",
               help="Bias filters: 1-sigma of the initial bias.")
-@click.option("--bias-walk", type=_NON_NEGATIVE, default=_D.bias_walk, show_default=True, metavar="PSD",
+@click.option("--bias-walk", type=finite(0.0, 1e3), default=_D.bias_walk, show_default=True, metavar="PSD",
               help="Bias filters: bias random-walk PSD (m^2/s).")
-@click.option("--velocity-sigma", type=POSITIVE, default=_D.velocity_sigma_mps, show_default=True, metavar="M/S",
+@click.option("--velocity-sigma", type=SIGMA, default=_D.velocity_sigma_mps, show_default=True, metavar="M/S",
               help="Filters: 1-sigma of the initial velocity.")
 @smooth_option
 @gate_option

@@ -6,12 +6,13 @@ import json
 
 import click
 
-from uwbcli.cli.common import POSITIVE, log, site_option, warn
+from uwbcli.cli.common import HEIGHT, SIGMA, finite, integer, log, site_option, warn
+from uwbcli.model.numbers import parse_finite
 
 
 def _coords(text: str) -> tuple[float, ...]:
     try:
-        values = tuple(float(v) for v in text.split(","))
+        values = tuple(parse_finite(v, minimum=-1e6, maximum=1e6) for v in text.split(","))
     except ValueError:
         values = ()
     if len(values) not in (2, 3):
@@ -22,19 +23,20 @@ def _coords(text: str) -> tuple[float, ...]:
 @click.command("plan")
 @site_option()
 @click.option("-o", "--output", default=None, metavar="MAP.png", help="Write the heat map here (needs matplotlib).")
-@click.option("--room", nargs=2, type=POSITIVE, default=None, metavar="W H",
+@click.option("--room", nargs=2, type=finite(0.0, 1e4, lo_open=True), default=None, metavar="W H",
               help="The room, from (0, 0) to (W, H) metres [default: the anchors' bounding box].")
-@click.option("--cell", type=POSITIVE, default=0.25, show_default=True, metavar="M", help="Grid cell size.")
-@click.option("--range-sigma", type=POSITIVE, default=0.1, show_default=True, metavar="M",
+@click.option("--cell", type=finite(0.001, 1e3), default=0.25, show_default=True, metavar="M", help="Grid cell size.")
+@click.option("--range-sigma", type=SIGMA, default=0.1, show_default=True, metavar="M",
               help="Ranging noise 1-sigma of the bound (bench's default).")
 @click.option("--bias", type=click.Choice(["none", "common", "per_channel"]), default="none", show_default=True,
               help="Bias model: none (calibrated), one common bias (ILS-C, EKF-C), one per channel (EKF-EC).")
-@click.option("--bias-sigma", type=POSITIVE, default=0.5, show_default=True, metavar="M",
+@click.option("--bias-sigma", type=SIGMA, default=0.5, show_default=True, metavar="M",
               help="Prior 1-sigma of each channel's bias (--bias per_channel).")
-@click.option("--tag-height", type=float, default=None, metavar="Z", help="Tag height (3D site) [default: the site's].")
+@click.option("--tag-height", type=HEIGHT, default=None, metavar="Z",
+              help="Tag height (3D site) [default: the site's].")
 @click.option("--remove", "remove", multiple=True, metavar="ID", help="What if this anchor is removed (repeatable).")
 @click.option("--add", "add", multiple=True, metavar="X,Y[,Z]", help="What if an anchor is added here (repeatable).")
-@click.option("--suggest", type=click.IntRange(0, 16), default=0, show_default=True, metavar="N",
+@click.option("--suggest", type=integer(0, 16), default=0, show_default=True, metavar="N",
               help="Greedily suggest N more anchors (from --candidates, else every 0.5 m along the walls).")
 @click.option("--candidates", "candidates_path", default=None, metavar="FILE",
               help="Candidate anchor positions: a site JSON (its anchors) or an x,y CSV.")

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, get_args
 
 import click
 
-from uwbcli.cli.common import log, output_option
+from uwbcli.cli.common import MAX_SECONDS, finite, integer, log, output_option
 from uwbcli.errors import UwbError
 from uwbcli.record.inputs import FormatChoice
 
@@ -65,25 +65,37 @@ class StatusView:
             self.live = None
 
 
+def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--start`` / ``--date``: checked (finite, 1970 to 2199) before anything is opened: a usage error."""
+    from uwbcli.record.inputs import parse_date, parse_start
+
+    try:
+        (parse_start if param.name == "start" else parse_date)(value)
+    except UwbError as err:
+        raise click.BadParameter(err.message.split(": ", 1)[-1], ctx=ctx, param=param) from None
+    return value
+
+
 @click.command("record")
 @click.option("--port", metavar="PORT", help="Serial device or pyserial URL (loop://, socket://host:port, rfc2217://...).")
 @click.option("--input", "input_path", metavar="FILE", help="A capture instead of a port: serial text capture, "
               "DecaRangeRTLS log or DWM1001 lec output; - for stdin.")
 @click.option("--list-ports", is_flag=True, help="List serial ports (data on stdout), marking likely UWB boards.")
-@click.option("--baud", type=int, default=115200, show_default=True, help="Baud rate (8N1).")
+@click.option("--baud", type=integer(50, 20_000_000), default=115200, show_default=True, help="Baud rate (8N1).")
 @output_option(default="-", help_text="MCAP range log to write, or - for stdout (a pipe).")
 @click.option("--format", "fmt", type=click.Choice(get_args(FormatChoice)), default="auto",
               show_default=True, help="Line format (auto: detected from a capture's content; trek1000 for a port).")
 @click.option("--point", metavar="ID", help="Label every epoch with this surveyed reference point (calibration).")
 @click.option("--tag", metavar="T0", help="Keep only this tag's epochs.")
-@click.option("--duration", type=click.FloatRange(min=0), metavar="S",
+@click.option("--duration", type=finite(0.0, MAX_SECONDS), metavar="S",
               help="Stop after S seconds (host time live, epoch time in a capture).")
-@click.option("--count", type=click.IntRange(min=1), metavar="N", help="Stop after N epochs kept.")
-@click.option("--start", metavar="TIME", help="Capture time origin (Unix seconds or ISO 8601) for TREK1000 ticks "
+@click.option("--count", type=integer(1, 10**12), metavar="N", help="Stop after N epochs kept.")
+@click.option("--start", metavar="TIME", callback=_check_time_option,
+              help="Capture time origin (Unix seconds or ISO 8601, 1970 to 2199) for TREK1000 ticks "
               "and DWM1001 captures [default: 0].")
-@click.option("--date", "date_text", metavar="YYYY-MM-DD",
-              help="Date of a DecaRangeRTLS log whose file name has none [default: 1970-01-01].")
-@click.option("--period", type=click.FloatRange(min=0, min_open=True), default=0.1, show_default=True,
+@click.option("--date", "date_text", metavar="YYYY-MM-DD", callback=_check_time_option,
+              help="Date of a DecaRangeRTLS log whose file name has none (1970 to 2199) [default: 1970-01-01].")
+@click.option("--period", type=finite(0.001, 3600.0), default=0.1, show_default=True,
               help="Seconds between DWM1001 lec records in a capture (which has no time).")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
 def command(port: str | None, input_path: str | None, list_ports: bool, baud: int, output: str, fmt: FormatChoice,

@@ -7,7 +7,18 @@ from typing import TYPE_CHECKING, get_args
 
 import click
 
-from uwbcli.cli.common import log
+from uwbcli.cli.common import (
+    FRACTION,
+    HEIGHT,
+    MAX_RATE_HZ,
+    MAX_SECONDS,
+    SEED,
+    check_simulated_epochs,
+    finite,
+    integer,
+    log,
+)
+from uwbcli.model.numbers import parse_finite
 from uwbcli.simulate import SCENARIO_PRESETS, Layout, LogFormats, SimMode
 
 # options that a preset (--scenario other than paper) fixes itself: giving one with it is a usage error
@@ -27,13 +38,14 @@ def _fields(values: tuple[str, ...], name: str, spec: str, minimum: int, maximum
 
 
 def _num(text: str, name: str) -> float:
+    """A fault option's number: a finite decimal (``inf`` only where it means "to the end": the caller's
+    default), no underscores."""
+    from uwbcli.model.numbers import parse_finite
+
     try:
-        value = float(text)
-    except ValueError:
-        raise click.BadParameter(f"{text!r} is not a number", param_hint=name) from None
-    if math.isnan(value):
-        raise click.BadParameter(f"{text!r} is not a number", param_hint=name)
-    return value
+        return parse_finite(text, minimum=-MAX_SECONDS, maximum=MAX_SECONDS)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint=name) from None
 
 
 def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...], blocked: tuple[str, ...],
@@ -71,7 +83,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
     if text is None:
         return None
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
+        return [parse_finite(v, minimum=-1e6, maximum=1e6) for v in text.split(",") if v.strip()]
     except ValueError:
         raise click.BadParameter(f"expected comma-separated numbers, got {text!r}", param_hint=name) from None
 
@@ -84,43 +96,43 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--log-format", type=click.Choice(get_args(LogFormats)), default="both", show_default=True)
 @click.option("-o", "--output", default=None, metavar="LOG",
               help="Write only the range log here (- for stdout; format from --log-format, csv or mcap).")
-@click.option("--anchors", "anchor_count", type=click.IntRange(3, 64), default=3, show_default=True)
+@click.option("--anchors", "anchor_count", type=integer(3, 64), default=3, show_default=True)
 @click.option("--layout", type=click.Choice(get_args(Layout)), default="paper", show_default=True)
-@click.option("--room", nargs=2, type=float, default=(10.0, 8.0), show_default=True, metavar="W H",
+@click.option("--room", nargs=2, type=finite(0.1, 1e4), default=(10.0, 8.0), show_default=True, metavar="W H",
               help="Room size in metres (anchor layout and loop).")
-@click.option("--anchor-height", type=float, default=None, help="Give anchors z (m): a 3D site.")
-@click.option("--tag-height", type=float, default=None, help="Tag height (m) with 3D anchors (default 1.0).")
-@click.option("--tags", "tag_count", type=click.IntRange(1, 8), default=1, show_default=True)
-@click.option("--rate", type=click.FloatRange(min=0.1), default=10.0, show_default=True,
+@click.option("--anchor-height", type=HEIGHT, default=None, help="Give anchors z (m): a 3D site.")
+@click.option("--tag-height", type=HEIGHT, default=None, help="Tag height (m) with 3D anchors (default 1.0).")
+@click.option("--tags", "tag_count", type=integer(1, 8), default=1, show_default=True)
+@click.option("--rate", type=finite(0.1, MAX_RATE_HZ), default=10.0, show_default=True,
               help="Epochs per second per tag.")
-@click.option("--duration", type=click.FloatRange(min=0.1), default=60.0, show_default=True, help="Seconds (walk).")
-@click.option("--speed", type=click.FloatRange(min=0.0), default=1.0, show_default=True, help="Walking speed, m/s.")
+@click.option("--duration", type=finite(0.1, MAX_SECONDS), default=60.0, show_default=True, help="Seconds (walk).")
+@click.option("--speed", type=finite(0.0, 100.0), default=1.0, show_default=True, help="Walking speed, m/s.")
 @click.option("--noise", default=None, metavar="S[,S...]", help="Ranging noise std per anchor (m); default Table 1.")
 @click.option("--scale-factor-error", "sf_text", default=None, metavar="E[,E...]",
               help="Scale-factor error per anchor (tag T0); default Table 1 (0.00744,0.00829,0.05141).")
 @click.option("--bias", "bias_text", default=None, metavar="B[,B...]",
               help="Bias per anchor in metres (tag T0); default Table 1 (0.25933,0.39504,0.57882).")
 @click.option("--no-errors", is_flag=True, help="No scale-factor error or bias (noise only).")
-@click.option("--nlos-rate", type=click.FloatRange(0, 1, max_open=True), default=0.0, show_default=True,
+@click.option("--nlos-rate", type=FRACTION, default=0.0, show_default=True,
               help="Share of ranges with a positive NLOS excess.")
-@click.option("--nlos-mean", type=click.FloatRange(min=0), default=0.8, show_default=True, help="Mean NLOS excess (m).")
-@click.option("--dropout", type=click.FloatRange(0, 1, max_open=True), default=0.0, show_default=True,
+@click.option("--nlos-mean", type=finite(0.0, 1e3), default=0.8, show_default=True, help="Mean NLOS excess (m).")
+@click.option("--dropout", type=FRACTION, default=0.0, show_default=True,
               help="Share of single ranges missing.")
-@click.option("--epoch-loss", type=click.FloatRange(0, 1, max_open=True), default=0.0, show_default=True,
+@click.option("--epoch-loss", type=FRACTION, default=0.0, show_default=True,
               help="Share of whole reports lost.")
-@click.option("--jitter", type=click.FloatRange(min=0), default=0.002, show_default=True,
+@click.option("--jitter", type=finite(0.0, 10.0), default=0.002, show_default=True,
               help="Timestamp jitter std (s).")
-@click.option("--points", type=click.IntRange(2, 200), default=10, show_default=True,
+@click.option("--points", type=integer(2, 200), default=10, show_default=True,
               help="Reference points (calibration).")
-@click.option("--epochs-per-point", type=click.IntRange(1), default=70, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--anchor-ranges", "aa_noise", type=click.FloatRange(min=0), default=None, metavar="SIGMA",
+@click.option("--epochs-per-point", type=integer(1, 100_000), default=70, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--anchor-ranges", "aa_noise", type=finite(0.0, 1e3), default=None, metavar="SIGMA",
               help="Also write anchor_ranges.mcap: ma-style anchor-anchor reports (every pair) with noise SIGMA (m).")
-@click.option("--anchor-ranges-bias", "aa_bias", type=float, default=0.05, show_default=True, metavar="M",
+@click.option("--anchor-ranges-bias", "aa_bias", type=finite(-1e3, 1e3), default=0.05, show_default=True, metavar="M",
               help="Common bias of the anchor-anchor reports (m).")
-@click.option("--anchor-ranges-rate", "aa_rate", type=click.FloatRange(min=0.1), default=10.0, show_default=True,
+@click.option("--anchor-ranges-rate", "aa_rate", type=finite(0.1, MAX_RATE_HZ), default=10.0, show_default=True,
               metavar="HZ", help="Anchor-anchor reports per second (over --duration).")
-@click.option("--start", "start_s", type=float, default=None, metavar="T",
+@click.option("--start", "start_s", type=finite(0.0, 1e10), default=None, metavar="T",
               help="Time of the first epoch, Unix seconds [default: 1765584000, 2025-12-13 00:00 UTC]; e.g. to "
                    "put a calibration session before a walk.")
 @click.option("--scenario", "preset", type=click.Choice(list(SCENARIO_PRESETS)), default="paper", show_default=True,
@@ -135,14 +147,14 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--blocked", multiple=True, metavar="ANCHOR[:START:END]",
               help="ANCHOR blocked (NLOS) over the whole run or START..END s: each range gets a positive excess "
                    "(--blocked-excess, --blocked-shape).")
-@click.option("--blocked-excess", nargs=2, type=click.FloatRange(min=0), default=(1.0, 2.0), show_default=True,
+@click.option("--blocked-excess", nargs=2, type=finite(0.0, 1e3), default=(1.0, 2.0), show_default=True,
               metavar="LOW HIGH", help="Excess of a blocked anchor's ranges (m).")
 @click.option("--blocked-shape", type=click.Choice(["uniform", "exponential"]), default="uniform", show_default=True,
               help="uniform in LOW..HIGH, or LOW + an exponential of mean (HIGH - LOW) / 2.")
 @click.option("--gap", multiple=True, metavar="START:DURATION", help="No epoch from START for DURATION s.")
 @click.option("--time-jump", multiple=True, metavar="AT:BACK",
               help="From AT s on, every epoch's t is BACK s earlier (a spliced log: t jumps back).")
-@click.option("--static", "static_xy", nargs=2, type=float, default=None, metavar="X Y",
+@click.option("--static", "static_xy", nargs=2, type=HEIGHT, default=None, metavar="X Y",
               help="The tag stands still at X Y for the whole walk (a static session).")
 @click.pass_context
 def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogFormats, output: str | None,
@@ -178,6 +190,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
     aa = (aa_noise, aa_bias, aa_rate) if aa_noise is not None else None  # anchor-anchor reports beside the walk
     if start_s is not None and not math.isfinite(start_s):
         raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
+    check_simulated_epochs(duration, rate, tag_count)
     faults = faults_from_options(near_zero, spike_burst, blocked, blocked_excess, blocked_shape, gap, time_jump)
     if static_xy is not None:
         faults["static_xy"] = (float(static_xy[0]), float(static_xy[1]))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from uwbcli.cli.common import POSITIVE, log, output_option, warn
+from uwbcli.cli.common import HEIGHT, SIGMA, finite, log, output_option, warn
 
 
 @click.command("survey")
@@ -13,18 +13,18 @@ from uwbcli.cli.common import POSITIVE, log, output_option, warn
 @click.option("--fix", "fixes", multiple=True, metavar="ID=X,Y[,Z]",
               help="Hold an anchor at known coordinates (repeatable); >= 3 fixed anchors align the frame to them.")
 @click.option("--height", "heights", multiple=True, metavar="ID=Z", help="An anchor's height in metres (repeatable).")
-@click.option("--anchor-height", type=float, default=None, metavar="Z",
+@click.option("--anchor-height", type=HEIGHT, default=None, metavar="Z",
               help="Height of every anchor not given otherwise (m): a 3D site.")
-@click.option("--tag-height", type=float, default=None, metavar="Z", help="The tag's height in the walks (3D site).")
+@click.option("--tag-height", type=HEIGHT, default=None, metavar="Z", help="The tag's height in the walks (3D site).")
 @click.option("--site", "site_path", default=None, metavar="SITE.json",
               help="Reference points (and tag height) for reference-point sessions among the logs.")
-@click.option("--pair-sigma", type=POSITIVE, default=0.1, show_default=True, metavar="M",
+@click.option("--pair-sigma", type=SIGMA, default=0.1, show_default=True, metavar="M",
               help="Anchor-anchor noise 1-sigma where a pair has too few ranges to measure it.")
-@click.option("--pair-bias", type=float, default=None, metavar="M",
+@click.option("--pair-bias", type=finite(-1e3, 1e3), default=None, metavar="M",
               help="Bias of the anchor-anchor ranges [default: estimated when the pairs allow, else 0].")
-@click.option("--range-sigma", type=POSITIVE, default=0.1, show_default=True, metavar="M",
+@click.option("--range-sigma", type=SIGMA, default=0.1, show_default=True, metavar="M",
               help="Tag-anchor ranging noise 1-sigma (the walk's range rows).")
-@click.option("--scale-prior", type=POSITIVE, default=0.05, show_default=True, metavar="S",
+@click.option("--scale-prior", type=finite(0.0, 1.0, lo_open=True), default=0.05, show_default=True, metavar="S",
               help="1-sigma prior of each channel's scale-factor error (walks).")
 @click.option("--no-walk", is_flag=True, help="Use the anchor-anchor ranges only (ignore the logs' tag ranges).")
 def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights: tuple[str, ...],

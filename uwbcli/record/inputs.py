@@ -54,21 +54,30 @@ def list_serial_ports() -> list[PortInfo]:
     return rows
 
 
+MAX_YEAR = 2199  # a time origin: MCAP log times are nanoseconds in 64 bits (to 2554), with room for ticks
+MAX_START_S = 7.25e9  # about 2199-09
+
+
 def parse_start(text: str | None) -> float:
     """``--start``: Unix seconds or an ISO 8601 time (UTC when it names no zone); 0 when not given."""
     if text is None:
         return 0.0
+    from uwbcli.model.numbers import parse_finite
+
     try:
-        return float(text)
+        value = parse_finite(text)
     except ValueError:
-        pass
-    try:
-        when = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
-    except ValueError:
-        raise UwbError(f"--start {text!r}: expected Unix seconds or an ISO 8601 time") from None
-    if when.tzinfo is None:
-        when = when.replace(tzinfo=dt.timezone.utc)
-    return when.timestamp()
+        try:
+            when = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
+        except ValueError:
+            raise UwbError(f"--start {text[:40]!r}: expected Unix seconds or an ISO 8601 time") from None
+        if when.tzinfo is None:
+            when = when.replace(tzinfo=dt.timezone.utc)
+        value = when.timestamp()
+    if not 0.0 <= value <= MAX_START_S:
+        raise UwbError(f"--start {text[:40]!r}: out of range (0 to {MAX_START_S:.0f} Unix seconds, "
+                       f"1970 to {MAX_YEAR})")
+    return value
 
 
 def parse_date(text: str | None) -> dt.date | None:
@@ -76,9 +85,12 @@ def parse_date(text: str | None) -> dt.date | None:
     if text is None:
         return None
     try:
-        return dt.date.fromisoformat(text)
+        date = dt.date.fromisoformat(text)
     except ValueError:
-        raise UwbError(f"--date {text!r}: expected YYYY-MM-DD") from None
+        raise UwbError(f"--date {text[:40]!r}: expected YYYY-MM-DD") from None
+    if not 1970 <= date.year <= MAX_YEAR:
+        raise UwbError(f"--date {text!r}: out of range (1970 to {MAX_YEAR})")
+    return date
 
 
 def detect_capture_format(source: StreamSource, explicit: FormatChoice) -> DeviceFormat:

@@ -10,6 +10,7 @@ from uwbcli.errors import UwbError
 from uwbcli.io.anchor_ranges import AnchorRangeLog, read_anchor_ranges
 from uwbcli.io.rangelog import load_range_table
 from uwbcli.model import RangeTable
+from uwbcli.model.numbers import parse_finite
 
 
 def parse_assignment(text: str, option: str, dims: tuple[int, ...]) -> tuple[str, tuple[float, ...]]:
@@ -17,7 +18,7 @@ def parse_assignment(text: str, option: str, dims: tuple[int, ...]) -> tuple[str
     name, sep, values = text.partition("=")
     name = name.strip()
     try:
-        nums = tuple(float(v) for v in values.split(","))
+        nums = tuple(parse_finite(v, minimum=-1e6, maximum=1e6) for v in values.split(","))
     except ValueError:
         nums = ()
     if not sep or not name or len(nums) not in dims:

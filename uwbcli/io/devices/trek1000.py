@@ -65,9 +65,10 @@ SEQ_MODULO = 256
 NRANGES_MODULO = 1 << 16
 TICK_MODULO = 1 << 32
 TICK_SLACK_MS = 1000  # a tick going back by less than this is jitter between report types, not a reset
-# A tick more than this ahead of the previous report's (of the same type) is implausible (a corrupt digit:
-# the top digit alone moves it by days) until the next report confirms it (a real gap, e.g. host-side).
-TICK_JUMP_MS = 60_000
+# A tick more than this ahead of the previous report's (of the same type) is implausible until the next report
+# confirms it (a real gap: reports lost for over an hour with the board running). A corrupt top hex digit moves
+# the tick by 74.6 h or more, the next one by 4.7 h or more: both caught; a real gap under an hour is taken.
+TICK_JUMP_MS = 3_600_000
 
 # Non-report lines the firmware is known to print: (reason, pattern, level, meaning)
 KNOWN_LINES: tuple[tuple[str, re.Pattern[str], int, str], ...] = (

@@ -1,0 +1,73 @@
+"""Issue 14 items 5 and 11: every numeric option is a finite decimal within a documented range; anything else
+is one usage line and exit 2 (never a traceback, a MemoryError or a silently accepted NaN)."""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import click
+import pytest
+
+from tests.conftest import SAMPLES
+from uwbcli.cli.common import FiniteFloat, FiniteInt
+from uwbcli.cli.main import SUBCOMMANDS
+
+WALK, SITE = SAMPLES / "sim" / "walk.csv", SAMPLES / "sim" / "site.json"
+
+
+def numeric_options():
+    for name, (module, _) in SUBCOMMANDS.items():
+        command = importlib.import_module(f"uwbcli.cli.{module}").command
+        for param in command.params:
+            if isinstance(param.type, (click.types.FloatParamType, click.types.IntParamType)):
+                yield name, param
+
+
+def test_every_numeric_option_is_finite_and_bounded():
+    found = list(numeric_options())
+    assert len(found) > 40
+    for name, param in found:
+        where = f"uwb {name} {param.opts[0]}"
+        assert isinstance(param.type, (FiniteFloat, FiniteInt)), where
+        lo, hi = param.type.min, param.type.max
+        assert lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi), where
+        assert "<" in param.type._describe_range(), where  # the range click prints in --help
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e200", "1_000", "0x10", "1" * 80])
+def test_bad_values_of_every_numeric_option_are_usage_errors(value):
+    for name, param in numeric_options():
+        ctx = click.Context(click.Command(name))
+        with pytest.raises(click.BadParameter):
+            param.type.convert(value, param, ctx)
+
+
+@pytest.mark.parametrize("args", [
+    ["localize", WALK, "--site", SITE, "--algo", "ekf-c", "--velocity-sigma", "1e200"],
+    ["localize", WALK, "--site", SITE, "--algo", "ekf-c", "--gate", "nan"],
+    ["localize", WALK, "--site", SITE, "--algo", "ils", "--range-sigma", "1_000"],
+    ["bench", "--simulate", "--duration", "1e12"],
+    ["bench", "--simulate", "--duration", "nan"],
+    ["bench", "--simulate", "--duration", "1000000", "--rate", "100"],  # 1e8 epochs: refused, not a MemoryError
+    ["bench", "--simulate", "--fail-above", "rmse_m=nan"],
+    ["bench", "--simulate", "--fail-above", "rmse_m=1_0"],
+    ["simulate", "--out-dir", "OUT", "--duration", "inf"],
+    ["simulate", "--out-dir", "OUT", "--seed", "1_0"],
+    ["simulate", "--out-dir", "OUT", "--gap", "nan:3"],
+    ["record", "--input", "CAP", "-o", "OUT/x.mcap", "--start", "nan"],
+    ["record", "--input", "CAP", "-o", "OUT/x.mcap", "--start", "inf"],
+    ["record", "--input", "CAP", "-o", "OUT/x.mcap", "--start", "1e19"],
+    ["record", "--input", "CAP", "-o", "OUT/x.mcap", "--date", "2600-01-01"],
+    ["record", "--input", "CAP", "-o", "OUT/x.mcap", "--period", "inf"],
+    ["plan", "--site", SITE, "--cell", "nan"],
+])
+def test_bad_options_exit_2_with_one_line(uwb, tmp_path, args):
+    cap = tmp_path / "cap.txt"
+    cap.write_bytes(b"mc 0f 00000001 00000002 00000003 00000004 0001 01 00001000 t0:0\r\n")
+    args = [str(a).replace("OUT", str(tmp_path)).replace("CAP", str(cap)) for a in args]
+    r = uwb(*args)
+    err = r.stderr.decode()
+    assert r.returncode == 2, err
+    assert "Traceback" not in err and "Error: Invalid value" in err, err
+    assert not (tmp_path / "x.mcap").exists()
