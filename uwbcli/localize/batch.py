@@ -13,7 +13,7 @@ import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class
-from uwbcli.localize.ranges import PreparedRanges, prepare_ranges
+from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, prepare_ranges
 from uwbcli.model import CalibrationTable, RangeTable, Site, Track
 
 RunFn = Callable[[Estimator, np.ndarray, np.ndarray], dict[str, Any]]
@@ -63,27 +63,49 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     check_smooth(method, smooth)
     estimators: list[Estimator] = []
     tags: list[str] = []
+    ranges = prepared.ranges_for(cls.slant_ranges)
+    ids, xy, dz = prepared.anchor_ids, prepared.anchors_xy, prepared.anchor_dz
+    chosen = subset_anchors(prepared, cls, tuning)  # cost follows the anchors that ranged (.ranges)
+    if chosen is not None:
+        cols = [prepared.anchor_ids.index(a) for a in chosen[0]]
+        ids, xy, ranges = chosen[0], xy[cols], ranges[:, cols]
+        dz = dz[cols] if dz is not None else None
 
     def estimator(tag: str) -> Estimator:
         tags.append(tag)
-        estimators.append(cls(prepared.anchors_xy, tuning, prepared.anchor_ids, anchor_dz=prepared.anchor_dz))
+        estimators.append(cls(xy, tuning, ids, anchor_dz=dz))
         estimators[-1].tag_height = prepared.tag_height or 0.0
         return estimators[-1]
 
     n = len(prepared.t)
-    ranges = prepared.ranges_for(cls.slant_ranges)
     out = run_per_tag(prepared.t, prepared.tags, ranges, estimator, _smooth_run if smooth else _run) \
         if n else {}
     columns = estimator_columns(estimators[0] if estimators else estimator(""))
+    source = {c: c for c in columns}
+    if chosen is not None:
+        columns, source = expand_columns(columns, ids, prepared.anchor_ids, chosen[1])
     data: dict[str, Any] = {}
     for c in columns[2:]:  # the track's column order; a column the method left out is blank
         default: Any = [""] * n if c == "status" else np.full(n, np.nan)
-        data[c] = out.get(c, default)
+        data[c] = out.get(source[c], default)
     data["t"] = prepared.t
     data["tag"] = list(prepared.tags)
     several = len(tags) > 1
     notes = [f"tag {tag}: {note}" if several else note for tag, est in zip(tags, estimators) for note in est.notes]
     return Track(columns, data, prepared.missing_channels, notes)
+
+
+def subset_anchors(prepared: PreparedRanges, cls: type[Estimator], tuning: Tuning | None
+                   ) -> tuple[list[str], str] | None:
+    """The anchors a whole log's estimators are built over (:func:`~uwbcli.localize.ranges.estimator_anchors`):
+    those with a range in ``prepared``, the site box's, one stand-in; None: the whole site. Batch methods
+    (selfcal) and full 3D solving (``solve_z``: coplanarity is judged on the site) always take the whole site."""
+    if cls.family == "batch" or (tuning is not None and tuning.solve_z):
+        return None
+    ranged = np.isfinite(prepared.ranges).any(axis=0) if len(prepared.t) else np.zeros(len(prepared.anchor_ids),
+                                                                                          dtype=bool)
+    return estimator_anchors(prepared.anchor_ids, prepared.anchors_xy,
+                             [a for a, r in zip(prepared.anchor_ids, ranged.tolist()) if r])
 
 
 def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | None = None,

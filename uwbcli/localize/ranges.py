@@ -5,10 +5,18 @@ calibration table (Eq. 5) if one is given, then, when the anchors have z, reduce
 A range to an anchor the site does not have is an error (:class:`UwbError` naming it): a log and a site that
 disagree are almost always the wrong site file. Channels the calibration table lacks pass through
 uncompensated and are listed in ``missing_channels``.
+
+Cost follows the anchors that ranged, not the site's (:func:`estimator_anchors`): on a site of more than
+:data:`SMALL_SITE` anchors the estimators are built over the anchors with a range in the log, plus the ones
+that set the site's bounding box (the integrity box stays the site's), plus one unused anchor whose outputs
+(an ``ekf-ec`` bias at its prior) stand in for every other unused anchor's columns (:func:`expand_columns`).
+An anchor without any range changes no row (its states are never updated), so the rows are those of the
+whole site, for any superset of the ranged anchors: the whole-file, chunked and live paths agree.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,14 +28,15 @@ class RangePreparer:
     """Site-ordered range arrays from epochs or tables: calibration (Eq. 5), then the horizontal reduction."""
 
     def __init__(self, site: Site, calibration: CalibrationTable | None = None,
-                 tag_height: float | None = None) -> None:
+                 tag_height: float | None = None, anchors: Sequence[str] | None = None) -> None:
         self.site = site
-        self.anchor_ids = site.anchor_ids
-        self.anchors_xy = site.anchor_xy()
+        self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
+        self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
         self.applier = CalibrationApplier(calibration, self.anchor_ids) if calibration is not None else None
         self.tag_height = site.resolve_tag_height(tag_height)
-        self.anchor_z: np.ndarray | None = site.anchor_array()[:, 2] if self.tag_height is not None else None
+        self.anchor_z: np.ndarray | None = (site.anchor_array(self.anchor_ids)[:, 2] if self.tag_height is not None
+                                            else None)
         # each anchor's height above the tag (0 on a 2D site): what a slant-range method models
         self.anchor_dz = (self.anchor_z - self.tag_height if self.anchor_z is not None and self.tag_height is not None
                           else np.zeros(len(self.anchor_ids)))
@@ -42,6 +51,8 @@ class RangePreparer:
         else None."""
         j = self._column.get(anchor)
         if j is None and ranged:
+            if anchor in self.site.anchors:  # a subset was chosen without this anchor: a bug, said plainly
+                raise RuntimeError(f"anchor {anchor!r} ranged but is not among the estimators' anchors")
             raise self.site.unknown_anchor(anchor)
         return j
 
@@ -77,6 +88,55 @@ class RangePreparer:
             rows = tags == tag
             r[rows] = self._finish(tag, r[rows], slant)
         return r
+
+
+SMALL_SITE = 16  # anchors: up to this many, estimators always take the whole site
+
+
+def estimator_anchors(ids: Sequence[str], xy: np.ndarray, ranged: Iterable[str]
+                      ) -> tuple[list[str], str] | None:
+    """The anchors (of ``ids``, in order; ``xy`` their coordinates) estimators need when only ``ranged`` have
+    ranges, and the unused anchor that stands in for the others' columns; None when the whole site is to be
+    used (a small site, or little to leave out). See the module docstring."""
+    ids = list(ids)
+    if len(ids) <= SMALL_SITE:
+        return None
+    keep = set(ranged) & set(ids)
+    for col in (0, 1):  # the anchors that set the site's box (integrity.site_box), a ranged one if it can
+        for target in (xy[:, col].min(), xy[:, col].max()):
+            at = [ids[j] for j in np.flatnonzero(xy[:, col] == target)]
+            if not keep.intersection(at):
+                keep.add(at[0])
+    unused = [a for a in ids if a not in keep]
+    if len(unused) <= 1:
+        return None
+    keep.add(unused[0])
+    return [a for a in ids if a in keep], unused[0]
+
+
+def expand_columns(columns: Sequence[str], subset: Sequence[str], full: Sequence[str], stand_in: str | None
+                   ) -> tuple[list[str], dict[str, str]]:
+    """The columns of a track over ``full`` anchors from those of an estimator over ``subset``: each run of
+    per-anchor columns (``bias_<a>`` for every subset anchor, in order) becomes one per ``full`` anchor; also
+    the source column of each (an unused anchor's is ``stand_in``'s)."""
+    out: list[str] = []
+    source: dict[str, str] = {}
+    i, k = 0, len(subset)
+    while i < len(columns):
+        c = columns[i]
+        if k and stand_in is not None and c.endswith("_" + subset[0]):
+            prefix = c[: len(c) - len(subset[0])]
+            if list(columns[i:i + k]) == [prefix + a for a in subset]:
+                members = set(subset)
+                for a in full:
+                    out.append(prefix + a)
+                    source[prefix + a] = prefix + (a if a in members else stand_in)
+                i += k
+                continue
+        out.append(c)
+        source[c] = c
+        i += 1
+    return out, source
 
 
 @dataclass

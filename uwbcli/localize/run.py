@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from itertools import islice
+from itertools import chain, islice
 from typing import Any, Literal
 
 import numpy as np
@@ -29,8 +29,8 @@ import numpy as np
 from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.io.timecheck import TimeCheck
 from uwbcli.localize.batch import localize_table, run_per_tag
-from uwbcli.localize.methods import check_smooth, method_class, track_columns
-from uwbcli.localize.ranges import RangePreparer
+from uwbcli.localize.methods import check_smooth, estimator_columns, method_class, track_columns
+from uwbcli.localize.ranges import SMALL_SITE, RangePreparer, estimator_anchors, expand_columns
 from uwbcli.model import CalibrationTable, Epoch, RangeTable, Site, Track
 
 Mode = Literal["chunked", "live", "offline"]
@@ -42,14 +42,24 @@ class Localizer:
 
     def __init__(self, site: Site, method: str, tuning: Tuning | None = None,
                  calibration: CalibrationTable | None = None, tag_height: float | None = None,
-                 history: bool = True) -> None:
+                 history: bool = True, anchors: tuple[list[str], str] | None = None) -> None:
         self.method = method
         self.history = history  # False: filters keep no per-epoch history (memory stays flat on long logs)
         self.cls = method_class(method)
         self.tuning = tuning or Tuning()
-        self.prepare = RangePreparer(site, calibration, tag_height)
+        # ``anchors``: (the estimators' anchors, the stand-in of the unused ones), from estimator_anchors
+        self.prepare = RangePreparer(site, calibration, tag_height, anchors[0] if anchors is not None else None)
         self.estimators: dict[str, Estimator] = {}
-        self.columns = track_columns(method, site, self.tuning)
+        probe_anchors = anchors or estimator_anchors(site.anchor_ids, site.anchor_xy(), ())
+        if probe_anchors is None:
+            self.columns = track_columns(method, site, self.tuning)
+        else:  # the columns from a small estimator (one over 10,000 anchors takes seconds and a GB to build)
+            probe = self.cls(site.anchor_xy(probe_anchors[0]), self.tuning, probe_anchors[0])
+            self.columns, _ = expand_columns(estimator_columns(probe), probe_anchors[0], site.anchor_ids,
+                                             probe_anchors[1])
+        self.source = {c: c for c in self.columns}
+        if anchors is not None:
+            _, self.source = expand_columns(estimator_columns(probe), anchors[0], site.anchor_ids, anchors[1])
         self.count = 0
         self.fixes = 0
         self.statuses: dict[str, int] = {}
@@ -69,7 +79,7 @@ class Localizer:
         ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
         out = self.estimator(epoch.tag).step(epoch.t, ranges)
         self._counted([out["x"]], [out["status"]])
-        return {"t": epoch.t, "tag": epoch.tag, **out}
+        return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
 
     def _counted(self, x: list[float], status: list[str]) -> None:
         self.count += len(x)
@@ -102,7 +112,7 @@ def localize_chunks(epochs: Iterable[Epoch], loc: Localizer, chunk: int = CHUNK)
             return
         table = RangeTable.from_epochs(block)
         out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
-        data = [out[c] if c == "status" else out[c].tolist() for c in columns]
+        data = [out[c] if c == "status" else out[loc.source[c]].tolist() for c in columns]
         loc._counted(data[0], out["status"])
         for values in zip(table.t.tolist(), table.tags, *data):
             yield dict(zip(keys, values))
@@ -250,7 +260,42 @@ class LocalizeRun:
                                          self._tag_height, smooth=self._summary.smooth)
             yield from self._track.rows()
             return
+        epochs = iter(epochs)
+        first = next(epochs, None)  # the CSV header is read: its anchor columns are known
+        if first is None:
+            return
+        chosen = self._stream_anchors(log_path)
+        if chosen is not None:  # cost follows the anchors that ranged (the rows are the same: ranges.py)
+            loc = self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
+                                        history=False, anchors=chosen)
+        epochs = chain([first], epochs)
         yield from (localize_as_available(epochs, loc) if self.mode == "live" else localize_chunks(epochs, loc))
+
+    def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:
+        """The anchors the chunked and live paths build estimators over: the CSV header's anchor columns
+        (known before the first row), or, for an MCAP file, the anchors with a range in a first pass over it;
+        an MCAP on stdin (or a first pass that fails) takes the whole site. None: the whole site."""
+        site = self._site
+        cls = self._loc.cls
+        if len(site.anchors) <= SMALL_SITE or cls.family == "batch" or (self._tuning is not None
+                                                                         and self._tuning.solve_z):
+            return None
+        info = self._info
+        if info is not None and info.format == "csv":
+            ranged: set[str] = set(info.anchors)
+        elif log_path != "-":
+            from uwbcli.errors import UwbError
+            from uwbcli.io.rangelog import read_range_log
+
+            ranged = set()
+            try:
+                for epoch in read_range_log(log_path):
+                    ranged.update(epoch.ranges)
+            except UwbError:
+                return None
+        else:
+            return None
+        return estimator_anchors(site.anchor_ids, site.anchor_xy(), ranged)
 
     @property
     def summary(self) -> LocalizeSummary:
