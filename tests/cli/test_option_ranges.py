@@ -71,3 +71,25 @@ def test_bad_options_exit_2_with_one_line(uwb, tmp_path, args):
     assert r.returncode == 2, err
     assert "Traceback" not in err and "Error: Invalid value" in err, err
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_collinear_site_warns_and_no_numpy_warning_reaches_stderr(uwb, tmp_path):
+    site = tmp_path / "line.json"
+    site.write_text('{"anchors": {"A0": [0, 0], "A1": [5, 0], "A2": [10, 0]}}')
+    r = uwb("localize", WALK, "--site", site, "--algo", "ils", "-o", tmp_path / "t.csv")
+    err = r.stderr.decode()
+    assert r.returncode == 0 and "uwb: warning: anchors A0, A1, A2 are collinear" in err, err
+    log = tmp_path / "w.csv"
+    log.write_text("t,tag,A0,A1,A2\n1,T0,0,0,0\n3,T0,1,,\n4,T0,5,5,5\n5,T0,1e5,1,1\n")
+    for method in ("ils", "ds", "ekf-c"):
+        r = uwb("localize", log, "--site", SITE, "--algo", method, "-o", tmp_path / "t.csv")
+        assert "RuntimeWarning" not in r.stderr.decode() and "Traceback" not in r.stderr.decode()
+
+
+@pytest.mark.parametrize("option", ["--tag", "--point"])
+def test_record_id_options_are_checked(uwb, tmp_path, option):
+    cap = tmp_path / "cap.txt"
+    cap.write_bytes(b"mc 0f 00000001 00000002 00000003 00000004 0001 01 00001000 t0:0\r\n")
+    r = uwb("record", "--input", cap, option, "../../x", "-o", tmp_path / "x.mcap")
+    assert r.returncode == 2 and "is not valid" in r.stderr.decode()
+    assert not (tmp_path / "x.mcap").exists()

@@ -121,3 +121,21 @@ def test_calibration_ids_and_numbers(tmp_path):
                     '"scale_factor_error": 0.0, "bias_m": 1e300, "samples": 1' + "0" * 30 + '}]}')
     with pytest.raises(UwbError):
         parse_calibration(read_json(str(path))[0], "cal.json")
+
+
+def test_ranges_and_times_beyond_any_uwb_log_are_rejected():
+    with pytest.raises(UwbError, match="out of range"):
+        csv_epochs("t,tag,A0\n1.0,T0,1e300\n")
+    with pytest.raises(UwbError, match="out of range"):
+        csv_epochs("t,tag,A0\n2e10,T0,1.0\n")
+
+
+def test_collinear_and_coincident_anchors_are_warned_by_name():
+    from uwbcli.io.site import geometry_warnings
+    from uwbcli.model import Site
+
+    line = geometry_warnings(Site(anchors={"A0": (0.0, 0.0), "A1": (5.0, 0.01), "A2": (10.0, 0.0)}))
+    assert len(line) == 1 and "A0, A1, A2 are collinear" in line[0]
+    same = geometry_warnings(Site(anchors={"A0": (0.0, 0.0), "A1": (0.0, 0.0), "A2": (4.0, 7.0)}))
+    assert any("A0, A1 are at the same place" in w for w in same)
+    assert geometry_warnings(Site(anchors={"A0": (0.0, 0.0), "A1": (9.0, 0.0), "A2": (4.0, 7.0)})) == []

@@ -65,6 +65,16 @@ class StatusView:
             self.live = None
 
 
+def _check_id_option(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--tag`` / ``--point``: an id of the documented character set (docs/formats.md), or a usage error."""
+    from uwbcli.model import id_problem
+
+    problem = id_problem(value, str(param.name)) if value is not None else None
+    if problem:
+        raise click.BadParameter(problem, ctx=ctx, param=param)
+    return value
+
+
 def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     """``--start`` / ``--date``: checked (finite, 1970 to 2199) before anything is opened: a usage error."""
     from uwbcli.record.inputs import parse_date, parse_start
@@ -85,8 +95,9 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
 @output_option(default="-", help_text="MCAP range log to write, or - for stdout (a pipe).")
 @click.option("--format", "fmt", type=click.Choice(get_args(FormatChoice)), default="auto",
               show_default=True, help="Line format (auto: detected from a capture's content; trek1000 for a port).")
-@click.option("--point", metavar="ID", help="Label every epoch with this surveyed reference point (calibration).")
-@click.option("--tag", metavar="T0", help="Keep only this tag's epochs.")
+@click.option("--point", metavar="ID", callback=_check_id_option,
+              help="Label every epoch with this surveyed reference point (calibration).")
+@click.option("--tag", metavar="T0", callback=_check_id_option, help="Keep only this tag's epochs.")
 @click.option("--duration", type=finite(0.0, MAX_SECONDS), metavar="S",
               help="Stop after S seconds (host time live, epoch time in a capture).")
 @click.option("--count", type=integer(1, 10**12), metavar="N", help="Stop after N epochs kept.")

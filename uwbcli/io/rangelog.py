@@ -25,6 +25,8 @@ from uwbcli.model.ids import id_problem
 from uwbcli.model.numbers import parse_finite
 
 RESERVED_COLUMNS = RESERVED_ANCHOR_IDS
+MAX_RANGE_M = 1e6  # a range above this is no UWB range (and its square would be near overflow)
+MAX_TIME_S = 1e10  # |t| in seconds: Unix time to the year 2286 (MCAP log times are 64-bit nanoseconds)
 
 # The two range-log formats (either is accepted wherever a range log is read)
 RangeLogFormat = Literal["csv", "mcap"]
@@ -105,6 +107,9 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
         if len(row) != width:
             raise UwbError(f"has {len(row)} fields, the header has {width}", source=source, line=line)
         t = parse_number(row[0], source, line, "t")
+        if abs(t) > MAX_TIME_S:
+            raise UwbError(f"time {row[0].strip()} is out of range (|t| <= {MAX_TIME_S:g} s)", source=source,
+                           line=line, field="t")
         tag = row[1].strip()
         if not tag:
             raise UwbError("empty tag", source=source, line=line, field="tag")
@@ -116,6 +121,9 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
                 value = parse_number(cell, source, line, anchor)
                 if value < 0:
                     raise UwbError(f"range {cell} is negative", source=source, line=line, field=anchor)
+                if value > MAX_RANGE_M:
+                    raise UwbError(f"range {cell} is out of range (at most {MAX_RANGE_M:g} m)", source=source,
+                                   line=line, field=anchor)
                 ranges[anchor] = value
         point = row[2].strip() or None if has_point else None
         if point is not None:

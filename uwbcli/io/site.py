@@ -96,6 +96,42 @@ def parse_site(doc: Any, source: str) -> Site:
     return Site(anchors=anchors, reference_points=points, tag_height=tag_height, extra=extra)
 
 
+COINCIDENT_M = 0.01  # anchors closer than this are at the same place
+COLLINEAR_M = 0.05  # anchors within this of one line (2D) span no area
+
+
+def _named(ids: list[str], most: int = 6) -> str:
+    return ", ".join(ids[:most]) + (f" and {len(ids) - most} more" if len(ids) > most else "")
+
+
+def geometry_warnings(site: Site) -> list[str]:
+    """One line per geometry problem that leaves positions undetermined (the CLI warns; nothing raises):
+    anchors at the same place (within :data:`COINCIDENT_M`), all anchors on one line in the plane (within
+    :data:`COLLINEAR_M`). Linear in the anchor count."""
+    import numpy as np
+
+    ids = site.anchor_ids
+    xyz = site.anchor_array()
+    out: list[str] = []
+    cells: dict[tuple[int, ...], list[str]] = {}
+    for a, p in zip(ids, xyz):
+        cells.setdefault(tuple(np.floor(p / COINCIDENT_M).astype(int).tolist()), []).append(a)
+    same = [group for group in cells.values() if len(group) > 1]
+    for group in same[:3]:
+        out.append(f"anchors {_named(group)} are at the same place (within {COINCIDENT_M} m): they add no geometry")
+    distinct = len(cells)
+    xy = xyz[:, :2] - xyz[:, :2].mean(axis=0)
+    with np.errstate(all="ignore"):
+        spread = np.linalg.svd(xy, compute_uv=False) / np.sqrt(max(len(ids), 1)) if len(ids) else np.zeros(2)
+    across = float(spread[-1]) if len(spread) > 1 else 0.0
+    if distinct < 3:
+        out.append(f"the site's anchors stand at {distinct} distinct place(s): a 2D position needs 3 not on one line")
+    elif across < COLLINEAR_M:
+        out.append(f"anchors {_named(ids)} are collinear (within {across:.3f} m of one line): positions across "
+                   "the line are undetermined (expect no fixes, or mirror-image ones)")
+    return out
+
+
 def read_site(path: str) -> Site:
     """Read and validate a site file (a path or ``-``)."""
     doc, source = read_json(path)

@@ -237,6 +237,9 @@ class LocalizeRun:
         self._info: Any = None
         self._time = TimeCheck()
         self._summary = LocalizeSummary(method, smooth, self.mode)
+        from uwbcli.io.site import geometry_warnings
+
+        self._site_notes = geometry_warnings(site)  # collinear or coincident anchors: warned with the summary
 
     @property
     def columns(self) -> list[str]:
@@ -315,6 +318,7 @@ class LocalizeRun:
             s.missing_channels = self._loc.missing_channels
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
+        s.notes = self._site_notes + [n for n in s.notes if n not in self._site_notes]
         s.time_warnings = self._time.warnings()
         return s
 
