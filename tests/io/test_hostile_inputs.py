@@ -139,3 +139,24 @@ def test_collinear_and_coincident_anchors_are_warned_by_name():
     same = geometry_warnings(Site(anchors={"A0": (0.0, 0.0), "A1": (0.0, 0.0), "A2": (4.0, 7.0)}))
     assert any("A0, A1 are at the same place" in w for w in same)
     assert geometry_warnings(Site(anchors={"A0": (0.0, 0.0), "A1": (9.0, 0.0), "A2": (4.0, 7.0)})) == []
+
+
+@given(st.lists(st.sampled_from(list('t,ag\nA01_."e+-x\x00 \r') + ["nan", "1e400", "T0", "raw"]),
+                max_size=80).map("".join))
+@settings(max_examples=400, deadline=None)
+def test_csv_reader_raises_only_one_line_errors(text):
+    try:
+        csv_epochs("t,tag,A0,A1\n" + text)
+    except UwbError as err:
+        one_line(err)
+
+
+@given(st.text(max_size=120))
+@settings(max_examples=300, deadline=None)
+def test_json_reader_raises_only_one_line_errors(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("j") / "site.json"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    try:
+        read_site(str(path))
+    except UwbError as err:
+        one_line(err)
