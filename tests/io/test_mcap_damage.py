@@ -291,9 +291,8 @@ def test_bad_mcap_range_into_convert_is_one_line_not_a_traceback(tmp_path):
 
 def test_writer_refuses_a_time_mcap_cannot_hold(tmp_path):
     r = run_uwb("convert", "-", "-o", tmp_path / "x.mcap", input=b"t,tag,A0,A1,A2\n2e10,T0,1,2,3\n")
-    [line] = r.stderr.decode().splitlines()
-    assert r.returncode == 1 and line == ("uwb: error: time 20000000000.0 s is past what an MCAP log time can "
-                                          "hold (2^64 ns, the year 2554)")
+    [line] = r.stderr.decode().splitlines()  # the reader refuses it first, naming the line (docs/reliability.md)
+    assert r.returncode == 1 and line == "uwb: error: <stdin>:2: t: time 2e10 is out of range (|t| <= 1e+10 s)"
     from uwbcli.io.mcap_io import McapJsonWriter
 
     w = McapJsonWriter(io.BytesIO())

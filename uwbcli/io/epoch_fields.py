@@ -1,8 +1,9 @@
 """The rules for an epoch's fields, in one home: the CSV and the MCAP range-log readers both check them here.
 
-- ``t``: a finite number (seconds).
-- ``tag``: a non-empty string (surrounding blanks are dropped, as a CSV cell's are).
-- a range: a finite, non-negative number of metres; its anchor id non-empty and not a reserved column name.
+- ``t``: a finite number of seconds, |t| <= ``MAX_TIME_S``.
+- ``tag``: an id (:func:`uwbcli.model.check_id`: 1-32 of ``A-Z a-z 0-9 _ . -``; surrounding blanks dropped).
+- a range: a finite, non-negative number of metres up to ``MAX_RANGE_M``; its anchor an id, not a reserved
+  column name.
 - ``point``: a string or nothing (blank = nothing); ``raw``: a string or nothing; ``device``: an object.
 
 In MCAP a number must be a JSON number (not ``true``, not a string, not NaN / Infinity, which Python's JSON
@@ -16,9 +17,13 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from uwbcli.errors import UwbError
-from uwbcli.model import Epoch
+from uwbcli.model import RESERVED_ANCHOR_IDS, Epoch, check_id
+from uwbcli.model.ids import id_problem
 
-RESERVED_COLUMNS = ("t", "tag", "point", "raw")
+RESERVED_COLUMNS = RESERVED_ANCHOR_IDS
+MAX_RANGE_M = 1e6  # a range above this is no UWB range (and its square would be near overflow)
+MAX_TIME_S = 1e10  # |t| in seconds: Unix time to the year 2286 (MCAP log times are 64-bit nanoseconds)
+_KNOWN_IDS: set[str] = set()  # ids already checked (a log has few tags and anchors; bounded below)
 
 
 def check_finite(value: float, shown: str, source: str | None, line: int | None, field: str) -> float:
@@ -27,23 +32,51 @@ def check_finite(value: float, shown: str, source: str | None, line: int | None,
     return value
 
 
-def check_range(value: float, shown: str, source: str | None, line: int | None, field: str) -> float:
-    """A range in metres: finite (checked by the caller for CSV cells) and not negative."""
-    if value < 0:
-        raise UwbError(f"range {shown} is negative", source=source, line=line, field=field)
+def check_time(value: float, shown: str, source: str | None, line: int | None) -> float:
+    """A time in seconds: finite (checked by the caller) and |t| <= MAX_TIME_S."""
+    if abs(value) > MAX_TIME_S:
+        raise UwbError(f"time {shown} is out of range (|t| <= {MAX_TIME_S:g} s)", source=source, line=line,
+                       field="t")
     return value
 
 
+def check_range(value: float, shown: str, source: str | None, line: int | None, field: str) -> float:
+    """A range in metres: finite (checked by the caller for CSV cells), not negative, at most MAX_RANGE_M."""
+    if value < 0:
+        raise UwbError(f"range {shown} is negative", source=source, line=line, field=field)
+    if value > MAX_RANGE_M:
+        raise UwbError(f"range {shown} is out of range (at most {MAX_RANGE_M:g} m)", source=source, line=line,
+                       field=field)
+    return value
+
+
+def _remember(value: str) -> None:
+    if len(_KNOWN_IDS) < 4096:
+        _KNOWN_IDS.add(value)
+
+
 def check_tag(value: str, source: str | None, line: int | None) -> str:
+    """A tag id: blanks around it dropped, then the id rule of :func:`uwbcli.model.check_id`."""
     tag = value.strip()
+    if tag in _KNOWN_IDS:
+        return tag
     if not tag:
         raise UwbError("empty tag", source=source, line=line, field="tag")
+    check_id(tag, "tag", source=source, line=line, field="tag")
+    _remember(tag)
     return tag
 
 
 def check_anchor_id(name: str, source: str | None, line: int | None, what: str = "anchor column name") -> str:
+    """An anchor id: not empty, not a reserved column name, and the id rule."""
+    if name in _KNOWN_IDS:
+        return name
     if not name or name in RESERVED_COLUMNS:
         raise UwbError(f"bad {what} {name!r}", source=source, line=line)
+    problem = id_problem(name, "anchor")
+    if problem:
+        raise UwbError(f"bad {what}: {problem}", source=source, line=line)
+    _remember(name)
     return name
 
 
@@ -82,6 +115,8 @@ def _epoch(msg: Any, schema: str, log_time_ns: int | None) -> Epoch:
     t = msg["t"]
     if type(t) is not float or not math.isfinite(t):
         t = json_number(t, where, "t")
+    if abs(t) > MAX_TIME_S:
+        check_time(t, json_repr(t), where, None)
     tag = msg["tag"]
     if not isinstance(tag, str):
         raise UwbError(f"{json_repr(tag)} is not a string", source=where, field="tag")
@@ -92,9 +127,9 @@ def _epoch(msg: Any, schema: str, log_time_ns: int | None) -> Epoch:
     ranges: dict[str, float] = {}
     isfinite = math.isfinite
     for anchor, value in raw_ranges.items():
-        if anchor in RESERVED_COLUMNS or not anchor:
+        if anchor not in _KNOWN_IDS:
             check_anchor_id(anchor, where, None, "anchor id")
-        if type(value) is float and isfinite(value) and value >= 0:  # the fast path: a plain good range
+        if type(value) is float and isfinite(value) and 0 <= value <= MAX_RANGE_M:  # the fast path: a good range
             ranges[anchor] = value
             continue
         field = f"ranges.{anchor}"

@@ -14,10 +14,10 @@ import io
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, BinaryIO, Literal
+from typing import IO, Any, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
-from uwbcli.io.epoch_fields import check_anchor_id, check_finite, check_range, check_tag, epoch_from_message
+from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time, epoch_from_message
 from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages, log_time_ns
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
@@ -30,7 +30,8 @@ from uwbcli.io.schemas import (
     TOPIC_TRACK,
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
-from uwbcli.model import Epoch, RangeTable
+from uwbcli.model import Epoch, RangeTable, check_id
+from uwbcli.model.numbers import parse_finite
 
 UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
 
@@ -72,19 +73,36 @@ def is_uwb_topic(topic: str) -> bool:
 
 
 def parse_number(text: str, source: str, line: int, column: str) -> float:
-    """A finite float from a CSV cell, or a UwbError naming the file, line and column."""
+    """A finite float from a CSV cell (no ``1_000``, ``nan``, ``inf``), or a UwbError naming the file, line
+    and column."""
     try:
-        value = float(text)
-    except ValueError:
-        raise UwbError(f"{text!r} is not a number", source=source, line=line, field=column) from None
-    return check_finite(value, repr(text), source, line, column)
+        return parse_finite(text)
+    except ValueError as err:
+        raise UwbError(str(err), source=source, line=line, field=column) from None
+
+
+def csv_rows(reader: Any, source: str) -> Iterator[list[str]]:
+    """The rows of a ``csv.reader``; its errors (a field over the csv module's 131,072-character limit, a NUL
+    byte, a bad quote) are one :class:`UwbError` naming the line, never a ``_csv.Error`` traceback."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as err:
+            text = str(err)
+            if "field larger than field limit" in text:
+                text = f"a field is longer than {csv.field_size_limit()} characters"
+            raise UwbError(f"not a valid CSV row: {text}", source=source, line=reader.line_num) from None
+        yield row
 
 
 def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Parse a wide CSV range log, validating every row; errors name the line and column."""
     reader = csv.reader(lines)
+    rows = csv_rows(reader, source)
     try:
-        header = next(reader)
+        header = next(rows)
     except StopIteration:
         raise UwbError("empty file: expected a header 't,tag[,point],<anchor ids>'", source=source) from None
     header = [h.strip() for h in header]
@@ -107,13 +125,14 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
         info.format = "csv"
     first_anchor = 2 + has_point
     width = len(header)
-    for row in reader:
+    for row in rows:
         line = reader.line_num
         if not row or (len(row) == 1 and not row[0].strip()):
             continue
         if len(row) != width:
             raise UwbError(f"has {len(row)} fields, the header has {width}", source=source, line=line)
         t = parse_number(row[0], source, line, "t")
+        check_time(t, row[0].strip(), source, line)
         tag = check_tag(row[1], source, line)
         ranges: dict[str, float] = {}
         for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
@@ -121,6 +140,8 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
             if cell:
                 ranges[anchor] = check_range(parse_number(cell, source, line, anchor), cell, source, line, anchor)
         point = row[2].strip() or None if has_point else None
+        if point is not None:
+            check_id(point, "point", source=source, line=line, field="point")
         raw = row[-1] or None if has_raw else None
         yield Epoch(t=t, tag=tag, ranges=ranges, point=point, raw=raw)
 
