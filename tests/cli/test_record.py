@@ -233,11 +233,12 @@ def test_stdin_options_and_format_override(tmp_path):
     epochs = topics[TOPIC_RANGES]
     assert len(epochs) == 7 and {e["point"] for e in epochs} == {"P03"}
     assert epochs[0]["t"] == pytest.approx(1714564800.0) and epochs[1]["t"] == pytest.approx(1714564800.1)
-    r = run_uwb("record", "--input", "-", "-o", out, "--format", "rtls", input=data, timeout=30)
+    # --force: an existing recording is replaced only when asked (issue 14 item 6)
+    r = run_uwb("record", "--input", "-", "-o", out, "--force", "--format", "rtls", input=data, timeout=30)
     # issue 13 item 8: no epoch is exit 1 with the reason, and the earlier recording is left alone
     assert r.returncode == 1 and "0 epochs" in r.stderr.decode() and b"pass --format trek1000" in r.stderr
     assert len(read_mcap(out)[0][TOPIC_RANGES]) == 7
-    r = run_uwb("record", "--input", "-", "-o", out, input=b"hello\nworld\n", timeout=30)
+    r = run_uwb("record", "--input", "-", "-o", out, "--force", input=b"hello\nworld\n", timeout=30)
     assert r.returncode == 1 and b"pass --format" in r.stderr
 
 

@@ -174,6 +174,11 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     if (runs or 1) > 1 and plot_dir:
         raise click.UsageError("--plot draws one run: use it without --monte-carlo (or --monte-carlo 1)")
     table_to_stderr = "-" in (json_path, markdown_path)
+    from uwbcli.io.streams import refuse_input_as_output
+
+    inputs = [log_path, site_path, truth_path, path_path, calibration_path, channel_truth_path]
+    refuse_input_as_output(json_path, inputs, what="--json")
+    refuse_input_as_output(markdown_path, inputs, what="--markdown")
 
     from uwbcli.algorithms.base import Tuning
     from uwbcli.localize import can_smooth

@@ -62,6 +62,9 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
       uwb calibrate --from-walk walk.mcap --site site.json -o cal.json
       uwb calibrate --from-walk walk.mcap p01.mcap p07.mcap --site site.json -o cal.json
     """
+    from uwbcli.io.streams import refuse_input_as_output
+
+    refuse_input_as_output(output, [*logs, site_path, walk_path])
     if walk_path is not None:
         if sum(1 for p in (walk_path, *logs) if p == "-") > 1:
             raise click.UsageError("stdin (-) can be read only once")

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
 import click
 
 from uwbcli.cli.common import choose_format, format_option, log, output_option, site_option
+
+if TYPE_CHECKING:
+    from uwbcli.model import Epoch
 
 
 @click.command("convert")
@@ -25,12 +31,14 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
     """
     from uwbcli.io.rangelog import RangeLogInfo, csv_anchor_columns, read_range_log, require_epochs, write_range_log
     from uwbcli.io.site import read_site
+    from uwbcli.io.streams import refuse_input_as_output
 
+    refuse_input_as_output(output, [log_path, site_path])
     out_format = choose_format(output, fmt, default="csv")
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
     if out_format == "mcap":
-        count = write_range_log(epochs, output, "mcap")
+        count = _write_mcap(epochs, output, info.format)
     else:
         buffered = list(epochs)  # CSV needs every anchor column in its header
         site_anchors = read_site(site_path).anchor_ids if site_path else None
@@ -38,3 +46,24 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
         count = write_range_log(buffered, output, "csv", columns)
     note = " (input was cut short: kept every complete chunk)" if info.mcap.truncated else ""
     log(f"uwb convert: {count} epochs {info.format} -> {out_format}{note}")
+
+
+def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str) -> int:
+    """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
+    summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
+    from uwbcli.io.rangelog import mcap_range_log_writer
+    from uwbcli.io.stops import interruption, writing
+    from uwbcli.io.streams import open_binary_output
+
+    count = 0
+    try:
+        with open_binary_output(output, keep_partial=True) as stream, mcap_range_log_writer(stream) as writer:
+            for epoch in epochs:
+                with writing():
+                    writer.write(epoch)
+                count += 1
+    except BaseException as err:
+        if interruption(err) is not None:
+            log(f"uwb convert: {count} epochs {in_format} -> mcap (stopped: the epochs so far are kept)")
+        raise
+    return count

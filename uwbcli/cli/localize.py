@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import signal
 import time
 
 import click
@@ -87,10 +89,12 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     """
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
-    from uwbcli.io.streams import open_binary_output, open_text_output
+    from uwbcli.io.stops import Stopped, interruption, signal_of, writing
+    from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
     from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError
 
+    refuse_input_as_output(output, [log_path, site_path, calibration_path])
     site = read_site(site_path)
     calibration = read_calibration(calibration_path) if calibration_path else None
     tuning = Tuning(range_sigma_m=range_sigma, accel_psd=accel_psd, bias_prior_m=bias_prior,
@@ -116,18 +120,40 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
             warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
 
     def run(writer) -> None:
-        for row in loc.rows(log_path):
+        """Every row, each written whole (a stop signal waits for the row); the format is closed (CSV
+        flushed, MCAP summary written) on a stop too, so the rows so far make a valid file."""
+        try:
+            for row in loc.rows(log_path):
+                missing()
+                with writing():
+                    writer.write(row)
             missing()
-            writer.write(row)
-        missing()
-        writer.finish()
+        except BaseException as err:  # Ctrl-C, SIGTERM, SIGHUP: keep what was computed
+            if interruption(err) is None:
+                raise
+            with writing():
+                writer.finish()
+            raise Stopped(interruption(err) or signal.SIGINT) from None
+        with writing():
+            writer.finish()
 
-    if fmt == "mcap":
-        with open_binary_output(output) as stream:
-            run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
-    else:
-        with open_text_output(output) as out:
-            run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
+    stopped: BaseException | None = None
+    try:
+        if fmt == "mcap":
+            with open_binary_output(output, keep_partial=True) as stream:
+                run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
+        else:
+            with open_text_output(output, keep_partial=True) as out:
+                run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
+    except KeyboardInterrupt as err:  # the summary first, then the exit code of the signal
+        stopped = err
+    except Exception as err:
+        if isinstance(err, OSError) and err.errno == errno.EPIPE:  # stdout's reader left (| head): exit 0
+            stopped = err
+        elif interruption(err) is not None:  # a stop signal that surfaced as another error
+            stopped = Stopped(interruption(err) or signal.SIGINT)
+        else:
+            raise
     s = loc.summary
     for note in s.notes:  # what the method found (selfcal's verdict)
         warn(note)
@@ -137,5 +163,12 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
         warn(f"{s.source}: {line}")
     share = f" ({100.0 * s.fixes / s.epochs:.1f}%)" if s.epochs else ""
     counts = "".join(f", {n} {status}" for status, n in s.status_counts().items() if status != "ok")
+    note = ""
+    if isinstance(stopped, KeyboardInterrupt):
+        note = f" (stopped by {signal.Signals(signal_of(stopped)).name}: the rows so far are kept)"
+    elif stopped is not None:
+        note = " (stdout was closed)"
     log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}{counts}, "
-        f"{time.perf_counter() - start:.2f} s")
+        f"{time.perf_counter() - start:.2f} s{note}")
+    if stopped is not None:
+        raise stopped

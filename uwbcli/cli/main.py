@@ -1,14 +1,18 @@
 """The ``uwb`` command: a click group whose subcommands are imported only when run (``uwb --help`` stays fast).
 
-Exit codes: 0 success, 1 an expected failure (one line on stderr, no traceback), 2 a usage error,
-3 a ``--fail-above`` gate tripped (``uwb bench``), 130 interrupted.
+Exit codes: 0 success (also when the reader of stdout went away: ``uwb ... | head``), 1 an expected failure
+(one line on stderr, no traceback), 2 a usage error, 3 a ``--fail-above`` gate tripped (``uwb bench``),
+130 / 143 / 129 stopped by SIGINT / SIGTERM / SIGHUP (``uwb record`` stops cleanly on them and exits 0).
 """
 
 from __future__ import annotations
 
+import errno
 import importlib
 import os
+import signal
 import sys
+import threading
 
 import click
 
@@ -39,8 +43,22 @@ Live, behind a board:
   uwb record --port /dev/ttyACM0 -o - | uwb localize - --site site.json --algo ekf-c
 
 Data goes to stdout, progress and logs to stderr; '-' means stdin or stdout.
-Exit codes: 0 ok, 1 bad input or failure, 2 usage error, 3 a --fail-above gate tripped.
+Exit codes: 0 ok, 1 bad input or failure, 2 usage error, 3 a --fail-above gate tripped,
+130/143/129 stopped by SIGINT/SIGTERM/SIGHUP (what was written so far is kept).
 """
+
+
+class _BrokenPipe(Exception):
+    """stdout's reader went away (EPIPE), carried past click (which would exit 1 on it)."""
+
+
+class _Interrupted(Exception):
+    """A stop signal, carried past click (which would turn it into ``Abort`` and print a blank line)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
 
 
 class LazyGroup(click.Group):
@@ -55,6 +73,24 @@ class LazyGroup(click.Group):
             return None
         module = importlib.import_module(f"uwbcli.cli.{entry[0]}")
         return module.command
+
+    def invoke(self, ctx: click.Context) -> object:
+        from uwbcli.io.stops import interruption
+
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM / SIGHUP raised as Stopped
+            raise _Interrupted(interruption(err) or signal.SIGINT) from None
+        except OSError as err:
+            if err.errno == errno.EPIPE:
+                raise _BrokenPipe() from None
+            if interruption(err) is not None:
+                raise _Interrupted(interruption(err) or signal.SIGINT) from None
+            raise
+        except Exception as err:  # a stop signal inside a compiler or C callback surfaces as another error
+            if isinstance(err, (UwbError, click.ClickException, click.exceptions.Exit)) or interruption(err) is None:
+                raise
+            raise _Interrupted(interruption(err) or signal.SIGINT) from None
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = [(name, help_text) for name, (_, help_text) in SUBCOMMANDS.items()]
@@ -73,40 +109,66 @@ def cli() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: one line and exit 1 for expected failures; quiet exit on a broken pipe."""
+    """Entry point: one line and exit 1 for expected failures; quiet exit 0 on a broken pipe; 128 + N on a stop
+    signal N (SIGINT, SIGTERM, SIGHUP raise where it is safe: :mod:`uwbcli.io.stops`)."""
+    from uwbcli.io.stops import EXIT_CODES, install, signal_of
+
+    install()
     try:
         rc = cli.main(args=argv, prog_name="uwb", standalone_mode=False)
     except UwbError as err:
         click.echo(f"uwb: error: {err}", err=True)
-        sys.exit(1)
+        _exit(1)
     except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
+        _exit(exc.exit_code)
     except click.ClickException as exc:
         exc.show()
-        sys.exit(exc.exit_code)
-    except click.exceptions.Abort:
-        click.echo("uwb: interrupted", err=True)
-        sys.exit(130)
-    except KeyboardInterrupt:
-        click.echo("uwb: interrupted", err=True)
-        sys.exit(130)
-    except BrokenPipeError:
+        _exit(exc.exit_code)
+    except _Interrupted as exc:
+        _exit(_interrupted(exc.signum, EXIT_CODES))
+    except (click.exceptions.Abort, KeyboardInterrupt) as exc:  # during option parsing
+        cause = exc.__cause__ if isinstance(exc, click.exceptions.Abort) else exc
+        _exit(_interrupted(signal_of(cause) if cause is not None else signal.SIGINT, EXIT_CODES))
+    except (_BrokenPipe, BrokenPipeError):
         _quiet_broken_pipe()
-    except OSError as err:
-        if err.errno == 32:  # EPIPE surfacing through a wrapper
-            _quiet_broken_pipe()
-        raise
-    sys.exit(rc if isinstance(rc, int) else 0)
+    _exit(rc if isinstance(rc, int) else 0)
 
 
-def _quiet_broken_pipe() -> None:
-    """Downstream closed (``uwb ... | head``): stop quietly, as Unix tools do."""
+def _interrupted(signum: int, codes: dict) -> int:
+    name = signal.Signals(signum).name
+    try:
+        click.echo(f"uwb: interrupted ({name})", err=True)
+    except OSError:
+        pass
+    return int(codes.get(signal.Signals(signum), 128 + signum))
+
+
+def _exit(code: int) -> None:
+    """Exit with ``code``. With a thread still running (the reader of a live stdin, blocked in a read that holds
+    stdin's lock) the interpreter's shutdown would abort (``_enter_buffered_busy``): flush and leave at once."""
+    if threading.active_count() > 1:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                if stream is sys.stdout:
+                    _stdout_to_devnull()
+        os._exit(code)
+    sys.exit(code)
+
+
+def _stdout_to_devnull() -> None:
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-    except OSError:
+    except (OSError, ValueError):
         pass
-    sys.exit(0)
+
+
+def _quiet_broken_pipe() -> None:
+    """Downstream closed (``uwb ... | head``): stop quietly, as Unix tools do (exit 0)."""
+    _stdout_to_devnull()
+    _exit(0)
 
 
 if __name__ == "__main__":

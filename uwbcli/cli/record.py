@@ -86,9 +86,10 @@ class StatusView:
 @click.option("--period", type=click.FloatRange(min=0, min_open=True), default=0.1, show_default=True,
               help="Seconds between DWM1001 lec records in a capture (which has no time).")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
+@click.option("-f", "--force", is_flag=True, help="Overwrite an existing output file (refused otherwise).")
 def command(port: str | None, input_path: str | None, list_ports: bool, baud: int, output: str, fmt: FormatChoice,
             point: str | None, tag: str | None, duration: float | None, count: int | None, start: str | None,
-            date_text: str | None, period: float, quiet: bool) -> None:
+            date_text: str | None, period: float, quiet: bool, force: bool) -> None:
     """Record a board over a serial port (or a capture file) to an MCAP range log.
 
     \b
@@ -97,8 +98,9 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
       uwb record --input 20170412_101500RTLS_log.txt -o walk.mcap
       uwb record --port /dev/ttyACM0 -o - | uwb localize - --site site.json --algo ekf-c
 
-    Ctrl-C (or SIGTERM) stops and closes the file with its summary. Live epochs carry the host receive
-    time (Unix seconds). See docs/hardware.md for the boards and the counters.
+    Ctrl-C (or SIGTERM, SIGHUP) stops and closes the file with its summary. An existing output file is
+    never overwritten without --force, nor the capture named as the output. Live epochs carry the host
+    receive time (Unix seconds). See docs/hardware.md for the boards and the counters.
     """
     if list_ports:
         if port or input_path:
@@ -112,8 +114,9 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
 
     from uwbcli.io.rangelog import McapRangeLogWriter
     from uwbcli.record import Recorder, RecordOptions, open_capture, open_port
-    from uwbcli.record.output import open_record_output
+    from uwbcli.record.output import check_record_output, open_record_output
 
+    target = check_record_output(output, [input_path, port], force)  # before the input is opened
     options = RecordOptions(point=point, tag=tag, duration=duration, count=count)
     out_name = "<stdout>" if output == "-" else output
     stop = threading.Event()
@@ -128,10 +131,10 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     else:
         rec = open_capture(input_path, fmt, start, date_text, period)  # type: ignore[arg-type]
     source = rec.source
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     view = StatusView(source.name, enabled=source.live and not quiet)
     try:
-        with open_record_output(output) as out:  # a file takes its name at the first epoch
+        with open_record_output(output, target) as out:  # a file takes its name at the first epoch
             recorder = Recorder(source, rec.parser, McapRangeLogWriter(out), options, on_status=view,
                                 output=out)
             if not quiet:

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import io
 import os
+import re
+import shutil
+import stat
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from typing import IO, BinaryIO
+from dataclasses import dataclass
+from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
+from uwbcli.io.stops import interruption, writing
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -58,10 +63,11 @@ class TellingWriter(io.RawIOBase):
     ``mcap.writer.Writer`` calls ``tell()``, which fails with "Illegal seek" on a pipe.
     """
 
-    def __init__(self, stream: BinaryIO) -> None:
+    def __init__(self, stream: BinaryIO, *, owns: bool = False) -> None:
         super().__init__()
         self._stream = stream
         self._count = 0
+        self._owns = owns  # close the stream too (a special file this writer opened)
 
     def writable(self) -> bool:
         return True
@@ -79,16 +85,17 @@ class TellingWriter(io.RawIOBase):
         return self._count
 
     def flush(self) -> None:
-        self._stream.flush()
+        if not self._stream.closed:
+            self._stream.flush()
 
-
-@contextmanager
-def _stdout_binary() -> Iterator[BinaryIO]:
-    out = TellingWriter(sys.stdout.buffer)
-    try:
-        yield out  # type: ignore[misc]
-    finally:
-        out.flush()
+    def close(self) -> None:
+        if not self.closed:
+            try:
+                self.flush()
+            finally:
+                super().close()
+                if self._owns:
+                    self._stream.close()
 
 
 def _umask() -> int:
@@ -97,67 +104,233 @@ def _umask() -> int:
     return mask
 
 
-@contextmanager
-def open_binary_output(path: str) -> Iterator[BinaryIO]:
-    """A binary writer for a path (written atomically: temp file then rename) or ``-`` (stdout).
+TargetKind = Literal["stdout", "in_place", "new", "replace", "linked"]
+_FD_LINK = re.compile(r"^/(?:dev/fd|proc/self/fd|proc/thread-self/fd|proc/\d+/fd)/(\d+)$")
+_STD_FDS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
 
-    On an exception inside the block a file output is left out (nothing half-written replaces a good file).
-    For outputs that must survive a crash mid-write (``uwb record``), use :func:`open_live_binary_output`.
+
+@dataclass(frozen=True)
+class OutputTarget:
+    """Where an output path's bytes go, by the one rule every writer follows (:func:`output_target`).
+
+    ``kind``: ``stdout`` (``-``); ``in_place`` (a character device, FIFO, socket or ``/dev/stdout``-like
+    path: written where it is, never renamed over; ``fd`` when it names one of this process's open files);
+    ``new`` (nothing there yet); ``replace`` (a regular file with one link: a temporary file beside it, given
+    its mode and owner, renamed over it when the output is complete); ``linked`` (a regular file with more
+    than one hard link: the temporary file is copied into it when complete, so every link sees the new
+    content). ``target`` is the path with symlinks followed: a symlink stays a link, its target is written.
     """
+
+    path: str
+    target: str
+    kind: TargetKind
+    mode: int | None = None  # the permission bits an existing file keeps
+    owner: tuple[int, int] | None = None  # its (uid, gid)
+    fd: int | None = None  # in_place through /dev/stdout, /dev/fd/N, /proc/self/fd/N
+
+    @property
+    def exists(self) -> bool:
+        """A regular file is there already (what ``uwb record`` refuses to overwrite without --force)."""
+        return self.kind in ("replace", "linked")
+
+
+def _follow(path: str) -> tuple[str, int | None, bool]:
+    """Follow ``path``'s symlinks hop by hop: (final path, the fd it names if any, whether a hop is under /dev
+    or /proc, where files are not ours to rename)."""
+    current = os.path.abspath(path)
+    special = False
+    for _ in range(40):
+        fd = _STD_FDS.get(current)
+        match = _FD_LINK.match(current)
+        if match is not None:
+            fd = int(match.group(1))
+        if fd is not None:
+            return current, fd, True
+        special = special or current.startswith(("/dev/", "/proc/"))
+        if not os.path.islink(current):
+            return current, None, special
+        current = os.path.normpath(os.path.join(os.path.dirname(current), os.readlink(current)))
+    raise UwbError("too many levels of symbolic links", source=path)
+
+
+def output_target(path: str) -> OutputTarget:
+    """Decide how ``path`` is written (see :class:`OutputTarget`); a directory or a read-only file is an error."""
     if path == "-":
-        with _stdout_binary() as out:
-            yield out
-        return
-    if os.path.isdir(path):
-        raise UwbError("is a directory; give a file name", source=path)
-    directory = os.path.dirname(os.path.abspath(path))
+        return OutputTarget(path, path, "stdout", fd=1)
+    target, fd, special = _follow(path)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".uwb-", suffix=".part", dir=directory)
+        st = os.stat(target)
+    except FileNotFoundError:
+        if not os.path.isdir(os.path.dirname(target)):
+            raise UwbError("no such directory", source=path) from None
+        return OutputTarget(path, target, "new")
     except OSError as err:
-        raise UwbError(f"cannot write here: {err.strerror}", source=path) from None
+        raise UwbError(f"cannot write: {err.strerror}", source=path) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UwbError("is a directory; give a file name", source=path)
+    if fd is not None or special or not stat.S_ISREG(st.st_mode):
+        return OutputTarget(path, target, "in_place", fd=fd)
+    if not os.access(target, os.W_OK):
+        raise UwbError("permission denied (the file is read-only)", source=path)
+    kind: TargetKind = "linked" if st.st_nlink > 1 else "replace"
+    return OutputTarget(path, target, kind, mode=stat.S_IMODE(st.st_mode), owner=(st.st_uid, st.st_gid))
+
+
+def _same(a: os.stat_result, b: os.stat_result) -> bool:
+    return os.path.samestat(a, b) and stat.S_ISREG(a.st_mode)
+
+
+def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
+    """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
+    is refused before anything is read or written: one line naming both."""
+    if output is None:
+        return
     try:
-        with os.fdopen(fd, "wb") as handle:
-            yield handle
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
+        out_stat = os.fstat(1) if output == "-" else os.stat(output)
+    except OSError:
+        return  # nothing there yet (or not reachable): it cannot be an input
+    for path in inputs:
+        if path is None:
+            continue
         try:
-            os.replace(tmp, path)
+            in_stat = os.fstat(0) if path == "-" else os.stat(path)
+        except OSError:
+            continue
+        if _same(in_stat, out_stat):
+            out_name = "<stdout>" if output == "-" else output
+            raise UwbError(f"{what} {out_name} is the input {display_name(path)} (the same file): writing it "
+                           "would destroy the input; write elsewhere")
+
+
+class OutputFile:
+    """A binary output opened by the rule of :func:`output_target`: bytes go to :attr:`handle`; :meth:`commit`
+    makes them the file at the path (rename, or copy into a hard-linked file; nothing to do in place), after
+    which writing goes on in place; :meth:`close` without a commit leaves the path as it was."""
+
+    def __init__(self, path: str, target: OutputTarget | None = None) -> None:
+        self.path = path
+        self.where = target if target is not None else output_target(path)
+        self.tmp: str | None = None
+        self.committed = False
+        where = self.where
+        if where.kind == "stdout":
+            self.handle: BinaryIO = TellingWriter(sys.stdout.buffer)  # type: ignore[assignment]
+            self.committed = True
+            return
+        if where.kind == "in_place":
+            try:
+                if where.fd is not None:
+                    sys.stdout.flush()
+                    self.handle = TellingWriter(os.fdopen(os.dup(where.fd), "wb"), owns=True)  # type: ignore[assignment]
+                else:
+                    self.handle = TellingWriter(open(where.target, "wb"), owns=True)  # type: ignore[assignment]
+            except OSError as err:
+                raise UwbError(f"cannot write: {err.strerror}", source=path) from None
+            self.committed = True
+            return
+        try:
+            fd, self.tmp = tempfile.mkstemp(prefix=".uwb-", suffix=".part", dir=os.path.dirname(where.target))
         except OSError as err:
-            raise UwbError(f"cannot write: {err.strerror}", source=path) from None
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+            raise UwbError(f"cannot write here: {err.strerror}", source=path) from None
+        self.handle = os.fdopen(fd, "wb")
+
+    def commit(self) -> None:
+        """Give the bytes so far the path's name (once); a signal waits until this is done."""
+        if self.committed:
+            return
+        with writing():
+            self.handle.flush()
+            assert self.tmp is not None
+            where = self.where
+            try:
+                if where.kind == "linked":  # same inode: every hard link sees the new content, mode kept
+                    with open(self.tmp, "rb") as src, open(where.target, "r+b") as dst:
+                        dst.truncate(0)
+                        shutil.copyfileobj(src, dst, 1 << 20)
+                        dst.flush()
+                        os.fsync(dst.fileno())
+                        self.handle.close()
+                        self.handle = open(where.target, "ab")  # further writes go in place
+                    os.unlink(self.tmp)
+                else:
+                    os.chmod(self.tmp, where.mode if where.mode is not None else 0o666 & ~_umask())
+                    if where.owner is not None and os.geteuid() == 0:
+                        try:
+                            os.chown(self.tmp, *where.owner)
+                        except OSError:
+                            pass
+                    os.replace(self.tmp, where.target)
+            except OSError as err:
+                raise UwbError(f"cannot write: {err.strerror}", source=self.path) from None
+            self.tmp = None
+            self.committed = True
+
+    def close(self) -> None:
+        """Close; an uncommitted temporary file is removed (the path keeps what it had)."""
+        with writing():
+            try:
+                if self.where.kind == "stdout":
+                    self.handle.flush()
+                else:
+                    self.handle.close()
+            finally:
+                if self.tmp is not None:
+                    try:
+                        os.unlink(self.tmp)
+                    except FileNotFoundError:
+                        pass
+                    self.tmp = None
+
+
+@contextmanager
+def open_binary_output(path: str, *, keep_partial: bool = False) -> Iterator[BinaryIO]:
+    """A binary writer for a path or ``-`` (stdout), by the rule of :func:`output_target`: a file is written
+    whole (temporary file, then rename or copy), a special file in place.
+
+    On an exception inside the block the path is left as it was (nothing half-written replaces a good file);
+    with ``keep_partial`` an interruption (Ctrl-C, SIGTERM, SIGHUP: :func:`~uwbcli.io.stops.interruption`) commits what
+    was written, for the writers of rows (a track) whose caller has closed its format first. For outputs that
+    must survive a crash mid-write (``uwb record``), see :class:`OutputFile`'s ``commit`` at the first record.
+    """
+    out = OutputFile(path)
+    try:
+        yield out.handle
+        out.commit()
+    except BaseException as err:
+        if keep_partial and interruption(err) is not None:
+            out.commit()
         raise
+    finally:
+        out.close()
 
 
 @contextmanager
 def open_live_binary_output(path: str) -> Iterator[BinaryIO]:
-    """A binary writer that writes in place (no rename), so what was flushed survives a crash."""
-    if path == "-":
-        with _stdout_binary() as out:
-            yield out
-        return
+    """A binary writer that writes in place from the start (a special file or stdout; a file is committed at
+    once), so what was flushed survives a crash."""
+    out = OutputFile(path)
     try:
-        handle = open(path, "wb")
-    except OSError as err:
-        raise UwbError(f"cannot write: {err.strerror}", source=path) from None
-    with handle:
-        yield handle
+        out.commit()
+        yield out.handle
+    finally:
+        out.close()
 
 
 @contextmanager
-def open_text_output(path: str) -> Iterator[IO[str]]:
-    """A text writer (UTF-8, LF) for a path (atomic) or ``-`` (stdout)."""
+def open_text_output(path: str, *, keep_partial: bool = False) -> Iterator[IO[str]]:
+    """A text writer (UTF-8, LF) for a path (see :func:`open_binary_output`) or ``-`` (stdout)."""
     if path == "-":
         yield sys.stdout
         sys.stdout.flush()
         return
-    with open_binary_output(path) as raw:
+    with open_binary_output(path, keep_partial=keep_partial) as raw:
         text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
-        yield text
-        text.flush()
-        text.detach()
+        try:
+            yield text
+        finally:
+            with writing():
+                text.flush()
+                text.detach()
 
 
 def text_lines(stream: io.BufferedReader) -> Iterator[str]:

@@ -1,83 +1,73 @@
 """Where ``uwb record`` writes: a file that takes its name only once it holds an epoch.
 
-:func:`open_record_output` writes into a temporary file beside the target; :meth:`RecordOutput.commit` (called
-by the recorder at the first epoch kept) renames it onto the target, after which the file is written in place,
-so what was flushed survives a crash (as a live recording needs). A recording that ends without an epoch never
-commits: its temporary file is removed and whatever was at the target path is left alone. ``-`` is stdout.
+The output follows the rule every writer follows (:func:`~uwbcli.io.streams.output_target`): a symlink is
+followed to its target (the link stays a link); a character device, FIFO or ``/dev/stdout`` is written in place
+from the start; a file is written under a temporary name beside its target until :meth:`RecordOutput.commit`
+(called by the recorder at the first epoch kept) gives it the name (rename, keeping an existing file's mode; a
+hard-linked file gets the bytes copied into it), after which the file is written in place, so what was
+flushed survives a crash (as a live recording needs). A recording that ends without an epoch never commits:
+its temporary file is removed and whatever was at the target path is left alone. ``-`` is stdout.
+
+An existing recording is never replaced unless asked (:func:`check_record_output`, ``--force``).
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from typing import BinaryIO
 
 from uwbcli.errors import UwbError
+from uwbcli.io.streams import OutputFile, OutputTarget, output_target, refuse_input_as_output
 
 
 class RecordOutput:
-    """A binary file under a temporary name until :meth:`commit` renames it onto ``path``."""
+    """The stream interface the MCAP writer uses, over an :class:`~uwbcli.io.streams.OutputFile`."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, target: OutputTarget | None = None) -> None:
         self.path = path
-        directory = os.path.dirname(os.path.abspath(path))
-        try:
-            fd, self.tmp = tempfile.mkstemp(prefix=".uwb-record-", suffix=".part", dir=directory)
-        except OSError as err:
-            raise UwbError(f"cannot write here: {err.strerror}", source=path) from None
-        self.handle: BinaryIO = os.fdopen(fd, "wb")
-        self.committed = False
+        self._out = OutputFile(path, target)
 
-    # the stream interface the MCAP writer uses
+    @property
+    def committed(self) -> bool:
+        return self._out.committed
+
     def write(self, data: bytes) -> int:
-        return self.handle.write(data)
+        return self._out.handle.write(data)
 
     def tell(self) -> int:
-        return self.handle.tell()
+        return self._out.handle.tell()
 
     def flush(self) -> None:
-        self.handle.flush()
+        self._out.handle.flush()
 
     def seekable(self) -> bool:
         return False
 
     def commit(self) -> None:
         """Give the file its name (once): from now on it replaces what was at ``path``."""
-        if self.committed:
-            return
-        mask = os.umask(0)
-        os.umask(mask)
-        try:
-            os.chmod(self.tmp, 0o666 & ~mask)  # mkstemp makes 0600
-            os.replace(self.tmp, self.path)
-        except OSError as err:
-            raise UwbError(f"cannot write: {err.strerror}", source=self.path) from None
-        self.committed = True
+        self._out.commit()
 
     def close(self) -> None:
-        self.handle.close()
-        if not self.committed:
-            try:
-                os.unlink(self.tmp)
-            except FileNotFoundError:
-                pass
+        self._out.close()
+
+
+def check_record_output(path: str, inputs: Iterable[str | None], force: bool) -> OutputTarget:
+    """Before anything is opened: the output is not an input (the capture itself), and an existing recording
+    is replaced only with ``force``. Returns where the recording goes."""
+    refuse_input_as_output(path, inputs)
+    target = output_target(path)
+    if target.exists and not force:
+        raise UwbError("exists (a previous recording?): pass --force to overwrite it, or choose another -o",
+                       source=path)
+    return target
 
 
 @contextmanager
-def open_record_output(path: str) -> Iterator[BinaryIO]:
-    """The recording's output: stdout for ``-`` (see :func:`~uwbcli.io.streams.open_live_binary_output`), else a
-    :class:`RecordOutput` (closed, and removed when it was never committed, at the end of the block)."""
-    if path == "-":
-        from uwbcli.io.streams import open_live_binary_output
-
-        with open_live_binary_output(path) as out:
-            yield out
-        return
-    if os.path.isdir(path):
-        raise UwbError("is a directory; give a file name", source=path)
-    record_out = RecordOutput(path)
+def open_record_output(path: str, target: OutputTarget | None = None) -> Iterator[BinaryIO]:
+    """The recording's output, a :class:`RecordOutput` (closed, and its temporary file removed when it was never
+    committed, at the end of the block). Stdout and special files are committed from the start."""
+    record_out = RecordOutput(path, target)
     try:
         yield record_out  # type: ignore[misc]
     finally:
