@@ -1,0 +1,301 @@
+"""Issue 14 items 1, 2, 6 as real processes: what `-o` does to what is at the path, stop signals and EPIPE in a
+live pipeline, and never overwriting the user's data (an input named as output, an existing recording)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import select
+import signal
+import stat
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SAMPLES, run_uwb, uwb_executable
+from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+
+WALK = SAMPLES / "sim" / "walk.csv"
+SITE = SAMPLES / "sim" / "site.json"
+CAPTURE = SAMPLES / "captures" / "trek1000_tag_t0.txt"
+LINES = WALK.read_text().splitlines(keepends=True)  # a header and 600 epochs
+
+
+def localize(out: Path | str, *extra: str, log: Path | str = WALK) -> subprocess.CompletedProcess:
+    return run_uwb("localize", log, "--site", SITE, "--algo", "ils", "-o", out, *extra)
+
+
+def rows(path: Path) -> list[list[str]]:
+    text = path.read_text()
+    assert text.endswith("\n"), "the last line is complete"
+    return list(csv.reader(io.StringIO(text)))
+
+
+# -- item 1: the one rule of every writer ------------------------------------------------------------------
+def test_fifo_is_written_in_place_not_replaced(tmp_path):
+    fifo = tmp_path / "out.csv"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    r = localize(fifo)
+    reader.join(30)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)  # still a FIFO, not a regular file
+    assert got and got[0].count(b"\n") == 601
+    assert not list(tmp_path.glob(".uwb-*"))
+
+
+def test_character_device_stays_one(tmp_path):
+    """`-o /dev/null` writes into the device (no temp file + rename onto it). Tried on a null device made in
+    tmp_path (root), never on the machine's /dev/null: a regression would replace it for everyone."""
+    null = tmp_path / "null"
+    try:
+        os.mknod(null, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except (PermissionError, OSError):
+        pytest.skip("cannot make a character device here (not root)")
+    r = localize(null)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_ISCHR(os.lstat(null).st_mode) and not list(tmp_path.glob(".uwb-*"))
+    link = tmp_path / "out.csv"
+    link.symlink_to(null)
+    assert localize(link).returncode == 0 and stat.S_ISCHR(os.lstat(null).st_mode) and link.is_symlink()
+
+
+def test_dev_stdout_is_this_process_stdout():
+    r = localize("/dev/stdout")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count(b"\n") == 601 and r.stdout.startswith(b"t,tag,x,y")
+
+
+def test_symlink_is_followed_and_stays_a_link(tmp_path):
+    target = tmp_path / "real" / "track.csv"
+    target.parent.mkdir()
+    target.write_text("old\n")
+    link = tmp_path / "track.csv"
+    link.symlink_to(target)
+    dangling = tmp_path / "new.csv"
+    dangling.symlink_to(tmp_path / "real" / "new-target.csv")
+    for path in (link, dangling):
+        r = localize(path)
+        assert r.returncode == 0, r.stderr
+        assert path.is_symlink()
+    assert len(rows(target)) == 601 and len(rows(tmp_path / "real" / "new-target.csv")) == 601
+    assert not list(tmp_path.rglob(".uwb-*"))
+
+
+def test_mode_and_hard_links_are_kept(tmp_path):
+    out = tmp_path / "track.csv"
+    out.write_text("old\n")
+    out.chmod(0o640)
+    other = tmp_path / "other-name.csv"
+    os.link(out, other)
+    inode = out.stat().st_ino
+    r = localize(out)
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_ino == inode and out.stat().st_nlink == 2  # the same file, both names
+    assert len(rows(other)) == 601 and stat.S_IMODE(out.stat().st_mode) == 0o640
+    single = tmp_path / "single.csv"
+    single.write_text("old\n")
+    single.chmod(0o600)
+    assert localize(single, "--format", "csv").returncode == 0
+    assert stat.S_IMODE(single.stat().st_mode) == 0o600 and len(rows(single)) == 601
+
+
+def test_hard_linked_file_is_untouched_by_a_failed_run(tmp_path):
+    out = tmp_path / "track.csv"
+    out.write_text("old\n")
+    os.link(out, tmp_path / "link.csv")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("".join(LINES[:50]) + "not,a,number,row,x\n")
+    r = localize(out, log=bad)
+    assert r.returncode == 1
+    assert out.read_text() == "old\n" and not list(tmp_path.glob(".uwb-*"))
+
+
+def test_record_follows_symlinks_and_writes_fifos_in_place(tmp_path):
+    target = tmp_path / "real.mcap"
+    link = tmp_path / "rec.mcap"
+    link.symlink_to(target)
+    r = run_uwb("record", "--input", CAPTURE, "-o", link)
+    assert r.returncode == 0, r.stderr
+    assert link.is_symlink() and target.stat().st_size > 0
+    fifo = tmp_path / "fifo.mcap"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    r = run_uwb("record", "--input", CAPTURE, "-o", fifo)
+    reader.join(30)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and got
+    state = McapReadState()
+    msgs = list(iter_mcap_messages(io.BytesIO(got[0]), "fifo", state))
+    assert state.complete and sum(m.topic == "/uwb/ranges" for m in msgs) > 0
+
+
+# -- item 6: never overwrite the user's data ---------------------------------------------------------------
+def test_output_that_is_an_input_is_refused(tmp_path):
+    log = tmp_path / "walk.csv"
+    log.write_bytes(WALK.read_bytes())
+    alias = tmp_path / "alias.csv"
+    os.link(log, alias)
+    site = tmp_path / "site.json"
+    site.write_bytes(SITE.read_bytes())
+    before = log.read_bytes()
+    cases = [
+        ("localize", str(log), "--site", str(site), "--algo", "ils", "-o", str(log)),
+        ("localize", str(log), "--site", str(site), "--algo", "ils", "-o", str(alias)),  # same inode
+        ("localize", str(log), "--site", str(site), "--algo", "ils", "-o", str(site)),
+        ("convert", str(log), "-o", str(tmp_path / "." / "walk.csv")),
+        ("calibrate", str(log), "--site", str(site), "-o", str(log)),
+        ("bench", str(log), "--site", str(site), "--algo", "ils", "--json", str(log)),
+        ("record", "--input", str(log), "-o", str(log), "--force"),
+    ]
+    for args in cases:
+        r = run_uwb(*args)
+        err = r.stderr.decode()
+        assert r.returncode == 1, (args, err)
+        assert err.count("\n") == 1 and "is the input" in err and "uwb: error:" in err, (args, err)
+    assert log.read_bytes() == before and site.read_bytes() == SITE.read_bytes()
+
+
+def test_record_refuses_an_existing_recording_without_force(tmp_path):
+    out = tmp_path / "walk.mcap"
+    assert run_uwb("record", "--input", CAPTURE, "-o", out).returncode == 0
+    before = out.read_bytes()
+    r = run_uwb("record", "--input", CAPTURE, "--count", "3", "-o", out)
+    err = r.stderr.decode()
+    assert r.returncode == 1 and str(out) in err and "--force" in err and err.count("\n") == 1
+    assert out.read_bytes() == before
+    # a bad option: the existing recording is not touched (even with --force, as no epoch was kept)
+    r = run_uwb("record", "--input", CAPTURE, "--format", "rtls", "--force", "-o", out)
+    assert r.returncode == 1 and out.read_bytes() == before
+    r = run_uwb("record", "--input", CAPTURE, "--count", "3", "--force", "-o", out)
+    assert r.returncode == 0 and out.read_bytes() != before
+
+
+# -- item 2: stop signals and EPIPE in a live pipeline -----------------------------------------------------
+def _start_live(out: str, algo: str = "ils") -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    return subprocess.Popen([uwb_executable(), "localize", "-", "--site", str(SITE), "--algo", algo, "-o", out],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+
+
+def _wait_rows(directory: Path, n: int, timeout: float = 60) -> None:
+    """Until the output's temporary file holds n complete lines (a live run flushes each row)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for part in directory.glob(".uwb-*.part"):
+            if part.read_bytes().count(b"\n") >= n:
+                return
+        time.sleep(0.05)
+    pytest.fail(f"no {n} rows in {directory} after {timeout} s")
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_stop_signal_keeps_the_rows_so_far(tmp_path, sig, code):
+    out = tmp_path / "track.csv"
+    out.write_text("an older track\n")
+    proc = _start_live(str(out))
+    assert proc.stdin is not None
+    proc.stdin.write("".join(LINES[:101]).encode())
+    proc.stdin.flush()
+    _wait_rows(tmp_path, 101)  # the header and 100 rows
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == code, err
+    text = err.decode()
+    assert "uwb: localize ils: 100 epochs" in text and f"stopped by {sig.name}" in text
+    assert "Traceback" not in text and "Fatal" not in text
+    got = rows(out)
+    assert got[0][:4] == ["t", "tag", "x", "y"] and len(got) == 101
+    assert not list(tmp_path.glob(".uwb-*"))  # no temporary file left
+
+
+def test_stop_signal_closes_an_mcap_track(tmp_path):
+    out = tmp_path / "track.mcap"
+    proc = _start_live(str(out))
+    assert proc.stdin is not None
+    proc.stdin.write("".join(LINES[:51]).encode())
+    sent = 50
+    deadline = time.monotonic() + 60
+    while not any(p.stat().st_size > 2000 for p in tmp_path.glob(".uwb-*.part")):  # flushed about once a second
+        assert time.monotonic() < deadline, "no MCAP chunk written"
+        proc.stdin.write(LINES[sent + 1].encode())  # a live board: one epoch at a time
+        proc.stdin.flush()
+        sent += 1
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    state = McapReadState()
+    with open(out, "rb") as f:
+        msgs = list(iter_mcap_messages(f, str(out), state))
+    assert state.complete and 50 <= sum(m.topic == "/uwb/track" for m in msgs) <= sent
+
+
+def test_sigterm_on_other_commands_leaves_no_temporary_file(tmp_path):
+    """A writer that does not keep partial output (simulate) leaves the path as it was, exit 143."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    proc = subprocess.Popen([uwb_executable(), "bench", "--simulate", "--duration", "600", "--repeat", "20",
+                             "--json", str(tmp_path / "r.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=env)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert b"Traceback" not in err and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("algo", ["ils", "ekf-c"])
+def test_epipe_in_a_live_pipeline_exits_0_quietly(algo):
+    """`record -o - | localize - -o - | head -5`: reading 5 lines then closing stdout; more input arrives."""
+    proc = _start_live("-", algo)
+    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
+    proc.stdin.write("".join(LINES[:50]).encode())
+    proc.stdin.flush()
+    got = b""
+    while got.count(b"\n") < 5:
+        ready, _, _ = select.select([proc.stdout], [], [], 60)
+        assert ready, "no rows"
+        got += os.read(proc.stdout.fileno(), 4096)
+    proc.stdout.close()  # `head -5` has its lines
+    for line in LINES[50:]:
+        try:
+            proc.stdin.write(line.encode())
+            proc.stdin.flush()
+        except BrokenPipeError:
+            break
+        if proc.poll() is not None:
+            break
+        time.sleep(0.002)
+    try:
+        proc.stdin.close()
+    except BrokenPipeError:
+        pass
+    proc.wait(60)
+    err = proc.stderr.read().decode()
+    assert proc.returncode == 0, err
+    assert "Fatal Python error" not in err and "Traceback" not in err and "uwb: error" not in err
+
+
+@pytest.mark.parametrize("args", [
+    ("localize", str(WALK), "--site", str(SITE), "--algo", "ils"),
+    ("convert", str(WALK)),
+    ("simulate", "-o", "-", "--log-format", "csv"),
+])
+def test_epipe_exits_0_for_every_writer(args):
+    """`uwb ... | head -1`: stdout closed after the first line; exit 0, no error line (click alone says 1)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    proc = subprocess.Popen([uwb_executable(), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert proc.stdout is not None
+    proc.stdout.readline()
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert b"Traceback" not in err and b"uwb: error" not in err and b"Exception ignored" not in err
