@@ -94,7 +94,8 @@ def test_record_and_info_count_a_72_s_gap_with_a_sequence_wrap(tmp_path):
 def test_record_rtls_log_read_as_trek1000_exits_1_and_names_the_format(tmp_path):
     out = tmp_path / "walk.mcap"
     out.write_bytes(b"an earlier recording")
-    r = run_uwb("record", "--input", RTLS, "--format", "trek1000", "-o", out)
+    # --force (issue 14: an existing recording is replaced only when asked): even so, no epoch leaves it alone
+    r = run_uwb("record", "--input", RTLS, "--format", "trek1000", "-o", out, "--force")
     assert r.returncode == 1
     last = r.stderr.decode().strip().splitlines()[-1]
     assert last.startswith(f"uwb: error: {RTLS}: no epochs") and "DecaRangeRTLS" in last and "--format rtls" in last
