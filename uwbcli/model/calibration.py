@@ -1,7 +1,7 @@
 """The calibration table: each tag-anchor channel's errors of Eq. 2 and their compensation, Eq. 5.
 
 Model: ``measured = (1 + dSF) * true + B + u`` per channel; compensation ``r = (measured - B) / (1 + dSF)``.
-Fitting it is the calibrate stage's (``uwbcli.calibration``); reading and writing it ``uwbcli.io.calibration_file``.
+Fitting it is the calibrate stage's (``uwbcli.calibrate``); reading and writing it ``uwbcli.io.calibration_file``.
 """
 
 from __future__ import annotations
