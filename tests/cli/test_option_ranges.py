@@ -93,3 +93,16 @@ def test_record_id_options_are_checked(uwb, tmp_path, option):
     r = uwb("record", "--input", cap, option, "../../x", "-o", tmp_path / "x.mcap")
     assert r.returncode == 2 and "is not valid" in r.stderr.decode()
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_gate_off_switches_the_default_gate_off(uwb, tmp_path):
+    """The filters gate by default; `--gate off` is the documented way to run them ungated (issue 13): with a
+    +10 m burst on A1 the gated and the ungated tracks differ, and a number must be finite (`inf` is refused)."""
+    sim = tmp_path / "sim"
+    assert uwb("simulate", "-d", sim, "--spike-burst", "A1:20:0.5").returncode == 0
+    args = ["localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ekf-c"]
+    gated, off = uwb(*args, "-o", tmp_path / "a.csv"), uwb(*args, "--gate", "off", "-o", tmp_path / "b.csv")
+    assert gated.returncode == 0 and off.returncode == 0, off.stderr.decode()
+    assert (tmp_path / "a.csv").read_text() != (tmp_path / "b.csv").read_text()
+    assert "rejected" not in (tmp_path / "b.csv").read_text().splitlines()[0]
+    assert uwb(*args, "--gate", "inf").returncode == 2

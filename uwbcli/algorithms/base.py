@@ -45,7 +45,7 @@ class Tuning:
     velocity_sigma_mps: float = 1.0  # 1-sigma of the initial velocity
     max_iterations: int = 20  # iterative solvers (ILS, ILS-C)
     tolerance_m: float = 1e-4  # stop iterating when the step is below this
-    gate_sigma: float | None = None  # innovation gate in sigmas (None: no gating)
+    gate_sigma: float | None = None  # filters' robust gate K (None: the default, 4; math.inf: no gate)
     # model-free methods: None = the default (DEFAULT_ROBUST_LOSS), "huber" or "cauchy" (IRLS with a consensus
     # restart), "linear" / "none" = the paper's plain least squares
     robust_loss: Loss | Literal["none"] | None = None

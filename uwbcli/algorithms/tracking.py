@@ -81,7 +81,7 @@ GATE_RESET_EPOCHS = 10  # more than this many all-rejected epochs in a row: rest
 GATE_RESET_S = 2.0  # or all-rejected for more than this long
 # The default innovation gate (Tuning.gate_sigma = None): K, in robust sigmas of each channel's innovations
 DEFAULT_GATE_SIGMA = 4.0
-GATE_OFF = math.inf  # Tuning.gate_sigma = GATE_OFF (``--gate inf``): no gate
+GATE_OFF = math.inf  # Tuning.gate_sigma = GATE_OFF (``--gate off``): no gate
 GATE_ALPHA = 0.02  # weight of one kept range in its channel's running centre and scale (~50 ranges, 5 s at 10 Hz)
 GATE_CLIP = 2.5  # an innovation enters those statistics clipped to this many sigmas (Huber)
 GATE_SCALE0_M = 0.3  # each channel's robust sigma before it has seen a range (m)

@@ -103,6 +103,15 @@ def finite(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False
     return FiniteFloat(min=lo, max=hi, min_open=lo_open, max_open=hi_open)
 
 
+class GateValue(FiniteFloat):
+    """``--gate``: K in (0, 1000], or ``off`` (no gate: ``tracking.GATE_OFF``, infinity)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, str) and value.strip().lower() == "off":
+            return math.inf
+        return super().convert(value, param, ctx)
+
+
 def integer(lo: int, hi: int) -> FiniteInt:
     return FiniteInt(min=lo, max=hi)
 
@@ -130,8 +139,9 @@ def check_simulated_epochs(duration: float, rate: float, tags: int = 1, hint: st
 
 
 gate_option = click.option(
-    "--gate", type=finite(0.0, 1e3, lo_open=True), default=None, metavar="K",
-    help="Filters: innovation gate, reject a range whose innovation exceeds K sigmas [default: no gate].")
+    "--gate", type=GateValue(min=0.0, max=1e3, min_open=True), default=None, metavar="K|off",
+    help="Filters: the robust innovation gate rejects a range whose innovation, centred on its channel's "
+         "running bias, exceeds K sigmas [default: on, K = 4]; off: no gate.")
 robust_option = click.option(
     "--robust", type=click.Choice(["none", "huber", "cauchy"]), default=None,
     help="Robust loss of the model-free methods (and selfcal) against outliers [default: huber, with "
