@@ -207,6 +207,7 @@ def test_stop_signal_keeps_the_rows_so_far(tmp_path, sig, code):
     proc.stdin.flush()
     _wait_rows(tmp_path, 101)  # the header and 100 rows
     proc.send_signal(sig)
+    proc.wait(timeout=30)  # stdin stays open: the stop, not an end of input, ends the run
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == code, err
     text = err.decode()
