@@ -1,7 +1,8 @@
 """Issue 17's targets for `uwb survey`, measured (docs/survey.md quotes the output).
 
 1. Anchor-anchor ranges alone: 6 anchors in a 10 x 8 m room (``--layout corners``), 60 s of reports at 10 Hz,
-   sigma 0.1 m, a common bias 0.05 m (estimated): anchor RMS error after a rigid alignment to the truth.
+   sigma 0.1 m, a common bias 0.05 m (estimated): anchor RMS error after a rigid alignment to the truth; and
+   the heights of 8 anchors on two levels estimated from such reports with 3 (or 4) heights given.
 2. A walk alone: the same room, 3 anchors fixed (A0, A1, A2), the other 3 unknown, a 5 min walk at 10 Hz
    (``uwb simulate`` defaults: the loop, Table 1's channel errors cycled, noise 0.1 m), and the same with
    bias-only channel errors (scale-factor errors 0). Beside each error: the survey's own 1-sigma
@@ -38,9 +39,10 @@ IDS = list(ANCHORS)
 TRUTH = np.array([ANCHORS[a] for a in IDS])
 
 
-def anchor_log(seed: int, duration: float = 60.0) -> AnchorRangeLog:
+def anchor_log(seed: int, duration: float = 60.0, anchors: dict | None = None) -> AnchorRangeLog:
     out = AnchorRangeLog()
-    for t, ranges in simulate_anchor_ranges(ANCHORS, duration, 10.0, 0.0, AnchorRangeErrors(0.1, 0.05), seed):
+    for t, ranges in simulate_anchor_ranges(anchors or ANCHORS, duration, 10.0, 0.0, AnchorRangeErrors(0.1, 0.05),
+                                            seed):
         out.reports += 1
         for key, r in ranges.items():
             a, b = key.split("-")
@@ -67,6 +69,25 @@ def target_anchor_ranges(seeds: int) -> None:
         pred = float(np.sqrt(np.mean(sig2)))
     print(f"| anchor-anchor ranges, 60 s at 10 Hz, sigma 0.1 m | {seeds} seeds | RMS after alignment mean "
           f"{np.mean(errs):.4f} m, worst {np.max(errs):.4f} m | survey 1-sigma {pred:.4f} m | target 0.03 m |")
+
+
+def heights_two_levels(seeds: int) -> None:
+    """8 anchors on two levels (2.4 and 0.4 m), 60 s of reports: the heights not given, estimated."""
+    anchors = layout_anchors(8, "corners", (10.0, 8.0), 2.4, 2.0)
+    ids = list(anchors)
+    z = np.array([anchors[a][2] for a in ids])
+    for given in (("A0", "A2", "A4"), ("A0", "A1", "A2", "A4")):
+        errs, sig = [], []
+        for seed in range(seeds):
+            inp = SurveyInputs(anchor_log(seed, anchors=anchors), RangeTable.from_epochs([], ids), ids)
+            res = survey(inp, SurveyOptions(use_walk=False, heights={a: anchors[a][2] for a in given}))
+            free = np.array([a not in given for a in ids])
+            est = np.array([r["z"] for r in res.rows])
+            errs.append(float(np.sqrt(np.mean((est - z)[free] ** 2))))
+            sig.append(max(r["sigma_z_m"] or 0.0 for r in res.rows))
+        print(f"| heights, 8 anchors on two levels, 60 s at 10 Hz, sigma 0.1 m, {len(given)} heights given | {seeds} "
+              f"seeds | height RMS mean {np.mean(errs):.4f} m, worst {np.max(errs):.4f} m | largest height 1-sigma "
+              f"{np.mean(sig):.4f} m | (no target) |")
 
 
 def target_walk(seeds: int, scale_errors: bool, loop: tuple[float, float, float, float] = (2.0, 1.52, 8.0, 5.52)
@@ -149,6 +170,7 @@ def main() -> None:
     ap.add_argument("--walk-seeds", type=int, default=4)
     args = ap.parse_args()
     target_anchor_ranges(args.seeds)
+    heights_two_levels(args.seeds)
     target_walk(args.walk_seeds, scale_errors=True)
     target_walk(args.walk_seeds, scale_errors=False)
     target_walk(args.walk_seeds, scale_errors=True, loop=(0.8, 0.8, 9.2, 7.2))  # a walk nearer the walls

@@ -113,3 +113,28 @@ def test_ellipse_axes_and_angle() -> None:
     assert observe.verdict([0.01, 0.2], [], False) == "weak"
     assert observe.verdict([0.01], [], False) == "observable"
     assert observe.verdict([float("nan")], [], False) == "not observable"
+
+
+def test_heights_from_exact_anchor_distances_on_two_levels() -> None:
+    from uwbcli.algorithms.survey import heights
+
+    P = np.array([[0, 0, 2.4], [10, 0, 0.4], [10, 8, 2.4], [0, 8, 0.4], [5, 0, 2.4], [10, 4, 0.4], [5, 8, 2.4],
+                  [0, 4, 0.4]])
+    m = len(P)
+    i, j = np.triu_indices(m, 1)
+    d = np.linalg.norm(P[i] - P[j], axis=1)
+    stats = mds.PairStats(i, j, d, np.full(len(d), 0.01), np.full(len(d), 0.1), np.full(len(d), 100))
+    given = np.zeros(m, dtype=bool)
+    given[[0, 1, 2, 4]] = True
+    z0 = np.where(given, P[:, 2], 1.4)
+    free = np.ones((m, 2), dtype=bool)
+    free[0] = False
+    free[1, 1] = False
+    xy0 = P[:, :2] + 0.05 * np.random.default_rng(1).standard_normal((m, 2))
+    xy0[~free] = P[:, :2][~free]
+    fit = heights.fit_heights(xy0, z0, given, free, mds.distance_matrix(stats, m), np.ones(m, dtype=bool), stats,
+                              0.0, False)
+    assert fit.observable and not fit.mirror_ambiguous
+    np.testing.assert_allclose(fit.refined.xy, P, atol=1e-6)
+    assert heights.sets_vertical(P[[0, 2, 4], :2]) and not heights.sets_vertical(P[[0, 4], :2])
+    assert not heights.sets_vertical(P[[0, 4, 1], :2][:, :1].repeat(2, axis=1))  # collinear

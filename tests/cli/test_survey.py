@@ -146,3 +146,69 @@ def test_reference_point_sessions_join_the_walk(uwb, sim6: Path, tmp_path: Path)
     assert p.returncode == 0, p.stderr.decode()
     doc = json.loads(out.read_text())
     assert doc["survey"]["walk"]["epochs"] == 600 + 90 and len(doc["reference_points"]) == 3
+
+
+@pytest.fixture(scope="module")
+def sim8_levels(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """8 anchors on two levels (2.4 m and 0.4 m), 60 s of anchor-anchor reports at 10 Hz, sigma 0.1 m."""
+    from tests.conftest import run_uwb
+
+    d = tmp_path_factory.mktemp("sim8")
+    p = run_uwb("simulate", "-d", d, "--anchors", "8", "--layout", "corners", "--anchor-height", "2.4",
+                "--anchor-height-step", "2.0", "--noise", "0.1", "--anchor-ranges", "0.1", "--seed", "5",
+                "--log-format", "mcap", "--duration", "30")
+    assert p.returncode == 0, p.stderr.decode()
+    return d
+
+
+CEILING3 = ["--height", "A0=2.4", "--height", "A2=2.4", "--height", "A4=2.4"]
+
+
+def test_heights_on_two_levels_are_estimated_from_anchor_ranges(uwb, sim8_levels: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim8_levels / "anchor_ranges.mcap", *CEILING3, "--height", "A1=0.4", "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    _, est = anchors_of(out)
+    _, truth = anchors_of(sim8_levels / "site.json")
+    assert np.abs(est[:, 2] - truth[:, 2]).max() < 0.05
+    assert aligned_rms(est, truth) < 0.03
+    doc = json.loads(out.read_text())["survey"]
+    assert doc["heights"].startswith("estimated for A3, A5, A6, A7 from the anchor-anchor ranges")
+    assert 0 < doc["anchors"]["A7"]["sigma_z_m"] < 0.05 and doc["anchors"]["A0"]["sigma_z_m"] == 0.0
+    assert "ambiguous height" not in p.stderr.decode()
+
+
+def test_three_coplanar_heights_leave_the_mirror_and_keep_the_lower(uwb, sim8_levels: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim8_levels / "anchor_ranges.mcap", *CEILING3, "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    _, est = anchors_of(out)
+    _, truth = anchors_of(sim8_levels / "site.json")
+    assert np.abs(est[:, 2] - truth[:, 2]).max() < 0.05  # the mirror would put the lower row at 4.4 m
+    assert "ambiguous height reflection" in p.stderr.decode()
+
+
+def test_heights_need_three_given_to_set_the_vertical(uwb, sim8_levels: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim8_levels / "anchor_ranges.mcap", "--height", "A0=2.4", "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    assert "need >= 3 given heights, not in a line, to set the vertical" in p.stderr.decode()
+    assert json.loads(out.read_text())["survey"]["heights"] == "given for some, assumed for the others"
+
+
+def test_a_2d_survey_of_anchors_on_two_levels_says_they_are_not_planar(uwb, sim8_levels: Path,
+                                                                         tmp_path: Path) -> None:
+    p = uwb("survey", sim8_levels / "anchor_ranges.mcap", "-o", tmp_path / "site.json")
+    assert p.returncode == 0, p.stderr.decode()
+    assert "anchor-anchor ranges are not planar" in p.stderr.decode()
+
+
+def test_anchors_on_one_level_keep_their_heights_assumed(uwb, sim6: Path, tmp_path: Path) -> None:
+    out = tmp_path / "site.json"
+    p = uwb("survey", sim6 / "anchor_ranges.mcap", "--height", "A0=2.0", "--height", "A1=2.0", "--height", "A2=2.0",
+            "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    _, est = anchors_of(out)
+    assert np.allclose(est[:, 2], 2.0)
+    assert "do not show them" in p.stderr.decode() or "not observable" in p.stderr.decode()
+    assert "not planar" not in p.stderr.decode()

@@ -22,8 +22,8 @@ from uwbcli.model.numbers import parse_finite
 from uwbcli.simulate import SCENARIO_PRESETS, Layout, LogFormats, SimMode
 
 # options that a preset (--scenario other than paper) fixes itself: giving one with it is a usage error
-PRESET_FIXES = ("anchor_count", "layout", "room", "anchor_height", "tag_height", "noise", "sf_text", "bias_text",
-                "no_errors")
+PRESET_FIXES = ("anchor_count", "layout", "room", "anchor_height", "anchor_height_step", "tag_height", "noise",
+                "sf_text", "bias_text", "no_errors")
 
 
 def _fields(values: tuple[str, ...], name: str, spec: str, minimum: int, maximum: int) -> list[list[str]]:
@@ -101,6 +101,8 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--room", nargs=2, type=finite(0.1, 1e4), default=(10.0, 8.0), show_default=True, metavar="W H",
               help="Room size in metres (anchor layout and loop).")
 @click.option("--anchor-height", type=HEIGHT, default=None, help="Give anchors z (m): a 3D site.")
+@click.option("--anchor-height-step", type=finite(0.0, 100.0), default=0.3, show_default=True, metavar="D",
+              help="With --anchor-height: the odd-numbered anchors D m lower (two levels).")
 @click.option("--tag-height", type=HEIGHT, default=None, help="Tag height (m) with 3D anchors (default 1.0).")
 @click.option("--tags", "tag_count", type=integer(1, 8), default=1, show_default=True)
 @click.option("--rate", type=finite(0.1, MAX_RATE_HZ), default=10.0, show_default=True,
@@ -159,7 +161,8 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.pass_context
 def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogFormats, output: str | None,
             anchor_count: int, layout: Layout,
-            room: tuple[float, float], anchor_height: float | None, tag_height: float | None, tag_count: int,
+            room: tuple[float, float], anchor_height: float | None, anchor_height_step: float,
+            tag_height: float | None, tag_count: int,
             rate: float, duration: float, speed: float, noise: str | None, sf_text: str | None,
             bias_text: str | None, no_errors: bool, nlos_rate: float, nlos_mean: float, dropout: float,
             epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int,
@@ -212,7 +215,10 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
         _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa)
         return
 
-    anchors = layout_anchors(anchor_count, layout, room, anchor_height)
+    if anchor_height is not None and anchor_height_step > anchor_height:
+        raise click.BadParameter(f"{anchor_height_step} puts anchors below the floor (--anchor-height "
+                                 f"{anchor_height})", param_hint="--anchor-height-step")
+    anchors = layout_anchors(anchor_count, layout, room, anchor_height, anchor_height_step)
     if anchor_height is not None and tag_height is None:
         tag_height = 1.0
     if anchor_height is None and tag_height is not None:

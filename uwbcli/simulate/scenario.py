@@ -212,8 +212,9 @@ def scenario_preset(name: str, **overrides: Any) -> Scenario:
 
 
 def layout_anchors(count: int, layout: Layout = "paper", size: tuple[float, float] = (10.0, 8.0),
-                   height: float | None = None) -> dict[str, tuple[float, ...]]:
-    """Anchor positions: ``paper`` (3 anchors as above, more on the room's edges), ``corners``, ``circle``."""
+                   height: float | None = None, height_step: float = 0.3) -> dict[str, tuple[float, ...]]:
+    """Anchor positions: ``paper`` (3 anchors as above, more on the room's edges), ``corners``, ``circle``;
+    with a ``height``, the odd-numbered anchors ``height_step`` lower (two levels: a ceiling and a lower row)."""
     w, h = size
     if layout == "paper" and count == 3:
         xy = [PAPER_ANCHORS[a] for a in ("A0", "A1", "A2")]
@@ -232,8 +233,9 @@ def layout_anchors(count: int, layout: Layout = "paper", size: tuple[float, floa
         raise UwbError(f"needs at least 3 anchors, asked for {count}")
     if height is None:
         return {f"A{k}": (round(x, 4), round(y, 4)) for k, (x, y) in enumerate(xy)}
-    # alternate heights a little so that 3D geometry is not degenerate
-    return {f"A{k}": (round(x, 4), round(y, 4), round(height - 0.3 * (k % 2), 4)) for k, (x, y) in enumerate(xy)}
+    # alternate heights so that the 3D geometry is not degenerate
+    return {f"A{k}": (round(x, 4), round(y, 4), round(height - height_step * (k % 2), 4))
+            for k, (x, y) in enumerate(xy)}
 
 
 def loop_polyline(loop: tuple[float, float, float, float], radius: float, points_per_corner: int = 12) -> np.ndarray:

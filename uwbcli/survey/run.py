@@ -6,10 +6,11 @@
    (Eq. 2) in one sparse problem, the pair rows of step 1 included; anchors held at ``--fix`` coordinates.
 3. The site: anchors (with heights when any is given), the survey's record under ``extra["survey"]``.
 
-Heights are never estimated: a survey on anchors at about one height cannot see them (the range's
-sensitivity to a height difference dz is dz / d, a few millimetres here). They are given (``--fix`` with z,
-``--height``, ``--anchor-height``) or, for anchors without one on a 3D site, assumed at the given heights' mean
-(said in the warnings).
+Heights are given (``--fix`` with z, ``--height``, ``--anchor-height``) or, for anchors without one on a 3D
+site, estimated from the anchor-anchor ranges when the geometry shows them (anchors on two levels:
+:mod:`uwbcli.algorithms.survey.heights`), else assumed at the given heights' mean. Anchors at about one height
+cannot show their heights (the range's sensitivity to a height difference dz is dz / d, a few millimetres
+here). Which of these happened is said in the warnings and in the site's ``survey.heights``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.survey import joint, mds, observe
+from uwbcli.algorithms.survey import heights, joint, mds, observe
 from uwbcli.errors import UwbError
 from uwbcli.model import Site
 from uwbcli.survey.inputs import SurveyInputs
@@ -52,26 +53,29 @@ class SurveyResult:
     record: dict[str, Any]  # what goes into the site's extra["survey"]
 
 
-def _heights(ids: list[str], opts: SurveyOptions, warnings: list[str]) -> tuple[np.ndarray | None, str]:
+def _heights(ids: list[str], opts: SurveyOptions) -> tuple[np.ndarray | None, np.ndarray, str]:
+    """The given heights (NaN where not given; None for a 2D site), which are given, and the note."""
     z = {a: c[2] for a, c in opts.fixed.items() if len(c) == 3}
     z.update(opts.heights)
     unknown = [a for a in z if a not in ids]
     if unknown:
         raise UwbError(f"--height names anchor(s) {', '.join(unknown)} that no log ranges to", field="--height")
     if not z and opts.anchor_height is None:
-        return None, "none (a 2D site)"
+        return None, np.zeros(len(ids), dtype=bool), "none (a 2D site)"
     out = np.array([z.get(a, np.nan) for a in ids])
     if opts.anchor_height is not None:
         out = np.where(np.isfinite(out), out, opts.anchor_height)
-        return out, "given"
-    missing = [a for a, v in zip(ids, out) if not np.isfinite(v)]
-    if missing:
-        mean = float(np.nanmean(out))
-        out = np.where(np.isfinite(out), out, mean)
-        warnings.append(f"heights of {', '.join(missing)} not given: assumed {mean:.3f} m (the given heights' mean; "
-                        "heights are not estimated, pass --height ID=Z)")
-        return out, "given for some, assumed for the others"
-    return out, "given"
+    given = np.isfinite(out)
+    return out, given, "given" if given.all() else "given for some, assumed for the others"
+
+
+def _assume_heights(ids: list[str], z: np.ndarray, given: np.ndarray, warnings: list[str], why: str) -> np.ndarray:
+    """Heights not given and not estimated: the given heights' mean (a warning names them)."""
+    mean = float(np.mean(z[given]))
+    missing = [a for a, g in zip(ids, given) if not g]
+    warnings.append(f"heights of {', '.join(missing)} not given: assumed {mean:.3f} m (the given heights' mean; "
+                    f"{why}; pass --height ID=Z)")
+    return np.where(given, z, mean)
 
 
 def _pair_stage(inp: SurveyInputs, ids: list[str], z: np.ndarray | None, opts: SurveyOptions,
@@ -130,7 +134,9 @@ def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
     ids = inp.anchor_ids
     m = len(ids)
     warnings: list[str] = []
-    z, heights_note = _heights(ids, opts, warnings)
+    z, z_given, heights_note = _heights(ids, opts)
+    if z is not None and not z_given.all():
+        z = np.where(z_given, z, float(np.mean(z[z_given])))  # the start; estimated or assumed below
     dz2 = np.zeros((m, m)) if z is None else (z[:, None] - z[None, :]) ** 2
     stats, pair_info = _pair_stage(inp, ids, z, opts, warnings)
     xy = np.full((m, 2), np.nan)
@@ -142,6 +148,7 @@ def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
     fit_pair_bias = False
     ambiguous = False
     refined = None
+    sigma_z: np.ndarray | None = None
     if stats is not None:
         deg = observe.pair_degree(stats.i, stats.j, m)
         covered = deg >= 2
@@ -170,13 +177,29 @@ def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
             warnings.append("the anchor-anchor ranges leave no redundancy for their bias: taken as 0 "
                             "(pass --pair-bias to give it)")
         refined = mds.refine(np.nan_to_num(xy), dz2, stats, free & covered[:, None], pair_bias, fit_pair_bias)
-        xy[covered] = refined.xy[covered]
+        if n_cov >= 4:
+            fit = _height_stage(ids, xy, refined, z, z_given, free, D, covered, stats, fit_pair_bias, warnings)
+            if fit is not None:
+                refined, z, sigma_z = fit.refined, fit.refined.xy[:, 2].copy(), fit.sigma_z
+                est = [a for a, g, c in zip(ids, z_given, covered) if c and not g]
+                heights_note = (f"estimated for {', '.join(est)} from the anchor-anchor ranges (1-sigma <= "
+                                f"{float(fit.sigma_z.max()):.3f} m), given for the others")
+                z_given = z_given | covered
+                dz2 = (z[:, None] - z[None, :]) ** 2
+        xy[covered] = refined.xy[covered, :2]
         pair_bias = refined.bias
         pair_info.update({"bias_m": refined.bias, "bias_sigma_m": refined.bias_sigma,
                           "bias": "estimated" if fit_pair_bias else "given",
                           "rms_whitened": refined.rms_whitened,
                           "residual_rms_m": float(np.sqrt(np.mean(refined.residuals_m ** 2)))})
-    cov = refined.cov if refined is not None else np.full((m, 2, 2), np.nan)
+    if z is not None and not z_given.all():
+        why = ("heights are estimated only from anchor-anchor ranges" if stats is None else
+               "the anchor-anchor ranges need >= 3 given heights, not in a line, to set the vertical"
+               if not heights.sets_vertical(xy[z_given & np.isfinite(xy).all(axis=1)]) else
+               "the anchor-anchor ranges do not show them (anchors at about one height)")
+        z = _assume_heights(ids, z, z_given, warnings, why)
+        heights_note = "given for some, assumed for the others"
+    cov = refined.cov[:, :2, :2] if refined is not None else np.full((m, 2, 2), np.nan)
     walk_info: dict[str, Any] = {}
     if opts.use_walk and len(inp.walk):
         cov, xy, walk_info = _walk_stage(inp, ids, xy, free, z, stats, dz2, pair_bias, fit_pair_bias, opts,
@@ -189,7 +212,42 @@ def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
     if missing:
         raise UwbError(f"anchor(s) {', '.join(missing)} cannot be placed: no anchor-anchor range to >= 2 others and "
                        "no walk that ranges to them (with >= 3 anchors at known coordinates)")
-    return _result(ids, xy, z, cov, free, opts, warnings, ambiguous, frame, heights_note, pair_info, walk_info)
+    return _result(ids, xy, z, cov, free, opts, warnings, ambiguous, frame, heights_note, pair_info, walk_info,
+                   sigma_z)
+
+
+def _height_stage(ids: list[str], xy: np.ndarray, refined: mds.Refined, z: np.ndarray | None,
+                  z_given: np.ndarray, free: np.ndarray, D: np.ndarray, covered: np.ndarray, stats: mds.PairStats,
+                  fit_pair_bias: bool, warnings: list[str]) -> heights.HeightFit | None:
+    """The heights not given, from the anchor-anchor ranges when they show them (a 3D site, >= 3 given heights
+    to set the vertical); on a 2D site, a warning when the ranges are not planar. The fit, or None when the
+    heights stay as they are."""
+    Dc = mds.shortest_paths(D)
+    xy_h = np.where(np.isnan(xy), refined.xy, xy)
+    if z is None:  # 2D: the 3D fit with the vertical set by 3 anchors at height 0, only to test planarity
+        ref = np.zeros(len(ids), dtype=bool)
+        ref[np.flatnonzero(covered)[:3]] = True
+        if not heights.sets_vertical(xy_h[ref]):
+            return None
+        fit = heights.fit_heights(xy_h, np.zeros(len(ids)), ref, free, Dc, covered, stats, refined.bias,
+                                  fit_pair_bias)
+        dof = max(len(stats.d) - int((free & covered[:, None]).sum()) - int(fit_pair_bias), 1)
+        if refined.chi2 - fit.refined.chi2 > max(25.0, dof) and fit.observable:
+            off = heights.off_plane_rms(fit.refined.xy[covered])
+            warnings.append(f"the anchor-anchor ranges are not planar (the anchors lie {off:.2f} m RMS off one "
+                            "plane): give >= 3 anchors' heights (--height ID=Z) to estimate the others'")
+        return None
+    given = z_given & covered
+    if given.all() or not heights.sets_vertical(xy_h[given]):
+        return None
+    fit = heights.fit_heights(xy_h, z, z_given, free, Dc, covered, stats, refined.bias, fit_pair_bias)
+    if not fit.observable:
+        return None
+    if fit.mirror_ambiguous:
+        warnings.append("ambiguous height reflection: the heights mirrored across the plane of the given anchors "
+                        "fit as well (the ones nearer the given heights, then the lower, are kept); give one more "
+                        "anchor's height off that plane")
+    return fit
 
 
 def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndarray, z: np.ndarray | None,
@@ -220,7 +278,7 @@ def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndar
 
 def _result(ids: list[str], xy: np.ndarray, z: np.ndarray | None, cov: np.ndarray, free: np.ndarray,
             opts: SurveyOptions, warnings: list[str], ambiguous: bool, frame: str, heights_note: str,
-            pair_info: dict[str, Any], walk_info: dict[str, Any]) -> SurveyResult:
+            pair_info: dict[str, Any], walk_info: dict[str, Any], sigma_z: np.ndarray | None) -> SurveyResult:
     if observe.collinear(xy):
         warnings.append("the anchors are (nearly) collinear: positions across their line are weakly determined")
         ambiguous = True
@@ -234,11 +292,13 @@ def _result(ids: list[str], xy: np.ndarray, z: np.ndarray | None, cov: np.ndarra
         rows.append({"anchor": a, "x": float(xy[k, 0]), "y": float(xy[k, 1]),
                      "z": None if z is None else float(z[k]),
                      "status": "fixed" if a in opts.fixed else ("frame" if not free[k].all() else "estimated"),
-                     "sigma_major_m": major, "sigma_minor_m": minor, "angle_deg": angle})
+                     "sigma_major_m": major, "sigma_minor_m": minor, "angle_deg": angle,
+                     "sigma_z_m": None if sigma_z is None else float(sigma_z[k])})
     v = observe.verdict(sigmas, warnings, ambiguous)
     record: dict[str, Any] = {"frame": frame, "heights": heights_note, "observability": v,
                               "anchors": {r["anchor"]: {k: r[k] for k in ("status", "sigma_major_m", "sigma_minor_m",
-                                                                         "angle_deg")} for r in rows},
+                                                                         "angle_deg", "sigma_z_m")
+                                                             if r[k] is not None} for r in rows},
                               "warnings": list(warnings)}
     if pair_info:
         record["anchor_ranges"] = pair_info

@@ -117,21 +117,24 @@ def align(X: np.ndarray, idx: np.ndarray, target: np.ndarray, reflection: bool =
 
 @dataclass
 class Refined:
-    xy: np.ndarray  # (m, 2)
-    cov: np.ndarray  # (m, 2, 2) 1-sigma covariance of each anchor's horizontal position (0 where fixed)
+    xy: np.ndarray  # (m, d): horizontal coordinates (d = 2) or x, y, z (d = 3, heights estimated)
+    cov: np.ndarray  # (m, d, d) 1-sigma covariance of each anchor's coordinates (0 where fixed)
     bias: float  # the anchor-anchor reports' common bias (m), estimated or as given
     bias_sigma: float  # NaN when not estimated
     rms_whitened: float  # sqrt(chi^2 / dof): 1 when the pair sigmas are right
     residuals_m: np.ndarray  # per pair
+    chi2: float  # sum of the squared whitened residuals
+    singular: bool  # the Jacobian is rank-deficient: some coordinate combination is not determined
 
 
 def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray, bias0: float,
            fit_bias: bool) -> Refined:
-    """LM refinement of the free horizontal coordinates (``free`` (m, 2) bool) and, when ``fit_bias``, the
-    common bias; ``dz2`` (m, m) the squared height differences (0 for a 2D site)."""
+    """LM refinement of the free coordinates (``free`` (m, d) bool; d = 2: horizontal, with ``dz2`` (m, m) the
+    squared height differences, 0 for a 2D site; d = 3: x, y, z, ``dz2`` zeros) and, when ``fit_bias``, the
+    common bias."""
     from scipy.optimize import least_squares
 
-    m = len(xy0)
+    m, dim = xy0.shape
     cols = np.flatnonzero(free.ravel())
     i, j, w = stats.i, stats.j, 1.0 / stats.sigma
     dz2p = dz2[i, j]
@@ -139,7 +142,7 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
     def unpack(x: np.ndarray) -> tuple[np.ndarray, float]:
         p = xy0.ravel().copy()
         p[cols] = x[:len(cols)]
-        return p.reshape(m, 2), (x[-1] if fit_bias else bias0)
+        return p.reshape(m, dim), (x[-1] if fit_bias else bias0)
 
     def model(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         p, b = unpack(x)
@@ -153,11 +156,11 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
     def jac(x: np.ndarray) -> np.ndarray:
         diff, d, _ = model(x)
         g = diff / np.maximum(d, 1e-9)[:, None] * w[:, None]
-        J = np.zeros((len(i), 2 * m))
+        J = np.zeros((len(i), dim * m))
         rows = np.arange(len(i))
-        for axis in (0, 1):
-            J[rows, 2 * i + axis] += g[:, axis]
-            J[rows, 2 * j + axis] -= g[:, axis]
+        for axis in range(dim):
+            J[rows, dim * i + axis] += g[:, axis]
+            J[rows, dim * j + axis] -= g[:, axis]
         J = J[:, cols]
         return np.column_stack([J, w]) if fit_bias else J
 
@@ -169,11 +172,13 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
     dof = max(len(i) - len(sol.x), 1)
     chi2 = float(sol.fun @ sol.fun)
     scale = max(chi2 / dof, 1.0) if len(i) > len(sol.x) else 1.0
+    sv = np.linalg.svd(J, compute_uv=False)
+    singular = bool(len(sv) < J.shape[1] or sv[-1] < 1e-9 * sv[0])
     cov_x = np.linalg.pinv(J.T @ J) * scale
-    full = np.zeros((2 * m, 2 * m))
+    full = np.zeros((dim * m, dim * m))
     full[np.ix_(cols, cols)] = cov_x[:len(cols), :len(cols)]
-    cov = np.stack([full[2 * k:2 * k + 2, 2 * k:2 * k + 2] for k in range(m)])
+    cov = np.stack([full[dim * k:dim * k + dim, dim * k:dim * k + dim] for k in range(m)])
     p, b = unpack(sol.x)
     _, d, _ = model(sol.x)
     return Refined(p, cov, float(b), float(np.sqrt(cov_x[-1, -1])) if fit_bias else float("nan"),
-                   float(np.sqrt(chi2 / dof)), d + b - stats.d)
+                   float(np.sqrt(chi2 / dof)), d + b - stats.d, chi2, singular)
