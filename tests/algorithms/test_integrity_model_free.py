@@ -26,7 +26,9 @@ def test_item1_plain_ils_c_is_suspect_and_default_rejects_a1():
     plain = REGISTRY["ils-c"](ITEM1_ANCHORS, Tuning(robust_loss="none")).step(0.0, ITEM1_RANGES)
     assert plain["status"] == "suspect" and abs(plain["bias"]) > 100  # the old (106, 101), numbers kept
     row = REGISTRY["ils-c"](ITEM1_ANCHORS, Tuning()).step(0.0, ITEM1_RANGES)
-    assert row["status"] == "ok" and row["rejected"] == 1 and np.hypot(row["x"] - 19.6, row["y"] - 39.6) < 0.5
+    assert row["rejected"] == 1 and np.hypot(row["x"] - 19.6, row["y"] - 39.6) < 0.5
+    # the 3 ranges left fix x, y and the bias exactly: nothing can vouch for them, so not ok
+    assert row["status"] == "suspect"
 
 
 def test_item4_cauchy_finds_the_consensus():

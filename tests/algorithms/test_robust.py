@@ -51,8 +51,13 @@ def test_robust_beats_least_squares_with_nlos_outliers(five, method, loss):
     assert _rmse(robust, sim) < 0.8 * _rmse(plain, sim)
     assert "rejected" not in plain.columns
     assert robust.columns[-4:] == ["rejected", "sx", "sy", "status"]
-    share_ok = np.mean([s == "ok" for s in robust.data["status"]])
-    assert share_ok > 0.95  # the rest: epochs with NLOS left over fail their integrity test (suspect)
+    ok = np.array([s == "ok" for s in robust.data["status"]])
+    # the rest: epochs with NLOS left over fail their integrity test, or excluded a range and the 4 left cannot
+    # bound one more fault within the 1 m alert limit (measured: ils 0.94, ils-c 0.87, dsrm 0.93 ok; with
+    # --alert-limit 2: 0.98, 0.94, 0.99)
+    assert ok.mean() > 0.85
+    e = np.hypot(robust.data["x"] - sim.truth_xyz[:, 0], robust.data["y"] - sim.truth_xyz[:, 1])
+    assert np.nanmax(e[ok]) < 1.1
 
 
 @pytest.mark.parametrize("method", ["ils", "dsrm"])

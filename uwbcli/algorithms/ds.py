@@ -49,6 +49,7 @@ from uwbcli.algorithms.geometry import (
     mark_suspect,
     range_residuals,
     slant_dz,
+    verified,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT
@@ -147,7 +148,8 @@ class DS(ModelFreeEstimator):
         enough = valid.sum(axis=1) >= MIN_RANGES
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_SINGULAR if not solved[i] else STATUS_RED_SEA if red_sea[i] else STATUS_OK
-        mark_suspect(status, integrity(self.anchors, ranges, chosen, w, 2, self.tuning, dz=dz) & clear)
+        mark_suspect(status, integrity(self.anchors, ranges, chosen, w, 2, self.tuning, dz=dz) & clear
+                     & verified(self.anchors, ranges, chosen, w, 2, self.tuning, dz))
         return out
 
     def _consensus(self, ranges: np.ndarray, chosen: np.ndarray, solved: np.ndarray, dz: np.ndarray | None,

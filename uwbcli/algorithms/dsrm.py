@@ -41,6 +41,7 @@ from uwbcli.algorithms.geometry import (
     mark_suspect,
     range_residuals,
     slant_dz,
+    verified,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
@@ -213,5 +214,6 @@ class DSRM(ModelFreeEstimator):
         status = out["status"]
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_OK if solved[i] else STATUS_SINGULAR
-        mark_suspect(status, integrity(self.anchors, ranges, p, w, 2, self.tuning, dz=dz) & clear)
+        mark_suspect(status, integrity(self.anchors, ranges, p, w, 2, self.tuning, dz=dz) & clear
+                     & verified(self.anchors, ranges, p, w, 2, self.tuning, dz))
         return out

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, STATUS_TOO_FEW, Estimator, Tuning
-from uwbcli.algorithms.integrity import STATUS_SUSPECT, consistent, plausible, site_box
+from uwbcli.algorithms.integrity import STATUS_SUSPECT, chi2_threshold, consistent, plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIN_RANGES = 3  # every model-free method needs 3 ranges in 2D (2 give two mirror fixes)
@@ -135,21 +135,62 @@ def drop_rejected(ranges: np.ndarray, weights: np.ndarray, min_kept: int) -> tup
     return kept, rows
 
 
+def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, sigma: float,
+                     alpha: float, dz: np.ndarray | None = None) -> np.ndarray:
+    """RAIM's horizontal protection level per epoch (n,): the largest horizontal error that one range fault
+    just below the consistency test's threshold can cause (Brown 1992; Walter & Enge 1995). With
+    ``A = (H^T H)^-1 H^T`` over the ``used`` ranges and ``S = I - H A``, a fault on range i moves the fix by
+    ``|A[:2, i]|`` per metre and the test statistic by ``S_ii`` per metre squared, so
+    ``HPL = max_i |A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))``. inf without redundancy."""
+    k = anchors.shape[1]
+    _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
+    H = H * used[..., None]
+    N = np.einsum("nmi,nmj->nij", H, H)
+    ok = invertible(N) & (used.sum(axis=1) > unknowns)
+    N[~ok] = np.eye(N.shape[1])
+    A = np.linalg.solve(N, np.transpose(H, (0, 2, 1)))  # (n, u, m)
+    s_diag = 1.0 - np.einsum("nmu,num->nm", H, A)
+    slope = np.where(used & (s_diag > 1e-9), np.hypot(A[:, 0, :], A[:, 1, :]) / np.sqrt(np.maximum(s_diag, 1e-9)),
+                     0.0)
+    dof = used.sum(axis=1) - unknowns
+    pbias = sigma * np.sqrt([chi2_threshold(int(d), alpha) if d > 0 else 0.0 for d in dof])
+    return np.where(ok, slope.max(axis=1, initial=0.0) * pbias, np.inf)
+
+
 def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
               tuning: Tuning, bias: np.ndarray | None = None, dz: np.ndarray | None = None,
               box_anchors: np.ndarray | None = None) -> np.ndarray:
     """Per epoch (n,): True where the fix p (n, >= 2) passes the integrity test of
     :mod:`uwbcli.algorithms.integrity`: the chi-square consistency of the post-fit residuals of the ranges
     used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than the unknowns, or than
-    ``MIN_RANGES`` (two ranges leave two mirror fixes), fails), and
-    the position within the site box (of ``box_anchors``, default ``anchors``) and the bias within its limit."""
+    ``MIN_RANGES`` (two ranges leave two mirror fixes), fails), and the position within the site box (of
+    ``box_anchors``, default ``anchors``) and the common bias within its limit. The final status also needs
+    :func:`verified`."""
     limits = tuning.integrity
     res = range_residuals(anchors, ranges, p, bias, dz)
     used = np.isfinite(res) & (weights >= REJECT_WEIGHT)
     enough = used.sum(axis=1) >= max(unknowns, MIN_RANGES)
     ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & enough
     box = site_box(anchors if box_anchors is None else box_anchors, limits)
-    return ok & plausible(p[:, 0], p[:, 1], box, limits, biases=bias)
+    return ok & plausible(p[:, 0], p[:, 1], box, limits, common_bias=bias)
+
+
+def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
+             tuning: Tuning, dz: np.ndarray | None = None) -> np.ndarray:
+    """Per epoch (n,): False where the fix excluded a range (robust weight < REJECT_WEIGHT) and the ranges left
+    cannot vouch for it: no redundancy left, or RAIM's protection level (:func:`protection_level`) above
+    ``alert_limit_m`` (RAIM's alert limit). The range set held a fault, so the rest must be able to show a
+    second one; epochs that excluded nothing pass (the consistency test covers them)."""
+    valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
+    used = valid & (weights >= REJECT_WEIGHT)
+    out = np.ones(len(p), dtype=bool)
+    rows = np.flatnonzero((valid & ~used).any(axis=1))
+    if len(rows):
+        limits = tuning.integrity
+        hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),
+                               limits.alpha, dz)
+        out[rows] = hpl <= limits.alert_limit_m
+    return out
 
 
 AMBIGUITY_SIGMAS = 4.0  # consensus: another passing candidate this many test sigmas away (at least ...)

@@ -56,6 +56,7 @@ from uwbcli.algorithms.geometry import (
     normal_matrix,
     range_residuals,
     slant_dz,
+    verified,
 )
 from uwbcli.errors import UwbError
 
@@ -220,7 +221,8 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     status = [STATUS_TOO_FEW if not e else STATUS_SINGULAR if not s else STATUS_OK if c else STATUS_NO_CONVERGENCE
               for e, s, c in zip(enough.tolist(), solvable.tolist(), converged.tolist())]
     x[~enough] = np.nan
-    mark_suspect(status, passed(x, ranges, w) & clear)
+    mark_suspect(status, passed(x, ranges, w) & clear & verified(model.anchors, ranges, x, w, model.unknowns, tuning,
+                                                                 model.dz))
     return x, cov, status, w
 
 

@@ -10,7 +10,16 @@ Two parts, both vectorised over epochs:
   good fixes, while a wrong minimum or an absurd range leaves residuals of metres. With no redundancy
   (dof = 0) only the plausibility part applies.
 * **Plausibility**: the position within the anchors' bounding box grown by a margin, every bias within
-  ``max_bias_m``, every scale-factor error within ``max_scale_error``.
+  ``max_bias_m``, every scale-factor error within ``max_scale_error``, and the common bias that one epoch's
+  fix estimates (ILS-C) within ``max_common_bias_m``: it is the mean of the channels' biases (0.05-0.33 m on
+  the LIAS logs, 0.2-0.6 m per channel in Table 1), so a larger one is a range fault absorbed by the bias
+  unknown (a lone near-zero range on 4 anchors drew it to -1.1 to -1.7 m with the fix 2.4-3.7 m off).
+* **Verifiability** (:func:`uwbcli.algorithms.geometry.verified`, the final status only): a fix that excluded
+  a range must be vouched for by the ranges left. The set already held one fault, so a second must be
+  detectable: RAIM's horizontal protection level (the largest position error one more fault can cause while
+  passing the consistency test) at most ``alert_limit_m``; with no redundancy left it is infinite (a 10 m
+  spike on 4 anchors, rejected, left ILS-C's 3 ranges 1.6 m off, ok; with 3 of 4 ranges left ILS picked the
+  wrong 3 and was 3.2 m off, ok, its protection level 1.0-1.5 m).
 
 A fix that fails either gets status ``suspect`` (``STATUS_SUSPECT``): its numbers are still written (a user
 may want to see them) but scripts that keep ``status == ok`` drop it, and the filters never (re)start on it.
@@ -31,7 +40,9 @@ ALPHA = 1e-3  # false-alarm probability of the consistency test per fix, under t
 SIGMA_FLOOR_M = 0.25  # the consistency test's sigma is at least this (m): uncalibrated channel biases pass
 MARGIN_M = 3.0  # a position may lie this far outside the anchors' bounding box (m) ...
 MARGIN_SHARE = 0.5  # ... or this share of the box's longer side, whichever is larger
-MAX_BIAS_M = 2.0  # |bias| above this (common or per channel) is not a UWB channel bias (m)
+MAX_BIAS_M = 2.0  # |bias| above this (per channel, or a filter's bias state) is not a UWB channel bias (m)
+MAX_COMMON_BIAS_M = 1.0  # |common bias| of one epoch's fix (ILS-C) above this is not the channels' mean bias (m)
+ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the fix must be within this (m)
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
 
 
@@ -45,6 +56,8 @@ class IntegrityLimits:
     margin_share: float = MARGIN_SHARE
     max_bias_m: float = MAX_BIAS_M
     max_scale_error: float = MAX_SCALE_ERROR
+    max_common_bias_m: float = MAX_COMMON_BIAS_M
+    alert_limit_m: float = ALERT_LIMIT_M
 
     def test_sigma(self, range_sigma_m: float) -> float:
         """The consistency test's sigma: the method's range sigma, at least ``sigma_floor_m``."""
@@ -85,15 +98,16 @@ def site_box(anchors: np.ndarray, limits: IntegrityLimits) -> tuple[float, float
 
 def plausible(x: np.ndarray, y: np.ndarray, box: tuple[float, float, float, float],
               limits: IntegrityLimits, biases: np.ndarray | None = None,
-              scale_errors: np.ndarray | None = None) -> np.ndarray:
-    """Per epoch: True where the position is inside ``box`` and every bias (n,) or (n, k) and scale-factor
-    error is within its limit. NaN positions are not plausible."""
+              scale_errors: np.ndarray | None = None, common_bias: np.ndarray | None = None) -> np.ndarray:
+    """Per epoch: True where the position is inside ``box`` and every bias (n,) or (n, k), scale-factor
+    error and common bias (n,) is within its limit. NaN positions are not plausible."""
     import numpy as np
 
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     ok = (x >= box[0]) & (x <= box[1]) & (y >= box[2]) & (y <= box[3])
-    for values, limit in ((biases, limits.max_bias_m), (scale_errors, limits.max_scale_error)):
+    for values, limit in ((biases, limits.max_bias_m), (scale_errors, limits.max_scale_error),
+                          (common_bias, limits.max_common_bias_m)):
         if values is not None:
             v = np.abs(np.asarray(values, dtype=float)).reshape(len(x), -1)
             ok &= ~(v > limit).any(axis=1)  # NaN (a channel without an estimate) does not fail

@@ -189,6 +189,13 @@ def integrity_options(command: Callable) -> Callable:
         click.option("--max-scale-error", type=_FINITE_POSITIVE, default=d.MAX_SCALE_ERROR, show_default=True,
                      metavar="E", callback=_finite,
                      help="A fix whose estimated scale-factor error exceeds this is suspect."),
+        click.option("--max-common-bias", type=_FINITE_POSITIVE, default=d.MAX_COMMON_BIAS_M, show_default=True,
+                     metavar="M", callback=_finite,
+                     help="An ILS-C fix whose common bias exceeds this is suspect."),
+        click.option("--alert-limit", type=_FINITE_POSITIVE, default=d.ALERT_LIMIT_M, show_default=True,
+                     metavar="M", callback=_finite,
+                     help="A fix that excluded a range is suspect unless one more fault could move it at most "
+                          "this far (RAIM's protection level)."),
     ]
     for option in reversed(options):
         command = option(command)
@@ -196,12 +203,14 @@ def integrity_options(command: Callable) -> Callable:
 
 
 def integrity_limits(integrity_alpha: float, integrity_sigma_floor: float, site_margin: float, max_bias: float,
-                     max_scale_error: float) -> Any:
+                     max_scale_error: float, max_common_bias: float, alert_limit: float) -> Any:
     """The :class:`~uwbcli.algorithms.integrity.IntegrityLimits` of :func:`integrity_options`' values."""
     from uwbcli.algorithms.integrity import IntegrityLimits
 
     return IntegrityLimits(alpha=integrity_alpha, sigma_floor_m=integrity_sigma_floor, margin_m=site_margin,
-                           max_bias_m=max_bias, max_scale_error=max_scale_error)
+                           max_bias_m=max_bias, max_scale_error=max_scale_error,
+                           max_common_bias_m=max_common_bias, alert_limit_m=alert_limit)
 
 
-INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error")
+INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error",
+                  "max_common_bias", "alert_limit")
