@@ -28,6 +28,7 @@ from uwbcli.cli.common import (
     robust_option,
     warn,
 )
+from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
@@ -152,6 +153,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @gate_option
 @robust_option
 @integrity_options
+@ros_read_options
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import click
 
 from uwbcli.cli.common import HEIGHT, finite, integer, log, output_option, site_option, stderr_console, warn
+from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
 @click.option("--min-points", type=integer(2, 100_000), default=2, show_default=True,
               help="Reject a channel whose samples come from fewer reference points than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Do not print the summary table on stderr.")
+@ros_read_options
 def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: Loss, tag_height: float | None,
             output: str, robust: bool, huber_k: float, min_points: int, quiet: bool) -> None:
     """Fit each tag-anchor channel's scale-factor error and bias at surveyed reference points.

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import click
 
 from uwbcli.cli.common import choose_format, format_option, log, output_option, site_option, warn
+from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
     from uwbcli.model import Epoch
@@ -18,6 +19,7 @@ if TYPE_CHECKING:
 @output_option()
 @format_option
 @site_option(required=False)
+@ros_read_options
 def command(log_path: str, output: str, fmt: str | None, site_path: str | None) -> None:
     """Convert a range log (MCAP or CSV, a file or -) to CSV or MCAP.
 

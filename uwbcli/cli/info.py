@@ -6,10 +6,13 @@ import json
 
 import click
 
+from uwbcli.cli.ros_options import ros_read_options
+
 
 @click.command("info")
 @click.argument("log_path", metavar="LOG")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@ros_read_options
 def command(log_path: str, as_json: bool) -> None:
     """Summarise a range log (MCAP or CSV, a file or -) on stdout."""
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
@@ -43,7 +46,12 @@ def command(log_path: str, as_json: bool) -> None:
     for t in summary["topics"]:
         if t["topic"] == TOPIC_RANGES:
             continue
-        if t["uwb"]:
+        ros = summary["ros_topics"].get(t["topic"])
+        if ros is not None:  # a ROS bag's range topic: what it mapped to
+            skipped = f", {ros['skipped']} without a reading skipped" if ros["skipped"] else ""
+            click.echo(f"  topic {t['topic']}: {t['messages']} messages ({ros['type']}): {ros['ranges']} ranges "
+                       f"read as {ros['map']}{skipped}")
+        elif t["uwb"] and summary["format"] not in ("ros1", "ros2"):
             click.echo(f"  topic {t['topic']}: {t['messages']} messages")
         else:
             click.echo(f"  topic {t['topic']}: {t['messages']} messages (schema {t['schema'] or '-'}, "

@@ -27,6 +27,7 @@ from uwbcli.cli.common import (
     site_option,
     warn,
 )
+from uwbcli.cli.ros_options import ros_read_options
 
 _D = Tuning()
 
@@ -75,6 +76,7 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
               help="ils, ils-c: full 3D, the tag height is an unknown too (anchors at different heights; 4 "
                    "ranges, 5 with the bias); adds a z column.")
 @integrity_options
+@ros_read_options
 def command(log_path: str, site_path: str, method: str, calibration_path: str | None, tag_height: float | None,
             output: str, fmt: str | None, range_sigma: float, accel_psd: float, bias_prior: float | None,
             bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool, gate: float | None,

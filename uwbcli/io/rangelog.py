@@ -44,11 +44,12 @@ class RangeLogInfo:
     """What a read found besides epochs: the format, MCAP metadata and truncation, CSV anchor columns."""
 
     source: str
-    format: RangeLogFormat | Literal[""] = ""  # "" until the read has begun
+    format: RangeLogFormat | Literal["", "ros1", "ros2"] = ""  # "" until the read has begun
     anchors: list[str] = field(default_factory=list)
     mcap: McapReadState = field(default_factory=McapReadState)
     other_topics: dict[str, int] = field(default_factory=dict)  # messages per topic other than /uwb/ranges
     allow_foreign: bool = False  # an MCAP with no uwb topic at all is listed (`uwb info`), not an error
+    ros_topics: dict[str, dict[str, Any]] = field(default_factory=dict)  # a ROS bag's range topics: type, map
 
     def damage_warnings(self) -> list[str]:
         """One line per damaged part of an MCAP: which chunk, where, why, the epochs lost (empty if sound)."""
@@ -183,11 +184,21 @@ def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInf
 
 
 def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
-    """Stream the epochs of a range log (MCAP or CSV, a path or ``-``)."""
+    """Stream the epochs of a range log (MCAP or CSV, a path or ``-``; or a ROS bag: a ROS 1 ``.bag``, a ROS 2
+    MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`)."""
+    from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind
+
     source = display_name(path)
-    if info is not None:
-        info.source = source
+    info = info if info is not None else RangeLogInfo(source)
+    info.source = source
+    if path != "-" and is_ros2_dir(path):
+        yield from read_ros_bag(path, None, "dir", source, info)
+        return
     with open_binary_input(path) as stream:
+        kind = ros_kind(stream)
+        if kind is not None:
+            yield from read_ros_bag(path, stream, kind, source, info)
+            return
         yield from iter_stream_epochs(stream, source, info)
 
 
@@ -203,6 +214,12 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
                 hint = " (a recording that kept only device lines: see `uwb info` and docs/hardware.md)"
             return f"the MCAP has no {TOPIC_RANGES} message, only {other}{hint}"
         return f"the MCAP has no {TOPIC_RANGES} message"
+    if info.format in ("ros1", "ros2"):
+        if not info.ros_topics:
+            topics = ", ".join(f"{t.topic} ({t.schema})" for t in info.mcap.topics.values()) or "none"
+            return (f"no topic of a known range type (name one with --ros-topic, docs/ros.md); its topics: "
+                    f"{topics}")
+        return "its range topics hold no range"
     return "the log holds no epoch"
 
 

@@ -64,6 +64,7 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "anchors": {a: {"ranges": len(r), "min_m": float(min(r)), "max_m": float(max(r))} for a, r in anchors.items()},
         "points": list(points),
         "other_topics": dict(info.other_topics),
+        "ros_topics": dict(info.ros_topics),  # a ROS bag's range topics: type, ranges mapped, skipped, map
         "metadata": dict(info.mcap.metadata),
         "library": info.mcap.library,
         "truncated": info.mcap.truncated,

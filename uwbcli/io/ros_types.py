@@ -1,0 +1,91 @@
+"""ROS message types for the bag readers and writers, through ``rosbags`` (the optional ``ros`` extra).
+
+The one home of: importing rosbags (one clear line when the extra is missing), the typestores (ROS 2 Humble /
+ROS 1 Noetic plus the UWB range messages of :data:`KNOWN_MSG_DEFS`, registered from their ``.msg`` text, for
+bags that carry no definitions), building a message with every field not given at its default, and ROS time.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from uwbcli.errors import UwbError
+
+# Message definitions of the UWB range types read by default (docs/ros.md), as their packages publish them;
+# a bag's own embedded definitions take precedence over these.
+KNOWN_MSG_DEFS: dict[str, str] = {
+    # MILUV (decargroup/miluv) and uwb_ros: one two-way range between two transceivers
+    "uwb_ros/msg/RangeStamped": "std_msgs/Header header\nint32 from_id\nint32 to_id\nfloat64 range\n"
+                                "float64 covariance\n",
+    # 20chix/dwm1001_ros (localizer_dwm1001): one anchor and its distance to the tag, a topic per anchor
+    "localizer_dwm1001/msg/Anchor": "string id\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 distance\n",
+    # brozb/dwm1001_ros (dwm1001c_ros): every anchor the tag ranged to in one update
+    "dwm1001c_ros/msg/Anchor": "string id\ngeometry_msgs/Point location\nfloat64 dist\n",
+    "dwm1001c_ros/msg/UWBMeas": "dwm1001c_ros/Anchor[] measurements\n",
+}
+
+
+def rosbags() -> Any:
+    """The ``rosbags`` package, or a UwbError saying which extra to install."""
+    try:
+        import rosbags as module
+        import rosbags.typesys  # noqa: F401
+    except ImportError:
+        raise UwbError("ROS bags need the 'ros' extra: pip install 'uwbcli[ros]'") from None
+    return module
+
+
+def typestore(ros_version: int, extra: dict[str, str] | None = None) -> Any:
+    """A typestore of ROS 2 Humble (2) or ROS 1 Noetic (1) with :data:`KNOWN_MSG_DEFS` (and ``extra``,
+    type name -> ``.msg`` text) registered."""
+    rosbags()
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE if ros_version == 2 else Stores.ROS1_NOETIC)
+    types: dict[str, Any] = {}
+    for name, text in {**KNOWN_MSG_DEFS, **(extra or {})}.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    return store
+
+
+_BASE_DEFAULTS = {"string": "", "bool": False, "float32": 0.0, "float64": 0.0}
+_NUMPY_TYPES = {"byte": "uint8", "char": "uint8"}  # ROS names numpy spells otherwise
+
+
+def _default(store: Any, node: tuple[Any, Any]) -> Any:
+    import numpy as np
+    from rosbags.interfaces import Nodetype
+
+    kind, detail = node
+    if kind == Nodetype.BASE:
+        return _BASE_DEFAULTS.get(detail[0], 0)
+    if kind == Nodetype.NAME:
+        return message(store, detail)
+    (inner_kind, inner), length = detail
+    if kind == Nodetype.ARRAY and inner_kind == Nodetype.BASE and inner[0] != "string":
+        return np.zeros(length, dtype=_NUMPY_TYPES.get(inner[0], inner[0]))
+    if kind == Nodetype.ARRAY:
+        return [_default(store, (inner_kind, inner)) for _ in range(length)]
+    if inner_kind == Nodetype.BASE and inner[0] != "string":  # a sequence of numbers: a numpy array
+        return np.zeros(0, dtype=_NUMPY_TYPES.get(inner[0], inner[0]))
+    return []
+
+
+def message(store: Any, typename: str, **fields: Any) -> Any:
+    """A message of ``typename``: the fields given, every other field at its default (0, "", empty)."""
+    cls = store.types[typename]
+    values = {name: fields[name] if name in fields else _default(store, node)
+              for name, node in store.fielddefs[typename][1]}
+    return cls(**values)
+
+
+def ros_time(store: Any, ns: int) -> Any:
+    """A ``builtin_interfaces/msg/Time`` (seconds and nanoseconds) from nanoseconds."""
+    return message(store, "builtin_interfaces/msg/Time", sec=int(ns // 1_000_000_000),
+                   nanosec=int(ns % 1_000_000_000))
+
+
+def stamp_ns(stamp: Any) -> int:
+    """Nanoseconds from a ROS time (``sec`` / ``nanosec``)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)

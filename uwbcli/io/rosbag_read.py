@@ -1,0 +1,323 @@
+"""ROS 1 bags and ROS 2 bags (MCAP or sqlite3 storage) as range logs, through ``rosbags`` (the ``ros`` extra).
+
+Which topics are read (docs/ros.md): every topic of a known type (:data:`KNOWN_TYPES`), or, when
+``--ros-topic`` names topics, only those. A topic map says where the range, the tag id and the anchor id are
+in the message (a field path such as ``header.frame_id``, or ``@ID`` for a fixed id), which time stamps it
+(``header``: the header stamp; ``log``: the bag's receive time) and, for a message holding a list of ranges,
+the list field (``items``; the other paths are then relative to an item).
+
+Grouping single ranges into epochs (per tag, in the bag's time order, as the DecaRangeRTLS reader groups
+its RR lines): a range joins the tag's open epoch unless its anchor already has a range in that epoch or its
+time is more than ``window_s`` from the epoch's first range; then the open epoch is complete and the range
+opens the next. An epoch's t is its first range's time. A message with a list of ranges is one epoch.
+
+Every value goes through the range-log rules (:mod:`uwbcli.io.epoch_fields`): a finite, non-negative range,
+ids by the id rule; an error names the topic, the message's index on it and its log time.
+``sensor_msgs/Range`` follows REP 117: an infinite range is "no reading" (skipped and counted), not an error.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from uwbcli.errors import UwbError
+from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time
+from uwbcli.io.ros_types import KNOWN_MSG_DEFS, rosbags, stamp_ns, typestore
+from uwbcli.model import Epoch
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+DEFAULT_WINDOW_S = 0.05
+
+
+@dataclass(frozen=True)
+class TopicMap:
+    """Where a message's range, tag and anchor are (field paths, or ``@ID``) and which time it carries."""
+
+    range: str | None = None
+    tag: str | None = None
+    anchor: str | None = None
+    time: str | None = None  # "header" or "log"
+    items: str | None = None  # a list field: one range per item, the paths relative to the item
+    rep117: bool = False  # sensor_msgs/Range: an infinite range is no reading
+
+    def merged(self, other: TopicMap) -> TopicMap:
+        """This map with every field ``other`` sets replaced."""
+        return replace(self, **{k: v for k, v in vars(other).items() if v is not None and k != "rep117"})
+
+    def describe(self) -> str:
+        parts = [f"{k}={v}" for k in ("items", "range", "tag", "anchor", "time") if (v := getattr(self, k))]
+        return ",".join(parts)
+
+
+# The types read by default; the tag of a message that names none is --ros-tag
+KNOWN_TYPES: dict[str, TopicMap] = {
+    "sensor_msgs/msg/Range": TopicMap(range="range", anchor="header.frame_id", rep117=True),
+    "uwb_ros/msg/RangeStamped": TopicMap(range="range", tag="from_id", anchor="to_id"),
+    "localizer_dwm1001/msg/Anchor": TopicMap(range="distance", anchor="id"),  # no header: log time
+    "dwm1001c_ros/msg/UWBMeas": TopicMap(items="measurements", range="dist", anchor="id"),
+}
+assert all(t in KNOWN_MSG_DEFS or t.startswith("sensor_msgs/") for t in KNOWN_TYPES)
+
+_MAP_KEYS = ("range", "tag", "anchor", "time", "items")
+
+
+@dataclass(frozen=True)
+class RosReadOptions:
+    """The ``--ros-*`` options: topic maps by topic, the default tag, the default time source, the window."""
+
+    topics: dict[str, TopicMap] = field(default_factory=dict)
+    tag: str = "T0"
+    time: str = "header"
+    window_s: float = DEFAULT_WINDOW_S
+
+
+ROS_OPTIONS: ContextVar[RosReadOptions | None] = ContextVar("ROS_OPTIONS", default=None)
+
+
+@contextmanager
+def ros_options(options: RosReadOptions) -> Iterator[None]:
+    """Every ROS bag read inside the block uses ``options``."""
+    token = ROS_OPTIONS.set(options)
+    try:
+        yield
+    finally:
+        ROS_OPTIONS.reset(token)
+
+
+def parse_topic_map(spec: str) -> tuple[str, TopicMap]:
+    """``TOPIC[:key=value,...]`` (keys range, tag, anchor, time, items) -> (topic, map); ValueError if bad."""
+    topic, _, rest = spec.partition(":")
+    if not topic.startswith("/"):
+        raise ValueError(f"{spec!r}: a topic starts with '/' (TOPIC:range=FIELD,anchor=FIELD,...)")
+    values: dict[str, Any] = {}
+    for item in filter(None, (p.strip() for p in rest.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq or key not in _MAP_KEYS or not value:
+            raise ValueError(f"{item!r}: expected key=value with a key of {', '.join(_MAP_KEYS)}")
+        if key == "time" and value not in ("header", "log"):
+            raise ValueError(f"time={value}: the time source is 'header' or 'log'")
+        values[key] = value
+    return topic, TopicMap(**values)
+
+
+def ros_kind(stream: BinaryIO) -> str | None:
+    """``"ros1"`` (a ROS 1 bag), ``"sqlite3"`` (a ROS 2 sqlite3 bag), ``"mcap"`` (a ROS 2 MCAP: profile
+    ``ros2``) from the first bytes of a buffered stream (peeked, not consumed), or None."""
+    peek = getattr(stream, "peek", None)
+    if peek is None:
+        return None
+    head = b""
+    for _ in range(8):  # a pipe may deliver the first bytes in pieces
+        more = peek(64)[:64]
+        if len(more) <= len(head):
+            break
+        head = more
+        if len(head) >= 32:
+            break
+    if head.startswith(ROS1_MAGIC):
+        return "ros1"
+    if head.startswith(SQLITE_MAGIC):
+        return "sqlite3"
+    if head.startswith(_MCAP_MAGIC) and len(head) >= 8 + 9 + 4 and head[8] == 0x01:
+        n = int.from_bytes(head[17:21], "little")
+        return "mcap" if n == 4 and head[21:25] == b"ros2" else None
+    return None
+
+
+def is_ros2_dir(path: str) -> bool:
+    return os.path.isdir(path) and os.path.exists(os.path.join(path, "metadata.yaml"))
+
+
+_SUFFIX = {"ros1": ".bag", "sqlite3": ".db3", "mcap": ".mcap"}
+
+
+@contextmanager
+def bag_path(path: str, stream: BinaryIO, kind: str) -> Iterator[Path]:
+    """A path rosbags can open: the file itself when its name ends as rosbags expects, else a copy of the
+    stream (stdin, a pipe, another name) in a temporary directory, removed afterwards."""
+    if path != "-" and os.path.isfile(path) and path.endswith(_SUFFIX[kind]):
+        yield Path(path)
+        return
+    with tempfile.TemporaryDirectory(prefix="uwb-bag-") as tmp:
+        copy = Path(tmp) / f"input{_SUFFIX[kind]}"
+        with open(copy, "wb") as out:  # a private scratch copy, not an output
+            shutil.copyfileobj(stream, out, 1 << 20)
+        yield copy
+
+
+def _field(msg: Any, path: str, where: str) -> Any:
+    value = msg
+    for name in path.split("."):
+        if not hasattr(value, name):
+            raise UwbError(f"the message has no field {path!r}", source=where, field=path)
+        value = getattr(value, name)
+    return value
+
+
+def _id(msg: Any, path: str | None, default: str, what: str, where: str) -> str:
+    if path is None:
+        return default
+    if path.startswith("@"):
+        return path[1:]
+    value = _field(msg, path, where)
+    if isinstance(value, bool) or not isinstance(value, (str, int)) and not hasattr(value, "__index__"):
+        raise UwbError(f"{what} field {path!r} holds {type(value).__name__}, not an id", source=where, field=path)
+    return str(value) if isinstance(value, str) else str(int(value))
+
+
+def _owner(msg: Any, item: Any, path: str | None) -> Any:
+    """Whose field ``path`` is: a list item's when it has that field, else the message's."""
+    if item is msg or not path or path.startswith("@"):
+        return msg
+    return item if hasattr(item, path.split(".")[0]) else msg
+
+
+def _range_value(msg: Any, path: str, rep117: bool, where: str) -> float | None:
+    value = _field(msg, path, where)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
+        raise UwbError(f"range field {path!r} holds {type(value).__name__}, not a number", source=where,
+                       field=path)
+    number = float(value)
+    if math.isinf(number) and rep117:
+        return None  # REP 117: no reading
+    if not math.isfinite(number):
+        raise UwbError(f"range {number} is not a finite number", source=where, field=path)
+    return check_range(number, repr(number), where, None, path)
+
+
+@dataclass
+class _Open:
+    t: float
+    log_ns: int
+    ranges: dict[str, float]
+
+
+def _maps(connections: list[Any], options: RosReadOptions, source: str) -> dict[str, TopicMap]:
+    """The map of every topic read: the named ones (merged over their type's), else every known type's."""
+    types = {c.topic: c.msgtype for c in connections}
+    for topic in options.topics:
+        if topic not in types:
+            have = ", ".join(f"{t} ({m})" for t, m in sorted(types.items())) or "none"
+            raise UwbError(f"--ros-topic {topic}: no such topic in the bag; its topics: {have}", source=source)
+    chosen = options.topics or {t: TopicMap() for t, m in types.items() if m in KNOWN_TYPES}
+    maps: dict[str, TopicMap] = {}
+    for topic, given in chosen.items():
+        base = KNOWN_TYPES.get(types[topic], TopicMap())
+        merged = base.merged(given)
+        if merged.range is None or merged.anchor is None:
+            raise UwbError(f"topic {topic} ({types[topic]}) is not a known range type: name its fields with "
+                           f"--ros-topic '{topic}:range=FIELD,anchor=FIELD[,tag=FIELD|@ID][,time=header|log]'",
+                           source=source)
+        maps[topic] = merged
+    return maps
+
+
+def iter_ros_epochs(path: Path, source: str, kind: str, info: Any) -> Iterator[Epoch]:
+    """The epochs of the ROS bag at ``path`` (a ``.bag``, ``.mcap``, ``.db3`` file or a bag directory);
+    ``info`` a :class:`uwbcli.io.rangelog.RangeLogInfo` (not imported: rangelog imports this module)."""
+    rosbags()
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    from uwbcli.io.mcap_read import TopicInfo
+
+    options = ROS_OPTIONS.get() or RosReadOptions()
+    is1 = kind == "ros1"
+    info.format = "ros1" if is1 else "ros2"
+    try:
+        reader = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
+        reader.open()
+    except (AnyReaderError, OSError, ValueError, KeyError, AssertionError) as err:
+        raise UwbError(f"not a readable ROS bag: {err}", source=source) from None
+    try:
+        connections = list(reader.connections)
+        for c in connections:
+            info.mcap.topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, "ros1msg" if is1 else "ros2msg",
+                                                           "ros1" if is1 else "cdr", 0))
+        maps = _maps(connections, options, source)
+        for topic, m in maps.items():
+            info.ros_topics[topic] = {"type": info.mcap.topics[topic].schema, "ranges": 0, "skipped": 0,
+                                      "map": m.describe()}
+        yield from _epochs(reader, connections, maps, options, source, info)
+    finally:
+        reader.close()
+    info.other_topics = {t: ti.messages for t, ti in info.mcap.topics.items() if t not in maps}
+
+
+def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], options: RosReadOptions,
+            source: str, info: Any) -> Iterator[Epoch]:
+    from rosbags.highlevel import AnyReaderError
+
+    open_epochs: dict[str, _Open] = {}
+    window = options.window_s
+
+    def close(tag: str) -> Epoch:
+        e = open_epochs.pop(tag)
+        return Epoch(t=e.t, tag=tag, ranges=e.ranges, log_time_ns=e.log_ns)
+
+    for connection, log_ns, raw in reader.messages(connections=connections):
+        topic_info = info.mcap.topics[connection.topic]
+        topic_info.messages += 1
+        m = maps.get(connection.topic)
+        if m is None:
+            continue
+        where = f"{source}: message {topic_info.messages} on {connection.topic} (log time {log_ns / 1e9:.9f} s)"
+        try:
+            msg = reader.deserialize(raw, connection.msgtype)
+        except (AnyReaderError, ValueError, IndexError, KeyError) as err:
+            raise UwbError(f"does not decode as {connection.msgtype}: {err}", source=where) from None
+        try:
+            t = stamp_ns(_field(msg, "header.stamp", where)) / 1e9 if (m.time or options.time) == "header" \
+                and hasattr(msg, "header") else log_ns / 1e9
+            check_time(t, repr(t), where, None)
+            items = _field(msg, m.items, where) if m.items else [msg]
+            found: list[tuple[str, str, float]] = []
+            for item in items:
+                tag = check_tag(_id(_owner(msg, item, m.tag), m.tag, options.tag, "tag", where), where, None)
+                anchor = check_anchor_id(_id(item, m.anchor, "", "anchor", where), where, None, "anchor id")
+                value = _range_value(item, m.range or "", m.rep117, where)
+                if value is None:
+                    info.ros_topics[connection.topic]["skipped"] += 1
+                    continue
+                found.append((tag, anchor, value))
+        except UwbError as err:
+            raise UwbError(err.message, source=where, field=err.field) from None
+        info.ros_topics[connection.topic]["ranges"] += len(found)
+        if m.items:  # a list of ranges: one epoch per tag it names
+            by_tag: dict[str, dict[str, float]] = {}
+            for tag, anchor, value in found:
+                by_tag.setdefault(tag, {})[anchor] = value
+            for tag, ranges in by_tag.items():
+                if tag in open_epochs:
+                    yield close(tag)
+                yield Epoch(t=t, tag=tag, ranges=ranges, log_time_ns=log_ns)
+            continue
+        for tag, anchor, value in found:
+            e = open_epochs.get(tag)
+            if e is not None and (anchor in e.ranges or abs(t - e.t) > window):
+                yield close(tag)
+                e = None
+            if e is None:
+                e = open_epochs[tag] = _Open(t, log_ns, {})
+            e.ranges[anchor] = value
+    for tag in sorted(open_epochs, key=lambda k: open_epochs[k].t):
+        yield close(tag)
+
+
+def read_ros_bag(path: str, stream: BinaryIO | None, kind: str, source: str, info: Any) -> Iterator[Epoch]:
+    """The epochs of a ROS bag given as a path (a bag directory: ``stream`` None) or an open stream."""
+    if stream is None:
+        yield from iter_ros_epochs(Path(path), source, "dir", info)
+        return
+    with bag_path(path, stream, kind) as p:
+        yield from iter_ros_epochs(p, source, kind, info)
