@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import os
 import signal
 import time
 
@@ -16,7 +17,6 @@ from uwbcli.cli.common import (
     SIGMA,
     choose_format,
     finite,
-    format_option,
     gate_option,
     integrity_limits,
     integrity_options,
@@ -34,6 +34,17 @@ _D = Tuning()
 smooth_option = click.option(
     "--smooth", is_flag=True,
     help="Filters: Rauch-Tung-Striebel smoothing of the whole log (offline; LOG - is read to its end first).")
+
+
+TRACK_FORMATS = ["csv", "mcap", "ros2", "ros1", "tum"]
+_EXTENSIONS = {".tum": "tum", ".bag": "ros1"}
+
+
+def track_format(output: str, explicit: str | None) -> str:
+    """--format, else .tum / .bag, else :func:`choose_format` (csv, mcap)."""
+    if explicit:
+        return explicit.lower()
+    return _EXTENSIONS.get(os.path.splitext(output)[1].lower()) or choose_format(output, None)
 
 
 def method_family(method: str) -> str:
@@ -56,7 +67,10 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--tag-height", type=HEIGHT, default=None, metavar="M",
               help="Tag height (m) for 3D anchors; default: the site's tag_height.")
 @output_option()
-@format_option
+@click.option("--format", "fmt", type=click.Choice(TRACK_FORMATS, case_sensitive=False), default=None,
+              help="Output format (default: from the extension: .csv, .mcap (Foxglove), .tum, .bag (ros1); csv "
+                   "for stdout). ros2: a ROS 2 MCAP bag; ros1: a ROS 1 bag; tum: one TUM file per tag "
+                   "(docs/ros.md).")
 @click.option("--range-sigma", type=SIGMA, default=_D.range_sigma_m, show_default=True, metavar="M",
               help="1-sigma ranging noise (R = sigma^2 I).")
 @click.option("--accel-psd", type=finite(0.0, 1e6, lo_open=True), default=_D.accel_psd, show_default=True, metavar="Q",
@@ -114,7 +128,7 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
                           streaming=output == "-" or log_path == "-")
     except SmoothNeedsFilterError as err:  # the library's rule, a usage error here (exit 2)
         raise click.UsageError(err.message) from None
-    fmt = choose_format(output, fmt)
+    fmt = track_format(output, fmt)
     live = loc.mode == "live"
     start = time.perf_counter()
 
@@ -142,7 +156,11 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
 
     stopped: BaseException | None = None
     try:
-        if fmt == "mcap":
+        if fmt in ("ros2", "ros1", "tum"):  # written whole at the end (io/track_ros.py)
+            from uwbcli.io.track_ros import ros_track_writer
+
+            run(ros_track_writer(fmt, output, site, loc.tag_height, [log_path, site_path, calibration_path]))
+        elif fmt == "mcap":
             with open_binary_output(output, keep_partial=True) as stream:
                 run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
         else:
