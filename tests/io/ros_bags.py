@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Iterable
+from decimal import Decimal
 from pathlib import Path
 
 from tests.conftest import SAMPLES
@@ -21,7 +22,8 @@ def walk_epochs(limit: int | None = None) -> list[Ranges]:
 
 
 def _ns(t: float) -> int:
-    return int(round(t * 1e9))
+    """Exact nanoseconds of the decimal t (t * 1e9 is off by up to 128 ns at Unix times)."""
+    return int(Decimal(repr(t)) * 10**9)
 
 
 def _store(ros1: bool, msg_defs: dict[str, str] | None):

@@ -56,6 +56,9 @@ def command(log_path: str, as_json: bool) -> None:
         else:
             click.echo(f"  topic {t['topic']}: {t['messages']} messages (schema {t['schema'] or '-'}, "
                        f"{t['message_encoding'] or '-'}): not uwb's, skipped")
+    if summary["format"] in ("ros1", "ros2") and not summary["ros_topics"]:
+        click.echo("  no topic of a known range type: name one with --ros-topic TOPIC:range=FIELD,anchor=FIELD "
+                   "(docs/ros.md)")
     if "anchor_ranges" in summary:
         aa = summary["anchor_ranges"]
         pairs = ", ".join(f"{k} {n}" for k, n in aa["pairs"].items())

@@ -86,6 +86,21 @@ def ros_time(store: Any, ns: int) -> Any:
                    nanosec=int(ns % 1_000_000_000))
 
 
+def seconds_to_ns(t: float) -> int:
+    """Nanoseconds of ``t`` seconds, exact for the decimal ``repr(t)`` prints (``t * 1e9`` is off by up to
+    128 ns at Unix times: a float64 that large is spaced 256 apart)."""
+    from decimal import Decimal
+
+    return int((Decimal(repr(float(t))) * 1_000_000_000).to_integral_value())
+
+
+def ns_to_seconds(ns: int) -> float:
+    """Seconds from nanoseconds, the float nearest the exact decimal (``ns / 1e9`` rounds twice)."""
+    if ns < 0:
+        return ns / 1e9
+    return float(f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}")
+
+
 def stamp_ns(stamp: Any) -> int:
     """Nanoseconds from a ROS time (``sec`` / ``nanosec``)."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)

@@ -14,6 +14,8 @@ opens the next. An epoch's t is its first range's time. A message with a list of
 Every value goes through the range-log rules (:mod:`uwbcli.io.epoch_fields`): a finite, non-negative range,
 ids by the id rule; an error names the topic, the message's index on it and its log time.
 ``sensor_msgs/Range`` follows REP 117: an infinite range is "no reading" (skipped and counted), not an error.
+A range that is a float32 value (sensor_msgs/Range's is a float32) is read as its shortest decimal (3.471, not
+3.4709999561309814), which is what the device printed.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time
-from uwbcli.io.ros_types import KNOWN_MSG_DEFS, rosbags, stamp_ns, typestore
+from uwbcli.io.ros_types import KNOWN_MSG_DEFS, ns_to_seconds, rosbags, stamp_ns, typestore
 from uwbcli.model import Epoch
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -193,7 +195,16 @@ def _range_value(msg: Any, path: str, rep117: bool, where: str) -> float | None:
         return None  # REP 117: no reading
     if not math.isfinite(number):
         raise UwbError(f"range {number} is not a finite number", source=where, field=path)
-    return check_range(number, repr(number), where, None, path)
+    return check_range(shortest_float32(number), repr(number), where, None, path)
+
+
+def shortest_float32(number: float) -> float:
+    """A float32 value (sensor_msgs/Range's range) as its shortest decimal: 3.471, not 3.4709999561309814;
+    any other float unchanged."""
+    import numpy as np
+
+    single = np.float32(number)
+    return float(str(single)) if float(single) == number else number
 
 
 @dataclass
@@ -277,8 +288,8 @@ def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], opti
         except (AnyReaderError, ValueError, IndexError, KeyError) as err:
             raise UwbError(f"does not decode as {connection.msgtype}: {err}", source=where) from None
         try:
-            t = stamp_ns(_field(msg, "header.stamp", where)) / 1e9 if (m.time or options.time) == "header" \
-                and hasattr(msg, "header") else log_ns / 1e9
+            use_header = (m.time or options.time) == "header" and hasattr(msg, "header")
+            t = ns_to_seconds(stamp_ns(_field(msg, "header.stamp", where)) if use_header else log_ns)
             check_time(t, repr(t), where, None)
             items = _field(msg, m.items, where) if m.items else [msg]
             found: list[tuple[str, str, float]] = []

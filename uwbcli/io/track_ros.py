@@ -24,7 +24,7 @@ from typing import Any
 
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import format_number
-from uwbcli.io.ros_types import message, ros_time, typestore
+from uwbcli.io.ros_types import message, ros_time, seconds_to_ns, typestore
 from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
 from uwbcli.model import Site
 
@@ -119,7 +119,7 @@ class RosBagTrackWriter(_Buffered):
         self.store = typestore(ros_version)
 
     def _header(self, t: float) -> Any:
-        return message(self.store, "std_msgs/msg/Header", stamp=ros_time(self.store, int(round(t * 1e9))),
+        return message(self.store, "std_msgs/msg/Header", stamp=ros_time(self.store, seconds_to_ns(t)),
                        frame_id=FRAME_ID)
 
     def _pose(self, t: float, pose: tuple[float, ...]) -> Any:
@@ -188,7 +188,7 @@ class RosBagTrackWriter(_Buffered):
 
     @staticmethod
     def _ns(t: float) -> int:
-        return max(0, int(round(t * 1e9)))
+        return max(0, seconds_to_ns(t))
 
 
 def ros_track_writer(fmt: str, output: str, site: Site, tag_height: float | None,
