@@ -13,3 +13,6 @@ mv "$here/sim/calibration/truth.csv" "$here/sim/calibration/points-truth.csv"
 
 # 2. A clip of the real LIAS-CUHKSZ planar dataset (MIT licence, copied beside it).
 python3 "$here/clip_lias.py" "$datasets" "$here/lias"
+
+# 3. The simulated walk as a ROS 2 bag (MCAP): sensor_msgs/Range per anchor topic (needs uwbcli[ros]).
+python3 "$here/make_ros_bag.py" "$here/sim/walk.csv" "$here/ros/walk_ros2.mcap"

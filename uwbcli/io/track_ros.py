@@ -1,7 +1,9 @@
 """Tracks for ROS and evo: a ROS 2 bag (MCAP, ``ros2`` profile, CDR), a ROS 1 bag, TUM trajectory files.
 
-Every fix (a row with x and y) is a pose: position (x, y, z), z the track's z column when it has one, else the
-tag height (or 0); orientation a yaw from the velocity (|v| > 0.05 m/s, as the Foxglove pose), else none.
+Every trusted fix (a row with x and y whose status is ``ok``, or that has no status) is a pose: position
+(x, y, z), z the track's z column when it has one, else the tag height (or 0); orientation a yaw from the
+velocity (|v| > 0.05 m/s, as the Foxglove pose), else none. A fix that failed a check (gated, suspect, ...)
+is left out, as ``uwb bench`` leaves it out of its scores: evo's APE on these files is bench's RMSE.
 
 - ``ros2`` / ``ros1``: ``/uwb/pose/<tag>`` a ``geometry_msgs/msg/PoseStamped`` per fix (header stamp = t,
   frame ``uwb``); ``/uwb/path/<tag>`` one ``nav_msgs/msg/Path`` of the tag's fixes, at its last fix's time;
@@ -41,9 +43,9 @@ def _number(value: Any) -> float | None:
 
 
 def row_pose(row: dict[str, Any], z: float) -> tuple[float, float, float, float, float, float, float] | None:
-    """(x, y, z, qx, qy, qz, qw) of a row, or None for a row without a fix."""
+    """(x, y, z, qx, qy, qz, qw) of a row, or None for a row without a trusted fix (no x, y; a status not ok)."""
     x, y = _number(row.get("x")), _number(row.get("y"))
-    if x is None or y is None:
+    if x is None or y is None or row.get("status", "ok") not in ("ok", None):
         return None
     row_z = _number(row.get("z"))
     vx, vy = _number(row.get("vx")), _number(row.get("vy"))
