@@ -167,3 +167,24 @@ def test_evo_ape_equals_bench_rmse(tmp_path) -> None:
         assert saved.returncode == 0, saved.stderr + saved.stdout
         assert _evo_ape_rmse(tmp_path, "truth.tum", "uwb_pose_T0.tum") == pytest.approx(rmse, abs=1e-6)
         (tmp_path / "uwb_pose_T0.tum").unlink()
+
+
+def test_without_the_ros_extra(tmp_path) -> None:
+    """rosbags missing: a bag in or a bag out is one line naming the extra; TUM and uwb's own files need none."""
+    from tests.io.ros_bags import walk_epochs, write_range_bag
+
+    bag = write_range_bag(tmp_path / "walk.bag", "ros1", walk_epochs(5))
+    hidden = tmp_path / "hide"
+    hidden.mkdir()
+    (hidden / "rosbags.py").write_text("raise ImportError('rosbags is hidden for this test')\n")
+    env = {"PYTHONPATH": str(hidden)}
+    info = run_uwb("info", bag, env=env)
+    assert info.returncode == 1
+    assert info.stderr.decode() == f"uwb: error: {bag}: reading a ROS 1 bag needs the 'ros' extra: pip install " \
+                                   "'uwbcli[ros]'\n"
+    out = run_uwb(*LOCALIZE, "--format", "ros2", "-o", tmp_path / "t.mcap", env=env)
+    assert out.returncode == 1 and b"--format ros2 needs the 'ros' extra" in out.stderr
+    assert not (tmp_path / "t.mcap").exists()
+    tum = run_uwb(*LOCALIZE, "-o", tmp_path / "t.tum", env=env)
+    assert tum.returncode == 0 and len((tmp_path / "t.tum").read_text().splitlines()) == 600
+    assert run_uwb("info", SIM / "walk.mcap", env=env).returncode == 0

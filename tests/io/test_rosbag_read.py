@@ -208,3 +208,24 @@ def test_not_a_bag(tmp_path) -> None:
     fake.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 10)
     with pytest.raises(UwbError, match="not a readable ROS bag"):
         list(read_range_log(str(fake)))
+
+
+def test_tag_from_the_topic_name(tmp_path) -> None:
+    """sensor_msgs/Range on /<tag>/range_<anchor>: --ros-tag topic:1 names each message's tag; a part the
+    topic lacks is an error naming it."""
+    epochs = walk_epochs(10)
+    path = tmp_path / "tags.bag"
+    with BagWriter(path, "ros1") as bag:
+        for t, _, ranges in epochs:
+            for tag, dt in (("T0", 0.0), ("T1", 0.002)):
+                for anchor, value in ranges.items():
+                    bag.sensor_range(f"/{tag}/range_{anchor}", t + dt, anchor, value)
+    out = run_uwb("convert", path, "--ros-tag", "topic:1", "-o", "-")
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.decode().splitlines()
+    assert len(lines) == 21 and [line.split(",")[1] for line in lines[1:]] == ["T0", "T1"] * 10
+    assert lines[2].split(",")[2:] == [repr(v) for v in epochs[0][2].values()]
+    bad = run_uwb("info", path, "--ros-tag", "topic:3")
+    assert bad.returncode == 1 and b"topic:3: topic /T0/range_A0 has 2 parts" in bad.stderr
+    bad_id = run_uwb("info", path, "--ros-tag", "T:0")
+    assert bad_id.returncode == 2 and b"Invalid value for --ros-tag" in bad_id.stderr

@@ -11,6 +11,7 @@ from typing import Any
 import click
 
 from uwbcli.cli.common import finite
+from uwbcli.errors import UwbError
 
 
 def _topic_maps(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> dict[str, Any]:
@@ -35,7 +36,8 @@ def ros_read_options(command: Callable[..., Any]) -> Callable[..., Any]:
                        "range=FIELD, anchor=FIELD, tag=FIELD or tag=@ID, time=header|log, items=LIST "
                        "(default: every topic of a known type, docs/ros.md).")
     @click.option("--ros-tag", default="T0", show_default=True, metavar="ID",
-                  help="ROS bags: the tag of messages that name none (sensor_msgs/Range).")
+                  help="ROS bags: the tag of messages that name none (sensor_msgs/Range); topic:N = the topic "
+                       "name's N-th part (/T1/range_A0 with topic:1: T1).")
     @click.option("--ros-time", type=click.Choice(["header", "log"]), default="header", show_default=True,
                   help="ROS bags: an epoch's time, the header stamp or the bag's log (receive) time.")
     @click.option("--ros-window", type=finite(0.0, 60.0), default=0.05, show_default=True, metavar="S",
@@ -44,10 +46,13 @@ def ros_read_options(command: Callable[..., Any]) -> Callable[..., Any]:
     def wrapper(*args: Any, ros_topics: dict[str, Any], ros_tag: str, ros_time: str, ros_window: float,
                 **kwargs: Any) -> Any:
         from uwbcli.io.epoch_fields import check_tag
-        from uwbcli.io.rosbag_read import RosReadOptions, ros_options
+        from uwbcli.io.rosbag_read import RosReadOptions, is_topic_part, ros_options
 
-        options = RosReadOptions(topics=ros_topics, tag=check_tag(ros_tag, "--ros-tag", None), time=ros_time,
-                                 window_s=ros_window)
+        try:
+            tag = ros_tag if is_topic_part(ros_tag) else check_tag(ros_tag, None, None)
+        except UwbError as err:  # a bad option value: a usage error (exit 2)
+            raise click.BadParameter(err.message, param_hint="--ros-tag") from None
+        options = RosReadOptions(topics=ros_topics, tag=tag, time=ros_time, window_s=ros_window)
         with ros_options(options):
             return command(*args, **kwargs)
 

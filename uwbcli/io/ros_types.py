@@ -25,13 +25,13 @@ KNOWN_MSG_DEFS: dict[str, str] = {
 }
 
 
-def rosbags() -> Any:
+def rosbags(what: str = "a ROS bag", source: str | None = None) -> Any:
     """The ``rosbags`` package, or a UwbError saying which extra to install."""
     try:
         import rosbags as module
         import rosbags.typesys  # noqa: F401
     except ImportError:
-        raise UwbError("ROS bags need the 'ros' extra: pip install 'uwbcli[ros]'") from None
+        raise UwbError(f"{what} needs the 'ros' extra: pip install 'uwbcli[ros]'", source=source) from None
     return module
 
 

@@ -4,7 +4,8 @@ Which topics are read (docs/ros.md): every topic of a known type (:data:`KNOWN_T
 ``--ros-topic`` names topics, only those. A topic map says where the range, the tag id and the anchor id are
 in the message (a field path such as ``header.frame_id``, or ``@ID`` for a fixed id), which time stamps it
 (``header``: the header stamp; ``log``: the bag's receive time) and, for a message holding a list of ranges,
-the list field (``items``; the other paths are then relative to an item).
+the list field (``items``; the other paths are then relative to an item). An id may also be ``topic:N``, the
+N-th part of the topic name (``/T1/range_A0`` with ``topic:1``: ``T1``), for a message that names no tag.
 
 Grouping single ranges into epochs (per tag, in the bag's time order, as the DecaRangeRTLS reader groups
 its RR lines): a range joins the tag's open epoch unless its anchor already has a range in that epoch or its
@@ -158,7 +159,7 @@ def bag_path(path: str, stream: BinaryIO, kind: str) -> Iterator[Path]:
         yield copy
 
 
-def _field(msg: Any, path: str, where: str) -> Any:
+def _field(msg: Any, path: str, where: str | None) -> Any:
     value = msg
     for name in path.split("."):
         if not hasattr(value, name):
@@ -167,25 +168,41 @@ def _field(msg: Any, path: str, where: str) -> Any:
     return value
 
 
-def _id(msg: Any, path: str | None, default: str, what: str, where: str) -> str:
+def topic_part(spec: str, topic: str, where: str | None) -> str:
+    """``topic:N``: the N-th part (1-based) of the topic name (``/T1/range_A0``, ``topic:1`` -> ``T1``)."""
+    parts = [p for p in topic.split("/") if p]
+    n = int(spec.removeprefix("topic:"))
+    if not 1 <= n <= len(parts):
+        raise UwbError(f"{spec}: topic {topic} has {len(parts)} parts", source=where)
+    return parts[n - 1]
+
+
+def is_topic_part(spec: str) -> bool:
+    return spec.startswith("topic:") and spec[6:].isdigit()
+
+
+def _id(msg: Any, path: str | None, default: str, what: str, topic: str) -> str:
+    """An id: ``default`` (no path), ``@ID``, ``topic:N``, or a field's value (a string or an integer)."""
     if path is None:
         return default
     if path.startswith("@"):
         return path[1:]
-    value = _field(msg, path, where)
+    if is_topic_part(path):
+        return topic_part(path, topic, None)
+    value = _field(msg, path, None)
     if isinstance(value, bool) or not isinstance(value, (str, int)) and not hasattr(value, "__index__"):
-        raise UwbError(f"{what} field {path!r} holds {type(value).__name__}, not an id", source=where, field=path)
+        raise UwbError(f"{what} field {path!r} holds {type(value).__name__}, not an id", field=path)
     return str(value) if isinstance(value, str) else str(int(value))
 
 
 def _owner(msg: Any, item: Any, path: str | None) -> Any:
     """Whose field ``path`` is: a list item's when it has that field, else the message's."""
-    if item is msg or not path or path.startswith("@"):
+    if item is msg or not path or path.startswith("@") or is_topic_part(path):
         return msg
     return item if hasattr(item, path.split(".")[0]) else msg
 
 
-def _range_value(msg: Any, path: str, rep117: bool, where: str) -> float | None:
+def _range_value(msg: Any, path: str, rep117: bool, where: str | None) -> float | None:
     value = _field(msg, path, where)
     if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__float__"):
         raise UwbError(f"range field {path!r} holds {type(value).__name__}, not a number", source=where,
@@ -237,7 +254,7 @@ def _maps(connections: list[Any], options: RosReadOptions, source: str) -> dict[
 def iter_ros_epochs(path: Path, source: str, kind: str, info: Any) -> Iterator[Epoch]:
     """The epochs of the ROS bag at ``path`` (a ``.bag``, ``.mcap``, ``.db3`` file or a bag directory);
     ``info`` a :class:`uwbcli.io.rangelog.RangeLogInfo` (not imported: rangelog imports this module)."""
-    rosbags()
+    rosbags(f"reading a {'ROS 1' if kind == 'ros1' else 'ROS 2'} bag", source)
     from rosbags.highlevel import AnyReader, AnyReaderError
 
     from uwbcli.io.mcap_read import TopicInfo
@@ -276,34 +293,43 @@ def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], opti
         e = open_epochs.pop(tag)
         return Epoch(t=e.t, tag=tag, ranges=e.ranges, log_time_ns=e.log_ns)
 
+    defaults: dict[str, str] = {}  # the tag of a topic's messages that name none
     for connection, log_ns, raw in reader.messages(connections=connections):
-        topic_info = info.mcap.topics[connection.topic]
+        topic = connection.topic
+        topic_info = info.mcap.topics[topic]
         topic_info.messages += 1
-        m = maps.get(connection.topic)
+        m = maps.get(topic)
         if m is None:
             continue
-        where = f"{source}: message {topic_info.messages} on {connection.topic} (log time {log_ns / 1e9:.9f} s)"
+
+        def where(n: int = topic_info.messages, topic: str = topic, log_ns: int = log_ns) -> str:
+            return f"{source}: message {n} on {topic} (log time {log_ns / 1e9:.9f} s)"
+
         try:
             msg = reader.deserialize(raw, connection.msgtype)
         except (AnyReaderError, ValueError, IndexError, KeyError) as err:
-            raise UwbError(f"does not decode as {connection.msgtype}: {err}", source=where) from None
+            raise UwbError(f"does not decode as {connection.msgtype}: {err}", source=where()) from None
         try:
+            default_tag = defaults.get(topic)
+            if default_tag is None:
+                default_tag = defaults[topic] = topic_part(options.tag, topic, None) \
+                    if is_topic_part(options.tag) else options.tag
             use_header = (m.time or options.time) == "header" and hasattr(msg, "header")
-            t = ns_to_seconds(stamp_ns(_field(msg, "header.stamp", where)) if use_header else log_ns)
-            check_time(t, repr(t), where, None)
-            items = _field(msg, m.items, where) if m.items else [msg]
+            t = ns_to_seconds(stamp_ns(_field(msg, "header.stamp", None)) if use_header else log_ns)
+            check_time(t, repr(t), None, None)
+            items = _field(msg, m.items, None) if m.items else [msg]
             found: list[tuple[str, str, float]] = []
             for item in items:
-                tag = check_tag(_id(_owner(msg, item, m.tag), m.tag, options.tag, "tag", where), where, None)
-                anchor = check_anchor_id(_id(item, m.anchor, "", "anchor", where), where, None, "anchor id")
-                value = _range_value(item, m.range or "", m.rep117, where)
+                tag = check_tag(_id(_owner(msg, item, m.tag), m.tag, default_tag, "tag", topic), None, None)
+                anchor = check_anchor_id(_id(item, m.anchor, "", "anchor", topic), None, None, "anchor id")
+                value = _range_value(item, m.range or "", m.rep117, None)
                 if value is None:
-                    info.ros_topics[connection.topic]["skipped"] += 1
+                    info.ros_topics[topic]["skipped"] += 1
                     continue
                 found.append((tag, anchor, value))
         except UwbError as err:
-            raise UwbError(err.message, source=where, field=err.field) from None
-        info.ros_topics[connection.topic]["ranges"] += len(found)
+            raise UwbError(err.message, source=where(), field=err.field) from None
+        info.ros_topics[topic]["ranges"] += len(found)
         if m.items:  # a list of ranges: one epoch per tag it names
             by_tag: dict[str, dict[str, float]] = {}
             for tag, anchor, value in found:

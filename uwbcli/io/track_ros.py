@@ -26,7 +26,7 @@ from typing import Any
 
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import format_number
-from uwbcli.io.ros_types import message, ros_time, seconds_to_ns, typestore
+from uwbcli.io.ros_types import message, ros_time, rosbags, seconds_to_ns, typestore
 from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
 from uwbcli.model import Site
 
@@ -118,6 +118,7 @@ class RosBagTrackWriter(_Buffered):
                  ros_version: int) -> None:
         super().__init__(output, site, tag_height, inputs)
         self.ros_version = ros_version
+        rosbags(f"--format ros{ros_version}")
         self.store = typestore(ros_version)
 
     def _header(self, t: float) -> Any:
