@@ -75,6 +75,7 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "chunks": info.mcap.chunks,
         "warnings": info.warnings(),
         "topics": [{"topic": t.topic, "schema": t.schema, "schema_encoding": t.schema_encoding,
-                    "message_encoding": t.message_encoding, "messages": t.messages, "uwb": is_uwb_topic(t.topic)}
+                    "message_encoding": t.message_encoding, "messages": t.messages,
+                    "uwb": is_uwb_topic(t.topic) and info.format not in ("ros1", "ros2")}
                    for t in info.mcap.topics.values()],
     }
