@@ -109,8 +109,8 @@ def test_tum_one_file_per_tag(tmp_path) -> None:
         rows = list(csv.DictReader(f))
     for tag in ("T0", "T1"):
         lines = (tmp_path / f"track.{tag}.tum").read_text().splitlines()
-        mine = [r for r in rows if r["tag"] == tag and r["x"]]
-        assert len(lines) == len(mine) == 50
+        mine = [r for r in rows if r["tag"] == tag and r["x"] and r["status"] == "ok"]  # ils: some suspect
+        assert len(lines) == len(mine) and 0 < len(mine) < 50
         for line, row in zip(lines, mine):
             t, x, y, z, qx, qy, qz, qw = map(float, line.split())
             assert t == float(row["t"])
@@ -119,7 +119,7 @@ def test_tum_one_file_per_tag(tmp_path) -> None:
     piped = run_uwb(*base, "--format", "tum", "-o", "-")
     assert piped.returncode == 1 and b"a TUM file holds one: give -o FILE.tum" in piped.stderr
     one = run_uwb(*LOCALIZE, "--format", "tum", "-o", "-")
-    assert one.returncode == 0 and len(one.stdout.decode().splitlines()) == 600
+    assert one.returncode == 0 and len(one.stdout.decode().splitlines()) == 600  # ekf-c: every fix ok
 
 
 def test_tum_refuses_its_input(tmp_path) -> None:
