@@ -186,7 +186,7 @@ def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInf
 def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Stream the epochs of a range log (MCAP or CSV, a path or ``-``; or a ROS bag: a ROS 1 ``.bag``, a ROS 2
     MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`)."""
-    from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind
+    from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind, spooled
 
     source = display_name(path)
     info = info if info is not None else RangeLogInfo(source)
@@ -196,10 +196,32 @@ def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoc
         return
     with open_binary_input(path) as stream:
         kind = ros_kind(stream)
-        if kind is not None:
+        if kind is None:
+            yield from iter_stream_epochs(stream, source, info)
+        elif kind == "mcap" and not stream.seekable():  # stdin: told apart in a file
+            with spooled(stream, kind) as copy, open(copy, "rb") as spool:
+                yield from _ros2_mcap(str(copy), spool, source, info)
+        elif kind == "mcap":
+            yield from _ros2_mcap(path, stream, source, info)
+        else:
             yield from read_ros_bag(path, stream, kind, source, info)
-            return
-        yield from iter_stream_epochs(stream, source, info)
+
+
+def _ros2_mcap(path: str, stream: BinaryIO, source: str, info: RangeLogInfo) -> Iterator[Epoch]:
+    """An MCAP of profile ``ros2``: a ROS 2 bag when every channel is CDR; else uwb's reader (a uwb log
+    recorded beside ROS topics: read, the ROS topics listed as foreign; no uwb topic: the error listing
+    the topics). Told by a first pass that counts the channels' messages without decoding them; ``stream``
+    must be seekable."""
+    from uwbcli.io.rosbag_read import read_ros_bag
+
+    state = McapReadState()
+    for _ in iter_mcap_messages(stream, source, state, topics=()):
+        pass
+    stream.seek(0)
+    if any(ti.message_encoding != "cdr" for ti in state.topics.values()):
+        yield from iter_mcap_epochs(stream, source, info)
+    else:
+        yield from read_ros_bag(path, stream, "mcap", source, info)
 
 
 def no_epochs_reason(info: RangeLogInfo) -> str:

@@ -152,6 +152,13 @@ def bag_path(path: str, stream: BinaryIO, kind: str) -> Iterator[Path]:
     if path != "-" and os.path.isfile(path) and path.endswith(_SUFFIX[kind]):
         yield Path(path)
         return
+    with spooled(stream, kind) as copy:
+        yield copy
+
+
+@contextmanager
+def spooled(stream: BinaryIO, kind: str) -> Iterator[Path]:
+    """The rest of ``stream`` copied to a temporary file named as rosbags expects (removed afterwards)."""
     with tempfile.TemporaryDirectory(prefix="uwb-bag-") as tmp:
         copy = Path(tmp) / f"input{_SUFFIX[kind]}"
         with open(copy, "wb") as out:  # a private scratch copy, not an output
