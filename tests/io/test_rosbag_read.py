@@ -46,6 +46,10 @@ def test_sqlite3_file_and_stdin(tmp_path) -> None:
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert summary["format"] == "ros1" and summary["epochs"] == 20 and summary["tags"]["T0"]["epochs"] == 20
+    mcap = write_range_bag(tmp_path / "w2", "mcap", walk_epochs(20))
+    piped = run_uwb("convert", "-", "-o", "-", input=mcap.read_bytes())  # a ros2 MCAP on a pipe: told apart
+    assert piped.returncode == 0, piped.stderr
+    assert piped.stdout.decode().splitlines()[1:] == (SAMPLES / "sim" / "walk.csv").read_text().splitlines()[1:21]
 
 
 def test_stages_read_a_bag_as_they_read_the_mcap(tmp_path) -> None:
