@@ -178,7 +178,7 @@ def test_sensor_range_rep117_and_log_time(tmp_path) -> None:
     """An infinite sensor_msgs/Range is no reading (skipped, counted); --ros-time log stamps by receive time."""
     path = tmp_path / "r.bag"
     with BagWriter(path, "ros1") as bag:
-        bag.sensor_range("/r0", 100.0, "A0", 4.0, log_time_ns=105 * 10**9)
+        bag.sensor_range("/r0", 100.0, "/A0", 4.0, log_time_ns=105 * 10**9)  # a ROS 1 frame id: /A0 is A0
         bag.sensor_range("/r1", 100.0, "A1", float("inf"), log_time_ns=105 * 10**9)
     info = RangeLogInfo(str(path))
     assert [(e.t, e.ranges) for e in read_range_log(str(path), info)] == [(100.0, {"A0": 4.0})]

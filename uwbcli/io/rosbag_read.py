@@ -199,7 +199,9 @@ def _id(msg: Any, path: str | None, default: str, what: str, topic: str) -> str:
     value = _field(msg, path, None)
     if isinstance(value, bool) or not isinstance(value, (str, int)) and not hasattr(value, "__index__"):
         raise UwbError(f"{what} field {path!r} holds {type(value).__name__}, not an id", field=path)
-    return str(value) if isinstance(value, str) else str(int(value))
+    if isinstance(value, str):
+        return value[1:] if value.startswith("/") else value  # a ROS 1 frame id's leading slash (/A0)
+    return str(int(value))
 
 
 def _owner(msg: Any, item: Any, path: str | None) -> Any:
