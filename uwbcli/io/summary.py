@@ -64,6 +64,7 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "anchors": {a: {"ranges": len(r), "min_m": float(min(r)), "max_m": float(max(r))} for a, r in anchors.items()},
         "points": list(points),
         "other_topics": dict(info.other_topics),
+        "ros_topics": dict(info.ros_topics),  # a ROS bag's range topics: type, ranges mapped, skipped, map
         "metadata": dict(info.mcap.metadata),
         "library": info.mcap.library,
         "truncated": info.mcap.truncated,
@@ -74,6 +75,7 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "chunks": info.mcap.chunks,
         "warnings": info.warnings(),
         "topics": [{"topic": t.topic, "schema": t.schema, "schema_encoding": t.schema_encoding,
-                    "message_encoding": t.message_encoding, "messages": t.messages, "uwb": is_uwb_topic(t.topic)}
+                    "message_encoding": t.message_encoding, "messages": t.messages,
+                    "uwb": is_uwb_topic(t.topic) and info.format not in ("ros1", "ros2")}
                    for t in info.mcap.topics.values()],
     }
