@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "survey": ("survey", "Estimate anchor positions from anchor-anchor ranges and walks -> a site file."),
     "plan": ("plan", "Map the position Cramer-Rao bound over a room for a site's anchors; what-if, suggestions."),
     "convert": ("convert", "Convert a range log between CSV and MCAP, losslessly."),
+    "doctor": ("doctor", "Check a range log against its site: stale ranges, gaps, swapped anchors, outliers, NLOS."),
     "info": ("info", "Summarise a range log: tags, anchors, epochs, rate, gaps, device counters."),
     "methods": ("methods", "List the localization methods with their tuning and defaults."),
 }

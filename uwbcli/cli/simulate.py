@@ -50,9 +50,9 @@ def _num(text: str, name: str) -> float:
 
 def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...], blocked: tuple[str, ...],
                         blocked_excess: tuple[float, float], blocked_shape: str, gap: tuple[str, ...],
-                        time_jump: tuple[str, ...]) -> dict:
+                        time_jump: tuple[str, ...], stale: tuple[str, ...] = (), swap: tuple[str, ...] = ()) -> dict:
     """The fault options as Scenario fields."""
-    from uwbcli.simulate import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, TimeJump
+    from uwbcli.simulate import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, StaleRange, SwappedAnchors, TimeJump
 
     out: dict = {}
     out["near_zero"] = [NearZeroRanges(p[0], _num(p[1], "--near-zero"),
@@ -73,6 +73,10 @@ def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...]
                    for p in _fields(gap, "--gap", "START:DURATION", 2, 2)]
     out["time_jumps"] = [TimeJump(_num(p[0], "--time-jump"), _num(p[1], "--time-jump"))
                          for p in _fields(time_jump, "--time-jump", "AT:BACK", 2, 2)]
+    out["stale"] = [StaleRange(p[0], _num(p[1], "--stale"), _num(p[2], "--stale"))
+                    for p in _fields(stale, "--stale", "ANCHOR:START:DURATION", 3, 3)]
+    out["swaps"] = [SwappedAnchors(*p) for p in _fields(tuple(v.replace(",", ":") for v in swap), "--swap",
+                                                          "ANCHOR,ANCHOR", 2, 2)]
     return out
 
 if TYPE_CHECKING:
@@ -154,6 +158,10 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--gap", multiple=True, metavar="START:DURATION", help="No epoch from START for DURATION s.")
 @click.option("--time-jump", multiple=True, metavar="AT:BACK",
               help="From AT s on, every epoch's t is BACK s earlier (a spliced log: t jumps back).")
+@click.option("--stale", multiple=True, metavar="ANCHOR:START:DURATION",
+              help="ANCHOR's last range before START repeated, bit for bit, for DURATION s (a logger's stale value).")
+@click.option("--swap", multiple=True, metavar="A,B", help="Anchors A and B's ranges exchanged in the log "
+              "(as if their positions were swapped in the site).")
 @click.option("--static", "static_xy", nargs=2, type=HEIGHT, default=None, metavar="X Y",
               help="The tag stands still at X Y for the whole walk (a static session).")
 @click.pass_context
@@ -165,7 +173,8 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             epoch_loss: float, jitter: float, points: int, epochs_per_point: int, seed: int,
             start_s: float | None, preset: str, near_zero: tuple[str, ...], spike_burst: tuple[str, ...],
             blocked: tuple[str, ...], blocked_excess: tuple[float, float], blocked_shape: str,
-            gap: tuple[str, ...], time_jump: tuple[str, ...], static_xy: tuple[float, float] | None,
+            gap: tuple[str, ...], time_jump: tuple[str, ...], stale: tuple[str, ...], swap: tuple[str, ...],
+            static_xy: tuple[float, float] | None,
             aa_noise: float | None, aa_bias: float, aa_rate: float) -> None:
     """Write a simulated scenario with known truth.
 
@@ -191,7 +200,8 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
     if start_s is not None and not math.isfinite(start_s):
         raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
     check_simulated_epochs(duration, rate, tag_count)
-    faults = faults_from_options(near_zero, spike_burst, blocked, blocked_excess, blocked_shape, gap, time_jump)
+    faults = faults_from_options(near_zero, spike_burst, blocked, blocked_excess, blocked_shape, gap, time_jump,
+                                 stale, swap)
     if static_xy is not None:
         faults["static_xy"] = (float(static_xy[0]), float(static_xy[1]))
     if mode != "walk" and (preset != "paper" or any(faults.values())):

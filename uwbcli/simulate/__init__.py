@@ -19,32 +19,45 @@ before they existed, so its files are byte-identical):
 - :class:`Gap`: no epoch for a duration (the truth has none either);
 - :class:`TimeJump`: from a time on, every epoch's ``t`` is ``back`` seconds earlier (a spliced log); the
   truth rows keep the log's times in the log's order (each row the true position of its epoch);
+- :class:`StaleRange`: one anchor's last range repeated, bit for bit, over a window (a logger that kept the
+  value of an anchor that dropped out);
+- :class:`SwappedAnchors`: two anchors' ranges exchanged in the log (their positions swapped in the site);
 - ``static_xy``: the tag stands still there for the whole run;
 - :meth:`Scenario.high_anchors`: the issue's 3D case (anchors 2.6 m above the tag), a named preset.
 
 The injected faults are listed under ``faults`` in errors.json (the channel errors stay Eq. 2's).
 """
 
-from uwbcli.simulate.faults import FAULT_SEED, BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, TimeJump
+from uwbcli.simulate.faults import (
+                                    FAULT_SEED,
+                                    BlockedAnchor,
+                                    Gap,
+                                    NearZeroRanges,
+                                    SpikeBurst,
+                                    StaleRange,
+                                    SwappedAnchors,
+                                    TimeJump,
+)
 from uwbcli.simulate.scenario import (
-                                      DEFAULT_T0,
-                                      HIGH_ANCHORS_TAG_Z,
-                                      HIGH_ANCHORS_Z,
-                                      PAPER_ANCHORS,
-                                      PAPER_CHANNEL_ERRORS,
-                                      SCENARIO_PRESETS,
-                                      ChannelErrors,
-                                      Layout,
-                                      LogFormats,
-                                      Scenario,
-                                      SimMode,
-                                      layout_anchors,
-                                      loop_polyline,
-                                      scenario_preset,
+                                    DEFAULT_T0,
+                                    HIGH_ANCHORS_TAG_Z,
+                                    HIGH_ANCHORS_Z,
+                                    PAPER_ANCHORS,
+                                    PAPER_CHANNEL_ERRORS,
+                                    SCENARIO_PRESETS,
+                                    ChannelErrors,
+                                    Layout,
+                                    LogFormats,
+                                    Scenario,
+                                    SimMode,
+                                    layout_anchors,
+                                    loop_polyline,
+                                    scenario_preset,
 )
 from uwbcli.simulate.walk import Simulation, reference_points_for, simulate_calibration, simulate_walk
 
 __all__ = ["DEFAULT_T0", "FAULT_SEED", "HIGH_ANCHORS_TAG_Z", "HIGH_ANCHORS_Z", "PAPER_ANCHORS", "PAPER_CHANNEL_ERRORS",
            "SCENARIO_PRESETS", "BlockedAnchor", "ChannelErrors", "Gap", "Layout", "LogFormats", "NearZeroRanges",
-           "Scenario", "SimMode", "Simulation", "SpikeBurst", "TimeJump", "layout_anchors", "loop_polyline",
+           "Scenario", "SimMode", "Simulation", "SpikeBurst",
+           "StaleRange", "SwappedAnchors", "TimeJump", "layout_anchors", "loop_polyline",
            "reference_points_for", "scenario_preset", "simulate_calibration", "simulate_walk"]

@@ -56,4 +56,22 @@ class TimeJump:
     back_s: float
 
 
+@dataclass(frozen=True)
+class StaleRange:
+    """A logger repeating ``anchor``'s last range before ``start_s`` for ``duration_s`` seconds (the anchor dropped
+    out and the logger kept its old value): every range of the window is that one value, bit for bit."""
+
+    anchor: str
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class SwappedAnchors:
+    """The log's ranges of anchors ``first`` and ``second`` exchanged (the site has their positions swapped)."""
+
+    first: str
+    second: str
+
+
 FAULT_SEED = 13  # the faults' generator: default_rng([seed, FAULT_SEED]) (the walk's own stream is untouched)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from uwbcli.errors import UwbError
 from uwbcli.model import Site
-from uwbcli.simulate.faults import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, TimeJump
+from uwbcli.simulate.faults import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, StaleRange, SwappedAnchors, TimeJump
 
 if TYPE_CHECKING:
     import numpy as np
@@ -73,6 +73,8 @@ class Scenario:
     blocked: list[BlockedAnchor] = field(default_factory=list)
     gaps: list[Gap] = field(default_factory=list)
     time_jumps: list[TimeJump] = field(default_factory=list)
+    stale: list[StaleRange] = field(default_factory=list)
+    swaps: list[SwappedAnchors] = field(default_factory=list)
     static_xy: tuple[float, float] | None = None  # the tag stands still here for the whole run (walk mode)
 
     @classmethod
@@ -90,14 +92,15 @@ class Scenario:
                                     loop=(1.0, 1.0, 5.0, 5.0), errors=errors,
                                     near_zero=[NearZeroRanges("A1", 0.003, 0.07)],
                                     bursts=[SpikeBurst("A2", 30.0, 0.5, 10.0)])
-        for name in ("near_zero", "bursts", "blocked", "gaps", "time_jumps"):
+        for name in ("near_zero", "bursts", "blocked", "gaps", "time_jumps", "stale", "swaps"):
             base[name] = list(base.get(name, [])) + list(overrides.pop(name, []))
         base.update(overrides)
         return cls(**base)
 
     @property
     def has_faults(self) -> bool:
-        return bool(self.near_zero or self.bursts or self.blocked or self.gaps or self.time_jumps)
+        return bool(self.near_zero or self.bursts or self.blocked or self.gaps or self.time_jumps or self.stale
+                    or self.swaps)
 
     def faults_description(self) -> list[dict[str, Any]]:
         """The injected faults as errors.json lists them (one dict each: its kind and fields)."""
@@ -105,7 +108,8 @@ class Scenario:
 
         out: list[dict[str, Any]] = []
         for kind, items in (("near_zero", self.near_zero), ("spike_burst", self.bursts),
-                            ("blocked", self.blocked), ("gap", self.gaps), ("time_jump", self.time_jumps)):
+                            ("blocked", self.blocked), ("gap", self.gaps), ("time_jump", self.time_jumps),
+                            ("stale", self.stale), ("swap", self.swaps)):
             for item in items:
                 fields = {k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(item).items()}
                 out.append({"kind": kind, **fields})
@@ -151,6 +155,15 @@ class Scenario:
         for j in self.time_jumps:
             if j.back_s <= 0:
                 raise UwbError(f"time jump at {j.at_s} s: the jump back must be positive, got {j.back_s}")
+        for st in self.stale:
+            known(st.anchor, "stale ranges")
+            if st.duration_s <= 0:
+                raise UwbError(f"stale ranges on {st.anchor}: the duration must be positive, got {st.duration_s}")
+        for sw in self.swaps:
+            known(sw.first, "swapped anchors")
+            known(sw.second, "swapped anchors")
+            if sw.first == sw.second:
+                raise UwbError(f"swapped anchors: {sw.first} with itself")
 
     def channel_errors(self, tag: str, anchor: str) -> ChannelErrors:
         """The errors of one channel: given, else Table 1 (cycled over anchors; other tags perturbed)."""

@@ -260,6 +260,17 @@ def inject_faults(scn: Scenario, t: np.ndarray, tags: list[str], xy: np.ndarray,
             excess = k.low_m + rng.exponential(max((k.high_m - k.low_m) / 2.0, 1e-12), n)
         ranges[inside, j] += excess[inside]
     ranges = np.round(ranges, 3)
+    for st in scn.stale:  # per tag: the value before the window, repeated on every epoch of the window
+        j = col[st.anchor]
+        for tag in dict.fromkeys(tags):
+            mine = np.array([g == tag for g in tags])
+            before = np.flatnonzero(mine & (t < st.start_s) & np.isfinite(ranges[:, j]))
+            if len(before):
+                inside = mine & (t >= st.start_s) & (t < st.start_s + st.duration_s)
+                ranges[inside, j] = ranges[before[-1], j]
+    for sw in scn.swaps:
+        first, second = col[sw.first], col[sw.second]
+        ranges[:, [first, second]] = ranges[:, [second, first]]
     keep = np.ones(n, dtype=bool)
     for g in scn.gaps:
         keep &= ~((t >= g.start_s) & (t < g.start_s + g.duration_s))

@@ -1,0 +1,113 @@
+"""`uwb doctor` on simulated faults: each fault is found where it was put, a clean walk gives nothing."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SAMPLES, run_uwb
+
+FOUR = ("--anchors", "4", "--layout", "corners", "--seed", "3", "--log-format", "csv")
+
+
+def _simulate(tmp: Path, name: str, *options: str) -> Path:
+    out = tmp / name
+    done = run_uwb("simulate", "-d", out, *options)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _doctor(sim: Path, *options: str) -> tuple[int, dict, str]:
+    report = sim / "doctor.json"
+    done = run_uwb("doctor", sim / "walk.csv", "--site", sim / "site.json", "--json", report, *options)
+    assert done.returncode in (0, 3), done.stderr
+    return done.returncode, json.loads(report.read_text()), done.stdout.decode()
+
+
+def _checks(report: dict) -> set[tuple[str, str, str]]:
+    return {(f["check"], f["tag"], f["anchor"]) for f in report["findings"]}
+
+
+@pytest.fixture(scope="module")
+def sims(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("doctor")
+
+
+def test_a_clean_walk_has_nothing_wrong_even_strict(sims: Path) -> None:
+    code, report, text = _doctor(_simulate(sims, "clean", *FOUR), "--strict")
+    assert code == 0 and report["ok"] and report["findings"] == []
+    assert "nothing found" in text
+    assert [c["anchor"] for c in report["channels"]] == ["A0", "A1", "A2", "A3"]
+    assert report["tags"]["T0"]["rate_hz"] == pytest.approx(10.0, rel=0.01)
+
+
+def test_a_stale_run_is_found_on_its_channel_and_strict_exits_3(sims: Path) -> None:
+    code, report, text = _doctor(_simulate(sims, "stale", *FOUR, "--stale", "A1:20:4"), "--strict")
+    assert code == 3
+    assert ("stale", "T0", "A1") in _checks(report)
+    stale = next(c["stale"] for c in report["channels"] if c["anchor"] == "A1")
+    assert stale["runs"] == 1 and stale["longest_run"] >= 40  # 4 s at 10 Hz: the last value before, then 40
+    assert all(c["stale"]["runs"] == 0 for c in report["channels"] if c["anchor"] != "A1")
+    assert "stale     T0-A1" in text
+
+
+def test_swapped_anchors_are_named(sims: Path) -> None:
+    _, report, _ = _doctor(_simulate(sims, "swap", *FOUR, "--swap", "A0,A1"))
+    assert ("swapped", "", "A0,A1") in _checks(report)
+    assert report["swap_test"]["swapped"] and report["swap_test"]["anchors"] == ["A0", "A1"]
+
+
+def test_a_swap_that_is_a_symmetry_of_the_layout_is_reported_untestable(sims: Path) -> None:
+    # the paper's A0-A1-A2 is isosceles (A2 above the middle of A0-A1): the exchange is a mirror image
+    _, report, _ = _doctor(_simulate(sims, "paper-swap", "--log-format", "csv", "--swap", "A0,A1"))
+    assert report["swap_test"]["untestable_pairs"] == [["A0", "A1"]]
+    assert not report["swap_test"]["swapped"]
+
+
+def test_gaps_and_time_jumps_are_found(sims: Path) -> None:
+    _, report, _ = _doctor(_simulate(sims, "time", *FOUR, "--gap", "20:8", "--time-jump", "45:20"))
+    messages = [f["message"] for f in report["findings"] if f["check"] == "time"]
+    assert any("backward time jump" in m for m in messages)
+    assert any("longer than 5 s" in m for m in messages)
+    assert report["time"]["backward_jumps"]["count"] == 1
+
+
+def test_a_blocked_anchor_shows_the_most_nlos_like_excess(sims: Path) -> None:
+    # a third of the walk behind an obstacle; with 4 anchors the robust fix leaks some excess onto another one
+    _, report, _ = _doctor(_simulate(sims, "blocked", *FOUR, "--blocked", "A1:20:40"))
+    nlos = {f["anchor"] for f in report["findings"] if f["check"] == "nlos"}
+    assert "A1" in nlos
+    excess = {c["anchor"]: c["residuals"]["excess_high"] for c in report["channels"]}
+    assert max(excess, key=excess.__getitem__) == "A1"
+
+
+def test_spikes_and_near_zero_ranges_are_outliers(sims: Path) -> None:
+    _, report, _ = _doctor(_simulate(sims, "spikes", *FOUR, "--spike-burst", "A3:30:1", "--near-zero", "A1:0.02"))
+    outliers = {f["anchor"] for f in report["findings"] if f["check"] == "outliers"}
+    assert outliers == {"A1", "A3"}
+
+
+def test_dropouts_per_channel(sims: Path) -> None:
+    _, report, _ = _doctor(_simulate(sims, "drop", *FOUR, "--dropout", "0.2"))
+    drops = {f["anchor"] for f in report["findings"] if f["check"] == "dropouts"}
+    assert drops == {"A0", "A1", "A2", "A3"}
+    assert all(0.15 < c["dropout_share"] < 0.25 for c in report["channels"])
+
+
+def test_the_shipped_samples_and_json_to_stdout() -> None:
+    done = run_uwb("doctor", SAMPLES / "sim" / "walk.mcap", "--site", SAMPLES / "sim" / "site.json", "--json", "-")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["format"] == "uwb-doctor/1" and report["epochs"] > 0
+    assert b"epochs" in done.stderr  # the text report moves to stderr when the JSON takes stdout
+
+
+def test_bad_input_is_one_line(tmp_path: Path) -> None:
+    site = tmp_path / "site.json"
+    site.write_text('{"anchors": {"A0": [0, 0], "A1": [10, 0], "A9": [5, 8]}}')  # the log ranges to A2
+    done = run_uwb("doctor", SAMPLES / "sim" / "walk.csv", "--site", site)
+    assert done.returncode == 1
+    lines = done.stderr.decode().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("uwb: error:") and "A2" in lines[0]

@@ -1,0 +1,102 @@
+"""``uwb doctor``: what is wrong with a range log before anyone trusts it (docs/doctor.md)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import click
+
+from uwbcli.cli.common import finite, log, site_option
+
+if TYPE_CHECKING:
+    from uwbcli.doctor import DoctorReport
+
+EXIT_FOUND = 3  # --strict and something was found (the exit code of a tripped gate, as bench --fail-above)
+
+
+def _percent(value: float) -> str:
+    return f"{100 * value:.1f}%"
+
+
+def report_lines(report: DoctorReport) -> list[str]:
+    """The report as text: the findings, then a line per tag and a table row per channel."""
+    found = len(report.findings)
+    lines = [f"{report.source}: {report.epochs} epochs, "
+             + (f"{found} finding(s)" if found else "nothing found")]
+    for f in report.findings:
+        where = "-".join(x for x in (f.tag, f.anchor) if x) or "log"
+        lines.append(f"  {f.check:<9} {where:<8} {f.message}")
+    for tag, t in report.tags.items():
+        lines.append(f"tag {tag}: {t['epochs']} epochs, {t['rate_hz']:.2f} Hz, {t['gaps']} step(s) over "
+                     f"{t['gap_threshold_s']:.3f} s (longest {t['longest_gap_s']:.3f} s)")
+    stale = {(s.tag, s.anchor): s for s in report.stale}
+    res = {(r.tag, r.anchor): r for r in report.residuals}
+    header = ["channel", "dropout", "stale", "offset_m", "sigma_m", "outliers", "excess+/-"]
+    rows = [header]
+    for (tag, anchor), share in report.dropouts.items():
+        s, r = stale.get((tag, anchor)), res.get((tag, anchor))
+        rows.append([f"{tag}-{anchor}", _percent(share),
+                     "-" if s is None or not s.min_run else f"{s.stale_ranges}",
+                     "-" if r is None else f"{r.offset_m:+.3f}", "-" if r is None else f"{r.sigma_m:.3f}",
+                     "-" if r is None else str(r.outliers),
+                     "-" if r is None else f"{r.excess_high}/{r.excess_low}"])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
+    lines += ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
+              for row in rows]
+    if report.swap is not None:
+        sw = report.swap
+        lines.append(f"swap test: best exchange {sw.first}<->{sw.second}: median |residual| {sw.site_m:.3f} m -> "
+                     f"{sw.swapped_m:.3f} m" + (" (swapped)" if sw.swapped else " (the site fits better)"))
+        if sw.symmetric:
+            pairs = ", ".join(f"{a}<->{b}" for a, b in sw.symmetric)
+            lines.append(f"swap test: {pairs} untestable (the layout is symmetric under the exchange)")
+    if report.common_bias_m:
+        lines.append(f"common bias {report.common_bias_m:+.3f} m subtracted before the residual checks")
+    return lines
+
+
+@click.command("doctor")
+@click.argument("log_path", metavar="LOG")
+@site_option()
+@click.option("--calibration", "calibration_path", metavar="CAL.json",
+              help="Calibration table applied before the residual checks (Eq. 5).")
+@click.option("--tag-height", type=finite(-1e3, 1e3), default=None, metavar="M",
+              help="Tag height (m) on a 3D site whose file has none.")
+@click.option("--json", "json_path", metavar="FILE", help="Also write the report as JSON (- for stdout: the text "
+              "report then goes to stderr).")
+@click.option("--strict", is_flag=True, help=f"Exit {EXIT_FOUND} when anything is found (0 otherwise).")
+def command(log_path: str, site_path: str, calibration_path: str | None, tag_height: float | None,
+            json_path: str | None, strict: bool) -> None:
+    """Check a range log against its site before trusting it: time jumps and gaps, sequence wraps, dropouts,
+    stale repeated ranges, anchors that look swapped or mis-surveyed, outliers, NLOS-like excess, rate per tag.
+
+    \b
+      uwb doctor walk.mcap --site site.json
+      uwb doctor walk.csv --site site.json --json report.json --strict   # exit 3 if anything is found
+
+    The report is the data: it goes to stdout (to stderr when --json is -). See docs/doctor.md for each
+    check and its threshold.
+    """
+    from uwbcli.doctor import diagnose
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.jsonfile import write_json
+    from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
+    from uwbcli.io.site import read_site
+    from uwbcli.io.streams import refuse_input_as_output
+
+    if json_path:
+        refuse_input_as_output(json_path, [log_path, site_path, calibration_path])
+    site = read_site(site_path)
+    calibration = read_calibration(calibration_path) if calibration_path else None
+    info = RangeLogInfo(log_path)
+    epochs = list(require_epochs(read_range_log(log_path, info), info))
+    report = diagnose(epochs, site, info.source, calibration, info, tag_height)
+    to_stderr = json_path == "-"
+    for line in report_lines(report):
+        click.echo(line, err=to_stderr)
+    for line in info.warnings():
+        log(f"uwb doctor: {line}")
+    if json_path:
+        write_json(report.as_dict(), json_path)
+    if strict and report.findings:
+        raise SystemExit(EXIT_FOUND)

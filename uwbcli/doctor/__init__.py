@@ -1,0 +1,16 @@
+"""``uwb doctor``: what is wrong with a range log before anyone trusts it (docs/doctor.md).
+
+    report = diagnose(epochs, site, "walk.mcap")   # DoctorReport: findings + the statistics behind them
+    report.findings                                # [] when nothing was found
+
+Checks: time (backward jumps, long gaps, sequence wraps: ``io/timecheck.py``), short gaps per tag, dropouts per
+channel, stale repeated ranges (``stale.py``), and against the site (``residuals.py``): anchors that look
+swapped, channels whose residuals are offset (mis-surveyed anchor or uncalibrated bias), outliers, NLOS-like
+positive excess.
+"""
+
+from uwbcli.doctor.residuals import ChannelResiduals, SwapResult
+from uwbcli.doctor.run import DoctorReport, Finding, diagnose
+from uwbcli.doctor.stale import StaleChannel, stale_runs
+
+__all__ = ["ChannelResiduals", "DoctorReport", "Finding", "StaleChannel", "SwapResult", "diagnose", "stale_runs"]

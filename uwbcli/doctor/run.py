@@ -1,0 +1,133 @@
+"""``uwb doctor``: every check on one range log against its site, gathered into one :class:`DoctorReport`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals, SwapResult
+from uwbcli.doctor.stale import StaleChannel
+
+if TYPE_CHECKING:
+    from uwbcli.model import CalibrationTable, Epoch, Site
+
+DROPOUT_SHARE = 0.10  # a channel missing more of its tag's epochs than this
+OUTLIER_COUNT = 3  # a channel with at least this many outliers
+GAP_SHARE = 0.01  # a tag with more steps over 3x its period than this share of its epochs
+
+
+@dataclass
+class Finding:
+    """One thing wrong: the check's name, where (tag, anchor, or both empty), and a sentence."""
+
+    check: str
+    message: str
+    tag: str = ""
+    anchor: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"check": self.check, "tag": self.tag, "anchor": self.anchor, "message": self.message}
+
+
+@dataclass
+class DoctorReport:
+    """The findings (empty: nothing wrong was found) and the statistics behind them."""
+
+    source: str
+    epochs: int
+    findings: list[Finding] = field(default_factory=list)
+    tags: dict[str, dict[str, Any]] = field(default_factory=dict)  # rate, gaps, epochs per tag
+    dropouts: dict[tuple[str, str], float] = field(default_factory=dict)  # channel -> share of epochs without
+    stale: list[StaleChannel] = field(default_factory=list)
+    residuals: list[ChannelResiduals] = field(default_factory=list)
+    swap: SwapResult | None = None
+    common_bias_m: float = 0.0  # subtracted from every range before the residual checks (residuals.py)
+    time: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        stale = {(s.tag, s.anchor): s for s in self.stale}
+        res = {(r.tag, r.anchor): r for r in self.residuals}
+        channels = []
+        for (tag, anchor), share in self.dropouts.items():
+            row: dict[str, Any] = {"tag": tag, "anchor": anchor, "dropout_share": round(share, 5)}
+            if (tag, anchor) in stale:
+                row["stale"] = stale[tag, anchor].as_dict()
+            if (tag, anchor) in res:
+                row["residuals"] = res[tag, anchor].as_dict()
+            channels.append(row)
+        return {"format": "uwb-doctor/1", "source": self.source, "epochs": self.epochs,
+                "ok": not self.findings, "findings": [f.as_dict() for f in self.findings], "tags": self.tags,
+                "channels": channels, "common_bias_m": self.common_bias_m,
+                "swap_test": self.swap.as_dict() if self.swap else None, "time": self.time}
+
+
+def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: CalibrationTable | None = None,
+             info: Any = None, tag_height: float | None = None) -> DoctorReport:
+    """Every check of the doctor on ``epochs`` (file order) against ``site`` (see docs/doctor.md)."""
+    import numpy as np
+
+    from uwbcli.doctor.residuals import channel_residuals, common_bias, fix_residuals, swap_test
+    from uwbcli.doctor.stale import stale_runs
+    from uwbcli.io.rangelog import RangeLogInfo
+    from uwbcli.io.summary import summarise
+    from uwbcli.localize.ranges import prepare_ranges
+    from uwbcli.model import RangeTable
+
+    summary = summarise(epochs, info or RangeLogInfo(source))
+    report = DoctorReport(source, len(epochs), time=summary["time"])
+    for line in summary["time_warnings"]:
+        report.findings.append(Finding("time", line))
+    table = RangeTable.from_epochs(epochs)
+    site.check_anchors(table.anchors, source)
+    tag_arr = np.array(table.tags, dtype=object)
+    for tag, t in summary["tags"].items():
+        report.tags[tag] = {k: t[k] for k in ("epochs", "rate_hz", "gaps", "gap_threshold_s", "longest_gap_s")}
+        if t["gaps"] > GAP_SHARE * t["epochs"]:
+            report.findings.append(Finding("gaps", f"{t['gaps']} steps longer than 3x the median period "
+                                           f"({t['gap_threshold_s']:.3f} s; longest {t['longest_gap_s']:.3f} s) "
+                                           f"in {t['epochs']} epochs", tag))
+        rows = tag_arr == tag
+        for j, anchor in enumerate(table.anchors):
+            share = float(np.isnan(table.ranges[rows, j]).mean())
+            report.dropouts[tag, anchor] = share
+            if share > DROPOUT_SHARE:
+                report.findings.append(Finding("dropouts", f"no range in {100 * share:.1f} % of the tag's epochs",
+                                               tag, anchor))
+    report.stale = stale_runs(table.t, table.tags, table.anchors, table.ranges)
+    for s in report.stale:
+        if s.runs:
+            report.findings.append(Finding(
+                "stale", f"{s.runs} run(s) of >= {s.min_run} bit-identical ranges ({s.stale_ranges} repeats, longest "
+                f"{s.longest}, first at t={s.first_t:.3f}): a logger repeating the last range?", s.tag, s.anchor))
+    prepared = prepare_ranges(table, site, calibration, tag_height)
+    ranged = [j for j, a in enumerate(prepared.anchor_ids) if np.isfinite(prepared.ranges[:, j]).any()]
+    ids = [prepared.anchor_ids[j] for j in ranged]
+    xy, ranges = prepared.anchors_xy[ranged], prepared.ranges[:, ranged]
+    if len(ids) >= 3:
+        report.swap = swap_test(ids, xy, ranges)
+        report.common_bias_m = common_bias(xy, ranges)
+        res = fix_residuals(xy, ranges, report.common_bias_m)
+        report.residuals = channel_residuals(table.tags, ids, ranges, res)
+    _residual_findings(report)
+    return report
+
+
+def _residual_findings(report: DoctorReport) -> None:
+    swap = report.swap
+    if swap is not None and swap.swapped:
+        report.findings.append(Finding("swapped", f"{swap.first} and {swap.second} look swapped: the median "
+                                       f"|residual| falls from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with "
+                                       "their positions exchanged", anchor=f"{swap.first},{swap.second}"))
+        return  # every other residual check is void while the site is wrong
+    for r in report.residuals:
+        if abs(r.offset_m) > OFFSET_M:
+            report.findings.append(Finding(
+                "offset", f"residuals' median {r.offset_m:+.3f} m: the anchor's surveyed position (or the channel's "
+                "bias: calibrate) disagrees with the other anchors", r.tag, r.anchor))
+        if r.outliers >= OUTLIER_COUNT:
+            report.findings.append(Finding("outliers", f"{r.outliers} outlier range(s) ({100 * r.outlier_share:.2f} %"
+                                           " of the channel's)", r.tag, r.anchor))
+        if r.nlos_like:
+            report.findings.append(Finding(
+                "nlos", f"NLOS-like excess: {r.excess_high} residuals above the median + max(3 sigma, 0.3 m) "
+                f"({100 * r.excess_high / r.residuals:.1f} %) against {r.excess_low} below", r.tag, r.anchor))
