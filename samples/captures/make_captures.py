@@ -133,9 +133,53 @@ def dwm_lec(rng: random.Random) -> bytes:
     return bytes(out)
 
 
+LAB_START_S = 23 * 3600 + 59 * 60 + 50  # 23:59:50: the lab log crosses midnight
+LAB_STALE = (100, 130, 2)  # epochs 100..129: the logger repeats A2's range of epoch 99 (an anchor gone quiet)
+
+
+def _mc_lines(capture: bytes) -> list[list[str]]:
+    """The complete ``mc`` reports of a TREK1000 capture, as their 10 fields."""
+    out = []
+    for raw in capture.split(b"\n"):
+        fields = raw.decode("ascii", "replace").strip().split(" ")
+        if len(fields) == 10 and fields[0] == "mc" and all(c in "0123456789abcdef" for c in "".join(fields[1:9])):
+            out.append(fields)
+    return out
+
+
+def lab_table(capture: bytes) -> bytes:
+    """A TREK1000 lab logger's table of the tag capture: ``HHMMSSmmm<TAB>tag<TAB>r0..r3`` in mm (0 = none), time
+    of day from the board's tick, with a stale run (``LAB_STALE``)."""
+    rows = []
+    reports = _mc_lines(capture)
+    tick0 = int(reports[0][8], 16)
+    first, end, anchor = LAB_STALE
+    held = 0
+    for k, f in enumerate(reports):
+        mask = int(f[1], 16)
+        r = [int(f[2 + j], 16) if mask >> j & 1 and f[2 + j] != "ffffffff" else 0 for j in range(4)]
+        if k == first - 1:
+            held = r[anchor]
+        if first <= k < end:
+            r[anchor] = held
+        ms = (LAB_START_S * 1000 + int(f[8], 16) - tick0) % (86400 * 1000)
+        hh, rest = divmod(ms, 3600_000)
+        mm, rest = divmod(rest, 60_000)
+        rows.append(f"{hh:02d}{mm:02d}{rest // 1000:02d}{rest % 1000:03d}\t0\t" + "\t".join(map(str, r)))
+    return ("\r\n".join(rows) + "\r\n").encode()
+
+
+def ros_text(capture: bytes) -> bytes:
+    """A ROS driver's text log of the tag capture's ``mc`` reports: ``data: [u'mc', u'0f', ...]``."""
+    return b"".join(("data: [" + ", ".join(f"u'{x}'" for x in f) + "]\n").encode() for f in _mc_lines(capture))
+
+
 def main() -> None:
     rng = random.Random(20170412)
-    (HERE / "trek1000_tag_t0.txt").write_bytes(trek_tag(rng))
+    tag = trek_tag(rng)
+    (HERE / "trek1000_tag_t0.txt").write_bytes(tag)
+    (HERE / "trek1000_lab.tsv").write_bytes(lab_table(tag))
+    (HERE / "ros_driver.txt").write_bytes(ros_text(tag))
     (HERE / "trek1000_anchor_a0.txt").write_bytes(trek_anchor(rng))
     (HERE / "20170412_101500RTLS_log.txt").write_bytes(rtls_log(rng))
     (HERE / "dwm1001_lec.txt").write_bytes(dwm_lec(rng))

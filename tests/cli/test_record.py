@@ -265,3 +265,50 @@ def test_recorded_file_localizes_end_to_end(tmp_path):
     header = rows[0].split(",")
     first = dict(zip(header, rows[1].split(",")))
     assert abs(float(first["x"]) - 1.0) < 0.3 and abs(float(first["y"]) - 1.0) < 0.3  # the walk starts at (1, 1)
+
+
+# --------------------------------------------------------------------------- other loggers (issue 16)
+
+
+def test_record_a_trek1000_lab_loggers_table_with_its_date(tmp_path: Path) -> None:
+    import datetime as dt
+
+    out = tmp_path / "lab.mcap"
+    done = run_uwb("record", "--input", SAMPLES / "captures" / "trek1000_lab.tsv", "--date", "2024-05-02", "-o", out)
+    assert done.returncode == 0, done.stderr
+    assert b"(table)" in done.stderr and b"198 epochs" in done.stderr
+    rows = run_uwb("convert", out, "-o", "-", "--format", "csv").stdout.decode().splitlines()
+    t = [float(r.split(",")[0]) for r in rows[1:]]
+    midnight = dt.datetime(2024, 5, 3, tzinfo=dt.timezone.utc).timestamp()  # 23:59:50 + 20 s: past midnight
+    assert t[0] == pytest.approx(midnight - 10.0) and t[-1] > midnight and all(b > a for a, b in zip(t, t[1:]))
+
+
+def test_record_a_ros_driver_text_log_is_the_same_as_the_serial_capture(tmp_path: Path) -> None:
+    ros, serial = tmp_path / "ros.csv", tmp_path / "serial.csv"
+    captures = SAMPLES / "captures"
+    for src, dst in ((captures / "ros_driver.txt", ros), (captures / "trek1000_tag_t0.txt", serial)):
+        assert run_uwb("record", "--input", src, "-o", dst.with_suffix(".mcap")).returncode == 0
+        run_uwb("convert", dst.with_suffix(".mcap"), "-o", dst)
+    def rows(path: Path) -> list[str]:
+        return [",".join(r.split(",")[:6]) for r in path.read_text().splitlines()]  # t, tag, A0..A3 (not raw)
+
+    # the ROS log holds the capture's complete mc lines: every epoch but the serial capture's merged one
+    got, want = rows(ros), rows(serial)
+    assert len(got) == len(want) - 1 and set(got) <= set(want)
+
+
+def test_record_names_what_unsupported_lines_look_like(tmp_path: Path) -> None:
+    ia = tmp_path / "evk.txt"
+    ia.write_text("ia255f t1620 00000428 0000039c 081a 4045 4045 a\nia255f t1620 0000042c 000003a0 081b 4045 4045 a\n")
+    done = run_uwb("record", "--input", ia, "-o", tmp_path / "x.mcap")
+    assert done.returncode == 1
+    assert b"looks like EVK1000 ia/ta lines" in done.stderr and len(done.stderr.splitlines()) == 1
+    bad = tmp_path / "bad.tsv"
+    bad.write_text("1.5\tT0\tabc\n")
+    done = run_uwb("record", "--input", bad, "--format", "table", "--columns", "time,tag,A0", "--time-format", "s",
+                   "-o", tmp_path / "y.mcap")
+    assert done.returncode == 1
+    assert done.stderr.decode().strip().splitlines()[-1].endswith(
+        "line 1, field A0: 'abc' is not a finite number; " + str(tmp_path / "y.mcap") + " not written")
+    done = run_uwb("record", "--input", bad, "--format", "table", "--columns", "tag,A0", "-o", tmp_path / "z.mcap")
+    assert done.returncode == 1 and b"--columns: no time column" in done.stderr

@@ -105,20 +105,31 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
               help="Capture time origin (Unix seconds or ISO 8601, 1970 to 2199) for TREK1000 ticks "
               "and DWM1001 captures [default: 0].")
 @click.option("--date", "date_text", metavar="YYYY-MM-DD", callback=_check_time_option,
-              help="Date of a DecaRangeRTLS log whose file name has none (1970 to 2199) [default: 1970-01-01].")
+              help="Date of a DecaRangeRTLS log whose file name has none, or of a table's HHMMSSmmm times (1970 to "
+              "2199) [default: 1970-01-01].")
 @click.option("--period", type=finite(0.001, 3600.0), default=0.1, show_default=True,
               help="Seconds between DWM1001 lec records in a capture (which has no time).")
+@click.option("--columns", metavar="SPEC", help="--format table: each column's role, comma-separated: time, tag, "
+              "an anchor id, - (skip); ROLE=NAME picks a header's column [default: time,tag,A0,A1,A2,A3].")
+@click.option("--delimiter", type=click.Choice(["auto", "tab", "comma", "semicolon", "space"]), default="auto",
+              show_default=True, help="--format table: the column separator.")
+@click.option("--time-format", type=click.Choice(["hhmmssmmm", "s", "ms", "iso"]), default="hhmmssmmm",
+              show_default=True, help="--format table: time of day (with --date), seconds, ms or ISO 8601.")
+@click.option("--units", type=click.Choice(["mm", "m"]), default="mm", show_default=True,
+              help="--format table: the ranges' unit.")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
 @click.option("-f", "--force", is_flag=True, help="Overwrite an existing output file (refused otherwise).")
 def command(port: str | None, input_path: str | None, list_ports: bool, baud: int, output: str, fmt: FormatChoice,
             point: str | None, tag: str | None, duration: float | None, count: int | None, start: str | None,
-            date_text: str | None, period: float, quiet: bool, force: bool) -> None:
+            date_text: str | None, period: float, columns: str | None, delimiter: str, time_format: str, units: str,
+            quiet: bool, force: bool) -> None:
     """Record a board over a serial port (or a capture file) to an MCAP range log.
 
     \b
       uwb record --port /dev/ttyACM0 -o walk.mcap
       uwb record --port /dev/ttyACM0 --point P03 --duration 60 -o p03.mcap
       uwb record --input 20170412_101500RTLS_log.txt -o walk.mcap
+      uwb record --input lab.tsv --format table --date 2024-05-02 -o walk.mcap
       uwb record --port /dev/ttyACM0 -o - | uwb localize - --site site.json --algo ekf-c
 
     Ctrl-C (or SIGTERM, SIGHUP) stops and closes the file with its summary. An existing output file is
@@ -152,7 +163,8 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     if port:
         rec = open_port(port, baud, fmt)
     else:
-        rec = open_capture(input_path, fmt, start, date_text, period)  # type: ignore[arg-type]
+        table = {"columns": columns, "delimiter": delimiter, "time_format": time_format, "units": units}
+        rec = open_capture(input_path, fmt, start, date_text, period, table)  # type: ignore[arg-type]
     source = rec.source
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     view = StatusView(source.name, enabled=source.live and not quiet)
@@ -175,15 +187,19 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
         rec.close()
     if not stats.total_epochs:
         log(f"uwb record: {stats.summary()}")
-        raise UwbError(no_epoch_message(stats, rec.format, output), source=source.name)
+        raise UwbError(no_epoch_message(stats, rec.format, output, getattr(rec.parser, "first_problem", "")),
+                       source=source.name)
     log(f"uwb record: {stats.summary()} -> {out_name}")
 
 
-def no_epoch_message(stats: Any, fmt: str, output: str) -> str:
-    """Why a recording wrote no epoch (and that the output was not written)."""
-    from uwbcli.io.devices import zero_epoch_hint
+def no_epoch_message(stats: Any, fmt: str, output: str, problem: str = "") -> str:
+    """Why a recording wrote no epoch (and that the output was not written); ``problem``: the parser's first
+    bad field (the table reader's), named first."""
+    from uwbcli.io.devices import recognise, zero_epoch_hint
 
-    hint = zero_epoch_hint(fmt, stats.counters, bytes(stats.bad_sample))  # type: ignore[arg-type]
+    hint = problem or zero_epoch_hint(fmt, stats.counters, bytes(stats.bad_sample))  # type: ignore[arg-type]
+    if not problem and stats.counters["bad_lines"] and recognise(bytes(stats.bad_sample)):
+        hint = recognise(bytes(stats.bad_sample))
     lines = stats.counters["bad_lines"]
     what = f"no epochs ({lines} bad line(s) as {fmt})" if lines else f"no epochs as {fmt}"
     kept = "" if output == "-" else f"; {output} not written"

@@ -96,7 +96,7 @@ def parse_date(text: str | None) -> dt.date | None:
 def detect_capture_format(source: StreamSource, explicit: FormatChoice) -> DeviceFormat:
     """The capture's format: ``explicit`` unless ``auto``, else from the first lines (read, then given
     back to the source)."""
-    from uwbcli.io.devices import detect_format
+    from uwbcli.io.devices import detect_format, recognise
 
     if explicit != "auto":
         return explicit
@@ -110,8 +110,9 @@ def detect_capture_format(source: StreamSource, explicit: FormatChoice) -> Devic
     if fmt is None:
         if not buf:
             raise UwbError("empty input", source=source.name)
-        raise UwbError("no TREK1000, DecaRangeRTLS or DWM1001 lines found at the start; pass --format",
-                       source=source.name)
+        what = recognise(bytes(buf))
+        raise UwbError("no TREK1000, DecaRangeRTLS or DWM1001 lines found at the start"
+                       + (f": {what}" if what else "; pass --format"), source=source.name)
     return fmt
 
 
@@ -147,9 +148,10 @@ def open_port(port: str, baud: int = 115200, fmt: FormatChoice = "auto") -> Reco
 
 
 def open_capture(path: str, fmt: FormatChoice = "auto", start: str | None = None, date: str | None = None,
-                 period: float = 0.1) -> RecordInput:
+                 period: float = 0.1, table: dict[str, Any] | None = None) -> RecordInput:
     """A capture file (or ``-``, stdin): its format (detected unless given), the RTLS date (``date``, else
-    the file name's), the time origin ``start`` (Unix seconds or ISO 8601) and the DWM1001 ``period``."""
+    the file name's), the time origin ``start`` (Unix seconds or ISO 8601), the DWM1001 ``period`` and the
+    table reader's options ``table`` (``columns``, ``delimiter``, ``time_format``, ``units``)."""
     from uwbcli.io.devices import date_from_filename, make_parser
     from uwbcli.io.streams import display_name, open_binary_input
 
@@ -163,6 +165,10 @@ def open_capture(path: str, fmt: FormatChoice = "auto", start: str | None = None
     except BaseException:
         resources.close()
         raise
-    parser = make_parser(device_fmt, start=t0, date=day, period=period)
+    try:
+        parser = make_parser(device_fmt, start=t0, date=day, period=period, **(table or {}))
+    except BaseException:
+        resources.close()
+        raise
     return RecordInput(source, parser, device_fmt, device_fmt,
                        {"input": source.name, "start": t0, "date": str(day) if day else ""}, resources)

@@ -8,7 +8,9 @@
     parser.counters                       # lines, reports, drops, resets, rejects ...
 
 No parser raises on any byte sequence. Formats: ``trek1000`` (EVK1000 serial stream or a text capture of
-it), ``rtls`` (DecaRangeRTLS PC-app log files), ``dwm1001`` (DWM1001 shell ``lec`` output).
+it), ``rtls`` (DecaRangeRTLS PC-app log files), ``dwm1001`` (DWM1001 shell ``lec`` output), ``ros`` (a ROS
+driver's text log of ``[u'mc', ...]`` lists), ``table`` (any logger's delimited table: ``table.py``).
+:func:`recognise` names what a sample that no parser takes looks like (EVK1000 ``ia``/``ta`` lines, a table).
 """
 
 from __future__ import annotations
@@ -21,13 +23,17 @@ from uwbcli.io.devices.base import LineParser, SeqTracker
 from uwbcli.io.devices.dwm1001 import Dwm1001Parser
 from uwbcli.io.devices.framing import LineFramer
 from uwbcli.io.devices.records import AnchorRanges, DeviceFormat, DeviceLine, Record, ReportKind, TagRanges
+from uwbcli.io.devices.ros_text import RosTextParser
 from uwbcli.io.devices.rtls_log import RtlsLogParser, date_from_filename
+from uwbcli.io.devices.table import TableParser
 from uwbcli.io.devices.trek1000 import Trek1000Parser, format_report
 
 PARSERS: dict[DeviceFormat, type[LineParser]] = {
     "trek1000": Trek1000Parser,
     "rtls": RtlsLogParser,
     "dwm1001": Dwm1001Parser,
+    "ros": RosTextParser,
+    "table": TableParser,
 }
 FORMAT_NAMES: tuple[DeviceFormat, ...] = get_args(DeviceFormat)
 
@@ -36,6 +42,16 @@ _SIGNATURES: dict[DeviceFormat, re.Pattern[bytes]] = {
     "trek1000": re.compile(rb"m[cra] [0-9A-Fa-f]{2} [0-9A-Fa-f]{8} [0-9A-Fa-f]{8}"),
     "rtls": re.compile(rb"(?m)^T:\d{9}:(RR|RA|LE|AP|DecaRangeRTLS):"),
     "dwm1001": re.compile(rb"DIST,\d+,AN\d|dwm> |POS,-?\d+\.\d+,"),
+    "ros": re.compile(rb"\[\s*u?'m[cra]',\s*u?'[0-9A-Fa-f]{2}'"),
+    # the TREK1000 lab logger's HHMMSSmmm<TAB>tag<TAB>r0..r3 (mm): the table reader's defaults
+    "table": re.compile(rb"(?m)^\d{9}\t[A-Za-z0-9]{1,8}(\t-?[0-9]*){2,8}\r?$"),
+}
+# lines of formats no parser takes (their layout is not documented): what they are, for the error message
+_UNSUPPORTED: dict[str, re.Pattern[bytes]] = {
+    "EVK1000 ia/ta lines (the older EVK1000 firmware's 'ia<id> t<id> <hex> <hex> ...' reports, e.g. "
+    "'ia255f t1620 00000428 0000039c 081a 4045 4045 a'): their layout is not documented, so they are not "
+    "parsed; use the TREK1000 firmware (mc lines), or write them as a table and pass --format table":
+        re.compile(rb"(?m)^[it]a[0-9a-f]{2,6} [ta][0-9a-f]{2,6} [0-9a-f]{8} [0-9a-f]{8}"),
 }
 
 
@@ -51,7 +67,24 @@ FORMAT_LABELS: dict[DeviceFormat, str] = {
     "trek1000": "TREK1000 (EVK1000 serial reports)",
     "rtls": "DecaRangeRTLS log",
     "dwm1001": "DWM1001 shell output",
+    "ros": "ROS driver text log of TREK1000 [u'mc', ...] lists",
+    "table": "table of ranges (HHMMSSmmm, tag, ranges in mm; tab-separated)",
 }
+
+
+def recognise(sample: bytes) -> str:
+    """What lines that no format's signature matches look like: a known unsupported format, a delimited table
+    (its delimiter and column count: ``--format table`` with its options reads it), or '' if nothing."""
+    for what, pattern in _UNSUPPORTED.items():
+        if pattern.search(sample):
+            return f"looks like {what}"
+    lines = [ln for ln in sample.decode("utf-8", "replace").splitlines() if ln.strip() and not ln.startswith("#")]
+    for name, sep in (("tab", "\t"), ("comma", ","), ("semicolon", ";")):
+        counts = {ln.count(sep) for ln in lines[1:20] or lines[:1]}
+        if lines and len(counts) == 1 and min(counts) >= 2:
+            return (f"looks like a {name}-separated table of {min(counts) + 1} columns: pass --format table with "
+                    "--columns, --delimiter, --time-format and --units (see docs/formats.md)")
+    return ""
 
 
 def zero_epoch_hint(fmt: DeviceFormat, counters: Counter[str] | dict[str, int], sample: bytes = b"") -> str:
@@ -87,6 +120,7 @@ def make_parser(fmt: DeviceFormat, **options: Any) -> LineParser:
 __all__ = [
     "AnchorRanges", "DeviceFormat", "DeviceLine", "Dwm1001Parser", "FORMAT_NAMES", "LineFramer", "LineParser",
     "PARSERS",
-    "Record", "ReportKind", "RtlsLogParser", "SeqTracker", "TagRanges", "Trek1000Parser", "date_from_filename",
+    "Record", "ReportKind", "RosTextParser", "RtlsLogParser", "TableParser",
+    "recognise", "SeqTracker", "TagRanges", "Trek1000Parser", "date_from_filename",
     "detect_format", "format_report", "make_parser", "zero_epoch_hint", "FORMAT_LABELS",
 ]

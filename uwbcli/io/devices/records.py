@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Union
 
 # The line formats a parser exists for (``make_parser``, ``uwb record --format``)
-DeviceFormat = Literal["trek1000", "rtls", "dwm1001"]
+DeviceFormat = Literal["trek1000", "rtls", "dwm1001", "ros", "table"]
 
 # What a tag report carries: bias-corrected ranges (``/uwb/ranges``) or raw ones (``/uwb/raw_ranges``)
 ReportKind = Literal["ranges", "raw_ranges"]
