@@ -92,11 +92,13 @@ def command(log_path: str, site_path: str, calibration_path: str | None, tag_hei
     epochs = list(require_epochs(read_range_log(log_path, info), info))
     report = diagnose(epochs, site, info.source, calibration, info, tag_height)
     to_stderr = json_path == "-"
+    if json_path and not to_stderr:  # the file first: a reader of the text that stops early (| head) cannot lose it
+        write_json(report.as_dict(), json_path)
     for line in report_lines(report):
         click.echo(line, err=to_stderr)
     for line in info.warnings():
         log(f"uwb doctor: {line}")
-    if json_path:
-        write_json(report.as_dict(), json_path)
+    if to_stderr:
+        write_json(report.as_dict(), "-")
     if strict and report.findings:
         raise SystemExit(EXIT_FOUND)

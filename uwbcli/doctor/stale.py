@@ -4,7 +4,8 @@ On one channel (one tag to one anchor, the epochs that hold a range, in file ord
 bit-identical values needs ``k - 1`` consecutive zero steps. At the channel's resolution ``q`` (its smallest
 non-zero step) and the spread ``s`` of its steps (the median size of the non-zero steps / 0.6745: noise plus
 motion), a step is zero by chance with probability about ``p = q / (sqrt(2 pi) s)`` (a normal step's density
-at 0 times q). The shortest run called stale is the shortest whose chance count over the channel,
+at 0 times q), or the channel's share of zero steps if that is larger (a logger sampling faster than the
+board reports holds values). The shortest run called stale is the shortest whose chance count over the channel,
 ``n p^(k-1)``, is below :data:`FALSE_RUNS`, and never under :data:`MIN_RUN` values. A channel whose steps are
 mostly zero (a coarse or frozen output, ``p`` at least :data:`MAX_CHANCE`) cannot be judged (``min_run`` 0).
 """
@@ -55,6 +56,7 @@ def min_stale_run(values: np.ndarray) -> tuple[int, float]:
     q = max(float(moving.min()), 1e-9)
     spread = float(np.median(moving)) / 0.6745  # a zero-mean normal step's sigma from its median size
     p = min(1.0, q / (math.sqrt(2 * math.pi) * spread)) if spread > 0 else 1.0
+    p = max(p, float((steps == 0).mean()))  # a logger that holds values (zero-order hold) repeats more often
     if p >= MAX_CHANCE:
         return 0, p
     k = MIN_RUN
