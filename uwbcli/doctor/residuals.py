@@ -126,23 +126,22 @@ def channel_residuals(tags: list[str], anchors: list[str], ranges: np.ndarray, r
     """Per channel statistics of ``res`` (from :func:`fix_residuals`); ``ranges`` for the near-zero ones."""
     import numpy as np
 
-    tag_arr = np.array(tags, dtype=object)
+    from uwbcli.doctor.stale import channels
+
     out = []
-    for tag in dict.fromkeys(tags):
-        rows = tag_arr == tag
-        for j, anchor in enumerate(anchors):
-            r = res[rows, j]
-            have = np.isfinite(r)
-            if have.sum() < 10:
-                continue
-            r, raw = r[have], ranges[rows, j][have]
-            med = float(np.median(r))
-            sigma = 1.4826 * float(np.median(np.abs(r - med)))
-            far = np.abs(r - med) > max(OUTLIER_M, OUTLIER_SIGMAS * sigma)
-            tail = max(EXCESS_SIGMAS * sigma, EXCESS_FLOOR_M)
-            outliers = int((far | (raw < NEAR_ZERO_M)).sum())
-            out.append(ChannelResiduals(tag, anchor, int(have.sum()), med, sigma, outliers,
-                                        int((r > med + tail).sum()), int((r < med - tail).sum())))
+    for tag, rows, j, anchor in channels(tags, anchors):
+        r = res[rows, j]
+        have = np.isfinite(r)
+        if have.sum() < 10:
+            continue
+        r, raw = r[have], ranges[rows, j][have]
+        med = float(np.median(r))
+        sigma = 1.4826 * float(np.median(np.abs(r - med)))
+        far = np.abs(r - med) > max(OUTLIER_M, OUTLIER_SIGMAS * sigma)
+        tail = max(EXCESS_SIGMAS * sigma, EXCESS_FLOOR_M)
+        outliers = int((far | (raw < NEAR_ZERO_M)).sum())
+        out.append(ChannelResiduals(tag, anchor, int(have.sum()), med, sigma, outliers,
+                                    int((r > med + tail).sum()), int((r < med - tail).sum())))
     return out
 
 

@@ -13,6 +13,7 @@ mostly zero (a coarse or frozen output, ``p`` at least :data:`MAX_CHANCE`) canno
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -85,17 +86,25 @@ def stale_channel(tag: str, anchor: str, t: np.ndarray, values: np.ndarray) -> S
     return out
 
 
+def channels(tags: list[str], anchors: list[str]) -> Iterator[tuple[str, np.ndarray, int, str]]:
+    """Every channel of a table: (tag, the tag's rows as a mask, anchor column, anchor), tags in first-seen order."""
+    import numpy as np
+
+    tag_arr = np.array(tags, dtype=object)
+    for tag in dict.fromkeys(tags):
+        rows = tag_arr == tag
+        for j, anchor in enumerate(anchors):
+            yield tag, rows, j, anchor
+
+
 def stale_runs(t: np.ndarray, tags: list[str], anchors: list[str], ranges: np.ndarray) -> list[StaleChannel]:
     """Every channel's stale runs (``ranges`` (n, m), NaN = none; rows in file order)."""
     import numpy as np
 
-    tag_arr = np.array(tags, dtype=object)
     out = []
-    for tag in dict.fromkeys(tags):
-        rows = tag_arr == tag
-        for j, anchor in enumerate(anchors):
-            col = ranges[rows, j]
-            have = np.isfinite(col)
-            if have.sum() >= 2:
-                out.append(stale_channel(tag, anchor, t[rows][have], col[have]))
+    for tag, rows, j, anchor in channels(tags, anchors):
+        col = ranges[rows, j]
+        have = np.isfinite(col)
+        if have.sum() >= 2:
+            out.append(stale_channel(tag, anchor, t[rows][have], col[have]))
     return out

@@ -38,3 +38,14 @@ def parse_integer(text: str) -> int:
     if not body.isdigit() or not body.isascii() or len(body) > 18:
         raise ValueError(f"{s[:24]!r} is not an integer")
     return int(s)
+
+
+def iso_seconds(text: str) -> float:
+    """An ISO 8601 time (``Z`` or an offset; UTC when it names no zone) as Unix seconds; ValueError if it is not
+    one."""
+    import datetime as dt
+
+    when = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=dt.timezone.utc)
+    return when.timestamp()

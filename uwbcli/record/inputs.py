@@ -62,18 +62,15 @@ def parse_start(text: str | None) -> float:
     """``--start``: Unix seconds or an ISO 8601 time (UTC when it names no zone); 0 when not given."""
     if text is None:
         return 0.0
-    from uwbcli.model.numbers import parse_finite
+    from uwbcli.model.numbers import iso_seconds, parse_finite
 
     try:
         value = parse_finite(text)
     except ValueError:
         try:
-            when = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
+            value = iso_seconds(text)
         except ValueError:
             raise UwbError(f"--start {text[:40]!r}: expected Unix seconds or an ISO 8601 time") from None
-        if when.tzinfo is None:
-            when = when.replace(tzinfo=dt.timezone.utc)
-        value = when.timestamp()
     if not 0.0 <= value <= MAX_START_S:
         raise UwbError(f"--start {text[:40]!r}: out of range (0 to {MAX_START_S:.0f} Unix seconds, "
                        f"1970 to {MAX_YEAR})")

@@ -140,10 +140,11 @@ class Scenario:
             known(f.anchor, "near-zero ranges")
             if not 0.0 < f.share < 1.0 or f.value_m < 0:
                 raise UwbError(f"near-zero ranges on {f.anchor}: share must be in (0, 1) and the value >= 0")
-        for b in self.bursts:
-            known(b.anchor, "spike burst")
-            if b.duration_s <= 0:
-                raise UwbError(f"spike burst on {b.anchor}: the duration must be positive, got {b.duration_s}")
+        windows: list[tuple[str, SpikeBurst | StaleRange]] = [("spike burst", b) for b in self.bursts]
+        for what, w in windows + [("stale ranges", st) for st in self.stale]:
+            known(w.anchor, what)
+            if w.duration_s <= 0:
+                raise UwbError(f"{what} on {w.anchor}: the duration must be positive, got {w.duration_s}")
         for k in self.blocked:
             known(k.anchor, "blocked anchor")
             if not k.end_s > k.start_s or not 0 <= k.low_m <= k.high_m or k.shape not in ("uniform", "exponential"):
@@ -155,10 +156,6 @@ class Scenario:
         for j in self.time_jumps:
             if j.back_s <= 0:
                 raise UwbError(f"time jump at {j.at_s} s: the jump back must be positive, got {j.back_s}")
-        for st in self.stale:
-            known(st.anchor, "stale ranges")
-            if st.duration_s <= 0:
-                raise UwbError(f"stale ranges on {st.anchor}: the duration must be positive, got {st.duration_s}")
         for sw in self.swaps:
             known(sw.first, "swapped anchors")
             known(sw.second, "swapped anchors")

@@ -62,6 +62,24 @@ def time_of_day(text: str) -> float | None:
     return hh * 3600 + mm * 60 + ss + zzz / 1000.0
 
 
+class DayClock:
+    """Times of day -> Unix seconds from ``date`` (UTC midnight), with the midnight rollover: a time of day more
+    than 12 h earlier than the previous one is the next day; ``rollovers`` counts them."""
+
+    def __init__(self, date: dt.date | None = None) -> None:
+        self.day0 = float(calendar.timegm((date or dt.date(1970, 1, 1)).timetuple()))
+        self.days = 0
+        self.rollovers = 0
+        self._last_tod: float | None = None
+
+    def absolute(self, tod: float) -> float:
+        if self._last_tod is not None and tod < self._last_tod - DAY / 2:
+            self.days += 1
+            self.rollovers += 1
+        self._last_tod = tod
+        return self.day0 + self.days * DAY + tod
+
+
 @dataclass
 class _Group:
     tag: int
@@ -87,19 +105,15 @@ class RtlsLogParser(LineParser):
     def __init__(self, date: dt.date | None = None, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.date = date or dt.date(1970, 1, 1)
-        self._day0 = float(calendar.timegm(self.date.timetuple()))
-        self._days = 0
-        self._last_tod: float | None = None
+        self.clock = DayClock(self.date)
         # pending epochs in creation (= time) order: the old ones are at the front, so a line costs O(1)
         self._pending: OrderedDict[int, _Group] = OrderedDict()
         self.seq = SeqTracker(SEQ_MODULO)
 
     def _absolute(self, tod: float) -> float:
-        if self._last_tod is not None and tod < self._last_tod - DAY / 2:
-            self._days += 1
-            self.counters["day_rollovers"] += 1
-        self._last_tod = tod
-        return self._day0 + self._days * DAY + tod
+        t = self.clock.absolute(tod)
+        self.counters["day_rollovers"] = self.clock.rollovers
+        return t
 
     def parse_line(self, text: str, first: bool) -> Iterator[Record]:
         m = _LINE.match(text)

@@ -24,7 +24,6 @@ rejected (``malformed``) and :attr:`TableParser.first_problem` names its line an
 
 from __future__ import annotations
 
-import calendar
 import datetime as dt
 import math
 import re
@@ -34,7 +33,8 @@ from typing import Any
 from uwbcli.errors import UwbError
 from uwbcli.io.devices.base import LineParser
 from uwbcli.io.devices.records import INFO, DeviceLine, Record, TagRanges
-from uwbcli.io.devices.rtls_log import DAY, time_of_day
+from uwbcli.io.devices.rtls_log import DayClock, time_of_day
+from uwbcli.model.numbers import iso_seconds
 
 DELIMITERS = {"tab": "\t", "comma": ",", "semicolon": ";", "space": None}
 DELIMITER_NAMES = (*DELIMITERS, "auto")
@@ -99,9 +99,7 @@ class TableParser(LineParser):
         self.time_format = time_format
         self.divisor = UNITS[units]
         self.start = start
-        self._day0 = float(calendar.timegm((date or dt.date(1970, 1, 1)).timetuple()))
-        self._days = 0
-        self._last_tod: float | None = None
+        self.clock = DayClock(date)
         self._index: dict[str, int] | None = None if self.by_name else {
             role: k for k, (role, _) in enumerate(self.spec) if role != "-"}
         self.first_problem = ""
@@ -136,19 +134,14 @@ class TableParser(LineParser):
             tod = time_of_day(text) if re.fullmatch(r"\d{9}", text) else None
             if tod is None:
                 raise ValueError(f"{text[:30]!r} is not a time of day HHMMSSmmm")
-            if self._last_tod is not None and tod < self._last_tod - DAY / 2:
-                self._days += 1
-                self.counters["day_rollovers"] += 1
-            self._last_tod = tod
-            return self._day0 + self._days * DAY + tod
+            t = self.clock.absolute(tod)
+            self.counters["day_rollovers"] = self.clock.rollovers
+            return t
         if self.time_format == "iso":
             try:
-                when = dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
+                return iso_seconds(text)
             except ValueError:
                 raise ValueError(f"{text[:30]!r} is not an ISO 8601 time") from None
-            if when.tzinfo is None:
-                when = when.replace(tzinfo=dt.timezone.utc)
-            return when.timestamp()
         value = _number(text)
         if abs(value) > MAX_ABS_TIME * (1000 if self.time_format == "ms" else 1):
             raise ValueError(f"{text[:30]!r} is out of range")
