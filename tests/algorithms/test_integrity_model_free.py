@@ -86,3 +86,17 @@ def test_short_slant_ranges_are_not_clipped():
     r2[1] = 0.07  # shorter than dz: a large residual, rejected, not a clipped 0
     row = est.step(0.0, r2)
     assert np.hypot(row["x"] - 0.5, row["y"] - 0.5) < 1e-3 and row["rejected"] == 1
+
+
+@pytest.mark.parametrize("alpha", [1e-3, 1e-2, 0.05, 0.5, 1e-6])
+def test_chi2_threshold_is_scipys_quantile(alpha):
+    from scipy.special import chdtrc, chdtri
+
+    from uwbcli.algorithms.integrity import chi2_survival, chi2_threshold
+
+    for dof in range(1, 80):
+        want = float(chdtri(dof, alpha))
+        assert chi2_threshold(dof, alpha) == pytest.approx(want, rel=1e-13, abs=0), dof
+        for x in (0.1, 0.5 * want, want, 2 * want):
+            assert chi2_survival(x, dof) == pytest.approx(float(chdtrc(dof, x)), rel=1e-11, abs=1e-300), (dof, x)
+    assert chi2_threshold(0, alpha) == float("inf")

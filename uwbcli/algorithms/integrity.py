@@ -18,6 +18,7 @@ may want to see them) but scripts that keep ``status == ok`` drop it, and the fi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -51,14 +52,45 @@ class IntegrityLimits:
         return max(float(range_sigma_m), self.sigma_floor_m)
 
 
+def chi2_survival(x: float, dof: int) -> float:
+    """P(X > x) for X chi-square with a whole ``dof`` >= 1: the closed form of the regularised upper incomplete
+    gamma Q(dof/2, x/2) for whole and half-whole shapes (pure Python: a fix does not load scipy.special)."""
+    y = 0.5 * x
+    if y <= 0.0:
+        return 1.0
+    if dof % 2 == 0:  # Q(m, y) = e^-y sum_{i<m} y^i / i!
+        term, total = 1.0, 1.0
+        for i in range(1, dof // 2):
+            term *= y / i
+            total += term
+        return math.exp(-y) * total
+    # Q(m + 1/2, y) = erfc(sqrt y) + e^-y sum_{i=1..m} y^(i-1/2) / Gamma(i + 1/2)
+    term, total = 1.0 / math.gamma(1.5) * math.sqrt(y), 0.0
+    for i in range(1, dof // 2 + 1):
+        total += term
+        term *= y / (i + 0.5)
+    return math.erfc(math.sqrt(y)) + math.exp(-y) * total
+
+
 @lru_cache(maxsize=256)
 def chi2_threshold(dof: int, alpha: float) -> float:
-    """The (1 - alpha) quantile of chi-square with ``dof`` degrees of freedom (inf for dof <= 0)."""
+    """The (1 - alpha) quantile of chi-square with ``dof`` degrees of freedom (inf for dof <= 0): the root of
+    ``chi2_survival(x, dof) = alpha`` by bisection to the last bit (scipy's ``chdtri`` to ~1e-14)."""
     if dof <= 0:
         return float("inf")
-    from scipy.special import chdtri
-
-    return float(chdtri(dof, alpha))
+    if not 0.0 < alpha < 1.0:
+        return float("inf") if alpha <= 0.0 else 0.0
+    lo, hi = 0.0, float(max(dof, 1))
+    while chi2_survival(hi, dof) > alpha:
+        lo, hi = hi, 2.0 * hi
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            return hi
+        if chi2_survival(mid, dof) > alpha:
+            lo = mid
+        else:
+            hi = mid
 
 
 def consistent(residuals: np.ndarray, used: np.ndarray, unknowns: int, range_sigma_m: float,
