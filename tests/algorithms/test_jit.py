@@ -3,7 +3,8 @@
 The same equation code runs both ways (uwbcli.algorithms.jit); this runs every filter, with and without
 gating, on a log with NLOS spikes, dropouts, a predict-only stretch, an out-of-order epoch and a long gap,
 in this process (compiled when numba is installed) and in a subprocess with UWB_NO_JIT=1 (plain), and
-compares every column, the history and the smoothed track to 1e-9.
+compares every column, the history and the smoothed track to 1e-9. A short run stays plain and loads no numba;
+a process that has run MIN_EPOCHS filter epochs compiles.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ def test_compiled_and_plain_paths_agree(tmp_path):
     code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import jit; "
             "assert not jit.ENABLED; from tests.algorithms.test_jit import tracks; np.savez(sys.argv[2], **tracks())")
     subprocess.run([sys.executable, "-c", code, str(ROOT), str(plain_file)], check=True, env=env, cwd=ROOT)
+    assert jit.compile_kernels() and jit.compiled()  # the log is shorter than MIN_EPOCHS: compile now
     compiled = tracks()
     with np.load(plain_file) as plain:
         assert set(plain.files) == set(compiled)
@@ -83,3 +85,24 @@ def test_compiled_and_plain_paths_agree(tmp_path):
         status = {STATUS_NAMES[int(s)] for s in compiled[f"{name}|gated|status"]}
         assert {"ok", "reinitialised", "waiting_for_fix", "predicted"} <= status, name
         assert np.nansum(compiled[f"{name}|gated|rejected"]) > 10, name
+
+
+def _filter_run_in_a_process(epochs: int, min_epochs: int) -> list[str]:
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import REGISTRY, jit\n"
+            "from tests.algorithms.test_jit import hard_log\n"
+            "anchors, t, r = hard_log(); n = int(sys.argv[2])\n"
+            "t = np.concatenate([t + k * (t[-1] - t[0] + 1.0) for k in range(n // len(t) + 1)])[:n]\n"
+            "r = np.concatenate([r] * (n // len(r) + 1))[:n]\n"
+            "run = REGISTRY['ekf-c'](anchors).run(t, r)\n"
+            "print(jit.compiled(), 'numba' in sys.modules, int(np.isfinite(run['x']).sum()) > n // 2)")
+    env = dict(os.environ, UWB_JIT_MIN_EPOCHS=str(min_epochs))
+    env.pop("UWB_NO_JIT", None)
+    done = subprocess.run([sys.executable, "-c", code, str(ROOT), str(epochs)], check=True, env=env, cwd=ROOT,
+                          capture_output=True, text=True)
+    return done.stdout.split()
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason="numba is not installed (or UWB_NO_JIT is set): one path only")
+def test_short_runs_stay_plain_and_long_runs_compile():
+    assert _filter_run_in_a_process(100, 2000) == ["False", "False", "True"]
+    assert _filter_run_in_a_process(300, 250) == ["True", "True", "True"]

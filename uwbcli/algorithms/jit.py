@@ -1,51 +1,126 @@
-"""``njit``: compile a numeric kernel with numba when it is installed, else keep the plain Python function.
+"""``njit``: compile a numeric kernel with numba when it is installed and a run is long enough to pay for it,
+else keep the plain Python function.
 
 The filters' predict and update steps are written once, as the equations on small float64 arrays
-(cv_model.py, ekf.py, ckf.py, linalg.py, smoother.py). With numba (``pip install 'uwbcli[fast]'``) each kernel
-is compiled on first use (``cache=True``: the machine code is kept in numba's cache, next to the sources or in
-the user cache dir, so later processes skip the compile); without it, or with ``UWB_NO_JIT=1`` in the
-environment, the very same functions run as Python on numpy. numba is imported here, when a filter module is
-imported (``uwb --help`` imports neither). A compiled kernel keeps its Python function as ``.py_func``.
+(cv_model.py, ekf.py, ckf.py, linalg.py, smoother.py). ``@njit`` registers a kernel and returns the plain
+function: the very same code runs as Python on numpy, and importing a filter imports neither numba nor scipy.
+:func:`compile_kernels` (called by :func:`note_epochs` once a process has run ``MIN_EPOCHS`` filter epochs,
+``UWB_JIT_MIN_EPOCHS`` to change it) imports numba, compiles every registered kernel (``cache=True``: the
+machine code is kept in numba's cache, next to the sources or in the user cache dir, so later processes load
+it) and rebinds each kernel's name in every ``uwbcli`` module to its compiled version, so Python callers and
+compiled kernels alike call compiled code from then on. Loading numba and the cached kernels costs about
+0.5-1 s, more than a short log takes on the plain path (50-100 us an epoch), so a 10-epoch run stays plain.
+Without numba, or with ``UWB_NO_JIT=1``, everything stays plain. A compiled kernel keeps its Python function as
+``.py_func``; both paths give the same tracks to 1e-9 (tests/algorithms/test_jit.py).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import sys
 from collections.abc import Callable
+from types import FunctionType
 from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-def _numba() -> Any:
+def _available() -> bool:
     if os.environ.get("UWB_NO_JIT", "") not in ("", "0"):
-        return None
+        return False
     try:
-        import numba
-    except ImportError:
-        return None
-    return numba
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):
+        return False
 
 
-_NUMBA = _numba()
-ENABLED: bool = _NUMBA is not None  # whether the kernels below are compiled
+def _min_epochs() -> int:
+    try:
+        return max(0, int(os.environ.get("UWB_JIT_MIN_EPOCHS", "")))
+    except ValueError:
+        return 2000
+
+
+ENABLED: bool = _available()  # whether the kernels below are compiled when a run is long enough
+MIN_EPOCHS: int = _min_epochs()  # filter epochs a process runs on the plain path before it compiles
+
+_KERNELS: list[FunctionType] = []  # every @njit function, in definition order
+_OVERLOADS: list[tuple[Callable[..., Any], Callable[..., Any]]] = []  # (python function, numba typer)
+_COMPILED: dict[FunctionType, Any] = {}  # plain function -> its dispatcher, once compile_kernels ran
+_state = {"epochs": 0, "compiled": False}
+
+
+def compiled() -> bool:
+    """Whether the kernels are compiled now (``compile_kernels`` ran)."""
+    return bool(_state["compiled"])
 
 
 def overload(python_fn: Callable[..., Any]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Register ``typer(*arg types) -> implementation`` as what compiled kernels run for ``python_fn``
-    (``numba.extending.overload``); nothing without numba (the Python function runs)."""
+    (``numba.extending.overload``, applied by :func:`compile_kernels`); the Python function runs on the plain
+    path."""
     def register(typer: Callable[..., Any]) -> Callable[..., Any]:
-        if _NUMBA is not None:
-            from numba.extending import overload as numba_overload
-
-            numba_overload(python_fn, jit_options={"cache": True})(typer)  # type: ignore[typeddict-unknown-key]
+        if ENABLED:
+            _OVERLOADS.append((python_fn, typer))
+            if compiled():
+                _apply_overload(python_fn, typer)
         return typer
 
     return register
 
 
 def njit(fn: F) -> F:
-    """``numba.njit(cache=True)(fn)`` when numba is available and not disabled, else ``fn`` itself."""
-    if _NUMBA is None:
+    """Register ``fn`` as a kernel: ``numba.njit(cache=True)(fn)`` once :func:`compile_kernels` has run (at
+    once when it already has), else ``fn`` itself."""
+    if not ENABLED:
         return fn
-    return _NUMBA.njit(cache=True, error_model="numpy")(fn)
+    if compiled():
+        return _compile(fn)  # type: ignore[arg-type]
+    _KERNELS.append(fn)  # type: ignore[arg-type]
+    return fn
+
+
+def note_epochs(n: int) -> bool:
+    """Count ``n`` more filter epochs for this process and compile the kernels once the count reaches
+    ``MIN_EPOCHS`` (a run that is about to take that many epochs pays for the compiled path); returns whether
+    the kernels are compiled. Call it before the epochs run."""
+    if not ENABLED or compiled():
+        return compiled()
+    _state["epochs"] += n
+    if _state["epochs"] >= MIN_EPOCHS:
+        compile_kernels()
+    return compiled()
+
+
+def compile_kernels() -> bool:
+    """Import numba, compile every registered kernel and bind the compiled versions in every ``uwbcli``
+    module (no-op without numba or with UWB_NO_JIT=1); returns whether the kernels are compiled."""
+    if not ENABLED or compiled():
+        return compiled()
+    for python_fn, typer in _OVERLOADS:
+        _apply_overload(python_fn, typer)
+    for fn in _KERNELS:
+        _compile(fn)
+    _state["compiled"] = True
+    for name, module in list(sys.modules.items()):
+        if name == "uwbcli" or name.startswith("uwbcli."):
+            namespace = vars(module)
+            for attr, value in list(namespace.items()):
+                if type(value) is FunctionType and value in _COMPILED:
+                    namespace[attr] = _COMPILED[value]
+    return True
+
+
+def _compile(fn: FunctionType) -> Any:
+    import numba
+
+    if fn not in _COMPILED:
+        _COMPILED[fn] = numba.njit(cache=True, error_model="numpy")(fn)
+    return _COMPILED[fn]
+
+
+def _apply_overload(python_fn: Callable[..., Any], typer: Callable[..., Any]) -> None:
+    from numba.extending import overload as numba_overload
+
+    numba_overload(python_fn, jit_options={"cache": True})(typer)  # type: ignore[typeddict-unknown-key]

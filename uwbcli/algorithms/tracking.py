@@ -70,6 +70,7 @@ from uwbcli.algorithms.epochs import (
 )
 from uwbcli.algorithms.first_fix import first_fix
 from uwbcli.algorithms.integrity import chi2_threshold, site_box
+from uwbcli.algorithms.jit import note_epochs
 
 __all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "STATUS_SUSPECT", "MAX_GAP_S",
            "MAX_BACK_S", "GATE_RESET_EPOCHS", "GATE_RESET_S", "DEFAULT_GATE_SIGMA", "GATE_OFF"]
@@ -316,6 +317,7 @@ class TrackingFilter(Estimator):
         want a fresh fix (before the first one, after a gap, after a diverged gated run). Returns the rows
         (status codes, rejected, dt, x^-, P^-, x, P), NaN where waiting for the first fix."""
         N, n = len(t), self.dim_x
+        note_epochs(N)  # a long enough run compiles the kernels first (jit.py)
         out = (np.full(N, WAITING, dtype=np.int64), np.zeros(N, dtype=np.int64), np.zeros(N),
                np.full((N, n), math.nan), np.full((N, n, n), math.nan), np.full((N, n), math.nan),
                np.full((N, n, n), math.nan))
