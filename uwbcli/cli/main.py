@@ -108,11 +108,30 @@ def cli() -> None:
     """
 
 
+# BLAS / OpenMP pools numpy and scipy size when they load: one thread by default (the linear algebra here is
+# small or sparse: threads only spin, and parallel uwb processes fight over the cores); the user's own setting
+# of any of these, or UWB_THREADS=N, wins (docs/performance.md, "Threads")
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
+                    "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def one_blas_thread(environ: dict[str, str] | os._Environ[str] = os.environ) -> None:
+    """Set :data:`THREAD_VARIABLES` to ``UWB_THREADS`` (default 1) unless the environment sets one of them
+    already (then the user's choice stands, whole); before numpy loads (``uwb``'s entry point does it first)."""
+    if any(environ.get(name) for name in THREAD_VARIABLES):
+        return
+    threads = environ.get("UWB_THREADS", "").strip()
+    value = threads if threads.isdigit() and int(threads) > 0 else "1"
+    for name in THREAD_VARIABLES:
+        environ[name] = value
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: one line and exit 1 for expected failures; quiet exit 0 on a broken pipe; 128 + N on a stop
     signal N (SIGINT, SIGTERM, SIGHUP raise where it is safe: :mod:`uwbcli.io.stops`)."""
     from uwbcli.io.stops import EXIT_CODES, install, signal_of
 
+    one_blas_thread()
     install()
     try:
         rc = cli.main(args=argv, prog_name="uwb", standalone_mode=False)
