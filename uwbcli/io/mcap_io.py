@@ -42,8 +42,12 @@ def log_time_ns(t_seconds: float) -> int:
     return ns
 
 
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)  # one encoder: json.dumps with options builds
+# a new one per call
+
+
 def _json_bytes(obj: Any) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    return _ENCODER.encode(obj).encode()
 
 
 class McapJsonWriter:

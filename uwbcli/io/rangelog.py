@@ -17,7 +17,14 @@ from dataclasses import dataclass, field
 from typing import IO, Any, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
-from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time, epoch_from_message
+from uwbcli.io.epoch_fields import (
+    MAX_RANGE_M,
+    check_anchor_id,
+    check_range,
+    check_tag,
+    check_time,
+    epoch_from_message,
+)
 from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages, log_time_ns
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
@@ -31,7 +38,7 @@ from uwbcli.io.schemas import (
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
 from uwbcli.model import Epoch, RangeTable, check_id
-from uwbcli.model.numbers import parse_finite
+from uwbcli.model.numbers import MAX_NUMBER_TEXT, parse_finite
 
 UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
 
@@ -138,6 +145,13 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
         for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
             cell = cell.strip()
             if cell:
+                try:  # the common cell inline: parse_finite's rules, 0 <= r <= MAX_RANGE_M
+                    value = float(cell)
+                    if 0.0 <= value <= MAX_RANGE_M and len(cell) <= MAX_NUMBER_TEXT and "_" not in cell:
+                        ranges[anchor] = value
+                        continue
+                except ValueError:
+                    pass
                 ranges[anchor] = check_range(parse_number(cell, source, line, anchor), cell, source, line, anchor)
         point = row[2].strip() or None if has_point else None
         if point is not None:

@@ -97,7 +97,9 @@ class TimeCheck:
             self.first_t = t
         self.last_t = t
         self.min_t, self.max_t = min(self.min_t, t), max(self.max_t, t)
-        clock = self._clocks.setdefault(tag, _TagClock())
+        clock = self._clocks.get(tag)
+        if clock is None:
+            clock = self._clocks[tag] = _TagClock()
         last_t, last_seq = clock.last_t, clock.last_seq
         clock.last_t = t
         clock.last_seq = seq
@@ -117,8 +119,12 @@ class TimeCheck:
 
     def _wrap(self, clock: _TagClock, dt: float, last_t: float, last_seq: int | None, seq: int | None) -> None:
         """A gap whose sequence step hides whole turns of the counter."""
+        if seq is None or last_seq is None or len(clock.steps) < 3:
+            return
+        if dt <= (self.seq_modulo // 2 + 0.5) * min(clock.steps):  # period >= min: by_time below the half turn
+            return
         period = clock.period()
-        if seq is None or last_seq is None or period is None or period <= 0:
+        if period is None or period <= 0:
             return
         by_time = round(dt / period) - 1  # reports the board sent in between, by the clock
         if by_time < self.seq_modulo // 2:
