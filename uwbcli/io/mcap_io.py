@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import time
+from collections.abc import Callable
 from typing import Any, BinaryIO
 
 from uwbcli import __version__
@@ -50,10 +52,56 @@ def _json_bytes(obj: Any) -> bytes:
     return _ENCODER.encode(obj).encode()
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish time
+
+
+def _message_adder(writer: Any) -> Callable[..., None]:
+    """``writer.add_message`` (mcap's ``Writer``) with the same bytes and bookkeeping in fewer Python calls: one
+    ``struct`` pack and one buffer write per message instead of a record object and six writes (10 us a
+    message). Falls back to ``add_message`` itself when this mcap version keeps its state otherwise."""
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+
+    statistics: Any = getattr(writer, "_Writer__statistics", None)
+    chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
+    chunk_size: Any = getattr(writer, "_Writer__chunk_size", None)
+    finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    buffer: Any = getattr(getattr(chunks, "record_writer", None), "_buffer", None)
+    if None in (statistics, chunks, chunk_size, finalize, buffer) or not hasattr(chunks, "message_indices"):
+        return writer.add_message
+    head, opcode = _MESSAGE_HEAD.pack, int(Opcode.MESSAGE)
+    counts = statistics.channel_message_counts
+
+    def add_message(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if statistics.message_count == 0 or log_time < statistics.message_start_time:
+            statistics.message_start_time = log_time
+        if log_time > statistics.message_end_time:
+            statistics.message_end_time = log_time
+        counts[channel_id] += 1
+        statistics.message_count += 1
+        out = chunks.record_writer._buffer  # a new BytesIO after each chunk
+        if chunks.num_messages == 0 or log_time < chunks.message_start_time:
+            chunks.message_start_time = log_time
+        if log_time > chunks.message_end_time:
+            chunks.message_end_time = log_time
+        index = chunks.message_indices.get(channel_id)
+        if not index:
+            index = chunks.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, out.tell()))
+        chunks.num_messages += 1
+        out.write(head(opcode, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        out.write(data)
+        if out.tell() > chunk_size:
+            finalize()
+
+    return add_message
+
+
 class McapJsonWriter:
     """Write JSON messages to MCAP topics; each topic's schema comes from :data:`SCHEMAS`."""
 
-    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024, compress: bool = True) -> None:
+    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024, compress: bool = True,
+                 fast: bool = True) -> None:
         from mcap.writer import CompressionType, Writer
 
         self._writer = Writer(
@@ -62,6 +110,7 @@ class McapJsonWriter:
             compression=CompressionType.ZSTD if compress else CompressionType.NONE,
         )
         self._writer.start(profile="", library=LIBRARY)
+        self._add_message = _message_adder(self._writer) if fast else self._writer.add_message
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -96,13 +145,7 @@ class McapJsonWriter:
             raise UwbError(f"message {self._sequence.get(topic, 0) + 1} on {topic} cannot be written as JSON: "
                            f"{err}") from None
         channel_id = self.channel(topic, schema_name)
-        self._writer.add_message(
-            channel_id=channel_id,
-            log_time=log_time_ns,
-            publish_time=publish_time_ns,
-            data=data,
-            sequence=self._sequence[topic],
-        )
+        self._add_message(channel_id, log_time_ns, data, publish_time_ns, self._sequence[topic])
         self._sequence[topic] += 1
         self.message_count += 1
 
