@@ -357,3 +357,18 @@ def test_joined_points_at_another_height_than_the_tag_use_their_own_z():
                                                    ranges=ranges, points=points), site, Tuning())
     assert not any("tag height" in w for w in warnings)
     assert not any("surveyed point" in w for w in warnings)  # its ranges fit the point at z = 1.6 m
+
+
+@pytest.mark.parametrize("tau", [1.0, 1.5, 4.0, 47.3])
+def test_ar1_filter_is_lfilter_bit_for_bit(tau):
+    import math
+
+    from scipy.signal import lfilter
+
+    from uwbcli.algorithms.selfcal.covariance import ar1_filter
+
+    rho = (tau - 1.0) / (tau + 1.0)
+    for n in (2, 3, 5000):
+        w = np.random.default_rng(n).standard_normal(n)
+        want = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
+        assert np.array_equal(ar1_filter(w, rho), want)

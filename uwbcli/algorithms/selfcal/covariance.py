@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 
@@ -71,8 +72,6 @@ def channel_noise_draw(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.nda
     """One draw of range noise for every range row: per channel, in time order, a stationary AR(1) sequence of
     1-sigma ``sigma_j`` whose integrated correlation time is ``tau_j`` samples (rho = (tau - 1) / (tau + 1);
     white when tau = 1)."""
-    from scipy.signal import lfilter
-
     out = np.empty(len(jj))
     for j in range(len(sigma_j)):
         idx = np.flatnonzero(jj == j)
@@ -80,9 +79,17 @@ def channel_noise_draw(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.nda
             continue
         rho = (tau_j[j] - 1.0) / (tau_j[j] + 1.0)
         w = rng.standard_normal(len(idx) + 1)
-        e = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
-        out[idx] = sigma_j[j] * e
+        out[idx] = sigma_j[j] * ar1_filter(w, float(rho))
     return out
+
+
+def ar1_filter(w: np.ndarray, rho: float) -> np.ndarray:
+    """``e[n] = sqrt(1 - rho^2) w[n+1] + rho e[n-1]``, ``e[-1] = w[0]``: the stationary AR(1) sequence of the
+    white draws ``w`` (len(w) - 1 values), bit for bit what ``scipy.signal.lfilter([b0], [1, -rho], w[1:],
+    zi=[rho w[0]])`` gives, without importing scipy.signal (1-3 s of a calibration's start-up)."""
+    bx = (math.sqrt(1.0 - rho * rho) * w[1:]).tolist()
+    first = bx[0] + rho * float(w[0])
+    return np.fromiter(accumulate(bx[1:], lambda prev, v: v + rho * prev, initial=first), float, len(bx))
 
 
 @dataclass
