@@ -1,6 +1,6 @@
 """Performance of the localization methods against peers, and of `uwb localize` against the I/O floor.
 
-    python benchmarks/perf.py                 # everything (about a minute; the one-hour log is made once)
+    python benchmarks/perf.py                 # the default sections (about 3 minutes on 2 quiet cores)
     python benchmarks/perf.py --only methods  # just the per-method table
     python benchmarks/perf.py --only e2e,help,memory
 
@@ -42,12 +42,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from uwbcli.algorithms import METHOD_NAMES, REGISTRY, Tuning  # noqa: E402
+from uwbcli.cli.main import one_blas_thread  # noqa: E402
+
+one_blas_thread()  # as `uwb` does, before numpy loads: every side of every comparison on one BLAS thread
+
+import numpy as np  # noqa: E402
+import perf_e2e  # noqa: E402
+
+from uwbcli.algorithms import METHOD_NAMES, REGISTRY, Tuning, jit  # noqa: E402
 from uwbcli.algorithms.cv_model import cv_process_noise, cv_transition  # noqa: E402
 from uwbcli.localize import prepare_ranges  # noqa: E402
 from uwbcli.model import RangeTable  # noqa: E402
@@ -181,6 +186,7 @@ def methods_table(duration: float, repeat: int, seed: int) -> list[dict]:
     t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
     n = len(t)
     tuning = Tuning()
+    jit.compile_kernels()  # numba installed: the compiled filters (a 600-epoch run alone would stay plain)
     print(f"methods: simulated walk, 4 anchors (corners), {duration:.0f} s at 10 Hz = {n} epochs, seed {seed}; "
           f"median of {repeat} runs after a warm-up")
     lsq = {}
@@ -368,7 +374,8 @@ def selfcal_table() -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--only", default="methods,e2e,help,memory,selfcal", help="comma-separated sections")
+    ap.add_argument("--only", default="methods,pipeline,startup,memory,selfcal,threads",
+                    help="comma-separated sections (also: e2e, help)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of simulated walk for the table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=7)
@@ -378,7 +385,7 @@ def main() -> None:
     environment()
     if "methods" in sections:
         methods_table(args.duration, args.repeat, args.seed)
-    if sections & {"e2e", "memory"}:
+    if sections & {"e2e", "memory", "pipeline", "startup", "threads"}:
         tmp = None
         if args.workdir:
             workdir = Path(args.workdir)
@@ -391,6 +398,12 @@ def main() -> None:
                 end_to_end(logs, max(1, min(args.repeat, 3)))
             if "memory" in sections:
                 memory(logs)
+            if "pipeline" in sections:
+                perf_e2e.pipeline(logs, max(2, min(args.repeat, 3)))
+            if "startup" in sections:
+                perf_e2e.startup(workdir, 7)
+            if "threads" in sections:
+                perf_e2e.threads(workdir, 2)
         finally:
             if tmp:
                 shutil.rmtree(tmp, ignore_errors=True)

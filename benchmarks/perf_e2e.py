@@ -1,0 +1,188 @@
+"""Issue 18's whole-process figures, for benchmarks/perf.py (``--only pipeline,startup,threads``).
+
+* ``pipeline``: `uwb localize` per *extra* epoch, (time on the one-hour log - time on the one-minute log) /
+  (36,000 - 600) epochs, so start-up and imports cancel, for ekf-c and ckf-c with CSV in / CSV out and MCAP
+  in / MCAP out, against FilterPy's bare EKF / CKF step timed in this process on the first 6,000 epochs of the
+  same hour log (what perf.py's methods table runs); and the whole MCAP run against a decode-only process.
+  Every subprocess pair is interleaved (hour, minute, hour, minute, ...) so load changes hit both sides.
+* ``startup``: `uwb localize --help` and a 10-epoch `uwb localize` (ils, ekf-c, ckf-c), medians.
+* ``threads``: `uwb calibrate --from-walk` on a 10-minute walk with the one-thread default against
+  ``OPENBLAS_NUM_THREADS=2`` (numpy's default on this 2-core machine before), interleaved.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+FORMATS = (("csv", "csv"), ("mcap", "mcap"))
+
+
+def _uwb() -> list[str]:
+    exe = Path(sys.executable).with_name("uwb")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "uwbcli.cli.main"]
+
+
+CPU: dict[tuple[str, ...], list[float]] = {}  # command -> CPU seconds (user + sys) of each run
+
+
+def _wall(cmd: list[str], env: dict[str, str] | None = None) -> float:
+    """Wall seconds of one run of ``cmd``; its CPU seconds go to :data:`CPU` (on a loaded machine wall time
+    includes waiting for a core, CPU time much less so)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    key = tuple(cmd) + tuple(sorted((env or {}).items()) if env is not os.environ else ())
+    CPU.setdefault(key, []).append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    return wall
+
+
+def _cpu(cmd: list[str], env: dict[str, str] | None = None) -> float:
+    """The median CPU seconds of the runs of ``cmd`` so far (warm-up excluded when there are more)."""
+    key = tuple(cmd) + tuple(sorted((env or {}).items()) if env is not os.environ else ())
+    runs = CPU.get(key, [0.0])
+    return statistics.median(runs[1:] if len(runs) > 1 else runs)
+
+
+def make_csv_logs(logs: dict[str, Path]) -> None:
+    """walk.csv beside each walk.mcap (`uwb convert`, the same epochs)."""
+    for d in logs.values():
+        if not (d / "walk.csv").exists():
+            subprocess.run(_uwb() + ["convert", str(d / "walk.mcap"), "-o", str(d / "walk.csv")], check=True,
+                           capture_output=True)
+
+
+def filterpy_per_epoch(log: Path, site: Path, repeat: int) -> dict[str, float]:
+    """FilterPy's bare EKF / CKF step (s per epoch) on the first 6,000 epochs of ``log`` (perf.py's peers)."""
+    import perf  # the peers live there
+
+    from uwbcli.algorithms import REGISTRY, Tuning
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import read_site
+    from uwbcli.localize import prepare_ranges
+    from uwbcli.model import RangeTable
+
+    epochs = []
+    for epoch in read_range_log(str(log)):
+        epochs.append(epoch)
+        if len(epochs) == 6000:
+            break
+    prep = prepare_ranges(RangeTable.from_epochs(epochs), read_site(str(site)))
+    t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
+    out = {}
+    for name, peer in (("ekf-c", perf.filterpy_ekf), ("ckf-c", perf.filterpy_ckf)):
+        est = REGISTRY[name](anchors, Tuning(), prep.anchor_ids)
+        est.run(t, ranges)
+        k0 = int(np.searchsorted(t, est.history[0].t))
+        out[name] = perf.median_time(lambda est=est, peer=peer: peer(est, t, ranges), repeat) / (len(t) - k0 - 1)
+    return out
+
+
+def pipeline(logs: dict[str, Path], repeat: int) -> dict:
+    make_csv_logs(logs)
+    hour, minute = logs["hour"], logs["minute"]
+    n_hour, n_minute = 36000, 600
+    peers = filterpy_per_epoch(hour / "walk.mcap", hour / "site.json", max(1, repeat))
+    print(f"pipeline: `uwb localize` per extra epoch ((1 h - 1 min) / {n_hour - n_minute} epochs), medians of "
+          f"{repeat} interleaved runs; FilterPy bare step on 6000 epochs of the same log: EKF "
+          f"{peers['ekf-c'] * 1e6:.1f} us, CKF {peers['ckf-c'] * 1e6:.1f} us")
+    results: dict = {"peers_us": {k: v * 1e6 for k, v in peers.items()}}
+    per_epoch: dict[tuple[str, str, str], float] = {}
+    for algo in ("ekf-c", "ckf-c"):
+        for fin, fout in FORMATS:
+            cmds = {name: _uwb() + ["localize", str(d / f"walk.{fin}"), "--site", str(d / "site.json"), "--algo",
+                                    algo, "-o", str(d / f"track.{fout}")] for name, d in (("hour", hour),
+                                                                                         ("minute", minute))}
+            _wall(cmds["hour"])  # warm-up (page cache, numba's cache)
+            walls: dict[str, list[float]] = {"hour": [], "minute": []}
+            for _ in range(repeat):
+                for name in ("hour", "minute"):
+                    walls[name].append(_wall(cmds[name]))
+            h, m = statistics.median(walls["hour"]), statistics.median(walls["minute"])
+            us = (h - m) / (n_hour - n_minute) * 1e6
+            cpu_us = (_cpu(cmds["hour"]) - _cpu(cmds["minute"])) / (n_hour - n_minute) * 1e6
+            per_epoch[(algo, fin, fout)] = us
+            target = 8.0 if algo == "ekf-c" else 30.0
+            ratio = peers[algo] * 1e6 / us
+            print(f"  {algo} {fin}->{fout}: 1 h {h:.2f} s, 1 min {m:.2f} s: {us:.1f} us per extra epoch "
+                  f"(CPU {cpu_us:.1f} us); FilterPy / ours = {ratio:.1f} (target >= {target:.0f})")
+            results[f"{algo} {fin}->{fout}"] = {"hour_s": h, "minute_s": m, "us_per_epoch": us, "ratio": ratio,
+                                                "cpu_us_per_epoch": cpu_us}
+        mcap = per_epoch[(algo, "mcap", "mcap")] / per_epoch[(algo, "csv", "csv")]
+        print(f"  {algo}: MCAP in/out over CSV in/out per epoch: {mcap:.2f} (target <= 1.3)")
+        results[f"{algo} mcap/csv"] = mcap
+    decode = [sys.executable, "-c", "import sys\nfrom uwbcli.io.rangelog import read_range_log\n"
+              "for _ in read_range_log(sys.argv[1]):\n    pass", str(hour / "walk.mcap")]
+    run = _uwb() + ["localize", str(hour / "walk.mcap"), "--site", str(hour / "site.json"), "--algo", "ekf-c",
+                    "-o", str(hour / "track.mcap")]
+    floors, walls = [], []
+    for _ in range(repeat):
+        floors.append(_wall(decode))
+        walls.append(_wall(run))
+    f, w = statistics.median(floors), statistics.median(walls)
+    print(f"  whole ekf-c run on the 1 h MCAP (MCAP out) {w:.2f} s against a decode-only process {f:.2f} s: "
+          f"{w / f:.2f} (target <= 2); CPU {_cpu(run):.2f} s against {_cpu(decode):.2f} s: "
+          f"{_cpu(run) / max(_cpu(decode), 1e-9):.2f}")
+    results["whole_over_decode"] = w / f
+    return results
+
+
+def startup(site_dir: Path, runs: int) -> dict:
+    """`uwb localize --help` and a 10-epoch localize, medians of ``runs``."""
+    small = site_dir / "ten_epochs"
+    if not (small / "walk.csv").exists():
+        subprocess.run(_uwb() + ["simulate", "-d", str(small), "--anchors", "4", "--layout", "corners",
+                                 "--duration", "1", "--log-format", "csv"], check=True, capture_output=True)
+    cmds = {"localize --help": _uwb() + ["localize", "--help"]}
+    for algo in ("ils", "ekf-c", "ckf-c"):
+        cmds[f"10-epoch {algo}"] = _uwb() + ["localize", str(small / "walk.csv"), "--site", str(small / "site.json"),
+                                             "--algo", algo, "-o", str(small / "track.csv")]
+    out = {}
+    times: dict[str, list[float]] = {name: [] for name in cmds}
+    for cmd in cmds.values():
+        _wall(cmd)
+    for _ in range(runs):
+        for name, cmd in cmds.items():
+            times[name].append(_wall(cmd))
+    bare_cmd = [sys.executable, "-c", "pass"]
+    bare = statistics.median(_wall(bare_cmd) for _ in range(runs))
+    for name, values in times.items():
+        out[name] = statistics.median(values)
+        target = 80 if "help" in name else 150
+        print(f"startup: `uwb {name}` median of {runs} {out[name] * 1000:.0f} ms (min {min(values) * 1000:.0f}; "
+              f"CPU {_cpu(cmds[name]) * 1000:.0f} ms; target <= {target} ms)")
+    print(f"startup: a bare `python -c pass` {bare * 1000:.0f} ms (CPU {_cpu(bare_cmd) * 1000:.0f} ms) on this "
+          "machine now (the load's share: about 15-20 ms when idle)")
+    return out
+
+
+def threads(workdir: Path, repeat: int) -> dict:
+    d = workdir / "ten_minutes"
+    if not (d / "walk.mcap").exists():
+        subprocess.run(_uwb() + ["simulate", "-d", str(d), "--duration", "600", "--log-format", "mcap", "--seed",
+                                 "1"], check=True, capture_output=True)
+    cmd = _uwb() + ["calibrate", "--from-walk", str(d / "walk.mcap"), "--site", str(d / "site.json"), "-o",
+                    str(d / "cal.json")]
+    base = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS") and k != "UWB_THREADS"}
+    envs = {"one thread (default)": base, "OPENBLAS_NUM_THREADS=2": dict(base, OPENBLAS_NUM_THREADS="2")}
+    times: dict[str, list[float]] = {name: [] for name in envs}
+    _wall(cmd, base)
+    for _ in range(repeat):
+        for name, env in envs.items():
+            times[name].append(_wall(cmd, env))
+    med = {name: statistics.median(v) for name, v in times.items()}
+    one, two = med["one thread (default)"], med["OPENBLAS_NUM_THREADS=2"]
+    cpu1, cpu2 = _cpu(cmd, base), _cpu(cmd, envs["OPENBLAS_NUM_THREADS=2"])
+    print(f"threads: `uwb calibrate --from-walk` on 10 min (6000 epochs): one thread {one:.2f} s, two {two:.2f} s "
+          f"(x{two / one:.2f}); CPU {cpu1:.2f} s against {cpu2:.2f} s (x{cpu2 / cpu1:.2f}); medians of {repeat} "
+          "interleaved runs")
+    return med
