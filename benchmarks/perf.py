@@ -299,23 +299,29 @@ def help_time(runs: int) -> float:
     return med
 
 
-def max_rss_mb(cmd: list[str]) -> float:
+def max_rss_mb(cmd: list[str], env: dict[str, str] | None = None) -> float:
     """Max RSS (MB) of one child process (run in a fresh Python so RUSAGE_CHILDREN sees only it)."""
     probe = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); "
              "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
-    r = subprocess.run([sys.executable, "-c", probe] + cmd, check=True, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", probe] + cmd, check=True, capture_output=True, text=True, env=env)
     return int(r.stdout.strip()) / 1024.0
 
 
 def memory(logs: dict[str, Path]) -> dict:
+    """Max RSS on the one-minute log (plain kernels: it is below jit.MIN_EPOCHS; and compiled, as the one-hour
+    log runs them: ``UWB_JIT_MIN_EPOCHS=0``) and on the one-hour log; the growth with the log's length is
+    hour - minute compiled (numba and LLVM alone take about 90 MB)."""
     res = {}
-    for name in ("minute", "hour"):
+    for label, name, env in (("minute", "minute", None), ("minute compiled", "minute",
+                                                           dict(os.environ, UWB_JIT_MIN_EPOCHS="0")),
+                             ("hour", "hour", None)):
         d = logs[name]
         cmd = uwb_command() + ["localize", str(_find(d, ".mcap")), "--site", str(_find(d, "site.json")),
                                "--algo", "ckf-c", "-o", str(d / "track.csv")]
-        res[name] = max_rss_mb(cmd)
-    print(f"memory: `uwb localize --algo ckf-c` max RSS: one-minute log {res['minute']:.1f} MB, one-hour log "
-          f"{res['hour']:.1f} MB, difference {res['hour'] - res['minute']:.1f} MB (target <= 20 MB)")
+        res[label] = max_rss_mb(cmd, env)
+    print(f"memory: `uwb localize --algo ckf-c` max RSS: one-minute log {res['minute']:.1f} MB (plain kernels), "
+          f"{res['minute compiled']:.1f} MB compiled; one-hour log {res['hour']:.1f} MB; growth "
+          f"{res['hour'] - res['minute compiled']:.1f} MB (target <= 20 MB)")
     return res
 
 
