@@ -85,7 +85,7 @@ def note_epochs(n: int) -> bool:
     """Count ``n`` more filter epochs for this process and compile the kernels once the count reaches
     ``MIN_EPOCHS`` (a run that is about to take that many epochs pays for the compiled path); returns whether
     the kernels are compiled. Call it before the epochs run."""
-    if not ENABLED or compiled():
+    if not ENABLED or compiled() or _state.get("broken"):
         return compiled()
     _state["epochs"] += n
     if _state["epochs"] >= MIN_EPOCHS:
@@ -96,8 +96,13 @@ def note_epochs(n: int) -> bool:
 def compile_kernels() -> bool:
     """Import numba, compile every registered kernel and bind the compiled versions in every ``uwbcli``
     module (no-op without numba or with UWB_NO_JIT=1); returns whether the kernels are compiled."""
-    if not ENABLED or compiled():
+    if not ENABLED or compiled() or _state.get("broken"):
         return compiled()
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # found but not importable (a broken install): stay plain, as without numba
+        _state["broken"] = True
+        return False
     for python_fn, typer in _OVERLOADS:
         _apply_overload(python_fn, typer)
     for fn in _KERNELS:
