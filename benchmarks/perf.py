@@ -380,7 +380,7 @@ def selfcal_table() -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--only", default="methods,pipeline,startup,memory,selfcal,threads",
+    ap.add_argument("--only", default="methods,gn,pipeline,startup,memory,selfcal,threads",
                     help="comma-separated sections (also: e2e, help)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of simulated walk for the table")
     ap.add_argument("--repeat", type=int, default=5)
@@ -391,6 +391,8 @@ def main() -> None:
     environment()
     if "methods" in sections:
         methods_table(args.duration, args.repeat, args.seed)
+    if "gn" in sections:
+        perf_e2e.gauss_newton_peer(args.repeat, args.seed)
     if sections & {"e2e", "memory", "pipeline", "startup", "threads"}:
         tmp = None
         if args.workdir:

@@ -186,3 +186,57 @@ def threads(workdir: Path, repeat: int) -> dict:
           f"(x{two / one:.2f}); CPU {cpu1:.2f} s against {cpu2:.2f} s (x{cpu2 / cpu1:.2f}); medians of {repeat} "
           "interleaved runs")
     return med
+
+
+def batched_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bias: bool, iterations: int = 10
+                         ) -> np.ndarray:
+    """The issue's plain peer: Gauss-Newton for every epoch at once from the anchors' centroid (einsum normal
+    equations, ``det`` for the singular ones, batched ``solve``), no robust loss, no integrity test."""
+    n, m = ranges.shape
+    k = 3 if with_bias else 2
+    x = np.zeros((n, k))
+    x[:, :2] = anchors.mean(axis=0)
+    valid = np.isfinite(ranges)
+    r = np.where(valid, ranges, 0.0)
+    w = valid.astype(float)
+    for _ in range(iterations):
+        dx, dy = x[:, :1] - anchors[:, 0], x[:, 1:2] - anchors[:, 1]
+        rho = np.sqrt(dx * dx + dy * dy)
+        H = np.empty((n, m, k))
+        H[..., 0], H[..., 1] = dx / rho, dy / rho
+        pred = rho
+        if with_bias:
+            H[..., 2] = 1.0
+            pred = rho + x[:, 2:3]
+        A = np.einsum("nmi,nm,nmj->nij", H, w, H)
+        g = np.einsum("nmi,nm->ni", H, (r - pred) * w)
+        ok = np.abs(np.linalg.det(A)) > 1e-12
+        step = np.zeros_like(x)
+        step[ok] = np.linalg.solve(A[ok], g[ok][..., None])[..., 0]
+        x += step
+    return x
+
+
+def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
+    """ils and ils-c (``Estimator.run``) against :func:`batched_gauss_newton` on perf.py's methods walk."""
+    import perf
+
+    from uwbcli.algorithms import REGISTRY, Tuning
+    from uwbcli.localize import prepare_ranges
+    from uwbcli.model import RangeTable
+    from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
+
+    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), duration_s=60.0, seed=seed))
+    prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
+    t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
+    out = {}
+    for name, with_bias in (("ils", False), ("ils-c", True)):
+        def ours(name=name):
+            REGISTRY[name](anchors, Tuning(), prep.anchor_ids).run(t, ranges)
+
+        mine = perf.median_time(ours, repeat) / len(t)
+        peer = perf.median_time(lambda wb=with_bias: batched_gauss_newton(anchors, ranges, wb), repeat) / len(t)
+        out[name] = (mine * 1e6, peer * 1e6)
+        print(f"gn: {name} {mine * 1e6:.1f} us/epoch against a plain batched numpy Gauss-Newton (10 iterations) "
+              f"{peer * 1e6:.1f} us/epoch: {mine / peer:.2f}x (target <= 1.5x)")
+    return out
