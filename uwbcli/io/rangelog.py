@@ -19,6 +19,7 @@ from typing import IO, Any, BinaryIO, Literal
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import (
     MAX_RANGE_M,
+    MAX_TIME_S,
     check_anchor_id,
     check_range,
     check_tag,
@@ -138,8 +139,14 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
             continue
         if len(row) != width:
             raise UwbError(f"has {len(row)} fields, the header has {width}", source=source, line=line)
-        t = parse_number(row[0], source, line, "t")
-        check_time(t, row[0].strip(), source, line)
+        cell = row[0]
+        try:  # the common cell inline: parse_finite's rules and |t| <= MAX_TIME_S, else the checks that say why
+            t = float(cell)
+            if not (-MAX_TIME_S <= t <= MAX_TIME_S and len(cell) <= MAX_NUMBER_TEXT and "_" not in cell):
+                raise ValueError(cell)
+        except ValueError:
+            t = parse_number(cell, source, line, "t")
+            check_time(t, cell.strip(), source, line)
         tag = check_tag(row[1], source, line)
         ranges: dict[str, float] = {}
         for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
