@@ -1,6 +1,6 @@
 """Performance of the localization methods against peers, and of `uwb localize` against the I/O floor.
 
-    python benchmarks/perf.py                 # everything (about a minute; the one-hour log is made once)
+    python benchmarks/perf.py                 # the default sections (about 3 minutes on 2 quiet cores)
     python benchmarks/perf.py --only methods  # just the per-method table
     python benchmarks/perf.py --only e2e,help,memory
 
@@ -42,12 +42,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from uwbcli.algorithms import METHOD_NAMES, REGISTRY, Tuning  # noqa: E402
+from uwbcli.cli.main import one_blas_thread  # noqa: E402
+
+one_blas_thread()  # as `uwb` does, before numpy loads: every side of every comparison on one BLAS thread
+
+import numpy as np  # noqa: E402
+import perf_e2e  # noqa: E402
+
+from uwbcli.algorithms import METHOD_NAMES, REGISTRY, Tuning, jit  # noqa: E402
 from uwbcli.algorithms.cv_model import cv_process_noise, cv_transition  # noqa: E402
 from uwbcli.localize import prepare_ranges  # noqa: E402
 from uwbcli.model import RangeTable  # noqa: E402
@@ -181,6 +186,7 @@ def methods_table(duration: float, repeat: int, seed: int) -> list[dict]:
     t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
     n = len(t)
     tuning = Tuning()
+    jit.compile_kernels()  # numba installed: the compiled filters (a 600-epoch run alone would stay plain)
     print(f"methods: simulated walk, 4 anchors (corners), {duration:.0f} s at 10 Hz = {n} epochs, seed {seed}; "
           f"median of {repeat} runs after a warm-up")
     lsq = {}
@@ -293,23 +299,29 @@ def help_time(runs: int) -> float:
     return med
 
 
-def max_rss_mb(cmd: list[str]) -> float:
+def max_rss_mb(cmd: list[str], env: dict[str, str] | None = None) -> float:
     """Max RSS (MB) of one child process (run in a fresh Python so RUSAGE_CHILDREN sees only it)."""
     probe = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, capture_output=True); "
              "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
-    r = subprocess.run([sys.executable, "-c", probe] + cmd, check=True, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", probe] + cmd, check=True, capture_output=True, text=True, env=env)
     return int(r.stdout.strip()) / 1024.0
 
 
 def memory(logs: dict[str, Path]) -> dict:
+    """Max RSS on the one-minute log (plain kernels: it is below jit.MIN_EPOCHS; and compiled, as the one-hour
+    log runs them: ``UWB_JIT_MIN_EPOCHS=0``) and on the one-hour log; the growth with the log's length is
+    hour - minute compiled (numba and LLVM alone take about 90 MB)."""
     res = {}
-    for name in ("minute", "hour"):
+    for label, name, env in (("minute", "minute", None), ("minute compiled", "minute",
+                                                           dict(os.environ, UWB_JIT_MIN_EPOCHS="0")),
+                             ("hour", "hour", None)):
         d = logs[name]
         cmd = uwb_command() + ["localize", str(_find(d, ".mcap")), "--site", str(_find(d, "site.json")),
                                "--algo", "ckf-c", "-o", str(d / "track.csv")]
-        res[name] = max_rss_mb(cmd)
-    print(f"memory: `uwb localize --algo ckf-c` max RSS: one-minute log {res['minute']:.1f} MB, one-hour log "
-          f"{res['hour']:.1f} MB, difference {res['hour'] - res['minute']:.1f} MB (target <= 20 MB)")
+        res[label] = max_rss_mb(cmd, env)
+    print(f"memory: `uwb localize --algo ckf-c` max RSS: one-minute log {res['minute']:.1f} MB (plain kernels), "
+          f"{res['minute compiled']:.1f} MB compiled; one-hour log {res['hour']:.1f} MB; growth "
+          f"{res['hour'] - res['minute compiled']:.1f} MB (target <= 20 MB)")
     return res
 
 
@@ -368,7 +380,8 @@ def selfcal_table() -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--only", default="methods,e2e,help,memory,selfcal", help="comma-separated sections")
+    ap.add_argument("--only", default="methods,gn,pipeline,startup,memory,selfcal,threads",
+                    help="comma-separated sections (also: e2e, help)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of simulated walk for the table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=7)
@@ -378,7 +391,9 @@ def main() -> None:
     environment()
     if "methods" in sections:
         methods_table(args.duration, args.repeat, args.seed)
-    if sections & {"e2e", "memory"}:
+    if "gn" in sections:
+        perf_e2e.gauss_newton_peer(args.repeat, args.seed)
+    if sections & {"e2e", "memory", "pipeline", "startup", "threads"}:
         tmp = None
         if args.workdir:
             workdir = Path(args.workdir)
@@ -391,6 +406,12 @@ def main() -> None:
                 end_to_end(logs, max(1, min(args.repeat, 3)))
             if "memory" in sections:
                 memory(logs)
+            if "pipeline" in sections:
+                perf_e2e.pipeline(logs, max(2, min(args.repeat, 3)))
+            if "startup" in sections:
+                perf_e2e.startup(workdir, 7)
+            if "threads" in sections:
+                perf_e2e.threads(workdir, 2)
         finally:
             if tmp:
                 shutil.rmtree(tmp, ignore_errors=True)

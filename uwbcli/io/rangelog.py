@@ -17,7 +17,15 @@ from dataclasses import dataclass, field
 from typing import IO, Any, BinaryIO, Literal
 
 from uwbcli.errors import UwbError
-from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time, epoch_from_message
+from uwbcli.io.epoch_fields import (
+    MAX_RANGE_M,
+    MAX_TIME_S,
+    check_anchor_id,
+    check_range,
+    check_tag,
+    check_time,
+    epoch_from_message,
+)
 from uwbcli.io.mcap_io import McapJsonWriter, McapReadState, iter_mcap_messages, log_time_ns
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
@@ -31,7 +39,7 @@ from uwbcli.io.schemas import (
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
 from uwbcli.model import Epoch, RangeTable, check_id
-from uwbcli.model.numbers import parse_finite
+from uwbcli.model.numbers import MAX_NUMBER_TEXT, parse_finite
 
 UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
 
@@ -132,13 +140,26 @@ def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None
             continue
         if len(row) != width:
             raise UwbError(f"has {len(row)} fields, the header has {width}", source=source, line=line)
-        t = parse_number(row[0], source, line, "t")
-        check_time(t, row[0].strip(), source, line)
+        cell = row[0]
+        try:  # the common cell inline: parse_finite's rules and |t| <= MAX_TIME_S, else the checks that say why
+            t = float(cell)
+            if not (-MAX_TIME_S <= t <= MAX_TIME_S and len(cell) <= MAX_NUMBER_TEXT and "_" not in cell):
+                raise ValueError(cell)
+        except ValueError:
+            t = parse_number(cell, source, line, "t")
+            check_time(t, cell.strip(), source, line)
         tag = check_tag(row[1], source, line)
         ranges: dict[str, float] = {}
         for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
             cell = cell.strip()
             if cell:
+                try:  # the common cell inline: parse_finite's rules, 0 <= r <= MAX_RANGE_M
+                    value = float(cell)
+                    if 0.0 <= value <= MAX_RANGE_M and len(cell) <= MAX_NUMBER_TEXT and "_" not in cell:
+                        ranges[anchor] = value
+                        continue
+                except ValueError:
+                    pass
                 ranges[anchor] = check_range(parse_number(cell, source, line, anchor), cell, source, line, anchor)
         point = row[2].strip() or None if has_point else None
         if point is not None:
