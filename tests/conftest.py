@@ -58,3 +58,57 @@ def run_uwb(*args: str, input: bytes | None = None, cwd: Path | None = None, tim
 def uwb():
     """`uwb(*args, input=b"...")` -> CompletedProcess (stdout/stderr bytes)."""
     return run_uwb
+
+
+def run_uwb_tty(*args: str, stdout_tty: bool = True, stderr_tty: bool = False, columns: int = 80,
+                cwd: Path | None = None, timeout: float = 120, env: dict | None = None) -> tuple[int, bytes, bytes]:
+    """Run `uwb ARGS` with stdout and/or stderr on a pseudo-terminal ``columns`` wide (the other stream a pipe).
+
+    Returns (exit code, what the terminal showed, what the pipe got); the terminal's bytes come from the pty's
+    master side, so they are what a user would see (with the terminal's CR LF line ends)."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
+    full_env = dict(os.environ)
+    full_env.pop("PYTHONUNBUFFERED", None)
+    full_env.pop("COLUMNS", None)
+    full_env["TERM"] = "xterm"
+    if env:
+        full_env.update(env)
+    proc = subprocess.Popen([uwb_executable(), *map(str, args)], stdin=subprocess.DEVNULL,
+                            stdout=slave if stdout_tty else subprocess.PIPE,
+                            stderr=slave if stderr_tty else subprocess.PIPE, cwd=cwd, env=full_env)
+    os.close(slave)
+    seen = bytearray()
+    piped = proc.stderr if stdout_tty else proc.stdout
+    assert piped is not None
+    import selectors
+
+    sel = selectors.DefaultSelector()
+    sel.register(master, selectors.EVENT_READ)
+    sel.register(piped, selectors.EVENT_READ)
+    got = bytearray()
+    open_ends = 2
+    import time
+
+    deadline = time.monotonic() + timeout
+    while open_ends and time.monotonic() < deadline:
+        for key, _ in sel.select(timeout=1.0):
+            try:
+                data = os.read(key.fd, 65536)
+            except OSError:  # EIO: the pty's last writer closed
+                data = b""
+            if not data:
+                sel.unregister(key.fd)
+                open_ends -= 1
+            elif key.fd == master:
+                seen += data
+            else:
+                got += data
+    os.close(master)
+    rc = proc.wait(timeout=max(1.0, deadline - time.monotonic()))
+    return rc, bytes(seen), bytes(got)

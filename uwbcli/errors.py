@@ -13,6 +13,8 @@ class UwbError(Exception):
     ``str(err)`` reads ``source:line: field: message`` with the parts that are known.
     """
 
+    exit_code = 1  # what the CLI exits with (:class:`UwbUsageError`: 2)
+
     def __init__(
         self,
         message: str,
@@ -36,3 +38,9 @@ class UwbError(Exception):
             where += ": "
         field = f"{self.field}: " if self.field else ""
         return f"{where}{field}{self.message}"
+
+
+class UwbUsageError(UwbError):
+    """An expected failure that is a usage error (exit 2), found below the CLI layer (e.g. binary to a terminal)."""
+
+    exit_code = 2

@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
         rc = cli.main(args=argv, prog_name="uwb", standalone_mode=False)
     except UwbError as err:
         click.echo(f"uwb: error: {err}", err=True)
-        _exit(1)
+        _exit(err.exit_code)
     except click.exceptions.Exit as exc:
         _exit(exc.exit_code)
     except click.ClickException as exc:

@@ -132,8 +132,6 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
         return
     if bool(port) == bool(input_path):
         raise click.UsageError("give one of --port PORT, --input FILE or --list-ports")
-    if output == "-" and sys.stdout.isatty():
-        raise UwbError("refusing to write a binary MCAP to the terminal: pass -o FILE or pipe it to a command")
 
     from uwbcli.io.rangelog import McapRangeLogWriter
     from uwbcli.record import Recorder, RecordOptions, open_capture, open_port

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import IO, BinaryIO, Literal
 
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.io.stops import interruption, writing
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -176,6 +176,32 @@ def output_target(path: str) -> OutputTarget:
     return OutputTarget(path, target, kind, mode=stat.S_IMODE(st.st_mode), owner=(st.st_uid, st.st_gid))
 
 
+BINARY_TO_TERMINAL = "refusing to write binary MCAP to a terminal; use -o FILE or a pipe"
+
+
+def refuse_binary_to_terminal(target: OutputTarget) -> None:
+    """Binary output (MCAP) to a terminal is a usage error (exit 2): stdout or a special file that is a tty."""
+    if target.kind == "stdout" or target.fd is not None:
+        fd = 1 if target.fd is None else target.fd
+        try:
+            tty = os.isatty(fd)
+        except OSError:
+            tty = False
+    elif target.kind == "in_place":
+        try:
+            fd = os.open(target.target, os.O_WRONLY | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError:
+            return  # opening it for real reports why
+        try:
+            tty = os.isatty(fd)
+        finally:
+            os.close(fd)
+    else:
+        return
+    if tty:
+        raise UwbUsageError(BINARY_TO_TERMINAL)
+
+
 def _same(a: os.stat_result, b: os.stat_result) -> bool:
     return os.path.samestat(a, b) and stat.S_ISREG(a.st_mode)
 
@@ -207,12 +233,14 @@ class OutputFile:
     makes them the file at the path (rename, or copy into a hard-linked file; nothing to do in place), after
     which writing goes on in place; :meth:`close` without a commit leaves the path as it was."""
 
-    def __init__(self, path: str, target: OutputTarget | None = None) -> None:
+    def __init__(self, path: str, target: OutputTarget | None = None, *, binary: bool = True) -> None:
         self.path = path
         self.where = target if target is not None else output_target(path)
         self.tmp: str | None = None
         self.committed = False
         where = self.where
+        if binary:
+            refuse_binary_to_terminal(where)
         if where.kind == "stdout":
             self.handle: BinaryIO = TellingWriter(sys.stdout.buffer)  # type: ignore[assignment]
             self.committed = True
@@ -283,7 +311,7 @@ class OutputFile:
 
 
 @contextmanager
-def open_binary_output(path: str, *, keep_partial: bool = False) -> Iterator[BinaryIO]:
+def open_binary_output(path: str, *, keep_partial: bool = False, binary: bool = True) -> Iterator[BinaryIO]:
     """A binary writer for a path or ``-`` (stdout), by the rule of :func:`output_target`: a file is written
     whole (temporary file, then rename or copy), a special file in place.
 
@@ -291,8 +319,9 @@ def open_binary_output(path: str, *, keep_partial: bool = False) -> Iterator[Bin
     with ``keep_partial`` an interruption (Ctrl-C, SIGTERM, SIGHUP: :func:`~uwbcli.io.stops.interruption`) commits what
     was written, for the writers of rows (a track) whose caller has closed its format first. For outputs that
     must survive a crash mid-write (``uwb record``), see :class:`OutputFile`'s ``commit`` at the first record.
+    Binary output to a terminal is refused (:func:`refuse_binary_to_terminal`) unless ``binary`` is false (text).
     """
-    out = OutputFile(path)
+    out = OutputFile(path, binary=binary)
     try:
         yield out.handle
         out.commit()
@@ -323,7 +352,7 @@ def open_text_output(path: str, *, keep_partial: bool = False) -> Iterator[IO[st
         yield sys.stdout
         sys.stdout.flush()
         return
-    with open_binary_output(path, keep_partial=keep_partial) as raw:
+    with open_binary_output(path, keep_partial=keep_partial, binary=False) as raw:
         text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
         try:
             yield text

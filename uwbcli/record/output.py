@@ -18,7 +18,13 @@ from contextlib import contextmanager
 from typing import BinaryIO
 
 from uwbcli.errors import UwbError
-from uwbcli.io.streams import OutputFile, OutputTarget, output_target, refuse_input_as_output
+from uwbcli.io.streams import (
+    OutputFile,
+    OutputTarget,
+    output_target,
+    refuse_binary_to_terminal,
+    refuse_input_as_output,
+)
 
 
 class RecordOutput:
@@ -57,6 +63,7 @@ def check_record_output(path: str, inputs: Iterable[str | None], force: bool) ->
     is replaced only with ``force``. Returns where the recording goes."""
     refuse_input_as_output(path, inputs)
     target = output_target(path)
+    refuse_binary_to_terminal(target)
     if target.exists and not force:
         raise UwbError("exists (a previous recording?): pass --force to overwrite it, or choose another -o",
                        source=path)
