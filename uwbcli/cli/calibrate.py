@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 import click
 
-from uwbcli.cli.common import HEIGHT, finite, integer, log, output_option, site_option, stderr_console, warn
+from uwbcli.cli.common import HEIGHT, finite, integer, log, output_option, site_option, warn
+from uwbcli.cli.tables import table_option
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
@@ -35,9 +36,10 @@ if TYPE_CHECKING:
               help="Huber threshold in robust sigmas (with --robust).")
 @click.option("--min-points", type=integer(2, 100_000), default=2, show_default=True,
               help="Reject a channel whose samples come from fewer reference points than this.")
-@click.option("-q", "--quiet", is_flag=True, help="Do not print the summary table on stderr.")
+@click.option("-q", "--quiet", is_flag=True, help="Do not print the summary table or progress on stderr.")
+@table_option("on stderr")
 def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: Loss, tag_height: float | None,
-            output: str, robust: bool, huber_k: float, min_points: int, quiet: bool) -> None:
+            output: str, robust: bool, huber_k: float, min_points: int, quiet: bool, table_style: str) -> None:
     """Fit each tag-anchor channel's scale-factor error and bias at surveyed reference points.
 
     \b
@@ -70,7 +72,7 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
             raise click.UsageError("stdin (-) can be read only once")
         if walk_path != "-" and walk_path in logs:
             raise click.UsageError(f"{walk_path} is given both as --from-walk and as a reference-point LOG")
-        _from_walk(walk_path, logs, site_path, output, loss, tag_height, quiet)
+        _from_walk(walk_path, logs, site_path, output, loss, tag_height, quiet, table_style)
         return
     if not logs:
         raise click.UsageError("give reference-point LOG... (or --from-walk WALK)")
@@ -98,11 +100,11 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
         warn(f"no range at the reference points for channel(s) {', '.join(result.absent_channels)}: not in the table")
     write_calibration(result.table, output)
     if not quiet:
-        _print_table(result.table)
+        _print_table(result.table, table_style)
 
 
 def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: str, loss: Loss,
-               tag_height: float | None, quiet: bool) -> None:
+               tag_height: float | None, quiet: bool, table_style: str = "auto") -> None:
     from uwbcli.calibrate import calibration_from_walk, join_walk
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
@@ -121,34 +123,29 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
         warn(w)
     write_calibration(cal, output)
     if not quiet:
-        _print_table(cal)
+        _print_table(cal, table_style)
 
 
-def _print_table(cal: CalibrationTable) -> None:
-    from rich.table import Table
-
+def _print_table(cal: CalibrationTable, table_style: str = "auto") -> None:
     from uwbcli.algorithms.robust import ROBUST_LOSSES
     from uwbcli.calibrate import WALK_METHOD
+    from uwbcli.cli.tables import TextTable, print_table
 
-    console = stderr_console()
-    if not console.is_terminal:
-        console.width = max(console.width, 160)
     method = cal.extra.get("method", "least-squares")
     title = f"Channel-wise calibration ({method}; model: measured = (1 + dSF) true + B)"
     walk = cal.extra.get("method") == WALK_METHOD
     caption = ("before / after: measured minus the distance from the estimated track, not from surveyed points "
-               "(the after mean is 0 by construction, the after std is below the noise)") if walk else None
-    table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
-    for name in ("channel", "dSF", "sd(dSF)", "B (m)", "sd(B) (m)", "before mean", "before std",
-                 "after mean", "after std", "samples", "points"):
-        table.add_column(name, justify="left" if name == "channel" else "right")
+               "(the after mean is 0 by construction, the after std is below the noise)") if walk else ""
+    headers = ["channel", "dSF", "sd(dSF)", "B (m)", "sd(B) (m)", "before mean", "before std", "after mean",
+               "after std", "samples", "points"]
     robust = method == "huber" or (walk and cal.extra.get("loss") in ROBUST_LOSSES)
     if robust:
-        table.add_column("w<1", justify="right")  # samples the Huber weights reduced
+        headers.append("w<1")  # samples the Huber weights reduced
 
     def num(value: float | None, fmt: str) -> str:
         return "-" if value is None else format(value, fmt)
 
+    rows = []
     for c in cal.channels:
         row = [f"{c.tag}-{c.anchor}", f"{c.scale_factor_error:.5f}", num(c.extra.get("scale_factor_error_std"), ".5f"),
                f"{c.bias_m:.5f}", num(c.extra.get("bias_std_m"), ".5f"),
@@ -157,11 +154,11 @@ def _print_table(cal: CalibrationTable) -> None:
                str(c.samples), str(c.points)]
         if robust:
             row.append(str(c.extra.get("downweighted", 0)))
-        table.add_row(*row)
-    console.print(table)
-    if cal.common_bias_m is None:  # a self-calibration has no common-bias fit
-        return
-    by_tag = cal.extra.get("common_bias_by_tag_m") or {}
-    per_tag = ", ".join(f"{t} {b:.4f} m" for t, b in by_tag.items())
-    console.print(f"channel-common bias (one B over all samples, dSF = 0): {cal.common_bias_m:.4f} m"
-                  + (f"; per tag: {per_tag}" if len(by_tag) > 1 else ""))
+        rows.append(row)
+    notes = []
+    if cal.common_bias_m is not None:  # a self-calibration has no common-bias fit
+        by_tag = cal.extra.get("common_bias_by_tag_m") or {}
+        per_tag = ", ".join(f"{t} {b:.4f} m" for t, b in by_tag.items())
+        notes.append(f"channel-common bias (one B over all samples, dSF = 0): {cal.common_bias_m:.4f} m"
+                     + (f"; per tag: {per_tag}" if len(by_tag) > 1 else ""))
+    print_table(TextTable(headers, rows, title, caption, notes=notes), table_style, err=True)

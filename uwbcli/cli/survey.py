@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, log, output_option, warn
+from uwbcli.cli.tables import table_option
 
 
 @click.command("survey")
@@ -27,9 +28,11 @@ from uwbcli.cli.common import HEIGHT, SIGMA, finite, log, output_option, warn
 @click.option("--scale-prior", type=finite(0.0, 1.0, lo_open=True), default=0.05, show_default=True, metavar="S",
               help="1-sigma prior of each channel's scale-factor error (walks).")
 @click.option("--no-walk", is_flag=True, help="Use the anchor-anchor ranges only (ignore the logs' tag ranges).")
+@table_option("on stderr")
 def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights: tuple[str, ...],
             anchor_height: float | None, tag_height: float | None, site_path: str | None, pair_sigma: float,
-            pair_bias: float | None, range_sigma: float, scale_prior: float, no_walk: bool) -> None:
+            pair_bias: float | None, range_sigma: float, scale_prior: float, no_walk: bool,
+            table_style: str) -> None:
     """Estimate anchor positions and write a site file.
 
     From anchor-anchor ranges (TREK1000 `ma` reports, kept by `uwb record`): robust MDS + least squares;
@@ -65,12 +68,14 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
     log(f"uwb survey: {len(result.rows)} anchors; {aa.get('ranges', 0)} anchor-anchor ranges in "
         f"{len(aa.get('pairs', {}))} pairs; walk: {walk.get('epochs', 0)} epochs -> {output}")
     log(f"  frame: {result.record['frame']}; heights: {result.record['heights']}")
-    log(f"  {'anchor':<8}{'x':>9}{'y':>9}{'z':>8}  {'status':<10}{'1-sigma major':>14}{'minor':>8}{'angle':>7}")
-    for r in result.rows:
-        z = "" if r["z"] is None else f"{r['z']:.3f}"
-        sig = "" if r["status"] == "fixed" else f"{r['sigma_major_m']:.4f}  {r['sigma_minor_m']:.4f} " \
-              f"{r['angle_deg']:6.1f}"
-        log(f"  {r['anchor']:<8}{r['x'] + 0.0:9.3f}{r['y'] + 0.0:9.3f}{z:>8}  {r['status']:<10}{sig:>29}")
+    from uwbcli.cli.tables import TextTable, print_table
+
+    rows = [[r["anchor"], f"{r['x'] + 0.0:.3f}", f"{r['y'] + 0.0:.3f}", "-" if r["z"] is None else f"{r['z']:.3f}",
+             r["status"]] + (["-", "-", "-"] if r["status"] == "fixed" else
+                             [f"{r['sigma_major_m']:.4f}", f"{r['sigma_minor_m']:.4f}", f"{r['angle_deg']:.1f}"])
+            for r in result.rows]
+    print_table(TextTable(["anchor", "x", "y", "z", "status", "1-sigma major", "minor", "angle"], rows, left={4}),
+                table_style, err=True)
     log(f"  verdict: {result.verdict}")
     for w in result.warnings:
         warn(w)
