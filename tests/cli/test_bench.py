@@ -137,13 +137,31 @@ def test_plots_are_valid_pngs(uwb, tmp_path):
                                "--plot", str(figs)))
     assert p.returncode == 0, p.stderr.decode()
     names = sorted(f.name for f in figs.iterdir())
-    assert names == ["biases.png", "error_cdf.png", "time_per_epoch.png", "tracks.png"]
+    assert names == ["biases.png", "error_cdf.png", "error_time.png", "time_per_epoch.png", "tracks.png"]
     for f in figs.iterdir():
         data = f.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
         img = mpimg.imread(str(f))
         assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 300
         assert np.ptp(img[..., :3]) > 0.5  # not blank
+
+
+def test_plot_format_and_dpi(uwb, tmp_path):
+    """--plot-format svg / pdf write vector files; --dpi sets a PNG's pixels (the CDF is 7.5 x 4.8 inches)."""
+    import matplotlib.image as mpimg
+
+    args = sim_args("--truth", str(SIM / "truth.csv"), "--algo", "ils,ekf-c")
+    p = uwb("bench", *args, "--plot", str(tmp_path / "svg"), "--plot-format", "svg")
+    assert p.returncode == 0, p.stderr.decode()
+    svgs = sorted(f.name for f in (tmp_path / "svg").iterdir())
+    assert svgs == ["biases.svg", "error_cdf.svg", "error_time.svg", "time_per_epoch.svg", "tracks.svg"]
+    assert all(b"<svg" in f.read_bytes()[:1000] for f in (tmp_path / "svg").iterdir())
+    p = uwb("bench", *args, "--plot", str(tmp_path / "pdf"), "--plot-format", "pdf")
+    assert p.returncode == 0 and (tmp_path / "pdf" / "tracks.pdf").read_bytes()[:5] == b"%PDF-"
+    for dpi in (50, 120):
+        p = uwb("bench", *args, "--plot", str(tmp_path / f"d{dpi}"), "--dpi", str(dpi))
+        assert p.returncode == 0, p.stderr.decode()
+        assert mpimg.imread(str(tmp_path / f"d{dpi}" / "error_cdf.png")).shape[:2] == (round(4.8 * dpi), 7.5 * dpi)
 
 
 def test_monte_carlo_on_the_simulated_scenario(uwb):

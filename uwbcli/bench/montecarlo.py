@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
-from uwbcli.bench.result import BenchResult, MonteCarloResult
+from uwbcli.bench.result import BenchResult, MonteCarloResult, Progress
 from uwbcli.bench.runner import run_bench
 from uwbcli.bench.stats import Scoring, Stat
 from uwbcli.bench.timing import bench_names
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 def bench_simulation(scn: Scenario, seed: int, methods: Sequence[str], *, log: str,
                      tolerance_s: float | None = None, tuning: Tuning | None = None, repeat: int = 1,
-                     progress: Callable[[str], None] | None = None, smooth: bool = False,
+                     progress: Progress | None = None, smooth: bool = False,
                      scoring: Scoring = "ok") -> BenchResult:
     """Simulate ``scn`` (``uwbcli.simulate.simulate_walk``) and bench ``methods`` on it against the
     simulation's own truth (trajectory per tag, the injected channel errors)."""
@@ -43,18 +43,20 @@ def bench_simulation(scn: Scenario, seed: int, methods: Sequence[str], *, log: s
 
 def run_monte_carlo(scenario_for_seed: Callable[[int], Scenario], seeds: Sequence[int], methods: Sequence[str], *,
                     tuning: Tuning | None = None, repeat: int = 1, scenario_info: Mapping[str, Any] | None = None,
-                    progress: Callable[[str], None] | None = None, smooth: bool = False,
+                    progress: Progress | None = None, smooth: bool = False,
                     scoring: Scoring = "ok") -> MonteCarloResult:
     """Simulate the scenario once per seed (``uwbcli.simulate.simulate_walk``), bench every method against
     the simulation's own truth, and collect every figure per run."""
     names = bench_names(methods, smooth)
     values: dict[str, dict[str, list[float]]] = {m: {s.value: [] for s in Stat} for m in names}
     warnings: list[str] = []
+    if progress:
+        progress(0, len(seeds), "")
     for k, seed in enumerate(seeds):
-        if progress:
-            progress(f"run {k + 1}/{len(seeds)} (seed {seed})")
         result = bench_simulation(scenario_for_seed(seed), seed, methods, log=f"seed {seed}", tuning=tuning,
                                   repeat=repeat, smooth=smooth, scoring=scoring)
+        if progress:
+            progress(k + 1, len(seeds), f"run {k + 1}/{len(seeds)} (seed {seed}) done")
         for m in result.methods:
             for key, v in m.stats.items():
                 values[m.name].setdefault(key, []).append(v)

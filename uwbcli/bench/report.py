@@ -113,7 +113,8 @@ def to_json(result: BenchResult) -> dict[str, Any]:
         "truth": {"kind": truth.kind, "source": truth.source, "matched": truth.matched, "epochs": truth.epochs,
                   "tolerance_s": truth.tolerance_s},
         "scoring": {"fixes": result.scoring, "rule": SCORING_RULES.get(result.scoring, "")},
-        "timing": {"repeat": result.repeat, "unit": "us", "repeat_budget_s": REPEAT_BUDGET_S,
+        "timing": {"repeat": result.repeat, "runs": {m.name: len(m.times_us) for m in result.methods},
+                   "unit": "us", "repeat_budget_s": REPEAT_BUDGET_S,
                    "statistic": "median over repeats of (batch run time of every tag) / epochs; a method "
                                 "stops repeating once its runs took repeat_budget_s"},
         "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
@@ -186,8 +187,8 @@ def to_markdown(result: BenchResult) -> str:
         f"- calibration: {('`' + result.calibration + '`') if result.calibration else 'none'}; "
         f"tag height: {result.tag_height if result.tag_height is not None else 'n/a'}",
         f"- truth: {t.kind} `{t.source}`: {t.matched} of {t.epochs} epochs matched{tol}",
-        f"- time per epoch: median of {result.repeat} repeat(s) (fewer for a method whose runs took over "
-        f"{REPEAT_BUDGET_S:g} s), microseconds, file I/O excluded",
+        f"- time per epoch: median of {result.timed_runs()} timed run(s) of {result.repeat} asked (fewer for a "
+        f"method whose runs took over {REPEAT_BUDGET_S:g} s), microseconds, file I/O excluded",
         f"- scored: {SCORING_RULES.get(result.scoring, result.scoring)}",
         f"- CRLB: each method's own bound (column `bound model`), range sigma {result.range_sigma_m:g} m: "
         f"{CRLB_AVERAGING}; PCRLB: the filters' constant-velocity posterior bound (equal to CRLB for a filter "

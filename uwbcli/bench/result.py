@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -13,6 +14,7 @@ if TYPE_CHECKING:
     import numpy as np
 
 
+Progress = Callable[[int, int, str], None]  # progress(done, total, line): a unit of work finished (uwbcli.cli.progress)
 REPEAT_BUDGET_S = 5.0  # timing: a method stops repeating once its runs took this long (seconds)
 
 
@@ -44,6 +46,7 @@ class MethodResult:
     bias: dict[str, np.ndarray] = field(default_factory=dict)  # "bias" or "bias_<anchor>" -> (n,)
     times_us: list[float] = field(default_factory=list)  # time per epoch of each repeat
     scored: np.ndarray | None = None  # (matched,) bool: the fixes the figures and the bound are over
+    matched: np.ndarray | None = None  # (n,) bool: the epochs of t that ``errors`` are at
     crlb_model: str = ""  # which bound crlb is (uwbcli.bench.bounds.BoundModel.label)
     statuses: dict[str, int] = field(default_factory=dict)  # status -> matched epochs with it
 
@@ -85,6 +88,12 @@ class BenchResult:
             return (1, 0.0) if v is None or math.isnan(v) else (0, v)
 
         return sorted(self.methods, key=order)
+
+    def timed_runs(self) -> str:
+        """How many timed runs the time medians are over: "3", or "1-3" when the time budget
+        (:data:`REPEAT_BUDGET_S`) stopped a slow method early."""
+        counts = sorted({len(m.times_us) for m in self.methods if m.times_us}) or [self.repeat]
+        return str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
 
     def method(self, name: str) -> MethodResult:
         for m in self.methods:

@@ -8,13 +8,13 @@ the channel figures :mod:`.channels`'s and the timing :mod:`.timing`'s: this mod
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from uwbcli.bench.bounds import Bounds, own_model
 from uwbcli.bench.channels import channel_errors
 from uwbcli.bench.crlb import bias_model_for, rms
-from uwbcli.bench.result import BenchResult, MethodResult
+from uwbcli.bench.result import BenchResult, MethodResult, Progress
 from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SCORINGS, Scoring, Stat, error_stats
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
 from uwbcli.bench.truth_match import TruthMatch, TruthSpec, match_truth
@@ -81,7 +81,7 @@ def score(track: MethodTrack, table: RangeTable, match: TruthMatch, bounds: Boun
     return MethodResult(name=track.name, family=track.family, stats=stats, t=np.asarray(table.t, dtype=float),
                         tags=list(table.tags), xy=xy, status=list(status), errors=errors,
                         crlb=bound, bias=bias_cols, times_us=per_epoch_us, scored=scored, crlb_model=model.label,
-                        statuses=counts)
+                        statuses=counts, matched=np.asarray(match.matched, dtype=bool))
 
 
 def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, spec: TruthSpec, *,
@@ -145,10 +145,11 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, s
 def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[str], *, log: str,
               site_name: str, tuning: Tuning | None = None, calibration: CalibrationTable | None = None,
               calibration_name: str | None = None, tag_height: float | None = None, repeat: int = 3,
-              progress: Callable[[str], None] | None = None, smooth: bool = False,
+              progress: Progress | None = None, smooth: bool = False,
               scoring: Scoring = "ok") -> BenchResult:
     """Every method on one log: localized by :mod:`uwbcli.localize` (calibration, tag height, per tag),
-    timed over ``repeat`` runs, scored against ``spec``. ``progress`` gets one line per method.
+    timed over ``repeat`` runs, scored against ``spec``. ``progress(done, total, line)`` is called at the start
+    and after each method (the line says how many timed runs it had: the time budget may stop it early).
     ``smooth``: every filter also gives a ``<name>+rts`` row, its Rauch-Tung-Striebel smoothed track.
     ``scoring``: "ok" (the fixes with status ok) or "all" (every fix)."""
     import numpy as np
@@ -165,11 +166,16 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
         raise UwbError(f"--repeat must be at least 1, got {repeat}")
     prepared = prepare_ranges(table, site, calibration, tag_height)
     tracks = []
-    for name in bench_names(methods, smooth):
-        if progress:
-            progress(f"running {name} ({repeat} repeat(s))")
+    names = bench_names(methods, smooth)
+    if progress:
+        progress(0, len(names), "")
+    for k, name in enumerate(names):
         base = name.removesuffix(SMOOTH_SUFFIX)
         tracks.append(time_method(prepared, base, tuning, repeat, smooth=base != name))
+        if progress:
+            runs = len(tracks[-1].seconds)
+            progress(k + 1, len(names), f"{name}: {runs} timed run{'s' if runs != 1 else ''} "
+                                        f"({sum(tracks[-1].seconds):.2f} s)")
     result = bench_tracks(tracks, table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
                           calibration=calibration_name, tag_height=prepared.tag_height,
                           available=np.isfinite(prepared.ranges), applied=calibration, scoring=scoring)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -28,6 +27,7 @@ from uwbcli.cli.common import (
     robust_option,
     warn,
 )
+from uwbcli.cli.tables import table_option
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
@@ -62,25 +62,13 @@ def _gates(values: tuple[str, ...]) -> list[tuple[str, float]]:
     return out
 
 
-def _print_table(headers: list[str], rows: list[list[str]], title: str, caption: str, to_stderr: bool) -> None:
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
-    table = Table(title=escape(title), title_justify="left", caption=escape(caption), caption_justify="left")
-    for i, h in enumerate(headers):
-        table.add_column(escape(h), justify="left" if i == 0 else "right", no_wrap=i == 0)
-    for r in rows:
-        table.add_row(*map(escape, r))
-    Console(stderr=to_stderr, highlight=False, soft_wrap=False, width=200 if not sys.stdout.isatty() else None
-            ).print(table)
-
-
 def _emit(headers: list[str], rows: list[list[str]], title: str, caption: str, table_to_stderr: bool,
           json_path: str | None, to_json: Callable[[], Any], markdown_path: str | None,
-          to_markdown: Callable[[], str]) -> None:
+          to_markdown: Callable[[], str], table_style: str = "auto") -> None:
     """The table (stdout, or stderr when a report takes stdout), then the JSON and markdown reports asked for."""
-    _print_table(headers, rows, title, caption, table_to_stderr)
+    from uwbcli.cli.tables import TextTable, print_table
+
+    print_table(TextTable(headers, rows, title, caption), table_style, err=table_to_stderr)
     if json_path:
         _write_text(json_path, json.dumps(to_json(), indent=2) + "\n")
     if markdown_path:
@@ -125,7 +113,13 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="Ranging noise sigma of the methods and of the Cramer-Rao bound [default: 0.1].")
 @click.option("--json", "json_path", metavar="OUT", help="Write the JSON report (- for stdout).")
 @click.option("--markdown", "markdown_path", metavar="OUT", help="Write a markdown report (- for stdout).")
-@click.option("--plot", "plot_dir", metavar="DIR", help="Write PNG figures to DIR (needs matplotlib).")
+@click.option("--plot", "plot_dir", metavar="DIR",
+              help="Write the figures to DIR (needs matplotlib): tracks, biases, error_cdf, error_time, "
+                   "time_per_epoch.")
+@click.option("--plot-format", type=click.Choice(["png", "svg", "pdf"]), default="png", show_default=True,
+              help="The figures' file format (with --plot).")
+@click.option("--dpi", type=integer(20, 1200), default=100, show_default=True,
+              help="Resolution of PNG figures (with --plot).")
 @click.option("--repeat", type=integer(1, 1000), default=3, show_default=True,
               help="Timed runs per method (the median is reported).")
 @click.option("--simulate", is_flag=True, help="Bench the simulated paper scenario instead of a LOG.")
@@ -149,16 +143,18 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
                    "keeping status == ok keeps), or every fix whatever its status.")
 @click.option("--smooth", is_flag=True,
               help="Also score every filter RTS-smoothed over the whole log: a row <name>+rts (e.g. ckf-c+rts).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress (bar on a terminal, a line per method elsewhere).")
+@table_option("stdout, or stderr when a report takes stdout")
 @gate_option
 @robust_option
 @integrity_options
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
-            plot_dir: str | None,
+            plot_dir: str | None, plot_format: str, dpi: int,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
-            gate: float | None, robust: str | None, **integrity: float) -> int:
+            quiet: bool, table_style: str, gate: float | None, robust: str | None, **integrity: float) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 
@@ -203,11 +199,12 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         warn("--smooth: none of the methods is a filter; no +rts row")
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
-                            json_path, markdown_path, table_to_stderr, smooth, preset, scoring)
+                            json_path, markdown_path, table_to_stderr, smooth, preset, scoring, table_style, quiet)
     result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
                      channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
-                     preset, scoring)
-    return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
+                     preset, scoring, quiet)
+    return _finish(result, gates, json_path, markdown_path, (plot_dir, plot_format, dpi), table_to_stderr,
+                   table_style)
 
 
 def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float,
@@ -222,11 +219,23 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
             max_gap: float | None, methods: list[str], calibration_path: str | None,
             channel_truth_path: str | None, tag_height: float | None, tuning: Tuning, repeat: int, seed: int,
             duration: float, rate: float, noise: float | None, nlos_rate: float,
-            smooth: bool = False, preset: str = "paper", scoring: str = "ok") -> BenchResult:
+            smooth: bool = False, preset: str = "paper", scoring: str = "ok", quiet: bool = False) -> BenchResult:
+    from uwbcli.cli.progress import ProgressBar
+
+    with ProgressBar("uwb bench", quiet) as bar:
+        return _run_single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
+                           channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate,
+                           smooth, preset, scoring, bar.update)
+
+
+def _run_single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
+                max_gap: float | None, methods: list[str], calibration_path: str | None,
+                channel_truth_path: str | None, tag_height: float | None, tuning: Tuning, repeat: int, seed: int,
+                duration: float, rate: float, noise: float | None, nlos_rate: float,
+                smooth: bool, preset: str, scoring: str, progress: Callable[[int, int, str], None]) -> BenchResult:
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
 
-    progress = lambda line: log(f"uwb bench: {line}")  # noqa: E731
     if log_path is None:  # one simulated run, scored against its own truth
         from uwbcli.bench.montecarlo import bench_simulation
 
@@ -260,7 +269,7 @@ def _single(log_path: str | None, site_path: str | None, truth_path: str | None,
 
 
 def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
-            plot_dir: str | None, table_to_stderr: bool) -> int:
+            plot: tuple[str | None, str, int], table_to_stderr: bool, table_style: str = "auto") -> int:
     from uwbcli.bench import report
 
     for w in result.warnings:
@@ -269,11 +278,11 @@ def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str 
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     headers, rows = report.table_rows(result)
     _emit(headers, rows, f"uwb bench {result.log}", _caption(result, tol), table_to_stderr,
-          json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result))
-    if plot_dir:
+          json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result), table_style)
+    if plot[0]:
         from uwbcli.bench.plots import write_all
 
-        for path in write_all(result, plot_dir):
+        for path in write_all(result, plot[0], plot[1], plot[2]):
             log(f"uwb bench: wrote {path}")
     return _gate(report.gate_failures(result, gates))
 
@@ -289,7 +298,7 @@ def _caption(result: BenchResult, tol: str) -> str:
     note = ("; no finite bound at " + ", ".join(f"{k} ({n})" for n, k in undefined) + " scored fix(es)"
             if undefined else "")
     return (f"{t.matched} of {t.epochs} epochs matched to the {t.kind}{tol}; figures over {which}; us/epoch: "
-            f"median of {result.repeat} run(s); CRLB: each method's own bound (crlb_model in the JSON), RMS over "
+            f"median of {result.timed_runs()} run(s); CRLB: each method's own bound (crlb_model in the JSON), RMS over "
             f"the same fixes, range sigma {result.range_sigma_m:g} m{note}")
 
 
@@ -302,22 +311,23 @@ def _gate(failures: list[str]) -> int:
 def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Tuning, runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False,
-                 preset: str = "paper", scoring: str = "ok") -> int:
+                 preset: str = "paper", scoring: str = "ok", table_style: str = "auto", quiet: bool = False) -> int:
     from uwbcli.bench import report
     from uwbcli.bench.montecarlo import run_monte_carlo
+    from uwbcli.cli.progress import ProgressBar
 
     info = {"name": f"{preset} scenario (uwbcli.simulate)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}
     seeds = list(range(seed, seed + runs))
-    result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
-                             tuning=tuning, repeat=repeat, scenario_info=info,
-                             progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth,
-                             scoring=scoring)  # type: ignore[arg-type]
+    with ProgressBar("uwb bench", quiet) as bar:
+        result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
+                                 tuning=tuning, repeat=repeat, scenario_info=info, progress=bar.update, smooth=smooth,
+                                 scoring=scoring)  # type: ignore[arg-type]
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)
     _emit(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
           f"the paper scenario, seeds {seeds[0]}..{seeds[-1]}; each figure: mean ± std [min, max] over the runs",
           table_to_stderr, json_path, lambda: report.mc_to_json(result), markdown_path,
-          lambda: report.mc_to_markdown(result))
+          lambda: report.mc_to_markdown(result), table_style)
     return _gate(report.mc_gate_failures(result, gates))

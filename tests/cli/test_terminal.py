@@ -1,0 +1,133 @@
+"""What a terminal gets: binary MCAP refused (exit 2), tables that fit 80 columns, a progress bar only there.
+
+Each test runs the installed `uwb` with stdout or stderr on a pseudo-terminal (tests.conftest.run_uwb_tty)."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from tests.conftest import SAMPLES, run_uwb, run_uwb_tty
+
+SIM = SAMPLES / "sim"
+REFUSED = b"uwb: error: refusing to write binary MCAP to a terminal; use -o FILE or a pipe"
+BOX = "─━│┃┏┓┗┛┡┩└┘├┤┼╇"
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
+def screen_text(screen: bytes) -> str:
+    """What the terminal shows: colours and cursor moves removed, LF line ends."""
+    return ANSI.sub("", screen.decode()).replace("\r\n", "\n")
+
+
+@pytest.mark.parametrize("args", [
+    ("convert", str(SIM / "walk.csv"), "--format", "mcap"),
+    ("convert", str(SIM / "walk.csv"), "-o", "/dev/stdout", "--format", "mcap"),
+    ("localize", str(SIM / "walk.csv"), "--site", str(SIM / "site.json"), "--algo", "ils", "--format", "mcap"),
+    ("simulate", "--duration", "2", "-o", "-", "--log-format", "mcap"),
+    ("record", "--input", str(SAMPLES / "captures" / "trek1000_tag_t0.txt"), "-o", "-"),
+], ids=["convert", "convert-dev-stdout", "localize", "simulate", "record"])
+def test_binary_to_a_terminal_is_refused(args, tmp_path):
+    rc, screen, err = run_uwb_tty(*args, cwd=tmp_path)
+    assert rc == 2, (screen, err)
+    assert err.strip().splitlines()[-1] == REFUSED
+    assert b"MCAP0" not in screen
+
+
+def test_binary_to_a_pipe_and_text_to_a_terminal_still_work(tmp_path):
+    piped = run_uwb("convert", str(SIM / "walk.csv"), "--format", "mcap")
+    assert piped.returncode == 0 and piped.stdout.startswith(b"\x89MCAP0")
+    rc, screen, err = run_uwb_tty("localize", str(SIM / "walk.csv"), "--site", str(SIM / "site.json"),
+                                  "--algo", "ils")
+    assert rc == 0, err
+    assert screen.startswith(b"t,tag,x,y")
+
+
+def _bench(*extra: str) -> list[str]:
+    return ["bench", str(SIM / "walk.csv"), "--site", str(SIM / "site.json"), "--truth", str(SIM / "truth.csv"),
+            "--algo", "ils,ds,dsrm,ils-c,ekf-c,ckf-c", "--repeat", "1", *extra]
+
+
+def test_bench_table_fits_80_columns_on_a_terminal():
+    rc, screen, err = run_uwb_tty(*_bench(), columns=80)
+    assert rc == 0, err
+    text = screen_text(screen)
+    lines = text.splitlines()
+    assert max(len(x) for x in lines) <= 80
+    assert "..." not in text and "…" not in text  # nothing cut
+    assert "(1/2)" in text and "(2/2)" in text  # stacked: the columns did not fit side by side
+    # every figure is there in full: the max error of every row, as the JSON has it
+    doc = json.loads(run_uwb(*_bench("--json", "-")).stdout)
+    for m in doc["methods"]:
+        assert f"{m['max_m']:.3f}" in text
+        assert m["name"] in text
+
+
+def test_bench_table_in_a_pipe_is_plain_ascii():
+    p = run_uwb(*_bench())
+    assert p.returncode == 0
+    text = p.stdout.decode()
+    assert text.isascii() and not any(c in text for c in BOX)
+    header = text.splitlines()[2]
+    assert header.split()[:3] == ["method", "epochs", "fix"]
+    narrow = run_uwb(*_bench(), env={"COLUMNS": "80"}).stdout.decode()
+    assert max(len(x) for x in narrow.splitlines() if not x.startswith(("600 of", "uwb bench"))) <= 80
+
+
+@pytest.mark.parametrize("style", ["tsv", "markdown", "json"])
+def test_table_formats_for_scripts(style):
+    p = run_uwb(*_bench("--table", style))
+    assert p.returncode == 0, p.stderr
+    out = p.stdout.decode()
+    doc = json.loads(run_uwb(*_bench("--json", "-")).stdout)
+    names = [m["name"] for m in doc["methods"]]
+    if style == "tsv":
+        rows = [r.split("\t") for r in out.splitlines()]
+        assert rows[0][0] == "method" and [r[0] for r in rows[1:]] == names
+        assert len({len(r) for r in rows}) == 1
+    elif style == "markdown":
+        assert out.splitlines()[2].startswith("| method |")
+        assert out.splitlines()[3].startswith("|---|---:|")
+    else:
+        rows = json.loads(out)
+        assert [r["method"] for r in rows] == names
+        assert [r["max m"] for r in rows] == [round(m["max_m"], 3) for m in doc["methods"]]
+
+
+def test_calibrate_table_fits_and_goes_to_stderr(tmp_path):
+    logs, site = [str(SIM / "calibration" / "calibration.csv")], SIM / "site.json"
+    rc, screen, out = run_uwb_tty("calibrate", *logs, "--site", str(site), "-o", str(tmp_path / "cal.json"),
+                                  stdout_tty=False, stderr_tty=True, columns=80)
+    assert rc == 0, screen
+    text = screen_text(screen)
+    assert max(len(x) for x in text.splitlines()) <= 80
+    assert "T0-A0" in text and "…" not in text and "-..." not in text
+    p = run_uwb("calibrate", *logs, "--site", str(site), "-o", str(tmp_path / "cal2.json"), "--table", "tsv")
+    rows = [r.split("\t") for r in p.stderr.decode().splitlines() if "\t" in r]
+    assert rows[0][:3] == ["channel", "dSF", "sd(dSF)"] and rows[1][0].startswith("T0-")
+
+
+def test_progress_bar_on_a_terminal_only():
+    args = ("bench", "--monte-carlo", "3", "--duration", "5", "--algo", "ils,ekf-c", "--repeat", "1")
+    rc, screen, out = run_uwb_tty(*args, stdout_tty=False, stderr_tty=True)
+    assert rc == 0, screen
+    assert b"uwb bench" in screen and b"ETA" in screen and b"3/3" in screen
+    piped = run_uwb(*args)
+    assert piped.returncode == 0
+    lines = piped.stderr.decode().splitlines()
+    assert "ETA" not in piped.stderr.decode() and b"\x1b[" not in piped.stderr
+    assert [x for x in lines if x.startswith("uwb bench: run")] == [
+        f"uwb bench: run {k}/3 (seed {k - 1}) done" for k in (1, 2, 3)]
+    quiet_tty = run_uwb_tty(*args, "--quiet", stdout_tty=False, stderr_tty=True)
+    assert b"ETA" not in quiet_tty[1]
+    assert run_uwb(*args, "--quiet").stderr == b""
+
+
+def test_bench_says_how_many_runs_were_timed():
+    p = run_uwb(*_bench("--repeat", "2"))
+    lines = [x for x in p.stderr.decode().splitlines() if x.startswith("uwb bench: ")]
+    assert lines == [f"uwb bench: {n}: 2 timed runs" + x.split("runs")[1] for n, x in
+                     zip(["ils", "ds", "dsrm", "ils-c", "ekf-c", "ckf-c"], lines)]
+    assert "median of 2 run(s)" in p.stdout.decode()
