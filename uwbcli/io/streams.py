@@ -188,7 +188,9 @@ def refuse_binary_to_terminal(target: OutputTarget) -> None:
         except OSError:
             tty = False
     elif target.kind == "in_place":
-        try:
+        try:  # only a character device can be a terminal (opening a FIFO here would hand its reader an EOF)
+            if not stat.S_ISCHR(os.stat(target.target).st_mode):
+                return
             fd = os.open(target.target, os.O_WRONLY | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError:
             return  # opening it for real reports why
