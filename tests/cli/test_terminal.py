@@ -131,3 +131,21 @@ def test_bench_says_how_many_runs_were_timed():
     assert lines == [f"uwb bench: {n}: 2 timed runs" + x.split("runs")[1] for n, x in
                      zip(["ils", "ds", "dsrm", "ils-c", "ekf-c", "ckf-c"], lines)]
     assert "median of 2 run(s)" in p.stdout.decode()
+
+
+@pytest.mark.parametrize("args", [
+    ("localize", str(SIM / "walk.csv"), "--site", str(SIM / "site.json"), "--algo", "selfcal"),
+    ("calibrate", "--from-walk", str(SIM / "walk.csv"), "--site", str(SIM / "site.json")),
+], ids=["localize-selfcal", "calibrate-from-walk"])
+def test_one_long_solve_shows_a_spinner_on_a_terminal_only(args):
+    """A batch solve cannot be counted: a spinner with the elapsed time, on a terminal, while it runs."""
+    name = args[0]
+    rc, screen, out = run_uwb_tty(*args, stdout_tty=False, stderr_tty=True)
+    assert rc == 0, screen
+    assert f"uwb {name}: selfcal".encode() in screen and b"0:00:0" in screen
+    assert out.startswith(b"t,tag,x,y" if name == "localize" else b"{")  # stdout untouched by the spinner
+    piped = run_uwb(*args)
+    assert piped.returncode == 0 and piped.stdout == out
+    assert f"uwb {name}: selfcal".encode() not in piped.stderr
+    rc, screen, _ = run_uwb_tty(*args, "--quiet", stdout_tty=False, stderr_tty=True)
+    assert rc == 0 and b"0:00:0" not in screen

@@ -118,7 +118,10 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
     for line in (w for i in infos for w in i.warnings()):  # damaged or cut-short MCAPs
         warn(line)
     names = ", ".join(display_name(p) for p in (walk_path, *logs))
-    cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
+    from uwbcli.cli.progress import activity
+
+    with activity(f"uwb calibrate: selfcal over {names}", quiet):
+        cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
     for w in warnings:
         warn(w)
     write_calibration(cal, output)

@@ -74,11 +74,12 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--solve-z", is_flag=True,
               help="ils, ils-c: full 3D, the tag height is an unknown too (anchors at different heights; 4 "
                    "ranges, 5 with the bias); adds a z column.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress spinner (selfcal, --smooth) on a terminal.")
 @integrity_options
 def command(log_path: str, site_path: str, method: str, calibration_path: str | None, tag_height: float | None,
             output: str, fmt: str | None, range_sigma: float, accel_psd: float, bias_prior: float | None,
             bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool, gate: float | None,
-            robust: str | None, solve_z: bool, **integrity: float) -> None:
+            robust: str | None, solve_z: bool, quiet: bool, **integrity: float) -> None:
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -88,6 +89,7 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     the rows come out only when the stream ends), then a Rauch-Tung-Striebel pass smooths every tag's track.
     The batch method selfcal likewise reads the whole log (a file or -) before it writes a row.
     """
+    from uwbcli.cli.progress import first_then_rest
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
@@ -124,7 +126,9 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
         """Every row, each written whole (a stop signal waits for the row); the format is closed (CSV
         flushed, MCAP summary written) on a stop too, so the rows so far make a valid file."""
         try:
-            for row in loc.rows(log_path):
+            rows = first_then_rest(loc.rows(log_path), f"uwb localize: {method} over the whole log", quiet,
+                                   show=loc.mode == "offline")
+            for row in rows:
                 missing()
                 with writing():
                     writer.write(row)

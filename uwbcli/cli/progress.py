@@ -13,9 +13,12 @@ from __future__ import annotations
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, TypeVar
 
 from uwbcli.cli.common import log
+
+T = TypeVar("T")
+_END = object()
 
 
 def on_terminal() -> bool:
@@ -50,7 +53,8 @@ class ProgressBar:
 
             self._progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                       TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                                      console=stderr_console(), transient=True)
+                                      console=stderr_console(), transient=True, redirect_stdout=False,
+                                      redirect_stderr=False)
             self._progress.start()
             self._task = self._progress.add_task(self.name, total=None)
         return self
@@ -81,6 +85,19 @@ def activity(text: str, quiet: bool = False) -> Iterator[None]:
 
     from uwbcli.cli.common import stderr_console
 
-    with Progress(SpinnerColumn(), TextColumn(text), TimeElapsedColumn(), console=stderr_console(),
-                  transient=True):
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=stderr_console(),
+                  transient=True, redirect_stdout=False, redirect_stderr=False) as progress:  # stdout carries data
+        progress.add_task(text, total=None)
         yield
+
+
+def first_then_rest(rows: Iterator[T], text: str, quiet: bool = False, show: bool = True) -> Iterator[T]:
+    """``rows`` unchanged, with :func:`activity` shown (when ``show``) until the first one arrives: what a
+    batch method (selfcal, ``--smooth``) computes before it yields anything."""
+    if show:
+        with activity(text, quiet):
+            first = next(rows, _END)
+        if first is _END:
+            return
+        yield first  # type: ignore[misc]
+    yield from rows
