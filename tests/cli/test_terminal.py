@@ -36,6 +36,19 @@ def test_binary_to_a_terminal_is_refused(args, tmp_path):
     assert b"MCAP0" not in screen
 
 
+def test_binary_to_a_terminal_named_by_its_path_is_refused():
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    try:
+        p = run_uwb("convert", str(SIM / "walk.csv"), "--format", "mcap", "-o", os.ttyname(slave))
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert p.returncode == 2 and p.stderr.strip() == REFUSED
+
+
 def test_binary_to_a_pipe_and_text_to_a_terminal_still_work(tmp_path):
     piped = run_uwb("convert", str(SIM / "walk.csv"), "--format", "mcap")
     assert piped.returncode == 0 and piped.stdout.startswith(b"\x89MCAP0")
