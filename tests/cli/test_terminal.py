@@ -162,3 +162,27 @@ def test_one_long_solve_shows_a_spinner_on_a_terminal_only(args):
     assert f"uwb {name}: selfcal".encode() not in piped.stderr
     rc, screen, _ = run_uwb_tty(*args, "--quiet", stdout_tty=False, stderr_tty=True)
     assert rc == 0 and b"0:00:0" not in screen
+
+
+def test_info_tables_and_their_script_forms():
+    log = str(SAMPLES / "lias" / "dynamic-ranges.csv")
+    text = run_uwb("info", log).stdout.decode()
+    assert text.isascii() and not any(c in text for c in BOX)
+    lines = text.splitlines()
+    assert lines[1].split() == ["tag", "epochs", "rate", "Hz", "gaps", "gap", ">", "s", "longest", "gap", "s"]
+    summary = json.loads(run_uwb("info", log, "--json").stdout)
+    doc = json.loads(run_uwb("info", log, "--table", "json").stdout)
+    assert [r["tag"] for r in doc["tags"]] == list(summary["tags"])
+    assert [r["ranges"] for r in doc["anchors"]] == [a["ranges"] for a in summary["anchors"].values()]
+    tsv = run_uwb("info", log, "--table", "tsv").stdout.decode().split("\n\n")
+    assert len(tsv) == 2 and tsv[1].startswith("anchor\tranges\tmin m\tmax m\n")
+
+
+def test_plan_suggestions_are_a_table():
+    p = run_uwb("plan", "--site", str(SAMPLES / "lias" / "site.json"), "--suggest", "2", "--table", "tsv")
+    assert p.returncode == 0, p.stderr
+    rows = [r.split("\t") for r in p.stdout.decode().splitlines() if "\t" in r]
+    assert rows[0] == ["suggest", "anchor", "at", "mean CRLB m", "no fix %"] and [r[0] for r in rows[1:]] == ["1", "2"]
+    both = run_uwb("plan", "--site", str(SAMPLES / "lias" / "site.json"), "--suggest", "1", "--json", "-")
+    assert json.loads(both.stdout)["suggestions"][0]["label"] == "N1"  # the table went to stderr
+    assert "suggest" in both.stderr.decode()

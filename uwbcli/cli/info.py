@@ -6,12 +6,16 @@ import json
 
 import click
 
+from uwbcli.cli.tables import TextTable, print_tables, table_option
+
 
 @click.command("info")
 @click.argument("log_path", metavar="LOG")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def command(log_path: str, as_json: bool) -> None:
-    """Summarise a range log (MCAP or CSV, a file or -) on stdout."""
+@table_option("tsv, markdown, json: the tags and anchors tables only")
+def command(log_path: str, as_json: bool, table_style: str) -> None:
+    """Summarise a range log (MCAP or CSV, a file or -) on stdout: a line, a table of its tags, a table of its
+    anchors, then what else it holds (time anomalies, topics, metadata, damage)."""
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
     from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_RANGES
     from uwbcli.io.summary import summarise
@@ -26,6 +30,16 @@ def command(log_path: str, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         return
+    tables = {"tags": TextTable(["tag", "epochs", "rate Hz", "gaps", "gap > s", "longest gap s"],
+                                [[tag, str(t["epochs"]), f"{t['rate_hz']:.2f}", str(t["gaps"]),
+                                  f"{t['gap_threshold_s']:.3f}", f"{t['longest_gap_s']:.3f}"]
+                                 for tag, t in summary["tags"].items()]),
+              "anchors": TextTable(["anchor", "ranges", "min m", "max m"],
+                                   [[anchor, str(a["ranges"]), f"{a['min_m']:.3f}", f"{a['max_m']:.3f}"]
+                                    for anchor, a in summary["anchors"].items()])}
+    if table_style != "auto":  # for scripts: the tables only (--json has everything)
+        print_tables(tables, table_style)
+        return
     order = "" if summary["in_time_order"] else " (span max-min: the log is not in time order)"
     click.echo(f"{summary['source']}: {summary['format']}, {summary['epochs']} epochs, "
                f"{summary['duration_s']:.3f} s{order}")
@@ -33,11 +47,7 @@ def command(log_path: str, as_json: bool) -> None:
         click.echo(f"  first epoch t={summary['first_t']:.3f}, last epoch t={summary['last_t']:.3f}")
     for line in summary["time_warnings"]:
         click.echo(f"  time: {line}")
-    for tag, t in summary["tags"].items():
-        click.echo(f"  tag {tag}: {t['epochs']} epochs, {t['rate_hz']:.2f} Hz, {t['gaps']} gaps > "
-                   f"{t['gap_threshold_s']:.3f} s (longest {t['longest_gap_s']:.3f} s)")
-    for anchor, a in summary["anchors"].items():
-        click.echo(f"  anchor {anchor}: {a['ranges']} ranges, {a['min_m']:.3f} .. {a['max_m']:.3f} m")
+    print_tables(tables)
     if summary["points"]:
         click.echo(f"  reference points: {', '.join(summary['points'])}")
     for t in summary["topics"]:

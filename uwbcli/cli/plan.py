@@ -7,6 +7,7 @@ import json
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, integer, log, site_option, warn
+from uwbcli.cli.tables import table_option
 from uwbcli.model.numbers import parse_finite
 
 
@@ -43,9 +44,11 @@ def _coords(text: str) -> tuple[float, ...]:
 @click.option("--at", "at_path", default=None, metavar="TRUTH.csv",
               help="Evaluate at these positions (a truth trajectory) instead of a grid: its RMS is bench's CRLB.")
 @click.option("--json", "json_path", default=None, metavar="FILE", help="Write the numbers as JSON (- for stdout).")
+@table_option("the suggestions; on stderr when --json - takes stdout")
 def command(site_path: str, output: str | None, room: tuple[float, float] | None, cell: float, range_sigma: float,
             bias: str, bias_sigma: float, tag_height: float | None, remove: tuple[str, ...], add: tuple[str, ...],
-            suggest: int, candidates_path: str | None, at_path: str | None, json_path: str | None) -> None:
+            suggest: int, candidates_path: str | None, at_path: str | None, json_path: str | None,
+            table_style: str) -> None:
     """Map the position bound (CRLB, and GDOP) over the room for the site's anchors.
 
     The bound is the one `uwb bench` reports (same function). Prints mean, p95 and worst cell; with
@@ -93,21 +96,25 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     say(f"position CRLB: mean {s.mean_m:.4f} m, p95 {s.p95_m:.4f} m, worst {s.worst_m:.4f} m at "
                f"({s.worst_xy[0]:.2f}, {s.worst_xy[1]:.2f}); rms {res.rms_m:.4f} m; mean GDOP {s.mean_gdop:.2f}; "
                f"no fix in {100 * s.no_fix_share:.1f} % of the area")
-    for k, p in enumerate(res.suggestions.picks, 1):
-        say(f"suggest {k}: {p.label} at ({', '.join(f'{v:.2f}' for v in p.position)}) -> mean "
-                   f"{p.mean_m:.4f} m, no fix {100 * p.no_fix_share:.1f} %")
+    if res.suggestions.picks:
+        from uwbcli.cli.tables import TextTable, print_table
+
+        print_table(TextTable(["suggest", "anchor", "at", "mean CRLB m", "no fix %"],
+                              [[str(k), p.label, ", ".join(f"{v:.2f}" for v in p.position), f"{p.mean_m:.4f}",
+                                f"{100 * p.no_fix_share:.1f}"] for k, p in enumerate(res.suggestions.picks, 1)],
+                              left={1, 2}), table_style, err=json_path == "-")
     if json_path:
         doc = {"anchors": {a: list(map(float, p)) for a, p in zip(res.anchor_ids, res.anchors)},
                "bias": bias, "range_sigma_m": range_sigma, "bias_sigma_m": bias_sigma, "tag_height": h,
                "summary": s.to_dict(), "rms_m": res.rms_m,
                "suggestions": [{"label": p.label, "position": list(p.position), "mean_m": p.mean_m,
                                 "no_fix_share": p.no_fix_share} for p in res.suggestions.picks]}
-        text = json.dumps(doc, indent=2)
         if json_path == "-":
-            click.echo(text)
+            click.echo(json.dumps(doc, indent=2))
         else:
-            with open(json_path, "w", encoding="utf-8") as f:
-                f.write(text + "\n")
+            from uwbcli.io.jsonfile import write_json
+
+            write_json(doc, json_path)  # the output rule of every writer (atomic, special files in place)
     if output:
         if res.grid is None:
             warn("no map with --at (the bound is evaluated at the given points only)")

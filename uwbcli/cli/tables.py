@@ -80,9 +80,13 @@ def to_markdown(table: TextTable) -> str:
     return out
 
 
+def json_rows(table: TextTable) -> list[dict[str, Any]]:
+    """The rows as objects keyed by the headers: numbers as numbers, ``-`` (or empty) as None."""
+    return [dict(zip(table.headers, map(_number, r))) for r in table.rows]
+
+
 def to_json(table: TextTable) -> str:
-    return json.dumps([dict(zip(table.headers, map(_number, r))) for r in table.rows], indent=2,
-                      ensure_ascii=False) + "\n"
+    return json.dumps(json_rows(table), indent=2, ensure_ascii=False) + "\n"
 
 
 def _widths(table: TextTable) -> list[int]:
@@ -184,6 +188,19 @@ def _columns_env() -> int | None:
     except ValueError:
         return None
     return value if value > 0 else None
+
+
+def print_tables(tables: dict[str, TextTable], style: str = "auto", *, err: bool = False) -> None:
+    """Several tables one after another (a blank line between); ``json``: one object of their rows by name."""
+    if style.lower() == "json":
+        stream = sys.stderr if err else sys.stdout
+        stream.write(json.dumps({k: json_rows(t) for k, t in tables.items()}, indent=2, ensure_ascii=False) + "\n")
+        stream.flush()
+        return
+    for k, table in enumerate(tables.values()):
+        if k:
+            (sys.stderr if err else sys.stdout).write("\n")
+        print_table(table, style, err=err)
 
 
 def print_table(table: TextTable, style: str = "auto", *, err: bool = False) -> None:
