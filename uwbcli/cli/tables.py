@@ -127,7 +127,7 @@ def to_plain(table: TextTable, width: int | None = None) -> str:
 
     widths = _widths(table)
     lines = _wrap(table.title, width)
-    for group in column_groups(widths, width, per_column=2, edge=0):
+    for group in column_groups(widths, width, per_column=2, edge=-2):  # two spaces between columns
         if lines:
             lines.append("")
 
