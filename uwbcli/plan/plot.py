@@ -20,13 +20,19 @@ def have_matplotlib() -> bool:
 
 def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchors: np.ndarray,
               anchor_ids: Sequence[str], added: np.ndarray, title: str) -> None:
-    """A PNG heat map of ``bound`` (ny, nx) over the cell centres x, y."""
-    import matplotlib
+    """A heat map of ``bound`` (ny, nx) over the cell centres x, y; the format from the suffix (png, svg, pdf).
+    Drawn on a :class:`~matplotlib.figure.Figure` directly: the global backend is left alone."""
+    import os
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
-    fig, ax = plt.subplots(figsize=(7, 5.5), dpi=110)
+    from uwbcli.io.streams import open_binary_output
+
+    fig = Figure(figsize=(7, 5.5), dpi=110)
+    fmt = os.path.splitext(path)[1].lower().lstrip(".") or "png"
+    if fmt not in fig.canvas.get_supported_filetypes():
+        raise UwbError(f"cannot tell an image format from the suffix .{fmt} (png, svg, pdf)", source=path)
+    ax = fig.subplots()
     dx = (x[1] - x[0]) if len(x) > 1 else 1.0
     dy = (y[1] - y[0]) if len(y) > 1 else 1.0
     extent = (x[0] - dx / 2, x[-1] + dx / 2, y[0] - dy / 2, y[-1] + dy / 2)
@@ -41,9 +47,5 @@ def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchor
     ax.set_ylabel("y (m)")
     ax.set_title(title, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
-    try:
-        fig.savefig(path, bbox_inches="tight")
-    except OSError as err:
-        raise UwbError(f"cannot write the map: {err.strerror}", source=path) from None
-    finally:
-        plt.close(fig)
+    with open_binary_output(path) as out:
+        fig.savefig(out, format=fmt, bbox_inches="tight")
