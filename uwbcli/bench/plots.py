@@ -209,7 +209,7 @@ def error_cdf_figure(result: BenchResult) -> Any:
     """Cumulative distribution of the horizontal error of every method's scored fixes (the ``ok`` ones by
     default), as a share of the matched epochs: a curve that stops below 1 is the epochs not scored. The axis is
     :func:`cdf_limit`'s; a method whose p95 lies beyond it is labelled off-scale. Line styles cycle with the
-    colours, so methods whose curves overlap (EKF / CKF) stay apart."""
+    colours, and the better methods are drawn wider, so curves that overlap (EKF / CKF) stay apart."""
     import numpy as np
 
     fig = _figure(figsize=(7.5, 4.8), layout="constrained")
@@ -222,7 +222,8 @@ def error_cdf_figure(result: BenchResult) -> Any:
         share = np.arange(1, e.size + 1) / max(m.errors.size, 1)
         p95 = m.stats.get("p95_m", float("nan"))
         off = " off-scale" if p95 == p95 and p95 > limit else ""
-        ax.step(e, share, where="post", ls=LINE_STYLES[i % len(LINE_STYLES)], lw=1.4, color=f"C{i % 10}",
+        ax.step(e, share, where="post", ls=LINE_STYLES[i % len(LINE_STYLES)], lw=max(1.0, 2.6 - 0.3 * i),
+                color=f"C{i % 10}",
                 label=f"{m.name.upper()} (p95 {p95:.2f} m{off})")
     ax.axhline(0.5, color="0.6", lw=0.6, ls=":")
     ax.axhline(0.95, color="0.6", lw=0.6, ls=":")
