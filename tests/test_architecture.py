@@ -18,7 +18,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / "uwbcli"
 
 # layer of each top-level part of the package; a module may import its own layer's modules or lower layers
 LAYERS = {"errors": 0, "model": 1, "algorithms": 2, "io": 2, "record": 3, "calibrate": 3, "localize": 3,
-          "bench": 3, "simulate": 3, "survey": 3, "plan": 3, "doctor": 3, "cli": 4}
+          "bench": 3, "simulate": 3, "survey": 3, "plan": 3, "doctor": 3, "cli": 4,
+          "parallel": 2}  # parallel: where work units run (local processes, Dask); imports errors only
 # stages may use one another only in this direction (bench runs localize; the Monte Carlo simulates)
 STAGE_USES = {"bench": {"localize", "simulate", "calibrate"}, "calibrate": {"localize"}, "simulate": set(),
               "localize": set(), "record": set(), "survey": {"localize", "calibrate"}, "plan": {"bench"},

@@ -205,3 +205,41 @@ def integrity_limits(integrity_alpha: float, integrity_sigma_floor: float, site_
 
 
 INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error")
+
+
+# ---------------------------------------------------------------------------------------------- many files
+jobs_option = click.option(
+    "-j", "--jobs", type=integer(1, 1024), default=1, show_default=True, metavar="N",
+    help="Run the files (and Monte-Carlo runs) in N local processes; the outputs are byte-identical to N = 1.")
+dask_option = click.option(
+    "--dask", "dask_address", metavar="ADDRESS",
+    help="Send the same work to the Dask scheduler at ADDRESS (tcp://host:8786; the workers need uwbcli and "
+         "the files at the same paths). Needs the 'dask' extra: pip install 'uwbcli[dask]'.")
+out_dir_option = click.option(
+    "--out-dir", "out_dir", metavar="DIR",
+    help="With several LOGs: write each one's output to DIR/<log name>.<format> (as -o DIR/).")
+
+
+def point_pattern(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+    """``--point-from-filename REGEX``: compiled, or a usage error naming what is wrong."""
+    from uwbcli.io.many import compile_point_pattern
+
+    if value is None:
+        return None
+    try:
+        return compile_point_pattern(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err), ctx=ctx, param=param) from None
+
+
+point_from_filename_option = click.option(
+    "--point-from-filename", "point_regex", metavar="REGEX", callback=point_pattern,
+    help="Label each file's epochs with the reference point its file name names: the group 'point' of REGEX "
+         "(searched in the base name), else its first group, e.g. '(P\\d+)' or '^(?P<point>[^_.]+)'.")
+
+
+def workers_of(jobs: int, dask_address: str | None) -> Any:
+    """The :class:`~uwbcli.parallel.Workers` of ``--jobs`` / ``--dask``."""
+    from uwbcli.parallel import Workers
+
+    return Workers(jobs=jobs, dask=dask_address)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import errno
 import signal
 import time
+from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import click
 
@@ -15,18 +17,27 @@ from uwbcli.cli.common import (
     INTEGRITY_KEYS,
     SIGMA,
     choose_format,
+    dask_option,
     finite,
     format_option,
     gate_option,
     integrity_limits,
     integrity_options,
+    jobs_option,
     log,
+    out_dir_option,
     output_option,
     robust_loss_value,
     robust_option,
     site_option,
     warn,
+    workers_of,
 )
+
+if TYPE_CHECKING:
+    from uwbcli.localize import LocalizeSummary
+    from uwbcli.localize.files import LocalizeJob
+    from uwbcli.parallel import Workers
 
 _D = Tuning()
 
@@ -46,8 +57,9 @@ Examples:
   uwb localize walk.mcap --site site.json --algo ckf-c -o track.csv
   uwb localize walk.csv --site site.json --algo dsrm --calibration cal.json -o track.mcap
   uwb record --port /dev/ttyACM0 -o - | uwb localize - --site site.json --algo ekf-c
+  uwb localize 'logs/*.mcap' --site site.json --algo ckf-c -o tracks/ --jobs 4
 See `uwb methods` for the methods and docs/algorithms.md for their equations.""")
-@click.argument("log_path", metavar="LOG")
+@click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
 @site_option()
 @click.option("--algo", "method", required=True, type=click.Choice(METHOD_NAMES), help="Localization method.")
 @click.option("--calibration", "calibration_path", metavar="CAL.json",
@@ -75,10 +87,15 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
               help="ils, ils-c: full 3D, the tag height is an unknown too (anchors at different heights; 4 "
                    "ranges, 5 with the bias); adds a z column.")
 @integrity_options
-def command(log_path: str, site_path: str, method: str, calibration_path: str | None, tag_height: float | None,
-            output: str, fmt: str | None, range_sigma: float, accel_psd: float, bias_prior: float | None,
+@out_dir_option
+@jobs_option
+@dask_option
+def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration_path: str | None,
+            tag_height: float | None, output: str, fmt: str | None, range_sigma: float, accel_psd: float,
+            bias_prior: float | None,
             bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool, gate: float | None,
-            robust: str | None, solve_z: bool, **integrity: float) -> None:
+            robust: str | None, solve_z: bool, out_dir: str | None, jobs: int, dask_address: str | None,
+            **integrity: float) -> None:
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -87,17 +104,22 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     --smooth (filters) is offline: the whole log is read first (also from -, so behind `uwb record -o -`
     the rows come out only when the stream ends), then a Rauch-Tung-Striebel pass smooths every tag's track.
     The batch method selfcal likewise reads the whole log (a file or -) before it writes a row.
+
+    Several LOGs (or quoted globs, expanded here and sorted) need an output folder: -o DIR/ or --out-dir
+    DIR, each track written to DIR/<log name>.csv (or .mcap with --format mcap); --jobs N runs N at once,
+    --dask ADDRESS on a Dask cluster (docs/many-logs.md).
     """
     from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.many import expand_inputs, output_folder
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
     from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
-    from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError
+    from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, check_smooth
+    from uwbcli.localize.files import LocalizeJob
 
-    refuse_input_as_output(output, [log_path, site_path, calibration_path])
-    site = read_site(site_path)
-    calibration = read_calibration(calibration_path) if calibration_path else None
+    inputs = expand_inputs(log_paths)
+    folder = output_folder(output, out_dir, inputs)
     tuning = Tuning(range_sigma_m=range_sigma, accel_psd=accel_psd, bias_prior_m=bias_prior,
                     bias_sigma_m=bias_sigma, bias_walk=bias_walk, velocity_sigma_mps=velocity_sigma,
                     gate_sigma=gate, robust_loss=robust_loss_value(robust), solve_z=solve_z,
@@ -107,6 +129,18 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     if robust is not None and method_family(method) == "filter":
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
+    if folder is not None:
+        try:
+            check_smooth(method, smooth)
+        except SmoothNeedsFilterError as err:  # a usage error (exit 2), as for one log
+            raise click.UsageError(err.message) from None
+        _many(inputs, folder, fmt, LocalizeJob(site_path, method, tuning, calibration_path, tag_height, smooth),
+              workers_of(jobs, dask_address))
+        return
+    log_path = inputs[0]
+    refuse_input_as_output(output, [log_path, site_path, calibration_path])
+    site = read_site(site_path)
+    calibration = read_calibration(calibration_path) if calibration_path else None
     try:
         loc = LocalizeRun(site, method, tuning, calibration, tag_height, smooth=smooth,
                           streaming=output == "-" or log_path == "-")
@@ -155,9 +189,23 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
             stopped = Stopped(interruption(err) or signal.SIGINT)
         else:
             raise
-    s = loc.summary
-    for note in s.notes:  # what the method found (selfcal's verdict)
-        warn(note)
+    note = ""
+    if isinstance(stopped, KeyboardInterrupt):
+        note = f" (stopped by {signal.Signals(signal_of(stopped)).name}: the rows so far are kept)"
+    elif stopped is not None:
+        note = " (stdout was closed)"
+    print_summary(loc.summary, time.perf_counter() - start, note)
+    if stopped is not None:
+        raise stopped
+
+
+def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
+    """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
+    if missing:
+        for tag, anchor in s.missing_channels:
+            warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
+    for line in s.notes:  # what the method found (selfcal's verdict)
+        warn(line)
     for line in s.damage:
         warn(line)
     if s.truncated:
@@ -166,12 +214,23 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
         warn(f"{s.source}: {line}")
     share = f" ({100.0 * s.fixes / s.epochs:.1f}%)" if s.epochs else ""
     counts = "".join(f", {n} {status}" for status, n in s.status_counts().items() if status != "ok")
-    note = ""
-    if isinstance(stopped, KeyboardInterrupt):
-        note = f" (stopped by {signal.Signals(signal_of(stopped)).name}: the rows so far are kept)"
-    elif stopped is not None:
-        note = " (stdout was closed)"
     log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}{counts}, "
-        f"{time.perf_counter() - start:.2f} s{note}")
-    if stopped is not None:
-        raise stopped
+        f"{seconds:.2f} s{note}")
+
+
+def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, workers: Workers) -> None:
+    """Each log to folder/<name>.<format>, run as ``workers`` says; the summaries in input order."""
+    from uwbcli.io.many import output_paths
+    from uwbcli.localize.files import localize_file
+    from uwbcli.parallel import run_units
+
+    fmt = choose_format("", fmt)
+    outputs = output_paths(inputs, folder, fmt, [job.site_path, job.calibration_path])
+    job = replace(job, fmt=fmt)
+    start = time.perf_counter()
+
+    def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
+        print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True)
+
+    run_units(localize_file, [(p, o, job) for p, o in zip(inputs, outputs)], workers, done)
+    log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.where}, {time.perf_counter() - start:.2f} s")

@@ -1,0 +1,50 @@
+"""One log file to one track file: the work unit of ``uwb localize`` with several logs (``uwbcli.parallel``
+runs it here, in a local process or on a Dask worker: plain arguments in, a picklable summary out)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from uwbcli.algorithms.base import Tuning
+from uwbcli.localize.run import LocalizeRun, LocalizeSummary
+
+
+@dataclass(frozen=True)
+class LocalizeJob:
+    """Everything a run needs but the log: what ``uwb localize`` was asked (picklable: paths and numbers)."""
+
+    site_path: str
+    method: str
+    tuning: Tuning
+    calibration_path: str | None = None
+    tag_height: float | None = None
+    smooth: bool = False
+    fmt: str = "csv"  # "csv" or "mcap"
+
+
+def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[LocalizeSummary, float]:
+    """Localize ``log_path`` into ``output`` (written atomically: a failed run leaves no file); returns the
+    run's summary and the seconds it took."""
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.site import read_site
+    from uwbcli.io.streams import open_binary_output, open_text_output
+    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
+
+    start = time.perf_counter()
+    site = read_site(job.site_path)
+    calibration = read_calibration(job.calibration_path) if job.calibration_path else None
+    loc = LocalizeRun(site, job.method, job.tuning, calibration, job.tag_height, smooth=job.smooth)
+    if job.fmt == "mcap":
+        with open_binary_output(output) as stream:
+            writer: CsvTrackWriter | McapTrackWriter = McapTrackWriter(stream, site, loc.columns, loc.tag_height)
+            for row in loc.rows(log_path):
+                writer.write(row)
+            writer.finish()
+    else:
+        with open_text_output(output) as out:
+            writer = CsvTrackWriter(out, loc.columns)
+            for row in loc.rows(log_path):
+                writer.write(row)
+            writer.finish()
+    return loc.summary, time.perf_counter() - start

@@ -1,0 +1,129 @@
+"""Where independent work units run: in this process, in a local process pool (``--jobs N``), or on a Dask
+cluster (``--dask ADDRESS``, the optional ``dask`` extra). The one home of that choice.
+
+A work unit is a plain, picklable, module-level function and its arguments (paths, numbers, dataclasses):
+the same call gives the same value wherever it runs, so the results (returned in input order, whatever order
+the workers finish in) and every file written from them are byte-identical to a sequential run.
+
+A :class:`~uwbcli.errors.UwbError` raised by a unit (a bad file) comes back as the same error, located as it
+was (file, line, field); the remaining units are cancelled. Any other exception is a bug and keeps its type.
+Local pools start their workers with ``spawn`` (no state inherited from a forked parent, the same on every
+platform).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from uwbcli.errors import UwbError
+
+T = TypeVar("T")
+DASK_EXTRA_MESSAGE = "--dask needs the 'dask' extra: pip install 'uwbcli[dask]'"
+DASK_CONNECT_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class Workers:
+    """How to run work units: ``jobs`` local processes (1: in this process), or the Dask scheduler at
+    ``dask`` (``tcp://host:8786``; a ``distributed.Client`` address), which then wins over ``jobs``."""
+
+    jobs: int = 1
+    dask: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.jobs < 1:
+            raise UwbError(f"jobs must be at least 1, got {self.jobs}")
+
+    @property
+    def where(self) -> str:
+        """How the units run, for a log line."""
+        if self.dask:
+            return f"on the Dask cluster at {self.dask}"
+        return "sequentially" if self.jobs == 1 else f"in {self.jobs} local processes"
+
+
+SEQUENTIAL = Workers()
+
+
+def _guarded(fn: Callable[..., T], args: tuple[Any, ...]) -> tuple[str, Any]:
+    """Run one unit; an expected failure travels back as plain fields (an exception's own pickling would drop
+    its location)."""
+    try:
+        return "ok", fn(*args)
+    except UwbError as err:
+        return "error", (err.message, err.source, err.line, err.field)
+
+
+def _unwrap(outcome: tuple[str, Any]) -> Any:
+    kind, value = outcome
+    if kind == "error":
+        message, source, line, field = value
+        raise UwbError(message, source=source, line=line, field=field)
+    return value
+
+
+def run_units(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], workers: Workers = SEQUENTIAL,
+              on_done: Callable[[int, T], None] | None = None) -> list[T]:
+    """``[fn(*u) for u in units]``, run as ``workers`` says; ``on_done(i, result)`` is called in input order
+    as soon as unit ``i`` and every unit before it are done (progress lines come out in a fixed order)."""
+    results: list[T] = []
+    for i, outcome in enumerate(_outcomes(fn, list(units), workers)):
+        value = _unwrap(outcome)
+        results.append(value)
+        if on_done is not None:
+            on_done(i, value)
+    return results
+
+
+def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Workers) -> Iterator[tuple[str, Any]]:
+    if not units:
+        return
+    if workers.dask:
+        yield from _dask(fn, units, workers.dask)
+    elif workers.jobs == 1 or len(units) == 1:
+        for args in units:
+            yield _guarded(fn, args)
+    else:
+        yield from _pool(fn, units, min(workers.jobs, len(units)))
+
+
+def _pool(fn: Callable[..., Any], units: list[tuple[Any, ...]], jobs: int) -> Iterator[tuple[str, Any]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = [pool.submit(_guarded, fn, args) for args in units]
+        for future in futures:
+            yield future.result()
+    finally:  # an error or Ctrl-C: the units not started are dropped, the running ones finish
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask(fn: Callable[..., Any], units: list[tuple[Any, ...]], address: str) -> Iterator[tuple[str, Any]]:
+    client = dask_client(address)
+    try:
+        futures = client.map(_guarded, [fn] * len(units), units, pure=False)
+        try:
+            for future in futures:
+                yield future.result()
+        finally:
+            client.cancel(futures)
+    finally:
+        client.close()
+
+
+def dask_client(address: str) -> Any:
+    """A ``distributed.Client`` on the scheduler at ``address`` (one clear error without the extra or without
+    a scheduler there)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UwbError(DASK_EXTRA_MESSAGE) from None
+    try:
+        return Client(address, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise UwbError(f"cannot reach a Dask scheduler at {address!r}: {err}") from None
+
