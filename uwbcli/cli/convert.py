@@ -7,18 +7,34 @@ from typing import TYPE_CHECKING
 
 import click
 
-from uwbcli.cli.common import choose_format, format_option, log, output_option, site_option, warn
+from uwbcli.cli.common import (
+    choose_format,
+    dask_option,
+    format_option,
+    jobs_option,
+    log,
+    out_dir_option,
+    output_option,
+    site_option,
+    warn,
+    workers_of,
+)
 
 if TYPE_CHECKING:
+    from uwbcli.io.convert import Converted
     from uwbcli.model import Epoch
 
 
 @click.command("convert")
-@click.argument("log_path", metavar="LOG")
+@click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
 @output_option()
 @format_option
 @site_option(required=False)
-def command(log_path: str, output: str, fmt: str | None, site_path: str | None) -> None:
+@out_dir_option
+@jobs_option
+@dask_option
+def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path: str | None, out_dir: str | None,
+            jobs: int, dask_address: str | None) -> None:
     """Convert a range log (MCAP or CSV, a file or -) to CSV or MCAP.
 
     t, tag, point, every range and the raw device lines are kept exactly (floats round-trip).
@@ -28,26 +44,45 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
     \b
       uwb convert walk.mcap -o walk.csv
       awk -F, 'NR==1 || $3 < 5' walk.csv | uwb convert - -o near-A0.mcap
+      uwb convert 'logs/*.csv' --format mcap -o mcap/ --jobs 4     # each to mcap/<name>.mcap
+
+    Several LOGs (or quoted globs) need an output folder: -o DIR/ or --out-dir DIR (docs/many-logs.md).
     """
-    from uwbcli.io.rangelog import RangeLogInfo, csv_anchor_columns, read_range_log, require_epochs, write_range_log
+    from uwbcli.io.convert import Converted, convert_file
+    from uwbcli.io.many import expand_inputs, output_folder, output_paths
+    from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import refuse_input_as_output
+    from uwbcli.parallel import run_units
 
+    inputs = expand_inputs(log_paths)
+    folder = output_folder(output, out_dir, inputs)
+    site_anchors = read_site(site_path).anchor_ids if site_path else None
+    if folder is not None:
+        out_format = choose_format("", fmt, default="csv")
+        outputs = output_paths(inputs, folder, out_format, [site_path])
+        workers = workers_of(jobs, dask_address)
+        run_units(convert_file, [(p, o, out_format, site_anchors) for p, o in zip(inputs, outputs)], workers,
+                  lambda i, done: _report(done, out_format, f" -> {outputs[i]}"))
+        log(f"uwb convert: {len(inputs)} log(s) -> {folder} {workers.where}")
+        return
+    log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path])
     out_format = choose_format(output, fmt, default="csv")
+    if out_format == "csv":  # CSV needs every anchor column in its header: read whole
+        _report(convert_file(log_path, output, out_format, site_anchors), out_format)
+        return
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
-    if out_format == "mcap":
-        count = _write_mcap(epochs, output, info.format)
-    else:
-        buffered = list(epochs)  # CSV needs every anchor column in its header
-        site_anchors = read_site(site_path).anchor_ids if site_path else None
-        columns = csv_anchor_columns(buffered, site_anchors, info.anchors)
-        count = write_range_log(buffered, output, "csv", columns)
-    for line in info.damage_warnings():  # damaged chunks skipped (the later ones were read)
+    count = _write_mcap(epochs, output, info.format)
+    _report(Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings()), out_format)
+
+
+def _report(done: Converted, out_format: str, where: str = "") -> None:
+    for line in done.warnings:  # damaged chunks skipped (the later ones were read)
         warn(line)
-    note = " (input was cut short: kept every complete chunk)" if info.mcap.truncated else ""
-    log(f"uwb convert: {count} epochs {info.format} -> {out_format}{note}")
+    note = " (input was cut short: kept every complete chunk)" if done.truncated else ""
+    log(f"uwb convert: {done.epochs} epochs {done.in_format} -> {out_format}{note}{where}")
 
 
 def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str) -> int:

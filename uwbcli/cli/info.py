@@ -3,29 +3,34 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import click
 
+from uwbcli.cli.common import dask_option, jobs_option, workers_of
+
 
 @click.command("info")
-@click.argument("log_path", metavar="LOG")
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def command(log_path: str, as_json: bool) -> None:
-    """Summarise a range log (MCAP or CSV, a file or -) on stdout."""
-    from uwbcli.io.rangelog import RangeLogInfo, read_range_log
-    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_RANGES
-    from uwbcli.io.summary import summarise
+@click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary as JSON (several LOGs: a JSON array of summaries, in input order).")
+@jobs_option
+@dask_option
+def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: str | None) -> None:
+    """Summarise range logs (MCAP or CSV, files, quoted globs or -) on stdout, one after the other."""
+    from uwbcli.io.many import expand_inputs
+    from uwbcli.io.summary import summarise_file
+    from uwbcli.parallel import run_units
 
-    info = RangeLogInfo(log_path, allow_foreign=True)  # a foreign MCAP is listed, not refused
-    summary = summarise(read_range_log(log_path, info), info)
-    if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":  # stdin cannot be read twice
-        from uwbcli.io.anchor_ranges import read_anchor_ranges
-
-        aa = read_anchor_ranges([log_path])
-        summary["anchor_ranges"] = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": aa.counts()}
+    inputs = expand_inputs(log_paths)
+    summaries = run_units(summarise_file, [(p,) for p in inputs], workers_of(jobs, dask_address),
+                          None if as_json else lambda i, summary: _print(summary))
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
-        return
+        click.echo(json.dumps(summaries[0] if list(log_paths) == inputs and len(inputs) == 1 else summaries, indent=2))
+
+
+def _print(summary: dict[str, Any]) -> None:
+    from uwbcli.io.schemas import TOPIC_RANGES
     order = "" if summary["in_time_order"] else " (span max-min: the log is not in time order)"
     click.echo(f"{summary['source']}: {summary['format']}, {summary['epochs']} epochs, "
                f"{summary['duration_s']:.3f} s{order}")

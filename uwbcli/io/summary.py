@@ -77,3 +77,20 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
                     "message_encoding": t.message_encoding, "messages": t.messages, "uwb": is_uwb_topic(t.topic)}
                    for t in info.mcap.topics.values()],
     }
+
+
+def summarise_file(log_path: str) -> dict[str, Any]:
+    """:func:`summarise` of a file or ``-`` (a foreign MCAP listed, not refused), with its anchor-anchor
+    (``ma``) reports counted when it has any (a file only: stdin cannot be read twice). The work unit of
+    ``uwb info`` with several logs."""
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES
+
+    info = RangeLogInfo(log_path, allow_foreign=True)
+    summary = summarise(read_range_log(log_path, info), info)
+    if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":
+        from uwbcli.io.anchor_ranges import read_anchor_ranges
+
+        aa = read_anchor_ranges([log_path])
+        summary["anchor_ranges"] = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": aa.counts()}
+    return summary
