@@ -11,6 +11,7 @@ from uwbcli.bench.runner import run_bench
 from uwbcli.bench.stats import Scoring, Stat
 from uwbcli.bench.timing import bench_names
 from uwbcli.bench.truth_match import TruthSpec
+from uwbcli.parallel import SEQUENTIAL, Workers, run_units
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
@@ -41,23 +42,35 @@ def bench_simulation(scn: Scenario, seed: int, methods: Sequence[str], *, log: s
                      repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)
 
 
+def _run_seed(scn: Scenario, seed: int, methods: Sequence[str], tuning: Tuning | None, repeat: int, smooth: bool,
+              scoring: Scoring) -> tuple[list[tuple[str, dict[str, float]]], list[str]]:
+    """One Monte-Carlo run (a work unit of :mod:`uwbcli.parallel`): every method's figures and the warnings."""
+    result = bench_simulation(scn, seed, methods, log=f"seed {seed}", tuning=tuning, repeat=repeat, smooth=smooth,
+                              scoring=scoring)
+    return [(m.name, dict(m.stats)) for m in result.methods], list(result.warnings)
+
+
 def run_monte_carlo(scenario_for_seed: Callable[[int], Scenario], seeds: Sequence[int], methods: Sequence[str], *,
                     tuning: Tuning | None = None, repeat: int = 1, scenario_info: Mapping[str, Any] | None = None,
                     progress: Callable[[str], None] | None = None, smooth: bool = False,
-                    scoring: Scoring = "ok") -> MonteCarloResult:
+                    scoring: Scoring = "ok", workers: Workers = SEQUENTIAL) -> MonteCarloResult:
     """Simulate the scenario once per seed (``uwbcli.simulate.simulate_walk``), bench every method against
-    the simulation's own truth, and collect every figure per run."""
+    the simulation's own truth, and collect every figure per run. ``workers``: where the runs go
+    (:mod:`uwbcli.parallel`; the figures but the timings are the same wherever they run)."""
     names = bench_names(methods, smooth)
     values: dict[str, dict[str, list[float]]] = {m: {s.value: [] for s in Stat} for m in names}
     warnings: list[str] = []
-    for k, seed in enumerate(seeds):
+
+    def collect(k: int, run: tuple[list[tuple[str, dict[str, float]]], list[str]]) -> None:
         if progress:
-            progress(f"run {k + 1}/{len(seeds)} (seed {seed})")
-        result = bench_simulation(scenario_for_seed(seed), seed, methods, log=f"seed {seed}", tuning=tuning,
-                                  repeat=repeat, smooth=smooth, scoring=scoring)
-        for m in result.methods:
-            for key, v in m.stats.items():
-                values[m.name].setdefault(key, []).append(v)
-        warnings.extend(w for w in result.warnings if w not in warnings)
+            progress(f"run {k + 1}/{len(seeds)} (seed {seeds[k]}) done")
+        figures, notes = run
+        for name, stats in figures:
+            for key, v in stats.items():
+                values[name].setdefault(key, []).append(v)
+        warnings.extend(w for w in notes if w not in warnings)
+
+    units = [(scenario_for_seed(seed), seed, list(methods), tuning, repeat, smooth, scoring) for seed in seeds]
+    run_units(_run_seed, units, workers, collect)
     return MonteCarloResult(runs=len(seeds), seeds=list(seeds), methods=names, values=values,
                             scenario=dict(scenario_info or {}), repeat=repeat, warnings=warnings)

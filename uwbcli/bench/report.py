@@ -19,6 +19,8 @@ track status). Optional figures
 (:data:`~uwbcli.bench.stats.OPTIONAL_KEYS`): when a method reports rejected ranges (a robust loss, a gate),
 every method gets a key ``rejected`` (its total, or null); when the channels' true errors are known and a method
 estimates them (selfcal), every method gets ``channel_bias_max_m`` and ``channel_scale_max`` (or null).
+With the reference points' truth (``truth.kind`` "points") every method also has ``point_errors``, each
+labelled point's mean-position error (:mod:`uwbcli.bench.points`).
 ``--smooth`` rows are methods named ``<filter>+rts`` (family "smoother") with the same keys. Methods are
 listed best first (by RMSE). Monte Carlo, format ``uwb-bench-monte-carlo/1``: the same method keys, each
 figure an object ``{"mean", "std", "min", "max"}`` over the runs.
@@ -30,6 +32,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.bench.points import point_table
 from uwbcli.bench.result import REPEAT_BUDGET_S
 from uwbcli.bench.stats import (
     ALL_STATS,
@@ -86,7 +89,7 @@ def _optional(m: Any, key: str) -> int | float | None:
     return int(v) if key == REJECTED else float(v)
 
 
-def method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
+def method_doc(m: Any, optional: Sequence[str] = (), with_points: bool = False) -> dict[str, Any]:
     doc: dict[str, Any] = {"name": m.name, "family": m.family}
     for s in ALL_STATS:
         v = m.stats.get(s.value, float("nan"))
@@ -95,6 +98,8 @@ def method_doc(m: Any, optional: Sequence[str] = ()) -> dict[str, Any]:
     doc["statuses"] = dict(getattr(m, "statuses", {}) or {})
     for key in optional:
         doc[key] = _optional(m, key)
+    if with_points:  # the reference points' truth: each point's mean-position error (bench/points.py)
+        doc["point_errors"] = {p: dict(e) for p, e in m.point_errors.items()}
     return doc
 
 
@@ -118,7 +123,7 @@ def to_json(result: BenchResult) -> dict[str, Any]:
                                 "stops repeating once its runs took repeat_budget_s"},
         "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
         "ranking": Stat.RMSE.value,
-        "methods": [method_doc(m, optional_keys(result.methods)) for m in result.ranked()],
+        "methods": [method_doc(m, optional_keys(result.methods), truth.kind == "points") for m in result.ranked()],
     }
 
 
@@ -200,6 +205,9 @@ def to_markdown(result: BenchResult) -> str:
     for row, m in zip(rows, result.ranked()):
         row.append(m.crlb_model or "-")
     lines.append(_markdown_table(headers, rows))
+    if result.truth.kind == "points":
+        lines += ["", "Mean-position error at each reference point (m): the distance from the mean of the scored "
+                  "fixes there to the surveyed point:", "", _markdown_table(*point_table(result.ranked()))]
     if result.warnings:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in result.warnings]
     return "\n".join(lines) + "\n"

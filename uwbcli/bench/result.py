@@ -46,6 +46,7 @@ class MethodResult:
     scored: np.ndarray | None = None  # (matched,) bool: the fixes the figures and the bound are over
     crlb_model: str = ""  # which bound crlb is (uwbcli.bench.bounds.BoundModel.label)
     statuses: dict[str, int] = field(default_factory=dict)  # status -> matched epochs with it
+    point_errors: dict[str, dict[str, Any]] = field(default_factory=dict)  # points truth: bench/points.py
 
     def stat(self, s: Stat | str) -> float:
         return self.stats[str(s)]

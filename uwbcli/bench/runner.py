@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from uwbcli.bench.bounds import Bounds, own_model
 from uwbcli.bench.channels import channel_errors
 from uwbcli.bench.crlb import bias_model_for, rms
+from uwbcli.bench.points import point_errors
 from uwbcli.bench.result import BenchResult, MethodResult
 from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SCORINGS, Scoring, Stat, error_stats
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
@@ -109,6 +110,10 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, s
     notes: list[str] = []
     methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied, notes=notes,
                      scoring=scoring) for tr in tracks]
+    if match.kind == "points":  # static logs: the error of each point's mean position
+        for m in methods:
+            m.point_errors = point_errors(m.xy, match.matched, m.scored if m.scored is not None else np.zeros(0, bool),
+                                          table.points, site.reference_points)
     result = BenchResult(log=log, site=site_name, truth=info, methods=methods,
                          anchors=anchors, anchor_ids=list(site.anchor_ids),
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,

@@ -18,20 +18,28 @@ from uwbcli.cli.common import (
     SEED,
     SIGMA,
     check_simulated_epochs,
+    dask_option,
     finite,
     gate_option,
     integer,
     integrity_limits,
     integrity_options,
+    jobs_option,
     log,
+    point_from_filename_option,
     robust_loss_value,
     robust_option,
     warn,
+    workers_of,
 )
 
 if TYPE_CHECKING:
+    import re
+
     from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.files import BenchJob
     from uwbcli.bench.result import BenchResult
+    from uwbcli.parallel import Workers
     from uwbcli.simulate import Scenario
 
 
@@ -103,10 +111,11 @@ Examples:
   uwb bench --simulate --monte-carlo 20 --json -       # 20 seeds of the paper's scenario
   uwb bench walk.csv --site site.json --truth truth.csv --fail-above rmse_m=0.5   # exit 3 if worse
   uwb bench walk.csv --site site.json --truth truth.csv --fail-above max_ok_error_m=1  # an ok fix 1 m off
+  uwb bench 'static/p*.csv' --site site.json --point-from-filename '(P\\d+)' --jobs 4 --json all.json
 \b
 The table goes to stdout, or to stderr when --json - or --markdown - takes stdout.
 Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See docs/bench.md.""")
-@click.argument("log_path", metavar="[LOG]", required=False)
+@click.argument("log_paths", metavar="[LOG]...", nargs=-1)
 @click.option("--site", "site_path", metavar="SITE.json", help="Site file (required with LOG).")
 @click.option("--truth", "truth_path", metavar="TRUTH.csv", help="Trajectory t,x,y[,z] or t,tag,x,y[,z].")
 @click.option("--path", "path_path", metavar="PATH.csv", help="Reference path x,y: error = distance to it.")
@@ -152,25 +161,40 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @gate_option
 @robust_option
 @integrity_options
-def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
+@point_from_filename_option
+@jobs_option
+@dask_option
+def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
             plot_dir: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
-            gate: float | None, robust: str | None, **integrity: float) -> int:
+            gate: float | None, robust: str | None, point_regex: re.Pattern[str] | None, jobs: int,
+            dask_address: str | None, **integrity: float) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 
     LOG is a range log (MCAP or CSV). Without LOG, --simulate / --monte-carlo N bench the paper's scenario
-    (uwbcli.simulate) regenerated with N seeds.
+    (uwbcli.simulate) regenerated with N seeds. Scored at the reference points (static logs), every method
+    also gets each point's mean-position error.
+
+    Several LOGs (or quoted globs) give one combined report: the pooled figures (every file's scored fixes
+    together), a row per file, the per-point mean-position errors; --json writes format uwb-bench-files/1,
+    --plot DIR each log's figures to DIR/<log name>/. --point-from-filename labels each file's epochs with
+    the point its name names. --jobs N runs the logs (or the Monte-Carlo runs) in N processes, --dask ADDRESS
+    on a Dask cluster; only the timings (us/epoch) differ from a sequential run.
     """
+    from uwbcli.io.many import expand_inputs
+
+    inputs = expand_inputs(log_paths)
+    log_path = inputs[0] if inputs else None
     methods = _methods(algo)
     gates = _gates(fail_above)
     if json_path == "-" and markdown_path == "-":
         raise click.UsageError("--json - and --markdown - cannot both take stdout")
     simulated = simulate or runs is not None
-    if simulated and log_path:
+    if simulated and inputs:
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
     if not simulated and not log_path:
         raise click.UsageError("give a LOG (or --simulate / --monte-carlo N)")
@@ -183,16 +207,20 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         raise click.UsageError("Missing option '--site'.")
     if simulated:
         check_simulated_epochs(duration, rate)
+    if point_regex is not None and (simulated or truth_path or path_path):
+        raise click.UsageError("--point-from-filename scores static logs at their reference points: drop "
+                               "--truth/--path/--simulate")
     if (runs or 1) > 1 and plot_dir:
         raise click.UsageError("--plot draws one run: use it without --monte-carlo (or --monte-carlo 1)")
     table_to_stderr = "-" in (json_path, markdown_path)
     from uwbcli.io.streams import refuse_input_as_output
 
-    inputs = [log_path, site_path, truth_path, path_path, calibration_path, channel_truth_path]
-    refuse_input_as_output(json_path, inputs, what="--json")
-    refuse_input_as_output(markdown_path, inputs, what="--markdown")
+    named = [*inputs, site_path, truth_path, path_path, calibration_path, channel_truth_path]
+    refuse_input_as_output(json_path, named, what="--json")
+    refuse_input_as_output(markdown_path, named, what="--markdown")
 
     from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.files import BenchJob
     from uwbcli.localize import can_smooth
 
     tuning = Tuning(gate_sigma=gate, robust_loss=robust_loss_value(robust),
@@ -201,12 +229,26 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         tuning = tuning.replace(range_sigma_m=range_sigma)
     if smooth and not any(can_smooth(m) for m in methods):
         warn("--smooth: none of the methods is a filter; no +rts row")
+    workers = workers_of(jobs, dask_address)
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
-                            json_path, markdown_path, table_to_stderr, smooth, preset, scoring)
-    result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
-                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
-                     preset, scoring)
+                            json_path, markdown_path, table_to_stderr, smooth, preset, scoring, workers)
+    job = None if simulated else BenchJob(
+        site_path or "", tuple(methods), tuning, truth_path, path_path, max_gap, calibration_path,
+        channel_truth_path, tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
+    if job is not None and (len(inputs) > 1 or inputs != list(log_paths)):  # several logs, or a pattern
+        return _many(inputs, job, point_regex, workers, gates, json_path, markdown_path, plot_dir, table_to_stderr)
+    if job is not None:
+        from uwbcli.bench.files import bench_log
+        from uwbcli.io.many import point_from_filename
+
+        point = point_from_filename(point_regex, inputs[0]) if point_regex is not None else None
+        result, read_warnings = bench_log(inputs[0], job, point, progress=lambda line: log(f"uwb bench: {line}"))
+        for line in read_warnings:  # damaged or cut-short MCAP
+            warn(line)
+    else:
+        result = _single(seed, duration, rate, noise, nlos_rate, methods, max_gap, tuning, repeat, smooth, preset,
+                         scoring)
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
@@ -218,45 +260,16 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
                            nlos_rate=nlos_rate)
 
 
-def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
-            max_gap: float | None, methods: list[str], calibration_path: str | None,
-            channel_truth_path: str | None, tag_height: float | None, tuning: Tuning, repeat: int, seed: int,
-            duration: float, rate: float, noise: float | None, nlos_rate: float,
-            smooth: bool = False, preset: str = "paper", scoring: str = "ok") -> BenchResult:
-    from uwbcli.bench.runner import run_bench
-    from uwbcli.bench.truth_match import TruthSpec
+def _single(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float, methods: list[str],
+            max_gap: float | None, tuning: Tuning, repeat: int, smooth: bool = False, preset: str = "paper",
+            scoring: str = "ok") -> BenchResult:
+    """One simulated run, scored against its own truth."""
+    from uwbcli.bench.montecarlo import bench_simulation
 
-    progress = lambda line: log(f"uwb bench: {line}")  # noqa: E731
-    if log_path is None:  # one simulated run, scored against its own truth
-        from uwbcli.bench.montecarlo import bench_simulation
-
-        return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate, preset), seed, methods,
-                                log=f"simulated {preset} scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
-                                repeat=repeat, progress=progress, smooth=smooth,
-                                scoring=scoring)  # type: ignore[arg-type]
-
-    from uwbcli.io.calibration_file import read_calibration
-    from uwbcli.io.rangelog import RangeLogInfo, load_range_table
-    from uwbcli.io.site import read_site
-    from uwbcli.io.truth import read_path_csv, read_truth_csv
-
-    site = read_site(site_path)  # type: ignore[arg-type]
-    calibration = read_calibration(calibration_path) if calibration_path else None
-    if truth_path:
-        spec = TruthSpec(trajectory=read_truth_csv(truth_path), tolerance_s=max_gap)
-    elif path_path:
-        spec = TruthSpec(path=read_path_csv(path_path), path_source=path_path)
-    else:
-        spec = TruthSpec()
-    if channel_truth_path:
-        spec.channels = read_calibration(channel_truth_path)
-    infos: list[RangeLogInfo] = []
-    table = load_range_table(log_path, infos=infos)
-    for line in infos[0].warnings():  # damaged or cut-short MCAP
-        warn(line)
-    return run_bench(table, site, spec, methods, log=log_path, site_name=site_path or "", tuning=tuning,
-                     calibration=calibration, calibration_name=calibration_path, tag_height=tag_height,
-                     repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)  # type: ignore[arg-type]
+    return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate, preset), seed, methods,
+                            log=f"simulated {preset} scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
+                            repeat=repeat, progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth,
+                            scoring=scoring)  # type: ignore[arg-type]
 
 
 def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
@@ -270,12 +283,62 @@ def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str 
     headers, rows = report.table_rows(result)
     _emit(headers, rows, f"uwb bench {result.log}", _caption(result, tol), table_to_stderr,
           json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result))
+    _point_table(result, table_to_stderr)
     if plot_dir:
-        from uwbcli.bench.plots import write_all
-
-        for path in write_all(result, plot_dir):
-            log(f"uwb bench: wrote {path}")
+        _plots(result, plot_dir)
     return _gate(report.gate_failures(result, gates))
+
+
+def _point_table(result: BenchResult, to_stderr: bool) -> None:
+    if result.truth.kind == "points":
+        from uwbcli.bench.points import point_table
+
+        _print_table(*point_table(result.ranked()), "mean-position error at each reference point (m)",
+                     "the distance from the mean of a method's scored fixes at a point to the surveyed point",
+                     to_stderr)
+
+
+def _plots(result: BenchResult, plot_dir: str) -> None:
+    from uwbcli.bench.plots import write_all
+
+    for path in write_all(result, plot_dir):
+        log(f"uwb bench: wrote {path}")
+
+
+def _many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | None, workers: Workers,
+          gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None, plot_dir: str | None,
+          table_to_stderr: bool) -> int:
+    """Several logs: each benched as ``workers`` says, then the pooled table, a row per log, the points."""
+    import os
+
+    from uwbcli.bench import report
+    from uwbcli.bench.files import bench_logs, files_gate_failures, files_table, files_to_json, files_to_markdown
+    from uwbcli.io.many import point_from_filename
+
+    points = [point_from_filename(point_regex, p) if point_regex else None for p in inputs]
+    log(f"uwb bench: {len(inputs)} logs, {len(job.methods)} method(s), {workers.where}")
+
+    def done(i: int, read_warnings: list[str]) -> None:
+        for line in read_warnings:
+            warn(line)
+        log(f"uwb bench: {i + 1}/{len(inputs)} {inputs[i]} done")
+
+    results, pooled = bench_logs(inputs, job, points, workers, done)
+    t = pooled.truth
+    tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
+    for w in pooled.warnings:
+        warn(w)
+    headers, rows = report.table_rows(pooled)
+    _emit(headers, rows, f"uwb bench: {len(results)} logs pooled", _caption(pooled, tol), table_to_stderr,
+          json_path, lambda: files_to_json(results, pooled), markdown_path,
+          lambda: files_to_markdown(results, pooled))
+    _print_table(*files_table(results), "RMSE (m) per log", "each log's own figures: --json has them all",
+                 table_to_stderr)
+    _point_table(pooled, table_to_stderr)
+    if plot_dir:
+        for r in results:
+            _plots(r, os.path.join(plot_dir, os.path.splitext(os.path.basename(r.log))[0]))
+    return _gate(files_gate_failures(results, pooled, gates))
 
 
 def _caption(result: BenchResult, tol: str) -> str:
@@ -302,17 +365,19 @@ def _gate(failures: list[str]) -> int:
 def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Tuning, runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False,
-                 preset: str = "paper", scoring: str = "ok") -> int:
+                 preset: str = "paper", scoring: str = "ok", workers: Workers | None = None) -> int:
     from uwbcli.bench import report
     from uwbcli.bench.montecarlo import run_monte_carlo
 
     info = {"name": f"{preset} scenario (uwbcli.simulate)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}
     seeds = list(range(seed, seed + runs))
+    from uwbcli.parallel import SEQUENTIAL
+
     result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
                              tuning=tuning, repeat=repeat, scenario_info=info,
                              progress=lambda line: log(f"uwb bench: {line}"), smooth=smooth,
-                             scoring=scoring)  # type: ignore[arg-type]
+                             scoring=scoring, workers=workers or SEQUENTIAL)  # type: ignore[arg-type]
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)

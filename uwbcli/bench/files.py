@@ -1,0 +1,186 @@
+"""Benching log files: one log from its paths (the work unit ``uwbcli.parallel`` runs, in a local process or on
+a Dask worker), and several logs' results pooled into one.
+
+The pooled result is a :class:`BenchResult` like a single log's (so it has the same report, table and gates):
+its error figures are over every file's scored fixes together, its counts the files' sums, ``max_ok_error_m``
+the largest, ``time_per_epoch_us`` the files' values weighted by their epochs, ``crlb_rmse_m`` the RMS of the
+bound over every scored fix, and each reference point's mean-position error the error of the mean over every
+fix at that point (:func:`uwbcli.bench.points.pool_point_errors`). ``pcrlb_rmse_m`` is not pooled (null).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+from uwbcli.bench.crlb import rms
+from uwbcli.bench.points import pool_point_errors
+from uwbcli.bench.result import BenchResult, MethodResult, TruthInfo
+from uwbcli.bench.stats import COUNT_STATS, Scoring, Stat, error_stats
+from uwbcli.errors import UwbError
+from uwbcli.parallel import SEQUENTIAL, Workers
+
+if TYPE_CHECKING:
+    from uwbcli.algorithms.base import Tuning
+
+FILES_FORMAT = "uwb-bench-files/1"
+
+
+@dataclass(frozen=True)
+class BenchJob:
+    """What ``uwb bench LOG...`` was asked, but the log (paths and numbers: picklable)."""
+
+    site_path: str
+    methods: tuple[str, ...]
+    tuning: Tuning
+    truth_path: str | None = None
+    path_path: str | None = None
+    max_gap: float | None = None
+    calibration_path: str | None = None
+    channel_truth_path: str | None = None
+    tag_height: float | None = None
+    repeat: int = 3
+    smooth: bool = False
+    scoring: Scoring = "ok"
+
+
+def bench_log(log_path: str, job: BenchJob, point: str | None = None,
+              progress: Callable[[str], None] | None = None) -> tuple[BenchResult, list[str]]:
+    """Bench ``job.methods`` on one log; ``point``: label every epoch with this reference point first (a
+    static session whose file name names its point). Returns the result and the reader's warnings (damaged or
+    cut-short MCAP). ``progress`` gets a line per method (not picklable: for a run in this process)."""
+    from uwbcli.bench.runner import run_bench
+    from uwbcli.bench.truth_match import TruthSpec
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.rangelog import RangeLogInfo, load_range_table
+    from uwbcli.io.site import read_site
+    from uwbcli.io.truth import read_path_csv, read_truth_csv
+
+    site = read_site(job.site_path)
+    calibration = read_calibration(job.calibration_path) if job.calibration_path else None
+    if job.truth_path:
+        spec = TruthSpec(trajectory=read_truth_csv(job.truth_path), tolerance_s=job.max_gap)
+    elif job.path_path:
+        spec = TruthSpec(path=read_path_csv(job.path_path), path_source=job.path_path)
+    else:
+        spec = TruthSpec()
+    if job.channel_truth_path:
+        spec.channels = read_calibration(job.channel_truth_path)
+    infos: list[RangeLogInfo] = []
+    table = load_range_table(log_path, infos=infos)
+    if point is not None:
+        if point not in site.reference_points:
+            known = ", ".join(sorted(site.reference_points)) or "none"
+            raise UwbError(f"--point-from-filename: point {point!r} is not a reference point of the site "
+                           f"(known: {known})", source=log_path)
+        table = replace(table, points=[point] * len(table))
+    result = run_bench(table, site, spec, list(job.methods), log=log_path, site_name=job.site_path,
+                       tuning=job.tuning, calibration=calibration, calibration_name=job.calibration_path,
+                       tag_height=job.tag_height, repeat=job.repeat, progress=progress, smooth=job.smooth,
+                       scoring=job.scoring)
+    return result, infos[0].warnings()
+
+
+def bench_logs(logs: Sequence[str], job: BenchJob, points: Sequence[str | None], workers: Workers = SEQUENTIAL,
+               on_done: Callable[[int, list[str]], None] | None = None) -> tuple[list[BenchResult], BenchResult]:
+    """Every log benched (:func:`bench_log`, each with its point or None) as ``workers`` says, and the results
+    pooled; ``on_done(i, read_warnings)`` in input order as the logs are done."""
+    from uwbcli.parallel import run_units
+
+    units = [(path, job, point) for path, point in zip(logs, points)]
+    out = run_units(bench_log, units, workers, None if on_done is None else lambda i, r: on_done(i, r[1]))
+    results = [r for r, _ in out]
+    return results, pool_results(results)
+
+
+def files_gate_failures(results: Sequence[BenchResult], pooled: BenchResult,
+                        gates: Sequence[tuple[str, float]]) -> list[str]:
+    """The ``--fail-above`` gates on the pooled figures and on each log's."""
+    from uwbcli.bench.report import gate_failures
+
+    failures = [f"pooled: {f}" for f in gate_failures(pooled, gates)]
+    return failures + [f"{r.log}: {f}" for r in results for f in gate_failures(r, gates)]
+
+
+def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
+    import numpy as np
+
+    errors = np.concatenate([m.errors for m in parts])
+    scored = np.concatenate([m.scored if m.scored is not None else np.zeros(len(m.errors), bool) for m in parts])
+    stats = {s.value: v for s, v in error_stats(errors, scored).items()}
+    for s in COUNT_STATS:
+        if s is not Stat.EPOCHS:
+            stats[s.value] = float(sum(m.stats.get(s.value, 0.0) for m in parts))
+    ok_max = [m.stats.get(Stat.MAX_OK_ERROR.value, float("nan")) for m in parts]
+    stats[Stat.MAX_OK_ERROR.value] = max((v for v in ok_max if v == v), default=float("nan"))
+    weights = [(m.stats.get(Stat.TIME_PER_EPOCH.value, float("nan")), len(m.t)) for m in parts]
+    weights = [(v, n) for v, n in weights if v == v]
+    total = sum(n for _, n in weights)
+    stats[Stat.TIME_PER_EPOCH.value] = sum(v * n for v, n in weights) / total if total else float("nan")
+    crlb = np.concatenate([m.crlb for m in parts])
+    stats[Stat.CRLB.value] = rms(crlb[scored])
+    stats[Stat.PCRLB.value] = float("nan")
+    for key in {k for m in parts for k in m.stats} - set(stats):  # optional figures: rejected sums, channels max
+        values = [m.stats[key] for m in parts if key in m.stats and m.stats[key] == m.stats[key]]
+        stats[key] = (sum(values) if key == "rejected" else max(values)) if values else float("nan")
+    statuses: dict[str, int] = {}
+    for m in parts:
+        for status, n in m.statuses.items():
+            statuses[status] = statuses.get(status, 0) + n
+    models = {m.crlb_model for m in parts}
+    first = parts[0]
+    return MethodResult(name=name, family=first.family, stats=stats, t=np.zeros(0), tags=[], xy=np.zeros((0, 2)),
+                        status=[], errors=errors, crlb=crlb, scored=scored,
+                        crlb_model=models.pop() if len(models) == 1 else "mixed", statuses=statuses,
+                        point_errors=pool_point_errors([m.point_errors for m in parts]))
+
+
+def pool_results(results: Sequence[BenchResult]) -> BenchResult:
+    """Several logs' results as one (see the module's notes); the logs must share their methods and truth kind."""
+    first = results[0]
+    names = [m.name for m in first.methods]
+    kinds = {r.truth.kind for r in results}
+    if len(kinds) > 1:
+        raise UwbError(f"the logs were scored against different truths ({', '.join(sorted(kinds))}): "
+                       "bench them separately")
+    methods = [_pool_method(n, [r.method(n) for r in results]) for n in names]
+    truth = TruthInfo(kind=first.truth.kind, source=first.truth.source,
+                      matched=sum(r.truth.matched for r in results), epochs=sum(r.truth.epochs for r in results),
+                      tolerance_s=first.truth.tolerance_s)
+    tags = list(dict.fromkeys(t for r in results for t in r.tag_list))
+    warnings = [f"{r.log}: {w}" for r in results for w in r.warnings]
+    return BenchResult(log=f"{len(results)} logs pooled", site=first.site, truth=truth, methods=methods,
+                       anchors=first.anchors, anchor_ids=list(first.anchor_ids),
+                       epochs=sum(r.epochs for r in results), tag_list=tags, repeat=first.repeat,
+                       range_sigma_m=first.range_sigma_m, calibration=first.calibration,
+                       tag_height=first.tag_height, warnings=warnings, scoring=first.scoring)
+
+
+def files_to_json(results: Sequence[BenchResult], pooled: BenchResult) -> dict[str, Any]:
+    """The combined report of several logs, format ``uwb-bench-files/1``: ``logs`` (in input order),
+    ``pooled`` and each of ``files`` an ``uwb-bench/1`` report (docs/bench.md)."""
+    from uwbcli.bench.report import to_json
+
+    return {"format": FILES_FORMAT, "logs": [r.log for r in results], "pooled": to_json(pooled),
+            "files": [to_json(r) for r in results]}
+
+
+def files_to_markdown(results: Sequence[BenchResult], pooled: BenchResult) -> str:
+    """The pooled markdown report, then each log's."""
+    from uwbcli.bench.report import to_markdown
+
+    return "\n".join(to_markdown(r) for r in (pooled, *results))
+
+
+def files_table(results: Sequence[BenchResult], key: Stat = Stat.RMSE) -> tuple[list[str], list[list[str]]]:
+    """A row per log, a column per method (in the pooled order of the first log): each cell ``key``."""
+    names = [m.name for m in results[0].ranked(key)]
+    rows = []
+    for r in results:
+        cells = []
+        for n in names:
+            v = r.method(n).stats.get(key.value, float("nan"))
+            cells.append("-" if v != v else f"{v:.3f}")
+        rows.append([r.log, *cells])
+    return ["log", *names], rows
