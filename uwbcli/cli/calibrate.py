@@ -10,11 +10,24 @@ from typing import TYPE_CHECKING
 
 import click
 
-from uwbcli.cli.common import HEIGHT, finite, integer, log, output_option, site_option, stderr_console, warn
+from uwbcli.cli.common import (
+    HEIGHT,
+    finite,
+    integer,
+    log,
+    output_option,
+    point_from_filename_option,
+    site_option,
+    stderr_console,
+    warn,
+)
 
 if TYPE_CHECKING:
+    import re
+    from collections.abc import Iterable, Iterator
+
     from uwbcli.algorithms.robust import Loss
-    from uwbcli.model import CalibrationTable
+    from uwbcli.model import CalibrationTable, Epoch
 
 
 @click.command("calibrate")
@@ -36,8 +49,10 @@ if TYPE_CHECKING:
 @click.option("--min-points", type=integer(2, 100_000), default=2, show_default=True,
               help="Reject a channel whose samples come from fewer reference points than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Do not print the summary table on stderr.")
+@point_from_filename_option
 def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: Loss, tag_height: float | None,
-            output: str, robust: bool, huber_k: float, min_points: int, quiet: bool) -> None:
+            output: str, robust: bool, huber_k: float, min_points: int, quiet: bool,
+            point_regex: re.Pattern[str] | None) -> None:
     """Fit each tag-anchor channel's scale-factor error and bias at surveyed reference points.
 
     \b
@@ -61,8 +76,15 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
       uwb calibrate p01.mcap p02.mcap p03.mcap --site site.json -o cal.json
       uwb calibrate --from-walk walk.mcap --site site.json -o cal.json
       uwb calibrate --from-walk walk.mcap p01.mcap p07.mcap --site site.json -o cal.json
+      uwb calibrate 'sessions/*.csv' --point-from-filename '(P\\d+)' --site site.json -o cal.json
+
+    LOG... may be quoted globs (expanded here, sorted). --point-from-filename labels the epochs of each LOG
+    that have no point label with the point its file name names.
     """
+    from uwbcli.io.many import expand_inputs
     from uwbcli.io.streams import refuse_input_as_output
+
+    logs = tuple(expand_inputs(logs)) if logs else logs
 
     refuse_input_as_output(output, [*logs, site_path, walk_path])
     if walk_path is not None:
@@ -70,7 +92,7 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
             raise click.UsageError("stdin (-) can be read only once")
         if walk_path != "-" and walk_path in logs:
             raise click.UsageError(f"{walk_path} is given both as --from-walk and as a reference-point LOG")
-        _from_walk(walk_path, logs, site_path, output, loss, tag_height, quiet)
+        _from_walk(walk_path, logs, site_path, output, loss, tag_height, quiet, point_regex)
         return
     if not logs:
         raise click.UsageError("give reference-point LOG... (or --from-walk WALK)")
@@ -85,7 +107,8 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
     site = read_site(site_path)
     names = ", ".join(display_name(p) for p in logs) if len(logs) <= 3 else f"{len(logs)} logs"
     infos = [RangeLogInfo(display_name(p)) for p in logs]
-    result = calibrate_at_points(((i.source, read_range_log(p, i)) for p, i in zip(logs, infos)), site,
+    result = calibrate_at_points(((i.source, _labelled(read_range_log(p, i), p, point_regex))
+                                  for p, i in zip(logs, infos)), site,
                                  display_name(site_path), robust=robust, huber_k=huber_k, min_points=min_points,
                                  source=names)
     for line in (w for i in infos for w in i.warnings()):  # damaged or cut-short MCAPs
@@ -101,8 +124,22 @@ def command(logs: tuple[str, ...], site_path: str, walk_path: str | None, loss: 
         _print_table(result.table)
 
 
+def _labelled(epochs: Iterable[Epoch], path: str, pattern: re.Pattern[str] | None) -> Iterator[Epoch]:
+    """``epochs`` with the point ``path``'s name names (``--point-from-filename``) where they have none."""
+    if pattern is None:
+        yield from epochs
+        return
+    from dataclasses import replace
+
+    from uwbcli.io.many import point_from_filename
+
+    point = point_from_filename(pattern, path)
+    for e in epochs:
+        yield e if e.point is not None else replace(e, point=point)
+
+
 def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: str, loss: Loss,
-               tag_height: float | None, quiet: bool) -> None:
+               tag_height: float | None, quiet: bool, point_regex: re.Pattern[str] | None = None) -> None:
     from uwbcli.calibrate import calibration_from_walk, join_walk
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
@@ -112,7 +149,8 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
     site = read_site(site_path)
     infos = [RangeLogInfo(display_name(p)) for p in (walk_path, *logs)]
     table = join_walk(read_range_log(walk_path, infos[0]),
-                      ((i.source, read_range_log(p, i)) for p, i in zip(logs, infos[1:])), warn)
+                      ((i.source, _labelled(read_range_log(p, i), p, point_regex)) for p, i in zip(logs, infos[1:])),
+                      warn)
     for line in (w for i in infos for w in i.warnings()):  # damaged or cut-short MCAPs
         warn(line)
     names = ", ".join(display_name(p) for p in (walk_path, *logs))

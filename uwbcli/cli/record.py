@@ -10,11 +10,24 @@ from typing import TYPE_CHECKING, Any, get_args
 
 import click
 
-from uwbcli.cli.common import MAX_SECONDS, finite, integer, log, output_option
+from uwbcli.cli.common import (
+    MAX_SECONDS,
+    dask_option,
+    finite,
+    integer,
+    jobs_option,
+    log,
+    out_dir_option,
+    output_option,
+    point_from_filename_option,
+    workers_of,
+)
 from uwbcli.errors import UwbError
 from uwbcli.record.inputs import FormatChoice
 
 if TYPE_CHECKING:
+    import re
+
     from uwbcli.record import Status
 
 PLAIN_STATUS_EVERY_S = 5.0
@@ -88,8 +101,11 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
 
 @click.command("record")
 @click.option("--port", metavar="PORT", help="Serial device or pyserial URL (loop://, socket://host:port, rfc2217://...).")
-@click.option("--input", "input_path", metavar="FILE", help="A capture instead of a port: serial text capture, "
-              "DecaRangeRTLS log or DWM1001 lec output; - for stdin.")
+@click.option("--input", "input_paths", metavar="FILE", multiple=True,
+              help="A capture instead of a port: serial text capture, DecaRangeRTLS log or DWM1001 lec output; - "
+                   "for stdin. Several (repeated, a quoted glob, or more files after it): each to DIR/<name>.mcap "
+                   "with -o DIR/ or --out-dir DIR.")
+@click.argument("more_inputs", nargs=-1, metavar="[FILE]...")
 @click.option("--list-ports", is_flag=True, help="List serial ports (data on stdout), marking likely UWB boards.")
 @click.option("--baud", type=integer(50, 20_000_000), default=115200, show_default=True, help="Baud rate (8N1).")
 @output_option(default="-", help_text="MCAP range log to write, or - for stdout (a pipe).")
@@ -110,9 +126,15 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
               help="Seconds between DWM1001 lec records in a capture (which has no time).")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
 @click.option("-f", "--force", is_flag=True, help="Overwrite an existing output file (refused otherwise).")
-def command(port: str | None, input_path: str | None, list_ports: bool, baud: int, output: str, fmt: FormatChoice,
+@point_from_filename_option
+@out_dir_option
+@jobs_option
+@dask_option
+def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[str, ...], list_ports: bool, baud: int,
+            output: str, fmt: FormatChoice,
             point: str | None, tag: str | None, duration: float | None, count: int | None, start: str | None,
-            date_text: str | None, period: float, quiet: bool, force: bool) -> None:
+            date_text: str | None, period: float, quiet: bool, force: bool, point_regex: re.Pattern[str] | None,
+            out_dir: str | None, jobs: int, dask_address: str | None) -> None:
     """Record a board over a serial port (or a capture file) to an MCAP range log.
 
     \b
@@ -120,24 +142,42 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
       uwb record --port /dev/ttyACM0 --point P03 --duration 60 -o p03.mcap
       uwb record --input 20170412_101500RTLS_log.txt -o walk.mcap
       uwb record --port /dev/ttyACM0 -o - | uwb localize - --site site.json --algo ekf-c
+      uwb record --input 'captures/p*.txt' --point-from-filename '(P\\d+)' -o sessions/ --jobs 4
 
     Ctrl-C (or SIGTERM, SIGHUP) stops and closes the file with its summary. An existing output file is
     never overwritten without --force, nor the capture named as the output. Live epochs carry the host
     receive time (Unix seconds). See docs/hardware.md for the boards and the counters.
     """
+    if more_inputs and not input_paths:
+        raise click.UsageError(f"unexpected argument {more_inputs[0]!r} (captures follow --input)")
     if list_ports:
-        if port or input_path:
+        if port or input_paths:
             raise click.UsageError("--list-ports takes no --port or --input")
         print_ports()
         return
-    if bool(port) == bool(input_path):
+    if bool(port) == bool(input_paths):
         raise click.UsageError("give one of --port PORT, --input FILE or --list-ports")
+    input_path = None
+    if input_paths:
+        from uwbcli.io.many import expand_inputs, output_folder, point_from_filename
+
+        inputs = expand_inputs([*input_paths, *more_inputs])
+        folder = output_folder(output, out_dir, inputs)
+        if folder is not None:
+            _many(inputs, folder, fmt, point, point_regex, tag, duration, count, start, date_text, period, force,
+                  workers_of(jobs, dask_address))
+            return
+        input_path = inputs[0]
+        if point_regex is not None:
+            point = point_from_filename(point_regex, input_path) if point is None else point
+    elif point_regex is not None:
+        raise click.UsageError("--point-from-filename needs --input (a live port has no file name)")
     if output == "-" and sys.stdout.isatty():
         raise UwbError("refusing to write a binary MCAP to the terminal: pass -o FILE or pipe it to a command")
 
-    from uwbcli.io.rangelog import McapRangeLogWriter
-    from uwbcli.record import Recorder, RecordOptions, open_capture, open_port
-    from uwbcli.record.output import check_record_output, open_record_output
+    from uwbcli.record import RecordOptions, open_capture, open_port
+    from uwbcli.record.files import no_epoch_message, record_to
+    from uwbcli.record.output import check_record_output
 
     target = check_record_output(output, [input_path, port], force)  # before the input is opened
     options = RecordOptions(point=point, tag=tag, duration=duration, count=count)
@@ -156,19 +196,14 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     source = rec.source
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     view = StatusView(source.name, enabled=source.live and not quiet)
+
+    def started() -> None:
+        if not quiet:
+            log(f"uwb record: reading {source.name} ({rec.describe}) -> {out_name}"
+                + ("; Ctrl-C to stop" if source.live else ""))
+
     try:
-        with open_record_output(output, target) as out:  # a file takes its name at the first epoch
-            recorder = Recorder(source, rec.parser, McapRangeLogWriter(out), options, on_status=view,
-                                output=out)
-            if not quiet:
-                log(f"uwb record: reading {source.name} ({rec.describe}) -> {out_name}"
-                    + ("; Ctrl-C to stop" if source.live else ""))
-            try:
-                stats = recorder.run(stop)
-            finally:
-                view.close()
-                source.close()
-                recorder.finish({**options.metadata(out_name), **rec.metadata})
+        stats = record_to(rec, output, target, options, stop, view, started, view.close)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
@@ -179,12 +214,23 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     log(f"uwb record: {stats.summary()} -> {out_name}")
 
 
-def no_epoch_message(stats: Any, fmt: str, output: str) -> str:
-    """Why a recording wrote no epoch (and that the output was not written)."""
-    from uwbcli.io.devices import zero_epoch_hint
+def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, point_regex: re.Pattern[str] | None,
+          tag: str | None, duration: float | None, count: int | None, start: str | None, date_text: str | None,
+          period: float, force: bool, workers: Any) -> None:
+    """Each capture to folder/<name>.mcap (its point from its name with --point-from-filename)."""
+    from uwbcli.io.many import output_paths, point_from_filename
+    from uwbcli.parallel import run_units
+    from uwbcli.record import RecordOptions
+    from uwbcli.record.files import record_file
+    from uwbcli.record.output import check_record_output
 
-    hint = zero_epoch_hint(fmt, stats.counters, bytes(stats.bad_sample))  # type: ignore[arg-type]
-    lines = stats.counters["bad_lines"]
-    what = f"no epochs ({lines} bad line(s) as {fmt})" if lines else f"no epochs as {fmt}"
-    kept = "" if output == "-" else f"; {output} not written"
-    return what + (f": {hint}" if hint else "") + kept
+    outputs = output_paths(inputs, folder, "mcap")
+    for path, out in zip(inputs, outputs):  # every refusal (an existing file without --force) before any work
+        check_record_output(out, [path], force)
+    units = []
+    for path, out in zip(inputs, outputs):
+        label = point_from_filename(point_regex, path) if point_regex is not None and point is None else point
+        units.append((path, out, fmt, start, date_text, period,
+                      RecordOptions(point=label, tag=tag, duration=duration, count=count), force))
+    run_units(record_file, units, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"))
+    log(f"uwb record: {len(inputs)} capture(s) -> {folder} {workers.where}")
