@@ -208,3 +208,20 @@ def test_dask_cluster_gives_the_same_outputs_and_reports(uwb, tmp_path, dask_clu
     missing = uwb("info", d / "walk.csv", tmp_path / "gone.csv", "--dask", dask_cluster)  # the error travels back
     assert missing.returncode == 1
     assert missing.stderr.decode().strip() == f"uwb: error: {tmp_path / 'gone.csv'}: no such file"
+
+
+def test_dask_without_the_extra_is_one_line(uwb, tmp_path):
+    """`import distributed` failing (the extra not installed) gives the install hint, exit 1."""
+    shadow = tmp_path / "shadow"
+    shadow.mkdir()
+    (shadow / "distributed.py").write_text('raise ImportError("not installed")\n')
+    r = uwb("info", SIM / "walk.csv", "--dask", "tcp://127.0.0.1:8786", env={"PYTHONPATH": str(shadow)})
+    assert r.returncode == 1
+    assert r.stderr.decode().strip() == "uwb: error: --dask needs the 'dask' extra: pip install 'uwbcli[dask]'"
+
+
+@pytest.mark.slow
+def test_dask_without_a_scheduler_is_one_line(uwb):
+    r = uwb("info", SIM / "walk.csv", "--dask", "tcp://127.0.0.1:9")  # the discard port: nothing listens
+    assert r.returncode == 1
+    assert r.stderr.decode().startswith("uwb: error: cannot reach a Dask scheduler at 'tcp://127.0.0.1:9'")
