@@ -28,7 +28,12 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from uwbcli.bench.report import without_timings  # noqa: E402
+
 UWB = str(Path(sys.executable).with_name("uwb")) if Path(sys.executable).with_name("uwb").exists() else "uwb"
+
 TASKS = ("localize", "selfcal", "bench")
 
 
@@ -55,14 +60,6 @@ def same_tracks(a: Path, b: Path) -> bool:
     return names == sorted(os.listdir(b)) and all((a / n).read_bytes() == (b / n).read_bytes() for n in names)
 
 
-def no_timing(doc):
-    if isinstance(doc, dict):
-        return {k: no_timing(v) for k, v in doc.items() if k != "time_per_epoch_us"}
-    if isinstance(doc, list):
-        return [no_timing(v) for v in doc]
-    return doc
-
-
 def task(name: str, folder: Path, jobs: int) -> tuple[float, float, bool]:
     logs = str(folder / "logs" / "*.csv")
     site = str(folder / "scenario" / "site.json")
@@ -71,7 +68,7 @@ def task(name: str, folder: Path, jobs: int) -> tuple[float, float, bool]:
                 "--repeat", "1"]
         seq = run([*base, "--json", str(folder / "seq.json")])
         par = run([*base, "--json", str(folder / "par.json"), "--jobs", str(jobs)])
-        docs = [no_timing(json.loads((folder / f).read_text())) for f in ("seq.json", "par.json")]
+        docs = [without_timings(json.loads((folder / f).read_text())) for f in ("seq.json", "par.json")]
         return seq, par, docs[0] == docs[1]
     algo = "ckf-c" if name == "localize" else "selfcal"
     for out in ("seq", "par"):

@@ -10,6 +10,7 @@ from collections import defaultdict
 import pytest
 
 from tests.conftest import SAMPLES
+from uwbcli.bench.report import without_timings
 
 SIM = SAMPLES / "sim"
 SITE = SIM / "site.json"
@@ -41,15 +42,6 @@ def static_sessions(tmp_path):
             w.writeheader()
             w.writerows(rs)
     return d, sorted(by_point)
-
-
-def no_timing(doc):
-    """A bench report without its wall-clock figures (the only ones that differ between two runs)."""
-    if isinstance(doc, dict):
-        return {k: no_timing(v) for k, v in doc.items() if k != "time_per_epoch_us"}
-    if isinstance(doc, list):
-        return [no_timing(v) for v in doc]
-    return doc
 
 
 def test_localize_many_logs_into_a_folder_jobs_byte_identical(uwb, tmp_path):
@@ -174,8 +166,8 @@ def test_monte_carlo_jobs_same_figures(uwb, tmp_path):
     seq = uwb(*base, "--json", tmp_path / "s.json")
     par = uwb(*base, "--json", tmp_path / "p.json", "--jobs", "2")
     assert seq.returncode == par.returncode == 0, par.stderr.decode()
-    assert no_timing(json.loads((tmp_path / "s.json").read_text())) == \
-        no_timing(json.loads((tmp_path / "p.json").read_text()))
+    assert without_timings(json.loads((tmp_path / "s.json").read_text())) == \
+        without_timings(json.loads((tmp_path / "p.json").read_text()))
 
 
 @pytest.fixture(scope="module")
@@ -200,11 +192,11 @@ def test_dask_cluster_gives_the_same_outputs_and_reports(uwb, tmp_path, dask_clu
             "ils,ekf-c", "--repeat", "1"]
     assert uwb(*args, "--json", s).returncode == 0
     assert uwb(*args, "--json", k, "--dask", dask_cluster).returncode == 0
-    assert no_timing(json.loads(s.read_text())) == no_timing(json.loads(k.read_text()))
+    assert without_timings(json.loads(s.read_text())) == without_timings(json.loads(k.read_text()))
     mc = ["bench", "--monte-carlo", "2", "--duration", "5", "--algo", "ils", "--repeat", "1"]
     assert uwb(*mc, "--json", s).returncode == 0
     assert uwb(*mc, "--json", k, "--dask", dask_cluster).returncode == 0
-    assert no_timing(json.loads(s.read_text())) == no_timing(json.loads(k.read_text()))
+    assert without_timings(json.loads(s.read_text())) == without_timings(json.loads(k.read_text()))
     missing = uwb("info", d / "walk.csv", tmp_path / "gone.csv", "--dask", dask_cluster)  # the error travels back
     assert missing.returncode == 1
     assert missing.stderr.decode().strip() == f"uwb: error: {tmp_path / 'gone.csv'}: no such file"

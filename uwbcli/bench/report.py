@@ -322,3 +322,13 @@ def mc_gate_failures(result: MonteCarloResult, gates: Sequence[tuple[str, float]
             elif mean > limit:
                 out.append(f"{name}: mean {key} = {mean:.4g} > {limit:g}")
     return out
+
+
+def without_timings(doc: Any) -> Any:
+    """A JSON report (any format) without its wall-clock figures (``time_per_epoch_us``), the only ones that
+    differ between two runs of the same bench (e.g. sequential and ``--jobs``)."""
+    if isinstance(doc, dict):
+        return {k: without_timings(v) for k, v in doc.items() if k != Stat.TIME_PER_EPOCH.value}
+    if isinstance(doc, list):
+        return [without_timings(v) for v in doc]
+    return doc
