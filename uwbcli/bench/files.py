@@ -46,10 +46,13 @@ class BenchJob:
 
 
 def bench_log(log_path: str, job: BenchJob, point: str | None = None,
-              progress: Callable[[str], None] | None = None) -> tuple[BenchResult, list[str]]:
+              progress: Callable[[str], None] | None = None,
+              on_read: Callable[[list[str]], None] | None = None) -> tuple[BenchResult, list[str]]:
     """Bench ``job.methods`` on one log; ``point``: label every epoch with this reference point first (a
     static session whose file name names its point). Returns the result and the reader's warnings (damaged or
-    cut-short MCAP). ``progress`` gets a line per method (not picklable: for a run in this process)."""
+    cut-short MCAP), also given to ``on_read`` as soon as the log is read (before the methods run: the warnings
+of a log that then fails are seen); ``progress`` gets a line per method. Both callbacks are for a run in this
+process (a worker gets none)."""
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
     from uwbcli.io.calibration_file import read_calibration
@@ -69,6 +72,8 @@ def bench_log(log_path: str, job: BenchJob, point: str | None = None,
         spec.channels = read_calibration(job.channel_truth_path)
     infos: list[RangeLogInfo] = []
     table = load_range_table(log_path, infos=infos)
+    if on_read is not None:
+        on_read(infos[0].warnings())
     if point is not None:
         if point not in site.reference_points:
             known = ", ".join(sorted(site.reference_points)) or "none"

@@ -243,9 +243,8 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         from uwbcli.io.many import point_from_filename
 
         point = point_from_filename(point_regex, inputs[0]) if point_regex is not None else None
-        result, read_warnings = bench_log(inputs[0], job, point, progress=lambda line: log(f"uwb bench: {line}"))
-        for line in read_warnings:  # damaged or cut-short MCAP
-            warn(line)
+        result, _ = bench_log(inputs[0], job, point, progress=lambda line: log(f"uwb bench: {line}"),
+                              on_read=_warn_all)  # damaged or cut-short MCAP
     else:
         result = _single(seed, duration, rate, noise, nlos_rate, methods, max_gap, tuning, repeat, smooth, preset,
                          scoring)
@@ -287,6 +286,11 @@ def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str 
     if plot_dir:
         _plots(result, plot_dir)
     return _gate(report.gate_failures(result, gates))
+
+
+def _warn_all(lines: list[str]) -> None:
+    for line in lines:
+        warn(line)
 
 
 def _point_table(result: BenchResult, to_stderr: bool) -> None:
