@@ -14,6 +14,7 @@ platform).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -47,13 +48,31 @@ class Workers:
 SEQUENTIAL = Workers()
 
 
-def _guarded(fn: Callable[..., T], args: tuple[Any, ...]) -> tuple[str, Any]:
-    """Run one unit; an expected failure travels back as plain fields (an exception's own pickling would drop
-    its location)."""
+Context = tuple[Callable[[Any], AbstractContextManager[Any]], Any]  # (enter, value): ``with enter(value):``
+
+
+def _guarded(fn: Callable[..., T], args: tuple[Any, ...], contexts: Sequence[Context] = ()) -> tuple[str, Any]:
+    """Run one unit inside ``contexts``; an expected failure travels back as plain fields (an exception's own
+    pickling would drop its location)."""
     try:
-        return "ok", fn(*args)
+        with ExitStack() as stack:
+            for enter, value in contexts:
+                stack.enter_context(enter(value))
+            return "ok", fn(*args)
     except UwbError as err:
         return "error", (err.message, err.source, err.line, err.field)
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """``fn`` inside ``contexts``, one picklable callable of a unit's arguments (a Dask task's arguments hold no
+    callables, which Dask would take for tasks of their own)."""
+
+    fn: Callable[..., Any]
+    contexts: tuple[Context, ...] = ()
+
+    def __call__(self, args: tuple[Any, ...]) -> tuple[str, Any]:
+        return _guarded(self.fn, args, self.contexts)
 
 
 def _unwrap(outcome: tuple[str, Any]) -> Any:
@@ -65,11 +84,15 @@ def _unwrap(outcome: tuple[str, Any]) -> Any:
 
 
 def run_units(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], workers: Workers = SEQUENTIAL,
-              on_done: Callable[[int, T], None] | None = None) -> list[T]:
+              on_done: Callable[[int, T], None] | None = None, contexts: Sequence[Context] = ()) -> list[T]:
     """``[fn(*u) for u in units]``, run as ``workers`` says; ``on_done(i, result)`` is called in input order
-    as soon as unit ``i`` and every unit before it are done (progress lines come out in a fixed order)."""
+    as soon as unit ``i`` and every unit before it are done (progress lines come out in a fixed order).
+
+    ``contexts``: ``(enter, value)`` pairs (picklable) that every unit runs inside, ``with enter(value):``:
+    the process-wide settings a command put in effect here (e.g. how to read a kind of file), which a worker
+    process would not otherwise have."""
     results: list[T] = []
-    for i, outcome in enumerate(_outcomes(fn, list(units), workers)):
+    for i, outcome in enumerate(_outcomes(fn, list(units), workers, tuple(contexts))):
         value = _unwrap(outcome)
         results.append(value)
         if on_done is not None:
@@ -77,35 +100,39 @@ def run_units(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], workers: W
     return results
 
 
-def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Workers) -> Iterator[tuple[str, Any]]:
+def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Workers,
+              contexts: tuple[Context, ...]) -> Iterator[tuple[str, Any]]:
     if not units:
         return
     if workers.dask:
-        yield from _dask(fn, units, workers.dask)
+        yield from _dask(fn, units, workers.dask, contexts)
     elif workers.jobs == 1 or len(units) == 1:
         for args in units:
-            yield _guarded(fn, args)
+            yield _Unit(fn, contexts)(args)
     else:
-        yield from _pool(fn, units, min(workers.jobs, len(units)))
+        yield from _pool(fn, units, min(workers.jobs, len(units)), contexts)
 
 
-def _pool(fn: Callable[..., Any], units: list[tuple[Any, ...]], jobs: int) -> Iterator[tuple[str, Any]]:
+def _pool(fn: Callable[..., Any], units: list[tuple[Any, ...]], jobs: int,
+          contexts: tuple[Context, ...]) -> Iterator[tuple[str, Any]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = [pool.submit(_guarded, fn, args) for args in units]
+        unit = _Unit(fn, contexts)
+        futures = [pool.submit(unit, args) for args in units]
         for future in futures:
             yield future.result()
     finally:  # an error or Ctrl-C: the units not started are dropped, the running ones finish
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _dask(fn: Callable[..., Any], units: list[tuple[Any, ...]], address: str) -> Iterator[tuple[str, Any]]:
+def _dask(fn: Callable[..., Any], units: list[tuple[Any, ...]], address: str,
+          contexts: tuple[Context, ...]) -> Iterator[tuple[str, Any]]:
     client = dask_client(address)
     try:
-        futures = client.map(_guarded, [fn] * len(units), units, pure=False)
+        futures = client.map(_Unit(fn, contexts), units, pure=False)
         try:
             for future in futures:
                 yield future.result()

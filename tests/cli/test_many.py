@@ -217,3 +217,13 @@ def test_dask_without_a_scheduler_is_one_line(uwb):
     r = uwb("info", SIM / "walk.csv", "--dask", "tcp://127.0.0.1:9")  # the discard port: nothing listens
     assert r.returncode == 1
     assert r.stderr.decode().startswith("uwb: error: cannot reach a Dask scheduler at 'tcp://127.0.0.1:9'")
+
+
+def test_dask_units_run_inside_the_contexts(dask_cluster):
+    import decimal
+
+    from uwbcli.parallel import Workers, run_units
+
+    got = run_units(decimal.Decimal.__truediv__, [(decimal.Decimal(1), decimal.Decimal(3))],
+                    Workers(dask=dask_cluster), contexts=[(decimal.localcontext, decimal.Context(prec=4))])
+    assert [str(v) for v in got] == ["0.3333"]

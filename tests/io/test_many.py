@@ -83,3 +83,16 @@ def test_a_workers_expected_error_comes_back_located_and_results_keep_input_orde
     with pytest.raises(UwbError) as err:
         run_units(summarise_file, [(good[0],), (missing,)], Workers(jobs=2))
     assert err.value.source == missing and err.value.message == "no such file"
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_units_run_inside_the_contexts_the_command_set(jobs):
+    """A process-wide setting of the parent (here decimal's precision) is put in effect in every worker."""
+    import decimal
+
+    units = [(decimal.Decimal(1), decimal.Decimal(3)), (decimal.Decimal(2), decimal.Decimal(3))]
+    got = run_units(decimal.Decimal.__truediv__, units, Workers(jobs=jobs),
+                    contexts=[(decimal.localcontext, decimal.Context(prec=4))])
+    assert [str(v) for v in got] == ["0.3333", "0.6667"]
+    plain = run_units(decimal.Decimal.__truediv__, units[:1], Workers(jobs=jobs))
+    assert len(str(plain[0])) > 20  # the default precision (28 digits) without the context
