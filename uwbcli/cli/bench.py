@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import click
 
+from uwbcli.cli.bench_output import caption, emit, gate, point_table, warn_all, write_plots
 from uwbcli.cli.common import (
     FRACTION,
     HEIGHT,
@@ -17,22 +17,28 @@ from uwbcli.cli.common import (
     SEED,
     SIGMA,
     check_simulated_epochs,
+    dask_option,
     finite,
     gate_option,
     integer,
     integrity_limits,
     integrity_options,
-    log,
+    jobs_option,
+    point_from_filename_option,
     robust_loss_value,
     robust_option,
     warn,
+    workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import table_option
 
 if TYPE_CHECKING:
+    import re
+
     from uwbcli.algorithms.base import Tuning
     from uwbcli.bench.result import BenchResult
+    from uwbcli.parallel import Workers
     from uwbcli.simulate import Scenario
 
 
@@ -63,26 +69,6 @@ def _gates(values: tuple[str, ...]) -> list[tuple[str, float]]:
     return out
 
 
-def _emit(headers: list[str], rows: list[list[str]], title: str, caption: str, table_to_stderr: bool,
-          json_path: str | None, to_json: Callable[[], Any], markdown_path: str | None,
-          to_markdown: Callable[[], str], table_style: str = "auto") -> None:
-    """The table (stdout, or stderr when a report takes stdout), then the JSON and markdown reports asked for."""
-    from uwbcli.cli.tables import TextTable, print_table
-
-    print_table(TextTable(headers, rows, title, caption), table_style, err=table_to_stderr)
-    if json_path:
-        _write_text(json_path, json.dumps(to_json(), indent=2) + "\n")
-    if markdown_path:
-        _write_text(markdown_path, to_markdown())
-
-
-def _write_text(path: str, text: str) -> None:
-    from uwbcli.io.streams import open_text_output
-
-    with open_text_output(path) as out:
-        out.write(text)
-
-
 @click.command("bench", epilog="""\b
 Examples:
   uwb bench walk.mcap --site site.json --truth truth.csv
@@ -92,10 +78,11 @@ Examples:
   uwb bench --simulate --monte-carlo 20 --json -       # 20 seeds of the paper's scenario
   uwb bench walk.csv --site site.json --truth truth.csv --fail-above rmse_m=0.5   # exit 3 if worse
   uwb bench walk.csv --site site.json --truth truth.csv --fail-above max_ok_error_m=1  # an ok fix 1 m off
+  uwb bench 'static/p*.csv' --site site.json --point-from-filename '(P\\d+)' --jobs 4 --json all.json
 \b
 The table goes to stdout, or to stderr when --json - or --markdown - takes stdout.
 Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See docs/bench.md.""")
-@click.argument("log_path", metavar="[LOG]", required=False)
+@click.argument("log_paths", metavar="[LOG]...", nargs=-1)
 @click.option("--site", "site_path", metavar="SITE.json", help="Site file (required with LOG).")
 @click.option("--truth", "truth_path", metavar="TRUTH.csv", help="Trajectory t,x,y[,z] or t,tag,x,y[,z].")
 @click.option("--path", "path_path", metavar="PATH.csv", help="Reference path x,y: error = distance to it.")
@@ -150,25 +137,40 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @robust_option
 @integrity_options
 @ros_read_options
-def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
+@point_from_filename_option
+@jobs_option
+@dask_option
+def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
             plot_dir: str | None, plot_format: str, dpi: int,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
-            quiet: bool, table_style: str, gate: float | None, robust: str | None, **integrity: float) -> int:
+            quiet: bool, table_style: str, gate: float | None, robust: str | None,
+            point_regex: re.Pattern[str] | None, jobs: int, dask_address: str | None, **integrity: float) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 
     LOG is a range log (MCAP or CSV). Without LOG, --simulate / --monte-carlo N bench the paper's scenario
-    (uwbcli.simulate) regenerated with N seeds.
+    (uwbcli.simulate) regenerated with N seeds. Scored at the reference points (static logs), every method
+    also gets each point's mean-position error.
+
+    Several LOGs (or quoted globs) give one combined report: the pooled figures (every file's scored fixes
+    together), a row per file, the per-point mean-position errors; --json writes format uwb-bench-files/1,
+    --plot DIR each log's figures to DIR/<log name>/. --point-from-filename labels each file's epochs with
+    the point its name names. --jobs N runs the logs (or the Monte-Carlo runs) in N processes, --dask ADDRESS
+    on a Dask cluster; only the timings (us/epoch) differ from a sequential run.
     """
+    from uwbcli.io.many import expand_inputs
+
+    inputs = expand_inputs(log_paths)
+    log_path = inputs[0] if inputs else None
     methods = _methods(algo)
     gates = _gates(fail_above)
     if json_path == "-" and markdown_path == "-":
         raise click.UsageError("--json - and --markdown - cannot both take stdout")
     simulated = simulate or runs is not None
-    if simulated and log_path:
+    if simulated and inputs:
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
     if not simulated and not log_path:
         raise click.UsageError("give a LOG (or --simulate / --monte-carlo N)")
@@ -181,16 +183,20 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         raise click.UsageError("Missing option '--site'.")
     if simulated:
         check_simulated_epochs(duration, rate)
+    if point_regex is not None and (simulated or truth_path or path_path):
+        raise click.UsageError("--point-from-filename scores static logs at their reference points: drop "
+                               "--truth/--path/--simulate")
     if (runs or 1) > 1 and plot_dir:
         raise click.UsageError("--plot draws one run: use it without --monte-carlo (or --monte-carlo 1)")
     table_to_stderr = "-" in (json_path, markdown_path)
     from uwbcli.io.streams import refuse_input_as_output
 
-    inputs = [log_path, site_path, truth_path, path_path, calibration_path, channel_truth_path]
-    refuse_input_as_output(json_path, inputs, what="--json")
-    refuse_input_as_output(markdown_path, inputs, what="--markdown")
+    named = [*inputs, site_path, truth_path, path_path, calibration_path, channel_truth_path]
+    refuse_input_as_output(json_path, named, what="--json")
+    refuse_input_as_output(markdown_path, named, what="--markdown")
 
     from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.files import BenchJob
     from uwbcli.localize import can_smooth
 
     tuning = Tuning(gate_sigma=gate, robust_loss=robust_loss_value(robust),
@@ -199,14 +205,33 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         tuning = tuning.replace(range_sigma_m=range_sigma)
     if smooth and not any(can_smooth(m) for m in methods):
         warn("--smooth: none of the methods is a filter; no +rts row")
+    workers = workers_of(jobs, dask_address)
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
-                            json_path, markdown_path, table_to_stderr, smooth, preset, scoring, table_style, quiet)
-    result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
-                     channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
-                     preset, scoring, quiet)
-    return _finish(result, gates, json_path, markdown_path, (plot_dir, plot_format, dpi), table_to_stderr,
-                   table_style)
+                            json_path, markdown_path, table_to_stderr, smooth, preset, scoring, table_style, quiet,
+                            workers)
+    plot = (plot_dir, plot_format, dpi)
+    job = None if simulated else BenchJob(
+        site_path or "", tuple(methods), tuning, truth_path, path_path, max_gap, calibration_path,
+        channel_truth_path, tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
+    if job is not None and (len(inputs) > 1 or inputs != list(log_paths)):  # several logs, or a pattern
+        from uwbcli.cli.bench_many import bench_many
+
+        return bench_many(inputs, job, point_regex, workers, gates, json_path, markdown_path, plot, table_to_stderr,
+                          table_style)
+    from uwbcli.cli.progress import ProgressBar
+
+    with ProgressBar("uwb bench", quiet) as bar:
+        if job is not None:
+            from uwbcli.bench.files import bench_log
+            from uwbcli.io.many import point_from_filename
+
+            point = point_from_filename(point_regex, inputs[0]) if point_regex is not None else None
+            result, _ = bench_log(inputs[0], job, point, progress=bar.update, on_read=warn_all)  # damaged MCAP
+        else:
+            result = _single(seed, duration, rate, noise, nlos_rate, methods, max_gap, tuning, repeat, smooth, preset,
+                             scoring, bar.update)
+    return _finish(result, gates, json_path, markdown_path, plot, table_to_stderr, table_style)
 
 
 def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float,
@@ -217,57 +242,16 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
                            nlos_rate=nlos_rate)
 
 
-def _single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
-            max_gap: float | None, methods: list[str], calibration_path: str | None,
-            channel_truth_path: str | None, tag_height: float | None, tuning: Tuning, repeat: int, seed: int,
-            duration: float, rate: float, noise: float | None, nlos_rate: float,
-            smooth: bool = False, preset: str = "paper", scoring: str = "ok", quiet: bool = False) -> BenchResult:
-    from uwbcli.cli.progress import ProgressBar
+def _single(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float, methods: list[str],
+            max_gap: float | None, tuning: Tuning, repeat: int, smooth: bool, preset: str, scoring: str,
+            progress: Callable[[int, int, str], None]) -> BenchResult:
+    """One simulated run, scored against its own truth."""
+    from uwbcli.bench.montecarlo import bench_simulation
 
-    with ProgressBar("uwb bench", quiet) as bar:
-        return _run_single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
-                           channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate,
-                           smooth, preset, scoring, bar.update)
-
-
-def _run_single(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
-                max_gap: float | None, methods: list[str], calibration_path: str | None,
-                channel_truth_path: str | None, tag_height: float | None, tuning: Tuning, repeat: int, seed: int,
-                duration: float, rate: float, noise: float | None, nlos_rate: float,
-                smooth: bool, preset: str, scoring: str, progress: Callable[[int, int, str], None]) -> BenchResult:
-    from uwbcli.bench.runner import run_bench
-    from uwbcli.bench.truth_match import TruthSpec
-
-    if log_path is None:  # one simulated run, scored against its own truth
-        from uwbcli.bench.montecarlo import bench_simulation
-
-        return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate, preset), seed, methods,
-                                log=f"simulated {preset} scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
-                                repeat=repeat, progress=progress, smooth=smooth,
-                                scoring=scoring)  # type: ignore[arg-type]
-
-    from uwbcli.io.calibration_file import read_calibration
-    from uwbcli.io.rangelog import RangeLogInfo, load_range_table
-    from uwbcli.io.site import read_site
-    from uwbcli.io.truth import read_path_csv, read_truth_csv
-
-    site = read_site(site_path)  # type: ignore[arg-type]
-    calibration = read_calibration(calibration_path) if calibration_path else None
-    if truth_path:
-        spec = TruthSpec(trajectory=read_truth_csv(truth_path), tolerance_s=max_gap)
-    elif path_path:
-        spec = TruthSpec(path=read_path_csv(path_path), path_source=path_path)
-    else:
-        spec = TruthSpec()
-    if channel_truth_path:
-        spec.channels = read_calibration(channel_truth_path)
-    infos: list[RangeLogInfo] = []
-    table = load_range_table(log_path, infos=infos)
-    for line in infos[0].warnings():  # damaged or cut-short MCAP
-        warn(line)
-    return run_bench(table, site, spec, methods, log=log_path, site_name=site_path or "", tuning=tuning,
-                     calibration=calibration, calibration_name=calibration_path, tag_height=tag_height,
-                     repeat=repeat, progress=progress, smooth=smooth, scoring=scoring)  # type: ignore[arg-type]
+    return bench_simulation(_scenario(seed, duration, rate, noise, nlos_rate, preset), seed, methods,
+                            log=f"simulated {preset} scenario (seed {seed})", tolerance_s=max_gap, tuning=tuning,
+                            repeat=repeat, progress=progress, smooth=smooth,
+                            scoring=scoring)  # type: ignore[arg-type]
 
 
 def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
@@ -279,41 +263,19 @@ def _finish(result: BenchResult, gates: list[tuple[str, float]], json_path: str 
     t = result.truth
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     headers, rows = report.table_rows(result)
-    _emit(headers, rows, f"uwb bench {result.log}", _caption(result, tol), table_to_stderr,
+    emit(headers, rows, f"uwb bench {result.log}", caption(result, tol), table_to_stderr,
           json_path, lambda: report.to_json(result), markdown_path, lambda: report.to_markdown(result), table_style)
+    point_table(result, table_to_stderr, table_style)
     if plot[0]:
-        from uwbcli.bench.plots import write_all
-
-        for path in write_all(result, plot[0], plot[1], plot[2]):
-            log(f"uwb bench: wrote {path}")
-    return _gate(report.gate_failures(result, gates))
-
-
-def _caption(result: BenchResult, tol: str) -> str:
-    """The table's footnote: what was scored, how the bound was averaged, the fixes without a finite bound."""
-    from uwbcli.bench.stats import Stat
-
-    t = result.truth
-    which = "the fixes with status ok" if result.scoring == "ok" else "every fix (any status)"
-    undefined = [(m.name, int(m.stats.get(Stat.CRLB_UNDEFINED.value, 0))) for m in result.ranked()]
-    undefined = [(n, k) for n, k in undefined if k]
-    note = ("; no finite bound at " + ", ".join(f"{k} ({n})" for n, k in undefined) + " scored fix(es)"
-            if undefined else "")
-    return (f"{t.matched} of {t.epochs} epochs matched to the {t.kind}{tol}; figures over {which}; us/epoch: "
-            f"median of {result.timed_runs()} run(s); CRLB: each method's own bound (crlb_model in the JSON), RMS over "
-            f"the same fixes, range sigma {result.range_sigma_m:g} m{note}")
-
-
-def _gate(failures: list[str]) -> int:
-    for f in failures:
-        click.echo(f"uwb: fail-above: {f}", err=True)
-    return 3 if failures else 0
+        write_plots(result, plot)
+    return gate(report.gate_failures(result, gates))
 
 
 def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Tuning, runs: int, seed: int,
                  duration: float, rate: float, noise: float | None, nlos_rate: float, repeat: int,
                  json_path: str | None, markdown_path: str | None, table_to_stderr: bool, smooth: bool = False,
-                 preset: str = "paper", scoring: str = "ok", table_style: str = "auto", quiet: bool = False) -> int:
+                 preset: str = "paper", scoring: str = "ok", table_style: str = "auto", quiet: bool = False,
+                 workers: Workers | None = None) -> int:
     from uwbcli.bench import report
     from uwbcli.bench.montecarlo import run_monte_carlo
     from uwbcli.cli.progress import ProgressBar
@@ -321,15 +283,17 @@ def _monte_carlo(methods: list[str], gates: list[tuple[str, float]], tuning: Tun
     info = {"name": f"{preset} scenario (uwbcli.simulate)", "duration_s": duration, "rate_hz": rate,
             "noise_std_m": noise, "nlos_rate": nlos_rate}
     seeds = list(range(seed, seed + runs))
+    from uwbcli.parallel import SEQUENTIAL
+
     with ProgressBar("uwb bench", quiet) as bar:
         result = run_monte_carlo(lambda s: _scenario(s, duration, rate, noise, nlos_rate, preset), seeds, methods,
                                  tuning=tuning, repeat=repeat, scenario_info=info, progress=bar.update, smooth=smooth,
-                                 scoring=scoring)  # type: ignore[arg-type]
+                                 scoring=scoring, workers=workers or SEQUENTIAL)  # type: ignore[arg-type]
     for w in result.warnings:
         warn(w)
     headers, rows = report.mc_table_rows(result)
-    _emit(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
+    emit(headers, rows, f"uwb bench: Monte Carlo, {runs} simulated runs",
           f"the paper scenario, seeds {seeds[0]}..{seeds[-1]}; each figure: mean ± std [min, max] over the runs",
           table_to_stderr, json_path, lambda: report.mc_to_json(result), markdown_path,
           lambda: report.mc_to_markdown(result), table_style)
-    return _gate(report.mc_gate_failures(result, gates))
+    return gate(report.mc_gate_failures(result, gates))

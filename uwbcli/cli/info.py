@@ -3,35 +3,43 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import click
 
+from uwbcli.cli.common import dask_option, jobs_option, reader_contexts, workers_of
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import TextTable, print_tables, table_option
 
 
 @click.command("info")
-@click.argument("log_path", metavar="LOG")
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary as JSON (several LOGs: a JSON array of summaries, in input order).")
+@jobs_option
+@dask_option
 @ros_read_options
 @table_option("tsv, markdown, json: the tags and anchors tables only")
-def command(log_path: str, as_json: bool, table_style: str) -> None:
-    """Summarise a range log (MCAP or CSV, a file or -) on stdout: a line, a table of its tags, a table of its
-    anchors, then what else it holds (time anomalies, topics, metadata, damage)."""
-    from uwbcli.io.rangelog import RangeLogInfo, read_range_log
-    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_RANGES
-    from uwbcli.io.summary import summarise
+def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: str | None,
+            table_style: str) -> None:
+    """Summarise range logs (MCAP or CSV, files, quoted globs or -) on stdout, one after the other: a line, a
+    table of its tags, a table of its anchors, then what else it holds (time anomalies, topics, metadata,
+    damage)."""
+    from uwbcli.io.many import expand_inputs
+    from uwbcli.io.summary import summarise_file
+    from uwbcli.parallel import run_units
 
-    info = RangeLogInfo(log_path, allow_foreign=True)  # a foreign MCAP is listed, not refused
-    summary = summarise(read_range_log(log_path, info), info)
-    if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":  # stdin cannot be read twice
-        from uwbcli.io.anchor_ranges import read_anchor_ranges
-
-        aa = read_anchor_ranges([log_path])
-        summary["anchor_ranges"] = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": aa.counts()}
+    inputs = expand_inputs(log_paths)
+    summaries = run_units(summarise_file, [(p,) for p in inputs], workers_of(jobs, dask_address),
+                          None if as_json else lambda i, summary: _print(summary, table_style),
+                          contexts=reader_contexts())
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
-        return
+        click.echo(json.dumps(summaries[0] if list(log_paths) == inputs and len(inputs) == 1 else summaries, indent=2))
+
+
+def _print(summary: dict[str, Any], table_style: str) -> None:
+    from uwbcli.io.schemas import TOPIC_RANGES
+
     tables = {"tags": TextTable(["tag", "epochs", "rate Hz", "gaps", "gap > s", "longest gap s"],
                                 [[tag, str(t["epochs"]), f"{t['rate_hz']:.2f}", str(t["gaps"]),
                                   f"{t['gap_threshold_s']:.3f}", f"{t['longest_gap_s']:.3f}"]
