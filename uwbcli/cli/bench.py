@@ -82,7 +82,9 @@ def _emit(headers: list[str], rows: list[list[str]], title: str, caption: str, t
     """The table (stdout, or stderr when a report takes stdout), then the JSON and markdown reports asked for."""
     _print_table(headers, rows, title, caption, table_to_stderr)
     if json_path:
-        _write_text(json_path, json.dumps(to_json(), indent=2) + "\n")
+        from uwbcli.io.provenance import with_metadata
+
+        _write_text(json_path, json.dumps(with_metadata(to_json()), indent=2) + "\n")
     if markdown_path:
         _write_text(markdown_path, to_markdown())
 

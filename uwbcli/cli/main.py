@@ -61,6 +61,24 @@ class _Interrupted(Exception):
 
 
 
+def _recorded(command: click.Command) -> click.Command:
+    """The command, remembering its parsed options for the ``uwb`` metadata of the files it writes
+    (:mod:`uwbcli.io.provenance`)."""
+    callback = command.callback
+    if callback is None or getattr(command, "_uwb_recorded", False):
+        return command
+
+    def run(*args: object, **options: object) -> object:
+        from uwbcli.io.provenance import set_run
+
+        set_run(command.name or "", options)
+        return callback(*args, **options)
+
+    command.callback = run
+    command._uwb_recorded = True  # type: ignore[attr-defined]
+    return command
+
+
 class LazyGroup(click.Group):
     """Lists subcommands from :data:`SUBCOMMANDS` and imports a subcommand's module only to run it."""
 
@@ -72,7 +90,7 @@ class LazyGroup(click.Group):
         if entry is None:
             return None
         module = importlib.import_module(f"uwbcli.cli.{entry[0]}")
-        return module.command
+        return _recorded(module.command)
 
     def invoke(self, ctx: click.Context) -> object:
         from uwbcli.io.stops import interruption

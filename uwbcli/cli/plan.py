@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, integer, log, site_option, warn
@@ -102,12 +100,9 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
                "summary": s.to_dict(), "rms_m": res.rms_m,
                "suggestions": [{"label": p.label, "position": list(p.position), "mean_m": p.mean_m,
                                 "no_fix_share": p.no_fix_share} for p in res.suggestions.picks]}
-        text = json.dumps(doc, indent=2)
-        if json_path == "-":
-            click.echo(text)
-        else:
-            with open(json_path, "w", encoding="utf-8") as f:
-                f.write(text + "\n")
+        from uwbcli.io.jsonfile import write_json
+
+        write_json(doc, json_path)  # with the "metadata" record; atomic, or stdout for -
     if output:
         if res.grid is None:
             warn("no map with --at (the bound is evaluated at the given points only)")

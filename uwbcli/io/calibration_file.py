@@ -82,7 +82,8 @@ def parse_calibration(doc: Any, source: str) -> CalibrationTable:
         ))
     common = doc.get("common_bias_m")
     common = None if common is None else _finite(common, source, "common_bias_m")
-    extra = {k: v for k, v in doc.items() if k not in ("format", "model", "channels", "common_bias_m")}
+    # "metadata" (what wrote the file, io/provenance.py) is not kept: a table written again gets its own
+    extra = {k: v for k, v in doc.items() if k not in ("format", "model", "channels", "common_bias_m", "metadata")}
     return CalibrationTable(channels=channels, common_bias_m=common, extra=extra)
 
 

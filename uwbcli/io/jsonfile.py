@@ -13,6 +13,7 @@ import json
 from typing import Any
 
 from uwbcli.errors import UwbError
+from uwbcli.io.provenance import with_metadata
 from uwbcli.io.streams import display_name, open_binary_input, open_text_output
 
 MAX_INT_DIGITS = 18  # a count or a coordinate never needs more; Python's int() refuses 4300+ digits anyway
@@ -89,6 +90,7 @@ def parse_json_text(text: str, source: str) -> Any:
 
 
 def write_json(doc: Any, path: str) -> None:
+    """Write ``doc`` with the ``"metadata"`` record of :mod:`uwbcli.io.provenance` added (an object only)."""
     with open_text_output(path) as out:
-        json.dump(doc, out, indent=2)
+        json.dump(with_metadata(doc), out, indent=2)
         out.write("\n")

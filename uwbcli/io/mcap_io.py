@@ -1,11 +1,12 @@
 """MCAP with JSON messages: one writer and one reader that every MCAP format of uwb goes through.
 
 The writer registers each topic with its JSON schema on first use, names the library ``uwbcli <version>``,
-works on pipes (see :class:`uwbcli.io.streams.TellingWriter`) and can ``flush()`` a chunk so a live reader
-downstream sees it and a crash loses at most what came after. The reader (:mod:`uwbcli.io.mcap_read`) never
-seeks: it reads files and pipes alike, yields messages in stream order, a file cut short (no summary, a
-partial record) still yields every complete chunk, telling the caller it was truncated, and a damaged chunk is
-skipped and reported while the chunks after it are read.
+writes the ``uwb`` metadata record (:mod:`uwbcli.io.provenance`) first, works on pipes (see
+:class:`uwbcli.io.streams.TellingWriter`) and can ``flush()`` a chunk so a live reader downstream sees it and a
+crash loses at most what came after. The reader (:mod:`uwbcli.io.mcap_read`) never seeks: it reads files and
+pipes alike, yields messages in stream order, a file cut short (no summary, a partial record) still yields every
+complete chunk, telling the caller it was truncated, and a damaged chunk is skipped and reported while the
+chunks after it are read.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from uwbcli.io.mcap_read import (  # noqa: F401  (the reader's names, imported f
     TopicInfo,
     iter_mcap_messages,
 )
+from uwbcli.io.provenance import METADATA_NAME, run_metadata
 from uwbcli.io.schemas import SCHEMAS
 
 LIBRARY = f"uwbcli {__version__}"
@@ -58,6 +60,7 @@ class McapJsonWriter:
             compression=CompressionType.ZSTD if compress else CompressionType.NONE,
         )
         self._writer.start(profile="", library=LIBRARY)
+        self.metadata(METADATA_NAME, run_metadata())  # first, so a file cut short still says what made it
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}

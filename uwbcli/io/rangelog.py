@@ -24,16 +24,20 @@ from uwbcli.io.schemas import (
     TOPIC_ANCHOR_RANGES,
     TOPIC_ANCHORS,
     TOPIC_DEVICE_LOG,
+    TOPIC_PATH,
     TOPIC_POSE,
     TOPIC_RANGES,
     TOPIC_RAW_RANGES,
     TOPIC_TRACK,
+    TOPIC_TRUTH,
+    TOPIC_UNCERTAINTY,
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
 from uwbcli.model import Epoch, RangeTable, check_id
 from uwbcli.model.numbers import parse_finite
 
 UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
+UWB_TOPIC_PREFIXES = tuple(f"{t}/" for t in (TOPIC_POSE, TOPIC_PATH, TOPIC_UNCERTAINTY, TOPIC_TRUTH))
 
 # The two range-log formats (either is accepted wherever a range log is read)
 RangeLogFormat = Literal["csv", "mcap"]
@@ -69,7 +73,7 @@ class RangeLogInfo:
 
 def is_uwb_topic(topic: str) -> bool:
     """A topic uwb writes (docs/formats.md); every other topic of an MCAP is foreign: counted, never decoded."""
-    return topic in UWB_TOPICS or topic.startswith(TOPIC_POSE + "/")
+    return topic in UWB_TOPICS or topic.startswith(UWB_TOPIC_PREFIXES)
 
 
 def parse_number(text: str, source: str, line: int, column: str) -> float:

@@ -14,6 +14,9 @@ TOPIC_DEVICE_LOG = "/uwb/device_log"  # other device lines kept verbatim (foxglo
 TOPIC_TRACK = "/uwb/track"  # localize output: the full estimate per epoch
 TOPIC_POSE = "/uwb/pose"  # + "/<tag>": foxglove.PoseInFrame per fix, one topic per tag
 TOPIC_ANCHORS = "/uwb/anchors"  # foxglove.SceneUpdate: the anchors
+TOPIC_PATH = "/uwb/path"  # + "/<tag>": foxglove.SceneUpdate line segments, the tag's path
+TOPIC_UNCERTAINTY = "/uwb/uncertainty"  # + "/<tag>": foxglove.SceneUpdate, the fix's 1-sigma ellipse
+TOPIC_TRUTH = "/uwb/truth"  # + "/<tag>": foxglove.PoseInFrame, the truth at each fix's time (bench --mcap)
 
 RANGES_SCHEMA_NAME = "uwb.Ranges"
 ANCHOR_RANGES_SCHEMA_NAME = "uwb.AnchorRanges"
@@ -98,12 +101,33 @@ _COLOR = {
     "properties": {k: {"type": "number"} for k in ("r", "g", "b", "a")},
 }
 
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+_SCENE_ENTITY = {  # the official schema's fields and required list; primitives summarised (foxglove-sdk schemas)
+    "type": "object",
+    "title": "foxglove.SceneEntity",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "id": {"type": "string"},
+        "lifetime": {"type": "object", "title": "duration"},
+        "frame_locked": {"type": "boolean"},
+        "metadata": {"type": "array", "items": {"type": "object", "title": "foxglove.KeyValuePair"}},
+        "spheres": {"type": "array", "items": {"type": "object", "title": "foxglove.SpherePrimitive",
+                                               "properties": {"pose": _POSE, "size": _VECTOR3, "color": _COLOR}}},
+        "lines": {"type": "array", "items": {"type": "object", "title": "foxglove.LinePrimitive"}},
+        **{name: {"type": "array", "items": {"type": "object"}}
+           for name in ("arrows", "cubes", "cylinders", "triangles", "texts", "models")},
+    },
+    "required": ["timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", *_PRIMITIVES],
+}
+
 FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
     "foxglove.PoseInFrame": {
         "title": "foxglove.PoseInFrame",
         "description": "A timestamped pose for an object or reference frame in 3D space",
         "type": "object",
         "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
+        "required": ["timestamp", "frame_id", "pose"],
     },
     "foxglove.SceneUpdate": {
         "title": "foxglove.SceneUpdate",
@@ -111,31 +135,9 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
         "type": "object",
         "properties": {
             "deletions": {"type": "array", "items": {"type": "object"}},
-            "entities": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "title": "foxglove.SceneEntity",
-                    "properties": {
-                        "timestamp": _TIME,
-                        "frame_id": {"type": "string"},
-                        "id": {"type": "string"},
-                        "lifetime": {"type": "object"},
-                        "frame_locked": {"type": "boolean"},
-                        "metadata": {"type": "array", "items": {"type": "object"}},
-                        "spheres": {
-                            "type": "array",
-                            "items": {
-                                "type": "object",
-                                "title": "foxglove.SpherePrimitive",
-                                "properties": {"pose": _POSE, "size": _VECTOR3, "color": _COLOR},
-                            },
-                        },
-                        "texts": {"type": "array", "items": {"type": "object"}},
-                    },
-                },
-            },
+            "entities": {"type": "array", "items": _SCENE_ENTITY},
         },
+        "required": ["deletions", "entities"],
     },
     "foxglove.Log": {
         "title": "foxglove.Log",
@@ -149,6 +151,7 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
             "file": {"type": "string"},
             "line": {"type": "integer", "minimum": 0},
         },
+        "required": ["timestamp", "level", "message", "name", "file", "line"],
     },
 }
 

@@ -14,7 +14,8 @@ from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
 from uwbcli.model import Site, check_id
 
-KNOWN_KEYS = {"anchors", "reference_points", "tag_height", "source", "description", "name", "frame_id", "survey"}
+KNOWN_KEYS = {"anchors", "reference_points", "tag_height", "source", "description", "name", "frame_id", "survey",
+              "metadata"}
 RECORD_KEYS = {"survey"}  # objects kept as they are (`uwb survey`'s record: frame, uncertainty, verdict)
 TEXT_KEYS = {"source", "description", "name", "frame_id"}
 
@@ -44,7 +45,7 @@ def parse_site(doc: Any, source: str) -> Site:
     if unknown:
         raise UwbError(
             f"unknown key {unknown[0]!r} (known: anchors, reference_points, tag_height, "
-            f"{', '.join(sorted(TEXT_KEYS | RECORD_KEYS))})",
+            f"{', '.join(sorted(TEXT_KEYS | RECORD_KEYS | {'metadata'}))})",
             source=source,
         )
     anchors_doc = doc.get("anchors")
@@ -93,6 +94,7 @@ def parse_site(doc: Any, source: str) -> Site:
         if not isinstance(doc[key], dict):
             raise UwbError("must be an object", source=source, field=key)
         extra[key] = doc[key]
+    # "metadata" (what wrote the file, io/provenance.py) is accepted and not kept: a site written again gets its own
     return Site(anchors=anchors, reference_points=points, tag_height=tag_height, extra=extra)
 
 

@@ -4,8 +4,10 @@ CSV: header ``t,tag,x,y,<method columns>`` (``vx,vy``, ``bias`` or ``bias_<ancho
 one row per input epoch; t written with ``repr`` (round-trips), other numbers with 6 decimals (micrometres),
 NaN as an empty cell. MCAP: ``/uwb/track`` carries each row as JSON (schema ``uwb.TrackPoint``, NaN as
 null); ``/uwb/pose/<tag>`` a ``foxglove.PoseInFrame`` per fix (frame ``uwb``; z = the tag height, or 0; heading
-from the velocity when the method has one); ``/uwb/anchors`` a ``foxglove.SceneUpdate`` with a sphere and a
-label per anchor, written once before the first row. Log times are the rows' t (non-decreasing).
+from the velocity when the method has one); ``/uwb/path/<tag>`` the path as ``foxglove.SceneUpdate`` line
+segments (one a second), ``/uwb/uncertainty/<tag>`` the fix's 1-sigma ellipse (when the method gives sx, sy);
+``/uwb/anchors`` a ``foxglove.SceneUpdate`` with a sphere and a label per anchor, written once before the first
+row; the ``uwb`` metadata record (method, options, inputs, version). Log times are the rows' t (non-decreasing).
 """
 
 from __future__ import annotations
@@ -19,15 +21,15 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import IO, Any, BinaryIO
 
 from uwbcli.errors import UwbError
+from uwbcli.io import foxglove as fox
 from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.rangelog import format_number
-from uwbcli.io.schemas import TOPIC_ANCHORS, TOPIC_POSE, TOPIC_TRACK, TRACK_SCHEMA_NAME, foxglove_time
+from uwbcli.io.schemas import TOPIC_ANCHORS, TOPIC_PATH, TOPIC_POSE, TOPIC_TRACK, TOPIC_UNCERTAINTY, TRACK_SCHEMA_NAME
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
 COUNT_COLUMNS = ("rejected",)  # whole numbers: written without decimals
-FRAME_ID = "uwb"
 
 
 def _text(value: Any) -> str:
@@ -145,13 +147,10 @@ def _json_value(value: Any) -> Any:
     return None if not math.isfinite(value) else value
 
 
-def _quaternion_z(yaw: float) -> dict[str, float]:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
-
-
 class McapTrackWriter:
-    """Rows to MCAP (``/uwb/track``, ``/uwb/pose/<tag>``, ``/uwb/anchors``); ``flush()`` about once a second
-    when live: :meth:`write` does it itself when ``flush_interval_s`` is set."""
+    """Rows to MCAP (``/uwb/track``, ``/uwb/pose/<tag>``, ``/uwb/path/<tag>``, ``/uwb/uncertainty/<tag>``,
+    ``/uwb/anchors``; the scene from :mod:`uwbcli.io.foxglove`); ``flush()`` about once a second when live:
+    :meth:`write` does it itself when ``flush_interval_s`` is set."""
 
     def __init__(self, stream: BinaryIO, site: Site, columns: list[str], tag_height: float | None = None,
                  flush_interval_s: float | None = None) -> None:
@@ -163,50 +162,57 @@ class McapTrackWriter:
         self._last_flush = time.monotonic()
         self._last_log_time = 0
         self._anchors_written = False
+        self._paths: dict[str, fox.PathSegments] = {}
+        self._last_t = 0.0
 
     def _log_time(self, t: float) -> int:
         ns = max(0, int(round(t * 1e9)), self._last_log_time)
         self._last_log_time = ns
         return ns
 
-    def _write_anchors(self, log_time: int) -> None:
-        stamp = {"sec": log_time // 1_000_000_000, "nsec": log_time % 1_000_000_000}
-        spheres, texts = [], []
-        for anchor_id, coords in self.site.anchors.items():
-            position = {"x": coords[0], "y": coords[1], "z": coords[2] if len(coords) > 2 else 0.0}
-            pose = {"position": position, "orientation": _quaternion_z(0.0)}
-            spheres.append({"pose": pose, "size": {"x": 0.25, "y": 0.25, "z": 0.25},
-                            "color": {"r": 1.0, "g": 0.45, "b": 0.1, "a": 1.0}})
-            texts.append({"pose": pose, "billboard": True, "font_size": 14.0, "scale_invariant": True,
-                          "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": anchor_id})
-        scene = {"deletions": [], "entities": [{
-            "timestamp": stamp, "frame_id": FRAME_ID, "id": "anchors", "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": True, "metadata": [], "spheres": spheres, "texts": texts}]}
-        self.mcap.write(TOPIC_ANCHORS, "foxglove.SceneUpdate", scene, log_time_ns=log_time)
-
     def write(self, row: dict[str, Any]) -> None:
-        log_time = self._log_time(float(row["t"]))
+        t = float(row["t"])
+        log_time = self._log_time(t)
         if not self._anchors_written:
-            self._write_anchors(log_time)
+            self.mcap.write(TOPIC_ANCHORS, "foxglove.SceneUpdate", fox.anchors_scene(self.site.anchors, t),
+                            log_time_ns=log_time)
             self._anchors_written = True
         message = {c: _json_value(row.get(c)) for c in self.columns}
         self.mcap.write(TOPIC_TRACK, TRACK_SCHEMA_NAME, message, log_time_ns=log_time)
         x, y = message.get("x"), message.get("y")
         if x is not None and y is not None:
-            vx, vy = message.get("vx"), message.get("vy")
-            yaw = math.atan2(vy, vx) if vx is not None and vy is not None and math.hypot(vx, vy) > 0.05 else 0.0
-            pose = {"timestamp": foxglove_time(float(row["t"])), "frame_id": FRAME_ID,
-                    "pose": {"position": {"x": x, "y": y, "z": self.z}, "orientation": _quaternion_z(yaw)}}
-            # one pose topic per tag: a Foxglove 3D panel shows each tag's latest pose side by side
-            self.mcap.write(f"{TOPIC_POSE}/{row['tag']}", "foxglove.PoseInFrame", pose, log_time_ns=log_time)
+            self._last_t = t
+            self._scene(str(row["tag"]), t, x, y, message, log_time)
         if self._interval is not None and time.monotonic() - self._last_flush >= self._interval:
             self.flush()
+
+    def _scene(self, tag: str, t: float, x: float, y: float, message: dict[str, Any], log_time: int) -> None:
+        """A fix's pose (one topic per tag), its path segment once a second, its 1-sigma ellipse."""
+        vx, vy = message.get("vx"), message.get("vy")
+        yaw = math.atan2(vy, vx) if vx is not None and vy is not None and math.hypot(vx, vy) > 0.05 else 0.0
+        self.mcap.write(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame", fox.pose_in_frame(t, x, y, self.z, yaw),
+                        log_time_ns=log_time)
+        path = self._paths.get(tag)
+        if path is None:
+            path = self._paths[tag] = fox.PathSegments(tag, fox.color(len(self._paths)))
+        segment = path.add(t, x, y, self.z)
+        if segment is not None:
+            self.mcap.write(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment, log_time_ns=log_time)
+        sx, sy = message.get("sx"), message.get("sy")
+        if sx is not None and sy is not None:
+            ellipse = fox.ellipse(t, f"sigma-{tag}", x, y, self.z, sx, sy, {**path.rgba, "a": 0.35})
+            self.mcap.write(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate", ellipse, log_time_ns=log_time)
 
     def flush(self) -> None:
         self.mcap.flush()
         self._last_flush = time.monotonic()
 
     def finish(self) -> None:
+        for tag, path in self._paths.items():  # the last, partial second of each path
+            segment = path.segment(self._last_t)
+            if segment is not None:
+                self.mcap.write(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment,
+                                log_time_ns=self._log_time(self._last_t))
         self.mcap.finish()
 
 

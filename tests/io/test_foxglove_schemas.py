@@ -1,0 +1,79 @@
+"""Every Foxglove message uwb writes validates against the official JSON schemas (vendored from foxglove-sdk in
+tests/data/foxglove-schemas, MIT); the scene has a path and an uncertainty ellipse per tag; every MCAP carries
+the ``uwb`` metadata record."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SAMPLES
+from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+
+jsonschema = pytest.importorskip("jsonschema")
+
+SCHEMA_DIR = Path(__file__).resolve().parent.parent / "data" / "foxglove-schemas"
+SCHEMAS = {f"foxglove.{p.stem}": json.loads(p.read_text()) for p in SCHEMA_DIR.glob("*.json")}
+SIM = SAMPLES / "sim"
+
+
+def validate_foxglove(data: bytes) -> tuple[dict[str, int], McapReadState]:
+    """Validate every message whose schema is a Foxglove one; the count per topic and the reader's state."""
+    state = McapReadState()
+    counts: dict[str, int] = {}
+    validators = {name: jsonschema.Draft7Validator(schema) for name, schema in SCHEMAS.items()}
+    for m in iter_mcap_messages(io.BytesIO(data), "out", state):
+        schema = state.topics[m.topic].schema
+        if schema.startswith("foxglove."):
+            assert schema in validators, f"{m.topic}: schema {schema} not vendored"
+            errors = sorted(validators[schema].iter_errors(m.message), key=str)
+            assert not errors, f"{m.topic} message {m.index}: {errors[0].message} at {list(errors[0].path)}"
+            counts[m.topic] = counts.get(m.topic, 0) + 1
+    return counts, state
+
+
+def test_the_vendored_schemas_reject_what_the_old_scene_wrote():
+    """The test can fail: a SceneEntity without the primitive arrays is invalid, as the issue found."""
+    old = {"deletions": [], "entities": [{"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "uwb", "id": "anchors",
+                                           "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": True,
+                                           "metadata": [], "spheres": [], "texts": []}]}
+    assert not jsonschema.Draft7Validator(SCHEMAS["foxglove.SceneUpdate"]).is_valid(old)
+
+
+@pytest.mark.parametrize("algo", ["ekf-c", "ils"])
+def test_track_mcap_scene_is_valid_and_complete(uwb, algo):
+    r = uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", algo, "-o", "-",
+            "--format", "mcap")
+    assert r.returncode == 0, r.stderr
+    counts, state = validate_foxglove(r.stdout)
+    assert counts["/uwb/anchors"] == 1
+    assert counts["/uwb/pose/T0"] > 500
+    assert counts["/uwb/path/T0"] >= 50  # a segment a second of the 60 s walk
+    assert counts["/uwb/uncertainty/T0"] == counts["/uwb/pose/T0"]  # both methods give sx, sy
+    meta = state.metadata["uwb"]
+    assert meta["stage"] == "localize" and json.loads(meta["options"])["method"] == algo
+    assert json.loads(meta["site"])["sha256"]
+
+
+def test_path_segments_join_up(uwb):
+    """The segments of a tag's path chain: each starts where the previous one ended."""
+    r = uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ekf", "-o", "-",
+            "--format", "mcap")
+    segments = [m.message["entities"][0] for m in iter_mcap_messages(io.BytesIO(r.stdout), "out")
+                if m.topic == "/uwb/path/T0"]
+    assert len({s["id"] for s in segments}) == len(segments)
+    for before, after in zip(segments, segments[1:]):
+        assert before["lines"][0]["points"][-1] == after["lines"][0]["points"][0]
+    poses = sum(len(s["lines"][0]["points"]) - 1 for s in segments) + 1
+    assert poses == sum(1 for m in iter_mcap_messages(io.BytesIO(r.stdout), "out") if m.topic == "/uwb/pose/T0")
+
+
+def test_range_log_mcap_from_a_capture_is_valid(uwb, tmp_path):
+    out = tmp_path / "rec.mcap"
+    r = uwb("record", "--input", SAMPLES / "captures" / "trek1000_tag_t0.txt", "-o", out, "-q")
+    assert r.returncode == 0, r.stderr
+    counts, state = validate_foxglove(out.read_bytes())
+    assert state.metadata["uwb"]["stage"] == "record"

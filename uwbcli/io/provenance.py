@@ -1,0 +1,71 @@
+"""What made a file: the ``uwb`` metadata record of every MCAP and the ``"metadata"`` key of every JSON uwb writes.
+
+The record holds the uwb version, the stage, the command line, the stage's options as parsed (the method, its
+tuning) and, for the small JSON inputs that decide the numbers (site, calibration, truth), their file name and
+SHA-256. The CLI sets it once per command (:func:`set_run`, before the command runs); a library caller that
+sets nothing still gets the version. Readers never require it: a file without it is as valid as before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import sys
+from typing import Any
+
+from uwbcli import __version__
+
+METADATA_NAME = "uwb"  # the MCAP metadata record's name (JSON documents: the key "metadata")
+HASHED_OPTIONS = {"site_path": "site", "calibration_path": "calibration", "truth_path": "truth",
+                  "channel_truth_path": "channel_truth", "path_path": "reference_path"}
+MAX_HASHED_BYTES = 64 * 1024 * 1024  # inputs larger than this are named, not hashed
+
+_run: dict[str, Any] = {}
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return str(value)
+
+
+def file_reference(path: str) -> dict[str, Any]:
+    """``{"file": path, "sha256": ...}`` (no hash for ``-``, a special file, or one too big to read twice)."""
+    ref: dict[str, Any] = {"file": path}
+    try:
+        if path != "-" and os.path.isfile(path) and os.path.getsize(path) <= MAX_HASHED_BYTES:
+            with open(path, "rb") as f:
+                ref["sha256"] = hashlib.sha256(f.read()).hexdigest()
+    except OSError:
+        pass
+    return ref
+
+
+def set_run(stage: str, options: dict[str, Any], argv: list[str] | None = None) -> None:
+    """Remember the command being run (its options as parsed) for every file it writes."""
+    _run.clear()
+    _run["stage"] = stage
+    _run["command"] = " ".join(["uwb", *(sys.argv[1:] if argv is None else argv)])
+    _run["options"] = _json_safe(options)
+    for option, name in HASHED_OPTIONS.items():
+        if options.get(option):
+            _run[name] = file_reference(str(options[option]))
+
+
+def run_metadata(**extra: Any) -> dict[str, Any]:
+    """The record: version, stage, command, options, input files (as set), and ``extra`` (e.g. the method)."""
+    return {"uwb_version": __version__, **_run, **{k: _json_safe(v) for k, v in extra.items() if v is not None}}
+
+
+def with_metadata(doc: Any, **extra: Any) -> Any:
+    """A JSON document with the record under ``"metadata"`` (added, never renaming a key; not a dict: as is)."""
+    if not isinstance(doc, dict):
+        return doc
+    return {**doc, "metadata": run_metadata(**extra)}
