@@ -30,6 +30,23 @@ from uwbcli.cli.common import (
 
 _D = Tuning()
 
+def _live_address(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    from uwbcli.io.live import parse_address
+
+    if value is not None:
+        try:
+            parse_address(value)
+        except ValueError as err:
+            raise click.BadParameter(str(err)) from None
+    return value
+
+
+live_option = click.option(
+    "--live", "live_address", metavar="[HOST:]PORT", default=None, callback=_live_address,
+    help="Also serve the track, anchors, ranges and statuses to Foxglove over its WebSocket protocol on "
+         "HOST:PORT (HOST defaults to 127.0.0.1; Foxglove's usual port is 8765), while writing OUT; needs the "
+         "'live' extra. Rows then go out as epochs arrive.")
+
 smooth_option = click.option(
     "--smooth", is_flag=True,
     help="Filters: Rauch-Tung-Striebel smoothing of the whole log (offline; LOG - is read to its end first).")
@@ -69,6 +86,7 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--velocity-sigma", type=SIGMA, default=_D.velocity_sigma_mps, show_default=True, metavar="M/S",
               help="Filters: 1-sigma of the initial velocity.")
 @smooth_option
+@live_option
 @gate_option
 @robust_option
 @click.option("--solve-z", is_flag=True,
@@ -77,8 +95,8 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @integrity_options
 def command(log_path: str, site_path: str, method: str, calibration_path: str | None, tag_height: float | None,
             output: str, fmt: str | None, range_sigma: float, accel_psd: float, bias_prior: float | None,
-            bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool, gate: float | None,
-            robust: str | None, solve_z: bool, **integrity: float) -> None:
+            bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool, live_address: str | None,
+            gate: float | None, robust: str | None, solve_z: bool, **integrity: float) -> None:
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -91,7 +109,7 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
-    from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
+    from uwbcli.io.streams import is_stream, open_binary_output, open_text_output, refuse_input_as_output
     from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError
 
@@ -108,8 +126,10 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
     try:
+        # rows one by one, flushed, when the log arrives as it happens (a pipe, FIFO, device) or the output
+        # is awaited; a regular file in and out goes in chunks at full speed (the rows are the same)
         loc = LocalizeRun(site, method, tuning, calibration, tag_height, smooth=smooth,
-                          streaming=output == "-" or log_path == "-")
+                          streaming=is_stream(log_path, 0) or is_stream(output, 1) or live_address is not None)
     except SmoothNeedsFilterError as err:  # the library's rule, a usage error here (exit 2)
         raise click.UsageError(err.message) from None
     fmt = choose_format(output, fmt)
@@ -120,11 +140,22 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
         for tag, anchor in loc.new_missing_channels():
             warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
 
+    live_view = None
+    if live_address is not None:
+        from uwbcli.io.live import LiveView
+
+        live_view = LiveView(live_address, site, loc.columns, loc.tag_height)
+        log(f"uwb: localize: live view on {live_view.url} (Foxglove: Open connection, Foxglove WebSocket)")
+
     def run(writer) -> None:
         """Every row, each written whole (a stop signal waits for the row); the format is closed (CSV
         flushed, MCAP summary written) on a stop too, so the rows so far make a valid file."""
+        if live_view is not None:
+            from uwbcli.io.live import Tee
+
+            writer = Tee(writer, live_view)
         try:
-            for row in loc.rows(log_path):
+            for row in loc.rows(log_path, on_epoch=live_view.epoch if live_view is not None else None):
                 missing()
                 with writing():
                     writer.write(row)
@@ -155,6 +186,9 @@ def command(log_path: str, site_path: str, method: str, calibration_path: str | 
             stopped = Stopped(interruption(err) or signal.SIGINT)
         else:
             raise
+    finally:
+        if live_view is not None:
+            live_view.close()
     s = loc.summary
     for note in s.notes:  # what the method found (selfcal's verdict)
         warn(note)

@@ -11,9 +11,18 @@ the live view, so all three show the same scene.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
-from uwbcli.io.schemas import foxglove_time
+from uwbcli.io.schemas import (
+    TOPIC_ANCHORS,
+    TOPIC_PATH,
+    TOPIC_POSE,
+    TOPIC_TRACK,
+    TOPIC_UNCERTAINTY,
+    TRACK_SCHEMA_NAME,
+    foxglove_time,
+)
 
 FRAME_ID = "uwb"
 _PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
@@ -117,3 +126,53 @@ class PathSegments:
         self._points = self._points[-1:]
         self._start_t = t
         return message
+
+
+Publish = Callable[[str, str, dict[str, Any], int], None]  # (topic, schema name, message, log time ns)
+
+
+class TrackScene:
+    """A track, row by row, handed to ``publish`` (an MCAP writer, the live server): each row on
+    ``/uwb/track``; per fix its pose (``/uwb/pose/<tag>``), its path segment once a second
+    (``/uwb/path/<tag>``) and its 1-sigma ellipse when the row has ``sx``, ``sy`` (``/uwb/uncertainty/<tag>``);
+    the anchors (``/uwb/anchors``) before the first row. Rows come as JSON values (NaN as None)."""
+
+    def __init__(self, anchors: dict[str, Any], z: float, publish: Publish) -> None:
+        self.anchors, self.z, self.publish = anchors, z, publish
+        self._paths: dict[str, PathSegments] = {}
+        self._last: tuple[float, int] | None = None
+
+    def write_anchors(self, t: float, log_time: int) -> None:
+        self.publish(TOPIC_ANCHORS, "foxglove.SceneUpdate", anchors_scene(self.anchors, t), log_time)
+
+    def row(self, message: dict[str, Any], t: float, log_time: int) -> None:
+        if self._last is None:
+            self.write_anchors(t, log_time)
+        self._last = (t, log_time)
+        self.publish(TOPIC_TRACK, TRACK_SCHEMA_NAME, message, log_time)
+        x, y, tag = message.get("x"), message.get("y"), str(message.get("tag"))
+        if x is None or y is None:
+            return
+        vx, vy = message.get("vx"), message.get("vy")
+        yaw = math.atan2(vy, vx) if vx is not None and vy is not None and math.hypot(vx, vy) > 0.05 else 0.0
+        self.publish(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame", pose_in_frame(t, x, y, self.z, yaw), log_time)
+        path = self._paths.get(tag)
+        if path is None:
+            path = self._paths[tag] = PathSegments(tag, color(len(self._paths)))
+        segment = path.add(t, x, y, self.z)
+        if segment is not None:
+            self.publish(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment, log_time)
+        sx, sy = message.get("sx"), message.get("sy")
+        if sx is not None and sy is not None:
+            self.publish(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate",
+                         ellipse(t, f"sigma-{tag}", x, y, self.z, sx, sy, {**path.rgba, "a": 0.35}), log_time)
+
+    def finish(self) -> None:
+        """The last, partial second of each path."""
+        if self._last is None:
+            return
+        t, log_time = self._last
+        for tag, path in self._paths.items():
+            segment = path.segment(t)
+            if segment is not None:
+                self.publish(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment, log_time)

@@ -46,6 +46,17 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
         yield handle
 
 
+def is_stream(path: str, std_fd: int) -> bool:
+    """Whether ``path`` (``-``: the standard stream ``std_fd``) is not a regular file but a pipe, FIFO, terminal,
+    socket or device, where data arrives (or is awaited) as it happens: then rows go out one by one, flushed.
+    A path that does not exist yet (an output to create) is a file."""
+    try:
+        mode = os.fstat(std_fd).st_mode if path == "-" else os.stat(path).st_mode
+    except OSError:
+        return path == "-"
+    return not stat.S_ISREG(mode)
+
+
 def is_mcap(stream: io.BufferedReader) -> bool:
     """Peek (without consuming) whether the stream starts with the MCAP magic."""
     head = stream.peek(len(MCAP_MAGIC))[: len(MCAP_MAGIC)]

@@ -21,10 +21,10 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import IO, Any, BinaryIO
 
 from uwbcli.errors import UwbError
-from uwbcli.io import foxglove as fox
+from uwbcli.io.foxglove import TrackScene
 from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.rangelog import format_number
-from uwbcli.io.schemas import TOPIC_ANCHORS, TOPIC_PATH, TOPIC_POSE, TOPIC_TRACK, TOPIC_UNCERTAINTY, TRACK_SCHEMA_NAME
+from uwbcli.io.schemas import TOPIC_TRACK
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track
@@ -147,10 +147,14 @@ def _json_value(value: Any) -> Any:
     return None if not math.isfinite(value) else value
 
 
+def track_message(row: dict[str, Any], columns: list[str]) -> dict[str, Any]:
+    """A row as its ``/uwb/track`` JSON message (NaN as null)."""
+    return {c: _json_value(row.get(c)) for c in columns}
+
+
 class McapTrackWriter:
-    """Rows to MCAP (``/uwb/track``, ``/uwb/pose/<tag>``, ``/uwb/path/<tag>``, ``/uwb/uncertainty/<tag>``,
-    ``/uwb/anchors``; the scene from :mod:`uwbcli.io.foxglove`); ``flush()`` about once a second when live:
-    :meth:`write` does it itself when ``flush_interval_s`` is set."""
+    """Rows to MCAP (``/uwb/track`` and the scene of :class:`uwbcli.io.foxglove.TrackScene`); ``flush()``
+    about once a second when live: :meth:`write` does it itself when ``flush_interval_s`` is set."""
 
     def __init__(self, stream: BinaryIO, site: Site, columns: list[str], tag_height: float | None = None,
                  flush_interval_s: float | None = None) -> None:
@@ -161,9 +165,10 @@ class McapTrackWriter:
         self._interval = flush_interval_s
         self._last_flush = time.monotonic()
         self._last_log_time = 0
-        self._anchors_written = False
-        self._paths: dict[str, fox.PathSegments] = {}
-        self._last_t = 0.0
+        self.scene = TrackScene(site.anchors, self.z, self._publish)
+
+    def _publish(self, topic: str, schema: str, message: dict[str, Any], log_time: int) -> None:
+        self.mcap.write(topic, schema, message, log_time_ns=log_time)
 
     def _log_time(self, t: float) -> int:
         ns = max(0, int(round(t * 1e9)), self._last_log_time)
@@ -173,46 +178,16 @@ class McapTrackWriter:
     def write(self, row: dict[str, Any]) -> None:
         t = float(row["t"])
         log_time = self._log_time(t)
-        if not self._anchors_written:
-            self.mcap.write(TOPIC_ANCHORS, "foxglove.SceneUpdate", fox.anchors_scene(self.site.anchors, t),
-                            log_time_ns=log_time)
-            self._anchors_written = True
-        message = {c: _json_value(row.get(c)) for c in self.columns}
-        self.mcap.write(TOPIC_TRACK, TRACK_SCHEMA_NAME, message, log_time_ns=log_time)
-        x, y = message.get("x"), message.get("y")
-        if x is not None and y is not None:
-            self._last_t = t
-            self._scene(str(row["tag"]), t, x, y, message, log_time)
+        self.scene.row(track_message(row, self.columns), t, log_time)
         if self._interval is not None and time.monotonic() - self._last_flush >= self._interval:
             self.flush()
-
-    def _scene(self, tag: str, t: float, x: float, y: float, message: dict[str, Any], log_time: int) -> None:
-        """A fix's pose (one topic per tag), its path segment once a second, its 1-sigma ellipse."""
-        vx, vy = message.get("vx"), message.get("vy")
-        yaw = math.atan2(vy, vx) if vx is not None and vy is not None and math.hypot(vx, vy) > 0.05 else 0.0
-        self.mcap.write(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame", fox.pose_in_frame(t, x, y, self.z, yaw),
-                        log_time_ns=log_time)
-        path = self._paths.get(tag)
-        if path is None:
-            path = self._paths[tag] = fox.PathSegments(tag, fox.color(len(self._paths)))
-        segment = path.add(t, x, y, self.z)
-        if segment is not None:
-            self.mcap.write(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment, log_time_ns=log_time)
-        sx, sy = message.get("sx"), message.get("sy")
-        if sx is not None and sy is not None:
-            ellipse = fox.ellipse(t, f"sigma-{tag}", x, y, self.z, sx, sy, {**path.rgba, "a": 0.35})
-            self.mcap.write(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate", ellipse, log_time_ns=log_time)
 
     def flush(self) -> None:
         self.mcap.flush()
         self._last_flush = time.monotonic()
 
     def finish(self) -> None:
-        for tag, path in self._paths.items():  # the last, partial second of each path
-            segment = path.segment(self._last_t)
-            if segment is not None:
-                self.mcap.write(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment,
-                                log_time_ns=self._log_time(self._last_t))
+        self.scene.finish()
         self.mcap.finish()
 
 

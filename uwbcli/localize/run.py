@@ -19,7 +19,7 @@ Three ways through a log, the same rows each way (each tag's estimator carries o
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from itertools import chain, islice
 from typing import Any, Literal
@@ -124,6 +124,12 @@ class _ReaderFailed:
 
 
 _END = object()
+
+
+def _tapped(epochs: Iterable[Epoch], hook: Callable[[Epoch], None]) -> Iterator[Epoch]:
+    for epoch in epochs:
+        hook(epoch)
+        yield epoch
 
 
 def localize_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int = CHUNK
@@ -251,13 +257,16 @@ class LocalizeRun:
         """The tag height the ranges are reduced with (None on a 2D site)."""
         return self._loc.prepare.tag_height
 
-    def rows(self, log_path: str) -> Iterator[dict[str, Any]]:
-        """The rows of the range log ``log_path`` (MCAP or CSV, a path or ``-``), in input order."""
+    def rows(self, log_path: str, on_epoch: Callable[[Epoch], None] | None = None) -> Iterator[dict[str, Any]]:
+        """The rows of the range log ``log_path`` (MCAP or CSV, a path or ``-``), in input order; ``on_epoch``
+        sees each epoch as it is read (the live view's ranges; live, from the reader thread)."""
         from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
 
         loc = self._loc
         self._info = RangeLogInfo(log_path)
         epochs = require_epochs(self._time.observe(read_range_log(log_path, self._info)), self._info)
+        if on_epoch is not None:
+            epochs = _tapped(epochs, on_epoch)
         if self.mode == "offline":
             table = RangeTable.from_epochs(list(epochs))
             self._track = localize_table(table, self._site, loc.method, self._tuning, self._calibration,
