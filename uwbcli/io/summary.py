@@ -1,6 +1,6 @@
 """Summary statistics of a range log (for `uwb info`): per tag rate and gaps, per anchor range counts, and
 what the reader found besides epochs (format, every MCAP topic with its schema and encoding, metadata, damaged
-chunks, truncation)."""
+chunks, truncation); and of a track: per tag its rows, fixes, span and statuses."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 from uwbcli.io.rangelog import RangeLogInfo, is_uwb_topic
 from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
+from uwbcli.model.track import Track
 
 
 def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
@@ -77,3 +78,27 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
                     "message_encoding": t.message_encoding, "messages": t.messages, "uwb": is_uwb_topic(t.topic)}
                    for t in info.mcap.topics.values()],
     }
+
+
+def summarise_track(track: Track) -> dict[str, Any]:
+    """What ``uwb info`` says of a track (localize output, CSV or MCAP): per tag its rows, fixes (rows with a
+    position), time span and status counts; the method's columns."""
+    import numpy as np
+
+    t = np.asarray(track.data.get("t", []), dtype=float)
+    x = np.asarray(track.data.get("x", []), dtype=float)
+    tags_col = track.data.get("tag", [])
+    statuses = track.data.get("status", [""] * len(track))
+    tags: dict[str, dict[str, Any]] = {}
+    for tag in dict.fromkeys(tags_col):
+        rows = np.array([v == tag for v in tags_col], dtype=bool)
+        counts: dict[str, int] = {}
+        for status, keep in zip(statuses, rows):
+            if keep and status:
+                counts[status] = counts.get(status, 0) + 1
+        tt = t[rows]
+        tags[tag] = {"rows": int(rows.sum()), "fixes": int(np.isfinite(x[rows]).sum()),
+                     "start_t": float(tt.min()) if len(tt) else None,
+                     "duration_s": float(tt.max() - tt.min()) if len(tt) else 0.0, "statuses": counts}
+    return {"rows": len(track), "columns": list(track.columns),
+            "duration_s": float(t.max() - t.min()) if len(t) else 0.0, "tags": tags}
