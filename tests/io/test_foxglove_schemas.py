@@ -71,9 +71,29 @@ def test_path_segments_join_up(uwb):
     assert poses == sum(1 for m in iter_mcap_messages(io.BytesIO(r.stdout), "out") if m.topic == "/uwb/pose/T0")
 
 
-def test_range_log_mcap_from_a_capture_is_valid(uwb, tmp_path):
+def test_range_log_mcap_from_a_capture_carries_the_anchors_and_is_valid(uwb, tmp_path):
     out = tmp_path / "rec.mcap"
-    r = uwb("record", "--input", SAMPLES / "captures" / "trek1000_tag_t0.txt", "-o", out, "-q")
+    site = SAMPLES / "captures" / "site.json"
+    r = uwb("record", "--input", SAMPLES / "captures" / "trek1000_tag_t0.txt", "--site", site, "-o", out, "-q")
     assert r.returncode == 0, r.stderr
+    assert b"start at 1970-01-01" in r.stderr  # TREK1000 ticks have no date: the user is told to pass --start
     counts, state = validate_foxglove(out.read_bytes())
-    assert state.metadata["uwb"]["stage"] == "record"
+    assert counts["/uwb/anchors"] == 1 and state.metadata["uwb"]["stage"] == "record"
+    scene = next(m.message for m in iter_mcap_messages(io.BytesIO(out.read_bytes()), "out")
+                 if m.topic == "/uwb/anchors")
+    assert [t["text"] for t in scene["entities"][0]["texts"]] == list(json.loads(site.read_text())["anchors"])
+    dated = tmp_path / "dated.mcap"
+    r = uwb("record", "--input", SAMPLES / "captures" / "trek1000_tag_t0.txt", "--start", "2026-12-20T10:00:00Z",
+            "-o", dated, "-q")
+    assert r.returncode == 0 and b"1970" not in r.stderr
+
+
+def test_convert_with_a_site_writes_the_anchors(uwb, tmp_path):
+    out = tmp_path / "walk.mcap"
+    r = uwb("convert", SIM / "walk.csv", "--site", SIM / "site.json", "-o", out)
+    assert r.returncode == 0, r.stderr
+    counts, _ = validate_foxglove(out.read_bytes())
+    assert counts == {"/uwb/anchors": 1}
+    r = uwb("localize", out, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "t.csv")
+    assert r.returncode == 0, r.stderr  # the anchors topic is uwb's own: read past, not warned about
+    assert b"warning" not in r.stderr

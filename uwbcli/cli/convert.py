@@ -37,11 +37,12 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
     out_format = choose_format(output, fmt, default="csv")
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
+    site = read_site(site_path) if site_path else None
     if out_format == "mcap":
-        count = _write_mcap(epochs, output, info.format)
+        count = _write_mcap(epochs, output, info.format, site.anchors if site else None)
     else:
         buffered = list(epochs)  # CSV needs every anchor column in its header
-        site_anchors = read_site(site_path).anchor_ids if site_path else None
+        site_anchors = site.anchor_ids if site else None
         columns = csv_anchor_columns(buffered, site_anchors, info.anchors)
         count = write_range_log(buffered, output, "csv", columns)
     for line in info.damage_warnings():  # damaged chunks skipped (the later ones were read)
@@ -50,7 +51,8 @@ def command(log_path: str, output: str, fmt: str | None, site_path: str | None) 
     log(f"uwb convert: {count} epochs {info.format} -> {out_format}{note}")
 
 
-def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str) -> int:
+def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
+                anchors: dict[str, tuple[float, ...]] | None = None) -> int:
     """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
     summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
     from uwbcli.io.rangelog import mcap_range_log_writer
@@ -59,7 +61,7 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str) -> int:
 
     count = 0
     try:
-        with open_binary_output(output, keep_partial=True) as stream, mcap_range_log_writer(stream) as writer:
+        with open_binary_output(output, keep_partial=True) as stream, mcap_range_log_writer(stream, anchors) as writer:
             for epoch in epochs:
                 with writing():
                     writer.write(epoch)

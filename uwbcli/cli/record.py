@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, get_args
 
 import click
 
-from uwbcli.cli.common import MAX_SECONDS, finite, integer, log, output_option
+from uwbcli.cli.common import MAX_SECONDS, finite, integer, log, output_option, warn
 from uwbcli.errors import UwbError
 from uwbcli.record.inputs import FormatChoice
 
@@ -108,11 +108,13 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
               help="Date of a DecaRangeRTLS log whose file name has none (1970 to 2199) [default: 1970-01-01].")
 @click.option("--period", type=finite(0.001, 3600.0), default=0.1, show_default=True,
               help="Seconds between DWM1001 lec records in a capture (which has no time).")
+@click.option("--site", "site_path", metavar="SITE.json",
+              help="Site file: its anchors go into the log (/uwb/anchors) so Foxglove shows them with the ranges.")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
 @click.option("-f", "--force", is_flag=True, help="Overwrite an existing output file (refused otherwise).")
 def command(port: str | None, input_path: str | None, list_ports: bool, baud: int, output: str, fmt: FormatChoice,
             point: str | None, tag: str | None, duration: float | None, count: int | None, start: str | None,
-            date_text: str | None, period: float, quiet: bool, force: bool) -> None:
+            date_text: str | None, period: float, site_path: str | None, quiet: bool, force: bool) -> None:
     """Record a board over a serial port (or a capture file) to an MCAP range log.
 
     \b
@@ -139,7 +141,12 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     from uwbcli.record import Recorder, RecordOptions, open_capture, open_port
     from uwbcli.record.output import check_record_output, open_record_output
 
-    target = check_record_output(output, [input_path, port], force)  # before the input is opened
+    target = check_record_output(output, [input_path, port, site_path], force)  # before the input is opened
+    anchors = None
+    if site_path:
+        from uwbcli.io.site import read_site
+
+        anchors = read_site(site_path).anchors
     options = RecordOptions(point=point, tag=tag, duration=duration, count=count)
     out_name = "<stdout>" if output == "-" else output
     stop = threading.Event()
@@ -154,11 +161,14 @@ def command(port: str | None, input_path: str | None, list_ports: bool, baud: in
     else:
         rec = open_capture(input_path, fmt, start, date_text, period)  # type: ignore[arg-type]
     source = rec.source
+    if input_path and not rec.metadata.get("start") and not rec.metadata.get("date"):
+        warn(f"{source.name}: the capture's times start at 1970-01-01 (it has no date): pass --start TIME (or "
+             "--date YYYY-MM-DD for a DecaRangeRTLS log) so that Foxglove and time checks see the real date")
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     view = StatusView(source.name, enabled=source.live and not quiet)
     try:
         with open_record_output(output, target) as out:  # a file takes its name at the first epoch
-            recorder = Recorder(source, rec.parser, McapRangeLogWriter(out), options, on_status=view,
+            recorder = Recorder(source, rec.parser, McapRangeLogWriter(out, anchors=anchors), options, on_status=view,
                                 output=out)
             if not quiet:
                 log(f"uwb record: reading {source.name} ({rec.describe}) -> {out_name}"

@@ -272,15 +272,24 @@ class CsvRangeLogWriter:
 
 
 class McapRangeLogWriter:
-    """Write epochs to ``/uwb/ranges``; ``flush()`` ends the chunk (call about once a second when live)."""
+    """Write epochs to ``/uwb/ranges``; ``flush()`` ends the chunk (call about once a second when live). With
+    ``anchors`` (a site's), a ``/uwb/anchors`` scene goes before the first epoch, so Foxglove shows them."""
 
-    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024) -> None:
+    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024,
+                 anchors: dict[str, tuple[float, ...]] | None = None) -> None:
         self.mcap = McapJsonWriter(stream, chunk_size=chunk_size)
         self._last_log_time = 0
+        self._anchors = anchors
 
     def write(self, epoch: Epoch) -> None:
         log_time = epoch.log_time_ns if epoch.log_time_ns is not None else log_time_ns(epoch.t)
         log_time = self._last_log_time = max(log_time, self._last_log_time)  # MCAP: non-decreasing per channel
+        if self._anchors:
+            from uwbcli.io.foxglove import anchors_scene
+
+            self.mcap.write(TOPIC_ANCHORS, "foxglove.SceneUpdate", anchors_scene(self._anchors, log_time / 1e9),
+                            log_time_ns=log_time)
+            self._anchors = None
         self.mcap.write(TOPIC_RANGES, RANGES_SCHEMA_NAME, epoch.to_message(), log_time_ns=log_time)
 
     def flush(self) -> None:
@@ -291,8 +300,9 @@ class McapRangeLogWriter:
 
 
 @contextmanager
-def mcap_range_log_writer(stream: BinaryIO) -> Iterator[McapRangeLogWriter]:
-    writer = McapRangeLogWriter(stream)
+def mcap_range_log_writer(stream: BinaryIO, anchors: dict[str, tuple[float, ...]] | None = None
+                          ) -> Iterator[McapRangeLogWriter]:
+    writer = McapRangeLogWriter(stream, anchors=anchors)
     try:
         yield writer
     finally:
