@@ -97,3 +97,26 @@ def test_convert_with_a_site_writes_the_anchors(uwb, tmp_path):
     r = uwb("localize", out, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "t.csv")
     assert r.returncode == 0, r.stderr  # the anchors topic is uwb's own: read past, not warned about
     assert b"warning" not in r.stderr
+
+
+def test_bench_mcap_has_every_method_and_the_truth(uwb, tmp_path):
+    out = tmp_path / "bench.mcap"
+    r = uwb("bench", SIM / "walk.mcap", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo",
+            "ils,ekf-c", "--repeat", "1", "--mcap", out)
+    assert r.returncode == 0, r.stderr
+    counts, state = validate_foxglove(out.read_bytes())
+    truth_rows = len((SIM / "truth.csv").read_text().splitlines()) - 1
+    assert counts["/uwb/truth/all"] == truth_rows and counts["/uwb/path/all/truth"] >= 50
+    for method in ("ils", "ekf-c"):
+        assert counts[f"/uwb/pose/T0/{method}"] > 500 and counts[f"/uwb/path/T0/{method}"] >= 50
+    assert state.metadata["uwb"]["stage"] == "bench"
+    times = [m.log_time_ns for m in iter_mcap_messages(io.BytesIO(out.read_bytes()), "out")]
+    assert times == sorted(times)
+
+
+def test_bench_with_a_reference_path_draws_it(uwb, tmp_path):
+    r = uwb("bench", SIM / "walk.mcap", "--site", SIM / "site.json", "--path", SIM / "path.csv", "--algo", "ils",
+            "--repeat", "1", "--mcap", "-")
+    assert r.returncode == 0, r.stderr
+    counts, _ = validate_foxglove(r.stdout)
+    assert counts["/uwb/truth/reference"] == 1 and "/uwb/truth/all" not in counts

@@ -128,6 +128,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--json", "json_path", metavar="OUT", help="Write the JSON report (- for stdout).")
 @click.option("--markdown", "markdown_path", metavar="OUT", help="Write a markdown report (- for stdout).")
 @click.option("--plot", "plot_dir", metavar="DIR", help="Write PNG figures to DIR (needs matplotlib).")
+@click.option("--mcap", "mcap_path", metavar="OUT.mcap",
+              help="Write every method's track and the truth as one MCAP for Foxglove (docs/foxglove.md).")
 @click.option("--repeat", type=integer(1, 1000), default=3, show_default=True,
               help="Timed runs per method (the median is reported).")
 @click.option("--simulate", is_flag=True, help="Bench the simulated paper scenario instead of a LOG.")
@@ -157,7 +159,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 def command(log_path: str | None, site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
-            plot_dir: str | None,
+            plot_dir: str | None, mcap_path: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
             gate: float | None, robust: str | None, **integrity: float) -> int:
@@ -169,8 +171,8 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     """
     methods = _methods(algo)
     gates = _gates(fail_above)
-    if json_path == "-" and markdown_path == "-":
-        raise click.UsageError("--json - and --markdown - cannot both take stdout")
+    if [json_path, markdown_path, mcap_path].count("-") > 1:
+        raise click.UsageError("only one of --json -, --markdown - and --mcap - can take stdout")
     simulated = simulate or runs is not None
     if simulated and log_path:
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
@@ -187,12 +189,15 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
         check_simulated_epochs(duration, rate)
     if (runs or 1) > 1 and plot_dir:
         raise click.UsageError("--plot draws one run: use it without --monte-carlo (or --monte-carlo 1)")
-    table_to_stderr = "-" in (json_path, markdown_path)
+    table_to_stderr = "-" in (json_path, markdown_path, mcap_path)
     from uwbcli.io.streams import refuse_input_as_output
 
     inputs = [log_path, site_path, truth_path, path_path, calibration_path, channel_truth_path]
     refuse_input_as_output(json_path, inputs, what="--json")
     refuse_input_as_output(markdown_path, inputs, what="--markdown")
+    refuse_input_as_output(mcap_path, inputs, what="--mcap")
+    if mcap_path and (runs or 1) > 1:
+        raise click.UsageError("--mcap writes one run: use it without --monte-carlo (or --monte-carlo 1)")
 
     from uwbcli.algorithms.base import Tuning
     from uwbcli.localize import can_smooth
@@ -209,6 +214,13 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     result = _single(log_path, site_path, truth_path, path_path, max_gap, methods, calibration_path,
                      channel_truth_path, tag_height, tuning, repeat, seed, duration, rate, noise, nlos_rate, smooth,
                      preset, scoring)
+    if mcap_path:
+        from uwbcli.bench.mcap import write_bench_mcap
+        from uwbcli.io.streams import open_binary_output
+
+        with open_binary_output(mcap_path) as stream:
+            write_bench_mcap(result, stream)
+        log(f"uwb bench: wrote {mcap_path if mcap_path != '-' else '<stdout>'}")
     return _finish(result, gates, json_path, markdown_path, plot_dir, table_to_stderr)
 
 
