@@ -11,7 +11,7 @@ SIM = SAMPLES / "sim"
 LIAS = DATASETS / "lias-dynamic-fast"
 
 REPORT_KEYS = ["format", "log", "site", "calibration", "tag_height", "epochs", "tags", "anchors", "truth",
-               "scoring", "timing", "crlb", "ranking", "methods"]
+               "scoring", "timing", "crlb", "ranking", "methods", "metadata"]  # metadata: issue 15 (added last)
 TRUTH_KEYS = ["kind", "source", "matched", "epochs", "tolerance_s"]
 METHOD_KEYS = ["name", "family", "epochs", "fix_share", "rmse_m", "mean_m", "median_m", "std_m", "p95_m", "max_m",
                "cep50_m", "cep95_m", "time_per_epoch_us", "crlb_rmse_m", "pcrlb_rmse_m", "crlb_undefined", "ok_fixes",

@@ -171,8 +171,10 @@ def command(log_path: str | None, site_path: str | None, truth_path: str | None,
     """
     methods = _methods(algo)
     gates = _gates(fail_above)
-    if [json_path, markdown_path, mcap_path].count("-") > 1:
-        raise click.UsageError("only one of --json -, --markdown - and --mcap - can take stdout")
+    on_stdout = [name for name, path in (("--json", json_path), ("--markdown", markdown_path),
+                                         ("--mcap", mcap_path)) if path == "-"]
+    if len(on_stdout) > 1:
+        raise click.UsageError(f"{on_stdout[0]} - and {on_stdout[1]} - cannot both take stdout")
     simulated = simulate or runs is not None
     if simulated and log_path:
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
