@@ -25,8 +25,8 @@ def command(log_path: str, as_json: bool) -> None:
         if not _is_csv_track(log_path):
             raise
         summary = {"source": log_path, "format": "csv", "epochs": 0}
-    if summary["epochs"] == 0 and log_path != "-" and (summary["format"] == "csv"
-                                                       or TOPIC_TRACK in summary.get("other_topics", {})):
+    if summary["epochs"] == 0 and log_path != "-" and (TOPIC_TRACK in summary.get("other_topics", {})
+                                                       or summary["format"] == "csv" and _is_csv_track(log_path)):
         from uwbcli.io.summary import summarise_track
         from uwbcli.io.track import read_track
 
