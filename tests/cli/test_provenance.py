@@ -74,3 +74,11 @@ def test_info_summarises_a_track(uwb, tmp_path):
         assert first[1] == "  tag T0: 600 rows, 600 fixes, 59.896 s; status 600 ok"
         doc = json.loads(uwb("info", out, "--json").stdout)
         assert doc["track"]["tags"]["T0"]["statuses"] == {"ok": 600}
+
+
+def test_info_on_an_empty_range_log_is_still_a_range_log(uwb, tmp_path):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("t,tag,A0,A1,A2\n")
+    r = uwb("info", empty)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.decode().splitlines()[0] == f"{empty}: csv, 0 epochs, 0.000 s"
