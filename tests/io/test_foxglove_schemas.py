@@ -52,7 +52,12 @@ def test_track_mcap_scene_is_valid_and_complete(uwb, algo):
     assert counts["/uwb/anchors"] == 1
     assert counts["/uwb/pose/T0"] > 500
     assert counts["/uwb/path/T0"] >= 50  # a segment a second of the 60 s walk
-    assert counts["/uwb/uncertainty/T0"] == counts["/uwb/pose/T0"]  # both methods give sx, sy
+    rows = [m.message for m in iter_mcap_messages(io.BytesIO(r.stdout), "out") if m.topic == "/uwb/track"]
+    fixes = [row for row in rows if row["x"] is not None and row["y"] is not None]
+    assert counts["/uwb/pose/T0"] == len(fixes)
+    # an ellipse for every fix with a 1-sigma (both methods give sx, sy; a fix whose sigma is not finite has none)
+    assert counts["/uwb/uncertainty/T0"] == sum(row["sx"] is not None and row["sy"] is not None for row in fixes)
+    assert counts["/uwb/uncertainty/T0"] > 500
     meta = state.metadata["uwb"]
     assert meta["stage"] == "localize" and json.loads(meta["options"])["method"] == algo
     assert json.loads(meta["site"])["sha256"]
