@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import struct
 import subprocess
 import threading
@@ -18,12 +17,7 @@ from tests.conftest import SAMPLES, uwb_executable
 SIM = SAMPLES / "sim"
 pytest.importorskip("foxglove")
 ws_client = pytest.importorskip("websockets.sync.client")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from websockets.exceptions import WebSocketException  # noqa: E402  (after the skip: websockets is there)
 
 
 def connect(port: int, deadline: float):
@@ -33,7 +27,7 @@ def connect(port: int, deadline: float):
             return ws_client.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1",
                                                                              "foxglove.websocket.v1"],
                                      open_timeout=5)
-        except (OSError, TimeoutError):
+        except (OSError, TimeoutError, WebSocketException):  # not up yet, or still starting its handshake
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.2)
@@ -41,14 +35,20 @@ def connect(port: int, deadline: float):
 
 def test_live_view_serves_poses_while_the_input_is_open(tmp_path):
     lines = (SIM / "walk.csv").read_text().splitlines(keepends=True)
-    port = free_port()
     out = tmp_path / "track.csv"
+    # port 0: the server takes a free one and says which (no race with another process for a port picked here)
     proc = subprocess.Popen([uwb_executable(), "localize", "-", "--site", str(SIM / "site.json"), "--algo", "ekf-c",
-                             "--live", f"127.0.0.1:{port}", "-o", str(out)],
+                             "--live", "127.0.0.1:0", "-o", str(out)],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 90
+    deadline = time.monotonic() + 180  # generous: a loaded machine starts Python slowly
     fed = 21
+    started = b""
     try:
+        while b"live view on ws://" not in started:  # the start line, before any row is read
+            line = proc.stderr.readline()
+            assert line, f"uwb localize --live ended early: {started!r}"
+            started += line
+        port = int(started.split(b"live view on ws://127.0.0.1:")[1].split()[0])
         proc.stdin.write("".join(lines[:fed]).encode())  # header + 20 epochs: the channels exist
         proc.stdin.flush()
         with connect(port, deadline) as ws:
@@ -63,36 +63,45 @@ def test_live_view_serves_poses_while_the_input_is_open(tmp_path):
             subscribe = {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channels["/uwb/pose/T0"]}]}
             ws.send(json.dumps(subscribe))
             poses = []
+            stop = threading.Event()
+            more = []
 
-            def feed() -> None:  # more epochs, slowly, while the client listens
-                for line in lines[fed:fed + 30]:
+            def feed() -> None:  # more epochs, slowly, until the client has its poses (the subscription may lag)
+                for line in lines[fed:]:
+                    if stop.is_set():
+                        return
                     proc.stdin.write(line.encode())
                     proc.stdin.flush()
+                    more.append(line)
                     time.sleep(0.05)
 
             feeder = threading.Thread(target=feed, daemon=True)
             feeder.start()
-            while len(poses) < 3:
-                message = ws.recv(timeout=max(1.0, deadline - time.monotonic()))
-                if isinstance(message, bytes) and message[0] == 1:  # MessageData: op, subscription, time, payload
-                    subscription, log_time = struct.unpack_from("<IQ", message, 1)
-                    assert subscription == 7 and log_time > 1.7e18  # the rows' Unix times, in ns
-                    poses.append(json.loads(message[13:]))
-            feeder.join(timeout=30)
+            try:
+                while len(poses) < 3:
+                    message = ws.recv(timeout=max(1.0, deadline - time.monotonic()))
+                    if isinstance(message, bytes) and message[0] == 1:  # MessageData: op, subscription, time, payload
+                        subscription, log_time = struct.unpack_from("<IQ", message, 1)
+                        assert subscription == 7 and log_time > 1.7e18  # the rows' Unix times, in ns
+                        poses.append(json.loads(message[13:]))
+            finally:
+                stop.set()
+                feeder.join(timeout=30)
         assert poses[0]["frame_id"] == "uwb" and set(poses[0]["pose"]["position"]) == {"x", "y", "z"}
         assert 0 < poses[0]["pose"]["position"]["x"] < 20
     finally:
         proc.stdin.close()
         try:
-            proc.wait(timeout=60)
+            proc.wait(timeout=120)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    assert proc.returncode == 0, proc.stderr.read()
+    err = proc.stderr.read()
+    assert proc.returncode == 0, err
     rows = out.read_text().splitlines()
-    assert len(rows) == 1 + fed - 1 + 30  # the file is still written, every epoch a row
-    assert b"live view on ws://127.0.0.1:" in proc.stderr.read()
+    assert len(rows) == fed + len(more), err  # the file is still written: the header and a row per epoch
+    assert b"uwb: localize ekf-c:" in err
 
 
 def test_live_without_the_extra_is_one_clear_line(uwb, tmp_path):
