@@ -24,6 +24,7 @@ from uwbcli.cli.common import (
     integrity_limits,
     integrity_options,
     jobs_option,
+    log,
     point_from_filename_option,
     robust_loss_value,
     robust_option,
@@ -108,6 +109,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="The figures' file format (with --plot).")
 @click.option("--dpi", type=integer(20, 1200), default=100, show_default=True,
               help="Resolution of PNG figures (with --plot).")
+@click.option("--mcap", "mcap_path", metavar="OUT.mcap",
+              help="Write every method's track and the truth as one MCAP for Foxglove (docs/foxglove.md).")
 @click.option("--repeat", type=integer(1, 1000), default=3, show_default=True,
               help="Timed runs per method (the median is reported).")
 @click.option("--simulate", is_flag=True, help="Bench the simulated paper scenario instead of a LOG.")
@@ -143,7 +146,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
-            plot_dir: str | None, plot_format: str, dpi: int,
+            plot_dir: str | None, plot_format: str, dpi: int, mcap_path: str | None,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
             quiet: bool, table_style: str, gate: float | None, robust: str | None,
@@ -167,8 +170,10 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     log_path = inputs[0] if inputs else None
     methods = _methods(algo)
     gates = _gates(fail_above)
-    if json_path == "-" and markdown_path == "-":
-        raise click.UsageError("--json - and --markdown - cannot both take stdout")
+    on_stdout = [name for name, path in (("--json", json_path), ("--markdown", markdown_path),
+                                         ("--mcap", mcap_path)) if path == "-"]
+    if len(on_stdout) > 1:
+        raise click.UsageError(f"{on_stdout[0]} - and {on_stdout[1]} - cannot both take stdout")
     simulated = simulate or runs is not None
     if simulated and inputs:
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
@@ -188,12 +193,15 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
                                "--truth/--path/--simulate")
     if (runs or 1) > 1 and plot_dir:
         raise click.UsageError("--plot draws one run: use it without --monte-carlo (or --monte-carlo 1)")
-    table_to_stderr = "-" in (json_path, markdown_path)
+    table_to_stderr = "-" in (json_path, markdown_path, mcap_path)
     from uwbcli.io.streams import refuse_input_as_output
 
     named = [*inputs, site_path, truth_path, path_path, calibration_path, channel_truth_path]
     refuse_input_as_output(json_path, named, what="--json")
     refuse_input_as_output(markdown_path, named, what="--markdown")
+    refuse_input_as_output(mcap_path, named, what="--mcap")
+    if mcap_path and (runs or 1) > 1:
+        raise click.UsageError("--mcap writes one run: use it without --monte-carlo (or --monte-carlo 1)")
 
     from uwbcli.algorithms.base import Tuning
     from uwbcli.bench.files import BenchJob
@@ -215,7 +223,9 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         site_path or "", tuple(methods), tuning, truth_path, path_path, max_gap, calibration_path,
         channel_truth_path, tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
     if job is not None and (len(inputs) > 1 or inputs != list(log_paths)):  # several logs, or a pattern
-        from uwbcli.cli.bench_many import bench_many
+        if mcap_path:
+            raise click.UsageError("--mcap writes one log's tracks: give one LOG")
+        from uwbcli.cli.bench_output import bench_many
 
         return bench_many(inputs, job, point_regex, workers, gates, json_path, markdown_path, plot, table_to_stderr,
                           table_style)
@@ -231,6 +241,13 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         else:
             result = _single(seed, duration, rate, noise, nlos_rate, methods, max_gap, tuning, repeat, smooth, preset,
                              scoring, bar.update)
+    if mcap_path:
+        from uwbcli.bench.mcap import write_bench_mcap
+        from uwbcli.io.streams import open_binary_output
+
+        with open_binary_output(mcap_path) as stream:
+            write_bench_mcap(result, stream)
+        log(f"uwb bench: wrote {mcap_path if mcap_path != '-' else '<stdout>'}")
     return _finish(result, gates, json_path, markdown_path, plot, table_to_stderr, table_style)
 
 

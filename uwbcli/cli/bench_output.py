@@ -27,7 +27,9 @@ def emit(headers: list[str], rows: list[list[str]], title: str, caption: str, ta
 
     print_table(TextTable(headers, rows, title, caption), table_style, err=table_to_stderr)
     if json_path:
-        _write_text(json_path, json.dumps(to_json(), indent=2) + "\n")
+        from uwbcli.io.provenance import with_metadata
+
+        _write_text(json_path, json.dumps(with_metadata(to_json()), indent=2) + "\n")
     if markdown_path:
         _write_text(markdown_path, to_markdown())
 

@@ -77,7 +77,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         return
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
-    count = _write_mcap(epochs, output, info.format)
+    count = _write_mcap(epochs, output, info.format, read_site(site_path).anchors if site_path else None)
     _report(Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings()), out_format)
 
 
@@ -88,7 +88,8 @@ def _report(done: Converted, out_format: str, where: str = "") -> None:
     log(f"uwb convert: {done.epochs} epochs {done.in_format} -> {out_format}{note}{where}")
 
 
-def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str) -> int:
+def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
+                anchors: dict[str, tuple[float, ...]] | None = None) -> int:
     """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
     summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
     from uwbcli.io.rangelog import mcap_range_log_writer
@@ -97,7 +98,7 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str) -> int:
 
     count = 0
     try:
-        with open_binary_output(output, keep_partial=True) as stream, mcap_range_log_writer(stream) as writer:
+        with open_binary_output(output, keep_partial=True) as stream, mcap_range_log_writer(stream, anchors) as writer:
             for epoch in epochs:
                 with writing():
                     writer.write(epoch)

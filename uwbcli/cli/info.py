@@ -38,8 +38,9 @@ def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: 
 
 
 def _print(summary: dict[str, Any], table_style: str) -> None:
-    from uwbcli.io.schemas import TOPIC_RANGES
-
+    if "track" in summary and summary["format"] == "csv":  # a CSV track: only its track summary
+        _print_track(summary)
+        return
     tables = {"tags": TextTable(["tag", "epochs", "rate Hz", "gaps", "gap > s", "longest gap s"],
                                 [[tag, str(t["epochs"]), f"{t['rate_hz']:.2f}", str(t["gaps"]),
                                   f"{t['gap_threshold_s']:.3f}", f"{t['longest_gap_s']:.3f}"]
@@ -50,6 +51,24 @@ def _print(summary: dict[str, Any], table_style: str) -> None:
     if table_style != "auto":  # for scripts: the tables only (--json has everything)
         print_tables(tables, table_style)
         return
+    if "track" in summary:
+        _print_track(summary)
+    else:
+        _print_range_log(summary, tables)
+    _print_mcap(summary)
+
+
+def _print_track(summary: dict) -> None:
+    tr = summary["track"]
+    click.echo(f"{summary['source']}: {summary['format']} track, {tr['rows']} rows, {len(tr['tags'])} tag(s), "
+               f"{tr['duration_s']:.3f} s; columns {','.join(tr['columns'])}")
+    for tag, t in tr["tags"].items():
+        statuses = ", ".join(f"{n} {s}" for s, n in sorted(t["statuses"].items(), key=lambda kv: -kv[1]))
+        click.echo(f"  tag {tag}: {t['rows']} rows, {t['fixes']} fixes, {t['duration_s']:.3f} s"
+                   + (f"; status {statuses}" if statuses else ""))
+
+
+def _print_range_log(summary: dict, tables: dict[str, TextTable]) -> None:
     order = "" if summary["in_time_order"] else " (span max-min: the log is not in time order)"
     click.echo(f"{summary['source']}: {summary['format']}, {summary['epochs']} epochs, "
                f"{summary['duration_s']:.3f} s{order}")
@@ -60,6 +79,11 @@ def _print(summary: dict[str, Any], table_style: str) -> None:
     print_tables(tables)
     if summary["points"]:
         click.echo(f"  reference points: {', '.join(summary['points'])}")
+
+
+def _print_mcap(summary: dict) -> None:
+    from uwbcli.io.schemas import TOPIC_RANGES
+
     for t in summary["topics"]:
         if t["topic"] == TOPIC_RANGES:
             continue

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, integer, log, site_option, warn
@@ -109,12 +107,9 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
                "summary": s.to_dict(), "rms_m": res.rms_m,
                "suggestions": [{"label": p.label, "position": list(p.position), "mean_m": p.mean_m,
                                 "no_fix_share": p.no_fix_share} for p in res.suggestions.picks]}
-        if json_path == "-":
-            click.echo(json.dumps(doc, indent=2))
-        else:
-            from uwbcli.io.jsonfile import write_json
+        from uwbcli.io.jsonfile import write_json
 
-            write_json(doc, json_path)  # the output rule of every writer (atomic, special files in place)
+        write_json(doc, json_path)  # with the "metadata" record; atomic, or stdout for -
     if output:
         if res.grid is None:
             warn("no map with --at (the bound is evaluated at the given points only)")

@@ -20,6 +20,7 @@ from uwbcli.cli.common import (
     out_dir_option,
     output_option,
     point_from_filename_option,
+    warn,
     workers_of,
 )
 from uwbcli.errors import UwbError
@@ -133,6 +134,8 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
               show_default=True, help="--format table: time of day (with --date), seconds, ms or ISO 8601.")
 @click.option("--units", type=click.Choice(["mm", "m"]), default="mm", show_default=True,
               help="--format table: the ranges' unit.")
+@click.option("--site", "site_path", metavar="SITE.json",
+              help="Site file: its anchors go into the log (/uwb/anchors) so Foxglove shows them with the ranges.")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
 @click.option("-f", "--force", is_flag=True, help="Overwrite an existing output file (refused otherwise).")
 @point_from_filename_option
@@ -143,8 +146,8 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
             output: str, fmt: FormatChoice,
             point: str | None, tag: str | None, duration: float | None, count: int | None, start: str | None,
             date_text: str | None, period: float, columns: str | None, delimiter: str, time_format: str, units: str,
-            quiet: bool, force: bool, point_regex: re.Pattern[str] | None, out_dir: str | None, jobs: int,
-            dask_address: str | None) -> None:
+            site_path: str | None, quiet: bool, force: bool, point_regex: re.Pattern[str] | None,
+            out_dir: str | None, jobs: int, dask_address: str | None) -> None:
     """Record a board over a serial port (or a capture file) to an MCAP range log.
 
     \b
@@ -189,7 +192,12 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
     from uwbcli.record.files import no_epoch_message, record_to
     from uwbcli.record.output import check_record_output
 
-    target = check_record_output(output, [input_path, port], force)  # before the input is opened
+    target = check_record_output(output, [input_path, port, site_path], force)  # before the input is opened
+    anchors = None
+    if site_path:
+        from uwbcli.io.site import read_site
+
+        anchors = read_site(site_path).anchors
     options = RecordOptions(point=point, tag=tag, duration=duration, count=count)
     out_name = "<stdout>" if output == "-" else output
     stop = threading.Event()
@@ -204,6 +212,9 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
     else:
         rec = open_capture(input_path, fmt, start, date_text, period, table)  # type: ignore[arg-type]
     source = rec.source
+    if input_path and not rec.metadata.get("start") and not rec.metadata.get("date"):
+        warn(f"{source.name}: the capture's times start at 1970-01-01 (it has no date): pass --start TIME (or "
+             "--date YYYY-MM-DD for a DecaRangeRTLS log) so that Foxglove and time checks see the real date")
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     view = StatusView(source.name, enabled=source.live and not quiet)
 
@@ -213,7 +224,7 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
                 + ("; Ctrl-C to stop" if source.live else ""))
 
     try:
-        stats = record_to(rec, output, target, options, stop, view, started, view.close)
+        stats = record_to(rec, output, target, options, stop, view, started, view.close, anchors=anchors)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

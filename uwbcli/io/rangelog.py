@@ -32,16 +32,20 @@ from uwbcli.io.schemas import (
     TOPIC_ANCHOR_RANGES,
     TOPIC_ANCHORS,
     TOPIC_DEVICE_LOG,
+    TOPIC_PATH,
     TOPIC_POSE,
     TOPIC_RANGES,
     TOPIC_RAW_RANGES,
     TOPIC_TRACK,
+    TOPIC_TRUTH,
+    TOPIC_UNCERTAINTY,
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output, open_text_output
 from uwbcli.model import Epoch, RangeTable, check_id
 from uwbcli.model.numbers import MAX_NUMBER_TEXT, parse_finite
 
 UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
+UWB_TOPIC_PREFIXES = tuple(f"{t}/" for t in (TOPIC_POSE, TOPIC_PATH, TOPIC_UNCERTAINTY, TOPIC_TRUTH))
 
 # The two range-log formats (either is accepted wherever a range log is read)
 RangeLogFormat = Literal["csv", "mcap"]
@@ -78,7 +82,7 @@ class RangeLogInfo:
 
 def is_uwb_topic(topic: str) -> bool:
     """A topic uwb writes (docs/formats.md); every other topic of an MCAP is foreign: counted, never decoded."""
-    return topic in UWB_TOPICS or topic.startswith(TOPIC_POSE + "/")
+    return topic in UWB_TOPICS or topic.startswith(UWB_TOPIC_PREFIXES)
 
 
 def parse_number(text: str, source: str, line: int, column: str) -> float:
@@ -328,15 +332,24 @@ class CsvRangeLogWriter:
 
 
 class McapRangeLogWriter:
-    """Write epochs to ``/uwb/ranges``; ``flush()`` ends the chunk (call about once a second when live)."""
+    """Write epochs to ``/uwb/ranges``; ``flush()`` ends the chunk (call about once a second when live). With
+    ``anchors`` (a site's), a ``/uwb/anchors`` scene goes before the first epoch, so Foxglove shows them."""
 
-    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024) -> None:
+    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024,
+                 anchors: dict[str, tuple[float, ...]] | None = None) -> None:
         self.mcap = McapJsonWriter(stream, chunk_size=chunk_size)
         self._last_log_time = 0
+        self._anchors = anchors
 
     def write(self, epoch: Epoch) -> None:
         log_time = epoch.log_time_ns if epoch.log_time_ns is not None else log_time_ns(epoch.t)
         log_time = self._last_log_time = max(log_time, self._last_log_time)  # MCAP: non-decreasing per channel
+        if self._anchors:
+            from uwbcli.io.foxglove import anchors_scene
+
+            self.mcap.write(TOPIC_ANCHORS, "foxglove.SceneUpdate", anchors_scene(self._anchors, log_time / 1e9),
+                            log_time_ns=log_time)
+            self._anchors = None
         self.mcap.write(TOPIC_RANGES, RANGES_SCHEMA_NAME, epoch.to_message(), log_time_ns=log_time)
 
     def flush(self) -> None:
@@ -347,8 +360,9 @@ class McapRangeLogWriter:
 
 
 @contextmanager
-def mcap_range_log_writer(stream: BinaryIO) -> Iterator[McapRangeLogWriter]:
-    writer = McapRangeLogWriter(stream)
+def mcap_range_log_writer(stream: BinaryIO, anchors: dict[str, tuple[float, ...]] | None = None
+                          ) -> Iterator[McapRangeLogWriter]:
+    writer = McapRangeLogWriter(stream, anchors=anchors)
     try:
         yield writer
     finally:

@@ -1,6 +1,6 @@
 """Summary statistics of a range log (for `uwb info`): per tag rate and gaps, per anchor range counts, and
 what the reader found besides epochs (format, every MCAP topic with its schema and encoding, metadata, damaged
-chunks, truncation)."""
+chunks, truncation); and of a track: per tag its rows, fixes, span and statuses."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 from uwbcli.io.rangelog import RangeLogInfo, is_uwb_topic
 from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
+from uwbcli.model.track import Track
 
 
 def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
@@ -83,16 +84,65 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
 
 def summarise_file(log_path: str) -> dict[str, Any]:
     """:func:`summarise` of a file or ``-`` (a foreign MCAP listed, not refused), with its anchor-anchor
-    (``ma``) reports counted when it has any (a file only: stdin cannot be read twice). The work unit of
-    ``uwb info`` with several logs."""
+    (``ma``) reports counted when it has any (a file only: stdin cannot be read twice), and a track's summary
+    (:func:`summarise_track`) under ``track`` when the file is a track (a CSV track: only that). The work unit
+    of ``uwb info`` with several logs."""
+    from uwbcli.errors import UwbError
     from uwbcli.io.rangelog import read_range_log
-    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES
+    from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_TRACK
 
     info = RangeLogInfo(log_path, allow_foreign=True)
-    summary = summarise(read_range_log(log_path, info), info)
+    try:
+        summary = summarise(read_range_log(log_path, info), info)
+    except UwbError:
+        if not is_csv_track(log_path):
+            raise
+        summary = {"source": log_path, "format": "csv", "epochs": 0}
+    if summary["epochs"] == 0 and log_path != "-" and (TOPIC_TRACK in summary.get("other_topics", {})
+                                                       or summary["format"] == "csv" and is_csv_track(log_path)):
+        from uwbcli.io.track import read_track
+
+        summary["track"] = summarise_track(read_track(log_path))
+        if summary["format"] == "csv":  # a CSV track is not a range log: only its track summary
+            return summary
     if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":
         from uwbcli.io.anchor_ranges import read_anchor_ranges
 
         aa = read_anchor_ranges([log_path])
         summary["anchor_ranges"] = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": aa.counts()}
     return summary
+
+
+def is_csv_track(path: str) -> bool:
+    """Whether a file starts with a track's header (``t,tag,x,y``) rather than a range log's."""
+    if path == "-":
+        return False
+    try:
+        with open(path, "rb") as f:
+            return f.readline(4096).lstrip(b"\xef\xbb\xbf").startswith(b"t,tag,x,y")
+    except OSError:
+        return False
+
+
+def summarise_track(track: Track) -> dict[str, Any]:
+    """What ``uwb info`` says of a track (localize output, CSV or MCAP): per tag its rows, fixes (rows with a
+    position), time span and status counts; the method's columns."""
+    import numpy as np
+
+    t = np.asarray(track.data.get("t", []), dtype=float)
+    x = np.asarray(track.data.get("x", []), dtype=float)
+    tags_col = track.data.get("tag", [])
+    statuses = track.data.get("status", [""] * len(track))
+    tags: dict[str, dict[str, Any]] = {}
+    for tag in dict.fromkeys(tags_col):
+        rows = np.array([v == tag for v in tags_col], dtype=bool)
+        counts: dict[str, int] = {}
+        for status, keep in zip(statuses, rows):
+            if keep and status:
+                counts[status] = counts.get(status, 0) + 1
+        tt = t[rows]
+        tags[tag] = {"rows": int(rows.sum()), "fixes": int(np.isfinite(x[rows]).sum()),
+                     "start_t": float(tt.min()) if len(tt) else None,
+                     "duration_s": float(tt.max() - tt.min()) if len(tt) else 0.0, "statuses": counts}
+    return {"rows": len(track), "columns": list(track.columns),
+            "duration_s": float(t.max() - t.min()) if len(t) else 0.0, "tags": tags}

@@ -18,17 +18,18 @@ if TYPE_CHECKING:
 
 def record_to(rec: RecordInput, output: str, target: OutputTarget, options: RecordOptions,
               stop: threading.Event | None = None, on_status: Callable[[Status], None] | None = None,
-              started: Callable[[], None] | None = None, stopping: Callable[[], None] | None = None) -> RecordStats:
+              started: Callable[[], None] | None = None, stopping: Callable[[], None] | None = None,
+              anchors: dict[str, tuple[float, ...]] | None = None) -> RecordStats:
     """Record ``rec`` (an opened port or capture) to ``output`` until it ends or ``stop`` is set; the file is
     closed with its summary and metadata. ``started`` is called once the output is open, ``stopping`` before
-    the source is closed (a live view ends there)."""
+    the source is closed (a live view ends there); ``anchors``: the site's, written to ``/uwb/anchors``."""
     from uwbcli.io.rangelog import McapRangeLogWriter
     from uwbcli.record.output import open_record_output
 
     out_name = "<stdout>" if output == "-" else output
     with open_record_output(output, target) as out:  # a file takes its name at the first epoch
-        recorder = Recorder(rec.source, rec.parser, McapRangeLogWriter(out), options, on_status=on_status,
-                            output=out)
+        recorder = Recorder(rec.source, rec.parser, McapRangeLogWriter(out, anchors=anchors), options,
+                            on_status=on_status, output=out)
         if started is not None:
             started()
         try:
