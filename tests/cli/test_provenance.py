@@ -25,7 +25,8 @@ def test_calibration_json_says_what_made_it_and_is_read_back(uwb, tmp_path):
     meta = doc["metadata"]
     assert doc["format"] == "uwb-calibration/1" and meta["stage"] == "calibrate"
     assert meta["site"] == {"file": str(SIM / "site.json"), "sha256": sha256(SIM / "site.json")}
-    assert meta["command"].startswith("uwb calibrate ") and meta["uwb_version"]
+    assert meta["uwb_version"] and meta["options"]["robust"] is not None and "output" not in meta["options"]
+    assert "command" not in meta  # what decides the numbers, not where the run wrote (--jobs writes the same)
     # the table with its metadata is a calibration like any other; its hash lands in the track's record
     r = uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ekf-c", "--calibration", cal,
             "-o", "-", "--format", "mcap")

@@ -1,8 +1,10 @@
 """What made a file: the ``uwb`` metadata record of every MCAP and the ``"metadata"`` key of every JSON uwb writes.
 
-The record holds the uwb version, the stage, the command line, the stage's options as parsed (the method, its
-tuning) and, for the small JSON inputs that decide the numbers (site, calibration, truth), their file name and
-SHA-256. The CLI sets it once per command (:func:`set_run`, before the command runs); a library caller that
+The record holds the uwb version, the stage, the stage's options as parsed (the method, its tuning) and, for
+the small JSON inputs that decide the numbers (site, calibration, truth), their file name and SHA-256. It says
+what decides a file's numbers, never where or how the work ran: not the command line (its paths and order
+differ between runs of the same work), nor the options that only place the work or its outputs
+(``EXECUTION_OPTIONS``), so ``--jobs N`` and ``--dask`` write the same bytes as a sequential run. The CLI sets it once per command (:func:`set_run`, before the command runs); a library caller that
 sets nothing still gets the version. Readers never require it: a file without it is as valid as before.
 """
 
@@ -11,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import sys
 from typing import Any
 
 from uwbcli import __version__
@@ -19,6 +20,9 @@ from uwbcli import __version__
 METADATA_NAME = "uwb"  # the MCAP metadata record's name (JSON documents: the key "metadata")
 HASHED_OPTIONS = {"site_path": "site", "calibration_path": "calibration", "truth_path": "truth",
                   "channel_truth_path": "channel_truth", "path_path": "reference_path"}
+EXECUTION_OPTIONS = {"log_paths", "logs", "input_paths", "more_inputs", "output", "out_dir", "jobs", "dask_address",
+                     "quiet", "table_style", "force", "json_path", "markdown_path", "plot_dir", "mcap_path",
+                     "live_address"}
 MAX_HASHED_BYTES = 64 * 1024 * 1024  # inputs larger than this are named, not hashed
 
 _run: dict[str, Any] = {}
@@ -48,19 +52,18 @@ def file_reference(path: str) -> dict[str, Any]:
     return ref
 
 
-def set_run(stage: str, options: dict[str, Any], argv: list[str] | None = None) -> None:
+def set_run(stage: str, options: dict[str, Any]) -> None:
     """Remember the command being run (its options as parsed) for every file it writes."""
     _run.clear()
     _run["stage"] = stage
-    _run["command"] = " ".join(["uwb", *(sys.argv[1:] if argv is None else argv)])
-    _run["options"] = _json_safe(options)
+    _run["options"] = _json_safe({k: v for k, v in options.items() if k not in EXECUTION_OPTIONS})
     for option, name in HASHED_OPTIONS.items():
         if options.get(option):
             _run[name] = file_reference(str(options[option]))
 
 
 def run_metadata(**extra: Any) -> dict[str, Any]:
-    """The record: version, stage, command, options, input files (as set), and ``extra`` (e.g. the method)."""
+    """The record: version, stage, options, input files (as set), and ``extra`` (e.g. the method)."""
     return {"uwb_version": __version__, **_run, **{k: _json_safe(v) for k, v in extra.items() if v is not None}}
 
 
