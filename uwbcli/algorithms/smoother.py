@@ -17,8 +17,10 @@ own. A step starts a segment when it says so (a true ``reset`` / ``segment_start
 stores one), or when its prior is not the previous posterior moved by its own F (``x^-_k != F_k x_{k-1}``:
 an initialisation stores the new start as its prior). Epochs without a step (before the first fix) keep NaN.
 
-Offline only: every smoothed estimate uses the epochs after it. No I/O. The backward pass over a segment is
-one kernel on the stacked arrays (:func:`rts_segment`, compiled with numba when installed).
+Offline only: every smoothed estimate uses the epochs after it. No I/O. The backward pass over a whole history
+is one kernel (:func:`rts_pass`, compiled with numba when installed). A filter's history is read as its row
+arrays (``smoother_arrays()``: no per-step object, F rebuilt from dt in the kernel) and only the current P^s is
+kept, so smoothing costs about the filter's own rows plus x^s and the variances (issue 14: <= 1 KB an epoch).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from uwbcli.algorithms.cv_model import cv_transition
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import dot, spd_solve
 
@@ -59,23 +62,34 @@ def segment_starts(steps: Sequence[Any], rtol: float = 1e-9) -> list[int]:
 
 
 @njit
-def rts_segment(F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x: np.ndarray, P: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """The RTS backward pass over one continuous segment.
+def rts_pass(dt: np.ndarray, start: np.ndarray, F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray,
+             x: np.ndarray, P: np.ndarray, xs: np.ndarray, var: np.ndarray, Ps: np.ndarray) -> None:
+    """The RTS backward pass over a whole history, each segment on its own, into ``xs`` (N, n) and the
+    position variances of P^s ``var`` (N, 2: P^s[0, 0], P^s[2, 2]) (and P^s itself into ``Ps`` (N, n, n)
+    unless it is empty: (0, n, n)).
 
-    ``F, P_prior, P`` (N, n, n), ``x_prior, x`` (N, n): F[k] and the prior at step k are those of the
-    prediction from step k-1 to k (F[0] and the prior of the first step are not used). Returns x^s (N, n) and
-    P^s (N, n, n).
+    ``start`` (N,) bool: the steps that begin a segment (the last step before one is a segment's end, where
+    x^s = x, P^s = P). F[k] (or, when ``F`` is empty, the CV model's F(dt[k])) and the prior of step k are those
+    of the prediction from step k-1 to k. Only the current P^s is kept: memory is the outputs.
     """
-    xs = x.copy()
-    Ps = P.copy()
-    for k in range(len(x) - 2, -1, -1):
-        # C = P_k F^T (P^-)^-1  <=>  C^T = (P^-)^-1 F P_k  (P^- symmetric positive definite)
-        C = spd_solve(P_prior[k + 1], dot(F[k + 1], P[k])).T
-        xs[k] = x[k] + dot(C, xs[k + 1] - x_prior[k + 1])  # x^s_k = x_k + C_k (x^s_k+1 - x^-_k+1)
-        Pk = P[k] + dot(dot(C, Ps[k + 1] - P_prior[k + 1]), C.T)  # P^s_k = P_k + C_k (P^s_k+1 - P^-_k+1) C_k^T
-        Ps[k] = (Pk + Pk.T) / 2
-    return xs, Ps
+    N, n = x.shape
+    full = len(Ps) > 0
+    Pk = P[N - 1].copy()
+    for k in range(N - 1, -1, -1):
+        if k == N - 1 or start[k + 1]:  # a segment's last step: its filtered estimate
+            xs[k] = x[k]
+            Pk = P[k].copy()
+        else:
+            Fk = F[k + 1] if len(F) > 0 else cv_transition(dt[k + 1], n)
+            # C = P_k F^T (P^-)^-1  <=>  C^T = (P^-)^-1 F P_k  (P^- symmetric positive definite)
+            C = spd_solve(P_prior[k + 1], dot(Fk, P[k])).T
+            xs[k] = x[k] + dot(C, xs[k + 1] - x_prior[k + 1])  # x^s_k = x_k + C_k (x^s_k+1 - x^-_k+1)
+            Pn = P[k] + dot(dot(C, Pk - P_prior[k + 1]), C.T)  # P^s_k = P_k + C_k (P^s_k+1 - P^-_k+1) C_k^T
+            Pk = (Pn + Pn.T) / 2
+        var[k, 0] = Pk[0, 0]
+        var[k, 1] = Pk[2, 2]
+        if full:
+            Ps[k] = Pk
 
 
 def smooth_steps(steps: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -83,17 +97,48 @@ def smooth_steps(steps: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
     if not steps:
         return np.zeros((0, 0)), np.zeros((0, 0, 0))
     F = np.array([s.F for s in steps], dtype=float)
-    x_prior = np.array([s.x_prior for s in steps], dtype=float)
-    P_prior = np.array([s.P_prior for s in steps], dtype=float)
     x = np.array([s.x for s in steps], dtype=float)
-    P = np.array([s.P for s in steps], dtype=float)
-    xs, Ps = x.copy(), P.copy()
-    bounds = segment_starts(steps) + [len(steps)]
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        xs[a:b], Ps[a:b] = rts_segment(np.ascontiguousarray(F[a:b]), np.ascontiguousarray(x_prior[a:b]),
-                                       np.ascontiguousarray(P_prior[a:b]), np.ascontiguousarray(x[a:b]),
-                                       np.ascontiguousarray(P[a:b]))
+    start = np.zeros(len(steps), dtype=bool)
+    start[segment_starts(steps)] = True
+    xs, var, Ps = np.empty_like(x), np.empty((len(x), 2)), np.empty_like(F)
+    rts_pass(np.zeros(len(steps)), start, F, np.array([s.x_prior for s in steps], dtype=float),
+             np.array([s.P_prior for s in steps], dtype=float), x, np.array([s.P for s in steps], dtype=float),
+             xs, var, Ps)
     return xs, Ps
+
+
+def array_segment_starts(h: dict[str, np.ndarray], rtol: float = 1e-9) -> np.ndarray:
+    """:func:`segment_starts` of a filter's ``smoother_arrays()`` (the CV model's F(dt)), as a bool mask."""
+    x, xp, dt = h["x"], h["x_prior"], h["dt"]
+    start = np.asarray(h["reset"], dtype=bool).copy()
+    if len(x):
+        start[0] = True
+        expected = x[:-1].copy()  # F(dt_k) x_{k-1}
+        expected[:, 0] += dt[1:] * x[:-1, 1]
+        expected[:, 2] += dt[1:] * x[:-1, 3]
+        scale = 1.0 + np.max(np.abs(expected), axis=1)
+        start[1:] |= ~(np.max(np.abs(xp[1:] - expected), axis=1) <= rtol * scale)
+    return start
+
+
+def _smoothed(estimator: Any) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """x^s (N, n), the position variances of P^s (N, 2) and the status of every history step: from the filter's
+    ``smoother_arrays()`` when it has them (no per-step object, no F or P^s per step), else from its steps."""
+    arrays = getattr(estimator, "smoother_arrays", None)
+    if callable(arrays):
+        from uwbcli.algorithms.epochs import STATUS_NAMES
+
+        h = arrays()
+        xs, var = np.empty_like(h["x"]), np.empty((len(h["x"]), 2))
+        n = h["x"].shape[1]
+        if len(xs):
+            rts_pass(h["dt"], array_segment_starts(h), np.zeros((0, n, n)), h["x_prior"], h["P_prior"], h["x"],
+                     h["P"], xs, var, np.zeros((0, n, n)))
+        return xs, var, [STATUS_NAMES[s] for s in h["status"].tolist()]
+    steps = _history(estimator)
+    xs, Ps = smooth_steps(steps)
+    var = Ps[:, [0, 2], [0, 2]] if len(steps) else np.zeros((0, 2))
+    return xs, var, [s.status for s in steps]
 
 
 def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[str, Any] | None = None
@@ -105,10 +150,9 @@ def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[st
     ``rows`` (n,): for each output row the index of its history step, -1 for a row without one (before the
     first fix: NaN); default one row per step.
     """
-    steps = _history(estimator)
-    xs, Ps = smooth_steps(steps)
+    xs, var, statuses = _smoothed(estimator)
     if rows is None:
-        rows = np.arange(len(steps))
+        rows = np.arange(len(xs))
     rows = np.asarray(rows, dtype=int)
     n = len(rows)
     have = rows >= 0
@@ -120,17 +164,17 @@ def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[st
         col[have] = values[rows[have]]
         return col
 
-    if len(steps):
+    if len(xs):
         out["x"], out["vx"], out["y"], out["vy"] = (column(xs[:, i]) for i in range(4))
         for k, name in enumerate(bias_names):
             out[name] = column(xs[:, 4 + k])
-        out["sx"] = column(np.sqrt(np.maximum(Ps[:, 0, 0], 0.0)))
-        out["sy"] = column(np.sqrt(np.maximum(Ps[:, 2, 2], 0.0)))
+        out["sx"] = column(np.sqrt(np.maximum(var[:, 0], 0.0)))
+        out["sy"] = column(np.sqrt(np.maximum(var[:, 1], 0.0)))
     else:
         for name in ["x", "vx", "y", "vy", *bias_names, "sx", "sy"]:
             out[name] = np.full(n, math.nan)
     if causal is None:
-        out["status"] = [steps[i].status if i >= 0 else "waiting_for_fix" for i in rows.tolist()]
+        out["status"] = [statuses[i] if i >= 0 else "waiting_for_fix" for i in rows.tolist()]
     keys = ["x", "y"] + list(estimator.columns)
     return {k: out[k] for k in keys}
 
@@ -155,6 +199,17 @@ def step_rows(t: np.ndarray, status: Sequence[str], steps: Sequence[Any]) -> np.
 def smooth_run(estimator: Any, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
     """Run a fresh filter causally over one tag's whole log (its own ``run``), then smooth it:
     :func:`smooth_track`'s columns, one row per epoch."""
-    causal = estimator.run(np.asarray(t, dtype=float), np.asarray(ranges, dtype=float))
-    rows = step_rows(t, causal["status"], _history(estimator))
+    t = np.asarray(t, dtype=float)
+    causal = estimator.run(t, np.asarray(ranges, dtype=float))
+    arrays = getattr(estimator, "smoother_arrays", None)
+    if callable(arrays):  # a fresh filter's history is its run's rows from the first fix on, in order
+        rows = np.full(len(t), -1, dtype=int)
+        have = np.flatnonzero(np.array(causal["status"], dtype=object) != "waiting_for_fix")
+        if len(have) != len(arrays()["t"]) or not np.array_equal(t[have], arrays()["t"]):
+            raise RuntimeError(f"the filter's history does not match its {len(t)} epochs")
+        rows[have] = np.arange(len(have))
+        for name in ("x", "vx", "y", "vy", *getattr(estimator, "bias_columns", []), "sx", "sy"):
+            causal.pop(name, None)  # replaced by the smoothed ones: not held while smoothing
+    else:
+        rows = step_rows(t, causal["status"], _history(estimator))
     return smooth_track(estimator, rows, causal)

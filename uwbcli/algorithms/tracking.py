@@ -31,9 +31,11 @@ Re-initialisation (status ``reinitialised``): the same first fix is taken again,
 
 History: every epoch from the first fix on appends a :class:`FilterStep` (t, dt, F, prior and posterior
 x/P, status, reset), what a Rauch-Tung-Striebel smoother needs; a (re)initialisation stores the new start
-as its prior with F = I and ``reset = True``. The steps are recorded as tuples of arrays while the filter
-runs and become ``FilterStep`` objects when ``history`` is read (the same objects on every read);
-``history_arrays()`` gives them stacked. ``keep_history = False`` (streaming ``uwb localize``) keeps none.
+as its prior with F = I and ``reset = True``. The steps are kept as the kernels' own row arrays (one
+chunk of views per ``run``/``step``, no per-epoch Python object: about 0.5 KB an epoch for ekf-c) and become
+``FilterStep`` objects only when ``history`` is read (the same objects on every read); ``history_arrays()``
+gives them stacked, ``smoother_arrays()`` without F (what the smoother reads). ``keep_history = False``
+(streaming ``uwb localize``) keeps none.
 ``x, P`` are the current posterior (copies; assigning them sets the state); ``y, S`` the last update's
 innovation and its covariance (empty after a predict-only epoch), as in FilterPy.
 """
@@ -42,8 +44,6 @@ from __future__ import annotations
 
 import math
 from abc import abstractmethod
-from dataclasses import dataclass
-from itertools import repeat
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -69,6 +69,7 @@ from uwbcli.algorithms.epochs import (
     track_epochs,
 )
 from uwbcli.algorithms.first_fix import first_fix
+from uwbcli.algorithms.history import FilterStep, History
 from uwbcli.algorithms.integrity import chi2_threshold, site_box
 
 __all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "STATUS_SUSPECT", "MAX_GAP_S",
@@ -86,21 +87,6 @@ GATE_ALPHA = 0.02  # weight of one kept range in its channel's running centre an
 GATE_CLIP = 2.5  # an innovation enters those statistics clipped to this many sigmas (Huber)
 GATE_SCALE0_M = 0.3  # each channel's robust sigma before it has seen a range (m)
 MAD_TO_SIGMA = math.sqrt(math.pi / 2)  # sigma / mean absolute deviation of a normal distribution
-
-@dataclass
-class FilterStep:
-    """One epoch of a filter: enough to run a Rauch-Tung-Striebel smoother afterwards."""
-
-    t: float
-    dt: float
-    F: np.ndarray
-    x_prior: np.ndarray
-    P_prior: np.ndarray
-    x: np.ndarray
-    P: np.ndarray
-    status: str
-    reset: bool = False  # a (re)initialisation: starts a new continuous segment
-
 
 class TrackingFilter(Estimator):
     """A constant-velocity filter on ranges; subclasses implement ``_epoch`` and ``_innovation`` (and, compiled,
@@ -153,8 +139,7 @@ class TrackingFilter(Estimator):
         self._S: np.ndarray = np.zeros((0, 0))
         self.initialized = False
         self.keep_history = True
-        self._records: list[tuple[Any, ...]] = []  # (t, dt, x_prior, P_prior, x, P, status, reset) per epoch
-        self._steps: list[FilterStep] = []
+        self._history = History(self.dim_x)  # the rows from the first fix on (history.py)
         self.rejected = 0  # ranges rejected at the last epoch
         self.rejected_total = 0  # and since the start
 
@@ -226,25 +211,17 @@ class TrackingFilter(Estimator):
     # ------------------------------------------------------------------ history
     @property
     def history(self) -> list[FilterStep]:
-        """One :class:`FilterStep` per epoch from the first fix on (built from the records on first read)."""
-        steps, records = self._steps, self._records
-        for t, dt, xp, Pp, x, P, status, reset in records[len(steps):]:
-            steps.append(FilterStep(t, dt, self.transition(0.0 if reset else dt), xp, Pp, x, P, status, reset))
-        return steps
+        """One :class:`FilterStep` per epoch from the first fix on (built from the row arrays on first read)."""
+        return self._history.steps()
+
+    def smoother_arrays(self) -> dict[str, np.ndarray]:
+        """The history as arrays (views, no copy): t, dt (N,), x_prior, x (N, n), P_prior, P (N, n, n), status
+        codes (``epochs.STATUS_NAMES``), reset (N,) bool."""
+        return self._history.arrays()
 
     def history_arrays(self) -> dict[str, Any]:
         """The history stacked: t, dt (N,), F, P_prior, P (N, n, n), x_prior, x (N, n), status, reset."""
-        rec, n = self._records, self.dim_x
-        dt = np.array([r[1] for r in rec], dtype=float)
-        reset = np.array([r[7] for r in rec], dtype=bool)
-        F = np.repeat(np.eye(n)[None], len(rec), axis=0)
-        F[:, 0, 1] = F[:, 2, 3] = np.where(reset, 0.0, dt)
-        return {"t": np.array([r[0] for r in rec], dtype=float), "dt": dt, "F": F,
-                "x_prior": np.array([r[2] for r in rec], dtype=float).reshape(-1, n),
-                "P_prior": np.array([r[3] for r in rec], dtype=float).reshape(-1, n, n),
-                "x": np.array([r[4] for r in rec], dtype=float).reshape(-1, n),
-                "P": np.array([r[5] for r in rec], dtype=float).reshape(-1, n, n),
-                "status": [r[6] for r in rec], "reset": reset}
+        return self._history.stacked()
 
     # ------------------------------------------------------------------ model pieces
     @property
@@ -279,14 +256,18 @@ class TrackingFilter(Estimator):
 
     def initialize(self, t: float, x: np.ndarray, P: np.ndarray, status: str = STATUS_OK, dt: float = 0.0) -> None:
         """Start (or restart) the filter at time t with state x and covariance P."""
+        self._start(t, x, P)
+        if self.keep_history:
+            xs, Ps = self._x.copy()[None], self._P.copy()[None]
+            self._history.append(np.array([float(t)]), np.array([float(dt)]), xs, Ps, xs, Ps,
+                                 np.array([STATUS_NAMES.index(status)], dtype=np.int64), np.ones(1, dtype=bool))
+
+    def _start(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
         self.x = x
         self.P = P
         self._clock[:] = (t, t, 0.0, self._clock[GATED_SINCE], 0.0)
         self.initialized = True
         self._no_innovation()
-        if self.keep_history:
-            xs, Ps = self._x.copy(), self._P.copy()
-            self._records.append((float(t), dt, xs, Ps, xs, Ps, status, True))
 
     def first_fix(self, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """The initial state and covariance from one epoch (:func:`~uwbcli.algorithms.first_fix.first_fix`);
@@ -319,7 +300,8 @@ class TrackingFilter(Estimator):
         out = (np.full(N, WAITING, dtype=np.int64), np.zeros(N, dtype=np.int64), np.zeros(N),
                np.full((N, n), math.nan), np.full((N, n, n), math.nan), np.full((N, n), math.nan),
                np.full((N, n, n), math.nan))
-        status, rejected, dt_out, _, _, x_out, P_out = out
+        status, rejected, dt_out, xp_out, Pp_out, x_out, P_out = out
+        reset = np.zeros(N, dtype=bool)
         k, skip = 0, -1
         while k < N:
             if self.initialized:
@@ -331,32 +313,35 @@ class TrackingFilter(Estimator):
             start = self.first_fix(R[k])
             if not self.initialized:
                 if start is not None:
-                    self.initialize(t[k], *start)
-                    status[k], x_out[k], P_out[k] = OK, self._x, self._P
+                    self._start(t[k], *start)
+                    status[k], x_out[k], P_out[k], xp_out[k], Pp_out[k], reset[k] = (OK, self._x, self._P,
+                                                                                     self._x, self._P, True)
                 k += 1
                 continue
             dt, now = epoch_time(t[k], self._clock, self._limits[3])
             if start is not None:
                 self.rejected = 0
-                self.initialize(now, *start, status=STATUS_REINIT, dt=dt)
+                self._start(now, *start)
                 status[k], rejected[k], dt_out[k], x_out[k], P_out[k] = REINIT, 0, dt, self._x, self._P
+                xp_out[k], Pp_out[k], reset[k] = self._x, self._P, True
                 k += 1
             else:  # not solvable: carry on filtering, restart at the next solvable epoch
                 self._clock[RESTART] = 1.0
                 skip = k
+        if self.keep_history:  # the rows from the first fix on are the history (views: nothing copied)
+            k0 = int(np.argmax(status != WAITING)) if self.initialized else N
+            if k0 < N:
+                self._history.append(t[k0:].copy(), dt_out[k0:], xp_out[k0:], Pp_out[k0:], x_out[k0:], P_out[k0:],
+                                     status[k0:], reset[k0:])
         return out
 
     def _keep(self, t: np.ndarray, R: np.ndarray, out: Rows, a: int, b: int) -> None:
-        """After the kernel ran epochs a..b-1: history, rejected counts, the last update's innovation."""
+        """After the kernel ran epochs a..b-1: rejected counts, the last update's innovation."""
         if b <= a:
             return
-        status, rejected, dt, x_prior, P_prior, x, P = out
+        status, rejected, _, x_prior, P_prior, _, _ = out
         self.rejected = int(rejected[b - 1])
         self.rejected_total += int(rejected[a:b].sum())
-        if self.keep_history:
-            names = [STATUS_NAMES[s] for s in status[a:b].tolist()]
-            self._records.extend(zip(t[a:b].tolist(), dt[a:b].tolist(), x_prior[a:b], P_prior[a:b], x[a:b],
-                                     P[a:b], names, repeat(False)))
         self._no_innovation()
         if status[b - 1] == OK:
             self._last = (x_prior[b - 1], P_prior[b - 1], R[b - 1].copy())

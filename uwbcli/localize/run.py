@@ -259,7 +259,7 @@ class LocalizeRun:
         self._info = RangeLogInfo(log_path)
         epochs = require_epochs(self._time.observe(read_range_log(log_path, self._info)), self._info)
         if self.mode == "offline":
-            table = RangeTable.from_epochs(list(epochs))
+            table = RangeTable.from_epochs(epochs)  # streamed: no list of Epochs
             self._track = localize_table(table, self._site, loc.method, self._tuning, self._calibration,
                                          self._tag_height, smooth=self._summary.smooth)
             yield from self._track.rows()

@@ -70,30 +70,47 @@ class RangeTable:
 
     @classmethod
     def from_epochs(cls, epochs: Iterable[Epoch], anchors: Iterable[str] | None = None) -> RangeTable:
-        """Collect epochs; the anchor columns are ``anchors`` or every anchor seen, in first-seen order."""
+        """Collect epochs; the anchor columns are ``anchors`` or every anchor seen, in first-seen order.
+
+        Streams: each epoch goes into flat per-column buffers as it comes (8 bytes a value; tags and points
+        shared strings), so a reader's epochs are never all held at once (issue 14: memory of whole logs)."""
+        from array import array
+
         import numpy as np
 
-        epochs = list(epochs)
-        anchor_ids = list(dict.fromkeys(a for e in epochs for a in e.ranges)) if anchors is None else list(anchors)
         known = anchors is None  # every anchor of an epoch then has a column
+        anchor_ids: list[str] = [] if anchors is None else list(anchors)
         column = {a: j for j, a in enumerate(anchor_ids)}
-        blank = [math.nan] * len(anchor_ids)
-        rows = []  # rows of floats made one array at once (not one numpy item assignment per range)
+        cols: list[array[float]] = [array("d") for _ in anchor_ids]
+        t: array[float] = array("d")
+        tags: list[str] = []
+        points: list[str | None] = []
+        names: dict[str, str] = {}  # one string object per distinct tag / point
+        nan = math.nan
         for e in epochs:
-            row = blank.copy()
+            n = len(t)
             for a, r in e.ranges.items():
-                j = column[a] if known else column.get(a)
-                if j is not None:
-                    row[j] = r
-            rows.append(row)
-        ranges = np.array(rows, dtype=float).reshape(len(epochs), len(anchor_ids))
-        return cls(
-            t=np.array([e.t for e in epochs], dtype=float),
-            tags=[e.tag for e in epochs],
-            anchors=anchor_ids,
-            ranges=ranges,
-            points=[e.point for e in epochs],
-        )
+                j = column.get(a)
+                if j is None:
+                    if not known:
+                        continue
+                    j = column[a] = len(anchor_ids)
+                    anchor_ids.append(a)
+                    cols.append(array("d", [nan]) * n)
+                col = cols[j]
+                if len(col) == n:
+                    col.append(r)
+            for col in cols:
+                if len(col) == n:
+                    col.append(nan)
+            t.append(e.t)
+            tags.append(names.setdefault(e.tag, e.tag))
+            points.append(None if e.point is None else names.setdefault(e.point, e.point))
+        n = len(t)
+        ranges = np.empty((n, len(anchor_ids)))
+        for j, col in enumerate(cols):
+            ranges[:, j] = np.frombuffer(col, dtype=float) if n else 0.0
+        return cls(t=np.array(t, dtype=float), tags=tags, anchors=anchor_ids, ranges=ranges, points=points)
 
     def epochs(self) -> Iterable[Epoch]:
         for i in range(len(self.tags)):
