@@ -8,7 +8,7 @@ the channel figures :mod:`.channels`'s and the timing :mod:`.timing`'s: this mod
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING
 
 from uwbcli.bench.bounds import Bounds, own_model
@@ -79,12 +79,12 @@ def score(track: MethodTrack, table: RangeTable, match: TruthMatch, bounds: Boun
     bias_cols = {k: np.asarray(v, dtype=float) for k, v in cols.items() if k == "bias" or k.startswith("bias_")}
     counts = {str(k): int(v) for k, v in zip(*np.unique(st.astype(str), return_counts=True))} if st.size else {}
     return MethodResult(name=track.name, family=track.family, stats=stats, t=np.asarray(table.t, dtype=float),
-                        tags=list(table.tags), xy=xy, status=list(status), errors=errors,
+                        tags=table.tags, xy=xy, status=list(status), errors=errors,
                         crlb=bound, bias=bias_cols, times_us=per_epoch_us, scored=scored, crlb_model=model.label,
                         statuses=counts)
 
 
-def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, spec: TruthSpec, *,
+def bench_tracks(tracks: Iterable[MethodTrack], table: RangeTable, site: Site, spec: TruthSpec, *,
                  log: str, site_name: str, tuning: Tuning, repeat: int, calibration: str | None = None,
                  tag_height: float | None = None, available: np.ndarray | None = None,
                  applied: CalibrationTable | None = None, scoring: Scoring = "ok") -> BenchResult:
@@ -92,7 +92,9 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, s
 
     ``available`` (n, site anchors) marks the ranges each epoch had (default: from the table). ``applied``: the
     calibration the tracks' ranges were compensated with (for the channel errors, ``spec.channels``).
-    ``scoring``: which fixes are scored (:func:`score`).
+    ``scoring``: which fixes are scored (:func:`score`). ``tracks`` may be a generator: each track is scored
+    as it comes and its columns dropped (only its scores are kept: a bench's memory is one track at a time plus
+    the scored figures, issue 14).
     """
     import numpy as np
 
@@ -107,15 +109,20 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, s
     bounds = Bounds(table, anchors, available, match, tag_height if site.dim == 3 else None)
     channels = spec.channels if site.dim == 2 else None  # 3D: the methods see horizontal ranges, not Eq. 2's
     notes: list[str] = []
-    methods = [score(tr, table, match, bounds, tuning, channels=channels, applied=applied, notes=notes,
-                     scoring=scoring) for tr in tracks]
+    methods, found, scale_columns = [], [], False
+    for tr in tracks:
+        methods.append(score(tr, table, match, bounds, tuning, channels=channels, applied=applied, notes=notes,
+                             scoring=scoring))
+        found.append(tr.notes)
+        scale_columns = scale_columns or any(k.startswith("scale_") for k in tr.columns)
+        tr.columns = {}  # scored: the track itself is not needed any more
     result = BenchResult(log=log, site=site_name, truth=info, methods=methods,
                          anchors=anchors, anchor_ids=list(site.anchor_ids),
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,
                          range_sigma_m=tuning.range_sigma_m, calibration=calibration, tag_height=tag_height,
                          warnings=list(info.notes) + notes, scoring=scoring)
-    for tr in tracks:  # what each method found (selfcal's verdict), once each
-        result.warnings.extend(n for n in dict.fromkeys(tr.notes) if n not in result.warnings)
+    for method_notes in found:  # what each method found (selfcal's verdict), once each
+        result.warnings.extend(n for n in dict.fromkeys(method_notes) if n not in result.warnings)
     if spec.trajectory is not None:
         ts, tg, xs = [], [], []
         for tag, (t, xyz) in spec.trajectory.tracks.items():
@@ -131,8 +138,7 @@ def bench_tracks(tracks: Sequence[MethodTrack], table: RangeTable, site: Site, s
     if spec.channels is not None and site.dim != 2:
         result.warnings.append("the channels' true errors are not scored on a 3D site: the methods estimate the "
                                "errors of the horizontal ranges, not of Eq. 2's raw ones")
-    elif spec.channels is not None and any(any(k.startswith("scale_") for k in tr.columns) for tr in tracks) \
-            and not any(CHANNEL_BIAS_MAX in m.stats for m in methods):
+    elif spec.channels is not None and scale_columns and not any(CHANNEL_BIAS_MAX in m.stats for m in methods):
         known = ", ".join(f"{c.tag}-{c.anchor}" for c in spec.channels.channels) or "none"
         result.warnings.append(f"the channels' true errors name none of the log's channels (tags "
                                f"{', '.join(table.tag_ids())}; the table has {known}): nothing scored")
@@ -164,13 +170,15 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
     if repeat < 1:
         raise UwbError(f"--repeat must be at least 1, got {repeat}")
     prepared = prepare_ranges(table, site, calibration, tag_height)
-    tracks = []
-    for name in bench_names(methods, smooth):
-        if progress:
-            progress(f"running {name} ({repeat} repeat(s))")
-        base = name.removesuffix(SMOOTH_SUFFIX)
-        tracks.append(time_method(prepared, base, tuning, repeat, smooth=base != name))
-    result = bench_tracks(tracks, table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
+
+    def tracks() -> Iterator[MethodTrack]:  # one at a time: each is scored before the next runs
+        for name in bench_names(methods, smooth):
+            if progress:
+                progress(f"running {name} ({repeat} repeat(s))")
+            base = name.removesuffix(SMOOTH_SUFFIX)
+            yield time_method(prepared, base, tuning, repeat, smooth=base != name)
+
+    result = bench_tracks(tracks(), table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
                           calibration=calibration_name, tag_height=prepared.tag_height,
                           available=np.isfinite(prepared.ranges), applied=calibration, scoring=scoring)
     for tag, anchor in prepared.missing_channels:

@@ -219,16 +219,19 @@ def require_epochs(epochs: Iterable[Epoch], info: RangeLogInfo) -> Iterator[Epoc
 
 def load_range_table(paths: str | Iterable[str], anchors: Iterable[str] | None = None,
                      infos: list[RangeLogInfo] | None = None) -> RangeTable:
-    """Read one or more range logs whole into arrays (anchor columns: ``anchors`` or every one seen)."""
+    """Read one or more range logs whole into arrays (anchor columns: ``anchors`` or every one seen). Streamed:
+    the epochs go into the table's arrays as they are read (no list of them)."""
     if isinstance(paths, str):
         paths = [paths]
-    epochs: list[Epoch] = []
-    for path in paths:
-        info = RangeLogInfo(display_name(path))
-        epochs.extend(read_range_log(path, info))
-        if infos is not None:
-            infos.append(info)
-    return RangeTable.from_epochs(epochs, anchors)
+
+    def epochs() -> Iterator[Epoch]:
+        for path in paths:
+            info = RangeLogInfo(display_name(path))
+            if infos is not None:
+                infos.append(info)
+            yield from read_range_log(path, info)
+
+    return RangeTable.from_epochs(epochs(), anchors)
 
 
 # ---------------------------------------------------------------------------------------------- writers

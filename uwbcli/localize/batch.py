@@ -75,6 +75,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         tags.append(tag)
         estimators.append(cls(xy, tuning, ids, anchor_dz=dz))
         estimators[-1].tag_height = prepared.tag_height or 0.0
+        if not smooth and hasattr(estimators[-1], "keep_history"):
+            estimators[-1].keep_history = False  # nothing reads it: a whole log's rows are not kept twice
         return estimators[-1]
 
     n = len(prepared.t)
