@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.cv_model import cv_transition
 from uwbcli.algorithms.jit import njit
 from uwbcli.algorithms.linalg import dot, spd_solve
 
@@ -80,9 +79,15 @@ def rts_pass(dt: np.ndarray, start: np.ndarray, F: np.ndarray, x_prior: np.ndarr
             xs[k] = x[k]
             Pk = P[k].copy()
         else:
-            Fk = F[k + 1] if len(F) > 0 else cv_transition(dt[k + 1], n)
+            if len(F) > 0:
+                FP = dot(F[k + 1], P[k])
+            else:  # the CV model's F(dt) P_k: rows x and y gain dt times rows vx and vy (Eq. 18)
+                FP = P[k].copy()
+                for j in range(n):
+                    FP[0, j] += dt[k + 1] * P[k, 1, j]
+                    FP[2, j] += dt[k + 1] * P[k, 3, j]
             # C = P_k F^T (P^-)^-1  <=>  C^T = (P^-)^-1 F P_k  (P^- symmetric positive definite)
-            C = spd_solve(P_prior[k + 1], dot(Fk, P[k])).T
+            C = spd_solve(P_prior[k + 1], FP).T
             xs[k] = x[k] + dot(C, xs[k + 1] - x_prior[k + 1])  # x^s_k = x_k + C_k (x^s_k+1 - x^-_k+1)
             Pn = P[k] + dot(dot(C, Pk - P_prior[k + 1]), C.T)  # P^s_k = P_k + C_k (P^s_k+1 - P^-_k+1) C_k^T
             Pk = (Pn + Pn.T) / 2
