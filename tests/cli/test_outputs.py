@@ -300,3 +300,41 @@ def test_epipe_exits_0_for_every_writer(args):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert b"Traceback" not in err and b"uwb: error" not in err and b"Exception ignored" not in err
+
+
+def test_survey_and_plan_refuse_an_input_as_output(tmp_path):
+    """Issue 14: survey and plan make the output == input check of the other writers, before reading."""
+    site = tmp_path / "site.json"
+    site.write_bytes(SITE.read_bytes())
+    log = tmp_path / "walk.mcap"
+    log.write_bytes((SAMPLES / "sim" / "walk.mcap").read_bytes())
+    cases = [
+        ("survey", str(log), "-o", str(log)),
+        ("survey", str(log), "--site", str(site), "-o", str(site)),
+        ("plan", "--site", str(site), "--json", str(site)),
+        ("plan", "--site", str(site), "-o", str(site)),
+    ]
+    for args in cases:
+        r = run_uwb(*args)
+        err = r.stderr.decode()
+        assert r.returncode == 1, (args, err)
+        assert err.count("\n") == 1 and "is the input" in err and "uwb: error:" in err, (args, err)
+    assert site.read_bytes() == SITE.read_bytes()
+    assert log.read_bytes() == (SAMPLES / "sim" / "walk.mcap").read_bytes()
+
+
+def test_plan_json_and_map_go_through_the_output_rule(tmp_path):
+    """plan's --json and -o keep a symlink and write the target (no open(path, 'w') of their own)."""
+    target = tmp_path / "real.json"
+    target.write_text("old\n")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    r = run_uwb("plan", "--site", SITE, "--room", "10", "8", "--cell", "1", "--json", str(link))
+    assert r.returncode == 0, r.stderr.decode()
+    assert link.is_symlink() and '"summary"' in target.read_text()
+    pytest.importorskip("matplotlib")
+    png = tmp_path / "map.png"
+    r = run_uwb("plan", "--site", SITE, "--room", "10", "8", "--cell", "1", "-o", str(png))
+    assert r.returncode == 0, r.stderr.decode()
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(tmp_path.glob(".uwb-*"))

@@ -58,11 +58,15 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     """
     import numpy as np
 
+    from uwbcli.io.jsonfile import write_json
     from uwbcli.io.site import read_site
+    from uwbcli.io.streams import refuse_input_as_output
     from uwbcli.plan.maps import BoundModel
     from uwbcli.plan.plot import have_matplotlib, write_map
     from uwbcli.plan.run import PlanOptions, plan
 
+    refuse_input_as_output(output, [site_path, candidates_path, at_path], what="-o")
+    refuse_input_as_output(json_path, [site_path, candidates_path, at_path], what="--json")
     site = read_site(site_path)
     cand, labels = None, None
     if candidates_path:
@@ -102,12 +106,10 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
                "summary": s.to_dict(), "rms_m": res.rms_m,
                "suggestions": [{"label": p.label, "position": list(p.position), "mean_m": p.mean_m,
                                 "no_fix_share": p.no_fix_share} for p in res.suggestions.picks]}
-        text = json.dumps(doc, indent=2)
         if json_path == "-":
-            click.echo(text)
+            click.echo(json.dumps(doc, indent=2))
         else:
-            with open(json_path, "w", encoding="utf-8") as f:
-                f.write(text + "\n")
+            write_json(doc, json_path)  # the one output rule (io/streams.py): atomic, special files in place
     if output:
         if res.grid is None:
             warn("no map with --at (the bound is evaluated at the given points only)")

@@ -45,7 +45,10 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
     from uwbcli.algorithms.base import Tuning
     from uwbcli.errors import UwbError
     from uwbcli.io.site import read_site, write_site
+    from uwbcli.io.streams import refuse_input_as_output
     from uwbcli.survey import SurveyOptions, parse_assignment, read_inputs, survey
+
+    refuse_input_as_output(output, [*logs, site_path])
 
     try:  # a malformed option value is a usage error (exit 2)
         fixed = dict(parse_assignment(f, "--fix", (2, 3)) for f in fixes)

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from uwbcli.errors import UwbError
+from uwbcli.io.streams import open_binary_output
 
 
 def have_matplotlib() -> bool:
@@ -42,7 +43,8 @@ def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchor
     ax.set_title(title, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     try:
-        fig.savefig(path, bbox_inches="tight")
+        with open_binary_output(path) as out:  # the one output rule (io/streams.py): atomic, special files in place
+            fig.savefig(out, format="png", bbox_inches="tight")
     except OSError as err:
         raise UwbError(f"cannot write the map: {err.strerror}", source=path) from None
     finally:
