@@ -110,3 +110,44 @@ def test_cli_localize_on_a_big_site(uwb, tmp_path):
         a, b = read_track(str(tmp_path / "small.csv")), read_track(str(tmp_path / "big.csv"))
         assert same(a.data, b.data, a.columns)
     assert run_module.SMALL_SITE == ranges_module.SMALL_SITE
+
+
+
+def test_mcap_on_stdin_from_a_file_builds_only_the_ranged_anchors(tmp_path, monkeypatch):
+    """Issue 14 item 7 remainder: ``uwb localize - --site huge.json < log.mcap`` takes the first pass through
+    stdin's own file: the estimators are built over the anchors that ranged, and the rows are those of the
+    3-anchor site, through the installed ``uwb`` too."""
+    import io
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import uwb_executable
+
+    epochs = walk(30.0)
+    log = tmp_path / "walk.mcap"
+    write_range_log(epochs, str(log), "mcap", None)
+    big = big_site(297)
+    fd, saved = os.open(log, os.O_RDONLY), os.dup(0)
+    try:  # stdin is the file (as with ``< walk.mcap``)
+        os.dup2(fd, 0)
+        monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BufferedReader(io.FileIO(0, closefd=False))))
+        run = LocalizeRun(big, "ekf-ec")
+        rows = list(run.rows("-"))
+    finally:
+        os.dup2(saved, 0)
+        os.close(fd)
+        os.close(saved)
+    assert len(rows) == len(epochs)
+    assert len(run._loc.prepare.anchor_ids) < 10  # the estimators' anchors: the ranged ones (+ box)
+    site_path = tmp_path / "site.json"
+    site_path.write_text(json.dumps({"anchors": {a: list(v) for a, v in big.anchors.items()}}))
+    small_path = tmp_path / "small.json"
+    small_path.write_text(json.dumps({"anchors": {a: list(v) for a, v in ANCHORS.items()}}))
+    for site, out in ((site_path, "big.csv"), (small_path, "small.csv")):
+        with open(log, "rb") as stdin:
+            r = subprocess.run([uwb_executable(), "localize", "-", "--site", str(site), "--algo", "ekf-ec", "-o",
+                                str(tmp_path / out)], stdin=stdin, capture_output=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+    a, b = read_track(str(tmp_path / "small.csv")), read_track(str(tmp_path / "big.csv"))
+    assert len(a) == len(epochs) and same(a.data, b.data, a.columns)

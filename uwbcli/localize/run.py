@@ -278,7 +278,8 @@ class LocalizeRun:
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:
         """The anchors the chunked and live paths build estimators over: the CSV header's anchor columns
         (known before the first row), or, for an MCAP file, the anchors with a range in a first pass over it;
-        an MCAP on stdin (or a first pass that fails) takes the whole site. None: the whole site."""
+        an MCAP on stdin that is a file (``< log.mcap``) is read a first time through its own descriptor; an MCAP
+        piped on stdin (or a first pass that fails) takes the whole site. None: the whole site."""
         site = self._site
         cls = self._loc.cls
         if len(site.anchors) <= SMALL_SITE or cls.family == "batch" or (self._tuning is not None
@@ -287,18 +288,19 @@ class LocalizeRun:
         info = self._info
         if info is not None and info.format == "csv":
             ranged: set[str] = set(info.anchors)
-        elif log_path != "-":
+        else:
             from uwbcli.errors import UwbError
             from uwbcli.io.rangelog import read_range_log
 
+            first_pass = log_path if log_path != "-" else _stdin_file()
+            if first_pass is None:  # a pipe: it can be read once only
+                return None
             ranged = set()
             try:
-                for epoch in read_range_log(log_path):
+                for epoch in read_range_log(first_pass):
                     ranged.update(epoch.ranges)
-            except UwbError:
+            except (UwbError, OSError):
                 return None
-        else:
-            return None
         return estimator_anchors(site.anchor_ids, site.anchor_xy(), ranged)
 
     @property
@@ -331,3 +333,18 @@ class LocalizeRun:
         new = self._track.missing_channels[self._reported:]
         self._reported = len(self._track.missing_channels)
         return new
+
+
+def _stdin_file() -> str | None:
+    """A path that reopens stdin when it is a regular file, with its own offset (Linux ``/proc/self/fd/0``: a
+    new open file description, so reading it leaves stdin where it was); None for a pipe, a terminal, or a
+    system without /proc."""
+    import os
+    import stat
+
+    try:
+        regular = stat.S_ISREG(os.fstat(0).st_mode)
+    except OSError:
+        return None
+    path = "/proc/self/fd/0"
+    return path if regular and os.path.exists(path) else None
