@@ -14,8 +14,10 @@ from hypothesis import settings
 # Property tests are part of the deterministic suite: the same examples on every run and machine ("uwb", the
 # default). "fuzz" is the long, random run for hunting (docs/reliability.md):
 #   HYPOTHESIS_PROFILE=fuzz python -m pytest -k "fuzz or property or given"    (or --hypothesis-profile=fuzz)
+#   UWB_FUZZ_EXAMPLES=N sets the fuzz profile's examples per test (default 20,000)
 settings.register_profile("uwb", derandomize=True, print_blob=True)
-settings.register_profile("fuzz", max_examples=20_000, derandomize=False, deadline=None, print_blob=True)
+settings.register_profile("fuzz", max_examples=int(os.environ.get("UWB_FUZZ_EXAMPLES", "20000")), derandomize=False,
+                          deadline=None, print_blob=True)
 PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "uwb")
 settings.load_profile(PROFILE)
 
