@@ -180,8 +180,8 @@ def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[st
             out[name] = np.full(n, math.nan)
     if causal is None:
         out["status"] = [statuses[i] if i >= 0 else "waiting_for_fix" for i in rows.tolist()]
-    keys = ["x", "y"] + list(estimator.columns)
-    return {k: out[k] for k in keys}
+    keys = ["x", "y"] + list(estimator.columns)  # a causal column not given (rejected, without causal): blank
+    return {k: out[k] if k in out else np.full(n, math.nan) for k in keys}
 
 
 def step_rows(t: np.ndarray, status: Sequence[str], steps: Sequence[Any]) -> np.ndarray:

@@ -87,6 +87,7 @@ GATE_ALPHA = 0.02  # weight of one kept range in its channel's running centre an
 GATE_CLIP = 2.5  # an innovation enters those statistics clipped to this many sigmas (Huber)
 GATE_SCALE0_M = 0.3  # each channel's robust sigma before it has seen a range (m)
 MAD_TO_SIGMA = math.sqrt(math.pi / 2)  # sigma / mean absolute deviation of a normal distribution
+RUN_BLOCK = 4096  # epochs per kernel call of a run without history (its per-epoch P rows are not kept)
 
 class TrackingFilter(Estimator):
     """A constant-velocity filter on ranges; subclasses implement ``_epoch`` and ``_innovation`` (and, compiled,
@@ -353,11 +354,18 @@ class TrackingFilter(Estimator):
     def run(self, t: np.ndarray, ranges: np.ndarray) -> dict[str, Any]:
         """A whole log of one tag (the same epochs as ``step`` in a loop), as columns."""
         t = np.ascontiguousarray(t, dtype=float)
-        status, rejected, _, _, _, X, P = self._track(t, _ranges(ranges).reshape(len(t), len(self.anchors)))
+        R, N = _ranges(ranges).reshape(len(t), len(self.anchors)), len(t)
+        status, rejected = np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64)
+        X, var = np.empty((N, self.dim_x)), np.empty((N, 2))
+        # without history, in blocks (the same rows: run is step in a loop): no P^-, P rows for the whole log
+        step = N if self.keep_history else RUN_BLOCK
+        for a in range(0, N, max(step, 1)):
+            rows = self._track(t[a:a + step], R[a:a + step])
+            b = a + len(rows[0])
+            status[a:b], rejected[a:b], X[a:b], var[a:b] = rows[0], rows[1], rows[5], rows[6][:, [0, 2], [0, 2]]
         names = ["x", "vx", "y", "vy"] + self.bias_columns
         out: dict[str, Any] = {name: X[:, i].copy() for i, name in enumerate(names)}
-        out["sx"] = np.sqrt(P[:, 0, 0])
-        out["sy"] = np.sqrt(P[:, 2, 2])
+        out["sx"], out["sy"] = np.sqrt(var[:, 0]), np.sqrt(var[:, 1])
         if self.gating:
             out["rejected"] = np.where(status == WAITING, math.nan, rejected.astype(float))
         out["status"] = [STATUS_NAMES[s] for s in status.tolist()]
