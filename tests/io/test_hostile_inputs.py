@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.errors import UwbError
 from uwbcli.io.calibration_file import parse_calibration
 from uwbcli.io.jsonfile import read_json
@@ -143,7 +144,7 @@ def test_collinear_and_coincident_anchors_are_warned_by_name():
 
 @given(st.lists(st.sampled_from(list('t,ag\nA01_."e+-x\x00 \r') + ["nan", "1e400", "T0", "raw"]),
                 max_size=80).map("".join))
-@settings(max_examples=400, deadline=None)
+@examples(400)
 def test_csv_reader_raises_only_one_line_errors(text):
     try:
         csv_epochs("t,tag,A0,A1\n" + text)
@@ -152,7 +153,7 @@ def test_csv_reader_raises_only_one_line_errors(text):
 
 
 @given(st.text(max_size=120))
-@settings(max_examples=300, deadline=None)
+@examples(300)
 def test_json_reader_raises_only_one_line_errors(tmp_path_factory, text):
     path = tmp_path_factory.mktemp("j") / "site.json"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")
