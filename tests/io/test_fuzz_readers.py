@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -60,24 +61,18 @@ def test_mcap_range_log_reader_raises_only_one_line_errors(tmp_path_factory, edi
         assert "\n" not in line
 
 
-@given(edits=edits, cut=st.one_of(st.none(), st.integers(0, len(CALIBRATION))))
-@examples(80)
-def test_calibration_reader_raises_only_one_line_errors(tmp_path_factory, edits, cut):
-    path = tmp_path_factory.mktemp("c") / "cal.json"
-    path.write_bytes(damaged(CALIBRATION.encode(), edits, cut))
-    try:
-        read_calibration(str(path))
-    except UwbError as err:
-        one_line(err)
+TEXT_READERS = {"cal.json": (read_calibration, CALIBRATION), "truth.csv": (read_truth_csv, TRUTH)}
 
 
-@given(edits=edits, cut=st.one_of(st.none(), st.integers(0, len(TRUTH))))
+@pytest.mark.parametrize("name", list(TEXT_READERS))
+@given(edits=edits, cut=st.one_of(st.none(), st.integers(0, 4000)))
 @examples(80)
-def test_truth_reader_raises_only_one_line_errors(tmp_path_factory, edits, cut):
-    path = tmp_path_factory.mktemp("t") / "truth.csv"
-    path.write_bytes(damaged(TRUTH.encode(), edits, cut))
+def test_calibration_and_truth_readers_raise_only_one_line_errors(tmp_path_factory, name, edits, cut):
+    reader, text = TEXT_READERS[name]
+    path = tmp_path_factory.mktemp("c") / name
+    path.write_bytes(damaged(text.encode(), edits, cut))
     try:
-        read_truth_csv(str(path))
+        reader(str(path))
     except UwbError as err:
         one_line(err)
 
