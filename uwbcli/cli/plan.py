@@ -59,11 +59,15 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     """
     import numpy as np
 
+    from uwbcli.io.jsonfile import write_json
     from uwbcli.io.site import read_site
+    from uwbcli.io.streams import refuse_input_as_output
     from uwbcli.plan.maps import BoundModel
     from uwbcli.plan.plot import have_matplotlib, write_map
     from uwbcli.plan.run import PlanOptions, plan
 
+    refuse_input_as_output(output, [site_path, candidates_path, at_path], what="-o")
+    refuse_input_as_output(json_path, [site_path, candidates_path, at_path], what="--json")
     site = read_site(site_path)
     cand, labels = None, None
     if candidates_path:

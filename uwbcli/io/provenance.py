@@ -4,8 +4,9 @@ The record holds the uwb version, the stage, the stage's options as parsed (the 
 the small JSON inputs that decide the numbers (site, calibration, truth), their file name and SHA-256. It says
 what decides a file's numbers, never where or how the work ran: not the command line (its paths and order
 differ between runs of the same work), nor the options that only place the work or its outputs
-(``EXECUTION_OPTIONS``), so ``--jobs N`` and ``--dask`` write the same bytes as a sequential run. The CLI sets it once per command (:func:`set_run`, before the command runs); a library caller that
-sets nothing still gets the version. Readers never require it: a file without it is as valid as before.
+(``EXECUTION_OPTIONS``), so ``--jobs N`` and ``--dask`` write the same bytes as a sequential run. The CLI sets
+it once per command (:func:`set_run`, before the command runs); a library caller that sets nothing still gets
+the version. Readers never require it: a file without it is as valid as before.
 """
 
 from __future__ import annotations

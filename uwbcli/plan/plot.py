@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from uwbcli.errors import UwbError
+from uwbcli.io.streams import open_binary_output
 
 
 def have_matplotlib() -> bool:
@@ -26,7 +27,6 @@ def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchor
 
     from matplotlib.figure import Figure
 
-    from uwbcli.io.streams import open_binary_output
 
     fig = Figure(figsize=(7, 5.5), dpi=110)
     fmt = os.path.splitext(path)[1].lower().lstrip(".") or "png"
@@ -47,5 +47,8 @@ def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchor
     ax.set_ylabel("y (m)")
     ax.set_title(title, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
-    with open_binary_output(path) as out:
-        fig.savefig(out, format=fmt, bbox_inches="tight")
+    try:
+        with open_binary_output(path) as out:  # the one output rule (io/streams.py): atomic, special files in place
+            fig.savefig(out, format=fmt, bbox_inches="tight")
+    except OSError as err:
+        raise UwbError(f"cannot write the map: {err.strerror}", source=path) from None
