@@ -160,7 +160,7 @@ def test_from_epochs_with_given_anchors_drops_the_others():
 @pytest.mark.parametrize("method, smooth, mode", [("ils", False, "chunked"), ("ekf-c", True, "offline"),
                                                   ("selfcal", False, "offline")])
 def test_localize_run_fills_its_summary(tmp_path, two_tags, method, smooth, mode):
-    from uwbcli.io.rangelog import CsvRangeLogWriter
+    from uwbcli.io.rangelog_write import CsvRangeLogWriter
     from uwbcli.localize import LocalizeRun
 
     sim = two_tags

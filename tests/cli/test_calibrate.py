@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from uwbcli.io.calibration_file import read_calibration
-from uwbcli.io.rangelog import CsvRangeLogWriter, mcap_range_log_writer
+from uwbcli.io.rangelog_write import CsvRangeLogWriter, mcap_range_log_writer
 from uwbcli.io.site import write_site
 from uwbcli.io.streams import open_binary_output
 from uwbcli.simulate import PAPER_CHANNEL_ERRORS, Scenario, simulate_calibration

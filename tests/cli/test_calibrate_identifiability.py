@@ -8,7 +8,7 @@ import pytest
 from uwbcli.calibrate import fit_calibration
 from uwbcli.errors import UwbError
 from uwbcli.io.calibration_file import read_calibration
-from uwbcli.io.rangelog import CsvRangeLogWriter
+from uwbcli.io.rangelog_write import CsvRangeLogWriter
 from uwbcli.io.site import write_site
 from uwbcli.model import Epoch, RangeTable, Site
 from uwbcli.simulate import PAPER_ANCHORS, PAPER_CHANNEL_ERRORS

@@ -11,7 +11,7 @@ import pytest
 
 from tests.conftest import SAMPLES, uwb_executable
 from uwbcli.io.mcap_io import iter_mcap_messages
-from uwbcli.io.rangelog import CsvRangeLogWriter, mcap_range_log_writer
+from uwbcli.io.rangelog_write import CsvRangeLogWriter, mcap_range_log_writer
 from uwbcli.io.site import write_site
 from uwbcli.io.track import read_track
 from uwbcli.simulate import Scenario, simulate_walk

@@ -6,7 +6,7 @@ import csv
 
 import numpy as np
 
-from uwbcli.io.rangelog import CsvRangeLogWriter
+from uwbcli.io.rangelog_write import CsvRangeLogWriter
 from uwbcli.io.site import write_site
 from uwbcli.model import Epoch
 from uwbcli.simulate import Scenario, simulate_walk

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms import METHOD_NAMES
-from uwbcli.io.rangelog import write_range_log
+from uwbcli.io.rangelog_write import write_range_log
 from uwbcli.io.track import read_track
 from uwbcli.localize import ranges as ranges_module
 from uwbcli.localize import run as run_module

@@ -19,7 +19,8 @@ from tests.conftest import SAMPLES, run_uwb
 from uwbcli.errors import UwbError
 from uwbcli.io import mcap_read
 from uwbcli.io.epoch_fields import epoch_from_message
-from uwbcli.io.rangelog import RangeLogInfo, iter_csv_epochs, iter_stream_epochs, mcap_range_log_writer, read_range_log
+from uwbcli.io.rangelog import RangeLogInfo, iter_csv_epochs, iter_stream_epochs, read_range_log
+from uwbcli.io.rangelog_write import mcap_range_log_writer
 
 WALK = SAMPLES / "sim" / "walk.csv"
 

@@ -12,14 +12,8 @@ from hypothesis import strategies as st
 from tests.conftest import SAMPLES, examples, run_uwb, uwb_executable
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import McapReadState
-from uwbcli.io.rangelog import (
-    CsvRangeLogWriter,
-    RangeLogInfo,
-    iter_csv_epochs,
-    iter_stream_epochs,
-    mcap_range_log_writer,
-    read_range_log,
-)
+from uwbcli.io.rangelog import RangeLogInfo, iter_csv_epochs, iter_stream_epochs, read_range_log
+from uwbcli.io.rangelog_write import CsvRangeLogWriter, mcap_range_log_writer
 from uwbcli.model import Epoch
 
 ANCHORS = ["A0", "A1", "A2", "A3"]

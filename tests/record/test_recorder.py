@@ -10,7 +10,7 @@ import pytest
 
 from uwbcli.io.devices import format_report, make_parser
 from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
-from uwbcli.io.rangelog import McapRangeLogWriter
+from uwbcli.io.rangelog_write import McapRangeLogWriter
 from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_RANGES, TOPIC_RAW_RANGES
 from uwbcli.record import METADATA_NAME, Recorder, RecordOptions, SerialSource, SourceLost, StreamSource
 

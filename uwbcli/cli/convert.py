@@ -92,7 +92,7 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
                 anchors: dict[str, tuple[float, ...]] | None = None) -> int:
     """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
     summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
-    from uwbcli.io.rangelog import mcap_range_log_writer
+    from uwbcli.io.rangelog_write import mcap_range_log_writer
     from uwbcli.io.stops import interruption, writing
     from uwbcli.io.streams import open_binary_output
 

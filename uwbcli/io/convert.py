@@ -20,7 +20,8 @@ class Converted:
 def convert_file(log_path: str, output: str, out_format: str, site_anchors: Sequence[str] | None = None) -> Converted:
     """``log_path`` (MCAP or CSV) to ``output`` as ``out_format`` ("csv": anchor columns in the site's order
     with ``site_anchors``, else the input's); no epochs is an error and writes nothing."""
-    from uwbcli.io.rangelog import RangeLogInfo, csv_anchor_columns, read_range_log, require_epochs, write_range_log
+    from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
+    from uwbcli.io.rangelog_write import csv_anchor_columns, write_range_log
 
     info = RangeLogInfo(log_path)
     epochs = list(require_epochs(read_range_log(log_path, info), info))

@@ -23,7 +23,7 @@ from typing import IO, Any, BinaryIO
 from uwbcli.errors import UwbError
 from uwbcli.io.foxglove import TrackScene
 from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
-from uwbcli.io.rangelog import format_number
+from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.schemas import TOPIC_TRACK
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model import Site

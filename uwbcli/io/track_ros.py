@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from uwbcli.errors import UwbError
-from uwbcli.io.rangelog import format_number
+from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.ros_types import message, ros_time, rosbags, seconds_to_ns, typestore
 from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
 from uwbcli.model import Site

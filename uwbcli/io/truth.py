@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from uwbcli.errors import UwbError
-from uwbcli.io.rangelog import csv_rows, format_number, parse_number
+from uwbcli.io.rangelog import csv_rows, parse_number
+from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.streams import display_name, open_binary_input, open_text_output
 from uwbcli.model import check_id
 

@@ -23,7 +23,7 @@ def record_to(rec: RecordInput, output: str, target: OutputTarget, options: Reco
     """Record ``rec`` (an opened port or capture) to ``output`` until it ends or ``stop`` is set; the file is
     closed with its summary and metadata. ``started`` is called once the output is open, ``stopping`` before
     the source is closed (a live view ends there); ``anchors``: the site's, written to ``/uwb/anchors``."""
-    from uwbcli.io.rangelog import McapRangeLogWriter
+    from uwbcli.io.rangelog_write import McapRangeLogWriter
     from uwbcli.record.output import open_record_output
 
     out_name = "<stdout>" if output == "-" else output

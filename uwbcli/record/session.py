@@ -17,7 +17,7 @@ from typing import Any, BinaryIO
 
 from uwbcli.io.devices import AnchorRanges, DeviceLine, LineParser, Record, TagRanges
 from uwbcli.io.devices.records import WARNING
-from uwbcli.io.rangelog import McapRangeLogWriter
+from uwbcli.io.rangelog_write import McapRangeLogWriter
 from uwbcli.io.schemas import (
     ANCHOR_RANGES_SCHEMA_NAME,
     RAW_RANGES_SCHEMA_NAME,

@@ -42,7 +42,7 @@ class Simulation:
 
     def write_log(self, path: str, fmt: RangeLogFormat) -> None:
         """The range log alone, CSV (site anchor order) or MCAP, to a path or ``-``."""
-        from uwbcli.io.rangelog import write_range_log
+        from uwbcli.io.rangelog_write import write_range_log
 
         write_range_log(self.epochs, path, fmt, self.site.anchor_ids if fmt == "csv" else None)
 
