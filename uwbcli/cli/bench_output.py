@@ -75,7 +75,7 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
 
     from uwbcli.bench import report
     from uwbcli.bench.files import bench_logs, files_gate_failures, files_table, files_to_json, files_to_markdown
-    from uwbcli.cli.common import reader_contexts
+    from uwbcli.cli.common import worker_contexts
     from uwbcli.cli.tables import TextTable, print_table
     from uwbcli.io.many import point_from_filename
 
@@ -87,7 +87,7 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
             warn(line)
         log(f"uwb bench: {i + 1}/{len(inputs)} {inputs[i]} done")
 
-    results, pooled = bench_logs(inputs, job, points, workers, done, contexts=reader_contexts())
+    results, pooled = bench_logs(inputs, job, points, workers, done, contexts=worker_contexts())
     t = pooled.truth
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     for w in pooled.warnings:

@@ -254,10 +254,12 @@ def workers_of(jobs: int, dask_address: str | None) -> Any:
     return Workers(jobs=jobs, dask=dask_address)
 
 
-def reader_contexts() -> list[tuple[Any, Any]]:
-    """The reader settings a command put in effect in this process (the ``--ros-*`` options), as
-    :func:`uwbcli.parallel.run_units` contexts: a worker process or a Dask worker does not inherit them."""
+def worker_contexts() -> list[tuple[Any, Any]]:
+    """The process-wide settings a command put in effect here, as :func:`uwbcli.parallel.run_units` contexts
+    (a worker process or a Dask worker does not inherit them): the ``--ros-*`` options and the metadata record
+    of the files it writes (:mod:`uwbcli.io.provenance`)."""
+    from uwbcli.io.provenance import current_run, running
     from uwbcli.io.rosbag_read import ROS_OPTIONS, ros_options
 
     options = ROS_OPTIONS.get()
-    return [] if options is None else [(ros_options, options)]
+    return [(running, current_run())] + ([] if options is None else [(ros_options, options)])

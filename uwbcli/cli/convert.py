@@ -15,9 +15,9 @@ from uwbcli.cli.common import (
     log,
     out_dir_option,
     output_option,
-    reader_contexts,
     site_option,
     warn,
+    worker_contexts,
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
@@ -66,7 +66,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         outputs = output_paths(inputs, folder, out_format, [site_path])
         workers = workers_of(jobs, dask_address)
         run_units(convert_file, [(p, o, out_format, site_anchors) for p, o in zip(inputs, outputs)], workers,
-                  lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), contexts=reader_contexts())
+                  lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), contexts=worker_contexts())
         log(f"uwb convert: {len(inputs)} log(s) -> {folder} {workers.where}")
         return
     log_path = inputs[0]

@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from uwbcli.cli.common import dask_option, jobs_option, reader_contexts, workers_of
+from uwbcli.cli.common import dask_option, jobs_option, worker_contexts, workers_of
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import TextTable, print_tables, table_option
 
@@ -32,7 +32,7 @@ def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: 
     inputs = expand_inputs(log_paths)
     summaries = run_units(summarise_file, [(p,) for p in inputs], workers_of(jobs, dask_address),
                           None if as_json else lambda i, summary: _print(summary, table_style),
-                          contexts=reader_contexts())
+                          contexts=worker_contexts())
     if as_json:
         click.echo(json.dumps(summaries[0] if list(log_paths) == inputs and len(inputs) == 1 else summaries, indent=2))
 

@@ -27,11 +27,11 @@ from uwbcli.cli.common import (
     log,
     out_dir_option,
     output_option,
-    reader_contexts,
     robust_loss_value,
     robust_option,
     site_option,
     warn,
+    worker_contexts,
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
@@ -291,5 +291,5 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
         print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True)
 
     run_units(localize_file, [(p, o, job) for p, o in zip(inputs, outputs)], workers, done,
-              contexts=reader_contexts())
+              contexts=worker_contexts())
     log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.where}, {time.perf_counter() - start:.2f} s")

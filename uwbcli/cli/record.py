@@ -21,6 +21,7 @@ from uwbcli.cli.common import (
     output_option,
     point_from_filename_option,
     warn,
+    worker_contexts,
     workers_of,
 )
 from uwbcli.errors import UwbError
@@ -254,5 +255,6 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
         label = point_from_filename(point_regex, path) if point_regex is not None and point is None else point
         units.append((path, out, fmt, start, date_text, period,
                       RecordOptions(point=label, tag=tag, duration=duration, count=count), force, table))
-    run_units(record_file, units, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"))
+    run_units(record_file, units, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"),
+              contexts=worker_contexts())
     log(f"uwb record: {len(inputs)} capture(s) -> {folder} {workers.where}")

@@ -14,6 +14,8 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from uwbcli import __version__
@@ -61,6 +63,24 @@ def set_run(stage: str, options: dict[str, Any]) -> None:
     for option, name in HASHED_OPTIONS.items():
         if options.get(option):
             _run[name] = file_reference(str(options[option]))
+
+
+def current_run() -> dict[str, Any]:
+    """The record :func:`set_run` put in effect (a copy), to carry to a worker process (:func:`running`)."""
+    return dict(_run)
+
+
+@contextmanager
+def running(record: dict[str, Any]) -> Iterator[None]:
+    """``record`` in effect while a work unit runs (in a worker process, which does not inherit it)."""
+    saved = dict(_run)
+    _run.clear()
+    _run.update(record)
+    try:
+        yield
+    finally:
+        _run.clear()
+        _run.update(saved)
 
 
 def run_metadata(**extra: Any) -> dict[str, Any]:
