@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -28,6 +29,14 @@ def sim6(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def anchors_of(path: Path) -> tuple[list[str], np.ndarray]:
     doc = json.loads(path.read_text())
     return list(doc["anchors"]), np.array(list(doc["anchors"].values()))
+
+
+def surveyed(uwb, sim: Path, out: Path, *args: Any) -> tuple[Any, np.ndarray, np.ndarray]:
+    """`uwb survey ARGS -o OUT`, checked to succeed: the process, the estimated anchors and the true anchors of
+    the simulation in ``sim``."""
+    p = uwb("survey", *args, "-o", out)
+    assert p.returncode == 0, p.stderr.decode()
+    return p, anchors_of(out)[1], anchors_of(sim / "site.json")[1]
 
 
 def aligned_rms(est: np.ndarray, truth: np.ndarray) -> float:
@@ -58,10 +67,7 @@ def test_anchor_ranges_alone_place_six_anchors_within_3_cm(uwb, sim6: Path, tmp_
 
 def test_walk_with_three_fixed_anchors_finds_the_others(uwb, sim6: Path, tmp_path: Path) -> None:
     out = tmp_path / "site.json"
-    p = uwb("survey", sim6 / "walk.mcap", *FIX3, "-o", out)
-    assert p.returncode == 0, p.stderr.decode()
-    _, est = anchors_of(out)
-    _, truth = anchors_of(sim6 / "site.json")
+    _, est, truth = surveyed(uwb, sim6, out, sim6 / "walk.mcap", *FIX3)
     assert np.allclose(est[:3], truth[:3])
     err = np.linalg.norm(est[3:] - truth[3:], axis=1)
     rec = json.loads(out.read_text())["survey"]
@@ -72,10 +78,7 @@ def test_walk_with_three_fixed_anchors_finds_the_others(uwb, sim6: Path, tmp_pat
 
 def test_walk_and_anchor_ranges_together(uwb, sim6: Path, tmp_path: Path) -> None:
     out = tmp_path / "site.json"
-    p = uwb("survey", sim6 / "walk.mcap", sim6 / "anchor_ranges.mcap", "-o", out)
-    assert p.returncode == 0, p.stderr.decode()
-    _, est = anchors_of(out)
-    _, truth = anchors_of(sim6 / "site.json")
+    _, est, truth = surveyed(uwb, sim6, out, sim6 / "walk.mcap", sim6 / "anchor_ranges.mcap")
     assert aligned_rms(est, truth) < 0.03
     assert "channel_errors" in json.loads(out.read_text())["survey"]["walk"]
 
@@ -166,10 +169,7 @@ CEILING3 = ["--height", "A0=2.4", "--height", "A2=2.4", "--height", "A4=2.4"]
 
 def test_heights_on_two_levels_are_estimated_from_anchor_ranges(uwb, sim8_levels: Path, tmp_path: Path) -> None:
     out = tmp_path / "site.json"
-    p = uwb("survey", sim8_levels / "anchor_ranges.mcap", *CEILING3, "--height", "A1=0.4", "-o", out)
-    assert p.returncode == 0, p.stderr.decode()
-    _, est = anchors_of(out)
-    _, truth = anchors_of(sim8_levels / "site.json")
+    p, est, truth = surveyed(uwb, sim8_levels, out, sim8_levels / "anchor_ranges.mcap", *CEILING3, "--height", "A1=0.4")
     assert np.abs(est[:, 2] - truth[:, 2]).max() < 0.05
     assert aligned_rms(est, truth) < 0.03
     doc = json.loads(out.read_text())["survey"]
@@ -179,11 +179,7 @@ def test_heights_on_two_levels_are_estimated_from_anchor_ranges(uwb, sim8_levels
 
 
 def test_three_coplanar_heights_leave_the_mirror_and_keep_the_lower(uwb, sim8_levels: Path, tmp_path: Path) -> None:
-    out = tmp_path / "site.json"
-    p = uwb("survey", sim8_levels / "anchor_ranges.mcap", *CEILING3, "-o", out)
-    assert p.returncode == 0, p.stderr.decode()
-    _, est = anchors_of(out)
-    _, truth = anchors_of(sim8_levels / "site.json")
+    p, est, truth = surveyed(uwb, sim8_levels, tmp_path / "site.json", sim8_levels / "anchor_ranges.mcap", *CEILING3)
     assert np.abs(est[:, 2] - truth[:, 2]).max() < 0.05  # the mirror would put the lower row at 4.4 m
     assert "ambiguous height reflection" in p.stderr.decode()
 
