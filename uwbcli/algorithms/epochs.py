@@ -17,6 +17,7 @@ from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING
 from uwbcli.algorithms.integrity import STATUS_SUSPECT  # a fix that failed its integrity test
 from uwbcli.algorithms.jit import njit
 
+MIN_KEPT = 3  # ranges an update must keep after the gate excluded one, to place the tag without a mirror image
 STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
 STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (a gap, a time jump, a diverged or implausible state)
 EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int, int]  # x^-, P^-, x, P, used,
@@ -87,10 +88,14 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
     _, gate_reset_epochs, gate_reset_s, _, x_min, x_max, y_min, y_max, max_bias = limits
     stale = clock[RESTART] != 0.0  # a fresh fix was wanted and failed: the state is not to be trusted
     clock[T] = now
+    # the gate excluded a range and the ranges kept cannot place the tag on their own (two leave two mirror
+    # positions): the prior alone decides between them, so the fix cannot be vouched for, and a run of such
+    # epochs is a filter locked on the mirror image (the model-free methods' verifiability rule, geometry.verified)
+    unverified = rejected > 0 and used < MIN_KEPT
     if used + rejected == 0:
         status = PREDICTED
     elif used:
-        status = OK if consistent and not stale else SUSPECT
+        status = OK if consistent and not stale and not unverified else SUSPECT
         clock[T_UPDATE] = now
     else:
         status = GATED  # every range rejected: predicted only
@@ -98,7 +103,7 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
         status = SUSPECT if status != PREDICTED else status
         clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
     if rejected or not consistent:
-        if 2 * rejected > used + rejected or not consistent:  # most (or all) rejected, or inconsistent: lost?
+        if 2 * rejected > used + rejected or not consistent or unverified:  # most rejected, inconsistent: lost?
             if clock[GATED_RUN] == 0:
                 clock[GATED_SINCE] = now
             clock[GATED_RUN] += 1
