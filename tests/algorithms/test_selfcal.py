@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.selfcal import CHANNEL_FIT_ACCEL_PSD, SelfCal, self_calibrate
 from uwbcli.algorithms.selfcal.covariance import propagate_noise
@@ -372,3 +375,24 @@ def test_ar1_filter_is_lfilter_bit_for_bit(tau):
         w = np.random.default_rng(n).standard_normal(n)
         want = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
         assert np.array_equal(ar1_filter(w, rho), want)
+
+
+@examples(40)
+@given(n=st.integers(1, 40), b=st.integers(1, 5), seed=st.integers(0, 2**31 - 1))
+def test_block_tridiagonal_inverse_diag_is_the_dense_inverse(n, b, seed):
+    """The diagonal blocks of A^-1 from the banded Cholesky Schur complements equal a dense inverse's."""
+    from uwbcli.algorithms.selfcal.covariance import block_tridiagonal_inverse_diag
+
+    rng = np.random.default_rng(seed)
+    M = np.zeros((n * b, n * b))  # block lower bidiagonal, well conditioned: A = M M^T is SPD, block-tridiagonal
+    for k in range(n):
+        M[b * k:b * k + b, b * k:b * k + b] = 0.3 * rng.standard_normal((b, b)) + 2.0 * np.eye(b)
+        if k:
+            M[b * k:b * k + b, b * k - b:b * k] = 0.3 * rng.standard_normal((b, b))
+    A = M @ M.T
+    blocks = [slice(b * k, b * k + b) for k in range(n)]
+    D = np.array([A[s, s] for s in blocks])
+    E = np.array([A[s, t] for s, t in zip(blocks, blocks[1:])]).reshape(n - 1, b, b)
+    inv = np.linalg.inv(A)
+    want = np.array([inv[s, s] for s in blocks])
+    np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E), want, rtol=1e-9, atol=1e-12)

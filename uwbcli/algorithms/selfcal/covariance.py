@@ -1,10 +1,11 @@
 """selfcal's uncertainty: the track's position covariance, each channel's noise, and noise propagation.
 
 Covariance: ``(J^T W J)^-1`` at the solution (W: the robust weights), the channel block by a Schur complement
-(:meth:`NormalSolver.channel_covariance`), the per-epoch position sigmas by a block-tridiagonal recursion plus
-the channels' share (:func:`position_covariance`). Noise: the channels' residual MAD scaled up by what the fit
-absorbs (:func:`channel_noise`). Range noise pushed through the solution's second-order expansion gives the
-joint estimate's own O(sigma^2) bias, which pass 1 subtracts (:func:`propagate_noise`).
+(:meth:`NormalSolver.channel_covariance`), the per-epoch position sigmas from the state block's Schur
+complements (two banded Cholesky factorisations) plus the channels' share (:func:`position_covariance`).
+Noise: the channels' residual MAD scaled up by what the fit absorbs (:func:`channel_noise`). Range noise
+pushed through the solution's second-order expansion gives the joint estimate's own O(sigma^2) bias, which
+pass 1 subtracts (:func:`propagate_noise`).
 """
 
 from __future__ import annotations
@@ -21,24 +22,45 @@ from uwbcli.algorithms.selfcal.problem import Problem
 from uwbcli.algorithms.selfcal.solver import NormalSolver
 
 
+def _schur_blocks(D: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """The forward Schur complements ``S[0] = D[0]``, ``S[k] = D[k] - E[k-1]^T S[k-1]^-1 E[k-1]`` of a symmetric
+    positive definite block-tridiagonal matrix, all at once: they are ``U_kk^T U_kk``, the diagonal blocks of
+    its Cholesky factor ``A = U^T U`` (one banded LAPACK factorisation, pbtrf, instead of n small solves)."""
+    from scipy.linalg import cholesky_banded
+
+    n, b = D.shape[:2]
+    u = 2 * b - 1  # the upper bandwidth of a block-tridiagonal matrix of b x b blocks
+    i, j = np.triu_indices(b)
+    k = np.arange(n)[:, None]
+    ab = np.zeros((u + 1, n * b))
+    ab[u + i - j, b * k + j] = D[:, i, j]  # the upper triangle of each diagonal block
+    if n > 1:
+        p, q = np.meshgrid(np.arange(b), np.arange(b), indexing="ij")
+        p, q = p.ravel(), q.ravel()
+        ab[u + p - q - b, b * k[:-1] + b + q] = E[:, p, q]  # each off-diagonal block, above the diagonal
+    cf = cholesky_banded(ab, lower=False, check_finite=False)
+    U = np.zeros((n, b, b))
+    U[:, i, j] = cf[u + i - j, b * k + j]
+    return np.einsum("nki,nkj->nij", U, U)
+
+
 def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray) -> np.ndarray:
-    """Diagonal blocks of A^-1 for a symmetric block-tridiagonal A (diagonal D (n,b,b), upper E (n-1,b,b))."""
-    n = len(D)
-    Sf = np.empty_like(D)
-    Sb = np.empty_like(D)
-    Sf[0] = D[0]
-    for k in range(1, n):
-        Sf[k] = D[k] - E[k - 1].T @ np.linalg.solve(Sf[k - 1], E[k - 1])
-    Sb[n - 1] = D[n - 1]
-    for k in range(n - 2, -1, -1):
-        Sb[k] = D[k] - E[k] @ np.linalg.solve(Sb[k + 1], E[k].T)
+    """Diagonal blocks of A^-1 for a symmetric positive definite block-tridiagonal A (diagonal D (n,b,b), upper
+    E (n-1,b,b)): ``(Sf[k] + Sb[k] - D[k])^-1`` with Sf the Schur complements of elimination from the first
+    block, Sb from the last (the same complements of the matrix in reversed order: its blocks reversed,
+    each block's rows and columns reversed)."""
+    Sf = _schur_blocks(D, E)
+    Dr = D[::-1, ::-1, ::-1]
+    Er = np.transpose(E[::-1, ::-1, ::-1], (0, 2, 1))  # the upper blocks of the reversed matrix
+    Sb = _schur_blocks(Dr, Er)[::-1, ::-1, ::-1]
     return np.linalg.inv(Sf + Sb - D)
 
 
 def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -> np.ndarray:
-    """(n, 2, 2) each epoch's position block of (J^T W J)^-1 without a dense inverse: a block-tridiagonal
-    recursion over the state block A plus the channels' share ``X C X^T`` (X = A^-1 B from a sparse LU of A; C
-    the channel covariance, from the channel pass: in the track pass the channels are pinned)."""
+    """(n, 2, 2) each epoch's position block of (J^T W J)^-1 without a dense inverse: the diagonal blocks of
+    the block-tridiagonal state block's inverse (from its Schur complements) plus the channels' share
+    ``X C X^T`` (X = A^-1 B from a sparse LU of A; C the channel covariance, from the channel pass: in the track
+    pass the channels are pinned)."""
     from scipy.sparse.linalg import splu
 
     J = prob.jacobian(z)  # the IRLS and correlation weights are already in J
