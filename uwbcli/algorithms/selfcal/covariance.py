@@ -35,8 +35,7 @@ def _schur_blocks(D: np.ndarray, E: np.ndarray) -> np.ndarray:
     ab = np.zeros((u + 1, n * b))
     ab[u + i - j, b * k + j] = D[:, i, j]  # the upper triangle of each diagonal block
     if n > 1:
-        p, q = np.meshgrid(np.arange(b), np.arange(b), indexing="ij")
-        p, q = p.ravel(), q.ravel()
+        p, q = np.divmod(np.arange(b * b), b)  # every (row, column) of a block
         ab[u + p - q - b, b * k[:-1] + b + q] = E[:, p, q]  # each off-diagonal block, above the diagonal
     cf = cholesky_banded(ab, lower=False, check_finite=False)
     U = np.zeros((n, b, b))
