@@ -49,13 +49,11 @@ from uwbcli.algorithms.geometry import (
     drop_rejected,
     fix_covariance,
     integrity,
-    invertible,
-    jacobian,
     leave_one_out,
     mark_suspect,
-    normal_matrix,
     range_residuals,
     slant_dz,
+    solve_normal,
     verified,
 )
 from uwbcli.errors import UwbError
@@ -119,35 +117,55 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     ``weight``: robust IRLS weights of the range residuals (m), recomputed at every iterate (default: 1).
 
     Returns the solutions, a converged flag and a solvable flag (False: singular geometry); rows whose
-    start is NaN are left NaN and unsolvable.
+    start is NaN are left NaN and unsolvable. The epochs still moving are a working set held anchor-major
+    ((m, n) arrays: the sums over anchors are a few vector adds) and packed again whenever half of it has
+    stopped; an epoch's iterates do not depend on the others in the set.
     """
     k = model.npos
     x = np.array(x0, dtype=float)
     valid = np.isfinite(ranges)
-    r = np.where(valid, ranges, 0.0)
-    active = np.isfinite(x).all(axis=1)
-    solvable = active.copy()
+    solvable = np.isfinite(x).all(axis=1)
     converged = np.zeros(len(x), dtype=bool)
-    for _ in range(max_iterations):
-        if not active.any():
-            break
-        rows = np.flatnonzero(active)
-        rho, H = jacobian(model.anchors, x[rows, :k], model.with_bias, model.dz)  # Eq. 8 (Eq. 10)
-        predicted = rho + x[rows, k:k + 1] if model.with_bias else rho  # Eq. 9b (Eq. 11)
-        w = valid[rows]
-        if weight is not None:
-            w = w * weight(r[rows] - predicted)
-        A = normal_matrix(H, w)
-        g = np.einsum("nmi,nm->ni", H, (r[rows] - predicted) * w)
-        ok = invertible(A)
-        solvable[rows[~ok]] = False
-        active[rows[~ok]] = False
-        rows, A, g = rows[ok], A[ok], g[ok]
-        dx = np.linalg.solve(A, g[..., None])[..., 0]
-        x[rows] += dx  # Eq. 9a
-        done = np.sqrt((dx[:, :k] ** 2).sum(axis=1)) < tolerance
-        converged[rows[done]] = True
-        active[rows[done]] = False
+    rows = np.flatnonzero(solvable)
+    xs = x[rows].T.copy()  # (unknowns, n) of the working set
+    r = np.where(valid, ranges, 0.0)[rows].T
+    v = valid[rows].T.astype(float)
+    live = np.ones(len(rows), dtype=bool)
+    anchors = model.anchors.T[:, :, None]  # (d, m, 1)
+    dz2 = None if model.dz is None else (model.dz ** 2)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(max_iterations):
+            n_live = np.count_nonzero(live)
+            if n_live == 0:
+                break
+            if 2 * n_live <= len(rows):  # pack the working set
+                x[rows] = xs.T
+                rows, xs, r, v, live = rows[live], xs[:, live], r[:, live], v[:, live], live[live]
+            d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10): distances and unit vectors, as in unit_vectors
+            rho2 = (d * d).sum(axis=0)
+            rho = np.maximum(np.sqrt(rho2 if dz2 is None else rho2 + dz2), 1e-9)
+            H = list(d / rho)
+            e = r - (rho + xs[k] if model.with_bias else rho)  # Eq. 9b (Eq. 11)
+            w = v if weight is None else v * weight(e)
+            Hw = [h * w for h in H]
+            ew = e * w
+            upper = {(i, j): (Hw[i] * H[j]).sum(axis=0) for i in range(k) for j in range(i, k)}
+            A = [[upper[min(i, j), max(i, j)] for j in range(k)] for i in range(k)]
+            g = [(h * ew).sum(axis=0) for h in H]
+            if model.with_bias:  # the column of ones
+                for i in range(k):
+                    A[i].append(Hw[i].sum(axis=0))
+                A.append([row[k] for row in A] + [w.sum(axis=0)])
+                g.append(ew.sum(axis=0))
+            dx, ok = solve_normal(A, g)
+            solvable[rows[live & ~ok]] = False
+            live &= ok
+            step = np.array(dx)
+            xs = np.where(live, xs + step, xs)  # Eq. 9a
+            done = live & (np.sqrt((step[:k] ** 2).sum(axis=0)) < tolerance)
+            converged[rows[done]] = True
+            live &= ~done
+    x[rows] = xs.T
     x[~solvable] = np.nan
     return x, converged, solvable
 
