@@ -105,7 +105,8 @@ def robust_weight_function(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray]
     c = robust_scale_m(tuning)
 
     def weights(residual: np.ndarray) -> np.ndarray:
-        return irls_weights(loss, np.nan_to_num(np.abs(residual) / c, nan=0.0), 1.0)
+        a = np.abs(residual) / c
+        return irls_weights(loss, np.minimum(np.fmax(a, 0.0), np.finfo(float).max), 1.0)  # as nan_to_num, faster
 
     return weights
 

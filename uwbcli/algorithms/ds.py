@@ -177,9 +177,9 @@ class DS(ModelFreeEstimator):
         own = np.where(plausible(chosen[rows, 0], chosen[rows, 1], box, limits),
                        cost_of(range_residuals(self.anchors, ranges[rows], chosen[rows], dz=dz)), np.inf)
         chosen = chosen.copy()
-        for i, k in _best_candidates(epoch, cost, rows, own):
-            chosen[i] = cand[k]
-            w[i] = weight(range_residuals(self.anchors, ranges[i:i + 1], cand[k:k + 1], dz=dz))[0]
+        i, k = _best_candidates(epoch, cost, rows, own)
+        chosen[i] = cand[k]
+        w[i] = weight(range_residuals(self.anchors, ranges[i], cand[k], dz=dz))
         # a root consistent with its own subset (which over-determines it by one) is a position the ranges support
         subs = np.repeat(sub, 2, axis=0)
         fits = ok & integrity(self.anchors, subs, np.nan_to_num(cand), np.ones(subs.shape), 2, self.tuning, dz=dz)

@@ -142,9 +142,8 @@ def dsrm_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, passes:
                     cost_of(range_residuals(anchors, full, cp, dz=dz)), np.inf)
     own = np.where(plausible(p[rows, 0], p[rows, 1], box, tuning.integrity),
                    cost_of(range_residuals(anchors, ranges[rows], p[rows], dz=dz)), np.inf)
-    best = _best_candidates(epoch, cost, rows, own)
-    for i, k in best:
-        p[i], cov[i], w[i] = cp[k], ccov[k], cw[k]
+    i, k = _best_candidates(epoch, cost, rows, own)
+    p[i], cov[i], w[i] = cp[k], ccov[k], cw[k]
     p, cov, w = _refit_without_rejected(anchors, ranges, sigma, dz, p, cov, w)
     sub_ok = cs & integrity(anchors, sub, np.nan_to_num(sub_fix), np.ones(sub.shape), 2, tuning, dz=dz)
     clear = ~ambiguous(epoch, np.nan_to_num(sub_fix), np.where(sub_ok, 0.0, np.inf), len(p), p, tuning)
@@ -166,16 +165,17 @@ def _refit_without_rejected(anchors: np.ndarray, ranges: np.ndarray, sigma: floa
 
 
 def _best_candidates(epoch: np.ndarray, cost: np.ndarray, rows: np.ndarray, own: np.ndarray
-                     ) -> list[tuple[int, int]]:
-    """(epoch, candidate) pairs where a candidate (of ``epoch``, with ``cost``) beats the epoch's own fix
-    (``own`` cost, per ``rows``): the least-cost candidate of each such epoch."""
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The epochs where a candidate (of ``epoch``, with ``cost``) beats the epoch's own fix (``own`` cost, per
+    ``rows``), and the least-cost candidate of each (two index arrays, by epoch)."""
     order = np.lexsort((cost, epoch))
     first = np.ones(len(order), dtype=bool)
     first[1:] = epoch[order][1:] != epoch[order][:-1]
     winners = order[first]
-    own_of = dict(zip(rows.tolist(), own.tolist()))
-    return [(int(epoch[k]), int(k)) for k in winners.tolist()
-            if np.isfinite(cost[k]) and cost[k] < own_of[int(epoch[k])]]
+    sorter = np.argsort(rows, kind="stable")
+    own_of = own[sorter[np.searchsorted(rows, epoch[winners], sorter=sorter)]]
+    winners = winners[np.isfinite(cost[winners]) & (cost[winners] < own_of)]
+    return epoch[winners], winners
 
 
 def robust_columns(columns: list[str], tuning: Tuning) -> list[str]:

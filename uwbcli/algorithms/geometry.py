@@ -51,15 +51,25 @@ def slant_dz(dz: np.ndarray | None) -> np.ndarray | None:
     return None if dz is None or not np.any(np.asarray(dz)) else np.asarray(dz, dtype=float)
 
 
-def unit_vectors(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Distances (n, m) (slant ones with ``dz``) and their gradients in p (n, m, d) from each anchor to each
-    position p (n, d): ``(p - a_i) / h_i`` (a unit vector in 2D)."""
+def _offsets_and_distances(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None
+                           ) -> tuple[np.ndarray, np.ndarray]:
     d = p[:, None, :] - anchors[None, :, :]
     rho2 = np.einsum("nmi,nmi->nm", d, d)
     if dz is not None:
         rho2 = rho2 + dz[None, :] ** 2
-    rho = np.maximum(np.sqrt(rho2), 1e-9)
+    return d, np.maximum(np.sqrt(rho2), 1e-9)
+
+
+def distances(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None) -> np.ndarray:
+    """Distances (n, m) (slant ones with ``dz``) from each anchor to each position p (n, d): h_i(p) of Eq. 2."""
+    return _offsets_and_distances(anchors, p, dz)[1]
+
+
+def unit_vectors(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`distances` (n, m) and their gradients in p (n, m, d) from each anchor to each position p (n, d):
+    ``(p - a_i) / h_i`` (a unit vector in 2D)."""
+    d, rho = _offsets_and_distances(anchors, p, dz)
     return rho, d / rho[..., None]
 
 
@@ -68,8 +78,7 @@ def range_residuals(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray,
     """r - h(p) (- bias) for every epoch and anchor (n, m); NaN where no range or no fix. ``p`` (n, >= d):
     its first ``anchors.shape[1]`` columns are the position."""
     k = anchors.shape[1]
-    rho, _ = unit_vectors(anchors, np.nan_to_num(p[:, :k]), dz)
-    res = ranges - rho - (0.0 if bias is None else bias[:, None])
+    res = ranges - distances(anchors, np.nan_to_num(p[:, :k]), dz) - (0.0 if bias is None else bias[:, None])
     return np.where(np.isfinite(p[:, :k]).all(axis=1)[:, None], res, np.nan)
 
 

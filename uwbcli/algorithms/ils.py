@@ -144,18 +144,19 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
             d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10): distances and unit vectors, as in unit_vectors
             rho2 = (d * d).sum(axis=0)
             rho = np.maximum(np.sqrt(rho2 if dz2 is None else rho2 + dz2), 1e-9)
-            H = list(d / rho)
+            H = d / rho
             e = r - (rho + xs[k] if model.with_bias else rho)  # Eq. 9b (Eq. 11)
             w = v if weight is None else v * weight(e)
-            Hw = [h * w for h in H]
             ew = e * w
-            upper = {(i, j): (Hw[i] * H[j]).sum(axis=0) for i in range(k) for j in range(i, k)}
-            A = [[upper[min(i, j), max(i, j)] for j in range(k)] for i in range(k)]
-            g = [(h * ew).sum(axis=0) for h in H]
+            Hw = H * w
+            N = np.einsum("imn,jmn->ijn", Hw, H)  # the normal equations, H^T W H dx = H^T W e
+            g = list(np.einsum("imn,mn->in", H, ew))
+            A = [list(row) for row in N]
             if model.with_bias:  # the column of ones
+                bias_row = list(Hw.sum(axis=1))
                 for i in range(k):
-                    A[i].append(Hw[i].sum(axis=0))
-                A.append([row[k] for row in A] + [w.sum(axis=0)])
+                    A[i].append(bias_row[i])
+                A.append(bias_row + [w.sum(axis=0)])
                 g.append(ew.sum(axis=0))
             dx, ok = solve_normal(A, g)
             solvable[rows[live & ~ok]] = False
@@ -275,8 +276,8 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     own_ok = solvable[rows] & passed(x[rows], ranges[rows], w[rows])
     own = np.where(own_ok, cost_of(model.residuals(ranges[rows], x[rows])), np.inf)
     x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
-    for i, k in _best_candidates(epoch2, cost, rows, own):
-        x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
+    i, k = _best_candidates(epoch2, cost, rows, own)
+    x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
     # ... and so is a passing candidate nearly as cheap as the chosen fix (within AMBIGUITY_COST)
     final = np.full(len(x), np.inf)
     final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))

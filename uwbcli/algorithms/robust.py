@@ -39,7 +39,8 @@ def irls_weights(loss: Loss, a: np.ndarray, k: float) -> np.ndarray:
 
     a = np.abs(a)
     if loss == "huber":
-        return np.where(a > k, k / np.where(a > k, a, 1.0), 1.0)
+        with np.errstate(divide="ignore"):
+            return np.fmin(k / a, 1.0)  # k / a >= 1 exactly where a <= k; fmin: NaN gives 1
     if loss == "cauchy":
         return 1.0 / (1.0 + (a / k) ** 2)
     return np.ones_like(a)
