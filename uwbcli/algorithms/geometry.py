@@ -106,35 +106,39 @@ def invertible(A: np.ndarray) -> np.ndarray:
     return np.isfinite(det) & (np.abs(det) > 1e-8 * scale ** A.shape[1])
 
 
+_CONDITION = np.array(1e-8)  # the constants of the small solves as 0-d arrays: a Python float operand costs
+_EPS_0D = np.array(_EPS)  # numpy more (its conversion) than the operation on a few hundred epochs
+
+
 def well_conditioned(det: np.ndarray, trace: np.ndarray, k: int) -> np.ndarray:
     """The test of :func:`invertible` from a normal matrix's determinant and trace (k unknowns)."""
-    return np.isfinite(det) & (np.abs(det) > 1e-8 * (trace + _EPS) ** k)
+    scale = trace + _EPS_0D
+    power = scale * scale if k == 2 else scale ** np.array(float(k))
+    return np.isfinite(det) & (np.abs(det) > _CONDITION * power)
 
 
-def solve_normal(A: list[list[np.ndarray]], g: list[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
-    """The normal equations ``A dx = g`` of many epochs at once, A given by its entries (k x k lists of (n,)
-    arrays, symmetric) and g (k of (n,)): Cramer's rule for k <= 3 (a few elementwise operations, where a
-    batched LAPACK solve of 2 x 2 systems costs far more in overhead), a batched solve beyond. Returns dx (k of
-    (n,)) and, per epoch, whether A passed the conditioning test of :func:`invertible` (dx is then not
-    meaningful where it did not)."""
+def solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations ``A dx = g`` of many epochs at once, A (k, k, n) symmetric and g (k, n): Cramer's
+    rule for k <= 3 (a few elementwise operations, where a batched LAPACK solve of 2 x 2 systems costs far more
+    in overhead), a batched solve beyond. Returns dx (k, n) and, per epoch, whether A passed the conditioning
+    test of :func:`invertible` (dx is not meaningful where it did not)."""
     k = len(g)
     if k == 2:
         (a, b), (_, d) = A
         det = a * d - b * b
-        return [(d * g[0] - b * g[1]) / det, (a * g[1] - b * g[0]) / det], well_conditioned(det, a + d, 2)
+        return np.array([d * g[0] - b * g[1], a * g[1] - b * g[0]]) / det, well_conditioned(det, a + d, 2)
     if k == 3:
         (a, b, c), (_, d, e), (_, _, f) = A
         c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d  # the cofactors (symmetric)
         c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
         det = a * c00 + b * c01 + c * c02
-        dx = [(c00 * g[0] + c01 * g[1] + c02 * g[2]) / det, (c01 * g[0] + c11 * g[1] + c12 * g[2]) / det,
-              (c02 * g[0] + c12 * g[1] + c22 * g[2]) / det]
+        dx = np.array([c00 * g[0] + c01 * g[1] + c02 * g[2], c01 * g[0] + c11 * g[1] + c12 * g[2],
+                       c02 * g[0] + c12 * g[1] + c22 * g[2]]) / det
         return dx, well_conditioned(det, a + d + f, 3)
-    M = np.moveaxis(np.array(A), -1, 0)
+    M = np.moveaxis(A, -1, 0).copy()
     ok = invertible(M)
     M[~ok] = np.eye(k)
-    sol = np.linalg.solve(M, np.array(g).T[..., None])[..., 0]
-    return list(sol.T), ok
+    return np.linalg.solve(M, g.T[..., None])[..., 0].T, ok
 
 
 def fix_covariance(anchors: np.ndarray, valid: np.ndarray, p: np.ndarray, sigma: float,

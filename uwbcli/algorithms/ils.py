@@ -130,9 +130,11 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     xs = x[rows].T.copy()  # (unknowns, n) of the working set
     r = np.where(valid, ranges, 0.0)[rows].T
     v = valid[rows].T.astype(float)
+    H = np.ones((model.unknowns,) + r.shape)  # the Jacobian, anchor-major; with bias its last row stays 1
     live = np.ones(len(rows), dtype=bool)
     anchors = model.anchors.T[:, :, None]  # (d, m, 1)
-    dz2 = None if model.dz is None else (model.dz ** 2)[:, None]
+    dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
+    tol, tiny = np.array(tolerance), np.array(1e-9)  # 0-d: cheaper operands than Python floats
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(max_iterations):
             n_live = np.count_nonzero(live)
@@ -140,30 +142,26 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
                 break
             if 2 * n_live <= len(rows):  # pack the working set
                 x[rows] = xs.T
-                rows, xs, r, v, live = rows[live], xs[:, live], r[:, live], v[:, live], live[live]
-            d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10): distances and unit vectors, as in unit_vectors
-            rho2 = (d * d).sum(axis=0)
-            rho = np.maximum(np.sqrt(rho2 if dz2 is None else rho2 + dz2), 1e-9)
-            H = d / rho
+                rows, xs, r, v, H, live = rows[live], xs[:, live], r[:, live], v[:, live], H[..., live], live[live]
+                dz2 = None if dz2 is None else dz2[:, :n_live]
+            d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10), as in unit_vectors
+            rho2 = d[0] * d[0] + d[1] * d[1]
+            if k == 3:
+                rho2 = rho2 + d[2] * d[2]
+            rho = np.maximum(np.sqrt(rho2 if dz2 is None else rho2 + dz2), tiny)
+            np.divide(d, rho, out=H[:k])
             e = r - (rho + xs[k] if model.with_bias else rho)  # Eq. 9b (Eq. 11)
             w = v if weight is None else v * weight(e)
-            ew = e * w
-            Hw = H * w
-            N = np.einsum("imn,jmn->ijn", Hw, H)  # the normal equations, H^T W H dx = H^T W e
-            g = list(np.einsum("imn,mn->in", H, ew))
-            A = [list(row) for row in N]
-            if model.with_bias:  # the column of ones
-                bias_row = list(Hw.sum(axis=1))
-                for i in range(k):
-                    A[i].append(bias_row[i])
-                A.append(bias_row + [w.sum(axis=0)])
-                g.append(ew.sum(axis=0))
-            dx, ok = solve_normal(A, g)
-            solvable[rows[live & ~ok]] = False
-            live &= ok
-            step = np.array(dx)
-            xs = np.where(live, xs + step, xs)  # Eq. 9a
-            done = live & (np.sqrt((step[:k] ** 2).sum(axis=0)) < tolerance)
+            A = np.einsum("imn,jmn->ijn", H * w, H)  # the normal equations H^T W H dx = H^T W e
+            dx, ok = solve_normal(A, np.einsum("imn,mn->in", H, e * w))
+            if np.count_nonzero(ok) < len(ok):
+                solvable[rows[live & ~ok]] = False
+                live &= ok
+            np.copyto(xs, xs + dx, where=live)  # Eq. 9a
+            step2 = dx[0] * dx[0] + dx[1] * dx[1]
+            if k == 3:
+                step2 = step2 + dx[2] * dx[2]
+            done = live & (np.sqrt(step2) < tol)
             converged[rows[done]] = True
             live &= ~done
     x[rows] = xs.T

@@ -39,8 +39,7 @@ def irls_weights(loss: Loss, a: np.ndarray, k: float) -> np.ndarray:
 
     a = np.abs(a)
     if loss == "huber":
-        with np.errstate(divide="ignore"):
-            return np.fmin(k / a, 1.0)  # k / a >= 1 exactly where a <= k; fmin: NaN gives 1
+        return np.fmin(k / np.maximum(a, 0.5 * k), 1.0)  # k / a exactly where a > k, else 1; NaN gives 1
     if loss == "cauchy":
         return 1.0 / (1.0 + (a / k) ** 2)
     return np.ones_like(a)
