@@ -218,9 +218,10 @@ def batched_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bias: boo
 
 
 def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
-    """ils and ils-c (``Estimator.run``) against :func:`batched_gauss_newton` on perf.py's methods walk."""
-    import perf
-
+    """ils and ils-c (``Estimator.run``) against :func:`batched_gauss_newton` on perf.py's methods walk, and
+    ds, dsrm on the same walk. Each method and the peer run in turn (ours, peer, ours, peer, ...), timed in
+    process CPU time: on a shared, loaded machine wall time mostly measures the other processes. Reported: the
+    median of each and the median of the per-pair ratios."""
     from uwbcli.algorithms import REGISTRY, Tuning
     from uwbcli.localize import prepare_ranges
     from uwbcli.model import RangeTable
@@ -229,14 +230,31 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
     sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), duration_s=60.0, seed=seed))
     prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
     t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
+    runs = max(repeat, 5)
+
+    def cpu(fn) -> float:
+        t0 = time.process_time()
+        fn()
+        return time.process_time() - t0
+
     out = {}
-    for name, with_bias in (("ils", False), ("ils-c", True)):
+    for name in ("ils", "ils-c", "ds", "dsrm"):
+        with_bias = name == "ils-c"
+
         def ours(name=name):
             REGISTRY[name](anchors, Tuning(), prep.anchor_ids).run(t, ranges)
 
-        mine = perf.median_time(ours, repeat) / len(t)
-        peer = perf.median_time(lambda wb=with_bias: batched_gauss_newton(anchors, ranges, wb), repeat) / len(t)
-        out[name] = (mine * 1e6, peer * 1e6)
-        print(f"gn: {name} {mine * 1e6:.1f} us/epoch against a plain batched numpy Gauss-Newton (10 iterations) "
-              f"{peer * 1e6:.1f} us/epoch: {mine / peer:.2f}x (target <= 1.5x)")
+        def peer(with_bias=with_bias):
+            batched_gauss_newton(anchors, ranges, with_bias)
+
+        ours(), peer()  # warm-up
+        pairs = [(cpu(ours), cpu(peer)) for _ in range(runs)]
+        mine = statistics.median(a for a, _ in pairs) / len(t) * 1e6
+        theirs = statistics.median(b for _, b in pairs) / len(t) * 1e6
+        ratio = statistics.median(a / b for a, b in pairs)
+        out[name] = (mine, theirs, ratio)
+        target = " (target <= 1.5x)" if name.startswith("ils") else ""
+        print(f"gn: {name} {mine:.1f} us/epoch against a plain batched numpy Gauss-Newton (10 iterations"
+              f"{', with bias' if with_bias else ''}) {theirs:.1f} us/epoch: {ratio:.2f}x{target} "
+              f"(CPU time, median of {runs} pairs)")
     return out
