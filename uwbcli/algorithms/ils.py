@@ -20,8 +20,9 @@ every leave-one-out subset, and the plausible solution with the least robust cos
 (H^T W H)^-1 sigma^2; column ``rejected`` = ranges with weight < 0.5. ``robust_loss="none"``: the paper's
 plain least squares. Integrity: every fix is tested (chi-square of the used ranges' residuals, site box, bias
 bound); a failing fix gets status ``suspect``. A whole log is solved at once: every epoch iterates in the
-same arrays (einsum normal equations), an epoch stops moving once it has converged; the restarts run only on
-the epochs that need them.
+same arrays (:func:`gauss_newton`: the epochs still moving, anchor-major, normal equations solved in closed
+form), an epoch stops moving once it has converged; the restarts run only on the epochs that need them, all
+their subsets in one batch.
 """
 
 from __future__ import annotations
