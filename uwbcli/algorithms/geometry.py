@@ -122,6 +122,11 @@ def solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rule for k <= 3 (a few elementwise operations, where a batched LAPACK solve of 2 x 2 systems costs far more
     in overhead), a batched solve beyond. Returns dx (k, n) and, per epoch, whether A passed the conditioning
     test of :func:`invertible` (dx is not meaningful where it did not)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _solve_normal(A, g)
+
+
+def _solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k = len(g)
     if k == 2:
         (a, b), (_, d) = A
