@@ -119,8 +119,9 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
 
     Returns the solutions, a converged flag and a solvable flag (False: singular geometry); rows whose
     start is NaN are left NaN and unsolvable. The epochs still moving are a working set held anchor-major
-    ((m, n) arrays: the sums over anchors are a few vector adds) and packed again whenever half of it has
-    stopped; an epoch's iterates do not depend on the others in the set (beyond the last bits of a sum).
+    ((m, n) arrays, the Jacobian (unknowns, m, n)), packed again whenever half of it has stopped, and the
+    normal equations are solved in closed form (:func:`~uwbcli.algorithms.geometry.solve_normal`); an
+    epoch's iterates do not depend on the others in the set (beyond the last bits of a sum).
     """
     k = model.npos
     x = np.array(x0, dtype=float)
