@@ -51,15 +51,25 @@ def slant_dz(dz: np.ndarray | None) -> np.ndarray | None:
     return None if dz is None or not np.any(np.asarray(dz)) else np.asarray(dz, dtype=float)
 
 
-def unit_vectors(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Distances (n, m) (slant ones with ``dz``) and their gradients in p (n, m, d) from each anchor to each
-    position p (n, d): ``(p - a_i) / h_i`` (a unit vector in 2D)."""
+def _offsets_and_distances(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None
+                           ) -> tuple[np.ndarray, np.ndarray]:
     d = p[:, None, :] - anchors[None, :, :]
     rho2 = np.einsum("nmi,nmi->nm", d, d)
     if dz is not None:
         rho2 = rho2 + dz[None, :] ** 2
-    rho = np.maximum(np.sqrt(rho2), 1e-9)
+    return d, np.maximum(np.sqrt(rho2), 1e-9)
+
+
+def distances(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None) -> np.ndarray:
+    """Distances (n, m) (slant ones with ``dz``) from each anchor to each position p (n, d): h_i(p) of Eq. 2."""
+    return _offsets_and_distances(anchors, p, dz)[1]
+
+
+def unit_vectors(anchors: np.ndarray, p: np.ndarray, dz: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`distances` (n, m) and their gradients in p (n, m, d) from each anchor to each position p (n, d):
+    ``(p - a_i) / h_i`` (a unit vector in 2D)."""
+    d, rho = _offsets_and_distances(anchors, p, dz)
     return rho, d / rho[..., None]
 
 
@@ -68,8 +78,7 @@ def range_residuals(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray,
     """r - h(p) (- bias) for every epoch and anchor (n, m); NaN where no range or no fix. ``p`` (n, >= d):
     its first ``anchors.shape[1]`` columns are the position."""
     k = anchors.shape[1]
-    rho, _ = unit_vectors(anchors, np.nan_to_num(p[:, :k]), dz)
-    res = ranges - rho - (0.0 if bias is None else bias[:, None])
+    res = ranges - distances(anchors, np.nan_to_num(p[:, :k]), dz) - (0.0 if bias is None else bias[:, None])
     return np.where(np.isfinite(p[:, :k]).all(axis=1)[:, None], res, np.nan)
 
 
@@ -95,6 +104,46 @@ def invertible(A: np.ndarray) -> np.ndarray:
     scale = np.einsum("nii->n", A) + _EPS
     det = np.linalg.det(A)
     return np.isfinite(det) & (np.abs(det) > 1e-8 * scale ** A.shape[1])
+
+
+_CONDITION = np.array(1e-8)  # the constants of the small solves as 0-d arrays: a Python float operand costs
+_EPS_0D = np.array(_EPS)  # numpy more (its conversion) than the operation on a few hundred epochs
+
+
+def well_conditioned(det: np.ndarray, trace: np.ndarray, k: int) -> np.ndarray:
+    """The test of :func:`invertible` from a normal matrix's determinant and trace (k unknowns)."""
+    scale = trace + _EPS_0D
+    power = scale * scale if k == 2 else scale ** np.array(float(k))
+    return np.isfinite(det) & (np.abs(det) > _CONDITION * power)
+
+
+def solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations ``A dx = g`` of many epochs at once, A (k, k, n) symmetric and g (k, n): Cramer's
+    rule for k <= 3 (a few elementwise operations, where a batched LAPACK solve of 2 x 2 systems costs far more
+    in overhead), a batched solve beyond. Returns dx (k, n) and, per epoch, whether A passed the conditioning
+    test of :func:`invertible` (dx is not meaningful where it did not)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _solve_normal(A, g)
+
+
+def _solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    k = len(g)
+    if k == 2:
+        (a, b), (_, d) = A
+        det = a * d - b * b
+        return np.array([d * g[0] - b * g[1], a * g[1] - b * g[0]]) / det, well_conditioned(det, a + d, 2)
+    if k == 3:
+        (a, b, c), (_, d, e), (_, _, f) = A
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d  # the cofactors (symmetric)
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * c00 + b * c01 + c * c02
+        dx = np.array([c00 * g[0] + c01 * g[1] + c02 * g[2], c01 * g[0] + c11 * g[1] + c12 * g[2],
+                       c02 * g[0] + c12 * g[1] + c22 * g[2]]) / det
+        return dx, well_conditioned(det, a + d + f, 3)
+    M = np.moveaxis(A, -1, 0).copy()
+    ok = invertible(M)
+    M[~ok] = np.eye(k)
+    return np.linalg.solve(M, g.T[..., None])[..., 0].T, ok
 
 
 def fix_covariance(anchors: np.ndarray, valid: np.ndarray, p: np.ndarray, sigma: float,

@@ -20,8 +20,9 @@ every leave-one-out subset, and the plausible solution with the least robust cos
 (H^T W H)^-1 sigma^2; column ``rejected`` = ranges with weight < 0.5. ``robust_loss="none"``: the paper's
 plain least squares. Integrity: every fix is tested (chi-square of the used ranges' residuals, site box, bias
 bound); a failing fix gets status ``suspect``. A whole log is solved at once: every epoch iterates in the
-same arrays (einsum normal equations), an epoch stops moving once it has converged; the restarts run only on
-the epochs that need them.
+same arrays (:func:`gauss_newton`: the epochs still moving, anchor-major, normal equations solved in closed
+form), an epoch stops moving once it has converged; the restarts run only on the epochs that need them, all
+their subsets in one batch.
 """
 
 from __future__ import annotations
@@ -49,13 +50,11 @@ from uwbcli.algorithms.geometry import (
     drop_rejected,
     fix_covariance,
     integrity,
-    invertible,
-    jacobian,
     leave_one_out,
     mark_suspect,
-    normal_matrix,
     range_residuals,
     slant_dz,
+    solve_normal,
     verified,
 )
 from uwbcli.errors import UwbError
@@ -119,35 +118,55 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     ``weight``: robust IRLS weights of the range residuals (m), recomputed at every iterate (default: 1).
 
     Returns the solutions, a converged flag and a solvable flag (False: singular geometry); rows whose
-    start is NaN are left NaN and unsolvable.
+    start is NaN are left NaN and unsolvable. The epochs still moving are a working set held anchor-major
+    ((m, n) arrays, the Jacobian (unknowns, m, n)), packed again whenever half of it has stopped, and the
+    normal equations are solved in closed form (:func:`~uwbcli.algorithms.geometry.solve_normal`); an
+    epoch's iterates do not depend on the others in the set (beyond the last bits of a sum).
     """
     k = model.npos
     x = np.array(x0, dtype=float)
     valid = np.isfinite(ranges)
-    r = np.where(valid, ranges, 0.0)
-    active = np.isfinite(x).all(axis=1)
-    solvable = active.copy()
+    solvable = np.isfinite(x).all(axis=1)
     converged = np.zeros(len(x), dtype=bool)
-    for _ in range(max_iterations):
-        if not active.any():
-            break
-        rows = np.flatnonzero(active)
-        rho, H = jacobian(model.anchors, x[rows, :k], model.with_bias, model.dz)  # Eq. 8 (Eq. 10)
-        predicted = rho + x[rows, k:k + 1] if model.with_bias else rho  # Eq. 9b (Eq. 11)
-        w = valid[rows]
-        if weight is not None:
-            w = w * weight(r[rows] - predicted)
-        A = normal_matrix(H, w)
-        g = np.einsum("nmi,nm->ni", H, (r[rows] - predicted) * w)
-        ok = invertible(A)
-        solvable[rows[~ok]] = False
-        active[rows[~ok]] = False
-        rows, A, g = rows[ok], A[ok], g[ok]
-        dx = np.linalg.solve(A, g[..., None])[..., 0]
-        x[rows] += dx  # Eq. 9a
-        done = np.sqrt((dx[:, :k] ** 2).sum(axis=1)) < tolerance
-        converged[rows[done]] = True
-        active[rows[done]] = False
+    rows = np.flatnonzero(solvable)
+    xs = x[rows].T.copy()  # (unknowns, n) of the working set
+    r = np.where(valid, ranges, 0.0)[rows].T
+    v = valid[rows].T.astype(float)
+    H = np.ones((model.unknowns,) + r.shape)  # the Jacobian, anchor-major; with bias its last row stays 1
+    live = np.ones(len(rows), dtype=bool)
+    anchors = model.anchors.T[:, :, None]  # (d, m, 1)
+    dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
+    tol, tiny = np.array(tolerance), np.array(1e-9)  # 0-d: cheaper operands than Python floats
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(max_iterations):
+            n_live = np.count_nonzero(live)
+            if n_live == 0:
+                break
+            if 2 * n_live <= len(rows):  # pack the working set
+                x[rows] = xs.T
+                rows, xs, r, v, H, live = rows[live], xs[:, live], r[:, live], v[:, live], H[..., live], live[live]
+                dz2 = None if dz2 is None else dz2[:, :n_live]
+            d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10), as in unit_vectors
+            rho2 = d[0] * d[0] + d[1] * d[1]
+            if k == 3:
+                rho2 = rho2 + d[2] * d[2]
+            rho = np.maximum(np.sqrt(rho2 if dz2 is None else rho2 + dz2), tiny)
+            np.divide(d, rho, out=H[:k])
+            e = r - (rho + xs[k] if model.with_bias else rho)  # Eq. 9b (Eq. 11)
+            w = v if weight is None else v * weight(e)
+            A = np.einsum("imn,jmn->ijn", H * w, H)  # the normal equations H^T W H dx = H^T W e
+            dx, ok = solve_normal(A, np.einsum("imn,mn->in", H, e * w))
+            if np.count_nonzero(ok) < len(ok):
+                solvable[rows[live & ~ok]] = False
+                live &= ok
+            np.copyto(xs, xs + dx, where=live)  # Eq. 9a
+            step2 = dx[0] * dx[0] + dx[1] * dx[1]
+            if k == 3:
+                step2 = step2 + dx[2] * dx[2]
+            done = live & (np.sqrt(step2) < tol)
+            converged[rows[done]] = True
+            live &= ~done
+    x[rows] = xs.T
     x[~solvable] = np.nan
     return x, converged, solvable
 
@@ -257,8 +276,8 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     own_ok = solvable[rows] & passed(x[rows], ranges[rows], w[rows])
     own = np.where(own_ok, cost_of(model.residuals(ranges[rows], x[rows])), np.inf)
     x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
-    for i, k in _best_candidates(epoch2, cost, rows, own):
-        x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
+    i, k = _best_candidates(epoch2, cost, rows, own)
+    x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
     # ... and so is a passing candidate nearly as cheap as the chosen fix (within AMBIGUITY_COST)
     final = np.full(len(x), np.inf)
     final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
