@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from uwbcli.algorithms.integrity import IntegrityLimits
+from uwbcli.algorithms.progress import Progress, Work
 from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights, robust_cost
 
 if TYPE_CHECKING:
@@ -151,6 +152,8 @@ class Estimator(ABC):
         # the nominal tag height (m) the anchor_dz were taken from (localize sets it; 0 on a 2D site): a
         # full 3D method (``Tuning.solve_z``) reports its tag z as this plus its own height offset
         self.tag_height = 0.0
+        # where a batch method's ``run`` reports how far it got (uwbcli.algorithms.progress); others ignore it
+        self.progress: Progress | Work | None = None
 
     @property
     @abstractmethod

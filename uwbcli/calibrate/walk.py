@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
+from uwbcli.algorithms.progress import Progress, work_of
 from uwbcli.algorithms.robust import Loss
 from uwbcli.algorithms.selfcal import SelfCalResult, self_calibrate
 from uwbcli.calibrate.common import finite_or_none
@@ -79,8 +80,8 @@ def point_epoch_warnings(points: list[str | None], site: Site, tag_height: float
 
 
 def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None = None, loss: Loss = "huber",
-                          tag_height: float | None = None, source: str | None = None
-                          ) -> tuple[CalibrationTable, list[str]]:
+                          tag_height: float | None = None, source: str | None = None,
+                          progress: Progress | None = None) -> tuple[CalibrationTable, list[str]]:
     """The calibration table of a walk log (reference points optional): :func:`self_calibrate` per tag.
 
     Channels are (tag, anchor). With 3D anchors the model uses the 3D distance with the tag at the site's
@@ -90,7 +91,8 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
     reference-point session joined to the walk) are at that point's surveyed position (``known_xy``, 1-sigma
     ``KNOWN_SIGMA_M``): a few of them pin the weak direction that a walk alone leaves. Warnings are prefixed
     with the tag. Raises :class:`UwbError` for an anchor the site lacks, a point it lacks, 3D anchors without
-    a tag height, or an empty log.
+    a tag height, or an empty log. ``progress``: ``(done, total, stage)`` over every tag's solve, each tag's
+    share by its epochs (:mod:`uwbcli.algorithms.progress`).
     """
     _check_walk(table, site, source)
     ids = site.anchor_ids
@@ -100,14 +102,17 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
     channels = []
     warnings: list[str] = []
     per_tag: dict[str, Any] = {}
-    for tag in table.tag_ids():
-        sub = table.select_tag(tag)
+    tags = table.tag_ids()
+    subs = [table.select_tag(tag) for tag in tags]
+    work = work_of(progress)
+    parts = work.split([len(sub) for sub in subs], [f"tag {tag}" for tag in tags] if len(tags) > 1 else None)
+    for tag, sub, part in zip(tags, subs, parts):
         ts, rs, points = _tag_walk(sub, site, tag, source)
         known = np.array([site.reference_points[p][:2] if p is not None else (np.nan, np.nan) for p in points],
                          dtype=float)
         warnings.extend(f"tag {tag}: {w}" for w in point_epoch_warnings(points, site, h))
         res = self_calibrate(ts, rs, xy, tuning, loss, ids, anchor_dz=_epoch_dz(site, points, h, dz), covariance=True,
-                             known_xy=known if np.isfinite(known).any() else None)
+                             known_xy=known if np.isfinite(known).any() else None, progress=part)
         tag_channels = result_to_channels(res, tag)
         for ch in tag_channels:
             ch.points = len({p for p in points if p is not None})
@@ -115,6 +120,7 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
         warnings.extend(f"tag {tag}: {w}" for w in res.warnings)
         per_tag[tag] = {"epochs": len(sub), "duration_s": float(sub.t.max() - sub.t.min()),
                         "range_residual_rms_m": res.residual_rms_m, "converged": res.converged}
+    work.finish()
     extra = {"method": WALK_METHOD, "loss": loss, "tags": per_tag}
     return CalibrationTable(channels=channels, common_bias_m=None, extra=extra), warnings
 

@@ -158,10 +158,11 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
     for line in (w for i in infos for w in i.warnings()):  # damaged or cut-short MCAPs
         warn(line)
     names = ", ".join(display_name(p) for p in (walk_path, *logs))
-    from uwbcli.cli.progress import activity
+    from uwbcli.cli.progress import solve_bar
 
-    with activity(f"uwb calibrate: selfcal over {names}", quiet):
-        cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names)
+    with solve_bar("uwb calibrate: selfcal", quiet) as bar:
+        cal, warnings = calibration_from_walk(table, site, None, loss, tag_height=tag_height, source=names,
+                                              progress=bar.update)
     for w in warnings:
         warn(w)
     write_calibration(cal, output)

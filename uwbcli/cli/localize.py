@@ -144,7 +144,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     DIR, each track written to DIR/<log name>.csv (or .mcap with --format mcap); --jobs N runs N at once,
     --dask ADDRESS on a Dask cluster (docs/many-logs.md).
     """
-    from uwbcli.cli.progress import first_then_rest
+    from uwbcli.cli.progress import solved_then_rows
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.many import expand_inputs, output_folder
     from uwbcli.io.site import read_site
@@ -207,8 +207,9 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
             writer = Tee(writer, live_view)
         try:
-            rows = first_then_rest(loc.rows(log_path, on_epoch=live_view.epoch if live_view is not None else None),
-                                   f"uwb localize: {method} over the whole log", quiet, show=loc.mode == "offline")
+            rows = solved_then_rows(lambda progress: loc.rows(
+                log_path, on_epoch=live_view.epoch if live_view is not None else None, progress=progress),
+                f"uwb localize: {method}", quiet, show=loc.mode == "offline")
             for row in rows:
                 missing()
                 with writing():

@@ -28,7 +28,7 @@ from uwbcli.cli.tables import table_option
 @click.option("--scale-prior", type=finite(0.0, 1.0, lo_open=True), default=0.05, show_default=True, metavar="S",
               help="1-sigma prior of each channel's scale-factor error (walks).")
 @click.option("--no-walk", is_flag=True, help="Use the anchor-anchor ranges only (ignore the logs' tag ranges).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress spinner on a terminal.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar on a terminal.")
 @table_option("on stderr")
 def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights: tuple[str, ...],
             anchor_height: float | None, tag_height: float | None, site_path: str | None, pair_sigma: float,
@@ -65,10 +65,10 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
                          pair_sigma_m=pair_sigma, pair_bias_m=pair_bias,
                          tuning=Tuning(range_sigma_m=range_sigma), scale_prior_sigma=scale_prior, site=site,
                          use_walk=not no_walk)
-    from uwbcli.cli.progress import activity
+    from uwbcli.cli.progress import solve_bar
 
-    with activity("uwb survey: solving", quiet):
-        result = survey(inputs, opts)
+    with solve_bar("uwb survey", quiet) as bar:
+        result = survey(inputs, opts, progress=bar.update)
     write_site(result.site, output)
     aa = result.record.get("anchor_ranges", {})
     walk = result.record.get("walk", {})

@@ -6,12 +6,14 @@ log's order; :func:`run_method` (what ``uwb bench`` times) and the chunked strea
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.algorithms.progress import Progress, work_of
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class
 from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, prepare_ranges
 from uwbcli.model import CalibrationTable, RangeTable, Site, Track
@@ -52,12 +54,14 @@ def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimato
     return data
 
 
-def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = None, smooth: bool = False) -> Track:
+def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = None, smooth: bool = False,
+               progress: Progress | None = None) -> Track:
     """One estimator per tag, each over its whole log with ``run``; results scattered back to input order.
 
     ``smooth``: a filter's track is then its Rauch-Tung-Striebel smoothed one (same columns; offline, see
     :mod:`uwbcli.algorithms.smoother`); a method that is not a filter is an error
-    (:class:`~uwbcli.localize.methods.SmoothNeedsFilterError`).
+    (:class:`~uwbcli.localize.methods.SmoothNeedsFilterError`). ``progress``: a batch method's (selfcal's)
+    ``(done, total, stage)`` over every tag, each tag's share by its epochs (:mod:`uwbcli.algorithms.progress`).
     """
     cls = method_class(method)
     check_smooth(method, smooth)
@@ -70,10 +74,14 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         cols = [prepared.anchor_ids.index(a) for a in chosen[0]]
         ids, xy, ranges = chosen[0], xy[cols], ranges[:, cols]
         dz = dz[cols] if dz is not None else None
+    work = work_of(progress if cls.family == "batch" else None)
+    epochs = Counter(prepared.tags)  # first-seen order, as run_per_tag runs the tags
+    per_tag = work.split(list(epochs.values()), [f"tag {g}" for g in epochs] if len(epochs) > 1 else None)
 
     def estimator(tag: str) -> Estimator:
         tags.append(tag)
         estimators.append(cls(xy, tuning, ids, anchor_dz=dz))
+        estimators[-1].progress = next(per_tag, None)
         estimators[-1].tag_height = prepared.tag_height or 0.0
         if not smooth and hasattr(estimators[-1], "keep_history"):
             estimators[-1].keep_history = False  # nothing reads it: a whole log's rows are not kept twice
@@ -82,6 +90,7 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     n = len(prepared.t)
     out = run_per_tag(prepared.t, prepared.tags, ranges, estimator, _smooth_run if smooth else _run) \
         if n else {}
+    work.finish()
     columns = estimator_columns(estimators[0] if estimators else estimator(""))
     source = {c: c for c in columns}
     if chosen is not None:
@@ -112,7 +121,7 @@ def subset_anchors(prepared: PreparedRanges, cls: type[Estimator], tuning: Tunin
 
 def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | None = None,
                    calibration: CalibrationTable | None = None, tag_height: float | None = None,
-                   smooth: bool = False) -> Track:
+                   smooth: bool = False, progress: Progress | None = None) -> Track:
     """A whole range table at once (vectorised where the method allows); rows in the table's order.
-    ``smooth``: filters' tracks RTS-smoothed (see :func:`run_method`)."""
-    return run_method(prepare_ranges(table, site, calibration, tag_height), method, tuning, smooth)
+    ``smooth``: filters' tracks RTS-smoothed; ``progress``: a batch method's (see :func:`run_method`)."""
+    return run_method(prepare_ranges(table, site, calibration, tag_height), method, tuning, smooth, progress)

@@ -27,6 +27,7 @@ from typing import Any, Literal
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.algorithms.progress import Progress
 from uwbcli.io.timecheck import TimeCheck
 from uwbcli.localize.batch import localize_table, run_per_tag
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class, track_columns
@@ -257,9 +258,11 @@ class LocalizeRun:
         """The tag height the ranges are reduced with (None on a 2D site)."""
         return self._loc.prepare.tag_height
 
-    def rows(self, log_path: str, on_epoch: Callable[[Epoch], None] | None = None) -> Iterator[dict[str, Any]]:
+    def rows(self, log_path: str, on_epoch: Callable[[Epoch], None] | None = None,
+             progress: Progress | None = None) -> Iterator[dict[str, Any]]:
         """The rows of the range log ``log_path`` (MCAP or CSV, a path or ``-``), in input order; ``on_epoch``
-        sees each epoch as it is read (the live view's ranges; live, from the reader thread)."""
+        sees each epoch as it is read (the live view's ranges; live, from the reader thread); ``progress``:
+        a batch method's ``(done, total, stage)`` while it solves, before the first row."""
         from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
 
         loc = self._loc
@@ -270,7 +273,7 @@ class LocalizeRun:
         if self.mode == "offline":
             table = RangeTable.from_epochs(epochs)  # streamed: no list of Epochs
             self._track = localize_table(table, self._site, loc.method, self._tuning, self._calibration,
-                                         self._tag_height, smooth=self._summary.smooth)
+                                         self._tag_height, smooth=self._summary.smooth, progress=progress)
             yield from self._track.rows()
             return
         epochs = iter(epochs)

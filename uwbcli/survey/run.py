@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
+from uwbcli.algorithms.progress import Progress, Work, work_of
 from uwbcli.algorithms.survey import heights, joint, mds, observe
 from uwbcli.errors import UwbError
 from uwbcli.model import Site
@@ -28,6 +29,7 @@ from uwbcli.survey.inputs import SurveyInputs
 from uwbcli.survey.walk import walk_data
 
 MIN_PAIR_RANGES = 5  # a pair with fewer anchor-anchor ranges is left out
+PROGRESS_PAIRS = 2.0  # the anchor-anchor stage's weight in LM iterations of the joint fit (a few % of a walk's)
 
 
 @dataclass
@@ -130,10 +132,18 @@ def _frame_start(xy: np.ndarray, covered: np.ndarray, ids: list[str], opts: Surv
     return out, free, frame
 
 
-def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
+def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = None) -> SurveyResult:
+    """The survey of ``inp`` (module text); ``progress``: ``(done, total, stage)`` as its stages run
+    (:mod:`uwbcli.algorithms.progress`), ending at ``(total, total)``."""
     ids = inp.anchor_ids
     m = len(ids)
     warnings: list[str] = []
+    walking = opts.use_walk and len(inp.walk) > 0
+    work = work_of(progress).plan(
+        ("anchor-anchor", PROGRESS_PAIRS if inp.anchor_ranges.ranges else 0.0),
+        ("walk", joint.START_ROUNDS * joint.PROGRESS_TRACK + sum(w for _, w in joint.joint_steps()) if walking
+         else 0.0))
+    work.part("anchor-anchor")
     z, z_given, heights_note = _heights(ids, opts)
     if z is not None and not z_given.all():
         z = np.where(z_given, z, float(np.mean(z[z_given])))  # the start; estimated or assumed below
@@ -201,9 +211,9 @@ def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
         heights_note = "given for some, assumed for the others"
     cov = refined.cov[:, :2, :2] if refined is not None else np.full((m, 2, 2), np.nan)
     walk_info: dict[str, Any] = {}
-    if opts.use_walk and len(inp.walk):
+    if walking:
         cov, xy, walk_info = _walk_stage(inp, ids, xy, free, z, stats, dz2, pair_bias, fit_pair_bias, opts,
-                                         warnings)
+                                         warnings, work.part("walk"))
         if walk_info.get("pair_bias_m") is not None and stats is not None:
             pair_info["bias_m"] = walk_info.pop("pair_bias_m")
     elif stats is None:
@@ -212,8 +222,10 @@ def survey(inp: SurveyInputs, opts: SurveyOptions) -> SurveyResult:
     if missing:
         raise UwbError(f"anchor(s) {', '.join(missing)} cannot be placed: no anchor-anchor range to >= 2 others and "
                        "no walk that ranges to them (with >= 3 anchors at known coordinates)")
-    return _result(ids, xy, z, cov, free, opts, warnings, ambiguous, frame, heights_note, pair_info, walk_info,
-                   sigma_z)
+    result = _result(ids, xy, z, cov, free, opts, warnings, ambiguous, frame, heights_note, pair_info, walk_info,
+                     sigma_z)
+    work.finish()
+    return result
 
 
 def _height_stage(ids: list[str], xy: np.ndarray, refined: mds.Refined, z: np.ndarray | None,
@@ -252,19 +264,21 @@ def _height_stage(ids: list[str], xy: np.ndarray, refined: mds.Refined, z: np.nd
 
 def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndarray, z: np.ndarray | None,
                 stats: mds.PairStats | None, dz2: np.ndarray, pair_bias: float, fit_pair_bias: bool,
-                opts: SurveyOptions, warnings: list[str]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+                opts: SurveyOptions, warnings: list[str], work: Work
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     data, channels, tag_h = walk_data(inp.walk, ids, z, opts.tag_height, opts.site)
     has = np.isfinite(xy).all(axis=1)
     if int(has.sum()) < 3 or observe.collinear(xy[has]):
         raise UwbError(f"a walk alone needs >= 3 anchors at known coordinates, not collinear (--fix), or "
                        f"anchor-anchor ranges; known: {', '.join(a for a, h in zip(ids, has) if h) or 'none'}")
     tuning = opts.tuning
+    work.plan(("start", sum(joint.start_weights(data, has))), ("joint fit", sum(w for _, w in joint.joint_steps())))
     start = joint.start_anchors(data, np.nan_to_num(xy, nan=0.0) if has.all() else np.where(has[:, None], xy, 0.0),
-                                has, tuning)
+                                has, tuning, work=work.part("start"))
     if not np.isfinite(start).all():
         raise UwbError("the walk's start for some anchor failed (too few ranges to it)")
     res = joint.solve_joint(data, start, free, tuning, stats, dz2, pair_bias, fit_pair_bias,
-                            scale_prior_sigma=opts.scale_prior_sigma)
+                            scale_prior_sigma=opts.scale_prior_sigma, work=work.part("joint fit"))
     warnings.extend(res.warnings)
     if not res.converged:
         warnings.append(f"the joint fit did not converge: {res.message}")

@@ -15,6 +15,7 @@ from itertools import accumulate
 
 import numpy as np
 
+from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.robust import mad_sigma
 from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES
 from uwbcli.algorithms.selfcal.problem import Problem
@@ -99,7 +100,8 @@ class Propagation:
 
 
 def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np.ndarray, draws: int,
-                     seed: int, second_order: bool = True, solver: NormalSolver | None = None) -> Propagation:
+                    seed: int, second_order: bool = True, solver: NormalSolver | None = None,
+                    work: Work | None = None) -> Propagation:
     """Range noise pushed through the solution's expansion, over ``draws`` draws (each channel at ``sigma_j``
     and correlation time ``tau_j``, :func:`channel_noise_draw`). For one draw eps (whitened range noise):
 
@@ -110,7 +112,7 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     first-order residuals ``J_i d1 - eps_i`` give how much smaller a fitted residual is than the noise. Box's
     (1971) closed form of E[d2], -1/2 H^-1 J^T tr(H^-1 Hess_i), assumes noise on every row; on the paper walk it
     gives 2 % of the bias (its second term vanishes only then). Two banded solves per draw, no refit; ``solver``:
-    the normal matrix at ``z`` already factored (:class:`NormalSolver`)."""
+    the normal matrix at ``z`` already factored (:class:`NormalSolver`); ``work``: told after each draw."""
     rng = np.random.default_rng(seed)
     J = prob.jacobian(z)
     solver = solver or NormalSolver(prob, (J.T @ J).tocsr())
@@ -123,7 +125,9 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     Jr = J[:nr]
     bias = np.zeros(prob.nx)
     res2 = np.zeros(m)
-    for _ in range(draws):
+    for k in range(draws):
+        if work is not None:
+            work.at(k / max(draws, 1))
         noise = channel_noise_draw(rng, jj, sigma_j, tau_j)
         eps = w * noise
         d1 = solver.solve(-(Jr.T @ eps), 0.0)
@@ -146,13 +150,14 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
 
 
 def channel_noise(prob: Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int,
-                  solver: NormalSolver | None = None) -> np.ndarray:
+                  solver: NormalSolver | None = None, work: Work | None = None) -> np.ndarray:
     """Per channel, the ranging noise 1-sigma (m): the residual scale over the square root of the fitted
     residual's share of the noise variance, found by propagation (twice: the share depends a little on how the
-    channels' noise levels compare, since one epoch's position mixes its ranges' residuals)."""
+    channels' noise levels compare, since one epoch's position mixes its ranges' residuals). ``work``: its
+    progress, the two propagations half each."""
     raw = residual_scale(prob, z)
     sigma_j = np.nan_to_num(raw)  # a channel with too few ranges: no noise drawn, NaN reported
-    for _ in range(2):
-        ratio = propagate_noise(prob, z, sigma_j, tau_j, draws, seed, False, solver).residual_ratio
+    for half in (work or Work()).split([1.0, 1.0]):
+        ratio = propagate_noise(prob, z, sigma_j, tau_j, draws, seed, False, solver, half).residual_ratio
         sigma_j = np.nan_to_num(raw) / np.sqrt(np.maximum(ratio, 0.01))
     return np.where(np.isfinite(raw), sigma_j, np.nan)

@@ -24,9 +24,24 @@ from typing import Any
 import numpy as np
 
 from uwbcli.algorithms.base import Estimator, Tuning
+from uwbcli.algorithms.progress import Progress, Work, work_of
 from uwbcli.algorithms.robust import Loss
-from uwbcli.algorithms.selfcal.options import MIN_EXTENT_M, MOTION_STATIC, MOTION_STRAIGHT, SelfCalOptions
-from uwbcli.algorithms.selfcal.passes import checked_walk, fit_channels, fit_track, out_of_bounds, start_of
+from uwbcli.algorithms.selfcal.options import (
+    MIN_EXTENT_M,
+    MOTION_STATIC,
+    MOTION_STRAIGHT,
+    PROGRESS_START,
+    SelfCalOptions,
+)
+from uwbcli.algorithms.selfcal.passes import (
+    channel_steps,
+    checked_walk,
+    fit_channels,
+    fit_track,
+    out_of_bounds,
+    start_of,
+    track_steps,
+)
 from uwbcli.algorithms.selfcal.result import SelfCalResult, verdict
 from uwbcli.algorithms.selfcal.solver import FitOptions
 from uwbcli.errors import UwbError
@@ -35,7 +50,8 @@ from uwbcli.errors import UwbError
 def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tuning: Tuning | None = None,
                    loss: Loss | None = None, anchor_ids: list[str] | None = None, *,
                    anchor_dz: np.ndarray | None = None, known_xy: np.ndarray | None = None,
-                   options: SelfCalOptions | None = None, **option_fields: Any) -> SelfCalResult:
+                   options: SelfCalOptions | None = None, progress: Progress | Work | None = None,
+                   **option_fields: Any) -> SelfCalResult:
     """Batch trajectory + per-channel bias and scale-factor error of one tag's walk (see the module text).
 
     ``t`` (n,) seconds, non-decreasing; ``ranges`` (n, m) metres, NaN = no range; ``anchors_xy`` (m, 2).
@@ -47,6 +63,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     keywords (``loss``, ``solver="scipy"``, ``bias_correction="none"``, ``seed``, ...), which override it.
     Two passes: the channels under a loose motion prior (``max(accel_psd, CHANNEL_FIT_ACCEL_PSD)``), then the
     track under ``tuning.accel_psd`` with the channels held at their (corrected) estimates.
+    ``progress``: a callback ``(done, total, stage)`` told how far the solve got (:mod:`uwbcli.algorithms.progress`;
+    it ends at ``(total, total)``), or a :class:`Work` part of a larger run; it never changes the result.
     Raises :class:`UwbError` for bad input (no ranges, times going backwards, unknown loss or solver).
     """
     start = time.perf_counter()
@@ -57,6 +75,10 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     options.validate()
     walk = checked_walk(t, ranges, anchors_xy, anchor_ids, anchor_dz, known_xy)
     fit_options = FitOptions(options.loss, options.loss_k, options.solver, options.evaluations)
+    channel_weight = sum(w for _, w in channel_steps(options, fit_options))
+    work = work_of(progress).plan(("start", PROGRESS_START), ("channels", channel_weight),
+                                  ("track", sum(w for _, w in track_steps(options, fit_options))))
+    work.part("start")
     begin = start_of(walk, tuning)
     held = np.zeros(walk.n_used, dtype=bool)
     if begin.motion == MOTION_STATIC and known_xy is None:
@@ -69,7 +91,7 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
         walk.warnings.append(f"the walk is nearly straight (its fixes spread {begin.width_m:.2f} m across "
                              f"{begin.length_m:.2f} m of length): the track's sideways offset and the channel errors "
                              f"trade, so they are weakly observable (walk a loop over the area)")
-    channels = fit_channels(walk, tuning, options, fit_options, begin, held)
+    channels = fit_channels(walk, tuning, options, fit_options, begin, held, work.part("channels"))
     used_ids = [a for a, u in zip(walk.ids, walk.used) if u]
     astray = np.zeros(walk.n_used, dtype=bool)
     for _ in range(walk.n_used):  # the channel furthest beyond the integrity bounds is held at 0, then refit
@@ -84,10 +106,14 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
             f"site?)")
         held = held.copy()
         held[j] = astray[j] = True
-        channels = fit_channels(walk, tuning, options, fit_options, begin, held)
-    track = fit_track(walk, tuning, options, fit_options, channels)
-    return verdict(walk, channels, track, options, float(tuning.range_sigma_m), time.perf_counter() - start,
-                   begin.motion, astray)
+        channels = fit_channels(walk, tuning, options, fit_options, begin, held,
+                                work.part("channels", f"{work.stage + ': ' if work.stage else ''}channels, "
+                                                      f"{used_ids[j]} held"))
+    track = fit_track(walk, tuning, options, fit_options, channels, work.part("track"))
+    result = verdict(walk, channels, track, options, float(tuning.range_sigma_m), time.perf_counter() - start,
+                     begin.motion, astray)
+    work.finish()
+    return result
 
 
 class SelfCal(Estimator):
@@ -122,7 +148,8 @@ class SelfCal(Estimator):
         t = np.asarray(t, dtype=float)
         order = np.argsort(t, kind="stable")
         res = self_calibrate(t[order], np.asarray(ranges, dtype=float)[order], self.anchors, self.tuning,
-                             anchor_ids=self.anchor_ids, anchor_dz=self.anchor_dz, options=self.options)
+                             anchor_ids=self.anchor_ids, anchor_dz=self.anchor_dz, options=self.options,
+                             progress=self.progress)
         self.result = res
         self.notes.extend(f"selfcal: {w}" for w in res.warnings)  # the verdict: uwb localize and bench print it
         back = np.empty_like(order)

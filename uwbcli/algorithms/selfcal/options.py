@@ -25,6 +25,17 @@ LSMR_TOL = 1e-10  # the trust-region subproblem's lsmr tolerances (scipy's defau
 CORR_MIN_SAMPLES = 2.0  # a channel whose residual correlation time is below this many samples counts as white
 DT_FLOOR_S = 0.01  # Q(dt) uses max(dt, this): keeps 100 Hz logs with 1 ms steps well conditioned
 DEFAULT_MAX_NFEV = 100  # the solver's evaluation budget per fit
+# progress (uwbcli.algorithms.progress): the LM iterations the IRLS rounds of a fit usually take (measured on
+# 10 min and 1 h walks: 8, 6, 5, 4, 3, 3, 3, 2), each round's share of a fit's bar
+ROUND_ITERATIONS = (8, 6, 5, 4, 3, 3, 3, 2)  # one per round up to IRLS_ROUNDS (later rounds: the last)
+# ... and the other steps' time in LM iterations of the same walk (CPU time; 10 min walk / 1 h walk)
+PROGRESS_START = 8.0  # the per-epoch fixes and median biases, initial_guess (6 / 9)
+PROGRESS_SMOOTH = 4.0  # pass 1's problem built and the first smoothing of those fixes (6 / 3)
+PROGRESS_FACTOR = 0.5  # the normal matrix factored at pass 1's solution, the channel covariance (1 / 0.2)
+PROGRESS_NOISE = 3.0  # the channels' noise, 2 x NOISE_DRAWS first-order draws (2 / 4)
+PROGRESS_BIAS = 4.5  # the second-order bias, BIAS_DRAWS draws; scaled by bias_draws (2 / 6)
+PROGRESS_TRACK_FIT = 0.56  # pass 2's LM iterations, as a share of pass 1's: it starts at pass 1's solution
+PROGRESS_COVARIANCE = 6.0  # the track's position covariance (4 / 7.5)
 
 Solver = Literal["lm", "scipy"]  # own Levenberg-Marquardt with a direct sparse solve; scipy's least_squares
 SOLVERS: tuple[Solver, ...] = ("lm", "scipy")

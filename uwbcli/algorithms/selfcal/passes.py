@@ -12,8 +12,10 @@ import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.geometry import MIN_RANGES
+from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.selfcal.covariance import channel_noise, position_covariance, propagate_noise
 from uwbcli.algorithms.selfcal.options import (
+    BIAS_DRAWS,
     CHANNEL_FIT_ACCEL_PSD,
     CHANNEL_PIN_SIGMA,
     CORR_MIN_SAMPLES,
@@ -26,12 +28,18 @@ from uwbcli.algorithms.selfcal.options import (
     MOTION_STATIC,
     MOTION_STRAIGHT,
     NOISE_DRAWS,
+    PROGRESS_BIAS,
+    PROGRESS_COVARIANCE,
+    PROGRESS_FACTOR,
+    PROGRESS_NOISE,
+    PROGRESS_SMOOTH,
+    PROGRESS_TRACK_FIT,
     STRAIGHT_MIN_WIDTH_M,
     STRAIGHT_MIN_WIDTH_SHARE,
     SelfCalOptions,
 )
 from uwbcli.algorithms.selfcal.problem import Problem, correlation_samples, initial_guess, smooth_states
-from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, Solution, fit
+from uwbcli.algorithms.selfcal.solver import FitOptions, NormalSolver, Solution, fit, round_iterations
 from uwbcli.errors import UwbError
 
 
@@ -180,12 +188,27 @@ class ChannelPass:
     held: np.ndarray  # (m',) bool: channels held at 0 (not estimated: a static walk, or beyond the bounds)
 
 
+def channel_steps(options: SelfCalOptions, fit_options: FitOptions) -> list[tuple[str, float]]:
+    """Pass 1's steps and their weights (in LM iterations' time) for a progress plan."""
+    bias = PROGRESS_BIAS * options.bias_draws / BIAS_DRAWS if options.bias_correction == "second-order" else 0.0
+    return [("problem", PROGRESS_SMOOTH), ("LM", float(sum(round_iterations(fit_options)))),
+            ("covariance", PROGRESS_FACTOR), ("noise draws", PROGRESS_NOISE), ("bias draws", bias)]
+
+
+def track_steps(options: SelfCalOptions, fit_options: FitOptions) -> list[tuple[str, float]]:
+    """Pass 2's steps and their weights, likewise."""
+    return [("LM", PROGRESS_TRACK_FIT * sum(round_iterations(fit_options))),
+            ("covariance", PROGRESS_COVARIANCE if options.covariance else 0.0)]
+
+
 def fit_channels(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions, start: Start,
-                 held: np.ndarray | None = None) -> ChannelPass:
+                 held: np.ndarray | None = None, work: Work | None = None) -> ChannelPass:
     """Pass 1: q = max(accel_psd, ``CHANNEL_FIT_ACCEL_PSD``) (a prior stiffer than the walk cuts its turns and
     the channel errors absorb that); with ``correlated_noise`` each channel re-weighted by its correlation time
     and refitted; then the channel covariance, noise and second-order bias correction. ``held`` (bool per used
-    anchor): channels pinned at 0 instead of estimated."""
+    anchor): channels pinned at 0 instead of estimated. ``work``: its progress (:func:`channel_steps`)."""
+    work = (work or Work()).plan(*channel_steps(options, fit_options))
+    work.part("problem")
     sigma = float(tuning.range_sigma_m)
     mu = walk.n_used
     held = np.zeros(mu, dtype=bool) if held is None else np.asarray(held, dtype=bool)
@@ -193,16 +216,17 @@ def fit_channels(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_option
                         options.scale_prior_sigma, options.known_sigma_m)
     hold_channels(prob, held)
     states0 = smooth_states(prob.motion, start.p, start.good, INIT_FIX_SIGMA * sigma)
-    sol = fit(prob, np.concatenate([states0.ravel(), np.where(held, 0.0, start.bias), np.zeros(mu)]), fit_options)
+    sol = fit(prob, np.concatenate([states0.ravel(), np.where(held, 0.0, start.bias), np.zeros(mu)]), fit_options,
+              work.part("LM"))
     tau = np.ones(mu)
     if options.correlated_noise:
         tau = correlation_samples(prob.jj, prob.range_residuals_m(sol.x), mu)
         tau = np.where(tau < CORR_MIN_SAMPLES, 1.0, tau)
         if np.any(tau > 1.0):
             prob.corr_w = 1.0 / np.sqrt(tau[prob.jj])
-            sol = fit(prob, sol.x, fit_options)
+            sol = fit(prob, sol.x, fit_options, work.part("LM", f"{work.stage}: LM, correlated noise"))
     channels = ChannelPass(prob, sol, sol.x, tau, None, np.full(mu, np.nan), np.zeros(2 * mu), held)
-    _correct_bias(channels, options, walk.warnings)
+    _correct_bias(channels, options, walk.warnings, work)
     if held.any():  # exactly 0, whatever the correction moved
         hh = np.concatenate([held, held])
         channels.z[prob.ns:] = np.where(hh, 0.0, channels.z[prob.ns:])
@@ -221,20 +245,23 @@ def out_of_bounds(channels: ChannelPass, options: SelfCalOptions) -> np.ndarray:
     return np.where((excess > 1.0) & ~channels.held, excess, 0.0)
 
 
-def _correct_bias(channels: ChannelPass, options: SelfCalOptions, warnings: list[str]) -> None:
+def _correct_bias(channels: ChannelPass, options: SelfCalOptions, warnings: list[str], work: Work) -> None:
     """The channel covariance and noise at pass 1's solution, and the joint estimate's O(sigma^2) bias (one
     unknown position per epoch: the incidental-parameter effect, -0.17 m in B on the paper walk), measured by
     propagating noise draws through the solution's second-order expansion and subtracted."""
     prob, z, mu = channels.problem, channels.z, len(channels.tau)
     try:
+        work.part("covariance")
         J1 = prob.jacobian(z)
         normal = NormalSolver(prob, (J1.T @ J1).tocsr())  # factored once: covariance, noise, bias
         channels.covariance = normal.channel_covariance()
+        noise = work.part("noise draws")
         if mu >= MIN_RANGES:
-            channels.noise_m = channel_noise(prob, z, channels.tau, NOISE_DRAWS, options.seed, normal)
+            channels.noise_m = channel_noise(prob, z, channels.tau, NOISE_DRAWS, options.seed, normal, noise)
+        bias = work.part("bias draws")
         if options.bias_correction == "second-order" and options.bias_draws > 0 and mu >= MIN_RANGES:
             delta = propagate_noise(prob, z, np.nan_to_num(channels.noise_m), channels.tau, int(options.bias_draws),
-                                    options.seed, True, normal).bias
+                                    options.seed, True, normal, bias).bias
             channels.z = z - delta
             channels.correction = -np.asarray(delta)[prob.ns:]
     except (np.linalg.LinAlgError, RuntimeError) as err:  # singular: say so rather than fail
@@ -253,14 +280,17 @@ class TrackPass:
 
 
 def fit_track(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions,
-              channels: ChannelPass) -> TrackPass:
+              channels: ChannelPass, work: Work | None = None) -> TrackPass:
     """Pass 2: q = ``tuning.accel_psd``, the channels pinned by tight priors around pass 1's estimates; the
-    position sigmas add the channels' uncertainty (pass 1's channel covariance)."""
+    position sigmas add the channels' uncertainty (pass 1's channel covariance). ``work``: its progress
+    (:func:`track_steps`)."""
+    work = (work or Work()).plan(*track_steps(options, fit_options))
     track = walk.problem(float(tuning.range_sigma_m), float(tuning.accel_psd), CHANNEL_PIN_SIGMA, CHANNEL_PIN_SIGMA,
                          options.known_sigma_m)
     track.corr_w = channels.problem.corr_w
     track.prior_mean = channels.z[channels.problem.ns:].copy()
-    sol = fit(track, channels.z, fit_options)
+    sol = fit(track, channels.z, fit_options, work.part("LM"))
+    work.part("covariance")
     n = len(walk.t)
     sx = np.full(n, np.nan)
     sy = np.full(n, np.nan)

@@ -6,13 +6,15 @@ losses (scipy's own ``loss=`` stalled on this problem: 100 evaluations without c
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.robust import Loss, irls_weights, reweighting_loop
-from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LSMR_TOL, Solver
+from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LSMR_TOL, ROUND_ITERATIONS, Solver
 from uwbcli.algorithms.selfcal.problem import Problem
 
 if TYPE_CHECKING:
@@ -85,10 +87,11 @@ class NormalSolver:
 
 
 def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, xtol: float = 1e-10,
-              gtol: float = 1e-10) -> Solution:
+             gtol: float = 1e-10, on_iteration: Callable[[int], None] | None = None) -> Solution:
     """Levenberg-Marquardt with Marquardt's diagonal scaling (the analogue of ``x_scale="jac"``), Nielsen's
     damping update and scipy's stopping tests (ftol on the relative cost drop, xtol on the step, gtol on the
-    gradient's max-norm); each step by :class:`NormalSolver` (direct, no lsmr)."""
+    gradient's max-norm); each step by :class:`NormalSolver` (direct, no lsmr). ``on_iteration(k)``: told
+    after each of its iterations (k Jacobians so far), for progress only."""
     z = np.array(x0, dtype=float)
     r = prob.residuals(z)
     cost = 0.5 * float(r @ r)
@@ -134,6 +137,8 @@ def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, 
                 status, message = 3, "xtol: the step is negligible"  # at the minimum to rounding
                 break
             mu, nu = mu * nu, nu * 2.0
+        if on_iteration is not None:
+            on_iteration(njev)
         if status:
             break
         if not accepted:
@@ -160,17 +165,36 @@ class FitOptions:
     max_nfev: int
 
 
-def fit(prob: Problem, start: np.ndarray, opt: FitOptions) -> Solution:
+def round_iterations(opt: FitOptions) -> list[int]:
+    """The LM iterations each fit of :func:`fit` usually takes (``ROUND_ITERATIONS``; one fit for the linear
+    loss, up to ``IRLS_ROUNDS`` for a robust one); their sum is a fit's weight in a progress plan."""
+    rounds = IRLS_ROUNDS if opt.loss != "linear" else 1
+    return [ROUND_ITERATIONS[min(r, len(ROUND_ITERATIONS) - 1)] for r in range(rounds)]
+
+
+def fit(prob: Problem, start: np.ndarray, opt: FitOptions, work: Work | None = None) -> Solution:
     """The linear-loss fit, then (robust losses) IRLS: weights from the residuals, refit, until they settle
     (at most ``IRLS_ROUNDS`` fits). The problem keeps the weights its solution minimised (``prob.root_w``: the
-    covariance and the noise propagation use them)."""
+    covariance and the noise propagation use them). ``work``: where the fits report their progress (each
+    round's share and iterations as ``ROUND_ITERATIONS`` measured; the rest skipped once the weights settle)."""
     x = start
     nfev = njev = 0
+    expected = round_iterations(opt)
+    refits = len(expected) - 1
+    work = work or Work()
+    work.plan(*((f"LM round {r + 1}", e) for r, e in enumerate(expected)))
+    rounds = 0
 
     def solve(root_w: np.ndarray) -> Solution:
-        nonlocal x, nfev, njev
+        nonlocal x, nfev, njev, rounds
         prob.root_w = root_w
-        sol = lm_solve(prob, x, opt.max_nfev) if opt.solver == "lm" else scipy_solve(prob, x, opt.max_nfev)
+        step = work.part(f"LM round {rounds + 1}", f"{work.stage} round {rounds + 1}".strip())
+        if opt.solver == "lm":
+            sol = lm_solve(prob, x, opt.max_nfev, on_iteration=step.iterations(expected[rounds]))
+        else:
+            sol = scipy_solve(prob, x, opt.max_nfev)
+        step.finish()
+        rounds += 1
         nfev, njev, x = nfev + sol.nfev, njev + sol.njev, sol.x
         return sol
 
@@ -180,7 +204,7 @@ def fit(prob: Problem, start: np.ndarray, opt: FitOptions) -> Solution:
     def settled(old: np.ndarray, new: np.ndarray) -> bool:
         return float(np.max(np.abs(new - old))) < 1e-3
 
-    refits = IRLS_ROUNDS - 1 if opt.loss != "linear" else 0
     sol, _ = reweighting_loop(solve, root_weights, np.ones(prob.nr), refits, weights_settled=settled)
     sol.nfev, sol.njev = nfev, njev
+    work.finish()
     return sol

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.selfcal.covariance import channel_noise, channel_noise_draw
 from uwbcli.algorithms.selfcal.problem import correlation_samples
 from uwbcli.algorithms.selfcal.solver import NormalSolver
@@ -32,13 +33,16 @@ NOISE_DRAWS = 8
 
 
 def second_order_bias(prob: SurveyProblem, z: np.ndarray, draws: int = BIAS_DRAWS, seed: int = 0,
-                      solver: NormalSolver | None = None) -> np.ndarray:
-    """E[d2] (nx,) at the solution ``z``: subtract it from ``z``."""
+                      solver: NormalSolver | None = None, work: Work | None = None) -> np.ndarray:
+    """E[d2] (nx,) at the solution ``z``: subtract it from ``z``. ``work``: told after each draw (the
+    channels' noise, 2 x ``NOISE_DRAWS`` first-order draws, then ``draws`` second-order ones)."""
     rng = np.random.default_rng(seed)
     J = prob.jacobian(z)
     solver = solver or NormalSolver(prob, (J.T @ J).tocsr())
     tau = correlation_samples(prob.jj, prob.range_residuals_m(z), prob.m)
-    sigma_c = np.nan_to_num(channel_noise(prob, z, tau, NOISE_DRAWS, seed, solver))
+    steps = (work or Work()).plan(("noise draws", 2 * NOISE_DRAWS), ("bias draws", 2.0 * draws))
+    sigma_c = np.nan_to_num(channel_noise(prob, z, tau, NOISE_DRAWS, seed, solver, steps.part("noise draws")))
+    second = steps.part("bias draws")
     kk, jj, nr, ns, m = prob.kk, prob.jj, prob.nr, prob.ns, prob.m
     dx, dy, d, _, scale = prob.geometry(z)
     w = prob.root_w * prob.corr_w / prob.sigma
@@ -49,7 +53,8 @@ def second_order_bias(prob: SurveyProblem, z: np.ndarray, draws: int = BIAS_DRAW
     acol = prob.anchor_col[prob.ch_anchor[jj]]  # (nr, 2) column of the row's anchor x, y (-1 if fixed)
     Jr = J[:nr]
     bias = np.zeros(prob.nx)
-    for _ in range(draws):
+    for k in range(draws):
+        second.at(k / max(draws, 1))
         eps = w * channel_noise_draw(rng, jj, sigma_c, tau)
         d1 = solver.solve(-(Jr.T @ eps), 0.0)
         a = Jr @ d1 - eps
