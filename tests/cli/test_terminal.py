@@ -146,22 +146,48 @@ def test_bench_says_how_many_runs_were_timed():
     assert "median of 2 run(s)" in p.stdout.decode()
 
 
-@pytest.mark.parametrize("args", [
-    ("localize", str(SIM / "walk.csv"), "--site", str(SIM / "site.json"), "--algo", "selfcal"),
-    ("calibrate", "--from-walk", str(SIM / "walk.csv"), "--site", str(SIM / "site.json")),
-], ids=["localize-selfcal", "calibrate-from-walk"])
-def test_one_long_solve_shows_a_spinner_on_a_terminal_only(args):
-    """A batch solve cannot be counted: a spinner with the elapsed time, on a terminal, while it runs."""
-    name = args[0]
+@pytest.fixture(scope="module")
+def survey_sim(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
+    """A 20 s walk among 4 anchors with anchor-anchor reports: what `uwb survey` reads."""
+    d = tmp_path_factory.mktemp("survey")
+    p = run_uwb("simulate", "-d", d, "--anchors", "4", "--layout", "corners", "--duration", "20",
+                "--anchor-ranges", "0.1", "--log-format", "mcap")
+    assert p.returncode == 0, p.stderr
+    return [str(d / "walk.mcap"), str(d / "anchor_ranges.mcap")]
+
+
+SOLVES = {"localize-selfcal": ("uwb localize: selfcal", "localize", str(SIM / "walk.csv"), "--site",
+                               str(SIM / "site.json"), "--algo", "selfcal"),
+          "calibrate-from-walk": ("uwb calibrate: selfcal", "calibrate", "--from-walk", str(SIM / "walk.csv"),
+                                  "--site", str(SIM / "site.json")),
+          "survey": ("uwb survey", "survey")}
+FINAL_FRAME = re.compile(r"100% \d+:\d\d:\d\d ETA \d+:\d\d:\d\d")  # done: elapsed, remaining 0:00:00
+A_BAR = re.compile(r"━+.* \d+% \d+:\d\d:\d\d ETA (\d+:\d\d:\d\d|-:--:--)")
+
+
+@pytest.mark.parametrize("case", list(SOLVES))
+def test_one_long_solve_shows_a_bar_with_eta_on_a_terminal_only(case, survey_sim):
+    """selfcal and the survey report their weighted stages: a bar with percentage, stage, elapsed time and
+    remaining time on a terminal, while it runs (cleared after); nothing new in a pipe or with --quiet."""
+    name, *args = SOLVES[case]
+    if case == "survey":
+        args = [*args, *survey_sim]
     rc, screen, out = run_uwb_tty(*args, stdout_tty=False, stderr_tty=True)
     assert rc == 0, screen
-    assert f"uwb {name}: selfcal".encode() in screen and b"0:00:0" in screen
-    assert out.startswith(b"t,tag,x,y" if name == "localize" else b"{")  # stdout untouched by the spinner
+    text = screen_text(screen)
+    frames = [f for f in re.split(r"[\r\n]", text) if f.startswith(name)]
+    assert any(A_BAR.search(f) for f in frames), frames
+    assert any(FINAL_FRAME.search(f) for f in frames), frames
+    stages = {f.split(" ━")[0].strip() for f in frames}
+    want = f"{name}: walk: " if case == "survey" else f"{name}: channels: LM round "  # sampled at 10 Hz
+    assert any(s.startswith(want) for s in stages), stages
+    assert out.startswith(b"t,tag,x,y" if case == "localize-selfcal" else b"{")  # stdout untouched by the bar
     piped = run_uwb(*args)
-    assert piped.returncode == 0 and piped.stdout == out
-    assert f"uwb {name}: selfcal".encode() not in piped.stderr
+    assert piped.returncode == 0 and piped.stdout == out  # the same numbers with and without the bar
+    err = piped.stderr.decode()
+    assert "ETA" not in err and "━" not in err and "\x1b[" not in err and want not in err
     rc, screen, _ = run_uwb_tty(*args, "--quiet", stdout_tty=False, stderr_tty=True)
-    assert rc == 0 and b"0:00:0" not in screen
+    assert rc == 0 and "ETA" not in screen_text(screen) and not A_BAR.search(screen_text(screen))
 
 
 def test_info_tables_and_their_script_forms():
