@@ -35,7 +35,7 @@ PROGRESS_FACTOR = 0.5  # the normal matrix factored at pass 1's solution, the ch
 PROGRESS_NOISE = 3.0  # the channels' noise, 2 x NOISE_DRAWS first-order draws (2 / 4)
 PROGRESS_BIAS = 4.5  # the second-order bias, BIAS_DRAWS draws; scaled by bias_draws (2 / 6)
 PROGRESS_TRACK_FIT = 0.56  # pass 2's LM iterations, as a share of pass 1's: it starts at pass 1's solution
-PROGRESS_COVARIANCE = 6.0  # the track's position covariance (4 / 7.5)
+PROGRESS_COVARIANCE = 1.5  # the track's position covariance (4 / 7.5 before main's 5x faster banded blocks)
 
 Solver = Literal["lm", "scipy"]  # own Levenberg-Marquardt with a direct sparse solve; scipy's least_squares
 SOLVERS: tuple[Solver, ...] = ("lm", "scipy")
