@@ -120,7 +120,7 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--solve-z", is_flag=True,
               help="ils, ils-c: full 3D, the tag height is an unknown too (anchors at different heights; 4 "
                    "ranges, 5 with the bias); adds a z column.")
-@click.option("-q", "--quiet", is_flag=True, help="No progress spinner (selfcal, --smooth) on a terminal.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar (selfcal, --smooth) on a terminal.")
 @integrity_options
 @ros_read_options
 @out_dir_option
