@@ -50,8 +50,27 @@ def report_lines(report: DoctorReport) -> list[str]:
         if sw.symmetric:
             pairs = ", ".join(f"{a}<->{b}" for a, b in sw.symmetric)
             lines.append(f"swap test: {pairs} untestable (the layout is symmetric under the exchange)")
+    lines += _site_lines(report)
     if report.common_bias_m:
         lines.append(f"common bias {report.common_bias_m:+.3f} m subtracted before the residual checks")
+    return lines
+
+
+def _site_lines(report: DoctorReport) -> list[str]:
+    """The walk fits' lines (doctor/anchors.py): each anchor's fitted offset, the best exchange."""
+    site = report.site
+    if site is None:
+        return []
+    if not site.testable:
+        return [f"site fit: untestable: {site.note}"]
+    ranked = site.ranked()
+    lines = ["site fit, one anchor free at a time (chi2 = the fit's gain): "
+             + ", ".join(f"{a.anchor} {a.offset_m:.2f} m chi2 {a.chi2:.1f}" for a in ranked[:3])
+             + (" ..." if len(ranked) > 3 else "")]
+    if site.swap_pair is not None:
+        first, second = site.swap_pair
+        lines.append(f"site fit swap test: best exchange {first}<->{second}: chi2 {site.swap_chi2:+.1f}"
+                     + (" (swapped)" if site.swapped else " (the site fits better)"))
     return lines
 
 

@@ -50,9 +50,19 @@ def _num(text: str, name: str) -> float:
 
 def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...], blocked: tuple[str, ...],
                         blocked_excess: tuple[float, float], blocked_shape: str, gap: tuple[str, ...],
-                        time_jump: tuple[str, ...], stale: tuple[str, ...] = (), swap: tuple[str, ...] = ()) -> dict:
+                        time_jump: tuple[str, ...], stale: tuple[str, ...] = (), swap: tuple[str, ...] = (),
+                        misplace: tuple[str, ...] = ()) -> dict:
     """The fault options as Scenario fields."""
-    from uwbcli.simulate import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, StaleRange, SwappedAnchors, TimeJump
+    from uwbcli.simulate import (
+        BlockedAnchor,
+        Gap,
+        MisplacedAnchor,
+        NearZeroRanges,
+        SpikeBurst,
+        StaleRange,
+        SwappedAnchors,
+        TimeJump,
+    )
 
     out: dict = {}
     out["near_zero"] = [NearZeroRanges(p[0], _num(p[1], "--near-zero"),
@@ -77,6 +87,9 @@ def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...]
                     for p in _fields(stale, "--stale", "ANCHOR:START:DURATION", 3, 3)]
     out["swaps"] = [SwappedAnchors(*p) for p in _fields(tuple(v.replace(",", ":") for v in swap), "--swap",
                                                           "ANCHOR,ANCHOR", 2, 2)]
+    out["misplaced"] = [MisplacedAnchor(p[0], _num(p[1], "--misplace"), _num(p[2], "--misplace"))
+                        for p in _fields(tuple(v.replace(",", ":") for v in misplace), "--misplace", "ANCHOR:DX,DY",
+                                         3, 3)]
     return out
 
 if TYPE_CHECKING:
@@ -164,6 +177,8 @@ def _floats(text: str | None, name: str) -> list[float] | None:
               help="ANCHOR's last range before START repeated, bit for bit, for DURATION s (a logger's stale value).")
 @click.option("--swap", multiple=True, metavar="A,B", help="Anchors A and B's ranges exchanged in the log "
               "(as if their positions were swapped in the site).")
+@click.option("--misplace", multiple=True, metavar="A:DX,DY", help="A mis-surveyed anchor: site.json has A moved "
+              "by DX, DY m while the ranges are measured from its true position.")
 @click.option("--static", "static_xy", nargs=2, type=HEIGHT, default=None, metavar="X Y",
               help="The tag stands still at X Y for the whole walk (a static session).")
 @click.pass_context
@@ -177,7 +192,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             start_s: float | None, preset: str, near_zero: tuple[str, ...], spike_burst: tuple[str, ...],
             blocked: tuple[str, ...], blocked_excess: tuple[float, float], blocked_shape: str,
             gap: tuple[str, ...], time_jump: tuple[str, ...], stale: tuple[str, ...], swap: tuple[str, ...],
-            static_xy: tuple[float, float] | None,
+            misplace: tuple[str, ...], static_xy: tuple[float, float] | None,
             aa_noise: float | None, aa_bias: float, aa_rate: float) -> None:
     """Write a simulated scenario with known truth.
 
@@ -204,7 +219,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
         raise click.BadParameter(f"{start_s} is not a time", param_hint="--start")
     check_simulated_epochs(duration, rate, tag_count)
     faults = faults_from_options(near_zero, spike_burst, blocked, blocked_excess, blocked_shape, gap, time_jump,
-                                 stale, swap)
+                                 stale, swap, misplace)
     if static_xy is not None:
         faults["static_xy"] = (float(static_xy[0]), float(static_xy[1]))
     if mode != "walk" and (preset != "paper" or any(faults.values())):

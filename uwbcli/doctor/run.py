@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.doctor.anchors import SiteCheck
 from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals, SwapResult
 from uwbcli.doctor.stale import StaleChannel
 
@@ -41,6 +42,7 @@ class DoctorReport:
     stale: list[StaleChannel] = field(default_factory=list)
     residuals: list[ChannelResiduals] = field(default_factory=list)
     swap: SwapResult | None = None
+    site: SiteCheck | None = None  # the walk fits: a mis-surveyed anchor, a near-symmetric swap (anchors.py)
     common_bias_m: float = 0.0  # subtracted from every range before the residual checks (residuals.py)
     time: dict[str, Any] = field(default_factory=dict)
 
@@ -58,7 +60,8 @@ class DoctorReport:
         return {"format": "uwb-doctor/1", "source": self.source, "epochs": self.epochs,
                 "ok": not self.findings, "findings": [f.as_dict() for f in self.findings], "tags": self.tags,
                 "channels": channels, "common_bias_m": self.common_bias_m,
-                "swap_test": self.swap.as_dict() if self.swap else None, "time": self.time}
+                "swap_test": self.swap.as_dict() if self.swap else None,
+                "site_check": self.site.as_dict() if self.site else None, "time": self.time}
 
 
 def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: CalibrationTable | None = None,
@@ -66,6 +69,7 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
     """Every check of the doctor on ``epochs`` (file order) against ``site`` (see docs/doctor.md)."""
     import numpy as np
 
+    from uwbcli.doctor.anchors import check_site
     from uwbcli.doctor.residuals import channel_residuals, common_bias, fix_residuals, swap_test
     from uwbcli.doctor.stale import stale_runs
     from uwbcli.io.rangelog import RangeLogInfo
@@ -105,6 +109,9 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
     xy, ranges = prepared.anchors_xy[ranged], prepared.ranges[:, ranged]
     if len(ids) >= 3:
         report.swap = swap_test(ids, xy, ranges)
+        slant = prepared.slant[:, ranged] if prepared.slant is not None else ranges
+        dz = prepared.anchor_dz[ranged] if prepared.anchor_dz is not None else None
+        report.site = check_site(ids, xy, prepared.tags, ranges, slant, dz, calibration is not None)
         report.common_bias_m = common_bias(xy, ranges)
         res = fix_residuals(xy, ranges, report.common_bias_m)
         report.residuals = channel_residuals(table.tags, ids, ranges, res)
@@ -113,12 +120,33 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
 
 
 def _residual_findings(report: DoctorReport) -> None:
-    swap = report.swap
+    swap, site = report.swap, report.site
+    if site is not None and site.swapped and site.swap_pair is not None:
+        first, second = site.swap_pair
+        report.findings.append(Finding("swapped", f"{first} and {second} look swapped: the walk fits better with "
+                                       f"their positions exchanged (chi2 {site.swap_chi2:.1f} lower)",
+                                       anchor=f"{first},{second}"))
+        return  # every other residual check is void while the site is wrong
     if swap is not None and swap.swapped:
         report.findings.append(Finding("swapped", f"{swap.first} and {swap.second} look swapped: the median "
                                        f"|residual| falls from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with "
                                        "their positions exchanged", anchor=f"{swap.first},{swap.second}"))
-        return  # every other residual check is void while the site is wrong
+        return
+    if site is not None and site.disagrees:
+        named = site.misplaced
+        best, *rest = site.ranked()
+        if named is not None:
+            report.findings.append(Finding(
+                "misplaced", f"{named.anchor} looks mis-surveyed: the walk puts it {named.offset_m:.2f} m from its "
+                f"surveyed position (dx {named.dx_m:+.2f}, dy {named.dy_m:+.2f} m, sigma {named.sigma_m:.2f} m; "
+                f"chi2 {named.chi2:.1f}" + (f", next {rest[0].anchor} {rest[0].chi2:.1f})" if rest else ")"),
+                anchor=named.anchor))
+        else:
+            report.findings.append(Finding(
+                "misplaced", f"the site disagrees with the ranges: one anchor's position fitted to the walk lowers "
+                f"chi2 by {best.chi2:.1f} (best {best.anchor}, {best.offset_m:.2f} m off"
+                + (f"; next {rest[0].anchor} {rest[0].chi2:.1f}" if rest else "") + "), but the walk cannot tell "
+                "which anchor is off" + ("" if site.calibrated else " (give --calibration)")))
     for r in report.residuals:
         if abs(r.offset_m) > OFFSET_M:
             report.findings.append(Finding(

@@ -22,6 +22,8 @@ before they existed, so its files are byte-identical):
 - :class:`StaleRange`: one anchor's last range repeated, bit for bit, over a window (a logger that kept the
   value of an anchor that dropped out);
 - :class:`SwappedAnchors`: two anchors' ranges exchanged in the log (their positions swapped in the site);
+- :class:`MisplacedAnchor`: a mis-surveyed anchor: the site file has it moved, the ranges are measured from
+  where it is;
 - ``static_xy``: the tag stands still there for the whole run;
 - :meth:`Scenario.high_anchors`: the issue's 3D case (anchors 2.6 m above the tag), a named preset.
 
@@ -32,6 +34,7 @@ from uwbcli.simulate.faults import (
                                     FAULT_SEED,
                                     BlockedAnchor,
                                     Gap,
+                                    MisplacedAnchor,
                                     NearZeroRanges,
                                     SpikeBurst,
                                     StaleRange,
@@ -57,7 +60,8 @@ from uwbcli.simulate.scenario import (
 from uwbcli.simulate.walk import Simulation, reference_points_for, simulate_calibration, simulate_walk
 
 __all__ = ["DEFAULT_T0", "FAULT_SEED", "HIGH_ANCHORS_TAG_Z", "HIGH_ANCHORS_Z", "PAPER_ANCHORS", "PAPER_CHANNEL_ERRORS",
-           "SCENARIO_PRESETS", "BlockedAnchor", "ChannelErrors", "Gap", "Layout", "LogFormats", "NearZeroRanges",
+           "SCENARIO_PRESETS", "BlockedAnchor", "ChannelErrors", "Gap", "Layout", "LogFormats", "MisplacedAnchor",
+           "NearZeroRanges",
            "Scenario", "SimMode", "Simulation", "SpikeBurst",
            "StaleRange", "SwappedAnchors", "TimeJump", "layout_anchors", "loop_polyline",
            "reference_points_for", "scenario_preset", "simulate_calibration", "simulate_walk"]

@@ -74,4 +74,14 @@ class SwappedAnchors:
     second: str
 
 
+@dataclass(frozen=True)
+class MisplacedAnchor:
+    """A mis-surveyed anchor: the site file has ``anchor`` moved by (``dx_m``, ``dy_m``) while the ranges are
+    measured from its true position (the walk, truth and errors.json are those of the true site)."""
+
+    anchor: str
+    dx_m: float
+    dy_m: float
+
+
 FAULT_SEED = 13  # the faults' generator: default_rng([seed, FAULT_SEED]) (the walk's own stream is untouched)

@@ -9,7 +9,16 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from uwbcli.errors import UwbError
 from uwbcli.model import Site
-from uwbcli.simulate.faults import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, StaleRange, SwappedAnchors, TimeJump
+from uwbcli.simulate.faults import (
+    BlockedAnchor,
+    Gap,
+    MisplacedAnchor,
+    NearZeroRanges,
+    SpikeBurst,
+    StaleRange,
+    SwappedAnchors,
+    TimeJump,
+)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -75,6 +84,7 @@ class Scenario:
     time_jumps: list[TimeJump] = field(default_factory=list)
     stale: list[StaleRange] = field(default_factory=list)
     swaps: list[SwappedAnchors] = field(default_factory=list)
+    misplaced: list[MisplacedAnchor] = field(default_factory=list)  # the site file's anchors moved (site())
     static_xy: tuple[float, float] | None = None  # the tag stands still here for the whole run (walk mode)
 
     @classmethod
@@ -92,7 +102,7 @@ class Scenario:
                                     loop=(1.0, 1.0, 5.0, 5.0), errors=errors,
                                     near_zero=[NearZeroRanges("A1", 0.003, 0.07)],
                                     bursts=[SpikeBurst("A2", 30.0, 0.5, 10.0)])
-        for name in ("near_zero", "bursts", "blocked", "gaps", "time_jumps", "stale", "swaps"):
+        for name in ("near_zero", "bursts", "blocked", "gaps", "time_jumps", "stale", "swaps", "misplaced"):
             base[name] = list(base.get(name, [])) + list(overrides.pop(name, []))
         base.update(overrides)
         return cls(**base)
@@ -100,7 +110,7 @@ class Scenario:
     @property
     def has_faults(self) -> bool:
         return bool(self.near_zero or self.bursts or self.blocked or self.gaps or self.time_jumps or self.stale
-                    or self.swaps)
+                    or self.swaps or self.misplaced)
 
     def faults_description(self) -> list[dict[str, Any]]:
         """The injected faults as errors.json lists them (one dict each: its kind and fields)."""
@@ -109,7 +119,8 @@ class Scenario:
         out: list[dict[str, Any]] = []
         for kind, items in (("near_zero", self.near_zero), ("spike_burst", self.bursts),
                             ("blocked", self.blocked), ("gap", self.gaps), ("time_jump", self.time_jumps),
-                            ("stale", self.stale), ("swap", self.swaps)):
+                            ("stale", self.stale), ("swap", self.swaps),
+                            ("misplaced", self.misplaced)):
             for item in items:
                 fields = {k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in asdict(item).items()}
                 out.append({"kind": kind, **fields})
@@ -161,6 +172,10 @@ class Scenario:
             known(sw.second, "swapped anchors")
             if sw.first == sw.second:
                 raise UwbError(f"swapped anchors: {sw.first} with itself")
+        for mp in self.misplaced:
+            known(mp.anchor, "misplaced anchor")
+        if len({mp.anchor for mp in self.misplaced}) < len(self.misplaced):
+            raise UwbError("misplaced anchor: each anchor at most once")
 
     def channel_errors(self, tag: str, anchor: str) -> ChannelErrors:
         """The errors of one channel: given, else Table 1 (cycled over anchors; other tags perturbed)."""
@@ -195,8 +210,13 @@ class Scenario:
                     pick(noise, j, base.noise_std_m))
 
     def site(self, reference_points: dict[str, tuple[float, ...]] | None = None) -> Site:
+        """The site file as written: the true anchors, except the misplaced ones (moved by their offsets)."""
+        anchors = dict(self.anchors)
+        for mp in self.misplaced:
+            x, y, *z = anchors[mp.anchor]
+            anchors[mp.anchor] = (round(x + mp.dx_m, 6), round(y + mp.dy_m, 6), *z)
         return Site(
-            anchors=dict(self.anchors),
+            anchors=anchors,
             reference_points=dict(reference_points or {}),
             tag_height=self.tag_height if self.dim == 3 else None,
             extra={"source": f"uwb simulate (seed {self.seed})"},

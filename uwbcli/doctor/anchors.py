@@ -1,0 +1,203 @@
+"""Is one anchor mis-surveyed, or are two swapped? Fits of the whole walk (``walkfit.py``) on the site as
+surveyed and on its alternatives, compared by their cost at the same Huber scale (a likelihood ratio).
+
+- **misplaced**: each anchor in turn is given a free horizontal position (the channels' Eq. 2 scale and bias
+  free as well, unless a calibration table removed them). The cost falls by ``chi2`` (about a chi-square of
+  2 degrees of freedom when the site is right); an anchor is named when its ``chi2`` is at least
+  :data:`MISPLACED_CHI2`, its fitted position is more than :data:`MISPLACED_M` off the surveyed one, and its
+  ``chi2`` beats every other anchor's by :data:`NAME_MARGIN` (freeing any one anchor absorbs part of another's
+  error: on 4 anchors without a calibration the fits cannot tell which one is off, and the report says so).
+- **swapped** (the walk-fit swap test): every pair exchanged in the site, the walk refitted on
+  :data:`SWAP_FIT_EPOCHS` epochs with the same unknowns: an exchange whose cost is lower than the site's by
+  :data:`SWAP_CHI2` fits the ranges better with no extra freedom. Unlike the median residual of
+  ``residuals.swap_test`` it uses every range's residual, so it finds the near-symmetric exchanges (the two
+  opposite corners of a rectangle) that leave most residuals small.
+- A log whose tag hardly moves (the first fixes within :data:`STATIC_SPREAD_M`) cannot tell an anchor's
+  position from its channel's bias: nothing is fitted and the report says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from uwbcli.doctor.walkfit import WalkData
+
+MISPLACED_CHI2 = 30.0  # clean simulated walks (Table 1's errors): at most 13 (docs/doctor.md)
+MISPLACED_M = 0.2
+NAME_MARGIN = 20.0
+SWAP_CHI2 = 50.0
+SWAP_FIT_EPOCHS = 300
+STATIC_SPREAD_M = 0.5
+MIN_EPOCHS = 30
+
+
+@dataclass
+class AnchorFit:
+    """One anchor given a free position: where the walk puts it, how far from the survey, how sure."""
+
+    anchor: str
+    dx_m: float
+    dy_m: float
+    sigma_m: float  # the fitted position's largest standard deviation
+    chi2: float  # the cost's fall from the site's fit
+
+    @property
+    def offset_m(self) -> float:
+        return float((self.dx_m ** 2 + self.dy_m ** 2) ** 0.5)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"anchor": self.anchor, "offset_m": round(self.offset_m, 4), "dx_m": round(self.dx_m, 4),
+                "dy_m": round(self.dy_m, 4), "sigma_m": round(self.sigma_m, 4), "chi2": round(self.chi2, 2)}
+
+
+@dataclass
+class SiteCheck:
+    """The walk fits' verdict on the site: per anchor (free position), the best exchange, and why nothing was
+    fitted (``note``) when the log cannot say."""
+
+    epochs: int
+    scale_m: float
+    calibrated: bool
+    note: str = ""
+    anchors: list[AnchorFit] = field(default_factory=list)
+    swap_pair: tuple[str, str] | None = None
+    swap_chi2: float = 0.0  # the site's cost less the best exchange's (> 0: the exchange fits better)
+
+    @property
+    def testable(self) -> bool:
+        return not self.note
+
+    def ranked(self) -> list[AnchorFit]:
+        return sorted(self.anchors, key=lambda a: -a.chi2)
+
+    @property
+    def disagrees(self) -> bool:
+        """Some anchor's free position fits significantly better than the survey."""
+        return bool(self.anchors) and self.ranked()[0].chi2 >= MISPLACED_CHI2
+
+    @property
+    def misplaced(self) -> AnchorFit | None:
+        """The anchor named mis-surveyed (see the module), or None."""
+        if not self.disagrees:
+            return None
+        best, *rest = self.ranked()
+        if best.offset_m <= MISPLACED_M or (rest and best.chi2 - rest[0].chi2 < NAME_MARGIN):
+            return None
+        return best
+
+    @property
+    def swapped(self) -> bool:
+        return self.swap_pair is not None and self.swap_chi2 >= SWAP_CHI2
+
+    def as_dict(self) -> dict[str, Any]:
+        named = self.misplaced
+        return {"epochs": self.epochs, "scale_m": round(self.scale_m, 4), "calibrated": self.calibrated,
+                "testable": self.testable, "note": self.note, "disagrees": self.disagrees,
+                "misplaced": named.anchor if named else None, "anchors": [a.as_dict() for a in self.anchors],
+                "swap": {"anchors": list(self.swap_pair) if self.swap_pair else None,
+                         "chi2": round(self.swap_chi2, 2), "swapped": self.swapped}}
+
+
+def _start(anchors_xy: np.ndarray, ranges: np.ndarray) -> tuple[float, np.ndarray]:
+    """The log's common bias and the first fixes that start a fit (the anchors' centroid where none)."""
+    import numpy as np
+
+    from uwbcli.doctor.residuals import _fixes, common_bias
+
+    bias = common_bias(anchors_xy, ranges)
+    _, x = _fixes(anchors_xy, ranges - bias, robust=True)
+    x = x[:, :2].copy()
+    x[~np.isfinite(x).all(axis=1)] = anchors_xy.mean(axis=0)
+    return bias, x
+
+
+def check_site(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges: np.ndarray,
+               slant: np.ndarray, anchor_dz: np.ndarray | None, calibrated: bool) -> SiteCheck:
+    """The walk fits of the module on the ranged anchors ``anchor_ids`` (``anchors_xy`` theirs): horizontal
+    ``ranges`` for the first fixes, ``slant`` ones (the same on a 2D site) for the fits."""
+    import numpy as np
+
+    from uwbcli.doctor.walkfit import WalkData, fit_walk
+
+    bias, start = _start(anchors_xy, ranges)
+    data = WalkData.build(tags, slant, anchor_dz, start, bias, not calibrated)
+    out = SiteCheck(data.epochs, 0.0, calibrated)
+    if len(anchor_ids) < 4 and not calibrated:
+        out.note = (f"{len(anchor_ids)} anchors whose channels' scale and bias are unknown: one anchor's position "
+                    "error is absorbed by them (give --calibration)")
+        return out
+    if data.epochs < MIN_EPOCHS:
+        out.note = f"{data.epochs} epochs with 3 ranges or more and a fix: too few to fit the walk"
+        return out
+    if data.spread_m < STATIC_SPREAD_M:
+        out.note = (f"the tag hardly moves (its fixes within {data.spread_m:.2f} m std): an anchor's position "
+                    "error cannot be told from its channel's bias, nor a swap, on such a log")
+        return out
+    first = fit_walk(data, anchors_xy, _scale_of(data.start_xy, data, anchors_xy)).residuals
+    # the residuals' MAD, widened by the degrees of freedom the fit took (2 per epoch and the channel terms):
+    # with 3 anchors a fit leaves a third of each epoch's noise in its residuals
+    unknowns = 2 * data.epochs + (2 * data.channels if data.channel_terms else 0)
+    count = int(np.isfinite(first).sum())
+    out.scale_m = _scale(first) * float(np.sqrt(count / max(count - unknowns, 1)))
+    site = fit_walk(data, anchors_xy, out.scale_m)
+    for k, anchor in enumerate(anchor_ids):
+        fit = fit_walk(data, anchors_xy, out.scale_m, free=k)
+        assert fit.anchor_xy is not None and fit.anchor_cov is not None
+        dx, dy = (fit.anchor_xy - anchors_xy[k]).tolist()
+        sigma = float(np.sqrt(max(np.linalg.eigvalsh(fit.anchor_cov).max(), 0.0)))
+        out.anchors.append(AnchorFit(anchor, dx, dy, sigma, site.cost - fit.cost))
+    out.swap_pair, out.swap_chi2 = _swap(anchor_ids, anchors_xy, tags, ranges, slant, anchor_dz, calibrated,
+                                         out.scale_m)
+    return out
+
+
+def _scale_of(start_xy: np.ndarray, data: WalkData, anchors_xy: np.ndarray) -> float:
+    """A first Huber scale: the MAD of the first fixes' residuals (the channel terms at their start)."""
+    import numpy as np
+
+    d = np.sqrt(((start_xy[:, None, :] - anchors_xy[None]) ** 2).sum(axis=2) + data.anchor_dz[None] ** 2)
+    return _scale(data.ranges - data.bias0 - d)
+
+
+def _scale(res: np.ndarray) -> float:
+    import numpy as np
+
+    r = res[np.isfinite(res)]
+    return max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3) if len(r) else 1.0
+
+
+def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges: np.ndarray, slant: np.ndarray,
+          anchor_dz: np.ndarray | None, calibrated: bool, scale: float) -> tuple[tuple[str, str] | None, float]:
+    """The exchange whose walk fit beats the site's most (on :data:`SWAP_FIT_EPOCHS` epochs), and by how much;
+    exchanges that keep every anchor-anchor distance (a symmetry: ``residuals.SYMMETRY_M``) are skipped."""
+    import numpy as np
+
+    from uwbcli.doctor.residuals import SYMMETRY_M
+    from uwbcli.doctor.walkfit import WalkData, fit_walk
+
+    rows = np.flatnonzero(np.isfinite(slant).sum(axis=1) >= 3)
+    rows = rows[np.unique(np.linspace(0, len(rows) - 1, min(SWAP_FIT_EPOCHS, len(rows))).astype(int))]
+    sub_tags = [tags[i] for i in rows]
+
+    def cost(xy: np.ndarray) -> float:
+        bias, start = _start(xy, ranges[rows])
+        return fit_walk(WalkData.build(sub_tags, slant[rows], anchor_dz, start, bias, not calibrated), xy,
+                        scale).cost
+
+    base = cost(anchors_xy)
+    dist = np.hypot(*(anchors_xy[:, None, :] - anchors_xy[None, :, :]).transpose(2, 0, 1))
+    best: tuple[tuple[str, str] | None, float] = (None, -np.inf)
+    for i in range(len(anchor_ids)):
+        for j in range(i + 1, len(anchor_ids)):
+            order = np.arange(len(anchor_ids))
+            order[[i, j]] = [j, i]
+            if np.abs(dist[np.ix_(order, order)] - dist).max() < SYMMETRY_M:
+                continue
+            gain = base - cost(anchors_xy[order])
+            if gain > best[1]:
+                best = ((anchor_ids[i], anchor_ids[j]), float(gain))
+    return best if best[0] is not None else (None, 0.0)
