@@ -189,3 +189,29 @@ def test_simulate_and_bench_take_the_preset(uwb, tmp_path):
     r = uwb("bench", "--simulate", "--scenario", "high-anchors", "--algo", "ils", "--repeat", "1", "--json", "-")
     assert r.returncode == 0, r.stderr
     assert "high-anchors" in r.stdout.decode()
+
+
+def test_a_misplaced_anchor_moves_in_the_site_file_only(uwb, tmp_path):
+    import json
+
+    clean, moved = tmp_path / "clean", tmp_path / "moved"
+    for out, extra in ((clean, ()), (moved, ("--misplace", "A2:0.4,-0.25"))):
+        r = uwb("simulate", "-d", out, "--anchors", "4", "--layout", "corners", "--seed", "2", "--log-format", "csv",
+                *extra)
+        assert r.returncode == 0, r.stderr
+    a, b = read_site(str(clean / "site.json")), read_site(str(moved / "site.json"))
+    assert b.anchors["A2"] == (a.anchors["A2"][0] + 0.4, a.anchors["A2"][1] - 0.25)
+    assert {k: v for k, v in a.anchors.items() if k != "A2"} == {k: v for k, v in b.anchors.items() if k != "A2"}
+    for name in ("walk.csv", "truth.csv"):  # the ranges and the truth are those of the true site
+        assert (clean / name).read_bytes() == (moved / name).read_bytes()
+    faults = json.loads((moved / "errors.json").read_text())["faults"]
+    assert faults == [{"kind": "misplaced", "anchor": "A2", "dx_m": 0.4, "dy_m": -0.25}]
+
+
+def test_misplace_needs_a_known_anchor_and_two_offsets(uwb, tmp_path):
+    r = uwb("simulate", "-d", tmp_path, "--misplace", "A1:0.4")
+    assert r.returncode == 2 and b"--misplace" in r.stderr
+    r = uwb("simulate", "-d", tmp_path, "--misplace", "A7:0.4,0")
+    assert r.returncode == 1 and r.stderr.decode().startswith("uwb: error: misplaced anchor: unknown anchor 'A7'")
+    r = uwb("simulate", "-d", tmp_path, "--mode", "calibration", "--misplace", "A1:0.4,0")
+    assert r.returncode == 2  # a fault: walks only

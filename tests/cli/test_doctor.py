@@ -96,6 +96,65 @@ def test_dropouts_per_channel(sims: Path) -> None:
     assert all(0.15 < c["dropout_share"] < 0.25 for c in report["channels"])
 
 
+EIGHT = ("--anchors", "8", "--layout", "corners", "--seed", "3", "--log-format", "csv")
+
+
+def test_a_misplaced_anchor_is_named_on_eight_anchors(sims: Path) -> None:
+    # A2 surveyed 0.4 m off (the ranges are from where it is): the walk fit puts it back, and names it alone
+    code, report, text = _doctor(_simulate(sims, "misplaced8", *EIGHT, "--misplace", "A2:0.4,0"), "--strict")
+    assert code == 3
+    assert _checks(report) == {("misplaced", "", "A2")}
+    site = report["site_check"]
+    assert site["misplaced"] == "A2" and site["testable"] and not site["calibrated"]
+    a2 = next(a for a in site["anchors"] if a["anchor"] == "A2")
+    assert 0.25 < a2["offset_m"] < 0.55 and a2["dx_m"] < -0.25  # the survey is 0.4 m east of the truth
+    assert "misplaced A2" in text and "looks mis-surveyed" in text
+
+
+def test_eight_clean_anchors_have_no_misplaced_one(sims: Path) -> None:
+    code, report, _ = _doctor(_simulate(sims, "clean8", *EIGHT), "--strict")
+    assert code == 0 and report["findings"] == []
+    site = report["site_check"]
+    assert site["misplaced"] is None and not site["disagrees"] and not site["swap"]["swapped"]
+
+
+def test_four_anchors_need_the_calibration_to_name_the_misplaced_one(sims: Path) -> None:
+    sim = _simulate(sims, "misplaced4", *FOUR, "--misplace", "A1:0,0.4")
+    _, report, _ = _doctor(sim, "--calibration", sim / "errors.json")  # errors.json: the ideal calibration
+    assert _checks(report) == {("misplaced", "", "A1")}
+    assert report["site_check"]["calibrated"] and report["site_check"]["misplaced"] == "A1"
+    _, report, _ = _doctor(sim)  # without: the channels' bias and scale absorb most of the error
+    assert report["site_check"]["misplaced"] is None
+
+
+def test_a_clean_calibrated_walk_has_nothing_misplaced(sims: Path) -> None:
+    sim = _simulate(sims, "clean4", *FOUR)
+    code, report, _ = _doctor(sim, "--calibration", sim / "errors.json", "--strict")
+    assert code == 0 and report["findings"] == [] and report["site_check"]["calibrated"]
+
+
+def test_opposite_corners_swapped_are_found(sims: Path) -> None:
+    # a near-symmetric exchange of a rectangle's opposite corners
+    code, report, _ = _doctor(_simulate(sims, "swap-diagonal", *FOUR, "--swap", "A0,A2"), "--strict")
+    assert code == 3 and _checks(report) == {("swapped", "", "A0,A2")}
+    swap = report["site_check"]["swap"]
+    assert swap["swapped"] and swap["anchors"] == ["A0", "A2"]
+    assert swap["or_anchors"] == [["A1", "A3"]]  # the same site turned by 180 degrees: no range tells them apart
+
+
+def test_a_static_log_cannot_tell_a_misplaced_anchor(sims: Path) -> None:
+    _, report, text = _doctor(_simulate(sims, "static", *FOUR, "--static", "5", "4", "--misplace", "A1:0,0.4"))
+    site = report["site_check"]
+    assert not site["testable"] and "hardly moves" in site["note"] and site["anchors"] == []
+    assert "site fit: untestable" in text
+    assert not any(f["check"] == "misplaced" for f in report["findings"])
+
+
+def test_three_anchors_without_calibration_are_untestable(sims: Path) -> None:
+    _, report, _ = _doctor(_simulate(sims, "paper", "--log-format", "csv", "--misplace", "A2:0.4,0"))
+    assert not report["site_check"]["testable"] and "--calibration" in report["site_check"]["note"]
+
+
 def test_the_shipped_samples_and_json_to_stdout() -> None:
     done = run_uwb("doctor", SAMPLES / "sim" / "walk.mcap", "--site", SAMPLES / "sim" / "site.json", "--json", "-")
     assert done.returncode == 0, done.stderr

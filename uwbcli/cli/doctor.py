@@ -69,7 +69,8 @@ def _site_lines(report: DoctorReport) -> list[str]:
              + (" ..." if len(ranked) > 3 else "")]
     if site.swap_pair is not None:
         first, second = site.swap_pair
-        lines.append(f"site fit swap test: best exchange {first}<->{second}: chi2 {site.swap_chi2:+.1f}"
+        alike = "".join(f" (= {a}<->{b})" for a, b in site.swap_alike)
+        lines.append(f"site fit swap test: best exchange {first}<->{second}{alike}: chi2 {site.swap_chi2:+.1f}"
                      + (" (swapped)" if site.swapped else " (the site fits better)"))
     return lines
 

@@ -66,6 +66,8 @@ class SiteCheck:
     anchors: list[AnchorFit] = field(default_factory=list)
     swap_pair: tuple[str, str] | None = None
     swap_chi2: float = 0.0  # the site's cost less the best exchange's (> 0: the exchange fits better)
+    swap_alike: list[tuple[str, str]] = field(default_factory=list)  # the same site as the best exchange
+    correlation: float = 1.0  # the residuals' integrated autocorrelation time, in fitted epochs of a tag
 
     @property
     def testable(self) -> bool:
@@ -95,11 +97,13 @@ class SiteCheck:
 
     def as_dict(self) -> dict[str, Any]:
         named = self.misplaced
-        return {"epochs": self.epochs, "scale_m": round(self.scale_m, 4), "calibrated": self.calibrated,
+        return {"epochs": self.epochs, "scale_m": round(self.scale_m, 4),
+                "correlation_time": round(self.correlation, 3), "calibrated": self.calibrated,
                 "testable": self.testable, "note": self.note, "disagrees": self.disagrees,
                 "misplaced": named.anchor if named else None, "anchors": [a.as_dict() for a in self.anchors],
                 "swap": {"anchors": list(self.swap_pair) if self.swap_pair else None,
-                         "chi2": round(self.swap_chi2, 2), "swapped": self.swapped}}
+                         "chi2": round(self.swap_chi2, 2), "swapped": self.swapped,
+                         "or_anchors": [list(p) for p in self.swap_alike]}}
 
 
 def _start(anchors_xy: np.ndarray, ranges: np.ndarray) -> tuple[float, np.ndarray]:
@@ -144,14 +148,23 @@ def check_site(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], r
     count = int(np.isfinite(first).sum())
     out.scale_m = _scale(first) * float(np.sqrt(count / max(count - unknowns, 1)))
     site = fit_walk(data, anchors_xy, out.scale_m)
+    best = site
     for k, anchor in enumerate(anchor_ids):
         fit = fit_walk(data, anchors_xy, out.scale_m, free=k)
         assert fit.anchor_xy is not None and fit.anchor_cov is not None
         dx, dy = (fit.anchor_xy - anchors_xy[k]).tolist()
         sigma = float(np.sqrt(max(np.linalg.eigvalsh(fit.anchor_cov).max(), 0.0)))
         out.anchors.append(AnchorFit(anchor, dx, dy, sigma, site.cost - fit.cost))
-    out.swap_pair, out.swap_chi2 = _swap(anchor_ids, anchors_xy, tags, ranges, slant, anchor_dz, calibrated,
-                                         out.scale_m)
+        best = fit if fit.cost < best.cost else best
+    # residuals correlated from epoch to epoch (real multipath along a path, a fast logger) count less than
+    # their number: every chi2 is divided by the integrated autocorrelation time of the best fit's residuals
+    # (the site with one anchor free: a mis-surveyed anchor's own misfit is smooth along the walk)
+    out.correlation = _correlation_time(best.residuals, data)
+    for fitted in out.anchors:
+        fitted.chi2 /= out.correlation
+    out.swap_pair, out.swap_chi2, out.swap_alike = _swap(anchor_ids, anchors_xy, tags, ranges, slant, anchor_dz,
+                                                         calibrated, out.scale_m)
+    out.swap_chi2 /= out.correlation
     return out
 
 
@@ -163,6 +176,39 @@ def _scale_of(start_xy: np.ndarray, data: WalkData, anchors_xy: np.ndarray) -> f
     return _scale(data.ranges - data.bias0 - d)
 
 
+SOKAL_C = 5.0
+MAX_LAG = 100
+
+
+def _correlation_time(res: np.ndarray, data: WalkData) -> float:
+    """The residuals' integrated autocorrelation time along each tag's fitted epochs (1: independent), pooled
+    over channels: 1 + 2 sum of the lag-k correlations, summed up to the first window :data:`SOKAL_C` times
+    the running estimate (Sokal's automatic window), at most :data:`MAX_LAG` lags."""
+    import numpy as np
+
+    m = res.shape[1]
+    tag = data.channel[:, 0] // m
+    series = []
+    for g in np.unique(tag):
+        r = res[tag == g]
+        series.append(np.where(np.isfinite(r), r - np.nanmedian(r, axis=0), np.nan))
+    tau = 1.0
+    for lag in range(1, MAX_LAG + 1):
+        num = den = 0.0
+        for r in series:
+            if len(r) <= lag:
+                continue
+            pair = np.isfinite(r[lag:]) & np.isfinite(r[:-lag])
+            num += float(np.where(pair, r[lag:] * r[:-lag], 0.0).sum())
+            den += float(np.where(pair, 0.5 * (r[lag:] ** 2 + r[:-lag] ** 2), 0.0).sum())
+        if den <= 0:
+            break
+        tau += 2.0 * num / den
+        if lag >= SOKAL_C * tau:
+            break
+    return float(np.clip(tau, 1.0, MAX_LAG))
+
+
 def _scale(res: np.ndarray) -> float:
     import numpy as np
 
@@ -171,9 +217,11 @@ def _scale(res: np.ndarray) -> float:
 
 
 def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges: np.ndarray, slant: np.ndarray,
-          anchor_dz: np.ndarray | None, calibrated: bool, scale: float) -> tuple[tuple[str, str] | None, float]:
-    """The exchange whose walk fit beats the site's most (on :data:`SWAP_FIT_EPOCHS` epochs), and by how much;
-    exchanges that keep every anchor-anchor distance (a symmetry: ``residuals.SYMMETRY_M``) are skipped."""
+          anchor_dz: np.ndarray | None, calibrated: bool, scale: float
+          ) -> tuple[tuple[str, str] | None, float, list[tuple[str, str]]]:
+    """The exchange whose walk fit beats the site's most (on :data:`SWAP_FIT_EPOCHS` epochs), by how much, and
+    the exchanges that give the same site up to a rigid motion (as likely); exchanges that keep every
+    anchor-anchor distance (a symmetry: ``residuals.SYMMETRY_M``) are skipped."""
     import numpy as np
 
     from uwbcli.doctor.residuals import SYMMETRY_M
@@ -190,14 +238,23 @@ def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges
 
     base = cost(anchors_xy)
     dist = np.hypot(*(anchors_xy[:, None, :] - anchors_xy[None, :, :]).transpose(2, 0, 1))
-    best: tuple[tuple[str, str] | None, float] = (None, -np.inf)
+    tried: list[tuple[np.ndarray, tuple[str, str], float, list[tuple[str, str]]]] = []
     for i in range(len(anchor_ids)):
         for j in range(i + 1, len(anchor_ids)):
             order = np.arange(len(anchor_ids))
             order[[i, j]] = [j, i]
-            if np.abs(dist[np.ix_(order, order)] - dist).max() < SYMMETRY_M:
+            swapped = dist[np.ix_(order, order)]
+            if np.abs(swapped - dist).max() < SYMMETRY_M:
                 continue
-            gain = base - cost(anchors_xy[order])
-            if gain > best[1]:
-                best = ((anchor_ids[i], anchor_ids[j]), float(gain))
-    return best if best[0] is not None else (None, 0.0)
+            pair = (anchor_ids[i], anchor_ids[j])
+            # the same site as an exchange already fitted, up to a rigid motion (a rectangle's 180-degree
+            # turn makes exchanging A0, A2 the same as exchanging A1, A3): no range tells them apart
+            same = next((t for t in tried if np.abs(t[0] - swapped).max() < SYMMETRY_M), None)
+            if same is not None:
+                same[3].append(pair)
+                continue
+            tried.append((swapped, pair, base - cost(anchors_xy[order]), []))
+    if not tried:
+        return None, 0.0, []
+    _, pair, gain, alike = max(tried, key=lambda t: t[2])
+    return pair, float(gain), alike

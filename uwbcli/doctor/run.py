@@ -123,8 +123,10 @@ def _residual_findings(report: DoctorReport) -> None:
     swap, site = report.swap, report.site
     if site is not None and site.swapped and site.swap_pair is not None:
         first, second = site.swap_pair
-        report.findings.append(Finding("swapped", f"{first} and {second} look swapped: the walk fits better with "
-                                       f"their positions exchanged (chi2 {site.swap_chi2:.1f} lower)",
+        alike = "".join(f" (or {a} and {b}: the same site turned, no range tells them apart)"
+                        for a, b in site.swap_alike)
+        report.findings.append(Finding("swapped", f"{first} and {second} look swapped{alike}: the walk fits better "
+                                       f"with their positions exchanged (chi2 {site.swap_chi2:.1f} lower)",
                                        anchor=f"{first},{second}"))
         return  # every other residual check is void while the site is wrong
     if swap is not None and swap.swapped:
