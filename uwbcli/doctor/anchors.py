@@ -3,10 +3,11 @@ surveyed and on its alternatives, compared by their cost at the same Huber scale
 
 - **misplaced**: each anchor in turn is given a free horizontal position (the channels' Eq. 2 scale and bias
   free as well, unless a calibration table removed them). The cost falls by ``chi2`` (about a chi-square of
-  2 degrees of freedom when the site is right); an anchor is named when its ``chi2`` is at least
-  :data:`MISPLACED_CHI2`, its fitted position is more than :data:`MISPLACED_M` off the surveyed one, and its
-  ``chi2`` beats every other anchor's by :data:`NAME_MARGIN` (freeing any one anchor absorbs part of another's
-  error: on 4 anchors without a calibration the fits cannot tell which one is off, and the report says so).
+  2 degrees of freedom when the site is right, once divided by the residuals' correlation time); the site
+  disagrees with the ranges when an anchor's ``chi2`` is at least :data:`MISPLACED_CHI2` and its fitted
+  position more than :data:`MISPLACED_M` off the surveyed one; that anchor is named when its ``chi2`` also
+  beats every other anchor's by :data:`NAME_MARGIN` (freeing any one anchor absorbs part of another's error:
+  on 4 anchors without a calibration the fits cannot tell which one is off, and the report says so).
 - **swapped** (the walk-fit swap test): every pair exchanged in the site, the walk refitted on
   :data:`SWAP_FIT_EPOCHS` epochs with the same unknowns: an exchange whose cost is lower than the site's by
   :data:`SWAP_CHI2` fits the ranges better with no extra freedom. Unlike the median residual of
@@ -78,8 +79,9 @@ class SiteCheck:
 
     @property
     def disagrees(self) -> bool:
-        """Some anchor's free position fits significantly better than the survey."""
-        return bool(self.anchors) and self.ranked()[0].chi2 >= MISPLACED_CHI2
+        """Some anchor's free position fits significantly better than the survey, and is more than
+        :data:`MISPLACED_M` off it (a few centimetres, however significant, are no mis-survey)."""
+        return any(a.chi2 >= MISPLACED_CHI2 and a.offset_m > MISPLACED_M for a in self.anchors)
 
     @property
     def misplaced(self) -> AnchorFit | None:
@@ -87,7 +89,9 @@ class SiteCheck:
         if not self.disagrees:
             return None
         best, *rest = self.ranked()
-        if best.offset_m <= MISPLACED_M or (rest and best.chi2 - rest[0].chi2 < NAME_MARGIN):
+        if best.chi2 < MISPLACED_CHI2 or best.offset_m <= MISPLACED_M:
+            return None
+        if rest and best.chi2 - rest[0].chi2 < NAME_MARGIN:
             return None
         return best
 

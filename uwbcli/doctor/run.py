@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from uwbcli.doctor.anchors import SiteCheck
+from uwbcli.doctor.anchors import MISPLACED_CHI2, MISPLACED_M, SiteCheck
 from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals, SwapResult
 from uwbcli.doctor.stale import StaleChannel
 
@@ -136,7 +136,7 @@ def _residual_findings(report: DoctorReport) -> None:
         return
     if site is not None and site.disagrees:
         named = site.misplaced
-        best, *rest = site.ranked()
+        rest = [a for a in site.ranked() if a is not named]
         if named is not None:
             report.findings.append(Finding(
                 "misplaced", f"{named.anchor} looks mis-surveyed: the walk puts it {named.offset_m:.2f} m from its "
@@ -144,11 +144,12 @@ def _residual_findings(report: DoctorReport) -> None:
                 f"chi2 {named.chi2:.1f}" + (f", next {rest[0].anchor} {rest[0].chi2:.1f})" if rest else ")"),
                 anchor=named.anchor))
         else:
+            best, *_ = [a for a in site.ranked() if a.chi2 >= MISPLACED_CHI2 and a.offset_m > MISPLACED_M]
             report.findings.append(Finding(
                 "misplaced", f"the site disagrees with the ranges: one anchor's position fitted to the walk lowers "
-                f"chi2 by {best.chi2:.1f} (best {best.anchor}, {best.offset_m:.2f} m off"
-                + (f"; next {rest[0].anchor} {rest[0].chi2:.1f}" if rest else "") + "), but the walk cannot tell "
-                "which anchor is off" + ("" if site.calibrated else " (give --calibration)")))
+                f"chi2 by {best.chi2:.1f} ({best.anchor}, {best.offset_m:.2f} m off; "
+                + ", ".join(f"{a.anchor} {a.chi2:.1f}" for a in rest[:3] if a is not best) + "), but the walk "
+                "cannot tell which anchor is off" + ("" if site.calibrated else " (give --calibration)")))
     for r in report.residuals:
         if abs(r.offset_m) > OFFSET_M:
             report.findings.append(Finding(
