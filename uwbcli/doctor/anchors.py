@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 
     from uwbcli.doctor.walkfit import WalkData
 
-MISPLACED_CHI2 = 30.0  # clean simulated walks (Table 1's errors): at most 13 (docs/doctor.md)
+MISPLACED_CHI2 = 50.0  # clean simulated walks: at most 29; the LIAS recordings: at most 25 (docs/doctor.md)
 MISPLACED_M = 0.2
 NAME_MARGIN = 20.0
 SWAP_CHI2 = 50.0
