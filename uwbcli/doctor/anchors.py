@@ -6,7 +6,8 @@ surveyed and on its alternatives, compared by their cost at the same Huber scale
   2 degrees of freedom when the site is right, once divided by the residuals' correlation time); the site
   disagrees with the ranges when an anchor's ``chi2`` is at least :data:`MISPLACED_CHI2` and its fitted
   position more than :data:`MISPLACED_M` off the surveyed one; that anchor is named when its ``chi2`` also
-  beats every other anchor's by :data:`NAME_MARGIN` (freeing any one anchor absorbs part of another's error:
+  beats every other anchor's by :data:`NAME_MARGIN` and by the factor :data:`NAME_RATIO` (freeing any one
+  anchor absorbs part of another's error:
   on 4 anchors without a calibration the fits cannot tell which one is off, and the report says so).
 - **swapped** (the walk-fit swap test): every pair exchanged in the site, the walk refitted on
   :data:`SWAP_FIT_EPOCHS` epochs with the same unknowns: an exchange whose cost is lower than the site's by
@@ -30,6 +31,7 @@ if TYPE_CHECKING:
 MISPLACED_CHI2 = 50.0  # clean simulated walks: at most 29; the LIAS recordings: at most 25 (docs/doctor.md)
 MISPLACED_M = 0.2
 NAME_MARGIN = 20.0
+NAME_RATIO = 1.5  # 4 calibrated anchors, one 0.3 m off: the next anchor reaches 0.5-0.86 of its chi2 (docs/doctor.md)
 SWAP_CHI2 = 50.0
 SWAP_FIT_EPOCHS = 300
 STATIC_SPREAD_M = 0.5
@@ -91,7 +93,7 @@ class SiteCheck:
         best, *rest = self.ranked()
         if best.chi2 < MISPLACED_CHI2 or best.offset_m <= MISPLACED_M:
             return None
-        if rest and best.chi2 - rest[0].chi2 < NAME_MARGIN:
+        if rest and (best.chi2 - rest[0].chi2 < NAME_MARGIN or best.chi2 < NAME_RATIO * rest[0].chi2):
             return None
         return best
 

@@ -111,7 +111,11 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
         report.swap = swap_test(ids, xy, ranges)
         slant = prepared.slant[:, ranged] if prepared.slant is not None else ranges
         dz = prepared.anchor_dz[ranged] if prepared.anchor_dz is not None else None
-        report.site = check_site(ids, xy, prepared.tags, ranges, slant, dz, calibration is not None)
+        fresh, fresh_slant = ranges.copy(), slant.copy()  # the walk fits leave the stale repeats out
+        for s in report.stale:
+            if s.held and s.anchor in ids:
+                fresh[s.held, ids.index(s.anchor)] = fresh_slant[s.held, ids.index(s.anchor)] = np.nan
+        report.site = check_site(ids, xy, prepared.tags, fresh, fresh_slant, dz, calibration is not None)
         report.common_bias_m = common_bias(xy, ranges)
         res = fix_residuals(xy, ranges, report.common_bias_m)
         report.residuals = channel_residuals(table.tags, ids, ranges, res)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -38,6 +38,8 @@ class StaleChannel:
     longest: int = 0
     first_t: float | None = None
     chance: float = 0.0  # p, the chance of a zero step
+    held: list[int] = field(default_factory=list)  # the repeats (each run's first value excepted): positions
+    # among the channel's ranges (stale_channel), rows of the table (stale_runs)
 
     def as_dict(self) -> dict[str, Any]:
         return {"tag": self.tag, "anchor": self.anchor, "ranges": self.values, "min_run": self.min_run,
@@ -83,6 +85,7 @@ def stale_channel(tag: str, anchor: str, t: np.ndarray, values: np.ndarray) -> S
         out.stale_ranges = int((lengths[long] - 1).sum())
         out.longest = int(lengths[long].max())
         out.first_t = float(t[starts[long][0]])
+        out.held = [int(i) for a, n in zip(starts[long], lengths[long]) for i in range(a + 1, a + n)]
     return out
 
 
@@ -107,4 +110,5 @@ def stale_runs(t: np.ndarray, tags: list[str], anchors: list[str], ranges: np.nd
         have = np.isfinite(col)
         if have.sum() >= 2:
             out.append(stale_channel(tag, anchor, t[rows][have], col[have]))
+            out[-1].held = np.flatnonzero(rows)[have][out[-1].held].tolist()
     return out
