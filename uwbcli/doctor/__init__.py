@@ -6,7 +6,8 @@
 Checks: time (backward jumps, long gaps, sequence wraps: ``io/timecheck.py``), short gaps per tag, dropouts per
 channel, stale repeated ranges (``stale.py``), and against the site (``residuals.py``): anchors that look
 swapped, channels whose residuals are offset (mis-surveyed anchor or uncalibrated bias), outliers, NLOS-like
-positive excess.
+positive excess; and from fits of the whole walk (``walkfit.py``, ``anchors.py``): a mis-surveyed anchor named,
+near-symmetric swaps.
 """
 
 from uwbcli.doctor.residuals import ChannelResiduals, SwapResult

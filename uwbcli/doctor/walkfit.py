@@ -144,14 +144,18 @@ def fit_walk(data: WalkData, anchors_xy: np.ndarray, scale: float, free: int | N
     w, cost = total(res, g)
     lam = 1e-3
     cov_g = np.zeros((g_count, g_count))
-    for _ in range(MAX_ITERATIONS):
+    def jacobians(d: np.ndarray, u: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         jp = k[:, :, None] * u  # d pred / d p_t: (n, m, 2)
-        jg = np.zeros((n, m, g_count))
+        jg = np.zeros((n, m, g_count))  # d pred / d globals
         if free is not None:
             jg[:, free, :2] = -jp[:, free, :]
         if nc:
             jg[rows, np.arange(m)[None, :], na + data.channel] = d
             jg[rows, np.arange(m)[None, :], na + nc + data.channel] = 1.0
+        return jp, jg
+
+    for _ in range(MAX_ITERATIONS):
+        jp, jg = jacobians(d, u, k)
         wjp = w[:, :, None] * jp
         u_blk = np.einsum("tja,tjb->tab", wjp, jp)
         w_blk = np.einsum("tja,tjg->tag", wjp, jg)
@@ -179,13 +183,7 @@ def fit_walk(data: WalkData, anchors_xy: np.ndarray, scale: float, free: int | N
         if done:
             break
     if g_count:  # the covariance of the globals (undamped), the per-epoch blocks eliminated
-        jp = k[:, :, None] * u
-        jg = np.zeros((n, m, g_count))
-        if free is not None:
-            jg[:, free, :2] = -jp[:, free, :]
-        if nc:
-            jg[rows, np.arange(m)[None, :], na + data.channel] = d
-            jg[rows, np.arange(m)[None, :], na + nc + data.channel] = 1.0
+        jp, jg = jacobians(d, u, k)
         wjp = w[:, :, None] * jp
         uinv = np.linalg.pinv(np.einsum("tja,tjb->tab", wjp, jp))
         w_blk = np.einsum("tja,tjg->tag", wjp, jg)
