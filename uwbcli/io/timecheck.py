@@ -24,22 +24,21 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.model import Epoch
+from uwbcli.model.ranges import epoch_seq
+
+if TYPE_CHECKING:
+    import numpy as np
+
+__all__ = ["LONG_GAP_S", "SEQ_MODULO", "AnomalyCount", "TimeCheck", "epoch_seq"]
 
 LONG_GAP_S = 5.0  # the filters' restart limit (uwbcli.algorithms.tracking.MAX_GAP_S); a test keeps them equal
 SEQ_MODULO = 256  # TREK1000 RSEQ: 8 bits
 PERIOD_WINDOW = 32  # recent steps of a tag whose median is its report period
-
-
-def epoch_seq(epoch: Epoch) -> int | None:
-    """The report's sequence number when the device gave one (TREK1000 ``mc``), else None."""
-    device = epoch.device or {}
-    seq = device.get("seq") if isinstance(device, dict) else None
-    return seq if isinstance(seq, int) and not isinstance(seq, bool) else None
 
 
 @dataclass
@@ -67,12 +66,6 @@ class _TagClock:
     last_t: float | None = None
     last_seq: int | None = None
     steps: deque = field(default_factory=lambda: deque(maxlen=PERIOD_WINDOW))
-
-    def period(self) -> float | None:
-        if len(self.steps) < 3:
-            return None
-        ordered = sorted(self.steps)
-        return ordered[len(ordered) // 2]
 
 
 class TimeCheck:
@@ -119,20 +112,98 @@ class TimeCheck:
 
     def _wrap(self, clock: _TagClock, dt: float, last_t: float, last_seq: int | None, seq: int | None) -> None:
         """A gap whose sequence step hides whole turns of the counter."""
-        if seq is None or last_seq is None or len(clock.steps) < 3:
+        if seq is None or last_seq is None:
             return
-        if dt <= (self.seq_modulo // 2 + 0.5) * min(clock.steps):  # period >= min: by_time below the half turn
-            return
-        period = clock.period()
-        if period is None or period <= 0:
-            return
+        extra = self._hidden_reports(clock.steps, dt, last_seq, seq)
+        if extra:
+            self.wraps.add(dt, last_t, extra=extra)
+
+    def _hidden_reports(self, steps: Sequence[float], dt: float, last_seq: int, seq: int) -> int:
+        """The reports a step of ``dt`` s from ``last_seq`` to ``seq`` missed beyond the sequence gap (whole turns
+        of the counter), judged at the tag's recent ``steps``; 0: no wrap."""
+        if len(steps) < 3:
+            return 0
+        if dt <= (self.seq_modulo // 2 + 0.5) * min(steps):  # period >= min: by_time below the half turn
+            return 0
+        ordered = sorted(steps)
+        period = ordered[len(ordered) // 2]
+        if period <= 0:
+            return 0
         by_time = round(dt / period) - 1  # reports the board sent in between, by the clock
         if by_time < self.seq_modulo // 2:
-            return
+            return 0
         by_seq = (seq - last_seq - 1) % self.seq_modulo
         turns = int(round((by_time - by_seq) / self.seq_modulo))
-        if turns >= 1:
-            self.wraps.add(dt, last_t, extra=turns * self.seq_modulo)
+        return turns * self.seq_modulo if turns >= 1 else 0
+
+    def steps(self, t: np.ndarray, tags: Sequence[str], seq: np.ndarray | None = None) -> None:
+        """A chunk of epochs (times, tags, sequence numbers: -1 or ``seq`` None for none), counted exactly as
+        :meth:`step` on each in order counts them, but vectorised per tag (a range chunk's
+        :class:`~uwbcli.model.RangeTable` ``t``, ``tags``, ``seq``)."""
+        import numpy as np
+
+        t = np.asarray(t, dtype=float)
+        if not len(t):
+            return
+        if self.first_t is None:
+            self.first_t = float(t[0])
+        self.last_t = float(t[-1])
+        self.min_t, self.max_t = min(self.min_t, float(t.min())), max(self.max_t, float(t.max()))
+        events: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {"b": [], "g": [], "w": []}
+        groups = list(dict.fromkeys(tags))
+        tag_of = np.array(tags, dtype=object) if len(groups) > 1 else None
+        for tag in groups:
+            rows = np.flatnonzero(tag_of == tag) if tag_of is not None else np.arange(len(t))
+            clock = self._clocks.get(tag)
+            if clock is None:
+                clock = self._clocks[tag] = _TagClock()
+            self._tag_steps(clock, rows, t[rows], seq[rows] if seq is not None else None, events)
+        for kind, count in (("b", self.backward), ("g", self.gaps), ("w", self.wraps)):
+            found = events[kind]
+            if not found:
+                continue
+            pos, size, at, extra = (np.concatenate(parts) for parts in zip(*found))
+            count.count += len(pos)
+            count.largest_s = max(count.largest_s, float(size.max()))
+            if count.first_t is None:
+                count.first_t = float(at[np.argmin(pos)])
+            count.extra += int(extra.sum())
+
+    def _tag_steps(self, clock: _TagClock, rows: np.ndarray, t: np.ndarray, seq: np.ndarray | None,
+                   events: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]) -> None:
+        """One tag's epochs of a chunk (``rows`` their places in it): events found, ``clock`` carried on."""
+        import numpy as np
+
+        prev = np.empty(len(t))
+        prev[0] = clock.last_t if clock.last_t is not None else np.nan
+        prev[1:] = t[:-1]
+        dt = t - prev  # NaN at a tag's first epoch: no step
+        back = dt < 0
+        gap = dt > self.long_gap_s
+        stepped = (dt > 0) & ~gap  # the steps the period is the median of
+        for kind, mask in (("b", back), ("g", gap)):
+            if mask.any():
+                events[kind].append((rows[mask], np.abs(dt[mask]), prev[mask], np.zeros(int(mask.sum()), int)))
+        window = list(clock.steps) + dt[stepped].tolist()
+        before = len(clock.steps)
+        if seq is not None and (seq >= 0).any():
+            last_seq = np.empty(len(t), dtype=np.int64)
+            last_seq[0] = clock.last_seq if clock.last_seq is not None else -1
+            last_seq[1:] = seq[:-1]
+            held = before + np.cumsum(stepped)  # the window's length (uncut) when each epoch is judged
+            can = ~np.isnan(dt) & ~back & (seq >= 0) & (last_seq >= 0) & (held >= 3)
+            if can.any():  # min(window) >= the running minimum of every step so far: a cheap bound first
+                floor = np.minimum.accumulate(np.asarray(window))
+                bound = (self.seq_modulo // 2 + 0.5) * floor[np.maximum(held - 1, 0)]
+                for i in np.flatnonzero(can & (dt > bound)).tolist():
+                    k = int(held[i])
+                    extra = self._hidden_reports(window[max(0, k - PERIOD_WINDOW):k], float(dt[i]),
+                                                 int(last_seq[i]), int(seq[i]))
+                    if extra:
+                        events["w"].append((rows[i:i + 1], dt[i:i + 1], prev[i:i + 1], np.array([extra])))
+        clock.last_t = float(t[-1])
+        clock.last_seq = int(seq[-1]) if seq is not None and seq[-1] >= 0 else None
+        clock.steps.extend(window[before:][-PERIOD_WINDOW:])
 
     def observe(self, epochs: Iterable[Epoch]) -> Iterator[Epoch]:
         """The epochs unchanged, each one checked on its way through."""

@@ -57,6 +57,8 @@ class RangeTable:
     """A whole range log as arrays: ``ranges[i, j]`` is epoch i's range to ``anchors[j]`` (NaN = none).
 
     ``tags`` and ``points`` are per-epoch strings (points None where unlabelled). Epochs keep file order.
+    ``seq`` is each epoch's device sequence number (int64, -1 where the device gave none; None: no epoch has
+    one), what :class:`uwbcli.io.timecheck.TimeCheck` reads.
     """
 
     t: np.ndarray
@@ -64,6 +66,7 @@ class RangeTable:
     anchors: list[str]
     ranges: np.ndarray
     points: list[str | None]
+    seq: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.tags)
@@ -86,9 +89,16 @@ class RangeTable:
         tags: list[str] = []
         points: list[str | None] = []
         names: dict[str, str] = {}  # one string object per distinct tag / point
+        seqs: array[int] | None = None  # made at the first epoch with a sequence number
         nan = math.nan
         for e in epochs:
             n = len(t)
+            if e.device is not None or seqs is not None:
+                s = epoch_seq(e)
+                if s is not None and seqs is None:
+                    seqs = array("q", [-1]) * n
+                if seqs is not None:
+                    seqs.append(-1 if s is None else s)
             for a, r in e.ranges.items():
                 j = column.get(a)
                 if j is None:
@@ -110,7 +120,9 @@ class RangeTable:
         ranges = np.empty((n, len(anchor_ids)))
         for j, col in enumerate(cols):
             ranges[:, j] = np.frombuffer(col, dtype=float) if n else 0.0
-        return cls(t=np.array(t, dtype=float), tags=tags, anchors=anchor_ids, ranges=ranges, points=points)
+        seq = np.frombuffer(seqs, dtype=np.int64).copy() if seqs is not None else None
+        return cls(t=np.array(t, dtype=float), tags=tags, anchors=anchor_ids, ranges=ranges, points=points,
+                   seq=seq)
 
     def epochs(self) -> Iterable[Epoch]:
         for i in range(len(self.tags)):
@@ -136,7 +148,15 @@ class RangeTable:
             anchors=list(self.anchors),
             ranges=self.ranges[idx],
             points=[self.points[i] for i in idx],
+            seq=self.seq[idx] if self.seq is not None else None,
         )
+
+
+def epoch_seq(epoch: Epoch) -> int | None:
+    """The report's sequence number when the device gave one (TREK1000 ``mc``), else None."""
+    device = epoch.device or {}
+    seq = device.get("seq") if isinstance(device, dict) else None
+    return seq if isinstance(seq, int) and not isinstance(seq, bool) else None
 
 
 def horizontal_ranges(ranges: np.ndarray, anchor_z: np.ndarray, tag_height: float) -> np.ndarray:
