@@ -11,21 +11,15 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO, Literal
+from itertools import islice
+from typing import Any, BinaryIO, Literal, TypeVar
 
 from uwbcli.errors import UwbError
-from uwbcli.io.epoch_fields import (
-    MAX_RANGE_M,
-    MAX_TIME_S,
-    check_anchor_id,
-    check_range,
-    check_tag,
-    check_time,
-    epoch_from_message,
-)
+from uwbcli.io.epoch_fields import epoch_from_message
 from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+from uwbcli.io.rangelog_csv import CsvLayout, csv_epoch, csv_layout, csv_range_tables, csv_rows, parse_number
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
     TOPIC_ANCHOR_RANGES,
@@ -40,11 +34,16 @@ from uwbcli.io.schemas import (
     TOPIC_UNCERTAINTY,
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
-from uwbcli.model import Epoch, RangeTable, check_id
-from uwbcli.model.numbers import MAX_NUMBER_TEXT, parse_finite
+from uwbcli.model import Epoch, RangeTable
+
+__all__ = ["RangeLogFormat", "RangeLogInfo", "csv_rows", "iter_csv_epochs", "iter_csv_range_tables",
+           "iter_mcap_epochs", "iter_stream_epochs", "load_range_table", "no_epochs_reason", "parse_number",
+           "read_range_chunks", "read_range_log", "require_epochs"]
 
 UWB_TOPICS = (TOPIC_RANGES, TOPIC_RAW_RANGES, TOPIC_ANCHOR_RANGES, TOPIC_DEVICE_LOG, TOPIC_TRACK, TOPIC_ANCHORS)
 UWB_TOPIC_PREFIXES = tuple(f"{t}/" for t in (TOPIC_POSE, TOPIC_PATH, TOPIC_UNCERTAINTY, TOPIC_TRUTH))
+
+T = TypeVar("T")
 
 # The two range-log formats (either is accepted wherever a range log is read)
 RangeLogFormat = Literal["csv", "mcap"]
@@ -84,91 +83,37 @@ def is_uwb_topic(topic: str) -> bool:
     return topic in UWB_TOPICS or topic.startswith(UWB_TOPIC_PREFIXES)
 
 
-def parse_number(text: str, source: str, line: int, column: str) -> float:
-    """A finite float from a CSV cell (no ``1_000``, ``nan``, ``inf``), or a UwbError naming the file, line
-    and column."""
-    try:
-        return parse_finite(text)
-    except ValueError as err:
-        raise UwbError(str(err), source=source, line=line, field=column) from None
-
-
-def csv_rows(reader: Any, source: str) -> Iterator[list[str]]:
-    """The rows of a ``csv.reader``; its errors (a field over the csv module's 131,072-character limit, a NUL
-    byte, a bad quote) are one :class:`UwbError` naming the line, never a ``_csv.Error`` traceback."""
-    while True:
-        try:
-            row = next(reader)
-        except StopIteration:
-            return
-        except csv.Error as err:
-            text = str(err)
-            if "field larger than field limit" in text:
-                text = f"a field is longer than {csv.field_size_limit()} characters"
-            raise UwbError(f"not a valid CSV row: {text}", source=source, line=reader.line_num) from None
-        yield row
-
-
 def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Parse a wide CSV range log, validating every row; errors name the line and column."""
     reader = csv.reader(lines)
     rows = csv_rows(reader, source)
+    layout = _csv_header(rows, source, info)
+    for row in rows:
+        epoch = csv_epoch(row, reader.line_num, layout, source)
+        if epoch is not None:
+            yield epoch
+
+
+def iter_csv_range_tables(lines: Iterable[str], source: str, info: RangeLogInfo | None = None,
+                          chunk: int = 4096) -> Iterator[RangeTable]:
+    """The epochs of :func:`iter_csv_epochs` as tables of at most ``chunk`` epochs (anchors: the header's),
+    plain chunks converted a column at a time (:mod:`uwbcli.io.rangelog_csv`); the same values and errors."""
+    lines = iter(lines)
+    reader = csv.reader(lines)  # the header only (it may be quoted); the rows go on from the next line
+    layout = _csv_header(csv_rows(reader, source), source, info)
+    yield from csv_range_tables(lines, layout, source, reader.line_num, chunk)
+
+
+def _csv_header(rows: Iterator[list[str]], source: str, info: RangeLogInfo | None) -> CsvLayout:
     try:
         header = next(rows)
     except StopIteration:
         raise UwbError("empty file: expected a header 't,tag[,point],<anchor ids>'", source=source) from None
-    header = [h.strip() for h in header]
-    if header[:1] and header[0].startswith("\ufeff"):
-        header[0] = header[0][1:]
-    if header[:2] != ["t", "tag"]:
-        raise UwbError(f"header must start with 't,tag', found {','.join(header[:2])!r}", source=source, line=1)
-    has_point = len(header) > 2 and header[2] == "point"
-    has_raw = header[-1] == "raw"
-    anchor_cols = header[2 + has_point: len(header) - has_raw]
-    if not anchor_cols:
-        raise UwbError("header names no anchor column", source=source, line=1)
-    for name in anchor_cols:
-        check_anchor_id(name, source, 1)
-    duplicates = {a for a in anchor_cols if anchor_cols.count(a) > 1}
-    if duplicates:
-        raise UwbError(f"anchor column {sorted(duplicates)[0]!r} appears twice", source=source, line=1)
+    layout = csv_layout(header, source)
     if info is not None:
-        info.anchors = list(anchor_cols)
+        info.anchors = list(layout.anchors)
         info.format = "csv"
-    first_anchor = 2 + has_point
-    width = len(header)
-    for row in rows:
-        line = reader.line_num
-        if not row or (len(row) == 1 and not row[0].strip()):
-            continue
-        if len(row) != width:
-            raise UwbError(f"has {len(row)} fields, the header has {width}", source=source, line=line)
-        cell = row[0]
-        try:  # the common cell inline: parse_finite's rules and |t| <= MAX_TIME_S, else the checks that say why
-            t = float(cell)
-            if not (-MAX_TIME_S <= t <= MAX_TIME_S and len(cell) <= MAX_NUMBER_TEXT and "_" not in cell):
-                raise ValueError(cell)
-        except ValueError:
-            t = parse_number(cell, source, line, "t")
-            check_time(t, cell.strip(), source, line)
-        tag = check_tag(row[1], source, line)
-        ranges: dict[str, float] = {}
-        for anchor, cell in zip(anchor_cols, row[first_anchor: first_anchor + len(anchor_cols)]):
-            cell = cell.strip()
-            if cell:
-                try:  # the common cell inline: parse_finite's rules, 0 <= r <= MAX_RANGE_M
-                    value = float(cell)
-                    if 0.0 <= value <= MAX_RANGE_M and len(cell) <= MAX_NUMBER_TEXT and "_" not in cell:
-                        ranges[anchor] = value
-                        continue
-                except ValueError:
-                    pass
-                ranges[anchor] = check_range(parse_number(cell, source, line, anchor), cell, source, line, anchor)
-        point = row[2].strip() or None if has_point else None
-        if point is not None:
-            check_id(point, "point", source=source, line=line, field="point")
-        raw = row[-1] or None if has_raw else None
-        yield Epoch(t=t, tag=tag, ranges=ranges, point=point, raw=raw)
+    return layout
 
 
 def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
@@ -197,12 +142,22 @@ def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = 
 
 def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Epochs from an open binary stream: MCAP if it starts with the magic bytes, else CSV."""
+    return _stream_items(stream, source, info, iter_csv_epochs, _same)
+
+
+def _same(epochs: Iterator[Epoch]) -> Iterator[Epoch]:
+    return epochs
+
+
+def _stream_items(stream: io.BufferedReader, source: str, info: RangeLogInfo | None,
+                  from_csv: Callable[[Iterable[str], str, RangeLogInfo | None], Iterator[T]],
+                  from_epochs: Callable[[Iterator[Epoch]], Iterator[T]]) -> Iterator[T]:
     if is_mcap(stream):
-        yield from iter_mcap_epochs(stream, source, info)
+        yield from from_epochs(iter_mcap_epochs(stream, source, info))
     else:
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
         try:
-            yield from iter_csv_epochs(text, source, info)
+            yield from from_csv(text, source, info)
         finally:
             text.detach()
 
@@ -210,25 +165,69 @@ def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInf
 def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Stream the epochs of a range log (MCAP or CSV, a path or ``-``; or a ROS bag: a ROS 1 ``.bag``, a ROS 2
     MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`)."""
+    return _read(path, info, iter_csv_epochs, _same)
+
+
+def read_range_chunks(path: str, info: RangeLogInfo | None = None, chunk: int = 4096) -> Iterator[RangeTable]:
+    """The epochs of :func:`read_range_log` as consecutive tables of at most ``chunk`` epochs, in file order,
+    with the same values, errors (the epochs before a bad one come first, in a shorter chunk if need be) and
+    ``info``. Anchor columns: a CSV's header's (a fast parser, :mod:`uwbcli.io.rangelog_csv`); else the anchors
+    seen so far, in first-seen order (a later chunk may have more: map columns by anchor id)."""
+    def from_csv(lines: Iterable[str], source: str, info: RangeLogInfo | None) -> Iterator[RangeTable]:
+        return iter_csv_range_tables(lines, source, info, chunk)
+
+    return _read(path, info, from_csv, lambda epochs: epoch_chunks(epochs, chunk))
+
+
+def epoch_chunks(epochs: Iterable[Epoch], chunk: int = 4096) -> Iterator[RangeTable]:
+    """Epochs as tables of at most ``chunk`` (anchors: every one seen so far, first-seen order); on an error,
+    the epochs read before it come first."""
+    seen: dict[str, None] = {}
+    it = iter(epochs)
+    while True:
+        block: list[Epoch] = []
+        try:
+            block.extend(islice(it, chunk))
+        except Exception:
+            if block:
+                yield _table(block, seen)
+            raise
+        if not block:
+            return
+        yield _table(block, seen)
+
+
+def _table(block: list[Epoch], seen: dict[str, None]) -> RangeTable:
+    for epoch in block:
+        for a in epoch.ranges:
+            if a not in seen:
+                seen[a] = None
+    return RangeTable.from_epochs(block, list(seen))
+
+
+def _read(path: str, info: RangeLogInfo | None,
+          from_csv: Callable[[Iterable[str], str, RangeLogInfo | None], Iterator[T]],
+          from_epochs: Callable[[Iterator[Epoch]], Iterator[T]]) -> Iterator[T]:
+    """A range log's items: ``from_csv`` of a CSV's lines, ``from_epochs`` of any other format's epochs."""
     from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind, spooled
 
     source = display_name(path)
     info = info if info is not None else RangeLogInfo(source)
     info.source = source
     if path != "-" and is_ros2_dir(path):
-        yield from read_ros_bag(path, None, "dir", source, info)
+        yield from from_epochs(read_ros_bag(path, None, "dir", source, info))
         return
     with open_binary_input(path) as stream:
         kind = ros_kind(stream)
         if kind is None:
-            yield from iter_stream_epochs(stream, source, info)
+            yield from _stream_items(stream, source, info, from_csv, from_epochs)
         elif kind == "mcap" and not stream.seekable():  # stdin: told apart in a file
             with spooled(stream, kind) as copy, open(copy, "rb") as spool:
-                yield from _ros2_mcap(str(copy), spool, source, info)
+                yield from from_epochs(_ros2_mcap(str(copy), spool, source, info))
         elif kind == "mcap":
-            yield from _ros2_mcap(path, stream, source, info)
+            yield from from_epochs(_ros2_mcap(path, stream, source, info))
         else:
-            yield from read_ros_bag(path, stream, kind, source, info)
+            yield from from_epochs(read_ros_bag(path, stream, kind, source, info))
 
 
 def _ros2_mcap(path: str, stream: BinaryIO, source: str, info: RangeLogInfo) -> Iterator[Epoch]:
