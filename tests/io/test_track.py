@@ -8,10 +8,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from tests.conftest import examples
 from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.streams import TellingWriter
-from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, read_track
+from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, block_rows, read_track
 from uwbcli.model import Site
 
 COLUMNS = ["t", "tag", "x", "y", "vx", "vy", "bias", "sx", "sy", "status"]
@@ -89,3 +92,54 @@ def test_mcap_to_a_pipe_with_foxglove_topics(tmp_path):
     assert back.columns == COLUMNS and back.data["tag"] == ["T0", "T0", "T1"]
     np.testing.assert_allclose(back.data["x"][1:], [1.25, 2.0])
     json.dumps(track[1].message)
+
+
+_TEXTS = ["T0", "T1", "tag,with comma", 'say "hi"', "line\nbreak", "", "ok", "suspect", "a\rb"]
+
+
+@examples(80)
+@given(st.integers(0, 2**16), st.integers(0, 60), st.floats(0.0, 0.6), st.lists(st.integers(1, 25), max_size=5),
+       st.sampled_from([["t", "tag", "x", "y", "status"], COLUMNS, ["t", "tag", "x", "y", "rejected", "status"],
+                        ["t", "tag", "x", "y"]]))
+def test_write_block_is_byte_for_byte_write_of_each_row(seed, n, odd, cuts, columns):
+    """CsvTrackWriter.write_block (blocks cut anywhere) == write(row) for each row in order: with NaN rows and
+    cells, inf, text needing quotes (commas, quotes, line breaks), empty text, negative zero, whole numbers."""
+    rng = np.random.default_rng(seed)
+    block: dict = {}
+    for c in columns:
+        if c in ("tag", "status"):
+            block[c] = [_TEXTS[k] if rng.random() < odd else ("T0" if c == "tag" else "ok")
+                        for k in rng.integers(0, len(_TEXTS), n)]
+        else:
+            values = rng.normal(0, 10.0 ** rng.integers(-3, 10), n)
+            if c == "rejected":
+                values = np.floor(np.abs(values))
+            special = rng.random(n) < odd
+            values[special] = rng.choice([np.nan, np.inf, -np.inf, -0.0, 0.1, 1e300], int(special.sum()))
+            if c == "t":
+                values = np.where(np.isfinite(values), values, 1.5)  # t is always a time
+            elif c == "rejected":  # a count: whole or none
+                values = np.where(np.isinf(values), np.nan, np.floor(np.abs(values)))
+            block[c] = values
+    one = io.StringIO()
+    writer = CsvTrackWriter(one, columns)
+    for row in block_rows(block):
+        writer.write(row)
+    chunked = io.StringIO()
+    writer = CsvTrackWriter(chunked, columns)
+    start = 0
+    for cut in cuts + [n]:
+        end = min(n, start + cut)
+        writer.write_block({c: v[start:end] for c, v in block.items()})
+        start = end
+    assert chunked.getvalue() == one.getvalue()
+
+
+def test_write_block_of_the_sample_rows_reads_back():
+    block = {c: [r[c] for r in rows()] for c in COLUMNS}
+    block = {c: v if c in ("tag", "status") else np.array(v, dtype=float) for c, v in block.items()}
+    out = io.StringIO()
+    CsvTrackWriter(out, COLUMNS).write_block(block)
+    lines = out.getvalue().splitlines()
+    assert lines[1] == "1765584000.123456,T0,,,,,,,,waiting_for_fix"
+    assert lines[2] == "1765584000.2,T0,1.250000,-3.500000,0.500000,0.500000,0.412346,0.100000,0.200000,ok"

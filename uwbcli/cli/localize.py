@@ -150,7 +150,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import is_stream, open_binary_output, open_text_output, refuse_input_as_output
-    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
+    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, write_track_block
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, check_smooth
     from uwbcli.localize.files import LocalizeJob
 
@@ -200,19 +200,20 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         log(f"uwb: localize: live view on {live_view.url} (Foxglove: Open connection, Foxglove WebSocket)")
 
     def run(writer) -> None:
-        """Every row, each written whole (a stop signal waits for the row); the format is closed (CSV
-        flushed, MCAP summary written) on a stop too, so the rows so far make a valid file."""
+        """Every block of rows, each written whole (a stop signal waits for the block); the format is closed
+        (CSV flushed, MCAP summary written) on a stop too, so the rows so far make a valid file."""
         if live_view is not None:
             from uwbcli.io.live import Tee
 
             writer = Tee(writer, live_view)
         try:
-            rows = first_then_rest(loc.rows(log_path, on_epoch=live_view.epoch if live_view is not None else None),
-                                   f"uwb localize: {method} over the whole log", quiet, show=loc.mode == "offline")
-            for row in rows:
+            blocks = first_then_rest(loc.blocks(log_path, on_epoch=live_view.epoch if live_view is not None
+                                                else None),
+                                     f"uwb localize: {method} over the whole log", quiet, show=loc.mode == "offline")
+            for block in blocks:
                 missing()
                 with writing():
-                    writer.write(row)
+                    write_track_block(writer, block)
             missing()
         except BaseException as err:  # Ctrl-C, SIGTERM, SIGHUP: keep what was computed
             if interruption(err) is None:

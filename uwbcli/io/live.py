@@ -121,5 +121,13 @@ class Tee:
         self.writer.write(row)
         self.live.write(row)
 
+    def write_block(self, block: dict[str, Any]) -> None:
+        """The block to the writer at once (:func:`~uwbcli.io.track.write_track_block`), its rows to the view."""
+        from uwbcli.io.track import block_rows, write_track_block
+
+        write_track_block(self.writer, block)
+        for row in block_rows(block):
+            self.live.write(row)
+
     def finish(self) -> None:
         self.writer.finish()

@@ -268,9 +268,9 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
     return "the log holds no epoch"
 
 
-def require_epochs(epochs: Iterable[Epoch], info: RangeLogInfo) -> Iterator[Epoch]:
-    """The epochs unchanged; at the end, a :class:`UwbError` if there was none (a run that would write nothing
-    fails inside its output's block, so an atomic output leaves any existing file alone)."""
+def require_epochs(epochs: Iterable[T], info: RangeLogInfo) -> Iterator[T]:
+    """The epochs (or range chunks) unchanged; at the end, a :class:`UwbError` if there was none (a run that
+    would write nothing fails inside its output's block, so an atomic output leaves any existing file alone)."""
     count = 0
     for epoch in epochs:
         count += 1

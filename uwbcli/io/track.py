@@ -18,6 +18,7 @@ import math
 import operator
 import time
 from collections.abc import Callable, Iterable, Iterator
+from itertools import chain
 from typing import IO, Any, BinaryIO
 
 from uwbcli.errors import UwbError
@@ -133,11 +134,72 @@ class CsvTrackWriter:
         if self._flush:
             self._out.flush()
 
+    def write_block(self, block: dict[str, Any]) -> None:
+        """A block's rows (columns of one length: ``t`` a float array, ``tag`` and ``status`` lists of str,
+        the other numbers float arrays), byte for byte what :meth:`write` of each row in order writes: the runs
+        of rows whose numbers are finite and whose text needs no quoting as one ``%`` format each, every other
+        row through :meth:`write`."""
+        import numpy as np
+
+        n = len(block["t"])
+        fast = self._fast
+        if not n or fast is None:
+            for row in block_rows(block):
+                self.write(row)
+            return
+        template = fast[2]
+        ok = np.ones(n, dtype=bool)
+        for c in self.columns:
+            values = block[c]
+            if c in TEXT_COLUMNS:
+                odd = {v for v in set(values) if type(v) is not str or any(ch in v for ch in _NEEDS_QUOTES)}
+                if odd:
+                    ok &= np.array([v not in odd for v in values], dtype=bool)
+            else:
+                ok &= np.isfinite(np.asarray(values, dtype=float))
+        cells = [block[c].tolist() if hasattr(block[c], "tolist") else list(block[c]) for c in self.columns]
+        rows = list(zip(*cells))
+        edges = np.flatnonzero(np.diff(np.concatenate(([False], ok, [False])).astype(np.int8)))
+        write = self._out.write
+        flush, self._flush = self._flush, False  # once, after the block
+        try:
+            done = 0
+            for start, end in zip(edges[0::2].tolist(), edges[1::2].tolist()):
+                for i in range(done, start):
+                    self.write(dict(zip(self.columns, rows[i])))
+                write((template * (end - start)) % tuple(chain.from_iterable(rows[start:end])))
+                done = end
+            for i in range(done, n):
+                self.write(dict(zip(self.columns, rows[i])))
+        finally:
+            self._flush = flush
+        if flush:
+            self._out.flush()
+
     def flush(self) -> None:
         self._out.flush()
 
     def finish(self) -> None:
         self._out.flush()
+
+
+def block_rows(block: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """A track block's rows in order: dicts of its columns, numbers as Python floats (what the row writers
+    take)."""
+    columns = list(block)
+    cells = [block[c].tolist() if hasattr(block[c], "tolist") else block[c] for c in columns]
+    for values in zip(*cells):
+        yield dict(zip(columns, values))
+
+
+def write_track_block(writer: Any, block: dict[str, Any]) -> None:
+    """``writer.write_block(block)``, or its rows one by one through ``write`` for a writer without one."""
+    write_block = getattr(writer, "write_block", None)
+    if write_block is not None:
+        write_block(block)
+    else:
+        for row in block_rows(block):
+            writer.write(row)
 
 
 def _json_value(value: Any) -> Any:

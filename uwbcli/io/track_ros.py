@@ -86,6 +86,12 @@ class _Buffered:
         if pose is not None:
             tag_poses.append((t, pose))
 
+    def write_block(self, block: dict[str, Any]) -> None:
+        from uwbcli.io.track import block_rows
+
+        for row in block_rows(block):
+            self.write(row)
+
     def flush(self) -> None:  # the file is written whole at the end
         pass
 

@@ -29,7 +29,7 @@ def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[Localiz
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import open_binary_output, open_text_output
-    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter
+    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, write_track_block
 
     start = time.perf_counter()
     site = read_site(job.site_path)
@@ -38,13 +38,13 @@ def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[Localiz
     if job.fmt == "mcap":
         with open_binary_output(output) as stream:
             writer: CsvTrackWriter | McapTrackWriter = McapTrackWriter(stream, site, loc.columns, loc.tag_height)
-            for row in loc.rows(log_path):
-                writer.write(row)
+            for block in loc.blocks(log_path):
+                write_track_block(writer, block)
             writer.finish()
     else:
         with open_text_output(output) as out:
             writer = CsvTrackWriter(out, loc.columns)
-            for row in loc.rows(log_path):
-                writer.write(row)
+            for block in loc.blocks(log_path):
+                writer.write_block(block)
             writer.finish()
     return loc.summary, time.perf_counter() - start

@@ -19,21 +19,24 @@ Three ways through a log, the same rows each way (each tag's estimator carries o
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
 from itertools import chain, islice
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.io.timecheck import TimeCheck
+from uwbcli.io.track import block_rows
 from uwbcli.localize.batch import localize_table, run_per_tag
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class, track_columns
 from uwbcli.localize.ranges import SMALL_SITE, RangePreparer, estimator_anchors, expand_columns
+from uwbcli.localize.summary import LocalizeSummary, Mode
 from uwbcli.model import CalibrationTable, Epoch, RangeTable, Site, Track
 
-Mode = Literal["chunked", "live", "offline"]
+__all__ = ["CHUNK", "LocalizeRun", "LocalizeSummary", "Localizer", "Mode", "blocks_as_available", "localize_block",
+           "localize_chunks", "localize_epochs", "localize_as_available"]
 CHUNK = 4096  # epochs per vectorised run of the chunked and live paths
 
 
@@ -81,11 +84,11 @@ class Localizer:
         self._counted([out["x"]], [out["status"]])
         return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
 
-    def _counted(self, x: list[float], status: list[str]) -> None:
-        self.count += len(x)
-        self.fixes += sum(1 for v in x if v == v)
-        for s in status:
-            self.statuses[s] = self.statuses.get(s, 0) + 1
+    def _counted(self, x: Any, status: list[str]) -> None:
+        self.count += len(status)
+        self.fixes += int(np.count_nonzero(~np.isnan(np.asarray(x, dtype=float))))
+        for s, n in Counter(status).items():
+            self.statuses[s] = self.statuses.get(s, 0) + n
 
     @property
     def missing_channels(self) -> list[tuple[str, str]]:
@@ -99,23 +102,29 @@ class Localizer:
         return new
 
 
+def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
+    """A chunk of epochs through each tag's vectorised ``run`` (each tag's estimator carries on from one chunk
+    to the next): its track block, the run's columns (``t`` a float array, ``tag`` and ``status`` lists, the
+    other numbers float arrays), counted into ``loc``'s counters."""
+    out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
+    block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
+    for c in loc.columns[2:]:
+        values = out[loc.source[c]]
+        block[c] = list(values) if c == "status" else np.asarray(values, dtype=float)
+    loc._counted(block[loc.columns[2]], block["status"])
+    return block
+
+
 def localize_chunks(epochs: Iterable[Epoch], loc: Localizer, chunk: int = CHUNK) -> Iterator[dict[str, Any]]:
     """Rows in input order, as :meth:`Localizer.process` gives them, but a chunk of epochs at a time through each
-    tag's vectorised ``run`` (the tag's estimator carries on from one chunk to the next, so the rows are those
-    of one ``run`` over the whole log). Memory is bounded by the chunk, not the log."""
+    tag's vectorised ``run`` (:func:`localize_block`: the rows are those of one ``run`` over the whole log).
+    Memory is bounded by the chunk, not the log."""
     it = iter(epochs)
-    columns = loc.columns[2:]
-    keys = ["t", "tag"] + columns
     while True:
         block = list(islice(it, chunk))
         if not block:
             return
-        table = RangeTable.from_epochs(block)
-        out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
-        data = [out[c] if c == "status" else out[loc.source[c]].tolist() for c in columns]
-        loc._counted(data[0], out["status"])
-        for values in zip(table.t.tolist(), table.tags, *data):
-            yield dict(zip(keys, values))
+        yield from block_rows(localize_block(RangeTable.from_epochs(block), loc))
 
 
 class _ReaderFailed:
@@ -134,11 +143,18 @@ def _tapped(epochs: Iterable[Epoch], hook: Callable[[Epoch], None]) -> Iterator[
 
 def localize_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int = CHUNK
                           ) -> Iterator[dict[str, Any]]:
-    """Rows in input order for a stream (stdin): a reader thread parses epochs into a queue, and each round
-    takes every epoch parsed so far (up to ``max_chunk``) through :func:`localize_chunks`. A live board's epoch
-    is thus localized and written as soon as it arrives, while a whole file piped in goes at the chunked,
-    vectorised speed; the rows are the same either way (each tag's estimator carries on across chunks).
-    An error while reading comes after the rows of every epoch read before it."""
+    """The rows of :func:`blocks_as_available`, in input order."""
+    for block in blocks_as_available(epochs, loc, max_chunk):
+        yield from block_rows(block)
+
+
+def blocks_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int = CHUNK,
+                        time: TimeCheck | None = None) -> Iterator[dict[str, Any]]:
+    """Track blocks in input order for a stream (stdin): a reader thread parses epochs into a queue, and each
+    round takes every epoch parsed so far (up to ``max_chunk``) as one block (:func:`localize_block`, its time
+    checked by ``time``). A live board's epoch is thus localized and written as soon as it arrives, while a
+    whole file piped in goes in chunks, vectorised; the rows are the same either way (each tag's estimator
+    carries on across chunks). An error while reading comes after the blocks of every epoch read before it."""
     import queue
     import threading
 
@@ -167,7 +183,10 @@ def localize_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: in
             except queue.Empty:
                 item = None
         if block:
-            yield from localize_chunks(block, loc, chunk=max_chunk)
+            table = RangeTable.from_epochs(block)
+            if time is not None:
+                time.steps(table.t, table.tags, table.seq)
+            yield localize_block(table, loc)
         if isinstance(item, _ReaderFailed):
             raise item.error
         if item is _END:
@@ -181,39 +200,6 @@ def localize_epochs(epochs: Iterable[Epoch], site: Site, method: str, tuning: Tu
     loc = Localizer(site, method, tuning, calibration, tag_height)
     for epoch in epochs:
         yield loc.process(epoch)
-
-
-@dataclass
-class LocalizeSummary:
-    """What a localize run did, for its summary line: filled by :class:`LocalizeRun` as the rows go."""
-
-    method: str
-    smooth: bool
-    mode: Mode
-    epochs: int = 0
-    tags: list[str] = field(default_factory=list)
-    fixes: int = 0
-    missing_channels: list[tuple[str, str]] = field(default_factory=list)
-    source: str | None = None  # the log's display name, once it is being read
-    truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
-    damage: list[str] = field(default_factory=list)  # damaged MCAP chunks skipped, one line each
-    time_warnings: list[str] = field(default_factory=list)  # backward jumps, long gaps, seq wraps (one line each)
-    statuses: dict[str, int] = field(default_factory=dict)  # rows per status ("ok", "suspect", ...)
-    notes: list[str] = field(default_factory=list)  # what the method found (e.g. selfcal's verdict), one line each
-
-    def status_counts(self) -> dict[str, int]:
-        """Rows per status, ``ok`` first, then the others by count (what the summary line lists)."""
-        return dict(sorted(self.statuses.items(), key=lambda kv: (kv[0] != "ok", -kv[1], kv[0])))
-
-    @property
-    def name(self) -> str:
-        """The method as the summary names it: ``ckf-c``, or ``ckf-c+rts`` smoothed."""
-        return self.method + ("+rts" if self.smooth else "")
-
-    @property
-    def fix_share(self) -> float | None:
-        """Fixes per epoch (None without epochs)."""
-        return self.fixes / self.epochs if self.epochs else None
 
 
 class LocalizeRun:
@@ -258,31 +244,61 @@ class LocalizeRun:
         return self._loc.prepare.tag_height
 
     def rows(self, log_path: str, on_epoch: Callable[[Epoch], None] | None = None) -> Iterator[dict[str, Any]]:
-        """The rows of the range log ``log_path`` (MCAP or CSV, a path or ``-``), in input order; ``on_epoch``
-        sees each epoch as it is read (the live view's ranges; live, from the reader thread)."""
-        from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
+        """The rows of :meth:`blocks`, one at a time (dicts with :attr:`columns`), in input order."""
+        for block in self.blocks(log_path, on_epoch):
+            yield from block_rows(block)
 
-        loc = self._loc
-        self._info = RangeLogInfo(log_path)
-        epochs = require_epochs(self._time.observe(read_range_log(log_path, self._info)), self._info)
+    def blocks(self, log_path: str, on_epoch: Callable[[Epoch], None] | None = None) -> Iterator[dict[str, Any]]:
+        """The track of the range log ``log_path`` (MCAP or CSV, a path or ``-``) as blocks, in input order: dicts
+        of the :attr:`columns`, ``t`` a float array, ``tag`` and ``status`` lists, every other column a float
+        array (NaN = none). ``"chunked"``: a block per range chunk (:func:`~uwbcli.io.rangelog.read_range_chunks`);
+        ``"live"``: the epochs of the pipe that have arrived; ``"offline"``: one block once the whole log is
+        read. ``on_epoch`` sees each epoch as it is read (the live view's ranges; live, from the reader thread)."""
+        from uwbcli.io.rangelog import RangeLogInfo, epoch_chunks, read_range_chunks, read_range_log, require_epochs
+
+        info = self._info = RangeLogInfo(log_path)
+        if self.mode == "chunked" and on_epoch is None:
+            tables = require_epochs(read_range_chunks(log_path, info, CHUNK), info)
+            first = next(tables, None)  # the CSV header is read: its anchor columns are known
+            if first is None:
+                return
+            loc = self._chosen_localizer(log_path)
+            for table in chain([first], tables):
+                self._time.steps(table.t, table.tags, table.seq)
+                yield localize_block(table, loc)
+            return
+        epochs = require_epochs(read_range_log(log_path, info), info)
         if on_epoch is not None:
             epochs = _tapped(epochs, on_epoch)
         if self.mode == "offline":
-            table = RangeTable.from_epochs(epochs)  # streamed: no list of Epochs
-            self._track = localize_table(table, self._site, loc.method, self._tuning, self._calibration,
-                                         self._tag_height, smooth=self._summary.smooth)
-            yield from self._track.rows()
+            table = RangeTable.from_epochs(self._time.observe(epochs))  # streamed: no list of Epochs
+            track = self._track = localize_table(table, self._site, self._loc.method, self._tuning,
+                                                 self._calibration, self._tag_height, smooth=self._summary.smooth)
+            if len(track):
+                yield {c: track.data[c] for c in track.columns}
             return
         epochs = iter(epochs)
-        first = next(epochs, None)  # the CSV header is read: its anchor columns are known
-        if first is None:
+        first_epoch = next(epochs, None)  # the CSV header is read: its anchor columns are known
+        if first_epoch is None:
             return
+        loc = self._chosen_localizer(log_path)
+        epochs = chain([first_epoch], epochs)
+        if self.mode == "live":
+            yield from blocks_as_available(epochs, loc, time=self._time)
+        else:
+            for table in epoch_chunks(epochs, CHUNK):
+                self._time.steps(table.t, table.tags, table.seq)
+                yield localize_block(table, loc)
+
+    def _chosen_localizer(self, log_path: str) -> Localizer:
+        """The run's localizer, over the anchors :meth:`_stream_anchors` chooses (cost follows the anchors that
+        ranged; the rows are the same: ranges.py)."""
         chosen = self._stream_anchors(log_path)
-        if chosen is not None:  # cost follows the anchors that ranged (the rows are the same: ranges.py)
-            loc = self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
-                                        history=False, anchors=chosen)
-        epochs = chain([first], epochs)
-        yield from (localize_as_available(epochs, loc) if self.mode == "live" else localize_chunks(epochs, loc))
+        if chosen is not None:
+            loc = self._loc
+            self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
+                                  history=False, anchors=chosen)
+        return self._loc
 
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:
         """The anchors the chunked and live paths build estimators over: the CSV header's anchor columns
