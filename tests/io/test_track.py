@@ -114,10 +114,15 @@ def test_write_block_is_byte_for_byte_write_of_each_row(seed, n, odd, cuts, colu
             values = rng.normal(0, 10.0 ** rng.integers(-3, 10), n)
             if c == "rejected":
                 values = np.floor(np.abs(values))
+            if rng.random() < 0.5:  # values of few decimals (what the text builder takes), or halves of them
+                values = np.round(values, int(rng.integers(0, 8))) + rng.choice([0.0, 5e-7, -5e-7, 1e-12], n)
             special = rng.random(n) < odd
-            values[special] = rng.choice([np.nan, np.inf, -np.inf, -0.0, 0.1, 1e300], int(special.sum()))
+            values[special] = rng.choice([np.nan, np.inf, -np.inf, -0.0, 0.1, 1e300, 999999.9999996, 999999.9999994,
+                                          -1e-7, 2.0 ** 32, 4294967295.999999, 1e-5, 0.5e-6], int(special.sum()))
             if c == "t":
                 values = np.where(np.isfinite(values), values, 1.5)  # t is always a time
+                if rng.random() < 0.5:
+                    values = np.round(1.7e9 + np.abs(values), int(rng.integers(0, 7)))
             elif c == "rejected":  # a count: whole or none
                 values = np.where(np.isinf(values), np.nan, np.floor(np.abs(values)))
             block[c] = values

@@ -136,9 +136,10 @@ class CsvTrackWriter:
 
     def write_block(self, block: dict[str, Any]) -> None:
         """A block's rows (columns of one length: ``t`` a float array, ``tag`` and ``status`` lists of str,
-        the other numbers float arrays), byte for byte what :meth:`write` of each row in order writes: the runs
-        of rows whose numbers are finite and whose text needs no quoting as one ``%`` format each, every other
-        row through :meth:`write`."""
+        the other numbers float arrays), byte for byte what :meth:`write` of each row in order writes: rows
+        whose every cell the column-at-a-time text builder makes exactly (:mod:`uwbcli.io.track_text`) in runs
+        built at once; other rows whose numbers are finite and text needs no quoting as one ``%`` format a run;
+        every other row through :meth:`write`."""
         import numpy as np
 
         n = len(block["t"])
@@ -157,30 +158,70 @@ class CsvTrackWriter:
                     ok &= np.array([v not in odd for v in values], dtype=bool)
             else:
                 ok &= np.isfinite(np.asarray(values, dtype=float))
-        cells = [block[c].tolist() if hasattr(block[c], "tolist") else list(block[c]) for c in self.columns]
-        rows = list(zip(*cells))
-        edges = np.flatnonzero(np.diff(np.concatenate(([False], ok, [False])).astype(np.int8)))
+        cells = self._cell_text(block) if ok.any() else None
+        kind = ok.astype(np.int8) + (ok & cells[2] if cells is not None else False)  # 0 write, 1 %, 2 built
+        edges = np.flatnonzero(np.diff(kind, prepend=-1, append=-1)).tolist()
+        rows: list[tuple] | None = None
         write = self._out.write
         flush, self._flush = self._flush, False  # once, after the block
         try:
-            done = 0
-            for start, end in zip(edges[0::2].tolist(), edges[1::2].tolist()):
-                for i in range(done, start):
-                    self.write(dict(zip(self.columns, rows[i])))
-                write((template * (end - start)) % tuple(chain.from_iterable(rows[start:end])))
-                done = end
-            for i in range(done, n):
-                self.write(dict(zip(self.columns, rows[i])))
+            for start, end in zip(edges[:-1], edges[1:]):
+                if kind[start] == 2 and cells is not None:
+                    write(_track_text().block_text(cells[0][start:end], cells[1][start:end]))
+                    continue
+                if rows is None:
+                    rows = list(zip(*[block[c].tolist() if hasattr(block[c], "tolist") else list(block[c])
+                                      for c in self.columns]))
+                if kind[start] == 1:
+                    write((template * (end - start)) % tuple(chain.from_iterable(rows[start:end])))
+                else:
+                    for i in range(start, end):
+                        self.write(dict(zip(self.columns, rows[i])))
         finally:
             self._flush = flush
         if flush:
             self._out.flush()
+
+    def _cell_text(self, block: dict[str, Any]) -> tuple[Any, Any, Any]:
+        """The block's lines as one (n, width) byte matrix and a mask of the bytes written (columns,
+        commas, newline: :mod:`uwbcli.io.track_text`), and the rows all of whose cells are exact."""
+        import numpy as np
+
+        tt = _track_text()
+        n = len(block["t"])
+        widths = [tt.text_width(list(block[c])) if c in TEXT_COLUMNS else tt.TIME_WIDTH if c == "t"
+                  else tt.COUNT_WIDTH if c in COUNT_COLUMNS else tt.FIXED_WIDTH for c in self.columns]
+        chars = np.zeros((n, sum(widths) + len(widths)), np.uint8)
+        mask = np.zeros(chars.shape, bool)
+        exact = np.ones(n, dtype=bool)
+        at = 0
+        for c, width in zip(self.columns, widths):
+            cell = (slice(None), slice(at, at + width))
+            if c in TEXT_COLUMNS:
+                exact &= tt.text_cells(chars[cell], mask[cell], list(block[c]))
+            else:
+                v = np.asarray(block[c], dtype=float)
+                with np.errstate(invalid="ignore"):
+                    fmt = tt.time_repr if c == "t" else tt.count_text if c in COUNT_COLUMNS else tt.fixed6
+                    exact &= fmt(chars[cell], mask[cell], v)
+            at += width
+            chars[:, at] = 44  # the comma after the cell; the last one a newline
+            mask[:, at] = True
+            at += 1
+        chars[:, -1] = 10
+        return chars, mask, exact
 
     def flush(self) -> None:
         self._out.flush()
 
     def finish(self) -> None:
         self._out.flush()
+
+
+def _track_text() -> Any:
+    from uwbcli.io import track_text
+
+    return track_text
 
 
 def block_rows(block: dict[str, Any]) -> Iterator[dict[str, Any]]:
