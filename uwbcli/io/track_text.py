@@ -4,11 +4,13 @@ can be done exactly by integer arithmetic; :meth:`uwbcli.io.track.CsvTrackWriter
 others its usual way.
 
 Exact by construction: a number ``v`` with ``|v| < 1e6`` whose ``|v| * 1e6`` is farther than 4 ulps from a
-half (the product's rounding, at most half an ulp, cannot change the nearest integer ``k``) is ``%.6f`` of ``k``
-micro-units, the sign from ``signbit`` (``-0.000000`` as printf writes it). A time ``t`` with ``|t| < 2**32``
-that is the double nearest to ``k / 10**6`` (``k / 1e6 == |t|``, a correctly rounded division of exact values) has ``repr`` the
-decimal of ``k`` with its trailing zeros dropped (one kept): spaced by 1e-6, more than t's ulp, no other decimal
-of six places or fewer reads back to ``t``. Text cells (tag, status) are whole strings that need no quoting.
+half (the product's rounding, at most half an ulp, cannot change the nearest integer ``k``) is ``%.6f`` of
+``k`` micro-units, the sign from ``signbit`` (``-0.000000`` as printf writes it). A time ``t`` with
+``|t| < 2**32`` that is the double nearest to ``k / 10**6`` (``k / 1e6 == |t|``, a correctly rounded division
+of exact values) has ``repr`` the decimal of ``k`` with its trailing zeros dropped (one kept): such decimals are
+1e-6 apart, more than t's ulp, so no other of six places or fewer reads back to ``t``. Digits come from float
+division of whole numbers below 2**53, exact at these sizes. Text cells (tag, status) are whole ASCII strings
+that need no quoting.
 """
 
 from __future__ import annotations
