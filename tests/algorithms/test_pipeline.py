@@ -188,3 +188,36 @@ def test_smoothing_a_model_free_method_is_one_rule(two_tags):
     with pytest.raises(SmoothNeedsFilterError):
         run_method(prepared, "ils", smooth=True)
     assert LocalizeRun(two_tags.site, "ekf", streaming=True).mode == "live"
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mcap"])
+def test_localize_run_blocks_are_the_whole_log_run_and_stop_at_a_bad_line(tmp_path, two_tags, fmt, monkeypatch):
+    """LocalizeRun.blocks (chunks of 64 here): block columns as arrays and lists, the rows of one run over the
+    whole log; a CSV's bad line: the blocks of every row before it, then the error naming it."""
+    from uwbcli.io.rangelog_write import write_range_log
+    from uwbcli.localize import LocalizeRun
+    from uwbcli.localize import run as run_module
+
+    monkeypatch.setattr(run_module, "CHUNK", 64)
+    sim = two_tags
+    log = tmp_path / f"two.{fmt}"
+    write_range_log(sim.epochs, str(log), fmt, sim.site.anchor_ids if fmt == "csv" else None)
+    run = LocalizeRun(sim.site, "ekf-c")
+    blocks = list(run.blocks(str(log)))
+    assert [len(b["t"]) for b in blocks[:-1]] == [64] * (len(blocks) - 1)
+    for b in blocks:
+        assert list(b) == run.columns and isinstance(b["t"], np.ndarray) and isinstance(b["status"], list)
+        assert isinstance(b["tag"], list) and all(isinstance(b[c], np.ndarray) for c in run.columns[2:-1])
+    whole = localize_table(RangeTable.from_epochs(sim.epochs), sim.site, "ekf-c")
+    assert sum((b["tag"] for b in blocks), []) == whole.data["tag"]
+    np.testing.assert_allclose(np.concatenate([b["x"] for b in blocks]), whole.data["x"], atol=1e-9)
+    assert run.summary.epochs == len(sim.epochs) and run.summary.fixes == int(np.isfinite(whole.data["x"]).sum())
+    if fmt == "csv":
+        lines = log.read_text().splitlines(keepends=True)
+        lines[101] = lines[101].replace(",T", ",T/", 1)  # epoch 101 (line 102): a bad tag
+        log.write_text("".join(lines))
+        run, got = LocalizeRun(sim.site, "ekf-c"), []
+        with pytest.raises(UwbError, match=r"two.csv:102: tag: tag id 'T/"):
+            for b in run.blocks(str(log)):
+                got.extend(b["tag"])
+        assert got == whole.data["tag"][:100]
