@@ -1,15 +1,17 @@
-"""The localize stage's entry point, :class:`LocalizeRun`: a range log in, one track row per epoch out, and a
-:class:`LocalizeSummary` (epochs, tags, fixes, missing calibration channels, the log's time anomalies) the library
-fills. A log with no epochs is a :class:`~uwbcli.errors.UwbError` raised after the last row (there is none), so
-that the CLI's atomic output does not replace a file with an empty track.
+"""The localize stage's entry point, :class:`LocalizeRun`: a range log in, one track row per epoch out (as blocks:
+a chunk's rows as column arrays, :meth:`LocalizeRun.blocks`; or one dict a row, :meth:`LocalizeRun.rows`), and
+a :class:`LocalizeSummary` (epochs, tags, fixes, missing calibration channels, the log's time anomalies) the
+library fills. A log with no epochs is a :class:`~uwbcli.errors.UwbError` raised after the last row (there is
+none), so that the CLI's atomic output does not replace a file with an empty track.
 
 Three ways through a log, the same rows each way (each tag's estimator carries on from one chunk to the next):
 
-- ``"chunked"`` (a file): a bounded chunk of epochs at a time through each tag's vectorised ``run``
-  (:func:`localize_chunks`); memory is bounded by the chunk, not the log;
+- ``"chunked"`` (a file): the log's range chunks (:func:`~uwbcli.io.rangelog.read_range_chunks`, 4096 epochs)
+  one at a time through each tag's vectorised ``run`` (:func:`localize_block`), its time checked per chunk;
+  memory is bounded by the chunk, not the log;
 - ``"live"`` (a pipe in or out): a reader thread parses epochs into a queue and each round takes every epoch
-  parsed so far through the same chunks (:func:`localize_as_available`): a live board's epoch is written as
-  soon as it arrives, a whole file piped in goes at the chunked speed;
+  parsed so far as one block (:func:`blocks_as_available`): a live board's epoch is written as soon as it
+  arrives, a whole file piped in goes in chunks;
 - ``"offline"`` (``smooth``, or a batch method such as selfcal): the whole log is read first, then
   :func:`~uwbcli.localize.batch.localize_table`.
 
