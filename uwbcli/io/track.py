@@ -18,6 +18,7 @@ import math
 import operator
 import time
 from collections.abc import Callable, Iterable, Iterator
+from itertools import chain
 from typing import IO, Any, BinaryIO
 
 from uwbcli.errors import UwbError
@@ -133,11 +134,113 @@ class CsvTrackWriter:
         if self._flush:
             self._out.flush()
 
+    def write_block(self, block: dict[str, Any]) -> None:
+        """A block's rows (columns of one length: ``t`` a float array, ``tag`` and ``status`` lists of str,
+        the other numbers float arrays), byte for byte what :meth:`write` of each row in order writes: rows
+        whose every cell the column-at-a-time text builder makes exactly (:mod:`uwbcli.io.track_text`) in runs
+        built at once; other rows whose numbers are finite and text needs no quoting as one ``%`` format a run;
+        every other row through :meth:`write`."""
+        import numpy as np
+
+        n = len(block["t"])
+        fast = self._fast
+        if not n or fast is None:
+            for row in block_rows(block):
+                self.write(row)
+            return
+        template = fast[2]
+        ok = np.ones(n, dtype=bool)
+        for c in self.columns:
+            values = block[c]
+            if c in TEXT_COLUMNS:
+                odd = {v for v in set(values) if type(v) is not str or any(ch in v for ch in _NEEDS_QUOTES)}
+                if odd:
+                    ok &= np.array([v not in odd for v in values], dtype=bool)
+            else:
+                ok &= np.isfinite(np.asarray(values, dtype=float))
+        cells = self._cell_text(block) if ok.any() else None
+        kind = ok.astype(np.int8) + (ok & cells[2] if cells is not None else False)  # 0 write, 1 %, 2 built
+        edges = np.flatnonzero(np.diff(kind, prepend=-1, append=-1)).tolist()
+        rows: list[tuple] | None = None
+        write = self._out.write
+        flush, self._flush = self._flush, False  # once, after the block
+        try:
+            for start, end in zip(edges[:-1], edges[1:]):
+                if kind[start] == 2 and cells is not None:
+                    write(_track_text().block_text(cells[0][start:end], cells[1][start:end]))
+                    continue
+                if rows is None:
+                    rows = list(zip(*[block[c].tolist() if hasattr(block[c], "tolist") else list(block[c])
+                                      for c in self.columns]))
+                if kind[start] == 1:
+                    write((template * (end - start)) % tuple(chain.from_iterable(rows[start:end])))
+                else:
+                    for i in range(start, end):
+                        self.write(dict(zip(self.columns, rows[i])))
+        finally:
+            self._flush = flush
+        if flush:
+            self._out.flush()
+
+    def _cell_text(self, block: dict[str, Any]) -> tuple[Any, Any, Any]:
+        """The block's lines as one (n, width) byte matrix and a mask of the bytes written (columns,
+        commas, newline: :mod:`uwbcli.io.track_text`), and the rows all of whose cells are exact."""
+        import numpy as np
+
+        tt = _track_text()
+        n = len(block["t"])
+        widths = [tt.text_width(list(block[c])) if c in TEXT_COLUMNS else tt.TIME_WIDTH if c == "t"
+                  else tt.COUNT_WIDTH if c in COUNT_COLUMNS else tt.FIXED_WIDTH for c in self.columns]
+        chars = np.zeros((n, sum(widths) + len(widths)), np.uint8)
+        mask = np.zeros(chars.shape, bool)
+        exact = np.ones(n, dtype=bool)
+        at = 0
+        for c, width in zip(self.columns, widths):
+            cell = (slice(None), slice(at, at + width))
+            if c in TEXT_COLUMNS:
+                exact &= tt.text_cells(chars[cell], mask[cell], list(block[c]))
+            else:
+                v = np.asarray(block[c], dtype=float)
+                with np.errstate(invalid="ignore"):
+                    fmt = tt.time_repr if c == "t" else tt.count_text if c in COUNT_COLUMNS else tt.fixed6
+                    exact &= fmt(chars[cell], mask[cell], v)
+            at += width
+            chars[:, at] = 44  # the comma after the cell; the last one a newline
+            mask[:, at] = True
+            at += 1
+        chars[:, -1] = 10
+        return chars, mask, exact
+
     def flush(self) -> None:
         self._out.flush()
 
     def finish(self) -> None:
         self._out.flush()
+
+
+def _track_text() -> Any:
+    from uwbcli.io import track_text
+
+    return track_text
+
+
+def block_rows(block: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """A track block's rows in order: dicts of its columns, numbers as Python floats (what the row writers
+    take)."""
+    columns = list(block)
+    cells = [block[c].tolist() if hasattr(block[c], "tolist") else block[c] for c in columns]
+    for values in zip(*cells):
+        yield dict(zip(columns, values))
+
+
+def write_track_block(writer: Any, block: dict[str, Any]) -> None:
+    """``writer.write_block(block)``, or its rows one by one through ``write`` for a writer without one."""
+    write_block = getattr(writer, "write_block", None)
+    if write_block is not None:
+        write_block(block)
+    else:
+        for row in block_rows(block):
+            writer.write(row)
 
 
 def _json_value(value: Any) -> Any:
