@@ -131,17 +131,11 @@ class _Corrupt(Exception):
 
 def _read_exact(stream: BinaryIO, n: int) -> bytes:
     data = stream.read(n) or b""
-    if len(data) == n:
-        return data
-    parts = [data]
-    got = len(data)
-    while got < n:
-        more = stream.read(n - got)
-        if not more:
-            break
+    parts, got = [data], len(data)
+    while got < n and (more := stream.read(n - got)):
         parts.append(more)
         got += len(more)
-    return b"".join(parts)
+    return data if len(parts) == 1 else b"".join(parts)
 
 
 def _string(buf: bytes, off: int) -> tuple[str, int]:
@@ -232,21 +226,40 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
     the topic, index and log time. Damage is skipped and reported in ``state.damage`` (see the module doc);
     a stream that ends early yields what was complete and sets ``state.truncated``.
     """
+    for batch in _batches(stream, source, state, topics, False):
+        yield from batch
+
+
+RawMessage = tuple[TopicInfo, int, int, bytes]  # (topic, index on it, log time ns, the JSON bytes)
+
+
+def iter_mcap_payloads(stream: BinaryIO, source: str, state: McapReadState | None = None,
+                       topics: Collection[str] | Callable[[str], bool] | None = None) -> Iterator[list[RawMessage]]:
+    """:func:`iter_mcap_messages` undecoded: each chunk's messages as one list (the caller decodes them and
+    raises :func:`not_json`); same records, state, damage, and the same error for bad JSON in a skipped chunk."""
+    return _batches(stream, source, state, topics, True)
+
+
+def describe_message(topic: str, index: int, log_time_ns: int) -> str:
+    return f"message {index} on {topic} (log time {log_time_ns / 1e9:.9f} s)"  # what errors name
+
+
+def not_json(raw: RawMessage, source: str) -> UwbError:
+    return UwbError(f"{describe_message(raw[0].topic, raw[1], raw[2])} is not valid JSON", source=source)
+
+
+def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
+             topics: Collection[str] | Callable[[str], bool] | None, raw: bool) -> Iterator[list[Any]]:
     state = state if state is not None else McapReadState()
-    wanted: Callable[[str], bool]
-    if topics is None:
-        wanted = lambda topic: True  # noqa: E731
-    elif callable(topics):
-        wanted = topics
-    else:
-        wanted = set(topics).__contains__
+    wanted: Callable[[str], bool] = ((lambda topic: True) if topics is None else topics if callable(topics)
+                                     else set(topics).__contains__)
     schemas: dict[int, tuple[str, str]] = {}
     channels: dict[int, tuple[TopicInfo, bool]] = {}  # id -> (topic info, decoded)
     by_id: dict[int, str] = {}
     loads = json.loads
     unpack_message = _U16_U32_U64_U64.unpack_from
 
-    def records(buf: bytes, off: int, end: int, out: list[McapMessage]) -> None:
+    def records(buf: bytes, off: int, end: int, out: list[Any]) -> None:
         """The records in buf[off:end] (a chunk's, or one top-level record); messages appended to ``out``."""
         while off < end:
             if off + 9 > end:
@@ -267,11 +280,13 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
                 info.messages += 1
                 if not decode:
                     continue
+                if raw:
+                    out.append((info, info.messages, log_time, buf[body + 22: off]))
+                    continue
                 try:
                     message = loads(buf[body + 22: off])
                 except (ValueError, RecursionError):
-                    raise UwbError(f"message {info.messages} on {info.topic} (log time {log_time / 1e9:.9f} s) "
-                                   "is not valid JSON", source=source) from None
+                    raise not_json((info, info.messages, log_time, b""), source) from None
                 out.append(McapMessage(info.topic, info.schema, message, log_time, publish_time, info.messages))
             elif op == _OP_SCHEMA:
                 (schema_id,) = struct.unpack_from("<H", buf, body)
@@ -297,7 +312,7 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
                 name, after = _string(buf, body)
                 state.metadata[name], _ = _string_map(buf, after)
 
-    def chunk_messages(record: bytes) -> list[McapMessage]:
+    def chunk_messages(record: bytes, out: list[Any]) -> list[Any]:
         _, _, size, crc = _CHUNK_HEAD.unpack_from(record, 0)
         compression, off = _string(record, 28)
         (n,) = _U64.unpack_from(record, off)
@@ -315,7 +330,6 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
             raise _Corrupt(f"decompresses to {len(data)} bytes, the chunk declares {size}")
         if crc and zlib.crc32(data) != crc:
             raise _Corrupt("CRC mismatch")
-        out: list[McapMessage] = []
         records(data, 0, len(data), out)
         return out
 
@@ -344,10 +358,11 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
         at, offset = offset, offset + 9 + length
         if op != _OP_MESSAGE_INDEX:
             last = None
+        out: list[Any] = []
         try:
             if op == _OP_CHUNK:
                 state.chunks += 1
-                out = chunk_messages(record)
+                chunk_messages(record, out)
             elif op == _OP_MESSAGE_INDEX:
                 if last is not None and last.lost is not None and len(record) >= 6:
                     channel_id, n = struct.unpack_from("<HI", record, 0)
@@ -355,11 +370,15 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
                     last.lost[topic] = last.lost.get(topic, 0) + n // 16
                 continue
             elif op in (_OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL, _OP_HEADER, _OP_METADATA):
-                out = []
                 records(head + record, 0, 9 + length, out)
             else:
                 continue
         except (_Corrupt, struct.error, UnicodeDecodeError) as err:
+            for message in out if raw else ():  # decoded one by one, these would have raised before the damage
+                try:
+                    loads(message[3])
+                except (ValueError, RecursionError):
+                    raise not_json(message, source) from None
             reason = str(err) if isinstance(err, _Corrupt) else "its fields do not parse"
             if op == _OP_CHUNK:
                 start, end = _CHUNK_HEAD.unpack_from(record, 0)[:2] if len(record) >= 28 else (None, None)
@@ -375,5 +394,6 @@ def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | Non
                     except (_Corrupt, struct.error, UnicodeDecodeError):
                         pass
             continue
-        yield from out
+        if out:
+            yield out
 

@@ -26,6 +26,7 @@ from uwbcli.io.epoch_fields import (
     epoch_from_message,
 )
 from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+from uwbcli.io.mcap_read import describe_message
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
     TOPIC_ANCHOR_RANGES,
@@ -69,6 +70,16 @@ class RangeLogInfo:
             lines.append(f"{self.source}: {self.mcap.orphans} messages on channels whose channel record was lost "
                          "in the damage: skipped")
         return lines
+
+    def mcap_done(self, source: str) -> None:
+        """The end of an MCAP read: the other topics counted; a file none of whose topics is uwb's is an error
+        naming its topics (unless ``allow_foreign``)."""
+        state = self.mcap
+        self.other_topics = {t: ti.messages for t, ti in state.topics.items() if t != TOPIC_RANGES}
+        if state.topics and not any(is_uwb_topic(t) for t in state.topics) and not self.allow_foreign:
+            topics = ", ".join(f"{t.topic} ({t.schema or 'no schema'}, {t.message_encoding}, {t.messages} messages)"
+                               for t in state.topics.values())
+            raise UwbError(f"not a uwb range log: no {TOPIC_RANGES} topic; its topics: {topics}", source=source)
 
     def warnings(self) -> list[str]:
         """:meth:`damage_warnings`, then one line if the file was cut short: what the CLI prints after a read."""
@@ -181,18 +192,14 @@ def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = 
     seen: dict[str, None] = {}
     state = info.mcap
     for m in iter_mcap_messages(stream, source, state, topics=(TOPIC_RANGES,)):
-        epoch = epoch_from_message(m.message, lambda m=m: f"{source}: message {m.index} on {m.topic} (log time "  # type: ignore[misc]
-                                   f"{m.log_time_ns / 1e9:.9f} s)", RANGES_SCHEMA_NAME, m.log_time_ns)
+        where = lambda m=m: f"{source}: {describe_message(m.topic, m.index, m.log_time_ns)}"  # noqa: E731
+        epoch = epoch_from_message(m.message, where, RANGES_SCHEMA_NAME, m.log_time_ns)
         for a in epoch.ranges:
             if a not in seen:
                 seen[a] = None
                 info.anchors.append(a)
         yield epoch
-    info.other_topics = {t: ti.messages for t, ti in state.topics.items() if t != TOPIC_RANGES}
-    if state.topics and not any(is_uwb_topic(t) for t in state.topics) and not info.allow_foreign:
-        topics = ", ".join(f"{t.topic} ({t.schema or 'no schema'}, {t.message_encoding}, {t.messages} messages)"
-                           for t in state.topics.values())
-        raise UwbError(f"not a uwb range log: no {TOPIC_RANGES} topic; its topics: {topics}", source=source)
+    info.mcap_done(source)
 
 
 def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:

@@ -57,6 +57,7 @@ class RangeTable:
     """A whole range log as arrays: ``ranges[i, j]`` is epoch i's range to ``anchors[j]`` (NaN = none).
 
     ``tags`` and ``points`` are per-epoch strings (points None where unlabelled). Epochs keep file order.
+    ``seq``: the device's sequence number per epoch (int64, -1 where it gave none), when the reader kept it.
     """
 
     t: np.ndarray
@@ -64,6 +65,7 @@ class RangeTable:
     anchors: list[str]
     ranges: np.ndarray
     points: list[str | None]
+    seq: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.tags)
