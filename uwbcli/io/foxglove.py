@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from uwbcli.io.mcap_io import json_bytes, json_numbers
 from uwbcli.io.schemas import (
     TOPIC_ANCHORS,
     TOPIC_PATH,
@@ -23,6 +24,9 @@ from uwbcli.io.schemas import (
     TRACK_SCHEMA_NAME,
     foxglove_time,
 )
+
+if TYPE_CHECKING:
+    import numpy as np
 
 FRAME_ID = "uwb"
 _PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
@@ -109,12 +113,21 @@ class PathSegments:
         self._count = 0
 
     def add(self, t: float, x: float, y: float, z: float) -> dict[str, Any] | None:
-        self._points.append((x, y, z))
-        if self._start_t is None:
-            self._start_t = t
-        if t - self._start_t >= self.every_s:
-            return self.segment(t)
-        return None
+        done = self.add_many([t], [(x, y, z)])
+        return done[0][1] if done else None
+
+    def add_many(self, ts: list[float], points: list[tuple[float, float, float]]) -> list[tuple[int, dict[str, Any]]]:
+        """:meth:`add` of each fix in turn: the segments it returned, each with the number of its fix."""
+        out = []
+        for k, (t, p) in enumerate(zip(ts, points)):
+            self._points.append(p)
+            if self._start_t is None:
+                self._start_t = t
+            if t - self._start_t >= self.every_s:
+                segment = self.segment(t)
+                if segment is not None:
+                    out.append((k, segment))
+        return out
 
     def segment(self, t: float) -> dict[str, Any] | None:
         """The segment of the points collected so far (None if it has fewer than two)."""
@@ -141,6 +154,7 @@ class TrackScene:
         self.anchors, self.z, self.publish = anchors, z, publish
         self._paths: dict[str, PathSegments] = {}
         self._last: tuple[float, int] | None = None
+        self._templates: dict[str, tuple[str, list[str]]] = {}
 
     def write_anchors(self, t: float, log_time: int) -> None:
         self.publish(TOPIC_ANCHORS, "foxglove.SceneUpdate", anchors_scene(self.anchors, t), log_time)
@@ -176,3 +190,127 @@ class TrackScene:
             segment = path.segment(t)
             if segment is not None:
                 self.publish(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment, log_time)
+
+
+    def _template(self, kind: str, tag: str) -> tuple[str, list[str]]:
+        """The JSON text of a pose (``kind`` "pose") or ellipse message as a %-format and its slots in order:
+        the message built by :func:`pose_in_frame` / :func:`ellipse` with stand-in values, each replaced."""
+        key = kind if kind == "pose" else f"{kind}/{tag}"
+        done = self._templates.get(key)
+        if done is not None:
+            return done
+        x, y, qz, qw, sx, sy = (float(f"{k}.{k}e-300") for k in range(1, 7))
+        sec, nsec = 9007199254740993, 9007199254740994
+        if kind == "pose":
+            message = pose_in_frame(0.0, x, y, self.z)
+            message["pose"]["orientation"] = {**message["pose"]["orientation"], "z": qz, "w": qw}
+            stamped = message
+        else:
+            rgba = {**self._paths[tag].rgba, "a": 0.35}
+            message = ellipse(0.0, f"sigma-{tag}", x, y, self.z, sx / 2, sy / 2, rgba)
+            stamped = message["entities"][0]
+        stamped["timestamp"] = {**stamped["timestamp"], "sec": sec, "nsec": nsec}
+        text = json_bytes(message).decode().replace("%", "%%")
+        slots = {"sec": str(sec), "nsec": str(nsec), "x": repr(x), "y": repr(y)}
+        slots.update({"qz": repr(qz), "qw": repr(qw)} if kind == "pose" else {"sx": repr(sx), "sy": repr(sy)})
+        for stand_in in slots.values():
+            if text.count(stand_in) != 1:
+                raise RuntimeError(f"the {kind} message's template: {stand_in} appears {text.count(stand_in)} times")
+        order = sorted(slots, key=lambda name: text.index(slots[name]))
+        for name in order:
+            text = text.replace(slots[name], "%s")
+        done = self._templates[key] = (text, order)
+        return done
+
+    def encode_block(self, track: list[bytes], t: np.ndarray, log_times: list[int], tags: list[str],
+                     xy: tuple[np.ndarray, np.ndarray], v: tuple[np.ndarray, np.ndarray] | None,
+                     sigma: tuple[np.ndarray, np.ndarray] | None) -> tuple[list, list, list, list] | None:
+        """:meth:`row` of each row of a block, as JSON for :meth:`McapJsonWriter.write_encoded` (topics, which,
+        datas, log times). ``track``: the rows' ``/uwb/track`` messages; ``xy``, ``v`` (vx, vy), ``sigma``
+        (sx, sy): float arrays (not finite: none; ``v``, ``sigma`` None: not columns of the track). None, with
+        nothing changed, for a block :meth:`row` would refuse or that has no row."""
+        import numpy as np
+
+        n = len(track)
+        if n == 0:
+            return None
+        x, y = xy
+        fix = np.isfinite(x) & np.isfinite(y)
+        ring = np.zeros(n, dtype=bool) if sigma is None else fix & np.isfinite(sigma[0]) & np.isfinite(sigma[1])
+        with np.errstate(over="ignore"):
+            size = (2 * sigma[0][ring], 2 * sigma[1][ring]) if sigma is not None else None
+        stamp = np.rint(t * 1e9)  # foxglove_time: the same rounding as round()
+        if size is not None and not (np.isfinite(size[0]).all() and np.isfinite(size[1]).all()):
+            return None  # an ellipse JSON cannot hold
+        if not (stamp[fix] < 2.0 ** 63).all():
+            return None
+        try:
+            anchors = json_bytes(anchors_scene(self.anchors, float(t[0]))) if self._last is None else None
+        except (ValueError, TypeError):
+            return None
+        ns = np.maximum(stamp[fix], 0).astype(np.int64)
+        secs, nsecs = (ns // 1_000_000_000).tolist(), (ns % 1_000_000_000).tolist()
+        rows = np.flatnonzero(fix).tolist()
+        t_fix = t[fix].tolist()
+        xs, ys = x[fix].tolist(), y[fix].tolist()
+        fix_tags = [tags[i] for i in rows]
+        for tag in dict.fromkeys(fix_tags):
+            if tag not in self._paths:
+                self._paths[tag] = PathSegments(tag, color(len(self._paths)))
+        yaw = [0.0] * len(rows)
+        if v is not None:
+            moving = np.isfinite(v[0][fix]) & np.isfinite(v[1][fix])
+            for k, vx, vy in zip(np.flatnonzero(moving).tolist(), v[0][fix][moving].tolist(),
+                                 v[1][fix][moving].tolist()):
+                if math.hypot(vx, vy) > 0.05:
+                    yaw[k] = math.atan2(vy, vx)
+        half = [a / 2 for a in yaw]
+        texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": json_numbers(xs),
+                 "y": json_numbers(ys), "qz": json_numbers(list(map(math.sin, half))),
+                 "qw": json_numbers(list(map(math.cos, half)))}
+        template, order = self._template("pose", "")
+        poses = [(template % args).encode() for args in zip(*(texts[name] for name in order))]
+        topics: list[tuple[str, str]] = [(TOPIC_TRACK, TRACK_SCHEMA_NAME)]
+        topic_ids: dict[str, int] = {}
+
+        def topic(name: str, schema: str) -> int:
+            if name not in topic_ids:
+                topic_ids[name] = len(topics)
+                topics.append((name, schema))
+            return topic_ids[name]
+
+        keys, which, datas = [4 * i for i in range(n)], [0] * n, list(track)
+        keys += [4 * i + 1 for i in rows]
+        which += [topic(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame") for tag in fix_tags]
+        datas += poses
+        by_tag: dict[str, list[int]] = {}
+        for k, tag in enumerate(fix_tags):
+            by_tag.setdefault(tag, []).append(k)
+        z = self.z
+        for tag, ks in by_tag.items():
+            done = self._paths[tag].add_many([t_fix[k] for k in ks], [(xs[k], ys[k], z) for k in ks])
+            for k, segment in done:
+                keys.append(4 * rows[ks[k]] + 2)
+                which.append(topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate"))
+                datas.append(json_bytes(segment))
+        if size is not None and ring.any():
+            ring_fix = ring[fix]
+            texts["sx"], texts["sy"] = json_numbers(size[0]), json_numbers(size[1])
+            for name in ("sec", "nsec", "x", "y"):
+                texts[name] = [value for value, keep in zip(texts[name], ring_fix.tolist()) if keep]
+            for k, (i, tag) in enumerate(zip(np.flatnonzero(ring).tolist(), [tags[i] for i in np.flatnonzero(ring)])):
+                template, order = self._template("ellipse", tag)
+                keys.append(4 * i + 3)
+                which.append(topic(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate"))
+                datas.append((template % tuple(texts[name][k] for name in order)).encode())
+        order_all = np.argsort(np.array(keys), kind="stable").tolist()
+        which = [which[k] for k in order_all]
+        datas = [datas[k] for k in order_all]
+        times = [log_times[key >> 2] for key in sorted(keys)]
+        if anchors is not None:
+            topics.append((TOPIC_ANCHORS, "foxglove.SceneUpdate"))
+            which.insert(0, len(topics) - 1)
+            datas.insert(0, anchors)
+            times.insert(0, log_times[0])
+        self._last = (float(t[-1]), log_times[-1])
+        return topics, which, datas, times

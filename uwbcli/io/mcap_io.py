@@ -54,6 +54,22 @@ def _json_bytes(obj: Any) -> bytes:
     return _ENCODER.encode(obj).encode()
 
 
+json_bytes = _json_bytes  # the bytes every uwb MCAP message is (compact separators, no NaN)
+json_string = json.encoder.encode_basestring_ascii  # a str's JSON text, as encoded
+
+
+def json_numbers(values: Any) -> list[str]:
+    """The JSON texts the encoder writes for ``values`` (a float array) taken as floats: ``repr`` of each, and
+    ``null`` for NaN and inf (a message has them as None)."""
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    texts = list(map(float.__repr__, values.tolist()))
+    for i in np.flatnonzero(~np.isfinite(values)).tolist():
+        texts[i] = "null"
+    return texts
+
+
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish time
 
 
@@ -99,6 +115,64 @@ def _message_adder(writer: Any) -> Callable[..., None]:
     return add_message
 
 
+def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes], list[int]], None]:
+    """``add_messages(channels, log_times, datas, sequences)``: :func:`_message_adder` for a run of messages
+    (publish time = log time), the very bytes, chunk ends and indexes, in a few calls per chunk instead of a few
+    per message; message by message when this mcap version keeps its state otherwise."""
+    from bisect import bisect_right
+    from itertools import accumulate, starmap
+
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+
+    one = _message_adder(writer)
+    statistics: Any = getattr(writer, "_Writer__statistics", None)
+    chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
+    chunk_size: Any = getattr(writer, "_Writer__chunk_size", None)
+    finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    if one == writer.add_message or None in (statistics, chunks, chunk_size, finalize):
+
+        def add_each(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
+            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
+                one(channel, log_time, data, log_time, sequence)
+
+        return add_each
+    head, opcode, counts = _MESSAGE_HEAD.pack, int(Opcode.MESSAGE), statistics.channel_message_counts
+
+    def add_messages(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
+        sizes = [22 + len(d) for d in datas]
+        ends = list(accumulate((9 + size for size in sizes), initial=0))  # bytes up to each message's record
+        i, n = 0, len(datas)
+        while i < n:
+            out = chunks.record_writer._buffer  # a new BytesIO after each chunk
+            base = out.tell() - ends[i]
+            j = min(bisect_right(ends, chunk_size - base, lo=i + 1), n)  # the chunk is full after message j - 1
+            times = log_times[i:j]
+            first, last = min(times), max(times)
+            if statistics.message_count == 0 or first < statistics.message_start_time:
+                statistics.message_start_time = first
+            statistics.message_end_time = max(statistics.message_end_time, last)
+            if chunks.num_messages == 0 or first < chunks.message_start_time:
+                chunks.message_start_time = first
+            chunks.message_end_time = max(chunks.message_end_time, last)
+            indexes = chunks.message_indices
+            for channel, log_time, end in zip(channels[i:j], times, ends[i:j]):
+                index = indexes.get(channel)
+                if not index:
+                    index = indexes[channel] = MessageIndex(channel_id=channel, records=[])
+                index.records.append((log_time, base + end))
+                counts[channel] += 1
+            statistics.message_count += j - i
+            chunks.num_messages += j - i
+            heads = starmap(head, zip([opcode] * (j - i), sizes[i:j], channels[i:j], sequences[i:j], times, times))
+            out.write(b"".join([b for pair in zip(heads, datas[i:j]) for b in pair]))
+            if out.tell() > chunk_size:
+                finalize()
+            i = j
+
+    return add_messages
+
+
 class McapJsonWriter:
     """Write JSON messages to MCAP topics; each topic's schema comes from :data:`SCHEMAS`."""
 
@@ -113,6 +187,7 @@ class McapJsonWriter:
         )
         self._writer.start(profile="", library=LIBRARY)
         self._add_message = _message_adder(self._writer) if fast else self._writer.add_message
+        self._add_messages = _messages_adder(self._writer) if fast else None
         self.metadata(METADATA_NAME, run_metadata())  # first, so a file cut short still says what made it
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
@@ -151,6 +226,41 @@ class McapJsonWriter:
         self._add_message(channel_id, log_time_ns, data, publish_time_ns, self._sequence[topic])
         self._sequence[topic] += 1
         self.message_count += 1
+
+    def write_encoded(self, topics: list[tuple[str, str]], which: list[int], datas: list[bytes],
+                      log_times: list[int]) -> None:
+        """Messages already JSON (each ``datas[k]`` on ``topics[which[k]]``, a (topic, schema name) pair, at
+        ``log_times[k]``, publish time the same): the bytes ``write`` of each gives, in a few calls per chunk."""
+        for ns in (min(log_times, default=0), max(log_times, default=0)):
+            if not 0 <= ns <= MAX_LOG_TIME_NS:
+                raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
+        channels: list[int] = []
+        ids: dict[int, int] = {}
+        start = 0
+        for k, w in enumerate(which):
+            channel_id = ids.get(w)
+            if channel_id is None:
+                topic, schema = topics[w]
+                if topic not in self._channel_ids:  # registered now: its channel record goes before this message
+                    self._add_run(channels, log_times[start:k], datas[start:k])
+                    channels, start = [], k
+                channel_id = ids[w] = self.channel(topic, schema)
+            channels.append(channel_id)
+        self._add_run(channels, log_times[start:], datas[start:])
+
+    def _add_run(self, channels: list[int], log_times: list[int], datas: list[bytes]) -> None:
+        topic_of = {c: t for t, c in self._channel_ids.items()}
+        sequences = []
+        for channel in channels:
+            topic = topic_of[channel]
+            sequences.append(self._sequence[topic])
+            self._sequence[topic] += 1
+        if self._add_messages is None:
+            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
+                self._add_message(channel, log_time, data, log_time, sequence)
+        else:
+            self._add_messages(channels, log_times, datas, sequences)
+        self.message_count += len(datas)
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         """A metadata record; values are stringified (MCAP metadata is string to string)."""

@@ -182,6 +182,41 @@ class McapTrackWriter:
         if self._interval is not None and time.monotonic() - self._last_flush >= self._interval:
             self.flush()
 
+    def write_block(self, block: dict[str, Any]) -> None:
+        """:meth:`write` of each row of ``block`` (the run's columns: "t" a float array, "tag" and "status"
+        lists of str, the others float arrays, NaN as none), the very bytes, built column-wise; row by row
+        when live (``flush_interval_s``) or when a row is one :meth:`write` refuses (it then says why)."""
+        import numpy as np
+
+        from uwbcli.io.mcap_io import json_string
+
+        t = block["t"]
+        n = len(t)
+        messages = None
+        if n and self._interval is None and "tag" in self.columns and self._last_log_time < 2 ** 63:
+            stamp = np.rint(np.asarray(t, dtype=float) * 1e9)
+            texts = _json_columns(block, self.columns, n)
+            if texts is not None and (np.abs(stamp) < 2.0 ** 63).all():  # NaN fails too
+                log_times = np.maximum.accumulate(np.maximum(stamp.astype(np.int64), max(self._last_log_time, 0)))
+                template = "{" + ",".join(f"{json_string(c)}:%s" for c in self.columns) + "}"
+                track = [(template % row).encode() for row in zip(*texts)]
+
+                def floats(*names: str) -> Any:
+                    if all(c in self.columns and c in block for c in names):
+                        return tuple(block[c] for c in names)
+                    return None
+
+                tags = block["tag"]
+                xy = floats("x", "y") or (np.full(n, np.nan), np.full(n, np.nan))
+                messages = self.scene.encode_block(track, np.asarray(t, dtype=float), log_times.tolist(), tags, xy,
+                                                   floats("vx", "vy"), floats("sx", "sy"))
+        if messages is None:
+            for row in block_rows(block):
+                self.write(row)
+            return
+        self.mcap.write_encoded(*messages)
+        self._last_log_time = messages[3][-1]
+
     def flush(self) -> None:
         self.mcap.flush()
         self._last_flush = time.monotonic()
@@ -189,6 +224,35 @@ class McapTrackWriter:
     def finish(self) -> None:
         self.scene.finish()
         self.mcap.finish()
+
+
+def _json_columns(block: dict[str, Any], columns: list[str], n: int) -> list[list[str]] | None:
+    """Each column's JSON texts in a ``/uwb/track`` message (:func:`track_message`), or None for a block
+    whose columns are not of the contract's types."""
+    import numpy as np
+
+    from uwbcli.io.mcap_io import json_numbers, json_string
+
+    texts = []
+    for c in columns:
+        values = block.get(c)
+        if values is None:
+            texts.append(["null"] * n)
+        elif c in TEXT_COLUMNS and isinstance(values, list) and set(map(type, values)) <= {str}:
+            encoded = {v: json_string(v) for v in set(values)}
+            texts.append(list(map(encoded.__getitem__, values)))
+        elif c not in TEXT_COLUMNS and isinstance(values, np.ndarray) and values.dtype == np.float64:
+            texts.append(json_numbers(values))
+        else:
+            return None
+    return texts
+
+
+def block_rows(block: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """The rows of a block (dicts, in order): what a writer without a block path writes one by one."""
+    columns = list(block)
+    for values in zip(*(block[c] for c in columns)):
+        yield dict(zip(columns, values))
 
 
 def _float_cell(text: str, source: str, line: int, column: str) -> float:

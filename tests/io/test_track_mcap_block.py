@@ -1,0 +1,160 @@
+"""``McapTrackWriter.write_block`` (issue 18, contract item 2, MCAP half) writes byte for byte what ``write(row)``
+for each row gives: every message (track, pose, path, ellipse, anchors), log time, channel, sequence, chunk
+boundary, index and summary; on real tracks of several methods and on made-up blocks with NaN rows, several
+tags, JSON-escaped status text, time going back, and values the row path refuses (the same error then)."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tests.conftest import SAMPLES, examples, run_uwb
+from uwbcli.errors import UwbError
+from uwbcli.io.mcap_io import iter_mcap_messages
+from uwbcli.io.site import read_site
+from uwbcli.io.track import McapTrackWriter, block_rows, read_track
+
+SITE = read_site(str(SAMPLES / "sim" / "site.json"))
+COLUMNS = ["t", "tag", "x", "y", "vx", "vy", "bias", "sx", "sy", "status"]
+
+
+def _rows_bytes(columns: list[str], rows: list[dict], chunk_size: int | None = None, z: float | None = None) -> bytes:
+    out = io.BytesIO()
+    writer = McapTrackWriter(out, SITE, columns, z)
+    if chunk_size:
+        _small_chunks(writer, chunk_size)
+    for row in rows:
+        writer.write(row)
+    writer.finish()
+    return out.getvalue()
+
+
+def _refuse(row: dict) -> None:
+    raise AssertionError("a plain block went row by row")
+
+
+def _block_bytes(columns: list[str], block: dict, sizes: list[int], chunk_size: int | None = None,
+                 z: float | None = None, plain: bool = True) -> bytes:
+    out = io.BytesIO()
+    writer = McapTrackWriter(out, SITE, columns, z)
+    if plain:
+        writer.write = _refuse  # type: ignore[method-assign]  # the block path, not the per-row fallback
+    if chunk_size:
+        _small_chunks(writer, chunk_size)
+    n, start, k = len(block["t"]), 0, 0
+    while start < n:
+        stop = min(n, start + sizes[k % len(sizes)])
+        writer.write_block({c: v[start:stop] for c, v in block.items()})
+        start, k = stop, k + 1
+    writer.finish()
+    return out.getvalue()
+
+
+def _small_chunks(writer: McapTrackWriter, chunk_size: int) -> None:
+    """Chunks of ``chunk_size`` bytes (uwb writes 256 KiB ones) so that a test crosses many chunk ends."""
+    from uwbcli.io.mcap_io import _message_adder, _messages_adder
+
+    inner = writer.mcap._writer
+    inner._Writer__chunk_size = chunk_size  # type: ignore[attr-defined]
+    writer.mcap._add_message = _message_adder(inner)
+    writer.mcap._add_messages = _messages_adder(inner)
+
+
+def _track(tmp_path, algo: str, *args: str):
+    out = tmp_path / f"{algo}.csv"
+    r = run_uwb("localize", str(SAMPLES / "sim" / "walk.csv"), "--site", str(SAMPLES / "sim" / "site.json"),
+                "--algo", algo, *args, "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    return read_track(str(out))
+
+
+@pytest.mark.parametrize("algo,args", [("ekf-c", ()), ("ckf-c", ()), ("ils", ()), ("ekf-ec", ()),
+                                       ("ekf", ("--gate", "3"))])
+def test_real_tracks_block_bytes_equal_row_bytes(tmp_path, algo, args):
+    track = _track(tmp_path, algo, *args)
+    rows = list(track.rows())
+    want = _rows_bytes(track.columns, rows)
+    assert len(rows) == 600 and len(want) > 10_000
+    for sizes in ([600], [1], [7, 64, 300], [4096]):
+        assert _block_bytes(track.columns, track.data, sizes) == want, sizes
+    assert _block_bytes(track.columns, track.data, [50], chunk_size=3000) == _rows_bytes(track.columns, rows, 3000)
+
+
+def _block(n: int, seed: int, tags: list[str], nan_share: float, t_back: bool) -> dict:
+    rng = np.random.default_rng(seed)
+    t = 1.7e9 + np.cumsum(rng.uniform(0.0, 0.2, n))
+    if t_back and n > 3:
+        t[n // 2:] -= 5.0  # time goes back: log times stay at the last one
+    block: dict = {"t": t, "tag": [tags[i % len(tags)] for i in rng.integers(0, len(tags), n)]}
+    for c in ("x", "y", "vx", "vy", "bias", "sx", "sy"):
+        values = rng.normal(0, 3, n) if c != "vx" else rng.normal(0, 0.04, n)  # some too slow for a heading
+        values[rng.random(n) < nan_share] = math.nan
+        block[c] = values
+    block["vx"][rng.random(n) < 0.05] = math.inf
+    block["sx"] = np.abs(block["sx"])
+    block["sy"] = np.abs(block["sy"])
+    block["status"] = [("ok", 'a "quoted" \u00e9t\u00e9 status', "lost\n")[i] for i in rng.integers(0, 3, n)]
+    return block
+
+
+@given(n=st.integers(1, 400), seed=st.integers(0, 2**32 - 1), ntags=st.integers(1, 4),
+       nan_share=st.sampled_from([0.0, 0.1, 0.6, 1.0]), t_back=st.booleans(),
+       sizes=st.lists(st.integers(1, 200), min_size=1, max_size=4), chunk_size=st.sampled_from([None, 2000]),
+       columns=st.sampled_from([COLUMNS, ["t", "tag", "x", "y", "status"], ["t", "tag", "x", "y", "sx", "sy"],
+                                ["t", "tag", "x", "y", "vx", "vy", "bias_A0"]]),
+       z=st.sampled_from([None, 1.25]))
+@examples(60)
+def test_made_up_blocks(n, seed, ntags, nan_share, t_back, sizes, chunk_size, columns, z):
+    block = _block(n, seed, ["T0", "T1", "tag.2", "T_3"][:ntags], nan_share, t_back)
+    block = {c: block.get(c, np.full(n, 0.5)) for c in columns}
+    rows = list(block_rows(block))
+    assert _block_bytes(columns, block, sizes, chunk_size, z) == _rows_bytes(columns, rows, chunk_size, z)
+
+
+def test_the_messages_are_the_scene():
+    block = _block(300, 1, ["T0", "T1"], 0.1, False)
+    data = _block_bytes(COLUMNS, block, [128])
+    topics = [m.topic for m in iter_mcap_messages(io.BytesIO(data), "b")]
+    assert topics[0] == "/uwb/anchors" and topics[1] == "/uwb/track"
+    assert topics.count("/uwb/track") == 300
+    assert {"/uwb/pose/T0", "/uwb/pose/T1", "/uwb/path/T0", "/uwb/uncertainty/T1"} <= set(topics)
+
+
+@pytest.mark.parametrize("what", ["huge sigma", "nan time", "huge time"])
+def test_rows_write_refuses_come_out_the_same(what):
+    block = _block(40, 2, ["T0"], 0.0, False)
+    if what == "huge sigma":
+        block["sx"][25] = 1e308  # its ellipse, 2e308 m, is no JSON number
+    elif what == "nan time":
+        block["t"][25] = math.nan
+    else:
+        block["t"][25:] = 1e19  # past 2^63 ns: the row path's own checks
+    rows = list(block_rows(block))
+
+    def outcome(write) -> tuple[str, bytes]:
+        out = io.BytesIO()
+        writer = McapTrackWriter(out, SITE, COLUMNS)
+        try:
+            write(writer)
+        except (UwbError, ValueError) as err:
+            return f"{type(err).__name__}: {err}", out.getvalue()
+        writer.finish()
+        return "", out.getvalue()
+
+    by_rows = outcome(lambda w: [w.write(r) for r in rows])
+    by_block = outcome(lambda w: w.write_block(block))
+    assert by_rows == by_block
+    assert by_rows[0] or what == "huge time"
+
+
+def test_live_writer_flushes_row_by_row(tmp_path):
+    block = _block(50, 3, ["T0"], 0.0, False)
+    out = io.BytesIO()
+    writer = McapTrackWriter(out, SITE, COLUMNS, flush_interval_s=0.0)  # a flush after every row
+    writer.write_block(block)
+    assert len(out.getvalue()) > 50 * 300  # every row's messages are out already, chunk by chunk
