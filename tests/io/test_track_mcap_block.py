@@ -158,3 +158,16 @@ def test_live_writer_flushes_row_by_row(tmp_path):
     writer = McapTrackWriter(out, SITE, COLUMNS, flush_interval_s=0.0)  # a flush after every row
     writer.write_block(block)
     assert len(out.getvalue()) > 50 * 300  # every row's messages are out already, chunk by chunk
+
+
+def test_headings_of_signed_zero_and_slow_tags():
+    """atan2(-0.0, 1.0) is -0.0, whose pose quaternion z is -0.0 (not the 0.0 of a tag without heading)."""
+    n = 8
+    block = {"t": 100.0 + np.arange(n) / 10, "tag": ["T0"] * n, "x": np.full(n, 1.0), "y": np.full(n, 2.0),
+             "vx": np.array([1.0, 1.0, 0.0, 0.01, -1.0, -1.0, 0.0, math.nan]),
+             "vy": np.array([-0.0, 0.0, 0.0, 0.01, 0.0, -0.0, -0.0, 1.0])}
+    columns = list(block)
+    data = _block_bytes(columns, block, [n])
+    assert data == _rows_bytes(columns, list(block_rows(block)))
+    poses = [m.message for m in iter_mcap_messages(io.BytesIO(data), "b") if m.topic == "/uwb/pose/T0"]
+    assert math.copysign(1.0, poses[0]["pose"]["orientation"]["z"]) == -1.0

@@ -224,10 +224,12 @@ class TrackScene:
 
     def encode_block(self, track: list[bytes], t: np.ndarray, log_times: list[int], tags: list[str],
                      xy: tuple[np.ndarray, np.ndarray], v: tuple[np.ndarray, np.ndarray] | None,
-                     sigma: tuple[np.ndarray, np.ndarray] | None) -> tuple[list, list, list, list] | None:
+                     sigma: tuple[np.ndarray, np.ndarray] | None, xy_texts: tuple[list[str], list[str]] | None = None
+                     ) -> tuple[list, list, list, list] | None:
         """:meth:`row` of each row of a block, as JSON for :meth:`McapJsonWriter.write_encoded` (topics, which,
         datas, log times). ``track``: the rows' ``/uwb/track`` messages; ``xy``, ``v`` (vx, vy), ``sigma``
-        (sx, sy): float arrays (not finite: none; ``v``, ``sigma`` None: not columns of the track). None, with
+        (sx, sy): float arrays (not finite: none; ``v``, ``sigma`` None: not columns of the track);
+        ``xy_texts``: x and y as JSON, when the caller has them (``repr`` is most of the cost). None, with
         nothing changed, for a block :meth:`row` would refuse or that has no row."""
         import numpy as np
 
@@ -257,17 +259,22 @@ class TrackScene:
         for tag in dict.fromkeys(fix_tags):
             if tag not in self._paths:
                 self._paths[tag] = PathSegments(tag, color(len(self._paths)))
-        yaw = [0.0] * len(rows)
+        yaw: list[float | None] = [None] * len(rows)  # None: no heading (yaw 0)
         if v is not None:
             moving = np.isfinite(v[0][fix]) & np.isfinite(v[1][fix])
             for k, vx, vy in zip(np.flatnonzero(moving).tolist(), v[0][fix][moving].tolist(),
                                  v[1][fix][moving].tolist()):
                 if math.hypot(vx, vy) > 0.05:
                     yaw[k] = math.atan2(vy, vx)
-        half = [a / 2 for a in yaw]
-        texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": json_numbers(xs),
-                 "y": json_numbers(ys), "qz": json_numbers(list(map(math.sin, half))),
-                 "qw": json_numbers(list(map(math.cos, half)))}
+        if xy_texts is None:
+            x_texts, y_texts = json_numbers(xs), json_numbers(ys)
+        else:
+            x_texts, y_texts = [xy_texts[0][i] for i in rows], [xy_texts[1][i] for i in rows]
+        turn = quaternion_z  # a heading's JSON: repr of its sin and cos (finite)
+        still = (repr(turn(0.0)["z"]), repr(turn(0.0)["w"]))
+        turns = [still if a is None else (repr(math.sin(a / 2)), repr(math.cos(a / 2))) for a in yaw]
+        texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": x_texts, "y": y_texts,
+                 "qz": [q[0] for q in turns], "qw": [q[1] for q in turns]}
         template, order = self._template("pose", "")
         poses = [(template % args).encode() for args in zip(*(texts[name] for name in order))]
         topics: list[tuple[str, str]] = [(TOPIC_TRACK, TRACK_SCHEMA_NAME)]

@@ -11,11 +11,13 @@ chunks after it are read.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
 import time
 from collections.abc import Callable
+from itertools import chain
 from typing import Any, BinaryIO
 
 from uwbcli import __version__
@@ -73,12 +75,27 @@ def json_numbers(values: Any) -> list[str]:
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish time
 
 
+@functools.cache
+def _packed_index() -> Any:
+    """mcap's ``MessageIndex`` whose ``write`` is one ``struct`` pack: the same bytes (mcap's writes 8 bytes a
+    call: 2 us a message when a chunk ends)."""
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+
+    class PackedMessageIndex(MessageIndex):
+        def write(self, stream: Any) -> None:
+            n = len(self.records)
+            stream.write(struct.pack(f"<BQHI{2 * n}Q", int(Opcode.MESSAGE_INDEX), 6 + 16 * n, self.channel_id,
+                                     16 * n, *chain.from_iterable(self.records)))
+
+    return PackedMessageIndex
+
+
 def _message_adder(writer: Any) -> Callable[..., None]:
     """``writer.add_message`` (mcap's ``Writer``) with the same bytes and bookkeeping in fewer Python calls: one
     ``struct`` pack and one buffer write per message instead of a record object and six writes (10 us a
     message). Falls back to ``add_message`` itself when this mcap version keeps its state otherwise."""
     from mcap.opcode import Opcode
-    from mcap.records import MessageIndex
 
     statistics: Any = getattr(writer, "_Writer__statistics", None)
     chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
@@ -104,7 +121,7 @@ def _message_adder(writer: Any) -> Callable[..., None]:
             chunks.message_end_time = log_time
         index = chunks.message_indices.get(channel_id)
         if not index:
-            index = chunks.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = chunks.message_indices[channel_id] = _packed_index()(channel_id=channel_id, records=[])
         index.records.append((log_time, out.tell()))
         chunks.num_messages += 1
         out.write(head(opcode, 22 + len(data), channel_id, sequence, log_time, publish_time))
@@ -123,7 +140,6 @@ def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes],
     from itertools import accumulate, starmap
 
     from mcap.opcode import Opcode
-    from mcap.records import MessageIndex
 
     one = _message_adder(writer)
     statistics: Any = getattr(writer, "_Writer__statistics", None)
@@ -159,7 +175,7 @@ def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes],
             for channel, log_time, end in zip(channels[i:j], times, ends[i:j]):
                 index = indexes.get(channel)
                 if not index:
-                    index = indexes[channel] = MessageIndex(channel_id=channel, records=[])
+                    index = indexes[channel] = _packed_index()(channel_id=channel, records=[])
                 index.records.append((log_time, base + end))
                 counts[channel] += 1
             statistics.message_count += j - i

@@ -208,8 +208,10 @@ class McapTrackWriter:
 
                 tags = block["tag"]
                 xy = floats("x", "y") or (np.full(n, np.nan), np.full(n, np.nan))
+                xy_texts = ((texts[self.columns.index("x")], texts[self.columns.index("y")])
+                            if "x" in self.columns and "y" in self.columns else None)
                 messages = self.scene.encode_block(track, np.asarray(t, dtype=float), log_times.tolist(), tags, xy,
-                                                   floats("vx", "vy"), floats("sx", "sy"))
+                                                   floats("vx", "vy"), floats("sx", "sy"), xy_texts)
         if messages is None:
             for row in block_rows(block):
                 self.write(row)
