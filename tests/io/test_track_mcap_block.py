@@ -171,3 +171,16 @@ def test_headings_of_signed_zero_and_slow_tags():
     assert data == _rows_bytes(columns, list(block_rows(block)))
     poses = [m.message for m in iter_mcap_messages(io.BytesIO(data), "b") if m.topic == "/uwb/pose/T0"]
     assert math.copysign(1.0, poses[0]["pose"]["orientation"]["z"]) == -1.0
+
+
+def test_path_points_at_signed_zeros():
+    """0.0 and -0.0 are equal floats with different JSON: a path segment keeps each point's own."""
+    n = 40
+    x = np.where(np.arange(n) % 3 == 0, -0.0, 0.0)
+    block = {"t": 100.0 + np.arange(n) / 10, "tag": ["T0"] * n, "x": x, "y": -x, "status": ["ok"] * n}
+    columns = list(block)
+    data = _block_bytes(columns, block, [n])
+    assert data == _rows_bytes(columns, list(block_rows(block)))
+    segments = [m.message for m in iter_mcap_messages(io.BytesIO(data), "b") if m.topic == "/uwb/path/T0"]
+    points = [p for s in segments for p in s["entities"][0]["lines"][0]["points"]]
+    assert len(segments) >= 3 and {math.copysign(1.0, p["x"]) for p in points} == {1.0, -1.0}

@@ -116,29 +116,44 @@ class PathSegments:
         done = self.add_many([t], [(x, y, z)])
         return done[0][1] if done else None
 
-    def add_many(self, ts: list[float], points: list[tuple[float, float, float]]) -> list[tuple[int, dict[str, Any]]]:
-        """:meth:`add` of each fix in turn: the segments it returned, each with the number of its fix."""
+    def add_many(self, ts: list[float], points: list[tuple[float, float, float]],
+                 make: Callable[[int, float, list], Any] | None = None) -> list[tuple[int, Any]]:
+        """:meth:`add` of each fix in turn: the segments it returned, each with the number of its fix (each made
+        by ``make(count, t, points)`` instead of :meth:`message` when given)."""
         out = []
         for k, (t, p) in enumerate(zip(ts, points)):
             self._points.append(p)
             if self._start_t is None:
                 self._start_t = t
             if t - self._start_t >= self.every_s:
-                segment = self.segment(t)
+                segment = self.segment(t, make)
                 if segment is not None:
                     out.append((k, segment))
         return out
 
-    def segment(self, t: float) -> dict[str, Any] | None:
+    def segment(self, t: float, make: Callable[[int, float, list], Any] | None = None) -> Any:
         """The segment of the points collected so far (None if it has fewer than two)."""
         if len(self._points) < 2:
             return None
-        entity_id = f"{self.prefix}-{self.tag}-{self._count}"
-        message = scene_update(entity(entity_id, t, lines=[line_strip(self._points, self.rgba)]))
+        message = (make or self.message)(self._count, t, self._points)
         self._count += 1
         self._points = self._points[-1:]
         self._start_t = t
         return message
+
+    def message(self, count: int, t: float, points: list[tuple[float, float, float]]) -> dict[str, Any]:
+        """The ``count``-th segment: a line through ``points``."""
+        return scene_update(entity(f"{self.prefix}-{self.tag}-{count}", t, lines=[line_strip(points, self.rgba)]))
+
+
+def _places(values: list[str]) -> dict[str, list[int]]:
+    """Where each value is in ``values`` (keys in the order of their first place)."""
+    if len(set(values)) <= 1:
+        return {values[0]: list(range(len(values)))} if values else {}
+    out: dict[str, list[int]] = {}
+    for k, value in enumerate(values):
+        out.setdefault(value, []).append(k)
+    return out
 
 
 Publish = Callable[[str, str, dict[str, Any], int], None]  # (topic, schema name, message, log time ns)
@@ -193,26 +208,32 @@ class TrackScene:
 
 
     def _template(self, kind: str, tag: str) -> tuple[str, list[str]]:
-        """The JSON text of a pose (``kind`` "pose") or ellipse message as a %-format and its slots in order:
-        the message built by :func:`pose_in_frame` / :func:`ellipse` with stand-in values, each replaced."""
+        """The JSON text of a pose, ellipse or path segment message (``kind``) as a %-format and its slots in
+        order: the message built by :func:`pose_in_frame`, :func:`ellipse`, :meth:`PathSegments.message` with
+        stand-in values, each replaced by ``%s``."""
         key = kind if kind == "pose" else f"{kind}/{tag}"
         done = self._templates.get(key)
         if done is not None:
             return done
         x, y, qz, qw, sx, sy = (float(f"{k}.{k}e-300") for k in range(1, 7))
-        sec, nsec = 9007199254740993, 9007199254740994
+        sec, nsec, count = 9007199254740993, 9007199254740994, 9007199254740995
+        slots = {"sec": str(sec), "nsec": str(nsec)}
         if kind == "pose":
             message = pose_in_frame(0.0, x, y, self.z)
             message["pose"]["orientation"] = {**message["pose"]["orientation"], "z": qz, "w": qw}
             stamped = message
-        else:
+            slots.update({"x": repr(x), "y": repr(y), "qz": repr(qz), "qw": repr(qw)})
+        elif kind == "ellipse":
             rgba = {**self._paths[tag].rgba, "a": 0.35}
             message = ellipse(0.0, f"sigma-{tag}", x, y, self.z, sx / 2, sy / 2, rgba)
             stamped = message["entities"][0]
+            slots.update({"x": repr(x), "y": repr(y), "sx": repr(sx), "sy": repr(sy)})
+        else:
+            message = self._paths[tag].message(count, 0.0, [(x, y, self.z)])
+            stamped = message["entities"][0]
+            slots.update({"count": str(count), "points": json_bytes(point(x, y, self.z)).decode()})
         stamped["timestamp"] = {**stamped["timestamp"], "sec": sec, "nsec": nsec}
         text = json_bytes(message).decode().replace("%", "%%")
-        slots = {"sec": str(sec), "nsec": str(nsec), "x": repr(x), "y": repr(y)}
-        slots.update({"qz": repr(qz), "qw": repr(qw)} if kind == "pose" else {"sx": repr(sx), "sy": repr(sy)})
         for stand_in in slots.values():
             if text.count(stand_in) != 1:
                 raise RuntimeError(f"the {kind} message's template: {stand_in} appears {text.count(stand_in)} times")
@@ -221,6 +242,22 @@ class TrackScene:
             text = text.replace(slots[name], "%s")
         done = self._templates[key] = (text, order)
         return done
+
+    def _segment_maker(self, tag: str, texts: dict[float, str]) -> Callable[[int, float, list], bytes]:
+        """``make`` for :meth:`PathSegments.add_many`: a segment's JSON bytes from the template, each point's x
+        and y JSON from ``texts`` (the block's, by value) or ``repr``."""
+        template, order = self._template("path", tag)
+        point_text = json_bytes(point(1.1e-300, 2.2e-300, self.z)).decode().replace("%", "%%")
+        point_text = point_text.replace(repr(1.1e-300), "%s").replace(repr(2.2e-300), "%s")
+
+        def make(count: int, t: float, points: list[tuple[float, float, float]]) -> bytes:  # z: always self.z
+            stamp = foxglove_time(t)
+            values = {"sec": str(stamp["sec"]), "nsec": str(stamp["nsec"]), "count": str(count),
+                      "points": ",".join(point_text % (texts.get(p[0]) or repr(p[0]), texts.get(p[1]) or repr(p[1]))
+                                         for p in points)}
+            return (template % tuple(values[name] for name in order)).encode()
+
+        return make
 
     def encode_block(self, track: list[bytes], t: np.ndarray, log_times: list[int], tags: list[str],
                      xy: tuple[np.ndarray, np.ndarray], v: tuple[np.ndarray, np.ndarray] | None,
@@ -288,32 +325,36 @@ class TrackScene:
 
         keys, which, datas = [4 * i for i in range(n)], [0] * n, list(track)
         keys += [4 * i + 1 for i in rows]
-        which += [topic(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame") for tag in fix_tags]
+        pose_topic = {tag: topic(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame") for tag in dict.fromkeys(fix_tags)}
+        which += map(pose_topic.__getitem__, fix_tags)
         datas += poses
-        by_tag: dict[str, list[int]] = {}
-        for k, tag in enumerate(fix_tags):
-            by_tag.setdefault(tag, []).append(k)
         z = self.z
-        for tag, ks in by_tag.items():
-            done = self._paths[tag].add_many([t_fix[k] for k in ks], [(xs[k], ys[k], z) for k in ks])
+        known = {v: text for v, text in zip(xs + ys, x_texts + y_texts) if v}  # not 0.0 and -0.0: equal keys
+        for tag, ks in _places(fix_tags).items():
+            done = self._paths[tag].add_many([t_fix[k] for k in ks], [(xs[k], ys[k], z) for k in ks],
+                                             self._segment_maker(tag, known))
             for k, segment in done:
                 keys.append(4 * rows[ks[k]] + 2)
                 which.append(topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate"))
-                datas.append(json_bytes(segment))
+                datas.append(segment)
         if size is not None and ring.any():
             ring_fix = ring[fix]
             texts["sx"], texts["sy"] = json_numbers(size[0]), json_numbers(size[1])
             for name in ("sec", "nsec", "x", "y"):
                 texts[name] = [value for value, keep in zip(texts[name], ring_fix.tolist()) if keep]
-            for k, (i, tag) in enumerate(zip(np.flatnonzero(ring).tolist(), [tags[i] for i in np.flatnonzero(ring)])):
+            ring_rows = np.flatnonzero(ring).tolist()
+            ring_tags = [tags[i] for i in ring_rows]
+            for tag, mine in _places(ring_tags).items():
                 template, order = self._template("ellipse", tag)
-                keys.append(4 * i + 3)
-                which.append(topic(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate"))
-                datas.append((template % tuple(texts[name][k] for name in order)).encode())
-        order_all = np.argsort(np.array(keys), kind="stable").tolist()
-        which = [which[k] for k in order_all]
-        datas = [datas[k] for k in order_all]
-        times = [log_times[key >> 2] for key in sorted(keys)]
+                keys += [4 * ring_rows[k] + 3 for k in mine]
+                which += [topic(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate")] * len(mine)
+                columns = [[texts[name][k] for k in mine] for name in order]
+                datas += [(template % args).encode() for args in zip(*columns)]
+        key_array = np.array(keys)
+        order_all = np.argsort(key_array, kind="stable")
+        which = list(map(which.__getitem__, order_all.tolist()))
+        datas = list(map(datas.__getitem__, order_all.tolist()))
+        times = list(map(log_times.__getitem__, (key_array[order_all] >> 2).tolist()))
         if anchors is not None:
             topics.append((TOPIC_ANCHORS, "foxglove.SceneUpdate"))
             which.insert(0, len(topics) - 1)

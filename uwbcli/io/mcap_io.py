@@ -132,6 +132,16 @@ def _message_adder(writer: Any) -> Callable[..., None]:
     return add_message
 
 
+def _positions(values: list[int]) -> dict[int, list[int]]:
+    """Where each value is in ``values`` (keys in the order of their first place)."""
+    import numpy as np
+
+    if len(set(values)) == 1:
+        return {values[0]: list(range(len(values)))}
+    array = np.array(values)
+    return {v: np.flatnonzero(array == v).tolist() for v in dict.fromkeys(values)}
+
+
 def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes], list[int]], None]:
     """``add_messages(channels, log_times, datas, sequences)``: :func:`_message_adder` for a run of messages
     (publish time = log time), the very bytes, chunk ends and indexes, in a few calls per chunk instead of a few
@@ -172,16 +182,18 @@ def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes],
                 chunks.message_start_time = first
             chunks.message_end_time = max(chunks.message_end_time, last)
             indexes = chunks.message_indices
-            for channel, log_time, end in zip(channels[i:j], times, ends[i:j]):
+            run = channels[i:j]
+            offsets = [base + end for end in ends[i:j]]
+            for channel, mine in _positions(run).items():  # in the order of their first message
                 index = indexes.get(channel)
                 if not index:
                     index = indexes[channel] = _packed_index()(channel_id=channel, records=[])
-                index.records.append((log_time, base + end))
-                counts[channel] += 1
+                index.records.extend(zip(map(times.__getitem__, mine), map(offsets.__getitem__, mine)))
+                counts[channel] += len(mine)
             statistics.message_count += j - i
             chunks.num_messages += j - i
-            heads = starmap(head, zip([opcode] * (j - i), sizes[i:j], channels[i:j], sequences[i:j], times, times))
-            out.write(b"".join([b for pair in zip(heads, datas[i:j]) for b in pair]))
+            heads = starmap(head, zip([opcode] * (j - i), sizes[i:j], run, sequences[i:j], times, times))
+            out.write(b"".join(chain.from_iterable(zip(heads, datas[i:j]))))
             if out.tell() > chunk_size:
                 finalize()
             i = j
@@ -250,27 +262,32 @@ class McapJsonWriter:
         for ns in (min(log_times, default=0), max(log_times, default=0)):
             if not 0 <= ns <= MAX_LOG_TIME_NS:
                 raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
-        channels: list[int] = []
         ids: dict[int, int] = {}
-        start = 0
-        for k, w in enumerate(which):
-            channel_id = ids.get(w)
-            if channel_id is None:
-                topic, schema = topics[w]
-                if topic not in self._channel_ids:  # registered now: its channel record goes before this message
-                    self._add_run(channels, log_times[start:k], datas[start:k])
-                    channels, start = [], k
-                channel_id = ids[w] = self.channel(topic, schema)
-            channels.append(channel_id)
-        self._add_run(channels, log_times[start:], datas[start:])
+        cuts = [0]
+        for w in dict.fromkeys(which):  # each topic's first message: a channel registered there starts a run
+            topic, schema = topics[w]
+            if topic not in self._channel_ids:
+                cuts.append(which.index(w))
+            ids[w] = -1
+        cuts = sorted(set(cuts)) + [len(which)]
+        for start, stop in zip(cuts, cuts[1:]):
+            part = which[start:stop]
+            for w in dict.fromkeys(part):
+                if ids[w] < 0:
+                    ids[w] = self.channel(*topics[w])
+            self._add_run(list(map(ids.__getitem__, part)), log_times[start:stop], datas[start:stop])
 
     def _add_run(self, channels: list[int], log_times: list[int], datas: list[bytes]) -> None:
+        import numpy as np
+
         topic_of = {c: t for t, c in self._channel_ids.items()}
-        sequences = []
-        for channel in channels:
+        numbers = np.zeros(len(channels), dtype=np.int64)
+        for channel, mine in _positions(channels).items():  # each topic's messages numbered on from its last
             topic = topic_of[channel]
-            sequences.append(self._sequence[topic])
-            self._sequence[topic] += 1
+            first = self._sequence[topic]
+            numbers[mine] = np.arange(first, first + len(mine))
+            self._sequence[topic] = first + len(mine)
+        sequences = numbers.tolist()
         if self._add_messages is None:
             for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
                 self._add_message(channel, log_time, data, log_time, sequence)
