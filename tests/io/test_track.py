@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from tests.conftest import examples
 from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.streams import TellingWriter
-from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, block_rows, read_track
+from uwbcli.io.track import CsvTrackWriter, block_rows, read_track
+from uwbcli.io.track_mcap import McapTrackWriter
 from uwbcli.model import Site
 
 COLUMNS = ["t", "tag", "x", "y", "vx", "vy", "bias", "sx", "sy", "status"]

@@ -150,7 +150,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import is_stream, open_binary_output, open_text_output, refuse_input_as_output
-    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, write_track_block
+    from uwbcli.io.track import CsvTrackWriter, write_track_block
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, check_smooth
     from uwbcli.localize.files import LocalizeJob
 
@@ -231,6 +231,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
             run(ros_track_writer(fmt, output, site, loc.tag_height, [log_path, site_path, calibration_path]))
         elif fmt == "mcap":
+            from uwbcli.io.track_mcap import McapTrackWriter
+
             with open_binary_output(output, keep_partial=True) as stream:
                 run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
         else:

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 from uwbcli.errors import UwbError
 from uwbcli.io.foxglove import TrackScene
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, SCHEMAS, TOPIC_RANGES
-from uwbcli.io.track import track_message
+from uwbcli.io.track_mcap import track_message
 from uwbcli.model import Epoch, Site
 
 DEFAULT_HOST = "127.0.0.1"

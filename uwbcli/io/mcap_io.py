@@ -11,11 +11,13 @@ chunks after it are read.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
 import time
 from collections.abc import Callable
+from itertools import chain
 from typing import Any, BinaryIO
 
 from uwbcli import __version__
@@ -54,7 +56,39 @@ def _json_bytes(obj: Any) -> bytes:
     return _ENCODER.encode(obj).encode()
 
 
+json_bytes = _json_bytes  # the bytes every uwb MCAP message is (compact separators, no NaN)
+json_string = json.encoder.encode_basestring_ascii  # a str's JSON text, as encoded
+
+
+def json_numbers(values: Any) -> list[str]:
+    """The JSON texts the encoder writes for ``values`` (a float array) taken as floats: ``repr`` of each, and
+    ``null`` for NaN and inf (a message has them as None)."""
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    texts = list(map(float.__repr__, values.tolist()))
+    for i in np.flatnonzero(~np.isfinite(values)).tolist():
+        texts[i] = "null"
+    return texts
+
+
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish time
+
+
+@functools.cache
+def _packed_index() -> Any:
+    """mcap's ``MessageIndex`` whose ``write`` is one ``struct`` pack: the same bytes (mcap's writes 8 bytes a
+    call: 2 us a message when a chunk ends)."""
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+
+    class PackedMessageIndex(MessageIndex):
+        def write(self, stream: Any) -> None:
+            n = len(self.records)
+            stream.write(struct.pack(f"<BQHI{2 * n}Q", int(Opcode.MESSAGE_INDEX), 6 + 16 * n, self.channel_id,
+                                     16 * n, *chain.from_iterable(self.records)))
+
+    return PackedMessageIndex
 
 
 def _message_adder(writer: Any) -> Callable[..., None]:
@@ -62,7 +96,6 @@ def _message_adder(writer: Any) -> Callable[..., None]:
     ``struct`` pack and one buffer write per message instead of a record object and six writes (10 us a
     message). Falls back to ``add_message`` itself when this mcap version keeps its state otherwise."""
     from mcap.opcode import Opcode
-    from mcap.records import MessageIndex
 
     statistics: Any = getattr(writer, "_Writer__statistics", None)
     chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
@@ -88,7 +121,7 @@ def _message_adder(writer: Any) -> Callable[..., None]:
             chunks.message_end_time = log_time
         index = chunks.message_indices.get(channel_id)
         if not index:
-            index = chunks.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = chunks.message_indices[channel_id] = _packed_index()(channel_id=channel_id, records=[])
         index.records.append((log_time, out.tell()))
         chunks.num_messages += 1
         out.write(head(opcode, 22 + len(data), channel_id, sequence, log_time, publish_time))
@@ -97,6 +130,75 @@ def _message_adder(writer: Any) -> Callable[..., None]:
             finalize()
 
     return add_message
+
+
+def _positions(values: list[int]) -> dict[int, list[int]]:
+    """Where each value is in ``values`` (keys in the order of their first place)."""
+    import numpy as np
+
+    if len(set(values)) == 1:
+        return {values[0]: list(range(len(values)))}
+    array = np.array(values)
+    return {v: np.flatnonzero(array == v).tolist() for v in dict.fromkeys(values)}
+
+
+def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes], list[int]], None]:
+    """``add_messages(channels, log_times, datas, sequences)``: :func:`_message_adder` for a run of messages
+    (publish time = log time), the very bytes, chunk ends and indexes, in a few calls per chunk instead of a few
+    per message; message by message when this mcap version keeps its state otherwise."""
+    from bisect import bisect_right
+    from itertools import accumulate, starmap
+
+    from mcap.opcode import Opcode
+
+    one = _message_adder(writer)
+    statistics: Any = getattr(writer, "_Writer__statistics", None)
+    chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
+    chunk_size: Any = getattr(writer, "_Writer__chunk_size", None)
+    finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    if one == writer.add_message or None in (statistics, chunks, chunk_size, finalize):
+
+        def add_each(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
+            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
+                one(channel, log_time, data, log_time, sequence)
+
+        return add_each
+    head, opcode, counts = _MESSAGE_HEAD.pack, int(Opcode.MESSAGE), statistics.channel_message_counts
+
+    def add_messages(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
+        sizes = [22 + len(d) for d in datas]
+        ends = list(accumulate((9 + size for size in sizes), initial=0))  # bytes up to each message's record
+        i, n = 0, len(datas)
+        while i < n:
+            out = chunks.record_writer._buffer  # a new BytesIO after each chunk
+            base = out.tell() - ends[i]
+            j = min(bisect_right(ends, chunk_size - base, lo=i + 1), n)  # the chunk is full after message j - 1
+            times = log_times[i:j]
+            first, last = min(times), max(times)
+            if statistics.message_count == 0 or first < statistics.message_start_time:
+                statistics.message_start_time = first
+            statistics.message_end_time = max(statistics.message_end_time, last)
+            if chunks.num_messages == 0 or first < chunks.message_start_time:
+                chunks.message_start_time = first
+            chunks.message_end_time = max(chunks.message_end_time, last)
+            indexes = chunks.message_indices
+            run = channels[i:j]
+            offsets = [base + end for end in ends[i:j]]
+            for channel, mine in _positions(run).items():  # in the order of their first message
+                index = indexes.get(channel)
+                if not index:
+                    index = indexes[channel] = _packed_index()(channel_id=channel, records=[])
+                index.records.extend(zip(map(times.__getitem__, mine), map(offsets.__getitem__, mine)))
+                counts[channel] += len(mine)
+            statistics.message_count += j - i
+            chunks.num_messages += j - i
+            heads = starmap(head, zip([opcode] * (j - i), sizes[i:j], run, sequences[i:j], times, times))
+            out.write(b"".join(chain.from_iterable(zip(heads, datas[i:j]))))
+            if out.tell() > chunk_size:
+                finalize()
+            i = j
+
+    return add_messages
 
 
 class McapJsonWriter:
@@ -113,6 +215,7 @@ class McapJsonWriter:
         )
         self._writer.start(profile="", library=LIBRARY)
         self._add_message = _message_adder(self._writer) if fast else self._writer.add_message
+        self._add_messages = _messages_adder(self._writer) if fast else None
         self.metadata(METADATA_NAME, run_metadata())  # first, so a file cut short still says what made it
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
@@ -151,6 +254,46 @@ class McapJsonWriter:
         self._add_message(channel_id, log_time_ns, data, publish_time_ns, self._sequence[topic])
         self._sequence[topic] += 1
         self.message_count += 1
+
+    def write_encoded(self, topics: list[tuple[str, str]], which: list[int], datas: list[bytes],
+                      log_times: list[int]) -> None:
+        """Messages already JSON (each ``datas[k]`` on ``topics[which[k]]``, a (topic, schema name) pair, at
+        ``log_times[k]``, publish time the same): the bytes ``write`` of each gives, in a few calls per chunk."""
+        for ns in (min(log_times, default=0), max(log_times, default=0)):
+            if not 0 <= ns <= MAX_LOG_TIME_NS:
+                raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
+        ids: dict[int, int] = {}
+        cuts = [0]
+        for w in dict.fromkeys(which):  # each topic's first message: a channel registered there starts a run
+            topic, schema = topics[w]
+            if topic not in self._channel_ids:
+                cuts.append(which.index(w))
+            ids[w] = -1
+        cuts = sorted(set(cuts)) + [len(which)]
+        for start, stop in zip(cuts, cuts[1:]):
+            part = which[start:stop]
+            for w in dict.fromkeys(part):
+                if ids[w] < 0:
+                    ids[w] = self.channel(*topics[w])
+            self._add_run(list(map(ids.__getitem__, part)), log_times[start:stop], datas[start:stop])
+
+    def _add_run(self, channels: list[int], log_times: list[int], datas: list[bytes]) -> None:
+        import numpy as np
+
+        topic_of = {c: t for t, c in self._channel_ids.items()}
+        numbers = np.zeros(len(channels), dtype=np.int64)
+        for channel, mine in _positions(channels).items():  # each topic's messages numbered on from its last
+            topic = topic_of[channel]
+            first = self._sequence[topic]
+            numbers[mine] = np.arange(first, first + len(mine))
+            self._sequence[topic] = first + len(mine)
+        sequences = numbers.tolist()
+        if self._add_messages is None:
+            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
+                self._add_message(channel, log_time, data, log_time, sequence)
+        else:
+            self._add_messages(channels, log_times, datas, sequences)
+        self.message_count += len(datas)
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         """A metadata record; values are stringified (MCAP metadata is string to string)."""

@@ -19,6 +19,7 @@ from typing import Any, BinaryIO, Literal, TypeVar
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import epoch_from_message
 from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+from uwbcli.io.mcap_read import describe_message
 from uwbcli.io.rangelog_csv import CsvLayout, csv_epoch, csv_layout, csv_range_tables, csv_rows, parse_number
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
@@ -68,6 +69,16 @@ class RangeLogInfo:
             lines.append(f"{self.source}: {self.mcap.orphans} messages on channels whose channel record was lost "
                          "in the damage: skipped")
         return lines
+
+    def mcap_done(self, source: str) -> None:
+        """The end of an MCAP read: the other topics counted; a file none of whose topics is uwb's is an error
+        naming its topics (unless ``allow_foreign``)."""
+        state = self.mcap
+        self.other_topics = {t: ti.messages for t, ti in state.topics.items() if t != TOPIC_RANGES}
+        if state.topics and not any(is_uwb_topic(t) for t in state.topics) and not self.allow_foreign:
+            topics = ", ".join(f"{t.topic} ({t.schema or 'no schema'}, {t.message_encoding}, {t.messages} messages)"
+                               for t in state.topics.values())
+            raise UwbError(f"not a uwb range log: no {TOPIC_RANGES} topic; its topics: {topics}", source=source)
 
     def warnings(self) -> list[str]:
         """:meth:`damage_warnings`, then one line if the file was cut short: what the CLI prints after a read."""
@@ -126,23 +137,19 @@ def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = 
     seen: dict[str, None] = {}
     state = info.mcap
     for m in iter_mcap_messages(stream, source, state, topics=(TOPIC_RANGES,)):
-        epoch = epoch_from_message(m.message, lambda m=m: f"{source}: message {m.index} on {m.topic} (log time "  # type: ignore[misc]
-                                   f"{m.log_time_ns / 1e9:.9f} s)", RANGES_SCHEMA_NAME, m.log_time_ns)
+        where = lambda m=m: f"{source}: {describe_message(m.topic, m.index, m.log_time_ns)}"  # noqa: E731
+        epoch = epoch_from_message(m.message, where, RANGES_SCHEMA_NAME, m.log_time_ns)
         for a in epoch.ranges:
             if a not in seen:
                 seen[a] = None
                 info.anchors.append(a)
         yield epoch
-    info.other_topics = {t: ti.messages for t, ti in state.topics.items() if t != TOPIC_RANGES}
-    if state.topics and not any(is_uwb_topic(t) for t in state.topics) and not info.allow_foreign:
-        topics = ", ".join(f"{t.topic} ({t.schema or 'no schema'}, {t.message_encoding}, {t.messages} messages)"
-                           for t in state.topics.values())
-        raise UwbError(f"not a uwb range log: no {TOPIC_RANGES} topic; its topics: {topics}", source=source)
+    info.mcap_done(source)
 
 
 def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Epochs from an open binary stream: MCAP if it starts with the magic bytes, else CSV."""
-    return _stream_items(stream, source, info, iter_csv_epochs, _same)
+    return _stream_items(stream, source, info, iter_csv_epochs, iter_mcap_epochs)
 
 
 def _same(epochs: Iterator[Epoch]) -> Iterator[Epoch]:
@@ -151,9 +158,9 @@ def _same(epochs: Iterator[Epoch]) -> Iterator[Epoch]:
 
 def _stream_items(stream: io.BufferedReader, source: str, info: RangeLogInfo | None,
                   from_csv: Callable[[Iterable[str], str, RangeLogInfo | None], Iterator[T]],
-                  from_epochs: Callable[[Iterator[Epoch]], Iterator[T]]) -> Iterator[T]:
+                  from_mcap: Callable[[BinaryIO, str, RangeLogInfo | None], Iterator[T]]) -> Iterator[T]:
     if is_mcap(stream):
-        yield from from_epochs(iter_mcap_epochs(stream, source, info))
+        yield from from_mcap(stream, source, info)
     else:
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
         try:
@@ -165,7 +172,7 @@ def _stream_items(stream: io.BufferedReader, source: str, info: RangeLogInfo | N
 def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Stream the epochs of a range log (MCAP or CSV, a path or ``-``; or a ROS bag: a ROS 1 ``.bag``, a ROS 2
     MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`)."""
-    return _read(path, info, iter_csv_epochs, _same)
+    return _read(path, info, iter_csv_epochs, iter_mcap_epochs, _same)
 
 
 def read_range_chunks(path: str, info: RangeLogInfo | None = None, chunk: int = 4096) -> Iterator[RangeTable]:
@@ -173,10 +180,15 @@ def read_range_chunks(path: str, info: RangeLogInfo | None = None, chunk: int = 
     with the same values, errors (the epochs before a bad one come first, in a shorter chunk if need be) and
     ``info``. Anchor columns: a CSV's header's (a fast parser, :mod:`uwbcli.io.rangelog_csv`); else the anchors
     seen so far, in first-seen order (a later chunk may have more: map columns by anchor id)."""
+    from uwbcli.io.mcap_chunks import iter_mcap_range_tables
+
     def from_csv(lines: Iterable[str], source: str, info: RangeLogInfo | None) -> Iterator[RangeTable]:
         return iter_csv_range_tables(lines, source, info, chunk)
 
-    return _read(path, info, from_csv, lambda epochs: epoch_chunks(epochs, chunk))
+    def from_mcap(stream: BinaryIO, source: str, info: RangeLogInfo | None) -> Iterator[RangeTable]:
+        return iter_mcap_range_tables(stream, source, info if info is not None else RangeLogInfo(source), chunk)
+
+    return _read(path, info, from_csv, from_mcap, lambda epochs: epoch_chunks(epochs, chunk))
 
 
 def epoch_chunks(epochs: Iterable[Epoch], chunk: int = 4096) -> Iterator[RangeTable]:
@@ -207,8 +219,10 @@ def _table(block: list[Epoch], seen: dict[str, None]) -> RangeTable:
 
 def _read(path: str, info: RangeLogInfo | None,
           from_csv: Callable[[Iterable[str], str, RangeLogInfo | None], Iterator[T]],
+          from_mcap: Callable[[BinaryIO, str, RangeLogInfo | None], Iterator[T]],
           from_epochs: Callable[[Iterator[Epoch]], Iterator[T]]) -> Iterator[T]:
-    """A range log's items: ``from_csv`` of a CSV's lines, ``from_epochs`` of any other format's epochs."""
+    """A range log's items: ``from_csv`` of a CSV's lines, ``from_mcap`` of a uwb MCAP stream, ``from_epochs``
+    of any other format's epochs (ROS bags)."""
     from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind, spooled
 
     source = display_name(path)
@@ -220,7 +234,7 @@ def _read(path: str, info: RangeLogInfo | None,
     with open_binary_input(path) as stream:
         kind = ros_kind(stream)
         if kind is None:
-            yield from _stream_items(stream, source, info, from_csv, from_epochs)
+            yield from _stream_items(stream, source, info, from_csv, from_mcap)
         elif kind == "mcap" and not stream.seekable():  # stdin: told apart in a file
             with spooled(stream, kind) as copy, open(copy, "rb") as spool:
                 yield from from_epochs(_ros2_mcap(str(copy), spool, source, info))

@@ -1,4 +1,5 @@
-"""Tracks (localize output), CSV and MCAP: one writer and one reader for each.
+"""Tracks (localize output), CSV and MCAP: one writer and one reader for each (the MCAP writer in
+:mod:`uwbcli.io.track_mcap`).
 
 CSV: header ``t,tag,x,y,<method columns>`` (``vx,vy``, ``bias`` or ``bias_<anchor>``, ``sx,sy``, ``status``);
 one row per input epoch; t written with ``repr`` (round-trips), other numbers with 6 decimals (micrometres),
@@ -16,18 +17,15 @@ import csv
 import io
 import math
 import operator
-import time
 from collections.abc import Callable, Iterable, Iterator
 from itertools import chain
-from typing import IO, Any, BinaryIO
+from typing import IO, Any
 
 from uwbcli.errors import UwbError
-from uwbcli.io.foxglove import TrackScene
-from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
+from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.schemas import TOPIC_TRACK
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
-from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
 COUNT_COLUMNS = ("rejected",)  # whole numbers: written without decimals
@@ -241,57 +239,6 @@ def write_track_block(writer: Any, block: dict[str, Any]) -> None:
     else:
         for row in block_rows(block):
             writer.write(row)
-
-
-def _json_value(value: Any) -> Any:
-    if isinstance(value, str) or value is None:
-        return value
-    value = float(value)
-    return None if not math.isfinite(value) else value
-
-
-def track_message(row: dict[str, Any], columns: list[str]) -> dict[str, Any]:
-    """A row as its ``/uwb/track`` JSON message (NaN as null)."""
-    return {c: _json_value(row.get(c)) for c in columns}
-
-
-class McapTrackWriter:
-    """Rows to MCAP (``/uwb/track`` and the scene of :class:`uwbcli.io.foxglove.TrackScene`); ``flush()``
-    about once a second when live: :meth:`write` does it itself when ``flush_interval_s`` is set."""
-
-    def __init__(self, stream: BinaryIO, site: Site, columns: list[str], tag_height: float | None = None,
-                 flush_interval_s: float | None = None) -> None:
-        self.mcap = McapJsonWriter(stream)
-        self.site = site
-        self.columns = list(columns)
-        self.z = float(tag_height if tag_height is not None else site.tag_height or 0.0)
-        self._interval = flush_interval_s
-        self._last_flush = time.monotonic()
-        self._last_log_time = 0
-        self.scene = TrackScene(site.anchors, self.z, self._publish)
-
-    def _publish(self, topic: str, schema: str, message: dict[str, Any], log_time: int) -> None:
-        self.mcap.write(topic, schema, message, log_time_ns=log_time)
-
-    def _log_time(self, t: float) -> int:
-        ns = max(0, int(round(t * 1e9)), self._last_log_time)
-        self._last_log_time = ns
-        return ns
-
-    def write(self, row: dict[str, Any]) -> None:
-        t = float(row["t"])
-        log_time = self._log_time(t)
-        self.scene.row(track_message(row, self.columns), t, log_time)
-        if self._interval is not None and time.monotonic() - self._last_flush >= self._interval:
-            self.flush()
-
-    def flush(self) -> None:
-        self.mcap.flush()
-        self._last_flush = time.monotonic()
-
-    def finish(self) -> None:
-        self.scene.finish()
-        self.mcap.finish()
 
 
 def _float_cell(text: str, source: str, line: int, column: str) -> float:

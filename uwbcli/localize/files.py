@@ -29,7 +29,8 @@ def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[Localiz
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import open_binary_output, open_text_output
-    from uwbcli.io.track import CsvTrackWriter, McapTrackWriter, write_track_block
+    from uwbcli.io.track import CsvTrackWriter, write_track_block
+    from uwbcli.io.track_mcap import McapTrackWriter
 
     start = time.perf_counter()
     site = read_site(job.site_path)

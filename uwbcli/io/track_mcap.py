@@ -1,0 +1,125 @@
+"""The track's MCAP writer, :class:`McapTrackWriter` (the format: :mod:`uwbcli.io.track`): ``/uwb/track`` and
+the Foxglove scene of :class:`uwbcli.io.foxglove.TrackScene`, a row at a time or a block at a time (the same
+bytes)."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, BinaryIO
+
+from uwbcli.io.foxglove import TrackScene
+from uwbcli.io.mcap_io import McapJsonWriter
+from uwbcli.io.track import block_rows
+from uwbcli.model import Site
+from uwbcli.model.track import TEXT_COLUMNS
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, str) or value is None:
+        return value
+    value = float(value)
+    return None if not math.isfinite(value) else value
+
+
+def track_message(row: dict[str, Any], columns: list[str]) -> dict[str, Any]:
+    """A row as its ``/uwb/track`` JSON message (NaN as null)."""
+    return {c: _json_value(row.get(c)) for c in columns}
+
+
+class McapTrackWriter:
+    """Rows to MCAP (``/uwb/track`` and the scene of :class:`uwbcli.io.foxglove.TrackScene`); ``flush()``
+    about once a second when live: :meth:`write` does it itself when ``flush_interval_s`` is set."""
+
+    def __init__(self, stream: BinaryIO, site: Site, columns: list[str], tag_height: float | None = None,
+                 flush_interval_s: float | None = None) -> None:
+        self.mcap = McapJsonWriter(stream)
+        self.site = site
+        self.columns = list(columns)
+        self.z = float(tag_height if tag_height is not None else site.tag_height or 0.0)
+        self._interval = flush_interval_s
+        self._last_flush = time.monotonic()
+        self._last_log_time = 0
+        self.scene = TrackScene(site.anchors, self.z, self._publish)
+
+    def _publish(self, topic: str, schema: str, message: dict[str, Any], log_time: int) -> None:
+        self.mcap.write(topic, schema, message, log_time_ns=log_time)
+
+    def _log_time(self, t: float) -> int:
+        ns = max(0, int(round(t * 1e9)), self._last_log_time)
+        self._last_log_time = ns
+        return ns
+
+    def write(self, row: dict[str, Any]) -> None:
+        t = float(row["t"])
+        log_time = self._log_time(t)
+        self.scene.row(track_message(row, self.columns), t, log_time)
+        if self._interval is not None and time.monotonic() - self._last_flush >= self._interval:
+            self.flush()
+
+    def write_block(self, block: dict[str, Any]) -> None:
+        """:meth:`write` of each row of ``block`` (the run's columns: "t" a float array, "tag" and "status"
+        lists of str, the others float arrays, NaN as none), the very bytes, built column-wise; row by row
+        when live (``flush_interval_s``) or when a row is one :meth:`write` refuses (it then says why)."""
+        import numpy as np
+
+        from uwbcli.io.mcap_io import json_string
+
+        t = block["t"]
+        n = len(t)
+        messages = None
+        if n and self._interval is None and "tag" in self.columns and self._last_log_time < 2 ** 63:
+            stamp = np.rint(np.asarray(t, dtype=float) * 1e9)
+            texts = _json_columns(block, self.columns, n)
+            if texts is not None and (np.abs(stamp) < 2.0 ** 63).all():  # NaN fails too
+                log_times = np.maximum.accumulate(np.maximum(stamp.astype(np.int64), max(self._last_log_time, 0)))
+                template = "{" + ",".join(f"{json_string(c)}:%s" for c in self.columns) + "}"
+                track = [(template % row).encode() for row in zip(*texts)]
+
+                def floats(*names: str) -> Any:
+                    if all(c in self.columns and c in block for c in names):
+                        return tuple(block[c] for c in names)
+                    return None
+
+                tags = block["tag"]
+                xy = floats("x", "y") or (np.full(n, np.nan), np.full(n, np.nan))
+                xy_texts = ((texts[self.columns.index("x")], texts[self.columns.index("y")])
+                            if "x" in self.columns and "y" in self.columns else None)
+                messages = self.scene.encode_block(track, np.asarray(t, dtype=float), log_times.tolist(), tags, xy,
+                                                   floats("vx", "vy"), floats("sx", "sy"), xy_texts)
+        if messages is None:
+            for row in block_rows(block):
+                self.write(row)
+            return
+        self.mcap.write_encoded(*messages)
+        self._last_log_time = messages[3][-1]
+
+    def flush(self) -> None:
+        self.mcap.flush()
+        self._last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        self.scene.finish()
+        self.mcap.finish()
+
+
+def _json_columns(block: dict[str, Any], columns: list[str], n: int) -> list[list[str]] | None:
+    """Each column's JSON texts in a ``/uwb/track`` message (:func:`track_message`), or None for a block
+    whose columns are not of the contract's types."""
+    import numpy as np
+
+    from uwbcli.io.mcap_io import json_numbers, json_string
+
+    texts = []
+    for c in columns:
+        values = block.get(c)
+        if values is None:
+            texts.append(["null"] * n)
+        elif c in TEXT_COLUMNS and isinstance(values, list) and set(map(type, values)) <= {str}:
+            encoded = {v: json_string(v) for v in set(values)}
+            texts.append(list(map(encoded.__getitem__, values)))
+        elif c not in TEXT_COLUMNS and isinstance(values, np.ndarray) and values.dtype == np.float64:
+            texts.append(json_numbers(values))
+        else:
+            return None
+    return texts
