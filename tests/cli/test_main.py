@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -46,3 +47,38 @@ def test_every_subcommand_has_help():
         result = run_uwb(name, "--help")
         assert result.returncode == 0, (name, result.stderr)
         assert b"Usage: uwb " + name.encode() in result.stdout
+
+
+def _entry(body: str, *args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """`uwb ARGS` run as this Python's main module would run it (so ``__main__.main`` is uwb's), after ``body``."""
+    code = f"import sys\nfrom uwbcli.cli.main import main\n{body}\nsys.argv = ['uwb', *sys.argv[1:]]\nmain()\n"
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, env=env)
+
+
+def test_the_quick_exit_keeps_every_row_and_the_exit_code(tmp_path):
+    """Without the interpreter's shutdown (nothing registered to run at exit) stdout is still complete, and an
+    error keeps its exit code; the same run writing a file gives the same bytes."""
+    from tests.conftest import SAMPLES
+
+    log, site = SAMPLES / "sim" / "walk.csv", SAMPLES / "sim" / "site.json"
+    piped = _entry("", "localize", str(log), "--site", str(site), "--algo", "ekf-c", "-o", "-")
+    assert piped.returncode == 0, piped.stderr
+    written = run_uwb("localize", log, "--site", site, "--algo", "ekf-c", "-o", tmp_path / "t.csv")
+    assert written.returncode == 0 and piped.stdout == (tmp_path / "t.csv").read_bytes()
+    assert len(piped.stdout.splitlines()) > 100
+    bad = _entry("", "localize", str(tmp_path / "missing.csv"), "--site", str(site), "--algo", "ils")
+    assert bad.returncode == 1 and bad.stderr.startswith(b"uwb: error: ")
+
+
+def test_exit_handlers_still_run():
+    """An atexit function (a coverage hook, a pool's cleanup) or development mode: the normal shutdown (which
+    also finalises objects: the quick exit does not)."""
+    finalised = "class Last:\n    def __del__(self):\n        print('finalised', file=sys.stderr)\nlast = Last()"
+    quick = _entry(finalised, "--version")
+    assert quick.returncode == 0 and quick.stdout.startswith(b"uwb 0.") and b"finalised" not in quick.stderr
+    hook = "import atexit\natexit.register(lambda: print('atexit ran', file=sys.stderr))"
+    result = _entry(f"{finalised}\n{hook}", "--version")
+    assert result.returncode == 0 and result.stdout.startswith(b"uwb 0.")
+    assert b"atexit ran" in result.stderr and b"finalised" in result.stderr
+    result = _entry(finalised, "--version", env={**os.environ, "PYTHONDEVMODE": "1"})
+    assert result.returncode == 0 and result.stdout.startswith(b"uwb 0.") and b"finalised" in result.stderr

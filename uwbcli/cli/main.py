@@ -7,7 +7,9 @@ Exit codes: 0 success (also when the reader of stdout went away: ``uwb ... | hea
 
 from __future__ import annotations
 
+import atexit
 import errno
+import gc
 import importlib
 import os
 import signal
@@ -134,6 +136,12 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
                     "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
+# The cycle collector's first generation runs every this many new containers (Python's default: 700). Imports
+# make containers by the ten thousand; at 700 a short run spent 3-4 % of its time collecting nothing
+# (docs/performance.md, "Start-up"); cycles are still collected, 100,000 containers later at most.
+GC_YOUNG_THRESHOLD = 100_000
+
+
 def one_blas_thread(environ: dict[str, str] | os._Environ[str] = os.environ) -> None:
     """Set :data:`THREAD_VARIABLES` to ``UWB_THREADS`` (default 1) unless the environment sets one of them
     already (then the user's choice stands, whole); before numpy loads (``uwb``'s entry point does it first)."""
@@ -152,6 +160,7 @@ def main(argv: list[str] | None = None) -> None:
 
     one_blas_thread()
     install()
+    gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
     try:
         rc = cli.main(args=argv, prog_name="uwb", standalone_mode=False)
     except UwbError as err:
@@ -183,8 +192,10 @@ def _interrupted(signum: int, codes: dict) -> int:
 
 def _exit(code: int) -> None:
     """Exit with ``code``. With a thread still running (the reader of a live stdin, blocked in a read that holds
-    stdin's lock) the interpreter's shutdown would abort (``_enter_buffered_busy``): flush and leave at once."""
-    if threading.active_count() > 1:
+    stdin's lock) the interpreter's shutdown would abort (``_enter_buffered_busy``): flush and leave at once.
+    So too when nothing is left to run at exit (:func:`_nothing_at_exit`): the interpreter's shutdown (freeing
+    every module, a last garbage collection) took 7-10 % of a short run, for nothing."""
+    if threading.active_count() > 1 or _nothing_at_exit():
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()
@@ -193,6 +204,18 @@ def _exit(code: int) -> None:
                     _stdout_to_devnull()
         os._exit(code)
     sys.exit(code)
+
+
+def _nothing_at_exit() -> bool:
+    """True when ``uwb`` is this process (the console script or ``python -m``, not a caller in its own Python)
+    and no exit handler is registered (an atexit function, a ``weakref.finalize``, a thread pool's join; a
+    coverage or profiler hook), outside development mode (its ResourceWarnings come at shutdown): then ending
+    the process without the interpreter's shutdown leaves nothing undone (every output is closed by now)."""
+    entry = sys.modules.get("__main__")
+    if getattr(entry, "main", None) is not main or sys.flags.dev_mode:
+        return False
+    ncallbacks = getattr(atexit, "_ncallbacks", None)  # CPython's count of atexit functions
+    return ncallbacks is not None and ncallbacks() == 0 and not getattr(threading, "_threading_atexits", True)
 
 
 def _stdout_to_devnull() -> None:
