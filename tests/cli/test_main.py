@@ -82,3 +82,30 @@ def test_exit_handlers_still_run():
     assert b"atexit ran" in result.stderr and b"finalised" in result.stderr
     result = _entry(finalised, "--version", env={**os.environ, "PYTHONDEVMODE": "1"})
     assert result.returncode == 0 and result.stdout.startswith(b"uwb 0.") and b"finalised" in result.stderr
+
+
+def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path):
+    """A CSV log to a CSV track: the readers and writers of the other formats, the bags' reader, the live view
+    and hashlib (the metadata record's file hashes: a CSV track has none) stay unloaded."""
+    from tests.conftest import SAMPLES
+
+    code = ("import sys; from uwbcli.cli.main import cli\n"
+            f"cli.main(['localize', {str(SAMPLES / 'sim' / 'walk.csv')!r}, '--site', "
+            f"{str(SAMPLES / 'sim' / 'site.json')!r}, '--algo', 'ekf-c', '-o', {str(tmp_path / 't.csv')!r}], "
+            "standalone_mode=False)\n"
+            "unneeded = ('uwbcli.io.mcap_io', 'uwbcli.io.foxglove', 'uwbcli.io.live', 'uwbcli.io.rosbag_read', "
+            "'hashlib', 'pandas', 'scipy', 'mcap', 'rich', 'numba')\n"
+            "print('LOADED:' + ','.join(m for m in unneeded if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == "LOADED:"
+    assert len((tmp_path / "t.csv").read_text().splitlines()) > 100
+
+
+def test_the_ros_option_defaults_are_the_readers():
+    """--ros-* at their defaults put nothing in effect: they must be the reader's own defaults."""
+    from uwbcli.cli.ros_options import DEFAULTS
+    from uwbcli.io.rosbag_read import RosReadOptions
+
+    defaults = RosReadOptions()
+    assert DEFAULTS == (defaults.tag, defaults.time, defaults.window_s) and defaults.topics == {}

@@ -44,9 +44,9 @@ if TYPE_CHECKING:
 _D = Tuning()
 
 def _live_address(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
-    from uwbcli.io.live import parse_address
-
     if value is not None:
+        from uwbcli.io.live import parse_address
+
         try:
             parse_address(value)
         except ValueError as err:

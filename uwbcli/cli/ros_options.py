@@ -13,8 +13,13 @@ import click
 from uwbcli.cli.common import finite
 from uwbcli.errors import UwbError
 
+# --ros-tag, --ros-time, --ros-window by default: RosReadOptions' own (tests/cli/test_main.py checks they agree)
+DEFAULTS = ("T0", "header", 0.05)
+
 
 def _topic_maps(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> dict[str, Any]:
+    if not values:
+        return {}
     from uwbcli.io.rosbag_read import parse_topic_map
 
     maps: dict[str, Any] = {}
@@ -35,16 +40,18 @@ def ros_read_options(command: Callable[..., Any]) -> Callable[..., Any]:
                   help="ROS bags: read this topic (repeatable; then only the named topics), its fields as "
                        "range=FIELD, anchor=FIELD, tag=FIELD or tag=@ID, time=header|log, items=LIST "
                        "(default: every topic of a known type, docs/ros.md).")
-    @click.option("--ros-tag", default="T0", show_default=True, metavar="ID",
+    @click.option("--ros-tag", default=DEFAULTS[0], show_default=True, metavar="ID",
                   help="ROS bags: the tag of messages that name none (sensor_msgs/Range); topic:N = the topic "
                        "name's N-th part (/T1/range_A0 with topic:1: T1).")
-    @click.option("--ros-time", type=click.Choice(["header", "log"]), default="header", show_default=True,
+    @click.option("--ros-time", type=click.Choice(["header", "log"]), default=DEFAULTS[1], show_default=True,
                   help="ROS bags: an epoch's time, the header stamp or the bag's log (receive) time.")
-    @click.option("--ros-window", type=finite(0.0, 60.0), default=0.05, show_default=True, metavar="S",
+    @click.option("--ros-window", type=finite(0.0, 60.0), default=DEFAULTS[2], show_default=True, metavar="S",
                   help="ROS bags: single ranges of one tag within S seconds (each anchor once) form one epoch.")
     @functools.wraps(command)
     def wrapper(*args: Any, ros_topics: dict[str, Any], ros_tag: str, ros_time: str, ros_window: float,
                 **kwargs: Any) -> Any:
+        if not ros_topics and (ros_tag, ros_time, ros_window) == DEFAULTS:  # the reader's own defaults: nothing to
+            return command(*args, **kwargs)  # put in effect (nor to load the bags' reader for, on a CSV log)
         from uwbcli.io.epoch_fields import check_tag
         from uwbcli.io.rosbag_read import RosReadOptions, is_topic_part, ros_options
 

@@ -11,7 +11,6 @@ the version. Readers never require it: a file without it is as valid as before.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from collections.abc import Iterator
@@ -45,11 +44,13 @@ def _json_safe(value: Any) -> Any:
 
 def file_reference(path: str) -> dict[str, Any]:
     """``{"file": path, "sha256": ...}`` (no hash for ``-``, a special file, or one too big to read twice)."""
+    from hashlib import sha256  # only a file's reference needs it (OpenSSL's load: not on every run)
+
     ref: dict[str, Any] = {"file": path}
     try:
         if path != "-" and os.path.isfile(path) and os.path.getsize(path) <= MAX_HASHED_BYTES:
             with open(path, "rb") as f:
-                ref["sha256"] = hashlib.sha256(f.read()).hexdigest()
+                ref["sha256"] = sha256(f.read()).hexdigest()
     except OSError:
         pass
     return ref
@@ -62,12 +63,24 @@ def set_run(stage: str, options: dict[str, Any]) -> None:
     _run["options"] = _json_safe({k: v for k, v in options.items() if k not in EXECUTION_OPTIONS})
     for option, name in HASHED_OPTIONS.items():
         if options.get(option):
-            _run[name] = file_reference(str(options[option]))
+            _run[name] = _Unhashed(str(options[option]))
+
+
+class _Unhashed(str):
+    """An input file whose reference (:func:`file_reference`) is taken when a record is first needed: a run
+    that writes no metadata (a CSV track) neither reads its inputs twice nor loads hashlib."""
+
+
+def _record() -> dict[str, Any]:
+    for name, value in _run.items():
+        if isinstance(value, _Unhashed):
+            _run[name] = file_reference(str(value))
+    return _run
 
 
 def current_run() -> dict[str, Any]:
     """The record :func:`set_run` put in effect (a copy), to carry to a worker process (:func:`running`)."""
-    return dict(_run)
+    return dict(_record())
 
 
 @contextmanager
@@ -85,7 +98,7 @@ def running(record: dict[str, Any]) -> Iterator[None]:
 
 def run_metadata(**extra: Any) -> dict[str, Any]:
     """The record: version, stage, options, input files (as set), and ``extra`` (e.g. the method)."""
-    return {"uwb_version": __version__, **_run, **{k: _json_safe(v) for k, v in extra.items() if v is not None}}
+    return {"uwb_version": __version__, **_record(), **{k: _json_safe(v) for k, v in extra.items() if v is not None}}
 
 
 def with_metadata(doc: Any, **extra: Any) -> Any:

@@ -25,7 +25,8 @@ from uwbcli.io.epoch_fields import (
     check_time,
     epoch_from_message,
 )
-from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+from uwbcli.io.mcap_read import McapReadState, iter_mcap_messages
+from uwbcli.io.ros_types import is_ros2_dir, ros_kind
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
     TOPIC_ANCHOR_RANGES,
@@ -210,12 +211,12 @@ def iter_stream_epochs(stream: io.BufferedReader, source: str, info: RangeLogInf
 def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Stream the epochs of a range log (MCAP or CSV, a path or ``-``; or a ROS bag: a ROS 1 ``.bag``, a ROS 2
     MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`)."""
-    from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind, spooled
-
     source = display_name(path)
     info = info if info is not None else RangeLogInfo(source)
     info.source = source
     if path != "-" and is_ros2_dir(path):
+        from uwbcli.io.rosbag_read import read_ros_bag
+
         yield from read_ros_bag(path, None, "dir", source, info)
         return
     with open_binary_input(path) as stream:
@@ -223,11 +224,15 @@ def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoc
         if kind is None:
             yield from iter_stream_epochs(stream, source, info)
         elif kind == "mcap" and not stream.seekable():  # stdin: told apart in a file
+            from uwbcli.io.rosbag_read import spooled
+
             with spooled(stream, kind) as copy, open(copy, "rb") as spool:
                 yield from _ros2_mcap(str(copy), spool, source, info)
         elif kind == "mcap":
             yield from _ros2_mcap(path, stream, source, info)
         else:
+            from uwbcli.io.rosbag_read import read_ros_bag
+
             yield from read_ros_bag(path, stream, kind, source, info)
 
 

@@ -9,7 +9,6 @@ from contextlib import contextmanager
 from typing import IO, BinaryIO
 
 from uwbcli.errors import UwbError
-from uwbcli.io.mcap_io import McapJsonWriter, log_time_ns
 from uwbcli.io.rangelog import RangeLogFormat
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TOPIC_ANCHORS, TOPIC_RANGES
 from uwbcli.io.streams import open_binary_output, open_text_output
@@ -55,12 +54,15 @@ class McapRangeLogWriter:
 
     def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024,
                  anchors: dict[str, tuple[float, ...]] | None = None) -> None:
+        from uwbcli.io.mcap_io import McapJsonWriter, log_time_ns  # not on the CSV path
+
         self.mcap = McapJsonWriter(stream, chunk_size=chunk_size)
+        self._log_time_ns = log_time_ns
         self._last_log_time = 0
         self._anchors = anchors
 
     def write(self, epoch: Epoch) -> None:
-        log_time = epoch.log_time_ns if epoch.log_time_ns is not None else log_time_ns(epoch.t)
+        log_time = epoch.log_time_ns if epoch.log_time_ns is not None else self._log_time_ns(epoch.t)
         log_time = self._last_log_time = max(log_time, self._last_log_time)  # MCAP: non-decreasing per channel
         if self._anchors:
             from uwbcli.io.foxglove import anchors_scene

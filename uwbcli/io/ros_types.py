@@ -7,7 +7,8 @@ bags that carry no definitions), building a message with every field not given a
 
 from __future__ import annotations
 
-from typing import Any
+import os
+from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
 
@@ -23,6 +24,40 @@ KNOWN_MSG_DEFS: dict[str, str] = {
     "dwm1001c_ros/msg/Anchor": "string id\ngeometry_msgs/Point location\nfloat64 dist\n",
     "dwm1001c_ros/msg/UWBMeas": "dwm1001c_ros/Anchor[] measurements\n",
 }
+
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def ros_kind(stream: BinaryIO) -> str | None:
+    """``"ros1"`` (a ROS 1 bag), ``"sqlite3"`` (a ROS 2 sqlite3 bag), ``"mcap"`` (a ROS 2 MCAP: profile ``ros2``)
+    from the first bytes of a buffered stream (peeked, not consumed), or None. Told apart here (light), so that a CSV
+    or uwb MCAP log does not load the bags' reader (:mod:`uwbcli.io.rosbag_read`)."""
+    peek = getattr(stream, "peek", None)
+    if peek is None:
+        return None
+    head = b""
+    for _ in range(8):  # a pipe may deliver the first bytes in pieces
+        more = peek(64)[:64]
+        if len(more) <= len(head):
+            break
+        head = more
+        if len(head) >= 32:
+            break
+    if head.startswith(ROS1_MAGIC):
+        return "ros1"
+    if head.startswith(SQLITE_MAGIC):
+        return "sqlite3"
+    if head.startswith(_MCAP_MAGIC) and len(head) >= 8 + 9 + 4 and head[8] == 0x01:
+        n = int.from_bytes(head[17:21], "little")
+        return "mcap" if n == 4 and head[21:25] == b"ros2" else None
+    return None
+
+
+def is_ros2_dir(path: str) -> bool:
+    return os.path.isdir(path) and os.path.exists(os.path.join(path, "metadata.yaml"))
 
 
 def rosbags(what: str = "a ROS bag", source: str | None = None) -> Any:

@@ -34,12 +34,19 @@ from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time
-from uwbcli.io.ros_types import KNOWN_MSG_DEFS, ns_to_seconds, rosbags, stamp_ns, typestore
+from uwbcli.io.ros_types import (  # noqa: F401  (ROS1_MAGIC .. ros_kind: told apart there, named here too)
+    KNOWN_MSG_DEFS,
+    ROS1_MAGIC,
+    SQLITE_MAGIC,
+    is_ros2_dir,
+    ns_to_seconds,
+    ros_kind,
+    rosbags,
+    stamp_ns,
+    typestore,
+)
 from uwbcli.model import Epoch
 
-ROS1_MAGIC = b"#ROSBAG V2.0\n"
-SQLITE_MAGIC = b"SQLite format 3\x00"
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 DEFAULT_WINDOW_S = 0.05
 
 
@@ -112,34 +119,6 @@ def parse_topic_map(spec: str) -> tuple[str, TopicMap]:
             raise ValueError(f"time={value}: the time source is 'header' or 'log'")
         values[key] = value
     return topic, TopicMap(**values)
-
-
-def ros_kind(stream: BinaryIO) -> str | None:
-    """``"ros1"`` (a ROS 1 bag), ``"sqlite3"`` (a ROS 2 sqlite3 bag), ``"mcap"`` (a ROS 2 MCAP: profile
-    ``ros2``) from the first bytes of a buffered stream (peeked, not consumed), or None."""
-    peek = getattr(stream, "peek", None)
-    if peek is None:
-        return None
-    head = b""
-    for _ in range(8):  # a pipe may deliver the first bytes in pieces
-        more = peek(64)[:64]
-        if len(more) <= len(head):
-            break
-        head = more
-        if len(head) >= 32:
-            break
-    if head.startswith(ROS1_MAGIC):
-        return "ros1"
-    if head.startswith(SQLITE_MAGIC):
-        return "sqlite3"
-    if head.startswith(_MCAP_MAGIC) and len(head) >= 8 + 9 + 4 and head[8] == 0x01:
-        n = int.from_bytes(head[17:21], "little")
-        return "mcap" if n == 4 and head[21:25] == b"ros2" else None
-    return None
-
-
-def is_ros2_dir(path: str) -> bool:
-    return os.path.isdir(path) and os.path.exists(os.path.join(path, "metadata.yaml"))
 
 
 _SUFFIX = {"ros1": ".bag", "sqlite3": ".db3", "mcap": ".mcap"}

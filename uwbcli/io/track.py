@@ -21,8 +21,6 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import IO, Any, BinaryIO
 
 from uwbcli.errors import UwbError
-from uwbcli.io.foxglove import TrackScene
-from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.schemas import TOPIC_TRACK
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
@@ -158,6 +156,9 @@ class McapTrackWriter:
 
     def __init__(self, stream: BinaryIO, site: Site, columns: list[str], tag_height: float | None = None,
                  flush_interval_s: float | None = None) -> None:
+        from uwbcli.io.foxglove import TrackScene
+        from uwbcli.io.mcap_io import McapJsonWriter
+
         self.mcap = McapJsonWriter(stream)
         self.site = site
         self.columns = list(columns)
@@ -226,6 +227,8 @@ def iter_csv_track(lines: Iterable[str], source: str) -> tuple[list[str], Iterat
 
 def read_track(path: str) -> Track:
     """Read a track written by :class:`CsvTrackWriter` or :class:`McapTrackWriter` (format from its bytes)."""
+    from uwbcli.io.mcap_read import iter_mcap_messages
+
     source = display_name(path)
     with open_binary_input(path) as stream:
         if is_mcap(stream):
