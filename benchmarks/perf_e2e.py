@@ -146,6 +146,10 @@ def startup(site_dir: Path, runs: int) -> dict:
     for algo in ("ils", "ekf-c", "ckf-c"):
         cmds[f"10-epoch {algo}"] = _uwb() + ["localize", str(small / "walk.csv"), "--site", str(small / "site.json"),
                                              "--algo", algo, "-o", str(small / "track.csv")]
+    cmds["--help"] = _uwb() + ["--help"]  # and the neighbours (no target): the group's help, bench's, a bench run
+    cmds["bench --help"] = _uwb() + ["bench", "--help"]
+    cmds["10-epoch bench"] = _uwb() + ["bench", str(small / "walk.csv"), "--site", str(small / "site.json"), "--truth",
+                                       str(small / "truth.csv"), "--algo", "ils,ekf-c,ckf-c"]
     out = {}
     times: dict[str, list[float]] = {name: [] for name in cmds}
     for cmd in cmds.values():
@@ -157,9 +161,10 @@ def startup(site_dir: Path, runs: int) -> dict:
     bare = statistics.median(_wall(bare_cmd) for _ in range(runs))
     for name, values in times.items():
         out[name] = statistics.median(values)
-        target = 80 if "help" in name else 150
+        target = {"localize --help": "; target <= 80 ms"}.get(name, "; target <= 150 ms" if "epoch " in name and
+                                                                "bench" not in name else "")
         print(f"startup: `uwb {name}` median of {runs} {out[name] * 1000:.0f} ms (min {min(values) * 1000:.0f}; "
-              f"CPU {_cpu(cmds[name]) * 1000:.0f} ms; target <= {target} ms)")
+              f"CPU {_cpu(cmds[name]) * 1000:.0f} ms{target})")
     print(f"startup: a bare `python -c pass` {bare * 1000:.0f} ms (CPU {_cpu(bare_cmd) * 1000:.0f} ms) on this "
           "machine now (the load's share: about 15-20 ms when idle)")
     return out
