@@ -18,9 +18,9 @@ from typing import Any, BinaryIO, Literal, TypeVar
 
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import epoch_from_message
-from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
-from uwbcli.io.mcap_read import describe_message
+from uwbcli.io.mcap_read import McapReadState, describe_message, iter_mcap_messages
 from uwbcli.io.rangelog_csv import CsvLayout, csv_epoch, csv_layout, csv_range_tables, csv_rows, parse_number
+from uwbcli.io.ros_types import is_ros2_dir, ros_kind
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
     TOPIC_ANCHOR_RANGES,
@@ -223,12 +223,12 @@ def _read(path: str, info: RangeLogInfo | None,
           from_epochs: Callable[[Iterator[Epoch]], Iterator[T]]) -> Iterator[T]:
     """A range log's items: ``from_csv`` of a CSV's lines, ``from_mcap`` of a uwb MCAP stream, ``from_epochs``
     of any other format's epochs (ROS bags)."""
-    from uwbcli.io.rosbag_read import is_ros2_dir, read_ros_bag, ros_kind, spooled
-
     source = display_name(path)
     info = info if info is not None else RangeLogInfo(source)
     info.source = source
     if path != "-" and is_ros2_dir(path):
+        from uwbcli.io.rosbag_read import read_ros_bag
+
         yield from from_epochs(read_ros_bag(path, None, "dir", source, info))
         return
     with open_binary_input(path) as stream:
@@ -236,11 +236,15 @@ def _read(path: str, info: RangeLogInfo | None,
         if kind is None:
             yield from _stream_items(stream, source, info, from_csv, from_mcap)
         elif kind == "mcap" and not stream.seekable():  # stdin: told apart in a file
+            from uwbcli.io.rosbag_read import spooled
+
             with spooled(stream, kind) as copy, open(copy, "rb") as spool:
                 yield from from_epochs(_ros2_mcap(str(copy), spool, source, info))
         elif kind == "mcap":
             yield from from_epochs(_ros2_mcap(path, stream, source, info))
         else:
+            from uwbcli.io.rosbag_read import read_ros_bag
+
             yield from from_epochs(read_ros_bag(path, stream, kind, source, info))
 
 

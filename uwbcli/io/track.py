@@ -22,7 +22,6 @@ from itertools import chain
 from typing import IO, Any
 
 from uwbcli.errors import UwbError
-from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.schemas import TOPIC_TRACK
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
@@ -276,6 +275,8 @@ def iter_csv_track(lines: Iterable[str], source: str) -> tuple[list[str], Iterat
 
 def read_track(path: str) -> Track:
     """Read a track written by :class:`CsvTrackWriter` or :class:`McapTrackWriter` (format from its bytes)."""
+    from uwbcli.io.mcap_read import iter_mcap_messages
+
     source = display_name(path)
     with open_binary_input(path) as stream:
         if is_mcap(stream):
