@@ -25,34 +25,46 @@ from collections.abc import Callable
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.cv_model import cv_predict
-from uwbcli.algorithms.ekf import consistent, gate, learn
-from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
+from uwbcli.algorithms.cv_model import cv_predict_into
+from uwbcli.algorithms.ekf import consistent, gate, keep_rows, keep_rows_columns, learn
+from uwbcli.algorithms.epochs import (
+    EpochResult,
+    Limits,
+    Model,
+    Rows,
+    Scratch,
+    epoch_time,
+    make_scratch,
+    settle,
+    wants_fix,
+)
 from uwbcli.algorithms.jit import njit
-from uwbcli.algorithms.linalg import chol_lower, dot, spd_solve
+from uwbcli.algorithms.linalg import chol_lower_into, dot_into, spd_solve_into, symmetrize_into
 from uwbcli.algorithms.tracking import TrackingFilter
 
 Measurement = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (points (2n, dim_x), anchor idx) -> (2n, k)
 
 
 @njit
-def cubature_points(x: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """The 2n points X_i = x + chol(P) xi_i, xi = sqrt(n) [I, -I] (Eq. 28), as rows (2n, n)."""
+def cubature_points(x: np.ndarray, P: np.ndarray, X: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """The 2n points X_i = x + chol(P) xi_i, xi = sqrt(n) [I, -I] (Eq. 28), as rows of X (2n, n) (L: an (n, n)
+    scratch for the factor); returns X."""
     n = len(x)
-    L = chol_lower(P) * math.sqrt(n)
-    X = np.empty((2 * n, n))
+    chol_lower_into(P, L)
+    c = math.sqrt(n)
     for i in range(n):
-        X[i] = x + L[:, i]
-        X[n + i] = x - L[:, i]
+        for j in range(n):
+            d = L[j, i] * c
+            X[i, j] = x[j] + d
+            X[n + i, j] = x[j] - d
     return X
 
 
 @njit
-def point_ranges(X: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray, bias_col: np.ndarray
-                 ) -> np.ndarray:
-    """Z_i = h(X_i) (Eq. 2, 30, 31 with the bias): (2n, m), the slant range of every point to every anchor
-    (az2[i]: anchor i's squared height above the tag, 0 on a 2D site)."""
-    Z = np.empty((X.shape[0], len(ax)))
+def point_ranges(X: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray, bias_col: np.ndarray,
+                 Z: np.ndarray) -> np.ndarray:
+    """Z_i = h(X_i) (Eq. 2, 30, 31 with the bias) into Z (2n, m): the slant range of every point to every anchor
+    (az2[i]: anchor i's squared height above the tag, 0 on a 2D site); returns Z."""
     for k in range(X.shape[0]):
         for i in range(len(ax)):
             dx = X[k, 0] - ax[i]
@@ -64,59 +76,66 @@ def point_ranges(X: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray,
 
 
 @njit
-def cubature_moments(x: np.ndarray, X: np.ndarray, Z: np.ndarray, r2: float
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """z^, P_zz (with R) and P_xz of the points X (2n, n) and their predictions Z (2n, m) (Eq. 29)."""
+def cubature_moments(x: np.ndarray, X: np.ndarray, Z: np.ndarray, r2: float, s: Scratch) -> None:
+    """z^ (s.h), P_zz with R (s.S) and P_xz^T (s.HP) of the points X (2n, n) and their predictions Z (2n, m)
+    (Eq. 29)."""
     w = 1.0 / X.shape[0]
-    z_hat = Z.sum(axis=0) * w  # z^ = mean Z_i
-    dZ = Z - z_hat
-    dX = X - x
-    Pzz = dot(dZ.T, dZ) * w + r2 * np.eye(Z.shape[1])  # P_zz = mean (Z_i - z^)(Z_i - z^)^T + R
-    Pxz = dot(dX.T, dZ) * w  # P_xz = mean (X_i - x^-)(Z_i - z^)^T
-    return z_hat, Pzz, Pxz
+    np.multiply(Z.sum(axis=0), w, s.h)  # z^ = mean Z_i
+    dZ = np.subtract(Z, s.h, s.dZ)
+    dX = np.subtract(X, x, s.dX)
+    Pzz = np.multiply(dot_into(dZ.T, dZ, s.S), w, s.S)  # P_zz = mean (Z_i - z^)(Z_i - z^)^T + R
+    for i in range(Z.shape[1]):
+        Pzz[i, i] += r2
+    np.multiply(dot_into(dZ.T, dX, s.HP), w, s.HP)  # P_xz^T = mean (Z_i - z^)(X_i - x^-)^T
 
 
 @njit
 def cubature_update(x: np.ndarray, P: np.ndarray, X: np.ndarray, Z: np.ndarray, z: np.ndarray, r2: float,
-                    gate2: float, stats: np.ndarray, chi2: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int, int]:
-    """The measurement update with the ranges z (NaN: none): (x, P, used, rejected, consistent); the gate
-    and the consistency test as the EKF's (:func:`~uwbcli.algorithms.ekf.gate`), on P_zz."""
-    z_hat, Pzz, Pxz = cubature_moments(x, X, Z, r2)
-    y = z - z_hat
-    kept, rejected = gate(z, y, Pzz, gate2, stats)
-    if len(kept) == 0:
-        return x, P, 0, rejected, 1
-    ok = consistent(y, Pzz, kept, stats, chi2)
-    learn(y, Pzz, kept, stats)
-    if len(kept) < len(z):  # the rows and columns of the ranges kept
-        y, Pzz, Pxz = y[kept], Pzz[kept][:, kept], Pxz[:, kept]
-    K = spd_solve(Pzz, Pxz.T).T  # Eq. 29: K = P_xz P_zz^-1
-    x = x + dot(K, y)  # Eq. 30: x = x^- + K (z - z^)
-    P = P - dot(dot(K, Pzz), K.T)  # Eq. 30: P = P^- - K P_zz K^T
-    return x, (P + P.T) / 2, len(kept), rejected, ok
+                    gate2: float, stats: np.ndarray, chi2: np.ndarray, s: Scratch) -> EpochResult:
+    """The measurement update with the ranges z (NaN: none) into s.x, s.P: (used, rejected, consistent); the
+    gate and the consistency test as the EKF's (:func:`~uwbcli.algorithms.ekf.gate`), on P_zz."""
+    cubature_moments(x, X, Z, r2, s)
+    np.subtract(z, s.h, s.y)
+    k, rejected = gate(z, s.y, s.S, gate2, stats, s.kept)
+    if k == 0:
+        s.x[:] = x
+        s.P[:] = P
+        return 0, rejected, 1
+    ok = consistent(s.y, s.S, k, stats, chi2, s)
+    learn(s.y, s.S, s.kept[:k], stats)
+    if k < len(z):  # the rows and columns of the ranges kept
+        keep_rows(s.kept, k, s.y)
+        keep_rows(s.kept, k, s.HP)
+        keep_rows_columns(s.kept, k, s.S)
+    y, Pzz, KT = s.y[:k], s.S[:k, :k], s.KT[:k]
+    spd_solve_into(Pzz, s.HP[:k], s.C[:k, :k], KT)  # Eq. 29: K = P_xz P_zz^-1, K^T = P_zz^-1 P_xz^T
+    K = KT.T
+    np.add(x, dot_into(K, y, s.Ky), s.x)  # Eq. 30: x = x^- + K (z - z^)
+    KPK = dot_into(dot_into(K, Pzz, s.KS[:, :k]), KT, s.A)
+    symmetrize_into(np.subtract(P, KPK, s.A), s.P)  # Eq. 30: P = P^- - K P_zz K^T
+    return k, rejected, ok
 
 
 @njit
-def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
-    """One epoch on the range model: (x^-, P^-, x, P, used, rejected, consistent). Eq. 27, then Eq. 28-30
-    (31). model: see :data:`~uwbcli.algorithms.epochs.Model`."""
+def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model, s: Scratch) -> EpochResult:
+    """One epoch on the range model into s (x^-, P^-, x, P): (used, rejected, consistent). Eq. 27, then
+    Eq. 28-30 (31). model: see :data:`~uwbcli.algorithms.epochs.Model`."""
     ax, ay, az2, bias_col, accel_psd, bias_walk, r2, gate2, stats, chi2 = model
-    x_prior, P_prior = cv_predict(x, P, dt, accel_psd, bias_walk)
-    X = cubature_points(x_prior, P_prior)
-    Z = point_ranges(X, ax, ay, az2, bias_col)
-    x, P, used, rejected, ok = cubature_update(x_prior, P_prior, X, Z, z, r2, gate2, stats, chi2)
-    return x_prior, P_prior, x, P, used, rejected, ok
+    cv_predict_into(x, P, dt, accel_psd, bias_walk, s.x_prior, s.P_prior, s.A)
+    X = cubature_points(s.x_prior, s.P_prior, s.X, s.L)
+    Z = point_ranges(X, ax, ay, az2, bias_col, s.Z)
+    return cubature_update(s.x_prior, s.P_prior, X, Z, z, r2, gate2, stats, chi2, s)
 
 
 @njit
 def ckf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-              model: Model, limits: Limits, out: Rows) -> int:
+              model: Model, limits: Limits, out: Rows, s: Scratch) -> int:
     """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ckf_epoch` (the same loop, compiled)."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock, limits[3])
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
             break
-        settle(k, ckf_epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        settle(k, ckf_epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
         k += 1
     return k
 
@@ -137,36 +156,41 @@ class CKF(TrackingFilter):
     def _points_and_predictions(self, x: np.ndarray, P: np.ndarray, z: np.ndarray
                                 ) -> tuple[np.ndarray, np.ndarray]:
         """X and Z of a custom measurement function (Z: 0 where z has no range)."""
-        X = cubature_points(x, P)
+        n = len(x)
+        X = cubature_points(x, P, np.empty((2 * n, n)), np.empty((n, n)))
         idx = np.flatnonzero(z == z)
         Z = np.zeros((len(X), len(z)))
         if len(idx) and self.measurement is not None:
             Z[:, idx] = self.measurement(X, idx)
         return X, Z
 
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model, s: Scratch
+               ) -> EpochResult:
         if self.measurement is None:
-            return ckf_epoch(x, P, dt, z, model)
-        x_prior, P_prior = cv_predict(x, P, dt, self._q, self._w)
-        X, Z = self._points_and_predictions(x_prior, P_prior, z)
-        return (x_prior, P_prior) + cubature_update(x_prior, P_prior, X, Z, z, self.r2, self._gate2, self._stats,
-                                                    self._chi2)
+            return ckf_epoch(x, P, dt, z, model, s)
+        cv_predict_into(x, P, dt, self._q, self._w, s.x_prior, s.P_prior, s.A)
+        X, Z = self._points_and_predictions(s.x_prior, s.P_prior, z)
+        return cubature_update(s.x_prior, s.P_prior, X, Z, z, self.r2, self._gate2, self._stats, self._chi2, s)
 
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         if self.measurement is not None:  # a Python h: the same loop in Python
             return super()._epochs(t, R, k, skip, out)
-        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out)
+        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out,
+                         self._scratch)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n, m = len(x), len(z)
+        s = make_scratch(n, m)
         if self.measurement is None:
-            X = cubature_points(x, P)
-            Z = point_ranges(X, self._ax, self._ay, self._az2, self._bias_col)
+            X = cubature_points(x, P, s.X, s.L)
+            Z = point_ranges(X, self._ax, self._ay, self._az2, self._bias_col, s.Z)
         else:
             X, Z = self._points_and_predictions(x, P, z)
-        z_hat, Pzz, _ = cubature_moments(x, X, Z, self.r2)
-        y = z - z_hat
-        kept, _ = gate(z, y, Pzz, self._gate2, self._stats)
-        return y[kept], Pzz[np.ix_(kept, kept)]
+        cubature_moments(x, X, Z, self.r2, s)
+        y = z - s.h
+        k, _ = gate(z, y, s.S, self._gate2, self._stats, s.kept)
+        kept = s.kept[:k]
+        return y[kept], s.S[np.ix_(kept, kept)]
 
 
 class CKFC(CKF):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from uwbcli.algorithms.jit import njit
-from uwbcli.algorithms.linalg import dot
+from uwbcli.algorithms.linalg import symmetrize_into
 
 
 @njit
@@ -42,12 +42,35 @@ def cv_process_noise(dt: float, accel_psd: float, dim_x: int = 4, bias_walk: flo
 
 
 @njit
+def cv_predict_into(x: np.ndarray, P: np.ndarray, dt: float, accel_psd: float, bias_walk: float,
+                    x_prior: np.ndarray, P_prior: np.ndarray, FPF: np.ndarray) -> None:
+    """The time update (Eq. 20 / 27) into x_prior, P_prior (FPF: an (n, n) scratch), F's two dt entries (Eq. 18)
+    written out: the same sums as the dense F x and F P F^T, without the products by 0 and 1."""
+    n = len(x)
+    x_prior[:] = x  # Eq. 20: x^- = F x: x and y gain dt times vx and vy
+    x_prior[0] += dt * x[1]
+    x_prior[2] += dt * x[3]
+    FPF[:] = P  # Eq. 20: P^- = F P F^T + Q: F P (rows x, y gain dt times rows vx, vy) ...
+    for j in range(n):
+        FPF[0, j] += dt * P[1, j]
+        FPF[2, j] += dt * P[3, j]
+    for i in range(n):  # ... then (F P) F^T (the same on the columns)
+        FPF[i, 0] += FPF[i, 1] * dt
+        FPF[i, 2] += FPF[i, 3] * dt
+    for i in (0, 2):  # + Q (cv_process_noise's entries)
+        FPF[i, i] += accel_psd * dt ** 3 / 3.0
+        FPF[i, i + 1] += accel_psd * dt ** 2 / 2.0
+        FPF[i + 1, i] += accel_psd * dt ** 2 / 2.0
+        FPF[i + 1, i + 1] += accel_psd * dt
+    for i in range(4, n):
+        FPF[i, i] += bias_walk * dt
+    symmetrize_into(FPF, P_prior)
+
+
+@njit
 def cv_predict(x: np.ndarray, P: np.ndarray, dt: float, accel_psd: float, bias_walk: float
                ) -> tuple[np.ndarray, np.ndarray]:
-    """The time update (Eq. 20 / 27): the prior x^-, P^- from the posterior x, P over dt."""
-    n = len(x)
-    F = cv_transition(dt, n)
-    Q = cv_process_noise(dt, accel_psd, n, bias_walk)
-    x = dot(F, x)  # Eq. 20: x^- = F x
-    P = dot(dot(F, P), F.T) + Q  # Eq. 20: P^- = F P F^T + Q
-    return x, (P + P.T) / 2
+    """The time update (Eq. 20 / 27): the prior x^-, P^- from the posterior x, P over dt, as new arrays."""
+    x_prior, P_prior = np.empty(len(x)), np.empty(P.shape)
+    cv_predict_into(x, P, dt, accel_psd, bias_walk, x_prior, P_prior, np.empty(P.shape))
+    return x_prior, P_prior

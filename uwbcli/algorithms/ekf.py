@@ -18,23 +18,31 @@ import math
 
 import numpy as np
 
-from uwbcli.algorithms.cv_model import cv_predict
-from uwbcli.algorithms.epochs import EpochResult, Limits, Model, Rows, epoch_time, settle, wants_fix
+from uwbcli.algorithms.cv_model import cv_predict_into
+from uwbcli.algorithms.epochs import (
+    EpochResult,
+    Limits,
+    Model,
+    Rows,
+    Scratch,
+    epoch_time,
+    make_scratch,
+    settle,
+    wants_fix,
+)
 from uwbcli.algorithms.jit import njit
-from uwbcli.algorithms.linalg import dot, spd_solve
+from uwbcli.algorithms.linalg import dot_into, spd_solve_into, symmetrize_into
 from uwbcli.algorithms.tracking import GATE_ALPHA, GATE_CLIP, MAD_TO_SIGMA, TrackingFilter
 
 
 @njit
-def range_jacobian(x: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray, bias_col: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """h(x) and H = dh/dx for every anchor (Eq. 2, 19, 24, 26): the slant range
+def range_jacobian(x: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray, bias_col: np.ndarray,
+                   h: np.ndarray, H: np.ndarray) -> None:
+    """h(x) (m,) and H = dh/dx (m, n) for every anchor, into h and H (Eq. 2, 19, 24, 26): the slant range
     sqrt((x - x_i)^2 + (y - y_i)^2 + dz_i^2) (dz_i = 0 on a 2D site: the horizontal range), + the bias;
     az2[i] = dz_i^2, bias_col[i]: the state column of anchor i's bias (-1: none)."""
-    m, n = len(ax), len(x)
-    h = np.empty(m)
-    H = np.zeros((m, n))
-    for i in range(m):
+    H[:] = 0.0
+    for i in range(len(ax)):
         dx = x[0] - ax[i]
         dy = x[2] - ay[i]
         rho = max(math.sqrt(dx * dx + dy * dy + az2[i]), 1e-9)
@@ -44,7 +52,6 @@ def range_jacobian(x: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarra
         if bias_col[i] >= 0:
             h[i] += x[bias_col[i]]
             H[i, bias_col[i]] = 1.0
-    return h, H
 
 
 @njit
@@ -56,11 +63,11 @@ def gate_variance(S_ii: float, mad: float) -> float:
 
 
 @njit
-def gate(z: np.ndarray, y: np.ndarray, S: np.ndarray, gate2: float, stats: np.ndarray) -> tuple[np.ndarray, int]:
-    """(kept, rejected): the indices of the ranges present (z not NaN) that pass the bias-aware robust gate,
-    ``(y_i - c_i)^2 < K^2 max(S_ii, s_i^2)`` (c_i, s_i: channel i's running robust centre and scale of its
-    innovations, ``stats``; gate2 = K^2, inf: no gating), and how many present ones failed it."""
-    kept = np.empty(len(z), dtype=np.int64)
+def gate(z: np.ndarray, y: np.ndarray, S: np.ndarray, gate2: float, stats: np.ndarray, kept: np.ndarray
+         ) -> tuple[int, int]:
+    """(k, rejected): kept[:k] are the indices of the ranges present (z not NaN) that pass the bias-aware
+    robust gate, ``(y_i - c_i)^2 < K^2 max(S_ii, s_i^2)`` (c_i, s_i: channel i's running robust centre and
+    scale of its innovations, ``stats``; gate2 = K^2, inf: no gating); rejected: how many present ones failed."""
     k = rejected = 0
     for i in range(len(z)):
         if z[i] == z[i]:
@@ -70,17 +77,15 @@ def gate(z: np.ndarray, y: np.ndarray, S: np.ndarray, gate2: float, stats: np.nd
             else:
                 kept[k] = i
                 k += 1
-    return kept[:k], rejected
+    return k, rejected
 
 
 @njit
-def consistent(y: np.ndarray, S: np.ndarray, kept: np.ndarray, stats: np.ndarray, chi2: np.ndarray) -> int:
-    """1 when the innovations of the ranges kept pass the chi-square test (NIS): ``e^T S_r^-1 e <= chi2[k]``,
-    e = y - c (the channels' robust centres), S_r = S with each diagonal raised to the channel's robust
-    variance (:func:`gate_variance`), k = ranges kept; else 0."""
-    k = len(kept)
-    e = np.empty((k, 1))
-    Sr = np.empty((k, k))
+def consistent(y: np.ndarray, S: np.ndarray, k: int, stats: np.ndarray, chi2: np.ndarray, s: Scratch) -> int:
+    """1 when the innovations of the k ranges kept (s.kept[:k]) pass the chi-square test (NIS):
+    ``e^T S_r^-1 e <= chi2[k]``, e = y - c (the channels' robust centres), S_r = S with each diagonal raised
+    to the channel's robust variance (:func:`gate_variance`); else 0."""
+    kept, e, Sr = s.kept, s.e[:k], s.Sr[:k, :k]
     for a in range(k):
         i = kept[a]
         e[a, 0] = y[i] - stats[0, i]
@@ -88,7 +93,7 @@ def consistent(y: np.ndarray, S: np.ndarray, kept: np.ndarray, stats: np.ndarray
             Sr[a, b] = S[i, kept[b]]
         Sr[a, a] = gate_variance(S[i, i], stats[1, i])
     T = 0.0
-    w = spd_solve(Sr, e)
+    w = spd_solve_into(Sr, e, s.C[:k, :k], s.w[:k])
     for a in range(k):
         T += e[a, 0] * w[a, 0]
     return 1 if T <= chi2[k] else 0
@@ -110,55 +115,80 @@ def learn(y: np.ndarray, S: np.ndarray, kept: np.ndarray, stats: np.ndarray) -> 
 
 
 @njit
-def ekf_innovation(x: np.ndarray, P: np.ndarray, z: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray,
-                   bias_col: np.ndarray, r2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(y, H, S) at the prior for every anchor: y = z - h(x^-), S = H P^- H^T + R."""
-    h, H = range_jacobian(x, ax, ay, az2, bias_col)  # Eq. 19 / 24: linearised at the prior
-    y = z - h
-    S = dot(dot(H, P), H.T) + r2 * np.eye(len(z))
-    return y, H, S
+def keep_rows(kept: np.ndarray, k: int, B: np.ndarray) -> None:
+    """The rows (entries of a vector) of the k ranges kept, moved to the front of B in place (kept is
+    increasing: a row is read before it is overwritten)."""
+    for a in range(k):
+        B[a] = B[kept[a]]
 
 
 @njit
-def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, model: Model
-               ) -> tuple[np.ndarray, np.ndarray, int, int, int]:
-    """The measurement update with the ranges z (one per anchor, NaN: none): (x, P, used, rejected,
+def keep_rows_columns(kept: np.ndarray, k: int, S: np.ndarray) -> None:
+    """The rows and columns of the k ranges kept, moved to the top left of S in place."""
+    for a in range(k):
+        i = kept[a]
+        for b in range(k):
+            S[a, b] = S[i, kept[b]]
+
+
+@njit
+def ekf_innovation(x: np.ndarray, P: np.ndarray, z: np.ndarray, ax: np.ndarray, ay: np.ndarray, az2: np.ndarray,
+                   bias_col: np.ndarray, r2: float, s: Scratch) -> None:
+    """s.y, s.H, s.HP, s.S at the prior for every anchor: y = z - h(x^-), H P^-, S = H P^- H^T + R."""
+    range_jacobian(x, ax, ay, az2, bias_col, s.h, s.H)  # Eq. 19 / 24: linearised at the prior
+    np.subtract(z, s.h, s.y)
+    dot_into(s.H, P, s.HP)
+    dot_into(s.HP, s.H.T, s.S)
+    for i in range(len(z)):
+        s.S[i, i] += r2
+
+
+@njit
+def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, model: Model, s: Scratch) -> EpochResult:
+    """The measurement update with the ranges z (one per anchor, NaN: none) into s.x, s.P: (used, rejected,
     consistent)."""
     ax, ay, az2, bias_col, _, _, r2, gate2, stats, chi2 = model
-    y, H, S = ekf_innovation(x, P, z, ax, ay, az2, bias_col, r2)
-    kept, rejected = gate(z, y, S, gate2, stats)
-    if len(kept) == 0:
-        return x, P, 0, rejected, 1
-    ok = consistent(y, S, kept, stats, chi2)
-    learn(y, S, kept, stats)
-    if len(kept) < len(z):  # the rows of the ranges kept
-        H, y, S = H[kept], y[kept], S[kept][:, kept]
-    K = spd_solve(S, dot(H, P)).T  # Eq. 21: K = P H^T S^-1  (S and P symmetric)
-    x = x + dot(K, y)  # Eq. 21: x = x^- + K (z - h(x^-))
-    I_KH = np.eye(len(x)) - dot(K, H)
-    P = dot(dot(I_KH, P), I_KH.T) + r2 * dot(K, K.T)  # Eq. 21, Joseph form: (I - K H) P (I - K H)^T + K R K^T
-    return x, (P + P.T) / 2, len(kept), rejected, ok
+    ekf_innovation(x, P, z, ax, ay, az2, bias_col, r2, s)
+    k, rejected = gate(z, s.y, s.S, gate2, stats, s.kept)
+    if k == 0:
+        s.x[:] = x
+        s.P[:] = P
+        return 0, rejected, 1
+    ok = consistent(s.y, s.S, k, stats, chi2, s)
+    learn(s.y, s.S, s.kept[:k], stats)
+    if k < len(z):  # the rows of the ranges kept
+        keep_rows(s.kept, k, s.y)
+        keep_rows(s.kept, k, s.H)
+        keep_rows(s.kept, k, s.HP)
+        keep_rows_columns(s.kept, k, s.S)
+    y, H, S, KT = s.y[:k], s.H[:k], s.S[:k, :k], s.KT[:k]
+    spd_solve_into(S, s.HP[:k], s.C[:k, :k], KT)  # Eq. 21: K = P H^T S^-1, K^T = S^-1 H P (S, P symmetric)
+    K = KT.T
+    np.add(x, dot_into(K, y, s.Ky), s.x)  # Eq. 21: x = x^- + K (z - h(x^-))
+    I_KH = np.subtract(s.I, dot_into(K, H, s.A), s.A)
+    dot_into(dot_into(I_KH, P, s.B), I_KH.T, s.Pn)  # Eq. 21, Joseph form: (I - K H) P (I - K H)^T + K R K^T
+    np.add(s.Pn, np.multiply(r2, dot_into(K, KT, s.B), s.B), s.Pn)
+    symmetrize_into(s.Pn, s.P)
+    return k, rejected, ok
 
 
 @njit
-def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
-    """One epoch: (x^-, P^-, x, P, used, rejected, consistent). Eq. 20 then Eq. 21 (EKF), Eq. 23 then 25
-    (EKF-EC). model: see :data:`~uwbcli.algorithms.epochs.Model`."""
-    accel_psd, bias_walk = model[4], model[5]
-    x_prior, P_prior = cv_predict(x, P, dt, accel_psd, bias_walk)
-    x, P, used, rejected, ok = ekf_update(x_prior, P_prior, z, model)
-    return x_prior, P_prior, x, P, used, rejected, ok
+def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model, s: Scratch) -> EpochResult:
+    """One epoch into s (x^-, P^-, x, P): (used, rejected, consistent). Eq. 20 then Eq. 21 (EKF), Eq. 23 then
+    25 (EKF-EC). model: see :data:`~uwbcli.algorithms.epochs.Model`."""
+    cv_predict_into(x, P, dt, model[4], model[5], s.x_prior, s.P_prior, s.A)
+    return ekf_update(s.x_prior, s.P_prior, z, model, s)
 
 
 @njit
 def ekf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-              model: Model, limits: Limits, out: Rows) -> int:
+              model: Model, limits: Limits, out: Rows, s: Scratch) -> int:
     """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ekf_epoch` (the same loop, compiled)."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock, limits[3])
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
             break
-        settle(k, ekf_epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        settle(k, ekf_epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
         k += 1
     return k
 
@@ -168,21 +198,26 @@ class EKF(TrackingFilter):
     summary = "Extended Kalman filter, constant velocity, errors ignored"
     equations = "Eq. 18-21"
 
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
-        return ekf_epoch(x, P, dt, z, model)
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model, s: Scratch
+               ) -> EpochResult:
+        return ekf_epoch(x, P, dt, z, model, s)
 
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
-        return ekf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out)
+        return ekf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out,
+                         self._scratch)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        y, _, S = ekf_innovation(x, P, z, self._ax, self._ay, self._az2, self._bias_col, self.r2)
-        kept, _ = gate(z, y, S, self._gate2, self._stats)
-        return y[kept], S[np.ix_(kept, kept)]
+        s = make_scratch(self.dim_x, len(z))
+        ekf_innovation(x, P, z, self._ax, self._ay, self._az2, self._bias_col, self.r2, s)
+        k, _ = gate(z, s.y, s.S, self._gate2, self._stats, s.kept)
+        kept = s.kept[:k]
+        return s.y[kept], s.S[np.ix_(kept, kept)]
 
     def jacobian(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """h(x) and H at the current state for anchors idx."""
         idx = np.asarray(idx, dtype=np.intp)
-        h, H = range_jacobian(self._x, self._ax, self._ay, self._az2, self._bias_col)
+        h, H = np.empty(len(self._ax)), np.empty((len(self._ax), self.dim_x))
+        range_jacobian(self._x, self._ax, self._ay, self._az2, self._bias_col, h, H)
         return h[idx], H[idx]
 
 

@@ -1,15 +1,17 @@
 """One epoch of a tracking filter after its first fix: the clock, the restart and gating state machine
 (:mod:`uwbcli.algorithms.tracking` describes it), and the loop over a log's epochs.
 
-``track_epochs(epoch, ...)`` runs epochs through a filter's ``epoch(x, P, dt, z, model)`` (predict + update,
-ekf.py / ckf.py) until one wants a fresh fix (the first fix and the restarts are ILS, in Python:
-``TrackingFilter._track``). ekf.py and ckf.py compile this same loop with their epoch (``ekf_track``,
-``ckf_track``) when numba is installed (numba cannot cache a kernel that takes a function argument).
+``track_epochs(epoch, ...)`` runs epochs through a filter's ``epoch(x, P, dt, z, model, s)`` (predict +
+update, ekf.py / ckf.py, into the filter's :class:`Scratch` ``s``) until one wants a fresh fix (the first fix
+and the restarts are ILS, in Python: ``TrackingFilter._track``). ekf.py and ckf.py compile this same loop with
+their epoch (``ekf_track``, ``ckf_track``) when numba is installed (numba cannot cache a kernel that takes a
+function argument).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,8 +22,8 @@ from uwbcli.algorithms.jit import njit
 MIN_KEPT = 3  # ranges an update must keep after the gate excluded one, to place the tag without a mirror image
 STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
 STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (a gap, a time jump, a diverged or implausible state)
-EpochResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, int, int]  # x^-, P^-, x, P, used,
-# rejected, consistent (1: the ranges used pass the chi-square test on their innovations, or none was used)
+EpochResult = tuple[int, int, int]  # used, rejected, consistent (1: the ranges used pass the chi-square test on
+# their innovations, or none was used); x^-, P^-, x, P are in the Scratch
 # What the epoch kernels take: anchor x, anchor y, each anchor's squared height above the tag (0: 2D), bias column
 # per anchor (-1: none), accel_psd, bias_walk, R = sigma^2, the gate K^2 (inf: none), the gate's running
 # per-channel statistics (2, m) (row 0: robust centre of the innovations, row 1: their mean absolute
@@ -38,6 +40,47 @@ T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART = 0, 1, 2, 3, 4
 # Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
 OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING, STATUS_SUSPECT)
+
+
+class Scratch(NamedTuple):
+    """The arrays an epoch works in (n states, m anchors), allocated once per filter (:func:`make_scratch`), so
+    that an epoch allocates nothing. The epoch's result: x^-, P^- (the prior) and x, P (the posterior)."""
+
+    x_prior: np.ndarray  # (n,)
+    P_prior: np.ndarray  # (n, n)
+    x: np.ndarray  # (n,)
+    P: np.ndarray  # (n, n)
+    h: np.ndarray  # (m,) h(x^-) (EKF), z^ (CKF)
+    y: np.ndarray  # (m,) the innovations z - h(x^-), z - z^
+    H: np.ndarray  # (m, n) the Jacobian (EKF)
+    HP: np.ndarray  # (m, n) H P^- (EKF), P_xz^T (CKF)
+    S: np.ndarray  # (m, m) S (EKF), P_zz (CKF)
+    kept: np.ndarray  # (m,) int64: the ranges the gate kept
+    e: np.ndarray  # (m, 1) the consistency test's innovations about the channels' centres
+    Sr: np.ndarray  # (m, m) and their covariance
+    w: np.ndarray  # (m, 1) Sr^-1 e
+    C: np.ndarray  # (m, m) a Cholesky factor
+    KT: np.ndarray  # (m, n) the gain, transposed
+    KS: np.ndarray  # (n, m) K P_zz (CKF)
+    Ky: np.ndarray  # (n,) K y
+    A: np.ndarray  # (n, n) three products
+    B: np.ndarray  # (n, n)
+    Pn: np.ndarray  # (n, n)
+    I: np.ndarray  # (n, n) the identity
+    X: np.ndarray  # (2n, n) the cubature points (CKF)
+    Z: np.ndarray  # (2n, m) their ranges
+    dX: np.ndarray  # (2n, n) about x^-
+    dZ: np.ndarray  # (2n, m) about z^
+    L: np.ndarray  # (n, n) chol(P^-)
+
+
+def make_scratch(n: int, m: int) -> Scratch:
+    """A :class:`Scratch` for n states and m anchors."""
+    f = np.zeros
+    return Scratch(f(n), f((n, n)), f(n), f((n, n)), f(m), f(m), f((m, n)), f((m, n)), f((m, m)),
+                   np.zeros(m, dtype=np.int64), f((m, 1)), f((m, m)), f((m, 1)), f((m, m)), f((m, n)), f((n, m)),
+                   f(n), f((n, n)), f((n, n)), f((n, n)), np.eye(n), f((2 * n, n)), f((2 * n, m)), f((2 * n, n)),
+                   f((2 * n, m)), f((n, n)))
 
 
 @njit
@@ -81,10 +124,10 @@ def plausible_state(x: np.ndarray, x_min: float, x_max: float, y_min: float, y_m
 
 @njit
 def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-           limits: Limits, out: Rows) -> None:
-    """Epoch k's filter result into the state (x, P, clock: the gating state machine) and row k of ``out``
-    (status, rejected, dt, x^-, P^-, x, P)."""
-    x_prior, P_prior, x_post, P_post, used, rejected, consistent = result
+           limits: Limits, out: Rows, s: Scratch) -> None:
+    """Epoch k's filter result (used, rejected, consistent; x^-, P^-, x, P in ``s``) into the state (x, P,
+    clock: the gating state machine) and row k of ``out`` (status, rejected, dt, x^-, P^-, x, P)."""
+    used, rejected, consistent = result
     _, gate_reset_epochs, gate_reset_s, _, x_min, x_max, y_min, y_max, max_bias = limits
     stale = clock[RESTART] != 0.0  # a fresh fix was wanted and failed: the state is not to be trusted
     clock[T] = now
@@ -99,7 +142,7 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
         clock[T_UPDATE] = now
     else:
         status = GATED  # every range rejected: predicted only
-    if not plausible_state(x_post, x_min, x_max, y_min, y_max, max_bias):
+    if not plausible_state(s.x, x_min, x_max, y_min, y_max, max_bias):
         status = SUSPECT if status != PREDICTED else status
         clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
     if rejected or not consistent:
@@ -113,28 +156,28 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
             clock[GATED_RUN] = 0
     elif used:
         clock[GATED_RUN] = 0
-    x[:] = x_post
-    P[:] = P_post
+    x[:] = s.x
+    P[:] = s.P
     status_out, rejected_out, dt_out, x_prior_out, P_prior_out, x_out, P_out = out
     status_out[k] = status
     rejected_out[k] = rejected
     dt_out[k] = dt
-    x_prior_out[k] = x_prior
-    P_prior_out[k] = P_prior
-    x_out[k] = x_post
-    P_out[k] = P_post
+    x_prior_out[k] = s.x_prior
+    P_prior_out[k] = s.P_prior
+    x_out[k] = s.x
+    P_out[k] = s.P
 
 
 def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray, k: int, skip: int,
                  x: np.ndarray, P: np.ndarray, clock: np.ndarray, model: Model, limits: Limits,
-                 out: Rows) -> int:
-    """Epochs k, k+1, ... of a log (t, R: one range per anchor, NaN: none) through ``epoch(x, P, dt, z, model)``
-    until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
+                 out: Rows, s: Scratch) -> int:
+    """Epochs k, k+1, ... of a log (t, R: one range per anchor, NaN: none) through ``epoch(x, P, dt, z, model,
+    s)`` until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
     (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock, limits[3])
         if k != skip and wants_fix(R[k], now, clock, limits[0]):
             break
-        settle(k, epoch(x, P, dt, R[k], model), dt, now, x, P, clock, limits, out)
+        settle(k, epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
         k += 1
     return k

@@ -10,16 +10,24 @@ machine code is kept in numba's cache, next to the sources or in the user cache 
 it) and rebinds each kernel's name in every ``uwbcli`` module to its compiled version, so Python callers and
 compiled kernels alike call compiled code from then on. Loading numba and the cached kernels costs about
 0.5-1 s, more than a short log takes on the plain path (50-100 us an epoch), so a 10-epoch run stays plain.
+numba keys a cached kernel on its own source file only, so a kernel that inlines one from another module
+(ekf_track: epochs.py, cv_model.py, linalg.py) would load stale machine code after that module changed: here
+every kernel's cache entry is keyed on a hash of the sources of every module in this package (where the
+kernels and their callees live) and of its own file instead (:func:`_sources_stamp`), so an edit invalidates
+what it can have changed and nothing is deleted by hand.
 Without numba, or with ``UWB_NO_JIT=1``, everything stays plain. A compiled kernel keeps its Python function as
 ``.py_func``; both paths give the same tracks to 1e-9 (tests/algorithms/test_jit.py).
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib.util
 import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from types import FunctionType
 from typing import Any, TypeVar
 
@@ -121,8 +129,51 @@ def _compile(fn: FunctionType) -> Any:
     import numba
 
     if fn not in _COMPILED:
-        _COMPILED[fn] = numba.njit(cache=True, error_model="numpy")(fn)
+        dispatcher = numba.njit(error_model="numpy")(fn)
+        try:
+            dispatcher._cache = _kernel_cache_class()(fn)  # type: ignore[attr-defined]  # cache=True, restamped
+        except (AttributeError, RuntimeError, OSError, TypeError):  # other numba internals, no source file
+            dispatcher.enable_caching()
+        _COMPILED[fn] = dispatcher
     return _COMPILED[fn]
+
+
+def _sources_stamp(path: str) -> bytes:
+    """What a kernel's cache entry is keyed on: the sha256 of the sources of every module of this package
+    (the kernels and everything they inline) and of the kernel's own file ``path``."""
+    files = sorted({str(p) for p in Path(__file__).resolve().parent.glob("*.py")} | {str(Path(path).resolve())})
+    digest = hashlib.sha256()
+    for name in files:
+        digest.update(name.encode() + b"\0" + _file_hash(name))
+    return digest.digest()
+
+
+@functools.cache
+def _file_hash(path: str) -> bytes:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).digest()
+
+
+@functools.lru_cache(maxsize=1)
+def _kernel_cache_class() -> Any:
+    """numba's FunctionCache (cache=True) with every locator's source stamp replaced by :func:`_sources_stamp`."""
+    from numba.core import caching
+
+    class Stamped:
+        _py_file: str
+
+        def get_source_stamp(self) -> bytes:
+            return _sources_stamp(self._py_file)
+
+    locators: list[Any] = [caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator]
+
+    class Impl(caching.CompileResultCacheImpl):
+        _locator_classes: list[Any] = [type(c.__name__, (Stamped, c), {}) for c in locators]
+
+    class KernelCache(caching.FunctionCache):
+        _impl_class = Impl
+
+    return KernelCache
 
 
 def _apply_overload(python_fn: Callable[..., Any], typer: Callable[..., Any]) -> None:

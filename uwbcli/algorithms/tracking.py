@@ -64,8 +64,10 @@ from uwbcli.algorithms.epochs import (
     Limits,
     Model,
     Rows,
+    Scratch,
     T,
     epoch_time,
+    make_scratch,
     track_epochs,
 )
 from uwbcli.algorithms.first_fix import first_fix
@@ -136,6 +138,7 @@ class TrackingFilter(Estimator):
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
         self._clock = np.zeros(5)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART
+        self._scratch = make_scratch(self.dim_x, m)  # what an epoch works in (epochs.Scratch)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (x^-, P^-, z) of the last update
         self._y: np.ndarray = np.zeros(0)
         self._S: np.ndarray = np.zeros((0, 0))
@@ -147,8 +150,10 @@ class TrackingFilter(Estimator):
 
     # ------------------------------------------------------------------ what a filter provides
     @abstractmethod
-    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model) -> EpochResult:
-        """Predict over dt, then update with the ranges z (one per anchor, NaN: none; gated when on)."""
+    def _epoch(self, x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Model, s: Scratch
+               ) -> EpochResult:
+        """Predict over dt, then update with the ranges z (one per anchor, NaN: none; gated when on): x^-, P^-,
+        x, P into s; returns (used, rejected, consistent)."""
 
     @abstractmethod
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +162,7 @@ class TrackingFilter(Estimator):
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         """:func:`track_epochs` with this filter's ``_epoch`` (the compiled filters run their kernel)."""
         return track_epochs(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits,
-                            out)
+                            out, self._scratch)
 
     # ------------------------------------------------------------------ state as numpy (FilterPy style)
     @property
@@ -287,11 +292,12 @@ class TrackingFilter(Estimator):
         """Measurement update with ranges z to anchors idx (gated when on); sets x, P, y, S."""
         r = np.full(len(self.anchors), math.nan)
         r[np.asarray(idx, dtype=np.intp)] = np.asarray(z, dtype=float)
-        x_prior, P_prior, self._x, self._P, used, self.rejected, _ = self._epoch(self._x, self._P, 0.0, r,
-                                                                                  self._model)
+        s = self._scratch
+        used, self.rejected, _ = self._epoch(self._x, self._P, 0.0, r, self._model, s)
+        self._x, self._P = s.x.copy(), s.P.copy()
         self._no_innovation()
         if used:
-            self._last = (x_prior, P_prior, r)
+            self._last = (s.x_prior.copy(), s.P_prior.copy(), r)
 
     # ------------------------------------------------------------------ epochs
     def _track(self, t: np.ndarray, R: np.ndarray) -> Rows:
