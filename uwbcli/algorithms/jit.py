@@ -10,6 +10,9 @@ machine code is kept in numba's cache, next to the sources or in the user cache 
 it) and rebinds each kernel's name in every ``uwbcli`` module to its compiled version, so Python callers and
 compiled kernels alike call compiled code from then on. Loading numba and the cached kernels costs about
 0.5-1 s, more than a short log takes on the plain path (50-100 us an epoch), so a 10-epoch run stays plain.
+Kernels are compiled with ``inline="always"``: a kernel's kernel callees are inlined into it in numba's IR,
+so the loops Python calls (``ekf_track``, ``ckf_track``, ``rts_pass``) are one function each (2-3 us an
+epoch became about 2 us; a first compile takes longer, once: the cache keeps it).
 numba keys a cached kernel on its own source file only, so a kernel that inlines one from another module
 (ekf_track: epochs.py, cv_model.py, linalg.py) would load stale machine code after that module changed: here
 every kernel's cache entry is keyed on a hash of the sources of every module in this package (where the
@@ -129,7 +132,9 @@ def _compile(fn: FunctionType) -> Any:
     import numba
 
     if fn not in _COMPILED:
-        dispatcher = numba.njit(error_model="numpy")(fn)
+        # inline="always": a kernel's callees are inlined into it in numba's IR, not called: on 4-8 states the
+        # calls (every array of the Scratch passed through each) cost as much as the arithmetic
+        dispatcher = numba.njit(error_model="numpy", inline="always")(fn)
         try:
             dispatcher._cache = _kernel_cache_class()(fn)  # type: ignore[attr-defined]  # cache=True, restamped
         except (AttributeError, RuntimeError, OSError, TypeError):  # other numba internals, no source file
