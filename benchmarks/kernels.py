@@ -9,7 +9,7 @@ against FilterPy's EKF and CKF in the same process, and numba's cost at a proces
 ``perf.py --only methods`` runs). Per filter, ``Estimator.run`` (a fresh estimator each time) on the first
 ``--short`` epochs and on all ``--long`` epochs; the per-epoch cost is the difference over the extra epochs
 (what a long log pays an epoch: the estimator's set-up, its first fix and the per-run allocations cancel), and
-the short run's time / its epochs (what ``perf.py`` reports) is printed beside it. history on: ``run`` as
+the short run's time / its epochs (what ``perf.py`` reports) is printed beside it; CPU time of this process. history on: ``run`` as
 bench and ``--smooth`` call it; off: ``keep_history = False``, as streaming ``uwb localize``. The minimum of
 ``--repeat`` runs (a shared machine: the minimum is the least disturbed run). FilterPy's bare predict + update
 per epoch on the same model and start (perf.py's peers) is the reference.
@@ -45,9 +45,9 @@ def best(fn, repeat: int) -> float:
     fn()  # warm-up
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time: on a shared machine, less of the other processes' load
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return min(times)
 
 
