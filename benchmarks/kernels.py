@@ -5,13 +5,13 @@ against FilterPy's EKF and CKF in the same process, and numba's cost at a proces
     python benchmarks/kernels.py --only epochs    # just this process's per-epoch table
     python benchmarks/kernels.py --only load      # just the first-call cost (fresh processes)
 
-``epochs``: one seeded simulated walk (4 anchors at the corners of a 10 x 8 m room, 10 Hz; what
-``perf.py --only methods`` runs). Per filter, ``Estimator.run`` (a fresh estimator each time) on the first
-``--short`` epochs and on all ``--long`` epochs; the per-epoch cost is the difference over the extra epochs
-(what a long log pays an epoch: the estimator's set-up, its first fix and the per-run allocations cancel), and
-the short run's time / its epochs (what ``perf.py`` reports) is printed beside it; CPU time of this process.
-history on: ``run`` as bench and ``--smooth`` call it; off: ``keep_history = False``, as streaming
-``uwb localize``. The minimum of ``--repeat`` runs (a shared machine: the minimum is the least disturbed run). FilterPy's bare predict + update
+``epochs``: one seeded simulated walk (4 anchors at the corners of a 10 x 8 m room, 10 Hz; what ``perf.py --only
+methods`` runs). Per filter, ``Estimator.run`` (a fresh estimator each time) on the first ``--short`` epochs and
+on all ``--long`` epochs; the per-epoch cost is the difference over the extra epochs (what a long log pays an
+epoch: the estimator's set-up, its first fix and the per-run allocations cancel), and the short run's time / its
+epochs (what ``perf.py`` reports) is printed beside it; CPU time of this process. history on: ``run`` as bench
+and ``--smooth`` call it; off: ``keep_history = False``, as streaming ``uwb localize``. The minimum of
+``--repeat`` runs (a shared machine: the minimum is the least disturbed run). FilterPy's bare predict + update
 per epoch on the same model and start (perf.py's peers) is the reference.
 
 ``load``: a fresh process runs a short ekf-c log with ``UWB_JIT_MIN_EPOCHS=0`` (the kernels compiled, from
