@@ -38,26 +38,37 @@ from uwbcli.algorithms.epochs import (
     settle,
     wants_fix,
 )
-from uwbcli.algorithms.jit import njit
+from uwbcli.algorithms.jit import njit, overload
 from uwbcli.algorithms.linalg import chol_lower_into, dot_into, spd_solve_into, symmetrize_into
 from uwbcli.algorithms.tracking import TrackingFilter
 
 Measurement = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (points (2n, dim_x), anchor idx) -> (2n, k)
 
 
-@njit
 def cubature_points(x: np.ndarray, P: np.ndarray, X: np.ndarray, L: np.ndarray) -> np.ndarray:
     """The 2n points X_i = x + chol(P) xi_i, xi = sqrt(n) [I, -I] (Eq. 28), as rows of X (2n, n) (L: an (n, n)
-    scratch for the factor); returns X."""
+    scratch for the factor); returns X. numpy in Python, loops compiled."""
     n = len(x)
     chol_lower_into(P, L)
-    c = math.sqrt(n)
-    for i in range(n):
-        for j in range(n):
-            d = L[j, i] * c
-            X[i, j] = x[j] + d
-            X[n + i, j] = x[j] - d
+    d = L.T * math.sqrt(n)  # row i: the i-th column of the factor, times sqrt(n)
+    np.add(x, d, X[:n])
+    np.subtract(x, d, X[n:])
     return X
+
+
+@overload(cubature_points)
+def _cubature_points_loops(x, P, X, L):
+    def loops(x, P, X, L):
+        n = len(x)
+        chol_lower_into(P, L)
+        c = math.sqrt(n)
+        for i in range(n):
+            for j in range(n):
+                d = L[j, i] * c
+                X[i, j] = x[j] + d
+                X[n + i, j] = x[j] - d
+        return X
+    return loops
 
 
 @njit

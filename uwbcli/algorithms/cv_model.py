@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uwbcli.algorithms.jit import njit
+from uwbcli.algorithms.jit import njit, overload
 from uwbcli.algorithms.linalg import symmetrize_into
 
 
@@ -41,6 +41,33 @@ def cv_process_noise(dt: float, accel_psd: float, dim_x: int = 4, bias_walk: flo
     return Q
 
 
+def transition_congruence_into(P: np.ndarray, dt: float, FPF: np.ndarray) -> np.ndarray:
+    """FPF = F P F^T (Eq. 20) with F's two dt entries (Eq. 18) written out: rows x, y of P gain dt times rows vx,
+    vy, then the same on the columns (the dense product's sums without the products by 0 and 1); returns
+    FPF. numpy in Python, loops compiled (the same sums)."""
+    FPF[:] = P
+    FPF[0] += dt * P[1]
+    FPF[2] += dt * P[3]
+    FPF[:, 0] += FPF[:, 1] * dt
+    FPF[:, 2] += FPF[:, 3] * dt
+    return FPF
+
+
+@overload(transition_congruence_into)
+def _transition_congruence_loops(P, dt, FPF):
+    def loops(P, dt, FPF):
+        n = P.shape[0]
+        FPF[:] = P
+        for j in range(n):
+            FPF[0, j] += dt * P[1, j]
+            FPF[2, j] += dt * P[3, j]
+        for i in range(n):
+            FPF[i, 0] += FPF[i, 1] * dt
+            FPF[i, 2] += FPF[i, 3] * dt
+        return FPF
+    return loops
+
+
 @njit
 def cv_predict_into(x: np.ndarray, P: np.ndarray, dt: float, accel_psd: float, bias_walk: float,
                     x_prior: np.ndarray, P_prior: np.ndarray, FPF: np.ndarray) -> None:
@@ -50,14 +77,8 @@ def cv_predict_into(x: np.ndarray, P: np.ndarray, dt: float, accel_psd: float, b
     x_prior[:] = x  # Eq. 20: x^- = F x: x and y gain dt times vx and vy
     x_prior[0] += dt * x[1]
     x_prior[2] += dt * x[3]
-    FPF[:] = P  # Eq. 20: P^- = F P F^T + Q: F P (rows x, y gain dt times rows vx, vy) ...
-    for j in range(n):
-        FPF[0, j] += dt * P[1, j]
-        FPF[2, j] += dt * P[3, j]
-    for i in range(n):  # ... then (F P) F^T (the same on the columns)
-        FPF[i, 0] += FPF[i, 1] * dt
-        FPF[i, 2] += FPF[i, 3] * dt
-    for i in (0, 2):  # + Q (cv_process_noise's entries)
+    transition_congruence_into(P, dt, FPF)  # Eq. 20: P^- = F P F^T + Q ...
+    for i in (0, 2):  # ... + Q (cv_process_noise's entries)
         FPF[i, i] += accel_psd * dt ** 3 / 3.0
         FPF[i, i + 1] += accel_psd * dt ** 2 / 2.0
         FPF[i + 1, i] += accel_psd * dt ** 2 / 2.0

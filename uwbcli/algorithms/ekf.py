@@ -30,7 +30,7 @@ from uwbcli.algorithms.epochs import (
     settle,
     wants_fix,
 )
-from uwbcli.algorithms.jit import njit
+from uwbcli.algorithms.jit import njit, overload
 from uwbcli.algorithms.linalg import dot_into, spd_solve_into, symmetrize_into
 from uwbcli.algorithms.tracking import GATE_ALPHA, GATE_CLIP, MAD_TO_SIGMA, TrackingFilter
 
@@ -114,21 +114,33 @@ def learn(y: np.ndarray, S: np.ndarray, kept: np.ndarray, stats: np.ndarray) -> 
         stats[1, i] += GATE_ALPHA * (abs(e) - stats[1, i])
 
 
-@njit
 def keep_rows(kept: np.ndarray, k: int, B: np.ndarray) -> None:
     """The rows (entries of a vector) of the k ranges kept, moved to the front of B in place (kept is
-    increasing: a row is read before it is overwritten)."""
-    for a in range(k):
-        B[a] = B[kept[a]]
+    increasing: a row is read before it is overwritten). numpy in Python, a loop compiled."""
+    B[:k] = B[kept[:k]]
 
 
-@njit
+@overload(keep_rows)
+def _keep_rows_loop(kept, k, B):
+    def loop(kept, k, B):
+        for a in range(k):
+            B[a] = B[kept[a]]
+    return loop
+
+
 def keep_rows_columns(kept: np.ndarray, k: int, S: np.ndarray) -> None:
     """The rows and columns of the k ranges kept, moved to the top left of S in place."""
-    for a in range(k):
-        i = kept[a]
-        for b in range(k):
-            S[a, b] = S[i, kept[b]]
+    S[:k, :k] = S[np.ix_(kept[:k], kept[:k])]
+
+
+@overload(keep_rows_columns)
+def _keep_rows_columns_loops(kept, k, S):
+    def loops(kept, k, S):
+        for a in range(k):
+            i = kept[a]
+            for b in range(k):
+                S[a, b] = S[i, kept[b]]
+    return loops
 
 
 @njit
