@@ -4,7 +4,6 @@ anchors took 35 s for 600 epochs; ckf-c with 150 took 3.9 GB), and the rows stay
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -43,21 +42,33 @@ def same(a: dict, b: dict, columns) -> bool:
         if c in ("tag", "status"):
             if list(x) != list(y):
                 return False
-        elif not np.array_equal(np.asarray(x, float), np.asarray(y, float), equal_nan=True):
-            return False
+        elif not np.allclose(np.asarray(x, float), np.asarray(y, float), rtol=0, atol=1e-12, equal_nan=True):
+            return False  # to rounding: numpy's matrix products sum in another order over more bias states
     return True
 
 
-def test_300_site_anchors_3_ranging_is_fast_and_gives_the_3_anchor_rows():
+def test_300_site_anchors_3_ranging_build_3_anchor_estimators_and_give_the_3_anchor_rows(monkeypatch):
+    """The cost follows the anchors that ranged: the estimators are built over those (and the box), not the 300
+    site anchors (counted, not timed: a timing belongs in benchmarks/)."""
+    import uwbcli.localize.batch as batch
+
+    chosen: list[int] = []
+    subset = batch.subset_anchors
+
+    def counted(*args, **kwargs):
+        result = subset(*args, **kwargs)
+        chosen.append(len(result[0]) if result is not None else 300)
+        return result
+
+    monkeypatch.setattr(batch, "subset_anchors", counted)
     epochs = walk()
     table = RangeTable.from_epochs(epochs)
     small, big = Site(anchors=dict(ANCHORS)), big_site(297)
     for method in METHODS:
         want = localize_table(table, small, method)
-        started = time.perf_counter()
+        chosen.clear()
         got = localize_table(table, big, method)
-        elapsed = time.perf_counter() - started
-        assert elapsed < 1.0, (method, elapsed)
+        assert chosen and max(chosen) < 10, (method, chosen)
         assert same(want.data, got.data, want.columns), method
         if method == "ekf-ec":  # every site anchor keeps its bias column; the unused ones at their prior
             assert len(got.columns) == len(want.columns) + 297
@@ -85,9 +96,7 @@ def test_chunked_live_and_whole_file_agree_on_a_big_site(tmp_path):
             whole = localize_table(RangeTable.from_epochs(epochs), site, method)
             run = LocalizeRun(site, method)
             assert run.columns == whole.columns
-            started = time.perf_counter()
             rows = list(run.rows(str(log)))
-            assert time.perf_counter() - started < 2.0
             chunked = {c: [r[c] for r in rows] for c in run.columns}
             assert same(whole.data, chunked, whole.columns), (fmt, method)
             assert len(run._loc.prepare.anchor_ids) < 10  # the estimators' anchors: the ranged ones (+ box)
