@@ -1,6 +1,6 @@
 """Performance of the localization methods against peers, and of `uwb localize` against the I/O floor.
 
-    python benchmarks/perf.py                 # the default sections (about 3 minutes on 2 quiet cores)
+    python benchmarks/perf.py                 # the default sections (about 2-3 minutes on 2 quiet cores)
     python benchmarks/perf.py --only methods  # just the per-method table
     python benchmarks/perf.py --only e2e,help,memory
 
@@ -388,6 +388,9 @@ def main() -> None:
     ap.add_argument("--workdir", default=None, help="where the one-hour log is kept (default: a temp dir)")
     args = ap.parse_args()
     sections = set(args.only.split(","))
+    began = time.perf_counter()
+    print("the default sections take about 2-3 minutes on 2 idle cores (2 min 14 s on 2026-12-20), several times "
+          "that on a loaded machine", flush=True)
     environment()
     if "methods" in sections:
         methods_table(args.duration, args.repeat, args.seed)
@@ -419,6 +422,7 @@ def main() -> None:
         help_time(15)
     if "selfcal" in sections:
         selfcal_table()
+    print(f"perf.py: {time.perf_counter() - began:.0f} s")
 
 
 if __name__ == "__main__":
