@@ -77,15 +77,25 @@ def test_sample_log():
 
 
 def test_many_distinct_pending_tags_is_linear():
-    """Issue 14 item 9: 16,000 distinct tags took 113 s (every line scanned every pending epoch)."""
-    import time
+    """Issue 14 item 9: 16,000 distinct tags took 113 s (every line scanned every pending epoch). Counted, not
+    timed: the pending epochs a line looks at, over the whole log, grow linearly with the lines."""
+    from collections import OrderedDict
+
+    class Counted(OrderedDict):
+        looked = 0
+
+        def items(self):
+            for item in super().items():
+                Counted.looked += 1
+                yield item
 
     n = 20_000
     data = b"".join(b"T:100000000:RR:%d:0:1100:1000:5:10\r\n" % i for i in range(n))
-    started = time.perf_counter()
-    records, p = run(data)
-    assert time.perf_counter() - started < 5.0
+    p = RtlsLogParser()
+    p._pending = Counted()
+    records = [*p.feed(data), *p.finish()]
     assert p.counters["epochs"] == n and len(records) == 2 * n
+    assert Counted.looked <= 2 * n  # one look a line (its own window), not one per pending epoch (n^2 / 2)
 
 
 def test_old_epochs_of_other_tags_still_flush_in_order():
