@@ -25,7 +25,6 @@ Without numba, or with ``UWB_NO_JIT=1``, everything stays plain. A compiled kern
 from __future__ import annotations
 
 import functools
-import hashlib
 import importlib.util
 import os
 import sys
@@ -146,6 +145,8 @@ def _compile(fn: FunctionType) -> Any:
 def _sources_stamp(path: str) -> bytes:
     """What a kernel's cache entry is keyed on: the sha256 of the sources of every module of this package
     (the kernels and everything they inline) and of the kernel's own file ``path``."""
+    import hashlib  # here: a run that stays plain loads no hashlib (OpenSSL)
+
     files = sorted({str(p) for p in Path(__file__).resolve().parent.glob("*.py")} | {str(Path(path).resolve())})
     digest = hashlib.sha256()
     for name in files:
@@ -155,6 +156,8 @@ def _sources_stamp(path: str) -> bytes:
 
 @functools.cache
 def _file_hash(path: str) -> bytes:
+    import hashlib
+
     with open(path, "rb") as f:
         return hashlib.sha256(f.read()).digest()
 
