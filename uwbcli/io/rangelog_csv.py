@@ -191,6 +191,12 @@ def _plain(text: str, count: int, layout: CsvLayout, source: str) -> RangeTable 
         if text.count("\r") != text.count("\r\n"):
             return None
         text = text.replace("\r\n", "\n")
+    if not layout.has_raw:  # the cells from the chunk's bytes (:mod:`uwbcli.io.csv_cells`), when it can
+        data = text.encode("ascii", "replace")  # a non-ASCII character is a '?' here, refused by the check below
+        table = _plain_bytes(np.frombuffer(data if data.endswith(b"\n") else data + b"\n", np.uint8), count,
+                             layout, source)
+        if table is not None:
+            return table
     if _UNUSUAL.search(text):
         return None
     rows = text.split("\n")
@@ -224,6 +230,50 @@ def _plain(text: str, count: int, layout: CsvLayout, source: str) -> RangeTable 
     ranges = np.empty((count, len(layout.anchors)))
     for j in range(len(layout.anchors)):
         column = _numbers(cells[first + j::width], empty_ok=True)
+        if column is None:
+            return None
+        ranges[:, j] = column
+    with np.errstate(invalid="ignore"):
+        if not (np.isnan(ranges) | ((ranges >= 0.0) & (ranges <= MAX_RANGE_M))).all():
+            return None
+    return RangeTable(t=times, tags=tags, anchors=list(layout.anchors), ranges=ranges, points=points)
+
+
+def _plain_bytes(data: Any, count: int, layout: CsvLayout, source: str) -> RangeTable | None:
+    """:func:`_plain` from the chunk's bytes (uint8, ending with a newline; no raw column), or None if it cannot
+    tell (the chunk then goes the string way, which may still find it plain)."""
+    import numpy as np
+
+    from uwbcli.io import csv_cells
+
+    # printable ASCII (no blank: 33-126) or a newline, and no quote (checked before); a '?' may stand for a
+    # non-ASCII character
+    if np.count_nonzero((data - np.uint8(33)) > 93) != count or np.count_nonzero(data == 63):
+        return None
+    bounds = csv_cells.cell_bounds(data, count, layout.width)
+    if bounds is None:
+        return None
+    starts, ends = bounds
+    times = csv_cells.number_column(data, starts[:, 0], ends[:, 0], empty_ok=False)
+    if times is None or not (np.abs(times) <= MAX_TIME_S).all():
+        return None
+    tags, distinct = csv_cells.text_column(data, starts[:, 1], ends[:, 1])
+    points: list[str | None] = [None] * count
+    try:
+        for tag in distinct:
+            if check_tag(tag, source, None) != tag:
+                return None
+        if layout.has_point:
+            cells, distinct = csv_cells.text_column(data, starts[:, 2], ends[:, 2])
+            points = [p or None for p in cells]
+            for p in set(distinct) - {""}:
+                check_id(p, "point")
+    except UwbError:
+        return None
+    first = layout.first_anchor
+    ranges = np.empty((count, len(layout.anchors)))
+    for j in range(len(layout.anchors)):
+        column = csv_cells.number_column(data, starts[:, first + j], ends[:, first + j], empty_ok=True)
         if column is None:
             return None
         ranges[:, j] = column
