@@ -187,7 +187,8 @@ class CsvTrackWriter:
         tt = _track_text()
         n = len(block["t"])
         widths = [tt.text_width(list(block[c])) if c in TEXT_COLUMNS else tt.TIME_WIDTH if c == "t"
-                  else tt.COUNT_WIDTH if c in COUNT_COLUMNS else tt.FIXED_WIDTH for c in self.columns]
+                  else tt.COUNT_WIDTH if c in COUNT_COLUMNS else 8 + tt.fixed_digits(np.asarray(block[c], dtype=float))
+                  for c in self.columns]
         chars = np.zeros((n, sum(widths) + len(widths)), np.uint8)
         mask = np.zeros(chars.shape, bool)
         exact = np.ones(n, dtype=bool)

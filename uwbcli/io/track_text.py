@@ -19,23 +19,28 @@ from typing import Any
 
 import numpy as np
 
-_DIGITS = 7  # integer digits of a number below 1e6 (rounded up to 1,000,000)
+_PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode("ascii"), np.uint16)  # "00".."99"
+_POW10 = 10 ** np.arange(19, dtype=np.int64)
 _TIME_DIGITS = 10  # integer digits of a time below 2**32
-FIXED_WIDTH, TIME_WIDTH, COUNT_WIDTH = 1 + _DIGITS + 1 + 6, 1 + _TIME_DIGITS + 1 + 6, 1 + 16
+COUNT_DIGITS = 16
 
 
-def _digits(chars: np.ndarray, mask: np.ndarray, values: np.ndarray, count: int, lead: bool) -> None:
-    """The ASCII digits of non-negative integer-valued float ``values`` (below 10**count, below 2**53) into
-    ``chars[:, :count]``, most significant first, zero-padded; ``mask`` keeps them all, or (``lead``) from the
-    first non-zero one (the last always). Float arithmetic: exact for whole numbers of this size."""
-    powers = 10.0 ** np.arange(count - 1, -1, -1)
-    scaled = np.floor(values[:, None] / powers)
-    chars[:, :count] = scaled - np.floor(scaled / 10.0) * 10.0 + 48.0
-    if lead:
-        mask[:, :count] = scaled >= 1.0
-        mask[:, count - 1] = True
-    else:
-        mask[:, :count] = True
+def _digits(chars: np.ndarray, values: np.ndarray, count: int) -> None:
+    """The ``count`` ASCII digits of non-negative int64 ``values`` (below 10**count), zero-padded, into
+    ``chars[:, :count]``: two at a time, from a table of the hundred pairs."""
+    pairs = (count + 1) // 2
+    out = np.empty((len(values), pairs), np.uint16)
+    v = values
+    for j in range(pairs - 1, -1, -1):
+        v, r = np.divmod(v, 100)
+        out[:, j] = _PAIRS[r]
+    chars[:, :count] = out.view(np.uint8)[:, 2 * pairs - count:]
+
+
+def _lead(mask: np.ndarray, values: np.ndarray, count: int) -> None:
+    """``mask[:, :count]`` keeps the digits of ``values`` from the first non-zero one (the last always)."""
+    length = np.searchsorted(_POW10[1:count], values, side="right") + 1
+    mask[:, :count] = np.arange(count - 1, -1, -1) < length[:, None]
 
 
 def _sign(chars: np.ndarray, mask: np.ndarray, v: np.ndarray) -> None:
@@ -43,20 +48,33 @@ def _sign(chars: np.ndarray, mask: np.ndarray, v: np.ndarray) -> None:
     mask[:, 0] = np.signbit(v)
 
 
+def fixed_digits(v: np.ndarray) -> int:
+    """Integer digits (1 to 7) enough for ``%.6f`` of the values below 1e6 (the others are not exact anyway)."""
+    a = np.abs(v)
+    with np.errstate(invalid="ignore"):
+        top = np.max(a, where=a < 1e6, initial=0.0)
+    return len(str(int(np.rint(top * 1e6)) // 1_000_000))
+
+
 def fixed6(chars: np.ndarray, mask: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``%.6f`` of each value into (n, FIXED_WIDTH) ``chars`` and ``mask``; where that is exact (see the module)."""
+    """``%.6f`` of each value into (n, 1 + digits + 7) ``chars`` and ``mask``, ``digits`` integer digits (from
+    the shape, :func:`fixed_digits`); where that is exact (see the module, and the integer part fits)."""
+    digits = chars.shape[1] - 8
     a = np.abs(v)
     exact = a < 1e6  # False for NaN and inf too
     a = np.where(exact, a, 0.0)
     f = a * 1e6
     exact &= np.abs(f - np.floor(f) - 0.5) > 4 * np.spacing(f)  # the product's error is under half its ulp
-    k = np.rint(f)
-    whole = np.floor(k / 1e6)
+    k = np.rint(f).astype(np.int64)
+    whole, frac = np.divmod(k, 1_000_000)
+    exact &= whole < _POW10[digits]
+    whole = np.where(exact, whole, 0)
     _sign(chars, mask, v)
-    _digits(chars[:, 1:], mask[:, 1:], whole, _DIGITS, True)
-    chars[:, 1 + _DIGITS] = 46
-    mask[:, 1 + _DIGITS] = True
-    _digits(chars[:, 2 + _DIGITS:], mask[:, 2 + _DIGITS:], k - whole * 1e6, 6, False)
+    _digits(chars[:, 1:], whole, digits)
+    _lead(mask[:, 1:], whole, digits)
+    chars[:, 1 + digits] = 46
+    mask[:, 1 + digits:] = True
+    _digits(chars[:, 2 + digits:], frac, 6)
     return exact
 
 
@@ -65,18 +83,20 @@ def time_repr(chars: np.ndarray, mask: np.ndarray, t: np.ndarray) -> np.ndarray:
     a = np.abs(t)
     exact = a < 2.0 ** 32
     a = np.where(exact, a, 0.0)
-    k = np.rint(a * 1e6)
-    exact &= k / 1e6 == a
-    whole = np.floor(k / 1e6)
+    kf = np.rint(a * 1e6)
+    exact &= kf / 1e6 == a
+    whole, frac = np.divmod(kf.astype(np.int64), 1_000_000)
     _sign(chars, mask, t)
-    _digits(chars[:, 1:], mask[:, 1:], whole, _TIME_DIGITS, True)
+    _digits(chars[:, 1:], whole, _TIME_DIGITS)
+    _lead(mask[:, 1:], whole, _TIME_DIGITS)
     chars[:, 1 + _TIME_DIGITS] = 46
     mask[:, 1 + _TIME_DIGITS] = True
-    frac_chars, frac_mask = chars[:, 2 + _TIME_DIGITS:], mask[:, 2 + _TIME_DIGITS:]
-    _digits(frac_chars, frac_mask, k - whole * 1e6, 6, False)
-    nonzero = frac_chars != 48  # the decimals up to the last non-zero one are kept, at least one
-    last = np.where(nonzero.any(axis=1), 5 - np.argmax(nonzero[:, ::-1], axis=1), 0)
-    frac_mask[:] = np.arange(6)[None, :] <= last[:, None]
+    _digits(chars[:, 2 + _TIME_DIGITS:], frac, 6)
+    # the decimals up to the last non-zero one are kept, at least one: 6 minus the trailing zeros of frac
+    zeros = np.zeros(len(frac), np.int64)
+    for p in range(1, 6):
+        zeros += frac % _POW10[p] == 0
+    mask[:, 2 + _TIME_DIGITS:] = np.arange(6) < np.where(frac == 0, 1, 6 - zeros)[:, None]
     return exact
 
 
@@ -86,8 +106,13 @@ def count_text(chars: np.ndarray, mask: np.ndarray, v: np.ndarray) -> np.ndarray
     k = np.trunc(np.where(exact, v, 0.0))
     _sign(chars, mask, k)
     mask[:, 0] &= k != 0  # %d of -0.5 is 0
-    _digits(chars[:, 1:], mask[:, 1:], np.abs(k), 16, True)
+    whole = np.abs(k).astype(np.int64)
+    _digits(chars[:, 1:], whole, COUNT_DIGITS)
+    _lead(mask[:, 1:], whole, COUNT_DIGITS)
     return exact
+
+
+TIME_WIDTH, COUNT_WIDTH = 1 + _TIME_DIGITS + 1 + 6, 1 + COUNT_DIGITS
 
 
 def text_width(values: list[Any]) -> int:
@@ -96,10 +121,9 @@ def text_width(values: list[Any]) -> int:
 
 def text_cells(chars: np.ndarray, mask: np.ndarray, values: list[Any]) -> np.ndarray:
     """Each string into (n, text_width) ``chars`` and ``mask``; where that is exact (an ASCII string)."""
-    code: dict[Any, int] = {}
-    for v in values:
-        if v not in code:
-            code[v] = len(code)
+    code: dict[Any, int] = dict.fromkeys(values)  # type: ignore[assignment]
+    for i, v in enumerate(code):
+        code[v] = i
     texts = [u if isinstance(u, str) and u.isascii() else None for u in code]
     width = chars.shape[1]
     table = np.zeros((len(texts), width), np.uint8)
@@ -109,7 +133,7 @@ def text_cells(chars: np.ndarray, mask: np.ndarray, values: list[Any]) -> np.nda
     lengths = np.array([len(u) if u is not None else 0 for u in texts], dtype=np.int64)
     good = np.array([u is not None for u in texts], dtype=bool)
     rows = (np.zeros(len(values), np.int64) if len(code) == 1
-            else np.fromiter((code[v] for v in values), np.int64, len(values)))
+            else np.fromiter(map(code.__getitem__, values), np.int64, len(values)))
     chars[:] = np.take(table, rows, axis=0)
     mask[:] = np.arange(width)[None, :] < lengths[rows][:, None]
     return good[rows]
