@@ -19,6 +19,8 @@ MAX_DIGITS = 17  # digits of a cell converted here (m < 10**17 fits int64; m >= 
 _POW10 = 10 ** np.arange(MAX_DIGITS + 1, dtype=np.int64)
 _POW10F = 10.0 ** np.arange(MAX_DIGITS + 1)  # exact doubles (10**22 is the last)
 _NEWLINE, _COMMA, _MINUS, _DOT, _ZERO = 10, 44, 45, 46, 48
+_HALF = 9  # digits of one float product in :func:`_whole` (below 10**9: exact sums)
+_DOT_WEIGHTS = np.stack([np.ones(MAX_DIGITS + 1), np.arange(MAX_DIGITS, -1, -1.0)], axis=1)  # count, places after
 
 
 def cell_bounds(data: np.ndarray, rows: int, width: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -47,6 +49,17 @@ def _cells(data: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> tuple[np.n
     return chars, inside, lengths
 
 
+def _whole(digit: np.ndarray) -> np.ndarray:
+    """Each row of (n, w) digit values (0-9, w <= 18) read as a whole number (int64), by float products of at
+    most :data:`_HALF` digits (every partial sum a whole number below 2**53: exact in any order)."""
+    width = digit.shape[1]
+    low = digit[:, -_HALF:].astype(float) @ _POW10F[min(width, _HALF) - 1::-1]
+    if width <= _HALF:
+        return low.astype(np.int64)
+    high = digit[:, :-_HALF].astype(float) @ _POW10F[width - _HALF - 1::-1]
+    return high.astype(np.int64) * 10 ** _HALF + low.astype(np.int64)
+
+
 def number_column(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, empty_ok: bool) -> np.ndarray | None:
     """``float`` of each cell of a column (NaN for an empty one when ``empty_ok``), exactly (see the module), or
     None when a cell is not of the form converted here.
@@ -63,9 +76,10 @@ def number_column(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, empty_
         return None
     if not widest:
         return np.full(len(lengths), np.nan)
-    index = ends[:, None] + np.arange(-widest, 0)
-    chars = np.take(data, index, mode="clip")
-    chars[index < starts[:, None]] = _ZERO
+    if int(ends.min()) < widest:  # a cell near the start: zeros in front, so that every window fits
+        data, starts, ends = np.concatenate([np.zeros(widest, np.uint8), data]), starts + widest, ends + widest
+    chars = np.lib.stride_tricks.sliding_window_view(data, widest)[ends - widest]  # right-aligned cells
+    np.putmask(chars, np.arange(widest) < (widest - lengths)[:, None], _ZERO)
     digit = chars - np.uint8(_ZERO)
     odd = digit >= 10
     is_dot = chars == _DOT
@@ -73,16 +87,15 @@ def number_column(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, empty_
     negative = (first == _MINUS) & ~empty
     if np.count_nonzero(odd) != np.count_nonzero(is_dot) + np.count_nonzero(negative):
         return None  # a byte other than digits, dots and a leading minus (which is one of the odd bytes)
-    dots = is_dot.sum(axis=1)
+    dots, decimals = (is_dot.astype(float) @ _DOT_WEIGHTS[-widest:]).T  # exact: small whole numbers
+    dots, decimals = dots.astype(np.int64), decimals.astype(np.int64)
     count = lengths - dots - negative
     if (dots > 1).any() or ((count == 0) & ~empty).any() or (count > MAX_DIGITS).any():
         return None
     digit[odd] = 0
-    whole = digit.astype(np.int64) @ _POW10[widest - 1::-1]
-    has_dot = dots == 1
-    decimals = np.where(has_dot, widest - 1 - np.argmax(is_dot, axis=1), 0)
-    rest = whole % _POW10[decimals]
-    whole = np.where(has_dot, (whole - rest) // 10 + rest, whole)
+    whole = _whole(digit)
+    rest = whole % _POW10[decimals]  # no dot: no decimals, rest 0
+    whole = np.where(dots == 1, (whole - rest) // 10 + rest, whole)
     if (whole >= 2 ** 53).any():
         return None
     values = whole.astype(float) / _POW10F[decimals]
