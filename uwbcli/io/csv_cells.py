@@ -20,6 +20,7 @@ _POW10 = 10 ** np.arange(MAX_DIGITS + 1, dtype=np.int64)
 _POW10F = 10.0 ** np.arange(MAX_DIGITS + 1)  # exact doubles (10**22 is the last)
 _NEWLINE, _COMMA, _MINUS, _DOT, _ZERO = 10, 44, 45, 46, 48
 _HALF = 9  # digits of one float product in :func:`_whole` (below 10**9: exact sums)
+_PLACES = 10.0 ** np.arange(_HALF - 1, -1, -1)  # 1e8 .. 1: a digit's place value (contiguous: BLAS takes it)
 _DOT_WEIGHTS = np.stack([np.ones(MAX_DIGITS + 1), np.arange(MAX_DIGITS, -1, -1.0)], axis=1)  # count, places after
 
 
@@ -53,10 +54,10 @@ def _whole(digit: np.ndarray) -> np.ndarray:
     """Each row of (n, w) digit values (0-9, w <= 18) read as a whole number (int64), by float products of at
     most :data:`_HALF` digits (every partial sum a whole number below 2**53: exact in any order)."""
     width = digit.shape[1]
-    low = digit[:, -_HALF:].astype(float) @ _POW10F[min(width, _HALF) - 1::-1]
+    low = digit[:, -_HALF:].astype(float) @ _PLACES[-min(width, _HALF):]
     if width <= _HALF:
         return low.astype(np.int64)
-    high = digit[:, :-_HALF].astype(float) @ _POW10F[width - _HALF - 1::-1]
+    high = digit[:, :-_HALF].astype(float) @ _PLACES[_HALF - width:]
     return high.astype(np.int64) * 10 ** _HALF + low.astype(np.int64)
 
 

@@ -156,7 +156,7 @@ class CsvTrackWriter:
             else:
                 ok &= np.isfinite(np.asarray(values, dtype=float))
         cells = self._cell_text(block) if ok.any() else None
-        kind = ok.astype(np.int8) + (ok & cells[2] if cells is not None else False)  # 0 write, 1 %, 2 built
+        kind = ok.astype(np.int8) + (ok & cells[1] if cells is not None else False)  # 0 write, 1 %, 2 built
         edges = np.flatnonzero(np.diff(kind, prepend=-1, append=-1)).tolist()
         rows: list[tuple] | None = None
         write = self._out.write
@@ -164,7 +164,7 @@ class CsvTrackWriter:
         try:
             for start, end in zip(edges[:-1], edges[1:]):
                 if kind[start] == 2 and cells is not None:
-                    write(_track_text().block_text(cells[0][start:end], cells[1][start:end]))
+                    write(_track_text().block_text(cells[0][start:end]))
                     continue
                 if rows is None:
                     rows = list(zip(*[block[c].tolist() if hasattr(block[c], "tolist") else list(block[c])
@@ -179,35 +179,12 @@ class CsvTrackWriter:
         if flush:
             self._out.flush()
 
-    def _cell_text(self, block: dict[str, Any]) -> tuple[Any, Any, Any]:
-        """The block's lines as one (n, width) byte matrix and a mask of the bytes written (columns,
-        commas, newline: :mod:`uwbcli.io.track_text`), and the rows all of whose cells are exact."""
-        import numpy as np
-
-        tt = _track_text()
-        n = len(block["t"])
-        widths = [tt.text_width(list(block[c])) if c in TEXT_COLUMNS else tt.TIME_WIDTH if c == "t"
-                  else tt.COUNT_WIDTH if c in COUNT_COLUMNS else 8 + tt.fixed_digits(np.asarray(block[c], dtype=float))
-                  for c in self.columns]
-        chars = np.zeros((n, sum(widths) + len(widths)), np.uint8)
-        mask = np.zeros(chars.shape, bool)
-        exact = np.ones(n, dtype=bool)
-        at = 0
-        for c, width in zip(self.columns, widths):
-            cell = (slice(None), slice(at, at + width))
-            if c in TEXT_COLUMNS:
-                exact &= tt.text_cells(chars[cell], mask[cell], list(block[c]))
-            else:
-                v = np.asarray(block[c], dtype=float)
-                with np.errstate(invalid="ignore"):
-                    fmt = tt.time_repr if c == "t" else tt.count_text if c in COUNT_COLUMNS else tt.fixed6
-                    exact &= fmt(chars[cell], mask[cell], v)
-            at += width
-            chars[:, at] = 44  # the comma after the cell; the last one a newline
-            mask[:, at] = True
-            at += 1
-        chars[:, -1] = 10
-        return chars, mask, exact
+    def _cell_text(self, block: dict[str, Any]) -> tuple[Any, Any]:
+        """The block's lines as one (n, width) byte matrix, zeros where nothing is written (columns, commas,
+        newline: :mod:`uwbcli.io.track_text`), and the rows all of whose cells are exact."""
+        kinds = [(c, "text" if c in TEXT_COLUMNS else "time" if c == "t" else "count" if c in COUNT_COLUMNS
+                  else "fixed") for c in self.columns]
+        return _track_text().block_cells(block, kinds)
 
     def flush(self) -> None:
         self._out.flush()
