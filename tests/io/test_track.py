@@ -149,3 +149,27 @@ def test_write_block_of_the_sample_rows_reads_back():
     lines = out.getvalue().splitlines()
     assert lines[1] == "1765584000.123456,T0,,,,,,,,waiting_for_fix"
     assert lines[2] == "1765584000.2,T0,1.250000,-3.500000,0.500000,0.500000,0.412346,0.100000,0.200000,ok"
+
+
+@examples(60)
+@given(st.integers(0, 2**16), st.integers(1, 300), st.integers(0, 6))
+def test_the_text_builder_makes_every_row_of_few_decimals_as_the_row_writer(seed, n, places):
+    """track_text.block_cells on finite values of at most 6 decimals and times of a 10 Hz log: every row built
+    (else write_block's equality with write would say little about it), each the line write(row) gives."""
+    from uwbcli.io import track_text
+
+    rng = np.random.default_rng(seed)
+    block: dict = {"t": np.round(1.7e9 + np.cumsum(rng.uniform(0.05, 0.15, n)), rng.integers(0, 7)), "tag": ["T0"] * n}
+    for c in COLUMNS[2:-1]:
+        block[c] = np.round(rng.normal(0, 10.0 ** rng.integers(-2, 4), n), places)
+    block["status"] = [("ok", "suspect", "waiting_for_fix")[k] for k in rng.integers(0, 3, n)]
+    kinds = [(c, "text" if c in ("tag", "status") else "time" if c == "t" else "fixed") for c in COLUMNS]
+    chars, exact = track_text.block_cells(block, kinds)
+    assert exact.all()
+    out = io.StringIO()
+    writer = CsvTrackWriter(out, COLUMNS)
+    for row in block_rows(block):
+        writer.write(row)
+    want = out.getvalue().splitlines(keepends=True)[1:]
+    for i in np.flatnonzero(exact).tolist():
+        assert track_text.block_text(chars[i:i + 1]) == want[i]
