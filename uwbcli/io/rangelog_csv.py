@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import csv
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from itertools import chain, islice, repeat
 from typing import Any
@@ -227,16 +227,7 @@ def _plain(text: str, count: int, layout: CsvLayout, source: str) -> RangeTable 
     if layout.has_raw and max(map(len, cells[width - 1::width])) > csv.field_size_limit():
         return None
     first = layout.first_anchor
-    ranges = np.empty((count, len(layout.anchors)))
-    for j in range(len(layout.anchors)):
-        column = _numbers(cells[first + j::width], empty_ok=True)
-        if column is None:
-            return None
-        ranges[:, j] = column
-    with np.errstate(invalid="ignore"):
-        if not (np.isnan(ranges) | ((ranges >= 0.0) & (ranges <= MAX_RANGE_M))).all():
-            return None
-    return RangeTable(t=times, tags=tags, anchors=list(layout.anchors), ranges=ranges, points=points)
+    return _table(times, tags, points, layout, lambda j: _numbers(cells[first + j::width], empty_ok=True))
 
 
 def _plain_bytes(data: Any, count: int, layout: CsvLayout, source: str) -> RangeTable | None:
@@ -271,12 +262,22 @@ def _plain_bytes(data: Any, count: int, layout: CsvLayout, source: str) -> Range
     except UwbError:
         return None
     first = layout.first_anchor
-    ranges = np.empty((count, len(layout.anchors)))
+    return _table(times, tags, points, layout,
+                  lambda j: csv_cells.number_column(data, starts[:, first + j], ends[:, first + j], empty_ok=True))
+
+
+def _table(times: Any, tags: list[str], points: list[str | None], layout: CsvLayout,
+           column: Callable[[int], Any]) -> RangeTable | None:
+    """The chunk's table, its range columns ``column(j)`` (None: not plain), or None if a column is not
+    plain or a range is out of bounds."""
+    import numpy as np
+
+    ranges = np.empty((len(tags), len(layout.anchors)))
     for j in range(len(layout.anchors)):
-        column = csv_cells.number_column(data, starts[:, first + j], ends[:, first + j], empty_ok=True)
-        if column is None:
+        values = column(j)
+        if values is None:
             return None
-        ranges[:, j] = column
+        ranges[:, j] = values
     with np.errstate(invalid="ignore"):
         if not (np.isnan(ranges) | ((ranges >= 0.0) & (ranges <= MAX_RANGE_M))).all():
             return None
