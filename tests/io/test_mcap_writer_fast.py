@@ -6,6 +6,7 @@ import io
 
 import pytest
 
+from uwbcli.io import mcap_write_fast
 from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TRACK_SCHEMA_NAME
 
@@ -30,8 +31,38 @@ def _write(fast: bool, chunk_size: int, compress: bool) -> bytes:
 
 
 @pytest.mark.parametrize("chunk_size,compress", [(256 * 1024, True), (2000, True), (2000, False)])
-def test_fast_path_bytes_equal_mcaps_writer(chunk_size, compress):
+def test_fast_path_bytes_equal_mcaps_writer(chunk_size, compress, monkeypatch):
+    monkeypatch.setattr(mcap_write_fast, "ZSTD_LEVEL", 3)  # mcap's own level: then every byte is mcap's
     fast, plain = _write(True, chunk_size, compress), _write(False, chunk_size, compress)
     assert fast == plain
     messages = list(iter_mcap_messages(io.BytesIO(fast), "fast.mcap"))
     assert len(messages) == 700 + 350 and messages[2].message["x"] == pytest.approx(0.1)
+
+
+def _records(data: bytes) -> list:
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    return [r for r in StreamReader(io.BytesIO(data), emit_chunks=True).records if not isinstance(r, Chunk)]
+
+
+@pytest.mark.parametrize("chunk_size", [256 * 1024, 2000])
+def test_level_1_chunks_hold_mcaps_records(chunk_size):
+    """At uwb's zstd level the chunks are other bytes, each (CRC checked) the very records mcap's writer puts in
+    it, and every record outside the chunks is the same but for the chunk indexes' offsets and sizes."""
+    from mcap.reader import make_reader
+    from mcap.records import ChunkIndex, Footer, MetadataIndex, SummaryOffset
+    from mcap.stream_reader import StreamReader
+
+    fast, plain = _write(True, chunk_size, True), _write(False, chunk_size, True)
+    assert fast != plain and mcap_write_fast.ZSTD_LEVEL == 1
+    read = [list(make_reader(io.BytesIO(data), validate_crcs=True).iter_messages(log_time_order=False))
+            for data in (fast, plain)]
+    assert [(c.topic, m) for _, c, m in read[0]] == [(c.topic, m) for _, c, m in read[1]] and len(read[0]) == 1050
+    chunked = [list(StreamReader(io.BytesIO(data), validate_crcs=True).records) for data in (fast, plain)]
+    moved = (ChunkIndex, MetadataIndex, SummaryOffset, Footer)  # offsets into the file: other numbers
+    kept = [[r for r in records if not isinstance(r, moved)] for records in chunked]
+    assert kept[0] == kept[1]
+    sizes = [[(r.uncompressed_size, r.compression) for r in records if isinstance(r, ChunkIndex)]
+             for records in map(_records, (fast, plain))]
+    assert sizes[0] == sizes[1] and len(sizes[0]) >= 1 and sizes[0][0][1] == "zstd"

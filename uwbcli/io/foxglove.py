@@ -307,11 +307,11 @@ class TrackScene:
             x_texts, y_texts = json_numbers(xs), json_numbers(ys)
         else:
             x_texts, y_texts = [xy_texts[0][i] for i in rows], [xy_texts[1][i] for i in rows]
-        turn = quaternion_z  # a heading's JSON: repr of its sin and cos (finite)
-        still = (repr(turn(0.0)["z"]), repr(turn(0.0)["w"]))
-        turns = [still if a is None else (repr(math.sin(a / 2)), repr(math.cos(a / 2))) for a in yaw]
+        still = quaternion_z(0.0)  # a heading's JSON: its sin and cos (finite), as quaternion_z computes them
+        qz = json_numbers([still["z"] if a is None else math.sin(a / 2) for a in yaw])
+        qw = json_numbers([still["w"] if a is None else math.cos(a / 2) for a in yaw])
         texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": x_texts, "y": y_texts,
-                 "qz": [q[0] for q in turns], "qw": [q[1] for q in turns]}
+                 "qz": qz, "qw": qw}
         template, order = self._template("pose", "")
         poses = [(template % args).encode() for args in zip(*(texts[name] for name in order))]
         topics: list[tuple[str, str]] = [(TOPIC_TRACK, TRACK_SCHEMA_NAME)]

@@ -14,10 +14,8 @@ from __future__ import annotations
 import functools
 import json
 import math
-import struct
 import time
 from collections.abc import Callable
-from itertools import chain
 from typing import Any, BinaryIO
 
 from uwbcli import __version__
@@ -30,6 +28,13 @@ from uwbcli.io.mcap_read import (  # noqa: F401  (the reader's names, imported f
     McapReadState,
     TopicInfo,
     iter_mcap_messages,
+)
+from uwbcli.io.mcap_write_fast import (  # noqa: F401  (_message_adder, _messages_adder: tests use them)
+    ZSTD_LEVEL,
+    _chunk_finisher,
+    _message_adder,
+    _messages_adder,
+    _positions,
 )
 from uwbcli.io.provenance import METADATA_NAME, run_metadata
 from uwbcli.io.schemas import SCHEMAS
@@ -62,143 +67,58 @@ json_string = json.encoder.encode_basestring_ascii  # a str's JSON text, as enco
 
 def json_numbers(values: Any) -> list[str]:
     """The JSON texts the encoder writes for ``values`` (a float array) taken as floats: ``repr`` of each, and
-    ``null`` for NaN and inf (a message has them as None)."""
+    ``null`` for NaN and inf (a message has them as None). With orjson (the ``json`` extra) the digits come from
+    its shortest round-trip formatter (15x faster than ``repr``; :func:`_array_dumps` says when)."""
     import numpy as np
 
     values = np.asarray(values, dtype=float)
+    dumps = _array_dumps()
+    if dumps is not None and values.ndim == 1 and len(values):
+        texts = dumps(np.ascontiguousarray(values))[1:-1].decode("ascii").split(",")
+        magnitude = np.abs(values)  # NaN: in neither test (null)
+        low, high = _POSITIONAL
+        other = ((magnitude < low) & (magnitude != 0)) | ((magnitude >= high) & (magnitude < math.inf))
+        for i in np.flatnonzero(other).tolist():  # repr's exponent form: its own text
+            texts[i] = float.__repr__(float(values[i]))
+        return texts
     texts = list(map(float.__repr__, values.tolist()))
     for i in np.flatnonzero(~np.isfinite(values)).tolist():
         texts[i] = "null"
     return texts
 
 
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish time
+_POSITIONAL = (1e-4, 1e16)  # repr writes a finite float of magnitude in [1e-4, 1e16) (or 0) without an exponent
 
 
 @functools.cache
-def _packed_index() -> Any:
-    """mcap's ``MessageIndex`` whose ``write`` is one ``struct`` pack: the same bytes (mcap's writes 8 bytes a
-    call: 2 us a message when a chunk ends)."""
-    from mcap.opcode import Opcode
-    from mcap.records import MessageIndex
-
-    class PackedMessageIndex(MessageIndex):
-        def write(self, stream: Any) -> None:
-            n = len(self.records)
-            stream.write(struct.pack(f"<BQHI{2 * n}Q", int(Opcode.MESSAGE_INDEX), 6 + 16 * n, self.channel_id,
-                                     16 * n, *chain.from_iterable(self.records)))
-
-    return PackedMessageIndex
-
-
-def _message_adder(writer: Any) -> Callable[..., None]:
-    """``writer.add_message`` (mcap's ``Writer``) with the same bytes and bookkeeping in fewer Python calls: one
-    ``struct`` pack and one buffer write per message instead of a record object and six writes (10 us a
-    message). Falls back to ``add_message`` itself when this mcap version keeps its state otherwise."""
-    from mcap.opcode import Opcode
-
-    statistics: Any = getattr(writer, "_Writer__statistics", None)
-    chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
-    chunk_size: Any = getattr(writer, "_Writer__chunk_size", None)
-    finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
-    buffer: Any = getattr(getattr(chunks, "record_writer", None), "_buffer", None)
-    if None in (statistics, chunks, chunk_size, finalize, buffer) or not hasattr(chunks, "message_indices"):
-        return writer.add_message
-    head, opcode = _MESSAGE_HEAD.pack, int(Opcode.MESSAGE)
-    counts = statistics.channel_message_counts
-
-    def add_message(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
-        if statistics.message_count == 0 or log_time < statistics.message_start_time:
-            statistics.message_start_time = log_time
-        if log_time > statistics.message_end_time:
-            statistics.message_end_time = log_time
-        counts[channel_id] += 1
-        statistics.message_count += 1
-        out = chunks.record_writer._buffer  # a new BytesIO after each chunk
-        if chunks.num_messages == 0 or log_time < chunks.message_start_time:
-            chunks.message_start_time = log_time
-        if log_time > chunks.message_end_time:
-            chunks.message_end_time = log_time
-        index = chunks.message_indices.get(channel_id)
-        if not index:
-            index = chunks.message_indices[channel_id] = _packed_index()(channel_id=channel_id, records=[])
-        index.records.append((log_time, out.tell()))
-        chunks.num_messages += 1
-        out.write(head(opcode, 22 + len(data), channel_id, sequence, log_time, publish_time))
-        out.write(data)
-        if out.tell() > chunk_size:
-            finalize()
-
-    return add_message
-
-
-def _positions(values: list[int]) -> dict[int, list[int]]:
-    """Where each value is in ``values`` (keys in the order of their first place)."""
+def _array_dumps() -> Callable[[Any], bytes] | None:
+    """orjson's ``dumps`` of a 1-D float64 array (``[a,b,...]``, NaN and inf as ``null``), or None without
+    orjson or when its texts are not ``repr``'s. Both write the shortest digits that read back as the same
+    float, nearest the value when several are as short; for magnitudes in [1e-4, 1e16) and 0 both write them
+    positionally (one ``.0`` at least), which a probe checks here (tests/io/test_json_numbers.py checks
+    millions); outside that :func:`json_numbers` uses ``repr``."""
+    try:
+        import orjson
+    except ImportError:
+        return None
     import numpy as np
 
-    if len(set(values)) == 1:
-        return {values[0]: list(range(len(values)))}
-    array = np.array(values)
-    return {v: np.flatnonzero(array == v).tolist() for v in dict.fromkeys(values)}
+    option = orjson.OPT_SERIALIZE_NUMPY
 
+    def dumps(values: Any) -> bytes:
+        return orjson.dumps(values, option=option)
 
-def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes], list[int]], None]:
-    """``add_messages(channels, log_times, datas, sequences)``: :func:`_message_adder` for a run of messages
-    (publish time = log time), the very bytes, chunk ends and indexes, in a few calls per chunk instead of a few
-    per message; message by message when this mcap version keeps its state otherwise."""
-    from bisect import bisect_right
-    from itertools import accumulate, starmap
-
-    from mcap.opcode import Opcode
-
-    one = _message_adder(writer)
-    statistics: Any = getattr(writer, "_Writer__statistics", None)
-    chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
-    chunk_size: Any = getattr(writer, "_Writer__chunk_size", None)
-    finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
-    if one == writer.add_message or None in (statistics, chunks, chunk_size, finalize):
-
-        def add_each(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
-            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
-                one(channel, log_time, data, log_time, sequence)
-
-        return add_each
-    head, opcode, counts = _MESSAGE_HEAD.pack, int(Opcode.MESSAGE), statistics.channel_message_counts
-
-    def add_messages(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
-        sizes = [22 + len(d) for d in datas]
-        ends = list(accumulate((9 + size for size in sizes), initial=0))  # bytes up to each message's record
-        i, n = 0, len(datas)
-        while i < n:
-            out = chunks.record_writer._buffer  # a new BytesIO after each chunk
-            base = out.tell() - ends[i]
-            j = min(bisect_right(ends, chunk_size - base, lo=i + 1), n)  # the chunk is full after message j - 1
-            times = log_times[i:j]
-            first, last = min(times), max(times)
-            if statistics.message_count == 0 or first < statistics.message_start_time:
-                statistics.message_start_time = first
-            statistics.message_end_time = max(statistics.message_end_time, last)
-            if chunks.num_messages == 0 or first < chunks.message_start_time:
-                chunks.message_start_time = first
-            chunks.message_end_time = max(chunks.message_end_time, last)
-            indexes = chunks.message_indices
-            run = channels[i:j]
-            offsets = [base + end for end in ends[i:j]]
-            for channel, mine in _positions(run).items():  # in the order of their first message
-                index = indexes.get(channel)
-                if not index:
-                    index = indexes[channel] = _packed_index()(channel_id=channel, records=[])
-                index.records.extend(zip(map(times.__getitem__, mine), map(offsets.__getitem__, mine)))
-                counts[channel] += len(mine)
-            statistics.message_count += j - i
-            chunks.num_messages += j - i
-            heads = starmap(head, zip([opcode] * (j - i), sizes[i:j], run, sequences[i:j], times, times))
-            out.write(b"".join(chain.from_iterable(zip(heads, datas[i:j]))))
-            if out.tell() > chunk_size:
-                finalize()
-            i = j
-
-    return add_messages
+    rng = np.random.default_rng(18)
+    probe = np.concatenate([[0.0, -0.0, 1.0, 0.1, 1 / 3, 2 / 3, 1e-4, 1.0000000000000002e-4, 9999999999999998.0,
+                             2.0 ** 53, 2.0 ** 53 + 2, 123456.789, 5e-4, 1e15, 0.3, 2.675, 1765584000.099736],
+                            rng.normal(0.0, 1.0, 256) * 10.0 ** rng.integers(-4, 16, 256)])
+    magnitude = np.abs(probe)
+    probe = probe[(magnitude == 0) | ((magnitude >= _POSITIONAL[0]) & (magnitude < _POSITIONAL[1]))]
+    try:
+        same = dumps(probe)[1:-1].decode("ascii").split(",") == list(map(float.__repr__, probe.tolist()))
+    except (TypeError, ValueError):  # an orjson without numpy support
+        return None
+    return dumps if same else None
 
 
 class McapJsonWriter:
@@ -214,6 +134,9 @@ class McapJsonWriter:
             compression=CompressionType.ZSTD if compress else CompressionType.NONE,
         )
         self._writer.start(profile="", library=LIBRARY)
+        finisher = _chunk_finisher(self._writer) if compress and fast else None
+        if finisher is not None:
+            self._writer._Writer__finalize_chunk = finisher  # type: ignore[attr-defined]  # flush, finish and a full chunk call it
         self._add_message = _message_adder(self._writer) if fast else self._writer.add_message
         self._add_messages = _messages_adder(self._writer) if fast else None
         self.metadata(METADATA_NAME, run_metadata())  # first, so a file cut short still says what made it

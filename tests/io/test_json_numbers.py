@@ -1,0 +1,62 @@
+"""``json_numbers`` (the MCAP writers' float texts) is exactly ``repr`` of each float (``null`` for NaN and
+inf), the JSON encoder's text, with orjson's formatter (the ``json`` extra) and without it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given
+from hypothesis import strategies as st
+
+from tests.conftest import examples
+from uwbcli.io import mcap_io
+
+
+def _expected(values: list[float]) -> list[str]:
+    return [json.dumps(v) if math.isfinite(v) else "null" for v in values]
+
+
+@pytest.fixture(params=["orjson", "repr"])
+def formatter(request, monkeypatch):
+    """Both paths: orjson's (when installed) and ``repr`` (orjson missing)."""
+    if request.param == "orjson":
+        pytest.importorskip("orjson")
+    else:
+        monkeypatch.setattr(mcap_io, "_array_dumps", lambda: None)
+    yield request.param
+
+
+def test_orjson_is_used_when_installed():
+    pytest.importorskip("orjson")
+    assert mcap_io._array_dumps() is not None
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), max_size=50))
+@examples(300, suppress_health_check=[HealthCheck.function_scoped_fixture])  # the fixture is per path only
+def test_any_floats(formatter, values):
+    assert mcap_io.json_numbers(np.array(values, dtype=float)) == _expected(values)
+
+
+def test_millions_across_magnitudes(formatter):
+    """Every magnitude from 1e-330 to 1e308 (the exponent forms at both ends of [1e-4, 1e16)), the values
+    nearest each power of ten, integers, halves, and the track's kind of numbers (metres, epoch seconds)."""
+    rng = np.random.default_rng(2026)
+    n = 150_000 if formatter == "orjson" else 20_000
+    parts = [rng.normal(0, 1, n) * 10.0 ** rng.integers(-330, 308, n), rng.normal(5, 3, n),
+             1.7655e9 + rng.uniform(0, 3600, n).round(6), rng.integers(-2 ** 53, 2 ** 53, n).astype(float) / 2]
+    powers = 10.0 ** np.arange(-8, 20, dtype=float)
+    parts += [powers, np.nextafter(powers, 0), np.nextafter(powers, np.inf), -powers, [0.0, -0.0, 5e-324, 1e308]]
+    values = np.concatenate(parts)
+    with np.errstate(over="ignore"):
+        values = values[np.isfinite(values)]
+    assert mcap_io.json_numbers(values) == _expected(values.tolist())
+
+
+def test_strided_and_list_input(formatter):
+    grid = np.arange(12, dtype=float).reshape(3, 4) / 7
+    assert mcap_io.json_numbers(grid[:, 1]) == _expected(grid[:, 1].tolist())
+    assert mcap_io.json_numbers([0.5, math.nan, -math.inf]) == ["0.5", "null", "null"]
+    assert mcap_io.json_numbers([]) == []
