@@ -108,7 +108,7 @@ class PathSegments:
 
     def __init__(self, tag: str, rgba: dict[str, float], every_s: float = 1.0, prefix: str = "path") -> None:
         self.tag, self.rgba, self.every_s, self.prefix = tag, rgba, every_s, prefix
-        self._points: list[tuple[float, float, float]] = []
+        self._points: list[tuple[Any, ...]] = []  # (x, y, z), or with its JSON text 4th (the block path)
         self._start_t: float | None = None
         self._count = 0
 
@@ -116,7 +116,7 @@ class PathSegments:
         done = self.add_many([t], [(x, y, z)])
         return done[0][1] if done else None
 
-    def add_many(self, ts: list[float], points: list[tuple[float, float, float]],
+    def add_many(self, ts: list[float], points: list[tuple[Any, ...]],
                  make: Callable[[int, float, list], Any] | None = None) -> list[tuple[int, Any]]:
         """:meth:`add` of each fix in turn: the segments it returned, each with the number of its fix (each made
         by ``make(count, t, points)`` instead of :meth:`message` when given)."""
@@ -141,9 +141,10 @@ class PathSegments:
         self._start_t = t
         return message
 
-    def message(self, count: int, t: float, points: list[tuple[float, float, float]]) -> dict[str, Any]:
+    def message(self, count: int, t: float, points: list[tuple[Any, ...]]) -> dict[str, Any]:
         """The ``count``-th segment: a line through ``points``."""
-        return scene_update(entity(f"{self.prefix}-{self.tag}-{count}", t, lines=[line_strip(points, self.rgba)]))
+        return scene_update(entity(f"{self.prefix}-{self.tag}-{count}", t,
+                                   lines=[line_strip([p[:3] for p in points], self.rgba)]))
 
 
 def _places(values: list[str]) -> dict[str, list[int]]:
@@ -243,21 +244,25 @@ class TrackScene:
         done = self._templates[key] = (text, order)
         return done
 
-    def _segment_maker(self, tag: str, texts: dict[float, str]) -> Callable[[int, float, list], bytes]:
-        """``make`` for :meth:`PathSegments.add_many`: a segment's JSON bytes from the template, each point's x
-        and y JSON from ``texts`` (the block's, by value) or ``repr``."""
+    def _segment_maker(self, tag: str) -> Callable[[int, float, list], bytes]:
+        """``make`` for :meth:`PathSegments.add_many`: a segment's JSON bytes from the template; each point its
+        JSON text when it has one (4th item: :meth:`point_texts`), else from ``repr`` of its x and y."""
         template, order = self._template("path", tag)
-        point_text = json_bytes(point(1.1e-300, 2.2e-300, self.z)).decode().replace("%", "%%")
-        point_text = point_text.replace(repr(1.1e-300), "%s").replace(repr(2.2e-300), "%s")
+        point_text = self._point_template()
 
-        def make(count: int, t: float, points: list[tuple[float, float, float]]) -> bytes:  # z: always self.z
+        def make(count: int, t: float, points: list[tuple]) -> bytes:  # z: always self.z
             stamp = foxglove_time(t)
             values = {"sec": str(stamp["sec"]), "nsec": str(stamp["nsec"]), "count": str(count),
-                      "points": ",".join(point_text % (texts.get(p[0]) or repr(p[0]), texts.get(p[1]) or repr(p[1]))
-                                         for p in points)}
+                      "points": ",".join([p[3] if len(p) > 3 else point_text % (repr(p[0]), repr(p[1]))
+                                          for p in points])}
             return (template % tuple(values[name] for name in order)).encode()
 
         return make
+
+    def _point_template(self) -> str:
+        """A path point's JSON (:func:`point` at this scene's z) with %s for its x and y texts."""
+        point_text = json_bytes(point(1.1e-300, 2.2e-300, self.z)).decode().replace("%", "%%")
+        return point_text.replace(repr(1.1e-300), "%s").replace(repr(2.2e-300), "%s")
 
     def encode_block(self, track: list[bytes], t: np.ndarray, log_times: list[int], tags: list[str],
                      xy: tuple[np.ndarray, np.ndarray], v: tuple[np.ndarray, np.ndarray] | None,
@@ -329,10 +334,12 @@ class TrackScene:
         which += map(pose_topic.__getitem__, fix_tags)
         datas += poses
         z = self.z
-        known = {v: text for v, text in zip(xs + ys, x_texts + y_texts) if v}  # not 0.0 and -0.0: equal keys
+        point_text = self._point_template()
+        points = list(zip(xs, ys, [z] * len(xs), [point_text % xy for xy in zip(x_texts, y_texts)]))
         for tag, ks in _places(fix_tags).items():
-            done = self._paths[tag].add_many([t_fix[k] for k in ks], [(xs[k], ys[k], z) for k in ks],
-                                             self._segment_maker(tag, known))
+            whole = len(ks) == len(points)  # one tag
+            done = self._paths[tag].add_many(t_fix if whole else [t_fix[k] for k in ks],
+                                             points if whole else [points[k] for k in ks], self._segment_maker(tag))
             for k, segment in done:
                 keys.append(4 * rows[ks[k]] + 2)
                 which.append(topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate"))
