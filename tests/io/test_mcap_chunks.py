@@ -177,6 +177,11 @@ ODD = {  # message k of 40 is this one, in a log of good epochs: a value the per
     "not JSON": b'{"t": 1.0,',
     "two values": b'{"t": 1.0, "tag": "T0", "ranges": {}},{"t": 2.0, "tag": "T0", "ranges": {}}',
     "empty": b"",
+    "lone surrogate raw": b'{"t": 1.0, "tag": "T0", "ranges": {"A0": 1.5}, "raw": "\\ud800"}',
+    "byte order mark": b'\xef\xbb\xbf{"t": 1.0, "tag": "T0", "ranges": {"A0": 1.5}}',
+    "duplicate key": b'{"t": 1.0, "t": 2.0, "tag": "T0", "ranges": {"A0": 1.5, "A0": 2.5}}',
+    "range past float": b'{"t": 1.0, "tag": "T0", "ranges": {"A0": 1e400}}',
+    "time of 20 digits": b'{"t": 1.0000000000000000001, "tag": "T0", "ranges": {"A0": 1.5}}',
 }
 
 
@@ -232,3 +237,22 @@ def test_cut_inside_a_chunk_and_a_bad_chunk(tmp_path):
     chunks = _chunks(data)
     assert check_same(data[: chunks[30][0] + 50], 64) == (300, None)  # cut inside chunk 31 of 60
     assert check_same(_flip(data, chunks[3][1]), 64) == (590, None)  # chunk 4's CRC flipped: skipped
+
+
+PAYLOADS = [b'{"a": 18446744073709551616}', b"-9223372036854775809", b'"\\ud800"', b"NaN", b"1e400", b"-0",
+            b'\xef\xbb\xbf{"a": 1}', b'{"a": 1, "a": 2}', b'"\xc3\xa9"', b" [1.5, -0.0, 1E-400] ",
+            b"12345678901234567890.5"]
+
+
+@given(st.lists(st.one_of(st.sampled_from(PAYLOADS), st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(),
+    lambda kids: st.lists(kids, max_size=3) | st.dictionaries(st.text(max_size=3), kids, max_size=3), max_leaves=8)
+    .map(lambda v: json.dumps(v).encode())), min_size=1, max_size=12))
+@examples(200)
+def test_decoded_values_are_json_loads_of_each(payloads):
+    """orjson's reading (the ``json`` extra) or the scan: each payload's value is ``json.loads``'s, type for type
+    (an integer stays an int past 64 bits, NaN and 1e400 read leniently)."""
+    batch = [(None, k, k, p) for k, p in enumerate(payloads)]
+    got = decode_payloads(batch, "x")  # type: ignore[arg-type]
+    want = [json.loads(p) for p in payloads]
+    assert json.dumps(got) == json.dumps(want) and repr(got) == repr(want)

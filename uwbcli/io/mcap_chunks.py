@@ -7,8 +7,9 @@ so far, in first-seen order), with the same errors at the same point of the stre
 message first, in a shorter chunk), the same damage, truncation and ``RangeLogInfo`` effects. How:
 
 - each MCAP chunk's messages come undecoded (:func:`uwbcli.io.mcap_read.iter_mcap_payloads`); their JSON is
-  read in one string by json's C scanner, each value checked to end where its message ends
-  (:func:`decode_payloads`), else message by message: the values (or the error) ``json.loads`` gives;
+  read by orjson's ``loads`` of each (the ``json`` extra) where it gives ``json.loads``'s values, else in one
+  string by json's C scanner, each value checked to end where its message ends (:func:`decode_payloads`),
+  else message by message: the values (or the error) ``json.loads`` gives;
 - a chunk whose every message is a plain good epoch (float t, ranges floats to anchors already checked, a tag
   already checked, optional fields of the right types) is checked column-wise (:func:`_plain_columns`); any
   other chunk goes message by message through :func:`uwbcli.io.epoch_fields.epoch_from_message`, the very
@@ -17,11 +18,13 @@ message first, in a shorter chunk), the same damage, truncation and ``RangeLogIn
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import operator
+import re
 from bisect import bisect_left
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from itertools import chain
 from typing import TYPE_CHECKING, Any, BinaryIO, NamedTuple, Protocol
 
@@ -50,11 +53,33 @@ class RangeLogInfoLike(Protocol):  # uwbcli.io.rangelog.RangeLogInfo (which impo
     def mcap_done(self, source: str) -> None: ...
 
 
+_LONG_DIGITS = re.compile(rb"\d{19}").search  # an integer orjson may read as a float (past 64 bits), or a long fraction
+
+
+@functools.cache
+def _orjson_loads() -> Callable[[bytes], Any] | None:
+    """orjson's ``loads`` (the ``json`` extra), or None. Where it reads a text at all it gives ``json.loads``'s
+    value, but for integers past 64 bits (a float: batches with 19 digits in a row skip it); it refuses what
+    ``json.loads`` reads leniently (NaN, 1e400, lone surrogates, a BOM), and those batches take the scan."""
+    try:
+        import orjson
+    except ImportError:
+        return None
+    return orjson.loads
+
+
 def decode_payloads(batch: list[RawMessage], source: str) -> list[Any]:
     """The JSON value of each message of ``batch``: what ``json.loads`` of each gives, or its error for the first
-    that is not JSON. Fast: the payloads joined by commas, scanned in one ASCII string."""
+    that is not JSON. Fast: orjson's ``loads`` of each (1.5x the scan below), else the payloads joined by commas,
+    scanned in one ASCII string."""
     payloads = [m[3] for m in batch]
     joined = b",".join(payloads)
+    loads = _orjson_loads()
+    if loads is not None and _LONG_DIGITS(joined) is None:
+        try:
+            return list(map(loads, payloads))
+        except ValueError:  # orjson.JSONDecodeError: json.loads may still read it, or say why not
+            pass
     if joined.isascii():
         text, out, pos = joined.decode("ascii"), [], 0
         try:
