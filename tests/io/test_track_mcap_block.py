@@ -185,3 +185,21 @@ def test_path_points_at_signed_zeros():
     segments = [m.message for m in iter_mcap_messages(io.BytesIO(data), "b") if m.topic == "/uwb/path/T0"]
     points = [p for s in segments for p in s["entities"][0]["lines"][0]["points"]]
     assert len(segments) >= 3 and {math.copysign(1.0, p["x"]) for p in points} == {1.0, -1.0}
+
+
+def test_headings_at_the_speed_threshold():
+    """A fix has a heading when math.hypot(vx, vy) > 0.05: speeds at 0.05 and one ulp either side, where numpy's
+    hypot may round otherwise, and huge and infinite velocities, come out as the row path gives them."""
+    rng = np.random.default_rng(5)
+    angle = rng.uniform(-math.pi, math.pi, 300)
+    speed = np.repeat([0.05, np.nextafter(0.05, 1), np.nextafter(0.05, 0)], 100)
+    vx, vy = speed * np.cos(angle), speed * np.sin(angle)
+    vx[:4], vy[:4] = [0.03, 1e308, math.inf, 0.05], [0.04, 1e308, 1.0, 0.0]
+    n = len(vx)
+    block = {"t": 100.0 + np.arange(n) / 10, "tag": ["T0"] * n, "x": np.full(n, 1.0), "y": np.full(n, 2.0),
+             "vx": vx, "vy": vy}
+    columns = list(block)
+    data = _block_bytes(columns, block, [n])
+    assert data == _rows_bytes(columns, list(block_rows(block)))
+    heading = [math.hypot(a, b) > 0.05 for a, b in zip(vx[4:].tolist(), vy[4:].tolist())]
+    assert 0 < sum(heading) < len(heading)

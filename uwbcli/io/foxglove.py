@@ -157,6 +157,20 @@ def _places(values: list[str]) -> dict[str, list[int]]:
     return out
 
 
+def _headings(vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
+    """Where :meth:`TrackScene.row` gives a fix a heading: both finite and ``math.hypot(vx, vy) > 0.05``
+    (numpy's hypot may differ from math's in the last bit: the speeds that near 0.05 are math's)."""
+    import numpy as np
+
+    with np.errstate(invalid="ignore"):
+        speed = np.hypot(vx, vy)
+        near = np.flatnonzero(np.abs(speed - 0.05) < 1e-9)
+        fast = speed > 0.05  # NaN: not
+    for k in near.tolist():
+        fast[k] = math.hypot(float(vx[k]), float(vy[k])) > 0.05
+    return np.flatnonzero(fast & np.isfinite(vx) & np.isfinite(vy))
+
+
 Publish = Callable[[str, str, dict[str, Any], int], None]  # (topic, schema name, message, log time ns)
 
 
@@ -301,20 +315,21 @@ class TrackScene:
         for tag in dict.fromkeys(fix_tags):
             if tag not in self._paths:
                 self._paths[tag] = PathSegments(tag, color(len(self._paths)))
-        yaw: list[float | None] = [None] * len(rows)  # None: no heading (yaw 0)
+        still = quaternion_z(0.0)  # a heading's JSON: its sin and cos (finite), as quaternion_z computes them
+        turn = np.full(len(rows), still["z"]), np.full(len(rows), still["w"])
         if v is not None:
-            moving = np.isfinite(v[0][fix]) & np.isfinite(v[1][fix])
-            for k, vx, vy in zip(np.flatnonzero(moving).tolist(), v[0][fix][moving].tolist(),
-                                 v[1][fix][moving].tolist()):
-                if math.hypot(vx, vy) > 0.05:
-                    yaw[k] = math.atan2(vy, vx)
+            heading = _headings(v[0][fix], v[1][fix])
+            if len(heading):
+                vx, vy = v[0][fix][heading].tolist(), v[1][fix][heading].tolist()
+                half = (np.array(list(map(math.atan2, vy, vx))) / 2).tolist()  # halving is exact
+                turn[0][heading], turn[1][heading] = list(map(math.sin, half)), list(map(math.cos, half))
         if xy_texts is None:
             x_texts, y_texts = json_numbers(xs), json_numbers(ys)
+        elif len(rows) == n:
+            x_texts, y_texts = xy_texts
         else:
             x_texts, y_texts = [xy_texts[0][i] for i in rows], [xy_texts[1][i] for i in rows]
-        still = quaternion_z(0.0)  # a heading's JSON: its sin and cos (finite), as quaternion_z computes them
-        qz = json_numbers([still["z"] if a is None else math.sin(a / 2) for a in yaw])
-        qw = json_numbers([still["w"] if a is None else math.cos(a / 2) for a in yaw])
+        qz, qw = json_numbers(turn[0]), json_numbers(turn[1])
         texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": x_texts, "y": y_texts,
                  "qz": qz, "qw": qw}
         template, order = self._template("pose", "")
