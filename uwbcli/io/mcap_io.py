@@ -108,10 +108,10 @@ def _array_dumps() -> Callable[[Any], bytes] | None:
     def dumps(values: Any) -> bytes:
         return orjson.dumps(values, option=option)
 
-    rng = np.random.default_rng(18)
+    k = np.arange(256.0)  # and 256 values of 16-17 digits over the magnitudes (no numpy.random: 10 ms to load)
     probe = np.concatenate([[0.0, -0.0, 1.0, 0.1, 1 / 3, 2 / 3, 1e-4, 1.0000000000000002e-4, 9999999999999998.0,
                              2.0 ** 53, 2.0 ** 53 + 2, 123456.789, 5e-4, 1e15, 0.3, 2.675, 1765584000.099736],
-                            rng.normal(0.0, 1.0, 256) * 10.0 ** rng.integers(-4, 16, 256)])
+                            (np.sin(k * 0.7390851332151607) + 1.0 / (k + 3)) * 10.0 ** (k % 20 - 4)])
     magnitude = np.abs(probe)
     probe = probe[(magnitude == 0) | ((magnitude >= _POSITIONAL[0]) & (magnitude < _POSITIONAL[1]))]
     try:
