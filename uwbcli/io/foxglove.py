@@ -108,7 +108,7 @@ class PathSegments:
 
     def __init__(self, tag: str, rgba: dict[str, float], every_s: float = 1.0, prefix: str = "path") -> None:
         self.tag, self.rgba, self.every_s, self.prefix = tag, rgba, every_s, prefix
-        self._points: list[tuple[float, float, float]] = []
+        self._points: list[tuple[Any, ...]] = []  # (x, y, z), or with its JSON text 4th (the block path)
         self._start_t: float | None = None
         self._count = 0
 
@@ -116,7 +116,7 @@ class PathSegments:
         done = self.add_many([t], [(x, y, z)])
         return done[0][1] if done else None
 
-    def add_many(self, ts: list[float], points: list[tuple[float, float, float]],
+    def add_many(self, ts: list[float], points: list[tuple[Any, ...]],
                  make: Callable[[int, float, list], Any] | None = None) -> list[tuple[int, Any]]:
         """:meth:`add` of each fix in turn: the segments it returned, each with the number of its fix (each made
         by ``make(count, t, points)`` instead of :meth:`message` when given)."""
@@ -141,9 +141,10 @@ class PathSegments:
         self._start_t = t
         return message
 
-    def message(self, count: int, t: float, points: list[tuple[float, float, float]]) -> dict[str, Any]:
+    def message(self, count: int, t: float, points: list[tuple[Any, ...]]) -> dict[str, Any]:
         """The ``count``-th segment: a line through ``points``."""
-        return scene_update(entity(f"{self.prefix}-{self.tag}-{count}", t, lines=[line_strip(points, self.rgba)]))
+        return scene_update(entity(f"{self.prefix}-{self.tag}-{count}", t,
+                                   lines=[line_strip([p[:3] for p in points], self.rgba)]))
 
 
 def _places(values: list[str]) -> dict[str, list[int]]:
@@ -154,6 +155,20 @@ def _places(values: list[str]) -> dict[str, list[int]]:
     for k, value in enumerate(values):
         out.setdefault(value, []).append(k)
     return out
+
+
+def _headings(vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
+    """Where :meth:`TrackScene.row` gives a fix a heading: both finite and ``math.hypot(vx, vy) > 0.05``
+    (numpy's hypot may differ from math's in the last bit: the speeds that near 0.05 are math's)."""
+    import numpy as np
+
+    with np.errstate(invalid="ignore"):
+        speed = np.hypot(vx, vy)
+        near = np.flatnonzero(np.abs(speed - 0.05) < 1e-9)
+        fast = speed > 0.05  # NaN: not
+    for k in near.tolist():
+        fast[k] = math.hypot(float(vx[k]), float(vy[k])) > 0.05
+    return np.flatnonzero(fast & np.isfinite(vx) & np.isfinite(vy))
 
 
 Publish = Callable[[str, str, dict[str, Any], int], None]  # (topic, schema name, message, log time ns)
@@ -243,21 +258,25 @@ class TrackScene:
         done = self._templates[key] = (text, order)
         return done
 
-    def _segment_maker(self, tag: str, texts: dict[float, str]) -> Callable[[int, float, list], bytes]:
-        """``make`` for :meth:`PathSegments.add_many`: a segment's JSON bytes from the template, each point's x
-        and y JSON from ``texts`` (the block's, by value) or ``repr``."""
+    def _segment_maker(self, tag: str) -> Callable[[int, float, list], bytes]:
+        """``make`` for :meth:`PathSegments.add_many`: a segment's JSON bytes from the template; each point its
+        JSON text when it has one (4th item: :meth:`point_texts`), else from ``repr`` of its x and y."""
         template, order = self._template("path", tag)
-        point_text = json_bytes(point(1.1e-300, 2.2e-300, self.z)).decode().replace("%", "%%")
-        point_text = point_text.replace(repr(1.1e-300), "%s").replace(repr(2.2e-300), "%s")
+        point_text = self._point_template()
 
-        def make(count: int, t: float, points: list[tuple[float, float, float]]) -> bytes:  # z: always self.z
+        def make(count: int, t: float, points: list[tuple]) -> bytes:  # z: always self.z
             stamp = foxglove_time(t)
             values = {"sec": str(stamp["sec"]), "nsec": str(stamp["nsec"]), "count": str(count),
-                      "points": ",".join(point_text % (texts.get(p[0]) or repr(p[0]), texts.get(p[1]) or repr(p[1]))
-                                         for p in points)}
+                      "points": ",".join([p[3] if len(p) > 3 else point_text % (repr(p[0]), repr(p[1]))
+                                          for p in points])}
             return (template % tuple(values[name] for name in order)).encode()
 
         return make
+
+    def _point_template(self) -> str:
+        """A path point's JSON (:func:`point` at this scene's z) with %s for its x and y texts."""
+        point_text = json_bytes(point(1.1e-300, 2.2e-300, self.z)).decode().replace("%", "%%")
+        return point_text.replace(repr(1.1e-300), "%s").replace(repr(2.2e-300), "%s")
 
     def encode_block(self, track: list[bytes], t: np.ndarray, log_times: list[int], tags: list[str],
                      xy: tuple[np.ndarray, np.ndarray], v: tuple[np.ndarray, np.ndarray] | None,
@@ -296,22 +315,23 @@ class TrackScene:
         for tag in dict.fromkeys(fix_tags):
             if tag not in self._paths:
                 self._paths[tag] = PathSegments(tag, color(len(self._paths)))
-        yaw: list[float | None] = [None] * len(rows)  # None: no heading (yaw 0)
+        still = quaternion_z(0.0)  # a heading's JSON: its sin and cos (finite), as quaternion_z computes them
+        turn = np.full(len(rows), still["z"]), np.full(len(rows), still["w"])
         if v is not None:
-            moving = np.isfinite(v[0][fix]) & np.isfinite(v[1][fix])
-            for k, vx, vy in zip(np.flatnonzero(moving).tolist(), v[0][fix][moving].tolist(),
-                                 v[1][fix][moving].tolist()):
-                if math.hypot(vx, vy) > 0.05:
-                    yaw[k] = math.atan2(vy, vx)
+            heading = _headings(v[0][fix], v[1][fix])
+            if len(heading):
+                vx, vy = v[0][fix][heading].tolist(), v[1][fix][heading].tolist()
+                half = (np.array(list(map(math.atan2, vy, vx))) / 2).tolist()  # halving is exact
+                turn[0][heading], turn[1][heading] = list(map(math.sin, half)), list(map(math.cos, half))
         if xy_texts is None:
             x_texts, y_texts = json_numbers(xs), json_numbers(ys)
+        elif len(rows) == n:
+            x_texts, y_texts = xy_texts
         else:
             x_texts, y_texts = [xy_texts[0][i] for i in rows], [xy_texts[1][i] for i in rows]
-        turn = quaternion_z  # a heading's JSON: repr of its sin and cos (finite)
-        still = (repr(turn(0.0)["z"]), repr(turn(0.0)["w"]))
-        turns = [still if a is None else (repr(math.sin(a / 2)), repr(math.cos(a / 2))) for a in yaw]
+        qz, qw = json_numbers(turn[0]), json_numbers(turn[1])
         texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": x_texts, "y": y_texts,
-                 "qz": [q[0] for q in turns], "qw": [q[1] for q in turns]}
+                 "qz": qz, "qw": qw}
         template, order = self._template("pose", "")
         poses = [(template % args).encode() for args in zip(*(texts[name] for name in order))]
         topics: list[tuple[str, str]] = [(TOPIC_TRACK, TRACK_SCHEMA_NAME)]
@@ -329,10 +349,12 @@ class TrackScene:
         which += map(pose_topic.__getitem__, fix_tags)
         datas += poses
         z = self.z
-        known = {v: text for v, text in zip(xs + ys, x_texts + y_texts) if v}  # not 0.0 and -0.0: equal keys
+        point_text = self._point_template()
+        points = list(zip(xs, ys, [z] * len(xs), [point_text % xy for xy in zip(x_texts, y_texts)]))
         for tag, ks in _places(fix_tags).items():
-            done = self._paths[tag].add_many([t_fix[k] for k in ks], [(xs[k], ys[k], z) for k in ks],
-                                             self._segment_maker(tag, known))
+            whole = len(ks) == len(points)  # one tag
+            done = self._paths[tag].add_many(t_fix if whole else [t_fix[k] for k in ks],
+                                             points if whole else [points[k] for k in ks], self._segment_maker(tag))
             for k, segment in done:
                 keys.append(4 * rows[ks[k]] + 2)
                 which.append(topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate"))
