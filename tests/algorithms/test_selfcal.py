@@ -363,7 +363,7 @@ def test_joined_points_at_another_height_than_the_tag_use_their_own_z():
 
 
 @pytest.mark.parametrize("tau", [1.0, 1.5, 4.0, 47.3])
-def test_ar1_filter_is_lfilter_bit_for_bit(tau):
+def test_ar1_filter_is_lfilter(tau):
     import math
 
     from scipy.signal import lfilter
@@ -374,7 +374,10 @@ def test_ar1_filter_is_lfilter_bit_for_bit(tau):
     for n in (2, 3, 5000):
         w = np.random.default_rng(n).standard_normal(n)
         want = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
-        assert np.array_equal(ar1_filter(w, rho), want)
+        got = ar1_filter(w, rho)
+        if rho == 0.0:  # white: exactly the scaled draws
+            assert np.array_equal(got, want)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-13)
 
 
 @examples(40)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from itertools import accumulate
 
 import numpy as np
 
@@ -21,6 +20,8 @@ from uwbcli.algorithms.robust import mad_sigma
 from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES
 from uwbcli.algorithms.selfcal.problem import Problem
 from uwbcli.algorithms.selfcal.solver import NormalSolver
+
+DRAW_BLOCK_VALUES = 2_000_000  # noise propagation: draws x ranges solved at once (about 16 MB a block array)
 
 
 def _schur_blocks(D: np.ndarray, E: np.ndarray) -> np.ndarray:
@@ -59,25 +60,31 @@ def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray) -> np.ndarray:
 def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -> np.ndarray:
     """(n, 2, 2) each epoch's position block of (J^T W J)^-1 without a dense inverse: the diagonal blocks of
     the block-tridiagonal state block's inverse (from its Schur complements) plus the channels' share
-    ``X C X^T`` (X = A^-1 B from a sparse LU of A; C the channel covariance, from the channel pass: in the track
-    pass the channels are pinned)."""
-    from scipy.sparse.linalg import splu
-
-    J = prob.jacobian(z)  # the IRLS and correlation weights are already in J
-    H = (J.T @ J).tocsc()
-    ns, n = prob.ns, prob.n
-    A = H[:ns, :ns].tocsc()
-    X = splu(A).solve(H[:ns, ns:].toarray())
-    Ac = A.tocoo()
-    bi, bj = Ac.row // 4, Ac.col // 4
-    D = np.zeros((n, 4, 4))
-    E = np.zeros((max(n - 1, 0), 4, 4))
-    on = bi == bj
-    D[bi[on], Ac.row[on] % 4, Ac.col[on] % 4] = Ac.data[on]
-    up = bj == bi + 1
-    E[bi[up], Ac.row[up] % 4, Ac.col[up] % 4] = Ac.data[up]
-    Xp = X.reshape(n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
+    ``X C X^T`` (X = A^-1 B from the banded Cholesky of A; C the channel covariance, from the channel pass: in
+    the track pass the channels are pinned)."""
+    normal = NormalSolver.at(prob, z)  # the IRLS and correlation weights are in the normal matrix
+    _, X, _ = normal.factor(0.0)
+    D, E = state_blocks(normal.ab, prob.n)
+    Xp = X.reshape(prob.n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
     return block_tridiagonal_inverse_diag(D, E)[:, :2, :2] + np.einsum("nia,ab,njb->nij", Xp, channel_cov, Xp)
+
+
+def state_blocks(ab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The diagonal blocks D (n, 4, 4) and the upper off-diagonal blocks E (n - 1, 4, 4) of the
+    block-tridiagonal state block held in upper banded form ``ab`` (band + 1, 4 n)."""
+    u = ab.shape[0] - 1
+    base = 4 * np.arange(n)[:, None]
+    D = np.zeros((n, 4, 4))
+    for i in range(4):
+        for j in range(i, min(4, i + u + 1)):
+            D[:, i, j] = D[:, j, i] = ab[u + i - j, base[:, 0] + j]
+    E = np.zeros((max(n - 1, 0), 4, 4))
+    for p in range(4):
+        for q in range(4):
+            off = 4 + q - p
+            if off <= u and n > 1:
+                E[:, p, q] = ab[u - off, base[:-1, 0] + 4 + q]
+    return D, E
 
 
 def residual_scale(prob: Problem, z: np.ndarray) -> np.ndarray:
@@ -90,28 +97,42 @@ def residual_scale(prob: Problem, z: np.ndarray) -> np.ndarray:
 
 
 def channel_noise_draw(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.ndarray,
-                        tau_j: np.ndarray) -> np.ndarray:
+                       tau_j: np.ndarray) -> np.ndarray:
     """One draw of range noise for every range row: per channel, in time order, a stationary AR(1) sequence of
     1-sigma ``sigma_j`` whose integrated correlation time is ``tau_j`` samples (rho = (tau - 1) / (tau + 1);
     white when tau = 1)."""
-    out = np.empty(len(jj))
-    for j in range(len(sigma_j)):
-        idx = np.flatnonzero(jj == j)
-        if not len(idx):
-            continue
-        rho = (tau_j[j] - 1.0) / (tau_j[j] + 1.0)
-        w = rng.standard_normal(len(idx) + 1)
-        out[idx] = sigma_j[j] * ar1_filter(w, float(rho))
+    return channel_noise_draws(rng, jj, sigma_j, tau_j, 1)[:, 0]
+
+
+def channel_noise_draws(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.ndarray, tau_j: np.ndarray,
+                        draws: int) -> np.ndarray:
+    """``draws`` draws of :func:`channel_noise_draw` as columns (len(jj), draws), from ``rng`` in the same order
+    (draw by draw, channel by channel)."""
+    out = np.empty((len(jj), draws))
+    rows = [np.flatnonzero(jj == j) for j in range(len(sigma_j))]
+    rho = (np.asarray(tau_j, dtype=float) - 1.0) / (np.asarray(tau_j, dtype=float) + 1.0)
+    for k in range(draws):
+        for j, idx in enumerate(rows):
+            if not len(idx):
+                continue
+            w = rng.standard_normal(len(idx) + 1)
+            out[idx, k] = sigma_j[j] * ar1_filter(w, float(rho[j]))
     return out
 
 
 def ar1_filter(w: np.ndarray, rho: float) -> np.ndarray:
     """``e[n] = sqrt(1 - rho^2) w[n+1] + rho e[n-1]``, ``e[-1] = w[0]``: the stationary AR(1) sequence of the
-    white draws ``w`` (len(w) - 1 values), bit for bit what ``scipy.signal.lfilter([b0], [1, -rho], w[1:],
-    zi=[rho w[0]])`` gives, without importing scipy.signal (1-3 s of a calibration's start-up)."""
-    bx = (math.sqrt(1.0 - rho * rho) * w[1:]).tolist()
-    first = bx[0] + rho * float(w[0])
-    return np.fromiter(accumulate(bx[1:], lambda prev, v: v + rho * prev, initial=first), float, len(bx))
+    white draws ``w`` (len(w) - 1 values), what ``scipy.signal.lfilter([b0], [1, -rho], w[1:], zi=[rho w[0]])``
+    gives (to a few units in the last place; exactly for rho = 0), without importing scipy.signal (1-3 s of a
+    calibration's start-up): a parallel prefix scan, log2(n) vector passes (after the pass with shift s, e[n]
+    holds the last 2 s terms of the sum over rho^i b[n - i])."""
+    e = math.sqrt(1.0 - rho * rho) * w[1:]
+    e[0] += rho * float(w[0])
+    shift, power = 1, rho
+    while rho != 0.0 and shift < len(e):
+        e[shift:] = e[shift:] + power * e[:-shift]
+        shift, power = 2 * shift, power * power
+    return e
 
 
 @dataclass
@@ -136,24 +157,25 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     the normal matrix at ``z`` already factored (:class:`NormalSolver`); ``work``: told after each draw."""
     rng = np.random.default_rng(seed)
     J = prob.jacobian(z)
-    solver = solver or NormalSolver(prob, (J.T @ J).tocsr())
-    kk, jj, nr, ns, m = prob.kk, prob.jj, prob.nr, prob.ns, prob.m
+    solver = solver or NormalSolver.at(prob, z)
+    kk, jj, nr, ns, m, n = prob.kk, prob.jj, prob.nr, prob.ns, prob.m, prob.n
     dx, dy, d, _, scale = prob.geometry(z)
     w = prob.root_w * prob.corr_w / prob.sigma
     hpp = (1.0 + scale[jj]) * w / d  # Hess over (x, y): hpp * (I - g g^T), g = (dx, dy) / d
     hxx, hyy, hxy = hpp * (1.0 - dx * dx / d ** 2), hpp * (1.0 - dy * dy / d ** 2), -hpp * dx * dy / d ** 2
     ux, uy = w * dx / d, w * dy / d  # Hess over (x, s) and (y, s)
+    hxx, hyy, hxy, ux, uy = (v[:, None] for v in (hxx, hyy, hxy, ux, uy))
     Jr = J[:nr]
     bias = np.zeros(prob.nx)
     res2 = np.zeros(m)
-    for k in range(draws):
+    block = max(1, min(draws, DRAW_BLOCK_VALUES // max(nr, 1)))  # draws solved together (bounded memory)
+    for k0 in range(0, draws, block):
         if work is not None:
-            work.at(k / max(draws, 1))
-        noise = channel_noise_draw(rng, jj, sigma_j, tau_j)
-        eps = w * noise
+            work.at(k0 / max(draws, 1))
+        eps = w[:, None] * channel_noise_draws(rng, jj, sigma_j, tau_j, min(block, draws - k0))
         d1 = solver.solve(-(Jr.T @ eps), 0.0)
         a = Jr @ d1 - eps  # the first-order range residual (whitened)
-        res2 += np.bincount(jj, (a / np.maximum(w, 1e-300)) ** 2, m)
+        res2 += np.bincount(jj, ((a / np.maximum(w, 1e-300)[:, None]) ** 2).sum(axis=1), m)
         if not second_order:
             continue
         vx, vy, vs = d1[4 * kk], d1[4 * kk + 1], d1[ns + m + jj]
@@ -162,9 +184,12 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
         hs = ux * vx + uy * vy
         quad = vx * hx + vy * hy + vs * hs  # d1^T Hess_i d1
         g = Jr.T @ (0.5 * quad)
-        g[:ns] += np.bincount(4 * kk, a * hx, ns) + np.bincount(4 * kk + 1, a * hy, ns)
-        g[ns + m:] += np.bincount(jj, a * hs, m)
-        bias += solver.solve(g, 0.0)
+        per_epoch = np.zeros((n, m, a.shape[1]))  # one range per (epoch, anchor): sums over an epoch's ranges
+        for col, h in ((0, hx), (1, hy)):
+            per_epoch[kk, jj] = a * h
+            g[col:ns:4] += per_epoch.sum(axis=1)
+        g[ns + m:] += np.stack([np.bincount(jj, c, m) for c in (a * hs).T], axis=1)
+        bias += solver.solve(g, 0.0).sum(axis=1)
     var = np.maximum(np.bincount(jj, minlength=m), 1) * draws * sigma_j ** 2
     ratio = np.divide(res2, var, out=np.ones(m), where=var > 0)  # a noise-free channel: 1 (nothing to scale)
     return Propagation(bias / draws if second_order else None, ratio)

@@ -215,7 +215,7 @@ def fit_channels(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_option
     prob = walk.problem(sigma, max(float(tuning.accel_psd), CHANNEL_FIT_ACCEL_PSD), options.bias_prior_sigma_m,
                         options.scale_prior_sigma, options.known_sigma_m)
     hold_channels(prob, held)
-    states0 = smooth_states(prob.motion, start.p, start.good, INIT_FIX_SIGMA * sigma)
+    states0 = smooth_states(prob.motion_band, start.p, start.good, INIT_FIX_SIGMA * sigma)
     sol = fit(prob, np.concatenate([states0.ravel(), np.where(held, 0.0, start.bias), np.zeros(mu)]), fit_options,
               work.part("LM"))
     tau = np.ones(mu)
@@ -252,8 +252,7 @@ def _correct_bias(channels: ChannelPass, options: SelfCalOptions, warnings: list
     prob, z, mu = channels.problem, channels.z, len(channels.tau)
     try:
         work.part("covariance")
-        J1 = prob.jacobian(z)
-        normal = NormalSolver(prob, (J1.T @ J1).tocsr())  # factored once: covariance, noise, bias
+        normal = NormalSolver.at(prob, z)  # factored once: covariance, noise, bias
         channels.covariance = normal.channel_covariance()
         noise = work.part("noise draws")
         if mu >= MIN_RANGES:

@@ -80,6 +80,17 @@ class Problem:
         self.nm = nm = 4 * (n - 1)
         self.motion = sparse.csr_matrix(
             (np.concatenate(mvals), (np.concatenate(mrows), np.concatenate(mcols))), shape=(nm, self.nx))
+        # ---- the motion rows' share of the normal matrix, M^T M, in LAPACK's upper banded form (built once):
+        # each step's two rows per axis touch p_k, v_k, p_k+1, v_k+1 (columns 0, 2, 4, 6 apart)
+        self.band = u = min(6, self.ns - 1)
+        self.motion_band = np.zeros((u + 1, self.ns))
+        for axis in (0, 1):
+            cols = (4 * k + axis, 4 * k + 2 + axis, 4 * k + 4 + axis, 4 * k + 6 + axis)
+            r1 = (-w11, -w11 * dt, w11, 0.0)  # the two rows' coefficients of those columns
+            r2 = (-w21, -w21 * dt - w22, w21, w22)
+            for a in range(4):
+                for b in range(a, 4):
+                    self.motion_band[u + cols[a] - cols[b], cols[b]] += r1[a] * r1[b] + r2[a] * r2[b]
         # ---- known-position rows (epochs on a surveyed point): (x_k - px) / s, (y_k - py) / s; linear, constant
         known = np.zeros((0, 2)) if known_xy is None else np.asarray(known_xy, dtype=float)
         self.known_k = np.flatnonzero(np.isfinite(known).all(axis=1)) if len(known) else np.zeros(0, dtype=int)
@@ -91,21 +102,34 @@ class Problem:
         self.prior_w = np.concatenate([np.full(m, 1.0 / bias_prior_sigma), np.full(m, 1.0 / scale_prior_sigma)])
         self.prior_mean = np.zeros(2 * m)
         self.nrows = nr + nm + nk + 2 * m
-        # ---- the full Jacobian's structure: range rows (4 per range), motion, known-position and prior rows
+        self._known_cols = known_cols
         mc = self.motion.tocoo()
+        self._motion_rc = (mc.row, mc.col)
+        self._linear_vals = np.concatenate([mc.data, np.full(nk, self.known_w)])  # motion, then known rows
+        self.direct_normal = type(self).jacobian is Problem.jacobian and type(self).residuals is Problem.residuals
+        self._structure: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._motion_t: csr_matrix | None = None
+
+    def _jacobian_structure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The full Jacobian's CSR structure (built on first use): range rows (4 per range), motion, known-position
+        and prior rows; the CSR slot -> value-vector permutation, indices and indptr."""
+        if self._structure is not None:
+            return self._structure
+        from scipy import sparse
+
+        nr, nm, nk, m = self.nr, self.nm, self.nk, self.m
+        mrow, mcol = self._motion_rc
         rr = np.arange(nr)
-        rows = np.concatenate([np.repeat(rr, 4), nr + mc.row, nr + nm + np.arange(nk), nr + nm + nk + np.arange(2 * m)])
+        rows = np.concatenate([np.repeat(rr, 4), nr + mrow, nr + nm + np.arange(nk), nr + nm + nk + np.arange(2 * m)])
         cols = np.concatenate([
             np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + m + self.jj]).ravel(),
-            mc.col, known_cols, self.ns + np.arange(2 * m)])
-        self._linear_vals = np.concatenate([mc.data, np.full(nk, self.known_w)])  # motion, then known rows
-        self._known_cols = known_cols
+            mcol, self._known_cols, self.ns + np.arange(2 * m)])
         order = sparse.csr_matrix((np.arange(len(rows), dtype=float) + 1.0, (rows, cols)),
                                   shape=(self.nrows, self.nx))
         order.sort_indices()
-        self._perm = order.data.astype(np.int64) - 1  # CSR slot -> position in our value vector
-        self._indices = order.indices.copy()
-        self._indptr = order.indptr.copy()
+        perm = order.data.astype(np.int64) - 1  # CSR slot -> position in our value vector
+        self._structure = (perm, order.indices.copy(), order.indptr.copy())
+        return self._structure
 
     def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         states = z[:self.ns].reshape(self.n, 4)
@@ -131,8 +155,59 @@ class Problem:
         w = self.root_w * self.corr_w / self.sigma
         g = (1.0 + scale[self.jj]) * w / d
         rvals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
+        perm, indices, indptr = self._jacobian_structure()
         vals = np.concatenate([rvals, self._linear_vals, self.prior_w])
-        return sparse.csr_matrix((vals[self._perm], self._indices, self._indptr), shape=(self.nrows, self.nx))
+        return sparse.csr_matrix((vals[perm], indices, indptr), shape=(self.nrows, self.nx))
+
+    def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """``J^T J`` at ``z`` assembled directly, without J: the state block in LAPACK's upper banded form
+        (``band`` + 1, ns) (the motion rows' constant share plus each epoch's 2 x 2 range block), the dense
+        border B (ns, 2 m) and C (2 m, 2 m); and the gradient ``J^T r`` for residuals ``r`` (None without).
+        Only for this class's own rows (``direct_normal``): a subclass with more rows or unknowns uses J."""
+        dx, dy, d, _, scale = self.geometry(z)
+        n, m, ns, u, kk, jj = self.n, self.m, self.ns, self.band, self.kk, self.jj
+        w = self.root_w * self.corr_w / self.sigma
+        gs = (1.0 + scale[jj]) * w / d
+        jx, jy, js = gs * dx, gs * dy, d * w  # the range row's Jacobian: x_k, y_k, (B_j: w), s_j
+        ab = self.motion_band.copy()
+        known = 4 * self.known_k
+        ab[u, known] += self.known_w ** 2
+        ab[u, known + 1] += self.known_w ** 2
+        ab[u, 0::4] += np.bincount(kk, jx * jx, n)
+        ab[u, 1::4] += np.bincount(kk, jy * jy, n)
+        ab[u - 1, 1::4] += np.bincount(kk, jx * jy, n)
+        B = np.zeros((ns, 2 * m))
+        B[4 * kk, jj] = jx * w  # one range per (epoch, anchor): no sums
+        B[4 * kk + 1, jj] = jy * w
+        B[4 * kk, m + jj] = jx * js
+        B[4 * kk + 1, m + jj] = jy * js
+        C = np.zeros((2 * m, 2 * m))
+        i = np.arange(m)
+        pw2 = self.prior_w ** 2
+        C[i, i] = np.bincount(jj, w * w, m) + pw2[:m]
+        C[m + i, m + i] = np.bincount(jj, js * js, m) + pw2[m:]
+        C[i, m + i] = C[m + i, i] = np.bincount(jj, w * js, m)
+        if r is None:
+            return ab, B, C, None
+        nr, nm, nk = self.nr, self.nm, self.nk
+        rr = r[:nr]
+        g = np.zeros(self.nx)
+        g[:ns] = self.motion_t @ r[nr:nr + nm]
+        g[0:ns:4] += np.bincount(kk, jx * rr, n)
+        g[1:ns:4] += np.bincount(kk, jy * rr, n)
+        g[self._known_cols] += self.known_w * r[nr + nm:nr + nm + nk]
+        rp = self.prior_w * r[nr + nm + nk:]
+        g[ns:ns + m] = np.bincount(jj, w * rr, m) + rp[:m]
+        g[ns + m:] = np.bincount(jj, js * rr, m) + rp[m:]
+        return ab, B, C, g
+
+    @property
+    def motion_t(self) -> csr_matrix:
+        """The motion rows' transpose over the states (CSR, built on first use)."""
+        if self._motion_t is None:
+            self._motion_t = self.motion[:, :self.ns].T.tocsr()
+        return self._motion_t
 
     def range_residuals_m(self, z: np.ndarray) -> np.ndarray:
         """Unweighted range residuals (m)."""
@@ -199,20 +274,31 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
     return p, bias, good
 
 
-def smooth_states(motion: csr_matrix, p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
+def smooth_states(motion: csr_matrix | np.ndarray, p: np.ndarray, good: np.ndarray, sigma_p: float) -> np.ndarray:
     """States [x, y, vx, vy] (n, 4) that best fit fixes p (where ``good``, 1-sigma ``sigma_p``) under the
-    motion rows: one sparse linear least-squares solve (what an RTS smoother of the fixes would give)."""
-    from scipy import sparse
-    from scipy.sparse.linalg import splu
+    motion rows: one banded linear least-squares solve (what an RTS smoother of the fixes would give).
+    ``motion``: the motion rows (sparse), or their normal matrix M^T M over the states in upper banded form
+    (:attr:`Problem.motion_band`)."""
+    from scipy.linalg import cho_solve_banded, cholesky_banded
 
     n = len(p)
     ns = 4 * n
-    Ms = motion[:, :ns]
+    if isinstance(motion, np.ndarray):
+        ab = motion.copy()
+    else:
+        Ms = motion[:, :ns]
+        N = (Ms.T @ Ms).tocsr()
+        u = min(6, ns - 1)  # the motion rows couple p_k, v_k, p_k+1, v_k+1: columns up to 6 apart
+        ab = np.zeros((u + 1, ns))
+        for k in range(u + 1):
+            ab[u - k, k:] = N.diagonal(k)
+    u = ab.shape[0] - 1
     rows = np.flatnonzero(good)
-    cols = np.concatenate([4 * rows, 4 * rows + 1])
-    P = sparse.csr_matrix((np.full(2 * len(rows), 1.0 / sigma_p), (np.arange(2 * len(rows)), cols)),
-                          shape=(2 * len(rows), ns))
-    y = np.concatenate([p[rows, 0], p[rows, 1]]) / sigma_p
-    N = (Ms.T @ Ms + P.T @ P).tocsc()
-    N = N + sparse.identity(ns, format="csc") * 1e-9  # epochs before/after every fix: keep N regular
-    return splu(N).solve(P.T @ y).reshape(n, 4)
+    wp = 1.0 / sigma_p ** 2
+    rhs = np.zeros(ns)
+    for axis in (0, 1):
+        ab[u, 4 * rows + axis] += wp
+        rhs[4 * rows + axis] = p[rows, axis] * wp
+    ab[u] += 1e-9  # epochs before/after every fix: keep N regular
+    cf = cholesky_banded(ab, lower=False, check_finite=False)
+    return cho_solve_banded((cf, False), rhs, check_finite=False).reshape(n, 4)

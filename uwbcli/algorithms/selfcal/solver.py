@@ -46,17 +46,39 @@ class NormalSolver:
         A = H[:ns, :ns]
         Ac = A.tocoo()
         band = int(np.max(Ac.col - Ac.row)) if Ac.nnz else 0
-        self.ab = np.zeros((band + 1, ns))
+        ab = np.zeros((band + 1, ns))
         for k in range(band + 1):
-            self.ab[band - k, k:] = A.diagonal(k)
-        self.band = band
-        self.B = H[:ns, ns:].toarray()
-        self.C = H[ns:, ns:].toarray()
-        self.ns = ns
-        self.diag = np.maximum(H.diagonal(), 1e-12)
-        self._factored: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+            ab[band - k, k:] = A.diagonal(k)
+        self._setup(ab, H[:ns, ns:].toarray(), H[ns:, ns:].toarray())
 
-    def _factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @classmethod
+    def banded(cls, ab: np.ndarray, B: np.ndarray, C: np.ndarray) -> NormalSolver:
+        """From the blocks themselves: the state block in upper banded form ``ab`` (band + 1, ns), B, C
+        (:meth:`Problem.normal_equations`)."""
+        solver = cls.__new__(cls)
+        solver._setup(ab, B, C)
+        return solver
+
+    @classmethod
+    def at(cls, prob: Problem, z: np.ndarray) -> NormalSolver:
+        """The normal matrix ``J^T J`` of ``prob`` at ``z`` (assembled directly where the problem can)."""
+        if prob.direct_normal:
+            ab, B, C, _ = prob.normal_equations(z)
+            return cls.banded(ab, B, C)
+        J = prob.jacobian(z)
+        return cls(prob, (J.T @ J).tocsr())
+
+    def _setup(self, ab: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+        self.ab = ab
+        self.band = ab.shape[0] - 1
+        self.B = B
+        self.C = C
+        self.ns = ns = ab.shape[1]
+        self.diag = np.maximum(np.concatenate([ab[self.band], np.diagonal(C)]), 1e-12)
+        self._factored: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        assert B.shape == (ns, C.shape[0])
+
+    def factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The banded Cholesky factor of A + mu D, A^-1 B and the Schur complement; the last one is kept, so
         repeated solves at one damping (the noise propagation's) factor once."""
         from scipy.linalg import cho_solve_banded, cholesky_banded
@@ -74,12 +96,12 @@ class NormalSolver:
 
     def channel_covariance(self) -> np.ndarray:
         """The channel block of (J^T J)^-1: the inverse Schur complement (undamped)."""
-        return np.linalg.inv(self._factor(0.0)[2])
+        return np.linalg.inv(self.factor(0.0)[2])
 
     def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
         from scipy.linalg import cho_solve_banded
 
-        cf, XB, S = self._factor(mu)
+        cf, XB, S = self.factor(mu)
         Xg = cho_solve_banded((cf, False), g[:self.ns], check_finite=False)
         dc = np.linalg.solve(S, -g[self.ns:] + self.B.T @ Xg)
         ds = -Xg - XB @ dc
@@ -99,14 +121,18 @@ def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, 
     mu, nu = 1e-6, 2.0
     status, message = 0, "the evaluation budget was spent"
     while nfev < max_nfev:
-        J = prob.jacobian(z)
         njev += 1
-        g = J.T @ r
+        if prob.direct_normal:  # J^T J and J^T r assembled directly
+            ab, B, C, g = prob.normal_equations(z, r)
+            assert g is not None
+            ns = NormalSolver.banded(ab, B, C)
+        else:
+            J = prob.jacobian(z)
+            g = J.T @ r
+            ns = NormalSolver(prob, (J.T @ J).tocsr())
         if float(np.max(np.abs(g), initial=0.0)) < gtol:
             status, message = 1, "gtol: the gradient vanishes"
             break
-        H = (J.T @ J).tocsr()
-        ns = NormalSolver(prob, H)
         accepted = False
         while nfev < max_nfev:
             try:
