@@ -39,18 +39,25 @@ def _schur_blocks(D: np.ndarray, E: np.ndarray) -> np.ndarray:
     if n > 1:
         p, q = np.divmod(np.arange(b * b), b)  # every (row, column) of a block
         ab[u + p - q - b, b * k[:-1] + b + q] = E[:, p, q]  # each off-diagonal block, above the diagonal
-    cf = cholesky_banded(ab, lower=False, check_finite=False)
+    return factor_blocks(cholesky_banded(ab, lower=False, check_finite=False), n, b)
+
+
+def factor_blocks(cf: np.ndarray, n: int, b: int) -> np.ndarray:
+    """``U_kk^T U_kk`` for the b x b diagonal blocks of an upper banded Cholesky factor ``cf`` (u + 1, n b),
+    u >= b - 1: the forward Schur complements of the factored matrix."""
+    u = cf.shape[0] - 1
+    i, j = np.triu_indices(b)
     U = np.zeros((n, b, b))
-    U[:, i, j] = cf[u + i - j, b * k + j]
-    return np.einsum("nki,nkj->nij", U, U)
+    U[:, i, j] = cf[u + i - j, b * np.arange(n)[:, None] + j]
+    return U.transpose(0, 2, 1) @ U
 
 
-def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray) -> np.ndarray:
+def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray, forward: np.ndarray | None = None) -> np.ndarray:
     """Diagonal blocks of A^-1 for a symmetric positive definite block-tridiagonal A (diagonal D (n,b,b), upper
     E (n-1,b,b)): ``(Sf[k] + Sb[k] - D[k])^-1`` with Sf the Schur complements of elimination from the first
     block, Sb from the last (the same complements of the matrix in reversed order: its blocks reversed,
-    each block's rows and columns reversed)."""
-    Sf = _schur_blocks(D, E)
+    each block's rows and columns reversed). ``forward``: Sf, if A's factor already gave it."""
+    Sf = _schur_blocks(D, E) if forward is None else forward
     Dr = D[::-1, ::-1, ::-1]
     Er = np.transpose(E[::-1, ::-1, ::-1], (0, 2, 1))  # the upper blocks of the reversed matrix
     Sb = _schur_blocks(Dr, Er)[::-1, ::-1, ::-1]
@@ -63,10 +70,12 @@ def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -
     ``X C X^T`` (X = A^-1 B from the banded Cholesky of A; C the channel covariance, from the channel pass: in
     the track pass the channels are pinned)."""
     normal = NormalSolver.at(prob, z)  # the IRLS and correlation weights are in the normal matrix
-    _, X, _ = normal.factor(0.0)
+    X = normal.border_solve()
     D, E = state_blocks(normal.ab, prob.n)
     Xp = X.reshape(prob.n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
-    return block_tridiagonal_inverse_diag(D, E)[:, :2, :2] + np.einsum("nia,ab,njb->nij", Xp, channel_cov, Xp)
+    forward = factor_blocks(normal.factor(0.0)[0], prob.n, 4)
+    return (block_tridiagonal_inverse_diag(D, E, forward)[:, :2, :2]
+            + (Xp @ channel_cov) @ Xp.transpose(0, 2, 1))
 
 
 def state_blocks(ab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -31,6 +31,8 @@ from uwbcli.model import horizontal_ranges
 if TYPE_CHECKING:
     from scipy.sparse import csr_matrix
 
+Geometry = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # dx, dy, d per range row; B, s
+
 
 class Problem:
     """Residuals and the analytic sparse Jacobian of one tag's walk (structure built once)."""
@@ -109,6 +111,7 @@ class Problem:
         self.direct_normal = type(self).jacobian is Problem.jacobian and type(self).residuals is Problem.residuals
         self._structure: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._motion_t: csr_matrix | None = None
+        self._geometry: tuple[np.ndarray, Geometry] | None = None
 
     def _jacobian_structure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The full Jacobian's CSR structure (built on first use): range rows (4 per range), motion, known-position
@@ -135,12 +138,21 @@ class Problem:
         states = z[:self.ns].reshape(self.n, 4)
         return states, z[self.ns:self.ns + self.m], z[self.ns + self.m:]
 
-    def geometry(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def geometry(self, z: np.ndarray) -> Geometry:
+        """Per range row the tag-anchor offsets dx, dy and distance d at ``z``, and the channels' B and s. The
+        last one is kept (this class's rows only): the solvers ask for the residuals and then the normal
+        equations or the Jacobian at the same ``z``."""
+        cached = self._geometry
+        if cached is not None and np.array_equal(cached[0], z):
+            return cached[1]
         states, bias, scale = self.split(z)
         dx = states[self.kk, 0] - self.anchors[self.jj, 0]
         dy = states[self.kk, 1] - self.anchors[self.jj, 1]
         d = np.sqrt(dx * dx + dy * dy + self.dz2)
-        return dx, dy, np.maximum(d, 1e-9), bias, scale
+        out: Geometry = (dx, dy, np.maximum(d, 1e-9), bias.copy(), scale.copy())
+        if self.direct_normal:
+            self._geometry = (np.array(z, dtype=float), out)
+        return out
 
     def residuals(self, z: np.ndarray) -> np.ndarray:
         _, _, d, bias, scale = self.geometry(z)

@@ -38,8 +38,9 @@ class NormalSolver:
 
     The state block A of the normal matrix is banded (block-tridiagonal in the 4-state epochs, half-bandwidth
     ``band`` <= 7); the 2 m channel unknowns are a dense border B, C. A banded Cholesky of A (LAPACK pbtrf via
-    ``scipy.linalg.cholesky_banded``) solves A [B, g_s] in O(n), then the channel step comes from the small
-    Schur complement ``C - B^T A^-1 B``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
+    ``scipy.linalg.cholesky_banded``, A = U^T U) and its triangular solves (tbtrs) give ``W = U^-T B`` once
+    per factorisation and each step in O(n), the channel step from the small Schur complement
+    ``C - B^T A^-1 B = C - W^T W``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
 
     def __init__(self, prob: Problem, H: csr_matrix) -> None:
         ns = prob.ns
@@ -79,9 +80,10 @@ class NormalSolver:
         assert B.shape == (ns, C.shape[0])
 
     def factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The banded Cholesky factor of A + mu D, A^-1 B and the Schur complement; the last one is kept, so
-        repeated solves at one damping (the noise propagation's) factor once."""
-        from scipy.linalg import cho_solve_banded, cholesky_banded
+        """The banded Cholesky factor U of A + mu D (``A = U^T U``), W = U^-T B and the Schur complement
+        ``S = C + mu D_c - W^T W``; the last one is kept, so repeated solves at one damping (the noise
+        propagation's) factor once."""
+        from scipy.linalg import cholesky_banded
 
         if self._factored is not None and self._factored[0] == mu:
             return self._factored[1]
@@ -89,23 +91,39 @@ class NormalSolver:
         ab = self.ab.copy()
         ab[u] += mu * self.diag[:ns]
         cf = cholesky_banded(ab, lower=False, check_finite=False)
-        XB = cho_solve_banded((cf, False), self.B, check_finite=False)
-        S = self.C + np.diag(mu * self.diag[ns:]) - self.B.T @ XB
-        self._factored = (mu, (cf, XB, S))
-        return cf, XB, S
+        W = _triangular(cf, self.B, "T")
+        S = self.C + np.diag(mu * self.diag[ns:]) - W.T @ W
+        self._factored = (mu, (cf, W, S))
+        return cf, W, S
+
+    def border_solve(self) -> np.ndarray:
+        """A^-1 B (undamped): the states' response to the channel unknowns."""
+        cf, W, _ = self.factor(0.0)
+        return _triangular(cf, W, "N")
 
     def channel_covariance(self) -> np.ndarray:
         """The channel block of (J^T J)^-1: the inverse Schur complement (undamped)."""
         return np.linalg.inv(self.factor(0.0)[2])
 
     def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
-        from scipy.linalg import cho_solve_banded
-
-        cf, XB, S = self.factor(mu)
-        Xg = cho_solve_banded((cf, False), g[:self.ns], check_finite=False)
-        dc = np.linalg.solve(S, -g[self.ns:] + self.B.T @ Xg)
-        ds = -Xg - XB @ dc
+        """The step ``-(H + mu D)^-1 g`` (``g`` (nx,) or (nx, k) columns): ``y = U^-T g_s``, the channels from
+        ``S dc = -g_c + W^T y``, then ``ds = -U^-1 (y + W dc)``."""
+        cf, W, S = self.factor(mu)
+        y = _triangular(cf, g[:self.ns], "T")
+        dc = np.linalg.solve(S, -g[self.ns:] + W.T @ y)
+        ds = -_triangular(cf, y + W @ dc, "N")
         return np.concatenate([ds, dc])
+
+
+def _triangular(cf: np.ndarray, b: np.ndarray, trans: str) -> np.ndarray:
+    """``U^-1 b`` ("N") or ``U^-T b`` ("T") for the upper banded Cholesky factor ``cf`` (LAPACK tbtrs);
+    ``b`` (ns,) or (ns, k)."""
+    from scipy.linalg.lapack import dtbtrs
+
+    x, info = dtbtrs(cf, b if b.ndim == 2 else b[:, None], uplo="U", trans=trans)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the banded factor is singular (tbtrs info {info})")
+    return x if b.ndim == 2 else x[:, 0]
 
 
 def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, xtol: float = 1e-10,
