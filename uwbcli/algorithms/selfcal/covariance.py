@@ -162,8 +162,10 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     and carry no noise: the walk is one fixed path, not a draw from the motion prior). E[d2] is the bias; the
     first-order residuals ``J_i d1 - eps_i`` give how much smaller a fitted residual is than the noise. Box's
     (1971) closed form of E[d2], -1/2 H^-1 J^T tr(H^-1 Hess_i), assumes noise on every row; on the paper walk it
-    gives 2 % of the bias (its second term vanishes only then). Two banded solves per draw, no refit; ``solver``:
-    the normal matrix at ``z`` already factored (:class:`NormalSolver`); ``work``: told after each draw."""
+    gives 2 % of the bias (its second term vanishes only then). One banded solve per draw (the draws in blocks of
+    columns), one for the mean of their second-order right-hand sides (E[d2] = H^-1 E[g]), no refit;
+    ``solver``: the normal matrix at ``z`` already factored (:class:`NormalSolver`); ``work``: told after each
+    block of draws."""
     rng = np.random.default_rng(seed)
     J = prob.jacobian(z)
     solver = solver or NormalSolver.at(prob, z)
@@ -175,7 +177,7 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     ux, uy = w * dx / d, w * dy / d  # Hess over (x, s) and (y, s)
     hxx, hyy, hxy, ux, uy = (v[:, None] for v in (hxx, hyy, hxy, ux, uy))
     Jr = J[:nr]
-    bias = np.zeros(prob.nx)
+    g_sum = np.zeros(prob.nx)
     res2 = np.zeros(m)
     block = max(1, min(draws, DRAW_BLOCK_VALUES // max(nr, 1)))  # draws solved together (bounded memory)
     for k0 in range(0, draws, block):
@@ -198,10 +200,10 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
             per_epoch[kk, jj] = a * h
             g[col:ns:4] += per_epoch.sum(axis=1)
         g[ns + m:] += np.stack([np.bincount(jj, c, m) for c in (a * hs).T], axis=1)
-        bias += solver.solve(g, 0.0).sum(axis=1)
+        g_sum += g.sum(axis=1)  # E[d2] = H^-1 E[g]: one solve for all the draws
     var = np.maximum(np.bincount(jj, minlength=m), 1) * draws * sigma_j ** 2
     ratio = np.divide(res2, var, out=np.ones(m), where=var > 0)  # a noise-free channel: 1 (nothing to scale)
-    return Propagation(bias / draws if second_order else None, ratio)
+    return Propagation(solver.solve(g_sum, 0.0) / draws if second_order else None, ratio)
 
 
 def channel_noise(prob: Problem, z: np.ndarray, tau_j: np.ndarray, draws: int, seed: int,
