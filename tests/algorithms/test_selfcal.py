@@ -400,17 +400,3 @@ def test_block_tridiagonal_inverse_diag_is_the_dense_inverse(n, b, seed):
     want = np.array([inv[s, s] for s in blocks])
     np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E), want, rtol=1e-9, atol=1e-12)
 
-
-@pytest.mark.parametrize("robust", [None, "huber"])
-def test_ils_fixes_are_ils_solve_fixes(robust):
-    """selfcal's start takes the fixes alone (:func:`ils_fixes`): bit for bit those of :func:`ils_solve`, on a
-    walk with dropouts (epochs with too few ranges: NaN in both)."""
-    from uwbcli.algorithms.ils import ils_fixes, ils_solve
-
-    sim = simulate_walk(Scenario(seed=3, duration_s=30.0, dropout_rate=0.3, nlos_rate=0.05))
-    table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
-    tuning = Tuning(robust_loss=robust)
-    want = ils_solve(sim.site.anchor_xy(), table.ranges, tuning, False)[0]
-    got = ils_fixes(sim.site.anchor_xy(), table.ranges, tuning, False)
-    assert np.isnan(want).any(axis=1).any()  # the log has epochs without a fix
-    np.testing.assert_array_equal(got, want)

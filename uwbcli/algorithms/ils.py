@@ -330,16 +330,3 @@ class ILSC(ILS):
     equations = "Eq. 10-11"
     with_bias = True
     extra_columns = ["bias"]
-
-
-def ils_fixes(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
-              anchor_dz: np.ndarray | None = None) -> np.ndarray:
-    """The fixes of :func:`ils_solve` alone, ``ils_solve(...)[0]`` exactly, for a start that needs nothing else:
-    without a robust loss no covariance, statuses or integrity tests are computed (those never move a plain
-    fix); with one, :func:`ils_robust` (its restarts do)."""
-    if robust_weight_function(tuning) is not None:
-        return ils_robust(anchors, ranges, tuning, with_bias, anchor_dz)[0]
-    model = model_for(anchors, anchor_dz, with_bias)
-    x, _, _ = gauss_newton(model, ranges, _starts(model, ranges, tuning), tuning.max_iterations, tuning.tolerance_m)
-    x[np.isfinite(ranges).sum(axis=1) < min_ranges(model)] = np.nan
-    return x

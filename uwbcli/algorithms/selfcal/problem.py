@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.ils import ils_fixes
+from uwbcli.algorithms.ils import ils_solve
 from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M
 from uwbcli.model import horizontal_ranges
 
@@ -265,7 +265,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
     bias = np.zeros(m)
     p = None
     for _ in range(3):
-        fix = ils_fixes(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
+        fix, _, _ = ils_solve(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
         good = np.isfinite(fix).all(axis=1)
         if not good.any():
             break
