@@ -399,4 +399,3 @@ def test_block_tridiagonal_inverse_diag_is_the_dense_inverse(n, b, seed):
     inv = np.linalg.inv(A)
     want = np.array([inv[s, s] for s in blocks])
     np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E), want, rtol=1e-9, atol=1e-12)
-
