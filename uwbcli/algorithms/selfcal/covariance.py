@@ -117,7 +117,7 @@ def channel_noise_draws(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.nd
                         draws: int) -> np.ndarray:
     """``draws`` draws of :func:`channel_noise_draw` as columns (len(jj), draws), from ``rng`` in the same order
     (draw by draw, channel by channel)."""
-    out = np.empty((len(jj), draws))
+    out = np.empty((draws, len(jj)))  # draw-major while filling (contiguous rows)
     rows = [np.flatnonzero(jj == j) for j in range(len(sigma_j))]
     rho = (np.asarray(tau_j, dtype=float) - 1.0) / (np.asarray(tau_j, dtype=float) + 1.0)
     for k in range(draws):
@@ -125,8 +125,8 @@ def channel_noise_draws(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.nd
             if not len(idx):
                 continue
             w = rng.standard_normal(len(idx) + 1)
-            out[idx, k] = sigma_j[j] * ar1_filter(w, float(rho[j]))
-    return out
+            out[k, idx] = sigma_j[j] * ar1_filter(w, float(rho[j]))
+    return np.ascontiguousarray(out.T)
 
 
 def ar1_filter(w: np.ndarray, rho: float) -> np.ndarray:

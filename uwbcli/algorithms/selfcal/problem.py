@@ -112,6 +112,7 @@ class Problem:
         self._structure: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._motion_t: csr_matrix | None = None
         self._geometry: tuple[np.ndarray, Geometry] | None = None
+        self._border_at = self.jj * self.ns + 4 * self.kk  # column-major flat index of B[4 k, j] per range row
 
     def _jacobian_structure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The full Jacobian's CSR structure (built on first use): range rows (4 per range), motion, known-position
@@ -189,11 +190,13 @@ class Problem:
         ab[u, 0::4] += np.bincount(kk, jx * jx, n)
         ab[u, 1::4] += np.bincount(kk, jy * jy, n)
         ab[u - 1, 1::4] += np.bincount(kk, jx * jy, n)
-        B = np.zeros((ns, 2 * m))
-        B[4 * kk, jj] = jx * w  # one range per (epoch, anchor): no sums
-        B[4 * kk + 1, jj] = jy * w
-        B[4 * kk, m + jj] = jx * js
-        B[4 * kk + 1, m + jj] = jy * js
+        B = np.zeros((ns, 2 * m), order="F")  # column-major, as LAPACK takes it
+        flat = B.ravel(order="F")  # a view; one range per (epoch, anchor): no sums
+        at = self._border_at
+        flat[at] = jx * w  # B[4 k, j]
+        flat[at + 1] = jy * w  # B[4 k + 1, j]
+        flat[at + m * ns] = jx * js  # B[4 k, m + j]
+        flat[at + m * ns + 1] = jy * js
         C = np.zeros((2 * m, 2 * m))
         i = np.arange(m)
         pw2 = self.prior_w ** 2

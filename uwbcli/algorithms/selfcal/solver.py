@@ -83,14 +83,16 @@ class NormalSolver:
         """The banded Cholesky factor U of A + mu D (``A = U^T U``), W = U^-T B and the Schur complement
         ``S = C + mu D_c - W^T W``; the last one is kept, so repeated solves at one damping (the noise
         propagation's) factor once."""
-        from scipy.linalg import cholesky_banded
+        from scipy.linalg.lapack import dpbtrf
 
         if self._factored is not None and self._factored[0] == mu:
             return self._factored[1]
         ns, u = self.ns, self.band
-        ab = self.ab.copy()
+        ab = np.array(self.ab, order="F")  # column-major: LAPACK factors this copy in place
         ab[u] += mu * self.diag[:ns]
-        cf = cholesky_banded(ab, lower=False, check_finite=False)
+        cf, info = dpbtrf(ab, lower=0, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
         W = _triangular(cf, self.B, "T")
         S = self.C + np.diag(mu * self.diag[ns:]) - W.T @ W
         self._factored = (mu, (cf, W, S))
