@@ -399,3 +399,6 @@ def test_block_tridiagonal_inverse_diag_is_the_dense_inverse(n, b, seed):
     inv = np.linalg.inv(A)
     want = np.array([inv[s, s] for s in blocks])
     np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E), want, rtol=1e-9, atol=1e-12)
+    if b == 4:  # the positions' 2 x 2 alone, in closed form (what the track's covariance takes)
+        np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E, leading=2), want[:, :2, :2], rtol=1e-9,
+                                   atol=1e-12)

@@ -52,16 +52,31 @@ def factor_blocks(cf: np.ndarray, n: int, b: int) -> np.ndarray:
     return U.transpose(0, 2, 1) @ U
 
 
-def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray, forward: np.ndarray | None = None) -> np.ndarray:
+def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray, forward: np.ndarray | None = None,
+                                   leading: int | None = None) -> np.ndarray:
     """Diagonal blocks of A^-1 for a symmetric positive definite block-tridiagonal A (diagonal D (n,b,b), upper
     E (n-1,b,b)): ``(Sf[k] + Sb[k] - D[k])^-1`` with Sf the Schur complements of elimination from the first
     block, Sb from the last (the same complements of the matrix in reversed order: its blocks reversed,
-    each block's rows and columns reversed). ``forward``: Sf, if A's factor already gave it."""
+    each block's rows and columns reversed). ``forward``: Sf, if A's factor already gave it. ``leading=2``:
+    only each block's leading 2 x 2 (b = 4: the positions of [x, y, vx, vy]), in closed form."""
     Sf = _schur_blocks(D, E) if forward is None else forward
     Dr = D[::-1, ::-1, ::-1]
     Er = np.transpose(E[::-1, ::-1, ::-1], (0, 2, 1))  # the upper blocks of the reversed matrix
     Sb = _schur_blocks(Dr, Er)[::-1, ::-1, ::-1]
-    return np.linalg.inv(Sf + Sb - D)
+    M = Sf + Sb - D
+    if leading is None:
+        return np.linalg.inv(M)
+    assert leading == 2 and M.shape[1] == 4
+    return _inverse_2x2(M[:, :2, :2] - M[:, :2, 2:] @ _inverse_2x2(M[:, 2:, 2:]) @ M[:, 2:, :2])
+
+
+def _inverse_2x2(M: np.ndarray) -> np.ndarray:
+    """Inverses of (n, 2, 2) matrices (the adjugate over the determinant)."""
+    a, b, c, d = M[:, 0, 0], M[:, 0, 1], M[:, 1, 0], M[:, 1, 1]
+    det = a * d - b * c
+    out = np.empty_like(M)
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = d / det, -b / det, -c / det, a / det
+    return out
 
 
 def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -> np.ndarray:
@@ -74,7 +89,7 @@ def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -
     D, E = state_blocks(normal.ab, prob.n)
     Xp = X.reshape(prob.n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
     forward = factor_blocks(normal.factor(0.0)[0], prob.n, 4)
-    return (block_tridiagonal_inverse_diag(D, E, forward)[:, :2, :2]
+    return (block_tridiagonal_inverse_diag(D, E, forward, leading=2)
             + (Xp @ channel_cov) @ Xp.transpose(0, 2, 1))
 
 
