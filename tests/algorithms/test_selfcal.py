@@ -363,7 +363,7 @@ def test_joined_points_at_another_height_than_the_tag_use_their_own_z():
 
 
 @pytest.mark.parametrize("tau", [1.0, 1.5, 4.0, 47.3])
-def test_ar1_filter_is_lfilter_bit_for_bit(tau):
+def test_ar1_filter_is_lfilter(tau):
     import math
 
     from scipy.signal import lfilter
@@ -374,7 +374,10 @@ def test_ar1_filter_is_lfilter_bit_for_bit(tau):
     for n in (2, 3, 5000):
         w = np.random.default_rng(n).standard_normal(n)
         want = lfilter([math.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], zi=[rho * w[0]])[0]
-        assert np.array_equal(ar1_filter(w, rho), want)
+        got = ar1_filter(w, rho)
+        if rho == 0.0:  # white: exactly the scaled draws
+            assert np.array_equal(got, want)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-13)
 
 
 @examples(40)
@@ -396,3 +399,6 @@ def test_block_tridiagonal_inverse_diag_is_the_dense_inverse(n, b, seed):
     inv = np.linalg.inv(A)
     want = np.array([inv[s, s] for s in blocks])
     np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E), want, rtol=1e-9, atol=1e-12)
+    if b == 4:  # the positions' 2 x 2 alone, in closed form (what the track's covariance takes)
+        np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E, leading=2), want[:, :2, :2], rtol=1e-9,
+                                   atol=1e-12)

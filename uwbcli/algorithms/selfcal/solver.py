@@ -38,52 +38,94 @@ class NormalSolver:
 
     The state block A of the normal matrix is banded (block-tridiagonal in the 4-state epochs, half-bandwidth
     ``band`` <= 7); the 2 m channel unknowns are a dense border B, C. A banded Cholesky of A (LAPACK pbtrf via
-    ``scipy.linalg.cholesky_banded``) solves A [B, g_s] in O(n), then the channel step comes from the small
-    Schur complement ``C - B^T A^-1 B``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
+    ``scipy.linalg.cholesky_banded``, A = U^T U) and its triangular solves (tbtrs) give ``W = U^-T B`` once
+    per factorisation and each step in O(n), the channel step from the small Schur complement
+    ``C - B^T A^-1 B = C - W^T W``. Direct, so immune to the conditioning of the 100 Hz motion rows."""
 
     def __init__(self, prob: Problem, H: csr_matrix) -> None:
         ns = prob.ns
         A = H[:ns, :ns]
         Ac = A.tocoo()
         band = int(np.max(Ac.col - Ac.row)) if Ac.nnz else 0
-        self.ab = np.zeros((band + 1, ns))
+        ab = np.zeros((band + 1, ns))
         for k in range(band + 1):
-            self.ab[band - k, k:] = A.diagonal(k)
-        self.band = band
-        self.B = H[:ns, ns:].toarray()
-        self.C = H[ns:, ns:].toarray()
-        self.ns = ns
-        self.diag = np.maximum(H.diagonal(), 1e-12)
-        self._factored: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+            ab[band - k, k:] = A.diagonal(k)
+        self._setup(ab, H[:ns, ns:].toarray(), H[ns:, ns:].toarray())
 
-    def _factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The banded Cholesky factor of A + mu D, A^-1 B and the Schur complement; the last one is kept, so
-        repeated solves at one damping (the noise propagation's) factor once."""
-        from scipy.linalg import cho_solve_banded, cholesky_banded
+    @classmethod
+    def banded(cls, ab: np.ndarray, B: np.ndarray, C: np.ndarray) -> NormalSolver:
+        """From the blocks themselves: the state block in upper banded form ``ab`` (band + 1, ns), B, C
+        (:meth:`Problem.normal_equations`)."""
+        solver = cls.__new__(cls)
+        solver._setup(ab, B, C)
+        return solver
+
+    @classmethod
+    def at(cls, prob: Problem, z: np.ndarray) -> NormalSolver:
+        """The normal matrix ``J^T J`` of ``prob`` at ``z`` (assembled directly where the problem can)."""
+        if prob.direct_normal:
+            ab, B, C, _ = prob.normal_equations(z)
+            return cls.banded(ab, B, C)
+        J = prob.jacobian(z)
+        return cls(prob, (J.T @ J).tocsr())
+
+    def _setup(self, ab: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+        self.ab = ab
+        self.band = ab.shape[0] - 1
+        self.B = B
+        self.C = C
+        self.ns = ns = ab.shape[1]
+        self.diag = np.maximum(np.concatenate([ab[self.band], np.diagonal(C)]), 1e-12)
+        self._factored: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        assert B.shape == (ns, C.shape[0])
+
+    def factor(self, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The banded Cholesky factor U of A + mu D (``A = U^T U``), W = U^-T B and the Schur complement
+        ``S = C + mu D_c - W^T W``; the last one is kept, so repeated solves at one damping (the noise
+        propagation's) factor once."""
+        from scipy.linalg.lapack import dpbtrf
 
         if self._factored is not None and self._factored[0] == mu:
             return self._factored[1]
         ns, u = self.ns, self.band
-        ab = self.ab.copy()
+        ab = np.array(self.ab, order="F")  # column-major: LAPACK factors this copy in place
         ab[u] += mu * self.diag[:ns]
-        cf = cholesky_banded(ab, lower=False, check_finite=False)
-        XB = cho_solve_banded((cf, False), self.B, check_finite=False)
-        S = self.C + np.diag(mu * self.diag[ns:]) - self.B.T @ XB
-        self._factored = (mu, (cf, XB, S))
-        return cf, XB, S
+        cf, info = dpbtrf(ab, lower=0, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
+        W = _triangular(cf, self.B, "T")
+        S = self.C + np.diag(mu * self.diag[ns:]) - W.T @ W
+        self._factored = (mu, (cf, W, S))
+        return cf, W, S
+
+    def border_solve(self) -> np.ndarray:
+        """A^-1 B (undamped): the states' response to the channel unknowns."""
+        cf, W, _ = self.factor(0.0)
+        return _triangular(cf, W, "N")
 
     def channel_covariance(self) -> np.ndarray:
         """The channel block of (J^T J)^-1: the inverse Schur complement (undamped)."""
-        return np.linalg.inv(self._factor(0.0)[2])
+        return np.linalg.inv(self.factor(0.0)[2])
 
     def solve(self, g: np.ndarray, mu: float) -> np.ndarray:
-        from scipy.linalg import cho_solve_banded
-
-        cf, XB, S = self._factor(mu)
-        Xg = cho_solve_banded((cf, False), g[:self.ns], check_finite=False)
-        dc = np.linalg.solve(S, -g[self.ns:] + self.B.T @ Xg)
-        ds = -Xg - XB @ dc
+        """The step ``-(H + mu D)^-1 g`` (``g`` (nx,) or (nx, k) columns): ``y = U^-T g_s``, the channels from
+        ``S dc = -g_c + W^T y``, then ``ds = -U^-1 (y + W dc)``."""
+        cf, W, S = self.factor(mu)
+        y = _triangular(cf, g[:self.ns], "T")
+        dc = np.linalg.solve(S, -g[self.ns:] + W.T @ y)
+        ds = -_triangular(cf, y + W @ dc, "N")
         return np.concatenate([ds, dc])
+
+
+def _triangular(cf: np.ndarray, b: np.ndarray, trans: str) -> np.ndarray:
+    """``U^-1 b`` ("N") or ``U^-T b`` ("T") for the upper banded Cholesky factor ``cf`` (LAPACK tbtrs);
+    ``b`` (ns,) or (ns, k)."""
+    from scipy.linalg.lapack import dtbtrs
+
+    x, info = dtbtrs(cf, b if b.ndim == 2 else b[:, None], uplo="U", trans=trans)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the banded factor is singular (tbtrs info {info})")
+    return x if b.ndim == 2 else x[:, 0]
 
 
 def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, xtol: float = 1e-10,
@@ -99,14 +141,18 @@ def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, 
     mu, nu = 1e-6, 2.0
     status, message = 0, "the evaluation budget was spent"
     while nfev < max_nfev:
-        J = prob.jacobian(z)
         njev += 1
-        g = J.T @ r
+        if prob.direct_normal:  # J^T J and J^T r assembled directly
+            ab, B, C, g = prob.normal_equations(z, r)
+            assert g is not None
+            ns = NormalSolver.banded(ab, B, C)
+        else:
+            J = prob.jacobian(z)
+            g = J.T @ r
+            ns = NormalSolver(prob, (J.T @ J).tocsr())
         if float(np.max(np.abs(g), initial=0.0)) < gtol:
             status, message = 1, "gtol: the gradient vanishes"
             break
-        H = (J.T @ J).tocsr()
-        ns = NormalSolver(prob, H)
         accepted = False
         while nfev < max_nfev:
             try:
