@@ -4,6 +4,7 @@ against FilterPy's EKF and CKF in the same process, and numba's cost at a proces
     python benchmarks/kernels.py                  # compiled (numba installed), then a UWB_NO_JIT=1 child
     python benchmarks/kernels.py --only epochs    # just this process's per-epoch table
     python benchmarks/kernels.py --only load      # just the first-call cost (fresh processes)
+    python benchmarks/kernels.py --only breakeven # the epoch count where compiling pays (whole runs, minutes)
 
 ``epochs``: one seeded simulated walk (4 anchors at the corners of a 10 x 8 m room, 10 Hz; what ``perf.py --only
 methods`` runs). Per filter, ``Estimator.run`` (a fresh estimator each time) on the first ``--short`` epochs and
@@ -14,9 +15,14 @@ and ``--smooth`` call it; off: ``keep_history = False``, as streaming ``uwb loca
 ``--repeat`` runs (a shared machine: the minimum is the least disturbed run). FilterPy's bare predict + update
 per epoch on the same model and start (perf.py's peers) is the reference.
 
-``load``: a fresh process runs a short ekf-c log with ``UWB_JIT_MIN_EPOCHS=0`` (the kernels compiled, from
-numba's cache) and with ``UWB_NO_JIT=1`` and prints the import of numba, the compile call and the run; the
-first of the runs fills the cache and is not counted.
+``load``: a fresh process runs a 600-epoch ekf-c (ckf-c) log with ``UWB_JIT_MIN_EPOCHS=0`` (the kernels
+compiled, from numba's cache) and with the threshold above the log (plain, numba not loaded), and prints the CPU
+time of each phase of the compiled run's fixed cost: llvmlite (and LLVM's library), ``import numba``,
+``scipy.linalg`` (numba's BLAS check imports it at numba's set-up), the rest of numba's set-up at a process's
+first compiled call (its typing and lowering registries, its runtime), making the dispatchers
+(``jit.compile_kernels``), the first fix (its plausibility check loads that kernel) and the filter's loop (loads
+``ekf_track``), then a second run (the epochs alone), with the kernels actually loaded; medians of ``--runs``
+processes after one that fills the cache.
 
 Numbers are printed, never asserted.
 """
@@ -25,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -93,8 +100,10 @@ def epochs_table(short: int, long: int, repeat: int, peers: bool) -> None:
 
 
 LOAD_CHILD = """
-import time, sys
-t0 = time.perf_counter()
+import sys, time
+clock = time.process_time  # CPU time of this process: on a shared machine, less of the other processes' load
+from uwbcli.cli.main import one_blas_thread
+one_blas_thread()
 import numpy as np
 from uwbcli.algorithms import REGISTRY, Tuning, jit
 from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
@@ -102,43 +111,127 @@ from uwbcli.localize import prepare_ranges
 from uwbcli.model import RangeTable
 sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), duration_s=60.0, seed=1))
 prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
-t1 = time.perf_counter()
-if jit.ENABLED:
+est = REGISTRY[sys.argv[1]](prep.anchors_xy, Tuning(), prep.anchor_ids)
+marks = []
+t0 = clock()
+def mark():
+    global t0
+    now = clock()
+    marks.append(now - t0)
+    t0 = now
+if sys.argv[2] == "compiled":
+    import llvmlite.binding  # noqa: F401  # and LLVM's shared library with it
+    mark()
     import numba  # noqa: F401
-t2 = time.perf_counter()
+    mark()
+    import scipy.linalg  # noqa: F401  # what numba's BLAS check (numba.np.arraymath) imports at its set-up
+    mark()
+    from numba.core.registry import cpu_target
+    cpu_target.target_context.refresh()  # numba's set-up at a process's first compiled call: its typing and
+    mark()                               # lowering registries (numba.np.arraymath, ...), its runtime
+    jit.compile_kernels()
+    mark()
+est.run(prep.t[:1], prep.ranges[:1])  # the first fix alone (its plausibility check: a kernel called from Python)
+mark()
+est.run(prep.t[1:], prep.ranges[1:])  # the filter's loop (the kernel Python calls) on the other 599 epochs
+mark()
 est = REGISTRY[sys.argv[1]](prep.anchors_xy, Tuning(), prep.anchor_ids)
-est.run(prep.t, prep.ranges)  # note_epochs compiles first (UWB_JIT_MIN_EPOCHS=0)
-t3 = time.perf_counter()
-est = REGISTRY[sys.argv[1]](prep.anchors_xy, Tuning(), prep.anchor_ids)
-est.run(prep.t, prep.ranges)
-t4 = time.perf_counter()
-print(f"{t2 - t1:.3f} {t3 - t2:.3f} {t4 - t3:.3f}")
+est.run(prep.t, prep.ranges)  # a second run: the epochs alone
+mark()
+loaded = [f.__name__ for f, d in jit._COMPILED.items() if d.signatures]
+print(" ".join(f"{m:.6f}" for m in marks), ",".join(loaded) or "-", len(jit._COMPILED))
 """
+LOAD_PHASES = ["llvmlite + LLVM", "import numba", "scipy.linalg", "numba set-up", "dispatchers",
+               "first fix", "track", "second run"]
 
 
 def load_table(runs: int) -> None:
-    print(f"load: a fresh process, 600 epochs; seconds (min of {runs} processes after one that fills the cache)")
-    print(f"{'filter':8s} {'mode':>9s} {'import numba':>13s} {'first run':>10s} {'second run':>11s}")
+    """Each phase of a compiled run's fixed cost, CPU ms, median of ``runs`` fresh processes (after one that
+    fills numba's cache), against the same run plain (``UWB_JIT_MIN_EPOCHS`` above the log: numba not loaded)."""
+    print(f"load: a fresh process, 600 epochs; CPU ms per phase, median of {runs} processes after one that fills "
+          "numba's cache")
     for name in ("ekf-c", "ckf-c"):
-        for mode, env in (("compiled", {"UWB_JIT_MIN_EPOCHS": "0"}), ("plain", {"UWB_NO_JIT": "1"})):
-            full = {**os.environ, **env}
+        med: dict[str, list[float]] = {}
+        loaded = ""
+        for mode, env in (("compiled", {"UWB_JIT_MIN_EPOCHS": "0"}), ("plain", {"UWB_JIT_MIN_EPOCHS": "1000000000"})):
             rows = []
             for _ in range(runs + 1):
-                out = subprocess.run([sys.executable, "-c", LOAD_CHILD, name], env=full, cwd=ROOT, check=True,
-                                     capture_output=True, text=True).stdout.split()
-                rows.append([float(v) for v in out])
-            a, b, c = (min(r[i] for r in rows[1:]) for i in range(3))
-            print(f"{name:8s} {mode:>9s} {a:13.3f} {b:10.3f} {c:11.4f}")
+                out = subprocess.run([sys.executable, "-c", LOAD_CHILD, name, mode], env={**os.environ, **env},
+                                     cwd=ROOT, check=True, capture_output=True, text=True).stdout.split()
+                rows.append([float(v) * 1e3 for v in out[:-2]])
+                if mode == "compiled":
+                    loaded = f"{out[-2].replace(',', ', ')} ({out[-1]} dispatchers made)"
+            med[mode] = [statistics.median(r[i] for r in rows[1:]) for i in range(len(rows[0]))]
+        c, p = med["compiled"], med["plain"]
+        phases = dict(zip(LOAD_PHASES, c))
+        print(f"  {name} compiled: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()))
+        print(f"  {name} plain:    first fix {p[0]:.1f}, track {p[1]:.1f}, second run {p[2]:.1f}")
+        numba_own = sum(c[:4])
+        loads = c[5] + c[6] - c[7]  # the first run's two calls less the same epochs compiled: loads, first typing
+        fixed = sum(c[:7]) - (p[0] + p[1])
+        print(f"  {name}: fixed cost of the compiled path {fixed:.0f} ms (its first run {sum(c[:7]):.0f} against "
+              f"{p[0] + p[1]:.0f} plain): numba, LLVM and scipy.linalg {numba_own:.0f} ms, dispatchers "
+              f"{c[4]:.1f} ms, kernel loads and first typing {loads:.0f} ms; kernels loaded: {loaded}")
+
+
+def breakeven_table(runs: int, workdir: Path) -> None:
+    """The epoch count at which a whole `uwb localize` (CSV in and out) costs the same compiled
+    (``UWB_JIT_MIN_EPOCHS=0``) as plain (the threshold above the log: numba not loaded), per filter: both
+    paths' CPU time on simulated walks of 600, 1800 and 6000 epochs (median of ``runs``, interleaved, after a
+    warm-up), a line fitted to each, break-even = (fixed cost difference) / (per-epoch difference)."""
+    import resource
+
+    import numpy as np
+
+    uwb = [str(Path(sys.executable).with_name("uwb"))]
+    lengths = (600, 1800, 6000)
+    for n in lengths:
+        d = workdir / f"walk{n}"
+        if not (d / "walk.csv").exists():
+            subprocess.run(uwb + ["simulate", "-d", str(d), "--anchors", "4", "--layout", "corners", "--duration",
+                                  str(n / 10), "--log-format", "csv"], check=True, capture_output=True)
+    envs = {"plain": {**os.environ, "UWB_JIT_MIN_EPOCHS": "1000000000"},
+            "compiled": {**os.environ, "UWB_JIT_MIN_EPOCHS": "0"}}
+
+    def cpu(cmd: list[str], env: dict[str, str]) -> float:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+    print(f"breakeven: whole `uwb localize` CSV -> CSV, CPU s, median of {runs} interleaved runs; line fits over "
+          f"{', '.join(map(str, lengths))} epochs")
+    for algo in FILTERS:
+        med: dict[str, list[float]] = {mode: [] for mode in envs}
+        for n in lengths:
+            d = workdir / f"walk{n}"
+            cmd = uwb + ["localize", str(d / "walk.csv"), "--site", str(d / "site.json"), "--algo", algo, "-o",
+                         str(d / "track.csv")]
+            times: dict[str, list[float]] = {mode: [] for mode in envs}
+            for env in envs.values():
+                cpu(cmd, env)  # warm-up (numba's cache)
+            for _ in range(runs):
+                for mode, env in envs.items():
+                    times[mode].append(cpu(cmd, env))
+            for mode in envs:
+                med[mode].append(statistics.median(times[mode]))
+        (p, a), (c, b) = (np.polyfit(lengths, med[mode], 1) for mode in ("plain", "compiled"))
+        even = (b - a) / (p - c) if p > c else float("inf")
+        print(f"  {algo:7s} plain {a:.2f} s + {p * 1e6:5.1f} us/epoch, compiled {b:.2f} s + {c * 1e6:5.1f} us/epoch "
+              f"({', '.join(f'{x:.2f}/{y:.2f}' for x, y in zip(med['plain'], med['compiled']))} s): fixed cost "
+              f"{b - a:.2f} s, break-even {even:,.0f} epochs")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--only", default="epochs,plain,load", help="sections: epochs, plain (a UWB_NO_JIT child), load")
+    ap.add_argument("--only", default="epochs,plain,load",
+                    help="sections: epochs, plain (a UWB_NO_JIT child), load; also breakeven (minutes)")
     ap.add_argument("--short", type=int, default=600)
     ap.add_argument("--long", type=int, default=6000)
     ap.add_argument("--repeat", type=int, default=9)
-    ap.add_argument("--runs", type=int, default=3, help="fresh processes per load row")
+    ap.add_argument("--runs", type=int, default=7, help="fresh processes per load row")
     ap.add_argument("--no-peers", action="store_true", help="skip FilterPy")
+    ap.add_argument("--workdir", type=Path, default=Path("/tmp/uwb-kernels"), help="breakeven's simulated walks")
     args = ap.parse_args()
     sections = args.only.split(",")
     if "epochs" in sections:
@@ -150,6 +243,8 @@ def main() -> None:
                        env={**os.environ, "UWB_NO_JIT": "1"}, check=True)
     if "load" in sections:
         load_table(args.runs)
+    if "breakeven" in sections:
+        breakeven_table(max(3, args.runs // 2), args.workdir)
 
 
 if __name__ == "__main__":

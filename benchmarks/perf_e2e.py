@@ -5,6 +5,10 @@
   in / MCAP out, against FilterPy's bare EKF / CKF step timed in this process on the first 6,000 epochs of the
   same hour log (what perf.py's methods table runs); and the whole MCAP run against a decode-only process.
   Every subprocess pair is interleaved (hour, minute, hour, minute, ...) so load changes hit both sides.
+  Beside it (the hour compiles its kernels, the minute, under ``UWB_JIT_MIN_EPOCHS``, does not): the marginal
+  cost with both on the compiled path (the minute also run with ``UWB_JIT_MIN_EPOCHS=0``, interleaved), the
+  fixed cost of that path (the minute compiled less the minute plain) and the largest fixed cost the target
+  allows (:func:`_same_path`).
 * ``startup``: `uwb localize --help` and a 10-epoch `uwb localize` (ils, ekf-c, ckf-c), medians.
 * ``threads``: `uwb calibrate --from-walk` on a 10-minute walk with the one-thread default against
   ``OPENBLAS_NUM_THREADS=2`` (numpy's default on this 2-core machine before), interleaved.
@@ -97,16 +101,19 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
           f"{peers['ekf-c'] * 1e6:.1f} us, CKF {peers['ckf-c'] * 1e6:.1f} us")
     results: dict = {"peers_us": {k: v * 1e6 for k, v in peers.items()}}
     per_epoch: dict[tuple[str, str, str], float] = {}
+    compiled = dict(os.environ, UWB_JIT_MIN_EPOCHS="0")  # the minute log on the hour's (compiled) path too
     for algo in ("ekf-c", "ckf-c"):
         for fin, fout in FORMATS:
             cmds = {name: _uwb() + ["localize", str(d / f"walk.{fin}"), "--site", str(d / "site.json"), "--algo",
                                     algo, "-o", str(d / f"track.{fout}")] for name, d in (("hour", hour),
                                                                                          ("minute", minute))}
             _wall(cmds["hour"])  # warm-up (page cache, numba's cache)
-            walls: dict[str, list[float]] = {"hour": [], "minute": []}
+            _wall(cmds["minute"], compiled)
+            walls: dict[str, list[float]] = {"hour": [], "minute": [], "compiled": []}
             for _ in range(repeat):
-                for name in ("hour", "minute"):
-                    walls[name].append(_wall(cmds[name]))
+                for name in ("hour", "minute", "compiled"):
+                    walls[name].append(_wall(cmds["minute" if name == "compiled" else name],
+                                             compiled if name == "compiled" else None))
             h, m = statistics.median(walls["hour"]), statistics.median(walls["minute"])
             us = (h - m) / (n_hour - n_minute) * 1e6
             cpu_us = (_cpu(cmds["hour"]) - _cpu(cmds["minute"])) / (n_hour - n_minute) * 1e6
@@ -116,7 +123,8 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
             print(f"  {algo} {fin}->{fout}: 1 h {h:.2f} s, 1 min {m:.2f} s: {us:.1f} us per extra epoch "
                   f"(CPU {cpu_us:.1f} us); FilterPy / ours = {ratio:.1f} (target >= {target:.0f})")
             results[f"{algo} {fin}->{fout}"] = {"hour_s": h, "minute_s": m, "us_per_epoch": us, "ratio": ratio,
-                                                "cpu_us_per_epoch": cpu_us}
+                                                "cpu_us_per_epoch": cpu_us,
+                                                **_same_path(cmds, compiled, walls, peers[algo] / target)}
         mcap = per_epoch[(algo, "mcap", "mcap")] / per_epoch[(algo, "csv", "csv")]
         print(f"  {algo}: MCAP in/out over CSV in/out per epoch: {mcap:.2f} (target <= 1.3)")
         results[f"{algo} mcap/csv"] = mcap
@@ -134,6 +142,27 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
           f"{_cpu(run) / max(_cpu(decode), 1e-9):.2f}")
     results["whole_over_decode"] = w / f
     return results
+
+
+def _same_path(cmds: dict[str, list[str]], compiled: dict[str, str], walls: dict[str, list[float]],
+               budget_s: float) -> dict[str, float]:
+    """Beside the issue's figure (the hour compiled, the minute plain): (a) the marginal cost of an epoch with
+    both runs compiled (``UWB_JIT_MIN_EPOCHS=0`` on the minute too; the hour compiles either way), (b) the fixed
+    cost of the compiled path (the minute compiled less the minute plain) and (c) the largest such fixed cost
+    the target allows: the figure is (a) + (b) / 35,400, so it meets ``budget_s`` per epoch (FilterPy's step /
+    the target ratio) only when (b) <= 35,400 x (budget - (a)). CPU seconds (medians), wall in brackets."""
+    extra = 36000 - 600
+    hour, minute, minute_c = _cpu(cmds["hour"]), _cpu(cmds["minute"]), _cpu(cmds["minute"], compiled)
+    marginal, fixed = (hour - minute_c) / extra, minute_c - minute
+    fixed_wall = statistics.median(walls["compiled"]) - statistics.median(walls["minute"])
+    allowed = extra * (budget_s - marginal)
+    print(f"    (a) both compiled: {marginal * 1e6:.1f} us of CPU per extra epoch "
+          f"({(statistics.median(walls['hour']) - statistics.median(walls['compiled'])) / extra * 1e6:.1f} us wall); "
+          f"(b) fixed cost of the compiled path: {fixed:.2f} s of CPU ({fixed_wall:.2f} s wall); "
+          f"(c) the target ({budget_s * 1e6:.1f} us an epoch) allows a fixed cost of at most "
+          f"{extra:,} x ({budget_s * 1e6:.1f} - {marginal * 1e6:.1f}) us = {allowed:.2f} s")
+    return {"cpu_us_marginal_compiled": marginal * 1e6, "cpu_fixed_s": fixed, "fixed_wall_s": fixed_wall,
+            "allowed_fixed_s": allowed}
 
 
 def startup(site_dir: Path, runs: int) -> dict:
