@@ -87,7 +87,7 @@ def test_compiled_and_plain_paths_agree(tmp_path):
         assert np.nansum(compiled[f"{name}|gated|rejected"]) > 10, name
 
 
-def _filter_run_in_a_process(epochs: int, min_epochs: int) -> list[str]:
+def _filter_run_in_a_process(epochs: int, min_epochs: int | None) -> list[str]:
     code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import REGISTRY, jit\n"
             "from tests.algorithms.test_jit import hard_log\n"
             "anchors, t, r = hard_log(); n = int(sys.argv[2])\n"
@@ -96,6 +96,8 @@ def _filter_run_in_a_process(epochs: int, min_epochs: int) -> list[str]:
             "run = REGISTRY['ekf-c'](anchors).run(t, r)\n"
             "print(jit.compiled(), 'numba' in sys.modules, int(np.isfinite(run['x']).sum()) > n // 2)")
     env = dict(os.environ, UWB_JIT_MIN_EPOCHS=str(min_epochs))
+    if min_epochs is None:  # the default threshold
+        env.pop("UWB_JIT_MIN_EPOCHS")
     env.pop("UWB_NO_JIT", None)
     done = subprocess.run([sys.executable, "-c", code, str(ROOT), str(epochs)], check=True, env=env, cwd=ROOT,
                           capture_output=True, text=True)
@@ -106,3 +108,15 @@ def _filter_run_in_a_process(epochs: int, min_epochs: int) -> list[str]:
 def test_short_runs_stay_plain_and_long_runs_compile():
     assert _filter_run_in_a_process(100, 2000) == ["False", "False", "True"]
     assert _filter_run_in_a_process(300, 250) == ["True", "True", "True"]
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason="numba is not installed (or UWB_NO_JIT is set): one path only")
+def test_the_default_threshold_keeps_a_minute_plain_and_compiles_a_chunk():
+    """A one-minute log (600 epochs) stays plain; a log of one chunk (what the chunked localize and a run without
+    history hand the kernels at once) compiles before its first chunk, so a long log runs no chunk plain."""
+    from uwbcli.algorithms.tracking import RUN_BLOCK
+    from uwbcli.localize.run import CHUNK
+
+    assert jit.DEFAULT_MIN_EPOCHS <= min(CHUNK, RUN_BLOCK)
+    assert _filter_run_in_a_process(600, None) == ["False", "False", "True"]
+    assert _filter_run_in_a_process(min(CHUNK, RUN_BLOCK), None) == ["True", "True", "True"]

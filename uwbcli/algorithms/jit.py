@@ -9,7 +9,9 @@ function: the very same code runs as Python on numpy, and importing a filter imp
 machine code is kept in numba's cache, next to the sources or in the user cache dir, so later processes load
 it) and rebinds each kernel's name in every ``uwbcli`` module to its compiled version, so Python callers and
 compiled kernels alike call compiled code from then on. Loading numba and the cached kernels costs about
-0.5-1 s, more than a short log takes on the plain path (50-100 us an epoch), so a 10-epoch run stays plain.
+0.6-0.8 s of CPU (benchmarks/kernels.py --only load: numba, LLVM and scipy.linalg, which numba's BLAS check
+imports, are 90 % of it; the two kernels a filter run calls, 5-10 %), more than a log shorter than one chunk
+of 4096 epochs takes on the plain path (150-300 us an epoch), so such a run stays plain.
 Kernels are compiled with ``inline="always"``: a kernel's kernel callees are inlined into it in numba's IR,
 so the loops Python calls (``ekf_track``, ``ckf_track``, ``rts_pass``) are one function each (2-3 us an
 epoch became about 2 us; a first compile takes longer, once: the cache keeps it).
@@ -45,11 +47,20 @@ def _available() -> bool:
         return False
 
 
+# The default threshold, measured (benchmarks/kernels.py --only breakeven): a whole compiled run costs numba's
+# fixed load (0.6-0.8 s of CPU, almost all numba, LLVM and scipy.linalg) over a plain one and saves 100-300 us
+# an epoch, so compiling pays from 4,400-8,900 epochs (ckf-c lowest, ekf-ec highest). A file is localized in
+# chunks of 4096 epochs (localize.run.CHUNK, tracking.RUN_BLOCK) and a run compiles before the chunk that
+# reaches the count, so a count above one chunk would run every long log's first chunk plain (0.6-1.2 s): one
+# chunk it is. A log shorter than a chunk stays plain.
+DEFAULT_MIN_EPOCHS = 4096
+
+
 def _min_epochs() -> int:
     try:
         return max(0, int(os.environ.get("UWB_JIT_MIN_EPOCHS", "")))
     except ValueError:
-        return 2000
+        return DEFAULT_MIN_EPOCHS
 
 
 ENABLED: bool = _available()  # whether the kernels below are compiled when a run is long enough
@@ -142,9 +153,11 @@ def _compile(fn: FunctionType) -> Any:
     return _COMPILED[fn]
 
 
+@functools.cache
 def _sources_stamp(path: str) -> bytes:
     """What a kernel's cache entry is keyed on: the sha256 of the sources of every module of this package
-    (the kernels and everything they inline) and of the kernel's own file ``path``."""
+    (the kernels and everything they inline) and of the kernel's own file ``path``. Once per file and process
+    (each dispatcher's cache asks for it: computed for each, it was half of making the dispatchers)."""
     import hashlib  # here: a run that stays plain loads no hashlib (OpenSSL)
 
     files = sorted({str(p) for p in Path(__file__).resolve().parent.glob("*.py")} | {str(Path(path).resolve())})
