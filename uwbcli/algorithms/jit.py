@@ -47,12 +47,12 @@ def _available() -> bool:
         return False
 
 
-# The default threshold, measured (benchmarks/kernels.py --only breakeven): a whole compiled run costs numba's
-# fixed load (0.6-0.8 s of CPU, almost all numba, LLVM and scipy.linalg) over a plain one and saves 100-300 us
-# an epoch, so compiling pays from 4,400-8,900 epochs (ckf-c lowest, ekf-ec highest). A file is localized in
-# chunks of 4096 epochs (localize.run.CHUNK, tracking.RUN_BLOCK) and a run compiles before the chunk that
-# reaches the count, so a count above one chunk would run every long log's first chunk plain (0.6-1.2 s): one
-# chunk it is. A log shorter than a chunk stays plain.
+# The default threshold, measured (benchmarks/kernels.py --only breakeven, whole `uwb localize` runs, CPU): a
+# compiled run costs numba's fixed load (0.6-1.2 s, almost all of it numba, LLVM and scipy.linalg) over a
+# plain one and saves 150-350 us an epoch, so compiling pays from 3,800-8,900 epochs (ckf-c lowest, ekf-ec
+# highest; two runs on the loaded 2-core VM). A file is localized in chunks of 4096 epochs (localize.run.CHUNK,
+# tracking.RUN_BLOCK) and a run compiles before the chunk that reaches the count, so a count above one chunk
+# would run every long log's first chunk plain (0.6-1.5 s more): one chunk it is. A shorter log stays plain.
 DEFAULT_MIN_EPOCHS = 4096
 
 
