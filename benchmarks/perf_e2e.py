@@ -149,21 +149,21 @@ def _same_path(cmds: dict[str, list[str]], compiled: dict[str, str], walls: dict
     """Beside the issue's figure (the hour compiled, the minute plain): (a) the marginal cost of an epoch with
     both runs compiled (``UWB_JIT_MIN_EPOCHS=0`` on the minute too; the hour compiles either way), (b) the fixed
     cost of the compiled path (the minute compiled less the minute plain) and (c) the largest such fixed cost
-    the target allows: the figure is (a) + (b) / 35,400, so it meets ``budget_s`` per epoch (FilterPy's step /
-    the target ratio) only when (b) <= 35,400 x (budget - (a)). CPU seconds (medians), wall in brackets."""
+    the target allows: the figure is (a) + (b) / 35,400, so it meets ``budget_s`` an epoch (FilterPy's step /
+    the target ratio) only when (b) <= 35,400 x (budget - (a)). Wall medians, as the figure and FilterPy's
+    step (CPU medians in brackets: on a loaded machine the wall figures include waiting for a core)."""
     extra = 36000 - 600
-    hour, minute, minute_c = _cpu(cmds["hour"]), _cpu(cmds["minute"]), _cpu(cmds["minute"], compiled)
+    hour, minute, minute_c = (statistics.median(walls[name]) for name in ("hour", "minute", "compiled"))
     marginal, fixed = (hour - minute_c) / extra, minute_c - minute
-    fixed_wall = statistics.median(walls["compiled"]) - statistics.median(walls["minute"])
+    cpu_hour, cpu_minute, cpu_minute_c = _cpu(cmds["hour"]), _cpu(cmds["minute"]), _cpu(cmds["minute"], compiled)
+    cpu_marginal, cpu_fixed = (cpu_hour - cpu_minute_c) / extra, cpu_minute_c - cpu_minute
     allowed = extra * (budget_s - marginal)
-    print(f"    (a) both compiled: {marginal * 1e6:.1f} us of CPU per extra epoch "
-          f"({(statistics.median(walls['hour']) - statistics.median(walls['compiled'])) / extra * 1e6:.1f} us wall); "
-          f"(b) fixed cost of the compiled path: {fixed:.2f} s of CPU ({fixed_wall:.2f} s wall); "
-          f"(c) the target ({budget_s * 1e6:.1f} us an epoch) allows a fixed cost of at most "
-          f"{extra:,} x ({budget_s * 1e6:.1f} - {marginal * 1e6:.1f}) us = {allowed:.2f} s")
-    return {"cpu_us_marginal_compiled": marginal * 1e6, "cpu_fixed_s": fixed, "fixed_wall_s": fixed_wall,
-            "allowed_fixed_s": allowed}
-
+    print(f"    (a) both compiled: {marginal * 1e6:.1f} us per extra epoch (CPU {cpu_marginal * 1e6:.1f}); (b) fixed "
+          f"cost of the compiled path (600 epochs compiled - plain): {fixed:.2f} s (CPU {cpu_fixed:.2f}); (c) the "
+          f"target ({budget_s * 1e6:.1f} us an epoch) allows (b) <= {extra:,} x ({budget_s * 1e6:.1f} - "
+          f"{marginal * 1e6:.1f}) us = {allowed:.2f} s")
+    return {"us_marginal_compiled": marginal * 1e6, "fixed_s": fixed, "allowed_fixed_s": allowed,
+            "cpu_us_marginal_compiled": cpu_marginal * 1e6, "cpu_fixed_s": cpu_fixed}
 
 def startup(site_dir: Path, runs: int) -> dict:
     """`uwb localize --help` and a 10-epoch localize, medians of ``runs``."""
