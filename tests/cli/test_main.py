@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
+
+import pytest
 
 from tests.conftest import run_uwb
 
@@ -82,6 +85,25 @@ def test_exit_handlers_still_run():
     assert b"atexit ran" in result.stderr and b"finalised" in result.stderr
     result = _entry(finalised, "--version", env={**os.environ, "PYTHONDEVMODE": "1"})
     assert result.returncode == 0 and result.stdout.startswith(b"uwb 0.") and b"finalised" in result.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba is not installed")
+def test_a_compiled_run_runs_the_exit_functions_and_skips_the_rest_of_the_shutdown(tmp_path):
+    """With numba loaded (its five atexit functions registered) the exit functions run and the rest of the
+    shutdown (its 0.3-0.4 s of CPU) is skipped; the track is the same bytes as a plain run's."""
+    from tests.conftest import SAMPLES
+
+    log, site = SAMPLES / "sim" / "walk.csv", SAMPLES / "sim" / "site.json"
+    finalised = "class Last:\n    def __del__(self):\n        print('finalised', file=sys.stderr)\nlast = Last()"
+    hook = "import atexit\natexit.register(lambda: print('atexit ran', file=sys.stderr))"
+    args = ("localize", str(log), "--site", str(site), "--algo", "ekf-c", "-o", "-")
+    env = {k: v for k, v in os.environ.items() if k != "UWB_NO_JIT"}
+    compiled = _entry(f"{finalised}\n{hook}", *args, env={**env, "UWB_JIT_MIN_EPOCHS": "0"})
+    assert compiled.returncode == 0, compiled.stderr
+    assert b"atexit ran" in compiled.stderr and b"finalised" not in compiled.stderr
+    plain = _entry(f"{finalised}\n{hook}", *args, env={**env, "UWB_JIT_MIN_EPOCHS": "1000000000"})
+    assert plain.returncode == 0 and b"finalised" in plain.stderr  # no numba: the normal shutdown, as before
+    assert compiled.stdout == plain.stdout and len(plain.stdout.splitlines()) > 100
 
 
 def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path):

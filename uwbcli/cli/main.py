@@ -210,12 +210,22 @@ def _nothing_at_exit() -> bool:
     """True when ``uwb`` is this process (the console script or ``python -m``, not a caller in its own Python)
     and no exit handler is registered (an atexit function, a ``weakref.finalize``, a thread pool's join; a
     coverage or profiler hook), outside development mode (its ResourceWarnings come at shutdown): then ending
-    the process without the interpreter's shutdown leaves nothing undone (every output is closed by now)."""
+    the process without the interpreter's shutdown leaves nothing undone (every output is closed by now).
+    With numba loaded (the compiled filters), no tracer or profiler on and no pool's join, the atexit functions
+    are run here first, as the shutdown runs them first (numba registers five: llvmlite's and numba's shutdown
+    flags, logging's flush, a finalizer, colorama's reset), and the rest of the shutdown, which with numba and
+    LLVM loaded cost 0.3-0.4 s of CPU, is skipped."""
     entry = sys.modules.get("__main__")
     if getattr(entry, "main", None) is not main or sys.flags.dev_mode:
         return False
     ncallbacks = getattr(atexit, "_ncallbacks", None)  # CPython's count of atexit functions
-    return ncallbacks is not None and ncallbacks() == 0 and not getattr(threading, "_threading_atexits", True)
+    run = getattr(atexit, "_run_exitfuncs", None)  # ... and what the shutdown calls to run (and clear) them
+    if ncallbacks is None or getattr(threading, "_threading_atexits", True):
+        return False
+    if ncallbacks() and run is not None and "numba" in sys.modules and sys.gettrace() is None \
+            and sys.getprofile() is None:
+        run()
+    return ncallbacks() == 0
 
 
 def _stdout_to_devnull() -> None:
