@@ -21,8 +21,9 @@ time of each phase of the compiled run's fixed cost: llvmlite (and LLVM's librar
 ``scipy.linalg`` (numba's BLAS check imports it at numba's set-up), the rest of numba's set-up at a process's
 first compiled call (its typing and lowering registries, its runtime), making the dispatchers
 (``jit.compile_kernels``), the first fix (its plausibility check loads that kernel) and the filter's loop (loads
-``ekf_track``), then a second run (the epochs alone), with the kernels actually loaded; medians of ``--runs``
-processes after one that fills the cache.
+``ekf_track``), then a second run (the epochs alone), with the kernels actually loaded, and the interpreter's
+shutdown (the child's CPU time after its last line: what ``uwb`` skips once the exit functions have run);
+medians of ``--runs`` processes after one that fills the cache.
 
 Numbers are printed, never asserted.
 """
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -139,7 +141,7 @@ est = REGISTRY[sys.argv[1]](prep.anchors_xy, Tuning(), prep.anchor_ids)
 est.run(prep.t, prep.ranges)  # a second run: the epochs alone
 mark()
 loaded = [f.__name__ for f, d in jit._COMPILED.items() if d.signatures]
-print(" ".join(f"{m:.6f}" for m in marks), ",".join(loaded) or "-", len(jit._COMPILED))
+print(" ".join(f"{m:.6f}" for m in marks), f"{clock():.6f}", ",".join(loaded) or "-", len(jit._COMPILED))
 """
 LOAD_PHASES = ["llvmlite + LLVM", "import numba", "scipy.linalg", "numba set-up", "dispatchers",
                "first fix", "track", "second run"]
@@ -156,16 +158,21 @@ def load_table(runs: int) -> None:
         for mode, env in (("compiled", {"UWB_JIT_MIN_EPOCHS": "0"}), ("plain", {"UWB_JIT_MIN_EPOCHS": "1000000000"})):
             rows = []
             for _ in range(runs + 1):
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
                 out = subprocess.run([sys.executable, "-c", LOAD_CHILD, name, mode], env={**os.environ, **env},
                                      cwd=ROOT, check=True, capture_output=True, text=True).stdout.split()
-                rows.append([float(v) * 1e3 for v in out[:-2]])
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                total = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+                rows.append([float(v) * 1e3 for v in out[:-3]] + [(total - float(out[-3])) * 1e3])
                 if mode == "compiled":
                     loaded = f"{out[-2].replace(',', ', ')} ({out[-1]} dispatchers made)"
             med[mode] = [statistics.median(r[i] for r in rows[1:]) for i in range(len(rows[0]))]
         c, p = med["compiled"], med["plain"]
         phases = dict(zip(LOAD_PHASES, c))
         print(f"  {name} compiled: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()))
-        print(f"  {name} plain:    first fix {p[0]:.1f}, track {p[1]:.1f}, second run {p[2]:.1f}")
+        print(f"  {name} plain:    first fix {p[0]:.1f}, track {p[1]:.1f}, second run {p[2]:.1f}, shutdown {p[3]:.1f}")
+        print(f"  {name}: the interpreter's shutdown with numba loaded {c[8]:.0f} ms against {p[3]:.0f} plain "
+              "(`uwb` runs the exit functions and skips the rest of it: cli/main.py _nothing_at_exit)")
         numba_own = sum(c[:4])
         loads = c[5] + c[6] - c[7]  # the first run's two calls less the same epochs compiled: loads, first typing
         fixed = sum(c[:7]) - (p[0] + p[1])
@@ -179,8 +186,6 @@ def breakeven_table(runs: int, workdir: Path) -> None:
     (``UWB_JIT_MIN_EPOCHS=0``) as plain (the threshold above the log: numba not loaded), per filter: both
     paths' CPU time on simulated walks of 600, 1800 and 6000 epochs (median of ``runs``, interleaved, after a
     warm-up), a line fitted to each, break-even = (fixed cost difference) / (per-epoch difference)."""
-    import resource
-
     import numpy as np
 
     uwb = [str(Path(sys.executable).with_name("uwb"))]
