@@ -47,10 +47,11 @@ def _available() -> bool:
         return False
 
 
-# The default threshold, measured (benchmarks/kernels.py --only breakeven, whole `uwb localize` runs, CPU): a
-# compiled run costs numba's fixed load (0.6-1.2 s, almost all of it numba, LLVM and scipy.linalg) over a
-# plain one and saves 150-350 us an epoch, so compiling pays from 3,800-8,900 epochs (ckf-c lowest, ekf-ec
-# highest; two runs on the loaded 2-core VM). A file is localized in chunks of 4096 epochs (localize.run.CHUNK,
+# The default threshold, measured (benchmarks/kernels.py --only breakeven, whole `uwb localize` runs, CPU, on
+# the loaded 2-core VM): a compiled run costs numba's fixed load over a plain one (0.8-0.9 s, almost all of it
+# numba, LLVM and scipy.linalg, since `uwb` skips the shutdown after the exit functions; 0.4 s more before)
+# and saves 200-350 us an epoch, so compiling pays from about 2,800 (ckf-c) and 3,900 (ekf-c) epochs (3,800-8,900
+# over the five filters before the quick exit). A file is localized in chunks of 4096 epochs (localize.run.CHUNK,
 # tracking.RUN_BLOCK) and a run compiles before the chunk that reaches the count, so a count above one chunk
 # would run every long log's first chunk plain (0.6-1.5 s more): one chunk it is. A shorter log stays plain.
 DEFAULT_MIN_EPOCHS = 4096
