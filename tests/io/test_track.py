@@ -173,3 +173,16 @@ def test_the_text_builder_makes_every_row_of_few_decimals_as_the_row_writer(seed
     want = out.getvalue().splitlines(keepends=True)[1:]
     for i in np.flatnonzero(exact).tolist():
         assert track_text.block_text(chars[i:i + 1]) == want[i]
+
+
+def test_small_times_keep_repr_exponent():
+    """repr writes times below 1e-4 with an exponent (1e-05); the text builder leaves them to the row writer
+    (found by the hypothesis test above: a block's t = 1e-05 was written 0.00001)."""
+    from uwbcli.io import track_text
+
+    t = np.array([0.0, -0.0, 1e-05, 9.9e-05, 0.0001, 2.5, 1765584000.1])
+    chars = np.zeros((len(t), track_text.TIME_WIDTH), np.uint8)
+    exact = track_text.time_repr(chars, t)
+    assert exact.tolist() == [True, True, False, False, True, True, True]
+    for i in np.flatnonzero(exact).tolist():
+        assert track_text.block_text(chars[i:i + 1]) == repr(float(t[i]))

@@ -3,16 +3,16 @@ the track's cell formatters (``repr`` for t, ``%.6f`` for numbers, ``%d`` for co
 can be done exactly by integer arithmetic; :meth:`uwbcli.io.track.CsvTrackWriter.write_block` writes the
 others its usual way.
 
-Exact by construction: a number ``v`` with ``|v| < 1e6`` whose ``|v| * 1e6`` is farther than 4 ulps from a
-half (the product's rounding, at most half an ulp, cannot change the nearest integer ``k``) is ``%.6f`` of
-``k`` micro-units, the sign from ``signbit`` (``-0.000000`` as printf writes it). A time ``t`` with
-``|t| < 2**32`` that is the double nearest to ``k / 10**6`` (``k / 1e6 == |t|``, a correctly rounded division
-of exact values) has ``repr`` the decimal of ``k`` with its trailing zeros dropped (one kept): such decimals are
-1e-6 apart, more than t's ulp, so no other of six places or fewer reads back to ``t``. Digits come from integer
-division by 100 (pairs of digits from a table). Text cells (tag, status) are whole ASCII strings, no NUL, that
-need no quoting. A block is built as one (n, width) byte matrix with a zero byte wherever nothing is written (a
-leading zero or sign not written, t's trailing zeros, a short text cell), and its text is the matrix's bytes
-with the zero bytes deleted (``bytes.replace``).
+Exact by construction: a number ``v`` with ``|v| < 1e6`` whose ``|v| * 1e6`` is farther than 4 ulps from a half (the
+product's rounding, at most half an ulp, cannot change the nearest integer ``k``) is ``%.6f`` of ``k`` micro-units,
+the sign from ``signbit`` (``-0.000000`` as printf writes it). A time ``t`` with ``|t| < 2**32`` (and 0 or at least
+1e-4: below, ``repr`` writes an exponent) that is the double nearest to ``k / 10**6`` (``k / 1e6 == |t|``, a
+correctly rounded division of exact values) has ``repr`` the decimal of ``k`` with its trailing zeros dropped (one
+kept): such decimals are 1e-6 apart, more than t's ulp, so no other of six places or fewer reads back to ``t``.
+Digits come from integer division by 100 (pairs of digits from a table). Text cells (tag, status) are whole ASCII
+strings, no NUL, that need no quoting. A block is built as one (n, width) byte matrix with a zero byte wherever
+nothing is written (a leading zero or sign not written, t's trailing zeros, a short text cell), and its text is the
+matrix's bytes with the zero bytes deleted (``bytes.replace``).
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def fixed6(chars: np.ndarray, v: np.ndarray) -> np.ndarray:
 def time_repr(chars: np.ndarray, t: np.ndarray) -> np.ndarray:
     """``repr`` of each time into (n, TIME_WIDTH) ``chars``; where that is exact (see the module)."""
     a = np.abs(t)
-    exact = a < 2.0 ** 32
+    exact = (a < 2.0 ** 32) & ((a >= 1e-4) | (a == 0.0))  # repr writes 1e-05 below 1e-4
     a = np.where(exact, a, 0.0)
     kf = np.rint(a * 1e6)
     exact &= kf / 1e6 == a
