@@ -8,6 +8,8 @@ Position covariance from ILS's (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigm
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, Tuning
@@ -16,27 +18,64 @@ from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.ils import ils_solve
 
 POS = (0, 2)  # indices of x and y in the state
+FIRST_BLOCK = 8  # first_fix_scan: the epochs of its first batched attempt; each further block twice as many ...
+MAX_BLOCK = 128  # ... up to this many
 
 
 def first_fix(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray, tuning: Tuning, n_bias: int,
               dim_x: int, limits: Limits) -> tuple[np.ndarray, np.ndarray] | None:
     """(x, P) of a filter started at this epoch's ranges (m,) (slant ranges; NaN = none), or None when ILS
     cannot solve, its fix fails the consistency test, or the state is not plausible (``limits``: the filter's)."""
-    if np.count_nonzero(np.isfinite(ranges)) < MIN_RANGES:
-        return None
+    return _first_fixes(ranges[None, :], anchors, anchor_dz, tuning, n_bias, dim_x, limits)[1]
+
+
+def first_fix_scan(R: np.ndarray, k: int, est: Any) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
+    """The first epoch from ``k`` on of the ranges R (N, m) whose :func:`first_fix` for the filter ``est`` (its
+    anchors, anchor_dz, tuning, n_bias, dim_x and limits) is not None, and that start: (epoch, (x, P)), or
+    (N, None) when none has one. The epochs are tried in blocks (``FIRST_BLOCK`` epochs, doubling up to
+    ``MAX_BLOCK``), each block one batched ILS solve: an epoch's fix does not depend on the others in the batch,
+    so this is :func:`first_fix` on each epoch in turn at the cost of a few solves (a filter on an uncalibrated
+    log may wait for tens of epochs, each attempt a whole robust ILS with its restarts)."""
+    args = (est.anchors, est.anchor_dz, est.tuning, est.n_bias, est.dim_x, est._limits)
+    block = FIRST_BLOCK
+    while k < len(R):
+        j, start = _first_fixes(R[k:k + block], *args)
+        if start is not None:
+            return k + j, start
+        k += block
+        block = min(2 * block, MAX_BLOCK)
+    return len(R), None
+
+
+def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray, tuning: Tuning, n_bias: int,
+                 dim_x: int, limits: Limits) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
+    """The first row of ``ranges`` (n, m) that gives a start, and that start ((n, None) when none does)."""
+    rows = np.flatnonzero(np.count_nonzero(np.isfinite(ranges), axis=1) >= MIN_RANGES)
+    if len(rows) == 0:
+        return len(ranges), None
     prior = tuning.bias_prior_m
     with_bias = n_bias > 0 and prior is None
-    r = ranges[None, :] if prior is None or n_bias == 0 else ranges[None, :] - prior
+    r = ranges[rows] if prior is None or n_bias == 0 else ranges[rows] - prior
     sol, cov, status = ils_solve(anchors, r, tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
-    if status[0] != STATUS_OK:  # ILS's own integrity test failed (suspect), or it did not solve
-        return None
+    for i in range(len(rows)):
+        if status[i] == STATUS_OK:  # else ILS's own integrity test failed (suspect), or it did not solve
+            start = _start(sol[i], cov[i], tuning, n_bias, with_bias, dim_x, limits)
+            if start is not None:
+                return int(rows[i]), start
+    return len(ranges), None
+
+
+def _start(sol: np.ndarray, cov: np.ndarray, tuning: Tuning, n_bias: int, with_bias: bool, dim_x: int,
+           limits: Limits) -> tuple[np.ndarray, np.ndarray] | None:
+    """The filter state (x, P) of one ILS fix ``sol`` with covariance ``cov``, or None if not plausible."""
+    prior = tuning.bias_prior_m
     x = np.zeros(dim_x)
     P = np.zeros((dim_x, dim_x))
-    x[[0, 2]] = sol[0, :2]
-    P[np.ix_(POS, POS)] = cov[0, :2, :2]
+    x[[0, 2]] = sol[:2]
+    P[np.ix_(POS, POS)] = cov[:2, :2]
     P[1, 1] = P[3, 3] = tuning.velocity_sigma_mps ** 2
     if n_bias:
-        x[4:] = sol[0, 2] if with_bias else prior
+        x[4:] = sol[2] if with_bias else prior
         P[4:, 4:] = np.eye(n_bias) * tuning.bias_sigma_m ** 2
     if not plausible_state(x, limits[4], limits[5], limits[6], limits[7], limits[8]):
         return None

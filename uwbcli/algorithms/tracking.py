@@ -70,7 +70,7 @@ from uwbcli.algorithms.epochs import (
     make_scratch,
     track_epochs,
 )
-from uwbcli.algorithms.first_fix import first_fix
+from uwbcli.algorithms.first_fix import first_fix, first_fix_scan
 from uwbcli.algorithms.history import FilterStep, History
 from uwbcli.algorithms.integrity import chi2_threshold, site_box
 from uwbcli.algorithms.jit import note_epochs
@@ -319,14 +319,15 @@ class TrackingFilter(Estimator):
                 k, skip = stop, -1
                 if k == N:
                     break
-            start = self.first_fix(R[k])
-            if not self.initialized:
+            if not self.initialized:  # the first epoch with a fix (tried in batches); the ones before it wait
+                k, start = first_fix_scan(R, k, self)
                 if start is not None:
                     self._start(t[k], *start)
                     status[k], x_out[k], P_out[k], xp_out[k], Pp_out[k], reset[k] = (OK, self._x, self._P,
                                                                                      self._x, self._P, True)
                 k += 1
                 continue
+            start = self.first_fix(R[k])
             dt, now = epoch_time(t[k], self._clock, self._limits[3])
             if start is not None:
                 self.rejected = 0
