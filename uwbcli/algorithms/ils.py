@@ -22,7 +22,7 @@ plain least squares. Integrity: every fix is tested (chi-square of the used rang
 bound); a failing fix gets status ``suspect``. A whole log is solved at once: every epoch iterates in the
 same arrays (:func:`gauss_newton`: the epochs still moving, anchor-major, normal equations solved in closed
 form), an epoch stops moving once it has converged; the restarts run only on the epochs that need them, all
-their subsets in one batch.
+their subsets in one batch, and a restart that falls back into the epoch's own fix stops there.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ from uwbcli.algorithms.base import (
     STATUS_TOO_FEW,
     Tuning,
     robust_cost_function,
+    robust_loss_of,
+    robust_scale_m,
     robust_weight_function,
 )
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, dsrm_robust, robust_columns
@@ -61,6 +63,7 @@ from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
 AMBIGUITY_COST = 1.0  # consensus: a candidate within this Cauchy cost of the chosen fix is as good a fit
+HOME_RADIUS_M = 0.05  # consensus: a restart within this of the epoch's own fix (m) is taken to end there
 MIN_Z_SPREAD_M = 0.3  # --solve-z: the anchors' heights must spread at least this much (m), else coplanar
 
 
@@ -111,8 +114,8 @@ def min_ranges(model: RangeModel) -> int:
 
 
 def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iterations: int, tolerance: float,
-                 weight: Callable[[np.ndarray], np.ndarray] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 weight: Callable[[np.ndarray], np.ndarray] | None = None,
+                 home: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 8-9 (Eq. 10-11 with bias) for every epoch from starts x0 (n, unknowns).
 
     ``weight``: robust IRLS weights of the range residuals (m), recomputed at every iterate (default: 1).
@@ -122,6 +125,10 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     ((m, n) arrays, the Jacobian (unknowns, m, n)), packed again whenever half of it has stopped, and the
     normal equations are solved in closed form (:func:`~uwbcli.algorithms.geometry.solve_normal`); an
     epoch's iterates do not depend on the others in the set (beyond the last bits of a sum).
+
+    ``home`` (points (n, unknowns), radius m): a solution of the same problem each epoch already has (NaN: none);
+    an iterate that comes within the radius of it (in position) stops there and returns that point exactly,
+    converged (the consensus restarts: most of them fall back into the fix they started from).
     """
     k = model.npos
     x = np.array(x0, dtype=float)
@@ -137,6 +144,10 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     anchors = model.anchors.T[:, :, None]  # (d, m, 1)
     dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
     tol, tiny = np.array(tolerance), np.array(1e-9)  # 0-d: cheaper operands than Python floats
+    hx = None
+    if home is not None:
+        hx, radius2 = home[0][rows].T.copy(), np.array(home[1] ** 2)
+        _come_home(xs, hx, radius2, k, live, converged, rows)
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(max_iterations):
             n_live = np.count_nonzero(live)
@@ -144,6 +155,7 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
                 break
             if 2 * n_live <= len(rows):  # pack the working set
                 x[rows] = xs.T
+                hx = None if hx is None else hx[:, live]
                 rows, xs, r, v, H, live = rows[live], xs[:, live], r[:, live], v[:, live], H[..., live], live[live]
                 dz2 = None if dz2 is None else dz2[:, :n_live]
             d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10), as in unit_vectors
@@ -166,9 +178,23 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
             done = live & (np.sqrt(step2) < tol)
             converged[rows[done]] = True
             live &= ~done
+            if hx is not None:
+                _come_home(xs, hx, radius2, k, live, converged, rows)
     x[rows] = xs.T
     x[~solvable] = np.nan
     return x, converged, solvable
+
+
+def _come_home(xs: np.ndarray, hx: np.ndarray, radius2: np.ndarray, k: int, live: np.ndarray,
+               converged: np.ndarray, rows: np.ndarray) -> None:
+    """:func:`gauss_newton`'s ``home`` test on the working set: live iterates within the radius of their home
+    point take it and stop, converged."""
+    d = xs[:k] - hx[:k]
+    near = live & ((d * d).sum(axis=0) < radius2)
+    if near.any():
+        xs[:, near] = hx[:, near]
+        converged[rows[near]] = True
+        live &= ~near
 
 
 def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
@@ -177,6 +203,21 @@ def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias
     where the fix failed its integrity test: a filter must not start on it). ``anchor_dz``: slant ranges."""
     x, cov, status, _ = ils_robust(anchors, ranges, tuning, with_bias, anchor_dz)
     return x, cov, status
+
+
+def _iterate_weight(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The IRLS weights :func:`gauss_newton` applies at every iterate: ``robust_weight_function(tuning)``'s,
+    Huber's written for the finite residuals an iterate has (the same numbers, without the NaN guard: half the
+    operations, and ILS's robust solves spend most of their time in the iterations)."""
+    weight = robust_weight_function(tuning)
+    if weight is None or robust_loss_of(tuning) != "huber":
+        return weight
+    c, big, half = np.array(robust_scale_m(tuning)), np.array(np.finfo(float).max), np.array(0.5)
+
+    def huber(residual: np.ndarray) -> np.ndarray:  # irls_weights: 1 / max(|e| / c, 1/2), at most 1
+        return np.fmin(1.0 / np.maximum(np.minimum(np.abs(residual) / c, big), half), 1.0)
+
+    return huber
 
 
 def _starts(model: RangeModel, ranges: np.ndarray, tuning: Tuning) -> np.ndarray:
@@ -206,11 +247,11 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     if model is None:
         model = model_for(anchors, anchor_dz, with_bias)
     sigma = tuning.range_sigma_m
-    weight = robust_weight_function(tuning)
+    weight, gn_weight = robust_weight_function(tuning), _iterate_weight(tuning)
     valid = np.isfinite(ranges)
     start = _starts(model, ranges, tuning)
     iterations = tuning.max_iterations * (1 if weight is None else ROBUST_ITERATIONS_FACTOR)
-    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, weight)
+    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, gn_weight)
     w = np.ones(ranges.shape) if weight is None else weight(model.residuals(ranges, x))
     enough = valid.sum(axis=1) >= min_ranges(model)
     box_anchors = model.anchors[:, :2]
@@ -220,12 +261,13 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
 
     clear = np.ones(len(x), dtype=bool)
     if weight is not None:
-        ok = passed(x, ranges, w) & converged
-        need = enough & (~ok | ((w < 0.5) & valid).any(axis=1))
+        own_passed = passed(x, ranges, w)
+        need = enough & (~(own_passed & converged) | ((w < 0.5) & valid).any(axis=1))
         rows = np.flatnonzero(need & (valid.sum(axis=1) > min_ranges(model)))
         if len(rows):
             x, w, converged, solvable, amb = _consensus(model, ranges, tuning, rows, x, w, converged, solvable,
-                                                       iterations, weight, passed)
+                                                       iterations, (weight, gn_weight or weight), passed,
+                                                       own_passed)
             clear = ~amb
         kept, rows = drop_rejected(ranges, w, min_ranges(model))  # rejected ranges: out, and one plain refit
         if len(rows):
@@ -247,12 +289,16 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
 
 def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.ndarray, x: np.ndarray,
                w: np.ndarray, converged: np.ndarray, solvable: np.ndarray, iterations: int,
-               weight: Callable[[np.ndarray], np.ndarray], passed: Callable[..., np.ndarray]
+               weights: tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]],
+               passed: Callable[..., np.ndarray], own_passed: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The consensus restart of epochs ``rows``: from each leave-one-out subset's plain fix, the robust solve
     on all the epoch's ranges; the candidate with the least robust cost among those that pass the integrity
-    test replaces the epoch's fix if it costs less. Also returns, per epoch, whether another passing candidate
-    lies far from the final fix (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
+    test replaces the epoch's fix if it costs less. A restart that comes within ``HOME_RADIUS_M`` of the epoch's
+    own (converged) fix stops there and is that fix (most do: on an uncalibrated 4-anchor walk 1898 of 1916
+    restarts fell back into it, after 15 iterations each on average to converge; ``own_passed``: the own fixes'
+    integrity). Also returns, per epoch, whether another passing candidate lies far from the final fix
+    (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
     sub, epoch, _ = leave_one_out(ranges, rows, min_ranges(model))
     plain = tuning.replace(robust_loss="none")
     start = _starts(model, sub, plain)
@@ -263,24 +309,27 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     # a subset that over-determines its fix and is consistent on its own is a position the ranges support
     tested = np.isfinite(sub).sum(axis=1) > model.unknowns
     sub_ok = found & tested & passed(np.nan_to_num(sfix), sub, np.ones(sub.shape))
-    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, weight)
+    home = np.where(converged[epoch][:, None], x[epoch], np.nan)  # most restarts fall back into the epoch's fix
+    weight, gn_weight = weights
+    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, gn_weight,
+                                    (home, HOME_RADIUS_M))
     # the subsets' own fixes are candidates too (the robust pull of a huge outlier can drag a refined one off)
     cx = np.concatenate([cx, np.where(found[:, None], sfix, np.nan)])
     cconv = np.concatenate([cconv, found])
     csolv = np.concatenate([csolv, found])
     epoch2, full = np.concatenate([epoch, epoch]), np.concatenate([full, full])
-    cw = weight(model.residuals(full, cx))
+    residual = model.residuals(full, cx)
+    cw = weight(residual)
     cost_of = robust_cost_function(tuning)
     good = csolv & passed(cx, full, cw)
-    cost = np.where(good, cost_of(model.residuals(full, cx)), np.inf)
-    own_ok = solvable[rows] & passed(x[rows], ranges[rows], w[rows])
-    own = np.where(own_ok, cost_of(model.residuals(ranges[rows], x[rows])), np.inf)
+    cost = np.where(good, cost_of(residual), np.inf)
+    final = np.full(len(x), np.inf)  # the epochs' costs: their own fixes' until a candidate replaces one
+    final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
+    own = np.where(solvable[rows] & own_passed[rows], final[rows], np.inf)
     x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
     i, k = _best_candidates(epoch2, cost, rows, own)
-    x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
+    x[i], w[i], converged[i], solvable[i], final[i] = cx[k], cw[k], cconv[k], True, cost[k]
     # ... and so is a passing candidate nearly as cheap as the chosen fix (within AMBIGUITY_COST)
-    final = np.full(len(x), np.inf)
-    final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
     close = np.where(cost <= final[epoch2] + AMBIGUITY_COST, cost, np.inf)
     amb = ambiguous(epoch, np.nan_to_num(sfix), np.where(sub_ok, 0.0, np.inf), len(x), x, tuning) | \
         ambiguous(epoch2, np.nan_to_num(cx), close, len(x), x, tuning)
