@@ -1,0 +1,47 @@
+"""A waiting filter's first fix tried in batched blocks (first_fix.first_fix_scan) is the first epoch whose own
+first_fix succeeds, with the same start, and a filter run starts there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uwbcli.algorithms import REGISTRY, Tuning
+from uwbcli.algorithms.first_fix import FIRST_BLOCK, first_fix_scan
+from uwbcli.simulate import Scenario, layout_anchors
+
+from .conftest import make_case
+
+
+@pytest.fixture(scope="module")
+def uncalibrated():
+    """30 s of an uncalibrated 4-anchor walk: ILS fixes fail their integrity test for several epochs at a time."""
+    return make_case(Scenario(anchors=layout_anchors(4, "corners"), duration_s=30.0, seed=7))
+
+
+@pytest.mark.parametrize("name", ["ekf", "ckf", "ekf-c", "ckf-c"])
+def test_the_scan_finds_the_epoch_first_fix_would(uncalibrated, name):
+    ranges = np.array(uncalibrated.ranges, dtype=float)
+    ranges[3, 1:] = np.nan  # too few ranges: no attempt
+    ranges[12:30, 2:] = np.nan  # none for longer than the first block: the scan goes on in a larger one
+    est = REGISTRY[name](uncalibrated.anchors, Tuning())
+    one_by_one = [est.first_fix(r) for r in ranges]
+    found = [k for k, s in enumerate(one_by_one) if s is not None]
+    assert len(found) > 2
+    for k0 in [0, 3, found[0], found[0] + 1, found[1] + 1, 12]:
+        k, start = first_fix_scan(ranges, k0, est)
+        want = next(j for j in found if j >= k0)
+        assert k == want, (k0, k, want)
+        assert start is not None and one_by_one[want] is not None
+        np.testing.assert_allclose(start[0], one_by_one[want][0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(start[1], one_by_one[want][1], rtol=0, atol=1e-12)
+    assert 12 + FIRST_BLOCK <= next(j for j in found if j >= 12)
+
+
+def test_no_fix_anywhere_is_the_end_and_none(uncalibrated):
+    ranges = np.array(uncalibrated.ranges, dtype=float)[:40]
+    ranges[:, 2:] = np.nan  # two ranges: never a fix
+    est = REGISTRY["ekf"](uncalibrated.anchors, Tuning())
+    assert first_fix_scan(ranges, 0, est) == (40, None)
+    out = est.run(uncalibrated.t[:40], ranges)
+    assert set(out["status"]) == {"waiting_for_fix"}
