@@ -70,29 +70,3 @@ def test_an_epochs_fix_does_not_depend_on_the_others(corners, with_bias, robust)
         xi, ci, si = gauss_newton(model, ranges[i:i + 1], start[i:i + 1], 60, tuning.tolerance_m, weight)
         assert (ci[0], si[0]) == (converged[i], solvable[i]), i
         np.testing.assert_allclose(xi[0], x[i], rtol=0, atol=1e-12, equal_nan=True)
-
-
-@pytest.mark.parametrize("with_bias", [False, True])
-def test_a_restart_that_falls_back_into_its_home_takes_it(corners, with_bias):
-    """``home``: restarts near the epoch's own solution stop on it exactly (converged), a restart that never
-    comes within the radius (or a NaN home) iterates as without one."""
-    ranges = np.array(corners.ranges, dtype=float)
-    model = model_for(corners.anchors, None, with_bias)
-    tuning = Tuning()
-    weight = robust_weight_function(tuning)
-    own, conv, _ = gauss_newton(model, ranges, _starts(model, ranges, tuning), 60, tuning.tolerance_m, weight)
-    assert conv.all()
-    rng = np.random.default_rng(3)
-    start = own.copy()
-    start[:, :2] += rng.uniform(-0.3, 0.3, (len(own), 2))
-    free, _, _ = gauss_newton(model, ranges, start, 60, tuning.tolerance_m, weight)
-    home = own.copy()
-    home[1::3] = np.nan  # no home: as without one
-    far = np.arange(len(own)) % 3 == 2
-    home[far, :2] += 50.0  # a point none of them comes near
-    x, c, s = gauss_newton(model, ranges, start, 60, tuning.tolerance_m, weight, (home, 0.05))
-    assert c.all() and s.all()
-    near = ~far & np.isfinite(home).all(axis=1)
-    assert np.array_equal(x[near], own[near])  # the home point itself, to the bit
-    np.testing.assert_allclose(x[~near], free[~near], rtol=0, atol=1e-12)
-    assert not np.array_equal(free[near], own[near])  # without a home they stop elsewhere (within tolerance)

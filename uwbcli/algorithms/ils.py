@@ -22,7 +22,7 @@ plain least squares. Integrity: every fix is tested (chi-square of the used rang
 bound); a failing fix gets status ``suspect``. A whole log is solved at once: every epoch iterates in the
 same arrays (:func:`gauss_newton`: the epochs still moving, anchor-major, normal equations solved in closed
 form), an epoch stops moving once it has converged; the restarts run only on the epochs that need them, all
-their subsets in one batch, and a restart that falls back into the epoch's own fix stops there.
+their subsets in one batch.
 """
 
 from __future__ import annotations
@@ -63,7 +63,6 @@ from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
 AMBIGUITY_COST = 1.0  # consensus: a candidate within this Cauchy cost of the chosen fix is as good a fit
-HOME_RADIUS_M = 0.05  # consensus: a restart within this of the epoch's own fix (m) is taken to end there
 MIN_Z_SPREAD_M = 0.3  # --solve-z: the anchors' heights must spread at least this much (m), else coplanar
 
 
@@ -114,8 +113,8 @@ def min_ranges(model: RangeModel) -> int:
 
 
 def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iterations: int, tolerance: float,
-                 weight: Callable[[np.ndarray], np.ndarray] | None = None,
-                 home: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 weight: Callable[[np.ndarray], np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 8-9 (Eq. 10-11 with bias) for every epoch from starts x0 (n, unknowns).
 
     ``weight``: robust IRLS weights of the range residuals (m), recomputed at every iterate (default: 1).
@@ -125,10 +124,6 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     ((m, n) arrays, the Jacobian (unknowns, m, n)), packed again whenever half of it has stopped, and the
     normal equations are solved in closed form (:func:`~uwbcli.algorithms.geometry.solve_normal`); an
     epoch's iterates do not depend on the others in the set (beyond the last bits of a sum).
-
-    ``home`` (points (n, unknowns), radius m): a solution of the same problem each epoch already has (NaN: none);
-    an iterate that comes within the radius of it (in position) stops there and returns that point exactly,
-    converged (the consensus restarts: most of them fall back into the fix they started from).
     """
     k = model.npos
     x = np.array(x0, dtype=float)
@@ -144,10 +139,6 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     anchors = model.anchors.T[:, :, None]  # (d, m, 1)
     dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
     tol, tiny = np.array(tolerance), np.array(1e-9)  # 0-d: cheaper operands than Python floats
-    hx = None
-    if home is not None:
-        hx, radius2 = home[0][rows].T.copy(), np.array(home[1] ** 2)
-        _come_home(xs, hx, radius2, k, live, converged, rows)
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(max_iterations):
             n_live = np.count_nonzero(live)
@@ -155,7 +146,6 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
                 break
             if 2 * n_live <= len(rows):  # pack the working set
                 x[rows] = xs.T
-                hx = None if hx is None else hx[:, live]
                 rows, xs, r, v, H, live = rows[live], xs[:, live], r[:, live], v[:, live], H[..., live], live[live]
                 dz2 = None if dz2 is None else dz2[:, :n_live]
             d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10), as in unit_vectors
@@ -178,23 +168,9 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
             done = live & (np.sqrt(step2) < tol)
             converged[rows[done]] = True
             live &= ~done
-            if hx is not None:
-                _come_home(xs, hx, radius2, k, live, converged, rows)
     x[rows] = xs.T
     x[~solvable] = np.nan
     return x, converged, solvable
-
-
-def _come_home(xs: np.ndarray, hx: np.ndarray, radius2: np.ndarray, k: int, live: np.ndarray,
-               converged: np.ndarray, rows: np.ndarray) -> None:
-    """:func:`gauss_newton`'s ``home`` test on the working set: live iterates within the radius of their home
-    point take it and stop, converged."""
-    d = xs[:k] - hx[:k]
-    near = live & ((d * d).sum(axis=0) < radius2)
-    if near.any():
-        xs[:, near] = hx[:, near]
-        converged[rows[near]] = True
-        live &= ~near
 
 
 def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
@@ -294,11 +270,9 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The consensus restart of epochs ``rows``: from each leave-one-out subset's plain fix, the robust solve
     on all the epoch's ranges; the candidate with the least robust cost among those that pass the integrity
-    test replaces the epoch's fix if it costs less. A restart that comes within ``HOME_RADIUS_M`` of the epoch's
-    own (converged) fix stops there and is that fix (most do: on an uncalibrated 4-anchor walk 1898 of 1916
-    restarts fell back into it, after 15 iterations each on average to converge; ``own_passed``: the own fixes'
-    integrity). Also returns, per epoch, whether another passing candidate lies far from the final fix
-    (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
+    test replaces the epoch's fix if it costs less (``own_passed``: the own fixes' integrity test; ``weights``:
+    the IRLS weights and :func:`_iterate_weight`'s). Also returns, per epoch, whether another passing candidate
+    lies far from the final fix (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
     sub, epoch, _ = leave_one_out(ranges, rows, min_ranges(model))
     plain = tuning.replace(robust_loss="none")
     start = _starts(model, sub, plain)
@@ -309,16 +283,14 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     # a subset that over-determines its fix and is consistent on its own is a position the ranges support
     tested = np.isfinite(sub).sum(axis=1) > model.unknowns
     sub_ok = found & tested & passed(np.nan_to_num(sfix), sub, np.ones(sub.shape))
-    home = np.where(converged[epoch][:, None], x[epoch], np.nan)  # most restarts fall back into the epoch's fix
     weight, gn_weight = weights
-    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, gn_weight,
-                                    (home, HOME_RADIUS_M))
+    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, gn_weight)
     # the subsets' own fixes are candidates too (the robust pull of a huge outlier can drag a refined one off)
     cx = np.concatenate([cx, np.where(found[:, None], sfix, np.nan)])
     cconv = np.concatenate([cconv, found])
     csolv = np.concatenate([csolv, found])
     epoch2, full = np.concatenate([epoch, epoch]), np.concatenate([full, full])
-    residual = model.residuals(full, cx)
+    residual = model.residuals(full, cx)  # once: the weights, the test and the cost of the candidates
     cw = weight(residual)
     cost_of = robust_cost_function(tuning)
     good = csolv & passed(cx, full, cw)
