@@ -40,6 +40,8 @@ from uwbcli.algorithms.base import (
     STATUS_TOO_FEW,
     Tuning,
     robust_cost_function,
+    robust_loss_of,
+    robust_scale_m,
     robust_weight_function,
 )
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, dsrm_robust, robust_columns
@@ -179,6 +181,21 @@ def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias
     return x, cov, status
 
 
+def _iterate_weight(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The IRLS weights :func:`gauss_newton` applies at every iterate: ``robust_weight_function(tuning)``'s,
+    Huber's written for the finite residuals an iterate has (the same numbers, without the NaN guard: half the
+    operations, and ILS's robust solves spend most of their time in the iterations)."""
+    weight = robust_weight_function(tuning)
+    if weight is None or robust_loss_of(tuning) != "huber":
+        return weight
+    c, big, half = np.array(robust_scale_m(tuning)), np.array(np.finfo(float).max), np.array(0.5)
+
+    def huber(residual: np.ndarray) -> np.ndarray:  # irls_weights: 1 / max(|e| / c, 1/2), at most 1
+        return np.fmin(1.0 / np.maximum(np.minimum(np.abs(residual) / c, big), half), 1.0)
+
+    return huber
+
+
 def _starts(model: RangeModel, ranges: np.ndarray, tuning: Tuning) -> np.ndarray:
     """Gauss-Newton starts (n, unknowns): the plain DSRM fix (at the nominal tag height), the bias the mean
     residual there (the robust iterations and the consensus restarts deal with outliers)."""
@@ -206,11 +223,11 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     if model is None:
         model = model_for(anchors, anchor_dz, with_bias)
     sigma = tuning.range_sigma_m
-    weight = robust_weight_function(tuning)
+    weight, gn_weight = robust_weight_function(tuning), _iterate_weight(tuning)
     valid = np.isfinite(ranges)
     start = _starts(model, ranges, tuning)
     iterations = tuning.max_iterations * (1 if weight is None else ROBUST_ITERATIONS_FACTOR)
-    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, weight)
+    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, gn_weight)
     w = np.ones(ranges.shape) if weight is None else weight(model.residuals(ranges, x))
     enough = valid.sum(axis=1) >= min_ranges(model)
     box_anchors = model.anchors[:, :2]
@@ -220,12 +237,13 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
 
     clear = np.ones(len(x), dtype=bool)
     if weight is not None:
-        ok = passed(x, ranges, w) & converged
-        need = enough & (~ok | ((w < 0.5) & valid).any(axis=1))
+        own_passed = passed(x, ranges, w)
+        need = enough & (~(own_passed & converged) | ((w < 0.5) & valid).any(axis=1))
         rows = np.flatnonzero(need & (valid.sum(axis=1) > min_ranges(model)))
         if len(rows):
             x, w, converged, solvable, amb = _consensus(model, ranges, tuning, rows, x, w, converged, solvable,
-                                                       iterations, weight, passed)
+                                                       iterations, (weight, gn_weight or weight), passed,
+                                                       own_passed)
             clear = ~amb
         kept, rows = drop_rejected(ranges, w, min_ranges(model))  # rejected ranges: out, and one plain refit
         if len(rows):
@@ -247,11 +265,13 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
 
 def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.ndarray, x: np.ndarray,
                w: np.ndarray, converged: np.ndarray, solvable: np.ndarray, iterations: int,
-               weight: Callable[[np.ndarray], np.ndarray], passed: Callable[..., np.ndarray]
+               weights: tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]],
+               passed: Callable[..., np.ndarray], own_passed: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The consensus restart of epochs ``rows``: from each leave-one-out subset's plain fix, the robust solve
     on all the epoch's ranges; the candidate with the least robust cost among those that pass the integrity
-    test replaces the epoch's fix if it costs less. Also returns, per epoch, whether another passing candidate
+    test replaces the epoch's fix if it costs less (``own_passed``: the own fixes' integrity test; ``weights``:
+    the IRLS weights and :func:`_iterate_weight`'s). Also returns, per epoch, whether another passing candidate
     lies far from the final fix (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
     sub, epoch, _ = leave_one_out(ranges, rows, min_ranges(model))
     plain = tuning.replace(robust_loss="none")
@@ -263,24 +283,25 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     # a subset that over-determines its fix and is consistent on its own is a position the ranges support
     tested = np.isfinite(sub).sum(axis=1) > model.unknowns
     sub_ok = found & tested & passed(np.nan_to_num(sfix), sub, np.ones(sub.shape))
-    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, weight)
+    weight, gn_weight = weights
+    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, gn_weight)
     # the subsets' own fixes are candidates too (the robust pull of a huge outlier can drag a refined one off)
     cx = np.concatenate([cx, np.where(found[:, None], sfix, np.nan)])
     cconv = np.concatenate([cconv, found])
     csolv = np.concatenate([csolv, found])
     epoch2, full = np.concatenate([epoch, epoch]), np.concatenate([full, full])
-    cw = weight(model.residuals(full, cx))
+    residual = model.residuals(full, cx)  # once: the weights, the test and the cost of the candidates
+    cw = weight(residual)
     cost_of = robust_cost_function(tuning)
     good = csolv & passed(cx, full, cw)
-    cost = np.where(good, cost_of(model.residuals(full, cx)), np.inf)
-    own_ok = solvable[rows] & passed(x[rows], ranges[rows], w[rows])
-    own = np.where(own_ok, cost_of(model.residuals(ranges[rows], x[rows])), np.inf)
+    cost = np.where(good, cost_of(residual), np.inf)
+    final = np.full(len(x), np.inf)  # the epochs' costs: their own fixes' until a candidate replaces one
+    final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
+    own = np.where(solvable[rows] & own_passed[rows], final[rows], np.inf)
     x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
     i, k = _best_candidates(epoch2, cost, rows, own)
-    x[i], w[i], converged[i], solvable[i] = cx[k], cw[k], cconv[k], True
+    x[i], w[i], converged[i], solvable[i], final[i] = cx[k], cw[k], cconv[k], True, cost[k]
     # ... and so is a passing candidate nearly as cheap as the chosen fix (within AMBIGUITY_COST)
-    final = np.full(len(x), np.inf)
-    final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
     close = np.where(cost <= final[epoch2] + AMBIGUITY_COST, cost, np.inf)
     amb = ambiguous(epoch, np.nan_to_num(sfix), np.where(sub_ok, 0.0, np.inf), len(x), x, tuning) | \
         ambiguous(epoch2, np.nan_to_num(cx), close, len(x), x, tuning)
