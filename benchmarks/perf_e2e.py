@@ -272,11 +272,14 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
         return time.process_time() - t0
 
     out = {}
-    for name in ("ils", "ils-c", "ds", "dsrm"):
+    # the defaults, then the paper's plain ILS / ILS-C (``--robust none``: no robust loss, no consensus restarts;
+    # the integrity test and the covariance stay), the peer's own work plus that test
+    for name, loss in (("ils", None), ("ils-c", None), ("ds", None), ("dsrm", None), ("ils", "none"),
+                       ("ils-c", "none")):
         with_bias = name == "ils-c"
 
-        def ours(name=name):
-            REGISTRY[name](anchors, Tuning(), prep.anchor_ids).run(t, ranges)
+        def ours(name=name, loss=loss):
+            REGISTRY[name](anchors, Tuning(robust_loss=loss), prep.anchor_ids).run(t, ranges)
 
         def peer(with_bias=with_bias):
             batched_gauss_newton(anchors, ranges, with_bias)
@@ -286,9 +289,10 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
         mine = statistics.median(a for a, _ in pairs) / len(t) * 1e6
         theirs = statistics.median(b for _, b in pairs) / len(t) * 1e6
         ratio = statistics.median(a / b for a, b in pairs)
-        out[name] = (mine, theirs, ratio)
+        label = name if loss is None else f"{name} --robust {loss}"
+        out[label] = (mine, theirs, ratio)
         target = " (target <= 1.5x)" if name.startswith("ils") else ""
-        print(f"gn: {name} {mine:.1f} us/epoch against a plain batched numpy Gauss-Newton (10 iterations"
+        print(f"gn: {label} {mine:.1f} us/epoch against a plain batched numpy Gauss-Newton (10 iterations"
               f"{', with bias' if with_bias else ''}) {theirs:.1f} us/epoch: {ratio:.2f}x{target} "
               f"(CPU time, median of {runs} pairs)")
     return out
