@@ -20,7 +20,7 @@
    `uwb simulate -d DIR --anchors 4 --layout corners --duration 3600 --log-format mcap`) as a subprocess, wall
    time, against the floor: a decode-only pass over the same file with the same reader
    (``read_range_log``: MCAP records, JSON, epochs), in this process.
-3. ``help``: `uwb --help` wall time (median of runs).
+3. ``help``: `uwb --help` wall time (median of runs), with bytecode.
 4. ``memory``: max RSS of the `uwb localize --algo ckf-c` subprocess on a one-minute and the one-hour log.
 5. ``selfcal``: the batch self-calibration (docs/selfcal.md) on the paper scenario (3 anchors, Table 1
    errors): 10 minutes at 10 Hz (issue 8: "in a few seconds") and 20 s at 100 Hz (dense steps), both passes,
@@ -286,16 +286,18 @@ def end_to_end(logs: dict[str, Path], repeat: int) -> dict:
 
 
 def help_time(runs: int) -> float:
+    """`uwb --help` wall time, with bytecode (:func:`perf_e2e.bytecode_env`; the warm-up run writes it)."""
     cmd = uwb_command() + ["--help"]
+    env = perf_e2e.bytecode_env()
     times = []
-    subprocess.run(cmd, check=True, capture_output=True)
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
     for _ in range(runs):
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
         times.append(time.perf_counter() - t0)
     med = statistics.median(times)
-    print(f"help: `uwb --help` median of {runs} runs {med * 1000:.0f} ms (min {min(times) * 1000:.0f} ms, "
-          f"max {max(times) * 1000:.0f} ms; target < 300 ms)")
+    print(f"help: `uwb --help` (with bytecode) median of {runs} runs {med * 1000:.0f} ms (min "
+          f"{min(times) * 1000:.0f} ms, max {max(times) * 1000:.0f} ms; target < 300 ms)")
     return med
 
 

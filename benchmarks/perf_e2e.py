@@ -5,7 +5,8 @@
   in / MCAP out, against FilterPy's bare EKF / CKF step timed in this process on the first 6,000 epochs of the
   same hour log (what perf.py's methods table runs); and the whole MCAP run against a decode-only process.
   Every subprocess pair is interleaved (hour, minute, hour, minute, ...) so load changes hit both sides.
-* ``startup``: `uwb localize --help` and a 10-epoch `uwb localize` (ils, ekf-c, ckf-c), medians.
+* ``startup``: `uwb localize --help` and a 10-epoch `uwb localize` (ils, ekf-c, ckf-c), medians, with bytecode,
+  beside the floors (`python -c pass`, `import numpy, click`) and a plain (non-editable) install's figures.
 * ``threads``: `uwb calibrate --from-walk` on a 10-minute walk with the one-thread default against
   ``OPENBLAS_NUM_THREADS=2`` (numpy's default on this 2-core machine before), interleaved.
 """
@@ -136,37 +137,70 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
     return results
 
 
+def bytecode_env() -> dict[str, str]:
+    """This environment without ``PYTHONDONTWRITEBYTECODE``: a process then loads (and, the first time, writes)
+    uwbcli's bytecode, as a user's install does (pip writes it); with the variable set every `uwb` process
+    compiles its ~57 modules from source (about 116 ms)."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def plain_install(env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
+    """The `uwb` script run as a plain install (`pip install .`) runs it, without the editable install's import
+    finder (its ``.pth`` costs ~18 ms per process): ``python -S`` with the source tree and site-packages on
+    ``PYTHONPATH`` (``-S`` also skips ``site`` itself, about 1-2 ms that a plain install still pays)."""
+    import sysconfig
+
+    import uwbcli
+
+    root = str(Path(uwbcli.__file__).resolve().parents[1])
+    script = ("import re, sys\nfrom uwbcli.cli.main import main\n"
+              "sys.argv[0] = re.sub(r'(-script\\.pyw|\\.exe)?$', '', sys.argv[0])\nsys.exit(main())")
+    path = os.pathsep.join([root, sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]])
+    return [sys.executable, "-S", "-c", script], dict(env, PYTHONPATH=path)
+
+
 def startup(site_dir: Path, runs: int) -> dict:
-    """`uwb localize --help` and a 10-epoch localize, medians of ``runs``."""
+    """`uwb localize --help` and a 10-epoch localize, medians of ``runs``, with bytecode (:func:`bytecode_env`;
+    the warm-up run writes it), beside the floors (`python -c pass`, `import numpy, click`) and, for the two
+    targets, the same commands without the editable finder (:func:`plain_install`)."""
     small = site_dir / "ten_epochs"
+    env = bytecode_env()
     if not (small / "walk.csv").exists():
         subprocess.run(_uwb() + ["simulate", "-d", str(small), "--anchors", "4", "--layout", "corners",
-                                 "--duration", "1", "--log-format", "csv"], check=True, capture_output=True)
-    cmds = {"localize --help": _uwb() + ["localize", "--help"]}
+                                 "--duration", "1", "--log-format", "csv"], check=True, capture_output=True, env=env)
+    localize = ["localize", str(small / "walk.csv"), "--site", str(small / "site.json"), "-o", str(small / "track.csv")]
+    plain, plain_env = plain_install(env)
+    cmds: dict[str, tuple[list[str], dict[str, str]]] = {"localize --help": (_uwb() + ["localize", "--help"], env)}
     for algo in ("ils", "ekf-c", "ckf-c"):
-        cmds[f"10-epoch {algo}"] = _uwb() + ["localize", str(small / "walk.csv"), "--site", str(small / "site.json"),
-                                             "--algo", algo, "-o", str(small / "track.csv")]
-    cmds["--help"] = _uwb() + ["--help"]  # and the neighbours (no target): the group's help, bench's, a bench run
-    cmds["bench --help"] = _uwb() + ["bench", "--help"]
-    cmds["10-epoch bench"] = _uwb() + ["bench", str(small / "walk.csv"), "--site", str(small / "site.json"), "--truth",
-                                       str(small / "truth.csv"), "--algo", "ils,ekf-c,ckf-c"]
+        cmds[f"10-epoch {algo}"] = (_uwb() + localize + ["--algo", algo], env)
+    cmds["localize --help, plain install"] = (plain + ["localize", "--help"], plain_env)
+    cmds["10-epoch ekf-c, plain install"] = (plain + localize + ["--algo", "ekf-c"], plain_env)
+    # and the neighbours (no target): the group's help, bench's, a bench run
+    cmds["--help"] = (_uwb() + ["--help"], env)
+    cmds["bench --help"] = (_uwb() + ["bench", "--help"], env)
+    cmds["10-epoch bench"] = (_uwb() + ["bench", str(small / "walk.csv"), "--site", str(small / "site.json"), "--truth",
+                                        str(small / "truth.csv"), "--algo", "ils,ekf-c,ckf-c"], env)
+    floors = {"python -c pass": [sys.executable, "-c", "pass"],
+              "python -c 'import numpy, click'": [sys.executable, "-c", "import numpy, click"]}
+    for name, cmd in floors.items():
+        cmds[name] = (cmd, env)
     out = {}
     times: dict[str, list[float]] = {name: [] for name in cmds}
-    for cmd in cmds.values():
-        _wall(cmd)
+    for cmd, cmd_env in cmds.values():
+        _wall(cmd, cmd_env)  # warm-up: writes the bytecode, fills the page cache
     for _ in range(runs):
-        for name, cmd in cmds.items():
-            times[name].append(_wall(cmd))
-    bare_cmd = [sys.executable, "-c", "pass"]
-    bare = statistics.median(_wall(bare_cmd) for _ in range(runs))
+        for name, (cmd, cmd_env) in cmds.items():
+            times[name].append(_wall(cmd, cmd_env))
+    print(f"startup: medians of {runs} interleaved runs, with bytecode (PYTHONDONTWRITEBYTECODE unset, written by a "
+          "warm-up run), editable install unless said")
     for name, values in times.items():
         out[name] = statistics.median(values)
-        target = {"localize --help": "; target <= 80 ms"}.get(name, "; target <= 150 ms" if "epoch " in name and
-                                                                "bench" not in name else "")
-        print(f"startup: `uwb {name}` median of {runs} {out[name] * 1000:.0f} ms (min {min(values) * 1000:.0f}; "
-              f"CPU {_cpu(cmds[name]) * 1000:.0f} ms{target})")
-    print(f"startup: a bare `python -c pass` {bare * 1000:.0f} ms (CPU {_cpu(bare_cmd) * 1000:.0f} ms) on this "
-          "machine now (the load's share: about 15-20 ms when idle)")
+        target = {"localize --help": "; target <= 80 ms"}.get(name.split(",")[0], "; target <= 150 ms"
+                                                               if "epoch " in name and "bench" not in name else "")
+        label = name if name in floors else f"`uwb {name}`"
+        print(f"startup: {label} {out[name] * 1000:.0f} ms (min {min(values) * 1000:.0f}; "
+              f"CPU {_cpu(*cmds[name]) * 1000:.0f} ms{target})")
+    print("startup: (a bare `python -c pass` takes about 15-20 ms when the machine is idle)")
     return out
 
 
