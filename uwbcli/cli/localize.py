@@ -145,14 +145,12 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     --dask ADDRESS on a Dask cluster (docs/many-logs.md).
     """
     from uwbcli.cli.progress import solved_then_rows
-    from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.many import expand_inputs, output_folder
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import is_stream, open_binary_output, open_text_output, refuse_input_as_output
     from uwbcli.io.track import CsvTrackWriter, write_track_block
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, check_smooth
-    from uwbcli.localize.files import LocalizeJob
 
     inputs = expand_inputs(log_paths)
     folder = output_folder(output, out_dir, inputs)
@@ -170,13 +168,19 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             check_smooth(method, smooth)
         except SmoothNeedsFilterError as err:  # a usage error (exit 2), as for one log
             raise click.UsageError(err.message) from None
+        from uwbcli.localize.files import LocalizeJob
+
         _many(inputs, folder, fmt, LocalizeJob(site_path, method, tuning, calibration_path, tag_height, smooth),
               workers_of(jobs, dask_address))
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path, calibration_path])
     site = read_site(site_path)
-    calibration = read_calibration(calibration_path) if calibration_path else None
+    calibration = None
+    if calibration_path:
+        from uwbcli.io.calibration_file import read_calibration
+
+        calibration = read_calibration(calibration_path)
     try:
         # rows one by one, flushed, when the log arrives as it happens (a pipe, FIFO, device) or the output
         # is awaited; a regular file in and out goes in chunks at full speed (the rows are the same)

@@ -9,7 +9,6 @@ site, calibration ... file), are refused before anything is read.
 
 from __future__ import annotations
 
-import glob
 import os
 import re
 from collections.abc import Iterable, Sequence
@@ -27,6 +26,8 @@ def expand_inputs(args: Sequence[str]) -> list[str]:
     out: list[str] = []
     for arg in args:
         if arg != "-" and GLOB_CHARS.search(arg) and not os.path.exists(arg):
+            import glob  # only a pattern needs it
+
             matches = sorted(m for m in glob.glob(arg, recursive=True) if not os.path.isdir(m))
             if not matches:
                 raise UwbError("no file matches this pattern", source=arg)

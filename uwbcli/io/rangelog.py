@@ -18,7 +18,7 @@ from typing import Any, BinaryIO, Literal, TypeVar
 
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import epoch_from_message
-from uwbcli.io.mcap_read import McapReadState, describe_message, iter_mcap_messages
+from uwbcli.io.mcap_state import McapReadState
 from uwbcli.io.rangelog_csv import CsvLayout, csv_epoch, csv_layout, csv_range_tables, csv_rows, parse_number
 from uwbcli.io.ros_types import is_ros2_dir, ros_kind
 from uwbcli.io.schemas import (
@@ -132,6 +132,8 @@ def iter_mcap_epochs(stream: BinaryIO, source: str, info: RangeLogInfo | None = 
     the CSV reader's rules (:mod:`uwbcli.io.epoch_fields`). Other topics are counted, not decoded; damaged
     chunks are skipped and reported in ``info.mcap`` (:meth:`RangeLogInfo.warnings`). A file none of whose
     topics is uwb's is an error naming its topics (unless ``info.allow_foreign``)."""
+    from uwbcli.io.mcap_read import describe_message, iter_mcap_messages  # not on the CSV path
+
     info = info if info is not None else RangeLogInfo(source)
     info.format = "mcap"
     seen: dict[str, None] = {}
@@ -180,12 +182,12 @@ def read_range_chunks(path: str, info: RangeLogInfo | None = None, chunk: int = 
     with the same values, errors (the epochs before a bad one come first, in a shorter chunk if need be) and
     ``info``. Anchor columns: a CSV's header's (a fast parser, :mod:`uwbcli.io.rangelog_csv`); else the anchors
     seen so far, in first-seen order (a later chunk may have more: map columns by anchor id)."""
-    from uwbcli.io.mcap_chunks import iter_mcap_range_tables
-
     def from_csv(lines: Iterable[str], source: str, info: RangeLogInfo | None) -> Iterator[RangeTable]:
         return iter_csv_range_tables(lines, source, info, chunk)
 
     def from_mcap(stream: BinaryIO, source: str, info: RangeLogInfo | None) -> Iterator[RangeTable]:
+        from uwbcli.io.mcap_chunks import iter_mcap_range_tables  # not on the CSV path
+
         return iter_mcap_range_tables(stream, source, info if info is not None else RangeLogInfo(source), chunk)
 
     return _read(path, info, from_csv, from_mcap, lambda epochs: epoch_chunks(epochs, chunk))
@@ -253,6 +255,7 @@ def _ros2_mcap(path: str, stream: BinaryIO, source: str, info: RangeLogInfo) -> 
     recorded beside ROS topics: read, the ROS topics listed as foreign; no uwb topic: the error listing
     the topics). Told by a first pass that counts the channels' messages without decoding them; ``stream``
     must be seekable."""
+    from uwbcli.io.mcap_read import iter_mcap_messages
     from uwbcli.io.rosbag_read import read_ros_bag
 
     state = McapReadState()

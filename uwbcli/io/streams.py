@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import re
-import shutil
 import stat
 import sys
-import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -241,6 +240,21 @@ def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], wha
                            "would destroy the input; write elsewhere")
 
 
+def _new_part_file(directory: str) -> tuple[int, str]:
+    """A new empty file ``.uwb-<pid>-<n>.part`` in ``directory``, private (0600), opened for writing, and its
+    absolute path: what ``tempfile.mkstemp`` gives, without importing tempfile (with the random, shutil, bz2 and
+    lzma modules it loads, about 12 M instructions: 2 % of a short `uwb localize`). O_EXCL and O_NOFOLLOW: an
+    existing name (a killed run's leftover, a link) is never opened, the next number is tried."""
+    flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+    for n in range(10000):  # tempfile's TMP_MAX
+        path = os.path.abspath(os.path.join(directory, f".uwb-{os.getpid()}-{n}.part"))
+        try:
+            return os.open(path, flags, 0o600), path
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no unused temporary name", directory)
+
+
 class OutputFile:
     """A binary output opened by the rule of :func:`output_target`: bytes go to :attr:`handle`; :meth:`commit`
     makes them the file at the path (rename, or copy into a hard-linked file; nothing to do in place), after
@@ -270,7 +284,7 @@ class OutputFile:
             self.committed = True
             return
         try:
-            fd, self.tmp = tempfile.mkstemp(prefix=".uwb-", suffix=".part", dir=os.path.dirname(where.target))
+            fd, self.tmp = _new_part_file(os.path.dirname(where.target))
         except OSError as err:
             raise UwbError(f"cannot write here: {err.strerror}", source=path) from None
         self.handle = os.fdopen(fd, "wb")
@@ -285,6 +299,8 @@ class OutputFile:
             where = self.where
             try:
                 if where.kind == "linked":  # same inode: every hard link sees the new content, mode kept
+                    import shutil  # (bz2, lzma with it: only this rare case needs it)
+
                     with open(self.tmp, "rb") as src, open(where.target, "r+b") as dst:
                         dst.truncate(0)
                         shutil.copyfileobj(src, dst, 1 << 20)

@@ -1,0 +1,80 @@
+"""What the MCAP reader (:mod:`uwbcli.io.mcap_read`) learned besides the messages (topics, damage, truncation), a
+module of its own: every range log read carries a :class:`McapReadState` (:class:`uwbcli.io.rangelog.RangeLogInfo`),
+a CSV read an empty one, and that should not load the MCAP reader."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class TopicInfo:
+    """One topic of the file as its channel record declares it, and how many messages it carried."""
+
+    topic: str
+    schema: str = ""
+    schema_encoding: str = ""
+    message_encoding: str = ""
+    messages: int = 0
+
+
+@dataclass
+class McapDamage:
+    """A part of the file that could not be read: a skipped chunk or record, or the unframed rest."""
+
+    offset: int  # byte offset of the record in the file
+    reason: str
+    chunk: int | None = None  # the chunk's number in the file, 1-based (None: not a chunk)
+    start_ns: int | None = None  # the chunk's declared log-time range
+    end_ns: int | None = None
+    lost: dict[str, int] | None = None  # messages lost per topic, from the message indexes (empty: unknown)
+    rest_lost: bool = False  # nothing after this record could be read
+
+    def describe(self, total_chunks: int = 0, epochs_topic: str | None = None) -> str:
+        """One line: what was damaged, where, why and what it cost (the messages on ``epochs_topic`` counted
+        as epochs)."""
+        if self.chunk is not None:
+            of = f" of {total_chunks}" if total_chunks else ""
+            what = f"chunk {self.chunk}{of} at byte {self.offset}"
+            if self.start_ns is not None and self.end_ns is not None:
+                what += f" (log time {self.start_ns / 1e9:.3f} .. {self.end_ns / 1e9:.3f} s)"
+        else:
+            what = f"record at byte {self.offset}"
+        if self.rest_lost:
+            return f"damaged {what}: {self.reason}: the rest of the file could not be read"
+        if not self.lost:  # a chunk without message indexes after it
+            cost = "an unknown number of messages lost (no message index)"
+        elif epochs_topic is not None:
+            epochs = self.lost.get(epochs_topic, 0)
+            other = sum(self.lost.values()) - epochs
+            cost = f"{epochs} epochs lost" + (f" (and {other} messages on other topics)" if other else "")
+        else:
+            total = sum(self.lost.values())
+            per = ", ".join(f"{n} on {topic}" for topic, n in self.lost.items())
+            cost = f"{total} messages lost ({per})"
+        return f"damaged {what}: {self.reason}: skipped, {cost}"
+
+
+@dataclass
+class McapReadState:
+    """What the reader learned besides the messages: header library, metadata, topics, damage, truncation."""
+
+    library: str | None = None
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    truncated: bool = False  # the stream ended inside a record or before its data end (a crash, a cut pipe)
+    complete: bool = False  # the end of the data section was reached
+    chunks: int = 0
+    damage: list[McapDamage] = field(default_factory=list)
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    orphans: int = 0  # messages on a channel whose channel record was never read (lost in damage)
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.damage) or self.orphans > 0
+
+    def warnings(self) -> list[str]:
+        """One line per damaged part, and one for orphaned messages; truncation is reported apart."""
+        lines = [d.describe(self.chunks) for d in self.damage]
+        if self.orphans:
+            lines.append(f"{self.orphans} messages on channels whose channel record was lost in the damage: skipped")
+        return lines
