@@ -87,7 +87,7 @@ def test_exit_handlers_still_run():
 def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path):
     """A CSV log to a CSV track: the readers and writers of the other formats, the bags' reader, the live view,
     hashlib (the metadata record's file hashes: a CSV track has none), the many-logs job, the calibration
-    reader (no --calibration), tempfile (the atomic output makes its own name) and glob stay unloaded."""
+    reader and table (no --calibration), tempfile (the atomic output makes its own name) and glob stay unloaded."""
     from tests.conftest import SAMPLES
 
     code = ("import sys; from uwbcli.cli.main import cli\n"
@@ -96,7 +96,7 @@ def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path
             "standalone_mode=False)\n"
             "unneeded = ('uwbcli.io.mcap_io', 'uwbcli.io.foxglove', 'uwbcli.io.live', 'uwbcli.io.rosbag_read', "
             "'uwbcli.io.mcap_read', 'uwbcli.io.mcap_chunks', 'uwbcli.localize.files', 'uwbcli.io.calibration_file', "
-            "'tempfile', 'glob', 'hashlib', 'pandas', 'scipy', 'mcap', 'rich', 'numba')\n"
+            "'uwbcli.model.calibration', 'tempfile', 'glob', 'hashlib', 'pandas', 'scipy', 'mcap', 'rich', 'numba')\n"
             "print('LOADED:' + ','.join(m for m in unneeded if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

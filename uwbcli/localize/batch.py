@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,7 +16,10 @@ from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.algorithms.progress import Progress, work_of
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class
 from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, prepare_ranges
-from uwbcli.model import CalibrationTable, RangeTable, Site, Track
+from uwbcli.model import RangeTable, Site, Track
+
+if TYPE_CHECKING:
+    from uwbcli.model import CalibrationTable
 
 RunFn = Callable[[Estimator, np.ndarray, np.ndarray], dict[str, Any]]
 

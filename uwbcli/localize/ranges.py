@@ -18,10 +18,14 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from uwbcli.model import CalibrationApplier, CalibrationTable, Epoch, RangeTable, Site, horizontal_ranges
+from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges
+
+if TYPE_CHECKING:
+    from uwbcli.model import CalibrationTable
 
 
 class RangePreparer:
@@ -33,7 +37,11 @@ class RangePreparer:
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
-        self.applier = CalibrationApplier(calibration, self.anchor_ids) if calibration is not None else None
+        self.applier = None
+        if calibration is not None:
+            from uwbcli.model import CalibrationApplier
+
+            self.applier = CalibrationApplier(calibration, self.anchor_ids)
         self.tag_height = site.resolve_tag_height(tag_height)
         self.anchor_z: np.ndarray | None = (site.anchor_array(self.anchor_ids)[:, 2] if self.tag_height is not None
                                             else None)

@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from itertools import chain, islice
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,7 +36,10 @@ from uwbcli.localize.batch import localize_table, run_per_tag
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class, track_columns
 from uwbcli.localize.ranges import SMALL_SITE, RangePreparer, estimator_anchors, expand_columns
 from uwbcli.localize.summary import LocalizeSummary, Mode
-from uwbcli.model import CalibrationTable, Epoch, RangeTable, Site, Track
+from uwbcli.model import Epoch, RangeTable, Site, Track
+
+if TYPE_CHECKING:
+    from uwbcli.model import CalibrationTable
 
 __all__ = ["CHUNK", "LocalizeRun", "LocalizeSummary", "Localizer", "Mode", "blocks_as_available", "localize_block",
            "localize_chunks", "localize_epochs", "localize_as_available"]
