@@ -35,7 +35,7 @@ def test_usage_errors_exit_2():
 def test_help_does_not_import_the_heavy_modules():
     code = ("import sys; from uwbcli.cli.main import cli\n"
             "try:\n    cli.main(['--help'], standalone_mode=False)\nexcept SystemExit:\n    pass\n"
-            "heavy = [m for m in ('numpy', 'scipy', 'pandas', 'matplotlib', 'mcap', 'serial', 'rich')\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'pandas', 'matplotlib', 'mcap', 'serial', 'rich', 'shutil')\n"
             "         if m in sys.modules]\n"
             "print('HEAVY:' + ','.join(heavy))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -96,7 +96,8 @@ def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path
             "standalone_mode=False)\n"
             "unneeded = ('uwbcli.io.mcap_io', 'uwbcli.io.foxglove', 'uwbcli.io.live', 'uwbcli.io.rosbag_read', "
             "'uwbcli.io.mcap_read', 'uwbcli.io.mcap_chunks', 'uwbcli.localize.files', 'uwbcli.io.calibration_file', "
-            "'uwbcli.model.calibration', 'tempfile', 'glob', 'hashlib', 'pandas', 'scipy', 'mcap', 'rich', 'numba')\n"
+            "'uwbcli.model.calibration', 'tempfile', 'shutil', 'glob', 'hashlib', 'pandas', 'scipy', 'mcap', 'rich', "
+            "'numba')\n"
             "print('LOADED:' + ','.join(m for m in unneeded if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

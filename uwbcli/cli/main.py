@@ -15,6 +15,7 @@ import os
 import signal
 import sys
 import threading
+from typing import Any
 
 import click
 
@@ -82,8 +83,31 @@ def _recorded(command: click.Command) -> click.Command:
     return command
 
 
+def help_width() -> int:
+    """The width click's help formatter picks when none is given (``max(min(columns, 80) - 2, 50)``, the columns
+    from ``COLUMNS`` or the terminal, else 80), found without its ``shutil.get_terminal_size``: importing shutil
+    (bz2 and lzma with it) was 7 M instructions, 4 % of `uwb --help`."""
+    if click.formatting.FORCED_WIDTH is not None:
+        return click.formatting.FORCED_WIDTH
+    try:
+        columns = int(os.environ.get("COLUMNS", ""))
+    except ValueError:
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return max(min(columns or 80, 80) - 2, 50)
+
+
 class LazyGroup(click.Group):
     """Lists subcommands from :data:`SUBCOMMANDS` and imports a subcommand's module only to run it."""
+
+    def make_context(self, info_name: str | None, args: list[str], parent: click.Context | None = None,
+                     **extra: Any) -> click.Context:
+        extra.setdefault("terminal_width", help_width())  # the subcommands' contexts inherit it
+        return super().make_context(info_name, args, parent, **extra)
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return list(SUBCOMMANDS)
