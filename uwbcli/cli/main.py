@@ -17,10 +17,17 @@ import sys
 import threading
 from typing import Any
 
-import click
+# The cycle collector's first generation runs every this many new containers (Python's default: 700). Imports
+# make containers by the ten thousand; at 700 a short run spent 3-4 % of its time collecting nothing
+# (docs/performance.md, "Start-up"); cycles are still collected, 100,000 containers later at most. Set here,
+# before click's import (8 M instructions of collections at 700: 5 % of `uwb --help`), not in main().
+GC_YOUNG_THRESHOLD = 100_000
+gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
 
-from uwbcli import __version__
-from uwbcli.errors import UwbError
+import click  # noqa: E402
+
+from uwbcli import __version__  # noqa: E402
+from uwbcli.errors import UwbError  # noqa: E402
 
 # name -> (module under uwbcli.cli, one-line description). Order is the pipeline's.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -160,12 +167,6 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
                     "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
-# The cycle collector's first generation runs every this many new containers (Python's default: 700). Imports
-# make containers by the ten thousand; at 700 a short run spent 3-4 % of its time collecting nothing
-# (docs/performance.md, "Start-up"); cycles are still collected, 100,000 containers later at most.
-GC_YOUNG_THRESHOLD = 100_000
-
-
 def one_blas_thread(environ: dict[str, str] | os._Environ[str] = os.environ) -> None:
     """Set :data:`THREAD_VARIABLES` to ``UWB_THREADS`` (default 1) unless the environment sets one of them
     already (then the user's choice stands, whole); before numpy loads (``uwb``'s entry point does it first)."""
@@ -184,7 +185,6 @@ def main(argv: list[str] | None = None) -> None:
 
     one_blas_thread()
     install()
-    gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
     try:
         rc = cli.main(args=argv, prog_name="uwb", standalone_mode=False)
     except UwbError as err:
