@@ -161,8 +161,11 @@ def plain_install(env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
 
 def startup(site_dir: Path, runs: int) -> dict:
     """`uwb localize --help` and a 10-epoch localize, medians of ``runs``, with bytecode (:func:`bytecode_env`;
-    the warm-up run writes it), beside the floors (`python -c pass`, `import numpy, click`) and, for the two
+    the warm-up run writes it), beside the floors (`python -c pass`, `import numpy, click` with one BLAS thread
+    as `uwb` has) and, for the two
     targets, the same commands without the editable finder (:func:`plain_install`)."""
+    from uwbcli.cli.main import one_blas_thread
+
     small = site_dir / "ten_epochs"
     env = bytecode_env()
     if not (small / "walk.csv").exists():
@@ -182,8 +185,10 @@ def startup(site_dir: Path, runs: int) -> dict:
                                         str(small / "truth.csv"), "--algo", "ils,ekf-c,ckf-c"], env)
     floors = {"python -c pass": [sys.executable, "-c", "pass"],
               "python -c 'import numpy, click'": [sys.executable, "-c", "import numpy, click"]}
+    floor_env = dict(env)
+    one_blas_thread(floor_env)  # as `uwb` loads numpy: with its default threads OpenBLAS spins them at load
     for name, cmd in floors.items():
-        cmds[name] = (cmd, env)
+        cmds[name] = (cmd, floor_env)
     out = {}
     times: dict[str, list[float]] = {name: [] for name in cmds}
     for cmd, cmd_env in cmds.values():
