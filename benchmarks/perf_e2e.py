@@ -162,8 +162,7 @@ def plain_install(env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
 def startup(site_dir: Path, runs: int) -> dict:
     """`uwb localize --help` and a 10-epoch localize, medians of ``runs``, with bytecode (:func:`bytecode_env`;
     the warm-up run writes it), beside the floors (`python -c pass`, `import numpy, click` with one BLAS thread
-    as `uwb` has) and, for the two
-    targets, the same commands without the editable finder (:func:`plain_install`)."""
+    as `uwb` has) and, for the two targets, the same commands without the editable finder (:func:`plain_install`)."""
     from uwbcli.cli.main import one_blas_thread
 
     small = site_dir / "ten_epochs"
