@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import compileall
 import os
 import shutil
 import subprocess
@@ -32,6 +33,16 @@ REPO = Path(__file__).resolve().parent.parent
 SAMPLES = REPO / "samples"
 # real recorded data (LIAS-CUHKSZ, MIT): the copy shipped in samples/, else the shared datasets folder
 DATASETS = REPO.parent / "shared" / "datasets"
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Byte-compile uwbcli once, into its own __pycache__ (git-ignored), before any test starts a `uwb` process.
+
+    With PYTHONDONTWRITEBYTECODE=1 in the environment (as in some shells and CI) nothing writes bytecode, so every
+    `uwb` subprocess would compile its ~60 modules from source again (~0.1 s CPU each). Subprocesses still *read*
+    bytecode, and the importer checks each .pyc against its source, so a stale one is never used. Files already
+    up to date are skipped (a second session costs a stat per file); a read-only tree just keeps compiling."""
+    compileall.compile_dir(REPO / "uwbcli", quiet=2)
 
 
 def uwb_executable() -> str:
