@@ -63,7 +63,15 @@ def _bench(*extra: str) -> list[str]:
             "--algo", "ils,ds,dsrm,ils-c,ekf-c,ckf-c", "--repeat", "1", *extra]
 
 
-def test_bench_table_fits_80_columns_on_a_terminal():
+@pytest.fixture(scope="module")
+def bench_doc() -> dict:
+    """The JSON of the bench the table tests show (`_bench("--json", "-")`), run once for the module."""
+    p = run_uwb(*_bench("--json", "-"))
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def test_bench_table_fits_80_columns_on_a_terminal(bench_doc):
     rc, screen, err = run_uwb_tty(*_bench(), columns=80)
     assert rc == 0, err
     text = screen_text(screen)
@@ -72,8 +80,7 @@ def test_bench_table_fits_80_columns_on_a_terminal():
     assert "..." not in text and "…" not in text  # nothing cut
     assert "(1/2)" in text and "(2/2)" in text  # stacked: the columns did not fit side by side
     # every figure is there in full: the max error of every row, as the JSON has it
-    doc = json.loads(run_uwb(*_bench("--json", "-")).stdout)
-    for m in doc["methods"]:
+    for m in bench_doc["methods"]:
         assert f"{m['max_m']:.3f}" in text
         assert m["name"] in text
 
@@ -90,11 +97,11 @@ def test_bench_table_in_a_pipe_is_plain_ascii():
 
 
 @pytest.mark.parametrize("style", ["tsv", "markdown", "json"])
-def test_table_formats_for_scripts(style):
+def test_table_formats_for_scripts(style, bench_doc):
     p = run_uwb(*_bench("--table", style))
     assert p.returncode == 0, p.stderr
     out = p.stdout.decode()
-    doc = json.loads(run_uwb(*_bench("--json", "-")).stdout)
+    doc = bench_doc
     names = [m["name"] for m in doc["methods"]]
     if style == "tsv":
         rows = [r.split("\t") for r in out.splitlines()]
