@@ -12,11 +12,17 @@ from tests.conftest import SAMPLES, run_uwb
 FOUR = ("--anchors", "4", "--layout", "corners", "--seed", "3", "--log-format", "csv")
 
 
+_SIMULATED: dict[tuple[Path, tuple[str, ...]], Path] = {}
+
+
 def _simulate(tmp: Path, name: str, *options: str) -> Path:
-    out = tmp / name
-    done = run_uwb("simulate", "-d", out, *options)
-    assert done.returncode == 0, done.stderr
-    return out
+    """`uwb simulate -d tmp/name OPTIONS`, once per module for the same options (the clean walk serves twice)."""
+    if (tmp, options) not in _SIMULATED:
+        out = tmp / name
+        done = run_uwb("simulate", "-d", out, *options)
+        assert done.returncode == 0, done.stderr
+        _SIMULATED[tmp, options] = out
+    return _SIMULATED[tmp, options]
 
 
 def _doctor(sim: Path, *options: str) -> tuple[int, dict, str]:
