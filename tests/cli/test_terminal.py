@@ -186,7 +186,9 @@ def test_one_long_solve_shows_a_bar_with_eta_on_a_terminal_only(case, survey_sim
     assert any(A_BAR.search(f) for f in frames), frames
     assert any(FINAL_FRAME.search(f) for f in frames), frames
     stages = {f.split(" ━")[0].strip() for f in frames}
-    want = f"{name}: walk: " if case == "survey" else f"{name}: channels: LM round "  # sampled at 10 Hz
+    # the bar names the pass and its stage; which stages are caught depends on the 10 Hz refresh (the LM rounds
+    # of this walk take tens of milliseconds since issue 18), so any named stage of the plan will do
+    want = f"{name}: walk: " if case == "survey" else f"{name}: channels: "
     assert any(s.startswith(want) for s in stages), stages
     assert out.startswith(b"t,tag,x,y" if case == "localize-selfcal" else b"{")  # stdout untouched by the bar
     piped = run_uwb(*args)
