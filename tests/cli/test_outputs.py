@@ -182,6 +182,7 @@ def test_record_refuses_an_existing_recording_without_force(tmp_path):
 # -- item 2: stop signals and EPIPE in a live pipeline -----------------------------------------------------
 def _start_live(out: str, algo: str = "ils") -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env["PYTHONFAULTHANDLER"] = "1"  # a process that hangs is sent SIGABRT and shows where (see _wait_stopped)
     return subprocess.Popen([uwb_executable(), "localize", "-", "--site", str(SITE), "--algo", algo, "-o", out],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
 
@@ -197,6 +198,19 @@ def _wait_rows(directory: Path, n: int, timeout: float = 60) -> None:
     pytest.fail(f"no {n} rows in {directory} after {timeout} s")
 
 
+def _wait_stopped(proc: subprocess.Popen, timeout: float = 30) -> bytes:
+    """The stopped process's stderr; if it has not ended after ``timeout`` s (seen once in a loaded clean-clone
+    run, not reproduced since), its threads' stacks (faulthandler on SIGABRT) in the failure."""
+    try:
+        proc.wait(timeout=timeout)  # stdin still open (communicate would close it: an end of input)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        _, err = proc.communicate(timeout=30)
+        pytest.fail(f"still running {timeout} s after the stop signal; its stacks:\n{err.decode(errors='replace')}")
+    _, err = proc.communicate(timeout=30)
+    return err
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_stop_signal_keeps_the_rows_so_far(tmp_path, sig, code):
     out = tmp_path / "track.csv"
@@ -207,8 +221,7 @@ def test_stop_signal_keeps_the_rows_so_far(tmp_path, sig, code):
     proc.stdin.flush()
     _wait_rows(tmp_path, 101)  # the header and 100 rows
     proc.send_signal(sig)
-    proc.wait(timeout=30)  # stdin stays open: the stop, not an end of input, ends the run
-    _, err = proc.communicate(timeout=30)
+    err = _wait_stopped(proc)  # stdin stays open: the stop, not an end of input, ends the run
     assert proc.returncode == code, err
     text = err.decode()
     assert "uwb: localize ils: 100 epochs" in text and f"stopped by {sig.name}" in text
