@@ -391,7 +391,7 @@ def main() -> None:
     args = ap.parse_args()
     sections = set(args.only.split(","))
     began = time.perf_counter()
-    print("the default sections take about 2-3 minutes on 2 idle cores (2 min 14 s on 2026-12-20), several times "
+    print("the default sections take about 2-3 minutes on 2 idle cores (2 min 9 s on 2026-12-20), several times "
           "that on a loaded machine", flush=True)
     if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:  # every `uwb` process below reads bytecode,
         print("PYTHONDONTWRITEBYTECODE is unset for the processes timed here: a user's install has bytecode "
