@@ -48,8 +48,11 @@ def report(label: str, length: float, seen: list[tuple[float, float, float]]) ->
           f"predicted at 25 / 50 / 75 %: {at[0.25]:.1f} / {at[0.5]:.1f} / {at[0.75]:.1f} s", flush=True)
 
 
+UWB = str(Path(sys.executable).with_name("uwb")) if Path(sys.executable).with_name("uwb").exists() else "uwb"
+
+
 def simulate(folder: Path, duration: int, *extra: str) -> None:
-    subprocess.run(["uwb", "simulate", "-d", str(folder), "--duration", str(duration), "--log-format", "mcap",
+    subprocess.run([UWB, "simulate", "-d", str(folder), "--duration", str(duration), "--log-format", "mcap",
                     *extra], check=True, capture_output=True)
 
 
