@@ -33,8 +33,8 @@ def test_the_scan_finds_the_epoch_first_fix_would(uncalibrated, name):
         want = next(j for j in found if j >= k0)
         assert k == want, (k0, k, want)
         assert start is not None and one_by_one[want] is not None
-        np.testing.assert_allclose(start[0], one_by_one[want][0], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(start[1], one_by_one[want][1], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(start[0], one_by_one[want][0])  # bit for bit: the start is first_fix's
+        np.testing.assert_array_equal(start[1], one_by_one[want][1])
     assert 12 + FIRST_BLOCK <= next(j for j in found if j >= 12)
 
 

@@ -33,15 +33,21 @@ def first_fix_scan(R: np.ndarray, k: int, est: Any) -> tuple[int, tuple[np.ndarr
     """The first epoch from ``k`` on of the ranges R (N, m) whose :func:`first_fix` for the filter ``est`` (its
     anchors, anchor_dz, tuning, n_bias, dim_x and limits) is not None, and that start: (epoch, (x, P)), or
     (N, None) when none has one. The epochs are tried in blocks (``FIRST_BLOCK`` epochs, doubling up to
-    ``MAX_BLOCK``), each block one batched ILS solve: an epoch's fix does not depend on the others in the batch,
-    so this is :func:`first_fix` on each epoch in turn at the cost of a few solves (a filter on an uncalibrated
-    log may wait for tens of epochs, each attempt a whole robust ILS with its restarts)."""
+    ``MAX_BLOCK``), each block one batched ILS solve (a filter on an uncalibrated log may wait for tens of epochs,
+    each attempt a whole robust ILS with its restarts). A batch is the screen, not the start: the robust solve
+    of a row in a batch can differ from its solve alone in the last bits (1e-15), so the epoch it finds is solved
+    again alone and the start is that solve's, exactly :func:`first_fix`'s (if that solve, against all odds, has
+    no start, the scan goes on after it)."""
     args = (est.anchors, est.anchor_dz, est.tuning, est.n_bias, est.dim_x, est._limits)
     block = FIRST_BLOCK
     while k < len(R):
         j, start = _first_fixes(R[k:k + block], *args)
         if start is not None:
-            return k + j, start
+            start = first_fix(R[k + j], *args)
+            if start is not None:
+                return k + j, start
+            k, block = k + j + 1, FIRST_BLOCK
+            continue
         k += block
         block = min(2 * block, MAX_BLOCK)
     return len(R), None
