@@ -221,3 +221,28 @@ def test_localize_run_blocks_are_the_whole_log_run_and_stop_at_a_bad_line(tmp_pa
             for b in run.blocks(str(log)):
                 got.extend(b["tag"])
         assert got == whole.data["tag"][:100]
+
+
+@pytest.mark.skipif(not hasattr(__import__("signal"), "pthread_sigmask"), reason="POSIX thread signal masks")
+def test_as_available_reader_thread_takes_no_stop_signal(two_tags):
+    """The reader thread blocks SIGINT, SIGTERM and SIGHUP, so the kernel hands a stop to the main thread,
+    whose wait on the queue it interrupts (taken by the reader, blocked in a read, it woke neither thread)."""
+    import signal
+    import threading
+
+    from uwbcli.io.stops import STOP_SIGNALS
+    from uwbcli.localize import localize_as_available
+
+    sim = two_tags
+    masks = []
+
+    def epochs():
+        masks.append((threading.current_thread() is threading.main_thread(),
+                      signal.pthread_sigmask(signal.SIG_BLOCK, [])))
+        yield from sim.epochs[:20]
+
+    rows = list(localize_as_available(epochs(), Localizer(sim.site, "ekf-c")))
+    assert len(rows) == 20
+    (in_main, mask), = masks
+    assert not in_main and set(STOP_SIGNALS) <= mask
+    assert not set(STOP_SIGNALS) & signal.pthread_sigmask(signal.SIG_BLOCK, [])  # the main thread's are open

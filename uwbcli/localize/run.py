@@ -162,11 +162,19 @@ def blocks_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int 
     whole file piped in goes in chunks, vectorised; the rows are the same either way (each tag's estimator
     carries on across chunks). An error while reading comes after the blocks of every epoch read before it."""
     import queue
+    import signal
     import threading
+
+    from uwbcli.io.stops import STOP_SIGNALS
 
     pending: queue.Queue[Any] = queue.Queue(maxsize=4 * max_chunk)
 
     def read() -> None:
+        # the stop signals go to the consumer only: taken by this thread (blocked in a read, which Python retries
+        # after EINTR outside the main thread) a SIGINT woke neither thread, and `localize -` hung in a clean-clone
+        # CI run (faulthandler: the main thread in this queue's get, this one in the CSV read)
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             for epoch in epochs:
                 pending.put(epoch)
@@ -177,7 +185,12 @@ def blocks_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int 
 
     threading.Thread(target=read, name="uwb-reader", daemon=True).start()
     while True:
-        item = pending.get()
+        while True:  # a wait with a timeout: a stop signal another thread took (foxglove-sdk's, rich's) still
+            try:  # reaches this thread's handler within 0.2 s (an untimed wait is woken only by its own)
+                item = pending.get(timeout=0.2)
+                break
+            except queue.Empty:
+                continue
         block: list[Epoch] = []
         while isinstance(item, Epoch):
             block.append(item)
