@@ -184,7 +184,15 @@ def _start_live(out: str, algo: str = "ils") -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     env["PYTHONFAULTHANDLER"] = "1"  # a process that hangs is sent SIGABRT and shows where (see _wait_stopped)
     return subprocess.Popen([uwb_executable(), "localize", "-", "--site", str(SITE), "--algo", algo, "-o", out],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            preexec_fn=_interactive_signals)
+
+
+def _interactive_signals() -> None:
+    """The child starts with SIGINT at its default, as from an interactive shell. A test run started in the
+    background of a script (`.ci/run &`) ignores SIGINT, its children inherit that, and uwb rightly keeps an
+    ignored stop signal ignored (nohup): the SIGINT case then waited forever (three clean-clone runs)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_rows(directory: Path, n: int, timeout: float = 60) -> None:
@@ -199,8 +207,8 @@ def _wait_rows(directory: Path, n: int, timeout: float = 60) -> None:
 
 
 def _wait_stopped(proc: subprocess.Popen, timeout: float = 30) -> bytes:
-    """The stopped process's stderr; if it has not ended after ``timeout`` s (seen once in a loaded clean-clone
-    run, not reproduced since), its threads' stacks (faulthandler on SIGABRT) in the failure."""
+    """The stopped process's stderr; if it has not ended after ``timeout`` s, its threads' stacks (faulthandler
+    on SIGABRT) in the failure."""
     try:
         proc.wait(timeout=timeout)  # stdin still open (communicate would close it: an end of input)
     except subprocess.TimeoutExpired:

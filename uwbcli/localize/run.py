@@ -171,8 +171,7 @@ def blocks_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int 
 
     def read() -> None:
         # the stop signals go to the consumer only: taken by this thread (blocked in a read, which Python retries
-        # after EINTR outside the main thread) a SIGINT woke neither thread, and `localize -` hung in a clean-clone
-        # CI run (faulthandler: the main thread in this queue's get, this one in the CSV read)
+        # after EINTR outside the main thread) a stop would wake neither thread while no input comes
         if hasattr(signal, "pthread_sigmask"):
             signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
