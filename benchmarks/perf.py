@@ -286,9 +286,9 @@ def end_to_end(logs: dict[str, Path], repeat: int) -> dict:
 
 
 def help_time(runs: int) -> float:
-    """`uwb --help` wall time, with bytecode (:func:`perf_e2e.bytecode_env`; the warm-up run writes it)."""
+    """`uwb --help` wall time, with bytecode (:func:`perf_e2e.use_bytecode`; the warm-up run writes it)."""
     cmd = uwb_command() + ["--help"]
-    env = perf_e2e.bytecode_env()
+    env = dict(os.environ)
     times = []
     subprocess.run(cmd, check=True, capture_output=True, env=env)
     for _ in range(runs):
@@ -393,7 +393,7 @@ def main() -> None:
     began = time.perf_counter()
     print("the default sections take about 2-3 minutes on 2 idle cores (2 min 9 s on 2026-12-20), several times "
           "that on a loaded machine", flush=True)
-    if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:  # every `uwb` process below reads bytecode,
+    if perf_e2e.use_bytecode():  # every `uwb` process below reads bytecode,
         print("PYTHONDONTWRITEBYTECODE is unset for the processes timed here: a user's install has bytecode "
               "(pip writes it); with it set, every `uwb` process compiles its modules from source (~0.1 s)")
     environment()

@@ -165,11 +165,12 @@ def _same_path(cmds: dict[str, list[str]], compiled: dict[str, str], walls: dict
           f"{marginal * 1e6:.1f}) us = {allowed:.2f} s")
     return {"us_marginal_compiled": marginal * 1e6, "fixed_s": fixed, "allowed_fixed_s": allowed,
             "cpu_us_marginal_compiled": cpu_marginal * 1e6, "cpu_fixed_s": cpu_fixed}
-def bytecode_env() -> dict[str, str]:
-    """This environment without ``PYTHONDONTWRITEBYTECODE``: a process then loads (and, the first time, writes)
-    uwbcli's bytecode, as a user's install does (pip writes it); with the variable set every `uwb` process
-    compiles its ~57 modules from source (about 116 ms)."""
-    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+def use_bytecode() -> bool:
+    """Unset ``PYTHONDONTWRITEBYTECODE`` for every process timed from here on (perf.py does it first), so that a
+    process loads (and, the first time, writes) uwbcli's bytecode, as a user's install does (pip writes it);
+    with the variable set every `uwb` process compiles its ~57 modules from source (about 116 ms). True if it
+    was set."""
+    return os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None
 
 
 def plain_install(env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
@@ -188,13 +189,13 @@ def plain_install(env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
 
 
 def startup(site_dir: Path, runs: int) -> dict:
-    """`uwb localize --help` and a 10-epoch localize, medians of ``runs``, with bytecode (:func:`bytecode_env`;
+    """`uwb localize --help` and a 10-epoch localize, medians of ``runs``, with bytecode (:func:`use_bytecode`;
     the warm-up run writes it), beside the floors (`python -c pass`, `import numpy, click` with one BLAS thread
     as `uwb` has) and, for the two targets, the same commands without the editable finder (:func:`plain_install`)."""
     from uwbcli.cli.main import one_blas_thread
 
     small = site_dir / "ten_epochs"
-    env = bytecode_env()
+    env = dict(os.environ)
     if not (small / "walk.csv").exists():
         subprocess.run(_uwb() + ["simulate", "-d", str(small), "--anchors", "4", "--layout", "corners",
                                  "--duration", "1", "--log-format", "csv"], check=True, capture_output=True, env=env)
