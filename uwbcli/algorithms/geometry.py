@@ -117,33 +117,45 @@ def well_conditioned(det: np.ndarray, trace: np.ndarray, k: int) -> np.ndarray:
     return np.isfinite(det) & (np.abs(det) > _CONDITION * power)
 
 
-def solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def solve_normal(A: np.ndarray, g: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The normal equations ``A dx = g`` of many epochs at once, A (k, k, n) symmetric and g (k, n): Cramer's
     rule for k <= 3 (a few elementwise operations, where a batched LAPACK solve of 2 x 2 systems costs far more
-    in overhead), a batched solve beyond. Returns dx (k, n) and, per epoch, whether A passed the conditioning
-    test of :func:`invertible` (dx is not meaningful where it did not)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return _solve_normal(A, g)
+    in overhead), a batched solve beyond. Returns dx (k, n; written into ``out`` if given) and, per epoch,
+    whether A passed the conditioning test of :func:`invertible` (dx is not meaningful where it did not)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        dx, ok = _solve_normal(A, g, np.empty(g.shape) if out is None else out)
+    return (dx, ok) if out is None else (out, ok)
 
 
-def _solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _solve_normal(A: np.ndarray, g: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k = len(g)
-    if k == 2:
+    if k == 2:  # dx = [d g0 - b g1, a g1 - b g0] / det, det = a d - b b
         (a, b), (_, d) = A
-        det = a * d - b * b
-        return np.array([d * g[0] - b * g[1], a * g[1] - b * g[0]]) / det, well_conditioned(det, a + d, 2)
+        det, t = a * d, b * b
+        np.subtract(det, t, out=det)
+        np.multiply(d, g[0], out=dx[0])
+        np.multiply(b, g[1], out=t)
+        np.subtract(dx[0], t, out=dx[0])
+        np.multiply(a, g[1], out=dx[1])
+        np.multiply(b, g[0], out=t)
+        np.subtract(dx[1], t, out=dx[1])
+        np.divide(dx, det, out=dx)
+        np.add(a, d, out=t)
+        return dx, well_conditioned(det, t, 2)
     if k == 3:
         (a, b, c), (_, d, e), (_, _, f) = A
         c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d  # the cofactors (symmetric)
         c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
         det = a * c00 + b * c01 + c * c02
-        dx = np.array([c00 * g[0] + c01 * g[1] + c02 * g[2], c01 * g[0] + c11 * g[1] + c12 * g[2],
-                       c02 * g[0] + c12 * g[1] + c22 * g[2]]) / det
+        dx[0], dx[1], dx[2] = (c00 * g[0] + c01 * g[1] + c02 * g[2], c01 * g[0] + c11 * g[1] + c12 * g[2],
+                               c02 * g[0] + c12 * g[1] + c22 * g[2])
+        np.divide(dx, det, out=dx)
         return dx, well_conditioned(det, a + d + f, 3)
     M = np.moveaxis(A, -1, 0).copy()
     ok = invertible(M)
     M[~ok] = np.eye(k)
-    return np.linalg.solve(M, g.T[..., None])[..., 0].T, ok
+    dx[...] = np.linalg.solve(M, g.T[..., None])[..., 0].T
+    return dx, ok
 
 
 def fix_covariance(anchors: np.ndarray, valid: np.ndarray, p: np.ndarray, sigma: float,

@@ -123,9 +123,11 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     start is NaN are left NaN and unsolvable. The epochs still moving are a working set held anchor-major
     ((m, n) arrays, the Jacobian (unknowns, m, n)), packed again whenever half of it has stopped, and the
     normal equations are solved in closed form (:func:`~uwbcli.algorithms.geometry.solve_normal`); an
-    epoch's iterates do not depend on the others in the set (beyond the last bits of a sum).
+    epoch's iterates do not depend on the others in the set (beyond the last bits of a sum: numpy's einsum
+    adds the m terms in another order for a set of one epoch, or once packed). The operations write into the
+    set's buffers (:class:`_Work`): the same operations in the same order as on fresh arrays, bit for bit.
     """
-    k = model.npos
+    k, u = model.npos, model.unknowns
     x = np.array(x0, dtype=float)
     valid = np.isfinite(ranges)
     solvable = np.isfinite(x).all(axis=1)
@@ -134,43 +136,84 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     xs = x[rows].T.copy()  # (unknowns, n) of the working set
     r = np.where(valid, ranges, 0.0)[rows].T
     v = valid[rows].T.astype(float)
-    H = np.ones((model.unknowns,) + r.shape)  # the Jacobian, anchor-major; with bias its last row stays 1
+    dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
     live = np.ones(len(rows), dtype=bool)
     anchors = model.anchors.T[:, :, None]  # (d, m, 1)
-    dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
     tol, tiny = np.array(tolerance), np.array(1e-9)  # 0-d: cheaper operands than Python floats
-    with np.errstate(divide="ignore", invalid="ignore"):
+    work = _Work(k, u, r.shape)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for _ in range(max_iterations):
             n_live = np.count_nonzero(live)
             if n_live == 0:
                 break
             if 2 * n_live <= len(rows):  # pack the working set
                 x[rows] = xs.T
-                rows, xs, r, v, H, live = rows[live], xs[:, live], r[:, live], v[:, live], H[..., live], live[live]
+                rows, xs, r, v, live = rows[live], xs[:, live], r[:, live], v[:, live], live[live]
                 dz2 = None if dz2 is None else dz2[:, :n_live]
-            d = xs[:k, None, :] - anchors  # Eq. 8 (Eq. 10), as in unit_vectors
-            rho2 = d[0] * d[0] + d[1] * d[1]
-            if k == 3:
-                rho2 = rho2 + d[2] * d[2]
-            rho = np.maximum(np.sqrt(rho2 if dz2 is None else rho2 + dz2), tiny)
+                work = _Work(k, u, r.shape, packed=True, weighted=weight is not None)
+            d, rho, t, e, H, HW, dx = work.d, work.rho, work.t, work.e, work.H, work.HW, work.dx
+            np.subtract(xs[:k, None, :], anchors, out=d)  # Eq. 8 (Eq. 10), as in unit_vectors
+            _squares(d, k, rho, t)
+            if dz2 is not None:
+                np.add(rho, dz2, out=rho)
+            np.sqrt(rho, out=rho)
+            np.maximum(rho, tiny, out=rho)
             np.divide(d, rho, out=H[:k])
-            e = r - (rho + xs[k] if model.with_bias else rho)  # Eq. 9b (Eq. 11)
-            w = v if weight is None else v * weight(e)
-            A = np.einsum("imn,jmn->ijn", H * w, H)  # the normal equations H^T W H dx = H^T W e
-            dx, ok = solve_normal(A, np.einsum("imn,mn->in", H, e * w))
+            if model.with_bias:  # Eq. 9b (Eq. 11)
+                np.add(rho, xs[k], out=t)
+                np.subtract(r, t, out=e)
+            else:
+                np.subtract(r, rho, out=e)
+            if weight is None:
+                w = v
+            else:
+                w = weight(e)
+                np.multiply(v, w, out=w)
+            np.multiply(H, w, out=HW)  # the normal equations H^T W H dx = H^T W e
+            np.multiply(e, w, out=e)
+            _, ok = solve_normal(np.einsum("imn,jmn->ijn", HW, H), np.einsum("imn,mn->in", H, e), dx)
             if np.count_nonzero(ok) < len(ok):
                 solvable[rows[live & ~ok]] = False
                 live &= ok
-            np.copyto(xs, xs + dx, where=live)  # Eq. 9a
-            step2 = dx[0] * dx[0] + dx[1] * dx[1]
-            if k == 3:
-                step2 = step2 + dx[2] * dx[2]
-            done = live & (np.sqrt(step2) < tol)
+            np.add(xs, dx, out=xs, where=live)  # Eq. 9a
+            step = np.sqrt(_squares(dx, k, work.step, t[0]), out=work.step)
+            done = live & (step < tol)
             converged[rows[done]] = True
             live &= ~done
     x[rows] = xs.T
     x[~solvable] = np.nan
     return x, converged, solvable
+
+
+def _squares(a: np.ndarray, k: int, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """``a[0]^2 + a[1]^2 (+ a[2]^2 for k = 3)`` into ``out``, added in that order."""
+    np.multiply(a[0], a[0], out=out)
+    for i in range(1, k):
+        np.add(out, np.multiply(a[i], a[i], out=scratch), out=out)
+    return out
+
+
+class _Work:
+    """The buffers of one :func:`gauss_newton` working set of shape (m, n): offsets ``d`` (d, m, n), ranges
+    ``rho`` and a scratch ``t`` (m, n), residuals ``e`` (then e W), the Jacobian ``H`` (unknowns, m, n; with
+    bias its last row stays 1) and H W, the step ``dx`` (unknowns, n) and its length."""
+
+    def __init__(self, k: int, u: int, shape: tuple[int, ...], packed: bool = False, weighted: bool = False
+                 ) -> None:
+        self.d = np.empty((k,) + shape)
+        self.rho, self.t, self.e = np.empty(shape), np.empty(shape), np.empty(shape)
+        self.H = self.layout(np.ones((u,) + shape), packed)
+        self.HW = self.layout(np.empty((u,) + shape), packed and not weighted)
+        self.dx = np.empty((u, shape[1]))
+        self.step = np.empty(shape[1])
+
+    @staticmethod
+    def layout(a: np.ndarray, packed: bool) -> np.ndarray:
+        """``a`` (j, m, n) laid out as fresh arrays were before the buffers, for numpy's einsum adds the m terms
+        in an order that follows its operands' layout: anchor-major at first; once packed, the Jacobian
+        epoch-major (``H[..., live]``'s layout) and H W too without weights (a fresh ``H * w`` follows a
+        fresh w's layout, anchor-major)."""
+        return np.ascontiguousarray(np.moveaxis(a, -1, 0)).transpose(1, 2, 0) if packed else a
 
 
 def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
@@ -188,10 +231,14 @@ def _iterate_weight(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray] | None
     weight = robust_weight_function(tuning)
     if weight is None or robust_loss_of(tuning) != "huber":
         return weight
-    c, big, half = np.array(robust_scale_m(tuning)), np.array(np.finfo(float).max), np.array(0.5)
+    c, big, one = np.array(robust_scale_m(tuning)), np.array(np.finfo(float).max), np.array(1.0)
 
     def huber(residual: np.ndarray) -> np.ndarray:  # irls_weights: 1 / max(|e| / c, 1/2), at most 1
-        return np.fmin(1.0 / np.maximum(np.minimum(np.abs(residual) / c, big), half), 1.0)
+        a = np.abs(residual)  # 1 / fmax(min(|e| / c, big), 1): the same number (1 / a exactly where a > 1, else 1;
+        np.divide(a, c, out=a)  # NaN gives 1), in place
+        np.minimum(a, big, out=a)
+        np.fmax(a, one, out=a)
+        return np.divide(one, a, out=a)
 
     return huber
 
