@@ -123,14 +123,15 @@ def solve_normal(A: np.ndarray, g: np.ndarray, out: np.ndarray | None = None) ->
     in overhead), a batched solve beyond. Returns dx (k, n; written into ``out`` if given) and, per epoch,
     whether A passed the conditioning test of :func:`invertible` (dx is not meaningful where it did not)."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        dx, ok = _solve_normal(A, g, np.empty(g.shape) if out is None else out)
-    return (dx, ok) if out is None else (out, ok)
+        return solve_normal_into(A, g, np.empty(g.shape) if out is None else out)
 
 
-def _solve_normal(A: np.ndarray, g: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def solve_normal_into(A: np.ndarray, g: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`solve_normal` into ``dx`` (k, n), under the caller's ``np.errstate`` (singular epochs divide by
+    zero)."""
     k = len(g)
     if k == 2:  # dx = [d g0 - b g1, a g1 - b g0] / det, det = a d - b b
-        (a, b), (_, d) = A
+        a, b, d = A[0, 0], A[0, 1], A[1, 1]
         det, t = a * d, b * b
         np.subtract(det, t, out=det)
         np.multiply(d, g[0], out=dx[0])
@@ -220,15 +221,15 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
 
 def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
               tuning: Tuning, bias: np.ndarray | None = None, dz: np.ndarray | None = None,
-              box_anchors: np.ndarray | None = None) -> np.ndarray:
+              box_anchors: np.ndarray | None = None, residuals: np.ndarray | None = None) -> np.ndarray:
     """Per epoch (n,): True where the fix p (n, >= 2) passes the integrity test of
     :mod:`uwbcli.algorithms.integrity`: the chi-square consistency of the post-fit residuals of the ranges
     used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than the unknowns, or than
     ``MIN_RANGES`` (two ranges leave two mirror fixes), fails), and the position within the site box (of
     ``box_anchors``, default ``anchors``) and the common bias within its limit. The final status also needs
-    :func:`verified`."""
+    :func:`verified`. ``residuals``: :func:`range_residuals` of these arguments when the caller has them."""
     limits = tuning.integrity
-    res = range_residuals(anchors, ranges, p, bias, dz)
+    res = range_residuals(anchors, ranges, p, bias, dz) if residuals is None else residuals
     used = np.isfinite(res) & (weights >= REJECT_WEIGHT)
     enough = used.sum(axis=1) >= max(unknowns, MIN_RANGES)
     ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & enough

@@ -56,7 +56,7 @@ from uwbcli.algorithms.geometry import (
     mark_suspect,
     range_residuals,
     slant_dz,
-    solve_normal,
+    solve_normal_into,
     verified,
 )
 from uwbcli.errors import UwbError
@@ -171,7 +171,7 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
                 np.multiply(v, w, out=w)
             np.multiply(H, w, out=HW)  # the normal equations H^T W H dx = H^T W e
             np.multiply(e, w, out=e)
-            _, ok = solve_normal(np.einsum("imn,jmn->ijn", HW, H), np.einsum("imn,mn->in", H, e), dx)
+            _, ok = solve_normal_into(np.einsum("imn,jmn->ijn", HW, H), np.einsum("imn,mn->in", H, e), dx)
             if np.count_nonzero(ok) < len(ok):
                 solvable[rows[live & ~ok]] = False
                 live &= ok
@@ -209,10 +209,8 @@ class _Work:
 
     @staticmethod
     def layout(a: np.ndarray, packed: bool) -> np.ndarray:
-        """``a`` (j, m, n) laid out as fresh arrays were before the buffers, for numpy's einsum adds the m terms
-        in an order that follows its operands' layout: anchor-major at first; once packed, the Jacobian
-        epoch-major (``H[..., live]``'s layout) and H W too without weights (a fresh ``H * w`` follows a
-        fresh w's layout, anchor-major)."""
+        """``a`` (j, m, n) laid out as the fresh arrays were (numpy's einsum adds the m terms in an order that
+        follows the layout): anchor-major; once packed, epoch-major (``H[..., live]``'s), H W too if unweighted."""
         return np.ascontiguousarray(np.moveaxis(a, -1, 0)).transpose(1, 2, 0) if packed else a
 
 
@@ -226,16 +224,15 @@ def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias
 
 def _iterate_weight(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray] | None:
     """The IRLS weights :func:`gauss_newton` applies at every iterate: ``robust_weight_function(tuning)``'s,
-    Huber's written for the finite residuals an iterate has (the same numbers, without the NaN guard: half the
-    operations, and ILS's robust solves spend most of their time in the iterations)."""
+    Huber's as ``1 / fmax(min(|e| / c, big), 1)`` in place (the same numbers, NaN gives 1; fewer operations)."""
     weight = robust_weight_function(tuning)
     if weight is None or robust_loss_of(tuning) != "huber":
         return weight
     c, big, one = np.array(robust_scale_m(tuning)), np.array(np.finfo(float).max), np.array(1.0)
 
     def huber(residual: np.ndarray) -> np.ndarray:  # irls_weights: 1 / max(|e| / c, 1/2), at most 1
-        a = np.abs(residual)  # 1 / fmax(min(|e| / c, big), 1): the same number (1 / a exactly where a > 1, else 1;
-        np.divide(a, c, out=a)  # NaN gives 1), in place
+        a = np.abs(residual)
+        np.divide(a, c, out=a)
         np.minimum(a, big, out=a)
         np.fmax(a, one, out=a)
         return np.divide(one, a, out=a)
@@ -275,16 +272,18 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     start = _starts(model, ranges, tuning)
     iterations = tuning.max_iterations * (1 if weight is None else ROBUST_ITERATIONS_FACTOR)
     x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, gn_weight)
-    w = np.ones(ranges.shape) if weight is None else weight(model.residuals(ranges, x))
+    own_res = None if weight is None else model.residuals(ranges, x)
+    w = np.ones(ranges.shape) if own_res is None or weight is None else weight(own_res)
     enough = valid.sum(axis=1) >= min_ranges(model)
     box_anchors = model.anchors[:, :2]
 
-    def passed(xs: np.ndarray, r: np.ndarray, ws: np.ndarray) -> np.ndarray:
-        return integrity(model.anchors, r, xs, ws, model.unknowns, tuning, model.bias(xs), model.dz, box_anchors)
+    def passed(xs: np.ndarray, r: np.ndarray, ws: np.ndarray, res: np.ndarray | None = None) -> np.ndarray:
+        return integrity(model.anchors, r, xs, ws, model.unknowns, tuning, model.bias(xs), model.dz, box_anchors,
+                         res)
 
     clear = np.ones(len(x), dtype=bool)
     if weight is not None:
-        own_passed = passed(x, ranges, w)
+        own_passed = passed(x, ranges, w, own_res)
         need = enough & (~(own_passed & converged) | ((w < 0.5) & valid).any(axis=1))
         rows = np.flatnonzero(need & (valid.sum(axis=1) > min_ranges(model)))
         if len(rows):
@@ -340,7 +339,7 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     residual = model.residuals(full, cx)  # once: the weights, the test and the cost of the candidates
     cw = weight(residual)
     cost_of = robust_cost_function(tuning)
-    good = csolv & passed(cx, full, cw)
+    good = csolv & passed(cx, full, cw, residual)
     cost = np.where(good, cost_of(residual), np.inf)
     final = np.full(len(x), np.inf)  # the epochs' costs: their own fixes' until a candidate replaces one
     final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
