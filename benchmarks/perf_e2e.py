@@ -23,6 +23,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -333,4 +334,29 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
         print(f"gn: {label} {mine:.1f} us/epoch against a plain batched numpy Gauss-Newton (10 iterations"
               f"{', with bias' if with_bias else ''}) {theirs:.1f} us/epoch: {ratio:.2f}x{target} "
               f"(CPU time, median of {runs} pairs)")
+        if name.startswith("ils"):
+            passes, epoch_iterations = ils_work(ours)
+            print(f"gn: {label} work: {passes} batched Gauss-Newton iterations over {epoch_iterations:,} "
+                  f"epoch-iterations (the working sets' sizes); the peer's 10 over {10 * len(t):,}")
     return out
+
+
+def ils_work(run: Callable[[], None]) -> tuple[int, int]:
+    """The batched Gauss-Newton iterations one ILS ``run`` makes and the epochs they iterate (the sum of the
+    working sets' sizes, dead epochs not yet packed out included): every iterate solves its normal equations
+    once (``geometry.solve_normal_into``), so a counting wrapper sees them all."""
+    from uwbcli.algorithms import ils
+
+    sizes: list[int] = []
+    solve = ils.solve_normal_into
+
+    def counting(A: np.ndarray, g: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sizes.append(g.shape[1])
+        return solve(A, g, dx)
+
+    ils.solve_normal_into = counting
+    try:
+        run()
+    finally:
+        ils.solve_normal_into = solve
+    return len(sizes), sum(sizes)
