@@ -134,15 +134,10 @@ def solve_normal_into(A: np.ndarray, g: np.ndarray, dx: np.ndarray) -> tuple[np.
         a, b, d = A[0, 0], A[0, 1], A[1, 1]
         det, t = a * d, b * b
         np.subtract(det, t, out=det)
-        np.multiply(d, g[0], out=dx[0])
-        np.multiply(b, g[1], out=t)
-        np.subtract(dx[0], t, out=dx[0])
-        np.multiply(a, g[1], out=dx[1])
-        np.multiply(b, g[0], out=t)
-        np.subtract(dx[1], t, out=dx[1])
+        np.multiply(A[[1, 0], [1, 0]], g, out=dx)  # [d g0, a g1]
+        np.subtract(dx, np.multiply(b, g[::-1]), out=dx)  # - [b g1, b g0]
         np.divide(dx, det, out=dx)
-        np.add(a, d, out=t)
-        return dx, well_conditioned(det, t, 2)
+        return dx, well_conditioned(det, np.add(a, d, out=t), 2)
     if k == 3:
         (a, b, c), (_, d, e), (_, _, f) = A
         c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d  # the cofactors (symmetric)

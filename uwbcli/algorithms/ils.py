@@ -153,7 +153,7 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
                 work = _Work(k, u, r.shape, packed=True, weighted=weight is not None)
             d, rho, t, e, H, HW, dx = work.d, work.rho, work.t, work.e, work.H, work.HW, work.dx
             np.subtract(xs[:k, None, :], anchors, out=d)  # Eq. 8 (Eq. 10), as in unit_vectors
-            _squares(d, k, rho, t)
+            _squares(d, k, rho, H[:k])  # H's position rows: scratch until the Jacobian is written
             if dz2 is not None:
                 np.add(rho, dz2, out=rho)
             np.sqrt(rho, out=rho)
@@ -176,27 +176,28 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
                 solvable[rows[live & ~ok]] = False
                 live &= ok
             np.add(xs, dx, out=xs, where=live)  # Eq. 9a
-            step = np.sqrt(_squares(dx, k, work.step, t[0]), out=work.step)
-            done = live & (step < tol)
+            done = np.less(np.sqrt(_squares(dx, k, work.step, work.sq), out=work.step), tol)
+            done &= live
             converged[rows[done]] = True
-            live &= ~done
+            live ^= done
     x[rows] = xs.T
     x[~solvable] = np.nan
     return x, converged, solvable
 
 
 def _squares(a: np.ndarray, k: int, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
-    """``a[0]^2 + a[1]^2 (+ a[2]^2 for k = 3)`` into ``out``, added in that order."""
-    np.multiply(a[0], a[0], out=out)
-    for i in range(1, k):
-        np.add(out, np.multiply(a[i], a[i], out=scratch), out=out)
+    """``a[0]^2 + a[1]^2 (+ a[2]^2 for k = 3)`` into ``out``, added in that order (``scratch``: a[:k]'s shape)."""
+    np.multiply(a[:k], a[:k], out=scratch)
+    np.add(scratch[0], scratch[1], out=out)
+    if k == 3:
+        np.add(out, scratch[2], out=out)
     return out
 
 
 class _Work:
     """The buffers of one :func:`gauss_newton` working set of shape (m, n): offsets ``d`` (d, m, n), ranges
     ``rho`` and a scratch ``t`` (m, n), residuals ``e`` (then e W), the Jacobian ``H`` (unknowns, m, n; with
-    bias its last row stays 1) and H W, the step ``dx`` (unknowns, n) and its length."""
+    bias its last row stays 1) and H W, the step ``dx`` (unknowns, n), its squares and length."""
 
     def __init__(self, k: int, u: int, shape: tuple[int, ...], packed: bool = False, weighted: bool = False
                  ) -> None:
@@ -205,7 +206,7 @@ class _Work:
         self.H = self.layout(np.ones((u,) + shape), packed)
         self.HW = self.layout(np.empty((u,) + shape), packed and not weighted)
         self.dx = np.empty((u, shape[1]))
-        self.step = np.empty(shape[1])
+        self.step, self.sq = np.empty(shape[1]), np.empty((k, shape[1]))
 
     @staticmethod
     def layout(a: np.ndarray, packed: bool) -> np.ndarray:
