@@ -345,7 +345,7 @@ def ils_work(run: Callable[[], None]) -> tuple[int, int]:
     """The batched Gauss-Newton iterations one ILS ``run`` makes and the epochs they iterate (the sum of the
     working sets' sizes, dead epochs not yet packed out included): every iterate solves its normal equations
     once (``geometry.solve_normal_into``), so a counting wrapper sees them all."""
-    from uwbcli.algorithms import ils
+    from uwbcli.algorithms import gauss_newton as ils
 
     sizes: list[int] = []
     solve = ils.solve_normal_into

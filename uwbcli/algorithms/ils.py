@@ -28,7 +28,6 @@ their subsets in one batch.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,6 +44,7 @@ from uwbcli.algorithms.base import (
     robust_weight_function,
 )
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, dsrm_robust, robust_columns
+from uwbcli.algorithms.gauss_newton import RangeModel, gauss_newton
 from uwbcli.algorithms.geometry import (
     MIN_RANGES,
     ModelFreeEstimator,
@@ -54,9 +54,7 @@ from uwbcli.algorithms.geometry import (
     integrity,
     leave_one_out,
     mark_suspect,
-    range_residuals,
     slant_dz,
-    solve_normal_into,
     verified,
 )
 from uwbcli.errors import UwbError
@@ -64,31 +62,6 @@ from uwbcli.errors import UwbError
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
 AMBIGUITY_COST = 1.0  # consensus: a candidate within this Cauchy cost of the chosen fix is as good a fit
 MIN_Z_SPREAD_M = 0.3  # --solve-z: the anchors' heights must spread at least this much (m), else coplanar
-
-
-@dataclass(frozen=True)
-class RangeModel:
-    """The range model of one solve: ``anchors`` (m, d) with d position unknowns, the anchors' heights above
-    the tag ``dz`` (slant ranges with a known tag height; None: 2D or full 3D) and whether a common bias is
-    the last unknown."""
-
-    anchors: np.ndarray
-    dz: np.ndarray | None
-    with_bias: bool
-
-    @property
-    def npos(self) -> int:
-        return self.anchors.shape[1]
-
-    @property
-    def unknowns(self) -> int:
-        return self.npos + int(self.with_bias)
-
-    def bias(self, x: np.ndarray) -> np.ndarray | None:
-        return x[:, self.npos] if self.with_bias else None
-
-    def residuals(self, ranges: np.ndarray, x: np.ndarray) -> np.ndarray:
-        return range_residuals(self.anchors, ranges, x, self.bias(x), self.dz)
 
 
 def model_for(anchors: np.ndarray, anchor_dz: np.ndarray | None, with_bias: bool, solve_z: bool = False
@@ -110,109 +83,6 @@ def min_ranges(model: RangeModel) -> int:
     """The ranges a fix needs: 3 in 2D (and with a known tag height), unknowns + 1 in full 3D (4, 5 with the
     bias: an exactly determined 3D fix has two mirror solutions and no check)."""
     return MIN_RANGES if model.npos == 2 else model.unknowns + 1
-
-
-def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iterations: int, tolerance: float,
-                 weight: Callable[[np.ndarray], np.ndarray] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. 8-9 (Eq. 10-11 with bias) for every epoch from starts x0 (n, unknowns).
-
-    ``weight``: robust IRLS weights of the range residuals (m), recomputed at every iterate (default: 1).
-
-    Returns the solutions, a converged flag and a solvable flag (False: singular geometry); rows whose
-    start is NaN are left NaN and unsolvable. The epochs still moving are a working set held anchor-major
-    ((m, n) arrays, the Jacobian (unknowns, m, n)), packed again whenever half of it has stopped, and the
-    normal equations are solved in closed form (:func:`~uwbcli.algorithms.geometry.solve_normal`); an
-    epoch's iterates do not depend on the others in the set (beyond the last bits of a sum: numpy's einsum
-    adds the m terms in another order for a set of one epoch, or once packed). The operations write into the
-    set's buffers (:class:`_Work`): the same operations in the same order as on fresh arrays, bit for bit.
-    """
-    k, u = model.npos, model.unknowns
-    x = np.array(x0, dtype=float)
-    valid = np.isfinite(ranges)
-    solvable = np.isfinite(x).all(axis=1)
-    converged = np.zeros(len(x), dtype=bool)
-    rows = np.flatnonzero(solvable)
-    xs = x[rows].T.copy()  # (unknowns, n) of the working set
-    r = np.where(valid, ranges, 0.0)[rows].T
-    v = valid[rows].T.astype(float)
-    dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
-    live = np.ones(len(rows), dtype=bool)
-    anchors = model.anchors.T[:, :, None]  # (d, m, 1)
-    tol, tiny = np.array(tolerance), np.array(1e-9)  # 0-d: cheaper operands than Python floats
-    work = _Work(k, u, r.shape)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for _ in range(max_iterations):
-            n_live = np.count_nonzero(live)
-            if n_live == 0:
-                break
-            if 2 * n_live <= len(rows):  # pack the working set
-                x[rows] = xs.T
-                rows, xs, r, v, live = rows[live], xs[:, live], r[:, live], v[:, live], live[live]
-                dz2 = None if dz2 is None else dz2[:, :n_live]
-                work = _Work(k, u, r.shape, packed=True, weighted=weight is not None)
-            d, rho, t, e, H, HW, dx = work.d, work.rho, work.t, work.e, work.H, work.HW, work.dx
-            np.subtract(xs[:k, None, :], anchors, out=d)  # Eq. 8 (Eq. 10), as in unit_vectors
-            _squares(d, k, rho, H[:k])  # H's position rows: scratch until the Jacobian is written
-            if dz2 is not None:
-                np.add(rho, dz2, out=rho)
-            np.sqrt(rho, out=rho)
-            np.maximum(rho, tiny, out=rho)
-            np.divide(d, rho, out=H[:k])
-            if model.with_bias:  # Eq. 9b (Eq. 11)
-                np.add(rho, xs[k], out=t)
-                np.subtract(r, t, out=e)
-            else:
-                np.subtract(r, rho, out=e)
-            if weight is None:
-                w = v
-            else:
-                w = weight(e)
-                np.multiply(v, w, out=w)
-            np.multiply(H, w, out=HW)  # the normal equations H^T W H dx = H^T W e
-            np.multiply(e, w, out=e)
-            _, ok = solve_normal_into(np.einsum("imn,jmn->ijn", HW, H), np.einsum("imn,mn->in", H, e), dx)
-            if np.count_nonzero(ok) < len(ok):
-                solvable[rows[live & ~ok]] = False
-                live &= ok
-            np.add(xs, dx, out=xs, where=live)  # Eq. 9a
-            done = np.less(np.sqrt(_squares(dx, k, work.step, work.sq), out=work.step), tol)
-            done &= live
-            converged[rows[done]] = True
-            live ^= done
-    x[rows] = xs.T
-    x[~solvable] = np.nan
-    return x, converged, solvable
-
-
-def _squares(a: np.ndarray, k: int, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
-    """``a[0]^2 + a[1]^2 (+ a[2]^2 for k = 3)`` into ``out``, added in that order (``scratch``: a[:k]'s shape)."""
-    np.multiply(a[:k], a[:k], out=scratch)
-    np.add(scratch[0], scratch[1], out=out)
-    if k == 3:
-        np.add(out, scratch[2], out=out)
-    return out
-
-
-class _Work:
-    """The buffers of one :func:`gauss_newton` working set of shape (m, n): offsets ``d`` (d, m, n), ranges
-    ``rho`` and a scratch ``t`` (m, n), residuals ``e`` (then e W), the Jacobian ``H`` (unknowns, m, n; with
-    bias its last row stays 1) and H W, the step ``dx`` (unknowns, n), its squares and length."""
-
-    def __init__(self, k: int, u: int, shape: tuple[int, ...], packed: bool = False, weighted: bool = False
-                 ) -> None:
-        self.d = np.empty((k,) + shape)
-        self.rho, self.t, self.e = np.empty(shape), np.empty(shape), np.empty(shape)
-        self.H = self.layout(np.ones((u,) + shape), packed)
-        self.HW = self.layout(np.empty((u,) + shape), packed and not weighted)
-        self.dx = np.empty((u, shape[1]))
-        self.step, self.sq = np.empty(shape[1]), np.empty((k, shape[1]))
-
-    @staticmethod
-    def layout(a: np.ndarray, packed: bool) -> np.ndarray:
-        """``a`` (j, m, n) laid out as the fresh arrays were (numpy's einsum adds the m terms in an order that
-        follows the layout): anchor-major; once packed, epoch-major (``H[..., live]``'s), H W too if unweighted."""
-        return np.ascontiguousarray(np.moveaxis(a, -1, 0)).transpose(1, 2, 0) if packed else a
 
 
 def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
