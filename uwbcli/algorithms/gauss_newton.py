@@ -129,30 +129,35 @@ class _Work:
         self.d = np.empty((k,) + shape)
         self.rho, self.t, self.e = np.empty(shape), np.empty(shape), np.empty(shape)
         self.H, self.HW = np.ones((u,) + shape), np.empty((u,) + shape)
-        self.P = np.empty((u, u) + shape)  # the products of the normal equations' sums
+        self.P = np.empty((u, u) + shape)  # the products of the normal equations' sums, two of those sums
+        self.A, self.odd = np.empty((u, u, shape[1])), np.empty((u, u, shape[1]))
         self.dx = np.empty((u, shape[1]))
         self.step, self.sq = np.empty(shape[1]), np.empty((k, shape[1]))
 
     def normal_equations(self, HW: np.ndarray, H: np.ndarray, ew: np.ndarray, lanes: bool
                          ) -> tuple[np.ndarray, np.ndarray]:
-        """H^T W H (u, u, n) and H^T W e (u, n) from H W, H (u, m, n) and e W (m, n), the m terms added as the
-        einsums ``imn,jmn->ijn`` and ``imn,mn->in`` of the arrays this loop once made added them (their order
-        followed the layout, and the golden tracks pin the bits): in turn from 0, but for one epoch, and for
-        ``lanes`` (H^T H of a packed set without weights: the arrays were epoch-major) H^T W H's in two lanes,
-        the even and the odd terms, then their sum. The einsums gave those on epoch-major arrays at 10-40 x
-        the cost; beyond 7 anchors their lanes are ordered otherwise, so there the einsum still runs."""
-        if H.shape[-1] == 1:  # one epoch: einsum's order on any layout
-            return np.einsum("imn,jmn->ijn", HW, H), np.einsum("imn,mn->in", H, ew)
-        if lanes and H.shape[1] > 7:
-            A = np.einsum("imn,jmn->ijn", _epoch_major(HW), _epoch_major(H))
-        else:
-            P = np.multiply(HW[:, None], H[None], out=self.P)
-            if lanes:
-                A = np.add.reduce(P[:, :, 0::2], axis=2, initial=0.0)
-                A += np.add.reduce(P[:, :, 1::2], axis=2, initial=0.0)
-            else:
-                A = np.add.reduce(P, axis=2, initial=0.0)
-        return A, np.add.reduce(np.multiply(H, ew, out=self.P[0]), axis=1, initial=0.0)
+        """H^T W H (u, u, n) and H^T W e (u, n) from H W, H (u, m, n) and e W (m, n), the m terms added in the
+        order of the einsums ``imn,jmn->ijn`` and ``imn,mn->in`` of the arrays this loop once made (their order
+        followed the layout, and the golden tracks pin the bits): anchor-major arrays, in turn from 0 (the
+        einsums here); one epoch, einsum's own order; ``lanes`` (H^T H of a packed set without weights, once
+        epoch-major arrays) in two lanes, the even and the odd terms from 0, then their sum. The einsum gave
+        that at 10-40 x the cost; beyond 7 anchors its lanes are ordered otherwise, so there it still runs."""
+        n, m = H.shape[-1], H.shape[1]
+        g = np.einsum("imn,mn->in", H, ew)
+        if not lanes or n == 1:
+            return np.einsum("imn,jmn->ijn", HW, H), g
+        if m > 7:
+            return np.einsum("imn,jmn->ijn", _epoch_major(HW), _epoch_major(H)), g
+        P = np.multiply(HW[:, None], H[None], out=self.P)
+        A = np.add(P[:, :, 0], P[:, :, 2], out=self.A)
+        for j in range(4, m, 2):
+            A += P[:, :, j]
+        odd = P[:, :, 1] if m < 4 else np.add(P[:, :, 1], P[:, :, 3], out=self.odd)
+        for j in range(5, m, 2):
+            odd += P[:, :, j]
+        A += odd
+        A += 0.0  # the lanes start from 0: an all-zero sum is +0
+        return A, g
 
 
 def _epoch_major(a: np.ndarray) -> np.ndarray:
