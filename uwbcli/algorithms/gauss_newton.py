@@ -59,8 +59,8 @@ def gauss_newton(model: RangeModel, ranges: np.ndarray, x0: np.ndarray, max_iter
     converged = np.zeros(len(x), dtype=bool)
     rows = np.flatnonzero(solvable)
     xs = x[rows].T.copy()  # (unknowns, n) of the working set
-    r = np.where(valid, ranges, 0.0)[rows].T
-    v = valid[rows].T.astype(float)
+    r = np.ascontiguousarray(np.where(valid, ranges, 0.0)[rows].T)  # (m, n), anchor-major like the buffers
+    v = np.ascontiguousarray(valid[rows].T, dtype=float)
     dz2 = None if model.dz is None else np.broadcast_to((model.dz ** 2)[:, None], r.shape).copy()
     live = np.ones(len(rows), dtype=bool)
     anchors = model.anchors.T[:, :, None]  # (d, m, 1)
