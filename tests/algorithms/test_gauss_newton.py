@@ -8,6 +8,7 @@ import pytest
 
 from uwbcli.algorithms import Tuning
 from uwbcli.algorithms.base import robust_weight_function
+from uwbcli.algorithms.gauss_newton import _epoch_major, _Work
 from uwbcli.algorithms.geometry import invertible, solve_normal
 from uwbcli.algorithms.ils import _starts, gauss_newton, model_for
 from uwbcli.simulate import Scenario, layout_anchors
@@ -70,3 +71,23 @@ def test_an_epochs_fix_does_not_depend_on_the_others(corners, with_bias, robust)
         xi, ci, si = gauss_newton(model, ranges[i:i + 1], start[i:i + 1], 60, tuning.tolerance_m, weight)
         assert (ci[0], si[0]) == (converged[i], solvable[i]), i
         np.testing.assert_allclose(xi[0], x[i], rtol=0, atol=1e-12, equal_nan=True)
+
+
+@pytest.mark.parametrize("m", [3, 4, 5, 7, 8, 10])
+@pytest.mark.parametrize("u", [2, 3])
+def test_normal_equations_add_in_the_einsums_order(m, u):
+    """The iterate's normal equations are the einsums of the arrays the loop used to make, bit for bit: the
+    anchor-major einsum for a set of anchor-major arrays, the epoch-major one (its own order of the m terms) for
+    H^T H of a packed unweighted set, which the loop now adds in two lanes. A numpy whose einsum orders the
+    terms otherwise fails here (and shifts the golden tracks in the last bits)."""
+    rng = np.random.default_rng(10 * m + u)
+    for n in (1, 2, 17, 300):
+        H, HW, ew = rng.normal(size=(u, m, n)), rng.normal(size=(u, m, n)), rng.normal(size=(m, n))
+        HW[:, 1] = 0.0 * -np.abs(H[:, 1])  # a missing range: signed zero terms
+        work = _Work(2, u, (m, n))
+        for lanes in (False, True):
+            A, g = work.normal_equations(HW, H, ew, lanes)
+            held = (_epoch_major(HW), _epoch_major(H)) if lanes else (HW, H)
+            assert np.array_equal(A, np.einsum("imn,jmn->ijn", *held)), (n, lanes)
+            assert np.array_equal(g, np.einsum("imn,mn->in", H, ew)), (n, lanes)
+            assert not np.signbit(A[A == 0]).any()
