@@ -16,6 +16,7 @@ import json
 import math
 import time
 from collections.abc import Callable
+from itertools import chain, repeat
 from typing import Any, BinaryIO
 
 from uwbcli import __version__
@@ -29,12 +30,13 @@ from uwbcli.io.mcap_read import (  # noqa: F401  (the reader's names, imported f
     TopicInfo,
     iter_mcap_messages,
 )
-from uwbcli.io.mcap_write_fast import (  # noqa: F401  (_message_adder, _messages_adder: tests use them)
+from uwbcli.io.mcap_write_fast import (  # noqa: F401  (_message_adder, _records_adder: tests use them)
+    RECORD_HEAD,
     ZSTD_LEVEL,
     _chunk_finisher,
     _message_adder,
-    _messages_adder,
-    _positions,
+    _records_adder,
+    first_seen,
 )
 from uwbcli.io.provenance import METADATA_NAME, run_metadata
 from uwbcli.io.schemas import SCHEMAS
@@ -75,16 +77,51 @@ def json_numbers(values: Any) -> list[str]:
     dumps = _array_dumps()
     if dumps is not None and values.ndim == 1 and len(values):
         texts = dumps(np.ascontiguousarray(values))[1:-1].decode("ascii").split(",")
-        magnitude = np.abs(values)  # NaN: in neither test (null)
-        low, high = _POSITIONAL
-        other = ((magnitude < low) & (magnitude != 0)) | ((magnitude >= high) & (magnitude < math.inf))
-        for i in np.flatnonzero(other).tolist():  # repr's exponent form: its own text
+        for i in _exponent_form(values).tolist():  # repr's exponent form: its own text
             texts[i] = float.__repr__(float(values[i]))
         return texts
     texts = list(map(float.__repr__, values.tolist()))
     for i in np.flatnonzero(~np.isfinite(values)).tolist():
         texts[i] = "null"
     return texts
+
+
+def json_number_cells(values: Any) -> Any:
+    """:func:`json_numbers` of a 1-D float array as a (n, width) uint8 matrix, each row a text followed by zero
+    bytes (for :mod:`uwbcli.io.mcap_bulk`): orjson's digits taken apart in bulk, without a str per value."""
+    import numpy as np
+
+    values = np.ascontiguousarray(values, dtype=float)
+    dumps = _array_dumps()
+    if dumps is None or values.ndim != 1 or not len(values):
+        return byte_cells([u.encode("ascii") for u in json_numbers(values)])
+    cells = np.array(dumps(values)[1:-1].split(b","), dtype=bytes)
+    other = _exponent_form(values)
+    if len(other):
+        texts = [float.__repr__(float(values[i])).encode("ascii") for i in other.tolist()]
+        width = max(cells.dtype.itemsize, max(map(len, texts)))
+        cells = cells.astype(f"S{width}")
+        cells[other] = texts
+    return cells.view(np.uint8).reshape(len(values), -1)
+
+
+def byte_cells(texts: list[bytes]) -> Any:
+    """Byte strings (no NUL in them) as the rows of a (n, widest) uint8 matrix, zero bytes after each."""
+    import numpy as np
+
+    if not texts:
+        return np.zeros((0, 1), np.uint8)
+    cells = np.array(texts, dtype=bytes)
+    return cells.view(np.uint8).reshape(len(texts), cells.dtype.itemsize)
+
+
+def _exponent_form(values: Any) -> Any:
+    """Where ``repr`` writes a float of ``values`` with an exponent (orjson writes those otherwise)."""
+    import numpy as np
+
+    magnitude = np.abs(values)  # NaN: in neither test (null)
+    low, high = _POSITIONAL
+    return np.flatnonzero(((magnitude < low) & (magnitude != 0)) | ((magnitude >= high) & (magnitude < math.inf)))
 
 
 _POSITIONAL = (1e-4, 1e16)  # repr writes a finite float of magnitude in [1e-4, 1e16) (or 0) without an exponent
@@ -138,7 +175,7 @@ class McapJsonWriter:
         if finisher is not None:
             self._writer._Writer__finalize_chunk = finisher  # type: ignore[attr-defined]  # flush, finish and a full chunk call it
         self._add_message = _message_adder(self._writer) if fast else self._writer.add_message
-        self._add_messages = _messages_adder(self._writer) if fast else None
+        self._add_records = _records_adder(self._writer) if fast else None
         self.metadata(METADATA_NAME, run_metadata())  # first, so a file cut short still says what made it
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
@@ -181,42 +218,68 @@ class McapJsonWriter:
     def write_encoded(self, topics: list[tuple[str, str]], which: list[int], datas: list[bytes],
                       log_times: list[int]) -> None:
         """Messages already JSON (each ``datas[k]`` on ``topics[which[k]]``, a (topic, schema name) pair, at
-        ``log_times[k]``, publish time the same): the bytes ``write`` of each gives, in a few calls per chunk."""
+        ``log_times[k]``, publish time the same): :meth:`write_body` of them."""
+        import numpy as np
+
         for ns in (min(log_times, default=0), max(log_times, default=0)):
             if not 0 <= ns <= MAX_LOG_TIME_NS:
                 raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
-        ids: dict[int, int] = {}
-        cuts = [0]
-        for w in dict.fromkeys(which):  # each topic's first message: a channel registered there starts a run
-            topic, schema = topics[w]
-            if topic not in self._channel_ids:
-                cuts.append(which.index(w))
-            ids[w] = -1
-        cuts = sorted(set(cuts)) + [len(which)]
-        for start, stop in zip(cuts, cuts[1:]):
-            part = which[start:stop]
-            for w in dict.fromkeys(part):
-                if ids[w] < 0:
-                    ids[w] = self.channel(*topics[w])
-            self._add_run(list(map(ids.__getitem__, part)), log_times[start:stop], datas[start:stop])
+        head = bytes(RECORD_HEAD)
+        body = np.frombuffer(bytearray(b"".join(chain.from_iterable(zip(repeat(head), datas)))), np.uint8)
+        self.write_body(topics, np.asarray(which, dtype=np.int64), np.asarray(log_times, dtype=np.uint64),
+                        np.fromiter(map(len, datas), np.int64, len(datas)), body)
 
-    def _add_run(self, channels: list[int], log_times: list[int], datas: list[bytes]) -> None:
+    def write_body(self, topics: list[tuple[str, str]], which: Any, log_times: Any, lengths: Any, body: Any) -> None:
+        """Messages already JSON, in a few numpy calls per chunk: message k on ``topics[which[k]]`` (a (topic,
+        schema name) pair) at ``log_times[k]`` (publish time the same), its data the ``lengths[k]`` bytes of
+        ``body`` (a writable uint8 array) after :data:`RECORD_HEAD` bytes left for its record head; the bytes
+        :meth:`write` of each gives."""
         import numpy as np
 
-        topic_of = {c: t for t, c in self._channel_ids.items()}
-        numbers = np.zeros(len(channels), dtype=np.int64)
-        for channel, mine in _positions(channels).items():  # each topic's messages numbered on from its last
-            topic = topic_of[channel]
-            first = self._sequence[topic]
-            numbers[mine] = np.arange(first, first + len(mine))
-            self._sequence[topic] = first + len(mine)
-        sequences = numbers.tolist()
-        if self._add_messages is None:
-            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
+        n = len(which)
+        if n == 0:
+            return
+        for ns in (int(log_times.min()), int(log_times.max())):
+            if not 0 <= ns <= MAX_LOG_TIME_NS:
+                raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
+        distinct = first_seen(which).tolist()
+        cuts = {0, n}  # each new topic's first message: a channel registered there starts a run
+        for w in distinct:
+            if topics[w][0] not in self._channel_ids:
+                cuts.add(int(np.argmax(which == w)))
+        ids = np.zeros(max(distinct) + 1, np.int64)
+        ends = np.zeros(n + 1, np.int64)
+        np.cumsum(lengths + RECORD_HEAD, out=ends[1:])
+        bounds = sorted(cuts)
+        for start, stop in zip(bounds, bounds[1:]):
+            part = which[start:stop]
+            for w in first_seen(part).tolist():
+                if ids[w] == 0:
+                    ids[w] = self.channel(*topics[w])
+            channels = ids[part]
+            sequences = np.empty(stop - start, np.int64)
+            for w in first_seen(part).tolist():  # each topic's messages numbered on from its last
+                mine = part == w
+                topic = topics[w][0]
+                first = self._sequence[topic]
+                count = int(np.count_nonzero(mine))
+                sequences[mine] = np.arange(first, first + count)
+                self._sequence[topic] = first + count
+            self._add_run(channels, log_times[start:stop], sequences, lengths[start:stop],
+                          body[ends[start]:ends[stop]])
+
+    def _add_run(self, channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> None:
+        if self._add_records is None:
+            import numpy as np
+
+            ends = np.cumsum(lengths + RECORD_HEAD).tolist()
+            for k, (channel, log_time, sequence) in enumerate(zip(channels.tolist(), log_times.tolist(),
+                                                                  sequences.tolist())):
+                data = body[ends[k] - int(lengths[k]):ends[k]].tobytes()
                 self._add_message(channel, log_time, data, log_time, sequence)
         else:
-            self._add_messages(channels, log_times, datas, sequences)
-        self.message_count += len(datas)
+            self._add_records(channels, log_times, sequences, lengths, body)
+        self.message_count += len(lengths)
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         """A metadata record; values are stringified (MCAP metadata is string to string)."""

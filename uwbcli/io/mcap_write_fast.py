@@ -71,23 +71,32 @@ def _message_adder(writer: Any) -> Callable[..., None]:
     return add_message
 
 
-def _positions(values: list[int]) -> dict[int, list[int]]:
-    """Where each value is in ``values`` (keys in the order of their first place)."""
+RECORD_HEAD = _MESSAGE_HEAD.size  # 31: a Message record's bytes before its data
+
+
+def _record_heads() -> Any:
+    """A numpy dtype of :data:`_MESSAGE_HEAD` (packed, little-endian): a run's record heads made at once."""
     import numpy as np
 
-    if len(set(values)) == 1:
-        return {values[0]: list(range(len(values)))}
-    array = np.array(values)
-    return {v: np.flatnonzero(array == v).tolist() for v in dict.fromkeys(values)}
+    return np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8"),
+                     ("publish", "<u8")])
 
 
-def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes], list[int]], None]:
-    """``add_messages(channels, log_times, datas, sequences)``: :func:`_message_adder` for a run of messages
-    (publish time = log time), the very bytes, chunk ends and indexes, in a few calls per chunk instead of a few
-    per message; message by message when this mcap version keeps its state otherwise."""
-    from bisect import bisect_right
-    from itertools import accumulate, starmap
+def first_seen(values: Any) -> Any:
+    """The distinct values of an int array in the order of their first place."""
+    import numpy as np
 
+    distinct, first = np.unique(values, return_index=True)
+    return distinct[np.argsort(first)]
+
+
+def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any], None]:
+    """``add_records(channels, log_times, sequences, lengths, body)``: the Message records of a run of messages
+    (publish time = log time) added as :func:`_message_adder` of each would (the very bytes, chunk ends, indexes,
+    statistics) in a few numpy calls per chunk. ``body`` (a writable uint8 array) holds each message's record:
+    :data:`RECORD_HEAD` bytes, filled here, then its ``lengths[k]`` bytes of data. Message by message when this
+    mcap version keeps its state otherwise."""
+    import numpy as np
     from mcap.opcode import Opcode
 
     one = _message_adder(writer)
@@ -95,25 +104,39 @@ def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes],
     chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
     chunk_size: Any = getattr(writer, "_Writer__chunk_size", None)
     finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    heads_type, head_bytes = _record_heads(), np.arange(RECORD_HEAD)
+
+    def fill(channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> Any:
+        sizes = lengths + RECORD_HEAD
+        ends = np.zeros(len(sizes) + 1, np.int64)
+        np.cumsum(sizes, out=ends[1:])
+        heads = np.empty(len(sizes), heads_type)
+        heads["op"], heads["length"], heads["channel"] = int(Opcode.MESSAGE), lengths + (RECORD_HEAD - 9), channels
+        heads["sequence"], heads["log"], heads["publish"] = sequences, log_times, log_times
+        body[ends[:-1, None] + head_bytes] = heads.view(np.uint8).reshape(-1, RECORD_HEAD)
+        return ends
+
     if one == writer.add_message or None in (statistics, chunks, chunk_size, finalize):
 
-        def add_each(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
-            for channel, log_time, data, sequence in zip(channels, log_times, datas, sequences):
-                one(channel, log_time, data, log_time, sequence)
+        def add_each(channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> None:
+            ends = fill(channels, log_times, sequences, lengths, body).tolist()
+            for k, (channel, log_time, sequence) in enumerate(zip(channels.tolist(), log_times.tolist(),
+                                                                  sequences.tolist())):
+                one(channel, log_time, body[ends[k] + RECORD_HEAD:ends[k + 1]].tobytes(), log_time, sequence)
 
         return add_each
-    head, opcode, counts = _MESSAGE_HEAD.pack, int(Opcode.MESSAGE), statistics.channel_message_counts
+    counts = statistics.channel_message_counts
 
-    def add_messages(channels: list[int], log_times: list[int], datas: list[bytes], sequences: list[int]) -> None:
-        sizes = [22 + len(d) for d in datas]
-        ends = list(accumulate((9 + size for size in sizes), initial=0))  # bytes up to each message's record
-        i, n = 0, len(datas)
+    def add_records(channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> None:
+        ends = fill(channels, log_times, sequences, lengths, body)
+        i, n = 0, len(lengths)
         while i < n:
             out = chunks.record_writer._buffer  # a new BytesIO after each chunk
-            base = out.tell() - ends[i]
-            j = min(bisect_right(ends, chunk_size - base, lo=i + 1), n)  # the chunk is full after message j - 1
+            base = out.tell() - int(ends[i])
+            j = min(int(np.searchsorted(ends, chunk_size - base, side="right")), n)  # full after message j - 1
+            j = max(j, i + 1)
             times = log_times[i:j]
-            first, last = min(times), max(times)
+            first, last = int(times.min()), int(times.max())
             if statistics.message_count == 0 or first < statistics.message_start_time:
                 statistics.message_start_time = first
             statistics.message_end_time = max(statistics.message_end_time, last)
@@ -122,22 +145,24 @@ def _messages_adder(writer: Any) -> Callable[[list[int], list[int], list[bytes],
             chunks.message_end_time = max(chunks.message_end_time, last)
             indexes = chunks.message_indices
             run = channels[i:j]
-            offsets = [base + end for end in ends[i:j]]
-            for channel, mine in _positions(run).items():  # in the order of their first message
+            offsets = ends[i:j] + base
+            single = len(run) and run[0] == run[-1] and (run == run[0]).all()
+            for channel in ([int(run[0])] if single else first_seen(run).tolist()):
+                mine: Any = slice(None) if single else run == channel
                 index = indexes.get(channel)
                 if not index:
                     index = indexes[channel] = _packed_index()(channel_id=channel, records=[])
-                index.records.extend(zip(map(times.__getitem__, mine), map(offsets.__getitem__, mine)))
-                counts[channel] += len(mine)
+                mine_times = times[mine].tolist()
+                index.records.extend(zip(mine_times, offsets[mine].tolist()))
+                counts[channel] += len(mine_times)
             statistics.message_count += j - i
             chunks.num_messages += j - i
-            heads = starmap(head, zip([opcode] * (j - i), sizes[i:j], run, sequences[i:j], times, times))
-            out.write(b"".join(chain.from_iterable(zip(heads, datas[i:j]))))
+            out.write(body[ends[i]:ends[j]])
             if out.tell() > chunk_size:
                 finalize()
             i = j
 
-    return add_messages
+    return add_records
 
 
 ZSTD_LEVEL = 1  # a chunk's zstd level: on a track's JSON, level 1 is 1.3x faster than mcap's 3 and 8 % smaller
