@@ -11,10 +11,13 @@ the live view, so all three show the same scene.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from collections.abc import Callable
+from itertools import compress, repeat
 from typing import TYPE_CHECKING, Any
 
-from uwbcli.io.mcap_io import json_bytes, json_numbers
+from uwbcli.io.mcap_bulk import HEAD, block_body, join, messages, places, spread, template
+from uwbcli.io.mcap_io import RECORD_HEAD, json_bytes, json_int_bytes, json_number_bytes
 from uwbcli.io.schemas import (
     TOPIC_ANCHORS,
     TOPIC_PATH,
@@ -117,18 +120,32 @@ class PathSegments:
         return done[0][1] if done else None
 
     def add_many(self, ts: list[float], points: list[tuple[Any, ...]],
-                 make: Callable[[int, float, list], Any] | None = None) -> list[tuple[int, Any]]:
+                 make: Callable[[int, float, list], Any] | None = None, ordered: bool = False) -> list[tuple[int, Any]]:
         """:meth:`add` of each fix in turn: the segments it returned, each with the number of its fix (each made
-        by ``make(count, t, points)`` instead of :meth:`message` when given)."""
+        by ``make(count, t, points)`` instead of :meth:`message` when given). ``ordered``: ``ts`` never goes
+        back, so each segment's last fix is found by bisection (the same fix: ``t - start`` grows with ``t``)."""
         out = []
-        for k, (t, p) in enumerate(zip(ts, points)):
-            self._points.append(p)
+        k, n = 0, len(ts)
+        while k < n:
             if self._start_t is None:
-                self._start_t = t
-            if t - self._start_t >= self.every_s:
-                segment = self.segment(t, make)
+                self._start_t = ts[k]
+            start, every = self._start_t, self.every_s
+            if ordered:
+                j = bisect_left(ts, start + every, k)
+                while j > k and ts[j - 1] - start >= every:
+                    j -= 1
+                while j < n and not ts[j] - start >= every:
+                    j += 1
+            else:
+                j = k
+                while j < n and not ts[j] - start >= every:
+                    j += 1
+            self._points.extend(points[k:j + 1])
+            if j < n:
+                segment = self.segment(ts[j], make)
                 if segment is not None:
-                    out.append((k, segment))
+                    out.append((j, segment))
+            k = j + 1
         return out
 
     def segment(self, t: float, make: Callable[[int, float, list], Any] | None = None) -> Any:
@@ -145,16 +162,6 @@ class PathSegments:
         """The ``count``-th segment: a line through ``points``."""
         return scene_update(entity(f"{self.prefix}-{self.tag}-{count}", t,
                                    lines=[line_strip([p[:3] for p in points], self.rgba)]))
-
-
-def _places(values: list[str]) -> dict[str, list[int]]:
-    """Where each value is in ``values`` (keys in the order of their first place)."""
-    if len(set(values)) <= 1:
-        return {values[0]: list(range(len(values)))} if values else {}
-    out: dict[str, list[int]] = {}
-    for k, value in enumerate(values):
-        out.setdefault(value, []).append(k)
-    return out
 
 
 def _headings(vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
@@ -184,7 +191,7 @@ class TrackScene:
         self.anchors, self.z, self.publish = anchors, z, publish
         self._paths: dict[str, PathSegments] = {}
         self._last: tuple[float, int] | None = None
-        self._templates: dict[str, tuple[str, list[str]]] = {}
+        self._templates: dict[str, tuple[list[bytes], list[str]]] = {}
 
     def write_anchors(self, t: float, log_time: int) -> None:
         self.publish(TOPIC_ANCHORS, "foxglove.SceneUpdate", anchors_scene(self.anchors, t), log_time)
@@ -222,10 +229,10 @@ class TrackScene:
                 self.publish(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate", segment, log_time)
 
 
-    def _template(self, kind: str, tag: str) -> tuple[str, list[str]]:
-        """The JSON text of a pose, ellipse or path segment message (``kind``) as a %-format and its slots in
-        order: the message built by :func:`pose_in_frame`, :func:`ellipse`, :meth:`PathSegments.message` with
-        stand-in values, each replaced by ``%s``."""
+    def _template(self, kind: str, tag: str) -> tuple[list[bytes], list[str]]:
+        """The JSON of a pose, ellipse or path segment message (``kind``) as :func:`uwbcli.io.mcap_bulk.template`
+        parts and slots: the message built by :func:`pose_in_frame`, :func:`ellipse`, :meth:`PathSegments.message`
+        with stand-in values."""
         key = kind if kind == "pose" else f"{kind}/{tag}"
         done = self._templates.get(key)
         if done is not None:
@@ -243,50 +250,44 @@ class TrackScene:
             message = ellipse(0.0, f"sigma-{tag}", x, y, self.z, sx / 2, sy / 2, rgba)
             stamped = message["entities"][0]
             slots.update({"x": repr(x), "y": repr(y), "sx": repr(sx), "sy": repr(sy)})
+        elif kind == "point":
+            message = stamped = point(x, y, self.z)
+            slots = {"x": repr(x), "y": repr(y)}
         else:
             message = self._paths[tag].message(count, 0.0, [(x, y, self.z)])
             stamped = message["entities"][0]
             slots.update({"count": str(count), "points": json_bytes(point(x, y, self.z)).decode()})
-        stamped["timestamp"] = {**stamped["timestamp"], "sec": sec, "nsec": nsec}
-        text = json_bytes(message).decode().replace("%", "%%")
-        for stand_in in slots.values():
-            if text.count(stand_in) != 1:
-                raise RuntimeError(f"the {kind} message's template: {stand_in} appears {text.count(stand_in)} times")
-        order = sorted(slots, key=lambda name: text.index(slots[name]))
-        for name in order:
-            text = text.replace(slots[name], "%s")
-        done = self._templates[key] = (text, order)
+        if "sec" in slots:
+            stamped["timestamp"] = {**stamped["timestamp"], "sec": sec, "nsec": nsec}
+        done = self._templates[key] = template(json_bytes(message).decode(), slots)
         return done
 
     def _segment_maker(self, tag: str) -> Callable[[int, float, list], bytes]:
-        """``make`` for :meth:`PathSegments.add_many`: a segment's JSON bytes from the template; each point its
-        JSON text when it has one (4th item: :meth:`point_texts`), else from ``repr`` of its x and y."""
-        template, order = self._template("path", tag)
-        point_text = self._point_template()
+        """``make`` for :meth:`PathSegments.add_many`: a segment's record room and JSON bytes from the template;
+        each point its JSON bytes when it has them (4th item), else from ``repr`` of its x and y."""
+        parts, order = self._template("path", tag)
+        point_parts, _ = self._template("point", "")
 
         def make(count: int, t: float, points: list[tuple]) -> bytes:  # z: always self.z
             stamp = foxglove_time(t)
-            values = {"sec": str(stamp["sec"]), "nsec": str(stamp["nsec"]), "count": str(count),
-                      "points": ",".join([p[3] if len(p) > 3 else point_text % (repr(p[0]), repr(p[1]))
-                                          for p in points])}
-            return (template % tuple(values[name] for name in order)).encode()
+            values = {"sec": b"%d" % stamp["sec"], "nsec": b"%d" % stamp["nsec"], "count": b"%d" % count,
+                      "points": b",".join([p[3] if len(p) > 3 else
+                                           join(point_parts, [repr(p[0]).encode(), repr(p[1]).encode()], b"")
+                                           for p in points])}
+            return join(parts, [values[name] for name in order])
 
         return make
 
-    def _point_template(self) -> str:
-        """A path point's JSON (:func:`point` at this scene's z) with %s for its x and y texts."""
-        point_text = json_bytes(point(1.1e-300, 2.2e-300, self.z)).decode().replace("%", "%%")
-        return point_text.replace(repr(1.1e-300), "%s").replace(repr(2.2e-300), "%s")
-
-    def encode_block(self, track: list[bytes], t: np.ndarray, log_times: list[int], tags: list[str],
+    def encode_block(self, track: list[bytes], t: np.ndarray, log_times: np.ndarray, tags: list[str],
                      xy: tuple[np.ndarray, np.ndarray], v: tuple[np.ndarray, np.ndarray] | None,
-                     sigma: tuple[np.ndarray, np.ndarray] | None, xy_texts: tuple[list[str], list[str]] | None = None
-                     ) -> tuple[list, list, list, list] | None:
-        """:meth:`row` of each row of a block, as JSON for :meth:`McapJsonWriter.write_encoded` (topics, which,
-        datas, log times). ``track``: the rows' ``/uwb/track`` messages; ``xy``, ``v`` (vx, vy), ``sigma``
-        (sx, sy): float arrays (not finite: none; ``v``, ``sigma`` None: not columns of the track);
-        ``xy_texts``: x and y as JSON, when the caller has them (``repr`` is most of the cost). None, with
-        nothing changed, for a block :meth:`row` would refuse or that has no row."""
+                     sigma: tuple[np.ndarray, np.ndarray] | None,
+                     xy_texts: tuple[list[bytes], list[bytes]] | None = None) -> tuple[list, Any, Any, Any, Any] | None:
+        """:meth:`row` of each row of a block, as :meth:`McapJsonWriter.write_body`'s arguments (topics, which,
+        log times, lengths, body). ``track``: the rows' ``/uwb/track`` messages, each after its record room
+        (:data:`uwbcli.io.mcap_bulk.HEAD`); ``log_times``: the rows' (int64); ``xy``, ``v`` (vx, vy), ``sigma``
+        (sx, sy): float arrays (not finite: none; ``v``, ``sigma`` None: not columns of the track); ``xy_texts``:
+        x and y as JSON bytes, when the caller has them. None, with nothing changed, for a block :meth:`row`
+        would refuse or that has no row."""
         import numpy as np
 
         n = len(track)
@@ -307,11 +308,12 @@ class TrackScene:
         except (ValueError, TypeError):
             return None
         ns = np.maximum(stamp[fix], 0).astype(np.int64)
-        secs, nsecs = (ns // 1_000_000_000).tolist(), (ns % 1_000_000_000).tolist()
-        rows = np.flatnonzero(fix).tolist()
+        secs, nsecs = json_int_bytes(ns // 1_000_000_000), json_int_bytes(ns % 1_000_000_000)
+        rows = np.flatnonzero(fix)
+        row_list = rows.tolist()
         t_fix = t[fix].tolist()
-        xs, ys = x[fix].tolist(), y[fix].tolist()
-        fix_tags = [tags[i] for i in rows]
+        ordered = bool((np.diff(t[fix]) >= 0).all())  # per tag too, then
+        fix_tags = [tags[i] for i in row_list] if len(row_list) < n else list(tags)
         for tag in dict.fromkeys(fix_tags):
             if tag not in self._paths:
                 self._paths[tag] = PathSegments(tag, color(len(self._paths)))
@@ -324,16 +326,15 @@ class TrackScene:
                 half = (np.array(list(map(math.atan2, vy, vx))) / 2).tolist()  # halving is exact
                 turn[0][heading], turn[1][heading] = list(map(math.sin, half)), list(map(math.cos, half))
         if xy_texts is None:
-            x_texts, y_texts = json_numbers(xs), json_numbers(ys)
-        elif len(rows) == n:
+            x_texts, y_texts = json_number_bytes(x[fix]), json_number_bytes(y[fix])
+        elif len(row_list) == n:
             x_texts, y_texts = xy_texts
         else:
-            x_texts, y_texts = [xy_texts[0][i] for i in rows], [xy_texts[1][i] for i in rows]
-        qz, qw = json_numbers(turn[0]), json_numbers(turn[1])
-        texts = {"sec": list(map(str, secs)), "nsec": list(map(str, nsecs)), "x": x_texts, "y": y_texts,
-                 "qz": qz, "qw": qw}
-        template, order = self._template("pose", "")
-        poses = [(template % args).encode() for args in zip(*(texts[name] for name in order))]
+            x_texts, y_texts = [xy_texts[0][i] for i in row_list], [xy_texts[1][i] for i in row_list]
+        texts = {"sec": secs, "nsec": nsecs, "x": x_texts, "y": y_texts, "qz": json_number_bytes(turn[0]),
+                 "qw": json_number_bytes(turn[1])}
+        parts, order = self._template("pose", "")
+        poses = messages(parts, [texts[name] for name in order])
         topics: list[tuple[str, str]] = [(TOPIC_TRACK, TRACK_SCHEMA_NAME)]
         topic_ids: dict[str, int] = {}
 
@@ -343,44 +344,53 @@ class TrackScene:
                 topics.append((name, schema))
             return topic_ids[name]
 
-        keys, which, datas = [4 * i for i in range(n)], [0] * n, list(track)
-        keys += [4 * i + 1 for i in rows]
+        present, which = np.zeros((n, 4), dtype=bool), np.zeros((n, 4), np.int64)  # track, pose, path, ellipse
+        present[:, 0] = True
+        present[rows, 1] = True
         pose_topic = {tag: topic(f"{TOPIC_POSE}/{tag}", "foxglove.PoseInFrame") for tag in dict.fromkeys(fix_tags)}
-        which += map(pose_topic.__getitem__, fix_tags)
-        datas += poses
-        z = self.z
-        point_text = self._point_template()
-        points = list(zip(xs, ys, [z] * len(xs), [point_text % xy for xy in zip(x_texts, y_texts)]))
-        for tag, ks in _places(fix_tags).items():
+        if len(pose_topic) == 1:
+            which[rows, 1] = [*pose_topic.values()]
+        elif pose_topic:
+            which[rows, 1] = list(map(pose_topic.__getitem__, fix_tags))
+        point_parts, _ = self._template("point", "")
+        points = list(zip(x[fix].tolist(), y[fix].tolist(), repeat(self.z),
+                          messages(point_parts, [x_texts, y_texts], b"")))
+        paths = [b""] * n
+        for tag, ks in places(fix_tags).items():
             whole = len(ks) == len(points)  # one tag
             done = self._paths[tag].add_many(t_fix if whole else [t_fix[k] for k in ks],
-                                             points if whole else [points[k] for k in ks], self._segment_maker(tag))
+                                             points if whole else [points[k] for k in ks], self._segment_maker(tag),
+                                             ordered)
             for k, segment in done:
-                keys.append(4 * rows[ks[k]] + 2)
-                which.append(topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate"))
-                datas.append(segment)
+                row = row_list[ks[k]]
+                paths[row] = segment
+                present[row, 2] = True
+                which[row, 2] = topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate")
+        ellipses = [b""] * n
         if size is not None and ring.any():
-            ring_fix = ring[fix]
-            texts["sx"], texts["sy"] = json_numbers(size[0]), json_numbers(size[1])
+            ring_fix = ring[fix].tolist()
+            texts["sx"], texts["sy"] = json_number_bytes(size[0]), json_number_bytes(size[1])
             for name in ("sec", "nsec", "x", "y"):
-                texts[name] = [value for value, keep in zip(texts[name], ring_fix.tolist()) if keep]
-            ring_rows = np.flatnonzero(ring).tolist()
-            ring_tags = [tags[i] for i in ring_rows]
-            for tag, mine in _places(ring_tags).items():
-                template, order = self._template("ellipse", tag)
-                keys += [4 * ring_rows[k] + 3 for k in mine]
-                which += [topic(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate")] * len(mine)
-                columns = [[texts[name][k] for k in mine] for name in order]
-                datas += [(template % args).encode() for args in zip(*columns)]
-        key_array = np.array(keys)
-        order_all = np.argsort(key_array, kind="stable")
-        which = list(map(which.__getitem__, order_all.tolist()))
-        datas = list(map(datas.__getitem__, order_all.tolist()))
-        times = list(map(log_times.__getitem__, (key_array[order_all] >> 2).tolist()))
+                texts[name] = list(compress(texts[name], ring_fix))
+            ring_rows = np.flatnonzero(ring)
+            ring_list = ring_rows.tolist()
+            ring_tags = [tags[i] for i in ring_list]
+            for tag, mine in places(ring_tags).items():
+                parts, order = self._template("ellipse", tag)
+                whole = len(mine) == len(ring_list)
+                made = messages(parts, [texts[name] if whole else [texts[name][k] for k in mine] for name in order])
+                for k, message in zip(mine, made):
+                    ellipses[ring_list[k]] = message
+                present[ring_rows[mine], 3] = True
+                which[ring_rows[mine], 3] = topic(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate")
+        first = b"" if anchors is None else HEAD + anchors
+        lengths, body = block_body([track, spread(n, row_list, poses), paths, ellipses], first)
+        keys = np.flatnonzero(present)
+        which, lengths, times = which.ravel()[keys], lengths[keys] - RECORD_HEAD, log_times[keys >> 2]
         if anchors is not None:
             topics.append((TOPIC_ANCHORS, "foxglove.SceneUpdate"))
-            which.insert(0, len(topics) - 1)
-            datas.insert(0, anchors)
-            times.insert(0, log_times[0])
-        self._last = (float(t[-1]), log_times[-1])
-        return topics, which, datas, times
+            which = np.concatenate([[len(topics) - 1], which])
+            lengths = np.concatenate([[len(anchors)], lengths])
+            times = np.concatenate([log_times[:1], times])
+        self._last = (float(t[-1]), int(log_times[-1]))
+        return topics, which, times, lengths, body

@@ -71,48 +71,35 @@ def json_numbers(values: Any) -> list[str]:
     """The JSON texts the encoder writes for ``values`` (a float array) taken as floats: ``repr`` of each, and
     ``null`` for NaN and inf (a message has them as None). With orjson (the ``json`` extra) the digits come from
     its shortest round-trip formatter (15x faster than ``repr``; :func:`_array_dumps` says when)."""
+    return [text.decode("ascii") for text in json_number_bytes(values)]
+
+
+def json_number_bytes(values: Any) -> list[bytes]:
+    """:func:`json_numbers` as ASCII bytes (what the bulk MCAP writers join), without a str per value."""
     import numpy as np
 
     values = np.asarray(values, dtype=float)
     dumps = _array_dumps()
     if dumps is not None and values.ndim == 1 and len(values):
-        texts = dumps(np.ascontiguousarray(values))[1:-1].decode("ascii").split(",")
+        texts = dumps(np.ascontiguousarray(values))[1:-1].split(b",")
         for i in _exponent_form(values).tolist():  # repr's exponent form: its own text
-            texts[i] = float.__repr__(float(values[i]))
+            texts[i] = float.__repr__(float(values[i])).encode("ascii")
         return texts
-    texts = list(map(float.__repr__, values.tolist()))
+    texts = [text.encode("ascii") for text in map(float.__repr__, values.tolist())]
     for i in np.flatnonzero(~np.isfinite(values)).tolist():
-        texts[i] = "null"
+        texts[i] = b"null"
     return texts
 
 
-def json_number_cells(values: Any) -> Any:
-    """:func:`json_numbers` of a 1-D float array as a (n, width) uint8 matrix, each row a text followed by zero
-    bytes (for :mod:`uwbcli.io.mcap_bulk`): orjson's digits taken apart in bulk, without a str per value."""
+def json_int_bytes(values: Any) -> list[bytes]:
+    """The JSON texts of an int64 array's values, as ASCII bytes."""
     import numpy as np
 
-    values = np.ascontiguousarray(values, dtype=float)
+    values = np.ascontiguousarray(values, dtype=np.int64)
     dumps = _array_dumps()
-    if dumps is None or values.ndim != 1 or not len(values):
-        return byte_cells([u.encode("ascii") for u in json_numbers(values)])
-    cells = np.array(dumps(values)[1:-1].split(b","), dtype=bytes)
-    other = _exponent_form(values)
-    if len(other):
-        texts = [float.__repr__(float(values[i])).encode("ascii") for i in other.tolist()]
-        width = max(cells.dtype.itemsize, max(map(len, texts)))
-        cells = cells.astype(f"S{width}")
-        cells[other] = texts
-    return cells.view(np.uint8).reshape(len(values), -1)
-
-
-def byte_cells(texts: list[bytes]) -> Any:
-    """Byte strings (no NUL in them) as the rows of a (n, widest) uint8 matrix, zero bytes after each."""
-    import numpy as np
-
-    if not texts:
-        return np.zeros((0, 1), np.uint8)
-    cells = np.array(texts, dtype=bytes)
-    return cells.view(np.uint8).reshape(len(texts), cells.dtype.itemsize)
+    if dumps is not None and values.ndim == 1 and len(values):
+        return dumps(values)[1:-1].split(b",")
+    return [b"%d" % v for v in values.tolist()]
 
 
 def _exponent_form(values: Any) -> Any:

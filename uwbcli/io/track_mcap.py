@@ -9,6 +9,7 @@ import time
 from typing import Any, BinaryIO
 
 from uwbcli.io.foxglove import TrackScene
+from uwbcli.io.mcap_bulk import messages
 from uwbcli.io.mcap_io import McapJsonWriter
 from uwbcli.io.track import block_rows
 from uwbcli.model import Site
@@ -59,40 +60,44 @@ class McapTrackWriter:
 
     def write_block(self, block: dict[str, Any]) -> None:
         """:meth:`write` of each row of ``block`` (the run's columns: "t" a float array, "tag" and "status"
-        lists of str, the others float arrays, NaN as none), the very bytes, built column-wise; row by row
-        when live (``flush_interval_s``) or when a row is one :meth:`write` refuses (it then says why)."""
+        lists of str, the others float arrays, NaN as none), the very bytes, built column-wise
+        (:mod:`uwbcli.io.mcap_bulk`); row by row when live (``flush_interval_s``) or when a row is one
+        :meth:`write` refuses (it then says why)."""
         import numpy as np
-
-        from uwbcli.io.mcap_io import json_string
 
         t = block["t"]
         n = len(t)
-        messages = None
+        encoded = None
         if n and self._interval is None and "tag" in self.columns and self._last_log_time < 2 ** 63:
             stamp = np.rint(np.asarray(t, dtype=float) * 1e9)
             texts = _json_columns(block, self.columns, n)
             if texts is not None and (np.abs(stamp) < 2.0 ** 63).all():  # NaN fails too
                 log_times = np.maximum.accumulate(np.maximum(stamp.astype(np.int64), max(self._last_log_time, 0)))
-                template = "{" + ",".join(f"{json_string(c)}:%s" for c in self.columns) + "}"
-                track = [(template % row).encode() for row in zip(*texts)]
+                track = messages(self._track_template(), texts)
 
                 def floats(*names: str) -> Any:
                     if all(c in self.columns and c in block for c in names):
                         return tuple(block[c] for c in names)
                     return None
 
-                tags = block["tag"]
                 xy = floats("x", "y") or (np.full(n, np.nan), np.full(n, np.nan))
                 xy_texts = ((texts[self.columns.index("x")], texts[self.columns.index("y")])
                             if "x" in self.columns and "y" in self.columns else None)
-                messages = self.scene.encode_block(track, np.asarray(t, dtype=float), log_times.tolist(), tags, xy,
-                                                   floats("vx", "vy"), floats("sx", "sy"), xy_texts)
-        if messages is None:
+                encoded = self.scene.encode_block(track, np.asarray(t, dtype=float), log_times, block["tag"], xy,
+                                                  floats("vx", "vy"), floats("sx", "sy"), xy_texts)
+        if encoded is None:
             for row in block_rows(block):
                 self.write(row)
             return
-        self.mcap.write_encoded(*messages)
-        self._last_log_time = messages[3][-1]
+        self.mcap.write_body(*encoded)
+        self._last_log_time = int(encoded[2][-1])
+
+    def _track_template(self) -> list[bytes]:
+        """The constant parts of a ``/uwb/track`` message, around each column's value."""
+        from uwbcli.io.mcap_io import json_string
+
+        names = [json_string(c) for c in self.columns]
+        return [f"{{{names[0]}:".encode()] + [f",{name}:".encode() for name in names[1:]] + [b"}"]
 
     def flush(self) -> None:
         self.mcap.flush()
@@ -103,23 +108,23 @@ class McapTrackWriter:
         self.mcap.finish()
 
 
-def _json_columns(block: dict[str, Any], columns: list[str], n: int) -> list[list[str]] | None:
-    """Each column's JSON texts in a ``/uwb/track`` message (:func:`track_message`), or None for a block
+def _json_columns(block: dict[str, Any], columns: list[str], n: int) -> list[list[bytes]] | None:
+    """Each column's JSON texts (bytes) in a ``/uwb/track`` message (:func:`track_message`), or None for a block
     whose columns are not of the contract's types."""
     import numpy as np
 
-    from uwbcli.io.mcap_io import json_numbers, json_string
+    from uwbcli.io.mcap_io import json_number_bytes, json_string
 
-    texts = []
+    texts: list[list[bytes]] = []
     for c in columns:
         values = block.get(c)
         if values is None:
-            texts.append(["null"] * n)
+            texts.append([b"null"] * n)
         elif c in TEXT_COLUMNS and isinstance(values, list) and set(map(type, values)) <= {str}:
-            encoded = {v: json_string(v) for v in set(values)}
+            encoded = {v: json_string(v).encode() for v in set(values)}
             texts.append(list(map(encoded.__getitem__, values)))
         elif c not in TEXT_COLUMNS and isinstance(values, np.ndarray) and values.dtype == np.float64:
-            texts.append(json_numbers(values))
+            texts.append(json_number_bytes(values))
         else:
             return None
     return texts
