@@ -256,3 +256,16 @@ def test_decoded_values_are_json_loads_of_each(payloads):
     got = decode_payloads(batch, "x")  # type: ignore[arg-type]
     want = [json.loads(p) for p in payloads]
     assert json.dumps(got) == json.dumps(want) and repr(got) == repr(want)
+
+
+@given(st.binary(max_size=60) | st.lists(st.sampled_from([b"1", b"0", b"9", b".", b"-", b",", b"\xd9", b"\x00"]),
+                                         max_size=60).map(b"".join))
+@examples(300)
+def test_long_digit_runs_are_the_regex_s(data):
+    """The orjson guard (19 digits in a row, by translate) answers what ``re.search(rb"\\d{19}")`` does."""
+    import re
+
+    from uwbcli.io.mcap_chunks import _long_digits
+
+    assert _long_digits(data) == (re.search(rb"\d{19}", data) is not None)
+    assert _long_digits(data + b"1" * 19) and not _long_digits(b"1" * 18 + b"a" + b"2" * 18)

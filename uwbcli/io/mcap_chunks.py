@@ -22,7 +22,6 @@ import functools
 import json
 import math
 import operator
-import re
 from bisect import bisect_left
 from collections.abc import Callable, Iterator
 from itertools import chain
@@ -53,7 +52,15 @@ class RangeLogInfoLike(Protocol):  # uwbcli.io.rangelog.RangeLogInfo (which impo
     def mcap_done(self, source: str) -> None: ...
 
 
-_LONG_DIGITS = re.compile(rb"\d{19}").search  # an integer orjson may read as a float (past 64 bits), or a long fraction
+_DIGITS = bytes(57 if 48 <= i <= 57 else 32 for i in range(256))  # a translate table: each digit to 9, else space
+_LONG_RUN = b"9" * 19
+
+
+def _long_digits(joined: bytes) -> bool:
+    """Whether ``joined`` has 19 digits in a row: an integer orjson may read as a float (past 64 bits), or a long
+    fraction (``re.search(rb"\\d{19}")``'s answer, 10x faster: translate and a substring search, both C)."""
+    return _LONG_RUN in joined.translate(_DIGITS)
+
 
 
 @functools.cache
@@ -75,7 +82,7 @@ def decode_payloads(batch: list[RawMessage], source: str) -> list[Any]:
     payloads = [m[3] for m in batch]
     joined = b",".join(payloads)
     loads = _orjson_loads()
-    if loads is not None and _LONG_DIGITS(joined) is None:
+    if loads is not None and not _long_digits(joined):
         try:
             return list(map(loads, payloads))
         except ValueError:  # orjson.JSONDecodeError: json.loads may still read it, or say why not

@@ -23,9 +23,21 @@ def _packed_index() -> Any:
 
     class PackedMessageIndex(MessageIndex):
         def write(self, stream: Any) -> None:
-            n = len(self.records)
-            stream.write(struct.pack(f"<BQHI{2 * n}Q", int(Opcode.MESSAGE_INDEX), 6 + 16 * n, self.channel_id,
-                                     16 * n, *chain.from_iterable(self.records)))
+            """``records`` holds (log time, offset) tuples and, from :func:`_records_adder`, (k, 2) ``<u8``
+            arrays of k of them, in message order."""
+            pieces, n, run = [], 0, []
+            for record in [*self.records, None]:
+                if isinstance(record, tuple):
+                    run.append(record)
+                    continue
+                if run:
+                    pieces.append(struct.pack(f"<{2 * len(run)}Q", *chain.from_iterable(run)))
+                    n, run = n + len(run), []
+                if record is not None:
+                    pieces.append(record.tobytes())
+                    n += len(record)
+            stream.write(struct.pack("<BQHI", int(Opcode.MESSAGE_INDEX), 6 + 16 * n, self.channel_id, 16 * n)
+                         + b"".join(pieces))
 
     return PackedMessageIndex
 
@@ -152,9 +164,10 @@ def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any], None]:
                 index = indexes.get(channel)
                 if not index:
                     index = indexes[channel] = _packed_index()(channel_id=channel, records=[])
-                mine_times = times[mine].tolist()
-                index.records.extend(zip(mine_times, offsets[mine].tolist()))
-                counts[channel] += len(mine_times)
+                pairs = np.empty((len(run) if single else int(np.count_nonzero(mine)), 2), "<u8")
+                pairs[:, 0], pairs[:, 1] = times[mine], offsets[mine]
+                index.records.append(pairs)
+                counts[channel] += len(pairs)
             statistics.message_count += j - i
             chunks.num_messages += j - i
             out.write(body[ends[i]:ends[j]])
