@@ -9,9 +9,11 @@ blocks; then, each the minimum CPU of ``--repeat`` runs:
 * read: ``read_range_chunks`` of the MCAP and of the CSV log (MCAP: the JSON decode of its chunks apart);
 * localize: the blocks from the CSV log minus its read;
 * write, CSV: ``CsvTrackWriter.write_block``; MCAP: ``McapTrackWriter.write_block`` + ``finish`` in full, and
-  its parts: the block's message bytes (every topic's JSON text, no MCAP), the records of those same bytes
-  (``McapJsonWriter.write_encoded``: record framing, message indexes, chunks: zstd and CRC, summary), zstd of
-  the same chunks alone, and the floats' JSON texts alone (``json_numbers`` of the 12 floats an epoch writes).
+  its parts: the block's message bytes (every topic's JSON text joined into the block's body, no MCAP record),
+  the records of those same bytes (``McapJsonWriter.write_body``: record heads, message indexes, chunks: zstd
+  and CRC, summary), zstd of
+  the same chunks alone, and the floats' JSON texts alone (``json_number_bytes`` of the 12 floats an epoch
+  writes).
 
 Numbers are printed, never asserted.
 """
@@ -55,7 +57,7 @@ def main() -> None:
 
     from uwbcli.algorithms import Tuning
     from uwbcli.io import mcap_chunks
-    from uwbcli.io.mcap_io import McapJsonWriter, json_numbers
+    from uwbcli.io.mcap_io import McapJsonWriter, json_number_bytes
     from uwbcli.io.mcap_write_fast import ZSTD_LEVEL
     from uwbcli.io.rangelog import read_range_chunks
     from uwbcli.io.site import read_site
@@ -97,8 +99,8 @@ def main() -> None:
     def mcap_write(keep: list | None = None) -> bytes:
         out = io.BytesIO()
         writer = McapTrackWriter(out, site, loc.columns, loc.tag_height)
-        if keep is not None:  # the messages only: write_encoded's arguments kept, no record written
-            writer.mcap.write_encoded = lambda *m: keep.append(m)  # type: ignore[method-assign]
+        if keep is not None:  # the messages only: write_body's arguments kept, no record written
+            writer.mcap.write_body = lambda *m: keep.append(m)  # type: ignore[method-assign]
         for b in blocks:
             writer.write_block(b)
         if keep is None:
@@ -108,13 +110,13 @@ def main() -> None:
     kept: list = []
     mcap_write(kept)
     messages = sum(len(m[1]) for m in kept)
-    raw = sum(sum(map(len, m[2])) for m in kept)
+    raw = sum(int(m[3].sum()) for m in kept)
 
     def records() -> bytes:
         out = io.BytesIO()
         writer = McapJsonWriter(out)
         for m in kept:
-            writer.write_encoded(*m)
+            writer.write_body(*m)  # its record heads written over the last ones: the same bytes
         writer.finish()
         return out.getvalue()
 
@@ -133,7 +135,8 @@ def main() -> None:
              ("  the messages' bytes only (every topic's JSON)", best(lambda: mcap_write([]), r)),
              ("  the records of those bytes (framing, indexes, zstd, CRC)", best(records, r)),
              (f"    zstd level {ZSTD_LEVEL} of the same chunks alone", best(lambda: [compress(c) for c in chunks], r)),
-             ("  the 12 floats' JSON texts alone (json_numbers)", best(lambda: [json_numbers(f) for f in floats], r))]
+             ("  the 12 floats' JSON texts alone (json_number_bytes)",
+              best(lambda: [json_number_bytes(f) for f in floats], r))]
     print(f"mcap_split: {d}, {n} epochs, ekf-c; MCAP out {messages / n:.2f} messages, {raw / n:.0f} bytes an epoch "
           f"before zstd, {len(data) / n:.0f} after (file); CPU us per epoch, least of {r}:")
     for name, seconds in rows:

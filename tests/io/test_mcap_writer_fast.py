@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import io
+import json
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from tests.conftest import examples
+from uwbcli.errors import UwbError
 from uwbcli.io import mcap_write_fast
 from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TRACK_SCHEMA_NAME
@@ -66,3 +71,72 @@ def test_level_1_chunks_hold_mcaps_records(chunk_size):
     sizes = [[(r.uncompressed_size, r.compression) for r in records if isinstance(r, ChunkIndex)]
              for records in map(_records, (fast, plain))]
     assert sizes[0] == sizes[1] and len(sizes[0]) >= 1 and sizes[0][0][1] == "zstd"
+
+
+TOPICS = [("/uwb/track", TRACK_SCHEMA_NAME), ("/uwb/pose/T0", "foxglove.PoseInFrame"),
+          ("/uwb/ranges", RANGES_SCHEMA_NAME), ("/uwb/path/T1", "foxglove.SceneUpdate")]
+
+
+def _one_by_one(batches: list, fast: bool, chunk_size: int, compress: bool) -> bytes:
+    out = io.BytesIO()
+    writer = McapJsonWriter(out, chunk_size=chunk_size, compress=compress, fast=fast)
+    for batch, flush in batches:
+        for w, data, ns in batch:
+            writer.write(*TOPICS[w], json.loads(data), log_time_ns=ns)
+        if flush:
+            writer.flush()
+    writer.finish()
+    return out.getvalue()
+
+
+def _in_bulk(batches: list, fast: bool, chunk_size: int, compress: bool) -> bytes:
+    out = io.BytesIO()
+    writer = McapJsonWriter(out, chunk_size=chunk_size, compress=compress, fast=fast)
+    for batch, flush in batches:
+        if batch:
+            which, datas, times = map(list, zip(*batch))
+            writer.write_encoded(TOPICS, which, datas, times)
+        if flush:
+            writer.flush()
+    writer.finish()
+    return out.getvalue()
+
+
+_JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=False,
+                                                                                         allow_infinity=False)
+                     | st.text(max_size=20), lambda kids: st.lists(kids, max_size=4)
+                     | st.dictionaries(st.text(max_size=4), kids, max_size=4), max_leaves=10)
+
+
+@given(batches=st.lists(st.tuples(st.lists(st.tuples(st.integers(0, len(TOPICS) - 1),
+                                                     _JSON.map(lambda v: json.dumps({"v": v}, separators=(",", ":"))
+                                                               .encode()),
+                                                     st.integers(0, 2**64 - 1) | st.integers(10**18, 10**18 + 10**9)),
+                                           max_size=40), st.booleans()), max_size=6),
+       chunk_size=st.sampled_from([64, 700, 256 * 1024]), compress=st.booleans(), fast=st.booleans())
+@examples(80)
+def test_bulk_records_equal_one_by_one(batches, chunk_size, compress, fast):
+    """``write_encoded`` / ``write_body`` (a run's records in numpy) gives the very bytes of ``write`` of each
+    message: topics first used mid-run, times out of order and up to 2^64 - 1, chunk ends inside and between
+    runs, flushes; mcap's reader reads it with its CRC checks."""
+    from mcap.reader import make_reader
+
+    want = _one_by_one(batches, fast, chunk_size, compress)
+    got = _in_bulk(batches, fast, chunk_size, compress)
+    assert got == want
+    read = list(make_reader(io.BytesIO(got), validate_crcs=True).iter_messages(log_time_order=False))
+    sent = [(TOPICS[w][0], data, ns) for batch, _ in batches for w, data, ns in batch]
+    assert [(c.topic, m.data, m.log_time) for _, c, m in read] == sent
+    sequences: dict[str, int] = {}
+    for _, c, m in read:  # each topic numbered on from 0
+        assert m.sequence == sequences.get(c.topic, 0) and m.publish_time == m.log_time
+        sequences[c.topic] = m.sequence + 1
+
+
+def test_a_bulk_log_time_past_mcap_is_the_same_error():
+    writer = McapJsonWriter(io.BytesIO())
+    with pytest.raises(UwbError, match="outside what MCAP can hold"):
+        writer.write_encoded(TOPICS, [0, 1], [b"{}", b"{}"], [5, 2**64])
+    with pytest.raises(UwbError, match="outside what MCAP can hold"):
+        writer.write_encoded(TOPICS, [0], [b"{}"], [-1])
+    assert writer.message_count == 0
