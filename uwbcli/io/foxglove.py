@@ -366,7 +366,7 @@ class TrackScene:
                 paths[row] = segment
                 present[row, 2] = True
                 which[row, 2] = topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate")
-        ellipses = [b""] * n
+        ellipses: list[bytes] = [b""] * n
         if size is not None and ring.any():
             ring_fix = ring[fix].tolist()
             texts["sx"], texts["sy"] = json_number_bytes(size[0]), json_number_bytes(size[1])
@@ -379,7 +379,9 @@ class TrackScene:
                 parts, order = self._template("ellipse", tag)
                 whole = len(mine) == len(ring_list)
                 made = messages(parts, [texts[name] if whole else [texts[name][k] for k in mine] for name in order])
-                for k, message in zip(mine, made):
+                if whole:
+                    ellipses = spread(n, ring_list, made)
+                for k, message in zip([] if whole else mine, made):
                     ellipses[ring_list[k]] = message
                 present[ring_rows[mine], 3] = True
                 which[ring_rows[mine], 3] = topic(f"{TOPIC_UNCERTAINTY}/{tag}", "foxglove.SceneUpdate")

@@ -65,7 +65,7 @@ def block_body(columns: list[list[bytes]], first: bytes = b"") -> tuple[Any, Any
     flat = list(chain.from_iterable(zip(*columns)))
     lengths = np.frombuffer(array("q", list(map(len, flat))), np.int64)  # 2x np.fromiter's speed
     flat.insert(0, first)
-    return lengths, np.frombuffer(bytearray(b"".join(flat)), np.uint8)
+    return lengths, np.frombuffer(bytearray().join(flat), np.uint8)  # joined in place: one copy
 
 
 def places(values: list[str]) -> dict[str, list[int]]:

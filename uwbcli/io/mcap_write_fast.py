@@ -95,11 +95,16 @@ def _record_heads() -> Any:
 
 
 def first_seen(values: Any) -> Any:
-    """The distinct values of an int array in the order of their first place."""
+    """The distinct values of a non-negative int array (channel or topic numbers: a few) in the order of their
+    first place; no sort of the array (np.unique's is 4 % of a track's MCAP writing)."""
     import numpy as np
 
-    distinct, first = np.unique(values, return_index=True)
-    return distinct[np.argsort(first)]
+    distinct = np.flatnonzero(np.bincount(values)) if len(values) else np.zeros(0, np.int64)
+    if len(distinct) > 64:
+        distinct, first = np.unique(values, return_index=True)
+        return distinct[np.argsort(first)]
+    first = [int(np.argmax(values == v)) for v in distinct.tolist()]
+    return distinct[np.argsort(first, kind="stable")]
 
 
 def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any], None]:
