@@ -101,8 +101,8 @@ def first_seen(values: Any) -> Any:
 
     distinct = np.flatnonzero(np.bincount(values)) if len(values) else np.zeros(0, np.int64)
     if len(distinct) > 64:
-        distinct, first = np.unique(values, return_index=True)
-        return distinct[np.argsort(first)]
+        distinct, places = np.unique(values, return_index=True)
+        return distinct[np.argsort(places)]
     first = [int(np.argmax(values == v)) for v in distinct.tolist()]
     return distinct[np.argsort(first, kind="stable")]
 
