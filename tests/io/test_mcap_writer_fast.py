@@ -140,3 +140,12 @@ def test_a_bulk_log_time_past_mcap_is_the_same_error():
     with pytest.raises(UwbError, match="outside what MCAP can hold"):
         writer.write_encoded(TOPICS, [0], [b"{}"], [-1])
     assert writer.message_count == 0
+
+
+@given(st.lists(st.integers(0, 40) | st.integers(0, 300), max_size=300))
+@examples(150)
+def test_first_seen_is_the_order_of_first_places(values):
+    import numpy as np
+
+    got = mcap_write_fast.first_seen(np.array(values, dtype=np.int64)).tolist()
+    assert got == list(dict.fromkeys(values))
