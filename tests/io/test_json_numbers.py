@@ -60,3 +60,13 @@ def test_strided_and_list_input(formatter):
     assert mcap_io.json_numbers(grid[:, 1]) == _expected(grid[:, 1].tolist())
     assert mcap_io.json_numbers([0.5, math.nan, -math.inf]) == ["0.5", "null", "null"]
     assert mcap_io.json_numbers([]) == []
+
+
+@given(st.lists(st.integers(-2 ** 63, 2 ** 63 - 1), max_size=50))
+@examples(200, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_int_texts_and_the_bytes_form(formatter, values):
+    """``json_int_bytes`` (Foxglove stamps' sec, nsec) is ``json.dumps`` of each int; ``json_number_bytes`` is
+    ``json_numbers`` as ASCII bytes."""
+    assert mcap_io.json_int_bytes(np.array(values, dtype=np.int64)) == [json.dumps(v).encode() for v in values]
+    floats = np.array(values, dtype=float) / 3
+    assert mcap_io.json_number_bytes(floats) == [text.encode() for text in _expected(floats.tolist())]
