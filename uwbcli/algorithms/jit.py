@@ -18,8 +18,17 @@ epoch became about 2 us; a first compile takes longer, once: the cache keeps it)
 numba keys a cached kernel on its own source file only, so a kernel that inlines one from another module
 (ekf_track: epochs.py, cv_model.py, linalg.py) would load stale machine code after that module changed: here
 every kernel's cache entry is keyed on a hash of the sources of every module in this package (where the
-kernels and their callees live) and of its own file instead (:func:`_sources_stamp`), so an edit invalidates
-what it can have changed and nothing is deleted by hand.
+kernels and their callees live) and of its own file instead (``exports.sources_stamp``), so an edit
+invalidates what it can have changed and nothing is deleted by hand.
+The kernels Python calls (``exports.EXPORTS``, with their signatures) are also built, from the same functions
+with the same options, into one extension module ahead of time (aot.py: numba's AOT compiler, once, about a
+minute of CPU, into the user cache dir, ``exports.kernels_dir``; named after the same sources stamp, numba's
+and numpy's versions, the Python ABI and the CPU, ``exports.kernels_name``). Where it exists, a run binds it
+from ``AOT_MIN_EPOCHS`` epochs on (``UWB_AOT_MIN_EPOCHS``; :func:`load_kernels`): loading it takes a few ms
+and imports no numba, so all but the shortest runs run compiled code, the JIT's bit for bit. A run that
+reaches ``MIN_EPOCHS`` without it builds it first (:func:`build_kernels`; ``python -m uwbcli.algorithms.aot``
+builds it ahead); if that fails (no C compiler, numba's AOT gone) it says so in one line on stderr and
+compiles with the JIT as before. ``UWB_NO_AOT=1``: the JIT only, as before.
 Without numba, or with ``UWB_NO_JIT=1``, everything stays plain. A compiled kernel keeps its Python function as
 ``.py_func``; both paths give the same tracks to 1e-9 (tests/algorithms/test_jit.py).
 """
@@ -34,6 +43,8 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FunctionType
 from typing import Any, TypeVar
+
+from uwbcli.algorithms.exports import EXPORTS, fits, kernels_name, kernels_path, sources_stamp
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -57,11 +68,11 @@ def _available() -> bool:
 DEFAULT_MIN_EPOCHS = 4096
 
 
-def _min_epochs() -> int:
+def _min_epochs(variable: str = "UWB_JIT_MIN_EPOCHS", default: int = DEFAULT_MIN_EPOCHS) -> int:
     try:
-        return max(0, int(os.environ.get("UWB_JIT_MIN_EPOCHS", "")))
+        return max(0, int(os.environ.get(variable, "")))
     except ValueError:
-        return DEFAULT_MIN_EPOCHS
+        return default
 
 
 ENABLED: bool = _available()  # whether the kernels below are compiled when a run is long enough
@@ -70,12 +81,17 @@ MIN_EPOCHS: int = _min_epochs()  # filter epochs a process runs on the plain pat
 _KERNELS: list[FunctionType] = []  # every @njit function, in definition order
 _OVERLOADS: list[tuple[Callable[..., Any], Callable[..., Any]]] = []  # (python function, numba typer)
 _COMPILED: dict[FunctionType, Any] = {}  # plain function -> its dispatcher, once compile_kernels ran
-_state = {"epochs": 0, "compiled": False}
+_state: dict[str, Any] = {"epochs": 0, "compiled": False}
 
 
 def compiled() -> bool:
-    """Whether the kernels are compiled now (``compile_kernels`` ran)."""
+    """Whether the kernels are compiled now (``compile_kernels`` ran, or the ahead-of-time module is bound)."""
     return bool(_state["compiled"])
+
+
+def mode() -> str:
+    """How the kernels run now: "plain", "jit" (numba's JIT) or "aot" (the ahead-of-time module)."""
+    return str(_state.get("mode", "plain"))
 
 
 def overload(python_fn: Callable[..., Any]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -85,7 +101,7 @@ def overload(python_fn: Callable[..., Any]) -> Callable[[Callable[..., Any]], Ca
     def register(typer: Callable[..., Any]) -> Callable[..., Any]:
         if ENABLED:
             _OVERLOADS.append((python_fn, typer))
-            if compiled():
+            if mode() == "jit":
                 _apply_overload(python_fn, typer)
         return typer
 
@@ -98,20 +114,25 @@ def njit(fn: F) -> F:
     if not ENABLED:
         return fn
     if compiled():
-        return _compile(fn)  # type: ignore[arg-type]
+        return _compile(fn) if mode() == "jit" else _aot_entry(fn)  # type: ignore[arg-type]
     _KERNELS.append(fn)  # type: ignore[arg-type]
     return fn
 
 
 def note_epochs(n: int) -> bool:
-    """Count ``n`` more filter epochs for this process and compile the kernels once the count reaches
-    ``MIN_EPOCHS`` (a run that is about to take that many epochs pays for the compiled path); returns whether
-    the kernels are compiled. Call it before the epochs run."""
+    """Count ``n`` more filter epochs for this process: from ``AOT_MIN_EPOCHS`` on, bind the ahead-of-time
+    module when it is built (:func:`load_kernels`); at ``MIN_EPOCHS`` (a run that is about to take that many
+    epochs pays for a compile) build it (aot.py), or, when that fails, compile the kernels with numba's JIT
+    (:func:`compile_kernels`). Returns whether the kernels are compiled. Call it before the epochs run."""
     if not ENABLED or compiled() or _state.get("broken"):
         return compiled()
     _state["epochs"] += n
-    if _state["epochs"] >= MIN_EPOCHS:
-        compile_kernels()
+    if AOT and _state["epochs"] >= AOT_MIN_EPOCHS and "aot_tried" not in _state:
+        _state["aot_tried"] = True
+        load_kernels()
+    if not compiled() and _state["epochs"] >= MIN_EPOCHS:
+        if not (AOT and build_kernels() and load_kernels()):
+            compile_kernels()
     return compiled()
 
 
@@ -129,14 +150,19 @@ def compile_kernels() -> bool:
         _apply_overload(python_fn, typer)
     for fn in _KERNELS:
         _compile(fn)
-    _state["compiled"] = True
+    _state["compiled"], _state["mode"] = True, "jit"
+    _rebind()
+    return True
+
+
+def _rebind() -> None:
+    """Every name of a registered kernel in every ``uwbcli`` module to its compiled version (``_COMPILED``)."""
     for name, module in list(sys.modules.items()):
         if name == "uwbcli" or name.startswith("uwbcli."):
             namespace = vars(module)
             for attr, value in list(namespace.items()):
                 if type(value) is FunctionType and value in _COMPILED:
                     namespace[attr] = _COMPILED[value]
-    return True
 
 
 def _compile(fn: FunctionType) -> Any:
@@ -154,38 +180,16 @@ def _compile(fn: FunctionType) -> Any:
     return _COMPILED[fn]
 
 
-@functools.cache
-def _sources_stamp(path: str) -> bytes:
-    """What a kernel's cache entry is keyed on: the sha256 of the sources of every module of this package
-    (the kernels and everything they inline) and of the kernel's own file ``path``. Once per file and process
-    (each dispatcher's cache asks for it: computed for each, it was half of making the dispatchers)."""
-    import hashlib  # here: a run that stays plain loads no hashlib (OpenSSL)
-
-    files = sorted({str(p) for p in Path(__file__).resolve().parent.glob("*.py")} | {str(Path(path).resolve())})
-    digest = hashlib.sha256()
-    for name in files:
-        digest.update(name.encode() + b"\0" + _file_hash(name))
-    return digest.digest()
-
-
-@functools.cache
-def _file_hash(path: str) -> bytes:
-    import hashlib
-
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).digest()
-
-
 @functools.lru_cache(maxsize=1)
 def _kernel_cache_class() -> Any:
-    """numba's FunctionCache (cache=True) with every locator's source stamp replaced by :func:`_sources_stamp`."""
+    """numba's FunctionCache (cache=True) with every locator's source stamp replaced by ``exports.sources_stamp``."""
     from numba.core import caching
 
     class Stamped:
         _py_file: str
 
         def get_source_stamp(self) -> bytes:
-            return _sources_stamp(self._py_file)
+            return sources_stamp(self._py_file)
 
     locators: list[Any] = [caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator]
 
@@ -202,3 +206,86 @@ def _apply_overload(python_fn: Callable[..., Any], typer: Callable[..., Any]) ->
     from numba.extending import overload as numba_overload
 
     numba_overload(python_fn, jit_options={"cache": True})(typer)  # type: ignore[typeddict-unknown-key]
+
+
+# The default AOT_MIN_EPOCHS (UWB_AOT_MIN_EPOCHS), measured: see benchmarks/kernels.py --only breakeven
+DEFAULT_AOT_MIN_EPOCHS = 64
+AOT_MIN_EPOCHS: int = _min_epochs("UWB_AOT_MIN_EPOCHS", DEFAULT_AOT_MIN_EPOCHS)
+AOT: bool = os.environ.get("UWB_NO_AOT", "") in ("", "0")  # whether runs use (and build) the AOT module
+
+
+def load_kernels() -> bool:
+    """Bind the ahead-of-time module's kernels in every ``uwbcli`` module when it exists for the current sources
+    (no numba is imported); returns whether the kernels are compiled. A module that cannot be loaded is
+    reported in one line on stderr and the kernels stay as they were."""
+    if not ENABLED or compiled():
+        return compiled()
+    path = kernels_path()
+    if not path.is_file():
+        return False
+    try:
+        spec = importlib.util.spec_from_file_location(kernels_name(), path)
+        if spec is None or spec.loader is None:
+            raise ImportError("not an extension module")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        natives = {name: getattr(module, name) for name in EXPORTS}
+    except (ImportError, OSError, AttributeError) as e:
+        print(f"uwb: warning: cannot load the compiled kernels {path} ({e}); not using them", file=sys.stderr)
+        return False
+    _state["natives"], _state["compiled"], _state["mode"] = natives, True, "aot"
+    for fn in _KERNELS:
+        entry = _aot_entry(fn)
+        if entry is not fn:
+            _COMPILED[fn] = entry
+    _rebind()
+    return True
+
+
+def build_kernels() -> bool:
+    """Build the ahead-of-time module for the current sources (``python -m uwbcli.algorithms.aot`` in a child
+    process: numba's compiler, about a minute of CPU, once); returns whether it exists now. A failure is
+    reported in one line on stderr."""
+    if not ENABLED:
+        return False
+    if kernels_path().is_file():
+        return True
+    import subprocess
+
+    package = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package, os.environ.get("PYTHONPATH")])))
+    try:
+        done = subprocess.run([sys.executable, "-m", "uwbcli.algorithms.aot"], env=env, stdin=subprocess.DEVNULL,
+                              capture_output=True, text=True)
+        failed = done.returncode != 0
+        why = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1] if failed else ""
+    except OSError as e:
+        failed, why = True, str(e)
+    if failed or not kernels_path().is_file():
+        print(f"uwb: warning: cannot build the compiled kernels ({why or 'no module'}); using numba's JIT",
+              file=sys.stderr)
+        return False
+    return True
+
+
+def _aot_entry(fn: FunctionType) -> Any:
+    """The ahead-of-time version of kernel ``fn`` (``fn`` itself when it is not exported): the native function,
+    called on the arguments as one tuple when they fit its spec, else ``fn``."""
+    natives = _state.get("natives") or {}
+    if fn.__name__ not in natives:
+        return fn
+    native, args_spec = natives[fn.__name__], EXPORTS[fn.__name__][1]
+    defaults = fn.__defaults__ or ()
+    first_default = len(args_spec) - len(defaults)
+
+    @functools.wraps(fn)
+    def entry(*args: Any) -> Any:
+        if len(args) < len(args_spec) and len(args) >= first_default:
+            args += defaults[len(args) - first_default:]
+        if fits(args, args_spec):
+            return native(args)
+        _state["misfits"] = _state.get("misfits", 0) + 1
+        return fn(*args)
+
+    entry.py_func = fn  # type: ignore[attr-defined]  # as a numba dispatcher has it
+    return entry

@@ -1,0 +1,144 @@
+"""What the ahead-of-time kernel module exports, and where it is kept (jit.py binds it, aot.py builds it).
+
+``EXPORTS`` gives each kernel that Python calls with its signature; :func:`fits` tells whether a call's
+arguments are what the native code takes. :func:`kernels_name` is the module's name, a hash of what its machine
+code depends on: the sources of this package (:func:`sources_stamp`, numba's JIT cache is keyed on it too),
+numba's and numpy's versions, the Python ABI and the CPU. Nothing here imports numba.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import os
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+# What a kernel that Python calls is exported with, one spec per argument: "f" float64, "i" int64, "b" bool;
+# an array is its dtype letter and ndim ("f2": float64, 2-D), always C-contiguous, the letter in upper case when
+# the kernel writes into it ("F2"); a tuple of specs is a tuple, a Named one a typing.NamedTuple (module:class).
+# A return of "-" is None. A call whose arguments do not fit (another dtype, layout, a read-only output) runs the
+# plain function, as the JIT would compile another version for it.
+
+
+class Named(NamedTuple):
+    cls: str  # "module:class" of the typing.NamedTuple
+    fields: tuple[Any, ...]
+
+
+Spec = Any  # str | tuple[Spec, ...] | Named
+MODEL = ("f1", "f1", "f1", "i1", "f", "f", "f", "f", "F2", "f1")  # epochs.Model (the gate's statistics: written)
+LIMITS = ("f",) * 9  # epochs.Limits
+ROWS = ("I1", "I1", "F1", "F2", "F3", "F2", "F3")  # epochs.Rows
+SCRATCH = Named("uwbcli.algorithms.epochs:Scratch",  # epochs.Scratch, its fields in order
+                tuple("F1 F2 F1 F2 F1 F1 F2 F2 F2 I1 F2 F2 F2 F2 F2 F2 F1 F2 F2 F2 F2 F2 F2 F2 F2 F2".split()))
+TRACK = ("i", ("f1", "f2", "i", "i", "F1", "F2", "F1", MODEL, LIMITS, ROWS, SCRATCH))
+EXPORTS: dict[str, tuple[Spec, tuple[Spec, ...]]] = {  # kernel name: (return, arguments)
+    "ekf_track": TRACK,
+    "ckf_track": TRACK,
+    "rts_pass": ("-", ("f1", "b1", "f3", "f2", "f3", "f2", "f3", "F2", "F2", "F3")),
+    "epoch_time": (("f", "f"), ("f", "F1", "f")),
+    "plausible_state": ("b", ("f1", "f", "f", "f", "f", "f")),
+    "cv_transition": ("F2", ("f", "i")),
+    "cv_process_noise": ("F2", ("f", "f", "i", "f")),
+}
+
+
+def kernels_dir() -> Path:
+    """Where the ahead-of-time modules are kept: ``UWB_KERNELS_DIR``, else ``uwbcli`` in ``NUMBA_CACHE_DIR``, else
+    ``uwbcli/kernels`` in the user cache dir (``XDG_CACHE_HOME``, ~/.cache)."""
+    if os.environ.get("UWB_KERNELS_DIR"):
+        return Path(os.environ["UWB_KERNELS_DIR"])
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"]) / "uwbcli"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "uwbcli" / "kernels"
+
+
+@functools.cache
+def kernels_name() -> str:
+    """The ahead-of-time module's name: a hash of what its machine code depends on (the sources of this package,
+    numba's and numpy's versions, the Python ABI, the CPU it is built for)."""
+    from importlib.machinery import EXTENSION_SUFFIXES
+
+    digest = _sha256(sources_stamp(__file__))
+    for part in (_numba_version(), np.__version__, EXTENSION_SUFFIXES[0], os.uname().machine, _cpu_flags()):
+        digest.update(b"\0" + part.encode())
+    return "uwb_kernels_" + str(digest.hexdigest()[:20])
+
+
+def kernels_path() -> Path:
+    """The file of the ahead-of-time module for the current sources (it may not exist)."""
+    from importlib.machinery import EXTENSION_SUFFIXES
+
+    return kernels_dir() / (kernels_name() + EXTENSION_SUFFIXES[0])
+
+
+_DTYPES = {"f": np.dtype(np.float64), "i": np.dtype(np.int64), "b": np.dtype(np.bool_)}
+_SCALARS: dict[str, Any] = {"f": float, "i": int, "b": bool}
+
+
+@functools.cache
+def sources_stamp(path: str) -> bytes:
+    """What a kernel's cache entry is keyed on: the sha256 of the sources of every module of this package
+    (the kernels and everything they inline) and of the kernel's own file ``path``. Once per file and process
+    (each dispatcher's cache asks for it: computed for each, it was half of making the dispatchers)."""
+    files = sorted({str(p) for p in Path(__file__).resolve().parent.glob("*.py")} | {str(Path(path).resolve())})
+    digest = _sha256()
+    for name in files:
+        digest.update(name.encode() + b"\0" + file_hash(name))
+    return digest.digest()
+
+
+@functools.cache
+def file_hash(path: str) -> bytes:
+    with open(path, "rb") as f:
+        return bytes(_sha256(f.read()).digest())
+
+
+def fits(value: Any, spec: Spec) -> bool:
+    """Whether ``value`` is what ``spec`` (see EXPORTS) describes, so the native code may take it."""
+    if type(spec) is str:
+        if len(spec) == 1:
+            return isinstance(value, _SCALARS[spec]) and (spec == "b" or type(value) is not bool)
+        return (type(value) is np.ndarray and value.ndim == int(spec[1]) and value.dtype == _DTYPES[spec[0].lower()]
+                and value.flags.c_contiguous and (spec[0].islower() or value.flags.writeable))
+    fields = spec.fields if isinstance(spec, Named) else spec
+    return (isinstance(value, tuple) and len(value) == len(fields)
+            and all(fits(v, f) for v, f in zip(value, fields)))
+
+
+def _sha256(data: bytes = b"") -> Any:
+    try:
+        from _sha256 import sha256  # the builtin one: hashlib would load OpenSSL (4 ms)
+    except ImportError:
+        from hashlib import sha256
+    return sha256(data)
+
+
+def _numba_version() -> str:
+    """numba's version, from its installed metadata's name (importing numba or importlib.metadata is slow)."""
+    spec = importlib.util.find_spec("numba")
+    origin = Path(spec.origin) if spec is not None and spec.origin else None
+    if origin is None:
+        return "-"
+    for dist in origin.parent.parent.glob("numba-*.dist-info"):
+        return dist.name
+    return str(origin.stat().st_mtime_ns)
+
+
+def _cpu_flags() -> str:
+    """What the CPU can run (the module is built for this one: ``target_cpu = "host"``)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        lines = []
+    for key in ("flags", "Features", "model name", "cpu model"):
+        for line in lines:
+            if line.startswith(key):
+                return line.strip()
+    import platform
+
+    return platform.processor()
