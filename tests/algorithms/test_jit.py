@@ -95,7 +95,7 @@ def _filter_run_in_a_process(epochs: int, min_epochs: int | None) -> list[str]:
             "r = np.concatenate([r] * (n // len(r) + 1))[:n]\n"
             "run = REGISTRY['ekf-c'](anchors).run(t, r)\n"
             "print(jit.compiled(), 'numba' in sys.modules, int(np.isfinite(run['x']).sum()) > n // 2)")
-    env = dict(os.environ, UWB_JIT_MIN_EPOCHS=str(min_epochs))
+    env = dict(os.environ, UWB_JIT_MIN_EPOCHS=str(min_epochs), UWB_NO_AOT="1")  # numba's JIT (test_aot.py: AOT)
     if min_epochs is None:  # the default threshold
         env.pop("UWB_JIT_MIN_EPOCHS")
     env.pop("UWB_NO_JIT", None)

@@ -75,6 +75,39 @@ def kernels_path() -> Path:
     return kernels_dir() / (kernels_name() + EXTENSION_SUFFIXES[0])
 
 
+def whole_module(path: Path) -> bool:
+    """Whether the file at ``path`` holds all that its ELF headers say it holds (the program's segments and the
+    section table): a truncated shared library crashes the process that loads it (SIGBUS), so one that is not
+    whole is never loaded. Not an ELF file: True (the loader tells)."""
+    import struct
+
+    with open(path, "rb") as f:
+        head = f.read(64)
+        size = os.fstat(f.fileno()).st_size
+        if head[:4] != b"\x7fELF" or len(head) < 52:
+            return head[:4] != b"\x7fELF"
+        wide, order = head[4] == 2, "<" if head[5] == 1 else ">"
+        if wide:
+            phoff, shoff = struct.unpack_from(order + "QQ", head, 32)
+            phentsize, phnum, shentsize, shnum = struct.unpack_from(order + "HHHH", head, 54)
+        else:
+            phoff, shoff = struct.unpack_from(order + "II", head, 28)
+            phentsize, phnum, shentsize, shnum = struct.unpack_from(order + "HHHH", head, 42)
+        if phoff + phentsize * phnum > size or shoff + shentsize * shnum > size:
+            return False
+        f.seek(phoff)
+        table = f.read(phentsize * phnum)
+    for k in range(phnum):
+        entry = table[k * phentsize:(k + 1) * phentsize]
+        if wide:
+            kind, _, offset, _, _, filesz = struct.unpack_from(order + "IIQQQQ", entry)
+        else:
+            kind, offset, _, _, filesz = struct.unpack_from(order + "IIIII", entry)
+        if kind == 1 and offset + filesz > size:  # PT_LOAD: mapped from the file
+            return False
+    return True
+
+
 _DTYPES = {"f": np.dtype(np.float64), "i": np.dtype(np.int64), "b": np.dtype(np.bool_)}
 _SCALARS: dict[str, Any] = {"f": float, "i": int, "b": bool}
 

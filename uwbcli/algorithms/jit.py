@@ -44,7 +44,7 @@ from pathlib import Path
 from types import FunctionType
 from typing import Any, TypeVar
 
-from uwbcli.algorithms.exports import EXPORTS, fits, kernels_name, kernels_path, sources_stamp
+from uwbcli.algorithms.exports import EXPORTS, fits, kernels_name, kernels_path, sources_stamp, whole_module
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -224,6 +224,8 @@ def load_kernels() -> bool:
     if not path.is_file():
         return False
     try:
+        if not whole_module(path):
+            raise ImportError("a truncated file")
         spec = importlib.util.spec_from_file_location(kernels_name(), path)
         if spec is None or spec.loader is None:
             raise ImportError("not an extension module")

@@ -1,0 +1,158 @@
+"""The ahead-of-time kernel module (uwbcli/algorithms/aot.py, bound by jit.load_kernels).
+
+One module is built per sources (the session fixture: ``python -m uwbcli.algorithms.aot``, what a user runs;
+about a minute of CPU when it is not in the kernels cache yet, nothing when it is). With it, the filters give
+the JIT's tracks bit for bit (and the plain path's to 1e-9) without numba in the process; a module built from
+other sources is not loaded; a corrupt or half-written file, or a cache dir that cannot be written, costs one
+line on stderr and the run still succeeds with the same track.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import uwb_executable
+from uwbcli.algorithms import exports, jit
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLES = ROOT / "samples" / "sim"  # 600 epochs
+pytestmark = pytest.mark.skipif(not jit.ENABLED, reason="numba is not installed (or UWB_NO_JIT is set)")
+CLEAN = {k: v for k, v in os.environ.items() if k not in ("UWB_NO_JIT", "UWB_NO_AOT", "UWB_AOT_MIN_EPOCHS",
+                                                          "UWB_JIT_MIN_EPOCHS")}
+
+
+@pytest.fixture(scope="session")
+def aot_module() -> Path:
+    """The module for the current sources, in the kernels cache (built once if it is not there)."""
+    done = subprocess.run([sys.executable, "-m", "uwbcli.algorithms.aot"], env=CLEAN, cwd=ROOT, capture_output=True,
+                          text=True)
+    assert done.returncode == 0, done.stderr
+    path = Path(done.stdout.strip())
+    assert path.is_file() and path == exports.kernels_path()
+    return path
+
+
+def _tracks_in_a_process(tmp_path: Path, label: str, **env: str) -> tuple[dict[str, np.ndarray], list[str]]:
+    """tests/algorithms/test_jit.py's tracks() in a fresh process with ``env``; also what it says of itself:
+    jit.mode(), whether numba was imported, how many kernel calls did not fit the module's signatures."""
+    out = tmp_path / f"{label}.npz"
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import jit\n"
+            "from tests.algorithms.test_jit import tracks\n"
+            "if sys.argv[3] == 'jit': jit.compile_kernels()\n"
+            "out = tracks(); np.savez(sys.argv[2], **out)\n"
+            "print(jit.mode(), 'numba' in sys.modules, jit._state.get('misfits', 0))")
+    done = subprocess.run([sys.executable, "-c", code, str(ROOT), str(out), label], env={**CLEAN, **env}, cwd=ROOT,
+                          capture_output=True, text=True, check=True)
+    with np.load(out) as f:
+        return {k: f[k] for k in f.files}, done.stdout.split()
+
+
+def test_the_module_gives_the_jits_tracks_without_numba(aot_module, tmp_path):
+    aot, said = _tracks_in_a_process(tmp_path, "aot", UWB_KERNELS_DIR=str(aot_module.parent), UWB_AOT_MIN_EPOCHS="0",
+                                     UWB_JIT_MIN_EPOCHS="1000000000")
+    assert said == ["aot", "False", "0"]  # bound, numba never imported, every call of the hot path native
+    plain, said = _tracks_in_a_process(tmp_path, "plain", UWB_NO_JIT="1")
+    assert said[0] == "plain"
+    compiled, said = _tracks_in_a_process(tmp_path, "jit", UWB_NO_AOT="1")
+    assert said[:2] == ["jit", "True"]
+    assert set(aot) == set(plain) == set(compiled)
+    for key in sorted(aot):
+        np.testing.assert_array_equal(aot[key], compiled[key], err_msg=key)  # bit for bit (NaN where NaN)
+        np.testing.assert_allclose(aot[key], plain[key], rtol=0, atol=1e-9, equal_nan=True, err_msg=key)
+
+
+def test_a_short_run_binds_the_module_from_the_aot_threshold(aot_module):
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import REGISTRY, jit\n"
+            "from tests.algorithms.test_jit import hard_log\n"
+            "anchors, t, r = hard_log(); n = int(sys.argv[2])\n"
+            "REGISTRY['ckf-c'](anchors).run(t[:n], r[:n]); print(jit.mode(), 'numba' in sys.modules)")
+    env = {**CLEAN, "UWB_KERNELS_DIR": str(aot_module.parent)}
+    for n, said in ((jit.DEFAULT_AOT_MIN_EPOCHS - 1, "plain False"), (jit.DEFAULT_AOT_MIN_EPOCHS, "aot False")):
+        done = subprocess.run([sys.executable, "-c", code, str(ROOT), str(n)], env=env, cwd=ROOT, check=True,
+                              capture_output=True, text=True)
+        assert done.stdout.strip() == said, n
+
+
+def _localize(tmp_path: Path, label: str, **env: str) -> tuple[subprocess.CompletedProcess[str], Path]:
+    """`uwb localize` (ekf-c) of the 600-epoch sample with ``env``: the process and its track."""
+    out = tmp_path / f"{label}.csv"
+    run = subprocess.run([uwb_executable(), "localize", str(SAMPLES / "walk.csv"), "--site", str(SAMPLES / "site.json"),
+                          "--algo", "ekf-c", "-o", str(out)], env={**CLEAN, **env}, capture_output=True, text=True,
+                         timeout=300)
+    return run, out
+
+
+def test_a_module_of_other_sources_is_not_loaded(aot_module, tmp_path):
+    """The module's name is a hash of every source of the package: an edit gives another name, and a file of
+    another name in the cache is never imported."""
+    copy = tmp_path / "src"
+    shutil.copytree(ROOT / "uwbcli", copy / "uwbcli", ignore=shutil.ignore_patterns("__pycache__"))
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import exports; "
+            "print(exports.kernels_name())")
+
+    def name() -> str:
+        return subprocess.run([sys.executable, "-c", code, str(copy)], env=CLEAN, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    before = name()
+    assert name() == before  # the same sources (and paths: they are hashed too), the same name
+    with open(copy / "uwbcli" / "algorithms" / "linalg.py", "a") as f:
+        f.write("# an edit\n")
+    assert name() != before
+    stale = tmp_path / "kernels"
+    stale.mkdir()
+    shutil.copy(aot_module, stale / aot_module.name.replace(exports.kernels_name(), "uwb_kernels_" + "0" * 20))
+    run, _ = _localize(tmp_path, "stale", UWB_KERNELS_DIR=str(stale), UWB_AOT_MIN_EPOCHS="0",
+                       UWB_JIT_MIN_EPOCHS="1000000000")
+    assert run.returncode == 0 and "warning" not in run.stderr
+
+
+@pytest.mark.parametrize("damage", ["garbage", "half"])
+def test_a_damaged_module_costs_one_line_and_the_run_succeeds(aot_module, tmp_path, damage):
+    plain_run, plain = _localize(tmp_path, "plain", UWB_NO_JIT="1")
+    assert plain_run.returncode == 0
+    kernels = tmp_path / "kernels"
+    kernels.mkdir()
+    data = aot_module.read_bytes()
+    (kernels / aot_module.name).write_bytes(b"not an ELF file\n" * 64 if damage == "garbage" else data[:len(data) // 2])
+    run, out = _localize(tmp_path, damage, UWB_KERNELS_DIR=str(kernels), UWB_AOT_MIN_EPOCHS="0",
+                         UWB_JIT_MIN_EPOCHS="1000000000")
+    assert run.returncode == 0, run.stderr
+    warnings = [line for line in run.stderr.splitlines() if "compiled kernels" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("uwb: warning: cannot load the compiled kernels")
+    assert "Traceback" not in run.stderr
+    assert out.read_bytes() == plain.read_bytes()
+
+
+def test_a_failed_build_falls_back_to_the_jit_in_one_line(tmp_path):
+    plain_run, plain = _localize(tmp_path, "plain", UWB_NO_JIT="1")
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("a file where the kernels cache dir should be\n")
+    run, out = _localize(tmp_path, "jit", UWB_KERNELS_DIR=str(not_a_dir), UWB_JIT_MIN_EPOCHS="0")
+    assert run.returncode == 0, run.stderr
+    warnings = [line for line in run.stderr.splitlines() if "compiled kernels" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("uwb: warning: cannot build the compiled kernels")
+    assert "Traceback" not in run.stderr
+    np.testing.assert_allclose(np.genfromtxt(out, delimiter=",", skip_header=1, usecols=(1, 2, 3)),
+                               np.genfromtxt(plain, delimiter=",", skip_header=1, usecols=(1, 2, 3)), atol=1e-9)
+
+
+def test_fits_takes_what_the_native_code_takes_only():
+    a = np.zeros((3, 4))
+    assert exports.fits(a, "f2") and exports.fits(a, "F2")
+    assert not exports.fits(a.T, "f2")  # Fortran order: another layout
+    assert not exports.fits(a[:, ::2], "f2")
+    assert not exports.fits(a, "f1") and not exports.fits(a.astype(np.float32), "f2")
+    assert not exports.fits(a.astype(">f8"), "f2")  # byte-swapped
+    ro = a.copy()
+    ro.flags.writeable = False
+    assert exports.fits(ro, "f2") and not exports.fits(ro, "F2")  # read-only: an input, never an output
+    assert exports.fits(1.0, "f") and exports.fits(np.float64(1.0), "f") and not exports.fits(1, "f")
+    assert exports.fits(3, "i") and not exports.fits(True, "i") and not exports.fits(3.0, "i")
+    assert exports.fits((1.0, a), ("f", "f2")) and not exports.fits((1.0,), ("f", "f2"))
