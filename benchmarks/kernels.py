@@ -1,5 +1,6 @@
 """The filter kernels alone: in-process time per epoch of every filter, compiled and plain, history on and off,
-against FilterPy's EKF and CKF in the same process, and numba's cost at a process's first compiled call.
+against FilterPy's EKF and CKF in the same process, and numba's cost at a process's first compiled call (JIT,
+and the ahead-of-time module: ``python -m uwbcli.algorithms.aot`` builds it).
 
     python benchmarks/kernels.py                  # compiled (numba installed), then a UWB_NO_JIT=1 child
     python benchmarks/kernels.py --only epochs    # just this process's per-epoch table
@@ -16,7 +17,9 @@ and ``--smooth`` call it; off: ``keep_history = False``, as streaming ``uwb loca
 per epoch on the same model and start (perf.py's peers) is the reference.
 
 ``load``: a fresh process runs a 600-epoch ekf-c (ckf-c) log with ``UWB_JIT_MIN_EPOCHS=0`` (the kernels
-compiled, from numba's cache) and with the threshold above the log (plain, numba not loaded), and prints the CPU
+compiled, from numba's cache), with the ahead-of-time module (``UWB_AOT_MIN_EPOCHS=0``: its name, hashing the
+sources, and its load and binding are timed) and with the thresholds above the log (plain, numba not loaded),
+and prints the CPU
 time of each phase of the compiled run's fixed cost: llvmlite (and LLVM's library), ``import numba``,
 ``scipy.linalg`` (numba's BLAS check imports it at numba's set-up), the rest of numba's set-up at a process's
 first compiled call (its typing and lowering registries, its runtime), making the dispatchers
@@ -72,7 +75,8 @@ def epochs_table(short: int, long: int, repeat: int, peers: bool) -> None:
     prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
     t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
     long = len(t)
-    mode = "compiled" if jit.compile_kernels() else "plain"
+    # the ahead-of-time module when it is built (UWB_NO_AOT=1: numba's JIT), else the JIT, else plain
+    mode = jit.mode() if (jit.AOT and jit.load_kernels()) or jit.compile_kernels() else "plain"
     print(f"epochs ({mode}): {short} and {long} epochs, 4 anchors; us per epoch (min of {repeat} runs)")
     print(f"{'filter':8s} {'history':>8s} {'per extra epoch':>16s} {'short run / epoch':>18s}")
     tuning = Tuning()
@@ -121,6 +125,12 @@ def mark():
     now = clock()
     marks.append(now - t0)
     t0 = now
+if sys.argv[2] == "aot":
+    from uwbcli.algorithms import exports
+    exports.kernels_name()  # hashing the sources (the module's name)
+    mark()
+    assert jit.load_kernels(), "no AOT module: python -m uwbcli.algorithms.aot"
+    mark()
 if sys.argv[2] == "compiled":
     import llvmlite.binding  # noqa: F401  # and LLVM's shared library with it
     mark()
@@ -140,8 +150,9 @@ mark()
 est = REGISTRY[sys.argv[1]](prep.anchors_xy, Tuning(), prep.anchor_ids)
 est.run(prep.t, prep.ranges)  # a second run: the epochs alone
 mark()
-loaded = [f.__name__ for f, d in jit._COMPILED.items() if d.signatures]
-print(" ".join(f"{m:.6f}" for m in marks), f"{clock():.6f}", ",".join(loaded) or "-", len(jit._COMPILED))
+loaded = [f.__name__ for f, d in jit._COMPILED.items() if getattr(d, "signatures", True)]
+print(" ".join(f"{m:.6f}" for m in marks), f"{clock():.6f}", ",".join(loaded) or "-", len(jit._COMPILED),
+      "numba" in sys.modules)
 """
 LOAD_PHASES = ["llvmlite + LLVM", "import numba", "scipy.linalg", "numba set-up", "dispatchers",
                "first fix", "track", "second run"]
@@ -149,13 +160,18 @@ LOAD_PHASES = ["llvmlite + LLVM", "import numba", "scipy.linalg", "numba set-up"
 
 def load_table(runs: int) -> None:
     """Each phase of a compiled run's fixed cost, CPU ms, median of ``runs`` fresh processes (after one that
-    fills numba's cache), against the same run plain (``UWB_JIT_MIN_EPOCHS`` above the log: numba not loaded)."""
+    fills numba's cache), numba's JIT and the ahead-of-time module, against the same run plain (the thresholds
+    above the log: numba not loaded)."""
     print(f"load: a fresh process, 600 epochs; CPU ms per phase, median of {runs} processes after one that fills "
           "numba's cache")
+    high = "1000000000"
+    modes = (("compiled", {"UWB_JIT_MIN_EPOCHS": "0", "UWB_NO_AOT": "1"}),
+             ("aot", {"UWB_JIT_MIN_EPOCHS": high, "UWB_AOT_MIN_EPOCHS": "0"}),
+             ("plain", {"UWB_JIT_MIN_EPOCHS": high, "UWB_AOT_MIN_EPOCHS": high}))
     for name in ("ekf-c", "ckf-c"):
         med: dict[str, list[float]] = {}
-        loaded = ""
-        for mode, env in (("compiled", {"UWB_JIT_MIN_EPOCHS": "0"}), ("plain", {"UWB_JIT_MIN_EPOCHS": "1000000000"})):
+        loaded = numba_in_aot = ""
+        for mode, env in modes:
             rows = []
             for _ in range(runs + 1):
                 before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -163,11 +179,13 @@ def load_table(runs: int) -> None:
                                      cwd=ROOT, check=True, capture_output=True, text=True).stdout.split()
                 after = resource.getrusage(resource.RUSAGE_CHILDREN)
                 total = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
-                rows.append([float(v) * 1e3 for v in out[:-3]] + [(total - float(out[-3])) * 1e3])
+                rows.append([float(v) * 1e3 for v in out[:-4]] + [(total - float(out[-4])) * 1e3])
                 if mode == "compiled":
-                    loaded = f"{out[-2].replace(',', ', ')} ({out[-1]} dispatchers made)"
+                    loaded = f"{out[-3].replace(',', ', ')} ({out[-2]} dispatchers made)"
+                if mode == "aot":
+                    numba_in_aot = out[-1]
             med[mode] = [statistics.median(r[i] for r in rows[1:]) for i in range(len(rows[0]))]
-        c, p = med["compiled"], med["plain"]
+        c, p, a = med["compiled"], med["plain"], med["aot"]
         phases = dict(zip(LOAD_PHASES, c))
         print(f"  {name} compiled: " + ", ".join(f"{k} {v:.1f}" for k, v in phases.items()))
         print(f"  {name} plain:    first fix {p[0]:.1f}, track {p[1]:.1f}, second run {p[2]:.1f}, shutdown {p[3]:.1f}")
@@ -179,24 +197,34 @@ def load_table(runs: int) -> None:
         print(f"  {name}: fixed cost of the compiled path {fixed:.0f} ms (its first run {sum(c[:7]):.0f} against "
               f"{p[0] + p[1]:.0f} plain): numba, LLVM and scipy.linalg {numba_own:.0f} ms, dispatchers "
               f"{c[4]:.1f} ms, kernel loads and first typing {loads:.0f} ms; kernels loaded: {loaded}")
+        print(f"  {name} aot:      module name {a[0]:.1f}, load and bind {a[1]:.1f}, first fix {a[2]:.1f}, track "
+              f"{a[3]:.1f}, second run {a[4]:.1f}, shutdown {a[5]:.1f} (numba imported: {numba_in_aot})")
+        print(f"  {name}: fixed cost of the AOT path {a[0] + a[1] + a[2] - p[0]:.1f} ms (module name, load and bind, "
+              f"first fix against plain); its whole first run {sum(a[:4]):.1f} ms against {p[0] + p[1]:.1f} plain")
 
 
 def breakeven_table(runs: int, workdir: Path) -> None:
-    """The epoch count at which a whole `uwb localize` (CSV in and out) costs the same compiled
-    (``UWB_JIT_MIN_EPOCHS=0``) as plain (the threshold above the log: numba not loaded), per filter: both
-    paths' CPU time on simulated walks of 600, 1800 and 6000 epochs (median of ``runs``, interleaved, after a
-    warm-up), a line fitted to each, break-even = (fixed cost difference) / (per-epoch difference)."""
+    """The epoch count at which a whole `uwb localize` (CSV in and out) costs the same compiled as plain (the
+    thresholds above the log: numba not loaded), per filter, for numba's JIT (``UWB_JIT_MIN_EPOCHS=0``,
+    ``UWB_NO_AOT=1``) and for the ahead-of-time module (``UWB_AOT_MIN_EPOCHS=0``; built first): each path's CPU
+    time on simulated walks of 60, 600 and 6000 epochs (median of ``runs``, interleaved, after a warm-up), a
+    line fitted to each, break-even = (fixed cost difference) / (per-epoch difference)."""
     import numpy as np
 
+    from uwbcli.algorithms import jit
+
     uwb = [str(Path(sys.executable).with_name("uwb"))]
-    lengths = (600, 1800, 6000)
+    lengths = (60, 600, 6000)
+    assert jit.build_kernels(), "the AOT module cannot be built here"
     for n in lengths:
         d = workdir / f"walk{n}"
         if not (d / "walk.csv").exists():
             subprocess.run(uwb + ["simulate", "-d", str(d), "--anchors", "4", "--layout", "corners", "--duration",
                                   str(n / 10), "--log-format", "csv"], check=True, capture_output=True)
-    envs = {"plain": {**os.environ, "UWB_JIT_MIN_EPOCHS": "1000000000"},
-            "compiled": {**os.environ, "UWB_JIT_MIN_EPOCHS": "0"}}
+    high = "1000000000"
+    envs = {"plain": {**os.environ, "UWB_JIT_MIN_EPOCHS": high, "UWB_AOT_MIN_EPOCHS": high},
+            "jit": {**os.environ, "UWB_JIT_MIN_EPOCHS": "0", "UWB_NO_AOT": "1"},
+            "aot": {**os.environ, "UWB_JIT_MIN_EPOCHS": high, "UWB_AOT_MIN_EPOCHS": "0"}}
 
     def cpu(cmd: list[str], env: dict[str, str]) -> float:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -220,11 +248,13 @@ def breakeven_table(runs: int, workdir: Path) -> None:
                     times[mode].append(cpu(cmd, env))
             for mode in envs:
                 med[mode].append(statistics.median(times[mode]))
-        (p, a), (c, b) = (np.polyfit(lengths, med[mode], 1) for mode in ("plain", "compiled"))
-        even = (b - a) / (p - c) if p > c else float("inf")
-        print(f"  {algo:7s} plain {a:.2f} s + {p * 1e6:5.1f} us/epoch, compiled {b:.2f} s + {c * 1e6:5.1f} us/epoch "
-              f"({', '.join(f'{x:.2f}/{y:.2f}' for x, y in zip(med['plain'], med['compiled']))} s): fixed cost "
-              f"{b - a:.2f} s, break-even {even:,.0f} epochs")
+        p, a = np.polyfit(lengths, med["plain"], 1)
+        for mode in ("jit", "aot"):
+            c, b = np.polyfit(lengths, med[mode], 1)
+            even = (b - a) / (p - c) if p > c else float("inf")
+            print(f"  {algo:7s} plain {a:.3f} s + {p * 1e6:5.1f} us/epoch, {mode} {b:.3f} s + {c * 1e6:5.1f} us/epoch "
+                  f"({', '.join(f'{x:.3f}/{y:.3f}' for x, y in zip(med['plain'], med[mode]))} s): fixed cost "
+                  f"{b - a:.3f} s, break-even {max(even, 0.0):,.0f} epochs")
 
 
 def main() -> None:

@@ -397,6 +397,8 @@ def main() -> None:
         print("PYTHONDONTWRITEBYTECODE is unset for the processes timed here: a user's install has bytecode "
               "(pip writes it); with it set, every `uwb` process compiles its modules from source (~0.1 s)")
     environment()
+    if jit.ENABLED and sections & {"e2e", "memory", "pipeline", "startup"}:  # warm-up: the timed runs bind the
+        jit.build_kernels()  # ahead-of-time kernels (built here, about a minute of CPU, the first time only)
     if "methods" in sections:
         methods_table(args.duration, args.repeat, args.seed)
     if "gn" in sections:

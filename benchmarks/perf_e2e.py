@@ -5,10 +5,10 @@
   in / MCAP out, against FilterPy's bare EKF / CKF step timed in this process on the first 6,000 epochs of the
   same hour log (what perf.py's methods table runs); and the whole MCAP run against a decode-only process.
   Every subprocess pair is interleaved (hour, minute, hour, minute, ...) so load changes hit both sides.
-  Beside it (the hour compiles its kernels, the minute, under ``UWB_JIT_MIN_EPOCHS``, does not): the marginal
-  cost with both on the compiled path (the minute also run with ``UWB_JIT_MIN_EPOCHS=0``, interleaved), the
-  fixed cost of that path (the minute compiled less the minute plain) and the largest fixed cost the target
-  allows (:func:`_same_path`).
+  Beside it: the marginal cost with both on the compiled path (the minute also run with
+  ``UWB_JIT_MIN_EPOCHS=0``, interleaved; with the ahead-of-time kernels built, as perf.py's warm-up does, the
+  minute binds them at the default thresholds anyway), the fixed cost of that path (the minute compiled less
+  the minute plain) and the largest fixed cost the target allows (:func:`_same_path`).
 * ``startup``: `uwb localize --help` and a 10-epoch `uwb localize` (ils, ekf-c, ckf-c), medians, with bytecode,
   beside the floors (`python -c pass`, `import numpy, click`) and a plain (non-editable) install's figures.
 * ``threads``: `uwb calibrate --from-walk` on a 10-minute walk with the one-thread default against
@@ -103,6 +103,9 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
     results: dict = {"peers_us": {k: v * 1e6 for k, v in peers.items()}}
     per_epoch: dict[tuple[str, str, str], float] = {}
     compiled = dict(os.environ, UWB_JIT_MIN_EPOCHS="0")  # the minute log on the hour's (compiled) path too
+    # with the AOT module built (perf.py's warm-up) the minute is compiled at the default thresholds already;
+    # the fixed cost of the compiled path is then the minute against the minute plain
+    plain = dict(os.environ, UWB_JIT_MIN_EPOCHS="1000000000", UWB_AOT_MIN_EPOCHS="1000000000")
     for algo in ("ekf-c", "ckf-c"):
         for fin, fout in FORMATS:
             cmds = {name: _uwb() + ["localize", str(d / f"walk.{fin}"), "--site", str(d / "site.json"), "--algo",
@@ -110,11 +113,11 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
                                                                                          ("minute", minute))}
             _wall(cmds["hour"])  # warm-up (page cache, numba's cache)
             _wall(cmds["minute"], compiled)
-            walls: dict[str, list[float]] = {"hour": [], "minute": [], "compiled": []}
+            envs = {"hour": None, "minute": None, "compiled": compiled, "plain": plain}
+            walls: dict[str, list[float]] = {name: [] for name in envs}
             for _ in range(repeat):
-                for name in ("hour", "minute", "compiled"):
-                    walls[name].append(_wall(cmds["minute" if name == "compiled" else name],
-                                             compiled if name == "compiled" else None))
+                for name, env in envs.items():
+                    walls[name].append(_wall(cmds["hour" if name == "hour" else "minute"], env))
             h, m = statistics.median(walls["hour"]), statistics.median(walls["minute"])
             us = (h - m) / (n_hour - n_minute) * 1e6
             cpu_us = (_cpu(cmds["hour"]) - _cpu(cmds["minute"])) / (n_hour - n_minute) * 1e6
@@ -125,7 +128,7 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
                   f"(CPU {cpu_us:.1f} us); FilterPy / ours = {ratio:.1f} (target >= {target:.0f})")
             results[f"{algo} {fin}->{fout}"] = {"hour_s": h, "minute_s": m, "us_per_epoch": us, "ratio": ratio,
                                                 "cpu_us_per_epoch": cpu_us,
-                                                **_same_path(cmds, compiled, walls, peers[algo] / target)}
+                                                **_same_path(cmds, compiled, plain, walls, peers[algo] / target)}
         mcap = per_epoch[(algo, "mcap", "mcap")] / per_epoch[(algo, "csv", "csv")]
         print(f"  {algo}: MCAP in/out over CSV in/out per epoch: {mcap:.2f} (target <= 1.3)")
         results[f"{algo} mcap/csv"] = mcap
@@ -145,22 +148,25 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
     return results
 
 
-def _same_path(cmds: dict[str, list[str]], compiled: dict[str, str], walls: dict[str, list[float]],
-               budget_s: float) -> dict[str, float]:
-    """Beside the issue's figure (the hour compiled, the minute plain): (a) the marginal cost of an epoch with
-    both runs compiled (``UWB_JIT_MIN_EPOCHS=0`` on the minute too; the hour compiles either way), (b) the fixed
-    cost of the compiled path (the minute compiled less the minute plain) and (c) the largest such fixed cost
-    the target allows: the figure is (a) + (b) / 35,400, so it meets ``budget_s`` an epoch (FilterPy's step /
-    the target ratio) only when (b) <= 35,400 x (budget - (a)). Wall medians, as the figure and FilterPy's
-    step (CPU medians in brackets: on a loaded machine the wall figures include waiting for a core)."""
+def _same_path(cmds: dict[str, list[str]], compiled: dict[str, str], plain: dict[str, str],
+               walls: dict[str, list[float]], budget_s: float) -> dict[str, float]:
+    """Beside the issue's figure (the hour compiled; the minute at the default thresholds: compiled when the
+    AOT module is built, as perf.py's warm-up does, else plain): (a) the marginal cost of an epoch with both runs
+    compiled (``UWB_JIT_MIN_EPOCHS=0`` on the minute too; the hour compiles either way), (b) the fixed cost of
+    the compiled path (the minute compiled less the minute plain: ``UWB_JIT_MIN_EPOCHS`` and
+    ``UWB_AOT_MIN_EPOCHS`` above it) and (c) the largest such fixed cost the target allows: with the minute
+    plain the figure is (a) + (b) / 35,400, so it meets ``budget_s`` an epoch (FilterPy's step / the target
+    ratio) only when (b) <= 35,400 x (budget - (a)). Wall medians, as the figure and FilterPy's step (CPU
+    medians in brackets: on a loaded machine the wall figures include waiting for a core)."""
     extra = 36000 - 600
-    hour, minute, minute_c = (statistics.median(walls[name]) for name in ("hour", "minute", "compiled"))
+    hour, minute, minute_c = (statistics.median(walls[name]) for name in ("hour", "plain", "compiled"))
     marginal, fixed = (hour - minute_c) / extra, minute_c - minute
-    cpu_hour, cpu_minute, cpu_minute_c = _cpu(cmds["hour"]), _cpu(cmds["minute"]), _cpu(cmds["minute"], compiled)
+    cpu_hour, cpu_minute = _cpu(cmds["hour"]), _cpu(cmds["minute"], plain)
+    cpu_minute_c = _cpu(cmds["minute"], compiled)
     cpu_marginal, cpu_fixed = (cpu_hour - cpu_minute_c) / extra, cpu_minute_c - cpu_minute
     allowed = extra * (budget_s - marginal)
     print(f"    (a) both compiled: {marginal * 1e6:.1f} us per extra epoch (CPU {cpu_marginal * 1e6:.1f}); (b) fixed "
-          f"cost of the compiled path (600 epochs compiled - plain): {fixed:.2f} s (CPU {cpu_fixed:.2f}); (c) the "
+          f"cost of the compiled path (600 epochs compiled - plain): {fixed:.3f} s (CPU {cpu_fixed:.3f}); (c) the "
           f"target ({budget_s * 1e6:.1f} us an epoch) allows (b) <= {extra:,} x ({budget_s * 1e6:.1f} - "
           f"{marginal * 1e6:.1f}) us = {allowed:.2f} s")
     return {"us_marginal_compiled": marginal * 1e6, "fixed_s": fixed, "allowed_fixed_s": allowed,
