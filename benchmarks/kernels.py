@@ -252,9 +252,14 @@ def breakeven_table(runs: int, workdir: Path) -> None:
         for mode in ("jit", "aot"):
             c, b = np.polyfit(lengths, med[mode], 1)
             even = (b - a) / (p - c) if p > c else float("inf")
+            # the fits weigh the longest log most; from the two shortest alone (a break-even of tens of epochs)
+            (p0, p1), (c0, c1) = med["plain"][:2], med[mode][:2]
+            slope = ((p1 - p0) - (c1 - c0)) / (lengths[1] - lengths[0])
+            short = (c0 - p0) / slope + lengths[0] if slope > 0 else float("inf")
             print(f"  {algo:7s} plain {a:.3f} s + {p * 1e6:5.1f} us/epoch, {mode} {b:.3f} s + {c * 1e6:5.1f} us/epoch "
                   f"({', '.join(f'{x:.3f}/{y:.3f}' for x, y in zip(med['plain'], med[mode]))} s): fixed cost "
-                  f"{b - a:.3f} s, break-even {max(even, 0.0):,.0f} epochs")
+                  f"{b - a:.3f} s, break-even {max(even, 0.0):,.0f} epochs ({max(short, 0.0):,.0f} from the "
+                  f"{lengths[0]} and {lengths[1]}-epoch logs alone)")
 
 
 def main() -> None:

@@ -100,11 +100,10 @@ def test_a_module_of_other_sources_is_not_loaded(aot_module, tmp_path):
     def name() -> str:
         return subprocess.run([sys.executable, "-c", code, str(copy)], env=CLEAN, capture_output=True, text=True,
                               check=True).stdout.strip()
-    before = name()
-    assert name() == before  # the same sources (and paths: they are hashed too), the same name
+    assert name() == exports.kernels_name()  # the same sources elsewhere: the same module
     with open(copy / "uwbcli" / "algorithms" / "linalg.py", "a") as f:
         f.write("# an edit\n")
-    assert name() != before
+    assert name() != exports.kernels_name()
     stale = tmp_path / "kernels"
     stale.mkdir()
     shutil.copy(aot_module, stale / aot_module.name.replace(exports.kernels_name(), "uwb_kernels_" + "0" * 20))

@@ -2,8 +2,9 @@
 
 ``EXPORTS`` gives each kernel that Python calls with its signature; :func:`fits` tells whether a call's
 arguments are what the native code takes. :func:`kernels_name` is the module's name, a hash of what its machine
-code depends on: the sources of this package (:func:`sources_stamp`, numba's JIT cache is keyed on it too),
-numba's and numpy's versions, the Python ABI and the CPU. Nothing here imports numba.
+code depends on: the sources of this package (their contents; :func:`sources_stamp`, what numba's JIT cache is
+keyed on, also hashes their paths), numba's and numpy's versions, the Python ABI and the CPU. Nothing here
+imports numba.
 """
 
 from __future__ import annotations
@@ -62,7 +63,9 @@ def kernels_name() -> str:
     numba's and numpy's versions, the Python ABI, the CPU it is built for)."""
     from importlib.machinery import EXTENSION_SUFFIXES
 
-    digest = _sha256(sources_stamp(__file__))
+    digest = _sha256()
+    for source in sorted(Path(__file__).resolve().parent.glob("*.py")):  # contents, not paths: a clone elsewhere
+        digest.update(source.name.encode() + b"\0" + file_hash(str(source)))  # of the same sources shares it
     for part in (_numba_version(), np.__version__, EXTENSION_SUFFIXES[0], os.uname().machine, _cpu_flags()):
         digest.update(b"\0" + part.encode())
     return "uwb_kernels_" + str(digest.hexdigest()[:20])

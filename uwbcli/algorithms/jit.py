@@ -22,7 +22,7 @@ kernels and their callees live) and of its own file instead (``exports.sources_s
 invalidates what it can have changed and nothing is deleted by hand.
 The kernels Python calls (``exports.EXPORTS``, with their signatures) are also built, from the same functions
 with the same options, into one extension module ahead of time (aot.py: numba's AOT compiler, once, about a
-minute of CPU, into the user cache dir, ``exports.kernels_dir``; named after the same sources stamp, numba's
+minute of CPU, into the user cache dir, ``exports.kernels_dir``; named after a hash of the same sources, numba's
 and numpy's versions, the Python ABI and the CPU, ``exports.kernels_name``). Where it exists, a run binds it
 from ``AOT_MIN_EPOCHS`` epochs on (``UWB_AOT_MIN_EPOCHS``; :func:`load_kernels`): loading it takes a few ms
 and imports no numba, so all but the shortest runs run compiled code, the JIT's bit for bit. A run that
@@ -155,6 +155,12 @@ def compile_kernels() -> bool:
     return True
 
 
+def compile_now() -> bool:
+    """Compile the kernels now, whatever the run's length (``uwb bench`` times them so): the ahead-of-time
+    module when it is built, else numba's JIT; returns whether they are compiled."""
+    return load_kernels() or compile_kernels()
+
+
 def _rebind() -> None:
     """Every name of a registered kernel in every ``uwbcli`` module to its compiled version (``_COMPILED``)."""
     for name, module in list(sys.modules.items()):
@@ -208,7 +214,10 @@ def _apply_overload(python_fn: Callable[..., Any], typer: Callable[..., Any]) ->
     numba_overload(python_fn, jit_options={"cache": True})(typer)  # type: ignore[typeddict-unknown-key]
 
 
-# The default AOT_MIN_EPOCHS (UWB_AOT_MIN_EPOCHS), measured: see benchmarks/kernels.py --only breakeven
+# The default AOT_MIN_EPOCHS (UWB_AOT_MIN_EPOCHS), measured: binding the module costs 3-5 ms of CPU (hashing the
+# sources for its name 2-3 ms, loading and binding it 1 ms: benchmarks/kernels.py --only load), a plain epoch
+# 115-155 us more than a compiled one, so it pays from 30-50 epochs (kernels.py --only breakeven: whole runs of
+# 60 and 600 epochs, within the noise at 60, 40-60 ms less at 600).
 DEFAULT_AOT_MIN_EPOCHS = 64
 AOT_MIN_EPOCHS: int = _min_epochs("UWB_AOT_MIN_EPOCHS", DEFAULT_AOT_MIN_EPOCHS)
 AOT: bool = os.environ.get("UWB_NO_AOT", "") in ("", "0")  # whether runs use (and build) the AOT module
@@ -218,7 +227,7 @@ def load_kernels() -> bool:
     """Bind the ahead-of-time module's kernels in every ``uwbcli`` module when it exists for the current sources
     (no numba is imported); returns whether the kernels are compiled. A module that cannot be loaded is
     reported in one line on stderr and the kernels stay as they were."""
-    if not ENABLED or compiled():
+    if not (ENABLED and AOT) or compiled():
         return compiled()
     path = kernels_path()
     if not path.is_file():

@@ -44,9 +44,9 @@ def time_method(prepared: PreparedRanges, method: str, tuning: Tuning, repeat: i
 
     family = cast(Family, "smoother" if smooth else method_class(method).family)
     if family in ("filter", "smoother"):
-        from uwbcli.algorithms.jit import compile_kernels
+        from uwbcli.algorithms.jit import compile_now
 
-        compile_kernels()  # time the compiled kernels (numba installed), as a long localize runs them
+        compile_now()  # time the compiled kernels (numba installed), as a long localize runs them
     seconds = []
     track = None
     for _ in range(max(1, repeat)):
