@@ -155,3 +155,21 @@ def test_fits_takes_what_the_native_code_takes_only():
     assert exports.fits(1.0, "f") and exports.fits(np.float64(1.0), "f") and not exports.fits(1, "f")
     assert exports.fits(3, "i") and not exports.fits(True, "i") and not exports.fits(3.0, "i")
     assert exports.fits((1.0, a), ("f", "f2")) and not exports.fits((1.0,), ("f", "f2"))
+
+
+def test_without_a_c_compiler_the_first_long_run_says_so_once_and_later_ones_use_the_jit(tmp_path):
+    """numba's AOT needs a C compiler (CC names it): the first run that would build says so in one line and
+    notes the failure beside the module; a later run goes to the JIT at once, silently."""
+    _, plain = _localize(tmp_path, "plain", UWB_NO_JIT="1")
+    kernels = tmp_path / "kernels"
+    for k in range(2):
+        run, out = _localize(tmp_path, f"run{k}", UWB_KERNELS_DIR=str(kernels), UWB_JIT_MIN_EPOCHS="0",
+                             CC=str(tmp_path / "no-such-compiler"))
+        assert run.returncode == 0, run.stderr
+        warnings = [line for line in run.stderr.splitlines() if "compiled kernels" in line]
+        assert len(warnings) == (1 if k == 0 else 0), run.stderr
+        assert "Traceback" not in run.stderr
+        np.testing.assert_allclose(np.genfromtxt(out, delimiter=",", skip_header=1, usecols=(1, 2, 3)),
+                                   np.genfromtxt(plain, delimiter=",", skip_header=1, usecols=(1, 2, 3)), atol=1e-9)
+    assert [p.suffix for p in kernels.iterdir()] == [".failed"]  # no module, no temporary left
+

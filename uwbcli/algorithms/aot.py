@@ -7,9 +7,10 @@ process, the first time a run reaches ``jit.MIN_EPOCHS`` epochs) compiles every 
 numba's ahead-of-time compiler (``numba.pycc``: numba's AOT, pending deprecation, to be replaced by the AOT of
 numba's successor; the JIT path stays the fallback) for this CPU (``target_cpu = "host"``), and prints the
 module's path. It is a cache: named after a hash of the sources of this package, numba's and numpy's
-versions, the Python ABI and the CPU (``exports.kernels_name``), kept in ``exports.kernels_dir()``, built in a private
-temporary directory there and renamed into place (two builds at once both leave a whole module; a half-built
-file is never imported), never in the source tree.
+versions, the Python ABI and the CPU (``exports.kernels_name``), kept in ``exports.kernels_dir()``, built in a
+private temporary directory there and renamed into place (two builds at once both leave a whole module; a
+half-built file is never imported), never in the source tree. A build here clears the note of a failed one
+(``jit.build_kernels``).
 
 Each exported kernel is compiled as the JIT compiles it (``error_model="numpy"``, its kernel callees and
 ``jit.overload`` implementations inlined, jit.py): the exported symbol itself is a one-line trampoline,
@@ -120,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         finally:
             shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
+        path.with_name(exports.kernels_name() + ".failed").unlink(missing_ok=True)  # jit.build_kernels' note
     print(path)
     return 0
 

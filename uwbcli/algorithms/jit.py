@@ -256,11 +256,14 @@ def load_kernels() -> bool:
 def build_kernels() -> bool:
     """Build the ahead-of-time module for the current sources (``python -m uwbcli.algorithms.aot`` in a child
     process: numba's compiler, about a minute of CPU, once); returns whether it exists now. A failure is
-    reported in one line on stderr."""
-    if not ENABLED:
+    reported in one line on stderr and noted beside the module (``NAME.failed``): later runs of the same
+    sources go to the JIT without trying again (``python -m uwbcli.algorithms.aot`` does)."""
+    if not (ENABLED and AOT):
         return False
-    if kernels_path().is_file():
-        return True
+    path = kernels_path()
+    failed_note = path.with_name(kernels_name() + ".failed")
+    if path.is_file() or failed_note.is_file():
+        return path.is_file()
     import subprocess
 
     package = str(Path(__file__).resolve().parents[2])
@@ -268,15 +271,19 @@ def build_kernels() -> bool:
     try:
         done = subprocess.run([sys.executable, "-m", "uwbcli.algorithms.aot"], env=env, stdin=subprocess.DEVNULL,
                               capture_output=True, text=True)
-        failed = done.returncode != 0
-        why = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1] if failed else ""
+        code, why = done.returncode, (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
     except OSError as e:
-        failed, why = True, str(e)
-    if failed or not kernels_path().is_file():
-        print(f"uwb: warning: cannot build the compiled kernels ({why or 'no module'}); using numba's JIT",
-              file=sys.stderr)
-        return False
-    return True
+        code, why = 1, str(e)
+    if code == 0 and path.is_file():
+        return True
+    why = why.removeprefix("uwb: error: ").removeprefix("cannot build the compiled kernels: ")
+    print(f"uwb: warning: cannot build the compiled kernels ({why}); using numba's JIT", file=sys.stderr)
+    if code > 0:  # not a signal: an interrupted build is tried again
+        try:
+            failed_note.write_text(why + "\n")
+        except OSError:
+            pass
+    return False
 
 
 def _aot_entry(fn: FunctionType) -> Any:
