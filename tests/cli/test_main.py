@@ -98,7 +98,7 @@ def test_a_compiled_run_runs_the_exit_functions_and_skips_the_rest_of_the_shutdo
     hook = "import atexit\natexit.register(lambda: print('atexit ran', file=sys.stderr))"
     args = ("localize", str(log), "--site", str(site), "--algo", "ekf-c", "-o", "-")
     env = {k: v for k, v in os.environ.items() if k != "UWB_NO_JIT"}
-    compiled = _entry(f"{finalised}\n{hook}", *args, env={**env, "UWB_JIT_MIN_EPOCHS": "0"})
+    compiled = _entry(f"{finalised}\n{hook}", *args, env={**env, "UWB_JIT_MIN_EPOCHS": "0", "UWB_NO_AOT": "1"})
     assert compiled.returncode == 0, compiled.stderr
     assert b"atexit ran" in compiled.stderr and b"finalised" not in compiled.stderr
     plain = _entry(f"{finalised}\n{hook}", *args, env={**env, "UWB_JIT_MIN_EPOCHS": "1000000000"})

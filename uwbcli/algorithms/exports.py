@@ -66,7 +66,8 @@ def kernels_name() -> str:
     digest = _sha256()
     for source in sorted(Path(__file__).resolve().parent.glob("*.py")):  # contents, not paths: a clone elsewhere
         digest.update(source.name.encode() + b"\0" + file_hash(str(source)))  # of the same sources shares it
-    for part in (_numba_version(), np.__version__, EXTENSION_SUFFIXES[0], os.uname().machine, _cpu_flags()):
+    machine = os.uname().machine if hasattr(os, "uname") else os.environ.get("PROCESSOR_ARCHITECTURE", "")
+    for part in (_numba_version(), np.__version__, EXTENSION_SUFFIXES[0], machine, _cpu_flags()):
         digest.update(b"\0" + part.encode())
     return "uwb_kernels_" + str(digest.hexdigest()[:20])
 
