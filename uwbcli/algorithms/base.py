@@ -15,12 +15,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.progress import Progress, Work
 from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights, robust_cost
+from uwbcli.model.record import Record, field_names
 
 if TYPE_CHECKING:
     import numpy as np
@@ -34,8 +34,7 @@ STATUS_PREDICTED = "predicted"  # a filter had nothing to update with and only p
 STATUS_WAITING = "waiting_for_fix"  # a filter not yet initialised
 
 
-@dataclass
-class Tuning:
+class Tuning(Record):
     """Tuning shared by the methods; defaults suit a walking person and a DW1000 (about 0.1 m noise)."""
 
     range_sigma_m: float = 0.10  # 1-sigma ranging noise, R = sigma^2 I
@@ -52,16 +51,32 @@ class Tuning:
     robust_loss: Loss | Literal["none"] | None = None
     robust_scale_sigmas: float | None = None  # the loss's scale c = k * test sigma; None: k of the loss
     solve_z: bool = False  # ils, ils-c: the tag height is a third unknown (full 3D; non-coplanar anchors)
-    integrity: IntegrityLimits = field(default_factory=IntegrityLimits)  # what a fix must pass to be "ok"
+    integrity: IntegrityLimits  # what a fix must pass to be "ok"
+
+    def __init__(self, range_sigma_m: float = 0.10, accel_psd: float = 0.5, bias_prior_m: float | None = None,
+                 bias_sigma_m: float = 0.5, bias_walk: float = 1e-4, velocity_sigma_mps: float = 1.0,
+                 max_iterations: int = 20, tolerance_m: float = 1e-4, gate_sigma: float | None = None,
+                 robust_loss: Loss | Literal["none"] | None = None, robust_scale_sigmas: float | None = None,
+                 solve_z: bool = False, integrity: IntegrityLimits | None = None) -> None:
+        self.range_sigma_m = range_sigma_m
+        self.accel_psd = accel_psd
+        self.bias_prior_m = bias_prior_m
+        self.bias_sigma_m = bias_sigma_m
+        self.bias_walk = bias_walk
+        self.velocity_sigma_mps = velocity_sigma_mps
+        self.max_iterations = max_iterations
+        self.tolerance_m = tolerance_m
+        self.gate_sigma = gate_sigma
+        self.robust_loss = robust_loss
+        self.robust_scale_sigmas = robust_scale_sigmas
+        self.solve_z = solve_z
+        self.integrity = IntegrityLimits() if integrity is None else integrity
 
     def replace(self, **changes: Any) -> Tuning:
-        known = {f.name for f in fields(self)}
-        unknown = set(changes) - known
+        unknown = set(changes).difference(field_names(self))
         if unknown:
             raise KeyError(sorted(unknown)[0])
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        values.update(changes)
-        return Tuning(**values)
+        return super().replace(**changes)
 
 
 DEFAULT_ROBUST_LOSS: Loss = "huber"  # the model-free methods' loss when none is asked for (docs/algorithms.md)

@@ -7,19 +7,18 @@ for ekf-c). :class:`FilterStep` objects are built only when asked for (``Trackin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from uwbcli.algorithms.cv_model import cv_transition
 from uwbcli.algorithms.epochs import STATUS_NAMES
+from uwbcli.model.record import Record
 
 FIELDS = ("t", "dt", "x_prior", "P_prior", "x", "P", "status", "reset")
 
 
-@dataclass
-class FilterStep:
+class FilterStep(Record):
     """One epoch of a filter: enough to run a Rauch-Tung-Striebel smoother afterwards."""
 
     t: float
@@ -31,6 +30,18 @@ class FilterStep:
     P: np.ndarray
     status: str
     reset: bool = False  # a (re)initialisation: starts a new continuous segment
+
+    def __init__(self, t: float, dt: float, F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x: np.ndarray,
+                 P: np.ndarray, status: str, reset: bool = False) -> None:
+        self.t = t
+        self.dt = dt
+        self.F = F
+        self.x_prior = x_prior
+        self.P_prior = P_prior
+        self.x = x
+        self.P = P
+        self.status = status
+        self.reset = reset
 
 
 class History:

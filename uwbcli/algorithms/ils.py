@@ -28,7 +28,6 @@ their subsets in one batch.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -60,14 +59,14 @@ from uwbcli.algorithms.geometry import (
     verified,
 )
 from uwbcli.errors import UwbError
+from uwbcli.model.record import FrozenRecord
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
 AMBIGUITY_COST = 1.0  # consensus: a candidate within this Cauchy cost of the chosen fix is as good a fit
 MIN_Z_SPREAD_M = 0.3  # --solve-z: the anchors' heights must spread at least this much (m), else coplanar
 
 
-@dataclass(frozen=True)
-class RangeModel:
+class RangeModel(FrozenRecord):
     """The range model of one solve: ``anchors`` (m, d) with d position unknowns, the anchors' heights above
     the tag ``dz`` (slant ranges with a known tag height; None: 2D or full 3D) and whether a common bias is
     the last unknown."""
@@ -75,6 +74,9 @@ class RangeModel:
     anchors: np.ndarray
     dz: np.ndarray | None
     with_bias: bool
+
+    def __init__(self, anchors: np.ndarray, dz: np.ndarray | None, with_bias: bool) -> None:
+        self._init(anchors=anchors, dz=dz, with_bias=with_bias)
 
     @property
     def npos(self) -> int:

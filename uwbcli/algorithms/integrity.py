@@ -28,9 +28,10 @@ may want to see them) but scripts that keep ``status == ok`` drop it, and the fi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING
+
+from uwbcli.model.record import FrozenRecord
 
 if TYPE_CHECKING:
     import numpy as np
@@ -47,8 +48,7 @@ ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the f
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
 
 
-@dataclass(frozen=True)
-class IntegrityLimits:
+class IntegrityLimits(FrozenRecord):
     """The integrity test's thresholds (documented defaults; ``uwb localize`` options set them)."""
 
     alpha: float = ALPHA
@@ -59,6 +59,14 @@ class IntegrityLimits:
     max_scale_error: float = MAX_SCALE_ERROR
     max_common_bias_m: float = MAX_COMMON_BIAS_M
     alert_limit_m: float = ALERT_LIMIT_M
+
+    def __init__(self, alpha: float = ALPHA, sigma_floor_m: float = SIGMA_FLOOR_M, margin_m: float = MARGIN_M,
+                 margin_share: float = MARGIN_SHARE, max_bias_m: float = MAX_BIAS_M,
+                 max_scale_error: float = MAX_SCALE_ERROR, max_common_bias_m: float = MAX_COMMON_BIAS_M,
+                 alert_limit_m: float = ALERT_LIMIT_M) -> None:
+        self._init(alpha=alpha, sigma_floor_m=sigma_floor_m, margin_m=margin_m, margin_share=margin_share,
+                   max_bias_m=max_bias_m, max_scale_error=max_scale_error, max_common_bias_m=max_common_bias_m,
+                   alert_limit_m=alert_limit_m)
 
     def test_sigma(self, range_sigma_m: float) -> float:
         """The consistency test's sigma: the method's range sigma, at least ``sigma_floor_m``."""

@@ -11,7 +11,7 @@ fix at that point (:func:`uwbcli.bench.points.pool_point_errors`). ``pcrlb_rmse_
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.bench.crlb import rms
@@ -80,7 +80,7 @@ for a run in this process (a worker gets none)."""
             known = ", ".join(sorted(site.reference_points)) or "none"
             raise UwbError(f"--point-from-filename: point {point!r} is not a reference point of the site "
                            f"(known: {known})", source=log_path)
-        table = replace(table, points=[point] * len(table))
+        table = table.replace(points=[point] * len(table))
     result = run_bench(table, site, spec, list(job.methods), log=log_path, site_name=job.site_path,
                        tuning=job.tuning, calibration=calibration, calibration_name=job.calibration_path,
                        tag_height=job.tag_height, repeat=job.repeat, progress=progress, smooth=job.smooth,

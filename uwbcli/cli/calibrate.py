@@ -132,13 +132,11 @@ def _labelled(epochs: Iterable[Epoch], path: str, pattern: re.Pattern[str] | Non
     if pattern is None:
         yield from epochs
         return
-    from dataclasses import replace
-
     from uwbcli.io.many import point_from_filename
 
     point = point_from_filename(pattern, path)
     for e in epochs:
-        yield e if e.point is not None else replace(e, point=point)
+        yield e if e.point is not None else e.replace(point=point)
 
 
 def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: str, loss: Loss,

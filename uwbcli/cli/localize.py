@@ -6,7 +6,6 @@ import errno
 import os
 import signal
 import time
-from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import click
@@ -285,6 +284,8 @@ def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: b
 
 def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, workers: Workers) -> None:
     """Each log to folder/<name>.<format>, run as ``workers`` says; the summaries in input order."""
+    from dataclasses import replace
+
     from uwbcli.io.many import output_paths
     from uwbcli.localize.files import localize_file
     from uwbcli.parallel import run_units

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import fields
-
 import click
 
 
@@ -12,6 +10,7 @@ def command() -> None:
     """List the localization methods with their output columns, and the tuning defaults."""
     from uwbcli.algorithms.base import Tuning
     from uwbcli.localize import BASE_COLUMNS, method_catalogue
+    from uwbcli.model.record import field_names
 
     rows = [("name", "family", "equations", f"columns after {','.join(BASE_COLUMNS)}", "summary")]
     for m in method_catalogue():
@@ -21,5 +20,5 @@ def command() -> None:
         click.echo("  ".join(r[k].ljust(widths[k]) for k in range(4)) + "  " + r[4])
     click.echo("")
     click.echo("tuning (uwb localize options) and defaults:")
-    for f in fields(Tuning):
-        click.echo(f"  {f.name} = {getattr(Tuning(), f.name)!r}")
+    for name in field_names(Tuning):
+        click.echo(f"  {name} = {getattr(Tuning(), name)!r}")

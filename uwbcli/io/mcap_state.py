@@ -4,11 +4,10 @@ a CSV read an empty one, and that should not load the MCAP reader."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from uwbcli.model.record import Record
 
 
-@dataclass
-class TopicInfo:
+class TopicInfo(Record):
     """One topic of the file as its channel record declares it, and how many messages it carried."""
 
     topic: str
@@ -17,9 +16,16 @@ class TopicInfo:
     message_encoding: str = ""
     messages: int = 0
 
+    def __init__(self, topic: str, schema: str = "", schema_encoding: str = "", message_encoding: str = "",
+                 messages: int = 0) -> None:
+        self.topic = topic
+        self.schema = schema
+        self.schema_encoding = schema_encoding
+        self.message_encoding = message_encoding
+        self.messages = messages
 
-@dataclass
-class McapDamage:
+
+class McapDamage(Record):
     """A part of the file that could not be read: a skipped chunk or record, or the unframed rest."""
 
     offset: int  # byte offset of the record in the file
@@ -29,6 +35,16 @@ class McapDamage:
     end_ns: int | None = None
     lost: dict[str, int] | None = None  # messages lost per topic, from the message indexes (empty: unknown)
     rest_lost: bool = False  # nothing after this record could be read
+
+    def __init__(self, offset: int, reason: str, chunk: int | None = None, start_ns: int | None = None,
+                 end_ns: int | None = None, lost: dict[str, int] | None = None, rest_lost: bool = False) -> None:
+        self.offset = offset
+        self.reason = reason
+        self.chunk = chunk
+        self.start_ns = start_ns
+        self.end_ns = end_ns
+        self.lost = lost
+        self.rest_lost = rest_lost
 
     def describe(self, total_chunks: int = 0, epochs_topic: str | None = None) -> str:
         """One line: what was damaged, where, why and what it cost (the messages on ``epochs_topic`` counted
@@ -55,18 +71,30 @@ class McapDamage:
         return f"damaged {what}: {self.reason}: skipped, {cost}"
 
 
-@dataclass
-class McapReadState:
+class McapReadState(Record):
     """What the reader learned besides the messages: header library, metadata, topics, damage, truncation."""
 
     library: str | None = None
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]]
     truncated: bool = False  # the stream ended inside a record or before its data end (a crash, a cut pipe)
     complete: bool = False  # the end of the data section was reached
     chunks: int = 0
-    damage: list[McapDamage] = field(default_factory=list)
-    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    damage: list[McapDamage]
+    topics: dict[str, TopicInfo]
     orphans: int = 0  # messages on a channel whose channel record was never read (lost in damage)
+
+    def __init__(self, library: str | None = None, metadata: dict[str, dict[str, str]] | None = None,
+                 truncated: bool = False, complete: bool = False, chunks: int = 0,
+                 damage: list[McapDamage] | None = None, topics: dict[str, TopicInfo] | None = None,
+                 orphans: int = 0) -> None:
+        self.library = library
+        self.metadata = {} if metadata is None else metadata
+        self.truncated = truncated
+        self.complete = complete
+        self.chunks = chunks
+        self.damage = [] if damage is None else damage
+        self.topics = {} if topics is None else topics
+        self.orphans = orphans
 
     @property
     def damaged(self) -> bool:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
 from itertools import islice
 from typing import Any, BinaryIO, Literal, TypeVar
 
@@ -36,6 +35,7 @@ from uwbcli.io.schemas import (
 )
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model import Epoch, RangeTable
+from uwbcli.model.record import Record
 
 __all__ = ["RangeLogFormat", "RangeLogInfo", "csv_rows", "iter_csv_epochs", "iter_csv_range_tables",
            "iter_mcap_epochs", "iter_stream_epochs", "load_range_table", "no_epochs_reason", "parse_number",
@@ -50,17 +50,28 @@ T = TypeVar("T")
 RangeLogFormat = Literal["csv", "mcap"]
 
 
-@dataclass
-class RangeLogInfo:
+class RangeLogInfo(Record):
     """What a read found besides epochs: the format, MCAP metadata and truncation, CSV anchor columns."""
 
     source: str
     format: RangeLogFormat | Literal["", "ros1", "ros2"] = ""  # "" until the read has begun
-    anchors: list[str] = field(default_factory=list)
-    mcap: McapReadState = field(default_factory=McapReadState)
-    other_topics: dict[str, int] = field(default_factory=dict)  # messages per topic other than /uwb/ranges
+    anchors: list[str]
+    mcap: McapReadState
+    other_topics: dict[str, int]  # messages per topic other than /uwb/ranges
     allow_foreign: bool = False  # an MCAP with no uwb topic at all is listed (`uwb info`), not an error
-    ros_topics: dict[str, dict[str, Any]] = field(default_factory=dict)  # a ROS bag's range topics: type, map
+    ros_topics: dict[str, dict[str, Any]]  # a ROS bag's range topics: type, map
+
+    def __init__(self, source: str, format: RangeLogFormat | Literal["", "ros1", "ros2"] = "",
+                 anchors: list[str] | None = None, mcap: McapReadState | None = None,
+                 other_topics: dict[str, int] | None = None, allow_foreign: bool = False,
+                 ros_topics: dict[str, dict[str, Any]] | None = None) -> None:
+        self.source = source
+        self.format = format
+        self.anchors = [] if anchors is None else anchors
+        self.mcap = McapReadState() if mcap is None else mcap
+        self.other_topics = {} if other_topics is None else other_topics
+        self.allow_foreign = allow_foreign
+        self.ros_topics = {} if ros_topics is None else ros_topics
 
     def damage_warnings(self) -> list[str]:
         """One line per damaged part of an MCAP: which chunk, where, why, the epochs lost (empty if sound)."""

@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import re
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from itertools import chain, islice, repeat
 from typing import Any
 
@@ -23,6 +22,7 @@ from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import MAX_RANGE_M, MAX_TIME_S, check_anchor_id, check_range, check_tag, check_time
 from uwbcli.model import Epoch, RangeTable, check_id
 from uwbcli.model.numbers import MAX_NUMBER_TEXT, parse_finite
+from uwbcli.model.record import FrozenRecord
 
 _UNUSUAL = re.compile(r"[^\n!#-~]")  # outside printable ASCII, a blank, a quote (CR LF made LF first)
 _NOT_NUMBER = re.compile(r"[^0-9.eE+-]")  # a number cell's characters
@@ -54,14 +54,16 @@ def csv_rows(reader: Any, source: str, first_line: int = 0) -> Iterator[list[str
         yield row
 
 
-@dataclass(frozen=True)
-class CsvLayout:
+class CsvLayout(FrozenRecord):
     """What the header of a wide CSV range log says: its anchor columns, and whether a point and a raw column
     come with them."""
 
     anchors: list[str]
     has_point: bool
     has_raw: bool
+
+    def __init__(self, anchors: list[str], has_point: bool, has_raw: bool) -> None:
+        self._init(anchors=anchors, has_point=has_point, has_raw=has_raw)
 
     @property
     def width(self) -> int:

@@ -10,11 +10,11 @@ import stat
 import sys
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.io.stops import interruption, writing
+from uwbcli.model.record import FrozenRecord
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -119,8 +119,7 @@ _FD_LINK = re.compile(r"^/(?:dev/fd|proc/self/fd|proc/thread-self/fd|proc/\d+/fd
 _STD_FDS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
 
 
-@dataclass(frozen=True)
-class OutputTarget:
+class OutputTarget(FrozenRecord):
     """Where an output path's bytes go, by the one rule every writer follows (:func:`output_target`).
 
     ``kind``: ``stdout`` (``-``); ``in_place`` (a character device, FIFO, socket or ``/dev/stdout``-like
@@ -137,6 +136,10 @@ class OutputTarget:
     mode: int | None = None  # the permission bits an existing file keeps
     owner: tuple[int, int] | None = None  # its (uid, gid)
     fd: int | None = None  # in_place through /dev/stdout, /dev/fd/N, /proc/self/fd/N
+
+    def __init__(self, path: str, target: str, kind: TargetKind, mode: int | None = None,
+                 owner: tuple[int, int] | None = None, fd: int | None = None) -> None:
+        self._init(path=path, target=target, kind=kind, mode=mode, owner=owner, fd=fd)
 
     @property
     def exists(self) -> bool:

@@ -25,11 +25,11 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.model import Epoch
 from uwbcli.model.ranges import epoch_seq
+from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
     import numpy as np
@@ -41,14 +41,19 @@ SEQ_MODULO = 256  # TREK1000 RSEQ: 8 bits
 PERIOD_WINDOW = 32  # recent steps of a tag whose median is its report period
 
 
-@dataclass
-class AnomalyCount:
+class AnomalyCount(Record):
     """How many of one kind, the largest (seconds), and where the first was (the time before it)."""
 
     count: int = 0
     largest_s: float = 0.0
     first_t: float | None = None
     extra: int = 0  # sequence wraps: reports missed beyond what the sequence numbers say
+
+    def __init__(self, count: int = 0, largest_s: float = 0.0, first_t: float | None = None, extra: int = 0) -> None:
+        self.count = count
+        self.largest_s = largest_s
+        self.first_t = first_t
+        self.extra = extra
 
     def add(self, size_s: float, at_t: float, extra: int = 0) -> None:
         self.count += 1
@@ -61,11 +66,15 @@ class AnomalyCount:
         return {"count": self.count, "largest_s": round(self.largest_s, 6), "first_t": self.first_t}
 
 
-@dataclass
-class _TagClock:
+class _TagClock(Record):
     last_t: float | None = None
     last_seq: int | None = None
-    steps: deque = field(default_factory=lambda: deque(maxlen=PERIOD_WINDOW))
+    steps: deque
+
+    def __init__(self, last_t: float | None = None, last_seq: int | None = None, steps: deque | None = None) -> None:
+        self.last_t = last_t
+        self.last_seq = last_seq
+        self.steps = deque(maxlen=PERIOD_WINDOW) if steps is None else steps
 
 
 class TimeCheck:

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from uwbcli.algorithms import METHOD_NAMES, REGISTRY
 from uwbcli.errors import UwbError
+from uwbcli.model.record import FrozenRecord
 
 if TYPE_CHECKING:
     from uwbcli.algorithms import Estimator, Tuning
@@ -49,8 +49,7 @@ def check_smooth(method: str, smooth: bool) -> None:
         raise SmoothNeedsFilterError(f"--smooth applies to the filter methods ({filters}), not to {method}")
 
 
-@dataclass(frozen=True)
-class MethodInfo:
+class MethodInfo(FrozenRecord):
     """What ``uwb methods`` lists of one method."""
 
     name: str
@@ -58,6 +57,9 @@ class MethodInfo:
     equations: str
     columns: list[str]  # its own columns, after BASE_COLUMNS (each once)
     summary: str
+
+    def __init__(self, name: str, family: str, equations: str, columns: list[str], summary: str) -> None:
+        self._init(name=name, family=family, equations=equations, columns=columns, summary=summary)
 
 
 def method_catalogue() -> list[MethodInfo]:

@@ -17,12 +17,12 @@ whole site, for any superset of the ranged anchors: the whole-file, chunked and 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges
+from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable
@@ -147,8 +147,7 @@ def expand_columns(columns: Sequence[str], subset: Sequence[str], full: Sequence
     return out, source
 
 
-@dataclass
-class PreparedRanges:
+class PreparedRanges(Record):
     """What an estimator's ``run`` needs, per tag: times and site-ordered horizontal ranges."""
 
     anchor_ids: list[str]
@@ -160,6 +159,19 @@ class PreparedRanges:
     tag_height: float | None = None  # the height the ranges were reduced with (None: 2D site)
     slant: np.ndarray | None = None  # (n, m), calibrated, not reduced (None: the same as ``ranges``, a 2D site)
     anchor_dz: np.ndarray | None = None  # (m,) each anchor's height above the tag (None: 0, a 2D site)
+
+    def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
+                 ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
+                 slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None) -> None:
+        self.anchor_ids = anchor_ids
+        self.anchors_xy = anchors_xy
+        self.t = t
+        self.tags = tags
+        self.ranges = ranges
+        self.missing_channels = missing_channels
+        self.tag_height = tag_height
+        self.slant = slant
+        self.anchor_dz = anchor_dz
 
     def ranges_for(self, slant_ranges: bool) -> np.ndarray:
         """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""

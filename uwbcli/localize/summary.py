@@ -3,29 +3,47 @@ its modes."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Literal
+
+from uwbcli.model.record import Record
 
 Mode = Literal["chunked", "live", "offline"]
 
 
-@dataclass
-class LocalizeSummary:
+class LocalizeSummary(Record):
     """What a localize run did, for its summary line: filled by :class:`LocalizeRun` as the rows go."""
 
     method: str
     smooth: bool
     mode: Mode
     epochs: int = 0
-    tags: list[str] = field(default_factory=list)
+    tags: list[str]
     fixes: int = 0
-    missing_channels: list[tuple[str, str]] = field(default_factory=list)
+    missing_channels: list[tuple[str, str]]
     source: str | None = None  # the log's display name, once it is being read
     truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
-    damage: list[str] = field(default_factory=list)  # damaged MCAP chunks skipped, one line each
-    time_warnings: list[str] = field(default_factory=list)  # backward jumps, long gaps, seq wraps (one line each)
-    statuses: dict[str, int] = field(default_factory=dict)  # rows per status ("ok", "suspect", ...)
-    notes: list[str] = field(default_factory=list)  # what the method found (e.g. selfcal's verdict), one line each
+    damage: list[str]  # damaged MCAP chunks skipped, one line each
+    time_warnings: list[str]  # backward jumps, long gaps, seq wraps (one line each)
+    statuses: dict[str, int]  # rows per status ("ok", "suspect", ...)
+    notes: list[str]  # what the method found (e.g. selfcal's verdict), one line each
+
+    def __init__(self, method: str, smooth: bool, mode: Mode, epochs: int = 0, tags: list[str] | None = None,
+                 fixes: int = 0, missing_channels: list[tuple[str, str]] | None = None, source: str | None = None,
+                 truncated: bool = False, damage: list[str] | None = None, time_warnings: list[str] | None = None,
+                 statuses: dict[str, int] | None = None, notes: list[str] | None = None) -> None:
+        self.method = method
+        self.smooth = smooth
+        self.mode = mode
+        self.epochs = epochs
+        self.tags = [] if tags is None else tags
+        self.fixes = fixes
+        self.missing_channels = [] if missing_channels is None else missing_channels
+        self.source = source
+        self.truncated = truncated
+        self.damage = [] if damage is None else damage
+        self.time_warnings = [] if time_warnings is None else time_warnings
+        self.statuses = {} if statuses is None else statuses
+        self.notes = [] if notes is None else notes
 
     def status_counts(self) -> dict[str, int]:
         """Rows per status, ``ok`` first, then the others by count (what the summary line lists)."""

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
+
+from uwbcli.model.record import Record
 
 if TYPE_CHECKING:  # numpy is imported lazily so that `uwb --help` stays fast
     import numpy as np
 
 
-@dataclass
-class Epoch:
+class Epoch(Record):
     """One ranging epoch of one tag: what one device report (or one CSV row) holds.
 
     ``ranges`` maps anchor id to metres; an anchor without a range is absent. ``raw`` is the device line(s)
@@ -23,10 +23,20 @@ class Epoch:
     t: float
     tag: str
     ranges: dict[str, float]
-    point: str | None = None
-    raw: str | None = None
-    device: dict[str, Any] | None = None
-    log_time_ns: int | None = None
+    point: str | None
+    raw: str | None
+    device: dict[str, Any] | None
+    log_time_ns: int | None
+
+    def __init__(self, t: float, tag: str, ranges: dict[str, float], point: str | None = None, raw: str | None = None,
+                 device: dict[str, Any] | None = None, log_time_ns: int | None = None) -> None:
+        self.t = t
+        self.tag = tag
+        self.ranges = ranges
+        self.point = point
+        self.raw = raw
+        self.device = device
+        self.log_time_ns = log_time_ns
 
     def to_message(self) -> dict[str, Any]:
         """The JSON message of topic ``/uwb/ranges`` (schema in ``uwbcli.io.schemas``)."""
@@ -52,8 +62,7 @@ class Epoch:
         )
 
 
-@dataclass
-class RangeTable:
+class RangeTable(Record):
     """A whole range log as arrays: ``ranges[i, j]`` is epoch i's range to ``anchors[j]`` (NaN = none).
 
     ``tags`` and ``points`` are per-epoch strings (points None where unlabelled). Epochs keep file order.
@@ -66,7 +75,16 @@ class RangeTable:
     anchors: list[str]
     ranges: np.ndarray
     points: list[str | None]
-    seq: np.ndarray | None = None
+    seq: np.ndarray | None
+
+    def __init__(self, t: np.ndarray, tags: list[str], anchors: list[str], ranges: np.ndarray,
+                 points: list[str | None], seq: np.ndarray | None = None) -> None:
+        self.t = t
+        self.tags = tags
+        self.anchors = anchors
+        self.ranges = ranges
+        self.points = points
+        self.seq = seq
 
     def __len__(self) -> int:
         return len(self.tags)

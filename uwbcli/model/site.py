@@ -3,23 +3,28 @@
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.errors import UwbError
+from uwbcli.model.record import FrozenRecord
 
 if TYPE_CHECKING:  # numpy is imported lazily so that `uwb --help` stays fast
     import numpy as np
 
 
-@dataclass(frozen=True)
-class Site:
+class Site(FrozenRecord):
     """Anchors by id (2 or 3 coordinates, metres), surveyed reference points, optional tag height."""
 
     anchors: dict[str, tuple[float, ...]]
-    reference_points: dict[str, tuple[float, ...]] = field(default_factory=dict)
-    tag_height: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # documented free-text keys (e.g. "source")
+    reference_points: dict[str, tuple[float, ...]]
+    tag_height: float | None
+    extra: dict[str, Any]  # documented free-text keys (e.g. "source")
+
+    def __init__(self, anchors: dict[str, tuple[float, ...]],
+                 reference_points: dict[str, tuple[float, ...]] | None = None, tag_height: float | None = None,
+                 extra: dict[str, Any] | None = None) -> None:
+        self._init(anchors=anchors, reference_points={} if reference_points is None else reference_points,
+                   tag_height=tag_height, extra={} if extra is None else extra)
 
     @property
     def anchor_ids(self) -> list[str]:

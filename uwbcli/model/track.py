@@ -3,20 +3,27 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
 from typing import Any
+
+from uwbcli.model.record import Record
 
 TEXT_COLUMNS = ("tag", "status")
 
 
-@dataclass
-class Track:
+class Track(Record):
     """A whole track: per-column values in row order (numbers as float arrays; "tag", "status" as lists)."""
 
     columns: list[str]
     data: dict[str, Any]
-    missing_channels: list[tuple[str, str]] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)  # what the method wants the user to hear (one line each)
+    missing_channels: list[tuple[str, str]]
+    notes: list[str]  # what the method wants the user to hear (one line each)
+
+    def __init__(self, columns: list[str], data: dict[str, Any], missing_channels: list[tuple[str, str]] | None = None,
+                 notes: list[str] | None = None) -> None:
+        self.columns = columns
+        self.data = data
+        self.missing_channels = [] if missing_channels is None else missing_channels
+        self.notes = [] if notes is None else notes
 
     def __len__(self) -> int:
         return len(self.data["t"]) if "t" in self.data else 0
