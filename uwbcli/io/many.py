@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 from uwbcli.errors import UwbError
 from uwbcli.io.streams import refuse_input_as_output
 
-GLOB_CHARS = re.compile(r"[*?\[]")
+GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
 
 
 def expand_inputs(args: Sequence[str]) -> list[str]:
@@ -25,7 +25,7 @@ def expand_inputs(args: Sequence[str]) -> list[str]:
     pattern that matches nothing, or a file named twice, is an error."""
     out: list[str] = []
     for arg in args:
-        if arg != "-" and GLOB_CHARS.search(arg) and not os.path.exists(arg):
+        if arg != "-" and any(c in arg for c in GLOB_CHARS) and not os.path.exists(arg):
             import glob  # only a pattern needs it
 
             matches = sorted(m for m in glob.glob(arg, recursive=True) if not os.path.isdir(m))

@@ -9,7 +9,7 @@ written with ``repr``, which round-trips). MCAP alone keeps the device fields an
 
 from __future__ import annotations
 
-import csv
+import _csv as csv  # csv's C core (reader, writer, Error): the csv module adds dialect classes, 1.3 M to make
 import io
 from collections.abc import Callable, Iterable, Iterator
 from itertools import islice

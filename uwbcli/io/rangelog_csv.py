@@ -12,7 +12,7 @@ so the careful reader takes the rest of the log. Both give ``float(text)`` of th
 
 from __future__ import annotations
 
-import csv
+import _csv as csv  # csv's C core (reader, writer, Error): the csv module adds dialect classes, 1.3 M to make
 import re
 from collections.abc import Callable, Iterable, Iterator
 from itertools import chain, islice, repeat

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-import csv
+import _csv as csv  # csv's C core (reader, writer, Error): the csv module adds dialect classes, 1.3 M to make
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import IO, BinaryIO

@@ -115,7 +115,7 @@ def _umask() -> int:
 
 
 TargetKind = Literal["stdout", "in_place", "new", "replace", "linked"]
-_FD_LINK = re.compile(r"^/(?:dev/fd|proc/self/fd|proc/thread-self/fd|proc/\d+/fd)/(\d+)$")
+_FD_LINK = r"^/(?:dev/fd|proc/self/fd|proc/thread-self/fd|proc/\d+/fd)/(\d+)$"  # compiled for such a path only
 _STD_FDS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
 
 
@@ -154,7 +154,7 @@ def _follow(path: str) -> tuple[str, int | None, bool]:
     special = False
     for _ in range(40):
         fd = _STD_FDS.get(current)
-        match = _FD_LINK.match(current)
+        match = re.match(_FD_LINK, current) if current.startswith(("/dev/fd/", "/proc/")) else None
         if match is not None:
             fd = int(match.group(1))
         if fd is not None:

@@ -13,7 +13,7 @@ row; the ``uwb`` metadata record (method, options, inputs, version). Log times a
 
 from __future__ import annotations
 
-import csv
+import _csv as csv  # csv's C core (reader, writer, Error): the csv module adds dialect classes, 1.3 M to make
 import io
 import math
 import operator
