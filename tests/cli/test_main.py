@@ -109,7 +109,9 @@ def test_a_compiled_run_runs_the_exit_functions_and_skips_the_rest_of_the_shutdo
 def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path):
     """A CSV log to a CSV track: the readers and writers of the other formats, the bags' reader, the live view,
     hashlib (the metadata record's file hashes: a CSV track has none), the many-logs job, the calibration
-    reader and table (no --calibration), tempfile (the atomic output makes its own name) and glob stay unloaded."""
+    reader and table (no --calibration), tempfile (the atomic output makes its own name) and glob stay unloaded;
+    so do dataclasses (its classes are model/record.py's records: a dataclass costs 2-4 M instructions to create)
+    and csv (its C core, _csv, is what the CSV code uses)."""
     from tests.conftest import SAMPLES
 
     code = ("import sys; from uwbcli.cli.main import cli\n"
@@ -119,7 +121,7 @@ def test_a_csv_run_loads_neither_the_mcap_nor_the_ros_nor_the_live_code(tmp_path
             "unneeded = ('uwbcli.io.mcap_io', 'uwbcli.io.foxglove', 'uwbcli.io.live', 'uwbcli.io.rosbag_read', "
             "'uwbcli.io.mcap_read', 'uwbcli.io.mcap_chunks', 'uwbcli.localize.files', 'uwbcli.io.calibration_file', "
             "'uwbcli.model.calibration', 'tempfile', 'shutil', 'glob', 'hashlib', 'pandas', 'scipy', 'mcap', 'rich', "
-            "'numba')\n"
+            "'numba', 'dataclasses', 'csv')\n"
             "print('LOADED:' + ','.join(m for m in unneeded if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
