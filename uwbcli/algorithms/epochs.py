@@ -10,8 +10,8 @@ function argument).
 
 from __future__ import annotations
 
+from collections import namedtuple
 from collections.abc import Callable
-from typing import NamedTuple
 
 import numpy as np
 
@@ -42,36 +42,39 @@ OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING, STATUS_SUSPECT)
 
 
-class Scratch(NamedTuple):
-    """The arrays an epoch works in (n states, m anchors), allocated once per filter (:func:`make_scratch`), so
-    that an epoch allocates nothing. The epoch's result: x^-, P^- (the prior) and x, P (the posterior)."""
-
-    x_prior: np.ndarray  # (n,)
-    P_prior: np.ndarray  # (n, n)
-    x: np.ndarray  # (n,)
-    P: np.ndarray  # (n, n)
-    h: np.ndarray  # (m,) h(x^-) (EKF), z^ (CKF)
-    y: np.ndarray  # (m,) the innovations z - h(x^-), z - z^
-    H: np.ndarray  # (m, n) the Jacobian (EKF)
-    HP: np.ndarray  # (m, n) H P^- (EKF), P_xz^T (CKF)
-    S: np.ndarray  # (m, m) S (EKF), P_zz (CKF)
-    kept: np.ndarray  # (m,) int64: the ranges the gate kept
-    e: np.ndarray  # (m, 1) the consistency test's innovations about the channels' centres
-    Sr: np.ndarray  # (m, m) and their covariance
-    w: np.ndarray  # (m, 1) Sr^-1 e
-    C: np.ndarray  # (m, m) a Cholesky factor
-    KT: np.ndarray  # (m, n) the gain, transposed
-    KS: np.ndarray  # (n, m) K P_zz (CKF)
-    Ky: np.ndarray  # (n,) K y
-    A: np.ndarray  # (n, n) three products
-    B: np.ndarray  # (n, n)
-    Pn: np.ndarray  # (n, n)
-    I: np.ndarray  # (n, n) the identity
-    X: np.ndarray  # (2n, n) the cubature points (CKF)
-    Z: np.ndarray  # (2n, m) their ranges
-    dX: np.ndarray  # (2n, n) about x^-
-    dZ: np.ndarray  # (2n, m) about z^
-    L: np.ndarray  # (n, n) chol(P^-)
+# The arrays an epoch works in (n states, m anchors), allocated once per filter (:func:`make_scratch`), so
+# that an epoch allocates nothing; every field a float64 array (kept: int64). The epoch's result: x^-, P^- (the
+# prior) and x, P (the posterior). collections' namedtuple, which the kernels (and numba) take as they took the
+# typing.NamedTuple class: typing's made each field's string annotation a ForwardRef, compiled at import (2 M
+# instructions of every filter run's start).
+Scratch = namedtuple("Scratch", [
+    "x_prior",  # (n,)
+    "P_prior",  # (n, n)
+    "x",  # (n,)
+    "P",  # (n, n)
+    "h",  # (m,) h(x^-) (EKF), z^ (CKF)
+    "y",  # (m,) the innovations z - h(x^-), z - z^
+    "H",  # (m, n) the Jacobian (EKF)
+    "HP",  # (m, n) H P^- (EKF), P_xz^T (CKF)
+    "S",  # (m, m) S (EKF), P_zz (CKF)
+    "kept",  # (m,) int64: the ranges the gate kept
+    "e",  # (m, 1) the consistency test's innovations about the channels' centres
+    "Sr",  # (m, m) and their covariance
+    "w",  # (m, 1) Sr^-1 e
+    "C",  # (m, m) a Cholesky factor
+    "KT",  # (m, n) the gain, transposed
+    "KS",  # (n, m) K P_zz (CKF)
+    "Ky",  # (n,) K y
+    "A",  # (n, n) three products
+    "B",  # (n, n)
+    "Pn",  # (n, n)
+    "I",  # (n, n) the identity
+    "X",  # (2n, n) the cubature points (CKF)
+    "Z",  # (2n, m) their ranges
+    "dX",  # (2n, n) about x^-
+    "dZ",  # (2n, m) about z^
+    "L",  # (n, n) chol(P^-)
+])
 
 
 def make_scratch(n: int, m: int) -> Scratch:
