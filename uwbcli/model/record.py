@@ -15,8 +15,6 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, TypeVar
 
-R = TypeVar("R", bound="Record")
-
 
 class Record:
     """Base of a plain data class (see the module): eq, repr and replace from the fields its annotations name."""
@@ -53,6 +51,9 @@ class Record:
         values = {name: getattr(self, name) for name in self._record_fields}
         values.update(changes)
         return type(self)(**values)
+
+
+R = TypeVar("R", bound=Record)  # after the class: a bound given as a string is a ForwardRef compiled at import
 
 
 def field_names(record: type[Record] | Record) -> tuple[str, ...]:
