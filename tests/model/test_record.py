@@ -97,3 +97,18 @@ def test_the_project_records_keep_their_dataclass_defaults():
     assert Track(["t"], {"t": []}).notes == []
     table = RangeTable([0.0], ["T0"], ["A0"], [[1.0]], [None])  # type: ignore[arg-type]
     assert table.replace(points=["P"]).points == ["P"] and table.seq is None
+
+
+def test_a_field_without_its_init_parameter_is_refused_when_the_class_is_made():
+    """A field added to a record's annotations but not to its written-out __init__ (as a dataclass would take
+    it) is a TypeError at import, naming both lists, not a failure at the first replace()."""
+    with pytest.raises(TypeError, match="__init__ takes x, the fields are x, y"):
+        class Half(Record):
+            x: int
+            y: int = 0
+
+            def __init__(self, x: int) -> None:
+                self.x = x
+    with pytest.raises(TypeError, match="__init__ takes nothing, the fields are x"):
+        class NoInit(Record):
+            x: int

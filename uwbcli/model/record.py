@@ -27,6 +27,12 @@ class Record:
         own = cls.__dict__.get("__annotations__", {})
         cls._record_fields = cls._record_fields + tuple(
             name for name, kind in own.items() if not str(kind).startswith(("ClassVar", "typing.ClassVar")))
+        init = cls.__dict__.get("__init__")
+        code = getattr(init, "__code__", None)
+        params = code.co_varnames[1:code.co_argcount + code.co_kwonlyargcount] if code is not None else ()
+        if params != cls._record_fields:  # a field added without its __init__ parameter (or the other way)
+            raise TypeError(f"{cls.__qualname__}: __init__ takes {', '.join(params) or 'nothing'}, the fields are "
+                            f"{', '.join(cls._record_fields)} (a record's __init__ takes its fields, in order)")
 
     def __repr__(self) -> str:
         values = ", ".join(f"{name}={getattr(self, name)!r}" for name in self._record_fields)
