@@ -4,15 +4,14 @@ arrays, anchor-major, the epochs still moving packed together as the others stop
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
 from uwbcli.algorithms.geometry import range_residuals, solve_normal_into
+from uwbcli.model.record import FrozenRecord
 
 
-@dataclass(frozen=True)
-class RangeModel:
+class RangeModel(FrozenRecord):
     """The range model of one solve: ``anchors`` (m, d) with d position unknowns, the anchors' heights above
     the tag ``dz`` (slant ranges with a known tag height; None: 2D or full 3D) and whether a common bias is
     the last unknown."""
@@ -20,6 +19,9 @@ class RangeModel:
     anchors: np.ndarray
     dz: np.ndarray | None
     with_bias: bool
+
+    def __init__(self, anchors: np.ndarray, dz: np.ndarray | None, with_bias: bool) -> None:
+        self._init(anchors=anchors, dz=dz, with_bias=with_bias)
 
     @property
     def npos(self) -> int:
