@@ -217,9 +217,14 @@ def _interrupted(signum: int, codes: dict) -> int:
 def _exit(code: int) -> None:
     """Exit with ``code``. With a thread still running (the reader of a live stdin, blocked in a read that holds
     stdin's lock) the interpreter's shutdown would abort (``_enter_buffered_busy``): flush and leave at once.
-    So too when nothing is left to run at exit (:func:`_nothing_at_exit`): the interpreter's shutdown (freeing
-    every module, a last garbage collection) took 7-10 % of a short run, for nothing."""
-    if threading.active_count() > 1 or _nothing_at_exit():
+    So too when nothing is left to run at exit (:func:`_nothing_at_exit`, after :func:`_run_numba_exit_functions`):
+    the interpreter's shutdown (freeing every module, a last garbage collection) took 7-10 % of a short run, for
+    nothing."""
+    at_once = threading.active_count() > 1
+    if not at_once and _ends_here():
+        _run_numba_exit_functions()
+        at_once = _nothing_at_exit()
+    if at_once:
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()
@@ -230,26 +235,31 @@ def _exit(code: int) -> None:
     sys.exit(code)
 
 
-def _nothing_at_exit() -> bool:
-    """True when ``uwb`` is this process (the console script or ``python -m``, not a caller in its own Python)
-    and no exit handler is registered (an atexit function, a ``weakref.finalize``, a thread pool's join; a
-    coverage or profiler hook), outside development mode (its ResourceWarnings come at shutdown): then ending
-    the process without the interpreter's shutdown leaves nothing undone (every output is closed by now).
-    With numba loaded (the compiled filters), no tracer or profiler on and no pool's join, the atexit functions
-    are run here first, as the shutdown runs them first (numba registers five: llvmlite's and numba's shutdown
-    flags, logging's flush, a finalizer, colorama's reset), and the rest of the shutdown, which with numba and
-    LLVM loaded cost 0.3-0.4 s of CPU, is skipped."""
+def _ends_here() -> bool:
+    """True when ``uwb`` is this process (the console script or ``python -m``, not a caller in its own Python),
+    outside development mode (its ResourceWarnings come at shutdown), and CPython's atexit and threading hooks
+    are what this code knows (a pool's join registered with threading's own atexit keeps the shutdown)."""
     entry = sys.modules.get("__main__")
     if getattr(entry, "main", None) is not main or sys.flags.dev_mode:
         return False
-    ncallbacks = getattr(atexit, "_ncallbacks", None)  # CPython's count of atexit functions
-    run = getattr(atexit, "_run_exitfuncs", None)  # ... and what the shutdown calls to run (and clear) them
-    if ncallbacks is None or getattr(threading, "_threading_atexits", True):
-        return False
-    if ncallbacks() and run is not None and "numba" in sys.modules and sys.gettrace() is None \
-            and sys.getprofile() is None:
+    return getattr(atexit, "_ncallbacks", None) is not None and not getattr(threading, "_threading_atexits", True)
+
+
+def _run_numba_exit_functions() -> None:
+    """With numba loaded (the JIT's compiled filters), no tracer or profiler on, run the atexit functions now, as
+    the shutdown runs them first (numba registers five: llvmlite's and numba's shutdown flags, logging's flush, a
+    finalizer, colorama's reset), so that the rest of the shutdown, which with numba and LLVM loaded cost 0.3-0.4 s
+    of CPU, can be skipped (if :func:`_nothing_at_exit` then says nothing else is registered)."""
+    run = getattr(atexit, "_run_exitfuncs", None)  # what the shutdown calls to run (and clear) them
+    if run is not None and "numba" in sys.modules and sys.gettrace() is None and sys.getprofile() is None:
         run()
-    return ncallbacks() == 0
+
+
+def _nothing_at_exit() -> bool:
+    """True when no exit handler is registered (an atexit function, a ``weakref.finalize``, a coverage or
+    profiler hook): ending the process without the interpreter's shutdown then leaves nothing undone (every
+    output is closed by now). Call it only where :func:`_ends_here`."""
+    return atexit._ncallbacks() == 0  # CPython's count of atexit functions
 
 
 def _stdout_to_devnull() -> None:
