@@ -182,7 +182,6 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     ``solver``: the normal matrix at ``z`` already factored (:class:`NormalSolver`); ``work``: told after each
     block of draws."""
     rng = np.random.default_rng(seed)
-    J = prob.jacobian(z)
     solver = solver or NormalSolver.at(prob, z)
     kk, jj, nr, ns, m, n = prob.kk, prob.jj, prob.nr, prob.ns, prob.m, prob.n
     dx, dy, d, _, scale = prob.geometry(z)
@@ -190,8 +189,7 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     hpp = (1.0 + scale[jj]) * w / d  # Hess over (x, y): hpp * (I - g g^T), g = (dx, dy) / d
     hxx, hyy, hxy = hpp * (1.0 - dx * dx / d ** 2), hpp * (1.0 - dy * dy / d ** 2), -hpp * dx * dy / d ** 2
     ux, uy = w * dx / d, w * dy / d  # Hess over (x, s) and (y, s)
-    hxx, hyy, hxy, ux, uy = (v[:, None] for v in (hxx, hyy, hxy, ux, uy))
-    Jr = J[:nr]
+    Jr = prob.range_jacobian(z)
     g_sum = np.zeros(prob.nx)
     res2 = np.zeros(m)
     block = max(1, min(draws, DRAW_BLOCK_VALUES // max(nr, 1)))  # draws solved together (bounded memory)
@@ -205,17 +203,17 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
         if not second_order:
             continue
         vx, vy, vs = d1[4 * kk], d1[4 * kk + 1], d1[ns + m + jj]
-        hx = hxx * vx + hxy * vy + ux * vs  # Hess_i d1: its x, y and s components
-        hy = hxy * vx + hyy * vy + uy * vs
-        hs = ux * vx + uy * vy
-        quad = vx * hx + vy * hy + vs * hs  # d1^T Hess_i d1
+        # only the draws' sum of g is needed (E[d2] = H^-1 E[g]) and g is linear in the per-row products of
+        # a, vx, vy, vs: those products summed over the draws first, then the rows' Hessians applied once
+        xx, yy, xy, xs, ys = (np.einsum("ij,ij->i", p, q) for p, q in
+                              ((vx, vx), (vy, vy), (vx, vy), (vx, vs), (vy, vs)))
+        ax, ay, a_s = (np.einsum("ij,ij->i", a, v) for v in (vx, vy, vs))
+        quad = hxx * xx + hyy * yy + 2.0 * (hxy * xy + ux * xs + uy * ys)  # sum of d1^T Hess_i d1
         g = Jr.T @ (0.5 * quad)
-        per_epoch = np.zeros((n, m, a.shape[1]))  # one range per (epoch, anchor): sums over an epoch's ranges
-        for col, h in ((0, hx), (1, hy)):
-            per_epoch[kk, jj] = a * h
-            g[col:ns:4] += per_epoch.sum(axis=1)
-        g[ns + m:] += np.stack([np.bincount(jj, c, m) for c in (a * hs).T], axis=1)
-        g_sum += g.sum(axis=1)  # E[d2] = H^-1 E[g]: one solve for all the draws
+        g[0:ns:4] += np.bincount(kk, hxx * ax + hxy * ay + ux * a_s, n)  # sum of a_i (Hess_i d1): x, y, s
+        g[1:ns:4] += np.bincount(kk, hxy * ax + hyy * ay + uy * a_s, n)
+        g[ns + m:] += np.bincount(jj, ux * ax + uy * ay, m)
+        g_sum += g
     var = np.maximum(np.bincount(jj, minlength=m), 1) * draws * sigma_j ** 2
     ratio = np.divide(res2, var, out=np.ones(m), where=var > 0)  # a noise-free channel: 1 (nothing to scale)
     return Propagation(solver.solve(g_sum, 0.0) / draws if second_order else None, ratio)

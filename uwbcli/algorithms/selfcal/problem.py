@@ -172,6 +172,20 @@ class Problem:
         vals = np.concatenate([rvals, self._linear_vals, self.prior_w])
         return sparse.csr_matrix((vals[perm], indices, indptr), shape=(self.nrows, self.nx))
 
+    def range_jacobian(self, z: np.ndarray) -> csr_matrix:
+        """The range rows of :meth:`jacobian` (nr, nx): for this class's own rows built directly (four entries a
+        row, columns x_k, y_k, B_j, s_j in order), else sliced from the whole Jacobian."""
+        if not self.direct_normal:
+            return self.jacobian(z)[:self.nr]
+        from scipy import sparse
+
+        dx, dy, d, _, scale = self.geometry(z)
+        w = self.root_w * self.corr_w / self.sigma
+        g = (1.0 + scale[self.jj]) * w / d
+        vals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
+        cols = np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + self.m + self.jj]).ravel()
+        return sparse.csr_matrix((vals, cols, np.arange(0, 4 * self.nr + 1, 4)), shape=(self.nr, self.nx))
+
     def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """``J^T J`` at ``z`` assembled directly, without J: the state block in LAPACK's upper banded form
