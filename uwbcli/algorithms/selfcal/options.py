@@ -26,8 +26,9 @@ CORR_MIN_SAMPLES = 2.0  # a channel whose residual correlation time is below thi
 DT_FLOOR_S = 0.01  # Q(dt) uses max(dt, this): keeps 100 Hz logs with 1 ms steps well conditioned
 DEFAULT_MAX_NFEV = 100  # the solver's evaluation budget per fit
 # progress (uwbcli.algorithms.progress): the LM iterations the IRLS rounds of a fit usually take (measured on
-# 10 min and 1 h walks: 8, 6, 5, 4, 3, 3, 3, 2), each round's share of a fit's bar
-ROUND_ITERATIONS = (8, 6, 5, 4, 3, 3, 3, 2)  # one per round up to IRLS_ROUNDS (later rounds: the last)
+# 10 min and 1 h walks, Newton's steps after the first: 6, 4, 3, 3, 2, 2, 2, 2; Gauss-Newton's were 8, 6, 5, 4, 3,
+# 3, 3, 2), each round's share of a fit's bar
+ROUND_ITERATIONS = (6, 4, 3, 3, 2, 2, 2, 2)  # one per round up to IRLS_ROUNDS (later rounds: the last)
 # ... and the other steps' time in LM iterations of the same walk (CPU time; 10 min walk / 1 h walk)
 PROGRESS_START = 8.0  # the per-epoch fixes and median biases, initial_guess (6 / 9)
 PROGRESS_SMOOTH = 4.0  # pass 1's problem built and the first smoothing of those fixes (6 / 3)

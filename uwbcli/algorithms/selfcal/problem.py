@@ -186,11 +186,12 @@ class Problem:
         cols = np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + self.m + self.jj]).ravel()
         return sparse.csr_matrix((vals, cols, np.arange(0, 4 * self.nr + 1, 4)), shape=(self.nr, self.nx))
 
-    def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None
+    def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None, newton: bool = False
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """``J^T J`` at ``z`` assembled directly, without J: the state block in LAPACK's upper banded form
         (``band`` + 1, ns) (the motion rows' constant share plus each epoch's 2 x 2 range block), the dense
         border B (ns, 2 m) and C (2 m, 2 m); and the gradient ``J^T r`` for residuals ``r`` (None without).
+        ``newton`` (with ``r``): the Hessian of the cost instead, ``J^T J + sum_i r_i Hess_i`` (range rows).
         Only for this class's own rows (``direct_normal``): a subclass with more rows or unknowns uses J."""
         dx, dy, d, _, scale = self.geometry(z)
         n, m, ns, u, kk, jj = self.n, self.m, self.ns, self.band, self.kk, self.jj
@@ -221,6 +222,14 @@ class Problem:
             return ab, B, C, None
         nr, nm, nk = self.nr, self.nm, self.nk
         rr = r[:nr]
+        if newton:  # + sum_i r_i Hess_i, the range rows' curvature, in the same slots (Hess over (s, s) is 0)
+            c = rr * gs / (d * d)  # Hess_i over (x, y): (1 + s_j) w / d (I - u u^T), u = (dx, dy) / d
+            ab[u, 0::4] += np.bincount(kk, c * (d * d - dx * dx), n)
+            ab[u, 1::4] += np.bincount(kk, c * (d * d - dy * dy), n)
+            ab[u - 1, 1::4] -= np.bincount(kk, c * dx * dy, n)
+            rs = rr * w / d  # over (x, s) and (y, s): w dx / d, w dy / d
+            flat[at + m * ns] += rs * dx
+            flat[at + m * ns + 1] += rs * dy
         g = np.zeros(self.nx)
         g[:ns] = self.motion_t @ r[nr:nr + nm]
         g[0:ns:4] += np.bincount(kk, jx * rr, n)

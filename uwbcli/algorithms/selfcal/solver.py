@@ -128,12 +128,36 @@ def _triangular(cf: np.ndarray, b: np.ndarray, trans: str) -> np.ndarray:
     return x if b.ndim == 2 else x[:, 0]
 
 
+def _normal_solver(prob: Problem, z: np.ndarray, r: np.ndarray, mu: float, newton: bool
+                   ) -> tuple[NormalSolver, np.ndarray]:
+    """The step's matrix and the gradient at ``z``: Newton's (``J^T J + sum_i r_i Hess_i``, the range rows'
+    curvature) if ``newton`` and it is positive definite at damping ``mu``, else Gauss-Newton's ``J^T J``."""
+    if newton:
+        ab, B, C, g = prob.normal_equations(z, r, newton=True)
+        solver = NormalSolver.banded(ab, B, C)
+        try:
+            solver.factor(mu)
+            assert g is not None
+            return solver, g
+        except np.linalg.LinAlgError:  # not positive definite here: Gauss-Newton's matrix is
+            pass
+    ab, B, C, g = prob.normal_equations(z, r)
+    assert g is not None
+    return NormalSolver.banded(ab, B, C), g
+
+
 def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, xtol: float = 1e-10,
-             gtol: float = 1e-10, on_iteration: Callable[[int], None] | None = None) -> Solution:
+             gtol: float = 1e-10, on_iteration: Callable[[int], None] | None = None,
+             gauss_newton_steps: int = 1) -> Solution:
     """Levenberg-Marquardt with Marquardt's diagonal scaling (the analogue of ``x_scale="jac"``), Nielsen's
     damping update and scipy's stopping tests (ftol on the relative cost drop, xtol on the step, gtol on the
-    gradient's max-norm); each step by :class:`NormalSolver` (direct, no lsmr). ``on_iteration(k)``: told
-    after each of its iterations (k Jacobians so far), for progress only."""
+    gradient's max-norm); each step by :class:`NormalSolver` (direct, no lsmr). The first
+    ``gauss_newton_steps`` iterations take Gauss-Newton's ``J^T J``, the rest Newton's full Hessian (plus
+    the range rows' curvature times their residuals: same sparsity; where it is not positive definite,
+    ``J^T J``): at a noisy optimum Gauss-Newton converges only linearly (about 20x per iteration on the
+    paper walk), Newton quadratically to the same minimum (the scipy path keeps Gauss-Newton). Only for
+    problems that assemble their own normal equations (``direct_normal``); others take ``J^T J`` throughout.
+    ``on_iteration(k)``: told after each of its iterations (k Jacobians so far), for progress only."""
     z = np.array(x0, dtype=float)
     r = prob.residuals(z)
     cost = 0.5 * float(r @ r)
@@ -143,9 +167,7 @@ def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, 
     while nfev < max_nfev:
         njev += 1
         if prob.direct_normal:  # J^T J and J^T r assembled directly
-            ab, B, C, g = prob.normal_equations(z, r)
-            assert g is not None
-            ns = NormalSolver.banded(ab, B, C)
+            ns, g = _normal_solver(prob, z, r, mu, newton=njev > gauss_newton_steps)
         else:
             J = prob.jacobian(z)
             g = J.T @ r
@@ -236,7 +258,8 @@ def fit(prob: Problem, start: np.ndarray, opt: FitOptions, work: Work | None = N
         prob.root_w = root_w
         step = work.part(f"LM round {rounds + 1}", f"{work.stage} round {rounds + 1}".strip())
         if opt.solver == "lm":
-            sol = lm_solve(prob, x, opt.max_nfev, on_iteration=step.iterations(expected[rounds]))
+            sol = lm_solve(prob, x, opt.max_nfev, on_iteration=step.iterations(expected[rounds]),
+                           gauss_newton_steps=1 if rounds == 0 else 0)  # later rounds start at the last optimum
         else:
             sol = scipy_solve(prob, x, opt.max_nfev)
         step.finish()
