@@ -25,6 +25,11 @@ LSMR_TOL = 1e-10  # the trust-region subproblem's lsmr tolerances (scipy's defau
 CORR_MIN_SAMPLES = 2.0  # a channel whose residual correlation time is below this many samples counts as white
 DT_FLOOR_S = 0.01  # Q(dt) uses max(dt, this): keeps 100 Hz logs with 1 ms steps well conditioned
 DEFAULT_MAX_NFEV = 100  # the solver's evaluation budget per fit
+# the LM's damping at a fit's start, relative to diag(J^T J): Nielsen's update divides it by at most 3 an
+# iteration, so 1e-6 held back the steps along the weak, low-frequency track directions of 100 Hz logs (whose
+# diagonal the motion rows dominate) for several iterations (LIAS dynamic-fast 194 LM iterations, 118 with 1e-8)
+LM_INITIAL_DAMPING = 1e-8
+START_BIAS_ROUNDS = 2  # the start's ILS fixes and median biases, alternated (a third round moved the optimum < 4e-9)
 # progress (uwbcli.algorithms.progress): the LM iterations the IRLS rounds of a fit usually take (measured on
 # 10 min and 1 h walks, Newton's steps after the first: 6, 4, 3, 3, 2, 2, 2, 2; Gauss-Newton's were 8, 6, 5, 4, 3,
 # 3, 3, 2), each round's share of a fit's bar

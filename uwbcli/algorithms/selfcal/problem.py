@@ -25,7 +25,7 @@ import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.ils import ils_solve
-from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M
+from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M, START_BIAS_ROUNDS
 from uwbcli.model import horizontal_ranges
 
 if TYPE_CHECKING:
@@ -278,8 +278,8 @@ def correlation_samples(jj: np.ndarray, residuals: np.ndarray, m: int) -> np.nda
 def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
                    tuning: Tuning) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-epoch ILS fixes on median-bias-corrected (horizontal) ranges (gaps interpolated) and the channel
-    biases: the median residual at those fixes (three rounds). ``dz``: (m,) or (n, m) anchor heights above
-    the tag. Returns fixes (n, 2), biases, has-own-fix."""
+    biases: the median residual at those fixes (``START_BIAS_ROUNDS`` rounds). ``dz``: (m,) or (n, m) anchor
+    heights above the tag. Returns fixes (n, 2), biases, has-own-fix."""
     m = anchors_xy.shape[0]
     dz = np.broadcast_to(np.asarray(dz, dtype=float), ranges.shape)
 
@@ -290,7 +290,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
 
     bias = np.zeros(m)
     p = None
-    for _ in range(3):
+    for _ in range(START_BIAS_ROUNDS):
         fix, _, _ = ils_solve(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
         good = np.isfinite(fix).all(axis=1)
         if not good.any():

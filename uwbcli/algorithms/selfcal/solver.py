@@ -14,7 +14,7 @@ import numpy as np
 
 from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.robust import Loss, irls_weights, reweighting_loop
-from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LSMR_TOL, ROUND_ITERATIONS, Solver
+from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LM_INITIAL_DAMPING, LSMR_TOL, ROUND_ITERATIONS, Solver
 from uwbcli.algorithms.selfcal.problem import Problem
 
 if TYPE_CHECKING:
@@ -151,7 +151,8 @@ def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, 
              gauss_newton_steps: int = 1) -> Solution:
     """Levenberg-Marquardt with Marquardt's diagonal scaling (the analogue of ``x_scale="jac"``), Nielsen's
     damping update and scipy's stopping tests (ftol on the relative cost drop, xtol on the step, gtol on the
-    gradient's max-norm); each step by :class:`NormalSolver` (direct, no lsmr). The first
+    gradient's max-norm), the damping starting at ``LM_INITIAL_DAMPING``; each step by :class:`NormalSolver`
+    (direct, no lsmr). The first
     ``gauss_newton_steps`` iterations take Gauss-Newton's ``J^T J``, the rest Newton's full Hessian (plus
     the range rows' curvature times their residuals: same sparsity; where it is not positive definite,
     ``J^T J``): at a noisy optimum Gauss-Newton converges only linearly (about 20x per iteration on the
@@ -162,7 +163,7 @@ def lm_solve(prob: Problem, x0: np.ndarray, max_nfev: int, ftol: float = 1e-10, 
     r = prob.residuals(z)
     cost = 0.5 * float(r @ r)
     nfev, njev = 1, 0
-    mu, nu = 1e-6, 2.0
+    mu, nu = LM_INITIAL_DAMPING, 2.0
     status, message = 0, "the evaluation budget was spent"
     while nfev < max_nfev:
         njev += 1
