@@ -402,3 +402,65 @@ def test_block_tridiagonal_inverse_diag_is_the_dense_inverse(n, b, seed):
     if b == 4:  # the positions' 2 x 2 alone, in closed form (what the track's covariance takes)
         np.testing.assert_allclose(block_tridiagonal_inverse_diag(D, E, leading=2), want[:, :2, :2], rtol=1e-9,
                                    atol=1e-12)
+
+
+@examples(20)
+@given(n=st.integers(1, 60), u=st.integers(0, 7), seed=st.integers(0, 2**31 - 1))
+def test_reversed_band_is_the_reversed_matrix(n, u, seed):
+    """reversed_band(ab) is the upper banded form of P A P (all indices reversed), as a dense round trip shows."""
+    from uwbcli.algorithms.selfcal.covariance import reversed_band
+
+    u = min(u, n - 1)
+    rng = np.random.default_rng(seed)
+    A = np.zeros((n, n))
+    for k in range(u + 1):  # a symmetric band of half-width u
+        v = rng.standard_normal(n - k)
+        A += np.diag(v, k) + (np.diag(v, -k) if k else 0.0)
+    ab = np.zeros((u + 1, n))
+    for k in range(u + 1):
+        ab[u - k, k:] = np.diagonal(A, k)
+    R = A[::-1, ::-1]
+    want = np.zeros((u + 1, n))
+    for k in range(u + 1):
+        want[u - k, k:] = np.diagonal(R, k)
+    assert np.array_equal(reversed_band(ab), want)
+
+
+def test_problem_range_jacobian_is_the_jacobians_range_rows():
+    """Problem.range_jacobian (built directly) holds exactly the range rows of Problem.jacobian."""
+    sim = simulate_walk(Scenario(seed=3, duration_s=20.0))
+    table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
+    prob = Problem(table.t, table.ranges, sim.site.anchor_xy(), np.zeros(3), 0.1, 2.0, 1.0, 0.05)
+    z = np.random.default_rng(1).standard_normal(prob.nx)
+    want = prob.jacobian(z)[:prob.nr].toarray()
+    assert np.array_equal(prob.range_jacobian(z).toarray(), want)
+
+
+def test_newton_normal_equations_are_the_cost_hessian():
+    """normal_equations(newton=True) is the Hessian of 0.5 |r|^2 (central differences of J^T r), and without
+    ``newton`` it is J^T J: the LM's Newton steps use the true curvature of the range rows."""
+    sim = simulate_walk(Scenario(seed=2, duration_s=4.0))
+    table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
+    prob = Problem(table.t, table.ranges, sim.site.anchor_xy(), np.full(3, 1.2), 0.1, 2.0, 1.0, 0.05)
+    rng = np.random.default_rng(5)
+    z = np.concatenate([np.tile([2.0, 3.0, 0.1, 0.0], prob.n) + 0.3 * rng.standard_normal(prob.ns),
+                        0.1 * rng.standard_normal(2 * prob.m)])  # away from the optimum: residuals matter
+
+    def dense(newton: bool) -> np.ndarray:
+        ab, B, C, _ = prob.normal_equations(z, prob.residuals(z), newton=newton)
+        u, ns = ab.shape[0] - 1, prob.ns
+        H = np.zeros((prob.nx, prob.nx))
+        for k in range(u + 1):
+            H[:ns, :ns] += np.diag(ab[u - k, k:], k) + (np.diag(ab[u - k, k:], -k) if k else 0.0)
+        H[:ns, ns:], H[ns:, :ns], H[ns:, ns:] = B, B.T, C
+        return H
+
+    def gradient(x: np.ndarray) -> np.ndarray:
+        return prob.jacobian(x).T @ prob.residuals(x)
+
+    h = 1e-6
+    fd = np.column_stack([(gradient(z + h * e) - gradient(z - h * e)) / (2 * h) for e in np.eye(prob.nx)])
+    J = prob.jacobian(z).toarray()
+    np.testing.assert_allclose(dense(False), J.T @ J, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(dense(True), fd, rtol=1e-5, atol=1e-4 * np.abs(fd).max())
+    assert np.abs(dense(True) - J.T @ J).max() > 1e-3 * np.abs(fd).max()  # the curvature term is really there

@@ -52,17 +52,21 @@ def factor_blocks(cf: np.ndarray, n: int, b: int) -> np.ndarray:
     return U.transpose(0, 2, 1) @ U
 
 
-def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray, forward: np.ndarray | None = None,
-                                   leading: int | None = None) -> np.ndarray:
+def block_tridiagonal_inverse_diag(D: np.ndarray, E: np.ndarray | None, forward: np.ndarray | None = None,
+                                   leading: int | None = None, backward: np.ndarray | None = None) -> np.ndarray:
     """Diagonal blocks of A^-1 for a symmetric positive definite block-tridiagonal A (diagonal D (n,b,b), upper
     E (n-1,b,b)): ``(Sf[k] + Sb[k] - D[k])^-1`` with Sf the Schur complements of elimination from the first
     block, Sb from the last (the same complements of the matrix in reversed order: its blocks reversed,
-    each block's rows and columns reversed). ``forward``: Sf, if A's factor already gave it. ``leading=2``:
+    each block's rows and columns reversed). ``forward``, ``backward``: Sf and Sb, if factors already gave them
+    (then ``E`` is not needed). ``leading=2``:
     only each block's leading 2 x 2 (b = 4: the positions of [x, y, vx, vy]), in closed form."""
-    Sf = _schur_blocks(D, E) if forward is None else forward
-    Dr = D[::-1, ::-1, ::-1]
-    Er = np.transpose(E[::-1, ::-1, ::-1], (0, 2, 1))  # the upper blocks of the reversed matrix
-    Sb = _schur_blocks(Dr, Er)[::-1, ::-1, ::-1]
+    if forward is None or backward is None:
+        assert E is not None
+        Er = np.transpose(E[::-1, ::-1, ::-1], (0, 2, 1))  # the upper blocks of the reversed matrix
+        Sf = _schur_blocks(D, E) if forward is None else forward
+        Sb = _schur_blocks(D[::-1, ::-1, ::-1], Er)[::-1, ::-1, ::-1] if backward is None else backward
+    else:
+        Sf, Sb = forward, backward
     M = Sf + Sb - D
     if leading is None:
         return np.linalg.inv(M)
@@ -84,26 +88,43 @@ def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -
     the block-tridiagonal state block's inverse (from its Schur complements) plus the channels' share
     ``X C X^T`` (X = A^-1 B from the banded Cholesky of A; C the channel covariance, from the channel pass: in
     the track pass the channels are pinned)."""
+    from scipy.linalg.lapack import dpbtrf
+
     normal = NormalSolver.at(prob, z)  # the IRLS and correlation weights are in the normal matrix
     X = normal.border_solve()
-    D, E = state_blocks(normal.ab, prob.n)
+    D, _ = state_blocks(normal.ab, prob.n, off_diagonal=False)
     Xp = X.reshape(prob.n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
     forward = factor_blocks(normal.factor(0.0)[0], prob.n, 4)
-    return (block_tridiagonal_inverse_diag(D, E, forward, leading=2)
+    cf, info = dpbtrf(reversed_band(normal.ab), lower=0, overwrite_ab=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
+    backward = factor_blocks(cf, prob.n, 4)[::-1, ::-1, ::-1]
+    return (block_tridiagonal_inverse_diag(D, None, forward, leading=2, backward=backward)
             + (Xp @ channel_cov) @ Xp.transpose(0, 2, 1))
 
 
-def state_blocks(ab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def reversed_band(ab: np.ndarray) -> np.ndarray:
+    """The upper banded form (u + 1, N) of ``P A P`` (every index reversed) from A's ``ab``: row k of the band
+    holds the entries k - u off the diagonal, so its used part (from column u - k on) runs backwards."""
+    u = ab.shape[0] - 1
+    out = np.zeros(ab.shape, order="F")
+    for k in range(u + 1):
+        out[k, u - k:] = ab[k, u - k:][::-1]
+    return out
+
+
+def state_blocks(ab: np.ndarray, n: int, off_diagonal: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The diagonal blocks D (n, 4, 4) and the upper off-diagonal blocks E (n - 1, 4, 4) of the
-    block-tridiagonal state block held in upper banded form ``ab`` (band + 1, 4 n)."""
+    block-tridiagonal state block held in upper banded form ``ab`` (band + 1, 4 n); E empty (0, 4, 4) without
+    ``off_diagonal``."""
     u = ab.shape[0] - 1
     base = 4 * np.arange(n)[:, None]
     D = np.zeros((n, 4, 4))
     for i in range(4):
         for j in range(i, min(4, i + u + 1)):
             D[:, i, j] = D[:, j, i] = ab[u + i - j, base[:, 0] + j]
-    E = np.zeros((max(n - 1, 0), 4, 4))
-    for p in range(4):
+    E = np.zeros((max(n - 1, 0) if off_diagonal else 0, 4, 4))
+    for p in range(4 if off_diagonal else 0):
         for q in range(4):
             off = 4 + q - p
             if off <= u and n > 1:

@@ -85,7 +85,7 @@ class Problem:
         # ---- the motion rows' share of the normal matrix, M^T M, in LAPACK's upper banded form (built once):
         # each step's two rows per axis touch p_k, v_k, p_k+1, v_k+1 (columns 0, 2, 4, 6 apart)
         self.band = u = min(6, self.ns - 1)
-        self.motion_band = np.zeros((u + 1, self.ns))
+        self.motion_band = np.zeros((u + 1, self.ns), order="F")  # column-major: LAPACK factors it as is
         for axis in (0, 1):
             cols = (4 * k + axis, 4 * k + 2 + axis, 4 * k + 4 + axis, 4 * k + 6 + axis)
             r1 = (-w11, -w11 * dt, w11, 0.0)  # the two rows' coefficients of those columns
@@ -198,7 +198,7 @@ class Problem:
         w = self.root_w * self.corr_w / self.sigma
         gs = (1.0 + scale[jj]) * w / d
         jx, jy, js = gs * dx, gs * dy, d * w  # the range row's Jacobian: x_k, y_k, (B_j: w), s_j
-        ab = self.motion_band.copy()
+        ab = self.motion_band.copy(order="F")
         known = 4 * self.known_k
         ab[u, known] += self.known_w ** 2
         ab[u, known + 1] += self.known_w ** 2

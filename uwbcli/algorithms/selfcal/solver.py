@@ -111,18 +111,22 @@ class NormalSolver:
         """The step ``-(H + mu D)^-1 g`` (``g`` (nx,) or (nx, k) columns): ``y = U^-T g_s``, the channels from
         ``S dc = -g_c + W^T y``, then ``ds = -U^-1 (y + W dc)``."""
         cf, W, S = self.factor(mu)
-        y = _triangular(cf, g[:self.ns], "T")
-        dc = np.linalg.solve(S, -g[self.ns:] + W.T @ y)
-        ds = -_triangular(cf, y + W @ dc, "N")
-        return np.concatenate([ds, dc])
+        ns = self.ns
+        y = _triangular(cf, np.array(g[:ns], order="F"), "T", overwrite=True)  # our column-major copy, in place
+        dc = np.linalg.solve(S, -g[ns:] + W.T @ y)
+        y += W @ dc
+        out = np.empty(g.shape)
+        np.negative(_triangular(cf, y, "N", overwrite=True), out=out[:ns])
+        out[ns:] = dc
+        return out
 
 
-def _triangular(cf: np.ndarray, b: np.ndarray, trans: str) -> np.ndarray:
+def _triangular(cf: np.ndarray, b: np.ndarray, trans: str, overwrite: bool = False) -> np.ndarray:
     """``U^-1 b`` ("N") or ``U^-T b`` ("T") for the upper banded Cholesky factor ``cf`` (LAPACK tbtrs);
-    ``b`` (ns,) or (ns, k)."""
+    ``b`` (ns,) or (ns, k); ``overwrite``: ``b`` may be solved in place (if column-major)."""
     from scipy.linalg.lapack import dtbtrs
 
-    x, info = dtbtrs(cf, b if b.ndim == 2 else b[:, None], uplo="U", trans=trans)
+    x, info = dtbtrs(cf, b if b.ndim == 2 else b[:, None], uplo="U", trans=trans, overwrite_b=int(overwrite))
     if info != 0:
         raise np.linalg.LinAlgError(f"the banded factor is singular (tbtrs info {info})")
     return x if b.ndim == 2 else x[:, 0]
