@@ -29,7 +29,8 @@ DEFAULT_MAX_NFEV = 100  # the solver's evaluation budget per fit
 # iteration, so 1e-6 held back the steps along the weak, low-frequency track directions of 100 Hz logs (whose
 # diagonal the motion rows dominate) for several iterations (LIAS dynamic-fast 194 LM iterations, 118 with 1e-8)
 LM_INITIAL_DAMPING = 1e-8
-START_BIAS_ROUNDS = 2  # the start's ILS fixes and median biases, alternated (a third round moved the optimum < 4e-9)
+START_BIAS_ROUNDS = 1  # the start: ILS fixes, then the median biases at them (more rounds, fixes on corrected ranges,
+# moved the optimum by < 1e-8 m and saved at most one LM iteration for one more robust ILS solve of every epoch)
 # progress (uwbcli.algorithms.progress): the LM iterations the IRLS rounds of a fit usually take (measured on
 # 10 min and 1 h walks, Newton's steps after the first: 6, 4, 3, 3, 2, 2, 2, 2; Gauss-Newton's were 8, 6, 5, 4, 3,
 # 3, 3, 2), each round's share of a fit's bar

@@ -277,9 +277,9 @@ def correlation_samples(jj: np.ndarray, residuals: np.ndarray, m: int) -> np.nda
 
 def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
                    tuning: Tuning) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-epoch ILS fixes on median-bias-corrected (horizontal) ranges (gaps interpolated) and the channel
-    biases: the median residual at those fixes (``START_BIAS_ROUNDS`` rounds). ``dz``: (m,) or (n, m) anchor
-    heights above the tag. Returns fixes (n, 2), biases, has-own-fix."""
+    """Per-epoch ILS fixes on the (horizontal) ranges (gaps interpolated) and the channel biases: the median
+    residual at those fixes; with ``START_BIAS_ROUNDS`` > 1 the fixes again on the bias-corrected ranges, and so
+    on. ``dz``: (m,) or (n, m) anchor heights above the tag. Returns fixes (n, 2), biases, has-own-fix."""
     m = anchors_xy.shape[0]
     dz = np.broadcast_to(np.asarray(dz, dtype=float), ranges.shape)
 
