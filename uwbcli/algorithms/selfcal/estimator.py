@@ -79,6 +79,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     work = work_of(progress).plan(("start", PROGRESS_START), ("channels", channel_weight),
                                   ("track", sum(w for _, w in track_steps(options, fit_options))))
     work.part("start")
+    import scipy.linalg  # noqa: F401  (the passes' own, loaded before the bar's first step: a first run's 0.3-0.5 s
+    import scipy.sparse  # noqa: F401  of imports would otherwise count as solving speed and inflate the ETA 3-10x)
     begin = start_of(walk, tuning)
     held = np.zeros(walk.n_used, dtype=bool)
     if begin.motion == MOTION_STATIC and known_xy is None:

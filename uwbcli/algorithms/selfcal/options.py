@@ -32,17 +32,18 @@ LM_INITIAL_DAMPING = 1e-8
 START_BIAS_ROUNDS = 1  # the start: ILS fixes, then the median biases at them (more rounds, fixes on corrected ranges,
 # moved the optimum by < 1e-8 m and saved at most one LM iteration for one more robust ILS solve of every epoch)
 # progress (uwbcli.algorithms.progress): the LM iterations the IRLS rounds of a fit usually take (measured on
-# 10 min and 1 h walks, Newton's steps after the first: 6, 4, 3, 3, 2, 2, 2, 2; Gauss-Newton's were 8, 6, 5, 4, 3,
+# 10 min and 1 h walks, Newton's steps after the first: 7, 4, 3, 3, 2, 2, 2, 2; Gauss-Newton's were 8, 6, 5, 4, 3,
 # 3, 3, 2), each round's share of a fit's bar
-ROUND_ITERATIONS = (6, 4, 3, 3, 2, 2, 2, 2)  # one per round up to IRLS_ROUNDS (later rounds: the last)
-# ... and the other steps' time in LM iterations of the same walk (CPU time; 10 min walk / 1 h walk)
-PROGRESS_START = 8.0  # the per-epoch fixes and median biases, initial_guess (6 / 9)
-PROGRESS_SMOOTH = 4.0  # pass 1's problem built and the first smoothing of those fixes (6 / 3)
+ROUND_ITERATIONS = (7, 4, 3, 3, 2, 2, 2, 2)  # one per round up to IRLS_ROUNDS (later rounds: the last)
+# ... and the other steps' time in LM iterations of the same walk (CPU time, Huber; 10 min walk / 1 h walk;
+# re-measured in issue 18's fifth round, after Newton's steps and the one-solve start)
+PROGRESS_START = 6.0  # the per-epoch fixes and median biases, initial_guess (6.0 / 6.2)
+PROGRESS_SMOOTH = 1.3  # pass 1's problem built and the first smoothing of those fixes (1.3 / 1.2)
 PROGRESS_FACTOR = 0.5  # the normal matrix factored at pass 1's solution, the channel covariance (1 / 0.2)
-PROGRESS_NOISE = 3.0  # the channels' noise, 2 x NOISE_DRAWS first-order draws (2 / 4)
-PROGRESS_BIAS = 4.5  # the second-order bias, BIAS_DRAWS draws; scaled by bias_draws (2 / 6)
-PROGRESS_TRACK_FIT = 0.56  # pass 2's LM iterations, as a share of pass 1's: it starts at pass 1's solution
-PROGRESS_COVARIANCE = 1.5  # the track's position covariance (4 / 7.5 before main's 5x faster banded blocks)
+PROGRESS_NOISE = 3.4  # the channels' noise, 2 x NOISE_DRAWS first-order draws (3.5 / 3.4)
+PROGRESS_BIAS = 4.0  # the second-order bias, BIAS_DRAWS draws; scaled by bias_draws (3.5 / 4.4)
+PROGRESS_TRACK_FIT = 0.64  # pass 2's LM iterations, as a share of pass 1's: it starts at pass 1's solution (16 / 25)
+PROGRESS_COVARIANCE = 1.8  # the track's position covariance (2.0 / 1.6)
 
 Solver = Literal["lm", "scipy"]  # own Levenberg-Marquardt with a direct sparse solve; scipy's least_squares
 SOLVERS: tuple[Solver, ...] = ("lm", "scipy")
