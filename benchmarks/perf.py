@@ -25,7 +25,8 @@
 5. ``selfcal``: the batch self-calibration (docs/selfcal.md) on the paper scenario (3 anchors, Table 1
    errors): 10 minutes at 10 Hz (issue 8: "in a few seconds") and 20 s at 100 Hz (dense steps), both passes,
    noise propagation and covariance, with our LM/banded solver against the same problem solved by
-   ``scipy.optimize.least_squares`` (trf, lsmr: ``solver="scipy"``); one warm-up, median of 3.
+   ``scipy.optimize.least_squares`` (trf, lsmr: ``solver="scipy"``); CPU time, one warm-up, then the two
+   interleaved, median of 5 (10 min) / 3 (100 Hz); target (issue 18) >= 4x on the 10 min walk.
 
 Numbers are printed, never asserted: a timing belongs here, not in the unit tests.
 """
@@ -356,26 +357,32 @@ def environment() -> None:
 
 
 def selfcal_table() -> list[dict]:
+    """Ours (LM, banded Cholesky) against ``solver="scipy"`` on each log: CPU time of this process (one BLAS thread,
+    so wall time when idle; CPU time is what a loaded machine does not inflate), one warm-up each, then the two
+    interleaved (ours, scipy, ours, ...), medians; ratio = scipy / ours."""
     from uwbcli.algorithms.selfcal import self_calibrate
 
-    print("selfcal: paper scenario (3 anchors, Table 1 errors), linear loss; seconds per whole log, median of 3")
+    print("selfcal: paper scenario (3 anchors, Table 1 errors), linear loss; CPU seconds per whole log, median of "
+          "5 (10 min) / 3 (100 Hz), interleaved")
     print(f"{'log':26s} {'epochs':>7s} {'ours s':>8s} {'scipy trf/lsmr s':>17s} {'ratio':>7s} {'target':>9s}")
     results = []
-    for label, kw in (("10 min at 10 Hz", {"duration_s": 600.0}), ("20 s at 100 Hz", {"duration_s": 20.0,
-                                                                                     "rate_hz": 100.0})):
+    for label, kw, repeat in (("10 min at 10 Hz", {"duration_s": 600.0}, 5),
+                              ("20 s at 100 Hz", {"duration_s": 20.0, "rate_hz": 100.0}, 3)):
         sim = simulate_walk(Scenario(seed=1, **kw))
         table = RangeTable.from_epochs(sim.epochs, sim.site.anchor_ids)
         anchors = sim.site.anchor_xy()
-        times = {}
-        for solver in ("lm", "scipy"):
-            def run(solver=solver, table=table, anchors=anchors):
+        runs: dict[str, list[float]] = {"lm": [], "scipy": []}
+        for k in range(repeat + 1):
+            for solver in ("lm", "scipy"):
+                t0 = time.process_time()
                 self_calibrate(table.t, table.ranges, anchors, Tuning(), solver=solver)
-
-            times[solver] = median_time(run, 3)
-        ok = "ok" if label.startswith("20") or times["lm"] < 5.0 else "MISSED"
-        target = "-" if label.startswith("20") else "< 5 s"
-        print(f"{label:26s} {len(table):7d} {times['lm']:8.2f} {times['scipy']:17.2f} "
-              f"{times['scipy'] / times['lm']:7.1f} {target:>9s} {ok if target != '-' else ''}")
+                if k:  # the first of each: warm-up
+                    runs[solver].append(time.process_time() - t0)
+        times = {solver: statistics.median(v) for solver, v in runs.items()}
+        ratio = times["scipy"] / times["lm"]
+        dense = label.startswith("20")  # no target; the 10 min walk: issue 18's ratio and issue 8's < 5 s
+        target, ok = ("-", "") if dense else (">= 4x", "ok" if ratio >= 4.0 and times["lm"] < 5.0 else "MISSED")
+        print(f"{label:26s} {len(table):7d} {times['lm']:8.2f} {times['scipy']:17.2f} {ratio:7.1f} {target:>9s} {ok}")
         results.append({"log": label, "epochs": len(table), "ours_s": times["lm"], "scipy_s": times["scipy"]})
     return results
 

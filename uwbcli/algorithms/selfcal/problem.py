@@ -65,34 +65,29 @@ class Problem:
         l22 = np.sqrt(np.maximum(q * dtq - l21 ** 2, 1e-300))
         w11, w21, w22 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
         k = np.arange(n - 1)
-        mrows, mcols, mvals = [], [], []
-        row0 = 0
-        for axis in (0, 1):
-            p0, v0, p1, v1 = 4 * k + axis, 4 * k + 2 + axis, 4 * (k + 1) + axis, 4 * (k + 1) + 2 + axis
-            e1 = row0 + 4 * k + 2 * axis
-            e2 = e1 + 1
-            # e1 = w11 (p1 - p0 - dt v0)
-            mrows += [e1, e1, e1]
-            mcols += [p0, v0, p1]
-            mvals += [-w11, -w11 * dt, w11]
-            # e2 = w21 (p1 - p0 - dt v0) + w22 (v1 - v0)
-            mrows += [e2, e2, e2, e2]
-            mcols += [p0, v0, p1, v1]
-            mvals += [-w21, -w21 * dt - w22, w21, w22]
+        # per step k four rows, in order: per axis e1 = w11 (p1 - p0 - dt v0) over (p0, v0, p1), then
+        # e2 = w21 (p1 - p0 - dt v0) + w22 (v1 - v0) over (p0, v0, p1, v1); columns ascending, CSR built directly
         self.nm = nm = 4 * (n - 1)
-        self.motion = sparse.csr_matrix(
-            (np.concatenate(mvals), (np.concatenate(mrows), np.concatenate(mcols))), shape=(nm, self.nx))
+        r1 = (-w11, -w11 * dt, w11)  # e1's coefficients of p0, v0, p1
+        r2 = (-w21, -w21 * dt - w22, w21, w22)  # e2's of p0, v0, p1, v1
+        vals, cols = [], []
+        for axis in (0, 1):
+            p0 = 4 * k + axis
+            vals += [*r1, *r2]
+            cols += [p0, p0 + 2, p0 + 4, p0, p0 + 2, p0 + 4, p0 + 6]
+        indptr = np.concatenate([[0], np.cumsum(np.tile([3, 4, 3, 4], n - 1))])
+        self.motion = sparse.csr_matrix((np.column_stack(vals).ravel(), np.column_stack(cols).ravel(), indptr),
+                                        shape=(nm, self.nx))
         # ---- the motion rows' share of the normal matrix, M^T M, in LAPACK's upper banded form (built once):
         # each step's two rows per axis touch p_k, v_k, p_k+1, v_k+1 (columns 0, 2, 4, 6 apart)
         self.band = u = min(6, self.ns - 1)
         self.motion_band = np.zeros((u + 1, self.ns), order="F")  # column-major: LAPACK factors it as is
+        r1 = (*r1, 0.0)
         for axis in (0, 1):
-            cols = (4 * k + axis, 4 * k + 2 + axis, 4 * k + 4 + axis, 4 * k + 6 + axis)
-            r1 = (-w11, -w11 * dt, w11, 0.0)  # the two rows' coefficients of those columns
-            r2 = (-w21, -w21 * dt - w22, w21, w22)
             for a in range(4):
-                for b in range(a, 4):
-                    self.motion_band[u + cols[a] - cols[b], cols[b]] += r1[a] * r1[b] + r2[a] * r2[b]
+                for b in range(a, 4):  # columns 4 k + 2 a + axis and 4 k + 2 b + axis, every step k: a strided slice
+                    c0 = 2 * b + axis
+                    self.motion_band[u - 2 * (b - a), c0:c0 + 4 * (n - 1):4] += r1[a] * r1[b] + r2[a] * r2[b]
         # ---- known-position rows (epochs on a surveyed point): (x_k - px) / s, (y_k - py) / s; linear, constant
         known = np.zeros((0, 2)) if known_xy is None else np.asarray(known_xy, dtype=float)
         self.known_k = np.flatnonzero(np.isfinite(known).all(axis=1)) if len(known) else np.zeros(0, dtype=int)
