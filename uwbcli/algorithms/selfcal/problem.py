@@ -82,12 +82,12 @@ class Problem:
         # each step's two rows per axis touch p_k, v_k, p_k+1, v_k+1 (columns 0, 2, 4, 6 apart)
         self.band = u = min(6, self.ns - 1)
         self.motion_band = np.zeros((u + 1, self.ns), order="F")  # column-major: LAPACK factors it as is
-        r1 = (*r1, 0.0)
+        e1 = (*r1, 0.0)  # over (p0, v0, p1, v1), as e2
         for axis in (0, 1):
             for a in range(4):
                 for b in range(a, 4):  # columns 4 k + 2 a + axis and 4 k + 2 b + axis, every step k: a strided slice
                     c0 = 2 * b + axis
-                    self.motion_band[u - 2 * (b - a), c0:c0 + 4 * (n - 1):4] += r1[a] * r1[b] + r2[a] * r2[b]
+                    self.motion_band[u - 2 * (b - a), c0:c0 + 4 * (n - 1):4] += e1[a] * e1[b] + r2[a] * r2[b]
         # ---- known-position rows (epochs on a surveyed point): (x_k - px) / s, (y_k - py) / s; linear, constant
         known = np.zeros((0, 2)) if known_xy is None else np.asarray(known_xy, dtype=float)
         self.known_k = np.flatnonzero(np.isfinite(known).all(axis=1)) if len(known) else np.zeros(0, dtype=int)
