@@ -187,14 +187,15 @@ def test_one_long_solve_shows_a_bar_with_eta_on_a_terminal_only(case, survey_sim
     assert any(FINAL_FRAME.search(f) for f in frames), frames
     stages = {f.split(" ━")[0].strip() for f in frames}
     # the bar names the pass and its stage; which stages are caught depends on the 10 Hz refresh (the LM rounds
-    # of this walk take tens of milliseconds since issue 18), so any named stage of the plan will do
-    want = f"{name}: walk: " if case == "survey" else f"{name}: channels: "
-    assert any(s.startswith(want) for s in stages), stages
+    # of this walk take tens of milliseconds since issue 18, and selfcal's start holds a process's first scipy
+    # imports since its fifth round), so any named stage of the plan will do
+    wants = (f"{name}: walk: ",) if case == "survey" else (f"{name}: start", f"{name}: channels: ", f"{name}: track: ")
+    assert any(s.startswith(wants) for s in stages), stages
     assert out.startswith(b"t,tag,x,y" if case == "localize-selfcal" else b"{")  # stdout untouched by the bar
     piped = run_uwb(*args)
     assert piped.returncode == 0 and piped.stdout == out  # the same numbers with and without the bar
     err = piped.stderr.decode()
-    assert "ETA" not in err and "━" not in err and "\x1b[" not in err and want not in err
+    assert "ETA" not in err and "━" not in err and "\x1b[" not in err and not any(w in err for w in wants)
     rc, screen, _ = run_uwb_tty(*args, "--quiet", stdout_tty=False, stderr_tty=True)
     assert rc == 0 and "ETA" not in screen_text(screen) and not A_BAR.search(screen_text(screen))
 
