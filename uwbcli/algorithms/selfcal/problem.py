@@ -25,7 +25,7 @@ import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.ils import ils_solve
-from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M
+from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M, START_BIAS_ROUNDS
 from uwbcli.model import horizontal_ranges
 
 if TYPE_CHECKING:
@@ -65,34 +65,29 @@ class Problem:
         l22 = np.sqrt(np.maximum(q * dtq - l21 ** 2, 1e-300))
         w11, w21, w22 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
         k = np.arange(n - 1)
-        mrows, mcols, mvals = [], [], []
-        row0 = 0
-        for axis in (0, 1):
-            p0, v0, p1, v1 = 4 * k + axis, 4 * k + 2 + axis, 4 * (k + 1) + axis, 4 * (k + 1) + 2 + axis
-            e1 = row0 + 4 * k + 2 * axis
-            e2 = e1 + 1
-            # e1 = w11 (p1 - p0 - dt v0)
-            mrows += [e1, e1, e1]
-            mcols += [p0, v0, p1]
-            mvals += [-w11, -w11 * dt, w11]
-            # e2 = w21 (p1 - p0 - dt v0) + w22 (v1 - v0)
-            mrows += [e2, e2, e2, e2]
-            mcols += [p0, v0, p1, v1]
-            mvals += [-w21, -w21 * dt - w22, w21, w22]
+        # per step k four rows, in order: per axis e1 = w11 (p1 - p0 - dt v0) over (p0, v0, p1), then
+        # e2 = w21 (p1 - p0 - dt v0) + w22 (v1 - v0) over (p0, v0, p1, v1); columns ascending, CSR built directly
         self.nm = nm = 4 * (n - 1)
-        self.motion = sparse.csr_matrix(
-            (np.concatenate(mvals), (np.concatenate(mrows), np.concatenate(mcols))), shape=(nm, self.nx))
+        r1 = (-w11, -w11 * dt, w11)  # e1's coefficients of p0, v0, p1
+        r2 = (-w21, -w21 * dt - w22, w21, w22)  # e2's of p0, v0, p1, v1
+        vals, cols = [], []
+        for axis in (0, 1):
+            p0 = 4 * k + axis
+            vals += [*r1, *r2]
+            cols += [p0, p0 + 2, p0 + 4, p0, p0 + 2, p0 + 4, p0 + 6]
+        indptr = np.concatenate([[0], np.cumsum(np.tile([3, 4, 3, 4], n - 1))])
+        self.motion = sparse.csr_matrix((np.column_stack(vals).ravel(), np.column_stack(cols).ravel(), indptr),
+                                        shape=(nm, self.nx))
         # ---- the motion rows' share of the normal matrix, M^T M, in LAPACK's upper banded form (built once):
         # each step's two rows per axis touch p_k, v_k, p_k+1, v_k+1 (columns 0, 2, 4, 6 apart)
         self.band = u = min(6, self.ns - 1)
-        self.motion_band = np.zeros((u + 1, self.ns))
+        self.motion_band = np.zeros((u + 1, self.ns), order="F")  # column-major: LAPACK factors it as is
+        e1 = (*r1, 0.0)  # over (p0, v0, p1, v1), as e2
         for axis in (0, 1):
-            cols = (4 * k + axis, 4 * k + 2 + axis, 4 * k + 4 + axis, 4 * k + 6 + axis)
-            r1 = (-w11, -w11 * dt, w11, 0.0)  # the two rows' coefficients of those columns
-            r2 = (-w21, -w21 * dt - w22, w21, w22)
             for a in range(4):
-                for b in range(a, 4):
-                    self.motion_band[u + cols[a] - cols[b], cols[b]] += r1[a] * r1[b] + r2[a] * r2[b]
+                for b in range(a, 4):  # columns 4 k + 2 a + axis and 4 k + 2 b + axis, every step k: a strided slice
+                    c0 = 2 * b + axis
+                    self.motion_band[u - 2 * (b - a), c0:c0 + 4 * (n - 1):4] += e1[a] * e1[b] + r2[a] * r2[b]
         # ---- known-position rows (epochs on a surveyed point): (x_k - px) / s, (y_k - py) / s; linear, constant
         known = np.zeros((0, 2)) if known_xy is None else np.asarray(known_xy, dtype=float)
         self.known_k = np.flatnonzero(np.isfinite(known).all(axis=1)) if len(known) else np.zeros(0, dtype=int)
@@ -172,18 +167,33 @@ class Problem:
         vals = np.concatenate([rvals, self._linear_vals, self.prior_w])
         return sparse.csr_matrix((vals[perm], indices, indptr), shape=(self.nrows, self.nx))
 
-    def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None
+    def range_jacobian(self, z: np.ndarray) -> csr_matrix:
+        """The range rows of :meth:`jacobian` (nr, nx): for this class's own rows built directly (four entries a
+        row, columns x_k, y_k, B_j, s_j in order), else sliced from the whole Jacobian."""
+        if not self.direct_normal:
+            return self.jacobian(z)[:self.nr]
+        from scipy import sparse
+
+        dx, dy, d, _, scale = self.geometry(z)
+        w = self.root_w * self.corr_w / self.sigma
+        g = (1.0 + scale[self.jj]) * w / d
+        vals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
+        cols = np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + self.m + self.jj]).ravel()
+        return sparse.csr_matrix((vals, cols, np.arange(0, 4 * self.nr + 1, 4)), shape=(self.nr, self.nx))
+
+    def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None, newton: bool = False
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """``J^T J`` at ``z`` assembled directly, without J: the state block in LAPACK's upper banded form
         (``band`` + 1, ns) (the motion rows' constant share plus each epoch's 2 x 2 range block), the dense
         border B (ns, 2 m) and C (2 m, 2 m); and the gradient ``J^T r`` for residuals ``r`` (None without).
+        ``newton`` (with ``r``): the Hessian of the cost instead, ``J^T J + sum_i r_i Hess_i`` (range rows).
         Only for this class's own rows (``direct_normal``): a subclass with more rows or unknowns uses J."""
         dx, dy, d, _, scale = self.geometry(z)
         n, m, ns, u, kk, jj = self.n, self.m, self.ns, self.band, self.kk, self.jj
         w = self.root_w * self.corr_w / self.sigma
         gs = (1.0 + scale[jj]) * w / d
         jx, jy, js = gs * dx, gs * dy, d * w  # the range row's Jacobian: x_k, y_k, (B_j: w), s_j
-        ab = self.motion_band.copy()
+        ab = self.motion_band.copy(order="F")
         known = 4 * self.known_k
         ab[u, known] += self.known_w ** 2
         ab[u, known + 1] += self.known_w ** 2
@@ -207,6 +217,14 @@ class Problem:
             return ab, B, C, None
         nr, nm, nk = self.nr, self.nm, self.nk
         rr = r[:nr]
+        if newton:  # + sum_i r_i Hess_i, the range rows' curvature, in the same slots (Hess over (s, s) is 0)
+            c = rr * gs / (d * d)  # Hess_i over (x, y): (1 + s_j) w / d (I - u u^T), u = (dx, dy) / d
+            ab[u, 0::4] += np.bincount(kk, c * (d * d - dx * dx), n)
+            ab[u, 1::4] += np.bincount(kk, c * (d * d - dy * dy), n)
+            ab[u - 1, 1::4] -= np.bincount(kk, c * dx * dy, n)
+            rs = rr * w / d  # over (x, s) and (y, s): w dx / d, w dy / d
+            flat[at + m * ns] += rs * dx
+            flat[at + m * ns + 1] += rs * dy
         g = np.zeros(self.nx)
         g[:ns] = self.motion_t @ r[nr:nr + nm]
         g[0:ns:4] += np.bincount(kk, jx * rr, n)
@@ -254,9 +272,9 @@ def correlation_samples(jj: np.ndarray, residuals: np.ndarray, m: int) -> np.nda
 
 def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz: np.ndarray,
                    tuning: Tuning) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-epoch ILS fixes on median-bias-corrected (horizontal) ranges (gaps interpolated) and the channel
-    biases: the median residual at those fixes (three rounds). ``dz``: (m,) or (n, m) anchor heights above
-    the tag. Returns fixes (n, 2), biases, has-own-fix."""
+    """Per-epoch ILS fixes on the (horizontal) ranges (gaps interpolated) and the channel biases: the median
+    residual at those fixes; with ``START_BIAS_ROUNDS`` > 1 the fixes again on the bias-corrected ranges, and so
+    on. ``dz``: (m,) or (n, m) anchor heights above the tag. Returns fixes (n, 2), biases, has-own-fix."""
     m = anchors_xy.shape[0]
     dz = np.broadcast_to(np.asarray(dz, dtype=float), ranges.shape)
 
@@ -267,7 +285,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
 
     bias = np.zeros(m)
     p = None
-    for _ in range(3):
+    for _ in range(START_BIAS_ROUNDS):
         fix, _, _ = ils_solve(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
         good = np.isfinite(fix).all(axis=1)
         if not good.any():
