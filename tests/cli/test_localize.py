@@ -70,6 +70,14 @@ def test_mcap_output_on_a_pipe(uwb, walk):
     topics = [m.topic for m in msgs]
     assert topics[0] == "/uwb/anchors" and topics.count("/uwb/track") == len(sim.epochs)
     assert topics.count("/uwb/pose/T0") > 0
+    # the whole file: summary, footer and magic (mcap's own buffer over a pipe was once never flushed at the end)
+    from mcap.reader import make_reader
+
+    assert r.stdout.endswith(b"\x89MCAP0\r\n")
+    reader = make_reader(io.BytesIO(r.stdout), validate_crcs=True)
+    summary = reader.get_summary()
+    assert summary is not None and summary.statistics.message_count == len(msgs)
+    assert sum(1 for _ in reader.iter_messages()) == len(msgs)
 
 
 def test_live_rows_come_out_before_the_input_ends(walk):

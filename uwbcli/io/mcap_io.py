@@ -12,6 +12,7 @@ chunks after it are read.
 from __future__ import annotations
 
 import functools
+import io
 import json
 import math
 import time
@@ -152,6 +153,9 @@ class McapJsonWriter:
                  fast: bool = True) -> None:
         from mcap.writer import CompressionType, Writer
 
+        if isinstance(stream, io.RawIOBase):  # a pipe's TellingWriter: mcap would buffer it in a BufferedWriter of
+            stream = io.BufferedWriter(stream)  # its own and never flush that at finish (the summary and footer lost)
+        self._stream = stream
         self._writer = Writer(
             stream,
             chunk_size=chunk_size,
@@ -280,3 +284,4 @@ class McapJsonWriter:
         if not self._finished:
             self._finished = True
             self._writer.finish()
+            self._stream.flush()
