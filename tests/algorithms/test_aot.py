@@ -80,12 +80,13 @@ def test_a_short_run_binds_the_module_from_the_aot_threshold(aot_module):
         assert done.stdout.strip() == said, n
 
 
-def _localize(tmp_path: Path, label: str, **env: str) -> tuple[subprocess.CompletedProcess[str], Path]:
+def _localize(tmp_path: Path, label: str, cwd: Path | None = None, **env: str
+              ) -> tuple[subprocess.CompletedProcess[str], Path]:
     """`uwb localize` (ekf-c) of the 600-epoch sample with ``env``: the process and its track."""
     out = tmp_path / f"{label}.csv"
     run = subprocess.run([uwb_executable(), "localize", str(SAMPLES / "walk.csv"), "--site", str(SAMPLES / "site.json"),
                           "--algo", "ekf-c", "-o", str(out)], env={**CLEAN, **env}, capture_output=True, text=True,
-                         timeout=300)
+                         timeout=300, cwd=cwd)
     return run, out
 
 
@@ -173,3 +174,29 @@ def test_without_a_c_compiler_the_first_long_run_says_so_once_and_later_ones_use
                                    np.genfromtxt(plain, delimiter=",", skip_header=1, usecols=(1, 2, 3)), atol=1e-9)
     assert [p.suffix for p in kernels.iterdir()] == [".failed"]  # no module, no temporary left
 
+
+
+def test_a_damaged_module_is_built_again_by_this_package_from_any_directory(tmp_path):
+    """A module that will not load is said once and built again in its place (here that build fails: no C
+    compiler, one more line and the note); the build is this package's even when the run starts in a directory
+    holding another ``uwbcli`` (``python -m`` puts the working directory first on sys.path)."""
+    _, plain = _localize(tmp_path, "plain", UWB_NO_JIT="1")
+    kernels = tmp_path / "kernels"
+    kernels.mkdir()
+    (kernels / exports.kernels_path().name).write_bytes(b"not an ELF file\n" * 64)
+    other = tmp_path / "elsewhere" / "uwbcli" / "algorithms"
+    other.mkdir(parents=True)
+    for package in (other.parent, other):
+        (package / "__init__.py").write_text("")
+    (other / "aot.py").write_text("import sys\nprint('ANOTHER CHECKOUT', file=sys.stderr)\nsys.exit(3)\n")
+    run, out = _localize(tmp_path, "again", cwd=other.parent.parent, UWB_KERNELS_DIR=str(kernels),
+                         UWB_AOT_MIN_EPOCHS="0", UWB_JIT_MIN_EPOCHS="0", CC=str(tmp_path / "no-such-compiler"))
+    assert run.returncode == 0, run.stderr
+    warnings = [line for line in run.stderr.splitlines() if "compiled kernels" in line]
+    assert len(warnings) == 2, run.stderr
+    assert warnings[0].startswith("uwb: warning: cannot load the compiled kernels")
+    assert warnings[1].startswith("uwb: warning: cannot build the compiled kernels") and "ANOTHER" not in run.stderr
+    assert "Traceback" not in run.stderr
+    assert (kernels / (exports.kernels_name() + ".failed")).is_file()
+    np.testing.assert_allclose(np.genfromtxt(out, delimiter=",", skip_header=1, usecols=(1, 2, 3)),
+                               np.genfromtxt(plain, delimiter=",", skip_header=1, usecols=(1, 2, 3)), atol=1e-9)

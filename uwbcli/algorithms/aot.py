@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             path = build(path.parent)
         except Exception as e:  # noqa: BLE001  # numba's and the C toolchain's errors are many: one line
-            why = (str(e).strip().splitlines() or [""])[0]
+            why = " ".join(line.strip() for line in str(e).splitlines() if line.strip())  # the whole message
+            why = why if len(why) <= 300 else why[:297] + "..."
             print(f"uwb: error: cannot build the compiled kernels: {type(e).__name__}: {why}", file=sys.stderr)
             return 1
         finally:

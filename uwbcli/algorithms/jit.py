@@ -242,7 +242,9 @@ def load_kernels() -> bool:
         spec.loader.exec_module(module)
         natives = {name: getattr(module, name) for name in EXPORTS}
     except (ImportError, OSError, AttributeError) as e:
-        print(f"uwb: warning: cannot load the compiled kernels {path} ({e}); not using them", file=sys.stderr)
+        if not _state.get("damaged"):  # once a process: the build below replaces it
+            print(f"uwb: warning: cannot load the compiled kernels {path} ({e}); not using them", file=sys.stderr)
+        _state["damaged"] = True
         return False
     _state["natives"], _state["compiled"], _state["mode"] = natives, True, "aot"
     for fn in _KERNELS:
@@ -257,27 +259,35 @@ def build_kernels() -> bool:
     """Build the ahead-of-time module for the current sources (``python -m uwbcli.algorithms.aot`` in a child
     process: numba's compiler, about a minute of CPU, once); returns whether it exists now. A failure is
     reported in one line on stderr and noted beside the module (``NAME.failed``): later runs of the same
-    sources go to the JIT without trying again (``python -m uwbcli.algorithms.aot`` does)."""
+    sources go to the JIT without trying again (``python -m uwbcli.algorithms.aot`` does). A module that would
+    not load (:func:`load_kernels`) is built again in its place."""
     if not (ENABLED and AOT):
         return False
     path = kernels_path()
     failed_note = path.with_name(kernels_name() + ".failed")
-    if path.is_file() or failed_note.is_file():
-        return path.is_file()
+    damaged = bool(_state.get("damaged"))
+    if (path.is_file() and not damaged) or failed_note.is_file():
+        return path.is_file() and not damaged
     import subprocess
 
+    # the child runs in the directory that holds this uwbcli: `-m` puts the working directory first on sys.path,
+    # so from inside another checkout it would build that one's sources, under another name
     package = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package, os.environ.get("PYTHONPATH")])))
+    command = [sys.executable, "-m", "uwbcli.algorithms.aot"] + (["--force"] if damaged else [])
     try:
-        done = subprocess.run([sys.executable, "-m", "uwbcli.algorithms.aot"], env=env, stdin=subprocess.DEVNULL,
-                              capture_output=True, text=True)
+        done = subprocess.run(command, env=env, cwd=package, stdin=subprocess.DEVNULL, capture_output=True, text=True)
         code, why = done.returncode, (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
     except OSError as e:
         code, why = 1, str(e)
-    if code == 0 and path.is_file():
+    if code == 0 and not path.is_file():
+        code, why = 1, f"the build wrote no {path.name}"
+    if code == 0:
+        _state["damaged"] = False
         return True
     why = why.removeprefix("uwb: error: ").removeprefix("cannot build the compiled kernels: ")
-    print(f"uwb: warning: cannot build the compiled kernels ({why}); using numba's JIT", file=sys.stderr)
+    print(f"uwb: warning: cannot build the compiled kernels ({why}); using numba's JIT (to try again: python -m "
+          "uwbcli.algorithms.aot)", file=sys.stderr)
     if code > 0:  # not a signal: an interrupted build is tried again
         try:
             failed_note.write_text(why + "\n")
