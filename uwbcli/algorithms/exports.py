@@ -19,13 +19,13 @@ import numpy as np
 
 # What a kernel that Python calls is exported with, one spec per argument: "f" float64, "i" int64, "b" bool;
 # an array is its dtype letter and ndim ("f2": float64, 2-D), always C-contiguous, the letter in upper case when
-# the kernel writes into it ("F2"); a tuple of specs is a tuple, a Named one a typing.NamedTuple (module:class).
+# the kernel writes into it ("F2"); a tuple of specs is a tuple, a Named one a namedtuple class (module:class).
 # A return of "-" is None. A call whose arguments do not fit (another dtype, layout, a read-only output) runs the
 # plain function, as the JIT would compile another version for it.
 
 
 class Named(NamedTuple):
-    cls: str  # "module:class" of the typing.NamedTuple
+    cls: str  # "module:class" of the namedtuple
     fields: tuple[Any, ...]
 
 
