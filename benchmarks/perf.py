@@ -399,13 +399,21 @@ def main() -> None:
     sections = set(args.only.split(","))
     began = time.perf_counter()
     print("the default sections take about 2-3 minutes on 2 idle cores (2 min 9 s on 2026-12-20), several times "
-          "that on a loaded machine", flush=True)
+          "that on a loaded machine, and about a minute more when the compiled kernels are built first", flush=True)
     if perf_e2e.use_bytecode():  # every `uwb` process below reads bytecode,
         print("PYTHONDONTWRITEBYTECODE is unset for the processes timed here: a user's install has bytecode "
               "(pip writes it); with it set, every `uwb` process compiles its modules from source (~0.1 s)")
     environment()
+    building = 0.0
     if jit.ENABLED and sections & {"e2e", "memory", "pipeline", "startup"}:  # warm-up: the timed runs bind the
-        jit.build_kernels()  # ahead-of-time kernels (built here, about a minute of CPU, the first time only)
+        from uwbcli.algorithms import exports  # ahead-of-time kernels, built here the first time only
+
+        if not exports.kernels_path().is_file():
+            print("building the compiled kernels first (about a minute of CPU, once per version of the sources; "
+                  "not part of any figure)", flush=True)
+        started = time.perf_counter()
+        jit.build_kernels()
+        building = time.perf_counter() - started
     if "methods" in sections:
         methods_table(args.duration, args.repeat, args.seed)
     if "gn" in sections:
@@ -436,7 +444,9 @@ def main() -> None:
         help_time(15)
     if "selfcal" in sections:
         selfcal_table()
-    print(f"perf.py: {time.perf_counter() - began:.0f} s")
+    total = time.perf_counter() - began
+    once = f" ({building:.0f} s of it building the kernels, once)" if building >= 1 else ""
+    print(f"perf.py: {total:.0f} s{once}")
 
 
 if __name__ == "__main__":
