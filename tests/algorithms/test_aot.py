@@ -172,7 +172,8 @@ def test_without_a_c_compiler_the_first_long_run_says_so_once_and_later_ones_use
         assert "Traceback" not in run.stderr
         np.testing.assert_allclose(np.genfromtxt(out, delimiter=",", skip_header=1, usecols=(1, 2, 3)),
                                    np.genfromtxt(plain, delimiter=",", skip_header=1, usecols=(1, 2, 3)), atol=1e-9)
-    assert [p.suffix for p in kernels.iterdir()] == [".failed"]  # no module, no temporary left
+    # no module, no temporary left (the builds' lock file stays, as a lock file does)
+    assert [p.suffix for p in kernels.iterdir() if p.name != ".build.lock"] == [".failed"]
 
 
 
@@ -200,3 +201,22 @@ def test_a_damaged_module_is_built_again_by_this_package_from_any_directory(tmp_
     assert (kernels / (exports.kernels_name() + ".failed")).is_file()
     np.testing.assert_allclose(np.genfromtxt(out, delimiter=",", skip_header=1, usecols=(1, 2, 3)),
                                np.genfromtxt(plain, delimiter=",", skip_header=1, usecols=(1, 2, 3)), atol=1e-9)
+
+
+def test_builds_wait_for_each_other(aot_module, tmp_path):
+    """Two builders at once (--jobs N, Dask workers on a fresh cache): the second waits on the kernels dir's lock
+    and finds the first one's module instead of building its own."""
+    import fcntl
+
+    lock = open(aot_module.parent / ".build.lock", "a")
+    fcntl.flock(lock.fileno(), fcntl.LOCK_EX)  # a build in progress
+    waiter = subprocess.Popen([sys.executable, "-m", "uwbcli.algorithms.aot"], env=CLEAN, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            waiter.wait(timeout=3)  # blocked on the lock
+    finally:
+        lock.close()  # the build ends
+    out, err = waiter.communicate(timeout=60)
+    assert waiter.returncode == 0, err
+    assert Path(out.strip()) == aot_module

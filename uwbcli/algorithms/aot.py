@@ -110,21 +110,40 @@ def main(argv: list[str] | None = None) -> int:
         print("uwb: error: building the compiled kernels needs the 'fast' extra: pip install 'uwbcli[fast]' "
               "(and UWB_NO_JIT unset)", file=sys.stderr)
         return 1
-    if args or not path.is_file():
-        # numba's own cache here would hand the trampolines machine code where they need LLVM IR: a fresh one
-        os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="uwb-aot-numba-")
-        try:
-            path = build(path.parent)
-        except Exception as e:  # noqa: BLE001  # numba's and the C toolchain's errors are many: one line
-            why = " ".join(line.strip() for line in str(e).splitlines() if line.strip())  # the whole message
-            why = why if len(why) <= 300 else why[:297] + "..."
-            print(f"uwb: error: cannot build the compiled kernels: {type(e).__name__}: {why}", file=sys.stderr)
-            return 1
-        finally:
-            shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
-        path.with_name(exports.kernels_name() + ".failed").unlink(missing_ok=True)  # jit.build_kernels' note
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.parent / ".build.lock", "a")  # noqa: SIM115  # held for the build below
+    except OSError as e:
+        print(f"uwb: error: cannot build the compiled kernels: {path.parent}: {e.strerror} (set UWB_KERNELS_DIR "
+              "to a writable directory)", file=sys.stderr)
+        return 1
+    with lock:
+        _wait_for_other_builds(lock)  # --jobs N or Dask workers: one builds, the others then find its module
+        if args or not path.is_file():
+            # numba's own cache here would hand the trampolines machine code where they need LLVM IR: a fresh one
+            os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="uwb-aot-numba-")
+            try:
+                path = build(path.parent)
+            except Exception as e:  # noqa: BLE001  # numba's and the C toolchain's errors are many: one line
+                why = " ".join(line.strip() for line in str(e).splitlines() if line.strip())  # the whole message
+                why = why if len(why) <= 300 else why[:297] + "..."
+                print(f"uwb: error: cannot build the compiled kernels: {type(e).__name__}: {why}", file=sys.stderr)
+                return 1
+            finally:
+                shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
+            path.with_name(exports.kernels_name() + ".failed").unlink(missing_ok=True)  # jit.build_kernels' note
     print(path)
     return 0
+
+
+def _wait_for_other_builds(lock: Any) -> None:
+    """Hold an exclusive lock on the kernels dir's ``.build.lock`` (released when the file closes); where the
+    platform has no ``fcntl``, concurrent builds stay possible and harmless (each renames a whole module)."""
+    try:
+        import fcntl
+    except ImportError:
+        return
+    fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
 
 
 if __name__ == "__main__":

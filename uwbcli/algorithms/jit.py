@@ -268,6 +268,15 @@ def build_kernels() -> bool:
     damaged = bool(_state.get("damaged"))
     if (path.is_file() and not damaged) or failed_note.is_file():
         return path.is_file() and not damaged
+    try:  # a directory that cannot hold the module (nor the note) would cost every long run a child process
+        path.parent.mkdir(parents=True, exist_ok=True)
+        writable = os.access(path.parent, os.W_OK)
+    except OSError:
+        writable = False
+    if not writable:
+        print(f"uwb: warning: cannot build the compiled kernels ({path.parent} is not a writable directory: set "
+              "UWB_KERNELS_DIR, or UWB_NO_AOT=1); using numba's JIT", file=sys.stderr)
+        return False
     import subprocess
 
     # the child runs in the directory that holds this uwbcli: `-m` puts the working directory first on sys.path,
