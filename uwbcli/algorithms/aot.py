@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             finally:
                 shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
-            path.with_name(exports.kernels_name() + ".failed").unlink(missing_ok=True)  # jit.build_kernels' note
+            exports.failed_note_path().unlink(missing_ok=True)  # jit.build_kernels' note
     print(path)
     return 0
 

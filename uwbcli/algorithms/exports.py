@@ -79,6 +79,11 @@ def kernels_path() -> Path:
     return kernels_dir() / (kernels_name() + EXTENSION_SUFFIXES[0])
 
 
+def failed_note_path() -> Path:
+    """The note beside the module that its build failed (``jit.build_kernels`` writes it, a build clears it)."""
+    return kernels_dir() / (kernels_name() + ".failed")
+
+
 def whole_module(path: Path) -> bool:
     """Whether the file at ``path`` holds all that its ELF headers say it holds (the program's segments and the
     section table): a truncated shared library crashes the process that loads it (SIGBUS), so one that is not

@@ -44,7 +44,15 @@ from pathlib import Path
 from types import FunctionType
 from typing import Any, TypeVar
 
-from uwbcli.algorithms.exports import EXPORTS, fits, kernels_name, kernels_path, sources_stamp, whole_module
+from uwbcli.algorithms.exports import (
+    EXPORTS,
+    failed_note_path,
+    fits,
+    kernels_name,
+    kernels_path,
+    sources_stamp,
+    whole_module,
+)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -264,7 +272,7 @@ def build_kernels() -> bool:
     if not (ENABLED and AOT):
         return False
     path = kernels_path()
-    failed_note = path.with_name(kernels_name() + ".failed")
+    failed_note = failed_note_path()
     damaged = bool(_state.get("damaged"))
     if (path.is_file() and not damaged) or failed_note.is_file():
         return path.is_file() and not damaged
