@@ -40,14 +40,14 @@ def cell_bounds(data: np.ndarray, rows: int, width: int) -> tuple[np.ndarray, np
     return starts, ends
 
 
-def _cells(data: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A column's cells as an (n, widest) byte matrix, zero after each cell's end; its mask; the lengths."""
+def _cells(data: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A column's cells as an (n, widest) byte matrix, zero after each cell's end; the lengths."""
     lengths = ends - starts
     widest = int(lengths.max()) if len(lengths) else 0
     offsets = np.arange(widest)
     inside = offsets < lengths[:, None]
     chars = np.where(inside, np.take(data, starts[:, None] + offsets, mode="clip"), 0).astype(np.uint8)
-    return chars, inside, lengths
+    return chars, lengths
 
 
 def _whole(digit: np.ndarray) -> np.ndarray:
@@ -107,7 +107,7 @@ def number_column(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, empty_
 
 def text_column(data: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> tuple[list[str], list[str]]:
     """A column's cells as strings (ASCII), and its distinct cells: each distinct cell decoded once."""
-    chars, _, lengths = _cells(data, starts, ends)
+    chars, lengths = _cells(data, starts, ends)
     n = len(lengths)
     if not n:
         return [], []

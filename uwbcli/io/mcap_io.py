@@ -244,12 +244,13 @@ class McapJsonWriter:
         bounds = sorted(cuts)
         for start, stop in zip(bounds, bounds[1:]):
             part = which[start:stop]
-            for w in first_seen(part).tolist():
+            present = first_seen(part).tolist()
+            for w in present:
                 if ids[w] == 0:
                     ids[w] = self.channel(*topics[w])
             channels = ids[part]
             sequences = np.empty(stop - start, np.int64)
-            for w in first_seen(part).tolist():  # each topic's messages numbered on from its last
+            for w in present:  # each topic's messages numbered on from its last
                 mine = part == w
                 topic = topics[w][0]
                 first = self._sequence[topic]
