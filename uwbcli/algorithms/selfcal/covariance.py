@@ -19,7 +19,7 @@ from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.robust import mad_sigma
 from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES
 from uwbcli.algorithms.selfcal.problem import Problem
-from uwbcli.algorithms.selfcal.solver import NormalSolver
+from uwbcli.algorithms.selfcal.solver import NormalSolver, banded_cholesky
 
 DRAW_BLOCK_VALUES = 2_000_000  # noise propagation: draws x ranges solved at once (about 16 MB a block array)
 
@@ -88,17 +88,12 @@ def position_covariance(prob: Problem, z: np.ndarray, channel_cov: np.ndarray) -
     the block-tridiagonal state block's inverse (from its Schur complements) plus the channels' share
     ``X C X^T`` (X = A^-1 B from the banded Cholesky of A; C the channel covariance, from the channel pass: in
     the track pass the channels are pinned)."""
-    from scipy.linalg.lapack import dpbtrf
-
     normal = NormalSolver.at(prob, z)  # the IRLS and correlation weights are in the normal matrix
     X = normal.border_solve()
-    D, _ = state_blocks(normal.ab, prob.n, off_diagonal=False)
+    D = state_blocks(normal.ab, prob.n)
     Xp = X.reshape(prob.n, 4, -1)[:, :2, :]  # rows of A^-1 B for x and y of each epoch
     forward = factor_blocks(normal.factor(0.0)[0], prob.n, 4)
-    cf, info = dpbtrf(reversed_band(normal.ab), lower=0, overwrite_ab=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
-    backward = factor_blocks(cf, prob.n, 4)[::-1, ::-1, ::-1]
+    backward = factor_blocks(banded_cholesky(reversed_band(normal.ab)), prob.n, 4)[::-1, ::-1, ::-1]
     return (block_tridiagonal_inverse_diag(D, None, forward, leading=2, backward=backward)
             + (Xp @ channel_cov) @ Xp.transpose(0, 2, 1))
 
@@ -113,23 +108,16 @@ def reversed_band(ab: np.ndarray) -> np.ndarray:
     return out
 
 
-def state_blocks(ab: np.ndarray, n: int, off_diagonal: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """The diagonal blocks D (n, 4, 4) and the upper off-diagonal blocks E (n - 1, 4, 4) of the
-    block-tridiagonal state block held in upper banded form ``ab`` (band + 1, 4 n); E empty (0, 4, 4) without
-    ``off_diagonal``."""
+def state_blocks(ab: np.ndarray, n: int) -> np.ndarray:
+    """The diagonal blocks D (n, 4, 4) of the block-tridiagonal state block held in upper banded form ``ab``
+    (band + 1, 4 n)."""
     u = ab.shape[0] - 1
     base = 4 * np.arange(n)[:, None]
     D = np.zeros((n, 4, 4))
     for i in range(4):
         for j in range(i, min(4, i + u + 1)):
             D[:, i, j] = D[:, j, i] = ab[u + i - j, base[:, 0] + j]
-    E = np.zeros((max(n - 1, 0) if off_diagonal else 0, 4, 4))
-    for p in range(4 if off_diagonal else 0):
-        for q in range(4):
-            off = 4 + q - p
-            if off <= u and n > 1:
-                E[:, p, q] = ab[u - off, base[:-1, 0] + 4 + q]
-    return D, E
+    return D
 
 
 def residual_scale(prob: Problem, z: np.ndarray) -> np.ndarray:

@@ -33,6 +33,17 @@ class Solution:
     message: str
 
 
+def banded_cholesky(ab: np.ndarray) -> np.ndarray:
+    """The upper Cholesky factor U (``A = U^T U``) of the symmetric positive definite A held in upper banded form
+    ``ab`` (column-major; LAPACK's pbtrf factors it in place)."""
+    from scipy.linalg.lapack import dpbtrf
+
+    cf, info = dpbtrf(ab, lower=0, overwrite_ab=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
+    return cf
+
+
 class NormalSolver:
     """Direct solve of ``(J^T J + mu diag(J^T J)) delta = -g`` for one LM step.
 
@@ -83,16 +94,12 @@ class NormalSolver:
         """The banded Cholesky factor U of A + mu D (``A = U^T U``), W = U^-T B and the Schur complement
         ``S = C + mu D_c - W^T W``; the last one is kept, so repeated solves at one damping (the noise
         propagation's) factor once."""
-        from scipy.linalg.lapack import dpbtrf
-
         if self._factored is not None and self._factored[0] == mu:
             return self._factored[1]
         ns, u = self.ns, self.band
         ab = np.array(self.ab, order="F")  # column-major: LAPACK factors this copy in place
         ab[u] += mu * self.diag[:ns]
-        cf, info = dpbtrf(ab, lower=0, overwrite_ab=1)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
+        cf = banded_cholesky(ab)
         W = _triangular(cf, self.B, "T")
         S = self.C + np.diag(mu * self.diag[ns:]) - W.T @ W
         self._factored = (mu, (cf, W, S))
