@@ -119,6 +119,17 @@ def robust_weight_function(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray]
     if loss is None:
         return None
     c = robust_scale_m(tuning)
+    if loss == "huber":  # irls_weights' Huber numbers (NaN gives 1) as 1 / fmax(min(|e| / c, big), 1), in place:
+        scale, big, one = np.array(c), np.array(np.finfo(float).max), np.array(1.0)  # fewer operations
+
+        def huber(residual: np.ndarray) -> np.ndarray:
+            a = np.abs(residual)
+            np.divide(a, scale, out=a)
+            np.minimum(a, big, out=a)
+            np.fmax(a, one, out=a)
+            return np.divide(one, a, out=a)
+
+        return huber
 
     def weights(residual: np.ndarray) -> np.ndarray:
         a = np.abs(residual) / c

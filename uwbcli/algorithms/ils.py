@@ -39,8 +39,6 @@ from uwbcli.algorithms.base import (
     STATUS_TOO_FEW,
     Tuning,
     robust_cost_function,
-    robust_loss_of,
-    robust_scale_m,
     robust_weight_function,
 )
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, dsrm_robust, robust_columns
@@ -93,24 +91,6 @@ def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias
     return x, cov, status
 
 
-def _iterate_weight(tuning: Tuning) -> Callable[[np.ndarray], np.ndarray] | None:
-    """The IRLS weights :func:`gauss_newton` applies at every iterate: ``robust_weight_function(tuning)``'s,
-    Huber's as ``1 / fmax(min(|e| / c, big), 1)`` in place (the same numbers, NaN gives 1; fewer operations)."""
-    weight = robust_weight_function(tuning)
-    if weight is None or robust_loss_of(tuning) != "huber":
-        return weight
-    c, big, one = np.array(robust_scale_m(tuning)), np.array(np.finfo(float).max), np.array(1.0)
-
-    def huber(residual: np.ndarray) -> np.ndarray:  # irls_weights: 1 / max(|e| / c, 1/2), at most 1
-        a = np.abs(residual)
-        np.divide(a, c, out=a)
-        np.minimum(a, big, out=a)
-        np.fmax(a, one, out=a)
-        return np.divide(one, a, out=a)
-
-    return huber
-
-
 def _starts(model: RangeModel, ranges: np.ndarray, tuning: Tuning) -> np.ndarray:
     """Gauss-Newton starts (n, unknowns): the plain DSRM fix (at the nominal tag height), the bias the mean
     residual there (the robust iterations and the consensus restarts deal with outliers)."""
@@ -138,11 +118,11 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     if model is None:
         model = model_for(anchors, anchor_dz, with_bias)
     sigma = tuning.range_sigma_m
-    weight, gn_weight = robust_weight_function(tuning), _iterate_weight(tuning)
+    weight = robust_weight_function(tuning)
     valid = np.isfinite(ranges)
     start = _starts(model, ranges, tuning)
     iterations = tuning.max_iterations * (1 if weight is None else ROBUST_ITERATIONS_FACTOR)
-    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, gn_weight)
+    x, converged, solvable = gauss_newton(model, ranges, start, iterations, tuning.tolerance_m, weight)
     own_res = None if weight is None else model.residuals(ranges, x)
     w = np.ones(ranges.shape) if own_res is None or weight is None else weight(own_res)
     enough = valid.sum(axis=1) >= min_ranges(model)
@@ -153,14 +133,13 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
                          res)
 
     clear = np.ones(len(x), dtype=bool)
-    if weight is not None:
+    if weight is not None and own_res is not None:
         own_passed = passed(x, ranges, w, own_res)
         need = enough & (~(own_passed & converged) | ((w < 0.5) & valid).any(axis=1))
         rows = np.flatnonzero(need & (valid.sum(axis=1) > min_ranges(model)))
         if len(rows):
             x, w, converged, solvable, amb = _consensus(model, ranges, tuning, rows, x, w, converged, solvable,
-                                                       iterations, (weight, gn_weight or weight), passed,
-                                                       own_passed)
+                                                       iterations, weight, passed, own_passed, own_res)
             clear = ~amb
         kept, rows = drop_rejected(ranges, w, min_ranges(model))  # rejected ranges: out, and one plain refit
         if len(rows):
@@ -182,13 +161,12 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
 
 def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.ndarray, x: np.ndarray,
                w: np.ndarray, converged: np.ndarray, solvable: np.ndarray, iterations: int,
-               weights: tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]],
-               passed: Callable[..., np.ndarray], own_passed: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+               weight: Callable[[np.ndarray], np.ndarray], passed: Callable[..., np.ndarray], own_passed: np.ndarray,
+               own_res: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The consensus restart of epochs ``rows``: from each leave-one-out subset's plain fix, the robust solve
     on all the epoch's ranges; the candidate with the least robust cost among those that pass the integrity
-    test replaces the epoch's fix if it costs less (``own_passed``: the own fixes' integrity test; ``weights``:
-    the IRLS weights and :func:`_iterate_weight`'s). Also returns, per epoch, whether another passing candidate
+    test replaces the epoch's fix if it costs less (``own_passed``, ``own_res``: the own fixes' integrity test
+    and residuals; ``weight``: the IRLS weights). Also returns, per epoch, whether another passing candidate
     lies far from the final fix (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
     sub, epoch, _ = leave_one_out(ranges, rows, min_ranges(model))
     plain = tuning.replace(robust_loss="none")
@@ -200,8 +178,7 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     # a subset that over-determines its fix and is consistent on its own is a position the ranges support
     tested = np.isfinite(sub).sum(axis=1) > model.unknowns
     sub_ok = found & tested & passed(np.nan_to_num(sfix), sub, np.ones(sub.shape))
-    weight, gn_weight = weights
-    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, gn_weight)
+    cx, cconv, csolv = gauss_newton(model, full, start, iterations, tuning.tolerance_m, weight)
     # the subsets' own fixes are candidates too (the robust pull of a huge outlier can drag a refined one off)
     cx = np.concatenate([cx, np.where(found[:, None], sfix, np.nan)])
     cconv = np.concatenate([cconv, found])
@@ -213,7 +190,7 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     good = csolv & passed(cx, full, cw, residual)
     cost = np.where(good, cost_of(residual), np.inf)
     final = np.full(len(x), np.inf)  # the epochs' costs: their own fixes' until a candidate replaces one
-    final[rows] = cost_of(model.residuals(ranges[rows], x[rows]))
+    final[rows] = cost_of(own_res[rows])
     own = np.where(solvable[rows] & own_passed[rows], final[rows], np.inf)
     x, w, converged, solvable = x.copy(), w.copy(), converged.copy(), solvable.copy()
     i, k = _best_candidates(epoch2, cost, rows, own)
