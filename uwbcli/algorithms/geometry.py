@@ -117,13 +117,13 @@ def well_conditioned(det: np.ndarray, trace: np.ndarray, k: int) -> np.ndarray:
     return np.isfinite(det) & (np.abs(det) > _CONDITION * power)
 
 
-def solve_normal(A: np.ndarray, g: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def solve_normal(A: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The normal equations ``A dx = g`` of many epochs at once, A (k, k, n) symmetric and g (k, n): Cramer's
     rule for k <= 3 (a few elementwise operations, where a batched LAPACK solve of 2 x 2 systems costs far more
-    in overhead), a batched solve beyond. Returns dx (k, n; written into ``out`` if given) and, per epoch,
-    whether A passed the conditioning test of :func:`invertible` (dx is not meaningful where it did not)."""
+    in overhead), a batched solve beyond. Returns dx (k, n) and, per epoch, whether A passed the conditioning
+    test of :func:`invertible` (dx is not meaningful where it did not)."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return solve_normal_into(A, g, np.empty(g.shape) if out is None else out)
+        return solve_normal_into(A, g, np.empty(g.shape))
 
 
 def solve_normal_into(A: np.ndarray, g: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
