@@ -212,19 +212,9 @@ def _plain(text: str, count: int, layout: CsvLayout, source: str) -> RangeTable 
     if t is None:
         return None
     times = np.array(t, dtype=float)
-    if not (np.abs(times) <= MAX_TIME_S).all():
-        return None
     tags = cells[1::width]
-    points: list[str | None] = [None] * count
-    try:
-        for tag in set(tags):
-            if check_tag(tag, source, None) != tag:
-                return None
-        if layout.has_point:
-            points = [p or None for p in cells[2::width]]
-            for p in set(points) - {None}:
-                check_id(p, "point")
-    except UwbError:
+    points: list[str | None] = [p or None for p in cells[2::width]] if layout.has_point else [None] * count
+    if not _plain_columns(times, set(tags), {p for p in points if p is not None}, source):
         return None
     if layout.has_raw and max(map(len, cells[width - 1::width])) > csv.field_size_limit():
         return None
@@ -248,24 +238,37 @@ def _plain_bytes(data: Any, count: int, layout: CsvLayout, source: str) -> Range
         return None
     starts, ends = bounds
     times = csv_cells.number_column(data, starts[:, 0], ends[:, 0], empty_ok=False)
-    if times is None or not (np.abs(times) <= MAX_TIME_S).all():
+    if times is None:
         return None
-    tags, distinct = csv_cells.text_column(data, starts[:, 1], ends[:, 1])
+    tags, distinct_tags = csv_cells.text_column(data, starts[:, 1], ends[:, 1])
     points: list[str | None] = [None] * count
-    try:
-        for tag in distinct:
-            if check_tag(tag, source, None) != tag:
-                return None
-        if layout.has_point:
-            cells, distinct = csv_cells.text_column(data, starts[:, 2], ends[:, 2])
-            points = [p or None for p in cells]
-            for p in set(distinct) - {""}:
-                check_id(p, "point")
-    except UwbError:
+    distinct_points: set[str] = set()
+    if layout.has_point:
+        cells, distinct = csv_cells.text_column(data, starts[:, 2], ends[:, 2])
+        points, distinct_points = [p or None for p in cells], set(distinct) - {""}
+    if not _plain_columns(times, distinct_tags, distinct_points, source):
         return None
     first = layout.first_anchor
     return _table(times, tags, points, layout,
                   lambda j: csv_cells.number_column(data, starts[:, first + j], ends[:, first + j], empty_ok=True))
+
+
+def _plain_columns(times: Any, tags: Iterable[str], points: Iterable[str], source: str) -> bool:
+    """Whether a chunk's times are within bounds and its distinct ``tags`` and ``points`` are ids as they are
+    (else the chunk is not plain: the careful reader names what is wrong)."""
+    import numpy as np
+
+    if not (np.abs(times) <= MAX_TIME_S).all():
+        return False
+    try:
+        for tag in tags:
+            if check_tag(tag, source, None) != tag:
+                return False
+        for point in points:
+            check_id(point, "point")
+    except UwbError:
+        return False
+    return True
 
 
 def _table(times: Any, tags: list[str], points: list[str | None], layout: CsvLayout,
