@@ -220,3 +220,41 @@ def test_builds_wait_for_each_other(aot_module, tmp_path):
     out, err = waiter.communicate(timeout=60)
     assert waiter.returncode == 0, err
     assert Path(out.strip()) == aot_module
+
+
+def test_a_build_removes_only_the_modules_no_run_has_loaded_for_a_month(tmp_path):
+    """exports.remove_stale, as aot.main calls it after a build: the modules (and failed-build notes) of other
+    sources older than STALE_DAYS go, a recent one, the one just built, its note and foreign files stay; a
+    killed build's directory goes a day on; loading a module (note_loaded) makes an old one recent."""
+    import time
+
+    suffix = ".cpython-311-x86_64-linux-gnu.so"
+    keep = tmp_path / ("uwb_kernels_" + "a" * 20 + suffix)
+    month = time.time() - (exports.STALE_DAYS + 1) * 86400
+    names = {"keep": keep.name, "keep-note": "uwb_kernels_" + "a" * 20 + ".failed",
+             "old": "uwb_kernels_" + "b" * 20 + suffix, "old-note": "uwb_kernels_" + "b" * 20 + ".failed",
+             "recent": "uwb_kernels_" + "c" * 20 + suffix, "used": "uwb_kernels_" + "d" * 20 + suffix,
+             "foreign": "uwb_kernels_notes.txt", "lock": ".build.lock"}
+    for label, name in names.items():
+        (tmp_path / name).write_bytes(b"x")
+        if label != "recent":
+            os.utime(tmp_path / name, (month, month))
+    killed = tmp_path / ".build-x1y2"
+    killed.mkdir()
+    (killed / "half.so").write_bytes(b"x")
+    os.utime(killed, (month, month))
+    exports.note_loaded(tmp_path / names["used"])
+    removed = exports.remove_stale(keep)
+    assert sorted(p.name for p in removed) == sorted([names["old"], names["old-note"], killed.name])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(set(names.values()) - {names["old"], names["old-note"]})
+
+
+def test_a_run_that_loads_the_module_marks_it_used(aot_module, tmp_path):
+    kernels = tmp_path / "kernels"
+    kernels.mkdir()
+    shutil.copy(aot_module, kernels / aot_module.name)
+    month = os.stat(aot_module).st_mtime - (exports.STALE_DAYS + 1) * 86400
+    os.utime(kernels / aot_module.name, (month, month))
+    run, _ = _localize(tmp_path, "used", UWB_KERNELS_DIR=str(kernels))
+    assert run.returncode == 0 and "warning" not in run.stderr, run.stderr
+    assert os.stat(kernels / aot_module.name).st_mtime > month + 86400

@@ -10,7 +10,8 @@ module's path. It is a cache: named after a hash of the sources of this package,
 versions, the Python ABI and the CPU (``exports.kernels_name``), kept in ``exports.kernels_dir()``, built in a
 private temporary directory there and renamed into place (two builds at once both leave a whole module; a
 half-built file is never imported), never in the source tree. A build here clears the note of a failed one
-(``jit.build_kernels``).
+(``jit.build_kernels``) and removes the modules of other sources that no run has loaded for
+``exports.STALE_DAYS`` days (a run that loads a module marks it used: ``exports.note_loaded``).
 
 Each exported kernel is compiled as the JIT compiles it (``error_model="numpy"``, its kernel callees and
 ``jit.overload`` implementations inlined, jit.py): the exported symbol itself is a one-line trampoline,
@@ -132,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
             exports.failed_note_path().unlink(missing_ok=True)  # jit.build_kernels' note
+            exports.remove_stale(path)  # the modules of older sources that no run has loaded for a month
     print(path)
     return 0
 

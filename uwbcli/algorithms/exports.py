@@ -79,6 +79,47 @@ def kernels_path() -> Path:
     return kernels_dir() / (kernels_name() + EXTENSION_SUFFIXES[0])
 
 
+STALE_DAYS = 30  # a module no run has loaded for this long is removed when another one is built
+
+
+def note_loaded(path: Path) -> None:
+    """Mark the module at ``path`` as used now (its mtime, at most once a day), so :func:`remove_stale` keeps it;
+    a cache that cannot be written keeps its modules as they are."""
+    import time
+
+    try:
+        if time.time() - path.stat().st_mtime > 86400:
+            os.utime(path)
+    except OSError:
+        pass
+
+
+def remove_stale(keep: Path) -> list[Path]:
+    """Remove, beside the module ``keep`` (just built), the modules of other sources or versions and their
+    failed-build notes that no run has loaded for ``STALE_DAYS`` days (:func:`note_loaded`): each is about
+    1.2 MB, and every edit or upgrade of the package names a new one; and the build directories of builds killed
+    half-way, a day on. Returns what it removed; a file it cannot remove stays."""
+    import re
+    import shutil
+    import time
+
+    own = re.compile(r"uwb_kernels_[0-9a-f]{20}(\.failed|\..+\.(so|pyd)|\.(so|pyd))")
+    now = time.time()
+    removed = []
+    for path in keep.parent.iterdir():
+        try:
+            if own.fullmatch(path.name) and not path.name.startswith(keep.name.split(".")[0]):
+                if path.is_file() and path.stat().st_mtime < now - STALE_DAYS * 86400:
+                    path.unlink()
+                    removed.append(path)
+            elif path.name.startswith(".build-") and path.is_dir() and path.stat().st_mtime < now - 86400:
+                shutil.rmtree(path)  # what a build killed half-way left (aot.build's private directory)
+                removed.append(path)
+        except OSError:
+            pass
+    return removed
+
+
 def failed_note_path() -> Path:
     """The note beside the module that its build failed (``jit.build_kernels`` writes it, a build clears it)."""
     return kernels_dir() / (kernels_name() + ".failed")

@@ -50,6 +50,7 @@ from uwbcli.algorithms.exports import (
     fits,
     kernels_name,
     kernels_path,
+    note_loaded,
     sources_stamp,
     whole_module,
 )
@@ -254,6 +255,7 @@ def load_kernels() -> bool:
             print(f"uwb: warning: cannot load the compiled kernels {path} ({e}); not using them", file=sys.stderr)
         _state["damaged"] = True
         return False
+    note_loaded(path)
     _state["natives"], _state["compiled"], _state["mode"] = natives, True, "aot"
     for fn in _KERNELS:
         entry = _aot_entry(fn)
