@@ -25,6 +25,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -296,27 +297,207 @@ def batched_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bias: boo
     return x
 
 
+def _closed_form(anchors: np.ndarray, r: np.ndarray, v: np.ndarray, with_bias: bool) -> np.ndarray:
+    """The robust peer's start, the DSRM fix: the linear least-squares fix of ``r_i^2 - |a_i|^2 = -2 a_i.p +
+    |p|^2`` in (x, y, |p|^2) over each epoch's valid ranges ``v``, weighted 1 / r_i^2 (the noise of r_i^2 is
+    2 r_i n_i; eliminating |p|^2 leaves DSRM's differences with its full Q, so the same fix), the bias the mean
+    residual there; NaN where singular."""
+    n, m = r.shape
+    G = np.concatenate([-2.0 * anchors, np.ones((m, 1))], axis=1)  # (m, 3)
+    wv = v / np.maximum(r, 1e-3) ** 2
+    A = np.einsum("mi,nm,mj->nij", G, wv, G)
+    b = np.einsum("mi,nm->ni", G, wv * (r * r - (anchors * anchors).sum(axis=1)))
+    x = np.full((n, 3 if with_bias else 2), np.nan)
+    ok = _well_posed(A)
+    x[ok, :2] = np.linalg.solve(A[ok], b[ok][..., None])[:, :2, 0]
+    if with_bias:
+        rho = np.sqrt(((x[:, None, :2] - anchors) ** 2).sum(axis=2))
+        x[:, 2] = (v * (r - rho)).sum(axis=1) / v.sum(axis=1)
+    return x
+
+
+def _well_posed(A: np.ndarray) -> np.ndarray:
+    """The conditioning test ILS uses (geometry.well_conditioned): |det| > 1e-8 trace^k."""
+    k = A.shape[-1]
+    return np.abs(np.linalg.det(A)) > 1e-8 * (np.einsum("nii->n", A) + 1e-12) ** k
+
+
+def _residuals(anchors: np.ndarray, r: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = x[:, None, :2] - anchors
+    rho = np.maximum(np.sqrt((d * d).sum(axis=2)), 1e-9)
+    e = r - rho - (x[:, 2:3] if x.shape[1] == 3 else 0.0)
+    return e, d / rho[..., None]
+
+
+def _huber(e: np.ndarray, c: float) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.minimum(1.0, c / np.abs(e))
+
+
+def _robust_gn(anchors: np.ndarray, r: np.ndarray, v: np.ndarray, x0: np.ndarray, iterations: int, tol: float,
+               c: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Newton (``c``: Huber IRLS at scale c, reweighted every iterate) from x0 for every epoch, the epochs
+    that stop (step < tol, or singular) dropped from the active set. Returns x, converged, solvable."""
+    n, k = x0.shape
+    x = x0.copy()
+    converged = np.zeros(n, dtype=bool)
+    solvable = np.isfinite(x).all(axis=1)
+    act = np.flatnonzero(solvable)
+    for _ in range(iterations):
+        if len(act) == 0:
+            break
+        e, u = _residuals(anchors, r[act], x[act])
+        H = np.ones(u.shape[:2] + (k,))
+        H[..., :2] = u
+        w = v[act] if c is None else v[act] * _huber(e, c)
+        A = np.einsum("nmi,nm,nmj->nij", H, w, H)
+        g = np.einsum("nmi,nm->ni", H, w * e)
+        ok = _well_posed(A)
+        step = np.linalg.solve(A[ok], g[ok][..., None])[..., 0]
+        solvable[act[~ok]] = False
+        act = act[ok]
+        x[act] += step
+        done = np.sqrt((step[:, :2] ** 2).sum(axis=1)) < tol
+        converged[act[done]] = True
+        act = act[~done]
+    x[~solvable] = np.nan
+    return x, converged, solvable
+
+
+def _passes(anchors: np.ndarray, x: np.ndarray, e: np.ndarray, used: np.ndarray, unknowns: int, sigma_t: float,
+            alpha: float, box: tuple[float, float, float, float], max_bias: float) -> np.ndarray:
+    """integrity.py's test: chi-square of the used ranges' residuals (dof = used - unknowns, its threshold at
+    alpha), at least max(unknowns, 3) used, the position in the site box, |bias| within its bound."""
+    from uwbcli.algorithms.integrity import chi2_threshold
+
+    T = (np.where(used, np.nan_to_num(e), 0.0) ** 2).sum(axis=1) / sigma_t ** 2
+    dof = used.sum(axis=1) - unknowns
+    limit = np.array([chi2_threshold(d, alpha) for d in range(max(int(dof.max(initial=0)), 0) + 1)])
+    ok = np.where(dof > 0, T <= limit[np.maximum(dof, 0)], True) & (used.sum(axis=1) >= max(unknowns, 3))
+    with np.errstate(invalid="ignore"):
+        ok &= (x[:, 0] >= box[0]) & (x[:, 0] <= box[1]) & (x[:, 1] >= box[2]) & (x[:, 1] <= box[3])
+        if x.shape[1] == 3:
+            ok &= ~(np.abs(x[:, 2]) > max_bias)
+    return ok
+
+
+def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bias: bool
+                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The like-for-like peer of the default (robust) ILS / ILS-C, plain batched numpy written the obvious way
+    (epoch-major (n, m, k) arrays, einsum normal equations, det, batched solve): the work algorithms/ils.py's
+    docstring lists. Start: the closed form of :func:`_closed_form` (DSRM-like; not the centroid). Huber IRLS
+    at algorithms/base.py's scale (1.5 x the test sigma), tolerance 1e-4 m, 3 x 20 iterations; the integrity
+    test of integrity.py (chi-square at alpha 1e-3 on the ranges of weight >= 0.5, site box, common bias
+    bound); on the epochs with a rejected range or a failed test (and a spare range), the leave-one-out
+    restarts: each subset's plain Gauss-Newton fix (20 iterations) from its closed form, then the robust solve
+    on all the ranges from it; those and the subsets' fixes are candidates, the passing one of least Cauchy
+    cost (at the same scale) replaces the epoch's fix if it costs less than that fix (when it passed), and
+    another passing candidate far from the chosen fix makes it ambiguous. Then the rejected ranges out and one
+    plain refit, the covariance (H^T W H)^-1 sigma^2, the final test and, where a range was excluded, RAIM's
+    protection level within the alert limit (``geometry.verified``). Returns the fixes (n, k), the covariances
+    (n, k, k) and whether each is ok (ILS's status ``ok``)."""
+    from uwbcli.algorithms import Tuning
+    from uwbcli.algorithms.base import robust_scale_m
+    from uwbcli.algorithms.integrity import chi2_threshold, site_box
+
+    tuning = Tuning()
+    lim, sigma, tol, its = tuning.integrity, tuning.range_sigma_m, tuning.tolerance_m, tuning.max_iterations
+    c, sigma_t, k = robust_scale_m(tuning), lim.test_sigma(sigma), 3 if with_bias else 2
+    box = site_box(anchors, lim)
+
+    def test(x: np.ndarray, e: np.ndarray, used: np.ndarray) -> np.ndarray:
+        return _passes(anchors, x, e, used, k, sigma_t, lim.alpha, box, lim.max_common_bias_m)
+
+    def cauchy(e: np.ndarray) -> np.ndarray:
+        return 0.5 * np.log1p((np.nan_to_num(e) / c) ** 2).sum(axis=1)
+
+    valid = np.isfinite(ranges)
+    r, v = np.where(valid, ranges, 0.0), valid.astype(float)
+    enough = valid.sum(axis=1) >= 3
+    x, conv, solv = _robust_gn(anchors, r, v, _closed_form(anchors, r, v, with_bias), 3 * its, tol, c)
+    e = np.where(valid, _residuals(anchors, r, np.nan_to_num(x))[0], np.nan)
+    w = _huber(e, c)
+    own_ok = test(x, e, valid & (w >= 0.5))
+    clear = np.ones(len(x), dtype=bool)
+    rows = np.flatnonzero(enough & (~(own_ok & conv) | (valid & (w < 0.5)).any(axis=1)) & (valid.sum(axis=1) > 3))
+    if len(rows):  # the leave-one-out restarts, all the subsets of all those epochs in one batch
+        ep, j = np.nonzero(valid[rows])
+        keep = valid[rows].sum(axis=1)[ep] > 3
+        epoch, j = rows[ep[keep]], j[keep]
+        sv = v[epoch].copy()
+        sv[np.arange(len(epoch)), j] = 0.0
+        sfix, _, _ = _robust_gn(anchors, r[epoch], sv, _closed_form(anchors, r[epoch], sv, with_bias), its, tol,
+                                None)
+        found = np.isfinite(sfix).all(axis=1)
+        cx, cconv, csolv = _robust_gn(anchors, r[epoch], v[epoch], np.where(found[:, None], sfix, x[epoch]),
+                                      3 * its, tol, c)
+        cx, cconv, csolv = np.concatenate([cx, sfix]), np.concatenate([cconv, found]), np.concatenate([csolv, found])
+        epoch2 = np.concatenate([epoch, epoch])
+        ce = np.where(valid[epoch2], _residuals(anchors, r[epoch2], np.nan_to_num(cx))[0], np.nan)
+        cw = _huber(ce, c)
+        cost = np.where(csolv & test(cx, ce, valid[epoch2] & (cw >= 0.5)), cauchy(ce), np.inf)
+        order = np.lexsort((cost, epoch2))  # the least cost candidate of each epoch ...
+        first = order[np.r_[True, epoch2[order][1:] != epoch2[order][:-1]]]
+        first = first[cost[first] < np.where(solv & own_ok, cauchy(e), np.inf)[epoch2[first]]]  # ... if cheaper
+        won = epoch2[first]
+        x[won], w[won], conv[won], solv[won] = cx[first], cw[first], cconv[first], True
+        chosen = cauchy(e)
+        chosen[won] = cost[first]
+        # ambiguous: a passing subset fix (over-determined) or a candidate within 1 of the chosen cost lies
+        # farther than max(0.5 m, 4 test sigmas) from the chosen fix
+        se = np.where(sv > 0, _residuals(anchors, r[epoch], np.nan_to_num(sfix))[0], np.nan)
+        sub_ok = found & (sv.sum(axis=1) > k) & test(np.nan_to_num(sfix), se, sv > 0)
+        far = max(0.5, 4.0 * sigma_t)
+        for cand, eps, fine in ((np.nan_to_num(sfix), epoch, sub_ok),
+                                (np.nan_to_num(cx), epoch2, np.isfinite(cost) & (cost <= chosen[epoch2] + 1.0))):
+            clear[eps[fine & (np.hypot(*(cand[:, :2] - x[eps, :2]).T) > far)]] = False
+    rejected = valid & (w < 0.5)
+    rows = np.flatnonzero(rejected.any(axis=1) & ((valid & ~rejected).sum(axis=1) >= 3))
+    if len(rows):  # the rejected ranges out, one plain refit
+        kv = v[rows] * ~rejected[rows]
+        rx, rconv, rsolv = _robust_gn(anchors, r[rows], kv, x[rows], its, tol, None)
+        good = rconv & rsolv
+        x[rows[good]], conv[rows[good]] = rx[good], True
+        w[rows[good]] = np.where(kv[good] > 0, 1.0, 0.0)
+    x[~enough] = np.nan
+    cov = np.full((len(x), k, k), np.nan)
+    _, u = _residuals(anchors, r, np.nan_to_num(x))
+    H = np.ones(u.shape[:2] + (k,))
+    H[..., :2] = u
+    A = np.einsum("nmi,nm,nmj->nij", H, v * np.nan_to_num(w), H)
+    ok = solv & _well_posed(A)
+    cov[ok] = np.linalg.inv(A[ok]) * sigma ** 2
+    e = np.where(valid, _residuals(anchors, r, np.nan_to_num(x))[0], np.nan)
+    used = valid & (w >= 0.5)
+    ok = test(x, e, used) & conv & solv & clear
+    rows = np.flatnonzero(ok & (valid & ~used).any(axis=1))
+    if len(rows):  # verified: RAIM's protection level of the fixes that excluded a range within 1 m
+        Hu = H[rows] * used[rows][..., None]
+        N = np.einsum("nmi,nmj->nij", Hu, Hu)
+        dof = used[rows].sum(axis=1) - k
+        fine = _well_posed(N) & (dof > 0)
+        N[~fine] = np.eye(k)
+        S = np.linalg.solve(N, Hu.transpose(0, 2, 1))  # (n, k, m)
+        s_ii = np.maximum(1.0 - np.einsum("nmu,num->nm", Hu, S), 1e-9)
+        slope = np.where(used[rows] & (s_ii > 1e-9), np.hypot(S[:, 0], S[:, 1]) / np.sqrt(s_ii), 0.0).max(axis=1)
+        pbias = sigma_t * np.sqrt([chi2_threshold(d, lim.alpha) if d > 0 else 0.0 for d in dof])
+        ok[rows] = fine & (slope * pbias <= lim.alert_limit_m)
+    return x, cov, ok
+
+
 def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
     """ils and ils-c (``Estimator.run``) against :func:`batched_gauss_newton` on perf.py's methods walk, and
-    ds, dsrm on the same walk. Each method and the peer run in turn (ours, peer, ours, peer, ...), timed in
-    process CPU time: on a shared, loaded machine wall time mostly measures the other processes. Reported: the
-    median of each and the median of the per-pair ratios."""
+    ds, dsrm on the same walk; the default ils and ils-c also against :func:`batched_robust_gauss_newton` (the
+    same robust work) on that walk, on a 6,000-epoch walk (the same scenario, 10 minutes) and on the walk's
+    ranges calibrated with its true channel errors. Each method and the peer run in turn (ours, peer, ours,
+    peer, ...), timed in process CPU time: on a shared, loaded machine wall time mostly measures the other
+    processes. Reported: the median of each and the median of the per-pair ratios."""
     from uwbcli.algorithms import REGISTRY, Tuning
-    from uwbcli.localize import prepare_ranges
-    from uwbcli.model import RangeTable
-    from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
 
-    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), duration_s=60.0, seed=seed))
-    prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
+    sim, prep = _walk(60.0, seed)
     t, ranges, anchors = prep.t, prep.ranges, prep.anchors_xy
     runs = max(repeat, 5)
-
-    def cpu(fn) -> float:
-        t0 = time.process_time()
-        fn()
-        return time.process_time() - t0
-
-    out = {}
+    out: dict[str, tuple] = {}
     # the defaults, then the paper's plain ILS / ILS-C (``--robust none``: no robust loss, no consensus restarts;
     # the integrity test and the covariance stay), the peer's own work plus that test
     for name, loss in (("ils", None), ("ils-c", None), ("ds", None), ("dsrm", None), ("ils", "none"),
@@ -329,11 +510,7 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
         def peer(with_bias=with_bias):
             batched_gauss_newton(anchors, ranges, with_bias)
 
-        ours(), peer()  # warm-up
-        pairs = [(cpu(ours), cpu(peer)) for _ in range(runs)]
-        mine = statistics.median(a for a, _ in pairs) / len(t) * 1e6
-        theirs = statistics.median(b for _, b in pairs) / len(t) * 1e6
-        ratio = statistics.median(a / b for a, b in pairs)
+        mine, theirs, ratio = _pairs(ours, peer, runs, len(t))
         label = name if loss is None else f"{name} --robust {loss}"
         out[label] = (mine, theirs, ratio)
         target = " (target <= 1.5x)" if name.startswith("ils") else ""
@@ -344,7 +521,96 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
             passes, epoch_iterations = ils_work(ours)
             print(f"gn: {label} work: {passes} batched Gauss-Newton iterations over {epoch_iterations:,} "
                   f"epoch-iterations (the working sets' sizes); the peer's 10 over {10 * len(t):,}")
+        if loss is None and name.startswith("ils"):
+            out[f"{label} robust peer"] = _robust_peer(label, prep, runs)
+    long_prep = _walk(600.0, seed)[1]
+    cal_prep = _walk(60.0, seed, calibrated=True)[1]
+    for name in ("ils", "ils-c"):
+        out[f"{name} robust peer 6000"] = _robust_peer(name, long_prep, max(3, runs // 2))
+        out[f"{name} robust peer calibrated"] = _robust_peer(name, cal_prep, runs, "calibrated ")
+        mine, theirs, ratio = _pairs(lambda name=name: REGISTRY[name](cal_prep.anchors_xy, Tuning()).run(
+            cal_prep.t, cal_prep.ranges), lambda name=name: batched_gauss_newton(
+            cal_prep.anchors_xy, cal_prep.ranges, name == "ils-c"), runs, len(cal_prep.t))
+        out[f"{name} calibrated"] = (mine, theirs, ratio)
+        print(f"gn: {name} on the calibrated walk {mine:.1f} us/epoch against the plain batched numpy "
+              f"Gauss-Newton {theirs:.1f} us/epoch: {ratio:.2f}x (target <= 1.5x)")
     return out
+
+
+def _walk(duration_s: float, seed: int, calibrated: bool = False) -> tuple[Any, Any]:
+    """perf.py's methods walk (4 corner anchors, 10 Hz) of ``duration_s``, prepared (``calibrated``: with the
+    simulation's true channel errors)."""
+    from uwbcli.localize import prepare_ranges
+    from uwbcli.model import RangeTable
+    from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
+
+    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), duration_s=duration_s, seed=seed))
+    return sim, prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site,
+                               sim.errors_table() if calibrated else None)
+
+
+def _pairs(ours: Callable[[], Any], peer: Callable[[], Any], runs: int, epochs: int) -> tuple[float, float, float]:
+    """Both once (warm-up), then ``runs`` interleaved pairs in CPU time: the medians (us per epoch) of each and
+    of the per-pair ratios."""
+    def cpu(fn: Callable[[], Any]) -> float:
+        t0 = time.process_time()
+        fn()
+        return time.process_time() - t0
+
+    ours(), peer()
+    pairs = [(cpu(ours), cpu(peer)) for _ in range(runs)]
+    return (statistics.median(a for a, _ in pairs) / epochs * 1e6,
+            statistics.median(b for _, b in pairs) / epochs * 1e6, statistics.median(a / b for a, b in pairs))
+
+
+def _robust_peer(name: str, prep: Any, runs: int, what: str = "") -> tuple:
+    """The default ``name`` (ils or ils-c) against :func:`batched_robust_gauss_newton` on ``prep``: the times,
+    the ratio, the epochs whose fixes differ by more than 1 mm, the largest difference (m), the epochs whose
+    ok / not ok differs, and the epochs the consensus restarts (a range rejected or the test failed)."""
+    from uwbcli.algorithms import REGISTRY, Tuning
+
+    t, ranges, anchors, with_bias = prep.t, prep.ranges, prep.anchors_xy, name == "ils-c"
+    result: dict[str, Any] = {}
+
+    def ours() -> None:
+        result["ours"] = REGISTRY[name](anchors, Tuning(), prep.anchor_ids).run(t, ranges)
+
+    def peer() -> None:
+        result["peer"] = batched_robust_gauss_newton(anchors, ranges, with_bias)
+
+    mine, theirs, ratio = _pairs(ours, peer, runs, len(t))
+    mine_out, (x, _, ok) = result["ours"], result["peer"]
+    d = np.hypot(mine_out["x"] - x[:, 0], mine_out["y"] - x[:, 1])
+    d = np.where(np.isnan(d) & (np.isnan(mine_out["x"]) == np.isnan(x[:, 0])), 0.0, d)
+    differ, worst = int(np.count_nonzero(~(d <= 1e-3))), float(np.nanmax(d, initial=0.0))
+    status = int(np.count_nonzero((np.array(mine_out["status"]) == "ok") != ok))
+    restarted = _restarted(anchors, ranges, with_bias)
+    suspect = len(t) - int(np.count_nonzero(ok))
+    print(f"gn: {name} on the {what}{len(t):,}-epoch walk {mine:.1f} us/epoch against the same robust work in "
+          f"plain batched numpy (DSRM start, Huber IRLS, integrity test, leave-one-out restarts, refit, "
+          f"covariance, RAIM) {theirs:.1f} us/epoch: {ratio:.2f}x (median of {runs} pairs); epochs restarted "
+          f"{restarted:,}, not ok {suspect:,}; fixes > 1 mm apart: {differ} (largest {worst * 1e3:.2g} mm), "
+          f"ok differs: {status}")
+    return mine, theirs, ratio, differ, worst, status, restarted, suspect
+
+
+def _restarted(anchors: np.ndarray, ranges: np.ndarray, with_bias: bool) -> int:
+    """The epochs the default ILS (ILS-C) restarts from its leave-one-out fixes (``ils._consensus``'s rows)."""
+    from uwbcli.algorithms import Tuning, ils
+
+    seen: list[int] = []
+    consensus = ils._consensus
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        seen.append(len(args[3]))
+        return consensus(*args, **kwargs)
+
+    ils._consensus = counting
+    try:
+        ils.ils_robust(anchors, ranges, Tuning(), with_bias)
+    finally:
+        ils._consensus = consensus
+    return sum(seen)
 
 
 def ils_work(run: Callable[[], None]) -> tuple[int, int]:
