@@ -1,4 +1,4 @@
-"""Issue 18's whole-process figures, for benchmarks/perf.py (``--only pipeline,startup,threads``).
+"""Issue 18's whole-process figures, for benchmarks/perf.py (``--only gn,pipeline,startup,threads``).
 
 * ``pipeline``: `uwb localize` per *extra* epoch, (time on the one-hour log - time on the one-minute log) /
   (36,000 - 600) epochs, so start-up and imports cancel, for ekf-c and ckf-c with CSV in / CSV out and MCAP
@@ -11,6 +11,10 @@
   the minute plain) and the largest fixed cost the target allows (:func:`_same_path`).
 * ``startup``: `uwb localize --help` and a 10-epoch `uwb localize` (ils, ekf-c, ckf-c), medians, with bytecode,
   beside the floors (`python -c pass`, `import numpy, click`) and a plain (non-editable) install's figures.
+* ``gn`` (:func:`gauss_newton_peer`): ils, ils-c, ds, dsrm against a plain batched numpy Gauss-Newton on the
+  methods walk; the default (robust) ils and ils-c also against :func:`batched_robust_gauss_newton`, the same
+  robust work in plain batched numpy, with how far its fixes and statuses are from ours, at 600 and 6,000
+  epochs and on the walk calibrated with its true channel errors.
 * ``threads``: `uwb calibrate --from-walk` on a 10-minute walk with the one-thread default against
   ``OPENBLAS_NUM_THREADS=2`` (numpy's default on this 2-core machine before), interleaved.
 """
@@ -528,9 +532,13 @@ def gauss_newton_peer(repeat: int, seed: int = 7) -> dict:
     for name in ("ils", "ils-c"):
         out[f"{name} robust peer 6000"] = _robust_peer(name, long_prep, max(3, runs // 2))
         out[f"{name} robust peer calibrated"] = _robust_peer(name, cal_prep, runs, "calibrated ")
-        mine, theirs, ratio = _pairs(lambda name=name: REGISTRY[name](cal_prep.anchors_xy, Tuning()).run(
-            cal_prep.t, cal_prep.ranges), lambda name=name: batched_gauss_newton(
-            cal_prep.anchors_xy, cal_prep.ranges, name == "ils-c"), runs, len(cal_prep.t))
+        def ours_calibrated(name: str = name) -> None:
+            REGISTRY[name](cal_prep.anchors_xy, Tuning()).run(cal_prep.t, cal_prep.ranges)
+
+        def peer_calibrated(name: str = name) -> None:
+            batched_gauss_newton(cal_prep.anchors_xy, cal_prep.ranges, name == "ils-c")
+
+        mine, theirs, ratio = _pairs(ours_calibrated, peer_calibrated, runs, len(cal_prep.t))
         out[f"{name} calibrated"] = (mine, theirs, ratio)
         print(f"gn: {name} on the calibrated walk {mine:.1f} us/epoch against the plain batched numpy "
               f"Gauss-Newton {theirs:.1f} us/epoch: {ratio:.2f}x (target <= 1.5x)")
