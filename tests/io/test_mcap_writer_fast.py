@@ -16,9 +16,9 @@ from uwbcli.io.mcap_io import McapJsonWriter, iter_mcap_messages
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TRACK_SCHEMA_NAME
 
 
-def _write(fast: bool, chunk_size: int, compress: bool) -> bytes:
+def _write(fast: bool, chunk_size: int, compression: str) -> bytes:
     out = io.BytesIO()
-    writer = McapJsonWriter(out, chunk_size=chunk_size, compress=compress, fast=fast)
+    writer = McapJsonWriter(out, chunk_size=chunk_size, compression=compression, fast=fast)
     for k in range(700):
         t_ns = 1_700_000_000_000_000_000 + k * 100_000_000 - (3_000_000_000 if k == 300 else 0)  # one back in time
         writer.write("/uwb/ranges", RANGES_SCHEMA_NAME, {"t": t_ns / 1e9, "tag": f"T{k % 3}",
@@ -35,10 +35,12 @@ def _write(fast: bool, chunk_size: int, compress: bool) -> bytes:
     return out.getvalue()
 
 
-@pytest.mark.parametrize("chunk_size,compress", [(256 * 1024, True), (2000, True), (2000, False)])
-def test_fast_path_bytes_equal_mcaps_writer(chunk_size, compress, monkeypatch):
+@pytest.mark.parametrize("chunk_size,compression", [(256 * 1024, "zstd"), (2000, "zstd"), (2000, "none"),
+                                                   (256 * 1024, "lz4"), (2000, "lz4"), (256 * 1024, "none")])
+def test_fast_path_bytes_equal_mcaps_writer(chunk_size, compression, monkeypatch):
+    """Every compression through the fast path (its chunk finisher too) gives mcap's own writer's bytes."""
     monkeypatch.setattr(mcap_write_fast, "ZSTD_LEVEL", 3)  # mcap's own level: then every byte is mcap's
-    fast, plain = _write(True, chunk_size, compress), _write(False, chunk_size, compress)
+    fast, plain = _write(True, chunk_size, compression), _write(False, chunk_size, compression)
     assert fast == plain
     messages = list(iter_mcap_messages(io.BytesIO(fast), "fast.mcap"))
     assert len(messages) == 700 + 350 and messages[2].message["x"] == pytest.approx(0.1)
@@ -59,7 +61,7 @@ def test_level_1_chunks_hold_mcaps_records(chunk_size):
     from mcap.records import ChunkIndex, Footer, MetadataIndex, SummaryOffset
     from mcap.stream_reader import StreamReader
 
-    fast, plain = _write(True, chunk_size, True), _write(False, chunk_size, True)
+    fast, plain = _write(True, chunk_size, "zstd"), _write(False, chunk_size, "zstd")
     assert fast != plain and mcap_write_fast.ZSTD_LEVEL == 1
     read = [list(make_reader(io.BytesIO(data), validate_crcs=True).iter_messages(log_time_order=False))
             for data in (fast, plain)]
@@ -77,9 +79,9 @@ TOPICS = [("/uwb/track", TRACK_SCHEMA_NAME), ("/uwb/pose/T0", "foxglove.PoseInFr
           ("/uwb/ranges", RANGES_SCHEMA_NAME), ("/uwb/path/T1", "foxglove.SceneUpdate")]
 
 
-def _one_by_one(batches: list, fast: bool, chunk_size: int, compress: bool) -> bytes:
+def _one_by_one(batches: list, fast: bool, chunk_size: int, compression: str) -> bytes:
     out = io.BytesIO()
-    writer = McapJsonWriter(out, chunk_size=chunk_size, compress=compress, fast=fast)
+    writer = McapJsonWriter(out, chunk_size=chunk_size, compression=compression, fast=fast)
     for batch, flush in batches:
         for w, data, ns in batch:
             writer.write(*TOPICS[w], json.loads(data), log_time_ns=ns)
@@ -89,13 +91,25 @@ def _one_by_one(batches: list, fast: bool, chunk_size: int, compress: bool) -> b
     return out.getvalue()
 
 
-def _in_bulk(batches: list, fast: bool, chunk_size: int, compress: bool) -> bytes:
+def _write_body(writer: McapJsonWriter, which: list[int], datas: list[bytes], times: list[int]) -> None:
+    """``write_body`` of messages already JSON, laid out as the track's writer lays a block out."""
+    import numpy as np
+
+    from uwbcli.io.mcap_bulk import HEAD, block_body
+
+    lengths, body = block_body([[HEAD + data for data in datas]])
+    held = 0 <= min(times) and max(times) < 2**64  # else Python ints: the writer's own check refuses them
+    writer.write_body(TOPICS, np.asarray(which, np.int64), np.asarray(times, np.uint64 if held else object),
+                      lengths - len(HEAD), body)
+
+
+def _in_bulk(batches: list, fast: bool, chunk_size: int, compression: str) -> bytes:
     out = io.BytesIO()
-    writer = McapJsonWriter(out, chunk_size=chunk_size, compress=compress, fast=fast)
+    writer = McapJsonWriter(out, chunk_size=chunk_size, compression=compression, fast=fast)
     for batch, flush in batches:
         if batch:
             which, datas, times = map(list, zip(*batch))
-            writer.write_encoded(TOPICS, which, datas, times)
+            _write_body(writer, which, datas, times)
         if flush:
             writer.flush()
     writer.finish()
@@ -113,16 +127,17 @@ _JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st
                                                                .encode()),
                                                      st.integers(0, 2**64 - 1) | st.integers(10**18, 10**18 + 10**9)),
                                            max_size=40), st.booleans()), max_size=6),
-       chunk_size=st.sampled_from([64, 700, 256 * 1024]), compress=st.booleans(), fast=st.booleans())
+       chunk_size=st.sampled_from([64, 700, 256 * 1024]), compression=st.sampled_from(["zstd", "lz4", "none"]),
+       fast=st.booleans())
 @examples(80)
-def test_bulk_records_equal_one_by_one(batches, chunk_size, compress, fast):
-    """``write_encoded`` / ``write_body`` (a run's records in numpy) gives the very bytes of ``write`` of each
+def test_bulk_records_equal_one_by_one(batches, chunk_size, compression, fast):
+    """``write_body`` (a run's records in numpy) gives the very bytes of ``write`` of each
     message: topics first used mid-run, times out of order and up to 2^64 - 1, chunk ends inside and between
     runs, flushes; mcap's reader reads it with its CRC checks."""
     from mcap.reader import make_reader
 
-    want = _one_by_one(batches, fast, chunk_size, compress)
-    got = _in_bulk(batches, fast, chunk_size, compress)
+    want = _one_by_one(batches, fast, chunk_size, compression)
+    got = _in_bulk(batches, fast, chunk_size, compression)
     assert got == want
     read = list(make_reader(io.BytesIO(got), validate_crcs=True).iter_messages(log_time_order=False))
     sent = [(TOPICS[w][0], data, ns) for batch, _ in batches for w, data, ns in batch]
@@ -136,9 +151,9 @@ def test_bulk_records_equal_one_by_one(batches, chunk_size, compress, fast):
 def test_a_bulk_log_time_past_mcap_is_the_same_error():
     writer = McapJsonWriter(io.BytesIO())
     with pytest.raises(UwbError, match="outside what MCAP can hold"):
-        writer.write_encoded(TOPICS, [0, 1], [b"{}", b"{}"], [5, 2**64])
+        _write_body(writer, [0, 1], [b"{}", b"{}"], [5, 2**64])
     with pytest.raises(UwbError, match="outside what MCAP can hold"):
-        writer.write_encoded(TOPICS, [0], [b"{}"], [-1])
+        _write_body(writer, [0], [b"{}"], [-1])
     assert writer.message_count == 0
 
 

@@ -58,7 +58,7 @@ def _block_bytes(columns: list[str], block: dict, sizes: list[int], chunk_size: 
 
 def _small_chunks(writer: McapTrackWriter, chunk_size: int) -> None:
     """Chunks of ``chunk_size`` bytes (uwb writes 256 KiB ones) so that a test crosses many chunk ends."""
-    from uwbcli.io.mcap_io import _message_adder, _records_adder
+    from uwbcli.io.mcap_write_fast import _message_adder, _records_adder
 
     inner = writer.mcap._writer
     inner._Writer__chunk_size = chunk_size  # type: ignore[attr-defined]

@@ -11,12 +11,15 @@ without tags) and ``/uwb/path/<tag>/truth`` (white). A reference path or referen
 from __future__ import annotations
 
 import math
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from uwbcli.bench.result import BenchResult
 from uwbcli.io import foxglove as fox
 from uwbcli.io.mcap_io import McapJsonWriter
 from uwbcli.io.schemas import TOPIC_PATH, TOPIC_POSE, TOPIC_TRUTH
+
+if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
 
 Event = tuple[int, int, str, str, dict[str, Any]]  # (log time ns, order, topic, schema, message)
 
@@ -49,8 +52,9 @@ def _track_events(name: str, t: Any, tags: list[Any], xy: Any, z: float, rgba: d
             events.append((_ns(last_t), len(events), f"{TOPIC_PATH}/{tag}/{name}", "foxglove.SceneUpdate", segment))
 
 
-def write_bench_mcap(result: BenchResult, stream: BinaryIO) -> int:
-    """Write the MCAP of a bench (see the module docstring); returns the number of messages."""
+def write_bench_mcap(result: BenchResult, stream: BinaryIO, compression: Compression = "zstd") -> int:
+    """Write the MCAP of a bench (see the module docstring; chunks ``compression``'s); returns the number of
+    messages."""
     z = float(result.tag_height or 0.0)
     events: list[Event] = []
     for i, m in enumerate(result.methods):
@@ -66,7 +70,7 @@ def write_bench_mcap(result: BenchResult, stream: BinaryIO) -> int:
     anchors = dict(zip(result.anchor_ids, (tuple(map(float, a)) for a in result.anchors)))
     events.append((start, -2, "/uwb/anchors", "foxglove.SceneUpdate", fox.anchors_scene(anchors, start / 1e9)))
     events.sort(key=lambda e: (e[0], e[1]))
-    writer = McapJsonWriter(stream)
+    writer = McapJsonWriter(stream, compression=compression)
     for log_time, _, topic, schema, message in events:
         writer.write(topic, schema, message, log_time_ns=log_time)
     writer.finish()

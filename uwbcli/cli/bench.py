@@ -25,7 +25,9 @@ from uwbcli.cli.common import (
     integrity_options,
     jobs_option,
     log,
+    mcap_compression_option,
     point_from_filename_option,
+    refuse_unless_mcap,
     robust_loss_value,
     robust_option,
     warn,
@@ -39,6 +41,7 @@ if TYPE_CHECKING:
 
     from uwbcli.algorithms.base import Tuning
     from uwbcli.bench.result import BenchResult
+    from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.parallel import Workers
     from uwbcli.simulate import Scenario
 
@@ -111,6 +114,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
               help="Resolution of PNG figures (with --plot).")
 @click.option("--mcap", "mcap_path", metavar="OUT.mcap",
               help="Write every method's track and the truth as one MCAP for Foxglove (docs/foxglove.md).")
+@mcap_compression_option
 @click.option("--repeat", type=integer(1, 1000), default=3, show_default=True,
               help="Timed runs per method (the median is reported).")
 @click.option("--simulate", is_flag=True, help="Bench the simulated paper scenario instead of a LOG.")
@@ -146,7 +150,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
             tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
-            plot_dir: str | None, plot_format: str, dpi: int, mcap_path: str | None,
+            plot_dir: str | None, plot_format: str, dpi: int, mcap_path: str | None, mcap_compression: Compression,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
             quiet: bool, table_style: str, gate: float | None, robust: str | None,
@@ -174,6 +178,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
                                          ("--mcap", mcap_path)) if path == "-"]
     if len(on_stdout) > 1:
         raise click.UsageError(f"{on_stdout[0]} - and {on_stdout[1]} - cannot both take stdout")
+    refuse_unless_mcap("mcap" if mcap_path else None, "mcap_compression", hint="--mcap OUT.mcap")
     simulated = simulate or runs is not None
     if simulated and inputs:
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
@@ -246,7 +251,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         from uwbcli.io.streams import open_binary_output
 
         with open_binary_output(mcap_path) as stream:
-            write_bench_mcap(result, stream)
+            write_bench_mcap(result, stream, mcap_compression)
         log(f"uwb bench: wrote {mcap_path if mcap_path != '-' else '<stdout>'}")
     return _finish(result, gates, json_path, markdown_path, plot, table_to_stderr, table_style)
 

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 import click
 
 from uwbcli.errors import UwbError
+from uwbcli.io.mcap_write_fast import COMPRESSIONS
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
@@ -66,6 +67,30 @@ format_option = click.option(
     "--format", "fmt", type=click.Choice(list(OUTPUT_FORMATS), case_sensitive=False), default=None,
     help="Output format (default: from the extension; csv for stdout).",
 )
+
+mcap_compression_option = click.option(
+    "--mcap-compression", "mcap_compression", type=click.Choice(list(COMPRESSIONS)), default="zstd",
+    show_default=True,
+    help="MCAP output: each chunk's compression (as `mcap convert --compression`). lz4 writes and reads faster, "
+         "a larger file; none: no compression (fastest, largest). Every uwb reader reads all three.")
+
+
+def refuse_unless_mcap(out_format: str | None, *names: str, hint: str = "--format mcap or a .mcap file") -> None:
+    """A usage error (exit 2) when an MCAP-only option (parameter ``names`` of this command) was given on the
+    command line but the output is ``out_format``, not MCAP (None: no output file at all; ``hint``: how to ask
+    for an MCAP one)."""
+    from click.core import ParameterSource
+
+    if out_format == "mcap":
+        return
+    ctx = click.get_current_context()
+    for param in ctx.command.params:
+        if param.name in names and ctx.get_parameter_source(param.name) is ParameterSource.COMMANDLINE:
+            value = ctx.params.get(param.name)
+            flag = param.secondary_opts[0] if value is False and param.secondary_opts else param.opts[0]
+            raise click.UsageError(f"{flag} applies to MCAP output ({hint})"
+                                   + (f", not to {out_format}" if out_format else ""))
+
 
 class FiniteFloat(click.FloatRange):
     """A float option: a finite decimal (no ``nan``, ``inf``, ``1_000``) within a documented range (click

@@ -13,8 +13,10 @@ from uwbcli.cli.common import (
     format_option,
     jobs_option,
     log,
+    mcap_compression_option,
     out_dir_option,
     output_option,
+    refuse_unless_mcap,
     site_option,
     warn,
     worker_contexts,
@@ -24,6 +26,7 @@ from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
     from uwbcli.io.convert import Converted
+    from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.model import Epoch
 
 
@@ -32,12 +35,13 @@ if TYPE_CHECKING:
 @output_option()
 @format_option
 @site_option(required=False)
+@mcap_compression_option
 @ros_read_options
 @out_dir_option
 @jobs_option
 @dask_option
-def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path: str | None, out_dir: str | None,
-            jobs: int, dask_address: str | None) -> None:
+def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path: str | None,
+            mcap_compression: Compression, out_dir: str | None, jobs: int, dask_address: str | None) -> None:
     """Convert a range log (MCAP or CSV, a file or -) to CSV or MCAP.
 
     t, tag, point, every range and the raw device lines are kept exactly (floats round-trip).
@@ -65,19 +69,23 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         out_format = choose_format("", fmt, default="csv")
         outputs = output_paths(inputs, folder, out_format, [site_path])
         workers = workers_of(jobs, dask_address)
-        run_units(convert_file, [(p, o, out_format, site_anchors) for p, o in zip(inputs, outputs)], workers,
+        refuse_unless_mcap(out_format, "mcap_compression")
+        run_units(convert_file, [(p, o, out_format, site_anchors, mcap_compression) for p, o in zip(inputs, outputs)],
+                  workers,
                   lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), contexts=worker_contexts())
         log(f"uwb convert: {len(inputs)} log(s) -> {folder} {workers.where}")
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path])
     out_format = choose_format(output, fmt, default="csv")
+    refuse_unless_mcap(out_format, "mcap_compression")
     if out_format == "csv":  # CSV needs every anchor column in its header: read whole
         _report(convert_file(log_path, output, out_format, site_anchors), out_format)
         return
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
-    count = _write_mcap(epochs, output, info.format, read_site(site_path).anchors if site_path else None)
+    count = _write_mcap(epochs, output, info.format, read_site(site_path).anchors if site_path else None,
+                        mcap_compression)
     _report(Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings()), out_format)
 
 
@@ -89,7 +97,7 @@ def _report(done: Converted, out_format: str, where: str = "") -> None:
 
 
 def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
-                anchors: dict[str, tuple[float, ...]] | None = None) -> int:
+                anchors: dict[str, tuple[float, ...]] | None = None, compression: Compression = "zstd") -> int:
     """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
     summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
     from uwbcli.io.rangelog_write import mcap_range_log_writer
@@ -98,7 +106,8 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
 
     count = 0
     try:
-        with open_binary_output(output, keep_partial=True) as stream, mcap_range_log_writer(stream, anchors) as writer:
+        with (open_binary_output(output, keep_partial=True) as stream,
+              mcap_range_log_writer(stream, anchors, compression) as writer):
             for epoch in epochs:
                 with writing():
                     writer.write(epoch)

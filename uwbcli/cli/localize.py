@@ -24,8 +24,10 @@ from uwbcli.cli.common import (
     integrity_options,
     jobs_option,
     log,
+    mcap_compression_option,
     out_dir_option,
     output_option,
+    refuse_unless_mcap,
     robust_loss_value,
     robust_option,
     site_option,
@@ -36,6 +38,7 @@ from uwbcli.cli.common import (
 from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.localize import LocalizeSummary
     from uwbcli.localize.files import LocalizeJob
     from uwbcli.parallel import Workers
@@ -122,6 +125,10 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar (selfcal, --smooth) on a terminal.")
 @integrity_options
 @ros_read_options
+@mcap_compression_option
+@click.option("--foxglove/--no-foxglove", default=True, show_default=True,
+              help="MCAP output: the Foxglove topics (/uwb/pose, /uwb/uncertainty, /uwb/path, /uwb/anchors) beside "
+                   "/uwb/track; --no-foxglove: /uwb/track alone (a smaller, faster file for scripts).")
 @out_dir_option
 @jobs_option
 @dask_option
@@ -129,7 +136,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             tag_height: float | None, output: str, fmt: str | None, range_sigma: float, accel_psd: float,
             bias_prior: float | None, bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool,
             live_address: str | None, gate: float | None, robust: str | None, solve_z: bool, quiet: bool,
-            out_dir: str | None, jobs: int, dask_address: str | None, **integrity: float) -> None:
+            mcap_compression: Compression, foxglove: bool, out_dir: str | None, jobs: int, dask_address: str | None,
+            **integrity: float) -> None:
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -169,7 +177,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             raise click.UsageError(err.message) from None
         from uwbcli.localize.files import LocalizeJob
 
-        _many(inputs, folder, fmt, LocalizeJob(site_path, method, tuning, calibration_path, tag_height, smooth),
+        _many(inputs, folder, fmt, LocalizeJob(site_path, method, tuning, calibration_path, tag_height, smooth,
+                                               mcap_compression=mcap_compression, foxglove=foxglove),
               workers_of(jobs, dask_address))
         return
     log_path = inputs[0]
@@ -188,6 +197,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     except SmoothNeedsFilterError as err:  # the library's rule, a usage error here (exit 2)
         raise click.UsageError(err.message) from None
     fmt = track_format(output, fmt)
+    refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
     live = loc.mode == "live"
     start = time.perf_counter()
 
@@ -237,7 +247,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             from uwbcli.io.track_mcap import McapTrackWriter
 
             with open_binary_output(output, keep_partial=True) as stream:
-                run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None))
+                run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None,
+                                    compression=mcap_compression, foxglove=foxglove))
         else:
             with open_text_output(output, keep_partial=True) as out:
                 run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
@@ -291,6 +302,7 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
     from uwbcli.parallel import run_units
 
     fmt = choose_format("", fmt)
+    refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
     outputs = output_paths(inputs, folder, fmt, [job.site_path, job.calibration_path])
     job = replace(job, fmt=fmt)
     start = time.perf_counter()

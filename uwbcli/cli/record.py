@@ -17,6 +17,7 @@ from uwbcli.cli.common import (
     integer,
     jobs_option,
     log,
+    mcap_compression_option,
     out_dir_option,
     output_option,
     point_from_filename_option,
@@ -30,6 +31,7 @@ from uwbcli.record.inputs import FormatChoice
 if TYPE_CHECKING:
     import re
 
+    from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.record import Status
 
 PLAIN_STATUS_EVERY_S = 5.0
@@ -139,6 +141,7 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
               help="Site file: its anchors go into the log (/uwb/anchors) so Foxglove shows them with the ranges.")
 @click.option("-q", "--quiet", is_flag=True, help="No start line or live status (the summary is still printed).")
 @click.option("-f", "--force", is_flag=True, help="Overwrite an existing output file (refused otherwise).")
+@mcap_compression_option
 @point_from_filename_option
 @out_dir_option
 @jobs_option
@@ -147,8 +150,8 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
             output: str, fmt: FormatChoice,
             point: str | None, tag: str | None, duration: float | None, count: int | None, start: str | None,
             date_text: str | None, period: float, columns: str | None, delimiter: str, time_format: str, units: str,
-            site_path: str | None, quiet: bool, force: bool, point_regex: re.Pattern[str] | None,
-            out_dir: str | None, jobs: int, dask_address: str | None) -> None:
+            site_path: str | None, quiet: bool, force: bool, mcap_compression: Compression,
+            point_regex: re.Pattern[str] | None, out_dir: str | None, jobs: int, dask_address: str | None) -> None:
     """Record a board over a serial port (or a capture file) to an MCAP range log.
 
     \b
@@ -181,7 +184,7 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
         folder = output_folder(output, out_dir, inputs)
         if folder is not None:
             _many(inputs, folder, fmt, point, point_regex, tag, duration, count, start, date_text, period, table,
-                  force, workers_of(jobs, dask_address))
+                  force, workers_of(jobs, dask_address), mcap_compression)
             return
         input_path = inputs[0]
         if point_regex is not None:
@@ -199,7 +202,7 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
         from uwbcli.io.site import read_site
 
         anchors = read_site(site_path).anchors
-    options = RecordOptions(point=point, tag=tag, duration=duration, count=count)
+    options = RecordOptions(point=point, tag=tag, duration=duration, count=count, compression=mcap_compression)
     out_name = "<stdout>" if output == "-" else output
     stop = threading.Event()
 
@@ -239,7 +242,7 @@ def command(port: str | None, input_paths: tuple[str, ...], more_inputs: tuple[s
 
 def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, point_regex: re.Pattern[str] | None,
           tag: str | None, duration: float | None, count: int | None, start: str | None, date_text: str | None,
-          period: float, table: dict[str, Any], force: bool, workers: Any) -> None:
+          period: float, table: dict[str, Any], force: bool, workers: Any, compression: Compression = "zstd") -> None:
     """Each capture to folder/<name>.mcap (its point from its name with --point-from-filename)."""
     from uwbcli.io.many import output_paths, point_from_filename
     from uwbcli.parallel import run_units
@@ -254,7 +257,8 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
     for path, out in zip(inputs, outputs):
         label = point_from_filename(point_regex, path) if point_regex is not None and point is None else point
         units.append((path, out, fmt, start, date_text, period,
-                      RecordOptions(point=label, tag=tag, duration=duration, count=count), force, table))
+                      RecordOptions(point=label, tag=tag, duration=duration, count=count, compression=compression),
+                      force, table))
     run_units(record_file, units, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"),
               contexts=worker_contexts())
     log(f"uwb record: {len(inputs)} capture(s) -> {folder} {workers.where}")

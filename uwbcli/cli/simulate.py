@@ -17,6 +17,8 @@ from uwbcli.cli.common import (
     finite,
     integer,
     log,
+    mcap_compression_option,
+    refuse_unless_mcap,
 )
 from uwbcli.model.numbers import parse_finite
 from uwbcli.simulate import SCENARIO_PRESETS, Layout, LogFormats, SimMode
@@ -93,6 +95,7 @@ def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...]
     return out
 
 if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.simulate import Scenario
 
 
@@ -113,6 +116,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--log-format", type=click.Choice(get_args(LogFormats)), default="both", show_default=True)
 @click.option("-o", "--output", default=None, metavar="LOG",
               help="Write only the range log here (- for stdout; format from --log-format, csv or mcap).")
+@mcap_compression_option
 @click.option("--anchors", "anchor_count", type=integer(3, 64), default=3, show_default=True)
 @click.option("--layout", type=click.Choice(get_args(Layout)), default="paper", show_default=True)
 @click.option("--room", nargs=2, type=finite(0.1, 1e4), default=(10.0, 8.0), show_default=True, metavar="W H",
@@ -183,7 +187,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
               help="The tag stands still at X Y for the whole walk (a static session).")
 @click.pass_context
 def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogFormats, output: str | None,
-            anchor_count: int, layout: Layout,
+            mcap_compression: Compression, anchor_count: int, layout: Layout,
             room: tuple[float, float], anchor_height: float | None, anchor_height_step: float,
             tag_height: float | None, tag_count: int,
             rate: float, duration: float, speed: float, noise: str | None, sf_text: str | None,
@@ -237,7 +241,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
                               epoch_loss_rate=epoch_loss, time_jitter_s=jitter, seed=seed,
                               **({"t0": start_s} if start_s is not None else {}),
                               **faults)
-        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa)
+        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression)
         return
 
     if anchor_height is not None and anchor_height_step > anchor_height:
@@ -263,27 +267,31 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             raise click.BadParameter(f"give 1 or {anchor_count} values, got {len(values)}", param_hint=name)
     if noise_list or sf_list or bias_list or no_errors:
         scn.override_errors(noise_list, sf_list, bias_list, no_errors)
-    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa)
+    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression)
 
 
 def _write(scn: Scenario, mode: SimMode, out_dir: str, log_format: LogFormats, output: str | None, seed: int,
-           points: int, epochs_per_point: int, anchor_ranges: tuple[float, float, float] | None = None) -> None:
+           points: int, epochs_per_point: int, anchor_ranges: tuple[float, float, float] | None = None,
+           compression: Compression = "zstd") -> None:
     from uwbcli.simulate import simulate_calibration, simulate_walk
+
+    writes_mcap = log_format != "csv" or (anchor_ranges is not None and output is None)
+    refuse_unless_mcap("mcap" if writes_mcap else "csv", "mcap_compression", hint="--log-format mcap or both")
 
     sim = simulate_walk(scn) if mode == "walk" else simulate_calibration(scn, points, epochs_per_point)
     if output is not None:
-        sim.write_log(output, "csv" if log_format == "csv" else "mcap")
+        sim.write_log(output, "csv" if log_format == "csv" else "mcap", compression)
         log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}, seed {seed}) -> {output}")
         return
-    written = sim.write_files(out_dir, mode, log_format)
+    written = sim.write_files(out_dir, mode, log_format, compression)
     if anchor_ranges is not None:
         noise, bias, rate = anchor_ranges
-        written.append(_write_anchor_ranges(out_dir, scn, scn.duration_s, rate, noise, bias))
+        written.append(_write_anchor_ranges(out_dir, scn, scn.duration_s, rate, noise, bias, compression))
     log(f"uwb simulate: {len(sim.epochs)} epochs ({mode}) -> {out_dir}/: {', '.join(written)}")
 
 
 def _write_anchor_ranges(out_dir: str, scn: Scenario, duration: float, rate: float, noise: float,
-                         bias: float) -> str:
+                         bias: float, compression: Compression = "zstd") -> str:
     """anchor_ranges.mcap beside the walk: what `uwb survey` reads (the same time base as the walk)."""
     import os
 
@@ -291,5 +299,5 @@ def _write_anchor_ranges(out_dir: str, scn: Scenario, duration: float, rate: flo
     from uwbcli.survey.simulated import AnchorRangeErrors, simulate_anchor_ranges
 
     reports = simulate_anchor_ranges(scn.anchors, duration, rate, scn.t0, AnchorRangeErrors(noise, bias), scn.seed)
-    write_anchor_ranges(reports, os.path.join(out_dir, "anchor_ranges.mcap"))
+    write_anchor_ranges(reports, os.path.join(out_dir, "anchor_ranges.mcap"), compression)
     return "anchor_ranges.mcap"

@@ -11,12 +11,15 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.schemas import ANCHOR_RANGES_SCHEMA_NAME, TOPIC_ANCHOR_RANGES
 from uwbcli.io.streams import display_name, is_mcap, open_binary_input, open_binary_output
+
+if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
 
 
 @dataclass
@@ -78,13 +81,15 @@ def read_anchor_ranges(paths: Iterable[str], out: AnchorRangeLog | None = None) 
     return out
 
 
-def write_anchor_ranges(reports: Iterable[tuple[float, dict[str, float]]], path: str) -> int:
-    """An MCAP holding only ``/uwb/anchor_ranges`` (one message per report); returns the count written."""
+def write_anchor_ranges(reports: Iterable[tuple[float, dict[str, float]]], path: str,
+                        compression: Compression = "zstd") -> int:
+    """An MCAP holding only ``/uwb/anchor_ranges`` (one message per report, chunks ``compression``'s); returns
+    the count written."""
     from uwbcli.io.mcap_io import McapJsonWriter
 
     count = 0
     with open_binary_output(path) as stream:
-        writer = McapJsonWriter(stream)
+        writer = McapJsonWriter(stream, compression=compression)
         for t, ranges in reports:
             msg: dict[str, Any] = {"t": t, "ranges": ranges}
             writer.write(TOPIC_ANCHOR_RANGES, ANCHOR_RANGES_SCHEMA_NAME, msg, log_time_ns=int(round(t * 1e9)))

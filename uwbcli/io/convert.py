@@ -5,6 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
 
 
 @dataclass
@@ -17,14 +21,16 @@ class Converted:
     warnings: list[str] = field(default_factory=list)  # damaged chunks skipped (the later ones were read)
 
 
-def convert_file(log_path: str, output: str, out_format: str, site_anchors: Sequence[str] | None = None) -> Converted:
+def convert_file(log_path: str, output: str, out_format: str, site_anchors: Sequence[str] | None = None,
+                 compression: Compression = "zstd") -> Converted:
     """``log_path`` (MCAP or CSV) to ``output`` as ``out_format`` ("csv": anchor columns in the site's order
-    with ``site_anchors``, else the input's); no epochs is an error and writes nothing."""
+    with ``site_anchors``, else the input's; "mcap": chunks ``compression``'s); no epochs is an error and
+    writes nothing."""
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
     from uwbcli.io.rangelog_write import csv_anchor_columns, write_range_log
 
     info = RangeLogInfo(log_path)
     epochs = list(require_epochs(read_range_log(log_path, info), info))
     columns = csv_anchor_columns(epochs, site_anchors, info.anchors) if out_format == "csv" else None
-    count = write_range_log(epochs, output, "mcap" if out_format == "mcap" else "csv", columns)
+    count = write_range_log(epochs, output, "mcap" if out_format == "mcap" else "csv", columns, compression)
     return Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings())

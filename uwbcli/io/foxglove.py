@@ -17,7 +17,8 @@ from itertools import compress, repeat
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.io.mcap_bulk import HEAD, block_body, join, messages, places, spread, template
-from uwbcli.io.mcap_io import RECORD_HEAD, json_bytes, json_int_bytes, json_number_bytes
+from uwbcli.io.mcap_io import json_bytes, json_int_bytes, json_number_bytes
+from uwbcli.io.mcap_write_fast import RECORD_HEAD
 from uwbcli.io.schemas import (
     TOPIC_ANCHORS,
     TOPIC_PATH,

@@ -17,7 +17,6 @@ import json
 import math
 import time
 from collections.abc import Callable
-from itertools import chain, repeat
 from typing import Any, BinaryIO
 
 from uwbcli import __version__
@@ -31,13 +30,15 @@ from uwbcli.io.mcap_read import (  # noqa: F401  (the reader's names, imported f
     TopicInfo,
     iter_mcap_messages,
 )
-from uwbcli.io.mcap_write_fast import (  # noqa: F401  (_message_adder, _records_adder: tests use them)
-    RECORD_HEAD,
-    ZSTD_LEVEL,
+from uwbcli.io.mcap_write_fast import (
+    COMPRESSIONS,
+    Compression,
     _chunk_finisher,
     _message_adder,
     _records_adder,
+    add_one_by_one,
     first_seen,
+    record_ends,
 )
 from uwbcli.io.provenance import METADATA_NAME, run_metadata
 from uwbcli.io.schemas import SCHEMAS
@@ -149,20 +150,20 @@ def _array_dumps() -> Callable[[Any], bytes] | None:
 class McapJsonWriter:
     """Write JSON messages to MCAP topics; each topic's schema comes from :data:`SCHEMAS`."""
 
-    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024, compress: bool = True,
+    def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024, compression: Compression = "zstd",
                  fast: bool = True) -> None:
+        """``compression``: each chunk's (:data:`COMPRESSIONS`); ``fast``: the fast paths of
+        :mod:`uwbcli.io.mcap_write_fast` (the same records, zstd at its level), else mcap's own methods."""
         from mcap.writer import CompressionType, Writer
 
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"MCAP compression {compression!r} is not one of {', '.join(COMPRESSIONS)}")
         if isinstance(stream, io.RawIOBase):  # a pipe's TellingWriter: mcap would buffer it in a BufferedWriter of
             stream = io.BufferedWriter(stream)  # its own and never flush that at finish (the summary and footer lost)
         self._stream = stream
-        self._writer = Writer(
-            stream,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD if compress else CompressionType.NONE,
-        )
+        self._writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType[compression.upper()])
         self._writer.start(profile="", library=LIBRARY)
-        finisher = _chunk_finisher(self._writer) if compress and fast else None
+        finisher = _chunk_finisher(self._writer, compression) if fast else None
         if finisher is not None:
             self._writer._Writer__finalize_chunk = finisher  # type: ignore[attr-defined]  # flush, finish and a full chunk call it
         self._add_message = _message_adder(self._writer) if fast else self._writer.add_message
@@ -206,20 +207,6 @@ class McapJsonWriter:
         self._sequence[topic] += 1
         self.message_count += 1
 
-    def write_encoded(self, topics: list[tuple[str, str]], which: list[int], datas: list[bytes],
-                      log_times: list[int]) -> None:
-        """Messages already JSON (each ``datas[k]`` on ``topics[which[k]]``, a (topic, schema name) pair, at
-        ``log_times[k]``, publish time the same): :meth:`write_body` of them."""
-        import numpy as np
-
-        for ns in (min(log_times, default=0), max(log_times, default=0)):
-            if not 0 <= ns <= MAX_LOG_TIME_NS:
-                raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
-        head = bytes(RECORD_HEAD)
-        body = np.frombuffer(bytearray(b"".join(chain.from_iterable(zip(repeat(head), datas)))), np.uint8)
-        self.write_body(topics, np.asarray(which, dtype=np.int64), np.asarray(log_times, dtype=np.uint64),
-                        np.fromiter(map(len, datas), np.int64, len(datas)), body)
-
     def write_body(self, topics: list[tuple[str, str]], which: Any, log_times: Any, lengths: Any, body: Any) -> None:
         """Messages already JSON, in a few numpy calls per chunk: message k on ``topics[which[k]]`` (a (topic,
         schema name) pair) at ``log_times[k]`` (publish time the same), its data the ``lengths[k]`` bytes of
@@ -239,8 +226,7 @@ class McapJsonWriter:
             if topics[w][0] not in self._channel_ids:
                 cuts.add(int(np.argmax(which == w)))
         ids = np.zeros(max(distinct) + 1, np.int64)
-        ends = np.zeros(n + 1, np.int64)
-        np.cumsum(lengths + RECORD_HEAD, out=ends[1:])
+        ends = record_ends(lengths)
         bounds = sorted(cuts)
         for start, stop in zip(bounds, bounds[1:]):
             part = which[start:stop]
@@ -257,20 +243,15 @@ class McapJsonWriter:
                 count = int(np.count_nonzero(mine))
                 sequences[mine] = np.arange(first, first + count)
                 self._sequence[topic] = first + count
-            self._add_run(channels, log_times[start:stop], sequences, lengths[start:stop],
+            run_ends = ends[start:stop + 1] - ends[start] if start else ends[:stop + 1]
+            self._add_run(channels, log_times[start:stop], sequences, lengths[start:stop], run_ends,
                           body[ends[start]:ends[stop]])
 
-    def _add_run(self, channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> None:
+    def _add_run(self, channels: Any, log_times: Any, sequences: Any, lengths: Any, ends: Any, body: Any) -> None:
         if self._add_records is None:
-            import numpy as np
-
-            ends = np.cumsum(lengths + RECORD_HEAD).tolist()
-            for k, (channel, log_time, sequence) in enumerate(zip(channels.tolist(), log_times.tolist(),
-                                                                  sequences.tolist())):
-                data = body[ends[k] - int(lengths[k]):ends[k]].tobytes()
-                self._add_message(channel, log_time, data, log_time, sequence)
+            add_one_by_one(self._add_message, channels, log_times, sequences, ends, body)
         else:
-            self._add_records(channels, log_times, sequences, lengths, body)
+            self._add_records(channels, log_times, sequences, lengths, ends, body)
         self.message_count += len(lengths)
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:

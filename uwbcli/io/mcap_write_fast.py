@@ -1,7 +1,8 @@
 """The fast path of :class:`uwbcli.io.mcap_io.McapJsonWriter` into mcap's ``Writer``: messages added with the
-very bytes and bookkeeping of ``Writer.add_message`` in a few calls per chunk, and chunks compressed by one
-zstd compressor at :data:`ZSTD_LEVEL` (mcap's own: level 3, a new context per chunk). Each step reads mcap's
-private state and falls back to mcap's own method when this mcap version keeps it otherwise."""
+very bytes and bookkeeping of ``Writer.add_message`` in a few calls per chunk, and chunks compressed as the
+file's :data:`Compression` says (zstd by one compressor at :data:`ZSTD_LEVEL`: mcap's own is level 3, a new
+context per chunk; lz4 and none as mcap's). Each step reads mcap's private state and falls back to mcap's own
+method when this mcap version keeps it otherwise."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import functools
 import struct
 from collections.abc import Callable
 from itertools import chain
-from typing import Any
+from typing import Any, Literal, get_args
+
+Compression = Literal["zstd", "lz4", "none"]  # a chunk's compression (the names of `mcap convert --compression`)
+COMPRESSIONS: tuple[str, ...] = get_args(Compression)
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish time
 
@@ -107,12 +111,22 @@ def first_seen(values: Any) -> Any:
     return distinct[np.argsort(first, kind="stable")]
 
 
-def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any], None]:
-    """``add_records(channels, log_times, sequences, lengths, body)``: the Message records of a run of messages
-    (publish time = log time) added as :func:`_message_adder` of each would (the very bytes, chunk ends, indexes,
-    statistics) in a few numpy calls per chunk. ``body`` (a writable uint8 array) holds each message's record:
-    :data:`RECORD_HEAD` bytes, filled here, then its ``lengths[k]`` bytes of data. Message by message when this
-    mcap version keeps its state otherwise."""
+def record_ends(lengths: Any) -> Any:
+    """Where each of a run's Message records ends in its body (int64, a 0 first): the data ``lengths`` each after
+    :data:`RECORD_HEAD` bytes, summed."""
+    import numpy as np
+
+    ends = np.zeros(len(lengths) + 1, np.int64)
+    np.cumsum(lengths + RECORD_HEAD, out=ends[1:])
+    return ends
+
+
+def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any, Any], None]:
+    """``add_records(channels, log_times, sequences, lengths, ends, body)``: the Message records of a run of
+    messages (publish time = log time) added as :func:`_message_adder` of each would (the very bytes, chunk ends,
+    indexes, statistics) in a few numpy calls per chunk. ``body`` (a writable uint8 array) holds each message's
+    record: :data:`RECORD_HEAD` bytes, filled here, then its ``lengths[k]`` bytes of data; ``ends``: the
+    records' :func:`record_ends`. Message by message when this mcap version keeps its state otherwise."""
     import numpy as np
     from mcap.opcode import Opcode
 
@@ -123,29 +137,23 @@ def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any], None]:
     finalize: Any = getattr(writer, "_Writer__maybe_finalize_chunk", None)
     heads_type, head_bytes = _record_heads(), np.arange(RECORD_HEAD)
 
-    def fill(channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> Any:
-        sizes = lengths + RECORD_HEAD
-        ends = np.zeros(len(sizes) + 1, np.int64)
-        np.cumsum(sizes, out=ends[1:])
-        heads = np.empty(len(sizes), heads_type)
+    def fill(channels: Any, log_times: Any, sequences: Any, lengths: Any, ends: Any, body: Any) -> None:
+        heads = np.empty(len(lengths), heads_type)
         heads["op"], heads["length"], heads["channel"] = int(Opcode.MESSAGE), lengths + (RECORD_HEAD - 9), channels
         heads["sequence"], heads["log"], heads["publish"] = sequences, log_times, log_times
         body[ends[:-1, None] + head_bytes] = heads.view(np.uint8).reshape(-1, RECORD_HEAD)
-        return ends
 
     if one == writer.add_message or None in (statistics, chunks, chunk_size, finalize):
 
-        def add_each(channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> None:
-            ends = fill(channels, log_times, sequences, lengths, body).tolist()
-            for k, (channel, log_time, sequence) in enumerate(zip(channels.tolist(), log_times.tolist(),
-                                                                  sequences.tolist())):
-                one(channel, log_time, body[ends[k] + RECORD_HEAD:ends[k + 1]].tobytes(), log_time, sequence)
+        def add_each(channels: Any, log_times: Any, sequences: Any, lengths: Any, ends: Any, body: Any) -> None:
+            fill(channels, log_times, sequences, lengths, ends, body)
+            add_one_by_one(one, channels, log_times, sequences, ends, body)
 
         return add_each
     counts = statistics.channel_message_counts
 
-    def add_records(channels: Any, log_times: Any, sequences: Any, lengths: Any, body: Any) -> None:
-        ends = fill(channels, log_times, sequences, lengths, body)
+    def add_records(channels: Any, log_times: Any, sequences: Any, lengths: Any, ends: Any, body: Any) -> None:
+        fill(channels, log_times, sequences, lengths, ends, body)
         i, n = 0, len(lengths)
         while i < n:
             out = chunks.record_writer._buffer  # a new BytesIO after each chunk
@@ -183,16 +191,41 @@ def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any], None]:
     return add_records
 
 
+def add_one_by_one(add_message: Callable[..., None], channels: Any, log_times: Any, sequences: Any, ends: Any,
+                   body: Any) -> None:
+    """A run's messages (their records' room in ``body`` ending at ``ends``, :func:`record_ends`) handed to
+    ``add_message`` (mcap's ``Writer.add_message`` or :func:`_message_adder`'s) one at a time."""
+    ends = ends.tolist()
+    for k, (channel, log_time, sequence) in enumerate(zip(channels.tolist(), log_times.tolist(), sequences.tolist())):
+        add_message(channel, log_time, body[ends[k] + RECORD_HEAD:ends[k + 1]].tobytes(), log_time, sequence)
+
+
 ZSTD_LEVEL = 1  # a chunk's zstd level: on a track's JSON, level 1 is 1.3x faster than mcap's 3 and 8 % smaller
 
 
-def _chunk_finisher(writer: Any) -> Callable[[], None] | None:
-    """mcap's ``Writer.__finalize_chunk`` with zstd at :data:`ZSTD_LEVEL` by one compressor kept for the file
-    (mcap's: ``zstandard.compress``, level 3, a new context per chunk): the same records otherwise. None when
-    this mcap version keeps its state otherwise (its own then)."""
+def compressor(compression: Compression) -> tuple[str, Callable[[bytes], bytes]]:
+    """A chunk's ``compression`` field and its compressor: zstd at :data:`ZSTD_LEVEL` by one compressor kept for
+    the file (mcap's: ``zstandard.compress``, level 3, a new context per chunk); lz4 as mcap's
+    (``lz4.frame.compress``, its defaults); none: the records themselves (field "")."""
+    if compression == "zstd":
+        import zstandard
+
+        return "zstd", zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
+    if compression == "lz4":
+        import lz4.frame
+
+        return "lz4", lz4.frame.compress
+    if compression == "none":
+        return "", bytes
+    raise ValueError(f"MCAP compression {compression!r} is not one of {', '.join(COMPRESSIONS)}")
+
+
+def _chunk_finisher(writer: Any, compression: Compression) -> Callable[[], None] | None:
+    """mcap's ``Writer.__finalize_chunk`` with :func:`compressor`'s (for zstd: at :data:`ZSTD_LEVEL`, one
+    compressor kept for the file): the same records otherwise. None when this mcap version keeps its state
+    otherwise (its own then)."""
     import zlib
 
-    import zstandard
     from mcap.records import Chunk, ChunkIndex
     from mcap.writer import IndexType
 
@@ -202,7 +235,7 @@ def _chunk_finisher(writer: Any) -> Callable[[], None] | None:
     if None in state.values() or not callable(getattr(writer, "_Writer__finalize_chunk", None)):
         return None
     builder, stream, records, flush = (state[k] for k in ("chunk_builder", "stream", "record_builder", "flush"))
-    compress = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
+    chunk_compression, compress = compressor(compression)
 
     def finalize() -> None:
         if builder.num_messages == 0:
@@ -210,7 +243,7 @@ def _chunk_finisher(writer: Any) -> Callable[[], None] | None:
         state["statistics"].chunk_count += 1
         data = builder.end()
         packed = compress(data)
-        chunk = Chunk(compression="zstd", data=packed, message_start_time=builder.message_start_time,
+        chunk = Chunk(compression=chunk_compression, data=packed, message_start_time=builder.message_start_time,
                       message_end_time=builder.message_end_time,
                       uncompressed_crc=zlib.crc32(data) if state["enable_crcs"] else 0, uncompressed_size=len(data))
         flush()
@@ -218,7 +251,7 @@ def _chunk_finisher(writer: Any) -> Callable[[], None] | None:
         chunk.write(records)
         index = ChunkIndex(message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
                            chunk_start_offset=start, chunk_length=records.count, message_index_offsets={},
-                           message_index_length=0, compression="zstd", compressed_size=len(packed),
+                           message_index_length=0, compression=chunk_compression, compressed_size=len(packed),
                            uncompressed_size=len(data))
         flush()
         index_start = stream.tell()

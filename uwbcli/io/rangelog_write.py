@@ -6,13 +6,16 @@ from __future__ import annotations
 import csv
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import IO, BinaryIO
+from typing import IO, TYPE_CHECKING, BinaryIO
 
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import RangeLogFormat
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TOPIC_ANCHORS, TOPIC_RANGES
 from uwbcli.io.streams import open_binary_output, open_text_output
 from uwbcli.model import Epoch
+
+if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
 
 
 def format_number(value: float) -> str:
@@ -50,13 +53,14 @@ class CsvRangeLogWriter:
 
 class McapRangeLogWriter:
     """Write epochs to ``/uwb/ranges``; ``flush()`` ends the chunk (call about once a second when live). With
-    ``anchors`` (a site's), a ``/uwb/anchors`` scene goes before the first epoch, so Foxglove shows them."""
+    ``anchors`` (a site's), a ``/uwb/anchors`` scene goes before the first epoch, so Foxglove shows them;
+    ``compression``: the chunks' (:data:`uwbcli.io.mcap_write_fast.COMPRESSIONS`)."""
 
     def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024,
-                 anchors: dict[str, tuple[float, ...]] | None = None) -> None:
+                 anchors: dict[str, tuple[float, ...]] | None = None, compression: Compression = "zstd") -> None:
         from uwbcli.io.mcap_io import McapJsonWriter, log_time_ns  # not on the CSV path
 
-        self.mcap = McapJsonWriter(stream, chunk_size=chunk_size)
+        self.mcap = McapJsonWriter(stream, chunk_size=chunk_size, compression=compression)
         self._log_time_ns = log_time_ns
         self._last_log_time = 0
         self._anchors = anchors
@@ -80,9 +84,9 @@ class McapRangeLogWriter:
 
 
 @contextmanager
-def mcap_range_log_writer(stream: BinaryIO, anchors: dict[str, tuple[float, ...]] | None = None
-                          ) -> Iterator[McapRangeLogWriter]:
-    writer = McapRangeLogWriter(stream, anchors=anchors)
+def mcap_range_log_writer(stream: BinaryIO, anchors: dict[str, tuple[float, ...]] | None = None,
+                          compression: Compression = "zstd") -> Iterator[McapRangeLogWriter]:
+    writer = McapRangeLogWriter(stream, anchors=anchors, compression=compression)
     try:
         yield writer
     finally:
@@ -103,13 +107,13 @@ def csv_anchor_columns(epochs: Sequence[Epoch], site_anchors: Sequence[str] | No
 
 
 def write_range_log(epochs: Iterable[Epoch], path: str, fmt: RangeLogFormat,
-                    anchors: Sequence[str] | None = None) -> int:
-    """Write epochs to ``path`` (or ``-``) as MCAP (streamed) or CSV (read whole: the header needs every
-    anchor column; ``anchors`` or :func:`csv_anchor_columns`; point and raw columns when any epoch has
-    them). Returns how many epochs were written."""
+                    anchors: Sequence[str] | None = None, compression: Compression = "zstd") -> int:
+    """Write epochs to ``path`` (or ``-``) as MCAP (streamed, its chunks ``compression``'s) or CSV (read whole:
+    the header needs every anchor column; ``anchors`` or :func:`csv_anchor_columns`; point and raw columns
+    when any epoch has them). Returns how many epochs were written."""
     count = 0
     if fmt == "mcap":
-        with open_binary_output(path) as stream, mcap_range_log_writer(stream) as writer:
+        with open_binary_output(path) as stream, mcap_range_log_writer(stream, compression=compression) as writer:
             for epoch in epochs:
                 writer.write(epoch)
                 count += 1

@@ -1,6 +1,6 @@
 """The track's MCAP writer, :class:`McapTrackWriter` (the format: :mod:`uwbcli.io.track`): ``/uwb/track`` and
-the Foxglove scene of :class:`uwbcli.io.foxglove.TrackScene`, a row at a time or a block at a time (the same
-bytes)."""
+the Foxglove scene of :class:`uwbcli.io.foxglove.TrackScene` (or ``/uwb/track`` alone, :class:`TrackOnly`), a
+row at a time or a block at a time (the same bytes)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,11 @@ import math
 import time
 from typing import Any, BinaryIO
 
-from uwbcli.io.foxglove import TrackScene
-from uwbcli.io.mcap_bulk import messages
+from uwbcli.io.foxglove import Publish, TrackScene
+from uwbcli.io.mcap_bulk import block_body, messages
 from uwbcli.io.mcap_io import McapJsonWriter
+from uwbcli.io.mcap_write_fast import RECORD_HEAD, Compression
+from uwbcli.io.schemas import TOPIC_TRACK, TRACK_SCHEMA_NAME
 from uwbcli.io.track import block_rows
 from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS
@@ -28,20 +30,46 @@ def track_message(row: dict[str, Any], columns: list[str]) -> dict[str, Any]:
     return {c: _json_value(row.get(c)) for c in columns}
 
 
+class TrackOnly:
+    """:class:`uwbcli.io.foxglove.TrackScene`'s part for a track without the Foxglove topics (``uwb localize
+    --no-foxglove``): each row on ``/uwb/track``, nothing else."""
+
+    def __init__(self, publish: Publish) -> None:
+        self.publish = publish
+
+    def row(self, message: dict[str, Any], t: float, log_time: int) -> None:
+        self.publish(TOPIC_TRACK, TRACK_SCHEMA_NAME, message, log_time)
+
+    def encode_block(self, track: list[bytes], t: Any, log_times: Any, *unused: Any) -> tuple[list, Any, Any, Any, Any]:
+        """:meth:`row` of each row of a block as :meth:`McapJsonWriter.write_body`'s arguments (``track``: the
+        rows' messages, each after its record room, as :meth:`TrackScene.encode_block` takes them)."""
+        import numpy as np
+
+        lengths, body = block_body([track])
+        which = np.zeros(len(track), np.int64)
+        return [(TOPIC_TRACK, TRACK_SCHEMA_NAME)], which, log_times, lengths - RECORD_HEAD, body
+
+    def finish(self) -> None:
+        pass
+
+
 class McapTrackWriter:
-    """Rows to MCAP (``/uwb/track`` and the scene of :class:`uwbcli.io.foxglove.TrackScene`); ``flush()``
-    about once a second when live: :meth:`write` does it itself when ``flush_interval_s`` is set."""
+    """Rows to MCAP (``/uwb/track`` and the scene of :class:`uwbcli.io.foxglove.TrackScene`, or with
+    ``foxglove=False`` the track alone); ``flush()`` about once a second when live: :meth:`write` does it itself
+    when ``flush_interval_s`` is set. ``compression``: the chunks' (:data:`uwbcli.io.mcap_write_fast.COMPRESSIONS`)."""
 
     def __init__(self, stream: BinaryIO, site: Site, columns: list[str], tag_height: float | None = None,
-                 flush_interval_s: float | None = None) -> None:
-        self.mcap = McapJsonWriter(stream)
+                 flush_interval_s: float | None = None, *, compression: Compression = "zstd",
+                 foxglove: bool = True) -> None:
+        self.mcap = McapJsonWriter(stream, compression=compression)
         self.site = site
         self.columns = list(columns)
         self.z = float(tag_height if tag_height is not None else site.tag_height or 0.0)
         self._interval = flush_interval_s
         self._last_flush = time.monotonic()
         self._last_log_time = 0
-        self.scene = TrackScene(site.anchors, self.z, self._publish)
+        self.scene: TrackScene | TrackOnly = (TrackScene(site.anchors, self.z, self._publish) if foxglove
+                                              else TrackOnly(self._publish))
 
     def _publish(self, topic: str, schema: str, message: dict[str, Any], log_time: int) -> None:
         self.mcap.write(topic, schema, message, log_time_ns=log_time)

@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.localize.run import LocalizeRun, LocalizeSummary
+
+if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
 
 
 @dataclass(frozen=True)
@@ -21,6 +25,8 @@ class LocalizeJob:
     tag_height: float | None = None
     smooth: bool = False
     fmt: str = "csv"  # "csv" or "mcap"
+    mcap_compression: Compression = "zstd"  # MCAP: the chunks' compression
+    foxglove: bool = True  # MCAP: the Foxglove topics beside /uwb/track
 
 
 def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[LocalizeSummary, float]:
@@ -38,7 +44,8 @@ def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[Localiz
     loc = LocalizeRun(site, job.method, job.tuning, calibration, job.tag_height, smooth=job.smooth)
     if job.fmt == "mcap":
         with open_binary_output(output) as stream:
-            writer: CsvTrackWriter | McapTrackWriter = McapTrackWriter(stream, site, loc.columns, loc.tag_height)
+            writer: CsvTrackWriter | McapTrackWriter = McapTrackWriter(
+                stream, site, loc.columns, loc.tag_height, compression=job.mcap_compression, foxglove=job.foxglove)
             for block in loc.blocks(log_path):
                 write_track_block(writer, block)
             writer.finish()

@@ -28,7 +28,8 @@ def record_to(rec: RecordInput, output: str, target: OutputTarget, options: Reco
 
     out_name = "<stdout>" if output == "-" else output
     with open_record_output(output, target) as out:  # a file takes its name at the first epoch
-        recorder = Recorder(rec.source, rec.parser, McapRangeLogWriter(out, anchors=anchors), options,
+        recorder = Recorder(rec.source, rec.parser, McapRangeLogWriter(out, anchors=anchors,
+                                                                         compression=options.compression), options,
                             on_status=on_status, output=out)
         if started is not None:
             started()

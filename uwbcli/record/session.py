@@ -13,7 +13,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from uwbcli.io.devices import AnchorRanges, DeviceLine, LineParser, Record, TagRanges
 from uwbcli.io.devices.records import WARNING
@@ -29,6 +29,9 @@ from uwbcli.io.schemas import (
 from uwbcli.model import Epoch
 from uwbcli.record.sources import ByteSource, SourceLost
 from uwbcli.record.stats import RateMeter, RecordStats, Status, StopReason
+
+if TYPE_CHECKING:
+    from uwbcli.io.mcap_write_fast import Compression
 
 METADATA_NAME = "uwb.record"  # the metadata record of the counters
 NOTICE_NAME = "uwb.record"  # the name of the recorder's own notices on /uwb/device_log
@@ -53,6 +56,7 @@ class RecordOptions:
     status_interval: float = 0.5
     backoff_initial: float = 0.5
     backoff_max: float = 5.0
+    compression: Compression = "zstd"  # the MCAP chunks'
 
     def metadata(self, output: str) -> dict[str, Any]:
         """What the options add to ``uwb.record``: the point label, the tag filter, the output's name."""

@@ -14,6 +14,7 @@ from uwbcli.simulate.scenario import ChannelErrors, LogFormats, Scenario, SimMod
 if TYPE_CHECKING:
     import numpy as np
 
+    from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.io.rangelog import RangeLogFormat
     from uwbcli.model import CalibrationTable
 
@@ -40,15 +41,17 @@ class Simulation:
                                          extra={"noise_std_m": e.noise_std_m}) for (g, a), e in self.errors.items()],
             extra={"method": "injected by uwb simulate", **({"faults": self.faults} if self.faults else {})})
 
-    def write_log(self, path: str, fmt: RangeLogFormat) -> None:
-        """The range log alone, CSV (site anchor order) or MCAP, to a path or ``-``."""
+    def write_log(self, path: str, fmt: RangeLogFormat, compression: Compression = "zstd") -> None:
+        """The range log alone, CSV (site anchor order) or MCAP (chunks ``compression``'s), to a path or ``-``."""
         from uwbcli.io.rangelog_write import write_range_log
 
-        write_range_log(self.epochs, path, fmt, self.site.anchor_ids if fmt == "csv" else None)
+        write_range_log(self.epochs, path, fmt, self.site.anchor_ids if fmt == "csv" else None, compression)
 
-    def write_files(self, out_dir: str, mode: SimMode, log_formats: LogFormats = "both") -> list[str]:
-        """site.json, the log (``walk`` or ``calibration`` .mcap / .csv), truth.csv, path.csv (walk) and
-        errors.json into ``out_dir`` (created); returns the names written, in order."""
+    def write_files(self, out_dir: str, mode: SimMode, log_formats: LogFormats = "both",
+                    compression: Compression = "zstd") -> list[str]:
+        """site.json, the log (``walk`` or ``calibration`` .mcap / .csv; MCAP chunks ``compression``'s),
+        truth.csv, path.csv (walk) and errors.json into ``out_dir`` (created); returns the names written, in
+        order."""
         import os
 
         from uwbcli.io.calibration_file import write_calibration
@@ -68,7 +71,7 @@ class Simulation:
         write_site(self.site, target("site.json"))
         formats: tuple[RangeLogFormat, ...] = ("mcap", "csv") if log_formats == "both" else (log_formats,)
         for fmt in formats:
-            self.write_log(target(f"{mode}.{fmt}"), fmt)
+            self.write_log(target(f"{mode}.{fmt}"), fmt, compression)
         multi_tag = len(set(self.truth_tag)) > 1
         write_truth_csv(target("truth.csv"), self.truth_t, self.truth_xyz, self.truth_tag if multi_tag else None)
         if mode == "walk":
