@@ -5,6 +5,8 @@
   in / MCAP out, against FilterPy's bare EKF / CKF step timed in this process on the first 6,000 epochs of the
   same hour log (what perf.py's methods table runs); and the whole MCAP run against a decode-only process.
   Every subprocess pair is interleaved (hour, minute, hour, minute, ...) so load changes hit both sides.
+  Then MCAP in / MCAP out with the output options (:data:`MCAP_OPTIONS`: lz4, no compression, no Foxglove
+  topics, both) over CSV in / CSV out, the hour/minute pair only, and each track's size.
   Beside it: the marginal cost with both on the compiled path (the minute also run with
   ``UWB_JIT_MIN_EPOCHS=0``, interleaved; with the ahead-of-time kernels built, as perf.py's warm-up does, the
   minute binds them at the default thresholds anyway), the fixed cost of that path (the minute compiled less
@@ -131,8 +133,10 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
                                                 "cpu_us_per_epoch": cpu_us,
                                                 **_same_path(cmds, compiled, plain, walls, peers[algo] / target)}
         mcap = per_epoch[(algo, "mcap", "mcap")] / per_epoch[(algo, "csv", "csv")]
-        print(f"  {algo}: MCAP in/out over CSV in/out per epoch: {mcap:.2f} (target <= 1.3)")
+        print(f"  {algo}: MCAP in/out over CSV in/out per epoch: {mcap:.2f} (target <= 1.3); the track "
+              f"{(hour / 'track.mcap').stat().st_size / 1e6:.1f} MB")
         results[f"{algo} mcap/csv"] = mcap
+        results.update(mcap_options(algo, hour, minute, repeat, per_epoch[(algo, "csv", "csv")]))
     decode = [sys.executable, "-c", "import sys\nfrom uwbcli.io.rangelog import read_range_log\n"
               "for _ in read_range_log(sys.argv[1]):\n    pass", str(hour / "walk.mcap")]
     run = _uwb() + ["localize", str(hour / "walk.mcap"), "--site", str(hour / "site.json"), "--algo", "ekf-c",
@@ -147,6 +151,34 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
           f"{_cpu(run) / max(_cpu(decode), 1e-9):.2f}")
     results["whole_over_decode"] = w / f
     return results
+
+
+MCAP_OPTIONS = {"lz4": ["--mcap-compression", "lz4"], "none": ["--mcap-compression", "none"],
+                "no-foxglove": ["--no-foxglove"], "no-foxglove none": ["--no-foxglove", "--mcap-compression", "none"]}
+
+
+def mcap_options(algo: str, hour: Path, minute: Path, repeat: int, csv_us: float) -> dict:
+    """`uwb localize` MCAP in (the zstd walk.mcap users have) / MCAP out with each of :data:`MCAP_OPTIONS`, per
+    extra epoch (hour and minute interleaved, at the default thresholds), over CSV in/out's figure of this run;
+    and the hour's track size."""
+    out = {}
+    for name, extra in MCAP_OPTIONS.items():
+        track = f"track-{name.replace(' ', '-')}.mcap"
+        cmds = {k: _uwb() + ["localize", str(d / "walk.mcap"), "--site", str(d / "site.json"), "--algo", algo,
+                             "-o", str(d / track), *extra] for k, d in (("hour", hour), ("minute", minute))}
+        _wall(cmds["hour"])  # warm-up
+        walls: dict[str, list[float]] = {"hour": [], "minute": []}
+        for _ in range(repeat):
+            for k in walls:
+                walls[k].append(_wall(cmds[k]))
+        us = (statistics.median(walls["hour"]) - statistics.median(walls["minute"])) / (36000 - 600) * 1e6
+        cpu_us = (_cpu(cmds["hour"]) - _cpu(cmds["minute"])) / (36000 - 600) * 1e6
+        size = (hour / track).stat().st_size
+        print(f"    {algo} mcap->mcap {' '.join(extra)}: {us:.1f} us per extra epoch (CPU {cpu_us:.1f}), "
+              f"{us / csv_us:.2f} x CSV in/out (target <= 1.3); the track {size / 1e6:.1f} MB")
+        out[f"{algo} mcap/csv {name}"] = {"us_per_epoch": us, "cpu_us_per_epoch": cpu_us, "ratio": us / csv_us,
+                                          "bytes": size}
+    return out
 
 
 def _same_path(cmds: dict[str, list[str]], compiled: dict[str, str], plain: dict[str, str],

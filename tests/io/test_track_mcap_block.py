@@ -24,9 +24,10 @@ SITE = read_site(str(SAMPLES / "sim" / "site.json"))
 COLUMNS = ["t", "tag", "x", "y", "vx", "vy", "bias", "sx", "sy", "status"]
 
 
-def _rows_bytes(columns: list[str], rows: list[dict], chunk_size: int | None = None, z: float | None = None) -> bytes:
+def _rows_bytes(columns: list[str], rows: list[dict], chunk_size: int | None = None, z: float | None = None,
+                foxglove: bool = True) -> bytes:
     out = io.BytesIO()
-    writer = McapTrackWriter(out, SITE, columns, z)
+    writer = McapTrackWriter(out, SITE, columns, z, foxglove=foxglove)
     if chunk_size:
         _small_chunks(writer, chunk_size)
     for row in rows:
@@ -40,9 +41,9 @@ def _refuse(row: dict) -> None:
 
 
 def _block_bytes(columns: list[str], block: dict, sizes: list[int], chunk_size: int | None = None,
-                 z: float | None = None, plain: bool = True) -> bytes:
+                 z: float | None = None, plain: bool = True, foxglove: bool = True) -> bytes:
     out = io.BytesIO()
-    writer = McapTrackWriter(out, SITE, columns, z)
+    writer = McapTrackWriter(out, SITE, columns, z, foxglove=foxglove)
     if plain:
         writer.write = _refuse  # type: ignore[method-assign]  # the block path, not the per-row fallback
     if chunk_size:
@@ -108,13 +109,15 @@ def _block(n: int, seed: int, tags: list[str], nan_share: float, t_back: bool) -
        sizes=st.lists(st.integers(1, 200), min_size=1, max_size=4), chunk_size=st.sampled_from([None, 2000]),
        columns=st.sampled_from([COLUMNS, ["t", "tag", "x", "y", "status"], ["t", "tag", "x", "y", "sx", "sy"],
                                 ["t", "tag", "x", "y", "vx", "vy", "bias_A0"]]),
-       z=st.sampled_from([None, 1.25]))
+       z=st.sampled_from([None, 1.25]), foxglove=st.booleans())
 @examples(60)
-def test_made_up_blocks(n, seed, ntags, nan_share, t_back, sizes, chunk_size, columns, z):
+def test_made_up_blocks(n, seed, ntags, nan_share, t_back, sizes, chunk_size, columns, z, foxglove):
+    """(``foxglove=False``, ``uwb localize --no-foxglove``: the track alone, block and rows alike.)"""
     block = _block(n, seed, ["T0", "T1", "tag.2", "T_3"][:ntags], nan_share, t_back)
     block = {c: block.get(c, np.full(n, 0.5)) for c in columns}
     rows = list(block_rows(block))
-    assert _block_bytes(columns, block, sizes, chunk_size, z) == _rows_bytes(columns, rows, chunk_size, z)
+    assert (_block_bytes(columns, block, sizes, chunk_size, z, foxglove=foxglove)
+            == _rows_bytes(columns, rows, chunk_size, z, foxglove))
 
 
 def test_the_messages_are_the_scene():
@@ -124,6 +127,22 @@ def test_the_messages_are_the_scene():
     assert topics[0] == "/uwb/anchors" and topics[1] == "/uwb/track"
     assert topics.count("/uwb/track") == 300
     assert {"/uwb/pose/T0", "/uwb/pose/T1", "/uwb/path/T0", "/uwb/uncertainty/T1"} <= set(topics)
+
+
+def test_without_foxglove_the_track_alone():
+    """``foxglove=False``: one channel, /uwb/track, its messages (data, times, sequence) those of the full file."""
+    from mcap.reader import make_reader
+
+    block = _block(300, 1, ["T0", "T1"], 0.1, False)
+
+    def track(data: bytes) -> tuple[set, list]:
+        read = list(make_reader(io.BytesIO(data), validate_crcs=True).iter_messages(log_time_order=False))
+        return ({c.topic for _, c, _ in read},
+                [(m.data, m.log_time, m.sequence) for _, c, m in read if c.topic == "/uwb/track"])
+
+    alone, full = track(_block_bytes(COLUMNS, block, [128], foxglove=False)), track(_block_bytes(COLUMNS, block, [128]))
+    assert alone[0] == {"/uwb/track"} and len(full[0]) > 4
+    assert alone[1] == full[1] and len(alone[1]) == 300
 
 
 @pytest.mark.parametrize("what", ["huge sigma", "nan time", "huge time"])
