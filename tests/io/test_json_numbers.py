@@ -1,4 +1,4 @@
-"""``json_numbers`` (the MCAP writers' float texts) is exactly ``repr`` of each float (``null`` for NaN and
+"""``json_number_bytes`` (the MCAP writers' float texts) is exactly ``repr`` of each float (``null`` for NaN and
 inf), the JSON encoder's text, with orjson's formatter (the ``json`` extra) and without it."""
 
 from __future__ import annotations
@@ -13,6 +13,10 @@ from hypothesis import strategies as st
 
 from tests.conftest import examples
 from uwbcli.io import mcap_io
+
+
+def _texts(values) -> list[str]:
+    return [text.decode("ascii") for text in mcap_io.json_number_bytes(values)]
 
 
 def _expected(values: list[float]) -> list[str]:
@@ -37,7 +41,7 @@ def test_orjson_is_used_when_installed():
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), max_size=50))
 @examples(300, suppress_health_check=[HealthCheck.function_scoped_fixture])  # the fixture is per path only
 def test_any_floats(formatter, values):
-    assert mcap_io.json_numbers(np.array(values, dtype=float)) == _expected(values)
+    assert _texts(np.array(values, dtype=float)) == _expected(values)
 
 
 def test_millions_across_magnitudes(formatter):
@@ -52,21 +56,21 @@ def test_millions_across_magnitudes(formatter):
     values = np.concatenate(parts)
     with np.errstate(over="ignore"):
         values = values[np.isfinite(values)]
-    assert mcap_io.json_numbers(values) == _expected(values.tolist())
+    assert _texts(values) == _expected(values.tolist())
 
 
 def test_strided_and_list_input(formatter):
     grid = np.arange(12, dtype=float).reshape(3, 4) / 7
-    assert mcap_io.json_numbers(grid[:, 1]) == _expected(grid[:, 1].tolist())
-    assert mcap_io.json_numbers([0.5, math.nan, -math.inf]) == ["0.5", "null", "null"]
-    assert mcap_io.json_numbers([]) == []
+    assert _texts(grid[:, 1]) == _expected(grid[:, 1].tolist())
+    assert _texts([0.5, math.nan, -math.inf]) == ["0.5", "null", "null"]
+    assert _texts([]) == []
 
 
 @given(st.lists(st.integers(-2 ** 63, 2 ** 63 - 1), max_size=50))
 @examples(200, suppress_health_check=[HealthCheck.function_scoped_fixture])
 def test_int_texts_and_the_bytes_form(formatter, values):
     """``json_int_bytes`` (Foxglove stamps' sec, nsec) is ``json.dumps`` of each int; ``json_number_bytes`` is
-    ``json_numbers`` as ASCII bytes."""
+    the JSON texts as ASCII bytes."""
     assert mcap_io.json_int_bytes(np.array(values, dtype=np.int64)) == [json.dumps(v).encode() for v in values]
     floats = np.array(values, dtype=float) / 3
     assert mcap_io.json_number_bytes(floats) == [text.encode() for text in _expected(floats.tolist())]

@@ -149,12 +149,14 @@ def test_bulk_records_equal_one_by_one(batches, chunk_size, compression, fast):
 
 
 def test_a_bulk_log_time_past_mcap_is_the_same_error():
-    writer = McapJsonWriter(io.BytesIO())
+    out = io.BytesIO()
+    writer = McapJsonWriter(out)
     with pytest.raises(UwbError, match="outside what MCAP can hold"):
         _write_body(writer, [0, 1], [b"{}", b"{}"], [5, 2**64])
     with pytest.raises(UwbError, match="outside what MCAP can hold"):
         _write_body(writer, [0], [b"{}"], [-1])
-    assert writer.message_count == 0
+    writer.finish()
+    assert list(iter_mcap_messages(io.BytesIO(out.getvalue()), "refused.mcap")) == []  # nothing was written
 
 
 @given(st.lists(st.integers(0, 40) | st.integers(0, 300), max_size=300))

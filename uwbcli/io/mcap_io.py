@@ -69,15 +69,11 @@ json_bytes = _json_bytes  # the bytes every uwb MCAP message is (compact separat
 json_string = json.encoder.encode_basestring_ascii  # a str's JSON text, as encoded
 
 
-def json_numbers(values: Any) -> list[str]:
-    """The JSON texts the encoder writes for ``values`` (a float array) taken as floats: ``repr`` of each, and
-    ``null`` for NaN and inf (a message has them as None). With orjson (the ``json`` extra) the digits come from
-    its shortest round-trip formatter (15x faster than ``repr``; :func:`_array_dumps` says when)."""
-    return [text.decode("ascii") for text in json_number_bytes(values)]
-
-
 def json_number_bytes(values: Any) -> list[bytes]:
-    """:func:`json_numbers` as ASCII bytes (what the bulk MCAP writers join), without a str per value."""
+    """The JSON texts (ASCII bytes: what the bulk MCAP writers join) the encoder writes for ``values`` (a float
+    array) taken as floats: ``repr`` of each, and ``null`` for NaN and inf (a message has them as None). With
+    orjson (the ``json`` extra) the digits come from its shortest round-trip formatter (15x faster than
+    ``repr``; :func:`_array_dumps` says when)."""
     import numpy as np
 
     values = np.asarray(values, dtype=float)
@@ -122,7 +118,7 @@ def _array_dumps() -> Callable[[Any], bytes] | None:
     orjson or when its texts are not ``repr``'s. Both write the shortest digits that read back as the same
     float, nearest the value when several are as short; for magnitudes in [1e-4, 1e16) and 0 both write them
     positionally (one ``.0`` at least), which a probe checks here (tests/io/test_json_numbers.py checks
-    millions); outside that :func:`json_numbers` uses ``repr``."""
+    millions); outside that :func:`json_number_bytes` uses ``repr``."""
     try:
         import orjson
     except ImportError:
@@ -172,7 +168,6 @@ class McapJsonWriter:
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
-        self.message_count = 0
         self._finished = False
 
     def channel(self, topic: str, schema_name: str) -> int:
@@ -205,7 +200,6 @@ class McapJsonWriter:
         channel_id = self.channel(topic, schema_name)
         self._add_message(channel_id, log_time_ns, data, publish_time_ns, self._sequence[topic])
         self._sequence[topic] += 1
-        self.message_count += 1
 
     def write_body(self, topics: list[tuple[str, str]], which: Any, log_times: Any, lengths: Any, body: Any) -> None:
         """Messages already JSON, in a few numpy calls per chunk: message k on ``topics[which[k]]`` (a (topic,
@@ -252,7 +246,6 @@ class McapJsonWriter:
             add_one_by_one(self._add_message, channels, log_times, sequences, ends, body)
         else:
             self._add_records(channels, log_times, sequences, lengths, ends, body)
-        self.message_count += len(lengths)
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         """A metadata record; values are stringified (MCAP metadata is string to string)."""
