@@ -136,7 +136,8 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
         print(f"  {algo}: MCAP in/out over CSV in/out per epoch: {mcap:.2f} (target <= 1.3); the track "
               f"{(hour / 'track.mcap').stat().st_size / 1e6:.1f} MB")
         results[f"{algo} mcap/csv"] = mcap
-        results.update(mcap_options(algo, hour, minute, repeat, per_epoch[(algo, "csv", "csv")]))
+        results.update(mcap_options(algo, hour, minute, repeat, per_epoch[(algo, "csv", "csv")],
+                                    results[f"{algo} csv->csv"]["cpu_us_per_epoch"]))
     decode = [sys.executable, "-c", "import sys\nfrom uwbcli.io.rangelog import read_range_log\n"
               "for _ in read_range_log(sys.argv[1]):\n    pass", str(hour / "walk.mcap")]
     run = _uwb() + ["localize", str(hour / "walk.mcap"), "--site", str(hour / "site.json"), "--algo", "ekf-c",
@@ -157,10 +158,10 @@ MCAP_OPTIONS = {"lz4": ["--mcap-compression", "lz4"], "none": ["--mcap-compressi
                 "no-foxglove": ["--no-foxglove"], "no-foxglove none": ["--no-foxglove", "--mcap-compression", "none"]}
 
 
-def mcap_options(algo: str, hour: Path, minute: Path, repeat: int, csv_us: float) -> dict:
+def mcap_options(algo: str, hour: Path, minute: Path, repeat: int, csv_us: float, csv_cpu_us: float) -> dict:
     """`uwb localize` MCAP in (the zstd walk.mcap users have) / MCAP out with each of :data:`MCAP_OPTIONS`, per
-    extra epoch (hour and minute interleaved, at the default thresholds), over CSV in/out's figure of this run;
-    and the hour's track size."""
+    extra epoch (hour and minute interleaved, at the default thresholds), over CSV in/out's figures (wall and
+    CPU) of this run; and the hour's track size."""
     out = {}
     for name, extra in MCAP_OPTIONS.items():
         track = f"track-{name.replace(' ', '-')}.mcap"
@@ -175,9 +176,10 @@ def mcap_options(algo: str, hour: Path, minute: Path, repeat: int, csv_us: float
         cpu_us = (_cpu(cmds["hour"]) - _cpu(cmds["minute"])) / (36000 - 600) * 1e6
         size = (hour / track).stat().st_size
         print(f"    {algo} mcap->mcap {' '.join(extra)}: {us:.1f} us per extra epoch (CPU {cpu_us:.1f}), "
-              f"{us / csv_us:.2f} x CSV in/out (target <= 1.3); the track {size / 1e6:.1f} MB")
+              f"{us / csv_us:.2f} x CSV in/out (CPU {cpu_us / csv_cpu_us:.2f}; target <= 1.3); the track "
+              f"{size / 1e6:.1f} MB")
         out[f"{algo} mcap/csv {name}"] = {"us_per_epoch": us, "cpu_us_per_epoch": cpu_us, "ratio": us / csv_us,
-                                          "bytes": size}
+                                          "cpu_ratio": cpu_us / csv_cpu_us, "bytes": size}
     return out
 
 

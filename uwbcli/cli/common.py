@@ -71,8 +71,8 @@ format_option = click.option(
 mcap_compression_option = click.option(
     "--mcap-compression", "mcap_compression", type=click.Choice(list(COMPRESSIONS)), default="zstd",
     show_default=True,
-    help="MCAP output: each chunk's compression (as `mcap convert --compression`). lz4 writes and reads faster, "
-         "a larger file; none: no compression (fastest, largest). Every uwb reader reads all three.")
+    help="MCAP output: each chunk's compression (as `mcap convert --compression`). lz4: quicker to compress and "
+         "decompress, a larger file; none: no compression (the largest file). uwb and mcap read all three.")
 
 
 def refuse_unless_mcap(out_format: str | None, *names: str, hint: str = "--format mcap or a .mcap file") -> None:
