@@ -193,9 +193,9 @@ def propagate_noise(prob: Problem, z: np.ndarray, sigma_j: np.ndarray, tau_j: np
     rng = np.random.default_rng(seed)
     solver = solver or NormalSolver.at(prob, z)
     kk, jj, nr, ns, m, n = prob.kk, prob.jj, prob.nr, prob.ns, prob.m, prob.n
-    dx, dy, d, _, scale = prob.geometry(z)
-    w = prob.root_w * prob.corr_w / prob.sigma
-    hpp = (1.0 + scale[jj]) * w / d  # Hess over (x, y): hpp * (I - g g^T), g = (dx, dy) / d
+    rows = prob.range_rows(z)
+    dx, dy, d, w = rows.dx, rows.dy, rows.d, rows.w
+    hpp = rows.g  # (1 + s_j) w / d; Hess over (x, y): hpp * (I - g g^T), g = (dx, dy) / d
     hxx, hyy, hxy = hpp * (1.0 - dx * dx / d ** 2), hpp * (1.0 - dy * dy / d ** 2), -hpp * dx * dy / d ** 2
     ux, uy = w * dx / d, w * dy / d  # Hess over (x, s) and (y, s)
     Jr = prob.range_jacobian(z)

@@ -19,7 +19,7 @@ channel's residuals are (the range rows are then re-weighted by ``corr_w``).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -32,6 +32,25 @@ if TYPE_CHECKING:
     from scipy.sparse import csr_matrix
 
 Geometry = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # dx, dy, d per range row; B, s
+
+
+class RangeRows(NamedTuple):
+    """Per range row at ``z`` (:meth:`Problem.range_rows`), its whitened residual
+    ``w ((1 + s_j) d + B_j - r)`` and what its Jacobian row is made of: over x_k, y_k ``g dx``, ``g dy``
+    (``jx``, ``jy``), over B_j ``w``, over s_j ``d w`` (``js``)."""
+
+    dx: np.ndarray  # x_k - the anchor's x
+    dy: np.ndarray
+    d: np.ndarray  # the distance (floored at 1e-9)
+    w: np.ndarray  # the row's weight, root_w corr_w / sigma: its derivative over B_j
+    g: np.ndarray  # (1 + s_j) w / d
+    jx: np.ndarray  # g dx: over x_k
+    jy: np.ndarray  # g dy: over y_k
+    js: np.ndarray  # d w: over s_j
+
+    def values(self) -> np.ndarray:
+        """The four entries of every row, row by row, in column order x_k, y_k, B_j, s_j (4 nr)."""
+        return np.column_stack([self.jx, self.jy, self.w, self.js]).ravel()
 
 
 class Problem:
@@ -108,6 +127,9 @@ class Problem:
         self._motion_t: csr_matrix | None = None
         self._geometry: tuple[np.ndarray, Geometry] | None = None
         self._border_at = self.jj * self.ns + 4 * self.kk  # column-major flat index of B[4 k, j] per range row
+        # the columns of each range row's four entries (x_k, y_k, B_j, s_j), row by row
+        self._range_cols = np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj,
+                                            self.ns + m + self.jj]).ravel()
 
     def _jacobian_structure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The full Jacobian's CSR structure (built on first use): range rows (4 per range), motion, known-position
@@ -120,9 +142,7 @@ class Problem:
         mrow, mcol = self._motion_rc
         rr = np.arange(nr)
         rows = np.concatenate([np.repeat(rr, 4), nr + mrow, nr + nm + np.arange(nk), nr + nm + nk + np.arange(2 * m)])
-        cols = np.concatenate([
-            np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + m + self.jj]).ravel(),
-            mcol, self._known_cols, self.ns + np.arange(2 * m)])
+        cols = np.concatenate([self._range_cols, mcol, self._known_cols, self.ns + np.arange(2 * m)])
         order = sparse.csr_matrix((np.arange(len(rows), dtype=float) + 1.0, (rows, cols)),
                                   shape=(self.nrows, self.nx))
         order.sort_indices()
@@ -150,21 +170,25 @@ class Problem:
             self._geometry = (np.array(z, dtype=float), out)
         return out
 
+    def range_rows(self, z: np.ndarray) -> RangeRows:
+        """The range rows' geometry, weights and Jacobian entries at ``z`` (:class:`RangeRows`): what
+        :meth:`jacobian`, :meth:`range_jacobian`, :meth:`normal_equations` and the noise propagation
+        (covariance.py, survey/bias.py) build on. The weights are read at each call (IRLS changes them)."""
+        dx, dy, d, _, scale = self.geometry(z)
+        w = self.root_w * self.corr_w / self.sigma
+        g = (1.0 + scale[self.jj]) * w / d
+        return RangeRows(dx, dy, d, w, g, g * dx, g * dy, d * w)
+
     def residuals(self, z: np.ndarray) -> np.ndarray:
-        _, _, d, bias, scale = self.geometry(z)
-        rng = self.root_w * self.corr_w * ((1.0 + scale[self.jj]) * d + bias[self.jj] - self.r) / self.sigma
+        rng = self.root_w * self.corr_w * self.range_residuals_m(z) / self.sigma
         return np.concatenate([rng, self.motion @ z, self.known_w * z[self._known_cols] - self.known_target,
                                self.prior_w * (z[self.ns:] - self.prior_mean)])
 
     def jacobian(self, z: np.ndarray) -> csr_matrix:
         from scipy import sparse
 
-        dx, dy, d, _, scale = self.geometry(z)
-        w = self.root_w * self.corr_w / self.sigma
-        g = (1.0 + scale[self.jj]) * w / d
-        rvals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
         perm, indices, indptr = self._jacobian_structure()
-        vals = np.concatenate([rvals, self._linear_vals, self.prior_w])
+        vals = np.concatenate([self.range_rows(z).values(), self._linear_vals, self.prior_w])
         return sparse.csr_matrix((vals[perm], indices, indptr), shape=(self.nrows, self.nx))
 
     def range_jacobian(self, z: np.ndarray) -> csr_matrix:
@@ -174,12 +198,8 @@ class Problem:
             return self.jacobian(z)[:self.nr]
         from scipy import sparse
 
-        dx, dy, d, _, scale = self.geometry(z)
-        w = self.root_w * self.corr_w / self.sigma
-        g = (1.0 + scale[self.jj]) * w / d
-        vals = np.column_stack([g * dx, g * dy, w, d * w]).ravel()
-        cols = np.column_stack([4 * self.kk, 4 * self.kk + 1, self.ns + self.jj, self.ns + self.m + self.jj]).ravel()
-        return sparse.csr_matrix((vals, cols, np.arange(0, 4 * self.nr + 1, 4)), shape=(self.nr, self.nx))
+        return sparse.csr_matrix((self.range_rows(z).values(), self._range_cols, np.arange(0, 4 * self.nr + 1, 4)),
+                                 shape=(self.nr, self.nx))
 
     def normal_equations(self, z: np.ndarray, r: np.ndarray | None = None, newton: bool = False
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
@@ -188,11 +208,8 @@ class Problem:
         border B (ns, 2 m) and C (2 m, 2 m); and the gradient ``J^T r`` for residuals ``r`` (None without).
         ``newton`` (with ``r``): the Hessian of the cost instead, ``J^T J + sum_i r_i Hess_i`` (range rows).
         Only for this class's own rows (``direct_normal``): a subclass with more rows or unknowns uses J."""
-        dx, dy, d, _, scale = self.geometry(z)
+        dx, dy, d, w, gs, jx, jy, js = self.range_rows(z)  # the range row's Jacobian: x_k, y_k, (B_j: w), s_j
         n, m, ns, u, kk, jj = self.n, self.m, self.ns, self.band, self.kk, self.jj
-        w = self.root_w * self.corr_w / self.sigma
-        gs = (1.0 + scale[jj]) * w / d
-        jx, jy, js = gs * dx, gs * dy, d * w  # the range row's Jacobian: x_k, y_k, (B_j: w), s_j
         ab = self.motion_band.copy(order="F")
         known = 4 * self.known_k
         ab[u, known] += self.known_w ** 2

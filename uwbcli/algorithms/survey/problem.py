@@ -103,6 +103,8 @@ class SurveyProblem(Problem):
         self.geometry(z)
         J = super().jacobian(z[:self.nxb])  # shape (nrows_base, nx): selfcal's columns filled
         dx, dy, d, _, scale = super().geometry(z[:self.nxb])
+        # the anchor columns are the tag's (Problem.range_rows' g dx, g dy) negated, but with g's products in
+        # this order, left to right: its own bits (rows.g groups w = root_w corr_w / sigma first)
         g = (1.0 + scale[self.jj]) * self.root_w * self.corr_w / self.sigma / d
         rows, cols, vals = [], [], []
         a_of_row = self.ch_anchor[self.jj]
