@@ -162,7 +162,7 @@ class CKF(TrackingFilter):
         self.measurement: Measurement | None = measurement
         if measurement is not None:  # not the range model: the state is not a position on the site
             inf = math.inf
-            self._limits = self._limits[:4] + (-inf, inf, -inf, inf, inf)
+            self.limits = self.limits[:4] + (-inf, inf, -inf, inf, inf)
 
     def _points_and_predictions(self, x: np.ndarray, P: np.ndarray, z: np.ndarray
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -186,7 +186,7 @@ class CKF(TrackingFilter):
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         if self.measurement is not None:  # a Python h: the same loop in Python
             return super()._epochs(t, R, k, skip, out)
-        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out,
+        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self.limits, out,
                          self._scratch)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -215,7 +215,7 @@ class EKF(TrackingFilter):
         return ekf_epoch(x, P, dt, z, model, s)
 
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
-        return ekf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out,
+        return ekf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self.limits, out,
                          self._scratch)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

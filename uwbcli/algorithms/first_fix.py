@@ -8,7 +8,7 @@ Position covariance from ILS's (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigm
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Protocol
 
 import numpy as np
 
@@ -22,6 +22,17 @@ FIRST_BLOCK = 8  # first_fix_scan: the epochs of its first batched attempt; each
 MAX_BLOCK = 128  # ... up to this many
 
 
+class Starts(Protocol):
+    """What :func:`first_fix_scan` reads of a filter (tracking.TrackingFilter): :func:`first_fix`'s arguments."""
+
+    anchors: np.ndarray
+    anchor_dz: np.ndarray
+    tuning: Tuning
+    n_bias: int
+    dim_x: int
+    limits: Limits
+
+
 def first_fix(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray, tuning: Tuning, n_bias: int,
               dim_x: int, limits: Limits) -> tuple[np.ndarray, np.ndarray] | None:
     """(x, P) of a filter started at this epoch's ranges (m,) (slant ranges; NaN = none), or None when ILS
@@ -29,7 +40,7 @@ def first_fix(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray, tu
     return _first_fixes(ranges[None, :], anchors, anchor_dz, tuning, n_bias, dim_x, limits)[1]
 
 
-def first_fix_scan(R: np.ndarray, k: int, est: Any) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
+def first_fix_scan(R: np.ndarray, k: int, est: Starts) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
     """The first epoch from ``k`` on of the ranges R (N, m) whose :func:`first_fix` for the filter ``est`` (its
     anchors, anchor_dz, tuning, n_bias, dim_x and limits) is not None, and that start: (epoch, (x, P)), or
     (N, None) when none has one. The epochs are tried in blocks (``FIRST_BLOCK`` epochs, doubling up to
@@ -38,7 +49,7 @@ def first_fix_scan(R: np.ndarray, k: int, est: Any) -> tuple[int, tuple[np.ndarr
     of a row in a batch can differ from its solve alone in the last bits (1e-15), so the epoch it finds is solved
     again alone and the start is that solve's, exactly :func:`first_fix`'s (if that solve, against all odds, has
     no start, the scan goes on after it)."""
-    args = (est.anchors, est.anchor_dz, est.tuning, est.n_bias, est.dim_x, est._limits)
+    args = (est.anchors, est.anchor_dz, est.tuning, est.n_bias, est.dim_x, est.limits)
     block = FIRST_BLOCK
     while k < len(R):
         j, start = _first_fixes(R[k:k + block], *args)

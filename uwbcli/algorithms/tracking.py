@@ -130,11 +130,11 @@ class TrackingFilter(Estimator):
         limits = self.tuning.integrity
         self._chi2 = np.array([chi2_threshold(d, limits.alpha) for d in range(m + 1)])
         self.site_box = site_box(self.anchors, limits)
-        # what the epoch kernels take: the model, and the limits of the restarts and of a plausible state
+        # what the epoch kernels (and first_fix) take: the model, the limits of the restarts and of a plausible state
         self._model: Model = (self._ax, self._ay, self._az2, self._bias_col, self._q, self._w, self.r2, self._gate2,
                               self._stats, self._chi2)
-        self._limits: Limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s),
-                                float(MAX_BACK_S), *self.site_box, float(limits.max_bias_m))
+        self.limits: Limits = (float(self.max_gap_s), float(self.gate_reset_epochs), float(self.gate_reset_s),
+                               float(MAX_BACK_S), *self.site_box, float(limits.max_bias_m))
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
         self._clock = np.zeros(5)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART
@@ -161,7 +161,7 @@ class TrackingFilter(Estimator):
 
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         """:func:`track_epochs` with this filter's ``_epoch`` (the compiled filters run their kernel)."""
-        return track_epochs(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits,
+        return track_epochs(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model, self.limits,
                             out, self._scratch)
 
     # ------------------------------------------------------------------ state as numpy (FilterPy style)
@@ -280,7 +280,7 @@ class TrackingFilter(Estimator):
         """The initial state and covariance from one epoch (:func:`~uwbcli.algorithms.first_fix.first_fix`);
         None if unsolvable or if the fix fails its integrity test: a filter never starts on a bad fix."""
         return first_fix(np.asarray(ranges, dtype=float), self.anchors, self.anchor_dz, self.tuning, self.n_bias,
-                         self.dim_x, self._limits)
+                         self.dim_x, self.limits)
 
     # ------------------------------------------------------------------ FilterPy-style calls
     def predict(self, dt: float) -> np.ndarray:
@@ -328,7 +328,7 @@ class TrackingFilter(Estimator):
                 k += 1
                 continue
             start = self.first_fix(R[k])
-            dt, now = epoch_time(t[k], self._clock, self._limits[3])
+            dt, now = epoch_time(t[k], self._clock, self.limits[3])
             if start is not None:
                 self.rejected = 0
                 self._start(now, *start)
