@@ -40,6 +40,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -53,8 +54,11 @@ one_blas_thread()  # as `uwb` does, before numpy loads
 FILTERS = ["ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c"]
 
 
-def best(fn, repeat: int) -> float:
-    fn()  # warm-up
+def best(fn: Callable[[], object], repeat: int, warmup: bool = True) -> float:
+    """The least CPU seconds of ``repeat`` calls of ``fn`` (a shared machine: the least disturbed), after one
+    untimed call unless not ``warmup`` (benchmarks/mcap_split.py: its calls are whole runs)."""
+    if warmup:
+        fn()
     times = []
     for _ in range(repeat):
         t0 = time.process_time()  # CPU time: on a shared machine, less of the other processes' load

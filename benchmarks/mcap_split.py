@@ -21,12 +21,11 @@ Numbers are printed, never asserted.
 from __future__ import annotations
 
 import argparse
+import functools
 import io
 import subprocess
 import sys
-import time
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -35,15 +34,9 @@ from uwbcli.cli.main import one_blas_thread  # noqa: E402
 
 one_blas_thread()
 
+from kernels import best as least_cpu  # noqa: E402  # benchmarks/kernels.py, beside this file
 
-def best(fn: Any, repeat: int) -> float:
-    """The least CPU seconds of ``repeat`` calls of ``fn`` (a shared machine: the least disturbed)."""
-    times = []
-    for _ in range(repeat):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return min(times)
+best = functools.partial(least_cpu, warmup=False)  # the least CPU seconds of `repeat` calls, no warm-up call
 
 
 def main() -> None:
