@@ -25,10 +25,8 @@ from uwbcli.algorithms.epochs import (
     Model,
     Rows,
     Scratch,
-    epoch_time,
     make_scratch,
-    settle,
-    wants_fix,
+    track_epochs,
 )
 from uwbcli.algorithms.jit import njit, overload
 from uwbcli.algorithms.linalg import dot_into, spd_solve_into, symmetrize_into
@@ -195,14 +193,8 @@ def ekf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Mod
 @njit
 def ekf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
               model: Model, limits: Limits, out: Rows, s: Scratch) -> int:
-    """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ekf_epoch` (the same loop, compiled)."""
-    while k < len(t):
-        dt, now = epoch_time(t[k], clock, limits[3])
-        if k != skip and wants_fix(R[k], now, clock, limits[0]):
-            break
-        settle(k, ekf_epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
-        k += 1
-    return k
+    """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ekf_epoch`, compiled (numba inlines both)."""
+    return track_epochs(ekf_epoch, t, R, k, skip, x, P, clock, model, limits, out, s)
 
 
 class EKF(TrackingFilter):

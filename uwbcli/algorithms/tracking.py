@@ -35,9 +35,8 @@ as its prior with F = I and ``reset = True``. The steps are kept as the kernels'
 chunk of views per ``run``/``step``, no per-epoch Python object: about 0.5 KB an epoch for ekf-c) and become
 ``FilterStep`` objects only when ``history`` is read (the same objects on every read); ``history_arrays()``
 gives them stacked, ``smoother_arrays()`` without F (what the smoother reads). ``keep_history = False``
-(streaming ``uwb localize``) keeps none.
-``x, P`` are the current posterior (copies; assigning them sets the state); ``y, S`` the last update's
-innovation and its covariance (empty after a predict-only epoch), as in FilterPy.
+(streaming ``uwb localize``) keeps none. ``x, P`` are the current posterior (copies; assigning them sets the state);
+``y, S`` the last update's innovation and its covariance (empty after a predict-only epoch), as in FilterPy.
 """
 
 from __future__ import annotations
@@ -68,6 +67,7 @@ from uwbcli.algorithms.epochs import (
     T,
     epoch_time,
     make_scratch,
+    plain,
     track_epochs,
 )
 from uwbcli.algorithms.first_fix import first_fix, first_fix_scan
@@ -161,8 +161,8 @@ class TrackingFilter(Estimator):
 
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         """:func:`track_epochs` with this filter's ``_epoch`` (the compiled filters run their kernel)."""
-        return track_epochs(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model, self.limits,
-                            out, self._scratch)
+        return plain(track_epochs)(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model,
+                                   self.limits, out, self._scratch)
 
     # ------------------------------------------------------------------ state as numpy (FilterPy style)
     @property
