@@ -15,31 +15,38 @@ from pathlib import Path
 TAG_HEIGHT = 0.97
 
 
+def read_rows(path: Path) -> list[list[str]]:
+    with open(path, newline="") as f:
+        return list(csv.reader(f))
+
+
+def write_rows(path: Path, rows: list[list[str]]) -> None:
+    with open(path, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows(rows)
+
+
+def copy_site(source: Path, target: Path) -> None:
+    """The dataset's site file with the tags' height."""
+    site = json.loads(source.read_text())
+    site["tag_height"] = TAG_HEIGHT
+    target.write_text(json.dumps(site, indent=2) + "\n")
+
+
 def main(datasets: Path, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     fast = datasets / "lias-dynamic-fast"
-    site = json.loads((fast / "site.json").read_text())
-    site["tag_height"] = TAG_HEIGHT
-    (out / "site.json").write_text(json.dumps(site, indent=2) + "\n")
-
-    with open(fast / "ranges.csv", newline="") as f:
-        rows = list(csv.reader(f))
+    copy_site(fast / "site.json", out / "site.json")
+    rows = read_rows(fast / "ranges.csv")
     t0 = float(rows[1][0])
     keep = [rows[0]] + [r for r in rows[1:] if float(r[0]) < t0 + 20.0]
-    with open(out / "dynamic-ranges.csv", "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerows(keep)
+    write_rows(out / "dynamic-ranges.csv", keep)
     t_end = float(keep[-1][0])
-    with open(fast / "truth.csv", newline="") as f:
-        truth = list(csv.reader(f))
-    with open(out / "dynamic-truth.csv", "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerows([truth[0]] + [r for r in truth[1:] if float(r[0]) <= t_end])
+    truth = read_rows(fast / "truth.csv")
+    write_rows(out / "dynamic-truth.csv", [truth[0]] + [r for r in truth[1:] if float(r[0]) <= t_end])
 
     static = datasets / "lias-static"
-    static_site = json.loads((static / "site.json").read_text())
-    static_site["tag_height"] = TAG_HEIGHT
-    (out / "static-site.json").write_text(json.dumps(static_site, indent=2) + "\n")
-    with open(static / "ranges.csv", newline="") as f:
-        srows = list(csv.reader(f))
+    copy_site(static / "site.json", out / "static-site.json")
+    srows = read_rows(static / "ranges.csv")
     per_pose: dict[str, int] = {}
     kept = [srows[0]]
     for r in srows[1:]:
@@ -47,8 +54,7 @@ def main(datasets: Path, out: Path) -> None:
         if per_pose.get(pose, 0) < 60 * 3:  # 60 lines x 3 tags
             per_pose[pose] = per_pose.get(pose, 0) + 1
             kept.append(r)
-    with open(out / "static-ranges.csv", "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerows(kept)
+    write_rows(out / "static-ranges.csv", kept)
     (out / "LICENSE-LIAS-CUHKSZ").write_text((datasets / "LICENSE-LIAS-CUHKSZ").read_text())
 
 
