@@ -33,10 +33,8 @@ from uwbcli.algorithms.epochs import (
     Model,
     Rows,
     Scratch,
-    epoch_time,
     make_scratch,
-    settle,
-    wants_fix,
+    track_epochs,
 )
 from uwbcli.algorithms.jit import njit, overload
 from uwbcli.algorithms.linalg import chol_lower_into, dot_into, spd_solve_into, symmetrize_into
@@ -141,14 +139,8 @@ def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Mod
 @njit
 def ckf_track(t: np.ndarray, R: np.ndarray, k: int, skip: int, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
               model: Model, limits: Limits, out: Rows, s: Scratch) -> int:
-    """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ckf_epoch` (the same loop, compiled)."""
-    while k < len(t):
-        dt, now = epoch_time(t[k], clock, limits[3])
-        if k != skip and wants_fix(R[k], now, clock, limits[0]):
-            break
-        settle(k, ckf_epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
-        k += 1
-    return k
+    """:func:`~uwbcli.algorithms.epochs.track_epochs` with :func:`ckf_epoch`, compiled (numba inlines both)."""
+    return track_epochs(ckf_epoch, t, R, k, skip, x, P, clock, model, limits, out, s)
 
 
 class CKF(TrackingFilter):
@@ -162,7 +154,7 @@ class CKF(TrackingFilter):
         self.measurement: Measurement | None = measurement
         if measurement is not None:  # not the range model: the state is not a position on the site
             inf = math.inf
-            self._limits = self._limits[:4] + (-inf, inf, -inf, inf, inf)
+            self.limits = self.limits[:4] + (-inf, inf, -inf, inf, inf)
 
     def _points_and_predictions(self, x: np.ndarray, P: np.ndarray, z: np.ndarray
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -186,7 +178,7 @@ class CKF(TrackingFilter):
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         if self.measurement is not None:  # a Python h: the same loop in Python
             return super()._epochs(t, R, k, skip, out)
-        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self._limits, out,
+        return ckf_track(t, R, k, skip, self._x, self._P, self._clock, self._model, self.limits, out,
                          self._scratch)
 
     def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
