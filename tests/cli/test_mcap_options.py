@@ -128,6 +128,8 @@ def test_convert_writes_the_compression_asked(logs, tmp_path):
     (["localize", "{log}", "--site", str(SITE), "--algo", "ekf-c", "-o", "-", "--mcap-compression", "lz4"],
      "--mcap-compression"),
     (["convert", "{log}", "-o", "{tmp}/w.csv", "--mcap-compression", "none"], "--mcap-compression"),
+    (["convert", "{log}", str(SAMPLES / "lias" / "dynamic-ranges.csv"), "-o", "{tmp}/d/", "--mcap-compression",
+      "none"], "--mcap-compression"),  # refused before the folder is made
     (["simulate", "-d", "{tmp}/s", "--log-format", "csv", "--mcap-compression", "lz4"], "--mcap-compression"),
     (["bench", "{log}", "--site", str(SITE), "--mcap-compression", "lz4"], "--mcap-compression"),
 ])

@@ -67,9 +67,9 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
     site_anchors = read_site(site_path).anchor_ids if site_path else None
     if folder is not None:
         out_format = choose_format("", fmt, default="csv")
+        refuse_unless_mcap(out_format, "mcap_compression")  # before output_paths makes the folder
         outputs = output_paths(inputs, folder, out_format, [site_path])
         workers = workers_of(jobs, dask_address)
-        refuse_unless_mcap(out_format, "mcap_compression")
         run_units(convert_file, [(p, o, out_format, site_anchors, mcap_compression) for p, o in zip(inputs, outputs)],
                   workers,
                   lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), contexts=worker_contexts())

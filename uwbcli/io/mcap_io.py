@@ -31,12 +31,12 @@ from uwbcli.io.mcap_read import (  # noqa: F401  (the reader's names, imported f
     iter_mcap_messages,
 )
 from uwbcli.io.mcap_write_fast import (
-    COMPRESSIONS,
     Compression,
     _chunk_finisher,
     _message_adder,
     _records_adder,
     add_one_by_one,
+    compressor,
     first_seen,
     record_ends,
 )
@@ -148,12 +148,11 @@ class McapJsonWriter:
 
     def __init__(self, stream: BinaryIO, *, chunk_size: int = 256 * 1024, compression: Compression = "zstd",
                  fast: bool = True) -> None:
-        """``compression``: each chunk's (:data:`COMPRESSIONS`); ``fast``: the fast paths of
+        """``compression``: each chunk's (:data:`uwbcli.io.mcap_write_fast.COMPRESSIONS`); ``fast``: the fast paths of
         :mod:`uwbcli.io.mcap_write_fast` (the same records, zstd at its level), else mcap's own methods."""
         from mcap.writer import CompressionType, Writer
 
-        if compression not in COMPRESSIONS:
-            raise ValueError(f"MCAP compression {compression!r} is not one of {', '.join(COMPRESSIONS)}")
+        compressor(compression)  # ValueError for a name that is not one of COMPRESSIONS
         if isinstance(stream, io.RawIOBase):  # a pipe's TellingWriter: mcap would buffer it in a BufferedWriter of
             stream = io.BufferedWriter(stream)  # its own and never flush that at finish (the summary and footer lost)
         self._stream = stream

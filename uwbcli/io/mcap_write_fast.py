@@ -146,8 +146,7 @@ def _records_adder(writer: Any) -> Callable[[Any, Any, Any, Any, Any, Any], None
     if one == writer.add_message or None in (statistics, chunks, chunk_size, finalize):
 
         def add_each(channels: Any, log_times: Any, sequences: Any, lengths: Any, ends: Any, body: Any) -> None:
-            fill(channels, log_times, sequences, lengths, ends, body)
-            add_one_by_one(one, channels, log_times, sequences, ends, body)
+            add_one_by_one(one, channels, log_times, sequences, ends, body)  # mcap writes its own record heads
 
         return add_each
     counts = statistics.channel_message_counts

@@ -4,9 +4,10 @@ The record holds the uwb version, the stage, the stage's options as parsed (the 
 the small JSON inputs that decide the numbers (site, calibration, truth), their file name and SHA-256. It says
 what decides a file's numbers, never where or how the work ran: not the command line (its paths and order
 differ between runs of the same work), nor the options that only place the work or its outputs or choose how
-an MCAP output is encoded (``EXECUTION_OPTIONS``), so ``--jobs N`` and ``--dask`` write the same bytes as a
-sequential run. The CLI sets it once per command (:func:`set_run`, before the command runs); a library caller
-that sets nothing still gets the version. Readers never require it: a file without it is as valid as before.
+an output is encoded (its format, an MCAP's chunks and topics: ``EXECUTION_OPTIONS``), so ``--jobs N`` and
+``--dask`` write the same bytes as a sequential run, and ``-o t.mcap`` the same as ``--format mcap -o t.mcap``. The
+CLI sets it once per command (:func:`set_run`, before the command runs); a library caller that sets nothing
+still gets the version. Readers never require it: a file without it is as valid as before.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ HASHED_OPTIONS = {"site_path": "site", "calibration_path": "calibration", "truth
 EXECUTION_OPTIONS = {"log_paths", "logs", "input_paths", "more_inputs", "output", "out_dir", "jobs", "dask_address",
                      "quiet", "table_style", "force", "json_path", "markdown_path", "plot_dir", "mcap_path",
                      "live_address",
-                     "mcap_compression", "foxglove"}  # how an MCAP output is encoded (its chunks, its topics)
+                     "mcap_compression", "foxglove", "fmt"}  # how an output is encoded (format, chunks, topics)
 MAX_HASHED_BYTES = 64 * 1024 * 1024  # inputs larger than this are named, not hashed
 
 _run: dict[str, Any] = {}
