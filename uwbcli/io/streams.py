@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError, UwbUsageError
+from uwbcli.io.diskfull import copy_into, out_of_space, out_of_space_error
 from uwbcli.io.stops import interruption, writing
 from uwbcli.model.record import FrozenRecord
 
@@ -302,15 +303,9 @@ class OutputFile:
             where = self.where
             try:
                 if where.kind == "linked":  # same inode: every hard link sees the new content, mode kept
-                    import shutil  # (bz2, lzma with it: only this rare case needs it)
-
-                    with open(self.tmp, "rb") as src, open(where.target, "r+b") as dst:
-                        dst.truncate(0)
-                        shutil.copyfileobj(src, dst, 1 << 20)
-                        dst.flush()
-                        os.fsync(dst.fileno())
-                        self.handle.close()
-                        self.handle = open(where.target, "ab")  # further writes go in place
+                    copy_into(self.tmp, where.target)  # its space reserved first: a full disk leaves it as it was
+                    self.handle.close()
+                    self.handle = open(where.target, "ab")  # further writes go in place
                     os.unlink(self.tmp)
                 else:
                     os.chmod(self.tmp, where.mode if where.mode is not None else 0o666 & ~_umask())
@@ -333,6 +328,9 @@ class OutputFile:
                     self.handle.flush()
                 else:
                     self.handle.close()
+            except OSError:
+                if self.tmp is None:  # a committed output's error stands; an uncommitted one is discarded
+                    raise
             finally:
                 if self.tmp is not None:
                     try:
@@ -360,6 +358,8 @@ def open_binary_output(path: str, *, keep_partial: bool = False, binary: bool = 
     except BaseException as err:
         if keep_partial and interruption(err) is not None:
             out.commit()
+        if out_of_space(err):
+            raise out_of_space_error(err, path) from None  # type: ignore[arg-type]
         raise
     finally:
         out.close()
