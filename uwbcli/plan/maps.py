@@ -19,8 +19,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uwbcli.bench.crlb import BiasModel, crlb_epochs
+from uwbcli.errors import UwbError
 
 MIN_SEPARATION_M = 0.5  # a suggested anchor is at least this far from every other
+MAX_CELLS = 4_000_000  # a map of at most 2,000 x 2,000 cells (64 MB of cell centres)
+BLOCK_ELEMENTS = 1 << 22  # the bound is computed over blocks of cells whose arrays hold about this many floats
+MAX_WORK = 1 << 29  # floats through the bound in one run (cells x anchors x unknowns; about 2 minutes at most)
 
 
 @dataclass(frozen=True)
@@ -45,13 +49,37 @@ class Grid:
 def room_grid(x0: float, y0: float, x1: float, y1: float, cell: float) -> Grid:
     nx = max(1, int(round((x1 - x0) / cell)))
     ny = max(1, int(round((y1 - y0) / cell)))
+    if nx * ny > MAX_CELLS:
+        raise UwbError(f"the map would have {nx * ny:,} cells ({nx:,} x {ny:,} of {cell:g} m over "
+                       f"{x1 - x0:g} x {y1 - y0:g} m): at most {MAX_CELLS:,}; give a larger --cell or a smaller "
+                       "--room", field="--cell")
     return Grid(x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx, y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny)
 
 
+def bound_size(anchors: int, bias: BiasModel) -> int:
+    """Floats the bound's arrays hold per point: the measurement rows and the information matrix."""
+    k = {"none": 2, "common": 3}.get(bias, 2 + anchors)
+    return anchors * k + k * k
+
+
+def check_work(points: int, anchors: int, bias: BiasModel, maps: int = 1) -> None:
+    """Refuse (one line) a bound too large to compute: ``maps`` maps of ``points`` points and ``anchors`` anchors."""
+    per_point = bound_size(anchors, bias)
+    if per_point > BLOCK_ELEMENTS or maps * points * per_point > MAX_WORK:
+        what = f"{maps:,} maps of " if maps > 1 else ""
+        raise UwbError(f"the bound over {what}{points:,} points with {anchors:,} anchors (bias {bias}) is too much "
+                       f"to compute ({maps * points * per_point:,} numbers, at most {MAX_WORK:,}): give a larger "
+                       "--cell, fewer anchors, candidates or --suggest, or another --bias")
+
+
 def bound_at(points: np.ndarray, anchors: np.ndarray, model: BoundModel) -> np.ndarray:
-    """The bound (m) at each point: bench's ``crlb_epochs`` with every anchor ranging."""
+    """The bound (m) at each point: bench's ``crlb_epochs`` with every anchor ranging, over blocks of points
+    (each point's bound is its own: the blocks give the same numbers, in bounded memory)."""
     th = model.tag_height if anchors.shape[1] == 3 else None
-    return crlb_epochs(points, anchors, model.sigma_m, model.bias, tag_height=th, bias_sigma_m=model.bias_sigma_m)
+    step = max(1, BLOCK_ELEMENTS // bound_size(len(anchors), model.bias))
+    parts = [crlb_epochs(points[i:i + step], anchors, model.sigma_m, model.bias, tag_height=th,
+                         bias_sigma_m=model.bias_sigma_m) for i in range(0, len(points), step)]
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 @dataclass

@@ -14,6 +14,7 @@ from uwbcli.plan.maps import (
     Grid,
     MapSummary,
     bound_at,
+    check_work,
     greedy,
     room_grid,
     summarise,
@@ -87,10 +88,7 @@ def plan(site: Site, opts: PlanOptions) -> PlanResult:
     else:
         grid = room_grid(x0, y0, x1, y1, opts.cell_m)
         points = grid.points
-    bound = bound_at(points, anchors, model)
-    finite = bound[np.isfinite(bound)]
-    rms = float(np.sqrt(np.mean(finite ** 2))) if finite.size else float("nan")
-    suggestions = GreedyResult()
+    check_work(len(points), len(anchors), model.bias)
     if opts.suggest:
         if opts.candidates is not None:
             cand = np.asarray(opts.candidates, dtype=float)
@@ -100,6 +98,12 @@ def plan(site: Site, opts: PlanOptions) -> PlanResult:
         else:
             z = float(np.mean(anchors[:, 2])) if anchors.shape[1] == 3 else None
             cand = wall_candidates(x0, y0, x1, y1, WALL_STEP_M, z)
+        check_work(len(points), len(anchors) + opts.suggest, model.bias, maps=min(opts.suggest, len(cand)) * len(cand))
+    bound = bound_at(points, anchors, model)
+    finite = bound[np.isfinite(bound)]
+    rms = float(np.sqrt(np.mean(finite ** 2))) if finite.size else float("nan")
+    suggestions = GreedyResult()
+    if opts.suggest:
         suggestions = greedy(points, anchors, cand, opts.suggest, model, opts.candidate_labels)
     return PlanResult(ids, anchors, grid, points, bound, summarise(points, bound, model.sigma_m), suggestions,
                       model, rms)

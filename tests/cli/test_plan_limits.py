@@ -1,0 +1,52 @@
+"""`uwb plan` on maps too large to compute: one line, exit 1 (before, numpy's MemoryError traceback: a 1e6 m site
+at the default cell asked for 116 TiB, --room 1000 1000 --cell 0.1 for 4.5 GiB, a 20,000-anchor site for 94 GiB)."""
+
+from __future__ import annotations
+
+import json
+
+from tests.conftest import SAMPLES, run_uwb
+
+SITE = SAMPLES / "sim" / "site.json"
+
+
+def one_error(proc) -> str:
+    err = proc.stderr.decode()
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("uwb: error: "), err
+    return lines[0]
+
+
+def test_a_grid_of_too_many_cells_is_refused(tmp_path):
+    line = one_error(run_uwb("plan", "--site", SITE, "--room", "1000", "1000", "--cell", "0.1"))
+    assert "--cell: the map would have 100,000,000 cells (10,000 x 10,000 of 0.1 m" in line
+    huge = tmp_path / "huge.json"
+    huge.write_text(json.dumps({"anchors": {"A0": [0, 0], "A1": [1e6, 0], "A2": [5, 1e6]}}))
+    assert "16,000,000,000,000 cells" in one_error(run_uwb("plan", "--site", huge))
+
+
+def test_too_many_anchors_for_the_map_is_refused(tmp_path):
+    many = tmp_path / "many.json"
+    many.write_text(json.dumps({"anchors": {f"A{i}": [i % 100, i // 100] for i in range(20000)}}))
+    line = one_error(run_uwb("plan", "--site", many))
+    assert "the bound over 315,216 points with 20,000 anchors (bias none) is too much to compute" in line
+    line = one_error(run_uwb("plan", "--site", SITE, "--room", "10000", "10000", "--cell", "10", "--suggest", "16"))
+    assert "maps of 1,000,000 points" in line
+
+
+def test_the_bound_in_blocks_is_the_bound_in_one_piece(monkeypatch):
+    """bound_at computes over blocks of points (bounded memory): each point's bound is its own, so blocks of 100
+    floats (a few points each) give bench's bound of the whole grid bit for bit, for every bias model."""
+    import numpy as np
+
+    from uwbcli.bench.crlb import crlb_epochs
+    from uwbcli.plan import maps
+
+    points = maps.room_grid(-2.0, -2.0, 12.0, 10.0, 0.5).points  # 672 cells, some outside the anchors
+    anchors = np.array(list(json.loads(SITE.read_text())["anchors"].values()), dtype=float)
+    monkeypatch.setattr(maps, "BLOCK_ELEMENTS", 100)
+    for bias in ("none", "common", "per_channel"):
+        whole = crlb_epochs(points, anchors, 0.1, bias, bias_sigma_m=0.5)  # type: ignore[arg-type]
+        blocks = maps.bound_at(points, anchors, maps.BoundModel(0.1, bias))  # type: ignore[arg-type]
+        assert np.array_equal(whole, blocks, equal_nan=True)
