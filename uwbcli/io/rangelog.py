@@ -60,12 +60,14 @@ class RangeLogInfo(Record):
     other_topics: dict[str, int]  # messages per topic other than /uwb/ranges
     allow_foreign: bool = False  # an MCAP with no uwb topic at all is listed (`uwb info`), not an error
     ros_topics: dict[str, dict[str, Any]]  # a ROS bag's range topics: type, map
+    cut_last_line: bool = False  # a CSV file whose last line has no line end (cut short? its last row is read)
 
     def __init__(self, source: str, format: RangeLogFormat | Literal["", "ros1", "ros2"] = "",
                  anchors: list[str] | None = None, mcap: McapReadState | None = None,
                  other_topics: dict[str, int] | None = None, allow_foreign: bool = False,
-                 ros_topics: dict[str, dict[str, Any]] | None = None) -> None:
+                 ros_topics: dict[str, dict[str, Any]] | None = None, cut_last_line: bool = False) -> None:
         self.source = source
+        self.cut_last_line = cut_last_line
         self.format = format
         self.anchors = [] if anchors is None else anchors
         self.mcap = McapReadState() if mcap is None else mcap
@@ -79,6 +81,9 @@ class RangeLogInfo(Record):
         if self.mcap.orphans:
             lines.append(f"{self.source}: {self.mcap.orphans} messages on channels whose channel record was lost "
                          "in the damage: skipped")
+        if self.cut_last_line:
+            lines.append(f"{self.source}: the last line has no line end: if the file was cut short (a crash, a "
+                         "copy in progress) its last row's numbers may be cut too (check it, or delete the row)")
         return lines
 
     def mcap_done(self, source: str) -> None:
@@ -180,6 +185,9 @@ def _stream_items(stream: io.BufferedReader, source: str, info: RangeLogInfo | N
             yield from from_csv(text, source, info)
         finally:
             text.detach()
+        if info is not None and stream.seekable():  # read to its end: was the last line complete?
+            stream.seek(-1, io.SEEK_END)
+            info.cut_last_line = stream.read(1) not in (b"\n", b"\r")
 
 
 def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
@@ -284,6 +292,12 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
     if info.format == "csv":
         return "the CSV has a header but no rows"
     if info.format == "mcap":
+        state = info.mcap
+        if state.truncated or state.damage:  # the ranges were in what was lost, not absent
+            lost = [f"{len(state.damage)} damaged chunk(s) skipped"] if state.damage else []
+            if state.truncated:
+                lost.append("the file is cut short (a crash or a cut pipe) before any complete chunk")
+            return f"{'; '.join(lost)}: no {TOPIC_RANGES} message could be read"
         if info.other_topics:
             other = ", ".join(f"{n} on {topic}" for topic, n in info.other_topics.items())
             hint = ""

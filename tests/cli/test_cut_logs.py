@@ -1,0 +1,43 @@
+"""Logs cut short (a crash, a copy in progress, a cut pipe) through the installed `uwb`: a CSV whose last line has
+no line end is read with a warning (its last number may be cut: "7.323" read as "7.2", before without a word); an
+MCAP cut before its first complete chunk says so (before: "the MCAP has no /uwb/ranges message")."""
+
+from __future__ import annotations
+
+from tests.conftest import SAMPLES, run_uwb
+
+WALK = SAMPLES / "sim" / "walk.csv"
+WALK_MCAP = SAMPLES / "sim" / "walk.mcap"
+SITE = SAMPLES / "sim" / "site.json"
+CUT_WARNING = "the last line has no line end: if the file was cut short"
+
+
+def test_a_csv_cut_inside_its_last_number_is_read_with_a_warning(tmp_path):
+    text = WALK.read_text()
+    cut = tmp_path / "cut.csv"
+    cut.write_text(text[:text.index("\n", 1200) - 2])  # "...,7.323" cut to "...,7.3"
+    for args in (["localize", cut, "--site", SITE, "--algo", "ils", "-o", tmp_path / "t.csv"],
+                 ["convert", cut, "-o", tmp_path / "c.mcap"],
+                 ["bench", cut, "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--algo", "ils"]):
+        proc = run_uwb(*args)
+        assert proc.returncode == 0, proc.stderr
+        assert f"uwb: warning: {cut}: {CUT_WARNING}".encode() in proc.stderr, proc.stderr
+    proc = run_uwb("localize", "-", "--site", SITE, "--algo", "ils", input=cut.read_bytes())
+    assert proc.returncode == 0  # a pipe cannot be told (it is read once): no warning, no error
+    proc = run_uwb("info", cut)
+    assert CUT_WARNING.encode() in proc.stdout
+    whole = run_uwb("localize", WALK, "--site", SITE, "--algo", "ils", "-o", tmp_path / "w.csv")
+    assert whole.returncode == 0 and b"line end" not in whole.stderr
+
+
+def test_an_mcap_cut_before_its_first_chunk_says_it_is_cut(tmp_path):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(WALK_MCAP.read_bytes()[:len(WALK_MCAP.read_bytes()) // 2])  # inside its one chunk
+    for args in (["localize", cut, "--site", SITE, "--algo", "ils", "-o", tmp_path / "t.csv"],
+                 ["convert", cut, "-o", tmp_path / "c.csv"]):
+        proc = run_uwb(*args)
+        assert proc.returncode == 1, proc.stderr
+        assert proc.stderr.decode().strip() == (f"uwb: error: {cut}: no epochs: the file is cut short (a crash or a "
+                                                "cut pipe) before any complete chunk: no /uwb/ranges message could "
+                                                "be read")
+    assert not (tmp_path / "t.csv").exists() and not (tmp_path / "c.csv").exists()
