@@ -41,3 +41,17 @@ def test_an_mcap_cut_before_its_first_chunk_says_it_is_cut(tmp_path):
                                                 "cut pipe) before any complete chunk: no /uwb/ranges message could "
                                                 "be read")
     assert not (tmp_path / "t.csv").exists() and not (tmp_path / "c.csv").exists()
+
+
+def test_a_range_to_an_anchor_the_site_lacks_names_the_log(tmp_path):
+    """With several logs the error said only "a range to anchor 'B9', which the site does not have": which log?"""
+    odd = tmp_path / "odd.csv"
+    odd.write_text(WALK.read_text().replace("t,tag,A0,A1,A2", "t,tag,A0,A1,B9", 1))
+    runs = {"localize many": ["localize", WALK, odd, "--site", SITE, "--algo", "ils", "-o", f"{tmp_path}/out/"],
+            "localize smooth": ["localize", odd, "--site", SITE, "--algo", "ekf-c", "--smooth"],
+            "bench": ["bench", odd, "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--algo", "ils"]}
+    for what, args in runs.items():
+        proc = run_uwb(*args)
+        assert proc.returncode == 1, what
+        line = proc.stderr.decode().strip().splitlines()[-1]
+        assert line.startswith(f"uwb: error: {odd}: ") and ("'B9'" in line or "B9 that" in line), (what, line)

@@ -127,7 +127,7 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
 
 def _check_walk(table: RangeTable, site: Site, source: str | None) -> None:
     """A walk with at least one epoch, whose anchors with a range the site has."""
-    site.check_anchors([a for k, a in enumerate(table.anchors) if np.isfinite(table.ranges[:, k]).any()], source)
+    site.check_ranged_anchors(table.anchors, table.ranges, source)
     if len(table) == 0:
         raise UwbError("the log holds no epoch", source=source)
 

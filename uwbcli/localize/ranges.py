@@ -34,6 +34,7 @@ class RangePreparer:
     def __init__(self, site: Site, calibration: CalibrationTable | None = None,
                  tag_height: float | None = None, anchors: Sequence[str] | None = None) -> None:
         self.site = site
+        self.source: str | None = None  # the log, named by an unknown anchor's error
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
@@ -61,7 +62,7 @@ class RangePreparer:
         if j is None and ranged:
             if anchor in self.site.anchors:  # a subset was chosen without this anchor: a bug, said plainly
                 raise RuntimeError(f"anchor {anchor!r} ranged but is not among the estimators' anchors")
-            raise self.site.unknown_anchor(anchor)
+            raise self.site.unknown_anchor(anchor, self.source)
         return j
 
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:

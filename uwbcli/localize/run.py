@@ -293,6 +293,7 @@ class LocalizeRun:
             epochs = _tapped(epochs, on_epoch)
         if self.mode == "offline":
             table = RangeTable.from_epochs(self._time.observe(epochs))  # streamed: no list of Epochs
+            self._site.check_ranged_anchors(table.anchors, table.ranges, info.source)
             track = self._track = localize_table(table, self._site, self._loc.method, self._tuning,
                                                  self._calibration, self._tag_height, smooth=self._summary.smooth,
                                                  progress=progress)
@@ -320,6 +321,7 @@ class LocalizeRun:
             loc = self._loc
             self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
                                   history=False, anchors=chosen)
+        self._loc.prepare.source = self._info.source if self._info is not None else None  # an error names the log
         return self._loc
 
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:

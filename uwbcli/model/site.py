@@ -60,15 +60,21 @@ class Site(FrozenRecord):
             raise UwbError("a tag height needs anchors with z (the site's anchors are 2D)", field="--tag-height")
         return None
 
-    def unknown_anchor(self, anchor: str) -> UwbError:
-        """The error for a range to an anchor the site does not have (one epoch's view)."""
+    def unknown_anchor(self, anchor: str, source: str | None = None) -> UwbError:
+        """The error for a range to an anchor the site does not have (one epoch's view; ``source``: the log)."""
         return UwbError(f"a range to anchor {anchor!r}, which the site does not have "
-                        f"(site anchors: {', '.join(self.anchor_ids)})")
+                        f"(site anchors: {', '.join(self.anchor_ids)})", source=source)
 
     def check_anchor(self, anchor: str) -> None:
         """Raise :meth:`unknown_anchor` unless the site has ``anchor``."""
         if anchor not in self.anchors:
             raise self.unknown_anchor(anchor)
+
+    def check_ranged_anchors(self, anchors: Iterable[str], ranges: np.ndarray, source: str | None = None) -> None:
+        """:meth:`check_anchors` over the ``anchors`` (a table's columns) with a range in ``ranges`` (n, m)."""
+        import numpy as np
+
+        self.check_anchors([a for k, a in enumerate(anchors) if np.isfinite(ranges[:, k]).any()], source)
 
     def check_anchors(self, anchors: Iterable[str], source: str | None = None) -> None:
         """A whole log's view: raise a :class:`UwbError` naming every anchor of ``anchors`` (in order) that
