@@ -341,8 +341,8 @@ class LocalizeRun:
             from uwbcli.errors import UwbError
             from uwbcli.io.rangelog import read_range_log
 
-            first_pass = log_path if log_path != "-" else _stdin_file()
-            if first_pass is None:  # a pipe: it can be read once only
+            first_pass = _rereadable(log_path)
+            if first_pass is None:  # a pipe, a FIFO, <(...): it can be read once only
                 return None
             ranged = set()
             try:
@@ -384,16 +384,17 @@ class LocalizeRun:
         return new
 
 
-def _stdin_file() -> str | None:
-    """A path that reopens stdin when it is a regular file, with its own offset (Linux ``/proc/self/fd/0``: a
-    new open file description, so reading it leaves stdin where it was); None for a pipe, a terminal, or a
-    system without /proc."""
+def _rereadable(log_path: str) -> str | None:
+    """A path to read the log a first time without consuming it: a file or a bag directory; for stdin that is a
+    regular file, Linux ``/proc/self/fd/0`` (a new open file description: stdin stays where it was); None for a
+    pipe, a FIFO, ``<(...)``, a terminal (a first pass would eat what the run is to read), or without /proc."""
     import os
     import stat
 
+    path = log_path if log_path != "-" else "/proc/self/fd/0"
     try:
-        regular = stat.S_ISREG(os.fstat(0).st_mode)
+        mode = os.stat(log_path).st_mode if log_path != "-" else os.fstat(0).st_mode
     except OSError:
         return None
-    path = "/proc/self/fd/0"
-    return path if regular and os.path.exists(path) else None
+    usable = stat.S_ISREG(mode) or (stat.S_ISDIR(mode) and log_path != "-")
+    return path if usable and os.path.exists(path) else None
