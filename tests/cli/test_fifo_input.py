@@ -36,3 +36,17 @@ def test_an_mcap_fifo_on_a_large_site_is_read_once(tmp_path):
     assert proc.returncode == 0, proc.stderr
     whole = run_uwb("localize", WALK_MCAP, "--site", big, "--algo", "ils")
     assert proc.stdout == whole.stdout and proc.stdout.count(b"\n") == 601
+
+
+def test_survey_refuses_a_log_it_cannot_read_twice(tmp_path):
+    """survey reads each log twice (anchor-anchor ranges, then the walk): from stdin the second read began inside
+    the MCAP ("header must start with 't,tag', found '\\x00...uwb.AnchorRanges'"), from a FIFO it waited forever."""
+    walk = (SAMPLES / "sim" / "walk.mcap").read_bytes()
+    proc = run_uwb("survey", "-", "-q", input=walk)
+    assert proc.returncode == 1
+    assert proc.stderr.decode().strip() == ("uwb: error: <stdin>: a log is read twice (its anchor-anchor ranges, "
+                                            "then its walk): give a file, not stdin, a pipe or a FIFO")
+    fifo = tmp_path / "walk.mcap"
+    os.mkfifo(fifo)
+    proc = run_uwb("survey", fifo, "-q", timeout=60)  # refused before it is opened: no writer needed
+    assert proc.returncode == 1 and f"{fifo}: a log is read twice".encode() in proc.stderr

@@ -40,7 +40,13 @@ class SurveyInputs:
 
 def read_inputs(paths: Iterable[str], fixed: Iterable[str], site_anchors: Iterable[str] = ()) -> SurveyInputs:
     """Read every log; the anchor order is the site's, then natural order (A0, A1, ..., A10)."""
+    import os
+
     paths = list(paths)
+    for p in paths:  # (a missing file: the reader's error)
+        if p == "-" or (os.path.exists(p) and not os.path.isfile(p) and not os.path.isdir(p)):
+            raise UwbError("a log is read twice (its anchor-anchor ranges, then its walk): give a file, not stdin, "
+                           "a pipe or a FIFO", source="<stdin>" if p == "-" else p)
     aa = read_anchor_ranges(paths)
     walk = load_range_table(paths)
     seen = set(aa.anchors()) | {a for k, a in enumerate(walk.anchors) if len(walk) and
