@@ -69,7 +69,7 @@ def read_json(path: str) -> tuple[Any, str]:
     """The decoded document of a path or ``-``, and the source name to put in messages."""
     source = display_name(path)
     with open_binary_input(path) as stream:
-        text = stream.read().decode("utf-8", errors="replace")
+        text = stream.read().decode("utf-8-sig", errors="replace")  # a BOM (Notepad) is no error
     return parse_json_text(text, source), source
 
 

@@ -1,0 +1,23 @@
+"""A JSON input saved with a UTF-8 BOM (Windows Notepad does) is read as without it, as CSV inputs are (before:
+`not valid JSON: Unexpected UTF-8 BOM (decode using utf-8-sig)`)."""
+
+from __future__ import annotations
+
+from tests.conftest import SAMPLES, run_uwb
+
+SIM = SAMPLES / "sim"
+
+
+def test_a_site_and_a_calibration_with_a_bom_are_read(tmp_path):
+    site, cal = tmp_path / "site.json", tmp_path / "cal.json"
+    site.write_bytes(b"\xef\xbb\xbf" + (SIM / "site.json").read_bytes())
+    cal.write_bytes(b"\xef\xbb\xbf" + (SIM / "errors.json").read_bytes())
+    with_bom = run_uwb("localize", SIM / "walk.csv", "--site", site, "--algo", "ils", "--calibration", cal)
+    plain = run_uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "--calibration",
+                    SIM / "errors.json")
+    assert with_bom.returncode == 0, with_bom.stderr
+    assert with_bom.stdout == plain.stdout and with_bom.stdout.count(b"\n") == 601
+    twice = tmp_path / "twice.json"  # one BOM is an encoding mark; a second one is text, and not JSON
+    twice.write_bytes(b"\xef\xbb\xbf" * 2 + (SIM / "site.json").read_bytes())
+    proc = run_uwb("localize", SIM / "walk.csv", "--site", twice, "--algo", "ils")
+    assert proc.returncode == 1 and proc.stderr.startswith(f"uwb: error: {twice}:1: not valid JSON".encode())
