@@ -55,3 +55,19 @@ def test_a_range_to_an_anchor_the_site_lacks_names_the_log(tmp_path):
         assert proc.returncode == 1, what
         line = proc.stderr.decode().strip().splitlines()[-1]
         assert line.startswith(f"uwb: error: {odd}: ") and ("'B9'" in line or "B9 that" in line), (what, line)
+
+
+def test_a_ros2_bag_whose_metadata_is_not_yaml_is_one_line(tmp_path):
+    """The YAML parser's message spans five lines (a caret under the column): the error is one line."""
+    import pytest
+
+    pytest.importorskip("rosbags")
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "walk.mcap").write_bytes((SAMPLES / "ros" / "walk_ros2.mcap").read_bytes())
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n"
+                                       "  relative_file_paths: [walk.mcap]\n  topics_with_message_count: ]]]\n")
+    proc = run_uwb("info", bag)
+    assert proc.returncode == 1
+    lines = proc.stderr.decode().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"uwb: error: {bag}: not a readable ROS bag: Could not load YAML")

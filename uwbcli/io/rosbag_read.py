@@ -254,7 +254,8 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any) -> Iterator[E
         reader = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
         reader.open()
     except (AnyReaderError, OSError, ValueError, KeyError, AssertionError) as err:
-        raise UwbError(f"not a readable ROS bag: {err}", source=source) from None
+        why = " ".join(str(err).split())  # one line (a YAML error spans several, with a caret)
+        raise UwbError(f"not a readable ROS bag: {why}", source=source) from None
     try:
         connections = list(reader.connections)
         for c in connections:
