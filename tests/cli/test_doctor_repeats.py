@@ -23,3 +23,13 @@ def test_doctor_finds_duplicated_rows(tmp_path):
     assert [f["tag"] for f in findings if "repeat the previous epoch's t" in f["message"]] == ["T0"]
     plain = run_uwb("doctor", WALK, "--site", SITE)
     assert plain.returncode == 0 and b"repeat the previous" not in plain.stdout
+
+
+def test_bench_plot_into_a_file_is_refused_before_the_methods_run(tmp_path):
+    """Before, every method ran (and was timed) and then: 'cannot create the plot directory: File exists'."""
+    taken = tmp_path / "figs"
+    taken.write_text("a file the user keeps\n")
+    proc = run_uwb("bench", WALK, "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--plot", taken)
+    assert proc.returncode == 2 and b"uwb bench: " not in proc.stderr  # no method ran
+    assert f"--plot {taken}: is a file".encode() in proc.stderr
+    assert taken.read_text() == "a file the user keeps\n"

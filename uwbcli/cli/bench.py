@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -200,6 +201,8 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     refuse_input_as_output(json_path, named, what="--json")
     refuse_input_as_output(markdown_path, named, what="--markdown")
     refuse_input_as_output(mcap_path, named, what="--mcap")
+    if plot_dir and os.path.exists(plot_dir) and not os.path.isdir(plot_dir):  # found before the methods run
+        raise click.UsageError(f"--plot {plot_dir}: is a file; --plot takes a folder for the figures")
     if mcap_path and (runs or 1) > 1:
         raise click.UsageError("--mcap writes one run: use it without --monte-carlo (or --monte-carlo 1)")
 
