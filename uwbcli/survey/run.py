@@ -267,6 +267,11 @@ def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndar
                 opts: SurveyOptions, warnings: list[str], work: Work
                 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     data, channels, tag_h = walk_data(inp.walk, ids, z, opts.tag_height, opts.site)
+    if not channels:  # (the fit below would fail on an empty set of channels)
+        from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES
+
+        raise UwbError(f"the walk is too short: no tag-anchor channel has {MIN_CHANNEL_RANGES} ranges, what a "
+                       f"channel's bias and scale need ({len(inp.walk)} epochs); record a longer walk")
     has = np.isfinite(xy).all(axis=1)
     if int(has.sum()) < 3 or observe.collinear(xy[has]):
         raise UwbError(f"a walk alone needs >= 3 anchors at known coordinates, not collinear (--fix), or "
@@ -277,8 +282,12 @@ def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndar
                                 has, tuning, work=work.part("start"))
     if not np.isfinite(start).all():
         raise UwbError("the walk's start for some anchor failed (too few ranges to it)")
-    res = joint.solve_joint(data, start, free, tuning, stats, dz2, pair_bias, fit_pair_bias,
-                            scale_prior_sigma=opts.scale_prior_sigma, work=work.part("joint fit"))
+    try:
+        res = joint.solve_joint(data, start, free, tuning, stats, dz2, pair_bias, fit_pair_bias,
+                                scale_prior_sigma=opts.scale_prior_sigma, work=work.part("joint fit"))
+    except np.linalg.LinAlgError as err:  # e.g. every epoch at one time, or a tag that never moved
+        raise UwbError(f"the walk does not determine the fit ({err}): did the tag move, and do its times "
+                       "advance?") from None
     warnings.extend(res.warnings)
     if not res.converged:
         warnings.append(f"the joint fit did not converge: {res.message}")
