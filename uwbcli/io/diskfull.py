@@ -20,10 +20,11 @@ def out_of_space(err: BaseException) -> bool:
     return isinstance(err, OSError) and err.errno in OUT_OF_SPACE
 
 
-def out_of_space_error(err: OSError, path: str) -> UwbError:
-    """The one line for :func:`out_of_space` ``err`` while writing ``path`` (``-``: stdout)."""
-    if path == "-":
-        return UwbError(f"cannot write: {err.strerror}", source="<stdout>")
+def out_of_space_error(err: OSError, path: str, kept: bool = True) -> UwbError:
+    """The one line for :func:`out_of_space` ``err`` while writing ``path`` (``-``: stdout); ``kept``: the output
+    was not committed yet, so what was at the path is left as it was."""
+    if path == "-" or not kept:
+        return UwbError(f"cannot write: {err.strerror}", source="<stdout>" if path == "-" else path)
     return UwbError(f"cannot write: {err.strerror} (the output is not written; what was at the path is kept)",
                     source=path)
 

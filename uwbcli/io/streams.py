@@ -359,7 +359,7 @@ def open_binary_output(path: str, *, keep_partial: bool = False, binary: bool = 
         if keep_partial and interruption(err) is not None:
             out.commit()
         if out_of_space(err):
-            raise out_of_space_error(err, path) from None  # type: ignore[arg-type]
+            raise out_of_space_error(err, path, kept=not out.committed) from None  # type: ignore[arg-type]
         raise
     finally:
         out.close()
