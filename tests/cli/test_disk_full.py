@@ -92,3 +92,11 @@ def test_a_hard_linked_output_is_replaced_in_place_when_there_is_room(tmp_path):
     text = (tmp_path / "link.csv").read_text()
     assert text.startswith("t,tag,x,y") and text.endswith("\n") and "x" * 10 not in text
     assert out.stat().st_ino == (tmp_path / "link.csv").stat().st_ino
+
+
+def test_record_on_a_full_disk_stops_in_one_line(tmp_path):
+    out = tmp_path / "walk.mcap"
+    line = one_error(uwb_on_small_disk("record", "--input", SAMPLES / "captures" / "trek1000_tag_t0.txt",
+                                       "-o", out, "-q"))
+    assert line.startswith(f"uwb: error: {out}: cannot write: File too large: the recording stopped; ")
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]

@@ -74,8 +74,20 @@ def check_record_output(path: str, inputs: Iterable[str | None], force: bool) ->
 def open_record_output(path: str, target: OutputTarget | None = None) -> Iterator[BinaryIO]:
     """The recording's output, a :class:`RecordOutput` (closed, and its temporary file removed when it was never
     committed, at the end of the block). Stdout and special files are committed from the start."""
+    from uwbcli.io.diskfull import out_of_space
+
     record_out = RecordOutput(path, target)
     try:
         yield record_out  # type: ignore[misc]
+    except OSError as err:
+        if not out_of_space(err):
+            raise
+        kept = ("what was recorded so far is kept (cut short: `uwb info` and `convert` read its complete chunks)"
+                if record_out.committed else "nothing was written")
+        try:
+            record_out.close()
+        except OSError:
+            pass
+        raise UwbError(f"cannot write: {err.strerror}: the recording stopped; {kept}", source=path) from None
     finally:
         record_out.close()
