@@ -201,6 +201,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     refuse_input_as_output(json_path, named, what="--json")
     refuse_input_as_output(markdown_path, named, what="--markdown")
     refuse_input_as_output(mcap_path, named, what="--mcap")
+    refuse_input_as_output("-", named)  # the table (or a report) on stdout, appended to an input by `>>`
     if plot_dir and os.path.exists(plot_dir) and not os.path.isdir(plot_dir):  # found before the methods run
         raise click.UsageError(f"--plot {plot_dir}: is a file; --plot takes a folder for the figures")
     if mcap_path and (runs or 1) > 1:

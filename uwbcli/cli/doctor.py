@@ -104,6 +104,7 @@ def command(log_path: str, site_path: str, calibration_path: str | None, tag_hei
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import refuse_input_as_output
 
+    refuse_input_as_output("-", [log_path, site_path, calibration_path])  # the report: stdout >> the log
     if json_path:
         refuse_input_as_output(json_path, [log_path, site_path, calibration_path])
     site = read_site(site_path)

@@ -26,10 +26,12 @@ def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: 
     table of its tags, a table of its anchors, then what else it holds (time anomalies, topics, metadata,
     damage)."""
     from uwbcli.io.many import expand_inputs
+    from uwbcli.io.streams import refuse_input_as_output
     from uwbcli.io.summary import summarise_file
     from uwbcli.parallel import run_units
 
     inputs = expand_inputs(log_paths)
+    refuse_input_as_output("-", inputs)  # `uwb info walk.csv >> walk.csv` would append the report to the log
     summaries = run_units(summarise_file, [(p,) for p in inputs], workers_of(jobs, dask_address),
                           None if as_json else lambda i, summary: _print(summary, table_style),
                           contexts=worker_contexts())

@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> None:
     from uwbcli.io.stops import EXIT_CODES, install, signal_of
 
     one_blas_thread()
+    _reopen_closed_std_streams()
     install()
     try:
         rc = cli.main(args=argv, prog_name="uwb", standalone_mode=False)
@@ -207,6 +208,21 @@ def main(argv: list[str] | None = None) -> None:
     except (_BrokenPipe, BrokenPipeError):
         _quiet_broken_pipe()
     _exit(rc if isinstance(rc, int) else 0)
+
+
+def _reopen_closed_std_streams() -> None:
+    """A standard stream the caller closed (``>&-``, ``2>&-``, ``<&-``) is the null device: Python leaves it None,
+    and every command was a traceback (even ``localize -o FILE``, which writes nothing to stdout)."""
+    for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
+        if getattr(sys, name) is None:
+            try:
+                null = os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: ``fd`` itself, if below
+                if null != fd:
+                    os.dup2(null, fd)
+                    os.close(null)
+                setattr(sys, name, open(fd, mode, closefd=False))  # noqa: SIM115
+            except OSError:
+                pass
 
 
 def _interrupted(signum: int, codes: dict) -> int:

@@ -67,6 +67,7 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     from uwbcli.plan.run import PlanOptions, plan
 
     refuse_input_as_output(output, [site_path, candidates_path, at_path], what="-o")
+    refuse_input_as_output("-", [site_path, candidates_path, at_path])  # the report on stdout (`>> site.json`)
     refuse_input_as_output(json_path, [site_path, candidates_path, at_path], what="--json")
     site = read_site(site_path)
     cand, labels = None, None

@@ -1,0 +1,48 @@
+"""stdout and the inputs (real processes): a report on stdout appended to one of the command's inputs
+(`uwb info walk.csv >> walk.csv`) is refused as `-o walk.csv` is (before, info, doctor, bench and plan appended
+their report to the log, truth or site file); a closed standard stream (`>&-`) is the null device (before, every
+command was a traceback, `localize -o FILE` too)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+from tests.conftest import SAMPLES, uwb_executable
+
+SIM = SAMPLES / "sim"
+
+
+def test_a_report_appended_to_an_input_is_refused(tmp_path):
+    for name in ("walk.csv", "site.json", "truth.csv"):
+        shutil.copy(SIM / name, tmp_path / name)
+    runs = {"walk.csv": [["info", "walk.csv"], ["doctor", "walk.csv", "--site", SIM / "site.json"]],
+            "truth.csv": [["bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", "truth.csv",
+                           "--algo", "ils"]],
+            "site.json": [["plan", "--site", "site.json"]]}
+    for target, commands in runs.items():
+        for args in commands:
+            with open(tmp_path / target, "ab") as out:
+                proc = subprocess.run([uwb_executable(), *map(str, args)], stdout=out, stderr=subprocess.PIPE,
+                                      cwd=tmp_path, timeout=120)
+            assert proc.returncode == 1, (args, proc.stderr)
+            assert proc.stderr.decode().strip() == (f"uwb: error: output <stdout> is the input {target} (the same "
+                                                    "file): writing it would destroy the input; write elsewhere")
+            assert (tmp_path / target).read_bytes() == (SIM / target).read_bytes()
+
+
+def test_closed_standard_streams_are_the_null_device(tmp_path):
+    out = tmp_path / "track.csv"
+    for args, closed in ((["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", out],
+                          {"stdout": None}),
+                         (["info", SIM / "walk.csv"], {"stdout": None}),
+                         (["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", out],
+                          {"stderr": None})):
+        # a child whose descriptor 1 (or 2) is closed, as `>&-` leaves it
+        fd = 1 if "stdout" in closed else 2
+        code = f"import os, sys; os.close({fd}); os.execv(sys.argv[1], sys.argv[1:])"
+        proc = subprocess.run(["python3", "-c", code, uwb_executable(), *map(str, args)],
+                              capture_output=True, timeout=120)
+        assert proc.returncode == 0, (args, proc.stderr)
+        assert b"Traceback" not in proc.stderr
+    assert out.read_text().count("\n") == 601
