@@ -4,8 +4,10 @@ at the default cell asked for 116 TiB, --room 1000 1000 --cell 0.1 for 4.5 GiB, 
 from __future__ import annotations
 
 import json
+import resource
+import subprocess
 
-from tests.conftest import SAMPLES, run_uwb
+from tests.conftest import SAMPLES, run_uwb, uwb_executable
 
 SITE = SAMPLES / "sim" / "site.json"
 
@@ -50,3 +52,29 @@ def test_the_bound_in_blocks_is_the_bound_in_one_piece(monkeypatch):
         whole = crlb_epochs(points, anchors, 0.1, bias, bias_sigma_m=0.5)  # type: ignore[arg-type]
         blocks = maps.bound_at(points, anchors, maps.BoundModel(0.1, bias))  # type: ignore[arg-type]
         assert np.array_equal(whole, blocks, equal_nan=True)
+
+
+def _at_most_3_gb() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+
+
+def test_bench_bounds_on_a_large_site_are_over_the_anchors_that_ranged(tmp_path):
+    """bench's per-channel bounds on a 2,000-anchor site of which 3 range: before, numpy asked for 18 GiB (an
+    n x m x (m + 2) array) and the run was a MemoryError traceback; an anchor without a range adds nothing to a
+    bound, so the bounds are the 3-anchor site's."""
+    site = json.loads(SITE.read_text())
+    site["anchors"].update({f"X{i}": [(i % 50) * 0.2, 8 + (i // 50) * 0.2] for i in range(1997)})
+    big = tmp_path / "big.json"
+    big.write_text(json.dumps(site))
+    reports = []
+    for s in (SITE, big):
+        out = tmp_path / f"{s.stem}-report.json"
+        args = ["bench", SAMPLES / "sim" / "walk.csv", "--site", s, "--truth", SAMPLES / "sim" / "truth.csv",
+                "--algo", "ekf-ec", "--score", "all", "--repeat", "1", "--json", out, "-q"]
+        proc = subprocess.run([uwb_executable(), *map(str, args)], capture_output=True, timeout=120,
+                              preexec_fn=_at_most_3_gb)  # a regression is a MemoryError, not the machine's OOM
+        assert proc.returncode == 0, proc.stderr
+        reports.append(json.loads(out.read_text())["methods"][0])
+    small, large = reports
+    assert abs(small["crlb_rmse_m"] - large["crlb_rmse_m"]) < 1e-9
+    assert abs(small["pcrlb_rmse_m"] - large["pcrlb_rmse_m"]) < 1e-9

@@ -76,6 +76,14 @@ class Bounds:
                  tag_height: float | None) -> None:
         import numpy as np
 
+        from uwbcli.localize.ranges import SMALL_SITE
+
+        ranged = np.asarray(available, dtype=bool).any(axis=0)
+        if len(anchors) > SMALL_SITE and not ranged.all():
+            # an anchor without a range adds nothing to a bound (its rows have no weight, its bias state is never
+            # observed) but its share of the arrays: n x m x (m + 2) floats for a per-channel bias (a 2,000-anchor
+            # site of which 3 ranged asked for 18 GiB); as localize, the anchors that ranged
+            anchors, available = anchors[ranged], np.asarray(available)[:, ranged]
         self.anchors = anchors
         self.available = available[match.matched]
         self.tag_height = tag_height if self.anchors.shape[1] == 3 else None
