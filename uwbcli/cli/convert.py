@@ -24,7 +24,6 @@ from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
     from uwbcli.io.convert import Converted
-    from uwbcli.io.rangelog import RangeLogInfo
     from uwbcli.model import Epoch
 
 
@@ -78,7 +77,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         return
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
-    count = _write_mcap(epochs, output, info, read_site(site_path).anchors if site_path else None)
+    count = _write_mcap(epochs, output, info.format, read_site(site_path).anchors if site_path else None)
     _report(Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings()), out_format)
 
 
@@ -89,7 +88,7 @@ def _report(done: Converted, out_format: str, where: str = "") -> None:
     log(f"uwb convert: {done.epochs} epochs {done.in_format} -> {out_format}{note}{where}")
 
 
-def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
+def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
                 anchors: dict[str, tuple[float, ...]] | None = None) -> int:
     """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
     summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
@@ -106,6 +105,6 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
                 count += 1
     except BaseException as err:
         if interruption(err) is not None:
-            log(f"uwb convert: {count} epochs {info.format} -> mcap (stopped: the epochs so far are kept)")
+            log(f"uwb convert: {count} epochs {in_format} -> mcap (stopped: the epochs so far are kept)")
         raise
     return count
