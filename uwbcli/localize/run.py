@@ -293,6 +293,7 @@ class LocalizeRun:
             epochs = _tapped(epochs, on_epoch)
         if self.mode == "offline":
             table = RangeTable.from_epochs(self._time.observe(epochs))  # streamed: no list of Epochs
+            self._site.check_ranged_anchors(table.anchors, table.ranges, info.source)
             track = self._track = localize_table(table, self._site, self._loc.method, self._tuning,
                                                  self._calibration, self._tag_height, smooth=self._summary.smooth,
                                                  progress=progress)
@@ -320,6 +321,7 @@ class LocalizeRun:
             loc = self._loc
             self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
                                   history=False, anchors=chosen)
+        self._loc.prepare.source = self._info.source if self._info is not None else None  # an error names the log
         return self._loc
 
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:
@@ -339,8 +341,8 @@ class LocalizeRun:
             from uwbcli.errors import UwbError
             from uwbcli.io.rangelog import read_range_log
 
-            first_pass = log_path if log_path != "-" else _stdin_file()
-            if first_pass is None:  # a pipe: it can be read once only
+            first_pass = _rereadable(log_path)
+            if first_pass is None:  # a pipe, a FIFO, <(...): it can be read once only
                 return None
             ranged = set()
             try:
@@ -382,16 +384,17 @@ class LocalizeRun:
         return new
 
 
-def _stdin_file() -> str | None:
-    """A path that reopens stdin when it is a regular file, with its own offset (Linux ``/proc/self/fd/0``: a
-    new open file description, so reading it leaves stdin where it was); None for a pipe, a terminal, or a
-    system without /proc."""
+def _rereadable(log_path: str) -> str | None:
+    """A path to read the log a first time without consuming it: a file or a bag directory; for stdin that is a
+    regular file, Linux ``/proc/self/fd/0`` (a new open file description: stdin stays where it was); None for a
+    pipe, a FIFO, ``<(...)``, a terminal (a first pass would eat what the run is to read), or without /proc."""
     import os
     import stat
 
+    path = log_path if log_path != "-" else "/proc/self/fd/0"
     try:
-        regular = stat.S_ISREG(os.fstat(0).st_mode)
+        mode = os.stat(log_path).st_mode if log_path != "-" else os.fstat(0).st_mode
     except OSError:
         return None
-    path = "/proc/self/fd/0"
-    return path if regular and os.path.exists(path) else None
+    usable = stat.S_ISREG(mode) or (stat.S_ISDIR(mode) and log_path != "-")
+    return path if usable and os.path.exists(path) else None
