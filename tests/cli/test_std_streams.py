@@ -1,7 +1,7 @@
 """stdout and the inputs (real processes): a report on stdout appended to one of the command's inputs
 (`uwb info walk.csv >> walk.csv`) is refused as `-o walk.csv` is (before, info, doctor, bench and plan appended
 their report to the log, truth or site file); a closed standard stream (`>&-`) is the null device (before, every
-command was a traceback, `localize -o FILE` too)."""
+command was a traceback, `localize -o FILE` too), and data for a closed stdout is an error (it would be lost)."""
 
 from __future__ import annotations
 
@@ -31,18 +31,22 @@ def test_a_report_appended_to_an_input_is_refused(tmp_path):
             assert (tmp_path / target).read_bytes() == (SIM / target).read_bytes()
 
 
-def test_closed_standard_streams_are_the_null_device(tmp_path):
+def test_closed_standard_streams_are_the_null_device_and_data_for_a_closed_stdout_is_an_error(tmp_path):
     out = tmp_path / "track.csv"
-    for args, closed in ((["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", out],
-                          {"stdout": None}),
-                         (["info", SIM / "walk.csv"], {"stdout": None}),
-                         (["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", out],
-                          {"stderr": None})):
+    localize = ["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils"]
+    for args, fd, code in ((localize + ["-o", out], 1, 0),  # nothing for stdout: it may be closed
+                           (localize + ["-o", out], 2, 0),  # the logs have nowhere to go, the track is written
+                           (localize + ["-o", "-"], 1, 1),  # the track would be lost: as `cat FILE >&-`, an error
+                           (localize + ["-o", "-", "--format", "mcap"], 1, 1),
+                           (["info", SIM / "walk.csv"], 1, 1)):
         # a child whose descriptor 1 (or 2) is closed, as `>&-` leaves it
-        fd = 1 if "stdout" in closed else 2
-        code = f"import os, sys; os.close({fd}); os.execv(sys.argv[1], sys.argv[1:])"
-        proc = subprocess.run(["python3", "-c", code, uwb_executable(), *map(str, args)],
+        child = f"import os, sys; os.close({fd}); os.execv(sys.argv[1], sys.argv[1:])"
+        proc = subprocess.run(["python3", "-c", child, uwb_executable(), *map(str, args)],
                               capture_output=True, timeout=120)
-        assert proc.returncode == 0, (args, proc.stderr)
+        assert proc.returncode == code, (args, proc.stderr)
         assert b"Traceback" not in proc.stderr
+        if code:
+            assert proc.stderr.decode().splitlines()[-1] == (
+                "uwb: error: standard output is closed (>&-): what this command writes there would be lost; give "
+                "-o FILE, or leave stdout open")
     assert out.read_text().count("\n") == 601

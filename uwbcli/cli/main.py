@@ -11,6 +11,7 @@ import atexit
 import errno
 import gc
 import importlib
+import io
 import os
 import signal
 import sys
@@ -212,7 +213,9 @@ def main(argv: list[str] | None = None) -> None:
 
 def _reopen_closed_std_streams() -> None:
     """A standard stream the caller closed (``>&-``, ``2>&-``, ``<&-``) is the null device: Python leaves it None,
-    and every command was a traceback (even ``localize -o FILE``, which writes nothing to stdout)."""
+    and every command was a traceback (even ``localize -o FILE``, which writes nothing to stdout). Writing data to
+    a closed stdout is an error (:class:`_ClosedStdout`: the data would be lost, as ``cat FILE >&-`` says too);
+    the descriptor still holds the null device, so no file opened later takes it."""
     for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
         if getattr(sys, name) is None:
             try:
@@ -220,9 +223,25 @@ def _reopen_closed_std_streams() -> None:
                 if null != fd:
                     os.dup2(null, fd)
                     os.close(null)
-                setattr(sys, name, open(fd, mode, closefd=False))  # noqa: SIM115
+                stream = open(fd, mode, closefd=False) if fd != 1 else _closed_stdout()  # noqa: SIM115
+                setattr(sys, name, stream)
             except OSError:
                 pass
+
+
+class _ClosedStdout(io.RawIOBase):
+    """The standard output the caller closed: the first byte written to it is :class:`UwbError` (exit 1)."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: Any) -> int:
+        raise UwbError("standard output is closed (>&-): what this command writes there would be lost; give -o "
+                       "FILE, or leave stdout open")
+
+
+def _closed_stdout() -> io.TextIOWrapper:
+    return io.TextIOWrapper(_ClosedStdout(), encoding="utf-8", write_through=True)  # type: ignore[arg-type]
 
 
 def _interrupted(signum: int, codes: dict) -> int:
