@@ -27,6 +27,7 @@ from uwbcli.cli.ros_options import ros_read_options
 if TYPE_CHECKING:
     from uwbcli.io.convert import Converted
     from uwbcli.io.mcap_write_fast import Compression
+    from uwbcli.io.rangelog import RangeLogInfo
     from uwbcli.model import Epoch
 
 
@@ -84,7 +85,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         return
     info = RangeLogInfo(log_path)
     epochs = require_epochs(read_range_log(log_path, info), info)  # no epochs: exit 1, no output file
-    count = _write_mcap(epochs, output, info.format, read_site(site_path).anchors if site_path else None,
+    count = _write_mcap(epochs, output, info, read_site(site_path).anchors if site_path else None,
                         mcap_compression)
     _report(Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings()), out_format)
 
@@ -96,10 +97,11 @@ def _report(done: Converted, out_format: str, where: str = "") -> None:
     log(f"uwb convert: {done.epochs} epochs {done.in_format} -> {out_format}{note}{where}")
 
 
-def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
+def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
                 anchors: dict[str, tuple[float, ...]] | None = None, compression: Compression = "zstd") -> int:
     """Stream epochs to MCAP; stopped by a signal (a live pipe in), the epochs so far make a valid file (its
-    summary written, renamed into place), the summary line says so, and the signal's exit code follows."""
+    summary written, renamed into place), the summary line says so (with ``info``'s format, known once the
+    reading began), and the signal's exit code follows."""
     from uwbcli.io.rangelog_write import mcap_range_log_writer
     from uwbcli.io.stops import interruption, writing
     from uwbcli.io.streams import open_binary_output
@@ -114,6 +116,6 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, in_format: str,
                 count += 1
     except BaseException as err:
         if interruption(err) is not None:
-            log(f"uwb convert: {count} epochs {in_format} -> mcap (stopped: the epochs so far are kept)")
+            log(f"uwb convert: {count} epochs {info.format} -> mcap (stopped: the epochs so far are kept)")
         raise
     return count
