@@ -24,7 +24,8 @@ from uwbcli.errors import UwbError
 MIN_SEPARATION_M = 0.5  # a suggested anchor is at least this far from every other
 MAX_CELLS = 4_000_000  # a map of at most 2,000 x 2,000 cells (64 MB of cell centres)
 BLOCK_ELEMENTS = 1 << 22  # the bound is computed over blocks of cells whose arrays hold about this many floats
-MAX_WORK = 1 << 29  # floats through the bound in one run (cells x anchors x unknowns; about 2 minutes at most)
+MAX_WORK = 1 << 32  # floats through the bound in one run (cells x anchors x unknowns): memory is bounded by the
+WORK_RATE = 1e7  # blocks, so this bounds time only: about 10 M floats a second here, so about 7 minutes at most
 
 
 @dataclass(frozen=True)
@@ -67,9 +68,11 @@ def check_work(points: int, anchors: int, bias: BiasModel, maps: int = 1) -> Non
     per_point = bound_size(anchors, bias)
     if per_point > BLOCK_ELEMENTS or maps * points * per_point > MAX_WORK:
         what = f"{maps:,} maps of " if maps > 1 else ""
+        minutes = maps * points * per_point / WORK_RATE / 60
         raise UwbError(f"the bound over {what}{points:,} points with {anchors:,} anchors (bias {bias}) is too much "
-                       f"to compute ({maps * points * per_point:,} numbers, at most {MAX_WORK:,}): give a larger "
-                       "--cell, fewer anchors, candidates or --suggest, or another --bias")
+                       f"to compute ({maps * points * per_point:,} numbers, about {minutes:,.0f} min; at most "
+                       f"{MAX_WORK:,}): give a larger --cell, fewer anchors, candidates or --suggest, or another "
+                       "--bias")
 
 
 def bound_at(points: np.ndarray, anchors: np.ndarray, model: BoundModel) -> np.ndarray:

@@ -262,10 +262,22 @@ def _height_stage(ids: list[str], xy: np.ndarray, refined: mds.Refined, z: np.nd
     return fit
 
 
+def _require_moving_times(walk: Any) -> None:
+    """A tag whose epochs all share one time gives the walk's motion model nothing to tie them by: the fit then
+    places free anchors anywhere (a site written, exit 0, anchors metres off): refused in one line."""
+    tags = np.asarray(walk.tags)
+    for tag in dict.fromkeys(walk.tags):
+        times = walk.t[tags == tag]
+        if len(times) > 1 and np.ptp(times) == 0:
+            raise UwbError(f"tag {tag}'s {len(times)} epochs all have the time t = {times[0]:g}: the walk needs "
+                           "advancing times (one epoch per ranging round)")
+
+
 def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndarray, z: np.ndarray | None,
                 stats: mds.PairStats | None, dz2: np.ndarray, pair_bias: float, fit_pair_bias: bool,
                 opts: SurveyOptions, warnings: list[str], work: Work
                 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    _require_moving_times(inp.walk)
     data, channels, tag_h = walk_data(inp.walk, ids, z, opts.tag_height, opts.site)
     if not channels:  # (the fit below would fail on an empty set of channels)
         from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES
