@@ -32,16 +32,16 @@ def test_a_report_appended_to_an_input_is_refused(tmp_path):
 
 
 def test_closed_standard_streams_are_the_null_device_and_data_for_a_closed_stdout_is_an_error(tmp_path):
-    out = tmp_path / "track.csv"
-    localize = ["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils"]
-    for args, fd, code in ((localize + ["-o", out], 1, 0),  # nothing for stdout: it may be closed
-                           (localize + ["-o", out], 2, 0),  # the logs have nowhere to go, the track is written
-                           (localize + ["-o", "-"], 1, 1),  # the track would be lost: as `cat FILE >&-`, an error
-                           (localize + ["-o", "-", "--format", "mcap"], 1, 1),
-                           (["info", SIM / "walk.csv"], 1, 1)):
+    localize = ["localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o"]
+    for k, (args, fd, code) in enumerate(((localize + ["{out}"], 1, 0),  # nothing for stdout: it may be closed
+                                          (localize + ["{out}"], 2, 0),  # the logs have nowhere to go
+                                          (localize + ["-"], 1, 1),  # the track would be lost: as `cat F >&-`
+                                          (localize + ["-", "--format", "mcap"], 1, 1),
+                                          (["info", SIM / "walk.csv"], 1, 1))):
+        out = tmp_path / f"track{k}.csv"
         # a child whose descriptor 1 (or 2) is closed, as `>&-` leaves it
         child = f"import os, sys; os.close({fd}); os.execv(sys.argv[1], sys.argv[1:])"
-        proc = subprocess.run(["python3", "-c", child, uwb_executable(), *map(str, args)],
+        proc = subprocess.run(["python3", "-c", child, uwb_executable(), *(str(a).format(out=out) for a in args)],
                               capture_output=True, timeout=120)
         assert proc.returncode == code, (args, proc.stderr)
         assert b"Traceback" not in proc.stderr
@@ -49,4 +49,5 @@ def test_closed_standard_streams_are_the_null_device_and_data_for_a_closed_stdou
             assert proc.stderr.decode().splitlines()[-1] == (
                 "uwb: error: standard output is closed (>&-): what this command writes there would be lost; give "
                 "-o FILE, or leave stdout open")
-    assert out.read_text().count("\n") == 601
+        elif "{out}" in args:
+            assert out.read_text().count("\n") == 601, args
