@@ -6,14 +6,14 @@ update, ekf.py / ckf.py, into the filter's :class:`Scratch` ``s``) until one wan
 and the restarts are ILS, in Python: ``TrackingFilter._track``). It is a kernel: ekf.py and ckf.py compile it
 with their epoch as ``ekf_track`` and ``ckf_track`` (``track_epochs(ekf_epoch, ...)``: numba inlines it there
 with its epoch kernel, a constant, so those kernels take no function argument and are cached and exported ahead
-of time as before); a Python ``epoch`` (a CKF's custom measurement) runs it as plain Python (:func:`plain`).
+of time as before); a Python ``epoch`` (a CKF's custom measurement) runs it as plain Python
+(:func:`uwbcli.algorithms.jit.plain`).
 """
 
 from __future__ import annotations
 
 from collections import namedtuple
 from collections.abc import Callable
-from typing import Any, TypeVar
 
 import numpy as np
 
@@ -21,7 +21,6 @@ from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING
 from uwbcli.algorithms.integrity import STATUS_SUSPECT  # a fix that failed its integrity test
 from uwbcli.algorithms.jit import njit
 
-F = TypeVar("F", bound=Callable[..., Any])
 MIN_KEPT = 3  # ranges an update must keep after the gate excluded one, to place the tag without a mirror image
 STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
 STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (a gap, a time jump, a diverged or implausible state)
@@ -188,9 +187,3 @@ def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray
         settle(k, epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
         k += 1
     return k
-
-
-def plain(kernel: F) -> F:
-    """A kernel's Python function (itself on the plain path; a JIT dispatcher's ``py_func``): what runs
-    :func:`track_epochs` with a Python ``epoch``, which numba cannot take."""
-    return getattr(kernel, "py_func", kernel)

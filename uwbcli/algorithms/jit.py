@@ -128,6 +128,13 @@ def njit(fn: F) -> F:
     return fn
 
 
+def plain(kernel: F) -> F:
+    """A kernel's Python function (itself on the plain path; a compiled kernel's ``py_func``): what runs a kernel
+    that takes a function argument with a Python function, which compiled code cannot take
+    (``tracking.TrackingFilter`` with a Python measurement model)."""
+    return getattr(kernel, "py_func", kernel)
+
+
 def note_epochs(n: int) -> bool:
     """Count ``n`` more filter epochs for this process: from ``AOT_MIN_EPOCHS`` on, bind the ahead-of-time
     module when it is built (:func:`load_kernels`); at ``MIN_EPOCHS`` (a run that is about to take that many

@@ -67,13 +67,12 @@ from uwbcli.algorithms.epochs import (
     T,
     epoch_time,
     make_scratch,
-    plain,
     track_epochs,
 )
 from uwbcli.algorithms.first_fix import first_fix, first_fix_scan
 from uwbcli.algorithms.history import FilterStep, History
 from uwbcli.algorithms.integrity import chi2_threshold, site_box
-from uwbcli.algorithms.jit import note_epochs
+from uwbcli.algorithms.jit import note_epochs, plain
 
 __all__ = ["BiasMode", "FilterStep", "TrackingFilter", "STATUS_GATED", "STATUS_REINIT", "STATUS_SUSPECT", "MAX_GAP_S",
            "MAX_BACK_S", "GATE_RESET_EPOCHS", "GATE_RESET_S", "DEFAULT_GATE_SIGMA", "GATE_OFF"]
