@@ -91,11 +91,6 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
                                            f"({t['gap_threshold_s']:.3f} s; longest {t['longest_gap_s']:.3f} s) "
                                            f"in {t['epochs']} epochs", tag))
         rows = tag_arr == tag
-        same = np.flatnonzero(np.diff(table.t[rows]) == 0)  # in file order
-        if same.size:
-            report.findings.append(Finding("time", f"{same.size} epoch(s) repeat the previous epoch's t (first at "
-                                           f"t={table.t[rows][same[0]]:.3f}): duplicated rows, or a clock that did "
-                                           "not advance?", tag))
         for j, anchor in enumerate(table.anchors):
             share = float(np.isnan(table.ranges[rows, j]).mean())
             report.dropouts[tag, anchor] = share

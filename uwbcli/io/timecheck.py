@@ -13,6 +13,8 @@ What counts (each tag on its own, epochs in the order the log holds them):
   its size is how far back; the tag's clock then goes on from the new time;
 - a **long gap**: more than :data:`LONG_GAP_S` (5 s, the filters' restart limit ``MAX_GAP_S``) from one epoch
   of the tag to the next;
+- a **repeated time**: an epoch at the very time of the tag's epoch before it (every row written twice, a clock
+  that did not advance);
 - a **sequence wrap**: a forward gap that the report's 8-bit sequence number (TREK1000 RSEQ) hides: the time
   elapsed says the board sent a whole number of 256 reports more than the sequence step says (at the tag's
   median report period), so the reports missed are ``256 k`` more than the sequence-gap count.
@@ -80,7 +82,7 @@ class _TagClock(Record):
 class TimeCheck:
     """Counts the time anomalies of a stream of epochs (see the module); ``step`` one epoch at a time."""
 
-    KINDS = ("backward_jumps", "long_gaps", "seq_wraps")
+    KINDS = ("backward_jumps", "long_gaps", "seq_wraps", "repeated_times")
 
     def __init__(self, long_gap_s: float = LONG_GAP_S, seq_modulo: int = SEQ_MODULO) -> None:
         self.long_gap_s = long_gap_s
@@ -88,6 +90,7 @@ class TimeCheck:
         self.backward = AnomalyCount()
         self.gaps = AnomalyCount()
         self.wraps = AnomalyCount()
+        self.repeats = AnomalyCount()
         self._clocks: dict[str, _TagClock] = {}
         self.first_t: float | None = None  # the log's first and last epoch time, in file order
         self.last_t: float | None = None
@@ -117,6 +120,8 @@ class TimeCheck:
             return
         if dt > 0:
             clock.steps.append(dt)
+        else:
+            self.repeats.add(0.0, last_t)
         self._wrap(clock, dt, last_t, last_seq, seq)
 
     def _wrap(self, clock: _TagClock, dt: float, last_t: float, last_seq: int | None, seq: int | None) -> None:
@@ -158,7 +163,8 @@ class TimeCheck:
             self.first_t = float(t[0])
         self.last_t = float(t[-1])
         self.min_t, self.max_t = min(self.min_t, float(t.min())), max(self.max_t, float(t.max()))
-        events: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {"b": [], "g": [], "w": []}
+        events: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {"b": [], "g": [], "w": [],
+                                                                                          "r": []}
         groups = list(dict.fromkeys(tags))
         tag_of = np.array(tags, dtype=object) if len(groups) > 1 else None
         for tag in groups:
@@ -167,7 +173,7 @@ class TimeCheck:
             if clock is None:
                 clock = self._clocks[tag] = _TagClock()
             self._tag_steps(clock, rows, t[rows], seq[rows] if seq is not None else None, events)
-        for kind, count in (("b", self.backward), ("g", self.gaps), ("w", self.wraps)):
+        for kind, count in (("b", self.backward), ("g", self.gaps), ("w", self.wraps), ("r", self.repeats)):
             found = events[kind]
             if not found:
                 continue
@@ -190,7 +196,7 @@ class TimeCheck:
         back = dt < 0
         gap = dt > self.long_gap_s
         stepped = (dt > 0) & ~gap  # the steps the period is the median of
-        for kind, mask in (("b", back), ("g", gap)):
+        for kind, mask in (("b", back), ("g", gap), ("r", dt == 0)):
             if mask.any():
                 events[kind].append((rows[mask], np.abs(dt[mask]), prev[mask], np.zeros(int(mask.sum()), int)))
         window = list(clock.steps) + dt[stepped].tolist()
@@ -231,13 +237,14 @@ class TimeCheck:
         return self.max_t - self.min_t if self.max_t >= self.min_t else 0.0
 
     def any(self) -> bool:
-        return bool(self.backward.count or self.gaps.count or self.wraps.count)
+        return bool(self.backward.count or self.gaps.count or self.wraps.count or self.repeats.count)
 
     def as_dict(self) -> dict[str, Any]:
         """The counts as ``uwb info --json`` and the record metadata give them."""
         out = {"backward_jumps": self.backward.as_dict(), "long_gaps": self.gaps.as_dict(),
                "seq_wraps": {**self.wraps.as_dict(), "reports_missed_beyond_seq": self.wraps.extra},
-               "long_gap_limit_s": self.long_gap_s, "in_time_order": self.in_time_order}
+               "repeated_times": self.repeats.as_dict(), "long_gap_limit_s": self.long_gap_s,
+               "in_time_order": self.in_time_order}
         return out
 
     def warnings(self) -> list[str]:
@@ -253,6 +260,9 @@ class TimeCheck:
         if w.count:
             lines.append(f"{w.count} sequence-number wrap(s) inside gaps (largest gap {w.largest_s:.1f} s, first at "
                          f"t={w.first_t:.3f}): {w.extra} more reports missed than the sequence gaps count")
+        if self.repeats.count:
+            lines.append(f"{self.repeats.count} epoch(s) repeat the time of the tag's epoch before (first at "
+                         f"t={self.repeats.first_t:.3f}): duplicated rows, or a clock that did not advance?")
         return lines
 
     def short(self) -> str:
@@ -264,4 +274,6 @@ class TimeCheck:
             parts.append(f"{self.gaps.count} gaps > {self.long_gap_s:g} s")
         if self.wraps.count:
             parts.append(f"{self.wraps.count} seq wraps")
+        if self.repeats.count:
+            parts.append(f"{self.repeats.count} repeated times")
         return ", ".join(parts)
