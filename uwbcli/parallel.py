@@ -39,10 +39,25 @@ class Workers:
 
     @property
     def where(self) -> str:
-        """How the units run, for a log line."""
+        """How the units run, for a log line, before their number is known (see :meth:`running`)."""
         if self.dask:
             return f"on the Dask cluster at {self.dask}"
         return "sequentially" if self.jobs == 1 else f"in {self.jobs} local processes"
+
+    def running(self, units: int) -> str:
+        """How ``units`` work units run, for a log line: what :func:`run_units` does, not what was asked
+        (``--jobs 1024`` on one log runs it in this process; on 3 logs, in a pool of 3)."""
+        if self.dask:
+            return self.where
+        pool = pool_size(self.jobs, units)
+        asked = f" (--jobs {self.jobs}, {units} unit{'s' if units != 1 else ''})" if self.jobs > max(pool, 1) else ""
+        return ("sequentially" if pool <= 1 else f"in {pool} local processes") + asked
+
+
+def pool_size(jobs: int, units: int) -> int:
+    """The local processes ``units`` units get with ``jobs`` asked: one per unit at most; 1 (this process,
+    no pool) for one unit or ``jobs`` = 1."""
+    return 1 if jobs == 1 or units <= 1 else min(jobs, units)
 
 
 SEQUENTIAL = Workers()
@@ -106,11 +121,11 @@ def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Wor
         return
     if workers.dask:
         yield from _dask(fn, units, workers.dask, contexts)
-    elif workers.jobs == 1 or len(units) == 1:
+    elif pool_size(workers.jobs, len(units)) == 1:
         for args in units:
             yield _Unit(fn, contexts)(args)
     else:
-        yield from _pool(fn, units, min(workers.jobs, len(units)), contexts)
+        yield from _pool(fn, units, pool_size(workers.jobs, len(units)), contexts)
 
 
 def _pool(fn: Callable[..., Any], units: list[tuple[Any, ...]], jobs: int,

@@ -32,14 +32,29 @@ def test_unsorted_rows_are_sorted_with_a_note(tmp_path):
     assert "out of time order" in truth.notes[0]
 
 
-def test_duplicate_times_are_averaged_with_a_note(tmp_path):
+def test_duplicate_times_that_agree_are_averaged_with_a_note(tmp_path):
     f = tmp_path / "t.csv"
-    f.write_text("t,tag,x,y\n1,T0,0,0\n1,T0,2,4\n2,T0,5,5\n")
+    f.write_text("t,tag,x,y\n1,T0,0,0\n1,T0,0.002,0.008\n2,T0,5,5\n")
     truth = read_truth_csv(str(f))
     t, xy = truth.tracks["T0"]
     np.testing.assert_allclose(t, [1, 2])
-    np.testing.assert_allclose(xy[0], [1, 2])
-    assert "averaged" in truth.notes[0]
+    np.testing.assert_allclose(xy[0], [0.001, 0.004])
+    assert "averaged" in truth.notes[0] and "within 1 cm" in truth.notes[0]
+
+
+@pytest.mark.parametrize("text, where", [
+    ("t,tag,x,y\n1,T0,0,0\n1,T0,2,4\n2,T0,5,5\n", ":3: tag T0: t=1.0 appears twice with positions 4 m apart "
+                                                   "(line 2 and here"),
+    ("t,x,y\n2,0,0\n1,0,0\n3,1,1\n1,0,0.011\n", ":5: t=1.0 appears twice with positions 0.011 m apart (line 3"),
+    ("t,x,y,z\n1,0,0,0\n1,0,0,0.005\n1,0,0,-0.006\n", ":4: t=1.0 appears twice with positions 0.011 m apart "
+                                                      "(line 3"),
+])
+def test_duplicate_times_that_disagree_are_an_error_naming_the_line(tmp_path, text, where):
+    f = tmp_path / "t.csv"
+    f.write_text(text)
+    with pytest.raises(UwbError) as err:
+        read_truth_csv(str(f))
+    assert where in str(err.value)
 
 
 @pytest.mark.parametrize("text, message", [

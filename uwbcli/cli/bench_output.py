@@ -80,7 +80,7 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
     from uwbcli.io.many import point_from_filename
 
     points = [point_from_filename(point_regex, p) if point_regex else None for p in inputs]
-    log(f"uwb bench: {len(inputs)} logs, {len(job.methods)} method(s), {workers.where}")
+    log(f"uwb bench: {len(inputs)} logs, {len(job.methods)} method(s), {workers.running(len(inputs))}")
 
     def done(i: int, read_warnings: list[str]) -> None:
         for line in read_warnings:

@@ -73,7 +73,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         run_units(convert_file, [(p, o, out_format, site_anchors, mcap_compression) for p, o in zip(inputs, outputs)],
                   workers,
                   lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), contexts=worker_contexts())
-        log(f"uwb convert: {len(inputs)} log(s) -> {folder} {workers.where}")
+        log(f"uwb convert: {len(inputs)} log(s) -> {folder} {workers.running(len(inputs))}")
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path])

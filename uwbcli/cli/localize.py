@@ -312,4 +312,5 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
 
     run_units(localize_file, [(p, o, job) for p, o in zip(inputs, outputs)], workers, done,
               contexts=worker_contexts())
-    log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.where}, {time.perf_counter() - start:.2f} s")
+    log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.running(len(inputs))}, "
+        f"{time.perf_counter() - start:.2f} s")

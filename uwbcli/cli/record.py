@@ -261,4 +261,4 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
                       force, table))
     run_units(record_file, units, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"),
               contexts=worker_contexts())
-    log(f"uwb record: {len(inputs)} capture(s) -> {folder} {workers.where}")
+    log(f"uwb record: {len(inputs)} capture(s) -> {folder} {workers.running(len(inputs))}")

@@ -3,7 +3,8 @@ CSV (``x,y`` polyline). One reader and one writer for each.
 
 Trajectory: ``t`` in seconds (same clock as the range log), coordinates in metres; a ``tag`` column gives
 each tag its own trajectory (without it one trajectory serves every tag). Per tag, rows out of time order are
-sorted and rows with identical times are averaged (the reader reports both as notes). Path: ``x,y`` vertices
+sorted and rows with identical times are averaged if they agree within 1 cm (the reader reports both as notes;
+further apart they are an error). Path: ``x,y`` vertices
 of a polyline in order (repeat the first vertex at the end to close a loop).
 """
 
@@ -105,7 +106,9 @@ def read_truth_csv(path: str) -> TruthTrajectory:
     """Read a trajectory ``t,x,y[,z]`` or ``t,tag,x,y[,z]`` (``t`` in seconds, coordinates in metres).
 
     Per tag, rows out of time order are sorted (a note says how many were out of order), and rows with
-    identical times are averaged into one sample (a note says how many). Every other defect is a
+    identical times are averaged into one sample (a note says how many) when they agree within
+    :data:`DUPLICATE_TOLERANCE_M`; rows of one time further apart are an error naming the line and the time.
+    Every other defect is a
     :class:`UwbError` naming the file and line.
     """
     import numpy as np
@@ -122,6 +125,7 @@ def read_truth_csv(path: str) -> TruthTrajectory:
     names = head[first:]
     width = len(head)
     per_tag: dict[str | None, tuple[list[float], list[list[float]]]] = {}
+    per_line: dict[str | None, list[int]] = {}  # each sample's line in the file, for a conflict's error
     count = 0
     for line, cells in rows:
         if len(cells) != width:
@@ -137,6 +141,7 @@ def read_truth_csv(path: str) -> TruthTrajectory:
         ts, xs = per_tag.setdefault(tag, ([], []))
         ts.append(t)
         xs.append(coords)
+        per_line.setdefault(tag, []).append(line)
         count += 1
     if count == 0:
         raise UwbError("has a header but no samples", source=source)
@@ -147,20 +152,53 @@ def read_truth_csv(path: str) -> TruthTrajectory:
         xyz = np.asarray(xs, dtype=float)
         label = f"tag {tag}: " if tag is not None else ""
         backwards = int(np.count_nonzero(np.diff(times) < 0))
+        line_of = np.asarray(per_line[tag])
         if backwards:
             order = np.argsort(times, kind="stable")
-            times, xyz = times[order], xyz[order]
+            times, xyz, line_of = times[order], xyz[order], line_of[order]
             notes.append(f"{source}: {label}{backwards} sample(s) out of time order; sorted by t")
         unique, inverse, counts = np.unique(times, return_inverse=True, return_counts=True)
         if len(unique) < len(times):
+            _agree(source, label, times, xyz, line_of, unique, inverse)
             sums = np.zeros((len(unique), xyz.shape[1]))
             np.add.at(sums, inverse, xyz)
             xyz = sums / counts[:, None]
             notes.append(f"{source}: {label}{len(times) - len(unique)} sample(s) repeat an earlier time; "
-                         "samples with the same t averaged")
+                         f"samples with the same t (all within {DUPLICATE_TOLERANCE_M * 100:g} cm) averaged")
             times = unique
         tracks[tag] = (times, xyz)
     return TruthTrajectory(source=source, tracks=tracks, dim=len(names), rows=count, notes=notes)
+
+
+DUPLICATE_TOLERANCE_M = 0.01
+"""Rows of one tag with the same ``t`` are averaged only if every coordinate agrees within this (1 cm): a
+repeated row, or one written again with fewer decimals (a logger rounding to the cm), changes no score by more
+than a few mm, far below UWB's ~0.1 m errors; rows further apart are two different positions at one time (a
+merged file, a clock that stepped back), and which one is the truth cannot be known, so it is an error."""
+
+
+def _agree(source: str, label: str, times: np.ndarray, xyz: np.ndarray, lines: np.ndarray, unique: np.ndarray,
+           inverse: np.ndarray) -> None:
+    """Raise a :class:`UwbError` naming the first row whose repeated time has a position more than
+    :data:`DUPLICATE_TOLERANCE_M` from an earlier row's (by coordinate)."""
+    import numpy as np
+
+    low = np.full((len(unique), xyz.shape[1]), np.inf)
+    high = np.full((len(unique), xyz.shape[1]), -np.inf)
+    np.minimum.at(low, inverse, xyz)
+    np.maximum.at(high, inverse, xyz)
+    bad = np.flatnonzero(((high - low) > DUPLICATE_TOLERANCE_M).any(axis=1))
+    if not len(bad):
+        return
+    rows = np.flatnonzero(np.isin(inverse, bad))  # the conflicting groups' rows, sorted by time then file order
+    group = rows[inverse[rows] == inverse[rows[0]]]  # the earliest conflicting time's rows, in file order
+    a, b = next((i, j) for k, j in enumerate(group) for i in group[:k]
+                if np.abs(xyz[j] - xyz[i]).max() > DUPLICATE_TOLERANCE_M)  # the first row off an earlier one
+    gap = float(np.abs(xyz[b] - xyz[a]).max())
+    raise UwbError(f"{label}t={format_number(float(times[a]))} appears twice with positions {gap:.3g} m apart "
+                   f"(line {int(lines[a])} and here; rows of one time are averaged only within "
+                   f"{DUPLICATE_TOLERANCE_M * 100:g} cm){'' if len(bad) == 1 else f'; {len(bad)} times conflict'}",
+                   source=source, line=int(lines[b]))
 
 
 def read_path_csv(path: str) -> np.ndarray:
