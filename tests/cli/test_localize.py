@@ -113,7 +113,7 @@ def test_unknown_anchor_is_one_line_exit_1(uwb, walk, tmp_path):
     assert r.stderr.decode().strip().count("\n") == 0 and "'A9'" in r.stderr.decode()
 
 
-def test_calibration_warns_once_per_missing_channel(uwb, walk, tmp_path):
+def test_calibration_warns_once_listing_the_missing_channels(uwb, walk, tmp_path):
     d, sim = walk
     cal = tmp_path / "cal.json"
     cal.write_text('{"format": "uwb-calibration/1", "channels": ['
@@ -125,7 +125,7 @@ def test_calibration_warns_once_per_missing_channel(uwb, walk, tmp_path):
                 "--calibration", cal, input=(d / "walk.csv").read_bytes() if log == "-" else None)
         assert r.returncode == 0, r.stderr
         err = r.stderr.decode()
-        assert err.count("warning") == 3 and err.count("T1-A0") == 1
+        assert err.count("warning") == 1 and err.count("no channels T1-A0, T1-A1, T1-A2 (3): their ranges") == 1
 
 
 def test_3d_site_needs_a_tag_height(uwb, tmp_path):

@@ -194,7 +194,9 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
     result = bench_tracks(tracks(), table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
                           calibration=calibration_name, tag_height=prepared.tag_height,
                           available=np.isfinite(prepared.ranges), applied=calibration, scoring=scoring)
-    for tag, anchor in prepared.missing_channels:
-        result.warnings.append(f"calibration table has no channel {tag}-{anchor}: its ranges were used "
-                               "uncompensated")
+    from uwbcli.model.calibration import missing_channels_warning
+
+    missing = missing_channels_warning(prepared.missing_channels, past=True)
+    if missing:
+        result.warnings.append(missing)
     return result

@@ -32,6 +32,7 @@ from uwbcli.cli.common import (
     robust_loss_value,
     robust_option,
     warn,
+    warn_calibration_site,
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
@@ -207,6 +208,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     refuse_input_as_output(markdown_path, named, what="--markdown")
     refuse_input_as_output(mcap_path, named, what="--mcap")
     refuse_input_as_output("-", named)  # the table (or a report) on stdout, appended to an input by `>>`
+    warn_calibration_site(calibration_path, site_path)
     if plot_dir and os.path.exists(plot_dir) and not os.path.isdir(plot_dir):  # found before the methods run
         raise click.UsageError(f"--plot {plot_dir}: is a file; --plot takes a folder for the figures")
     if mcap_path and (runs or 1) > 1:

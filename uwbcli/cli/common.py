@@ -288,3 +288,15 @@ def worker_contexts() -> list[tuple[Any, Any]]:
 
     options = ROS_OPTIONS.get()
     return [(running, current_run())] + ([] if options is None else [(ros_options, options)])
+
+
+def warn_calibration_site(calibration_path: str | None, site_path: str | None) -> None:
+    """One warning when the ``--calibration`` table records (its metadata) a site other than ``--site``'s file
+    (:func:`~uwbcli.io.calibration_file.site_mismatch_warning`); stdin (``-``) is not read twice."""
+    if not calibration_path or not site_path or "-" in (calibration_path, site_path):
+        return
+    from uwbcli.io.calibration_file import read_calibration, site_mismatch_warning
+
+    line = site_mismatch_warning(read_calibration(calibration_path), site_path)
+    if line:
+        warn(line)

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from uwbcli.cli.common import finite, log, site_option
+from uwbcli.cli.common import finite, log, site_option, warn_calibration_site
 
 if TYPE_CHECKING:
     from uwbcli.doctor import DoctorReport
@@ -109,6 +109,7 @@ def command(log_path: str, site_path: str, calibration_path: str | None, tag_hei
         refuse_input_as_output(json_path, [log_path, site_path, calibration_path])
     site = read_site(site_path)
     calibration = read_calibration(calibration_path) if calibration_path else None
+    warn_calibration_site(calibration_path, site_path)
     info = RangeLogInfo(log_path)
     epochs = list(require_epochs(read_range_log(log_path, info), info))
     report = diagnose(epochs, site, info.source, calibration, info, tag_height)

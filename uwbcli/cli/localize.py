@@ -32,6 +32,7 @@ from uwbcli.cli.common import (
     robust_option,
     site_option,
     warn,
+    warn_calibration_site,
     worker_contexts,
     workers_of,
 )
@@ -170,6 +171,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     if robust is not None and method_family(method) == "filter":
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
+    warn_calibration_site(calibration_path, site_path)
     if folder is not None:
         try:
             check_smooth(method, smooth)
@@ -201,9 +203,12 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     live = loc.mode == "live"
     start = time.perf_counter()
 
+    from uwbcli.model.calibration import missing_channels_warning
+
     def missing() -> None:
-        for tag, anchor in loc.new_missing_channels():
-            warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
+        line = missing_channels_warning(loc.new_missing_channels())  # one line for the channels found
+        if line:
+            warn(line)
 
     live_view = None
     if live_address is not None:
@@ -276,9 +281,11 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
 def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
     """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
-    if missing:
-        for tag, anchor in s.missing_channels:
-            warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
+    from uwbcli.model.calibration import missing_channels_warning
+
+    line = missing_channels_warning(s.missing_channels) if missing else None
+    if line:
+        warn(line)
     for line in s.notes:  # what the method found (selfcal's verdict)
         warn(line)
     for line in s.damage:

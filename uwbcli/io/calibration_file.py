@@ -84,7 +84,35 @@ def parse_calibration(doc: Any, source: str) -> CalibrationTable:
     common = None if common is None else _finite(common, source, "common_bias_m")
     # "metadata" (what wrote the file, io/provenance.py) is not kept: a table written again gets its own
     extra = {k: v for k, v in doc.items() if k not in ("format", "model", "channels", "common_bias_m", "metadata")}
-    return CalibrationTable(channels=channels, common_bias_m=common, extra=extra)
+    digest, site_file = _fitted_site(doc.get("metadata"))
+    return CalibrationTable(channels=channels, common_bias_m=common, extra=extra, source=source,
+                            site_sha256=digest, site_file=site_file)
+
+
+def _fitted_site(metadata: Any) -> tuple[str | None, str | None]:
+    """The SHA-256 and file name of the site the table was fitted on, as ``uwb calibrate`` records them
+    (io/provenance.py), or None (a hand-written or simulated table, a site too big to hash)."""
+    site = metadata.get("site") if isinstance(metadata, dict) else None
+    if not isinstance(site, dict):
+        return None, None
+    digest, name = site.get("sha256"), site.get("file")
+    return (digest if isinstance(digest, str) else None), (name if isinstance(name, str) else None)
+
+
+def site_mismatch_warning(table: CalibrationTable, site_path: str) -> str | None:
+    """A warning line when ``table`` records the site it was fitted on and ``site_path`` is another file (its
+    SHA-256 differs), else None. Not an error: the same anchors with the file reformatted differ too."""
+    from uwbcli.io.provenance import file_reference
+
+    if table.site_sha256 is None:
+        return None
+    digest = file_reference(site_path).get("sha256")
+    if digest is None or digest == table.site_sha256:
+        return None
+    fitted = f"{table.site_file} " if table.site_file else ""
+    return (f"{table.source}: fitted on another site, {fitted}(sha256 {table.site_sha256[:12]}), not "
+            f"{site_path} (sha256 {digest[:12]}): check the table is this site's (an edit of the site's "
+            "formatting alone also changes the hash)")
 
 
 def read_calibration(path: str) -> CalibrationTable:

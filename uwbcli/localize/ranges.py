@@ -55,6 +55,12 @@ class RangePreparer:
         """(tag, anchor) channels the calibration table has no entry for, in order of discovery."""
         return list(self.applier.missing) if self.applier is not None else []
 
+    def check_calibration(self) -> None:
+        """The calibration table matched at least one channel of the tags seen (else an error: a table for
+        another tag or site)."""
+        if self.applier is not None:
+            self.applier.check_matched()
+
     def column(self, anchor: str, ranged: bool = True) -> int | None:
         """The site column of ``anchor``; an anchor the site lacks is an error when it has a range (``ranged``),
         else None."""
@@ -184,6 +190,7 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
     """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it."""
     prep = RangePreparer(site, calibration, tag_height)
     slant = prep.table(table, slant=True)
+    prep.check_calibration()
     three_d = prep.anchor_z is not None
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,

@@ -1,8 +1,8 @@
 """The localize stage's entry point, :class:`LocalizeRun`: a range log in, one track row per epoch out (as blocks:
 a chunk's rows as column arrays, :meth:`LocalizeRun.blocks`; or one dict a row, :meth:`LocalizeRun.rows`), and
 a :class:`LocalizeSummary` (epochs, tags, fixes, missing calibration channels, the log's time anomalies) the
-library fills. A log with no epochs is a :class:`~uwbcli.errors.UwbError` raised after the last row (there is
-none), so that the CLI's atomic output does not replace a file with an empty track.
+library fills. A log with no epochs, or a calibration table that matches none of its channels, is a
+:class:`~uwbcli.errors.UwbError` raised after the last row, so that the CLI's atomic output keeps no track.
 
 Three ways through a log, the same rows each way (each tag's estimator carries on from one chunk to the next):
 
@@ -10,8 +10,7 @@ Three ways through a log, the same rows each way (each tag's estimator carries o
   one at a time through each tag's vectorised ``run`` (:func:`localize_block`), its time checked per chunk;
   memory is bounded by the chunk, not the log;
 - ``"live"`` (a pipe in or out): a reader thread parses epochs into a queue and each round takes every epoch
-  parsed so far as one block (:func:`blocks_as_available`): a live board's epoch is written as soon as it
-  arrives, a whole file piped in goes in chunks;
+  parsed so far as one block (:func:`blocks_as_available`): a live epoch is written at once, a file in chunks;
 - ``"offline"`` (``smooth``, or a batch method such as selfcal): the whole log is read first, then
   :func:`~uwbcli.localize.batch.localize_table`.
 
@@ -102,9 +101,8 @@ class Localizer:
 
     def new_missing_channels(self) -> list[tuple[str, str]]:
         """Channels found missing from the calibration table since the last call (warn once each)."""
-        missing = self.prepare.missing_channels
-        new = missing[self._reported:]
-        self._reported = len(missing)
+        new = self.prepare.missing_channels[self._reported:]
+        self._reported += len(new)
         return new
 
 
@@ -287,6 +285,7 @@ class LocalizeRun:
             for table in chain([first], tables):
                 self._time.steps(table.t, table.tags, table.seq)
                 yield localize_block(table, loc)
+            loc.prepare.check_calibration()  # a table for another tag or site: an error, the output not kept
             return
         epochs = require_epochs(read_range_log(log_path, info), info)
         if on_epoch is not None:
@@ -312,6 +311,7 @@ class LocalizeRun:
             for table in epoch_chunks(epochs, CHUNK):
                 self._time.steps(table.t, table.tags, table.seq)
                 yield localize_block(table, loc)
+        loc.prepare.check_calibration()
 
     def _chosen_localizer(self, log_path: str) -> Localizer:
         """The run's localizer, over the anchors :meth:`_stream_anchors` chooses (cost follows the anchors that
@@ -380,7 +380,7 @@ class LocalizeRun:
         if self._track is None:
             return self._loc.new_missing_channels()
         new = self._track.missing_channels[self._reported:]
-        self._reported = len(self._track.missing_channels)
+        self._reported += len(new)
         return new
 
 

@@ -49,6 +49,9 @@ class CalibrationTable:
     channels: list[ChannelCalibration]
     common_bias_m: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # e.g. "method": "least-squares" | "huber" | "walk"
+    source: str | None = field(default=None, compare=False)  # the file it was read from, for an error line
+    site_sha256: str | None = field(default=None, compare=False)  # the site it was fitted on (its metadata)
+    site_file: str | None = field(default=None, compare=False)  # that site's file name, as recorded
 
     def lookup(self, tag: str, anchor: str) -> ChannelCalibration | None:
         for ch in self.channels:
@@ -94,6 +97,21 @@ class CalibrationApplier:
             self.missing.extend((tag, a) for a in missing)
         return hit
 
+    def check_matched(self) -> None:
+        """A table that matched no channel of the tags it was applied to (no tag-anchor pair in common) is
+        for another tag or site: an error naming the table's channels and the log's, not a run uncompensated
+        with a warning per channel. Some channels matched: :func:`missing_channels_warning`'s one line."""
+        if not self._cache or any(len(m) < len(self.anchors) for *_, m in self._cache.values()):
+            return
+        from uwbcli.errors import UwbError
+
+        table = self.table
+        tags = list(dict.fromkeys(c.tag for c in table.channels))
+        anchors = list(dict.fromkeys(c.anchor for c in table.channels))
+        raise UwbError(f"matches no channel of the log: the table has tag(s) {_names(tags)} with anchor(s) "
+                       f"{_names(anchors)}, the log has tag(s) {_names(list(self._cache))} with the site's "
+                       f"anchor(s) {_names(self.anchors)}: a table for another tag or site?", source=table.source)
+
     def apply(self, tag: str, ranges: np.ndarray) -> np.ndarray:
         """Compensate one epoch (m,) or many epochs (n, m) of one tag; NaN stays NaN.
 
@@ -117,3 +135,21 @@ class CalibrationApplier:
             out[rows] = self.apply(tag, table.ranges[rows])
         return RangeTable(t=table.t.copy(), tags=list(table.tags), anchors=list(table.anchors), ranges=out,
                           points=list(table.points))
+
+
+def _names(items: list[str], most: int = 8) -> str:
+    """``A0, A1, A2`` (at most ``most``, then how many more)."""
+    shown = ", ".join(items[:most])
+    return shown if len(items) <= most else f"{shown} and {len(items) - most} more"
+
+
+def missing_channels_warning(channels: list[tuple[str, str]], past: bool = False) -> str | None:
+    """One line for every channel the calibration table lacks (ranges passed through uncompensated), or
+    None; ``past``: of a run that is done ("were used")."""
+    if not channels:
+        return None
+    verb = "were" if past else "are"
+    names = _names([f"{tag}-{anchor}" for tag, anchor in channels], most=12)
+    if len(channels) == 1:
+        return f"calibration table has no channel {names}: its ranges {verb} used uncompensated"
+    return f"calibration table has no channels {names} ({len(channels)}): their ranges {verb} used uncompensated"
