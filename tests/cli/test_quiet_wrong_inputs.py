@@ -103,3 +103,55 @@ def test_a_calibration_fitted_on_another_site_file_warns_naming_both(uwb, tmp_pa
         assert p.returncode == 0, p.stderr.decode()
         err = p.stderr.decode()
         assert err.count("fitted on another site") == 1 and f"{site} (sha256 " in err and f"not {moved} (sha256" in err
+
+
+def _scaled(path, out, factor):
+    """A copy of a CSV range log with every range times ``factor`` (a log in mm: 1000)."""
+    import csv
+
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    head = rows[0]
+    keep = {"t", "tag", "point", "raw"}
+    with open(out, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows(
+            [head] + [[c if head[i] in keep or not c else repr(float(c) * factor) for i, c in enumerate(r)]
+                      for r in rows[1:]])
+    return out
+
+
+def test_ranges_in_mm_or_cm_get_one_hint_in_every_stage(uwb, tmp_path):
+    log, site, truth = _sim_copies(tmp_path)
+    mm = _scaled(log, tmp_path / "mm.csv", 1000)
+    hint = "uwb: warning: {}: the median range {} is {}x the site's size (12.8 m): are the ranges in mm? " \
+           "(uwb reads metres)"
+    short = tmp_path / "short.csv"  # calibrate's self-calibration on 100 epochs (fast)
+    short.write_text("".join(mm.read_text().splitlines(keepends=True)[:101]))
+    for args in (("localize", mm, "--algo", "ekf-c", "-o", tmp_path / "a.csv"),  # chunked
+                 ("localize", mm, "--algo", "ekf-c", "--smooth", "-o", tmp_path / "b.csv"),  # the whole log
+                 ("bench", mm, "--algo", "ils", "--truth", truth),
+                 ("calibrate", "--from-walk", short, "-o", tmp_path / "c.json")):
+        p = uwb(*args, "--site", site)
+        line = hint.format(short, 6632.5, 518) if args[0] == "calibrate" else hint.format(mm, 6736.5, 526)
+        assert p.stderr.decode().splitlines().count(line) == 1, (args, p.stderr.decode())
+    p = uwb("doctor", mm, "--site", site)
+    assert p.returncode == 0 and hint.format(mm, 6736.5, 526).removeprefix("uwb: warning: ").encode() in p.stdout
+    assert b"units" in p.stdout
+    cm = _scaled(log, tmp_path / "cm.csv", 100)
+    p = uwb("localize", cm, "--site", site, "--algo", "ils", "-o", tmp_path / "d.csv")
+    assert p.returncode == 0 and b"are the ranges in cm? (uwb reads metres)" in p.stderr
+    p = uwb("localize", log, "--site", site, "--algo", "ils", "-o", tmp_path / "e.csv")  # metres: not a word
+    assert p.returncode == 0 and b"warning" not in p.stderr, p.stderr.decode()
+
+
+def test_a_tag_height_above_every_anchor_gets_one_hint(uwb, tmp_path):
+    shutil.copy(SAMPLES / "lias" / "site.json", tmp_path / "site.json")
+    lines = (SAMPLES / "lias" / "dynamic-ranges.csv").read_text().splitlines(keepends=True)
+    (tmp_path / "dynamic-ranges.csv").write_text("".join(lines[:301]))  # 300 epochs: fast
+    args = ("localize", tmp_path / "dynamic-ranges.csv", "--site", tmp_path / "site.json", "--algo", "ils")
+    p = uwb(*args, "--tag-height", "97", "-o", tmp_path / "a.csv")  # cm for 0.97 m
+    assert p.returncode == 0
+    assert b"uwb: warning: the tag height 97 m is 96 m above the highest anchor (1.05 m), more than the site's " \
+           b"size (9.3 m): is it in cm or mm?" in p.stderr
+    p = uwb(*args, "-o", tmp_path / "b.csv")
+    assert p.returncode == 0 and b"warning" not in p.stderr, p.stderr.decode()

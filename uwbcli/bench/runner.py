@@ -176,7 +176,7 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
     site.check_ranged_anchors(table.anchors, table.ranges, log)  # the log named (with many logs: which one)
     if repeat < 1:
         raise UwbError(f"--repeat must be at least 1, got {repeat}")
-    prepared = prepare_ranges(table, site, calibration, tag_height)
+    prepared = prepare_ranges(table, site, calibration, tag_height, log)
     names = bench_names(methods, smooth)
 
     def tracks() -> Iterator[MethodTrack]:  # one at a time: each is scored before the next runs

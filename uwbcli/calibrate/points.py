@@ -71,7 +71,9 @@ def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: S
         epochs.extend(labelled)
         unlabelled += ignored
     table = RangeTable.from_epochs(epochs)
-    warnings: list[str] = []
+    from uwbcli.model.scale import scale_warnings
+
+    warnings: list[str] = scale_warnings(site, table.ranges, None, source)  # ranges in mm: said first
     cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=source,
                           warnings=warnings)
     fitted = {(c.tag, c.anchor) for c in cal.channels}

@@ -100,7 +100,9 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
     h, dz = _tag_height(site, tag_height, source)
     _check_points(table, site, source)
     channels = []
-    warnings: list[str] = []
+    from uwbcli.model.scale import scale_warnings
+
+    warnings: list[str] = scale_warnings(site, table.ranges, h, source)  # ranges in mm: said first
     per_tag: dict[str, Any] = {}
     tags = table.tag_ids()
     subs = [table.select_tag(tag) for tag in tags]

@@ -108,7 +108,8 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
             report.findings.append(Finding(
                 "stale", f"{s.runs} run(s) of >= {s.min_run} bit-identical ranges ({s.stale_ranges} repeats, longest "
                 f"{s.longest}, first at t={s.first_t:.3f}): a logger repeating the last range?", s.tag, s.anchor))
-    prepared = prepare_ranges(table, site, calibration, tag_height)
+    prepared = prepare_ranges(table, site, calibration, tag_height, source)
+    report.findings.extend(Finding("units", note) for note in prepared.notes or [])  # ranges in mm (model/scale.py)
     ranged = [j for j, a in enumerate(prepared.anchor_ids) if np.isfinite(prepared.ranges[:, j]).any()]
     ids = [prepared.anchor_ids[j] for j in ranged]
     xy, ranges = prepared.anchors_xy[ranged], prepared.ranges[:, ranged]

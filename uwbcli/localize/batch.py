@@ -105,7 +105,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     data["t"] = prepared.t
     data["tag"] = list(prepared.tags)
     several = len(tags) > 1
-    notes = [f"tag {tag}: {note}" if several else note for tag, est in zip(tags, estimators) for note in est.notes]
+    notes = list(prepared.notes or []) + [f"tag {tag}: {note}" if several else note
+                                          for tag, est in zip(tags, estimators) for note in est.notes]
     return Track(columns, data, prepared.missing_channels, notes)
 
 
@@ -124,7 +125,7 @@ def subset_anchors(prepared: PreparedRanges, cls: type[Estimator], tuning: Tunin
 
 def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | None = None,
                    calibration: CalibrationTable | None = None, tag_height: float | None = None,
-                   smooth: bool = False, progress: Progress | None = None) -> Track:
+                   smooth: bool = False, progress: Progress | None = None, source: str | None = None) -> Track:
     """A whole range table at once (vectorised where the method allows); rows in the table's order.
     ``smooth``: filters' tracks RTS-smoothed; ``progress``: a batch method's (see :func:`run_method`)."""
-    return run_method(prepare_ranges(table, site, calibration, tag_height), method, tuning, smooth, progress)
+    return run_method(prepare_ranges(table, site, calibration, tag_height, source), method, tuning, smooth, progress)

@@ -46,6 +46,11 @@ class RangePreparer:
         self.tag_height = site.resolve_tag_height(tag_height)
         self.anchor_z: np.ndarray | None = (site.anchor_array(self.anchor_ids)[:, 2] if self.tag_height is not None
                                             else None)
+        from uwbcli.model.scale import tag_height_warning
+
+        note = tag_height_warning(site, self.tag_height)
+        self.notes: list[str] = [note] if note else []  # inputs in the wrong unit (model/scale.py), to warn
+        self._scale_checked = False
         # each anchor's height above the tag (0 on a 2D site): what a slant-range method models
         self.anchor_dz = (self.anchor_z - self.tag_height if self.anchor_z is not None and self.tag_height is not None
                           else np.zeros(len(self.anchor_ids)))
@@ -71,6 +76,16 @@ class RangePreparer:
             raise self.site.unknown_anchor(anchor, self.source)
         return j
 
+    def _check_scale(self, r: np.ndarray) -> None:
+        """The first ranges seen (as read) against the site's size: a log in mm or cm is one note."""
+        if not self._scale_checked and np.isfinite(r).any():
+            from uwbcli.model.scale import range_unit_warning
+
+            self._scale_checked = True
+            note = range_unit_warning(self.site, r, self.tag_height, self.source)
+            if note:
+                self.notes.append(note)
+
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:
         if self.applier is not None:
             r = self.applier.apply(tag, r)  # Eq. 5, before the reduction
@@ -89,6 +104,8 @@ class RangePreparer:
         r = np.full(len(self.anchor_ids), np.nan)
         for a, value in epoch.ranges.items():
             r[self.column(a)] = value
+        if not self._scale_checked:
+            self._check_scale(r)
         return self._finish(epoch.tag, r, slant)
 
     def table(self, table: RangeTable, slant: bool = False) -> np.ndarray:
@@ -98,6 +115,7 @@ class RangePreparer:
             j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
             if j is not None:
                 r[:, j] = table.ranges[:, k]
+        self._check_scale(r)
         tags = np.array(table.tags, dtype=object)
         for tag in table.tag_ids():
             rows = tags == tag
@@ -166,10 +184,12 @@ class PreparedRanges(Record):
     tag_height: float | None = None  # the height the ranges were reduced with (None: 2D site)
     slant: np.ndarray | None = None  # (n, m), calibrated, not reduced (None: the same as ``ranges``, a 2D site)
     anchor_dz: np.ndarray | None = None  # (m,) each anchor's height above the tag (None: 0, a 2D site)
+    notes: list[str] | None = None  # what looks wrong with the inputs (ranges in mm: model/scale.py), to warn
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
-                 slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None) -> None:
+                 slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
+                 notes: list[str] | None = None) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -179,6 +199,7 @@ class PreparedRanges(Record):
         self.tag_height = tag_height
         self.slant = slant
         self.anchor_dz = anchor_dz
+        self.notes = notes
 
     def ranges_for(self, slant_ranges: bool) -> np.ndarray:
         """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""
@@ -186,12 +207,14 @@ class PreparedRanges(Record):
 
 
 def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable | None = None,
-                   tag_height: float | None = None) -> PreparedRanges:
-    """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it."""
+                   tag_height: float | None = None, source: str | None = None) -> PreparedRanges:
+    """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it; its
+    ``notes`` say what looks wrong with the inputs (model/scale.py; ``source``: the log, named in them)."""
     prep = RangePreparer(site, calibration, tag_height)
+    prep.source = source
     slant = prep.table(table, slant=True)
     prep.check_calibration()
     three_d = prep.anchor_z is not None
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
-                          slant if three_d else None, prep.anchor_dz if three_d else None)
+                          slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes)

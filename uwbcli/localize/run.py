@@ -295,7 +295,7 @@ class LocalizeRun:
             self._site.check_ranged_anchors(table.anchors, table.ranges, info.source)
             track = self._track = localize_table(table, self._site, self._loc.method, self._tuning,
                                                  self._calibration, self._tag_height, smooth=self._summary.smooth,
-                                                 progress=progress)
+                                                 progress=progress, source=info.source)
             if len(track):
                 yield {c: track.data[c] for c in track.columns}
             return
@@ -367,7 +367,7 @@ class LocalizeRun:
         else:
             s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.estimators), self._loc.fixes
             s.statuses = dict(self._loc.statuses)
-            s.missing_channels = self._loc.missing_channels
+            s.missing_channels, s.notes = self._loc.missing_channels, list(self._loc.prepare.notes)
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
             s.damage = self._info.damage_warnings()
