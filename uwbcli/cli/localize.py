@@ -229,7 +229,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
                 log_path, on_epoch=live_view.epoch if live_view is not None else None, progress=progress),
                 f"uwb localize: {method}", quiet, show=loc.mode == "offline")
             for block in blocks:
-                missing()
+                if live:  # as they are found; else once, after the last block (a table matching nothing: an error)
+                    missing()
                 with writing():
                     write_track_block(writer, block)
             missing()
