@@ -203,12 +203,12 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     live = loc.mode == "live"
     start = time.perf_counter()
 
-    from uwbcli.model.calibration import missing_channels_warning
-
     def missing() -> None:
-        line = missing_channels_warning(loc.new_missing_channels())  # one line for the channels found
-        if line:
-            warn(line)
+        new = loc.new_missing_channels()
+        if new:  # one line for the channels found (model.calibration: loaded only with a --calibration)
+            from uwbcli.model.calibration import missing_channels_warning
+
+            warn(missing_channels_warning(new) or "")
 
     live_view = None
     if live_address is not None:
@@ -282,11 +282,10 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
 def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
     """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
-    from uwbcli.model.calibration import missing_channels_warning
+    if missing and s.missing_channels:
+        from uwbcli.model.calibration import missing_channels_warning
 
-    line = missing_channels_warning(s.missing_channels) if missing else None
-    if line:
-        warn(line)
+        warn(missing_channels_warning(s.missing_channels) or "")
     for line in s.notes:  # what the method found (selfcal's verdict)
         warn(line)
     for line in s.damage:
