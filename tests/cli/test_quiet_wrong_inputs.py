@@ -155,3 +155,14 @@ def test_a_tag_height_above_every_anchor_gets_one_hint(uwb, tmp_path):
            b"size (9.3 m): is it in cm or mm?" in p.stderr
     p = uwb(*args, "-o", tmp_path / "b.csv")
     assert p.returncode == 0 and b"warning" not in p.stderr, p.stderr.decode()
+
+
+def test_calibrate_at_points_in_cm_says_why_the_fit_is_implausible(uwb, tmp_path):
+    cm = _scaled(SIM / "calibration" / "calibration.csv", tmp_path / "points.csv", 100)
+    shutil.copy(SIM / "site.json", tmp_path / "site.json")
+    p = uwb("calibrate", cm, "--site", tmp_path / "site.json", "-o", tmp_path / "cal.json")
+    assert p.returncode == 1 and not (tmp_path / "cal.json").exists()
+    err = p.stderr.decode().strip()
+    assert "\n" not in err and "beyond the plausible" in err
+    assert err.endswith(f"({cm}: the median range 659.2 is 51x the site's size (12.8 m): are the ranges in cm? "
+                        "(uwb reads metres))")

@@ -74,8 +74,14 @@ def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: S
     from uwbcli.model.scale import scale_warnings
 
     warnings: list[str] = scale_warnings(site, table.ranges, None, source)  # ranges in mm: said first
-    cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=source,
-                          warnings=warnings)
+    units = list(warnings)
+    try:
+        cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=source,
+                              warnings=warnings)
+    except UwbError as err:  # a fit beyond the plausible: with ranges in mm, the likely reason goes with it
+        if not units:
+            raise
+        raise UwbError(f"{err.message} ({units[0]})", source=err.source, line=err.line, field=err.field) from None
     fitted = {(c.tag, c.anchor) for c in cal.channels}
     absent = [f"{t}-{a}" for t in table.tag_ids() for a in site.anchor_ids if (t, a) not in fitted]
     return PointCalibration(cal, unlabelled, absent, warnings)
