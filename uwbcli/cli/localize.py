@@ -32,6 +32,7 @@ from uwbcli.cli.common import (
     robust_option,
     site_option,
     warn,
+    warn_calibration_site,
     worker_contexts,
     workers_of,
 )
@@ -170,6 +171,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     if robust is not None and method_family(method) == "filter":
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
+    warn_calibration_site(calibration_path, site_path)
     if folder is not None:
         try:
             check_smooth(method, smooth)
@@ -202,8 +204,11 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     start = time.perf_counter()
 
     def missing() -> None:
-        for tag, anchor in loc.new_missing_channels():
-            warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
+        new = loc.new_missing_channels()
+        if new:  # one line for the channels found (model.calibration: loaded only with a --calibration)
+            from uwbcli.model.calibration import missing_channels_warning
+
+            warn(missing_channels_warning(new) or "")
 
     live_view = None
     if live_address is not None:
@@ -224,7 +229,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
                 log_path, on_epoch=live_view.epoch if live_view is not None else None, progress=progress),
                 f"uwb localize: {method}", quiet, show=loc.mode == "offline")
             for block in blocks:
-                missing()
+                if live:  # as they are found; else once, after the last block (a table matching nothing: an error)
+                    missing()
                 with writing():
                     write_track_block(writer, block)
             missing()
@@ -276,9 +282,10 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
 def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
     """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
-    if missing:
-        for tag, anchor in s.missing_channels:
-            warn(f"calibration table has no channel {tag}-{anchor}: its ranges are used uncompensated")
+    if missing and s.missing_channels:
+        from uwbcli.model.calibration import missing_channels_warning
+
+        warn(missing_channels_warning(s.missing_channels) or "")
     for line in s.notes:  # what the method found (selfcal's verdict)
         warn(line)
     for line in s.damage:
@@ -312,4 +319,5 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
 
     run_units(localize_file, [(p, o, job) for p, o in zip(inputs, outputs)], workers, done,
               contexts=worker_contexts())
-    log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.where}, {time.perf_counter() - start:.2f} s")
+    log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.running(len(inputs))}, "
+        f"{time.perf_counter() - start:.2f} s")

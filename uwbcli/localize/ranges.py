@@ -46,6 +46,11 @@ class RangePreparer:
         self.tag_height = site.resolve_tag_height(tag_height)
         self.anchor_z: np.ndarray | None = (site.anchor_array(self.anchor_ids)[:, 2] if self.tag_height is not None
                                             else None)
+        from uwbcli.model.scale import tag_height_warning
+
+        note = tag_height_warning(site, self.tag_height)
+        self.notes: list[str] = [note] if note else []  # inputs in the wrong unit (model/scale.py), to warn
+        self._scale_checked = False
         # each anchor's height above the tag (0 on a 2D site): what a slant-range method models
         self.anchor_dz = (self.anchor_z - self.tag_height if self.anchor_z is not None and self.tag_height is not None
                           else np.zeros(len(self.anchor_ids)))
@@ -54,6 +59,12 @@ class RangePreparer:
     def missing_channels(self) -> list[tuple[str, str]]:
         """(tag, anchor) channels the calibration table has no entry for, in order of discovery."""
         return list(self.applier.missing) if self.applier is not None else []
+
+    def check_calibration(self) -> None:
+        """The calibration table matched at least one channel of the tags seen (else an error: a table for
+        another tag or site)."""
+        if self.applier is not None:
+            self.applier.check_matched()
 
     def column(self, anchor: str, ranged: bool = True) -> int | None:
         """The site column of ``anchor``; an anchor the site lacks is an error when it has a range (``ranged``),
@@ -64,6 +75,16 @@ class RangePreparer:
                 raise RuntimeError(f"anchor {anchor!r} ranged but is not among the estimators' anchors")
             raise self.site.unknown_anchor(anchor, self.source)
         return j
+
+    def _check_scale(self, r: np.ndarray) -> None:
+        """The first ranges seen (as read) against the site's size: a log in mm or cm is one note."""
+        if not self._scale_checked and np.isfinite(r).any():
+            from uwbcli.model.scale import range_unit_warning
+
+            self._scale_checked = True
+            note = range_unit_warning(self.site, r, self.tag_height, self.source)
+            if note:
+                self.notes.append(note)
 
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:
         if self.applier is not None:
@@ -83,6 +104,8 @@ class RangePreparer:
         r = np.full(len(self.anchor_ids), np.nan)
         for a, value in epoch.ranges.items():
             r[self.column(a)] = value
+        if not self._scale_checked:
+            self._check_scale(r)
         return self._finish(epoch.tag, r, slant)
 
     def table(self, table: RangeTable, slant: bool = False) -> np.ndarray:
@@ -92,6 +115,7 @@ class RangePreparer:
             j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
             if j is not None:
                 r[:, j] = table.ranges[:, k]
+        self._check_scale(r)
         tags = np.array(table.tags, dtype=object)
         for tag in table.tag_ids():
             rows = tags == tag
@@ -160,10 +184,12 @@ class PreparedRanges(Record):
     tag_height: float | None = None  # the height the ranges were reduced with (None: 2D site)
     slant: np.ndarray | None = None  # (n, m), calibrated, not reduced (None: the same as ``ranges``, a 2D site)
     anchor_dz: np.ndarray | None = None  # (m,) each anchor's height above the tag (None: 0, a 2D site)
+    notes: list[str] | None = None  # what looks wrong with the inputs (ranges in mm: model/scale.py), to warn
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
-                 slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None) -> None:
+                 slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
+                 notes: list[str] | None = None) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -173,6 +199,7 @@ class PreparedRanges(Record):
         self.tag_height = tag_height
         self.slant = slant
         self.anchor_dz = anchor_dz
+        self.notes = notes
 
     def ranges_for(self, slant_ranges: bool) -> np.ndarray:
         """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""
@@ -180,11 +207,14 @@ class PreparedRanges(Record):
 
 
 def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable | None = None,
-                   tag_height: float | None = None) -> PreparedRanges:
-    """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it."""
+                   tag_height: float | None = None, source: str | None = None) -> PreparedRanges:
+    """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it; its
+    ``notes`` say what looks wrong with the inputs (model/scale.py; ``source``: the log, named in them)."""
     prep = RangePreparer(site, calibration, tag_height)
+    prep.source = source
     slant = prep.table(table, slant=True)
+    prep.check_calibration()
     three_d = prep.anchor_z is not None
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
-                          slant if three_d else None, prep.anchor_dz if three_d else None)
+                          slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes)
