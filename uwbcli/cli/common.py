@@ -44,6 +44,12 @@ def output_option(default: str = "-", help_text: str = "Output file, or - for st
                         help=help_text)
 
 
+def force_option(help_text: str = "Replace a recording (an MCAP `uwb record` wrote) at the output; refused "
+                                    "otherwise (docs/reliability.md).") -> Callable:
+    """``-f/--force``: the command may replace a recording (:mod:`uwbcli.io.recording_guard` reads it)."""
+    return click.option("-f", "--force", is_flag=True, help=help_text)
+
+
 OutputFormat = Literal["csv", "mcap"]  # what a track (or converted log) is written as
 OUTPUT_FORMATS: tuple[str, ...] = get_args(OutputFormat)
 
@@ -282,9 +288,11 @@ def workers_of(jobs: int, dask_address: str | None) -> Any:
 def worker_contexts() -> list[tuple[Any, Any]]:
     """The process-wide settings a command put in effect here, as :func:`uwbcli.parallel.run_units` contexts
     (a worker process or a Dask worker does not inherit them): the ``--ros-*`` options and the metadata record
-    of the files it writes (:mod:`uwbcli.io.provenance`)."""
+    of the files it writes (:mod:`uwbcli.io.provenance`), and whether it may replace a recording (``--force``)."""
     from uwbcli.io.provenance import current_run, running
+    from uwbcli.io.recording_guard import force_setting, forcing
     from uwbcli.io.rosbag_read import ROS_OPTIONS, ros_options
 
     options = ROS_OPTIONS.get()
-    return [(running, current_run())] + ([] if options is None else [(ros_options, options)])
+    return ([(running, current_run()), (forcing, force_setting())]
+            + ([] if options is None else [(ros_options, options)]))

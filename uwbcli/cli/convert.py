@@ -10,6 +10,7 @@ import click
 from uwbcli.cli.common import (
     choose_format,
     dask_option,
+    force_option,
     format_option,
     jobs_option,
     log,
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
 @click.command("convert")
 @click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
 @output_option()
+@force_option()
 @format_option
 @site_option(required=False)
 @mcap_compression_option
@@ -41,7 +43,8 @@ if TYPE_CHECKING:
 @jobs_option
 @dask_option
 def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path: str | None,
-            mcap_compression: Compression, out_dir: str | None, jobs: int, dask_address: str | None) -> None:
+            mcap_compression: Compression, out_dir: str | None, jobs: int, dask_address: str | None,
+            force: bool) -> None:
     """Convert a range log (MCAP or CSV, a file or -) to CSV or MCAP.
 
     t, tag, point, every range and the raw device lines are kept exactly (floats round-trip).
@@ -54,6 +57,8 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
       uwb convert 'logs/*.csv' --format mcap -o mcap/ --jobs 4     # each to mcap/<name>.mcap
 
     Several LOGs (or quoted globs) need an output folder: -o DIR/ or --out-dir DIR (docs/many-logs.md).
+    An existing file at the output is replaced, except a recording (an MCAP that `uwb record` wrote): refused
+    unless --force (a recording's device lines and log times would be lost).
     """
     from uwbcli.io.convert import Converted, convert_file
     from uwbcli.io.many import expand_inputs, output_folder, output_paths

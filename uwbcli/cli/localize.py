@@ -19,6 +19,7 @@ from uwbcli.cli.common import (
     choose_format,
     dask_option,
     finite,
+    force_option,
     gate_option,
     integrity_limits,
     integrity_options,
@@ -99,6 +100,7 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--tag-height", type=HEIGHT, default=None, metavar="M",
               help="Tag height (m) for 3D anchors; default: the site's tag_height.")
 @output_option()
+@force_option()
 @click.option("--format", "fmt", type=click.Choice(TRACK_FORMATS, case_sensitive=False), default=None,
               help="Output format (default: from the extension: .csv, .mcap (Foxglove), .tum, .bag (ros1); csv "
                    "for stdout). ros2: a ROS 2 MCAP bag; ros1: a ROS 1 bag; tum: one TUM file per tag "
@@ -137,7 +139,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             bias_prior: float | None, bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool,
             live_address: str | None, gate: float | None, robust: str | None, solve_z: bool, quiet: bool,
             mcap_compression: Compression, foxglove: bool, out_dir: str | None, jobs: int, dask_address: str | None,
-            **integrity: float) -> None:
+            force: bool, **integrity: float) -> None:
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -150,6 +152,9 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     Several LOGs (or quoted globs, expanded here and sorted) need an output folder: -o DIR/ or --out-dir
     DIR, each track written to DIR/<log name>.csv (or .mcap with --format mcap); --jobs N runs N at once,
     --dask ADDRESS on a Dask cluster (docs/many-logs.md).
+
+    An existing file at the output is replaced when the track is complete, except a recording (an MCAP that
+    `uwb record` wrote): refused unless --force.
     """
     from uwbcli.cli.progress import solved_then_rows
     from uwbcli.io.many import expand_inputs, output_folder

@@ -74,15 +74,17 @@ class _Interrupted(Exception):
 
 def _recorded(command: click.Command) -> click.Command:
     """The command, remembering its parsed options for the ``uwb`` metadata of the files it writes
-    (:mod:`uwbcli.io.provenance`)."""
+    (:mod:`uwbcli.io.provenance`) and its ``--force`` (:mod:`uwbcli.io.recording_guard`)."""
     callback = command.callback
     if callback is None or getattr(command, "_uwb_recorded", False):
         return command
 
     def run(*args: object, **options: object) -> object:
         from uwbcli.io.provenance import set_run
+        from uwbcli.io.recording_guard import set_force
 
         set_run(command.name or "", options)
+        set_force(bool(options["force"]) if "force" in options else None)  # may it replace a recording
         return callback(*args, **options)
 
     command.callback = run

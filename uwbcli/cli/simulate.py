@@ -15,6 +15,7 @@ from uwbcli.cli.common import (
     SEED,
     check_simulated_epochs,
     finite,
+    force_option,
     integer,
     log,
     mcap_compression_option,
@@ -110,12 +111,14 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 
 @click.command("simulate")
 @click.option("--out-dir", "-d", default="sim", show_default=True, metavar="DIR",
-              help="Folder for site.json, the log, truth.csv, path.csv and errors.json.")
+              help="Folder for site.json, the log, truth.csv, path.csv and errors.json (files already there: "
+                   "refused without --force).")
 @click.option("--mode", type=click.Choice(get_args(SimMode)), default="walk", show_default=True,
               help="walk: the paper's walking test; calibration: reference-point sessions (section 4.1).")
 @click.option("--log-format", type=click.Choice(get_args(LogFormats)), default="both", show_default=True)
 @click.option("-o", "--output", default=None, metavar="LOG",
               help="Write only the range log here (- for stdout; format from --log-format, csv or mcap).")
+@force_option("Replace the files already in DIR (or a recording at -o LOG); refused otherwise.")
 @mcap_compression_option
 @click.option("--anchors", "anchor_count", type=integer(3, 64), default=3, show_default=True)
 @click.option("--layout", type=click.Choice(get_args(Layout)), default="paper", show_default=True)
@@ -197,13 +200,15 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             blocked: tuple[str, ...], blocked_excess: tuple[float, float], blocked_shape: str,
             gap: tuple[str, ...], time_jump: tuple[str, ...], stale: tuple[str, ...], swap: tuple[str, ...],
             misplace: tuple[str, ...], static_xy: tuple[float, float] | None,
-            aa_noise: float | None, aa_bias: float, aa_rate: float) -> None:
+            aa_noise: float | None, aa_bias: float, aa_rate: float, force: bool) -> None:
     """Write a simulated scenario with known truth.
 
     Ranges follow the paper's Eq. (2), (1 + dSF) r + B + noise, with Table 1's per-channel errors by
     default. Files written to DIR: site.json, walk.mcap / walk.csv (or calibration.*), truth.csv,
     path.csv (the walking loop as a reference path) and errors.json (the injected errors, in the
     calibration-table format, so `uwb localize --calibration DIR/errors.json` is the ideal calibration).
+    A file already in DIR under one of these names (a site.json of yours, an earlier run's files) is never
+    replaced without --force: simulate refuses before writing anything.
 
     \b
     Examples:
@@ -241,7 +246,7 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
                               epoch_loss_rate=epoch_loss, time_jitter_s=jitter, seed=seed,
                               **({"t0": start_s} if start_s is not None else {}),
                               **faults)
-        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression)
+        _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression, force)
         return
 
     if anchor_height is not None and anchor_height_step > anchor_height:
@@ -267,16 +272,19 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
             raise click.BadParameter(f"give 1 or {anchor_count} values, got {len(values)}", param_hint=name)
     if noise_list or sf_list or bias_list or no_errors:
         scn.override_errors(noise_list, sf_list, bias_list, no_errors)
-    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression)
+    _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression, force)
 
 
 def _write(scn: Scenario, mode: SimMode, out_dir: str, log_format: LogFormats, output: str | None, seed: int,
            points: int, epochs_per_point: int, anchor_ranges: tuple[float, float, float] | None = None,
-           compression: Compression = "zstd") -> None:
+           compression: Compression = "zstd", force: bool = False) -> None:
     from uwbcli.simulate import simulate_calibration, simulate_walk
+    from uwbcli.simulate.files import refuse_existing_files, simulated_file_names
 
     writes_mcap = log_format != "csv" or (anchor_ranges is not None and output is None)
     refuse_unless_mcap("mcap" if writes_mcap else "csv", "mcap_compression", hint="--log-format mcap or both")
+    if output is None:  # nothing in DIR is replaced by accident (the user's site.json, a recording)
+        refuse_existing_files(out_dir, simulated_file_names(mode, log_format, anchor_ranges is not None), force)
 
     sim = simulate_walk(scn) if mode == "walk" else simulate_calibration(scn, points, epochs_per_point)
     if output is not None:
@@ -296,8 +304,9 @@ def _write_anchor_ranges(out_dir: str, scn: Scenario, duration: float, rate: flo
     import os
 
     from uwbcli.io.anchor_ranges import write_anchor_ranges
+    from uwbcli.simulate.files import ANCHOR_RANGES_FILE
     from uwbcli.survey.simulated import AnchorRangeErrors, simulate_anchor_ranges
 
     reports = simulate_anchor_ranges(scn.anchors, duration, rate, scn.t0, AnchorRangeErrors(noise, bias), scn.seed)
-    write_anchor_ranges(reports, os.path.join(out_dir, "anchor_ranges.mcap"), compression)
-    return "anchor_ranges.mcap"
+    write_anchor_ranges(reports, os.path.join(out_dir, ANCHOR_RANGES_FILE), compression)
+    return ANCHOR_RANGES_FILE

@@ -9,11 +9,12 @@ import re
 import stat
 import sys
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.io.diskfull import copy_into, out_of_space, out_of_space_error
+from uwbcli.io.recording_guard import refuse_replacing_recording
 from uwbcli.io.stops import interruption, writing
 from uwbcli.model.record import FrozenRecord
 
@@ -287,6 +288,7 @@ class OutputFile:
                 raise UwbError(f"cannot write: {err.strerror}", source=path) from None
             self.committed = True
             return
+        refuse_replacing_recording(path, where.target)  # a regular file there, or none (nothing to read)
         try:
             fd, self.tmp = _new_part_file(os.path.dirname(where.target))
         except OSError as err:
@@ -333,10 +335,8 @@ class OutputFile:
                     raise
             finally:
                 if self.tmp is not None:
-                    try:
+                    with suppress(FileNotFoundError):
                         os.unlink(self.tmp)
-                    except FileNotFoundError:
-                        pass
                     self.tmp = None
 
 

@@ -12,6 +12,8 @@ from uwbcli.simulate.faults import FAULT_SEED
 from uwbcli.simulate.scenario import ChannelErrors, LogFormats, Scenario, SimMode, loop_polyline
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     import numpy as np
 
     from uwbcli.io.mcap_write_fast import Compression
@@ -49,34 +51,33 @@ class Simulation:
 
     def write_files(self, out_dir: str, mode: SimMode, log_formats: LogFormats = "both",
                     compression: Compression = "zstd") -> list[str]:
-        """site.json, the log (``walk`` or ``calibration`` .mcap / .csv; MCAP chunks ``compression``'s),
-        truth.csv, path.csv (walk) and errors.json into ``out_dir`` (created); returns the names written, in
-        order."""
+        """The files :func:`~uwbcli.simulate.files.simulated_file_names` names: site.json, the log (``walk`` or
+        ``calibration`` .mcap / .csv; MCAP chunks ``compression``'s), truth.csv, path.csv (walk) and errors.json
+        into ``out_dir`` (created); returns the names written, in order. Files already there are replaced: the
+        CLI refuses first (:func:`~uwbcli.simulate.files.refuse_existing_files`)."""
         import os
 
         from uwbcli.io.calibration_file import write_calibration
         from uwbcli.io.site import write_site
         from uwbcli.io.truth import write_path_csv, write_truth_csv
+        from uwbcli.simulate.files import simulated_file_names
 
         try:
             os.makedirs(out_dir, exist_ok=True)
         except OSError as err:
             raise UwbError(f"cannot create the folder: {err.strerror}", source=out_dir) from None
-        written: list[str] = []
-
-        def target(name: str) -> str:
-            written.append(name)
-            return os.path.join(out_dir, name)
-
-        write_site(self.site, target("site.json"))
-        formats: tuple[RangeLogFormat, ...] = ("mcap", "csv") if log_formats == "both" else (log_formats,)
-        for fmt in formats:
-            self.write_log(target(f"{mode}.{fmt}"), fmt, compression)
         multi_tag = len(set(self.truth_tag)) > 1
-        write_truth_csv(target("truth.csv"), self.truth_t, self.truth_xyz, self.truth_tag if multi_tag else None)
-        if mode == "walk":
-            write_path_csv(target("path.csv"), self.path_xy)
-        write_calibration(self.errors_table(), target("errors.json"))
+        writers: dict[str, Callable[[str], None]] = {
+            "site.json": lambda p: write_site(self.site, p),
+            f"{mode}.mcap": lambda p: self.write_log(p, "mcap", compression),
+            f"{mode}.csv": lambda p: self.write_log(p, "csv", compression),
+            "truth.csv": lambda p: write_truth_csv(p, self.truth_t, self.truth_xyz,
+                                                   self.truth_tag if multi_tag else None),
+            "path.csv": lambda p: write_path_csv(p, self.path_xy),
+            "errors.json": lambda p: write_calibration(self.errors_table(), p)}
+        written = simulated_file_names(mode, log_formats)
+        for name in written:
+            writers[name](os.path.join(out_dir, name))
         return written
 
 

@@ -1,0 +1,127 @@
+"""A recording is never replaced by accident: an output whose path holds a ``uwb record`` MCAP is refused.
+
+A recording holds what no other file does (the device's raw lines, the host's receive times): a track or a
+converted log written over it loses them for good. :class:`~uwbcli.io.streams.OutputFile`, the one place every
+file output passes, calls :func:`refuse_replacing_recording` before it writes anything; the refusal is one
+line naming the file and what made it, unless the command was given ``--force`` (:func:`set_force`, which the
+CLI sets for every command from its parsed options; a worker process gets it through :func:`forcing`).
+
+A recording is recognised cheaply and only positively: an MCAP whose first metadata record (uwb writes its
+``uwb`` record first, right after the header: :mod:`uwbcli.io.provenance`) says stage ``record``; only the
+first :data:`HEAD_BYTES` bytes are read. Anything else (another MCAP, a CSV, a raw capture, a file that cannot
+be read or does not parse) is not a recording, and the output replaces it as before. Special files (a FIFO,
+``/dev/stdout``) are never read, nor a FIFO waited on.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import struct
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from uwbcli.errors import UwbError
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+HEAD_BYTES = 16 * 1024  # the header and the uwb metadata record (a recording's is about 600 bytes)
+_HEADER, _METADATA = 0x01, 0x0C  # MCAP record opcodes
+RECORDING_STAGE = "record"
+
+_force: bool | None = None  # the running command's --force; None: it has no such option
+
+
+def set_force(force: bool | None) -> None:
+    """Whether the running command may replace a recording: its ``--force`` (``None``: the command has none)."""
+    global _force
+    _force = force
+
+
+def force_setting() -> bool | None:
+    """What :func:`set_force` put in effect, to carry to a worker process (:func:`forcing`)."""
+    return _force
+
+
+@contextmanager
+def forcing(force: bool | None) -> Iterator[None]:
+    """``force`` in effect while a work unit runs (a worker process does not inherit it)."""
+    saved = _force
+    set_force(force)
+    try:
+        yield
+    finally:
+        set_force(saved)
+
+
+def _string(data: bytes, at: int) -> tuple[str, int]:
+    (size,) = struct.unpack_from("<I", data, at)
+    end = at + 4 + size
+    if end > len(data):
+        raise ValueError("past the bytes read")
+    return data[at + 4:end].decode("utf-8"), end
+
+
+def recording_stage(head: bytes) -> str | None:
+    """The stage a uwb MCAP's first ``uwb`` metadata record names, from the file's first bytes (``None``: not
+    an MCAP, no such record among the first records, or bytes that do not parse; a record cut by the end of
+    ``head`` is read as far as it goes: the stage is its second key)."""
+    if not head.startswith(MCAP_MAGIC):
+        return None
+    at = len(MCAP_MAGIC)
+    try:
+        while at + 9 <= len(head):
+            opcode, length = struct.unpack_from("<BQ", head, at)
+            body, at = at + 9, at + 9 + length
+            if opcode == _HEADER:
+                continue
+            if opcode != _METADATA:
+                return None  # uwb writes its record right after the header
+            name, pos = _string(head, body)
+            if name != "uwb":
+                continue
+            end = min(at, len(head))
+            pos += 4  # the map's byte length: read the pairs as far as the bytes go
+            while pos < end:
+                key, pos = _string(head, pos)
+                value, pos = _string(head, pos)
+                if key == "stage":
+                    return value
+            return None
+    except (ValueError, struct.error, UnicodeDecodeError):
+        return None
+    return None
+
+
+def is_recording(path: str) -> bool:
+    """Whether ``path`` is a ``uwb record`` MCAP; never an error (missing, unreadable, not a regular file: not
+    one: a device is never opened, and a FIFO swapped in after the check is never waited on)."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False
+        fd = os.open(path, flags)
+    except OSError:
+        return False
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return False
+        head = os.read(fd, HEAD_BYTES)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    return recording_stage(head) == RECORDING_STAGE
+
+
+def refuse_replacing_recording(path: str, target: str | None = None) -> None:
+    """Refuse to replace ``target`` (the regular file ``path`` leads to) when it is a recording, unless the
+    command was given ``--force``: one line naming the file and when it was recorded (its modification time)."""
+    if _force or not is_recording(target or path):
+        return
+    try:
+        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(os.stat(target or path).st_mtime))
+    except OSError:
+        when = "time unknown"
+    how = "use --force to replace it, or write elsewhere" if _force is False else "write elsewhere"
+    raise UwbError(f"{path} is a recording (uwb record, {when}); it is not replaced ({how})")
