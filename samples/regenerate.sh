@@ -6,8 +6,8 @@ here=$(cd "$(dirname "$0")" && pwd)
 datasets=${1:-$here/../../shared/datasets}
 
 # 1. The paper's scenario, simulated: 3 anchors, one person walking a loop at ~1 m/s, 10 Hz, Table 1 errors.
-uwb simulate -d "$here/sim" --seed 1 --duration 60
-uwb simulate -d "$here/sim/calibration" --mode calibration --seed 2 --log-format both
+uwb simulate -d "$here/sim" --seed 1 --duration 60 --force   # --force: replace the files of the last run
+uwb simulate -d "$here/sim/calibration" --mode calibration --seed 2 --log-format both --force
 rm "$here/sim/calibration/site.json" "$here/sim/calibration/errors.json"   # same site and errors as sim/
 mv "$here/sim/calibration/truth.csv" "$here/sim/calibration/points-truth.csv"
 

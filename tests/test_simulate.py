@@ -185,7 +185,8 @@ def test_simulate_and_bench_take_the_preset(uwb, tmp_path):
     assert errors["faults"][1] == {"kind": "spike_burst", "anchor": "A2", "start_s": 30.0, "duration_s": 0.5,
                                    "spike_m": 10.0}
     assert uwb("simulate", "--scenario", "high-anchors", "--anchors", "5", "-d", tmp_path).returncode == 2
-    assert uwb("simulate", "--near-zero", "A9:0.1", "-d", tmp_path).returncode == 1
+    r = uwb("simulate", "--near-zero", "A9:0.1", "-d", tmp_path / "fresh")
+    assert r.returncode == 1 and b"unknown anchor 'A9'" in r.stderr
     r = uwb("bench", "--simulate", "--scenario", "high-anchors", "--algo", "ils", "--repeat", "1", "--json", "-")
     assert r.returncode == 0, r.stderr
     assert "high-anchors" in r.stdout.decode()

@@ -148,7 +148,7 @@ def test_record_many_captures_with_points_from_file_names(uwb, tmp_path):
         doc = json.loads(uwb("info", tmp_path / "rec" / f"{p}_tag.mcap", "--json").stdout)
         assert doc["points"] == [p] and doc["epochs"] == 199
     again = uwb("record", "--input", caps / "*.txt", "-o", f"{tmp_path / 'rec'}/")
-    assert again.returncode == 1 and b"pass --force" in again.stderr
+    assert again.returncode == 1 and b"is a recording (uwb record, " in again.stderr and b"--force" in again.stderr
 
 
 def test_calibrate_points_from_file_names_equal_the_labelled_log(uwb, tmp_path):

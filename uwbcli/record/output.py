@@ -18,6 +18,7 @@ from contextlib import contextmanager
 from typing import BinaryIO
 
 from uwbcli.errors import UwbError
+from uwbcli.io.recording_guard import refuse_replacing_recording
 from uwbcli.io.streams import (
     OutputFile,
     OutputTarget,
@@ -59,12 +60,14 @@ class RecordOutput:
 
 
 def check_record_output(path: str, inputs: Iterable[str | None], force: bool) -> OutputTarget:
-    """Before anything is opened: the output is not an input (the capture itself), and an existing recording
-    is replaced only with ``force``. Returns where the recording goes."""
+    """Before anything is opened: the output is not an input (the capture itself), and an existing file is
+    replaced only with ``force`` (a recording is named as one: :mod:`uwbcli.io.recording_guard`). Returns where
+    the recording goes."""
     refuse_input_as_output(path, inputs)
     target = output_target(path)
     refuse_binary_to_terminal(target)
     if target.exists and not force:
+        refuse_replacing_recording(path, target.target)
         raise UwbError("exists (a previous recording?): pass --force to overwrite it, or choose another -o",
                        source=path)
     return target
