@@ -1,0 +1,151 @@
+"""Nothing recorded or written by the user is replaced by accident (docs/reliability.md, "Never overwrite the
+user's data"): `uwb simulate -d DIR` refuses a folder that holds files it would write, and every command
+refuses to write over a `uwb record` MCAP, each unless given --force; anything else at the path is replaced
+as before. Real processes, real files: the recording is made by `uwb record` from a shipped capture."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tests.conftest import SAMPLES, examples, run_uwb
+from uwbcli.io.recording_guard import MCAP_MAGIC, recording_stage
+
+CAPTURE = SAMPLES / "captures" / "trek1000_tag_t0.txt"
+WALK, SITE = SAMPLES / "sim" / "walk.csv", SAMPLES / "sim" / "site.json"
+SIMULATED = ["site.json", "walk.mcap", "walk.csv", "truth.csv", "path.csv", "errors.json"]
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    """The bytes of a real recording (`uwb record --input CAPTURE -o rec.mcap`)."""
+    out = tmp_path_factory.mktemp("rec") / "rec.mcap"
+    r = run_uwb("record", "--input", CAPTURE, "-o", out, "-q", "--start", "1765584000")
+    assert r.returncode == 0, r.stderr.decode()
+    data = out.read_bytes()
+    assert recording_stage(data[:16384]) == "record"
+    return data
+
+
+def _refused(r, name: str) -> None:
+    lines = r.stderr.decode().splitlines()
+    assert r.returncode == 1 and len(lines) == 1, r.stderr.decode()
+    assert lines[0].startswith(f"uwb: error: {name} is a recording (uwb record, 20"), lines[0]
+    assert lines[0].endswith("it is not replaced (use --force to replace it, or write elsewhere)"), lines[0]
+
+
+@pytest.mark.parametrize("command", [
+    ["convert", WALK],
+    ["localize", WALK, "--site", SITE, "--algo", "ils"],
+    ["simulate", "--duration", "1", "--log-format", "mcap"],
+], ids=["convert", "localize", "simulate"])
+def test_a_recording_is_not_replaced_without_force(command, recording, tmp_path):
+    rec = tmp_path / "rec.mcap"
+    rec.write_bytes(recording)
+    _refused(run_uwb(*command, "-o", rec), str(rec))
+    assert rec.read_bytes() == recording and os.listdir(tmp_path) == ["rec.mcap"]  # no .part left either
+    r = run_uwb(*command, "-o", rec, "--force")
+    assert r.returncode == 0, r.stderr.decode()
+    assert recording_stage(rec.read_bytes()[:16384]) == command[0]  # replaced by what the command writes
+
+
+def test_a_recording_behind_a_link_is_refused_and_a_track_is_replaced(recording, tmp_path):
+    rec = tmp_path / "rec.mcap"
+    rec.write_bytes(recording)
+    (tmp_path / "link.mcap").symlink_to(rec)
+    os.link(rec, tmp_path / "hard.mcap")
+    for name in ("link.mcap", "hard.mcap"):
+        _refused(run_uwb("convert", WALK, "-o", tmp_path / name), str(tmp_path / name))
+    assert rec.read_bytes() == recording
+    track = tmp_path / "track.mcap"  # an ordinary earlier output (stage localize): replaced as before
+    for algo in ("ils", "ekf-c"):
+        r = run_uwb("localize", WALK, "--site", SITE, "--algo", algo, "-o", track)
+        assert r.returncode == 0, r.stderr.decode()
+    assert b'"method": "ekf-c"' in track.read_bytes()[:4096]  # the second run's
+
+
+@pytest.mark.parametrize("head", [
+    b"",
+    b"t,tag,A0\n1,T0,2\n",
+    bytes(range(256)) * 8,
+    b"\x89MCAP0\r\n",  # the magic alone
+    b"\x89MCAP0\r\n\x01\xff\xff\xff\xff\xff\xff\xff\x7f",  # a header claiming 2^63 bytes
+    b"\x89MCAP0\r\n\x0c\x20\x00\x00\x00\x00\x00\x00\x00\xff\xff\xff\xff",  # a metadata name of 4 GiB
+], ids=["empty", "csv", "binary", "magic", "huge-header", "huge-name"])
+def test_an_odd_file_at_the_output_is_replaced_as_before(head, tmp_path):
+    out = tmp_path / "out.mcap"
+    out.write_bytes(head)
+    r = run_uwb("convert", WALK, "-o", out)
+    assert r.returncode == 0, r.stderr.decode()
+    assert recording_stage(out.read_bytes()[:16384]) == "convert"
+
+
+def test_many_outputs_are_all_checked_before_any_is_written(recording, tmp_path):
+    """-o DIR/: a recording among the outputs is refused before any log is converted; --force (carried to the
+    worker processes of --jobs 2) replaces it."""
+    other = tmp_path / "other.csv"
+    other.write_bytes(WALK.read_bytes())
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "walk.mcap").write_bytes(recording)
+    args = ["convert", WALK, other, "--format", "mcap", "-o", f"{out}/"]
+    _refused(run_uwb(*args), str(out / "walk.mcap"))
+    assert os.listdir(out) == ["walk.mcap"] and (out / "walk.mcap").read_bytes() == recording
+    r = run_uwb(*args, "--jobs", "2", "--force")
+    assert r.returncode == 0, r.stderr.decode()
+    assert sorted(os.listdir(out)) == ["other.mcap", "walk.mcap"]
+    assert recording_stage((out / "walk.mcap").read_bytes()[:16384]) == "convert"
+
+
+def test_simulate_refuses_a_folder_with_the_users_files(tmp_path):
+    site = tmp_path / "site.json"
+    site.write_text('{"anchors": {"A0": [0, 0]}}\n')  # the user's own site, not a simulated one
+    r = run_uwb("simulate", "-d", tmp_path, "--duration", "1")
+    lines = r.stderr.decode().splitlines()
+    assert r.returncode == 1 and len(lines) == 1, r.stderr.decode()
+    assert lines[0].startswith(f"uwb: error: {site}: exists (uwb simulate writes site.json, walk.mcap, ")
+    assert lines[0].endswith("pass --force to overwrite them, or choose another -d")
+    assert os.listdir(tmp_path) == ["site.json"] and site.read_text() == '{"anchors": {"A0": [0, 0]}}\n'
+    # the first file it would write that is there is named: here the log, of a calibration run too
+    (tmp_path / "calibration.csv").write_text("t,tag,A0\n")
+    site.unlink()
+    r = run_uwb("simulate", "-d", tmp_path, "--mode", "calibration", "--log-format", "csv")
+    assert r.returncode == 1 and f"{tmp_path / 'calibration.csv'}: exists" in r.stderr.decode()
+    r = run_uwb("simulate", "-d", tmp_path, "--duration", "1", "--force")
+    assert r.returncode == 0, r.stderr.decode()
+    assert sorted(os.listdir(tmp_path)) == sorted(SIMULATED + ["calibration.csv"])
+    assert '"A1"' in site.read_text()  # replaced by the simulated site
+
+
+def test_simulate_into_its_own_earlier_folder_needs_force(tmp_path: Path):
+    d = tmp_path / "sim"
+    assert run_uwb("simulate", "-d", d, "--duration", "1", "--anchor-ranges", "0.1").returncode == 0
+    before = {name: (d / name).read_bytes() for name in os.listdir(d)}
+    r = run_uwb("simulate", "-d", d, "--duration", "1", "--seed", "5")
+    assert r.returncode == 1 and f"{d / 'site.json'}: exists" in r.stderr.decode()
+    assert {name: (d / name).read_bytes() for name in os.listdir(d)} == before
+    r = run_uwb("simulate", "-d", d, "--duration", "1", "--seed", "5", "--force")
+    assert r.returncode == 0, r.stderr.decode()
+    assert (d / "walk.csv").read_bytes() != before["walk.csv"]
+
+
+def test_a_recording_cut_anywhere_is_read_as_far_as_it_goes(recording):
+    """The first bytes only, never an error: a cut before the stage's value is not (yet) a recording, any cut
+    after it is one (a recording cut short by a crash is still a recording)."""
+    stages = [recording_stage(recording[:n]) for n in range(1200)]
+    first = stages.index("record")
+    assert set(stages[:first]) == {None} and set(stages[first:]) == {"record"}
+    assert recording[:first].endswith(b"stage\x06\x00\x00\x00record")
+
+
+@given(tail=st.binary(max_size=300), at=st.integers(0, 700), byte=st.integers(0, 255))
+@examples(300)
+def test_garbage_or_a_damaged_head_gives_a_stage_or_none(recording, tail, at, byte):
+    """Never an exception: random bytes after the magic, or one byte of a real recording's head changed."""
+    for head in (MCAP_MAGIC + tail, recording[:at] + bytes([byte]) + recording[at + 1:800]):
+        stage = recording_stage(head)
+        assert stage is None or isinstance(stage, str)
