@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from uwbcli.errors import UwbError
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-HEAD_BYTES = 16 * 1024  # the header and the uwb metadata record (a recording's is about 600 bytes)
+HEAD_BYTES = 4096  # the header and the uwb metadata record up to its stage (within the first ~100 bytes)
 _HEADER, _METADATA = 0x01, 0x0C  # MCAP record opcodes
 RECORDING_STAGE = "record"
 
