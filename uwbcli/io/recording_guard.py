@@ -100,17 +100,13 @@ def is_recording(path: str) -> bool:
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
             return False
-        fd = os.open(path, flags)
+        fd = os.open(path, flags)  # non-blocking: a FIFO swapped in after the stat reads as nothing
+        try:
+            head = os.read(fd, HEAD_BYTES)
+        finally:
+            os.close(fd)
     except OSError:
         return False
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return False
-        head = os.read(fd, HEAD_BYTES)
-    except OSError:
-        return False
-    finally:
-        os.close(fd)
     return recording_stage(head) == RECORDING_STAGE
 
 
