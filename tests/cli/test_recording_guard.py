@@ -68,6 +68,23 @@ def test_a_recording_behind_a_link_is_refused_and_a_track_is_replaced(recording,
     assert b'"method": "ekf-c"' in track.read_bytes()[:4096]  # the second run's
 
 
+def test_a_command_without_force_refuses_before_its_work(recording, tmp_path):
+    """bench has no --force: its --mcap over a recording is refused before the methods run, "write elsewhere"."""
+    rec = tmp_path / "rec.mcap"
+    rec.write_bytes(recording)
+    r = run_uwb("bench", WALK, "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--algo", "ils",
+                "--mcap", rec)
+    assert r.returncode == 1 and r.stderr.decode().splitlines() == [
+        f"uwb: error: {rec} is a recording (uwb record, {_mtime(rec)}); it is not replaced (write elsewhere)"]
+    assert rec.read_bytes() == recording
+
+
+def _mtime(path: Path) -> str:
+    import time
+
+    return time.strftime("%Y-%m-%d %H:%M", time.localtime(path.stat().st_mtime))
+
+
 @pytest.mark.parametrize("head", [
     b"",
     b"t,tag,A0\n1,T0,2\n",

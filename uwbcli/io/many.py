@@ -14,7 +14,6 @@ import re
 from collections.abc import Iterable, Sequence
 
 from uwbcli.errors import UwbError
-from uwbcli.io.recording_guard import refuse_replacing_recording
 from uwbcli.io.streams import refuse_input_as_output
 
 GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
@@ -89,8 +88,7 @@ def output_paths(inputs: Sequence[str], folder: str, extension: str,
         raise UwbError(f"cannot create the output folder: {err.strerror}", source=folder) from None
     others = [*inputs, *also_inputs]
     for out in paths:
-        refuse_input_as_output(out, others)
-        refuse_replacing_recording(out)
+        refuse_input_as_output(out, others)  # and a recording (without --force)
     return paths
 
 

@@ -2,9 +2,11 @@
 
 A recording holds what no other file does (the device's raw lines, the host's receive times): a track or a
 converted log written over it loses them for good. :class:`~uwbcli.io.streams.OutputFile`, the one place every
-file output passes, calls :func:`refuse_replacing_recording` before it writes anything; the refusal is one
-line naming the file and what made it, unless the command was given ``--force`` (:func:`set_force`, which the
-CLI sets for every command from its parsed options; a worker process gets it through :func:`forcing`).
+file output passes, calls :func:`refuse_replacing_recording` before it writes anything (and so does
+:func:`~uwbcli.io.streams.refuse_input_as_output`, which the commands call on their outputs before any work);
+the refusal is one line naming the file and what made it, unless the command was given ``--force``
+(:func:`set_force`, which the CLI sets for every command from its parsed options; a worker process gets it
+through :func:`forcing`).
 
 A recording is recognised cheaply and only positively: an MCAP whose first metadata record (uwb writes its
 ``uwb`` record first, right after the header: :mod:`uwbcli.io.provenance`) says stage ``record``; only the

@@ -225,16 +225,14 @@ def _same(a: os.stat_result, b: os.stat_result) -> bool:
 
 def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
-    is refused before anything is read or written: one line naming both."""
+    is refused before anything is read or written: one line naming both; so is a recording (recording_guard)."""
     if output is None:
         return
     try:
         out_stat = os.fstat(1) if output == "-" else os.stat(output)
     except OSError:
         return  # nothing there yet (or not reachable): it cannot be an input
-    for path in inputs:
-        if path is None:
-            continue
+    for path in filter(None, inputs):  # None: an input not given ("": no file either)
         try:
             in_stat = os.fstat(0) if path == "-" else os.stat(path)
         except OSError:
@@ -243,6 +241,8 @@ def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], wha
             out_name = "<stdout>" if output == "-" else output
             raise UwbError(f"{what} {out_name} is the input {display_name(path)} (the same file): writing it "
                            "would destroy the input; write elsewhere")
+    if output != "-":  # before any work; OutputFile checks again as it opens the output
+        refuse_replacing_recording(output)
 
 
 def _new_part_file(directory: str) -> tuple[int, str]:
