@@ -9,11 +9,12 @@ import re
 import stat
 import sys
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import IO, BinaryIO, Literal
 
 from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.io.diskfull import copy_into, out_of_space, out_of_space_error
+from uwbcli.io.recording_guard import refuse_replacing_recording
 from uwbcli.io.stops import interruption, writing
 from uwbcli.model.record import FrozenRecord
 
@@ -224,16 +225,14 @@ def _same(a: os.stat_result, b: os.stat_result) -> bool:
 
 def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
-    is refused before anything is read or written: one line naming both."""
+    is refused before anything is read or written: one line naming both; so is a recording (recording_guard)."""
     if output is None:
         return
     try:
         out_stat = os.fstat(1) if output == "-" else os.stat(output)
     except OSError:
         return  # nothing there yet (or not reachable): it cannot be an input
-    for path in inputs:
-        if path is None:
-            continue
+    for path in filter(None, inputs):  # None: an input not given ("": no file either)
         try:
             in_stat = os.fstat(0) if path == "-" else os.stat(path)
         except OSError:
@@ -242,6 +241,8 @@ def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], wha
             out_name = "<stdout>" if output == "-" else output
             raise UwbError(f"{what} {out_name} is the input {display_name(path)} (the same file): writing it "
                            "would destroy the input; write elsewhere")
+    if output != "-":  # before any work; OutputFile checks again as it opens the output
+        refuse_replacing_recording(output)
 
 
 def _new_part_file(directory: str) -> tuple[int, str]:
@@ -287,6 +288,7 @@ class OutputFile:
                 raise UwbError(f"cannot write: {err.strerror}", source=path) from None
             self.committed = True
             return
+        refuse_replacing_recording(path, where.target)  # a regular file there, or none (nothing to read)
         try:
             fd, self.tmp = _new_part_file(os.path.dirname(where.target))
         except OSError as err:
@@ -333,10 +335,8 @@ class OutputFile:
                     raise
             finally:
                 if self.tmp is not None:
-                    try:
+                    with suppress(FileNotFoundError):
                         os.unlink(self.tmp)
-                    except FileNotFoundError:
-                        pass
                     self.tmp = None
 
 
