@@ -44,3 +44,7 @@ class UwbUsageError(UwbError):
     """An expected failure that is a usage error (exit 2), found below the CLI layer (e.g. binary to a terminal)."""
 
     exit_code = 2
+
+
+CLOSED_STDOUT = ("standard output is closed (>&-): what this command writes there would be lost; give -o FILE, or "
+                 "leave stdout open")  # data for a stdout the caller closed (cli.main, io.streams)

@@ -69,6 +69,16 @@ def test_stdout_on_a_full_disk(tmp_path):
                                    "uwb: error: <stdout>: cannot write: No space left on device")
 
 
+def test_a_full_special_file_is_named(tmp_path):
+    """An output written in place (a device) names itself, for bench's four outputs too (the close's error had no
+    file name: a bare 'cannot write')."""
+    line = one_error(run_uwb("localize", WALK, "--site", SITE, "--algo", "ils", "-o", "/dev/full"))
+    assert line == "uwb: error: /dev/full: cannot write: No space left on device"
+    line = one_error(run_uwb("bench", WALK, "--site", SITE, "--truth", WALK.parent / "truth.csv", "--algo", "ils",
+                             "--json", "/dev/full", "-q"))
+    assert line == "uwb: error: /dev/full: cannot write: No space left on device"
+
+
 def test_a_hard_linked_output_keeps_its_content_when_the_copy_finds_no_room(tmp_path):
     """The copy into a hard-linked output reserves its new size first: a full disk raises before any old byte is
     overwritten (before, the file was emptied and then half-written: both links lost the old track)."""

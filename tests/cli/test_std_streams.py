@@ -37,6 +37,7 @@ def test_closed_standard_streams_are_the_null_device_and_data_for_a_closed_stdou
                                           (localize + ["{out}"], 2, 0),  # the logs have nowhere to go
                                           (localize + ["-"], 1, 1),  # the track would be lost: as `cat F >&-`
                                           (localize + ["-", "--format", "mcap"], 1, 1),
+                                          (localize + ["/dev/stdout"], 1, 1),  # no way round it (was exit 0)
                                           (["info", SIM / "walk.csv"], 1, 1))):
         out = tmp_path / f"track{k}.csv"
         # a child whose descriptor 1 (or 2) is closed, as `>&-` leaves it

@@ -28,7 +28,7 @@ gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
 import click  # noqa: E402
 
 from uwbcli import __version__  # noqa: E402
-from uwbcli.errors import UwbError  # noqa: E402
+from uwbcli.errors import CLOSED_STDOUT, UwbError  # noqa: E402
 
 # name -> (module under uwbcli.cli, one-line description). Order is the pipeline's.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -238,12 +238,13 @@ class _ClosedStdout(io.RawIOBase):
         return True
 
     def write(self, data: Any) -> int:
-        raise UwbError("standard output is closed (>&-): what this command writes there would be lost; give -o "
-                       "FILE, or leave stdout open")
+        raise UwbError(CLOSED_STDOUT)
 
 
-def _closed_stdout() -> io.TextIOWrapper:
-    return io.TextIOWrapper(_ClosedStdout(), encoding="utf-8", write_through=True)  # type: ignore[arg-type]
+def _closed_stdout() -> Any:
+    stream: Any = io.TextIOWrapper(_ClosedStdout(), encoding="utf-8", write_through=True)
+    stream.closed_by_caller = True  # io.streams: /dev/stdout is no way round it
+    return stream
 
 
 def _interrupted(signum: int, codes: dict) -> int:

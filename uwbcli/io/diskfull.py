@@ -29,6 +29,13 @@ def out_of_space_error(err: OSError, path: str, kept: bool = True) -> UwbError:
                     source=path)
 
 
+def write_error(err: OSError, path: str, kept: bool = True) -> UwbError:
+    """The one line for an error writing ``path``: :func:`out_of_space_error` when it is that, else its reason."""
+    if out_of_space(err):
+        return out_of_space_error(err, path, kept)
+    return UwbError(f"cannot write: {err.strerror}", source="<stdout>" if path == "-" else path)
+
+
 def copy_into(source: str, target: str) -> None:
     """Copy the file ``source`` into the existing file ``target`` (the same inode: every hard link sees the new
     content, its mode is kept). The new size is reserved in ``target`` first (``posix_fallocate``, which leaves

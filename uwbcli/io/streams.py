@@ -12,8 +12,8 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
 from typing import IO, BinaryIO, Literal
 
-from uwbcli.errors import UwbError, UwbUsageError
-from uwbcli.io.diskfull import copy_into, out_of_space, out_of_space_error
+from uwbcli.errors import CLOSED_STDOUT, UwbError, UwbUsageError
+from uwbcli.io.diskfull import copy_into, out_of_space, out_of_space_error, write_error
 from uwbcli.io.recording_guard import refuse_replacing_recording
 from uwbcli.io.stops import interruption, writing
 from uwbcli.model.record import FrozenRecord
@@ -72,8 +72,7 @@ def is_mcap(stream: io.BufferedReader) -> bool:
 class TellingWriter(io.RawIOBase):
     """Wraps a binary stream (a pipe, stdout) and answers ``tell()`` by counting bytes written.
 
-    ``mcap.writer.Writer`` calls ``tell()``, which fails with "Illegal seek" on a pipe.
-    """
+    ``mcap.writer.Writer`` calls ``tell()``, which fails with "Illegal seek" on a pipe."""
 
     def __init__(self, stream: BinaryIO, *, owns: bool = False) -> None:
         super().__init__()
@@ -124,13 +123,12 @@ _STD_FDS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
 class OutputTarget(FrozenRecord):
     """Where an output path's bytes go, by the one rule every writer follows (:func:`output_target`).
 
-    ``kind``: ``stdout`` (``-``); ``in_place`` (a character device, FIFO, socket or ``/dev/stdout``-like
-    path: written where it is, never renamed over; ``fd`` when it names one of this process's open files);
-    ``new`` (nothing there yet); ``replace`` (a regular file with one link: a temporary file beside it, given
-    its mode and owner, renamed over it when the output is complete); ``linked`` (a regular file with more
-    than one hard link: the temporary file is copied into it when complete, so every link sees the new
-    content). ``target`` is the path with symlinks followed: a symlink stays a link, its target is written.
-    """
+    ``kind``: ``stdout`` (``-``); ``in_place`` (a character device, FIFO, socket or ``/dev/stdout``-like path:
+    written where it is, never renamed over; ``fd`` when it names one of this process's open files); ``new``
+    (nothing there yet); ``replace`` (a regular file with one link: a temporary file beside it, given its mode
+    and owner, renamed over it when complete); ``linked`` (a regular file with more than one hard link: the
+    temporary file is copied into it when complete, so every link sees the new content). ``target`` is the
+    path with symlinks followed: a symlink stays a link, its target is written."""
 
     path: str
     target: str
@@ -280,6 +278,8 @@ class OutputFile:
         if where.kind == "in_place":
             try:
                 if where.fd is not None:
+                    if where.fd == 1 and getattr(sys.stdout, "closed_by_caller", False):  # cli.main: `>&-`
+                        raise UwbError(CLOSED_STDOUT)
                     sys.stdout.flush()
                     self.handle = TellingWriter(os.fdopen(os.dup(where.fd), "wb"), owns=True)  # type: ignore[assignment]
                 else:
@@ -317,8 +317,8 @@ class OutputFile:
                         except OSError:
                             pass
                     os.replace(self.tmp, where.target)
-            except OSError as err:
-                raise UwbError(f"cannot write: {err.strerror}", source=self.path) from None
+            except OSError as err:  # a full disk: a linked file's space was reserved first, its content kept
+                raise write_error(err, self.path) from None
             self.tmp = None
             self.committed = True
 
@@ -330,9 +330,9 @@ class OutputFile:
                     self.handle.flush()
                 else:
                     self.handle.close()
-            except OSError:
-                if self.tmp is None:  # a committed output's error stands; an uncommitted one is discarded
-                    raise
+            except OSError as err:  # a committed output's error stands (out of space: one line), an uncommitted one
+                if self.tmp is None:  # is discarded
+                    raise (write_error(err, self.path, kept=False) if out_of_space(err) else err) from None
             finally:
                 if self.tmp is not None:
                     with suppress(FileNotFoundError):

@@ -39,6 +39,11 @@ class RecordOutput:
     def committed(self) -> bool:
         return self._out.committed
 
+    @property
+    def in_file(self) -> bool:
+        """Whether the recording goes to a file (not stdout, a pipe or a device, which keep none of it)."""
+        return self._out.where.kind not in ("stdout", "in_place")
+
     def write(self, data: bytes) -> int:
         return self._out.handle.write(data)
 
@@ -85,12 +90,14 @@ def open_record_output(path: str, target: OutputTarget | None = None) -> Iterato
     except OSError as err:
         if not out_of_space(err):
             raise
-        kept = ("what was recorded so far is kept (cut short: `uwb info` and `convert` read its complete chunks)"
-                if record_out.committed else "nothing was written")
+        kept = ("nothing was written" if not record_out.committed else "nothing more can be written there"
+                if not record_out.in_file else
+                "what was recorded so far is kept (cut short: `uwb info` and `convert` read its complete chunks)")
         try:
             record_out.close()
-        except OSError:
+        except (OSError, UwbError):  # the same full disk again, as the close's own line: this one says more
             pass
-        raise UwbError(f"cannot write: {err.strerror}: the recording stopped; {kept}", source=path) from None
+        raise UwbError(f"cannot write: {err.strerror}: the recording stopped; {kept}",
+                       source="<stdout>" if path == "-" else path) from None
     finally:
         record_out.close()
