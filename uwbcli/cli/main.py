@@ -56,7 +56,8 @@ Live, behind a board:
 
 Data goes to stdout, progress and logs to stderr; '-' means stdin or stdout.
 Exit codes: 0 ok, 1 bad input or failure, 2 usage error, 3 a --fail-above gate tripped,
-130/143/129 stopped by SIGINT/SIGTERM/SIGHUP (what was written so far is kept).
+130/143/129 stopped by SIGINT/SIGTERM/SIGHUP (what was written so far is kept; `uwb record` stops
+cleanly on them: 0).
 """
 
 
