@@ -189,10 +189,12 @@ def _start_live(out: str, algo: str = "ils") -> subprocess.Popen:
 
 
 def _interactive_signals() -> None:
-    """The child starts with SIGINT at its default, as from an interactive shell. A test run started in the
-    background of a script (`.ci/run &`) ignores SIGINT, its children inherit that, and uwb rightly keeps an
-    ignored stop signal ignored (nohup): the SIGINT case then waited forever (three clean-clone runs)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    """The child starts with the stop signals at their defaults, as from an interactive shell. A test run started
+    in the background of a script (`.ci/run &`) ignores SIGINT, one under `nohup` SIGHUP; its children inherit
+    that, and uwb rightly keeps an ignored stop signal ignored: the SIGINT (three clean-clone runs) and the
+    SIGHUP case (a clean clone run under nohup) then waited forever."""
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_DFL)
 
 
 def _wait_rows(directory: Path, n: int, timeout: float = 60) -> None:
