@@ -6,8 +6,9 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import subprocess
 
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, uwb_executable
 from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
 
 SIM = SAMPLES / "sim"
@@ -75,6 +76,11 @@ def test_info_summarises_a_track(uwb, tmp_path):
         assert first[1] == "  tag T0: 600 rows, 600 fixes, 59.896 s; status 600 ok"
         doc = json.loads(uwb("info", out, "--json").stdout)
         assert doc["track"]["tags"]["T0"]["statuses"] == {"ok": 600}
+    # from stdin the track cannot be read a second time: said, not a silent "0 epochs" range log
+    with open(tmp_path / "track.mcap", "rb") as stdin:
+        piped = subprocess.run([uwb_executable(), "info", "-"], stdin=stdin, capture_output=True, timeout=60)
+    assert piped.returncode == 0 and ("  a track (/uwb/track): uwb info summarises a track's rows from a file only (it "
+                                      "reads it twice, stdin once): give its path") in piped.stdout.decode()
 
 
 def test_info_on_an_empty_range_log_is_still_a_range_log(uwb, tmp_path):

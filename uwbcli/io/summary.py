@@ -105,6 +105,9 @@ def summarise_file(log_path: str) -> dict[str, Any]:
         summary["track"] = summarise_track(read_track(log_path))
         if summary["format"] == "csv":  # a CSV track is not a range log: only its track summary
             return summary
+    if summary["epochs"] == 0 and log_path == "-" and TOPIC_TRACK in summary.get("other_topics", {}):
+        summary["warnings"].append(f"{summary['source']}: a track (/uwb/track): uwb info summarises a track's rows "
+                                   "from a file only (it reads it twice, stdin once): give its path")
     if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":
         from uwbcli.io.anchor_ranges import read_anchor_ranges
 
