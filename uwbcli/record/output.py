@@ -1,6 +1,6 @@
 """Where ``uwb record`` writes: a file that takes its name only once it holds an epoch.
 
-The output follows the rule every writer follows (:func:`~uwbcli.io.streams.output_target`): a symlink is
+The output follows the rule every writer follows (:func:`~uwbcli.io.output_target.output_target`): a symlink is
 followed to its target (the link stays a link); a character device, FIFO or ``/dev/stdout`` is written in place
 from the start; a file is written under a temporary name beside its target until :meth:`RecordOutput.commit`
 (called by the recorder at the first epoch kept) gives it the name (rename, keeping an existing file's mode; a
