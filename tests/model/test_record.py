@@ -112,3 +112,30 @@ def test_a_field_without_its_init_parameter_is_refused_when_the_class_is_made():
     with pytest.raises(TypeError, match="__init__ takes nothing, the fields are x"):
         class NoInit(Record):
             x: int
+
+
+def test_a_default_on_the_field_and_in_init_must_agree():
+    """A record's default is written twice (on the field, as a dataclass reads it, and in __init__, which runs):
+    the two differing is a TypeError when the class is made, so they cannot drift apart unseen."""
+    with pytest.raises(TypeError, match=r"Drift.y: the field's default 0 is not __init__'s 1"):
+        class Drift(Record):
+            x: int
+            y: int = 0
+
+            def __init__(self, x: int, y: int = 1) -> None:
+                self.x, self.y = x, y
+    with pytest.raises(TypeError, match=r"KwDrift.y: the field's default 0.5 is not __init__'s 0.25"):
+        class KwDrift(Record):
+            y: float = 0.5
+
+            def __init__(self, *, y: float = 0.25) -> None:
+                self.y = y
+
+    class Agree(Record):
+        x: int
+        y: float = 0.5
+        z: str | None = None
+
+        def __init__(self, x: int, y: float = 0.5, z: str | None = None) -> None:
+            self.x, self.y, self.z = x, y, z
+    assert Agree(1) == Agree(1, 0.5, None)

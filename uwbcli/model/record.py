@@ -5,7 +5,8 @@ A ``@dataclass`` generates its ``__init__``, ``__repr__`` and ``__eq__`` (a froz
 instructions a class, 4.2 M a frozen one, and the ``dataclasses`` import itself 3.5 M. A 10-epoch ``uwb
 localize`` created about twenty of them, a third of what the run spent above ``import numpy, click``
 (docs/performance.md, "Start-up"). A record is a plain class: its fields are its annotations, in order (a
-``ClassVar`` is not one), its ``__init__`` is written out (same parameters, same defaults), and this base gives
+``ClassVar`` is not one), its ``__init__`` is written out (same parameters, same defaults: both checked when the
+class is made), and this base gives
 the rest as a dataclass has it: ``repr`` ``Name(field=value, ...)``, ``==`` between records of the same class
 comparing their fields in order, ``replace(**changes)`` (``dataclasses.replace``), :func:`field_names`
 (``dataclasses.fields``' names). Not hashable, as a dataclass with ``eq`` and without ``frozen`` is not.
@@ -33,6 +34,15 @@ class Record:
         if params != cls._record_fields:  # a field added without its __init__ parameter (or the other way)
             raise TypeError(f"{cls.__qualname__}: __init__ takes {', '.join(params) or 'nothing'}, the fields are "
                             f"{', '.join(cls._record_fields)} (a record's __init__ takes its fields, in order)")
+        if code is not None:  # a default written on the field and in __init__: the two must not drift apart
+            positional, given = code.co_varnames[1:code.co_argcount], getattr(init, "__defaults__", None) or ()
+            defaults = dict(zip(positional[len(positional) - len(given):], given))
+            defaults.update(getattr(init, "__kwdefaults__", None) or {})
+            for name, value in defaults.items():
+                field = cls.__dict__.get(name, value)
+                if field is not value and (type(field) is not type(value) or field != value):
+                    raise TypeError(f"{cls.__qualname__}.{name}: the field's default {field!r} is not __init__'s "
+                                    f"{value!r}")
 
     def __repr__(self) -> str:
         values = ", ".join(f"{name}={getattr(self, name)!r}" for name in self._record_fields)
