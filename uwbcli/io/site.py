@@ -13,6 +13,7 @@ from typing import Any
 from uwbcli.errors import UwbError
 from uwbcli.io.jsonfile import read_json, write_json
 from uwbcli.model import Site, check_id
+from uwbcli.model.ids import listed
 
 KNOWN_KEYS = {"anchors", "reference_points", "tag_height", "source", "description", "name", "frame_id", "survey",
               "metadata"}
@@ -102,10 +103,6 @@ COINCIDENT_M = 0.01  # anchors closer than this are at the same place
 COLLINEAR_M = 0.05  # anchors within this of one line (2D) span no area
 
 
-def _named(ids: list[str], most: int = 6) -> str:
-    return ", ".join(ids[:most]) + (f" and {len(ids) - most} more" if len(ids) > most else "")
-
-
 def geometry_warnings(site: Site) -> list[str]:
     """One line per geometry problem that leaves positions undetermined (the CLI warns; nothing raises):
     anchors at the same place (within :data:`COINCIDENT_M`), all anchors on one line in the plane (within
@@ -120,7 +117,7 @@ def geometry_warnings(site: Site) -> list[str]:
         cells.setdefault(tuple(np.floor(p / COINCIDENT_M).astype(int).tolist()), []).append(a)
     same = [group for group in cells.values() if len(group) > 1]
     for group in same[:3]:
-        out.append(f"anchors {_named(group)} are at the same place (within {COINCIDENT_M} m): they add no geometry")
+        out.append(f"anchors {listed(group, 6)} are at the same place (within {COINCIDENT_M} m): they add no geometry")
     distinct = len(cells)
     xy = xyz[:, :2] - xyz[:, :2].mean(axis=0)
     with np.errstate(all="ignore"):
@@ -129,7 +126,7 @@ def geometry_warnings(site: Site) -> list[str]:
     if distinct < 3:
         out.append(f"the site's anchors stand at {distinct} distinct place(s): a 2D position needs 3 not on one line")
     elif across < COLLINEAR_M:
-        out.append(f"anchors {_named(ids)} are collinear (within {across:.3f} m of one line): positions across "
+        out.append(f"anchors {listed(ids, 6)} are collinear (within {across:.3f} m of one line): positions across "
                    "the line are undetermined (expect no fixes, or mirror-image ones)")
     return out
 

@@ -10,6 +10,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.model.ids import listed
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -108,9 +110,9 @@ class CalibrationApplier:
         table = self.table
         tags = list(dict.fromkeys(c.tag for c in table.channels))
         anchors = list(dict.fromkeys(c.anchor for c in table.channels))
-        raise UwbError(f"matches no channel of the log: the table has tag(s) {_names(tags)} with anchor(s) "
-                       f"{_names(anchors)}, the log has tag(s) {_names(list(self._cache))} with the site's "
-                       f"anchor(s) {_names(self.anchors)}: a table for another tag or site?", source=table.source)
+        raise UwbError(f"matches no channel of the log: the table has tag(s) {listed(tags, 8)} with anchor(s) "
+                       f"{listed(anchors, 8)}, the log has tag(s) {listed(list(self._cache), 8)} with the site's "
+                       f"anchor(s) {listed(self.anchors, 8)}: a table for another tag or site?", source=table.source)
 
     def apply(self, tag: str, ranges: np.ndarray) -> np.ndarray:
         """Compensate one epoch (m,) or many epochs (n, m) of one tag; NaN stays NaN.
@@ -137,19 +139,13 @@ class CalibrationApplier:
                           points=list(table.points))
 
 
-def _names(items: list[str], most: int = 8) -> str:
-    """``A0, A1, A2`` (at most ``most``, then how many more)."""
-    shown = ", ".join(items[:most])
-    return shown if len(items) <= most else f"{shown} and {len(items) - most} more"
-
-
 def missing_channels_warning(channels: list[tuple[str, str]], past: bool = False) -> str | None:
     """One line for every channel the calibration table lacks (ranges passed through uncompensated), or
     None; ``past``: of a run that is done ("were used")."""
     if not channels:
         return None
     verb = "were" if past else "are"
-    names = _names([f"{tag}-{anchor}" for tag, anchor in channels], most=12)
+    names = listed([f"{tag}-{anchor}" for tag, anchor in channels], 12)
     if len(channels) == 1:
         return f"calibration table has no channel {names}: its ranges {verb} used uncompensated"
     return f"calibration table has no channels {names} ({len(channels)}): their ranges {verb} used uncompensated"

@@ -38,3 +38,9 @@ def check_id(value: object, kind: str = "id", *, source: str | None = None, line
     if problem is not None or not isinstance(value, str):
         raise UwbError(problem or "not a string", source=source, line=line, field=field)
     return value
+
+
+def listed(ids: list[str], most: int) -> str:
+    """Ids as a message lists them: ``A0, A1, A2``, at most ``most``, then how many more."""
+    shown = ", ".join(ids[:most])
+    return shown if len(ids) <= most else f"{shown} and {len(ids) - most} more"
