@@ -25,8 +25,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 from uwbcli.errors import UwbError
+from uwbcli.io.provenance import METADATA_NAME
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # every MCAP file's first 8 bytes (io.streams tells MCAP from text by them)
 HEAD_BYTES = 4096  # the header and the uwb metadata record up to its stage (within the first ~100 bytes)
 _HEADER, _METADATA = 0x01, 0x0C  # MCAP record opcodes
 RECORDING_STAGE = "record"
@@ -80,7 +81,7 @@ def recording_stage(head: bytes) -> str | None:
             if opcode != _METADATA:
                 return None  # uwb writes its record right after the header
             name, pos = _string(head, body)
-            if name != "uwb":
+            if name != METADATA_NAME:
                 continue
             end = min(at, len(head))
             pos += 4  # the map's byte length: read the pairs as far as the bytes go

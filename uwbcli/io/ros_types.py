@@ -11,6 +11,7 @@ import os
 from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
+from uwbcli.io.recording_guard import MCAP_MAGIC
 
 # Message definitions of the UWB range types read by default (docs/ros.md), as their packages publish them;
 # a bag's own embedded definitions take precedence over these.
@@ -28,7 +29,6 @@ KNOWN_MSG_DEFS: dict[str, str] = {
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def ros_kind(stream: BinaryIO) -> str | None:
@@ -50,7 +50,7 @@ def ros_kind(stream: BinaryIO) -> str | None:
         return "ros1"
     if head.startswith(SQLITE_MAGIC):
         return "sqlite3"
-    if head.startswith(_MCAP_MAGIC) and len(head) >= 8 + 9 + 4 and head[8] == 0x01:
+    if head.startswith(MCAP_MAGIC) and len(head) >= 8 + 9 + 4 and head[8] == 0x01:
         n = int.from_bytes(head[17:21], "little")
         return "mcap" if n == 4 and head[21:25] == b"ros2" else None
     return None

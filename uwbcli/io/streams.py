@@ -20,10 +20,8 @@ from uwbcli.io.output_target import (  # noqa: F401  (the rule's names, imported
     output_target,
     refuse_binary_to_terminal,
 )
-from uwbcli.io.recording_guard import refuse_replacing_recording
+from uwbcli.io.recording_guard import MCAP_MAGIC, refuse_replacing_recording
 from uwbcli.io.stops import interruption, writing
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def display_name(path: str) -> str:
