@@ -140,10 +140,10 @@ class LazyGroup(click.Group):
         except OSError as err:
             if err.errno == errno.EPIPE:
                 raise _BrokenPipe() from None
-            from uwbcli.io.diskfull import out_of_space  # a full disk (stdout, a file written in place): one line
+            from uwbcli.io.diskfull import out_of_space, out_of_space_error  # a full disk (stdout, in place): one line
 
             if out_of_space(err):
-                raise UwbError(f"cannot write: {err.strerror}", source=err.filename) from None
+                raise out_of_space_error(err, err.filename, kept=False) from None
             if interruption(err) is not None:
                 raise _Interrupted(interruption(err) or signal.SIGINT) from None
             raise

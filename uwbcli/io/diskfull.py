@@ -20,20 +20,19 @@ def out_of_space(err: BaseException) -> bool:
     return isinstance(err, OSError) and err.errno in OUT_OF_SPACE
 
 
-def out_of_space_error(err: OSError, path: str, kept: bool = True) -> UwbError:
-    """The one line for :func:`out_of_space` ``err`` while writing ``path`` (``-``: stdout); ``kept``: the output
-    was not committed yet, so what was at the path is left as it was."""
-    if path == "-" or not kept:
+def out_of_space_error(err: OSError, path: str | None, kept: bool = True) -> UwbError:
+    """The one line for :func:`out_of_space` ``err`` while writing ``path`` (``-``: stdout; None: not known);
+    ``kept``: the output was not committed yet, so what was at the path is left as it was."""
+    if path in ("-", None) or not kept:
         return UwbError(f"cannot write: {err.strerror}", source="<stdout>" if path == "-" else path)
     return UwbError(f"cannot write: {err.strerror} (the output is not written; what was at the path is kept)",
                     source=path)
 
 
 def write_error(err: OSError, path: str, kept: bool = True) -> UwbError:
-    """The one line for an error writing ``path``: :func:`out_of_space_error` when it is that, else its reason."""
-    if out_of_space(err):
-        return out_of_space_error(err, path, kept)
-    return UwbError(f"cannot write: {err.strerror}", source="<stdout>" if path == "-" else path)
+    """The one line for an error writing ``path``: :func:`out_of_space_error`'s (only a full disk's says what was
+    kept)."""
+    return out_of_space_error(err, path, kept and out_of_space(err))
 
 
 def copy_into(source: str, target: str) -> None:

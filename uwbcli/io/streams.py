@@ -233,7 +233,7 @@ class OutputFile:
                     self.handle.close()
             except OSError as err:  # a committed output's error stands (out of space: one line), an uncommitted one
                 if self.tmp is None:  # is discarded
-                    raise (write_error(err, self.path, kept=False) if out_of_space(err) else err) from None
+                    raise (out_of_space_error(err, self.path, kept=False) if out_of_space(err) else err) from None
             finally:
                 if self.tmp is not None:
                     with suppress(FileNotFoundError):
