@@ -209,11 +209,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     start = time.perf_counter()
 
     def missing() -> None:
-        new = loc.new_missing_channels()
-        if new:  # one line for the channels found (model.calibration: loaded only with a --calibration)
-            from uwbcli.model.calibration import missing_channels_warning
-
-            warn(missing_channels_warning(new) or "")
+        _warn_missing(loc.new_missing_channels())
 
     live_view = None
     if live_address is not None:
@@ -285,12 +281,20 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         raise stopped
 
 
-def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
-    """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
-    if missing and s.missing_channels:
+def _warn_missing(channels: list[tuple[str, str]]) -> None:
+    """One line for the channels the calibration table lacks, if any (model.calibration: loaded only then)."""
+    if channels:
         from uwbcli.model.calibration import missing_channels_warning
 
-        warn(missing_channels_warning(s.missing_channels) or "")
+        line = missing_channels_warning(channels)
+        if line:
+            warn(line)
+
+
+def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
+    """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
+    if missing:
+        _warn_missing(s.missing_channels)
     for line in s.notes:  # what the method found (selfcal's verdict)
         warn(line)
     for line in s.damage:
