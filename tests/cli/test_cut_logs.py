@@ -58,16 +58,24 @@ def test_a_range_to_an_anchor_the_site_lacks_names_the_log(tmp_path):
 
 
 def test_a_ros2_bag_whose_metadata_is_not_yaml_is_one_line(tmp_path):
-    """The YAML parser's message spans five lines (a caret under the column): the error is one line."""
+    """The YAML parser's message spans five lines (a caret under the column): the error is one line; a bag
+    directory holding an .mcap is read from it instead, with that line as a warning (tests/io/test_rosbag_cut.py)."""
     import pytest
 
     pytest.importorskip("rosbags")
     bag = tmp_path / "bag"
     bag.mkdir()
-    (bag / "walk.mcap").write_bytes((SAMPLES / "ros" / "walk_ros2.mcap").read_bytes())
+    (bag / "walk.db3").write_bytes((SAMPLES / "ros" / "walk_ros2.mcap").read_bytes())
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n"
                                        "  relative_file_paths: [walk.mcap]\n  topics_with_message_count: ]]]\n")
     proc = run_uwb("info", bag)
     assert proc.returncode == 1
     lines = proc.stderr.decode().strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"uwb: error: {bag}: not a readable ROS bag: Could not load YAML")
+    (bag / "walk.db3").rename(bag / "walk.mcap")
+    proc = run_uwb("convert", bag, "-o", "-")
+    assert proc.returncode == 0, proc.stderr
+    [line] = proc.stderr.decode().strip().splitlines()[:-1]  # then convert's summary line
+    assert line.startswith(f"uwb: warning: {bag}: the bag's metadata.yaml does not read (cut short?: Could not load "
+                           "YAML") and line.endswith("): read its .mcap file(s) instead: walk.mcap"), line
+    assert proc.stdout.decode().splitlines()[1:] == WALK.read_text().splitlines()[1:]

@@ -41,6 +41,7 @@ _U16_U32_U64_U64 = struct.Struct("<HIQQ")  # a Message record's channel id, sequ
 _U64 = struct.Struct("<Q")
 _U32 = struct.Struct("<I")
 _CHUNK_HEAD = struct.Struct("<QQQI")  # message start and end time, uncompressed size, uncompressed CRC
+_ROS_SCHEMAS = ("ros2msg", "ros2idl", "omgidl")  # schema encodings whose text rosbags reads
 
 
 @dataclass
@@ -162,10 +163,13 @@ RawMessage = tuple[TopicInfo, int, int, bytes]  # (topic, index on it, log time 
 
 
 def iter_mcap_payloads(stream: BinaryIO, source: str, state: McapReadState | None = None,
-                       topics: Collection[str] | Callable[[str], bool] | None = None) -> Iterator[list[RawMessage]]:
+                       topics: Collection[str] | Callable[[str], bool] | None = None,
+                       encoding: str = "json") -> Iterator[list[RawMessage]]:
     """:func:`iter_mcap_messages` undecoded: each chunk's messages as one list (the caller decodes them and
-    raises :func:`not_json`); same records, state, damage, and the same error for bad JSON in a skipped chunk."""
-    return _batches(stream, source, state, topics, True)
+    raises :func:`not_json`); same records, state, damage, and the same error for bad JSON in a skipped chunk.
+    ``encoding``: the channels' message encoding to hand out (``cdr``: a ROS 2 bag's, :mod:`uwbcli.io.rosbag_cut`;
+    the JSON check of a skipped chunk is then not made)."""
+    return _batches(stream, source, state, topics, True, encoding)
 
 
 def describe_message(topic: str, index: int, log_time_ns: int) -> str:
@@ -177,7 +181,8 @@ def not_json(raw: RawMessage, source: str) -> UwbError:
 
 
 def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
-             topics: Collection[str] | Callable[[str], bool] | None, raw: bool) -> Iterator[list[Any]]:
+             topics: Collection[str] | Callable[[str], bool] | None, raw: bool,
+             encoding: str = "json") -> Iterator[list[Any]]:
     state = state if state is not None else McapReadState()
     wanted: Callable[[str], bool] = ((lambda topic: True) if topics is None else topics if callable(topics)
                                      else set(topics).__contains__)
@@ -219,19 +224,21 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
             elif op == _OP_SCHEMA:
                 (schema_id,) = struct.unpack_from("<H", buf, body)
                 name, after = _string(buf, body + 2)
-                encoding, _ = _string(buf, after)
-                schemas[schema_id] = (name, encoding)
+                schema_encoding, after = _string(buf, after)
+                schemas[schema_id] = (name, schema_encoding)
+                if schema_encoding in _ROS_SCHEMAS:  # a ROS message definition (text): rosbag_cut's types
+                    state.schema_texts[name] = (schema_encoding, _string(buf, after)[0])
             elif op == _OP_CHANNEL:
                 channel_id, schema_id = struct.unpack_from("<HH", buf, body)
                 topic, after = _string(buf, body + 4)
-                encoding, _ = _string(buf, after)
+                message_encoding, _ = _string(buf, after)
                 if channel_id in channels:
                     continue
                 schema, schema_encoding = schemas.get(schema_id, ("", ""))
                 known = state.topics.get(topic)
                 if known is None:
-                    known = state.topics[topic] = TopicInfo(topic, schema, schema_encoding, encoding)
-                channels[channel_id] = (known, encoding == "json" and wanted(topic))
+                    known = state.topics[topic] = TopicInfo(topic, schema, schema_encoding, message_encoding)
+                channels[channel_id] = (known, message_encoding == encoding and wanted(topic))
                 by_id[channel_id] = topic
             elif op == _OP_HEADER:
                 _, after = _string(buf, body)
@@ -268,7 +275,7 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
     while True:
         head = _read_exact(stream, 9)
         if len(head) < 9:
-            state.truncated = True  # no data end: the writer never finished
+            state.truncated, state.cut_at = True, offset  # no data end: the writer never finished
             return
         op = head[0]
         (length,) = _U64.unpack_from(head, 1)
@@ -281,7 +288,7 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
             return
         record = _read_exact(stream, length)
         if len(record) < length:
-            state.truncated = True
+            state.truncated, state.cut_at = True, offset
             return
         at, offset = offset, offset + 9 + length
         if op != _OP_MESSAGE_INDEX:
@@ -291,6 +298,7 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
             if op == _OP_CHUNK:
                 state.chunks += 1
                 chunk_messages(record, out)
+                state.last_log_ns = _CHUNK_HEAD.unpack_from(record, 0)[1]
             elif op == _OP_MESSAGE_INDEX:
                 if last is not None and last.lost is not None and len(record) >= 6:
                     channel_id, n = struct.unpack_from("<HI", record, 0)
@@ -299,10 +307,13 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
                 continue
             elif op in (_OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL, _OP_HEADER, _OP_METADATA):
                 records(head + record, 0, 9 + length, out)
+                if op == _OP_MESSAGE and length >= 22:
+                    state.last_log_ns = _U64.unpack_from(record, 6)[0]
             else:
                 continue
         except (_Corrupt, struct.error, UnicodeDecodeError) as err:
-            for message in out if raw else ():  # decoded one by one, these would have raised before the damage
+            # decoded one by one, these would have raised before the damage (JSON's: a CDR payload is not checked)
+            for message in out if raw and encoding == "json" else ():
                 try:
                     loads(message[3])
                 except (ValueError, RecursionError):

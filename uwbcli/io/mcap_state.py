@@ -82,11 +82,15 @@ class McapReadState(Record):
     damage: list[McapDamage]
     topics: dict[str, TopicInfo]
     orphans: int = 0  # messages on a channel whose channel record was never read (lost in damage)
+    cut_at: int | None = None  # truncated: the bytes of complete records, from the file's start
+    last_log_ns: int | None = None  # the last complete chunk's (or message's) log time
+    schema_texts: dict[str, tuple[str, str]]  # a ROS schema's encoding and text, by name (rosbag_cut's types)
 
     def __init__(self, library: str | None = None, metadata: dict[str, dict[str, str]] | None = None,
                  truncated: bool = False, complete: bool = False, chunks: int = 0,
                  damage: list[McapDamage] | None = None, topics: dict[str, TopicInfo] | None = None,
-                 orphans: int = 0) -> None:
+                 orphans: int = 0, cut_at: int | None = None, last_log_ns: int | None = None,
+                 schema_texts: dict[str, tuple[str, str]] | None = None) -> None:
         self.library = library
         self.metadata = {} if metadata is None else metadata
         self.truncated = truncated
@@ -95,6 +99,19 @@ class McapReadState(Record):
         self.damage = [] if damage is None else damage
         self.topics = {} if topics is None else topics
         self.orphans = orphans
+        self.cut_at = cut_at
+        self.last_log_ns = last_log_ns
+        self.schema_texts = {} if schema_texts is None else schema_texts
+
+    def cut_warning(self) -> str | None:
+        """One line when the stream was cut short: where, and what was kept (None if it was not)."""
+        if not self.truncated:
+            return None
+        at = f" at byte {self.cut_at}" if self.cut_at is not None else ""
+        kept = sum(t.messages for t in self.topics.values())
+        last = f", the last at log time {self.last_log_ns / 1e9:.3f} s" if self.last_log_ns is not None and kept else ""
+        return (f"the file is cut short{at} (a crash or a cut pipe): every complete chunk was read ({kept} messages "
+                f"kept{last})")
 
     @property
     def damaged(self) -> bool:

@@ -61,12 +61,15 @@ class RangeLogInfo(Record):
     allow_foreign: bool = False  # an MCAP with no uwb topic at all is listed (`uwb info`), not an error
     ros_topics: dict[str, dict[str, Any]]  # a ROS bag's range topics: type, map
     cut_last_line: bool = False  # a CSV file whose last line has no line end (cut short? its last row is read)
+    notes: list[str]  # what the reader mended, one line each (a ROS 2 bag directory without its metadata.yaml)
 
     def __init__(self, source: str, format: RangeLogFormat | Literal["", "ros1", "ros2"] = "",
                  anchors: list[str] | None = None, mcap: McapReadState | None = None,
                  other_topics: dict[str, int] | None = None, allow_foreign: bool = False,
-                 ros_topics: dict[str, dict[str, Any]] | None = None, cut_last_line: bool = False) -> None:
+                 ros_topics: dict[str, dict[str, Any]] | None = None, cut_last_line: bool = False,
+                 notes: list[str] | None = None) -> None:
         self.source = source
+        self.notes = [] if notes is None else notes
         self.cut_last_line = cut_last_line
         self.format = format
         self.anchors = [] if anchors is None else anchors
@@ -77,7 +80,9 @@ class RangeLogInfo(Record):
 
     def damage_warnings(self) -> list[str]:
         """One line per damaged part of an MCAP: which chunk, where, why, the epochs lost (empty if sound)."""
-        lines = [f"{self.source}: {d.describe(self.mcap.chunks, TOPIC_RANGES)}" for d in self.mcap.damage]
+        epochs_topic = TOPIC_RANGES if self.format == "mcap" else None  # a ROS bag's: messages lost
+        lines = [f"{self.source}: {note}" for note in self.notes]
+        lines += [f"{self.source}: {d.describe(self.mcap.chunks, epochs_topic)}" for d in self.mcap.damage]
         if self.mcap.orphans:
             lines.append(f"{self.source}: {self.mcap.orphans} messages on channels whose channel record was lost "
                          "in the damage: skipped")
@@ -99,9 +104,8 @@ class RangeLogInfo(Record):
     def warnings(self) -> list[str]:
         """:meth:`damage_warnings`, then one line if the file was cut short: what the CLI prints after a read."""
         lines = self.damage_warnings()
-        if self.mcap.truncated:
-            lines.append(f"{self.source}: the file is cut short (a crash or a cut pipe): every complete chunk "
-                         "was read")
+        if cut := self.mcap.cut_warning():
+            lines.append(f"{self.source}: {cut}")
         return lines
 
 
@@ -306,6 +310,8 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
             return f"the MCAP has no {TOPIC_RANGES} message, only {other}{hint}"
         return f"the MCAP has no {TOPIC_RANGES} message"
     if info.format in ("ros1", "ros2"):
+        if info.mcap.truncated:
+            return f"{info.mcap.cut_warning()}: no range message was in it"
         if not info.ros_topics:
             topics = ", ".join(f"{t.topic} ({t.schema})" for t in info.mcap.topics.values()) or "none"
             return (f"no topic of a known range type (name one with --ros-topic, docs/ros.md); its topics: "

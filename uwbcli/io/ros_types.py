@@ -57,7 +57,10 @@ def ros_kind(stream: BinaryIO) -> str | None:
 
 
 def is_ros2_dir(path: str) -> bool:
-    return os.path.isdir(path) and os.path.exists(os.path.join(path, "metadata.yaml"))
+    """A ROS 2 bag directory: its metadata.yaml, or (a recording that crashed before writing it) an .mcap file."""
+    if not os.path.isdir(path):
+        return False
+    return os.path.exists(os.path.join(path, "metadata.yaml")) or any(n.endswith(".mcap") for n in os.listdir(path))
 
 
 def rosbags(what: str = "a ROS bag", source: str | None = None) -> Any:

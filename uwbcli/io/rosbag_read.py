@@ -251,11 +251,15 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any) -> Iterator[E
     is1 = kind == "ros1"
     info.format = "ros1" if is1 else "ros2"
     try:
-        reader = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
+        reader: Any = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
         reader.open()
     except (AnyReaderError, OSError, ValueError, KeyError, AssertionError) as err:
+        from uwbcli.io.rosbag_cut import mended_reader
+
         why = " ".join(str(err).split())  # one line (a YAML error spans several, with a caret)
-        raise UwbError(f"not a readable ROS bag: {why}", source=source) from None
+        reader = mended_reader(path, kind, source, info, why)  # cut short, or its metadata.yaml lost
+        if reader is None:
+            raise UwbError(f"not a readable ROS bag: {why}", source=source) from None
     try:
         connections = list(reader.connections)
         for c in connections:

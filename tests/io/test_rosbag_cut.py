@@ -1,0 +1,183 @@
+"""ROS bags cut short (a crash or a power loss during the recording): a ROS 2 MCAP keeps its complete chunks (before:
+"not a readable ROS bag: File end magic is invalid", the whole session lost), a bag directory without its
+metadata.yaml (or with a cut one) reads the .mcap inside with a warning, a ROS 1 bag cut short is one clear line.
+The bags are made by rosbags' own writers (tests/io/ros_bags.py); rosbags closes a chunk past 1 MiB, so a camera topic
+(300 kB images, as a real recording has) beside the ranges makes a bag of several chunks."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("rosbags")
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from tests.conftest import examples, run_uwb  # noqa: E402
+from tests.io.ros_bags import BagWriter, walk_epochs  # noqa: E402
+from uwbcli.errors import UwbError  # noqa: E402
+from uwbcli.io.rangelog import RangeLogInfo, read_range_log  # noqa: E402
+
+EPOCHS = 40
+CUT = "the file is cut short at byte"
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    """A ROS 2 MCAP bag directory (rosbags' writer): the walk's ranges and a 300 kB image every 5 epochs (4 chunks)."""
+    import numpy as np
+
+    path = tmp_path_factory.mktemp("cut") / "walk"
+    with BagWriter(path, "mcap") as writer:
+        image = writer.store.types["sensor_msgs/msg/Image"]
+        for i, (t, _tag, ranges) in enumerate(walk_epochs(EPOCHS)):
+            for anchor, value in ranges.items():
+                writer.sensor_range(f"/uwb/range_{anchor}", t, anchor, value)
+            if i % 5 == 0:
+                pixels = np.full(300_000, i, dtype=np.uint8)
+                msg = image(header=writer.header(t, "cam"), height=1, width=pixels.size, encoding="mono8",
+                            is_bigendian=0, step=pixels.size, data=pixels)
+                writer.write("/camera", "sensor_msgs/msg/Image", msg, int(t * 1e9) + 1)
+    return path
+
+
+def _ranges(path, info: RangeLogInfo | None = None) -> list[tuple[float, str, float]]:
+    """Every range read, in order: (t, anchor, range)."""
+    return [(e.t, a, r) for e in read_range_log(str(path), info) for a, r in e.ranges.items()]
+
+
+@pytest.fixture(scope="module")
+def whole(bag) -> list[tuple[float, str, float]]:
+    return _ranges(next(bag.glob("*.mcap")))
+
+
+def test_the_whole_bag_has_several_chunks(bag, whole) -> None:
+    info = RangeLogInfo("x")
+    assert len(_ranges(next(bag.glob("*.mcap")), info)) == len(whole) == 3 * EPOCHS
+    assert not info.mcap.truncated and not info.notes
+
+
+@given(st.floats(0.0, 1.0))
+@examples(12)
+def test_any_cut_keeps_a_prefix_of_the_messages(bag, whole, tmp_path_factory, share) -> None:
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = tmp_path_factory.mktemp("c") / "cut.mcap"
+    size = int(share * (len(data) - 1))
+    cut.write_bytes(data[:size])
+    info = RangeLogInfo(str(cut))
+    try:
+        got = _ranges(cut, info)
+    except UwbError as err:  # a cut inside the header: no MCAP to read, one line
+        assert size < 64 and "\n" not in str(err)
+        return
+    assert got == whole[:len(got)]  # a prefix, never garbage
+    assert info.mcap.truncated and info.format in ("ros2", "mcap", "csv")
+    assert any(w.startswith(f"{cut}: {CUT} ") for w in info.warnings()) or info.format != "ros2"
+
+
+def test_a_cut_in_the_summary_keeps_every_message(bag, whole, tmp_path) -> None:
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:-1])
+    info = RangeLogInfo(str(cut))
+    assert _ranges(cut, info) == whole
+    [line] = [w for w in info.warnings() if CUT in w]
+    assert f"({3 * EPOCHS + EPOCHS // 5} messages kept, the last at log time " in line
+
+
+def test_cut_bag_directories(bag, whole, tmp_path) -> None:
+    """A bag directory with a cut .mcap, without metadata.yaml, with a cut one (the .mcap whole)."""
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = data[:len(data) * 2 // 3]
+    meta = (bag / "metadata.yaml").read_text()
+    for name, mcap, yaml, note in (("with_meta", cut, meta, None), ("no_meta", cut, None, "has no metadata.yaml"),
+                                   ("half_meta", data, meta[:300], "metadata.yaml does not read (cut short?)")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "walk.mcap").write_bytes(mcap)
+        if yaml is not None:
+            (tmp_path / name / "metadata.yaml").write_text(yaml)
+        info = RangeLogInfo(name)
+        got = _ranges(tmp_path / name, info)
+        assert got == whole[:len(got)] and (len(got) == len(whole)) == (mcap is data), name
+        assert len(info.notes) == (note is not None) and all(note in n for n in info.notes), info.notes
+        assert all(n.endswith("read its .mcap file(s) instead: walk.mcap") for n in info.notes)
+        assert info.mcap.truncated == (mcap is cut)
+
+
+def test_cut_bags_through_the_cli(bag, tmp_path) -> None:
+    """`uwb info -` of a cut bag says where it was cut and what was kept; convert reads a directory of it, with the
+    note of a directory without its metadata.yaml and convert's line for a cut uwb MCAP."""
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = data[:len(data) * 2 // 3]
+    info = run_uwb("info", "-", input=cut)
+    assert info.returncode == 0, info.stderr
+    [line] = [w.strip() for w in info.stdout.decode().splitlines() if CUT in w]
+    assert line.startswith(f"{CUT} ") and " messages kept, the last at log time " in line
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "walk_0.mcap").write_bytes(cut)
+    proc = run_uwb("convert", tmp_path / "bag", "-o", "-")
+    assert proc.returncode == 0 and b"(input was cut short: kept every complete chunk)" in proc.stderr
+    assert f"uwb: warning: {tmp_path / 'bag'}: the bag directory has no metadata.yaml".encode() in proc.stderr
+    assert 0 < len(proc.stdout.decode().splitlines()) - 1 < EPOCHS
+
+
+def test_a_cut_before_any_chunk_says_so(bag, tmp_path) -> None:
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:100_000])  # inside the first chunk
+    info = RangeLogInfo(str(cut))
+    assert _ranges(cut, info) == []
+    from uwbcli.io.rangelog import no_epochs_reason
+
+    assert no_epochs_reason(info).endswith(" (a crash or a cut pipe): every complete chunk was read (0 messages "
+                                           "kept): no range message was in it")
+
+
+@pytest.fixture(scope="module")
+def ros1_bag(tmp_path_factory):
+    """A ROS 1 bag of 200 epochs in chunks of about 4 kB (rosbags' writer), and every range it holds."""
+    path = tmp_path_factory.mktemp("ros1") / "walk.bag"
+    with BagWriter(path, "ros1") as writer:
+        writer.writer.chunk_threshold = 4096
+        for t, _tag, ranges in walk_epochs(200):
+            for anchor, value in ranges.items():
+                writer.sensor_range(f"/uwb/range_{anchor}", t, anchor, value)
+    return path, _ranges(path)
+
+
+@given(st.floats(0.0, 1.0))
+@examples(12)
+def test_a_ros1_bag_cut_anywhere_keeps_a_prefix(ros1_bag, tmp_path_factory, share) -> None:
+    """Before: "not a readable ROS bag: Bag index looks damaged" (rosbags' reader needs the index at the end)."""
+    path, whole = ros1_bag
+    data = path.read_bytes()
+    cut = tmp_path_factory.mktemp("c") / "cut.bag"
+    cut.write_bytes(data[:int(share * (len(data) - 1))])
+    info = RangeLogInfo(str(cut))
+    try:
+        got = _ranges(cut, info)
+    except UwbError as err:  # cut inside the bag's header record: one line
+        assert len(cut.read_bytes()) < 4200 and "\n" not in str(err)
+        return
+    assert got == whole[:len(got)] and info.format == "ros1" and info.mcap.truncated
+    [line] = [w for w in info.warnings() if CUT in w]
+    assert f"({sum(t.messages for t in info.mcap.topics.values())} messages kept" in line
+
+
+def test_a_ros1_bag_never_indexed_is_read_whole(ros1_bag, tmp_path) -> None:
+    """A recorder killed between chunks: every chunk there, the header's index position still 0."""
+    path, whole = ros1_bag
+    data = bytearray(path.read_bytes())
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    data[at:at + 8] = bytes(8)
+    unindexed = tmp_path / "walk.bag"
+    unindexed.write_bytes(bytes(data))
+    info = RangeLogInfo(str(unindexed))
+    assert _ranges(unindexed, info) == whole and info.mcap.truncated
+    proc = run_uwb("info", "-", "--json", input=bytes(data))  # `rosbag record`'s walk.bag.active: any name, stdin
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["epochs"] == 200 and summary["truncated"] and summary["format"] == "ros1"
+    assert any(CUT in w and "(600 messages kept" in w for w in summary["warnings"]), summary["warnings"]
