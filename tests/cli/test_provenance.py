@@ -76,11 +76,13 @@ def test_info_summarises_a_track(uwb, tmp_path):
         assert first[1] == "  tag T0: 600 rows, 600 fixes, 59.896 s; status 600 ok"
         doc = json.loads(uwb("info", out, "--json").stdout)
         assert doc["track"]["tags"]["T0"]["statuses"] == {"ok": 600}
-    # from stdin the track cannot be read a second time: said, not a silent "0 epochs" range log
+    # from stdin (a file, or a pipe: tests/cli/test_info_stdin.py) the same summary, named <stdin>
     with open(tmp_path / "track.mcap", "rb") as stdin:
         piped = subprocess.run([uwb_executable(), "info", "-"], stdin=stdin, capture_output=True, timeout=60)
-    assert piped.returncode == 0 and ("  a track (/uwb/track): uwb info summarises a track's rows from a file only (it "
-                                      "reads it twice, stdin once): give its path") in piped.stdout.decode()
+    assert piped.returncode == 0, piped.stderr
+    assert piped.stdout.decode().splitlines()[:2] == ["<stdin>: mcap track, 600 rows, 1 tag(s), 59.896 s; columns "
+                                                      "t,tag,x,y,vx,vy,bias,sx,sy,status",
+                                                      "  tag T0: 600 rows, 600 fixes, 59.896 s; status 600 ok"]
 
 
 def test_info_on_an_empty_range_log_is_still_a_range_log(uwb, tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import nullcontext
 from itertools import islice
 from typing import Any, BinaryIO, Literal, TypeVar
 
@@ -194,10 +195,12 @@ def _stream_items(stream: io.BufferedReader, source: str, info: RangeLogInfo | N
             info.cut_last_line = stream.read(1) not in (b"\n", b"\r")
 
 
-def read_range_log(path: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
+def read_range_log(path: str, info: RangeLogInfo | None = None, stream: io.BufferedReader | None = None
+                   ) -> Iterator[Epoch]:
     """Stream the epochs of a range log (MCAP or CSV, a path or ``-``; or a ROS bag: a ROS 1 ``.bag``, a ROS 2
-    MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`)."""
-    return _read(path, info, iter_csv_epochs, iter_mcap_epochs, _same)
+    MCAP or sqlite3 file or bag directory, :mod:`uwbcli.io.rosbag_read`); ``stream``: read from it instead of
+    opening ``path`` (``-``: a copy of stdin, :mod:`uwbcli.io.spool`)."""
+    return _read(path, info, iter_csv_epochs, iter_mcap_epochs, _same, stream)
 
 
 def read_range_chunks(path: str, info: RangeLogInfo | None = None, chunk: int = 4096) -> Iterator[RangeTable]:
@@ -245,18 +248,19 @@ def _table(block: list[Epoch], seen: dict[str, None]) -> RangeTable:
 def _read(path: str, info: RangeLogInfo | None,
           from_csv: Callable[[Iterable[str], str, RangeLogInfo | None], Iterator[T]],
           from_mcap: Callable[[BinaryIO, str, RangeLogInfo | None], Iterator[T]],
-          from_epochs: Callable[[Iterator[Epoch]], Iterator[T]]) -> Iterator[T]:
+          from_epochs: Callable[[Iterator[Epoch]], Iterator[T]], given: io.BufferedReader | None = None
+          ) -> Iterator[T]:
     """A range log's items: ``from_csv`` of a CSV's lines, ``from_mcap`` of a uwb MCAP stream, ``from_epochs``
     of any other format's epochs (ROS bags)."""
     source = display_name(path)
     info = info if info is not None else RangeLogInfo(source)
     info.source = source
-    if path != "-" and is_ros2_dir(path):
+    if given is None and path != "-" and is_ros2_dir(path):
         from uwbcli.io.rosbag_read import read_ros_bag
 
         yield from from_epochs(read_ros_bag(path, None, "dir", source, info))
         return
-    with open_binary_input(path) as stream:
+    with nullcontext(given) if given is not None else open_binary_input(path) as stream:
         kind = ros_kind(stream)
         if kind is None:
             yield from _stream_items(stream, source, info, from_csv, from_mcap)

@@ -4,13 +4,16 @@ chunks, truncation); and of a track: per tag its rows, fixes, span and statuses.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from typing import Any
+from collections.abc import Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 from uwbcli.io.rangelog import RangeLogInfo, is_uwb_topic
 from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
 from uwbcli.model.track import Track
+
+if TYPE_CHECKING:
+    from uwbcli.io.spool import StdinCopy
 
 
 def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
@@ -82,32 +85,48 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
     }
 
 
-def summarise_file(log_path: str) -> dict[str, Any]:
+def summarise_file(log_path: str, stdin_limit: int | None = None) -> dict[str, Any]:
     """:func:`summarise` of a file or ``-`` (a foreign MCAP listed, not refused), with its anchor-anchor
-    (``ma``) reports counted when it has any (a file only: stdin cannot be read twice), and a track's summary
-    (:func:`summarise_track`) under ``track`` when the file is a track (a CSV track: only that). The work unit
-    of ``uwb info`` with several logs."""
+    (``ma``) reports counted when it has any (a file only), and a track's summary (:func:`summarise_track`) under
+    ``track`` when the file is a track (a CSV track: only that). stdin is read once, as it comes, a copy kept for
+    the track's rows (:mod:`uwbcli.io.spool`, up to ``stdin_limit`` bytes: past it, a warning says so). The work
+    unit of ``uwb info`` with several logs."""
+    if log_path != "-":
+        return _summarise(log_path, None)
+    from uwbcli.io.spool import STDIN_COPY_MAX, stdin_copy
+
+    with stdin_copy(STDIN_COPY_MAX if stdin_limit is None else stdin_limit) as copy:
+        return _summarise(log_path, copy)
+
+
+def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
     from uwbcli.errors import UwbError
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_TRACK
+    from uwbcli.io.streams import display_name
+    from uwbcli.io.track import read_track
 
+    stream = stdin.stream if stdin is not None else None
+    if stream is not None and _csv_track_head(stream.peek(4096)):  # a CSV track on stdin: read as one, once
+        return {"source": display_name(log_path), "format": "csv", "epochs": 0,
+                "track": summarise_track(read_track(log_path, stream))}
     info = RangeLogInfo(log_path, allow_foreign=True)
     try:
-        summary = summarise(read_range_log(log_path, info), info)
+        summary = summarise(_copy_stops(read_range_log(log_path, info, stream), stdin), info)
     except UwbError:
         if not is_csv_track(log_path):
             raise
         summary = {"source": log_path, "format": "csv", "epochs": 0}
-    if summary["epochs"] == 0 and log_path != "-" and (TOPIC_TRACK in summary.get("other_topics", {})
-                                                       or summary["format"] == "csv" and is_csv_track(log_path)):
-        from uwbcli.io.track import read_track
-
-        summary["track"] = summarise_track(read_track(log_path))
+    if summary["epochs"] == 0 and (TOPIC_TRACK in summary.get("other_topics", {})
+                                   or summary["format"] == "csv" and is_csv_track(log_path)):
+        again = stdin.reread() if stdin is not None else None
+        if stdin is None or again is not None:
+            summary["track"] = summarise_track(read_track(log_path, again))
+        else:
+            summary["warnings"].append(f"{summary['source']}: a track (/uwb/track) on stdin whose rows uwb info cannot "
+                                       f"read a second time: {stdin.why_not()}: give its path")
         if summary["format"] == "csv":  # a CSV track is not a range log: only its track summary
             return summary
-    if summary["epochs"] == 0 and log_path == "-" and TOPIC_TRACK in summary.get("other_topics", {}):
-        summary["warnings"].append(f"{summary['source']}: a track (/uwb/track): uwb info summarises a track's rows "
-                                   "from a file only (it reads it twice, stdin once): give its path")
     if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":
         from uwbcli.io.anchor_ranges import read_anchor_ranges
 
@@ -116,13 +135,27 @@ def summarise_file(log_path: str) -> dict[str, Any]:
     return summary
 
 
+def _copy_stops(epochs: Iterable[Epoch], stdin: StdinCopy | None) -> Iterator[Epoch]:
+    """The epochs; stdin's copy (kept for a track's second read) stops at the first: a range log is no track."""
+    for epoch in epochs:
+        if stdin is not None:
+            stdin.stop()
+            stdin = None
+        yield epoch
+
+
+def _csv_track_head(head: bytes) -> bool:
+    """Whether a file's first bytes are a track's header (``t,tag,x,y``) rather than a range log's."""
+    return head.lstrip(b"\xef\xbb\xbf").startswith(b"t,tag,x,y")
+
+
 def is_csv_track(path: str) -> bool:
     """Whether a file starts with a track's header (``t,tag,x,y``) rather than a range log's."""
     if path == "-":
         return False
     try:
         with open(path, "rb") as f:
-            return f.readline(4096).lstrip(b"\xef\xbb\xbf").startswith(b"t,tag,x,y")
+            return _csv_track_head(f.readline(4096))
     except OSError:
         return False
 

@@ -18,6 +18,7 @@ import io
 import math
 import operator
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import nullcontext
 from itertools import chain
 from typing import IO, Any
 
@@ -251,12 +252,13 @@ def iter_csv_track(lines: Iterable[str], source: str) -> tuple[list[str], Iterat
     return header, rows()
 
 
-def read_track(path: str) -> Track:
-    """Read a track written by :class:`CsvTrackWriter` or :class:`McapTrackWriter` (format from its bytes)."""
+def read_track(path: str, stream: io.BufferedReader | None = None) -> Track:
+    """Read a track written by :class:`CsvTrackWriter` or :class:`McapTrackWriter` (format from its bytes), from
+    ``path`` or (named ``path``) ``stream``; streaming, never seeking."""
     from uwbcli.io.mcap_read import iter_mcap_messages
 
     source = display_name(path)
-    with open_binary_input(path) as stream:
+    with nullcontext(stream) if stream is not None else open_binary_input(path) as stream:
         if is_mcap(stream):
             rows = [m.message for m in iter_mcap_messages(stream, source, topics=(TOPIC_TRACK,))]
             columns = list(rows[0]) if rows else ["t", "tag", "x", "y"]

@@ -1,0 +1,62 @@
+"""`uwb info -` of a track from stdin summarises it as from a file (before: "uwb info summarises a track's rows from
+a file only (it reads it twice, stdin once): give its path"): stdin is read once, a copy kept for the track's rows
+(uwbcli/io/spool.py), up to a bound that one warning names when a track is over it."""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+
+import pytest
+
+from tests.conftest import SAMPLES, run_uwb
+from uwbcli.io.summary import summarise_file
+
+SIM = SAMPLES / "sim"
+
+
+@pytest.fixture(scope="module")
+def tracks(tmp_path_factory):
+    """A 100-epoch track of the sample walk, as MCAP and CSV."""
+    d = tmp_path_factory.mktemp("tracks")
+    log = d / "walk.csv"
+    log.write_text("".join((SIM / "walk.csv").read_text().splitlines(keepends=True)[:101]))
+    for fmt in ("mcap", "csv"):
+        proc = run_uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", d / f"track.{fmt}")
+        assert proc.returncode == 0, proc.stderr
+    return d
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "csv"])
+def test_a_track_on_a_pipe_is_summarised(tracks, fmt) -> None:
+    path = tracks / f"track.{fmt}"
+    from_file = json.loads(run_uwb("info", path, "--json").stdout)
+    piped = run_uwb("info", "-", "--json", input=path.read_bytes())
+    assert piped.returncode == 0, piped.stderr
+    summary = json.loads(piped.stdout)
+    assert summary["source"] == "<stdin>" and summary["track"] == from_file["track"]
+    assert summary["track"]["rows"] == 100 and not summary.get("warnings")
+
+
+def _stdin_summary(monkeypatch, data: bytes, limit: int) -> dict:
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BufferedReader(io.BytesIO(data))))
+    return summarise_file("-", stdin_limit=limit)
+
+
+def test_a_track_over_the_bound_says_so(tracks, monkeypatch) -> None:
+    data = (tracks / "track.mcap").read_bytes()
+    whole = _stdin_summary(monkeypatch, data, len(data))
+    assert whole["track"]["rows"] == 100
+    over = _stdin_summary(monkeypatch, data, len(data) - 1)
+    assert "track" not in over and over["epochs"] == 0
+    assert over["warnings"] == [f"<stdin>: a track (/uwb/track) on stdin whose rows uwb info cannot read a second "
+                                f"time: it is over the {(len(data) - 1) / (1 << 20):g} MiB kept of stdin: give its "
+                                "path"]
+
+
+@pytest.mark.parametrize("log", ["walk.mcap", "walk.csv"])
+def test_a_range_log_on_stdin_is_read_whole_whatever_the_bound(monkeypatch, log) -> None:
+    """The copy is for a track only: a range log over the bound is summarised whole, without a word."""
+    summary = _stdin_summary(monkeypatch, (SIM / log).read_bytes(), 1)
+    assert summary["epochs"] == 600 and summary["source"] == "<stdin>" and not summary["warnings"]
