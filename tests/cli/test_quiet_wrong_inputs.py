@@ -166,3 +166,39 @@ def test_calibrate_at_points_in_cm_says_why_the_fit_is_implausible(uwb, tmp_path
     assert "\n" not in err and "beyond the plausible" in err
     assert err.endswith(f"({cm}: the median range 659.2 is 51x the site's size (12.8 m): are the ranges in cm? "
                         "(uwb reads metres))")
+
+
+def _scaled_site(site, out, factor):
+    import json
+
+    doc = json.loads(site.read_text())
+    for key in ("anchors", "reference_points"):
+        doc[key] = {k: [c * factor for c in v] for k, v in doc.get(key, {}).items()}
+    out.write_text(json.dumps(doc))
+    return out
+
+
+def test_a_site_in_mm_or_cm_or_ranges_in_km_get_one_hint_in_every_stage(uwb, tmp_path):
+    """The other way round: every range ~1000x too short for the anchors' distances (before: every fix suspect or
+    no fix at all, and not a word why)."""
+    log, site, truth = _sim_copies(tmp_path)
+    mm = _scaled_site(site, tmp_path / "site-mm.json", 1000)
+    hint = "uwb: warning: {}: the ranges are too short for the site: a pair of anchors' two ranges sum to {} times " \
+           "the anchors' distance (the median over the epochs and pairs; a tag anywhere makes it at least 1): is " \
+           "the site in {}? (uwb reads metres)"
+    short = tmp_path / "short.csv"  # calibrate's self-calibration on 100 epochs (fast)
+    short.write_text("".join(log.read_text().splitlines(keepends=True)[:101]))
+    for args, ratio in ((("localize", log, "--algo", "ekf-c", "-o", tmp_path / "a.csv"), 0.0013),  # first epoch
+                        (("bench", log, "--algo", "ils", "--truth", truth), 0.0013),
+                        (("calibrate", "--from-walk", short, "-o", tmp_path / "c.json"), 0.0013)):
+        p = uwb(*args, "--site", mm)
+        line = hint.format(args[2] if args[0] == "calibrate" else log, ratio, "mm, or the ranges in km")
+        assert p.stderr.decode().splitlines().count(line) == 1, (args, p.stderr.decode())
+    p = uwb("doctor", log, "--site", mm)
+    assert p.returncode == 0 and b"units" in p.stdout and b"is the site in mm, or the ranges in km?" in p.stdout
+    cm = _scaled_site(site, tmp_path / "site-cm.json", 100)
+    p = uwb("localize", log, "--site", cm, "--algo", "ils", "-o", tmp_path / "d.csv")
+    assert p.returncode == 0 and hint.format(log, 0.013, "cm").encode() in p.stderr, p.stderr.decode()
+    km = _scaled(log, tmp_path / "km.csv", 0.001)
+    p = uwb("localize", km, "--site", site, "--algo", "ils", "-o", tmp_path / "e.csv")
+    assert p.returncode == 0 and hint.format(km, 0.0013, "mm, or the ranges in km").encode() in p.stderr

@@ -73,7 +73,7 @@ def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: S
     table = RangeTable.from_epochs(epochs)
     from uwbcli.model.scale import scale_warnings
 
-    warnings: list[str] = scale_warnings(site, table.ranges, None, source)  # ranges in mm: said first
+    warnings: list[str] = scale_warnings(site, table.ranges, None, source, table.anchors)  # ranges in mm: said first
     units = list(warnings)
     try:
         cal = fit_calibration(table, site, robust=robust, huber_k=huber_k, min_points=min_points, source=source,

@@ -102,7 +102,7 @@ def calibration_from_walk(table: RangeTable, site: Site, tuning: Tuning | None =
     channels = []
     from uwbcli.model.scale import scale_warnings
 
-    warnings: list[str] = scale_warnings(site, table.ranges, h, source)  # ranges in mm: said first
+    warnings: list[str] = scale_warnings(site, table.ranges, h, source, table.anchors)  # ranges in mm: said first
     per_tag: dict[str, Any] = {}
     tags = table.tag_ids()
     subs = [table.select_tag(tag) for tag in tags]

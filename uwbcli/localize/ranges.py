@@ -82,7 +82,7 @@ class RangePreparer:
             from uwbcli.model.scale import range_unit_warning
 
             self._scale_checked = True
-            note = range_unit_warning(self.site, r, self.tag_height, self.source)
+            note = range_unit_warning(self.site, r, self.tag_height, self.source, self.anchor_ids)
             if note:
                 self.notes.append(note)
 

@@ -9,6 +9,16 @@ it; a tag well outside still gives a few times it, and UWB's reach (100-300 m li
 the smallest sites (3-10 m) is 10-30 times it. :data:`RANGE_FACTOR` = 20 is above every real log tried, and
 below what a unit mistake gives: centimetres make a median range about 30-100 times the size, millimetres
 300-1000 times.
+
+The other way (a site in mm or cm, the ranges in metres; or ranges in km) every range is 100-1000 times too short
+to reach the anchors: a tag cannot be ``r_i`` from anchor i and ``r_j`` from anchor j when ``r_i + r_j`` is less
+than the anchors' distance ``d_ij`` (the triangle inequality; a slant range only adds to it). The check is on the
+pairs of anchors ranged in the same epoch, not the site's size (a tag on a large site ranges to its neighbours
+only): the median of ``(r_i + r_j) / d_ij`` is 1 or more in a real log (noise and an NLOS range do not make it
+less than ~0.9; a near-zero range of one anchor moves only its own pairs), and
+:data:`SHORT_FACTOR` = 10 times less is a unit mistake: 0.01-0.02 for a site in cm, 0.001-0.002 for one in mm,
+as for ranges in km (more for a tag far outside the site). Under 1/:data:`SITE_MM_FACTOR` (0.008) cm cannot be
+(its value in metres would be under 0.8): mm; above it cm is the likelier (mm would put the tag far outside).
 """
 
 from __future__ import annotations
@@ -16,6 +26,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     import numpy as np
 
     from uwbcli.model.site import Site
@@ -23,6 +35,9 @@ if TYPE_CHECKING:
 RANGE_FACTOR = 20.0  # a median range above this many times the site's size: the ranges are in another unit
 MM_FACTOR = 300.0  # ... above this many times: millimetres (cm below it)
 MIN_SIZE_M = 1.0  # a site smaller than this (coincident anchors) is judged as 1 m
+SHORT_FACTOR = 10.0  # the median anchor pair's two ranges summing to less than 1/this of their distance: units
+SITE_MM_FACTOR = 125.0  # ... less than 1/this: a site in mm (or ranges in km): in cm its true value would be < 0.8
+_MAX_PAIR_VALUES = 1 << 20  # the epochs judged: a sample of rows (evenly spaced) within this many pair values
 
 
 def site_size(site: Site, tag_height: float | None = None) -> float:
@@ -35,9 +50,11 @@ def site_size(site: Site, tag_height: float | None = None) -> float:
 
 
 def range_unit_warning(site: Site, ranges: np.ndarray, tag_height: float | None = None,
-                       source: str | None = None) -> str | None:
+                       source: str | None = None, anchors: Sequence[str] | None = None) -> str | None:
     """A warning when the median of the finite ``ranges`` (any shape, metres as read) is more than
-    :data:`RANGE_FACTOR` times the site's size (:func:`site_size`); None otherwise (or without a range)."""
+    :data:`RANGE_FACTOR` times the site's size (:func:`site_size`), or when they are too short for the anchors'
+    distances (:func:`short_range_warning`: ``ranges`` an (epochs, anchors) array, its columns ``anchors``,
+    default the site's); None otherwise (or without a range)."""
     import numpy as np
 
     finite = ranges[np.isfinite(ranges)]
@@ -46,11 +63,49 @@ def range_unit_warning(site: Site, ranges: np.ndarray, tag_height: float | None 
     size = max(site_size(site, tag_height), MIN_SIZE_M)
     median = float(np.median(finite))
     if median <= RANGE_FACTOR * size:
-        return None
+        return short_range_warning(site, ranges, source, anchors)
     unit = "mm" if median > MM_FACTOR * size else "cm"
     where = f"{source}: " if source else ""
     return (f"{where}the median range {median:.6g} is {median / size:.0f}x the site's size ({size:.3g} m): are the "
             f"ranges in {unit}? (uwb reads metres)")
+
+
+def short_range_warning(site: Site, ranges: np.ndarray, source: str | None = None,
+                        anchors: Sequence[str] | None = None) -> str | None:
+    """A warning when the ranges are too short to reach the anchors (see the module): the median, over the epochs
+    (rows of ``ranges``, columns ``anchors``, default the site's; anchors the site lacks left out) and the pairs of
+    anchors both ranged in one, of ``(r_i + r_j) / d_ij`` is under 1/:data:`SHORT_FACTOR`; None otherwise (fewer
+    than three such pairs: one epoch of two anchors is not judged)."""
+    import numpy as np
+
+    r = np.atleast_2d(np.asarray(ranges, dtype=float))
+    ids = site.anchor_ids if anchors is None else list(anchors)
+    if r.ndim != 2 or r.shape[1] != len(ids):
+        return None
+    keep = [j for j, a in enumerate(ids) if a in site.anchors and np.isfinite(r[:, j]).any()]
+    if len(keep) < 2:
+        return None
+    xyz = site.anchor_array([ids[j] for j in keep])
+    r = r[:, keep]
+    i, j = np.triu_indices(len(keep), 1)
+    d = np.linalg.norm(xyz[i] - xyz[j], axis=1)
+    apart = d > 0
+    i, j, d = i[apart], j[apart], d[apart]
+    if not d.size:
+        return None
+    step = max(1, -(-len(r) * d.size // _MAX_PAIR_VALUES))
+    ratios = (r[::step, i] + r[::step, j]) / d
+    ratios = ratios[np.isfinite(ratios)]
+    if ratios.size < 3:  # one epoch of two anchors: one pair, which one near-zero range (a glitch) could make short
+        return None
+    ratio = float(np.median(ratios))
+    if ratio >= 1.0 / SHORT_FACTOR:
+        return None
+    unit = "mm, or the ranges in km" if ratio < 1.0 / SITE_MM_FACTOR else "cm"
+    where = f"{source}: " if source else ""
+    return (f"{where}the ranges are too short for the site: a pair of anchors' two ranges sum to {ratio:.3g} times "
+            f"the anchors' distance (the median over the epochs and pairs; a tag anywhere makes it at least 1): is "
+            f"the site in {unit}? (uwb reads metres)")
 
 
 def tag_height_warning(site: Site, tag_height: float | None) -> str | None:
@@ -68,7 +123,7 @@ def tag_height_warning(site: Site, tag_height: float | None) -> str | None:
 
 
 def scale_warnings(site: Site, ranges: np.ndarray, tag_height: float | None = None,
-                   source: str | None = None) -> list[str]:
+                   source: str | None = None, anchors: Sequence[str] | None = None) -> list[str]:
     """:func:`range_unit_warning` and :func:`tag_height_warning`, those that apply."""
-    found = (range_unit_warning(site, ranges, tag_height, source), tag_height_warning(site, tag_height))
+    found = (range_unit_warning(site, ranges, tag_height, source, anchors), tag_height_warning(site, tag_height))
     return [w for w in found if w]
