@@ -16,7 +16,7 @@ from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from tests.conftest import examples, run_uwb  # noqa: E402
-from tests.io.ros_bags import BagWriter, walk_epochs  # noqa: E402
+from tests.io.ros_bags import BagWriter, walk_epochs, write_range_bag  # noqa: E402
 from uwbcli.errors import UwbError  # noqa: E402
 from uwbcli.io.rangelog import RangeLogInfo, read_range_log  # noqa: E402
 
@@ -93,7 +93,7 @@ def test_cut_bag_directories(bag, whole, tmp_path) -> None:
     cut = data[:len(data) * 2 // 3]
     meta = (bag / "metadata.yaml").read_text()
     for name, mcap, yaml, note in (("with_meta", cut, meta, None), ("no_meta", cut, None, "has no metadata.yaml"),
-                                   ("half_meta", data, meta[:300], "metadata.yaml does not read (cut short?)")):
+                                   ("half_meta", data, meta[:300], "metadata.yaml does not read (cut short?: ")):
         (tmp_path / name).mkdir()
         (tmp_path / name / "walk.mcap").write_bytes(mcap)
         if yaml is not None:
@@ -164,6 +164,54 @@ def test_a_ros1_bag_cut_anywhere_keeps_a_prefix(ros1_bag, tmp_path_factory, shar
     assert got == whole[:len(got)] and info.format == "ros1" and info.mcap.truncated
     [line] = [w for w in info.warnings() if CUT in w]
     assert f"({sum(t.messages for t in info.mcap.topics.values())} messages kept" in line
+
+
+@pytest.mark.parametrize("compression", ["BZ2", "LZ4"])
+def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path, compression) -> None:
+    """Compressed chunks decompress as rosbags' reader does; one that does not is skipped and said, the rest kept."""
+    from rosbags.rosbag1 import Writer
+
+    path = tmp_path / "walk.bag"
+    writer = BagWriter(path, "ros1")
+    writer.writer.set_compression(getattr(Writer.CompressionFormat, compression))
+    writer.writer.chunk_threshold = 4096
+    with writer:
+        for t, _tag, ranges in walk_epochs(200):
+            for anchor, value in ranges.items():
+                writer.sensor_range(f"/uwb/range_{anchor}", t, anchor, value)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[:len(data) * 3 // 4])
+    got = _ranges(cut)
+    assert 0 < len(got) < len(ros1_bag[1]) and got == ros1_bag[1][:len(got)]
+    second = data.index(b"op=\x05", data.index(b"op=\x05") + 1)  # the second chunk's header
+    broken = bytearray(data[:len(data) * 3 // 4])
+    broken[second + 200: second + 260] = bytes(60)  # inside its compressed data
+    cut.write_bytes(bytes(broken))
+    info = RangeLogInfo(str(cut))
+    kept = _ranges(cut, info)
+    assert len(kept) < len(got) and set(kept) < set(got) and kept[:10] == got[:10]
+    [damage] = info.damage_warnings()
+    lost = len(got) - len(kept)
+    assert "damaged chunk 2 of " in damage and f": {compression.lower()} data does not decompress: skipped, " \
+        f"{lost} messages lost (" in damage, damage
+
+
+def test_a_bag_directory_of_several_mcap_files_without_metadata(tmp_path) -> None:
+    """A recording split in files (walk_0.mcap, walk_1.mcap, ... walk_10.mcap), its metadata.yaml never written: the
+    files in their numbered order."""
+    epochs = walk_epochs(60)
+    (tmp_path / "split").mkdir()
+    for n, part in enumerate((epochs[:5], epochs[5:10], epochs[10:60])):
+        name = (2, 10, 11)[n]  # 10 and 11 after 2: numbered order, not the names' text order
+        mcap = write_range_bag(tmp_path / f"b{n}", "mcap", part)
+        mcap.rename(tmp_path / "split" / f"walk_{name}.mcap")
+    info = RangeLogInfo("split")
+    got = list(read_range_log(str(tmp_path / "split"), info))
+    assert [e.ranges for e in got] == [r for _, _, r in epochs]
+    assert info.notes == ["the bag directory has no metadata.yaml (a recording that ended in a crash?): read its "
+                          ".mcap file(s) instead: walk_2.mcap, walk_10.mcap, walk_11.mcap"]
+    assert not info.mcap.truncated
 
 
 def test_a_ros1_bag_never_indexed_is_read_whole(ros1_bag, tmp_path) -> None:

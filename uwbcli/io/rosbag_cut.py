@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from uwbcli.errors import UwbError
-from uwbcli.io.mcap_state import McapReadState
+from uwbcli.io.mcap_state import McapDamage, McapReadState
 from uwbcli.io.recording_guard import MCAP_MAGIC
 from uwbcli.io.ros_types import ROS1_MAGIC, typestore
 
@@ -211,15 +211,28 @@ class CutRos1Reader:
 
         with open(self.path, "rb") as stream:
             end = stream.seek(len(ROS1_MAGIC))
+            lost: dict[str, int] | None = None  # the messages of the chunk just skipped, by topic
             for fields, data in _ros1_records(stream.read):
-                end = stream.tell()  # the end of the complete records
+                start, end = end, stream.tell()  # this record's offset; the end of the complete records
                 op = fields.get("op", b"")
+                if op == b"\x04" and lost is not None:  # the index of a skipped chunk: its messages, counted
+                    known = self.by_id.get(int.from_bytes(fields.get("conn", b"")[:4], "little"))
+                    topic = known.topic if known is not None else "a connection lost with it"
+                    lost[topic] = lost.get(topic, 0) + int.from_bytes(fields.get("count", b"")[:4], "little")
+                    continue
+                lost = None
                 if op == b"\x05":  # a chunk: its connections and messages
-                    decompress = decompressors.get(fields.get("compression", b"").decode("latin-1"))
-                    if decompress is None:
-                        continue
                     self.state.chunks += count
-                    inner = BytesIO(decompress(data))
+                    compression = fields.get("compression", b"").decode("latin-1")
+                    try:
+                        inner = BytesIO(decompressors[compression](data))
+                    except Exception as err:  # an unknown compression, or bz2 / lz4 data that does not decompress
+                        why = f"unknown compression {compression!r}" if isinstance(err, KeyError) else \
+                            f"{compression} data does not decompress"
+                        if count:
+                            lost = {}
+                            self.state.damage.append(McapDamage(start, why, self.state.chunks, lost=lost))
+                        continue
                     records = list(_ros1_records(inner.read))
                 elif op in (b"\x02", b"\x07"):  # a message or a connection outside chunks
                     records = [(fields, data)]
