@@ -102,14 +102,19 @@ def summarise_file(log_path: str, stdin_limit: int | None = None) -> dict[str, A
 def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
     from uwbcli.errors import UwbError
     from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.ros_types import ros_kind
     from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_TRACK
-    from uwbcli.io.streams import display_name
+    from uwbcli.io.streams import display_name, is_mcap
     from uwbcli.io.track import read_track
 
-    stream = stdin.stream if stdin is not None else None
-    if stream is not None and _csv_track_head(stream.peek(4096)):  # a CSV track on stdin: read as one, once
-        return {"source": display_name(log_path), "format": "csv", "epochs": 0,
-                "track": summarise_track(read_track(log_path, stream))}
+    stream = None
+    if stdin is not None:
+        stream = stdin.stream
+        if _csv_track_head(stream.peek(4096)):  # a CSV track on stdin: read as one, once
+            return {"source": display_name(log_path), "format": "csv", "epochs": 0,
+                    "track": summarise_track(read_track(log_path, stream))}
+        if not is_mcap(stream) or ros_kind(stream):
+            stdin.stop()  # a CSV range log or a ROS bag: no track to read again, nothing to copy
     info = RangeLogInfo(log_path, allow_foreign=True)
     try:
         summary = summarise(_copy_stops(read_range_log(log_path, info, stream), stdin), info)
