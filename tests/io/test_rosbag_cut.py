@@ -15,7 +15,7 @@ pytest.importorskip("rosbags")
 from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from tests.conftest import examples, run_uwb  # noqa: E402
+from tests.conftest import SAMPLES, examples, run_uwb  # noqa: E402
 from tests.io.ros_bags import BagWriter, walk_epochs, write_range_bag  # noqa: E402
 from uwbcli.errors import UwbError  # noqa: E402
 from uwbcli.io.rangelog import RangeLogInfo, read_range_log  # noqa: E402
@@ -212,6 +212,10 @@ def test_a_bag_directory_of_several_mcap_files_without_metadata(tmp_path) -> Non
     assert info.notes == ["the bag directory has no metadata.yaml (a recording that ended in a crash?): read its "
                           ".mcap file(s) instead: walk_2.mcap, walk_10.mcap, walk_11.mcap"]
     assert not info.mcap.truncated
+    (tmp_path / "logs").mkdir()  # a folder of uwb's own MCAP logs is no bag: a directory, as before
+    (tmp_path / "logs" / "walk.mcap").write_bytes((SAMPLES / "sim" / "walk.mcap").read_bytes())
+    with pytest.raises(UwbError, match="is a directory, not a file"):
+        list(read_range_log(str(tmp_path / "logs")))
 
 
 def test_a_ros1_bag_never_indexed_is_read_whole(ros1_bag, tmp_path) -> None:

@@ -57,10 +57,19 @@ def ros_kind(stream: BinaryIO) -> str | None:
 
 
 def is_ros2_dir(path: str) -> bool:
-    """A ROS 2 bag directory: its metadata.yaml, or (a recording that crashed before writing it) an .mcap file."""
+    """A ROS 2 bag directory: its metadata.yaml, or (a recording that crashed before writing it) a ROS 2 MCAP file
+    (profile ``ros2``: a folder of uwb's own MCAP logs is not a bag)."""
     if not os.path.isdir(path):
         return False
-    return os.path.exists(os.path.join(path, "metadata.yaml")) or any(n.endswith(".mcap") for n in os.listdir(path))
+    if os.path.exists(os.path.join(path, "metadata.yaml")):
+        return True
+    for name in sorted(n for n in os.listdir(path) if n.endswith(".mcap")):
+        try:
+            with open(os.path.join(path, name), "rb") as f:
+                return ros_kind(f) == "mcap"
+        except OSError:
+            return False
+    return False
 
 
 def rosbags(what: str = "a ROS bag", source: str | None = None) -> Any:
