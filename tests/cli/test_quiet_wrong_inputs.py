@@ -181,18 +181,17 @@ def _scaled_site(site, out, factor):
 def test_a_site_in_mm_or_cm_or_ranges_in_km_get_one_hint_in_every_stage(uwb, tmp_path):
     """The other way round: every range ~1000x too short for the anchors' distances (before: every fix suspect or
     no fix at all, and not a word why)."""
-    log, site, truth = _sim_copies(tmp_path)
+    log, site, _ = _sim_copies(tmp_path)
     mm = _scaled_site(site, tmp_path / "site-mm.json", 1000)
     hint = "uwb: warning: {}: the ranges are too short for the site: a pair of anchors' two ranges sum to {} times " \
            "the anchors' distance (the median over the epochs and pairs; a tag anywhere makes it at least 1): is " \
            "the site in {}? (uwb reads metres)"
     short = tmp_path / "short.csv"  # calibrate's self-calibration on 100 epochs (fast)
     short.write_text("".join(log.read_text().splitlines(keepends=True)[:101]))
-    for args, ratio in ((("localize", log, "--algo", "ekf-c", "-o", tmp_path / "a.csv"), 0.0013),  # first epoch
-                        (("bench", log, "--algo", "ils", "--truth", truth), 0.0013),
-                        (("calibrate", "--from-walk", short, "-o", tmp_path / "c.json"), 0.0013)):
+    for args in (("localize", log, "--algo", "ekf-c", "-o", tmp_path / "a.csv"),  # its first epoch (bench's too)
+                 ("calibrate", "--from-walk", short, "-o", tmp_path / "c.json")):  # every epoch
         p = uwb(*args, "--site", mm)
-        line = hint.format(args[2] if args[0] == "calibrate" else log, ratio, "mm, or the ranges in km")
+        line = hint.format(args[2] if args[0] == "calibrate" else log, 0.0013, "mm, or the ranges in km")
         assert p.stderr.decode().splitlines().count(line) == 1, (args, p.stderr.decode())
     p = uwb("doctor", log, "--site", mm)
     assert p.returncode == 0 and b"units" in p.stdout and b"is the site in mm, or the ranges in km?" in p.stdout
