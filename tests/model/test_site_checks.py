@@ -48,3 +48,22 @@ def test_unknown_anchors_of_a_log_are_named_in_order():
         SITE_2D.check_anchors(["A0", "X2", "X1"], source="walk.mcap")
     assert str(err.value) == ("walk.mcap: the log has ranges to anchor(s) X2, X1 that the site does not define "
                               "(site anchors: A0, A1, A2)")
+
+
+def test_prepare_ranges_names_every_unknown_anchor_of_the_log():
+    import numpy as np
+
+    from uwbcli.localize import prepare_ranges
+    from uwbcli.model import RangeTable
+
+    table = RangeTable(np.array([0.0, 0.1]), ["T0", "T0"], ["A0", "X2", "X1", "X3"],
+                       np.array([[1.0, 2.0, np.nan, np.nan], [1.0, np.nan, 3.0, np.nan]]), [None, None])
+    with pytest.raises(UwbError) as err:
+        prepare_ranges(table, SITE_2D, source="walk.mcap")
+    assert str(err.value) == ("walk.mcap: the log has ranges to anchor(s) X2, X1 that the site does not define "
+                              "(site anchors: A0, A1, A2)")  # X3 has no range: not named
+
+
+def test_range_preparer_names_its_source():
+    with pytest.raises(UwbError, match=r"^walk.csv: a range to anchor 'B9'"):
+        RangePreparer(SITE_2D, source="walk.csv").column("B9")

@@ -173,10 +173,9 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
         method_class(name)  # unknown names fail before any work
     if len(table) == 0:
         raise UwbError("the log has no epochs", source=log)
-    site.check_ranged_anchors(table.anchors, table.ranges, log)  # the log named (with many logs: which one)
     if repeat < 1:
         raise UwbError(f"--repeat must be at least 1, got {repeat}")
-    prepared = prepare_ranges(table, site, calibration, tag_height, log)
+    prepared = prepare_ranges(table, site, calibration, tag_height, log)  # the log named (many logs: which one)
     names = bench_names(methods, smooth)
 
     def tracks() -> Iterator[MethodTrack]:  # one at a time: each is scored before the next runs

@@ -32,9 +32,10 @@ class RangePreparer:
     """Site-ordered range arrays from epochs or tables: calibration (Eq. 5), then the horizontal reduction."""
 
     def __init__(self, site: Site, calibration: CalibrationTable | None = None,
-                 tag_height: float | None = None, anchors: Sequence[str] | None = None) -> None:
+                 tag_height: float | None = None, anchors: Sequence[str] | None = None,
+                 source: str | None = None) -> None:
         self.site = site
-        self.source: str | None = None  # the log, named by an unknown anchor's error
+        self.source = source  # the log, named by an unknown anchor's error
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
@@ -209,9 +210,11 @@ class PreparedRanges(Record):
 def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable | None = None,
                    tag_height: float | None = None, source: str | None = None) -> PreparedRanges:
     """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it; its
-    ``notes`` say what looks wrong with the inputs (model/scale.py; ``source``: the log, named in them)."""
-    prep = RangePreparer(site, calibration, tag_height)
-    prep.source = source
+    ``notes`` say what looks wrong with the inputs (model/scale.py; ``source``: the log, named in them and in
+    its errors). Ranges to anchors the site lacks are an error naming every one of them
+    (:meth:`~uwbcli.model.Site.check_ranged_anchors`), before any work."""
+    site.check_ranged_anchors(table.anchors, table.ranges, source)
+    prep = RangePreparer(site, calibration, tag_height, source=source)
     slant = prep.table(table, slant=True)
     prep.check_calibration()
     three_d = prep.anchor_z is not None
