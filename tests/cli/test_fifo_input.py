@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 import threading
 
 import pytest
 
-from tests.conftest import SAMPLES, run_uwb
+from tests.conftest import SAMPLES, run_uwb, uwb_executable
 
 WALK_MCAP = SAMPLES / "sim" / "walk.mcap"
 
@@ -45,8 +46,24 @@ def test_survey_refuses_a_log_it_cannot_read_twice(tmp_path):
     proc = run_uwb("survey", "-", "-q", input=walk)
     assert proc.returncode == 1
     assert proc.stderr.decode().strip() == ("uwb: error: <stdin>: a log is read twice (its anchor-anchor ranges, "
-                                            "then its walk): give a file, not stdin, a pipe or a FIFO")
+                                            "then its walk): give a file, not a pipe, a FIFO or a terminal")
     fifo = tmp_path / "walk.mcap"
     os.mkfifo(fifo)
     proc = run_uwb("survey", fifo, "-q", timeout=60)  # refused before it is opened: no writer needed
     assert proc.returncode == 1 and f"{fifo}: a log is read twice".encode() in proc.stderr
+
+
+def test_survey_reads_stdin_that_is_a_file_twice():
+    """`uwb survey - < walk.mcap`: stdin is a regular file, read a first time through /proc/self/fd/0
+    (io/streams.reread_path, the rule localize's first pass uses): the same survey as from the path."""
+    if not os.path.exists("/proc/self/fd/0"):
+        pytest.skip("no /proc: stdin cannot be read twice")
+    walk = SAMPLES / "sim" / "walk.mcap"
+    fix = ["--fix", "A0=0,0", "--fix", "A1=10,0", "--fix", "A2=5,8"]
+    whole = run_uwb("survey", walk, *fix, "-q")
+    with open(walk, "rb") as stdin:
+        proc = subprocess.run([uwb_executable(), "survey", "-", *fix, "-q"], stdin=stdin, capture_output=True,
+                              timeout=120)
+    assert whole.returncode == 0, whole.stderr
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == whole.stdout

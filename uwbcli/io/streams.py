@@ -61,6 +61,21 @@ def is_stream(path: str, std_fd: int) -> bool:
     return not stat.S_ISREG(mode)
 
 
+def reread_path(path: str) -> str | None:
+    """Whether ``path`` (``-``: stdin) can be read twice: a path to read it a first time without consuming it (a
+    regular file or a directory such as a ROS 2 bag: itself; stdin that is a regular file, ``< log.mcap``:
+    Linux ``/proc/self/fd/0``, a new open file description, so stdin stays where it was). None for a pipe, a
+    FIFO, ``<(...)``, a terminal or device (a first pass would eat what the real one is to read), a path that
+    does not exist, or stdin without /proc."""
+    reread = path if path != "-" else "/proc/self/fd/0"
+    try:
+        mode = os.stat(path).st_mode if path != "-" else os.fstat(0).st_mode
+    except OSError:
+        return None
+    usable = stat.S_ISREG(mode) or (stat.S_ISDIR(mode) and path != "-")
+    return reread if usable and os.path.exists(reread) else None
+
+
 def is_mcap(stream: io.BufferedReader) -> bool:
     """Peek (without consuming) whether the stream starts with the MCAP magic."""
     head = stream.peek(len(MCAP_MAGIC))[: len(MCAP_MAGIC)]

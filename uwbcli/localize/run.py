@@ -292,7 +292,6 @@ class LocalizeRun:
             epochs = _tapped(epochs, on_epoch)
         if self.mode == "offline":
             table = RangeTable.from_epochs(self._time.observe(epochs))  # streamed: no list of Epochs
-            self._site.check_ranged_anchors(table.anchors, table.ranges, info.source)
             track = self._track = localize_table(table, self._site, self._loc.method, self._tuning,
                                                  self._calibration, self._tag_height, smooth=self._summary.smooth,
                                                  progress=progress, source=info.source)
@@ -340,8 +339,9 @@ class LocalizeRun:
         else:
             from uwbcli.errors import UwbError
             from uwbcli.io.rangelog import read_range_log
+            from uwbcli.io.streams import reread_path
 
-            first_pass = _rereadable(log_path)
+            first_pass = reread_path(log_path)
             if first_pass is None:  # a pipe, a FIFO, <(...): it can be read once only
                 return None
             ranged = set()
@@ -383,18 +383,3 @@ class LocalizeRun:
         self._reported += len(new)
         return new
 
-
-def _rereadable(log_path: str) -> str | None:
-    """A path to read the log a first time without consuming it: a file or a bag directory; for stdin that is a
-    regular file, Linux ``/proc/self/fd/0`` (a new open file description: stdin stays where it was); None for a
-    pipe, a FIFO, ``<(...)``, a terminal (a first pass would eat what the run is to read), or without /proc."""
-    import os
-    import stat
-
-    path = log_path if log_path != "-" else "/proc/self/fd/0"
-    try:
-        mode = os.stat(log_path).st_mode if log_path != "-" else os.fstat(0).st_mode
-    except OSError:
-        return None
-    usable = stat.S_ISREG(mode) or (stat.S_ISDIR(mode) and log_path != "-")
-    return path if usable and os.path.exists(path) else None

@@ -39,15 +39,21 @@ class SurveyInputs:
 
 
 def read_inputs(paths: Iterable[str], fixed: Iterable[str], site_anchors: Iterable[str] = ()) -> SurveyInputs:
-    """Read every log; the anchor order is the site's, then natural order (A0, A1, ..., A10)."""
+    """Read every log (twice: :func:`~uwbcli.io.streams.reread_path`); the anchor order is the site's, then
+    natural order (A0, A1, ..., A10)."""
     import os
 
+    from uwbcli.io.streams import reread_path
+
     paths = list(paths)
+    first_pass = []
     for p in paths:  # (a missing file: the reader's error)
-        if p == "-" or (os.path.exists(p) and not os.path.isfile(p) and not os.path.isdir(p)):
-            raise UwbError("a log is read twice (its anchor-anchor ranges, then its walk): give a file, not stdin, "
-                           "a pipe or a FIFO", source="<stdin>" if p == "-" else p)
-    aa = read_anchor_ranges(paths)
+        again = reread_path(p)
+        if again is None and (p == "-" or os.path.exists(p)):
+            raise UwbError("a log is read twice (its anchor-anchor ranges, then its walk): give a file, not a pipe, "
+                           "a FIFO or a terminal", source="<stdin>" if p == "-" else p)
+        first_pass.append(again or p)
+    aa = read_anchor_ranges(first_pass)
     walk = load_range_table(paths)
     seen = set(aa.anchors()) | {a for k, a in enumerate(walk.anchors) if len(walk) and
                                  (walk.ranges[:, k] == walk.ranges[:, k]).any()}
