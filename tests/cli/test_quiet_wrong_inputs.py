@@ -103,6 +103,13 @@ def test_a_calibration_fitted_on_another_site_file_warns_naming_both(uwb, tmp_pa
         assert p.returncode == 0, p.stderr.decode()
         err = p.stderr.decode()
         assert err.count("fitted on another site") == 1 and f"{site} (sha256 " in err and f"not {moved} (sha256" in err
+    # localize reads the table once and checks what it read: a table on stdin (read once only) is checked too
+    p = uwb("localize", log, "--site", moved, "--calibration", "-", "--algo", "ils", "-o", tmp_path / "c.csv",
+            input=cal.read_bytes())
+    assert p.returncode == 0, p.stderr.decode()
+    assert p.stderr.decode().count("fitted on another site") == 1
+    assert (tmp_path / "c.csv").read_bytes() == uwb("localize", log, "--site", moved, "--calibration", cal, "--algo",
+                                                    "ils").stdout
 
 
 def _scaled(path, out, factor):

@@ -176,8 +176,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     if robust is not None and method_family(method) == "filter":
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
-    warn_calibration_site(calibration_path, site_path)
     if folder is not None:
+        warn_calibration_site(calibration_path, site_path)
         try:
             check_smooth(method, smooth)
         except SmoothNeedsFilterError as err:  # a usage error (exit 2), as for one log
@@ -195,7 +195,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     if calibration_path:
         from uwbcli.io.calibration_file import read_calibration
 
-        calibration = read_calibration(calibration_path)
+        calibration = read_calibration(calibration_path)  # once: the site check below takes the table
+        warn_calibration_site(calibration, site_path)
     try:
         # rows one by one, flushed, when the log arrives as it happens (a pipe, FIFO, device) or the output
         # is awaited; a regular file in and out goes in chunks at full speed (the rows are the same)
