@@ -6,7 +6,10 @@ the same call gives the same value wherever it runs, so the results (returned in
 the workers finish in) and every file written from them are byte-identical to a sequential run.
 
 A :class:`~uwbcli.errors.UwbError` raised by a unit (a bad file) comes back as the same error, located as it
-was (file, line, field); the remaining units are cancelled. Any other exception is a bug and keeps its type.
+was (file, line, field): raised, the remaining units cancelled; or, with ``on_error`` (the rule of every
+command that takes several logs, docs/many-logs.md: like ``cp`` or ``gzip`` on several files), handed to
+``on_error`` in input order while the other units carry on (:func:`run_each` is that rule for the CLI). Any
+other exception is a bug and keeps its type.
 Local pools start their workers with ``spawn`` (no state inherited from a forked parent, the same on every
 platform).
 """
@@ -99,20 +102,80 @@ def _unwrap(outcome: tuple[str, Any]) -> Any:
 
 
 def run_units(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], workers: Workers = SEQUENTIAL,
-              on_done: Callable[[int, T], None] | None = None, contexts: Sequence[Context] = ()) -> list[T]:
+              on_done: Callable[[int, T], None] | None = None, contexts: Sequence[Context] = (),
+              on_error: Callable[[int, UwbError], None] | None = None) -> list[T]:
     """``[fn(*u) for u in units]``, run as ``workers`` says; ``on_done(i, result)`` is called in input order
     as soon as unit ``i`` and every unit before it are done (progress lines come out in a fixed order).
 
     ``contexts``: ``(enter, value)`` pairs (picklable) that every unit runs inside, ``with enter(value):``:
     the process-wide settings a command put in effect here (e.g. how to read a kind of file), which a worker
-    process would not otherwise have."""
+    process would not otherwise have.
+
+    ``on_error``: a unit's :class:`~uwbcli.errors.UwbError` goes to ``on_error(i, error)`` (in input order,
+    with the ``on_done`` calls) and every other unit still runs; the results then hold only the units that
+    succeeded, in input order. Without it, the first error is raised and the other units are cancelled."""
     results: list[T] = []
     for i, outcome in enumerate(_outcomes(fn, list(units), workers, tuple(contexts))):
-        value = _unwrap(outcome)
+        try:
+            value = _unwrap(outcome)
+        except UwbError as err:
+            if on_error is None:
+                raise
+            on_error(i, err)
+            continue
         results.append(value)
         if on_done is not None:
             on_done(i, value)
     return results
+
+
+class Failures:
+    """The inputs whose units failed in a :func:`run_each`, in input order (each already written as its own
+    ``uwb: error:`` line)."""
+
+    def __init__(self) -> None:
+        self.inputs: list[str] = []
+
+    def __bool__(self) -> bool:
+        return bool(self.inputs)
+
+    def __len__(self) -> int:
+        return len(self.inputs)
+
+    def note(self, total: int) -> str:
+        """For a command's closing line: ``""``, or ``"; 1 of 3 failed (b.csv)"``."""
+        if not self.inputs:
+            return ""
+        return f"; {len(self.inputs)} of {total} failed ({', '.join(self.inputs)})"
+
+
+def run_each(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], inputs: Sequence[str],
+             workers: Workers = SEQUENTIAL, on_done: Callable[[int, T], None] | None = None,
+             contexts: Sequence[Context] = (), report: Callable[[UwbError], None] | None = None
+             ) -> tuple[list[tuple[int, T]], Failures]:
+    """The rule of every command that takes several inputs (docs/many-logs.md), as ``cp``, ``gzip`` or ``xz``
+    on several files: every unit runs (unit ``i`` is input ``inputs[i]``); a failed one is one error line
+    naming its input (``report(error)``: the CLI writes ``uwb: error: ...``), in input order with the
+    ``on_done`` calls, and leaves no output of its own (each unit writes its output atomically). Returns the
+    ``(i, result)`` of the units that succeeded and the :class:`Failures`; the command exits 1 at the end when
+    there are any (:func:`uwbcli.cli.common.exit_if_failed`)."""
+    failures = Failures()
+    indices: list[int] = []
+
+    def done(i: int, value: T) -> None:
+        indices.append(i)
+        if on_done is not None:
+            on_done(i, value)
+
+    def failed(i: int, err: UwbError) -> None:
+        if err.source is None:  # the line names the input whatever the error knew
+            err = UwbError(err.message, source=inputs[i], line=err.line, field=err.field)
+        failures.inputs.append(inputs[i])
+        if report is not None:
+            report(err)
+
+    results = run_units(fn, units, workers, done, contexts, on_error=failed)
+    return list(zip(indices, results)), failures
 
 
 def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Workers,

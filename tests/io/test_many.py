@@ -85,6 +85,29 @@ def test_a_workers_expected_error_comes_back_located_and_results_keep_input_orde
     assert err.value.source == missing and err.value.message == "no such file"
 
 
+def _unit(k: int) -> int:
+    if k == 2:
+        raise UwbError("bad unit")
+    if k == 4:
+        raise UwbError("bad line", source="four.csv", line=7)
+    return 10 * k
+
+
+def test_run_each_carries_on_past_bad_units_in_input_order():
+    """The rule of commands on several logs: every unit runs, each failure reported (located, its input named
+    when the error did not) in input order among the done ones; the results are the good units'."""
+    from uwbcli.parallel import run_each
+
+    events: list[str] = []
+    done, failures = run_each(_unit, [(k,) for k in range(6)], [f"in{k}" for k in range(6)], Workers(),
+                              lambda i, v: events.append(f"done {i}"), report=lambda e: events.append(str(e)))
+    assert done == [(0, 0), (1, 10), (3, 30), (5, 50)]
+    assert events == ["done 0", "done 1", "in2: bad unit", "done 3", "four.csv:7: bad line", "done 5"]
+    assert failures.inputs == ["in2", "in4"] and failures.note(6) == "; 2 of 6 failed (in2, in4)"
+    _, none = run_each(_unit, [(0,)], ["in0"])
+    assert not none and none.note(1) == ""
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_units_run_inside_the_contexts_the_command_set(jobs):
     """A process-wide setting of the parent (here decimal's precision) is put in effect in every worker."""

@@ -19,7 +19,7 @@ from uwbcli.bench.points import pool_point_errors
 from uwbcli.bench.result import BenchResult, MethodResult, TruthInfo
 from uwbcli.bench.stats import COUNT_STATS, Scoring, Stat, error_stats
 from uwbcli.errors import UwbError
-from uwbcli.parallel import SEQUENTIAL, Workers
+from uwbcli.parallel import SEQUENTIAL, Failures, Workers
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
@@ -89,18 +89,21 @@ for a run in this process (a worker gets none)."""
 
 
 def bench_logs(logs: Sequence[str], job: BenchJob, points: Sequence[str | None], workers: Workers = SEQUENTIAL,
-               on_done: Callable[[int, list[str]], None] | None = None, contexts: Sequence[Any] = ()
-               ) -> tuple[list[BenchResult], BenchResult]:
+               on_done: Callable[[int, list[str]], None] | None = None, contexts: Sequence[Any] = (),
+               report: Callable[[UwbError], None] | None = None
+               ) -> tuple[list[BenchResult], BenchResult | None, Failures]:
     """Every log benched (:func:`bench_log`, each with its point or None) as ``workers`` says, and the results
-    pooled; ``on_done(i, read_warnings)`` in input order as the logs are done; ``contexts`` as
-    :func:`uwbcli.parallel.run_units`'s."""
-    from uwbcli.parallel import run_units
+    of those that could be pooled (None: no log could); ``on_done(i, read_warnings)`` in input order as the
+    logs are done; ``contexts`` as :func:`uwbcli.parallel.run_units`'s. A log that fails is ``report``-ed and
+    left out, the others carry on (:func:`uwbcli.parallel.run_each`: the rule of every command on several logs);
+    the failures are returned."""
+    from uwbcli.parallel import run_each
 
     units = [(path, job, point) for path, point in zip(logs, points)]
-    out = run_units(bench_log, units, workers, None if on_done is None else lambda i, r: on_done(i, r[1]),
-                    contexts=contexts)
-    results = [r for r, _ in out]
-    return results, pool_results(results)
+    out, failures = run_each(bench_log, units, list(logs), workers,
+                             None if on_done is None else lambda i, r: on_done(i, r[1]), contexts, report)
+    results = [r for _, (r, _) in out]
+    return results, pool_results(results) if results else None, failures
 
 
 def files_gate_failures(results: Sequence[BenchResult], pooled: BenchResult,

@@ -168,7 +168,8 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     together), a row per file, the per-point mean-position errors; --json writes format uwb-bench-files/1,
     --plot DIR each log's figures to DIR/<log name>/. --point-from-filename labels each file's epochs with
     the point its name names. --jobs N runs the logs (or the Monte-Carlo runs) in N processes, --dask ADDRESS
-    on a Dask cluster; only the timings (us/epoch) differ from a sequential run.
+    on a Dask cluster; only the timings (us/epoch) differ from a sequential run. A bad LOG among several is one
+    error line naming it; the report pools the others (its logs list names them) and the exit code is 1.
     """
     from uwbcli.io.many import expand_inputs
 

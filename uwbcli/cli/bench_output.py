@@ -75,7 +75,7 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
 
     from uwbcli.bench import report
     from uwbcli.bench.files import bench_logs, files_gate_failures, files_table, files_to_json, files_to_markdown
-    from uwbcli.cli.common import worker_contexts
+    from uwbcli.cli.common import exit_if_failed, report_error, worker_contexts
     from uwbcli.cli.tables import TextTable, print_table
     from uwbcli.io.many import point_from_filename
 
@@ -87,13 +87,17 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
             warn(line)
         log(f"uwb bench: {i + 1}/{len(inputs)} {inputs[i]} done")
 
-    results, pooled = bench_logs(inputs, job, points, workers, done, contexts=worker_contexts())
+    results, pooled, failures = bench_logs(inputs, job, points, workers, done, worker_contexts(), report_error)
+    if pooled is None:  # no log could be benched: each said why, no report
+        exit_if_failed(failures)
+        return 1
     t = pooled.truth
     tol = f" (truth within {t.tolerance_s:.3g} s)" if t.tolerance_s is not None else ""
     for w in pooled.warnings:
         warn(w)
     headers, rows = report.table_rows(pooled)
-    emit(headers, rows, f"uwb bench: {len(results)} logs pooled", caption(pooled, tol), table_to_stderr,
+    emit(headers, rows, f"uwb bench: {len(results)} logs pooled{failures.note(len(inputs))}", caption(pooled, tol),
+         table_to_stderr,
          json_path, lambda: files_to_json(results, pooled), markdown_path,
          lambda: files_to_markdown(results, pooled), table_style)
     headers, rows = files_table(results)
@@ -103,7 +107,9 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
     if plot[0]:
         for r in results:
             write_plots(r, (os.path.join(plot[0], os.path.splitext(os.path.basename(r.log))[0]), plot[1], plot[2]))
-    return gate(files_gate_failures(results, pooled, gates))
+    code = gate(files_gate_failures(results, pooled, gates))
+    exit_if_failed(failures)  # a bad log: exit 1, after the report of the others (and over a gate's 3)
+    return code
 
 
 def caption(result: BenchResult, tol: str) -> str:

@@ -311,3 +311,25 @@ def warn_calibration_site(calibration: CalibrationTable | str | None, site_path:
     line = site_mismatch_warning(table, site_path)
     if line:
         warn(line)
+
+
+def report_error(err: UwbError) -> None:
+    """One input's failure among several (:func:`uwbcli.parallel.run_each`): its ``uwb: error:`` line, as
+    ``uwb``'s entry point writes a command's, while the other inputs carry on."""
+    click.echo(f"uwb: error: {err}", err=True)
+
+
+def run_logs(fn: Callable[..., Any], units: list[tuple[Any, ...]], inputs: list[str], workers: Any,
+             on_done: Callable[[int, Any], None] | None = None) -> tuple[list[tuple[int, Any]], Any]:
+    """:func:`uwbcli.parallel.run_each` for a command's several logs: each bad one an error line, the others
+    done; the units run inside :func:`worker_contexts`. The command calls :func:`exit_if_failed` at its end."""
+    from uwbcli.parallel import run_each
+
+    return run_each(fn, units, inputs, workers, on_done, worker_contexts(), report_error)
+
+
+def exit_if_failed(failures: Any) -> None:
+    """Exit 1 when some of a command's inputs failed (each said in its own line already): the last step of a
+    command that took several logs, after every good one is done and its summary written."""
+    if failures:
+        raise click.exceptions.Exit(1)

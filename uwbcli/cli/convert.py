@@ -10,6 +10,7 @@ import click
 from uwbcli.cli.common import (
     choose_format,
     dask_option,
+    exit_if_failed,
     force_option,
     format_option,
     jobs_option,
@@ -18,9 +19,9 @@ from uwbcli.cli.common import (
     out_dir_option,
     output_option,
     refuse_unless_mcap,
+    run_logs,
     site_option,
     warn,
-    worker_contexts,
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
@@ -57,7 +58,8 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
       awk -F, 'NR==1 || $3 < 5' walk.csv | uwb convert - -o near-A0.mcap
       uwb convert 'logs/*.csv' --format mcap -o mcap/ --jobs 4     # each to mcap/<name>.mcap
 
-    Several LOGs (or quoted globs) need an output folder: -o DIR/ or --out-dir DIR (docs/many-logs.md).
+    Several LOGs (or quoted globs) need an output folder: -o DIR/ or --out-dir DIR (docs/many-logs.md); a bad
+    one is one error line naming it (its output left as it was), the others are converted, exit 1 at the end.
     An existing file at the output is replaced, except a recording (an MCAP that `uwb record` wrote): refused
     unless --force (a recording's device lines and log times would be lost).
     """
@@ -66,7 +68,6 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import refuse_input_as_output
-    from uwbcli.parallel import run_units
 
     inputs = expand_inputs(log_paths)
     folder = output_folder(output, out_dir, inputs)
@@ -76,10 +77,12 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         refuse_unless_mcap(out_format, "mcap_compression")  # before output_paths makes the folder
         outputs = output_paths(inputs, folder, out_format, [site_path])
         workers = workers_of(jobs, dask_address)
-        run_units(convert_file, [(p, o, out_format, site_anchors, mcap_compression) for p, o in zip(inputs, outputs)],
-                  workers,
-                  lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), contexts=worker_contexts())
-        log(f"uwb convert: {len(inputs)} log(s) -> {folder} {workers.running(len(inputs))}")
+        _, failures = run_logs(convert_file, [(p, o, out_format, site_anchors, mcap_compression)
+                                              for p, o in zip(inputs, outputs)], inputs, workers,
+                               lambda i, done: _report(done, out_format, f" -> {outputs[i]}"))
+        log(f"uwb convert: {len(inputs) - len(failures)} log(s) -> {folder} {workers.running(len(inputs))}"
+            f"{failures.note(len(inputs))}")
+        exit_if_failed(failures)
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path])

@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from uwbcli.cli.common import dask_option, jobs_option, worker_contexts, workers_of
+from uwbcli.cli.common import dask_option, exit_if_failed, jobs_option, run_logs, workers_of
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import TextTable, print_tables, table_option
 
@@ -15,7 +15,8 @@ from uwbcli.cli.tables import TextTable, print_tables, table_option
 @click.command("info")
 @click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
 @click.option("--json", "as_json", is_flag=True,
-              help="Print the summary as JSON (several LOGs: a JSON array of summaries, in input order).")
+              help="Print the summary as JSON (several LOGs: a JSON array of the summaries of those read, in input "
+                   "order).")
 @jobs_option
 @dask_option
 @ros_read_options
@@ -24,19 +25,20 @@ def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: 
             table_style: str) -> None:
     """Summarise range logs (MCAP or CSV, files, quoted globs or -) on stdout, one after the other: a line, a
     table of its tags, a table of its anchors, then what else it holds (time anomalies, topics, metadata,
-    damage)."""
+    damage). A bad LOG among several is one error line naming it; the others are summarised (--json: their
+    summaries), exit 1 at the end."""
     from uwbcli.io.many import expand_inputs
     from uwbcli.io.streams import refuse_input_as_output
     from uwbcli.io.summary import summarise_file
-    from uwbcli.parallel import run_units
 
     inputs = expand_inputs(log_paths)
     refuse_input_as_output("-", inputs)  # `uwb info walk.csv >> walk.csv` would append the report to the log
-    summaries = run_units(summarise_file, [(p,) for p in inputs], workers_of(jobs, dask_address),
-                          None if as_json else lambda i, summary: _print(summary, table_style),
-                          contexts=worker_contexts())
-    if as_json:
+    done, failures = run_logs(summarise_file, [(p,) for p in inputs], inputs, workers_of(jobs, dask_address),
+                              None if as_json else lambda i, summary: _print(summary, table_style))
+    summaries = [summary for _, summary in done]
+    if as_json and (summaries or len(inputs) > 1):  # several: the good logs' summaries (each names its source)
         click.echo(json.dumps(summaries[0] if list(log_paths) == inputs and len(inputs) == 1 else summaries, indent=2))
+    exit_if_failed(failures)
 
 
 def _print(summary: dict[str, Any], table_style: str) -> None:

@@ -18,6 +18,7 @@ from uwbcli.cli.common import (
     SIGMA,
     choose_format,
     dask_option,
+    exit_if_failed,
     finite,
     force_option,
     gate_option,
@@ -31,10 +32,10 @@ from uwbcli.cli.common import (
     refuse_unless_mcap,
     robust_loss_value,
     robust_option,
+    run_logs,
     site_option,
     warn,
     warn_calibration_site,
-    worker_contexts,
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
@@ -152,7 +153,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
     Several LOGs (or quoted globs, expanded here and sorted) need an output folder: -o DIR/ or --out-dir
     DIR, each track written to DIR/<log name>.csv (or .mcap with --format mcap); --jobs N runs N at once,
-    --dask ADDRESS on a Dask cluster (docs/many-logs.md).
+    --dask ADDRESS on a Dask cluster (docs/many-logs.md). A bad LOG among several is one error line naming
+    it and leaves its output as it was; the others are done, and the exit code is 1 at the end.
 
     An existing file at the output is replaced when the track is complete, except a recording (an MCAP that
     `uwb record` wrote): refused unless --force.
@@ -316,7 +318,6 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
 
     from uwbcli.io.many import output_paths
     from uwbcli.localize.files import localize_file
-    from uwbcli.parallel import run_units
 
     fmt = choose_format("", fmt)
     refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
@@ -327,7 +328,7 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
     def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
         print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True)
 
-    run_units(localize_file, [(p, o, job) for p, o in zip(inputs, outputs)], workers, done,
-              contexts=worker_contexts())
-    log(f"uwb: localize: {len(inputs)} log(s) -> {folder} {workers.running(len(inputs))}, "
-        f"{time.perf_counter() - start:.2f} s")
+    _, failures = run_logs(localize_file, [(p, o, job) for p, o in zip(inputs, outputs)], inputs, workers, done)
+    log(f"uwb: localize: {len(inputs) - len(failures)} log(s) -> {folder} {workers.running(len(inputs))}, "
+        f"{time.perf_counter() - start:.2f} s{failures.note(len(inputs))}")
+    exit_if_failed(failures)

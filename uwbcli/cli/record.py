@@ -13,6 +13,7 @@ import click
 from uwbcli.cli.common import (
     MAX_SECONDS,
     dask_option,
+    exit_if_failed,
     finite,
     integer,
     jobs_option,
@@ -21,8 +22,8 @@ from uwbcli.cli.common import (
     out_dir_option,
     output_option,
     point_from_filename_option,
+    run_logs,
     warn,
-    worker_contexts,
     workers_of,
 )
 from uwbcli.errors import UwbError
@@ -108,7 +109,8 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
 @click.option("--input", "input_paths", metavar="FILE", multiple=True,
               help="A capture instead of a port: serial text capture, DecaRangeRTLS log or DWM1001 lec output; - "
                    "for stdin. Several (repeated, a quoted glob, or more files after it): each to DIR/<name>.mcap "
-                   "with -o DIR/ or --out-dir DIR.")
+                   "with -o DIR/ or --out-dir DIR; a bad one is one error line (no output), the others are "
+                   "recorded, exit 1 at the end.")
 @click.argument("more_inputs", nargs=-1, metavar="[FILE]...")
 @click.option("--list-ports", is_flag=True, help="List serial ports (data on stdout), marking likely UWB boards.")
 @click.option("--baud", type=integer(50, 20_000_000), default=115200, show_default=True, help="Baud rate (8N1).")
@@ -245,7 +247,6 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
           period: float, table: dict[str, Any], force: bool, workers: Any, compression: Compression = "zstd") -> None:
     """Each capture to folder/<name>.mcap (its point from its name with --point-from-filename)."""
     from uwbcli.io.many import output_paths, point_from_filename
-    from uwbcli.parallel import run_units
     from uwbcli.record import RecordOptions
     from uwbcli.record.files import record_file
     from uwbcli.record.output import check_record_output
@@ -259,6 +260,7 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
         units.append((path, out, fmt, start, date_text, period,
                       RecordOptions(point=label, tag=tag, duration=duration, count=count, compression=compression),
                       force, table))
-    run_units(record_file, units, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"),
-              contexts=worker_contexts())
-    log(f"uwb record: {len(inputs)} capture(s) -> {folder} {workers.running(len(inputs))}")
+    _, failures = run_logs(record_file, units, inputs, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"))
+    log(f"uwb record: {len(inputs) - len(failures)} capture(s) -> {folder} {workers.running(len(inputs))}"
+        f"{failures.note(len(inputs))}")
+    exit_if_failed(failures)
