@@ -84,8 +84,8 @@ def test_unknown_anchor_is_an_error():
     with pytest.raises(UwbError, match="'A9'"):
         list(localize_epochs([Epoch(0.0, "T", {"A0": 1.0, "A9": 2.0})], site, "ils"))
     table = RangeTable.from_epochs([Epoch(0.0, "T", {"A0": 1.0, "A9": 2.0})])
-    with pytest.raises(UwbError, match="'A9'"):
-        localize_table(table, site, "ils")
+    with pytest.raises(UwbError, match=r"ranges to anchor\(s\) A9 that the site does not define"):
+        localize_table(table, site, "ils")  # a whole log: prepare_ranges names every unknown anchor
 
 
 def test_unknown_method_lists_the_names():
@@ -246,3 +246,60 @@ def test_as_available_reader_thread_takes_no_stop_signal(two_tags):
     (in_main, mask), = masks
     assert not in_main and set(STOP_SIGNALS) <= mask
     assert not set(STOP_SIGNALS) & signal.pthread_sigmask(signal.SIG_BLOCK, [])  # the main thread's are open
+
+
+def _per_tag_and_batched(sim, name, tags):
+    """A log's epochs retagged round-robin over ``tags``: run_per_tag's columns, each tag alone (a custom
+    ``run`` keeps the per-tag path) and as run_per_tag chooses."""
+    from uwbcli.localize import method_class, prepare_ranges, run_per_tag
+
+    table = RangeTable.from_epochs(sim.epochs)
+    table = table.replace(tags=[tags[i % len(tags)] for i in range(len(table))])
+    prep = prepare_ranges(table, sim.site)
+    cls = method_class(name)
+    ranges = prep.ranges_for(cls.slant_ranges)
+    made: list[list[str]] = [[], []]
+
+    def estimator(which):
+        def make(tag):
+            made[which].append(tag)
+            return cls(prep.anchors_xy, None, prep.anchor_ids, anchor_dz=prep.anchor_dz)
+        return make
+
+    alone = run_per_tag(prep.t, prep.tags, ranges, estimator(0), run=lambda est, t, r: est.run(t, r))
+    chosen = run_per_tag(prep.t, prep.tags, ranges, estimator(1))
+    assert made[0] == made[1] == list(dict.fromkeys(prep.tags))  # every tag's estimator, in first-seen order
+    return alone, chosen
+
+
+@pytest.mark.parametrize("name", sorted(__import__("uwbcli.localize.methods", fromlist=["x"]).MEMORYLESS))
+def test_memoryless_methods_batch_every_tag_in_one_call_with_the_same_fixes(two_tags, name):
+    """localize/methods.MEMORYLESS: their epochs of every tag go through one ``run`` (a log of many tags pays a
+    call's fixed cost once): the statuses are those of each tag's own run, the numbers too but for the last
+    bits of a sum (Gauss-Newton's working set adds its terms in an order that depends on the set's size:
+    algorithms/gauss_newton.py), far below a track's 6 decimals."""
+    alone, chosen = _per_tag_and_batched(two_tags, name, [f"T{k}" for k in range(13)])
+    assert list(chosen) == list(alone)
+    for c, values in alone.items():
+        if c == "status":
+            assert list(chosen[c]) == list(values)
+        else:
+            np.testing.assert_allclose(np.asarray(chosen[c], dtype=float), values, rtol=0, atol=1e-12, err_msg=c)
+
+
+def test_ds_is_not_memoryless(two_tags):
+    """ds picks between its roots by nearness to the tag's previous fix: one call over two tags' epochs gives
+    other fixes than each tag's own run (so MEMORYLESS leaves it out)."""
+    from uwbcli.localize import method_class
+    from uwbcli.localize.methods import memoryless
+
+    cls = method_class("ds")
+    table = RangeTable.from_epochs(two_tags.epochs, two_tags.site.anchor_ids)
+    whole = cls(two_tags.site.anchor_xy(), None, two_tags.site.anchor_ids).run(table.t, table.ranges)["x"]
+    per_tag = np.full(len(table), np.nan)
+    for tag in table.tag_ids():
+        rows = np.flatnonzero(np.array(table.tags) == tag)
+        est = cls(two_tags.site.anchor_xy(), None, two_tags.site.anchor_ids)
+        per_tag[rows] = est.run(table.t[rows], table.ranges[rows])["x"]
+    assert np.nanmax(np.abs(whole - per_tag)) > 1.0  # another root at some epochs
+    assert not memoryless(cls) and memoryless(method_class("ils"))

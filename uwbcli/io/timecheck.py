@@ -165,10 +165,10 @@ class TimeCheck:
         self.min_t, self.max_t = min(self.min_t, float(t.min())), max(self.max_t, float(t.max()))
         events: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = {"b": [], "g": [], "w": [],
                                                                                           "r": []}
-        groups = list(dict.fromkeys(tags))
-        tag_of = np.array(tags, dtype=object) if len(groups) > 1 else None
-        for tag in groups:
-            rows = np.flatnonzero(tag_of == tag) if tag_of is not None else np.arange(len(t))
+        from uwbcli.model import tag_rows
+
+        one = tags[0] if all(tag == tags[0] for tag in tags) else None  # the common case, without a sort
+        for tag, rows in ({one: np.arange(len(t))} if one is not None else tag_rows(tags)).items():
             clock = self._clocks.get(tag)
             if clock is None:
                 clock = self._clocks[tag] = _TagClock()

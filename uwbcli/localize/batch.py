@@ -14,9 +14,9 @@ import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.algorithms.progress import Progress, work_of
-from uwbcli.localize.methods import check_smooth, estimator_columns, method_class
+from uwbcli.localize.methods import check_smooth, estimator_columns, memoryless, method_class
 from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, prepare_ranges
-from uwbcli.model import RangeTable, Site, Track
+from uwbcli.model import RangeTable, Site, Track, tag_rows
 
 if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable
@@ -37,16 +37,25 @@ def _smooth_run(est: Estimator, t: np.ndarray, ranges: np.ndarray) -> dict[str, 
 def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimator: Callable[[str], Estimator],
                 run: RunFn = _run) -> dict[str, Any]:
     """Each tag's epochs (first-seen order) through ``run(estimator(tag), t, ranges)``; its output columns in
-    input order: numbers as float arrays, ``status`` a list. One tag: its columns as they come."""
+    input order: numbers as float arrays, ``status`` a list. One tag: its columns as they come.
+
+    A memoryless method (:func:`~uwbcli.localize.methods.memoryless`: each epoch solved on its own, the same
+    fix whatever epochs share its call) runs every tag's epochs in one call, on the first tag's estimator (the
+    others are still made, in order: a caller counts the tags by them): a log of many tags pays a call's
+    fixed cost once, not once per tag (5,000 tags of one epoch each: ILS 17 s -> well under 1 s), and the rows
+    are the same."""
     groups = list(dict.fromkeys(tags))
     if len(groups) == 1:
         return run(estimator(groups[0]), t, ranges)
+    first = estimator(groups[0])
+    if run is _run and memoryless(type(first)):
+        for tag in groups[1:]:
+            estimator(tag)
+        return run(first, t, ranges)
     n = len(tags)
-    tag_of = np.array(tags, dtype=object)
     data: dict[str, Any] = {}
-    for tag in groups:
-        rows = np.flatnonzero(tag_of == tag)
-        out = run(estimator(tag), t[rows], ranges[rows])
+    for k, (tag, rows) in enumerate(tag_rows(tags).items()):
+        out = run(first if k == 0 else estimator(tag), t[rows], ranges[rows])
         for c, values in out.items():
             if c == "status":
                 status = data.setdefault(c, [""] * n)

@@ -37,6 +37,20 @@ def track_columns(method: str, site: Site, tuning: Tuning | None = None) -> list
     return estimator_columns(method_class(method)(site.anchor_xy(), tuning, site.anchor_ids))
 
 
+# The methods whose fix of an epoch depends on that epoch's ranges alone (a model-free ``run`` is a vectorised
+# ``solve``, its times and tag unused, and these keep no state from one call to the next): epochs of any tags can
+# share one ``run``. Not ds: it picks between its two roots by nearness to the tag's previous fix (its
+# ``last_fix``). This is a property of the estimator class and belongs on it (uwbcli/algorithms/, another
+# engineer's this round): tests/algorithms/test_pipeline.py checks each one listed on a multi-tag log.
+MEMORYLESS = frozenset({"ils", "ils-c", "dsrm"})
+
+
+def memoryless(cls: type[Estimator]) -> bool:
+    """Whether a method solves each epoch on its own, keeping nothing from one epoch to the next
+    (:data:`MEMORYLESS`), so that epochs of any tags can share one ``run``."""
+    return cls.family == "model-free" and cls.name in MEMORYLESS
+
+
 def can_smooth(method: str) -> bool:
     """Whether ``method`` keeps the per-epoch history a Rauch-Tung-Striebel smoother needs (the filters)."""
     return method_class(method).family == "filter"

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges
+from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges, tag_rows
 from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
@@ -117,9 +117,9 @@ class RangePreparer:
             if j is not None:
                 r[:, j] = table.ranges[:, k]
         self._check_scale(r)
-        tags = np.array(table.tags, dtype=object)
-        for tag in table.tag_ids():
-            rows = tags == tag
+        if self.applier is None:  # the reduction is the same for every tag
+            return self._finish("", r, slant)
+        for tag, rows in tag_rows(table.tags).items():
             r[rows] = self._finish(tag, r[rows], slant)
         return r
 

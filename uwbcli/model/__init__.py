@@ -6,7 +6,7 @@ only arrays (anchor coordinates, ranges with NaN for "no range").
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.model.ids import ID_PATTERN, ID_RULE, RESERVED_ANCHOR_IDS, check_id, id_problem
-from uwbcli.model.ranges import Epoch, RangeTable, horizontal_ranges
+from uwbcli.model.ranges import Epoch, RangeTable, horizontal_ranges, tag_rows
 from uwbcli.model.site import Site
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
@@ -33,4 +33,4 @@ def __getattr__(name: str) -> Any:
 
 __all__ = ["ID_PATTERN", "ID_RULE", "RESERVED_ANCHOR_IDS", "check_id", "id_problem",
            "FORMAT", "MODEL_TEXT", "TEXT_COLUMNS", "CalibrationApplier", "CalibrationTable", "ChannelCalibration",
-           "Epoch", "ErrorStats", "RangeTable", "Site", "Track", "horizontal_ranges"]
+           "Epoch", "ErrorStats", "RangeTable", "Site", "Track", "horizontal_ranges", "tag_rows"]

@@ -125,15 +125,12 @@ class CalibrationApplier:
 
     def apply_table(self, table: RangeTable) -> RangeTable:
         """A copy of a whole range table with Eq. (5) applied to every epoch, tag by tag."""
-        from uwbcli.model.ranges import RangeTable
+        from uwbcli.model.ranges import RangeTable, tag_rows
 
-        np = self._np
         if list(table.anchors) != self.anchors:
             raise ValueError("the applier was built for another anchor order")
         out = table.ranges.copy()
-        tags = np.asarray(table.tags, dtype=object)
-        for tag in table.tag_ids():
-            rows = tags == tag
+        for tag, rows in tag_rows(table.tags).items():
             out[rows] = self.apply(tag, table.ranges[rows])
         return RangeTable(t=table.t.copy(), tags=list(table.tags), anchors=list(table.anchors), ranges=out,
                           points=list(table.points))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.model.record import Record
@@ -182,3 +182,19 @@ def horizontal_ranges(ranges: np.ndarray, anchor_z: np.ndarray, tag_height: floa
     import numpy as np
 
     return np.sqrt(np.maximum(ranges ** 2 - (anchor_z - tag_height) ** 2, 0.0))
+
+
+def tag_rows(tags: Sequence[str]) -> dict[str, np.ndarray]:
+    """Each tag's rows of a column of tags (ascending indices), the tags in first-seen order (as
+    :meth:`RangeTable.tag_ids`). By one sort, not a comparison of the whole column per tag (rows x tags:
+    a log of 5,000 tags of one epoch each spent seconds in those)."""
+    import numpy as np
+
+    names = np.asarray(list(tags), dtype=str)
+    if not len(names):
+        return {}
+    uniq, first, inverse = np.unique(names, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    parts = np.split(order, np.cumsum(np.bincount(inverse))[:-1])
+    return {str(uniq[k]): parts[k] for k in np.argsort(first).tolist()}
