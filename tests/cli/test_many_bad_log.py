@@ -49,6 +49,20 @@ def test_localize_does_every_good_log(uwb, tmp_path, jobs):
     assert sorted(p.name for p in out.iterdir()) == ["broken.csv", "cal.csv", "walk.csv"]  # no temporary left
 
 
+def test_a_log_bad_after_its_first_chunk_leaves_no_partial_track(uwb, tmp_path):
+    """The bad line comes after a first chunk (4096 epochs) whose rows were written: the track is not kept."""
+    d, _ = _logs(tmp_path)
+    late = d / "late.csv"
+    late.write_text("t,tag,A0,A1,A2\n" + "".join(f"{0.1 * i:.1f},T0,3.4,7.8,7.8\n" for i in range(4200))
+                    + "foo,T0,1,2,3\n")
+    out = tmp_path / "tracks"
+    r = uwb("localize", d / "walk.csv", late, "--site", SITE, "--algo", "ils", "--format", "mcap", "-o", f"{out}/")
+    assert r.returncode == 1
+    errors = [ln for ln in r.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
+    assert errors == [f"uwb: error: {late}:4202: t: 'foo' is not a number"]
+    assert sorted(p.name for p in out.iterdir()) == ["walk.mcap"]
+
+
 def test_convert_does_every_good_log_with_jobs(uwb, tmp_path):
     d, inputs = _logs(tmp_path)
     out = tmp_path / "mcap"
