@@ -15,6 +15,7 @@ from uwbcli.io.mcap_write_fast import COMPRESSIONS
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
     from uwbcli.model import CalibrationTable
+    from uwbcli.parallel import Failures
 
 
 def stderr_console() -> Any:
@@ -320,7 +321,7 @@ def report_error(err: UwbError) -> None:
 
 
 def run_logs(fn: Callable[..., Any], units: list[tuple[Any, ...]], inputs: list[str], workers: Any,
-             on_done: Callable[[int, Any], None] | None = None) -> tuple[list[tuple[int, Any]], Any]:
+             on_done: Callable[[int, Any], None] | None = None) -> tuple[list[tuple[int, Any]], Failures]:
     """:func:`uwbcli.parallel.run_each` for a command's several logs: each bad one an error line, the others
     done; the units run inside :func:`worker_contexts`. The command calls :func:`exit_if_failed` at its end."""
     from uwbcli.parallel import run_each
@@ -328,7 +329,7 @@ def run_logs(fn: Callable[..., Any], units: list[tuple[Any, ...]], inputs: list[
     return run_each(fn, units, inputs, workers, on_done, worker_contexts(), report_error)
 
 
-def exit_if_failed(failures: Any) -> None:
+def exit_if_failed(failures: Failures) -> None:
     """Exit 1 when some of a command's inputs failed (each said in its own line already): the last step of a
     command that took several logs, after every good one is done and its summary written."""
     if failures:
