@@ -42,8 +42,9 @@ def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimato
     A memoryless method (:func:`~uwbcli.localize.methods.memoryless`: each epoch solved on its own, the same
     fix whatever epochs share its call) runs every tag's epochs in one call, on the first tag's estimator (the
     others are still made, in order: a caller counts the tags by them): a log of many tags pays a call's
-    fixed cost once, not once per tag (5,000 tags of one epoch each: ILS 17 s -> well under 1 s), and the rows
-    are the same."""
+    fixed cost once, not once per tag (5,000 tags of one epoch each: ILS 17 s -> 0.5 s of CPU). The rows are
+    the same: the statuses exactly, the numbers but for the last bits of a sum (Gauss-Newton's working set
+    adds its terms in an order that depends on its size: algorithms/gauss_newton.py), below 1e-13 m."""
     groups = list(dict.fromkeys(tags))
     if len(groups) == 1:
         return run(estimator(groups[0]), t, ranges)

@@ -382,4 +382,3 @@ class LocalizeRun:
         new = self._track.missing_channels[self._reported:]
         self._reported += len(new)
         return new
-
