@@ -53,7 +53,9 @@ def test_a_range_to_an_anchor_the_site_lacks_names_the_log(tmp_path):
     for what, args in runs.items():
         proc = run_uwb(*args)
         assert proc.returncode == 1, what
-        line = proc.stderr.decode().strip().splitlines()[-1]
+        errors = [ln for ln in proc.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
+        assert len(errors) == 1, (what, errors)  # several logs: among the others' lines (docs/many-logs.md)
+        line = errors[0]
         assert line.startswith(f"uwb: error: {odd}: ") and ("'B9'" in line or "B9 that" in line), (what, line)
 
 
