@@ -69,7 +69,8 @@ def test_a_calibration_table_for_another_tag_is_an_error_everywhere(uwb, tmp_pat
                  ("bench", log, "--algo", "ils"), ("doctor", log)):
         p = uwb(*args, "--site", site, "--calibration", other)
         assert p.returncode == 1, (args, p.stderr.decode())
-        assert p.stderr.decode().strip().splitlines()[-1] == expected and b"warning" not in p.stderr, args
+        errors = [ln for ln in p.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
+        assert errors == [expected] and b"warning" not in p.stderr, args  # -o DIR/: before the closing line
         assert not out.exists() and not (tmp_path / "many" / "walk.csv").exists()
 
 
