@@ -69,7 +69,8 @@ def test_a_calibration_table_for_another_tag_is_an_error_everywhere(uwb, tmp_pat
                  ("bench", log, "--algo", "ils"), ("doctor", log)):
         p = uwb(*args, "--site", site, "--calibration", other)
         assert p.returncode == 1, (args, p.stderr.decode())
-        assert p.stderr.decode().strip().splitlines()[-1] == expected and b"warning" not in p.stderr, args
+        errors = [ln for ln in p.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
+        assert errors == [expected] and b"warning" not in p.stderr, args  # -o DIR/: before the closing line
         assert not out.exists() and not (tmp_path / "many" / "walk.csv").exists()
 
 
@@ -103,6 +104,13 @@ def test_a_calibration_fitted_on_another_site_file_warns_naming_both(uwb, tmp_pa
         assert p.returncode == 0, p.stderr.decode()
         err = p.stderr.decode()
         assert err.count("fitted on another site") == 1 and f"{site} (sha256 " in err and f"not {moved} (sha256" in err
+    # localize reads the table once and checks what it read: a table on stdin (read once only) is checked too
+    p = uwb("localize", log, "--site", moved, "--calibration", "-", "--algo", "ils", "-o", tmp_path / "c.csv",
+            input=cal.read_bytes())
+    assert p.returncode == 0, p.stderr.decode()
+    assert p.stderr.decode().count("fitted on another site") == 1
+    assert (tmp_path / "c.csv").read_bytes() == uwb("localize", log, "--site", moved, "--calibration", cal, "--algo",
+                                                    "ils").stdout
 
 
 def _scaled(path, out, factor):

@@ -14,6 +14,8 @@ from uwbcli.io.mcap_write_fast import COMPRESSIONS
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
+    from uwbcli.model import CalibrationTable
+    from uwbcli.parallel import Failures
 
 
 def stderr_console() -> Any:
@@ -298,13 +300,37 @@ def worker_contexts() -> list[tuple[Any, Any]]:
             + ([] if options is None else [(ros_options, options)]))
 
 
-def warn_calibration_site(calibration_path: str | None, site_path: str | None) -> None:
+def warn_calibration_site(calibration: CalibrationTable | str | None, site_path: str | None) -> None:
     """One warning when the ``--calibration`` table records (its metadata) a site other than ``--site``'s file
-    (:func:`~uwbcli.io.calibration_file.site_mismatch_warning`); stdin (``-``) is not read twice."""
-    if not calibration_path or not site_path or "-" in (calibration_path, site_path):
+    (:func:`~uwbcli.io.calibration_file.site_mismatch_warning`). ``calibration``: the table a command has read
+    already (read once), or its path (read here; stdin, ``-``, is not read twice)."""
+    if calibration is None or calibration == "" or not site_path or "-" in (calibration, site_path):
         return
     from uwbcli.io.calibration_file import read_calibration, site_mismatch_warning
 
-    line = site_mismatch_warning(read_calibration(calibration_path), site_path)
+    table = read_calibration(calibration) if isinstance(calibration, str) else calibration
+    line = site_mismatch_warning(table, site_path)
     if line:
         warn(line)
+
+
+def report_error(err: UwbError) -> None:
+    """One input's failure among several (:func:`uwbcli.parallel.run_each`): its ``uwb: error:`` line, as
+    ``uwb``'s entry point writes a command's, while the other inputs carry on."""
+    click.echo(f"uwb: error: {err}", err=True)
+
+
+def run_logs(fn: Callable[..., Any], units: list[tuple[Any, ...]], inputs: list[str], workers: Any,
+             on_done: Callable[[int, Any], None] | None = None) -> tuple[list[tuple[int, Any]], Failures]:
+    """:func:`uwbcli.parallel.run_each` for a command's several logs: each bad one an error line, the others
+    done; the units run inside :func:`worker_contexts`. The command calls :func:`exit_if_failed` at its end."""
+    from uwbcli.parallel import run_each
+
+    return run_each(fn, units, inputs, workers, on_done, worker_contexts(), report_error)
+
+
+def exit_if_failed(failures: Failures) -> None:
+    """Exit 1 when some of a command's inputs failed (each said in its own line already): the last step of a
+    command that took several logs, after every good one is done and its summary written."""
+    if failures:
+        raise click.exceptions.Exit(1)
