@@ -303,7 +303,7 @@ def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: b
     for line in s.damage:
         warn(line)
     if s.truncated:
-        warn(f"{s.source} ended early (cut-off MCAP): used its {s.epochs} complete epochs")
+        warn(f"{s.source} was cut short: used its {s.epochs} complete epochs")
     for line in s.time_warnings:
         warn(f"{s.source}: {line}")
     share = f" ({100.0 * s.fixes / s.epochs:.1f}%)" if s.epochs else ""

@@ -21,7 +21,7 @@ class LocalizeSummary(Record):
     fixes: int = 0
     missing_channels: list[tuple[str, str]]
     source: str | None = None  # the log's display name, once it is being read
-    truncated: bool = False  # a cut-off MCAP: only its complete epochs were used
+    truncated: bool = False  # a log cut short (MCAP or bag): only its complete epochs were used
     damage: list[str]  # damaged MCAP chunks skipped, one line each
     time_warnings: list[str]  # backward jumps, long gaps, seq wraps (one line each)
     statuses: dict[str, int]  # rows per status ("ok", "suspect", ...)
