@@ -80,6 +80,25 @@ def test_a_short_run_binds_the_module_from_the_aot_threshold(aot_module):
         assert done.stdout.strip() == said, n
 
 
+def test_the_tuples_that_fitted_are_remembered_and_one_that_does_not_is_never_taken(aot_module):
+    # step() calls ekf_track once an epoch with the filter's own Model, Limits, Scratch: checked once, remembered;
+    # a Scratch that does not fit (a float32 array) runs the plain function each time (its calls of other exported
+    # kernels with that array do not fit either), whatever fitted before
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import REGISTRY, jit\n"
+            "from tests.algorithms.test_jit import hard_log\n"
+            "anchors, t, r = hard_log(); f = REGISTRY['ekf-c'](anchors); f.run(t[:100], r[:100])\n"
+            "good = f._scratch; bad = good._replace(x=good.x.astype(np.float32)); said = [jit.mode()]\n"
+            "for k, s in enumerate([good, good, bad, good, bad, good]):\n"
+            "    f._scratch = s; f.step(t[100 + k], r[100 + k]); said.append(jit._state.get('misfits', 0))\n"
+            "print(*said)")
+    env = {**CLEAN, "UWB_KERNELS_DIR": str(aot_module.parent), "UWB_AOT_MIN_EPOCHS": "0"}
+    done = subprocess.run([sys.executable, "-c", code, str(ROOT)], env=env, cwd=ROOT, check=True, capture_output=True,
+                          text=True)
+    mode, *misfits = done.stdout.split()
+    steps = [int(b) - int(a) for a, b in zip(["0"] + misfits, misfits)]  # each step's calls that did not fit
+    assert mode == "aot" and steps[:2] == steps[3::2] == [0, 0] and steps[2] == steps[4] > 0, misfits
+
+
 def _localize(tmp_path: Path, label: str, cwd: Path | None = None, **env: str
               ) -> tuple[subprocess.CompletedProcess[str], Path]:
     """`uwb localize` (ekf-c) of the 600-epoch sample with ``env``: the process and its track."""

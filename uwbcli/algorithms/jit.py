@@ -324,19 +324,48 @@ def build_kernels() -> bool:
 
 def _aot_entry(fn: FunctionType) -> Any:
     """The ahead-of-time version of kernel ``fn`` (``fn`` itself when it is not exported): the native function,
-    called on the arguments as one tuple when they fit its spec, else ``fn``."""
+    called on the arguments as one tuple when they fit its spec, else ``fn``.
+
+    A filter passes the same Model, Limits and Scratch tuples to every call (``ekf_track``: checking them, the
+    26 arrays of the Scratch most of all, was about 27 us of each call, what a live run pays per epoch): the
+    tuples that fitted are remembered, each held (so its id names it alone while remembered), and the same
+    object again is not checked again: a tuple's items cannot be replaced, and no ``uwbcli`` code retypes,
+    reshapes or write-protects a filter's arrays in place. At most ``keep`` a position (a live run's tags each
+    have their own filter; more: all are forgotten and checked again). The Rows are new each block (``_track``)
+    and never come again: checked each call, never held (they can be a whole log's rows)."""
+    from uwbcli.algorithms.exports import ROWS
+
     natives = _state.get("natives") or {}
     if fn.__name__ not in natives:
         return fn
     native, args_spec = natives[fn.__name__], EXPORTS[fn.__name__][1]
     defaults = fn.__defaults__ or ()
     first_default = len(args_spec) - len(defaults)
+    keep = 16
+    fitted: list[dict[int, Any] | None] = [{} if type(spec) is not str and spec is not ROWS else None
+                                           for spec in args_spec]  # position: {id: the tuple that fitted}
+    specs = list(zip(args_spec, fitted))
+
+    def fit(args: tuple[Any, ...]) -> bool:
+        if len(args) != len(specs):
+            return False
+        for value, (spec, known) in zip(args, specs):
+            if known is None:
+                if not fits(value, spec):
+                    return False
+            elif known.get(id(value)) is not value:
+                if not fits(value, spec):
+                    return False
+                if len(known) >= keep:
+                    known.clear()
+                known[id(value)] = value
+        return True
 
     @functools.wraps(fn)
     def entry(*args: Any) -> Any:
         if len(args) < len(args_spec) and len(args) >= first_default:
             args += defaults[len(args) - first_default:]
-        if fits(args, args_spec):
+        if fit(args):
             return native(args)
         _state["misfits"] = _state.get("misfits", 0) + 1
         return fn(*args)
