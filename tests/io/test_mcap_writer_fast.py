@@ -161,8 +161,10 @@ def test_a_bulk_log_time_past_mcap_is_the_same_error():
 
 @given(st.lists(st.integers(0, 40) | st.integers(0, 300), max_size=300))
 @examples(150)
-def test_first_seen_is_the_order_of_first_places(values):
+def test_first_places_are_the_distinct_values_in_the_order_of_their_first_places(values):
     import numpy as np
 
-    got = mcap_write_fast.first_seen(np.array(values, dtype=np.int64)).tolist()
-    assert got == list(dict.fromkeys(values))
+    got, places = mcap_write_fast.first_places(np.array(values, dtype=np.int64))
+    assert got.tolist() == list(dict.fromkeys(values))
+    assert places.tolist() == [values.index(v) for v in got.tolist()]
+    assert mcap_write_fast.first_seen(np.array(values, dtype=np.int64)).tolist() == got.tolist()

@@ -37,6 +37,7 @@ from uwbcli.io.mcap_write_fast import (
     _records_adder,
     add_one_by_one,
     compressor,
+    first_places,
     first_seen,
     record_ends,
 )
@@ -213,11 +214,11 @@ class McapJsonWriter:
         for ns in (int(log_times.min()), int(log_times.max())):
             if not 0 <= ns <= MAX_LOG_TIME_NS:
                 raise UwbError(f"log time {ns} ns is outside what MCAP can hold (0 .. 2^64-1 ns)")
-        distinct = first_seen(which).tolist()
+        distinct, places = (a.tolist() for a in first_places(which))
         cuts = {0, n}  # each new topic's first message: a channel registered there starts a run
-        for w in distinct:
+        for w, place in zip(distinct, places):
             if topics[w][0] not in self._channel_ids:
-                cuts.add(int(np.argmax(which == w)))
+                cuts.add(place)
         ids = np.zeros(max(distinct) + 1, np.int64)
         ends = record_ends(lengths)
         bounds = sorted(cuts)

@@ -101,14 +101,20 @@ def _record_heads() -> Any:
 def first_seen(values: Any) -> Any:
     """The distinct values of a non-negative int array (channel or topic numbers: a few) in the order of their
     first place; no sort of the array (np.unique's is 4 % of a track's MCAP writing)."""
+    return first_places(values)[0]
+
+
+def first_places(values: Any) -> tuple[Any, Any]:
+    """(:func:`first_seen` of ``values``, the place of each one's first occurrence), both int64 arrays."""
     import numpy as np
 
     distinct = np.flatnonzero(np.bincount(values)) if len(values) else np.zeros(0, np.int64)
     if len(distinct) > 64:
         distinct, places = np.unique(values, return_index=True)
-        return distinct[np.argsort(places)]
-    first = [int(np.argmax(values == v)) for v in distinct.tolist()]
-    return distinct[np.argsort(first, kind="stable")]
+    else:
+        places = np.array([int(np.argmax(values == v)) for v in distinct.tolist()], np.int64)
+    order = np.argsort(places, kind="stable")
+    return distinct[order], places[order]
 
 
 def record_ends(lengths: Any) -> Any:

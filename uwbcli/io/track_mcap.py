@@ -64,6 +64,7 @@ class McapTrackWriter:
         self.mcap = McapJsonWriter(stream, compression=compression)
         self.site = site
         self.columns = list(columns)
+        self._track_parts = self._track_template()  # once a writer: every block's messages are built on it
         self.z = float(tag_height if tag_height is not None else site.tag_height or 0.0)
         self._interval = flush_interval_s
         self._last_flush = time.monotonic()
@@ -101,7 +102,7 @@ class McapTrackWriter:
             texts = _json_columns(block, self.columns, n)
             if texts is not None and (np.abs(stamp) < 2.0 ** 63).all():  # NaN fails too
                 log_times = np.maximum.accumulate(np.maximum(stamp.astype(np.int64), max(self._last_log_time, 0)))
-                track = messages(self._track_template(), texts)
+                track = messages(self._track_parts, texts)
 
                 def floats(*names: str) -> Any:
                     if all(c in self.columns and c in block for c in names):
