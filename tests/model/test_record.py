@@ -89,7 +89,7 @@ def test_replace_copy_and_pickle():
 def test_the_project_records_keep_their_dataclass_defaults():
     assert Tuning().integrity == IntegrityLimits() and Tuning().range_sigma_m == 0.10
     assert Tuning().replace(accel_psd=1.0).accel_psd == 1.0
-    with pytest.raises(KeyError):
+    with pytest.raises(KeyError, match="^Tuning has no field 'nope'$"):  # a KeyError, as it was; also a TypeError
         Tuning().replace(nope=1)
     site = Site({"A0": (0.0, 0.0)})
     assert site.reference_points == {} and site.extra == {} and site.tag_height is None

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.progress import Progress, Work
 from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights, robust_cost
-from uwbcli.model.record import Record, field_names
+from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
     import numpy as np
@@ -71,12 +71,6 @@ class Tuning(Record):
         self.robust_scale_sigmas = robust_scale_sigmas
         self.solve_z = solve_z
         self.integrity = IntegrityLimits() if integrity is None else integrity
-
-    def replace(self, **changes: Any) -> Tuning:
-        unknown = set(changes).difference(field_names(self))
-        if unknown:
-            raise KeyError(sorted(unknown)[0])
-        return super().replace(**changes)
 
 
 DEFAULT_ROBUST_LOSS: Loss = "huber"  # the model-free methods' loss when none is asked for (docs/algorithms.md)

@@ -17,6 +17,13 @@ from __future__ import annotations
 from typing import Any, ClassVar, TypeVar
 
 
+class NoField(TypeError, KeyError):
+    """:meth:`Record.replace` of a name that is not a field: a TypeError, as ``dataclasses.replace`` raises, and
+    a KeyError, as ``Tuning.replace`` raised (a name looked up and not found); its text unquoted."""
+
+    __str__ = BaseException.__str__
+
+
 class Record:
     """Base of a plain data class (see the module): eq, repr and replace from the fields its annotations name."""
 
@@ -59,11 +66,11 @@ class Record:
         return tuple(getattr(self, name) for name in self._record_fields)
 
     def replace(self: R, **changes: Any) -> R:
-        """A copy with ``changes`` (field name -> value; TypeError for a name that is not a field), made by the
-        class's ``__init__`` as ``dataclasses.replace`` makes it."""
+        """A copy with ``changes`` (field name -> value; :class:`NoField` for a name that is not a field), made by
+        the class's ``__init__`` as ``dataclasses.replace`` makes it."""
         unknown = set(changes).difference(self._record_fields)
         if unknown:
-            raise TypeError(f"{type(self).__qualname__} has no field {sorted(unknown)[0]!r}")
+            raise NoField(f"{type(self).__qualname__} has no field {sorted(unknown)[0]!r}")
         values = {name: getattr(self, name) for name in self._record_fields}
         values.update(changes)
         return type(self)(**values)
