@@ -103,6 +103,9 @@ def test_a_calibration_fitted_on_another_site_file_warns_naming_both(uwb, tmp_pa
         assert p.returncode == 0, p.stderr.decode()
         err = p.stderr.decode()
         assert err.count("fitted on another site") == 1 and f"{site} (sha256 " in err and f"not {moved} (sha256" in err
+    # doctor checks the table it has read: one from stdin too (a path would be read a second time, stdin cannot)
+    p = uwb("doctor", log, "--site", moved, "--calibration", "-", input=cal.read_bytes())
+    assert p.returncode == 0 and p.stderr.decode().count("fitted on another site") == 1, p.stderr.decode()
 
 
 def _scaled(path, out, factor):

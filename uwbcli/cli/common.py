@@ -14,6 +14,7 @@ from uwbcli.io.mcap_write_fast import COMPRESSIONS
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.robust import Loss
+    from uwbcli.model.calibration import CalibrationTable
 
 
 def stderr_console() -> Any:
@@ -298,13 +299,15 @@ def worker_contexts() -> list[tuple[Any, Any]]:
             + ([] if options is None else [(ros_options, options)]))
 
 
-def warn_calibration_site(calibration_path: str | None, site_path: str | None) -> None:
+def warn_calibration_site(calibration: str | CalibrationTable | None, site_path: str | None) -> None:
     """One warning when the ``--calibration`` table records (its metadata) a site other than ``--site``'s file
-    (:func:`~uwbcli.io.calibration_file.site_mismatch_warning`); stdin (``-``) is not read twice."""
-    if not calibration_path or not site_path or "-" in (calibration_path, site_path):
+    (:func:`~uwbcli.io.calibration_file.site_mismatch_warning`). ``calibration``: the table's path (read here),
+    or the table a command has read already (not read again); stdin (``-``) is not read twice."""
+    if calibration is None or calibration in ("", "-") or not site_path or site_path == "-":
         return
     from uwbcli.io.calibration_file import read_calibration, site_mismatch_warning
 
-    line = site_mismatch_warning(read_calibration(calibration_path), site_path)
+    table = read_calibration(calibration) if isinstance(calibration, str) else calibration
+    line = site_mismatch_warning(table, site_path)
     if line:
         warn(line)

@@ -109,7 +109,7 @@ def command(log_path: str, site_path: str, calibration_path: str | None, tag_hei
         refuse_input_as_output(json_path, [log_path, site_path, calibration_path])
     site = read_site(site_path)
     calibration = read_calibration(calibration_path) if calibration_path else None
-    warn_calibration_site(calibration_path, site_path)
+    warn_calibration_site(calibration, site_path)  # the table read above, not read again
     info = RangeLogInfo(log_path)
     epochs = list(require_epochs(read_range_log(log_path, info), info))
     report = diagnose(epochs, site, info.source, calibration, info, tag_height)
