@@ -174,12 +174,16 @@ def bench_table(result: BenchResult) -> pd.DataFrame:
     return _report_frame(to_json(result))
 
 
-def write_bench_report(result: BenchResult, path: str) -> None:
-    """Write a bench result as ``uwb bench --json`` does (format ``uwb-bench/1``; ``-`` for stdout)."""
+def write_bench_report(result: BenchResult, path: str, *, force: bool = False) -> None:
+    """Write a bench result as ``uwb bench --json`` does (format ``uwb-bench/1``; ``-`` for stdout). A recording
+    (an MCAP ``uwb record`` wrote) at ``path`` is refused (UwbError) unless ``force``, as the CLI's ``--force``;
+    any other file there is replaced."""
     from uwbcli.bench.report import to_json
     from uwbcli.io.jsonfile import write_json
+    from uwbcli.io.recording_guard import forcing
 
-    write_json(to_json(result), path)
+    with forcing(force):
+        write_json(to_json(result), path)
 
 
 def bench_figures(result: BenchResult) -> dict[str, Figure]:

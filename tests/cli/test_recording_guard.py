@@ -166,3 +166,22 @@ def test_garbage_or_a_damaged_head_gives_a_stage_or_none(recording, tail, at, by
     for head in (MCAP_MAGIC + tail, recording[:at] + bytes([byte]) + recording[at + 1:800]):
         stage = recording_stage(head)
         assert stage is None or isinstance(stage, str)
+
+
+def test_the_api_writes_a_bench_report_over_a_recording_only_with_force(recording, tmp_path):
+    from uwbcli import api
+    from uwbcli.errors import UwbError
+    from uwbcli.io.recording_guard import force_setting
+
+    result = api.bench(str(WALK), str(SITE), truth=str(SAMPLES / "sim" / "truth.csv"), methods="ils")
+    rec = tmp_path / "rec.mcap"
+    rec.write_bytes(recording)
+    with pytest.raises(UwbError, match=f"^{rec} is a recording .*use --force to replace it, or write elsewhere"):
+        api.write_bench_report(result, str(rec))
+    assert rec.read_bytes() == recording and os.listdir(tmp_path) == ["rec.mcap"]
+    api.write_bench_report(result, str(rec), force=True)
+    assert api.read_bench_report(str(rec)).index.tolist() == ["ils"] and force_setting() is None  # not left on
+    other = tmp_path / "other.json"  # anything else is replaced, force or not
+    other.write_text("old")
+    api.write_bench_report(result, str(other))
+    assert api.read_bench_report(str(other)).index.tolist() == ["ils"]
