@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from tests.conftest import examples
 from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.streams import TellingWriter
-from uwbcli.io.track import CsvTrackWriter, block_rows, read_track
+from uwbcli.io.track import WRITE_BLOCK_ROWS, CsvTrackWriter, block_rows, read_track
 from uwbcli.io.track_mcap import McapTrackWriter
 from uwbcli.model import Site
 
@@ -98,13 +98,8 @@ def test_mcap_to_a_pipe_with_foxglove_topics(tmp_path):
 _TEXTS = ["T0", "T1", "tag,with comma", 'say "hi"', "line\nbreak", "", "ok", "suspect", "a\rb"]
 
 
-@examples(80)
-@given(st.integers(0, 2**16), st.integers(0, 60), st.floats(0.0, 0.6), st.lists(st.integers(1, 25), max_size=5),
-       st.sampled_from([["t", "tag", "x", "y", "status"], COLUMNS, ["t", "tag", "x", "y", "rejected", "status"],
-                        ["t", "tag", "x", "y"]]))
-def test_write_block_is_byte_for_byte_write_of_each_row(seed, n, odd, cuts, columns):
-    """CsvTrackWriter.write_block (blocks cut anywhere) == write(row) for each row in order: with NaN rows and
-    cells, inf, text needing quotes (commas, quotes, line breaks), empty text, negative zero, whole numbers."""
+def _odd_block(seed: int, n: int, odd: float, columns: list[str]) -> dict:
+    """A block of ``n`` rows of ``columns``, a share ``odd`` of its cells odd (see the test below)."""
     rng = np.random.default_rng(seed)
     block: dict = {}
     for c in columns:
@@ -127,10 +122,17 @@ def test_write_block_is_byte_for_byte_write_of_each_row(seed, n, odd, cuts, colu
             elif c == "rejected":  # a count: whole or none
                 values = np.where(np.isinf(values), np.nan, np.floor(np.abs(values)))
             block[c] = values
-    one = io.StringIO()
-    writer = CsvTrackWriter(one, columns)
-    for row in block_rows(block):
-        writer.write(row)
+    return block
+
+
+@examples(80)
+@given(st.integers(0, 2**16), st.integers(0, 60), st.floats(0.0, 0.6), st.lists(st.integers(1, 25), max_size=5),
+       st.sampled_from([["t", "tag", "x", "y", "status"], COLUMNS, ["t", "tag", "x", "y", "rejected", "status"],
+                        ["t", "tag", "x", "y"]]))
+def test_write_block_is_byte_for_byte_write_of_each_row(seed, n, odd, cuts, columns):
+    """CsvTrackWriter.write_block (blocks cut anywhere) == write(row) for each row in order: with NaN rows and
+    cells, inf, text needing quotes (commas, quotes, line breaks), empty text, negative zero, whole numbers."""
+    block = _odd_block(seed, n, odd, columns)
     chunked = io.StringIO()
     writer = CsvTrackWriter(chunked, columns)
     start = 0
@@ -138,7 +140,28 @@ def test_write_block_is_byte_for_byte_write_of_each_row(seed, n, odd, cuts, colu
         end = min(n, start + cut)
         writer.write_block({c: v[start:end] for c, v in block.items()})
         start = end
-    assert chunked.getvalue() == one.getvalue()
+    assert chunked.getvalue() == _rows_text(columns, block)
+
+
+def _rows_text(columns: list[str], block: dict) -> str:
+    out = io.StringIO()
+    writer = CsvTrackWriter(out, columns)
+    for row in block_rows(block):
+        writer.write(row)
+    return out.getvalue()
+
+
+def test_a_block_longer_than_a_slice_is_written_in_slices_byte_for_byte():
+    """A block over WRITE_BLOCK_ROWS (a whole log's, --smooth) is written a slice at a time (its text built for
+    a slice's rows at most): the same bytes as write(row) of each row, odd rows on both sides of a slice edge."""
+    n = 2 * WRITE_BLOCK_ROWS + 7
+    block = _odd_block(7, n, 0.05, COLUMNS)
+    edge = WRITE_BLOCK_ROWS
+    block["x"][edge - 1:edge + 1] = np.nan
+    block["status"][edge - 1] = "tag,with comma"
+    out = io.StringIO()
+    CsvTrackWriter(out, COLUMNS).write_block(block)
+    assert out.getvalue() == _rows_text(COLUMNS, block) and out.getvalue().count("\n") > n
 
 
 def test_write_block_of_the_sample_rows_reads_back():

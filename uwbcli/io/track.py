@@ -28,6 +28,9 @@ from uwbcli.io.streams import display_name, is_mcap, open_binary_input
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
 COUNT_COLUMNS = ("rejected",)  # whole numbers: written without decimals
+# rows of a block whose text is built at once (CsvTrackWriter.write_block): a whole 1 h log's (--smooth) built
+# whole took about 800 B an epoch of byte matrices and their text, the peak of `uwb localize --smooth`
+WRITE_BLOCK_ROWS = 4096
 
 
 def _text(value: Any) -> str:
@@ -140,6 +143,16 @@ class CsvTrackWriter:
         import numpy as np
 
         n = len(block["t"])
+        if n > WRITE_BLOCK_ROWS:  # a whole log's block (--smooth) in slices: its text temporaries stay bounded
+            flush, self._flush = self._flush, False
+            try:
+                for a in range(0, n, WRITE_BLOCK_ROWS):
+                    self.write_block({c: values[a:a + WRITE_BLOCK_ROWS] for c, values in block.items()})
+            finally:
+                self._flush = flush
+            if flush:
+                self._out.flush()
+            return
         fast = self._fast
         if not n or fast is None:
             for row in block_rows(block):
