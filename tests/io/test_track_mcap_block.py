@@ -17,7 +17,7 @@ from tests.conftest import SAMPLES, examples, run_uwb
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_io import iter_mcap_messages
 from uwbcli.io.site import read_site
-from uwbcli.io.track import block_rows, read_track
+from uwbcli.io.track import WRITE_BLOCK_ROWS, block_rows, read_track
 from uwbcli.io.track_mcap import McapTrackWriter
 
 SITE = read_site(str(SAMPLES / "sim" / "site.json"))
@@ -118,6 +118,14 @@ def test_made_up_blocks(n, seed, ntags, nan_share, t_back, sizes, chunk_size, co
     rows = list(block_rows(block))
     assert (_block_bytes(columns, block, sizes, chunk_size, z, foxglove=foxglove)
             == _rows_bytes(columns, rows, chunk_size, z, foxglove))
+
+
+def test_a_block_longer_than_a_slice_is_the_same_bytes_as_blocks_of_a_slice_or_less():
+    """A block over WRITE_BLOCK_ROWS (a whole log's, --smooth) is written a slice at a time: the bytes of the
+    same rows written in smaller blocks (which the tests above hold to the rows' bytes), chunk ends crossed."""
+    n = WRITE_BLOCK_ROWS + 5
+    block = _block(n, 3, ["T0", "T1"], 0.1, True)
+    assert _block_bytes(COLUMNS, block, [n], 20_000) == _block_bytes(COLUMNS, block, [1000, 3000], 20_000)
 
 
 def test_the_messages_are_the_scene():

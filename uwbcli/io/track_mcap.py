@@ -13,7 +13,7 @@ from uwbcli.io.mcap_bulk import block_body, messages
 from uwbcli.io.mcap_io import McapJsonWriter
 from uwbcli.io.mcap_write_fast import RECORD_HEAD, Compression
 from uwbcli.io.schemas import TOPIC_TRACK, TRACK_SCHEMA_NAME
-from uwbcli.io.track import block_rows
+from uwbcli.io.track import WRITE_BLOCK_ROWS, block_rows
 from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS
 
@@ -96,6 +96,10 @@ class McapTrackWriter:
 
         t = block["t"]
         n = len(t)
+        if n > WRITE_BLOCK_ROWS:  # a whole log's block (--smooth) in slices, as the CSV writer writes it
+            for a in range(0, n, WRITE_BLOCK_ROWS):
+                self.write_block({c: values[a:a + WRITE_BLOCK_ROWS] for c, values in block.items()})
+            return
         encoded = None
         if n and self._interval is None and "tag" in self.columns and self._last_log_time < 2 ** 63:
             stamp = np.rint(np.asarray(t, dtype=float) * 1e9)
