@@ -13,7 +13,7 @@ from uwbcli.io.mcap_bulk import block_body, messages
 from uwbcli.io.mcap_io import McapJsonWriter
 from uwbcli.io.mcap_write_fast import RECORD_HEAD, Compression
 from uwbcli.io.schemas import TOPIC_TRACK, TRACK_SCHEMA_NAME
-from uwbcli.io.track import block_rows
+from uwbcli.io.track import WRITE_BLOCK_ROWS, block_rows
 from uwbcli.model import Site
 from uwbcli.model.track import TEXT_COLUMNS
 
@@ -64,6 +64,7 @@ class McapTrackWriter:
         self.mcap = McapJsonWriter(stream, compression=compression)
         self.site = site
         self.columns = list(columns)
+        self._track_parts = self._track_template()  # once a writer: every block's messages are built on it
         self.z = float(tag_height if tag_height is not None else site.tag_height or 0.0)
         self._interval = flush_interval_s
         self._last_flush = time.monotonic()
@@ -95,13 +96,17 @@ class McapTrackWriter:
 
         t = block["t"]
         n = len(t)
+        if n > WRITE_BLOCK_ROWS:  # a whole log's block (--smooth) in slices, as the CSV writer writes it
+            for a in range(0, n, WRITE_BLOCK_ROWS):
+                self.write_block({c: values[a:a + WRITE_BLOCK_ROWS] for c, values in block.items()})
+            return
         encoded = None
         if n and self._interval is None and "tag" in self.columns and self._last_log_time < 2 ** 63:
             stamp = np.rint(np.asarray(t, dtype=float) * 1e9)
             texts = _json_columns(block, self.columns, n)
             if texts is not None and (np.abs(stamp) < 2.0 ** 63).all():  # NaN fails too
                 log_times = np.maximum.accumulate(np.maximum(stamp.astype(np.int64), max(self._last_log_time, 0)))
-                track = messages(self._track_template(), texts)
+                track = messages(self._track_parts, texts)
 
                 def floats(*names: str) -> Any:
                     if all(c in self.columns and c in block for c in names):
