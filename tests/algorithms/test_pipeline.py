@@ -268,7 +268,8 @@ def _per_tag_and_batched(sim, name, tags):
 
     alone = run_per_tag(prep.t, prep.tags, ranges, estimator(0), run=lambda est, t, r: est.run(t, r))
     chosen = run_per_tag(prep.t, prep.tags, ranges, estimator(1))
-    assert made[0] == made[1] == list(dict.fromkeys(prep.tags))  # every tag's estimator, in first-seen order
+    assert made[0] == list(dict.fromkeys(prep.tags))  # alone: every tag's estimator, in first-seen order
+    assert made[1] == made[0][:1]  # batched: the first tag's, which serves every tag (one made, not thousands)
     return alone, chosen
 
 

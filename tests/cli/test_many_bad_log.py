@@ -124,3 +124,25 @@ def test_record_records_every_good_capture(uwb, tmp_path):
     for name in ("a", "c"):
         doc = json.loads(uwb("info", tmp_path / "rec" / f"{name}.mcap", "--json").stdout)
         assert doc["epochs"] == 199
+
+
+@pytest.mark.parametrize("command", ["localize", "bench"])
+def test_the_files_every_log_shares_are_read_once(uwb, tmp_path, command):
+    """--site (and --calibration, --truth, --path) are read once, before any log: a bad one is one error line
+    naming it, not one per log blamed on the logs, and one on stdin serves every log (the first log used it up)."""
+    _, inputs = _logs(tmp_path)
+    good = [inputs[0], inputs[2]]
+    args = ["--algo", "ils"] + (["-o", f"{tmp_path / 'tracks'}/"] if command == "localize" else ["--path",
+                                                                                            SIM / "path.csv"])
+    bad = tmp_path / "bad.json"
+    bad.write_text("{bad")
+    r = uwb(command, *good, "--site", bad, *args)
+    errors = [ln for ln in r.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
+    assert r.returncode == 1 and len(errors) == 1 and str(bad) in errors[0], r.stderr.decode()
+    assert "failed" not in r.stderr.decode() and not (tmp_path / "tracks").exists()
+    r = uwb(command, *good, "--site", "-", *args, input=SITE.read_bytes())
+    assert r.returncode == 0 and "failed" not in r.stderr.decode(), r.stderr.decode()
+    if command == "localize":
+        assert sorted(p.name for p in (tmp_path / "tracks").iterdir()) == ["cal.csv", "walk.csv"]
+    else:
+        assert "2 logs pooled" in r.stdout.decode() + r.stderr.decode()

@@ -50,12 +50,14 @@ class Work:
         self._lo, self._hi = _lo, _hi
         self._cursor = _lo
         self._weights: dict[str, float] = {}
-        self._pending: list[str] = []
+        self._pending: dict[str, None] = {}  # the parts not yet begun, in plan order
+        self._pending_weight = 0.0  # their weights' sum (kept: a plan of thousands of parts, one per tag)
 
     def plan(self, *parts: tuple[str, float]) -> Work:
         """The parts this one is done in, with their weights (any positive scale); returns self."""
         self._weights = {name: max(float(w), 0.0) for name, w in parts}
-        self._pending = [name for name, _ in parts]
+        self._pending = dict.fromkeys(name for name, _ in parts)
+        self._pending_weight = sum(self._weights[name] for name in self._pending)
         return self
 
     def part(self, name: str, stage: str | None = None) -> Work:
@@ -63,8 +65,9 @@ class Work:
         included). ``stage``: what the bar says meanwhile (default: this part's stage and ``name``)."""
         weight = self._weights.get(name, 0.0)
         if name in self._pending:
-            self._pending.remove(name)
-        rest = weight + sum(self._weights[p] for p in self._pending)
+            del self._pending[name]
+            self._pending_weight = max(self._pending_weight - weight, 0.0) if self._pending else 0.0
+        rest = weight + self._pending_weight
         lo = self._cursor
         hi = lo + (self._hi - lo) * (weight / rest if rest > 0 else 1.0)
         self._cursor = hi

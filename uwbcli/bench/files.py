@@ -24,26 +24,52 @@ from uwbcli.parallel import SEQUENTIAL, Failures, Workers
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Tuning
     from uwbcli.bench.result import Progress
+    from uwbcli.bench.truth_match import TruthSpec
+    from uwbcli.model import CalibrationTable, Site
 
 FILES_FORMAT = "uwb-bench-files/1"
 
 
 @dataclass(frozen=True)
 class BenchJob:
-    """What ``uwb bench LOG...`` was asked, but the log (paths and numbers: picklable)."""
+    """What ``uwb bench LOG...`` was asked, but the log, with the files it names read once
+    (:func:`bench_job`: a bad one is one error, not one per log; stdin read once): picklable records and numbers."""
 
-    site_path: str
+    site: Site
+    site_name: str
     methods: tuple[str, ...]
     tuning: Tuning
-    truth_path: str | None = None
-    path_path: str | None = None
-    max_gap: float | None = None
-    calibration_path: str | None = None
-    channel_truth_path: str | None = None
+    spec: TruthSpec
+    calibration: CalibrationTable | None = None
+    calibration_name: str | None = None
     tag_height: float | None = None
     repeat: int = 3
     smooth: bool = False
     scoring: Scoring = "ok"
+
+
+def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path: str | None = None,
+              path_path: str | None = None, max_gap: float | None = None, calibration_path: str | None = None,
+              channel_truth_path: str | None = None, tag_height: float | None = None, repeat: int = 3,
+              smooth: bool = False, scoring: Scoring = "ok") -> BenchJob:
+    """The job of ``uwb bench`` with its site, calibration, truth (trajectory or path) and channel truth read."""
+    from uwbcli.bench.truth_match import TruthSpec
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.site import read_site
+    from uwbcli.io.truth import read_path_csv, read_truth_csv
+
+    site = read_site(site_path)
+    calibration = read_calibration(calibration_path) if calibration_path else None
+    if truth_path:
+        spec = TruthSpec(trajectory=read_truth_csv(truth_path), tolerance_s=max_gap)
+    elif path_path:
+        spec = TruthSpec(path=read_path_csv(path_path), path_source=path_path)
+    else:
+        spec = TruthSpec()
+    if channel_truth_path:
+        spec.channels = read_calibration(channel_truth_path)
+    return BenchJob(site, site_path, tuple(methods), tuning, spec, calibration, calibration_path, tag_height, repeat,
+                    smooth, scoring)
 
 
 def bench_log(log_path: str, job: BenchJob, point: str | None = None,
@@ -55,22 +81,9 @@ def bench_log(log_path: str, job: BenchJob, point: str | None = None,
 of a log that then fails are seen); ``progress(done, total, line)`` after each method. Both callbacks are
 for a run in this process (a worker gets none)."""
     from uwbcli.bench.runner import run_bench
-    from uwbcli.bench.truth_match import TruthSpec
-    from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.rangelog import RangeLogInfo, load_range_table
-    from uwbcli.io.site import read_site
-    from uwbcli.io.truth import read_path_csv, read_truth_csv
 
-    site = read_site(job.site_path)
-    calibration = read_calibration(job.calibration_path) if job.calibration_path else None
-    if job.truth_path:
-        spec = TruthSpec(trajectory=read_truth_csv(job.truth_path), tolerance_s=job.max_gap)
-    elif job.path_path:
-        spec = TruthSpec(path=read_path_csv(job.path_path), path_source=job.path_path)
-    else:
-        spec = TruthSpec()
-    if job.channel_truth_path:
-        spec.channels = read_calibration(job.channel_truth_path)
+    site = job.site
     infos: list[RangeLogInfo] = []
     table = load_range_table(log_path, infos=infos)
     if on_read is not None:
@@ -81,8 +94,8 @@ for a run in this process (a worker gets none)."""
             raise UwbError(f"--point-from-filename: point {point!r} is not a reference point of the site "
                            f"(known: {known})", source=log_path)
         table = table.replace(points=[point] * len(table))
-    result = run_bench(table, site, spec, list(job.methods), log=log_path, site_name=job.site_path,
-                       tuning=job.tuning, calibration=calibration, calibration_name=job.calibration_path,
+    result = run_bench(table, site, job.spec, list(job.methods), log=log_path, site_name=job.site_name,
+                       tuning=job.tuning, calibration=job.calibration, calibration_name=job.calibration_name,
                        tag_height=job.tag_height, repeat=job.repeat, progress=progress, smooth=job.smooth,
                        scoring=job.scoring)
     return result, infos[0].warnings()

@@ -209,14 +209,13 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     refuse_input_as_output(markdown_path, named, what="--markdown")
     refuse_input_as_output(mcap_path, named, what="--mcap")
     refuse_input_as_output("-", named)  # the table (or a report) on stdout, appended to an input by `>>`
-    warn_calibration_site(calibration_path, site_path)
     if plot_dir and os.path.exists(plot_dir) and not os.path.isdir(plot_dir):  # found before the methods run
         raise click.UsageError(f"--plot {plot_dir}: is a file; --plot takes a folder for the figures")
     if mcap_path and (runs or 1) > 1:
         raise click.UsageError("--mcap writes one run: use it without --monte-carlo (or --monte-carlo 1)")
 
     from uwbcli.algorithms.base import Tuning
-    from uwbcli.bench.files import BenchJob
+    from uwbcli.bench.files import bench_job
     from uwbcli.localize import can_smooth
 
     tuning = Tuning(gate_sigma=gate, robust_loss=robust_loss_value(robust),
@@ -231,9 +230,11 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
                             json_path, markdown_path, table_to_stderr, smooth, preset, scoring, table_style, quiet,
                             workers)
     plot = (plot_dir, plot_format, dpi)
-    job = None if simulated else BenchJob(
-        site_path or "", tuple(methods), tuning, truth_path, path_path, max_gap, calibration_path,
-        channel_truth_path, tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
+    job = None if simulated else bench_job(  # the files read once (a bad one is one error, stdin read once)
+        site_path or "", methods, tuning, truth_path, path_path, max_gap, calibration_path, channel_truth_path,
+        tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
+    if job is not None:
+        warn_calibration_site(job.calibration, site_path)
     if job is not None and (len(inputs) > 1 or inputs != list(log_paths)):  # several logs, or a pattern
         if mcap_path:
             raise click.UsageError("--mcap writes one log's tracks: give one LOG")

@@ -178,27 +178,27 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     if robust is not None and method_family(method) == "filter":
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
+    # the site and the calibration read once, here: a bad one is one error (not one per log), stdin read once
+    site = read_site(site_path)
+    calibration = None
+    if calibration_path:
+        from uwbcli.io.calibration_file import read_calibration
+
+        calibration = read_calibration(calibration_path)
+        warn_calibration_site(calibration, site_path)
     if folder is not None:
-        warn_calibration_site(calibration_path, site_path)
         try:
             check_smooth(method, smooth)
         except SmoothNeedsFilterError as err:  # a usage error (exit 2), as for one log
             raise click.UsageError(err.message) from None
         from uwbcli.localize.files import LocalizeJob
 
-        _many(inputs, folder, fmt, LocalizeJob(site_path, method, tuning, calibration_path, tag_height, smooth,
+        _many(inputs, folder, fmt, LocalizeJob(site, method, tuning, calibration, tag_height, smooth,
                                                mcap_compression=mcap_compression, foxglove=foxglove),
-              workers_of(jobs, dask_address))
+              [site_path, calibration_path], workers_of(jobs, dask_address))
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path, calibration_path])
-    site = read_site(site_path)
-    calibration = None
-    if calibration_path:
-        from uwbcli.io.calibration_file import read_calibration
-
-        calibration = read_calibration(calibration_path)  # once: the site check below takes the table
-        warn_calibration_site(calibration, site_path)
     try:
         # rows one by one, flushed, when the log arrives as it happens (a pipe, FIFO, device) or the output
         # is awaited; a regular file in and out goes in chunks at full speed (the rows are the same)
@@ -312,8 +312,10 @@ def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: b
         f"{seconds:.2f} s{note}")
 
 
-def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, workers: Workers) -> None:
-    """Each log to folder/<name>.<format>, run as ``workers`` says; the summaries in input order."""
+def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, read: list[str | None],
+          workers: Workers) -> None:
+    """Each log to folder/<name>.<format>, run as ``workers`` says; the summaries in input order. ``read``: the
+    other files the command read (no output may be one of them)."""
     from dataclasses import replace
 
     from uwbcli.io.many import output_paths
@@ -321,7 +323,7 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, wor
 
     fmt = choose_format("", fmt)
     refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
-    outputs = output_paths(inputs, folder, fmt, [job.site_path, job.calibration_path])
+    outputs = output_paths(inputs, folder, fmt, read)
     job = replace(job, fmt=fmt)
     start = time.perf_counter()
 

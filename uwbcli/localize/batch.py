@@ -41,8 +41,8 @@ def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimato
 
     A memoryless method (:func:`~uwbcli.localize.methods.memoryless`: each epoch solved on its own, the same
     fix whatever epochs share its call) runs every tag's epochs in one call, on the first tag's estimator (the
-    others are still made, in order: a caller counts the tags by them): a log of many tags pays a call's
-    fixed cost once, not once per tag (5,000 tags of one epoch each: ILS 17 s -> 0.5 s of CPU). The rows are
+    only one made): a log of many tags pays a call's and an estimator's fixed cost once, not once per tag
+    (5,000 tags of one epoch each: ILS 17 s -> 0.5 s of CPU). The rows are
     the same: the statuses exactly, the numbers but for the last bits of a sum (Gauss-Newton's working set
     adds its terms in an order that depends on its size: algorithms/gauss_newton.py), below 1e-13 m."""
     groups = list(dict.fromkeys(tags))
@@ -50,8 +50,6 @@ def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimato
         return run(estimator(groups[0]), t, ranges)
     first = estimator(groups[0])
     if run is _run and memoryless(type(first)):
-        for tag in groups[1:]:
-            estimator(tag)
         return run(first, t, ranges)
     n = len(tags)
     data: dict[str, Any] = {}
@@ -89,7 +87,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         dz = dz[cols] if dz is not None else None
     work = work_of(progress if cls.family == "batch" else None)
     epochs = Counter(prepared.tags)  # first-seen order, as run_per_tag runs the tags
-    per_tag = work.split(list(epochs.values()), [f"tag {g}" for g in epochs] if len(epochs) > 1 else None)
+    per_tag = work.split(list(epochs.values()), [f"tag {g}" for g in epochs] if len(epochs) > 1 else None) \
+        if cls.family == "batch" and progress is not None else iter(())
 
     def estimator(tag: str) -> Estimator:
         tags.append(tag)
@@ -114,7 +113,7 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         data[c] = out.get(source[c], default)
     data["t"] = prepared.t
     data["tag"] = list(prepared.tags)
-    several = len(tags) > 1
+    several = len(tags) > 1  # one estimator per tag (a memoryless method's one serves every tag: its notes too)
     notes = list(prepared.notes or []) + [f"tag {tag}: {note}" if several else note
                                           for tag, est in zip(tags, estimators) for note in est.notes]
     return Track(columns, data, prepared.missing_channels, notes)

@@ -12,16 +12,18 @@ from uwbcli.localize.run import LocalizeRun, LocalizeSummary
 
 if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
+    from uwbcli.model import CalibrationTable, Site
 
 
 @dataclass(frozen=True)
 class LocalizeJob:
-    """Everything a run needs but the log: what ``uwb localize`` was asked (picklable: paths and numbers)."""
+    """Everything a run needs but the log: what ``uwb localize`` was asked, the site and calibration as read
+    once by the command (picklable: records and numbers)."""
 
-    site_path: str
+    site: Site
     method: str
     tuning: Tuning
-    calibration_path: str | None = None
+    calibration: CalibrationTable | None = None
     tag_height: float | None = None
     smooth: bool = False
     fmt: str = "csv"  # "csv" or "mcap"
@@ -32,16 +34,13 @@ class LocalizeJob:
 def localize_file(log_path: str, output: str, job: LocalizeJob) -> tuple[LocalizeSummary, float]:
     """Localize ``log_path`` into ``output`` (written atomically: a failed run leaves no file); returns the
     run's summary and the seconds it took."""
-    from uwbcli.io.calibration_file import read_calibration
-    from uwbcli.io.site import read_site
     from uwbcli.io.streams import open_binary_output, open_text_output
     from uwbcli.io.track import CsvTrackWriter, write_track_block
     from uwbcli.io.track_mcap import McapTrackWriter
 
     start = time.perf_counter()
-    site = read_site(job.site_path)
-    calibration = read_calibration(job.calibration_path) if job.calibration_path else None
-    loc = LocalizeRun(site, job.method, job.tuning, calibration, job.tag_height, smooth=job.smooth)
+    site = job.site
+    loc = LocalizeRun(site, job.method, job.tuning, job.calibration, job.tag_height, smooth=job.smooth)
     if job.fmt == "mcap":
         with open_binary_output(output) as stream:
             writer: CsvTrackWriter | McapTrackWriter = McapTrackWriter(

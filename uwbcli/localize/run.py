@@ -57,7 +57,8 @@ class Localizer:
         self.tuning = tuning or Tuning()
         # ``anchors``: (the estimators' anchors, the stand-in of the unused ones), from estimator_anchors
         self.prepare = RangePreparer(site, calibration, tag_height, anchors[0] if anchors is not None else None)
-        self.estimators: dict[str, Estimator] = {}
+        self.estimators: dict[str, Estimator] = {}  # a memoryless method's serve every tag of a chunk
+        self.tags: dict[str, None] = {}  # every tag seen, first-seen order
         probe_anchors = anchors or estimator_anchors(site.anchor_ids, site.anchor_xy(), ())
         if probe_anchors is None:
             self.columns = track_columns(method, site, self.tuning)
@@ -86,6 +87,7 @@ class Localizer:
     def process(self, epoch: Epoch) -> dict[str, Any]:
         ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
         out = self.estimator(epoch.tag).step(epoch.t, ranges)
+        self.tags.setdefault(epoch.tag)
         self._counted([out["x"]], [out["status"]])
         return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
 
@@ -111,6 +113,7 @@ def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
     to the next): its track block, the run's columns (``t`` a float array, ``tag`` and ``status`` lists, the
     other numbers float arrays), counted into ``loc``'s counters."""
     out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
+    loc.tags.update(dict.fromkeys(table.tags))
     block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
     for c in loc.columns[2:]:
         values = out[loc.source[c]]
@@ -365,7 +368,7 @@ class LocalizeRun:
             s.missing_channels = list(track.missing_channels)
             s.notes = list(track.notes)
         else:
-            s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.estimators), self._loc.fixes
+            s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.tags), self._loc.fixes
             s.statuses = dict(self._loc.statuses)
             s.missing_channels, s.notes = self._loc.missing_channels, list(self._loc.prepare.notes)
         if self._info is not None:
