@@ -182,7 +182,7 @@ def write_bench_report(result: BenchResult, path: str, *, force: bool = False) -
     from uwbcli.io.jsonfile import write_json
     from uwbcli.io.recording_guard import forcing
 
-    with forcing(force):
+    with forcing(force, switch="force=True"):
         write_json(to_json(result), path)
 
 

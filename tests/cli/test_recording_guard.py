@@ -176,7 +176,7 @@ def test_the_api_writes_a_bench_report_over_a_recording_only_with_force(recordin
     result = api.bench(str(WALK), str(SITE), truth=str(SAMPLES / "sim" / "truth.csv"), methods="ils")
     rec = tmp_path / "rec.mcap"
     rec.write_bytes(recording)
-    with pytest.raises(UwbError, match=f"^{rec} is a recording .*use --force to replace it, or write elsewhere"):
+    with pytest.raises(UwbError, match=f"^{rec} is a recording .*use force=True to replace it, or write elsewhere"):
         api.write_bench_report(result, str(rec))
     assert rec.read_bytes() == recording and os.listdir(tmp_path) == ["rec.mcap"]
     api.write_bench_report(result, str(rec), force=True)

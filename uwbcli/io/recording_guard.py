@@ -33,6 +33,7 @@ _HEADER, _METADATA = 0x01, 0x0C  # MCAP record opcodes
 RECORDING_STAGE = "record"
 
 _force: bool | None = None  # the running command's --force; None: it has no such option
+_switch = "--force"  # what the refusal tells the user to give (the Python API's is ``force=True``)
 
 
 def set_force(force: bool | None) -> None:
@@ -47,14 +48,18 @@ def force_setting() -> bool | None:
 
 
 @contextmanager
-def forcing(force: bool | None) -> Iterator[None]:
-    """``force`` in effect while a work unit runs (a worker process does not inherit it)."""
-    saved = _force
+def forcing(force: bool | None, switch: str = "--force") -> Iterator[None]:
+    """``force`` in effect while a work unit runs (a worker process does not inherit it); ``switch``: what a
+    refusal names as the way to replace a recording."""
+    global _switch
+    saved = _force, _switch
     set_force(force)
+    _switch = switch
     try:
         yield
     finally:
-        set_force(saved)
+        set_force(saved[0])
+        _switch = saved[1]
 
 
 def _string(data: bytes, at: int) -> tuple[str, int]:
@@ -122,5 +127,5 @@ def refuse_replacing_recording(path: str, target: str | None = None) -> None:
         when = time.strftime("%Y-%m-%d %H:%M", time.localtime(os.stat(target or path).st_mtime))
     except OSError:
         when = "time unknown"
-    how = "use --force to replace it, or write elsewhere" if _force is False else "write elsewhere"
+    how = f"use {_switch} to replace it, or write elsewhere" if _force is False else "write elsewhere"
     raise UwbError(f"{path} is a recording (uwb record, {when}); it is not replaced ({how})")
