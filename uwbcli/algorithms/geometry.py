@@ -234,19 +234,27 @@ def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: n
 
 def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
              tuning: Tuning, dz: np.ndarray | None = None) -> np.ndarray:
-    """Per epoch (n,): False where the fix excluded a range (robust weight < REJECT_WEIGHT) and the ranges left
-    cannot vouch for it: no redundancy left, or RAIM's protection level (:func:`protection_level`) above
-    ``alert_limit_m`` (RAIM's alert limit). The range set held a fault, so the rest must be able to show a
-    second one; epochs that excluded nothing pass (the consistency test covers them)."""
+    """Per epoch (n,): False where the ranges the fix used cannot vouch for it (RAIM, docs/algorithms.md):
+
+    * it excluded k ranges (robust weight < REJECT_WEIGHT) and the ranges left over-determine it by fewer than
+      k + 1 (to find k faults and still see one more takes 2 k + 1 spare ranges: with fewer, another choice
+      of k ranges to exclude explains the epoch as well), or their protection level
+      (:func:`protection_level`) is above ``alert_limit_m``;
+    * it excluded none, the ranges over-determine it, and their protection level is above
+      ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
+
+    A fix without redundancy that excluded nothing passes (only its plausibility can be tested)."""
     valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
     used = valid & (weights >= REJECT_WEIGHT)
-    out = np.ones(len(p), dtype=bool)
-    rows = np.flatnonzero((valid & ~used).any(axis=1))
+    excluded = (valid & ~used).sum(axis=1)
+    dof = used.sum(axis=1) - unknowns
+    out = (excluded == 0) | (dof > excluded)
+    rows = np.flatnonzero(out & ((excluded > 0) | (dof > 0)))
     if len(rows):
         limits = tuning.integrity
         hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),
                                limits.alpha, dz)
-        out[rows] = hpl <= limits.alert_limit_m
+        out[rows] = hpl <= np.where(excluded[rows] > 0, limits.alert_limit_m, limits.protection_limit_m)
     return out
 
 

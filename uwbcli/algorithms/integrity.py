@@ -45,6 +45,7 @@ MARGIN_SHARE = 0.5  # ... or this share of the box's longer side, whichever is l
 MAX_BIAS_M = 2.0  # |bias| above this (per channel, or a filter's bias state) is not a UWB channel bias (m)
 MAX_COMMON_BIAS_M = 1.0  # |common bias| of one epoch's fix (ILS-C) above this is not the channels' mean bias (m)
 ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the fix must be within this (m)
+PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing: its protection level must be within this (m)
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
 
 
@@ -59,14 +60,15 @@ class IntegrityLimits(FrozenRecord):
     max_scale_error: float = MAX_SCALE_ERROR
     max_common_bias_m: float = MAX_COMMON_BIAS_M
     alert_limit_m: float = ALERT_LIMIT_M
+    protection_limit_m: float = PROTECTION_LIMIT_M
 
     def __init__(self, alpha: float = ALPHA, sigma_floor_m: float = SIGMA_FLOOR_M, margin_m: float = MARGIN_M,
                  margin_share: float = MARGIN_SHARE, max_bias_m: float = MAX_BIAS_M,
                  max_scale_error: float = MAX_SCALE_ERROR, max_common_bias_m: float = MAX_COMMON_BIAS_M,
-                 alert_limit_m: float = ALERT_LIMIT_M) -> None:
+                 alert_limit_m: float = ALERT_LIMIT_M, protection_limit_m: float = PROTECTION_LIMIT_M) -> None:
         self._init(alpha=alpha, sigma_floor_m=sigma_floor_m, margin_m=margin_m, margin_share=margin_share,
                    max_bias_m=max_bias_m, max_scale_error=max_scale_error, max_common_bias_m=max_common_bias_m,
-                   alert_limit_m=alert_limit_m)
+                   alert_limit_m=alert_limit_m, protection_limit_m=protection_limit_m)
 
     def test_sigma(self, range_sigma_m: float) -> float:
         """The consistency test's sigma: the method's range sigma, at least ``sigma_floor_m``."""
