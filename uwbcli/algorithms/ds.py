@@ -38,6 +38,7 @@ import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, robust_cost_function, robust_weight_function
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, robust_columns
+from uwbcli.algorithms.gauss_newton import RangeModel, gauss_newton
 from uwbcli.algorithms.geometry import (
     MIN_RANGES,
     ModelFreeEstimator,
@@ -180,7 +181,13 @@ class DS(ModelFreeEstimator):
         i, k = _best_candidates(epoch, cost, rows, own)
         chosen[i] = cand[k]
         w[i] = weight(range_residuals(self.anchors, ranges[i], cand[k], dz=dz))
-        # a root consistent with its own subset (which over-determines it by one) is a position the ranges support
+        # a subset consistent on its own (it over-determines its fix by one) is a position the ranges support: its
+        # least-squares fix from each root (a DS root is not one: with near-collinear anchors its residuals alone
+        # can fail a subset that fits, and a mirror fix that dropped the range telling the two apart looked sure)
         subs = np.repeat(sub, 2, axis=0)
-        fits = ok & integrity(self.anchors, subs, np.nan_to_num(cand), np.ones(subs.shape), 2, self.tuning, dz=dz)
-        return chosen, w, ~ambiguous(epoch, cand, np.where(fits, 0.0, np.inf), len(ranges), chosen, self.tuning)
+        fix, converged, solvable = gauss_newton(RangeModel(self.anchors, dz, False), subs, np.nan_to_num(cand),
+                                                self.tuning.max_iterations, self.tuning.tolerance_m)
+        fits = ok & converged & solvable
+        fits[fits] = integrity(self.anchors, subs[fits], fix[fits], np.ones(subs[fits].shape), 2, self.tuning, dz=dz)
+        return chosen, w, ~ambiguous(epoch, np.nan_to_num(fix), np.where(fits, 0.0, np.inf), len(ranges), chosen,
+                                     self.tuning)
