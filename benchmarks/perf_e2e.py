@@ -431,8 +431,9 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
     on all the ranges from it; those and the subsets' fixes are candidates, the passing one of least Cauchy
     cost (at the same scale) replaces the epoch's fix if it costs less than that fix (when it passed), and
     another passing candidate far from the chosen fix makes it ambiguous. Then the rejected ranges out and one
-    plain refit, the covariance (H^T W H)^-1 sigma^2, the final test and, where a range was excluded, RAIM's
-    protection level within the alert limit (``geometry.verified``). Returns the fixes (n, k), the covariances
+    plain refit, the covariance (H^T W H)^-1 sigma^2, the final test and RAIM's protection level within the alert limit
+    after an exclusion (which needs k + 1 spare ranges for k excluded), else the protection limit
+    (``geometry.verified``). Returns the fixes (n, k), the covariances
     (n, k, k) and whether each is ok (ILS's status ``ok``)."""
     from uwbcli.algorithms import Tuning
     from uwbcli.algorithms.base import robust_scale_m
@@ -507,19 +508,20 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
     cov[ok] = np.linalg.inv(A[ok]) * sigma ** 2
     e = np.where(valid, _residuals(anchors, r, np.nan_to_num(x))[0], np.nan)
     used = valid & (w >= 0.5)
-    ok = test(x, e, used) & conv & solv & clear
-    rows = np.flatnonzero(ok & (valid & ~used).any(axis=1))
-    if len(rows):  # verified: RAIM's protection level of the fixes that excluded a range within 1 m
+    excluded, spare = (valid & ~used).sum(axis=1), used.sum(axis=1) - k
+    ok = test(x, e, used) & conv & solv & clear & ((excluded == 0) | (spare > excluded))
+    rows = np.flatnonzero(ok & ((excluded > 0) | (spare > 0)))
+    if len(rows):  # verified: RAIM's protection level within 1 m after an exclusion, else within 2 m
         Hu = H[rows] * used[rows][..., None]
         N = np.einsum("nmi,nmj->nij", Hu, Hu)
-        dof = used[rows].sum(axis=1) - k
+        dof = spare[rows]
         fine = _well_posed(N) & (dof > 0)
         N[~fine] = np.eye(k)
         S = np.linalg.solve(N, Hu.transpose(0, 2, 1))  # (n, k, m)
         s_ii = np.maximum(1.0 - np.einsum("nmu,num->nm", Hu, S), 1e-9)
         slope = np.where(used[rows] & (s_ii > 1e-9), np.hypot(S[:, 0], S[:, 1]) / np.sqrt(s_ii), 0.0).max(axis=1)
         pbias = sigma_t * np.sqrt([chi2_threshold(d, lim.alpha) if d > 0 else 0.0 for d in dof])
-        ok[rows] = fine & (slope * pbias <= lim.alert_limit_m)
+        ok[rows] = fine & (slope * pbias <= np.where(excluded[rows] > 0, lim.alert_limit_m, lim.protection_limit_m))
     return x, cov, ok
 
 

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given
 
 from tests.conftest import examples
-from uwbcli.algorithms import REGISTRY
+from uwbcli.algorithms import REGISTRY, Tuning
+from uwbcli.algorithms.integrity import IntegrityLimits
 
 from .strategies import layout_and_point
 
@@ -21,8 +22,12 @@ def test_noise_free_ranges_give_the_point(name, case):
     anchors, point = case
     ranges = np.linalg.norm(anchors - point, axis=1)
     row = REGISTRY[name](anchors).step(0.0, ranges)
-    # DS flags a fix whose two roots lie close together (the Red Sea zone); it is still the right root
-    assert row["status"] == "ok" or (name == "ds" and row["status"] == "red_sea_zone")
+    # DS flags a fix whose two roots lie close together (the Red Sea zone); it is still the right root. A
+    # layout whose geometry cannot vouch for the point (protection level above the limit) makes it suspect
+    loose = REGISTRY[name](anchors, Tuning(integrity=IntegrityLimits(protection_limit_m=1e9))).step(0.0, ranges)
+    assert loose["status"] == "ok" or (name == "ds" and loose["status"] == "red_sea_zone")
+    assert row["status"] in (loose["status"], "suspect")
+    assert (row["x"], row["y"]) == (loose["x"], loose["y"])
     assert np.hypot(row["x"] - point[0], row["y"] - point[1]) < 1e-6
     if "bias" in row:
         assert abs(row["bias"]) < 1e-6

@@ -203,14 +203,21 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
     H = H * used[..., None]
     N = np.einsum("nmi,nmj->nij", H, H)
-    ok = invertible(N) & (used.sum(axis=1) > unknowns)
-    N[~ok] = np.eye(N.shape[1])
-    A = np.linalg.solve(N, np.transpose(H, (0, 2, 1)))  # (n, u, m)
-    s_diag = 1.0 - np.einsum("nmu,num->nm", H, A)
-    slope = np.where(used & (s_diag > 1e-9), np.hypot(A[:, 0, :], A[:, 1, :]) / np.sqrt(np.maximum(s_diag, 1e-9)),
-                     0.0)
     dof = used.sum(axis=1) - unknowns
-    pbias = sigma * np.sqrt([chi2_threshold(int(d), alpha) if d > 0 else 0.0 for d in dof])
+    N, Ht = np.moveaxis(N, 0, -1), np.moveaxis(H, 0, -1)  # (u, u, n) and (m, u, n): solve_normal's layout
+    slope = np.zeros(used.shape)
+    a = np.empty(Ht.shape[1:])
+    ok = dof > 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for i in range(len(Ht)):  # A's column i, N^-1 h_i, in closed form for all epochs at once
+            _, well = solve_normal_into(N, Ht[i], a)  # the same N each time: its conditioning once
+            if i == 0:
+                ok = ok & well
+            s_ii = 1.0 - np.einsum("un,un->n", Ht[i], a)
+            slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), np.hypot(a[0], a[1]) / np.sqrt(np.maximum(s_ii, 1e-9)),
+                                   0.0)
+    thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
+    pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
     return np.where(ok, slope.max(axis=1, initial=0.0) * pbias, np.inf)
 
 

@@ -227,6 +227,11 @@ def integrity_options(command: Callable) -> Callable:
                      metavar="M", callback=_finite,
                      help="A fix that excluded a range is suspect unless one more fault could move it at most "
                           "this far (RAIM's protection level)."),
+        click.option("--protection-limit", type=_FINITE_POSITIVE, default=d.PROTECTION_LIMIT_M, show_default=True,
+                     metavar="M", callback=_finite,
+                     help="A fix that excluded no range is suspect unless one fault the consistency test misses "
+                          "could move it at most this far (its protection level; fixes without a spare range: "
+                          "not tested)."),
     ]
     for option in reversed(options):
         command = option(command)
@@ -234,17 +239,19 @@ def integrity_options(command: Callable) -> Callable:
 
 
 def integrity_limits(integrity_alpha: float, integrity_sigma_floor: float, site_margin: float, max_bias: float,
-                     max_scale_error: float, max_common_bias: float, alert_limit: float) -> Any:
+                     max_scale_error: float, max_common_bias: float, alert_limit: float,
+                     protection_limit: float) -> Any:
     """The :class:`~uwbcli.algorithms.integrity.IntegrityLimits` of :func:`integrity_options`' values."""
     from uwbcli.algorithms.integrity import IntegrityLimits
 
     return IntegrityLimits(alpha=integrity_alpha, sigma_floor_m=integrity_sigma_floor, margin_m=site_margin,
                            max_bias_m=max_bias, max_scale_error=max_scale_error,
-                           max_common_bias_m=max_common_bias, alert_limit_m=alert_limit)
+                           max_common_bias_m=max_common_bias, alert_limit_m=alert_limit,
+                           protection_limit_m=protection_limit)
 
 
 INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error",
-                  "max_common_bias", "alert_limit")
+                  "max_common_bias", "alert_limit", "protection_limit")
 
 
 # ---------------------------------------------------------------------------------------------- many files
