@@ -14,12 +14,15 @@ Two parts, both vectorised over epochs:
   fix estimates (ILS-C) within ``max_common_bias_m``: it is the mean of the channels' biases (0.05-0.33 m on
   the LIAS logs, 0.2-0.6 m per channel in Table 1), so a larger one is a range fault absorbed by the bias
   unknown (a lone near-zero range on 4 anchors drew it to -1.1 to -1.7 m with the fix 2.4-3.7 m off).
-* **Verifiability** (:func:`uwbcli.algorithms.geometry.verified`, the final status only): a fix that excluded
-  a range must be vouched for by the ranges left. The set already held one fault, so a second must be
-  detectable: RAIM's horizontal protection level (the largest position error one more fault can cause while
-  passing the consistency test) at most ``alert_limit_m``; with no redundancy left it is infinite (a 10 m
-  spike on 4 anchors, rejected, left ILS-C's 3 ranges 1.6 m off, ok; with 3 of 4 ranges left ILS picked the
-  wrong 3 and was 3.2 m off, ok, its protection level 1.0-1.5 m).
+* **Verifiability** (:func:`uwbcli.algorithms.geometry.verified`, the final status only): the ranges used must
+  vouch for the fix by RAIM's horizontal protection level (the largest position error one range fault can
+  cause while passing the consistency test). A fix that excluded k ranges held k faults: it needs k + 1 spare
+  ranges left (to find k faults and still see one more takes 2k + 1; with fewer, another choice of k explains
+  the epoch as well) and the protection level within ``alert_limit_m`` (a 10 m spike on 4 anchors, rejected,
+  left ILS-C's 3 ranges 1.6 m off, ok; with 3 of 4 ranges left ILS picked the wrong 3 and was 3.2 m off, ok).
+  A fix that excluded none needs its protection level within ``protection_limit_m`` where it has a spare range
+  (a near-zero range that ILS-C's bias absorbed left it 2-2.4 m off with small residuals, ok: its protection
+  level was 2.7-3.1 m); without one, only plausibility applies.
 
 A fix that fails either gets status ``suspect`` (``STATUS_SUSPECT``): its numbers are still written (a user
 may want to see them) but scripts that keep ``status == ok`` drop it, and the filters never (re)start on it.
@@ -45,7 +48,7 @@ MARGIN_SHARE = 0.5  # ... or this share of the box's longer side, whichever is l
 MAX_BIAS_M = 2.0  # |bias| above this (per channel, or a filter's bias state) is not a UWB channel bias (m)
 MAX_COMMON_BIAS_M = 1.0  # |common bias| of one epoch's fix (ILS-C) above this is not the channels' mean bias (m)
 ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the fix must be within this (m)
-PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing: its protection level must be within this (m)
+PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing, with a spare range: its protection level within this (m)
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
 
 
