@@ -510,7 +510,7 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
     used = valid & (w >= 0.5)
     excluded, spare = (valid & ~used).sum(axis=1), used.sum(axis=1) - k
     ok = test(x, e, used) & conv & solv & clear & ((excluded == 0) | (spare > excluded))
-    rows = np.flatnonzero(ok & ((excluded > 0) | (spare > 0)))
+    rows = np.flatnonzero(ok & ((excluded > 0) | ((spare > 0) & (used.sum(axis=1) > 3))))
     if len(rows):  # verified: RAIM's protection level within 1 m after an exclusion, else within 2 m
         Hu = H[rows] * used[rows][..., None]
         N = np.einsum("nmi,nmj->nij", Hu, Hu)

@@ -1,6 +1,6 @@
 """The fix a Kalman filter starts (and restarts) from: one epoch's ILS (ILS-C for the bias filters), only if it
-passed ILS's integrity test (status ``ok``, :mod:`uwbcli.algorithms.integrity`; all of it but the protection
-limit of a fix that excluded nothing) and the state is plausible: a filter never starts on a bad fix.
+passed ILS's integrity test (status ``ok``, :mod:`uwbcli.algorithms.integrity`) and the state is plausible:
+a filter never starts on a bad fix.
 
 Position covariance from ILS's (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigma_mps``, biases from ILS-C (or
 ``bias_prior_m`` when given) +- ``bias_sigma_m``; with 3D anchors on the slant ranges of Eq. 2.
@@ -8,7 +8,6 @@ Position covariance from ILS's (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigm
 
 from __future__ import annotations
 
-import math
 from typing import Protocol
 
 import numpy as np
@@ -74,10 +73,7 @@ def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray,
     prior = tuning.bias_prior_m
     with_bias = n_bias > 0 and prior is None
     r = ranges[rows] if prior is None or n_bias == 0 else ranges[rows] - prior
-    # a start need not bound an undetected fault by its geometry (no protection limit: the filter's own tests
-    # follow it as the geometry changes; with three anchors ILS's protection level is 2-5 m nearly everywhere)
-    start_tuning = tuning.replace(integrity=tuning.integrity.replace(protection_limit_m=math.inf))
-    sol, cov, status = ils_solve(anchors, r, start_tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
+    sol, cov, status = ils_solve(anchors, r, tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
     for i in range(len(rows)):
         if status[i] == STATUS_OK:  # else ILS's own integrity test failed (suspect), or it did not solve
             start = _start(sol[i], cov[i], tuning, n_bias, with_bias, dim_x, limits)

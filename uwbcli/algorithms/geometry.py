@@ -247,16 +247,18 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
       k + 1 (to find k faults and still see one more takes 2 k + 1 spare ranges: with fewer, another choice
       of k ranges to exclude explains the epoch as well), or their protection level
       (:func:`protection_level`) is above ``alert_limit_m``;
-    * it excluded none, the ranges over-determine it, and their protection level is above
+    * it excluded none, used more than ``MIN_RANGES`` ranges, and their protection level is above
       ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
 
-    A fix without redundancy that excluded nothing passes (only its plausibility can be tested)."""
+    A fix on three ranges that excluded nothing passes (one spare range at most: its protection level is 2-5 m
+    nearly everywhere, and taken at a fix metres off it did not bound the error either; docs/algorithms.md)."""
     valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
     used = valid & (weights >= REJECT_WEIGHT)
     excluded = (valid & ~used).sum(axis=1)
-    dof = used.sum(axis=1) - unknowns
+    n_used = used.sum(axis=1)
+    dof = n_used - unknowns
     out = (excluded == 0) | (dof > excluded)
-    rows = np.flatnonzero(out & ((excluded > 0) | (dof > 0)))
+    rows = np.flatnonzero(out & ((excluded > 0) | ((dof > 0) & (n_used > MIN_RANGES))))
     if len(rows):
         limits = tuning.integrity
         hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),

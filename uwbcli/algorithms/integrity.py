@@ -20,9 +20,9 @@ Two parts, both vectorised over epochs:
   ranges left (to find k faults and still see one more takes 2k + 1; with fewer, another choice of k explains
   the epoch as well) and the protection level within ``alert_limit_m`` (a 10 m spike on 4 anchors, rejected,
   left ILS-C's 3 ranges 1.6 m off, ok; with 3 of 4 ranges left ILS picked the wrong 3 and was 3.2 m off, ok).
-  A fix that excluded none needs its protection level within ``protection_limit_m`` where it has a spare range
-  (a near-zero range that ILS-C's bias absorbed left it 2-2.4 m off with small residuals, ok: its protection
-  level was 2.7-3.1 m); without one, only plausibility applies.
+  A fix that excluded none needs its protection level within ``protection_limit_m`` where it used 4 or more
+  ranges (a near-zero range that ILS-C's bias absorbed left it 2-2.4 m off with small residuals, ok: its
+  protection level was 2.7-3.1 m); on 3 ranges only consistency and plausibility apply.
 
 A fix that fails either gets status ``suspect`` (``STATUS_SUSPECT``): its numbers are still written (a user
 may want to see them) but scripts that keep ``status == ok`` drop it, and the filters never (re)start on it.
@@ -48,7 +48,7 @@ MARGIN_SHARE = 0.5  # ... or this share of the box's longer side, whichever is l
 MAX_BIAS_M = 2.0  # |bias| above this (per channel, or a filter's bias state) is not a UWB channel bias (m)
 MAX_COMMON_BIAS_M = 1.0  # |common bias| of one epoch's fix (ILS-C) above this is not the channels' mean bias (m)
 ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the fix must be within this (m)
-PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing, with a spare range: its protection level within this (m)
+PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing, on 4+ ranges: its protection level within this (m)
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
 
 

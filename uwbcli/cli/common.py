@@ -230,8 +230,8 @@ def integrity_options(command: Callable) -> Callable:
         click.option("--protection-limit", type=_FINITE_POSITIVE, default=d.PROTECTION_LIMIT_M, show_default=True,
                      metavar="M", callback=_finite,
                      help="A fix that excluded no range is suspect unless one fault the consistency test misses "
-                          "could move it at most this far (its protection level; fixes without a spare range: "
-                          "not tested)."),
+                          "could move it at most this far (its protection level; fixes on 3 ranges: not "
+                          "tested)."),
     ]
     for option in reversed(options):
         command = option(command)
