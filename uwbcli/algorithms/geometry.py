@@ -203,14 +203,21 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
     H = H * used[..., None]
     N = np.einsum("nmi,nmj->nij", H, H)
-    ok = invertible(N) & (used.sum(axis=1) > unknowns)
-    N[~ok] = np.eye(N.shape[1])
-    A = np.linalg.solve(N, np.transpose(H, (0, 2, 1)))  # (n, u, m)
-    s_diag = 1.0 - np.einsum("nmu,num->nm", H, A)
-    slope = np.where(used & (s_diag > 1e-9), np.hypot(A[:, 0, :], A[:, 1, :]) / np.sqrt(np.maximum(s_diag, 1e-9)),
-                     0.0)
     dof = used.sum(axis=1) - unknowns
-    pbias = sigma * np.sqrt([chi2_threshold(int(d), alpha) if d > 0 else 0.0 for d in dof])
+    N, Ht = np.moveaxis(N, 0, -1), np.moveaxis(H, 0, -1)  # (u, u, n) and (m, u, n): solve_normal's layout
+    slope = np.zeros(used.shape)
+    a = np.empty(Ht.shape[1:])
+    ok = dof > 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for i in range(len(Ht)):  # A's column i, N^-1 h_i, in closed form for all epochs at once
+            _, well = solve_normal_into(N, Ht[i], a)  # the same N each time: its conditioning once
+            if i == 0:
+                ok = ok & well
+            s_ii = 1.0 - np.einsum("un,un->n", Ht[i], a)
+            slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), np.hypot(a[0], a[1]) / np.sqrt(np.maximum(s_ii, 1e-9)),
+                                   0.0)
+    thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
+    pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
     return np.where(ok, slope.max(axis=1, initial=0.0) * pbias, np.inf)
 
 
@@ -234,19 +241,29 @@ def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: n
 
 def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
              tuning: Tuning, dz: np.ndarray | None = None) -> np.ndarray:
-    """Per epoch (n,): False where the fix excluded a range (robust weight < REJECT_WEIGHT) and the ranges left
-    cannot vouch for it: no redundancy left, or RAIM's protection level (:func:`protection_level`) above
-    ``alert_limit_m`` (RAIM's alert limit). The range set held a fault, so the rest must be able to show a
-    second one; epochs that excluded nothing pass (the consistency test covers them)."""
+    """Per epoch (n,): False where the ranges the fix used cannot vouch for it (RAIM, docs/algorithms.md):
+
+    * it excluded k ranges (robust weight < REJECT_WEIGHT) and the ranges left over-determine it by fewer than
+      k + 1 (to find k faults and still see one more takes 2 k + 1 spare ranges: with fewer, another choice
+      of k ranges to exclude explains the epoch as well), or their protection level
+      (:func:`protection_level`) is above ``alert_limit_m``;
+    * it excluded none, used more than ``MIN_RANGES`` ranges, and their protection level is above
+      ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
+
+    A fix on three ranges that excluded nothing passes (one spare range at most: its protection level is 2-5 m
+    nearly everywhere, and taken at a fix metres off it did not bound the error either; docs/algorithms.md)."""
     valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
     used = valid & (weights >= REJECT_WEIGHT)
-    out = np.ones(len(p), dtype=bool)
-    rows = np.flatnonzero((valid & ~used).any(axis=1))
+    excluded = (valid & ~used).sum(axis=1)
+    n_used = used.sum(axis=1)
+    dof = n_used - unknowns
+    out = (excluded == 0) | (dof > excluded)
+    rows = np.flatnonzero(out & ((excluded > 0) | ((dof > 0) & (n_used > MIN_RANGES))))
     if len(rows):
         limits = tuning.integrity
         hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),
                                limits.alpha, dz)
-        out[rows] = hpl <= limits.alert_limit_m
+        out[rows] = hpl <= np.where(excluded[rows] > 0, limits.alert_limit_m, limits.protection_limit_m)
     return out
 
 
