@@ -166,12 +166,10 @@ def test_a_ros1_bag_cut_anywhere_keeps_a_prefix(ros1_bag, tmp_path_factory, shar
     assert f"({sum(t.messages for t in info.mcap.topics.values())} messages kept" in line
 
 
-@pytest.mark.parametrize("compression", ["BZ2", "LZ4"])
-def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path, compression) -> None:
-    """Compressed chunks decompress as rosbags' reader does; one that does not is skipped and said, the rest kept."""
+def _compressed_bag(path, compression: str = "BZ2"):
+    """A ROS 1 bag of 200 epochs in compressed chunks of about 4 kB."""
     from rosbags.rosbag1 import Writer
 
-    path = tmp_path / "walk.bag"
     writer = BagWriter(path, "ros1")
     writer.writer.set_compression(getattr(Writer.CompressionFormat, compression))
     writer.writer.chunk_threshold = 4096
@@ -179,7 +177,13 @@ def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path,
         for t, _tag, ranges in walk_epochs(200):
             for anchor, value in ranges.items():
                 writer.sensor_range(f"/uwb/range_{anchor}", t, anchor, value)
-    data = path.read_bytes()
+    return path
+
+
+@pytest.mark.parametrize("compression", ["BZ2", "LZ4"])
+def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path, compression) -> None:
+    """Compressed chunks decompress as rosbags' reader does; one that does not is skipped and said, the rest kept."""
+    data = _compressed_bag(tmp_path / "walk.bag", compression).read_bytes()
     cut = tmp_path / "cut.bag"
     cut.write_bytes(data[:len(data) * 3 // 4])
     got = _ranges(cut)
@@ -233,3 +237,34 @@ def test_a_ros1_bag_never_indexed_is_read_whole(ros1_bag, tmp_path) -> None:
     summary = json.loads(proc.stdout)
     assert summary["epochs"] == 200 and summary["truncated"] and summary["format"] == "ros1"
     assert any(CUT in w and "(600 messages kept" in w for w in summary["warnings"]), summary["warnings"]
+
+
+def test_a_ros1_bag_whose_first_chunk_is_damaged(ros1_bag, tmp_path) -> None:
+    """The first chunk holds every connection record (ROS 1 writes one once): zeroed, the later chunks' messages are
+    counted as orphans (before: dropped unsaid, 0 kept and "no topic of a known range type"); the bag's index at the
+    end, when it is there, gives the connections back and every later chunk is read."""
+    from uwbcli.io.rangelog import no_epochs_reason
+
+    data = _compressed_bag(tmp_path / "walk.bag").read_bytes()
+    first = data.index(b"op=\x05")
+    for name, end in (("cut", len(data) * 3 // 4), ("indexed", len(data) - 10)):
+        broken = bytearray(data[:end])
+        broken[first + 200: first + 260] = bytes(60)
+        (tmp_path / name).write_bytes(bytes(broken))
+    whole_cut = _ranges(_write(tmp_path / "c.bag", data[:len(data) * 3 // 4]))
+    info = RangeLogInfo("cut")
+    assert _ranges(tmp_path / "cut", info) == []
+    [damage, orphans] = info.damage_warnings()
+    lost = int(damage.split("skipped, ")[1].split()[0])
+    assert orphans.endswith(f"/cut: {len(whole_cut) - lost} messages on channels whose channel record was lost in "
+                            "the damage: skipped")
+    assert no_epochs_reason(info).startswith(f"1 damaged chunk(s) skipped, {len(whole_cut) - lost} later messages ")
+    info = RangeLogInfo("indexed")
+    kept = _ranges(tmp_path / "indexed", info)
+    assert kept == ros1_bag[1][lost:] and info.mcap.orphans == 0
+    assert "lost (" in info.damage_warnings()[0] and "a connection lost with it" not in info.damage_warnings()[0]
+
+
+def _write(path, data: bytes):
+    path.write_bytes(data)
+    return path

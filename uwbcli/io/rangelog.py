@@ -314,6 +314,10 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
             return f"the MCAP has no {TOPIC_RANGES} message, only {other}{hint}"
         return f"the MCAP has no {TOPIC_RANGES} message"
     if info.format in ("ros1", "ros2"):
+        if info.mcap.damaged:  # the range topics' messages (or their connection records) were in what was lost
+            orphans = f", {info.mcap.orphans} later messages whose connection was lost with them" \
+                if info.mcap.orphans else ""
+            return f"{len(info.mcap.damage)} damaged chunk(s) skipped{orphans}: no range message could be read"
         if info.mcap.truncated:
             return f"{info.mcap.cut_warning()}: no range message was in it"
         if not info.ros_topics:

@@ -254,6 +254,8 @@ class CutRos1Reader:
                         if count:
                             self.state.last_log_ns = log_ns
                         yield self.by_id[conn], log_ns, inner_data
+                    elif kind == b"\x02" and count:  # its connection record lost with a damaged chunk
+                        self.state.orphans += 1
             if count:
                 self.state.truncated, self.state.cut_at = True, end
 
