@@ -133,6 +133,8 @@ def test_a_cut_before_any_chunk_says_so(bag, tmp_path) -> None:
 
     assert no_epochs_reason(info).endswith(" (a crash or a cut pipe): every complete chunk was read (0 messages "
                                            "kept): no range message was in it")
+    proc = run_uwb("info", cut)  # no topic was read: not a hint to name one, the cut line says why
+    assert proc.returncode == 0 and CUT in proc.stdout.decode() and b"--ros-topic" not in proc.stdout, proc.stdout
 
 
 @pytest.fixture(scope="module")

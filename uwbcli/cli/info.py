@@ -101,7 +101,7 @@ def _print_mcap(summary: dict) -> None:
         else:
             click.echo(f"  topic {t['topic']}: {t['messages']} messages (schema {t['schema'] or '-'}, "
                        f"{t['message_encoding'] or '-'}): not uwb's, skipped")
-    if summary["format"] in ("ros1", "ros2") and not summary["ros_topics"]:
+    if summary["format"] in ("ros1", "ros2") and not summary["ros_topics"] and not summary["truncated"]:
         click.echo("  no topic of a known range type: name one with --ros-topic TOPIC:range=FIELD,anchor=FIELD "
                    "(docs/ros.md)")
     if "anchor_ranges" in summary:
