@@ -270,3 +270,25 @@ def test_a_ros1_bag_whose_first_chunk_is_damaged(ros1_bag, tmp_path) -> None:
 def _write(path, data: bytes):
     path.write_bytes(data)
     return path
+
+
+def test_the_ros1_first_pass_opens_only_the_chunks_with_new_connections(tmp_path, monkeypatch) -> None:
+    """The connection records are found by opening only the chunks whose index data names a connection not yet known
+    (here the first: every connection starts there) and one without index data (the last before the cut); before:
+    every chunk was decompressed twice (2.5 s of 6.0 s on a 9.8 MB bz2 bag)."""
+    from rosbags.rosbag1.reader import decompressors
+
+    from uwbcli.io.mcap_state import McapReadState
+    from uwbcli.io.rosbag_cut import CutRos1Reader
+
+    data = _compressed_bag(tmp_path / "walk.bag").read_bytes()
+    cut = _write(tmp_path / "cut.bag", data[:len(data) * 3 // 4])
+    expected = len(_ranges(cut))
+    opened = []
+    monkeypatch.setitem(decompressors, "bz2", lambda raw, bz2=decompressors["bz2"]: opened.append(1) or bz2(raw))
+    state = McapReadState()
+    reader = CutRos1Reader(cut, "cut.bag", state)
+    first = len(opened)
+    assert sorted(c.topic for c in reader.connections) == [f"/uwb/range_A{i}" for i in range(3)]
+    assert sum(1 for _ in reader.messages(reader.connections)) == expected
+    assert first <= 2 and len(opened) - first == state.chunks > 5

@@ -200,14 +200,59 @@ class CutRos1Reader:
         self.path, self.source, self.state = path, source, state
         self.by_id: dict[int, Connection] = {}
         self.texts: dict[str, str] = {}
-        for _ in self._messages(count=False):  # the connections (and the chunks' count) first
-            pass
+        self._connections()
         self.connections = list({c.topic: c for c in self.by_id.values()}.values())
         self.store = _store({name: ("ros1msg", text) for name, text in self.texts.items()}, source, 1)
 
-    def _messages(self, count: bool = True) -> Iterator[tuple[Connection, int, bytes]]:
+    def _connections(self) -> None:
+        """The connection records (first pass): those outside chunks (the index at the end, when it is there), then
+        those of the chunks whose index data records (op 4, one per connection in the chunk) name a connection not
+        yet known, or that have none (the last chunk before a cut): only those chunks are decompressed."""
         from rosbags.rosbag1.reader import decompressors
+
+        chunks: list[tuple[int, int, str, set[int] | None]] = []  # data offset, size, compression, connections
+        with open(self.path, "rb") as stream:
+            stream.seek(len(ROS1_MAGIC))
+            for fields, data in _ros1_records(stream.read):
+                op = fields.get("op", b"")
+                if op == b"\x05":
+                    chunks.append((stream.tell() - len(data), len(data),
+                                   fields.get("compression", b"").decode("latin-1"), None))
+                elif op == b"\x04" and chunks:
+                    conns = chunks[-1][3] if chunks[-1][3] is not None else set()
+                    conns.add(int.from_bytes(fields.get("conn", b"")[:4], "little"))
+                    chunks[-1] = (*chunks[-1][:3], conns)
+                elif op == b"\x07":
+                    self._connection(fields, data)
+            for offset, size, compression, named in chunks:
+                if named is not None and named <= self.by_id.keys():
+                    continue
+                stream.seek(offset)
+                try:
+                    inner = BytesIO(decompressors[compression](stream.read(size)))
+                except Exception:  # not decompressed: the second pass says so
+                    continue
+                for inner_fields, inner_data in _ros1_records(inner.read):
+                    if inner_fields.get("op", b"") == b"\x07":
+                        self._connection(inner_fields, inner_data)
+        self.by_id = dict(sorted(self.by_id.items()))  # in the order they were made (the recorder numbers them)
+
+    def _connection(self, fields: dict[str, bytes], data: bytes) -> None:
+        """A connection record's topic and type (and message definition), if its id is not known yet."""
         from rosbags.typesys.msg import normalize_msgtype
+
+        conn = int.from_bytes(fields.get("conn", b"")[:4], "little")
+        if conn in self.by_id:
+            return
+        info = _ros1_fields(data)
+        topic = fields.get("topic", b"").decode("utf-8", "replace")
+        msgtype = normalize_msgtype(info.get("type", b"").decode("utf-8", "replace"))
+        self.by_id[conn] = Connection(topic, msgtype)
+        if text := info.get("message_definition", b"").decode("utf-8", "replace"):
+            self.texts[msgtype] = text
+
+    def _messages(self) -> Iterator[tuple[Connection, int, bytes]]:
+        from rosbags.rosbag1.reader import decompressors
 
         with open(self.path, "rb") as stream:
             end = stream.seek(len(ROS1_MAGIC))
@@ -221,43 +266,33 @@ class CutRos1Reader:
                     lost[topic] = lost.get(topic, 0) + int.from_bytes(fields.get("count", b"")[:4], "little")
                     continue
                 lost = None
-                if op == b"\x05":  # a chunk: its connections and messages
-                    self.state.chunks += count
+                if op == b"\x05":  # a chunk: its messages
+                    self.state.chunks += 1
                     compression = fields.get("compression", b"").decode("latin-1")
                     try:
                         inner = BytesIO(decompressors[compression](data))
                     except Exception as err:  # an unknown compression, or bz2 / lz4 data that does not decompress
                         why = f"unknown compression {compression!r}" if isinstance(err, KeyError) else \
                             f"{compression} data does not decompress"
-                        if count:
-                            lost = {}
-                            self.state.damage.append(McapDamage(start, why, self.state.chunks, lost=lost))
+                        lost = {}
+                        self.state.damage.append(McapDamage(start, why, self.state.chunks, lost=lost))
                         continue
                     records = list(_ros1_records(inner.read))
-                elif op in (b"\x02", b"\x07"):  # a message or a connection outside chunks
+                elif op == b"\x02":  # a message outside chunks
                     records = [(fields, data)]
                 else:
                     continue
                 for inner_fields, inner_data in records:
-                    kind = inner_fields.get("op", b"")
+                    if inner_fields.get("op", b"") != b"\x02":
+                        continue
                     conn = int.from_bytes(inner_fields.get("conn", b"")[:4], "little")
-                    if kind == b"\x07" and conn not in self.by_id:
-                        info = _ros1_fields(inner_data)
-                        topic = inner_fields.get("topic", b"").decode("utf-8", "replace")
-                        msgtype = normalize_msgtype(info.get("type", b"").decode("utf-8", "replace"))
-                        self.by_id[conn] = Connection(topic, msgtype)
-                        if text := info.get("message_definition", b"").decode("utf-8", "replace"):
-                            self.texts[msgtype] = text
-                    elif kind == b"\x02" and conn in self.by_id and len(time := inner_fields.get("time", b"")) == 8:
+                    if conn in self.by_id and len(time := inner_fields.get("time", b"")) == 8:
                         sec, nsec = struct.unpack("<II", time)
-                        log_ns = sec * 1_000_000_000 + nsec
-                        if count:
-                            self.state.last_log_ns = log_ns
+                        self.state.last_log_ns = log_ns = sec * 1_000_000_000 + nsec
                         yield self.by_id[conn], log_ns, inner_data
-                    elif kind == b"\x02" and count:  # its connection record lost with a damaged chunk
+                    elif conn not in self.by_id:  # its connection record lost with a damaged chunk
                         self.state.orphans += 1
-            if count:
-                self.state.truncated, self.state.cut_at = True, end
+            self.state.truncated, self.state.cut_at = True, end
 
     def messages(self, connections: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
         wanted = set(connections)
