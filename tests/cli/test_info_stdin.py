@@ -60,3 +60,30 @@ def test_a_range_log_on_stdin_is_read_whole_whatever_the_bound(monkeypatch, log)
     """The copy is for a track only: a range log over the bound is summarised whole, without a word."""
     summary = _stdin_summary(monkeypatch, (SIM / log).read_bytes(), 1)
     assert summary["epochs"] == 600 and summary["source"] == "<stdin>" and not summary["warnings"]
+
+
+@pytest.fixture
+def copies(monkeypatch) -> list:
+    """Every stdin copy `summarise_file` makes (uwbcli.io.spool's, watched)."""
+    from contextlib import contextmanager
+
+    from uwbcli.io import spool
+
+    made, real = [], spool.stdin_copy
+
+    @contextmanager
+    def watched(limit: int):
+        with real(limit) as copy:
+            made.append(copy)
+            yield copy
+
+    monkeypatch.setattr(spool, "stdin_copy", watched)
+    return made
+
+
+def test_a_csv_track_on_stdin_is_not_copied(tracks, monkeypatch, copies) -> None:
+    """Read once as a track, never again: before, copied whole to the spool for nothing."""
+    head, *rows = (tracks / "track.csv").read_bytes().splitlines(keepends=True)
+    data = head + b"".join(rows) * 20  # 130 kB
+    assert _stdin_summary(monkeypatch, data, len(data))["track"]["rows"] == 2000
+    assert [c.kept <= io.DEFAULT_BUFFER_SIZE for c in copies] == [True]  # what the peek at its header read

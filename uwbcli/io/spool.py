@@ -60,6 +60,11 @@ class StdinCopy:
         """No second read will be asked for: the copy stops here (a range log's epochs cost no copy)."""
         self._tee.stopped = True
 
+    @property
+    def kept(self) -> int:
+        """The bytes of stdin copied so far."""
+        return self._tee.size
+
     def why_not(self) -> str:
         """Why :meth:`reread` gave None, in a few words."""
         if self._tee.error:

@@ -110,7 +110,8 @@ def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
     stream = None
     if stdin is not None:
         stream = stdin.stream
-        if _csv_track_head(stream.peek(4096)):  # a CSV track on stdin: read as one, once
+        if _csv_track_head(stream.peek(4096)):  # a CSV track on stdin: read as one, once (no copy)
+            stdin.stop()
             return {"source": display_name(log_path), "format": "csv", "epochs": 0,
                     "track": summarise_track(read_track(log_path, stream))}
         if not is_mcap(stream) or ros_kind(stream):
