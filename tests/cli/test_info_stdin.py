@@ -87,3 +87,40 @@ def test_a_csv_track_on_stdin_is_not_copied(tracks, monkeypatch, copies) -> None
     data = head + b"".join(rows) * 20  # 130 kB
     assert _stdin_summary(monkeypatch, data, len(data))["track"]["rows"] == 2000
     assert [c.kept <= io.DEFAULT_BUFFER_SIZE for c in copies] == [True]  # what the peek at its header read
+
+
+def test_stdin_from_a_regular_file_is_read_again_from_it(tracks, monkeypatch, copies) -> None:
+    """`uwb info - < track.mcap`: the track's rows come from the file again (/proc/self/fd/0), not from a copy."""
+    import os
+
+    with open(tracks / "track.mcap", "rb") as f:
+        saved = os.dup(0)
+        os.dup2(f.fileno(), 0)
+        try:
+            monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(open(0, "rb", closefd=False)))
+            summary = summarise_file("-")
+        finally:
+            os.dup2(saved, 0)
+            os.close(saved)
+    assert summary["track"]["rows"] == 100 and not summary["warnings"]
+    assert [c.kept for c in copies] == [0]
+
+
+def test_another_librarys_mcap_on_stdin_is_not_copied(monkeypatch, copies) -> None:
+    """Only uwb writes /uwb/track: an MCAP whose header names another library (200 kB, no uwb topic) stops the copy
+    at its header (before: copied whole)."""
+    import random
+
+    from mcap.writer import Writer
+
+    noise = random.Random(7).randbytes(200_000)  # does not compress
+    buf = io.BytesIO()
+    w = Writer(buf)
+    w.start(profile="", library="someone else")
+    channel = w.register_channel("/camera", "raw", w.register_schema("Image", "raw", b""))
+    for i in range(20):
+        w.add_message(channel, log_time=i + 1, publish_time=0, data=noise[i * 10_000:(i + 1) * 10_000], sequence=i)
+    w.finish()
+    summary = _stdin_summary(monkeypatch, buf.getvalue(), 1 << 30)
+    assert summary["epochs"] == 0 and summary["library"] == "someone else" and "track" not in summary
+    assert [c.kept <= io.DEFAULT_BUFFER_SIZE for c in copies] == [True]

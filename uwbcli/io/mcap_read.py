@@ -75,6 +75,18 @@ def _string(buf: bytes, off: int) -> tuple[str, int]:
     return buf[off + 4: end].decode("utf-8"), end
 
 
+def header_library(head: bytes) -> str | None:
+    """The library an MCAP's header record names, from the file's first bytes (None: not an MCAP, or its header
+    record is not all in ``head``)."""
+    if len(head) < 17 or head[8] != _OP_HEADER:
+        return None
+    try:
+        _, after = _string(head, 17)
+        return _string(head, after)[0]
+    except (_Corrupt, struct.error, UnicodeDecodeError):
+        return None
+
+
 def _string_map(buf: bytes, off: int) -> tuple[dict[str, str], int]:
     (n,) = _U32.unpack_from(buf, off)
     off += 4

@@ -13,7 +13,7 @@ import io
 import sys
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from typing import IO, Any, cast
 
 STDIN_COPY_MAX = 1 << 30  # bytes of stdin kept for a second read (1 GiB; a 10-minute 10 Hz track is ~2 MB)
@@ -50,11 +50,13 @@ class _Tee(io.RawIOBase):
 
 
 class StdinCopy:
-    """The stream to read stdin from (:attr:`stream`), and the copy of what was read (:meth:`reread`)."""
+    """The stream to read stdin from (:attr:`stream`), and the copy of what was read (:meth:`reread`); stdin that is
+    a regular file (``< track.mcap``) is not copied: read again from its path (``again``)."""
 
-    def __init__(self, tee: _Tee, limit: int) -> None:
-        self._tee, self.limit = tee, limit
+    def __init__(self, tee: _Tee, limit: int, again: str | None = None, stack: ExitStack | None = None) -> None:
+        self._tee, self.limit, self._again, self._stack = tee, limit, again, stack
         self.stream = cast(io.BufferedReader, io.BufferedReader(tee))  # typeshed: a raw stream of its protocol
+        tee.stopped = again is not None
 
     def stop(self) -> None:
         """No second read will be asked for: the copy stops here (a range log's epochs cost no copy)."""
@@ -74,6 +76,8 @@ class StdinCopy:
     def reread(self) -> io.BufferedReader | None:
         """The whole of stdin again (the rest read through first), or None if it was not all kept (over the bound,
         a copy that could not be written, or :meth:`stop`)."""
+        if self._again is not None and self._stack is not None:  # a regular file: opened again, from its start
+            return self._stack.enter_context(open(self._again, "rb"))
         while self.stream.read(1 << 20):
             pass
         tee = self._tee
@@ -103,7 +107,14 @@ class _Reader(io.RawIOBase):
 
 @contextmanager
 def stdin_copy(limit: int = STDIN_COPY_MAX) -> Iterator[StdinCopy]:
-    """stdin, copied to a temporary file (removed at the end of the block) as it is read, up to ``limit`` bytes."""
+    """stdin, copied to a temporary file (removed at the end of the block) as it is read, up to ``limit`` bytes;
+    stdin redirected from a regular file is not copied (:func:`uwbcli.io.streams.reread_path`)."""
+    from uwbcli.io.streams import reread_path
+
     stdin = sys.stdin.buffer
-    with tempfile.TemporaryFile(prefix="uwb-stdin-") as copy:  # a private scratch copy, not an output
-        yield StdinCopy(_Tee(stdin, copy, limit), limit)
+    try:
+        again = reread_path("-") if stdin.fileno() == 0 else None
+    except (OSError, ValueError):  # not a file descriptor (a test's stream)
+        again = None
+    with tempfile.TemporaryFile(prefix="uwb-stdin-") as copy, ExitStack() as stack:  # a private scratch copy
+        yield StdinCopy(_Tee(stdin, copy, limit), limit, again, stack)

@@ -101,6 +101,7 @@ def summarise_file(log_path: str, stdin_limit: int | None = None) -> dict[str, A
 
 def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
     from uwbcli.errors import UwbError
+    from uwbcli.io.mcap_read import header_library
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.ros_types import ros_kind
     from uwbcli.io.schemas import TOPIC_ANCHOR_RANGES, TOPIC_TRACK
@@ -114,8 +115,9 @@ def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
             stdin.stop()
             return {"source": display_name(log_path), "format": "csv", "epochs": 0,
                     "track": summarise_track(read_track(log_path, stream))}
-        if not is_mcap(stream) or ros_kind(stream):
-            stdin.stop()  # a CSV range log or a ROS bag: no track to read again, nothing to copy
+        library = header_library(stream.peek(4096)) if is_mcap(stream) else None
+        if not is_mcap(stream) or ros_kind(stream) or library is not None and not library.startswith("uwbcli "):
+            stdin.stop()  # a CSV range log, a ROS bag, another library's MCAP (only uwb writes /uwb/track): no copy
     info = RangeLogInfo(log_path, allow_foreign=True)
     try:
         summary = summarise(_copy_stops(read_range_log(log_path, info, stream), stdin), info)
