@@ -4,6 +4,7 @@ chunks, truncation); and of a track: per tag its rows, fixes, span and statuses.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -13,6 +14,8 @@ from uwbcli.model import Epoch
 from uwbcli.model.track import Track
 
 if TYPE_CHECKING:
+    import io
+
     from uwbcli.io.spool import StdinCopy
 
 
@@ -100,7 +103,6 @@ def summarise_file(log_path: str, stdin_limit: int | None = None) -> dict[str, A
 
 
 def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
-    from uwbcli.errors import UwbError
     from uwbcli.io.mcap_read import header_library
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.ros_types import ros_kind
@@ -108,33 +110,25 @@ def _summarise(log_path: str, stdin: StdinCopy | None) -> dict[str, Any]:
     from uwbcli.io.streams import display_name, is_mcap
     from uwbcli.io.track import read_track
 
-    stream = None
-    if stdin is not None:
-        stream = stdin.stream
-        if _csv_track_head(stream.peek(4096)):  # a CSV track on stdin: read as one, once (no copy)
+    stream = stdin.stream if stdin is not None else None
+    if is_csv_track(log_path, stream):  # a CSV track (not a range log): read as one, once (no copy)
+        if stdin is not None:
             stdin.stop()
-            return {"source": display_name(log_path), "format": "csv", "epochs": 0,
-                    "track": summarise_track(read_track(log_path, stream))}
+        return {"source": display_name(log_path), "format": "csv", "epochs": 0,
+                "track": summarise_track(read_track(log_path, stream))}
+    if stdin is not None and stream is not None:
         library = header_library(stream.peek(4096)) if is_mcap(stream) else None
         if not is_mcap(stream) or ros_kind(stream) or library is not None and not library.startswith("uwbcli "):
             stdin.stop()  # a CSV range log, a ROS bag, another library's MCAP (only uwb writes /uwb/track): no copy
     info = RangeLogInfo(log_path, allow_foreign=True)
-    try:
-        summary = summarise(_copy_stops(read_range_log(log_path, info, stream), stdin), info)
-    except UwbError:
-        if not is_csv_track(log_path):
-            raise
-        summary = {"source": log_path, "format": "csv", "epochs": 0}
-    if summary["epochs"] == 0 and (TOPIC_TRACK in summary.get("other_topics", {})
-                                   or summary["format"] == "csv" and is_csv_track(log_path)):
+    summary = summarise(_copy_stops(read_range_log(log_path, info, stream), stdin), info)
+    if summary["epochs"] == 0 and TOPIC_TRACK in summary.get("other_topics", {}):
         again = stdin.reread() if stdin is not None else None
         if stdin is None or again is not None:
             summary["track"] = summarise_track(read_track(log_path, again))
         else:
             summary["warnings"].append(f"{summary['source']}: a track (/uwb/track) on stdin whose rows uwb info cannot "
                                        f"read a second time: {stdin.why_not()}: give its path")
-        if summary["format"] == "csv":  # a CSV track is not a range log: only its track summary
-            return summary
     if TOPIC_ANCHOR_RANGES in summary["other_topics"] and log_path != "-":
         from uwbcli.io.anchor_ranges import read_anchor_ranges
 
@@ -152,20 +146,20 @@ def _copy_stops(epochs: Iterable[Epoch], stdin: StdinCopy | None) -> Iterator[Ep
         yield epoch
 
 
-def _csv_track_head(head: bytes) -> bool:
-    """Whether a file's first bytes are a track's header (``t,tag,x,y``) rather than a range log's."""
+def is_csv_track(path: str, stream: io.BufferedReader | None = None) -> bool:
+    """Whether a file (or ``stream``, peeked, not consumed) starts with a track's header (``t,tag,x,y``) rather than
+    a range log's."""
+    if stream is not None:
+        head = stream.peek(4096)
+    elif not os.path.isfile(path):  # a FIFO (`<(...)`) is not read here: its bytes are for the one read
+        return False
+    else:
+        try:
+            with open(path, "rb") as f:
+                head = f.readline(4096)
+        except OSError:  # stdin without its stream, a directory (a ROS 2 bag), a file that does not open
+            return False
     return head.lstrip(b"\xef\xbb\xbf").startswith(b"t,tag,x,y")
-
-
-def is_csv_track(path: str) -> bool:
-    """Whether a file starts with a track's header (``t,tag,x,y``) rather than a range log's."""
-    if path == "-":
-        return False
-    try:
-        with open(path, "rb") as f:
-            return _csv_track_head(f.readline(4096))
-    except OSError:
-        return False
 
 
 def summarise_track(track: Track) -> dict[str, Any]:
