@@ -7,6 +7,7 @@ The bags are made by rosbags' own writers (tests/io/ros_bags.py); rosbags closes
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -292,3 +293,22 @@ def test_the_ros1_first_pass_opens_only_the_chunks_with_new_connections(tmp_path
     assert sorted(c.topic for c in reader.connections) == [f"/uwb/range_A{i}" for i in range(3)]
     assert sum(1 for _ in reader.messages(reader.connections)) == expected
     assert first <= 2 and len(opened) - first == state.chunks > 5
+
+
+def test_a_bag_directory_names_its_cut_and_damaged_file(bag, whole, tmp_path) -> None:
+    """In a directory of several .mcap files the cut line and the damage line name the file (before: only the
+    directory, and a byte offset of one of its files)."""
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = bytearray(data[:len(data) * 2 // 3])
+    second = data.index(b"\x06", data.index(b"\x06", 200) + 1000)  # inside the first chunk's data: damaged
+    cut[second: second + 40] = bytes(40)
+    (tmp_path / "split").mkdir()
+    write_range_bag(tmp_path / "b0", "mcap", walk_epochs(5)).rename(tmp_path / "split" / "walk_0.mcap")
+    (tmp_path / "split" / "walk_1.mcap").write_bytes(bytes(cut))
+    info = RangeLogInfo("split")
+    assert _ranges(tmp_path / "split", info)
+    [line] = [w for w in info.warnings() if CUT in w]
+    assert line.startswith(f"{tmp_path / 'split'}: {CUT} {info.mcap.cut_at} of walk_1.mcap (a crash or a cut "
+                           "pipe)"), line
+    damage = info.mcap.warnings()
+    assert damage and all(re.match(r"damaged (chunk \d+|record) at byte \d+ of walk_1\.mcap[ :]", d) for d in damage)

@@ -35,9 +35,11 @@ class McapDamage(Record):
     end_ns: int | None = None
     lost: dict[str, int] | None = None  # messages lost per topic, from the message indexes (empty: unknown)
     rest_lost: bool = False  # nothing after this record could be read
+    file: str | None = None  # the file's name, in a bag directory of several
 
     def __init__(self, offset: int, reason: str, chunk: int | None = None, start_ns: int | None = None,
-                 end_ns: int | None = None, lost: dict[str, int] | None = None, rest_lost: bool = False) -> None:
+                 end_ns: int | None = None, lost: dict[str, int] | None = None, rest_lost: bool = False,
+                 file: str | None = None) -> None:
         self.offset = offset
         self.reason = reason
         self.chunk = chunk
@@ -45,17 +47,19 @@ class McapDamage(Record):
         self.end_ns = end_ns
         self.lost = lost
         self.rest_lost = rest_lost
+        self.file = file
 
     def describe(self, total_chunks: int = 0, epochs_topic: str | None = None) -> str:
         """One line: what was damaged, where, why and what it cost (the messages on ``epochs_topic`` counted
         as epochs)."""
+        in_file = f" of {self.file}" if self.file is not None else ""
         if self.chunk is not None:
-            of = f" of {total_chunks}" if total_chunks else ""
-            what = f"chunk {self.chunk}{of} at byte {self.offset}"
+            of = f" of {total_chunks}" if total_chunks and self.file is None else ""  # the count is the files'
+            what = f"chunk {self.chunk}{of} at byte {self.offset}{in_file}"
             if self.start_ns is not None and self.end_ns is not None:
                 what += f" (log time {self.start_ns / 1e9:.3f} .. {self.end_ns / 1e9:.3f} s)"
         else:
-            what = f"record at byte {self.offset}"
+            what = f"record at byte {self.offset}{in_file}"
         if self.rest_lost:
             return f"damaged {what}: {self.reason}: the rest of the file could not be read"
         if not self.lost:  # a chunk without message indexes after it
@@ -85,12 +89,13 @@ class McapReadState(Record):
     cut_at: int | None = None  # truncated: the bytes of complete records, from the file's start
     last_log_ns: int | None = None  # the last complete chunk's (or message's) log time
     schema_texts: dict[str, tuple[str, str]]  # a ROS schema's encoding and text, by name (rosbag_cut's types)
+    cut_file: str | None = None  # truncated, in a bag directory of several files: the cut one's name
 
     def __init__(self, library: str | None = None, metadata: dict[str, dict[str, str]] | None = None,
                  truncated: bool = False, complete: bool = False, chunks: int = 0,
                  damage: list[McapDamage] | None = None, topics: dict[str, TopicInfo] | None = None,
                  orphans: int = 0, cut_at: int | None = None, last_log_ns: int | None = None,
-                 schema_texts: dict[str, tuple[str, str]] | None = None) -> None:
+                 schema_texts: dict[str, tuple[str, str]] | None = None, cut_file: str | None = None) -> None:
         self.library = library
         self.metadata = {} if metadata is None else metadata
         self.truncated = truncated
@@ -102,12 +107,14 @@ class McapReadState(Record):
         self.cut_at = cut_at
         self.last_log_ns = last_log_ns
         self.schema_texts = {} if schema_texts is None else schema_texts
+        self.cut_file = cut_file
 
     def cut_warning(self) -> str | None:
         """One line when the stream was cut short: where, and what was kept (None if it was not)."""
         if not self.truncated:
             return None
         at = f" at byte {self.cut_at}" if self.cut_at is not None else ""
+        at += f" of {self.cut_file}" if self.cut_file is not None else ""
         kept = sum(t.messages for t in self.topics.values())
         last = f", the last at log time {self.last_log_ns / 1e9:.3f} s" if self.last_log_ns is not None and kept else ""
         return (f"the file is cut short{at} (a crash or a cut pipe): every complete chunk was read ({kept} messages "

@@ -119,11 +119,13 @@ class CutMcapReader:
                     for topic, _, log_ns, payload in batch:
                         yield by_topic[topic.topic], log_ns, payload
             whole = self.state
+            several = len(self.paths) > 1  # the lines name the file
             whole.chunks += state.chunks
-            whole.damage.extend(state.damage)
+            whole.damage.extend(d.replace(file=path.name) if several else d for d in state.damage)
             whole.orphans += state.orphans
             if (cut := _cut_at(path, state)) is not None:
                 whole.truncated, whole.cut_at = True, cut
+                whole.cut_file = path.name if several else None
             if state.last_log_ns is not None:
                 whole.last_log_ns = state.last_log_ns
 
