@@ -312,3 +312,18 @@ def test_a_bag_directory_names_its_cut_and_damaged_file(bag, whole, tmp_path) ->
                            "pipe)"), line
     damage = info.mcap.warnings()
     assert damage and all(re.match(r"damaged (chunk \d+|record) at byte \d+ of walk_1\.mcap[ :]", d) for d in damage)
+
+
+def test_a_folder_of_separate_recordings_is_no_bag(tmp_path) -> None:
+    """run_a.mcap and run_b.mcap without metadata.yaml are two recordings, not one bag split in files: refused as a
+    directory (before: joined into one, only a note and a backward-time-jump warning); a folder named like an .mcap
+    is no file of the bag (before: opened first, the directory refused)."""
+    (tmp_path / "runs").mkdir()
+    for name, part in (("run_a", walk_epochs(5)), ("run_b", walk_epochs(8))):
+        write_range_bag(tmp_path / name, "mcap", part).rename(tmp_path / "runs" / f"{name}.mcap")
+    with pytest.raises(UwbError, match="is a directory, not a file"):
+        list(read_range_log(str(tmp_path / "runs")))
+    (tmp_path / "one").mkdir()
+    (tmp_path / "one" / "a.mcap").mkdir()
+    write_range_bag(tmp_path / "w", "mcap", walk_epochs(5)).rename(tmp_path / "one" / "walk_0.mcap")
+    assert len(list(read_range_log(str(tmp_path / "one")))) == 5

@@ -8,6 +8,8 @@ bags that carry no definitions), building a message with every field not given a
 from __future__ import annotations
 
 import os
+import re
+from pathlib import Path
 from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
@@ -57,19 +59,33 @@ def ros_kind(stream: BinaryIO) -> str | None:
 
 
 def is_ros2_dir(path: str) -> bool:
-    """A ROS 2 bag directory: its metadata.yaml, or (a recording that crashed before writing it) a ROS 2 MCAP file
-    (profile ``ros2``: a folder of uwb's own MCAP logs is not a bag)."""
+    """A ROS 2 bag directory: its metadata.yaml, or (a recording that crashed before writing it) the ``.mcap`` files
+    of one recording (:func:`mcap_files`: one file, or ``<stem>_<N>.mcap`` of one stem) whose first is a ROS 2 MCAP
+    (profile ``ros2``: a folder of uwb's own MCAP logs is not a bag, nor one of separate recordings)."""
     if not os.path.isdir(path):
         return False
     if os.path.exists(os.path.join(path, "metadata.yaml")):
         return True
-    for name in sorted(n for n in os.listdir(path) if n.endswith(".mcap")):
-        try:
-            with open(os.path.join(path, name), "rb") as f:
-                return ros_kind(f) == "mcap"
-        except OSError:
-            return False
-    return False
+    files = mcap_files(path)
+    stems = {m.group(1) if (m := re.fullmatch(r"(.+)_\d+\.mcap", f.name)) else None for f in files}
+    if not files or len(files) > 1 and (len(stems) > 1 or None in stems):
+        return False
+    try:
+        with open(files[0], "rb") as f:
+            return ros_kind(f) == "mcap"
+    except OSError:
+        return False
+
+
+def mcap_files(directory: str) -> list[Path]:
+    """The ``.mcap`` files (not directories) of a bag directory, in recording order (``bag_0``, ``bag_1``, ...,
+    ``bag_10``)."""
+    try:
+        names = [n for n in os.listdir(directory) if n.endswith(".mcap") and os.path.isfile(os.path.join(directory, n))]
+    except OSError:
+        return []
+    key = lambda n: [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", n)]  # noqa: E731
+    return [Path(directory) / n for n in sorted(names, key=key)]
 
 
 def rosbags(what: str = "a ROS bag", source: str | None = None) -> Any:

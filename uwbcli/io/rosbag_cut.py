@@ -15,7 +15,6 @@ messages come in file order (a recorder writes them as they arrive), the cut and
 from __future__ import annotations
 
 import os
-import re
 import struct
 from collections.abc import Iterator
 from io import BytesIO
@@ -25,7 +24,7 @@ from typing import Any, NamedTuple
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_state import McapDamage, McapReadState
 from uwbcli.io.recording_guard import MCAP_MAGIC
-from uwbcli.io.ros_types import ROS1_MAGIC, typestore
+from uwbcli.io.ros_types import ROS1_MAGIC, mcap_files, typestore
 
 _IDL_SEP = "=" * 80 + "\n"
 
@@ -35,13 +34,6 @@ class Connection(NamedTuple):
 
     topic: str
     msgtype: str
-
-
-def mcap_files(directory: str) -> list[Path]:
-    """The ``.mcap`` files of a bag directory, in recording order (``bag_0``, ``bag_1``, ..., ``bag_10``)."""
-    names = [n for n in os.listdir(directory) if n.endswith(".mcap") and os.path.isfile(os.path.join(directory, n))]
-    key = lambda n: [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", n)]  # noqa: E731
-    return [Path(directory) / n for n in sorted(names, key=key)]
 
 
 def is_cut_mcap(path: Path, source: str) -> bool:
