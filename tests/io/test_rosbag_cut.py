@@ -327,3 +327,22 @@ def test_a_folder_of_separate_recordings_is_no_bag(tmp_path) -> None:
     (tmp_path / "one" / "a.mcap").mkdir()
     write_range_bag(tmp_path / "w", "mcap", walk_epochs(5)).rename(tmp_path / "one" / "walk_0.mcap")
     assert len(list(read_range_log(str(tmp_path / "one")))) == 5
+
+
+def test_a_cut_ros2_mcap_is_read_twice(bag, whole, tmp_path, monkeypatch) -> None:
+    """A first pass (topics, definitions, the cut: no decoding) and the messages' (before: four, the first pass made
+    again by is_cut_mcap and by the cut reader)."""
+    from uwbcli.io import mcap_read
+
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = _write(tmp_path / "cut.mcap", data[:len(data) * 2 // 3])
+    passes, real = [], mcap_read._batches
+    monkeypatch.setattr(mcap_read, "_batches", lambda *a, **k: passes.append(1) or real(*a, **k))
+    info = RangeLogInfo("cut")
+    got = _ranges(cut, info)
+    assert got and got == whole[:len(got)] and info.mcap.truncated and len(passes) == 2
+    (tmp_path / "dir").mkdir()  # a bag directory, its file cut: the cut reader's own first pass, the messages'
+    (tmp_path / "dir" / "metadata.yaml").write_text((bag / "metadata.yaml").read_text())
+    (tmp_path / "dir" / "walk.mcap").write_bytes(cut.read_bytes())
+    passes.clear()
+    assert _ranges(tmp_path / "dir") == got and len(passes) == 2

@@ -292,7 +292,7 @@ def _ros2_mcap(path: str, stream: BinaryIO, source: str, info: RangeLogInfo) -> 
     if any(ti.message_encoding != "cdr" for ti in state.topics.values()):
         yield from iter_mcap_epochs(stream, source, info)
     else:
-        yield from read_ros_bag(path, stream, "mcap", source, info)
+        yield from read_ros_bag(path, stream, "mcap", source, info, state)  # its first pass: a cut one's reader
 
 
 def no_epochs_reason(info: RangeLogInfo) -> str:

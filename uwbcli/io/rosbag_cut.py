@@ -36,18 +36,6 @@ class Connection(NamedTuple):
     msgtype: str
 
 
-def is_cut_mcap(path: Path, source: str) -> bool:
-    """Whether the MCAP file at ``path`` is cut short: before its data end, or in its summary (after every
-    message: its footer lost), read without decoding."""
-    from uwbcli.io.mcap_read import iter_mcap_payloads
-
-    state = McapReadState()
-    with open(path, "rb") as stream:
-        for _ in iter_mcap_payloads(stream, source, state, topics=()):
-            pass
-    return _cut_at(path, state) is not None
-
-
 def _ros1_unindexed(path: Path) -> bool:
     """Whether the ROS 1 bag's header gives no index (0: the recorder never finished), one past its end, or an
     index whose records do not run whole to the end of the file (cut inside it)."""
@@ -80,19 +68,25 @@ def _cut_at(path: Path, state: McapReadState) -> int | None:
 
 class CutMcapReader:
     """rosbags' ``AnyReader`` for ROS 2 MCAP files that may be cut short (see the module); ``state`` receives the
-    cut, the chunks and the damage of the read (its topics are counted by the caller)."""
+    cut, the chunks and the damage of the read (its topics are counted by the caller). ``firsts``: each file's first
+    pass (its topics, definitions and cut, without decoding), if the caller made them; else made here."""
 
-    def __init__(self, paths: list[Path], source: str, state: McapReadState) -> None:
+    def __init__(self, paths: list[Path], source: str, state: McapReadState,
+                 firsts: list[McapReadState] | None = None) -> None:
         from uwbcli.io.mcap_read import iter_mcap_payloads
 
         self.paths, self.source, self.state = paths, source, state
+        if firsts is None:
+            firsts = []
+            for path in paths:
+                firsts.append(McapReadState())
+                with open(path, "rb") as stream:
+                    for _ in iter_mcap_payloads(stream, source, firsts[-1], topics=(), encoding="cdr"):
+                        pass
+        self.cut = any(_cut_at(path, first) is not None for path, first in zip(paths, firsts))
         topics: dict[str, Connection] = {}
         texts: dict[str, tuple[str, str]] = {}
-        for path in paths:
-            first = McapReadState()
-            with open(path, "rb") as stream:
-                for _ in iter_mcap_payloads(stream, source, first, topics=(), encoding="cdr"):
-                    pass
+        for first in firsts:
             for info in first.topics.values():
                 if info.message_encoding == "cdr":
                     topics.setdefault(info.topic, Connection(info.topic, info.schema))
@@ -128,14 +122,16 @@ class CutMcapReader:
         pass
 
 
-def mended_reader(path: Path, kind: str, source: str, info: Any, why: str = ""
+def mended_reader(path: Path, kind: str, source: str, info: Any, why: str = "", first: McapReadState | None = None
                   ) -> CutMcapReader | CutRos1Reader | None:
     """A reader of what a bag rosbags refused holds, or None (not a case this module mends): a ROS 2 MCAP file cut
     short, a ROS 1 bag without its index (:class:`CutRos1Reader`), or a bag directory holding ``.mcap`` files
     whose ``metadata.yaml`` is missing or does not read (a note in ``info.notes`` says so), or one of whose files
-    is cut. ``info``: the read's RangeLogInfo; ``why``: rosbags' reason (one line)."""
+    is cut. ``info``: the read's RangeLogInfo; ``why``: rosbags' reason (one line); ``first``: the MCAP file's first
+    pass, if the caller made one (:func:`uwbcli.io.rangelog._ros2_mcap`): not read again."""
     if kind == "mcap":
-        return CutMcapReader([path], source, info.mcap) if is_cut_mcap(path, source) else None
+        reader = CutMcapReader([path], source, info.mcap, None if first is None else [first])
+        return reader if reader.cut else None
     if kind == "ros1":
         return CutRos1Reader(path, source, info.mcap) if _ros1_unindexed(path) else None
     if kind != "dir":
@@ -144,13 +140,14 @@ def mended_reader(path: Path, kind: str, source: str, info: Any, why: str = ""
     if not files:
         return None
     names = ", ".join(f.name for f in files)
+    reader = CutMcapReader(files, source, info.mcap)
     if not (path / "metadata.yaml").is_file():
         info.notes.append(f"the bag directory has no metadata.yaml (a recording that ended in a crash?): read "
                           f"its .mcap file(s) instead: {names}")
-    elif not any(is_cut_mcap(f, source) for f in files):
+    elif not reader.cut:
         info.notes.append(f"the bag's metadata.yaml does not read (cut short?{': ' + why if why else ''}): read its "
                           f".mcap file(s) instead: {names}")
-    return CutMcapReader(files, source, info.mcap)
+    return reader
 
 
 _U32 = struct.Struct("<I")

@@ -34,6 +34,7 @@ from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import check_anchor_id, check_range, check_tag, check_time
+from uwbcli.io.mcap_state import McapReadState
 from uwbcli.io.ros_types import (  # noqa: F401  (ROS1_MAGIC .. ros_kind: told apart there, named here too)
     KNOWN_MSG_DEFS,
     ROS1_MAGIC,
@@ -239,9 +240,11 @@ def _maps(connections: list[Any], options: RosReadOptions, source: str) -> dict[
     return maps
 
 
-def iter_ros_epochs(path: Path, source: str, kind: str, info: Any) -> Iterator[Epoch]:
+def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapReadState | None = None
+                    ) -> Iterator[Epoch]:
     """The epochs of the ROS bag at ``path`` (a ``.bag``, ``.mcap``, ``.db3`` file or a bag directory);
-    ``info`` a :class:`uwbcli.io.rangelog.RangeLogInfo` (not imported: rangelog imports this module)."""
+    ``info`` a :class:`uwbcli.io.rangelog.RangeLogInfo` (not imported: rangelog imports this module); ``first``:
+    what a first pass over an MCAP file learned (its topics, definitions and cut), for a cut one's reader."""
     rosbags(f"reading a {'ROS 1' if kind == 'ros1' else 'ROS 2'} bag", source)
     from rosbags.highlevel import AnyReader, AnyReaderError
 
@@ -257,7 +260,7 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any) -> Iterator[E
         from uwbcli.io.rosbag_cut import mended_reader
 
         why = " ".join(str(err).split())  # one line (a YAML error spans several, with a caret)
-        reader = mended_reader(path, kind, source, info, why)  # cut short, or its metadata.yaml lost
+        reader = mended_reader(path, kind, source, info, why, first)  # cut short, or its metadata.yaml lost
         if reader is None:
             raise UwbError(f"not a readable ROS bag: {why}", source=source) from None
     try:
@@ -344,10 +347,12 @@ def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], opti
         yield close(tag)
 
 
-def read_ros_bag(path: str, stream: BinaryIO | None, kind: str, source: str, info: Any) -> Iterator[Epoch]:
-    """The epochs of a ROS bag given as a path (a bag directory: ``stream`` None) or an open stream."""
+def read_ros_bag(path: str, stream: BinaryIO | None, kind: str, source: str, info: Any,
+                 first: McapReadState | None = None) -> Iterator[Epoch]:
+    """The epochs of a ROS bag given as a path (a bag directory: ``stream`` None) or an open stream (``first``: see
+    :func:`iter_ros_epochs`)."""
     if stream is None:
         yield from iter_ros_epochs(Path(path), source, "dir", info)
         return
     with bag_path(path, stream, kind) as p:
-        yield from iter_ros_epochs(p, source, kind, info)
+        yield from iter_ros_epochs(p, source, kind, info, first)
