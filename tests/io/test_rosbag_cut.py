@@ -7,6 +7,7 @@ The bags are made by rosbags' own writers (tests/io/ros_bags.py); rosbags closes
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -133,6 +134,8 @@ def test_a_cut_before_any_chunk_says_so(bag, tmp_path) -> None:
 
     assert no_epochs_reason(info).endswith(" (a crash or a cut pipe): every complete chunk was read (0 messages "
                                            "kept): no range message was in it")
+    proc = run_uwb("info", cut)  # no topic was read: not a hint to name one, the cut line says why
+    assert proc.returncode == 0 and CUT in proc.stdout.decode() and b"--ros-topic" not in proc.stdout, proc.stdout
 
 
 @pytest.fixture(scope="module")
@@ -166,12 +169,10 @@ def test_a_ros1_bag_cut_anywhere_keeps_a_prefix(ros1_bag, tmp_path_factory, shar
     assert f"({sum(t.messages for t in info.mcap.topics.values())} messages kept" in line
 
 
-@pytest.mark.parametrize("compression", ["BZ2", "LZ4"])
-def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path, compression) -> None:
-    """Compressed chunks decompress as rosbags' reader does; one that does not is skipped and said, the rest kept."""
+def _compressed_bag(path, compression: str = "BZ2"):
+    """A ROS 1 bag of 200 epochs in compressed chunks of about 4 kB."""
     from rosbags.rosbag1 import Writer
 
-    path = tmp_path / "walk.bag"
     writer = BagWriter(path, "ros1")
     writer.writer.set_compression(getattr(Writer.CompressionFormat, compression))
     writer.writer.chunk_threshold = 4096
@@ -179,7 +180,13 @@ def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path,
         for t, _tag, ranges in walk_epochs(200):
             for anchor, value in ranges.items():
                 writer.sensor_range(f"/uwb/range_{anchor}", t, anchor, value)
-    data = path.read_bytes()
+    return path
+
+
+@pytest.mark.parametrize("compression", ["BZ2", "LZ4"])
+def test_a_compressed_ros1_bag_cut_short_and_a_damaged_chunk(ros1_bag, tmp_path, compression) -> None:
+    """Compressed chunks decompress as rosbags' reader does; one that does not is skipped and said, the rest kept."""
+    data = _compressed_bag(tmp_path / "walk.bag", compression).read_bytes()
     cut = tmp_path / "cut.bag"
     cut.write_bytes(data[:len(data) * 3 // 4])
     got = _ranges(cut)
@@ -233,3 +240,109 @@ def test_a_ros1_bag_never_indexed_is_read_whole(ros1_bag, tmp_path) -> None:
     summary = json.loads(proc.stdout)
     assert summary["epochs"] == 200 and summary["truncated"] and summary["format"] == "ros1"
     assert any(CUT in w and "(600 messages kept" in w for w in summary["warnings"]), summary["warnings"]
+
+
+def test_a_ros1_bag_whose_first_chunk_is_damaged(ros1_bag, tmp_path) -> None:
+    """The first chunk holds every connection record (ROS 1 writes one once): zeroed, the later chunks' messages are
+    counted as orphans (before: dropped unsaid, 0 kept and "no topic of a known range type"); the bag's index at the
+    end, when it is there, gives the connections back and every later chunk is read."""
+    from uwbcli.io.rangelog import no_epochs_reason
+
+    data = _compressed_bag(tmp_path / "walk.bag").read_bytes()
+    first = data.index(b"op=\x05")
+    for name, end in (("cut", len(data) * 3 // 4), ("indexed", len(data) - 10)):
+        broken = bytearray(data[:end])
+        broken[first + 200: first + 260] = bytes(60)
+        (tmp_path / name).write_bytes(bytes(broken))
+    whole_cut = _ranges(_write(tmp_path / "c.bag", data[:len(data) * 3 // 4]))
+    info = RangeLogInfo("cut")
+    assert _ranges(tmp_path / "cut", info) == []
+    [damage, orphans] = info.damage_warnings()
+    lost = int(damage.split("skipped, ")[1].split()[0])
+    assert orphans.endswith(f"/cut: {len(whole_cut) - lost} messages on channels whose channel record was lost in "
+                            "the damage: skipped")
+    assert no_epochs_reason(info).startswith(f"1 damaged chunk(s) skipped, {len(whole_cut) - lost} later messages ")
+    info = RangeLogInfo("indexed")
+    kept = _ranges(tmp_path / "indexed", info)
+    assert kept == ros1_bag[1][lost:] and info.mcap.orphans == 0
+    assert "lost (" in info.damage_warnings()[0] and "a connection lost with it" not in info.damage_warnings()[0]
+
+
+def _write(path, data: bytes):
+    path.write_bytes(data)
+    return path
+
+
+def test_the_ros1_first_pass_opens_only_the_chunks_with_new_connections(tmp_path, monkeypatch) -> None:
+    """The connection records are found by opening only the chunks whose index data names a connection not yet known
+    (here the first: every connection starts there) and one without index data (the last before the cut); before:
+    every chunk was decompressed twice (2.5 s of 6.0 s on a 9.8 MB bz2 bag)."""
+    from rosbags.rosbag1.reader import decompressors
+
+    from uwbcli.io.mcap_state import McapReadState
+    from uwbcli.io.rosbag_cut import CutRos1Reader
+
+    data = _compressed_bag(tmp_path / "walk.bag").read_bytes()
+    cut = _write(tmp_path / "cut.bag", data[:len(data) * 3 // 4])
+    expected = len(_ranges(cut))
+    opened = []
+    monkeypatch.setitem(decompressors, "bz2", lambda raw, bz2=decompressors["bz2"]: opened.append(1) or bz2(raw))
+    state = McapReadState()
+    reader = CutRos1Reader(cut, "cut.bag", state)
+    first = len(opened)
+    assert sorted(c.topic for c in reader.connections) == [f"/uwb/range_A{i}" for i in range(3)]
+    assert sum(1 for _ in reader.messages(reader.connections)) == expected
+    assert first <= 2 and len(opened) - first == state.chunks > 5
+
+
+def test_a_bag_directory_names_its_cut_and_damaged_file(bag, whole, tmp_path) -> None:
+    """In a directory of several .mcap files the cut line and the damage line name the file (before: only the
+    directory, and a byte offset of one of its files)."""
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = bytearray(data[:len(data) * 2 // 3])
+    second = data.index(b"\x06", data.index(b"\x06", 200) + 1000)  # inside the first chunk's data: damaged
+    cut[second: second + 40] = bytes(40)
+    (tmp_path / "split").mkdir()
+    write_range_bag(tmp_path / "b0", "mcap", walk_epochs(5)).rename(tmp_path / "split" / "walk_0.mcap")
+    (tmp_path / "split" / "walk_1.mcap").write_bytes(bytes(cut))
+    info = RangeLogInfo("split")
+    assert _ranges(tmp_path / "split", info)
+    [line] = [w for w in info.warnings() if CUT in w]
+    assert line.startswith(f"{tmp_path / 'split'}: {CUT} {info.mcap.cut_at} of walk_1.mcap (a crash or a cut "
+                           "pipe)"), line
+    damage = info.mcap.warnings()
+    assert damage and all(re.match(r"damaged (chunk \d+|record) at byte \d+ of walk_1\.mcap[ :]", d) for d in damage)
+
+
+def test_a_folder_of_separate_recordings_is_no_bag(tmp_path) -> None:
+    """run_a.mcap and run_b.mcap without metadata.yaml are two recordings, not one bag split in files: refused as a
+    directory (before: joined into one, only a note and a backward-time-jump warning); a folder named like an .mcap
+    is no file of the bag (before: opened first, the directory refused)."""
+    (tmp_path / "runs").mkdir()
+    for name, part in (("run_a", walk_epochs(5)), ("run_b", walk_epochs(8))):
+        write_range_bag(tmp_path / name, "mcap", part).rename(tmp_path / "runs" / f"{name}.mcap")
+    with pytest.raises(UwbError, match="is a directory, not a file"):
+        list(read_range_log(str(tmp_path / "runs")))
+    (tmp_path / "one").mkdir()
+    (tmp_path / "one" / "a.mcap").mkdir()
+    write_range_bag(tmp_path / "w", "mcap", walk_epochs(5)).rename(tmp_path / "one" / "walk_0.mcap")
+    assert len(list(read_range_log(str(tmp_path / "one")))) == 5
+
+
+def test_a_cut_ros2_mcap_is_read_twice(bag, whole, tmp_path, monkeypatch) -> None:
+    """A first pass (topics, definitions, the cut: no decoding) and the messages' (before: four, the first pass made
+    again by is_cut_mcap and by the cut reader)."""
+    from uwbcli.io import mcap_read
+
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = _write(tmp_path / "cut.mcap", data[:len(data) * 2 // 3])
+    passes, real = [], mcap_read._batches
+    monkeypatch.setattr(mcap_read, "_batches", lambda *a, **k: passes.append(1) or real(*a, **k))
+    info = RangeLogInfo("cut")
+    got = _ranges(cut, info)
+    assert got and got == whole[:len(got)] and info.mcap.truncated and len(passes) == 2
+    (tmp_path / "dir").mkdir()  # a bag directory, its file cut: the cut reader's own first pass, the messages'
+    (tmp_path / "dir" / "metadata.yaml").write_text((bag / "metadata.yaml").read_text())
+    (tmp_path / "dir" / "walk.mcap").write_bytes(cut.read_bytes())
+    passes.clear()
+    assert _ranges(tmp_path / "dir") == got and len(passes) == 2

@@ -292,7 +292,7 @@ def _ros2_mcap(path: str, stream: BinaryIO, source: str, info: RangeLogInfo) -> 
     if any(ti.message_encoding != "cdr" for ti in state.topics.values()):
         yield from iter_mcap_epochs(stream, source, info)
     else:
-        yield from read_ros_bag(path, stream, "mcap", source, info)
+        yield from read_ros_bag(path, stream, "mcap", source, info, state)  # its first pass: a cut one's reader
 
 
 def no_epochs_reason(info: RangeLogInfo) -> str:
@@ -314,6 +314,10 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
             return f"the MCAP has no {TOPIC_RANGES} message, only {other}{hint}"
         return f"the MCAP has no {TOPIC_RANGES} message"
     if info.format in ("ros1", "ros2"):
+        if info.mcap.damaged:  # the range topics' messages (or their connection records) were in what was lost
+            orphans = f", {info.mcap.orphans} later messages whose connection was lost with them" \
+                if info.mcap.orphans else ""
+            return f"{len(info.mcap.damage)} damaged chunk(s) skipped{orphans}: no range message could be read"
         if info.mcap.truncated:
             return f"{info.mcap.cut_warning()}: no range message was in it"
         if not info.ros_topics:

@@ -15,7 +15,6 @@ messages come in file order (a recorder writes them as they arrive), the cut and
 from __future__ import annotations
 
 import os
-import re
 import struct
 from collections.abc import Iterator
 from io import BytesIO
@@ -25,7 +24,7 @@ from typing import Any, NamedTuple
 from uwbcli.errors import UwbError
 from uwbcli.io.mcap_state import McapDamage, McapReadState
 from uwbcli.io.recording_guard import MCAP_MAGIC
-from uwbcli.io.ros_types import ROS1_MAGIC, typestore
+from uwbcli.io.ros_types import ROS1_MAGIC, mcap_files, typestore
 
 _IDL_SEP = "=" * 80 + "\n"
 
@@ -35,25 +34,6 @@ class Connection(NamedTuple):
 
     topic: str
     msgtype: str
-
-
-def mcap_files(directory: str) -> list[Path]:
-    """The ``.mcap`` files of a bag directory, in recording order (``bag_0``, ``bag_1``, ..., ``bag_10``)."""
-    names = [n for n in os.listdir(directory) if n.endswith(".mcap") and os.path.isfile(os.path.join(directory, n))]
-    key = lambda n: [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", n)]  # noqa: E731
-    return [Path(directory) / n for n in sorted(names, key=key)]
-
-
-def is_cut_mcap(path: Path, source: str) -> bool:
-    """Whether the MCAP file at ``path`` is cut short: before its data end, or in its summary (after every
-    message: its footer lost), read without decoding."""
-    from uwbcli.io.mcap_read import iter_mcap_payloads
-
-    state = McapReadState()
-    with open(path, "rb") as stream:
-        for _ in iter_mcap_payloads(stream, source, state, topics=()):
-            pass
-    return _cut_at(path, state) is not None
 
 
 def _ros1_unindexed(path: Path) -> bool:
@@ -88,19 +68,25 @@ def _cut_at(path: Path, state: McapReadState) -> int | None:
 
 class CutMcapReader:
     """rosbags' ``AnyReader`` for ROS 2 MCAP files that may be cut short (see the module); ``state`` receives the
-    cut, the chunks and the damage of the read (its topics are counted by the caller)."""
+    cut, the chunks and the damage of the read (its topics are counted by the caller). ``firsts``: each file's first
+    pass (its topics, definitions and cut, without decoding), if the caller made them; else made here."""
 
-    def __init__(self, paths: list[Path], source: str, state: McapReadState) -> None:
+    def __init__(self, paths: list[Path], source: str, state: McapReadState,
+                 firsts: list[McapReadState] | None = None) -> None:
         from uwbcli.io.mcap_read import iter_mcap_payloads
 
         self.paths, self.source, self.state = paths, source, state
+        if firsts is None:
+            firsts = []
+            for path in paths:
+                firsts.append(McapReadState())
+                with open(path, "rb") as stream:
+                    for _ in iter_mcap_payloads(stream, source, firsts[-1], topics=(), encoding="cdr"):
+                        pass
+        self.cut = any(_cut_at(path, first) is not None for path, first in zip(paths, firsts))
         topics: dict[str, Connection] = {}
         texts: dict[str, tuple[str, str]] = {}
-        for path in paths:
-            first = McapReadState()
-            with open(path, "rb") as stream:
-                for _ in iter_mcap_payloads(stream, source, first, topics=(), encoding="cdr"):
-                    pass
+        for first in firsts:
             for info in first.topics.values():
                 if info.message_encoding == "cdr":
                     topics.setdefault(info.topic, Connection(info.topic, info.schema))
@@ -119,11 +105,13 @@ class CutMcapReader:
                     for topic, _, log_ns, payload in batch:
                         yield by_topic[topic.topic], log_ns, payload
             whole = self.state
+            several = len(self.paths) > 1  # the lines name the file
             whole.chunks += state.chunks
-            whole.damage.extend(state.damage)
+            whole.damage.extend(d.replace(file=path.name) if several else d for d in state.damage)
             whole.orphans += state.orphans
             if (cut := _cut_at(path, state)) is not None:
                 whole.truncated, whole.cut_at = True, cut
+                whole.cut_file = path.name if several else None
             if state.last_log_ns is not None:
                 whole.last_log_ns = state.last_log_ns
 
@@ -134,14 +122,16 @@ class CutMcapReader:
         pass
 
 
-def mended_reader(path: Path, kind: str, source: str, info: Any, why: str = ""
+def mended_reader(path: Path, kind: str, source: str, info: Any, why: str = "", first: McapReadState | None = None
                   ) -> CutMcapReader | CutRos1Reader | None:
     """A reader of what a bag rosbags refused holds, or None (not a case this module mends): a ROS 2 MCAP file cut
     short, a ROS 1 bag without its index (:class:`CutRos1Reader`), or a bag directory holding ``.mcap`` files
     whose ``metadata.yaml`` is missing or does not read (a note in ``info.notes`` says so), or one of whose files
-    is cut. ``info``: the read's RangeLogInfo; ``why``: rosbags' reason (one line)."""
+    is cut. ``info``: the read's RangeLogInfo; ``why``: rosbags' reason (one line); ``first``: the MCAP file's first
+    pass, if the caller made one (:func:`uwbcli.io.rangelog._ros2_mcap`): not read again."""
     if kind == "mcap":
-        return CutMcapReader([path], source, info.mcap) if is_cut_mcap(path, source) else None
+        reader = CutMcapReader([path], source, info.mcap, None if first is None else [first])
+        return reader if reader.cut else None
     if kind == "ros1":
         return CutRos1Reader(path, source, info.mcap) if _ros1_unindexed(path) else None
     if kind != "dir":
@@ -150,13 +140,14 @@ def mended_reader(path: Path, kind: str, source: str, info: Any, why: str = ""
     if not files:
         return None
     names = ", ".join(f.name for f in files)
+    reader = CutMcapReader(files, source, info.mcap)
     if not (path / "metadata.yaml").is_file():
         info.notes.append(f"the bag directory has no metadata.yaml (a recording that ended in a crash?): read "
                           f"its .mcap file(s) instead: {names}")
-    elif not any(is_cut_mcap(f, source) for f in files):
+    elif not reader.cut:
         info.notes.append(f"the bag's metadata.yaml does not read (cut short?{': ' + why if why else ''}): read its "
                           f".mcap file(s) instead: {names}")
-    return CutMcapReader(files, source, info.mcap)
+    return reader
 
 
 _U32 = struct.Struct("<I")
@@ -200,14 +191,59 @@ class CutRos1Reader:
         self.path, self.source, self.state = path, source, state
         self.by_id: dict[int, Connection] = {}
         self.texts: dict[str, str] = {}
-        for _ in self._messages(count=False):  # the connections (and the chunks' count) first
-            pass
+        self._connections()
         self.connections = list({c.topic: c for c in self.by_id.values()}.values())
         self.store = _store({name: ("ros1msg", text) for name, text in self.texts.items()}, source, 1)
 
-    def _messages(self, count: bool = True) -> Iterator[tuple[Connection, int, bytes]]:
+    def _connections(self) -> None:
+        """The connection records (first pass): those outside chunks (the index at the end, when it is there), then
+        those of the chunks whose index data records (op 4, one per connection in the chunk) name a connection not
+        yet known, or that have none (the last chunk before a cut): only those chunks are decompressed."""
         from rosbags.rosbag1.reader import decompressors
+
+        chunks: list[tuple[int, int, str, set[int] | None]] = []  # data offset, size, compression, connections
+        with open(self.path, "rb") as stream:
+            stream.seek(len(ROS1_MAGIC))
+            for fields, data in _ros1_records(stream.read):
+                op = fields.get("op", b"")
+                if op == b"\x05":
+                    chunks.append((stream.tell() - len(data), len(data),
+                                   fields.get("compression", b"").decode("latin-1"), None))
+                elif op == b"\x04" and chunks:
+                    conns = chunks[-1][3] if chunks[-1][3] is not None else set()
+                    conns.add(int.from_bytes(fields.get("conn", b"")[:4], "little"))
+                    chunks[-1] = (*chunks[-1][:3], conns)
+                elif op == b"\x07":
+                    self._connection(fields, data)
+            for offset, size, compression, named in chunks:
+                if named is not None and named <= self.by_id.keys():
+                    continue
+                stream.seek(offset)
+                try:
+                    inner = BytesIO(decompressors[compression](stream.read(size)))
+                except Exception:  # not decompressed: the second pass says so
+                    continue
+                for inner_fields, inner_data in _ros1_records(inner.read):
+                    if inner_fields.get("op", b"") == b"\x07":
+                        self._connection(inner_fields, inner_data)
+        self.by_id = dict(sorted(self.by_id.items()))  # in the order they were made (the recorder numbers them)
+
+    def _connection(self, fields: dict[str, bytes], data: bytes) -> None:
+        """A connection record's topic and type (and message definition), if its id is not known yet."""
         from rosbags.typesys.msg import normalize_msgtype
+
+        conn = int.from_bytes(fields.get("conn", b"")[:4], "little")
+        if conn in self.by_id:
+            return
+        info = _ros1_fields(data)
+        topic = fields.get("topic", b"").decode("utf-8", "replace")
+        msgtype = normalize_msgtype(info.get("type", b"").decode("utf-8", "replace"))
+        self.by_id[conn] = Connection(topic, msgtype)
+        if text := info.get("message_definition", b"").decode("utf-8", "replace"):
+            self.texts[msgtype] = text
+
+    def _messages(self) -> Iterator[tuple[Connection, int, bytes]]:
+        from rosbags.rosbag1.reader import decompressors
 
         with open(self.path, "rb") as stream:
             end = stream.seek(len(ROS1_MAGIC))
@@ -221,41 +257,33 @@ class CutRos1Reader:
                     lost[topic] = lost.get(topic, 0) + int.from_bytes(fields.get("count", b"")[:4], "little")
                     continue
                 lost = None
-                if op == b"\x05":  # a chunk: its connections and messages
-                    self.state.chunks += count
+                if op == b"\x05":  # a chunk: its messages
+                    self.state.chunks += 1
                     compression = fields.get("compression", b"").decode("latin-1")
                     try:
                         inner = BytesIO(decompressors[compression](data))
                     except Exception as err:  # an unknown compression, or bz2 / lz4 data that does not decompress
                         why = f"unknown compression {compression!r}" if isinstance(err, KeyError) else \
                             f"{compression} data does not decompress"
-                        if count:
-                            lost = {}
-                            self.state.damage.append(McapDamage(start, why, self.state.chunks, lost=lost))
+                        lost = {}
+                        self.state.damage.append(McapDamage(start, why, self.state.chunks, lost=lost))
                         continue
                     records = list(_ros1_records(inner.read))
-                elif op in (b"\x02", b"\x07"):  # a message or a connection outside chunks
+                elif op == b"\x02":  # a message outside chunks
                     records = [(fields, data)]
                 else:
                     continue
                 for inner_fields, inner_data in records:
-                    kind = inner_fields.get("op", b"")
+                    if inner_fields.get("op", b"") != b"\x02":
+                        continue
                     conn = int.from_bytes(inner_fields.get("conn", b"")[:4], "little")
-                    if kind == b"\x07" and conn not in self.by_id:
-                        info = _ros1_fields(inner_data)
-                        topic = inner_fields.get("topic", b"").decode("utf-8", "replace")
-                        msgtype = normalize_msgtype(info.get("type", b"").decode("utf-8", "replace"))
-                        self.by_id[conn] = Connection(topic, msgtype)
-                        if text := info.get("message_definition", b"").decode("utf-8", "replace"):
-                            self.texts[msgtype] = text
-                    elif kind == b"\x02" and conn in self.by_id and len(time := inner_fields.get("time", b"")) == 8:
+                    if conn in self.by_id and len(time := inner_fields.get("time", b"")) == 8:
                         sec, nsec = struct.unpack("<II", time)
-                        log_ns = sec * 1_000_000_000 + nsec
-                        if count:
-                            self.state.last_log_ns = log_ns
+                        self.state.last_log_ns = log_ns = sec * 1_000_000_000 + nsec
                         yield self.by_id[conn], log_ns, inner_data
-            if count:
-                self.state.truncated, self.state.cut_at = True, end
+                    elif conn not in self.by_id:  # its connection record lost with a damaged chunk
+                        self.state.orphans += 1
+            self.state.truncated, self.state.cut_at = True, end
 
     def messages(self, connections: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
         wanted = set(connections)
