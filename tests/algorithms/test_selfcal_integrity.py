@@ -111,3 +111,26 @@ def test_per_epoch_anchor_heights():
     res = self_calibrate(sim.truth_t, r, anchors, anchor_dz=dz)
     assert np.sqrt(np.mean((res.x - xy[:, 0]) ** 2 + (res.y - xy[:, 1]) ** 2)) < 0.05
     assert np.allclose(res.bias_m, 0.2, atol=0.05) and np.allclose(res.scale_factor_error, 0.01, atol=0.01)
+
+
+@pytest.mark.parametrize("anchors", [LIAS, SQUARE])
+def test_channel_astray_over_part_of_the_walk_costs_only_its_faulted_ranges(anchors):
+    # A2 +2.5 m over 40 of the 60 s: its estimate goes beyond the bounds. Before: held at 0 with every range in
+    # the fit, so every row (all have an A2 range) was suspect, though the other anchors fix them well
+    loop = (-2.5, -2.0, 2.5, 2.0) if anchors is LIAS else (2.0, 2.0, 8.0, 6.0)
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=2, anchors=anchors, noise_std_m=0.05, loop=loop))
+    tab = RangeTable.from_epochs(sim.epochs)
+    ids = sim.site.anchor_ids
+    r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
+    fault = (tab.t >= tab.t[0] + 10.0) & (tab.t < tab.t[0] + 50.0)
+    clean = self_calibrate(tab.t, r, sim.site.anchor_xy(), loss="huber", anchor_ids=ids)
+    r[fault, ids.index("A2")] += 2.5
+    res = self_calibrate(tab.t, r, sim.site.anchor_xy(), loss="huber", anchor_ids=ids)
+    err = np.hypot(res.x - sim.truth_xyz[:, 0], res.y - sim.truth_xyz[:, 1])
+    ok = np.array(res.status) == "ok"
+    assert any("A2" in w and "went astray" in w for w in res.warnings)
+    assert any("A2" in w and "left out" in w for w in res.warnings)
+    j = ids.index("A2")  # estimated again, from its good ranges
+    assert "A2" not in res.held and abs(res.bias_m[j] - clean.bias_m[j]) < 0.1
+    assert ok[fault].mean() > 0.9 and ok[~fault].mean() > 0.9  # not every row thrown away
+    assert err[ok].max() < 0.5 and np.sqrt(np.mean(err[ok] ** 2)) < 0.15

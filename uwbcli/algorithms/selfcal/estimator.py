@@ -24,8 +24,10 @@ from typing import Any
 import numpy as np
 
 from uwbcli.algorithms.base import Estimator, Tuning
+from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.progress import Progress, Work, work_of
 from uwbcli.algorithms.robust import Loss
+from uwbcli.algorithms.selfcal.astray import fitting_ranges, leave_out
 from uwbcli.algorithms.selfcal.options import (
     MIN_EXTENT_M,
     MOTION_STATIC,
@@ -34,6 +36,9 @@ from uwbcli.algorithms.selfcal.options import (
     SelfCalOptions,
 )
 from uwbcli.algorithms.selfcal.passes import (
+    ChannelPass,
+    Start,
+    Walk,
     channel_steps,
     checked_walk,
     fit_channels,
@@ -96,26 +101,68 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     channels = fit_channels(walk, tuning, options, fit_options, begin, held, work.part("channels"))
     used_ids = [a for a, u in zip(walk.ids, walk.used) if u]
     astray = np.zeros(walk.n_used, dtype=bool)
-    for _ in range(walk.n_used):  # the channel furthest beyond the integrity bounds is held at 0, then refit
-        excess = out_of_bounds(channels, options)
-        if not excess.any():
-            break
-        mu, ns, j = walk.n_used, channels.problem.ns, int(np.argmax(excess))
-        walk.warnings.append(
-            f"anchor {used_ids[j]}: the fit went astray (bias {channels.z[ns + j]:+.3f} m, scale-factor error "
-            f"{channels.z[ns + mu + j]:+.4f}; bounds {options.integrity.max_bias_m:g} m, "
-            f"{options.integrity.max_scale_error:g}): its channel errors are held at 0 (NLOS-ridden anchor? wrong "
-            f"site?)")
-        held = held.copy()
-        held[j] = astray[j] = True
-        channels = fit_channels(walk, tuning, options, fit_options, begin, held,
-                                work.part("channels", f"{work.stage + ': ' if work.stage else ''}channels, "
-                                                      f"{used_ids[j]} held"))
+    channels, held = _hold_astray(walk, tuning, options, fit_options, begin, channels, held, astray, work, used_ids)
     track = fit_track(walk, tuning, options, fit_options, channels, work.part("track"))
     result = verdict(walk, channels, track, options, float(tuning.range_sigma_m), time.perf_counter() - start,
                      begin.motion, astray)
     work.finish()
     return result
+
+
+def _hold_astray(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions, begin: Start,
+                 channels: ChannelPass, held: np.ndarray, astray: np.ndarray, work: Work,
+                 used_ids: list[str]) -> tuple[ChannelPass, np.ndarray]:
+    """Until no channel is beyond the integrity bounds, the one furthest beyond them: its faulted ranges left
+    out (:func:`_leave_out_faulted`, once per channel) and the channels refitted; where that cannot be, it is
+    held at 0 (``held``, ``astray`` set) and the channels refitted. Returns the channels and ``held``."""
+    tried = np.zeros(walk.n_used, dtype=bool)
+    for _ in range(2 * walk.n_used):
+        excess = out_of_bounds(channels, options)
+        if not excess.any():
+            break
+        mu, ns, j = walk.n_used, channels.problem.ns, int(np.argmax(excess))
+        found = (f"anchor {used_ids[j]}: the fit went astray (bias {channels.z[ns + j]:+.3f} m, scale-factor error "
+                 f"{channels.z[ns + mu + j]:+.4f}; bounds {options.integrity.max_bias_m:g} m, "
+                 f"{options.integrity.max_scale_error:g})")
+        stage = f"{work.stage + ': ' if work.stage else ''}channels, {used_ids[j]}"
+        if not tried[j]:
+            tried[j] = True
+            left = _leave_out_faulted(walk, tuning, options, fit_options, begin, held, astray | (np.arange(mu) == j),
+                                      j)
+            if left:
+                walk.warnings.append(f"{found}: {left}")
+                channels = fit_channels(walk, tuning, options, fit_options, begin, held,
+                                        work.part("channels", f"{stage}'s faulted ranges left out"))
+                continue
+        walk.warnings.append(f"{found}: its channel errors are held at 0 (NLOS-ridden anchor? wrong site?)")
+        held = held.copy()
+        held[j] = astray[j] = True
+        channels = fit_channels(walk, tuning, options, fit_options, begin, held, work.part("channels", f"{stage} held"))
+    return channels, held
+
+
+def _leave_out_faulted(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions,
+                       begin: Start, held: np.ndarray, out: np.ndarray, j: int) -> str:
+    """Channel ``j``'s (index among the used anchors) faulted ranges left out of ``walk.ranges`` (:mod:`.astray`):
+    the track fitted without the channels ``out`` (bool per used anchor: ``j`` and those held astray), ``j``'s
+    ranges that do not fit it (or cannot be tested) set NaN; what was done, in words. "" (the walk unchanged)
+    when too few of its ranges fit, or fewer than ``MIN_RANGES`` anchors are left."""
+    if walk.n_used - int(out.sum()) < MIN_RANGES:
+        return ""
+    probe, probe_start = leave_out(walk, begin, out)
+    probe_channels = fit_channels(probe, tuning, options, fit_options, probe_start, held[~out])
+    states = probe_channels.problem.split(probe_channels.z)[0][:, :2]
+    a = int(np.flatnonzero(walk.used)[j])
+    fits = fitting_ranges(walk, probe, states, a, float(tuning.range_sigma_m), options.integrity.max_bias_m)
+    if not fits.any():
+        return ""
+    had = np.isfinite(walk.ranges[:, a])
+    k = np.flatnonzero(had & ~fits)
+    walk.ranges[:, a] = np.where(fits, walk.ranges[:, a], np.nan)
+    when = f"{walk.t[k[0]] - walk.t[0]:.2f} to {walk.t[k[-1]] - walk.t[0]:.2f} s into the log" if len(k) else ""
+    return (f"{len(k)} of {int(had.sum())} of its ranges ({when}) do not fit a channel within the bounds (a fault "
+            f"over part of the log?) or cannot be tested: they are left out (their rows fixed and tested on their "
+            f"other ranges) and the channel estimated from the other {int(fits.sum())}")
 
 
 class SelfCal(Estimator):
