@@ -20,6 +20,7 @@ import numpy as np
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES, REJECT_SIGMA
 from uwbcli.algorithms.selfcal.passes import Start, Walk
+from uwbcli.algorithms.selfcal.problem import Problem
 
 FIT_ROUNDS = 8  # the robust fit's rounds (the inlier set settles in 3-4)
 FIRST_GATE_SHARE = 0.5  # the first round's gate: this share of the bias bound (1 m of 2 m) around 0
@@ -34,6 +35,12 @@ def leave_out(walk: Walk, start: Start, astray: np.ndarray) -> tuple[Walk, Start
     used[used_idx[astray]] = False
     probe = replace(walk, ranges=np.where(used[None, :], walk.ranges, np.nan), used=used, warnings=[])
     return probe, replace(start, bias=start.bias[~astray])
+
+
+def rejected_share(prob: Problem, z: np.ndarray) -> np.ndarray:
+    """Per used anchor: the share of its ranges whose residual at ``z`` is beyond ``REJECT_SIGMA`` sigmas."""
+    far = np.abs(prob.range_residuals_m(z)) > REJECT_SIGMA * prob.sigma
+    return np.bincount(prob.jj, far, prob.m) / np.maximum(np.bincount(prob.jj, None, prob.m), 1)
 
 
 def fitting_ranges(walk: Walk, probe: Walk, states: np.ndarray, anchor: int, sigma: float,

@@ -27,12 +27,14 @@ from uwbcli.algorithms.base import Estimator, Tuning
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.progress import Progress, Work, work_of
 from uwbcli.algorithms.robust import Loss
-from uwbcli.algorithms.selfcal.astray import fitting_ranges, leave_out
+from uwbcli.algorithms.selfcal.astray import fitting_ranges, leave_out, rejected_share
 from uwbcli.algorithms.selfcal.options import (
     MIN_EXTENT_M,
     MOTION_STATIC,
     MOTION_STRAIGHT,
     PROGRESS_START,
+    REJECT_SIGMA,
+    REJECTED_SHARE_WARN,
     SelfCalOptions,
 )
 from uwbcli.algorithms.selfcal.passes import (
@@ -112,18 +114,27 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
 def _hold_astray(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_options: FitOptions, begin: Start,
                  channels: ChannelPass, held: np.ndarray, astray: np.ndarray, work: Work,
                  used_ids: list[str]) -> tuple[ChannelPass, np.ndarray]:
-    """Until no channel is beyond the integrity bounds, the one furthest beyond them: its faulted ranges left
-    out (:func:`_leave_out_faulted`, once per channel) and the channels refitted; where that cannot be, it is
-    held at 0 (``held``, ``astray`` set) and the channels refitted. Returns the channels and ``held``."""
-    tried = np.zeros(walk.n_used, dtype=bool)
-    for _ in range(2 * walk.n_used):
+    """Channels faulted over part of the log, one at a time, until none is left: first the one furthest beyond
+    the integrity bounds, then (all within them) the one with the largest share of ranges beyond
+    ``REJECT_SIGMA`` (above ``REJECTED_SHARE_WARN``). Its faulted ranges are left out (:func:`_leave_out_faulted`,
+    once per channel: the probe track leaves out it and the channels held astray) and the channels refitted;
+    a channel beyond the bounds whose ranges cannot be sorted so is held at 0 (``held``, ``astray`` set) and
+    the channels refitted. Returns the channels and ``held``."""
+    mu = walk.n_used
+    tried = np.zeros(mu, dtype=bool)
+    for _ in range(2 * mu):
         excess = out_of_bounds(channels, options)
-        if not excess.any():
-            break
-        mu, ns, j = walk.n_used, channels.problem.ns, int(np.argmax(excess))
+        share = np.where(held, 0.0, rejected_share(channels.problem, channels.z))
+        ns, j = channels.problem.ns, int(np.argmax(excess))
         found = (f"anchor {used_ids[j]}: the fit went astray (bias {channels.z[ns + j]:+.3f} m, scale-factor error "
                  f"{channels.z[ns + mu + j]:+.4f}; bounds {options.integrity.max_bias_m:g} m, "
                  f"{options.integrity.max_scale_error:g})")
+        if not excess.any():  # within the bounds: a channel with many ranges beyond REJECT_SIGMA may be faulted
+            j = int(np.argmax(np.where(tried, 0.0, share)))
+            if tried[j] or not share[j] > REJECTED_SHARE_WARN:
+                break
+            found = (f"anchor {used_ids[j]}: {100 * share[j]:.0f} % of its ranges are beyond {REJECT_SIGMA:g} sigma "
+                     f"of the fit")
         stage = f"{work.stage + ': ' if work.stage else ''}channels, {used_ids[j]}"
         if not tried[j]:
             tried[j] = True
@@ -134,6 +145,8 @@ def _hold_astray(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_option
                 channels = fit_channels(walk, tuning, options, fit_options, begin, held,
                                         work.part("channels", f"{stage}'s faulted ranges left out"))
                 continue
+        if not excess.any():
+            continue
         walk.warnings.append(f"{found}: its channel errors are held at 0 (NLOS-ridden anchor? wrong site?)")
         held = held.copy()
         held[j] = astray[j] = True
@@ -158,8 +171,10 @@ def _leave_out_faulted(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_
         return ""
     had = np.isfinite(walk.ranges[:, a])
     k = np.flatnonzero(had & ~fits)
+    if not len(k):
+        return ""
     walk.ranges[:, a] = np.where(fits, walk.ranges[:, a], np.nan)
-    when = f"{walk.t[k[0]] - walk.t[0]:.2f} to {walk.t[k[-1]] - walk.t[0]:.2f} s into the log" if len(k) else ""
+    when = f"{walk.t[k[0]] - walk.t[0]:.2f} to {walk.t[k[-1]] - walk.t[0]:.2f} s into the log"
     return (f"{len(k)} of {int(had.sum())} of its ranges ({when}) do not fit a channel within the bounds (a fault "
             f"over part of the log?) or cannot be tested: they are left out (their rows fixed and tested on their "
             f"other ranges) and the channel estimated from the other {int(fits.sum())}")
