@@ -116,7 +116,7 @@ def test_per_epoch_anchor_heights():
 @pytest.mark.parametrize("anchors", [LIAS, SQUARE])
 def test_channel_astray_over_part_of_the_walk_costs_only_its_faulted_ranges(anchors):
     # A2 +2.5 m over 40 of the 60 s: its estimate goes beyond the bounds. Before: held at 0 with every range in
-    # the fit, so every row (all have an A2 range) was suspect, though the other anchors fix them well
+    # the fit (a second channel then astray too), so every row (all have an A2 range) was suspect
     loop = (-2.5, -2.0, 2.5, 2.0) if anchors is LIAS else (2.0, 2.0, 8.0, 6.0)
     sim = simulate_walk(Scenario(duration_s=60.0, seed=2, anchors=anchors, noise_std_m=0.05, loop=loop))
     tab = RangeTable.from_epochs(sim.epochs)
@@ -133,4 +133,21 @@ def test_channel_astray_over_part_of_the_walk_costs_only_its_faulted_ranges(anch
     j = ids.index("A2")  # estimated again, from its good ranges
     assert "A2" not in res.held and abs(res.bias_m[j] - clean.bias_m[j]) < 0.1
     assert ok[fault].mean() > 0.9 and ok[~fault].mean() > 0.9  # not every row thrown away
+    assert err[ok].max() < 0.5 and np.sqrt(np.mean(err[ok] ** 2)) < 0.15
+
+
+def test_channel_faulted_within_the_bounds_leaves_out_its_faulted_ranges():
+    # 4 anchors, A2 +2 m over 30 of the 60 s: its estimate (B + 1 m) stays within the bounds. Before: the fault
+    # bent the track (1 dof a row) and 405 of 600 rows were ok at 0.93 m RMSE, up to 1.11 m off
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=3, anchors=SQUARE, noise_std_m=0.05, loop=(2.0, 2.0, 8.0, 6.0)))
+    tab = RangeTable.from_epochs(sim.epochs)
+    ids = sim.site.anchor_ids
+    r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
+    fault = (tab.t >= tab.t[0] + 10.0) & (tab.t < tab.t[0] + 40.0)
+    r[fault, ids.index("A2")] += 2.0
+    res = self_calibrate(tab.t, r, sim.site.anchor_xy(), loss="huber", anchor_ids=ids)
+    err = np.hypot(res.x - sim.truth_xyz[:, 0], res.y - sim.truth_xyz[:, 1])
+    ok = np.array(res.status) == "ok"
+    assert any("A2" in w and "beyond 3 sigma of the fit" in w and "left out" in w for w in res.warnings)
+    assert not res.held and ok.mean() > 0.9
     assert err[ok].max() < 0.5 and np.sqrt(np.mean(err[ok] ** 2)) < 0.15
