@@ -50,7 +50,7 @@ class SelfCalResult:
     correlation_samples: np.ndarray  # per anchor: the residuals' correlation time in samples (1: white)
     before: np.ndarray  # (m, 2) per anchor: mean, std of measured - distance from the track (NaN: no ranges)
     after: np.ndarray  # (m, 2) the same after Eq. 5 with the estimated errors
-    ranges_used: np.ndarray  # per anchor: how many ranges entered the fit
+    ranges_used: np.ndarray  # per anchor: how many ranges entered the fit (a faulted spell left out: not counted)
     downweighted: np.ndarray  # per anchor: ranges the robust loss down-weighted (|z| beyond its corner)
     rejected: np.ndarray  # per anchor: ranges whose final residual exceeds REJECT_SIGMA sigmas
     status: list[str]  # per epoch
@@ -135,7 +135,7 @@ def verdict(walk: Walk, channels: ChannelPass, track: TrackPass, options: SelfCa
         sx=track.sx, sy=track.sy, anchor_ids=walk.ids, bias_m=full(bias_out), bias_std_m=full(bias_std_u),
         scale_factor_error=full(scale_out), scale_factor_error_std=full(scale_std_u), noise_m=full(channels.noise_m),
         correlation_samples=full(channels.tau), before=before_all, after=after_all,
-        ranges_used=walk.counts.astype(int), downweighted=full(down_u, 0, int), rejected=full(rej_u, 0, int),
+        ranges_used=ranges_in_fit(walk), downweighted=full(down_u, 0, int), rejected=full(rej_u, 0, int),
         status=status, cost=float(track.solution.cost),
         iterations=sum(s.njev for s in solutions), function_evaluations=sum(s.nfev for s in solutions),
         converged=converged, solver_message="; ".join(s.message for s in solutions),
@@ -143,6 +143,12 @@ def verdict(walk: Walk, channels: ChannelPass, track: TrackPass, options: SelfCa
         noise_scale=noise_scale, bias_correction=channels.correction,
         seconds=seconds, warnings=walk.warnings, channel_covariance=cov_c, motion=motion,
         held=[a for a, h in zip([a for a, u in zip(walk.ids, walk.used) if u], held.tolist()) if h], suspect=suspect)
+
+
+def ranges_in_fit(walk: Walk) -> np.ndarray:
+    """Per anchor: its ranges in the fit (a faulted spell left out is not), or for an anchor left out, its
+    ranges in the log."""
+    return np.where(walk.used, np.isfinite(walk.ranges).sum(axis=0), walk.counts).astype(int)
 
 
 def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, options: SelfCalOptions, sx: np.ndarray,
@@ -184,7 +190,8 @@ def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.n
     vary, weakly observable or NLOS-ridden channels, a fit gone astray, surveyed points their ranges miss,
     anchors without a range."""
     warnings = []
-    t, ids, used, counts = walk.t, walk.ids, walk.used, walk.counts
+    t, ids, used = walk.t, walk.ids, walk.used
+    counts = ranges_in_fit(walk)
     n, mu = len(t), walk.n_used
     states = prob.split(z)[0]
     duration = float(t[-1] - t[0])
