@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.conftest import examples
-from uwbcli.doctor.stale import MIN_RUN, min_stale_run, stale_channel, stale_runs
+from uwbcli.model.stale import MIN_RUN, min_stale_run, stale_channel, stale_runs
 
 
 def _noisy(n: int, sigma: float, seed: int, walk: bool = False) -> np.ndarray:

@@ -12,6 +12,6 @@ near-symmetric swaps.
 
 from uwbcli.doctor.residuals import ChannelResiduals, SwapResult
 from uwbcli.doctor.run import DoctorReport, Finding, diagnose
-from uwbcli.doctor.stale import StaleChannel, stale_runs
+from uwbcli.model.stale import StaleChannel, stale_runs
 
 __all__ = ["ChannelResiduals", "DoctorReport", "Finding", "StaleChannel", "SwapResult", "diagnose", "stale_runs"]

@@ -126,7 +126,7 @@ def channel_residuals(tags: list[str], anchors: list[str], ranges: np.ndarray, r
     """Per channel statistics of ``res`` (from :func:`fix_residuals`); ``ranges`` for the near-zero ones."""
     import numpy as np
 
-    from uwbcli.doctor.stale import channels
+    from uwbcli.model.stale import channels
 
     out = []
     for tag, rows, j, anchor in channels(tags, anchors):

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 from uwbcli.doctor.anchors import MISPLACED_CHI2, MISPLACED_M, SiteCheck
 from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals, SwapResult
-from uwbcli.doctor.stale import StaleChannel
+from uwbcli.model.stale import StaleChannel
 
 if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable, Epoch, Site
@@ -71,11 +71,11 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
 
     from uwbcli.doctor.anchors import check_site
     from uwbcli.doctor.residuals import channel_residuals, common_bias, fix_residuals, swap_test
-    from uwbcli.doctor.stale import stale_runs
     from uwbcli.io.rangelog import RangeLogInfo
     from uwbcli.io.summary import summarise
     from uwbcli.localize.ranges import prepare_ranges
     from uwbcli.model import RangeTable
+    from uwbcli.model.stale import stale_runs
 
     summary = summarise(epochs, info or RangeLogInfo(source))
     report = DoctorReport(source, len(epochs), time=summary["time"])
@@ -103,7 +103,7 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
             report.findings.append(Finding(
                 "stale", f"{s.runs} run(s) of >= {s.min_run} bit-identical ranges ({s.stale_ranges} repeats, longest "
                 f"{s.longest}, first at t={s.first_t:.3f}): a logger repeating the last range?", s.tag, s.anchor))
-    prepared = prepare_ranges(table, site, calibration, tag_height, source)
+    prepared = prepare_ranges(table, site, calibration, tag_height, source, stale=False)  # reported above
     report.findings.extend(Finding("units", note) for note in prepared.notes or [])  # ranges in mm (model/scale.py)
     ranged = [j for j, a in enumerate(prepared.anchor_ids) if np.isfinite(prepared.ranges[:, j]).any()]
     ids = [prepared.anchor_ids[j] for j in ranged]

@@ -4,7 +4,9 @@ calibration table (Eq. 5) if one is given, then, when the anchors have z, reduce
 
 A range to an anchor the site does not have is an error (:class:`UwbError` naming it): a log and a site that
 disagree are almost always the wrong site file. Channels the calibration table lacks pass through
-uncompensated and are listed in ``missing_channels``.
+uncompensated and are listed in ``missing_channels``. A logger's stale repeats (an anchor's last range repeated
+bit for bit while it is silent, beyond what chance explains: :class:`uwbcli.model.stale.StaleScreen`) are
+dropped before anything else, as they come; a note says how many.
 
 Cost follows the anchors that ranged, not the site's (:func:`estimator_anchors`): on a site of more than
 :data:`SMALL_SITE` anchors the estimators are built over the anchors with a range in the log, plus the ones
@@ -32,8 +34,12 @@ class RangePreparer:
     """Site-ordered range arrays from epochs or tables: calibration (Eq. 5), then the horizontal reduction."""
 
     def __init__(self, site: Site, calibration: CalibrationTable | None = None,
-                 tag_height: float | None = None, anchors: Sequence[str] | None = None) -> None:
+                 tag_height: float | None = None, anchors: Sequence[str] | None = None, stale: bool = True) -> None:
+        from uwbcli.model.stale import StaleScreen
+
         self.site = site
+        self.stale = StaleScreen() if stale else None  # drops stale repeats (``stale``: on)
+        self._stale_note: int | None = None  # where in ``notes`` the count of dropped repeats is
         self.source: str | None = None  # the log, named by an unknown anchor's error
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
@@ -86,6 +92,22 @@ class RangePreparer:
             if note:
                 self.notes.append(note)
 
+    def _screen(self, tags: list[str], r: np.ndarray) -> np.ndarray:
+        """Raw ranges without their stale repeats, counted in a note (updated as the count grows)."""
+        if self.stale is None:
+            return r
+        r = self.stale.screen(tags, r)
+        if self.stale.dropped:
+            note = (f"{self.stale.dropped} range(s) dropped as stale repeats (bit-identical to the channel's "
+                    "previous ones beyond chance: a logger repeating a silent anchor's last range; `uwb doctor` "
+                    "lists the runs)")
+            if self._stale_note is None:
+                self._stale_note = len(self.notes)
+                self.notes.append(note)
+            else:
+                self.notes[self._stale_note] = note
+        return r
+
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:
         if self.applier is not None:
             r = self.applier.apply(tag, r)  # Eq. 5, before the reduction
@@ -104,6 +126,7 @@ class RangePreparer:
         r = np.full(len(self.anchor_ids), np.nan)
         for a, value in epoch.ranges.items():
             r[self.column(a)] = value
+        r = self._screen([epoch.tag], r[None])[0]
         if not self._scale_checked:
             self._check_scale(r)
         return self._finish(epoch.tag, r, slant)
@@ -115,6 +138,7 @@ class RangePreparer:
             j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
             if j is not None:
                 r[:, j] = table.ranges[:, k]
+        r = self._screen(list(table.tags), r)
         self._check_scale(r)
         tags = np.array(table.tags, dtype=object)
         for tag in table.tag_ids():
@@ -207,10 +231,12 @@ class PreparedRanges(Record):
 
 
 def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable | None = None,
-                   tag_height: float | None = None, source: str | None = None) -> PreparedRanges:
+                   tag_height: float | None = None, source: str | None = None, stale: bool = True
+                   ) -> PreparedRanges:
     """Calibrate (Eq. 5) and reduce a table once, so that estimators can be run (and timed) on it; its
-    ``notes`` say what looks wrong with the inputs (model/scale.py; ``source``: the log, named in them)."""
-    prep = RangePreparer(site, calibration, tag_height)
+    ``notes`` say what looks wrong with the inputs (model/scale.py; ``source``: the log, named in them) and how
+    many stale repeats were dropped (``stale``: on)."""
+    prep = RangePreparer(site, calibration, tag_height, stale=stale)
     prep.source = source
     slant = prep.table(table, slant=True)
     prep.check_calibration()
