@@ -166,3 +166,18 @@ def test_calibrate_at_points_in_cm_says_why_the_fit_is_implausible(uwb, tmp_path
     assert "\n" not in err and "beyond the plausible" in err
     assert err.endswith(f"({cm}: the median range 659.2 is 51x the site's size (12.8 m): are the ranges in cm? "
                         "(uwb reads metres))")
+
+
+def test_a_filter_that_never_starts_says_why(uwb, tmp_path):
+    """A0 surveyed 0.7 m off: no epoch's ILS fix passes its integrity test, so ekf never starts; every row is
+    waiting_for_fix, and a warning says why and what to run (before: the summary line alone)."""
+    p = uwb("simulate", "-d", tmp_path, "--anchors", "4", "--layout", "corners", "--seed", "1", "--misplace",
+            "A0:0.5,0.5", "--duration", "5", "--log-format", "csv")
+    assert p.returncode == 0, p.stderr.decode()
+    p = uwb("localize", tmp_path / "walk.csv", "--site", tmp_path / "site.json", "--algo", "ekf", "-o", "-")
+    assert p.returncode == 0, p.stderr.decode()
+    lines = p.stderr.decode().splitlines()
+    assert lines[-1].endswith(" s") and "50 waiting_for_fix" in lines[-1] and "0 fixes" in lines[-1]
+    assert sum("uwb: warning: no fix:" in line and "uwb doctor" in line for line in lines) == 1
+    p = uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ekf", "-o", "-")
+    assert "no fix" not in p.stderr.decode()

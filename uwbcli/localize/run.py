@@ -34,7 +34,7 @@ from uwbcli.io.track import block_rows
 from uwbcli.localize.batch import localize_table, run_per_tag
 from uwbcli.localize.methods import check_smooth, estimator_columns, method_class, track_columns
 from uwbcli.localize.ranges import SMALL_SITE, RangePreparer, estimator_anchors, expand_columns
-from uwbcli.localize.summary import LocalizeSummary, Mode
+from uwbcli.localize.summary import LocalizeSummary, Mode, summary_notes
 from uwbcli.model import Epoch, RangeTable, Site, Track
 
 if TYPE_CHECKING:
@@ -371,7 +371,7 @@ class LocalizeRun:
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
             s.damage = self._info.damage_warnings()
-        s.notes = self._site_notes + [n for n in s.notes if n not in self._site_notes]
+        s.notes = summary_notes(self._site_notes, s.notes, s.statuses)
         s.time_warnings = self._time.warnings()
         return s
 

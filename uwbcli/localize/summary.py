@@ -8,6 +8,16 @@ from typing import Literal
 from uwbcli.model.record import Record
 
 Mode = Literal["chunked", "live", "offline"]
+NO_FIX_NOTE = ("no fix: every row is waiting_for_fix (no epoch's snapshot fix passed the integrity test a filter "
+               "starts from): a wrong site file or a mis-surveyed anchor? `uwb doctor LOG --site SITE` checks the site")
+
+
+def summary_notes(site_notes: list[str], notes: list[str], statuses: dict[str, int]) -> list[str]:
+    """A summary's notes: the site's first, then the run's (each once), then why there is no fix at all, if so."""
+    out = site_notes + [n for n in notes if n not in site_notes]
+    if statuses and set(statuses) == {"waiting_for_fix"}:
+        out.append(NO_FIX_NOTE)
+    return out
 
 
 class LocalizeSummary(Record):
