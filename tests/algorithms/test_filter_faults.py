@@ -11,7 +11,7 @@ from uwbcli.algorithms import REGISTRY, Tuning
 from uwbcli.localize import prepare_ranges
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
-from uwbcli.simulate.faults import StaleRange
+from uwbcli.simulate.faults import BlockedAnchor, Gap, NearZeroRanges, SpikeBurst, StaleRange
 
 LOOP = (2.0, 1.52, 8.0, 5.52)  # `uwb simulate`'s loop in its default 10 x 8 m room
 
@@ -35,3 +35,51 @@ def test_a_stale_anchor_is_dropped_not_tracked(name):
     err, dropped = ok_errors(scn, name, calibrated=True)
     assert 40 <= dropped <= 50  # 5 s at 10 Hz, less the first repeats chance still explains
     assert len(err) > 0.95 * 600 and err.max() < 0.5
+
+
+@pytest.mark.parametrize("seed", [1, 11])
+def test_one_nlos_anchor_of_four_is_never_ok_metres_off(seed):
+    """A1 blocked (1-2 m excess) from 20 to 40 s: once it dragged the state the gate rejected a good anchor and
+    kept the biased one, ok with sx 0.07 m 2.7-3.6 m off. Three kept of four cannot outvote the one rejected:
+    those epochs are suspect now (epochs.settle)."""
+    scn = Scenario(anchors=layout_anchors(4, "corners"), loop=LOOP, seed=seed, blocked=[BlockedAnchor("A1", 20, 40)])
+    err, _ = ok_errors(scn, "ekf")
+    assert err.max() < 1.0 and len(err) > 350
+
+
+def test_a_ckf_that_reacquires_on_three_of_six_anchors_is_not_ok():
+    """The known 6-anchor case: after a 4 s gap the CKF re-acquired 3-9 m off, three ranges kept and three
+    rejected every epoch, ok for 5 s (49 ok fixes > 1.5 m, worst 9.87 m)."""
+    scn = Scenario(anchors=layout_anchors(6), loop=LOOP, duration_s=120.0, seed=3,
+                   bursts=[SpikeBurst("A1", 20, 3, 5)], blocked=[BlockedAnchor("A2", 40, 70)], gaps=[Gap(80, 4)],
+                   near_zero=[NearZeroRanges("A0", 0.02)], stale=[StaleRange("A3", 90, 3)])
+    err, _ = ok_errors(scn, "ckf")
+    assert err.max() < 1.5 and len(err) > 1000
+
+
+def test_smoothed_rows_carry_their_own_status():
+    """A0 and A1 swapped in the log: the smoother moves ekf-ec's positions up to 10 m off while the rows kept the
+    forward statuses (169 ok fixes > 1.5 m, forward 60). Each smoothed row is re-tested on its epoch's ranges."""
+    from uwbcli.algorithms.smoother import smooth_run
+    from uwbcli.simulate.faults import SwappedAnchors
+
+    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), loop=LOOP, seed=1,
+                                 swaps=[SwappedAnchors("A0", "A1")]))
+    prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
+    est = REGISTRY["ekf-ec"](prep.anchors_xy, Tuning(), prep.anchor_ids)
+    out = smooth_run(est, prep.t, prep.ranges)
+    ok = np.array(out["status"]) == "ok"
+    err = np.hypot(out["x"] - sim.truth_xyz[:, 0], out["y"] - sim.truth_xyz[:, 1])[ok]
+    assert np.count_nonzero(err > 1.5) <= 0.1 * 169 and err.max() < 3.0
+    clean = clean_smoothed_ok()
+    assert clean > 0.97 * 600  # a clean walk's smoothed rows stay ok
+
+
+def clean_smoothed_ok() -> int:
+    """How many smoothed ekf rows of the clean 4-anchor walk are ok."""
+    from uwbcli.algorithms.smoother import smooth_run
+
+    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), loop=LOOP, seed=1))
+    prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site, true_calibration(sim))
+    out = smooth_run(REGISTRY["ekf"](prep.anchors_xy, Tuning(), prep.anchor_ids), prep.t, prep.ranges)
+    return int(np.count_nonzero(np.array(out["status"]) == "ok"))

@@ -137,6 +137,10 @@ def test_smoothing_lowers_the_rmse_of_the_paper_walk(paper, method):
     causal = run_method(prep, method)
     smooth = run_method(prep, method, smooth=True)
     assert smooth.columns == causal.columns
-    assert smooth.data["status"] == causal.data["status"]
+    # a smoothed row's status is its own (re-tested on its epoch's ranges): ok and suspect may trade places,
+    # every other status is the causal one
+    judged = {"ok", "suspect"}
+    assert all(a == b or {a, b} <= judged for a, b in zip(smooth.data["status"], causal.data["status"]))
+    assert smooth.data["status"].count("ok") >= 0.95 * causal.data["status"].count("ok")
     assert _rmse(smooth.data, sim) < _rmse(causal.data, sim)
     assert np.nanmedian(smooth.data["sx"]) < np.nanmedian(causal.data["sx"])

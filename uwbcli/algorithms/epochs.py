@@ -21,7 +21,8 @@ from uwbcli.algorithms.base import STATUS_OK, STATUS_PREDICTED, STATUS_WAITING
 from uwbcli.algorithms.integrity import STATUS_SUSPECT  # a fix that failed its integrity test
 from uwbcli.algorithms.jit import njit
 
-MIN_KEPT = 3  # ranges an update must keep after the gate excluded one, to place the tag without a mirror image
+POSITION_DOF = 2  # unknowns of a position: after the gate excluded ranges, the kept ones' redundancy beyond
+# these must outnumber the excluded ones for the exclusion to be vouched for (settle)
 STATUS_GATED = "gated"  # every range of the epoch was rejected by the innovation gate: predicted only
 STATUS_REINIT = "reinitialised"  # restarted from a fresh fix (a gap, a time jump, a diverged or implausible state)
 EpochResult = tuple[int, int, int]  # used, rejected, consistent (1: the ranges used pass the chi-square test on
@@ -128,6 +129,12 @@ def plausible_state(x: np.ndarray, x_min: float, x_max: float, y_min: float, y_m
 
 
 @njit
+def outvoted(used: int, rejected: int) -> bool:
+    """Whether the ranges an update kept cannot outvote those the gate rejected (:func:`settle`)."""
+    return rejected > 0 and used - POSITION_DOF <= rejected
+
+
+@njit
 def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
            limits: Limits, out: Rows, s: Scratch) -> None:
     """Epoch k's filter result (used, rejected, consistent; x^-, P^-, x, P in ``s``) into the state (x, P,
@@ -136,10 +143,13 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
     _, gate_reset_epochs, gate_reset_s, _, x_min, x_max, y_min, y_max, max_bias = limits
     stale = clock[RESTART] != 0.0  # a fresh fix was wanted and failed: the state is not to be trusted
     clock[T] = now
-    # the gate excluded a range and the ranges kept cannot place the tag on their own (two leave two mirror
-    # positions): the prior alone decides between them, so the fix cannot be vouched for, and a run of such
-    # epochs is a filter locked on the mirror image (the model-free methods' verifiability rule, geometry.verified)
-    unverified = rejected > 0 and used < MIN_KEPT
+    # the gate excluded ranges and the ranges kept cannot outvote them: their redundancy for a position
+    # (used - 2) is no more than the excluded count, so which side is faulty is the prior's guess, not the
+    # epoch's: two kept leave two mirror positions (a filter locked on the mirror image, the model-free methods'
+    # verifiability rule, geometry.verified); three kept of four, one NLOS anchor that dragged the state first
+    # and a good one rejected (2-3 m off, sx 0.07 m); three of six kept after a gap, all agreeing with a wrong
+    # state. Such an epoch is suspect, and a run of them restarts the filter.
+    unverified = outvoted(used, rejected)
     if used + rejected == 0:
         status = PREDICTED
     elif used:
@@ -178,11 +188,11 @@ def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray
                  x: np.ndarray, P: np.ndarray, clock: np.ndarray, model: Model, limits: Limits,
                  out: Rows, s: Scratch) -> int:
     """Epochs k, k+1, ... of a log (t, R: one range per anchor, NaN: none) through ``epoch(x, P, dt, z, model,
-    s)`` until one wants a fresh fix (epoch ``skip`` is not asked: its fix failed); returns that epoch's index
-    (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
+    s)`` until one wants a fresh fix (the epochs before ``skip`` are not asked: none has one); returns that
+    epoch's index (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock, limits[3])
-        if k != skip and wants_fix(R[k], now, clock, limits[0]):
+        if k >= skip and wants_fix(R[k], now, clock, limits[0]):
             break
         settle(k, epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
         k += 1

@@ -17,6 +17,12 @@ own. A step starts a segment when it says so (a true ``reset`` / ``segment_start
 stores one), or when its prior is not the previous posterior moved by its own F (``x^-_k != F_k x_{k-1}``:
 an initialisation stores the new start as its prior). Epochs without a step (before the first fix) keep NaN.
 
+Statuses: a smoothed row is re-tested against its epoch's ranges with the forward pass's test
+(:func:`smoothed_statuses`): the gate, the chi-square test on the residuals (the gate's final channel
+statistics, S from the smoothed position variances), the outvoted rule and a plausible state; an ``ok`` or
+``suspect`` row is ``ok`` only if it passes (before, the rows copied the forward statuses while the smoother
+moved the positions: a swapped-id log had 169 ``+rts`` ok fixes > 1.5 m).
+
 Offline only: every smoothed estimate uses the epochs after it. No I/O. The backward pass over a whole history
 is one kernel (:func:`rts_pass`, compiled with numba when installed). A filter's history is read as its row
 arrays (``smoother_arrays()``: no per-step object, F rebuilt from dt in the kernel) and only the current P^s is
@@ -217,4 +223,35 @@ def smooth_run(estimator: Any, t: np.ndarray, ranges: np.ndarray) -> dict[str, A
             causal.pop(name, None)  # replaced by the smoothed ones: not held while smoothing
     else:
         rows = step_rows(t, causal["status"], _history(estimator))
-    return smooth_track(estimator, rows, causal)
+    out = smooth_track(estimator, rows, causal)
+    if hasattr(estimator, "_model"):  # a tracking filter's range model: the rows' own statuses
+        out["status"] = smoothed_statuses(estimator, out, np.asarray(ranges, dtype=float))
+    return out
+
+
+def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray) -> list[str]:
+    """The statuses of smoothed rows ``out`` (x, vx, y, vy, biases, sx, sy, status) of a tracking filter
+    ``est`` on its ranges R (N, m): each ``ok`` or ``suspect`` row re-tested (module docstring)."""
+    from uwbcli.algorithms.ekf import consistent, gate, range_jacobian
+    from uwbcli.algorithms.epochs import make_scratch, outvoted, plausible_state
+
+    ax, ay, az2, bias_col, _, _, r2, gate2, stats, chi2 = est._model
+    limits = est.limits
+    status = list(out["status"])
+    X = np.column_stack([out[c] for c in ("x", "vx", "y", "vy", *est.bias_columns)])
+    var = np.column_stack([out["sx"], out["sy"]]) ** 2
+    n, m = X.shape[1], R.shape[1]
+    s, P = make_scratch(n, m), np.zeros((n, n))
+    for i, st in enumerate(status):
+        if st not in ("ok", "suspect") or not np.isfinite(X[i]).all():
+            continue
+        x, z = np.ascontiguousarray(X[i]), np.ascontiguousarray(R[i])
+        range_jacobian(x, ax, ay, az2, bias_col, s.h, s.H)
+        y = z - s.h
+        P[0, 0], P[2, 2] = var[i]
+        S = s.H @ P @ s.H.T + r2 * np.eye(m)
+        k, rejected = gate(z, y, S, gate2, stats, s.kept)
+        passed = (k > 0 and bool(consistent(y, S, k, stats, chi2, s)) and not outvoted(k, rejected)
+                  and plausible_state(x, *limits[4:9]))
+        status[i] = "ok" if passed else "suspect"
+    return status

@@ -334,9 +334,9 @@ class TrackingFilter(Estimator):
                 status[k], rejected[k], dt_out[k], x_out[k], P_out[k] = REINIT, 0, dt, self._x, self._P
                 xp_out[k], Pp_out[k], reset[k] = self._x, self._P, True
                 k += 1
-            else:  # not solvable: carry on filtering, restart at the next solvable epoch
+            else:  # not solvable: carry on filtering, restart at the next epoch with a fix (screened in batches)
                 self._clock[RESTART] = 1.0
-                skip = k
+                skip = first_fix_scan(R, k + 1, self)[0]
         if self.keep_history:  # the rows from the first fix on are the history (views: nothing copied)
             k0 = int(np.argmax(status != WAITING)) if self.initialized else N
             if k0 < N:
