@@ -83,3 +83,12 @@ def clean_smoothed_ok() -> int:
     prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site, true_calibration(sim))
     out = smooth_run(REGISTRY["ekf"](prep.anchors_xy, Tuning(), prep.anchor_ids), prep.t, prep.ranges)
     return int(np.count_nonzero(np.array(out["status"]) == "ok"))
+
+
+@pytest.mark.parametrize("name", ["ckf", "ckf-c"])
+def test_a_ckf_after_a_short_gap_restarts_from_a_fix(name):
+    """A 4 s gap (under the 5 s restart): the prior's sigma is 3.6 m, and the CKF's cubature P_zz passed a
+    re-acquisition 3.3 m off (the EKF's linearised S failed it). A prior wider than 1.5 m restarts from a fix."""
+    scn = Scenario(anchors=layout_anchors(4, "corners"), loop=LOOP, seed=2, gaps=[Gap(30, 4)])
+    err, _ = ok_errors(scn, name)
+    assert err.max() < 1.0 and len(err) > 540

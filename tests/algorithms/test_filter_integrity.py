@@ -114,7 +114,8 @@ def test_an_implausible_state_is_suspect_and_restarts(name):
     est.P = est.P * 1e4  # and unsure: the ranges pass the gate, the state stays off the site
     out = est.run(case.t[100:], case.slant[100:])
     status = out["status"]
-    assert status[0] == STATUS_SUSPECT
+    # a prior this wide (sigma ~ 5 m) restarts from a fix at once (epochs.wide_prior); else suspect first
+    assert status[0] in (STATUS_SUSPECT, STATUS_REINIT)
     k = status.index(STATUS_REINIT)
     assert k <= 3 and all(s != "ok" for s in status[:k])
     err = np.hypot(out["x"] - case.truth[100:, 0], out["y"] - case.truth[100:, 1])

@@ -89,7 +89,7 @@ def test_a_long_gap_restarts_from_a_fresh_fix(paper, name):
     assert est.history[k].reset and est.history[k].dt == pytest.approx(t[k] - t[k - 1])
     short = REGISTRY[name](paper.anchors)
     t2 = paper.t[:60].copy()
-    t2[30:] += MAX_GAP_S - 1.0
+    t2[30:] += 1.0  # a short gap keeps filtering (4 s would restart too: its prior is wider than 1.5 m)
     assert STATUS_REINIT not in short.run(t2, paper.ranges[:60])["status"]
 
 

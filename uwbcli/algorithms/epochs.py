@@ -115,6 +115,28 @@ def wants_fix(z: np.ndarray, now: float, clock: np.ndarray, max_gap_s: float) ->
     return False
 
 
+MAX_PRIOR_SIGMA_M = 1.5  # a prior position sigma above this (a gap shorter than max_gap_s): restart from a fix
+
+
+@njit
+def wide_prior(z: np.ndarray, now: float, clock: np.ndarray, P: np.ndarray, accel_psd: float) -> bool:
+    """Whether the epoch has ranges and its predicted position sigma (x or y) exceeds MAX_PRIOR_SIGMA_M: one
+    update from such a prior is linearised metres from the tag, and the CKF's cubature points (+-2 sigma) span
+    so much of the range function's curvature that its P_zz passes a wrong re-acquisition (a 4.1 s gap on four
+    corner anchors: prior sigma 3.6 m, the EKF's NIS 132 fails, the CKF's 15.6 passes, 3.3 m off)."""
+    dt = now - clock[T]
+    if dt <= 0.0:
+        return False
+    limit = MAX_PRIOR_SIGMA_M * MAX_PRIOR_SIGMA_M
+    for i in (0, 2):
+        if P[i, i] + 2.0 * dt * P[i, i + 1] + dt * dt * P[i + 1, i + 1] + accel_psd * dt ** 3 / 3.0 > limit:
+            for v in z:
+                if v == v:
+                    return True
+            return False
+    return False
+
+
 @njit
 def plausible_state(x: np.ndarray, x_min: float, x_max: float, y_min: float, y_max: float, max_bias: float
                     ) -> bool:
@@ -192,7 +214,7 @@ def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray
     epoch's index (len(t): none). ``ekf_track`` and ``ckf_track`` are this loop with their epoch, compiled."""
     while k < len(t):
         dt, now = epoch_time(t[k], clock, limits[3])
-        if k >= skip and wants_fix(R[k], now, clock, limits[0]):
+        if k >= skip and (wants_fix(R[k], now, clock, limits[0]) or wide_prior(R[k], now, clock, P, model[4])):
             break
         settle(k, epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
         k += 1
