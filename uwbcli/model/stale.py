@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
+
+from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
     import numpy as np
@@ -36,8 +37,7 @@ HORIZON = 1000.0  # values: a causal judgement is made as if the channel had at 
 LOG_HALF_NORMAL = 0.6352  # sigma = exp(mean log|X| + this) for X ~ N(0, sigma^2): (gamma + log 2) / 2
 
 
-@dataclass
-class StaleChannel:
+class StaleChannel(Record):
     """The stale runs of one channel: how many, their ranges (epochs), the longest, the first's time."""
 
     tag: str
@@ -49,8 +49,22 @@ class StaleChannel:
     longest: int = 0
     first_t: float | None = None
     chance: float = 0.0  # p, the chance of a zero step
-    held: list[int] = field(default_factory=list)  # the repeats (each run's first value excepted): positions
-    # among the channel's ranges (stale_channel), rows of the table (stale_runs)
+    held: list[int]  # the repeats (each run's first value excepted): positions among the channel's ranges
+    # (stale_channel), rows of the table (stale_runs)
+
+    def __init__(self, tag: str, anchor: str, values: int, min_run: int, runs: int = 0, stale_ranges: int = 0,
+                 longest: int = 0, first_t: float | None = None, chance: float = 0.0,
+                 held: list[int] | None = None) -> None:
+        self.tag = tag
+        self.anchor = anchor
+        self.values = values
+        self.min_run = min_run
+        self.runs = runs
+        self.stale_ranges = stale_ranges
+        self.longest = longest
+        self.first_t = first_t
+        self.chance = chance
+        self.held = [] if held is None else held
 
     def as_dict(self) -> dict[str, Any]:
         return {"tag": self.tag, "anchor": self.anchor, "ranges": self.values, "min_run": self.min_run,
