@@ -518,8 +518,10 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
         fine = _well_posed(N) & (dof > 0)
         N[~fine] = np.eye(k)
         S = np.linalg.solve(N, Hu.transpose(0, 2, 1))  # (n, k, m)
-        s_ii = np.maximum(1.0 - np.einsum("nmu,num->nm", Hu, S), 1e-9)
-        slope = np.where(used[rows] & (s_ii > 1e-9), np.hypot(S[:, 0], S[:, 1]) / np.sqrt(s_ii), 0.0).max(axis=1)
+        s_ii = 1.0 - np.einsum("nmu,num->nm", Hu, S)
+        moves = np.hypot(S[:, 0], S[:, 1])
+        slope = np.where(used[rows] & (s_ii > 1e-9), moves / np.sqrt(np.maximum(s_ii, 1e-9)),
+                         np.where(used[rows] & (moves > 1e-9), np.inf, 0.0)).max(axis=1)
         pbias = sigma_t * np.sqrt([chi2_threshold(d, lim.alpha) if d > 0 else 0.0 for d in dof])
         ok[rows] = fine & (slope * pbias <= np.where(excluded[rows] > 0, lim.alert_limit_m, lim.protection_limit_m))
     return x, cov, ok

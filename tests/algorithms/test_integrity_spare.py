@@ -106,3 +106,16 @@ def test_ds_does_not_keep_the_mirror_fix_that_dropped_the_range_telling_them_apa
     truth = np.array([5.160156, 1.52])
     row = REGISTRY["ds"](anchors, Tuning()).step(0.0, np.array([5.552, 5.449, 10.918, 8.378, 1.847]))
     assert row["status"] != "ok" or np.hypot(row["x"] - truth[0], row["y"] - truth[1]) < 1.0
+
+
+def test_a_fault_that_leaves_no_residual_has_no_protection_level():
+    """Three anchors on a line and a fourth off it, the tag on the line: the fourth range alone says y, so its
+    fault moves the fix and leaves no residual (S_ii = 0): the protection level is infinite, not that of the
+    other ranges (it was 0.39 m here, while at y = 1e-4 it is 15,716 m)."""
+    from uwbcli.algorithms.geometry import protection_level
+
+    anchors = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0], [5.0, 8.0]])
+    used = np.ones((2, 4), dtype=bool)
+    p = np.array([[3.0, 0.0], [3.0, 2.0]])
+    hpl = protection_level(anchors, p, used, 2, 0.25, 1e-3)
+    assert np.isinf(hpl[0]) and np.isfinite(hpl[1]) and hpl[1] > 0

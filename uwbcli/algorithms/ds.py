@@ -185,9 +185,11 @@ class DS(ModelFreeEstimator):
         # least-squares fix from each root (a DS root is not one: with near-collinear anchors its residuals alone
         # can fail a subset that fits, and a mirror fix that dropped the range telling the two apart looked sure)
         subs = np.repeat(sub, 2, axis=0)
-        fix, converged, solvable = gauss_newton(RangeModel(self.anchors, dz, False), subs, np.nan_to_num(cand),
-                                                self.tuning.max_iterations, self.tuning.tolerance_m)
-        fits = ok & converged & solvable
+        tried = np.flatnonzero(ok)  # the roots that are positions at all (the others cannot fit)
+        fix = np.zeros((len(cand), 2))
+        fits = np.zeros(len(cand), dtype=bool)
+        fix[tried], converged, solvable = gauss_newton(RangeModel(self.anchors, dz, False), subs[tried], cand[tried],
+                                                       self.tuning.max_iterations, self.tuning.tolerance_m)
+        fits[tried] = converged & solvable
         fits[fits] = integrity(self.anchors, subs[fits], fix[fits], np.ones(subs[fits].shape), 2, self.tuning, dz=dz)
-        return chosen, w, ~ambiguous(epoch, np.nan_to_num(fix), np.where(fits, 0.0, np.inf), len(ranges), chosen,
-                                     self.tuning)
+        return chosen, w, ~ambiguous(epoch, fix, np.where(fits, 0.0, np.inf), len(ranges), chosen, self.tuning)

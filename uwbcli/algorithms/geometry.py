@@ -194,11 +194,16 @@ def drop_rejected(ranges: np.ndarray, weights: np.ndarray, min_kept: int) -> tup
 
 def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, sigma: float,
                      alpha: float, dz: np.ndarray | None = None) -> np.ndarray:
-    """RAIM's horizontal protection level per epoch (n,): the largest horizontal error that one range fault
-    just below the consistency test's threshold can cause (Brown 1992; Walter & Enge 1995). With
-    ``A = (H^T H)^-1 H^T`` over the ``used`` ranges and ``S = I - H A``, a fault on range i moves the fix by
-    ``|A[:2, i]|`` per metre and the test statistic by ``S_ii`` per metre squared, so
-    ``HPL = max_i |A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))``. inf without redundancy."""
+    """A horizontal protection level per epoch (n,), RAIM's slope form (Brown 1992; Walter & Enge 1995) without
+    their missed-detection margin: the largest horizontal error that one range fault can cause, to first order
+    and noise-free, while the test statistic stays at its threshold. With ``A = (H^T H)^-1 H^T`` over the
+    ``used`` ranges and ``S = I - H A``, a fault on range i moves the fix by ``|A[:2, i]|`` per metre and the
+    test statistic by ``S_ii`` per metre squared, so
+    ``HPL = max_i |A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))``. inf without redundancy, and
+    where a range's fault moves the fix but leaves no residual (S_ii = 0). With noise a fault of that size
+    still passes the test 30-50 % of the time (dof 6 to 1); the published HPL for a missed-detection rate of
+    1e-3 is 1.6-1.9x this one, which the limits it is held to (``--alert-limit``, ``--protection-limit``) were
+    tuned with."""
     k = anchors.shape[1]
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
     H = H * used[..., None]
@@ -214,8 +219,10 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
             if i == 0:
                 ok = ok & well
             s_ii = 1.0 - np.einsum("un,un->n", Ht[i], a)
-            slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), np.hypot(a[0], a[1]) / np.sqrt(np.maximum(s_ii, 1e-9)),
-                                   0.0)
+            moves = np.hypot(a[0], a[1])
+            # a fault that leaves no residual (S_ii = 0) but moves the fix cannot be seen: no bound (inf)
+            slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), moves / np.sqrt(np.maximum(s_ii, 1e-9)),
+                                   np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
     thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
     pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
     return np.where(ok, slope.max(axis=1, initial=0.0) * pbias, np.inf)
