@@ -14,11 +14,12 @@ row) is left out too.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
 from uwbcli.algorithms.geometry import MIN_RANGES
-from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES, REJECT_SIGMA
+from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES, REJECT_SIGMA, SCALE_PRIOR_SIGMA
 from uwbcli.algorithms.selfcal.passes import Start, Walk
 from uwbcli.algorithms.selfcal.problem import Problem
 
@@ -43,39 +44,73 @@ def rejected_share(prob: Problem, z: np.ndarray) -> np.ndarray:
     return np.bincount(prob.jj, far, prob.m) / np.maximum(np.bincount(prob.jj, None, prob.m), 1)
 
 
-def fitting_ranges(walk: Walk, probe: Walk, states: np.ndarray, anchor: int, sigma: float,
-                   max_bias_m: float) -> np.ndarray:
-    """Per epoch (n,): True where ``anchor``'s range (index in the log) fits the probe track ``states`` (n, 2)
-    with the channel's bias and scale-factor error fitted robustly to the ranges near the model: the first
-    round keeps ranges within ``FIRST_GATE_SHARE * max_bias_m`` of the distance, later rounds those within
-    ``REJECT_SIGMA`` robust sigmas (at least ``sigma``) of the fit. False also where the row has fewer than
-    ``MIN_RANGES`` ranges on the probe (the range cannot be tested) or no range to the anchor. All False when
-    fewer than ``MIN_CHANNEL_RANGES`` ranges fit, or when those that do not fit are scattered over the log
-    (spells of fewer than ``MIN_SPELL_RANGES`` tested ranges on average: an anchor NLOS-ridden throughout, whose
-    fitting ranges would be a chance slice of its excess, not a fault over part of the log)."""
-    r = walk.ranges[:, anchor]
-    testable = np.isfinite(r) & (np.isfinite(probe.ranges).sum(axis=1) >= MIN_RANGES)
-    d = np.sqrt(np.sum((states - walk.anchors_xy[anchor]) ** 2, axis=1) + walk.dz[:, anchor] ** 2)
-    e = np.where(testable, r - d, np.nan)
-    bias, scale, gate = 0.0, 0.0, FIRST_GATE_SHARE * max_bias_m
-    fits = np.zeros(len(r), dtype=bool)
+class Fitting(NamedTuple):
+    """:func:`fitting_ranges`' answer, per epoch (n,): ``fits`` (the range fits the probe track), ``testable``
+    (the row has a range to the anchor and at least ``MIN_RANGES`` ranges on the probe); ``other_bias_m``: the
+    misfits' own bias when they too are a plausible channel level (within the bias bound, at least
+    ``MIN_CHANNEL_RANGES`` of them: the channel changes level, the level nearer 0 is the one kept), else NaN."""
+
+    fits: np.ndarray
+    testable: np.ndarray
+    other_bias_m: float = float("nan")
+
+
+def _robust_fit(e: np.ndarray, d: np.ndarray, testable: np.ndarray, bias: float, gate: float,
+                sigma: float) -> tuple[np.ndarray, float]:
+    """The ranges (bool per epoch) that fit ``bias`` plus a scale-factor error within the Table-1 prior
+    (``SCALE_PRIOR_SIGMA``: unbounded, the scale term absorbs a step) and the fitted bias, starting at ``bias``
+    with ``gate``; no range when fewer than ``MIN_CHANNEL_RANGES`` fit."""
+    scale = 0.0
+    fits = np.zeros(len(e), dtype=bool)
     for _ in range(FIT_ROUNDS):
         with np.errstate(invalid="ignore"):
             now = testable & (np.abs(e - bias - scale * d) <= gate)
         if np.count_nonzero(now) < MIN_CHANNEL_RANGES:
-            return np.zeros(len(r), dtype=bool)
+            return np.zeros(len(e), dtype=bool), bias
         if np.array_equal(now, fits):
             break
         fits = now
         a = np.column_stack([np.ones(np.count_nonzero(fits)), d[fits]])
         if np.ptp(d[fits]) > 1.0:  # distances spread enough to tell the scale from the bias
-            bias, scale = (float(v) for v in np.linalg.lstsq(a, e[fits], rcond=None)[0])
+            scale = float(np.clip(np.linalg.lstsq(a, e[fits], rcond=None)[0][1], -SCALE_PRIOR_SIGMA,
+                                  SCALE_PRIOR_SIGMA))
         else:
-            bias, scale = float(np.median(e[fits])), 0.0
+            scale = 0.0
+        bias = float(np.median(e[fits] - scale * d[fits]))
         left = e[fits] - bias - scale * d[fits]
         gate = REJECT_SIGMA * max(MAD_SIGMA * float(np.median(np.abs(left - np.median(left)))), sigma)
+    return fits, bias
+
+
+def fitting_ranges(walk: Walk, probe: Walk, states: np.ndarray, anchor: int, sigma: float,
+                   max_bias_m: float) -> Fitting:
+    """Which of ``anchor``'s ranges (index in the log) fit the probe track ``states`` (n, 2) with the channel's
+    bias and scale-factor error (within the Table-1 prior) fitted robustly to the ranges near the model: the
+    first round keeps ranges within ``FIRST_GATE_SHARE * max_bias_m`` of the distance, later rounds those
+    within ``REJECT_SIGMA`` robust sigmas (at least ``sigma``) of the fit. The misfits are then fitted on their
+    own: when they too are a plausible level (:class:`Fitting`) nearer 0, they are the ones kept (a fault over
+    most of the log leaves the good ranges the minority). ``fits`` is all False when fewer than
+    ``MIN_CHANNEL_RANGES`` ranges fit, or when those that do not fit are scattered over the log (spells of fewer
+    than ``MIN_SPELL_RANGES`` tested ranges on average: an anchor NLOS-ridden throughout, whose fitting ranges
+    would be a chance slice of its excess, not a fault over part of the log)."""
+    r = walk.ranges[:, anchor]
+    testable = np.isfinite(r) & (np.isfinite(probe.ranges).sum(axis=1) >= MIN_RANGES)
+    d = np.sqrt(np.sum((states - walk.anchors_xy[anchor]) ** 2, axis=1) + walk.dz[:, anchor] ** 2)
+    e = np.where(testable, r - d, np.nan)
+    none = Fitting(np.zeros(len(r), dtype=bool), testable)
+    fits, bias = _robust_fit(e, d, testable, 0.0, FIRST_GATE_SHARE * max_bias_m, sigma)
+    rest = testable & ~fits
+    other = float("nan")
+    if fits.any() and np.count_nonzero(rest) >= MIN_CHANNEL_RANGES:
+        level = float(np.median(e[rest]))
+        spread = MAD_SIGMA * float(np.median(np.abs(e[rest] - level)))
+        theirs, other = _robust_fit(e, d, rest, level, REJECT_SIGMA * max(spread, sigma), sigma)
+        if not theirs.any() or abs(other) > max_bias_m:
+            other = float("nan")
+        elif abs(other) < abs(bias):  # the misfits are the level nearer 0: they are the channel, the rest faulted
+            fits, other = _robust_fit(e, d, testable, other, REJECT_SIGMA * max(spread, sigma), sigma)[0], bias
     out = testable[testable] & ~fits[testable]  # in time order, over the tested ranges
     spells = np.count_nonzero(out[1:] & ~out[:-1]) + int(out[0]) if len(out) else 0
-    if spells and np.count_nonzero(out) / spells < MIN_SPELL_RANGES:  # scattered, not a fault over part of the log
-        return np.zeros(len(r), dtype=bool)
-    return fits
+    if not fits.any() or spells and np.count_nonzero(out) / spells < MIN_SPELL_RANGES:  # scattered: no spell
+        return none
+    return Fitting(fits, testable, other)

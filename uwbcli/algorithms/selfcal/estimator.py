@@ -166,7 +166,8 @@ def _leave_out_faulted(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_
     probe_channels = fit_channels(probe, tuning, options, fit_options, probe_start, held[~out])
     states = probe_channels.problem.split(probe_channels.z)[0][:, :2]
     a = int(np.flatnonzero(walk.used)[j])
-    fits = fitting_ranges(walk, probe, states, a, float(tuning.range_sigma_m), options.integrity.max_bias_m)
+    fitting = fitting_ranges(walk, probe, states, a, float(tuning.range_sigma_m), options.integrity.max_bias_m)
+    fits = fitting.fits
     if not fits.any():
         return ""
     had = np.isfinite(walk.ranges[:, a])
@@ -175,9 +176,13 @@ def _leave_out_faulted(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_
         return ""
     walk.ranges[:, a] = np.where(fits, walk.ranges[:, a], np.nan)
     when = f"{walk.t[k[0]] - walk.t[0]:.2f} to {walk.t[k[-1]] - walk.t[0]:.2f} s into the log"
-    return (f"{len(k)} of {int(had.sum())} of its ranges ({when}) do not fit a channel within the bounds (a fault "
-            f"over part of the log?) or cannot be tested: they are left out (their rows fixed and tested on their "
-            f"other ranges) and the channel estimated from the other {int(fits.sum())}")
+    said = (f"{len(k)} of {int(had.sum())} of its ranges ({when}) do not fit a channel within the bounds (a fault "
+            f"over part of the log?) or cannot be tested")
+    if np.isfinite(fitting.other_bias_m):
+        said += (f"; the channel changes level there ({fitting.other_bias_m:+.2f} m, also within the bounds): the "
+                 f"level nearer 0 is kept")
+    return (f"{said}: they are left out (their rows fixed and tested on their other ranges) and the channel "
+            f"estimated from the other {int(fits.sum())}")
 
 
 class SelfCal(Estimator):
