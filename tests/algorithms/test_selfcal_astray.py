@@ -40,3 +40,12 @@ def test_a_fault_over_most_of_the_log_leaves_out_the_faulted_ranges_not_the_good
     assert np.array_equal(got.fits, ~fault)
     assert abs(got.other_bias_m - 1.0) < 0.1
 
+
+def test_untestable_ranges_are_said_apart_from_the_misfits():
+    walk, xy = _walk()
+    walk.ranges[::7, 0] = np.nan  # A0 missing on every 7th row: A1's range there has 2 others on the probe
+    got = fitting_ranges(walk, _probe(walk, 1), xy, 1, 0.05, 2.0)
+    untestable = np.zeros(len(walk.t), dtype=bool)
+    untestable[::7] = True
+    assert np.array_equal(got.testable, ~untestable)
+    assert np.array_equal(got.fits, ~untestable)  # every tested range fits: nothing here is a fault

@@ -151,3 +151,22 @@ def test_channel_faulted_within_the_bounds_leaves_out_its_faulted_ranges():
     assert any("A2" in w and "beyond 3 sigma of the fit" in w and "left out" in w for w in res.warnings)
     assert not res.held and ok.mean() > 0.9
     assert err[ok].max() < 0.5 and np.sqrt(np.mean(err[ok] ** 2)) < 0.15
+
+
+def test_untestable_ranges_neither_leave_out_nor_stretch_the_spell():
+    # as above, A0's range missing on every 9th row outside the fault: A2's range there has 2 others on the
+    # probe and cannot be tested. Before: counted with the misfits and in the span (0.x to 59.x s for a 10-40 s
+    # fault). Now the span and count are the tested misfits', the untestable said apart
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=3, anchors=SQUARE, noise_std_m=0.05, loop=(2.0, 2.0, 8.0, 6.0)))
+    tab = RangeTable.from_epochs(sim.epochs)
+    ids = sim.site.anchor_ids
+    r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
+    fault = (tab.t >= tab.t[0] + 10.0) & (tab.t < tab.t[0] + 40.0)
+    r[fault, ids.index("A2")] += 2.0
+    gone = ~fault & (np.arange(len(r)) % 9 == 0)
+    r[gone, ids.index("A0")] = np.nan
+    res = self_calibrate(tab.t, r, sim.site.anchor_xy(), loss="huber", anchor_ids=ids)
+    said = [w for w in res.warnings if "A2" in w and "left out" in w]
+    first, last = tab.t[fault][[0, -1]] - tab.t[0]
+    assert len(said) == 1 and f"({first:.2f} to {last:.2f} s into the log)" in said[0], said
+    assert f"{int(gone.sum())} more cannot be tested" in said[0] and f"{int(fault.sum())} of 600" in said[0], said

@@ -159,7 +159,8 @@ def _leave_out_faulted(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_
     """Channel ``j``'s (index among the used anchors) faulted ranges left out of ``walk.ranges`` (:mod:`.astray`):
     the track fitted without the channels ``out`` (bool per used anchor: ``j`` and those held astray), ``j``'s
     ranges that do not fit it (or cannot be tested) set NaN; what was done, in words. "" (the walk unchanged)
-    when too few of its ranges fit, or fewer than ``MIN_RANGES`` anchors are left."""
+    when too few of its ranges fit, none of its tested ranges misfits (untestable ones alone leave nothing out),
+    or fewer than ``MIN_RANGES`` anchors are left."""
     if walk.n_used - int(out.sum()) < MIN_RANGES:
         return ""
     probe, probe_start = leave_out(walk, begin, out)
@@ -167,20 +168,21 @@ def _leave_out_faulted(walk: Walk, tuning: Tuning, options: SelfCalOptions, fit_
     states = probe_channels.problem.split(probe_channels.z)[0][:, :2]
     a = int(np.flatnonzero(walk.used)[j])
     fitting = fitting_ranges(walk, probe, states, a, float(tuning.range_sigma_m), options.integrity.max_bias_m)
-    fits = fitting.fits
-    if not fits.any():
-        return ""
+    fits, testable = fitting.fits, fitting.testable
     had = np.isfinite(walk.ranges[:, a])
-    k = np.flatnonzero(had & ~fits)
-    if not len(k):
+    k = np.flatnonzero(had & testable & ~fits)  # the tested misfits: nothing is left out for untestable ones alone
+    if not fits.any() or not len(k):
         return ""
+    untested = int(np.count_nonzero(had & ~testable))
     walk.ranges[:, a] = np.where(fits, walk.ranges[:, a], np.nan)
     when = f"{walk.t[k[0]] - walk.t[0]:.2f} to {walk.t[k[-1]] - walk.t[0]:.2f} s into the log"
     said = (f"{len(k)} of {int(had.sum())} of its ranges ({when}) do not fit a channel within the bounds (a fault "
-            f"over part of the log?) or cannot be tested")
+            f"over part of the log?)")
     if np.isfinite(fitting.other_bias_m):
         said += (f"; the channel changes level there ({fitting.other_bias_m:+.2f} m, also within the bounds): the "
                  f"level nearer 0 is kept")
+    if untested:
+        said += f"; {untested} more cannot be tested (too few other ranges on their rows)"
     return (f"{said}: they are left out (their rows fixed and tested on their other ranges) and the channel "
             f"estimated from the other {int(fits.sum())}")
 
