@@ -76,7 +76,7 @@ def _robust_fit(e: np.ndarray, d: np.ndarray, testable: np.ndarray, bias: float,
                                   SCALE_PRIOR_SIGMA))
         else:
             scale = 0.0
-        bias = float(np.median(e[fits] - scale * d[fits]))
+        bias = float(np.mean(e[fits] - scale * d[fits]))  # the least-squares bias at that scale
         left = e[fits] - bias - scale * d[fits]
         gate = REJECT_SIGMA * max(MAD_SIGMA * float(np.median(np.abs(left - np.median(left)))), sigma)
     return fits, bias
