@@ -74,9 +74,9 @@ def _robust_fit(e: np.ndarray, d: np.ndarray, testable: np.ndarray, bias: float,
         if np.ptp(d[fits]) > 1.0:  # distances spread enough to tell the scale from the bias
             scale = float(np.clip(np.linalg.lstsq(a, e[fits], rcond=None)[0][1], -SCALE_PRIOR_SIGMA,
                                   SCALE_PRIOR_SIGMA))
+            bias = float(np.mean(e[fits] - scale * d[fits]))  # the least-squares bias at that scale
         else:
-            scale = 0.0
-        bias = float(np.mean(e[fits] - scale * d[fits]))  # the least-squares bias at that scale
+            bias, scale = float(np.median(e[fits])), 0.0
         left = e[fits] - bias - scale * d[fits]
         gate = REJECT_SIGMA * max(MAD_SIGMA * float(np.median(np.abs(left - np.median(left)))), sigma)
     return fits, bias
