@@ -45,3 +45,26 @@ def test_no_fix_anywhere_is_the_end_and_none(uncalibrated):
     assert first_fix_scan(ranges, 0, est) == (40, None)
     out = est.run(uncalibrated.t[:40], ranges)
     assert set(out["status"]) == {"waiting_for_fix"}
+
+
+@pytest.mark.parametrize("name", ["ekf", "ckf-c"])
+def test_a_pending_restart_solves_the_scans_fix_once(uncalibrated, name):
+    """A gap, then an epoch with two ranges (no fix: the restart is pending), then the scan finds the next
+    start: the filter restarts there from the scan's start, not from a second robust ILS of that epoch."""
+    t = np.array(uncalibrated.t, dtype=float)[:80].copy()
+    ranges = np.array(uncalibrated.ranges, dtype=float)[:80]
+    t[40:] += 10.0  # a gap longer than MAX_GAP_S
+    ranges[40:43, 2:] = np.nan  # two ranges: the restart waits for epoch 43 (or later)
+    calls: list[int] = []
+
+    class Counting(REGISTRY[name]):  # type: ignore[misc,valid-type]
+        def first_fix(self, r):
+            calls.append(1)
+            return super().first_fix(r)
+
+    plain = REGISTRY[name](uncalibrated.anchors, Tuning()).run(t, ranges)
+    out = Counting(uncalibrated.anchors, Tuning()).run(t, ranges)
+    assert list(out["status"]).count("reinitialised") == 1 and "reinitialised" in out["status"][43:]
+    assert len(calls) == 1  # the failed attempt at epoch 40; before: 2 (the scan's epoch solved again)
+    for key in ("x", "y", "status"):
+        np.testing.assert_array_equal(np.asarray(out[key]), np.asarray(plain[key]))

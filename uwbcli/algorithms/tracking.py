@@ -311,11 +311,12 @@ class TrackingFilter(Estimator):
         status, rejected, dt_out, xp_out, Pp_out, x_out, P_out = out
         reset = np.zeros(N, dtype=bool)
         k, skip = 0, -1
+        pending: tuple[np.ndarray, np.ndarray] | None = None  # the start first_fix_scan found at epoch skip
         while k < N:
             if self.initialized:
                 stop = self._epochs(t, R, k, skip, out)
                 self._keep(t, R, out, k, stop)
-                k, skip = stop, -1
+                k, skip, pending = stop, -1, pending if stop == skip else None
                 if k == N:
                     break
             if not self.initialized:  # the first epoch with a fix (tried in batches); the ones before it wait
@@ -326,7 +327,7 @@ class TrackingFilter(Estimator):
                                                                                      self._x, self._P, True)
                 k += 1
                 continue
-            start = self.first_fix(R[k])
+            start = self.first_fix(R[k]) if pending is None else pending  # the scan's: first_fix's, bit for bit
             dt, now = epoch_time(t[k], self._clock, self.limits[3])
             if start is not None:
                 self.rejected = 0
@@ -336,7 +337,7 @@ class TrackingFilter(Estimator):
                 k += 1
             else:  # not solvable: carry on filtering, restart at the next epoch with a fix (screened in batches)
                 self._clock[RESTART] = 1.0
-                skip = first_fix_scan(R, k + 1, self)[0]
+                skip, pending = first_fix_scan(R, k + 1, self)
         if self.keep_history:  # the rows from the first fix on are the history (views: nothing copied)
             k0 = int(np.argmax(status != WAITING)) if self.initialized else N
             if k0 < N:
