@@ -227,3 +227,16 @@ def test_a_filter_that_never_starts_says_why(uwb, tmp_path):
     assert sum("uwb: warning: no fix:" in line and "uwb doctor" in line for line in lines) == 1
     p = uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ekf", "-o", "-")
     assert "no fix" not in p.stderr.decode()
+
+
+def test_a_filter_on_two_ranges_says_so_not_the_site(uwb, tmp_path):
+    """Two ranges an epoch: no fix can start, and the warning says that no epoch has 3 ranges, not that the
+    site is wrong (before: "a wrong site file or a mis-surveyed anchor?"), streamed and offline alike."""
+    two = tmp_path / "two.csv"
+    two.write_text("".join(",".join(line.split(",")[:4]) + "\n"
+                           for line in (SIM / "walk.csv").read_text().splitlines()[:60]))
+    for extra in ([], ["--smooth"]):
+        p = uwb("localize", two, "--site", SIM / "site.json", "--algo", "ekf", "-o", "-", *extra)
+        assert p.returncode == 0, p.stderr.decode()
+        lines = [line for line in p.stderr.decode().splitlines() if "uwb: warning: no fix:" in line]
+        assert len(lines) == 1 and "no epoch has 3 ranges" in lines[0] and "(at most 2)" in lines[0], lines

@@ -42,6 +42,7 @@ class RangePreparer:
         self.source = source  # the log, named by an unknown anchor's error
         self.stale = StaleScreen() if stale else None  # drops stale repeats (``stale``: on)
         self._stale_note: int | None = None  # where in ``notes`` the count of dropped repeats is
+        self.most_ranges = 0  # the most ranges an epoch had (after the stale screen)
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
@@ -94,19 +95,21 @@ class RangePreparer:
                 self.notes.append(note)
 
     def _screen(self, tags: list[str], r: np.ndarray) -> np.ndarray:
-        """Raw ranges without their stale repeats, counted in a note (updated as the count grows)."""
-        if self.stale is None:
-            return r
-        r = self.stale.screen(tags, r)
-        if self.stale.dropped:
-            note = (f"{self.stale.dropped} range(s) dropped as stale repeats (bit-identical to the channel's "
-                    "previous ones beyond chance: a logger repeating a silent anchor's last range; `uwb doctor` "
-                    "lists the runs)")
-            if self._stale_note is None:
-                self._stale_note = len(self.notes)
-                self.notes.append(note)
-            else:
-                self.notes[self._stale_note] = note
+        """Raw ranges without their stale repeats, counted in a note (updated as the count grows); the most
+        ranges an epoch has left counted in ``most_ranges``."""
+        if self.stale is not None:
+            r = self.stale.screen(tags, r)
+            if self.stale.dropped:
+                note = (f"{self.stale.dropped} range(s) dropped as stale repeats (bit-identical to the channel's "
+                        "previous ones beyond chance: a logger repeating a silent anchor's last range; `uwb doctor` "
+                        "lists the runs)")
+                if self._stale_note is None:
+                    self._stale_note = len(self.notes)
+                    self.notes.append(note)
+                else:
+                    self.notes[self._stale_note] = note
+        if len(r):
+            self.most_ranges = max(self.most_ranges, int(np.isfinite(r).sum(axis=1).max()))
         return r
 
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:

@@ -245,6 +245,7 @@ class LocalizeRun:
         offline = smooth or method_class(method).family == "batch"  # smoothing and selfcal need the whole log
         self.mode: Mode = "offline" if offline else "live" if streaming else "chunked"
         self._track: Track | None = None
+        self._most_ranges = 0  # the most ranges an epoch of the offline table had
         self._reported = 0
         self._info: Any = None
         self._time = TimeCheck()
@@ -295,6 +296,7 @@ class LocalizeRun:
             epochs = _tapped(epochs, on_epoch)
         if self.mode == "offline":
             table = RangeTable.from_epochs(self._time.observe(epochs))  # streamed: no list of Epochs
+            self._most_ranges = int(np.isfinite(table.ranges).sum(axis=1).max(initial=0))
             track = self._track = localize_table(table, self._site, self._loc.method, self._tuning,
                                                  self._calibration, self._tag_height, smooth=self._summary.smooth,
                                                  progress=progress, source=info.source)
@@ -374,7 +376,8 @@ class LocalizeRun:
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
             s.damage = self._info.damage_warnings()
-        s.notes = summary_notes(self._site_notes, s.notes, s.statuses)
+        most = self._loc.prepare.most_ranges if self._track is None else self._most_ranges
+        s.notes = summary_notes(self._site_notes, s.notes, s.statuses, most)
         s.time_warnings = self._time.warnings()
         return s
 

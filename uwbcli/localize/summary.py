@@ -10,13 +10,20 @@ from uwbcli.model.record import Record
 Mode = Literal["chunked", "live", "offline"]
 NO_FIX_NOTE = ("no fix: every row is waiting_for_fix (no epoch's snapshot fix passed the integrity test a filter "
                "starts from): a wrong site file or a mis-surveyed anchor? `uwb doctor LOG --site SITE` checks the site")
+FEW_RANGES_NOTE = ("no fix: every row is waiting_for_fix: no epoch has {n} ranges, the fewest a 2D fix needs (at most "
+                   "{most}): too few anchors in range, or in the site file?")
 
 
-def summary_notes(site_notes: list[str], notes: list[str], statuses: dict[str, int]) -> list[str]:
-    """A summary's notes: the site's first, then the run's (each once), then why there is no fix at all, if so."""
+def summary_notes(site_notes: list[str], notes: list[str], statuses: dict[str, int], most_ranges: int | None = None
+                  ) -> list[str]:
+    """A summary's notes: the site's first, then the run's (each once), then why there is no fix at all, if so
+    (``most_ranges``: the most ranges an epoch had; fewer than MIN_RANGES is the reason, else the site is)."""
+    from uwbcli.algorithms.geometry import MIN_RANGES
+
     out = site_notes + [n for n in notes if n not in site_notes]
     if statuses and set(statuses) == {"waiting_for_fix"}:
-        out.append(NO_FIX_NOTE)
+        few = most_ranges is not None and most_ranges < MIN_RANGES
+        out.append(FEW_RANGES_NOTE.format(n=MIN_RANGES, most=most_ranges) if few else NO_FIX_NOTE)
     return out
 
 
