@@ -101,8 +101,8 @@ class RangePreparer:
             r = self.stale.screen(tags, r)
             if self.stale.dropped:
                 note = (f"{self.stale.dropped} range(s) dropped as stale repeats (bit-identical to the channel's "
-                        "previous ones beyond chance: a logger repeating a silent anchor's last range; `uwb doctor` "
-                        "lists the runs)")
+                        "previous ones beyond chance so far: a logger repeating a silent anchor's last range; "
+                        "`uwb doctor` lists the channels whose runs the whole log cannot call chance)")
                 if self._stale_note is None:
                     self._stale_note = len(self.notes)
                     self.notes.append(note)
