@@ -38,8 +38,9 @@ Limits = tuple[float, float, float, float, float, float, float, float, float]
 Rows = tuple[np.ndarray, ...]  # per epoch: status code, rejected, dt, x^-, P^-, x, P
 # The filter's clock, one float64 array the kernels keep up to date: the filter time, the time of the last
 # measurement update, the epochs in a row with most ranges rejected (or failing the consistency test) and the
-# time of the first of them, and whether a restart is pending (1.0).
-T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART = 0, 1, 2, 3, 4
+# time of the first of them, whether a restart is pending (1.0), and the tag's running epoch interval (s; 0:
+# none yet), the yardstick of a gap (:func:`wide_prior`).
+T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL = 0, 1, 2, 3, 4, 5
 # Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
 OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING, STATUS_SUSPECT)
@@ -116,6 +117,7 @@ def wants_fix(z: np.ndarray, now: float, clock: np.ndarray, max_gap_s: float) ->
 
 
 MAX_PRIOR_SIGMA_M = 1.5  # a prior position sigma above this (a gap shorter than max_gap_s): restart from a fix
+GAP_INTERVALS = 3.0  # a time step of more than this many of the tag's running epoch intervals is a gap
 
 
 @njit
@@ -123,9 +125,11 @@ def wide_prior(z: np.ndarray, now: float, clock: np.ndarray, P: np.ndarray, acce
     """Whether the epoch has ranges and its predicted position sigma (x or y) exceeds MAX_PRIOR_SIGMA_M: one
     update from such a prior is linearised metres from the tag, and the CKF's cubature points (+-2 sigma) span
     so much of the range function's curvature that its P_zz passes a wrong re-acquisition (a 4.1 s gap on four
-    corner anchors: prior sigma 3.6 m, the EKF's NIS 132 fails, the CKF's 15.6 passes, 3.3 m off)."""
+    corner anchors: prior sigma 3.6 m, the EKF's NIS 132 fails, the CKF's 15.6 passes, 3.3 m off). Only after a
+    gap (dt more than GAP_INTERVALS of the tag's running epoch interval): a logger that is slow but regular (one
+    epoch every 2 s: a prior sigma of 1.6 m at every epoch) is tracked, not restarted at every epoch."""
     dt = now - clock[T]
-    if dt <= 0.0:
+    if dt <= 0.0 or not dt > GAP_INTERVALS * clock[INTERVAL] > 0.0:
         return False
     limit = MAX_PRIOR_SIGMA_M * MAX_PRIOR_SIGMA_M
     for i in (0, 2):
@@ -165,6 +169,9 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
     _, gate_reset_epochs, gate_reset_s, _, x_min, x_max, y_min, y_max, max_bias = limits
     stale = clock[RESTART] != 0.0  # a fresh fix was wanted and failed: the state is not to be trusted
     clock[T] = now
+    if dt > 0.0:  # the running epoch interval: a gap counts as GAP_INTERVALS intervals (a slower logger is learnt)
+        step = min(dt, GAP_INTERVALS * clock[INTERVAL])
+        clock[INTERVAL] = dt if clock[INTERVAL] == 0.0 else 0.9 * clock[INTERVAL] + 0.1 * step
     # the gate excluded ranges and the ranges kept cannot outvote them: their redundancy for a position
     # (used - 2) is no more than the excluded count, so which side is faulty is the prior's guess, not the
     # epoch's: two kept leave two mirror positions (a filter locked on the mirror image, the model-free methods'

@@ -136,7 +136,7 @@ class TrackingFilter(Estimator):
                                float(MAX_BACK_S), *self.site_box, float(limits.max_bias_m))
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
-        self._clock = np.zeros(5)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART
+        self._clock = np.zeros(6)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL
         self._scratch = make_scratch(self.dim_x, m)  # what an epoch works in (epochs.Scratch)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (x^-, P^-, z) of the last update
         self._y: np.ndarray = np.zeros(0)
@@ -271,7 +271,7 @@ class TrackingFilter(Estimator):
     def _start(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
         self.x = x
         self.P = P
-        self._clock[:] = (t, t, 0.0, self._clock[GATED_SINCE], 0.0)
+        self._clock[:5] = (t, t, 0.0, self._clock[GATED_SINCE], 0.0)  # the epoch interval is the log's: kept
         self.initialized = True
         self._no_innovation()
 
