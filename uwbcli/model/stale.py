@@ -163,34 +163,108 @@ class StaleScreen:
     ranges (n, m) in a fixed anchor order, rows in time order, chunk after chunk (the state of each tag's
     channels carries on, so any split of a log into chunks drops the same ranges); ``dropped`` counts them."""
 
-    FIELDS = ("last", "run", "k", "n", "zeros", "moving", "q", "slog")
+    # k NaN: the current run's length is not worked out yet (the statistics at its first value follow, *_at)
+    FIELDS = ("last", "run", "k", "n", "zeros", "moving", "q", "slog", "n_at", "zeros_at", "moving_at", "q_at",
+              "slog_at")
 
     def __init__(self) -> None:
         self.dropped = 0
-        self._state: dict[str, np.ndarray] = {}  # per tag: (len(FIELDS), m) float64
+        self._state: dict[str, list[list[float]]] = {}  # per tag and anchor: FIELDS
 
     def screen(self, tags: list[str], r: np.ndarray) -> np.ndarray:
         """``r`` with its stale repeats NaN (a copy if any; ``tags``: each row's tag)."""
         import numpy as np
 
+        from uwbcli.model.ranges import tag_rows
+
         out = r
-        one = len(set(tags)) == 1
-        for tag in dict.fromkeys(tags):
-            rows = slice(None) if one else np.flatnonzero(np.array(tags, dtype=object) == tag)
+        first = tags[0] if len(tags) else None
+        groups: dict[str, Any] = ({first: slice(None)} if first is not None and all(t == first for t in tags)
+                                  else tag_rows(tags))
+        for tag, rows in groups.items():
             block = r[rows]
-            state = self._state.get(tag)
-            if state is None:
-                state = self._state[tag] = np.zeros((len(self.FIELDS), r.shape[1]))
-                state[0], state[6] = np.nan, np.inf
-            for j in np.flatnonzero(np.isfinite(block).any(axis=0)):
-                have = np.flatnonzero(np.isfinite(block[:, j]))
-                drop = _screen_channel(block[have, j], state[:, j])
+            have_all = np.isfinite(block)
+            st = self._state.get(tag)
+            if st is None:
+                fresh = [math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf] + [0.0] * (len(self.FIELDS) - 7)
+                st = self._state[tag] = [list(fresh) for _ in range(r.shape[1])]
+            counts = have_all.sum(axis=0).tolist()
+            few = [j for j, c in enumerate(counts) if 0 < c <= FEW]  # value by value, in plain floats
+            drops: list[tuple[int, np.ndarray]] = []
+            if few:
+                cols = block.T.tolist()
+                for j in few:
+                    held = _screen_few(cols[j], st[j])
+                    if held:
+                        drops.append((j, np.asarray(held)))
+            for j in (j for j, c in enumerate(counts) if c > FEW):  # the channel's values at once, in numpy
+                have = np.flatnonzero(have_all[:, j])
+                state = np.array(st[j])
+                drop = _screen_channel(block[have, j], state)
+                st[j] = state.tolist()
                 if drop.any():
-                    if out is r:
-                        out = r.copy()
-                    out[np.arange(len(r))[rows][have[drop]], j] = np.nan
-                    self.dropped += int(drop.sum())
+                    drops.append((j, have[drop]))
+            for j, at in drops:
+                if out is r:
+                    out = r.copy()
+                if not isinstance(rows, slice):
+                    at = rows[at]
+                out[at, j] = np.nan
+                self.dropped += len(at)
         return out
+
+
+FEW = 16  # a channel with at most this many new values is updated value by value (a live block: one or a few)
+
+
+def _screen_few(v: list[float], state: list[float]) -> list[int]:
+    """:func:`_screen_channel`'s recurrence in plain floats, value by value (cheaper for a few values than its
+    numpy form): the positions of ``v`` (NaN: no range, skipped) that are stale repeats; ``state`` (the channel's
+    StaleScreen.FIELDS) is carried on in place."""
+    last, run, k, n, zeros, moving, q, slog, n_at, zeros_at, moving_at, q_at, slog_at = state
+    held = []
+    for i, x in enumerate(v):
+        if x != x:
+            continue
+        d = x - last
+        n += 1
+        if d == 0:
+            run += 1
+            zeros += 1
+        else:
+            if d == d:  # a step (the first value ever: d NaN starts a run but is no step)
+                a = abs(d)
+                moving += 1
+                q = min(q, a)
+                slog += math.log(a)
+            run = 1
+            k = math.nan if moving >= MIN_STEPS else 0  # worked out once the run is long enough to matter
+            n_at, zeros_at, moving_at, q_at, slog_at = n, zeros, moving, q, slog
+        if run >= MIN_RUN:
+            if k != k:
+                k = _run_length_at(n_at, zeros_at, moving_at, q_at, slog_at)
+            if k > 0 and run >= k:
+                held.append(i)
+        last = x
+    state[:] = (last, run, k, n, zeros, moving, q, slog, n_at, zeros_at, moving_at, q_at, slog_at)
+    return held
+
+
+def _run_length_at(n: float, zeros: float, moving: float, q: float, slog: float) -> int:
+    """The stale run length for a run starting now (scalars: zero_step_chance and stale_run_length as
+    _screen_channel applies them)."""
+    spread = math.exp(slog / max(moving, 1) + LOG_HALF_NORMAL)
+    q = max(q, 1e-9)
+    p = min(1.0, q / (math.sqrt(2 * math.pi) * spread)) if spread > 0 else 1.0
+    p = max(p, zeros / max(n - 1, 1))
+    if not p < MAX_CHANCE:
+        return 0
+    if not p > 0:
+        return MIN_RUN
+    wide = max(n, HORIZON)
+    n_eff = wide * (1 + math.log(wide / HORIZON))
+    need = math.log(max(n_eff, 1.0) / FALSE_RUNS) / -math.log(p)
+    return max(int(math.floor(need) + 2), MIN_RUN)
 
 
 def _screen_channel(v: np.ndarray, state: np.ndarray) -> np.ndarray:
@@ -198,7 +272,9 @@ def _screen_channel(v: np.ndarray, state: np.ndarray) -> np.ndarray:
     of the channel) is carried on in place."""
     import numpy as np
 
-    last, run0, k0, n0, zeros0, moving0, q0, slog0 = state
+    if math.isnan(state[2]):
+        state[2] = _run_length_at(*state[8:].tolist())
+    last, run0, k0, n0, zeros0, moving0, q0, slog0 = state[:8]
     i = np.arange(len(v))
     d = np.diff(np.concatenate([[last], v]))
     change = ~(d == 0)  # the first value ever (d NaN) starts a run too
@@ -218,6 +294,6 @@ def _screen_channel(v: np.ndarray, state: np.ndarray) -> np.ndarray:
     k_at = np.where(moving >= MIN_STEPS, stale_run_length(wide * (1 + np.log(wide / HORIZON)), p), 0)
     # a run is judged by its first value's k
     k = np.where(start >= 0, k_at[np.maximum(start, 0)], k0)
-    state[:] = (v[-1], pos[-1], k[-1], n[-1], zeros[-1], moving[-1], q[-1], slog[-1])
+    state[:8] = (v[-1], pos[-1], k[-1], n[-1], zeros[-1], moving[-1], q[-1], slog[-1])
     drop: np.ndarray = (k > 0) & (pos >= k)
     return drop
