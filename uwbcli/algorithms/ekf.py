@@ -26,6 +26,8 @@ from uwbcli.algorithms.epochs import (
     Rows,
     Scratch,
     make_scratch,
+    outvoted,
+    plausible_state,
     track_epochs,
 )
 from uwbcli.algorithms.jit import njit, overload
@@ -95,6 +97,34 @@ def consistent(y: np.ndarray, S: np.ndarray, k: int, stats: np.ndarray, chi2: np
     for a in range(k):
         T += e[a, 0] * w[a, 0]
     return 1 if T <= chi2[k] else 0
+
+
+@njit
+def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray, ax: np.ndarray, ay: np.ndarray,
+                az2: np.ndarray, bias_col: np.ndarray, r2: float, gate2: float, stats: np.ndarray, chi2: np.ndarray,
+                limits: Limits, s: Scratch, ok: np.ndarray) -> None:
+    """Each smoothed row i with ``check[i]`` re-tested as an update at it would be (smoother.smoothed_statuses):
+    ok[i] when some ranges at X[i] (position variances var[i]) pass the gate, the NIS test, outvote the ones
+    rejected and the state is plausible. S = H P H^T + r2 I with P = diag(var[i]) on x and y only."""
+    h, H, S = s.h, s.H, s.S
+    m = len(ax)
+    y = np.empty(m)
+    for i in range(len(check)):
+        if not check[i]:
+            continue
+        x = X[i]
+        z = R[i]
+        range_jacobian(x, ax, ay, az2, bias_col, h, H)
+        for a in range(m):
+            y[a] = z[a] - h[a]
+            ha0 = H[a, 0] * var[i, 0]
+            ha2 = H[a, 2] * var[i, 1]
+            for b in range(m):
+                S[a, b] = ha0 * H[b, 0] + ha2 * H[b, 2]
+            S[a, a] += r2
+        k, rejected = gate(z, y, S, gate2, stats, s.kept)
+        ok[i] = (k > 0 and consistent(y, S, k, stats, chi2, s) == 1 and not outvoted(k, rejected)
+                 and plausible_state(x, limits[4], limits[5], limits[6], limits[7], limits[8]))
 
 
 @njit

@@ -40,6 +40,7 @@ EXPORTS: dict[str, tuple[Spec, tuple[Spec, ...]]] = {  # kernel name: (return, a
     "ekf_track": TRACK,
     "ckf_track": TRACK,
     "rts_pass": ("-", ("f1", "b1", "f3", "f2", "f3", "f2", "f3", "F2", "F2", "F3")),
+    "smoothed_ok": ("-", ("b1", "f2", "f2", "f2", "f1", "f1", "f1", "i1", "f", "f", "f2", "f1", LIMITS, SCRATCH, "B1")),
     "epoch_time": (("f", "f"), ("f", "F1", "f")),
     "plausible_state": ("b", ("f1", "f", "f", "f", "f", "f")),
     "cv_transition": ("F2", ("f", "i")),

@@ -232,26 +232,18 @@ def smooth_run(estimator: Any, t: np.ndarray, ranges: np.ndarray) -> dict[str, A
 def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray) -> list[str]:
     """The statuses of smoothed rows ``out`` (x, vx, y, vy, biases, sx, sy, status) of a tracking filter
     ``est`` on its ranges R (N, m): each ``ok`` or ``suspect`` row re-tested (module docstring)."""
-    from uwbcli.algorithms.ekf import consistent, gate, range_jacobian
-    from uwbcli.algorithms.epochs import make_scratch, outvoted, plausible_state
+    from uwbcli.algorithms.ekf import smoothed_ok
+    from uwbcli.algorithms.epochs import make_scratch
 
     ax, ay, az2, bias_col, _, _, r2, gate2, stats, chi2 = est._model
-    limits = est.limits
     status = list(out["status"])
-    X = np.column_stack([out[c] for c in ("x", "vx", "y", "vy", *est.bias_columns)])
-    var = np.column_stack([out["sx"], out["sy"]]) ** 2
-    n, m = X.shape[1], R.shape[1]
-    s, P = make_scratch(n, m), np.zeros((n, n))
-    for i, st in enumerate(status):
-        if st not in ("ok", "suspect") or not np.isfinite(X[i]).all():
-            continue
-        x, z = np.ascontiguousarray(X[i]), np.ascontiguousarray(R[i])
-        range_jacobian(x, ax, ay, az2, bias_col, s.h, s.H)
-        y = z - s.h
-        P[0, 0], P[2, 2] = var[i]
-        S = s.H @ P @ s.H.T + r2 * np.eye(m)
-        k, rejected = gate(z, y, S, gate2, stats, s.kept)
-        passed = (k > 0 and bool(consistent(y, S, k, stats, chi2, s)) and not outvoted(k, rejected)
-                  and plausible_state(x, *limits[4:9]))
-        status[i] = "ok" if passed else "suspect"
+    X = np.ascontiguousarray(np.column_stack([out[c] for c in ("x", "vx", "y", "vy", *est.bias_columns)]),
+                             dtype=float)
+    var = np.ascontiguousarray(np.column_stack([out["sx"], out["sy"]]) ** 2, dtype=float)
+    check = np.array([st in ("ok", "suspect") for st in status], dtype=bool) & np.isfinite(X).all(axis=1)
+    ok = np.zeros(len(status), dtype=bool)
+    smoothed_ok(check, X, var, np.ascontiguousarray(R, dtype=float), ax, ay, az2, bias_col, float(r2), float(gate2),
+                stats, chi2, est.limits, make_scratch(X.shape[1], R.shape[1]), ok)
+    for i in np.flatnonzero(check).tolist():
+        status[i] = "ok" if ok[i] else "suspect"
     return status
