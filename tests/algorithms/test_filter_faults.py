@@ -71,6 +71,8 @@ def test_smoothed_rows_carry_their_own_status():
     ok = np.array(out["status"]) == "ok"
     err = np.hypot(out["x"] - sim.truth_xyz[:, 0], out["y"] - sim.truth_xyz[:, 1])[ok]
     assert np.count_nonzero(err > 1.5) <= 0.1 * 169 and err.max() < 3.0
+    forward = REGISTRY["ekf-ec"](prep.anchors_xy, Tuning(), prep.anchor_ids).run(prep.t, prep.ranges)
+    assert not (ok & (np.array(forward["status"]) != "ok")).any()  # the re-test never promotes a forward row
     clean = clean_smoothed_ok()
     assert clean > 0.97 * 600  # a clean walk's smoothed rows stay ok
 
@@ -102,3 +104,13 @@ def test_a_slow_regular_logger_is_tracked_not_restarted(name):
     scn = Scenario(anchors=layout_anchors(4, "corners"), loop=LOOP, seed=2, rate_hz=0.5, duration_s=300.0)
     err, _ = ok_errors(scn, name, calibrated=True)
     assert len(err) > 0.5 * 150 and err.max() < 1.5
+
+
+@pytest.mark.parametrize("name", ["ckf", "ckf-c"])
+def test_a_track_lost_on_two_ranges_restarts_not_ok_metres_off(name):
+    """The paper's three anchors, A0 stale for 20 s (its repeats dropped): two ranges let the CKF's position sigma
+    grow to 5.4 m, then one update on three ranges collapsed it to 0.07 m 6-11 m off, ok (the sweep's
+    r2cal3_stale20: ckf 588 ok, worst 11.4 m). A state whose own sigma is that wide restarts from a fix."""
+    scn = Scenario(seed=51, stale=[StaleRange("A0", 20.0, 20.0)])
+    err, dropped = ok_errors(scn, name, calibrated=True)
+    assert dropped > 100 and err.max() < 1.0 and len(err) > 400

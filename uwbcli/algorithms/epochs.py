@@ -127,13 +127,18 @@ def wide_prior(z: np.ndarray, now: float, clock: np.ndarray, P: np.ndarray, acce
     so much of the range function's curvature that its P_zz passes a wrong re-acquisition (a 4.1 s gap on four
     corner anchors: prior sigma 3.6 m, the EKF's NIS 132 fails, the CKF's 15.6 passes, 3.3 m off). Only after a
     gap (dt more than GAP_INTERVALS of the tag's running epoch interval): a logger that is slow but regular (one
-    epoch every 2 s: a prior sigma of 1.6 m at every epoch) is tracked, not restarted at every epoch."""
+    epoch every 2 s: a prior sigma of 1.6 m at every epoch) is tracked, not restarted at every epoch. Or when
+    the state's own (posterior) position sigma exceeds it, gap or not: the track is already lost (updates on two
+    ranges while a third anchor was stale let a CKF's sigma grow to 5.4 m, then one update of three ranges
+    collapsed it to 0.07 m 6-11 m off, ok)."""
     dt = now - clock[T]
-    if dt <= 0.0 or not dt > GAP_INTERVALS * clock[INTERVAL] > 0.0:
+    if dt <= 0.0:
         return False
+    gap = dt > GAP_INTERVALS * clock[INTERVAL] > 0.0
     limit = MAX_PRIOR_SIGMA_M * MAX_PRIOR_SIGMA_M
     for i in (0, 2):
-        if P[i, i] + 2.0 * dt * P[i, i + 1] + dt * dt * P[i + 1, i + 1] + accel_psd * dt ** 3 / 3.0 > limit:
+        if P[i, i] > limit or gap and (P[i, i] + 2.0 * dt * P[i, i + 1] + dt * dt * P[i + 1, i + 1]
+                                        + accel_psd * dt ** 3 / 3.0 > limit):
             for v in z:
                 if v == v:
                     return True

@@ -19,9 +19,11 @@ an initialisation stores the new start as its prior). Epochs without a step (bef
 
 Statuses: a smoothed row is re-tested against its epoch's ranges with the forward pass's test
 (:func:`smoothed_statuses`): the gate, the chi-square test on the residuals (the gate's final channel
-statistics, S from the smoothed position variances), the outvoted rule and a plausible state; an ``ok`` or
-``suspect`` row is ``ok`` only if it passes (before, the rows copied the forward statuses while the smoother
-moved the positions: a swapped-id log had 169 ``+rts`` ok fixes > 1.5 m).
+statistics, S from the smoothed position variances), the outvoted rule and a plausible state; an ``ok`` row
+stays ``ok`` only if it passes (before, the rows copied the forward statuses while the smoother moved the
+positions: a swapped-id log had 169 ``+rts`` ok fixes > 1.5 m). A forward ``suspect`` row stays ``suspect``:
+the test cannot promote it (with 3 anchors and one stale, a smoothed track on the mirror image of the walk
+passed it, 122 rows promoted to ``ok`` up to 11.3 m off).
 
 Offline only: every smoothed estimate uses the epochs after it. No I/O. The backward pass over a whole history
 is one kernel (:func:`rts_pass`, compiled with numba when installed). A filter's history is read as its row
@@ -231,7 +233,7 @@ def smooth_run(estimator: Any, t: np.ndarray, ranges: np.ndarray) -> dict[str, A
 
 def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray) -> list[str]:
     """The statuses of smoothed rows ``out`` (x, vx, y, vy, biases, sx, sy, status) of a tracking filter
-    ``est`` on its ranges R (N, m): each ``ok`` or ``suspect`` row re-tested (module docstring)."""
+    ``est`` on its ranges R (N, m): each ``ok`` row re-tested, ``suspect`` if it fails (module docstring)."""
     from uwbcli.algorithms.ekf import smoothed_ok
     from uwbcli.algorithms.epochs import make_scratch
 
@@ -240,7 +242,7 @@ def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray) -> list[str]
     X = np.ascontiguousarray(np.column_stack([out[c] for c in ("x", "vx", "y", "vy", *est.bias_columns)]),
                              dtype=float)
     var = np.ascontiguousarray(np.column_stack([out["sx"], out["sy"]]) ** 2, dtype=float)
-    check = np.array([st in ("ok", "suspect") for st in status], dtype=bool) & np.isfinite(X).all(axis=1)
+    check = np.array([st == "ok" for st in status], dtype=bool) & np.isfinite(X).all(axis=1)
     ok = np.zeros(len(status), dtype=bool)
     smoothed_ok(check, X, var, np.ascontiguousarray(R, dtype=float), ax, ay, az2, bias_col, float(r2), float(gate2),
                 stats, chi2, est.limits, make_scratch(X.shape[1], R.shape[1]), ok)
