@@ -136,15 +136,22 @@ def test_channel_astray_over_part_of_the_walk_costs_only_its_faulted_ranges(anch
     assert err[ok].max() < 0.5 and np.sqrt(np.mean(err[ok] ** 2)) < 0.15
 
 
-def test_channel_faulted_within_the_bounds_leaves_out_its_faulted_ranges():
-    # 4 anchors, A2 +2 m over 30 of the 60 s: its estimate (B + 1 m) stays within the bounds. Before: the fault
-    # bent the track (1 dof a row) and 405 of 600 rows were ok at 0.93 m RMSE, up to 1.11 m off
+
+def _square_walk_a2_faulted():
+    """4 anchors, 60 s, A2 +2 m from 10 to 40 s: the simulation, its table, the anchor ids, the site-ordered
+    ranges with the fault added, and the faulted rows."""
     sim = simulate_walk(Scenario(duration_s=60.0, seed=3, anchors=SQUARE, noise_std_m=0.05, loop=(2.0, 2.0, 8.0, 6.0)))
     tab = RangeTable.from_epochs(sim.epochs)
     ids = sim.site.anchor_ids
     r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
     fault = (tab.t >= tab.t[0] + 10.0) & (tab.t < tab.t[0] + 40.0)
     r[fault, ids.index("A2")] += 2.0
+    return sim, tab, ids, r, fault
+
+def test_channel_faulted_within_the_bounds_leaves_out_its_faulted_ranges():
+    # 4 anchors, A2 +2 m over 30 of the 60 s: its estimate (B + 1 m) stays within the bounds. Before: the fault
+    # bent the track (1 dof a row) and 405 of 600 rows were ok at 0.93 m RMSE, up to 1.11 m off
+    sim, tab, ids, r, fault = _square_walk_a2_faulted()
     res = self_calibrate(tab.t, r, sim.site.anchor_xy(), loss="huber", anchor_ids=ids)
     err = np.hypot(res.x - sim.truth_xyz[:, 0], res.y - sim.truth_xyz[:, 1])
     ok = np.array(res.status) == "ok"
@@ -157,12 +164,7 @@ def test_untestable_ranges_neither_leave_out_nor_stretch_the_spell():
     # as above, A0's range missing on every 9th row outside the fault: A2's range there has 2 others on the
     # probe and cannot be tested. Before: counted with the misfits and in the span (0.x to 59.x s for a 10-40 s
     # fault). Now the span and count are the tested misfits', the untestable said apart
-    sim = simulate_walk(Scenario(duration_s=60.0, seed=3, anchors=SQUARE, noise_std_m=0.05, loop=(2.0, 2.0, 8.0, 6.0)))
-    tab = RangeTable.from_epochs(sim.epochs)
-    ids = sim.site.anchor_ids
-    r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
-    fault = (tab.t >= tab.t[0] + 10.0) & (tab.t < tab.t[0] + 40.0)
-    r[fault, ids.index("A2")] += 2.0
+    sim, tab, ids, r, fault = _square_walk_a2_faulted()
     gone = ~fault & (np.arange(len(r)) % 9 == 0)
     r[gone, ids.index("A0")] = np.nan
     res = self_calibrate(tab.t, r, sim.site.anchor_xy(), loss="huber", anchor_ids=ids)
