@@ -14,26 +14,26 @@ Three ways through a log, the same rows each way (each tag's estimator carries o
 - ``"offline"`` (``smooth``, or a batch method such as selfcal): the whole log is read first, then
   :func:`~uwbcli.localize.batch.localize_table`.
 
-:class:`Localizer` is the streaming core (one estimator per tag, created at the tag's first epoch);
-:func:`localize_epochs` gives its rows one epoch at a time.
+:class:`Localizer` is the streaming core (:mod:`.localizer`: one estimator per tag, created at the tag's first
+epoch); :func:`localize_epochs` gives its rows one epoch at a time.
 """
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from itertools import chain, islice
+from itertools import chain
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.algorithms import Tuning
 from uwbcli.algorithms.progress import Progress
 from uwbcli.io.timecheck import TimeCheck
 from uwbcli.io.track import block_rows
-from uwbcli.localize.batch import localize_table, run_per_tag
-from uwbcli.localize.methods import check_smooth, estimator_columns, method_class, track_columns
-from uwbcli.localize.ranges import SMALL_SITE, RangePreparer, estimator_anchors, expand_columns
+from uwbcli.localize.batch import localize_table
+from uwbcli.localize.localizer import CHUNK, Localizer, localize_block, localize_chunks, localize_epochs
+from uwbcli.localize.methods import check_smooth, method_class
+from uwbcli.localize.ranges import SMALL_SITE, estimator_anchors
 from uwbcli.localize.summary import LocalizeSummary, Mode, summary_notes
 from uwbcli.model import Epoch, RangeTable, Site, Track
 
@@ -42,98 +42,6 @@ if TYPE_CHECKING:
 
 __all__ = ["CHUNK", "LocalizeRun", "LocalizeSummary", "Localizer", "Mode", "blocks_as_available", "localize_block",
            "localize_chunks", "localize_epochs", "localize_as_available"]
-CHUNK = 4096  # epochs per vectorised run of the chunked and live paths
-
-
-class Localizer:
-    """Streaming localization of a multi-tag log: ``process(epoch)`` -> one output row (a dict)."""
-
-    def __init__(self, site: Site, method: str, tuning: Tuning | None = None,
-                 calibration: CalibrationTable | None = None, tag_height: float | None = None,
-                 history: bool = True, anchors: tuple[list[str], str] | None = None) -> None:
-        self.method = method
-        self.history = history  # False: filters keep no per-epoch history (memory stays flat on long logs)
-        self.cls = method_class(method)
-        self.tuning = tuning or Tuning()
-        # ``anchors``: (the estimators' anchors, the stand-in of the unused ones), from estimator_anchors
-        self.prepare = RangePreparer(site, calibration, tag_height, anchors[0] if anchors is not None else None)
-        self.estimators: dict[str, Estimator] = {}  # a memoryless method's serve every tag of a chunk
-        self.tags: dict[str, None] = {}  # every tag seen, first-seen order
-        probe_anchors = anchors or estimator_anchors(site.anchor_ids, site.anchor_xy(), ())
-        if probe_anchors is None:
-            self.columns = track_columns(method, site, self.tuning)
-        else:  # the columns from a small estimator (one over 10,000 anchors takes seconds and a GB to build)
-            probe = self.cls(site.anchor_xy(probe_anchors[0]), self.tuning, probe_anchors[0])
-            self.columns, _ = expand_columns(estimator_columns(probe), probe_anchors[0], site.anchor_ids,
-                                             probe_anchors[1])
-        self.source = {c: c for c in self.columns}
-        if anchors is not None:
-            _, self.source = expand_columns(estimator_columns(probe), anchors[0], site.anchor_ids, anchors[1])
-        self.count = 0
-        self.fixes = 0
-        self.statuses: dict[str, int] = {}
-        self._reported = 0
-
-    def estimator(self, tag: str) -> Estimator:
-        est = self.estimators.get(tag)
-        if est is None:
-            est = self.estimators[tag] = self.cls(self.prepare.anchors_xy, self.tuning, self.prepare.anchor_ids,
-                                                  anchor_dz=self.prepare.anchor_dz)
-            est.tag_height = self.prepare.tag_height or 0.0
-            if not self.history and hasattr(est, "keep_history"):
-                est.keep_history = False
-        return est
-
-    def process(self, epoch: Epoch) -> dict[str, Any]:
-        ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
-        out = self.estimator(epoch.tag).step(epoch.t, ranges)
-        self.tags.setdefault(epoch.tag)
-        self._counted([out["x"]], [out["status"]])
-        return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
-
-    def _counted(self, x: Any, status: list[str]) -> None:
-        self.count += len(status)
-        self.fixes += int(np.count_nonzero(~np.isnan(np.asarray(x, dtype=float))))
-        for s, n in Counter(status).items():
-            self.statuses[s] = self.statuses.get(s, 0) + n
-
-    @property
-    def missing_channels(self) -> list[tuple[str, str]]:
-        return self.prepare.missing_channels
-
-    def new_missing_channels(self) -> list[tuple[str, str]]:
-        """Channels found missing from the calibration table since the last call (warn once each)."""
-        new = self.prepare.missing_channels[self._reported:]
-        self._reported += len(new)
-        return new
-
-
-def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
-    """A chunk of epochs through each tag's vectorised ``run`` (each tag's estimator carries on from one chunk
-    to the next): its track block, the run's columns (``t`` a float array, ``tag`` and ``status`` lists, the
-    other numbers float arrays), counted into ``loc``'s counters."""
-    out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
-    loc.tags.update(dict.fromkeys(table.tags))
-    block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
-    for c in loc.columns[2:]:
-        values = out[loc.source[c]]
-        block[c] = list(values) if c == "status" else np.asarray(values, dtype=float)
-    loc._counted(block[loc.columns[2]], block["status"])
-    return block
-
-
-def localize_chunks(epochs: Iterable[Epoch], loc: Localizer, chunk: int = CHUNK) -> Iterator[dict[str, Any]]:
-    """Rows in input order, as :meth:`Localizer.process` gives them, but a chunk of epochs at a time through each
-    tag's vectorised ``run`` (:func:`localize_block`: the rows are those of one ``run`` over the whole log).
-    Memory is bounded by the chunk, not the log."""
-    it = iter(epochs)
-    while True:
-        block = list(islice(it, chunk))
-        if not block:
-            return
-        yield from block_rows(localize_block(RangeTable.from_epochs(block), loc))
-
-
 class _ReaderFailed:
     def __init__(self, error: BaseException) -> None:
         self.error = error
@@ -210,15 +118,6 @@ def blocks_as_available(epochs: Iterable[Epoch], loc: Localizer, max_chunk: int 
             raise item.error
         if item is _END:
             return
-
-
-def localize_epochs(epochs: Iterable[Epoch], site: Site, method: str, tuning: Tuning | None = None,
-                    calibration: CalibrationTable | None = None, tag_height: float | None = None
-                    ) -> Iterator[dict[str, Any]]:
-    """Rows (dicts with :func:`track_columns`) in input order, one per epoch, each as soon as it is done."""
-    loc = Localizer(site, method, tuning, calibration, tag_height)
-    for epoch in epochs:
-        yield loc.process(epoch)
 
 
 class LocalizeRun:
