@@ -64,14 +64,16 @@ class IntegrityLimits(FrozenRecord):
     max_common_bias_m: float = MAX_COMMON_BIAS_M
     alert_limit_m: float = ALERT_LIMIT_M
     protection_limit_m: float = PROTECTION_LIMIT_M
+    swap_check: bool = True  # the log's swap test (uwbcli/localize/swapcheck.py: localize and bench run it)
 
     def __init__(self, alpha: float = ALPHA, sigma_floor_m: float = SIGMA_FLOOR_M, margin_m: float = MARGIN_M,
                  margin_share: float = MARGIN_SHARE, max_bias_m: float = MAX_BIAS_M,
                  max_scale_error: float = MAX_SCALE_ERROR, max_common_bias_m: float = MAX_COMMON_BIAS_M,
-                 alert_limit_m: float = ALERT_LIMIT_M, protection_limit_m: float = PROTECTION_LIMIT_M) -> None:
+                 alert_limit_m: float = ALERT_LIMIT_M, protection_limit_m: float = PROTECTION_LIMIT_M,
+                 swap_check: bool = True) -> None:
         self._init(alpha=alpha, sigma_floor_m=sigma_floor_m, margin_m=margin_m, margin_share=margin_share,
                    max_bias_m=max_bias_m, max_scale_error=max_scale_error, max_common_bias_m=max_common_bias_m,
-                   alert_limit_m=alert_limit_m, protection_limit_m=protection_limit_m)
+                   alert_limit_m=alert_limit_m, protection_limit_m=protection_limit_m, swap_check=swap_check)
 
     def test_sigma(self, range_sigma_m: float) -> float:
         """The consistency test's sigma: the method's range sigma, at least ``sigma_floor_m``."""

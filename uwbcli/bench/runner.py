@@ -177,6 +177,9 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
         raise UwbError(f"--repeat must be at least 1, got {repeat}")
     prepared = prepare_ranges(table, site, calibration, tag_height, log)  # the log named (many logs: which one)
     names = bench_names(methods, smooth)
+    from uwbcli.localize.swapcheck import check_prepared
+
+    swap = check_prepared(prepared) if tuning.integrity.swap_check else None  # once: a swapped pair, no ok fix
 
     def tracks() -> Iterator[MethodTrack]:  # one at a time: each is scored before the next runs
         if progress:
@@ -184,6 +187,8 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
         for k, name in enumerate(names):
             base = name.removesuffix(SMOOTH_SUFFIX)
             track = time_method(prepared, base, tuning, repeat, smooth=base != name)
+            if swap is not None and "status" in track.columns:
+                track.columns["status"] = swap.statuses(list(track.columns["status"]))
             runs = len(track.seconds)
             yield track
             if progress:
@@ -198,4 +203,7 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
     missing = missing_channels_warning(prepared.missing_channels, past=True)
     if missing:
         result.warnings.append(missing)
+    swapped = swap.warning(log) if swap is not None else None
+    if swapped:
+        result.warnings.append(swapped)
     return result

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -156,7 +156,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
             quiet: bool, table_style: str, gate: float | None, robust: str | None,
-            point_regex: re.Pattern[str] | None, jobs: int, dask_address: str | None, **integrity: float) -> int:
+            point_regex: re.Pattern[str] | None, jobs: int, dask_address: str | None, **integrity: Any) -> int:
     """Run methods on LOG and score them: RMSE, mean, median, p95, max, CEP50/95, fix share, time per epoch
     and the Cramer-Rao bound, against a truth trajectory, a reference path, or the labelled reference points.
 

@@ -234,6 +234,9 @@ def integrity_options(command: Callable) -> Callable:
                      help="A fix that excluded no range is suspect unless one fault the consistency test misses "
                           "could move it at most this far (its protection level; fixes on 3 ranges: not "
                           "tested)."),
+        click.option("--no-swap-check", is_flag=True,
+                     help="Skip the swap test (two anchors' ids exchanged in the site: every fix suspect; "
+                          "docs/algorithms.md)."),
     ]
     for option in reversed(options):
         command = option(command)
@@ -242,18 +245,18 @@ def integrity_options(command: Callable) -> Callable:
 
 def integrity_limits(integrity_alpha: float, integrity_sigma_floor: float, site_margin: float, max_bias: float,
                      max_scale_error: float, max_common_bias: float, alert_limit: float,
-                     protection_limit: float) -> Any:
+                     protection_limit: float, no_swap_check: bool = False) -> Any:
     """The :class:`~uwbcli.algorithms.integrity.IntegrityLimits` of :func:`integrity_options`' values."""
     from uwbcli.algorithms.integrity import IntegrityLimits
 
     return IntegrityLimits(alpha=integrity_alpha, sigma_floor_m=integrity_sigma_floor, margin_m=site_margin,
                            max_bias_m=max_bias, max_scale_error=max_scale_error,
                            max_common_bias_m=max_common_bias, alert_limit_m=alert_limit,
-                           protection_limit_m=protection_limit)
+                           protection_limit_m=protection_limit, swap_check=not no_swap_check)
 
 
 INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error",
-                  "max_common_bias", "alert_limit", "protection_limit")
+                  "max_common_bias", "alert_limit", "protection_limit", "no_swap_check")
 
 
 # ---------------------------------------------------------------------------------------------- many files

@@ -6,7 +6,7 @@ import errno
 import os
 import signal
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -141,7 +141,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             bias_prior: float | None, bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool,
             live_address: str | None, gate: float | None, robust: str | None, solve_z: bool, quiet: bool,
             mcap_compression: Compression, foxglove: bool, out_dir: str | None, jobs: int, dask_address: str | None,
-            force: bool, **integrity: float) -> None:
+            force: bool, **integrity: Any) -> None:  # the integrity limits and --no-swap-check
     """Estimate a position per epoch from LOG with one method; a row per input epoch.
 
     LOG is a range log (MCAP or CSV, told apart by its bytes) or - for stdin. Rows are written as soon as
@@ -213,6 +213,9 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
 
     def missing() -> None:
         _warn_missing(loc.new_missing_channels())
+        swapped = loc.new_swap_warning() if live else None  # live: once the swap test is made (else: the summary)
+        if swapped:
+            warn(swapped)
 
     live_view = None
     if live_address is not None:

@@ -10,8 +10,9 @@ positive excess; and from fits of the whole walk (``walkfit.py``, ``anchors.py``
 near-symmetric swaps.
 """
 
-from uwbcli.doctor.residuals import ChannelResiduals, SwapResult
+from uwbcli.doctor.residuals import ChannelResiduals
 from uwbcli.doctor.run import DoctorReport, Finding, diagnose
+from uwbcli.localize.swapcheck import SwapResult
 from uwbcli.model.stale import StaleChannel, stale_runs
 
 __all__ = ["ChannelResiduals", "DoctorReport", "Finding", "StaleChannel", "SwapResult", "diagnose", "stale_runs"]

@@ -12,7 +12,7 @@ surveyed and on its alternatives, compared by their cost at the same Huber scale
 - **swapped** (the walk-fit swap test): every pair exchanged in the site, the walk refitted on
   :data:`SWAP_FIT_EPOCHS` epochs with the same unknowns: an exchange whose cost is lower than the site's by
   :data:`SWAP_CHI2` fits the ranges better with no extra freedom. Unlike the median residual of
-  ``residuals.swap_test`` it uses every range's residual, so it finds the near-symmetric exchanges (the two
+  ``localize.swapcheck.swap_test`` it uses every range's residual, so it finds the near-symmetric exchanges (the two
   opposite corners of a rectangle) that leave most residuals small.
 - A log whose tag hardly moves (the first fixes within :data:`STATIC_SPREAD_M`) cannot tell an anchor's
   position from its channel's bias: nothing is fitted and the report says so.
@@ -116,10 +116,10 @@ def _start(anchors_xy: np.ndarray, ranges: np.ndarray) -> tuple[float, np.ndarra
     """The log's common bias and the first fixes that start a fit (the anchors' centroid where none)."""
     import numpy as np
 
-    from uwbcli.doctor.residuals import _fixes, common_bias
+    from uwbcli.localize.swapcheck import common_bias, site_fixes
 
     bias = common_bias(anchors_xy, ranges)
-    _, x = _fixes(anchors_xy, ranges - bias, robust=True)
+    _, x = site_fixes(anchors_xy, ranges - bias, robust=True)
     x = x[:, :2].copy()
     x[~np.isfinite(x).all(axis=1)] = anchors_xy.mean(axis=0)
     return bias, x
@@ -227,11 +227,11 @@ def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges
           ) -> tuple[tuple[str, str] | None, float, list[tuple[str, str]]]:
     """The exchange whose walk fit beats the site's most (on :data:`SWAP_FIT_EPOCHS` epochs), by how much, and
     the exchanges that give the same site up to a rigid motion (as likely); exchanges that keep every
-    anchor-anchor distance (a symmetry: ``residuals.SYMMETRY_M``) are skipped."""
+    anchor-anchor distance (a symmetry: ``localize.swapcheck.SYMMETRY_M``) are skipped."""
     import numpy as np
 
-    from uwbcli.doctor.residuals import SYMMETRY_M
     from uwbcli.doctor.walkfit import WalkData, fit_walk
+    from uwbcli.localize.swapcheck import distinct_exchanges
 
     rows = np.flatnonzero(np.isfinite(slant).sum(axis=1) >= 3)
     rows = rows[np.unique(np.linspace(0, len(rows) - 1, min(SWAP_FIT_EPOCHS, len(rows))).astype(int))]
@@ -243,24 +243,9 @@ def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges
                         scale).cost
 
     base = cost(anchors_xy)
-    dist = np.hypot(*(anchors_xy[:, None, :] - anchors_xy[None, :, :]).transpose(2, 0, 1))
-    tried: list[tuple[np.ndarray, tuple[str, str], float, list[tuple[str, str]]]] = []
-    for i in range(len(anchor_ids)):
-        for j in range(i + 1, len(anchor_ids)):
-            order = np.arange(len(anchor_ids))
-            order[[i, j]] = [j, i]
-            swapped = dist[np.ix_(order, order)]
-            if np.abs(swapped - dist).max() < SYMMETRY_M:
-                continue
-            pair = (anchor_ids[i], anchor_ids[j])
-            # the same site as an exchange already fitted, up to a rigid motion (a rectangle's 180-degree
-            # turn makes exchanging A0, A2 the same as exchanging A1, A3): no range tells them apart
-            same = next((t for t in tried if np.abs(t[0] - swapped).max() < SYMMETRY_M), None)
-            if same is not None:
-                same[3].append(pair)
-                continue
-            tried.append((swapped, pair, base - cost(anchors_xy[order]), []))
+    exchanges, _ = distinct_exchanges(anchor_ids, anchors_xy)  # a symmetry of the layout: untestable, skipped
+    tried = [(pair, base - cost(anchors_xy[order]), alike) for order, pair, alike in exchanges]
     if not tried:
         return None, 0.0, []
-    _, pair, gain, alike = max(tried, key=lambda t: t[2])
+    pair, gain, alike = max(tried, key=lambda t: t[1])
     return pair, float(gain), alike

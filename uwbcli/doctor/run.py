@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.doctor.anchors import MISPLACED_CHI2, MISPLACED_M, SiteCheck
-from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals, SwapResult
+from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals
+from uwbcli.localize.swapcheck import SwapResult
 from uwbcli.model.stale import StaleChannel
 
 if TYPE_CHECKING:
@@ -70,10 +71,11 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
     import numpy as np
 
     from uwbcli.doctor.anchors import check_site
-    from uwbcli.doctor.residuals import channel_residuals, common_bias, fix_residuals, swap_test
+    from uwbcli.doctor.residuals import channel_residuals
     from uwbcli.io.rangelog import RangeLogInfo
     from uwbcli.io.summary import summarise
     from uwbcli.localize.ranges import prepare_ranges
+    from uwbcli.localize.swapcheck import common_bias, fix_residuals, swap_test
     from uwbcli.model import RangeTable
     from uwbcli.model.stale import stale_runs
 

@@ -5,7 +5,8 @@
 - :mod:`.batch`: whole logs (or chunks) through each tag's vectorised ``run``, rows back in input order
   (:func:`run_method` is what ``uwb bench`` times);
 - :mod:`.run`: the entry point :class:`LocalizeRun` (chunked, live and offline runs, and their
-  :class:`LocalizeSummary`), the streaming :class:`Localizer`.
+  :class:`LocalizeSummary`); :mod:`.localizer`: the streaming :class:`Localizer`;
+- :mod:`.swapcheck`: the swap test (two anchors' ids exchanged) a run and a bench make before a fix is ``ok``.
 """
 
 from uwbcli.localize.batch import localize_table, run_method, run_per_tag

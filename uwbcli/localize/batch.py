@@ -136,5 +136,15 @@ def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | 
                    calibration: CalibrationTable | None = None, tag_height: float | None = None,
                    smooth: bool = False, progress: Progress | None = None, source: str | None = None) -> Track:
     """A whole range table at once (vectorised where the method allows); rows in the table's order.
-    ``smooth``: filters' tracks RTS-smoothed; ``progress``: a batch method's (see :func:`run_method`)."""
-    return run_method(prepare_ranges(table, site, calibration, tag_height, source), method, tuning, smooth, progress)
+    ``smooth``: filters' tracks RTS-smoothed; ``progress``: a batch method's (see :func:`run_method`). The swap
+    test (:mod:`.swapcheck`, unless ``tuning.integrity.swap_check`` is off) on the table's first chunk: a pair
+    that looks swapped makes every ``ok`` row ``suspect``, and a note says so."""
+    prepared = prepare_ranges(table, site, calibration, tag_height, source)
+    track = run_method(prepared, method, tuning, smooth, progress)
+    if (tuning or Tuning()).integrity.swap_check and len(track):
+        from uwbcli.localize.swapcheck import check_prepared
+
+        swap = check_prepared(prepared)
+        track.data["status"] = swap.statuses(list(track.data["status"]))
+        track.notes.extend(line for line in [swap.new_warning(source)] if line)
+    return track

@@ -21,6 +21,7 @@ from uwbcli.localize.ranges import RangePreparer, estimator_anchors, expand_colu
 from uwbcli.model import Epoch, RangeTable, Site
 
 if TYPE_CHECKING:
+    from uwbcli.localize.swapcheck import SwapWatch
     from uwbcli.model import CalibrationTable
 
 CHUNK = 4096  # epochs per vectorised run of the chunked and live paths
@@ -54,6 +55,7 @@ class Localizer:
         self.fixes = 0
         self.statuses: dict[str, int] = {}
         self._reported = 0
+        self.swap: SwapWatch | None = None  # the run's swap test (swapcheck.py), fed every block until it decides
 
     def estimator(self, tag: str) -> Estimator:
         est = self.estimators.get(tag)
@@ -93,12 +95,17 @@ def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
     """A chunk of epochs through each tag's vectorised ``run`` (each tag's estimator carries on from one chunk
     to the next): its track block, the run's columns (``t`` a float array, ``tag`` and ``status`` lists, the
     other numbers float arrays), counted into ``loc``'s counters."""
-    out = run_per_tag(table.t, table.tags, loc.prepare.table(table, loc.cls.slant_ranges), loc.estimator)
+    ranges = loc.prepare.table(table, loc.cls.slant_ranges)
+    if loc.swap is not None:  # before the block's rows: a file's first chunk is tested before any row
+        loc.swap.feed(ranges)
+    out = run_per_tag(table.t, table.tags, ranges, loc.estimator)
     loc.tags.update(dict.fromkeys(table.tags))
     block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
     for c in loc.columns[2:]:
         values = out[loc.source[c]]
         block[c] = list(values) if c == "status" else np.asarray(values, dtype=float)
+    if loc.swap is not None:
+        block["status"] = loc.swap.statuses(block["status"])
     loc._counted(block[loc.columns[2]], block["status"])
     return block
 

@@ -148,6 +148,7 @@ class LocalizeRun:
         self._reported = 0
         self._info: Any = None
         self._time = TimeCheck()
+        self._check_swaps = (tuning or Tuning()).integrity.swap_check  # swapcheck.py, by the localizer or the table
         self._summary = LocalizeSummary(method, smooth, self.mode)
         from uwbcli.io.site import geometry_warnings
 
@@ -214,6 +215,8 @@ class LocalizeRun:
             for table in epoch_chunks(epochs, CHUNK):
                 self._time.steps(table.t, table.tags, table.seq)
                 yield localize_block(table, loc)
+        if loc.swap is not None:  # a live log shorter than the swap test waits for: tested at its end
+            loc.swap.finish()
         loc.prepare.check_calibration()
 
     def _chosen_localizer(self, log_path: str) -> Localizer:
@@ -225,6 +228,12 @@ class LocalizeRun:
             self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
                                   history=False, anchors=chosen)
         self._loc.prepare.source = self._info.source if self._info is not None else None  # an error names the log
+        if self._check_swaps:
+            from uwbcli.localize.swapcheck import SwapWatch
+
+            prep = self._loc.prepare
+            self._loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=self.mode == "live",
+                                       horizontal=prep.horizontal if self._loc.cls.slant_ranges else None)
         return self._loc
 
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:
@@ -272,6 +281,9 @@ class LocalizeRun:
             s.epochs, s.tags, s.fixes = self._loc.count, list(self._loc.tags), self._loc.fixes
             s.statuses = dict(self._loc.statuses)
             s.missing_channels, s.notes = self._loc.missing_channels, list(self._loc.prepare.notes)
+            swap = self._loc.swap
+            if swap is not None and not swap.warned:  # a live run warned as soon as the test was made
+                s.notes += [line for line in [swap.warning(s.source)] if line]
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
             s.damage = self._info.damage_warnings()
@@ -279,6 +291,11 @@ class LocalizeRun:
         s.notes = summary_notes(self._site_notes, s.notes, s.statuses, most)
         s.time_warnings = self._time.warnings()
         return s
+
+    def new_swap_warning(self) -> str | None:
+        """The swap test's warning (swapcheck.py), once, as soon as it found a swapped pair (live: mid-run)."""
+        swap = self._loc.swap
+        return swap.new_warning(self._info.source if self._info is not None else None) if swap else None
 
     def new_missing_channels(self) -> list[tuple[str, str]]:
         """Channels found missing from the calibration table since the last call (warn once each)."""

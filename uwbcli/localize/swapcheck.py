@@ -1,0 +1,291 @@
+"""Are two anchors' ids swapped? The site's fit to the ranges against every exchange of two anchors' positions
+(the doctor's swap test, here so that ``uwb localize`` and ``uwb bench`` run it too: docs/algorithms.md
+"Swapped anchor ids").
+
+Per epoch a site whose two anchors' labels are exchanged is nearly consistent with every range (the fix moves
+to where the exchanged ranges agree), so no per-epoch test sees it; over many epochs the exchange shows: the
+**swap test** takes up to :data:`SWAP_EPOCHS` epochs evenly spread, fixes each by plain least squares (the score,
+the median absolute residual, is robust already) on the site and with each pair's positions exchanged, and
+calls a pair swapped when the exchange cuts the median to under :data:`SWAP_GAIN` of the site's (and the
+site's is above :data:`SWAP_MIN_M`). With fewer than :data:`BIAS_FROM_ANCHORS` anchors one common bias for the
+whole log is subtracted first (:func:`common_bias`). Every exchange is first scored at the site's bias; the best
+one is then scored at its own (a bias search per exchange cost 3x as much: the site's bias serves to rank).
+An exchange that keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a mirror symmetry of the layout,
+as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two exchanges
+that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges and are
+scored once (:func:`distinct_exchanges`).
+
+:class:`SwapWatch` runs the test once in a localize run or a bench: on the first :data:`SWAP_WINDOW` epochs of a
+file (the first chunk of the chunked path: no row is written before it), or, live, once
+:data:`SWAP_EPOCHS` epochs with 3 ranges or more have arrived; from then on a swapped pair makes every ``ok``
+status ``suspect`` (rows already written stay as they are).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from uwbcli.localize.ranges import PreparedRanges
+
+BIAS_FROM_ANCHORS = 5
+SWAP_EPOCHS = 400
+SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within this is a symmetry of the layout
+BIAS_RANGE_M = (-1.0, 2.0)
+BIAS_STEP_M = 0.25
+BIAS_TOLERANCE_M = 0.005
+SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
+SWAP_MIN_M = 0.05
+SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
+MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
+MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
+SWAPPED = "suspect"  # the status an ok fix takes on a swapped site (uwbcli.algorithms.integrity.STATUS_SUSPECT)
+Pair = tuple[str, str]
+
+
+@dataclass
+class SwapResult:
+    """The best exchange of two anchors' positions: the pair and the median |residual| before and after."""
+
+    first: str
+    second: str
+    site_m: float
+    swapped_m: float
+    symmetric: list[Pair] = field(default_factory=list)  # exchanges no range can tell (the layout's)
+    alike: list[Pair] = field(default_factory=list)  # the same site as the best exchange, turned
+
+    @property
+    def swapped(self) -> bool:
+        return self.site_m > SWAP_MIN_M and self.swapped_m < SWAP_GAIN * self.site_m
+
+    @property
+    def ratio(self) -> float:
+        """The test statistic: the best exchange's median |residual| over the site's (< SWAP_GAIN: swapped)."""
+        return self.swapped_m / self.site_m if self.site_m > 0 else float("inf")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"anchors": [self.first, self.second], "median_abs_residual_m": round(self.site_m, 4),
+                "with_positions_exchanged_m": round(self.swapped_m, 4), "swapped": self.swapped,
+                "untestable_pairs": [list(p) for p in self.symmetric], "or_anchors": [list(p) for p in self.alike]}
+
+    def warning(self, source: str | None = None) -> str:
+        """The one line a localize run or a bench warns with."""
+        alike = "".join(f" (or {a} and {b}: the same site turned)" for a, b in self.alike)
+        return (f"{source + ': ' if source else ''}{self.first} and {self.second} look swapped{alike}: the median "
+                f"|residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their positions "
+                f"exchanged, so every fix is {SWAPPED}: exchange them in the site file (`uwb doctor` for the "
+                "report; --no-swap-check skips the test)")
+
+
+def fix_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, common_bias_m: float = 0.0, robust: bool = True
+                  ) -> np.ndarray:
+    """Residuals (n, m) of every range against its epoch's fix (NaN: no range or no fix), the ranges less
+    ``common_bias_m``; ``robust=False``: plain least squares (the bias search and the swap test, which score by
+    the median absolute residual: robust already, and an order of magnitude faster on a wrong site)."""
+    import numpy as np
+
+    ranges = ranges - common_bias_m
+    model, x = site_fixes(anchors_xy, ranges, robust)
+    with np.errstate(invalid="ignore"):
+        res = model.residuals(ranges, np.nan_to_num(x))
+    res[~np.isfinite(x).all(axis=1)] = np.nan
+    return np.where(np.isfinite(ranges), res, np.nan)
+
+
+def site_fixes(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray]:
+    from uwbcli.algorithms.base import Tuning
+    from uwbcli.algorithms.ils import ils_robust, model_for
+
+    model = model_for(anchors_xy, None, len(anchors_xy) >= BIAS_FROM_ANCHORS)
+    tuning = Tuning() if robust else Tuning(robust_loss="none")
+    x, _, _, _ = ils_robust(anchors_xy, ranges, tuning, model.with_bias, model=model)
+    return model, x
+
+
+def common_bias(anchors_xy: np.ndarray, ranges: np.ndarray) -> float:
+    """The whole log's common bias: 0 on a site with a per-epoch bias unknown (:data:`BIAS_FROM_ANCHORS`);
+    else the grid value with the smallest median absolute residual, on a subset of epochs, refined by
+    golden-section search around it to :data:`BIAS_TOLERANCE_M` (docs/doctor.md "Residuals")."""
+    import numpy as np
+
+    if len(anchors_xy) >= BIAS_FROM_ANCHORS or not len(ranges):
+        return 0.0
+    sub = ranges[np.unique(np.linspace(0, len(ranges) - 1, min(SWAP_EPOCHS, len(ranges))).astype(int))]
+
+    def cost(b: float) -> float:
+        value = median_abs(fix_residuals(anchors_xy, sub, b, robust=False))
+        return value if np.isfinite(value) else np.inf
+
+    lo, hi = BIAS_RANGE_M
+    grid = np.arange(lo, hi + BIAS_STEP_M / 2, BIAS_STEP_M)
+    best = float(grid[int(np.argmin([cost(b) for b in grid]))])
+    a, b = best - BIAS_STEP_M, best + BIAS_STEP_M
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    fc, fd = cost(c), cost(d)
+    while b - a > BIAS_TOLERANCE_M:
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = cost(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = cost(d)
+    return round((a + b) / 2.0, 4)
+
+
+def median_abs(res: np.ndarray) -> float:
+    import numpy as np
+
+    have = res[np.isfinite(res)]
+    return float(np.median(np.abs(have))) if len(have) else float("nan")
+
+
+
+Exchange = tuple["np.ndarray", Pair, list[Pair]]
+
+
+def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[list[Exchange], list[Pair]]:
+    """Every exchange of two anchors that the ranges can tell from the site and from each other: (the anchor
+    order that exchanges them, the pair, the pairs that give the same site up to a rigid motion), and the pairs
+    whose exchange keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a symmetry, untestable)."""
+    import numpy as np
+
+    dist = np.hypot(*(anchors_xy[:, None, :] - anchors_xy[None, :, :]).transpose(2, 0, 1))
+    groups: list[tuple[np.ndarray, Pair, list[Pair], np.ndarray]] = []
+    symmetric = []
+    for i in range(len(anchor_ids)):
+        for j in range(i + 1, len(anchor_ids)):
+            order = np.arange(len(anchor_ids))
+            order[[i, j]] = [j, i]
+            swapped = dist[np.ix_(order, order)]
+            pair = (anchor_ids[i], anchor_ids[j])
+            if np.abs(swapped - dist).max() < SYMMETRY_M:
+                symmetric.append(pair)
+                continue
+            # the same site as an exchange already listed, up to a rigid motion (a rectangle's 180-degree
+            # turn makes exchanging A0, A2 the same as exchanging A1, A3): no range tells them apart
+            same = next((g for g in groups if np.abs(g[3] - swapped).max() < SYMMETRY_M), None)
+            if same is not None:
+                same[2].append(pair)
+            else:
+                groups.append((order, pair, [], swapped))
+    return [(order, pair, alike) for order, pair, alike, _ in groups], symmetric
+
+
+def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray) -> SwapResult | None:
+    """The exchange of two anchors' positions that fits the ranges best (None with fewer than 3 anchors, no
+    fix or no testable exchange), on an evenly spread subset of the epochs (see the module)."""
+    import numpy as np
+
+    if len(anchor_ids) < 3 or not len(ranges):
+        return None
+    rows = np.unique(np.linspace(0, len(ranges) - 1, min(SWAP_EPOCHS, len(ranges))).astype(int))
+    sub = ranges[rows]
+    bias = common_bias(anchors_xy, sub)
+    base = median_abs(fix_residuals(anchors_xy, sub, bias, robust=False))
+    exchanges, symmetric = distinct_exchanges(anchor_ids, anchors_xy)
+    if not np.isfinite(base) or not exchanges:
+        return None
+    scored = [median_abs(fix_residuals(anchors_xy[order], sub, bias, robust=False)) for order, _, _ in exchanges]
+    k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
+    value = scored[k]
+    order, (first, second), alike = exchanges[k]
+    if len(anchor_ids) < BIAS_FROM_ANCHORS:  # the best exchange at its own common bias
+        xy = anchors_xy[order]
+        own = median_abs(fix_residuals(xy, sub, common_bias(xy, sub), robust=False))
+        value = min(value, own) if np.isfinite(own) else value
+    return SwapResult(first, second, base, value, symmetric, alike)
+
+
+def ranged_swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray) -> SwapResult | None:
+    """:func:`swap_test` over the anchors with a range in ``ranges`` (the others cannot be told apart)."""
+    import numpy as np
+
+    ranged = np.flatnonzero(np.isfinite(ranges).any(axis=0)) if len(ranges) else np.zeros(0, dtype=int)
+    return swap_test([anchor_ids[j] for j in ranged], anchors_xy[ranged], ranges[:, ranged])
+
+
+class SwapWatch:
+    """The swap test of one run (see the module): fed the ranges of each block in log order (:meth:`feed`), it
+    tests once it has enough epochs, and from then on :meth:`statuses` turns ``ok`` into :data:`SWAPPED` when a
+    pair looks swapped. ``result``: the test's (None: not made yet, or nothing testable)."""
+
+    def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, live: bool = False,
+                 horizontal: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+        self.anchor_ids, self.anchors_xy = list(anchor_ids), anchors_xy
+        self.live = live  # False: the first block fed is a file's first chunk (or a whole table): test on it
+        self.horizontal = horizontal  # slant ranges fed: their horizontal reduction (RangePreparer.horizontal)
+        self.decided = False
+        self.result: SwapResult | None = None
+        self.warned = False  # the warning was given (new_warning)
+        self.late = False  # tested at the end of a live log (finish): every row was written before
+        self._rows: list[np.ndarray] = []
+        self._count = 0
+        self._seen = 0
+
+    def feed(self, ranges: np.ndarray) -> None:
+        """Add a block's ranges in log order (the epochs with 3 ranges or more count) until the test is made:
+        live, once :data:`SWAP_EPOCHS` of them have come; else on the first block (a file's first chunk or a
+        whole table, up to :data:`SWAP_WINDOW` epochs) when it has :data:`MIN_EPOCHS` of them (the next ones
+        otherwise, up to the window)."""
+        import numpy as np
+
+        if self.decided:
+            return
+        ranges = ranges[:max(SWAP_WINDOW - self._seen, 0)]
+        if self.horizontal is not None:
+            ranges = self.horizontal(ranges)
+        self._seen += len(ranges)
+        usable = ranges[np.isfinite(ranges).sum(axis=1) >= 3]
+        self._rows.append(usable)
+        self._count += len(usable)
+        if self._count >= (SWAP_EPOCHS if self.live else MIN_EPOCHS) or self._seen >= SWAP_WINDOW:
+            self.decided = True
+            rows = np.concatenate(self._rows)
+            self._rows = []
+            if len(rows) >= MIN_EPOCHS and np.isfinite(rows).any(axis=0).sum() <= MAX_ANCHORS:
+                self.result = ranged_swap_test(self.anchor_ids, self.anchors_xy, rows)
+
+    def finish(self) -> None:
+        """The end of the log: a live run that never had :data:`SWAP_EPOCHS` epochs tests the ones it had (its
+        rows are written already: the warning says so)."""
+        if not self.decided and self._count >= MIN_EPOCHS:
+            self.late = True
+            self._seen = SWAP_WINDOW
+            self.feed(self._rows[0][:0])
+
+    @property
+    def swapped(self) -> bool:
+        return self.result is not None and self.result.swapped
+
+    def statuses(self, status: list[str]) -> list[str]:
+        """``status`` with every ``ok`` made :data:`SWAPPED` when the test found a swapped pair."""
+        return [SWAPPED if s == "ok" else s for s in status] if self.swapped else status
+
+    def warning(self, source: str | None = None) -> str | None:
+        """The warning line when the test found a swapped pair (None otherwise)."""
+        if self.result is None or not self.result.swapped:
+            return None
+        line = self.result.warning(source)
+        return line.replace(", so every fix is", ", but the rows were written before the test (at the end of the "
+                            "stream: too few epochs before) and keep their status; they are") if self.late else line
+
+    def new_warning(self, source: str | None = None) -> str | None:
+        """:meth:`warning`, once (a live run warns as soon as the test is made; ``warned`` then says so)."""
+        line = None if self.warned else self.warning(source)
+        self.warned = self.warned or line is not None
+        return line
+
+
+def check_prepared(prepared: PreparedRanges) -> SwapWatch:
+    """The swap test on a whole table's prepared ranges (its first :data:`SWAP_WINDOW` epochs, as a file's
+    first chunk): what ``uwb bench`` and an offline localize run make once."""
+    watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy)
+    watch.feed(prepared.ranges)
+    return watch
