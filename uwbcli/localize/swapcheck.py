@@ -41,6 +41,7 @@ BIAS_TOLERANCE_M = 0.005
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.05
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
+STATIC_SPREAD_M = 0.5  # the fixes' spread (m, RMS about their mean) below which the log is not tested
 MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
 MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
 SWAPPED = "suspect"  # the status an ok fix takes on a swapped site (uwbcli.algorithms.integrity.STATUS_SUSPECT)
@@ -180,7 +181,8 @@ def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[l
 
 def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray) -> SwapResult | None:
     """The exchange of two anchors' positions that fits the ranges best (None with fewer than 3 anchors, no
-    fix or no testable exchange), on an evenly spread subset of the epochs (see the module)."""
+    fix, no testable exchange, or a tag that hardly moves: its fixes within :data:`STATIC_SPREAD_M`), on an evenly
+    spread subset of the epochs (see the module)."""
     import numpy as np
 
     if len(anchor_ids) < 3 or not len(ranges):
@@ -192,6 +194,10 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray)
     exchanges, symmetric = distinct_exchanges(anchor_ids, anchors_xy)
     if not np.isfinite(base) or not exchanges:
         return None
+    _, x = site_fixes(anchors_xy, sub - bias, robust=False)
+    x = x[np.isfinite(x).all(axis=1), :2]
+    if len(x) < 2 or float(np.sqrt(x.var(axis=0).sum())) < STATIC_SPREAD_M:
+        return None  # a tag that hardly moves: an exchange can fit one point's errors better (static_mis)
     scored = [median_abs(fix_residuals(anchors_xy[order], sub, bias, robust=False)) for order, _, _ in exchanges]
     k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
     value = scored[k]

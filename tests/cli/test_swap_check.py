@@ -1,0 +1,114 @@
+"""Swapped anchor ids (`uwb simulate --swap A0,A1`, or two labels exchanged in the site file): each epoch is nearly
+consistent with the exchanged site, so the per-epoch tests passed fixes metres off as `ok`. `uwb localize` and
+`uwb bench` run the doctor's swap test (uwbcli/localize/swapcheck.py) and make no fix `ok` then, with one
+warning; a clean log is left alone (docs/algorithms.md "Swapped anchor ids")."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import SAMPLES, run_uwb
+
+FOUR = ("--anchors", "4", "--layout", "corners", "--seed", "3", "--log-format", "csv")
+WARNING = "A0 and A1 look swapped"
+
+
+@pytest.fixture(scope="module")
+def walks(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A clean 4-corner walk and the same walk with A0 and A1's ranges exchanged (600 epochs each)."""
+    root = tmp_path_factory.mktemp("swap")
+    for name, extra in (("clean", ()), ("swapped", ("--swap", "A0,A1"))):
+        done = run_uwb("simulate", "-d", root / name, *FOUR, *extra)
+        assert done.returncode == 0, done.stderr
+    return root
+
+
+def _track(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return (np.array([float(r["t"]) for r in rows]), np.array([[float(r["x"] or "nan"), float(r["y"] or "nan")]
+                                                                for r in rows]), [r["status"] for r in rows])
+
+
+def _ok_errors(track: Path, truth: Path) -> np.ndarray:
+    """How far each `ok` fix lies from the truth (interpolated at its time)."""
+    t, xy, status = _track(track)
+    with truth.open() as f:
+        rows = list(csv.DictReader(f))
+    tt = np.array([float(r["t"]) for r in rows])
+    tx, ty = (np.array([float(r[c]) for r in rows]) for c in ("x", "y"))
+    ok = np.array(status) == "ok"
+    return np.hypot(xy[ok, 0] - np.interp(t[ok], tt, tx), xy[ok, 1] - np.interp(t[ok], tt, ty))
+
+
+def _localize(sim: Path, out: Path, *options: str, stdin: bool = False) -> str:
+    log = sim / "walk.csv"
+    done = run_uwb("localize", "-" if stdin else log, "--site", sim / "site.json", "--algo", "ckf-c", "-o", out,
+                   *options, input=log.read_bytes() if stdin else None)
+    assert done.returncode == 0, done.stderr
+    return done.stderr.decode()
+
+
+def test_a_swapped_walk_has_no_ok_fix_and_one_warning(walks: Path, tmp_path: Path) -> None:
+    sim = walks / "swapped"
+    err = _localize(sim, tmp_path / "track.csv")
+    assert err.count(WARNING) == 1 and "exchange them in the site file" in err and "uwb doctor" in err
+    _, xy, status = _track(tmp_path / "track.csv")
+    assert "ok" not in status and status.count("suspect") > 500 and np.isfinite(xy).all(axis=1).sum() > 500
+    # what the test is for: without it the same rows are ok, metres off
+    unchecked = _localize(sim, tmp_path / "unchecked.csv", "--no-swap-check")
+    assert WARNING not in unchecked
+    errors = _ok_errors(tmp_path / "unchecked.csv", sim / "truth.csv")
+    assert len(errors) > 400 and errors.max() > 3.0
+
+
+def test_live_the_rows_after_the_test_are_not_ok(walks: Path, tmp_path: Path) -> None:
+    """Piped in, the test is made once 400 epochs have come; the rows before stay as they were written."""
+    err = _localize(walks / "swapped", tmp_path / "live.csv", stdin=True)
+    assert err.count(WARNING) == 1
+    _, _, status = _track(tmp_path / "live.csv")
+    assert "ok" not in status[400:] and status[400:].count("suspect") > 150
+
+
+def test_a_clean_walk_is_left_alone(walks: Path, tmp_path: Path) -> None:
+    sim = walks / "clean"
+    err = _localize(sim, tmp_path / "track.csv")
+    assert "swapped" not in err
+    _, _, status = _track(tmp_path / "track.csv")
+    assert status.count("ok") > 0.97 * len(status)
+
+
+def test_bench_scores_no_ok_fix_on_a_swapped_walk_and_keeps_a_clean_one(walks: Path, tmp_path: Path) -> None:
+    counts = {}
+    for name in ("swapped", "clean"):
+        sim = walks / name
+        done = run_uwb("bench", sim / "walk.csv", "--site", sim / "site.json", "--truth", sim / "truth.csv",
+                       "--algo", "ils-c,ekf", "--repeat", "1", "-q", "--json", tmp_path / f"{name}.json")
+        assert done.returncode == 0, done.stderr
+        assert (WARNING in done.stderr.decode()) == (name == "swapped")
+        report = json.loads((tmp_path / f"{name}.json").read_text())
+        counts[name] = {m["name"]: m["ok_fixes"] for m in report["methods"]}
+    assert counts["swapped"] == {"ils-c": 0, "ekf": 0}
+    assert min(counts["clean"].values()) > 500
+
+
+def test_the_real_trek1000_log_with_two_labels_exchanged_in_its_site(tmp_path: Path) -> None:
+    """The shipped TREK1000 capture (4 anchors, 20 s) against its site with A0 and A1's positions exchanged: the
+    same fault as the log's A0 and A1 ids swapped (/tmp/RT/real/trek_swap01.csv of the fault sweep)."""
+    log = tmp_path / "t0.mcap"
+    done = run_uwb("record", "--input", SAMPLES / "captures" / "trek1000_tag_t0.txt", "-o", log)
+    assert done.returncode == 0, done.stderr
+    site = json.loads((SAMPLES / "captures" / "site.json").read_text())
+    site["anchors"]["A0"], site["anchors"]["A1"] = site["anchors"]["A1"], site["anchors"]["A0"]
+    (tmp_path / "site.json").write_text(json.dumps(site))
+    for site_path, swapped in ((tmp_path / "site.json", True), (SAMPLES / "captures" / "site.json", False)):
+        done = run_uwb("localize", log, "--site", site_path, "--algo", "ils", "-o", tmp_path / "track.csv")
+        assert done.returncode == 0, done.stderr
+        assert (WARNING in done.stderr.decode()) == swapped
+        _, _, status = _track(tmp_path / "track.csv")
+        assert ("ok" in status) != swapped
