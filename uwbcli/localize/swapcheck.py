@@ -98,12 +98,22 @@ def fix_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, common_bias_m: flo
 
 
 def site_fixes(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray]:
+    """Every epoch's ILS fix (ILS-C from :data:`BIAS_FROM_ANCHORS` anchors; NaN: too few ranges): the robust one of
+    ``uwb localize --algo ils``, or (``robust=False``) its plain Gauss-Newton fix from the DSRM start, the same
+    numbers without the integrity test and covariance that no residual needs (half the cost of a swap test)."""
+    import numpy as np
+
     from uwbcli.algorithms.base import Tuning
-    from uwbcli.algorithms.ils import ils_robust, model_for
+    from uwbcli.algorithms.gauss_newton import gauss_newton
+    from uwbcli.algorithms.ils import _starts, ils_robust, min_ranges, model_for
 
     model = model_for(anchors_xy, None, len(anchors_xy) >= BIAS_FROM_ANCHORS)
     tuning = Tuning() if robust else Tuning(robust_loss="none")
-    x, _, _, _ = ils_robust(anchors_xy, ranges, tuning, model.with_bias, model=model)
+    if robust:
+        x, _, _, _ = ils_robust(anchors_xy, ranges, tuning, model.with_bias, model=model)
+        return model, x
+    x, _, _ = gauss_newton(model, ranges, _starts(model, ranges, tuning), tuning.max_iterations, tuning.tolerance_m)
+    x[np.isfinite(ranges).sum(axis=1) < min_ranges(model)] = np.nan
     return model, x
 
 
