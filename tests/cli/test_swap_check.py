@@ -112,3 +112,29 @@ def test_the_real_trek1000_log_with_two_labels_exchanged_in_its_site(tmp_path: P
         assert (WARNING in done.stderr.decode()) == swapped
         _, _, status = _track(tmp_path / "track.csv")
         assert ("ok" in status) != swapped
+
+
+def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() -> None:
+    """The shipped LIAS clip (8 anchors, 100 Hz, 3 tags) with A0 and A1 exchanged in its site, fed as a live
+    run's blocks of 50 epochs: its first 400 and 800 epochs hardly move (fixes within 0.5 m RMS: not tested),
+    the test is made again on twice the epochs each time and finds the pair."""
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import parse_site
+    from uwbcli.localize.ranges import prepare_ranges
+    from uwbcli.localize.swapcheck import SwapWatch
+    from uwbcli.model import RangeTable
+
+    doc = json.loads((SAMPLES / "lias" / "site.json").read_text())
+    doc["anchors"]["A0"], doc["anchors"]["A1"] = doc["anchors"]["A1"], doc["anchors"]["A0"]
+    log = str(SAMPLES / "lias" / "dynamic-ranges.csv")
+    prepared = prepare_ranges(RangeTable.from_epochs(list(read_range_log(log))), parse_site(doc, "site"), None, 0.97)
+    watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy, live=True)
+    decided_at = None
+    for k in range(0, 3200, 50):
+        watch.feed(prepared.ranges[k:k + 50])
+        if watch.decided:
+            decided_at = k + 50
+            break
+    assert decided_at is not None and decided_at > 800 and watch.swapped
+    assert watch.result is not None and (watch.result.first, watch.result.second) == ("A0", "A1")
+    assert watch.statuses(["ok", "predicted"]) == ["suspect", "predicted"]

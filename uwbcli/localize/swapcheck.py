@@ -17,7 +17,8 @@ scored once (:func:`distinct_exchanges`).
 
 :class:`SwapWatch` runs the test once in a localize run or a bench: on the first :data:`SWAP_WINDOW` epochs of a
 file (the first chunk of the chunked path: no row is written before it), or, live, once
-:data:`SWAP_EPOCHS` epochs with 3 ranges or more have arrived; from then on a swapped pair makes every ``ok``
+:data:`SWAP_EPOCHS` epochs with 3 ranges or more have arrived (again on twice as many while the tag has hardly
+moved); from then on a swapped pair makes every ``ok``
 status ``suspect`` (rows already written stay as they are).
 """
 
@@ -244,10 +245,12 @@ class SwapWatch:
         self._rows: list[np.ndarray] = []
         self._count = 0
         self._seen = 0
+        self._need = SWAP_EPOCHS if live else MIN_EPOCHS  # epochs with 3 ranges before the (next) test
 
     def feed(self, ranges: np.ndarray) -> None:
         """Add a block's ranges in log order (the epochs with 3 ranges or more count) until the test is made:
-        live, once :data:`SWAP_EPOCHS` of them have come; else on the first block (a file's first chunk or a
+        live, once :data:`SWAP_EPOCHS` of them have come (again on twice as many while the tag has hardly moved,
+        up to the window); else on the first block (a file's first chunk or a
         whole table, up to :data:`SWAP_WINDOW` epochs) when it has :data:`MIN_EPOCHS` of them (the next ones
         otherwise, up to the window)."""
         import numpy as np
@@ -261,17 +264,21 @@ class SwapWatch:
         usable = ranges[np.isfinite(ranges).sum(axis=1) >= 3]
         self._rows.append(usable)
         self._count += len(usable)
-        if self._count >= (SWAP_EPOCHS if self.live else MIN_EPOCHS) or self._seen >= SWAP_WINDOW:
-            self.decided = True
+        if self._count >= self._need or self._seen >= SWAP_WINDOW:
             rows = np.concatenate(self._rows)
-            self._rows = []
+            self._rows = [rows]
             if len(rows) >= MIN_EPOCHS and np.isfinite(rows).any(axis=0).sum() <= MAX_ANCHORS:
                 self.result = ranged_swap_test(self.anchor_ids, self.anchors_xy, rows)
+            # live, a first spell where the tag hardly moved (untestable): test again on twice the epochs
+            self.decided = self.result is not None or not self.live or self._seen >= SWAP_WINDOW
+            self._need = 2 * self._count
+            if self.decided:
+                self._rows = []
 
     def finish(self) -> None:
         """The end of the log: a live run that never had :data:`SWAP_EPOCHS` epochs tests the ones it had (its
         rows are written already: the warning says so)."""
-        if not self.decided and self._count >= MIN_EPOCHS:
+        if not self.decided and self._count >= MIN_EPOCHS and self.result is None:
             self.late = True
             self._seen = SWAP_WINDOW
             self.feed(self._rows[0][:0])
