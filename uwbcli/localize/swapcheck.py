@@ -25,8 +25,9 @@ status ``suspect`` (rows already written stay as they are).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
+
+from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
     import numpy as np
@@ -49,16 +50,21 @@ SWAPPED = "suspect"  # the status an ok fix takes on a swapped site (uwbcli.algo
 Pair = tuple[str, str]
 
 
-@dataclass
-class SwapResult:
+class SwapResult(Record):
     """The best exchange of two anchors' positions: the pair and the median |residual| before and after."""
 
     first: str
     second: str
     site_m: float
     swapped_m: float
-    symmetric: list[Pair] = field(default_factory=list)  # exchanges no range can tell (the layout's)
-    alike: list[Pair] = field(default_factory=list)  # the same site as the best exchange, turned
+    symmetric: list[Pair]  # exchanges no range can tell (the layout's)
+    alike: list[Pair]  # the same site as the best exchange, turned
+
+    def __init__(self, first: str, second: str, site_m: float, swapped_m: float,
+                 symmetric: list[Pair] | None = None, alike: list[Pair] | None = None) -> None:
+        self.first, self.second, self.site_m, self.swapped_m = first, second, site_m, swapped_m
+        self.symmetric = [] if symmetric is None else symmetric
+        self.alike = [] if alike is None else alike
 
     @property
     def swapped(self) -> bool:
