@@ -35,8 +35,8 @@ as its prior with F = I and ``reset = True``. The steps are kept as the kernels'
 chunk of views per ``run``/``step``, no per-epoch Python object: about 0.5 KB an epoch for ekf-c) and become
 ``FilterStep`` objects only when ``history`` is read (the same objects on every read); ``history_arrays()``
 gives them stacked, ``smoother_arrays()`` without F (what the smoother reads). ``keep_history = False``
-(streaming ``uwb localize``) keeps none. ``x, P`` are the current posterior (copies; assigning them sets the state);
-``y, S`` the last update's innovation and its covariance (empty after a predict-only epoch), as in FilterPy.
+(streaming ``uwb localize``) keeps none. ``x, P``, ``y, S`` and the history views, FilterPy style, are
+:class:`~uwbcli.algorithms.filter_state.FilterState`'s.
 """
 
 from __future__ import annotations
@@ -64,11 +64,11 @@ from uwbcli.algorithms.epochs import (
     Model,
     Rows,
     Scratch,
-    T,
     epoch_time,
     make_scratch,
     track_epochs,
 )
+from uwbcli.algorithms.filter_state import FilterState
 from uwbcli.algorithms.first_fix import first_fix, first_fix_scan
 from uwbcli.algorithms.history import FilterStep, History
 from uwbcli.algorithms.integrity import chi2_threshold, site_box
@@ -91,7 +91,7 @@ GATE_SCALE0_M = 0.3  # each channel's robust sigma before it has seen a range (m
 MAD_TO_SIGMA = math.sqrt(math.pi / 2)  # sigma / mean absolute deviation of a normal distribution
 RUN_BLOCK = 4096  # epochs per kernel call of a run without history (its per-epoch P rows are not kept)
 
-class TrackingFilter(Estimator):
+class TrackingFilter(FilterState, Estimator):
     """A constant-velocity filter on ranges; subclasses implement ``_epoch`` and ``_innovation`` (and, compiled,
     ``_epochs``)."""
 
@@ -154,80 +154,10 @@ class TrackingFilter(Estimator):
         """Predict over dt, then update with the ranges z (one per anchor, NaN: none; gated when on): x^-, P^-,
         x, P into s; returns (used, rejected, consistent)."""
 
-    @abstractmethod
-    def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(y, S) of the ranges kept by an update from the prior (x, P) with ranges z."""
-
     def _epochs(self, t: np.ndarray, R: np.ndarray, k: int, skip: int, out: Rows) -> int:
         """:func:`track_epochs` with this filter's ``_epoch`` (the compiled filters run their kernel)."""
         return plain(track_epochs)(self._epoch, t, R, k, skip, self._x, self._P, self._clock, self._model,
                                    self.limits, out, self._scratch)
-
-    # ------------------------------------------------------------------ state as numpy (FilterPy style)
-    @property
-    def t(self) -> float | None:
-        """The filter time (None before the first fix)."""
-        return float(self._clock[T]) if self.initialized else None
-
-    @property
-    def x(self) -> np.ndarray:
-        return self._x.copy()
-
-    @x.setter
-    def x(self, value: Any) -> None:
-        self._x = np.array(value, dtype=float).reshape(self.dim_x)
-
-    @property
-    def P(self) -> np.ndarray:
-        return self._P.copy()
-
-    @P.setter
-    def P(self, value: Any) -> None:
-        P = np.array(value, dtype=float).reshape(self.dim_x, self.dim_x)
-        self._P = (P + P.T) / 2
-
-    def _make_innovation(self) -> None:
-        if self._last is not None:
-            self._y, self._S = self._innovation(*self._last)
-            self._last = None
-
-    @property
-    def y(self) -> np.ndarray:
-        self._make_innovation()
-        return self._y
-
-    @y.setter
-    def y(self, value: Any) -> None:
-        self._make_innovation()
-        self._y = np.asarray(value, dtype=float).reshape(-1)
-
-    @property
-    def S(self) -> np.ndarray:
-        self._make_innovation()
-        return self._S
-
-    @S.setter
-    def S(self, value: Any) -> None:
-        self._make_innovation()
-        self._S = np.asarray(value, dtype=float)
-
-    def _no_innovation(self) -> None:
-        self._last, self._y, self._S = None, np.zeros(0), np.zeros((0, 0))
-
-    # ------------------------------------------------------------------ history
-    @property
-    def history(self) -> list[FilterStep]:
-        """One :class:`FilterStep` per epoch from the first fix on (built from the row arrays on first read)."""
-        return self._history.steps()
-
-    def smoother_arrays(self) -> dict[str, np.ndarray]:
-        """The history as arrays (views, no copy): t, dt (N,), x_prior, x (N, n), P_prior, P (N, n, n), status
-        codes (``epochs.STATUS_NAMES``), reset (N,) bool."""
-        return self._history.arrays()
-
-    def history_arrays(self) -> dict[str, Any]:
-        """The history stacked: t, dt (N,), F, P_prior, P (N, n, n), x_prior, x (N, n), status, reset."""
-        return self._history.stacked()
 
     # ------------------------------------------------------------------ model pieces
     @property
