@@ -8,6 +8,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from uwbcli.algorithms import REGISTRY
 from uwbcli.algorithms.cv_model import cv_process_noise, cv_transition
+from uwbcli.algorithms.epochs import CONFIRM_EPOCHS
 
 TOL = 1e-9  # metres (and m/s, m): the same arithmetic, so only round-off differs
 
@@ -73,8 +74,11 @@ def test_waits_for_a_solvable_epoch(paper):
     two[0] = np.nan
     row = est.step(0.0, two)
     assert row["status"] == "waiting_for_fix" and np.isnan(row["x"])
-    assert est.step(0.1, paper.ranges[1])["status"] == "ok"
-    row = est.step(0.2, two)  # after the first fix, two ranges still update
+    # the first fix is on probation: suspect, and so are the next clean epochs until CONFIRM_EPOCHS of them
+    assert est.step(0.1, paper.ranges[1])["status"] == "suspect"
+    status = [est.step(0.1 * (k + 2), paper.ranges[k + 2])["status"] for k in range(CONFIRM_EPOCHS)]
+    assert status == ["suspect"] * (CONFIRM_EPOCHS - 1) + ["ok"]
+    row = est.step(0.1 * (CONFIRM_EPOCHS + 2), two)  # after the first fix, two ranges still update
     assert row["status"] == "ok" and est.y.shape == (2,)
 
 

@@ -100,10 +100,11 @@ def test_a_ckf_after_a_short_gap_restarts_from_a_fix(name):
 def test_a_slow_regular_logger_is_tracked_not_restarted(name):
     """One epoch every 2 s: the prior's sigma is 1.6 m at every epoch (above the 1.5 m of a gap's restart), but
     2 s is this log's interval, not a gap: the filter tracks (before: reinitialised at every epoch, 1 ok of 150).
-    A gap is more than 3 running intervals (epochs.wide_prior)."""
+    A gap is more than 3 running intervals (epochs.wide_prior). Its gated restarts (every ~20 s, about every other
+    epoch suspect at this rate) each put the track on probation (epochs.settle: 7 epochs, 14 s, here): 91 -> 67 ok."""
     scn = Scenario(anchors=layout_anchors(4, "corners"), loop=LOOP, seed=2, rate_hz=0.5, duration_s=300.0)
     err, _ = ok_errors(scn, name, calibrated=True)
-    assert len(err) > 0.5 * 150 and err.max() < 1.5
+    assert len(err) > 0.4 * 150 and err.max() < 1.5
 
 
 @pytest.mark.parametrize("name", ["ckf", "ckf-c"])

@@ -10,6 +10,7 @@ import pytest
 
 from tests.algorithms.faults import FaultCase, item3_burst, item3_lone, item5_3d, walk
 from uwbcli.algorithms import REGISTRY, Tuning
+from uwbcli.algorithms.epochs import CONFIRM_EPOCHS
 from uwbcli.algorithms.tracking import GATE_OFF, MAX_BACK_S, STATUS_REINIT, STATUS_SUSPECT
 
 FILTERS = ["ekf", "ekf-ec", "ekf-c", "ckf", "ckf-c"]
@@ -127,7 +128,9 @@ def test_inconsistent_innovations_make_the_epoch_suspect():
     case.slant[200] += np.array([0.3, -0.3, 0.3, -0.3])  # each passes the gate, together they do not fit
     _, out = case.run("ekf")
     assert out["status"][200] == STATUS_SUSPECT
-    assert out["status"].count(STATUS_SUSPECT) == 1
+    # and no other epoch after the first fix's probation (its CONFIRM_EPOCHS - 1 first clean epochs, epochs.settle)
+    assert out["status"][CONFIRM_EPOCHS:].count(STATUS_SUSPECT) == 1
+    assert out["status"][:CONFIRM_EPOCHS] == [STATUS_SUSPECT] * CONFIRM_EPOCHS
 
 
 @pytest.fixture(scope="module")

@@ -39,8 +39,14 @@ Rows = tuple[np.ndarray, ...]  # per epoch: status code, rejected, dt, x^-, P^-,
 # The filter's clock, one float64 array the kernels keep up to date: the filter time, the time of the last
 # measurement update, the epochs in a row with most ranges rejected (or failing the consistency test) and the
 # time of the first of them, whether a restart is pending (1.0), and the tag's running epoch interval (s; 0:
-# none yet), the yardstick of a gap (:func:`wide_prior`).
-T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL = 0, 1, 2, 3, 4, 5
+# none yet), the yardstick of a gap (:func:`wide_prior`); the clean epochs a restarted track still needs before
+# it is ok (:data:`CONFIRM_EPOCHS`), the time a restart was asked for by the gate (LOST) and whether the last epoch
+# with ranges kept more of them than it rejected (1.0; :func:`contradicts`).
+T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL, PROBATION, LOST_SINCE, HELD = 0, 1, 2, 3, 4, 5, 6, 7, 8
+CLOCK_SIZE = 9
+LOST = 2.0  # clock[RESTART] when the gate asked for the restart (the track's own ranges outvoted or rejected it)
+CONFIRM_EPOCHS = 3  # a restarted track is ok from its CONFIRM_EPOCHS-th clean epoch on (settle: the probation)
+CONTRADICTED_WAIT_S = 30.0  # a gate-asked restart refuses fixes that contradict the track for at most this long
 # Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
 OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = (STATUS_OK, STATUS_PREDICTED, STATUS_GATED, STATUS_REINIT, STATUS_WAITING, STATUS_SUSPECT)
@@ -146,6 +152,28 @@ def wide_prior(z: np.ndarray, now: float, clock: np.ndarray, P: np.ndarray, acce
     return False
 
 
+def contradicts(start: tuple[np.ndarray, np.ndarray], now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
+                max_gap_s: float, k_sigma: float) -> bool:
+    """Whether the start (x0, P0) of a restart the gate asked for (clock[RESTART] == LOST) contradicts the track it
+    would replace: its position further from the track's (extrapolated to now) than MAX_PRIOR_SIGMA_M + k_sigma
+    combined position sigmas, while that track still holds its ranges (its last epoch kept more than it rejected,
+    its last update within max_gap_s: not a track whose every range fails the gate) and for at most
+    CONTRADICTED_WAIT_S since the restart was asked for. One of the two is then wrong and the ranges cannot say which:
+    on three anchors one range NLOS by 3-6 m kept the track right (suspect, the gate rejecting it) until the
+    restart, whose fix was the mirror image the three ranges fit (7.3 m off, then ok for 7 s). The track goes on
+    (suspect) and the next fix is tried. Only a confirmed track (its probation over: CONFIRM_EPOCHS clean epochs
+    since its start) is worth keeping: a first fix 4.5 m off on three anchors, its track never confirmed, must
+    yield to the next fix."""
+    if (clock[RESTART] != LOST or clock[PROBATION] > 0.0 or not clock[HELD] or now - clock[T_UPDATE] > max_gap_s
+            or now - clock[LOST_SINCE] > CONTRADICTED_WAIT_S):
+        return False
+    x0, P0 = start
+    dt = max(now - clock[T], 0.0)
+    d = np.hypot(x0[0] - x[0] - x[1] * dt, x0[2] - x[2] - x[3] * dt)
+    sigma = np.sqrt(P0[0, 0] + P0[2, 2] + P[0, 0] + P[2, 2])
+    return bool(d > MAX_PRIOR_SIGMA_M + k_sigma * sigma)
+
+
 @njit
 def plausible_state(x: np.ndarray, x_min: float, x_max: float, y_min: float, y_max: float, max_bias: float
                     ) -> bool:
@@ -194,13 +222,29 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
     if not plausible_state(s.x, x_min, x_max, y_min, y_max, max_bias):
         status = SUSPECT if status != PREDICTED else status
         clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
+    if used + rejected:
+        clock[HELD] = 1.0 if used > rejected else 0.0
+    if clock[PROBATION] > 0.0 and used + rejected:
+        # a restarted track on probation (CONFIRM_EPOCHS): its start was one epoch's fix, which a fault its one or
+        # two spare ranges could not show may have placed metres off (a 2.4 m spike on one of four ranges passed
+        # ILS's test: ekf 2.9 m off, ok at the next epochs, those of two or three ranges that the gate kept around
+        # the wrong state). It is ok once its clean epochs (ok, with a spare range) outnumber its faulted ones
+        # (suspect, gated) by CONFIRM_EPOCHS: M of N, a noisy but right track confirms in a few more epochs, a wrong
+        # one whose ranges disagree every other epoch never does; an epoch of two ranges proves nothing (not counted).
+        if status == OK and used > POSITION_DOF:
+            clock[PROBATION] -= 1.0
+        elif status != OK:
+            clock[PROBATION] = min(clock[PROBATION] + 1.0, CONFIRM_EPOCHS)
+        if clock[PROBATION] > 0.0 and status == OK:
+            status = SUSPECT
     if rejected or not consistent:
         if 2 * rejected > used + rejected or not consistent or unverified:  # most rejected, inconsistent: lost?
             if clock[GATED_RUN] == 0:
                 clock[GATED_SINCE] = now
             clock[GATED_RUN] += 1
-            if clock[GATED_RUN] > gate_reset_epochs or now - clock[GATED_SINCE] > gate_reset_s:
-                clock[RESTART] = 1.0
+            if (clock[GATED_RUN] > gate_reset_epochs or now - clock[GATED_SINCE] > gate_reset_s) and not clock[RESTART]:
+                clock[RESTART] = LOST
+                clock[LOST_SINCE] = now
         else:
             clock[GATED_RUN] = 0
     elif used:

@@ -50,20 +50,25 @@ import numpy as np
 from uwbcli.algorithms.base import STATUS_OK, Estimator, Tuning
 from uwbcli.algorithms.cv_model import cv_predict, cv_process_noise, cv_transition
 from uwbcli.algorithms.epochs import (
+    CLOCK_SIZE,
+    CONFIRM_EPOCHS,
     GATED_SINCE,
     OK,
+    PROBATION,
     REINIT,
     RESTART,
     STATUS_GATED,
     STATUS_NAMES,
     STATUS_REINIT,
     STATUS_SUSPECT,
+    SUSPECT,
     WAITING,
     EpochResult,
     Limits,
     Model,
     Rows,
     Scratch,
+    contradicts,
     epoch_time,
     make_scratch,
     track_epochs,
@@ -136,7 +141,7 @@ class TrackingFilter(FilterState, Estimator):
                                float(MAX_BACK_S), *self.site_box, float(limits.max_bias_m))
         self._x = np.zeros(self.dim_x)
         self._P = np.eye(self.dim_x)
-        self._clock = np.zeros(6)  # T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL
+        self._clock = np.zeros(CLOCK_SIZE)  # epochs.T, T_UPDATE, ...: the kernels' clock
         self._scratch = make_scratch(self.dim_x, m)  # what an epoch works in (epochs.Scratch)
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (x^-, P^-, z) of the last update
         self._y: np.ndarray = np.zeros(0)
@@ -202,6 +207,7 @@ class TrackingFilter(FilterState, Estimator):
         self.x = x
         self.P = P
         self._clock[:5] = (t, t, 0.0, self._clock[GATED_SINCE], 0.0)  # the epoch interval is the log's: kept
+        self._clock[PROBATION] = 0.0  # a start from a log's fix is put on probation after this (_track)
         self.initialized = True
         self._no_innovation()
 
@@ -253,20 +259,25 @@ class TrackingFilter(FilterState, Estimator):
                 k, start = first_fix_scan(R, k, self)
                 if start is not None:
                     self._start(t[k], *start)
-                    status[k], x_out[k], P_out[k], xp_out[k], Pp_out[k], reset[k] = (OK, self._x, self._P,
+                    self._clock[PROBATION] = CONFIRM_EPOCHS
+                    status[k], x_out[k], P_out[k], xp_out[k], Pp_out[k], reset[k] = (SUSPECT, self._x, self._P,
                                                                                      self._x, self._P, True)
                 k += 1
                 continue
             start = self.first_fix(R[k]) if pending is None else pending  # the scan's: first_fix's, bit for bit
             dt, now = epoch_time(t[k], self._clock, self.limits[3])
+            k_sigma = min(self.gate_sigma, DEFAULT_GATE_SIGMA)
+            if start is not None and contradicts(start, now, self._x, self._P, self._clock, self.max_gap_s, k_sigma):
+                start = pending = None  # the track goes on (suspect), the next fix is tried
             if start is not None:
                 self.rejected = 0
                 self._start(now, *start)
+                self._clock[PROBATION] = CONFIRM_EPOCHS
                 status[k], rejected[k], dt_out[k], x_out[k], P_out[k] = REINIT, 0, dt, self._x, self._P
                 xp_out[k], Pp_out[k], reset[k] = self._x, self._P, True
                 k += 1
             else:  # not solvable: carry on filtering, restart at the next epoch with a fix (screened in batches)
-                self._clock[RESTART] = 1.0
+                self._clock[RESTART] = max(self._clock[RESTART], 1.0)
                 skip, pending = first_fix_scan(R, k + 1, self)
         if self.keep_history:  # the rows from the first fix on are the history (views: nothing copied)
             k0 = int(np.argmax(status != WAITING)) if self.initialized else N
