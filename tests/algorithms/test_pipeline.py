@@ -46,7 +46,8 @@ def test_missing_ranges_and_empty_epochs():
     assert [r["status"] for r in free] == ["ok", "too_few_ranges", "too_few_ranges", "ok"]
     assert np.isnan(free[1]["x"]) and np.isnan(free[2]["y"])
     filt = list(localize_epochs(epochs, site, "ekf"))
-    assert [r["status"] for r in filt] == ["ok", "ok", "predicted", "ok"]
+    # the first fix and the track after it are on probation (epochs.settle): suspect, a one-range epoch too
+    assert [r["status"] for r in filt] == ["suspect", "suspect", "predicted", "suspect"]
 
 
 def test_3d_anchors_reduce_to_horizontal_ranges():

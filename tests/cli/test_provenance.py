@@ -9,7 +9,11 @@ import json
 import subprocess
 
 from tests.conftest import SAMPLES, uwb_executable
+from uwbcli.algorithms.epochs import CONFIRM_EPOCHS
 from uwbcli.io.mcap_io import McapReadState, iter_mcap_messages
+
+# ekf-c on the sample walk: every fix ok but the first fix's probation (epochs.settle)
+STATUSES = f"status {600 - CONFIRM_EPOCHS} ok, {CONFIRM_EPOCHS} suspect"
 
 SIM = SAMPLES / "sim"
 
@@ -73,16 +77,16 @@ def test_info_summarises_a_track(uwb, tmp_path):
         assert r.returncode == 0, r.stderr
         first = r.stdout.decode().splitlines()[:2]
         assert first[0].startswith(f"{out}: {fmt} track, 600 rows, 1 tag(s), 59.896 s")
-        assert first[1] == "  tag T0: 600 rows, 600 fixes, 59.896 s; status 600 ok"
+        assert first[1] == f"  tag T0: 600 rows, 600 fixes, 59.896 s; {STATUSES}"
         doc = json.loads(uwb("info", out, "--json").stdout)
-        assert doc["track"]["tags"]["T0"]["statuses"] == {"ok": 600}
+        assert doc["track"]["tags"]["T0"]["statuses"] == {"ok": 600 - CONFIRM_EPOCHS, "suspect": CONFIRM_EPOCHS}
     # from stdin (a file, or a pipe: tests/cli/test_info_stdin.py) the same summary, named <stdin>
     with open(tmp_path / "track.mcap", "rb") as stdin:
         piped = subprocess.run([uwb_executable(), "info", "-"], stdin=stdin, capture_output=True, timeout=60)
     assert piped.returncode == 0, piped.stderr
     assert piped.stdout.decode().splitlines()[:2] == ["<stdin>: mcap track, 600 rows, 1 tag(s), 59.896 s; columns "
                                                       "t,tag,x,y,vx,vy,bias,sx,sy,status",
-                                                      "  tag T0: 600 rows, 600 fixes, 59.896 s; status 600 ok"]
+                                                      f"  tag T0: 600 rows, 600 fixes, 59.896 s; {STATUSES}"]
 
 
 def test_info_on_an_empty_range_log_is_still_a_range_log(uwb, tmp_path):

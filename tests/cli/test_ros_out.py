@@ -15,6 +15,9 @@ import pytest
 pytest.importorskip("rosbags")
 
 from tests.conftest import SAMPLES, run_uwb  # noqa: E402
+from uwbcli.algorithms.epochs import CONFIRM_EPOCHS  # noqa: E402
+
+OK_ROWS = 600 - CONFIRM_EPOCHS  # ekf-c on the sample walk: every fix ok but the first fix's probation
 
 SIM = SAMPLES / "sim"
 LOCALIZE = ("localize", SIM / "walk.mcap", "--site", SIM / "site.json", "--algo", "ekf-c")
@@ -39,7 +42,7 @@ def _bag_messages(path: Path) -> dict[str, list[tuple[int, str, object]]]:
 
 @pytest.mark.parametrize(("fmt", "name"), [("ros2", "track.mcap"), (None, "track.bag")])
 def test_bag_holds_poses_path_and_anchors(tmp_path, fmt, name) -> None:
-    rows = _track_csv(tmp_path)
+    rows = [row for row in _track_csv(tmp_path) if row["status"] == "ok"]  # the poses are the ok fixes
     args = ["--format", fmt] if fmt else []  # .bag is a ROS 1 bag by its extension
     out = run_uwb(*LOCALIZE, *args, "-o", tmp_path / name)
     assert out.returncode == 0, out.stderr
@@ -55,7 +58,7 @@ def test_bag_holds_poses_path_and_anchors(tmp_path, fmt, name) -> None:
     assert sorted(msgs) == ["/uwb/anchors", "/uwb/path/T0", "/uwb/pose/T0"]
     poses = msgs["/uwb/pose/T0"]
     assert {m[1] for m in poses} == {"geometry_msgs/msg/PoseStamped"}
-    assert len(poses) == len(rows) == 600
+    assert len(poses) == len(rows) == OK_ROWS
     for (log_time, _, pose), row in zip(poses, rows):
         stamp = pose.header.stamp
         assert stamp.sec + stamp.nanosec * 1e-9 == pytest.approx(float(row["t"]), abs=1e-6)
@@ -66,7 +69,7 @@ def test_bag_holds_poses_path_and_anchors(tmp_path, fmt, name) -> None:
         q = pose.pose.orientation
         assert q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2 == pytest.approx(1.0)
     (_, path_type, path), = msgs["/uwb/path/T0"]
-    assert path_type == "nav_msgs/msg/Path" and len(path.poses) == 600
+    assert path_type == "nav_msgs/msg/Path" and len(path.poses) == OK_ROWS
     assert path.poses[-1].pose.position.x == poses[-1][2].pose.position.x
     (_, anchors_type, anchors), = msgs["/uwb/anchors"]
     assert anchors_type == "visualization_msgs/msg/MarkerArray"
@@ -82,7 +85,7 @@ def test_ros2_to_stdout(tmp_path) -> None:
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith(b"\x89MCAP0\r\n")
     (tmp_path / "piped.mcap").write_bytes(out.stdout)
-    assert len(_bag_messages(tmp_path / "piped.mcap")["/uwb/pose/T0"]) == 600
+    assert len(_bag_messages(tmp_path / "piped.mcap")["/uwb/pose/T0"]) == OK_ROWS
 
 
 def _two_tag_log(tmp_path: Path) -> Path:
@@ -119,7 +122,7 @@ def test_tum_one_file_per_tag(tmp_path) -> None:
     piped = run_uwb(*base, "--format", "tum", "-o", "-")
     assert piped.returncode == 1 and b"a TUM file holds one: give -o FILE.tum" in piped.stderr
     one = run_uwb(*LOCALIZE, "--format", "tum", "-o", "-")
-    assert one.returncode == 0 and len(one.stdout.decode().splitlines()) == 600  # ekf-c: every fix ok
+    assert one.returncode == 0 and len(one.stdout.decode().splitlines()) == OK_ROWS  # ekf-c: the ok fixes
 
 
 def test_tum_refuses_its_input(tmp_path) -> None:
@@ -186,5 +189,5 @@ def test_without_the_ros_extra(tmp_path) -> None:
     assert out.returncode == 1 and b"--format ros2 needs the 'ros' extra" in out.stderr
     assert not (tmp_path / "t.mcap").exists()
     tum = run_uwb(*LOCALIZE, "-o", tmp_path / "t.tum", env=env)
-    assert tum.returncode == 0 and len((tmp_path / "t.tum").read_text().splitlines()) == 600
+    assert tum.returncode == 0 and len((tmp_path / "t.tum").read_text().splitlines()) == OK_ROWS
     assert run_uwb("info", SIM / "walk.mcap", env=env).returncode == 0
