@@ -405,8 +405,8 @@ def main() -> None:
               "(pip writes it); with it set, every `uwb` process compiles its modules from source (~0.1 s)")
     environment()
     building = 0.0
-    if jit.ENABLED and sections & {"e2e", "memory", "pipeline", "startup"}:  # warm-up: the timed runs bind the
-        from uwbcli.algorithms import exports  # ahead-of-time kernels, built here the first time only
+    if jit.ENABLED and sections & {"e2e", "memory", "pipeline", "startup", "selfcal"}:  # warm-up: the timed runs
+        from uwbcli.algorithms import exports  # bind the ahead-of-time kernels, built here the first time only
 
         if not exports.kernels_path().is_file():
             print("building the compiled kernels first (about a minute of CPU, once per version of the sources; "

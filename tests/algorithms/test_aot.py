@@ -99,6 +99,30 @@ def test_the_tuples_that_fitted_are_remembered_and_one_that_does_not_is_never_ta
     assert mode == "aot" and steps[:2] == steps[3::2] == [0, 0] and steps[2] == steps[4] > 0, misfits
 
 
+def test_selfcal_with_the_modules_banded_cholesky_gives_the_plain_numbers_bit_for_bit(aot_module, tmp_path):
+    # the compiled factor (algorithms/banded.py) fuses each update as OpenBLAS's axpy does: LAPACK's pbtrf exactly
+    code = ("import sys, numpy as np; sys.path.insert(0, sys.argv[1]); from uwbcli.algorithms import Tuning, jit\n"
+            "from uwbcli.algorithms.selfcal import self_calibrate\n"
+            "from uwbcli.io.rangelog import read_range_log\nfrom uwbcli.io.site import read_site\n"
+            "from uwbcli.model import RangeTable\n"
+            "site = read_site(sys.argv[3])\n"
+            "table = RangeTable.from_epochs(read_range_log(sys.argv[2]), site.anchor_ids)\n"
+            "res = self_calibrate(table.t, table.ranges, site.anchor_xy(), Tuning(), loss='huber')\n"
+            "np.savez(sys.argv[4], x=res.x, y=res.y, sx=res.sx, b=res.bias_m, s=res.scale_factor_error,\n"
+            "         n=res.noise_m, c=res.channel_covariance); print(jit.mode(), 'numba' in sys.modules)")
+    said, out = [], []
+    for label, env in (("aot", {"UWB_KERNELS_DIR": str(aot_module.parent)}), ("plain", {"UWB_NO_JIT": "1"})):
+        out.append(tmp_path / f"{label}.npz")
+        done = subprocess.run([sys.executable, "-c", code, str(ROOT), str(SAMPLES / "walk.csv"),
+                               str(SAMPLES / "site.json"), str(out[-1])], env={**CLEAN, **env}, cwd=ROOT, check=True,
+                              capture_output=True, text=True)
+        said.append(done.stdout.strip())
+    assert said == ["aot False", "plain False"]
+    with np.load(out[0]) as aot, np.load(out[1]) as plain:
+        for key in plain.files:
+            np.testing.assert_array_equal(aot[key], plain[key], err_msg=key)
+
+
 def _localize(tmp_path: Path, label: str, cwd: Path | None = None, **env: str
               ) -> tuple[subprocess.CompletedProcess[str], Path]:
     """`uwb localize` (ekf-c) of the 600-epoch sample with ``env``: the process and its track."""

@@ -34,7 +34,8 @@ from typing import Any
 from uwbcli.algorithms import exports, jit
 
 KERNEL_MODULES = ("uwbcli.algorithms.ekf", "uwbcli.algorithms.ckf", "uwbcli.algorithms.smoother",
-                  "uwbcli.algorithms.tracking", "uwbcli.algorithms.history")  # where the exported kernels live
+                  "uwbcli.algorithms.tracking", "uwbcli.algorithms.history",
+                  "uwbcli.algorithms.banded")  # where the exported kernels live
 
 
 def numba_type(spec: exports.Spec, written_only: bool = False) -> Any:

@@ -45,6 +45,8 @@ EXPORTS: dict[str, tuple[Spec, tuple[Spec, ...]]] = {  # kernel name: (return, a
     "plausible_state": ("b", ("f1", "f", "f", "f", "f", "f")),
     "cv_transition": ("F2", ("f", "i")),
     "cv_process_noise": ("F2", ("f", "f", "i", "f")),
+    "band_cholesky": ("i", ("F2",)),  # selfcal's banded Cholesky and triangular solves (banded.py), in place
+    "band_solve": ("i", ("f2", "F2", "b")),
 }
 
 

@@ -108,13 +108,21 @@ def _starts(model: RangeModel, ranges: np.ndarray, tuning: Tuning) -> np.ndarray
     return start
 
 
+def ils_fixes(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
+              anchor_dz: np.ndarray | None = None, model: RangeModel | None = None) -> np.ndarray:
+    """:func:`ils_robust`'s solutions alone (NaN where too few ranges), without the covariances and statuses it
+    works out after them (a start that needs only the fixes: selfcal's, the doctor's residuals)."""
+    return ils_robust(anchors, ranges, tuning, with_bias, anchor_dz, model, fixes_only=True)[0]
+
+
 def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
-               anchor_dz: np.ndarray | None = None, model: RangeModel | None = None
+               anchor_dz: np.ndarray | None = None, model: RangeModel | None = None, fixes_only: bool = False
                ) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:
     """:func:`ils_solve` plus the final robust weights (n, m) (all 1 without a robust loss): the start is then
     the robust DSRM fix, every Gauss-Newton iterate reweights (IRLS), the epochs with a rejected range or a
     failed integrity test are restarted from their leave-one-out fixes, and the covariance is
-    (H^T W H)^-1 sigma^2. Statuses include ``suspect`` (integrity test failed)."""
+    (H^T W H)^-1 sigma^2. Statuses include ``suspect`` (integrity test failed). ``fixes_only``: the same
+    solutions, the covariances NaN and no statuses (:func:`ils_fixes`)."""
     if model is None:
         model = model_for(anchors, anchor_dz, with_bias)
     sigma = tuning.range_sigma_m
@@ -148,6 +156,9 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
             x[rows[good]], converged[rows[good]] = rx[good], True
             w[rows[good]] = np.where(np.isfinite(kept[good]), 1.0, np.minimum(w[rows[good]], 0.0))
     cov = np.full((len(x), x.shape[1], x.shape[1]), np.nan)
+    if fixes_only:
+        x[~enough] = np.nan
+        return x, cov, [], w
     if solvable.any():
         cov[solvable] = fix_covariance(model.anchors, valid[solvable] * w[solvable], x[solvable, :model.npos],
                                        sigma, model.with_bias, model.dz)

@@ -113,11 +113,11 @@ def fix_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, common_bias_m: flo
 
 def _fixes(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray]:
     from uwbcli.algorithms.base import Tuning
-    from uwbcli.algorithms.ils import ils_robust, model_for
+    from uwbcli.algorithms.ils import ils_fixes, model_for
 
     model = model_for(anchors_xy, None, len(anchors_xy) >= BIAS_FROM_ANCHORS)
     tuning = Tuning() if robust else Tuning(robust_loss="none")
-    x, _, _, _ = ils_robust(anchors_xy, ranges, tuning, model.with_bias, model=model)
+    x = ils_fixes(anchors_xy, ranges, tuning, model.with_bias, model=model)
     return model, x
 
 

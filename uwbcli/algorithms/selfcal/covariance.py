@@ -140,30 +140,34 @@ def channel_noise_draw(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.nda
 def channel_noise_draws(rng: np.random.Generator, jj: np.ndarray, sigma_j: np.ndarray, tau_j: np.ndarray,
                         draws: int) -> np.ndarray:
     """``draws`` draws of :func:`channel_noise_draw` as columns (len(jj), draws), from ``rng`` in the same order
-    (draw by draw, channel by channel)."""
-    out = np.empty((draws, len(jj)))  # draw-major while filling (contiguous rows)
+    (draw by draw, channel by channel): one call of the generator for all of them (its stream is the same as
+    call by call) and each channel's AR(1) filter over every draw at once."""
     rows = [np.flatnonzero(jj == j) for j in range(len(sigma_j))]
     rho = (np.asarray(tau_j, dtype=float) - 1.0) / (np.asarray(tau_j, dtype=float) + 1.0)
-    for k in range(draws):
-        for j, idx in enumerate(rows):
-            if not len(idx):
-                continue
-            w = rng.standard_normal(len(idx) + 1)
-            out[k, idx] = sigma_j[j] * ar1_filter(w, float(rho[j]))
-    return np.ascontiguousarray(out.T)
+    sizes = [len(idx) + 1 if len(idx) else 0 for idx in rows]  # a channel without ranges draws nothing
+    white = rng.standard_normal(draws * sum(sizes)).reshape(draws, sum(sizes))
+    out = np.empty((len(jj), draws))
+    start = 0
+    for j, idx in enumerate(rows):
+        if not len(idx):
+            continue
+        out[idx] = (sigma_j[j] * ar1_filter(white[:, start:start + sizes[j]], float(rho[j]))).T
+        start += sizes[j]
+    return out
 
 
 def ar1_filter(w: np.ndarray, rho: float) -> np.ndarray:
     """``e[n] = sqrt(1 - rho^2) w[n+1] + rho e[n-1]``, ``e[-1] = w[0]``: the stationary AR(1) sequence of the
-    white draws ``w`` (len(w) - 1 values), what ``scipy.signal.lfilter([b0], [1, -rho], w[1:], zi=[rho w[0]])``
+    white draws ``w`` (len(w) - 1 values; along the last axis, each row its own sequence), what
+    ``scipy.signal.lfilter([b0], [1, -rho], w[1:], zi=[rho w[0]])``
     gives (to a few units in the last place; exactly for rho = 0), without importing scipy.signal (1-3 s of a
     calibration's start-up): a parallel prefix scan, log2(n) vector passes (after the pass with shift s, e[n]
     holds the last 2 s terms of the sum over rho^i b[n - i])."""
-    e = math.sqrt(1.0 - rho * rho) * w[1:]
-    e[0] += rho * float(w[0])
+    e = math.sqrt(1.0 - rho * rho) * w[..., 1:]
+    e[..., 0] += rho * w[..., 0]
     shift, power = 1, rho
-    while rho != 0.0 and shift < len(e):
-        e[shift:] = e[shift:] + power * e[:-shift]
+    while rho != 0.0 and shift < e.shape[-1]:
+        e[..., shift:] = e[..., shift:] + power * e[..., :-shift]
         shift, power = 2 * shift, power * power
     return e
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from uwbcli.algorithms import jit
 from uwbcli.algorithms.base import Estimator, Tuning
 from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.progress import Progress, Work, work_of
@@ -81,6 +82,8 @@ def self_calibrate(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, tu
     options = replace(options or SelfCalOptions(), **option_fields)
     options.validate()
     walk = checked_walk(t, ranges, anchors_xy, anchor_ids, anchor_dz, known_xy)
+    if len(walk.t) >= jit.AOT_MIN_EPOCHS:  # the compiled banded Cholesky (algorithms/banded.py) when it is built:
+        jit.load_kernels()  # binding costs a few ms; never built or JIT-compiled for a calibration (plain: LAPACK)
     fit_options = FitOptions(options.loss, options.loss_k, options.solver, options.evaluations)
     channel_weight = sum(w for _, w in channel_steps(options, fit_options))
     work = work_of(progress).plan(("start", PROGRESS_START), ("channels", channel_weight),

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from uwbcli.algorithms.base import Tuning
-from uwbcli.algorithms.ils import ils_solve
+from uwbcli.algorithms.ils import ils_fixes
 from uwbcli.algorithms.selfcal.options import DT_FLOOR_S, KNOWN_SIGMA_M, START_BIAS_ROUNDS
 from uwbcli.model import horizontal_ranges
 
@@ -303,7 +303,7 @@ def initial_guess(t: np.ndarray, ranges: np.ndarray, anchors_xy: np.ndarray, dz:
     bias = np.zeros(m)
     p = None
     for _ in range(START_BIAS_ROUNDS):
-        fix, _, _ = ils_solve(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
+        fix = ils_fixes(anchors_xy, horizontal(np.maximum(ranges - bias, 0.0)), tuning, False)
         good = np.isfinite(fix).all(axis=1)
         if not good.any():
             break

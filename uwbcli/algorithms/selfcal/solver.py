@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from uwbcli.algorithms.banded import band_cholesky, band_solve
 from uwbcli.algorithms.progress import Work
 from uwbcli.algorithms.robust import Loss, irls_weights, reweighting_loop
 from uwbcli.algorithms.selfcal.options import IRLS_ROUNDS, LM_INITIAL_DAMPING, LSMR_TOL, ROUND_ITERATIONS, Solver
@@ -35,13 +36,12 @@ class Solution:
 
 def banded_cholesky(ab: np.ndarray) -> np.ndarray:
     """The upper Cholesky factor U (``A = U^T U``) of the symmetric positive definite A held in upper banded form
-    ``ab`` (column-major; LAPACK's pbtrf factors it in place)."""
-    from scipy.linalg.lapack import dpbtrf
-
-    cf, info = dpbtrf(ab, lower=0, overwrite_ab=1)
+    ``ab`` (column-major: factored in place; LAPACK's pbtrf, or its loops compiled, ``algorithms/banded.py``)."""
+    ab = np.asfortranarray(ab)
+    info = band_cholesky(ab.T)
     if info != 0:
         raise np.linalg.LinAlgError(f"the normal matrix is not positive definite (pbtrf info {info})")
-    return cf
+    return ab
 
 
 class NormalSolver:
@@ -128,11 +128,21 @@ class NormalSolver:
         return out
 
 
+ROW_SOLVE_COLUMNS = 6  # from this many columns on, each row's columns at once (algorithms/banded.py) when compiled
+
+
 def _triangular(cf: np.ndarray, b: np.ndarray, trans: str, overwrite: bool = False) -> np.ndarray:
-    """``U^-1 b`` ("N") or ``U^-T b`` ("T") for the upper banded Cholesky factor ``cf`` (LAPACK tbtrs);
-    ``b`` (ns,) or (ns, k); ``overwrite``: ``b`` may be solved in place (if column-major)."""
+    """``U^-1 b`` ("N") or ``U^-T b`` ("T") for the upper banded Cholesky factor ``cf`` (LAPACK tbtrs; for
+    ``ROW_SOLVE_COLUMNS`` columns or more :func:`~uwbcli.algorithms.banded.band_solve`, compiled when bound:
+    the same numbers); ``b`` (ns,) or (ns, k); ``overwrite``: ``b`` may be solved in place (if column-major)."""
     from scipy.linalg.lapack import dtbtrs
 
+    if b.ndim == 2 and b.shape[1] >= ROW_SOLVE_COLUMNS:
+        x = b if overwrite and b.flags.f_contiguous else np.array(b, order="F")
+        info = band_solve(np.asfortranarray(cf).T, x.T, trans == "T")
+        if info != 0:
+            raise np.linalg.LinAlgError(f"the banded factor is singular (tbtrs info {info})")
+        return x
     x, info = dtbtrs(cf, b if b.ndim == 2 else b[:, None], uplo="U", trans=trans, overwrite_b=int(overwrite))
     if info != 0:
         raise np.linalg.LinAlgError(f"the banded factor is singular (tbtrs info {info})")
