@@ -149,3 +149,16 @@ def test_reweighting_loop_refits_until_settled():
     assert (sol, w) == (4.0, 8.0)
     sol, w = reweighting_loop(solve, lambda s: 8.0, 8.0, 5, weights_settled=lambda old, new: old == new)
     assert (sol, w) == (4.0, 8.0)
+
+
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_ils_fixes_are_ils_robusts_solutions(five, with_bias):
+    # the fixes alone (selfcal's start, the doctor's residuals) skip the covariances and statuses, nothing else
+    from uwbcli.algorithms.ils import ils_fixes, ils_robust
+
+    _, prep = five
+    ranges = prep.ranges.copy()
+    ranges[::7, :3] = np.nan  # epochs with too few ranges: NaN both ways
+    x, _, _, _ = ils_robust(prep.anchors_xy, ranges, Tuning(), with_bias)
+    assert np.isnan(x[::7]).all() and np.isfinite(x[1::7]).all()
+    np.testing.assert_array_equal(ils_fixes(prep.anchors_xy, ranges, Tuning(), with_bias), x)
