@@ -21,7 +21,7 @@ as it comes) stay about :data:`FALSE_RUNS`, as the doctor's do.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.model.record import Record
@@ -183,27 +183,25 @@ class StaleScreen:
                                   else tag_rows(tags))
         for tag, rows in groups.items():
             block = r[rows]
-            have_all = np.isfinite(block)
             st = self._state.get(tag)
             if st is None:
                 fresh = [math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf] + [0.0] * (len(self.FIELDS) - 7)
                 st = self._state[tag] = [list(fresh) for _ in range(r.shape[1])]
-            counts = have_all.sum(axis=0).tolist()
-            few = [j for j, c in enumerate(counts) if 0 < c <= FEW]  # value by value, in plain floats
-            drops: list[tuple[int, np.ndarray]] = []
-            if few:
-                cols = block.T.tolist()
-                for j in few:
-                    held = _screen_few(cols[j], st[j])
-                    if held:
-                        drops.append((j, np.asarray(held)))
-            for j in (j for j, c in enumerate(counts) if c > FEW):  # the channel's values at once, in numpy
-                have = np.flatnonzero(have_all[:, j])
-                state = np.array(st[j])
-                drop = _screen_channel(block[have, j], state)
-                st[j] = state.tolist()
-                if drop.any():
-                    drops.append((j, have[drop]))
+            drops: list[tuple[int, Any]]  # column, positions in the block
+            if len(block) <= FEW:  # every channel value by value, in plain floats, one call (a live block: a row)
+                drops = _screen_few(block.T.tolist(), st, range(r.shape[1]))
+            else:
+                have_all = np.isfinite(block)
+                counts = have_all.sum(axis=0).tolist()
+                few = [j for j, c in enumerate(counts) if 0 < c <= FEW]
+                drops = _screen_few(block.T.tolist(), st, few) if few else []
+                for j in (j for j, c in enumerate(counts) if c > FEW):  # the channel's values at once, in numpy
+                    have = np.flatnonzero(have_all[:, j])
+                    state = np.array(st[j])
+                    drop = _screen_channel(block[have, j], state)
+                    st[j] = state.tolist()
+                    if drop.any():
+                        drops.append((j, have[drop]))
             for j, at in drops:
                 if out is r:
                     out = r.copy()
@@ -217,37 +215,50 @@ class StaleScreen:
 FEW = 16  # a channel with at most this many new values is updated value by value (a live block: one or a few)
 
 
-def _screen_few(v: list[float], state: list[float]) -> list[int]:
+def _screen_few(cols: list[list[float]], states: list[list[float]], channels: Iterable[int]
+                ) -> list[tuple[int, list[int]]]:
     """:func:`_screen_channel`'s recurrence in plain floats, value by value (cheaper for a few values than its
-    numpy form): the positions of ``v`` (NaN: no range, skipped) that are stale repeats; ``state`` (the channel's
-    StaleScreen.FIELDS) is carried on in place."""
-    last, run, k, n, zeros, moving, q, slog, n_at, zeros_at, moving_at, q_at, slog_at = state
-    held = []
-    for i, x in enumerate(v):
-        if x != x:
-            continue
-        d = x - last
-        n += 1
-        if d == 0:
-            run += 1
-            zeros += 1
-        else:
-            if d == d:  # a step (the first value ever: d NaN starts a run but is no step)
-                a = abs(d)
-                moving += 1
-                q = min(q, a)
-                slog += math.log(a)
-            run = 1
-            k = math.nan if moving >= MIN_STEPS else 0  # worked out once the run is long enough to matter
-            n_at, zeros_at, moving_at, q_at, slog_at = n, zeros, moving, q, slog
-        if run >= MIN_RUN:
-            if k != k:
-                k = _run_length_at(n_at, zeros_at, moving_at, q_at, slog_at)
-            if k > 0 and run >= k:
-                held.append(i)
-        last = x
-    state[:] = (last, run, k, n, zeros, moving, q, slog, n_at, zeros_at, moving_at, q_at, slog_at)
-    return held
+    numpy form), for each of ``channels`` (column j: the values ``cols[j]``, NaN: no range, skipped; its state
+    ``states[j]``, StaleScreen.FIELDS, carried on in place), in one call (a live block of one row: per channel
+    the loop's body once, no call): the channels with stale repeats and their positions in ``cols[j]``."""
+    drops: list[tuple[int, list[int]]] = []
+    log = math.log
+    for j in channels:
+        v = cols[j]
+        state = states[j]
+        last, run, k, n, zeros, moving, q, slog, n_at, zeros_at, moving_at, q_at, slog_at = state
+        held = []
+        seen = False
+        for i, x in enumerate(v):
+            if x != x:
+                continue
+            seen = True
+            d = x - last
+            n += 1
+            if d == 0:
+                run += 1
+                zeros += 1
+            else:
+                if d == d:  # a step (the first value ever: d NaN starts a run but is no step)
+                    a = d if d > 0 else -d
+                    moving += 1
+                    if a < q:
+                        q = a
+                    slog += log(a)
+                run = 1
+                k = math.nan if moving >= MIN_STEPS else 0  # worked out once the run is long enough to matter
+                n_at, zeros_at, moving_at, q_at, slog_at = n, zeros, moving, q, slog
+            if run >= MIN_RUN:
+                if k != k:
+                    k = _run_length_at(n_at, zeros_at, moving_at, q_at, slog_at)
+                if k > 0 and run >= k:
+                    held.append(i)
+            last = x
+        if seen:
+            state[:] = (last, run, k, n, zeros, moving, q, slog, n_at, zeros_at, moving_at, q_at, slog_at)
+        if held:
+            drops.append((j, held))
+    return drops
 
 
 def _run_length_at(n: float, zeros: float, moving: float, q: float, slog: float) -> int:
