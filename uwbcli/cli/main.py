@@ -263,6 +263,9 @@ def _exit(code: int) -> None:
     So too when nothing is left to run at exit (:func:`_nothing_at_exit`, after :func:`_run_numba_exit_functions`):
     the interpreter's shutdown (freeing every module, a last garbage collection) took 7-10 % of a short run, for
     nothing."""
+    scratch = sys.modules.get("uwbcli.io.scratch")  # loaded only by a run that made a scratch directory
+    if scratch is not None:
+        scratch.remove_all()  # a reader stopped early (``| head``, a signal) never reached its own removal
     at_once = threading.active_count() > 1
     if not at_once and _ends_here():
         _run_numba_exit_functions()

@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
@@ -46,6 +45,7 @@ from uwbcli.io.ros_types import (  # noqa: F401  (ROS1_MAGIC .. ros_kind: told a
     stamp_ns,
     typestore,
 )
+from uwbcli.io.stops import received
 from uwbcli.model import Epoch
 
 DEFAULT_WINDOW_S = 0.05
@@ -139,8 +139,10 @@ def bag_path(path: str, stream: BinaryIO, kind: str) -> Iterator[Path]:
 @contextmanager
 def spooled(stream: BinaryIO, kind: str) -> Iterator[Path]:
     """The rest of ``stream`` copied to a temporary file named as rosbags expects (removed afterwards)."""
-    with tempfile.TemporaryDirectory(prefix="uwb-bag-") as tmp:
-        copy = Path(tmp) / f"input{_SUFFIX[kind]}"
+    from uwbcli.io.scratch import scratch_dir  # removed on every exit, a run stopped early too
+
+    with scratch_dir("uwb-bag-") as tmp:
+        copy = tmp / f"input{_SUFFIX[kind]}"
         with open(copy, "wb") as out:  # a private scratch copy, not an output
             shutil.copyfileobj(stream, out, 1 << 20)
         yield copy
@@ -246,7 +248,7 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapRe
     ``info`` a :class:`uwbcli.io.rangelog.RangeLogInfo` (not imported: rangelog imports this module); ``first``:
     what a first pass over an MCAP file learned (its topics, definitions and cut), for a cut one's reader."""
     rosbags(f"reading a {'ROS 1' if kind == 'ros1' else 'ROS 2'} bag", source)
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
 
     from uwbcli.io.mcap_read import TopicInfo
 
@@ -256,10 +258,12 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapRe
     try:
         reader: Any = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
         reader.open()
-    except (AnyReaderError, OSError, ValueError, KeyError, AssertionError) as err:
-        from uwbcli.io.rosbag_cut import mended_reader
+    except (UwbError, KeyboardInterrupt):
+        raise
+    except Exception as err:  # rosbags' errors, or anything its parsers raise on damaged bytes (a KeyError,
+        from uwbcli.io.rosbag_cut import mended_reader  # an OverflowError, an AssertionError, a MemoryError)
 
-        why = " ".join(str(err).split())  # one line (a YAML error spans several, with a caret)
+        why = reader_error(err)
         reader = mended_reader(path, kind, source, info, why, first)  # cut short, or its metadata.yaml lost
         if reader is None:
             raise UwbError(f"not a readable ROS bag: {why}", source=source) from None
@@ -272,16 +276,44 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapRe
         for topic, m in maps.items():
             info.ros_topics[topic] = {"type": info.mcap.topics[topic].schema, "ranges": 0, "skipped": 0,
                                       "map": m.describe()}
-        yield from _epochs(reader, connections, maps, options, source, info)
+        yield from _epochs(_read_messages(reader, connections, source), reader, maps, options, source, info)
     finally:
         reader.close()
     info.other_topics = {t: ti.messages for t, ti in info.mcap.topics.items() if t not in maps}
 
 
-def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], options: RosReadOptions,
-            source: str, info: Any) -> Iterator[Epoch]:
-    from rosbags.highlevel import AnyReaderError
+def reader_error(err: Exception) -> str:
+    """What a reader's error says, in one line (a YAML error spans several, with a caret); a built-in error's
+    type first (``KeyError: 1006632961``, ``MemoryError``), which alone says little."""
+    text = " ".join(str(err).split())
+    if type(err).__module__ == "builtins":
+        return f"{type(err).__name__}: {text}" if text else type(err).__name__
+    return text or type(err).__name__
 
+
+def _read_messages(reader: Any, connections: list[Any], source: str) -> Iterator[Any]:
+    """``reader.messages()``, with any error of its parsers on damaged bytes (a chunk's checksum, zstd data,
+    a size field, a corrupt sqlite3 page, messages out of order in an unindexed MCAP: rosbags' ReaderError,
+    an OverflowError, a KeyError, an AssertionError, a MemoryError ...) as one line: the epochs read before it
+    are kept by the caller (they are yielded already)."""
+    messages = reader.messages(connections=connections)
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            return
+        except (UwbError, KeyboardInterrupt):
+            raise
+        except Exception as err:
+            if received() is not None:  # a stop signal inside the reader's C code: the stop's doing
+                raise
+            why = reader_error(err)
+            raise UwbError(f"not a readable ROS bag: {why}", source=source) from None
+        yield item
+
+
+def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], options: RosReadOptions,
+            source: str, info: Any) -> Iterator[Epoch]:
     open_epochs: dict[str, _Open] = {}
     window = options.window_s
 
@@ -290,7 +322,7 @@ def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], opti
         return Epoch(t=e.t, tag=tag, ranges=e.ranges, log_time_ns=e.log_ns)
 
     defaults: dict[str, str] = {}  # the tag of a topic's messages that name none
-    for connection, log_ns, raw in reader.messages(connections=connections):
+    for connection, log_ns, raw in messages:
         topic = connection.topic
         topic_info = info.mcap.topics[topic]
         topic_info.messages += 1
@@ -303,7 +335,7 @@ def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], opti
 
         try:
             msg = reader.deserialize(raw, connection.msgtype)
-        except (AnyReaderError, ValueError, IndexError, KeyError) as err:
+        except Exception as err:  # rosbags' SerdeError, a struct / index / key / overflow error of damaged bytes
             raise UwbError(f"does not decode as {connection.msgtype}: {err}", source=where()) from None
         try:
             default_tag = defaults.get(topic)
@@ -314,6 +346,9 @@ def _epochs(reader: Any, connections: list[Any], maps: dict[str, TopicMap], opti
             t = ns_to_seconds(stamp_ns(_field(msg, "header.stamp", None)) if use_header else log_ns)
             check_time(t, repr(t), None, None)
             items = _field(msg, m.items, None) if m.items else [msg]
+            if not isinstance(items, (list, tuple)):
+                raise UwbError(f"items field {m.items!r} holds {type(items).__name__}, not a list of "
+                               "messages", field=m.items)
             found: list[tuple[str, str, float]] = []
             for item in items:
                 tag = check_tag(_id(_owner(msg, item, m.tag), m.tag, default_tag, "tag", topic), None, None)
