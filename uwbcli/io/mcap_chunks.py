@@ -29,7 +29,15 @@ from typing import TYPE_CHECKING, Any, BinaryIO, NamedTuple, Protocol
 
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import MAX_RANGE_M, MAX_TIME_S, epoch_from_message
-from uwbcli.io.mcap_read import McapReadState, RawMessage, describe_message, iter_mcap_payloads, not_json
+from uwbcli.io.json_keys import first_duplicate
+from uwbcli.io.mcap_read import (
+    McapReadState,
+    RawMessage,
+    describe_message,
+    duplicate_error,
+    iter_mcap_payloads,
+    not_json,
+)
 from uwbcli.io.schemas import RANGES_SCHEMA_NAME, TOPIC_RANGES
 from uwbcli.io.timecheck import epoch_seq
 from uwbcli.model import RangeTable
@@ -308,7 +316,13 @@ def iter_mcap_range_tables(stream: BinaryIO, source: str, info: RangeLogInfoLike
     tables = _Tables(info, chunk)
     try:
         for batch in iter_mcap_payloads(stream, source, info.mcap, topics=(TOPIC_RANGES,)):
-            tables.add(batch, decode_payloads(batch, source), source)
+            messages = decode_payloads(batch, source)
+            repeat = first_duplicate([m[3] for m in batch], messages)
+            if repeat is not None:  # the epochs before it, then its error (as the per-epoch reader)
+                if repeat[0]:
+                    tables.add(batch[:repeat[0]], messages[:repeat[0]], source)
+                raise duplicate_error(batch[repeat[0]], repeat[1], source)
+            tables.add(batch, messages, source)
             yield from tables.take()
     except UwbError:
         yield from tables.take(everything=True)
