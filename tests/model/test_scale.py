@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.conftest import examples
-from uwbcli.model.scale import range_unit_warning, short_range_warning
+from uwbcli.model.scale import position_unit_warning, range_unit_warning, short_range_warning
 from uwbcli.model.site import Site
 
 
@@ -55,3 +55,19 @@ def test_columns_are_named_and_a_single_anchor_is_not_judged() -> None:
     assert short_range_warning(site, np.array([[0.07, 6.0, np.nan]])) is None  # one pair (a near-zero glitch?)
     assert short_range_warning(site, r[:, :2], anchors=["A0", "B9"]) is None  # an anchor the site lacks: left out
     assert short_range_warning(site, r[:, :2]) is None  # two columns for a three-anchor site: not guessed
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(3, 12), st.floats(3.0, 300.0), st.floats(0.0, 0.5))
+@examples(40)
+def test_truth_positions_in_another_unit_are_told(seed, anchors, spread, far) -> None:
+    """Tags inside a site or up to half its radius beyond pass; the same positions in cm or mm (the site in
+    metres) are named with their unit."""
+    site, _ = _case(seed, anchors, spread, far)
+    rng = np.random.default_rng(seed)
+    at, off = rng.uniform(0, 2 * np.pi, 50), spread / 2 * (1 + far) * np.sqrt(rng.uniform(0, 1, 50))
+    xy = np.column_stack([off * np.cos(at), off * np.sin(at)])
+    assert position_unit_warning(site, xy) is None
+    for factor, unit in ((100, "are they in cm?"), (1000, "are they in mm?")):
+        scaled = xy * factor + spread * factor / 4  # a tag is never at the centre: the median is judged
+        note = position_unit_warning(site, scaled, "truth.csv")
+        assert note is not None and note.startswith("truth.csv: the truth positions lie ") and unit in note

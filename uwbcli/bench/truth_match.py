@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 from uwbcli.bench.result import TruthInfo, TruthKind
 from uwbcli.errors import UwbError
+from uwbcli.model.scale import position_unit_warning
 
 if TYPE_CHECKING:
     import numpy as np
@@ -202,10 +203,15 @@ def match_truth(spec: TruthSpec, table: RangeTable, site: Site) -> tuple[TruthMa
     if spec.trajectory is not None:
         m = match_trajectory(spec.trajectory, table.t, table.tags, spec.tolerance_s)
         info = TruthInfo("trajectory", spec.trajectory.source, m.count, n, m.tolerance_s, list(spec.trajectory.notes))
+        unit = position_unit_warning(site, m.xy[m.matched], spec.trajectory.source)  # a truth file in mm or cm
     elif spec.path is not None:
         m = match_path(spec.path, n)
         info = TruthInfo("path", spec.path_source, m.count, n)
+        unit = position_unit_warning(site, spec.path, spec.path_source, "path")
     else:
         m = match_points(site, table.points)
         info = TruthInfo("points", "site reference points", m.count, n)
+        unit = None
+    if unit is not None:
+        info.notes.append(unit)
     return m, info

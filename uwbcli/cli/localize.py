@@ -163,11 +163,18 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     from uwbcli.io.many import expand_inputs, output_folder
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
-    from uwbcli.io.streams import is_stream, open_binary_output, open_text_output, refuse_input_as_output
+    from uwbcli.io.streams import (
+        is_stream,
+        open_binary_output,
+        open_text_output,
+        refuse_input_as_output,
+        refuse_stdin_twice,
+    )
     from uwbcli.io.track import CsvTrackWriter, write_track_block
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, check_smooth
 
     inputs = expand_inputs(log_paths)
+    refuse_stdin_twice([*inputs, site_path, calibration_path])
     folder = output_folder(output, out_dir, inputs)
     tuning = Tuning(range_sigma_m=range_sigma, accel_psd=accel_psd, bias_prior_m=bias_prior,
                     bias_sigma_m=bias_sigma, bias_walk=bias_walk, velocity_sigma_mps=velocity_sigma,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import nullcontext
 from itertools import islice
@@ -262,6 +263,8 @@ def _read(path: str, info: RangeLogInfo | None,
         return
     with nullcontext(given) if given is not None else open_binary_input(path) as stream:
         kind = ros_kind(stream)
+        if kind is None and _binary_format(path) and not getattr(stream, "peek", lambda n: b"?")(1):
+            raise UwbError(f"empty file: expected {_binary_format(path)}", source=source)
         if kind is None:
             yield from _stream_items(stream, source, info, from_csv, from_mcap)
         elif kind == "mcap" and not stream.seekable():  # stdin: told apart in a file
@@ -275,6 +278,15 @@ def _read(path: str, info: RangeLogInfo | None,
             from uwbcli.io.rosbag_read import read_ros_bag
 
             yield from from_epochs(read_ros_bag(path, stream, kind, source, info))
+
+
+_BINARY_FORMATS = {".bag": "a ROS 1 bag", ".mcap": "an MCAP file", ".db3": "a ROS 2 sqlite3 bag"}
+
+
+def _binary_format(path: str) -> str | None:
+    """The format a binary log's name promises (``.bag``, ``.mcap``, ``.db3``), or None: what an empty file of
+    that name was meant to be (not a CSV without its header)."""
+    return _BINARY_FORMATS.get(os.path.splitext(path)[1].lower())
 
 
 def _ros2_mcap(path: str, stream: BinaryIO, source: str, info: RangeLogInfo) -> Iterator[Epoch]:

@@ -11,7 +11,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
 from typing import IO, BinaryIO
 
-from uwbcli.errors import CLOSED_STDOUT, UwbError
+from uwbcli.errors import CLOSED_STDOUT, UwbError, UwbUsageError
 from uwbcli.io.diskfull import copy_into, out_of_space, out_of_space_error, write_error
 from uwbcli.io.output_target import (  # noqa: F401  (the rule's names, imported from here by callers)
     BINARY_TO_TERMINAL,
@@ -137,9 +137,19 @@ def _same(a: os.stat_result, b: os.stat_result) -> bool:
     return os.path.samestat(a, b) and stat.S_ISREG(a.st_mode)
 
 
+def refuse_stdin_twice(inputs: Iterable[str | None]) -> None:
+    """Standard input (``-``) named for two inputs (``uwb localize - --site -``) is a usage error, before any is
+    read: the second would find it empty (and say so about the wrong file)."""
+    if sum(1 for path in inputs if path == "-") > 1:
+        raise UwbUsageError("stdin (-) can be read only once: it is given for two inputs")
+
+
 def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
-    is refused before anything is read or written: one line naming both; so is a recording (recording_guard)."""
+    is refused before anything is read or written: one line naming both; so is a recording (recording_guard);
+    so is stdin given for two inputs (:func:`refuse_stdin_twice`)."""
+    inputs = list(inputs)
+    refuse_stdin_twice(inputs)
     if output is None:
         return
     try:

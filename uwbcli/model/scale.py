@@ -127,3 +127,34 @@ def scale_warnings(site: Site, ranges: np.ndarray, tag_height: float | None = No
     """:func:`range_unit_warning` and :func:`tag_height_warning`, those that apply."""
     found = (range_unit_warning(site, ranges, tag_height, source, anchors), tag_height_warning(site, tag_height))
     return [w for w in found if w]
+
+
+def position_unit_warning(site: Site, xy: np.ndarray, source: str | None = None, what: str = "truth") -> str | None:
+    """A warning when the finite positions ``xy`` ((n, 2 or more), a truth file's) lie, by their median, more than
+    :data:`RANGE_FACTOR` times the site's size from the centre of its anchors' bounding box, or spread over more
+    than that (a truth file in mm or cm against a site in metres: an RMSE of kilometres and nothing else to say
+    why); the unit named is the first (cm, mm) whose positions, converted, lie within the site's size of its
+    centre. None otherwise."""
+    import numpy as np
+
+    p = np.asarray(xy, dtype=float)
+    if p.ndim != 2 or p.shape[1] < 2:
+        return None
+    p = p[np.isfinite(p[:, :2]).all(axis=1), :2]
+    if not len(p):
+        return None
+    box = site.anchor_array()[:, :2]
+    centre = (box.max(axis=0) + box.min(axis=0)) / 2
+    size = max(site_size(site), MIN_SIZE_M)
+
+    def off(q: np.ndarray) -> float:
+        return float(np.median(np.linalg.norm(q - centre, axis=1)))
+
+    far, spread = off(p), float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+    if max(far, spread) <= RANGE_FACTOR * size:
+        return None
+    unit = next((f"are they in {u}?" for u, k in (("cm", 100.0), ("mm", 1000.0)) if off(p / k) <= size),
+                "are they in the site's frame and unit?")
+    where = f"{source}: " if source else ""
+    return (f"{where}the {what} positions lie {far:.6g} m from the site's centre (the median) and spread over "
+            f"{spread:.6g} m, for a site of {size:.3g} m: {unit} (uwb reads metres)")

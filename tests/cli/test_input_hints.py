@@ -1,0 +1,58 @@
+"""Small input mistakes that got a misleading message: stdin named for two inputs, an empty bag or MCAP (told
+as a CSV without its header), a truth file in millimetres against a site in metres (an RMSE of kilometres and
+nothing to say why)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import SAMPLES, run_uwb
+from uwbcli.errors import UwbError
+from uwbcli.io.rangelog import read_range_log
+
+SIM = SAMPLES / "sim"
+
+
+def test_stdin_for_two_inputs_is_a_usage_error() -> None:
+    site = (SIM / "site.json").read_bytes()
+    for args in (("localize", "-", "--site", "-", "--algo", "ils"), ("doctor", "-", "--site", "-")):
+        out = run_uwb(*args, input=site)
+        assert out.returncode == 2
+        assert out.stderr.decode().splitlines() == ["uwb: error: stdin (-) can be read only once: it is given "
+                                                    "for two inputs"]
+
+
+@pytest.mark.parametrize(("name", "what"), [("e.bag", "a ROS 1 bag"), ("e.MCAP", "an MCAP file"),
+                                            ("e.db3", "a ROS 2 sqlite3 bag")])
+def test_an_empty_binary_log_names_its_format(tmp_path, name, what) -> None:
+    empty = tmp_path / name
+    empty.write_bytes(b"")
+    with pytest.raises(UwbError, match=f"^{empty}: empty file: expected {what}$"):
+        list(read_range_log(str(empty)))
+
+
+def test_an_empty_csv_still_asks_for_its_header(tmp_path) -> None:
+    empty = tmp_path / "e.csv"
+    empty.write_bytes(b"")
+    with pytest.raises(UwbError, match="empty file: expected a header 't,tag"):
+        list(read_range_log(str(empty)))
+
+
+def test_a_truth_file_in_mm_is_named(tmp_path) -> None:
+    lines = (SIM / "truth.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    xy = [header.index("x"), header.index("y")]
+    rows = [r.split(",") for r in lines[1:]]
+    for r in rows:
+        for j in xy:
+            r[j] = f"{float(r[j]) * 1000:.1f}"
+    mm = tmp_path / "truth_mm.csv"
+    mm.write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+    args = ("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "--repeat", "1", "--truth")
+    out = run_uwb(*args, mm)
+    assert out.returncode == 0, out.stderr
+    warnings = [w for w in out.stderr.decode().splitlines() if "truth positions" in w]
+    assert len(warnings) == 1 and warnings[0].startswith(f"uwb: warning: {mm}: the truth positions lie ")
+    assert warnings[0].endswith("are they in mm? (uwb reads metres)")
+    clean = run_uwb(*args, SIM / "truth.csv")
+    assert clean.returncode == 0 and b"truth positions" not in clean.stderr
