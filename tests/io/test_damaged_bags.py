@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import struct
 import subprocess
 
 import pytest
@@ -12,9 +13,9 @@ import pytest
 pytest.importorskip("rosbags")
 
 from tests.conftest import SAMPLES, run_uwb, uwb_executable  # noqa: E402
-from tests.io.ros_bags import walk_epochs, write_range_bag  # noqa: E402
+from tests.io.ros_bags import BagWriter, walk_epochs, write_range_bag  # noqa: E402
 from uwbcli.errors import UwbError  # noqa: E402
-from uwbcli.io.rangelog import read_range_log  # noqa: E402
+from uwbcli.io.rangelog import RangeLogInfo, read_range_log  # noqa: E402
 from uwbcli.io.rosbag_read import RosReadOptions, parse_topic_map, ros_options  # noqa: E402
 
 SITE = SAMPLES / "sim" / "site.json"
@@ -32,10 +33,29 @@ def _damaged_ros1(tmp_path):
     return damaged
 
 
-def _damaged_ros2(tmp_path):
-    """samples/ros/walk_ros2.mcap with 4 bytes of its first records overwritten (a size past any int)."""
-    data = bytearray((SAMPLES / "ros" / "walk_ros2.mcap").read_bytes())
-    data[100:104] = b"\xff\xff\xff\x7f"
+def _damaged_ros2_chunk(tmp_path):
+    """A ROS 2 MCAP of 40 epochs in 3 chunks (a 300 kB image every 5 epochs beside the ranges, as
+    tests/io/test_rosbag_cut.py makes them) whose second chunk's first record claims 1 TiB."""
+    import numpy as np
+    from mcap.reader import make_reader
+
+    with BagWriter(tmp_path / "walk", "mcap") as writer:
+        image = writer.store.types["sensor_msgs/msg/Image"]
+        for i, (t, _tag, ranges) in enumerate(walk_epochs(40)):
+            for anchor, value in ranges.items():
+                writer.sensor_range(f"/uwb/range_{anchor}", t, anchor, value)
+            if i % 5 == 0:
+                pixels = np.full(300_000, i, dtype=np.uint8)
+                writer.write("/camera", "sensor_msgs/msg/Image",
+                             image(header=writer.header(t, "cam"), height=1, width=pixels.size, encoding="mono8",
+                                   is_bigendian=0, step=pixels.size, data=pixels), int(t * 1e9) + 1)
+    whole = next((tmp_path / "walk").glob("*.mcap"))
+    with open(whole, "rb") as f:
+        chunks = sorted(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
+    data = bytearray(whole.read_bytes())
+    at = chunks[1] + 9 + 28  # the chunk's compression string, after its record header and four fields
+    records = at + 4 + struct.unpack_from("<I", data, at)[0] + 8
+    data[records + 1:records + 9] = struct.pack("<Q", 1 << 40)
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))
     return damaged
@@ -50,16 +70,35 @@ def _one_error(out, name: str) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize("make", [_damaged_ros1, _damaged_ros2])
-def test_a_damaged_bag_is_one_error(tmp_path, make) -> None:
+def test_a_damaged_ros1_bag_is_one_error(tmp_path) -> None:
     """rosbags' errors on damaged bytes (ReaderError, OverflowError, KeyError, ...) are one UwbError naming the
     file; the epochs before the damage are read (yielded) first."""
-    bag = make(tmp_path)
+    bag = _damaged_ros1(tmp_path)
     got = []
-    with pytest.raises(UwbError, match=r"not a readable ROS bag: \S") as err:
+    with pytest.raises(UwbError, match=r"not a readable ROS bag: Declared field size is too large") as err:
         got.extend(read_range_log(str(bag)))
     assert err.value.source == str(bag)
-    assert len(got) == (299 if make is _damaged_ros1 else 0)  # 900 messages (3 anchors each epoch) read
+    assert len(got) == 299  # 900 messages (3 anchors each epoch) read
+
+
+def test_a_damaged_chunk_of_a_ros2_mcap_is_skipped_with_a_warning(tmp_path) -> None:
+    """As uwb's own MCAP files: rosbags stops at the chunk (a traceback before); uwb's record reader skips it, says
+    so, and reads the chunks after it."""
+    bag = _damaged_ros2_chunk(tmp_path)
+    info = RangeLogInfo(str(bag))
+    got = list(read_range_log(str(bag), info))
+    assert len(got) == 20 and got[-1].t > 1765584003.5  # 40 epochs less the 20 of chunk 2 (1.6 .. 3.5 s)
+    [line] = info.warnings()
+    assert line.startswith(f"{bag}: damaged chunk 2 of 3 at byte ") and "skipped, 64 messages lost" in line
+    assert "20 on /uwb/range_A0, 20 on /uwb/range_A1, 20 on /uwb/range_A2" in line
+    single = tmp_path / "single.mcap"  # samples/ros/walk_ros2.mcap: one chunk, its first record's size broken
+    data = bytearray((SAMPLES / "ros" / "walk_ros2.mcap").read_bytes())
+    data[100:104] = b"\xff\xff\xff\x7f"
+    single.write_bytes(bytes(data))
+    out = run_uwb("localize", single, "--site", SITE, "--algo", "ils", "-o", tmp_path / "o.csv")
+    assert out.returncode == 1
+    assert _one_error(out, str(single)).endswith("no epochs: 1 damaged chunk(s) skipped: no range message could be "
+                                                 "read")
 
 
 def test_a_damaged_bag_is_one_error_line_on_the_command_line(tmp_path) -> None:

@@ -255,9 +255,15 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapRe
     options = ROS_OPTIONS.get() or RosReadOptions()
     is1 = kind == "ros1"
     info.format = "ros1" if is1 else "ros2"
+    reader: Any
     try:
-        reader: Any = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
-        reader.open()
+        if kind == "mcap" and first is not None and first.damage:  # rosbags stops at a damaged chunk: uwb's
+            from uwbcli.io.rosbag_cut import CutMcapReader  # record reader skips it (a warning) and reads on
+
+            reader = CutMcapReader([path], source, info.mcap, [first])
+        else:
+            reader = AnyReader([path], default_typestore=typestore(1 if is1 else 2))
+            reader.open()
     except (UwbError, KeyboardInterrupt):
         raise
     except Exception as err:  # rosbags' errors, or anything its parsers raise on damaged bytes (a KeyError,
