@@ -269,6 +269,8 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapRe
     except Exception as err:  # rosbags' errors, or anything its parsers raise on damaged bytes (a KeyError,
         from uwbcli.io.rosbag_cut import mended_reader  # an OverflowError, an AssertionError, a MemoryError)
 
+        if received() is not None:  # a stop signal inside the reader's C code: the stop's doing
+            raise
         why = reader_error(err)
         reader = mended_reader(path, kind, source, info, why, first)  # cut short, or its metadata.yaml lost
         if reader is None:
@@ -298,10 +300,8 @@ def reader_error(err: Exception) -> str:
 
 
 def _read_messages(reader: Any, connections: list[Any], source: str) -> Iterator[Any]:
-    """``reader.messages()``, with any error of its parsers on damaged bytes (a chunk's checksum, zstd data,
-    a size field, a corrupt sqlite3 page, messages out of order in an unindexed MCAP: rosbags' ReaderError,
-    an OverflowError, a KeyError, an AssertionError, a MemoryError ...) as one line: the epochs read before it
-    are kept by the caller (they are yielded already)."""
+    """``reader.messages()``, any error of its parsers on damaged bytes (a size field, a corrupt sqlite3 page, an
+    unindexed MCAP out of order ...) one line, after the epochs before it (yielded already)."""
     messages = reader.messages(connections=connections)
     while True:
         try:
