@@ -257,8 +257,11 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
     * it excluded none, used more than ``MIN_RANGES`` ranges, and their protection level is above
       ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
 
-    A fix on three ranges that excluded nothing passes (one spare range at most: its protection level is 2-5 m
-    nearly everywhere, and taken at a fix metres off it did not bound the error either; docs/algorithms.md)."""
+    * it rests on three ranges (2D) and lies beyond the line of two of their anchors, on the far side from the
+      third, by more than half the ambiguity distance: :func:`mirror_ambiguous`.
+
+    A fix on three ranges that excluded nothing is not held to a protection level (one spare range at most: it
+    is 2-5 m nearly everywhere, and taken at a fix metres off it did not bound the error either)."""
     valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
     used = valid & (weights >= REJECT_WEIGHT)
     excluded = (valid & ~used).sum(axis=1)
@@ -271,6 +274,32 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
         hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),
                                limits.alpha, dz)
         out[rows] = hpl <= np.where(excluded[rows] > 0, limits.alert_limit_m, limits.protection_limit_m)
+    if anchors.shape[1] == 2:
+        three = np.flatnonzero(out & (n_used == MIN_RANGES))
+        out[three] = ~mirror_ambiguous(anchors, p[three], used[three], tuning)
+    return out
+
+
+def mirror_ambiguous(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, tuning: Tuning) -> np.ndarray:
+    """Per epoch (n,) of fixes p (n, >= 2) on exactly three ``used`` ranges (n, m) of 2D ``anchors``: True where
+    the fix's mirror image across the line of two of the anchors lies farther than the ambiguity distance
+    (:func:`ambiguous`) and on the third anchor's side. The mirror is as far from those two anchors as the fix
+    (slant ranges too: dz is unchanged) and nearer the third, so the same ranges with one positive fault (NLOS,
+    the common one) on the third explain it exactly as well: one spare range cannot tell the two apart. A fix
+    inside the anchors' triangle has every mirror outside, farther from the third anchor: only a range too
+    short (a rarer fault) would explain that."""
+    limit = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * tuning.integrity.test_sigma(tuning.range_sigma_m))
+    idx = np.nonzero(used)[1].reshape(-1, MIN_RANGES)  # each epoch's three anchors, in order
+    xy = np.nan_to_num(p[:, :2])
+    out = np.zeros(len(p), dtype=bool)
+    for k in range(MIN_RANGES):
+        a, b = anchors[idx[:, (k + 1) % 3]], anchors[idx[:, (k + 2) % 3]]
+        c = anchors[idx[:, k]]
+        t = b - a
+        length = np.maximum(np.hypot(t[:, 0], t[:, 1]), _EPS)
+        side_fix = (t[:, 0] * (xy[:, 1] - a[:, 1]) - t[:, 1] * (xy[:, 0] - a[:, 0])) / length
+        side_third = t[:, 0] * (c[:, 1] - a[:, 1]) - t[:, 1] * (c[:, 0] - a[:, 0])
+        out |= (side_fix * np.sign(side_third) < -limit)
     return out
 
 
