@@ -30,6 +30,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from itertools import combinations
 from pathlib import Path
 from typing import Any
 
@@ -437,6 +438,7 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
     (n, k, k) and whether each is ok (ILS's status ``ok``)."""
     from uwbcli.algorithms import Tuning
     from uwbcli.algorithms.base import robust_scale_m
+    from uwbcli.algorithms.geometry import AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS, MIRROR_MAX_RANGES
     from uwbcli.algorithms.integrity import chi2_threshold, site_box
 
     tuning = Tuning()
@@ -524,6 +526,19 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
                          np.where(used[rows] & (moves > 1e-9), np.inf, 0.0)).max(axis=1)
         pbias = sigma_t * np.sqrt([chi2_threshold(d, lim.alpha) if d > 0 else 0.0 for d in dof])
         ok[rows] = fine & (slope * pbias <= np.where(excluded[rows] > 0, lim.alert_limit_m, lim.protection_limit_m))
+    # verified: on 3 or 4 used ranges, no fix beyond the line of two used anchors (far from every other used one)
+    # by more than half the ambiguity distance: its mirror fits with positive faults (geometry.mirror_ambiguous)
+    half = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * sigma_t)
+    few = valid.sum(axis=1) <= MIRROR_MAX_RANGES
+    xy = np.nan_to_num(x[:, :2])
+    for i, j in combinations(range(len(anchors)), 2):
+        t = anchors[j] - anchors[i]
+        side_fix = (t[0] * (xy[:, 1] - anchors[i, 1]) - t[1] * (xy[:, 0] - anchors[i, 0])) / np.hypot(t[0], t[1])
+        side = np.sign(t[0] * (anchors[:, 1] - anchors[i, 1]) - t[1] * (anchors[:, 0] - anchors[i, 0]))
+        others = used.copy()
+        others[:, [i, j]] = False
+        near = others & (side_fix[:, None] * side[None, :] >= -half)  # another anchor not beyond: no mirror
+        ok &= ~(few & used[:, i] & used[:, j] & others.any(axis=1) & ~near.any(axis=1))
     return x, cov, ok
 
 

@@ -97,3 +97,16 @@ def test_mirror_ambiguous_is_half_the_ambiguity_distance_beyond_a_side() -> None
     got = mirror_ambiguous(anchors, p, used, Tuning())
     # the last: (5, 2) with A0, A1 and (5, -8) lies 2 m beyond A0-A1, on the far side from (5, -8)
     assert got.tolist() == [False, False, True, True, True, True]
+
+
+def test_four_ranges_beyond_a_side_of_their_hull_are_ambiguous_too() -> None:
+    """Four corner anchors: beyond the side A0-A1 by more than 0.5 m the mirror fits with A2 and A3 both long
+    (two NLOS ranges at once: two spare ranges cannot see that); inside the hull, or five ranges, no test."""
+    corners = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0], [5.0, -6.0]])
+    p = np.array([[5.0, -1.0], [5.0, -0.4], [5.0, 1.0], [11.0, 4.0], [5.0, -1.0]])
+    used = np.array([[True] * 4 + [False]] * 4 + [[True] * 5])
+    assert mirror_ambiguous(corners, p, used, Tuning()).tolist() == [True, False, False, True, False]
+    truth = np.array([3.0, 1.5])  # two NLOS ranges (A2, A3 +3 m): ILS settles on the mirror below A0-A1
+    ranges = np.hypot(*(truth - corners[:4]).T) + np.array([0.0, 0.0, 3.0, 3.0])
+    row = REGISTRY["ils"](corners[:4], Tuning()).step(0.0, ranges)
+    assert row["y"] < -0.5 and row["status"] == "suspect"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from collections.abc import Iterator
+from itertools import combinations
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from uwbcli.algorithms.integrity import STATUS_SUSPECT, chi2_threshold, consiste
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIN_RANGES = 3  # every model-free method needs 3 ranges in 2D (2 give two mirror fixes)
+MIRROR_MAX_RANGES = 4  # the mirror test (mirror_ambiguous): epochs of up to this many ranges (2 faults at once)
 _EPS = 1e-12
 
 
@@ -257,8 +259,9 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
     * it excluded none, used more than ``MIN_RANGES`` ranges, and their protection level is above
       ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
 
-    * it rests on three ranges (2D) and lies beyond the line of two of their anchors, on the far side from the
-      third, by more than half the ambiguity distance: :func:`mirror_ambiguous`.
+    * its epoch has three or four ranges (2D) and the fix lies beyond the line of two of the used anchors, on the
+      far side from the others, by more than half the ambiguity distance (:func:`mirror_ambiguous`): a mirror
+      that at most two faults in all explain (five ranges with one excluded would take three: not tested).
 
     A fix on three ranges that excluded nothing is not held to a protection level (one spare range at most: it
     is 2-5 m nearly everywhere, and taken at a fix metres off it did not bound the error either)."""
@@ -275,31 +278,40 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
                                limits.alpha, dz)
         out[rows] = hpl <= np.where(excluded[rows] > 0, limits.alert_limit_m, limits.protection_limit_m)
     if anchors.shape[1] == 2:
-        three = np.flatnonzero(out & (n_used == MIN_RANGES))
-        out[three] = ~mirror_ambiguous(anchors, p[three], used[three], tuning)
+        few = np.flatnonzero(out & (valid.sum(axis=1) <= MIRROR_MAX_RANGES))  # a mirror of <= 2 faults in all
+        out[few] = ~mirror_ambiguous(anchors, p[few], used[few], tuning)
     return out
 
 
 def mirror_ambiguous(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, tuning: Tuning) -> np.ndarray:
-    """Per epoch (n,) of fixes p (n, >= 2) on exactly three ``used`` ranges (n, m) of 2D ``anchors``: True where
-    the fix's mirror image across the line of two of the anchors lies farther than the ambiguity distance
-    (:func:`ambiguous`) and on the third anchor's side. The mirror is as far from those two anchors as the fix
-    (slant ranges too: dz is unchanged) and nearer the third, so the same ranges with one positive fault (NLOS,
-    the common one) on the third explain it exactly as well: one spare range cannot tell the two apart. A fix
-    inside the anchors' triangle has every mirror outside, farther from the third anchor: only a range too
-    short (a rarer fault) would explain that."""
+    """Per epoch (n,) of fixes p (n, >= 2) on the ``used`` ranges (n, m) of 2D ``anchors``: True where the fix
+    lies beyond the line of two of the used anchors, on the far side from every other used anchor, by more than
+    half the ambiguity distance (:func:`ambiguous`): its mirror image across that line is as far from those two
+    anchors as the fix (slant ranges too: dz is unchanged) and nearer every other one, so the same ranges with
+    a positive fault (NLOS, the common one) on each of the others explain it exactly as well. On three ranges
+    that is one fault, which one spare range cannot see; on four, two at once, which two spare ranges cannot
+    tell from the mirror either. A fix inside the used anchors' convex hull has no such line (only ranges too
+    short, a rarer fault, would explain a mirror). Epochs with more used ranges than ``MIRROR_MAX_RANGES``
+    (three faults at once or more) are not tested (False)."""
     limit = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * tuning.integrity.test_sigma(tuning.range_sigma_m))
-    idx = np.nonzero(used)[1].reshape(-1, MIN_RANGES)  # each epoch's three anchors, in order
+    count = used.sum(axis=1)
     xy = np.nan_to_num(p[:, :2])
     out = np.zeros(len(p), dtype=bool)
-    for k in range(MIN_RANGES):
-        a, b = anchors[idx[:, (k + 1) % 3]], anchors[idx[:, (k + 2) % 3]]
-        c = anchors[idx[:, k]]
-        t = b - a
-        length = np.maximum(np.hypot(t[:, 0], t[:, 1]), _EPS)
-        side_fix = (t[:, 0] * (xy[:, 1] - a[:, 1]) - t[:, 1] * (xy[:, 0] - a[:, 0])) / length
-        side_third = t[:, 0] * (c[:, 1] - a[:, 1]) - t[:, 1] * (c[:, 0] - a[:, 0])
-        out |= (side_fix * np.sign(side_third) < -limit)
+    for k in range(MIN_RANGES, MIRROR_MAX_RANGES + 1):
+        rows = np.flatnonzero(count == k)
+        if len(rows) == 0:
+            continue
+        idx = np.nonzero(used[rows])[1].reshape(-1, k)  # each epoch's used anchors, in order
+        for i, j in combinations(range(k), 2):
+            a, t = anchors[idx[:, i]], anchors[idx[:, j]] - anchors[idx[:, i]]
+            length = np.maximum(np.hypot(t[:, 0], t[:, 1]), _EPS)
+            side_fix = (t[:, 0] * (xy[rows, 1] - a[:, 1]) - t[:, 1] * (xy[rows, 0] - a[:, 0])) / length
+            beyond = np.ones(len(rows), dtype=bool)
+            for o in (o for o in range(k) if o not in (i, j)):  # every other anchor on the far side from the fix
+                c = anchors[idx[:, o]]
+                side = t[:, 0] * (c[:, 1] - a[:, 1]) - t[:, 1] * (c[:, 0] - a[:, 0])
+                beyond &= side_fix * np.sign(side) < -limit
+            out[rows] |= beyond
     return out
 
 
