@@ -46,7 +46,7 @@ def test_figures_leave_pyplot_and_the_backend_alone(result):
 
 def test_cdf_axis_ends_near_the_better_half_and_marks_the_rest(result):
     ranked = result.ranked()
-    p95 = [m.stats["p95_m"] for m in ranked]
+    p95 = [m.stats["p95_m"] for m in ranked if m.stats["p95_m"] == m.stats["p95_m"]]  # no ok fix: no p95 (ds)
     better = p95[: (len(p95) + 1) // 2]
     limit = plots.cdf_limit(result)
     assert limit == pytest.approx(1.25 * max(better))
@@ -70,9 +70,10 @@ def test_overlapping_methods_get_distinct_styles(result):
 
 def test_error_over_time_has_a_panel_per_method(result):
     fig = plots.error_time_figure(result)
-    assert len(fig.axes) == len(result.methods)
+    shown = [m for m in result.ranked() if m.statuses.get("ok", 0)]  # no ok fix, nothing scored: no panel (ds)
+    assert len(fig.axes) == len(shown)
     texts = [ax.texts[0].get_text() for ax in fig.axes]
-    assert [t.split(":")[0] for t in texts] == [m.name.upper() for m in result.ranked()]
+    assert [t.split(":")[0] for t in texts] == [m.name.upper() for m in shown]
 
 
 def test_run_count_is_the_real_one(result):
