@@ -114,8 +114,11 @@ def test_bench_many_pooled_per_point_errors_match_the_single_labelled_log(uwb, t
         assert list(m["point_errors"]) == points
         for key in ("rmse_m", "p95_m", "ok_fixes", "epochs"):
             assert p[key] == pytest.approx(m[key], rel=1e-12), key
-        for point in points:
-            assert p["point_errors"][point] == pytest.approx(m["point_errors"][point], rel=1e-9)
+        for point in points:  # a point with no ok fix (beyond a side of the 3 anchors: mirror) has None figures
+            got, want = p["point_errors"][point], m["point_errors"][point]
+            assert {k for k, v in got.items() if v is None} == {k for k, v in want.items() if v is None}
+            assert {k: v for k, v in got.items() if v is not None} == pytest.approx(
+                {k: v for k, v in want.items() if v is not None}, rel=1e-9)
     # one file's report holds exactly its own point
     first = doc["files"][0]
     assert all(list(m["point_errors"]) == [points[0]] for m in first["methods"])
