@@ -81,7 +81,8 @@ def test_bench_table_fits_80_columns_on_a_terminal(bench_doc):
     assert "(1/2)" in text and "(2/2)" in text  # stacked: the columns did not fit side by side
     # every figure is there in full: the max error of every row, as the JSON has it
     for m in bench_doc["methods"]:
-        assert f"{m['max_m']:.3f}" in text
+        if m["max_m"] is not None:  # ds has no ok fix on the 3-anchor sample walk (the mirror test): "-"
+            assert f"{m['max_m']:.3f}" in text
         assert m["name"] in text
 
 
@@ -113,7 +114,8 @@ def test_table_formats_for_scripts(style, bench_doc):
     else:
         rows = json.loads(out)
         assert [r["method"] for r in rows] == names
-        assert [r["max m"] for r in rows] == [round(m["max_m"], 3) for m in doc["methods"]]
+        assert [r["max m"] for r in rows] == [None if m["max_m"] is None else round(m["max_m"], 3)
+                                              for m in doc["methods"]]
 
 
 def test_calibrate_table_fits_and_goes_to_stderr(tmp_path):
