@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,13 @@ def test_live_the_rows_after_the_test_are_not_ok(walks: Path, tmp_path: Path) ->
     assert err.count(WARNING) == 1
     _, _, status = _track(tmp_path / "live.csv")
     assert "ok" not in status[400:] and status[400:].count("suspect") > 150
+    # the warning says which rows it could still mark (review: it said "every fix" after ok rows were written);
+    # how many rows came before the test depends on how the pipe's bytes arrived (one block: none)
+    said = re.search(r"every fix from row (\d+) on is suspect \(the (\d+) rows written before the test keep", err)
+    before = 0 if said is None else int(said[2])
+    assert said is not None or "so every fix is suspect" in err
+    assert said is None or int(said[1]) == before + 1
+    assert before <= 400 and "ok" not in status[before:]
 
 
 def test_a_clean_walk_is_left_alone(walks: Path, tmp_path: Path) -> None:

@@ -230,7 +230,8 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
         # ILS's test: ekf 2.9 m off, ok at the next epochs, those of two or three ranges that the gate kept around
         # the wrong state). It is ok once its clean epochs (ok, with a spare range) outnumber its faulted ones
         # (suspect, gated) by CONFIRM_EPOCHS: M of N, a noisy but right track confirms in a few more epochs, a wrong
-        # one whose ranges disagree every other epoch never does; an epoch of two ranges proves nothing (not counted).
+        # one whose ranges disagree every other epoch never does; an ok epoch of two ranges proves nothing (not
+        # counted), a faulted one of any size counts.
         if status == OK and used > POSITION_DOF:
             clock[PROBATION] -= 1.0
         elif status != OK:

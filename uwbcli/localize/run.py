@@ -283,7 +283,8 @@ class LocalizeRun:
             s.missing_channels, s.notes = self._loc.missing_channels, list(self._loc.prepare.notes)
             swap = self._loc.swap
             if swap is not None and not swap.warned:  # a live run warned as soon as the test was made
-                s.notes += [line for line in [swap.warning(s.source)] if line]
+                source = self._info.source if self._info is not None else None
+                s.notes += [line for line in [swap.warning(source)] if line]
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
             s.damage = self._info.damage_warnings()

@@ -80,12 +80,12 @@ class SwapResult(Record):
                 "with_positions_exchanged_m": round(self.swapped_m, 4), "swapped": self.swapped,
                 "untestable_pairs": [list(p) for p in self.symmetric], "or_anchors": [list(p) for p in self.alike]}
 
-    def warning(self, source: str | None = None) -> str:
-        """The one line a localize run or a bench warns with."""
+    def warning(self, source: str | None = None, consequence: str = f"every fix is {SWAPPED}") -> str:
+        """The one line a localize run or a bench warns with (``consequence``: what it did to the statuses)."""
         alike = "".join(f" (or {a} and {b}: the same site turned)" for a, b in self.alike)
         return (f"{source + ': ' if source else ''}{self.first} and {self.second} look swapped{alike}: the median "
                 f"|residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their positions "
-                f"exchanged, so every fix is {SWAPPED}: exchange them in the site file (`uwb doctor` for the "
+                f"exchanged, so {consequence}: exchange them in the site file (`uwb doctor` for the "
                 "report; --no-swap-check skips the test)")
 
 
@@ -243,6 +243,8 @@ class SwapWatch:
         self._rows: list[np.ndarray] = []
         self._count = 0
         self._seen = 0
+        self._fed = 0  # rows fed so far (live: the rows written before the test are those of the blocks before)
+        self.before = 0  # rows written before the test decided (live only; they keep their status)
         self._need = SWAP_EPOCHS if live else MIN_EPOCHS  # epochs with 3 ranges before the (next) test
 
     def feed(self, ranges: np.ndarray) -> None:
@@ -255,6 +257,7 @@ class SwapWatch:
 
         if self.decided:
             return
+        self.before, self._fed = self._fed, self._fed + len(ranges)
         ranges = ranges[:max(SWAP_WINDOW - self._seen, 0)]
         if self.horizontal is not None:
             ranges = self.horizontal(ranges)
@@ -293,9 +296,13 @@ class SwapWatch:
         """The warning line when the test found a swapped pair (None otherwise)."""
         if self.result is None or not self.result.swapped:
             return None
-        line = self.result.warning(source)
-        return line.replace(", so every fix is", ", but the rows were written before the test (at the end of the "
-                            "stream: too few epochs before) and keep their status; they are") if self.late else line
+        if self.late:
+            return self.result.warning(source, "the rows, written before the test (at the end of the stream: too few "
+                                       f"epochs before), keep their status: treat them as {SWAPPED}")
+        if self.live and self.before:
+            return self.result.warning(source, f"every fix from row {self.before + 1} on is {SWAPPED} (the "
+                                       f"{self.before} rows written before the test keep their status)")
+        return self.result.warning(source)
 
     def new_warning(self, source: str | None = None) -> str | None:
         """:meth:`warning`, once (a live run warns as soon as the test is made; ``warned`` then says so)."""
