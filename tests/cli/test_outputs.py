@@ -180,11 +180,11 @@ def test_record_refuses_an_existing_recording_without_force(tmp_path):
 
 
 # -- item 2: stop signals and EPIPE in a live pipeline -----------------------------------------------------
-def _start_live(out: str, algo: str = "ils") -> subprocess.Popen:
+def _start_live(out: str, algo: str = "ils", *extra: str) -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     env["PYTHONFAULTHANDLER"] = "1"  # a process that hangs is sent SIGABRT and shows where (see _wait_stopped)
-    return subprocess.Popen([uwb_executable(), "localize", "-", "--site", str(SITE), "--algo", algo, "-o", out],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+    return subprocess.Popen([uwb_executable(), "localize", "-", "--site", str(SITE), "--algo", algo, "-o", out,
+                             *extra], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             preexec_fn=_interactive_signals)
 
 
@@ -239,6 +239,41 @@ def test_stop_signal_keeps_the_rows_so_far(tmp_path, sig, code):
     got = rows(out)
     assert got[0][:4] == ["t", "tag", "x", "y"] and len(got) == 101
     assert not list(tmp_path.glob(".uwb-*"))  # no temporary file left
+
+
+def _wait_drained(pipe: object, timeout: float = 60) -> None:
+    """Until the child has read every byte written to its stdin pipe (FIONREAD on the write end)."""
+    import fcntl
+    import struct
+    import termios
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        left = struct.unpack("i", fcntl.ioctl(pipe.fileno(), termios.FIONREAD, b"\0\0\0\0"))[0]  # type: ignore[attr-defined]
+        if left == 0:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"stdin not read after {timeout} s")
+
+
+@pytest.mark.parametrize(("name", "fmt"), [("track.csv", "csv"), ("track.mcap", "mcap"), ("bag.mcap", "ros2")])
+def test_stop_before_any_row_leaves_the_old_output(tmp_path, name, fmt):
+    """--smooth writes no row until the log ends: a stop before then leaves what was at the path (a CSV header
+    only, an empty MCAP or an empty bag replaced it), no temporary file, and says so (hostile-input item 2)."""
+    out = tmp_path / name
+    out.write_bytes(b"an older track\n")
+    proc = _start_live(str(out), "ekf-c", "--smooth", "--format", fmt)
+    assert proc.stdin is not None
+    proc.stdin.write("".join(LINES[:101]).encode())
+    proc.stdin.flush()
+    _wait_drained(proc.stdin)  # read by the run (stdin open: the log goes on, so no row is written yet)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    err = _wait_stopped(proc).decode()
+    assert proc.returncode == 143, err
+    assert out.read_bytes() == b"an older track\n", err
+    assert f"no row yet, {out} left as it was" in err and "Traceback" not in err
+    assert not list(tmp_path.glob(".uwb-*"))
 
 
 def test_stop_signal_closes_an_mcap_track(tmp_path):

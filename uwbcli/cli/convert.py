@@ -116,7 +116,7 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
 
     count = 0
     try:
-        with (open_binary_output(output, keep_partial=True) as stream,
+        with (open_binary_output(output, keep_partial=lambda: count > 0) as stream,  # no epoch: the old file kept
               mcap_range_log_writer(stream, anchors, compression) as writer):
             for epoch in epochs:
                 with writing():
@@ -124,6 +124,7 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
                 count += 1
     except BaseException as err:
         if interruption(err) is not None:
-            log(f"uwb convert: {count} epochs {info.format} -> mcap (stopped: the epochs so far are kept)")
+            kept = "the epochs so far are kept" if count else f"no epoch yet, {output} left as it was"
+            log(f"uwb convert: {count} epochs {info.format} -> mcap (stopped: {kept})")
         raise
     return count

@@ -237,16 +237,19 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
                     missing()
                 with writing():
                     write_track_block(writer, block)
+                    rows[0] += len(block["t"])
             missing()
-        except BaseException as err:  # Ctrl-C, SIGTERM, SIGHUP: keep what was computed
+        except BaseException as err:  # Ctrl-C, SIGTERM, SIGHUP: keep what was computed (no row: the old file)
             if interruption(err) is None:
                 raise
-            with writing():
-                writer.finish()
+            if rows[0]:
+                with writing():
+                    writer.finish()
             raise Stopped(interruption(err) or signal.SIGINT) from None
         with writing():
             writer.finish()
 
+    rows = [0]  # rows written: a stop before the first leaves the output path as it was (every format)
     stopped: BaseException | None = None
     try:
         if fmt in ("ros2", "ros1", "tum"):  # written whole at the end (io/track_ros.py)
@@ -256,11 +259,11 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         elif fmt == "mcap":
             from uwbcli.io.track_mcap import McapTrackWriter
 
-            with open_binary_output(output, keep_partial=True) as stream:
+            with open_binary_output(output, keep_partial=lambda: rows[0] > 0) as stream:
                 run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None,
                                     compression=mcap_compression, foxglove=foxglove))
         else:
-            with open_text_output(output, keep_partial=True) as out:
+            with open_text_output(output, keep_partial=lambda: rows[0] > 0) as out:
                 run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
     except KeyboardInterrupt as err:  # the summary first, then the exit code of the signal
         stopped = err
@@ -276,7 +279,9 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             live_view.close()
     note = ""
     if isinstance(stopped, KeyboardInterrupt):
-        note = f" (stopped by {signal.Signals(signal_of(stopped)).name}: the rows so far are kept)"
+        kept = ("the rows so far are kept" if rows[0] else
+                "no row yet, the output left as it was" if output == "-" else f"no row yet, {output} left as it was")
+        note = f" (stopped by {signal.Signals(signal_of(stopped)).name}: {kept})"
     elif stopped is not None:
         note = " (stdout was closed)"
     print_summary(loc.summary, time.perf_counter() - start, note)

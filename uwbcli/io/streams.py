@@ -7,7 +7,7 @@ import io
 import os
 import stat
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager, suppress
 from typing import IO, BinaryIO
 
@@ -256,14 +256,19 @@ class OutputFile:
                     self.tmp = None
 
 
+KeepPartial = bool | Callable[[], bool]
+
+
 @contextmanager
-def open_binary_output(path: str, *, keep_partial: bool = False, binary: bool = True) -> Iterator[BinaryIO]:
+def open_binary_output(path: str, *, keep_partial: KeepPartial = False, binary: bool = True) -> Iterator[BinaryIO]:
     """A binary writer for a path or ``-`` (stdout), by the rule of :func:`output_target`: a file is written
     whole (temporary file, then rename or copy), a special file in place.
 
     On an exception inside the block the path is left as it was (nothing half-written replaces a good file);
     with ``keep_partial`` an interruption (Ctrl-C, SIGTERM, SIGHUP: :func:`~uwbcli.io.stops.interruption`) commits what
-    was written, for the writers of rows (a track) whose caller has closed its format first. For outputs that
+    was written, for the writers of rows (a track) whose caller has closed its format first; a callable
+    ``keep_partial`` is asked then (whether a row was written): false, and the path is left as it was (a stop
+    before the first row never replaces an old file with an empty one). For outputs that
     must survive a crash mid-write (``uwb record``), see :class:`OutputFile`'s ``commit`` at the first record.
     Binary output to a terminal is refused (:func:`refuse_binary_to_terminal`) unless ``binary`` is false (text).
     """
@@ -272,7 +277,7 @@ def open_binary_output(path: str, *, keep_partial: bool = False, binary: bool = 
         yield out.handle
         out.commit()
     except BaseException as err:
-        if keep_partial and interruption(err) is not None:
+        if interruption(err) is not None and (keep_partial() if callable(keep_partial) else keep_partial):
             out.commit()
         if out_of_space(err):
             raise out_of_space_error(err, path, kept=not out.committed) from None  # type: ignore[arg-type]
@@ -294,7 +299,7 @@ def open_live_binary_output(path: str) -> Iterator[BinaryIO]:
 
 
 @contextmanager
-def open_text_output(path: str, *, keep_partial: bool = False) -> Iterator[IO[str]]:
+def open_text_output(path: str, *, keep_partial: KeepPartial = False) -> Iterator[IO[str]]:
     """A text writer (UTF-8, LF) for a path (see :func:`open_binary_output`) or ``-`` (stdout)."""
     if path == "-":
         yield sys.stdout
