@@ -16,7 +16,7 @@ platform).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from contextlib import AbstractContextManager, ExitStack
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -90,11 +90,41 @@ class _Unit:
     contexts: tuple[Context, ...] = ()
 
     def __call__(self, args: tuple[Any, ...]) -> tuple[str, Any]:
-        return _guarded(self.fn, args, self.contexts)
+        if _POOL_WORKER is None:
+            return _guarded(self.fn, args, self.contexts)
+        import signal
+        from contextlib import nullcontext
+
+        started, stops = _POOL_WORKER
+        if started.is_set():  # the parent was stopped: a unit not yet begun does not run
+            return "stopped", int(signal.SIGINT)
+        try:
+            with stops.unit() if stops is not None else nullcontext():
+                return _guarded(self.fn, args, self.contexts)
+        except KeyboardInterrupt as err:  # a stop signal in this worker: told back as plain fields
+            return "stopped", int(getattr(err, "signum", signal.SIGINT))
+
+
+STOPS: Any = None  # how pool workers meet stop signals: a uwbcli.io.stops.PoolStops, set by the CLI
+_POOL_WORKER: tuple[Any, Any] | None = None  # in a local pool's worker process: (the stop event, its PoolStops)
+
+
+def _pool_worker_start(stop: Any, stops: Any) -> None:
+    """A local pool worker's initializer: its stop handling (:class:`uwbcli.io.stops.PoolStops`)."""
+    global _POOL_WORKER
+    if stops is not None:
+        stops.start_worker()
+    _POOL_WORKER = (stop, stops)
+
+
+def _stopped(signum: int) -> BaseException:
+    return STOPS.stopped(signum) if STOPS is not None else KeyboardInterrupt()
 
 
 def _unwrap(outcome: tuple[str, Any]) -> Any:
     kind, value = outcome
+    if kind == "stopped":  # a worker was stopped (the process group's Ctrl-C, a SIGTERM): this run stops too
+        raise _stopped(value)
     if kind == "error":
         message, source, line, field = value
         raise UwbError(message, source=source, line=line, field=field)
@@ -115,17 +145,27 @@ def run_units(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], workers: W
     with the ``on_done`` calls) and every other unit still runs; the results then hold only the units that
     succeeded, in input order. Without it, the first error is raised and the other units are cancelled."""
     results: list[T] = []
-    for i, outcome in enumerate(_outcomes(fn, list(units), workers, tuple(contexts))):
+    outcomes = _outcomes(fn, list(units), workers, tuple(contexts))
+    try:
+        for i, outcome in enumerate(outcomes):
+            try:
+                value = _unwrap(outcome)
+            except UwbError as err:
+                if on_error is None:
+                    raise
+                on_error(i, err)
+                continue
+            results.append(value)
+            if on_done is not None:
+                on_done(i, value)
+    except KeyboardInterrupt as err:  # a stop that landed here, between two units: the pool is stopped too
         try:
-            value = _unwrap(outcome)
-        except UwbError as err:
-            if on_error is None:
-                raise
-            on_error(i, err)
-            continue
-        results.append(value)
-        if on_done is not None:
-            on_done(i, value)
+            outcomes.throw(err)
+        except KeyboardInterrupt:
+            pass
+        raise
+    finally:  # any other exit: the pool shut down now (not at exit, or never: orphan workers)
+        outcomes.close()
     return results
 
 
@@ -179,7 +219,7 @@ def run_each(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], inputs: Seq
 
 
 def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Workers,
-              contexts: tuple[Context, ...]) -> Iterator[tuple[str, Any]]:
+              contexts: tuple[Context, ...]) -> Generator[tuple[str, Any], None, None]:
     if not units:
         return
     if workers.dask:
@@ -192,22 +232,85 @@ def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Wor
 
 
 def _pool(fn: Callable[..., Any], units: list[tuple[Any, ...]], jobs: int,
-          contexts: tuple[Context, ...]) -> Iterator[tuple[str, Any]]:
+          contexts: tuple[Context, ...]) -> Generator[tuple[str, Any], None, None]:
     import multiprocessing
+    import signal
+    import threading
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    # the workers (all spawned by the first submits) start ignoring the stop signals (an ignored signal is kept
+    # across exec; a signal mask is not): none lands in their start-up; ignored here for those milliseconds too
+    main = threading.current_thread() is threading.main_thread()  # signal handlers are set there only
+    stops = STOPS.handled() if STOPS is not None and main else None
+    handled = stops.signums if stops is not None else []
+    context = multiprocessing.get_context("spawn")
+    stop = context.Event()  # set on a stop or an error here: a unit not yet begun in a worker does not run
+    saved = {s: signal.signal(s, signal.SIG_IGN) for s in handled}
     try:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_pool_worker_start,
+                                   initargs=(stop, stops))
         unit = _Unit(fn, contexts)
         futures = [pool.submit(unit, args) for args in units]
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    stopping = False
+    try:
         for future in futures:
             yield future.result()
-    finally:  # an error or Ctrl-C: the units not started are dropped, the running ones finish
+    except KeyboardInterrupt as err:  # a stop (here, or thrown in by run_units): the running units stop too
+        stopping = True
+        stop.set()
+        _signal_workers(pool, int(getattr(err, "signum", signal.SIGINT)))
+        raise
+    except BaseException:  # an error (or the caller's): no unit not yet begun runs, the running ones finish
+        stop.set()
+        raise
+    finally:
+        _shut_down(pool, handled, stopping)
+
+
+def _shut_down(pool: Any, signums: Sequence[int], stopping: bool) -> None:
+    """``pool.shutdown``, waiting for the running units: never cut short by a stop signal, which would leave the
+    workers behind, orphans waiting for work. A stop meanwhile (not ``stopping`` already) is passed on to the
+    workers and raised here when they are done; the same stop again (``timeout`` sends it to the process and to
+    its group) waits on; one a second or more after the first (a second Ctrl-C) kills the workers."""
+    import signal
+    import time
+
+    since = time.monotonic()
+    noted: list[int] = []
+
+    def on_stop(signum: int, frame: Any) -> None:
+        if not stopping and not noted:
+            _signal_workers(pool, signum)
+        elif time.monotonic() - since >= 1.0:
+            _signal_workers(pool, signal.SIGKILL)
+        noted.append(signum)
+
+    saved = {s: signal.signal(s, on_stop) for s in signums}
+    try:
         pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+    if noted and not stopping:
+        raise _stopped(noted[0])
+
+
+def _signal_workers(pool: Any, signum: int) -> None:
+    """Send ``signum`` to ``pool``'s worker processes (a stop sent to this process alone reaches them too)."""
+    import os
+
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            os.kill(process.pid, signum)
+        except (OSError, TypeError, AttributeError):  # gone already
+            pass
 
 
 def _dask(fn: Callable[..., Any], units: list[tuple[Any, ...]], address: str,
-          contexts: tuple[Context, ...]) -> Iterator[tuple[str, Any]]:
+          contexts: tuple[Context, ...]) -> Generator[tuple[str, Any], None, None]:
     client = dask_client(address)
     try:
         futures = client.map(_Unit(fn, contexts), units, pure=False)

@@ -289,9 +289,11 @@ point_from_filename_option = click.option(
 
 def workers_of(jobs: int, dask_address: str | None) -> Any:
     """The :class:`~uwbcli.parallel.Workers` of ``--jobs`` / ``--dask``."""
-    from uwbcli.parallel import Workers
+    from uwbcli import parallel
+    from uwbcli.io.stops import PoolStops
 
-    return Workers(jobs=jobs, dask=dask_address)
+    parallel.STOPS = PoolStops()  # local pool workers stop as this process does (docs/many-logs.md)
+    return parallel.Workers(jobs=jobs, dask=dask_address)
 
 
 def worker_contexts() -> list[tuple[Any, Any]]:

@@ -104,7 +104,7 @@ def _again(signum: int) -> None:
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
-    retried = bool(_retry) and _retry[-1] == signum
+    retried = retrying(signum)
     if retried:
         _retry.pop()
     else:
@@ -141,3 +141,72 @@ def install() -> None:
             signal.signal(signum, _handler)
         except (ValueError, OSError):  # not the main thread, or a platform without the signal
             pass
+
+
+class PoolStops:
+    """How the worker processes of a local pool (``uwbcli.parallel``, which imports nothing from io: the CLI
+    hands it one of these) meet the stop signals. A worker starts ignoring them (the pool spawns it so), so a
+    Ctrl-C to the process group never lands in its interpreter's start-up ("Fatal Python error:
+    init_import_site"); from :meth:`start_worker` on, a stop between units is only noted (no traceback from the
+    pool's loop), and inside :meth:`unit` it raises :class:`Stopped` as in the CLI (a write finishes first, the
+    unit's output is left as it was, no ``.part``). Only the first stop raises: the parent passes a stop on to
+    its workers, and a Ctrl-C to the group reaches them as well."""
+
+    def __init__(self, signums: list[int] | None = None) -> None:
+        self.signums = [int(s) for s in (STOP_SIGNALS if signums is None else signums)]
+        self._noted: list[int] = []
+        self._raising: dict[int, Any] = {}
+
+    def handled(self) -> PoolStops:
+        """The stops for a pool started here: the signals this process does not ignore (``nohup``: SIGHUP stays
+        ignored in the workers too)."""
+        return PoolStops([s for s in self.signums if signal.getsignal(s) is not signal.SIG_IGN])
+
+    def start_worker(self) -> None:
+        """In a worker, once: the stop handler, kept for :meth:`unit`; between units a stop is only noted."""
+        for signum in self.signums:  # from ignored (as spawned) to the default, so install() takes them
+            signal.signal(signum, signal.SIG_DFL)
+        install()
+        self._raising = {s: self._first(signal.getsignal(s)) for s in self.signums}
+        self._set(None)
+
+    def _note(self, signum: int, frame: FrameType | None) -> None:
+        self._noted.append(signum)
+
+    def _first(self, handler: Any) -> Any:
+        def first(signum: int, frame: FrameType | None) -> None:
+            if not retrying(signum):  # not the stop delivered again after a JIT compile
+                self._noted.append(signum)
+                if len(self._noted) > 1:
+                    return
+            handler(signum, frame)
+        return first
+
+    def _set(self, handlers: dict[int, Any] | None) -> None:
+        for signum in self.signums:
+            signal.signal(signum, self._note if handlers is None else handlers[signum])
+
+    def unit(self) -> Any:
+        """A block (one work unit) a stop signal interrupts; one noted before it starts is raised at once."""
+        from contextlib import contextmanager
+
+        @contextmanager
+        def block() -> Any:
+            if self._noted:
+                raise Stopped(self._noted[0])
+            self._set(self._raising)
+            try:
+                yield
+            finally:
+                self._set(None)
+        return block()
+
+    @staticmethod
+    def stopped(signum: int) -> Stopped:
+        """The exception a stop of a worker (or one during the pool's shut-down) is raised as here."""
+        return Stopped(signum)
+
+
+def retrying(signum: int) -> bool:
+    """Whether ``signum``, arriving now, is the one this process sent itself again (:func:`_again`)."""
+    return bool(_retry) and _retry[-1] == signum
