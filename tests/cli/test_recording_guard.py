@@ -185,3 +185,27 @@ def test_the_api_writes_a_bench_report_over_a_recording_only_with_force(recordin
     other.write_text("old")
     api.write_bench_report(result, str(other))
     assert api.read_bench_report(str(other)).index.tolist() == ["ils"]
+
+
+def test_a_track_is_not_written_over_a_sibling_range_log(tmp_path):
+    """hostile-input item 6: `localize log.mcap -o DIR/` beside the original log.csv (the same name) replaced the
+    CSV range log with its track; now refused before any work, the log kept; also a converted MCAP log at -o
+    FILE; --force replaces it; a track over a track is replaced as before."""
+    d = tmp_path / "lias"
+    d.mkdir()
+    log = d / "walk.csv"
+    log.write_bytes(WALK.read_bytes())
+    assert run_uwb("convert", log, "-o", d / "walk.mcap").returncode == 0
+    before = log.read_bytes()
+    r = run_uwb("localize", d / "walk.mcap", "--site", SITE, "--algo", "ils", "-o", f"{d}/")
+    assert r.returncode == 1 and r.stderr.decode().splitlines() == [
+        f"uwb: error: {log} is a CSV range log; a track is not written over it (use --force to replace it, or "
+        "write elsewhere)"]
+    assert log.read_bytes() == before and sorted(os.listdir(d)) == ["walk.csv", "walk.mcap"]
+    r = run_uwb("localize", log, "--site", SITE, "--algo", "ils", "-o", d / "walk.mcap")
+    assert r.returncode == 1 and "walk.mcap is a range log (uwb convert); a track is not" in r.stderr.decode()
+    track = d / "track.csv"
+    for _ in range(2):  # a track over a track: replaced
+        assert run_uwb("localize", log, "--site", SITE, "--algo", "ils", "-o", track).returncode == 0
+    r = run_uwb("localize", d / "walk.mcap", "--site", SITE, "--algo", "ils", "-o", f"{d}/", "--force")
+    assert r.returncode == 0 and log.read_text().startswith("t,tag,x,y,")

@@ -14,6 +14,7 @@ import re
 from collections.abc import Iterable, Sequence
 
 from uwbcli.errors import UwbError
+from uwbcli.io.recording_guard import refuse_replacing_range_log
 from uwbcli.io.streams import refuse_input_as_output
 
 GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
@@ -64,10 +65,11 @@ def output_folder(output: str | None, out_dir: str | None, inputs: Sequence[str]
 
 
 def output_paths(inputs: Sequence[str], folder: str, extension: str,
-                 also_inputs: Iterable[str | None] = ()) -> list[str]:
+                 also_inputs: Iterable[str | None] = (), tracks: bool = False) -> list[str]:
     """``folder/<input stem>.<extension>`` for each input (the folder is created); refused: two inputs with one
     stem, stdin (no name), an output that is an input or one of ``also_inputs``, or a recording (without
-    --force: :mod:`uwbcli.io.recording_guard`; checked again as each is written), all before any work."""
+    --force: :mod:`uwbcli.io.recording_guard`; checked again as each is written), with ``tracks`` a range log
+    (a track is not written over one), all before any work."""
     if "-" in inputs:
         raise UwbError("stdin (-) has no name to write DIR/<name> from: give -o FILE")
     by_name: dict[str, str] = {}
@@ -89,6 +91,8 @@ def output_paths(inputs: Sequence[str], folder: str, extension: str,
     others = [*inputs, *also_inputs]
     for out in paths:
         refuse_input_as_output(out, others)  # and a recording (without --force)
+        if tracks:  # a track is not written over a range log (a sibling log of the same name)
+            refuse_replacing_range_log(out)
     return paths
 
 

@@ -101,21 +101,62 @@ def recording_stage(head: bytes) -> str | None:
     return None
 
 
-def is_recording(path: str) -> bool:
-    """Whether ``path`` is a ``uwb record`` MCAP; never an error (missing, unreadable, not a regular file: not
-    one: a device is never opened, and a FIFO swapped in after the check is never waited on)."""
+def _head(path: str) -> bytes | None:
+    """A regular file's first :data:`HEAD_BYTES` bytes; None when missing, unreadable or not a regular file (a
+    device is never opened, and a FIFO swapped in after the check is never waited on)."""
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_BINARY", 0)
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
-            return False
+            return None
         fd = os.open(path, flags)  # non-blocking: a FIFO swapped in after the stat reads as nothing
         try:
-            head = os.read(fd, HEAD_BYTES)
+            return os.read(fd, HEAD_BYTES)
         finally:
             os.close(fd)
     except OSError:
-        return False
-    return recording_stage(head) == RECORDING_STAGE
+        return None
+
+
+def is_recording(path: str) -> bool:
+    """Whether ``path`` is a ``uwb record`` MCAP; never an error (missing, unreadable, not a regular file: not
+    one)."""
+    head = _head(path)
+    return head is not None and recording_stage(head) == RECORDING_STAGE
+
+
+RANGE_LOG_STAGES = ("record", "convert", "simulate")  # the uwb commands whose MCAP output is a range log
+_TRACK_COLUMNS = ("x", "y", "status")  # a CSV track's header has these after t,tag; a range log's, anchor ids
+
+
+def range_log_kind(path: str) -> str | None:
+    """What range log ``path`` holds, positively recognised from its first bytes: ``"a CSV range log"`` (a
+    header ``t,tag[,point],<anchor ids>``, not a track's ``t,tag,x,y,...,status``) or ``"a range log (uwb
+    convert)"`` (an MCAP whose uwb record names a stage that writes range logs); None for anything else (a
+    track, another file, a missing or unreadable one)."""
+    head = _head(path)
+    if not head:
+        return None
+    if head.startswith(MCAP_MAGIC):
+        stage = recording_stage(head)
+        return f"a range log (uwb {stage})" if stage in RANGE_LOG_STAGES else None
+    first = head.split(b"\n", 1)[0].decode("utf-8", errors="replace").lstrip("\ufeff")
+    cells = [c.strip() for c in first.rstrip("\r").split(",")]
+    if cells[:2] != ["t", "tag"] or len(cells) < 3 or any(c in cells for c in _TRACK_COLUMNS):
+        return None
+    return "a CSV range log"
+
+
+def refuse_replacing_range_log(path: str) -> None:
+    """Refuse to write a track over a range log (a recording, or a log converted or simulated: a track in its
+    place loses the ranges for good, e.g. ``uwb localize log.mcap -o DIR/`` beside ``log.csv``), unless the
+    command was given ``--force``: one line naming the file."""
+    if _force or path == "-":
+        return
+    kind = range_log_kind(path)
+    if kind is None:
+        return
+    how = f"use {_switch} to replace it, or write elsewhere" if _force is False else "write elsewhere"
+    raise UwbError(f"{path} is {kind}; a track is not written over it ({how})")
 
 
 def refuse_replacing_recording(path: str, target: str | None = None) -> None:
