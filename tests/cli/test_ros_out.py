@@ -122,6 +122,23 @@ def test_tum_one_file_per_tag(tmp_path) -> None:
     assert one.returncode == 0 and len(one.stdout.decode().splitlines()) == 600  # ekf-c: every fix ok
 
 
+def test_tum_per_tag_files_are_all_checked_before_any_is_written(tmp_path) -> None:
+    """hostile-input item 8: track.T1.tum a folder (or a recording) failed the run but track.T0.tum had been
+    replaced already; now every tag's path is opened first and they are committed together."""
+    log = _two_tag_log(tmp_path)
+    base = ("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "track.tum")
+    (tmp_path / "track.T0.tum").write_text("an older track\n")
+    (tmp_path / "track.T1.tum").mkdir()
+    r = run_uwb(*base)
+    assert r.returncode == 1 and r.stderr.decode().splitlines()[-1] == (
+        f"uwb: error: {tmp_path / 'track.T1.tum'}: is a directory; give a file name")
+    assert (tmp_path / "track.T0.tum").read_text() == "an older track\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["track.T0.tum", "track.T1.tum", "two.csv"]  # no .part
+    (tmp_path / "track.T1.tum").rmdir()
+    r = run_uwb(*base)
+    assert r.returncode == 0 and (tmp_path / "track.T0.tum").read_text() != "an older track\n"
+
+
 def test_tum_refuses_its_input(tmp_path) -> None:
     log = tmp_path / "walk.tum"
     log.write_bytes((SIM / "walk.csv").read_bytes())

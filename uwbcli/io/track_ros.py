@@ -25,9 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from uwbcli.errors import UwbError
+from uwbcli.io.diskfull import write_error
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.ros_types import message, ros_time, rosbags, seconds_to_ns, typestore
-from uwbcli.io.streams import open_binary_output, open_text_output, refuse_input_as_output
+from uwbcli.io.streams import OutputFile, open_binary_output, open_text_output, refuse_input_as_output
 from uwbcli.model import Site
 
 FRAME_ID = "uwb"
@@ -108,13 +109,32 @@ class TumTrackWriter(_Buffered):
     """One TUM trajectory file per tag (:func:`tum_paths`)."""
 
     def _write(self) -> None:
+        """Every tag's file opened (checked: a folder, a recording, an input there) before any is written, and
+        committed together: one that cannot be written leaves every path as it was."""
         paths = tum_paths(self.output, list(self.poses))
-        for tag, path in paths.items():
+        for path in paths.values():
             if path != self.output:
                 refuse_input_as_output(path, self.inputs)
-            with open_text_output(path) as out:
-                for t, pose in self.poses[tag]:
-                    out.write(" ".join([format_number(t), *(repr(v) for v in pose)]) + "\n")
+        if list(paths.values()) == ["-"]:
+            with open_text_output("-") as out:
+                out.write(self._text(next(iter(paths))))
+            return
+        outs: list[OutputFile] = []
+        try:
+            for path in paths.values():
+                outs.append(OutputFile(path, binary=False))
+            for out, tag in zip(outs, paths):
+                out.handle.write(self._text(tag).encode("utf-8"))
+            for out in outs:
+                out.commit()
+        except OSError as err:
+            raise write_error(err, outs[-1].path if outs else self.output) from None
+        finally:
+            for out in outs:
+                out.close()
+
+    def _text(self, tag: str) -> str:
+        return "".join(" ".join([format_number(t), *(repr(v) for v in pose)]) + "\n" for t, pose in self.poses[tag])
 
 
 class RosBagTrackWriter(_Buffered):
