@@ -116,22 +116,22 @@ class TumTrackWriter(_Buffered):
             if path != self.output:
                 refuse_input_as_output(path, self.inputs)
         if list(paths.values()) == ["-"]:
-            with open_text_output("-") as out:
-                out.write(self._text(next(iter(paths))))
+            with open_text_output("-") as stdout:
+                stdout.write(self._text(next(iter(paths))))
             return
         outs: list[OutputFile] = []
         try:
             for path in paths.values():
                 outs.append(OutputFile(path, binary=False))
-            for out, tag in zip(outs, paths):
-                out.handle.write(self._text(tag).encode("utf-8"))
-            for out in outs:
-                out.commit()
+            for part, tag in zip(outs, paths):
+                part.handle.write(self._text(tag).encode("utf-8"))
+            for part in outs:
+                part.commit()
         except OSError as err:
             raise write_error(err, outs[-1].path if outs else self.output) from None
         finally:
-            for out in outs:
-                out.close()
+            for part in outs:
+                part.close()
 
     def _text(self, tag: str) -> str:
         return "".join(" ".join([format_number(t), *(repr(v) for v in pose)]) + "\n" for t, pose in self.poses[tag])
