@@ -136,6 +136,21 @@ def test_bench_many_gates_name_the_log_and_pooled(uwb, tmp_path):
     assert bad.returncode == 1 and b"does not match --point-from-filename" in bad.stderr
 
 
+def test_bench_many_plots_of_two_logs_of_one_name_are_refused_up_front(uwb, tmp_path):
+    """hostile-input item 7: a/walk.csv and b/walk.csv both wrote PLOTS/walk/*.png (one log's plots lost);
+    refused before any work, as localize and convert refuse the same collision."""
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        shutil.copy(SIM / "walk.csv", tmp_path / sub / "walk.csv")
+    plots = tmp_path / "plots"
+    r = uwb("bench", tmp_path / "a" / "walk.csv", tmp_path / "b" / "walk.csv", "--site", SITE, "--path",
+            SIM / "path.csv", "--algo", "ils", "--repeat", "1", "--plot", plots)
+    assert r.returncode == 1 and r.stderr.decode().splitlines() == [
+        f"uwb: error: {plots}: {tmp_path / 'b' / 'walk.csv'} and {tmp_path / 'a' / 'walk.csv'} would both be "
+        f"written to {plots / 'walk'}: rename one, or run them separately"]
+    assert not plots.exists()
+
+
 def test_record_many_captures_with_points_from_file_names(uwb, tmp_path):
     caps = tmp_path / "caps"
     caps.mkdir()

@@ -71,14 +71,14 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
                gates: list[tuple[str, float]], json_path: str | None, markdown_path: str | None,
                plot: tuple[str | None, str, int], table_to_stderr: bool, table_style: str = "auto") -> int:
     """Several logs: each benched as ``workers`` says, then the pooled table, a row per log, the points."""
-    import os
 
     from uwbcli.bench import report
     from uwbcli.bench.files import bench_logs, files_gate_failures, files_table, files_to_json, files_to_markdown
     from uwbcli.cli.common import exit_if_failed, report_error, worker_contexts
     from uwbcli.cli.tables import TextTable, print_table
-    from uwbcli.io.many import point_from_filename
+    from uwbcli.io.many import point_from_filename, unique_names
 
+    plot_folders = unique_names(inputs, plot[0]) if plot[0] else []  # two logs of one name: refused up front
     points = [point_from_filename(point_regex, p) if point_regex else None for p in inputs]
     log(f"uwb bench: {len(inputs)} logs, {len(job.methods)} method(s), {workers.running(len(inputs))}")
 
@@ -104,9 +104,8 @@ def bench_many(inputs: list[str], job: BenchJob, point_regex: re.Pattern[str] | 
     print_table(TextTable(headers, rows, "RMSE (m) per log", "each log's own figures: --json has them all"),
                 table_style, err=table_to_stderr)
     point_table(pooled, table_to_stderr, table_style)
-    if plot[0]:
-        for r in results:
-            write_plots(r, (os.path.join(plot[0], os.path.splitext(os.path.basename(r.log))[0]), plot[1], plot[2]))
+    for r in results if plot[0] else []:
+        write_plots(r, (plot_folders[inputs.index(r.log)], plot[1], plot[2]))
     code = gate(files_gate_failures(results, pooled, gates))
     exit_if_failed(failures)  # a bad log: exit 1, after the report of the others (and over a gate's 3)
     return code

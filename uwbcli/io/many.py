@@ -64,6 +64,21 @@ def output_folder(output: str | None, out_dir: str | None, inputs: Sequence[str]
     return folder
 
 
+def unique_names(inputs: Sequence[str], folder: str, suffix: str = "") -> list[str]:
+    """``folder/<input stem><suffix>`` for each input (a file, or with no suffix a folder of its own: bench's
+    plots); two inputs with one stem are refused, one line, before any work."""
+    by_name: dict[str, str] = {}
+    paths = []
+    for path in inputs:
+        name = os.path.splitext(os.path.basename(path))[0] + suffix
+        if name in by_name:
+            raise UwbError(f"{path} and {by_name[name]} would both be written to {os.path.join(folder, name)}: "
+                           "rename one, or run them separately", source=folder)
+        by_name[name] = path
+        paths.append(os.path.join(folder, name))
+    return paths
+
+
 def output_paths(inputs: Sequence[str], folder: str, extension: str,
                  also_inputs: Iterable[str | None] = (), tracks: bool = False) -> list[str]:
     """``folder/<input stem>.<extension>`` for each input (the folder is created); refused: two inputs with one
@@ -72,16 +87,7 @@ def output_paths(inputs: Sequence[str], folder: str, extension: str,
     (a track is not written over one), all before any work."""
     if "-" in inputs:
         raise UwbError("stdin (-) has no name to write DIR/<name> from: give -o FILE")
-    by_name: dict[str, str] = {}
-    paths = []
-    for path in inputs:
-        stem = os.path.splitext(os.path.basename(path))[0]
-        name = f"{stem}.{extension}"
-        if name in by_name:
-            raise UwbError(f"{path} and {by_name[name]} would both be written to {os.path.join(folder, name)}: "
-                           "rename one, or run them separately", source=folder)
-        by_name[name] = path
-        paths.append(os.path.join(folder, name))
+    paths = unique_names(inputs, folder, f".{extension}")
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise UwbError("is not a directory (the output folder)", source=folder)
     try:
