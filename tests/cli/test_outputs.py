@@ -396,3 +396,21 @@ def test_plan_json_and_map_go_through_the_output_rule(tmp_path):
     assert r.returncode == 0, r.stderr.decode()
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob(".uwb-*"))
+
+
+@pytest.mark.parametrize("args", [
+    ["bench", "{log}", "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--json", "{out}"],
+    ["bench", "{log}", "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--markdown", "{out}"],
+    ["calibrate", "--from-walk", "{log}", "--site", SITE, "-o", "{out}"],
+    ["survey", "{log}", "--site", SITE, "-o", "{out}"],
+    ["convert", "{log}", "-o", "{out}"],
+], ids=["bench-json", "bench-markdown", "calibrate-from-walk", "survey", "convert"])
+def test_an_output_in_a_missing_folder_is_refused_before_the_work(tmp_path, args):
+    """hostile-input item 12: bench --json and calibrate --from-walk found a missing output folder only after all
+    the work (11-14 s on a long log). Now before any input is read: given a log that cannot be read at all, the one
+    error is the output's, not the log's."""
+    log = tmp_path / "walk.csv"
+    log.write_text("not a range log\n")
+    out = tmp_path / "missing" / "out.json"
+    r = run_uwb(*[str(a).format(log=log, out=out) for a in args])
+    assert r.returncode == 1 and r.stderr.decode().splitlines() == [f"uwb: error: {out}: no such directory"]

@@ -139,9 +139,12 @@ def _same(a: os.stat_result, b: os.stat_result) -> bool:
 
 def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
-    is refused before anything is read or written: one line naming both; so is a recording (recording_guard)."""
+    is refused before anything is read or written: one line naming both; so is a recording (recording_guard), and
+    an output that cannot be written (:func:`output_target`: its folder missing, a folder there, read-only)."""
     if output is None:
         return
+    if output != "-":  # a missing folder, a folder or a read-only file at the path: refused now, not after the work
+        output_target(output)
     try:
         out_stat = os.fstat(1) if output == "-" else os.stat(output)
     except OSError:
