@@ -139,6 +139,20 @@ def test_malformed_option_is_a_usage_error(uwb, sim6: Path, bad: list[str]) -> N
     assert p.returncode == 2, p.stderr.decode()
 
 
+@pytest.mark.parametrize(("bad", "line"), [
+    (["--fix", "A0=0,0", "--fix", "A0=3,3", "--fix", "A1=10,0", "--fix", "A2=10,8"], "--fix: A0 given twice"),
+    (["--height", "A1=1", "--height", "A1=2"], "--height: A1 given twice"),
+])
+def test_an_anchor_given_twice_is_a_usage_error(uwb, tmp_path: Path, bad: list[str], line: str) -> None:
+    """hostile-input item 10: two --fix for one anchor were accepted, the last kept (A0 at [3,3])."""
+    from tests.conftest import SAMPLES
+
+    out = tmp_path / "s.json"
+    p = uwb("survey", SAMPLES / "sim" / "walk.mcap", *bad, "-o", out)
+    assert p.returncode == 2 and p.stderr.decode().splitlines()[-1] == f"Error: Invalid value for {line}"
+    assert not out.exists()
+
+
 def test_reference_point_sessions_join_the_walk(uwb, sim6: Path, tmp_path: Path) -> None:
     cal = tmp_path / "cal"
     p = uwb("simulate", "-d", cal, "--mode", "calibration", "--anchors", "6", "--layout", "corners", "--noise", "0.1",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, log, output_option, warn
@@ -55,8 +57,8 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
     refuse_input_as_output(output, [*logs, site_path])
 
     try:  # a malformed option value is a usage error (exit 2)
-        fixed = dict(parse_assignment(f, "--fix", (2, 3)) for f in fixes)
-        zs = {a: v[0] for a, v in (parse_assignment(h, "--height", (1,)) for h in heights)}
+        fixed = _once([parse_assignment(f, "--fix", (2, 3)) for f in fixes], "--fix")
+        zs = {a: v[0] for a, v in _once([parse_assignment(h, "--height", (1,)) for h in heights], "--height").items()}
     except UwbError as err:
         raise click.BadParameter(err.message, param_hint=err.field) from None
     site = read_site(site_path) if site_path else None
@@ -86,3 +88,15 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
     log(f"  verdict: {result.verdict}")
     for w in result.warnings:
         warn(w)
+
+
+def _once(pairs: list[tuple[str, Any]], option: str) -> dict[str, Any]:
+    """``ID=...`` values as a dict; an anchor given twice is an error (the later one silently won before)."""
+    from uwbcli.errors import UwbError
+
+    out: dict[str, Any] = {}
+    for anchor, value in pairs:
+        if anchor in out:
+            raise UwbError(f"{anchor} given twice", field=option)
+        out[anchor] = value
+    return out
