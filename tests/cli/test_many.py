@@ -151,6 +151,25 @@ def test_bench_many_plots_of_two_logs_of_one_name_are_refused_up_front(uwb, tmp_
     assert not plots.exists()
 
 
+def test_a_quoted_pattern_matches_ros2_bag_folders_as_the_shell_does(uwb, tmp_path):
+    """hostile-input item 11: `uwb info 'bags/*'` said "no file matches this pattern" though bags/run1 and
+    bags/run2 are ROS 2 bags (the unquoted pattern, expanded by the shell, read both); `**` does not read a bag's
+    own .mcap a second time; a plain folder is still no match."""
+    bags = tmp_path / "bags"
+    for run in ("run1", "run2"):
+        (bags / run).mkdir(parents=True)
+        shutil.copy(SAMPLES / "ros" / "walk_ros2.mcap", bags / run / "walk.mcap")
+    (bags / "notes").mkdir()
+    (bags / "notes" / "readme.txt").write_text("not a log\n")
+    for pattern in ("*", "run*", "**"):
+        r = uwb("info", f"{bags}/{pattern}", "--json")
+        if pattern == "**":
+            assert r.returncode == 1 and "readme.txt" in r.stderr.decode()  # a file, not a log: its one error
+        else:
+            assert r.returncode == 0, r.stderr.decode()
+        assert [d["source"] for d in json.loads(r.stdout)] == [str(bags / "run1"), str(bags / "run2")]
+
+
 def test_record_many_captures_with_points_from_file_names(uwb, tmp_path):
     caps = tmp_path / "caps"
     caps.mkdir()

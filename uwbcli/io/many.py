@@ -22,14 +22,22 @@ GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compil
 
 def expand_inputs(args: Sequence[str]) -> list[str]:
     """Every input a command line names: a path as given, a pattern (``*``, ``?``, ``[...]``, ``**`` for any
-    depth) that is not itself an existing file as its matches sorted by path, ``-`` for stdin (alone). A
+    depth) that is not itself an existing file as its matches sorted by path (files, and ROS 2 bag folders, as
+    the shell's expansion gives them), ``-`` for stdin (alone). A
     pattern that matches nothing, or a file named twice, is an error."""
     out: list[str] = []
     for arg in args:
         if arg != "-" and any(c in arg for c in GLOB_CHARS) and not os.path.exists(arg):
             import glob  # only a pattern needs it
 
-            matches = sorted(m for m in glob.glob(arg, recursive=True) if not os.path.isdir(m))
+            from uwbcli.io.ros_types import is_ros2_dir
+
+            # files, and the folders that are ROS 2 bags (what the shell's own expansion gives), not the files in one
+            found = glob.glob(arg, recursive=True)
+            bags = [m for m in found if is_ros2_dir(m)]
+            inside = tuple(os.path.join(b, "") for b in bags)
+            files = [m for m in found if not os.path.isdir(m) and not (inside and m.startswith(inside))]
+            matches = sorted([*bags, *files])
             if not matches:
                 raise UwbError("no file matches this pattern", source=arg)
             out.extend(matches)
