@@ -95,8 +95,8 @@ class _Unit:
         import signal
         from contextlib import nullcontext
 
-        started, stops = _POOL_WORKER
-        if started.is_set():  # the parent was stopped: a unit not yet begun does not run
+        stop_event, stops = _POOL_WORKER
+        if stop_event.is_set():  # the parent was stopped (or failed): a unit not yet begun does not run
             return "stopped", int(signal.SIGINT)
         try:
             with stops.unit() if stops is not None else nullcontext():
