@@ -14,6 +14,7 @@ import re
 from collections.abc import Iterable, Sequence
 
 from uwbcli.errors import UwbError
+from uwbcli.io.recording_guard import refuse_replacing_range_log
 from uwbcli.io.streams import refuse_input_as_output
 
 GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
@@ -21,14 +22,22 @@ GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compil
 
 def expand_inputs(args: Sequence[str]) -> list[str]:
     """Every input a command line names: a path as given, a pattern (``*``, ``?``, ``[...]``, ``**`` for any
-    depth) that is not itself an existing file as its matches sorted by path, ``-`` for stdin (alone). A
+    depth) that is not itself an existing file as its matches sorted by path (files, and ROS 2 bag folders, as
+    the shell's expansion gives them), ``-`` for stdin (alone). A
     pattern that matches nothing, or a file named twice, is an error."""
     out: list[str] = []
     for arg in args:
         if arg != "-" and any(c in arg for c in GLOB_CHARS) and not os.path.exists(arg):
             import glob  # only a pattern needs it
 
-            matches = sorted(m for m in glob.glob(arg, recursive=True) if not os.path.isdir(m))
+            from uwbcli.io.ros_types import is_ros2_dir
+
+            # files, and the folders that are ROS 2 bags (what the shell's own expansion gives), not the files in one
+            found = glob.glob(arg, recursive=True)
+            bags = [m for m in found if is_ros2_dir(m)]
+            inside = tuple(os.path.join(b, "") for b in bags)
+            files = [m for m in found if not os.path.isdir(m) and not (inside and m.startswith(inside))]
+            matches = sorted([*bags, *files])
             if not matches:
                 raise UwbError("no file matches this pattern", source=arg)
             out.extend(matches)
@@ -63,23 +72,30 @@ def output_folder(output: str | None, out_dir: str | None, inputs: Sequence[str]
     return folder
 
 
-def output_paths(inputs: Sequence[str], folder: str, extension: str,
-                 also_inputs: Iterable[str | None] = ()) -> list[str]:
-    """``folder/<input stem>.<extension>`` for each input (the folder is created); refused: two inputs with one
-    stem, stdin (no name), an output that is an input or one of ``also_inputs``, or a recording (without
-    --force: :mod:`uwbcli.io.recording_guard`; checked again as each is written), all before any work."""
-    if "-" in inputs:
-        raise UwbError("stdin (-) has no name to write DIR/<name> from: give -o FILE")
+def unique_names(inputs: Sequence[str], folder: str, suffix: str = "") -> list[str]:
+    """``folder/<input stem><suffix>`` for each input (a file, or with no suffix a folder of its own: bench's
+    plots); two inputs with one stem are refused, one line, before any work."""
     by_name: dict[str, str] = {}
     paths = []
     for path in inputs:
-        stem = os.path.splitext(os.path.basename(path))[0]
-        name = f"{stem}.{extension}"
+        name = os.path.splitext(os.path.basename(path))[0] + suffix
         if name in by_name:
             raise UwbError(f"{path} and {by_name[name]} would both be written to {os.path.join(folder, name)}: "
                            "rename one, or run them separately", source=folder)
         by_name[name] = path
         paths.append(os.path.join(folder, name))
+    return paths
+
+
+def output_paths(inputs: Sequence[str], folder: str, extension: str,
+                 also_inputs: Iterable[str | None] = (), tracks: bool = False) -> list[str]:
+    """``folder/<input stem>.<extension>`` for each input (the folder is created); refused: two inputs with one
+    stem, stdin (no name), an output that is an input or one of ``also_inputs``, or a recording (without
+    --force: :mod:`uwbcli.io.recording_guard`; checked again as each is written), with ``tracks`` a range log
+    (a track is not written over one), all before any work."""
+    if "-" in inputs:
+        raise UwbError("stdin (-) has no name to write DIR/<name> from: give -o FILE")
+    paths = unique_names(inputs, folder, f".{extension}")
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise UwbError("is not a directory (the output folder)", source=folder)
     try:
@@ -89,6 +105,8 @@ def output_paths(inputs: Sequence[str], folder: str, extension: str,
     others = [*inputs, *also_inputs]
     for out in paths:
         refuse_input_as_output(out, others)  # and a recording (without --force)
+        if tracks:  # a track is not written over a range log (a sibling log of the same name)
+            refuse_replacing_range_log(out)
     return paths
 
 
