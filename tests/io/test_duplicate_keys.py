@@ -90,3 +90,18 @@ def test_duplicate_key_names_the_path() -> None:
     values = [json.loads(p) for p in payloads]
     assert first_duplicate(payloads, values) == (2, "ranges.A0")
     assert first_duplicate(payloads[:2], values[:2]) is None
+
+
+def test_escapes_keep_the_count_exact() -> None:
+    """A device line kept with escapes (a TREK1000 TSV's ``\\t``, as `uwb record` stores it) is still counted: a
+    key's closing quote is never escaped, so an escape only adds mentions (review: every such message was decoded
+    a second time); a repeat behind an escaped key is still found."""
+    import json
+
+    from uwbcli.io.json_keys import named_keys, plain_text
+
+    tsv = b'{"t":1,"ranges":{"A0":1.5},"raw":"mc\\t01\\t000005d2"}'
+    assert plain_text(tsv) and named_keys(tsv) == 4
+    assert first_duplicate([tsv], [json.loads(tsv)]) is None
+    escaped_key = b'{"t":1,"ranges":{"A0":1,"\\u00410":2}}'  # "\u00410" is "A0" again
+    assert first_duplicate([escaped_key], [json.loads(escaped_key)]) == (0, "ranges.A0")

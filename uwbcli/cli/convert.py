@@ -67,9 +67,10 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
     from uwbcli.io.many import expand_inputs, output_folder, output_paths
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
     from uwbcli.io.site import read_site
-    from uwbcli.io.streams import refuse_input_as_output
+    from uwbcli.io.streams import refuse_input_as_output, refuse_stdin_twice
 
     inputs = expand_inputs(log_paths)
+    refuse_stdin_twice([*inputs, site_path])  # before the site is read from it
     folder = output_folder(output, out_dir, inputs)
     site_anchors = read_site(site_path).anchor_ids if site_path else None
     if folder is not None:

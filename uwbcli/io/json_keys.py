@@ -3,12 +3,12 @@
 JSON allows an object to name a key twice and every decoder keeps the last value: an epoch
 ``{"ranges": {"A0": 7.132, "A0": 7.504}}`` would silently become a range to A0 of 7.504 (and A1's range, if
 that was the second key, lost). A site or calibration file refuses them (:mod:`uwbcli.io.jsonfile`); a message
-is refused too, by the readers, with this module, at the cost of a count. In a text with no backslash and no
-space after a quote (:func:`plain_text`: what uwb, devices and json.dumps write) every ``":`` ends a key and
-every key ends so: the keys it names (:func:`named_keys`) are the keys its decoded value holds
-(:func:`held_keys`, objects two deep: deeper ones are not counted) when no key is named twice. When the counts
-disagree, or the text is not plain, :func:`duplicate_key` decodes it again keeping every pair and says which key
-it is, if one is.
+is refused too, by the readers, with this module, at the cost of a count. In a text with no white space after a
+quote (:func:`plain_text`: what uwb, devices and json.dumps write) every key ends ``":`` (a key's closing quote
+is never escaped) and an escape can only add a ``":`` (``\\":`` inside a string), never hide one: the keys it
+names (:func:`named_keys`) are the keys its decoded value holds (:func:`held_keys`, objects two deep: deeper ones
+are not counted) when no key is named twice. When the counts disagree, or the text is not plain,
+:func:`duplicate_key` decodes it again keeping every pair and says which key it is, if one is.
 """
 
 from __future__ import annotations
@@ -17,11 +17,12 @@ import json
 from itertools import chain
 from typing import Any
 
-_NOT_PLAIN = (b"\\", b'" ', b'"\t', b'"\n', b'"\r')  # an escape, a space between a key and its colon
+_NOT_PLAIN = (b'" ', b'"\t', b'"\n', b'"\r')  # white space between a key and its colon
 
 
 def plain_text(text: bytes) -> bool:
-    """Whether ``text`` has no backslash and no white space after a quote: its keys are counted exactly."""
+    """Whether ``text`` has no white space after a quote: each of its keys is counted (a string's escaped
+    ``\\":`` adds a mention, which only sends the text to :func:`duplicate_key`)."""
     return not any(odd in text for odd in _NOT_PLAIN)
 
 

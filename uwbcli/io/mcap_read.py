@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 from uwbcli.errors import UwbError
-from uwbcli.io.json_keys import duplicate_key, duplicate_message, repeats_a_key
+from uwbcli.io.json_keys import duplicate_message, first_duplicate
 from uwbcli.io.mcap_state import McapDamage, McapReadState, TopicInfo
 
 MAX_CHUNK_BYTES = 64 << 20  # a chunk declaring more uncompressed bytes is refused (uwb writes 256 KiB chunks)
@@ -195,7 +195,11 @@ def not_json(raw: RawMessage, source: str) -> UwbError:
 
 def duplicate_error(raw: RawMessage, key: str, source: str) -> UwbError:
     """A message that names ``key`` twice in one object (:mod:`uwbcli.io.json_keys`): its error."""
-    return UwbError(f"{describe_message(raw[0].topic, raw[1], raw[2])}: {duplicate_message(key)}", source=source)
+    return _duplicate_error(raw[0].topic, raw[1], raw[2], key, source)
+
+
+def _duplicate_error(topic: str, index: int, log_time_ns: int, key: str, source: str) -> UwbError:
+    return UwbError(f"{describe_message(topic, index, log_time_ns)}: {duplicate_message(key)}", source=source)
 
 
 def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
@@ -208,7 +212,7 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
     channels: dict[int, tuple[TopicInfo, bool]] = {}  # id -> (topic info, decoded)
     by_id: dict[int, str] = {}
     loads = json.loads
-    repeats: list[tuple[int, UwbError]] = []  # a message naming a key twice: where it is in ``out``, its error
+    payloads: list[bytes] = []  # the decoded messages' texts, as ``out``: checked for repeated keys per chunk
     unpack_message = _U16_U32_U64_U64.unpack_from
 
     def records(buf: bytes, off: int, end: int, out: list[Any]) -> None:
@@ -240,9 +244,7 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
                     message = loads(payload)
                 except (ValueError, RecursionError):
                     raise not_json((info, info.messages, log_time, b""), source) from None
-                if repeats_a_key(payload, message) and (key := duplicate_key(payload)) is not None:
-                    repeats.append((len(out), duplicate_error((info, info.messages, log_time, b""), key, source)))
-                    continue
+                payloads.append(payload)
                 out.append(McapMessage(info.topic, info.schema, message, log_time, publish_time, info.messages))
             elif op == _OP_SCHEMA:
                 (schema_id,) = struct.unpack_from("<H", buf, body)
@@ -317,7 +319,7 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
         if op != _OP_MESSAGE_INDEX:
             last = None
         out: list[Any] = []
-        repeats.clear()
+        payloads.clear()
         try:
             if op == _OP_CHUNK:
                 state.chunks += 1
@@ -357,10 +359,12 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
                     except (_Corrupt, struct.error, UnicodeDecodeError):
                         pass
             continue
-        if repeats:  # the messages before the first that names a key twice, then its error
-            if repeats[0][0]:
-                yield out[:repeats[0][0]]
-            raise repeats[0][1]
+        repeat = first_duplicate(payloads, [m.message for m in out]) if payloads else None
+        if repeat is not None:  # the messages before the first that names a key twice, then its error
+            i, key = repeat
+            if i:
+                yield out[:i]
+            raise _duplicate_error(out[i].topic, out[i].index, out[i].log_time_ns, key, source)
         if out:
             yield out
 
