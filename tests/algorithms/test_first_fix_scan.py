@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms.first_fix import FIRST_BLOCK, first_fix_scan
+from uwbcli.algorithms.first_fix import FIRST_BLOCK, StartScan, first_fix_scan
 from uwbcli.simulate import Scenario, layout_anchors
 
 from .conftest import make_case
@@ -36,6 +36,26 @@ def test_the_scan_finds_the_epoch_first_fix_would(uncalibrated, name):
         np.testing.assert_array_equal(start[0], one_by_one[want][0])  # bit for bit: the start is first_fix's
         np.testing.assert_array_equal(start[1], one_by_one[want][1])
     assert 12 + FIRST_BLOCK <= next(j for j in found if j >= 12)
+
+
+def test_one_scan_asked_again_and_again_answers_as_a_fresh_scan(uncalibrated):
+    """A filter refusing fix after fix asks its StartScan from each refused epoch + 1 on: every answer (read from
+    the kept block or a new one) is a fresh first_fix_scan's, bit for bit, in one batched solve per block."""
+    ranges = np.array(uncalibrated.ranges, dtype=float)[:48]
+    ranges[12:30, 2:] = np.nan
+    est = REGISTRY["ekf-c"](uncalibrated.anchors, Tuning())
+    scan, k, answers = StartScan(ranges, est), 0, 0
+    while k < len(ranges):
+        got, fresh = scan.next_start(k), first_fix_scan(ranges, k, est)
+        assert got[0] == fresh[0], (k, got[0], fresh[0])
+        if got[1] is None:
+            assert fresh[1] is None
+            break
+        assert fresh[1] is not None
+        np.testing.assert_array_equal(got[1][0], fresh[1][0])
+        np.testing.assert_array_equal(got[1][1], fresh[1][1])
+        k, answers = got[0] + 1, answers + 1
+    assert answers > FIRST_BLOCK
 
 
 def test_no_fix_anywhere_is_the_end_and_none(uncalibrated):

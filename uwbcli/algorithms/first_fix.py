@@ -43,43 +43,64 @@ def first_fix(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray, tu
 def first_fix_scan(R: np.ndarray, k: int, est: Starts) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
     """The first epoch from ``k`` on of the ranges R (N, m) whose :func:`first_fix` for the filter ``est`` (its
     anchors, anchor_dz, tuning, n_bias, dim_x and limits) is not None, and that start: (epoch, (x, P)), or
-    (N, None) when none has one. The epochs are tried in blocks (``FIRST_BLOCK`` epochs, doubling up to
-    ``MAX_BLOCK``), each block one batched ILS solve (a filter on an uncalibrated log may wait for tens of epochs,
-    each attempt a whole robust ILS with its restarts). A batch is the screen, not the start: the robust solve
-    of a row in a batch can differ from its solve alone in the last bits (1e-15), so the epoch it finds is solved
-    again alone and the start is that solve's, exactly :func:`first_fix`'s (if that solve, against all odds, has
-    no start, the scan goes on after it)."""
-    args = (est.anchors, est.anchor_dz, est.tuning, est.n_bias, est.dim_x, est.limits)
-    block = FIRST_BLOCK
-    while k < len(R):
-        j, start = _first_fixes(R[k:k + block], *args)
-        if start is not None:
-            start = first_fix(R[k + j], *args)
-            if start is not None:
-                return k + j, start
-            k, block = k + j + 1, FIRST_BLOCK
-            continue
-        k += block
-        block = min(2 * block, MAX_BLOCK)
-    return len(R), None
+    (N, None) when none has one (one :class:`StartScan`'s first answer)."""
+    return StartScan(R, est).next_start(k)
+
+
+class StartScan:
+    """:func:`first_fix_scan` over one log's ranges R (N, m), asked again and again (a filter's restarts, the
+    fixes it refused: tracking.TrackingFilter._track). The epochs are tried in blocks (``FIRST_BLOCK`` epochs,
+    doubling up to ``MAX_BLOCK``), each block one batched ILS solve (a filter on an uncalibrated log may wait for
+    tens of epochs, each attempt a whole robust ILS with its restarts), and the scan keeps the last block's
+    epochs that gave a start: a refused fix's next try reads them instead of solving the rows again. A batch is
+    the screen, not the start: the robust solve of a row in a batch can differ from its solve alone in the last
+    bits (1e-15), so the epoch it finds is solved again alone and the start is that solve's, exactly
+    :func:`first_fix`'s (if that solve, against all odds, has no start, the scan goes on after it)."""
+
+    def __init__(self, R: np.ndarray, est: Starts) -> None:
+        self._R = R
+        self._args = (est.anchors, est.anchor_dz, est.tuning, est.n_bias, est.dim_x, est.limits)
+        self._begin = self._end = 0  # the last screened block: epochs begin..end-1 ...
+        self._found: list[int] = []  # ... and those of them that gave a start in the batch
+
+    def next_start(self, k: int) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
+        """(epoch, start) of the first epoch from ``k`` on with a start, (N, None) when none has one."""
+        R, block = self._R, FIRST_BLOCK
+        while k < len(R):
+            if not self._begin <= k < self._end:  # screen the next block
+                self._found = [k + j for j in _first_fixes(R[k:k + block], *self._args, every=True)[0]]
+                self._begin, self._end, block = k, k + block, min(2 * block, MAX_BLOCK)
+            for j in (j for j in self._found if j >= k):
+                start = first_fix(R[j], *self._args)
+                if start is not None:
+                    return j, start
+            k = max(k, self._end)
+        return len(R), None
 
 
 def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray, tuning: Tuning, n_bias: int,
-                 dim_x: int, limits: Limits) -> tuple[int, tuple[np.ndarray, np.ndarray] | None]:
-    """The first row of ``ranges`` (n, m) that gives a start, and that start ((n, None) when none does)."""
+                 dim_x: int, limits: Limits, every: bool = False
+                 ) -> tuple[list[int], tuple[np.ndarray, np.ndarray] | None]:
+    """The rows of ``ranges`` (n, m) that give a start, the first one only unless ``every``, and the first's
+    start (([], None) when none does)."""
     rows = np.flatnonzero(np.count_nonzero(np.isfinite(ranges), axis=1) >= MIN_RANGES)
     if len(rows) == 0:
-        return len(ranges), None
+        return [], None
     prior = tuning.bias_prior_m
     with_bias = n_bias > 0 and prior is None
     r = ranges[rows] if prior is None or n_bias == 0 else ranges[rows] - prior
     sol, cov, status = ils_solve(anchors, r, tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
+    found: list[int] = []
+    first = None
     for i in range(len(rows)):
         if status[i] == STATUS_OK:  # else ILS's own integrity test failed (suspect), or it did not solve
             start = _start(sol[i], cov[i], tuning, n_bias, with_bias, dim_x, limits)
             if start is not None:
-                return int(rows[i]), start
-    return len(ranges), None
+                found.append(int(rows[i]))
+                first = start if first is None else first
+                if not every:
+                    break
+    return found, first
 
 
 def _start(sol: np.ndarray, cov: np.ndarray, tuning: Tuning, n_bias: int, with_bias: bool, dim_x: int,

@@ -74,7 +74,7 @@ from uwbcli.algorithms.epochs import (
     track_epochs,
 )
 from uwbcli.algorithms.filter_state import FilterState
-from uwbcli.algorithms.first_fix import first_fix, first_fix_scan
+from uwbcli.algorithms.first_fix import StartScan, first_fix
 from uwbcli.algorithms.history import FilterStep, History
 from uwbcli.algorithms.integrity import chi2_threshold, site_box
 from uwbcli.algorithms.jit import note_epochs, plain
@@ -247,7 +247,8 @@ class TrackingFilter(FilterState, Estimator):
         status, rejected, dt_out, xp_out, Pp_out, x_out, P_out = out
         reset = np.zeros(N, dtype=bool)
         k, skip = 0, -1
-        pending: tuple[np.ndarray, np.ndarray] | None = None  # the start first_fix_scan found at epoch skip
+        pending: tuple[np.ndarray, np.ndarray] | None = None  # the start the scan found at epoch skip
+        scan = StartScan(R, self)
         while k < N:
             if self.initialized:
                 stop = self._epochs(t, R, k, skip, out)
@@ -256,7 +257,7 @@ class TrackingFilter(FilterState, Estimator):
                 if k == N:
                     break
             if not self.initialized:  # the first epoch with a fix (tried in batches); the ones before it wait
-                k, start = first_fix_scan(R, k, self)
+                k, start = scan.next_start(k)
                 if start is not None:
                     self._start(t[k], *start)
                     self._clock[PROBATION] = CONFIRM_EPOCHS
@@ -278,7 +279,7 @@ class TrackingFilter(FilterState, Estimator):
                 k += 1
             else:  # not solvable: carry on filtering, restart at the next epoch with a fix (screened in batches)
                 self._clock[RESTART] = max(self._clock[RESTART], 1.0)
-                skip, pending = first_fix_scan(R, k + 1, self)
+                skip, pending = scan.next_start(k + 1)
         if self.keep_history:  # the rows from the first fix on are the history (views: nothing copied)
             k0 = int(np.argmax(status != WAITING)) if self.initialized else N
             if k0 < N:
