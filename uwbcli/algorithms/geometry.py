@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from collections.abc import Iterator
+from functools import lru_cache
 from itertools import combinations
 from typing import Any
 
@@ -24,6 +25,7 @@ from uwbcli.algorithms.robust import REJECT_WEIGHT
 MIN_RANGES = 3  # every model-free method needs 3 ranges in 2D (2 give two mirror fixes)
 MIRROR_MAX_RANGES = 4  # the mirror test (mirror_ambiguous): epochs of up to this many ranges (2 faults at once)
 _EPS = 1e-12
+_MIRROR_CHUNK = 1 << 16  # mirror_ambiguous: (rows, anchor pairs) elements at a time
 
 
 def group_by_mask(ranges: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -294,25 +296,44 @@ def mirror_ambiguous(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, tunin
     short, a rarer fault, would explain a mirror). Epochs with more used ranges than ``MIRROR_MAX_RANGES``
     (three faults at once or more) are not tested (False)."""
     limit = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * tuning.integrity.test_sigma(tuning.range_sigma_m))
+    lines = _anchor_lines(np.ascontiguousarray(anchors[:, :2], dtype=float).tobytes(), len(anchors))
     count = used.sum(axis=1)
     xy = np.nan_to_num(p[:, :2])
-    out = np.zeros(len(p), dtype=bool)
-    for k in range(MIN_RANGES, MIRROR_MAX_RANGES + 1):
-        rows = np.flatnonzero(count == k)
-        if len(rows) == 0:
-            continue
-        idx = np.nonzero(used[rows])[1].reshape(-1, k)  # each epoch's used anchors, in order
-        for i, j in combinations(range(k), 2):
-            a, t = anchors[idx[:, i]], anchors[idx[:, j]] - anchors[idx[:, i]]
-            length = np.maximum(np.hypot(t[:, 0], t[:, 1]), _EPS)
-            side_fix = (t[:, 0] * (xy[rows, 1] - a[:, 1]) - t[:, 1] * (xy[rows, 0] - a[:, 0])) / length
-            beyond = np.ones(len(rows), dtype=bool)
-            for o in (o for o in range(k) if o not in (i, j)):  # every other anchor on the far side from the fix
-                c = anchors[idx[:, o]]
-                side = t[:, 0] * (c[:, 1] - a[:, 1]) - t[:, 1] * (c[:, 0] - a[:, 0])
-                beyond &= side_fix * np.sign(side) < -limit
-            out[rows] |= beyond
+    out = (count >= MIN_RANGES) & (count <= MIRROR_MAX_RANGES)
+    step = max(1, _MIRROR_CHUNK // max(len(lines[0]), 1))  # rows at a time: (rows, pairs) arrays stay small
+    tested = np.flatnonzero(out)
+    for a in range(0, len(tested), step):
+        rows = tested[a:a + step]
+        out[rows] = _beyond_a_line(xy[rows], used[rows], count[rows], limit, *lines)
     return out
+
+
+def _beyond_a_line(xy: np.ndarray, used: np.ndarray, count: np.ndarray, limit: float, pair_i: np.ndarray,
+                   pair_j: np.ndarray, origin: np.ndarray, t: np.ndarray, length: np.ndarray, pos: np.ndarray,
+                   neg: np.ndarray) -> np.ndarray:
+    """:func:`mirror_ambiguous` of fixes xy (n, 2) on ``used`` (n, m) with the site's :func:`_anchor_lines`: the
+    fixes' signed distances to every pair's line (n, pairs), and whether every other used anchor is on the far
+    side (by more than ``limit``) of one line of a used pair."""
+    side_fix = (t[:, 0] * (xy[:, 1:2] - origin[:, 1]) - t[:, 1] * (xy[:, 0:1] - origin[:, 0])) / length
+    u = used.astype(np.int64)
+    far = (side_fix < -limit) * (u @ pos) + (side_fix > limit) * (u @ neg)  # used others on the far side
+    return (used[:, pair_i] & used[:, pair_j] & (far == (count - 2)[:, None])).any(axis=1)
+
+
+@lru_cache(maxsize=16)
+def _anchor_lines(xy: bytes, m: int) -> tuple[np.ndarray, ...]:
+    """Per site (the anchors' (m, 2) coordinates as bytes), the line of every anchor pair i < j for
+    :func:`mirror_ambiguous`: (i, j, a_i, t = a_j - a_i, its length (at least _EPS)) and which side of it every
+    other anchor lies on, as (m, pairs) 0/1 tables: positive (pos) or negative (neg) cross product (an anchor on
+    the line, or of the pair: neither)."""
+    anchors = np.frombuffer(xy, dtype=float).reshape(m, 2)
+    pairs = np.array(list(combinations(range(m), 2)), dtype=np.int64).reshape(-1, 2)
+    pair_i, pair_j = pairs[:, 0], pairs[:, 1]
+    origin, t = anchors[pair_i], anchors[pair_j] - anchors[pair_i]
+    length = np.maximum(np.hypot(t[:, 0], t[:, 1]), _EPS)
+    side = np.sign(t[:, 0:1] * (anchors[:, 1] - origin[:, 1:2]) - t[:, 1:2] * (anchors[:, 0] - origin[:, 0:1]))
+    side[np.arange(len(pairs)), pair_i] = side[np.arange(len(pairs)), pair_j] = 0.0  # (pairs, m)
+    return pair_i, pair_j, origin, t, length, (side > 0).T.astype(np.int64), (side < 0).T.astype(np.int64)
 
 
 AMBIGUITY_SIGMAS = 4.0  # consensus: another passing candidate this many test sigmas away (at least ...)
