@@ -276,6 +276,44 @@ def test_stop_before_any_row_leaves_the_old_output(tmp_path, name, fmt):
     assert not list(tmp_path.glob(".uwb-*"))
 
 
+@pytest.fixture(scope="module")
+def long_walk(tmp_path_factory) -> Path:
+    """6,000 epochs: more than one block of rows (4,096) from a file, so a stop can come between two blocks."""
+    folder = tmp_path_factory.mktemp("long")
+    r = run_uwb("simulate", "-d", folder, "--duration", "600", "--log-format", "csv", "--seed", "1")
+    assert r.returncode == 0, r.stderr
+    return folder / "walk.csv"
+
+
+@pytest.mark.parametrize("earlier", [True, False])
+def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, long_walk, earlier):
+    """A log that is a file can be read again: a stop after the first block keeps an earlier track as it was
+    (it was replaced by the rows so far); with no earlier track the rows so far are kept, as in a live run."""
+    out = tmp_path / "track.csv"
+    if earlier:
+        out.write_bytes(b"an earlier track\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env["UWB_NO_JIT"] = "1"  # plain Python: the 6,000 epochs take seconds, time for the stop between blocks
+    site = long_walk.parent / "site.json"
+    proc = subprocess.Popen([uwb_executable(), "localize", str(long_walk), "--site", str(site), "--algo", "ekf",
+                             "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            preexec_fn=_interactive_signals)
+    deadline = time.monotonic() + 120
+    while not any(p.stat().st_size > 100_000 for p in tmp_path.glob(".uwb-*.part")):  # the first block written
+        assert proc.poll() is None and time.monotonic() < deadline, "no block written before the end"
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    err = _wait_stopped(proc, 120).decode()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    if earlier:
+        assert out.read_bytes() == b"an earlier track\n", err
+        assert f"{out} left as it was: the log is a file" in err
+    else:
+        assert 4097 <= len(rows(out)) < 6001 and "the rows so far are kept" in err
+    assert not list(tmp_path.glob(".uwb-*"))
+
+
 def test_stop_signal_closes_an_mcap_track(tmp_path):
     out = tmp_path / "track.mcap"
     proc = _start_live(str(out))

@@ -254,7 +254,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         except BaseException as err:  # Ctrl-C, SIGTERM, SIGHUP: keep what was computed (no row: the old file)
             if interruption(err) is None:
                 raise
-            if rows[0]:
+            if keep_rows():
                 with writing():
                     writer.finish()
             raise Stopped(interruption(err) or signal.SIGINT) from None
@@ -262,6 +262,13 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             writer.finish()
 
     rows = [0]  # rows written: a stop before the first leaves the output path as it was (every format)
+    # A stop keeps the rows so far (a live run ends so), except over an earlier output when the log is a file,
+    # which can simply be read again: the earlier track is not replaced by part of a new one.
+    replaces_earlier = not is_stream(log_path, 0) and output != "-" and os.path.isfile(output)
+
+    def keep_rows() -> bool:
+        return rows[0] > 0 and not replaces_earlier
+
     stopped: BaseException | None = None
     try:
         if fmt in ("ros2", "ros1", "tum"):  # written whole at the end (io/track_ros.py)
@@ -271,11 +278,11 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         elif fmt == "mcap":
             from uwbcli.io.track_mcap import McapTrackWriter
 
-            with open_binary_output(output, keep_partial=lambda: rows[0] > 0) as stream:
+            with open_binary_output(output, keep_partial=keep_rows) as stream:
                 run(McapTrackWriter(stream, site, loc.columns, loc.tag_height, 1.0 if live else None,
                                     compression=mcap_compression, foxglove=foxglove))
         else:
-            with open_text_output(output, keep_partial=lambda: rows[0] > 0) as out:
+            with open_text_output(output, keep_partial=keep_rows) as out:
                 run(CsvTrackWriter(out, loc.columns, flush_each_row=live))
     except KeyboardInterrupt as err:  # the summary first, then the exit code of the signal
         stopped = err
@@ -291,7 +298,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             live_view.close()
     note = ""
     if isinstance(stopped, KeyboardInterrupt):
-        kept = ("the rows so far are kept" if rows[0] else
+        kept = ("the rows so far are kept" if keep_rows() else
+                f"{output} left as it was: the log is a file, run again for the whole track" if rows[0] else
                 "no row yet, the output left as it was" if output == "-" else f"no row yet, {output} left as it was")
         note = f" (stopped by {signal.Signals(signal_of(stopped)).name}: {kept})"
     elif stopped is not None:
