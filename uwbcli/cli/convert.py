@@ -113,11 +113,12 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
     reading began), and the signal's exit code follows."""
     from uwbcli.io.rangelog_write import mcap_range_log_writer
     from uwbcli.io.stops import interruption, writing
-    from uwbcli.io.streams import open_binary_output
+    from uwbcli.io.streams import open_binary_output, stop_keeps_partial
 
     count = 0
+    keeps_partial = stop_keeps_partial(info.source, output)  # not over an earlier file when the log is a file
     try:
-        with (open_binary_output(output, keep_partial=lambda: count > 0) as stream,  # no epoch: the old file kept
+        with (open_binary_output(output, keep_partial=lambda: count > 0 and keeps_partial) as stream,
               mcap_range_log_writer(stream, anchors, compression) as writer):
             for epoch in epochs:
                 with writing():
@@ -125,7 +126,9 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
                 count += 1
     except BaseException as err:
         if interruption(err) is not None:
-            kept = "the epochs so far are kept" if count else f"no epoch yet, {output} left as it was"
+            kept = ("the epochs so far are kept" if count and keeps_partial else
+                    f"{output} left as it was: the log is a file, run again" if count else
+                    f"no epoch yet, {output} left as it was")
             log(f"uwb convert: {count} epochs {info.format} -> mcap (stopped: {kept})")
         raise
     return count

@@ -170,6 +170,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         open_text_output,
         refuse_input_as_output,
         refuse_stdin_twice,
+        stop_keeps_partial,
     )
     from uwbcli.io.track import CsvTrackWriter, write_track_block
     from uwbcli.localize import LocalizeRun, SmoothNeedsFilterError, check_smooth
@@ -262,12 +263,10 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
             writer.finish()
 
     rows = [0]  # rows written: a stop before the first leaves the output path as it was (every format)
-    # A stop keeps the rows so far (a live run ends so), except over an earlier output when the log is a file,
-    # which can simply be read again: the earlier track is not replaced by part of a new one.
-    replaces_earlier = not is_stream(log_path, 0) and output != "-" and os.path.isfile(output)
+    keeps_partial = stop_keeps_partial(log_path, output)  # not over an earlier track when the log is a file
 
     def keep_rows() -> bool:
-        return rows[0] > 0 and not replaces_earlier
+        return rows[0] > 0 and keeps_partial
 
     stopped: BaseException | None = None
     try:

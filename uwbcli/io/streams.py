@@ -61,6 +61,13 @@ def is_stream(path: str, std_fd: int) -> bool:
     return not stat.S_ISREG(mode)
 
 
+def stop_keeps_partial(log_path: str, output: str) -> bool:
+    """Whether a stop after some rows commits them at ``output``: yes for a live log (its end is a stop) or a path
+    with no earlier file; no when the log is a file (it can simply be read again) and ``output`` holds an earlier
+    file, which is then left as it was rather than replaced by part of a new one."""
+    return is_stream(log_path, 0) or output == "-" or not os.path.isfile(output)
+
+
 def reread_path(path: str) -> str | None:
     """Whether ``path`` (``-``: stdin) can be read twice: a path to read it a first time without consuming it (a
     regular file or a directory such as a ROS 2 bag: itself; stdin that is a regular file, ``< log.mcap``:
