@@ -105,3 +105,21 @@ def test_escapes_keep_the_count_exact() -> None:
     assert first_duplicate([tsv], [json.loads(tsv)]) is None
     escaped_key = b'{"t":1,"ranges":{"A0":1,"\\u00410":2}}'  # "\u00410" is "A0" again
     assert first_duplicate([escaped_key], [json.loads(escaped_key)]) == (0, "ranges.A0")
+
+
+def test_the_colon_count_and_its_second_count() -> None:
+    """A batch whose colons are as many as its held keys has no repeat (each key has its colon); a colon in a
+    string sends it to the second count, which still finds a repeat behind it and passes a text without one."""
+    import json
+
+    from uwbcli.io.json_keys import colons, held_keys
+
+    plain = [b'{"t":1.5,"tag":"T0","ranges":{"A0":1.5,"A1":2.5}}', b'{"t":2.5,"tag":"T0","ranges":{}}']
+    values = [json.loads(p) for p in plain]
+    assert colons(b",".join(plain)) == held_keys(values) == 8 and first_duplicate(plain, values) is None
+    in_string = [b'{"t":1,"raw":"mr 0f: 05","ranges":{"A0":1}}']
+    assert first_duplicate(in_string, [json.loads(in_string[0])]) is None
+    repeat = [in_string[0], b'{"t":1,"raw":"a:b","ranges":{"A0":1,"A0":2}}']
+    assert first_duplicate(repeat, [json.loads(p) for p in repeat]) == (1, "ranges.A0")
+    deep = [b'{"t":1,"device":{"dev":{"a":1,"a":2}}}']  # three deep: not held, so counted apart
+    assert first_duplicate(deep, [json.loads(deep[0])]) == (0, "device.dev.a")

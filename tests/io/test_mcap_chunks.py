@@ -269,3 +269,23 @@ def test_long_digit_runs_are_the_regex_s(data):
 
     assert _long_digits(data) == (re.search(rb"\d{19}", data) is not None)
     assert _long_digits(data + b"1" * 19) and not _long_digits(b"1" * 18 + b"a" + b"2" * 18)
+
+
+def test_a_plain_pieces_held_keys_are_json_keys_count():
+    """The chunk reader's count of the keys a plain batch holds (3 an epoch and its ranges, from the piece) is
+    held_keys's, or not given (another field: held_keys then counts)."""
+    from uwbcli.io.json_keys import held_keys
+    from uwbcli.io.mcap_chunks import _held_keys, _Tables
+
+    given = 0
+    for odd in [*ODD.values(), _good(3), {**_good(4), "ranges": {"A1": 1.0}}]:
+        if not isinstance(odd, dict):
+            continue
+        tables = _Tables(RangeLogInfo("x.mcap"), 4096)
+        tables.tags_ok.add("T0")
+        tables.anchors_ok.update({"A0": 0, "A1": 1, "A2": 2})
+        messages = [_good(k) for k in range(3)] + [json.loads(json.dumps(odd))]
+        held = _held_keys(messages, tables.plain(messages))
+        assert held is None or held == held_keys(messages)
+        given += held is not None
+    assert given >= 3  # the plain batches of t, tag and ranges only

@@ -3,12 +3,16 @@
 JSON allows an object to name a key twice and every decoder keeps the last value: an epoch
 ``{"ranges": {"A0": 7.132, "A0": 7.504}}`` would silently become a range to A0 of 7.504 (and A1's range, if
 that was the second key, lost). A site or calibration file refuses them (:mod:`uwbcli.io.jsonfile`); a message
-is refused too, by the readers, with this module, at the cost of a count. In a text with no white space after a
-quote (:func:`plain_text`: what uwb, devices and json.dumps write) every key ends ``":`` (a key's closing quote
-is never escaped) and an escape can only add a ``":`` (``\\":`` inside a string), never hide one: the keys it
-names (:func:`named_keys`) are the keys its decoded value holds (:func:`held_keys`, objects two deep: deeper ones
-are not counted) when no key is named twice. When the counts disagree, or the text is not plain,
-:func:`duplicate_key` decodes it again keeping every pair and says which key it is, if one is.
+is refused too, by the readers, with this module, at the cost of a count. Every key of a JSON text is followed
+by its colon, and a colon is otherwise only inside a string: a text's colons (:func:`colons`, one byte counted:
+a batch's in one call) are at least the keys it names, repeats included, and those at least the keys its decoded
+value holds (:func:`held_keys`, objects two deep: deeper ones are not counted), so when the colons are as many
+as the held keys no key is named twice. Else (a colon in a string, an object three deep) a second count: in a
+text with no white space after a quote (:func:`plain_text`: what uwb, devices and json.dumps write) every key
+ends ``":`` (a key's closing quote is never escaped) and an escape can only add a ``":`` (``\\":`` inside a
+string), never hide one: the keys it names (:func:`named_keys`) are the keys it holds when no key is named
+twice. When the counts disagree, or the text is not plain, :func:`duplicate_key` decodes it again keeping every
+pair and says which key it is, if one is.
 """
 
 from __future__ import annotations
@@ -24,6 +28,11 @@ def plain_text(text: bytes) -> bool:
     """Whether ``text`` has no white space after a quote: each of its keys is counted (a string's escaped
     ``\\":`` adds a mention, which only sends the text to :func:`duplicate_key`)."""
     return not any(odd in text for odd in _NOT_PLAIN)
+
+
+def colons(text: bytes) -> int:
+    """The colons of a JSON text: its keys, repeats included, and the colons inside its strings."""
+    return text.count(b":")
 
 
 def named_keys(text: bytes) -> int:
@@ -70,12 +79,16 @@ def duplicate_key(payload: bytes) -> str | None:
     return _first_repeat(value, "")
 
 
-def first_duplicate(payloads: list[bytes], values: list[Any]) -> tuple[int, str] | None:
+def first_duplicate(payloads: list[bytes], values: list[Any], joined: bytes | None = None,
+                    held: int | None = None) -> tuple[int, str] | None:
     """The index of the first payload (``values``: their decoded values) that names a key twice in one object,
-    and that key (:func:`duplicate_key`), or None: one count of the batch; a payload decoded again only when
-    the counts of its batch and then its own disagree."""
-    joined = b"".join(payloads)
-    if plain_text(joined) and named_keys(joined) == held_keys(values):
+    and that key (:func:`duplicate_key`), or None: one count of the batch (its :func:`colons`, then its
+    :func:`named_keys`); a payload decoded again only when the counts of its batch and then its own disagree.
+    ``joined``: the payloads joined (by nothing or commas: neither adds a colon or a quote), ``held``:
+    :func:`held_keys` of ``values``, when the caller has them."""
+    joined = b"".join(payloads) if joined is None else joined
+    held = held_keys(values) if held is None else held
+    if colons(joined) == held or plain_text(joined) and named_keys(joined) == held:
         return None
     for i, (payload, value) in enumerate(zip(payloads, values)):
         if repeats_a_key(payload, value) and (key := duplicate_key(payload)) is not None:
@@ -85,7 +98,8 @@ def first_duplicate(payloads: list[bytes], values: list[Any]) -> tuple[int, str]
 
 def repeats_a_key(payload: bytes, value: Any) -> bool:
     """Whether ``payload`` (decoded: ``value``) may name a key twice: :func:`duplicate_key` then says."""
-    return not plain_text(payload) or named_keys(payload) != held_keys([value])
+    held = held_keys([value])
+    return colons(payload) != held and (not plain_text(payload) or named_keys(payload) != held)
 
 
 def duplicate_message(key: str) -> str:

@@ -87,12 +87,17 @@ def decode_payloads(batch: list[RawMessage], source: str) -> list[Any]:
     """The JSON value of each message of ``batch``: what ``json.loads`` of each gives, or its error for the first
     that is not JSON. Fast: orjson's ``loads`` of each (1.5x the scan below), else the payloads joined by commas,
     scanned in one ASCII string."""
+    return _decoded(batch, source)[0]
+
+
+def _decoded(batch: list[RawMessage], source: str) -> tuple[list[Any], bytes]:
+    """:func:`decode_payloads` and the payloads joined by commas (what the duplicate-key count reads)."""
     payloads = [m[3] for m in batch]
     joined = b",".join(payloads)
     loads = _orjson_loads()
     if loads is not None and not _long_digits(joined):
         try:
-            return list(map(loads, payloads))
+            return list(map(loads, payloads)), joined
         except ValueError:  # orjson.JSONDecodeError: json.loads may still read it, or say why not
             pass
     if joined.isascii():
@@ -106,7 +111,7 @@ def decode_payloads(batch: list[RawMessage], source: str) -> list[Any]:
                 out.append(value)
                 pos += 1
             else:
-                return out
+                return out, joined
         except (StopIteration, ValueError, RecursionError):
             pass
     values = []
@@ -115,7 +120,7 @@ def decode_payloads(batch: list[RawMessage], source: str) -> list[Any]:
             values.append(json.loads(m[3]))
         except (ValueError, RecursionError):
             raise not_json(m, source) from None
-    return values
+    return values, joined
 
 
 def _int64(seq: int | None) -> int:
@@ -206,6 +211,16 @@ def _plain_piece(messages: list[Any], tags_ok: set[str], anchors_ok: dict[str, i
     return _piece(t, tags, points, seqs, list(ranges))
 
 
+def _held_keys(messages: list[Any], piece: _Piece | None) -> int | None:
+    """:func:`uwbcli.io.json_keys.held_keys` of a plain piece's messages when each has t, tag and ranges only
+    (3 keys and its ranges: the piece's matrix holds each range once, NaN elsewhere); else None (not known)."""
+    import numpy as np
+
+    if piece is None or max(map(len, messages), default=0) != 3:
+        return None
+    return 3 * len(messages) + int(np.count_nonzero(~np.isnan(piece.matrix)))
+
+
 class _Tables:
     """The epochs read and not yet handed out, as pieces; :meth:`take` makes the RangeTables."""
 
@@ -227,8 +242,15 @@ class _Tables:
             self.pieces.append(piece)
             self.pending += len(piece.t)
 
-    def add(self, batch: list[RawMessage], messages: list[Any], source: str) -> None:
-        piece = _plain_piece(messages, self.tags_ok, self.anchors_ok)
+    def plain(self, messages: list[Any]) -> _Piece | None:
+        """:func:`_plain_piece` of ``messages`` with the tags and anchors checked so far (nothing changed)."""
+        return _plain_piece(messages, self.tags_ok, self.anchors_ok)
+
+    def add(self, batch: list[RawMessage], messages: list[Any], source: str, piece: _Piece | None = None,
+            tried: bool = False) -> None:
+        """The epochs of ``messages``: ``piece`` (their :meth:`plain`, when ``tried``) if plain, else checked."""
+        if not tried:
+            piece = self.plain(messages)
         if piece is not None:
             self._append(piece)
         elif len(messages) < self.SPLIT_BELOW:
@@ -316,13 +338,14 @@ def iter_mcap_range_tables(stream: BinaryIO, source: str, info: RangeLogInfoLike
     tables = _Tables(info, chunk)
     try:
         for batch in iter_mcap_payloads(stream, source, info.mcap, topics=(TOPIC_RANGES,)):
-            messages = decode_payloads(batch, source)
-            repeat = first_duplicate([m[3] for m in batch], messages)
+            messages, joined = _decoded(batch, source)
+            piece = tables.plain(messages)
+            repeat = first_duplicate([m[3] for m in batch], messages, joined, _held_keys(messages, piece))
             if repeat is not None:  # the epochs before it, then its error (as the per-epoch reader)
                 if repeat[0]:
                     tables.add(batch[:repeat[0]], messages[:repeat[0]], source)
                 raise duplicate_error(batch[repeat[0]], repeat[1], source)
-            tables.add(batch, messages, source)
+            tables.add(batch, messages, source, piece, tried=True)
             yield from tables.take()
     except UwbError:
         yield from tables.take(everything=True)
