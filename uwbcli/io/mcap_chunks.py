@@ -178,7 +178,7 @@ def _plain_piece(messages: list[Any], tags_ok: set[str], anchors_ok: dict[str, i
         return None
     if not tags_ok.issuperset(tag_tuple):  # tags_ok: strings that are tags as they stand (stripped, valid)
         return None
-    shapes = set(map(tuple, map(dict.keys, ranges)))
+    shapes = set(map(tuple, ranges))  # each epoch's anchors in order (a tuple of a dict: its keys, 2x tuple(keys()))
     if not all(anchors_ok.keys() >= set(shape) for shape in shapes):
         return None
     values = list(chain.from_iterable(map(dict.values, ranges)))

@@ -39,6 +39,7 @@ _RECORD_SIZE_LIMIT = 1 << 30
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 _OP_MESSAGE_INDEX, _OP_METADATA, _OP_DATA_END = 0x07, 0x0C, 0x0F
 _U16_U32_U64_U64 = struct.Struct("<HIQQ")  # a Message record's channel id, sequence, log and publish time
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a record's opcode and length, and a Message record's fields after them
 _U64 = struct.Struct("<Q")
 _U32 = struct.Struct("<I")
 _CHUNK_HEAD = struct.Struct("<QQQI")  # message start and end time, uncompressed size, uncompressed CRC
@@ -214,20 +215,29 @@ def _batches(stream: BinaryIO, source: str, state: McapReadState | None,
     loads = json.loads
     payloads: list[bytes] = []  # the decoded messages' texts, as ``out``: checked for repeated keys per chunk
     unpack_message = _U16_U32_U64_U64.unpack_from
+    unpack_head = _MESSAGE_HEAD.unpack_from
 
     def records(buf: bytes, off: int, end: int, out: list[Any]) -> None:
         """The records in buf[off:end] (a chunk's, or one top-level record); messages appended to ``out``."""
         while off < end:
-            if off + 9 > end:
-                raise _Corrupt("a record header past the end")
-            op = buf[off]
-            (length,) = _U64.unpack_from(buf, off + 1)
-            body = off + 9
-            off = body + length
-            if off > end:
-                raise _Corrupt("a record past the end")
+            if off + 31 <= end:  # room for a Message record's head: read in one call (other records: op, length)
+                op, length, channel_id, _, log_time, publish_time = unpack_head(buf, off)
+                body = off + 9
+                off = body + length
+                if off > end:
+                    raise _Corrupt("a record past the end")
+            else:
+                if off + 9 > end:
+                    raise _Corrupt("a record header past the end")
+                op = buf[off]
+                (length,) = _U64.unpack_from(buf, off + 1)
+                body = off + 9
+                off = body + length
+                if off > end:
+                    raise _Corrupt("a record past the end")
+                if op == _OP_MESSAGE:
+                    channel_id, _, log_time, publish_time = unpack_message(buf, body)
             if op == _OP_MESSAGE:
-                channel_id, _, log_time, publish_time = unpack_message(buf, body)
                 chan = channels.get(channel_id)
                 if chan is None:
                     state.orphans += 1
