@@ -26,6 +26,7 @@ import io
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -89,9 +90,9 @@ def main() -> None:
             writer.write_block(b)
         writer.finish()
 
-    def mcap_write(keep: list | None = None) -> bytes:
+    def mcap_write(keep: list | None = None, **options: Any) -> bytes:
         out = io.BytesIO()
-        writer = McapTrackWriter(out, site, loc.columns, loc.tag_height)
+        writer = McapTrackWriter(out, site, loc.columns, loc.tag_height, **options)
         if keep is not None:  # the messages only: write_body's arguments kept, no record written
             writer.mcap.write_body = lambda *m: keep.append(m)  # type: ignore[method-assign]
         for b in blocks:
@@ -125,6 +126,9 @@ def main() -> None:
     floats += [np.sin(np.asarray(b["vx"])) for b in blocks for _ in range(2)]  # stand-ins for the heading's z, w
     rows += [("write CSV (CsvTrackWriter.write_block)", best(csv_write, r)),
              ("write MCAP (McapTrackWriter.write_block + finish)", best(mcap_write, r)),
+             ("  the same, --no-foxglove", best(lambda: mcap_write(foxglove=False), r)),
+             ("  the same, --no-foxglove --mcap-compression none",
+              best(lambda: mcap_write(foxglove=False, compression="none"), r)),
              ("  the messages' bytes only (every topic's JSON)", best(lambda: mcap_write([]), r)),
              ("  the records of those bytes (framing, indexes, zstd, CRC)", best(records, r)),
              (f"    zstd level {ZSTD_LEVEL} of the same chunks alone", best(lambda: [compress(c) for c in chunks], r)),
@@ -134,6 +138,18 @@ def main() -> None:
           f"before zstd, {len(data) / n:.0f} after (file); CPU us per epoch, least of {r}:")
     for name, seconds in rows:
         print(f"  {name:58s} {seconds * us:7.2f}")
+    cost = dict(rows)
+    csv = cost["read CSV (read_range_chunks)"] + cost["write CSV (CsvTrackWriter.write_block)"]
+    csv += cost["localize ekf-c (blocks from CSV - read)"]
+    mcap_in = csv - cost["read CSV (read_range_chunks)"] + cost["read MCAP (read_range_chunks)"]
+    print(f"these parts summed, over CSV in / CSV out ({csv * us:.2f} us an epoch; issue 18: <= 1.3):")
+    for name, write in (("MCAP in / CSV out", cost["write CSV (CsvTrackWriter.write_block)"]),
+                        ("MCAP in / out", cost["write MCAP (McapTrackWriter.write_block + finish)"]),
+                        ("  --no-foxglove", cost["  the same, --no-foxglove"]),
+                        ("  --no-foxglove --mcap-compression none",
+                         cost["  the same, --no-foxglove --mcap-compression none"])):
+        total = mcap_in - cost["write CSV (CsvTrackWriter.write_block)"] + write
+        print(f"  {name:58s} {total / csv:7.2f}")
 
 
 if __name__ == "__main__":
