@@ -434,12 +434,12 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
     another passing candidate far from the chosen fix makes it ambiguous. Then the rejected ranges out and one
     plain refit, the covariance (H^T W H)^-1 sigma^2, the final test and RAIM's protection level within the alert limit
     after an exclusion (which needs k + 1 spare ranges for k excluded), else the protection limit
-    (``geometry.verified``). Returns the fixes (n, k), the covariances
+    (``raim.verified``). Returns the fixes (n, k), the covariances
     (n, k, k) and whether each is ok (ILS's status ``ok``)."""
     from uwbcli.algorithms import Tuning
     from uwbcli.algorithms.base import robust_scale_m
-    from uwbcli.algorithms.geometry import AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS, MIRROR_MAX_RANGES
     from uwbcli.algorithms.integrity import chi2_threshold, site_box
+    from uwbcli.algorithms.raim import AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS, MIRROR_MAX_RANGES
 
     tuning = Tuning()
     lim, sigma, tol, its = tuning.integrity, tuning.range_sigma_m, tuning.tolerance_m, tuning.max_iterations
@@ -527,7 +527,7 @@ def batched_robust_gauss_newton(anchors: np.ndarray, ranges: np.ndarray, with_bi
         pbias = sigma_t * np.sqrt([chi2_threshold(d, lim.alpha) if d > 0 else 0.0 for d in dof])
         ok[rows] = fine & (slope * pbias <= np.where(excluded[rows] > 0, lim.alert_limit_m, lim.protection_limit_m))
     # verified: on 3 or 4 used ranges, no fix beyond the line of two used anchors (far from every other used one)
-    # by more than half the ambiguity distance: its mirror fits with positive faults (geometry.mirror_ambiguous)
+    # by more than half the ambiguity distance: its mirror fits with positive faults (raim.mirror_ambiguous)
     half = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * sigma_t)
     few = valid.sum(axis=1) <= MIRROR_MAX_RANGES
     xy = np.nan_to_num(x[:, :2])

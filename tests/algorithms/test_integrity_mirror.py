@@ -1,5 +1,5 @@
 """A fix on three ranges beyond the line of two of their anchors has a mirror image, on the third anchor's side,
-that the same ranges with one positive (NLOS) fault on the third explain as well (geometry.mirror_ambiguous):
+that the same ranges with one positive (NLOS) fault on the third explain as well (raim.mirror_ambiguous):
 such a fix is `suspect`. The paper's 3-anchor room with A1 blocked (3-6 m excess for 20 s) had ok fixes 6-7 m
 off (ils 7.3, ils-c 6.1, dsrm 6.3, ds 6.4 m)."""
 
@@ -12,7 +12,7 @@ import pytest
 
 from tests.conftest import SAMPLES, run_uwb
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms.geometry import mirror_ambiguous
+from uwbcli.algorithms.raim import mirror_ambiguous
 
 METHODS = ("ils", "ils-c", "ds", "dsrm")
 PAPER = np.array([[0.0, 0.0], [10.0, 0.0], [5.0, 8.0]])  # the paper's three anchors

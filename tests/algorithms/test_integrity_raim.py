@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 
 from tests.conftest import examples
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms.geometry import protection_level, range_residuals
+from uwbcli.algorithms.geometry import range_residuals
 from uwbcli.algorithms.integrity import IntegrityLimits, chi2_threshold
+from uwbcli.algorithms.raim import protection_level
 from uwbcli.localize import prepare_ranges, run_method
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, layout_anchors, simulate_walk

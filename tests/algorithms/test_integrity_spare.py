@@ -1,4 +1,4 @@
-"""Verifiability of every fix (geometry.verified): k excluded ranges need k + 1 spare ranges left, a fix that
+"""Verifiability of every fix (raim.verified): k excluded ranges need k + 1 spare ranges left, a fix that
 excluded nothing needs its own protection level within the protection limit, and DS's ambiguity test scores a
 leave-one-out subset by its least-squares fix. The faulted 5-anchor walk below had ok fixes 2-3 m off."""
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from uwbcli.algorithms import REGISTRY, Tuning
-from uwbcli.algorithms.geometry import verified
 from uwbcli.algorithms.integrity import IntegrityLimits
+from uwbcli.algorithms.raim import verified
 from uwbcli.localize import prepare_ranges, run_method
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
@@ -112,7 +112,7 @@ def test_a_fault_that_leaves_no_residual_has_no_protection_level():
     """Three anchors on a line and a fourth off it, the tag on the line: the fourth range alone says y, so its
     fault moves the fix and leaves no residual (S_ii = 0): the protection level is infinite, not that of the
     other ranges (it was 0.39 m here, while at y = 1e-4 it is 15,716 m)."""
-    from uwbcli.algorithms.geometry import protection_level
+    from uwbcli.algorithms.raim import protection_level
 
     anchors = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0], [5.0, 8.0]])
     used = np.ones((2, 4), dtype=bool)

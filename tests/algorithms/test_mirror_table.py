@@ -1,4 +1,4 @@
-"""geometry.mirror_ambiguous from the site's cached table of anchor-pair lines (one matrix op per call) gives the
+"""raim.mirror_ambiguous from the site's cached table of anchor-pair lines (one matrix op per call) gives the
 same answers as its first form, a loop over the used anchors' pairs (kept here as the reference), on random
 layouts (collinear anchors included: grid coordinates), fixes and used masks."""
 
@@ -11,14 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from uwbcli.algorithms import Tuning
-from uwbcli.algorithms.geometry import (
-    _EPS,
-    AMBIGUITY_MIN_M,
-    AMBIGUITY_SIGMAS,
-    MIN_RANGES,
-    MIRROR_MAX_RANGES,
-    mirror_ambiguous,
-)
+from uwbcli.algorithms.geometry import _EPS, MIN_RANGES
+from uwbcli.algorithms.raim import AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS, MIRROR_MAX_RANGES, mirror_ambiguous
 
 from ..conftest import examples
 

@@ -42,17 +42,14 @@ from uwbcli.algorithms.gauss_newton import RangeModel, gauss_newton
 from uwbcli.algorithms.geometry import (
     MIN_RANGES,
     ModelFreeEstimator,
-    ambiguous,
     fix_covariance,
     group_by_mask,
-    integrity,
     leave_one_out,
-    mark_suspect,
     range_residuals,
     slant_dz,
-    verified,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
+from uwbcli.algorithms.raim import ambiguous, integrity, mark_suspect, verified
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 STATUS_RED_SEA = "red_sea_zone"
@@ -157,7 +154,7 @@ class DS(ModelFreeEstimator):
                    weight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Robust DS: where the chosen fix rejects a range or is implausible, the least-cost plausible root of
         the leave-one-out subsets (scored on all the epoch's ranges) if it costs less. Fixes, weights and
-        "not ambiguous" per epoch (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
+        "not ambiguous" per epoch (:func:`~uwbcli.algorithms.raim.ambiguous`)."""
         limits = self.tuning.integrity
         box = site_box(self.anchors, limits)
         valid = np.isfinite(ranges)

@@ -19,7 +19,7 @@ s^2 / w_i with w_i the Huber or Cauchy weight of its residual ``r_i - h_i(p)`` a
 consensus restart on the epochs where a range was rejected or the fix is implausible: the robust DSRM of
 every leave-one-out subset, reweighted once on all the ranges, and the plausible candidate with the least
 robust cost is kept. Column ``rejected`` = ranges with weight < 0.5. Integrity: every fix is tested
-(:func:`~uwbcli.algorithms.geometry.integrity`); a failing one gets status ``suspect``.
+(:func:`~uwbcli.algorithms.raim.integrity`); a failing one gets status ``suspect``.
 """
 
 from __future__ import annotations
@@ -32,18 +32,15 @@ from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, Tuning, robust_co
 from uwbcli.algorithms.geometry import (
     MIN_RANGES,
     ModelFreeEstimator,
-    ambiguous,
     drop_rejected,
     group_by_mask,
-    integrity,
     invertible,
     leave_one_out,
-    mark_suspect,
     range_residuals,
     slant_dz,
-    verified,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
+from uwbcli.algorithms.raim import ambiguous, integrity, mark_suspect, verified
 from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
 
 _MIN_RANGE = 1e-3  # a zero range would make Q singular

@@ -46,15 +46,12 @@ from uwbcli.algorithms.gauss_newton import RangeModel, gauss_newton
 from uwbcli.algorithms.geometry import (
     MIN_RANGES,
     ModelFreeEstimator,
-    ambiguous,
     drop_rejected,
     fix_covariance,
-    integrity,
     leave_one_out,
-    mark_suspect,
     slant_dz,
-    verified,
 )
+from uwbcli.algorithms.raim import ambiguous, integrity, mark_suspect, verified
 from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
@@ -178,7 +175,7 @@ def _consensus(model: RangeModel, ranges: np.ndarray, tuning: Tuning, rows: np.n
     on all the epoch's ranges; the candidate with the least robust cost among those that pass the integrity
     test replaces the epoch's fix if it costs less (``own_passed``, ``own_res``: the own fixes' integrity test
     and residuals; ``weight``: the IRLS weights). Also returns, per epoch, whether another passing candidate
-    lies far from the final fix (:func:`~uwbcli.algorithms.geometry.ambiguous`)."""
+    lies far from the final fix (:func:`~uwbcli.algorithms.raim.ambiguous`)."""
     sub, epoch, _ = leave_one_out(ranges, rows, min_ranges(model))
     plain = tuning.replace(robust_loss="none")
     start = _starts(model, sub, plain)

@@ -14,7 +14,7 @@ Two parts, both vectorised over epochs:
   fix estimates (ILS-C) within ``max_common_bias_m``: it is the mean of the channels' biases (0.05-0.33 m on
   the LIAS logs, 0.2-0.6 m per channel in Table 1), so a larger one is a range fault absorbed by the bias
   unknown (a lone near-zero range on 4 anchors drew it to -1.1 to -1.7 m with the fix 2.4-3.7 m off).
-* **Verifiability** (:func:`uwbcli.algorithms.geometry.verified`, the final status only): the ranges used must
+* **Verifiability** (:func:`uwbcli.algorithms.raim.verified`, the final status only): the ranges used must
   vouch for the fix by RAIM's horizontal protection level (the largest position error one range fault can
   cause while passing the consistency test). A fix that excluded k ranges held k faults: it needs k + 1 spare
   ranges left (to find k faults and still see one more takes 2k + 1; with fewer, another choice of k explains
@@ -24,7 +24,7 @@ Two parts, both vectorised over epochs:
   ranges (a near-zero range that ILS-C's bias absorbed left it 2-2.4 m off with small residuals, ok: its
   protection level was 2.7-3.1 m); on 3 or 4 ranges (2D) the fix must not lie beyond the line of two of their
   anchors, on the far side from the others, by more than half the ambiguity distance
-  (:func:`uwbcli.algorithms.geometry.mirror_ambiguous`): its mirror image there fits the same ranges with a
+  (:func:`uwbcli.algorithms.raim.mirror_ambiguous`): its mirror image there fits the same ranges with a
   positive (NLOS) fault on each other range as well (the paper's room with one NLOS range in five left ok
   fixes up to 11 m off).
 

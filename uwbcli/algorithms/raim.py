@@ -1,0 +1,185 @@
+"""The integrity test of a model-free fix and the status it gives (docs/algorithms.md "Status and
+integrity"): the consistency and plausibility test (:func:`integrity`, over :mod:`uwbcli.algorithms.integrity`),
+verifiability (:func:`verified`: spare ranges after exclusions, RAIM's protection level, the mirror test), the
+consensus ambiguity test (:func:`ambiguous`) and the ``suspect`` marking. Arrays as in
+:mod:`uwbcli.algorithms.geometry`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from itertools import combinations
+
+import numpy as np
+
+from uwbcli.algorithms.base import STATUS_OK, Tuning
+from uwbcli.algorithms.geometry import _EPS, MIN_RANGES, jacobian, range_residuals, solve_normal_into
+from uwbcli.algorithms.integrity import STATUS_SUSPECT, chi2_threshold, consistent, plausible, site_box
+from uwbcli.algorithms.robust import REJECT_WEIGHT
+
+MIRROR_MAX_RANGES = 4  # the mirror test (mirror_ambiguous): epochs of up to this many ranges (2 faults at once)
+_MIRROR_CHUNK = 1 << 16  # mirror_ambiguous: (rows, anchor pairs) elements at a time
+
+
+def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, sigma: float,
+                     alpha: float, dz: np.ndarray | None = None) -> np.ndarray:
+    """A horizontal protection level per epoch (n,), RAIM's slope form (Brown 1992; Walter & Enge 1995) without
+    their missed-detection margin: the largest horizontal error that one range fault can cause, to first order
+    and noise-free, while the test statistic stays at its threshold. With ``A = (H^T H)^-1 H^T`` over the
+    ``used`` ranges and ``S = I - H A``, a fault on range i moves the fix by ``|A[:2, i]|`` per metre and the
+    test statistic by ``S_ii`` per metre squared, so
+    ``HPL = max_i |A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))``. inf without redundancy, and
+    where a range's fault moves the fix but leaves no residual (S_ii = 0). With noise a fault of that size
+    still passes the test 30-50 % of the time (dof 6 to 1); the published HPL for a missed-detection rate of
+    1e-3 is 1.6-1.9x this one, which the limits it is held to (``--alert-limit``, ``--protection-limit``) were
+    tuned with."""
+    k = anchors.shape[1]
+    _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
+    H = H * used[..., None]
+    N = np.einsum("nmi,nmj->nij", H, H)
+    dof = used.sum(axis=1) - unknowns
+    N, Ht = np.moveaxis(N, 0, -1), np.moveaxis(H, 0, -1)  # (u, u, n) and (m, u, n): solve_normal's layout
+    slope = np.zeros(used.shape)
+    a = np.empty(Ht.shape[1:])
+    ok = dof > 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for i in range(len(Ht)):  # A's column i, N^-1 h_i, in closed form for all epochs at once
+            _, well = solve_normal_into(N, Ht[i], a)  # the same N each time: its conditioning once
+            if i == 0:
+                ok = ok & well
+            s_ii = 1.0 - np.einsum("un,un->n", Ht[i], a)
+            moves = np.hypot(a[0], a[1])
+            # a fault that leaves no residual (S_ii = 0) but moves the fix cannot be seen: no bound (inf)
+            slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), moves / np.sqrt(np.maximum(s_ii, 1e-9)),
+                                   np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
+    thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
+    pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
+    return np.where(ok, slope.max(axis=1, initial=0.0) * pbias, np.inf)
+
+
+def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
+              tuning: Tuning, bias: np.ndarray | None = None, dz: np.ndarray | None = None,
+              box_anchors: np.ndarray | None = None, residuals: np.ndarray | None = None) -> np.ndarray:
+    """Per epoch (n,): True where the fix p (n, >= 2) passes the integrity test of
+    :mod:`uwbcli.algorithms.integrity`: the chi-square consistency of the post-fit residuals of the ranges
+    used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than the unknowns, or than
+    ``MIN_RANGES`` (two ranges leave two mirror fixes), fails), and the position within the site box (of
+    ``box_anchors``, default ``anchors``) and the common bias within its limit. The final status also needs
+    :func:`verified`. ``residuals``: :func:`range_residuals` of these arguments when the caller has them."""
+    limits = tuning.integrity
+    res = range_residuals(anchors, ranges, p, bias, dz) if residuals is None else residuals
+    used = np.isfinite(res) & (weights >= REJECT_WEIGHT)
+    enough = used.sum(axis=1) >= max(unknowns, MIN_RANGES)
+    ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & enough
+    box = site_box(anchors if box_anchors is None else box_anchors, limits)
+    return ok & plausible(p[:, 0], p[:, 1], box, limits, common_bias=bias)
+
+
+def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
+             tuning: Tuning, dz: np.ndarray | None = None) -> np.ndarray:
+    """Per epoch (n,): False where the ranges the fix used cannot vouch for it (RAIM, docs/algorithms.md):
+
+    * it excluded k ranges (robust weight < REJECT_WEIGHT) and the ranges left over-determine it by fewer than
+      k + 1 (to find k faults and still see one more takes 2 k + 1 spare ranges: with fewer, another choice
+      of k ranges to exclude explains the epoch as well), or their protection level
+      (:func:`protection_level`) is above ``alert_limit_m``;
+    * it excluded none, used more than ``MIN_RANGES`` ranges, and their protection level is above
+      ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
+
+    * its epoch has three or four ranges (2D) and the fix lies beyond the line of two of the used anchors, on the
+      far side from the others, by more than half the ambiguity distance (:func:`mirror_ambiguous`): a mirror
+      that at most two faults in all explain (five ranges with one excluded would take three: not tested).
+
+    A fix on three ranges that excluded nothing is not held to a protection level (one spare range at most: it
+    is 2-5 m nearly everywhere, and taken at a fix metres off it did not bound the error either)."""
+    valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
+    used = valid & (weights >= REJECT_WEIGHT)
+    excluded = (valid & ~used).sum(axis=1)
+    n_used = used.sum(axis=1)
+    dof = n_used - unknowns
+    out = (excluded == 0) | (dof > excluded)
+    rows = np.flatnonzero(out & ((excluded > 0) | ((dof > 0) & (n_used > MIN_RANGES))))
+    if len(rows):
+        limits = tuning.integrity
+        hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),
+                               limits.alpha, dz)
+        out[rows] = hpl <= np.where(excluded[rows] > 0, limits.alert_limit_m, limits.protection_limit_m)
+    if anchors.shape[1] == 2:
+        few = np.flatnonzero(out & (valid.sum(axis=1) <= MIRROR_MAX_RANGES))  # a mirror of <= 2 faults in all
+        out[few] = ~mirror_ambiguous(anchors, p[few], used[few], tuning)
+    return out
+
+
+def mirror_ambiguous(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, tuning: Tuning) -> np.ndarray:
+    """Per epoch (n,) of fixes p (n, >= 2) on the ``used`` ranges (n, m) of 2D ``anchors``: True where the fix
+    lies beyond the line of two of the used anchors, on the far side from every other used anchor, by more than
+    half the ambiguity distance (:func:`ambiguous`): its mirror image across that line is as far from those two
+    anchors as the fix (slant ranges too: dz is unchanged) and nearer every other one, so the same ranges with
+    a positive fault (NLOS, the common one) on each of the others explain it exactly as well. On three ranges
+    that is one fault, which one spare range cannot see; on four, two at once, which two spare ranges cannot
+    tell from the mirror either. A fix inside the used anchors' convex hull has no such line (only ranges too
+    short, a rarer fault, would explain a mirror). Epochs with more used ranges than ``MIRROR_MAX_RANGES``
+    (three faults at once or more) are not tested (False)."""
+    limit = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * tuning.integrity.test_sigma(tuning.range_sigma_m))
+    lines = _anchor_lines(np.ascontiguousarray(anchors[:, :2], dtype=float).tobytes(), len(anchors))
+    count = used.sum(axis=1)
+    xy = np.nan_to_num(p[:, :2])
+    out = (count >= MIN_RANGES) & (count <= MIRROR_MAX_RANGES)
+    step = max(1, _MIRROR_CHUNK // max(len(lines[0]), 1))  # rows at a time: (rows, pairs) arrays stay small
+    tested = np.flatnonzero(out)
+    for a in range(0, len(tested), step):
+        rows = tested[a:a + step]
+        out[rows] = _beyond_a_line(xy[rows], used[rows], count[rows], limit, *lines)
+    return out
+
+
+def _beyond_a_line(xy: np.ndarray, used: np.ndarray, count: np.ndarray, limit: float, pair_i: np.ndarray,
+                   pair_j: np.ndarray, origin: np.ndarray, t: np.ndarray, length: np.ndarray, pos: np.ndarray,
+                   neg: np.ndarray) -> np.ndarray:
+    """:func:`mirror_ambiguous` of fixes xy (n, 2) on ``used`` (n, m) with the site's :func:`_anchor_lines`: the
+    fixes' signed distances to every pair's line (n, pairs), and whether every other used anchor is on the far
+    side (by more than ``limit``) of one line of a used pair."""
+    side_fix = (t[:, 0] * (xy[:, 1:2] - origin[:, 1]) - t[:, 1] * (xy[:, 0:1] - origin[:, 0])) / length
+    u = used.astype(np.int64)
+    far = (side_fix < -limit) * (u @ pos) + (side_fix > limit) * (u @ neg)  # used others on the far side
+    return (used[:, pair_i] & used[:, pair_j] & (far == (count - 2)[:, None])).any(axis=1)
+
+
+@lru_cache(maxsize=16)
+def _anchor_lines(xy: bytes, m: int) -> tuple[np.ndarray, ...]:
+    """Per site (the anchors' (m, 2) coordinates as bytes), the line of every anchor pair i < j for
+    :func:`mirror_ambiguous`: (i, j, a_i, t = a_j - a_i, its length (at least _EPS)) and which side of it every
+    other anchor lies on, as (m, pairs) 0/1 tables: positive (pos) or negative (neg) cross product (an anchor on
+    the line, or of the pair: neither)."""
+    anchors = np.frombuffer(xy, dtype=float).reshape(m, 2)
+    pairs = np.array(list(combinations(range(m), 2)), dtype=np.int64).reshape(-1, 2)
+    pair_i, pair_j = pairs[:, 0], pairs[:, 1]
+    origin, t = anchors[pair_i], anchors[pair_j] - anchors[pair_i]
+    length = np.maximum(np.hypot(t[:, 0], t[:, 1]), _EPS)
+    side = np.sign(t[:, 0:1] * (anchors[:, 1] - origin[:, 1:2]) - t[:, 1:2] * (anchors[:, 0] - origin[:, 0:1]))
+    side[np.arange(len(pairs)), pair_i] = side[np.arange(len(pairs)), pair_j] = 0.0  # (pairs, m)
+    return pair_i, pair_j, origin, t, length, (side > 0).T.astype(np.int64), (side < 0).T.astype(np.int64)
+
+
+AMBIGUITY_SIGMAS = 4.0  # consensus: another passing candidate this many test sigmas away (at least ...)
+AMBIGUITY_MIN_M = 0.5  # ... this many metres) makes the fix ambiguous: suspect
+
+
+def ambiguous(epoch: np.ndarray, cand_xy: np.ndarray, cost: np.ndarray, n: int, fix_xy: np.ndarray,
+              tuning: Tuning) -> np.ndarray:
+    """Per epoch (n,): True where a consensus candidate of that epoch (``epoch``, positions ``cand_xy``) with a
+    finite cost (it passed the method's checks) lies farther than the ambiguity distance from the epoch's
+    final fix ``fix_xy`` (n, 2): two different position sets of ranges agree, and nothing says which."""
+    limit = max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * tuning.integrity.test_sigma(tuning.range_sigma_m))
+    d = np.sqrt(((cand_xy[:, :2] - fix_xy[epoch, :2]) ** 2).sum(axis=1))
+    far = np.isfinite(cost) & (d > limit)
+    out = np.zeros(n, dtype=bool)
+    out[epoch[far]] = True
+    return out
+
+
+def mark_suspect(status: list[str], passed: np.ndarray) -> None:
+    """``ok`` fixes that failed their integrity test become ``suspect`` (numbers kept)."""
+    for i in np.flatnonzero(~passed).tolist():
+        if status[i] == STATUS_OK:
+            status[i] = STATUS_SUSPECT
