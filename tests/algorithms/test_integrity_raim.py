@@ -3,6 +3,8 @@ bound, and the 4-anchor faults that were `ok` metres off before."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -73,6 +75,16 @@ def test_no_redundancy_left_has_an_infinite_protection_level() -> None:
     used = np.array([[True, True, True, False]])
     assert np.isinf(protection_level(anchors, np.array([[3.0, 4.0, 0.2]]), used, 3, 0.25, 1e-3)).all()
     assert np.isfinite(protection_level(anchors, np.array([[3.0, 4.0]]), used, 2, 0.25, 1e-3)).all()
+
+
+def test_no_redundancy_gives_inf_without_a_numpy_warning() -> None:
+    """inf * 0 (an unseen fault's slope times the zero threshold of no dof) warned 'invalid value'."""
+    anchors = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])
+    used = np.array([[True, True, True, False], [True, True, True, True]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        hpl = protection_level(anchors, np.array([[3.0, 4.0, 0.2], [3.0, 4.0, 0.2]]), used, 3, 0.25, 1e-3)
+    assert np.isinf(hpl[0]) and np.isfinite(hpl[1])
 
 
 def test_a_lone_near_zero_range_on_four_anchors_is_never_ok_far_off() -> None:

@@ -54,7 +54,10 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
                                    np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
     thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
     pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
-    return np.where(ok, slope.max(axis=1, initial=0.0) * pbias, np.inf)
+    worst = slope.max(axis=1, initial=0.0)
+    hpl = np.full(len(worst), np.inf)  # the product only where it is a bound: inf * 0 (no dof) is no number
+    np.multiply(worst, pbias, out=hpl, where=ok & np.isfinite(worst))
+    return hpl
 
 
 def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
