@@ -13,7 +13,14 @@ from itertools import combinations
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, Tuning
-from uwbcli.algorithms.geometry import _EPS, MIN_RANGES, jacobian, range_residuals, solve_normal_into
+from uwbcli.algorithms.geometry import (
+    _EPS,
+    MIN_RANGES,
+    distances,
+    jacobian,
+    range_residuals,
+    solve_normal_into,
+)
 from uwbcli.algorithms.integrity import STATUS_SUSPECT, chi2_threshold, consistent, plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
@@ -91,7 +98,9 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
 
     * its epoch has three or four ranges (2D) and the fix lies beyond the line of two of the used anchors, on the
       far side from the others, by more than half the ambiguity distance (:func:`mirror_ambiguous`): a mirror
-      that at most two faults in all explain (five ranges with one excluded would take three: not tested).
+      that at most two faults in all explain;
+    * its epoch has more ranges, it used four (2D), and its mirror explains the epoch with positive faults
+      where the fix needs a range too short (:func:`short_exclusion_mirror`).
 
     A fix on three ranges that excluded nothing is not held to a protection level (one spare range at most: it
     is 2-5 m nearly everywhere, and taken at a fix metres off it did not bound the error either)."""
@@ -110,6 +119,46 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
     if anchors.shape[1] == 2:
         few = np.flatnonzero(out & (valid.sum(axis=1) <= MIRROR_MAX_RANGES))  # a mirror of <= 2 faults in all
         out[few] = ~mirror_ambiguous(anchors, p[few], used[few], tuning)
+        more = np.flatnonzero(out & (valid.sum(axis=1) > MIRROR_MAX_RANGES) & (n_used <= MIRROR_MAX_RANGES))
+        if len(more):
+            out[more] = ~short_exclusion_mirror(anchors, ranges[more], p[more], used[more], tuning, dz)
+    return out
+
+
+def short_exclusion_mirror(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, used: np.ndarray,
+                           tuning: Tuning, dz: np.ndarray | None = None) -> np.ndarray:
+    """Per epoch (n,) of 2D fixes p (n, >= 2) that used at most ``MIRROR_MAX_RANGES`` of their ranges and
+    excluded the others: True where every excluded range is too *short* at the fix (it says the tag is nearer
+    its anchor) and the fix lies beyond the line of two used anchors, every other used anchor on the far side,
+    by more than half the ambiguity distance (as :func:`mirror_ambiguous`), with every excluded range at most
+    one range's consistency bound (``sigma_t sqrt(chi2_isf(alpha, 1))``) short at the mirror image. The fix
+    explains the epoch with a negative fault (NLOS never shortens a range: only a stale value, a mis-surveyed
+    anchor or a near-zero report does, and a near-zero range stays short at the mirror too); the mirror with
+    positive (NLOS) faults on the two used ranges across the line and at most a positive one on each excluded
+    range: two faults at once that the spare ranges cannot tell from one, as on a four-range epoch."""
+    limits = tuning.integrity
+    sigma = limits.test_sigma(tuning.range_sigma_m)
+    valid = np.isfinite(ranges)
+    excluded = valid & ~used
+    residual = range_residuals(anchors[:, :2], ranges, p[:, :2], dz=dz)
+    out = np.zeros(len(ranges), dtype=bool)
+    rows = np.flatnonzero(excluded.any(axis=1) & np.where(excluded, residual < 0.0, True).all(axis=1))
+    if len(rows) == 0:
+        return out
+    limit = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * sigma)
+    fit = sigma * float(np.sqrt(chi2_threshold(1, limits.alpha)))
+    pair_i, pair_j, origin, t, length, pos, neg = _anchor_lines(
+        np.ascontiguousarray(anchors[:, :2], dtype=float).tobytes(), len(anchors))
+    xy, u, r, ex = np.nan_to_num(p[rows, :2]), used[rows], ranges[rows], excluded[rows]
+    side = (t[:, 0] * (xy[:, 1:2] - origin[:, 1]) - t[:, 1] * (xy[:, 0:1] - origin[:, 0])) / length  # (n, pairs)
+    ui = u.astype(np.int64)
+    far = (side < -limit) * (ui @ pos) + (side > limit) * (ui @ neg)  # used others on the far side
+    beyond = u[:, pair_i] & u[:, pair_j] & (far == (ui.sum(axis=1) - 2)[:, None])
+    normal = np.column_stack([-t[:, 1], t[:, 0]]) / length[:, None]  # (pairs, 2): side = normal . (xy - origin)
+    mirror = xy[:, None, :] - 2.0 * side[..., None] * normal[None]  # (n, pairs, 2)
+    h = distances(anchors[:, :2], mirror.reshape(-1, 2), dz).reshape(len(rows), len(pair_i), -1)
+    fits = np.where(ex[:, None, :], r[:, None, :] - h >= -fit, True).all(axis=2)
+    out[rows] = (beyond & fits).any(axis=1)
     return out
 
 
