@@ -26,7 +26,8 @@ Two parts, both vectorised over epochs:
   anchors, on the far side from the others, by more than half the ambiguity distance
   (:func:`uwbcli.algorithms.raim.mirror_ambiguous`): its mirror image there fits the same ranges with a
   positive (NLOS) fault on each other range as well (the paper's room with one NLOS range in five left ok
-  fixes up to 11 m off).
+  fixes up to 11 m off); on 5 or more ranges of which it used 4, the same where it excluded the others as too
+  short and they are not too short at the mirror (:func:`uwbcli.algorithms.raim.short_exclusion_mirror`).
 
 A fix that fails either gets status ``suspect`` (``STATUS_SUSPECT``): its numbers are still written (a user
 may want to see them) but scripts that keep ``status == ok`` drop it, and the filters never (re)start on it.
