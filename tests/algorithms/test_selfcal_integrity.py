@@ -9,8 +9,10 @@ import pytest
 from uwbcli.algorithms.integrity import STATUS_SUSPECT, IntegrityLimits
 from uwbcli.algorithms.selfcal import SelfCal, self_calibrate
 from uwbcli.algorithms.selfcal.options import MOTION_MOVING, MOTION_STATIC, MOTION_STRAIGHT
+from uwbcli.algorithms.selfcal.result import neighbours_pass
 from uwbcli.model import RangeTable
 from uwbcli.simulate import Scenario, simulate_walk
+from uwbcli.simulate.faults import BlockedAnchor
 
 # the LIAS-CUHKSZ room (samples/lias/site.json), horizontal
 LIAS = {"A0": (-3.42, 3.01), "A1": (0.0, 3.01), "A2": (3.61, 2.98), "A3": (3.60, 0.0), "A4": (3.57, -3.01),
@@ -18,16 +20,17 @@ LIAS = {"A0": (-3.42, 3.01), "A1": (0.0, 3.01), "A2": (3.61, 2.98), "A3": (3.60,
 SQUARE = {"A0": (0.0, 0.0), "A1": (10.0, 0.0), "A2": (10.0, 8.0), "A3": (0.0, 8.0)}
 
 
-def _run(blocked: str | None, seed: int = 0, **scenario):
+def _run(blocked: str | list[BlockedAnchor] | None, seed: int = 0, **scenario):
     """A 60 s simulated session through the SelfCal estimator; ``blocked``: that anchor's ranges get a 1-2 m
-    NLOS excess (uniform, every range: the anchor is behind a wall)."""
+    NLOS excess (uniform, every range: the anchor is behind a wall), or the simulator's blocked spells."""
     if scenario.get("anchors") is None:
         scenario.pop("anchors", None)
-    sim = simulate_walk(Scenario(duration_s=60.0, seed=seed, **scenario))
+    faults = {} if isinstance(blocked, str) or blocked is None else {"blocked": blocked}  # the simulator's own
+    sim = simulate_walk(Scenario(duration_s=60.0, seed=seed, **faults, **scenario))
     tab = RangeTable.from_epochs(sim.epochs)
     ids = sim.site.anchor_ids
     r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
-    if blocked is not None:
+    if isinstance(blocked, str):
         r[:, ids.index(blocked)] += np.random.default_rng(seed + 100).uniform(1.0, 2.0, len(r))
     est = SelfCal(sim.site.anchor_xy(), anchor_ids=ids)
     out = est.run(tab.t, r)
@@ -172,3 +175,28 @@ def test_untestable_ranges_neither_leave_out_nor_stretch_the_spell():
     first, last = tab.t[fault][[0, -1]] - tab.t[0]
     assert len(said) == 1 and f"({first:.2f} to {last:.2f} s into the log)" in said[0], said
     assert f"{int(gone.sum())} more cannot be tested" in said[0] and f"{int(fault.sum())} of 600" in said[0], said
+
+
+def test_rows_amid_a_failed_spell_are_not_ok():
+    # the sweep's s3p_blk36 (`uwb simulate --seed 2 --blocked A1:20:40 --blocked-excess 3 6`): 3 anchors, A1 NLOS
+    # by 3-6 m for 20 s. Nothing can be left out (no probe track without one of 3 anchors); the fit moves the
+    # fault onto A2 and before, 14 rows in the spell passed their own test 1.5-3.4 m off, amid failed rows
+    res, status, err, _ = _run([BlockedAnchor("A1", 20.0, 40.0, 3.0, 6.0)], 2)
+    ok = status == "ok"
+    assert any("most rows within 1 s failed" in w for w in res.warnings)
+    assert err[ok].max() < 1.5
+    assert np.count_nonzero(ok) >= 300  # outside the spell the rows stay ok (344 of 600; before 363)
+
+
+def test_a_row_is_ok_only_when_most_rows_around_it_passed():
+    t = np.arange(100) * 0.1
+    own = np.ones(100, dtype=bool)
+    own[40:60] = False
+    own[50] = True  # alone amid failed rows
+    own[5] = False  # a failed row amid good ones leaves its neighbours ok
+    has_fix = np.ones(100, dtype=bool)
+    has_fix[90:] = False  # rows without a fix count neither way
+    around = neighbours_pass(t, own, has_fix)
+    assert not around[50] and around[4] and around[6] and around[35] and not around[45]
+    assert around[90:].all()
+    assert neighbours_pass(t, np.ones(100, dtype=bool), has_fix).all()

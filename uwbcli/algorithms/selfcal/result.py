@@ -21,6 +21,8 @@ from uwbcli.algorithms.selfcal.options import (
     MIN_EXTENT_M,
     MOTION_MOVING,
     MOTION_STATIC,
+    NEIGHBOUR_FAIL_SHARE,
+    NEIGHBOUR_WINDOW_S,
     REJECT_SIGMA,
     REJECTED_SHARE_WARN,
     SCALE_STD_WARN,
@@ -162,7 +164,8 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
     * precision: the position 1-sigma (``hypot(sx, sy)``, the channels' uncertainty included) at most
       ``MAX_POSITION_SIGMA_M`` (a weakly observable walk leaves the track free to slide with the biases);
     * no range to an anchor whose channel went astray (``astray``: held at 0 because its estimate was beyond
-      the bounds; with 3 anchors one such range can pull a fix metres off and still leave consistent residuals).
+      the bounds; with 3 anchors one such range can pull a fix metres off and still leave consistent residuals);
+    * its neighbours: most rows around it passed the tests above (:func:`neighbours_pass`).
     """
     limits = options.integrity
     n, mu = prob.n, prob.m
@@ -176,11 +179,27 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
     with np.errstate(invalid="ignore"):
         ok_sigma = ~(np.hypot(sx, sy) > MAX_POSITION_SIGMA_M)
     ok_anchor = ~(np.isfinite(res) & astray[None, :]).any(axis=1)
+    own = ok_ranges & ok_place & ok_sigma & ok_anchor
+    ok_around = neighbours_pass(walk.t, own, np.isfinite(res).sum(axis=1) >= MIN_RANGES)
     failures = {"inconsistent ranges": int(np.count_nonzero(~ok_ranges)),
                 "off the site or implausible channels": int(np.count_nonzero(~ok_place)),
                 f"position 1-sigma above {MAX_POSITION_SIGMA_M:g} m": int(np.count_nonzero(~ok_sigma)),
-                "a range to an anchor whose channel went astray": int(np.count_nonzero(~ok_anchor))}
-    return ok_ranges & ok_place & ok_sigma & ok_anchor, failures
+                "a range to an anchor whose channel went astray": int(np.count_nonzero(~ok_anchor)),
+                f"most rows within {NEIGHBOUR_WINDOW_S:g} s failed": int(np.count_nonzero(own & ~ok_around))}
+    return own & ok_around, failures
+
+
+def neighbours_pass(t: np.ndarray, own: np.ndarray, has_fix: np.ndarray) -> np.ndarray:
+    """Per epoch: True where at most ``NEIGHBOUR_FAIL_SHARE`` of the rows with a fix within
+    ``NEIGHBOUR_WINDOW_S`` seconds (itself included) failed their own test (``own`` False). A smoothed track's
+    fix rests on its neighbours' ranges through the motion prior: amid a spell of failed rows a row whose own
+    residuals look consistent is one where the fit moved the fault onto another channel (3 anchors, A1 +3-6 m
+    for 20 s: `ok` rows 3.4 m off), not one the ranges vouch for."""
+    fail = np.concatenate([[0], np.cumsum(has_fix & ~own)])
+    rows = np.concatenate([[0], np.cumsum(has_fix)])
+    lo = np.searchsorted(t, t - NEIGHBOUR_WINDOW_S, side="left")
+    hi = np.searchsorted(t, t + NEIGHBOUR_WINDOW_S, side="right")
+    return (fail[hi] - fail[lo]) <= NEIGHBOUR_FAIL_SHARE * np.maximum(rows[hi] - rows[lo], 1)
 
 
 def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.ndarray, zw: np.ndarray, sigma: float,
