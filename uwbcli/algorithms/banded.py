@@ -37,9 +37,13 @@ def band_cholesky_into(abT: np.ndarray) -> int:
     return int(info)
 
 
+SELFCAL_BAND = 6  # selfcal's half-bandwidth (4 states an epoch, the motion rows couple two epochs' positions)
+
+
 @overload(band_cholesky_into)
 def _band_cholesky_loops(abT):  # numba types
     fma = _fused_multiply_add()
+    w = SELFCAL_BAND  # a constant of the compiled code: its loops' trip counts are known, so unrolled
 
     def loops(abT):  # pbtf2's order: column j finished, then its rank-1 update of the next u columns
         n, width = abT.shape
@@ -51,6 +55,14 @@ def _band_cholesky_loops(abT):  # numba types
             ajj = math.sqrt(ajj)
             abT[j, u] = ajj
             scale = 1.0 / ajj  # as pbtf2: times the reciprocal
+            if u == w and j + w < n:  # selfcal's band, a full window: the same operations, 3x faster
+                for a in range(1, w + 1):
+                    abT[j + a, w - a] *= scale
+                for b in range(1, w + 1):
+                    minus_ub = -abT[j + b, w - b]
+                    for a in range(1, b + 1):
+                        abT[j + b, w + a - b] = fma(minus_ub, abT[j + a, w - a], abT[j + b, w + a - b])
+                continue
             kn = min(u, n - 1 - j)
             for a in range(1, kn + 1):
                 abT[j + a, u - a] *= scale  # U[j, j + a]
