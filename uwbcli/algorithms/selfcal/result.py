@@ -165,7 +165,8 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
       ``MAX_POSITION_SIGMA_M`` (a weakly observable walk leaves the track free to slide with the biases);
     * no range to an anchor whose channel went astray (``astray``: held at 0 because its estimate was beyond
       the bounds; with 3 anchors one such range can pull a fix metres off and still leave consistent residuals);
-    * its neighbours: most rows around it passed the tests above (:func:`neighbours_pass`).
+    * on 3 anchors (where a faulted spell cannot be left out), its neighbours: most rows around it passed the
+      tests above (:func:`neighbours_pass`).
     """
     limits = options.integrity
     n, mu = prob.n, prob.m
@@ -180,7 +181,8 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
         ok_sigma = ~(np.hypot(sx, sy) > MAX_POSITION_SIGMA_M)
     ok_anchor = ~(np.isfinite(res) & astray[None, :]).any(axis=1)
     own = ok_ranges & ok_place & ok_sigma & ok_anchor
-    ok_around = neighbours_pass(walk.t, own, np.isfinite(res).sum(axis=1) >= MIN_RANGES)
+    ok_around = (neighbours_pass(walk.t, own, np.isfinite(res).sum(axis=1) >= MIN_RANGES) if mu <= MIN_RANGES
+                 else np.ones(n, dtype=bool))  # 3 anchors: nothing can be left out, a row has 1 spare range
     failures = {"inconsistent ranges": int(np.count_nonzero(~ok_ranges)),
                 "off the site or implausible channels": int(np.count_nonzero(~ok_place)),
                 f"position 1-sigma above {MAX_POSITION_SIGMA_M:g} m": int(np.count_nonzero(~ok_sigma)),
