@@ -41,11 +41,13 @@ Rows = tuple[np.ndarray, ...]  # per epoch: status code, rejected, dt, x^-, P^-,
 # time of the first of them, whether a restart is pending (1.0), and the tag's running epoch interval (s; 0:
 # none yet), the yardstick of a gap (:func:`wide_prior`); the clean epochs a restarted track still needs before
 # it is ok (:data:`CONFIRM_EPOCHS`), the time a restart was asked for by the gate (LOST) and whether the last epoch
-# with ranges kept more of them than it rejected (1.0; :func:`contradicts`).
-T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL, PROBATION, LOST_SINCE, HELD = 0, 1, 2, 3, 4, 5, 6, 7, 8
-CLOCK_SIZE = 9
+# with ranges kept more of them than it rejected (1.0; :func:`contradicts`), and the time of the last verified
+# epoch (ok, with a spare range: :func:`coasting`).
+T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL, PROBATION, LOST_SINCE, HELD, VERIFIED = range(10)
+CLOCK_SIZE = 10
 LOST = 2.0  # clock[RESTART] when the gate asked for the restart (the track's own ranges outvoted or rejected it)
 CONFIRM_EPOCHS = 3  # a restarted track is ok from its CONFIRM_EPOCHS-th clean epoch on (settle: the probation)
+COAST_S = 1.0  # an ok epoch without a spare range (2 kept) is ok at most this long after the last verified one
 CONTRADICTED_WAIT_S = 30.0  # a gate-asked restart refuses fixes that contradict the track for at most this long
 # Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
 OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
@@ -194,6 +196,21 @@ def outvoted(used: int, rejected: int) -> bool:
 
 
 @njit
+def coasting(status: int, own: int, used: int, now: float, clock: np.ndarray) -> int:
+    """An epoch's status after the coasting rule (own: its status before the probation): an ok epoch without a
+    spare range (two ranges kept, none or some rejected: nothing in the epoch can show a fault, the prior alone
+    vouches for it) is ok only within COAST_S of the track's last verified epoch (ok, with a spare range), the
+    time clock[VERIFIED] this keeps. Three anchors, A0's range frozen for 20 s and dropped as stale (`--seed 2
+    --stale A0:20:20`): the filter ran on A1 and A2 alone, ok for 20 s, their uncalibrated biases 1.2 m off at
+    once, then across their line on the mirror side, 3.6 m off (ekf, ckf; ekf-c 2.4 m)."""
+    if own == OK and used > POSITION_DOF:
+        clock[VERIFIED] = now
+    elif status == OK and now - clock[VERIFIED] > COAST_S:
+        return SUSPECT
+    return status
+
+
+@njit
 def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
            limits: Limits, out: Rows, s: Scratch) -> None:
     """Epoch k's filter result (used, rejected, consistent; x^-, P^-, x, P in ``s``) into the state (x, P,
@@ -224,6 +241,7 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
         clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
     if used + rejected:
         clock[HELD] = 1.0 if used > rejected else 0.0
+    own = status
     if clock[PROBATION] > 0.0 and used + rejected:
         # a restarted track on probation (CONFIRM_EPOCHS): its start was one epoch's fix, which a fault its one or
         # two spare ranges could not show may have placed metres off (a 2.4 m spike on one of four ranges passed
@@ -238,6 +256,7 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
             clock[PROBATION] = min(clock[PROBATION] + 1.0, CONFIRM_EPOCHS)
         if clock[PROBATION] > 0.0 and status == OK:
             status = SUSPECT
+    status = coasting(status, own, used, now, clock)  # no spare range: ok only shortly after a verified epoch
     if rejected or not consistent:
         if 2 * rejected > used + rejected or not consistent or unverified:  # most rejected, inconsistent: lost?
             if clock[GATED_RUN] == 0:

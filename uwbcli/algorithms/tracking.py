@@ -29,6 +29,9 @@ Re-initialisation (status ``reinitialised``): the same first fix is taken again,
 * after a time jump (an epoch more than ``MAX_BACK_S`` before the filter's time: a spliced log), or when the
   state is implausible (off the site's box, a bias beyond ``max_bias_m``): status ``suspect`` until then.
 
+An epoch of two ranges (no spare one) is ``ok`` only within ``epochs.COAST_S`` of the last epoch with a spare
+range (``epochs.coasting``).
+
 History: every epoch from the first fix on appends a :class:`FilterStep` (t, dt, F, prior and posterior
 x/P, status, reset), what a Rauch-Tung-Striebel smoother needs; a (re)initialisation stores the new start
 as its prior with F = I and ``reset = True``. The steps are kept as the kernels' own row arrays (one
@@ -62,6 +65,7 @@ from uwbcli.algorithms.epochs import (
     STATUS_REINIT,
     STATUS_SUSPECT,
     SUSPECT,
+    VERIFIED,
     WAITING,
     EpochResult,
     Limits,
@@ -203,11 +207,14 @@ class TrackingFilter(FilterState, Estimator):
             self._history.append(np.array([float(t)]), np.array([float(dt)]), xs, Ps, xs, Ps,
                                  np.array([STATUS_NAMES.index(status)], dtype=np.int64), np.ones(1, dtype=bool))
 
-    def _start(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
+    def _start(self, t: float, x: np.ndarray, P: np.ndarray, probation: float = 0.0) -> None:
+        """(Re)start at t from (x, P); ``probation``: the clean epochs the track needs before it is ok (a start
+        from a log's fix: CONFIRM_EPOCHS; a state the caller gives: none)."""
         self.x = x
         self.P = P
         self._clock[:5] = (t, t, 0.0, self._clock[GATED_SINCE], 0.0)  # the epoch interval is the log's: kept
-        self._clock[PROBATION] = 0.0  # a start from a log's fix is put on probation after this (_track)
+        self._clock[PROBATION] = probation
+        self._clock[VERIFIED] = t  # the start's fix passed its integrity test (epochs.coasting)
         self.initialized = True
         self._no_innovation()
 
@@ -259,8 +266,7 @@ class TrackingFilter(FilterState, Estimator):
             if not self.initialized:  # the first epoch with a fix (tried in batches); the ones before it wait
                 k, start = scan.next_start(k)
                 if start is not None:
-                    self._start(t[k], *start)
-                    self._clock[PROBATION] = CONFIRM_EPOCHS
+                    self._start(t[k], *start, probation=CONFIRM_EPOCHS)
                     status[k], x_out[k], P_out[k], xp_out[k], Pp_out[k], reset[k] = (SUSPECT, self._x, self._P,
                                                                                      self._x, self._P, True)
                 k += 1
@@ -272,8 +278,7 @@ class TrackingFilter(FilterState, Estimator):
                 start = pending = None  # the track goes on (suspect), the next fix is tried
             if start is not None:
                 self.rejected = 0
-                self._start(now, *start)
-                self._clock[PROBATION] = CONFIRM_EPOCHS
+                self._start(now, *start, probation=CONFIRM_EPOCHS)
                 status[k], rejected[k], dt_out[k], x_out[k], P_out[k] = REINIT, 0, dt, self._x, self._P
                 xp_out[k], Pp_out[k], reset[k] = self._x, self._P, True
                 k += 1
