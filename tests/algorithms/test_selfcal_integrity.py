@@ -200,3 +200,24 @@ def test_a_row_is_ok_only_when_most_rows_around_it_passed():
     assert not around[50] and around[4] and around[6] and around[35] and not around[45]
     assert around[90:].all()
     assert neighbours_pass(t, np.ones(100, dtype=bool), has_fix).all()
+
+
+@pytest.mark.parametrize("anchors", [
+    {"A0": (0.0, 0.0), "A1": (8.0, 0.05), "A2": (16.0, -0.05), "A3": (24.0, 0.0)},  # a corridor: nearly in a line
+    {"A0": (0.0, 0.0), "A1": (7.0, 0.0), "A2": (14.0, 0.0), "A3": (20.0, 0.0)},  # one wall: exactly in a line
+])
+def test_anchors_in_a_line_give_no_ok_row(anchors):
+    """The red team's corridor and wall (red9 F3): the ranges cannot tell which side of the anchors' line the tag
+    walks, and the fit carried the track to the wrong side with channel errors that fit it (ok rows 3.8 m off;
+    on the exact line the covariance failed, and its NaN 1-sigma passed the precision test)."""
+    result, status, err, _ = _run(None, seed=3, anchors=anchors, loop=(2.0, 1.5, 18.0, 5.5))
+    assert not (status == "ok").any()
+    assert any("nearly in a line" in w for w in result.warnings)
+
+
+def test_a_triangle_keeps_its_rows_off_the_edges():
+    """The mirror test tries only lines every other anchor is near: the paper's triangle and the square keep
+    every row (the clean-walk availability of selfcal)."""
+    for anchors in (None, SQUARE):
+        _, status, err, _ = _run(None, seed=1, anchors=anchors)
+        assert (status == "ok").mean() > 0.98 and err[status == "ok"].max() < 0.5

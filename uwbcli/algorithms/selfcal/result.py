@@ -21,6 +21,7 @@ from uwbcli.algorithms.selfcal.options import (
     MIN_EXTENT_M,
     MOTION_MOVING,
     MOTION_STATIC,
+    NEAR_LINE_SHARE,
     NEIGHBOUR_FAIL_SHARE,
     NEIGHBOUR_WINDOW_S,
     REJECT_SIGMA,
@@ -178,17 +179,35 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
     ok_place = plausible(states[:, 0], states[:, 1], box, limits, np.broadcast_to(bias, (n, mu)),
                          np.broadcast_to(scale, (n, mu)))
     with np.errstate(invalid="ignore"):
-        ok_sigma = ~(np.hypot(sx, sy) > MAX_POSITION_SIGMA_M)
+        ok_sigma = np.hypot(sx, sy) <= MAX_POSITION_SIGMA_M  # no covariance (NaN): the precision is not known
     ok_anchor = ~(np.isfinite(res) & astray[None, :]).any(axis=1)
-    own = ok_ranges & ok_place & ok_sigma & ok_anchor
+    ok_side = np.full(n, not nearly_in_a_line(prob.anchors))
+    own = ok_ranges & ok_place & ok_sigma & ok_anchor & ok_side
     ok_around = (neighbours_pass(walk.t, own, np.isfinite(res).sum(axis=1) >= MIN_RANGES) if mu <= MIN_RANGES
                  else np.ones(n, dtype=bool))  # 3 anchors: nothing can be left out, a row has 1 spare range
     failures = {"inconsistent ranges": int(np.count_nonzero(~ok_ranges)),
                 "off the site or implausible channels": int(np.count_nonzero(~ok_place)),
                 f"position 1-sigma above {MAX_POSITION_SIGMA_M:g} m": int(np.count_nonzero(~ok_sigma)),
                 "a range to an anchor whose channel went astray": int(np.count_nonzero(~ok_anchor)),
+                "the anchors are nearly in a line: which side of it the tag is, cannot be told":
+                    int(np.count_nonzero(~ok_side)),
                 f"most rows within {NEIGHBOUR_WINDOW_S:g} s failed": int(np.count_nonzero(own & ~ok_around))}
     return own & ok_around, failures
+
+
+def nearly_in_a_line(anchors: np.ndarray) -> bool:
+    """Whether every anchor lies within ``NEAR_LINE_SHARE`` of the site's extent of one line (a corridor, one
+    wall). Then the ranges hardly tell which side of it the tag is, and near it not how far: selfcal's fit carried
+    the red team's tracks to the wrong side with channel errors that fit them (4 anchors along 24 m: `ok` rows
+    3.8 m off; 20 m of wall, anchors up to 0.5 m off its line: 9 m off; on the exact line 1.5 m, the covariance
+    failed). The snapshot methods give no `ok` fix there either."""
+    a = np.asarray(anchors, dtype=float)[:, :2]
+    if len(a) < 3:
+        return True
+    centred = a - a.mean(axis=0)
+    extent = float(np.ptp(a, axis=0).max())
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]  # across the best line (total least squares)
+    return float(np.abs(centred @ normal).max()) <= NEAR_LINE_SHARE * extent
 
 
 def neighbours_pass(t: np.ndarray, own: np.ndarray, has_fix: np.ndarray) -> np.ndarray:
