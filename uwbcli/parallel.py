@@ -39,6 +39,17 @@ class Workers:
     def __post_init__(self) -> None:
         if self.jobs < 1:
             raise UwbError(f"jobs must be at least 1, got {self.jobs}")
+        if self.dask is not None and not self.dask.strip():
+            raise UwbError("the Dask scheduler's address is empty (e.g. tcp://host:8786)")
+
+    def path(self, path: str) -> str:
+        """``path`` as a work unit must be given it: absolute when the units go to a Dask cluster (a worker
+        resolves a relative path against its own directory: other files, or none), as given otherwise (a
+        local worker shares this directory). ``-`` (stdin, stdout) stays ``-``. :func:`run_each` names the
+        input as it was given in an error all the same."""
+        import os
+
+        return os.path.abspath(path) if self.dask and path != "-" else path
 
     @property
     def where(self) -> str:
@@ -208,7 +219,7 @@ def run_each(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], inputs: Seq
             on_done(i, value)
 
     def failed(i: int, err: UwbError) -> None:
-        if err.source is None:  # the line names the input whatever the error knew
+        if err.source is None or err.source == workers.path(inputs[i]):  # the input named as it was given
             err = UwbError(err.message, source=inputs[i], line=err.line, field=err.field)
         failures.inputs.append(inputs[i])
         if report is not None:

@@ -264,3 +264,29 @@ def test_dask_units_run_inside_the_contexts(dask_cluster):
     got = run_units(decimal.Decimal.__truediv__, [(decimal.Decimal(1), decimal.Decimal(3))],
                     Workers(dask=dask_cluster), contexts=[(decimal.localcontext, decimal.Context(prec=4))])
     assert [str(v) for v in got] == ["0.3333"]
+
+
+def test_dask_relative_paths_are_the_users_files(uwb, tmp_path, dask_cluster):
+    """A Dask worker resolves a relative path against its own directory (here: the test's, where no logs/ is):
+    relative LOGs and -o DIR/ are sent absolute, so the user's files are read and written (the red team's
+    ninth round: "-> out/good1.csv" exit 0 with the user's out/ empty), and every name is still the user's."""
+    (tmp_path / "logs").mkdir()
+    shutil.copy(SIM / "walk.csv", tmp_path / "logs" / "a.csv")
+    shutil.copy(SIM / "walk.mcap", tmp_path / "logs" / "b.mcap")
+    dsk = uwb("localize", "logs/a.csv", "logs/b.mcap", "--site", SITE, "--algo", "ils", "-o", "out/", "--dask",
+              dask_cluster, cwd=tmp_path)
+    seq = uwb("localize", "logs/a.csv", "--site", SITE, "--algo", "ils", "-o", "seq.csv", cwd=tmp_path)
+    assert dsk.returncode == seq.returncode == 0, dsk.stderr.decode()
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.csv", "b.csv"]
+    assert (tmp_path / "out" / "a.csv").read_bytes() == (tmp_path / "seq.csv").read_bytes()
+    bench = uwb("bench", "logs/a.csv", "logs/b.mcap", "--site", SITE, "--truth", SIM / "truth.csv", "--algo", "ils",
+                "--repeat", "1", "--json", "-", "--dask", dask_cluster, cwd=tmp_path)
+    assert bench.returncode == 0, bench.stderr.decode()
+    assert json.loads(bench.stdout)["logs"] == ["logs/a.csv", "logs/b.mcap"]  # as given, as a sequential run
+    info = uwb("info", "logs/a.csv", "logs/gone.csv", "--json", "--dask", dask_cluster, cwd=tmp_path)
+    assert info.returncode == 1
+    assert info.stderr.decode().strip() == "uwb: error: logs/gone.csv: no such file"
+    assert [s["source"] for s in json.loads(info.stdout)] == ["logs/a.csv"]
+    empty = uwb("info", "logs/a.csv", "--dask", "", cwd=tmp_path)  # not a silent sequential run
+    assert empty.returncode == 2
+    assert b"the Dask scheduler's address is empty" in empty.stderr

@@ -263,8 +263,15 @@ INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "ma
 jobs_option = click.option(
     "-j", "--jobs", type=integer(1, 1024), default=1, show_default=True, metavar="N",
     help="Run the files (and Monte-Carlo runs) in N local processes; the outputs are byte-identical to N = 1.")
+def _dask_address(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--dask ADDRESS``: an empty one is a usage error (not a silent sequential run)."""
+    if value is not None and not value.strip():
+        raise click.BadParameter("the Dask scheduler's address is empty (e.g. tcp://host:8786)", ctx=ctx, param=param)
+    return value
+
+
 dask_option = click.option(
-    "--dask", "dask_address", metavar="ADDRESS",
+    "--dask", "dask_address", metavar="ADDRESS", callback=_dask_address,
     help="Send the same work to the Dask scheduler at ADDRESS (tcp://host:8786; the workers need uwbcli and "
          "the files at the same paths). Needs the 'dask' extra: pip install 'uwbcli[dask]'.")
 out_dir_option = click.option(

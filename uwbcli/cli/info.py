@@ -28,13 +28,19 @@ def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: 
     damage). A bad LOG among several is one error line naming it; the others are summarised (--json: their
     summaries), exit 1 at the end."""
     from uwbcli.io.many import expand_inputs
-    from uwbcli.io.streams import refuse_input_as_output
+    from uwbcli.io.streams import display_name, refuse_input_as_output
     from uwbcli.io.summary import summarise_file
 
     inputs = expand_inputs(log_paths)
     refuse_input_as_output("-", inputs)  # `uwb info walk.csv >> walk.csv` would append the report to the log
-    done, failures = run_logs(summarise_file, [(p,) for p in inputs], inputs, workers_of(jobs, dask_address),
-                              None if as_json else lambda i, summary: _print(summary, table_style))
+    workers = workers_of(jobs, dask_address)
+
+    def named(i: int, summary: dict[str, Any]) -> None:  # as given (a Dask worker was given it absolute)
+        summary["source"] = display_name(inputs[i])
+        if not as_json:
+            _print(summary, table_style)
+
+    done, failures = run_logs(summarise_file, [(workers.path(p),) for p in inputs], inputs, workers, named)
     summaries = [summary for _, summary in done]
     if as_json and (summaries or len(inputs) > 1):  # several: the good logs' summaries (each names its source)
         click.echo(json.dumps(summaries[0] if list(log_paths) == inputs and len(inputs) == 1 else summaries, indent=2))
