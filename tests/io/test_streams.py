@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.conftest import SAMPLES
 from uwbcli.errors import UwbError
 from uwbcli.io import stops
 from uwbcli.io.streams import OutputFile, open_binary_output, open_text_output, output_target, refuse_input_as_output
@@ -45,12 +46,25 @@ def test_errors(tmp_path):
     loop.symlink_to("loop")
     with pytest.raises(UwbError, match="symbolic links"):
         output_target(str(loop))
-    if os.geteuid() != 0:
-        ro = tmp_path / "ro.csv"
-        ro.write_text("keep")
-        ro.chmod(0o444)
-        with pytest.raises(UwbError, match="read-only"):
-            output_target(str(ro))
+    ro = tmp_path / "ro.csv"
+    ro.write_text("keep")
+    ro.chmod(0o444)  # refused by its mode bits, as root too (root's access(W_OK) is always true)
+    with pytest.raises(UwbError, match="read-only"):
+        output_target(str(ro))
+    ro.chmod(0o644)
+    assert output_target(str(ro)).kind == "replace"
+
+
+def test_read_only_output_is_kept_even_as_root(uwb, tmp_path):
+    """`chmod 444` keeps a file (the red team's ninth round: as root, localize replaced it, exit 0)."""
+    keep = tmp_path / "keep.csv"
+    keep.write_text("notes\n")
+    keep.chmod(0o444)
+    r = uwb("localize", SAMPLES / "sim" / "walk.csv", "--site", SAMPLES / "sim" / "site.json", "--algo", "ils",
+            "-o", keep)
+    assert r.returncode == 1
+    assert r.stderr.decode().strip() == f"uwb: error: {keep}: permission denied (the file is read-only)"
+    assert keep.read_text() == "notes\n"
 
 
 def test_failed_block_leaves_the_path_alone(tmp_path):

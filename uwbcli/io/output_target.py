@@ -14,6 +14,7 @@ from uwbcli.model.record import FrozenRecord
 TargetKind = Literal["stdout", "in_place", "new", "replace", "linked"]
 _FD_LINK = r"^/(?:dev/fd|proc/self/fd|proc/thread-self/fd|proc/\d+/fd)/(\d+)$"  # compiled for such a path only
 _STD_FDS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
+_WRITE_BITS = stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH  # none set (chmod a-w, 444): read-only, even for root
 
 
 class OutputTarget(FrozenRecord):
@@ -63,7 +64,9 @@ def _follow(path: str) -> tuple[str, int | None, bool]:
 
 
 def output_target(path: str) -> OutputTarget:
-    """Decide how ``path`` is written (see :class:`OutputTarget`); a directory or a read-only file is an error."""
+    """Decide how ``path`` is written (see :class:`OutputTarget`); a directory or a read-only file is an error:
+    one this user may not write, or one whose mode has no write bit (``chmod a-w``: read-only for root too, who
+    may write anything)."""
     if path == "-":
         return OutputTarget(path, path, "stdout", fd=1)
     target, fd, special = _follow(path)
@@ -79,7 +82,7 @@ def output_target(path: str) -> OutputTarget:
         raise UwbError("is a directory; give a file name", source=path)
     if fd is not None or special or not stat.S_ISREG(st.st_mode):
         return OutputTarget(path, target, "in_place", fd=fd)
-    if not os.access(target, os.W_OK):
+    if not st.st_mode & _WRITE_BITS or not os.access(target, os.W_OK):  # the bits: root's access() is always yes
         raise UwbError("permission denied (the file is read-only)", source=path)
     kind: TargetKind = "linked" if st.st_nlink > 1 else "replace"
     return OutputTarget(path, target, kind, mode=stat.S_IMODE(st.st_mode), owner=(st.st_uid, st.st_gid))
