@@ -9,14 +9,21 @@ Everything here is what the CLI runs, called without click and without printing:
     api.bench_table(result)                                    # one row per method
     api.bench_figures(result)["error_cdf"]                     # a Figure; pyplot's state is never touched
 
-A bad file raises :class:`uwbcli.errors.UwbError` (its message names the file, line and field). pandas is a
-dependency of uwbcli; the figures need matplotlib (the ``plot`` extra).
+A bad file or argument raises :class:`uwbcli.errors.UwbError` (its message names the file, line and field, and
+the API's own argument names: ``tag_height``, not ``--tag-height``), through the CLI's own checks; a path is a
+``str`` or a ``pathlib.Path`` everywhere. pandas is a dependency of uwbcli; the figures need matplotlib (the
+``plot`` extra).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from typing import TYPE_CHECKING, Any
+import functools
+import os
+import re
+from collections.abc import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from uwbcli.errors import UwbError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -28,54 +35,132 @@ if TYPE_CHECKING:
 __all__ = ["bench", "bench_figures", "bench_table", "localize", "read_bench_report", "read_calibration",
            "read_ranges", "read_track", "track_frame", "write_bench_report"]
 
+PathArg = str | os.PathLike[str]
+F = TypeVar("F", bound=Callable[..., Any])
+# the CLI's option names in the messages of the checks the API shares, as the API spells them
+API_NAMES = {"--tag-height": "tag_height", "--smooth": "smooth", "--repeat": "repeat", "--max-gap": "max_gap",
+             "--truth": "truth", "--path": "path", "--calibration": "calibration", "--site": "site",
+             "--scoring": "scoring", "--force": "force=True", "--algo": "algo"}
+_FLAG = re.compile(r"--[a-z][a-z-]*[a-z]")
 
-def read_ranges(path: str | Iterable[str]) -> pd.DataFrame:
+
+def _api_names(text: str | None) -> str | None:
+    return None if text is None else _FLAG.sub(lambda m: API_NAMES.get(m.group(0), m.group(0)), text)
+
+
+def _api_errors(fn: F) -> F:
+    """``fn``'s :class:`UwbError` with the option names of its message and field spelled as the API's."""
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except UwbError as err:
+            message, field = _api_names(err.message), _api_names(err.field)
+            if (message, field) == (err.message, err.field):
+                raise
+            raise type(err)(message or "", source=err.source, line=err.line, field=field) from None
+    return wrapper  # type: ignore[return-value]
+
+
+def _path(value: Any, name: str) -> str:
+    """A path argument (``str``, ``pathlib.Path``, any ``os.PathLike``, ``bytes``) as a ``str``; anything else is
+    a :class:`UwbError` naming the argument."""
+    if isinstance(value, (str, bytes, os.PathLike)):
+        path = os.fsdecode(value)
+        if path:
+            return path
+        raise UwbError("an empty path", field=name)
+    what = "a DataFrame (the API reads files: give the log's path)" if hasattr(value, "columns") else \
+        type(value).__name__
+    raise UwbError(f"needs a file path (str or pathlib.Path), got {what}", field=name)
+
+
+def _paths(value: Any, name: str = "log") -> list[str]:
+    """One path or several (a list, a tuple, any iterable of paths) as a non-empty list of ``str``."""
+    if isinstance(value, (str, bytes, os.PathLike)) or not isinstance(value, Iterable) or hasattr(value, "shape"):
+        return [_path(value, name)]
+    paths = [_path(v, name) for v in value]
+    if not paths:
+        raise UwbError("no log given (an empty list)", field=name)
+    return paths
+
+
+def _log_name(paths: list[str]) -> str:
+    return ", ".join(paths)
+
+
+@_api_errors
+def read_ranges(path: PathArg | Iterable[PathArg]) -> pd.DataFrame:
     """A range log (CSV or MCAP; several paths are joined in order) as a DataFrame: ``t`` (s), ``tag``,
     ``point`` (the reference point label, None where unlabelled), then one float column per anchor in metres
-    (NaN = no range in that epoch). One row per epoch per tag, in file order."""
+    (NaN = no range in that epoch). One row per epoch per tag, in file order. A log without epochs is a
+    :class:`UwbError` naming it, as in ``uwb localize``."""
     import pandas as pd
 
     from uwbcli.io.rangelog import load_range_table
 
-    table = load_range_table(path)
+    table = load_range_table(_paths(path, "path"), require=True)
     frame = pd.DataFrame({"t": table.t, "tag": table.tags, "point": table.points})
     for j, anchor in enumerate(table.anchors):
         frame[anchor] = table.ranges[:, j]
     return frame
 
 
+@_api_errors
 def track_frame(track: Track) -> pd.DataFrame:
     """A :class:`~uwbcli.model.Track` as a DataFrame with the track's columns (``t, tag, x, y, ..., status``)."""
     import pandas as pd
 
+    from uwbcli.model import Track
+
+    _check_type(track, Track, "track", "a uwbcli.model.Track")
     return pd.DataFrame({c: track.data[c] for c in track.columns}, columns=track.columns)
 
 
-def read_track(path: str) -> pd.DataFrame:
+def _check_type(value: Any, kind: type, name: str, what: str) -> None:
+    if not isinstance(value, kind):
+        raise UwbError(f"needs {what}, got {type(value).__name__}", field=name)
+
+
+def _method(algo: Any) -> str:
+    _check_type(algo, str, "algo", "a method name (a str: ils, ckf-c, ...)")
+    return str(algo).strip().lower()
+
+
+@_api_errors
+def read_track(path: PathArg) -> pd.DataFrame:
     """A track written by ``uwb localize`` (CSV or MCAP) as a DataFrame (see docs/formats.md for its columns;
-    scripts keep ``status == "ok"``)."""
+    scripts keep ``status == "ok"``). An MCAP without a track (a range log) is a :class:`UwbError`."""
     from uwbcli.io.track import read_track as read
 
-    return track_frame(read(path))
+    return track_frame(read(_path(path, "path")))
 
 
-def localize(log: str | Iterable[str], site: str, algo: str = "ckf-c", *, calibration: str | None = None,
-             tag_height: float | None = None, smooth: bool = False) -> pd.DataFrame:
+@_api_errors
+def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c", *,
+             calibration: PathArg | None = None, tag_height: float | None = None, smooth: bool = False
+             ) -> pd.DataFrame:
     """``uwb localize LOG --site SITE --algo ALGO`` on a whole log: the track as a DataFrame (one row per
     epoch, the method's columns). ``calibration``: a calibration table to apply (Eq. 5); ``smooth``: a filter's
-    track RTS-smoothed."""
+    track RTS-smoothed. ``tag_height`` is checked as ``--tag-height`` is (a finite height, a 3D site); a log
+    without epochs is an error, as in the CLI."""
     from uwbcli.io.calibration_file import read_calibration as read_cal
     from uwbcli.io.rangelog import load_range_table
     from uwbcli.io.site import read_site
     from uwbcli.localize import check_smooth, localize_table
 
-    check_smooth(algo, smooth)
-    cal = read_cal(calibration) if calibration else None
-    return track_frame(localize_table(load_range_table(log), read_site(site), algo.lower(), calibration=cal,
-                                      tag_height=tag_height, smooth=smooth))
+    method = _method(algo)
+    check_smooth(method, smooth)
+    logs = _paths(log)
+    site_path = _path(site, "site")
+    cal = read_cal(_path(calibration, "calibration")) if calibration is not None else None
+    return track_frame(localize_table(load_range_table(logs, require=True), read_site(site_path), method,
+                                      calibration=cal, tag_height=tag_height, smooth=smooth,
+                                      source=_log_name(logs)))
 
 
-def read_calibration(path: str) -> pd.DataFrame:
+@_api_errors
+def read_calibration(path: PathArg) -> pd.DataFrame:
     """A calibration table (``uwb calibrate``'s JSON) as a DataFrame, one row per channel: ``tag``, ``anchor``,
     ``scale_factor_error``, ``bias_m``, ``samples``, ``points``, ``before_mean_m``, ``before_std_m``,
     ``after_mean_m``, ``after_std_m`` and the channel's extra keys (e.g. ``bias_std_m``). The table-wide values
@@ -85,7 +170,7 @@ def read_calibration(path: str) -> pd.DataFrame:
     from uwbcli.io.calibration_file import calibration_to_dict
     from uwbcli.io.calibration_file import read_calibration as read_cal
 
-    doc = calibration_to_dict(read_cal(path))
+    doc = calibration_to_dict(read_cal(_path(path, "path")))
     rows = []
     for c in doc.get("channels", []):
         row = {k: v for k, v in c.items() if k not in ("before", "after")}
@@ -125,26 +210,29 @@ def _report_frame(doc: dict[str, Any]) -> pd.DataFrame:
     return frame
 
 
-def read_bench_report(path: str) -> pd.DataFrame:
+@_api_errors
+def read_bench_report(path: PathArg) -> pd.DataFrame:
     """A bench report (``uwb bench --json``, one log or Monte Carlo) as a DataFrame indexed by method name, one
     column per figure (``rmse_m``, ``p95_m``, ... ; Monte Carlo: ``rmse_m_mean``, ``rmse_m_std``, ...) and
     ``status_<name>`` counts; the report's other keys (log, truth, timing, ...) are in ``frame.attrs``.
     (``pd.read_json`` cannot read the report: its methods are nested in a document.)"""
-    from uwbcli.errors import UwbError
     from uwbcli.io.jsonfile import read_json
 
-    doc, source = read_json(path)
+    doc, source = read_json(_path(path, "path"))
     if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("uwb-bench"):
         raise UwbError("not a uwb bench report (format uwb-bench/1 or uwb-bench-monte-carlo/1)", source=source)
     return _report_frame(doc)
 
 
-def bench(log: str | Iterable[str], site: str, *, truth: str | None = None, path: str | None = None,
-          methods: Sequence[str] | str = "all", calibration: str | None = None, tag_height: float | None = None,
-          repeat: int = 1, smooth: bool = False, scoring: str = "ok") -> BenchResult:
+@_api_errors
+def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | None = None,
+          path: PathArg | None = None, methods: Sequence[str] | str = "all", calibration: PathArg | None = None,
+          tag_height: float | None = None, repeat: int = 1, smooth: bool = False, scoring: str = "ok",
+          max_gap: float | None = None) -> BenchResult:
     """``uwb bench``: every method in ``methods`` ("all", a comma list or a list) on the log, scored against a
-    truth trajectory (``truth``), a reference path (``path``), or the log's labelled reference points. Returns
-    the :class:`~uwbcli.bench.result.BenchResult`; :func:`bench_table` and :func:`bench_figures` show it."""
+    truth trajectory (``truth``; ``max_gap``: the seconds allowed between an estimate and its truth samples, as
+    ``--max-gap``), a reference path (``path``), or the log's labelled reference points. Returns the
+    :class:`~uwbcli.bench.result.BenchResult`; :func:`bench_table` and :func:`bench_figures` show it."""
     from uwbcli.algorithms import METHOD_NAMES
     from uwbcli.bench.runner import run_bench
     from uwbcli.bench.truth_match import TruthSpec
@@ -154,42 +242,63 @@ def bench(log: str | Iterable[str], site: str, *, truth: str | None = None, path
     from uwbcli.io.truth import read_path_csv, read_truth_csv
 
     names = list(METHOD_NAMES) if methods == "all" else (
-        [m.strip().lower() for m in methods.split(",")] if isinstance(methods, str) else [m.lower() for m in methods])
-    if truth:
-        spec = TruthSpec(trajectory=read_truth_csv(truth))
-    elif path:
-        spec = TruthSpec(path=read_path_csv(path), path_source=path)
+        [m.strip().lower() for m in methods.split(",")] if isinstance(methods, str) else [_method(m) for m in methods])
+    if isinstance(repeat, bool) or not isinstance(repeat, int):
+        raise UwbError(f"must be a whole number of runs, got {repeat!r}", field="repeat")
+    logs, site_path = _paths(log), _path(site, "site")
+    truth_path, path_path = (None if p is None else _path(p, k) for p, k in ((truth, "truth"), (path, "path")))
+    cal_path = None if calibration is None else _path(calibration, "calibration")
+    if truth_path:
+        spec = TruthSpec(trajectory=read_truth_csv(truth_path), tolerance_s=max_gap)
+    elif path_path:
+        spec = TruthSpec(path=read_path_csv(path_path), path_source=path_path)
     else:
         spec = TruthSpec()
-    name = log if isinstance(log, str) else ", ".join(log)
-    return run_bench(load_range_table(log), read_site(site), spec, names, log=name, site_name=site,
-                     calibration=read_cal(calibration) if calibration else None, calibration_name=calibration,
-                     tag_height=tag_height, repeat=repeat, smooth=smooth, scoring=scoring)  # type: ignore[arg-type]
+    result = run_bench(load_range_table(logs, require=True), read_site(site_path), spec, names, log=_log_name(logs),
+                       site_name=site_path, calibration=read_cal(cal_path) if cal_path else None,
+                       calibration_name=cal_path, tag_height=tag_height, repeat=repeat, smooth=smooth,
+                       scoring=scoring)  # type: ignore[arg-type]
+    result.inputs = [p for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
+    return result
 
 
+def _bench_result(result: Any) -> BenchResult:
+    from uwbcli.bench.result import BenchResult
+
+    _check_type(result, BenchResult, "result", "a BenchResult (what api.bench returns)")
+    return result
+
+
+@_api_errors
 def bench_table(result: BenchResult) -> pd.DataFrame:
     """A bench result as a DataFrame indexed by method (best first): the figures of its JSON report."""
     from uwbcli.bench.report import to_json
 
-    return _report_frame(to_json(result))
+    return _report_frame(to_json(_bench_result(result)))
 
 
-def write_bench_report(result: BenchResult, path: str, *, force: bool = False) -> None:
-    """Write a bench result as ``uwb bench --json`` does (format ``uwb-bench/1``; ``-`` for stdout). A recording
-    (an MCAP ``uwb record`` wrote) at ``path`` is refused (UwbError) unless ``force``, as the CLI's ``--force``;
-    any other file there is replaced."""
+@_api_errors
+def write_bench_report(result: BenchResult, path: PathArg, *, force: bool = False) -> None:
+    """Write a bench result as ``uwb bench --json`` does (format ``uwb-bench/1``; ``-`` for stdout). One of the
+    files the bench read (its log, site, truth, path, calibration) is refused (UwbError), as the CLI refuses
+    ``--json walk.csv``; so is a recording (an MCAP ``uwb record`` wrote) unless ``force``, as the CLI's
+    ``--force``; any other file there is replaced."""
     from uwbcli.bench.report import to_json
     from uwbcli.io.jsonfile import write_json
     from uwbcli.io.recording_guard import forcing
+    from uwbcli.io.streams import refuse_input_as_output
 
+    result, out = _bench_result(result), _path(path, "path")
     with forcing(force, switch="force=True"):
-        write_json(to_json(result), path)
+        refuse_input_as_output(out, result.inputs)
+        write_json(to_json(result), out)
 
 
+@_api_errors
 def bench_figures(result: BenchResult) -> dict[str, Figure]:
     """The bench figures by name (tracks, biases, error_cdf, error_time, time_per_epoch; those that apply), as
     matplotlib Figures made without pyplot: show one in a notebook by leaving it last in a cell, save it with
     ``fig.savefig("cdf.svg")``. Needs matplotlib (``pip install 'uwbcli[plot]'``)."""
     from uwbcli.bench.plots import figures
 
-    return figures(result)
+    return figures(_bench_result(result))

@@ -71,8 +71,12 @@ def test_reference_points():
         match_points(site, [None])
 
 
-def test_a_microsecond_off_the_last_sample_is_the_same_time():
-    tr = truth({None: ([0.0, 1.0], [[0, 0], [1, 0]])})
-    m = match_trajectory(tr, np.array([1.000001, 1.00001, -0.000001]), ["T0"] * 3, tolerance_s=0.5)
-    assert m.matched.tolist() == [True, False, True]
-    np.testing.assert_allclose(m.xy[0], [1, 0])
+def test_within_a_millisecond_of_an_end_sample_is_the_same_time():
+    """A truth that starts 0.25 ms after the log (the red team's ninth round: 'found no truth within 0.5 s' for a
+    log whose epochs all came before it) matches its first sample; 2 ms past the end is no truth."""
+    tr = truth({None: ([0.00025, 1.0], [[0, 0], [1, 0]])})
+    m = match_trajectory(tr, np.array([1.000001, 1.0005, 0.0, 1.002]), ["T0"] * 4, tolerance_s=0.5)
+    assert m.matched.tolist() == [True, True, True, False]
+    np.testing.assert_allclose(m.xy[:3], [[1, 0], [1, 0], [0, 0]])
+    with pytest.raises(UwbError, match="found no truth"):
+        match_trajectory(tr, np.array([-0.002, 1.002]), ["T0"] * 2, tolerance_s=0.5)

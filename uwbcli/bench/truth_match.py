@@ -3,7 +3,9 @@
 Trajectory: for each estimate (time t, tag g) take the truth of tag g (or the single untagged trajectory),
 find the truth samples just before and just after t, and interpolate linearly between them. An estimate is
 *matched* only when both neighbours exist and each is within ``tolerance_s`` of t (an estimate at a truth
-sample, within 1 us, is matched by that sample alone); others are left out of the statistics and counted.
+sample, within 1 ms, is matched by that sample alone: the first and last estimates too, when the truth starts
+a fraction of a millisecond after the log or ends before it; a tag moves a few mm in 1 ms); others are left
+out of the statistics and counted.
 
 Path: the error is the distance from the estimate to the nearest point of the polyline (as the paper judged
 its walk, which had no reference equipment); every epoch is scored.
@@ -14,6 +16,7 @@ site's coordinates of that point; unlabelled epochs are left out.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -31,7 +34,7 @@ if TYPE_CHECKING:
 
 DEFAULT_MIN_GAP_S = 0.5  # the default tolerance is max(0.5 s, 5 x the truth's median sample step)
 GAP_STEPS = 5.0
-SAME_TIME_S = 1e-6  # an estimate this close to a truth sample is at that sample (timestamps rounded to 1 us)
+SAME_TIME_S = 1e-3  # an estimate this close to a truth sample is at that sample (clocks rounded, a truth a beat late)
 
 
 @dataclass
@@ -117,8 +120,8 @@ def match_trajectory(truth: TruthTrajectory, t: np.ndarray, tags: Sequence[str],
     t = np.asarray(t, dtype=float)
     tags = list(tags)
     tol = default_tolerance(truth) if tolerance_s is None else float(tolerance_s)
-    if tol < 0:
-        raise UwbError(f"the truth tolerance must be >= 0 s, got {tol}")
+    if not 0 <= tol < math.inf:  # nan too
+        raise UwbError(f"the truth tolerance must be a finite number of seconds >= 0, got {tol}", field="--max-gap")
     xy = np.full((len(t), 2), np.nan)
     matched = np.zeros(len(t), dtype=bool)
     log_tags = list(dict.fromkeys(tags))

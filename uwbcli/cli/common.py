@@ -159,7 +159,7 @@ NON_NEGATIVE = finite(0.0, MAX_METRES)
 SIGNED_METRES = finite(-MAX_METRES, MAX_METRES)
 FRACTION = finite(0.0, 1.0, hi_open=True)
 SEED = integer(0, 2**32 - 1)
-HEIGHT = finite(-1e4, 1e4)  # a tag or anchor height, m
+HEIGHT = finite(-1e4, 1e4)  # a tag or anchor height, m (model.site.MAX_TAG_HEIGHT_M: the API's check)
 SIGMA = finite(0.0, 1e3, lo_open=True)  # a 1-sigma in metres (or m/s)
 
 

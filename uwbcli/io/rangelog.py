@@ -352,9 +352,10 @@ def require_epochs(epochs: Iterable[T], info: RangeLogInfo) -> Iterator[T]:
 
 
 def load_range_table(paths: str | Iterable[str], anchors: Iterable[str] | None = None,
-                     infos: list[RangeLogInfo] | None = None) -> RangeTable:
+                     infos: list[RangeLogInfo] | None = None, require: bool = False) -> RangeTable:
     """Read one or more range logs whole into arrays (anchor columns: ``anchors`` or every one seen). Streamed:
-    the epochs go into the table's arrays as they are read (no list of them)."""
+    the epochs go into the table's arrays as they are read (no list of them). ``require``: a log without
+    epochs is an error naming it (:func:`require_epochs`, ``uwb localize``'s), not an empty table."""
     if isinstance(paths, str):
         paths = [paths]
 
@@ -363,7 +364,7 @@ def load_range_table(paths: str | Iterable[str], anchors: Iterable[str] | None =
             info = RangeLogInfo(display_name(path))
             if infos is not None:
                 infos.append(info)
-            yield from read_range_log(path, info)
+            yield from require_epochs(read_range_log(path, info), info) if require else read_range_log(path, info)
 
     return RangeTable.from_epochs(epochs(), anchors)
 

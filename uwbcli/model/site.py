@@ -12,6 +12,22 @@ if TYPE_CHECKING:  # numpy is imported lazily so that `uwb --help` stays fast
     import numpy as np
 
 
+MAX_TAG_HEIGHT_M = 1e4  # a tag height's bound (m): `--tag-height` (cli.common.HEIGHT) and the API's tag_height
+
+
+def check_tag_height(value: Any) -> float:
+    """``value`` as a tag height (m): a finite real number within +-:data:`MAX_TAG_HEIGHT_M`, else a
+    :class:`UwbError` (a nan or 1e9 height made every fix ``singular_geometry``, with numpy warnings)."""
+    import math
+    from numbers import Real
+
+    height = float(value) if isinstance(value, Real) and not isinstance(value, bool) else math.nan
+    if not abs(height) <= MAX_TAG_HEIGHT_M:  # nan, inf, not a number
+        raise UwbError(f"{value!r} is not a height in metres (a finite number within +-{MAX_TAG_HEIGHT_M:g})",
+                       field="--tag-height")
+    return height
+
+
 class Site(FrozenRecord):
     """Anchors by id (2 or 3 coordinates, metres), surveyed reference points, optional tag height."""
 
@@ -49,7 +65,10 @@ class Site(FrozenRecord):
     # -- checks every stage makes against a site (one home for their messages) ---------------------------
     def resolve_tag_height(self, given: float | None = None, source: str | None = None) -> float | None:
         """The tag height to reduce 3D ranges with: ``given`` (``--tag-height``), else the site's; None for
-        a 2D site. A 3D site with neither, or a height given for a 2D site, is a :class:`UwbError`."""
+        a 2D site. A 3D site with neither, a height given for a 2D site, or one that is not a finite number of
+        metres within +-:data:`MAX_TAG_HEIGHT_M` (the CLI's and the API's one check), is a :class:`UwbError`."""
+        if given is not None:
+            check_tag_height(given)
         if self.dim == 3:
             h = given if given is not None else self.tag_height
             if h is None:
