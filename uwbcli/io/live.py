@@ -41,6 +41,11 @@ def parse_address(text: str) -> tuple[str, int]:
     return host, port
 
 
+def host_port(host: str, port: int) -> str:
+    """``host:port`` as a URL writes it: an IPv6 address in brackets (``[::1]:8765``, not ``::1:8765``)."""
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
 class TrackSink(Protocol):
     def write(self, row: dict[str, Any]) -> None: ...
 
@@ -62,7 +67,7 @@ class LiveView:
         try:
             self.server = foxglove.start_server(name="uwb", host=host, port=port)
         except Exception as err:  # the SDK raises its own error types (address in use, bad host)
-            raise UwbError(f"--live {address}: cannot serve on {host}:{port}: {err}") from None
+            raise UwbError(f"--live {address}: cannot serve on {host_port(host, port)}: {err}") from None
         self.host, self.port = host, int(self.server.port)
         self.columns = list(columns)
         self._lock = threading.Lock()
@@ -74,7 +79,7 @@ class LiveView:
 
     @property
     def url(self) -> str:
-        return f"ws://{self.host}:{self.port}"
+        return f"ws://{host_port(self.host, self.port)}"
 
     def _publish(self, topic: str, schema: str, message: dict[str, Any], log_time: int) -> None:
         with self._lock:
