@@ -275,7 +275,8 @@ def read_track(path: str, stream: io.BufferedReader | None = None) -> Track:
         if is_mcap(stream):
             rows = [m.message for m in iter_mcap_messages(stream, source, topics=(TOPIC_TRACK,))]
             if not rows:  # a range log, another library's MCAP: not an empty track
-                raise UwbError(f"no {TOPIC_TRACK} message: not a track written by uwb localize", source=source)
+                raise UwbError(f"no {TOPIC_TRACK} message: not a track in uwb's MCAP (a range log? a ROS bag's "
+                               "poses are not read back)", source=source)
             columns = list(rows[0]) if rows else ["t", "tag", "x", "y"]
             return Track.from_rows(columns, rows)
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
