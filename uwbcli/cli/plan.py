@@ -42,7 +42,7 @@ def _coords(text: str) -> tuple[float, ...]:
 @click.option("--at", "at_path", default=None, metavar="TRUTH.csv",
               help="Evaluate at these positions (a truth trajectory) instead of a grid: its RMS is bench's CRLB.")
 @click.option("--json", "json_path", default=None, metavar="FILE", help="Write the numbers as JSON (- for stdout).")
-@table_option("the suggestions; on stderr when --json - takes stdout")
+@table_option("the suggestions; on stderr when --json - or -o - takes stdout")
 def command(site_path: str, output: str | None, room: tuple[float, float] | None, cell: float, range_sigma: float,
             bias: str, bias_sigma: float, tag_height: float | None, remove: tuple[str, ...], add: tuple[str, ...],
             suggest: int, candidates_path: str | None, at_path: str | None, json_path: str | None,
@@ -61,11 +61,12 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
 
     from uwbcli.io.jsonfile import write_json
     from uwbcli.io.site import read_site
-    from uwbcli.io.streams import refuse_input_as_output
+    from uwbcli.io.streams import refuse_input_as_output, refuse_shared_output
     from uwbcli.plan.maps import BoundModel
     from uwbcli.plan.plot import have_matplotlib, write_map
     from uwbcli.plan.run import PlanOptions, plan
 
+    refuse_shared_output({"-o": output, "--json": json_path})  # a PNG and JSON in one file or stream
     refuse_input_as_output(output, [site_path, candidates_path, at_path], what="-o")
     refuse_input_as_output("-", [site_path, candidates_path, at_path])  # the report on stdout (`>> site.json`)
     refuse_input_as_output(json_path, [site_path, candidates_path, at_path], what="--json")
@@ -92,7 +93,8 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
         opts.suggest = len(cand) if cand is not None else 0
     res = plan(site, opts)
     s = res.summary
-    say = log if json_path == "-" else click.echo  # stdout carries the JSON then
+    on_stdout = "-" in (json_path, output)  # stdout carries the JSON or the map then: the report goes to stderr
+    say = log if on_stdout else click.echo
     where = f"{len(res.points)} points of {at_path}" if at_path else \
         f"{len(res.points)} cells of {cell:g} m"
     say(f"anchors: {', '.join(res.anchor_ids)}; bias {bias}; range sigma {range_sigma:g} m; {where}")
@@ -105,7 +107,7 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
         print_table(TextTable(["suggest", "anchor", "at", "mean CRLB m", "no fix %"],
                               [[str(k), p.label, ", ".join(f"{v:.2f}" for v in p.position), f"{p.mean_m:.4f}",
                                 f"{100 * p.no_fix_share:.1f}"] for k, p in enumerate(res.suggestions.picks, 1)],
-                              left={1, 2}), table_style, err=json_path == "-")
+                              left={1, 2}), table_style, err=on_stdout)
     if json_path:
         doc = {"anchors": {a: list(map(float, p)) for a, p in zip(res.anchor_ids, res.anchors)},
                "bias": bias, "range_sigma_m": range_sigma, "bias_sigma_m": bias_sigma, "tag_height": h,

@@ -10,6 +10,7 @@ Writing is indented, ends with a newline and is atomic (or goes to ``-``).
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 from uwbcli.errors import UwbError
@@ -89,8 +90,24 @@ def parse_json_text(text: str, source: str) -> Any:
         raise UwbError(str(err), source=source) from None
 
 
+def _finite_or_null(doc: Any) -> Any:
+    """``doc`` with every NaN or infinite float replaced by None (JSON has no NaN: ``null``, "not determined")."""
+    if isinstance(doc, float):
+        return doc if math.isfinite(doc) else None
+    if isinstance(doc, dict):
+        return {k: _finite_or_null(v) for k, v in doc.items()}
+    if isinstance(doc, (list, tuple)):
+        return [_finite_or_null(v) for v in doc]
+    return doc
+
+
 def write_json(doc: Any, path: str) -> None:
-    """Write ``doc`` with the ``"metadata"`` record of :mod:`uwbcli.io.provenance` added (an object only)."""
+    """Write ``doc`` with the ``"metadata"`` record of :mod:`uwbcli.io.provenance` added (an object only). A
+    number that is not finite is written ``null`` (valid JSON for every reader; docs/formats.md)."""
+    doc = with_metadata(doc)
+    try:
+        text = json.dumps(doc, indent=2, allow_nan=False)
+    except ValueError:  # a NaN somewhere (rare): the slower walk over the document
+        text = json.dumps(_finite_or_null(doc), indent=2, allow_nan=False)
     with open_text_output(path) as out:
-        json.dump(with_metadata(doc), out, indent=2)
-        out.write("\n")
+        out.write(text + "\n")

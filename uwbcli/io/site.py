@@ -148,4 +148,14 @@ def site_to_dict(site: Site) -> dict[str, Any]:
 
 
 def write_site(site: Site, path: str) -> None:
-    write_json(site_to_dict(site), path)
+    """Write ``site``; one the reader's rules (:func:`parse_site`: coordinate limits, ids, ...) would refuse is
+    not written (an error naming the field), so every site file uwb writes is one uwb can read."""
+    from uwbcli.io.streams import display_name
+
+    doc = site_to_dict(site)
+    try:
+        parse_site(doc, display_name(path))
+    except UwbError as err:
+        raise UwbError(f"not written: a site file uwb could not read ({err.message})", source=err.source,
+                       field=err.field) from None
+    write_json(doc, path)

@@ -151,6 +151,23 @@ def refuse_stdin_twice(inputs: Iterable[str | None]) -> None:
         raise UwbUsageError("stdin (-) can be read only once: it is given for two inputs")
 
 
+def refuse_shared_output(outputs: dict[str, str | None]) -> None:
+    """Two outputs of one command (option -> path) at one place: both ``-`` (two documents on one stream), or
+    one file (by path, or device and inode; the second would replace the first). A usage error, before any work."""
+    seen: list[tuple[str, str]] = []
+    for option, path in outputs.items():
+        if path is None:
+            continue
+        for other, earlier in seen:
+            same = path == earlier == "-" or (path != "-" and earlier != "-" and (
+                os.path.realpath(path) == os.path.realpath(earlier)
+                or (os.path.exists(path) and os.path.exists(earlier) and os.path.samefile(path, earlier))))
+            if same:
+                where = "stdout" if path == "-" else f"the file {path}"
+                raise UwbUsageError(f"{other} and {option} both write to {where}: give them different places")
+        seen.append((option, path))
+
+
 def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
     is refused before anything is read or written: one line naming both; so is a recording (recording_guard),

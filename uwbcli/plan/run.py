@@ -101,6 +101,10 @@ def plan(site: Site, opts: PlanOptions) -> PlanResult:
         check_work(len(points), len(anchors) + opts.suggest, model.bias, maps=min(opts.suggest, len(cand)) * len(cand))
     bound = bound_at(points, anchors, model)
     finite = bound[np.isfinite(bound)]
+    if not finite.size and not opts.suggest:  # (with --suggest the added anchors may give fixes)
+        raise UwbError(f"the anchors give a fix at none of the {len(points):,} points (the bound is singular "
+                       f"everywhere: anchors {', '.join(ids)} at {len({tuple(p) for p in anchors.tolist()})} "
+                       "distinct place(s)?): no numbers to report")
     rms = float(np.sqrt(np.mean(finite ** 2))) if finite.size else float("nan")
     suggestions = GreedyResult()
     if opts.suggest:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from uwbcli.errors import UwbError
 from uwbcli.io.anchor_ranges import AnchorRangeLog, read_anchor_ranges
@@ -36,16 +36,18 @@ class SurveyInputs:
     anchor_ranges: AnchorRangeLog
     walk: RangeTable
     anchor_ids: list[str]  # every anchor named by the logs (and --fix, the site), in survey order
+    sources: list[str] = field(default_factory=list)  # the logs, as messages name them
 
 
 def read_inputs(paths: Iterable[str], fixed: Iterable[str], site_anchors: Iterable[str] = ()) -> SurveyInputs:
-    """Read every log (twice: :func:`~uwbcli.io.streams.reread_path`); the anchor order is the site's, then
-    natural order (A0, A1, ..., A10)."""
+    """Read every log (twice: :func:`~uwbcli.io.streams.reread_path`; a log named twice is an error: its data
+    would count twice); the anchor order is the site's, then natural order (A0, A1, ..., A10)."""
     import os
 
-    from uwbcli.io.streams import reread_path
+    from uwbcli.io.many import expand_inputs
+    from uwbcli.io.streams import display_name, reread_path
 
-    paths = list(paths)
+    paths = expand_inputs(list(paths))  # a log named twice (also as a link, ./x): refused, as localize and info do
     first_pass = []
     for p in paths:  # (a missing file: the reader's error)
         again = reread_path(p)
@@ -66,4 +68,4 @@ def read_inputs(paths: Iterable[str], fixed: Iterable[str], site_anchors: Iterab
     if not aa.ranges and not len(walk):
         raise UwbError("the log(s) hold neither anchor-anchor ranges (ma reports, /uwb/anchor_ranges) nor a walk "
                        "(tag ranges): nothing to survey from", source=", ".join(paths))
-    return SurveyInputs(aa, walk, order)
+    return SurveyInputs(aa, walk, order, [display_name(p) for p in paths])

@@ -28,7 +28,6 @@ from uwbcli.model import Site
 from uwbcli.survey.inputs import SurveyInputs
 from uwbcli.survey.walk import walk_data
 
-MIN_PAIR_RANGES = 5  # a pair with fewer anchor-anchor ranges is left out
 PROGRESS_PAIRS = 2.0  # the anchor-anchor stage's weight in LM iterations of the joint fit (a few % of a walk's)
 
 
@@ -89,19 +88,19 @@ def _pair_stage(inp: SurveyInputs, ids: list[str], z: np.ndarray | None, opts: S
     i = np.array([index[a] for a, _ in aa.pairs])
     j = np.array([index[b] for _, b in aa.pairs])
     stats = mds.pair_statistics(i, j, np.array(aa.ranges), opts.pair_sigma_m)
-    few = stats.count < MIN_PAIR_RANGES
+    few = stats.count < mds.MIN_NOISE_RANGES
     if few.any():
-        warnings.append(f"{int(few.sum())} anchor pair(s) with fewer than {MIN_PAIR_RANGES} ranges left out")
-        keep = ~few
-        stats = mds.PairStats(*(getattr(stats, f)[keep] for f in ("i", "j", "d", "sigma", "noise", "count")))
+        warnings.append(f"{int(few.sum())} anchor pair(s) with fewer than {mds.MIN_NOISE_RANGES} ranges: their "
+                        f"noise is taken as {opts.pair_sigma_m:g} m (--pair-sigma), not measured")
     info = {"reports": aa.reports, "ranges": len(aa.ranges), "pairs": {f"{ids[a]}-{ids[b]}": int(n) for a, b, n in
                                                                        zip(stats.i, stats.j, stats.count)}}
     return stats, info
 
 
 def _frame_start(xy: np.ndarray, covered: np.ndarray, ids: list[str], opts: SurveyOptions,
-                 warnings: list[str]) -> tuple[np.ndarray, np.ndarray, str]:
-    """Put the MDS coordinates in the frame; return them, the free mask (A, 2) and the frame's name."""
+                 warnings: list[str]) -> tuple[np.ndarray, np.ndarray, str, bool]:
+    """Put the MDS coordinates in the frame; return them, the free mask (A, 2), the frame's name and whether
+    the frame leaves a mirror image (2 or collinear fixed anchors: the verdict is then ``weak``)."""
     fixed_idx = np.array([k for k, a in enumerate(ids) if a in opts.fixed and covered[k]], dtype=int)
     free = np.ones((len(ids), 2), dtype=bool)
     free[list(k for k, a in enumerate(ids) if a in opts.fixed)] = False
@@ -115,7 +114,7 @@ def _frame_start(xy: np.ndarray, covered: np.ndarray, ids: list[str], opts: Surv
         out[covered] = mds.align(xy[covered], np.searchsorted(np.flatnonzero(covered), fixed_idx), target, reflect)
         for k in fixed_idx:
             out[k] = opts.fixed[ids[k]][:2]
-        return out, free, "aligned to the fixed anchors"
+        return out, free, "aligned to the fixed anchors", not reflect
     cov_idx = np.flatnonzero(covered)
     out = xy.copy()
     out[cov_idx] = mds.convention_frame(xy[cov_idx])
@@ -129,7 +128,7 @@ def _frame_start(xy: np.ndarray, covered: np.ndarray, ids: list[str], opts: Surv
         free[k] = False
         warnings.append(f"one fixed anchor ({ids[k]}): the frame is DecaRangeRTLS's rotation, moved to it")
         frame += f", translated to {ids[k]}"
-    return out, free, frame
+    return out, free, frame, False
 
 
 def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = None) -> SurveyResult:
@@ -159,13 +158,15 @@ def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = N
     ambiguous = False
     refined = None
     sigma_z: np.ndarray | None = None
+    few_pairs = False  # too few pairs for the 3D fit of the heights
     if stats is not None:
         deg = observe.pair_degree(stats.i, stats.j, m)
         covered = deg >= 2
         n_cov = int(covered.sum())
         if n_cov < 3 or len(stats.d) < 2 * n_cov - 3:
-            raise UwbError(f"too few anchor-anchor ranges: {len(stats.d)} pair(s) among {n_cov} anchor(s); placing "
-                           f"{n_cov} anchors needs at least {max(2 * n_cov - 3, 3)} pairs (each anchor with >= 2)")
+            raise UwbError(f"too few anchor-anchor ranges: {len(stats.d)} pair(s) among {n_cov} anchor(s) with >= 2 "
+                           f"pairs; placing {max(n_cov, 3)} anchors needs at least {max(2 * n_cov - 3, 3)} pairs "
+                           f"(each anchor with >= 2)", source=", ".join(inp.sources) or None)
         flips = [ids[k] for k in np.flatnonzero(deg == 2) if ids[k] not in opts.fixed and n_cov > 3]
         if flips and not (opts.use_walk and len(inp.walk)):
             ambiguous = True
@@ -178,7 +179,8 @@ def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = N
         X, eig = mds.classical_mds(H[sub], 2)
         full = np.full((m, 2), np.nan)
         full[covered] = X
-        start, free_aa, frame = _frame_start(full, covered, ids, opts, warnings)
+        start, free_aa, frame, mirrored = _frame_start(full, covered, ids, opts, warnings)
+        ambiguous = ambiguous or mirrored
         free = free_aa
         xy = np.where(np.isnan(xy), start, xy)
         n_free = int(free[covered].sum())
@@ -188,7 +190,8 @@ def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = N
                             "(pass --pair-bias to give it)")
         refined = mds.refine(np.nan_to_num(xy), dz2, stats, free & covered[:, None], pair_bias, fit_pair_bias)
         if n_cov >= 4:
-            fit = _height_stage(ids, xy, refined, z, z_given, free, D, covered, stats, fit_pair_bias, warnings)
+            fit, few_pairs = _height_stage(ids, xy, refined, z, z_given, free, D, covered, stats, fit_pair_bias,
+                                           warnings)
             if fit is not None:
                 refined, z, sigma_z = fit.refined, fit.refined.xy[:, 2].copy(), fit.sigma_z
                 est = [a for a, g, c in zip(ids, z_given, covered) if c and not g]
@@ -198,12 +201,14 @@ def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = N
                 dz2 = (z[:, None] - z[None, :]) ** 2
         xy[covered] = refined.xy[covered, :2]
         pair_bias = refined.bias
-        pair_info.update({"bias_m": refined.bias, "bias_sigma_m": refined.bias_sigma,
-                          "bias": "estimated" if fit_pair_bias else "given",
+        if fit_pair_bias:  # (no 1-sigma for a bias taken as given: the key is left out, never NaN)
+            pair_info["bias_sigma_m"] = refined.bias_sigma
+        pair_info.update({"bias_m": refined.bias, "bias": "estimated" if fit_pair_bias else "given",
                           "rms_whitened": refined.rms_whitened,
                           "residual_rms_m": float(np.sqrt(np.mean(refined.residuals_m ** 2)))})
     if z is not None and not z_given.all():
         why = ("heights are estimated only from anchor-anchor ranges" if stats is None else
+               f"{len(stats.d)} anchor-anchor pairs are too few for a 3D fit of the anchors" if few_pairs else
                "the anchor-anchor ranges need >= 3 given heights, not in a line, to set the vertical"
                if not heights.sets_vertical(xy[z_given & np.isfinite(xy).all(axis=1)]) else
                "the anchor-anchor ranges do not show them (anchors at about one height)")
@@ -230,36 +235,41 @@ def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = N
 
 def _height_stage(ids: list[str], xy: np.ndarray, refined: mds.Refined, z: np.ndarray | None,
                   z_given: np.ndarray, free: np.ndarray, D: np.ndarray, covered: np.ndarray, stats: mds.PairStats,
-                  fit_pair_bias: bool, warnings: list[str]) -> heights.HeightFit | None:
+                  fit_pair_bias: bool, warnings: list[str]) -> tuple[heights.HeightFit | None, bool]:
     """The heights not given, from the anchor-anchor ranges when they show them (a 3D site, >= 3 given heights
     to set the vertical); on a 2D site, a warning when the ranges are not planar. The fit, or None when the
-    heights stay as they are."""
+    heights stay as they are; and whether the pairs were too few for the 3D fit (fewer than its unknowns:
+    then a 2D site's planarity is not tested, said in a warning)."""
     Dc = mds.shortest_paths(D)
     xy_h = np.where(np.isnan(xy), refined.xy, xy)
     if z is None:  # 2D: the 3D fit with the vertical set by 3 anchors at height 0, only to test planarity
         ref = np.zeros(len(ids), dtype=bool)
         ref[np.flatnonzero(covered)[:3]] = True
         if not heights.sets_vertical(xy_h[ref]):
-            return None
+            return None, False
         fit = heights.fit_heights(xy_h, np.zeros(len(ids)), ref, free, Dc, covered, stats, refined.bias,
                                   fit_pair_bias)
+        if fit is None:
+            warnings.append(f"planarity not tested: {len(stats.d)} anchor-anchor pairs are too few for a 3D fit of "
+                            "the anchors (the 2D result is given; more pairs would test it)")
+            return None, True
         dof = max(len(stats.d) - int((free & covered[:, None]).sum()) - int(fit_pair_bias), 1)
         if refined.chi2 - fit.refined.chi2 > max(25.0, dof) and fit.observable:
             off = heights.off_plane_rms(fit.refined.xy[covered])
             warnings.append(f"the anchor-anchor ranges are not planar (the anchors lie {off:.2f} m RMS off one "
                             "plane): give >= 3 anchors' heights (--height ID=Z) to estimate the others'")
-        return None
+        return None, False
     given = z_given & covered
     if given.all() or not heights.sets_vertical(xy_h[given]):
-        return None
+        return None, False
     fit = heights.fit_heights(xy_h, z, z_given, free, Dc, covered, stats, refined.bias, fit_pair_bias)
-    if not fit.observable:
-        return None
+    if fit is None or not fit.observable:
+        return None, fit is None
     if fit.mirror_ambiguous:
         warnings.append("ambiguous height reflection: the heights mirrored across the plane of the given anchors "
                         "fit as well (the ones nearer the given heights, then the lower, are kept); give one more "
                         "anchor's height off that plane")
-    return fit
+    return fit, False
 
 
 def _require_moving_times(walk: Any) -> None:

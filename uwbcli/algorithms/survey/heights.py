@@ -61,18 +61,22 @@ def _aligned_start(X3: np.ndarray, target: np.ndarray, weight_z: np.ndarray) -> 
 
 
 def fit_heights(xy: np.ndarray, z: np.ndarray, z_given: np.ndarray, free_xy: np.ndarray, D: np.ndarray,
-                covered: np.ndarray, stats: mds.PairStats, bias: float, fit_bias: bool) -> HeightFit:
+                covered: np.ndarray, stats: mds.PairStats, bias: float, fit_bias: bool) -> HeightFit | None:
     """3D refinement of the ``covered`` anchors (``xy`` (m, 2) the horizontal solution, ``z`` the given heights
-    with a guess where ``~z_given``; ``D`` (m, m) the pair medians completed by shortest paths)."""
+    with a guess where ``~z_given``; ``D`` (m, m) the pair medians completed by shortest paths). None when the
+    pairs are fewer than the 3D fit's unknowns (free coordinates and the bias; e.g. 4 anchors with one pair
+    missing: 5 pairs, 6 unknowns): the heights are then not determined (and least squares cannot run)."""
     m = len(xy)
     keep = covered[stats.i] & covered[stats.j]
     stats = mds.PairStats(*(getattr(stats, f)[keep] for f in ("i", "j", "d", "sigma", "noise", "count")))
+    z_given = z_given | ~covered
+    free = np.column_stack([free_xy & covered[:, None], ~z_given])
+    if len(stats.d) < int(free.sum()) + int(fit_bias):
+        return None
     X3 = np.zeros((m, 3))
     sub = np.ix_(covered, covered)
     X3[covered] = mds.classical_mds(D[sub] - bias * (D[sub] > 0), 3)[0]
     target = np.column_stack([np.nan_to_num(xy), z])
-    z_given = z_given | ~covered
-    free = np.column_stack([free_xy & covered[:, None], ~z_given])
     fits = []
     for handed in (1.0, -1.0):
         start = _aligned_start(X3 * np.array([1.0, 1.0, handed]), target, z_given.astype(float))

@@ -6,7 +6,8 @@ Measurement (Eq. 2 for an anchor pair, one common bias b for the anchor-anchor r
     r_ij = |a_i - a_j| + b + u,   |a_i - a_j| = sqrt(|x_i - x_j|^2 + (z_i - z_j)^2),   u ~ N(0, s^2)
 
 1. Pair statistics (:func:`pair_statistics`): per pair the median of its ranges (robust to NLOS spikes) and its
-   1-sigma ``1.2533 * MAD-sigma / sqrt(N)`` (the median's efficiency under Gaussian noise).
+   1-sigma ``1.2533 * MAD-sigma / sqrt(N)`` (the median's efficiency under Gaussian noise; the given noise in
+   place of MAD-sigma for a pair of fewer than ``MIN_NOISE_RANGES`` ranges).
 2. Start (:func:`classical_mds`): the horizontal distances ``h_ij = sqrt(d_ij^2 - dz_ij^2)`` (heights given),
    missing pairs completed by shortest paths (an upper bound), double centring ``B = -1/2 C H^2 C``
    (``C = I - 11^T/m``), ``X = V_2 sqrt(L_2)`` from the two largest eigenpairs (Torgerson 1952; Borg & Groenen,
@@ -26,6 +27,7 @@ import numpy as np
 
 MEDIAN_EFFICIENCY = 1.2533  # sqrt(pi / 2): the median's standard error over the mean's (Gaussian noise)
 MIN_PAIR_SIGMA_M = 1e-3  # floor of a pair's 1-sigma (millimetre reports)
+MIN_NOISE_RANGES = 5  # a pair with fewer ranges does not measure its noise: the default (--pair-sigma) serves
 
 
 @dataclass
@@ -41,14 +43,15 @@ class PairStats:
 
 
 def pair_statistics(i: np.ndarray, j: np.ndarray, r: np.ndarray, default_noise: float) -> PairStats:
-    """Robust statistics of each pair's ranges (pairs given as anchor indices; either order)."""
+    """Robust statistics of each pair's ranges (pairs given as anchor indices; either order); the noise of a
+    pair with fewer than ``MIN_NOISE_RANGES`` ranges (or whose ranges are all equal) is ``default_noise``."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     keys = sorted(set(zip(lo.tolist(), hi.tolist())))
     d, noise, n = np.zeros(len(keys)), np.zeros(len(keys)), np.zeros(len(keys), dtype=int)
     for k, (a, b) in enumerate(keys):
         v = r[(lo == a) & (hi == b)]
         d[k] = float(np.median(v))
-        mad = 1.4826 * float(np.median(np.abs(v - d[k]))) if len(v) > 2 else default_noise
+        mad = 1.4826 * float(np.median(np.abs(v - d[k]))) if len(v) >= MIN_NOISE_RANGES else default_noise
         noise[k] = mad if mad > 0 else default_noise
         n[k] = len(v)
     ai = np.array([a for a, _ in keys], dtype=int)
