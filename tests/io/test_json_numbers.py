@@ -74,3 +74,14 @@ def test_int_texts_and_the_bytes_form(formatter, values):
     assert mcap_io.json_int_bytes(np.array(values, dtype=np.int64)) == [json.dumps(v).encode() for v in values]
     floats = np.array(values, dtype=float) / 3
     assert mcap_io.json_number_bytes(floats) == [text.encode() for text in _expected(floats.tolist())]
+
+
+def test_write_json_writes_null_for_a_number_that_is_not_finite(tmp_path) -> None:
+    """hostile9 item 9: a survey's site file held "bias_sigma_m": NaN, which no JSON reader but Python's takes."""
+    from uwbcli.io.jsonfile import read_json, write_json
+
+    out = tmp_path / "doc.json"
+    write_json({"a": float("nan"), "b": [1.5, float("inf"), {"c": -float("inf")}], "d": (2, float("nan"))}, str(out))
+    doc = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(c))
+    assert {k: doc[k] for k in "abd"} == {"a": None, "b": [1.5, None, {"c": None}], "d": [2, None]}
+    assert read_json(str(out))[0]["a"] is None

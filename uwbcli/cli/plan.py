@@ -78,7 +78,8 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
             cand, labels = cs.anchor_array(), cs.anchor_ids
         else:
             from uwbcli.io.truth import read_path_csv
-            cand = read_path_csv(candidates_path)
+            cand = read_path_csv(candidates_path, at_least=1, what="--candidates",
+                                 trajectory="not candidate positions (evaluate at it with --at)")
     at = None
     if at_path:
         from uwbcli.io.truth import read_truth_csv

@@ -201,19 +201,23 @@ def _agree(source: str, label: str, times: np.ndarray, xyz: np.ndarray, lines: n
                    source=source, line=int(lines[b]))
 
 
-def read_path_csv(path: str) -> np.ndarray:
-    """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 vertices; (k, 2)."""
+def read_path_csv(path: str, at_least: int = 2, what: str = "a path", trajectory: str = "pass it with --truth"
+                  ) -> np.ndarray:
+    """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 vertices; (k, 2). (The same
+    file of positions for other uses: ``at_least`` rows, ``what`` they are, ``trajectory`` the hint for a
+    trajectory file given instead: `uwb plan --candidates`.)"""
     import numpy as np
 
     source, rows, header, head = _header(path, "'x,y'")
     if head != PATH_HEADER:
-        hint = ": this is a trajectory, pass it with --truth" if head in TRAJECTORY_HEADERS else ""
+        hint = f": this is a trajectory, {trajectory}" if head in TRAJECTORY_HEADERS else ""
         raise UwbError(f"header must be 'x,y', found {','.join(header)!r}{hint}", source=source, line=1)
     vertices = []
     for line, cells in rows:
         if len(cells) != 2:
             raise UwbError(f"has {len(cells)} fields, the header has 2", source=source, line=line)
         vertices.append([parse_number(cells[0], source, line, "x"), parse_number(cells[1], source, line, "y")])
-    if len(vertices) < 2:
-        raise UwbError(f"a path needs at least 2 vertices, has {len(vertices)}", source=source)
+    if len(vertices) < at_least:
+        raise UwbError(f"{what} needs at least {at_least} {'vertices' if at_least > 1 else 'row'}, has "
+                       f"{len(vertices)}", source=source)
     return np.asarray(vertices, dtype=float)

@@ -201,6 +201,8 @@ def survey(inp: SurveyInputs, opts: SurveyOptions, progress: Progress | None = N
                 dz2 = (z[:, None] - z[None, :]) ** 2
         xy[covered] = refined.xy[covered, :2]
         pair_bias = refined.bias
+        if fit_pair_bias or opts.pair_bias_m is not None:  # (a bias taken as 0 would fail it on any real bias)
+            ambiguous = _fit_test(ids, stats, covered, refined, warnings) or ambiguous
         if fit_pair_bias:  # (no 1-sigma for a bias taken as given: the key is left out, never NaN)
             pair_info["bias_sigma_m"] = refined.bias_sigma
         pair_info.update({"bias_m": refined.bias, "bias": "estimated" if fit_pair_bias else "given",
@@ -270,6 +272,27 @@ def _height_stage(ids: list[str], xy: np.ndarray, refined: mds.Refined, z: np.nd
                         "fit as well (the ones nearer the given heights, then the lower, are kept); give one more "
                         "anchor's height off that plane")
     return fit, False
+
+
+def _fit_test(ids: list[str], stats: mds.PairStats, covered: np.ndarray, refined: mds.Refined,
+              warnings: list[str]) -> bool:
+    """The goodness-of-fit test of the anchor-anchor pairs (:func:`~uwbcli.algorithms.survey.observe.misfit`):
+    True (the verdict ``weak``) and a warning naming the worst anchor when the pairs do not fit one geometry."""
+    limit = observe.misfit(refined.chi2, refined.dof)
+    if limit is None:
+        return False
+    keep = np.ones(len(stats.d), dtype=bool)
+    if len(refined.residuals_m) != len(stats.d):  # the 3D fit of the heights: the pairs among covered anchors
+        keep = covered[stats.i] & covered[stats.j]
+    sigma = stats.sigma[keep]
+    J = refined.jacobian if refined.jacobian is not None else np.zeros((len(sigma), 0))
+    k, gain, bias = observe.worst_anchor(stats.i[keep], stats.j[keep], refined.residuals_m / sigma, sigma, J,
+                                         len(ids))
+    warnings.append(f"the anchor-anchor ranges do not fit one geometry: chi-square {refined.chi2:.0f} for "
+                    f"{refined.dof} degrees of freedom (limit {limit:.0f}, p = {observe.MISFIT_P:g}); most likely "
+                    f"{ids[k]}: a bias of {bias:+.2f} m on its ranges alone explains {gain:.0f} of it (an antenna "
+                    "delay, or NLOS pairs?): check that anchor")
+    return True
 
 
 def _require_moving_times(walk: Any) -> None:

@@ -128,6 +128,8 @@ class Refined:
     residuals_m: np.ndarray  # per pair
     chi2: float  # sum of the squared whitened residuals
     singular: bool  # the Jacobian is rank-deficient: some coordinate combination is not determined
+    dof: int = 0  # pairs minus unknowns (0: no redundancy, no test of the fit)
+    jacobian: np.ndarray | None = None  # (pairs, unknowns) whitened, at the solution (the fit test's culprit)
 
 
 def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray, bias0: float,
@@ -172,7 +174,8 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
         x0 = np.append(x0, bias0)
     sol = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
     J = jac(sol.x)
-    dof = max(len(i) - len(sol.x), 1)
+    redundancy = len(i) - len(sol.x)
+    dof = max(redundancy, 1)
     chi2 = float(sol.fun @ sol.fun)
     scale = max(chi2 / dof, 1.0) if len(i) > len(sol.x) else 1.0
     sv = np.linalg.svd(J, compute_uv=False)
@@ -184,4 +187,4 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
     p, b = unpack(sol.x)
     _, d, _ = model(sol.x)
     return Refined(p, cov, float(b), float(np.sqrt(cov_x[-1, -1])) if fit_bias else float("nan"),
-                   float(np.sqrt(chi2 / dof)), d + b - stats.d, chi2, singular)
+                   float(np.sqrt(chi2 / dof)), d + b - stats.d, chi2, singular, max(redundancy, 0), J)
