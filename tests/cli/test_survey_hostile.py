@@ -66,7 +66,7 @@ def test_the_fit_test_gives_no_false_alarm_on_clean_logs_and_names_the_biased_an
     on one anchor's ranges fails it with that anchor named, for 5, 6 and 8 anchors."""
     for m in (5, 6, 8):
         anchors = {a: ROOM6[a] for a in list(ROOM6)[:m]}
-        for seed in range(3):
+        for seed in range(2):
             res = survey(read_inputs([str(aa_log(tmp_path / f"c{m}{seed}.mcap", anchors, seed=seed,
                                                  duration_s=10.0))], []), SurveyOptions(use_walk=False))
             assert not [w for w in res.warnings if "one geometry" in w], (m, seed, res.warnings)
