@@ -81,8 +81,8 @@ def worst_anchor(i: np.ndarray, j: np.ndarray, whitened: np.ndarray, sigma: np.n
         c = np.where((i == k) | (j == k), 1.0 / sigma, 0.0)
         c_perp = c - Q @ (Q.T @ c)
         norm = float(c_perp @ c_perp)
-        if norm <= 1e-12 * float(c @ c) or not norm:
-            continue  # its bias is not told from its position (too few pairs)
+        if norm <= 1e-12 * float(c @ c):
+            continue  # its bias is not told from its position (too few pairs), or it has no pair
         gain = float(c_perp @ whitened) ** 2 / norm
         if gain > best[1]:
             best = (k, gain, -float(c_perp @ whitened) / norm)
