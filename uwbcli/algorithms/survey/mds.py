@@ -6,7 +6,8 @@ Measurement (Eq. 2 for an anchor pair, one common bias b for the anchor-anchor r
     r_ij = |a_i - a_j| + b + u,   |a_i - a_j| = sqrt(|x_i - x_j|^2 + (z_i - z_j)^2),   u ~ N(0, s^2)
 
 1. Pair statistics (:func:`pair_statistics`): per pair the median of its ranges (robust to NLOS spikes) and its
-   1-sigma ``1.2533 * MAD-sigma / sqrt(N)`` (the median's efficiency under Gaussian noise).
+   1-sigma ``1.2533 * MAD-sigma / sqrt(N)`` (the median's efficiency under Gaussian noise; the given noise in
+   place of MAD-sigma for a pair of fewer than ``MIN_NOISE_RANGES`` ranges).
 2. Start (:func:`classical_mds`): the horizontal distances ``h_ij = sqrt(d_ij^2 - dz_ij^2)`` (heights given),
    missing pairs completed by shortest paths (an upper bound), double centring ``B = -1/2 C H^2 C``
    (``C = I - 11^T/m``), ``X = V_2 sqrt(L_2)`` from the two largest eigenpairs (Torgerson 1952; Borg & Groenen,
@@ -26,6 +27,7 @@ import numpy as np
 
 MEDIAN_EFFICIENCY = 1.2533  # sqrt(pi / 2): the median's standard error over the mean's (Gaussian noise)
 MIN_PAIR_SIGMA_M = 1e-3  # floor of a pair's 1-sigma (millimetre reports)
+MIN_NOISE_RANGES = 5  # a pair with fewer ranges does not measure its noise: the default (--pair-sigma) serves
 
 
 @dataclass
@@ -41,14 +43,15 @@ class PairStats:
 
 
 def pair_statistics(i: np.ndarray, j: np.ndarray, r: np.ndarray, default_noise: float) -> PairStats:
-    """Robust statistics of each pair's ranges (pairs given as anchor indices; either order)."""
+    """Robust statistics of each pair's ranges (pairs given as anchor indices; either order); the noise of a
+    pair with fewer than ``MIN_NOISE_RANGES`` ranges (or whose ranges are all equal) is ``default_noise``."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     keys = sorted(set(zip(lo.tolist(), hi.tolist())))
     d, noise, n = np.zeros(len(keys)), np.zeros(len(keys)), np.zeros(len(keys), dtype=int)
     for k, (a, b) in enumerate(keys):
         v = r[(lo == a) & (hi == b)]
         d[k] = float(np.median(v))
-        mad = 1.4826 * float(np.median(np.abs(v - d[k]))) if len(v) > 2 else default_noise
+        mad = 1.4826 * float(np.median(np.abs(v - d[k]))) if len(v) >= MIN_NOISE_RANGES else default_noise
         noise[k] = mad if mad > 0 else default_noise
         n[k] = len(v)
     ai = np.array([a for a, _ in keys], dtype=int)
@@ -125,6 +128,8 @@ class Refined:
     residuals_m: np.ndarray  # per pair
     chi2: float  # sum of the squared whitened residuals
     singular: bool  # the Jacobian is rank-deficient: some coordinate combination is not determined
+    dof: int = 0  # pairs minus unknowns (0: no redundancy, no test of the fit)
+    jacobian: np.ndarray | None = None  # (pairs, unknowns) whitened, at the solution (the fit test's culprit)
 
 
 def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray, bias0: float,
@@ -169,7 +174,8 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
         x0 = np.append(x0, bias0)
     sol = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
     J = jac(sol.x)
-    dof = max(len(i) - len(sol.x), 1)
+    redundancy = len(i) - len(sol.x)
+    dof = max(redundancy, 1)
     chi2 = float(sol.fun @ sol.fun)
     scale = max(chi2 / dof, 1.0) if len(i) > len(sol.x) else 1.0
     sv = np.linalg.svd(J, compute_uv=False)
@@ -181,4 +187,4 @@ def refine(xy0: np.ndarray, dz2: np.ndarray, stats: PairStats, free: np.ndarray,
     p, b = unpack(sol.x)
     _, d, _ = model(sol.x)
     return Refined(p, cov, float(b), float(np.sqrt(cov_x[-1, -1])) if fit_bias else float("nan"),
-                   float(np.sqrt(chi2 / dof)), d + b - stats.d, chi2, singular)
+                   float(np.sqrt(chi2 / dof)), d + b - stats.d, chi2, singular, max(redundancy, 0), J)
