@@ -46,7 +46,8 @@ def report_lines(report: DoctorReport) -> list[str]:
     if report.swap is not None:
         sw = report.swap
         lines.append(f"swap test: best exchange {sw.first}<->{sw.second}: median |residual| {sw.site_m:.3f} m -> "
-                     f"{sw.swapped_m:.3f} m" + (" (swapped)" if sw.swapped else " (the site fits better)"))
+                     f"{sw.swapped_m:.3f} m" + (" (swapped)" if sw.swapped else " (cannot tell from channel biases)"
+                                                   if sw.ambiguous else " (the site fits better)"))
         if sw.symmetric:
             pairs = ", ".join(f"{a}<->{b}" for a, b in sw.symmetric)
             lines.append(f"swap test: {pairs} untestable (the layout is symmetric under the exchange)")
@@ -71,7 +72,8 @@ def _site_lines(report: DoctorReport) -> list[str]:
         first, second = site.swap_pair
         alike = "".join(f" (= {a}<->{b})" for a, b in site.swap_alike)
         lines.append(f"site fit swap test: best exchange {first}<->{second}{alike}: chi2 {site.swap_chi2:+.1f}"
-                     + (" (swapped)" if site.swapped else " (the site fits better)"))
+                     + (" (swapped)" if site.swapped else " (cannot tell from channel biases)"
+                        if site.swap_ambiguous else " (the site fits better)"))
     return lines
 
 

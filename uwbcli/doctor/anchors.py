@@ -70,6 +70,7 @@ class SiteCheck:
     swap_pair: tuple[str, str] | None = None
     swap_chi2: float = 0.0  # the site's cost less the best exchange's (> 0: the exchange fits better)
     swap_alike: list[tuple[str, str]] = field(default_factory=list)  # the same site as the best exchange
+    swap_bias_chi2: float | None = None  # calibrated, a swap found: the same with the channels' terms fitted
     correlation: float = 1.0  # the residuals' integrated autocorrelation time, in fitted epochs of a tag
 
     @property
@@ -98,8 +99,20 @@ class SiteCheck:
         return best
 
     @property
-    def swapped(self) -> bool:
+    def beaten(self) -> bool:
         return self.swap_pair is not None and self.swap_chi2 >= SWAP_CHI2
+
+    @property
+    def swapped(self) -> bool:
+        """The best exchange fits better, and still does with the channels' Eq. 2 terms fitted (a calibrated log:
+        the table may be another session's)."""
+        return self.beaten and (self.swap_bias_chi2 is None or self.swap_bias_chi2 >= SWAP_CHI2)
+
+    @property
+    def swap_ambiguous(self) -> bool:
+        """The exchange fits better only with the calibration's channel errors taken as right: a swap that cannot
+        be told from channel biases (on 3 anchors it never can)."""
+        return self.beaten and not self.swapped
 
     def as_dict(self) -> dict[str, Any]:
         named = self.misplaced
@@ -109,6 +122,8 @@ class SiteCheck:
                 "misplaced": named.anchor if named else None, "anchors": [a.as_dict() for a in self.anchors],
                 "swap": {"anchors": list(self.swap_pair) if self.swap_pair else None,
                          "chi2": round(self.swap_chi2, 2), "swapped": self.swapped,
+                         "chi2_channel_terms_fitted": None if self.swap_bias_chi2 is None else
+                         round(self.swap_bias_chi2, 2), "ambiguous": self.swap_ambiguous,
                          "or_anchors": [list(p) for p in self.swap_alike]}}
 
 
@@ -116,7 +131,7 @@ def _start(anchors_xy: np.ndarray, ranges: np.ndarray) -> tuple[float, np.ndarra
     """The log's common bias and the first fixes that start a fit (the anchors' centroid where none)."""
     import numpy as np
 
-    from uwbcli.localize.swapcheck import common_bias, site_fixes
+    from uwbcli.localize.sitefit import common_bias, site_fixes
 
     bias = common_bias(anchors_xy, ranges)
     _, x = site_fixes(anchors_xy, ranges - bias, robust=True)
@@ -171,6 +186,10 @@ def check_site(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], r
     out.swap_pair, out.swap_chi2, out.swap_alike = _swap(anchor_ids, anchors_xy, tags, ranges, slant, anchor_dz,
                                                          calibrated, out.scale_m)
     out.swap_chi2 /= out.correlation
+    if calibrated and out.beaten and out.swap_pair is not None:  # a wrong table's biases can favour an exchange
+        _, out.swap_bias_chi2, _ = _swap(anchor_ids, anchors_xy, tags, ranges, slant, anchor_dz, False, out.scale_m,
+                                         out.swap_pair)
+        out.swap_bias_chi2 /= out.correlation
     return out
 
 
@@ -223,11 +242,12 @@ def _scale(res: np.ndarray) -> float:
 
 
 def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges: np.ndarray, slant: np.ndarray,
-          anchor_dz: np.ndarray | None, calibrated: bool, scale: float
+          anchor_dz: np.ndarray | None, calibrated: bool, scale: float, only: tuple[str, str] | None = None
           ) -> tuple[tuple[str, str] | None, float, list[tuple[str, str]]]:
     """The exchange whose walk fit beats the site's most (on :data:`SWAP_FIT_EPOCHS` epochs), by how much, and
     the exchanges that give the same site up to a rigid motion (as likely); exchanges that keep every
-    anchor-anchor distance (a symmetry: ``localize.swapcheck.SYMMETRY_M``) are skipped."""
+    anchor-anchor distance (a symmetry: ``localize.swapcheck.SYMMETRY_M``) are skipped. ``only``: that pair
+    alone."""
     import numpy as np
 
     from uwbcli.doctor.walkfit import WalkData, fit_walk
@@ -244,7 +264,8 @@ def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges
 
     base = cost(anchors_xy)
     exchanges, _ = distinct_exchanges(anchor_ids, anchors_xy)  # a symmetry of the layout: untestable, skipped
-    tried = [(pair, base - cost(anchors_xy[order]), alike) for order, pair, alike in exchanges]
+    tried = [(pair, base - cost(anchors_xy[order]), alike) for order, pair, alike in exchanges
+             if only is None or pair == only]
     if not tried:
         return None, 0.0, []
     pair, gain, alike = max(tried, key=lambda t: t[1])

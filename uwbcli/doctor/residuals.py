@@ -2,10 +2,10 @@
 
 The fix is the robust ILS of ``uwb localize --algo ils`` (Huber IRLS with a consensus restart) on the
 calibrated horizontal ranges, with a common bias unknown per epoch (ILS-C) when the site has at least
-:data:`~uwbcli.localize.swapcheck.BIAS_FROM_ANCHORS` anchors; with fewer, a per-epoch bias would eat the redundancy
+:data:`~uwbcli.localize.sitefit.BIAS_FROM_ANCHORS` anchors; with fewer, a per-epoch bias would eat the redundancy
 that the checks need, so one common bias for the whole log is subtracted first: the one (on a grid over
 ``BIAS_RANGE_M``) that gives the smallest median absolute residual (an uncalibrated DW1000 reads every range about
-0.3-0.6 m long). The fixes, the residuals, the common bias and the swap test live in
+0.3-0.6 m long). The fixes, the residuals and the common bias live in :mod:`uwbcli.localize.sitefit`, the swap test in
 :mod:`uwbcli.localize.swapcheck`, which ``uwb localize`` and ``uwb bench`` run too.
 A residual is the measured range minus the fix's distance to the anchor (minus the common bias). Per channel:
 

@@ -75,7 +75,8 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
     from uwbcli.io.rangelog import RangeLogInfo
     from uwbcli.io.summary import summarise
     from uwbcli.localize.ranges import prepare_ranges
-    from uwbcli.localize.swapcheck import common_bias, fix_residuals, swap_test
+    from uwbcli.localize.sitefit import common_bias, fix_residuals
+    from uwbcli.localize.swapcheck import swap_test
     from uwbcli.model import RangeTable
     from uwbcli.model.stale import stale_runs
 
@@ -128,6 +129,15 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
 
 def _residual_findings(report: DoctorReport) -> None:
     swap, site = report.swap, report.site
+    if site is not None and site.swap_ambiguous and site.swap_pair is not None:
+        first, second = site.swap_pair
+        report.findings.append(Finding("swap_or_bias", f"cannot tell a swap of {first}/{second} from channel biases: "
+                                       "calibrate, or check the ids (the walk fits better with their positions "
+                                       f"exchanged at the calibration's channel errors, chi2 {site.swap_chi2:.1f} "
+                                       "lower, but not with the channels' errors fitted: chi2 "
+                                       f"{site.swap_bias_chi2 or 0.0:.1f}; is the table this session's?)",
+                                       anchor=f"{first},{second}"))
+        return
     if site is not None and site.swapped and site.swap_pair is not None:
         first, second = site.swap_pair
         alike = "".join(f" (or {a} and {b}: the same site turned, no range tells them apart)"
@@ -136,6 +146,13 @@ def _residual_findings(report: DoctorReport) -> None:
                                        f"with their positions exchanged (chi2 {site.swap_chi2:.1f} lower)",
                                        anchor=f"{first},{second}"))
         return  # every other residual check is void while the site is wrong
+    if swap is not None and swap.ambiguous:  # the median test's exchange is as good as channel biases (swapcheck)
+        report.findings.append(Finding("swap_or_bias", f"cannot tell a swap of {swap.first}/{swap.second} from "
+                                       "channel biases: calibrate, or check the ids (the median |residual| falls "
+                                       f"from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with their positions "
+                                       f"exchanged, {swap.site_fit_m:.3f} m against {swap.swapped_fit_m:.3f} m "
+                                       "with a bias fitted per anchor)", anchor=f"{swap.first},{swap.second}"))
+        return
     if swap is not None and swap.swapped:
         report.findings.append(Finding("swapped", f"{swap.first} and {swap.second} look swapped: the median "
                                        f"|residual| falls from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with "

@@ -6,7 +6,8 @@
   (:func:`run_method` is what ``uwb bench`` times);
 - :mod:`.run`: the entry point :class:`LocalizeRun` (chunked, live and offline runs, and their
   :class:`LocalizeSummary`); :mod:`.localizer`: the streaming :class:`Localizer`;
-- :mod:`.swapcheck`: the swap test (two anchors' ids exchanged) a run and a bench make before a fix is ``ok``.
+- :mod:`.swapcheck`: the swap test (two anchors' ids exchanged) a run and a bench make before a fix is ``ok``;
+  :mod:`.sitefit`: the fits it and the doctor share (residuals, the common bias, a bias per anchor).
 """
 
 from uwbcli.localize.batch import localize_table, run_method, run_per_tag

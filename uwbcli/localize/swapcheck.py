@@ -10,6 +10,16 @@ calls a pair swapped when the exchange cuts the median to under :data:`SWAP_GAIN
 site's is above :data:`SWAP_MIN_M`). With fewer than :data:`BIAS_FROM_ANCHORS` anchors one common bias for the
 whole log is subtracted first (:func:`common_bias`). Every exchange is first scored at the site's bias; the best
 one is then scored at its own (a bias search per exchange cost 3x as much: the site's bias serves to rank).
+**Channel biases.** The scores above take every channel's bias as the same (one common bias, or one per
+epoch), and unequal channel biases can favour an exchange: on 3 anchors (one spare range per epoch) biases
+spread by about 1 m read as the paper's A0/A2 exchanged (the red team's -0.64, 0.3, 0.78 m). So when the best
+exchange beats the site, both are scored again at their own bias per anchor (:func:`channel_biases`, fitted
+to the same epochs: the same model under either hypothesis, so the comparison is symmetric: an exchange the
+test recommends is not accused back). A pair **looks swapped** only when the exchange still beats the site by
+:data:`SWAP_GAIN`; when the two explain the log about equally (within :data:`SWAP_GAIN` either way: a 3-anchor
+site always does, its biases absorbing the exchange) the test **cannot tell** a swap from channel biases
+(:attr:`SwapResult.ambiguous`): no remedy is named, no swap claimed, and the fixes are ``suspect`` all the
+same (a genuine swap reads so too); when the site with its biases fits clearly better, nothing is found.
 An exchange that keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a mirror symmetry of the layout,
 as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two exchanges
 that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges and are
@@ -24,9 +34,18 @@ status ``suspect`` (rows already written stay as they are).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.localize.sitefit import (
+    BIAS_FROM_ANCHORS,
+    channel_biases,
+    common_bias,
+    fix_residuals,
+    median_abs,
+    site_fixes,
+)
 from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
@@ -34,12 +53,8 @@ if TYPE_CHECKING:
 
     from uwbcli.localize.ranges import PreparedRanges
 
-BIAS_FROM_ANCHORS = 5
-SWAP_EPOCHS = 400
+SWAP_EPOCHS = 400  # = sitefit.BIAS_EPOCHS
 SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within this is a symmetry of the layout
-BIAS_RANGE_M = (-1.0, 2.0)
-BIAS_STEP_M = 0.25
-BIAS_TOLERANCE_M = 0.005
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.05
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
@@ -59,16 +74,49 @@ class SwapResult(Record):
     swapped_m: float
     symmetric: list[Pair]  # exchanges no range can tell (the layout's)
     alike: list[Pair]  # the same site as the best exchange, turned
+    site_fit_m: float | None  # the medians again, each at its own bias per anchor (None: not needed, see below)
+    swapped_fit_m: float | None
 
     def __init__(self, first: str, second: str, site_m: float, swapped_m: float,
-                 symmetric: list[Pair] | None = None, alike: list[Pair] | None = None) -> None:
+                 symmetric: list[Pair] | None = None, alike: list[Pair] | None = None,
+                 site_fit_m: float | None = None, swapped_fit_m: float | None = None) -> None:
         self.first, self.second, self.site_m, self.swapped_m = first, second, site_m, swapped_m
         self.symmetric = [] if symmetric is None else symmetric
         self.alike = [] if alike is None else alike
+        self.site_fit_m, self.swapped_fit_m = site_fit_m, swapped_fit_m
+
+    @property
+    def beaten(self) -> bool:
+        """The exchange beats the site with every channel's bias taken as the same (the first scores)."""
+        return self.site_m > SWAP_MIN_M and self.swapped_m < SWAP_GAIN * self.site_m
+
+    @property
+    def fitted_ratio(self) -> float | None:
+        """The exchange's median over the site's, each at its own bias per anchor (None: not refitted)."""
+        fit = (self.site_fit_m, self.swapped_fit_m)
+        if None in fit or not all(math.isfinite(v) for v in fit if v is not None):  # no fit: the first scores
+            return None
+        site, swapped = fit
+        assert site is not None and swapped is not None
+        return swapped / site if site > 0 else float("inf")
 
     @property
     def swapped(self) -> bool:
-        return self.site_m > SWAP_MIN_M and self.swapped_m < SWAP_GAIN * self.site_m
+        """The pair looks swapped: the exchange beats the site, and still does with their biases fitted."""
+        q = self.fitted_ratio
+        return self.beaten and (q is None or q < SWAP_GAIN)
+
+    @property
+    def ambiguous(self) -> bool:
+        """The exchange beats the site only while the channels' biases are taken as equal: with a bias per
+        anchor fitted the two explain the log about equally (a swap cannot be told from channel biases)."""
+        q = self.fitted_ratio
+        return self.beaten and q is not None and SWAP_GAIN <= q < 1.0 / SWAP_GAIN
+
+    @property
+    def flagged(self) -> bool:
+        """No fix of the log may be ``ok``: a swap, or one that cannot be told from channel biases."""
+        return self.swapped or self.ambiguous
 
     @property
     def ratio(self) -> float:
@@ -78,83 +126,24 @@ class SwapResult(Record):
     def as_dict(self) -> dict[str, Any]:
         return {"anchors": [self.first, self.second], "median_abs_residual_m": round(self.site_m, 4),
                 "with_positions_exchanged_m": round(self.swapped_m, 4), "swapped": self.swapped,
-                "untestable_pairs": [list(p) for p in self.symmetric], "or_anchors": [list(p) for p in self.alike]}
+                "untestable_pairs": [list(p) for p in self.symmetric], "or_anchors": [list(p) for p in self.alike],
+                "with_channel_biases_m": None if self.fitted_ratio is None else
+                [round(float(self.site_fit_m or 0.0), 4), round(float(self.swapped_fit_m or 0.0), 4)],
+                "ambiguous": self.ambiguous}
 
     def warning(self, source: str | None = None, consequence: str = f"every fix is {SWAPPED}") -> str:
         """The one line a localize run or a bench warns with (``consequence``: what it did to the statuses)."""
+        if self.ambiguous:
+            return (f"{source + ': ' if source else ''}cannot tell a swap of {self.first}/{self.second} from channel "
+                    f"biases: calibrate, or check the ids (the median |residual| falls from {self.site_m:.3f} m to "
+                    f"{self.swapped_m:.3f} m with their positions exchanged, but {self.site_fit_m:.3f} m against "
+                    f"{self.swapped_fit_m:.3f} m with a bias fitted per anchor), so {consequence} "
+                    "(`uwb doctor` for the report; --no-swap-check skips the test)")
         alike = "".join(f" (or {a} and {b}: the same site turned)" for a, b in self.alike)
         return (f"{source + ': ' if source else ''}{self.first} and {self.second} look swapped{alike}: the median "
                 f"|residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their positions "
                 f"exchanged, so {consequence}: exchange them in the site file (`uwb doctor` for the "
                 "report; --no-swap-check skips the test)")
-
-
-def fix_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, common_bias_m: float = 0.0, robust: bool = True
-                  ) -> np.ndarray:
-    """Residuals (n, m) of every range against its epoch's fix (NaN: no range or no fix), the ranges less
-    ``common_bias_m``; ``robust=False``: plain least squares (the bias search and the swap test, which score by
-    the median absolute residual: robust already, and an order of magnitude faster on a wrong site)."""
-    import numpy as np
-
-    ranges = ranges - common_bias_m
-    model, x = site_fixes(anchors_xy, ranges, robust)
-    with np.errstate(invalid="ignore"):
-        res = model.residuals(ranges, np.nan_to_num(x))
-    res[~np.isfinite(x).all(axis=1)] = np.nan
-    return np.where(np.isfinite(ranges), res, np.nan)
-
-
-def site_fixes(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray]:
-    """Every epoch's ILS fix (ILS-C from :data:`BIAS_FROM_ANCHORS` anchors; NaN: too few ranges): the robust one of
-    ``uwb localize --algo ils``, or (``robust=False``) its plain Gauss-Newton fix from the DSRM start; both by
-    :func:`~uwbcli.algorithms.ils.ils_fixes`, without the integrity test and covariance no residual needs."""
-    from uwbcli.algorithms.base import Tuning
-    from uwbcli.algorithms.ils import ils_fixes, model_for
-
-    model = model_for(anchors_xy, None, len(anchors_xy) >= BIAS_FROM_ANCHORS)
-    tuning = Tuning() if robust else Tuning(robust_loss="none")
-    return model, ils_fixes(anchors_xy, ranges, tuning, model.with_bias, model=model)
-
-
-def common_bias(anchors_xy: np.ndarray, ranges: np.ndarray) -> float:
-    """The whole log's common bias: 0 on a site with a per-epoch bias unknown (:data:`BIAS_FROM_ANCHORS`);
-    else the grid value with the smallest median absolute residual, on a subset of epochs, refined by
-    golden-section search around it to :data:`BIAS_TOLERANCE_M` (docs/doctor.md "Residuals")."""
-    import numpy as np
-
-    if len(anchors_xy) >= BIAS_FROM_ANCHORS or not len(ranges):
-        return 0.0
-    sub = ranges[np.unique(np.linspace(0, len(ranges) - 1, min(SWAP_EPOCHS, len(ranges))).astype(int))]
-
-    def cost(b: float) -> float:
-        value = median_abs(fix_residuals(anchors_xy, sub, b, robust=False))
-        return value if np.isfinite(value) else np.inf
-
-    lo, hi = BIAS_RANGE_M
-    grid = np.arange(lo, hi + BIAS_STEP_M / 2, BIAS_STEP_M)
-    best = float(grid[int(np.argmin([cost(b) for b in grid]))])
-    a, b = best - BIAS_STEP_M, best + BIAS_STEP_M
-    ratio = (np.sqrt(5.0) - 1.0) / 2.0
-    c, d = b - ratio * (b - a), a + ratio * (b - a)
-    fc, fd = cost(c), cost(d)
-    while b - a > BIAS_TOLERANCE_M:
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - ratio * (b - a)
-            fc = cost(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + ratio * (b - a)
-            fd = cost(d)
-    return round((a + b) / 2.0, 4)
-
-
-def median_abs(res: np.ndarray) -> float:
-    import numpy as np
-
-    have = res[np.isfinite(res)]
-    return float(np.median(np.abs(have))) if len(have) else float("nan")
-
 
 
 Exchange = tuple["np.ndarray", Pair, list[Pair]]
@@ -211,11 +200,17 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray)
     k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
     value = scored[k]
     order, (first, second), alike = exchanges[k]
+    own_bias = 0.0
     if len(anchor_ids) < BIAS_FROM_ANCHORS:  # the best exchange at its own common bias
-        xy = anchors_xy[order]
-        own = median_abs(fix_residuals(xy, sub, common_bias(xy, sub), robust=False))
+        own_bias = common_bias(anchors_xy[order], sub)
+        own = median_abs(fix_residuals(anchors_xy[order], sub, own_bias, robust=False))
         value = min(value, own) if np.isfinite(own) else value
-    return SwapResult(first, second, base, value, symmetric, alike)
+    result = SwapResult(first, second, base, value, symmetric, alike)
+    if result.beaten:  # unequal channel biases can favour an exchange: both again at a bias per anchor (module),
+        # each from its own common bias: a fit that depends on its site alone, whichever of the two is tested
+        result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]
+        result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)[1]
+    return result
 
 
 def ranged_swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray) -> SwapResult | None:
@@ -286,15 +281,17 @@ class SwapWatch:
 
     @property
     def swapped(self) -> bool:
-        return self.result is not None and self.result.swapped
+        return self.result is not None and self.result.flagged
 
     def statuses(self, status: list[str]) -> list[str]:
-        """``status`` with every ``ok`` made :data:`SWAPPED` when the test found a swapped pair."""
+        """``status`` with every ``ok`` made :data:`SWAPPED` when the test found a swapped pair (or one that
+        cannot be told from channel biases: :attr:`SwapResult.flagged`)."""
         return [SWAPPED if s == "ok" else s for s in status] if self.swapped else status
 
     def warning(self, source: str | None = None) -> str | None:
-        """The warning line when the test found a swapped pair (None otherwise)."""
-        if self.result is None or not self.result.swapped:
+        """The warning line when the test found a swapped pair, or one it cannot tell from channel biases (None
+        otherwise)."""
+        if self.result is None or not self.result.flagged:
             return None
         if self.late:
             return self.result.warning(source, "the rows, written before the test (at the end of the stream: too few "
