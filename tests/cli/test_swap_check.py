@@ -146,3 +146,19 @@ def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() ->
     assert decided_at is not None and decided_at > 800 and watch.swapped
     assert watch.result is not None and (watch.result.first, watch.result.second) == ("A0", "A1")
     assert watch.statuses(["ok", "predicted"]) == ["suspect", "predicted"]
+
+
+def test_the_exchange_the_test_names_is_not_accused_back(walks: Path, tmp_path: Path) -> None:
+    """Symmetry: the swapped walk's site with A0 and A1 exchanged, as the warning advises, is the right site for
+    that log; the test (each site scored at its own bias per anchor) does not accuse it back, and its `ok` fixes
+    are where the tag was."""
+    sim = walks / "swapped"
+    site = json.loads((sim / "site.json").read_text())
+    site["anchors"]["A0"], site["anchors"]["A1"] = site["anchors"]["A1"], site["anchors"]["A0"]
+    (tmp_path / "site.json").write_text(json.dumps(site))
+    done = run_uwb("localize", sim / "walk.csv", "--site", tmp_path / "site.json", "--algo", "ckf-c",
+                   "-o", tmp_path / "track.csv")
+    assert done.returncode == 0, done.stderr
+    assert "swap" not in done.stderr.decode()
+    errors = _ok_errors(tmp_path / "track.csv", sim / "truth.csv")
+    assert len(errors) > 550 and errors.max() < 1.5
