@@ -106,7 +106,13 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
                 "stale", f"{s.runs} run(s) of >= {s.min_run} bit-identical ranges ({s.stale_ranges} repeats, longest "
                 f"{s.longest}, first at t={s.first_t:.3f}): a logger repeating the last range?", s.tag, s.anchor))
     prepared = prepare_ranges(table, site, calibration, tag_height, source, stale=False)  # reported above
-    report.findings.extend(Finding("units", note) for note in prepared.notes or [])  # ranges in mm (model/scale.py)
+    replay = prepared.replay_spans or []  # replayed blocks (model/replay.py, the screen localize runs)
+    report.findings.extend(Finding("replay", f"t {s.start_t:.3f}-{s.end_t:.3f} s ({s.rows} rows) repeat the whole "
+                                   f"range vectors of t {s.source_start_t:.3f}-{s.source_end_t:.3f} s, row for "
+                                   "row: a logger re-sending its buffer or a bad splice (localize marks their fixes "
+                                   "suspect)", s.tag) for s in replay)
+    report.findings.extend(Finding("units", note) for note in prepared.notes or []  # ranges in mm (model/scale.py)
+                           if not (replay and "replayed ranges" in note))
     ranged = [j for j, a in enumerate(prepared.anchor_ids) if np.isfinite(prepared.ranges[:, j]).any()]
     ids = [prepared.anchor_ids[j] for j in ranged]
     xy, ranges = prepared.anchors_xy[ranged], prepared.ranges[:, ranged]

@@ -15,7 +15,7 @@ import numpy as np
 from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.algorithms.progress import Progress, work_of
 from uwbcli.localize.methods import check_smooth, estimator_columns, memoryless, method_class
-from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, prepare_ranges
+from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, mark_replayed, prepare_ranges
 from uwbcli.model import RangeTable, Site, Track, tag_rows
 
 if TYPE_CHECKING:
@@ -111,6 +111,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     for c in columns[2:]:  # the track's column order; a column the method left out is blank
         default: Any = [""] * n if c == "status" else np.full(n, np.nan)
         data[c] = out.get(source[c], default)
+    if "status" in data:  # a replayed row's fix is not ok (ranges.mark_replayed)
+        data["status"] = mark_replayed(list(data["status"]), prepared.replayed)
     data["t"] = prepared.t
     data["tag"] = list(prepared.tags)
     several = len(tags) > 1  # one estimator per tag (a memoryless method's one serves every tag: its notes too)

@@ -17,7 +17,7 @@ from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.io.track import block_rows
 from uwbcli.localize.batch import run_per_tag
 from uwbcli.localize.methods import estimator_columns, method_class, track_columns
-from uwbcli.localize.ranges import RangePreparer, estimator_anchors, expand_columns
+from uwbcli.localize.ranges import RangePreparer, estimator_anchors, expand_columns, mark_replayed
 from uwbcli.model import Epoch, RangeTable, Site
 
 if TYPE_CHECKING:
@@ -70,6 +70,8 @@ class Localizer:
     def process(self, epoch: Epoch) -> dict[str, Any]:
         ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
         out = self.estimator(epoch.tag).step(epoch.t, ranges)
+        if self.prepare.replayed is not None:
+            out = {**out, "status": mark_replayed([out["status"]], self.prepare.replayed)[0]}
         self.tags.setdefault(epoch.tag)
         self._counted([out["x"]], [out["status"]])
         return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
@@ -104,6 +106,7 @@ def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
     for c in loc.columns[2:]:
         values = out[loc.source[c]]
         block[c] = list(values) if c == "status" else np.asarray(values, dtype=float)
+    block["status"] = mark_replayed(block["status"], loc.prepare.replayed)
     if loc.swap is not None:
         block["status"] = loc.swap.statuses(block["status"])
     loc._counted(block[loc.columns[2]], block["status"])

@@ -6,7 +6,10 @@ A range to an anchor the site does not have is an error (:class:`UwbError` namin
 disagree are almost always the wrong site file. Channels the calibration table lacks pass through
 uncompensated and are listed in ``missing_channels``. A logger's stale repeats (an anchor's last range repeated
 bit for bit while it is silent, beyond what chance explains: :class:`uwbcli.model.stale.StaleScreen`) are
-dropped before anything else, as they come; a note says how many.
+dropped before anything else, as they come; a note says how many. A replayed block (rows whose whole range
+vector repeats earlier rows' in a run: a logger re-sending its buffer, :class:`uwbcli.model.replay.ReplayScreen`)
+is found on the raw ranges as they come: ``replayed`` masks the rows of the last call, whose fixes the run
+marks :data:`REPLAYED` (:func:`mark_replayed`), and one note names the spans.
 
 Cost follows the anchors that ranged, not the site's (:func:`estimator_anchors`): on a site of more than
 :data:`SMALL_SITE` anchors the estimators are built over the anchors with a range in the log, plus the ones
@@ -28,6 +31,7 @@ from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable
+    from uwbcli.model.replay import ReplaySpan
 
 
 class RangePreparer:
@@ -42,6 +46,11 @@ class RangePreparer:
         self.source = source  # the log, named by an unknown anchor's error
         self.stale = StaleScreen() if stale else None  # drops stale repeats (``stale``: on)
         self._stale_note: int | None = None  # where in ``notes`` the count of dropped repeats is
+        from uwbcli.model.replay import ReplayScreen
+
+        self.replay = ReplayScreen()  # flags replayed rows (module docstring)
+        self.replayed: np.ndarray | None = None  # the last call's rows flagged as replayed (None: none)
+        self._replay_note: int | None = None  # where in ``notes`` the replay warning is
         self.most_ranges = 0  # the most ranges an epoch had (after the stale screen)
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
@@ -94,9 +103,16 @@ class RangePreparer:
             if note:
                 self.notes.append(note)
 
-    def _screen(self, tags: list[str], r: np.ndarray) -> np.ndarray:
+    def _screen(self, tags: list[str], t: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Raw ranges without their stale repeats, counted in a note (updated as the count grows); the most
-        ranges an epoch has left counted in ``most_ranges``."""
+        ranges an epoch has left counted in ``most_ranges``; the replayed rows in ``replayed`` (a note names
+        the spans)."""
+        self.replayed = self.replay.screen(tags, t, r) if len(r) else None
+        if self.replayed is not None:
+            if self._replay_note is None:
+                self._replay_note = len(self.notes)
+                self.notes.append("")
+            self.notes[self._replay_note] = self.replay.warning(self.source)
         if self.stale is not None:
             r = self.stale.screen(tags, r)
             if self.stale.dropped:
@@ -130,7 +146,7 @@ class RangePreparer:
         r = np.full(len(self.anchor_ids), np.nan)
         for a, value in epoch.ranges.items():
             r[self.column(a)] = value
-        r = self._screen([epoch.tag], r[None])[0]
+        r = self._screen([epoch.tag], np.array([epoch.t], dtype=float), r[None])[0]
         if not self._scale_checked:
             self._check_scale(r)
         return self._finish(epoch.tag, r, slant)
@@ -142,13 +158,23 @@ class RangePreparer:
             j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
             if j is not None:
                 r[:, j] = table.ranges[:, k]
-        r = self._screen(list(table.tags), r)
+        r = self._screen(list(table.tags), np.asarray(table.t, dtype=float), r)
         self._check_scale(r)
         if self.applier is None:  # the reduction is the same for every tag
             return self._finish("", r, slant)
         for tag, rows in tag_rows(table.tags).items():
             r[rows] = self._finish(tag, r[rows], slant)
         return r
+
+
+REPLAYED = "suspect"  # the status an ok fix of a replayed row takes (uwbcli.algorithms.integrity.STATUS_SUSPECT)
+
+
+def mark_replayed(status: list[str], replayed: np.ndarray | None) -> list[str]:
+    """``status`` with the ``ok`` of every replayed row (a mask, None: none) made :data:`REPLAYED`."""
+    if replayed is None:
+        return status
+    return [REPLAYED if s == "ok" and f else s for s, f in zip(status, replayed.tolist())]
 
 
 SMALL_SITE = 16  # anchors: up to this many, estimators always take the whole site
@@ -213,11 +239,14 @@ class PreparedRanges(Record):
     slant: np.ndarray | None = None  # (n, m), calibrated, not reduced (None: the same as ``ranges``, a 2D site)
     anchor_dz: np.ndarray | None = None  # (m,) each anchor's height above the tag (None: 0, a 2D site)
     notes: list[str] | None = None  # what looks wrong with the inputs (ranges in mm: model/scale.py), to warn
+    replayed: np.ndarray | None = None  # (n,) rows flagged as replayed (None: none; model/replay.py)
+    replay_spans: list[ReplaySpan] | None = None  # the replayed runs found
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
                  slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
-                 notes: list[str] | None = None) -> None:
+                 notes: list[str] | None = None, replayed: np.ndarray | None = None,
+                 replay_spans: list[ReplaySpan] | None = None) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -228,6 +257,8 @@ class PreparedRanges(Record):
         self.slant = slant
         self.anchor_dz = anchor_dz
         self.notes = notes
+        self.replayed = replayed
+        self.replay_spans = replay_spans
 
     def ranges_for(self, slant_ranges: bool) -> np.ndarray:
         """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""
@@ -248,4 +279,5 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
     three_d = prep.anchor_z is not None
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
-                          slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes)
+                          slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes,
+                          prep.replayed, prep.replay.spans)

@@ -1,0 +1,189 @@
+"""Replayed blocks of ranges: a logger re-sending its buffer (or a bad splice) gives rows whose whole range
+vector repeats an earlier row's, with fresh timestamps. Each row is consistent with itself, so no per-epoch
+test sees it (the fixes are those of the earlier rows, metres from where the tag is now).
+
+A row takes part when it has at least :data:`MIN_CHANNELS` ranges. Its vector (every anchor's range, NaN
+included, bit for bit: equality at the resolution the device reports, TREK1000's mm or the log's digits) is
+hashed (64 bits) and looked up among the tag's earlier rows of the last :data:`WINDOW_S` seconds and
+:data:`MAX_AGE` rows (bounded memory: causal, so a live pipe and a whole file agree, in any chunking). One
+lone equal vector is what a static tag gives by chance (measured: the module's constants); a replay is a RUN:
+consecutive rows matching consecutive earlier rows at the same offset. The rows of a run from its
+:data:`RUN`-th on are flagged (the first ``RUN - 1`` have passed before the run can be told from chance); a
+span (:class:`ReplaySpan`) names the run's rows and the earlier rows they repeat.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from uwbcli.model.record import Record
+
+if TYPE_CHECKING:
+    import numpy as np
+
+MIN_CHANNELS = 3  # ranges a row needs to take part (fewer: equal vectors are too likely by chance)
+RUN = 2  # rows in a run before its rows are flagged (module docstring: the chance of a run)
+MIN_OFFSET = 2  # rows: a row equal to the one before is a stale repeat (model/stale.py), not a replay
+WINDOW_S = 600.0  # seconds: how far back a row is looked up
+RING = 1 << 16  # rows of each tag kept (hashes and times)
+PIECE = 4096  # rows screened at a time
+MAX_AGE = RING - PIECE  # rows: how far back a row is looked up
+_PRIME = 0x100000001B3  # FNV-1a's 64-bit prime
+
+
+class ReplaySpan(Record):
+    """One replayed run: its rows' times, the earlier rows' they repeat, how many rows, how many flagged."""
+
+    tag: str
+    start_t: float
+    end_t: float
+    source_start_t: float
+    source_end_t: float
+    rows: int
+    flagged: int
+
+    def __init__(self, tag: str, start_t: float, end_t: float, source_start_t: float, source_end_t: float,
+                 rows: int, flagged: int) -> None:
+        self.tag = tag
+        self.start_t = start_t
+        self.end_t = end_t
+        self.source_start_t = source_start_t
+        self.source_end_t = source_end_t
+        self.rows = rows
+        self.flagged = flagged
+
+    def describe(self) -> str:
+        return (f"t {self.start_t:.3f}-{self.end_t:.3f} s ({self.rows} rows) repeat t {self.source_start_t:.3f}-"
+                f"{self.source_end_t:.3f} s")
+
+
+class _TagState:
+    __slots__ = ("last", "ring_h", "ring_t", "n", "run_d", "run_len", "span")
+
+    def __init__(self) -> None:
+        import numpy as np
+
+        self.last: dict[int, int] = {}  # hash -> the latest row (tag's row count) with it
+        self.ring_h = np.zeros(RING, dtype=np.uint64)
+        self.ring_t = np.zeros(RING)
+        self.n = 0  # rows seen
+        self.run_d = 0  # the current run's offset (rows), 0: none
+        self.run_len = 0
+        self.span: ReplaySpan | None = None  # the current run's span, once flagged
+
+
+def row_hashes(r: np.ndarray) -> np.ndarray:
+    """Each row's 64-bit hash of its values bit for bit (every NaN the same)."""
+    import numpy as np
+
+    bits = np.where(np.isnan(r), np.nan, r + 0.0).view(np.uint64)  # + 0.0: -0.0 is 0.0
+    h = np.full(len(r), 0xCBF29CE484222325, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for j in range(r.shape[1]):
+            h = (h ^ bits[:, j]) * np.uint64(_PRIME)
+            h ^= h >> np.uint64(29)
+    return h
+
+
+class ReplayScreen:
+    """Flags replayed rows as they come (the module docstring says the rule): ``screen(tags, t, r)`` on raw
+    ranges (n, m) in a fixed anchor order, chunk after chunk; ``spans`` the runs found, ``flagged`` the rows."""
+
+    def __init__(self) -> None:
+        self.flagged = 0
+        self.spans: list[ReplaySpan] = []
+        self._state: dict[str, _TagState] = {}
+
+    def screen(self, tags: list[str], t: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+        """A mask of the rows flagged as replayed (None: none)."""
+        import numpy as np
+
+        from uwbcli.model.ranges import tag_rows
+
+        t = np.asarray(t, dtype=float)
+        take = np.flatnonzero(np.isfinite(r).sum(axis=1) >= MIN_CHANNELS)
+        if not len(take):
+            return None
+        first = tags[0]
+        groups = ({first: take} if all(x == first for x in tags) else
+                  {g: np.intersect1d(rows, take) for g, rows in tag_rows(tags).items()})
+        out: np.ndarray | None = None
+        for tag, rows in groups.items():
+            st = self._state.get(tag)
+            if st is None:
+                st = self._state[tag] = _TagState()
+            for s in range(0, len(rows), PIECE):
+                piece = rows[s:s + PIECE]
+                flag = self._piece(tag, st, t[piece], r[piece])
+                if flag is not None:
+                    if out is None:
+                        out = np.zeros(len(r), dtype=bool)
+                    out[piece[flag]] = True
+        return out
+
+    def _piece(self, tag: str, st: _TagState, t: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+        import numpy as np
+
+        n = len(r)
+        h = row_hashes(r)
+        g = st.n + np.arange(n)  # the rows' numbers
+        order = np.argsort(h, kind="stable")
+        hs = h[order]
+        same = hs[1:] == hs[:-1]
+        prev = np.full(n, -1, dtype=np.int64)
+        prev[order[1:][same]] = g[order[:-1][same]]  # an equal row earlier in the piece
+        hl = h.tolist()
+        last = st.last
+        for k in np.flatnonzero(prev < 0).tolist():
+            prev[k] = last.get(hl[k], -1)
+        at = prev % RING
+        st.ring_h[g % RING] = h
+        st.ring_t[g % RING] = t
+        valid = (prev >= 0) & (g - prev <= MAX_AGE) & (g - prev >= MIN_OFFSET)
+        valid &= t - st.ring_t[at] <= WINDOW_S
+        d = np.where(valid, g - prev, 0)
+        last.update(zip(hl, g.tolist()))
+        if len(last) > 2 * RING:  # forget rows older than the ring (kept in row order: the latest wins)
+            keep = np.arange(max(st.n + n - RING, 0), st.n + n)
+            st.last = dict(zip(st.ring_h[keep % RING].tolist(), keep.tolist()))
+        before_d = np.concatenate([[st.run_d if st.run_len else 0], d[:-1]])
+        cont = valid & (d == before_d)
+        k = np.arange(n)
+        start = np.maximum.accumulate(np.where(cont, -1, k))
+        length = np.where(start >= 0, k - np.maximum(start, 0) + 1, st.run_len + k + 1) * valid
+        st.n += n
+        carried = st.span if st.run_len and cont[0] else None
+        st.run_d, st.run_len = int(d[-1]), int(length[-1])
+        st.span = None
+        flag = length >= RUN
+        if not flag.any():
+            return None
+        self.flagged += int(flag.sum())
+        ends = np.flatnonzero(flag & np.concatenate([length[1:] <= length[:-1], [True]]))
+        for e in ends.tolist():  # each run's last row in the piece
+            runs, off = int(length[e]), int(d[e])
+            flagged = min(runs - RUN + 1, e + 1)
+            if carried is not None and start[e] < 0:  # a run flagged in an earlier piece goes on
+                span = carried
+                span.end_t, span.rows, span.flagged = float(t[e]), runs, span.flagged + flagged
+                span.source_end_t = float(st.ring_t[(g[e] - off) % RING])
+            else:
+                g0 = int(g[e]) - runs + 1
+                span = ReplaySpan(tag, float(st.ring_t[g0 % RING]), float(t[e]),
+                                  float(st.ring_t[(g0 - off) % RING]), float(st.ring_t[(g[e] - off) % RING]),
+                                  runs, flagged)
+                self.spans.append(span)
+            if e == n - 1:
+                st.span = span
+        return flag
+
+    def warning(self, source: str | None = None, consequence: str = "their fixes are marked suspect") -> str:
+        """The one line a run warns with, naming every span (none found: empty)."""
+        if not self.spans:
+            return ""
+        shown = "; ".join((f"tag {s.tag}: " if len(self._state) > 1 else "") + s.describe() for s in self.spans[:5])
+        more = f"; and {len(self.spans) - 5} more" if len(self.spans) > 5 else ""
+        where = f"{source}: " if source else ""
+        return (f"{where}replayed ranges: rows whose whole range vector repeats earlier rows' in a run ({shown}{more})"
+                f": a logger re-sending its buffer or a bad splice; {self.flagged} row(s) from each run's {RUN}th "
+                f"on flagged, {consequence}")
