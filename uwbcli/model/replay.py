@@ -14,6 +14,8 @@ span (:class:`ReplaySpan`) names the run's rows and the earlier rows they repeat
 
 from __future__ import annotations
 
+import math
+import struct
 from typing import TYPE_CHECKING
 
 from uwbcli.model.record import Record
@@ -25,8 +27,10 @@ MIN_CHANNELS = 3  # ranges a row needs to take part (fewer: equal vectors are to
 RUN = 2  # rows in a run before its rows are flagged (module docstring: the chance of a run)
 MIN_OFFSET = 2  # rows: a row equal to the one before is a stale repeat (model/stale.py), not a replay
 WINDOW_S = 600.0  # seconds: how far back a row is looked up
-RING = 1 << 16  # rows of each tag kept (hashes and times)
+RING = 1 << 16  # rows of each tag whose times are kept
 PIECE = 4096  # rows screened at a time
+PENDING = 256  # rows screened row by row before their hashes are merged into the sorted ones
+FEW = 16  # a block of at most this many rows is screened row by row in plain floats
 MAX_AGE = RING - PIECE  # rows: how far back a row is looked up
 _PRIME = 0x100000001B3  # FNV-1a's 64-bit prime
 
@@ -58,18 +62,74 @@ class ReplaySpan(Record):
 
 
 class _TagState:
-    __slots__ = ("last", "ring_h", "ring_t", "n", "run_d", "run_len", "span")
+    """One tag's rows so far: the hashes sorted (with their rows' numbers), the latest rows' still to be merged
+    (``pending``, a live run's), the times of the last :data:`RING` rows, the current run."""
+
+    __slots__ = ("keys", "rows", "pending", "times", "n", "run_d", "run_len", "span")
 
     def __init__(self) -> None:
         import numpy as np
 
-        self.last: dict[int, int] = {}  # hash -> the latest row (tag's row count) with it
-        self.ring_h = np.zeros(RING, dtype=np.uint64)
-        self.ring_t = np.zeros(RING)
+        self.keys = np.zeros(0, dtype=np.uint64)  # sorted; equal hashes in row order (the latest last)
+        self.rows = np.zeros(0, dtype=np.int64)  # each key's row (the tag's row count)
+        self.pending: dict[int, int] = {}  # hash -> latest row, newer than any in ``keys``
+        self.times = np.zeros(256)  # row g's time at g % len (grown up to RING rows as the tag's rows come)
         self.n = 0  # rows seen
         self.run_d = 0  # the current run's offset (rows), 0: none
         self.run_len = 0
         self.span: ReplaySpan | None = None  # the current run's span, once flagged
+
+    def grow(self, n: int) -> None:
+        """Room in ``times`` for ``n`` more rows (while fewer than RING: no row has wrapped yet)."""
+        import numpy as np
+
+        size = len(self.times)
+        while size < min(RING, self.n + n):
+            size *= 2
+        if size > len(self.times):
+            times = np.zeros(size)
+            times[:len(self.times)] = self.times
+            self.times = times
+
+    def merge(self, h: np.ndarray, g: np.ndarray, at: np.ndarray | None = None) -> None:
+        """Hashes ``h`` (sorted, ties in row order) of rows ``g`` newer than every key, into the keys (``at``:
+        their places, ``searchsorted(keys, h, "right")``); rows older than :data:`MAX_AGE` forgotten once the
+        keys hold twice :data:`RING`."""
+        import numpy as np
+
+        if at is None:
+            at = np.searchsorted(self.keys, h, side="right")
+        pos = at + np.arange(len(h))
+        old = np.ones(len(self.keys) + len(h), dtype=bool)
+        old[pos] = False
+        keys, rows = np.empty(len(old), dtype=np.uint64), np.empty(len(old), dtype=np.int64)
+        keys[pos], rows[pos] = h, g
+        keys[old], rows[old] = self.keys, self.rows
+        self.keys, self.rows = keys, rows
+        if len(self.keys) > 2 * RING:
+            keep = self.rows >= self.n - MAX_AGE
+            self.keys, self.rows = self.keys[keep], self.rows[keep]
+
+    def flush(self) -> None:
+        """The pending hashes merged into the keys."""
+        if self.pending:
+            import numpy as np
+
+            h = np.fromiter(self.pending, dtype=np.uint64, count=len(self.pending))
+            g = np.fromiter(self.pending.values(), dtype=np.int64, count=len(self.pending))
+            order = np.argsort(h)
+            self.pending = {}
+            self.merge(h[order], g[order])
+
+    def latest(self, h: int) -> int:
+        """The latest row with hash ``h`` (-1: none)."""
+        g = self.pending.get(h)
+        if g is not None:
+            return g
+        import numpy as np
+
+        i = int(np.searchsorted(self.keys, np.uint64(h), side="right")) - 1
+        return int(self.rows[i]) if i >= 0 and int(self.keys[i]) == h else -1
 
 
 def row_hashes(r: np.ndarray) -> np.ndarray:
@@ -82,6 +142,16 @@ def row_hashes(r: np.ndarray) -> np.ndarray:
         for j in range(r.shape[1]):
             h = (h ^ bits[:, j]) * np.uint64(_PRIME)
             h ^= h >> np.uint64(29)
+    return h
+
+
+def _hash(row: list[float]) -> int:
+    """:func:`row_hashes` of one row, in plain ints."""
+    h = 0xCBF29CE484222325
+    for b in struct.unpack(f"<{len(row)}Q", struct.pack(f"<{len(row)}d", *[x + 0.0 if x == x else math.nan
+                                                                           for x in row])):
+        h = ((h ^ b) * _PRIME) & 0xFFFFFFFFFFFFFFFF
+        h ^= h >> 29
     return h
 
 
@@ -100,12 +170,14 @@ class ReplayScreen:
 
         from uwbcli.model.ranges import tag_rows
 
+        if len(r) <= FEW:  # row by row in plain floats (a live block: one row; numpy's calls cost more)
+            return self._few(tags, np.asarray(t, dtype=float).tolist(), r.tolist())
         t = np.asarray(t, dtype=float)
         take = np.flatnonzero(np.isfinite(r).sum(axis=1) >= MIN_CHANNELS)
         if not len(take):
             return None
         first = tags[0]
-        groups = ({first: take} if all(x == first for x in tags) else
+        groups = ({first: take} if tags.count(first) == len(tags) else
                   {g: np.intersect1d(rows, take) for g, rows in tag_rows(tags).items()})
         out: np.ndarray | None = None
         for tag, rows in groups.items():
@@ -132,20 +204,20 @@ class ReplayScreen:
         same = hs[1:] == hs[:-1]
         prev = np.full(n, -1, dtype=np.int64)
         prev[order[1:][same]] = g[order[:-1][same]]  # an equal row earlier in the piece
-        hl = h.tolist()
-        last = st.last
-        for k in np.flatnonzero(prev < 0).tolist():
-            prev[k] = last.get(hl[k], -1)
-        at = prev % RING
-        st.ring_h[g % RING] = h
-        st.ring_t[g % RING] = t
+        st.flush()
+        at = np.searchsorted(st.keys, hs, side="right")  # in sorted order: the keys read in order
+        if len(st.keys):
+            i = np.maximum(at - 1, 0)
+            older = np.empty(n, dtype=np.int64)
+            older[order] = np.where((at > 0) & (st.keys[i] == hs), st.rows[i], -1)
+            prev = np.where(prev >= 0, prev, older)
+        st.grow(n)
+        size = len(st.times)
+        st.times[g % size] = t
         valid = (prev >= 0) & (g - prev <= MAX_AGE) & (g - prev >= MIN_OFFSET)
-        valid &= t - st.ring_t[at] <= WINDOW_S
+        valid &= t - st.times[prev % size] <= WINDOW_S
         d = np.where(valid, g - prev, 0)
-        last.update(zip(hl, g.tolist()))
-        if len(last) > 2 * RING:  # forget rows older than the ring (kept in row order: the latest wins)
-            keep = np.arange(max(st.n + n - RING, 0), st.n + n)
-            st.last = dict(zip(st.ring_h[keep % RING].tolist(), keep.tolist()))
+        st.merge(hs, g[order], at)
         before_d = np.concatenate([[st.run_d if st.run_len else 0], d[:-1]])
         cont = valid & (d == before_d)
         k = np.arange(n)
@@ -166,16 +238,59 @@ class ReplayScreen:
             if carried is not None and start[e] < 0:  # a run flagged in an earlier piece goes on
                 span = carried
                 span.end_t, span.rows, span.flagged = float(t[e]), runs, span.flagged + flagged
-                span.source_end_t = float(st.ring_t[(g[e] - off) % RING])
+                span.source_end_t = float(st.times[(g[e] - off) % size])
             else:
                 g0 = int(g[e]) - runs + 1
-                span = ReplaySpan(tag, float(st.ring_t[g0 % RING]), float(t[e]),
-                                  float(st.ring_t[(g0 - off) % RING]), float(st.ring_t[(g[e] - off) % RING]),
+                span = ReplaySpan(tag, float(st.times[g0 % size]), float(t[e]),
+                                  float(st.times[(g0 - off) % size]), float(st.times[(g[e] - off) % size]),
                                   runs, flagged)
                 self.spans.append(span)
             if e == n - 1:
                 st.span = span
         return flag
+
+    def _few(self, tags: list[str], t: list[float], r: list[list[float]]) -> np.ndarray | None:
+        """:meth:`_piece`'s rule row by row in plain floats (the same state, the same flags and spans)."""
+        out = None
+        for i, (tag, ti, row) in enumerate(zip(tags, t, r)):
+            if sum(1 for x in row if x == x) < MIN_CHANNELS:
+                continue
+            st = self._state.get(tag)
+            if st is None:
+                st = self._state[tag] = _TagState()
+            h = _hash(row)
+            g = st.n
+            p = st.latest(h)
+            st.grow(1)
+            size = len(st.times)
+            st.times[g % size] = ti
+            d = g - p if p >= 0 and MIN_OFFSET <= g - p <= MAX_AGE and ti - st.times[p % size] <= WINDOW_S else 0
+            st.pending[h] = g
+            st.n += 1
+            if len(st.pending) >= PENDING:
+                st.flush()
+            cont = d and st.run_len and d == st.run_d
+            length = st.run_len + 1 if cont else (1 if d else 0)
+            span = st.span if cont else None
+            st.run_d, st.run_len, st.span = d, length, None
+            if length < RUN:
+                continue
+            self.flagged += 1
+            src = float(st.times[(g - d) % size])
+            if span is not None:
+                span.end_t, span.source_end_t, span.rows, span.flagged = ti, src, length, span.flagged + 1
+            else:
+                g0 = g - length + 1
+                span = ReplaySpan(tag, float(st.times[g0 % size]), ti, float(st.times[(g0 - d) % size]), src,
+                                  length, 1)
+                self.spans.append(span)
+            st.span = span
+            if out is None:
+                import numpy as np
+
+                out = np.zeros(len(r), dtype=bool)
+            out[i] = True
+        return out
 
     def warning(self, source: str | None = None, consequence: str = "their fixes are marked suspect") -> str:
         """The one line a run warns with, naming every span (none found: empty)."""
