@@ -33,6 +33,7 @@ def _flags(t: np.ndarray, r: np.ndarray, chunks: list[int] | None = None,
 
 def test_a_replayed_block_is_flagged_from_its_run_th_row_and_its_span_named() -> None:
     t, r = _walk(600, 1)
+    r[250:253] = r[249]  # the logger held a vector 4 rows (a row equal to the one before: no run of its own)
     r[300:400] = r[200:300]  # rows of 30-40 s carry the ranges of 20-30 s
     flags, screen = _flags(t, r)
     assert np.flatnonzero(flags).tolist() == list(range(300 + RUN - 1, 400))
@@ -63,6 +64,7 @@ def test_what_chance_or_a_stale_logger_gives_is_not_a_replay() -> None:
 def test_any_chunking_flags_the_same_rows_and_spans(sizes: list[int]) -> None:
     t, r = _walk(700, 4, m=5)
     tags = ["T0", "T1"] * 350
+    r[110:116] = r[108:110].tolist() * 3  # a vector held over its tag's rows, then replayed with the rest
     r[400:460] = r[100:160]  # both tags: rows of one tag repeat that tag's rows (offset 150 of its own)
     r[600:604] = r[300:304]
     whole, ref = _flags(t, r, tags=tags)

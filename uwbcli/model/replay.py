@@ -65,7 +65,7 @@ class _TagState:
     """One tag's rows so far: the hashes sorted (with their rows' numbers), the latest rows' still to be merged
     (``pending``, a live run's), the times of the last :data:`RING` rows, the current run."""
 
-    __slots__ = ("keys", "rows", "pending", "times", "n", "run_d", "run_len", "span")
+    __slots__ = ("keys", "rows", "pending", "times", "hashes", "n", "run_d", "run_len", "span")
 
     def __init__(self) -> None:
         import numpy as np
@@ -74,6 +74,7 @@ class _TagState:
         self.rows = np.zeros(0, dtype=np.int64)  # each key's row (the tag's row count)
         self.pending: dict[int, int] = {}  # hash -> latest row, newer than any in ``keys``
         self.times = np.zeros(256)  # row g's time at g % len (grown up to RING rows as the tag's rows come)
+        self.hashes = np.zeros(256, dtype=np.uint64)  # row g's hash, the same way
         self.n = 0  # rows seen
         self.run_d = 0  # the current run's offset (rows), 0: none
         self.run_len = 0
@@ -87,9 +88,9 @@ class _TagState:
         while size < min(RING, self.n + n):
             size *= 2
         if size > len(self.times):
-            times = np.zeros(size)
-            times[:len(self.times)] = self.times
-            self.times = times
+            times, hashes = np.zeros(size), np.zeros(size, dtype=np.uint64)
+            times[:len(self.times)], hashes[:len(self.times)] = self.times, self.hashes
+            self.times, self.hashes = times, hashes
 
     def merge(self, h: np.ndarray, g: np.ndarray, at: np.ndarray | None = None) -> None:
         """Hashes ``h`` (sorted, ties in row order) of rows ``g`` newer than every key, into the keys (``at``:
@@ -213,10 +214,19 @@ class ReplayScreen:
             prev = np.where(prev >= 0, prev, older)
         st.grow(n)
         size = len(st.times)
-        st.times[g % size] = t
-        valid = (prev >= 0) & (g - prev <= MAX_AGE) & (g - prev >= MIN_OFFSET)
-        valid &= t - st.times[prev % size] <= WINDOW_S
-        d = np.where(valid, g - prev, 0)
+        st.times[g % size], st.hashes[g % size] = t, h
+        d = np.where(prev >= 0, g - prev, 0)  # the latest equal row's offset
+        d = np.where((d >= MIN_OFFSET) & (d <= MAX_AGE) & (t - st.times[(g - d) % size] <= WINDOW_S), d, 0)
+        carry = st.run_d if st.run_len else 0
+        while True:  # _few's rule: the offset of the row before when the row it repeats there is the same
+            before = np.concatenate([[carry], d[:-1]])
+            goes_on = (before > 0) & (st.hashes[(g - before) % size] == h) & (t - st.times[(g - before) % size]
+                                                                             <= WINDOW_S)
+            new = np.where(goes_on, before, d)
+            if np.array_equal(new, d):
+                break
+            d = new  # each pass settles one more row of a run the latest equal rows broke (held vectors)
+        valid = d > 0
         st.merge(hs, g[order], at)
         before_d = np.concatenate([[st.run_d if st.run_len else 0], d[:-1]])
         cont = valid & (d == before_d)
@@ -264,7 +274,13 @@ class ReplayScreen:
             st.grow(1)
             size = len(st.times)
             st.times[g % size] = ti
-            d = g - p if p >= 0 and MIN_OFFSET <= g - p <= MAX_AGE and ti - st.times[p % size] <= WINDOW_S else 0
+            st.hashes[g % size] = h
+            d = g - p if p >= 0 else 0  # the latest equal row's offset, unless the run before goes on
+            if not (MIN_OFFSET <= d <= MAX_AGE and ti - st.times[(g - d) % size] <= WINDOW_S):
+                d = 0
+            if st.run_len and int(st.hashes[(g - st.run_d) % size]) == h and \
+                    ti - st.times[(g - st.run_d) % size] <= WINDOW_S:
+                d = st.run_d
             st.pending[h] = g
             st.n += 1
             if len(st.pending) >= PENDING:
@@ -300,5 +316,5 @@ class ReplayScreen:
         more = f"; and {len(self.spans) - 5} more" if len(self.spans) > 5 else ""
         where = f"{source}: " if source else ""
         return (f"{where}replayed ranges: rows whose whole range vector repeats earlier rows' in a run ({shown}{more})"
-                f": a logger re-sending its buffer or a bad splice; {self.flagged} row(s) from each run's {RUN}th "
-                f"on flagged, {consequence}")
+                f": a logger re-sending its buffer or a bad splice; {self.flagged} row(s) flagged (each run's from its "
+                f"row {RUN} on), {consequence}")
