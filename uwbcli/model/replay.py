@@ -4,7 +4,7 @@ test sees it (the fixes are those of the earlier rows, metres from where the tag
 
 A row takes part when it has at least :data:`MIN_CHANNELS` ranges. Its vector (every anchor's range, NaN
 included, bit for bit: equality at the resolution the device reports, TREK1000's mm or the log's digits) is
-hashed (64 bits) and looked up among the tag's earlier rows of the last :data:`WINDOW_S` seconds and
+hashed (52 bits) and looked up among the tag's earlier rows of the last :data:`WINDOW_S` seconds and
 :data:`MAX_AGE` rows (bounded memory: causal, so a live pipe and a whole file agree, in any chunking). One
 lone equal vector is what a static tag gives by chance (measured: the module's constants); a replay is a RUN:
 consecutive rows matching consecutive earlier rows at the same offset. The rows of a run from its
@@ -133,27 +133,47 @@ class _TagState:
         return int(self.rows[i]) if i >= 0 and int(self.keys[i]) == h else -1
 
 
+_M64 = 0xFFFFFFFFFFFFFFFF
+_TOP = _M64 ^ (PIECE - 1)  # a hash's bits: the low ones are free for a row's place in its piece (a sort key)
+_WEIGHTS: dict[int, list[int]] = {}  # per column count: each column's odd 64-bit weight (splitmix64 of its index)
+
+
+def _weights(m: int) -> list[int]:
+    w = _WEIGHTS.get(m)
+    if w is None:
+        w = []
+        for j in range(m):
+            z = (j + 1) * 0x9E3779B97F4A7C15 & _M64
+            z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9 & _M64
+            z = (z ^ (z >> 27)) * 0x94D049BB133111EB & _M64
+            w.append((z ^ (z >> 31)) | 1)
+        _WEIGHTS[m] = w
+    return w
+
+
 def row_hashes(r: np.ndarray) -> np.ndarray:
-    """Each row's 64-bit hash of its values bit for bit (every NaN the same)."""
+    """Each row's hash of its values bit for bit (every NaN the same, -0.0 as 0.0): the weighted sum of their
+    bits (mod 2^64), mixed, its low 12 bits cleared (52 bits)."""
     import numpy as np
 
-    bits = np.where(np.isnan(r), np.nan, r + 0.0).view(np.uint64)  # + 0.0: -0.0 is 0.0
-    h = np.full(len(r), 0xCBF29CE484222325, dtype=np.uint64)
+    x = r + 0.0
+    x[np.isnan(x)] = np.nan
     with np.errstate(over="ignore"):
-        for j in range(r.shape[1]):
-            h = (h ^ bits[:, j]) * np.uint64(_PRIME)
-            h ^= h >> np.uint64(29)
-    return h
+        h = (x.view(np.uint64) * np.array(_weights(r.shape[1]), dtype=np.uint64)).sum(axis=1, dtype=np.uint64)
+        h ^= h >> np.uint64(29)
+        h *= np.uint64(_PRIME)
+        h ^= h >> np.uint64(32)
+    return h & np.uint64(_TOP)
 
 
 def _hash(row: list[float]) -> int:
     """:func:`row_hashes` of one row, in plain ints."""
-    h = 0xCBF29CE484222325
-    for b in struct.unpack(f"<{len(row)}Q", struct.pack(f"<{len(row)}d", *[x + 0.0 if x == x else math.nan
-                                                                           for x in row])):
-        h = ((h ^ b) * _PRIME) & 0xFFFFFFFFFFFFFFFF
-        h ^= h >> 29
-    return h
+    bits = struct.unpack(f"<{len(row)}Q", struct.pack(f"<{len(row)}d", *[x + 0.0 if x == x else math.nan
+                                                                         for x in row]))
+    h = sum(b * w for b, w in zip(bits, _weights(len(row)))) & _M64
+    h ^= h >> 29
+    h = h * _PRIME & _M64
+    return (h ^ (h >> 32)) & _TOP
 
 
 class ReplayScreen:
@@ -187,7 +207,8 @@ class ReplayScreen:
                 st = self._state[tag] = _TagState()
             for s in range(0, len(rows), PIECE):
                 piece = rows[s:s + PIECE]
-                flag = self._piece(tag, st, t[piece], r[piece])
+                whole = len(piece) == len(r)  # every row (one tag, a full chunk): no copy
+                flag = self._piece(tag, st, t if whole else t[piece], r if whole else r[piece])
                 if flag is not None:
                     if out is None:
                         out = np.zeros(len(r), dtype=bool)
@@ -200,7 +221,7 @@ class ReplayScreen:
         n = len(r)
         h = row_hashes(r)
         g = st.n + np.arange(n)  # the rows' numbers
-        order = np.argsort(h, kind="stable")
+        order = np.argsort(h | np.arange(n, dtype=np.uint64))  # unique keys: equal hashes in row order
         hs = h[order]
         same = hs[1:] == hs[:-1]
         prev = np.full(n, -1, dtype=np.int64)
