@@ -21,7 +21,33 @@ from uwbcli.algorithms.base import STATUS_TOO_FEW, Estimator
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIN_RANGES = 3  # every model-free method needs 3 ranges in 2D (2 give two mirror fixes)
+NEAR_LINE_SHARE = 0.05  # anchors whose spread across their best line is at most this share of the site's extent
+# are nearly in a line (nearly_in_a_line: selfcal gives no ok row there)
 _EPS = 1e-12
+
+
+def line_spread(anchors: np.ndarray) -> tuple[float, float]:
+    """The anchors' horizontal spread across their best line (total least squares: the farthest anchor's
+    distance from it, m) and the site's extent (the larger side of their bounding box, m)."""
+    a = np.asarray(anchors, dtype=float)[:, :2]
+    extent = float(np.ptp(a, axis=0).max()) if len(a) else 0.0
+    if len(a) < 3:
+        return 0.0, extent
+    centred = a - a.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]  # across the best line
+    return float(np.abs(centred @ normal).max()), extent
+
+
+def nearly_in_a_line(anchors: np.ndarray) -> bool:
+    """Whether every anchor lies within ``NEAR_LINE_SHARE`` of the site's extent of one line (a corridor, one
+    wall; horizontal coordinates, so 3D anchors whose plan view is a line too). Then the ranges hardly tell which
+    side of it the tag is, and near it not how far: every position has a mirror image across the line that fits
+    every range. selfcal's fit carried the red team's tracks to the wrong side with channel errors that fit them
+    (4 anchors along 24 m: `ok` rows 3.8 m off; 20 m of wall, anchors up to 0.5 m off its line: 9 m off; on the
+    exact line 1.5 m, the covariance failed); the snapshot methods give no `ok` fix there either. Fewer than 3
+    anchors: True."""
+    spread, extent = line_spread(anchors)
+    return len(anchors) < 3 or spread <= NEAR_LINE_SHARE * extent
 
 
 def group_by_mask(ranges: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:

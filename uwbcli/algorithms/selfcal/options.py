@@ -66,8 +66,6 @@ STRAIGHT_MIN_WIDTH_M = 0.5  # the walk's fixes spread less than this across thei
 STRAIGHT_MIN_WIDTH_SHARE = 0.1  # ... or less than this share of their spread along it
 EXTENT_PERCENTILE = 5.0  # the fixes' spread along an axis: the 5th to 95th percentile (robust to outlying fixes)
 MAX_POSITION_SIGMA_M = 0.35  # a row whose position 1-sigma (channels' share included) exceeds this is suspect
-NEAR_LINE_SHARE = 0.05  # anchors whose spread across their best line is at most this share of the site's extent
-# are nearly in a line: no row is ok (result.nearly_in_a_line)
 NEIGHBOUR_WINDOW_S = 1.0  # a row is ok only if at most NEIGHBOUR_FAIL_SHARE of the rows within this many seconds
 NEIGHBOUR_FAIL_SHARE = 0.5  # ... failed their own test (result.neighbours_pass)
 MOTION_MOVING = "moving"

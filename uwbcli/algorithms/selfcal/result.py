@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_NO_CONVERGENCE, STATUS_OK, STATUS_PREDICTED
-from uwbcli.algorithms.geometry import MIN_RANGES
+from uwbcli.algorithms.geometry import MIN_RANGES, nearly_in_a_line
 from uwbcli.algorithms.integrity import STATUS_SUSPECT, consistent, plausible, site_box
 from uwbcli.algorithms.robust import Loss
 from uwbcli.algorithms.selfcal.options import (
@@ -21,7 +21,6 @@ from uwbcli.algorithms.selfcal.options import (
     MIN_EXTENT_M,
     MOTION_MOVING,
     MOTION_STATIC,
-    NEAR_LINE_SHARE,
     NEIGHBOUR_FAIL_SHARE,
     NEIGHBOUR_WINDOW_S,
     REJECT_SIGMA,
@@ -193,21 +192,6 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
                     int(np.count_nonzero(~ok_side)),
                 f"most rows within {NEIGHBOUR_WINDOW_S:g} s failed": int(np.count_nonzero(own & ~ok_around))}
     return own & ok_around, failures
-
-
-def nearly_in_a_line(anchors: np.ndarray) -> bool:
-    """Whether every anchor lies within ``NEAR_LINE_SHARE`` of the site's extent of one line (a corridor, one
-    wall). Then the ranges hardly tell which side of it the tag is, and near it not how far: selfcal's fit carried
-    the red team's tracks to the wrong side with channel errors that fit them (4 anchors along 24 m: `ok` rows
-    3.8 m off; 20 m of wall, anchors up to 0.5 m off its line: 9 m off; on the exact line 1.5 m, the covariance
-    failed). The snapshot methods give no `ok` fix there either."""
-    a = np.asarray(anchors, dtype=float)[:, :2]
-    if len(a) < 3:
-        return True
-    centred = a - a.mean(axis=0)
-    extent = float(np.ptp(a, axis=0).max())
-    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]  # across the best line (total least squares)
-    return float(np.abs(centred @ normal).max()) <= NEAR_LINE_SHARE * extent
 
 
 def neighbours_pass(t: np.ndarray, own: np.ndarray, has_fix: np.ndarray) -> np.ndarray:
