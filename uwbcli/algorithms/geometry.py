@@ -22,7 +22,7 @@ from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIN_RANGES = 3  # every model-free method needs 3 ranges in 2D (2 give two mirror fixes)
 NEAR_LINE_SHARE = 0.05  # anchors whose spread across their best line is at most this share of the site's extent
-# are nearly in a line (nearly_in_a_line: selfcal gives no ok row there)
+# are nearly in a line (nearly_in_a_line: selfcal gives no ok row there, plan warns and flags the layout)
 _EPS = 1e-12
 
 
@@ -44,8 +44,8 @@ def nearly_in_a_line(anchors: np.ndarray) -> bool:
     side of it the tag is, and near it not how far: every position has a mirror image across the line that fits
     every range. selfcal's fit carried the red team's tracks to the wrong side with channel errors that fit them
     (4 anchors along 24 m: `ok` rows 3.8 m off; 20 m of wall, anchors up to 0.5 m off its line: 9 m off; on the
-    exact line 1.5 m, the covariance failed); the snapshot methods give no `ok` fix there either. Fewer than 3
-    anchors: True."""
+    exact line 1.5 m, the covariance failed); the snapshot methods give no `ok` fix there either; `uwb plan`'s
+    bound, a local one, does not see it (plan warns, ``uwbcli/plan/mirror.py``). Fewer than 3 anchors: True."""
     spread, extent = line_spread(anchors)
     return len(anchors) < 3 or spread <= NEAR_LINE_SHARE * extent
 

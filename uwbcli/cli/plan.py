@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, integer, log, site_option, warn
 from uwbcli.cli.tables import table_option
 from uwbcli.model.numbers import parse_finite
+
+if TYPE_CHECKING:
+    from uwbcli.plan.run import PlanResult
 
 
 def _coords(text: str) -> tuple[float, ...]:
@@ -17,6 +22,34 @@ def _coords(text: str) -> tuple[float, ...]:
     if len(values) not in (2, 3):
         raise click.BadParameter(f"expected X,Y or X,Y,Z, got {text!r}", param_hint="--add")
     return values
+
+
+def _mirror_warnings(res: PlanResult, whatif: bool) -> list[str]:
+    """The warnings when the anchors (after the what-ifs), or they with the suggestions, are nearly in a line."""
+    from uwbcli.algorithms.geometry import NEAR_LINE_SHARE
+
+    out = []
+    line, picks = res.near_line, res.suggestions.picks
+    if line is not None:
+        after = " (after --remove/--add)" if whatif else ""
+        if line.move_anchor is None:
+            fix = "add an anchor off the line (--add X,Y or --suggest 1)"
+        else:
+            fix = (f"move one anchor off the line: {res.anchor_ids[line.move_anchor]} by at least "
+                   f"{line.move_off_m:.2f} m (the least that takes them {100 * NEAR_LINE_SHARE:g} % of the extent "
+                   "off their line; farther is better), or add one off it (--suggest 1)")
+        ended = next((k for k, p in enumerate(picks, 1) if not p.mirror_ambiguous), None)
+        if ended is not None:
+            at = ", ".join(f"{v:.2f}" for v in picks[ended - 1].position)
+            fix += f"; suggestion {ended} ({picks[ended - 1].label} at {at}) takes them off it"
+        out.append(f"anchors {', '.join(res.anchor_ids)}{after} lie nearly in a line (all within {line.spread_m:.2f} "
+                   f"m of it over {line.extent_m:.1f} m): every position has a mirror image across it that fits "
+                   "every range, so no snapshot method can tell the side and the bound above (a local one) does not "
+                   f"show it; {fix}")
+    if picks and picks[-1].mirror_ambiguous:
+        out.append(f"with the {len(picks)} suggested anchor(s) the anchors still lie nearly in a line (a mirror "
+                   "image of every position): no candidate is off it; give --candidates off the line")
+    return out
 
 
 @click.command("plan")
@@ -50,7 +83,8 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     """Map the position bound (CRLB, and GDOP) over the room for the site's anchors.
 
     The bound is the one `uwb bench` reports (same function). Prints mean, p95 and worst cell; with
-    --suggest, where the next anchor(s) lower the mean bound most.
+    --suggest, where the next anchor(s) lower the mean bound most. Anchors nearly in a line (one wall) are
+    warned and flagged (summary.mirror_ambiguous): the bound, a local one, hides the mirror image of every position.
 
     \b
     Examples:
@@ -102,6 +136,8 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     say(f"position CRLB: mean {s.mean_m:.4f} m, p95 {s.p95_m:.4f} m, worst {s.worst_m:.4f} m at "
                f"({s.worst_xy[0]:.2f}, {s.worst_xy[1]:.2f}); rms {res.rms_m:.4f} m; mean GDOP {s.mean_gdop:.2f}; "
                f"no fix in {100 * s.no_fix_share:.1f} % of the area")
+    for line in _mirror_warnings(res, bool(remove or add)):
+        warn(line)
     if res.suggestions.picks:
         from uwbcli.cli.tables import TextTable, print_table
 
@@ -113,8 +149,10 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
         doc = {"anchors": {a: list(map(float, p)) for a, p in zip(res.anchor_ids, res.anchors)},
                "bias": bias, "range_sigma_m": range_sigma, "bias_sigma_m": bias_sigma, "tag_height": h,
                "summary": s.to_dict(), "rms_m": res.rms_m,
+               "near_line": res.near_line.to_dict(res.anchor_ids) if res.near_line else None,
                "suggestions": [{"label": p.label, "position": list(p.position), "mean_m": p.mean_m,
-                                "no_fix_share": p.no_fix_share} for p in res.suggestions.picks]}
+                                "no_fix_share": p.no_fix_share, "mirror_ambiguous": p.mirror_ambiguous}
+                               for p in res.suggestions.picks]}
         from uwbcli.io.jsonfile import write_json
 
         write_json(doc, json_path)  # with the "metadata" record; atomic, or stdout for -
@@ -127,5 +165,6 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
             added = np.array([p.position for p in res.suggestions.picks]).reshape(-1, res.anchors.shape[1])
             write_map(output, res.grid.x, res.grid.y, res.bound.reshape(len(res.grid.y), len(res.grid.x)),
                       res.anchors, res.anchor_ids, added,
-                      f"position CRLB, bias {bias}, sigma {range_sigma:g} m: mean {s.mean_m:.3f} m")
+                      f"position CRLB, bias {bias}, sigma {range_sigma:g} m: mean {s.mean_m:.3f} m"
+                      + ("; anchors nearly in a line: MIRROR AMBIGUOUS" if s.mirror_ambiguous else ""))
             log(f"uwb plan: map -> {output}")

@@ -7,9 +7,11 @@ The bound is bench's (:func:`uwbcli.bench.crlb.crlb_epochs`, one function for bo
 GDOP is the bound in units of the range sigma, ``bound / s``. A cell where the anchors cannot fix the tag
 (J singular) is NaN: counted as "no fix", never averaged.
 
-Greedy placement (:func:`greedy`): of the candidate positions, add the one that gives the fewest no-fix cells,
-then the lowest mean bound; repeat for the next anchor (a greedy choice, not the best set: a standard
-approximation for sensor placement, cf. Krause et al. 2008).
+Greedy placement (:func:`greedy`): of the candidate positions, add the one that leaves the anchors not nearly in
+a line (:func:`uwbcli.algorithms.geometry.nearly_in_a_line`: a mirror image of every position, which the local
+bound does not see; ``mirror.py``), then gives the fewest no-fix cells, then the lowest mean bound; repeat for
+the next anchor (a greedy choice, not the best set: a standard approximation for sensor placement, cf. Krause et
+al. 2008).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uwbcli.algorithms.geometry import nearly_in_a_line
 from uwbcli.bench.crlb import BiasModel, crlb_epochs
 from uwbcli.errors import UwbError
 
@@ -93,10 +96,12 @@ class MapSummary:
     worst_xy: tuple[float, float]
     no_fix_share: float
     mean_gdop: float
+    mirror_ambiguous: bool = False  # the anchors are nearly in a line: the bound hides a mirror image (mirror.py)
 
     def to_dict(self) -> dict[str, object]:
         return {"mean_m": self.mean_m, "p95_m": self.p95_m, "worst_m": self.worst_m,
-                "worst_xy": list(self.worst_xy), "no_fix_share": self.no_fix_share, "mean_gdop": self.mean_gdop}
+                "worst_xy": list(self.worst_xy), "no_fix_share": self.no_fix_share, "mean_gdop": self.mean_gdop,
+                "mirror_ambiguous": self.mirror_ambiguous}
 
 
 def summarise(points: np.ndarray, bound: np.ndarray, sigma: float) -> MapSummary:
@@ -110,9 +115,9 @@ def summarise(points: np.ndarray, bound: np.ndarray, sigma: float) -> MapSummary
                       (float(points[k, 0]), float(points[k, 1])), float(1.0 - ok.mean()), float(b.mean() / sigma))
 
 
-def _score(bound: np.ndarray) -> tuple[int, float]:
+def _score(bound: np.ndarray, anchors: np.ndarray) -> tuple[bool, int, float]:
     ok = np.isfinite(bound)
-    return int((~ok).sum()), float(bound[ok].mean()) if ok.any() else float("inf")
+    return nearly_in_a_line(anchors), int((~ok).sum()), float(bound[ok].mean()) if ok.any() else float("inf")
 
 
 @dataclass
@@ -121,6 +126,7 @@ class Suggestion:
     mean_m: float
     no_fix_share: float
     label: str = ""
+    mirror_ambiguous: bool = False  # the anchors with this one (and the ones before) still nearly in a line
 
 
 @dataclass
@@ -130,8 +136,8 @@ class GreedyResult:
 
 def greedy(points: np.ndarray, anchors: np.ndarray, candidates: np.ndarray, count: int, model: BoundModel,
            labels: list[str] | None = None) -> GreedyResult:
-    """Add ``count`` anchors one at a time, each the candidate that lowers the map's (no-fix cells, mean bound)
-    most given the ones already added."""
+    """Add ``count`` anchors one at a time, each the candidate that lowers the map's (anchors nearly in a line,
+    no-fix cells, mean bound) most given the ones already added."""
     out = GreedyResult()
     current = anchors.copy()
     left = list(range(len(candidates)))
@@ -140,19 +146,18 @@ def greedy(points: np.ndarray, anchors: np.ndarray, candidates: np.ndarray, coun
         return bool(np.min(np.linalg.norm(current[:, :2] - candidates[c, :2], axis=1)) >= MIN_SEPARATION_M)
 
     for _ in range(min(count, len(candidates))):
-        best: tuple[tuple[int, float], int, np.ndarray] | None = None
+        best: tuple[tuple[bool, int, float], int, np.ndarray] | None = None
         for c in [c for c in left if apart(c)]:
-            b = bound_at(points, np.vstack([current, candidates[c]]), model)
-            s = _score(b)
+            layout = np.vstack([current, candidates[c]])
+            s = _score(bound_at(points, layout, model), layout)
             if best is None or s < best[0]:
-                best = (s, c, b)
+                best = (s, c, layout)
         if best is None:
             break
-        (nofix, mean), c, _ = best
-        current = np.vstack([current, candidates[c]])
+        (line, nofix, mean), c, current = best
         left.remove(c)
         out.picks.append(Suggestion(tuple(float(v) for v in candidates[c]), mean, nofix / len(points),
-                                    labels[c] if labels else f"N{len(out.picks) + 1}"))
+                                    labels[c] if labels else f"N{len(out.picks) + 1}", line))
     return out
 
 

@@ -20,6 +20,7 @@ from uwbcli.plan.maps import (
     summarise,
     wall_candidates,
 )
+from uwbcli.plan.mirror import NearLine, near_line
 
 ROOM_MARGIN_M = 0.0  # without --room: the anchors' bounding box
 WALL_STEP_M = 0.5
@@ -49,6 +50,7 @@ class PlanResult:
     suggestions: GreedyResult
     model: BoundModel
     rms_m: float  # RMS of the bound over the points (what bench's CRLB column is over a truth track)
+    near_line: NearLine | None = None  # the anchors (after the what-ifs) are nearly in a line: a mirror ambiguity
 
 
 def plan_anchors(site: Site, opts: PlanOptions) -> tuple[list[str], np.ndarray]:
@@ -109,5 +111,7 @@ def plan(site: Site, opts: PlanOptions) -> PlanResult:
     suggestions = GreedyResult()
     if opts.suggest:
         suggestions = greedy(points, anchors, cand, opts.suggest, model, opts.candidate_labels)
-    return PlanResult(ids, anchors, grid, points, bound, summarise(points, bound, model.sigma_m), suggestions,
-                      model, rms)
+    summary = summarise(points, bound, model.sigma_m)
+    line = near_line(anchors)
+    summary.mirror_ambiguous = line is not None
+    return PlanResult(ids, anchors, grid, points, bound, summary, suggestions, model, rms, line)
