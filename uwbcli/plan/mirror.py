@@ -71,5 +71,7 @@ def _least_move(a: np.ndarray, k: int, direction: np.ndarray, extent: float) -> 
     for _ in range(_BISECTIONS):
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if in_line(mid) else (lo, mid)
-    d = math.ceil(hi / _STEP_M - 1e-9) * _STEP_M
-    return d if not in_line(d) else hi
+    steps = math.ceil(hi / _STEP_M - 1e-9)
+    while in_line(steps * _STEP_M):  # (at the threshold itself, the test still holds)
+        steps += 1
+    return round(steps * _STEP_M, 9)
