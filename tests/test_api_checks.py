@@ -98,3 +98,47 @@ def test_messages_spell_the_apis_argument_names():
 def test_a_site_anchor_mismatch_names_the_log():
     with pytest.raises(UwbError, match=f"^{LIAS / 'dynamic-ranges.csv'}: the log has ranges to anchor"):
         api.localize(LIAS / "dynamic-ranges.csv", SIM / "site.json", algo="ils")
+
+
+@pytest.mark.parametrize("call", [
+    lambda w: api.read_ranges([w, w]),
+    lambda w: api.localize([w, f"./{w}"], "site.json", algo="ils"),
+    lambda w: api.bench([w, Path(w)], "site.json", truth="truth.csv", methods="ils"),
+])
+def test_a_log_named_twice_is_the_clis_error_not_its_epochs_twice(call, bench_dir, monkeypatch):
+    """Before: 1,200 rows (bench: matched=1200) from the 600 epochs of walk.csv named twice."""
+    monkeypatch.chdir(bench_dir)
+    with pytest.raises(UwbError, match=r"walk\.csv: given twice \(also as walk\.csv\)$"):
+        call("walk.csv")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"truth": SIM / "truth.csv", "path": SIM / "path.csv"}, "^give truth or path, not both$"),
+    ({"path": SIM / "path.csv", "max_gap": 0.1}, "^max_gap is the time tolerance of a truth trajectory"),
+    ({"max_gap": 0.1}, "^max_gap is the time tolerance"),
+    ({"truth": SIM / "truth.csv", "methods": None}, "^methods: needs \"all\", a comma list or a list"),
+    ({"truth": SIM / "truth.csv", "methods": 5}, "^methods: needs \"all\""),
+    ({"truth": SIM / "truth.csv", "methods": []}, "^methods: names no method"),
+    ({"truth": SIM / "truth.csv", "methods": ["ils", "bogus"]}, "^methods: unknown method 'bogus'"),
+    ({"truth": SIM / "truth.csv", "repeat": 10**6}, r"^repeat: must be 1\.\.1000 timed runs, got 1000000$"),
+    ({"truth": SIM / "truth.csv", "repeat": 0}, r"^repeat: must be 1\.\.1000"),
+])
+def test_bench_choices_are_the_clis_job(kwargs, message):
+    """Before: truth and path scored against truth, max_gap with a path ignored, methods=None a TypeError,
+    repeat=10**6 accepted (the CLI: 1..1000)."""
+    with pytest.raises(UwbError, match=message):
+        api.bench(SIM / "walk.csv", SIM / "site.json", **{"methods": "ils", **kwargs})
+
+
+@pytest.mark.parametrize("call", [
+    lambda: api.read_ranges("a\0b"),
+    lambda: api.read_track(Path("a\0b")),
+    lambda: api.localize(SIM / "walk.csv", "a\0b", algo="ils"),
+    lambda: api.bench(SIM / "walk.csv", SIM / "site.json", truth=b"t\0.csv", methods="ils"),
+    lambda: api.read_calibration("a\0b"),
+    lambda: api.read_bench_report("a\0b"),
+])
+def test_a_nul_byte_in_a_path_is_one_error(call):
+    """Before: ValueError: embedded null byte, from open()."""
+    with pytest.raises(UwbError, match=r"^[a-z]+: a path cannot hold a NUL byte"):
+        call()

@@ -44,22 +44,27 @@ API_NAMES = {"--tag-height": "tag_height", "--smooth": "smooth", "--repeat": "re
 _FLAG = re.compile(r"--[a-z][a-z-]*[a-z]")
 
 
-def _api_names(text: str | None) -> str | None:
-    return None if text is None else _FLAG.sub(lambda m: API_NAMES.get(m.group(0), m.group(0)), text)
+def _api_names(text: str | None, names: dict[str, str] = API_NAMES) -> str | None:
+    return None if text is None else _FLAG.sub(lambda m: names.get(m.group(0), m.group(0)), text)
 
 
-def _api_errors(fn: F) -> F:
+def _api_errors(fn: F, names: dict[str, str] = API_NAMES) -> F:
     """``fn``'s :class:`UwbError` with the option names of its message and field spelled as the API's."""
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
         except UwbError as err:
-            message, field = _api_names(err.message), _api_names(err.field)
+            message, field = _api_names(err.message, names), _api_names(err.field, names)
             if (message, field) == (err.message, err.field):
                 raise
             raise type(err)(message or "", source=err.source, line=err.line, field=field) from None
     return wrapper  # type: ignore[return-value]
+
+
+def _bench_errors(fn: F) -> F:
+    """:func:`_api_errors` for :func:`bench`, whose ``--algo`` is its ``methods``."""
+    return _api_errors(fn, {**API_NAMES, "--algo": "methods"})
 
 
 def _path(value: Any, name: str) -> str:
@@ -67,6 +72,8 @@ def _path(value: Any, name: str) -> str:
     a :class:`UwbError` naming the argument."""
     if isinstance(value, (str, bytes, os.PathLike)):
         path = os.fsdecode(value)
+        if "\0" in path:  # what open() would raise as a ValueError
+            raise UwbError(f"a path cannot hold a NUL byte, got {path!r}", field=name)
         if path:
             return path
         raise UwbError("an empty path", field=name)
@@ -85,6 +92,15 @@ def _paths(value: Any, name: str = "log") -> list[str]:
     return paths
 
 
+def _logs(value: Any, name: str = "log") -> list[str]:
+    """The logs of :func:`_paths` through the CLI's own input rule (:func:`uwbcli.io.many.expand_inputs`): a
+    file named twice (``walk.csv`` and ``./walk.csv``) is an error, not its epochs twice; a pattern is
+    expanded as ``uwb`` expands a quoted one."""
+    from uwbcli.io.many import expand_inputs
+
+    return expand_inputs(_paths(value, name))
+
+
 def _log_name(paths: list[str]) -> str:
     return ", ".join(paths)
 
@@ -99,7 +115,7 @@ def read_ranges(path: PathArg | Iterable[PathArg]) -> pd.DataFrame:
 
     from uwbcli.io.rangelog import load_range_table
 
-    table = load_range_table(_paths(path, "path"), require=True)
+    table = load_range_table(_logs(path, "path"), require=True)
     frame = pd.DataFrame({"t": table.t, "tag": table.tags, "point": table.points})
     for j, anchor in enumerate(table.anchors):
         frame[anchor] = table.ranges[:, j]
@@ -151,7 +167,7 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
 
     method = _method(algo)
     check_smooth(method, smooth)
-    logs = _paths(log)
+    logs = _logs(log)
     site_path = _path(site, "site")
     cal = read_cal(_path(calibration, "calibration")) if calibration is not None else None
     return track_frame(localize_table(load_range_table(logs, require=True), read_site(site_path), method,
@@ -224,7 +240,7 @@ def read_bench_report(path: PathArg) -> pd.DataFrame:
     return _report_frame(doc)
 
 
-@_api_errors
+@_bench_errors
 def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | None = None,
           path: PathArg | None = None, methods: Sequence[str] | str = "all", calibration: PathArg | None = None,
           tag_height: float | None = None, repeat: int = 1, smooth: bool = False, scoring: str = "ok",
@@ -232,34 +248,30 @@ def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | N
     """``uwb bench``: every method in ``methods`` ("all", a comma list or a list) on the log, scored against a
     truth trajectory (``truth``; ``max_gap``: the seconds allowed between an estimate and its truth samples, as
     ``--max-gap``), a reference path (``path``), or the log's labelled reference points. Returns the
-    :class:`~uwbcli.bench.result.BenchResult`; :func:`bench_table` and :func:`bench_figures` show it."""
-    from uwbcli.algorithms import METHOD_NAMES
+    :class:`~uwbcli.bench.result.BenchResult`; :func:`bench_table` and :func:`bench_figures` show it. The
+    choices are checked by the CLI's own job (:func:`uwbcli.bench.files.bench_job`: truth or path, not both;
+    ``max_gap`` with ``truth``; ``repeat`` 1..1000; known methods)."""
+    from uwbcli.algorithms.base import Tuning
+    from uwbcli.bench.files import bench_job
     from uwbcli.bench.runner import run_bench
-    from uwbcli.bench.truth_match import TruthSpec
-    from uwbcli.io.calibration_file import read_calibration as read_cal
     from uwbcli.io.rangelog import load_range_table
-    from uwbcli.io.site import read_site
-    from uwbcli.io.truth import read_path_csv, read_truth_csv
 
-    names = list(METHOD_NAMES) if methods == "all" else (
-        [m.strip().lower() for m in methods.split(",")] if isinstance(methods, str) else [_method(m) for m in methods])
-    if isinstance(repeat, bool) or not isinstance(repeat, int):
-        raise UwbError(f"must be a whole number of runs, got {repeat!r}", field="repeat")
-    logs, site_path = _paths(log), _path(site, "site")
+    logs, site_path = _logs(log), _path(site, "site")
     truth_path, path_path = (None if p is None else _path(p, k) for p, k in ((truth, "truth"), (path, "path")))
     cal_path = None if calibration is None else _path(calibration, "calibration")
-    if truth_path:
-        spec = TruthSpec(trajectory=read_truth_csv(truth_path), tolerance_s=max_gap)
-    elif path_path:
-        spec = TruthSpec(path=read_path_csv(path_path), path_source=path_path)
-    else:
-        spec = TruthSpec()
-    result = run_bench(load_range_table(logs, require=True), read_site(site_path), spec, names, log=_log_name(logs),
-                       site_name=site_path, calibration=read_cal(cal_path) if cal_path else None,
-                       calibration_name=cal_path, tag_height=tag_height, repeat=repeat, smooth=smooth,
-                       scoring=scoring)  # type: ignore[arg-type]
-    result.inputs = [p for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
+    job = bench_job(site_path, methods, Tuning(), truth_path, path_path, max_gap, cal_path, None, tag_height, repeat,
+                    smooth, scoring)  # type: ignore[arg-type]
+    result = run_bench(load_range_table(logs, require=True), job.site, job.spec, list(job.methods),
+                       log=_log_name(logs), site_name=job.site_name, tuning=job.tuning, calibration=job.calibration,
+                       calibration_name=job.calibration_name, tag_height=job.tag_height, repeat=job.repeat,
+                       smooth=job.smooth, scoring=job.scoring)
+    result.inputs = [_identity(p) for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
     return result
+
+
+def _identity(path: str) -> str:
+    """An input as :func:`write_bench_report` finds it again after an ``os.chdir``: its absolute path."""
+    return path if path == "-" else os.path.abspath(path)
 
 
 def _bench_result(result: Any) -> BenchResult:

@@ -98,6 +98,17 @@ def test_usage_errors_exit_2(uwb, args, message):
     assert p.returncode == 2 and message in p.stderr
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--truth", str(SIM / "truth.csv"), "--path", str(SIM / "path.csv")], b"give --truth or --path, not both"),
+    (["--path", str(SIM / "path.csv"), "--max-gap", "0.1"], b"--max-gap is the time tolerance of a --truth"),
+    (["--max-gap", "0.1"], b"--max-gap is the time tolerance of a --truth"),
+])
+def test_what_a_log_is_scored_against_is_checked_by_the_job(uwb, args, message):
+    """bench_job's checks (the API's too): --max-gap with --path was silently ignored (600 of 600 matched)."""
+    p = uwb("bench", *sim_args("--algo", "ils", *args))
+    assert p.returncode == 2 and message in p.stderr and not p.stdout
+
+
 def test_usage_errors_without_log(uwb):
     assert uwb("bench").returncode == 2
     p = uwb("bench", str(SIM / "walk.csv"), "--monte-carlo", "2")

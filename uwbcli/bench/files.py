@@ -18,7 +18,7 @@ from uwbcli.bench.crlb import rms
 from uwbcli.bench.points import pool_point_errors
 from uwbcli.bench.result import BenchResult, MethodResult, TruthInfo
 from uwbcli.bench.stats import COUNT_STATS, Scoring, Stat, error_stats
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.parallel import SEQUENTIAL, Failures, Workers
 
 if TYPE_CHECKING:
@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable, Site
 
 FILES_FORMAT = "uwb-bench-files/1"
+MAX_REPEAT = 1000  # timed runs per method: --repeat is 1..MAX_REPEAT
 
 
 @dataclass(frozen=True)
@@ -52,12 +53,17 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
               path_path: str | None = None, max_gap: float | None = None, calibration_path: str | None = None,
               channel_truth_path: str | None = None, tag_height: float | None = None, repeat: int = 3,
               smooth: bool = False, scoring: Scoring = "ok") -> BenchJob:
-    """The job of ``uwb bench`` with its site, calibration, truth (trajectory or path) and channel truth read."""
+    """The job of ``uwb bench`` with its site, calibration, truth (trajectory or path) and channel truth read;
+    its choices checked first (:func:`check_truth_choice`, :func:`check_repeat`, :func:`method_names`): the
+    CLI's and the API's one home for them."""
     from uwbcli.bench.truth_match import TruthSpec
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.truth import read_path_csv, read_truth_csv
 
+    check_truth_choice(truth_path, path_path, max_gap)
+    methods = method_names(methods)
+    check_repeat(repeat)
     site = read_site(site_path)
     calibration = read_calibration(calibration_path) if calibration_path else None
     if truth_path:
@@ -70,6 +76,53 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
         spec.channels = read_calibration(channel_truth_path)
     return BenchJob(site, site_path, tuple(methods), tuning, spec, calibration, calibration_path, tag_height, repeat,
                     smooth, scoring)
+
+
+def check_truth_choice(truth_path: str | None, path_path: str | None, max_gap: float | None) -> None:
+    """What a log is scored against: a truth trajectory or a reference path, not both (or neither: its labelled
+    reference points); ``--max-gap`` is the trajectory's time tolerance, so it needs ``--truth`` (a path and
+    the points have no times to match). A usage error otherwise."""
+    if truth_path and path_path:
+        raise UwbUsageError("give --truth or --path, not both")
+    if max_gap is not None and not truth_path:
+        raise UwbUsageError("--max-gap is the time tolerance of a --truth trajectory: give --truth, or drop "
+                            "--max-gap (a --path or the reference points are matched by position, not time)")
+
+
+def check_repeat(repeat: object) -> int:
+    """``--repeat``: a whole number of timed runs, 1..MAX_REPEAT."""
+    if isinstance(repeat, bool) or not isinstance(repeat, int):
+        raise UwbUsageError(f"must be a whole number of runs, got {repeat!r}", field="--repeat")
+    if not 1 <= repeat <= MAX_REPEAT:
+        raise UwbUsageError(f"must be 1..{MAX_REPEAT} timed runs, got {repeat}", field="--repeat")
+    return repeat
+
+
+def method_names(methods: str | Sequence[str]) -> tuple[str, ...]:
+    """``--algo``: "all", a comma list, or (the API) a list of names, as the method names in order (a name given
+    twice once); an unknown name, a non-name or no name at all is a usage error."""
+    from uwbcli.algorithms import METHOD_NAMES
+
+    if isinstance(methods, str):
+        if methods.strip().lower() == "all":
+            return tuple(METHOD_NAMES)
+        given: list[object] = [n for n in methods.split(",") if n.strip()]
+    elif isinstance(methods, Sequence):
+        given = list(methods)
+    else:
+        raise UwbUsageError(f"needs \"all\", a comma list or a list of method names, got {type(methods).__name__}",
+                            field="--algo")
+    names = []
+    for n in given:
+        if not isinstance(n, str):
+            raise UwbUsageError(f"needs method names (str: ils, ckf-c, ...), got {type(n).__name__}", field="--algo")
+        name = n.strip().lower()
+        if name not in METHOD_NAMES:
+            raise UwbUsageError(f"unknown method {name!r} (known: {', '.join(METHOD_NAMES)}, all)", field="--algo")
+        names.append(name)
+    if not names:
+        raise UwbUsageError("names no method", field="--algo")
+    return tuple(dict.fromkeys(names))
 
 
 def bench_log(log_path: str, job: BenchJob, point: str | None = None,

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+from uwbcli.bench.files import MAX_REPEAT
 from uwbcli.cli.bench_output import caption, emit, gate, point_table, warn_all, write_plots
 from uwbcli.cli.common import (
     FRACTION,
@@ -49,18 +50,13 @@ if TYPE_CHECKING:
 
 
 def _methods(text: str) -> list[str]:
-    from uwbcli.algorithms import METHOD_NAMES
+    from uwbcli.bench.files import method_names
+    from uwbcli.errors import UwbError
 
-    if text.strip().lower() == "all":
-        return list(METHOD_NAMES)
-    names = [n.strip().lower() for n in text.split(",") if n.strip()]
-    for n in names:
-        if n not in METHOD_NAMES:
-            raise click.BadParameter(f"unknown method {n!r} (known: {', '.join(METHOD_NAMES)}, all)",
-                                     param_hint="--algo")
-    if not names:
-        raise click.BadParameter("names no method", param_hint="--algo")
-    return list(dict.fromkeys(names))
+    try:
+        return list(method_names(text))
+    except UwbError as err:
+        raise click.BadParameter(err.message, param_hint="--algo") from None
 
 
 def _gates(values: tuple[str, ...]) -> list[tuple[str, float]]:
@@ -117,7 +113,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--mcap", "mcap_path", metavar="OUT.mcap",
               help="Write every method's track and the truth as one MCAP for Foxglove (docs/foxglove.md).")
 @mcap_compression_option
-@click.option("--repeat", type=integer(1, 1000), default=3, show_default=True,
+@click.option("--repeat", type=integer(1, MAX_REPEAT), default=3, show_default=True,
               help="Timed runs per method (the median is reported).")
 @click.option("--simulate", is_flag=True, help="Bench the simulated paper scenario instead of a LOG.")
 @click.option("--monte-carlo", "runs", type=integer(1, 10_000), default=None, metavar="N",
@@ -187,8 +183,10 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         raise click.UsageError("--simulate/--monte-carlo regenerate the log: drop LOG (or drop the option)")
     if not simulated and not log_path:
         raise click.UsageError("give a LOG (or --simulate / --monte-carlo N)")
-    if truth_path and path_path:
-        raise click.UsageError("give --truth or --path, not both")
+    if not simulated:  # (a simulated bench has its own truth: --max-gap is its tolerance)
+        from uwbcli.bench.files import check_truth_choice
+
+        check_truth_choice(truth_path, path_path, max_gap)
     if simulated and (truth_path or path_path or site_path or calibration_path or channel_truth_path):
         raise click.UsageError("a simulated bench uses the simulation's own site and truth: drop "
                                "--site/--truth/--path/--calibration/--channel-truth")
