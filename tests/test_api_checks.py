@@ -38,6 +38,20 @@ def test_write_bench_report_refuses_the_benchs_inputs(bench_dir, monkeypatch):
     assert json.loads((bench_dir / "report.json").read_text())["log"] == "walk.csv"
 
 
+def test_write_bench_report_finds_the_inputs_after_a_chdir(bench_dir, monkeypatch):
+    """Before: the result kept 'walk.csv' relative, so from sub/ '../walk.csv' was not seen as the log: replaced."""
+    monkeypatch.chdir(bench_dir)
+    result = api.bench("walk.csv", "site.json", truth="truth.csv", methods="ils")
+    log = (bench_dir / "walk.csv").read_bytes()
+    (bench_dir / "sub").mkdir(exist_ok=True)
+    monkeypatch.chdir(bench_dir / "sub")
+    for given in ("../walk.csv", "../truth.csv"):
+        with pytest.raises(UwbError, match="is the input"):
+            api.write_bench_report(result, given)
+    assert (bench_dir / "walk.csv").read_bytes() == log
+    assert result.log == "walk.csv"  # named as given in the report
+
+
 def test_paths_are_str_or_pathlib_everywhere():
     frame = api.read_ranges(SIM / "walk.csv")
     assert frame.shape == (600, 6)
