@@ -123,11 +123,14 @@ def test_the_trek1000_sample_site_has_no_nan_and_keeps_its_verdict(tmp_path: Pat
 
 
 def test_a_site_beyond_the_readers_limits_is_not_written(tmp_path: Path) -> None:
-    """Item 12: anchors 1.5e6 m apart: exit 0, `observable`, and `uwb plan` then failed on the file."""
-    far = {"A0": (0.0, 0.0), "A1": (1.5e6, 0.0), "A2": (1.5e6, 1.2e6), "A3": (0.0, 1.2e6)}
+    """Item 12: anchors 1.5e6 m apart: exit 0, `observable`, and `uwb plan` then failed on the file. (A range
+    above 1e6 m is now refused as it is read, as the tag reader refuses one: here the ranges are below it and
+    the fixed anchors put A3 at x = 1.3e6 m.)"""
+    far = {"A0": (9.5e5, 0.0), "A1": (9.5e5, 4e5), "A2": (6e5, 0.0), "A3": (1.3e6, 0.0)}
+    fix = [a for name in ("A0", "A1", "A2") for a in ("--fix", f"{name}={far[name][0]:g},{far[name][1]:g}")]
     out = tmp_path / "big.json"
-    line = one_error(run_uwb("survey", aa_log(tmp_path / "big.mcap", far, duration_s=2.0), "-o", out))
-    assert "not written: a site file uwb could not read (coordinate 1500000" in line and "out of range" in line
+    line = one_error(run_uwb("survey", aa_log(tmp_path / "big.mcap", far, duration_s=2.0), *fix, "-o", out))
+    assert "not written: a site file uwb could not read (coordinate 1299999.9" in line and "out of range" in line
     assert not out.exists()
 
 
