@@ -80,3 +80,13 @@ def test_within_a_millisecond_of_an_end_sample_is_the_same_time():
     np.testing.assert_allclose(m.xy[:3], [[1, 0], [1, 0], [0, 0]])
     with pytest.raises(UwbError, match="found no truth"):
         match_trajectory(tr, np.array([-0.002, 1.002]), ["T0"] * 2, tolerance_s=0.5)
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 1e-4])
+def test_a_tolerance_below_a_millisecond_is_the_one_applied(tolerance):
+    """The 1 ms same-time rule is min(1 ms, the tolerance): --max-gap 0.0001 on a truth 0.9 ms late reported
+    '600 of 600 epochs matched (truth within 0.0001 s)'."""
+    tr = truth({None: ([0.0009, 1.0009, 2.0], [[0, 0], [1, 0], [2, 0]])})
+    m = match_trajectory(tr, np.array([1.0009 + tolerance / 2, 2.0, 1.0]), ["T0"] * 3, tolerance_s=tolerance)
+    assert m.matched.tolist() == [True, True, False] and m.tolerance_s == tolerance
+    assert match_trajectory(tr, np.array([1.0]), ["T0"], tolerance_s=1e-3).matched.tolist() == [True]

@@ -103,7 +103,8 @@ def _interpolate(tt: np.ndarray, xy: np.ndarray, t: np.ndarray, tol: float) -> t
     left = right - 1
     inside = (left >= 0) & (right < n)
     li, ri = np.clip(left, 0, n - 1), np.clip(right, 0, n - 1)
-    exact = (np.abs(tt[ri] - t) <= SAME_TIME_S) | (np.abs(t - tt[li]) <= SAME_TIME_S)
+    same = min(SAME_TIME_S, tol)  # a tolerance below 1 ms is kept at the truth's samples too (the report's)
+    exact = (np.abs(tt[ri] - t) <= same) | (np.abs(t - tt[li]) <= same)
     ok = exact | (inside & (t - tt[li] <= tol) & (tt[ri] - t <= tol))
     out = np.full((len(t), 2), np.nan)
     if ok.any():
