@@ -14,6 +14,9 @@ from uwbcli.io.live import host_port, parse_address
     ("::1:8765", "::1", 8765, "[::1]:8765"),
     ("[::1]:8765", "::1", 8765, "[::1]:8765"),
     ("[fe80::1]:0", "fe80::1", 0, "[fe80::1]:0"),
+    ("::1", "::1", 8765, "[::1]:8765"),  # a bare address: the default port (was host ':' port 1)
+    ("fe80::1", "fe80::1", 8765, "[fe80::1]:8765"),
+    ("::", "::", 8765, "[::]:8765"),
 ])
 def test_address_and_url(text, host, port, url):
     assert parse_address(text) == (host, port)
@@ -23,3 +26,9 @@ def test_address_and_url(text, host, port, url):
 def test_a_bad_port_is_the_reason():
     with pytest.raises(ValueError, match="not in 0..65535"):
         parse_address("::1:70000")
+
+
+@pytest.mark.parametrize("text", ["1:2:3", "a::b::c", "::1:x"])
+def test_an_unbracketed_non_address_asks_for_brackets(text):
+    with pytest.raises(ValueError, match=r"write an IPv6 host in brackets, e\.g\. \[::1\]:8765"):
+        parse_address(text)

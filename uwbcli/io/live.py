@@ -27,7 +27,11 @@ ANCHORS_EVERY_S = 1.0
 
 
 def parse_address(text: str) -> tuple[str, int]:
-    """``[HOST:]PORT`` to (host, port); ValueError with the reason otherwise (port 0: any free port)."""
+    """``[HOST:]PORT`` to (host, port); ValueError with the reason otherwise (port 0: any free port). An IPv6
+    host is written ``[::1]:8765``; unbracketed, ``::1:8765`` is host ``::1`` port 8765 when ``::1`` is an
+    address, and a bare address (``::1``, ``fe80::1``) is that host on the default port."""
+    if not text.startswith("[") and text.count(":") > 1:
+        text = _bare_ipv6(text)
     host, sep, port_text = text.rpartition(":")
     host = host.strip("[]") if sep else DEFAULT_HOST
     if not host:
@@ -35,10 +39,29 @@ def parse_address(text: str) -> tuple[str, int]:
     try:
         port = int(port_text)
     except ValueError:
-        raise ValueError(f"{text!r} is not [HOST:]PORT (e.g. 8765 or 127.0.0.1:8765)") from None
+        raise ValueError(f"{text!r} is not [HOST:]PORT (e.g. 8765, 127.0.0.1:8765 or [::1]:8765)") from None
     if not 0 <= port <= 65535:
         raise ValueError(f"port {port} is not in 0..65535")
     return host, port
+
+
+def _bare_ipv6(text: str) -> str:
+    """An unbracketed IPv6 ``HOST:PORT`` or bare ``HOST`` as ``[HOST]:PORT``; ValueError when neither reads."""
+    import ipaddress
+
+    def address(value: str) -> bool:
+        try:
+            ipaddress.IPv6Address(value)
+        except ValueError:
+            return False
+        return True
+
+    host, _, port = text.rpartition(":")
+    if address(host) and port.isdigit():
+        return f"[{host}]:{port}"
+    if address(text):
+        return f"[{text}]:{DEFAULT_PORT}"
+    raise ValueError(f"{text!r} is not [HOST:]PORT: write an IPv6 host in brackets, e.g. [::1]:{DEFAULT_PORT}")
 
 
 def host_port(host: str, port: int) -> str:
