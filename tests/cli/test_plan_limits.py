@@ -78,3 +78,16 @@ def test_bench_bounds_on_a_large_site_are_over_the_anchors_that_ranged(tmp_path)
     small, large = reports
     assert abs(small["crlb_rmse_m"] - large["crlb_rmse_m"]) < 1e-9
     assert abs(small["pcrlb_rmse_m"] - large["pcrlb_rmse_m"]) < 1e-9
+
+
+def test_a_candidate_beyond_the_sites_coordinate_limit_is_one_error_naming_its_row(tmp_path):
+    """Before: x=1e300 was suggested (exit 0), its 301-digit x printed in the table; a site file refuses it."""
+    cand = tmp_path / "c.csv"
+    cand.write_text("x,y\n1,2\n1e300,3\n4,-2e6\n")
+    out = tmp_path / "plan.json"
+    line = one_error(run_uwb("plan", "--site", SITE, "--candidates", cand, "--json", out))
+    assert line == f"uwb: error: {cand}:3: x: coordinate 1e+300 is out of range (|x| <= 1e+06 m)"
+    cand.write_text("x,y\n1,2\n4,-2e6\n")
+    assert one_error(run_uwb("plan", "--site", SITE, "--candidates", cand)).endswith(
+        f"{cand}:3: y: coordinate -2000000.0 is out of range (|x| <= 1e+06 m)")
+    assert not out.exists()

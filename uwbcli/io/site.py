@@ -31,11 +31,17 @@ def _coordinates(value: Any, where: str, source: str) -> tuple[float, ...]:
     for v in value:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise UwbError(f"coordinate {v!r} is not a finite number", source=source, field=where)
-        if abs(v) > MAX_COORDINATE_M:
-            raise UwbError(f"coordinate {v!r} is out of range (|x| <= {MAX_COORDINATE_M:g} m)", source=source,
-                           field=where)
-        coords.append(float(v))
+        coords.append(check_coordinate(float(v), source, where))
     return tuple(coords)
+
+
+def check_coordinate(value: float, source: str, field: str, line: int | None = None) -> float:
+    """A coordinate of the site's frame (an anchor, a reference point, a plan candidate, a path vertex): at most
+    MAX_COORDINATE_M from the origin; else one error naming the file (and line) and field."""
+    if abs(value) > MAX_COORDINATE_M:
+        raise UwbError(f"coordinate {value!r} is out of range (|x| <= {MAX_COORDINATE_M:g} m)", source=source,
+                       line=line, field=field)
+    return value
 
 
 def parse_site(doc: Any, source: str) -> Site:

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import csv_rows, parse_number
 from uwbcli.io.rangelog_write import format_number
+from uwbcli.io.site import check_coordinate
 from uwbcli.io.streams import display_name, open_binary_input, open_text_output
 from uwbcli.model import check_id
 
@@ -216,7 +217,8 @@ def read_path_csv(path: str, at_least: int = 2, what: str = "a path", trajectory
     for line, cells in rows:
         if len(cells) != 2:
             raise UwbError(f"has {len(cells)} fields, the header has 2", source=source, line=line)
-        vertices.append([parse_number(cells[0], source, line, "x"), parse_number(cells[1], source, line, "y")])
+        vertices.append([check_coordinate(parse_number(cell, source, line, name), source, name, line)
+                         for cell, name in zip(cells, "xy")])
     if len(vertices) < at_least:
         raise UwbError(f"{what} needs at least {at_least} {'vertices' if at_least > 1 else 'row'}, has "
                        f"{len(vertices)}", source=source)
