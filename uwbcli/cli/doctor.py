@@ -46,7 +46,9 @@ def report_lines(report: DoctorReport) -> list[str]:
     if report.swap is not None:
         sw = report.swap
         lines.append(f"swap test: best exchange {sw.first}<->{sw.second}: median |residual| {sw.site_m:.3f} m -> "
-                     f"{sw.swapped_m:.3f} m" + (" (swapped)" if sw.swapped else " (cannot tell from channel biases)"
+                     f"{sw.swapped_m:.3f} m" + ("" if sw.fitted_ratio is None else f", {sw.site_fit_m:.3f} m -> "
+                                               f"{sw.swapped_fit_m:.3f} m with a bias fitted per anchor")
+                     + (" (swapped)" if sw.swapped else " (cannot tell from channel biases)"
                                                    if sw.ambiguous else " (the site fits better)"))
         if sw.symmetric:
             pairs = ", ".join(f"{a}<->{b}" for a, b in sw.symmetric)

@@ -160,9 +160,11 @@ def _residual_findings(report: DoctorReport) -> None:
                                        "with a bias fitted per anchor)", anchor=f"{swap.first},{swap.second}"))
         return
     if swap is not None and swap.swapped:
+        fitted = ("" if swap.fitted_ratio is None else f" (from {swap.site_fit_m:.3f} m to "
+                  f"{swap.swapped_fit_m:.3f} m with a bias fitted per anchor)")
         report.findings.append(Finding("swapped", f"{swap.first} and {swap.second} look swapped: the median "
                                        f"|residual| falls from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with "
-                                       "their positions exchanged", anchor=f"{swap.first},{swap.second}"))
+                                       f"their positions exchanged{fitted}", anchor=f"{swap.first},{swap.second}"))
         return
     if site is not None and site.disagrees:
         named = site.misplaced

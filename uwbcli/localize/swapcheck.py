@@ -13,13 +13,18 @@ one is then scored at its own (a bias search per exchange cost 3x as much: the s
 **Channel biases.** The scores above take every channel's bias as the same (one common bias, or one per
 epoch), and unequal channel biases can favour an exchange: on 3 anchors (one spare range per epoch) biases
 spread by about 1 m read as the paper's A0/A2 exchanged (the red team's -0.64, 0.3, 0.78 m). So when the best
-exchange beats the site, both are scored again at their own bias per anchor (:func:`channel_biases`, fitted
-to the same epochs: the same model under either hypothesis, so the comparison is symmetric: an exchange the
-test recommends is not accused back). A pair **looks swapped** only when the exchange still beats the site by
-:data:`SWAP_GAIN`; when the two explain the log about equally (within :data:`SWAP_GAIN` either way: a 3-anchor
-site always does, its biases absorbing the exchange) the test **cannot tell** a swap from channel biases
-(:attr:`SwapResult.ambiguous`): no remedy is named, no swap claimed, and the fixes are ``suspect`` all the
-same (a genuine swap reads so too); when the site with its biases fits clearly better, nothing is found.
+exchange fits better at all (below :data:`REFIT_GAIN`), both are scored again at their own bias per anchor
+(:func:`channel_biases`, fitted to the same epochs: the same model under either hypothesis, so the comparison is
+symmetric: an exchange the test recommends is not accused back). An exchange that beat the site by
+:data:`SWAP_GAIN` **looks swapped** only when it still does with the biases fitted; when the two explain the
+log about equally (within :data:`SWAP_GAIN` either way: a 3-anchor site always does, its biases absorbing the
+exchange) the test **cannot tell** a swap from channel biases (:attr:`SwapResult.ambiguous`): no remedy is
+named, no swap claimed, and the fixes are ``suspect`` all the same (a genuine swap reads so too); when the site
+with its biases fits clearly better, nothing is found. Unequal biases can also hide a swap: a rectangle's
+diagonal exchange (near-symmetric) came to only 0.60-0.87 of the site's median at equal biases, but 0.16-0.22
+with a bias per anchor; so an exchange that did not beat the site by :data:`SWAP_GAIN` but fits better at all
+**looks swapped** when it beats the site by :data:`SWAP_GAIN` with the biases fitted (nothing else: "cannot
+tell" is for the first case only; clean walks with such biases: 0.97 or more on 3 anchors, 2.8 on 4).
 An exchange that keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a mirror symmetry of the layout,
 as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two exchanges
 that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges and are
@@ -57,6 +62,7 @@ SWAP_EPOCHS = 400  # = sitefit.BIAS_EPOCHS
 SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within this is a symmetry of the layout
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.05
+REFIT_GAIN = 1.0  # the best exchange fits better at all: both refitted at a bias per anchor (docs/algorithms.md)
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
 STATIC_SPREAD_M = 0.5  # the fixes' spread (m, RMS about their mean) below which the log is not tested
 MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
@@ -101,10 +107,20 @@ class SwapResult(Record):
         return swapped / site if site > 0 else float("inf")
 
     @property
+    def refit(self) -> bool:
+        """Both are to be scored again at a bias per anchor: the exchange fits better at all (its median below
+        :data:`REFIT_GAIN` of the site's): unequal biases can hide a near-symmetric exchange (a rectangle's
+        diagonal: 0.60-0.87 with biases spread by 1.2 m) as they can fake one."""
+        return self.site_m > SWAP_MIN_M and self.swapped_m < REFIT_GAIN * self.site_m
+
+    @property
     def swapped(self) -> bool:
-        """The pair looks swapped: the exchange beats the site, and still does with their biases fitted."""
+        """The pair looks swapped: the exchange beats the site, and still does with their biases fitted; or it
+        only came near the site (:attr:`refit`) and beats it by :data:`SWAP_GAIN` with their biases fitted."""
         q = self.fitted_ratio
-        return self.beaten and (q is None or q < SWAP_GAIN)
+        if not self.beaten:
+            return self.refit and q is not None and q < SWAP_GAIN
+        return q is None or q < SWAP_GAIN
 
     @property
     def ambiguous(self) -> bool:
@@ -140,9 +156,11 @@ class SwapResult(Record):
                     f"{self.swapped_fit_m:.3f} m with a bias fitted per anchor), so {consequence} "
                     "(`uwb doctor` for the report; --no-swap-check skips the test)")
         alike = "".join(f" (or {a} and {b}: the same site turned)" for a, b in self.alike)
+        fitted = ("" if self.fitted_ratio is None else f", and from {self.site_fit_m:.3f} m to "
+                  f"{self.swapped_fit_m:.3f} m with a bias fitted per anchor")
         return (f"{source + ': ' if source else ''}{self.first} and {self.second} look swapped{alike}: the median "
                 f"|residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their positions "
-                f"exchanged, so {consequence}: exchange them in the site file (`uwb doctor` for the "
+                f"exchanged{fitted}, so {consequence}: exchange them in the site file (`uwb doctor` for the "
                 "report; --no-swap-check skips the test)")
 
 
@@ -206,8 +224,8 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray)
         own = median_abs(fix_residuals(anchors_xy[order], sub, own_bias, robust=False))
         value = min(value, own) if np.isfinite(own) else value
     result = SwapResult(first, second, base, value, symmetric, alike)
-    if result.beaten:  # unequal channel biases can favour an exchange: both again at a bias per anchor (module),
-        # each from its own common bias: a fit that depends on its site alone, whichever of the two is tested
+    if result.refit:  # unequal channel biases can favour an exchange, or hide one: both again at a bias per
+        # anchor (module), each from its own common bias: a fit that depends on its site alone, whichever is tested
         result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]
         result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)[1]
     return result
