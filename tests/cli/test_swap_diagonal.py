@@ -2,9 +2,9 @@
 exchanged, biases 0.1, 0.9, -0.3, 0.5 m and scale-factor errors 1-3 %. Exchanging opposite corners is nearly a
 symmetry, and the biases hid the rest: the median test's best exchange came only to 0.86 of the site's (the
 swap threshold is 0.7), so the bias refit never ran, and `uwb localize` gave 596 `ok` fixes, 484 of them beyond
-1.5 m, worst 7.85 m, while `uwb doctor`'s walk fit said A0 and A2 look swapped. Now an exchange that comes near
-the site (below 0.95) is refitted with a bias per anchor, where it wins clearly (0.18 here; clean walks with
-such biases: 0.97 or more on 3 anchors, 2.8 on 4; docs/algorithms.md "Swapped anchor ids")."""
+1.5 m, worst 7.85 m, while `uwb doctor`'s walk fit said A0 and A2 look swapped. Now an exchange that fits better
+at all (below 1.0 of the site's median) is refitted with a bias per anchor, where it wins clearly (0.18 here;
+clean walks with such biases: 0.97 or more on 3 anchors, 2.8 on 4; docs/algorithms.md "Swapped anchor ids")."""
 
 from __future__ import annotations
 
@@ -89,5 +89,5 @@ def test_a_clean_3_anchor_walk_the_refit_runs_on_is_not_accused(tmp_path: Path) 
     assert done.returncode == 0, done.stderr
     test = json.loads((tmp_path / "d.json").read_text())["swap_test"]
     site_m, swapped_m = test["with_channel_biases_m"]  # refitted: the first medians came near each other
-    assert test["with_positions_exchanged_m"] < 0.95 * test["median_abs_residual_m"]
+    assert test["with_positions_exchanged_m"] < 0.8 * test["median_abs_residual_m"]
     assert 0.9 < swapped_m / site_m < 1.1 and test["swapped"] is False and test["ambiguous"] is False
