@@ -116,7 +116,7 @@ class SwapResult(Record):
     @property
     def swapped(self) -> bool:
         """The pair looks swapped: the exchange beats the site, and still does with their biases fitted; or it
-        only came near the site (:attr:`refit`) and beats it by :data:`SWAP_GAIN` with their biases fitted."""
+        only fits better at all (:attr:`refit`) and beats the site by :data:`SWAP_GAIN` with their biases fitted."""
         q = self.fitted_ratio
         if not self.beaten:
             return self.refit and q is not None and q < SWAP_GAIN
