@@ -26,3 +26,13 @@ def test_short_runs_of_two_ranges_stay_ok(tmp_path):
     for name, m in methods.items():
         assert m["max_ok_error_m"] < 2.0, name  # 1.75 m (ekf, ckf), 0.7-0.8 m the bias filters
         assert m["ok_fixes"] >= (190 if name in ("ekf", "ckf") else 360), name
+
+
+def test_a_failed_epoch_ends_the_coast(tmp_path):
+    """Three anchors, 20 % dropout, 5 % NLOS: after the verified epoch at 74.3 s two three-range epochs failed
+    (suspect), and the one- and two-range epochs within the second after 74.3 s were ok 4.3 m off (ekf, ckf):
+    a failed epoch that had ranges ends the coast (worst ok 4.34 -> 2.03 m)."""
+    methods = bench(tmp_path, "--seed", "4", "--duration", "120", "--dropout", "0.2", "--nlos-rate", "0.05")
+    for name, m in methods.items():
+        assert m["max_ok_error_m"] < 2.5, name  # 2.0 m (ekf, ckf), 1.0 m the bias filters
+        assert m["ok_fixes"] >= 1000, name  # 1041 (ekf, ckf), 1034 (ekf-c, ckf-c) of 1200

@@ -47,7 +47,7 @@ T, T_UPDATE, GATED_RUN, GATED_SINCE, RESTART, INTERVAL, PROBATION, LOST_SINCE, H
 CLOCK_SIZE = 10
 LOST = 2.0  # clock[RESTART] when the gate asked for the restart (the track's own ranges outvoted or rejected it)
 CONFIRM_EPOCHS = 3  # a restarted track is ok from its CONFIRM_EPOCHS-th clean epoch on (settle: the probation)
-COAST_S = 1.0  # an ok epoch without a spare range (2 kept) is ok at most this long after the last verified one
+COAST_S = 1.0  # an ok epoch without a spare range (1-2 kept) is ok at most this long after the last verified one
 CONTRADICTED_WAIT_S = 30.0  # a gate-asked restart refuses fixes that contradict the track for at most this long
 # Epoch statuses as the kernels write them (int64 codes of STATUS_NAMES)
 OK, PREDICTED, GATED, REINIT, WAITING, SUSPECT = 0, 1, 2, 3, 4, 5
@@ -196,15 +196,20 @@ def outvoted(used: int, rejected: int) -> bool:
 
 
 @njit
-def coasting(status: int, own: int, used: int, now: float, clock: np.ndarray) -> int:
+def coasting(status: int, own: int, used: int, rejected: int, now: float, clock: np.ndarray) -> int:
     """An epoch's status after the coasting rule (own: its status before the probation): an ok epoch without a
-    spare range (two ranges kept, none or some rejected: nothing in the epoch can show a fault, the prior alone
-    vouches for it) is ok only within COAST_S of the track's last verified epoch (ok, with a spare range), the
-    time clock[VERIFIED] this keeps. Three anchors, A0's range frozen for 20 s and dropped as stale (`--seed 2
+    spare range (one or two ranges kept, none or some rejected: nothing in the epoch can show a fault, the prior
+    alone vouches for it) is ok only within COAST_S of the track's last verified epoch (ok, with a spare range), the
+    time clock[VERIFIED] this keeps, and only while no epoch with ranges failed since (own not ok: suspect or
+    gated), which ends the coast. Three anchors, A0's range frozen for 20 s and dropped as stale (`--seed 2
     --stale A0:20:20`): the filter ran on A1 and A2 alone, ok for 20 s, their uncalibrated biases 1.2 m off at
-    once, then across their line on the mirror side, 3.6 m off (ekf, ckf; ekf-c 2.4 m)."""
+    once, then across their line on the mirror side, 3.6 m off (ekf, ckf; ekf-c 2.4 m). A failed epoch within the
+    second (`--seed 4 --dropout 0.2 --nlos-rate 0.05`, 74.3 s verified, two three-range epochs suspect): the one-
+    and two-range epochs after it were ok 4.3 m off."""
     if own == OK and used > POSITION_DOF:
         clock[VERIFIED] = now
+    elif own != OK and used + rejected > 0:
+        clock[VERIFIED] = -np.inf  # a failed epoch with ranges: no coasting until the next verified one
     elif status == OK and now - clock[VERIFIED] > COAST_S:
         return SUSPECT
     return status
@@ -256,7 +261,7 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
             clock[PROBATION] = min(clock[PROBATION] + 1.0, CONFIRM_EPOCHS)
         if clock[PROBATION] > 0.0 and status == OK:
             status = SUSPECT
-    status = coasting(status, own, used, now, clock)  # no spare range: ok only shortly after a verified epoch
+    status = coasting(status, own, used, rejected, now, clock)  # no spare range: ok only shortly after a verified epoch
     if rejected or not consistent:
         if 2 * rejected > used + rejected or not consistent or unverified:  # most rejected, inconsistent: lost?
             if clock[GATED_RUN] == 0:

@@ -29,8 +29,9 @@ Re-initialisation (status ``reinitialised``): the same first fix is taken again,
 * after a time jump (an epoch more than ``MAX_BACK_S`` before the filter's time: a spliced log), or when the
   state is implausible (off the site's box, a bias beyond ``max_bias_m``): status ``suspect`` until then.
 
-An epoch of two ranges (no spare one) is ``ok`` only within ``epochs.COAST_S`` of the last epoch with a spare
-range (``epochs.coasting``).
+An epoch without a spare range (one or two ranges kept) is ``ok`` only within ``epochs.COAST_S`` of the track's
+last verified epoch (``ok``, with a spare range) and only while no epoch with ranges has failed since
+(``epochs.coasting``).
 
 History: every epoch from the first fix on appends a :class:`FilterStep` (t, dt, F, prior and posterior
 x/P, status, reset), what a Rauch-Tung-Striebel smoother needs; a (re)initialisation stores the new start
