@@ -11,7 +11,7 @@ from uwbcli.algorithms.selfcal import SelfCal, self_calibrate
 from uwbcli.algorithms.selfcal.options import MOTION_MOVING, MOTION_STATIC, MOTION_STRAIGHT
 from uwbcli.algorithms.selfcal.result import neighbours_pass
 from uwbcli.model import RangeTable
-from uwbcli.simulate import Scenario, simulate_walk
+from uwbcli.simulate import Scenario, layout_anchors, simulate_walk
 from uwbcli.simulate.faults import BlockedAnchor
 
 # the LIAS-CUHKSZ room (samples/lias/site.json), horizontal
@@ -186,6 +186,25 @@ def test_rows_amid_a_failed_spell_are_not_ok():
     assert any("most rows within 1 s failed" in w for w in res.warnings)
     assert err[ok].max() < 1.5
     assert np.count_nonzero(ok) >= 300  # outside the spell the rows stay ok (344 of 600; before 363)
+
+
+@pytest.mark.parametrize("seed", [2, 4])
+def test_rows_without_a_spare_range_are_judged_by_their_neighbours_on_any_site(seed):
+    # 4 anchors (`uwb simulate --anchors 4 --layout paper --blocked A2:20:40 --blocked-excess 3 6`), A3's range
+    # in 1 row of 20 only: the other rows have 3 ranges, as on 3 anchors, and the rule applied on 3-anchor sites
+    # only: ok rows 7.5 m off (seed 2; 4.2 m seed 4) amid the spell, 1.1-1.3 m without the A3 column
+    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "paper"), duration_s=60.0, seed=seed,
+                                 loop=(2.0, 1.52, 8.0, 5.52), blocked=[BlockedAnchor("A2", 20.0, 40.0, 3.0, 6.0)]))
+    tab = RangeTable.from_epochs(sim.epochs)
+    ids = sim.site.anchor_ids
+    r = tab.ranges[:, [tab.anchors.index(a) for a in ids]].copy()
+    r[np.arange(len(r)) % 20 != 0, ids.index("A3")] = np.nan
+    est = SelfCal(sim.site.anchor_xy(), anchor_ids=ids)
+    out = est.run(tab.t, r)
+    err = np.hypot(out["x"] - sim.truth_xyz[:, 0], out["y"] - sim.truth_xyz[:, 1])
+    ok = np.array(out["status"]) == "ok"
+    assert err[ok].max() < 2.0  # 1.5 m (seed 2), 1.0 m (seed 4)
+    assert np.count_nonzero(ok) >= 340  # 370, 369 of 600 (377, 376 before)
 
 
 def test_a_row_is_ok_only_when_most_rows_around_it_passed():

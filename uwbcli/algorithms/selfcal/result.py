@@ -165,8 +165,11 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
       ``MAX_POSITION_SIGMA_M`` (a weakly observable walk leaves the track free to slide with the biases);
     * no range to an anchor whose channel went astray (``astray``: held at 0 because its estimate was beyond
       the bounds; with 3 anchors one such range can pull a fix metres off and still leave consistent residuals);
-    * on 3 anchors (where a faulted spell cannot be left out), its neighbours: most rows around it passed the
-      tests above (:func:`neighbours_pass`).
+    * a row of at most ``MIN_RANGES`` ranges (one spare range or none: 3 anchors, where a faulted spell cannot
+      be left out, or a row of a larger site missing the others' ranges), its neighbours: most rows around it
+      passed the tests above (:func:`neighbours_pass`). Four anchors, A3 present in 1 row of 20 and A2 NLOS by
+      3-6 m for 20 s: the 3-range rows amid the spell were `ok` 7.5 m off while the rule applied on 3 anchors
+      only.
     """
     limits = options.integrity
     n, mu = prob.n, prob.m
@@ -182,8 +185,10 @@ def row_integrity(walk: Walk, prob: Problem, z: np.ndarray, sigma: float, option
     ok_anchor = ~(np.isfinite(res) & astray[None, :]).any(axis=1)
     ok_side = np.full(n, not nearly_in_a_line(prob.anchors))
     own = ok_ranges & ok_place & ok_sigma & ok_anchor & ok_side
-    ok_around = (neighbours_pass(walk.t, own, np.isfinite(res).sum(axis=1) >= MIN_RANGES) if mu <= MIN_RANGES
-                 else np.ones(n, dtype=bool))  # 3 anchors: nothing can be left out, a row has 1 spare range
+    n_ranges = np.isfinite(res).sum(axis=1)
+    # a row of MIN_RANGES ranges or fewer (at most one spare) is judged by its neighbours too, whatever the site's
+    # anchor count; a row with more has spare ranges of its own to show a fault and is exempt
+    ok_around = neighbours_pass(walk.t, own, n_ranges >= MIN_RANGES) | (n_ranges > MIN_RANGES)
     failures = {"inconsistent ranges": int(np.count_nonzero(~ok_ranges)),
                 "off the site or implausible channels": int(np.count_nonzero(~ok_place)),
                 f"position 1-sigma above {MAX_POSITION_SIGMA_M:g} m": int(np.count_nonzero(~ok_sigma)),
