@@ -7,6 +7,7 @@ consensus ambiguity test (:func:`ambiguous`) and the ``suspect`` marking. Arrays
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from functools import lru_cache
 from itertools import combinations
 
@@ -147,18 +148,16 @@ def short_exclusion_mirror(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarra
         return out
     limit = 0.5 * max(AMBIGUITY_MIN_M, AMBIGUITY_SIGMAS * sigma)
     fit = sigma * float(np.sqrt(chi2_threshold(1, limits.alpha)))
-    pair_i, pair_j, origin, t, length, pos, neg = _anchor_lines(
-        np.ascontiguousarray(anchors[:, :2], dtype=float).tobytes(), len(anchors))
-    xy, u, r, ex = np.nan_to_num(p[rows, :2]), used[rows], ranges[rows], excluded[rows]
-    side = (t[:, 0] * (xy[:, 1:2] - origin[:, 1]) - t[:, 1] * (xy[:, 0:1] - origin[:, 0])) / length  # (n, pairs)
-    ui = u.astype(np.int64)
-    far = (side < -limit) * (ui @ pos) + (side > limit) * (ui @ neg)  # used others on the far side
-    beyond = u[:, pair_i] & u[:, pair_j] & (far == (ui.sum(axis=1) - 2)[:, None])
+    lines = _anchor_lines(np.ascontiguousarray(anchors[:, :2], dtype=float).tobytes(), len(anchors))
+    t, length = lines[3], lines[4]
     normal = np.column_stack([-t[:, 1], t[:, 0]]) / length[:, None]  # (pairs, 2): side = normal . (xy - origin)
-    mirror = xy[:, None, :] - 2.0 * side[..., None] * normal[None]  # (n, pairs, 2)
-    h = distances(anchors[:, :2], mirror.reshape(-1, 2), dz).reshape(len(rows), len(pair_i), -1)
-    fits = np.where(ex[:, None, :], r[:, None, :] - h >= -fit, True).all(axis=2)
-    out[rows] = (beyond & fits).any(axis=1)
+    for chunk in _mirror_chunks(rows, len(lines[0])):
+        xy, u, r, ex = np.nan_to_num(p[chunk, :2]), used[chunk], ranges[chunk], excluded[chunk]
+        side, beyond = _beyond_lines(xy, u, u.sum(axis=1), limit, *lines)
+        mirror = xy[:, None, :] - 2.0 * side[..., None] * normal[None]  # (n, pairs, 2)
+        h = distances(anchors[:, :2], mirror.reshape(-1, 2), dz).reshape(len(chunk), len(t), -1)
+        fits = np.where(ex[:, None, :], r[:, None, :] - h >= -fit, True).all(axis=2)
+        out[chunk] = (beyond & fits).any(axis=1)
     return out
 
 
@@ -177,24 +176,28 @@ def mirror_ambiguous(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, tunin
     count = used.sum(axis=1)
     xy = np.nan_to_num(p[:, :2])
     out = (count >= MIN_RANGES) & (count <= MIRROR_MAX_RANGES)
-    step = max(1, _MIRROR_CHUNK // max(len(lines[0]), 1))  # rows at a time: (rows, pairs) arrays stay small
-    tested = np.flatnonzero(out)
-    for a in range(0, len(tested), step):
-        rows = tested[a:a + step]
-        out[rows] = _beyond_a_line(xy[rows], used[rows], count[rows], limit, *lines)
+    for rows in _mirror_chunks(np.flatnonzero(out), len(lines[0])):
+        out[rows] = _beyond_lines(xy[rows], used[rows], count[rows], limit, *lines)[1].any(axis=1)
     return out
 
 
-def _beyond_a_line(xy: np.ndarray, used: np.ndarray, count: np.ndarray, limit: float, pair_i: np.ndarray,
-                   pair_j: np.ndarray, origin: np.ndarray, t: np.ndarray, length: np.ndarray, pos: np.ndarray,
-                   neg: np.ndarray) -> np.ndarray:
-    """:func:`mirror_ambiguous` of fixes xy (n, 2) on ``used`` (n, m) with the site's :func:`_anchor_lines`: the
-    fixes' signed distances to every pair's line (n, pairs), and whether every other used anchor is on the far
-    side (by more than ``limit``) of one line of a used pair."""
+def _mirror_chunks(rows: np.ndarray, pairs: int) -> Iterator[np.ndarray]:
+    """``rows`` a few at a time, so that the (rows, pairs) arrays of :func:`_beyond_lines` stay small."""
+    step = max(1, _MIRROR_CHUNK // max(pairs, 1))
+    for a in range(0, len(rows), step):
+        yield rows[a:a + step]
+
+
+def _beyond_lines(xy: np.ndarray, used: np.ndarray, count: np.ndarray, limit: float, pair_i: np.ndarray,
+                  pair_j: np.ndarray, origin: np.ndarray, t: np.ndarray, length: np.ndarray, pos: np.ndarray,
+                  neg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mirror_ambiguous`'s test of fixes xy (n, 2) on ``used`` (n, m) with the site's :func:`_anchor_lines`:
+    the fixes' signed distances to every pair's line (n, pairs), and per pair whether both its anchors are used
+    and every other used anchor is on the far side of its line from the fix (by more than ``limit``)."""
     side_fix = (t[:, 0] * (xy[:, 1:2] - origin[:, 1]) - t[:, 1] * (xy[:, 0:1] - origin[:, 0])) / length
     u = used.astype(np.int64)
     far = (side_fix < -limit) * (u @ pos) + (side_fix > limit) * (u @ neg)  # used others on the far side
-    return (used[:, pair_i] & used[:, pair_j] & (far == (count - 2)[:, None])).any(axis=1)
+    return side_fix, used[:, pair_i] & used[:, pair_j] & (far == (count - 2)[:, None])
 
 
 @lru_cache(maxsize=16)
