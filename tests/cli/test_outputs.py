@@ -285,17 +285,35 @@ def long_walk(tmp_path_factory) -> Path:
     return folder / "walk.csv"
 
 
+@pytest.fixture(scope="module")
+def long_walk_bag(long_walk, tmp_path_factory) -> Path:
+    """The 6,000 epochs as a ROS 2 bag FOLDER (MCAP storage): a directory, a file log like the CSV."""
+    pytest.importorskip("rosbags")
+    from tests.io.ros_bags import write_range_bag
+
+    with open(long_walk, newline="") as f:
+        table = list(csv.reader(f))
+    epochs = [(float(r[0]), r[1], {a: float(v) for a, v in zip(table[0][2:], r[2:]) if v}) for r in table[1:]]
+    bag = tmp_path_factory.mktemp("bag") / "walk"
+    write_range_bag(bag, "mcap", epochs)
+    return bag
+
+
+@pytest.mark.parametrize("log_kind", ["csv", "bag folder"])
 @pytest.mark.parametrize("earlier", [True, False])
-def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, long_walk, earlier):
-    """A log that is a file can be read again: a stop after the first block keeps an earlier track as it was
-    (it was replaced by the rows so far); with no earlier track the rows so far are kept, as in a live run."""
+def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, long_walk, earlier, log_kind,
+                                                                     request):
+    """A log that is a file (a ROS 2 bag folder too) can be read again: a stop after the first block keeps an
+    earlier track as it was (it was replaced by the rows so far: a bag folder counted as a live stream); with
+    no earlier track the rows so far are kept, as in a live run."""
     out = tmp_path / "track.csv"
     if earlier:
         out.write_bytes(b"an earlier track\n")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     env["UWB_NO_JIT"] = "1"  # plain Python: the 6,000 epochs take seconds, time for the stop between blocks
     site = long_walk.parent / "site.json"
-    proc = subprocess.Popen([uwb_executable(), "localize", str(long_walk), "--site", str(site), "--algo", "ekf",
+    log = long_walk if log_kind == "csv" else request.getfixturevalue("long_walk_bag")
+    proc = subprocess.Popen([uwb_executable(), "localize", str(log), "--site", str(site), "--algo", "ekf",
                              "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             preexec_fn=_interactive_signals)
     deadline = time.monotonic() + 120

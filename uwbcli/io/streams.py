@@ -51,14 +51,15 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
 
 
 def is_stream(path: str, std_fd: int) -> bool:
-    """Whether ``path`` (``-``: the standard stream ``std_fd``) is not a regular file but a pipe, FIFO, terminal,
+    """Whether ``path`` (``-``: the standard stream ``std_fd``) is not a file but a pipe, FIFO, terminal,
     socket or device, where data arrives (or is awaited) as it happens: then rows go out one by one, flushed.
-    A path that does not exist yet (an output to create) is a file."""
+    A regular file, a directory (a ROS 2 bag folder: read again as a file is) and a path that does not exist
+    yet (an output to create) are files."""
     try:
         mode = os.fstat(std_fd).st_mode if path == "-" else os.stat(path).st_mode
     except OSError:
         return path == "-"
-    return not stat.S_ISREG(mode)
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
 def stop_keeps_partial(log_path: str, output: str) -> bool:
