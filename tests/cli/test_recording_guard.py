@@ -199,13 +199,71 @@ def test_a_track_is_not_written_over_a_sibling_range_log(tmp_path):
     before = log.read_bytes()
     r = run_uwb("localize", d / "walk.mcap", "--site", SITE, "--algo", "ils", "-o", f"{d}/")
     assert r.returncode == 1 and r.stderr.decode().splitlines() == [
-        f"uwb: error: {log} is a CSV range log; a track is not written over it (use --force to replace it, or "
-        "write elsewhere)"]
+        f"uwb: error: {log} is a CSV range log; it is not replaced (use --force to replace it, or write elsewhere)"]
     assert log.read_bytes() == before and sorted(os.listdir(d)) == ["walk.csv", "walk.mcap"]
     r = run_uwb("localize", log, "--site", SITE, "--algo", "ils", "-o", d / "walk.mcap")
-    assert r.returncode == 1 and "walk.mcap is a range log (uwb convert); a track is not" in r.stderr.decode()
+    assert r.returncode == 1 and "walk.mcap is a range log (uwb convert); it is not replaced" in r.stderr.decode()
     track = d / "track.csv"
     for _ in range(2):  # a track over a track: replaced
         assert run_uwb("localize", log, "--site", SITE, "--algo", "ils", "-o", track).returncode == 0
     r = run_uwb("localize", d / "walk.mcap", "--site", SITE, "--algo", "ils", "-o", f"{d}/", "--force")
     assert r.returncode == 0 and log.read_text().startswith("t,tag,x,y,")
+
+
+def _range_logs(d: Path) -> tuple[Path, Path]:
+    """A CSV range log and a converted MCAP range log in ``d``, neither an input of the commands below."""
+    csv_log, mcap_log = d / "other_log.csv", d / "other.mcap"
+    csv_log.write_bytes(WALK.read_bytes())
+    assert run_uwb("convert", csv_log, "-o", mcap_log).returncode == 0
+    return csv_log, mcap_log
+
+
+_FIX = ["--fix", "A0=0,0", "--fix", "A1=10,0", "--fix", "A2=5,8"]
+_BENCH = ["bench", WALK, "--site", SITE, "--truth", SAMPLES / "sim" / "truth.csv", "--algo", "ils", "-q"]
+_WRITERS = {  # every command's output onto a range log that is not its input (before: replaced, exit 0)
+    "bench --mcap": (_BENCH, "--mcap", "mcap"),
+    "bench --json": (_BENCH, "--json", "csv"),
+    "bench --markdown": (_BENCH, "--markdown", "csv"),
+    "plan --json": (["plan", "--site", SITE], "--json", "csv"),
+    "plan -o": (["plan", "--site", SITE], "-o", "mcap"),
+    "survey -o": (["survey", SAMPLES / "sim" / "walk.mcap", *_FIX, "-q"], "-o", "csv"),
+    "calibrate -o": (["calibrate", "--from-walk", WALK, "--site", SITE, "-q"], "-o", "mcap"),
+}
+
+
+@pytest.mark.parametrize("writer", list(_WRITERS))
+def test_no_command_writes_over_a_range_log(tmp_path, writer):
+    """Only `localize` refused a range log at its output; the rule now lives where every output passes
+    (OutputFile, refuse_input_as_output): each command refuses, one line, exit 1, the log byte for byte kept."""
+    args, option, kind = _WRITERS[writer]
+    csv_log, mcap_log = _range_logs(tmp_path)
+    target = csv_log if kind == "csv" else mcap_log
+    before = target.read_bytes()
+    r = run_uwb(*args, option, target)
+    what = "a CSV range log" if kind == "csv" else "a range log (uwb convert)"
+    assert r.returncode == 1 and r.stderr.decode().splitlines()[-1] == (
+        f"uwb: error: {target} is {what}; it is not replaced (write elsewhere)"), r.stderr.decode()
+    assert target.read_bytes() == before
+
+
+def test_convert_and_simulate_still_replace_a_range_log(tmp_path):
+    """A writer of range logs replaces a range log as before (a re-run); a recording stays refused."""
+    csv_log, mcap_log = _range_logs(tmp_path)
+    assert run_uwb("convert", WALK, "-o", mcap_log).returncode == 0
+    assert run_uwb("convert", mcap_log, "-o", csv_log).returncode == 0
+    r = run_uwb("simulate", "-o", csv_log, "--duration", "5", "--seed", "1")
+    assert r.returncode == 0, r.stderr.decode()
+
+
+def test_write_bench_report_never_over_a_range_log(tmp_path):
+    from uwbcli import api
+    from uwbcli.errors import UwbError
+
+    _, mcap_log = _range_logs(tmp_path)
+    before = mcap_log.read_bytes()
+    result = api.bench(str(WALK), str(SITE), truth=str(SAMPLES / "sim" / "truth.csv"), methods=["ils"])
+    with pytest.raises(UwbError, match="other.mcap is a range log .uwb convert.; it is not replaced .use force=True"):
+        api.write_bench_report(result, str(mcap_log))
+    assert mcap_log.read_bytes() == before
+    api.write_bench_report(result, str(mcap_log), force=True)
+    assert api.read_bench_report(str(mcap_log)).index.tolist() == ["ils"]

@@ -76,7 +76,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
     if folder is not None:
         out_format = choose_format("", fmt, default="csv")
         refuse_unless_mcap(out_format, "mcap_compression")  # before output_paths makes the folder
-        outputs = output_paths(inputs, folder, out_format, [site_path])
+        outputs = output_paths(inputs, folder, out_format, [site_path], range_log=True)
         workers = workers_of(jobs, dask_address)
         units = [(workers.path(p), workers.path(o), out_format, site_anchors, mcap_compression)
                  for p, o in zip(inputs, outputs)]
@@ -87,7 +87,7 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         exit_if_failed(failures)
         return
     log_path = inputs[0]
-    refuse_input_as_output(output, [log_path, site_path])
+    refuse_input_as_output(output, [log_path, site_path], range_log=True)
     out_format = choose_format(output, fmt, default="csv")
     refuse_unless_mcap(out_format, "mcap_compression")
     if out_format == "csv":  # CSV needs every anchor column in its header: read whole
@@ -119,7 +119,7 @@ def _write_mcap(epochs: Iterable[Epoch], output: str, info: RangeLogInfo,
     count = 0
     keeps_partial = stop_keeps_partial(info.source, output)  # not over an earlier file when the log is a file
     try:
-        with (open_binary_output(output, keep_partial=lambda: count > 0 and keeps_partial) as stream,
+        with (open_binary_output(output, keep_partial=lambda: count > 0 and keeps_partial, range_log=True) as stream,
               mcap_range_log_writer(stream, anchors, compression) as writer):
             for epoch in epochs:
                 with writing():

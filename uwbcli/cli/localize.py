@@ -161,7 +161,6 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     """
     from uwbcli.cli.progress import solved_then_rows
     from uwbcli.io.many import expand_inputs, output_folder
-    from uwbcli.io.recording_guard import refuse_replacing_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import (
@@ -208,7 +207,6 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path, calibration_path])
-    refuse_replacing_range_log(output)  # a track is not written over a range log (without --force)
     try:
         # rows one by one, flushed, when the log arrives as it happens (a pipe, FIFO, device) or the output
         # is awaited; a regular file in and out goes in chunks at full speed (the rows are the same)
@@ -347,7 +345,7 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
 
     fmt = choose_format("", fmt)
     refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
-    outputs = output_paths(inputs, folder, fmt, read, tracks=True)
+    outputs = output_paths(inputs, folder, fmt, read)
     job = replace(job, fmt=fmt)
     start = time.perf_counter()
 

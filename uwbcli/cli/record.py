@@ -251,7 +251,7 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
     from uwbcli.record.files import record_file
     from uwbcli.record.output import check_record_output
 
-    outputs = output_paths(inputs, folder, "mcap")
+    outputs = output_paths(inputs, folder, "mcap", range_log=True)
     for path, out in zip(inputs, outputs):  # every refusal (an existing file without --force) before any work
         check_record_output(out, [path], force)
     units = []

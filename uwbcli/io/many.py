@@ -14,7 +14,6 @@ import re
 from collections.abc import Iterable, Sequence
 
 from uwbcli.errors import UwbError
-from uwbcli.io.recording_guard import refuse_replacing_range_log
 from uwbcli.io.streams import refuse_input_as_output
 
 GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
@@ -88,11 +87,11 @@ def unique_names(inputs: Sequence[str], folder: str, suffix: str = "") -> list[s
 
 
 def output_paths(inputs: Sequence[str], folder: str, extension: str,
-                 also_inputs: Iterable[str | None] = (), tracks: bool = False) -> list[str]:
+                 also_inputs: Iterable[str | None] = (), range_log: bool = False) -> list[str]:
     """``folder/<input stem>.<extension>`` for each input (the folder is created); refused: two inputs with one
-    stem, stdin (no name), an output that is an input or one of ``also_inputs``, or a recording (without
-    --force: :mod:`uwbcli.io.recording_guard`; checked again as each is written), with ``tracks`` a range log
-    (a track is not written over one), all before any work."""
+    stem, stdin (no name), an output that is an input or one of ``also_inputs``, a recording, or unless the
+    outputs are range logs themselves (``range_log``) a range log (without --force:
+    :mod:`uwbcli.io.recording_guard`; checked again as each is written), all before any work."""
     if "-" in inputs:
         raise UwbError("stdin (-) has no name to write DIR/<name> from: give -o FILE")
     paths = unique_names(inputs, folder, f".{extension}")
@@ -104,9 +103,7 @@ def output_paths(inputs: Sequence[str], folder: str, extension: str,
         raise UwbError(f"cannot create the output folder: {err.strerror}", source=folder) from None
     others = [*inputs, *also_inputs]
     for out in paths:
-        refuse_input_as_output(out, others)  # and a recording (without --force)
-        if tracks:  # a track is not written over a range log (a sibling log of the same name)
-            refuse_replacing_range_log(out)
+        refuse_input_as_output(out, others, range_log=range_log)  # and a recording, a range log (a sibling)
     return paths
 
 

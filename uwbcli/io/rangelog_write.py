@@ -113,14 +113,15 @@ def write_range_log(epochs: Iterable[Epoch], path: str, fmt: RangeLogFormat,
     when any epoch has them). Returns how many epochs were written."""
     count = 0
     if fmt == "mcap":
-        with open_binary_output(path) as stream, mcap_range_log_writer(stream, compression=compression) as writer:
+        with (open_binary_output(path, range_log=True) as stream,
+              mcap_range_log_writer(stream, compression=compression) as writer):
             for epoch in epochs:
                 writer.write(epoch)
                 count += 1
         return count
     buffered = list(epochs)
     columns = list(anchors) if anchors is not None else csv_anchor_columns(buffered)
-    with open_text_output(path) as out:
+    with open_text_output(path, range_log=True) as out:
         csv_writer = CsvRangeLogWriter(out, columns, with_point=any(e.point for e in buffered),
                                        with_raw=any(e.raw for e in buffered))
         for epoch in buffered:

@@ -1,8 +1,10 @@
-"""A recording is never replaced by accident: an output whose path holds a ``uwb record`` MCAP is refused.
+"""Nothing the user recorded is replaced by accident: an output whose path holds a ``uwb record`` MCAP, or (for
+an output that is not itself a range log) any range log, is refused.
 
 A recording holds what no other file does (the device's raw lines, the host's receive times): a track or a
-converted log written over it loses them for good. :class:`~uwbcli.io.streams.OutputFile`, the one place every
-file output passes, calls :func:`refuse_replacing_recording` before it writes anything (and so does
+converted log written over it loses them for good; a range log (CSV or MCAP) under a track, a report, a map or a
+calibration is lost the same way. :class:`~uwbcli.io.streams.OutputFile`, the one place every file output
+passes, calls :func:`refuse_replacing_log` before it writes anything (and so does
 :func:`~uwbcli.io.streams.refuse_input_as_output`, which the commands call on their outputs before any work);
 the refusal is one line naming the file and what made it, unless the command was given ``--force``
 (:func:`set_force`, which the CLI sets for every command from its parsed options; a worker process gets it
@@ -10,9 +12,9 @@ through :func:`forcing`).
 
 A recording is recognised cheaply and only positively: an MCAP whose first metadata record (uwb writes its
 ``uwb`` record first, right after the header: :mod:`uwbcli.io.provenance`) says stage ``record``; only the
-first :data:`HEAD_BYTES` bytes are read. Anything else (another MCAP, a CSV, a raw capture, a file that cannot
-be read or does not parse) is not a recording, and the output replaces it as before. Special files (a FIFO,
-``/dev/stdout``) are never read, nor a FIFO waited on.
+first :data:`HEAD_BYTES` bytes are read. A range log likewise (:func:`range_log_kind`). Anything else (another
+MCAP, a track, a raw capture, a file that cannot be read or does not parse) is replaced as before. Special
+files (a FIFO, ``/dev/stdout``) are never read, nor a FIFO waited on.
 """
 
 from __future__ import annotations
@@ -128,14 +130,7 @@ RANGE_LOG_STAGES = ("record", "convert", "simulate")  # the uwb commands whose M
 _TRACK_COLUMNS = ("x", "y", "status")  # a CSV track's header has these after t,tag; a range log's, anchor ids
 
 
-def range_log_kind(path: str) -> str | None:
-    """What range log ``path`` holds, positively recognised from its first bytes: ``"a CSV range log"`` (a
-    header ``t,tag[,point],<anchor ids>``, not a track's ``t,tag,x,y,...,status``) or ``"a range log (uwb
-    convert)"`` (an MCAP whose uwb record names a stage that writes range logs); None for anything else (a
-    track, another file, a missing or unreadable one)."""
-    head = _head(path)
-    if not head:
-        return None
+def _range_log_kind(head: bytes) -> str | None:
     if head.startswith(MCAP_MAGIC):
         stage = recording_stage(head)
         return f"a range log (uwb {stage})" if stage in RANGE_LOG_STAGES else None
@@ -146,27 +141,41 @@ def range_log_kind(path: str) -> str | None:
     return "a CSV range log"
 
 
-def refuse_replacing_range_log(path: str) -> None:
-    """Refuse to write a track over a range log (a recording, or a log converted or simulated: a track in its
-    place loses the ranges for good, e.g. ``uwb localize log.mcap -o DIR/`` beside ``log.csv``), unless the
-    command was given ``--force``: one line naming the file."""
+def range_log_kind(path: str) -> str | None:
+    """What range log ``path`` holds, positively recognised from its first bytes: ``"a CSV range log"`` (a
+    header ``t,tag[,point],<anchor ids>``, not a track's ``t,tag,x,y,...,status``) or ``"a range log (uwb
+    convert)"`` (an MCAP whose uwb record names a stage that writes range logs); None for anything else (a
+    track, another file, a missing or unreadable one)."""
+    head = _head(path)
+    return _range_log_kind(head) if head else None
+
+
+def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False) -> None:
+    """Refuse, unless the command was given ``--force``, to write over what ``target`` (the regular file
+    ``path`` leads to) holds when that is a recording (named with its modification time) or, for an output
+    that is not itself a range log (``range_log`` false: a track, a report, a map, a calibration), any range
+    log: a CSV or MCAP that reads as one (:func:`range_log_kind`); one line naming the file. A writer of range
+    logs (``convert``, ``simulate``) replaces a converted or simulated log as before (a re-run). One read of
+    the first :data:`HEAD_BYTES` bytes; a missing, unreadable or special file is never refused."""
     if _force or path == "-":
         return
-    kind = range_log_kind(path)
-    if kind is None:
+    where = target or path
+    head = _head(where)
+    if not head:
         return
     how = f"use {_switch} to replace it, or write elsewhere" if _force is False else "write elsewhere"
-    raise UwbError(f"{path} is {kind}; a track is not written over it ({how})")
+    if recording_stage(head) == RECORDING_STAGE:
+        try:
+            when = time.strftime("%Y-%m-%d %H:%M", time.localtime(os.stat(where).st_mtime))
+        except OSError:
+            when = "time unknown"
+        raise UwbError(f"{path} is a recording (uwb record, {when}); it is not replaced ({how})")
+    kind = None if range_log else _range_log_kind(head)
+    if kind is not None:
+        raise UwbError(f"{path} is {kind}; it is not replaced ({how})")
 
 
 def refuse_replacing_recording(path: str, target: str | None = None) -> None:
     """Refuse to replace ``target`` (the regular file ``path`` leads to) when it is a recording, unless the
-    command was given ``--force``: one line naming the file and when it was recorded (its modification time)."""
-    if _force or not is_recording(target or path):
-        return
-    try:
-        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(os.stat(target or path).st_mtime))
-    except OSError:
-        when = "time unknown"
-    how = f"use {_switch} to replace it, or write elsewhere" if _force is False else "write elsewhere"
-    raise UwbError(f"{path} is a recording (uwb record, {when}); it is not replaced ({how})")
+    command was given ``--force`` (:func:`refuse_replacing_log` for a writer of range logs)."""
+    refuse_replacing_log(path, target, range_log=True)

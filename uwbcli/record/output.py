@@ -33,7 +33,7 @@ class RecordOutput:
 
     def __init__(self, path: str, target: OutputTarget | None = None) -> None:
         self.path = path
-        self._out = OutputFile(path, target)
+        self._out = OutputFile(path, target, range_log=True)
 
     @property
     def committed(self) -> bool:
@@ -68,7 +68,7 @@ def check_record_output(path: str, inputs: Iterable[str | None], force: bool) ->
     """Before anything is opened: the output is not an input (the capture itself), and an existing file is
     replaced only with ``force`` (a recording is named as one: :mod:`uwbcli.io.recording_guard`). Returns where
     the recording goes."""
-    refuse_input_as_output(path, inputs)
+    refuse_input_as_output(path, inputs, range_log=True)
     target = output_target(path)
     refuse_binary_to_terminal(target)
     if target.exists and not force:
