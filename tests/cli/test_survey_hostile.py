@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -103,11 +104,28 @@ def test_two_or_collinear_fixed_anchors_leave_the_mirror_weak(tmp_path: Path) ->
 
 
 def test_a_log_given_twice_is_refused(tmp_path: Path) -> None:
-    """Item 8: its data counted twice (A3's 1-sigma 0.36 -> 0.27 m)."""
+    """Item 8: its data counted twice (A3's 1-sigma 0.36 -> 0.27 m); also through a hard link (realpath alone
+    told them apart: exit 0, every 1-sigma shrunk by sqrt 2)."""
     walk = SAMPLES / "sim" / "walk.mcap"
-    line = one_error(run_uwb("survey", walk, walk.parent / "." / walk.name, "--fix", "A0=0,0", "--fix", "A1=10,0",
-                             "--fix", "A2=5,8", "-o", tmp_path / "s.json"))
+    fix = ["--fix", "A0=0,0", "--fix", "A1=10,0", "--fix", "A2=5,8", "-o", tmp_path / "s.json"]
+    line = one_error(run_uwb("survey", walk, walk.parent / "." / walk.name, *fix))
     assert line.endswith(f"walk.mcap: given twice (also as {walk})") and not (tmp_path / "s.json").exists()
+    own = tmp_path / "walk.mcap"
+    own.write_bytes(walk.read_bytes())
+    hard = tmp_path / "hard.mcap"
+    os.link(own, hard)
+    line = one_error(run_uwb("survey", own, hard, *fix))
+    assert line.endswith(f"hard.mcap: given twice (also as {own})") and not (tmp_path / "s.json").exists()
+
+
+def test_bench_refuses_a_log_given_twice_through_a_hard_link(tmp_path: Path) -> None:
+    """bench pooled the doubled counts of `walk.csv hardlink.csv`."""
+    own = tmp_path / "walk.csv"
+    own.write_bytes((SAMPLES / "sim" / "walk.csv").read_bytes())
+    os.link(own, tmp_path / "hardlink.csv")
+    line = one_error(run_uwb("bench", own, tmp_path / "hardlink.csv", "--site", SAMPLES / "sim" / "site.json",
+                             "--truth", SAMPLES / "sim" / "truth.csv", "--algo", "ils", "-q"))
+    assert line.endswith("hardlink.csv: given twice (also as " + str(own) + ")")
 
 
 def test_the_trek1000_sample_site_has_no_nan_and_keeps_its_verdict(tmp_path: Path) -> None:

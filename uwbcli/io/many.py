@@ -14,7 +14,7 @@ import re
 from collections.abc import Iterable, Sequence
 
 from uwbcli.errors import UwbError
-from uwbcli.io.streams import refuse_input_as_output
+from uwbcli.io.streams import file_identity, refuse_input_as_output
 
 GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
 
@@ -23,7 +23,8 @@ def expand_inputs(args: Sequence[str]) -> list[str]:
     """Every input a command line names: a path as given, a pattern (``*``, ``?``, ``[...]``, ``**`` for any
     depth) that is not itself an existing file as its matches sorted by path (files, and ROS 2 bag folders, as
     the shell's expansion gives them), ``-`` for stdin (alone). A
-    pattern that matches nothing, or a file named twice, is an error."""
+    pattern that matches nothing, or a file named twice (also as ``./x``, a symlink or a hard link:
+    :func:`~uwbcli.io.streams.file_identity`), is an error."""
     out: list[str] = []
     for arg in args:
         if arg != "-" and any(c in arg for c in GLOB_CHARS) and not os.path.exists(arg):
@@ -44,9 +45,9 @@ def expand_inputs(args: Sequence[str]) -> list[str]:
             out.append(arg)
     if "-" in out and len(out) > 1:
         raise UwbError("stdin (-) cannot be one of several inputs")
-    seen: dict[str, str] = {}
+    seen: dict[tuple[int, int] | str, str] = {}
     for path in out:
-        key = os.path.realpath(path) if path != "-" else path
+        key = file_identity(path) if path != "-" else path  # a hard link too: its data counted twice
         if key in seen:
             raise UwbError(f"given twice (also as {seen[key]})", source=path)
         seen[key] = path

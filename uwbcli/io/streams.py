@@ -141,6 +141,17 @@ def _umask() -> int:
     return mask
 
 
+def file_identity(path: str) -> tuple[int, int] | str:
+    """What makes two paths one file: its (device, inode) (hard links, symlinks, ``./x`` and ``x`` alike), or
+    its real path when nothing is there (yet). The one test of "the same file" for inputs named twice and for
+    two outputs at one place."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return os.path.realpath(path)
+    return st.st_dev, st.st_ino
+
+
 def _same(a: os.stat_result, b: os.stat_result) -> bool:
     return os.path.samestat(a, b) and stat.S_ISREG(a.st_mode)
 
@@ -160,9 +171,8 @@ def refuse_shared_output(outputs: dict[str, str | None]) -> None:
         if path is None:
             continue
         for other, earlier in seen:
-            same = path == earlier == "-" or (path != "-" and earlier != "-" and (
-                os.path.realpath(path) == os.path.realpath(earlier)
-                or (os.path.exists(path) and os.path.exists(earlier) and os.path.samefile(path, earlier))))
+            same = path == earlier == "-" or (path != "-" and earlier != "-"
+                                              and file_identity(path) == file_identity(earlier))
             if same:
                 where = "stdout" if path == "-" else f"the file {path}"
                 raise UwbUsageError(f"{other} and {option} both write to {where}: give them different places")
