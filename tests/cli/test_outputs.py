@@ -332,6 +332,31 @@ def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, l
     assert not list(tmp_path.glob(".uwb-*"))
 
 
+@pytest.mark.parametrize("name", ["/dev/stdout", "/dev/fd/1", "/proc/self/fd/1"])
+def test_stop_with_dev_stdout_into_a_file_keeps_and_closes_the_rows(tmp_path, long_walk, name):
+    """`-o /dev/stdout > track.mcap` writes in place, as `-o -` does: a stop keeps the rows and closes the MCAP
+    (before: "/dev/stdout left as it was" though the rows were there, and no MCAP summary: a cut file)."""
+    out = tmp_path / "track.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env["UWB_NO_JIT"] = "1"
+    site = long_walk.parent / "site.json"
+    with open(out, "wb") as sink:
+        proc = subprocess.Popen([uwb_executable(), "localize", str(long_walk), "--site", str(site), "--algo", "ekf",
+                                 "-o", name, "--format", "mcap"], stdout=sink, stderr=subprocess.PIPE, env=env,
+                                preexec_fn=_interactive_signals)
+        deadline = time.monotonic() + 120
+        while out.stat().st_size < 100_000:  # the first block written
+            assert proc.poll() is None and time.monotonic() < deadline, "no block written before the end"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        err = _wait_stopped(proc, 120).decode()
+    assert proc.returncode == 130 and "the rows so far are kept" in err, err
+    state = McapReadState()
+    with open(out, "rb") as f:
+        tracked = sum(m.topic == "/uwb/track" for m in iter_mcap_messages(f, str(out), state))
+    assert state.complete and 4096 <= tracked < 6000, (tracked, err)
+
+
 def test_stop_signal_closes_an_mcap_track(tmp_path):
     out = tmp_path / "track.mcap"
     proc = _start_live(str(out))

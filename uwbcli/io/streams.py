@@ -64,9 +64,11 @@ def is_stream(path: str, std_fd: int) -> bool:
 
 def stop_keeps_partial(log_path: str, output: str) -> bool:
     """Whether a stop after some rows commits them at ``output``: yes for a live log (its end is a stop) or a path
-    with no earlier file; no when the log is a file (it can simply be read again) and ``output`` holds an earlier
-    file, which is then left as it was rather than replaced by part of a new one."""
-    return is_stream(log_path, 0) or output == "-" or not os.path.isfile(output)
+    with no earlier file, or one written in place (``-``, ``/dev/stdout``, ``/dev/fd/N``, a FIFO: what
+    :func:`output_target` writes where it is, the rows are there already); no when the log is a file (it can
+    simply be read again) and ``output`` holds an earlier file, which is then left as it was rather than
+    replaced by part of a new one."""
+    return is_stream(log_path, 0) or not output_target(output).exists
 
 
 def reread_path(path: str) -> str | None:
