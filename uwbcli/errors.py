@@ -6,6 +6,8 @@ keeps its traceback.
 
 from __future__ import annotations
 
+import errno
+
 
 class UwbError(Exception):
     """An expected failure a user can cause, located as precisely as known.
@@ -44,6 +46,13 @@ class UwbUsageError(UwbError):
     """An expected failure that is a usage error (exit 2), found below the CLI layer (e.g. binary to a terminal)."""
 
     exit_code = 2
+
+
+def reader_left(err: BaseException) -> bool:
+    """Whether ``err`` says stdout's reader went away (``uwb ... | head``: EPIPE). Not an error: the command stops
+    quietly, exit 0, as Unix tools do (cli.main); a writer that turns its OSErrors into one error line lets this
+    one through."""
+    return isinstance(err, OSError) and err.errno == errno.EPIPE
 
 
 CLOSED_STDOUT = ("standard output is closed (>&-): what this command writes there would be lost; give -o FILE, or "

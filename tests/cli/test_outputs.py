@@ -441,6 +441,35 @@ def test_epipe_exits_0_for_every_writer(args):
     assert b"Traceback" not in err and b"uwb: error" not in err and b"Exception ignored" not in err
 
 
+_BENCH = ("bench", str(WALK), "--site", str(SITE), "--truth", str(SAMPLES / "sim" / "truth.csv"), "--algo", "ils",
+          "-q")
+
+
+@pytest.mark.parametrize("args", [
+    ("plan", "--site", str(SITE), "-o", "-"),
+    ("plan", "--site", str(SITE), "--json", "-"),
+    ("survey", str(SAMPLES / "sim" / "walk.mcap"), "--fix", "A0=0,0", "--fix", "A1=10,0", "--fix", "A2=5,8", "-q",
+     "-o", "-"),
+    ("calibrate", "--from-walk", str(WALK), "--site", str(SITE), "-q", "-o", "-"),
+    (*_BENCH, "--json", "-"),
+    (*_BENCH, "--markdown", "-"),
+    (*_BENCH, "--mcap", "-"),
+])
+def test_epipe_before_the_first_byte_exits_0(args):
+    """The reader is gone before the command writes (`uwb plan -o - | head -c 8` on a map larger than the pipe
+    holds): exit 0 and no error line, as localize and convert (plan said `uwb: error: -: cannot write the map:
+    Broken pipe`, exit 1: its own OSError handler caught the EPIPE)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    read, write = os.pipe()
+    os.close(read)  # no reader from the start: the first write is EPIPE, whatever the output's size
+    try:
+        proc = subprocess.run([uwb_executable(), *args], stdout=write, stderr=subprocess.PIPE, env=env, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 0, proc.stderr
+    assert b"Traceback" not in proc.stderr and b"uwb: error" not in proc.stderr, proc.stderr
+
+
 def test_survey_and_plan_refuse_an_input_as_output(tmp_path):
     """Issue 14: survey and plan make the output == input check of the other writers, before reading."""
     site = tmp_path / "site.json"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import errno
 import os
 import signal
 import time
@@ -39,6 +38,7 @@ from uwbcli.cli.common import (
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
+from uwbcli.errors import reader_left
 
 if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
@@ -284,7 +284,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     except KeyboardInterrupt as err:  # the summary first, then the exit code of the signal
         stopped = err
     except Exception as err:
-        if isinstance(err, OSError) and err.errno == errno.EPIPE:  # stdout's reader left (| head): exit 0
+        if reader_left(err):  # stdout's reader left (| head): exit 0
             stopped = err
         elif interruption(err) is not None:  # a stop signal that surfaced as another error
             stopped = Stopped(interruption(err) or signal.SIGINT)

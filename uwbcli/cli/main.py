@@ -8,7 +8,6 @@ Exit codes: 0 success (also when the reader of stdout went away: ``uwb ... | hea
 from __future__ import annotations
 
 import atexit
-import errno
 import gc
 import importlib
 import io
@@ -28,7 +27,7 @@ gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
 import click  # noqa: E402
 
 from uwbcli import __version__  # noqa: E402
-from uwbcli.errors import CLOSED_STDOUT, UwbError  # noqa: E402
+from uwbcli.errors import CLOSED_STDOUT, UwbError, reader_left  # noqa: E402
 
 # name -> (module under uwbcli.cli, one-line description). Order is the pipeline's.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -138,7 +137,7 @@ class LazyGroup(click.Group):
         except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM / SIGHUP raised as Stopped
             raise _Interrupted(interruption(err) or signal.SIGINT) from None
         except OSError as err:
-            if err.errno == errno.EPIPE:
+            if reader_left(err):
                 raise _BrokenPipe() from None
             from uwbcli.io.diskfull import out_of_space, out_of_space_error  # a full disk (stdout, in place): one line
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, reader_left
 from uwbcli.io.streams import open_binary_output
 
 
@@ -51,4 +51,6 @@ def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchor
         with open_binary_output(path) as out:  # the one output rule (io/streams.py): atomic, special files in place
             fig.savefig(out, format=fmt, bbox_inches="tight")
     except OSError as err:
+        if reader_left(err):  # `-o - | head`: stdout's reader left, a quiet exit 0 (cli.main), not an error
+            raise
         raise UwbError(f"cannot write the map: {err.strerror}", source=path) from None
