@@ -281,8 +281,8 @@ def bench_table(result: BenchResult) -> pd.DataFrame:
 def write_bench_report(result: BenchResult, path: PathArg, *, force: bool = False) -> None:
     """Write a bench result as ``uwb bench --json`` does (format ``uwb-bench/1``; ``-`` for stdout). One of the
     files the bench read (its log, site, truth, path, calibration) is refused (UwbError), as the CLI refuses
-    ``--json walk.csv``; so is a recording (an MCAP ``uwb record`` wrote) unless ``force``, as the CLI's
-    ``--force``; any other file there is replaced."""
+    ``--json walk.csv``; so is a recording (an MCAP ``uwb record`` wrote) or any range log (CSV or MCAP) unless
+    ``force``, as the CLI's ``--force``; any other file there is replaced."""
     from uwbcli.bench.report import to_json
     from uwbcli.io.jsonfile import write_json
     from uwbcli.io.recording_guard import forcing
