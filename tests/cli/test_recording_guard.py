@@ -246,6 +246,23 @@ def test_no_command_writes_over_a_range_log(tmp_path, writer):
     assert target.read_bytes() == before
 
 
+@pytest.mark.parametrize("log", [SAMPLES / "ros" / "walk_ros2.mcap", SAMPLES / "sim" / "walk.mcap"])
+def test_an_mcap_range_log_without_a_uwb_record_is_not_replaced(tmp_path, log):
+    """A ROS 2 bag's MCAP of sensor_msgs/Range, or a log uwb 0.1 wrote (no uwb record first): an MCAP that reads
+    as a range log, known from its summary's topics and schemas; `bench --mcap` replaced it, exit 0."""
+    target = tmp_path / log.name
+    target.write_bytes(log.read_bytes())
+    assert run_uwb("info", target).returncode == 0  # uwb reads it as a range log
+    r = run_uwb(*_BENCH, "--mcap", target)
+    assert r.returncode == 1 and r.stderr.decode().splitlines()[-1] == (
+        f"uwb: error: {target} is a range log (MCAP); it is not replaced (write elsewhere)"), r.stderr.decode()
+    assert target.read_bytes() == log.read_bytes()
+    track = tmp_path / "track.mcap"  # a track MCAP is still replaced
+    for _ in range(2):
+        assert run_uwb("localize", WALK, "--site", SITE, "--algo", "ils", "-o", track).returncode == 0
+    assert run_uwb(*_BENCH, "--mcap", track).returncode == 0
+
+
 def test_convert_and_simulate_still_replace_a_range_log(tmp_path):
     """A writer of range logs replaces a range log as before (a re-run); a recording stays refused."""
     csv_log, mcap_log = _range_logs(tmp_path)

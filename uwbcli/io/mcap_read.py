@@ -20,6 +20,7 @@ What a damaged or foreign file does (docs/reliability.md, "Damaged and foreign M
 from __future__ import annotations
 
 import json
+import os
 import struct
 import zlib
 from collections.abc import Callable, Collection, Iterator
@@ -158,6 +159,32 @@ def _summary_section(stream: BinaryIO) -> bytes | None:
         return None
     finally:
         stream.seek(here)
+
+
+def summary_names(path: str) -> tuple[set[str], set[str]] | None:
+    """The topics and schema names a regular MCAP file's summary section lists (read near its end: the footer,
+    then the summary), or None: no usable footer (a cut file, a pipe), unreadable, records that do not parse."""
+    try:  # non-blocking: a FIFO swapped in for the file is never waited on
+        with os.fdopen(os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)), "rb") as stream:
+            summary = _summary_section(stream)
+    except OSError:
+        return None
+    if not summary:
+        return None
+    topics: set[str] = set()
+    schemas: set[str] = set()
+    at = 0
+    try:
+        while at + 9 <= len(summary):
+            op, length = struct.unpack_from("<BQ", summary, at)
+            body, at = at + 9, at + 9 + length
+            if op == _OP_SCHEMA:
+                schemas.add(_string(summary, body + 2)[0])
+            elif op == _OP_CHANNEL:
+                topics.add(_string(summary, body + 4)[0])
+    except (_Corrupt, struct.error, UnicodeDecodeError):
+        return None
+    return topics, schemas
 
 
 def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | None = None,

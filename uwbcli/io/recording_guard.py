@@ -130,9 +130,26 @@ RANGE_LOG_STAGES = ("record", "convert", "simulate")  # the uwb commands whose M
 _TRACK_COLUMNS = ("x", "y", "status")  # a CSV track's header has these after t,tag; a range log's, anchor ids
 
 
-def _range_log_kind(head: bytes) -> str | None:
+def _mcap_ranges(path: str) -> bool:
+    """Whether an MCAP without a uwb record (another tool's, a ROS bag's, an older uwb's) lists a range topic
+    in its summary: uwb's ``/uwb/ranges`` or a ROS range type the bag reader reads by default."""
+    from uwbcli.io.mcap_read import summary_names
+    from uwbcli.io.rosbag_read import KNOWN_TYPES
+    from uwbcli.io.schemas import TOPIC_RANGES
+
+    names = summary_names(path)
+    if names is None:
+        return False
+    topics, schemas = names
+    known = {t.replace("/msg/", "/") for t in KNOWN_TYPES}  # ROS 1 names them without /msg/
+    return TOPIC_RANGES in topics or any(s.replace("/msg/", "/") in known for s in schemas)
+
+
+def _range_log_kind(head: bytes, path: str) -> str | None:
     if head.startswith(MCAP_MAGIC):
         stage = recording_stage(head)
+        if stage is None and _mcap_ranges(path):
+            return "a range log (MCAP)"
         return f"a range log (uwb {stage})" if stage in RANGE_LOG_STAGES else None
     first = head.split(b"\n", 1)[0].decode("utf-8", errors="replace").lstrip("\ufeff")
     cells = [c.strip() for c in first.rstrip("\r").split(",")]
@@ -144,10 +161,11 @@ def _range_log_kind(head: bytes) -> str | None:
 def range_log_kind(path: str) -> str | None:
     """What range log ``path`` holds, positively recognised from its first bytes: ``"a CSV range log"`` (a
     header ``t,tag[,point],<anchor ids>``, not a track's ``t,tag,x,y,...,status``) or ``"a range log (uwb
-    convert)"`` (an MCAP whose uwb record names a stage that writes range logs); None for anything else (a
-    track, another file, a missing or unreadable one)."""
+    convert)"`` (an MCAP whose uwb record names a stage that writes range logs), ``"a range log (MCAP)"`` (an
+    MCAP with no uwb record whose summary lists ``/uwb/ranges`` or a ROS range type: a ROS bag, an older uwb's
+    log); None for anything else (a track, another file, a missing or unreadable one)."""
     head = _head(path)
-    return _range_log_kind(head) if head else None
+    return _range_log_kind(head, path) if head else None
 
 
 def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False) -> None:
@@ -170,7 +188,7 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
         except OSError:
             when = "time unknown"
         raise UwbError(f"{path} is a recording (uwb record, {when}); it is not replaced ({how})")
-    kind = None if range_log else _range_log_kind(head)
+    kind = None if range_log else _range_log_kind(head, where)
     if kind is not None:
         raise UwbError(f"{path} is {kind}; it is not replaced ({how})")
 
