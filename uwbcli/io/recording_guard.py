@@ -174,7 +174,8 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
     that is not itself a range log (``range_log`` false: a track, a report, a map, a calibration), any range
     log: a CSV or MCAP that reads as one (:func:`range_log_kind`); one line naming the file. A writer of range
     logs (``convert``, ``simulate``) replaces a converted or simulated log as before (a re-run). One read of
-    the first :data:`HEAD_BYTES` bytes; a missing, unreadable or special file is never refused."""
+    the first :data:`HEAD_BYTES` bytes (an MCAP with no uwb record: its summary too); a missing, unreadable or
+    special file is never refused."""
     if _force or path == "-":
         return
     where = target or path
