@@ -162,29 +162,21 @@ def _summary_section(stream: BinaryIO) -> bytes | None:
 
 
 def summary_names(path: str) -> tuple[set[str], set[str]] | None:
-    """The topics and schema names a regular MCAP file's summary section lists (read near its end: the footer,
-    then the summary), or None: no usable footer (a cut file, a pipe), unreadable, records that do not parse."""
+    """The topics and schema names a regular MCAP file's summary section lists (its footer, then the summary),
+    or None: no usable footer (a cut file), unreadable, records that do not parse."""
     try:  # non-blocking: a FIFO swapped in for the file is never waited on
         with os.fdopen(os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)), "rb") as stream:
-            summary = _summary_section(stream)
-    except OSError:
-        return None
-    if not summary:
-        return None
-    topics: set[str] = set()
-    schemas: set[str] = set()
-    at = 0
-    try:
+            summary = _summary_section(stream) or b""
+        names: tuple[set[str], set[str]] = (set(), set())  # topics, schemas
+        at = 0
         while at + 9 <= len(summary):
             op, length = struct.unpack_from("<BQ", summary, at)
-            body, at = at + 9, at + 9 + length
-            if op == _OP_SCHEMA:
-                schemas.add(_string(summary, body + 2)[0])
-            elif op == _OP_CHANNEL:
-                topics.add(_string(summary, body + 4)[0])
-    except (_Corrupt, struct.error, UnicodeDecodeError):
+            if op in (_OP_CHANNEL, _OP_SCHEMA):  # a channel's topic after its 2 ids, a schema's name after its id
+                names[op == _OP_SCHEMA].add(_string(summary, at + 9 + (4 if op == _OP_CHANNEL else 2))[0])
+            at += 9 + length
+    except (OSError, _Corrupt, struct.error, UnicodeDecodeError):
         return None
-    return topics, schemas
+    return names if summary else None
 
 
 def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | None = None,
