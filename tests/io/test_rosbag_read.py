@@ -233,3 +233,12 @@ def test_tag_from_the_topic_name(tmp_path) -> None:
     assert bad.returncode == 1 and b"topic:3: topic /T0/range_A0 has 2 parts" in bad.stderr
     bad_id = run_uwb("info", path, "--ros-tag", "T:0")
     assert bad_id.returncode == 2 and b"Invalid value for --ros-tag" in bad_id.stderr
+
+
+def test_the_range_types_the_output_guard_knows_are_the_ones_read() -> None:
+    """recording_guard knows a ROS range bag by schemas.ROS_RANGE_TYPES (without loading this reader): the same
+    types as KNOWN_TYPES, so a bag the reader reads as a range log is never written over."""
+    from uwbcli.io.rosbag_read import KNOWN_TYPES
+    from uwbcli.io.schemas import ROS_RANGE_TYPES
+
+    assert tuple(KNOWN_TYPES) == ROS_RANGE_TYPES

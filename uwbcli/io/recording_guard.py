@@ -134,14 +134,13 @@ def _mcap_ranges(path: str) -> bool:
     """Whether an MCAP without a uwb record (another tool's, a ROS bag's, an older uwb's) lists a range topic
     in its summary: uwb's ``/uwb/ranges`` or a ROS range type the bag reader reads by default."""
     from uwbcli.io.mcap_read import summary_names
-    from uwbcli.io.rosbag_read import KNOWN_TYPES
-    from uwbcli.io.schemas import TOPIC_RANGES
+    from uwbcli.io.schemas import ROS_RANGE_TYPES, TOPIC_RANGES
 
     names = summary_names(path)
     if names is None:
         return False
     topics, schemas = names
-    known = {t.replace("/msg/", "/") for t in KNOWN_TYPES}  # ROS 1 names them without /msg/
+    known = {t.replace("/msg/", "/") for t in ROS_RANGE_TYPES}  # ROS 1 names them without /msg/
     return TOPIC_RANGES in topics or any(s.replace("/msg/", "/") in known for s in schemas)
 
 

@@ -16,6 +16,10 @@ TOPIC_POSE = "/uwb/pose"  # + "/<tag>": foxglove.PoseInFrame per fix, one topic 
 TOPIC_ANCHORS = "/uwb/anchors"  # foxglove.SceneUpdate: the anchors
 TOPIC_PATH = "/uwb/path"  # + "/<tag>": foxglove.SceneUpdate line segments, the tag's path
 TOPIC_UNCERTAINTY = "/uwb/uncertainty"  # + "/<tag>": foxglove.SceneUpdate, the fix's 1-sigma ellipse
+# The ROS message types ranges are read from by default (docs/ros.md; rosbag_read.KNOWN_TYPES maps each, a test
+# checks they agree): an MCAP whose summary names one is a range log (recording_guard, without the bag reader)
+ROS_RANGE_TYPES = ("sensor_msgs/msg/Range", "uwb_ros/msg/RangeStamped", "localizer_dwm1001/msg/Anchor",
+                   "dwm1001c_ros/msg/UWBMeas")
 TOPIC_TRUTH = "/uwb/truth"  # + "/<tag>": foxglove.PoseInFrame, the truth at each fix's time (bench --mcap)
 
 RANGES_SCHEMA_NAME = "uwb.Ranges"
