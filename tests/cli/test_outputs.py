@@ -285,17 +285,35 @@ def long_walk(tmp_path_factory) -> Path:
     return folder / "walk.csv"
 
 
+@pytest.fixture(scope="module")
+def long_walk_bag(long_walk, tmp_path_factory) -> Path:
+    """The 6,000 epochs as a ROS 2 bag FOLDER (MCAP storage): a directory, a file log like the CSV."""
+    pytest.importorskip("rosbags")
+    from tests.io.ros_bags import write_range_bag
+
+    with open(long_walk, newline="") as f:
+        table = list(csv.reader(f))
+    epochs = [(float(r[0]), r[1], {a: float(v) for a, v in zip(table[0][2:], r[2:]) if v}) for r in table[1:]]
+    bag = tmp_path_factory.mktemp("bag") / "walk"
+    write_range_bag(bag, "mcap", epochs)
+    return bag
+
+
+@pytest.mark.parametrize("log_kind", ["csv", "bag folder"])
 @pytest.mark.parametrize("earlier", [True, False])
-def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, long_walk, earlier):
-    """A log that is a file can be read again: a stop after the first block keeps an earlier track as it was
-    (it was replaced by the rows so far); with no earlier track the rows so far are kept, as in a live run."""
+def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, long_walk, earlier, log_kind,
+                                                                     request):
+    """A log that is a file (a ROS 2 bag folder too) can be read again: a stop after the first block keeps an
+    earlier track as it was (it was replaced by the rows so far: a bag folder counted as a live stream); with
+    no earlier track the rows so far are kept, as in a live run."""
     out = tmp_path / "track.csv"
     if earlier:
         out.write_bytes(b"an earlier track\n")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     env["UWB_NO_JIT"] = "1"  # plain Python: the 6,000 epochs take seconds, time for the stop between blocks
     site = long_walk.parent / "site.json"
-    proc = subprocess.Popen([uwb_executable(), "localize", str(long_walk), "--site", str(site), "--algo", "ekf",
+    log = long_walk if log_kind == "csv" else request.getfixturevalue("long_walk_bag")
+    proc = subprocess.Popen([uwb_executable(), "localize", str(log), "--site", str(site), "--algo", "ekf",
                              "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             preexec_fn=_interactive_signals)
     deadline = time.monotonic() + 120
@@ -312,6 +330,31 @@ def test_stop_after_rows_from_a_file_never_replaces_an_earlier_track(tmp_path, l
     else:
         assert 4097 <= len(rows(out)) < 6001 and "the rows so far are kept" in err
     assert not list(tmp_path.glob(".uwb-*"))
+
+
+@pytest.mark.parametrize("name", ["/dev/stdout", "/dev/fd/1", "/proc/self/fd/1"])
+def test_stop_with_dev_stdout_into_a_file_keeps_and_closes_the_rows(tmp_path, long_walk, name):
+    """`-o /dev/stdout > track.mcap` writes in place, as `-o -` does: a stop keeps the rows and closes the MCAP
+    (before: "/dev/stdout left as it was" though the rows were there, and no MCAP summary: a cut file)."""
+    out = tmp_path / "track.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env["UWB_NO_JIT"] = "1"
+    site = long_walk.parent / "site.json"
+    with open(out, "wb") as sink:
+        proc = subprocess.Popen([uwb_executable(), "localize", str(long_walk), "--site", str(site), "--algo", "ekf",
+                                 "-o", name, "--format", "mcap"], stdout=sink, stderr=subprocess.PIPE, env=env,
+                                preexec_fn=_interactive_signals)
+        deadline = time.monotonic() + 120
+        while out.stat().st_size < 100_000:  # the first block written
+            assert proc.poll() is None and time.monotonic() < deadline, "no block written before the end"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        err = _wait_stopped(proc, 120).decode()
+    assert proc.returncode == 130 and "the rows so far are kept" in err, err
+    state = McapReadState()
+    with open(out, "rb") as f:
+        tracked = sum(m.topic == "/uwb/track" for m in iter_mcap_messages(f, str(out), state))
+    assert state.complete and 4096 <= tracked < 6000, (tracked, err)
 
 
 def test_stop_signal_closes_an_mcap_track(tmp_path):
@@ -396,6 +439,35 @@ def test_epipe_exits_0_for_every_writer(args):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert b"Traceback" not in err and b"uwb: error" not in err and b"Exception ignored" not in err
+
+
+_BENCH = ("bench", str(WALK), "--site", str(SITE), "--truth", str(SAMPLES / "sim" / "truth.csv"), "--algo", "ils",
+          "-q")
+
+
+@pytest.mark.parametrize("args", [
+    ("plan", "--site", str(SITE), "-o", "-"),
+    ("plan", "--site", str(SITE), "--json", "-"),
+    ("survey", str(SAMPLES / "sim" / "walk.mcap"), "--fix", "A0=0,0", "--fix", "A1=10,0", "--fix", "A2=5,8", "-q",
+     "-o", "-"),
+    ("calibrate", "--from-walk", str(WALK), "--site", str(SITE), "-q", "-o", "-"),
+    (*_BENCH, "--json", "-"),
+    (*_BENCH, "--markdown", "-"),
+    (*_BENCH, "--mcap", "-"),
+])
+def test_epipe_before_the_first_byte_exits_0(args):
+    """The reader is gone before the command writes (`uwb plan -o - | head -c 8` on a map larger than the pipe
+    holds): exit 0 and no error line, as localize and convert (plan said `uwb: error: -: cannot write the map:
+    Broken pipe`, exit 1: its own OSError handler caught the EPIPE)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    read, write = os.pipe()
+    os.close(read)  # no reader from the start: the first write is EPIPE, whatever the output's size
+    try:
+        proc = subprocess.run([uwb_executable(), *args], stdout=write, stderr=subprocess.PIPE, env=env, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 0, proc.stderr
+    assert b"Traceback" not in proc.stderr and b"uwb: error" not in proc.stderr, proc.stderr
 
 
 def test_survey_and_plan_refuse_an_input_as_output(tmp_path):

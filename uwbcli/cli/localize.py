@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import errno
 import os
 import signal
 import time
@@ -39,6 +38,7 @@ from uwbcli.cli.common import (
     workers_of,
 )
 from uwbcli.cli.ros_options import ros_read_options
+from uwbcli.errors import reader_left
 
 if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
@@ -161,7 +161,6 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     """
     from uwbcli.cli.progress import solved_then_rows
     from uwbcli.io.many import expand_inputs, output_folder
-    from uwbcli.io.recording_guard import refuse_replacing_range_log
     from uwbcli.io.site import read_site
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import (
@@ -208,7 +207,6 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         return
     log_path = inputs[0]
     refuse_input_as_output(output, [log_path, site_path, calibration_path])
-    refuse_replacing_range_log(output)  # a track is not written over a range log (without --force)
     try:
         # rows one by one, flushed, when the log arrives as it happens (a pipe, FIFO, device) or the output
         # is awaited; a regular file in and out goes in chunks at full speed (the rows are the same)
@@ -286,7 +284,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     except KeyboardInterrupt as err:  # the summary first, then the exit code of the signal
         stopped = err
     except Exception as err:
-        if isinstance(err, OSError) and err.errno == errno.EPIPE:  # stdout's reader left (| head): exit 0
+        if reader_left(err):  # stdout's reader left (| head): exit 0
             stopped = err
         elif interruption(err) is not None:  # a stop signal that surfaced as another error
             stopped = Stopped(interruption(err) or signal.SIGINT)
@@ -347,7 +345,7 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
 
     fmt = choose_format("", fmt)
     refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
-    outputs = output_paths(inputs, folder, fmt, read, tracks=True)
+    outputs = output_paths(inputs, folder, fmt, read)
     job = replace(job, fmt=fmt)
     start = time.perf_counter()
 

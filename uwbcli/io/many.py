@@ -14,8 +14,7 @@ import re
 from collections.abc import Iterable, Sequence
 
 from uwbcli.errors import UwbError
-from uwbcli.io.recording_guard import refuse_replacing_range_log
-from uwbcli.io.streams import refuse_input_as_output
+from uwbcli.io.streams import file_identity, refuse_input_as_output
 
 GLOB_CHARS = "*?["  # a pattern has one of these (a str test: no regex to compile at import)
 
@@ -24,7 +23,8 @@ def expand_inputs(args: Sequence[str]) -> list[str]:
     """Every input a command line names: a path as given, a pattern (``*``, ``?``, ``[...]``, ``**`` for any
     depth) that is not itself an existing file as its matches sorted by path (files, and ROS 2 bag folders, as
     the shell's expansion gives them), ``-`` for stdin (alone). A
-    pattern that matches nothing, or a file named twice, is an error."""
+    pattern that matches nothing, or a file named twice (also as ``./x``, a symlink or a hard link:
+    :func:`~uwbcli.io.streams.file_identity`), is an error."""
     out: list[str] = []
     for arg in args:
         if arg != "-" and any(c in arg for c in GLOB_CHARS) and not os.path.exists(arg):
@@ -45,9 +45,9 @@ def expand_inputs(args: Sequence[str]) -> list[str]:
             out.append(arg)
     if "-" in out and len(out) > 1:
         raise UwbError("stdin (-) cannot be one of several inputs")
-    seen: dict[str, str] = {}
+    seen: dict[tuple[int, int] | str, str] = {}
     for path in out:
-        key = os.path.realpath(path) if path != "-" else path
+        key = file_identity(path) if path != "-" else path  # a hard link too: its data counted twice
         if key in seen:
             raise UwbError(f"given twice (also as {seen[key]})", source=path)
         seen[key] = path
@@ -88,11 +88,11 @@ def unique_names(inputs: Sequence[str], folder: str, suffix: str = "") -> list[s
 
 
 def output_paths(inputs: Sequence[str], folder: str, extension: str,
-                 also_inputs: Iterable[str | None] = (), tracks: bool = False) -> list[str]:
+                 also_inputs: Iterable[str | None] = (), range_log: bool = False) -> list[str]:
     """``folder/<input stem>.<extension>`` for each input (the folder is created); refused: two inputs with one
-    stem, stdin (no name), an output that is an input or one of ``also_inputs``, or a recording (without
-    --force: :mod:`uwbcli.io.recording_guard`; checked again as each is written), with ``tracks`` a range log
-    (a track is not written over one), all before any work."""
+    stem, stdin (no name), an output that is an input or one of ``also_inputs``, a recording, or unless the
+    outputs are range logs themselves (``range_log``) a range log (without --force:
+    :mod:`uwbcli.io.recording_guard`; checked again as each is written), all before any work."""
     if "-" in inputs:
         raise UwbError("stdin (-) has no name to write DIR/<name> from: give -o FILE")
     paths = unique_names(inputs, folder, f".{extension}")
@@ -104,9 +104,7 @@ def output_paths(inputs: Sequence[str], folder: str, extension: str,
         raise UwbError(f"cannot create the output folder: {err.strerror}", source=folder) from None
     others = [*inputs, *also_inputs]
     for out in paths:
-        refuse_input_as_output(out, others)  # and a recording (without --force)
-        if tracks:  # a track is not written over a range log (a sibling log of the same name)
-            refuse_replacing_range_log(out)
+        refuse_input_as_output(out, others, range_log=range_log)  # and a recording, a range log (a sibling)
     return paths
 
 

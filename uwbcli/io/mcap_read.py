@@ -20,6 +20,7 @@ What a damaged or foreign file does (docs/reliability.md, "Damaged and foreign M
 from __future__ import annotations
 
 import json
+import os
 import struct
 import zlib
 from collections.abc import Callable, Collection, Iterator
@@ -158,6 +159,24 @@ def _summary_section(stream: BinaryIO) -> bytes | None:
         return None
     finally:
         stream.seek(here)
+
+
+def summary_names(path: str) -> tuple[set[str], set[str]] | None:
+    """The topics and schema names a regular MCAP file's summary section lists (its footer, then the summary),
+    or None: no usable footer (a cut file), unreadable, records that do not parse."""
+    try:  # non-blocking: a FIFO swapped in for the file is never waited on
+        with os.fdopen(os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)), "rb") as stream:
+            summary = _summary_section(stream) or b""
+        names: tuple[set[str], set[str]] = (set(), set())  # topics, schemas
+        at = 0
+        while at + 9 <= len(summary):
+            op, length = struct.unpack_from("<BQ", summary, at)
+            if op in (_OP_CHANNEL, _OP_SCHEMA):  # a channel's topic after its 2 ids, a schema's name after its id
+                names[op == _OP_SCHEMA].add(_string(summary, at + 9 + (4 if op == _OP_CHANNEL else 2))[0])
+            at += 9 + length
+    except (OSError, _Corrupt, struct.error, UnicodeDecodeError):
+        return None
+    return names if summary else None
 
 
 def iter_mcap_messages(stream: BinaryIO, source: str, state: McapReadState | None = None,

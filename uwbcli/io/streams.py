@@ -20,7 +20,7 @@ from uwbcli.io.output_target import (  # noqa: F401  (the rule's names, imported
     output_target,
     refuse_binary_to_terminal,
 )
-from uwbcli.io.recording_guard import MCAP_MAGIC, refuse_replacing_recording
+from uwbcli.io.recording_guard import MCAP_MAGIC, refuse_replacing_log
 from uwbcli.io.stops import interruption, writing
 
 
@@ -51,21 +51,24 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
 
 
 def is_stream(path: str, std_fd: int) -> bool:
-    """Whether ``path`` (``-``: the standard stream ``std_fd``) is not a regular file but a pipe, FIFO, terminal,
+    """Whether ``path`` (``-``: the standard stream ``std_fd``) is not a file but a pipe, FIFO, terminal,
     socket or device, where data arrives (or is awaited) as it happens: then rows go out one by one, flushed.
-    A path that does not exist yet (an output to create) is a file."""
+    A regular file, a directory (a ROS 2 bag folder: read again as a file is) and a path that does not exist
+    yet (an output to create) are files."""
     try:
         mode = os.fstat(std_fd).st_mode if path == "-" else os.stat(path).st_mode
     except OSError:
         return path == "-"
-    return not stat.S_ISREG(mode)
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
 def stop_keeps_partial(log_path: str, output: str) -> bool:
     """Whether a stop after some rows commits them at ``output``: yes for a live log (its end is a stop) or a path
-    with no earlier file; no when the log is a file (it can simply be read again) and ``output`` holds an earlier
-    file, which is then left as it was rather than replaced by part of a new one."""
-    return is_stream(log_path, 0) or output == "-" or not os.path.isfile(output)
+    with no earlier file, or one written in place (``-``, ``/dev/stdout``, ``/dev/fd/N``, a FIFO: what
+    :func:`output_target` writes where it is, the rows are there already); no when the log is a file (it can
+    simply be read again) and ``output`` holds an earlier file, which is then left as it was rather than
+    replaced by part of a new one."""
+    return is_stream(log_path, 0) or not output_target(output).exists
 
 
 def reread_path(path: str) -> str | None:
@@ -140,6 +143,17 @@ def _umask() -> int:
     return mask
 
 
+def file_identity(path: str) -> tuple[int, int] | str:
+    """What makes two paths one file: its (device, inode) (hard links, symlinks, ``./x`` and ``x`` alike), or
+    its real path when nothing is there (yet). The one test of "the same file" for inputs named twice and for
+    two outputs at one place."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return os.path.realpath(path)
+    return st.st_dev, st.st_ino
+
+
 def _same(a: os.stat_result, b: os.stat_result) -> bool:
     return os.path.samestat(a, b) and stat.S_ISREG(a.st_mode)
 
@@ -159,20 +173,22 @@ def refuse_shared_output(outputs: dict[str, str | None]) -> None:
         if path is None:
             continue
         for other, earlier in seen:
-            same = path == earlier == "-" or (path != "-" and earlier != "-" and (
-                os.path.realpath(path) == os.path.realpath(earlier)
-                or (os.path.exists(path) and os.path.exists(earlier) and os.path.samefile(path, earlier))))
+            same = path == earlier == "-" or (path != "-" and earlier != "-"
+                                              and file_identity(path) == file_identity(earlier))
             if same:
                 where = "stdout" if path == "-" else f"the file {path}"
                 raise UwbUsageError(f"{other} and {option} both write to {where}: give them different places")
         seen.append((option, path))
 
 
-def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output") -> None:
+def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output", *,
+                           range_log: bool = False) -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
-    is refused before anything is read or written: one line naming both; so is a recording (recording_guard),
-    stdin given for two inputs (:func:`refuse_stdin_twice`), and an output that cannot be written
-    (:func:`output_target`: its folder missing, a folder there, read-only)."""
+    is refused before anything is read or written: one line naming both; so is a recording, and unless the
+    output is itself a range log (``range_log``: convert, simulate, record) any range log
+    (:func:`~uwbcli.io.recording_guard.refuse_replacing_log`, without --force), stdin given for two inputs
+    (:func:`refuse_stdin_twice`), and an output that cannot be written (:func:`output_target`: its folder
+    missing, a folder there, read-only)."""
     inputs = list(inputs)
     refuse_stdin_twice(inputs)
     if output is None:
@@ -193,7 +209,7 @@ def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], wha
             raise UwbError(f"{what} {out_name} is the input {display_name(path)} (the same file): writing it "
                            "would destroy the input; write elsewhere")
     if output != "-":  # before any work; OutputFile checks again as it opens the output
-        refuse_replacing_recording(output)
+        refuse_replacing_log(output, range_log=range_log)
 
 
 def _new_part_file(directory: str) -> tuple[int, str]:
@@ -214,9 +230,12 @@ def _new_part_file(directory: str) -> tuple[int, str]:
 class OutputFile:
     """A binary output opened by the rule of :func:`output_target`: bytes go to :attr:`handle`; :meth:`commit`
     makes them the file at the path (rename, or copy into a hard-linked file; nothing to do in place), after
-    which writing goes on in place; :meth:`close` without a commit leaves the path as it was."""
+    which writing goes on in place; :meth:`close` without a commit leaves the path as it was. A recording at the
+    path, or a range log unless ``range_log`` (the output is one), is refused first
+    (:func:`~uwbcli.io.recording_guard.refuse_replacing_log`)."""
 
-    def __init__(self, path: str, target: OutputTarget | None = None, *, binary: bool = True) -> None:
+    def __init__(self, path: str, target: OutputTarget | None = None, *, binary: bool = True,
+                 range_log: bool = False) -> None:
         self.path = path
         self.where = target if target is not None else output_target(path)
         self.tmp: str | None = None
@@ -241,7 +260,7 @@ class OutputFile:
                 raise UwbError(f"cannot write: {err.strerror}", source=path) from None
             self.committed = True
             return
-        refuse_replacing_recording(path, where.target)  # a regular file there, or none (nothing to read)
+        refuse_replacing_log(path, where.target, range_log=range_log)  # a regular file there, or none
         try:
             fd, self.tmp = _new_part_file(os.path.dirname(where.target))
         except OSError as err:
@@ -297,7 +316,8 @@ KeepPartial = bool | Callable[[], bool]
 
 
 @contextmanager
-def open_binary_output(path: str, *, keep_partial: KeepPartial = False, binary: bool = True) -> Iterator[BinaryIO]:
+def open_binary_output(path: str, *, keep_partial: KeepPartial = False, binary: bool = True,
+                       range_log: bool = False) -> Iterator[BinaryIO]:
     """A binary writer for a path or ``-`` (stdout), by the rule of :func:`output_target`: a file is written
     whole (temporary file, then rename or copy), a special file in place.
 
@@ -307,9 +327,10 @@ def open_binary_output(path: str, *, keep_partial: KeepPartial = False, binary: 
     ``keep_partial`` is asked then (whether a row was written): false, and the path is left as it was (a stop
     before the first row never replaces an old file with an empty one). For outputs that
     must survive a crash mid-write (``uwb record``), see :class:`OutputFile`'s ``commit`` at the first record.
-    Binary output to a terminal is refused (:func:`refuse_binary_to_terminal`) unless ``binary`` is false (text).
+    Binary output to a terminal is refused (:func:`refuse_binary_to_terminal`) unless ``binary`` is false (text);
+    ``range_log``: the output is a range log (see :class:`OutputFile`).
     """
-    out = OutputFile(path, binary=binary)
+    out = OutputFile(path, binary=binary, range_log=range_log)
     try:
         yield out.handle
         out.commit()
@@ -336,13 +357,13 @@ def open_live_binary_output(path: str) -> Iterator[BinaryIO]:
 
 
 @contextmanager
-def open_text_output(path: str, *, keep_partial: KeepPartial = False) -> Iterator[IO[str]]:
+def open_text_output(path: str, *, keep_partial: KeepPartial = False, range_log: bool = False) -> Iterator[IO[str]]:
     """A text writer (UTF-8, LF) for a path (see :func:`open_binary_output`) or ``-`` (stdout)."""
     if path == "-":
         yield sys.stdout
         sys.stdout.flush()
         return
-    with open_binary_output(path, keep_partial=keep_partial, binary=False) as raw:
+    with open_binary_output(path, keep_partial=keep_partial, binary=False, range_log=range_log) as raw:
         text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
         try:
             yield text
