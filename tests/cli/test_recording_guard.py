@@ -87,12 +87,12 @@ def _mtime(path: Path) -> str:
 
 @pytest.mark.parametrize("head", [
     b"",
-    b"t,tag,A0\n1,T0,2\n",
+    b"t,tag,x,y,status\n1,T0,2,3,ok\n",  # a track (a CSV range log is refused: test_convert_and_simulate_...)
     bytes(range(256)) * 8,
     b"\x89MCAP0\r\n",  # the magic alone
     b"\x89MCAP0\r\n\x01\xff\xff\xff\xff\xff\xff\xff\x7f",  # a header claiming 2^63 bytes
     b"\x89MCAP0\r\n\x0c\x20\x00\x00\x00\x00\x00\x00\x00\xff\xff\xff\xff",  # a metadata name of 4 GiB
-], ids=["empty", "csv", "binary", "magic", "huge-header", "huge-name"])
+], ids=["empty", "track-csv", "binary", "magic", "huge-header", "huge-name"])
 def test_an_odd_file_at_the_output_is_replaced_as_before(head, tmp_path):
     out = tmp_path / "out.mcap"
     out.write_bytes(head)
@@ -263,13 +263,26 @@ def test_an_mcap_range_log_without_a_uwb_record_is_not_replaced(tmp_path, log):
     assert run_uwb(*_BENCH, "--mcap", track).returncode == 0
 
 
-def test_convert_and_simulate_still_replace_a_range_log(tmp_path):
-    """A writer of range logs replaces a range log as before (a re-run); a recording stays refused."""
+def test_convert_and_simulate_replace_only_their_own_mcap(tmp_path):
+    """A writer of range logs replaces an MCAP uwb convert or simulate wrote (a re-run); a CSV range log (its
+    origin cannot be read: a dataset's original ranges), a ROS bag and a recording need --force (review C:
+    `convert -o` replaced a ROS 2 bag and the LIAS ranges.csv, exit 0)."""
     csv_log, mcap_log = _range_logs(tmp_path)
-    assert run_uwb("convert", WALK, "-o", mcap_log).returncode == 0
-    assert run_uwb("convert", mcap_log, "-o", csv_log).returncode == 0
-    r = run_uwb("simulate", "-o", csv_log, "--duration", "5", "--seed", "1")
-    assert r.returncode == 0, r.stderr.decode()
+    assert run_uwb("convert", WALK, "-o", mcap_log).returncode == 0  # its own earlier MCAP: a re-run
+    bag = tmp_path / "bag.mcap"
+    bag.write_bytes((SAMPLES / "ros" / "walk_ros2.mcap").read_bytes())
+    for args, target, what in ((("convert", mcap_log, "-o", csv_log), csv_log, "a CSV range log"),
+                               (("simulate", "-o", csv_log, "--duration", "5", "--seed", "1"), csv_log,
+                                "a CSV range log"),
+                               (("convert", WALK, "-o", bag), bag, "a range log (MCAP)")):
+        before = target.read_bytes()
+        r = run_uwb(*args)
+        assert r.returncode == 1 and r.stderr.decode().splitlines()[-1] == (
+            f"uwb: error: {target} is {what}; it is not replaced (use --force to replace it, or write elsewhere)"
+        ), r.stderr.decode()
+        assert target.read_bytes() == before
+        assert run_uwb(*args, "--force").returncode == 0
+    assert run_uwb("info", bag).returncode == 0
 
 
 def test_write_bench_report_never_over_a_range_log(tmp_path):

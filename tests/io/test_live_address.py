@@ -16,6 +16,7 @@ from uwbcli.io.live import host_port, parse_address
     ("[fe80::1]:0", "fe80::1", 0, "[fe80::1]:0"),
     ("::1", "::1", 8765, "[::1]:8765"),  # a bare address: the default port (was host ':' port 1)
     ("fe80::1", "fe80::1", 8765, "[fe80::1]:8765"),
+    ("[::1]", "::1", 8765, "[::1]:8765"),  # a bracketed host alone: the default port (review C)
     ("::", "::", 8765, "[::]:8765"),
 ])
 def test_address_and_url(text, host, port, url):

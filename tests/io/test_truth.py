@@ -90,3 +90,12 @@ def test_path_roundtrip_and_errors(tmp_path):
         read_path_csv(str(f))
     with pytest.raises(UwbError, match="no such file"):
         read_path_csv(str(tmp_path / "missing.csv"))
+
+
+def test_a_truth_coordinate_beyond_the_site_limit_is_one_error(tmp_path):
+    """A truth row at 1e300 m gave numpy overflow warnings, RMSE inf and a 300-digit mean, exit 0 (review C):
+    truth coordinates are held to the site's limit, as path vertices and plan candidates are."""
+    path = tmp_path / "truth.csv"
+    path.write_text("t,x,y\n0,1,2\n0.1,1e300,2\n")
+    with pytest.raises(UwbError, match=r"truth.csv:3: x: coordinate 1e\+300 is out of range"):
+        read_truth_csv(str(path))

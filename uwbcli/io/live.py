@@ -29,9 +29,11 @@ ANCHORS_EVERY_S = 1.0
 def parse_address(text: str) -> tuple[str, int]:
     """``[HOST:]PORT`` to (host, port); ValueError with the reason otherwise (port 0: any free port). An IPv6
     host is written ``[::1]:8765``; unbracketed, ``::1:8765`` is host ``::1`` port 8765 when ``::1`` is an
-    address, and a bare address (``::1``, ``fe80::1``) is that host on the default port."""
+    address, and a bare address (``::1``, ``fe80::1``, ``[::1]``) is that host on the default port."""
     if not text.startswith("[") and text.count(":") > 1:
         text = _bare_ipv6(text)
+    elif text.startswith("[") and text.endswith("]"):
+        text = f"{text}:{DEFAULT_PORT}"  # a bracketed host alone: the default port
     host, sep, port_text = text.rpartition(":")
     host = host.strip("[]") if sep else DEFAULT_HOST
     if not host:

@@ -1,5 +1,5 @@
-"""Nothing the user recorded is replaced by accident: an output whose path holds a ``uwb record`` MCAP, or (for
-an output that is not itself a range log) any range log, is refused.
+"""Nothing the user recorded is replaced by accident: an output whose path holds a ``uwb record`` MCAP or any
+range log (for a writer of range logs: any but an MCAP uwb convert or simulate wrote, a re-run) is refused.
 
 A recording holds what no other file does (the device's raw lines, the host's receive times): a track or a
 converted log written over it loses them for good; a range log (CSV or MCAP) under a track, a report, a map or a
@@ -127,6 +127,10 @@ def is_recording(path: str) -> bool:
 
 
 RANGE_LOG_STAGES = ("record", "convert", "simulate")  # the uwb commands whose MCAP output is a range log
+# what a range-log writer (convert, simulate, record) may replace without --force: an MCAP that uwb convert or
+# simulate wrote (a re-run). A CSV range log's origin cannot be read from its header (it may be a dataset's
+# original ranges, another tool's log), nor can a ROS bag be made again: those need --force like a recording.
+_RERUN_KINDS = ("a range log (uwb convert)", "a range log (uwb simulate)")
 _TRACK_COLUMNS = ("x", "y", "status")  # a CSV track's header has these after t,tag; a range log's, anchor ids
 
 
@@ -169,10 +173,10 @@ def range_log_kind(path: str) -> str | None:
 
 def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False) -> None:
     """Refuse, unless the command was given ``--force``, to write over what ``target`` (the regular file
-    ``path`` leads to) holds when that is a recording (named with its modification time) or, for an output
-    that is not itself a range log (``range_log`` false: a track, a report, a map, a calibration), any range
-    log: a CSV or MCAP that reads as one (:func:`range_log_kind`); one line naming the file. A writer of range
-    logs (``convert``, ``simulate``) replaces a converted or simulated log as before (a re-run). One read of
+    ``path`` leads to) holds when that is a recording (named with its modification time) or any range log: a
+    CSV or MCAP that reads as one (:func:`range_log_kind`); one line naming the file. A
+    writer of range logs (``range_log`` true: ``convert``, ``simulate``, ``record``) replaces only an MCAP that
+    uwb convert or simulate wrote (a re-run), not a CSV range log, a ROS bag or another tool's MCAP. One read of
     the first :data:`HEAD_BYTES` bytes (an MCAP with no uwb record: its summary too); a missing, unreadable or
     special file is never refused."""
     if _force or path == "-":
@@ -188,7 +192,9 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
         except OSError:
             when = "time unknown"
         raise UwbError(f"{path} is a recording (uwb record, {when}); it is not replaced ({how})")
-    kind = None if range_log else _range_log_kind(head, where)
+    kind = _range_log_kind(head, where)
+    if range_log and kind in _RERUN_KINDS:
+        kind = None  # a range-log writer's re-run replaces what uwb convert / simulate wrote
     if kind is not None:
         raise UwbError(f"{path} is {kind}; it is not replaced ({how})")
 

@@ -138,7 +138,8 @@ def read_truth_csv(path: str) -> TruthTrajectory:
             if not tag:
                 raise UwbError("empty tag", source=source, line=line, field="tag")
             check_id(tag, "tag", source=source, line=line, field="tag")
-        coords = [parse_number(c, source, line, n) for c, n in zip(cells[first:], names)]
+        coords = [check_coordinate(parse_number(c, source, line, n), source, n, line)
+                  for c, n in zip(cells[first:], names)]
         ts, xs = per_tag.setdefault(tag, ([], []))
         ts.append(t)
         xs.append(coords)
