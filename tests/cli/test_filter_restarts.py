@@ -45,6 +45,18 @@ def test_a_restart_from_a_spiked_epoch_is_on_probation(tmp_path):
         assert m["ok_fixes"] > 520, name
 
 
+def test_an_inconsistent_update_opens_a_probation(tmp_path):
+    """Four corner anchors, 30 % dropout, 20 % NLOS (mean 2 m): two NLOS ranges of three failed the consistency
+    test at 40.0 s and their update dragged the track 1.5 m (suspect); at 40.3 s three ranges, one NLOS by 6 m, fit
+    the dragged state and the confirmed track was ok 5.4 m off (ekf, ckf). The inconsistent update now opens a
+    probation as a restart does: worst ok 2.55 m (ekf, ckf; the bias filters 0.96 m)."""
+    methods = bench(tmp_path, "--seed", "1", "--anchors", "4", "--layout", "corners", "--dropout", "0.3",
+                    "--nlos-rate", "0.2", "--nlos-mean", "2")
+    for name, m in methods.items():
+        assert m["max_ok_error_m"] < 3.0, name
+        assert m["ok_fixes"] >= 300, name  # 326 ekf, 323 ckf, 312 ekf-c and ckf-c of 600 (341, 338, 317 before)
+
+
 @pytest.mark.parametrize("anchors", ["3", "4"])
 def test_a_clean_walk_keeps_its_ok_fixes(tmp_path, anchors):
     """The clean walk (seed 1): only the first fix's probation is lost (3 epochs of 600)."""

@@ -247,7 +247,11 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
     if used + rejected:
         clock[HELD] = 1.0 if used > rejected else 0.0
     own = status
-    if clock[PROBATION] > 0.0 and used + rejected:
+    # an update whose ranges failed the consistency test moved the state anyway: it opens a probation as a restart
+    # does (`--anchors 4 --layout corners --dropout 0.3 --nlos-rate 0.2 --nlos-mean 2`, seed 1: two NLOS ranges of
+    # three, inconsistent, dragged the track 1.5 m; three ranges of the next epochs fit the dragged state, one
+    # NLOS by 6 m: ok 5.4 m off, ekf and ckf)
+    if (clock[PROBATION] > 0.0 or (used and not consistent)) and used + rejected:
         # a restarted track on probation (CONFIRM_EPOCHS): its start was one epoch's fix, which a fault its one or
         # two spare ranges could not show may have placed metres off (a 2.4 m spike on one of four ranges passed
         # ILS's test: ekf 2.9 m off, ok at the next epochs, those of two or three ranges that the gate kept around
