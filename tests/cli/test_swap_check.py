@@ -124,8 +124,8 @@ def test_the_real_trek1000_log_with_two_labels_exchanged_in_its_site(tmp_path: P
 
 def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() -> None:
     """The shipped LIAS clip (8 anchors, 100 Hz, 3 tags) with A0 and A1 exchanged in its site, fed as a live
-    run's blocks of 50 epochs: its first 400 and 800 epochs hardly move (fixes within 0.5 m RMS: not tested),
-    the test is made again on twice the epochs each time and finds the pair."""
+    run's blocks of 50 epochs: its first 400 epochs hardly move (0.30 m RMS by the ranges' spread, under the
+    0.5 m static limit: not tested), the test is made again on twice the epochs (0.50 m) and finds the pair."""
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.site import parse_site
     from uwbcli.localize.ranges import prepare_ranges
@@ -143,7 +143,7 @@ def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() ->
         if watch.decided:
             decided_at = k + 50
             break
-    assert decided_at is not None and decided_at > 800 and watch.swapped
+    assert decided_at is not None and decided_at > 400 and watch.swapped
     assert watch.result is not None and (watch.result.first, watch.result.second) == ("A0", "A1")
     assert watch.statuses(["ok", "predicted"]) == ["suspect", "predicted"]
 
@@ -162,3 +162,46 @@ def test_the_exchange_the_test_names_is_not_accused_back(walks: Path, tmp_path: 
     assert "swap" not in done.stderr.decode()
     errors = _ok_errors(tmp_path / "track.csv", sim / "truth.csv")
     assert len(errors) > 550 and errors.max() < 1.5
+
+
+def _lias_head(path: Path, rows: int, exchange: tuple[str, str] | None) -> Path:
+    """The first ``rows`` epochs of the shipped LIAS clip, with two anchors' range columns exchanged."""
+    with (SAMPLES / "lias" / "dynamic-ranges.csv").open() as f:
+        table = list(csv.reader(f))
+    header, body = table[0], table[1:rows + 1]
+    if exchange is not None:
+        i, j = (header.index(a) for a in exchange)
+        for r in body:
+            r[i], r[j] = r[j], r[i]
+    with path.open("w", newline="") as f:
+        csv.writer(f).writerows([header, *body])
+    return path
+
+
+def test_a_swap_that_draws_the_fixes_together_is_still_tested(tmp_path: Path) -> None:
+    """The shipped LIAS clip's first 1500 epochs with A1 and A3's ranges exchanged: the site's fixes draw
+    together (0.28 m RMS, under the 0.5 m static limit: the log was taken for a still tag and its fixes left
+    `ok`), but the ranges' own spread (0.81 m, the same whatever the labels) says the tag moves: the pair is
+    found; the clean window is left alone."""
+    site = SAMPLES / "lias" / "site.json"
+    for exchange in (("A1", "A3"), None):
+        log = _lias_head(tmp_path / "head.csv", 1500, exchange)
+        done = run_uwb("localize", log, "--site", site, "--algo", "ils-c", "-o", tmp_path / "track.csv")
+        assert done.returncode == 0, done.stderr
+        assert ("A1 and A3 look swapped" in done.stderr.decode()) == (exchange is not None)
+        assert (exchange is None) or "swap" in done.stderr.decode()
+        _, _, status = _track(tmp_path / "track.csv")
+        assert ("ok" in status) == (exchange is None)
+
+
+def test_a_still_tag_with_nlos_spikes_is_not_tested(tmp_path: Path) -> None:
+    """A still tag whose ranges have 10 % NLOS spikes: a plain variance of its ranges reads 0.56 m of movement
+    (above the 0.5 m static limit, where an exchange can fit one point's errors better), the interquartile one
+    0.17 m: not tested, never accused."""
+    done = run_uwb("simulate", "-d", tmp_path / "still", "--anchors", "4", "--static", "5", "4", "--nlos-rate", "0.1",
+                   "--log-format", "csv")
+    assert done.returncode == 0, done.stderr
+    err = _localize(tmp_path / "still", tmp_path / "track.csv")
+    assert "swap" not in err
+    _, _, status = _track(tmp_path / "track.csv")
+    assert "ok" in status

@@ -49,7 +49,6 @@ from uwbcli.localize.sitefit import (
     common_bias,
     fix_residuals,
     median_abs,
-    site_fixes,
 )
 from uwbcli.model.record import Record
 
@@ -64,7 +63,9 @@ SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median
 SWAP_MIN_M = 0.05
 REFIT_GAIN = 1.0  # the best exchange fits better at all: both refitted at a bias per anchor (docs/algorithms.md)
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
-STATIC_SPREAD_M = 0.5  # the fixes' spread (m, RMS about their mean) below which the log is not tested
+STATIC_SPREAD_M = 0.5  # the tag's spread (m, RMS about its mean, from the ranges: range_spread) below which the log
+# is not tested
+IQR_SIGMA = 1.349  # a normal's interquartile range in standard deviations
 MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
 MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
 SWAPPED = "suspect"  # the status an ok fix takes on a swapped site (uwbcli.algorithms.integrity.STATUS_SUSPECT)
@@ -195,10 +196,28 @@ def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[l
     return [(order, pair, alike) for order, pair, alike, _ in groups], symmetric
 
 
+def range_spread(ranges: np.ndarray) -> float:
+    """How far the tag moves (m, RMS about its mean position) as the ranges alone tell it, whatever the anchors'
+    labels: an exchange of two columns leaves every channel's spread as it is, where the fixes on a swapped site
+    draw together (LIAS dynamic-mid with A1/A3 exchanged: the site's fixes within 0.29 m, the walk's 0.81 m).
+    A small move d changes range j by d . u_j (u_j: the unit vector to anchor j), so the channels' variances sum
+    to tr(C sum_j u_j u_j^T), about (m/2) tr(C) with the anchors around the tag: the spread
+    sqrt(tr C) = sqrt((2/m) sum_j sigma_j^2). Each channel's sigma_j is its interquartile range over
+    :data:`IQR_SIGMA` (robust: NLOS spikes on a still tag, 10 % of its ranges, made a plain one read 0.56 m);
+    the channels with fewer than 2 ranges do not count (0 with none)."""
+    import numpy as np
+
+    ranged = np.isfinite(ranges).sum(axis=0) >= 2
+    if not ranged.any():
+        return 0.0
+    q75, q25 = np.nanpercentile(ranges[:, ranged], [75, 25], axis=0)
+    return float(np.sqrt(2.0 * np.mean(((q75 - q25) / IQR_SIGMA) ** 2)))
+
+
 def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray) -> SwapResult | None:
     """The exchange of two anchors' positions that fits the ranges best (None with fewer than 3 anchors, no
-    fix, no testable exchange, or a tag that hardly moves: its fixes within :data:`STATIC_SPREAD_M`), on an evenly
-    spread subset of the epochs (see the module)."""
+    fix, no testable exchange, or a tag that hardly moves: within :data:`STATIC_SPREAD_M` by
+    :func:`range_spread`), on an evenly spread subset of the epochs (see the module)."""
     import numpy as np
 
     if len(anchor_ids) < 3 or not len(ranges):
@@ -210,9 +229,7 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray)
     exchanges, symmetric = distinct_exchanges(anchor_ids, anchors_xy)
     if not np.isfinite(base) or not exchanges:
         return None
-    _, x = site_fixes(anchors_xy, sub - bias, robust=False)
-    x = x[np.isfinite(x).all(axis=1), :2]
-    if len(x) < 2 or float(np.sqrt(x.var(axis=0).sum())) < STATIC_SPREAD_M:
+    if range_spread(sub) < STATIC_SPREAD_M:
         return None  # a tag that hardly moves: an exchange can fit one point's errors better (static_mis)
     scored = [median_abs(fix_residuals(anchors_xy[order], sub, bias, robust=False)) for order, _, _ in exchanges]
     k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
