@@ -176,3 +176,31 @@ def test_bad_input_is_one_line(tmp_path: Path) -> None:
     assert done.returncode == 1
     lines = done.stderr.decode().strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("uwb: error:") and "A2" in lines[0]
+
+
+def test_a_swap_that_draws_the_fixes_together_is_still_fitted(tmp_path: Path) -> None:
+    """The shipped LIAS clip's first 1000 epochs with A1 and A3's ranges exchanged: the first fixes draw
+    together (0.33 m std, under the 0.5 m static limit: the walk fit was skipped as for a still tag), but the
+    ranges' own spread (0.60 m, the same whatever the labels) says the tag moves: the walk fit names the pair
+    (chi2 144); the clean window is fitted too and accuses nothing."""
+    import csv
+
+    with (SAMPLES / "lias" / "dynamic-ranges.csv").open() as f:
+        table = list(csv.reader(f))
+    for exchange in (("A1", "A3"), None):
+        header, body = table[0], [list(r) for r in table[1:1001]]
+        if exchange is not None:
+            i, j = (header.index(a) for a in exchange)
+            for r in body:
+                r[i], r[j] = r[j], r[i]
+        log = tmp_path / "head.csv"
+        with log.open("w", newline="") as f:
+            csv.writer(f).writerows([header, *body])
+        done = run_uwb("doctor", log, "--site", SAMPLES / "lias" / "site.json", "--tag-height", "0.97",
+                       "--json", tmp_path / "doctor.json")
+        assert done.returncode in (0, 3), done.stderr
+        site = json.loads((tmp_path / "doctor.json").read_text())["site_check"]
+        assert site["testable"] and site["note"] == ""
+        assert site["swap"]["swapped"] == (exchange is not None)
+        assert (exchange is None) or set(site["swap"]["anchors"]) == {"A1", "A3"}
+        assert (exchange is not None) or not site["disagrees"]

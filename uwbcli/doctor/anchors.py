@@ -14,8 +14,10 @@ surveyed and on its alternatives, compared by their cost at the same Huber scale
   :data:`SWAP_CHI2` fits the ranges better with no extra freedom. Unlike the median residual of
   ``localize.swapcheck.swap_test`` it uses every range's residual, so it finds the near-symmetric exchanges (the two
   opposite corners of a rectangle) that leave most residuals small.
-- A log whose tag hardly moves (the first fixes within :data:`STATIC_SPREAD_M`) cannot tell an anchor's
-  position from its channel's bias: nothing is fitted and the report says so.
+- A log whose tag hardly moves (within ``localize.swapcheck.STATIC_SPREAD_M`` by ``range_spread``: the ranges'
+  own spread, which an exchange of two anchors' labels cannot change, where the first fixes on a swapped site
+  draw together: LIAS dynamic-mid's first 1000 epochs with A1/A3 exchanged, fixes 0.33 m, ranges 0.60 m) cannot
+  tell an anchor's position from its channel's bias: nothing is fitted and the report says so.
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ NAME_MARGIN = 20.0
 NAME_RATIO = 1.5  # 4 calibrated anchors, one 0.3 m off: the next anchor reaches 0.5-0.86 of its chi2 (docs/doctor.md)
 SWAP_CHI2 = 50.0
 SWAP_FIT_EPOCHS = 300
-STATIC_SPREAD_M = 0.5
 MIN_EPOCHS = 30
 
 
@@ -147,6 +148,7 @@ def check_site(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], r
     import numpy as np
 
     from uwbcli.doctor.walkfit import WalkData, fit_walk
+    from uwbcli.localize.swapcheck import STATIC_SPREAD_M, range_spread
 
     bias, start = _start(anchors_xy, ranges)
     data = WalkData.build(tags, slant, anchor_dz, start, bias, not calibrated)
@@ -158,8 +160,9 @@ def check_site(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], r
     if data.epochs < MIN_EPOCHS:
         out.note = f"{data.epochs} epochs with 3 ranges or more and a fix: too few to fit the walk"
         return out
-    if data.spread_m < STATIC_SPREAD_M:
-        out.note = (f"the tag hardly moves (its fixes within {data.spread_m:.2f} m std): an anchor's position "
+    spread = range_spread(ranges)
+    if spread < STATIC_SPREAD_M:
+        out.note = (f"the tag hardly moves (its ranges' spread {spread:.2f} m): an anchor's position "
                     "error cannot be told from its channel's bias, nor a swap, on such a log")
         return out
     first = fit_walk(data, anchors_xy, _scale_of(data.start_xy, data, anchors_xy)).residuals

@@ -68,13 +68,6 @@ class WalkData:
     def epochs(self) -> int:
         return len(self.ranges)
 
-    @property
-    def spread_m(self) -> float:
-        """The larger std of the first fixes' x and y: how far the tag moved (0 on a static log)."""
-        import numpy as np
-
-        return float(np.nanstd(self.start_xy, axis=0).max()) if self.epochs else 0.0
-
 
 @dataclass
 class WalkFit:
