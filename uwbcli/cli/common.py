@@ -46,9 +46,9 @@ def output_option(default: str = "-", help_text: str = "Output file, or - for st
                         help=help_text)
 
 
-def force_option(help_text: str = "Replace a recording (an MCAP `uwb record` wrote) at the output; refused "
-                                    "otherwise (docs/reliability.md).") -> Callable:
-    """``-f/--force``: the command may replace a recording (:mod:`uwbcli.io.recording_guard` reads it)."""
+def force_option(help_text: str = "Replace a recording (an MCAP `uwb record` wrote) or a range log at the "
+                                    "output; refused otherwise (docs/reliability.md).") -> Callable:
+    """``-f/--force``: the command may replace a recording or a range log (:mod:`uwbcli.io.recording_guard`)."""
     return click.option("-f", "--force", is_flag=True, help=help_text)
 
 

@@ -118,7 +118,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
 @click.option("--log-format", type=click.Choice(get_args(LogFormats)), default="both", show_default=True)
 @click.option("-o", "--output", default=None, metavar="LOG",
               help="Write only the range log here (- for stdout; format from --log-format, csv or mcap).")
-@force_option("Replace the files already in DIR (or a recording at -o LOG); refused otherwise.")
+@force_option("Replace the files already in DIR (or a recording or range log at -o LOG); refused otherwise.")
 @mcap_compression_option
 @click.option("--anchors", "anchor_count", type=integer(3, 64), default=3, show_default=True)
 @click.option("--layout", type=click.Choice(get_args(Layout)), default="paper", show_default=True)
