@@ -60,8 +60,9 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
 
     Several LOGs (or quoted globs) need an output folder: -o DIR/ or --out-dir DIR (docs/many-logs.md); a bad
     one is one error line naming it (its output left as it was), the others are converted, exit 1 at the end.
-    An existing file at the output is replaced, except a recording (an MCAP that `uwb record` wrote): refused
-    unless --force (a recording's device lines and log times would be lost).
+    An existing file at the output is replaced, except a recording (an MCAP that `uwb record` wrote) or a range
+    log other than an MCAP uwb convert or simulate wrote (a CSV range log, a ROS bag): refused unless --force
+    (a recording's device lines and log times, or a log's only copy, would be lost).
     """
     from uwbcli.io.convert import Converted, convert_file
     from uwbcli.io.many import expand_inputs, output_folder, output_paths
