@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.bench import MAX_REPEAT
 from uwbcli.bench.crlb import rms
 from uwbcli.bench.points import pool_point_errors
 from uwbcli.bench.result import BenchResult, MethodResult, TruthInfo
@@ -28,7 +29,6 @@ if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable, Site
 
 FILES_FORMAT = "uwb-bench-files/1"
-MAX_REPEAT = 1000  # timed runs per method: --repeat is 1..MAX_REPEAT
 
 
 @dataclass(frozen=True)

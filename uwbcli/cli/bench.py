@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from uwbcli.bench.files import MAX_REPEAT
+from uwbcli.bench import MAX_REPEAT
 from uwbcli.cli.bench_output import caption, emit, gate, point_table, warn_all, write_plots
 from uwbcli.cli.common import (
     FRACTION,
