@@ -12,7 +12,7 @@ through :func:`forcing`).
 
 A recording is recognised cheaply and only positively: an MCAP whose first metadata record (uwb writes its
 ``uwb`` record first, right after the header: :mod:`uwbcli.io.provenance`) says stage ``record``; only the
-first :data:`HEAD_BYTES` bytes are read. A range log likewise (:func:`range_log_kind`). Anything else (another
+first :data:`HEAD_BYTES` bytes are read. A range log likewise (:func:`_range_log_kind`). Anything else (another
 MCAP, a track, a raw capture, a file that cannot be read or does not parse) is replaced as before. Special
 files (a FIFO, ``/dev/stdout``) are never read, nor a FIFO waited on.
 """
@@ -119,13 +119,6 @@ def _head(path: str) -> bytes | None:
         return None
 
 
-def is_recording(path: str) -> bool:
-    """Whether ``path`` is a ``uwb record`` MCAP; never an error (missing, unreadable, not a regular file: not
-    one)."""
-    head = _head(path)
-    return head is not None and recording_stage(head) == RECORDING_STAGE
-
-
 RANGE_LOG_STAGES = ("record", "convert", "simulate")  # the uwb commands whose MCAP output is a range log
 # what a range-log writer (convert, simulate, record) may replace without --force: an MCAP that uwb convert or
 # simulate wrote (a re-run). A CSV range log's origin cannot be read from its header (it may be a dataset's
@@ -149,6 +142,11 @@ def _mcap_ranges(path: str) -> bool:
 
 
 def _range_log_kind(head: bytes, path: str) -> str | None:
+    """What range log ``path`` holds, positively recognised from its first bytes ``head``: ``"a CSV range log"`` (a
+    header ``t,tag[,point],<anchor ids>``, not a track's ``t,tag,x,y,...,status``) or ``"a range log (uwb
+    convert)"`` (an MCAP whose uwb record names a stage that writes range logs), ``"a range log (MCAP)"`` (an
+    MCAP with no uwb record whose summary lists ``/uwb/ranges`` or a ROS range type: a ROS bag, an older uwb's
+    log); None for anything else (a track, another file, a missing or unreadable one)."""
     if head.startswith(MCAP_MAGIC):
         stage = recording_stage(head)
         if stage is None and _mcap_ranges(path):
@@ -161,20 +159,10 @@ def _range_log_kind(head: bytes, path: str) -> str | None:
     return "a CSV range log"
 
 
-def range_log_kind(path: str) -> str | None:
-    """What range log ``path`` holds, positively recognised from its first bytes: ``"a CSV range log"`` (a
-    header ``t,tag[,point],<anchor ids>``, not a track's ``t,tag,x,y,...,status``) or ``"a range log (uwb
-    convert)"`` (an MCAP whose uwb record names a stage that writes range logs), ``"a range log (MCAP)"`` (an
-    MCAP with no uwb record whose summary lists ``/uwb/ranges`` or a ROS range type: a ROS bag, an older uwb's
-    log); None for anything else (a track, another file, a missing or unreadable one)."""
-    head = _head(path)
-    return _range_log_kind(head, path) if head else None
-
-
 def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False) -> None:
     """Refuse, unless the command was given ``--force``, to write over what ``target`` (the regular file
     ``path`` leads to) holds when that is a recording (named with its modification time) or any range log: a
-    CSV or MCAP that reads as one (:func:`range_log_kind`); one line naming the file. A
+    CSV or MCAP that reads as one (:func:`_range_log_kind`); one line naming the file. A
     writer of range logs (``range_log`` true: ``convert``, ``simulate``, ``record``) replaces only an MCAP that
     uwb convert or simulate wrote (a re-run), not a CSV range log, a ROS bag or another tool's MCAP. One read of
     the first :data:`HEAD_BYTES` bytes (an MCAP with no uwb record: its summary too); a missing, unreadable or
@@ -197,9 +185,3 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
         kind = None  # a range-log writer's re-run replaces what uwb convert / simulate wrote
     if kind is not None:
         raise UwbError(f"{path} is {kind}; it is not replaced ({how})")
-
-
-def refuse_replacing_recording(path: str, target: str | None = None) -> None:
-    """Refuse to replace ``target`` (the regular file ``path`` leads to) when it is a recording, unless the
-    command was given ``--force`` (:func:`refuse_replacing_log` for a writer of range logs)."""
-    refuse_replacing_log(path, target, range_log=True)

@@ -18,7 +18,7 @@ from contextlib import contextmanager
 from typing import BinaryIO
 
 from uwbcli.errors import UwbError
-from uwbcli.io.recording_guard import refuse_replacing_recording
+from uwbcli.io.recording_guard import refuse_replacing_log
 from uwbcli.io.streams import (
     OutputFile,
     OutputTarget,
@@ -72,7 +72,7 @@ def check_record_output(path: str, inputs: Iterable[str | None], force: bool) ->
     target = output_target(path)
     refuse_binary_to_terminal(target)
     if target.exists and not force:
-        refuse_replacing_recording(path, target.target)
+        refuse_replacing_log(path, target.target, range_log=True)
         raise UwbError("exists (a previous recording?): pass --force to overwrite it, or choose another -o",
                        source=path)
     return target
