@@ -254,10 +254,11 @@ def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges
     import numpy as np
 
     from uwbcli.doctor.walkfit import WalkData, fit_walk
+    from uwbcli.localize.sitefit import evenly_spread
     from uwbcli.localize.swapcheck import distinct_exchanges
 
     rows = np.flatnonzero(np.isfinite(slant).sum(axis=1) >= 3)
-    rows = rows[np.unique(np.linspace(0, len(rows) - 1, min(SWAP_FIT_EPOCHS, len(rows))).astype(int))]
+    rows = rows[evenly_spread(len(rows), SWAP_FIT_EPOCHS)]
     sub_tags = [tags[i] for i in rows]
 
     def cost(xy: np.ndarray) -> float:

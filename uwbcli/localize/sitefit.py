@@ -19,19 +19,31 @@ CHANNEL_BIAS_M = 2.0  # channel_biases: a bias per anchor within this of the com
 BIAS_EPOCHS = 400  # the common bias is searched on this many epochs, evenly spread (swapcheck.SWAP_EPOCHS)
 
 
+def evenly_spread(n: int, k: int) -> np.ndarray:
+    """The indices of at most ``k`` of ``n`` rows, evenly spread over them, first and last included."""
+    import numpy as np
+
+    return np.unique(np.linspace(0, n - 1, min(k, n)).astype(int))
+
+
 def fix_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, common_bias_m: float = 0.0, robust: bool = True
                   ) -> np.ndarray:
     """Residuals (n, m) of every range against its epoch's fix (NaN: no range or no fix), the ranges less
     ``common_bias_m``; ``robust=False``: plain least squares (the bias search and the swap test, which score by
     the median absolute residual: robust already, and an order of magnitude faster on a wrong site)."""
+    return _fit_residuals(anchors_xy, ranges - common_bias_m, robust)[2]
+
+
+def _fit_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray, np.ndarray]:
+    """(model, fixes, residuals) of :func:`site_fixes` on ``ranges``: the residuals (n, m) of every range against
+    its epoch's fix, NaN where there is no range or no fix."""
     import numpy as np
 
-    ranges = ranges - common_bias_m
     model, x = site_fixes(anchors_xy, ranges, robust)
     with np.errstate(invalid="ignore"):
         res = model.residuals(ranges, np.nan_to_num(x))
     res[~np.isfinite(x).all(axis=1)] = np.nan
-    return np.where(np.isfinite(ranges), res, np.nan)
+    return model, x, np.where(np.isfinite(ranges), res, np.nan)
 
 
 def site_fixes(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray]:
@@ -54,7 +66,7 @@ def common_bias(anchors_xy: np.ndarray, ranges: np.ndarray) -> float:
 
     if len(anchors_xy) >= BIAS_FROM_ANCHORS or not len(ranges):
         return 0.0
-    sub = ranges[np.unique(np.linspace(0, len(ranges) - 1, min(BIAS_EPOCHS, len(ranges))).astype(int))]
+    sub = ranges[evenly_spread(len(ranges), BIAS_EPOCHS)]
 
     def cost(b: float) -> float:
         value = median_abs(fix_residuals(anchors_xy, sub, b, robust=False))
@@ -94,11 +106,7 @@ def channel_biases(anchors_xy: np.ndarray, ranges: np.ndarray, start_m: float = 
     b = np.full(m, float(start_m))
 
     def at(b: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray, float]:
-        model, x = site_fixes(anchors_xy, ranges - b, robust=False)
-        with np.errstate(invalid="ignore"):
-            res = model.residuals(ranges - b, np.nan_to_num(x))
-        res[~np.isfinite(x).all(axis=1)] = np.nan
-        res = np.where(np.isfinite(ranges), res, np.nan)
+        model, x, res = _fit_residuals(anchors_xy, ranges - b, robust=False)
         value = median_abs(res)
         return model, x, res, value if np.isfinite(value) else np.inf
 

@@ -44,9 +44,11 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.localize.sitefit import (
+    BIAS_EPOCHS,
     BIAS_FROM_ANCHORS,
     channel_biases,
     common_bias,
+    evenly_spread,
     fix_residuals,
     median_abs,
 )
@@ -57,7 +59,7 @@ if TYPE_CHECKING:
 
     from uwbcli.localize.ranges import PreparedRanges
 
-SWAP_EPOCHS = 400  # = sitefit.BIAS_EPOCHS
+SWAP_EPOCHS = BIAS_EPOCHS  # epochs of one test: those the common bias is searched on
 SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within this is a symmetry of the layout
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.05
@@ -222,7 +224,7 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray)
 
     if len(anchor_ids) < 3 or not len(ranges):
         return None
-    rows = np.unique(np.linspace(0, len(ranges) - 1, min(SWAP_EPOCHS, len(ranges))).astype(int))
+    rows = evenly_spread(len(ranges), SWAP_EPOCHS)
     sub = ranges[rows]
     bias = common_bias(anchors_xy, sub)
     base = median_abs(fix_residuals(anchors_xy, sub, bias, robust=False))
