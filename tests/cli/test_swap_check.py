@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.cli.swap_bench import ok_fixes_swapped_and_clean
 from tests.conftest import SAMPLES, run_uwb
 
 FOUR = ("--anchors", "4", "--layout", "corners", "--seed", "3", "--log-format", "csv")
@@ -92,15 +93,7 @@ def test_a_clean_walk_is_left_alone(walks: Path, tmp_path: Path) -> None:
 
 
 def test_bench_scores_no_ok_fix_on_a_swapped_walk_and_keeps_a_clean_one(walks: Path, tmp_path: Path) -> None:
-    counts = {}
-    for name in ("swapped", "clean"):
-        sim = walks / name
-        done = run_uwb("bench", sim / "walk.csv", "--site", sim / "site.json", "--truth", sim / "truth.csv",
-                       "--algo", "ils-c,ekf", "--repeat", "1", "-q", "--json", tmp_path / f"{name}.json")
-        assert done.returncode == 0, done.stderr
-        assert (WARNING in done.stderr.decode()) == (name == "swapped")
-        report = json.loads((tmp_path / f"{name}.json").read_text())
-        counts[name] = {m["name"]: m["ok_fixes"] for m in report["methods"]}
+    counts = ok_fixes_swapped_and_clean(walks, tmp_path, "ils-c,ekf", WARNING)
     assert counts["swapped"] == {"ils-c": 0, "ekf": 0}
     assert min(counts["clean"].values()) > 500
 

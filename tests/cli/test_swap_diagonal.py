@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli.swap_bench import ok_fixes_swapped_and_clean
 from tests.conftest import run_uwb
 
 CHANNELS = ("--anchors", "4", "--layout", "corners", "--seed", "1", "--bias", "0.1,0.9,-0.3,0.5",
@@ -48,15 +49,7 @@ def test_the_diagonal_swap_is_warned_and_no_fix_is_ok(walks: Path, tmp_path: Pat
 
 
 def test_bench_scores_no_ok_fix_on_the_diagonal_swap_and_keeps_the_clean_walk(walks: Path, tmp_path: Path) -> None:
-    counts = {}
-    for name in ("swapped", "clean"):
-        sim = walks / name
-        done = run_uwb("bench", sim / "walk.csv", "--site", sim / "site.json", "--truth", sim / "truth.csv",
-                       "--algo", "ils-c,ekf-c", "--repeat", "1", "-q", "--json", tmp_path / f"{name}.json")
-        assert done.returncode == 0, done.stderr
-        assert ("A0 and A2 look swapped" in done.stderr.decode()) == (name == "swapped")
-        report = json.loads((tmp_path / f"{name}.json").read_text())
-        counts[name] = {m["name"]: m["ok_fixes"] for m in report["methods"]}
+    counts = ok_fixes_swapped_and_clean(walks, tmp_path, "ils-c,ekf-c", "A0 and A2 look swapped")
     assert counts["swapped"] == {"ils-c": 0, "ekf-c": 0}
     assert min(counts["clean"].values()) > 300
 
