@@ -136,10 +136,14 @@ def test_a_log_named_twice_is_the_clis_error_not_its_epochs_twice(call, bench_di
     ({"truth": SIM / "truth.csv", "methods": ["ils", "bogus"]}, "^methods: unknown method 'bogus'"),
     ({"truth": SIM / "truth.csv", "repeat": 10**6}, r"^repeat: must be 1\.\.1000 timed runs, got 1000000$"),
     ({"truth": SIM / "truth.csv", "repeat": 0}, r"^repeat: must be 1\.\.1000"),
+    ({"truth": SIM / "truth.csv", "max_gap": "1"}, r"^max_gap: must be a number of seconds, got '1'$"),
+    ({"truth": SIM / "truth.csv", "max_gap": True}, r"^max_gap: must be a number of seconds, got True$"),
+    ({"truth": SIM / "truth.csv", "smooth": "no"}, r"^smooth: must be True or False, got 'no'$"),
+    ({"truth": SIM / "truth.csv", "smooth": 1}, r"^smooth: must be True or False, got 1$"),
 ])
 def test_bench_choices_are_the_clis_job(kwargs, message):
     """Before: truth and path scored against truth, max_gap with a path ignored, methods=None a TypeError,
-    repeat=10**6 accepted (the CLI: 1..1000)."""
+    repeat=10**6 accepted (the CLI: 1..1000); max_gap="1" taken as 1 s and smooth="no" as true."""
     with pytest.raises(UwbError, match=message):
         api.bench(SIM / "walk.csv", SIM / "site.json", **{"methods": "ils", **kwargs})
 
@@ -156,3 +160,10 @@ def test_a_nul_byte_in_a_path_is_one_error(call):
     """Before: ValueError: embedded null byte, from open()."""
     with pytest.raises(UwbError, match=r"^[a-z]+: a path cannot hold a NUL byte"):
         call()
+
+
+@pytest.mark.parametrize("smooth", ["no", 0, None])
+def test_localize_smooth_is_a_bool(smooth):
+    """Before: smooth="no" smoothed the track (any truthy value did), smooth=0 and None did not, silently."""
+    with pytest.raises(UwbError, match=rf"^smooth: must be True or False, got {smooth!r}$"):
+        api.localize(SIM / "walk.csv", SIM / "site.json", algo="ekf", smooth=smooth)

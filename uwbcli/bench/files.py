@@ -60,10 +60,12 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.site import read_site
     from uwbcli.io.truth import read_path_csv, read_truth_csv
+    from uwbcli.localize.methods import check_smooth_flag
 
     check_truth_choice(truth_path, path_path, max_gap)
     methods = method_names(methods)
     check_repeat(repeat)
+    smooth = check_smooth_flag(smooth)
     site = read_site(site_path)
     calibration = read_calibration(calibration_path) if calibration_path else None
     if truth_path:
@@ -84,6 +86,8 @@ def check_truth_choice(truth_path: str | None, path_path: str | None, max_gap: f
     the points have no times to match). A usage error otherwise."""
     if truth_path and path_path:
         raise UwbUsageError("give --truth or --path, not both")
+    if max_gap is not None and (isinstance(max_gap, bool) or not isinstance(max_gap, (int, float))):
+        raise UwbUsageError(f"must be a number of seconds, got {max_gap!r}", field="--max-gap")
     if max_gap is not None and not truth_path:
         raise UwbUsageError("--max-gap is the time tolerance of a --truth trajectory: give --truth, or drop "
                             "--max-gap (a --path or the reference points are matched by position, not time)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from uwbcli.algorithms import METHOD_NAMES, REGISTRY
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.model.record import FrozenRecord
 
 if TYPE_CHECKING:
@@ -56,9 +56,19 @@ def can_smooth(method: str) -> bool:
     return method_class(method).family == "filter"
 
 
+def check_smooth_flag(smooth: object) -> bool:
+    """``smooth`` is a bool (the API's ``smooth="no"`` or ``1`` would otherwise be taken as true): a usage
+    error otherwise; a numpy bool passes."""
+    numpy_bool = getattr(smooth, "dtype", None) == bool and getattr(smooth, "shape", None) == ()
+    if not (isinstance(smooth, bool) or numpy_bool):
+        raise UwbUsageError(f"must be True or False, got {smooth!r}", field="--smooth")
+    return bool(smooth)
+
+
 def check_smooth(method: str, smooth: bool) -> None:
-    """The one rule of smoothing: only a filter can be smoothed (:class:`SmoothNeedsFilterError` otherwise)."""
-    if smooth and not can_smooth(method):
+    """The one rule of smoothing: only a filter can be smoothed (:class:`SmoothNeedsFilterError` otherwise);
+    ``smooth`` a bool (:func:`check_smooth_flag`)."""
+    if check_smooth_flag(smooth) and not can_smooth(method):
         filters = ", ".join(n for n in METHOD_NAMES if can_smooth(n))
         raise SmoothNeedsFilterError(f"--smooth applies to the filter methods ({filters}), not to {method}")
 
