@@ -45,6 +45,22 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     compileall.compile_dir(REPO / "uwbcli", quiet=2)
 
 
+MAX_WORKERS = 4  # pytest-xdist's `-n auto` (pyproject.toml): a worker a CPU, at most this many
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """`-n auto`: one worker per CPU this process may use, at most MAX_WORKERS (the CLI tests run `uwb` as
+    processes of their own; more workers than that cost memory, not time). PYTEST_XDIST_AUTO_NUM_WORKERS, when
+    set, is xdist's own choice (None defers to it); `-n 0` runs the tests in this one process."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(MAX_WORKERS, cpus))
+
+
 def uwb_executable() -> str:
     """The installed console script (next to this Python first, so a venv's `uwb` wins)."""
     beside = Path(sys.executable).with_name("uwb")

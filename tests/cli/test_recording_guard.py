@@ -174,13 +174,14 @@ def test_the_api_writes_a_bench_report_over_a_recording_only_with_force(recordin
     from uwbcli.io.recording_guard import force_setting
 
     result = api.bench(str(WALK), str(SITE), truth=str(SAMPLES / "sim" / "truth.csv"), methods="ils")
+    before = force_setting()  # whatever an earlier test in this process left (a CLI run in-process sets it)
     rec = tmp_path / "rec.mcap"
     rec.write_bytes(recording)
     with pytest.raises(UwbError, match=f"^{rec} is a recording .*use force=True to replace it, or write elsewhere"):
         api.write_bench_report(result, str(rec))
     assert rec.read_bytes() == recording and os.listdir(tmp_path) == ["rec.mcap"]
     api.write_bench_report(result, str(rec), force=True)
-    assert api.read_bench_report(str(rec)).index.tolist() == ["ils"] and force_setting() is None  # not left on
+    assert api.read_bench_report(str(rec)).index.tolist() == ["ils"] and force_setting() == before  # not left on
     other = tmp_path / "other.json"  # anything else is replaced, force or not
     other.write_text("old")
     api.write_bench_report(result, str(other))
