@@ -17,7 +17,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
-from uwbcli.algorithms.integrity import IntegrityLimits
+from uwbcli.algorithms.integrity import STATUS_SUSPECT, IntegrityLimits
 from uwbcli.algorithms.progress import Progress, Work
 from uwbcli.algorithms.robust import RANGE_LOSS_K, ROBUST_LOSSES, Loss, irls_weights, robust_cost
 from uwbcli.model.record import Record
@@ -32,6 +32,18 @@ STATUS_NO_CONVERGENCE = "no_convergence"
 STATUS_SINGULAR = "singular_geometry"
 STATUS_PREDICTED = "predicted"  # a filter had nothing to update with and only predicted
 STATUS_WAITING = "waiting_for_fix"  # a filter not yet initialised
+
+
+def mark_suspect(status: list[str], failed: np.ndarray | None = None) -> list[str]:
+    """``status`` (changed in place, and returned) with every ``ok`` fix that failed a check made ``suspect``,
+    its numbers kept: ``failed`` a per-fix mask (None: every fix failed). The one place an ``ok`` is withdrawn:
+    a method's integrity test (raim.py), a replayed row (localize/ranges.py), a swapped site (swapcheck.py)."""
+    import numpy as np
+
+    for i in range(len(status)) if failed is None else np.flatnonzero(failed).tolist():
+        if status[i] == STATUS_OK:
+            status[i] = STATUS_SUSPECT
+    return status
 
 
 class Tuning(Record):

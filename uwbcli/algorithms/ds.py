@@ -36,7 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, robust_cost_function, robust_weight_function
+from uwbcli.algorithms.base import (
+    STATUS_OK,
+    STATUS_SINGULAR,
+    mark_suspect,
+    robust_cost_function,
+    robust_weight_function,
+)
 from uwbcli.algorithms.dsrm import _best_candidates, count_rejected, robust_columns
 from uwbcli.algorithms.gauss_newton import RangeModel, gauss_newton
 from uwbcli.algorithms.geometry import (
@@ -49,7 +55,7 @@ from uwbcli.algorithms.geometry import (
     slant_dz,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
-from uwbcli.algorithms.raim import ambiguous, integrity, mark_suspect, verified
+from uwbcli.algorithms.raim import ambiguous, integrity, verified
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 STATUS_RED_SEA = "red_sea_zone"
@@ -146,8 +152,8 @@ class DS(ModelFreeEstimator):
         enough = valid.sum(axis=1) >= MIN_RANGES
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_SINGULAR if not solved[i] else STATUS_RED_SEA if red_sea[i] else STATUS_OK
-        mark_suspect(status, integrity(self.anchors, ranges, chosen, w, 2, self.tuning, dz=dz) & clear
-                     & verified(self.anchors, ranges, chosen, w, 2, self.tuning, dz))
+        mark_suspect(status, ~(integrity(self.anchors, ranges, chosen, w, 2, self.tuning, dz=dz) & clear
+                               & verified(self.anchors, ranges, chosen, w, 2, self.tuning, dz)))
         return out
 
     def _consensus(self, ranges: np.ndarray, chosen: np.ndarray, solved: np.ndarray, dz: np.ndarray | None,

@@ -28,7 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_OK, STATUS_SINGULAR, Tuning, robust_cost_function, robust_weight_function
+from uwbcli.algorithms.base import (
+    STATUS_OK,
+    STATUS_SINGULAR,
+    Tuning,
+    mark_suspect,
+    robust_cost_function,
+    robust_weight_function,
+)
 from uwbcli.algorithms.geometry import (
     MIN_RANGES,
     ModelFreeEstimator,
@@ -40,7 +47,7 @@ from uwbcli.algorithms.geometry import (
     slant_dz,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
-from uwbcli.algorithms.raim import ambiguous, integrity, mark_suspect, verified
+from uwbcli.algorithms.raim import ambiguous, integrity, verified
 from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
 
 _MIN_RANGE = 1e-3  # a zero range would make Q singular
@@ -211,6 +218,6 @@ class DSRM(ModelFreeEstimator):
         status = out["status"]
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_OK if solved[i] else STATUS_SINGULAR
-        mark_suspect(status, integrity(self.anchors, ranges, p, w, 2, self.tuning, dz=dz) & clear
-                     & verified(self.anchors, ranges, p, w, 2, self.tuning, dz))
+        mark_suspect(status, ~(integrity(self.anchors, ranges, p, w, 2, self.tuning, dz=dz) & clear
+                               & verified(self.anchors, ranges, p, w, 2, self.tuning, dz)))
         return out

@@ -38,6 +38,7 @@ from uwbcli.algorithms.base import (
     STATUS_SINGULAR,
     STATUS_TOO_FEW,
     Tuning,
+    mark_suspect,
     robust_cost_function,
     robust_weight_function,
 )
@@ -51,7 +52,7 @@ from uwbcli.algorithms.geometry import (
     leave_one_out,
     slant_dz,
 )
-from uwbcli.algorithms.raim import ambiguous, integrity, mark_suspect, verified
+from uwbcli.algorithms.raim import ambiguous, integrity, verified
 from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
@@ -162,8 +163,8 @@ def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bia
     status = [STATUS_TOO_FEW if not e else STATUS_SINGULAR if not s else STATUS_OK if c else STATUS_NO_CONVERGENCE
               for e, s, c in zip(enough.tolist(), solvable.tolist(), converged.tolist())]
     x[~enough] = np.nan
-    mark_suspect(status, passed(x, ranges, w) & clear & verified(model.anchors, ranges, x, w, model.unknowns, tuning,
-                                                                 model.dz))
+    mark_suspect(status, ~(passed(x, ranges, w) & clear & verified(model.anchors, ranges, x, w, model.unknowns,
+                                                                   tuning, model.dz)))
     return x, cov, status, w
 
 

@@ -13,7 +13,7 @@ from itertools import combinations
 
 import numpy as np
 
-from uwbcli.algorithms.base import STATUS_OK, Tuning
+from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.geometry import (
     _EPS,
     MIN_RANGES,
@@ -22,7 +22,7 @@ from uwbcli.algorithms.geometry import (
     range_residuals,
     solve_normal_into,
 )
-from uwbcli.algorithms.integrity import STATUS_SUSPECT, chi2_threshold, consistent, plausible, site_box
+from uwbcli.algorithms.integrity import chi2_threshold, consistent, plausible, site_box
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIRROR_MAX_RANGES = 4  # the mirror test (mirror_ambiguous): epochs of up to this many ranges (2 faults at once)
@@ -231,10 +231,3 @@ def ambiguous(epoch: np.ndarray, cand_xy: np.ndarray, cost: np.ndarray, n: int, 
     out = np.zeros(n, dtype=bool)
     out[epoch[far]] = True
     return out
-
-
-def mark_suspect(status: list[str], passed: np.ndarray) -> None:
-    """``ok`` fixes that failed their integrity test become ``suspect`` (numbers kept)."""
-    for i in np.flatnonzero(~passed).tolist():
-        if status[i] == STATUS_OK:
-            status[i] = STATUS_SUSPECT

@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from uwbcli.algorithms.base import mark_suspect
+from uwbcli.algorithms.integrity import STATUS_SUSPECT
 from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges, tag_rows
 from uwbcli.model.record import Record
 
@@ -167,14 +169,15 @@ class RangePreparer:
         return r
 
 
-REPLAYED = "suspect"  # the status an ok fix of a replayed row takes (uwbcli.algorithms.integrity.STATUS_SUSPECT)
+REPLAYED = STATUS_SUSPECT  # the status an ok fix of a replayed row takes
 
 
 def mark_replayed(status: list[str], replayed: np.ndarray | None) -> list[str]:
-    """``status`` with the ``ok`` of every replayed row (a mask, None: none) made :data:`REPLAYED`."""
+    """``status`` with the ``ok`` of every replayed row (a mask, None: none) made :data:`REPLAYED` (a copy;
+    :func:`~uwbcli.algorithms.base.mark_suspect`)."""
     if replayed is None:
         return status
-    return [REPLAYED if s == "ok" and f else s for s, f in zip(status, replayed.tolist())]
+    return mark_suspect(list(status), replayed)
 
 
 SMALL_SITE = 16  # anchors: up to this many, estimators always take the whole site

@@ -43,6 +43,8 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.algorithms.base import mark_suspect
+from uwbcli.algorithms.integrity import STATUS_SUSPECT
 from uwbcli.localize.sitefit import (
     BIAS_EPOCHS,
     BIAS_FROM_ANCHORS,
@@ -70,7 +72,7 @@ STATIC_SPREAD_M = 0.5  # the tag's spread (m, RMS about its mean, from the range
 IQR_SIGMA = 1.349  # a normal's interquartile range in standard deviations
 MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
 MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
-SWAPPED = "suspect"  # the status an ok fix takes on a swapped site (uwbcli.algorithms.integrity.STATUS_SUSPECT)
+SWAPPED = STATUS_SUSPECT  # the status an ok fix takes on a swapped site
 Pair = tuple[str, str]
 
 
@@ -323,7 +325,7 @@ class SwapWatch:
     def statuses(self, status: list[str]) -> list[str]:
         """``status`` with every ``ok`` made :data:`SWAPPED` when the test found a swapped pair (or one that
         cannot be told from channel biases: :attr:`SwapResult.flagged`)."""
-        return [SWAPPED if s == "ok" else s for s in status] if self.swapped else status
+        return mark_suspect(list(status)) if self.swapped else status  # a copy
 
     def warning(self, source: str | None = None) -> str | None:
         """The warning line when the test found a swapped pair, or one it cannot tell from channel biases (None
