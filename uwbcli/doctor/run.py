@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 from uwbcli.doctor.anchors import MISPLACED_CHI2, MISPLACED_M, SiteCheck
 from uwbcli.doctor.residuals import OFFSET_M, ChannelResiduals
-from uwbcli.localize.swapcheck import SwapResult
+from uwbcli.localize.swapcheck import SwapResult, cannot_tell
 from uwbcli.model.stale import StaleChannel
 
 if TYPE_CHECKING:
@@ -107,13 +107,9 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
                 "stale", f"{s.runs} run(s) of >= {s.min_run} bit-identical ranges ({s.stale_ranges} repeats, longest "
                 f"{s.longest}, first at t={s.first_t:.3f}): a logger repeating the last range?", s.tag, s.anchor))
     prepared = prepare_ranges(table, site, calibration, tag_height, source, stale=False)  # reported above
-    replay = prepared.replay_spans or []  # replayed blocks (model/replay.py, the screen localize runs)
-    report.findings.extend(Finding("replay", f"t {s.start_t:.3f}-{s.end_t:.3f} s ({s.rows} rows) repeat the whole "
-                                   f"range vectors of t {s.source_start_t:.3f}-{s.source_end_t:.3f} s, row for "
-                                   "row: a logger re-sending its buffer or a bad splice (localize marks their fixes "
-                                   "suspect)", s.tag) for s in replay)
-    report.findings.extend(Finding("units", note) for note in prepared.notes or []  # ranges in mm (model/scale.py)
-                           if not (replay and "replayed ranges" in note))
+    # replayed blocks (model/replay.py, the screen localize runs), each named once: not again in the notes
+    report.findings.extend(Finding("replay", s.describe(finding=True), s.tag) for s in prepared.replay_spans or [])
+    report.findings.extend(Finding("units", note) for note in prepared.input_notes())  # ranges in mm (model/scale.py)
     ranged = [j for j, a in enumerate(prepared.anchor_ids) if np.isfinite(prepared.ranges[:, j]).any()]
     ids = [prepared.anchor_ids[j] for j in ranged]
     xy, ranges = prepared.anchors_xy[ranged], prepared.ranges[:, ranged]
@@ -137,10 +133,9 @@ def _residual_findings(report: DoctorReport) -> None:
     swap, site = report.swap, report.site
     if site is not None and site.swap_ambiguous and site.swap_pair is not None:
         first, second = site.swap_pair
-        report.findings.append(Finding("swap_or_bias", f"cannot tell a swap of {first}/{second} from channel biases: "
-                                       "calibrate, or check the ids (the walk fits better with their positions "
-                                       f"exchanged at the calibration's channel errors, chi2 {site.swap_chi2:.1f} "
-                                       "lower, but not with the channels' errors fitted: chi2 "
+        report.findings.append(Finding("swap_or_bias", f"{cannot_tell(first, second)} (the walk fits better with "
+                                       "their positions exchanged at the calibration's channel errors, chi2 "
+                                       f"{site.swap_chi2:.1f} lower, but not with the channels' errors fitted: chi2 "
                                        f"{site.swap_bias_chi2 or 0.0:.1f}; is the table this session's?)",
                                        anchor=f"{first},{second}"))
         return
@@ -152,19 +147,9 @@ def _residual_findings(report: DoctorReport) -> None:
                                        f"with their positions exchanged (chi2 {site.swap_chi2:.1f} lower)",
                                        anchor=f"{first},{second}"))
         return  # every other residual check is void while the site is wrong
-    if swap is not None and swap.ambiguous:  # the median test's exchange is as good as channel biases (swapcheck)
-        report.findings.append(Finding("swap_or_bias", f"cannot tell a swap of {swap.first}/{swap.second} from "
-                                       "channel biases: calibrate, or check the ids (the median |residual| falls "
-                                       f"from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with their positions "
-                                       f"exchanged, {swap.site_fit_m:.3f} m against {swap.swapped_fit_m:.3f} m "
-                                       "with a bias fitted per anchor)", anchor=f"{swap.first},{swap.second}"))
-        return
-    if swap is not None and swap.swapped:
-        fitted = ("" if swap.fitted_ratio is None else f" (from {swap.site_fit_m:.3f} m to "
-                  f"{swap.swapped_fit_m:.3f} m with a bias fitted per anchor)")
-        report.findings.append(Finding("swapped", f"{swap.first} and {swap.second} look swapped: the median "
-                                       f"|residual| falls from {swap.site_m:.3f} m to {swap.swapped_m:.3f} m with "
-                                       f"their positions exchanged{fitted}", anchor=f"{swap.first},{swap.second}"))
+    if swap is not None and swap.flagged:  # swapped, or (ambiguous) as good as channel biases (swapcheck)
+        report.findings.append(Finding("swap_or_bias" if swap.ambiguous else "swapped", swap.finding(),
+                                       anchor=f"{swap.first},{swap.second}"))
         return
     if site is not None and site.disagrees:
         named = site.misplaced

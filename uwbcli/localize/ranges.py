@@ -52,7 +52,7 @@ class RangePreparer:
 
         self.replay = ReplayScreen()  # flags replayed rows (module docstring)
         self.replayed: np.ndarray | None = None  # the last call's rows flagged as replayed (None: none)
-        self._replay_note: int | None = None  # where in ``notes`` the replay warning is
+        self.replay_note: int | None = None  # where in ``notes`` the replay warning is
         self.most_ranges = 0  # the most ranges an epoch had (after the stale screen)
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
@@ -111,10 +111,10 @@ class RangePreparer:
         the spans)."""
         self.replayed = self.replay.screen(tags, t, r) if len(r) else None
         if self.replayed is not None:
-            if self._replay_note is None:
-                self._replay_note = len(self.notes)
+            if self.replay_note is None:
+                self.replay_note = len(self.notes)
                 self.notes.append("")
-            self.notes[self._replay_note] = self.replay.warning(self.source)
+            self.notes[self.replay_note] = self.replay.warning(self.source)
         if self.stale is not None:
             r = self.stale.screen(tags, r)
             if self.stale.dropped:
@@ -244,12 +244,13 @@ class PreparedRanges(Record):
     notes: list[str] | None = None  # what looks wrong with the inputs (ranges in mm: model/scale.py), to warn
     replayed: np.ndarray | None = None  # (n,) rows flagged as replayed (None: none; model/replay.py)
     replay_spans: list[ReplaySpan] | None = None  # the replayed runs found
+    replay_note: int | None = None  # where in ``notes`` the replay warning is (None: none)
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
                  slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
                  notes: list[str] | None = None, replayed: np.ndarray | None = None,
-                 replay_spans: list[ReplaySpan] | None = None) -> None:
+                 replay_spans: list[ReplaySpan] | None = None, replay_note: int | None = None) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -262,6 +263,11 @@ class PreparedRanges(Record):
         self.notes = notes
         self.replayed = replayed
         self.replay_spans = replay_spans
+        self.replay_note = replay_note
+
+    def input_notes(self) -> list[str]:
+        """``notes`` but the replay warning: for a report that names the spans itself (``replay_spans``)."""
+        return [note for i, note in enumerate(self.notes or []) if i != self.replay_note]
 
     def ranges_for(self, slant_ranges: bool) -> np.ndarray:
         """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""
@@ -283,4 +289,4 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
                           slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes,
-                          prep.replayed, prep.replay.spans)
+                          prep.replayed, prep.replay.spans, prep.replay_note)

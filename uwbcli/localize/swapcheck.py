@@ -73,6 +73,7 @@ IQR_SIGMA = 1.349  # a normal's interquartile range in standard deviations
 MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
 MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
 SWAPPED = STATUS_SUSPECT  # the status an ok fix takes on a swapped site
+HINT = "(`uwb doctor` for the report; --no-swap-check skips the test)"  # the end of a run's warning
 Pair = tuple[str, str]
 
 
@@ -152,21 +153,40 @@ class SwapResult(Record):
                 [round(float(self.site_fit_m or 0.0), 4), round(float(self.swapped_fit_m or 0.0), 4)],
                 "ambiguous": self.ambiguous}
 
+    def _falls(self) -> str:
+        return (f"the median |residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their "
+                "positions exchanged")
+
+    def _fitted_against(self) -> str:
+        return f"{self.site_fit_m:.3f} m against {self.swapped_fit_m:.3f} m with a bias fitted per anchor"
+
+    def _fitted_from(self) -> str | None:
+        return (None if self.fitted_ratio is None else
+                f"from {self.site_fit_m:.3f} m to {self.swapped_fit_m:.3f} m with a bias fitted per anchor")
+
+    def finding(self) -> str:
+        """The doctor's sentence on a :attr:`flagged` result: the evidence, without what a run did with it."""
+        if self.ambiguous:
+            return f"{cannot_tell(self.first, self.second)} ({self._falls()}, {self._fitted_against()})"
+        fitted = self._fitted_from()
+        return f"{self.first} and {self.second} look swapped: {self._falls()}" + (f" ({fitted})" if fitted else "")
+
     def warning(self, source: str | None = None, consequence: str = f"every fix is {SWAPPED}") -> str:
         """The one line a localize run or a bench warns with (``consequence``: what it did to the statuses)."""
+        where = f"{source}: " if source else ""
         if self.ambiguous:
-            return (f"{source + ': ' if source else ''}cannot tell a swap of {self.first}/{self.second} from channel "
-                    f"biases: calibrate, or check the ids (the median |residual| falls from {self.site_m:.3f} m to "
-                    f"{self.swapped_m:.3f} m with their positions exchanged, but {self.site_fit_m:.3f} m against "
-                    f"{self.swapped_fit_m:.3f} m with a bias fitted per anchor), so {consequence} "
-                    "(`uwb doctor` for the report; --no-swap-check skips the test)")
+            return (f"{where}{cannot_tell(self.first, self.second)} ({self._falls()}, but {self._fitted_against()}), "
+                    f"so {consequence} {HINT}")
         alike = "".join(f" (or {a} and {b}: the same site turned)" for a, b in self.alike)
-        fitted = ("" if self.fitted_ratio is None else f", and from {self.site_fit_m:.3f} m to "
-                  f"{self.swapped_fit_m:.3f} m with a bias fitted per anchor")
-        return (f"{source + ': ' if source else ''}{self.first} and {self.second} look swapped{alike}: the median "
-                f"|residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their positions "
-                f"exchanged{fitted}, so {consequence}: exchange them in the site file (`uwb doctor` for the "
-                "report; --no-swap-check skips the test)")
+        fitted = self._fitted_from()
+        return (f"{where}{self.first} and {self.second} look swapped{alike}: {self._falls()}"
+                f"{', and ' + fitted if fitted else ''}, so {consequence}: exchange them in the site file {HINT}")
+
+
+def cannot_tell(first: str, second: str) -> str:
+    """The head of a line that cannot tell a swap of ``first`` and ``second`` from channel biases (this test's,
+    and the doctor's site-fit test's)."""
+    return f"cannot tell a swap of {first}/{second} from channel biases: calibrate, or check the ids"
 
 
 Exchange = tuple["np.ndarray", Pair, list[Pair]]

@@ -28,6 +28,7 @@ RUN = 2  # rows in a run before its rows are flagged (module docstring: the chan
 MIN_OFFSET = 2  # rows: a row equal to the one before is a stale repeat (model/stale.py), not a replay
 WINDOW_S = 600.0  # seconds: how far back a row is looked up
 RING = 1 << 16  # rows of each tag whose times are kept
+CAUSE = "a logger re-sending its buffer or a bad splice"  # what a replayed block comes from (warning, finding)
 PIECE = 4096  # rows screened at a time
 PENDING = 256  # rows screened row by row before their hashes are merged into the sorted ones
 FEW = 16  # a block of at most this many rows is screened row by row in plain floats
@@ -56,9 +57,15 @@ class ReplaySpan(Record):
         self.rows = rows
         self.flagged = flagged
 
-    def describe(self) -> str:
-        return (f"t {self.start_t:.3f}-{self.end_t:.3f} s ({self.rows} rows) repeat t {self.source_start_t:.3f}-"
-                f"{self.source_end_t:.3f} s")
+    def describe(self, finding: bool = False) -> str:
+        """``t a-b s (n rows) repeat t c-d s``; ``finding``: the doctor's sentence, which says that whole range
+        vectors repeat row for row, what causes it and what localize does."""
+        rows, source = (f"t {self.start_t:.3f}-{self.end_t:.3f} s ({self.rows} rows)",
+                        f"t {self.source_start_t:.3f}-{self.source_end_t:.3f} s")
+        if not finding:
+            return f"{rows} repeat {source}"
+        return (f"{rows} repeat the whole range vectors of {source}, row for row: {CAUSE} (localize marks their "
+                "fixes suspect)")
 
 
 class _TagState:
@@ -337,5 +344,5 @@ class ReplayScreen:
         more = f"; and {len(self.spans) - 5} more" if len(self.spans) > 5 else ""
         where = f"{source}: " if source else ""
         return (f"{where}replayed ranges: rows whose whole range vector repeats earlier rows' in a run ({shown}{more})"
-                f": a logger re-sending its buffer or a bad splice; {self.flagged} row(s) flagged (each run's from its "
+                f": {CAUSE}; {self.flagged} row(s) flagged (each run's from its "
                 f"row {RUN} on), {consequence}")
