@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from uwbcli.errors import UwbError
+from uwbcli.parallel import absolute
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -265,13 +266,9 @@ def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | N
                        log=_log_name(logs), site_name=job.site_name, tuning=job.tuning, calibration=job.calibration,
                        calibration_name=job.calibration_name, tag_height=job.tag_height, repeat=job.repeat,
                        smooth=job.smooth, scoring=job.scoring)
-    result.inputs = [_identity(p) for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
+    # absolute: write_bench_report finds them again after an os.chdir
+    result.inputs = [absolute(p) for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
     return result
-
-
-def _identity(path: str) -> str:
-    """An input as :func:`write_bench_report` finds it again after an ``os.chdir``: its absolute path."""
-    return path if path == "-" else os.path.abspath(path)
 
 
 def _bench_result(result: Any) -> BenchResult:

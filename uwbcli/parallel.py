@@ -43,13 +43,16 @@ class Workers:
             raise UwbError("the Dask scheduler's address is empty (e.g. tcp://host:8786)")
 
     def path(self, path: str) -> str:
-        """``path`` as a work unit must be given it: absolute when the units go to a Dask cluster (a worker
-        resolves a relative path against its own directory: other files, or none), as given otherwise (a
-        local worker shares this directory). ``-`` (stdin, stdout) stays ``-``. :func:`run_each` names the
-        input as it was given in an error all the same."""
-        import os
+        """``path`` as a work unit must be given it: :func:`absolute` when the units go to a Dask cluster (a
+        worker resolves a relative path against its own directory: other files, or none), as given otherwise (a
+        local worker shares this directory). :func:`run_each` maps a unit's paths so, and names the input as it
+        was given in an error all the same."""
+        return absolute(path) if self.dask else path
 
-        return os.path.abspath(path) if self.dask and path != "-" else path
+    def unit(self, unit: tuple[Any, ...], paths: int) -> tuple[Any, ...]:
+        """``unit`` as it is sent: its first ``paths`` items (file paths: the input, then any output) by
+        :meth:`path`, the rest as they are."""
+        return (*map(self.path, unit[:paths]), *unit[paths:]) if self.dask and paths else unit
 
     @property
     def where(self) -> str:
@@ -66,6 +69,14 @@ class Workers:
         pool = pool_size(self.jobs, units)
         asked = f" (--jobs {self.jobs}, {units} unit{'s' if units != 1 else ''})" if self.jobs > max(pool, 1) else ""
         return ("sequentially" if pool <= 1 else f"in {pool} local processes") + asked
+
+
+def absolute(path: str) -> str:
+    """``path`` as another process in another directory finds it again: absolute; ``-`` (stdin, stdout) stays
+    ``-``."""
+    import os
+
+    return path if path == "-" else os.path.abspath(path)
 
 
 def pool_size(jobs: int, units: int) -> int:
@@ -202,14 +213,15 @@ class Failures:
 
 def run_each(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], inputs: Sequence[str],
              workers: Workers = SEQUENTIAL, on_done: Callable[[int, T], None] | None = None,
-             contexts: Sequence[Context] = (), report: Callable[[UwbError], None] | None = None
-             ) -> tuple[list[tuple[int, T]], Failures]:
+             contexts: Sequence[Context] = (), report: Callable[[UwbError], None] | None = None,
+             paths: int = 0) -> tuple[list[tuple[int, T]], Failures]:
     """The rule of every command that takes several inputs (docs/many-logs.md), as ``cp``, ``gzip`` or ``xz``
     on several files: every unit runs (unit ``i`` is input ``inputs[i]``); a failed one is one error line
     naming its input (``report(error)``: the CLI writes ``uwb: error: ...``), in input order with the
     ``on_done`` calls, and leaves no output of its own (each unit writes its output atomically). Returns the
     ``(i, result)`` of the units that succeeded and the :class:`Failures`; the command exits 1 at the end when
-    there are any (:func:`uwbcli.cli.common.exit_if_failed`)."""
+    there are any (:func:`uwbcli.cli.common.exit_if_failed`). The first ``paths`` items of each unit are file
+    paths as the user gave them (the input, then any output), sent as :meth:`Workers.unit` maps them."""
     failures = Failures()
     indices: list[int] = []
 
@@ -225,7 +237,7 @@ def run_each(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], inputs: Seq
         if report is not None:
             report(err)
 
-    results = run_units(fn, units, workers, done, contexts, on_error=failed)
+    results = run_units(fn, [workers.unit(u, paths) for u in units], workers, done, contexts, on_error=failed)
     return list(zip(indices, results)), failures
 
 

@@ -287,6 +287,13 @@ def test_dask_relative_paths_are_the_users_files(uwb, tmp_path, dask_cluster):
     assert info.returncode == 1
     assert info.stderr.decode().strip() == "uwb: error: logs/gone.csv: no such file"
     assert [s["source"] for s in json.loads(info.stdout)] == ["logs/a.csv"]
+    conv = uwb("convert", "logs/a.csv", "logs/b.mcap", "-o", "conv/", "--dask", dask_cluster, cwd=tmp_path)
+    assert conv.returncode == 0, conv.stderr.decode()
+    assert sorted(p.name for p in (tmp_path / "conv").iterdir()) == ["a.csv", "b.csv"]
+    shutil.copy(SAMPLES / "captures" / "trek1000_tag_t0.txt", tmp_path / "logs" / "P01.txt")
+    rec = uwb("record", "--input", "logs/P01.txt", "-o", "rec/", "--dask", dask_cluster, cwd=tmp_path)
+    assert rec.returncode == 0, rec.stderr.decode()
+    assert [p.name for p in (tmp_path / "rec").iterdir()] == ["P01.mcap"]
     empty = uwb("info", "logs/a.csv", "--dask", "", cwd=tmp_path)  # not a silent sequential run
     assert empty.returncode == 2
     assert b"the Dask scheduler's address is empty" in empty.stderr

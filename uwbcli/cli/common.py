@@ -340,12 +340,15 @@ def report_error(err: UwbError) -> None:
 
 
 def run_logs(fn: Callable[..., Any], units: list[tuple[Any, ...]], inputs: list[str], workers: Any,
-             on_done: Callable[[int, Any], None] | None = None) -> tuple[list[tuple[int, Any]], Failures]:
+             on_done: Callable[[int, Any], None] | None = None, paths: int = 1
+             ) -> tuple[list[tuple[int, Any]], Failures]:
     """:func:`uwbcli.parallel.run_each` for a command's several logs: each bad one an error line, the others
-    done; the units run inside :func:`worker_contexts`. The command calls :func:`exit_if_failed` at its end."""
+    done; the units run inside :func:`worker_contexts`; each unit's first ``paths`` items are paths as given
+    (the log, then any output; ``run_each`` makes them absolute for a Dask cluster). The command calls
+    :func:`exit_if_failed` at its end."""
     from uwbcli.parallel import run_each
 
-    return run_each(fn, units, inputs, workers, on_done, worker_contexts(), report_error)
+    return run_each(fn, units, inputs, workers, on_done, worker_contexts(), report_error, paths)
 
 
 def exit_if_failed(failures: Failures) -> None:

@@ -79,10 +79,9 @@ def command(log_paths: tuple[str, ...], output: str, fmt: str | None, site_path:
         refuse_unless_mcap(out_format, "mcap_compression")  # before output_paths makes the folder
         outputs = output_paths(inputs, folder, out_format, [site_path], range_log=True)
         workers = workers_of(jobs, dask_address)
-        units = [(workers.path(p), workers.path(o), out_format, site_anchors, mcap_compression)
-                 for p, o in zip(inputs, outputs)]
+        units = [(p, o, out_format, site_anchors, mcap_compression) for p, o in zip(inputs, outputs)]
         _, failures = run_logs(convert_file, units, inputs, workers,
-                               lambda i, done: _report(done, out_format, f" -> {outputs[i]}"))
+                               lambda i, done: _report(done, out_format, f" -> {outputs[i]}"), paths=2)
         log(f"uwb convert: {len(inputs) - len(failures)} log(s) -> {folder} {workers.running(len(inputs))}"
             f"{failures.note(len(inputs))}")
         exit_if_failed(failures)

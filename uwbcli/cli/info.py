@@ -40,7 +40,7 @@ def command(log_paths: tuple[str, ...], as_json: bool, jobs: int, dask_address: 
         if not as_json:
             _print(summary, table_style)
 
-    done, failures = run_logs(summarise_file, [(workers.path(p),) for p in inputs], inputs, workers, named)
+    done, failures = run_logs(summarise_file, [(p,) for p in inputs], inputs, workers, named)
     summaries = [summary for _, summary in done]
     if as_json and (summaries or len(inputs) > 1):  # several: the good logs' summaries (each names its source)
         click.echo(json.dumps(summaries[0] if list(log_paths) == inputs and len(inputs) == 1 else summaries, indent=2))

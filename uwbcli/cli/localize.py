@@ -352,8 +352,8 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
     def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
         print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True)
 
-    units = [(workers.path(p), workers.path(o), job) for p, o in zip(inputs, outputs)]
-    _, failures = run_logs(localize_file, units, inputs, workers, done)
+    units = [(p, o, job) for p, o in zip(inputs, outputs)]
+    _, failures = run_logs(localize_file, units, inputs, workers, done, paths=2)
     log(f"uwb: localize: {len(inputs) - len(failures)} log(s) -> {folder} {workers.running(len(inputs))}, "
         f"{time.perf_counter() - start:.2f} s{failures.note(len(inputs))}")
     exit_if_failed(failures)

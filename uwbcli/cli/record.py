@@ -257,10 +257,11 @@ def _many(inputs: list[str], folder: str, fmt: FormatChoice, point: str | None, 
     units = []
     for path, out in zip(inputs, outputs):
         label = point_from_filename(point_regex, path) if point_regex is not None and point is None else point
-        units.append((workers.path(path), workers.path(out), fmt, start, date_text, period,
+        units.append((path, out, fmt, start, date_text, period,
                       RecordOptions(point=label, tag=tag, duration=duration, count=count, compression=compression),
                       force, table))
-    _, failures = run_logs(record_file, units, inputs, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"))
+    _, failures = run_logs(record_file, units, inputs, workers, lambda i, line: log(f"uwb record: {inputs[i]}: {line}"),
+                           paths=2)
     log(f"uwb record: {len(inputs) - len(failures)} capture(s) -> {folder} {workers.running(len(inputs))}"
         f"{failures.note(len(inputs))}")
     exit_if_failed(failures)
