@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from uwbcli.algorithms.base import mark_suspect
+from uwbcli.algorithms.integrity import STATUS_SUSPECT
 from uwbcli.model import Epoch, RangeTable, Site, horizontal_ranges, tag_rows
 from uwbcli.model.record import Record
 
@@ -50,7 +52,7 @@ class RangePreparer:
 
         self.replay = ReplayScreen()  # flags replayed rows (module docstring)
         self.replayed: np.ndarray | None = None  # the last call's rows flagged as replayed (None: none)
-        self._replay_note: int | None = None  # where in ``notes`` the replay warning is
+        self.replay_note: int | None = None  # where in ``notes`` the replay warning is
         self.most_ranges = 0  # the most ranges an epoch had (after the stale screen)
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
@@ -109,10 +111,10 @@ class RangePreparer:
         the spans)."""
         self.replayed = self.replay.screen(tags, t, r) if len(r) else None
         if self.replayed is not None:
-            if self._replay_note is None:
-                self._replay_note = len(self.notes)
+            if self.replay_note is None:
+                self.replay_note = len(self.notes)
                 self.notes.append("")
-            self.notes[self._replay_note] = self.replay.warning(self.source)
+            self.notes[self.replay_note] = self.replay.warning(self.source)
         if self.stale is not None:
             r = self.stale.screen(tags, r)
             if self.stale.dropped:
@@ -167,14 +169,15 @@ class RangePreparer:
         return r
 
 
-REPLAYED = "suspect"  # the status an ok fix of a replayed row takes (uwbcli.algorithms.integrity.STATUS_SUSPECT)
+REPLAYED = STATUS_SUSPECT  # the status an ok fix of a replayed row takes
 
 
 def mark_replayed(status: list[str], replayed: np.ndarray | None) -> list[str]:
-    """``status`` with the ``ok`` of every replayed row (a mask, None: none) made :data:`REPLAYED`."""
+    """``status`` with the ``ok`` of every replayed row (a mask, None: none) made :data:`REPLAYED` (a copy;
+    :func:`~uwbcli.algorithms.base.mark_suspect`)."""
     if replayed is None:
         return status
-    return [REPLAYED if s == "ok" and f else s for s, f in zip(status, replayed.tolist())]
+    return mark_suspect(list(status), replayed)
 
 
 SMALL_SITE = 16  # anchors: up to this many, estimators always take the whole site
@@ -241,12 +244,13 @@ class PreparedRanges(Record):
     notes: list[str] | None = None  # what looks wrong with the inputs (ranges in mm: model/scale.py), to warn
     replayed: np.ndarray | None = None  # (n,) rows flagged as replayed (None: none; model/replay.py)
     replay_spans: list[ReplaySpan] | None = None  # the replayed runs found
+    replay_note: int | None = None  # where in ``notes`` the replay warning is (None: none)
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
                  slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
                  notes: list[str] | None = None, replayed: np.ndarray | None = None,
-                 replay_spans: list[ReplaySpan] | None = None) -> None:
+                 replay_spans: list[ReplaySpan] | None = None, replay_note: int | None = None) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -259,6 +263,11 @@ class PreparedRanges(Record):
         self.notes = notes
         self.replayed = replayed
         self.replay_spans = replay_spans
+        self.replay_note = replay_note
+
+    def input_notes(self) -> list[str]:
+        """``notes`` but the replay warning: for a report that names the spans itself (``replay_spans``)."""
+        return [note for i, note in enumerate(self.notes or []) if i != self.replay_note]
 
     def ranges_for(self, slant_ranges: bool) -> np.ndarray:
         """The ranges a method is given: slant ones if it models them (``Estimator.slant_ranges``)."""
@@ -280,4 +289,4 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
                           slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes,
-                          prep.replayed, prep.replay.spans)
+                          prep.replayed, prep.replay.spans, prep.replay_note)
