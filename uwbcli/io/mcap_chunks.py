@@ -46,7 +46,8 @@ if TYPE_CHECKING:
     import numpy as np
 
 _scan = json.decoder.JSONDecoder().scan_once  # type: ignore[attr-defined]  # json's C scanner: one value at an index of a string
-_T_TAG_RANGES = operator.itemgetter("t", "tag", "ranges")
+_T, _TAG, _RANGES = (operator.itemgetter(k) for k in ("t", "tag", "ranges"))  # a column each: 2x zip(*rows)
+_PAYLOAD = operator.itemgetter(3)  # a RawMessage's JSON bytes
 _POINT, _RAW, _DEVICE = (operator.methodcaller("get", k) for k in ("point", "raw", "device"))
 _NONE = type(None)
 _INT64 = 1 << 63
@@ -90,14 +91,15 @@ def decode_payloads(batch: list[RawMessage], source: str) -> list[Any]:
     return _decoded(batch, source)[0]
 
 
-def _decoded(batch: list[RawMessage], source: str) -> tuple[list[Any], bytes]:
-    """:func:`decode_payloads` and the payloads joined by commas (what the duplicate-key count reads)."""
-    payloads = [m[3] for m in batch]
+def _decoded(batch: list[RawMessage], source: str) -> tuple[list[Any], list[bytes], bytes]:
+    """:func:`decode_payloads`, the payloads, and the payloads joined by commas (what the duplicate-key count
+    reads)."""
+    payloads = list(map(_PAYLOAD, batch))
     joined = b",".join(payloads)
     loads = _orjson_loads()
     if loads is not None and not _long_digits(joined):
         try:
-            return list(map(loads, payloads)), joined
+            return list(map(loads, payloads)), payloads, joined
         except ValueError:  # orjson.JSONDecodeError: json.loads may still read it, or say why not
             pass
     if joined.isascii():
@@ -111,7 +113,7 @@ def _decoded(batch: list[RawMessage], source: str) -> tuple[list[Any], bytes]:
                 out.append(value)
                 pos += 1
             else:
-                return out, joined
+                return out, payloads, joined
         except (StopIteration, ValueError, RecursionError):
             pass
     values = []
@@ -120,7 +122,7 @@ def _decoded(batch: list[RawMessage], source: str) -> tuple[list[Any], bytes]:
             values.append(json.loads(m[3]))
         except (ValueError, RecursionError):
             raise not_json(m, source) from None
-    return values, joined
+    return values, payloads, joined
 
 
 def _int64(seq: int | None) -> int:
@@ -171,12 +173,12 @@ def _plain_piece(messages: list[Any], tags_ok: set[str], anchors_ok: dict[str, i
     if set(map(type, messages)) != {dict}:
         return None
     try:
-        ts, tag_tuple, ranges = zip(*map(_T_TAG_RANGES, messages))
+        ts, tags, ranges = list(map(_T, messages)), list(map(_TAG, messages)), list(map(_RANGES, messages))
     except KeyError:
         return None
-    if set(map(type, ts)) != {float} or set(map(type, tag_tuple)) != {str} or set(map(type, ranges)) != {dict}:
+    if set(map(type, ts)) != {float} or set(map(type, tags)) != {str} or set(map(type, ranges)) != {dict}:
         return None
-    if not tags_ok.issuperset(tag_tuple):  # tags_ok: strings that are tags as they stand (stripped, valid)
+    if not tags_ok.issuperset(tags):  # tags_ok: strings that are tags as they stand (stripped, valid)
         return None
     shapes = set(map(tuple, ranges))  # each epoch's anchors in order (a tuple of a dict: its keys, 2x tuple(keys()))
     if not all(anchors_ok.keys() >= set(shape) for shape in shapes):
@@ -204,11 +206,10 @@ def _plain_piece(messages: list[Any], tags_ok: set[str], anchors_ok: dict[str, i
         if not set(map(type, map(_RAW, messages))) <= {_NONE, str} or not kinds <= {_NONE, dict}:
             return None
         seqs = np.full(n, -1, dtype=np.int64) if kinds == {_NONE} else list(map(_seq_value, devices))
-    tags = list(tag_tuple)
     if len(shapes) == 1:  # every epoch ranged to the same anchors: the values are the matrix, row by row
         [shape] = shapes
         return _Piece(t, tags, points, np.asarray(seqs, dtype=np.int64), list(shape), v.reshape(n, len(shape)))
-    return _piece(t, tags, points, seqs, list(ranges))
+    return _piece(t, tags, points, seqs, ranges)
 
 
 def _held_keys(messages: list[Any], piece: _Piece | None) -> int | None:
@@ -338,9 +339,9 @@ def iter_mcap_range_tables(stream: BinaryIO, source: str, info: RangeLogInfoLike
     tables = _Tables(info, chunk)
     try:
         for batch in iter_mcap_payloads(stream, source, info.mcap, topics=(TOPIC_RANGES,)):
-            messages, joined = _decoded(batch, source)
+            messages, payloads, joined = _decoded(batch, source)
             piece = tables.plain(messages)
-            repeat = first_duplicate([m[3] for m in batch], messages, joined, _held_keys(messages, piece))
+            repeat = first_duplicate(payloads, messages, joined, _held_keys(messages, piece))
             if repeat is not None:  # the epochs before it, then its error (as the per-epoch reader)
                 if repeat[0]:
                     tables.add(batch[:repeat[0]], messages[:repeat[0]], source)
