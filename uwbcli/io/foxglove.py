@@ -362,11 +362,12 @@ class TrackScene:
             done = self._paths[tag].add_many(t_fix if whole else [t_fix[k] for k in ks],
                                              points if whole else [points[k] for k in ks], self._segment_maker(tag),
                                              ordered)
-            for k, segment in done:
-                row = row_list[ks[k]]
-                paths[row] = segment
-                present[row, 2] = True
-                which[row, 2] = topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate")
+            if done:
+                path_rows = [row_list[ks[k]] for k, _ in done]
+                for row, (_, segment) in zip(path_rows, done):
+                    paths[row] = segment
+                present[path_rows, 2] = True
+                which[path_rows, 2] = topic(f"{TOPIC_PATH}/{tag}", "foxglove.SceneUpdate")
         ellipses: list[bytes] = [b""] * n
         if size is not None and ring.any():
             ring_fix = ring[fix].tolist()
@@ -375,7 +376,7 @@ class TrackScene:
                 texts[name] = list(compress(texts[name], ring_fix))
             ring_rows = np.flatnonzero(ring)
             ring_list = ring_rows.tolist()
-            ring_tags = [tags[i] for i in ring_list]
+            ring_tags = list(tags) if len(ring_list) == n else list(map(tags.__getitem__, ring_list))
             for tag, mine in places(ring_tags).items():
                 parts, order = self._template("ellipse", tag)
                 whole = len(mine) == len(ring_list)

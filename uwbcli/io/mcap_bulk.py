@@ -8,7 +8,7 @@ costs 3 ns a byte here: 3 us an epoch for 1 kB of JSON, more than this whole bui
 from __future__ import annotations
 
 from array import array
-from itertools import chain, repeat
+from itertools import repeat
 from typing import Any
 
 from uwbcli.io.mcap_write_fast import RECORD_HEAD
@@ -43,8 +43,11 @@ def messages(parts: list[bytes], slots: list[list[bytes]], head: bytes = HEAD) -
 
 
 def join(parts: list[bytes], values: list[bytes], head: bytes = HEAD) -> bytes:
-    """One message: :func:`messages` of one row."""
-    return head + b"".join(chain.from_iterable(zip(parts, chain(values, [b""]))))
+    """One message: :func:`messages` of one row (``values`` between ``parts`` by two slice assignments, one join:
+    2x a chain of zips)."""
+    pieces = [head, *parts, *values]
+    pieces[1::2], pieces[2::2] = parts, values
+    return b"".join(pieces)
 
 
 def spread(n: int, rows: list[int], values: list[bytes]) -> list[bytes]:
@@ -62,9 +65,11 @@ def block_body(columns: list[list[bytes]], first: bytes = b"") -> tuple[Any, Any
     message), after ``first``: each column entry's length (row by row) and the body, a writable uint8 array."""
     import numpy as np
 
-    flat = list(chain.from_iterable(zip(*columns)))
-    lengths = np.frombuffer(array("q", list(map(len, flat))), np.int64)  # 2x np.fromiter's speed
-    flat.insert(0, first)
+    width = len(columns)
+    flat = [first] * (1 + width * len(columns[0]))
+    for k, column in enumerate(columns):  # row by row: column k's entries at k + 1, k + 1 + width, ...
+        flat[1 + k::width] = column
+    lengths = np.frombuffer(array("q", list(map(len, flat))), np.int64)[1:]  # 2x np.fromiter's speed
     return lengths, np.frombuffer(bytearray().join(flat), np.uint8)  # joined in place: one copy
 
 
