@@ -90,19 +90,20 @@ def main() -> None:
             writer.write_block(b)
         writer.finish()
 
-    def mcap_write(keep: list | None = None, **options: Any) -> bytes:
+    def mcap_write(keep: list | None = None, messages_only: bool = False, **options: Any) -> bytes:
         out = io.BytesIO()
         writer = McapTrackWriter(out, site, loc.columns, loc.tag_height, **options)
-        if keep is not None:  # the messages only: write_body's arguments kept, no record written
-            writer.mcap.write_body = lambda *m: keep.append(m)  # type: ignore[method-assign]
+        if messages_only:  # no record written; write_body's arguments kept in ``keep`` if given, else dropped
+            # as the writer drops each block's body (kept, each run's 40 MB is new memory: +0.3 us an epoch)
+            writer.mcap.write_body = (lambda *m: None) if keep is None else lambda *m: keep.append(m)  # type: ignore[method-assign]
         for b in blocks:
             writer.write_block(b)
-        if keep is None:
+        if not messages_only:
             writer.finish()
         return out.getvalue()
 
     kept: list = []
-    mcap_write(kept)
+    mcap_write(kept, messages_only=True)
     messages = sum(len(m[1]) for m in kept)
     raw = sum(int(m[3].sum()) for m in kept)
 
@@ -129,7 +130,7 @@ def main() -> None:
              ("  the same, --no-foxglove", best(lambda: mcap_write(foxglove=False), r)),
              ("  the same, --no-foxglove --mcap-compression none",
               best(lambda: mcap_write(foxglove=False, compression="none"), r)),
-             ("  the messages' bytes only (every topic's JSON)", best(lambda: mcap_write([]), r)),
+             ("  the messages' bytes only (every topic's JSON)", best(lambda: mcap_write(messages_only=True), r)),
              ("  the records of those bytes (framing, indexes, zstd, CRC)", best(records, r)),
              (f"    zstd level {ZSTD_LEVEL} of the same chunks alone", best(lambda: [compress(c) for c in chunks], r)),
              ("  the 12 floats' JSON texts alone (json_number_bytes)",
