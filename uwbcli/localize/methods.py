@@ -59,7 +59,7 @@ def can_smooth(method: str) -> bool:
 def check_smooth_flag(smooth: object) -> bool:
     """``smooth`` is a bool (the API's ``smooth="no"`` or ``1`` would otherwise be taken as true): a usage
     error otherwise; a numpy bool passes."""
-    numpy_bool = getattr(smooth, "dtype", None) == bool and getattr(smooth, "shape", None) == ()
+    numpy_bool = getattr(getattr(smooth, "dtype", None), "kind", None) == "b" and getattr(smooth, "shape", None) == ()
     if not (isinstance(smooth, bool) or numpy_bool):
         raise UwbUsageError(f"must be True or False, got {smooth!r}", field="--smooth")
     return bool(smooth)
