@@ -101,7 +101,7 @@ def test_messages_spell_the_apis_argument_names():
         api.bench(SIM / "walk.csv", SIM / "site.json", methods="ils")
     with pytest.raises(UwbError, match=r"^repeat: must be a whole number of runs, got 1\.5"):
         api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils", repeat=1.5)
-    with pytest.raises(UwbError, match="^max_gap: the truth tolerance must be a finite number"):
+    with pytest.raises(UwbError, match=r"^max_gap: must be 0\.\.1e\+07 seconds, got nan"):
         api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils", max_gap=float("nan"))
     with pytest.raises(UwbError, match="^algo: needs a method name"):
         api.localize(SIM / "walk.csv", SIM / "site.json", algo=None)  # type: ignore[arg-type]
@@ -138,12 +138,15 @@ def test_a_log_named_twice_is_the_clis_error_not_its_epochs_twice(call, bench_di
     ({"truth": SIM / "truth.csv", "repeat": 0}, r"^repeat: must be 1\.\.1000"),
     ({"truth": SIM / "truth.csv", "max_gap": "1"}, r"^max_gap: must be a number of seconds, got '1'$"),
     ({"truth": SIM / "truth.csv", "max_gap": True}, r"^max_gap: must be a number of seconds, got True$"),
+    ({"truth": SIM / "truth.csv", "max_gap": 1e30}, r"^max_gap: must be 0\.\.1e\+07 seconds, got 1e\+30$"),
+    ({"truth": SIM / "truth.csv", "max_gap": -1.0}, r"^max_gap: must be 0\.\.1e\+07 seconds, got -1\.0$"),
     ({"truth": SIM / "truth.csv", "smooth": "no"}, r"^smooth: must be True or False, got 'no'$"),
     ({"truth": SIM / "truth.csv", "smooth": 1}, r"^smooth: must be True or False, got 1$"),
 ])
 def test_bench_choices_are_the_clis_job(kwargs, message):
     """Before: truth and path scored against truth, max_gap with a path ignored, methods=None a TypeError,
-    repeat=10**6 accepted (the CLI: 1..1000); max_gap="1" taken as 1 s and smooth="no" as true."""
+    repeat=10**6 accepted (the CLI: 1..1000); max_gap="1" taken as 1 s, 1e30 accepted (the CLI: 0..1e7) and
+    smooth="no" as true."""
     with pytest.raises(UwbError, match=message):
         api.bench(SIM / "walk.csv", SIM / "site.json", **{"methods": "ils", **kwargs})
 
@@ -167,3 +170,13 @@ def test_localize_smooth_is_a_bool(smooth):
     """Before: smooth="no" smoothed the track (any truthy value did), smooth=0 and None did not, silently."""
     with pytest.raises(UwbError, match=rf"^smooth: must be True or False, got {smooth!r}$"):
         api.localize(SIM / "walk.csv", SIM / "site.json", algo="ekf", smooth=smooth)
+
+
+def test_a_numpy_max_gap_is_a_number():
+    """A numpy scalar is a number of seconds as a float is (np.int64 and np.float32 are not Python floats)."""
+    import numpy as np
+
+    for value in (np.int64(1), np.float32(0.5)):
+        result = api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils",
+                           max_gap=value)
+        assert [m.name for m in result.methods] == ["ils"]

@@ -10,11 +10,12 @@ fix at that point (:func:`uwbcli.bench.points.pool_point_errors`). ``pcrlb_rmse_
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from uwbcli.bench import MAX_REPEAT
+from uwbcli.bench import MAX_GAP_S, MAX_REPEAT
 from uwbcli.bench.crlb import rms
 from uwbcli.bench.points import pool_point_errors
 from uwbcli.bench.result import BenchResult, MethodResult, TruthInfo
@@ -86,8 +87,11 @@ def check_truth_choice(truth_path: str | None, path_path: str | None, max_gap: f
     the points have no times to match). A usage error otherwise."""
     if truth_path and path_path:
         raise UwbUsageError("give --truth or --path, not both")
-    if max_gap is not None and (isinstance(max_gap, bool) or not isinstance(max_gap, (int, float))):
-        raise UwbUsageError(f"must be a number of seconds, got {max_gap!r}", field="--max-gap")
+    if max_gap is not None:  # the API's; the CLI's option has the same bound (cli.bench)
+        if isinstance(max_gap, bool) or not isinstance(max_gap, numbers.Real):
+            raise UwbUsageError(f"must be a number of seconds, got {max_gap!r}", field="--max-gap")
+        if not 0.0 <= max_gap <= MAX_GAP_S:  # NaN too
+            raise UwbUsageError(f"must be 0..{MAX_GAP_S:g} seconds, got {max_gap!r}", field="--max-gap")
     if max_gap is not None and not truth_path:
         raise UwbUsageError("--max-gap is the time tolerance of a --truth trajectory: give --truth, or drop "
                             "--max-gap (a --path or the reference points are matched by position, not time)")

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from uwbcli.bench import MAX_REPEAT
+from uwbcli.bench import MAX_GAP_S, MAX_REPEAT
 from uwbcli.cli.bench_output import caption, emit, gate, point_table, warn_all, write_plots
 from uwbcli.cli.common import (
     FRACTION,
@@ -88,7 +88,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--site", "site_path", metavar="SITE.json", help="Site file (required with LOG).")
 @click.option("--truth", "truth_path", metavar="TRUTH.csv", help="Trajectory t,x,y[,z] or t,tag,x,y[,z].")
 @click.option("--path", "path_path", metavar="PATH.csv", help="Reference path x,y: error = distance to it.")
-@click.option("--max-gap", type=finite(0.0, MAX_SECONDS), default=None, metavar="S",
+@click.option("--max-gap", type=finite(0.0, MAX_GAP_S), default=None, metavar="S",
               help="Truth samples must lie within S seconds on both sides of an estimate "
                    "[default: max(0.5 s, 5 x the truth's median step)].")
 @click.option("--algo", "algo", default="all", show_default=True, metavar="LIST|all",
