@@ -61,6 +61,20 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
     return max(1, min(MAX_WORKERS, cpus))
 
 
+@pytest.fixture(autouse=True)
+def _cli_settings_restored():
+    """The running command's settings, which a CLI command run in this process sets (the golden cases'
+    CliRunner): recording_guard's ``--force`` and the provenance of what it writes. Restored after every test, so
+    no test depends on which tests ran before it in its worker (pytest-xdist deals a worker any files)."""
+    from uwbcli.io import provenance, recording_guard
+
+    force, switch, run = recording_guard._force, recording_guard._switch, dict(provenance._run)
+    yield
+    recording_guard._force, recording_guard._switch = force, switch
+    provenance._run.clear()
+    provenance._run.update(run)
+
+
 def uwb_executable() -> str:
     """The installed console script (next to this Python first, so a venv's `uwb` wins)."""
     beside = Path(sys.executable).with_name("uwb")
