@@ -248,13 +248,13 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray)
         return None
     rows = evenly_spread(len(ranges), SWAP_EPOCHS)
     sub = ranges[rows]
+    if range_spread(sub) < STATIC_SPREAD_M:  # from the ranges alone: before the bias search and the fits
+        return None  # a tag that hardly moves: an exchange can fit one point's errors better (static_mis)
     bias = common_bias(anchors_xy, sub)
     base = median_abs(fix_residuals(anchors_xy, sub, bias, robust=False))
     exchanges, symmetric = distinct_exchanges(anchor_ids, anchors_xy)
     if not np.isfinite(base) or not exchanges:
         return None
-    if range_spread(sub) < STATIC_SPREAD_M:
-        return None  # a tag that hardly moves: an exchange can fit one point's errors better (static_mis)
     scored = [median_abs(fix_residuals(anchors_xy[order], sub, bias, robust=False)) for order, _, _ in exchanges]
     k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
     value = scored[k]
