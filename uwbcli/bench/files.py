@@ -84,15 +84,17 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
 def check_truth_choice(truth_path: str | None, path_path: str | None, max_gap: float | None) -> None:
     """What a log is scored against: a truth trajectory or a reference path, not both (or neither: its labelled
     reference points); ``--max-gap`` is the trajectory's time tolerance, so it needs ``--truth`` (a path and
-    the points have no times to match). A usage error otherwise."""
+    the points have no times to match), and a number of seconds 0..MAX_GAP_S (the CLI's option has the same
+    bound; the API's value is checked here). A usage error otherwise."""
     if truth_path and path_path:
         raise UwbUsageError("give --truth or --path, not both")
-    if max_gap is not None:  # the API's; the CLI's option has the same bound (cli.bench)
-        if isinstance(max_gap, bool) or not isinstance(max_gap, numbers.Real):
-            raise UwbUsageError(f"must be a number of seconds, got {max_gap!r}", field="--max-gap")
-        if not 0.0 <= max_gap <= MAX_GAP_S:  # NaN too
-            raise UwbUsageError(f"must be 0..{MAX_GAP_S:g} seconds, got {max_gap!r}", field="--max-gap")
-    if max_gap is not None and not truth_path:
+    if max_gap is None:
+        return
+    if isinstance(max_gap, bool) or not isinstance(max_gap, numbers.Real):
+        raise UwbUsageError(f"must be a number of seconds, got {max_gap!r}", field="--max-gap")
+    if not 0.0 <= max_gap <= MAX_GAP_S:  # NaN too
+        raise UwbUsageError(f"must be 0..{MAX_GAP_S:g} seconds, got {max_gap!r}", field="--max-gap")
+    if not truth_path:
         raise UwbUsageError("--max-gap is the time tolerance of a --truth trajectory: give --truth, or drop "
                             "--max-gap (a --path or the reference points are matched by position, not time)")
 
