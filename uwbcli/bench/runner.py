@@ -20,6 +20,7 @@ from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SC
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
 from uwbcli.bench.truth_match import TruthMatch, TruthSpec, match_truth
 from uwbcli.errors import UwbError
+from uwbcli.model.median import median
 
 if TYPE_CHECKING:
     import numpy as np
@@ -58,7 +59,7 @@ def score(track: MethodTrack, table: RangeTable, match: TruthMatch, bounds: Boun
     stats[Stat.MAX_OK_ERROR.value] = float(errors[ok].max()) if ok.any() else float("nan")
     n = epochs_timed if epochs_timed is not None else len(table)
     per_epoch_us = [1e6 * s / n for s in track.seconds] if n else []
-    stats[Stat.TIME_PER_EPOCH.value] = float(np.median(per_epoch_us)) if per_epoch_us else float("nan")
+    stats[Stat.TIME_PER_EPOCH.value] = median(per_epoch_us) if per_epoch_us else float("nan")
     # the bound of the method's own model, over exactly the fixes its errors are scored on
     model = own_model(track.name, track.family, tuning, trajectory=bounds.has_trajectory)
     bound = bounds.own(model, tuning, xy)

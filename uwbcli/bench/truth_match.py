@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 from uwbcli.bench.result import TruthInfo, TruthKind
 from uwbcli.errors import UwbError
+from uwbcli.model.median import median
 from uwbcli.model.scale import position_unit_warning
 
 if TYPE_CHECKING:
@@ -91,8 +92,8 @@ def default_tolerance(truth: TruthTrajectory) -> float:
     import numpy as np
 
     steps = [np.diff(t) for t, _ in truth.tracks.values() if len(t) > 1]
-    median = float(np.median(np.concatenate(steps))) if steps else 0.0
-    return max(DEFAULT_MIN_GAP_S, GAP_STEPS * median)
+    step = median(np.concatenate(steps)) if steps else 0.0
+    return max(DEFAULT_MIN_GAP_S, GAP_STEPS * step)
 
 
 def _interpolate(tt: np.ndarray, xy: np.ndarray, t: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:

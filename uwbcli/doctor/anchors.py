@@ -25,6 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.model.median import median
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -241,7 +243,7 @@ def _scale(res: np.ndarray) -> float:
     import numpy as np
 
     r = res[np.isfinite(res)]
-    return max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-3) if len(r) else 1.0
+    return max(1.4826 * median(np.abs(r - median(r))), 1e-3) if len(r) else 1.0
 
 
 def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges: np.ndarray, slant: np.ndarray,

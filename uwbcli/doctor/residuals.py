@@ -25,6 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.model.median import median
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -81,8 +83,8 @@ def channel_residuals(tags: list[str], anchors: list[str], ranges: np.ndarray, r
         if have.sum() < 10:
             continue
         r, raw = r[have], ranges[rows, j][have]
-        med = float(np.median(r))
-        sigma = 1.4826 * float(np.median(np.abs(r - med)))
+        med = median(r)
+        sigma = 1.4826 * median(np.abs(r - med))
         far = np.abs(r - med) > max(OUTLIER_M, OUTLIER_SIGMAS * sigma)
         tail = max(EXCESS_SIGMAS * sigma, EXCESS_FLOOR_M)
         outliers = int((far | (raw < NEAR_ZERO_M)).sum())

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 from uwbcli.io.rangelog import RangeLogInfo, is_uwb_topic
 from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
+from uwbcli.model.median import median
 from uwbcli.model.track import Track
 
 if TYPE_CHECKING:
@@ -48,9 +49,9 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         all_t.append(t)
         dt = np.diff(t)
         dt = dt[dt >= 0]  # file order; the steps back of a spliced log are the time check's
-        median = float(np.median(dt)) if len(dt) else 0.0
-        threshold = 3.0 * median
-        gaps = dt[dt > threshold] if median > 0 else dt[:0]
+        step = median(dt) if len(dt) else 0.0
+        threshold = 3.0 * step
+        gaps = dt[dt > threshold] if step > 0 else dt[:0]
         span = float(dt.sum()) if len(t) > 1 else 0.0
         tags[tag] = {"epochs": len(t), "rate_hz": (len(t) - 1) / span if span > 0 else 0.0,
                      "gap_threshold_s": threshold, "gaps": int(len(gaps)),

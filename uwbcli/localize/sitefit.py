@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.model.median import median
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -120,7 +122,7 @@ def channel_biases(anchors_xy: np.ndarray, ranges: np.ndarray, start_m: float = 
         h = diff / np.maximum(np.hypot(diff[..., 0], diff[..., 1]), 1e-9)[..., None]
         if model.with_bias:
             h = np.concatenate([h, np.ones(h.shape[:2] + (1,))], axis=2)
-        c = 1.5 * max(1.4826 * float(np.median(np.abs(e[have]))), 1e-3)
+        c = 1.5 * max(1.4826 * median(np.abs(e[have])), 1e-3)
         w = np.where(have, np.minimum(1.0, c / np.maximum(np.abs(e), 1e-12)), 0.0)
         wh = w[..., None] * h
         gram = np.einsum("tja,tjb->tab", wh, h)
@@ -147,4 +149,4 @@ def median_abs(res: np.ndarray) -> float:
     import numpy as np
 
     have = res[np.isfinite(res)]
-    return float(np.median(np.abs(have))) if len(have) else float("nan")
+    return median(np.abs(have)) if len(have) else float("nan")

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from uwbcli.model.median import median
+
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
@@ -61,12 +63,12 @@ def range_unit_warning(site: Site, ranges: np.ndarray, tag_height: float | None 
     if not finite.size:
         return None
     size = max(site_size(site, tag_height), MIN_SIZE_M)
-    median = float(np.median(finite))
-    if median <= RANGE_FACTOR * size:
+    typical = median(finite)
+    if typical <= RANGE_FACTOR * size:
         return short_range_warning(site, ranges, source, anchors)
-    unit = "mm" if median > MM_FACTOR * size else "cm"
+    unit = "mm" if typical > MM_FACTOR * size else "cm"
     where = f"{source}: " if source else ""
-    return (f"{where}the median range {median:.6g} is {median / size:.0f}x the site's size ({size:.3g} m): are the "
+    return (f"{where}the median range {typical:.6g} is {typical / size:.0f}x the site's size ({size:.3g} m): are the "
             f"ranges in {unit}? (uwb reads metres)")
 
 
@@ -98,7 +100,7 @@ def short_range_warning(site: Site, ranges: np.ndarray, source: str | None = Non
     ratios = ratios[np.isfinite(ratios)]
     if ratios.size < 3:  # one epoch of two anchors: one pair, which one near-zero range (a glitch) could make short
         return None
-    ratio = float(np.median(ratios))
+    ratio = median(ratios)
     if ratio >= 1.0 / SHORT_FACTOR:
         return None
     unit = "mm, or the ranges in km" if ratio < 1.0 / SITE_MM_FACTOR else "cm"
@@ -148,7 +150,7 @@ def position_unit_warning(site: Site, xy: np.ndarray, source: str | None = None,
     size = max(site_size(site), MIN_SIZE_M)
 
     def off(q: np.ndarray) -> float:
-        return float(np.median(np.linalg.norm(q - centre, axis=1)))
+        return median(np.linalg.norm(q - centre, axis=1))
 
     far, spread = off(p), float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
     if max(far, spread) <= RANGE_FACTOR * size:

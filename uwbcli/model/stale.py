@@ -24,6 +24,7 @@ import math
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
+from uwbcli.model.median import median
 from uwbcli.model.record import Record
 
 if TYPE_CHECKING:
@@ -81,7 +82,7 @@ def min_stale_run(values: np.ndarray) -> tuple[int, float]:
     moving = np.abs(steps[steps != 0])
     if len(moving) < MIN_STEPS:
         return 0, 1.0
-    spread = float(np.median(moving)) / 0.6745  # a zero-mean normal step's sigma from its median size
+    spread = median(moving) / 0.6745  # a zero-mean normal step's sigma from its median size
     p = float(zero_step_chance(np.float64(moving.min()), np.float64(spread), np.float64((steps == 0).mean())))
     return int(stale_run_length(np.float64(len(values)), np.float64(p))), p
 

@@ -22,6 +22,7 @@ from uwbcli.algorithms.geometry import MIN_RANGES
 from uwbcli.algorithms.selfcal.options import MIN_CHANNEL_RANGES, REJECT_SIGMA, SCALE_PRIOR_SIGMA
 from uwbcli.algorithms.selfcal.passes import Start, Walk
 from uwbcli.algorithms.selfcal.problem import Problem
+from uwbcli.model.median import median
 
 FIT_ROUNDS = 8  # the robust fit's rounds (the inlier set settles in 3-4)
 FIRST_GATE_SHARE = 0.5  # the first round's gate: this share of the bias bound (1 m of 2 m) around 0
@@ -76,9 +77,9 @@ def _robust_fit(e: np.ndarray, d: np.ndarray, testable: np.ndarray, bias: float,
                                   SCALE_PRIOR_SIGMA))
             bias = float(np.mean(e[fits] - scale * d[fits]))  # the least-squares bias at that scale
         else:
-            bias, scale = float(np.median(e[fits])), 0.0
+            bias, scale = median(e[fits]), 0.0
         left = e[fits] - bias - scale * d[fits]
-        gate = REJECT_SIGMA * max(MAD_SIGMA * float(np.median(np.abs(left - np.median(left)))), sigma)
+        gate = REJECT_SIGMA * max(MAD_SIGMA * median(np.abs(left - median(left))), sigma)
     return fits, bias
 
 
@@ -102,8 +103,8 @@ def fitting_ranges(walk: Walk, probe: Walk, states: np.ndarray, anchor: int, sig
     rest = testable & ~fits
     other = float("nan")
     if fits.any() and np.count_nonzero(rest) >= MIN_CHANNEL_RANGES:
-        level = float(np.median(e[rest]))
-        spread = MAD_SIGMA * float(np.median(np.abs(e[rest] - level)))
+        level = median(e[rest])
+        spread = MAD_SIGMA * median(np.abs(e[rest] - level))
         theirs, other = _robust_fit(e, d, rest, level, REJECT_SIGMA * max(spread, sigma), sigma)
         if not theirs.any() or abs(other) > max_bias_m:
             other = float("nan")

@@ -30,6 +30,7 @@ from uwbcli.algorithms.selfcal.options import (
 )
 from uwbcli.algorithms.selfcal.passes import ChannelPass, TrackPass, Walk
 from uwbcli.algorithms.selfcal.problem import Problem
+from uwbcli.model.median import median
 
 
 @dataclass
@@ -271,7 +272,7 @@ def _observability_warnings(walk: Walk, prob: Problem, z: np.ndarray, dist: np.n
         on = np.isfinite(spot[prob.kk, 0])
         points_xy, group = np.unique(np.round(spot[prob.kk[on]], 6), axis=0, return_inverse=True)
         miss = np.abs(zw[on]) * sigma
-        median_miss = np.array([np.median(miss[group.ravel() == g]) for g in range(len(points_xy))])
+        median_miss = np.array([median(miss[group.ravel() == g]) for g in range(len(points_xy))])
         g = int(np.argmax(median_miss))
         if median_miss[g] > KNOWN_DISAGREE_SIGMAS * sigma:
             warnings.append(f"the ranges on the surveyed point at ({points_xy[g][0]:.2f}, {points_xy[g][1]:.2f}) miss "

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uwbcli.model.median import median
+
 MEDIAN_EFFICIENCY = 1.2533  # sqrt(pi / 2): the median's standard error over the mean's (Gaussian noise)
 MIN_PAIR_SIGMA_M = 1e-3  # floor of a pair's 1-sigma (millimetre reports)
 MIN_NOISE_RANGES = 5  # a pair with fewer ranges does not measure its noise: the default (--pair-sigma) serves
@@ -50,8 +52,8 @@ def pair_statistics(i: np.ndarray, j: np.ndarray, r: np.ndarray, default_noise: 
     d, noise, n = np.zeros(len(keys)), np.zeros(len(keys)), np.zeros(len(keys), dtype=int)
     for k, (a, b) in enumerate(keys):
         v = r[(lo == a) & (hi == b)]
-        d[k] = float(np.median(v))
-        mad = 1.4826 * float(np.median(np.abs(v - d[k]))) if len(v) >= MIN_NOISE_RANGES else default_noise
+        d[k] = median(v)
+        mad = 1.4826 * median(np.abs(v - d[k])) if len(v) >= MIN_NOISE_RANGES else default_noise
         noise[k] = mad if mad > 0 else default_noise
         n[k] = len(v)
     ai = np.array([a for a, _ in keys], dtype=int)
