@@ -36,6 +36,7 @@ from uwbcli.cli.common import (
     warn_calibration_site,
     workers_of,
 )
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import table_option
 
@@ -71,7 +72,7 @@ def _gates(values: tuple[str, ...]) -> list[tuple[str, float]]:
     return out
 
 
-@click.command("bench", epilog="""\b
+@click.command("bench", cls=Command, epilog="""\b
 Examples:
   uwb bench walk.mcap --site site.json --truth truth.csv
   uwb bench walk.csv --site site.json --path path.csv --algo ils,dsrm,ckf-c --plot figs/

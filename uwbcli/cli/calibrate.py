@@ -20,6 +20,7 @@ from uwbcli.cli.common import (
     site_option,
     warn,
 )
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import table_option
 
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
     from uwbcli.model import CalibrationTable, Epoch
 
 
-@click.command("calibrate")
+@click.command("calibrate", cls=Command)
 @click.argument("logs", nargs=-1, required=False, metavar="LOG...")
 @site_option()
 @click.option("--from-walk", "walk_path", metavar="WALK",

@@ -24,6 +24,7 @@ from uwbcli.cli.common import (
     warn,
     workers_of,
 )
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
 
 if TYPE_CHECKING:
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
     from uwbcli.model import Epoch
 
 
-@click.command("convert")
+@click.command("convert", cls=Command)
 @click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
 @output_option()
 @force_option()

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import click
 
 from uwbcli.cli.common import finite, log, site_option, warn_calibration_site
+from uwbcli.cli.parsing import Command
 
 if TYPE_CHECKING:
     from uwbcli.doctor import DoctorReport
@@ -79,7 +80,7 @@ def _site_lines(report: DoctorReport) -> list[str]:
     return lines
 
 
-@click.command("doctor")
+@click.command("doctor", cls=Command)
 @click.argument("log_path", metavar="LOG")
 @site_option()
 @click.option("--calibration", "calibration_path", metavar="CAL.json",

@@ -8,11 +8,12 @@ from typing import Any
 import click
 
 from uwbcli.cli.common import dask_option, exit_if_failed, jobs_option, run_logs, workers_of
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.cli.tables import TextTable, print_tables, table_option
 
 
-@click.command("info")
+@click.command("info", cls=Command)
 @click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
 @click.option("--json", "as_json", is_flag=True,
               help="Print the summary as JSON (several LOGs: a JSON array of the summaries of those read, in input "

@@ -37,6 +37,7 @@ from uwbcli.cli.common import (
     warn_calibration_site,
     workers_of,
 )
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.errors import reader_left
 
@@ -87,7 +88,7 @@ def method_family(method: str) -> str:
     return method_class(method).family
 
 
-@click.command("localize", epilog="""\b
+@click.command("localize", cls=Command, epilog="""\b
 Examples:
   uwb localize walk.mcap --site site.json --algo ckf-c -o track.csv
   uwb localize walk.csv --site site.json --algo dsrm --calibration cal.json -o track.mcap

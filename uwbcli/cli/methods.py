@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import click
 
+from uwbcli.cli.parsing import Command
 
-@click.command("methods")
+
+@click.command("methods", cls=Command)
 def command() -> None:
     """List the localization methods with their output columns, and the tuning defaults."""
     from uwbcli.algorithms.base import Tuning

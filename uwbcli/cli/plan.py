@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, integer, log, site_option, warn
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.tables import table_option
 from uwbcli.model.numbers import parse_finite
 
@@ -52,7 +53,7 @@ def _mirror_warnings(res: PlanResult, whatif: bool) -> list[str]:
     return out
 
 
-@click.command("plan")
+@click.command("plan", cls=Command)
 @site_option()
 @click.option("-o", "--output", default=None, metavar="MAP.png", help="Write the heat map here (needs matplotlib).")
 @click.option("--room", nargs=2, type=finite(0.0, 1e4, lo_open=True), default=None, metavar="W H",

@@ -26,6 +26,7 @@ from uwbcli.cli.common import (
     warn,
     workers_of,
 )
+from uwbcli.cli.parsing import Command
 from uwbcli.errors import UwbError
 from uwbcli.record.inputs import FormatChoice
 
@@ -104,7 +105,7 @@ def _check_time_option(ctx: click.Context, param: click.Parameter, value: str | 
     return value
 
 
-@click.command("record")
+@click.command("record", cls=Command)
 @click.option("--port", metavar="PORT", help="Serial device or pyserial URL (loop://, socket://host:port, rfc2217://...).")
 @click.option("--input", "input_paths", metavar="FILE", multiple=True,
               help="A capture instead of a port: serial text capture, DecaRangeRTLS log or DWM1001 lec output; - "

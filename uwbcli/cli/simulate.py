@@ -21,6 +21,7 @@ from uwbcli.cli.common import (
     mcap_compression_option,
     refuse_unless_mcap,
 )
+from uwbcli.cli.parsing import Command
 from uwbcli.model.numbers import parse_finite
 from uwbcli.simulate import SCENARIO_PRESETS, Layout, LogFormats, SimMode
 
@@ -109,7 +110,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
         raise click.BadParameter(f"expected comma-separated numbers, got {text!r}", param_hint=name) from None
 
 
-@click.command("simulate")
+@click.command("simulate", cls=Command)
 @click.option("--out-dir", "-d", default="sim", show_default=True, metavar="DIR",
               help="Folder for site.json, the log, truth.csv, path.csv and errors.json (files already there: "
                    "refused without --force).")

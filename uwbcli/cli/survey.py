@@ -7,10 +7,11 @@ from typing import Any
 import click
 
 from uwbcli.cli.common import HEIGHT, SIGMA, finite, log, output_option, warn
+from uwbcli.cli.parsing import Command
 from uwbcli.cli.tables import table_option
 
 
-@click.command("survey")
+@click.command("survey", cls=Command)
 @click.argument("logs", nargs=-1, required=True, metavar="LOG...")
 @output_option(help_text="The site file to write (- for stdout).")
 @click.option("--fix", "fixes", multiple=True, metavar="ID=X,Y[,Z]",
