@@ -14,7 +14,7 @@ from uwbcli.simulate import ChannelErrors, Scenario
 from .conftest import make_case
 
 # method: (measured RMSE m, bound m)
-UNCALIBRATED = {"ils": (0.645, 0.75), "ds": (1.429, 1.65), "dsrm": (0.462, 0.55), "ils-c": (0.404, 0.48),
+UNCALIBRATED = {"ils": (0.666, 0.75), "ds": (1.429, 1.65), "dsrm": (0.462, 0.55), "ils-c": (0.404, 0.48),
                 "ekf": (0.651, 0.75), "ekf-ec": (0.235, 0.30), "ekf-c": (0.378, 0.45), "ckf": (0.651, 0.75),
                 "ckf-c": (0.378, 0.45)}
 CALIBRATED = {"ils": (0.125, 0.15), "ds": (0.238, 0.28), "dsrm": (0.132, 0.16), "ils-c": (0.141, 0.17),

@@ -163,7 +163,7 @@ def _floats(text: str | None, name: str) -> list[float] | None:
                    "put a calibration session before a walk.")
 @click.option("--scenario", "preset", type=click.Choice(list(SCENARIO_PRESETS)), default="paper", show_default=True,
               help="A named scenario: paper (the options above), high-anchors (issue 13's 3D case: 4 anchors "
-                   "at z 3.6 m over a 6 x 6 m room, tag at 1.0 m, bias -0.3 m, noise 0.05 m, 0.3 %% of A1's ranges "
+                   "at z 3.6 m over a 6 x 6 m room, tag at 1.0 m, bias -0.3 m, noise 0.05 m, 0.3 % of A1's ranges "
                    "0.07 m, a 0.5 s +10 m burst on A2 at 30 s). Fault options add to a preset's faults.")
 @click.option("--near-zero", multiple=True, metavar="ANCHOR:SHARE[:VALUE]",
               help="Walk faults (times in s from the start; repeatable): a share of ANCHOR's ranges replaced by "
