@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import re
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from itertools import chain, islice, repeat
 from typing import Any
@@ -88,9 +89,9 @@ def csv_layout(header: list[str], source: str) -> CsvLayout:
         raise UwbError("header names no anchor column", source=source, line=1)
     for name in anchor_cols:
         check_anchor_id(name, source, 1)
-    duplicates = {a for a in anchor_cols if anchor_cols.count(a) > 1}
+    duplicates = [a for a, n in Counter(anchor_cols).items() if n > 1]  # not list.count a column: 1e5 took 267 s
     if duplicates:
-        raise UwbError(f"anchor column {sorted(duplicates)[0]!r} appears twice", source=source, line=1)
+        raise UwbError(f"anchor column {min(duplicates)!r} appears twice", source=source, line=1)
     return CsvLayout(list(anchor_cols), has_point, has_raw)
 
 

@@ -1,0 +1,23 @@
+"""Hostile and broken files through the installed ``uwb`` (the twelfth red team): each input is a real file made
+from the samples, each answer one line naming the file, exit 1, and nothing of the user's lost."""
+
+from __future__ import annotations
+
+import time
+
+from tests.conftest import SAMPLES
+
+SIM = SAMPLES / "sim"
+
+
+def test_a_header_of_thirty_thousand_anchor_columns_is_read_in_linear_time(uwb, tmp_path):
+    n = 30_000  # the duplicate-column check was quadratic: 26 s here, 267 s at 10^5 columns
+    log = tmp_path / "wide.csv"
+    log.write_text("t,tag," + ",".join(f"X{i}" for i in range(n)) + "\n1.0,T0" + ",1" * n + "\n")
+    start = time.monotonic()
+    p = uwb("info", log)
+    assert p.returncode == 0, p.stderr.decode()
+    assert time.monotonic() - start < 8
+    log.write_text("t,tag," + ",".join(f"X{i}" for i in range(n)) + ",X7\n")
+    p = uwb("info", log)
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {log}:1: anchor column 'X7' appears twice\n"
