@@ -91,7 +91,7 @@ def test_fail_above_exits_3_and_names_the_method(uwb):
     (["--fail-above", "rmse=0.5"], b"unknown metric 'rmse'"),
     (["--fail-above", "rmse_m"], b"METRIC=VALUE"),
     (["--algo", "ils,foo"], b"unknown method 'foo'"),
-    (["--json", "-", "--markdown", "-"], b"cannot both"),
+    (["--json", "-", "--markdown", "-"], b"both write to stdout"),
 ])
 def test_usage_errors_exit_2(uwb, args, message):
     p = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), *args))

@@ -21,3 +21,15 @@ def test_a_header_of_thirty_thousand_anchor_columns_is_read_in_linear_time(uwb, 
     log.write_text("t,tag," + ",".join(f"X{i}" for i in range(n)) + ",X7\n")
     p = uwb("info", log)
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {log}:1: anchor column 'X7' appears twice\n"
+
+
+def test_two_bench_reports_at_one_file_are_a_usage_error_before_any_work(uwb, tmp_path):
+    report = tmp_path / "report.md"  # --markdown's report was replaced by --json's, exit 0
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
+            "--markdown", report, "--json", f"{tmp_path}/./report.md")
+    assert p.returncode == 2 and not report.exists()
+    assert p.stderr.decode().endswith(f"--json and --markdown both write to the file {report}: "
+                                      "give them different places\n")
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
+            "--markdown", "-", "--json", "-")
+    assert p.returncode == 2 and b"--json and --markdown both write to stdout" in p.stderr

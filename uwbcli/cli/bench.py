@@ -168,15 +168,13 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     error line naming it; the report pools the others (its logs list names them) and the exit code is 1.
     """
     from uwbcli.io.many import expand_inputs
+    from uwbcli.io.streams import refuse_shared_output
 
     inputs = expand_inputs(log_paths)
     log_path = inputs[0] if inputs else None
     methods = _methods(algo)
     gates = _gates(fail_above)
-    on_stdout = [name for name, path in (("--json", json_path), ("--markdown", markdown_path),
-                                         ("--mcap", mcap_path)) if path == "-"]
-    if len(on_stdout) > 1:
-        raise click.UsageError(f"{on_stdout[0]} - and {on_stdout[1]} - cannot both take stdout")
+    refuse_shared_output({"--json": json_path, "--markdown": markdown_path, "--mcap": mcap_path})  # stdout, a file
     refuse_unless_mcap("mcap" if mcap_path else None, "mcap_compression", hint="--mcap OUT.mcap")
     simulated = simulate or runs is not None
     if simulated and inputs:
