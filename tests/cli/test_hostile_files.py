@@ -33,3 +33,16 @@ def test_two_bench_reports_at_one_file_are_a_usage_error_before_any_work(uwb, tm
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
             "--markdown", "-", "--json", "-")
     assert p.returncode == 2 and b"--json and --markdown both write to stdout" in p.stderr
+
+
+def test_a_static_walk_writes_no_calibration_table_and_keeps_the_output(uwb, tmp_path):
+    p = uwb("simulate", "-d", tmp_path, "--static", "5", "4", "--log-format", "csv")
+    assert p.returncode == 0, p.stderr.decode()
+    out = tmp_path / "cal.json"
+    out.write_text('{"mine": 1}\n')  # the table was written with no channel (exit 0), which every reader refuses
+    p = uwb("calibrate", "--from-walk", tmp_path / "walk.csv", "--site", tmp_path / "site.json", "-o", out)
+    assert p.returncode == 1 and out.read_text() == '{"mine": 1}\n'
+    err = p.stderr.decode().splitlines()
+    assert "the tag hardly moved" in err[0] and err[-1] == (
+        f"uwb: error: {out}: no channel's errors could be estimated (the warnings say why): a calibration table "
+        "without channels is not written (no reader takes one)")

@@ -142,5 +142,9 @@ def calibration_to_dict(table: CalibrationTable) -> dict[str, Any]:
 
 
 def write_calibration(table: CalibrationTable, path: str) -> None:
-    """Write atomically (a temp file renamed into place) or to ``-``."""
+    """Write atomically (a temp file renamed into place) or to ``-``; a table without channels (a static walk's,
+    every channel held at 0) is an error, as :func:`read_calibration` would refuse it, and ``path`` is untouched."""
+    if not table.channels:
+        raise UwbError("no channel's errors could be estimated (the warnings say why): a calibration table without "
+                       "channels is not written (no reader takes one)", source="<stdout>" if path == "-" else path)
     write_json(calibration_to_dict(table), path)
