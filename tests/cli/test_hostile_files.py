@@ -46,3 +46,11 @@ def test_a_static_walk_writes_no_calibration_table_and_keeps_the_output(uwb, tmp
     assert "the tag hardly moved" in err[0] and err[-1] == (
         f"uwb: error: {out}: no channel's errors could be estimated (the warnings say why): a calibration table "
         "without channels is not written (no reader takes one)")
+
+
+def test_a_reference_path_of_one_point_repeated_is_an_error(uwb, tmp_path):
+    path = tmp_path / "path.csv"
+    path.write_text("x,y\n2.8,1.52\n2.8,1.52\n2.8,1.52\n")  # was scored: every error the distance to one point
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--path", path, "--algo", "ils")
+    assert p.returncode == 1 and not p.stdout
+    assert p.stderr.decode() == f"uwb: error: {path}: a path needs at least 2 distinct vertices, has 1 (3 rows)\n"

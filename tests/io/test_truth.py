@@ -80,7 +80,7 @@ def test_path_roundtrip_and_errors(tmp_path):
     write_path_csv(str(f), np.array([[0, 0], [1, 0], [1, 1.5]]))
     np.testing.assert_allclose(read_path_csv(str(f)), [[0, 0], [1, 0], [1, 1.5]])
     f.write_text("x,y\n1,2\n")
-    with pytest.raises(UwbError, match="at least 2 vertices"):
+    with pytest.raises(UwbError, match="at least 2 distinct vertices"):
         read_path_csv(str(f))
     f.write_text("t,x,y\n1,2,3\n")
     with pytest.raises(UwbError, match="pass it with --truth"):

@@ -205,9 +205,9 @@ def _agree(source: str, label: str, times: np.ndarray, xyz: np.ndarray, lines: n
 
 def read_path_csv(path: str, at_least: int = 2, what: str = "a path", trajectory: str = "pass it with --truth"
                   ) -> np.ndarray:
-    """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 vertices; (k, 2). (The same
-    file of positions for other uses: ``at_least`` rows, ``what`` they are, ``trajectory`` the hint for a
-    trajectory file given instead: `uwb plan --candidates`.)"""
+    """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 distinct vertices; (k, 2).
+    (The same file of positions for other uses: ``at_least`` distinct rows, ``what`` they are, ``trajectory`` the
+    hint for a trajectory file given instead: `uwb plan --candidates`.)"""
     import numpy as np
 
     source, rows, header, head = _header(path, "'x,y'")
@@ -220,7 +220,10 @@ def read_path_csv(path: str, at_least: int = 2, what: str = "a path", trajectory
             raise UwbError(f"has {len(cells)} fields, the header has 2", source=source, line=line)
         vertices.append([check_coordinate(parse_number(cell, source, line, name), source, name, line)
                          for cell, name in zip(cells, "xy")])
-    if len(vertices) < at_least:
-        raise UwbError(f"{what} needs at least {at_least} {'vertices' if at_least > 1 else 'row'}, has "
-                       f"{len(vertices)}", source=source)
-    return np.asarray(vertices, dtype=float)
+    out = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    distinct = len(np.unique(out, axis=0))  # a path of one point repeated has no length: errors to a point
+    if distinct < at_least:
+        rows_note = f" ({len(vertices)} rows)" if distinct < len(vertices) else ""
+        raise UwbError(f"{what} needs at least {at_least} {'distinct vertices' if at_least > 1 else 'row'}, has "
+                       f"{distinct}{rows_note}", source=source)
+    return out
