@@ -54,3 +54,12 @@ def test_a_reference_path_of_one_point_repeated_is_an_error(uwb, tmp_path):
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--path", path, "--algo", "ils")
     assert p.returncode == 1 and not p.stdout
     assert p.stderr.decode() == f"uwb: error: {path}: a path needs at least 2 distinct vertices, has 1 (3 rows)\n"
+
+
+def test_a_site_file_beyond_64_mib_is_refused_without_reading_it_all(uwb, tmp_path):
+    site = tmp_path / "site.json"
+    with open(site, "wb") as f:  # sparse: 65 MiB of NUL bytes (--site /dev/zero was read until 24 GB, killed)
+        f.truncate(65 << 20)
+    p = uwb("localize", SIM / "walk.csv", "--site", site, "--algo", "ils")
+    assert p.returncode == 1 and not p.stdout
+    assert p.stderr.decode() == f"uwb: error: {site}: larger than 64 MiB: not a site, calibration table or report\n"

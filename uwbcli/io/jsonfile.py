@@ -1,7 +1,8 @@
 """Reading and writing the JSON documents (site, calibration table, reports): one place for the rules.
 
 Reading rejects duplicate keys (JSON allows them; a surveyed site with two "A0" entries is a mistake),
-integers of more than :data:`MAX_INT_DIGITS` digits and nesting deeper than :data:`MAX_DEPTH`, and names the
+integers of more than :data:`MAX_INT_DIGITS` digits, nesting deeper than :data:`MAX_DEPTH` and a document over
+:data:`MAX_JSON_BYTES` (``--site /dev/zero`` took 24 GB before it was killed), and names the
 line of a syntax error (``NaN``, ``Infinity`` and numbers that overflow to infinity are left to each field's
 check: every number field must be finite).
 Writing is indented, ends with a newline and is atomic (or goes to ``-``).
@@ -19,6 +20,7 @@ from uwbcli.io.streams import display_name, open_binary_input, open_text_output
 
 MAX_INT_DIGITS = 18  # a count or a coordinate never needs more; Python's int() refuses 4300+ digits anyway
 MAX_DEPTH = 64  # nesting levels: a site or calibration file has 4 or 5
+MAX_JSON_BYTES = 64 << 20  # a site of 10^5 reference points is 5 MB, a 64 x 64 channel table 2 MB
 
 
 class _Rejected(ValueError):
@@ -70,7 +72,11 @@ def read_json(path: str) -> tuple[Any, str]:
     """The decoded document of a path or ``-``, and the source name to put in messages."""
     source = display_name(path)
     with open_binary_input(path) as stream:
-        text = stream.read().decode("utf-8-sig", errors="replace")  # a BOM (Notepad) is no error
+        data = stream.read(MAX_JSON_BYTES + 1)  # bounded: a device or an endless pipe is not read to exhaustion
+    if len(data) > MAX_JSON_BYTES:
+        raise UwbError(f"larger than {MAX_JSON_BYTES >> 20} MiB: not a site, calibration table or report",
+                       source=source)
+    text = data.decode("utf-8-sig", errors="replace")  # a BOM (Notepad) is no error
     return parse_json_text(text, source), source
 
 
