@@ -63,3 +63,14 @@ def test_a_site_file_beyond_64_mib_is_refused_without_reading_it_all(uwb, tmp_pa
     p = uwb("localize", SIM / "walk.csv", "--site", site, "--algo", "ils")
     assert p.returncode == 1 and not p.stdout
     assert p.stderr.decode() == f"uwb: error: {site}: larger than 64 MiB: not a site, calibration table or report\n"
+
+
+def test_a_csv_input_without_a_line_break_is_refused_at_64_mi_characters(uwb, tmp_path):
+    blob = tmp_path / "blob.csv"
+    with open(blob, "wb") as f:  # sparse, no line break: `uwb info /dev/zero` was read until a MemoryError traceback
+        f.truncate(65 << 20)
+    line = f"{blob}:1: the first line is longer than 64 Mi characters (no line break): not a CSV file\n"
+    p = uwb("info", blob)
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", blob, "--algo", "ils")
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"

@@ -35,7 +35,7 @@ from uwbcli.io.schemas import (
     TOPIC_TRUTH,
     TOPIC_UNCERTAINTY,
 )
-from uwbcli.io.streams import display_name, is_mcap, open_binary_input
+from uwbcli.io.streams import csv_text, display_name, is_mcap, open_binary_input
 from uwbcli.model import Epoch, RangeTable
 from uwbcli.model.record import Record
 
@@ -186,11 +186,8 @@ def _stream_items(stream: io.BufferedReader, source: str, info: RangeLogInfo | N
     if is_mcap(stream):
         yield from from_mcap(stream, source, info)
     else:
-        text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
-        try:
+        with csv_text(stream, source) as text:
             yield from from_csv(text, source, info)
-        finally:
-            text.detach()
         if info is not None and stream.seekable():  # read to its end: was the last line complete?
             stream.seek(-1, io.SEEK_END)
             info.cut_last_line = stream.read(1) not in (b"\n", b"\r")

@@ -9,6 +9,7 @@ import stat
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager, suppress
+from itertools import chain
 from typing import IO, BinaryIO
 
 from uwbcli.errors import CLOSED_STDOUT, UwbError, UwbUsageError
@@ -48,6 +49,25 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
         raise UwbError("permission denied", source=path) from None
     with handle:
         yield handle
+
+
+MAX_LINE_CHARS = 64 << 20  # a CSV's first line: a header of 10^6 anchor columns is 7 MB
+
+
+@contextmanager
+def csv_text(stream: BinaryIO, source: str) -> Iterator[Iterator[str]]:
+    """The lines of a binary stream as UTF-8 text (bad bytes replaced, line ends kept for ``csv``), the stream
+    left open; a first line of over :data:`MAX_LINE_CHARS` characters (``/dev/zero``, a file without a line
+    break) is one :class:`UwbError`, not a read to the end of memory. The one text view of every CSV input."""
+    text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
+    try:
+        first = text.readline(MAX_LINE_CHARS + 1)
+        if len(first) > MAX_LINE_CHARS:
+            raise UwbError(f"the first line is longer than {MAX_LINE_CHARS >> 20} Mi characters (no line break): "
+                           "not a CSV file", source=source, line=1)
+        yield chain((first,) if first else (), text)
+    finally:
+        text.detach()
 
 
 def is_stream(path: str, std_fd: int) -> bool:

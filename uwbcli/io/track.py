@@ -25,7 +25,7 @@ from typing import IO, Any
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.schemas import TOPIC_TRACK
-from uwbcli.io.streams import display_name, is_mcap, open_binary_input
+from uwbcli.io.streams import csv_text, display_name, is_mcap, open_binary_input
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
 COUNT_COLUMNS = ("rejected",)  # whole numbers: written without decimals
@@ -279,9 +279,6 @@ def read_track(path: str, stream: io.BufferedReader | None = None) -> Track:
                                "poses are not read back)", source=source)
             columns = list(rows[0]) if rows else ["t", "tag", "x", "y"]
             return Track.from_rows(columns, rows)
-        text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
-        try:
+        with csv_text(stream, source) as text:
             columns, rows_iter = iter_csv_track(text, source)
             return Track.from_rows(columns, rows_iter)
-        finally:
-            text.detach()

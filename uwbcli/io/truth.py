@@ -11,7 +11,6 @@ of a polyline in order (repeat the first vertex at the end to close a loop).
 from __future__ import annotations
 
 import csv
-import io
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -20,7 +19,7 @@ from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import csv_rows, parse_number
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.site import check_coordinate
-from uwbcli.io.streams import display_name, open_binary_input, open_text_output
+from uwbcli.io.streams import csv_text, display_name, open_binary_input, open_text_output
 from uwbcli.model import check_id
 
 if TYPE_CHECKING:
@@ -76,19 +75,15 @@ class TruthTrajectory:
 
 def _cells(path: str) -> Iterator[tuple[int, list[str]]]:
     """(line number, cells) of every non-empty CSV row; the header first."""
-    with open_binary_input(path) as stream:
-        text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
-        try:
-            reader = csv.reader(text)
-            for row in csv_rows(reader, display_name(path)):
-                if not row or (len(row) == 1 and not row[0].strip()):
-                    continue
-                cells = [c.strip() for c in row]
-                if cells[0].startswith("\ufeff"):
-                    cells[0] = cells[0][1:]
-                yield reader.line_num, cells
-        finally:
-            text.detach()
+    with open_binary_input(path) as stream, csv_text(stream, display_name(path)) as text:
+        reader = csv.reader(text)
+        for row in csv_rows(reader, display_name(path)):
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
+            cells = [c.strip() for c in row]
+            if cells[0].startswith("\ufeff"):
+                cells[0] = cells[0][1:]
+            yield reader.line_num, cells
 
 
 def _header(path: str, expected: str) -> tuple[str, Iterator[tuple[int, list[str]]], list[str], tuple[str, ...]]:
