@@ -74,3 +74,10 @@ def test_a_csv_input_without_a_line_break_is_refused_at_64_mi_characters(uwb, tm
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", blob, "--algo", "ils")
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
+
+
+def test_plan_at_a_reference_path_names_no_option_plan_lacks(uwb):
+    p = uwb("plan", "--site", SIM / "site.json", "--at", SIM / "path.csv")  # said "pass it with --path": no such
+    assert p.returncode == 1 and p.stderr.decode() == (  # option in plan
+        f"uwb: error: {SIM / 'path.csv'}:1: header 'x,y' is a reference path, not a trajectory: --at takes a "
+        "trajectory t,x,y[,z] (plan has no --path)\n")

@@ -117,7 +117,7 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     at = None
     if at_path:
         from uwbcli.io.truth import read_truth_csv
-        truth = read_truth_csv(at_path)
+        truth = read_truth_csv(at_path, reference_path="--at takes a trajectory t,x,y[,z] (plan has no --path)")
         at = np.vstack([xyz[:, :2] for _, xyz in truth.tracks.values()])
     h = tag_height if tag_height is not None else site.tag_height
     opts = PlanOptions(room=(0.0, 0.0, room[0], room[1]) if room else None, cell_m=cell,

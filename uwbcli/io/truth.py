@@ -98,21 +98,20 @@ def _header(path: str, expected: str) -> tuple[str, Iterator[tuple[int, list[str
     return source, rows, header, tuple(h.lower() for h in header)
 
 
-def read_truth_csv(path: str) -> TruthTrajectory:
+def read_truth_csv(path: str, reference_path: str = "pass it with --path") -> TruthTrajectory:
     """Read a trajectory ``t,x,y[,z]`` or ``t,tag,x,y[,z]`` (``t`` in seconds, coordinates in metres).
 
     Per tag, rows out of time order are sorted (a note says how many were out of order), and rows with
     identical times are averaged into one sample (a note says how many) when they agree within
     :data:`DUPLICATE_TOLERANCE_M`; rows of one time further apart are an error naming the line and the time.
-    Every other defect is a
-    :class:`UwbError` naming the file and line.
+    Every other defect is a :class:`UwbError` naming the file and line (``reference_path``: the hint for an
+    ``x,y`` reference path given instead, as :func:`read_path_csv`'s ``trajectory``).
     """
     import numpy as np
 
     source, rows, header, head = _header(path, "'t,x,y[,z]' or 't,tag,x,y[,z]'")
     if head == PATH_HEADER:
-        raise UwbError("header 'x,y' is a reference path, not a trajectory: pass it with --path",
-                       source=source, line=1)
+        raise UwbError(f"header 'x,y' is a reference path, not a trajectory: {reference_path}", source=source, line=1)
     if head not in TRAJECTORY_HEADERS:
         raise UwbError(f"header must be 't,x,y[,z]' or 't,tag,x,y[,z]', found {','.join(header)!r}",
                        source=source, line=1)
