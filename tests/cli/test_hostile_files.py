@@ -81,3 +81,14 @@ def test_plan_at_a_reference_path_names_no_option_plan_lacks(uwb):
     assert p.returncode == 1 and p.stderr.decode() == (  # option in plan
         f"uwb: error: {SIM / 'path.csv'}:1: header 'x,y' is a reference path, not a trajectory: --at takes a "
         "trajectory t,x,y[,z] (plan has no --path)\n")
+
+
+def test_bench_plot_never_replaces_an_input_named_like_a_figure(uwb, tmp_path):
+    figures = tmp_path / "figs"
+    figures.mkdir()
+    truth = figures / "tracks.png"  # a truth file in the plot folder under a figure's name: replaced by the figure
+    truth.write_bytes((SIM / "truth.csv").read_bytes())
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils", "--plot", figures)
+    assert p.returncode == 1 and truth.read_bytes() == (SIM / "truth.csv").read_bytes()
+    assert p.stderr.decode() == (f"uwb: error: --plot {truth} is the input {truth} (the same file): writing it would "
+                                 "destroy the input; write elsewhere\n")

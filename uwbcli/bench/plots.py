@@ -303,12 +303,20 @@ def timing_figure(result: BenchResult) -> Any:
     return fig
 
 
+FIGURE_NAMES = ("tracks", "biases", "error_cdf", "error_time", "time_per_epoch")  # the file stems, in order
+
+
 def figures(result: BenchResult) -> dict[str, Any]:
-    """Every figure that applies, by file stem: tracks, biases (when a method estimates a bias), error_cdf,
-    error_time (when epochs were matched), time_per_epoch."""
-    out = {"tracks": tracks_figure(result), "biases": biases_figure(result), "error_cdf": error_cdf_figure(result),
-           "error_time": error_time_figure(result), "time_per_epoch": timing_figure(result)}
+    """Every figure that applies, by file stem (:data:`FIGURE_NAMES`): tracks, biases (when a method estimates a
+    bias), error_cdf, error_time (when epochs were matched), time_per_epoch."""
+    out = dict(zip(FIGURE_NAMES, (tracks_figure(result), biases_figure(result), error_cdf_figure(result),
+                                  error_time_figure(result), timing_figure(result))))
     return {name: fig for name, fig in out.items() if fig is not None}
+
+
+def figure_path(directory: str, name: str, fmt: str) -> str:
+    """Where :func:`write_all` saves the figure ``name``."""
+    return os.path.join(directory, f"{name}.{fmt}")
 
 
 def write_all(result: BenchResult, directory: str, fmt: str = "png", dpi: int = DPI) -> list[str]:
@@ -324,7 +332,7 @@ def write_all(result: BenchResult, directory: str, fmt: str = "png", dpi: int = 
 
     written = []
     for name, fig in figures(result).items():
-        path = os.path.join(directory, f"{name}.{fmt}")
+        path = figure_path(directory, name, fmt)
         with open_binary_output(path) as out:
             fig.savefig(out, dpi=dpi, format=fmt)
         written.append(path)

@@ -207,6 +207,9 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     refuse_input_as_output("-", named)  # the table (or a report) on stdout, appended to an input by `>>`
     if plot_dir and os.path.exists(plot_dir) and not os.path.isdir(plot_dir):  # found before the methods run
         raise click.UsageError(f"--plot {plot_dir}: is a file; --plot takes a folder for the figures")
+    many = bool(inputs) and (len(inputs) > 1 or inputs != list(log_paths))  # several logs, or a pattern
+    if plot_dir:  # a figure's file that is an input, a recording or a range log: refused now, not after the work
+        _refuse_figures_over(plot_dir, plot_format, inputs if many else [], named)
     if mcap_path and (runs or 1) > 1:
         raise click.UsageError("--mcap writes one run: use it without --monte-carlo (or --monte-carlo 1)")
 
@@ -231,7 +234,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
     if job is not None:
         warn_calibration_site(job.calibration, site_path)
-    if job is not None and (len(inputs) > 1 or inputs != list(log_paths)):  # several logs, or a pattern
+    if job is not None and many:
         if mcap_path:
             raise click.UsageError("--mcap writes one log's tracks: give one LOG")
         from uwbcli.cli.bench_output import bench_many
@@ -266,6 +269,21 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
 
     return scenario_preset(preset, seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise,
                            nlos_rate=nlos_rate)
+
+
+def _refuse_figures_over(plot_dir: str, fmt: str, logs: list[str], named: list[str | None]) -> None:
+    """Each figure ``--plot`` may write (``DIR/<name>.<fmt>``, with several ``logs`` ``DIR/<log name>/...``) that
+    exists already passes the output checks every output does (:func:`refuse_input_as_output`): a truth file
+    named ``tracks.png`` in DIR was replaced by the figure."""
+    from uwbcli.bench.plots import FIGURE_NAMES, figure_path
+    from uwbcli.io.many import unique_names
+    from uwbcli.io.streams import refuse_input_as_output
+
+    for folder in unique_names(logs, plot_dir) if logs else [plot_dir]:
+        for name in FIGURE_NAMES:
+            path = figure_path(folder, name, fmt)
+            if os.path.lexists(path):
+                refuse_input_as_output(path, named, what="--plot")
 
 
 def _single(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float, methods: list[str],
