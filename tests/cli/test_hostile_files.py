@@ -92,3 +92,16 @@ def test_bench_plot_never_replaces_an_input_named_like_a_figure(uwb, tmp_path):
     assert p.returncode == 1 and truth.read_bytes() == (SIM / "truth.csv").read_bytes()
     assert p.stderr.decode() == (f"uwb: error: --plot {truth} is the input {truth} (the same file): writing it would "
                                  "destroy the input; write elsewhere\n")
+
+
+def test_a_stray_quote_is_reported_at_its_line_not_at_the_end_of_the_file(uwb, tmp_path):
+    lines = (SIM / "walk.csv").read_text().splitlines()
+    log = tmp_path / "walk.csv"
+    log.write_text("\n".join([lines[0], '"' + lines[1], *lines[2:]]) + "\n")  # was reported at line 601
+    p = uwb("info", log)
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {log}:2: has 1 fields, the header has 5\n"
+    truth_lines = (SIM / "truth.csv").read_text().splitlines()
+    truth = tmp_path / "truth.csv"
+    truth.write_text("\n".join([*truth_lines[:3], '"' + truth_lines[3], *truth_lines[4:]]) + "\n")
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils")
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {truth}:4: has 1 fields, the header has 3\n"

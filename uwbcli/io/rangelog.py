@@ -20,7 +20,15 @@ from typing import Any, BinaryIO, Literal, TypeVar
 from uwbcli.errors import UwbError
 from uwbcli.io.epoch_fields import epoch_from_message
 from uwbcli.io.mcap_state import McapReadState
-from uwbcli.io.rangelog_csv import CsvLayout, csv_epoch, csv_layout, csv_range_tables, csv_rows, parse_number
+from uwbcli.io.rangelog_csv import (
+    CsvLayout,
+    csv_epoch,
+    csv_layout,
+    csv_range_tables,
+    csv_rows,
+    numbered_rows,
+    parse_number,
+)
 from uwbcli.io.ros_types import is_ros2_dir, ros_kind
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
@@ -119,10 +127,9 @@ def is_uwb_topic(topic: str) -> bool:
 def iter_csv_epochs(lines: Iterable[str], source: str, info: RangeLogInfo | None = None) -> Iterator[Epoch]:
     """Parse a wide CSV range log, validating every row; errors name the line and column."""
     reader = csv.reader(lines)
-    rows = csv_rows(reader, source)
-    layout = _csv_header(rows, source, info)
-    for row in rows:
-        epoch = csv_epoch(row, reader.line_num, layout, source)
+    layout = _csv_header(csv_rows(reader, source), source, info)
+    for line, row in numbered_rows(reader, source):
+        epoch = csv_epoch(row, line, layout, source)
         if epoch is not None:
             yield epoch
 

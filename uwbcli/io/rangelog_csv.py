@@ -55,6 +55,16 @@ def csv_rows(reader: Any, source: str, first_line: int = 0) -> Iterator[list[str
         yield row
 
 
+def numbered_rows(reader: Any, source: str, first_line: int = 0) -> Iterator[tuple[int, list[str]]]:
+    """(line, row) of :func:`csv_rows`, the line the row starts on: a quote left open runs a row over many lines,
+    and its error names where it opened (the reader's count is where the row ended: a stray quote on line 2 was
+    reported at the file's last line)."""
+    start = first_line + reader.line_num + 1
+    for row in csv_rows(reader, source, first_line):
+        yield start, row
+        start = first_line + reader.line_num + 1
+
+
 class CsvLayout(FrozenRecord):
     """What the header of a wide CSV range log says: its anchor columns, and whether a point and a raw column
     come with them."""
@@ -156,8 +166,8 @@ def _careful(lines: Iterable[str], layout: CsvLayout, source: str, line: int, ch
     reader = csv.reader(lines)
     epochs: list[Epoch] = []
     try:
-        for row in csv_rows(reader, source, line):
-            epoch = csv_epoch(row, line + reader.line_num, layout, source)
+        for row_line, row in numbered_rows(reader, source, line):
+            epoch = csv_epoch(row, row_line, layout, source)
             if epoch is not None:
                 epochs.append(epoch)
                 if len(epochs) == chunk:

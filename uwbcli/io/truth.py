@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from uwbcli.errors import UwbError
-from uwbcli.io.rangelog import csv_rows, parse_number
+from uwbcli.io.rangelog_csv import numbered_rows, parse_number
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.site import check_coordinate
 from uwbcli.io.streams import csv_text, display_name, open_binary_input, open_text_output
@@ -77,13 +77,13 @@ def _cells(path: str) -> Iterator[tuple[int, list[str]]]:
     """(line number, cells) of every non-empty CSV row; the header first."""
     with open_binary_input(path) as stream, csv_text(stream, display_name(path)) as text:
         reader = csv.reader(text)
-        for row in csv_rows(reader, display_name(path)):
+        for line, row in numbered_rows(reader, display_name(path)):
             if not row or (len(row) == 1 and not row[0].strip()):
                 continue
             cells = [c.strip() for c in row]
             if cells[0].startswith("\ufeff"):
                 cells[0] = cells[0][1:]
-            yield reader.line_num, cells
+            yield line, cells
 
 
 def _header(path: str, expected: str) -> tuple[str, Iterator[tuple[int, list[str]]], list[str], tuple[str, ...]]:
