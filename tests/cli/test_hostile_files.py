@@ -105,3 +105,14 @@ def test_a_stray_quote_is_reported_at_its_line_not_at_the_end_of_the_file(uwb, t
     truth.write_text("\n".join([*truth_lines[:3], '"' + truth_lines[3], *truth_lines[4:]]) + "\n")
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils")
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {truth}:4: has 1 fields, the header has 3\n"
+
+
+def test_one_reference_point_session_given_twice_is_an_error_not_twice_the_samples(uwb, tmp_path):
+    points = SIM / "calibration"  # the CSV and the MCAP of one session: every sample counted twice, exit 0
+    out = tmp_path / "cal.json"
+    p = uwb("calibrate", points / "calibration.csv", points / "calibration.mcap", "--site", SIM / "site.json",
+            "-o", out)
+    assert p.returncode == 1 and not out.exists()
+    assert p.stderr.decode() == (
+        f"uwb: error: {points / 'calibration.csv'}, {points / 'calibration.mcap'}: tag T0: 700 epoch(s) appear twice "
+        "(first at t=1765584000.004082): is one log given twice (e.g. walk.csv and walk.mcap)?\n")

@@ -19,7 +19,7 @@ import numpy as np
 
 from uwbcli.algorithms.integrity import IntegrityLimits
 from uwbcli.algorithms.robust import POINT_FIT_HUBER_K
-from uwbcli.calibrate.common import finite_or_none
+from uwbcli.calibrate.common import finite_or_none, time_order_once
 from uwbcli.calibrate.fit import GroupedFit, common_bias, distinct_counts, fit_grouped
 from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationTable, ChannelCalibration, Epoch, ErrorStats, RangeTable, Site
@@ -71,6 +71,9 @@ def calibrate_at_points(sessions: Iterable[tuple[str, Iterable[Epoch]]], site: S
         epochs.extend(labelled)
         unlabelled += ignored
     table = RangeTable.from_epochs(epochs)
+    for tag in table.tag_ids():  # one session given twice (p01.csv and p01.mcap): its samples would count twice
+        sub = table.select_tag(tag)
+        time_order_once(sub.t, sub.ranges, tag, source)
     from uwbcli.model.scale import scale_warnings
 
     warnings: list[str] = scale_warnings(site, table.ranges, None, source, table.anchors)  # ranges in mm: said first

@@ -16,7 +16,7 @@ from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.progress import Progress, work_of
 from uwbcli.algorithms.robust import Loss
 from uwbcli.algorithms.selfcal import SelfCalResult, self_calibrate
-from uwbcli.calibrate.common import finite_or_none
+from uwbcli.calibrate.common import finite_or_none, time_order_once
 from uwbcli.errors import UwbError
 from uwbcli.model import CalibrationTable, ChannelCalibration, Epoch, ErrorStats, RangeTable, Site
 
@@ -171,11 +171,5 @@ def _tag_walk(sub: RangeTable, site: Site, tag: str, source: str | None
     for k, a in enumerate(sub.anchors):
         if a in site.anchors:
             r[:, ids.index(a)] = sub.ranges[:, k]
-    order = np.argsort(sub.t, kind="stable")
-    ts, rs = sub.t[order], r[order]
-    same = np.flatnonzero((np.diff(ts) == 0) & np.all((rs[1:] == rs[:-1]) | (np.isnan(rs[1:]) & np.isnan(rs[:-1])),
-                                                         axis=1))
-    if len(same):
-        raise UwbError(f"tag {tag}: {len(same)} epoch(s) appear twice (first at t={ts[same[0]]:.6f}): is one "
-                       f"log given twice (e.g. walk.csv and walk.mcap)?", source=source)
-    return ts, rs, [sub.points[k] for k in order]
+    order = time_order_once(sub.t, r, tag, source)
+    return sub.t[order], r[order], [sub.points[k] for k in order]
