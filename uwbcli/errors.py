@@ -9,6 +9,15 @@ from __future__ import annotations
 import errno
 
 
+_CONTROL = {c: f"\\x{c:02x}" for c in (*range(32), 127)} | {9: "\\t", 10: "\\n", 13: "\\r"}
+
+
+def one_line(name: str) -> str:
+    """A file name as an error names it: control characters escaped (``\\n``, ``\\x1b``), so a name holding a
+    line break or a terminal escape still gives one line (non-ASCII letters are kept)."""
+    return name.translate(_CONTROL)
+
+
 class UwbError(Exception):
     """An expected failure a user can cause, located as precisely as known.
 
@@ -34,7 +43,7 @@ class UwbError(Exception):
     def __str__(self) -> str:
         where = ""
         if self.source is not None:
-            where = self.source
+            where = one_line(self.source)
             if self.line is not None:
                 where += f":{self.line}"
             where += ": "

@@ -116,3 +116,12 @@ def test_one_reference_point_session_given_twice_is_an_error_not_twice_the_sampl
     assert p.stderr.decode() == (
         f"uwb: error: {points / 'calibration.csv'}, {points / 'calibration.mcap'}: tag T0: 700 epoch(s) appear twice "
         "(first at t=1765584000.004082): is one log given twice (e.g. walk.csv and walk.mcap)?\n")
+
+
+def test_a_file_name_with_a_line_break_or_an_escape_gives_one_error_line(uwb, tmp_path):
+    log = tmp_path / "walk\n\x1b[31mred.csv"  # the name split the error over two lines, the escape reached the terminal
+    log.write_text("t,tag,A0\n")
+    p = uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "track.csv")
+    assert p.returncode == 1
+    assert p.stderr.decode() == (f"uwb: error: {tmp_path}/walk\\n\\x1b[31mred.csv: no epochs: the CSV has a header "
+                                 "but no rows\n")
