@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import errno
 
-
 _CONTROL = {c: f"\\x{c:02x}" for c in (*range(32), 127)} | {9: "\\t", 10: "\\n", 13: "\\r"}
 
 

@@ -88,7 +88,8 @@ def test_bench_plot_never_replaces_an_input_named_like_a_figure(uwb, tmp_path):
     figures.mkdir()
     truth = figures / "tracks.png"  # a truth file in the plot folder under a figure's name: replaced by the figure
     truth.write_bytes((SIM / "truth.csv").read_bytes())
-    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils", "--plot", figures)
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils",
+            "--plot", figures)
     assert p.returncode == 1 and truth.read_bytes() == (SIM / "truth.csv").read_bytes()
     assert p.stderr.decode() == (f"uwb: error: --plot {truth} is the input {truth} (the same file): writing it would "
                                  "destroy the input; write elsewhere\n")
