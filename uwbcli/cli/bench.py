@@ -169,15 +169,13 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     error line naming it; the report pools the others (its logs list names them) and the exit code is 1.
     """
     from uwbcli.io.many import expand_inputs
+    from uwbcli.io.streams import refuse_shared_output
 
     inputs = expand_inputs(log_paths)
     log_path = inputs[0] if inputs else None
     methods = _methods(algo)
     gates = _gates(fail_above)
-    on_stdout = [name for name, path in (("--json", json_path), ("--markdown", markdown_path),
-                                         ("--mcap", mcap_path)) if path == "-"]
-    if len(on_stdout) > 1:
-        raise click.UsageError(f"{on_stdout[0]} - and {on_stdout[1]} - cannot both take stdout")
+    refuse_shared_output({"--json": json_path, "--markdown": markdown_path, "--mcap": mcap_path})  # stdout, a file
     refuse_unless_mcap("mcap" if mcap_path else None, "mcap_compression", hint="--mcap OUT.mcap")
     simulated = simulate or runs is not None
     if simulated and inputs:
@@ -210,6 +208,9 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     refuse_input_as_output("-", named)  # the table (or a report) on stdout, appended to an input by `>>`
     if plot_dir and os.path.exists(plot_dir) and not os.path.isdir(plot_dir):  # found before the methods run
         raise click.UsageError(f"--plot {plot_dir}: is a file; --plot takes a folder for the figures")
+    many = bool(inputs) and (len(inputs) > 1 or inputs != list(log_paths))  # several logs, or a pattern
+    if plot_dir:  # a figure's file that is an input, a recording or a range log: refused now, not after the work
+        _refuse_figures_over(plot_dir, plot_format, inputs if many else [], named)
     if mcap_path and (runs or 1) > 1:
         raise click.UsageError("--mcap writes one run: use it without --monte-carlo (or --monte-carlo 1)")
 
@@ -234,7 +235,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         tag_height, repeat, smooth, scoring)  # type: ignore[arg-type]
     if job is not None:
         warn_calibration_site(job.calibration, site_path)
-    if job is not None and (len(inputs) > 1 or inputs != list(log_paths)):  # several logs, or a pattern
+    if job is not None and many:
         if mcap_path:
             raise click.UsageError("--mcap writes one log's tracks: give one LOG")
         from uwbcli.cli.bench_output import bench_many
@@ -269,6 +270,21 @@ def _scenario(seed: int, duration: float, rate: float, noise: float | None, nlos
 
     return scenario_preset(preset, seed=seed, duration_s=duration, rate_hz=rate, noise_std_m=noise,
                            nlos_rate=nlos_rate)
+
+
+def _refuse_figures_over(plot_dir: str, fmt: str, logs: list[str], named: list[str | None]) -> None:
+    """Each figure ``--plot`` may write (``DIR/<name>.<fmt>``, with several ``logs`` ``DIR/<log name>/...``) that
+    exists already passes the output checks every output does (:func:`refuse_input_as_output`): a truth file
+    named ``tracks.png`` in DIR was replaced by the figure."""
+    from uwbcli.bench.plots import FIGURE_NAMES, figure_path
+    from uwbcli.io.many import unique_names
+    from uwbcli.io.streams import refuse_input_as_output
+
+    for folder in unique_names(logs, plot_dir) if logs else [plot_dir]:
+        for name in FIGURE_NAMES:
+            path = figure_path(folder, name, fmt)
+            if os.path.lexists(path):
+                refuse_input_as_output(path, named, what="--plot")
 
 
 def _single(seed: int, duration: float, rate: float, noise: float | None, nlos_rate: float, methods: list[str],

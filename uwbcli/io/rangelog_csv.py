@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import re
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from itertools import chain, islice, repeat
 from typing import Any
@@ -54,6 +55,16 @@ def csv_rows(reader: Any, source: str, first_line: int = 0) -> Iterator[list[str
         yield row
 
 
+def numbered_rows(reader: Any, source: str, first_line: int = 0) -> Iterator[tuple[int, list[str]]]:
+    """(line, row) of :func:`csv_rows`, the line the row starts on: a quote left open runs a row over many lines,
+    and its error names where it opened (the reader's count is where the row ended: a stray quote on line 2 was
+    reported at the file's last line)."""
+    start = first_line + reader.line_num + 1
+    for row in csv_rows(reader, source, first_line):
+        yield start, row
+        start = first_line + reader.line_num + 1
+
+
 class CsvLayout(FrozenRecord):
     """What the header of a wide CSV range log says: its anchor columns, and whether a point and a raw column
     come with them."""
@@ -88,9 +99,9 @@ def csv_layout(header: list[str], source: str) -> CsvLayout:
         raise UwbError("header names no anchor column", source=source, line=1)
     for name in anchor_cols:
         check_anchor_id(name, source, 1)
-    duplicates = {a for a in anchor_cols if anchor_cols.count(a) > 1}
+    duplicates = [a for a, n in Counter(anchor_cols).items() if n > 1]  # not list.count a column: 1e5 took 267 s
     if duplicates:
-        raise UwbError(f"anchor column {sorted(duplicates)[0]!r} appears twice", source=source, line=1)
+        raise UwbError(f"anchor column {min(duplicates)!r} appears twice", source=source, line=1)
     return CsvLayout(list(anchor_cols), has_point, has_raw)
 
 
@@ -155,8 +166,8 @@ def _careful(lines: Iterable[str], layout: CsvLayout, source: str, line: int, ch
     reader = csv.reader(lines)
     epochs: list[Epoch] = []
     try:
-        for row in csv_rows(reader, source, line):
-            epoch = csv_epoch(row, line + reader.line_num, layout, source)
+        for row_line, row in numbered_rows(reader, source, line):
+            epoch = csv_epoch(row, row_line, layout, source)
             if epoch is not None:
                 epochs.append(epoch)
                 if len(epochs) == chunk:

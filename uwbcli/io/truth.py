@@ -11,16 +11,15 @@ of a polyline in order (repeat the first vertex at the end to close a loop).
 from __future__ import annotations
 
 import csv
-import io
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from uwbcli.errors import UwbError
-from uwbcli.io.rangelog import csv_rows, parse_number
+from uwbcli.io.rangelog_csv import numbered_rows, parse_number
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.site import check_coordinate
-from uwbcli.io.streams import display_name, open_binary_input, open_text_output
+from uwbcli.io.streams import csv_text, display_name, open_binary_input, open_text_output
 from uwbcli.model import check_id
 
 if TYPE_CHECKING:
@@ -76,19 +75,15 @@ class TruthTrajectory:
 
 def _cells(path: str) -> Iterator[tuple[int, list[str]]]:
     """(line number, cells) of every non-empty CSV row; the header first."""
-    with open_binary_input(path) as stream:
-        text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
-        try:
-            reader = csv.reader(text)
-            for row in csv_rows(reader, display_name(path)):
-                if not row or (len(row) == 1 and not row[0].strip()):
-                    continue
-                cells = [c.strip() for c in row]
-                if cells[0].startswith("\ufeff"):
-                    cells[0] = cells[0][1:]
-                yield reader.line_num, cells
-        finally:
-            text.detach()
+    with open_binary_input(path) as stream, csv_text(stream, display_name(path)) as text:
+        reader = csv.reader(text)
+        for line, row in numbered_rows(reader, display_name(path)):
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
+            cells = [c.strip() for c in row]
+            if cells[0].startswith("\ufeff"):
+                cells[0] = cells[0][1:]
+            yield line, cells
 
 
 def _header(path: str, expected: str) -> tuple[str, Iterator[tuple[int, list[str]]], list[str], tuple[str, ...]]:
@@ -103,21 +98,20 @@ def _header(path: str, expected: str) -> tuple[str, Iterator[tuple[int, list[str
     return source, rows, header, tuple(h.lower() for h in header)
 
 
-def read_truth_csv(path: str) -> TruthTrajectory:
+def read_truth_csv(path: str, reference_path: str = "pass it with --path") -> TruthTrajectory:
     """Read a trajectory ``t,x,y[,z]`` or ``t,tag,x,y[,z]`` (``t`` in seconds, coordinates in metres).
 
     Per tag, rows out of time order are sorted (a note says how many were out of order), and rows with
     identical times are averaged into one sample (a note says how many) when they agree within
     :data:`DUPLICATE_TOLERANCE_M`; rows of one time further apart are an error naming the line and the time.
-    Every other defect is a
-    :class:`UwbError` naming the file and line.
+    Every other defect is a :class:`UwbError` naming the file and line (``reference_path``: the hint for an
+    ``x,y`` reference path given instead, as :func:`read_path_csv`'s ``trajectory``).
     """
     import numpy as np
 
     source, rows, header, head = _header(path, "'t,x,y[,z]' or 't,tag,x,y[,z]'")
     if head == PATH_HEADER:
-        raise UwbError("header 'x,y' is a reference path, not a trajectory: pass it with --path",
-                       source=source, line=1)
+        raise UwbError(f"header 'x,y' is a reference path, not a trajectory: {reference_path}", source=source, line=1)
     if head not in TRAJECTORY_HEADERS:
         raise UwbError(f"header must be 't,x,y[,z]' or 't,tag,x,y[,z]', found {','.join(header)!r}",
                        source=source, line=1)
@@ -205,9 +199,9 @@ def _agree(source: str, label: str, times: np.ndarray, xyz: np.ndarray, lines: n
 
 def read_path_csv(path: str, at_least: int = 2, what: str = "a path", trajectory: str = "pass it with --truth"
                   ) -> np.ndarray:
-    """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 vertices; (k, 2). (The same
-    file of positions for other uses: ``at_least`` rows, ``what`` they are, ``trajectory`` the hint for a
-    trajectory file given instead: `uwb plan --candidates`.)"""
+    """Read a reference path: header ``x,y``, one polyline vertex per row, at least 2 distinct vertices; (k, 2).
+    (The same file of positions for other uses: ``at_least`` distinct rows, ``what`` they are, ``trajectory`` the
+    hint for a trajectory file given instead: `uwb plan --candidates`.)"""
     import numpy as np
 
     source, rows, header, head = _header(path, "'x,y'")
@@ -220,7 +214,10 @@ def read_path_csv(path: str, at_least: int = 2, what: str = "a path", trajectory
             raise UwbError(f"has {len(cells)} fields, the header has 2", source=source, line=line)
         vertices.append([check_coordinate(parse_number(cell, source, line, name), source, name, line)
                          for cell, name in zip(cells, "xy")])
-    if len(vertices) < at_least:
-        raise UwbError(f"{what} needs at least {at_least} {'vertices' if at_least > 1 else 'row'}, has "
-                       f"{len(vertices)}", source=source)
-    return np.asarray(vertices, dtype=float)
+    out = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    distinct = len(np.unique(out, axis=0))  # a path of one point repeated has no length: errors to a point
+    if distinct < at_least:
+        rows_note = f" ({len(vertices)} rows)" if distinct < len(vertices) else ""
+        raise UwbError(f"{what} needs at least {at_least} {'distinct vertices' if at_least > 1 else 'row'}, has "
+                       f"{distinct}{rows_note}", source=source)
+    return out

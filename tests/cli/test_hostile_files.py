@@ -1,0 +1,128 @@
+"""Hostile and broken files through the installed ``uwb`` (the twelfth red team): each input is a real file made
+from the samples, each answer one line naming the file, exit 1, and nothing of the user's lost."""
+
+from __future__ import annotations
+
+import time
+
+from tests.conftest import SAMPLES
+
+SIM = SAMPLES / "sim"
+
+
+def test_a_header_of_thirty_thousand_anchor_columns_is_read_in_linear_time(uwb, tmp_path):
+    n = 30_000  # the duplicate-column check was quadratic: 26 s here, 267 s at 10^5 columns
+    log = tmp_path / "wide.csv"
+    log.write_text("t,tag," + ",".join(f"X{i}" for i in range(n)) + "\n1.0,T0" + ",1" * n + "\n")
+    start = time.monotonic()
+    p = uwb("info", log)
+    assert p.returncode == 0, p.stderr.decode()
+    assert time.monotonic() - start < 8
+    log.write_text("t,tag," + ",".join(f"X{i}" for i in range(n)) + ",X7\n")
+    p = uwb("info", log)
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {log}:1: anchor column 'X7' appears twice\n"
+
+
+def test_two_bench_reports_at_one_file_are_a_usage_error_before_any_work(uwb, tmp_path):
+    report = tmp_path / "report.md"  # --markdown's report was replaced by --json's, exit 0
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
+            "--markdown", report, "--json", f"{tmp_path}/./report.md")
+    assert p.returncode == 2 and not report.exists()
+    assert p.stderr.decode().endswith(f"--json and --markdown both write to the file {report}: "
+                                      "give them different places\n")
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
+            "--markdown", "-", "--json", "-")
+    assert p.returncode == 2 and b"--json and --markdown both write to stdout" in p.stderr
+
+
+def test_a_static_walk_writes_no_calibration_table_and_keeps_the_output(uwb, tmp_path):
+    p = uwb("simulate", "-d", tmp_path, "--static", "5", "4", "--log-format", "csv")
+    assert p.returncode == 0, p.stderr.decode()
+    out = tmp_path / "cal.json"
+    out.write_text('{"mine": 1}\n')  # the table was written with no channel (exit 0), which every reader refuses
+    p = uwb("calibrate", "--from-walk", tmp_path / "walk.csv", "--site", tmp_path / "site.json", "-o", out)
+    assert p.returncode == 1 and out.read_text() == '{"mine": 1}\n'
+    err = p.stderr.decode().splitlines()
+    assert "the tag hardly moved" in err[0] and err[-1] == (
+        f"uwb: error: {out}: no channel's errors could be estimated (the warnings say why): a calibration table "
+        "without channels is not written (no reader takes one)")
+
+
+def test_a_reference_path_of_one_point_repeated_is_an_error(uwb, tmp_path):
+    path = tmp_path / "path.csv"
+    path.write_text("x,y\n2.8,1.52\n2.8,1.52\n2.8,1.52\n")  # was scored: every error the distance to one point
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--path", path, "--algo", "ils")
+    assert p.returncode == 1 and not p.stdout
+    assert p.stderr.decode() == f"uwb: error: {path}: a path needs at least 2 distinct vertices, has 1 (3 rows)\n"
+
+
+def test_a_site_file_beyond_64_mib_is_refused_without_reading_it_all(uwb, tmp_path):
+    site = tmp_path / "site.json"
+    with open(site, "wb") as f:  # sparse: 65 MiB of NUL bytes (--site /dev/zero was read until 24 GB, killed)
+        f.truncate(65 << 20)
+    p = uwb("localize", SIM / "walk.csv", "--site", site, "--algo", "ils")
+    assert p.returncode == 1 and not p.stdout
+    assert p.stderr.decode() == f"uwb: error: {site}: larger than 64 MiB: not a site, calibration table or report\n"
+
+
+def test_a_csv_input_without_a_line_break_is_refused_at_64_mi_characters(uwb, tmp_path):
+    blob = tmp_path / "blob.csv"
+    with open(blob, "wb") as f:  # sparse, no line break: `uwb info /dev/zero` was read until a MemoryError traceback
+        f.truncate(65 << 20)
+    line = f"{blob}:1: the first line is longer than 64 Mi characters (no line break): not a CSV file\n"
+    p = uwb("info", blob)
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", blob, "--algo", "ils")
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
+
+
+def test_plan_at_a_reference_path_names_no_option_plan_lacks(uwb):
+    p = uwb("plan", "--site", SIM / "site.json", "--at", SIM / "path.csv")  # said "pass it with --path": no such
+    assert p.returncode == 1 and p.stderr.decode() == (  # option in plan
+        f"uwb: error: {SIM / 'path.csv'}:1: header 'x,y' is a reference path, not a trajectory: --at takes a "
+        "trajectory t,x,y[,z] (plan has no --path)\n")
+
+
+def test_bench_plot_never_replaces_an_input_named_like_a_figure(uwb, tmp_path):
+    figures = tmp_path / "figs"
+    figures.mkdir()
+    truth = figures / "tracks.png"  # a truth file in the plot folder under a figure's name: replaced by the figure
+    truth.write_bytes((SIM / "truth.csv").read_bytes())
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils",
+            "--plot", figures)
+    assert p.returncode == 1 and truth.read_bytes() == (SIM / "truth.csv").read_bytes()
+    assert p.stderr.decode() == (f"uwb: error: --plot {truth} is the input {truth} (the same file): writing it would "
+                                 "destroy the input; write elsewhere\n")
+
+
+def test_a_stray_quote_is_reported_at_its_line_not_at_the_end_of_the_file(uwb, tmp_path):
+    lines = (SIM / "walk.csv").read_text().splitlines()
+    log = tmp_path / "walk.csv"
+    log.write_text("\n".join([lines[0], '"' + lines[1], *lines[2:]]) + "\n")  # was reported at line 601
+    p = uwb("info", log)
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {log}:2: has 1 fields, the header has 5\n"
+    truth_lines = (SIM / "truth.csv").read_text().splitlines()
+    truth = tmp_path / "truth.csv"
+    truth.write_text("\n".join([*truth_lines[:3], '"' + truth_lines[3], *truth_lines[4:]]) + "\n")
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils")
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {truth}:4: has 1 fields, the header has 3\n"
+
+
+def test_one_reference_point_session_given_twice_is_an_error_not_twice_the_samples(uwb, tmp_path):
+    points = SIM / "calibration"  # the CSV and the MCAP of one session: every sample counted twice, exit 0
+    out = tmp_path / "cal.json"
+    p = uwb("calibrate", points / "calibration.csv", points / "calibration.mcap", "--site", SIM / "site.json",
+            "-o", out)
+    assert p.returncode == 1 and not out.exists()
+    assert p.stderr.decode() == (
+        f"uwb: error: {points / 'calibration.csv'}, {points / 'calibration.mcap'}: tag T0: 700 epoch(s) appear twice "
+        "(first at t=1765584000.004082): is one log given twice (e.g. walk.csv and walk.mcap)?\n")
+
+
+def test_a_file_name_with_a_line_break_or_an_escape_gives_one_error_line(uwb, tmp_path):
+    log = tmp_path / "walk\n\x1b[31mred.csv"  # the name split the error over two lines, the escape reached the terminal
+    log.write_text("t,tag,A0\n")
+    p = uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "track.csv")
+    assert p.returncode == 1
+    assert p.stderr.decode() == (f"uwb: error: {tmp_path}/walk\\n\\x1b[31mred.csv: no epochs: the CSV has a header "
+                                 "but no rows\n")
