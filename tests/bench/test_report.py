@@ -112,3 +112,47 @@ def test_optional_channel_figures_in_json_table_and_gates():
     assert report.gate_failures(res, [("channel_bias_max_m", 0.01)]) == ["ils: channel_bias_max_m = 0.04 > 0.01"]
     assert report.gate_failures(tiny_result(), [("channel_scale_max", 0.01)]) == [
         "no method reports channel_scale_max, limit 0.01"]
+
+
+def sigma_result(spec=None, sigma=0.1):
+    """ils (sx = sy = sigma) 0.4 m off in y, 0.3 m off in x, on the truth; ekf-c without sigma columns."""
+    t = np.array([0.0, 1.0, 2.0])
+    table = RangeTable(t=t, tags=["T0"] * 3, anchors=list(SITE.anchors), ranges=np.full((3, 4), 2.0),
+                       points=[None] * 3)
+    truth = TruthTrajectory("truth.csv", {None: (t, np.tile([2.0, 2.0], (3, 1)))}, 2, 3)
+    ils = MethodTrack("ils", "model-free", {"x": np.array([2.0, 2.3, 2.0]), "y": np.array([2.4, 2.0, 2.0]),
+                                            "sx": np.full(3, sigma), "sy": np.full(3, sigma),
+                                            "status": ["ok"] * 3}, [1e-6])
+    bare = MethodTrack("ekf-c", "filter", {"x": np.full(3, 2.0), "y": np.full(3, 2.0), "status": ["ok"] * 3}, [1e-6])
+    return bench_tracks([ils, bare], table, SITE, spec or TruthSpec(trajectory=truth), log="log.csv",
+                        site_name="site.json", tuning=Tuning(), repeat=1)
+
+
+def test_honest_sigma_figures_in_json_table_pooled_and_gates():
+    from uwbcli.bench.files import pool_results
+
+    res = sigma_result()
+    ils = res.method("ils")
+    # the ok fixes' errors in their sigmas: 4, 3 (not beyond 3), 0
+    assert ils.stats["sigma_beyond3_share"] == pytest.approx(1 / 3)
+    assert ils.stats["sigma_ratio_median"] == pytest.approx(3.0)
+    assert "sigma_beyond3_share" not in res.method("ekf-c").stats  # no sigma columns: no figure
+    doc = report.to_json(res)
+    by = {m["name"]: m for m in doc["methods"]}
+    assert list(by["ekf-c"])[len(report.METHOD_KEYS):] == ["sigma_beyond3_share", "sigma_ratio_median"]
+    assert by["ekf-c"]["sigma_beyond3_share"] is None and by["ils"]["sigma_ratio_median"] == pytest.approx(3.0)
+    headers, rows = report.table_rows(res)
+    row = {r[0]: dict(zip(headers, r)) for r in rows}
+    assert row["ils"]["ok >3σ %"] == "33.33" and row["ils"]["ok |e|/σ med"] == "3.00" and row["ekf-c"]["ok >3σ %"] == "-"
+    assert report.gate_failures(res, [("sigma_beyond3_share", 0.0054)]) == [
+        "ils: sigma_beyond3_share = 0.3333 > 0.0054"]
+    pooled = pool_results([res, sigma_result(sigma=1.0)])  # both logs' ok fixes together, not the larger share
+    assert pooled.method("ils").stats["sigma_beyond3_share"] == pytest.approx(1 / 6)
+    assert pooled.method("ils").stats["sigma_ratio_median"] == pytest.approx(0.35)  # 0, 0, .3, .4, 3, 4
+    assert pooled.method("ils").sigma_ratio is not None and len(pooled.method("ils").sigma_ratio) == 6
+
+
+def test_no_honest_sigma_figures_against_a_path():
+    # a reference path gives a distance, not the error per axis
+    res = sigma_result(TruthSpec(path=np.array([[0.0, 2.0], [4.0, 2.0]]), path_source="path.csv"))
+    assert "sigma_beyond3_share" not in res.method("ils").stats and report.optional_keys(res.methods) == []

@@ -33,8 +33,10 @@ def test_json_report_keys_are_stable(uwb, tmp_path):
     assert doc["format"] == "uwb-bench/1"
     assert list(doc["truth"]) == TRUTH_KEYS
     assert doc["truth"]["kind"] == "trajectory" and doc["truth"]["matched"] == doc["epochs"] == 600
-    # issue 13: the model-free methods are robust by default, so their `rejected` count is reported
-    assert [[k for k in m if k != "rejected"] for m in doc["methods"]] == [METHOD_KEYS] * 3
+    # then the optional keys: every method has sigma columns (honest sigmas), and the model-free methods are
+    # robust by default (issue 13), so their `rejected` count is reported
+    assert [list(m) for m in doc["methods"]] == [METHOD_KEYS + ["sigma_beyond3_share", "sigma_ratio_median",
+                                                                "rejected"]] * 3
     rmse = [m["rmse_m"] for m in doc["methods"]]
     assert rmse == sorted(rmse) and {m["name"] for m in doc["methods"]} == {"ils", "dsrm", "ekf-c"}
     for m in doc["methods"]:
@@ -233,3 +235,22 @@ def test_statuses_counted_scored_set_explicit_and_worst_ok_fix_gated(uwb):
     scored_all = doc_all["methods"][0]
     assert scored_all["ok_fixes"] == ils["ok_fixes"]  # the same fixes, scored whatever their status
     assert scored_all["rmse_m"] != ils["rmse_m"]
+
+
+def test_honest_sigmas_on_a_simulated_walk(uwb):
+    # the shipped simulated walk (3 anchors, Table 1's channel errors): with its true errors as the calibration
+    # every method's ok fixes stay within their sigmas as honest Gaussian ones do (at most 0.54 % beyond 3
+    # sigma, median max(|ex|/sx, |ey|/sy) 0.67-1.05); uncalibrated, the sigmas (range noise only) do not say
+    # the channels' biases: most ok fixes are beyond 3 sigma
+    names = "ekf,ekf-c,ekf-ec"
+    raw = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-"))
+    cal = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-",
+                                 "--calibration", str(SIM / "errors.json"), "--fail-above", "sigma_beyond3_share=0.0054"))
+    assert raw.returncode == 0 and cal.returncode == 0, (raw.stderr.decode(), cal.stderr.decode())
+    before = {m["name"]: m for m in json.loads(raw.stdout)["methods"]}
+    after = {m["name"]: m for m in json.loads(cal.stdout)["methods"]}
+    for name in names.split(","):
+        assert after[name]["sigma_beyond3_share"] <= 0.0054 and 0.67 <= after[name]["sigma_ratio_median"] <= 1.05
+        assert before[name]["sigma_ratio_median"] > 1.5
+    assert before["ekf"]["sigma_beyond3_share"] > 0.5 and before["ekf-c"]["sigma_beyond3_share"] > 0.5
+    assert "ok >3σ %".encode() in raw.stderr  # the table's column (on stderr: the JSON has stdout)

@@ -2,8 +2,8 @@
 a Dask worker), and several logs' results pooled into one.
 
 The pooled result is a :class:`BenchResult` like a single log's (so it has the same report, table and gates):
-its error figures are over every file's scored fixes together, its counts the files' sums, ``max_ok_error_m``
-the largest, ``time_per_epoch_us`` the files' values weighted by their epochs, ``crlb_rmse_m`` the RMS of the
+its error figures are over every file's scored fixes together (the honest-sigma figures over every file's ok
+fixes together), its counts the files' sums, ``max_ok_error_m`` the largest, ``time_per_epoch_us`` the files' values weighted by their epochs, ``crlb_rmse_m`` the RMS of the
 bound over every scored fix, and each reference point's mean-position error the error of the mean over every
 fix at that point (:func:`uwbcli.bench.points.pool_point_errors`). ``pcrlb_rmse_m`` is not pooled (null).
 """
@@ -19,7 +19,7 @@ from uwbcli.bench import MAX_GAP_S, MAX_REPEAT
 from uwbcli.bench.crlb import rms
 from uwbcli.bench.points import pool_point_errors
 from uwbcli.bench.result import BenchResult, MethodResult, TruthInfo
-from uwbcli.bench.stats import COUNT_STATS, Scoring, Stat, error_stats
+from uwbcli.bench.stats import COUNT_STATS, Scoring, Stat, error_stats, sigma_stats
 from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.parallel import SEQUENTIAL, Failures, Workers
 
@@ -211,6 +211,9 @@ def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
     crlb = np.concatenate([m.crlb for m in parts])
     stats[Stat.CRLB.value] = rms(crlb[scored])
     stats[Stat.PCRLB.value] = float("nan")
+    ratios = [m.sigma_ratio for m in parts if m.sigma_ratio is not None]
+    if ratios:  # honest sigmas: over every log's ok fixes together
+        stats.update(sigma_stats(np.concatenate(ratios)))
     for key in {k for m in parts for k in m.stats} - set(stats):  # optional figures: rejected sums, channels max
         values = [m.stats[key] for m in parts if key in m.stats and m.stats[key] == m.stats[key]]
         stats[key] = (sum(values) if key == "rejected" else max(values)) if values else float("nan")
@@ -223,7 +226,8 @@ def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
     return MethodResult(name=name, family=first.family, stats=stats, t=np.zeros(0), tags=[], xy=np.zeros((0, 2)),
                         status=[], errors=errors, crlb=crlb, scored=scored,
                         crlb_model=models.pop() if len(models) == 1 else "mixed", statuses=statuses,
-                        point_errors=pool_point_errors([m.point_errors for m in parts]))
+                        point_errors=pool_point_errors([m.point_errors for m in parts]),
+                        sigma_ratio=np.concatenate(ratios) if ratios else None)
 
 
 def pool_results(results: Sequence[BenchResult]) -> BenchResult:

@@ -18,7 +18,9 @@ Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is writ
 track status). Optional figures
 (:data:`~uwbcli.bench.stats.OPTIONAL_KEYS`): when a method reports rejected ranges (a robust loss, a gate),
 every method gets a key ``rejected`` (its total, or null); when the channels' true errors are known and a method
-estimates them (selfcal), every method gets ``channel_bias_max_m`` and ``channel_scale_max`` (or null).
+estimates them (selfcal), every method gets ``channel_bias_max_m`` and ``channel_scale_max`` (or null); when a
+method has sigma columns and the truth both axes (a trajectory, the points), every method gets
+``sigma_beyond3_share`` and ``sigma_ratio_median`` (its ok fixes' errors in their own sigmas, or null).
 With the reference points' truth (``truth.kind`` "points") every method also has ``point_errors``, each
 labelled point's mean-position error (:mod:`uwbcli.bench.points`).
 ``--smooth`` rows are methods named ``<filter>+rts`` (family "smoother") with the same keys. Methods are
@@ -41,6 +43,8 @@ from uwbcli.bench.stats import (
     OPTIONAL_KEYS,
     OPTIONAL_LABELS,
     REJECTED,
+    SIGMA_BEYOND3,
+    SIGMA_RATIO_MEDIAN,
     STAT_LABELS,
     Stat,
 )
@@ -171,7 +175,13 @@ def table_rows(result: BenchResult, stats: Sequence[Stat] | None = None) -> tupl
 def _fmt_optional(key: str, v: float | None) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
-    return str(int(v)) if key == REJECTED else f"{v:.3f}" if key == CHANNEL_BIAS_MAX else f"{v:.4f}"
+    if key == REJECTED:
+        return str(int(v))
+    if key == SIGMA_BEYOND3:  # a share, shown in % as fix %
+        return f"{100 * v:.2f}"
+    if key == SIGMA_RATIO_MEDIAN:
+        return f"{v:.2f}"
+    return f"{v:.3f}" if key == CHANNEL_BIAS_MAX else f"{v:.4f}"
 
 
 def _markdown_table(headers: list[str], rows: list[list[str]]) -> str:

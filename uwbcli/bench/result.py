@@ -50,6 +50,7 @@ class MethodResult:
     crlb_model: str = ""  # which bound crlb is (uwbcli.bench.bounds.BoundModel.label)
     statuses: dict[str, int] = field(default_factory=dict)  # status -> matched epochs with it
     point_errors: dict[str, dict[str, Any]] = field(default_factory=dict)  # points truth: bench/points.py
+    sigma_ratio: np.ndarray | None = None  # (matched,) the ok fixes' max(|ex|/sx, |ey|/sy), NaN elsewhere (stats.py)
 
     def stat(self, s: Stat | str) -> float:
         return self.stats[str(s)]

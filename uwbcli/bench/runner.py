@@ -16,7 +16,17 @@ from uwbcli.bench.channels import channel_errors
 from uwbcli.bench.crlb import bias_model_for, rms
 from uwbcli.bench.points import point_errors
 from uwbcli.bench.result import BenchResult, MethodResult, Progress
-from uwbcli.bench.stats import CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX, REJECTED, SCORINGS, Scoring, Stat, error_stats
+from uwbcli.bench.stats import (
+    CHANNEL_BIAS_MAX,
+    CHANNEL_SCALE_MAX,
+    REJECTED,
+    SCORINGS,
+    Scoring,
+    Stat,
+    error_stats,
+    sigma_ratios,
+    sigma_stats,
+)
 from uwbcli.bench.timing import SMOOTH_SUFFIX, MethodTrack, bench_names, time_method
 from uwbcli.bench.truth_match import TruthMatch, TruthSpec, match_truth
 from uwbcli.errors import UwbError
@@ -56,6 +66,12 @@ def score(track: MethodTrack, table: RangeTable, match: TruthMatch, bounds: Boun
     stats[Stat.SUSPECT_FIXES.value] = float((st == STATUS_SUSPECT).sum())
     stats[Stat.OTHER_FIXES.value] = float((fixed & (st != STATUS_OK) & (st != STATUS_SUSPECT)).sum())
     stats[Stat.MAX_OK_ERROR.value] = float(errors[ok].max()) if ok.any() else float("nan")
+    axis = match.axis_errors(xy)
+    ratio = None  # honest sigmas: the ok fixes' errors in their own sigmas (a trajectory or points truth)
+    if axis is not None and "sx" in cols and "sy" in cols:
+        sx, sy = (np.asarray(cols[k], dtype=float)[match.matched] for k in ("sx", "sy"))
+        ratio = sigma_ratios(axis, sx, sy, ok)
+        stats.update(sigma_stats(ratio))
     n = epochs_timed if epochs_timed is not None else len(table)
     per_epoch_us = [1e6 * s / n for s in track.seconds] if n else []
     stats[Stat.TIME_PER_EPOCH.value] = float(np.median(per_epoch_us)) if per_epoch_us else float("nan")
@@ -82,7 +98,7 @@ def score(track: MethodTrack, table: RangeTable, match: TruthMatch, bounds: Boun
     return MethodResult(name=track.name, family=track.family, stats=stats, t=np.asarray(table.t, dtype=float),
                         tags=table.tags, xy=xy, status=list(status), errors=errors,
                         crlb=bound, bias=bias_cols, times_us=per_epoch_us, scored=scored, crlb_model=model.label,
-                        statuses=counts, matched=np.asarray(match.matched, dtype=bool))
+                        statuses=counts, matched=np.asarray(match.matched, dtype=bool), sigma_ratio=ratio)
 
 
 def bench_tracks(tracks: Iterable[MethodTrack], table: RangeTable, site: Site, spec: TruthSpec, *,

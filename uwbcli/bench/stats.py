@@ -14,7 +14,15 @@ Definitions (``e`` = horizontal errors, metres, of the scored epochs that have a
   with status ``suspect`` (failed the integrity test), and the fixes with any other status (predicted, gated,
   reinitialised, ...); ``max_ok_error_m`` = the largest error among the ``ok`` fixes, whatever is scored;
 * ``crlb_undefined`` = scored fixes at which the method's own bound is not finite (too few ranges for its
-  unknowns, a singular geometry): ``crlb_rmse_m`` is the RMS over the others.
+  unknowns, a singular geometry): ``crlb_rmse_m`` is the RMS over the others;
+* honest sigmas (optional: a method with ``sx``, ``sy`` columns, a truth with both axes: a trajectory or the
+  reference points, not a path), over the ``ok`` fixes with a finite sigma, whatever is scored: each fix's
+  ``r = max(|ex| / sx, |ey| / sy)`` (:func:`sigma_ratios`); ``sigma_beyond3_share`` = the share with
+  ``r > 3`` (an axis error beyond 3 of its own sigma), ``sigma_ratio_median`` = the median of ``r``. Each
+  axis' marginal is N(0, s^2) under honest Gaussian sigmas, so the share is at most 2 x 0.27 % = 0.54 %
+  (:data:`HONEST_BEYOND3_SHARE`, the union bound, whatever the x-y correlation) and the median lies
+  between 0.674 (x and y fully correlated) and 1.052 (independent: (2 Phi(c) - 1)^2 = 1/2; Sidak's
+  inequality makes it the largest).
 """
 
 from __future__ import annotations
@@ -60,9 +68,14 @@ ALL_STATS: tuple[Stat, ...] = tuple(Stat)
 REJECTED = "rejected"  # ranges a robust method or a gated filter rejected over the log
 CHANNEL_BIAS_MAX = "channel_bias_max_m"  # |estimated - true| bias, worst channel (needs the channels' truth)
 CHANNEL_SCALE_MAX = "channel_scale_max"  # |estimated - true| scale-factor error, worst channel
-OPTIONAL_KEYS: tuple[str, ...] = (REJECTED, CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX)
+SIGMA_BEYOND3 = "sigma_beyond3_share"  # ok fixes with |ex| > 3 sx or |ey| > 3 sy, share (needs sx, sy, axis truth)
+SIGMA_RATIO_MEDIAN = "sigma_ratio_median"  # median over the ok fixes of max(|ex| / sx, |ey| / sy)
+HONEST_BEYOND3_SHARE = 0.0054  # at most, under honest Gaussian sigmas: 2 x P(|N(0, 1)| > 3) = 2 x 0.27 %
+SIGMA_KEYS: tuple[str, ...] = (SIGMA_BEYOND3, SIGMA_RATIO_MEDIAN)
+OPTIONAL_KEYS: tuple[str, ...] = SIGMA_KEYS + (REJECTED, CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX)
 OPTIONAL_LABELS: dict[str, str] = {REJECTED: "rejected", CHANNEL_BIAS_MAX: "chan B err m",
-                                   CHANNEL_SCALE_MAX: "chan dSF err"}
+                                   CHANNEL_SCALE_MAX: "chan dSF err", SIGMA_BEYOND3: "ok >3σ %",
+                                   SIGMA_RATIO_MEDIAN: "ok |e|/σ med"}
 # the figures a --fail-above gate may test (any numeric per-method figure)
 GATEABLE: tuple[str, ...] = tuple(s.value for s in Stat) + OPTIONAL_KEYS
 
@@ -109,6 +122,34 @@ def error_stats(errors: np.ndarray, scored: np.ndarray | None = None) -> dict[St
     out[Stat.CEP50] = float(p50)
     out[Stat.CEP95] = float(p95)
     return out
+
+
+def sigma_ratios(axis_errors: np.ndarray, sx: np.ndarray, sy: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Each fix's error in its own sigmas, ``max(|ex| / sx, |ey| / sy)``, at the ``ok`` fixes with a finite
+    sigma on both axes (a sigma of 0 with an error: inf); NaN at the others (no fix, not ok, no sigma)."""
+    import numpy as np
+
+    e = np.abs(np.asarray(axis_errors, dtype=float))
+    s = np.column_stack([np.asarray(sx, dtype=float), np.asarray(sy, dtype=float)])
+    use = np.asarray(ok, dtype=bool) & np.isfinite(e).all(axis=1) & np.isfinite(s).all(axis=1) & (s >= 0).all(axis=1)
+    out = np.full(len(e), np.nan)
+    if use.any():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = np.where(e[use] == 0.0, 0.0, e[use] / s[use])  # 0 / 0: no error, within any sigma
+        out[use] = z.max(axis=1)
+    return out
+
+
+def sigma_stats(ratios: np.ndarray) -> dict[str, float]:
+    """``sigma_beyond3_share`` and ``sigma_ratio_median`` over the finite entries of :func:`sigma_ratios`'
+    result (inf counts: beyond 3); NaN when there is none."""
+    import numpy as np
+
+    r = np.asarray(ratios, dtype=float)
+    r = r[~np.isnan(r)]
+    if r.size == 0:
+        return {SIGMA_BEYOND3: float("nan"), SIGMA_RATIO_MEDIAN: float("nan")}
+    return {SIGMA_BEYOND3: float(np.mean(r > 3.0)), SIGMA_RATIO_MEDIAN: float(np.median(r))}
 
 
 def parse_gate(text: str) -> tuple[str, float]:

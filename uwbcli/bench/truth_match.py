@@ -76,6 +76,14 @@ class TruthMatch:
             return distance_to_path(est, self.path)[0]
         return np.hypot(est[:, 0] - self.xy[self.matched, 0], est[:, 1] - self.xy[self.matched, 1])
 
+    def axis_errors(self, est_xy: np.ndarray) -> np.ndarray | None:
+        """(estimate - truth) per axis, (matched, 2), in epoch order; None for a path (only a distance exists)."""
+        import numpy as np
+
+        if self.kind == "path":
+            return None
+        return np.asarray(est_xy, dtype=float)[self.matched] - self.xy[self.matched]
+
     def reference_xy(self, est_xy: np.ndarray) -> np.ndarray:
         """Where the tag was (best known) at each matched epoch: the truth, or the nearest path point."""
         import numpy as np
