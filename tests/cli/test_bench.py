@@ -245,7 +245,8 @@ def test_honest_sigmas_on_a_simulated_walk(uwb):
     names = "ekf,ekf-c,ekf-ec"
     raw = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-"))
     cal = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-",
-                                 "--calibration", str(SIM / "errors.json"), "--fail-above", "sigma_beyond3_share=0.0054"))
+                                 "--calibration", str(SIM / "errors.json"),
+                                 "--fail-above", "sigma_beyond3_share=0.0054"))
     assert raw.returncode == 0 and cal.returncode == 0, (raw.stderr.decode(), cal.stderr.decode())
     before = {m["name"]: m for m in json.loads(raw.stdout)["methods"]}
     after = {m["name"]: m for m in json.loads(cal.stdout)["methods"]}

@@ -3,9 +3,10 @@ a Dask worker), and several logs' results pooled into one.
 
 The pooled result is a :class:`BenchResult` like a single log's (so it has the same report, table and gates):
 its error figures are over every file's scored fixes together (the honest-sigma figures over every file's ok
-fixes together), its counts the files' sums, ``max_ok_error_m`` the largest, ``time_per_epoch_us`` the files' values weighted by their epochs, ``crlb_rmse_m`` the RMS of the
-bound over every scored fix, and each reference point's mean-position error the error of the mean over every
-fix at that point (:func:`uwbcli.bench.points.pool_point_errors`). ``pcrlb_rmse_m`` is not pooled (null).
+fixes together), its counts the files' sums, ``max_ok_error_m`` the largest, ``time_per_epoch_us`` the files'
+values weighted by their epochs, ``crlb_rmse_m`` the RMS of the bound over every scored fix, and each reference
+point's mean-position error the error of the mean over every fix at that point
+(:func:`uwbcli.bench.points.pool_point_errors`). ``pcrlb_rmse_m`` is not pooled (null).
 """
 
 from __future__ import annotations
