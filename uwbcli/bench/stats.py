@@ -30,6 +30,8 @@ from __future__ import annotations
 from enum import Enum
 from typing import TYPE_CHECKING, Literal, get_args
 
+from uwbcli.model.median import median
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -149,7 +151,7 @@ def sigma_stats(ratios: np.ndarray) -> dict[str, float]:
     r = r[~np.isnan(r)]
     if r.size == 0:
         return {SIGMA_BEYOND3: float("nan"), SIGMA_RATIO_MEDIAN: float("nan")}
-    return {SIGMA_BEYOND3: float(np.mean(r > 3.0)), SIGMA_RATIO_MEDIAN: float(np.median(r))}
+    return {SIGMA_BEYOND3: float(np.mean(r > 3.0)), SIGMA_RATIO_MEDIAN: median(r)}
 
 
 def parse_gate(text: str) -> tuple[str, float]:
