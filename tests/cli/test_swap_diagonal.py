@@ -64,10 +64,12 @@ def test_the_same_walk_with_the_same_channel_biases_is_not_accused(walks: Path, 
     assert status.count("ok") > 0.5 * len(status)
 
 
-def test_a_clean_3_anchor_walk_the_refit_runs_on_is_not_accused(tmp_path: Path) -> None:
+def test_a_3_anchor_walk_whose_biases_favour_an_exchange_is_vouched_for_only_calibrated(tmp_path: Path) -> None:
     """The paper's 3 anchors, channel biases -0.225, 0.764, 0.39 m, a stale A1 and 10 % dropouts (seed 3): the best
-    exchange comes to 0.74 of the site's median, so it is refitted; with a bias per anchor the two explain the
-    log equally (0.99: 3 anchors' biases absorb any exchange), far from 0.7, and nothing is claimed."""
+    exchange comes to 0.74 of the site's median, and with a bias per anchor the two explain the log equally (0.99:
+    3 anchors' biases absorb any exchange). A genuine A0/A2 swap reads the same (0.72-0.80 at first, eleventh
+    round: its ok fixes were 7-8 m off), so the test cannot tell and no fix is ok; with the channels calibrated
+    (the simulation's errors.json) nothing is claimed and the fixes are ok again."""
     sim = tmp_path / "sim"
     done = run_uwb("simulate", "-d", sim, "--seed", "3", "--bias=-0.225,0.764,0.390", "--scale-factor-error",
                    "0.024,0.013,0.024", "--noise", "0.05,0.05,0.05", "--stale", "A1:20:5", "--dropout", "0.1",
@@ -76,11 +78,17 @@ def test_a_clean_3_anchor_walk_the_refit_runs_on_is_not_accused(tmp_path: Path) 
     done = run_uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils-c",
                    "-o", tmp_path / "track.csv")
     assert done.returncode == 0, done.stderr
-    assert "swap" not in done.stderr.decode()
-    assert _statuses(tmp_path / "track.csv").count("ok") > 300
+    err = done.stderr.decode()
+    assert "cannot tell a swap of" in err and "look swapped" not in err
+    assert "ok" not in _statuses(tmp_path / "track.csv")
     done = run_uwb("doctor", sim / "walk.csv", "--site", sim / "site.json", "--json", tmp_path / "d.json")
     assert done.returncode == 0, done.stderr
     test = json.loads((tmp_path / "d.json").read_text())["swap_test"]
     site_m, swapped_m = test["with_channel_biases_m"]  # refitted: the first medians came near each other
-    assert test["with_positions_exchanged_m"] < 0.8 * test["median_abs_residual_m"]
-    assert 0.9 < swapped_m / site_m < 1.1 and test["swapped"] is False and test["ambiguous"] is False
+    assert 0.7 < test["with_positions_exchanged_m"] / test["median_abs_residual_m"] < 0.8
+    assert 0.9 < swapped_m / site_m < 1.1 and test["swapped"] is False and test["ambiguous"] is True
+    done = run_uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--calibration", sim / "errors.json",
+                   "--algo", "ils-c", "-o", tmp_path / "calibrated.csv")
+    assert done.returncode == 0, done.stderr
+    assert "swap" not in done.stderr.decode()
+    assert _statuses(tmp_path / "calibrated.csv").count("ok") > 300

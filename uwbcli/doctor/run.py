@@ -114,7 +114,7 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
     ids = [prepared.anchor_ids[j] for j in ranged]
     xy, ranges = prepared.anchors_xy[ranged], prepared.ranges[:, ranged]
     if len(ids) >= 3:
-        report.swap = swap_test(ids, xy, ranges)
+        report.swap = swap_test(ids, xy, ranges, prepared.calibrated)
         slant = prepared.slant[:, ranged] if prepared.slant is not None else ranges
         dz = prepared.anchor_dz[ranged] if prepared.anchor_dz is not None else None
         fresh, fresh_slant = ranges.copy(), slant.copy()  # the walk fits leave the stale repeats out

@@ -79,6 +79,11 @@ class RangePreparer:
         """(tag, anchor) channels the calibration table has no entry for, in order of discovery."""
         return list(self.applier.missing) if self.applier is not None else []
 
+    @property
+    def calibrated(self) -> bool:
+        """A calibration table is applied and has every channel seen so far."""
+        return self.applier is not None and not self.applier.missing
+
     def check_calibration(self) -> None:
         """The calibration table matched at least one channel of the tags seen (else an error: a table for
         another tag or site)."""
@@ -245,12 +250,14 @@ class PreparedRanges(Record):
     replayed: np.ndarray | None = None  # (n,) rows flagged as replayed (None: none; model/replay.py)
     replay_spans: list[ReplaySpan] | None = None  # the replayed runs found
     replay_note: int | None = None  # where in ``notes`` the replay warning is (None: none)
+    calibrated: bool = False  # a calibration table was applied, with every channel of the table (RangePreparer)
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
                  slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
                  notes: list[str] | None = None, replayed: np.ndarray | None = None,
-                 replay_spans: list[ReplaySpan] | None = None, replay_note: int | None = None) -> None:
+                 replay_spans: list[ReplaySpan] | None = None, replay_note: int | None = None,
+                 calibrated: bool = False) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -264,6 +271,7 @@ class PreparedRanges(Record):
         self.replayed = replayed
         self.replay_spans = replay_spans
         self.replay_note = replay_note
+        self.calibrated = calibrated
 
     def input_notes(self) -> list[str]:
         """``notes`` but the replay warning: for a report that names the spans itself (``replay_spans``)."""
@@ -289,4 +297,4 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
                           slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes,
-                          prep.replayed, prep.replay.spans, prep.replay_note)
+                          prep.replayed, prep.replay.spans, prep.replay_note, prep.calibrated)

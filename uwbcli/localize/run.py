@@ -233,7 +233,8 @@ class LocalizeRun:
 
             prep = self._loc.prepare
             self._loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=self.mode == "live",
-                                       horizontal=prep.horizontal if self._loc.cls.slant_ranges else None)
+                                       horizontal=prep.horizontal if self._loc.cls.slant_ranges else None,
+                                       calibrated=lambda: prep.calibrated)
         return self._loc
 
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:
