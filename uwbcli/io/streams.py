@@ -392,8 +392,3 @@ def open_text_output(path: str, *, keep_partial: KeepPartial = False, range_log:
                 text.flush()
                 text.detach()
 
-
-def text_lines(stream: io.BufferedReader) -> Iterator[str]:
-    """Decode a binary stream line by line (UTF-8, bad bytes replaced), without the line ending."""
-    for raw in stream:
-        yield raw.decode("utf-8", errors="replace").rstrip("\r\n")
