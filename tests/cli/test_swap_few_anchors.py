@@ -4,10 +4,10 @@ The paper's 3 anchors with A0 and A2 exchanged in the site file:
 - with 2 cm ranging noise the site's median |residual| was 0.033 m raw, 0.043 m calibrated, under the 0.05 m floor
   below which nothing was scored: 597 of 600 `ok` fixes, up to 7.9 m off, no warning, with or without the
   calibration table `uwb calibrate` made at the site's points. The floor is now the ranges' resolution, 0.01 m;
-- calibrated, the exchange cut the median from 0.043 to 0.006 m, and the bias refit (a bias per anchor absorbs any
-  exchange on 3 anchors) would have called it "cannot tell ... calibrate": on calibrated ranges the fitted biases
-  now decide where the table agrees with one hypothesis (all within 0.1 m of 0 with the exchange, 0.58 m without),
-  and the remedy is named; a table from another session agrees with neither and still cannot tell;
+- calibrated, the exchange cuts the median from 0.043 to 0.006 m, and with a bias per anchor fitted the two tie
+  (3 anchors): "cannot tell", now saying to check the table rather than to calibrate. A table does not decide:
+  one left off by +-0.15 m reads as a near-symmetric exchange (a review's layout, A2 at x = 5.15 m), and a first
+  version that trusted a table's agreement named a swap on that clean log;
 - uncalibrated with the simulation's default channel errors (`--swap A0,A2 --seed 3`) the exchange came to only
   0.72 of the site's median (the gate 0.7): 597 `ok`, 7.7 m off. On 3 anchors an exchange that fits better at all
   now cannot be told from channel biases: no fix is `ok`.
@@ -56,11 +56,10 @@ def _localize(root: Path, site: str, out: Path, *extra: str) -> str:
     return done.stderr.decode()
 
 
-def test_a_calibrated_swap_under_the_old_floor_is_named(site_typo: Path, tmp_path: Path) -> None:
+def test_a_calibrated_swap_under_the_old_floor_is_flagged(site_typo: Path, tmp_path: Path) -> None:
     err = _localize(site_typo, "typo.json", tmp_path / "t.csv", "--calibration", str(site_typo / "cal.json"))
-    assert "A0 and A2 look swapped" in err and "the calibration table agrees with the exchange" in err
-    assert "cannot tell" not in err
-    assert "exchange them in the site file" in err
+    assert "cannot tell a swap of A0/A2 from channel biases the calibration table leaves" in err
+    assert "look swapped" not in err
     assert "ok" not in _statuses(tmp_path / "t.csv")
 
 
@@ -102,3 +101,26 @@ def test_a_table_from_another_session_names_no_swap(tmp_path: Path) -> None:
     err = _localize(tmp_path, "site.json", tmp_path / "t.csv", "--calibration", str(tmp_path / "cal.json"))
     assert "cannot tell a swap of A0/A2 from channel biases the calibration table leaves" in err
     assert "look swapped" not in err and "ok" not in _statuses(tmp_path / "t.csv")
+
+
+def test_a_near_symmetric_pair_and_a_table_off_by_decimetres_name_no_swap(tmp_path: Path) -> None:
+    """A review's case: anchors A0 (0, 0), A1 (10, 0), A2 (5.15, 8) (A0/A1 is 0.15 m from a symmetry of the layout,
+    so it is tested), an error-free walk with 3 cm noise, and a table off by +0.15 / -0.15 m on A0 / A1: at equal
+    biases the A0/A1 exchange fits better, and the leftover biases are what the exchange would need. No remedy may
+    be named (it would wreck a correct site); the fixes are not vouched for either."""
+    from uwbcli.io.calibration_file import write_calibration
+    from uwbcli.simulate import Scenario, simulate_walk
+
+    scenario = Scenario(anchors={"A0": (0.0, 0.0), "A1": (10.0, 0.0), "A2": (5.15, 8.0)}, seed=1)
+    scenario.override_errors(noise=[0.03], no_errors=True)
+    sim = simulate_walk(scenario)
+    sim.write_files(str(tmp_path), "walk", "csv")
+    table = sim.errors_table()
+    for channel in table.channels:
+        channel.bias_m = {"A0": 0.15, "A1": -0.15}.get(channel.anchor, 0.0)
+    write_calibration(table, str(tmp_path / "cal.json"))
+    err = _localize(tmp_path, "site.json", tmp_path / "t.csv", "--calibration", str(tmp_path / "cal.json"))
+    assert "look swapped" not in err and "exchange them in the site file" not in err
+    assert "cannot tell a swap of A0/A1 from channel biases the calibration table leaves" in err
+    assert "ok" not in _statuses(tmp_path / "t.csv")
+    assert "swap" not in _localize(tmp_path, "site.json", tmp_path / "raw.csv")  # raw: A0/A1 fits worse

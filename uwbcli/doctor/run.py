@@ -133,11 +133,11 @@ def _residual_findings(report: DoctorReport) -> None:
     swap, site = report.swap, report.site
     if site is not None and site.swap_ambiguous and site.swap_pair is not None:
         first, second = site.swap_pair
-        report.findings.append(Finding("swap_or_bias", f"{cannot_tell(first, second)} (the walk fits better with "
+        head = cannot_tell(first, second, calibrated=True)  # the walk fit's ambiguity: a calibrated log's
+        report.findings.append(Finding("swap_or_bias", f"{head} (the walk fits better with "
                                        "their positions exchanged at the calibration's channel errors, chi2 "
                                        f"{site.swap_chi2:.1f} lower, but not with the channels' errors fitted: chi2 "
-                                       f"{site.swap_bias_chi2 or 0.0:.1f}; is the table this session's?)",
-                                       anchor=f"{first},{second}"))
+                                       f"{site.swap_bias_chi2 or 0.0:.1f})", anchor=f"{first},{second}"))
         return
     if site is not None and site.swapped and site.swap_pair is not None:
         first, second = site.swap_pair

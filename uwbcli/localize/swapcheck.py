@@ -25,13 +25,9 @@ diagonal exchange (near-symmetric) came to only 0.60-0.87 of the site's median a
 with a bias per anchor; so an exchange that did not beat the site by :data:`SWAP_GAIN` but fits better at all
 **looks swapped** when it beats the site by :data:`SWAP_GAIN` with the biases fitted (nothing else: "cannot
 tell" is for the first case only; clean walks with such biases: 0.97 or more on 3 anchors, 2.8 on 4).
-**Few anchors, calibrated ranges.** Below :data:`FITTED_TELLS_FROM` anchors the scores at a bias per anchor do
-not separate the two (3 anchors: the biases absorb any exchange, the scores tie; 4: a diagonal swap under 20 %
-NLOS scored 0.71-0.77 first and 0.72-0.81 fitted), so there an exchange that fits better at all and ties when
-fitted **cannot be told** either (a 3-anchor swap at 0.72 kept every fix ``ok``, 7.7 m off). On calibrated ranges
-(a table with every channel: the biases are known, :attr:`SwapResult.calibrated`) the first scores decide: an
-exchange that beats the site by :data:`SWAP_GAIN` **looks swapped** whatever the fitted ones, and nothing is
-"cannot tell" (whose advice is to calibrate).
+**Few anchors.** Below :data:`FITTED_TELLS_FROM` anchors the fitted scores do not separate the two (see
+:attr:`SwapResult.ambiguous`), so an exchange that fits better at all and ties when fitted **cannot be told**
+either. Calibrated ranges are judged alike (a table a few decimetres off reads as a near-symmetric exchange).
 An exchange that keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a mirror symmetry of the layout,
 as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two exchanges
 that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges and are
@@ -73,8 +69,6 @@ SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within 
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.01  # the site's median |residual| below which no exchange is scored: the ranges' resolution (cm)
 FITTED_TELLS_FROM = 5  # anchors: from this many the scores at a bias per anchor tell a swap from channel biases
-CALIBRATED_BIAS_M = 0.1  # calibrated ranges: a hypothesis whose fitted biases all lie within this of 0 agrees with
-# the table (docs/algorithms.md "Swapped anchor ids": the true one's within 0.05 m with 2-5 cm noise)
 REFIT_GAIN = 1.0  # the best exchange fits better at all: both refitted at a bias per anchor (docs/algorithms.md)
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
 STATIC_SPREAD_M = 0.5  # the tag's spread (m, RMS about its mean, from the ranges: range_spread) below which the log
@@ -99,21 +93,17 @@ class SwapResult(Record):
     site_fit_m: float | None  # the medians again, each at its own bias per anchor (None: not needed, see below)
     swapped_fit_m: float | None
     anchors: int  # the anchors tested (0: not said; taken as enough for the fitted scores to tell)
-    calibrated: bool  # the ranges are calibrated (a table for every channel): the channels' biases should be 0
-    site_fit_bias_m: float | None  # the largest |bias| of those fits (the site's, the exchange's)
-    swapped_fit_bias_m: float | None
+    calibrated: bool  # the ranges are calibrated (a table for every channel): what "cannot tell" advises
 
     def __init__(self, first: str, second: str, site_m: float, swapped_m: float,
                  symmetric: list[Pair] | None = None, alike: list[Pair] | None = None,
                  site_fit_m: float | None = None, swapped_fit_m: float | None = None, anchors: int = 0,
-                 calibrated: bool = False, site_fit_bias_m: float | None = None,
-                 swapped_fit_bias_m: float | None = None) -> None:
+                 calibrated: bool = False) -> None:
         self.first, self.second, self.site_m, self.swapped_m = first, second, site_m, swapped_m
         self.symmetric = [] if symmetric is None else symmetric
         self.alike = [] if alike is None else alike
         self.site_fit_m, self.swapped_fit_m = site_fit_m, swapped_fit_m
         self.anchors, self.calibrated = anchors, calibrated
-        self.site_fit_bias_m, self.swapped_fit_bias_m = site_fit_bias_m, swapped_fit_bias_m
 
     @property
     def beaten(self) -> bool:
@@ -138,30 +128,10 @@ class SwapResult(Record):
         return self.site_m > SWAP_MIN_M and self.swapped_m < REFIT_GAIN * self.site_m
 
     @property
-    def table_agrees(self) -> str | None:
-        """On calibrated ranges, the hypothesis the table agrees with: ``"exchange"`` when the exchange's fitted
-        biases all lie within :data:`CALIBRATED_BIAS_M` of 0, the site's do not, and the exchange fits about as
-        well or better at them (the fitted ratio below 1 / :data:`SWAP_GAIN`); ``"site"`` the other way round
-        (the ratio at least :data:`SWAP_GAIN`); None otherwise (uncalibrated, not refitted, or both or neither
-        agree: a table from another session agrees with neither; a bias fit that could not move from 0 is no
-        agreement unless it fits)."""
-        site, swapped, q = self.site_fit_bias_m, self.swapped_fit_bias_m, self.fitted_ratio
-        if not self.calibrated or site is None or swapped is None or q is None:
-            return None
-        if swapped <= CALIBRATED_BIAS_M < site and q < 1.0 / SWAP_GAIN:
-            return "exchange"
-        if site <= CALIBRATED_BIAS_M < swapped and q >= SWAP_GAIN:
-            return "site"
-        return None
-
-    @property
     def swapped(self) -> bool:
-        """The pair looks swapped: a calibration table agrees with the exchange (:attr:`table_agrees`); or the
-        exchange beats the site, and still does with their biases fitted; or it only fits better at all
-        (:attr:`refit`) and beats the site by :data:`SWAP_GAIN` with their biases fitted."""
-        verdict, q = self.table_agrees, self.fitted_ratio
-        if verdict is not None:
-            return verdict == "exchange"
+        """The pair looks swapped: the exchange beats the site, and still does with their biases fitted; or it
+        only fits better at all (:attr:`refit`) and beats the site by :data:`SWAP_GAIN` with their biases fitted."""
+        q = self.fitted_ratio
         if not self.beaten:
             return self.refit and q is not None and q < SWAP_GAIN
         return q is None or q < SWAP_GAIN
@@ -169,13 +139,13 @@ class SwapResult(Record):
     @property
     def ambiguous(self) -> bool:
         """The exchange fits better only while the channels' biases are taken as equal: with a bias per anchor
-        fitted the two explain the log about equally (a swap cannot be told from channel biases), and no
-        calibration table decides (:attr:`table_agrees`). The exchange beat the site by :data:`SWAP_GAIN`, or,
-        below :data:`FITTED_TELLS_FROM` anchors, fits better at all: on 3 anchors a bias per anchor absorbs any
-        exchange (the fitted scores tie), on 4 a swap under heavy NLOS scored 0.72-0.81 both ways
-        (docs/algorithms.md "Swapped anchor ids")."""
+        fitted the two explain the log about equally (a swap cannot be told from channel biases; calibrated or
+        not: a table left off by a few decimetres reads as a near-symmetric exchange, so a table does not
+        decide). The exchange beat the site by :data:`SWAP_GAIN`, or, below :data:`FITTED_TELLS_FROM` anchors,
+        fits better at all: on 3 anchors a bias per anchor absorbs any exchange (the fitted scores tie), on 4 a
+        swap under heavy NLOS scored 0.72-0.81 both ways (docs/algorithms.md "Swapped anchor ids")."""
         q = self.fitted_ratio
-        if self.table_agrees is not None or q is None or not SWAP_GAIN <= q < 1.0 / SWAP_GAIN:
+        if q is None or not SWAP_GAIN <= q < 1.0 / SWAP_GAIN:
             return False
         return self.beaten or (self.refit and 0 < self.anchors < FITTED_TELLS_FROM)
 
@@ -195,7 +165,7 @@ class SwapResult(Record):
                 "untestable_pairs": [list(p) for p in self.symmetric], "or_anchors": [list(p) for p in self.alike],
                 "with_channel_biases_m": None if self.fitted_ratio is None else
                 [round(float(self.site_fit_m or 0.0), 4), round(float(self.swapped_fit_m or 0.0), 4)],
-                "ambiguous": self.ambiguous, "calibrated": self.calibrated, "table_agrees_with": self.table_agrees}
+                "ambiguous": self.ambiguous, "calibrated": self.calibrated}
 
     def _falls(self) -> str:
         return (f"the median |residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their "
@@ -205,18 +175,13 @@ class SwapResult(Record):
         return f"{self.site_fit_m:.3f} m against {self.swapped_fit_m:.3f} m with a bias fitted per anchor"
 
     def _fitted_from(self) -> str | None:
-        q = self.fitted_ratio
-        if q is None:
-            return None
-        if self.table_agrees == "exchange":  # the table decided: say so (the fitted medians may tie)
-            return (f"the calibration table agrees with the exchange (the biases fitted per anchor within "
-                    f"{self.swapped_fit_bias_m:.3f} m of 0 with it, up to {self.site_fit_bias_m:.3f} m without)")
-        return f"from {self.site_fit_m:.3f} m to {self.swapped_fit_m:.3f} m with a bias fitted per anchor"
+        return (None if self.fitted_ratio is None else
+                f"from {self.site_fit_m:.3f} m to {self.swapped_fit_m:.3f} m with a bias fitted per anchor")
 
     def finding(self) -> str:
         """The doctor's sentence on a :attr:`flagged` result: the evidence, without what a run did with it."""
-        head = cannot_tell(self.first, self.second, self.calibrated)
         if self.ambiguous:
+            head = cannot_tell(self.first, self.second, self.calibrated)
             return f"{head} ({self._falls()}, {self._fitted_against()})"
         fitted = self._fitted_from()
         return f"{self.first} and {self.second} look swapped: {self._falls()}" + (f" ({fitted})" if fitted else "")
@@ -322,10 +287,8 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
     result = SwapResult(first, second, base, value, symmetric, alike, anchors=len(anchor_ids), calibrated=calibrated)
     if result.refit:  # unequal channel biases can favour an exchange, or hide one: both again at a bias per
         # anchor (module), each from its own common bias: a fit that depends on its site alone, whichever is tested
-        site_b, result.site_fit_m = channel_biases(anchors_xy, sub, bias)
-        swapped_b, result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)
-        result.site_fit_bias_m = float(np.max(np.abs(site_b)))
-        result.swapped_fit_bias_m = float(np.max(np.abs(swapped_b)))
+        result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]
+        result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)[1]
     return result
 
 
