@@ -124,3 +124,18 @@ def test_a_near_symmetric_pair_and_a_table_off_by_decimetres_name_no_swap(tmp_pa
     assert "cannot tell a swap of A0/A1 from channel biases the calibration table leaves" in err
     assert "ok" not in _statuses(tmp_path / "t.csv")
     assert "swap" not in _localize(tmp_path, "site.json", tmp_path / "raw.csv")  # raw: A0/A1 fits worse
+
+
+@pytest.mark.parametrize(("anchors", "halves", "ambiguous"), [
+    (3, (0.8, 0.9), True), (4, (0.8, 0.9), True),  # fits better on the log and on each half: cannot tell
+    (3, (0.78, 1.18), False),  # a 10 s walk's weak evidence (2 tags, seed 2: 0.96 over the log)
+    (3, None, False), (5, (0.8, 0.9), False),  # not measured; from 5 anchors the fitted scores decide
+])
+def test_a_better_fit_below_the_gate_cannot_be_told_only_with_evidence_on_both_halves(
+        anchors: int, halves: tuple[float, float] | None, ambiguous: bool) -> None:
+    from uwbcli.localize.swapcheck import SwapResult
+
+    result = SwapResult("A0", "A2", 0.060, 0.048, site_fit_m=0.034, swapped_fit_m=0.033, anchors=anchors,
+                        halves=halves)  # first 0.80 (refitted, not beaten), fitted 0.97 (a tie)
+    assert result.refit and not result.beaten and not result.swapped
+    assert result.ambiguous is ambiguous and result.flagged is ambiguous

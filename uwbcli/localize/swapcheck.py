@@ -10,34 +10,23 @@ calls a pair swapped when the exchange cuts the median to under :data:`SWAP_GAIN
 site's is above :data:`SWAP_MIN_M`). With fewer than :data:`BIAS_FROM_ANCHORS` anchors one common bias for the
 whole log is subtracted first (:func:`common_bias`). Every exchange is first scored at the site's bias; the best
 one is then scored at its own (a bias search per exchange cost 3x as much: the site's bias serves to rank).
-**Channel biases.** The scores above take every channel's bias as the same (one common bias, or one per
-epoch), and unequal channel biases can favour an exchange: on 3 anchors (one spare range per epoch) biases
-spread by about 1 m read as the paper's A0/A2 exchanged (the red team's -0.64, 0.3, 0.78 m). So when the best
-exchange fits better at all (below :data:`REFIT_GAIN`), both are scored again at their own bias per anchor
-(:func:`channel_biases`, fitted to the same epochs: the same model under either hypothesis, so the comparison is
-symmetric: an exchange the test recommends is not accused back). An exchange that beat the site by
-:data:`SWAP_GAIN` **looks swapped** only when it still does with the biases fitted; when the two explain the
-log about equally (within :data:`SWAP_GAIN` either way: a 3-anchor site always does, its biases absorbing the
-exchange) the test **cannot tell** a swap from channel biases (:attr:`SwapResult.ambiguous`): no remedy is
-named, no swap claimed, and the fixes are ``suspect`` all the same (a genuine swap reads so too); when the site
-with its biases fits clearly better, nothing is found. Unequal biases can also hide a swap: a rectangle's
-diagonal exchange (near-symmetric) came to only 0.60-0.87 of the site's median at equal biases, but 0.16-0.22
-with a bias per anchor; so an exchange that did not beat the site by :data:`SWAP_GAIN` but fits better at all
-**looks swapped** when it beats the site by :data:`SWAP_GAIN` with the biases fitted (nothing else: "cannot
-tell" is for the first case only; clean walks with such biases: 0.97 or more on 3 anchors, 2.8 on 4).
-**Few anchors.** Below :data:`FITTED_TELLS_FROM` anchors the fitted scores do not separate the two (see
-:attr:`SwapResult.ambiguous`), so an exchange that fits better at all and ties when fitted **cannot be told**
-either. Calibrated ranges are judged alike (a table a few decimetres off reads as a near-symmetric exchange).
+**Channel biases** (unequal ones can fake an exchange, or hide one). When the best exchange fits better at all
+(below :data:`REFIT_GAIN`), both are scored again at their own bias per anchor (:func:`channel_biases`: the
+same model under either hypothesis, so an exchange the test recommends is not accused back). It **looks
+swapped** when it beats the site by :data:`SWAP_GAIN` with the biases fitted (and, if it did at equal biases,
+still does); when the two then explain the log about equally the test **cannot tell** a swap from channel
+biases (:attr:`SwapResult.ambiguous`): no remedy named, every fix ``suspect`` (a genuine swap reads so too).
+Below :data:`FITTED_TELLS_FROM` anchors the fitted scores do not separate the two, so there an exchange that
+fits better at all, on each half of the epochs too, and ties when fitted cannot be told either. Calibrated
+ranges are judged alike. The cases and their margins: docs/algorithms.md "Swapped anchor ids".
 An exchange that keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a mirror symmetry of the layout,
 as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two exchanges
 that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges and are
 scored once (:func:`distinct_exchanges`).
 
-:class:`SwapWatch` runs the test once in a localize run or a bench: on the first :data:`SWAP_WINDOW` epochs of a
-file (the first chunk of the chunked path: no row is written before it), or, live, once
-:data:`SWAP_EPOCHS` epochs with 3 ranges or more have arrived (again on twice as many while the tag has hardly
-moved); from then on a swapped pair makes every ``ok``
-status ``suspect`` (rows already written stay as they are).
+:class:`SwapWatch` runs the test once in a localize run or a bench: on a file's first :data:`SWAP_WINDOW` epochs
+(no row is written before it), or, live, once :data:`SWAP_EPOCHS` epochs with 3 ranges have arrived (twice as
+many while the tag has hardly moved); then a swapped pair makes every ``ok`` ``suspect`` (rows written stay).
 """
 
 from __future__ import annotations
@@ -94,16 +83,17 @@ class SwapResult(Record):
     swapped_fit_m: float | None
     anchors: int  # the anchors tested (0: not said; taken as enough for the fitted scores to tell)
     calibrated: bool  # the ranges are calibrated (a table for every channel): what "cannot tell" advises
+    halves: tuple[float, float] | None  # the exchange's median over the site's on each half of the epochs
 
     def __init__(self, first: str, second: str, site_m: float, swapped_m: float,
                  symmetric: list[Pair] | None = None, alike: list[Pair] | None = None,
                  site_fit_m: float | None = None, swapped_fit_m: float | None = None, anchors: int = 0,
-                 calibrated: bool = False) -> None:
+                 calibrated: bool = False, halves: tuple[float, float] | None = None) -> None:
         self.first, self.second, self.site_m, self.swapped_m = first, second, site_m, swapped_m
         self.symmetric = [] if symmetric is None else symmetric
         self.alike = [] if alike is None else alike
         self.site_fit_m, self.swapped_fit_m = site_fit_m, swapped_fit_m
-        self.anchors, self.calibrated = anchors, calibrated
+        self.anchors, self.calibrated, self.halves = anchors, calibrated, halves
 
     @property
     def beaten(self) -> bool:
@@ -142,12 +132,14 @@ class SwapResult(Record):
         fitted the two explain the log about equally (a swap cannot be told from channel biases; calibrated or
         not: a table left off by a few decimetres reads as a near-symmetric exchange, so a table does not
         decide). The exchange beat the site by :data:`SWAP_GAIN`, or, below :data:`FITTED_TELLS_FROM` anchors,
-        fits better at all: on 3 anchors a bias per anchor absorbs any exchange (the fitted scores tie), on 4 a
-        swap under heavy NLOS scored 0.72-0.81 both ways (docs/algorithms.md "Swapped anchor ids")."""
+        fits better at all, on each half of the epochs as well (:attr:`halves`; a 10 s walk's best exchange came
+        to 0.74-0.99, its halves' 1.04-1.67): on 3 anchors a bias per anchor absorbs any exchange (the fitted
+        scores tie), on 4 a swap under heavy NLOS scored 0.72-0.81 both ways (docs/algorithms.md)."""
         q = self.fitted_ratio
         if q is None or not SWAP_GAIN <= q < 1.0 / SWAP_GAIN:
             return False
-        return self.beaten or (self.refit and 0 < self.anchors < FITTED_TELLS_FROM)
+        halves = self.halves is not None and max(self.halves) < REFIT_GAIN
+        return self.beaten or (self.refit and 0 < self.anchors < FITTED_TELLS_FROM and halves)
 
     @property
     def flagged(self) -> bool:
@@ -240,9 +232,8 @@ def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[l
 
 def range_spread(ranges: np.ndarray) -> float:
     """How far the tag moves (m, RMS about its mean position) as the ranges alone tell it, whatever the anchors'
-    labels: an exchange of two columns leaves every channel's spread as it is, where the fixes on a swapped site
-    draw together (LIAS dynamic-mid with A1/A3 exchanged: the site's fixes within 0.29 m, the walk's 0.81 m).
-    A small move d changes range j by d . u_j (u_j: the unit vector to anchor j), so the channels' variances sum
+    labels (an exchange of columns leaves every channel's spread; a swapped site's fixes draw together). A small
+    move d changes range j by d . u_j (u_j: the unit vector to anchor j), so the channels' variances sum
     to tr(C sum_j u_j u_j^T), about (m/2) tr(C) with the anchors around the tag: the spread
     sqrt(tr C) = sqrt((2/m) sum_j sigma_j^2). Each channel's sigma_j is its interquartile range over
     :data:`IQR_SIGMA` (robust: NLOS spikes on a still tag, 10 % of its ranges, made a plain one read 0.56 m);
@@ -289,7 +280,17 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
         # anchor (module), each from its own common bias: a fit that depends on its site alone, whichever is tested
         result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]
         result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)[1]
+        if not result.beaten and len(anchor_ids) < FITTED_TELLS_FROM:  # the evidence on each half (ambiguous)
+            first_half, second_half = sub[:len(sub) // 2], sub[len(sub) // 2:]
+            result.halves = (_exchange_ratio(anchors_xy, order, first_half, bias, own_bias),
+                             _exchange_ratio(anchors_xy, order, second_half, bias, own_bias))
     return result
+
+
+def _exchange_ratio(xy: np.ndarray, order: np.ndarray, ranges: np.ndarray, bias: float, own_bias: float) -> float:
+    """The exchange ``order``'s median |residual| over the site's on ``ranges`` (each at its common bias)."""
+    site = median_abs(fix_residuals(xy, ranges, bias, robust=False))
+    return median_abs(fix_residuals(xy[order], ranges, own_bias, robust=False)) / site if site > 0 else 1.0
 
 
 def ranged_swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray, calibrated: bool = False
