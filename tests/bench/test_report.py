@@ -143,8 +143,8 @@ def test_honest_sigma_figures_in_json_table_pooled_and_gates():
     assert by["ekf-c"]["sigma_beyond3_share"] is None and by["ils"]["sigma_ratio_median"] == pytest.approx(3.0)
     headers, rows = report.table_rows(res)
     row = {r[0]: dict(zip(headers, r)) for r in rows}
-    assert row["ils"]["ok >3σ %"] == "33.33" and row["ils"]["ok |e|/σ med"] == "3.00"
-    assert row["ekf-c"]["ok >3σ %"] == "-"
+    assert row["ils"]["ok >3sig %"] == "33.33" and row["ils"]["ok |e|/sig"] == "3.00"
+    assert row["ekf-c"]["ok >3sig %"] == "-"
     assert report.gate_failures(res, [("sigma_beyond3_share", 0.0054)]) == [
         "ils: sigma_beyond3_share = 0.3333 > 0.0054"]
     pooled = pool_results([res, sigma_result(sigma=1.0)])  # both logs' ok fixes together, not the larger share

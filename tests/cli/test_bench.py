@@ -254,4 +254,4 @@ def test_honest_sigmas_on_a_simulated_walk(uwb):
         assert after[name]["sigma_beyond3_share"] <= 0.0054 and 0.67 <= after[name]["sigma_ratio_median"] <= 1.05
         assert before[name]["sigma_ratio_median"] > 1.5
     assert before["ekf"]["sigma_beyond3_share"] > 0.5 and before["ekf-c"]["sigma_beyond3_share"] > 0.5
-    assert "ok >3σ %".encode() in raw.stderr  # the table's column (on stderr: the JSON has stdout)
+    assert b"ok >3sig %" in raw.stderr  # the table's column (on stderr: the JSON has stdout)

@@ -78,7 +78,9 @@ def test_bench_table_fits_80_columns_on_a_terminal(bench_doc):
     lines = text.splitlines()
     assert max(len(x) for x in lines) <= 80
     assert "..." not in text and "…" not in text  # nothing cut
-    assert "(1/2)" in text and "(2/2)" in text  # stacked: the columns did not fit side by side
+    parts = re.search(r"\(1/(\d)\)", text)  # stacked: the columns did not fit side by side, every part shown
+    assert parts is not None and int(parts[1]) >= 2
+    assert all(f"({k}/{parts[1]})" in text for k in range(1, int(parts[1]) + 1))
     # every figure is there in full: the max error of every row, as the JSON has it
     for m in bench_doc["methods"]:
         if m["max_m"] is not None:  # ds has no ok fix on the 3-anchor sample walk (the mirror test): "-"

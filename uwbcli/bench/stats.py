@@ -76,8 +76,8 @@ HONEST_BEYOND3_SHARE = 0.0054  # at most, under honest Gaussian sigmas: 2 x P(|N
 SIGMA_KEYS: tuple[str, ...] = (SIGMA_BEYOND3, SIGMA_RATIO_MEDIAN)
 OPTIONAL_KEYS: tuple[str, ...] = SIGMA_KEYS + (REJECTED, CHANNEL_BIAS_MAX, CHANNEL_SCALE_MAX)
 OPTIONAL_LABELS: dict[str, str] = {REJECTED: "rejected", CHANNEL_BIAS_MAX: "chan B err m",
-                                   CHANNEL_SCALE_MAX: "chan dSF err", SIGMA_BEYOND3: "ok >3σ %",
-                                   SIGMA_RATIO_MEDIAN: "ok |e|/σ med"}
+                                   CHANNEL_SCALE_MAX: "chan dSF err", SIGMA_BEYOND3: "ok >3sig %",
+                                   SIGMA_RATIO_MEDIAN: "ok |e|/sig"}
 # the figures a --fail-above gate may test (any numeric per-method figure)
 GATEABLE: tuple[str, ...] = tuple(s.value for s in Stat) + OPTIONAL_KEYS
 
