@@ -139,3 +139,16 @@ def test_a_better_fit_below_the_gate_cannot_be_told_only_with_evidence_on_both_h
                         halves=halves)  # first 0.80 (refitted, not beaten), fitted 0.97 (a tie)
     assert result.refit and not result.beaten and not result.swapped
     assert result.ambiguous is ambiguous and result.flagged is ambiguous
+
+
+def test_a_win_only_with_a_bias_at_its_bound_names_no_pair() -> None:
+    """3 corners (a right triangle), biases spread by 1.2 m, A0/A1 exchanged in the site: the best exchange was
+    A1/A2 with its biases fitted to the 2 m bound, and the remedy named that wrong pair; such a win cannot tell."""
+    from uwbcli.localize.swapcheck import SwapResult
+
+    won = SwapResult("A1", "A2", 0.736, 0.436, site_fit_m=0.565, swapped_fit_m=0.196, anchors=3)
+    clipped = SwapResult("A1", "A2", 0.736, 0.436, site_fit_m=0.565, swapped_fit_m=0.196, anchors=3,
+                         fit_clipped=True)
+    assert won.swapped and not won.ambiguous
+    assert not clipped.swapped and clipped.ambiguous and clipped.flagged
+    assert "at its 2 m bound" in clipped.warning() and "exchange them" not in clipped.warning()

@@ -14,8 +14,8 @@ surveyed and on its alternatives, compared by their cost at the same Huber scale
   :data:`SWAP_CHI2` fits the ranges better with no extra freedom. Unlike the median residual of
   ``localize.swapcheck.swap_test`` it uses every range's residual, so it finds the near-symmetric exchanges (the two
   opposite corners of a rectangle) that leave most residuals small.
-- A log whose tag hardly moves (within ``localize.swapcheck.STATIC_SPREAD_M`` by ``range_spread``: the ranges'
-  own spread, which an exchange of two anchors' labels cannot change, where the first fixes on a swapped site
+- A log whose tag hardly moves (within ``localize.swapcheck.STATIC_SPREAD_M`` by ``sitefit.range_spread``: the
+  ranges' own spread, which an exchange of two anchors' labels cannot change, where the first fixes on a swapped site
   draw together: LIAS dynamic-mid's first 1000 epochs with A1/A3 exchanged, fixes 0.33 m, ranges 0.60 m) cannot
   tell an anchor's position from its channel's bias: nothing is fitted and the report says so.
 """
@@ -150,7 +150,8 @@ def check_site(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], r
     import numpy as np
 
     from uwbcli.doctor.walkfit import WalkData, fit_walk
-    from uwbcli.localize.swapcheck import STATIC_SPREAD_M, range_spread
+    from uwbcli.localize.sitefit import range_spread
+    from uwbcli.localize.swapcheck import STATIC_SPREAD_M
 
     bias, start = _start(anchors_xy, ranges)
     data = WalkData.build(tags, slant, anchor_dz, start, bias, not calibrated)

@@ -1,7 +1,8 @@
 """A log's epochs fixed on a site, and what their residuals say about the channels: every range's residual
-(:func:`fix_residuals`), the whole log's common bias (:func:`common_bias`) and one bias per anchor
-(:func:`channel_biases`). The swap test (:mod:`.swapcheck`) and the doctor's residual checks and walk-fit starts
-(:mod:`uwbcli.doctor`) share them."""
+(:func:`fix_residuals`), the whole log's common bias (:func:`common_bias`), one bias per anchor
+(:func:`channel_biases`), and how far the tag moves as the ranges alone tell it (:func:`range_spread`). The
+swap test (:mod:`.swapcheck`) and the doctor's residual checks and walk-fit starts (:mod:`uwbcli.doctor`) share
+them."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ BIAS_TOLERANCE_M = 0.005
 BIAS_FIT_ITERATIONS = 8  # Gauss-Newton steps of the biases per anchor (channel_biases); ends at BIAS_TOLERANCE_M
 CHANNEL_BIAS_M = 2.0  # channel_biases: a bias per anchor within this of the common bias it starts from
 BIAS_EPOCHS = 400  # the common bias is searched on this many epochs, evenly spread (swapcheck.SWAP_EPOCHS)
+IQR_SIGMA = 1.349  # a normal's interquartile range in standard deviations
 
 
 def evenly_spread(n: int, k: int) -> np.ndarray:
@@ -150,3 +152,20 @@ def median_abs(res: np.ndarray) -> float:
 
     have = res[np.isfinite(res)]
     return median(np.abs(have)) if len(have) else float("nan")
+
+
+def range_spread(ranges: np.ndarray) -> float:
+    """How far the tag moves (m, RMS about its mean position) as the ranges alone tell it, whatever the anchors'
+    labels (an exchange of columns leaves every channel's spread; a swapped site's fixes draw together). A small
+    move d changes range j by d . u_j (u_j: the unit vector to anchor j), so the channels' variances sum
+    to tr(C sum_j u_j u_j^T), about (m/2) tr(C) with the anchors around the tag: the spread
+    sqrt(tr C) = sqrt((2/m) sum_j sigma_j^2). Each channel's sigma_j is its interquartile range over
+    :data:`IQR_SIGMA` (robust: NLOS spikes on a still tag, 10 % of its ranges, made a plain one read 0.56 m);
+    the channels with fewer than 2 ranges do not count (0 with none)."""
+    import numpy as np
+
+    ranged = np.isfinite(ranges).sum(axis=0) >= 2
+    if not ranged.any():
+        return 0.0
+    q75, q25 = np.nanpercentile(ranges[:, ranged], [75, 25], axis=0)
+    return float(np.sqrt(2.0 * np.mean(((q75 - q25) / IQR_SIGMA) ** 2)))

@@ -40,11 +40,13 @@ from uwbcli.algorithms.integrity import STATUS_SUSPECT
 from uwbcli.localize.sitefit import (
     BIAS_EPOCHS,
     BIAS_FROM_ANCHORS,
+    CHANNEL_BIAS_M,
     channel_biases,
     common_bias,
     evenly_spread,
     fix_residuals,
     median_abs,
+    range_spread,
 )
 from uwbcli.model.record import Record
 
@@ -60,9 +62,7 @@ SWAP_MIN_M = 0.01  # the site's median |residual| below which no exchange is sco
 FITTED_TELLS_FROM = 5  # anchors: from this many the scores at a bias per anchor tell a swap from channel biases
 REFIT_GAIN = 1.0  # the best exchange fits better at all: both refitted at a bias per anchor (docs/algorithms.md)
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
-STATIC_SPREAD_M = 0.5  # the tag's spread (m, RMS about its mean, from the ranges: range_spread) below which the log
-# is not tested
-IQR_SIGMA = 1.349  # a normal's interquartile range in standard deviations
+STATIC_SPREAD_M = 0.5  # the tag's spread (m, RMS about its mean: sitefit.range_spread) below which it is not tested
 MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
 MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
 SWAPPED = STATUS_SUSPECT  # the status an ok fix takes on a swapped site
@@ -84,16 +84,18 @@ class SwapResult(Record):
     anchors: int  # the anchors tested (0: not said; taken as enough for the fitted scores to tell)
     calibrated: bool  # the ranges are calibrated (a table for every channel): what "cannot tell" advises
     halves: tuple[float, float] | None  # the exchange's median over the site's on each half of the epochs
+    fit_clipped: bool  # a bias of the exchange's fit ended at its bound (CHANNEL_BIAS_M): no remedy from it
 
     def __init__(self, first: str, second: str, site_m: float, swapped_m: float,
                  symmetric: list[Pair] | None = None, alike: list[Pair] | None = None,
                  site_fit_m: float | None = None, swapped_fit_m: float | None = None, anchors: int = 0,
-                 calibrated: bool = False, halves: tuple[float, float] | None = None) -> None:
+                 calibrated: bool = False, halves: tuple[float, float] | None = None, fit_clipped: bool = False
+                 ) -> None:
         self.first, self.second, self.site_m, self.swapped_m = first, second, site_m, swapped_m
         self.symmetric = [] if symmetric is None else symmetric
         self.alike = [] if alike is None else alike
         self.site_fit_m, self.swapped_fit_m = site_fit_m, swapped_fit_m
-        self.anchors, self.calibrated, self.halves = anchors, calibrated, halves
+        self.anchors, self.calibrated, self.halves, self.fit_clipped = anchors, calibrated, halves, fit_clipped
 
     @property
     def beaten(self) -> bool:
@@ -119,8 +121,13 @@ class SwapResult(Record):
 
     @property
     def swapped(self) -> bool:
-        """The pair looks swapped: the exchange beats the site, and still does with their biases fitted; or it
-        only fits better at all (:attr:`refit`) and beats the site by :data:`SWAP_GAIN` with their biases fitted."""
+        """The pair looks swapped (:meth:`_exchange_wins`), from bias fits that stayed within their bounds: one at
+        its bound is no ground for a remedy (3 corners with biases spread by 1.2 m named a wrong pair so)."""
+        return self._exchange_wins() and not self.fit_clipped
+
+    def _exchange_wins(self) -> bool:
+        """The exchange beats the site, and still does with their biases fitted; or it only fits better at all
+        (:attr:`refit`) and beats the site by :data:`SWAP_GAIN` with their biases fitted."""
         q = self.fitted_ratio
         if not self.beaten:
             return self.refit and q is not None and q < SWAP_GAIN
@@ -134,8 +141,11 @@ class SwapResult(Record):
         decide). The exchange beat the site by :data:`SWAP_GAIN`, or, below :data:`FITTED_TELLS_FROM` anchors,
         fits better at all, on each half of the epochs as well (:attr:`halves`; a 10 s walk's best exchange came
         to 0.74-0.99, its halves' 1.04-1.67): on 3 anchors a bias per anchor absorbs any exchange (the fitted
-        scores tie), on 4 a swap under heavy NLOS scored 0.72-0.81 both ways (docs/algorithms.md)."""
+        scores tie), on 4 a swap under heavy NLOS scored 0.72-0.81 both ways (docs/algorithms.md). And an
+        exchange that wins only with a bias fit at its bound (:attr:`fit_clipped`)."""
         q = self.fitted_ratio
+        if self.fit_clipped and self._exchange_wins():  # a win the bounded fits cannot vouch for
+            return True
         if q is None or not SWAP_GAIN <= q < 1.0 / SWAP_GAIN:
             return False
         halves = self.halves is not None and max(self.halves) < REFIT_GAIN
@@ -164,7 +174,8 @@ class SwapResult(Record):
                 "positions exchanged")
 
     def _fitted_against(self) -> str:
-        return f"{self.site_fit_m:.3f} m against {self.swapped_fit_m:.3f} m with a bias fitted per anchor"
+        bound = f" (a bias at its {CHANNEL_BIAS_M:g} m bound)" if self.fit_clipped else ""
+        return f"{self.site_fit_m:.3f} m against {self.swapped_fit_m:.3f} m with a bias fitted per anchor{bound}"
 
     def _fitted_from(self) -> str | None:
         return (None if self.fitted_ratio is None else
@@ -230,23 +241,6 @@ def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[l
     return [(order, pair, alike) for order, pair, alike, _ in groups], symmetric
 
 
-def range_spread(ranges: np.ndarray) -> float:
-    """How far the tag moves (m, RMS about its mean position) as the ranges alone tell it, whatever the anchors'
-    labels (an exchange of columns leaves every channel's spread; a swapped site's fixes draw together). A small
-    move d changes range j by d . u_j (u_j: the unit vector to anchor j), so the channels' variances sum
-    to tr(C sum_j u_j u_j^T), about (m/2) tr(C) with the anchors around the tag: the spread
-    sqrt(tr C) = sqrt((2/m) sum_j sigma_j^2). Each channel's sigma_j is its interquartile range over
-    :data:`IQR_SIGMA` (robust: NLOS spikes on a still tag, 10 % of its ranges, made a plain one read 0.56 m);
-    the channels with fewer than 2 ranges do not count (0 with none)."""
-    import numpy as np
-
-    ranged = np.isfinite(ranges).sum(axis=0) >= 2
-    if not ranged.any():
-        return 0.0
-    q75, q25 = np.nanpercentile(ranges[:, ranged], [75, 25], axis=0)
-    return float(np.sqrt(2.0 * np.mean(((q75 - q25) / IQR_SIGMA) ** 2)))
-
-
 def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray, calibrated: bool = False
               ) -> SwapResult | None:
     """The exchange of two anchors' positions that fits the ranges best (None with fewer than 3 anchors, no
@@ -278,8 +272,9 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
     result = SwapResult(first, second, base, value, symmetric, alike, anchors=len(anchor_ids), calibrated=calibrated)
     if result.refit:  # unequal channel biases can favour an exchange, or hide one: both again at a bias per
         # anchor (module), each from its own common bias: a fit that depends on its site alone, whichever is tested
-        result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]
-        result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)[1]
+        result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]  # a swapped site's may well reach the bound
+        swapped_b, result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)
+        result.fit_clipped = bool(np.max(np.abs(swapped_b - own_bias)) >= CHANNEL_BIAS_M - 1e-6)
         if not result.beaten and len(anchor_ids) < FITTED_TELLS_FROM:  # the evidence on each half (ambiguous)
             first_half, second_half = sub[:len(sub) // 2], sub[len(sub) // 2:]
             result.halves = (_exchange_ratio(anchors_xy, order, first_half, bias, own_bias),
