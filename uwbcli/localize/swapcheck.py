@@ -256,7 +256,8 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
     if range_spread(sub) < STATIC_SPREAD_M:  # from the ranges alone: before the bias search and the fits
         return None  # a tag that hardly moves: an exchange can fit one point's errors better (static_mis)
     bias = common_bias(anchors_xy, sub)
-    base = median_abs(fix_residuals(anchors_xy, sub, bias, robust=False))
+    site_res = fix_residuals(anchors_xy, sub, bias, robust=False)  # per epoch: its halves' are slices of it
+    base = median_abs(site_res)
     exchanges, symmetric = distinct_exchanges(anchor_ids, anchors_xy)
     if not np.isfinite(base) or not exchanges:
         return None
@@ -264,10 +265,11 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
     k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
     value = scored[k]
     order, (first, second), alike = exchanges[k]
-    own_bias = 0.0
+    own_bias, own_res = 0.0, None
     if len(anchor_ids) < BIAS_FROM_ANCHORS:  # the best exchange at its own common bias
         own_bias = common_bias(anchors_xy[order], sub)
-        own = median_abs(fix_residuals(anchors_xy[order], sub, own_bias, robust=False))
+        own_res = fix_residuals(anchors_xy[order], sub, own_bias, robust=False)
+        own = median_abs(own_res)
         value = min(value, own) if np.isfinite(own) else value
     result = SwapResult(first, second, base, value, symmetric, alike, anchors=len(anchor_ids), calibrated=calibrated)
     if result.refit:  # unequal channel biases can favour an exchange, or hide one: both again at a bias per
@@ -275,17 +277,16 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
         result.site_fit_m = channel_biases(anchors_xy, sub, bias)[1]  # a swapped site's may well reach the bound
         swapped_b, result.swapped_fit_m = channel_biases(anchors_xy[order], sub, own_bias)
         result.fit_clipped = bool(np.max(np.abs(swapped_b - own_bias)) >= CHANNEL_BIAS_M - 1e-6)
-        if not result.beaten and len(anchor_ids) < FITTED_TELLS_FROM:  # the evidence on each half (ambiguous)
-            first_half, second_half = sub[:len(sub) // 2], sub[len(sub) // 2:]
-            result.halves = (_exchange_ratio(anchors_xy, order, first_half, bias, own_bias),
-                             _exchange_ratio(anchors_xy, order, second_half, bias, own_bias))
+        if not result.beaten and own_res is not None and len(anchor_ids) < FITTED_TELLS_FROM:  # each half's evidence
+            h = len(sub) // 2
+            result.halves = (_ratio(own_res[:h], site_res[:h]), _ratio(own_res[h:], site_res[h:]))
     return result
 
 
-def _exchange_ratio(xy: np.ndarray, order: np.ndarray, ranges: np.ndarray, bias: float, own_bias: float) -> float:
-    """The exchange ``order``'s median |residual| over the site's on ``ranges`` (each at its common bias)."""
-    site = median_abs(fix_residuals(xy, ranges, bias, robust=False))
-    return median_abs(fix_residuals(xy[order], ranges, own_bias, robust=False)) / site if site > 0 else 1.0
+def _ratio(exchange_res: np.ndarray, site_res: np.ndarray) -> float:
+    """The exchange's median |residual| over the site's (1 where the site's is 0)."""
+    site = median_abs(site_res)
+    return median_abs(exchange_res) / site if site > 0 else 1.0
 
 
 def ranged_swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray, calibrated: bool = False
