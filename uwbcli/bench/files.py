@@ -213,8 +213,9 @@ def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
     stats[Stat.CRLB.value] = rms(crlb[scored])
     stats[Stat.PCRLB.value] = float("nan")
     ratios = [m.sigma_ratio for m in parts if m.sigma_ratio is not None]
-    if ratios:  # honest sigmas: over every log's ok fixes together
-        stats.update(sigma_stats(np.concatenate(ratios)))
+    sigma_ratio = np.concatenate(ratios) if ratios else None
+    if sigma_ratio is not None:  # honest sigmas: over every log's ok fixes together
+        stats.update(sigma_stats(sigma_ratio))
     for key in {k for m in parts for k in m.stats} - set(stats):  # optional figures: rejected sums, channels max
         values = [m.stats[key] for m in parts if key in m.stats and m.stats[key] == m.stats[key]]
         stats[key] = (sum(values) if key == "rejected" else max(values)) if values else float("nan")
@@ -228,7 +229,7 @@ def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
                         status=[], errors=errors, crlb=crlb, scored=scored,
                         crlb_model=models.pop() if len(models) == 1 else "mixed", statuses=statuses,
                         point_errors=pool_point_errors([m.point_errors for m in parts]),
-                        sigma_ratio=np.concatenate(ratios) if ratios else None)
+                        sigma_ratio=sigma_ratio)
 
 
 def pool_results(results: Sequence[BenchResult]) -> BenchResult:
