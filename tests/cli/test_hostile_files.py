@@ -3,9 +3,10 @@ from the samples, each answer one line naming the file, exit 1, and nothing of t
 
 from __future__ import annotations
 
+import subprocess
 import time
 
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, uwb_executable
 
 SIM = SAMPLES / "sim"
 
@@ -65,15 +66,44 @@ def test_a_site_file_beyond_64_mib_is_refused_without_reading_it_all(uwb, tmp_pa
     assert p.stderr.decode() == f"uwb: error: {site}: larger than 64 MiB: not a site, calibration table or report\n"
 
 
-def test_a_csv_input_without_a_line_break_is_refused_at_64_mi_characters(uwb, tmp_path):
+def test_a_csv_input_without_a_line_break_is_refused_at_64_mib(uwb, tmp_path):
     blob = tmp_path / "blob.csv"
     with open(blob, "wb") as f:  # sparse, no line break: `uwb info /dev/zero` was read until a MemoryError traceback
         f.truncate(65 << 20)
-    line = f"{blob}:1: the first line is longer than 64 Mi characters (no line break): not a CSV file\n"
+    line = f"{blob}:1: a line longer than 64 MiB (no line break): not a CSV row\n"
     p = uwb("info", blob)
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", blob, "--algo", "ils")
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
+
+
+def endless_after(path, source, rows):
+    """``path``: the first ``rows`` lines of ``source``, then 65 MiB of NUL bytes (sparse) without a line break."""
+    with open(path, "wb") as f:
+        f.write(b"".join(source.read_bytes().splitlines(keepends=True)[:rows]))
+        f.truncate(f.tell() + (65 << 20))
+    return path
+
+
+def test_an_endless_line_after_good_rows_is_refused_at_its_line_number(uwb, tmp_path):
+    log = endless_after(tmp_path / "walk.csv", SIM / "walk.csv", 4)  # only the first line was bounded: a later one
+    p = uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "track.csv")  # was read
+    assert p.returncode == 1  # to the end of memory
+    assert p.stderr.decode().splitlines()[-1] == (f"uwb: error: {log}:5: a line longer than 64 MiB (no line break): "
+                                                  "not a CSV row")
+    truth = endless_after(tmp_path / "truth.csv", SIM / "truth.csv", 3)
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils")
+    assert p.returncode == 1 and p.stderr.decode() == (
+        f"uwb: error: {truth}:4: a line longer than 64 MiB (no line break): not a CSV row\n")
+
+
+def test_an_endless_line_from_a_pipe_is_refused_in_bounded_memory(tmp_path):
+    # `(echo t,tag,A0; cat /dev/zero) | uwb localize -`: read until memory ran out; here under a 3 GB address
+    # space limit that ends as a MemoryError traceback, now one line at line 2
+    p = subprocess.run(f"ulimit -v 3000000; (echo t,tag,A0,A1,A2; cat /dev/zero) | {uwb_executable()} localize - "
+                       f"--site {SIM / 'site.json'} --algo ils", shell=True, capture_output=True, timeout=60)
+    assert p.returncode == 1 and p.stdout == b"t,tag,x,y,rejected,sx,sy,status\n"  # a live pipe's header at once
+    assert p.stderr.decode() == "uwb: error: <stdin>:2: a line longer than 64 MiB (no line break): not a CSV row\n"
 
 
 def test_plan_at_a_reference_path_names_no_option_plan_lacks(uwb):

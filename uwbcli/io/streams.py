@@ -9,7 +9,6 @@ import stat
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager, suppress
-from itertools import chain
 from typing import IO, BinaryIO
 
 from uwbcli.errors import CLOSED_STDOUT, UwbError, UwbUsageError
@@ -51,21 +50,76 @@ def open_binary_input(path: str) -> Iterator[io.BufferedReader]:
         yield handle
 
 
-MAX_LINE_CHARS = 64 << 20  # a CSV's first line: a header of 10^6 anchor columns is 7 MB
+MAX_LINE_BYTES = 64 << 20  # any line of a CSV: a header of 10^6 anchor columns is 7 MB, a data row of them 9 MB
+
+
+class _LineBound(io.BufferedIOBase):
+    """A reader of ``stream`` that follows how long the line being read has gone on without a break (one ``rfind``
+    of each 8 KiB the text layer asks for) and raises :class:`UwbError` naming it once that is over
+    :data:`MAX_LINE_BYTES` bytes. ``read1``: what the stream has now (a live pipe's rows go on one by one, nothing
+    waits for a full buffer). The line's number: a file is read again up to the line to count its breaks (only
+    then); a pipe's breaks are counted as they pass (``bytes.count``: 5 instructions a byte, 11 % of reading a
+    1 h log in chunks, paid only where the bytes cannot be read twice)."""
+
+    closed = False  # a class attribute, not IOBase's property: the text layer asks at every line; the view is never
+    # closed, only detached from
+    __slots__ = ("_stream", "_source", "_start", "_read", "_breaks", "_run")  # no instance dict: the text layer's
+    # look-up of ``closed`` at every line finds it at once (with a dict, a miss there first: 4 % of a chunk read)
+
+    def __init__(self, stream: BinaryIO, source: str) -> None:
+        super().__init__()
+        self._stream, self._source = stream, source
+        self._start = stream.tell() if stream.seekable() else None  # where a file's text begins
+        self._read = 0  # bytes handed on
+        self._breaks = 0  # line breaks (LF) in them, counted for a stream that cannot be read again
+        self._run = 0  # bytes handed on of the line being read (after the last break)
+
+    def readable(self) -> bool:
+        return True
+
+    def read1(self, size: int = -1) -> bytes:
+        return self._bound(self._stream.read1(size) if hasattr(self._stream, "read1") else self._stream.read(size))
+
+    def read(self, size: int | None = -1) -> bytes:
+        return self._bound(self._stream.read(size))
+
+    def _bound(self, data: bytes) -> bytes:
+        last = data.rfind(b"\n")
+        self._run = self._run + len(data) if last < 0 else len(data) - last - 1
+        self._read += len(data)
+        if self._start is None and last >= 0:
+            self._breaks += data.count(b"\n")
+        if self._run > MAX_LINE_BYTES:
+            line = self._line()
+            raise UwbError(f"a line longer than {MAX_LINE_BYTES >> 20} MiB (no line break): not a CSV row",
+                           source=self._source, line=line)
+        return data
+
+    def _line(self) -> int:
+        """The number of the line being read (1 for the first)."""
+        if self._start is None:
+            return self._breaks + 1
+        self._stream.seek(self._start)
+        left, breaks = self._read - self._run, 0  # the bytes before the line
+        while left > 0:
+            block = self._stream.read(min(left, 1 << 20))
+            if not block:
+                break
+            breaks += block.count(b"\n")
+            left -= len(block)
+        return breaks + 1
 
 
 @contextmanager
 def csv_text(stream: BinaryIO, source: str) -> Iterator[Iterator[str]]:
     """The lines of a binary stream as UTF-8 text (bad bytes replaced, line ends kept for ``csv``), the stream
-    left open; a first line of over :data:`MAX_LINE_CHARS` characters (``/dev/zero``, a file without a line
-    break) is one :class:`UwbError`, not a read to the end of memory. The one text view of every CSV input."""
-    text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
+    left open; a line of over :data:`MAX_LINE_BYTES` bytes, the first or any later one (``/dev/zero``, a file
+    without a line break, a header and then an endless line) is one :class:`UwbError` naming it, not a read to
+    the end of memory. The one text view of every CSV input."""
+    text = io.TextIOWrapper(_LineBound(stream, source), encoding="utf-8", errors="replace",  # type: ignore[arg-type]
+                            newline="")
     try:
-        first = text.readline(MAX_LINE_CHARS + 1)
-        if len(first) > MAX_LINE_CHARS:
-            raise UwbError(f"the first line is longer than {MAX_LINE_CHARS >> 20} Mi characters (no line break): "
-                           "not a CSV file", source=source, line=1)
-        yield chain((first,) if first else (), text)
+        yield text
     finally:
         text.detach()
 
