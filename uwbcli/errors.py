@@ -8,19 +8,23 @@ from __future__ import annotations
 
 import errno
 
-_CONTROL = {c: f"\\x{c:02x}" for c in (*range(32), 127)} | {9: "\\t", 10: "\\n", 13: "\\r"}
+_CONTROL = ({c: f"\\x{c:02x}" for c in (*range(32), *range(127, 160))} | {9: "\\t", 10: "\\n", 13: "\\r"}
+            | {c: f"\\u{c:04x}" for c in (0x2028, 0x2029)})  # C0, DEL, C1 (0x9b: a CSI), line separators
 
 
-def one_line(name: str) -> str:
-    """A file name as an error names it: control characters escaped (``\\n``, ``\\x1b``), so a name holding a
-    line break or a terminal escape still gives one line (non-ASCII letters are kept)."""
-    return name.translate(_CONTROL)
+def one_line(text: str) -> str:
+    """A message as stderr shows it: control characters escaped (``\\n``, ``\\x1b``), so a name in it (a file's,
+    an id read from a file, an option's value) holding a line break or a terminal escape still gives one line and
+    no escape reaches the terminal (non-ASCII letters are kept). Applied to a whole message where it is
+    formatted (:meth:`UwbError.__str__`, warnings, click's usage errors), not to each name put in one."""
+    return text.translate(_CONTROL)
 
 
 class UwbError(Exception):
     """An expected failure a user can cause, located as precisely as known.
 
-    ``str(err)`` reads ``source:line: field: message`` with the parts that are known.
+    ``str(err)`` reads ``source:line: field: message`` with the parts that are known, on one line
+    (:func:`one_line`: whatever a part holds).
     """
 
     exit_code = 1  # what the CLI exits with (:class:`UwbUsageError`: 2)
@@ -42,12 +46,12 @@ class UwbError(Exception):
     def __str__(self) -> str:
         where = ""
         if self.source is not None:
-            where = one_line(self.source)
+            where = self.source
             if self.line is not None:
                 where += f":{self.line}"
             where += ": "
         field = f"{self.field}: " if self.field else ""
-        return f"{where}{field}{self.message}"
+        return one_line(f"{where}{field}{self.message}")
 
 
 class UwbUsageError(UwbError):

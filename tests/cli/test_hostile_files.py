@@ -156,3 +156,22 @@ def test_a_file_name_with_a_line_break_or_an_escape_gives_one_error_line(uwb, tm
     assert p.returncode == 1
     assert p.stderr.decode() == (f"uwb: error: {tmp_path}/walk\\n\\x1b[31mred.csv: no epochs: the CSV has a header "
                                  "but no rows\n")
+
+
+def test_a_name_anywhere_in_an_error_gives_one_line_and_no_terminal_escape(uwb, tmp_path):
+    log = tmp_path / "walk.csv"  # only the leading file name was escaped: a second path or an id was printed raw
+    log.write_bytes((SIM / "walk.csv").read_bytes())
+    link = tmp_path / "w\x1b[31m\nred.csv"
+    link.hardlink_to(log)
+    p = uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", link)
+    assert p.returncode == 1 and p.stderr.decode() == (
+        f"uwb: error: output {tmp_path}/w\\x1b[31m\\nred.csv is the input {log} (the same file): writing it would "
+        "destroy the input; write elsewhere\n")
+    p = uwb("plan", "--site", SIM / "site.json", "--remove", "Q\x1b[1m\n\x9bQ")
+    assert p.returncode == 1 and p.stderr.decode() == (
+        "uwb: error: --remove: --remove names anchor(s) Q\\x1b[1m\\n\\x9bQ that the site does not have (site anchors: "
+        "A0, A1, A2)\n")
+    p = uwb("survey", log, "--fix", "A\x1b[1m\n0=1,2")
+    assert p.returncode == 1 and p.stderr.decode() == (
+        "uwb: error: --fix: --fix names anchor(s) A\\x1b[1m\\n0 that no log ranges to (anchors in the logs: A0, A1, "
+        "A2)\n")

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 import click
 
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, one_line
 from uwbcli.io.mcap_write_fast import COMPRESSIONS
 
 if TYPE_CHECKING:
@@ -31,7 +31,8 @@ def log(message: str) -> None:
 
 
 def warn(message: str) -> None:
-    click.echo(f"uwb: warning: {message}", err=True)
+    """A warning on stderr: one line (:func:`~uwbcli.errors.one_line`: a name in it cannot break it)."""
+    click.echo(f"uwb: warning: {one_line(message)}", err=True)
 
 
 def site_option(required: bool = True) -> Callable:

@@ -27,7 +27,7 @@ gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
 import click  # noqa: E402
 
 from uwbcli import __version__  # noqa: E402
-from uwbcli.errors import CLOSED_STDOUT, UwbError, reader_left  # noqa: E402
+from uwbcli.errors import CLOSED_STDOUT, UwbError, one_line, reader_left  # noqa: E402
 
 # name -> (module under uwbcli.cli, one-line description). Order is the pipeline's.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -201,6 +201,8 @@ def main(argv: list[str] | None = None) -> None:
     except click.exceptions.Exit as exc:
         _exit(exc.exit_code)
     except click.ClickException as exc:
+        message = one_line(exc.format_message())  # an option's value named in it: one line, no terminal escape
+        exc.format_message = lambda: message  # type: ignore[method-assign]
         exc.show()
         _exit(exc.exit_code)
     except _Interrupted as exc:
