@@ -81,7 +81,7 @@ class _LineBound(io.BufferedIOBase):
         return self._bound(self._stream.read1(size) if hasattr(self._stream, "read1") else self._stream.read(size))
 
     def read(self, size: int | None = -1) -> bytes:
-        return self._bound(self._stream.read(size))
+        return self._bound(self._stream.read(-1 if size is None else size))
 
     def _bound(self, data: bytes) -> bytes:
         last = data.rfind(b"\n")
@@ -116,7 +116,7 @@ def csv_text(stream: BinaryIO, source: str) -> Iterator[Iterator[str]]:
     left open; a line of over :data:`MAX_LINE_BYTES` bytes, the first or any later one (``/dev/zero``, a file
     without a line break, a header and then an endless line) is one :class:`UwbError` naming it, not a read to
     the end of memory. The one text view of every CSV input."""
-    text = io.TextIOWrapper(_LineBound(stream, source), encoding="utf-8", errors="replace",  # type: ignore[arg-type]
+    text = io.TextIOWrapper(_LineBound(stream, source), encoding="utf-8", errors="replace",  # type: ignore[type-var]
                             newline="")
     try:
         yield text
