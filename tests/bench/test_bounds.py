@@ -159,7 +159,7 @@ def test_ok_fixes_are_scored_and_the_others_counted():
 
 def test_gate_on_the_worst_ok_fix_and_the_report_keys():
     m = status_bench()
-    res = type("R", (), {"methods": [m]})()
+    res = type("R", (), {"methods": [m], "not_run": {}})()
     assert report.gate_failures(res, [("max_ok_error_m", 1.0)]) == ["ils-c: max_ok_error_m = 3 > 1"]
     assert report.gate_failures(res, [("max_ok_error_m", 3.5)]) == []
     doc = report.method_doc(m)

@@ -3,6 +3,7 @@ from the samples, each answer one line naming the file, exit 1, and nothing of t
 
 from __future__ import annotations
 
+import json
 import subprocess
 import time
 
@@ -175,3 +176,25 @@ def test_a_name_anywhere_in_an_error_gives_one_line_and_no_terminal_escape(uwb, 
     assert p.returncode == 1 and p.stderr.decode() == (
         "uwb: error: --fix: --fix names anchor(s) A\\x1b[1m\\n0 that no log ranges to (anchors in the logs: A0, A1, "
         "A2)\n")
+
+
+def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run(uwb, tmp_path):
+    log = tmp_path / "one.csv"  # `--algo all` failed outright: selfcal cannot run on one epoch, so nothing was benched
+    log.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:2]))
+    report = tmp_path / "report.json"
+    args = ("bench", log, "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--quiet")
+    p = uwb(*args, "--algo", "all", "--json", report)
+    why = "selfcal needs at least 20 ranges to an anchor; this log has at most 1"
+    assert p.returncode == 0 and p.stderr.decode() == f"uwb: warning: selfcal not run: {why}\n"
+    doc = json.loads(report.read_text())
+    assert doc["not_run"] == [{"name": "selfcal", "reason": why}] and len(doc["methods"]) == 9
+    assert "selfcal" not in {m["name"] for m in doc["methods"]} and list(doc)[-2:] == ["not_run", "metadata"]
+    p = uwb(*args, "--algo", "all")
+    assert p.returncode == 0 and [r.split()[:3] for r in p.stdout.decode().splitlines() if r.startswith("selfcal")] \
+        == [["selfcal", "not", "run"]]
+    p = uwb(*args, "--algo", "ils,selfcal", "--fail-above", "rmse_m=5")  # a gate cannot pass for a method not run
+    assert p.returncode == 3 and f"uwb: fail-above: selfcal: not run ({why}): rmse_m cannot be checked" in \
+        p.stderr.decode()
+    p = uwb(*args, "--algo", "selfcal")  # nothing could run: the one line, exit 1
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {why}\n" and not p.stdout
+

@@ -233,9 +233,11 @@ def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
 
 
 def pool_results(results: Sequence[BenchResult]) -> BenchResult:
-    """Several logs' results as one (see the module's notes); the logs must share their methods and truth kind."""
+    """Several logs' results as one (see the module's notes); the logs must share their truth kind. A method not
+    run on some log (:attr:`BenchResult.not_run`) is not pooled: it is not run in the pooled result either."""
     first = results[0]
-    names = [m.name for m in first.methods]
+    not_run = {n: f"{r.log}: {why}" for r in results for n, why in r.not_run.items()}
+    names = [m.name for m in first.methods if m.name not in not_run]
     kinds = {r.truth.kind for r in results}
     if len(kinds) > 1:
         raise UwbError(f"the logs were scored against different truths ({', '.join(sorted(kinds))}): "
@@ -250,7 +252,7 @@ def pool_results(results: Sequence[BenchResult]) -> BenchResult:
                        anchors=first.anchors, anchor_ids=list(first.anchor_ids),
                        epochs=sum(r.epochs for r in results), tag_list=tags, repeat=first.repeat,
                        range_sigma_m=first.range_sigma_m, calibration=first.calibration,
-                       tag_height=first.tag_height, warnings=warnings, scoring=first.scoring)
+                       tag_height=first.tag_height, warnings=warnings, scoring=first.scoring, not_run=not_run)
 
 
 def files_to_json(results: Sequence[BenchResult], pooled: BenchResult) -> dict[str, Any]:

@@ -129,7 +129,7 @@ def to_json(result: BenchResult) -> dict[str, Any]:
         "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
         "ranking": Stat.RMSE.value,
         "methods": [method_doc(m, optional_keys(result.methods), truth.kind == "points") for m in result.ranked()],
-    }
+    } | ({"not_run": [{"name": n, "reason": why} for n, why in result.not_run.items()]} if result.not_run else {})
 
 
 def _fmt(s: Stat, v: float | None) -> str:
@@ -169,6 +169,7 @@ def table_rows(result: BenchResult, stats: Sequence[Stat] | None = None) -> tupl
         for row, m in zip(rows, result.ranked()):
             v = _optional(m, key)
             row.append(_fmt_optional(key, v))
+    rows += [[name, "not run"] + ["-"] * (len(headers) - 2) for name in result.not_run]  # why: the warnings, JSON
     return headers, rows
 
 
@@ -215,6 +216,8 @@ def to_markdown(result: BenchResult) -> str:
     headers.append("bound model")
     for row, m in zip(rows, result.ranked()):
         row.append(m.crlb_model or "-")
+    for row in rows[len(result.methods):]:  # the methods not run
+        row.append("-")
     lines.append(_markdown_table(headers, rows))
     if result.truth.kind == "points":
         lines += ["", "Mean-position error at each reference point (m): the distance from the mean of the scored "
@@ -225,11 +228,13 @@ def to_markdown(result: BenchResult) -> str:
 
 
 def gate_failures(result: BenchResult, gates: Sequence[tuple[str, float]]) -> list[str]:
-    """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too. An
+    """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too, and so
+    does every gate for a method that was not run (:attr:`BenchResult.not_run`: nothing shows it holds). An
     optional figure (rejected ranges, channel errors) is tested on the methods that report it, and fails
     only when none does."""
     out = []
     for name, limit in gates:
+        out += [f"{m}: not run ({why}): {name} cannot be checked, limit {limit:g}" for m, why in result.not_run.items()]
         methods = result.methods
         if name in OPTIONAL_KEYS:
             methods = [m for m in methods if name in m.stats]

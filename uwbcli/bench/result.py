@@ -81,6 +81,7 @@ class BenchResult:
     extra: dict[str, Any] = field(default_factory=dict)
     scoring: str = "ok"  # which fixes were scored: "ok" (status ok) or "all" (every fix)
     inputs: list[str] = field(default_factory=list)  # the files read (api.bench): a report is never written over one
+    not_run: dict[str, str] = field(default_factory=dict)  # a method asked for that cannot run on the log -> why
 
     def ranked(self, key: Stat | str = Stat.RMSE) -> list[MethodResult]:
         """Methods sorted by ``key`` (ascending; methods without a value last)."""

@@ -198,12 +198,22 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
 
     swap = check_prepared(prepared) if tuning.integrity.swap_check else None  # once: a swapped pair, no ok fix
 
+    not_run: dict[str, str] = {}
+    first_error: list[UwbError] = []
+
     def tracks() -> Iterator[MethodTrack]:  # one at a time: each is scored before the next runs
         if progress:
             progress(0, len(names), "")
         for k, name in enumerate(names):
             base = name.removesuffix(SMOOTH_SUFFIX)
-            track = time_method(prepared, base, tuning, repeat, smooth=base != name)
+            try:
+                track = time_method(prepared, base, tuning, repeat, smooth=base != name)
+            except UwbError as err:  # this method cannot run on this log (selfcal on a few epochs): the others can
+                not_run[name] = str(err)
+                first_error.append(err)
+                if progress:
+                    progress(k + 1, len(names), f"{name}: not run")
+                continue
             if swap is not None and "status" in track.columns:
                 track.columns["status"] = swap.statuses(list(track.columns["status"]))
             runs = len(track.seconds)
@@ -211,10 +221,14 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
             if progress:
                 progress(k + 1, len(names), f"{name}: {runs} timed run{'s' if runs != 1 else ''} "
                                             f"({sum(track.seconds):.2f} s)")
+        if len(not_run) == len(names):  # no method could run: the first one's error is the command's
+            raise first_error[0]
 
     result = bench_tracks(tracks(), table, site, spec, log=log, site_name=site_name, tuning=tuning, repeat=repeat,
                           calibration=calibration_name, tag_height=prepared.tag_height,
                           available=np.isfinite(prepared.ranges), applied=calibration, scoring=scoring)
+    result.not_run = not_run
+    result.warnings.extend(f"{name} not run: {why}" for name, why in not_run.items())
     from uwbcli.model.calibration import missing_channels_warning
 
     missing = missing_channels_warning(prepared.missing_channels, past=True)
