@@ -198,3 +198,13 @@ def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run
     p = uwb(*args, "--algo", "selfcal")  # nothing could run: the one line, exit 1
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {why}\n" and not p.stdout
 
+
+def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
+    site = SIM / "site.json"  # `--remove A0 --remove A0` was one removal, two --add at one point two anchors there
+    for args, message in ((("--remove", "A0", "--remove", "A0"), "Invalid value for '--remove': A0 given twice"),
+                          (("--add", "5,8", "--add", "5.0,8"), "Invalid value for '--add': 5.0,8 given twice")):
+        p = uwb("plan", "--site", site, *args)
+        assert p.returncode == 2 and not p.stdout and p.stderr.decode().splitlines()[-1] == f"Error: {message}"
+    p = uwb("plan", "--site", site, "--room", "10", "8", "--remove", "A0", "--add", "5,8", "--add", "5,7")
+    assert p.returncode == 0, p.stderr.decode()
+

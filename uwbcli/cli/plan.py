@@ -25,6 +25,19 @@ def _coords(text: str) -> tuple[float, ...]:
     return values
 
 
+def _once(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> tuple[str, ...]:
+    """``--remove ID`` / ``--add X,Y[,Z]`` each at most once per anchor (an ``--add`` by its coordinates, 5,8 and
+    5.0,8.0 alike): a repeat is a usage error naming it (``--remove A0 --remove A0`` was taken as one removal, two
+    ``--add`` at one point as two anchors there)."""
+    seen: set[object] = set()
+    for value in values:
+        key = _coords(value) if param.name == "add" else value
+        if key in seen:
+            raise click.BadParameter(f"{value} given twice", ctx=ctx, param=param)
+        seen.add(key)
+    return values
+
+
 def _mirror_warnings(res: PlanResult, whatif: bool) -> list[str]:
     """The warnings when the anchors (after the what-ifs), or they with the suggestions, are nearly in a line."""
     from uwbcli.algorithms.geometry import NEAR_LINE_SHARE
@@ -67,8 +80,10 @@ def _mirror_warnings(res: PlanResult, whatif: bool) -> list[str]:
               help="Prior 1-sigma of each channel's bias (--bias per_channel).")
 @click.option("--tag-height", type=HEIGHT, default=None, metavar="Z",
               help="Tag height (3D site) [default: the site's].")
-@click.option("--remove", "remove", multiple=True, metavar="ID", help="What if this anchor is removed (repeatable).")
-@click.option("--add", "add", multiple=True, metavar="X,Y[,Z]", help="What if an anchor is added here (repeatable).")
+@click.option("--remove", "remove", multiple=True, metavar="ID", callback=_once,
+              help="What if this anchor is removed (repeatable, once per anchor).")
+@click.option("--add", "add", multiple=True, metavar="X,Y[,Z]", callback=_once,
+              help="What if an anchor is added here (repeatable, once per point).")
 @click.option("--suggest", type=integer(0, 16), default=0, show_default=True, metavar="N",
               help="Greedily suggest N more anchors (from --candidates, else every 0.5 m along the walls).")
 @click.option("--candidates", "candidates_path", default=None, metavar="FILE",
