@@ -208,3 +208,10 @@ def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
     p = uwb("plan", "--site", site, "--room", "10", "8", "--remove", "A0", "--add", "5,8", "--add", "5,7")
     assert p.returncode == 0, p.stderr.decode()
 
+
+def test_simulate_refuses_an_anchor_in_two_swaps(uwb, tmp_path):
+    for swaps in (("A0,A1", "A0,A1"), ("A0,A1", "A1,A0"), ("A0,A1", "A1,A2")):  # a pair swapped twice: no swap in the
+        p = uwb("simulate", "-d", tmp_path / "sim", "--swap", swaps[0], "--swap", swaps[1])  # log, exit 0
+        assert p.returncode == 1 and not (tmp_path / "sim").exists()
+        assert p.stderr.decode() == (f"uwb: error: swapped anchors: {'A0, A1' if swaps[1] != 'A1,A2' else 'A1'} in "
+                                     "more than one swap: each anchor at most once\n")

@@ -172,6 +172,10 @@ class Scenario:
             known(sw.second, "swapped anchors")
             if sw.first == sw.second:
                 raise UwbError(f"swapped anchors: {sw.first} with itself")
+        swapped = [a for sw in self.swaps for a in (sw.first, sw.second)]
+        again = sorted({a for a in swapped if swapped.count(a) > 1})
+        if again:  # `--swap A0,A1 --swap A0,A1` undid the first: a log with no swap, and a scenario saying there is one
+            raise UwbError(f"swapped anchors: {', '.join(again)} in more than one swap: each anchor at most once")
         for mp in self.misplaced:
             known(mp.anchor, "misplaced anchor")
         if len({mp.anchor for mp in self.misplaced}) < len(self.misplaced):
