@@ -92,6 +92,12 @@ def test_an_endless_line_after_good_rows_is_refused_at_its_line_number(uwb, tmp_
     assert p.returncode == 1  # to the end of memory
     assert p.stderr.decode().splitlines()[-1] == (f"uwb: error: {log}:5: a line longer than 64 MiB (no line break): "
                                                   "not a CSV row")
+    crs = tmp_path / "cr.csv"  # old Mac line ends (CR alone): lines too, bounded and counted as the reader sees them
+    (tmp_path / "cr-rows.csv").write_bytes(b"\r".join((SIM / "walk.csv").read_bytes().splitlines()[:3]) + b"\r")
+    endless_after(crs, tmp_path / "cr-rows.csv", 3)
+    p = uwb("info", crs)
+    assert p.returncode == 1 and p.stderr.decode() == (
+        f"uwb: error: {crs}:4: a line longer than 64 MiB (no line break): not a CSV row\n")
     truth = endless_after(tmp_path / "truth.csv", SIM / "truth.csv", 3)
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils")
     assert p.returncode == 1 and p.stderr.decode() == (

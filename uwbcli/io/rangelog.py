@@ -43,7 +43,8 @@ from uwbcli.io.schemas import (
     TOPIC_TRUTH,
     TOPIC_UNCERTAINTY,
 )
-from uwbcli.io.streams import csv_text, display_name, is_mcap, open_binary_input
+from uwbcli.io.streams import display_name, is_mcap, open_binary_input
+from uwbcli.io.textlines import csv_text
 from uwbcli.model import Epoch, RangeTable
 from uwbcli.model.record import Record
 

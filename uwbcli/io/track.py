@@ -25,7 +25,8 @@ from typing import IO, Any
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.schemas import TOPIC_TRACK
-from uwbcli.io.streams import csv_text, display_name, is_mcap, open_binary_input
+from uwbcli.io.streams import display_name, is_mcap, open_binary_input
+from uwbcli.io.textlines import csv_text
 from uwbcli.model.track import TEXT_COLUMNS, Track
 
 COUNT_COLUMNS = ("rejected",)  # whole numbers: written without decimals

@@ -19,7 +19,8 @@ from uwbcli.errors import UwbError
 from uwbcli.io.rangelog_csv import numbered_rows, parse_number
 from uwbcli.io.rangelog_write import format_number
 from uwbcli.io.site import check_coordinate
-from uwbcli.io.streams import csv_text, display_name, open_binary_input, open_text_output
+from uwbcli.io.streams import display_name, open_binary_input, open_text_output
+from uwbcli.io.textlines import csv_text
 from uwbcli.model import check_id
 
 if TYPE_CHECKING:
