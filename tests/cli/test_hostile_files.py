@@ -221,3 +221,13 @@ def test_simulate_refuses_an_anchor_in_two_swaps(uwb, tmp_path):
         assert p.returncode == 1 and not (tmp_path / "sim").exists()
         assert p.stderr.decode() == (f"uwb: error: swapped anchors: {'A0, A1' if swaps[1] != 'A1,A2' else 'A1'} in "
                                      "more than one swap: each anchor at most once\n")
+
+
+def test_a_warning_naming_a_file_is_one_line_too(uwb, tmp_path):
+    text = (SIM / "walk.csv").read_text()
+    cut = tmp_path / "cut\x1b[31m\n.csv"  # a warning's file name went out raw: two lines and a red terminal
+    cut.write_text(text[:text.index("\n", 1200) - 2])  # cut inside its last number: a warning names the file
+    p = uwb("localize", cut, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "t.csv")
+    assert p.returncode == 0 and b"\x1b" not in p.stderr
+    assert [w for w in p.stderr.decode().splitlines() if w.startswith("uwb: warning:")][0].startswith(
+        f"uwb: warning: {tmp_path}/cut\\x1b[31m\\n.csv: ")
