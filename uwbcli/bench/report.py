@@ -11,7 +11,8 @@ JSON, format ``uwb-bench/1`` (docs/bench.md)::
      "crlb": {"range_sigma_m": s, "averaging": ...},
      "ranking": "rmse_m",
      "methods": [{"name": "ckf-c", "family": "filter", "epochs": .., "fix_share": .., "rmse_m": .., ...,
-                  "crlb_model": "posterior:common", "statuses": {"ok": n, ...}}]}
+                  "crlb_model": "posterior:common", "statuses": {"ok": n, ...}}],
+     "not_run": [{"name": "selfcal", "reason": ...}]}  # only when a method asked for cannot run on the log
 
 Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is written as null; then
 ``crlb_model`` (which bound ``crlb_rmse_m`` is, :mod:`uwbcli.bench.bounds`) and ``statuses`` (matched epochs per
@@ -24,8 +25,10 @@ method has sigma columns and the truth both axes (a trajectory, the points), eve
 With the reference points' truth (``truth.kind`` "points") every method also has ``point_errors``, each
 labelled point's mean-position error (:mod:`uwbcli.bench.points`).
 ``--smooth`` rows are methods named ``<filter>+rts`` (family "smoother") with the same keys. Methods are
-listed best first (by RMSE). Monte Carlo, format ``uwb-bench-monte-carlo/1``: the same method keys, each
-figure an object ``{"mean", "std", "min", "max"}`` over the runs.
+listed best first (by RMSE); a method that cannot run on the log (:attr:`BenchResult.not_run`) is not among
+them but in ``not_run``, after ``methods`` (:data:`NOT_RUN_KEY`). Monte Carlo, format
+``uwb-bench-monte-carlo/1``: the same method keys, each figure an object ``{"mean", "std", "min", "max"}`` over
+the runs (a method not run: every figure null, and a warning).
 """
 
 from __future__ import annotations
@@ -56,6 +59,7 @@ FORMAT = "uwb-bench/1"
 MC_FORMAT = "uwb-bench-monte-carlo/1"
 REPORT_KEYS = ("format", "log", "site", "calibration", "tag_height", "epochs", "tags", "anchors", "truth",
                "scoring", "timing", "crlb", "ranking", "methods")
+NOT_RUN_KEY = "not_run"  # after REPORT_KEYS, only when some method was not run
 TRUTH_KEYS = ("kind", "source", "matched", "epochs", "tolerance_s")
 METHOD_KEYS = ("name", "family") + tuple(s.value for s in ALL_STATS) + ("crlb_model", "statuses")
 SCORING_RULES = {
@@ -129,7 +133,7 @@ def to_json(result: BenchResult) -> dict[str, Any]:
         "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
         "ranking": Stat.RMSE.value,
         "methods": [method_doc(m, optional_keys(result.methods), truth.kind == "points") for m in result.ranked()],
-    } | ({"not_run": [{"name": n, "reason": why} for n, why in result.not_run.items()]} if result.not_run else {})
+    } | ({NOT_RUN_KEY: [{"name": n, "reason": why} for n, why in result.not_run.items()]} if result.not_run else {})
 
 
 def _fmt(s: Stat, v: float | None) -> str:
