@@ -9,7 +9,10 @@ from __future__ import annotations
 import errno
 
 _CONTROL = ({c: f"\\x{c:02x}" for c in (*range(32), *range(127, 160))} | {9: "\\t", 10: "\\n", 13: "\\r"}
-            | {c: f"\\u{c:04x}" for c in (0x2028, 0x2029)})  # C0, DEL, C1 (0x9b: a CSI), line separators
+            | {c: f"\\u{c:04x}" for c in (0x2028, 0x2029, *range(0x200b, 0x2010), *range(0x202a, 0x202f),
+                                         *range(0x2066, 0x206a), 0xfeff)})
+# C0, DEL, C1 (0x9b: a CSI), the line separators, and the invisible format characters (zero widths, the bidi
+# overrides that turn a name's text around on screen)
 
 
 def one_line(text: str) -> str:

@@ -178,6 +178,9 @@ def test_a_name_anywhere_in_an_error_gives_one_line_and_no_terminal_escape(uwb, 
     assert p.returncode == 1 and p.stderr.decode() == (
         "uwb: error: --remove: --remove names anchor(s) Q\\x1b[1m\\n\\x9bQ that the site does not have (site anchors: "
         "A0, A1, A2)\n")
+    p = uwb("plan", "--site", SIM / "site.json", "--remove", "A\u202e2A")  # a bidi override shows "A2A" reversed
+    assert p.stderr.decode().endswith("names anchor(s) A\\u202e2A that the site does not have (site anchors: A0, A1, "
+                                      "A2)\n")
     p = uwb("survey", log, "--fix", "A\x1b[1m\n0=1,2")
     assert p.returncode == 1 and p.stderr.decode() == (
         "uwb: error: --fix: --fix names anchor(s) A\\x1b[1m\\n0 that no log ranges to (anchors in the logs: A0, A1, "
