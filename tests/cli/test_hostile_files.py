@@ -234,3 +234,19 @@ def test_a_warning_naming_a_file_is_one_line_too(uwb, tmp_path):
     assert p.returncode == 0 and b"\x1b" not in p.stderr
     assert [w for w in p.stderr.decode().splitlines() if w.startswith("uwb: warning:")][0].startswith(
         f"uwb: warning: {tmp_path}/cut\\x1b[31m\\n.csv: ")
+
+
+def test_bench_reports_on_stdout_by_another_name_are_refused(uwb, tmp_path):
+    args = ("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
+            "--quiet")  # `--json - --markdown /dev/stdout`: the JSON and the markdown on stdout, one after the other
+    p = subprocess.run(f"{uwb_executable()} {' '.join(map(str, args))} --json - --markdown /dev/stdout > {tmp_path}/o",
+                       shell=True, capture_output=True, timeout=60)
+    assert p.returncode == 2 and (tmp_path / "o").read_bytes() == b""
+    assert p.stderr.decode().endswith("--json and --markdown both write to stdout: give them different places\n")
+    report = tmp_path / "r.md"  # `--markdown r.md > r.md`: the table went to the file the report then replaced
+    p = subprocess.run(f"{uwb_executable()} {' '.join(map(str, args))} --markdown {report} > {report}", shell=True,
+                       capture_output=True, timeout=60)
+    assert p.returncode == 2 and report.read_bytes() == b""
+    assert p.stderr.decode().endswith("the table and --markdown both write to stdout: give them different places\n")
+    p = uwb(*args, "--json", "-", "--markdown", "/dev/null")  # the null device is nowhere: no clash
+    assert p.returncode == 0 and p.stdout.startswith(b"{")

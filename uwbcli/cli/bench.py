@@ -175,7 +175,9 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     log_path = inputs[0] if inputs else None
     methods = _methods(algo)
     gates = _gates(fail_above)
-    refuse_shared_output({"--json": json_path, "--markdown": markdown_path, "--mcap": mcap_path})  # stdout, a file
+    reports = {"--json": json_path, "--markdown": markdown_path, "--mcap": mcap_path}
+    table = {} if "-" in reports.values() else {"the table": "-"}  # on stdout unless a report is (then on stderr)
+    refuse_shared_output(table | reports)  # two on stdout (`-`, /dev/stdout), in one file (`--markdown r.md > r.md`)
     refuse_unless_mcap("mcap" if mcap_path else None, "mcap_compression", hint="--mcap OUT.mcap")
     simulated = simulate or runs is not None
     if simulated and inputs:

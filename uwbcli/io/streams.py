@@ -165,18 +165,31 @@ def refuse_stdin_twice(inputs: Iterable[str | None]) -> None:
         raise UwbUsageError("stdin (-) can be read only once: it is given for two inputs")
 
 
+def _output_identity(path: str) -> tuple[int, int] | str:
+    """Where an output goes, for :func:`refuse_shared_output`: ``-`` is what stdout is open on (so ``-`` and
+    ``/dev/stdout`` or ``/dev/fd/1`` are one place), a path :func:`file_identity`; the null device is nowhere
+    (each output there is simply dropped)."""
+    try:
+        st = os.fstat(1) if path == "-" else os.stat(path)
+        null = os.stat(os.devnull)
+    except OSError:
+        return "-" if path == "-" else file_identity(path)
+    if stat.S_ISCHR(st.st_mode) and st.st_rdev == null.st_rdev:
+        return f"null:{path}"
+    return st.st_dev, st.st_ino
+
+
 def refuse_shared_output(outputs: dict[str, str | None]) -> None:
-    """Two outputs of one command (option -> path) at one place: both ``-`` (two documents on one stream), or
-    one file (by path, or device and inode; the second would replace the first). A usage error, before any work."""
+    """Two outputs of one command (option -> path) at one place: both ``-`` or ``-`` and ``/dev/stdout`` (two
+    documents on one stream), or one file (by path, or device and inode; the second would replace the first). A
+    usage error, before any work."""
     seen: list[tuple[str, str]] = []
     for option, path in outputs.items():
         if path is None:
             continue
         for other, earlier in seen:
-            same = path == earlier == "-" or (path != "-" and earlier != "-"
-                                              and file_identity(path) == file_identity(earlier))
-            if same:
-                where = "stdout" if path == "-" else f"the file {path}"
+            if path == earlier == "-" or _output_identity(path) == _output_identity(earlier):
+                where = "stdout" if "-" in (path, earlier) else f"the file {path}"
                 raise UwbUsageError(f"{other} and {option} both write to {where}: give them different places")
         seen.append((option, path))
 
