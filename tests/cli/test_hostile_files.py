@@ -3,9 +3,11 @@ from the samples, each answer one line naming the file, exit 1, and nothing of t
 
 from __future__ import annotations
 
+import json
+import subprocess
 import time
 
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, uwb_executable
 
 SIM = SAMPLES / "sim"
 
@@ -65,15 +67,50 @@ def test_a_site_file_beyond_64_mib_is_refused_without_reading_it_all(uwb, tmp_pa
     assert p.stderr.decode() == f"uwb: error: {site}: larger than 64 MiB: not a site, calibration table or report\n"
 
 
-def test_a_csv_input_without_a_line_break_is_refused_at_64_mi_characters(uwb, tmp_path):
+def test_a_csv_input_without_a_line_break_is_refused_at_64_mib(uwb, tmp_path):
     blob = tmp_path / "blob.csv"
     with open(blob, "wb") as f:  # sparse, no line break: `uwb info /dev/zero` was read until a MemoryError traceback
         f.truncate(65 << 20)
-    line = f"{blob}:1: the first line is longer than 64 Mi characters (no line break): not a CSV file\n"
+    line = f"{blob}:1: a line longer than 64 MiB (no line break): not a CSV row\n"
     p = uwb("info", blob)
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
     p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", blob, "--algo", "ils")
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {line}"
+
+
+def endless_after(path, source, rows):
+    """``path``: the first ``rows`` lines of ``source``, then 65 MiB of NUL bytes (sparse) without a line break."""
+    with open(path, "wb") as f:
+        f.write(b"".join(source.read_bytes().splitlines(keepends=True)[:rows]))
+        f.truncate(f.tell() + (65 << 20))
+    return path
+
+
+def test_an_endless_line_after_good_rows_is_refused_at_its_line_number(uwb, tmp_path):
+    log = endless_after(tmp_path / "walk.csv", SIM / "walk.csv", 4)  # only the first line was bounded: a later one
+    p = uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "track.csv")  # was read
+    assert p.returncode == 1  # to the end of memory
+    assert p.stderr.decode().splitlines()[-1] == (f"uwb: error: {log}:5: a line longer than 64 MiB (no line break): "
+                                                  "not a CSV row")
+    crs = tmp_path / "cr.csv"  # old Mac line ends (CR alone): lines too, bounded and counted as the reader sees them
+    (tmp_path / "cr-rows.csv").write_bytes(b"\r".join((SIM / "walk.csv").read_bytes().splitlines()[:3]) + b"\r")
+    endless_after(crs, tmp_path / "cr-rows.csv", 3)
+    p = uwb("info", crs)
+    assert p.returncode == 1 and p.stderr.decode() == (
+        f"uwb: error: {crs}:4: a line longer than 64 MiB (no line break): not a CSV row\n")
+    truth = endless_after(tmp_path / "truth.csv", SIM / "truth.csv", 3)
+    p = uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", truth, "--algo", "ils")
+    assert p.returncode == 1 and p.stderr.decode() == (
+        f"uwb: error: {truth}:4: a line longer than 64 MiB (no line break): not a CSV row\n")
+
+
+def test_an_endless_line_from_a_pipe_is_refused_in_bounded_memory(tmp_path):
+    # `(echo t,tag,A0; cat /dev/zero) | uwb localize -`: read until memory ran out; here under a 3 GB address
+    # space limit that ends as a MemoryError traceback, now one line at line 2
+    p = subprocess.run(f"ulimit -v 3000000; (echo t,tag,A0,A1,A2; cat /dev/zero) | {uwb_executable()} localize - "
+                       f"--site {SIM / 'site.json'} --algo ils", shell=True, capture_output=True, timeout=60)
+    assert p.returncode == 1 and p.stdout == b"t,tag,x,y,rejected,sx,sy,status\n"  # a live pipe's header at once
+    assert p.stderr.decode() == "uwb: error: <stdin>:2: a line longer than 64 MiB (no line break): not a CSV row\n"
 
 
 def test_plan_at_a_reference_path_names_no_option_plan_lacks(uwb):
@@ -126,3 +163,90 @@ def test_a_file_name_with_a_line_break_or_an_escape_gives_one_error_line(uwb, tm
     assert p.returncode == 1
     assert p.stderr.decode() == (f"uwb: error: {tmp_path}/walk\\n\\x1b[31mred.csv: no epochs: the CSV has a header "
                                  "but no rows\n")
+
+
+def test_a_name_anywhere_in_an_error_gives_one_line_and_no_terminal_escape(uwb, tmp_path):
+    log = tmp_path / "walk.csv"  # only the leading file name was escaped: a second path or an id was printed raw
+    log.write_bytes((SIM / "walk.csv").read_bytes())
+    link = tmp_path / "w\x1b[31m\nred.csv"
+    link.hardlink_to(log)
+    p = uwb("localize", log, "--site", SIM / "site.json", "--algo", "ils", "-o", link)
+    assert p.returncode == 1 and p.stderr.decode() == (
+        f"uwb: error: output {tmp_path}/w\\x1b[31m\\nred.csv is the input {log} (the same file): writing it would "
+        "destroy the input; write elsewhere\n")
+    p = uwb("plan", "--site", SIM / "site.json", "--remove", "Q\x1b[1m\n\x9bQ")
+    assert p.returncode == 1 and p.stderr.decode() == (
+        "uwb: error: --remove: --remove names anchor(s) Q\\x1b[1m\\n\\x9bQ that the site does not have (site anchors: "
+        "A0, A1, A2)\n")
+    p = uwb("plan", "--site", SIM / "site.json", "--remove", "A\u202e2A")  # a bidi override shows "A2A" reversed
+    assert p.stderr.decode().endswith("names anchor(s) A\\u202e2A that the site does not have (site anchors: A0, A1, "
+                                      "A2)\n")
+    p = uwb("survey", log, "--fix", "A\x1b[1m\n0=1,2")
+    assert p.returncode == 1 and p.stderr.decode() == (
+        "uwb: error: --fix: --fix names anchor(s) A\\x1b[1m\\n0 that no log ranges to (anchors in the logs: A0, A1, "
+        "A2)\n")
+
+
+def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run(uwb, tmp_path):
+    log = tmp_path / "one.csv"  # `--algo all` failed outright: selfcal cannot run on one epoch, so nothing was benched
+    log.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:2]))
+    report = tmp_path / "report.json"
+    args = ("bench", log, "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--quiet")
+    p = uwb(*args, "--algo", "all", "--json", report)
+    why = "selfcal needs at least 20 ranges to an anchor; this log has at most 1"
+    assert p.returncode == 0 and p.stderr.decode() == f"uwb: warning: selfcal not run: {why}\n"
+    doc = json.loads(report.read_text())
+    assert doc["not_run"] == [{"name": "selfcal", "reason": why}] and len(doc["methods"]) == 9
+    assert "selfcal" not in {m["name"] for m in doc["methods"]} and list(doc)[-2:] == ["not_run", "metadata"]
+    p = uwb(*args, "--algo", "all")
+    assert p.returncode == 0 and [r.split()[:3] for r in p.stdout.decode().splitlines() if r.startswith("selfcal")] \
+        == [["selfcal", "not", "run"]]
+    p = uwb(*args, "--algo", "ils,selfcal", "--fail-above", "rmse_m=5")  # a gate cannot pass for a method not run
+    assert p.returncode == 3 and f"uwb: fail-above: selfcal: not run ({why}): rmse_m cannot be checked" in \
+        p.stderr.decode()
+    p = uwb(*args, "--algo", "selfcal")  # nothing could run: the one line, exit 1
+    assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {why}\n" and not p.stdout
+
+
+def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
+    site = SIM / "site.json"  # `--remove A0 --remove A0` was one removal, two --add at one point two anchors there
+    for args, message in ((("--remove", "A0", "--remove", "A0"), "Invalid value for '--remove': A0 given twice"),
+                          (("--add", "5,8", "--add", "5.0,8"), "Invalid value for '--add': 5.0,8 given twice")):
+        p = uwb("plan", "--site", site, *args)
+        assert p.returncode == 2 and not p.stdout and p.stderr.decode().splitlines()[-1] == f"Error: {message}"
+    p = uwb("plan", "--site", site, "--room", "10", "8", "--remove", "A0", "--add", "5,8", "--add", "5,7")
+    assert p.returncode == 0, p.stderr.decode()
+
+
+def test_simulate_refuses_an_anchor_in_two_swaps(uwb, tmp_path):
+    for swaps in (("A0,A1", "A0,A1"), ("A0,A1", "A1,A0"), ("A0,A1", "A1,A2")):  # a pair swapped twice: no swap in the
+        p = uwb("simulate", "-d", tmp_path / "sim", "--swap", swaps[0], "--swap", swaps[1])  # log, exit 0
+        assert p.returncode == 1 and not (tmp_path / "sim").exists()
+        assert p.stderr.decode() == (f"uwb: error: swapped anchors: {'A0, A1' if swaps[1] != 'A1,A2' else 'A1'} in "
+                                     "more than one swap: each anchor at most once\n")
+
+
+def test_a_warning_naming_a_file_is_one_line_too(uwb, tmp_path):
+    text = (SIM / "walk.csv").read_text()
+    cut = tmp_path / "cut\x1b[31m\n.csv"  # a warning's file name went out raw: two lines and a red terminal
+    cut.write_text(text[:text.index("\n", 1200) - 2])  # cut inside its last number: a warning names the file
+    p = uwb("localize", cut, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "t.csv")
+    assert p.returncode == 0 and b"\x1b" not in p.stderr
+    assert [w for w in p.stderr.decode().splitlines() if w.startswith("uwb: warning:")][0].startswith(
+        f"uwb: warning: {tmp_path}/cut\\x1b[31m\\n.csv: ")
+
+
+def test_bench_reports_on_stdout_by_another_name_are_refused(uwb, tmp_path):
+    args = ("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", "ils",
+            "--quiet")  # `--json - --markdown /dev/stdout`: the JSON and the markdown on stdout, one after the other
+    p = subprocess.run(f"{uwb_executable()} {' '.join(map(str, args))} --json - --markdown /dev/stdout > {tmp_path}/o",
+                       shell=True, capture_output=True, timeout=60)
+    assert p.returncode == 2 and (tmp_path / "o").read_bytes() == b""
+    assert p.stderr.decode().endswith("--json and --markdown both write to stdout: give them different places\n")
+    report = tmp_path / "r.md"  # `--markdown r.md > r.md`: the table went to the file the report then replaced
+    p = subprocess.run(f"{uwb_executable()} {' '.join(map(str, args))} --markdown {report} > {report}", shell=True,
+                       capture_output=True, timeout=60)
+    assert p.returncode == 2 and report.read_bytes() == b""
+    assert p.stderr.decode().endswith("the table and --markdown both write to stdout: give them different places\n")
+    p = uwb(*args, "--json", "-", "--markdown", "/dev/null")  # the null device is nowhere: no clash
+    assert p.returncode == 0 and p.stdout.startswith(b"{")

@@ -11,7 +11,8 @@ JSON, format ``uwb-bench/1`` (docs/bench.md)::
      "crlb": {"range_sigma_m": s, "averaging": ...},
      "ranking": "rmse_m",
      "methods": [{"name": "ckf-c", "family": "filter", "epochs": .., "fix_share": .., "rmse_m": .., ...,
-                  "crlb_model": "posterior:common", "statuses": {"ok": n, ...}}]}
+                  "crlb_model": "posterior:common", "statuses": {"ok": n, ...}}],
+     "not_run": [{"name": "selfcal", "reason": ...}]}  # only when a method asked for cannot run on the log
 
 Every figure of a method is a :class:`~uwbcli.bench.stats.Stat` key; NaN is written as null; then
 ``crlb_model`` (which bound ``crlb_rmse_m`` is, :mod:`uwbcli.bench.bounds`) and ``statuses`` (matched epochs per
@@ -24,8 +25,10 @@ method has sigma columns and the truth both axes (a trajectory, the points), eve
 With the reference points' truth (``truth.kind`` "points") every method also has ``point_errors``, each
 labelled point's mean-position error (:mod:`uwbcli.bench.points`).
 ``--smooth`` rows are methods named ``<filter>+rts`` (family "smoother") with the same keys. Methods are
-listed best first (by RMSE). Monte Carlo, format ``uwb-bench-monte-carlo/1``: the same method keys, each
-figure an object ``{"mean", "std", "min", "max"}`` over the runs.
+listed best first (by RMSE); a method that cannot run on the log (:attr:`BenchResult.not_run`) is not among
+them but in ``not_run``, after ``methods`` (:data:`NOT_RUN_KEY`). Monte Carlo, format
+``uwb-bench-monte-carlo/1``: the same method keys, each figure an object ``{"mean", "std", "min", "max"}`` over
+the runs (a method not run: every figure null, and a warning).
 """
 
 from __future__ import annotations
@@ -56,6 +59,7 @@ FORMAT = "uwb-bench/1"
 MC_FORMAT = "uwb-bench-monte-carlo/1"
 REPORT_KEYS = ("format", "log", "site", "calibration", "tag_height", "epochs", "tags", "anchors", "truth",
                "scoring", "timing", "crlb", "ranking", "methods")
+NOT_RUN_KEY = "not_run"  # after REPORT_KEYS, only when some method was not run
 TRUTH_KEYS = ("kind", "source", "matched", "epochs", "tolerance_s")
 METHOD_KEYS = ("name", "family") + tuple(s.value for s in ALL_STATS) + ("crlb_model", "statuses")
 SCORING_RULES = {
@@ -129,7 +133,7 @@ def to_json(result: BenchResult) -> dict[str, Any]:
         "crlb": {"range_sigma_m": result.range_sigma_m, "averaging": CRLB_AVERAGING},
         "ranking": Stat.RMSE.value,
         "methods": [method_doc(m, optional_keys(result.methods), truth.kind == "points") for m in result.ranked()],
-    }
+    } | ({NOT_RUN_KEY: [{"name": n, "reason": why} for n, why in result.not_run.items()]} if result.not_run else {})
 
 
 def _fmt(s: Stat, v: float | None) -> str:
@@ -169,6 +173,7 @@ def table_rows(result: BenchResult, stats: Sequence[Stat] | None = None) -> tupl
         for row, m in zip(rows, result.ranked()):
             v = _optional(m, key)
             row.append(_fmt_optional(key, v))
+    rows += [[name, "not run"] + ["-"] * (len(headers) - 2) for name in result.not_run]  # why: the warnings, JSON
     return headers, rows
 
 
@@ -215,6 +220,8 @@ def to_markdown(result: BenchResult) -> str:
     headers.append("bound model")
     for row, m in zip(rows, result.ranked()):
         row.append(m.crlb_model or "-")
+    for row in rows[len(result.methods):]:  # the methods not run
+        row.append("-")
     lines.append(_markdown_table(headers, rows))
     if result.truth.kind == "points":
         lines += ["", "Mean-position error at each reference point (m): the distance from the mean of the scored "
@@ -225,11 +232,13 @@ def to_markdown(result: BenchResult) -> str:
 
 
 def gate_failures(result: BenchResult, gates: Sequence[tuple[str, float]]) -> list[str]:
-    """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too. An
+    """One line per (method, gate) whose figure is above its limit; a missing figure (null) fails too, and so
+    does every gate for a method that was not run (:attr:`BenchResult.not_run`: nothing shows it holds). An
     optional figure (rejected ranges, channel errors) is tested on the methods that report it, and fails
     only when none does."""
     out = []
     for name, limit in gates:
+        out += [f"{m}: not run ({why}): {name} cannot be checked, limit {limit:g}" for m, why in result.not_run.items()]
         methods = result.methods
         if name in OPTIONAL_KEYS:
             methods = [m for m in methods if name in m.stats]
