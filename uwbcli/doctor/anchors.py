@@ -252,13 +252,12 @@ def _swap(anchor_ids: list[str], anchors_xy: np.ndarray, tags: list[str], ranges
           ) -> tuple[tuple[str, str] | None, float, list[tuple[str, str]]]:
     """The exchange whose walk fit beats the site's most (on :data:`SWAP_FIT_EPOCHS` epochs), by how much, and
     the exchanges that give the same site up to a rigid motion (as likely); exchanges that keep every
-    anchor-anchor distance (a symmetry: ``localize.swapcheck.SYMMETRY_M``) are skipped. ``only``: that pair
+    anchor-anchor distance (a symmetry: ``localize.sitefit.SYMMETRY_M``) are skipped. ``only``: that pair
     alone."""
     import numpy as np
 
     from uwbcli.doctor.walkfit import WalkData, fit_walk
-    from uwbcli.localize.sitefit import evenly_spread
-    from uwbcli.localize.swapcheck import distinct_exchanges
+    from uwbcli.localize.sitefit import distinct_exchanges, evenly_spread
 
     rows = np.flatnonzero(np.isfinite(slant).sum(axis=1) >= 3)
     rows = rows[evenly_spread(len(rows), SWAP_FIT_EPOCHS)]

@@ -1,6 +1,7 @@
 """A log's epochs fixed on a site, and what their residuals say about the channels: every range's residual
 (:func:`fix_residuals`), the whole log's common bias (:func:`common_bias`), one bias per anchor
-(:func:`channel_biases`), and how far the tag moves as the ranges alone tell it (:func:`range_spread`). The
+(:func:`channel_biases`), how far the tag moves as the ranges alone tell it (:func:`range_spread`), and which
+exchanges of two anchors the ranges can tell apart (:func:`distinct_exchanges`). The
 swap test (:mod:`.swapcheck`) and the doctor's residual checks and walk-fit starts (:mod:`uwbcli.doctor`) share
 them."""
 
@@ -21,6 +22,8 @@ BIAS_FIT_ITERATIONS = 8  # Gauss-Newton steps of the biases per anchor (channel_
 CHANNEL_BIAS_M = 2.0  # channel_biases: a bias per anchor within this of the common bias it starts from
 BIAS_EPOCHS = 400  # the common bias is searched on this many epochs, evenly spread (swapcheck.SWAP_EPOCHS)
 IQR_SIGMA = 1.349  # a normal's interquartile range in standard deviations
+SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within this is a symmetry of the layout
+Pair = tuple[str, str]
 
 
 def evenly_spread(n: int, k: int) -> np.ndarray:
@@ -169,3 +172,34 @@ def range_spread(ranges: np.ndarray) -> float:
         return 0.0
     q75, q25 = np.nanpercentile(ranges[:, ranged], [75, 25], axis=0)
     return float(np.sqrt(2.0 * np.mean(((q75 - q25) / IQR_SIGMA) ** 2)))
+
+
+Exchange = tuple["np.ndarray", Pair, list[Pair]]
+
+
+def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[list[Exchange], list[Pair]]:
+    """Every exchange of two anchors that the ranges can tell from the site and from each other: (the anchor
+    order that exchanges them, the pair, the pairs that give the same site up to a rigid motion), and the pairs
+    whose exchange keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a symmetry, untestable)."""
+    import numpy as np
+
+    dist = np.hypot(*(anchors_xy[:, None, :] - anchors_xy[None, :, :]).transpose(2, 0, 1))
+    groups: list[tuple[np.ndarray, Pair, list[Pair], np.ndarray]] = []
+    symmetric = []
+    for i in range(len(anchor_ids)):
+        for j in range(i + 1, len(anchor_ids)):
+            order = np.arange(len(anchor_ids))
+            order[[i, j]] = [j, i]
+            swapped = dist[np.ix_(order, order)]
+            pair = (anchor_ids[i], anchor_ids[j])
+            if np.abs(swapped - dist).max() < SYMMETRY_M:
+                symmetric.append(pair)
+                continue
+            # the same site as an exchange already listed, up to a rigid motion (a rectangle's 180-degree
+            # turn makes exchanging A0, A2 the same as exchanging A1, A3): no range tells them apart
+            same = next((g for g in groups if np.abs(g[3] - swapped).max() < SYMMETRY_M), None)
+            if same is not None:
+                same[2].append(pair)
+            else:
+                groups.append((order, pair, [], swapped))
+    return [(order, pair, alike) for order, pair, alike, _ in groups], symmetric

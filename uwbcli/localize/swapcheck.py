@@ -19,10 +19,10 @@ biases (:attr:`SwapResult.ambiguous`): no remedy named, every fix ``suspect`` (a
 Below :data:`FITTED_TELLS_FROM` anchors the fitted scores do not separate the two, so there an exchange that
 fits better at all, on each half of the epochs too, and ties when fitted cannot be told either. Calibrated
 ranges are judged alike. The cases and their margins: docs/algorithms.md "Swapped anchor ids".
-An exchange that keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a mirror symmetry of the layout,
-as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two exchanges
-that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges and are
-scored once (:func:`distinct_exchanges`).
+An exchange that keeps every anchor-anchor distance (within :data:`.sitefit.SYMMETRY_M`: a mirror symmetry of
+the layout, as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two
+exchanges that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges
+and are scored once (:func:`.sitefit.distinct_exchanges`).
 
 :class:`SwapWatch` runs the test once in a localize run or a bench: on a file's first :data:`SWAP_WINDOW` epochs
 (no row is written before it), or, live, once :data:`SWAP_EPOCHS` epochs with 3 ranges have arrived (twice as
@@ -41,8 +41,10 @@ from uwbcli.localize.sitefit import (
     BIAS_EPOCHS,
     BIAS_FROM_ANCHORS,
     CHANNEL_BIAS_M,
+    Pair,
     channel_biases,
     common_bias,
+    distinct_exchanges,
     evenly_spread,
     fix_residuals,
     median_abs,
@@ -56,7 +58,6 @@ if TYPE_CHECKING:
     from uwbcli.localize.ranges import PreparedRanges
 
 SWAP_EPOCHS = BIAS_EPOCHS  # epochs of one test: those the common bias is searched on
-SYMMETRY_M = 0.05  # an exchange that keeps every anchor-anchor distance within this is a symmetry of the layout
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.01  # the site's median |residual| below which no exchange is scored: the ranges' resolution (cm)
 FITTED_TELLS_FROM = 5  # anchors: from this many the scores at a bias per anchor tell a swap from channel biases
@@ -67,7 +68,6 @@ MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
 MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
 SWAPPED = STATUS_SUSPECT  # the status an ok fix takes on a swapped site
 HINT = "(`uwb doctor` for the report; --no-swap-check skips the test)"  # the end of a run's warning
-Pair = tuple[str, str]
 
 
 class SwapResult(Record):
@@ -208,37 +208,6 @@ def cannot_tell(first: str, second: str, calibrated: bool = False) -> str:
         return (f"cannot tell a swap of {first}/{second} from channel biases the calibration table leaves: check "
                 "that the table is this setup's, and the ids")
     return f"cannot tell a swap of {first}/{second} from channel biases: calibrate, or check the ids"
-
-
-Exchange = tuple["np.ndarray", Pair, list[Pair]]
-
-
-def distinct_exchanges(anchor_ids: list[str], anchors_xy: np.ndarray) -> tuple[list[Exchange], list[Pair]]:
-    """Every exchange of two anchors that the ranges can tell from the site and from each other: (the anchor
-    order that exchanges them, the pair, the pairs that give the same site up to a rigid motion), and the pairs
-    whose exchange keeps every anchor-anchor distance (within :data:`SYMMETRY_M`: a symmetry, untestable)."""
-    import numpy as np
-
-    dist = np.hypot(*(anchors_xy[:, None, :] - anchors_xy[None, :, :]).transpose(2, 0, 1))
-    groups: list[tuple[np.ndarray, Pair, list[Pair], np.ndarray]] = []
-    symmetric = []
-    for i in range(len(anchor_ids)):
-        for j in range(i + 1, len(anchor_ids)):
-            order = np.arange(len(anchor_ids))
-            order[[i, j]] = [j, i]
-            swapped = dist[np.ix_(order, order)]
-            pair = (anchor_ids[i], anchor_ids[j])
-            if np.abs(swapped - dist).max() < SYMMETRY_M:
-                symmetric.append(pair)
-                continue
-            # the same site as an exchange already listed, up to a rigid motion (a rectangle's 180-degree
-            # turn makes exchanging A0, A2 the same as exchanging A1, A3): no range tells them apart
-            same = next((g for g in groups if np.abs(g[3] - swapped).max() < SYMMETRY_M), None)
-            if same is not None:
-                same[2].append(pair)
-            else:
-                groups.append((order, pair, [], swapped))
-    return [(order, pair, alike) for order, pair, alike, _ in groups], symmetric
 
 
 def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray, calibrated: bool = False
