@@ -152,3 +152,15 @@ def test_a_win_only_with_a_bias_at_its_bound_names_no_pair() -> None:
     assert won.swapped and not won.ambiguous
     assert not clipped.swapped and clipped.ambiguous and clipped.flagged
     assert "at its 2 m bound" in clipped.warning() and "exchange them" not in clipped.warning()
+
+
+def test_a_site_anchor_that_never_ranged_needs_no_table_entry(site_typo: Path, tmp_path: Path) -> None:
+    """A 4th site anchor with no range and no table entry left the calibrated "cannot tell" advising to calibrate
+    (every channel of the site counted, not every channel that ranged)."""
+    site = json.loads((site_typo / "typo.json").read_text())
+    site["anchors"]["A9"] = [5.0, -4.0]
+    (tmp_path / "typo9.json").write_text(json.dumps(site))
+    done = run_uwb("localize", site_typo / "walk.csv", "--site", tmp_path / "typo9.json", "--algo", "ekf-c",
+                   "--calibration", site_typo / "cal.json", "-o", tmp_path / "t.csv")
+    assert done.returncode == 0, done.stderr
+    assert "cannot tell a swap of A0/A2 from channel biases the calibration table leaves" in done.stderr.decode()

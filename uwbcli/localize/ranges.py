@@ -57,6 +57,8 @@ class RangePreparer:
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
+        self._unranged: dict[str, list[int]] = {}  # per tag, the columns the table lacks (watched until one ranges)
+        self.uncalibrated_ranged = False  # a channel the calibration table lacks has had a range
         self.applier = None
         if calibration is not None:
             from uwbcli.model import CalibrationApplier
@@ -81,8 +83,9 @@ class RangePreparer:
 
     @property
     def calibrated(self) -> bool:
-        """A calibration table is applied and has every channel seen so far."""
-        return self.applier is not None and not self.applier.missing
+        """A calibration table is applied and has every channel that ranged so far (a site anchor that never
+        ranged needs no entry: the swap test's "cannot tell" then names the table, not the lack of one)."""
+        return self.applier is not None and not self.uncalibrated_ranged
 
     def check_calibration(self) -> None:
         """The calibration table matched at least one channel of the tags seen (else an error: a table for
@@ -138,9 +141,21 @@ class RangePreparer:
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:
         if self.applier is not None:
             r = self.applier.apply(tag, r)  # Eq. 5, before the reduction
+            if not self.uncalibrated_ranged:
+                self._watch_uncalibrated(tag, r)
         if not slant:
             r = self.horizontal(r)
         return r
+
+    def _watch_uncalibrated(self, tag: str, r: np.ndarray) -> None:
+        """Set :attr:`uncalibrated_ranged` when ``r`` (one epoch or many of ``tag``) has a range on a channel the
+        table lacks (known once the applier has seen the tag)."""
+        assert self.applier is not None
+        cols = self._unranged.get(tag)
+        if cols is None:
+            cols = self._unranged[tag] = [self._column[a] for t, a in self.applier.missing if t == tag]
+        if cols and np.isfinite(r[..., cols]).any():
+            self.uncalibrated_ranged = True
 
     def horizontal(self, r: np.ndarray) -> np.ndarray:
         """Calibrated slant ranges reduced to horizontal ones (unchanged on a 2D site)."""
