@@ -154,6 +154,44 @@ def test_a_win_only_with_a_bias_at_its_bound_names_no_pair() -> None:
     assert "at its 2 m bound" in clipped.warning() and "exchange them" not in clipped.warning()
 
 
+RED_TEAM_NLOS = ("--seed", "4", "--anchors", "3", "--layout", "paper", "--bias", "-0.1348,0.2480,0.7829",
+                 "--scale-factor-error", "0.0181,0.0133,0.0122", "--noise", "0.05,0.05,0.05", "--nlos-rate", "0.2",
+                 "--nlos-mean", "2")
+
+
+def test_a_pair_the_next_exchange_fits_nearly_as_well_is_not_named(tmp_path: Path) -> None:
+    """The red team's channel errors on the paper's 3 anchors with 20 % NLOS, A1 and A2 exchanged in the site file:
+    exchanging A0/A1 fits best (0.146 -> 0.072 m; 0.100 -> 0.068 m with a bias per anchor, under the 0.7 gate), and
+    the warning said "A0 and A1 look swapped ... exchange them in the site file": following it moves the wrong
+    anchors. The right exchange, A1/A2, fits nearly as well (0.087 m with its biases fitted): cannot tell."""
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", *RED_TEAM_NLOS)
+    assert done.returncode == 0, done.stderr
+    site = json.loads((tmp_path / "site.json").read_text())
+    site["anchors"]["A1"], site["anchors"]["A2"] = site["anchors"]["A2"], site["anchors"]["A1"]
+    (tmp_path / "typo.json").write_text(json.dumps(site))
+    err = _localize(tmp_path, "typo.json", tmp_path / "t.csv")
+    assert "look swapped" not in err and "exchange them in the site file" not in err
+    assert "cannot tell a swap of A0/A1 (or of A1/A2) from channel biases: calibrate" in err
+    assert "0.087 m with A1 and A2 exchanged instead" in err
+    assert "ok" not in _statuses(tmp_path / "t.csv")
+
+
+def test_a_win_over_the_site_and_the_next_exchange_names_the_pair() -> None:
+    """Uncalibrated, below 5 anchors, the pair must beat the next exchange by the gain it beats the site by (both
+    with a bias per anchor); a calibrated log is not refitted so (the table's biases rank it: no wrong pair named
+    calibrated on the sweeps, docs/algorithms.md)."""
+    from uwbcli.localize.swapcheck import SwapResult
+
+    def result(rival_fit_m: float | None) -> SwapResult:
+        return SwapResult("A0", "A1", 0.146, 0.072, site_fit_m=0.100, swapped_fit_m=0.068, anchors=3,
+                          rival=("A1", "A2"), rival_fit_m=rival_fit_m)
+
+    assert result(None).swapped and result(0.1).swapped  # 0.068 < 0.7 x 0.1
+    close = result(0.087)
+    assert close.rival_close and not close.swapped and close.ambiguous and close.flagged
+    assert "(or of A1/A2)" in close.finding() and "exchange them" not in close.warning()
+
+
 def test_a_site_anchor_that_never_ranged_needs_no_table_entry(site_typo: Path, tmp_path: Path) -> None:
     """A 4th site anchor with no range and no table entry left the calibrated "cannot tell" advising to calibrate
     (every channel of the site counted, not every channel that ranged)."""

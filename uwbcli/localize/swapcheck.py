@@ -17,8 +17,9 @@ swapped** when it beats the site by :data:`SWAP_GAIN` with the biases fitted (an
 still does); when the two then explain the log about equally the test **cannot tell** a swap from channel
 biases (:attr:`SwapResult.ambiguous`): no remedy named, every fix ``suspect`` (a genuine swap reads so too).
 Below :data:`FITTED_TELLS_FROM` anchors the fitted scores do not separate the two, so there an exchange that
-fits better at all, on each half of the epochs too, and ties when fitted cannot be told either. Calibrated
-ranges are judged alike. The cases and their margins: docs/algorithms.md "Swapped anchor ids".
+fits better at all, on each half of the epochs too, and ties when fitted cannot be told either; and, raw, a
+pair is named only if it beats the next exchange as it beats the site (:attr:`SwapResult.rival_close`).
+Calibrated ranges are judged alike. The cases and their margins: docs/algorithms.md "Swapped anchor ids".
 An exchange that keeps every anchor-anchor distance (within :data:`.sitefit.SYMMETRY_M`: a mirror symmetry of
 the layout, as the paper's isosceles A0-A1-A2) cannot be told from any range and is listed as untestable; two
 exchanges that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges
@@ -85,17 +86,20 @@ class SwapResult(Record):
     calibrated: bool  # the ranges are calibrated (a table for every channel): what "cannot tell" advises
     halves: tuple[float, float] | None  # the exchange's median over the site's on each half of the epochs
     fit_clipped: bool  # a bias of the exchange's fit ended at its bound (CHANNEL_BIAS_M): no remedy from it
+    rival: Pair | None  # the next best exchange (at the site's bias), refitted when a raw log's pair would be named
+    rival_fit_m: float | None  # its median at its own bias per anchor (None: not fitted)
 
     def __init__(self, first: str, second: str, site_m: float, swapped_m: float,
                  symmetric: list[Pair] | None = None, alike: list[Pair] | None = None,
                  site_fit_m: float | None = None, swapped_fit_m: float | None = None, anchors: int = 0,
-                 calibrated: bool = False, halves: tuple[float, float] | None = None, fit_clipped: bool = False
-                 ) -> None:
+                 calibrated: bool = False, halves: tuple[float, float] | None = None, fit_clipped: bool = False,
+                 rival: Pair | None = None, rival_fit_m: float | None = None) -> None:
         self.first, self.second, self.site_m, self.swapped_m = first, second, site_m, swapped_m
         self.symmetric = [] if symmetric is None else symmetric
         self.alike = [] if alike is None else alike
         self.site_fit_m, self.swapped_fit_m = site_fit_m, swapped_fit_m
         self.anchors, self.calibrated, self.halves, self.fit_clipped = anchors, calibrated, halves, fit_clipped
+        self.rival, self.rival_fit_m = rival, rival_fit_m
 
     @property
     def beaten(self) -> bool:
@@ -120,10 +124,20 @@ class SwapResult(Record):
         return self.site_m > SWAP_MIN_M and self.swapped_m < REFIT_GAIN * self.site_m
 
     @property
+    def rival_close(self) -> bool:
+        """The next exchange (:attr:`rival`) explains the log nearly as well, both with a bias fitted per anchor:
+        the pair does not beat it by :data:`SWAP_GAIN` as it must beat the site, so the log does not say which
+        pair (uncalibrated, below :data:`FITTED_TELLS_FROM` anchors: the paper's 3 anchors with 20 % NLOS and
+        A1/A2 exchanged named A0/A1, 0.068 m against A1/A2's 0.087 m; docs/algorithms.md)."""
+        fit, rival = self.swapped_fit_m, self.rival_fit_m
+        return fit is not None and rival is not None and not fit < SWAP_GAIN * rival
+
+    @property
     def swapped(self) -> bool:
-        """The pair looks swapped (:meth:`_exchange_wins`), from bias fits that stayed within their bounds: one at
-        its bound is no ground for a remedy (3 corners with biases spread by 1.2 m named a wrong pair so)."""
-        return self._exchange_wins() and not self.fit_clipped
+        """The pair looks swapped (:meth:`_exchange_wins`), from bias fits that stayed within their bounds (one
+        at its bound is no ground for a remedy: 3 corners with biases spread by 1.2 m named a wrong pair so), and
+        beating the next exchange as well (:attr:`rival_close`)."""
+        return self._exchange_wins() and not self.fit_clipped and not self.rival_close
 
     def _exchange_wins(self) -> bool:
         """The exchange beats the site, and still does with their biases fitted; or it only fits better at all
@@ -142,9 +156,10 @@ class SwapResult(Record):
         fits better at all, on each half of the epochs as well (:attr:`halves`; a 10 s walk's best exchange came
         to 0.74-0.99, its halves' 1.04-1.67): on 3 anchors a bias per anchor absorbs any exchange (the fitted
         scores tie), on 4 a swap under heavy NLOS scored 0.72-0.81 both ways (docs/algorithms.md). And an
-        exchange that wins only with a bias fit at its bound (:attr:`fit_clipped`)."""
+        exchange that wins only with a bias fit at its bound (:attr:`fit_clipped`) or by less than the gain over
+        the next exchange (:attr:`rival_close`)."""
         q = self.fitted_ratio
-        if self.fit_clipped and self._exchange_wins():  # a win the bounded fits cannot vouch for
+        if (self.fit_clipped or self.rival_close) and self._exchange_wins():
             return True
         if q is None or not SWAP_GAIN <= q < 1.0 / SWAP_GAIN:
             return False
@@ -169,13 +184,18 @@ class SwapResult(Record):
                 [round(float(self.site_fit_m or 0.0), 4), round(float(self.swapped_fit_m or 0.0), 4)],
                 "ambiguous": self.ambiguous, "calibrated": self.calibrated}
 
+    def _cannot_tell(self) -> str:
+        return cannot_tell(self.first, self.second, self.calibrated, self.rival if self.rival_close else None)
+
     def _falls(self) -> str:
         return (f"the median |residual| falls from {self.site_m:.3f} m to {self.swapped_m:.3f} m with their "
                 "positions exchanged")
 
     def _fitted_against(self) -> str:
         bound = f" (a bias at its {CHANNEL_BIAS_M:g} m bound)" if self.fit_clipped else ""
-        return f"{self.site_fit_m:.3f} m against {self.swapped_fit_m:.3f} m with a bias fitted per anchor{bound}"
+        rival = (f", {self.rival_fit_m:.3f} m with {self.rival[0]} and {self.rival[1]} exchanged instead"
+                 if self.rival_close and self.rival is not None else "")
+        return f"{self.site_fit_m:.3f} m against {self.swapped_fit_m:.3f} m with a bias fitted per anchor{bound}{rival}"
 
     def _fitted_from(self) -> str | None:
         return (None if self.fitted_ratio is None else
@@ -184,8 +204,7 @@ class SwapResult(Record):
     def finding(self) -> str:
         """The doctor's sentence on a :attr:`flagged` result: the evidence, without what a run did with it."""
         if self.ambiguous:
-            head = cannot_tell(self.first, self.second, self.calibrated)
-            return f"{head} ({self._falls()}, {self._fitted_against()})"
+            return f"{self._cannot_tell()} ({self._falls()}, {self._fitted_against()})"
         fitted = self._fitted_from()
         return f"{self.first} and {self.second} look swapped: {self._falls()}" + (f" ({fitted})" if fitted else "")
 
@@ -193,21 +212,23 @@ class SwapResult(Record):
         """The one line a localize run or a bench warns with (``consequence``: what it did to the statuses)."""
         where = f"{source}: " if source else ""
         if self.ambiguous:
-            head = cannot_tell(self.first, self.second, self.calibrated)
-            return f"{where}{head} ({self._falls()}, but {self._fitted_against()}), so {consequence} {HINT}"
+            evidence = f"{self._falls()}, but {self._fitted_against()}"
+            return f"{where}{self._cannot_tell()} ({evidence}), so {consequence} {HINT}"
         alike = "".join(f" (or {a} and {b}: the same site turned)" for a, b in self.alike)
         fitted = self._fitted_from()
         return (f"{where}{self.first} and {self.second} look swapped{alike}: {self._falls()}"
                 f"{', and ' + fitted if fitted else ''}, so {consequence}: exchange them in the site file {HINT}")
 
 
-def cannot_tell(first: str, second: str, calibrated: bool = False) -> str:
+def cannot_tell(first: str, second: str, calibrated: bool = False, rival: Pair | None = None) -> str:
     """The head of a line that cannot tell a swap of ``first`` and ``second`` from channel biases (this test's,
-    and the doctor's site-fit test's); ``calibrated``: biases the calibration table left (another session's?)."""
+    and the doctor's site-fit test's); ``calibrated``: biases the calibration table left (another session's?);
+    ``rival``: another pair the log fits nearly as well exchanged."""
+    pair = f"{first}/{second}" + (f" (or of {rival[0]}/{rival[1]})" if rival is not None else "")
     if calibrated:
-        return (f"cannot tell a swap of {first}/{second} from channel biases the calibration table leaves: check "
+        return (f"cannot tell a swap of {pair} from channel biases the calibration table leaves: check "
                 "that the table is this setup's, and the ids")
-    return f"cannot tell a swap of {first}/{second} from channel biases: calibrate, or check the ids"
+    return f"cannot tell a swap of {pair} from channel biases: calibrate, or check the ids"
 
 
 def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray, calibrated: bool = False
@@ -231,7 +252,7 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
     if not np.isfinite(base) or not exchanges:
         return None
     scored = [median_abs(fix_residuals(anchors_xy[order], sub, bias, robust=False)) for order, _, _ in exchanges]
-    k = int(np.argmin(np.where(np.isfinite(scored), scored, np.inf)))
+    k = _best(scored)
     value = scored[k]
     order, (first, second), alike = exchanges[k]
     own_bias, own_res = 0.0, None
@@ -249,7 +270,18 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
         if not result.beaten and own_res is not None and len(anchor_ids) < FITTED_TELLS_FROM:  # each half's evidence
             h = len(sub) // 2
             result.halves = (_ratio(own_res[:h], site_res[:h]), _ratio(own_res[h:], site_res[h:]))
+        if result._exchange_wins() and not calibrated and len(anchor_ids) < FITTED_TELLS_FROM and len(exchanges) > 1:
+            j = _best([v if i != k else np.inf for i, v in enumerate(scored)])  # the next exchange, at its own biases
+            rival_xy, result.rival = anchors_xy[exchanges[j][0]], exchanges[j][1]
+            result.rival_fit_m = channel_biases(rival_xy, sub, common_bias(rival_xy, sub))[1]
     return result
+
+
+def _best(scores: list[float]) -> int:
+    """The index of the lowest finite score (the first with none)."""
+    import numpy as np
+
+    return int(np.argmin(np.where(np.isfinite(scores), scores, np.inf)))
 
 
 def _ratio(exchange_res: np.ndarray, site_res: np.ndarray) -> float:
