@@ -187,6 +187,7 @@ def test_a_win_over_the_site_and_the_next_exchange_names_the_pair() -> None:
                           rival=("A1", "A2"), rival_fit_m=rival_fit_m)
 
     assert result(None).swapped and result(0.1).swapped  # 0.068 < 0.7 x 0.1
+    assert result(float("nan")).swapped  # no fit of the next exchange: nothing against the pair
     close = result(0.087)
     assert close.rival_close and not close.swapped and close.ambiguous and close.flagged
     assert "(or of A1/A2)" in close.finding() and "exchange them" not in close.warning()

@@ -130,7 +130,7 @@ class SwapResult(Record):
         pair (uncalibrated, below :data:`FITTED_TELLS_FROM` anchors: the paper's 3 anchors with 20 % NLOS and
         A1/A2 exchanged named A0/A1, 0.068 m against A1/A2's 0.087 m; docs/algorithms.md)."""
         fit, rival = self.swapped_fit_m, self.rival_fit_m
-        return fit is not None and rival is not None and not fit < SWAP_GAIN * rival
+        return fit is not None and rival is not None and math.isfinite(rival) and not fit < SWAP_GAIN * rival
 
     @property
     def swapped(self) -> bool:
@@ -270,9 +270,10 @@ def swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.ndarray,
         if not result.beaten and own_res is not None and len(anchor_ids) < FITTED_TELLS_FROM:  # each half's evidence
             h = len(sub) // 2
             result.halves = (_ratio(own_res[:h], site_res[:h]), _ratio(own_res[h:], site_res[h:]))
-        if result._exchange_wins() and not calibrated and len(anchor_ids) < FITTED_TELLS_FROM and len(exchanges) > 1:
-            j = _best([v if i != k else np.inf for i, v in enumerate(scored)])  # the next exchange, at its own biases
-            rival_xy, result.rival = anchors_xy[exchanges[j][0]], exchanges[j][1]
+        j = _best([v if i != k else np.inf for i, v in enumerate(scored)])  # the next exchange
+        rival_due = len(anchor_ids) < FITTED_TELLS_FROM and j != k and bool(np.isfinite(scored[j]))
+        if result._exchange_wins() and not calibrated and rival_due:
+            rival_xy, result.rival = anchors_xy[exchanges[j][0]], exchanges[j][1]  # refitted at its own biases
             result.rival_fit_m = channel_biases(rival_xy, sub, common_bias(rival_xy, sub))[1]
     return result
 
