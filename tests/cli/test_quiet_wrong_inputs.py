@@ -90,6 +90,21 @@ def test_a_partial_calibration_table_warns_once_listing_the_channels(uwb, tmp_pa
     assert p.returncode == 0 and line.format("were").encode() in p.stderr, p.stderr.decode()
 
 
+def test_a_site_anchor_that_never_ranged_is_not_a_channel_used_uncompensated(uwb, tmp_path):
+    """A site anchor with no range in the log and no table entry was warned about as if its ranges were used
+    uncompensated; only a channel that ranges is."""
+    import json
+
+    log, site, cal = _calibration(uwb, tmp_path)
+    doc = json.loads(site.read_text())
+    doc["anchors"]["A9"] = [5.0, -4.0]
+    wider = tmp_path / "wider.json"
+    wider.write_text(json.dumps(doc))
+    for args in (("localize", "-o", tmp_path / "t.csv"), ("bench", "--truth", tmp_path / "truth.csv")):
+        p = uwb(args[0], log, "--site", wider, "--calibration", cal, "--algo", "ekf-c", *args[1:])
+        assert p.returncode == 0 and b"calibration table has no" not in p.stderr, p.stderr.decode()
+
+
 def test_a_calibration_fitted_on_another_site_file_warns_naming_both(uwb, tmp_path):
     log, site, cal = _calibration(uwb, tmp_path)
     p = uwb("localize", log, "--site", site, "--calibration", cal, "--algo", "ils", "-o", tmp_path / "a.csv")

@@ -57,7 +57,8 @@ class RangePreparer:
         self.anchor_ids = list(anchors) if anchors is not None else site.anchor_ids  # the estimators' anchors
         self.anchors_xy = site.anchor_xy(self.anchor_ids)
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
-        self._unranged: dict[str, list[int]] = {}  # per tag, the columns the table lacks (watched until one ranges)
+        self._unranged: dict[str, dict[str, int]] = {}  # per tag, the table's missing anchors not ranged yet
+        self._ranged_missing: dict[tuple[str, str], None] = {}  # the table's missing channels that have ranged
         self.uncalibrated_ranged = False  # a channel the calibration table lacks has had a range
         self.applier = None
         if calibration is not None:
@@ -78,8 +79,9 @@ class RangePreparer:
 
     @property
     def missing_channels(self) -> list[tuple[str, str]]:
-        """(tag, anchor) channels the calibration table has no entry for, in order of discovery."""
-        return list(self.applier.missing) if self.applier is not None else []
+        """(tag, anchor) channels the calibration table has no entry for and that have ranged (their ranges pass
+        uncompensated; a site anchor that never ranged is not one), in the order they first ranged."""
+        return list(self._ranged_missing)
 
     @property
     def calibrated(self) -> bool:
@@ -141,21 +143,24 @@ class RangePreparer:
     def _finish(self, tag: str, r: np.ndarray, slant: bool) -> np.ndarray:
         if self.applier is not None:
             r = self.applier.apply(tag, r)  # Eq. 5, before the reduction
-            if not self.uncalibrated_ranged:
+            if self._unranged.get(tag, True):  # the tag is new, or some channel it lacks has not ranged yet
                 self._watch_uncalibrated(tag, r)
         if not slant:
             r = self.horizontal(r)
         return r
 
     def _watch_uncalibrated(self, tag: str, r: np.ndarray) -> None:
-        """Set :attr:`uncalibrated_ranged` when ``r`` (one epoch or many of ``tag``) has a range on a channel the
-        table lacks (known once the applier has seen the tag)."""
+        """Note each channel of ``tag`` the table lacks that has a range in ``r`` (one epoch or many of ``tag``):
+        :attr:`missing_channels`, :attr:`uncalibrated_ranged` (known once the applier has seen the tag)."""
         assert self.applier is not None
-        cols = self._unranged.get(tag)
-        if cols is None:
-            cols = self._unranged[tag] = [self._column[a] for t, a in self.applier.missing if t == tag]
-        if cols and np.isfinite(r[..., cols]).any():
-            self.uncalibrated_ranged = True
+        pending = self._unranged.get(tag)
+        if pending is None:
+            pending = self._unranged[tag] = {a: self._column[a] for t, a in self.applier.missing if t == tag}
+        for anchor, col in list(pending.items()):
+            if np.isfinite(r[..., col]).any():
+                del pending[anchor]
+                self._ranged_missing[(tag, anchor)] = None
+                self.uncalibrated_ranged = True
 
     def horizontal(self, r: np.ndarray) -> np.ndarray:
         """Calibrated slant ranges reduced to horizontal ones (unchanged on a 2D site)."""
