@@ -240,18 +240,38 @@ def test_statuses_counted_scored_set_explicit_and_worst_ok_fix_gated(uwb):
 def test_honest_sigmas_on_a_simulated_walk(uwb):
     # the shipped simulated walk (3 anchors, Table 1's channel errors): with its true errors as the calibration
     # every method's ok fixes stay within their sigmas as honest Gaussian ones do (at most 0.54 % beyond 3
-    # sigma, median max(|ex|/sx, |ey|/sy) 0.67-1.05); uncalibrated, the sigmas (range noise only) do not say
-    # the channels' biases: most ok fixes are beyond 3 sigma
-    names = "ekf,ekf-c,ekf-ec"
-    raw = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-"))
-    cal = uwb("bench", *sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-",
-                                 "--calibration", str(SIM / "errors.json"),
-                                 "--fail-above", "sigma_beyond3_share=0.0054"))
-    assert raw.returncode == 0 and cal.returncode == 0, (raw.stderr.decode(), cal.stderr.decode())
-    before = {m["name"]: m for m in json.loads(raw.stdout)["methods"]}
-    after = {m["name"]: m for m in json.loads(cal.stdout)["methods"]}
+    # sigma, median max(|ex|/sx, |ey|/sy) 0.67-1.05; the term is then the calibration's residual, 0.05 m);
+    # uncalibrated, the sigmas now carry Table 1's channel errors too (algorithms/channel_sigma.py), and with
+    # --channel-sigma 0,0 (the range noise only, as before) most ok fixes are beyond 3 sigma
+    names = "ils,ekf,ekf-c,ekf-ec"
+    args = sim_args("--truth", str(SIM / "truth.csv"), "--algo", names, "--json", "-")
+    raw = uwb("bench", *args)
+    noise_only = uwb("bench", *args, "--channel-sigma", "0,0")
+    cal = uwb("bench", *args, "--calibration", str(SIM / "errors.json"), "--fail-above", "sigma_beyond3_share=0.0054")
+    assert raw.returncode == noise_only.returncode == cal.returncode == 0, (raw.stderr.decode(), cal.stderr.decode())
+    now, before, calibrated = ({m["name"]: m for m in json.loads(p.stdout)["methods"]} for p in (raw, noise_only, cal))
     for name in names.split(","):
-        assert after[name]["sigma_beyond3_share"] <= 0.0054 and 0.67 <= after[name]["sigma_ratio_median"] <= 1.05
-        assert before[name]["sigma_ratio_median"] > 1.5
-    assert before["ekf"]["sigma_beyond3_share"] > 0.5 and before["ekf-c"]["sigma_beyond3_share"] > 0.5
+        assert now[name]["sigma_beyond3_share"] <= 0.01, name
+        assert 0.67 <= calibrated[name]["sigma_ratio_median"] <= 1.05, name
+        assert now[name]["ok_fixes"] == before[name]["ok_fixes"] and now[name]["rmse_m"] == before[name]["rmse_m"]
+    for name in ("ils", "ekf", "ekf-c"):
+        assert before[name]["sigma_beyond3_share"] > 0.5 and before[name]["sigma_ratio_median"] > 1.5, name
     assert b"ok >3sig %" in raw.stderr  # the table's column (on stderr: the JSON has stdout)
+
+
+@pytest.mark.parametrize("layout", [["--anchors", "4", "--layout", "corners", "--seed", "3"],
+                                    ["--anchors", "5", "--layout", "circle", "--seed", "4"]])
+def test_channel_errors_make_a_fresh_table1_walk_honest(uwb, tmp_path, layout):
+    # a walk simulated here (Table 1's channel errors, uncalibrated; seeds the defaults were not chosen on):
+    # ils, ekf, ekf-c at most ~1 % of their ok fixes beyond 3 sigma, where the noise-only sigmas leave most
+    d = tmp_path / "w"
+    assert uwb("simulate", "-d", d, "--log-format", "csv", *layout).returncode == 0
+    args = [d / "walk.csv", "--site", d / "site.json", "--truth", d / "truth.csv", "--algo", "ils,ekf,ekf-c",
+            "--repeat", "1", "--json", "-"]
+    now, before = (uwb("bench", *args, *extra) for extra in ([], ["--channel-sigma", "0,0"]))
+    assert now.returncode == before.returncode == 0, now.stderr.decode()
+    now_m, before_m = ({m["name"]: m for m in json.loads(p.stdout)["methods"]} for p in (now, before))
+    for name in ("ils", "ekf", "ekf-c"):
+        assert now_m[name]["sigma_beyond3_share"] <= 0.012 < 0.5 < before_m[name]["sigma_beyond3_share"], name
+
+

@@ -47,6 +47,11 @@ def test_bad_values_of_every_numeric_option_are_usage_errors(value):
     ["localize", WALK, "--site", SITE, "--algo", "ekf-c", "--velocity-sigma", "1e200"],
     ["localize", WALK, "--site", SITE, "--algo", "ekf-c", "--gate", "nan"],
     ["localize", WALK, "--site", SITE, "--algo", "ils", "--range-sigma", "1_000"],
+    ["localize", WALK, "--site", SITE, "--algo", "ils", "--channel-sigma", "0.4"],
+    ["localize", WALK, "--site", SITE, "--algo", "ils", "--channel-sigma", "-0.1,0"],
+    ["localize", WALK, "--site", SITE, "--algo", "ils", "--channel-sigma", "nan,0"],
+    ["localize", WALK, "--site", SITE, "--algo", "ils", "--channel-sigma", "0.4,1.5"],
+    ["bench", WALK, "--site", SITE, "--channel-sigma", "a,b"],
     ["bench", "--simulate", "--duration", "1e12"],
     ["bench", "--simulate", "--duration", "nan"],
     ["bench", "--simulate", "--duration", "1000000", "--rate", "100"],  # 1e8 epochs: refused, not a MemoryError

@@ -64,12 +64,16 @@ class Tuning(Record):
     robust_scale_sigmas: float | None = None  # the loss's scale c = k * test sigma; None: k of the loss
     solve_z: bool = False  # ils, ils-c: the tag height is a third unknown (full 3D; non-coplanar anchors)
     integrity: IntegrityLimits  # what a fix must pass to be "ok"
+    # the reported sx, sy only: (bias sigma m, scale-factor sigma) of Eq. 2's channel errors a method does not
+    # estimate, added to its own covariance (channel_sigma.py); None: its defaults, by calibration; (0, 0): none
+    channel_sigma: tuple[float, float] | None = None
 
     def __init__(self, range_sigma_m: float = 0.10, accel_psd: float = 0.5, bias_prior_m: float | None = None,
                  bias_sigma_m: float = 0.5, bias_walk: float = 1e-4, velocity_sigma_mps: float = 1.0,
                  max_iterations: int = 20, tolerance_m: float = 1e-4, gate_sigma: float | None = None,
                  robust_loss: Loss | Literal["none"] | None = None, robust_scale_sigmas: float | None = None,
-                 solve_z: bool = False, integrity: IntegrityLimits | None = None) -> None:
+                 solve_z: bool = False, integrity: IntegrityLimits | None = None,
+                 channel_sigma: tuple[float, float] | None = None) -> None:
         self.range_sigma_m = range_sigma_m
         self.accel_psd = accel_psd
         self.bias_prior_m = bias_prior_m
@@ -83,6 +87,7 @@ class Tuning(Record):
         self.robust_scale_sigmas = robust_scale_sigmas
         self.solve_z = solve_z
         self.integrity = IntegrityLimits() if integrity is None else integrity
+        self.channel_sigma = channel_sigma
 
 
 DEFAULT_ROBUST_LOSS: Loss = "huber"  # the model-free methods' loss when none is asked for (docs/algorithms.md)

@@ -18,6 +18,7 @@ from uwbcli.cli.common import (
     MAX_SECONDS,
     SEED,
     SIGMA,
+    channel_sigma_option,
     check_simulated_epochs,
     dask_option,
     finite,
@@ -102,6 +103,7 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @click.option("--tag-height", type=HEIGHT, default=None, metavar="M", help="Tag height (m) for 3D anchors.")
 @click.option("--range-sigma", type=SIGMA, default=None, metavar="M",
               help="Ranging noise sigma of the methods and of the Cramer-Rao bound [default: 0.1].")
+@channel_sigma_option
 @click.option("--json", "json_path", metavar="OUT", help="Write the JSON report (- for stdout).")
 @click.option("--markdown", "markdown_path", metavar="OUT", help="Write a markdown report (- for stdout).")
 @click.option("--plot", "plot_dir", metavar="DIR",
@@ -148,7 +150,8 @@ Exit codes: 0 ok, 1 bad input, 2 usage error, 3 a --fail-above gate tripped. See
 @dask_option
 def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str | None, path_path: str | None,
             max_gap: float | None, algo: str, calibration_path: str | None, channel_truth_path: str | None,
-            tag_height: float | None, range_sigma: float | None, json_path: str | None, markdown_path: str | None,
+            tag_height: float | None, range_sigma: float | None, channel_sigma: tuple[float, float] | None,
+            json_path: str | None, markdown_path: str | None,
             plot_dir: str | None, plot_format: str, dpi: int, mcap_path: str | None, mcap_compression: Compression,
             repeat: int, simulate: bool, runs: int | None, seed: int, duration: float, rate: float,
             noise: float | None, nlos_rate: float, preset: str, fail_above: tuple[str, ...], scoring: str, smooth: bool,
@@ -219,7 +222,8 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
     from uwbcli.localize import can_smooth
 
     tuning = Tuning(gate_sigma=gate, robust_loss=robust_loss_value(robust),
-                    integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}))
+                    integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}),
+                    channel_sigma=channel_sigma)
     if range_sigma is not None:
         tuning = tuning.replace(range_sigma_m=range_sigma)
     if smooth and not any(can_smooth(m) for m in methods):

@@ -171,6 +171,36 @@ def check_simulated_epochs(duration: float, rate: float, tags: int = 1, hint: st
                                  param_hint=hint)
 
 
+class ChannelSigma(click.ParamType):
+    """``--channel-sigma BIAS_M,SCALE``: the 1-sigma bias (m, 0-1000) and scale-factor error (0-1) of the
+    channels' Eq. 2 errors a method does not estimate, in its reported sx, sy (``Tuning.channel_sigma``)."""
+
+    name = "BIAS_M,SCALE"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, tuple):
+            return value
+        from uwbcli.model.numbers import parse_finite
+
+        parts = str(value).split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError(f"{value!r} is not two numbers BIAS_M,SCALE (e.g. 0.43,0.03; 0,0: noise only)")
+            bias, scale = (parse_finite(p.strip()) for p in parts)
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+        if not (0.0 <= bias <= 1e3 and 0.0 <= scale < 1.0):
+            self.fail(f"{value!r}: the bias sigma is 0-1000 m and the scale sigma 0 to below 1", param, ctx)
+        return (bias, scale)
+
+
+channel_sigma_option = click.option(
+    "--channel-sigma", type=ChannelSigma(), default=None, metavar="BIAS_M,SCALE",
+    help="The reported sx, sy also carry the channels' constant errors (Eq. 2) a method does not estimate: "
+         "bias and scale-factor 1-sigma [default: 0.43,0.03 (Table 1) uncalibrated, 0.05,0 with --calibration]; "
+         "0,0: the range noise only. Positions and statuses do not change.")
+
+
 gate_option = click.option(
     "--gate", type=GateValue(min=0.0, max=1e3, min_open=True), default=None, metavar="K|off",
     help="Filters: the robust innovation gate rejects a range whose innovation, centred on its channel's "

@@ -15,6 +15,7 @@ from uwbcli.cli.common import (
     HEIGHT,
     INTEGRITY_KEYS,
     SIGMA,
+    channel_sigma_option,
     choose_format,
     dask_option,
     exit_if_failed,
@@ -110,6 +111,7 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
                    "(docs/ros.md).")
 @click.option("--range-sigma", type=SIGMA, default=_D.range_sigma_m, show_default=True, metavar="M",
               help="1-sigma ranging noise (R = sigma^2 I).")
+@channel_sigma_option
 @click.option("--accel-psd", type=finite(0.0, 1e6, lo_open=True), default=_D.accel_psd, show_default=True, metavar="Q",
               help="Filters: white-acceleration PSD of the constant-velocity model (m^2/s^3).")
 @click.option("--bias-prior", type=finite(-1e3, 1e3), default=None, metavar="M",
@@ -138,7 +140,8 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @jobs_option
 @dask_option
 def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration_path: str | None,
-            tag_height: float | None, output: str, fmt: str | None, range_sigma: float, accel_psd: float,
+            tag_height: float | None, output: str, fmt: str | None, range_sigma: float,
+            channel_sigma: tuple[float, float] | None, accel_psd: float,
             bias_prior: float | None, bias_sigma: float, bias_walk: float, velocity_sigma: float, smooth: bool,
             live_address: str | None, gate: float | None, robust: str | None, solve_z: bool, quiet: bool,
             mcap_compression: Compression, foxglove: bool, out_dir: str | None, jobs: int, dask_address: str | None,
@@ -181,7 +184,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     tuning = Tuning(range_sigma_m=range_sigma, accel_psd=accel_psd, bias_prior_m=bias_prior,
                     bias_sigma_m=bias_sigma, bias_walk=bias_walk, velocity_sigma_mps=velocity_sigma,
                     gate_sigma=gate, robust_loss=robust_loss_value(robust), solve_z=solve_z,
-                    integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}))
+                    integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}),
+                    channel_sigma=channel_sigma)
     if solve_z and method not in ("ils", "ils-c"):
         raise click.UsageError(f"--solve-z applies to ils and ils-c, not to {method}")
     if robust is not None and method_family(method) == "filter":

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.algorithms.channel_sigma import add_channel_term
 from uwbcli.algorithms.progress import Progress, work_of
 from uwbcli.localize.methods import check_smooth, estimator_columns, memoryless, method_class
 from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, mark_replayed, prepare_ranges
@@ -103,6 +104,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     out = run_per_tag(prepared.t, prepared.tags, ranges, estimator, _smooth_run if smooth else _run) \
         if n else {}
     work.finish()
+    if n:  # the reported sx, sy with the channels' unmodelled errors (Eq. 2; the rows' x, y, status as they are)
+        add_channel_term(out, ranges, xy, dz, cls, tuning or Tuning(), prepared.calibrated, prepared.tag_height)
     columns = estimator_columns(estimators[0] if estimators else estimator(""))
     source = {c: c for c in columns}
     if chosen is not None:

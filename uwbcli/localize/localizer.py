@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
+from uwbcli.algorithms.channel_sigma import add_channel_term
 from uwbcli.io.track import block_rows
 from uwbcli.localize.batch import run_per_tag
 from uwbcli.localize.methods import estimator_columns, method_class, track_columns
@@ -69,12 +70,20 @@ class Localizer:
 
     def process(self, epoch: Epoch) -> dict[str, Any]:
         ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
-        out = self.estimator(epoch.tag).step(epoch.t, ranges)
+        out = self.channel_term(dict(self.estimator(epoch.tag).step(epoch.t, ranges)), ranges)
         if self.prepare.replayed is not None:
             out = {**out, "status": mark_replayed([out["status"]], self.prepare.replayed)[0]}
         self.tags.setdefault(epoch.tag)
         self._counted([out["x"]], [out["status"]])
         return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
+
+    def channel_term(self, out: dict[str, Any], ranges: np.ndarray) -> dict[str, Any]:
+        """``out`` (a step's row or a run's columns) with the channels' unmodelled errors in its reported sx, sy
+        (Eq. 2, :func:`~uwbcli.algorithms.channel_sigma.add_channel_term`; x, y, status as they are)."""
+        prep = self.prepare
+        add_channel_term(out, ranges, prep.anchors_xy, prep.anchor_dz, self.cls, self.tuning, prep.calibrated,
+                         prep.tag_height)
+        return out
 
     def _counted(self, x: Any, status: list[str]) -> None:
         self.count += len(status)
@@ -100,7 +109,7 @@ def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
     ranges = loc.prepare.table(table, loc.cls.slant_ranges)
     if loc.swap is not None:  # before the block's rows: a file's first chunk is tested before any row
         loc.swap.feed(ranges)
-    out = run_per_tag(table.t, table.tags, ranges, loc.estimator)
+    out = loc.channel_term(run_per_tag(table.t, table.tags, ranges, loc.estimator), ranges)
     loc.tags.update(dict.fromkeys(table.tags))
     block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
     for c in loc.columns[2:]:
