@@ -82,6 +82,20 @@ def test_too_few_ranges_and_no_fix_add_nothing() -> None:
     assert np.all(cov[0].diagonal() > 0) and np.all(cov[1:] == 0)  # 2 ranges, 3 unknowns; no fix
 
 
+def test_a_common_bias_epoch_with_two_ranges_gets_the_whole_channel_errors() -> None:
+    # ekf-c on 2 ranges cannot tell its common bias from that epoch: the term of a method without one (with no
+    # term there, 4 corners with 30 % dropouts had ekf-c 25-28 % of its ok fixes beyond 3 sigma)
+    anchors = np.array([[0.0, 0.0], [10.0, 0.0], [5.0, 8.0]])
+    ranges = np.array([[5.0, 6.0, np.nan], [5.0, 6.0, 4.0]])
+    sigmas = {}
+    for name in ("ekf", "ekf-c"):
+        out = {"x": np.array([4.0, 4.0]), "y": np.array([3.0, 3.0]), "sx": np.zeros(2), "sy": np.zeros(2)}
+        add_channel_term(out, ranges, anchors, None, method_class(name), Tuning(), calibrated=False)
+        sigmas[name] = out["sx"]
+    assert sigmas["ekf-c"][0] == sigmas["ekf"][0] > 0  # 2 ranges: the same term
+    assert 0 < sigmas["ekf-c"][1] != sigmas["ekf"][1]  # 3 ranges: the common bias is estimated
+
+
 def test_what_each_method_leaves_unmodelled() -> None:
     states = {name: channel_states(method_class(name))
               for name in ("ils", "ds", "dsrm", "ekf", "ckf", "ils-c", "ekf-c", "ckf-c", "ekf-ec", "selfcal")}

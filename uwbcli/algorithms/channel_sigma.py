@@ -167,7 +167,15 @@ def add_channel_term(out: dict, ranges: np.ndarray, anchors_xy: np.ndarray, anch
     z = None
     if tuning.solve_z and "z" in out:  # the fix's own height: its offset from the nominal tag height
         z = np.atleast_1d(np.asarray(out["z"], dtype=float)) - (tag_height or 0.0)
-    cov = channel_covariance(xy, np.isfinite(r), anchors_xy, dz, bias, scale, states == "common", z)
+    available = np.isfinite(r)
+    cov = channel_covariance(xy, available, anchors_xy, dz, bias, scale, states == "common", z)
+    if states == "common":  # an epoch with too few ranges to tell a common bias (a filter's 2 ranges): the
+        # channels' whole errors, as for a method without one (its bias state is the prior's, not this
+        # epoch's; with no term there, 4 corners with 30 % dropouts had ekf-c 25-28 % beyond 3 sigma)
+        short = (cov[:, 0, 0] == 0) & (available.sum(axis=1) >= 2 + (z is not None))
+        if short.any():
+            cov[short] = channel_covariance(xy[short], available[short], anchors_xy, dz, bias, scale, False,
+                                            None if z is None else z[short])
     sx = np.where(cov[:, 0, 0] > 0, np.sqrt(sx ** 2 + cov[:, 0, 0]), sx)  # a row without a term: its sigma as it was
     sy = np.where(cov[:, 1, 1] > 0, np.sqrt(sy ** 2 + cov[:, 1, 1]), sy)
     if scalar:
