@@ -96,6 +96,14 @@ def test_a_common_bias_epoch_with_two_ranges_gets_the_whole_channel_errors() -> 
     assert 0 < sigmas["ekf-c"][1] != sigmas["ekf"][1]  # 3 ranges: the common bias is estimated
 
 
+@pytest.mark.parametrize("bad", [(-0.1, 0.0), (float("nan"), 0.0), (0.4, 1.0)])
+def test_a_bad_channel_sigma_is_refused(bad: tuple[float, float]) -> None:
+    from uwbcli.algorithms.channel_sigma import channel_sigmas
+
+    with pytest.raises(ValueError, match="channel_sigma"):
+        channel_sigmas(Tuning(channel_sigma=bad), calibrated=False)
+
+
 def test_what_each_method_leaves_unmodelled() -> None:
     states = {name: channel_states(method_class(name))
               for name in ("ils", "ds", "dsrm", "ekf", "ckf", "ils-c", "ekf-c", "ckf-c", "ekf-ec", "selfcal")}

@@ -58,8 +58,10 @@ def channel_sigmas(tuning: Tuning, calibrated: bool) -> tuple[float, float]:
     """(bias sigma m, scale-factor sigma): ``tuning.channel_sigma``, or the defaults above (``calibrated``: a
     calibration table was applied to every channel)."""
     if tuning.channel_sigma is not None:
-        b, s = tuning.channel_sigma
-        return float(b), float(s)
+        b, s = (float(v) for v in tuning.channel_sigma)
+        if not (0.0 <= b <= 1e3 and 0.0 <= s < 1.0):  # NaN fails too (the CLI's own check: cli/common.py)
+            raise ValueError(f"Tuning.channel_sigma {tuning.channel_sigma!r}: bias sigma 0-1000 m, scale 0 to below 1")
+        return b, s
     if calibrated:
         return CALIBRATED_BIAS_SIGMA_M, CALIBRATED_SCALE_SIGMA
     return UNCALIBRATED_BIAS_SIGMA_M, UNCALIBRATED_SCALE_SIGMA
