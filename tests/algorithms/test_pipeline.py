@@ -27,6 +27,8 @@ def test_stream_equals_table(two_tags, name):
     assert list(rows[0]) == track.columns == track_columns(name, sim.site)
     np.testing.assert_allclose([r["x"] for r in rows], track.data["x"], atol=1e-9)
     assert [r["status"] for r in rows] == track.data["status"]
+    for c in ("sx", "sy"):  # the reported sigma (the channels' term: one epoch at a time, or batched) agrees too
+        np.testing.assert_allclose([r[c] for r in rows], track.data[c], atol=1e-9, equal_nan=True)
 
 
 def test_each_tag_has_its_own_estimator(two_tags):
@@ -145,6 +147,7 @@ def test_chunks_equal_one_run_per_tag(two_tags, name):
     track = localize_table(RangeTable.from_epochs(sim.epochs), sim.site, name)
     assert [r["tag"] for r in rows] == track.data["tag"]
     np.testing.assert_allclose([r["x"] for r in rows], track.data["x"], atol=1e-9)
+    np.testing.assert_allclose([r["sx"] for r in rows], track.data["sx"], atol=1e-9, equal_nan=True)
     assert [r["status"] for r in rows] == track.data["status"]
     assert loc.count == len(rows) and loc.fixes == int(np.isfinite(track.data["x"]).sum())
 
