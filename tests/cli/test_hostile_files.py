@@ -208,6 +208,18 @@ def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {why}\n" and not p.stdout
 
 
+def test_bench_of_logs_where_selfcal_runs_on_the_first_only_tables_each_log(uwb, tmp_path):
+    one = tmp_path / "one.csv"  # the per-log table took its columns from the first log: a KeyError traceback
+    one.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:2]))
+    p = uwb("bench", SIM / "walk.csv", one, "--site", SIM / "site.json", "--truth", SIM / "truth.csv",
+            "--algo", "selfcal,ils", "--quiet")
+    assert p.returncode == 0, p.stderr.decode()
+    table = [r.split() for r in p.stdout.decode().split("RMSE (m) per log")[1].splitlines() if r.strip()]
+    assert table[0] == ["log", "selfcal", "ils"]
+    rows = {r[0].rsplit("/", 1)[-1]: r[1:] for r in table[2:4]}
+    assert rows["walk.csv"][0] != "-" and rows["one.csv"][:2] == ["not", "run"]
+
+
 def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
     site = SIM / "site.json"  # `--remove A0 --remove A0` was one removal, two --add at one point two anchors there
     for args, message in ((("--remove", "A0", "--remove", "A0"), "Invalid value for '--remove': A0 given twice"),

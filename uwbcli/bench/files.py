@@ -272,12 +272,16 @@ def files_to_markdown(results: Sequence[BenchResult], pooled: BenchResult) -> st
 
 
 def files_table(results: Sequence[BenchResult], key: Stat = Stat.RMSE) -> tuple[list[str], list[list[str]]]:
-    """A row per log, a column per method (in the pooled order of the first log): each cell ``key``."""
-    names = [m.name for m in results[0].ranked(key)]
+    """A row per log, a column per method (in the pooled order of the first log, then a method not run on it):
+    each cell ``key``, or "not run" on a log the method could not run on (:attr:`BenchResult.not_run`)."""
+    names = list(dict.fromkeys([m.name for m in results[0].ranked(key)] + [n for r in results for n in r.not_run]))
     rows = []
     for r in results:
         cells = []
         for n in names:
+            if n in r.not_run:
+                cells.append("not run")
+                continue
             v = r.method(n).stats.get(key.value, float("nan"))
             cells.append("-" if v != v else f"{v:.3f}")
         rows.append([r.log, *cells])
