@@ -203,3 +203,23 @@ def test_a_site_anchor_that_never_ranged_needs_no_table_entry(site_typo: Path, t
                    "--calibration", site_typo / "cal.json", "-o", tmp_path / "t.csv")
     assert done.returncode == 0, done.stderr
     assert "cannot tell a swap of A0/A2 from channel biases the calibration table leaves" in done.stderr.decode()
+
+
+def test_bench_and_localize_judge_a_channel_that_first_ranges_after_the_test_alike(site_typo: Path,
+                                                                                 tmp_path: Path) -> None:
+    """A site anchor without a table entry that first ranges after the tested epochs (the first 4096): bench's
+    test counted it (the whole log's channels), so it said "cannot tell ... calibrate" where localize, from a
+    file or a pipe, named A0/A2; the tested epochs' channels are what counts."""
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", *LOW_NOISE, "--duration", "600")
+    assert done.returncode == 0, done.stderr
+    site = json.loads((site_typo / "typo.json").read_text())
+    site["anchors"]["A9"] = [5.0, -4.0]
+    (tmp_path / "typo9.json").write_text(json.dumps(site))
+    rows = (tmp_path / "walk.csv").read_text().splitlines()  # 6000 epochs; A9 ranges from the 5001st on
+    (tmp_path / "late.csv").write_text("\n".join([rows[0] + ",A9"] + [r + (",7.5" if i > 5000 else ",")
+                                                                   for i, r in enumerate(rows[1:], 1)]) + "\n")
+    common = ("--site", tmp_path / "typo9.json", "--algo", "ils", "--calibration", site_typo / "cal.json")
+    for args in (("bench", "--truth", tmp_path / "truth.csv"), ("localize", "-o", tmp_path / "t.csv")):
+        done = run_uwb(args[0], tmp_path / "late.csv", *common, *args[1:])
+        assert done.returncode == 0, done.stderr
+        assert "A0 and A2 look swapped" in done.stderr.decode(), (args[0], done.stderr.decode())

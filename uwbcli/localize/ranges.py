@@ -293,6 +293,17 @@ class PreparedRanges(Record):
         self.replay_note = replay_note
         self.calibrated = calibrated
 
+    def calibrated_over(self, rows: int) -> bool:
+        """:attr:`calibrated` for the first ``rows`` epochs alone (what a test on them was fed): a table was
+        applied and has every channel that ranged in them (a channel it lacks that first ranges later is not
+        in them)."""
+        if self.calibrated or not self.missing_channels:  # every channel in the table, or no table
+            return self.calibrated
+        column = {a: j for j, a in enumerate(self.anchor_ids)}
+        tags = np.asarray(self.tags[:rows], dtype=object)
+        return not any(np.isfinite(self.ranges[:rows][tags == tag, column[a]]).any()
+                       for tag, a in self.missing_channels)
+
     def input_notes(self) -> list[str]:
         """``notes`` but the replay warning: for a report that names the spans itself (``replay_spans``)."""
         return [note for i, note in enumerate(self.notes or []) if i != self.replay_note]

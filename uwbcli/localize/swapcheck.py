@@ -393,6 +393,7 @@ class SwapWatch:
 def check_prepared(prepared: PreparedRanges) -> SwapWatch:
     """The swap test on a whole table's prepared ranges (its first :data:`SWAP_WINDOW` epochs, as a file's
     first chunk): what ``uwb bench`` and an offline localize run make once."""
-    watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy, calibrated=lambda: prepared.calibrated)
+    watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy,  # calibrated: over the epochs tested, as a file's
+                      calibrated=lambda: prepared.calibrated_over(SWAP_WINDOW))  # first chunk (a later channel not)
     watch.feed(prepared.ranges)
     return watch
