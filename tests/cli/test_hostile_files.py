@@ -187,6 +187,13 @@ def test_a_name_anywhere_in_an_error_gives_one_line_and_no_terminal_escape(uwb, 
         "A2)\n")
 
 
+def test_uwb_alone_shows_its_help_on_lines_not_escaped_into_one(uwb):
+    p = uwb()  # click 8.2 gives the help of a bare `uwb` as a usage error: its message was escaped into one line
+    err = p.stderr.decode()
+    assert p.returncode == 2 and err.startswith("Usage: uwb [OPTIONS] COMMAND [ARGS]...\n\n  uwb: IR-UWB")
+    assert "\\n" not in err and "\\x08" not in err and len(err.splitlines()) > 20
+
+
 def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run(uwb, tmp_path):
     log = tmp_path / "one.csv"  # `--algo all` failed outright: selfcal cannot run on one epoch, so nothing was benched
     log.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:2]))

@@ -29,6 +29,9 @@ import click  # noqa: E402
 from uwbcli import __version__  # noqa: E402
 from uwbcli.errors import CLOSED_STDOUT, UwbError, one_line, reader_left  # noqa: E402
 
+_HELP_AS_ERROR = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2: `uwb` alone, its help a usage
+# error's message
+
 # name -> (module under uwbcli.cli, one-line description). Order is the pipeline's.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "record": ("record", "Record a board over a serial port (or a capture file) to an MCAP range log."),
@@ -201,8 +204,9 @@ def main(argv: list[str] | None = None) -> None:
     except click.exceptions.Exit as exc:
         _exit(exc.exit_code)
     except click.ClickException as exc:
-        message = one_line(exc.format_message())  # an option's value named in it: one line, no terminal escape
-        exc.format_message = lambda: message  # type: ignore[method-assign]
+        if not isinstance(exc, _HELP_AS_ERROR):  # the help text of a bare `uwb` keeps its lines
+            message = one_line(exc.format_message())  # an option's value named in it: one line, no terminal escape
+            exc.format_message = lambda: message  # type: ignore[method-assign]
         exc.show()
         _exit(exc.exit_code)
     except _Interrupted as exc:
