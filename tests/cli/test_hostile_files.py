@@ -187,6 +187,13 @@ def test_a_name_anywhere_in_an_error_gives_one_line_and_no_terminal_escape(uwb, 
         "A2)\n")
 
 
+def test_uwb_alone_shows_its_help_on_lines_not_escaped_into_one(uwb):
+    p = uwb()  # click 8.2 gives the help of a bare `uwb` as a usage error: its message was escaped into one line
+    err = p.stderr.decode()
+    assert p.returncode == 2 and err.startswith("Usage: uwb [OPTIONS] COMMAND [ARGS]...\n\n  uwb: IR-UWB")
+    assert "\\n" not in err and "\\x08" not in err and len(err.splitlines()) > 20
+
+
 def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run(uwb, tmp_path):
     log = tmp_path / "one.csv"  # `--algo all` failed outright: selfcal cannot run on one epoch, so nothing was benched
     log.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:2]))
@@ -206,6 +213,18 @@ def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run
         p.stderr.decode()
     p = uwb(*args, "--algo", "selfcal")  # nothing could run: the one line, exit 1
     assert p.returncode == 1 and p.stderr.decode() == f"uwb: error: {why}\n" and not p.stdout
+
+
+def test_bench_of_logs_where_selfcal_runs_on_the_first_only_tables_each_log(uwb, tmp_path):
+    one = tmp_path / "one.csv"  # the per-log table took its columns from the first log: a KeyError traceback
+    one.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:2]))
+    p = uwb("bench", SIM / "walk.csv", one, "--site", SIM / "site.json", "--truth", SIM / "truth.csv",
+            "--algo", "selfcal,ils", "--quiet")
+    assert p.returncode == 0, p.stderr.decode()
+    table = [r.split() for r in p.stdout.decode().split("RMSE (m) per log")[1].splitlines() if r.strip()]
+    assert table[0] == ["log", "selfcal", "ils"]
+    rows = {r[0].rsplit("/", 1)[-1]: r[1:] for r in table[2:4]}
+    assert rows["walk.csv"][0] != "-" and rows["one.csv"][:2] == ["not", "run"]
 
 
 def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
