@@ -269,3 +269,38 @@ def test_bench_reports_on_stdout_by_another_name_are_refused(uwb, tmp_path):
     assert p.stderr.decode().endswith("the table and --markdown both write to stdout: give them different places\n")
     p = uwb(*args, "--json", "-", "--markdown", "/dev/null")  # the null device is nowhere: no clash
     assert p.returncode == 0 and p.stdout.startswith(b"{")
+
+
+def test_bench_report_on_the_terminal_the_table_is_on_is_allowed(tmp_path):
+    """``--json /dev/stderr`` with the table on stdout, both one terminal, was refused ("both write to stdout"):
+    a terminal shows both documents, nothing is lost (a pipe or a file stays one place, the test above)."""
+    import os
+    import pty
+    import threading
+
+    primary, secondary = pty.openpty()
+    seen = bytearray()
+
+    def drain() -> None:
+        while True:
+            try:
+                chunk = os.read(primary, 65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            seen.extend(chunk)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    try:
+        p = subprocess.run([uwb_executable(), "bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth",
+                            SIM / "truth.csv", "--algo", "ils", "--quiet", "--json", "/dev/stderr"],
+                           stdin=subprocess.DEVNULL, stdout=secondary, stderr=secondary, timeout=60)
+    finally:
+        os.close(secondary)
+        reader.join(timeout=10)
+        os.close(primary)
+    assert p.returncode == 0, bytes(seen).decode(errors="replace")
+    assert b'"methods"' in seen and b"RMSE" in seen
+

@@ -167,15 +167,16 @@ def refuse_stdin_twice(inputs: Iterable[str | None]) -> None:
 
 def _output_identity(path: str) -> tuple[int, int] | str:
     """Where an output goes, for :func:`refuse_shared_output`: ``-`` is what stdout is open on (so ``-`` and
-    ``/dev/stdout`` or ``/dev/fd/1`` are one place), a path :func:`file_identity`; the null device is nowhere
-    (each output there is simply dropped)."""
+    ``/dev/stdout`` or ``/dev/fd/1`` are one place), a path :func:`file_identity`; a character device is nowhere:
+    the null device drops each output, a terminal shows each (``--json /dev/stderr`` with the table on stdout, both
+    on one terminal, loses nothing); a pipe or a file is one place (its reader gets both documents run together,
+    or the second replaces the first)."""
     try:
         st = os.fstat(1) if path == "-" else os.stat(path)
-        null = os.stat(os.devnull)
     except OSError:
         return "-" if path == "-" else file_identity(path)
-    if stat.S_ISCHR(st.st_mode) and st.st_rdev == null.st_rdev:
-        return f"null:{path}"
+    if stat.S_ISCHR(st.st_mode):
+        return f"device:{path}"
     return st.st_dev, st.st_ino
 
 
