@@ -206,8 +206,10 @@ def test_bench_all_on_one_epoch_benches_what_can_run_and_reports_selfcal_not_run
     assert doc["not_run"] == [{"name": "selfcal", "reason": why}] and len(doc["methods"]) == 9
     assert "selfcal" not in {m["name"] for m in doc["methods"]} and list(doc)[-2:] == ["not_run", "metadata"]
     p = uwb(*args, "--algo", "all")
-    assert p.returncode == 0 and [r.split()[:3] for r in p.stdout.decode().splitlines() if r.startswith("selfcal")] \
-        == [["selfcal", "not", "run"]]
+    rows = [r.split() for r in p.stdout.decode().splitlines() if r.startswith("selfcal")]  # a part a row, when
+    # COLUMNS (set in the environment) stacks the table into parts
+    assert p.returncode == 0 and rows[0][:3] == ["selfcal", "not", "run"], p.stdout.decode()
+    assert all(set(r[3:] if i == 0 else r[1:]) == {"-"} for i, r in enumerate(rows)), p.stdout.decode()
     p = uwb(*args, "--algo", "ils,selfcal", "--fail-above", "rmse_m=5")  # a gate cannot pass for a method not run
     assert p.returncode == 3 and f"uwb: fail-above: selfcal: not run ({why}): rmse_m cannot be checked" in \
         p.stderr.decode()
