@@ -88,9 +88,11 @@ def uwb_executable() -> str:
 
 def run_uwb(*args: str, input: bytes | None = None, cwd: Path | None = None, timeout: float = 120,
             env: dict | None = None) -> subprocess.CompletedProcess:
-    """Run `uwb ARGS` and capture stdout/stderr as bytes."""
+    """Run `uwb ARGS` and capture stdout/stderr as bytes (``COLUMNS`` not passed on: a table in a pipe is one line
+    a row whatever the environment, or a test in the same worker, set; ``env`` may set it)."""
     full_env = dict(os.environ)
     full_env.pop("PYTHONUNBUFFERED", None)
+    full_env.pop("COLUMNS", None)
     if env:
         full_env.update(env)
     return subprocess.run([uwb_executable(), *map(str, args)], input=input, capture_output=True, cwd=cwd,
