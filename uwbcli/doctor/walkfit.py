@@ -151,15 +151,15 @@ def fit_walk(data: WalkData, anchors_xy: np.ndarray, scale: float, free: int | N
         jp, jg = jacobians(d, u, k)
         wjp = w[:, :, None] * jp
         u_blk = np.einsum("tja,tjb->tab", wjp, jp)
-        w_blk = np.einsum("tja,tjg->tag", wjp, jg)
-        v_blk = np.einsum("tjg,tjh->gh", w[:, :, None] * jg, jg) + np.diag(prior)
+        w_blk = np.matmul(wjp.transpose(0, 2, 1), jg)  # "tja,tjg->tag"
+        v_blk = np.tensordot(w[:, :, None] * jg, jg, axes=([0, 1], [0, 1])) + np.diag(prior)  # "tjg,tjh->gh" (BLAS)
         rp = np.einsum("tja,tj->ta", wjp, res)
         rg = np.einsum("tjg,tj->g", w[:, :, None] * jg, res) - prior * (g - centre)
         while True:
             ud = u_blk + lam * (np.eye(2)[None] * (u_blk[:, [0, 1], [0, 1]][:, :, None] + 1e-9))
             uinv = np.linalg.inv(ud)
-            wt_uinv = np.einsum("tag,tab->tgb", w_blk, uinv)
-            schur = v_blk + lam * np.diag(np.diag(v_blk)) - np.einsum("tgb,tbh->gh", wt_uinv, w_blk)
+            wt_uinv = np.matmul(w_blk.transpose(0, 2, 1), uinv)  # "tag,tab->tgb"
+            schur = v_blk + lam * np.diag(np.diag(v_blk)) - np.tensordot(wt_uinv, w_blk, axes=([0, 2], [0, 1]))
             rhs = rg - np.einsum("tgb,tb->g", wt_uinv, rp)
             dg = np.linalg.solve(schur, rhs) if g_count else np.zeros(0)
             dp = np.einsum("tab,tb->ta", uinv, rp - np.einsum("tag,g->ta", w_blk, dg))
@@ -180,7 +180,7 @@ def fit_walk(data: WalkData, anchors_xy: np.ndarray, scale: float, free: int | N
         wjp = w[:, :, None] * jp
         uinv = np.linalg.pinv(np.einsum("tja,tjb->tab", wjp, jp))
         w_blk = np.einsum("tja,tjg->tag", wjp, jg)
-        schur = (np.einsum("tjg,tjh->gh", w[:, :, None] * jg, jg) + np.diag(prior)
+        schur = (np.tensordot(w[:, :, None] * jg, jg, axes=([0, 1], [0, 1])) + np.diag(prior)
                  - np.einsum("tag,tab,tbh->gh", w_blk, uinv, w_blk))
         cov_g = scale * scale * np.linalg.pinv(schur)
     residuals = np.where(have, res, np.nan)
