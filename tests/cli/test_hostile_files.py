@@ -235,7 +235,12 @@ def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
                           (("--add", "5,8", "--add", "5.0,8"), "Invalid value for '--add': 5.0,8 given twice")):
         p = uwb("plan", "--site", site, *args)
         assert p.returncode == 2 and not p.stdout and p.stderr.decode().splitlines()[-1] == f"Error: {message}"
-    p = uwb("plan", "--site", site, "--room", "10", "8", "--remove", "A0", "--add", "5,8", "--add", "5,7")
+    p = uwb("plan", "--site", site, "--room", "10", "8", "--remove", "A0", "--add", "5,8.5", "--add", "5,7")
+    assert p.returncode == 0, p.stderr.decode()
+    p = uwb("plan", "--site", site, "--add", "5,8.004")  # on top of A2 (5, 8): its ranges twice, taken as a new anchor
+    assert p.returncode == 2 and not p.stdout and p.stderr.decode().splitlines()[-1] == (
+        "uwb: error: --add: 5.0,8.004 is where anchor A2 is (--remove A2 too, to move it)")
+    p = uwb("plan", "--site", site, "--room", "10", "8", "--remove", "A2", "--add", "5,8")  # moving A2: allowed
     assert p.returncode == 0, p.stderr.decode()
 
 

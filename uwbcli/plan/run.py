@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, UwbUsageError
 from uwbcli.model import Site
 from uwbcli.plan.maps import (
     BoundModel,
@@ -53,6 +53,9 @@ class PlanResult:
     near_line: NearLine | None = None  # the anchors (after the what-ifs) are nearly in a line: a mirror ambiguity
 
 
+SAME_POINT_M = 0.01  # an --add this close to a kept anchor (horizontally) is that anchor: the devices' range resolution
+
+
 def plan_anchors(site: Site, opts: PlanOptions) -> tuple[list[str], np.ndarray]:
     unknown = [a for a in opts.remove if a not in site.anchors]
     if unknown:
@@ -64,6 +67,10 @@ def plan_anchors(site: Site, opts: PlanOptions) -> tuple[list[str], np.ndarray]:
         if len(p) != site.dim:
             raise UwbError(f"--add {','.join(map(str, p))}: give {site.dim} coordinates like the site's anchors",
                            field="--add")
+        on = [a for a, q in zip(ids, rows) if float(np.hypot(q[0] - p[0], q[1] - p[1])) < SAME_POINT_M]
+        if on:  # on top of a kept anchor: its ranges twice, not a new anchor (two --add at one point: cli/plan.py)
+            raise UwbUsageError(f"{','.join(map(str, p))} is where anchor {on[0]} is (--remove {on[0]} too, to move "
+                                "it)", field="--add")
         ids.append(f"+{k + 1}")
         rows.append(tuple(p))
     if not rows:
