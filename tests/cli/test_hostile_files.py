@@ -227,6 +227,13 @@ def test_bench_of_logs_where_selfcal_runs_on_the_first_only_tables_each_log(uwb,
     assert table[0] == ["log", "selfcal", "ils"]
     rows = {r[0].rsplit("/", 1)[-1]: r[1:] for r in table[2:4]}
     assert rows["walk.csv"][0] != "-" and rows["one.csv"][:2] == ["not", "run"]
+    two = tmp_path / "two.csv"  # not run on two logs: the pooled reason names both (it kept the last log's only)
+    two.write_bytes(b"".join((SIM / "walk.csv").read_bytes().splitlines(keepends=True)[:3]))
+    p = uwb("bench", SIM / "walk.csv", one, two, "--site", SIM / "site.json", "--truth", SIM / "truth.csv",
+            "--algo", "selfcal,ils", "--quiet", "--json", tmp_path / "r.json")
+    why = json.loads((tmp_path / "r.json").read_text())["pooled"]["not_run"]
+    assert p.returncode == 0 and [w["name"] for w in why] == ["selfcal"], p.stderr.decode()
+    assert why[0]["reason"].count("selfcal needs at least 20 ranges") == 2 and f"{one}: " in why[0]["reason"]
 
 
 def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):

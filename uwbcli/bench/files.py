@@ -236,7 +236,11 @@ def pool_results(results: Sequence[BenchResult]) -> BenchResult:
     """Several logs' results as one (see the module's notes); the logs must share their truth kind. A method not
     run on some log (:attr:`BenchResult.not_run`) is not pooled: it is not run in the pooled result either."""
     first = results[0]
-    not_run = {n: f"{r.log}: {why}" for r in results for n, why in r.not_run.items()}
+    reasons: dict[str, list[str]] = {}  # every log's reason, in the logs' order (one log's alone read as the only one)
+    for r in results:
+        for n, why in r.not_run.items():
+            reasons.setdefault(n, []).append(f"{r.log}: {why}")
+    not_run = {n: "; ".join(why) for n, why in reasons.items()}
     names = [m.name for m in first.methods if m.name not in not_run]
     kinds = {r.truth.kind for r in results}
     if len(kinds) > 1:
