@@ -32,6 +32,19 @@ def _one_error_line(r, bad):
     assert b"Traceback" not in r.stderr
 
 
+def _differ(many_run, alone, many: bytes) -> str:
+    """What a failure of "the same track alone as among several" shows: both runs' whole stderr and the status
+    counts of both tracks (a CI run once had every `ok` of cal.csv `suspect` alone, 639 against 513, no warning;
+    not reproduced since)."""
+    from collections import Counter
+
+    def counts(track: bytes) -> Counter:
+        return Counter(line.rsplit(b",", 1)[-1].decode() for line in track.splitlines()[1:])
+
+    return (f"alone: {dict(counts(alone.stdout))} / among several: {dict(counts(many))}\n"
+            f"alone's stderr:\n{alone.stderr.decode()}\nthe run's stderr:\n{many_run.stderr.decode()}")
+
+
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_localize_does_every_good_log(uwb, tmp_path, jobs):
     d, inputs = _logs(tmp_path)
@@ -44,7 +57,8 @@ def test_localize_does_every_good_log(uwb, tmp_path, jobs):
     assert f"1 of 3 failed ({d / 'broken.csv'})" in r.stderr.decode()
     for name in ("walk", "cal"):
         alone = uwb("localize", d / f"{name}.csv", "--site", SITE, "--algo", "ils")
-        assert alone.returncode == 0 and (out / f"{name}.csv").read_bytes() == alone.stdout
+        many = (out / f"{name}.csv").read_bytes()
+        assert alone.returncode == 0 and many == alone.stdout, _differ(r, alone, many)
     assert (out / "broken.csv").read_text() == "an earlier run's track\n"  # nothing written over for it
     assert sorted(p.name for p in out.iterdir()) == ["broken.csv", "cal.csv", "walk.csv"]  # no temporary left
 
