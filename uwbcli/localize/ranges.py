@@ -59,7 +59,6 @@ class RangePreparer:
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
         self._unranged: dict[str, dict[str, int]] = {}  # per tag, the table's missing anchors not ranged yet
         self._ranged_missing: dict[tuple[str, str], None] = {}  # the table's missing channels that have ranged
-        self.uncalibrated_ranged = False  # a channel the calibration table lacks has had a range
         self.applier = None
         if calibration is not None:
             from uwbcli.model import CalibrationApplier
@@ -87,7 +86,7 @@ class RangePreparer:
     def calibrated(self) -> bool:
         """A calibration table is applied and has every channel that ranged so far (a site anchor that never
         ranged needs no entry: the swap test's "cannot tell" then names the table, not the lack of one)."""
-        return self.applier is not None and not self.uncalibrated_ranged
+        return self.applier is not None and not self._ranged_missing
 
     def check_calibration(self) -> None:
         """The calibration table matched at least one channel of the tags seen (else an error: a table for
@@ -151,7 +150,7 @@ class RangePreparer:
 
     def _watch_uncalibrated(self, tag: str, r: np.ndarray) -> None:
         """Note each channel of ``tag`` the table lacks that has a range in ``r`` (one epoch or many of ``tag``):
-        :attr:`missing_channels`, :attr:`uncalibrated_ranged` (known once the applier has seen the tag)."""
+        :attr:`missing_channels` (known once the applier has seen the tag)."""
         assert self.applier is not None
         pending = self._unranged.get(tag)
         if pending is None:
@@ -160,7 +159,6 @@ class RangePreparer:
             if np.isfinite(r[..., col]).any():
                 del pending[anchor]
                 self._ranged_missing[(tag, anchor)] = None
-                self.uncalibrated_ranged = True
 
     def horizontal(self, r: np.ndarray) -> np.ndarray:
         """Calibrated slant ranges reduced to horizontal ones (unchanged on a 2D site)."""
