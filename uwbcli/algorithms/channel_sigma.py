@@ -54,12 +54,18 @@ def channel_states(cls: type[Estimator]) -> ChannelStates:
     return "common" if cls.name == "ils-c" else "none"
 
 
+def valid_channel_sigma(bias_sigma_m: float, scale_sigma: float) -> bool:
+    """Whether (bias sigma m, scale-factor sigma) is one ``Tuning.channel_sigma`` may hold: a bias sigma 0-1000 m,
+    a scale sigma 0 to below 1 (NaN is neither); the library's check and ``--channel-sigma``'s (cli/common.py)."""
+    return 0.0 <= bias_sigma_m <= 1e3 and 0.0 <= scale_sigma < 1.0
+
+
 def channel_sigmas(tuning: Tuning, calibrated: bool) -> tuple[float, float]:
     """(bias sigma m, scale-factor sigma): ``tuning.channel_sigma``, or the defaults above (``calibrated``: a
     calibration table was applied to every channel)."""
     if tuning.channel_sigma is not None:
         b, s = (float(v) for v in tuning.channel_sigma)
-        if not (0.0 <= b <= 1e3 and 0.0 <= s < 1.0):  # NaN fails too (the CLI's own check: cli/common.py)
+        if not valid_channel_sigma(b, s):
             raise ValueError(f"Tuning.channel_sigma {tuning.channel_sigma!r}: bias sigma 0-1000 m, scale 0 to below 1")
         return b, s
     if calibrated:

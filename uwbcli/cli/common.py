@@ -190,7 +190,9 @@ class ChannelSigma(click.ParamType):
             bias, scale = (parse_finite(p.strip()) for p in parts)
         except ValueError as err:
             self.fail(str(err), param, ctx)
-        if not (0.0 <= bias <= 1e3 and 0.0 <= scale < 1.0):
+        from uwbcli.algorithms.channel_sigma import valid_channel_sigma
+
+        if not valid_channel_sigma(bias, scale):
             self.fail(f"{value!r}: the bias sigma is 0-1000 m and the scale sigma 0 to below 1", param, ctx)
         return (bias, scale)
 
