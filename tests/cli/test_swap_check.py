@@ -70,18 +70,59 @@ def test_a_swapped_walk_has_no_ok_fix_and_one_warning(walks: Path, tmp_path: Pat
 
 
 def test_live_the_rows_after_the_test_are_not_ok(walks: Path, tmp_path: Path) -> None:
-    """Piped in, the test is made once 400 epochs have come; the rows before stay as they were written."""
+    """Piped in, the test is made on the first 400 epochs with 3 ranges; the rows before the 400th keep their
+    status however the pipe's bytes arrived (review: it said "every fix" after ok rows were written; a test on
+    whole blocks made which rows depend on the pipe's timing)."""
     err = _localize(walks / "swapped", tmp_path / "live.csv", stdin=True)
     assert err.count(WARNING) == 1
     _, _, status = _track(tmp_path / "live.csv")
-    assert "ok" not in status[400:] and status[400:].count("suspect") > 150
-    # the warning says which rows it could still mark (review: it said "every fix" after ok rows were written);
-    # how many rows came before the test depends on how the pipe's bytes arrived (one block: none)
-    said = re.search(r"every fix from row (\d+) on is suspect \(the (\d+) rows written before the test keep", err)
-    before = 0 if said is None else int(said[2])
-    assert said is not None or "so every fix is suspect" in err
-    assert said is None or int(said[1]) == before + 1
-    assert before <= 400 and "ok" not in status[before:]
+    with (walks / "swapped" / "walk.csv").open() as f:
+        usable = [sum(v != "" for v in row[2:]) >= 3 for row in list(csv.reader(f))[1:]]
+    last = [i for i, u in enumerate(usable) if u][399]  # the row of the test's 400th epoch
+    said = re.search(r"every fix from row (\d+) on is suspect \(the (\d+) rows before the test's last epoch keep",
+                     err)
+    assert said is not None and (int(said[1]), int(said[2])) == (last + 1, last), err
+    assert "ok" not in status[last:] and status[last:].count("suspect") > 150 and "ok" in status[:last]
+
+
+@pytest.mark.parametrize("log, site, swapped", [
+    ("calibration/calibration.csv", "site.json", False),  # a CI run flagged it once: every ok suspect, 639 of 639
+    ("swapped", None, True)])
+def test_live_rows_do_not_depend_on_how_the_blocks_cut_the_log(walks: Path, log: str, site: str | None,
+                                                               swapped: bool) -> None:
+    """A live run's reader thread hands over what it has parsed so far, so its blocks follow the pipe's timing:
+    the statuses must not. A test on each whole block tested 0.96-1.31 ratios on the static calibration log
+    (seeds 28 and 33 below flagged it); now every cut gives the one-epoch-a-block statuses."""
+    import random
+
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import read_site
+    from uwbcli.localize.localizer import Localizer, localize_block
+    from uwbcli.localize.swapwatch import SwapWatch
+    from uwbcli.model import RangeTable
+
+    path = SAMPLES / "sim" / log if site else walks / log / "walk.csv"
+    epochs = list(read_range_log(str(path)))
+    site_of = read_site(str(SAMPLES / "sim" / site if site else walks / log / "site.json"))
+
+    def statuses(sizes: list[int]) -> tuple[list[str], bool]:
+        loc = Localizer(site_of, "ils", history=False)
+        prep = loc.prepare
+        loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=True, calibrated=lambda: prep.calibrated)
+        out: list[str] = []
+        i = k = 0
+        while i < len(epochs):
+            n = sizes[k % len(sizes)]
+            out += localize_block(RangeTable.from_epochs(epochs[i:i + n]), loc)["status"]
+            i, k = i + n, k + 1
+        return out, loc.swap.swapped
+
+    one, flagged = statuses([1])
+    assert flagged == swapped and (one.count("ok") > 100) != swapped
+    for seed in (28, 33, 1, 2):
+        rng = random.Random(seed)
+        assert statuses([rng.randint(1, 120) for _ in range(len(epochs))]) == (one, flagged), seed
+    assert statuses([len(epochs)]) == (one, flagged)
 
 
 def test_a_clean_walk_is_left_alone(walks: Path, tmp_path: Path) -> None:
@@ -122,7 +163,7 @@ def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() ->
     from uwbcli.io.rangelog import read_range_log
     from uwbcli.io.site import parse_site
     from uwbcli.localize.ranges import prepare_ranges
-    from uwbcli.localize.swapcheck import SwapWatch
+    from uwbcli.localize.swapwatch import SwapWatch
     from uwbcli.model import RangeTable
 
     doc = json.loads((SAMPLES / "lias" / "site.json").read_text())
@@ -138,6 +179,11 @@ def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() ->
             break
     assert decided_at is not None and decided_at > 400 and watch.swapped
     assert watch.result is not None and (watch.result.first, watch.result.second) == ("A0", "A1")
+    usable = np.flatnonzero(np.isfinite(prepared.ranges).sum(axis=1) >= 3)
+    assert watch.before == usable[799]  # the test's last epoch: the 800th with 3 ranges, in the block that decided
+    cut = watch.before - (decided_at - 50)
+    assert watch.statuses(["ok"] * 50) == ["ok"] * cut + ["suspect"] * (50 - cut)
+    watch.feed(prepared.ranges[decided_at:decided_at + 2])  # a later block: every ok
     assert watch.statuses(["ok", "predicted"]) == ["suspect", "predicted"]
 
 

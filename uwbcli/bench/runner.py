@@ -194,7 +194,7 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
         raise UwbError(f"--repeat must be at least 1, got {repeat}")
     prepared = prepare_ranges(table, site, calibration, tag_height, log)  # the log named (many logs: which one)
     names = bench_names(methods, smooth)
-    from uwbcli.localize.swapcheck import check_prepared
+    from uwbcli.localize.swapwatch import check_prepared
 
     swap = check_prepared(prepared) if tuning.integrity.swap_check else None  # once: a swapped pair, no ok fix
 

@@ -147,7 +147,7 @@ def localize_table(table: RangeTable, site: Site, method: str, tuning: Tuning | 
     prepared = prepare_ranges(table, site, calibration, tag_height, source)
     track = run_method(prepared, method, tuning, smooth, progress)
     if (tuning or Tuning()).integrity.swap_check and len(track):
-        from uwbcli.localize.swapcheck import check_prepared
+        from uwbcli.localize.swapwatch import check_prepared
 
         swap = check_prepared(prepared)
         track.data["status"] = swap.statuses(list(track.data["status"]))

@@ -22,7 +22,7 @@ from uwbcli.localize.ranges import RangePreparer, estimator_anchors, expand_colu
 from uwbcli.model import Epoch, RangeTable, Site
 
 if TYPE_CHECKING:
-    from uwbcli.localize.swapcheck import SwapWatch
+    from uwbcli.localize.swapwatch import SwapWatch
     from uwbcli.model import CalibrationTable
 
 CHUNK = 4096  # epochs per vectorised run of the chunked and live paths
@@ -56,7 +56,7 @@ class Localizer:
         self.fixes = 0
         self.statuses: dict[str, int] = {}
         self._reported = 0
-        self.swap: SwapWatch | None = None  # the run's swap test (swapcheck.py), fed every block until it decides
+        self.swap: SwapWatch | None = None  # the run's swap test (swapwatch.py), fed every block until it decides
 
     def estimator(self, tag: str) -> Estimator:
         est = self.estimators.get(tag)

@@ -229,7 +229,7 @@ class LocalizeRun:
                                   history=False, anchors=chosen)
         self._loc.prepare.source = self._info.source if self._info is not None else None  # an error names the log
         if self._check_swaps:
-            from uwbcli.localize.swapcheck import SwapWatch
+            from uwbcli.localize.swapwatch import SwapWatch
 
             prep = self._loc.prepare
             self._loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=self.mode == "live",

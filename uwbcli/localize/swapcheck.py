@@ -25,18 +25,14 @@ the layout, as the paper's isosceles A0-A1-A2) cannot be told from any range and
 exchanges that give the same site up to a rigid motion (a rectangle's A0-A1 and A2-A3) are one to the ranges
 and are scored once (:func:`.sitefit.distinct_exchanges`).
 
-:class:`SwapWatch` runs the test once in a localize run or a bench: on a file's first :data:`SWAP_WINDOW` epochs
-(no row is written before it), or, live, once :data:`SWAP_EPOCHS` epochs with 3 ranges have arrived (twice as
-many while the tag has hardly moved); then a swapped pair makes every ``ok`` ``suspect`` (rows written stay).
+:class:`~uwbcli.localize.swapwatch.SwapWatch` makes the test once in a run (``swapwatch.py``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from uwbcli.algorithms.base import mark_suspect
 from uwbcli.algorithms.integrity import STATUS_SUSPECT
 from uwbcli.localize.sitefit import (
     BIAS_EPOCHS,
@@ -56,8 +52,6 @@ from uwbcli.model.record import Record
 if TYPE_CHECKING:
     import numpy as np
 
-    from uwbcli.localize.ranges import PreparedRanges
-
 SWAP_EPOCHS = BIAS_EPOCHS  # epochs of one test: those the common bias is searched on
 SWAP_GAIN = 0.7  # clean logs: the best exchange at least 1.4x the site's median (docs/algorithms.md)
 SWAP_MIN_M = 0.01  # the site's median |residual| below which no exchange is scored: the ranges' resolution (cm)
@@ -65,8 +59,6 @@ FITTED_TELLS_FROM = 5  # anchors: from this many the scores at a bias per anchor
 REFIT_GAIN = 1.0  # the best exchange fits better at all: both refitted at a bias per anchor (docs/algorithms.md)
 SWAP_WINDOW = 4096  # epochs: a file's first chunk (uwbcli/localize/localizer.py CHUNK)
 STATIC_SPREAD_M = 0.5  # the tag's spread (m, RMS about its mean: sitefit.range_spread) below which it is not tested
-MIN_EPOCHS = 100  # epochs with 3 ranges or more: fewer are not tested
-MAX_ANCHORS = 16  # ranged anchors: a larger site is not tested (its pairs cost O(m^2) fits)
 SWAPPED = STATUS_SUSPECT  # the status an ok fix takes on a swapped site
 HINT = "(`uwb doctor` for the report; --no-swap-check skips the test)"  # the end of a run's warning
 
@@ -298,102 +290,3 @@ def ranged_swap_test(anchor_ids: list[str], anchors_xy: np.ndarray, ranges: np.n
 
     ranged = np.flatnonzero(np.isfinite(ranges).any(axis=0)) if len(ranges) else np.zeros(0, dtype=int)
     return swap_test([anchor_ids[j] for j in ranged], anchors_xy[ranged], ranges[:, ranged], calibrated)
-
-
-class SwapWatch:
-    """The swap test of one run (see the module): fed the ranges of each block in log order (:meth:`feed`), it
-    tests once it has enough epochs, and from then on :meth:`statuses` turns ``ok`` into :data:`SWAPPED` when a
-    pair looks swapped. ``result``: the test's (None: not made yet, or nothing testable)."""
-
-    def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, live: bool = False,
-                 horizontal: Callable[[np.ndarray], np.ndarray] | None = None,
-                 calibrated: Callable[[], bool] | None = None) -> None:
-        self.anchor_ids, self.anchors_xy = list(anchor_ids), anchors_xy
-        self.calibrated = calibrated  # at the test: are the ranges fed so far calibrated for every channel?
-        self.live = live  # False: the first block fed is a file's first chunk (or a whole table): test on it
-        self.horizontal = horizontal  # slant ranges fed: their horizontal reduction (RangePreparer.horizontal)
-        self.decided = False
-        self.result: SwapResult | None = None
-        self.warned = False  # the warning was given (new_warning)
-        self.late = False  # tested at the end of a live log (finish): every row was written before
-        self._rows: list[np.ndarray] = []
-        self._count = 0
-        self._seen = 0
-        self._fed = 0  # rows fed so far (live: the rows written before the test are those of the blocks before)
-        self.before = 0  # rows written before the test decided (live only; they keep their status)
-        self._need = SWAP_EPOCHS if live else MIN_EPOCHS  # epochs with 3 ranges before the (next) test
-
-    def feed(self, ranges: np.ndarray) -> None:
-        """Add a block's ranges in log order (the epochs with 3 ranges or more count) until the test is made:
-        live, once :data:`SWAP_EPOCHS` of them have come (again on twice as many while the tag has hardly moved,
-        up to the window); else on the first block (a file's first chunk or a
-        whole table, up to :data:`SWAP_WINDOW` epochs) when it has :data:`MIN_EPOCHS` of them (the next ones
-        otherwise, up to the window)."""
-        import numpy as np
-
-        if self.decided:
-            return
-        self.before, self._fed = self._fed, self._fed + len(ranges)
-        ranges = ranges[:max(SWAP_WINDOW - self._seen, 0)]
-        if self.horizontal is not None:
-            ranges = self.horizontal(ranges)
-        self._seen += len(ranges)
-        usable = ranges[np.isfinite(ranges).sum(axis=1) >= 3]
-        self._rows.append(usable)
-        self._count += len(usable)
-        if self._count >= self._need or self._seen >= SWAP_WINDOW:
-            rows = np.concatenate(self._rows)
-            self._rows = [rows]
-            if len(rows) >= MIN_EPOCHS and np.isfinite(rows).any(axis=0).sum() <= MAX_ANCHORS:
-                calibrated = self.calibrated is not None and self.calibrated()
-                self.result = ranged_swap_test(self.anchor_ids, self.anchors_xy, rows, calibrated)
-            # live, a first spell where the tag hardly moved (untestable): test again on twice the epochs
-            self.decided = self.result is not None or not self.live or self._seen >= SWAP_WINDOW
-            self._need = 2 * self._count
-            if self.decided:
-                self._rows = []
-
-    def finish(self) -> None:
-        """The end of the log: a live run that never had :data:`SWAP_EPOCHS` epochs tests the ones it had (its
-        rows are written already: the warning says so)."""
-        if not self.decided and self._count >= MIN_EPOCHS and self.result is None:
-            self.late = True
-            self._seen = SWAP_WINDOW
-            self.feed(self._rows[0][:0])
-
-    @property
-    def swapped(self) -> bool:
-        return self.result is not None and self.result.flagged
-
-    def statuses(self, status: list[str]) -> list[str]:
-        """``status`` with every ``ok`` made :data:`SWAPPED` when the test found a swapped pair (or one that
-        cannot be told from channel biases: :attr:`SwapResult.flagged`)."""
-        return mark_suspect(list(status)) if self.swapped else status  # a copy
-
-    def warning(self, source: str | None = None) -> str | None:
-        """The warning line when the test found a swapped pair, or one it cannot tell from channel biases (None
-        otherwise)."""
-        if self.result is None or not self.result.flagged:
-            return None
-        if self.late:
-            return self.result.warning(source, "the rows, written before the test (at the end of the stream: too few "
-                                       f"epochs before), keep their status: treat them as {SWAPPED}")
-        if self.live and self.before:
-            return self.result.warning(source, f"every fix from row {self.before + 1} on is {SWAPPED} (the "
-                                       f"{self.before} rows written before the test keep their status)")
-        return self.result.warning(source)
-
-    def new_warning(self, source: str | None = None) -> str | None:
-        """:meth:`warning`, once (a live run warns as soon as the test is made; ``warned`` then says so)."""
-        line = None if self.warned else self.warning(source)
-        self.warned = self.warned or line is not None
-        return line
-
-
-def check_prepared(prepared: PreparedRanges) -> SwapWatch:
-    """The swap test on a whole table's prepared ranges (its first :data:`SWAP_WINDOW` epochs, as a file's
-    first chunk): what ``uwb bench`` and an offline localize run make once."""
-    watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy,  # calibrated: over the epochs tested, as a file's
-                      calibrated=lambda: prepared.calibrated_over(SWAP_WINDOW))  # first chunk (a later channel not)
-    watch.feed(prepared.ranges)
-    return watch
