@@ -1,4 +1,5 @@
-"""DS: both roots of Eq. 12 satisfy its equations; the root rule; the Red Sea zone flag."""
+"""DS: both roots of Eq. 12 satisfy its equations; the root rule; the Red Sea zone flag; its first-order
+covariance (the reported sx, sy)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.conftest import examples
-from uwbcli.algorithms.ds import DS, ds_candidates
+from uwbcli.algorithms.ds import DS, ds_candidates, ds_covariance
 
 from .strategies import layout_and_point
 
@@ -69,3 +70,47 @@ def test_continuity_breaks_ties():
         if before is not None and abs(resid[0, 0] - resid[0, 1]) < 0.1:
             near = np.argmin(np.linalg.norm(cand[0] - before, axis=1))
             assert np.allclose([row["x"], row["y"]], cand[0, near])
+
+
+@examples(60)
+@given(case=layout_and_point(), heights=st.lists(st.floats(0.0, 3.0), min_size=6, max_size=6))
+def test_the_covariance_is_the_first_order_response_of_the_chosen_root(case, heights):
+    """ds_covariance's J J^T against central differences of Eq. 12's root in each range (the slant form too):
+    the fix moves by J dr, not by the least-squares gain."""
+    anchors, point = case
+    dz = np.array(heights[: len(anchors)])
+    ranges = np.sqrt(((anchors - point) ** 2).sum(axis=1) + dz ** 2)[None]
+    cand, resid, disc = ds_candidates(anchors, ranges, dz)
+    k = int(np.argmin(resid[0]))
+    if disc[0] <= 0 or np.linalg.norm(cand[0, 0] - cand[0, 1]) < 1e-3 * (1 + np.abs(point).max()):
+        return  # the Red Sea zone: the roots merge, no derivative
+    step = 1e-6 * (1 + ranges.max())
+    jac = np.zeros((2, len(anchors)))
+    for i in range(len(anchors)):
+        up, down = ranges.copy(), ranges.copy()
+        up[0, i] += step
+        down[0, i] -= step
+        jac[:, i] = (ds_candidates(anchors, up, dz)[0][0, k] - ds_candidates(anchors, down, dz)[0][0, k]) / (2 * step)
+    got = ds_covariance(anchors, np.ones(ranges.shape, dtype=bool), cand[0, k][None], ranges, 1.0, dz)[0]
+    want = jac @ jac.T
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6 * np.abs(want).max())
+
+
+def test_the_reported_sigma_covers_the_noise_of_a_four_corner_fix():
+    """Monte Carlo: 4000 noisy epochs at one point, DS's fix spread against its reported sx, sy (the least-squares
+    (H^T H)^-1 sigma^2 it reported before understated DS's spread: DS weights the squared ranges alike)."""
+    anchors = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])
+    point = np.array([7.5, 1.5])
+    rng = np.random.default_rng(3)
+    sigma = 0.1
+    ranges = np.linalg.norm(anchors - point, axis=1) + rng.normal(0, sigma, (4000, 4))
+    est = DS(anchors)
+    est.tuning = est.tuning.replace(robust_loss="none", range_sigma_m=sigma)
+    out = est.solve(ranges)
+    spread = np.array([np.std(out["x"]), np.std(out["y"])])
+    reported = np.array([np.median(out["sx"]), np.median(out["sy"])])
+    np.testing.assert_allclose(reported, spread, rtol=0.06)
+    from uwbcli.algorithms.geometry import fix_covariance
+
+    ls = fix_covariance(anchors, np.ones((1, 4), dtype=bool), point[None], sigma)[0]
+    assert np.sqrt(ls[0, 0]) < 0.9 * spread[0] or np.sqrt(ls[1, 1]) < 0.9 * spread[1]  # what it reported before

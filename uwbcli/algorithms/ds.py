@@ -102,6 +102,36 @@ def ds_candidates(anchors: np.ndarray, ranges: np.ndarray, dz: np.ndarray | None
     return cand, resid, disc
 
 
+def ds_covariance(anchors: np.ndarray, used: np.ndarray, p: np.ndarray, ranges: np.ndarray, sigma: float,
+                  dz: np.ndarray | None = None) -> np.ndarray:
+    """(n, 2, 2): the first-order covariance of Eq. 12's fixes ``p`` (n, 2) from the ranges ``used`` (n, m bool).
+    In the frame of the first used anchor, Eq. 12 solves ``S p = alpha + l 1`` with ``l = |p|^2 / 2``;
+    differentiating, ``(I - u p^T) dp = S+ d alpha`` with ``d alpha_i = -r_i dr_i``, so ``dp = J dr``,
+    ``J = -(I - u p^T)^-1 S+ diag(r)`` and the covariance is ``sigma^2 J J^T``. It is not the least-squares
+    ``(H^T H)^-1 sigma^2``: DS weights the squared-range equations alike, so its fix is no minimum-variance one
+    (on the clean 4-corner sims that covariance left 4 % of calibrated ok fixes beyond 3 sigma); near the Red
+    Sea zone ``I - u p^T`` is near singular and J large. NaN where fewer than 3 ranges, collinear or singular."""
+    cov = np.full((len(p), 2, 2), np.nan)
+    for idx, rows in group_by_mask(np.where(used, ranges, np.nan)):
+        if len(idx) < MIN_RANGES:
+            continue
+        centre = anchors[idx[0]]
+        S = anchors[idx] - centre
+        if np.linalg.matrix_rank(S, tol=1e-9 * max(1.0, np.abs(S).max())) < 2:
+            continue
+        S_plus = np.linalg.pinv(S)  # (2, k)
+        u = S_plus.sum(axis=1)  # S+ 1
+        q = p[rows] - centre  # (n, 2)
+        m = np.eye(2)[None] - u[None, :, None] * q[:, None, :]  # I - u p^T
+        det = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0]
+        adj = np.stack([np.stack([m[:, 1, 1], -m[:, 0, 1]], axis=1), np.stack([-m[:, 1, 0], m[:, 0, 0]], axis=1)],
+                       axis=1)
+        j = -(adj @ (S_plus[None] * ranges[rows][:, idx][:, None, :]))  # J det (n, 2, k): d alpha = -r dr, slant r
+        good = np.abs(det) > 1e-12
+        cov[rows[good]] = (j[good] @ np.swapaxes(j[good], 1, 2)) * (sigma / det[good])[:, None, None] ** 2
+    return cov
+
+
 class DS(ModelFreeEstimator):
     name = "ds"
     summary = "Direct (Bancroft-type) closed-form solution, both roots, chosen by residual then continuity"
@@ -145,7 +175,12 @@ class DS(ModelFreeEstimator):
         count_rejected(out, ranges, w)
         rows = np.flatnonzero(solved)
         if len(rows):
-            self.fill_sigmas(out, rows, fix_covariance(self.anchors, valid[rows], chosen[rows], sigma, dz=dz))
+            used = valid[rows] & (w[rows] >= REJECT_WEIGHT)  # a rejected range does not move the chosen root
+            cov = ds_covariance(self.anchors, used, chosen[rows], ranges[rows], sigma, dz)
+            plain = ~np.isfinite(cov[:, 0, 0])  # no first-order form (too few ranges kept): least squares'
+            if plain.any():
+                cov[plain] = fix_covariance(self.anchors, valid[rows[plain]], chosen[rows[plain]], sigma, dz=dz)
+            self.fill_sigmas(out, rows, cov)
         separation = np.sqrt(((cand[:, 0] - cand[:, 1]) ** 2).sum(axis=1))
         red_sea = (disc < 0) | (separation < RED_SEA_SEPARATION_SIGMAS * sigma)
         status = out["status"]
