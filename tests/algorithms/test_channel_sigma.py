@@ -145,3 +145,67 @@ def test_zero_channel_sigma_gives_the_method_own_sigmas_exactly(sim_prepared, me
     assert np.all(default.data["sx"][ok] > zero.data["sx"][ok])
     # Table 1's biases (0.26-0.58 m) on 3 anchors: the term is decimetres, the noise-only sigma centimetres
     assert np.median(default.data["sx"][ok]) > UNCALIBRATED_BIAS_SIGMA_M / 4 > np.median(zero.data["sx"][ok])
+
+
+def test_the_carry_takes_each_tags_last_term_across_calls() -> None:
+    from uwbcli.algorithms.channel_sigma import carry_channel_term
+
+    a, b = np.diag([1.0, 2.0]), np.diag([3.0, 4.0])
+    cov = np.zeros((6, 2, 2))
+    cov[1], cov[2] = a, b  # T0's own term on row 1, T1's on row 2
+    tags = ["T1", "T0", "T1", "T0", "T1", "T1"]
+    fixed = np.array([True, True, True, True, False, True])
+    last: dict[str, np.ndarray] = {}
+    carry_channel_term(cov, fixed, tags, last)
+    np.testing.assert_array_equal(cov, [np.zeros((2, 2)), a, b, a, np.zeros((2, 2)), b])  # none before, no fix
+    more = np.zeros((2, 2, 2))
+    carry_channel_term(more, np.ones(2, dtype=bool), ["T0", "T1"], last)  # the next block: each tag's last
+    np.testing.assert_array_equal(more, [a, b])
+
+
+@pytest.mark.parametrize("method", ["ekf", "ckf-c"])
+def test_a_filter_fix_on_one_range_carries_its_tags_last_term_however_the_log_is_cut(method: str) -> None:
+    """A filter's fix on an epoch too short for its own G (1 range) is its earlier epochs' prediction: it reports
+    the tag's last channel term, not its noise-only P; the same on the whole table, in chunks and live blocks of
+    any size (the carry is in the Localizer, per tag: two tags interleaved here)."""
+    import random
+
+    from uwbcli.localize.localizer import Localizer, localize_block
+    from uwbcli.simulate import Scenario, simulate_walk
+    from uwbcli.simulate.scenario import layout_anchors
+
+    sim = simulate_walk(Scenario(anchors=layout_anchors(4, "corners"), tags=["T0", "T1"], dropout_rate=0.3,
+                                 duration_s=30.0, seed=1))
+    epochs = sim.epochs
+    assert len({e.tag for e in epochs[:2]}) == 2  # interleaved
+    table = RangeTable.from_epochs(epochs)
+    whole = run_method(prepare_ranges(table, sim.site), method)
+
+    def cut(sizes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        loc = Localizer(sim.site, method, history=False)
+        sx: list[np.ndarray] = []
+        sy: list[np.ndarray] = []
+        i = k = 0
+        while i < len(epochs):
+            n = sizes[k % len(sizes)]
+            block = localize_block(RangeTable.from_epochs(epochs[i:i + n]), loc)
+            sx.append(block["sx"])
+            sy.append(block["sy"])
+            i, k = i + n, k + 1
+        return np.concatenate(sx), np.concatenate(sy)
+
+    rng = random.Random(7)
+    for sizes in ([1], [len(epochs)], [4096], *([rng.randint(1, 90) for _ in range(len(epochs))] for _ in range(3))):
+        sx, sy = cut(sizes)
+        np.testing.assert_allclose(sx, whole.data["sx"], rtol=0, atol=1e-12, err_msg=str(sizes[:5]))
+        np.testing.assert_allclose(sy, whole.data["sy"], rtol=0, atol=1e-12, err_msg=str(sizes[:5]))
+    # the rows with 1 range and a fix, after their tag's first term: above the noise-only sigma they kept before
+    own = run_method(prepare_ranges(table, sim.site), method, Tuning(channel_sigma=(0.0, 0.0)))
+    ranged = np.isfinite(table.ranges).sum(axis=1)
+    tags = np.asarray(table.tags)
+    first = {g: int(np.flatnonzero((tags == g) & (ranged >= 3))[0]) for g in ("T0", "T1")}
+    after = np.array([k > first[g] for k, g in enumerate(table.tags)])
+    carried = (ranged == 1) & np.isfinite(whole.data["x"]) & after
+    assert carried.sum() >= 10
+    for c in ("sx", "sy"):
+        assert np.all(whole.data[c][carried] > own.data[c][carried] + 0.1)  # Table 1's decimetres, uncalibrated

@@ -14,7 +14,10 @@ the scale-factor sigma, d_i the range), independent of the noise, so the varianc
 What a method estimates is not in its term: one common bias (``-c``: H gets a column of ones, Eq. 14, so only
 the channels' spread is left), one bias per channel (``-ec``, Eq. 24: the scale errors only, sb = 0, on
 uncalibrated ranges; a calibration's residual is not a constant per channel, so calibrated it keeps sb), every
-channel's bias and scale (selfcal: no term). Only the REPORTED sigma changes: the estimator, its P, gain, x, y
+channel's bias and scale (selfcal: no term). A filter's fix on an epoch with fewer ranges than G needs (1 range;
+G is 0 there) is the prediction from the tag's earlier epochs plus a partial update: the channels' errors it
+carries are those epochs', so it gets the tag's last term (:func:`carry_channel_term`; a model-free fix is this
+epoch's alone and keeps its own sigma there). Only the REPORTED sigma changes: the estimator, its P, gain, x, y
 and status do not (the localize stage adds the term where it assembles a track's columns: localize/batch.py for
 a whole table, localize/localizer.py for a chunk and for one epoch, the same function each time).
 
@@ -23,9 +26,12 @@ The values (``Tuning.channel_sigma``; None: the defaults below, by whether a cal
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+
+from uwbcli.model import tag_rows
 
 if TYPE_CHECKING:
     from uwbcli.algorithms.base import Estimator, Tuning
@@ -41,6 +47,7 @@ CALIBRATED_BIAS_SIGMA_M = 0.05
 CALIBRATED_SCALE_SIGMA = 0.0
 
 ChannelStates = Literal["none", "common", "each", "all"]  # which channel errors a method estimates
+ChannelCarry = dict[str, np.ndarray]  # tag -> the (2, 2) term of its latest row that had one (carry_channel_term)
 
 
 def channel_states(cls: type[Estimator]) -> ChannelStates:
@@ -148,12 +155,38 @@ def channel_covariance(xy: np.ndarray, available: np.ndarray, anchors_xy: np.nda
                      np.stack([cxy, (s * gy * gy).sum(axis=1)], axis=1)], axis=1)
 
 
+def carry_channel_term(cov: np.ndarray, fixed: np.ndarray, tags: Sequence[str], last: ChannelCarry) -> None:
+    """A filter's rows (module text): each row of ``cov`` (n, 2, 2) with a fix (``fixed``, n bool) whose own term
+    is empty (G = 0) takes the term of its tag's latest row before it that had one, in place; ``last``: each
+    tag's latest term from the rows before these (a tag's first rows before any term keep none), updated to
+    these rows'. A log cut into blocks anywhere, fed in order with one ``last``, gives the rows of one block."""
+    own = (cov[:, 0, 0] > 0) | (cov[:, 1, 1] > 0)
+    if own.all():
+        if len(own):  # every row its own term (4 anchors, no dropout): only the last ones to keep
+            for tag, rows in tag_rows(tags).items():
+                last[tag] = cov[rows[-1]].copy()
+        return
+    for tag, rows in tag_rows(tags).items():
+        has = own[rows]
+        latest = np.maximum.accumulate(np.where(has, np.arange(len(rows)), -1))  # this tag's latest own term
+        fill = ~has & fixed[rows]
+        before = fill & (latest >= 0)
+        cov[rows[before]] = cov[rows[latest[before]]]
+        if tag in last:
+            cov[rows[fill & (latest < 0)]] = last[tag]
+        if has.any():
+            last[tag] = cov[rows[latest[-1]]].copy()
+
+
 def add_channel_term(out: dict, ranges: np.ndarray, anchors_xy: np.ndarray, anchor_dz: np.ndarray | None,
-                     cls: type[Estimator], tuning: Tuning, calibrated: bool, tag_height: float | None = None) -> None:
+                     cls: type[Estimator], tuning: Tuning, calibrated: bool, tag_height: float | None = None,
+                     tags: Sequence[str] = (), carry: ChannelCarry | None = None) -> None:
     """``out``'s ``sx``, ``sy`` (n,) (a method's run or step: arrays or floats) with the channels' unmodelled
     errors added (module text), in place; ``ranges`` (n, m) the ranges the method was given (NaN: none). Nothing
     changes when the method has no sx, sy, estimates every channel, or both sigmas are 0 (the noise-only
-    sigmas, exactly)."""
+    sigmas, exactly). A filter's rows (``tags`` (n,) their tags, ``carry`` the terms of the rows before them:
+    a whole table's is ``{}``, a stream's lives as long as its estimators) carry a term where theirs is empty
+    (:func:`carry_channel_term`)."""
     if "sx" not in out or "sy" not in out:
         return
     states = channel_states(cls)
@@ -184,6 +217,8 @@ def add_channel_term(out: dict, ranges: np.ndarray, anchors_xy: np.ndarray, anch
         if short.any():
             cov[short] = channel_covariance(xy[short], available[short], anchors_xy, dz, bias, scale, False,
                                             None if z is None else z[short])
+    if cls.family == "filter" and carry is not None:
+        carry_channel_term(cov, np.isfinite(xy).all(axis=1), tags, carry)
     sx = np.where(cov[:, 0, 0] > 0, np.sqrt(sx ** 2 + cov[:, 0, 0]), sx)  # a row without a term: its sigma as it was
     sy = np.where(cov[:, 1, 1] > 0, np.sqrt(sy ** 2 + cov[:, 1, 1]), sy)
     if scalar:

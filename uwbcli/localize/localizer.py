@@ -7,14 +7,14 @@ drives it over a file, a pipe or a whole table.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from itertools import islice
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from uwbcli.algorithms import Estimator, Tuning
-from uwbcli.algorithms.channel_sigma import add_channel_term
+from uwbcli.algorithms.channel_sigma import ChannelCarry, add_channel_term
 from uwbcli.io.track import block_rows
 from uwbcli.localize.batch import run_per_tag
 from uwbcli.localize.methods import estimator_columns, method_class, track_columns
@@ -42,6 +42,7 @@ class Localizer:
         self.prepare = RangePreparer(site, calibration, tag_height, anchors[0] if anchors is not None else None)
         self.estimators: dict[str, Estimator] = {}  # a memoryless method's serve every tag of a chunk
         self.tags: dict[str, None] = {}  # every tag seen, first-seen order
+        self.carry: ChannelCarry = {}  # each tag's last channel term, for a filter's next rows (channel_term)
         probe_anchors = anchors or estimator_anchors(site.anchor_ids, site.anchor_xy(), ())
         if probe_anchors is None:
             self.columns = track_columns(method, site, self.tuning)
@@ -70,19 +71,21 @@ class Localizer:
 
     def process(self, epoch: Epoch) -> dict[str, Any]:
         ranges = self.prepare.epoch(epoch, self.cls.slant_ranges)
-        out = self.channel_term(dict(self.estimator(epoch.tag).step(epoch.t, ranges)), ranges)
+        out = self.channel_term(dict(self.estimator(epoch.tag).step(epoch.t, ranges)), ranges, [epoch.tag])
         if self.prepare.replayed is not None:
             out = {**out, "status": mark_replayed([out["status"]], self.prepare.replayed)[0]}
         self.tags.setdefault(epoch.tag)
         self._counted([out["x"]], [out["status"]])
         return {"t": epoch.t, "tag": epoch.tag, **{c: out[self.source[c]] for c in self.columns[2:]}}
 
-    def channel_term(self, out: dict[str, Any], ranges: np.ndarray) -> dict[str, Any]:
-        """``out`` (a step's row or a run's columns) with the channels' unmodelled errors in its reported sx, sy
-        (Eq. 2, :func:`~uwbcli.algorithms.channel_sigma.add_channel_term`; x, y, status as they are)."""
+    def channel_term(self, out: dict[str, Any], ranges: np.ndarray, tags: Sequence[str]) -> dict[str, Any]:
+        """``out`` (a step's row or a run's columns, of the epochs of ``tags``) with the channels' unmodelled
+        errors in its reported sx, sy (Eq. 2, :func:`~uwbcli.algorithms.channel_sigma.add_channel_term`; x, y,
+        status as they are); a filter's row without a term of its own takes its tag's last, kept here from
+        one chunk or epoch to the next as its estimator is."""
         prep = self.prepare
         add_channel_term(out, ranges, prep.anchors_xy, prep.anchor_dz, self.cls, self.tuning, prep.calibrated,
-                         prep.tag_height)
+                         prep.tag_height, tags, self.carry)
         return out
 
     def _counted(self, x: Any, status: list[str]) -> None:
@@ -109,7 +112,7 @@ def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
     ranges = loc.prepare.table(table, loc.cls.slant_ranges)
     if loc.swap is not None:  # before the block's rows: a file's first chunk is tested before any row
         loc.swap.feed(ranges)
-    out = loc.channel_term(run_per_tag(table.t, table.tags, ranges, loc.estimator), ranges)
+    out = loc.channel_term(run_per_tag(table.t, table.tags, ranges, loc.estimator), ranges, table.tags)
     loc.tags.update(dict.fromkeys(table.tags))
     block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
     for c in loc.columns[2:]:

@@ -190,7 +190,10 @@ def tag_rows(tags: Sequence[str]) -> dict[str, np.ndarray]:
     a log of 5,000 tags of one epoch each spent seconds in those)."""
     import numpy as np
 
-    names = np.asarray(list(tags), dtype=str)
+    listed = list(tags)
+    if listed and listed.count(listed[0]) == len(listed):  # one tag (most logs and every live epoch): no sort
+        return {str(listed[0]): np.arange(len(listed))}
+    names = np.asarray(listed, dtype=str)
     if not len(names):
         return {}
     uniq, first, inverse = np.unique(names, return_index=True, return_inverse=True)
