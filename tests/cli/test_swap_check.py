@@ -9,6 +9,7 @@ import csv
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -185,6 +186,69 @@ def test_live_a_first_spell_without_movement_is_tested_again_on_more_epochs() ->
     assert watch.statuses(["ok"] * 50) == ["ok"] * cut + ["suspect"] * (50 - cut)
     watch.feed(prepared.ranges[decided_at:decided_at + 2])  # a later block: every ok
     assert watch.statuses(["ok", "predicted"]) == ["suspect", "predicted"]
+
+
+def _watched(prepared: Any, sizes: list[int]) -> tuple[Any, list[str]]:
+    """A live run's swap watch fed ``prepared``'s ranges in blocks of ``sizes`` (then the log's end), and the
+    statuses it gives every row (each ``ok`` before)."""
+    from uwbcli.localize.swapwatch import SwapWatch
+
+    watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy, live=True)
+    out: list[str] = []
+    i = 0
+    for n in sizes:
+        watch.feed(prepared.ranges[i:i + n])
+        out += watch.statuses(["ok"] * len(prepared.ranges[i:i + n]))
+        i += n
+    watch.finish()
+    return watch, out
+
+
+def _verdict(watch: Any, out: list[str]) -> tuple[bool, int, str | None, list[str]]:
+    return watch.swapped, watch.before, watch.warning("log"), out
+
+
+def test_live_a_first_block_past_the_window_still_tests_again_on_more_epochs() -> None:
+    """A file piped in reaches the reader's blocks of 4096 epochs at once: the first 400 epochs of the swapped
+    LIAS clip hardly move, and the test must still be made again on the first 800 (review: the first block
+    reached the window, so the untestable test on 400 decided the run: no warning, 4418 ok fixes on the
+    swapped site out of `cat dynamic-ranges.csv | uwb localize -`)."""
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import parse_site
+    from uwbcli.localize.ranges import prepare_ranges
+    from uwbcli.model import RangeTable
+
+    doc = json.loads((SAMPLES / "lias" / "site.json").read_text())
+    doc["anchors"]["A0"], doc["anchors"]["A1"] = doc["anchors"]["A1"], doc["anchors"]["A0"]
+    log = str(SAMPLES / "lias" / "dynamic-ranges.csv")
+    prepared = prepare_ranges(RangeTable.from_epochs(list(read_range_log(log))), parse_site(doc, "site"), None, 0.97)
+    n = len(prepared.ranges)
+    usable = np.flatnonzero(np.isfinite(prepared.ranges).sum(axis=1) >= 3)
+    small = _verdict(*_watched(prepared, [50] * (n // 50 + 1)))
+    assert small[0] and small[1] == usable[799]
+    for sizes in ([4096, n], [n], [usable[799], n], [usable[799] + 1, n]):
+        assert _verdict(*_watched(prepared, sizes)) == small, sizes
+
+
+def test_live_a_window_short_of_epochs_marks_from_the_same_row_however_cut(walks: Path) -> None:
+    """The window (4096 rows) reached before 400 epochs with 3 ranges: the test is made on those it has, and
+    the rows it marks, and the row the warning names, are the same wherever a block ends (review: from the last
+    usable row when it was in the deciding block, else from the window's last row)."""
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import read_site
+    from uwbcli.localize.ranges import prepare_ranges
+    from uwbcli.model import RangeTable
+
+    sim = walks / "swapped"
+    prepared = prepare_ranges(RangeTable.from_epochs(list(read_range_log(str(sim / "walk.csv")))),
+                              read_site(str(sim / "site.json")), None, None)
+    ranges = np.tile(prepared.ranges, (8, 1))[:4500]
+    ranges[300:, 2:] = np.nan  # 300 epochs with 3 ranges, then 2 ranges a row
+    prepared.ranges = ranges
+    whole = _verdict(*_watched(prepared, [4500]))
+    assert whole[0] and whole[1] == 4095, whole[:3]
+    for sizes in ([300, 4200], [301, 4199], [1000, 3500], [4095, 405], [4096, 404], [7] * 643):
+        assert _verdict(*_watched(prepared, sizes)) == whole, sizes
 
 
 def test_the_exchange_the_test_names_is_not_accused_back(walks: Path, tmp_path: Path) -> None:

@@ -72,15 +72,17 @@ class SwapWatch:
             rows = np.concatenate(self._rows)
             self._rows = [rows]
             take, self._cut = len(rows), 0
-            if self.live:  # the test's epochs end at the need-th (else at the window's end): not the block's
-                take = min(self._need, len(rows))
-                self._cut = (int(rows_of_usable[take - counted - 1]) if take > counted
-                             else max(len(ranges) - 1, 0))
+            if self.live:  # the test's epochs end at the need-th, in this block; short of it, the window's end
+                take = min(self._need, len(rows))  # (or the log's) is the first row every cut of the log has
+                self._cut = (int(rows_of_usable[take - counted - 1]) if take == self._need  # not yet: not the
+                             else max(len(ranges) - 1, 0))  # last usable row, a block before may have written it
             if take >= MIN_EPOCHS and np.isfinite(rows[:take]).any(axis=0).sum() <= MAX_ANCHORS:
                 calibrated = self.calibrated is not None and self.calibrated()
                 self.result = ranged_swap_test(self.anchor_ids, self.anchors_xy, rows[:take], calibrated)
-            # live, a first spell where the tag hardly moved (untestable): test again on twice the epochs
-            self.decided = self.result is not None or not self.live or self._seen >= SWAP_WINDOW
+            # live, a first spell where the tag hardly moved (untestable): test again on twice the epochs, until
+            # the window's are all tested (a first block past the window has more than the first spell)
+            self.decided = (self.result is not None or not self.live
+                            or (self._seen >= SWAP_WINDOW and take == len(rows)))
             self._need = 2 * take
         if self.decided:
             self._rows = []
