@@ -114,3 +114,43 @@ def test_the_reported_sigma_covers_the_noise_of_a_four_corner_fix():
 
     ls = fix_covariance(anchors, np.ones((1, 4), dtype=bool), point[None], sigma)[0]
     assert np.sqrt(ls[0, 0]) < 0.9 * spread[0] or np.sqrt(ls[1, 1]) < 0.9 * spread[1]  # what it reported before
+
+
+def test_a_subset_root_reports_the_response_of_its_own_ranges():
+    """Robust DS replaces a fix by a leave-one-out subset's root (``_consensus``): the fix then does not move
+    with the range left out, and its sx, sy are the first-order response of the subset's ranges. Central
+    differences of the whole solve on the LIAS clip's first such epochs (review: the covariance took the ranges
+    weighted at least 0.5, often the left-out one too: 1.12-1.77 x the response on 60 such epochs; on
+    lias-dynamic-mid ok sx, sy up to 2.6 m where the response is at most 0.38 m)."""
+    from tests.conftest import SAMPLES
+    from uwbcli.algorithms.geometry import slant_dz
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import read_site
+    from uwbcli.localize.ranges import prepare_ranges
+    from uwbcli.model import RangeTable
+
+    lias = SAMPLES / "lias"
+    prepared = prepare_ranges(RangeTable.from_epochs(list(read_range_log(str(lias / "dynamic-ranges.csv")))),
+                              read_site(str(lias / "site.json")), None, 0.97)
+    assert prepared.slant is not None
+    ranges = prepared.slant[np.asarray(prepared.tags) == "T0"][480:560]  # the first replaced from 490
+
+    def solve(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out = DS(prepared.anchors_xy, None, prepared.anchor_ids, anchor_dz=prepared.anchor_dz).solve(r[None])
+        return np.array([out["x"][0], out["y"][0]]), np.array([out["sx"][0], out["sy"][0]])
+
+    cand = ds_candidates(prepared.anchors_xy, ranges, slant_dz(prepared.anchor_dz))[0]
+    fixes = np.array([solve(r)[0] for r in ranges])
+    replaced = np.flatnonzero(np.abs(cand - fixes[:, None]).max(axis=2).min(axis=1) > 1e-9)
+    assert len(replaced) >= 8
+    sigma = DS(prepared.anchors_xy).tuning.range_sigma_m
+    step = 1e-6
+    for i in replaced[:8]:
+        fix, stated = solve(ranges[i])
+        jac = np.zeros((2, ranges.shape[1]))
+        for j in np.flatnonzero(np.isfinite(ranges[i])):
+            up, down = ranges[i].copy(), ranges[i].copy()
+            up[j] += step
+            down[j] -= step
+            jac[:, j] = (solve(up)[0] - solve(down)[0]) / (2 * step)
+        np.testing.assert_allclose(stated, sigma * np.sqrt(np.diag(jac @ jac.T)), rtol=1e-4, err_msg=str(i))

@@ -166,20 +166,22 @@ class DS(ModelFreeEstimator):
         valid = np.isfinite(ranges)
         w = np.ones(ranges.shape)
         clear = np.ones(len(ranges), dtype=bool)
+        source = valid  # the ranges each fix is the root of
         weight = robust_weight_function(self.tuning)
         if weight is not None:
-            chosen, w, clear = self._consensus(ranges, chosen, solved, dz, weight)
+            chosen, w, clear, source = self._consensus(ranges, chosen, solved, dz, weight)
             last = chosen[np.flatnonzero(solved)[-1]] if solved.any() else last
         self.last_fix = None if last is None else np.array(last)
         out["x"], out["y"] = chosen[:, 0], chosen[:, 1]
         count_rejected(out, ranges, w)
         rows = np.flatnonzero(solved)
         if len(rows):
-            used = valid[rows] & (w[rows] >= REJECT_WEIGHT)  # a rejected range does not move the chosen root
-            cov = ds_covariance(self.anchors, used, chosen[rows], ranges[rows], sigma, dz)
-            plain = ~np.isfinite(cov[:, 0, 0])  # no first-order form (too few ranges kept): least squares'
+            # the response of the root to the ranges it is the root of: a leave-one-out subset's (_consensus) does
+            # not move with the range it left out, whatever its weight; the whole epoch's root moves with all
+            cov = ds_covariance(self.anchors, source[rows], chosen[rows], ranges[rows], sigma, dz)
+            plain = ~np.isfinite(cov[:, 0, 0])  # no first-order form (collinear, singular): least squares'
             if plain.any():
-                cov[plain] = fix_covariance(self.anchors, valid[rows[plain]], chosen[rows[plain]], sigma, dz=dz)
+                cov[plain] = fix_covariance(self.anchors, source[rows[plain]], chosen[rows[plain]], sigma, dz=dz)
             self.fill_sigmas(out, rows, cov)
         separation = np.sqrt(((cand[:, 0] - cand[:, 1]) ** 2).sum(axis=1))
         red_sea = (disc < 0) | (separation < RED_SEA_SEPARATION_SIGMAS * sigma)
@@ -192,10 +194,11 @@ class DS(ModelFreeEstimator):
         return out
 
     def _consensus(self, ranges: np.ndarray, chosen: np.ndarray, solved: np.ndarray, dz: np.ndarray | None,
-                   weight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   weight) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Robust DS: where the chosen fix rejects a range or is implausible, the least-cost plausible root of
-        the leave-one-out subsets (scored on all the epoch's ranges) if it costs less. Fixes, weights and
-        "not ambiguous" per epoch (:func:`~uwbcli.algorithms.raim.ambiguous`)."""
+        the leave-one-out subsets (scored on all the epoch's ranges) if it costs less. Fixes, weights, "not
+        ambiguous" per epoch (:func:`~uwbcli.algorithms.raim.ambiguous`) and the ranges each fix is the root of
+        (n, m bool: the subset's where it was replaced)."""
         limits = self.tuning.integrity
         box = site_box(self.anchors, limits)
         valid = np.isfinite(ranges)
@@ -204,7 +207,7 @@ class DS(ModelFreeEstimator):
                                                                                 limits))
         rows = np.flatnonzero(need & (valid.sum(axis=1) > MIN_RANGES))
         if len(rows) == 0:
-            return chosen, w, np.ones(len(ranges), dtype=bool)
+            return chosen, w, np.ones(len(ranges), dtype=bool), valid
         sub, epoch, _ = leave_one_out(ranges, rows, MIN_RANGES)
         cand, _, _ = ds_candidates(self.anchors, sub, dz)
         cand = cand.reshape(-1, 2)  # both roots of every subset
@@ -218,6 +221,8 @@ class DS(ModelFreeEstimator):
         chosen = chosen.copy()
         i, k = _best_candidates(epoch, cost, rows, own)
         chosen[i] = cand[k]
+        source = valid.copy()
+        source[i] = np.isfinite(sub[k // 2])  # cand holds both roots of each subset
         w[i] = weight(range_residuals(self.anchors, ranges[i], cand[k], dz=dz))
         # a subset consistent on its own (it over-determines its fix by one) is a position the ranges support: its
         # least-squares fix from each root (a DS root is not one: with near-collinear anchors its residuals alone
@@ -230,4 +235,5 @@ class DS(ModelFreeEstimator):
                                                        self.tuning.max_iterations, self.tuning.tolerance_m)
         fits[tried] = converged & solvable
         fits[fits] = integrity(self.anchors, subs[fits], fix[fits], np.ones(subs[fits].shape), 2, self.tuning, dz=dz)
-        return chosen, w, ~ambiguous(epoch, fix, np.where(fits, 0.0, np.inf), len(ranges), chosen, self.tuning)
+        return (chosen, w, ~ambiguous(epoch, fix, np.where(fits, 0.0, np.inf), len(ranges), chosen, self.tuning),
+                source)
