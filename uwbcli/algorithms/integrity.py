@@ -5,15 +5,22 @@ Two parts, both vectorised over epochs:
 * **Consistency** (where the ranges over-determine the fix): the post-fit range residuals e_i = r_i - h_i(x^)
   of the ranges the method used, normalised by the test's sigma, give the statistic
   ``T = sum_i e_i^2 / sigma_t^2``, chi-square with ``dof = ranges - unknowns`` degrees of freedom under the
-  model. ``T > chi2_isf(alpha, dof)`` fails the fix. ``sigma_t = max(range_sigma, sigma_floor_m)``: the floor
-  keeps the unmodelled channel biases of an uncalibrated real log (0.1-0.3 m on DW1000 kits) from failing
-  good fixes, while a wrong minimum or an absurd range leaves residuals of metres. With no redundancy
+  model. ``T > chi2_isf(alpha, dof)`` fails the fix. ``sigma_t`` (:meth:`IntegrityLimits.test_sigma`) is the
+  sigma of a range's error about the model: on uncalibrated ranges ``max(range_sigma, sigma_floor_m)``, the
+  floor keeping the unmodelled channel biases of a real log (0.1-0.3 m on DW1000 kits) from failing good
+  fixes, while a wrong minimum or an absurd range leaves residuals of metres; on ranges a calibration table
+  was applied to (every channel) those biases are gone, and ``sigma_t = sqrt(range_sigma^2 + s_c^2)``, s_c what
+  the table leaves (``calibrated_sigma_m``; channel_sigma.py's, 0.05 m): 0.11 m, where the floor's 0.25 m let
+  NLOS faults of 0.5-1.5 m pass (the calibrated fault sweep of docs/algorithms.md). With no redundancy
   (dof = 0) only the plausibility part applies.
 * **Plausibility**: the position within the anchors' bounding box grown by a margin, every bias within
   ``max_bias_m``, every scale-factor error within ``max_scale_error``, and the common bias that one epoch's
   fix estimates (ILS-C) within ``max_common_bias_m``: it is the mean of the channels' biases (0.05-0.33 m on
   the LIAS logs, 0.2-0.6 m per channel in Table 1), so a larger one is a range fault absorbed by the bias
-  unknown (a lone near-zero range on 4 anchors drew it to -1.1 to -1.7 m with the fix 2.4-3.7 m off).
+  unknown (a lone near-zero range on 4 anchors drew it to -1.1 to -1.7 m with the fix 2.4-3.7 m off). On
+  calibrated ranges the table took the channels' biases out, so the common bias is zero but for the noise:
+  :func:`zero_bias` tests it against its own sigma, the one redundancy the table gives a fix on three ranges
+  (ILS-C on the paper's 3 anchors with 20 % NLOS: 23 % of its ok fixes beyond 3 sigma, 93 of them > 1 m).
 * **Verifiability** (:func:`uwbcli.algorithms.raim.verified`, the final status only): the ranges used must
   vouch for the fix by RAIM's horizontal protection level (the largest position error one range fault can
   cause while passing the consistency test). A fix that excluded k ranges held k faults: it needs k + 1 spare
@@ -70,18 +77,26 @@ class IntegrityLimits(FrozenRecord):
     alert_limit_m: float = ALERT_LIMIT_M
     protection_limit_m: float = PROTECTION_LIMIT_M
     swap_check: bool = True  # the log's swap test (uwbcli/localize/swapcheck.py: localize and bench run it)
+    # the range error (m) a calibration table applied to every channel left (the localize stage sets it where it
+    # applied one: localize/methods.estimator_tuning): the test's sigma is sqrt(range_sigma^2 + it^2); None: floor
+    calibrated_sigma_m: float | None = None
 
     def __init__(self, alpha: float = ALPHA, sigma_floor_m: float = SIGMA_FLOOR_M, margin_m: float = MARGIN_M,
                  margin_share: float = MARGIN_SHARE, max_bias_m: float = MAX_BIAS_M,
                  max_scale_error: float = MAX_SCALE_ERROR, max_common_bias_m: float = MAX_COMMON_BIAS_M,
                  alert_limit_m: float = ALERT_LIMIT_M, protection_limit_m: float = PROTECTION_LIMIT_M,
-                 swap_check: bool = True) -> None:
+                 swap_check: bool = True, calibrated_sigma_m: float | None = None) -> None:
         self._init(alpha=alpha, sigma_floor_m=sigma_floor_m, margin_m=margin_m, margin_share=margin_share,
                    max_bias_m=max_bias_m, max_scale_error=max_scale_error, max_common_bias_m=max_common_bias_m,
-                   alert_limit_m=alert_limit_m, protection_limit_m=protection_limit_m, swap_check=swap_check)
+                   alert_limit_m=alert_limit_m, protection_limit_m=protection_limit_m, swap_check=swap_check,
+                   calibrated_sigma_m=calibrated_sigma_m)
 
     def test_sigma(self, range_sigma_m: float) -> float:
-        """The consistency test's sigma: the method's range sigma, at least ``sigma_floor_m``."""
+        """The consistency test's sigma (module text): on calibrated ranges (``calibrated_sigma_m`` set) the
+        noise and what the table left, ``sqrt(range_sigma^2 + calibrated_sigma^2)``; else the method's range
+        sigma, at least ``sigma_floor_m`` (the channels' biases the ranges still carry)."""
+        if self.calibrated_sigma_m is not None:
+            return math.hypot(float(range_sigma_m), self.calibrated_sigma_m)
         return max(float(range_sigma_m), self.sigma_floor_m)
 
 
@@ -138,6 +153,17 @@ def consistent(residuals: np.ndarray, used: np.ndarray, unknowns: int, range_sig
     dof = used.sum(axis=1) - unknowns
     thresholds = np.array([chi2_threshold(int(d), limits.alpha) for d in range(int(dof.max(initial=0)) + 1)])
     return np.where(dof > 0, T <= thresholds[np.maximum(dof, 0)], True)
+
+
+def zero_bias(bias: np.ndarray, variance: np.ndarray, range_sigma_m: float, limits: IntegrityLimits) -> np.ndarray:
+    """Per epoch (n,): True where the common bias b (n,) of a fix on calibrated ranges is zero within the
+    test, ``b^2 / (v sigma_t^2) <= chi2_isf(alpha, 1)``, ``v`` (n,) its entry of ``(H^T W H)^-1`` (the bias's
+    variance per unit range variance), sigma_t the test's sigma. A NaN variance (no estimate) passes."""
+    import numpy as np
+
+    sigma = limits.test_sigma(range_sigma_m)
+    with np.errstate(invalid="ignore"):
+        return ~(np.square(bias) > chi2_threshold(1, limits.alpha) * variance * sigma ** 2)
 
 
 def site_box(anchors: np.ndarray, limits: IntegrityLimits) -> tuple[float, float, float, float]:

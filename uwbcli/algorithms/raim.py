@@ -18,11 +18,12 @@ from uwbcli.algorithms.geometry import (
     _EPS,
     MIN_RANGES,
     distances,
+    fix_covariance,
     jacobian,
     range_residuals,
     solve_normal_into,
 )
-from uwbcli.algorithms.integrity import chi2_threshold, consistent, plausible, site_box
+from uwbcli.algorithms.integrity import chi2_threshold, consistent, plausible, site_box, zero_bias
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 MIRROR_MAX_RANGES = 4  # the mirror test (mirror_ambiguous): epochs of up to this many ranges (2 faults at once)
@@ -75,13 +76,18 @@ def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: n
     :mod:`uwbcli.algorithms.integrity`: the chi-square consistency of the post-fit residuals of the ranges
     used (robust weight >= REJECT_WEIGHT; dof = used - ``unknowns``; fewer used than the unknowns, or than
     ``MIN_RANGES`` (two ranges leave two mirror fixes), fails), and the position within the site box (of
-    ``box_anchors``, default ``anchors``) and the common bias within its limit. The final status also needs
+    ``box_anchors``, default ``anchors``) and the common bias within its limit, and on calibrated ranges zero
+    within its own sigma (:func:`~uwbcli.algorithms.integrity.zero_bias`). The final status also needs
     :func:`verified`. ``residuals``: :func:`range_residuals` of these arguments when the caller has them."""
     limits = tuning.integrity
     res = range_residuals(anchors, ranges, p, bias, dz) if residuals is None else residuals
     used = np.isfinite(res) & (weights >= REJECT_WEIGHT)
     enough = used.sum(axis=1) >= max(unknowns, MIN_RANGES)
     ok = consistent(res, used, unknowns, tuning.range_sigma_m, limits) & enough
+    if bias is not None and limits.calibrated_sigma_m is not None:
+        rows = np.flatnonzero(ok)  # the bias's variance: the last diagonal entry of (H^T W H)^-1 at the fix
+        variance = fix_covariance(anchors, used[rows], np.nan_to_num(p[rows, :unknowns - 1]), 1.0, True, dz)
+        ok[rows] = zero_bias(np.asarray(bias, dtype=float)[rows], variance[:, -1, -1], tuning.range_sigma_m, limits)
     box = site_box(anchors if box_anchors is None else box_anchors, limits)
     return ok & plausible(p[:, 0], p[:, 1], box, limits, common_bias=bias)
 
@@ -217,7 +223,8 @@ def _anchor_lines(xy: bytes, m: int) -> tuple[np.ndarray, ...]:
 
 
 AMBIGUITY_SIGMAS = 4.0  # consensus: another passing candidate this many test sigmas away (at least ...)
-AMBIGUITY_MIN_M = 0.5  # ... this many metres) makes the fix ambiguous: suspect
+AMBIGUITY_MIN_M = 1.0  # ... this many metres) makes the fix ambiguous: suspect. 4 floor sigmas (0.25 m): on
+# calibrated ranges (a test sigma of 0.11 m) 0.5 m made the mirror test fail 10 % more of n3_clean's ILS fixes
 
 
 def ambiguous(epoch: np.ndarray, cand_xy: np.ndarray, cost: np.ndarray, n: int, fix_xy: np.ndarray,

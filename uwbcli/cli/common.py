@@ -246,7 +246,8 @@ def integrity_options(command: Callable) -> Callable:
                      help="False-alarm probability of the chi-square consistency test of a fix."),
         click.option("--integrity-sigma-floor", type=_NON_NEGATIVE_FINITE, default=d.SIGMA_FLOOR_M,
                      show_default=True, metavar="M", callback=_finite,
-                     help="The consistency test's (and the robust loss's) sigma is at least this."),
+                     help="The consistency test's (and the robust loss's) sigma is at least this, on uncalibrated "
+                          "ranges (with --calibration: the range sigma and the table's residual, no floor)."),
         click.option("--site-margin", type=_NON_NEGATIVE_FINITE, default=d.MARGIN_M, show_default=True,
                      metavar="M", callback=_finite,
                      help="A fix may lie this far outside the anchors' box (or half its longer side)."),

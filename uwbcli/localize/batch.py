@@ -15,7 +15,7 @@ import numpy as np
 from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.algorithms.channel_sigma import add_channel_term
 from uwbcli.algorithms.progress import Progress, work_of
-from uwbcli.localize.methods import check_smooth, estimator_columns, memoryless, method_class
+from uwbcli.localize.methods import check_smooth, estimator_columns, estimator_tuning, memoryless, method_class
 from uwbcli.localize.ranges import PreparedRanges, estimator_anchors, expand_columns, mark_replayed, prepare_ranges
 from uwbcli.model import RangeTable, Site, Track, tag_rows
 
@@ -91,9 +91,11 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     per_tag = work.split(list(epochs.values()), [f"tag {g}" for g in epochs] if len(epochs) > 1 else None) \
         if cls.family == "batch" and progress is not None else iter(())
 
+    own = estimator_tuning(tuning, prepared.calibrated)  # the integrity test's sigma, by calibration
+
     def estimator(tag: str) -> Estimator:
         tags.append(tag)
-        estimators.append(cls(xy, tuning, ids, anchor_dz=dz))
+        estimators.append(cls(xy, own, ids, anchor_dz=dz))
         estimators[-1].progress = next(per_tag, None)
         estimators[-1].tag_height = prepared.tag_height or 0.0
         if not smooth and hasattr(estimators[-1], "keep_history"):

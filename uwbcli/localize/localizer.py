@@ -17,7 +17,7 @@ from uwbcli.algorithms import Estimator, Tuning
 from uwbcli.algorithms.channel_sigma import add_channel_term
 from uwbcli.io.track import block_rows
 from uwbcli.localize.batch import run_per_tag
-from uwbcli.localize.methods import estimator_columns, method_class, track_columns
+from uwbcli.localize.methods import estimator_columns, estimator_tuning, method_class, track_columns
 from uwbcli.localize.ranges import RangePreparer, estimator_anchors, expand_columns, mark_replayed
 from uwbcli.model import Epoch, RangeTable, Site
 
@@ -61,8 +61,11 @@ class Localizer:
     def estimator(self, tag: str) -> Estimator:
         est = self.estimators.get(tag)
         if est is None:
-            est = self.estimators[tag] = self.cls(self.prepare.anchors_xy, self.tuning, self.prepare.anchor_ids,
-                                                  anchor_dz=self.prepare.anchor_dz)
+            # the integrity test's sigma by calibration: the channels that ranged so far (a later one the table
+            # lacks, warned of, leaves this tag's test the calibrated one: its fixes on that channel suspect)
+            prep = self.prepare
+            est = self.estimators[tag] = self.cls(prep.anchors_xy, estimator_tuning(self.tuning, prep.calibrated),
+                                                  prep.anchor_ids, anchor_dz=prep.anchor_dz)
             est.tag_height = self.prepare.tag_height or 0.0
             if not self.history and hasattr(est, "keep_history"):
                 est.keep_history = False

@@ -31,6 +31,22 @@ def estimator_columns(est: Estimator) -> list[str]:
     return BASE_COLUMNS + est.columns
 
 
+def estimator_tuning(tuning: Tuning | None, calibrated: bool) -> Tuning:
+    """The tuning the localize stage builds a method's estimators with, for ranges that a calibration table was
+    applied to, for every channel (``calibrated``), or not: ``tuning`` with the integrity test's
+    ``calibrated_sigma_m`` (integrity.py, the test's sigma) the bias sigma such a table leaves
+    (:func:`~uwbcli.algorithms.channel_sigma.channel_sigmas`: 0.05 m, or ``channel_sigma``'s), or None (the
+    floor)."""
+    from uwbcli.algorithms import Tuning
+    from uwbcli.algorithms.channel_sigma import channel_sigmas
+
+    tuning = tuning or Tuning()
+    left = channel_sigmas(tuning, True)[0] if calibrated else None
+    if left == tuning.integrity.calibrated_sigma_m:
+        return tuning
+    return tuning.replace(integrity=tuning.integrity.replace(calibrated_sigma_m=left))
+
+
 def track_columns(method: str, site: Site, tuning: Tuning | None = None) -> list[str]:
     """The columns of a track of ``method`` on ``site``: t, tag, x, y, then the method's own (``tuning`` can
     add some: ``rejected`` with a robust loss)."""
