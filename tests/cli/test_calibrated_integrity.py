@@ -5,8 +5,11 @@ walks localized with their own (perfect) table through the installed `uwb bench`
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
+
+import numpy as np
 
 from tests.conftest import run_uwb
 
@@ -54,3 +57,23 @@ def test_clean_calibrated_walks_keep_their_ok_fixes(tmp_path):
         for name, least in zip(("ils", "ils-c", "dsrm", "ds"), ok):
             assert methods[name]["ok_fixes"] >= least, (folder, name)
             assert methods[name]["max_ok_error_m"] < 0.5, (folder, name)
+
+
+def test_streamed_localize_tests_at_the_calibrated_sigma(tmp_path):
+    """`uwb localize` (the streamed path: its estimators are built per tag as the chunks come) tests as bench
+    does: the 25 % NLOS walk's ils-c track, calibrated, had ok fixes 1.69 m off; now 0.70 m."""
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", "--seed", "1", "--anchors", "4", "--layout",
+                   "corners", "--nlos-rate", "0.25")
+    assert done.returncode == 0, done.stderr.decode()
+    out = tmp_path / "track.csv"
+    done = run_uwb("localize", tmp_path / "walk.csv", "--site", tmp_path / "site.json", "--calibration",
+                   tmp_path / "errors.json", "--algo", "ils-c", "-o", out)
+    assert done.returncode == 0, done.stderr.decode()
+    truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
+    rows = list(csv.DictReader(out.open()))
+    ok = [r for r in rows if r["status"] == "ok"]
+    t = np.array([float(r["t"]) for r in ok])
+    error = np.hypot(np.array([float(r["x"]) for r in ok]) - np.interp(t, truth["t"], truth["x"]),
+                     np.array([float(r["y"]) for r in ok]) - np.interp(t, truth["t"], truth["y"]))
+    assert 300 < len(ok) < 450  # 369 of 600 (518 before)
+    assert error.max() < 1.0
