@@ -77,3 +77,58 @@ def test_streamed_localize_tests_at_the_calibrated_sigma(tmp_path):
                      np.array([float(r["y"]) for r in ok]) - np.interp(t, truth["t"], truth["y"]))
     assert 300 < len(ok) < 450  # 369 of 600 (518 before)
     assert error.max() < 1.0
+
+
+def test_the_test_sigma_follows_the_table_not_how_the_log_is_cut(tmp_path):
+    """Which test a tag gets is known from the table and the site before any range (RangePreparer.covers): a
+    table that lacks one channel, ranging first at row 200, gives the floor's test from the first row on, the
+    same in one block, one epoch a block, random cuts and the whole-table path (it read "calibrated" on a live
+    run's first blocks and not on a file's first chunk, and the statuses followed the cut); a tag the table has
+    every channel of keeps the calibrated test beside one it lacks (several tags, one memoryless estimator)."""
+    import random
+
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import read_site
+    from uwbcli.localize import Localizer, prepare_ranges, run_method
+    from uwbcli.localize.localizer import localize_block
+    from uwbcli.model import RangeTable
+
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", "--seed", "1", "--anchors", "4", "--layout",
+                   "corners", "--nlos-rate", "0.25", "--tags", "2", "--duration", "30")
+    assert done.returncode == 0, done.stderr.decode()
+    with (tmp_path / "walk.csv").open() as f:
+        rows = list(csv.reader(f))
+    a3 = rows[0].index("A3")
+    for row in rows[1:201]:
+        row[a3] = ""  # A3 silent at first
+    with (tmp_path / "late.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    doc = json.loads((tmp_path / "errors.json").read_text())
+    doc["channels"] = [c for c in doc["channels"] if (c["tag"], c["anchor"]) != ("T0", "A3")]
+    (tmp_path / "partial.json").write_text(json.dumps(doc))
+    site, table = read_site(str(tmp_path / "site.json")), read_calibration(str(tmp_path / "partial.json"))
+    epochs = list(read_range_log(str(tmp_path / "late.csv")))
+    whole = prepare_ranges(RangeTable.from_epochs(epochs), site, table)
+    assert whole.covered == frozenset({"T1"})
+    for method in ("ils-c", "ekf-c"):
+        want = run_method(whole, method).data["status"]
+
+        def cut(sizes: list[int], method: str = method) -> list[str]:
+            loc = Localizer(site, method, None, table, history=False)
+            out: list[str] = []
+            i = k = 0
+            while i < len(epochs):
+                out += localize_block(RangeTable.from_epochs(epochs[i:i + sizes[k % len(sizes)]]), loc)["status"]
+                i, k = i + sizes[k % len(sizes)], k + 1
+            return out
+
+        rng = random.Random(5)
+        for sizes in ([1], [len(epochs)], [rng.randint(1, 100) for _ in range(len(epochs))]):
+            assert cut(sizes) == want, (method, sizes[:3])
+    full = prepare_ranges(RangeTable.from_epochs(epochs), site, read_calibration(str(tmp_path / "errors.json")))
+    tags = np.array(whole.tags)
+    for tag, same in (("T1", True), ("T0", False)):  # T1 covered either way: its test is the calibrated one
+        mine = [s for s, g in zip(run_method(whole, "ils-c").data["status"], tags) if g == tag]
+        other = [s for s, g in zip(run_method(full, "ils-c").data["status"], tags) if g == tag]
+        assert (mine == other) == same, tag

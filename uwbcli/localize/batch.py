@@ -7,7 +7,7 @@ log's order; :func:`run_method` (what ``uwb bench`` times) and the chunked strea
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -36,7 +36,7 @@ def _smooth_run(est: Estimator, t: np.ndarray, ranges: np.ndarray) -> dict[str, 
 
 
 def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimator: Callable[[str], Estimator],
-                run: RunFn = _run) -> dict[str, Any]:
+                run: RunFn = _run, alike: Callable[[str], Hashable] | None = None) -> dict[str, Any]:
     """Each tag's epochs (first-seen order) through ``run(estimator(tag), t, ranges)``; its output columns in
     input order: numbers as float arrays, ``status`` a list. One tag: its columns as they come.
 
@@ -45,12 +45,15 @@ def run_per_tag(t: np.ndarray, tags: Sequence[str], ranges: np.ndarray, estimato
     only one made): a log of many tags pays a call's and an estimator's fixed cost once, not once per tag
     (5,000 tags of one epoch each: ILS 17 s -> 0.5 s of CPU). The rows are
     the same: the statuses exactly, the numbers but for the last bits of a sum (Gauss-Newton's working set
-    adds its terms in an order that depends on its size: algorithms/gauss_newton.py), below 1e-13 m."""
+    adds its terms in an order that depends on its size: algorithms/gauss_newton.py), below 1e-13 m. Only
+    tags whose estimators are alike (``alike(tag)`` equal: a calibration table covering some tags only gives
+    the others another integrity test) share one."""
     groups = list(dict.fromkeys(tags))
     if len(groups) == 1:
         return run(estimator(groups[0]), t, ranges)
     first = estimator(groups[0])
-    if run is _run and memoryless(type(first)):
+    same = alike is None or len({alike(tag) for tag in groups}) == 1
+    if run is _run and memoryless(type(first)) and same:
         return run(first, t, ranges)
     n = len(tags)
     data: dict[str, Any] = {}
@@ -91,11 +94,9 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
     per_tag = work.split(list(epochs.values()), [f"tag {g}" for g in epochs] if len(epochs) > 1 else None) \
         if cls.family == "batch" and progress is not None else iter(())
 
-    own = estimator_tuning(tuning, prepared.calibrated)  # the integrity test's sigma, by calibration
-
     def estimator(tag: str) -> Estimator:
         tags.append(tag)
-        estimators.append(cls(xy, own, ids, anchor_dz=dz))
+        estimators.append(cls(xy, estimator_tuning(tuning, tag in prepared.covered), ids, anchor_dz=dz))
         estimators[-1].progress = next(per_tag, None)
         estimators[-1].tag_height = prepared.tag_height or 0.0
         if not smooth and hasattr(estimators[-1], "keep_history"):
@@ -103,7 +104,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         return estimators[-1]
 
     n = len(prepared.t)
-    out = run_per_tag(prepared.t, prepared.tags, ranges, estimator, _smooth_run if smooth else _run) \
+    out = run_per_tag(prepared.t, prepared.tags, ranges, estimator, _smooth_run if smooth else _run,
+                      prepared.covered.__contains__) \
         if n else {}
     work.finish()
     if n:  # the reported sx, sy with the channels' unmodelled errors (Eq. 2; the rows' x, y, status as they are)

@@ -62,10 +62,8 @@ class Localizer:
     def estimator(self, tag: str) -> Estimator:
         est = self.estimators.get(tag)
         if est is None:
-            # the integrity test's sigma by calibration: the channels that ranged so far (a later one the table
-            # lacks, warned of, leaves this tag's test the calibrated one: its fixes on that channel suspect)
-            prep = self.prepare
-            est = self.estimators[tag] = self.cls(prep.anchors_xy, estimator_tuning(self.tuning, prep.calibrated),
+            prep = self.prepare  # the integrity test's sigma: calibrated where the table covers the tag
+            est = self.estimators[tag] = self.cls(prep.anchors_xy, estimator_tuning(self.tuning, prep.covers(tag)),
                                                   prep.anchor_ids, anchor_dz=prep.anchor_dz)
             est.tag_height = self.prepare.tag_height or 0.0
             if not self.history and hasattr(est, "keep_history"):
@@ -115,7 +113,8 @@ def localize_block(table: RangeTable, loc: Localizer) -> dict[str, Any]:
     ranges = loc.prepare.table(table, loc.cls.slant_ranges)
     if loc.swap is not None:  # before the block's rows: a file's first chunk is tested before any row
         loc.swap.feed(ranges)
-    out = loc.channel_term(run_per_tag(table.t, table.tags, ranges, loc.estimator), ranges, table.tags)
+    out = loc.channel_term(run_per_tag(table.t, table.tags, ranges, loc.estimator, alike=loc.prepare.covers), ranges,
+                           table.tags)
     loc.tags.update(dict.fromkeys(table.tags))
     block: dict[str, Any] = {"t": np.asarray(table.t, dtype=float), "tag": list(table.tags)}
     for c in loc.columns[2:]:

@@ -88,6 +88,14 @@ class RangePreparer:
         ranged needs no entry: the swap test's "cannot tell" then names the table, not the lack of one)."""
         return self.applier is not None and not self._ranged_missing
 
+    def covers(self, tag: str) -> bool:
+        """The calibration table has a channel of ``tag`` to every site anchor: known from the table and the site
+        alone, before any range, so it is the same however a log is cut and on every path (what the integrity
+        test's sigma is chosen by: localize/methods.estimator_tuning). Not :attr:`calibrated`, which follows the
+        channels that ranged so far (a table lacking a channel that first ranges late read calibrated on a
+        live run's first blocks, not on a file's first chunk)."""
+        return self.applier is not None and self.applier.table.covers(tag, self.site.anchor_ids)
+
     def check_calibration(self) -> None:
         """The calibration table matched at least one channel of the tags seen (else an error: a table for
         another tag or site)."""
@@ -269,13 +277,14 @@ class PreparedRanges(Record):
     replay_spans: list[ReplaySpan] | None = None  # the replayed runs found
     replay_note: int | None = None  # where in ``notes`` the replay warning is (None: none)
     calibrated: bool = False  # a calibration table was applied, with every channel of the table (RangePreparer)
+    covered: frozenset[str] = frozenset()  # the tags the table has a channel of to every site anchor (covers)
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
                  slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
                  notes: list[str] | None = None, replayed: np.ndarray | None = None,
                  replay_spans: list[ReplaySpan] | None = None, replay_note: int | None = None,
-                 calibrated: bool = False) -> None:
+                 calibrated: bool = False, covered: frozenset[str] = frozenset()) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -290,6 +299,7 @@ class PreparedRanges(Record):
         self.replay_spans = replay_spans
         self.replay_note = replay_note
         self.calibrated = calibrated
+        self.covered = covered
 
     def calibrated_over(self, rows: int) -> bool:
         """:attr:`calibrated` for the first ``rows`` epochs alone (what a test on them was fed): a table was
@@ -326,4 +336,5 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
     return PreparedRanges(prep.anchor_ids, prep.anchors_xy, np.asarray(table.t, dtype=float), list(table.tags),
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
                           slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes,
-                          prep.replayed, prep.replay.spans, prep.replay_note, prep.calibrated)
+                          prep.replayed, prep.replay.spans, prep.replay_note, prep.calibrated,
+                          frozenset(tag for tag in dict.fromkeys(table.tags) if prep.covers(tag)))

@@ -64,6 +64,11 @@ class CalibrationTable:
     def by_channel(self) -> dict[tuple[str, str], ChannelCalibration]:
         return {(c.tag, c.anchor): c for c in self.channels}
 
+    def covers(self, tag: str, anchors: Iterable[str]) -> bool:
+        """The table has a channel of ``tag`` to every one of ``anchors`` (so all its ranges are compensated)."""
+        have = {c.anchor for c in self.channels if c.tag == tag}
+        return all(a in have for a in anchors)
+
 
 class CalibrationApplier:
     """Applies Eq. (5) to range rows of one anchor order, remembering channels the table lacks.
