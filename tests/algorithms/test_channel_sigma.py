@@ -197,8 +197,10 @@ def test_a_filter_fix_on_one_range_carries_its_tags_last_term_however_the_log_is
     rng = random.Random(7)
     for sizes in ([1], [len(epochs)], [4096], *([rng.randint(1, 90) for _ in range(len(epochs))] for _ in range(3))):
         sx, sy = cut(sizes)
-        np.testing.assert_allclose(sx, whole.data["sx"], rtol=0, atol=1e-12, err_msg=str(sizes[:5]))
-        np.testing.assert_allclose(sy, whole.data["sy"], rtol=0, atol=1e-12, err_msg=str(sizes[:5]))
+        # to 1e-9 relative: a process that compiles the filter kernels mid-test (numba, after UWB_JIT_MIN_EPOCHS)
+        # runs later cuts on them, equal to the plain path but for the last bits (a 20 m sigma differed by 5e-12)
+        np.testing.assert_allclose(sx, whole.data["sx"], rtol=1e-9, atol=1e-12, err_msg=str(sizes[:5]))
+        np.testing.assert_allclose(sy, whole.data["sy"], rtol=1e-9, atol=1e-12, err_msg=str(sizes[:5]))
     # the rows with 1 range and a fix, after their tag's first term: above the noise-only sigma they kept before
     own = run_method(prepare_ranges(table, sim.site), method, Tuning(channel_sigma=(0.0, 0.0)))
     ranged = np.isfinite(table.ranges).sum(axis=1)

@@ -83,7 +83,8 @@ def test_the_test_sigma_follows_the_table_not_how_the_log_is_cut(tmp_path):
     """Which test a tag gets is known from the table and the site before any range (RangePreparer.covers): a
     table that lacks one channel, ranging first at row 200, gives the floor's test from the first row on, the
     same in one block, one epoch a block, random cuts and the whole-table path (it read "calibrated" on a live
-    run's first blocks and not on a file's first chunk, and the statuses followed the cut); a tag the table has
+    run's first blocks and not on a file's first chunk, and the statuses followed the cut; the channel term's
+    calibration is each row's own, for the same reason); a tag the table has
     every channel of keeps the calibrated test beside one it lacks (several tags, one memoryless estimator)."""
     import random
 
@@ -112,20 +113,27 @@ def test_the_test_sigma_follows_the_table_not_how_the_log_is_cut(tmp_path):
     whole = prepare_ranges(RangeTable.from_epochs(epochs), site, table)
     assert whole.covered == frozenset({"T1"})
     for method in ("ils-c", "ekf-c"):
-        want = run_method(whole, method).data["status"]
+        track = run_method(whole, method).data
+        want = (track["status"], np.asarray(track["sx"]), np.asarray(track["sy"]))
 
-        def cut(sizes: list[int], method: str = method) -> list[str]:
+        def cut(sizes: list[int], method: str = method) -> tuple[list[str], np.ndarray, np.ndarray]:
             loc = Localizer(site, method, None, table, history=False)
-            out: list[str] = []
+            out: dict[str, list] = {"status": [], "sx": [], "sy": []}
             i = k = 0
             while i < len(epochs):
-                out += localize_block(RangeTable.from_epochs(epochs[i:i + sizes[k % len(sizes)]]), loc)["status"]
+                block = localize_block(RangeTable.from_epochs(epochs[i:i + sizes[k % len(sizes)]]), loc)
+                for c in out:
+                    out[c] += list(block[c])
                 i, k = i + sizes[k % len(sizes)], k + 1
-            return out
+            return out["status"], np.asarray(out["sx"]), np.asarray(out["sy"])
 
         rng = random.Random(5)
         for sizes in ([1], [len(epochs)], [rng.randint(1, 100) for _ in range(len(epochs))]):
-            assert cut(sizes) == want, (method, sizes[:3])
+            status, sx, sy = cut(sizes)
+            assert status == want[0], (method, sizes[:3])
+            # the channel term too: a row is calibrated by its own ranges (ranges.uncompensated), not the block's
+            np.testing.assert_allclose(sx, want[1], atol=1e-9, err_msg=f"{method} {sizes[:3]}")
+            np.testing.assert_allclose(sy, want[2], atol=1e-9, err_msg=f"{method} {sizes[:3]}")
     full = prepare_ranges(RangeTable.from_epochs(epochs), site, read_calibration(str(tmp_path / "errors.json")))
     tags = np.array(whole.tags)
     for tag, same in (("T1", True), ("T0", False)):  # T1 covered either way: its test is the calibrated one

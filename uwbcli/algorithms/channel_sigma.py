@@ -142,7 +142,7 @@ def _inverse_rows(a: list[list[np.ndarray]]) -> tuple[list[list[np.ndarray]], np
 
 
 def channel_covariance(xy: np.ndarray, available: np.ndarray, anchors_xy: np.ndarray, anchor_dz: np.ndarray,
-                       bias_sigma: float, scale_sigma: float, common: bool = False,
+                       bias_sigma: float | np.ndarray, scale_sigma: float | np.ndarray, common: bool = False,
                        z: np.ndarray | None = None) -> np.ndarray:
     """(n, 2, 2): ``G S G^T``, the position covariance the channels' independent constant errors put into the
     fix, S = diag(bias_sigma^2 + (scale_sigma d_i)^2) (Eq. 2: beta_i and dSF_i d_i); the arguments as
@@ -179,23 +179,29 @@ def carry_channel_term(cov: np.ndarray, fixed: np.ndarray, tags: Sequence[str], 
 
 
 def add_channel_term(out: dict, ranges: np.ndarray, anchors_xy: np.ndarray, anchor_dz: np.ndarray | None,
-                     cls: type[Estimator], tuning: Tuning, calibrated: bool, tag_height: float | None = None,
+                     cls: type[Estimator], tuning: Tuning, calibrated: bool | np.ndarray,
+                     tag_height: float | None = None,
                      tags: Sequence[str] = (), carry: ChannelCarry | None = None) -> None:
     """``out``'s ``sx``, ``sy`` (n,) (a method's run or step: arrays or floats) with the channels' unmodelled
     errors added (module text), in place; ``ranges`` (n, m) the ranges the method was given (NaN: none). Nothing
     changes when the method has no sx, sy, estimates every channel, or both sigmas are 0 (the noise-only
     sigmas, exactly). A filter's rows (``tags`` (n,) their tags, ``carry`` the terms of the rows before them:
     a whole table's is ``{}``, a stream's lives as long as its estimators) carry a term where theirs is empty
-    (:func:`carry_channel_term`)."""
+    (:func:`carry_channel_term`). ``calibrated``: whether a calibration table was applied to the ranges, one
+    value or one per row (a row with a range on a channel the table lacks is not: localize/ranges.py
+    ``uncompensated``, the same however the log is cut)."""
     if "sx" not in out or "sy" not in out:
         return
     states = channel_states(cls)
-    bias, scale = channel_sigmas(tuning, calibrated)
-    if states == "each" and not calibrated:
-        bias = 0.0  # Eq. 24: the per-channel biases are states; but what a calibration leaves depends on where
+    (cal_bias, cal_scale), (raw_bias, raw_scale) = channel_sigmas(tuning, True), channel_sigmas(tuning, False)
+    if states == "each":
+        raw_bias = 0.0  # Eq. 24: the per-channel biases are states; but what a calibration leaves depends on where
         # the tag is (docs/calibration.md), which a slowly walking bias does not follow: measured on LIAS
         # fast calibrated, ekf-ec 15.6 % beyond 3 sigma with sb = 0 there, as ekf without the term (15.4 %)
-    if states == "all" or (bias == 0.0 and scale == 0.0):
+    rows_calibrated = np.asarray(calibrated, dtype=bool)
+    some, every = bool(rows_calibrated.any()), bool(rows_calibrated.all())
+    if states == "all" or ((not some or (cal_bias == 0.0 and cal_scale == 0.0))
+                           and (every or (raw_bias == 0.0 and raw_scale == 0.0))):
         return
     scalar = np.ndim(out["sx"]) == 0
     sx, sy = np.atleast_1d(np.asarray(out["sx"], dtype=float)), np.atleast_1d(np.asarray(out["sy"], dtype=float))
@@ -209,14 +215,21 @@ def add_channel_term(out: dict, ranges: np.ndarray, anchors_xy: np.ndarray, anch
     if tuning.solve_z and "z" in out:  # the fix's own height: its offset from the nominal tag height
         z = np.atleast_1d(np.asarray(out["z"], dtype=float)) - (tag_height or 0.0)
     available = np.isfinite(r)
+    # per row (n, 1), broadcast against the ranges in S; or one pair for every row
+    bias: float | np.ndarray = np.where(rows_calibrated, cal_bias, raw_bias)[:, None] if rows_calibrated.ndim else (
+        cal_bias if every else raw_bias)
+    scale: float | np.ndarray = np.where(rows_calibrated, cal_scale, raw_scale)[:, None] if rows_calibrated.ndim \
+        else (cal_scale if every else raw_scale)
     cov = channel_covariance(xy, available, anchors_xy, dz, bias, scale, states == "common", z)
     if states == "common":  # an epoch with too few ranges to tell a common bias (a filter's 2 ranges): the
         # channels' whole errors, as for a method without one (its bias state is the prior's, not this
         # epoch's; with no term there, 4 corners with 30 % dropouts had ekf-c 25-28 % beyond 3 sigma)
         short = (cov[:, 0, 0] == 0) & (available.sum(axis=1) >= 2 + (z is not None))
         if short.any():
-            cov[short] = channel_covariance(xy[short], available[short], anchors_xy, dz, bias, scale, False,
-                                            None if z is None else z[short])
+            short_bias, short_scale = ((bias[short], scale[short]) if isinstance(bias, np.ndarray)
+                                       and isinstance(scale, np.ndarray) else (bias, scale))
+            cov[short] = channel_covariance(xy[short], available[short], anchors_xy, dz, short_bias, short_scale,
+                                            False, None if z is None else z[short])
     if cls.family == "filter" and carry is not None:
         carry_channel_term(cov, np.isfinite(xy).all(axis=1), tags, carry)
     sx = np.where(cov[:, 0, 0] > 0, np.sqrt(sx ** 2 + cov[:, 0, 0]), sx)  # a row without a term: its sigma as it was

@@ -109,8 +109,8 @@ def run_method(prepared: PreparedRanges, method: str, tuning: Tuning | None = No
         if n else {}
     work.finish()
     if n:  # the reported sx, sy with the channels' unmodelled errors (Eq. 2; the rows' x, y, status as they are)
-        add_channel_term(out, ranges, xy, dz, cls, tuning or Tuning(), prepared.calibrated, prepared.tag_height,
-                         prepared.tags, carry={})
+        add_channel_term(out, ranges, xy, dz, cls, tuning or Tuning(), prepared.calibrated_rows(ranges, ids),
+                         prepared.tag_height, prepared.tags, carry={})
     columns = estimator_columns(estimators[0] if estimators else estimator(""))
     source = {c: c for c in columns}
     if chosen is not None:

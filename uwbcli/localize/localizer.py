@@ -85,8 +85,8 @@ class Localizer:
         status as they are); a filter's row without a term of its own takes its tag's last, kept here from
         one chunk or epoch to the next as its estimator is."""
         prep = self.prepare
-        add_channel_term(out, ranges, prep.anchors_xy, prep.anchor_dz, self.cls, self.tuning, prep.calibrated,
-                         prep.tag_height, tags, self.carry)
+        add_channel_term(out, ranges, prep.anchors_xy, prep.anchor_dz, self.cls, self.tuning,
+                         prep.calibrated_rows(tags, np.atleast_2d(ranges)), prep.tag_height, tags, self.carry)
         return out
 
     def _counted(self, x: Any, status: list[str]) -> None:

@@ -88,6 +88,14 @@ class RangePreparer:
         ranged needs no entry: the swap test's "cannot tell" then names the table, not the lack of one)."""
         return self.applier is not None and not self._ranged_missing
 
+    def calibrated_rows(self, tags: Sequence[str], ranges: np.ndarray) -> np.ndarray | bool:
+        """Per row of a block prepared here (``ranges`` in :attr:`anchor_ids` order): a table was applied and
+        every range of the row was compensated (:func:`uncompensated`; the block's own missing channels are known
+        once it is prepared); one bool where that holds for every row or none."""
+        if self.applier is None or not self._ranged_missing:
+            return self.applier is not None
+        return ~uncompensated(tags, ranges, self.anchor_ids, self.missing_channels)
+
     def covers(self, tag: str) -> bool:
         """The calibration table has a channel of ``tag`` to every site anchor: known from the table and the site
         alone, before any range, so it is the same however a log is cut and on every path (what the integrity
@@ -260,6 +268,22 @@ def expand_columns(columns: Sequence[str], subset: Sequence[str], full: Sequence
     return out, source
 
 
+def uncompensated(tags: Sequence[str], ranges: np.ndarray, anchor_ids: Sequence[str],
+                  missing: Sequence[tuple[str, str]]) -> np.ndarray:
+    """Per row (n,): the row has a range (``ranges`` (n, m), columns ``anchor_ids``) on a channel the calibration
+    table lacks (``missing``: (tag, anchor)), so its ranges are not all compensated; a row's own fact, the same
+    however the log is cut (what a fix's channel term is chosen by: channel_sigma.add_channel_term)."""
+    out = np.zeros(len(ranges), dtype=bool)
+    if missing and len(ranges):
+        column = {a: j for j, a in enumerate(anchor_ids)}
+        names = np.asarray(list(tags), dtype=object)
+        for tag, anchor in missing:
+            j = column.get(anchor)
+            if j is not None:
+                out |= (names == tag) & np.isfinite(ranges[:, j])
+    return out
+
+
 class PreparedRanges(Record):
     """What an estimator's ``run`` needs, per tag: times and site-ordered horizontal ranges."""
 
@@ -307,10 +331,14 @@ class PreparedRanges(Record):
         in them)."""
         if self.calibrated or not self.missing_channels:  # every channel in the table, or no table
             return self.calibrated
-        column = {a: j for j, a in enumerate(self.anchor_ids)}
-        tags = np.asarray(self.tags[:rows], dtype=object)
-        return not any(np.isfinite(self.ranges[:rows][tags == tag, column[a]]).any()
-                       for tag, a in self.missing_channels)
+        return not uncompensated(self.tags[:rows], self.ranges[:rows], self.anchor_ids, self.missing_channels).any()
+
+    def calibrated_rows(self, ranges: np.ndarray, anchor_ids: Sequence[str]) -> np.ndarray | bool:
+        """Per row: a table was applied and every range of the row (``ranges``, columns ``anchor_ids``: the
+        method's) was compensated (:func:`uncompensated`); one bool where that holds for every row or none."""
+        if self.calibrated or not self.missing_channels:
+            return self.calibrated
+        return ~uncompensated(self.tags, ranges, anchor_ids, self.missing_channels)
 
     def input_notes(self) -> list[str]:
         """``notes`` but the replay warning: for a report that names the spans itself (``replay_spans``)."""
