@@ -132,3 +132,36 @@ def test_the_test_sigma_follows_the_table_not_how_the_log_is_cut(tmp_path):
         mine = [s for s, g in zip(run_method(whole, "ils-c").data["status"], tags) if g == tag]
         other = [s for s, g in zip(run_method(full, "ils-c").data["status"], tags) if g == tag]
         assert (mine == other) == same, tag
+
+
+def test_channel_sigma_is_the_calibrated_test_sigma_and_its_help_says_so(tmp_path):
+    """`--channel-sigma B,S`'s B is what a calibration table leaves, so on calibrated ranges it is also in the
+    integrity test's sigma (sqrt(range_sigma^2 + B^2)) and the robust loss's scale: `0,0` there tests at the
+    range sigma (ils-c on the 25 % NLOS walk, 30 s: 127 -> 133 suspect); uncalibrated it changes only sx, sy.
+    Its help said "Positions and statuses do not change" on every run."""
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", "--seed", "1", "--anchors", "4", "--layout",
+                   "corners", "--nlos-rate", "0.25", "--duration", "30")
+    assert done.returncode == 0, done.stderr.decode()
+
+    def track(*options: str) -> list[dict[str, str]]:
+        out = tmp_path / "track.csv"
+        done = run_uwb("localize", tmp_path / "walk.csv", "--site", tmp_path / "site.json", "--algo", "ils-c",
+                       "-o", out, *options)
+        assert done.returncode == 0, done.stderr.decode()
+        return list(csv.DictReader(out.open()))
+
+    def fixes(rows: list[dict[str, str]]) -> list[tuple[str, str, str]]:
+        return [(r["x"], r["y"], r["status"]) for r in rows]
+
+    assert fixes(track()) == fixes(track("--channel-sigma", "0,0"))  # uncalibrated: the fixes exactly
+    cal = ("--calibration", str(tmp_path / "errors.json"))
+    suspect = [sum(r["status"] == "suspect" for r in track(*cal, *more)) for more in ((), ("--channel-sigma", "0,0"))]
+    assert suspect[1] > suspect[0]
+    for command in ("localize", "bench"):
+        done = run_uwb(command, "--help")
+        lines = done.stdout.decode().splitlines()
+        start = next(i for i, line in enumerate(lines) if line.lstrip().startswith("--channel-sigma"))
+        end = next(i for i in range(start + 1, len(lines)) if lines[i].lstrip().startswith("-"))
+        option = " ".join(" ".join(lines[start:end]).split())  # the option's own help, rewrapped
+        assert "statuses do not change." not in option, command
+        assert "integrity test" in option, command

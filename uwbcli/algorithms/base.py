@@ -108,9 +108,11 @@ def robust_loss_of(tuning: Tuning) -> Loss | None:
 
 
 def robust_scale_m(tuning: Tuning) -> float:
-    """The robust loss's scale c (m): ``k * max(range_sigma_m, integrity.sigma_floor_m)``, k =
-    ``tuning.robust_scale_sigmas`` or the loss's :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`. The floor is
-    the integrity test's: the unmodelled channel biases of an uncalibrated log (0.1-0.3 m) are not outliers."""
+    """The robust loss's scale c (m): ``k * sigma_t``, sigma_t the integrity test's sigma
+    (:meth:`~uwbcli.algorithms.integrity.IntegrityLimits.test_sigma`: ``max(range_sigma_m, sigma_floor_m)``
+    uncalibrated, the unmodelled channel biases of a log (0.1-0.3 m) not being outliers; on calibrated ranges
+    ``sqrt(range_sigma_m^2 + calibrated_sigma_m^2)``), k = ``tuning.robust_scale_sigmas`` or the loss's
+    :data:`~uwbcli.algorithms.robust.RANGE_LOSS_K`."""
     loss = robust_loss_of(tuning) or "huber"
     k = tuning.robust_scale_sigmas if tuning.robust_scale_sigmas is not None else RANGE_LOSS_K[loss]
     return float(k) * tuning.integrity.test_sigma(tuning.range_sigma_m)

@@ -201,7 +201,9 @@ channel_sigma_option = click.option(
     "--channel-sigma", type=ChannelSigma(), default=None, metavar="BIAS_M,SCALE",
     help="The reported sx, sy also carry the channels' constant errors (Eq. 2) a method does not estimate: "
          "bias and scale-factor 1-sigma [default: 0.43,0.03 (Table 1) uncalibrated, 0.05,0 with --calibration]; "
-         "0,0: the range noise only. Positions and statuses do not change.")
+         "0,0: the range noise only. With --calibration the bias sigma is also what the table leaves in the "
+         "integrity test's sigma, sqrt(range sigma^2 + BIAS_M^2), and the robust loss's scale, so statuses and "
+         "positions follow it; uncalibrated they do not change.")
 
 
 gate_option = click.option(
@@ -247,7 +249,8 @@ def integrity_options(command: Callable) -> Callable:
         click.option("--integrity-sigma-floor", type=_NON_NEGATIVE_FINITE, default=d.SIGMA_FLOOR_M,
                      show_default=True, metavar="M", callback=_finite,
                      help="The consistency test's (and the robust loss's) sigma is at least this, on uncalibrated "
-                          "ranges (with --calibration: the range sigma and the table's residual, no floor)."),
+                          "ranges (with --calibration: sqrt(range sigma^2 + --channel-sigma's bias sigma^2), 0.11 m by "
+                          "default, no floor)."),
         click.option("--site-margin", type=_NON_NEGATIVE_FINITE, default=d.MARGIN_M, show_default=True,
                      metavar="M", callback=_finite,
                      help="A fix may lie this far outside the anchors' box (or half its longer side)."),
