@@ -51,3 +51,29 @@ def test_bench_prints_the_verdict(uwb, tmp_path):
     assert r.returncode == 0, r.stderr
     err = r.stderr.decode()
     assert err.count("selfcal: the tag hardly moved") == 1
+
+
+def test_selfcal_takes_the_runs_integrity_limits(uwb, tmp_path):
+    """selfcal tested its rows and bounded its channels with the default limits whatever the run's were: the
+    shipped walk gave 600 of 600 `ok` with --integrity-alpha 0.5 and with --max-bias 0.1 (its biases 0.25-0.59 m),
+    and a calibrated run kept the uncalibrated floor (0.25 m) where every other method tests at 0.11 m."""
+    from tests.conftest import SAMPLES
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.site import read_site
+    from uwbcli.localize import Localizer
+
+    sim = SAMPLES / "sim"
+
+    def suspect(*options: str) -> int:
+        r = uwb("localize", str(sim / "walk.csv"), "--site", str(sim / "site.json"), "--algo", "selfcal",
+                "-o", str(tmp_path / "track.csv"), *options)
+        assert r.returncode == 0, r.stderr
+        with open(tmp_path / "track.csv") as f:
+            return sum(row["status"] == "suspect" for row in csv.DictReader(f))
+
+    assert suspect() == 0
+    assert suspect("--integrity-alpha", "0.5") > 100  # 191: a test at alpha 0.5 fails half the consistent rows
+    assert suspect("--max-bias", "0.1") == 600  # every channel beyond its bound: held at 0, every row suspect
+    site, table = read_site(str(sim / "site.json")), read_calibration(str(sim / "errors.json"))
+    est = Localizer(site, "selfcal", None, table).estimator("T0")
+    assert est.options.integrity.calibrated_sigma_m == 0.05  # the table's tag: the calibrated test, as ils-c's

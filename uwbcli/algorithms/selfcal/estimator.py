@@ -203,7 +203,9 @@ class SelfCal(Estimator):
                  loss: Loss | None = None, anchor_dz: np.ndarray | None = None) -> None:
         super().__init__(anchors, tuning, anchor_ids, anchor_dz)
         chosen = loss or self.tuning.robust_loss or "huber"  # `--robust` chooses; "none" is plain least squares
-        self.options = SelfCalOptions(loss="linear" if chosen == "none" else chosen)
+        # the channels' bounds and each row's test: the run's integrity limits (--max-bias, --integrity-alpha, the
+        # calibrated test sigma of localize/methods.estimator_tuning), as every other method's
+        self.options = SelfCalOptions(loss="linear" if chosen == "none" else chosen, integrity=self.tuning.integrity)
         self.options.validate()
         self.loss: Loss = self.options.loss
         self.result: SelfCalResult | None = None
