@@ -55,8 +55,10 @@ def _fit_residuals(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> 
 
 def site_fixes(anchors_xy: np.ndarray, ranges: np.ndarray, robust: bool) -> tuple[Any, np.ndarray]:
     """Every epoch's ILS fix (ILS-C from :data:`BIAS_FROM_ANCHORS` anchors; NaN: too few ranges): the robust one of
-    ``uwb localize --algo ils``, or (``robust=False``) its plain Gauss-Newton fix from the DSRM start; both by
-    :func:`~uwbcli.algorithms.ils.ils_fixes`, without the integrity test and covariance no residual needs."""
+    ``uwb localize --algo ils`` on uncalibrated ranges (its Huber scale from the floor's sigma; on ranges a table
+    covers, localize's is the calibrated test sigma's: localize/methods.estimator_tuning), or (``robust=False``)
+    its plain Gauss-Newton fix from the DSRM start; both by :func:`~uwbcli.algorithms.ils.ils_fixes`, without the
+    integrity test and covariance no residual needs."""
     from uwbcli.algorithms.base import Tuning
     from uwbcli.algorithms.ils import ils_fixes, model_for
 
