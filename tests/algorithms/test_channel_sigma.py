@@ -135,12 +135,15 @@ def test_zero_channel_sigma_gives_the_method_own_sigmas_exactly(sim_prepared, me
     est = method_class(method)(sim_prepared.anchors_xy, Tuning(), sim_prepared.anchor_ids)
     own = est.run(sim_prepared.t, sim_prepared.ranges)
     default = run_method(sim_prepared, method, Tuning())
+    # to 1e-9 relative, statuses exactly: a process that compiles the filter kernels mid-test (numba, after
+    # UWB_JIT_MIN_EPOCHS epochs in it: this file after test_calibrated_integrity.py's in-process runs, on the first
+    # run of new sources) runs the later calls on them, equal to the plain path but for the last bits (ekf's x)
     for c in ("sx", "sy"):
-        np.testing.assert_array_equal(zero.data[c], own[c])
+        np.testing.assert_allclose(zero.data[c], own[c], rtol=1e-9, atol=1e-12)
     for c in zero.columns[2:]:  # only sx, sy move
         if c not in ("sx", "sy"):
             assert np.array_equal(np.asarray(default.data[c]), np.asarray(zero.data[c])) if c == "status" else \
-                np.array_equal(default.data[c], zero.data[c], equal_nan=True), c
+                np.allclose(default.data[c], zero.data[c], rtol=1e-9, atol=1e-12, equal_nan=True), c
     ok = np.isfinite(zero.data["sx"]) & np.isfinite(zero.data["x"])
     assert np.all(default.data["sx"][ok] > zero.data["sx"][ok])
     # Table 1's biases (0.26-0.58 m) on 3 anchors: the term is decimetres, the noise-only sigma centimetres
