@@ -14,16 +14,18 @@ import numpy as np
 from tests.conftest import run_uwb
 
 MODEL_FREE = "ils,ils-c,ds,dsrm"
+FILTERS = "ekf,ekf-c,ckf-c,ekf-ec"
 
 
-def bench(tmp: Path, *simulate: str) -> dict[str, dict]:
-    """Each model-free method's bench figures on the walk `uwb simulate *simulate` writes into tmp, localized
-    with the walk's own calibration table (errors.json: the channels' true biases and scale errors)."""
+def bench(tmp: Path, *simulate: str, algo: str = MODEL_FREE) -> dict[str, dict]:
+    """Each method's (``algo``: the model-free ones) bench figures on the walk `uwb simulate *simulate` writes
+    into tmp, localized with the walk's own calibration table (errors.json: the channels' true
+    biases and scale errors)."""
     done = run_uwb("simulate", "-d", tmp, "--log-format", "csv", "--seed", "1", *simulate)
     assert done.returncode == 0, done.stderr.decode()
     out = tmp / "bench.json"
     done = run_uwb("bench", tmp / "walk.csv", "--site", tmp / "site.json", "--truth", tmp / "truth.csv",
-                   "--calibration", tmp / "errors.json", "--algo", MODEL_FREE, "--repeat", "1", "-q", "--json", out)
+                   "--calibration", tmp / "errors.json", "--algo", algo, "--repeat", "1", "-q", "--json", out)
     assert done.returncode in (0, 3), done.stderr.decode()
     return {m["name"]: m for m in json.loads(out.read_text())["methods"]}
 
@@ -57,6 +59,22 @@ def test_clean_calibrated_walks_keep_their_ok_fixes(tmp_path):
         for name, least in zip(("ils", "ils-c", "dsrm", "ds"), ok):
             assert methods[name]["ok_fixes"] >= least, (folder, name)
             assert methods[name]["max_ok_error_m"] < 0.5, (folder, name)
+
+
+def test_filters_test_calibrated_ranges_at_the_calibrated_sigma(tmp_path):
+    """The filters on calibrated ranges (ekf.tested, ekf.zero_biases): four corners, A1 blocked (NLOS at every
+    epoch), ekf-c and ckf-c had 135 ok fixes, every one beyond 3 of its sigmas (7 > 1 m: the running centre had
+    learnt A1's bias), ekf-ec 136 (15 %, its A1 bias state at 1.3 m); now none is ok (one range excluded of
+    four leaves no spare one to vouch for the fix). 25 % NLOS: 15-21 % of the ok fixes beyond 3 sigma (bench),
+    now 3-4 %; a clean walk keeps its 597 ok fixes."""
+    blocked = bench(tmp_path / "blocked", "--anchors", "4", "--layout", "corners", "--blocked", "A1", algo=FILTERS)
+    nlos = bench(tmp_path / "nlos", "--anchors", "4", "--layout", "corners", "--nlos-rate", "0.25", algo=FILTERS)
+    clean = bench(tmp_path / "clean", "--anchors", "4", "--layout", "corners", algo=FILTERS)
+    for name in FILTERS.split(","):
+        assert blocked[name]["ok_fixes"] < 10, name
+        assert nlos[name]["sigma_beyond3_share"] < 0.06, name  # bench: 2.7-4.2 % (15-21 % before)
+        assert nlos[name]["ok_fixes"] > 250, name  # 287-309 of 600 (407-418 before)
+        assert clean[name]["ok_fixes"] >= 597, name
 
 
 def test_streamed_localize_tests_at_the_calibrated_sigma(tmp_path):

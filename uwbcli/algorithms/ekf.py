@@ -20,6 +20,7 @@ import numpy as np
 
 from uwbcli.algorithms.cv_model import cv_predict_into
 from uwbcli.algorithms.epochs import (
+    POSITION_DOF,
     EpochResult,
     Limits,
     Model,
@@ -83,20 +84,66 @@ def gate(z: np.ndarray, y: np.ndarray, S: np.ndarray, gate2: float, stats: np.nd
 @njit
 def consistent(y: np.ndarray, S: np.ndarray, k: int, stats: np.ndarray, chi2: np.ndarray, s: Scratch) -> int:
     """1 when the innovations of the k ranges kept (s.kept[:k]) pass the chi-square test (NIS):
-    ``e^T S_r^-1 e <= chi2[k]``, e = y - c (the channels' robust centres), S_r = S with each diagonal raised
-    to the channel's robust variance (:func:`gate_variance`); else 0."""
+    ``e^T S_r^-1 e <= chi2[k]``; else 0. On uncalibrated ranges e = y - c (the channels' robust centres), S_r = S
+    with each diagonal raised to the channel's robust variance (:func:`gate_variance`): the filters' floor. On
+    calibrated ranges (stats[2, i] = s_c^2 >= 0, the variance the table left) e = y and S_r = S + s_c^2 I, the
+    model-free methods' sqrt(range_sigma^2 + s_c^2) (integrity.IntegrityLimits.test_sigma). e and S_r stay in
+    s.e, s.Sr (:func:`exclude_one` reads them)."""
     kept, e, Sr = s.kept, s.e[:k], s.Sr[:k, :k]
     for a in range(k):
         i = kept[a]
-        e[a, 0] = y[i] - stats[0, i]
+        calibrated = stats[2, i] >= 0.0
+        e[a, 0] = y[i] if calibrated else y[i] - stats[0, i]
         for b in range(k):
             Sr[a, b] = S[i, kept[b]]
-        Sr[a, a] = gate_variance(S[i, i], stats[1, i])
+        Sr[a, a] = S[i, i] + stats[2, i] if calibrated else gate_variance(S[i, i], stats[1, i])
     T = 0.0
     w = spd_solve_into(Sr, e, s.C[:k, :k], s.w[:k])
     for a in range(k):
         T += e[a, 0] * w[a, 0]
     return 1 if T <= chi2[k] else 0
+
+
+@njit
+def exclude_one(k: int, s: Scratch) -> int:
+    """Drop from s.kept[:k] the range whose innovation is largest in its own sigmas, e_a^2 / S_r,aa (of the last
+    :func:`consistent`: s.e, s.Sr); returns k - 1 (s.kept stays increasing)."""
+    worst, big = 0, -1.0
+    for a in range(k):
+        v = s.e[a, 0] * s.e[a, 0] / s.Sr[a, a]
+        if v > big:
+            worst, big = a, v
+    for a in range(worst, k - 1):
+        s.kept[a] = s.kept[a + 1]
+    return k - 1
+
+
+@njit
+def tested(y: np.ndarray, S: np.ndarray, k: int, rejected: int, stats: np.ndarray, chi2: np.ndarray, s: Scratch
+           ) -> tuple[int, int, int]:
+    """(k, rejected, consistent): the consistency test of the k ranges the gate kept (:func:`consistent`) and, on
+    calibrated ranges, fault detection and exclusion as the model-free methods' RAIM: an epoch that fails
+    drops its range of the largest normalised innovation (:func:`exclude_one`, counted as rejected) and is tested
+    again, once, and only while a spare range is left (more than POSITION_DOF kept)."""
+    ok = consistent(y, S, k, stats, chi2, s)
+    if not ok and stats[2, 0] >= 0.0 and k - 1 > POSITION_DOF:
+        k = exclude_one(k, s)
+        ok = consistent(y, S, k, stats, chi2, s)
+        rejected += 1
+    return k, rejected, ok
+
+
+@njit
+def zero_biases(x: np.ndarray, P: np.ndarray, bias_col: np.ndarray, stats: np.ndarray, chi2: np.ndarray) -> int:
+    """1 unless, on calibrated ranges (stats[2, i] = s_c^2 >= 0), a bias state b differs from zero by more than
+    its own sigma allows, ``b^2 > chi2[1] (P_bb + s_c^2)`` (the model-free methods' zero-bias test,
+    integrity.zero_bias): the table took the channels' biases out, so a bias state of decimetres is a range
+    fault it absorbed (EKF-EC, a blocked anchor: 1.3 m, the fixes beside it ok 0.5-0.8 m off)."""
+    for i in range(len(bias_col)):
+        c = bias_col[i]
+        if c >= 0 and stats[2, i] >= 0.0 and x[c] * x[c] > chi2[1] * (P[c, c] + stats[2, i]):
+            return 0
+    return 1
 
 
 @njit
@@ -194,7 +241,7 @@ def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, model: Model, s: Scr
         s.x[:] = x
         s.P[:] = P
         return 0, rejected, 1
-    ok = consistent(s.y, s.S, k, stats, chi2, s)
+    k, rejected, ok = tested(s.y, s.S, k, rejected, stats, chi2, s)
     learn(s.y, s.S, s.kept[:k], stats)
     if k < len(z):  # the rows of the ranges kept
         keep_rows(s.kept, k, s.y)
@@ -209,7 +256,7 @@ def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, model: Model, s: Scr
     dot_into(dot_into(I_KH, P, s.B), I_KH.T, s.Pn)  # Eq. 21, Joseph form: (I - K H) P (I - K H)^T + K R K^T
     np.add(s.Pn, np.multiply(r2, dot_into(K, KT, s.B), s.B), s.Pn)
     symmetrize_into(s.Pn, s.P)
-    return k, rejected, ok
+    return k, rejected, ok * zero_biases(s.x, s.P, bias_col, stats, chi2)
 
 
 @njit

@@ -134,9 +134,12 @@ class TrackingFilter(FilterState, Estimator):
         self.gating = gate is not None and math.isfinite(float(gate))
         self._gate2 = self.gate_sigma ** 2
         # the gate's running per-channel statistics: robust centre and mean absolute deviation of the innovations
-        self._stats = np.zeros((2, m))
-        self._stats[1] = GATE_SCALE0_M / MAD_TO_SIGMA
         limits = self.tuning.integrity
+        self._stats = np.zeros((3, m))
+        self._stats[1] = GATE_SCALE0_M / MAD_TO_SIGMA
+        # on calibrated ranges, the error variance the table left per channel (the consistency test's); -1: none
+        left = limits.calibrated_sigma_m
+        self._stats[2] = -1.0 if left is None else float(left) ** 2
         self._chi2 = np.array([chi2_threshold(d, limits.alpha) for d in range(m + 1)])
         self.site_box = site_box(self.anchors, limits)
         # what the epoch kernels (and first_fix) take: the model, the limits of the restarts and of a plausible state
