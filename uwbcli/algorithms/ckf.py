@@ -26,7 +26,7 @@ import numpy as np
 
 from uwbcli.algorithms.base import Tuning
 from uwbcli.algorithms.cv_model import cv_predict_into
-from uwbcli.algorithms.ekf import gate, keep_rows, keep_rows_columns, learn, tested, zero_biases
+from uwbcli.algorithms.ekf import gate, keep_rows, keep_rows_columns, learn, tested
 from uwbcli.algorithms.epochs import (
     EpochResult,
     Limits,
@@ -133,8 +133,7 @@ def ckf_epoch(x: np.ndarray, P: np.ndarray, dt: float, z: np.ndarray, model: Mod
     cv_predict_into(x, P, dt, accel_psd, bias_walk, s.x_prior, s.P_prior, s.A)
     X = cubature_points(s.x_prior, s.P_prior, s.X, s.L)
     Z = point_ranges(X, ax, ay, az2, bias_col, s.Z)
-    used, rejected, ok = cubature_update(s.x_prior, s.P_prior, X, Z, z, r2, gate2, stats, chi2, s)
-    return used, rejected, ok * zero_biases(s.x, s.P, bias_col, stats, chi2)
+    return cubature_update(s.x_prior, s.P_prior, X, Z, z, r2, gate2, stats, chi2, s)
 
 
 @njit

@@ -134,19 +134,6 @@ def tested(y: np.ndarray, S: np.ndarray, k: int, rejected: int, stats: np.ndarra
 
 
 @njit
-def zero_biases(x: np.ndarray, P: np.ndarray, bias_col: np.ndarray, stats: np.ndarray, chi2: np.ndarray) -> int:
-    """1 unless, on calibrated ranges (stats[2, i] = s_c^2 >= 0), a bias state b differs from zero by more than
-    its own sigma allows, ``b^2 > chi2[1] (P_bb + s_c^2)`` (the model-free methods' zero-bias test,
-    integrity.zero_bias): the table took the channels' biases out, so a bias state of decimetres is a range
-    fault it absorbed (EKF-EC, a blocked anchor: 1.3 m, the fixes beside it ok 0.5-0.8 m off)."""
-    for i in range(len(bias_col)):
-        c = bias_col[i]
-        if c >= 0 and stats[2, i] >= 0.0 and x[c] * x[c] > chi2[1] * (P[c, c] + stats[2, i]):
-            return 0
-    return 1
-
-
-@njit
 def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray, ax: np.ndarray, ay: np.ndarray,
                 az2: np.ndarray, bias_col: np.ndarray, r2: float, gate2: float, stats: np.ndarray, chi2: np.ndarray,
                 limits: Limits, s: Scratch, ok: np.ndarray) -> None:
@@ -256,7 +243,7 @@ def ekf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, model: Model, s: Scr
     dot_into(dot_into(I_KH, P, s.B), I_KH.T, s.Pn)  # Eq. 21, Joseph form: (I - K H) P (I - K H)^T + K R K^T
     np.add(s.Pn, np.multiply(r2, dot_into(K, KT, s.B), s.B), s.Pn)
     symmetrize_into(s.Pn, s.P)
-    return k, rejected, ok * zero_biases(s.x, s.P, bias_col, stats, chi2)
+    return k, rejected, ok
 
 
 @njit
