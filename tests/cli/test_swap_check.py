@@ -109,7 +109,7 @@ def test_live_rows_do_not_depend_on_how_the_blocks_cut_the_log(walks: Path, log:
     def statuses(sizes: list[int]) -> tuple[list[str], bool]:
         loc = Localizer(site_of, "ils", history=False)
         prep = loc.prepare
-        loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=True, calibrated=lambda: prep.calibrated)
+        loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=True, calibrated=prep.calibrated_over)
         out: list[str] = []
         i = k = 0
         while i < len(epochs):
@@ -308,3 +308,49 @@ def test_a_still_tag_with_nlos_spikes_is_not_tested(tmp_path: Path) -> None:
     assert "swap" not in err
     _, _, status = _track(tmp_path / "track.csv")
     assert "ok" in status
+
+
+def test_live_the_test_judges_the_table_on_its_own_epochs_however_cut(walks: Path, tmp_path: Path) -> None:
+    """Whether the tested ranges are calibrated (what "cannot tell" advises, and the rival rule) is judged on the
+    log's rows up to the test's last epoch: a table lacking T0-A3, with A3 silent until row 450, is calibrated for
+    the first 400 epochs whatever the block held after them (the whole block's channels made a one-block cut
+    read uncalibrated, one epoch a block calibrated)."""
+    import random
+
+    from uwbcli.io.calibration_file import read_calibration
+    from uwbcli.io.rangelog import read_range_log
+    from uwbcli.io.site import read_site
+    from uwbcli.localize.localizer import Localizer, localize_block
+    from uwbcli.localize.swapwatch import SwapWatch
+    from uwbcli.model import RangeTable
+
+    sim = walks / "swapped"
+    with (sim / "walk.csv").open() as f:
+        rows = list(csv.reader(f))
+    a3 = rows[0].index("A3")
+    for row in rows[1:451]:
+        row[a3] = ""
+    with (tmp_path / "late.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    doc = json.loads((sim / "errors.json").read_text())
+    doc["channels"] = [c for c in doc["channels"] if c["anchor"] != "A3"]
+    (tmp_path / "partial.json").write_text(json.dumps(doc))
+    site, table = read_site(str(sim / "site.json")), read_calibration(str(tmp_path / "partial.json"))
+    epochs = list(read_range_log(str(tmp_path / "late.csv")))
+
+    def cut(sizes: list[int]) -> tuple[bool | None, list[str]]:
+        loc = Localizer(site, "ils", None, table, history=False)
+        prep = loc.prepare
+        loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=True, calibrated=prep.calibrated_over)
+        status: list[str] = []
+        i = k = 0
+        while i < len(epochs):
+            status += localize_block(RangeTable.from_epochs(epochs[i:i + sizes[k % len(sizes)]]), loc)["status"]
+            i, k = i + sizes[k % len(sizes)], k + 1
+        return (None if loc.swap.result is None else loc.swap.result.calibrated), status
+
+    one = cut([1])
+    assert one[0] is True
+    rng = random.Random(2)
+    for sizes in ([len(epochs)], [4096], [rng.randint(1, 120) for _ in range(len(epochs))]):
+        assert cut(sizes) == one, sizes[:3]

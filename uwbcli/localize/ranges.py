@@ -59,6 +59,8 @@ class RangePreparer:
         self._column = {a: j for j, a in enumerate(self.anchor_ids)}
         self._unranged: dict[str, dict[str, int]] = {}  # per tag, the table's missing anchors not ranged yet
         self._ranged_missing: dict[tuple[str, str], None] = {}  # the table's missing channels that have ranged
+        self._prepared = 0  # rows prepared so far (epoch, table)
+        self._first_uncompensated: int | None = None  # the first of them with a range the table lacks
         self.applier = None
         if calibration is not None:
             from uwbcli.model import CalibrationApplier
@@ -87,6 +89,20 @@ class RangePreparer:
         """A calibration table is applied and has every channel that ranged so far (a site anchor that never
         ranged needs no entry: the swap test's "cannot tell" then names the table, not the lack of one)."""
         return self.applier is not None and not self._ranged_missing
+
+    def calibrated_over(self, rows: int) -> bool:
+        """A table is applied and the log's first ``rows`` rows prepared here have no range on a channel it lacks
+        (what a test made on them was fed: the swap test's, swapwatch.py; :attr:`calibrated` over every row so
+        far), the same however the rows came in blocks."""
+        return self.applier is not None and (self._first_uncompensated is None or self._first_uncompensated >= rows)
+
+    def _count_prepared(self, tags: Sequence[str], r: np.ndarray) -> None:
+        """Count the rows ``r`` just prepared (of ``tags``), noting the first with an uncompensated range."""
+        if self._first_uncompensated is None and self._ranged_missing:
+            hit = np.flatnonzero(uncompensated(tags, np.atleast_2d(r), self.anchor_ids, self.missing_channels))
+            if len(hit):
+                self._first_uncompensated = self._prepared + int(hit[0])
+        self._prepared += len(tags)
 
     def calibrated_rows(self, tags: Sequence[str], ranges: np.ndarray) -> np.ndarray | bool:
         """Per row of a block prepared here (``ranges`` in :attr:`anchor_ids` order): a table was applied and
@@ -190,7 +206,9 @@ class RangePreparer:
         r = self._screen([epoch.tag], np.array([epoch.t], dtype=float), r[None])[0]
         if not self._scale_checked:
             self._check_scale(r)
-        return self._finish(epoch.tag, r, slant)
+        r = self._finish(epoch.tag, r, slant)
+        self._count_prepared([epoch.tag], r)
+        return r
 
     def table(self, table: RangeTable, slant: bool = False) -> np.ndarray:
         """A whole table's ranges in site order, calibrated; reduced to horizontal unless ``slant``."""
@@ -202,9 +220,11 @@ class RangePreparer:
         r = self._screen(list(table.tags), np.asarray(table.t, dtype=float), r)
         self._check_scale(r)
         if self.applier is None:  # the reduction is the same for every tag
-            return self._finish("", r, slant)
-        for tag, rows in tag_rows(table.tags).items():
-            r[rows] = self._finish(tag, r[rows], slant)
+            r = self._finish("", r, slant)
+        else:
+            for tag, rows in tag_rows(table.tags).items():
+                r[rows] = self._finish(tag, r[rows], slant)
+        self._count_prepared(list(table.tags), r)
         return r
 
 

@@ -234,7 +234,7 @@ class LocalizeRun:
             prep = self._loc.prepare
             self._loc.swap = SwapWatch(prep.anchor_ids, prep.anchors_xy, live=self.mode == "live",
                                        horizontal=prep.horizontal if self._loc.cls.slant_ranges else None,
-                                       calibrated=lambda: prep.calibrated)
+                                       calibrated=prep.calibrated_over)
         return self._loc
 
     def _stream_anchors(self, log_path: str) -> tuple[list[str], str] | None:

@@ -29,9 +29,10 @@ class SwapWatch:
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, live: bool = False,
                  horizontal: Callable[[np.ndarray], np.ndarray] | None = None,
-                 calibrated: Callable[[], bool] | None = None) -> None:
+                 calibrated: Callable[[int], bool] | None = None) -> None:
         self.anchor_ids, self.anchors_xy = list(anchor_ids), anchors_xy
-        self.calibrated = calibrated  # at the test: are the ranges fed so far calibrated for every channel?
+        self.calibrated = calibrated  # are the log's first n rows calibrated for every channel? (n: to the test's
+        # last row: a table lacking a channel that first ranges after it is no ground to doubt the table)
         self.live = live  # False: the first block fed is a file's first chunk (or a whole table): test on it
         self.horizontal = horizontal  # slant ranges fed: their horizontal reduction (RangePreparer.horizontal)
         self.decided = False
@@ -77,7 +78,8 @@ class SwapWatch:
                 self._cut = (int(rows_of_usable[take - counted - 1]) if take == self._need  # not yet: not the
                              else max(len(ranges) - 1, 0))  # last usable row, a block before may have written it
             if take >= MIN_EPOCHS and np.isfinite(rows[:take]).any(axis=0).sum() <= MAX_ANCHORS:
-                calibrated = self.calibrated is not None and self.calibrated()
+                upto = start + (self._cut + 1 if self.live else len(ranges))  # the log's rows to the test's last
+                calibrated = self.calibrated is not None and self.calibrated(upto)
                 self.result = ranged_swap_test(self.anchor_ids, self.anchors_xy, rows[:take], calibrated)
             # live, a first spell where the tag hardly moved (untestable): test again on twice the epochs, until
             # the window's are all tested (a first block past the window has more than the first spell)
@@ -134,6 +136,6 @@ def check_prepared(prepared: PreparedRanges) -> SwapWatch:
     """The swap test on a whole table's prepared ranges (its first :data:`SWAP_WINDOW` epochs, as a file's
     first chunk): what ``uwb bench`` and an offline localize run make once."""
     watch = SwapWatch(prepared.anchor_ids, prepared.anchors_xy,  # calibrated: over the epochs tested, as a file's
-                      calibrated=lambda: prepared.calibrated_over(SWAP_WINDOW))  # first chunk (a later channel not)
+                      calibrated=prepared.calibrated_over)  # first chunk (a later channel not)
     watch.feed(prepared.ranges)
     return watch
