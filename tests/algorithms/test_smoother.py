@@ -144,3 +144,26 @@ def test_smoothing_lowers_the_rmse_of_the_paper_walk(paper, method):
     assert smooth.data["status"].count("ok") >= 0.95 * causal.data["status"].count("ok")
     assert _rmse(smooth.data, sim) < _rmse(causal.data, sim)
     assert np.nanmedian(smooth.data["sx"]) < np.nanmedian(causal.data["sx"])
+
+
+@pytest.mark.parametrize("method", ["ekf-c", "ckf-c"])
+def test_a_smoothed_row_is_re_tested_with_the_forward_test_s_exclusion(method):
+    """Calibrated (the test's sigma 0.05 m): the forward update's test (ekf.tested) passes an epoch of 5 ranges,
+    one 1 m long, by excluding that range (4 left, 1 rejected, not outvoted); the smoothed row's re-test at the
+    true state is that test (before it had no exclusion: suspect; 5 anchors 20 % NLOS, 27-31 accurate rows)."""
+    from uwbcli.algorithms.smoother import smoothed_statuses
+    from uwbcli.localize.methods import estimator_tuning, method_class
+
+    anchors = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0], [5.0, 9.0]])
+    est = method_class(method)(anchors, estimator_tuning(Tuning(), True), ["A", "B", "C", "D", "E"])
+    p = np.array([4.0, 3.0])
+    r = np.hypot(*(p - anchors).T)
+    r[2] += 1.0
+    out = {"x": [p[0]], "vx": [0.0], "y": [p[1]], "vy": [0.0], "bias": [0.0], "sx": [0.05], "sy": [0.05],
+           "status": ["ok"]}
+    assert smoothed_statuses(est, out, r[None]) == ["ok"]
+    clean = np.hypot(*(p - anchors).T)
+    assert smoothed_statuses(est, out, clean[None]) == ["ok"]
+    two = r.copy()
+    two[0] += 1.0  # two faults: one excluded, the other still fails
+    assert smoothed_statuses(est, out, two[None]) == ["suspect"]

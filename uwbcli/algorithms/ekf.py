@@ -138,8 +138,9 @@ def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray
                 az2: np.ndarray, bias_col: np.ndarray, r2: float, gate2: float, stats: np.ndarray, chi2: np.ndarray,
                 limits: Limits, s: Scratch, ok: np.ndarray) -> None:
     """Each smoothed row i with ``check[i]`` re-tested as an update at it would be (smoother.smoothed_statuses):
-    ok[i] when some ranges at X[i] (position variances var[i]) pass the gate, the NIS test, outvote the ones
-    rejected and the state is plausible. S = H P H^T + r2 I with P = diag(var[i]) on x and y only."""
+    ok[i] when some ranges at X[i] (position variances var[i]) pass the gate, the NIS test (:func:`tested`, the
+    forward update's: on calibrated ranges with its one-range exclusion), outvote the ones rejected and the state
+    is plausible. S = H P H^T + r2 I with P = diag(var[i]) on x and y only."""
     h, H, S = s.h, s.H, s.S
     m = len(ax)
     y = np.empty(m)
@@ -157,7 +158,10 @@ def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray
                 S[a, b] = ha0 * H[b, 0] + ha2 * H[b, 2]
             S[a, a] += r2
         k, rejected = gate(z, y, S, gate2, stats, s.kept)
-        ok[i] = (k > 0 and consistent(y, S, k, stats, chi2, s) == 1 and not outvoted(k, rejected)
+        passed = 0
+        if k > 0:
+            k, rejected, passed = tested(y, S, k, rejected, stats, chi2, s)
+        ok[i] = (passed == 1 and not outvoted(k, rejected)
                  and plausible_state(x, limits[4], limits[5], limits[6], limits[7], limits[8]))
 
 

@@ -19,9 +19,10 @@ an initialisation stores the new start as its prior). Epochs without a step (bef
 
 Statuses: a smoothed row is re-tested against its epoch's ranges with the forward pass's test
 (:func:`smoothed_statuses`): the gate, the chi-square test on the residuals (the gate's final channel
-statistics, S from the smoothed position variances), the outvoted rule and a plausible state; an ``ok`` row
-stays ``ok`` only if it passes (before, the rows copied the forward statuses while the smoother moved the
-positions: a swapped-id log had 169 ``+rts`` ok fixes > 1.5 m). A forward ``suspect`` row stays ``suspect``:
+statistics, S from the smoothed position variances; on calibrated ranges with its one-range exclusion,
+ekf.tested), the outvoted rule and a plausible state; an ``ok`` row stays ``ok`` only if it passes (before,
+the rows copied the forward statuses while the smoother moved the positions: a swapped-id log had 169 ``+rts``
+ok fixes > 1.5 m). A forward ``suspect`` row stays ``suspect``:
 the test cannot promote it (with 3 anchors and one stale, a smoothed track on the mirror image of the walk
 passed it, 122 rows promoted to ``ok`` up to 11.3 m off).
 
