@@ -61,6 +61,7 @@ class RangePreparer:
         self._ranged_missing: dict[tuple[str, str], None] = {}  # the table's missing channels that have ranged
         self._prepared = 0  # rows prepared so far (epoch, table)
         self._first_uncompensated: int | None = None  # the first of them with a range the table lacks
+        self._covers: dict[str, bool] = {}  # per tag: covers(tag), the table's and the site's fact, found once
         self.applier = None
         if calibration is not None:
             from uwbcli.model import CalibrationApplier
@@ -118,7 +119,11 @@ class RangePreparer:
         test's sigma is chosen by: localize/methods.estimator_tuning). Not :attr:`calibrated`, which follows the
         channels that ranged so far (a table lacking a channel that first ranges late read calibrated on a
         live run's first blocks, not on a file's first chunk)."""
-        return self.applier is not None and self.applier.table.covers(tag, self.site.anchor_ids)
+        known = self._covers.get(tag)
+        if known is None:
+            known = self._covers[tag] = (self.applier is not None
+                                         and self.applier.table.covers(tag, self.site.anchor_ids))
+        return known
 
     def check_calibration(self) -> None:
         """The calibration table matched at least one channel of the tags seen (else an error: a table for
