@@ -354,3 +354,11 @@ def test_live_the_test_judges_the_table_on_its_own_epochs_however_cut(walks: Pat
     rng = random.Random(2)
     for sizes in ([len(epochs)], [4096], [rng.randint(1, 120) for _ in range(len(epochs))]):
         assert cut(sizes) == one, sizes[:3]
+    # bench's whole table: the same notion, from the row the preparer found (A3 first ranges at row 450)
+    from uwbcli.localize.ranges import prepare_ranges
+
+    whole = RangeTable.from_epochs(epochs)
+    over = prepare_ranges(whole, site, table).calibrated_over
+    assert [over(n) for n in (0, 1, 400, 450, 451, len(epochs))] == [True] * 4 + [False] * 2
+    full = prepare_ranges(whole, site, read_calibration(str(sim / "errors.json"))).calibrated_over
+    assert full(len(epochs)) and not prepare_ranges(whole, site).calibrated_over(1)

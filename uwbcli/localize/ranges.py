@@ -327,13 +327,15 @@ class PreparedRanges(Record):
     replay_note: int | None = None  # where in ``notes`` the replay warning is (None: none)
     calibrated: bool = False  # a calibration table was applied, with every channel of the table (RangePreparer)
     covered: frozenset[str] = frozenset()  # the tags the table has a channel of to every site anchor (covers)
+    first_uncompensated: int | None = None  # the first row with a range on a channel the table lacks (None: none)
 
     def __init__(self, anchor_ids: list[str], anchors_xy: np.ndarray, t: np.ndarray, tags: list[str],
                  ranges: np.ndarray, missing_channels: list[tuple[str, str]], tag_height: float | None = None,
                  slant: np.ndarray | None = None, anchor_dz: np.ndarray | None = None,
                  notes: list[str] | None = None, replayed: np.ndarray | None = None,
                  replay_spans: list[ReplaySpan] | None = None, replay_note: int | None = None,
-                 calibrated: bool = False, covered: frozenset[str] = frozenset()) -> None:
+                 calibrated: bool = False, covered: frozenset[str] = frozenset(),
+                 first_uncompensated: int | None = None) -> None:
         self.anchor_ids = anchor_ids
         self.anchors_xy = anchors_xy
         self.t = t
@@ -349,14 +351,14 @@ class PreparedRanges(Record):
         self.replay_note = replay_note
         self.calibrated = calibrated
         self.covered = covered
+        self.first_uncompensated = first_uncompensated
 
     def calibrated_over(self, rows: int) -> bool:
         """:attr:`calibrated` for the first ``rows`` epochs alone (what a test on them was fed): a table was
         applied and has every channel that ranged in them (a channel it lacks that first ranges later is not
-        in them)."""
-        if self.calibrated or not self.missing_channels:  # every channel in the table, or no table
-            return self.calibrated
-        return not uncompensated(self.tags[:rows], self.ranges[:rows], self.anchor_ids, self.missing_channels).any()
+        in them): :meth:`RangePreparer.calibrated_over`, from the row it found while preparing."""
+        table = self.calibrated or bool(self.missing_channels)  # a table was applied (one lacking a channel too)
+        return table and (self.first_uncompensated is None or self.first_uncompensated >= rows)
 
     def calibrated_rows(self, ranges: np.ndarray, anchor_ids: Sequence[str]) -> np.ndarray | bool:
         """Per row: a table was applied and every range of the row (``ranges``, columns ``anchor_ids``: the
@@ -390,4 +392,5 @@ def prepare_ranges(table: RangeTable, site: Site, calibration: CalibrationTable 
                           prep.horizontal(slant), prep.missing_channels, prep.tag_height,
                           slant if three_d else None, prep.anchor_dz if three_d else None, prep.notes,
                           prep.replayed, prep.replay.spans, prep.replay_note, prep.calibrated,
-                          frozenset(tag for tag in dict.fromkeys(table.tags) if prep.covers(tag)))
+                          frozenset(tag for tag in dict.fromkeys(table.tags) if prep.covers(tag)),
+                          prep._first_uncompensated)
