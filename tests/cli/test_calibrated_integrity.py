@@ -64,17 +64,69 @@ def test_clean_calibrated_walks_keep_their_ok_fixes(tmp_path):
 def test_filters_test_calibrated_ranges_at_the_calibrated_sigma(tmp_path):
     """The filters on calibrated ranges (ekf.tested): four corners, A1 blocked (NLOS at every epoch), ekf-c and
     ckf-c had 135 ok fixes, every one beyond 3 of its sigmas (7 > 1 m: the running centre had learnt A1's bias);
-    now none is ok (one range excluded of four leaves no spare one to vouch for the fix). ekf-ec absorbs the
-    excess into A1's bias state and keeps its ok fixes (docs/algorithms.md: not solved). 25 % NLOS: 15-21 % of
-    the ok fixes beyond 3 sigma (bench), now 3-4 %; a clean walk keeps its 597 ok fixes."""
+    now none is ok (one range excluded of four leaves no spare one to vouch for the fix); ekf-ec, whose A1 bias
+    state absorbs the excess, neither (epochs.table_biases). 25 % NLOS: 15-21 % of the ok fixes beyond 3 sigma
+    (bench), now 3-4 %; a clean walk keeps its 597 ok fixes."""
     blocked = bench(tmp_path / "blocked", "--anchors", "4", "--layout", "corners", "--blocked", "A1", algo=FILTERS)
     nlos = bench(tmp_path / "nlos", "--anchors", "4", "--layout", "corners", "--nlos-rate", "0.25", algo=FILTERS)
     clean = bench(tmp_path / "clean", "--anchors", "4", "--layout", "corners", algo=FILTERS)
     for name in FILTERS.split(","):
-        assert blocked[name]["ok_fixes"] < 10 or name == "ekf-ec", name
+        assert blocked[name]["ok_fixes"] < 10, name  # ekf-ec: 124 before table_biases, 19 of them beyond 3 sigma
         assert nlos[name]["sigma_beyond3_share"] < 0.06, name  # bench: 2.7-4.2 % (15-21 % before)
         assert nlos[name]["ok_fixes"] > 250, name  # 287-309 of 600 (407-418 before)
         assert clean[name]["ok_fixes"] >= 597, name
+
+
+def ekf_ec_track(tmp: Path, table: Path) -> tuple[list[dict[str, str]], np.ndarray, np.ndarray]:
+    """ekf-ec's track of the walk in tmp (`uwb localize`, calibrated with ``table``): its rows, each row's error
+    against truth.csv and its sigma hypot(sx, sy)."""
+    out = tmp / "track.csv"
+    done = run_uwb("localize", tmp / "walk.csv", "--site", tmp / "site.json", "--calibration", table,
+                   "--algo", "ekf-ec", "-o", out)
+    assert done.returncode == 0, done.stderr.decode()
+    truth = np.genfromtxt(tmp / "truth.csv", delimiter=",", names=True)
+    rows = list(csv.DictReader(out.open()))
+    t = np.array([float(r["t"]) for r in rows])
+    error = np.hypot(np.array([float(r["x"] or "nan") for r in rows]) - np.interp(t, truth["t"], truth["x"]),
+                     np.array([float(r["y"] or "nan") for r in rows]) - np.interp(t, truth["t"], truth["y"]))
+    return rows, error, np.hypot([float(r["sx"] or "nan") for r in rows], [float(r["sy"] or "nan") for r in rows])
+
+
+def test_ekf_ec_bias_state_beyond_the_table_is_not_ok(tmp_path):
+    """epochs.table_biases: four corners, A1 blocked (NLOS at every epoch), calibrated with the walk's own table.
+    ekf-ec's A1 bias state absorbed the excess (0.9-1.5 m) and 19 of its 124 ok fixes were beyond 3 sigma (up to
+    0.6 m off); the bias state beyond what the table allows (3.3 sigma of hypot(0.05, 0.1) m) makes them suspect,
+    at most 2 % of the ok ones beyond 3 sigma (the other filters' share on the calibrated sweep), and the filter
+    does not restart for it: one start, its rows suspect, not reinitialised."""
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", "--seed", "1", "--anchors", "4", "--layout",
+                   "corners", "--blocked", "A1")
+    assert done.returncode == 0, done.stderr.decode()
+    rows, error, sigma = ekf_ec_track(tmp_path, tmp_path / "errors.json")
+    ok = np.array([r["status"] == "ok" for r in rows])
+    assert np.sum(ok & (error > 3 * sigma)) <= 0.02 * ok.sum()  # 19 of 124 before
+    assert sum(r["status"] == "reinitialised" for r in rows) == 0
+    assert sum(r["status"] == "suspect" for r in rows) > 100  # 139: the track goes on, suspect
+
+
+def test_ekf_ec_table_off_by_a_session_drift_keeps_the_run(tmp_path):
+    """A table from another session (LIAS: lias-static's on the dynamic logs leaves ekf-ec's bias states up to
+    0.26 m): the clean four-corner walk with A1's bias in its table 0.2 m off keeps ekf-ec's ok fixes and does not
+    restart (a zero-bias test at the table's 0.05 m failed such states and restarted the filter; with
+    calibration_drift_m = 0, suspect without a restart: 192 of 600 ok)."""
+    done = run_uwb("simulate", "-d", tmp_path, "--log-format", "csv", "--seed", "1", "--anchors", "4", "--layout",
+                   "corners")
+    assert done.returncode == 0, done.stderr.decode()
+    table = json.loads((tmp_path / "errors.json").read_text())
+    for channel in table["channels"]:
+        if channel["anchor"] == "A1":
+            channel["bias_m"] += 0.2
+    drifted = tmp_path / "drifted.json"
+    drifted.write_text(json.dumps(table))
+    rows, error, sigma = ekf_ec_track(tmp_path, drifted)
+    ok = np.array([r["status"] == "ok" for r in rows])
+    assert ok.sum() >= 590  # of 600 (597 with the walk's own table)
+    assert sum(r["status"] == "reinitialised" for r in rows) == 0
+    assert np.sum(ok & (error > 3 * sigma)) <= 0.02 * ok.sum()
 
 
 def test_streamed_localize_tests_at_the_calibrated_sigma(tmp_path):

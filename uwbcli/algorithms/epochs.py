@@ -31,7 +31,8 @@ EpochResult = tuple[int, int, int]  # used, rejected, consistent (1: the ranges 
 # per anchor (-1: none), accel_psd, bias_walk, R = sigma^2, the gate K^2 (inf: none), the gate's running
 # per-channel statistics (3, m) (row 0: robust centre of the innovations, row 1: their mean absolute
 # deviation about it, the kernels update both in place; row 2: on calibrated ranges the error variance the table
-# left, -1 on uncalibrated ones: ekf.consistent), the chi-square thresholds by degrees of freedom (m + 1,)
+# left, -1 on uncalibrated ones: ekf.consistent; row 3: on calibrated ranges the variance a bias state may hold
+# about zero, -1 on uncalibrated ones: table_biases), the chi-square thresholds by degrees of freedom (m + 1,)
 Model = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float, float, np.ndarray, np.ndarray]
 # max_gap_s, gate_reset_epochs, gate_reset_s, max_back_s, then the plausible state: x_min, x_max, y_min, y_max
 # (integrity.site_box) and max |bias| (m)
@@ -191,6 +192,22 @@ def plausible_state(x: np.ndarray, x_min: float, x_max: float, y_min: float, y_m
 
 
 @njit
+def table_biases(x: np.ndarray, P: np.ndarray, bias_col: np.ndarray, stats: np.ndarray, chi2: np.ndarray) -> bool:
+    """Whether every bias state b is one the calibration table allows: on calibrated ranges (stats[3, i] = s_b^2
+    >= 0) ``b^2 <= chi2[1] (P_bb + s_b^2)``, the zero-bias test of ILS-C's common bias (integrity.zero_bias) at
+    s_b = hypot(s_c, drift) (integrity.IntegrityLimits.bias_state_sigma: what the table leaves and how far a
+    channel moves between sessions). The table took the channels' biases out, so a bias state beyond it is a
+    range fault the state absorbed (EKF-EC, a blocked anchor: A1's state at 0.9-1.5 m, fixes beside it ok 0.5-0.8
+    m off); lias-static's table on the dynamic sessions leaves ekf-ec's states up to 0.26 m, within 0.37 m.
+    Uncalibrated (stats[3] = -1) every state passes."""
+    for i in range(len(bias_col)):
+        c = bias_col[i]
+        if c >= 0 and stats[3, i] >= 0.0 and x[c] * x[c] > chi2[1] * (P[c, c] + stats[3, i]):
+            return False
+    return True
+
+
+@njit
 def outvoted(used: int, rejected: int) -> bool:
     """Whether the ranges an update kept cannot outvote those the gate rejected (:func:`settle`)."""
     return rejected > 0 and used - POSITION_DOF <= rejected
@@ -218,7 +235,7 @@ def coasting(status: int, own: int, used: int, rejected: int, now: float, clock:
 
 @njit
 def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P: np.ndarray, clock: np.ndarray,
-           limits: Limits, out: Rows, s: Scratch) -> None:
+           model: Model, limits: Limits, out: Rows, s: Scratch) -> None:
     """Epoch k's filter result (used, rejected, consistent; x^-, P^-, x, P in ``s``) into the state (x, P,
     clock: the gating state machine) and row k of ``out`` (status, rejected, dt, x^-, P^-, x, P)."""
     used, rejected, consistent = result
@@ -245,6 +262,11 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
     if not plausible_state(s.x, x_min, x_max, y_min, y_max, max_bias):
         status = SUSPECT if status != PREDICTED else status
         clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
+    elif status == OK and not table_biases(s.x, s.P, model[3], model[8], model[9]):
+        # a bias state the calibration table does not allow: suspect, but no restart and not a failed update
+        # (the gate's run, the probation): a restart starts the bias states over, and on LIAS a table from another
+        # session made the smoother worse for it (a zero-bias test that restarted: ekf-ec+rts 0.049 -> 0.080 m)
+        status = SUSPECT
     if used + rejected:
         clock[HELD] = 1.0 if used > rejected else 0.0
     own = status
@@ -302,6 +324,6 @@ def track_epochs(epoch: Callable[..., EpochResult], t: np.ndarray, R: np.ndarray
         dt, now = epoch_time(t[k], clock, limits[3])
         if k >= skip and (wants_fix(R[k], now, clock, limits[0]) or wide_prior(R[k], now, clock, P, model[4])):
             break
-        settle(k, epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, limits, out, s)
+        settle(k, epoch(x, P, dt, R[k], model, s), dt, now, x, P, clock, model, limits, out, s)
         k += 1
     return k

@@ -62,6 +62,12 @@ MAX_COMMON_BIAS_M = 1.0  # |common bias| of one epoch's fix (ILS-C) above this i
 ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the fix must be within this (m)
 PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing, on 4+ ranges: its protection level within this (m)
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
+# How far a calibrated channel's bias may move between the table's session and the log's (1 sigma, m): a table is
+# fitted on one session (reference points) and applied to others. lias-static's table left the LIAS dynamic
+# sessions' channels up to 0.26 m of bias (ekf-ec's bias states, 24 channels, fast and mid), which a test at the
+# table's own 0.05 m failed (restarts: ekf-ec+rts 0.049 -> 0.080 m); at hypot(0.05, 0.1) = 0.11 m its 3.3-sigma
+# bound is 0.37 m, while a blocked anchor's excess drives the bias state to 0.9-1.5 m
+CALIBRATION_DRIFT_M = 0.1
 
 
 class IntegrityLimits(FrozenRecord):
@@ -80,16 +86,18 @@ class IntegrityLimits(FrozenRecord):
     # the range error (m) a calibration table applied to every channel left (the localize stage sets it where it
     # applied one: localize/methods.estimator_tuning): the test's sigma is sqrt(range_sigma^2 + it^2); None: floor
     calibrated_sigma_m: float | None = None
+    calibration_drift_m: float = CALIBRATION_DRIFT_M  # a filter's bias states on calibrated ranges: bias_state_sigma
 
     def __init__(self, alpha: float = ALPHA, sigma_floor_m: float = SIGMA_FLOOR_M, margin_m: float = MARGIN_M,
                  margin_share: float = MARGIN_SHARE, max_bias_m: float = MAX_BIAS_M,
                  max_scale_error: float = MAX_SCALE_ERROR, max_common_bias_m: float = MAX_COMMON_BIAS_M,
                  alert_limit_m: float = ALERT_LIMIT_M, protection_limit_m: float = PROTECTION_LIMIT_M,
-                 swap_check: bool = True, calibrated_sigma_m: float | None = None) -> None:
+                 swap_check: bool = True, calibrated_sigma_m: float | None = None,
+                 calibration_drift_m: float = CALIBRATION_DRIFT_M) -> None:
         self._init(alpha=alpha, sigma_floor_m=sigma_floor_m, margin_m=margin_m, margin_share=margin_share,
                    max_bias_m=max_bias_m, max_scale_error=max_scale_error, max_common_bias_m=max_common_bias_m,
                    alert_limit_m=alert_limit_m, protection_limit_m=protection_limit_m, swap_check=swap_check,
-                   calibrated_sigma_m=calibrated_sigma_m)
+                   calibrated_sigma_m=calibrated_sigma_m, calibration_drift_m=calibration_drift_m)
 
     def test_sigma(self, range_sigma_m: float) -> float:
         """The consistency test's sigma (module text): on calibrated ranges (``calibrated_sigma_m`` set) the
@@ -98,6 +106,14 @@ class IntegrityLimits(FrozenRecord):
         if self.calibrated_sigma_m is not None:
             return math.hypot(float(range_sigma_m), self.calibrated_sigma_m)
         return max(float(range_sigma_m), self.sigma_floor_m)
+
+    def bias_state_sigma(self) -> float:
+        """On calibrated ranges, the sigma about zero a filter's bias state may hold (epochs.table_biases): what the
+        table leaves and the channel's drift since its session, ``hypot(calibrated_sigma, calibration_drift)``
+        (0.11 m by default); NaN uncalibrated."""
+        if self.calibrated_sigma_m is None:
+            return math.nan
+        return math.hypot(self.calibrated_sigma_m, self.calibration_drift_m)
 
 
 def chi2_survival(x: float, dof: int) -> float:

@@ -28,6 +28,8 @@ Re-initialisation (status ``reinitialised``): the same first fix is taken again,
   than ``GATE_RESET_S`` (2 s) since the first of them, the filter restarts at the next fix that passes.
 * after a time jump (an epoch more than ``MAX_BACK_S`` before the filter's time: a spliced log), or when the
   state is implausible (off the site's box, a bias beyond ``max_bias_m``): status ``suspect`` until then.
+  On calibrated ranges a bias state beyond what the table allows (``epochs.table_biases``) makes the epoch
+  ``suspect`` without a restart.
 
 An epoch without a spare range (one or two ranges kept) is ``ok`` only within ``epochs.COAST_S`` of the track's
 last verified epoch (``ok``, with a spare range) and only while no epoch with ranges has failed since
@@ -135,11 +137,13 @@ class TrackingFilter(FilterState, Estimator):
         self._gate2 = self.gate_sigma ** 2
         # the gate's running per-channel statistics: robust centre and mean absolute deviation of the innovations
         limits = self.tuning.integrity
-        self._stats = np.zeros((3, m))
+        self._stats = np.zeros((4, m))
         self._stats[1] = GATE_SCALE0_M / MAD_TO_SIGMA
         # on calibrated ranges, the error variance the table left per channel (the consistency test's); -1: none
         left = limits.calibrated_sigma_m
         self._stats[2] = -1.0 if left is None else float(left) ** 2
+        # and the variance a bias state may hold about zero (epochs.table_biases); -1: no test
+        self._stats[3] = -1.0 if left is None else limits.bias_state_sigma() ** 2
         self._chi2 = np.array([chi2_threshold(d, limits.alpha) for d in range(m + 1)])
         self.site_box = site_box(self.anchors, limits)
         # what the epoch kernels (and first_fix) take: the model, the limits of the restarts and of a plausible state
