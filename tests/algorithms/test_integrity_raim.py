@@ -70,6 +70,38 @@ def test_protection_level_is_the_worst_shift_of_a_fault_at_the_threshold(seed: i
     assert np.hypot(*moved) == pytest.approx(max(shifts) * 1e-4 / sigma, rel=1e-2)
 
 
+@examples(40)
+@given(st.integers(0, 10_000), st.sampled_from([3, 4, 5]))
+def test_zero_bias_protection_level_is_the_worst_shift_both_tests_pass(seed: int, m: int) -> None:
+    """With ILS-C's zero-bias test (calibrated ranges) a fault on range i passes while both the residual test
+    (S_ii f^2 <= thr(dof) sigma^2) and the bias test (A[b, i]^2 f^2 <= thr(1) sigma^2 [(H^T H)^-1]_bb) do: the
+    largest move of the fix by such a fault is the protection level, finite on 3 ranges (no spare one)."""
+    rng = np.random.default_rng(seed)
+    anchors = rng.uniform(0, 10, (m, 2))
+    p = rng.uniform(2, 8, 2)
+    if np.linalg.svd(anchors - anchors.mean(0), compute_uv=False)[-1] < 1.0:
+        return
+    sigma, alpha = 0.11, 1e-3
+    used = np.ones((1, m), dtype=bool)
+    d = np.linalg.norm(p - anchors, axis=1)
+    H = np.column_stack([(p - anchors) / d[:, None], np.ones(m)])
+    if np.linalg.cond(H) > 1e6:
+        return
+    A = np.linalg.pinv(H)
+    S = np.eye(m) - H @ A
+    var_b = np.linalg.inv(H.T @ H)[2, 2]
+    shifts = []
+    for i in range(m):
+        sizes = [sigma * np.sqrt(chi2_threshold(1, alpha) * var_b) / abs(A[2, i])]
+        if m > 3:
+            sizes.append(sigma * np.sqrt(chi2_threshold(m - 3, alpha) / S[i, i]))
+        shifts.append(float(np.hypot(*A[:2, i])) * min(sizes))
+    hpl = protection_level(anchors, np.append(p, 0.0)[None], used, 3, sigma, alpha, zero_bias=True)[0]
+    assert hpl == pytest.approx(max(shifts), rel=1e-9)
+    plain = protection_level(anchors, np.append(p, 0.0)[None], used, 3, sigma, alpha)[0]
+    assert np.isinf(plain) if m == 3 else hpl <= plain * (1 + 1e-12)
+
+
 def test_no_redundancy_left_has_an_infinite_protection_level() -> None:
     anchors = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])
     used = np.array([[True, True, True, False]])

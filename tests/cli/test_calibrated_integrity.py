@@ -17,15 +17,17 @@ MODEL_FREE = "ils,ils-c,ds,dsrm"
 FILTERS = "ekf,ekf-c,ckf-c,ekf-ec"
 
 
-def bench(tmp: Path, *simulate: str, algo: str = MODEL_FREE) -> dict[str, dict]:
-    """Each method's (``algo``: the model-free ones) bench figures on the walk `uwb simulate *simulate` writes
-    into tmp, localized with the walk's own calibration table (errors.json: the channels' true
-    biases and scale errors)."""
-    done = run_uwb("simulate", "-d", tmp, "--log-format", "csv", "--seed", "1", *simulate)
+def bench(tmp: Path, *simulate: str, algo: str = MODEL_FREE, seed: int = 1,
+          options: tuple[str, ...] = ()) -> dict[str, dict]:
+    """Each method's (``algo``: the model-free ones) bench figures on the walk `uwb simulate --seed seed
+    *simulate` writes into tmp, localized with the walk's own calibration table (errors.json: the channels' true
+    biases and scale errors) and bench's ``options``."""
+    done = run_uwb("simulate", "-d", tmp, "--log-format", "csv", "--seed", str(seed), *simulate)
     assert done.returncode == 0, done.stderr.decode()
     out = tmp / "bench.json"
     done = run_uwb("bench", tmp / "walk.csv", "--site", tmp / "site.json", "--truth", tmp / "truth.csv",
-                   "--calibration", tmp / "errors.json", "--algo", algo, "--repeat", "1", "-q", "--json", out)
+                   "--calibration", tmp / "errors.json", "--algo", algo, "--repeat", "1", "-q", "--json", out,
+                   *options)
     assert done.returncode in (0, 3), done.stderr.decode()
     return {m["name"]: m for m in json.loads(out.read_text())["methods"]}
 
@@ -49,12 +51,31 @@ def test_three_anchors_nlos_common_bias_is_tested(tmp_path):
         assert m["sigma_beyond3_share"] < 0.11, name
 
 
+def test_three_anchors_nlos_is_held_to_the_protection_limit(tmp_path):
+    """The paper's three anchors, 20 % NLOS (seed 2), calibrated: a 3-range fix is held to a protection level
+    (raim.verified; ILS-C's through its zero-bias test). At the default limit (2 m) the ok fixes > 1 m off
+    5/4/1/5 -> 0/1/0/1 (ils, ils-c, ds, dsrm), the worst 2.04/1.81/1.95/1.90 -> 0.74/1.04/0.79/1.03 m, the share
+    beyond 3 sigma (bench's, per axis) 10.4/9.5/5.7/9.6 % -> 7.2/7.7/3.1/6.7 %; at ``--protection-limit 1``
+    (which did not reach them before) -> 4.1/5.4/1.3/4.0 %."""
+    walk = ("--anchors", "3", "--nlos-rate", "0.2")
+    default = bench(tmp_path / "default", *walk, seed=2)
+    tight = bench(tmp_path / "tight", *walk, seed=2, options=("--protection-limit", "1"))
+    for name in MODEL_FREE.split(","):
+        assert default[name]["max_ok_error_m"] < 1.1, name
+        assert default[name]["sigma_beyond3_share"] < 0.08, name
+        assert tight[name]["sigma_beyond3_share"] < 0.056, name
+        assert tight[name]["ok_fixes"] > 130, name  # 149-186 of 600 (259-368 before, any limit)
+
+
 def test_clean_calibrated_walks_keep_their_ok_fixes(tmp_path):
-    """Clean walks, calibrated: the tighter test keeps ILS, ILS-C and DSRM's ok fixes (600 of 600 on four
-    corners; 485-490 on three anchors, whose mirror test keeps its 1 m ambiguity distance: 0.5 m there made 9 %
-    of ILS's fixes suspect) and DS's within 8 % (the ones it lost were up to 0.78 m off, on 0.1 m noise)."""
+    """Clean walks, calibrated: the tighter test keeps ILS, ILS-C and DSRM's ok fixes on four corners (600 of
+    600) and DS's within 8 % (the ones it lost were up to 0.78 m off, on 0.1 m noise). On three anchors, whose
+    mirror test keeps its 1 m ambiguity distance (0.5 m there made 9 % of ILS's fixes suspect), the protection
+    level a 3-range fix is held to since the fourteenth round keeps 62 % of ILS, ILS-C and DSRM's ok fixes
+    (300-313 of 485-490) and 70 % of DS's (277 of 395): the others lie where one range's fault could move the fix
+    more than 2 m unseen (near the line of two anchors)."""
     for folder, layout, ok in (("corners", ["--anchors", "4", "--layout", "corners"], (594, 594, 594, 550)),
-                               ("three", ["--anchors", "3"], (480, 485, 484, 390))):
+                               ("three", ["--anchors", "3"], (295, 308, 297, 272))):
         methods = bench(tmp_path / folder, *layout)
         for name, least in zip(("ils", "ils-c", "dsrm", "ds"), ok):
             assert methods[name]["ok_fixes"] >= least, (folder, name)

@@ -60,7 +60,7 @@ MARGIN_SHARE = 0.5  # ... or this share of the box's longer side, whichever is l
 MAX_BIAS_M = 2.0  # |bias| above this (per channel, or a filter's bias state) is not a UWB channel bias (m)
 MAX_COMMON_BIAS_M = 1.0  # |common bias| of one epoch's fix (ILS-C) above this is not the channels' mean bias (m)
 ALERT_LIMIT_M = 1.0  # after excluding a range, RAIM's protection level of the fix must be within this (m)
-PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing, on 4+ ranges: its protection level within this (m)
+PROTECTION_LIMIT_M = 2.0  # a fix that excluded nothing, on 4+ ranges (calibrated 3+): its protection level within (m)
 MAX_SCALE_ERROR = 0.2  # |scale-factor error| above this is not a UWB channel (Table 1: 0.007-0.051)
 
 

@@ -31,7 +31,7 @@ _MIRROR_CHUNK = 1 << 16  # mirror_ambiguous: (rows, anchor pairs) elements at a 
 
 
 def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, sigma: float,
-                     alpha: float, dz: np.ndarray | None = None) -> np.ndarray:
+                     alpha: float, dz: np.ndarray | None = None, zero_bias: bool = False) -> np.ndarray:
     """A horizontal protection level per epoch (n,), RAIM's slope form (Brown 1992; Walter & Enge 1995) without
     their missed-detection margin: the largest horizontal error that one range fault can cause, to first order
     and noise-free, while the test statistic stays at its threshold. With ``A = (H^T H)^-1 H^T`` over the
@@ -41,17 +41,28 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     where a range's fault moves the fix but leaves no residual (S_ii = 0). With noise a fault of that size
     still passes the test 30-50 % of the time (dof 6 to 1); the published HPL for a missed-detection rate of
     1e-3 is 1.6-1.9x this one, which the limits it is held to (``--alert-limit``, ``--protection-limit``) were
-    tuned with."""
+    tuned with. ``zero_bias`` (calibrated ranges, a bias unknown: :func:`~uwbcli.algorithms.integrity.zero_bias`):
+    the fault also moves the bias estimate, by ``A[b, i]`` per metre, against its own threshold
+    ``b^2 <= chi2_isf(alpha, 1) sigma^2 [(H^T H)^-1]_bb``; a fault passes when it passes both tests, so range i's
+    bound is the smaller of ``|A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))`` and
+    ``|A[:2, i]| / |A[b, i]| * sqrt([(H^T H)^-1]_bb) * sigma * sqrt(chi2_isf(alpha, 1))``: finite without a spare
+    range too (ILS-C on 3 ranges, where S = 0)."""
     k = anchors.shape[1]
+    bias_tested = zero_bias and unknowns > k
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
     H = H * used[..., None]
     N = np.einsum("nmi,nmj->nij", H, H)
     dof = used.sum(axis=1) - unknowns
     N, Ht = np.moveaxis(N, 0, -1), np.moveaxis(H, 0, -1)  # (u, u, n) and (m, u, n): solve_normal's layout
     slope = np.zeros(used.shape)
+    bias_slope = np.zeros(used.shape)  # |A[:2, i]| / |A[b, i]| sqrt([(H^T H)^-1]_bb): the zero-bias test's slope
     a = np.empty(Ht.shape[1:])
-    ok = dof > 0
+    ok = (dof > 0) | bias_tested
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if bias_tested:  # [(H^T H)^-1]_bb, N^-1 e_b's last entry
+            e_b = np.zeros(Ht.shape[1:])
+            e_b[-1] = 1.0
+            n_bb = solve_normal_into(N, e_b, np.empty_like(e_b))[0][-1].copy()
         for i in range(len(Ht)):  # A's column i, N^-1 h_i, in closed form for all epochs at once
             _, well = solve_normal_into(N, Ht[i], a)  # the same N each time: its conditioning once
             if i == 0:
@@ -61,9 +72,18 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
             # a fault that leaves no residual (S_ii = 0) but moves the fix cannot be seen: no bound (inf)
             slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), moves / np.sqrt(np.maximum(s_ii, 1e-9)),
                                    np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
+            if bias_tested:  # ... nor one that leaves the bias at zero (A[b, i] = 0)
+                in_bias = np.abs(a[-1])
+                bias_slope[:, i] = np.where(used[:, i] & (in_bias > 1e-9), moves * np.sqrt(n_bb) / in_bias,
+                                            np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
     thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
     pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
     worst = slope.max(axis=1, initial=0.0)
+    if bias_tested:  # per range the smaller fault the two tests let pass, then the worst range
+        with np.errstate(invalid="ignore"):  # inf * 0 where dof = 0: masked
+            bound = np.where(dof[:, None] > 0, slope * pbias[:, None], np.inf)
+        bound = np.minimum(bound, bias_slope * (sigma * np.sqrt(chi2_threshold(1, alpha))))
+        worst, pbias = bound.max(axis=1, initial=0.0), np.ones(len(dof))
     hpl = np.full(len(worst), np.inf)  # the product only where it is a bound: inf * 0 (no dof) is no number
     np.multiply(worst, pbias, out=hpl, where=ok & np.isfinite(worst))
     return hpl
@@ -100,8 +120,9 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
       k + 1 (to find k faults and still see one more takes 2 k + 1 spare ranges: with fewer, another choice
       of k ranges to exclude explains the epoch as well), or their protection level
       (:func:`protection_level`) is above ``alert_limit_m``;
-    * it excluded none, used more than ``MIN_RANGES`` ranges, and their protection level is above
-      ``protection_limit_m``: one range fault the consistency test cannot see may move it farther.
+    * it excluded none, used more than ``MIN_RANGES`` ranges (on calibrated ranges, ``MIN_RANGES`` or more),
+      and their protection level is above ``protection_limit_m``: one range fault the consistency test cannot
+      see may move it farther.
 
     * its epoch has three or four ranges (2D) and the fix lies beyond the line of two of the used anchors, on the
       far side from the others, by more than half the ambiguity distance (:func:`mirror_ambiguous`): a mirror
@@ -109,19 +130,26 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
     * its epoch has more ranges, it used four (2D), and its mirror explains the epoch with positive faults
       where the fix needs a range too short (:func:`short_exclusion_mirror`).
 
-    A fix on three ranges that excluded nothing is not held to a protection level (one spare range at most: it
-    is 2-5 m nearly everywhere, and taken at a fix metres off it did not bound the error either)."""
+    Uncalibrated, a fix on three ranges that excluded nothing is not held to a protection level (one spare range
+    at most, at the floor's sigma: it is 2-5 m nearly everywhere, and taken at a fix metres off it did not bound
+    the error either). Calibrated (a test sigma 0.44x the floor's, and so its protection level) it is: its one
+    spare range, or ILS-C's zero-bias test (``protection_level``'s ``zero_bias``), bounds it to 2 m over most
+    of a 3-anchor room, and where it cannot (near the line of two anchors, the fix moving across it for the
+    third's fault) one NLOS range took `ok` fixes 1-2 m off at a sigma of 0.14 m (docs/algorithms.md)."""
+    limits = tuning.integrity
+    calibrated = limits.calibrated_sigma_m is not None
+    zero_bias = calibrated and unknowns > anchors.shape[1]
     valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
     used = valid & (weights >= REJECT_WEIGHT)
     excluded = (valid & ~used).sum(axis=1)
     n_used = used.sum(axis=1)
     dof = n_used - unknowns
     out = (excluded == 0) | (dof > excluded)
-    rows = np.flatnonzero(out & ((excluded > 0) | ((dof > 0) & (n_used > MIN_RANGES))))
+    held = ((dof > 0) | zero_bias) & ((n_used > MIN_RANGES) | (calibrated & (n_used >= MIN_RANGES)))
+    rows = np.flatnonzero(out & ((excluded > 0) | held))
     if len(rows):
-        limits = tuning.integrity
         hpl = protection_level(anchors, p[rows], used[rows], unknowns, limits.test_sigma(tuning.range_sigma_m),
-                               limits.alpha, dz)
+                               limits.alpha, dz, zero_bias)
         out[rows] = hpl <= np.where(excluded[rows] > 0, limits.alert_limit_m, limits.protection_limit_m)
     if anchors.shape[1] == 2:
         few = np.flatnonzero(out & (valid.sum(axis=1) <= MIRROR_MAX_RANGES))  # a mirror of <= 2 faults in all
