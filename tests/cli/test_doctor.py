@@ -204,3 +204,21 @@ def test_a_swap_that_draws_the_fixes_together_is_still_fitted(tmp_path: Path) ->
         assert site["swap"]["swapped"] == (exchange is not None)
         assert (exchange is None) or set(site["swap"]["anchors"]) == {"A1", "A3"}
         assert (exchange is not None) or not site["disagrees"]
+
+
+@pytest.mark.parametrize("anchors, words", [
+    ({"A0": [0, 0], "A1": [10, 0], "A2": [20, 0]}, "collinear"),  # A2 typed at (20, 0) for (5, 8)
+    ({"A0": [0, 0], "A1": [0, 0], "A2": [5, 8]}, "same place"),  # A1 copied from A0
+])
+def test_a_site_that_cannot_fix_a_position_is_a_finding(tmp_path: Path, anchors: dict, words: str) -> None:
+    """A site whose anchors span no area gives no fix and so no residual to check: before, the report said
+    "nothing found" (exit 0 with --strict) although `uwb localize` sends the user to `uwb doctor` for it."""
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps({"anchors": anchors}))
+    report = tmp_path / "doctor.json"
+    done = run_uwb("doctor", SAMPLES / "sim" / "walk.csv", "--site", site, "--json", report, "--strict")
+    assert done.returncode == 3, done.stderr
+    found = json.loads(report.read_text())
+    assert not found["ok"] and [f["check"] for f in found["findings"]][:1] == ["geometry"]
+    assert words in found["findings"][0]["message"]
+    assert "nothing found" not in done.stdout.decode() and "geometry" in done.stdout.decode()

@@ -73,6 +73,7 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
     from uwbcli.doctor.anchors import check_site
     from uwbcli.doctor.residuals import channel_residuals
     from uwbcli.io.rangelog import RangeLogInfo
+    from uwbcli.io.site import geometry_warnings
     from uwbcli.io.summary import summarise
     from uwbcli.localize.ranges import prepare_ranges
     from uwbcli.localize.sitefit import common_bias, fix_residuals
@@ -86,6 +87,8 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
         report.findings.append(Finding("time", line))
     table = RangeTable.from_epochs(epochs)
     site.check_anchors(table.anchors, source)
+    # anchors at one place or on one line: no fix, so no residual check can speak (io/site.py, as localize warns)
+    report.findings.extend(Finding("geometry", note) for note in geometry_warnings(site))
     tag_arr = np.array(table.tags, dtype=object)
     for tag, t in summary["tags"].items():
         report.tags[tag] = {k: t[k] for k in ("epochs", "rate_hz", "gaps", "gap_threshold_s", "longest_gap_s")}
@@ -122,9 +125,9 @@ def diagnose(epochs: list[Epoch], site: Site, source: str, calibration: Calibrat
             if s.held and s.anchor in ids:
                 fresh[s.held, ids.index(s.anchor)] = fresh_slant[s.held, ids.index(s.anchor)] = np.nan
         report.site = check_site(ids, xy, prepared.tags, fresh, fresh_slant, dz, calibration is not None)
-        report.common_bias_m = common_bias(xy, ranges)
-        res = fix_residuals(xy, ranges, report.common_bias_m)
-        report.residuals = channel_residuals(table.tags, ids, ranges, res)
+        bias = common_bias(xy, ranges)
+        report.residuals = channel_residuals(table.tags, ids, ranges, fix_residuals(xy, ranges, bias))
+        report.common_bias_m = bias if report.residuals else 0.0  # no fix, no residual: nothing was subtracted
     _residual_findings(report)
     return report
 
