@@ -275,3 +275,16 @@ def test_channel_errors_make_a_fresh_table1_walk_honest(uwb, tmp_path, layout):
         assert now_m[name]["sigma_beyond3_share"] <= 0.012 < 0.5 < before_m[name]["sigma_beyond3_share"], name
 
 
+
+
+def test_a_site_that_cannot_fix_a_position_is_warned_and_in_the_report(uwb, tmp_path):
+    """Anchors on one line (A2 typed at (20, 0) for (5, 8)): every method has 0 fixes. `uwb localize` warns why;
+    bench said nothing (a table of dashes), nor did its markdown report."""
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps({"anchors": {"A0": [0, 0], "A1": [10, 0], "A2": [20, 0]}}))
+    report = tmp_path / "report.md"
+    done = uwb("bench", SAMPLES / "sim" / "walk.csv", "--site", site, "--truth", SAMPLES / "sim" / "truth.csv",
+               "--algo", "ils,ekf-c", "--repeat", "1", "--markdown", report)
+    assert done.returncode == 0, done.stderr
+    assert b"uwb: warning: anchors A0, A1, A2 are collinear" in done.stderr
+    assert "- anchors A0, A1, A2 are collinear" in report.read_text()

@@ -116,6 +116,8 @@ def bench_tracks(tracks: Iterable[MethodTrack], table: RangeTable, site: Site, s
     """
     import numpy as np
 
+    from uwbcli.io.site import geometry_warnings
+
     match, info = match_truth(spec, table, site)
     anchors = site.anchor_array()
     if available is None:
@@ -142,7 +144,7 @@ def bench_tracks(tracks: Iterable[MethodTrack], table: RangeTable, site: Site, s
                          anchors=anchors, anchor_ids=list(site.anchor_ids),
                          epochs=len(table), tag_list=table.tag_ids(), repeat=repeat,
                          range_sigma_m=tuning.range_sigma_m, calibration=calibration, tag_height=tag_height,
-                         warnings=list(info.notes) + notes, scoring=scoring)
+                         warnings=geometry_warnings(site) + list(info.notes) + notes, scoring=scoring)
     for method_notes in found:  # what each method found (selfcal's verdict), once each
         result.warnings.extend(n for n in dict.fromkeys(method_notes) if n not in result.warnings)
     if spec.trajectory is not None:
