@@ -233,12 +233,25 @@ def run_each(fn: Callable[..., T], units: Sequence[tuple[Any, ...]], inputs: Seq
     def failed(i: int, err: UwbError) -> None:
         if err.source is None or err.source == workers.path(inputs[i]):  # the input named as it was given
             err = UwbError(err.message, source=inputs[i], line=err.line, field=err.field)
+        elif _another_file(err.source, inputs[i]):  # another file (the truth every log shares): both named
+            err = UwbError(str(err), source=inputs[i])
         failures.inputs.append(inputs[i])
         if report is not None:
             report(err)
 
     results = run_units(fn, [workers.unit(u, paths) for u in units], workers, done, contexts, on_error=failed)
     return list(zip(indices, results)), failures
+
+
+def _another_file(source: str, given: str) -> bool:
+    """Whether an error's ``source`` is a file other than the input ``given`` (the truth every log shares, a
+    calibration) that failed it; not another name of the input (a bag's reader names it absolute, ``<stdin>``)."""
+    import os
+
+    try:
+        return os.path.isfile(source) and not (os.path.exists(given) and os.path.samefile(source, given))
+    except (OSError, ValueError):
+        return False
 
 
 def _outcomes(fn: Callable[..., Any], units: list[tuple[Any, ...]], workers: Workers,

@@ -160,3 +160,21 @@ def test_the_files_every_log_shares_are_read_once(uwb, tmp_path, command):
         assert sorted(p.name for p in (tmp_path / "tracks").iterdir()) == ["cal.csv", "walk.csv"]
     else:
         assert "2 logs pooled" in r.stdout.decode() + r.stderr.decode()
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_log_failing_on_a_shared_file_is_named(uwb, tmp_path, jobs):
+    """A log on another clock than the truth every log shares: its error line named the truth file only
+    (`uwb: error: truth.csv: found no truth ...`), so which of the logs failed was left to the closing line."""
+    d = tmp_path / "logs"
+    d.mkdir()
+    shutil.copy(SIM / "walk.csv", d / "walk.csv")
+    lines = (SIM / "walk.csv").read_text().splitlines()
+    late = [lines[0]] + [f"{float(row.split(',', 1)[0]) + 1000:.6f},{row.split(',', 1)[1]}" for row in lines[1:]]
+    (d / "late.csv").write_text("\n".join(late) + "\n")
+    truth = SIM / "truth.csv"
+    r = uwb("bench", d / "walk.csv", d / "late.csv", "--site", SITE, "--truth", truth, "--algo", "ils",
+            "--repeat", "1", "--jobs", jobs)
+    assert r.returncode == 1
+    errors = [ln for ln in r.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
+    assert len(errors) == 1 and errors[0].startswith(f"uwb: error: {d / 'late.csv'}: {truth}: found no truth"), errors
