@@ -163,7 +163,7 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
     without epochs is an error, as in the CLI."""
     from uwbcli.io.calibration_file import read_calibration as read_cal
     from uwbcli.io.rangelog import load_range_table
-    from uwbcli.io.site import read_site
+    from uwbcli.io.site import read_site_for_ranges
     from uwbcli.localize import check_smooth, localize_table
 
     method = _method(algo)
@@ -171,7 +171,7 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
     logs = _logs(log)
     site_path = _path(site, "site")
     cal = read_cal(_path(calibration, "calibration")) if calibration is not None else None
-    return track_frame(localize_table(load_range_table(logs, require=True), read_site(site_path), method,
+    return track_frame(localize_table(load_range_table(logs, require=True), read_site_for_ranges(site_path, tag_height), method,
                                       calibration=cal, tag_height=tag_height, smooth=smooth,
                                       source=_log_name(logs)))
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import SAMPLES, run_uwb
+from tests.conftest import DATASETS, SAMPLES, run_uwb
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import read_range_log
 
@@ -56,3 +56,24 @@ def test_a_truth_file_in_mm_is_named(tmp_path) -> None:
     assert warnings[0].endswith("are they in mm? (uwb reads metres)")
     clean = run_uwb(*args, SIM / "truth.csv")
     assert clean.returncode == 0 and b"truth positions" not in clean.stderr
+
+
+LIAS_FAST = DATASETS / "lias-dynamic-fast"  # a real 3D site file without "tag_height"
+
+
+@pytest.mark.parametrize("command", [
+    ("localize", LIAS_FAST / "ranges.csv", "--algo", "ils"),
+    ("bench", LIAS_FAST / "ranges.csv", "--truth", LIAS_FAST / "truth.csv", "--algo", "ils"),
+    ("doctor", LIAS_FAST / "ranges.csv"),
+    ("calibrate", "--from-walk", LIAS_FAST / "ranges.csv"),
+    ("plan",),
+])
+def test_a_3d_site_without_a_tag_height_is_named(command) -> None:
+    """The LIAS dataset's site.json has anchors with z and no tag_height: every stage's one line named no file
+    (`uwb: error: the site's anchors have z but no tag height is known ...`); it names the site file now."""
+    site = LIAS_FAST / "site.json"
+    done = run_uwb(*command, "--site", site)
+    assert done.returncode == 1
+    assert done.stderr.decode().splitlines() == [
+        f"uwb: error: {site}: the site's anchors have z but no tag height is known: add \"tag_height\" to the site "
+        "file or pass --tag-height"]

@@ -60,7 +60,7 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
     CLI's and the API's one home for them."""
     from uwbcli.bench.truth_match import TruthSpec
     from uwbcli.io.calibration_file import read_calibration
-    from uwbcli.io.site import read_site
+    from uwbcli.io.site import read_site_for_ranges
     from uwbcli.io.truth import read_path_csv, read_truth_csv
     from uwbcli.localize.methods import check_smooth_flag
 
@@ -68,7 +68,7 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
     methods = method_names(methods)
     check_repeat(repeat)
     smooth = check_smooth_flag(smooth)
-    site = read_site(site_path)
+    site = read_site_for_ranges(site_path, tag_height)
     calibration = read_calibration(calibration_path) if calibration_path else None
     if truth_path:
         spec = TruthSpec(trajectory=read_truth_csv(truth_path), tolerance_s=max_gap)

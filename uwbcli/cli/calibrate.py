@@ -146,10 +146,10 @@ def _from_walk(walk_path: str, logs: tuple[str, ...], site_path: str, output: st
     from uwbcli.calibrate import calibration_from_walk, join_walk
     from uwbcli.io.calibration_file import write_calibration
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log
-    from uwbcli.io.site import read_site
+    from uwbcli.io.site import read_site_for_ranges
     from uwbcli.io.streams import display_name
 
-    site = read_site(site_path)
+    site = read_site_for_ranges(site_path, tag_height)
     infos = [RangeLogInfo(display_name(p)) for p in (walk_path, *logs)]
     table = join_walk(read_range_log(walk_path, infos[0]),
                       ((i.source, _labelled(read_range_log(p, i), p, point_regex)) for p, i in zip(logs, infos[1:])),

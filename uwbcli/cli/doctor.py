@@ -106,13 +106,13 @@ def command(log_path: str, site_path: str, calibration_path: str | None, tag_hei
     from uwbcli.io.calibration_file import read_calibration
     from uwbcli.io.jsonfile import write_json
     from uwbcli.io.rangelog import RangeLogInfo, read_range_log, require_epochs
-    from uwbcli.io.site import read_site
+    from uwbcli.io.site import read_site_for_ranges
     from uwbcli.io.streams import refuse_input_as_output
 
     refuse_input_as_output("-", [log_path, site_path, calibration_path])  # the report: stdout >> the log
     if json_path:
         refuse_input_as_output(json_path, [log_path, site_path, calibration_path])
-    site = read_site(site_path)
+    site = read_site_for_ranges(site_path, tag_height)
     calibration = read_calibration(calibration_path) if calibration_path else None
     warn_calibration_site(calibration, site_path)  # the table read above, not read again
     info = RangeLogInfo(log_path)

@@ -165,7 +165,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     """
     from uwbcli.cli.progress import solved_then_rows
     from uwbcli.io.many import expand_inputs, output_folder
-    from uwbcli.io.site import read_site
+    from uwbcli.io.site import read_site_for_ranges
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import (
         is_stream,
@@ -192,7 +192,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
     # the site and the calibration read once, here: a bad one is one error (not one per log), stdin read once
-    site = read_site(site_path)
+    site = read_site_for_ranges(site_path, tag_height)
     calibration = None
     if calibration_path:
         from uwbcli.io.calibration_file import read_calibration

@@ -111,7 +111,7 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
 
     from uwbcli.io.jsonfile import write_json
     from uwbcli.io.site import read_site
-    from uwbcli.io.streams import refuse_input_as_output, refuse_shared_output
+    from uwbcli.io.streams import display_name, refuse_input_as_output, refuse_shared_output
     from uwbcli.plan.maps import BoundModel
     from uwbcli.plan.plot import have_matplotlib, write_map
     from uwbcli.plan.run import PlanOptions, plan
@@ -135,9 +135,10 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
         from uwbcli.io.truth import read_truth_csv
         truth = read_truth_csv(at_path, reference_path="--at takes a trajectory t,x,y[,z] (plan has no --path)")
         at = np.vstack([xyz[:, :2] for _, xyz in truth.tracks.values()])
-    h = tag_height if tag_height is not None else site.tag_height
+    # a 3D site's tag height, as every stage checks it (an error naming the site file); a 2D site's bound has none
+    h = site.resolve_tag_height(tag_height, display_name(site_path)) if site.dim == 3 else None
     opts = PlanOptions(room=(0.0, 0.0, room[0], room[1]) if room else None, cell_m=cell,
-                       model=BoundModel(range_sigma, bias, bias_sigma, h if site.dim == 3 else None),  # type: ignore[arg-type]
+                       model=BoundModel(range_sigma, bias, bias_sigma, h),  # type: ignore[arg-type]
                        remove=list(remove), add=[_coords(a) for a in add], suggest=suggest, candidates=cand,
                        candidate_labels=labels, at=at)
     if candidates_path and not suggest:

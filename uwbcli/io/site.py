@@ -143,6 +143,17 @@ def read_site(path: str) -> Site:
     return parse_site(doc, source)
 
 
+def read_site_for_ranges(path: str, tag_height: float | None) -> Site:
+    """:func:`read_site` for a stage that reduces ranges with the tag height (``tag_height`` given, else the
+    site's): checked now, by :meth:`Site.resolve_tag_height`, so that a 3D site without one is an error naming
+    the site file, not a line naming no file from deep inside the run."""
+    from uwbcli.io.streams import display_name
+
+    site = read_site(path)
+    site.resolve_tag_height(tag_height, display_name(path))
+    return site
+
+
 def site_to_dict(site: Site) -> dict[str, Any]:
     doc: dict[str, Any] = {"anchors": {k: list(v) for k, v in site.anchors.items()}}
     if site.reference_points:
