@@ -298,3 +298,27 @@ def test_write_bench_report_never_over_a_range_log(tmp_path):
     assert mcap_log.read_bytes() == before
     api.write_bench_report(result, str(mcap_log), force=True)
     assert api.read_bench_report(str(mcap_log)).index.tolist() == ["ils"]
+
+
+_SITE_WRITERS = {k: v for k, v in _WRITERS.items() if k != "survey -o"} | {
+    "doctor --json": (["doctor", WALK, "--site", SITE], "--json"),
+    "localize -o": (["localize", WALK, "--site", SITE, "--algo", "ils", "--format", "csv"], "-o"),
+}
+
+
+@pytest.mark.parametrize("writer", list(_SITE_WRITERS))
+def test_no_command_but_survey_writes_over_a_site_file(tmp_path, writer):
+    """A site file (the anchors as surveyed by tape or total station: what every stage reads) at a report's,
+    table's or track's path (`calibrate ... -o site.json`, meant cal.json) was replaced, exit 0; now refused like
+    a range log. `uwb survey`, whose output is a site, still replaces one (a re-run)."""
+    args = _SITE_WRITERS[writer][:2]
+    site = tmp_path / "my-site.json"
+    site.write_bytes(SITE.read_bytes())
+    r = run_uwb(*args[0], args[1], site)
+    assert r.returncode == 1 and r.stderr.decode().splitlines()[-1].startswith(
+        f"uwb: error: {site} is a site file; it is not replaced ("), r.stderr.decode()
+    assert site.read_bytes() == SITE.read_bytes()
+    if writer == "plan --json":
+        survey = run_uwb("survey", SAMPLES / "sim" / "walk.mcap", *_FIX, "-q", "-o", site)
+        assert survey.returncode == 0, survey.stderr
+        assert site.read_bytes() != SITE.read_bytes() and b'"uwb survey"' in site.read_bytes()

@@ -55,7 +55,7 @@ def command(logs: tuple[str, ...], output: str, fixes: tuple[str, ...], heights:
     from uwbcli.io.streams import refuse_input_as_output
     from uwbcli.survey import SurveyOptions, parse_assignment, read_inputs, survey
 
-    refuse_input_as_output(output, [*logs, site_path])
+    refuse_input_as_output(output, [*logs, site_path], site=True)  # a site file's writer: it may replace one
 
     try:  # a malformed option value is a usage error (exit 2)
         fixed = _once([parse_assignment(f, "--fix", (2, 3)) for f in fixes], "--fix")

@@ -107,13 +107,14 @@ def _finite_or_null(doc: Any) -> Any:
     return doc
 
 
-def write_json(doc: Any, path: str) -> None:
+def write_json(doc: Any, path: str, *, site: bool = False) -> None:
     """Write ``doc`` with the ``"metadata"`` record of :mod:`uwbcli.io.provenance` added (an object only). A
-    number that is not finite is written ``null`` (valid JSON for every reader; docs/formats.md)."""
+    number that is not finite is written ``null`` (valid JSON for every reader; docs/formats.md). ``site``: the
+    document is a site file, which may replace one (:func:`~uwbcli.io.recording_guard.refuse_replacing_log`)."""
     doc = with_metadata(doc)
     try:
         text = json.dumps(doc, indent=2, allow_nan=False)
     except ValueError:  # a NaN somewhere (rare): the slower walk over the document
         text = json.dumps(_finite_or_null(doc), indent=2, allow_nan=False)
-    with open_text_output(path) as out:
+    with open_text_output(path, site=site) as out:
         out.write(text + "\n")

@@ -1,5 +1,6 @@
 """Nothing the user recorded is replaced by accident: an output whose path holds a ``uwb record`` MCAP or any
-range log (for a writer of range logs: any but an MCAP uwb convert or simulate wrote, a re-run) is refused.
+range log (for a writer of range logs: any but an MCAP uwb convert or simulate wrote, a re-run), or a site file
+(but for ``uwb survey``, which writes sites), is refused.
 
 A recording holds what no other file does (the device's raw lines, the host's receive times): a track or a
 converted log written over it loses them for good; a range log (CSV or MCAP) under a track, a report, a map or a
@@ -20,6 +21,7 @@ files (a FIFO, ``/dev/stdout``) are never read, nor a FIFO waited on.
 from __future__ import annotations
 
 import os
+import re
 import stat
 import struct
 import time
@@ -159,12 +161,18 @@ def _range_log_kind(head: bytes, path: str) -> str | None:
     return "a CSV range log"
 
 
-def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False) -> None:
+_SITE_HEAD = re.compile(rb"\A(?:\xef\xbb\xbf)?\s*\{\s*\"anchors\"\s*:\s*\{")  # a site file's start (docs/formats.md)
+
+
+def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False,
+                         site: bool = False) -> None:
     """Refuse, unless the command was given ``--force``, to write over what ``target`` (the regular file
     ``path`` leads to) holds when that is a recording (named with its modification time) or any range log: a
     CSV or MCAP that reads as one (:func:`_range_log_kind`); one line naming the file. A
     writer of range logs (``range_log`` true: ``convert``, ``simulate``, ``record``) replaces only an MCAP that
-    uwb convert or simulate wrote (a re-run), not a CSV range log, a ROS bag or another tool's MCAP. One read of
+    uwb convert or simulate wrote (a re-run), not a CSV range log, a ROS bag or another tool's MCAP. A site file
+    (a JSON object whose first key is ``"anchors"``: the surveyed anchors every stage reads) is refused too, but
+    to a writer of sites (``site`` true: ``uwb survey``, whose job that is). One read of
     the first :data:`HEAD_BYTES` bytes (an MCAP with no uwb record: its summary too); a missing, unreadable or
     special file is never refused."""
     if _force or path == "-":
@@ -183,5 +191,7 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
     kind = _range_log_kind(head, where)
     if range_log and kind in _RERUN_KINDS:
         kind = None  # a range-log writer's re-run replaces what uwb convert / simulate wrote
+    if kind is None and not site and _SITE_HEAD.match(head):
+        kind = "a site file"
     if kind is not None:
         raise UwbError(f"{path} is {kind}; it is not replaced ({how})")

@@ -175,4 +175,4 @@ def write_site(site: Site, path: str) -> None:
     except UwbError as err:
         raise UwbError(f"not written: a site file uwb could not read ({err.message})", source=err.source,
                        field=err.field) from None
-    write_json(doc, path)
+    write_json(doc, path, site=True)

@@ -196,7 +196,7 @@ def refuse_shared_output(outputs: dict[str, str | None]) -> None:
 
 
 def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], what: str = "output", *,
-                           range_log: bool = False) -> None:
+                           range_log: bool = False, site: bool = False) -> None:
     """An output that is one of the inputs (the same file, by device and inode: links, ``./x`` and ``x`` alike)
     is refused before anything is read or written: one line naming both; so is a recording, and unless the
     output is itself a range log (``range_log``: convert, simulate, record) any range log
@@ -223,7 +223,7 @@ def refuse_input_as_output(output: str | None, inputs: Iterable[str | None], wha
             raise UwbError(f"{what} {out_name} is the input {display_name(path)} (the same file): writing it "
                            "would destroy the input; write elsewhere")
     if output != "-":  # before any work; OutputFile checks again as it opens the output
-        refuse_replacing_log(output, range_log=range_log)
+        refuse_replacing_log(output, range_log=range_log, site=site)
 
 
 def _new_part_file(directory: str) -> tuple[int, str]:
@@ -245,11 +245,11 @@ class OutputFile:
     """A binary output opened by the rule of :func:`output_target`: bytes go to :attr:`handle`; :meth:`commit`
     makes them the file at the path (rename, or copy into a hard-linked file; nothing to do in place), after
     which writing goes on in place; :meth:`close` without a commit leaves the path as it was. A recording at the
-    path, or a range log unless ``range_log`` (the output is one), is refused first
+    path, or a range log unless ``range_log`` (the output is one), a site file unless ``site``, is refused first
     (:func:`~uwbcli.io.recording_guard.refuse_replacing_log`)."""
 
     def __init__(self, path: str, target: OutputTarget | None = None, *, binary: bool = True,
-                 range_log: bool = False) -> None:
+                 range_log: bool = False, site: bool = False) -> None:
         self.path = path
         self.where = target if target is not None else output_target(path)
         self.tmp: str | None = None
@@ -274,7 +274,7 @@ class OutputFile:
                 raise UwbError(f"cannot write: {err.strerror}", source=path) from None
             self.committed = True
             return
-        refuse_replacing_log(path, where.target, range_log=range_log)  # a regular file there, or none
+        refuse_replacing_log(path, where.target, range_log=range_log, site=site)  # a regular file there, or none
         try:
             fd, self.tmp = _new_part_file(os.path.dirname(where.target))
         except OSError as err:
@@ -331,7 +331,7 @@ KeepPartial = bool | Callable[[], bool]
 
 @contextmanager
 def open_binary_output(path: str, *, keep_partial: KeepPartial = False, binary: bool = True,
-                       range_log: bool = False) -> Iterator[BinaryIO]:
+                       range_log: bool = False, site: bool = False) -> Iterator[BinaryIO]:
     """A binary writer for a path or ``-`` (stdout), by the rule of :func:`output_target`: a file is written
     whole (temporary file, then rename or copy), a special file in place.
 
@@ -342,9 +342,9 @@ def open_binary_output(path: str, *, keep_partial: KeepPartial = False, binary: 
     before the first row never replaces an old file with an empty one). For outputs that
     must survive a crash mid-write (``uwb record``), see :class:`OutputFile`'s ``commit`` at the first record.
     Binary output to a terminal is refused (:func:`refuse_binary_to_terminal`) unless ``binary`` is false (text);
-    ``range_log``: the output is a range log (see :class:`OutputFile`).
+    ``range_log``: the output is a range log, ``site`` a site file (see :class:`OutputFile`).
     """
-    out = OutputFile(path, binary=binary, range_log=range_log)
+    out = OutputFile(path, binary=binary, range_log=range_log, site=site)
     try:
         yield out.handle
         out.commit()
@@ -371,13 +371,14 @@ def open_live_binary_output(path: str) -> Iterator[BinaryIO]:
 
 
 @contextmanager
-def open_text_output(path: str, *, keep_partial: KeepPartial = False, range_log: bool = False) -> Iterator[IO[str]]:
+def open_text_output(path: str, *, keep_partial: KeepPartial = False, range_log: bool = False,
+                     site: bool = False) -> Iterator[IO[str]]:
     """A text writer (UTF-8, LF) for a path (see :func:`open_binary_output`) or ``-`` (stdout)."""
     if path == "-":
         yield sys.stdout
         sys.stdout.flush()
         return
-    with open_binary_output(path, keep_partial=keep_partial, binary=False, range_log=range_log) as raw:
+    with open_binary_output(path, keep_partial=keep_partial, binary=False, range_log=range_log, site=site) as raw:
         text = io.TextIOWrapper(raw, encoding="utf-8", newline="\n")
         try:
             yield text
