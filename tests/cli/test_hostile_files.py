@@ -109,7 +109,7 @@ def test_an_endless_line_from_a_pipe_is_refused_in_bounded_memory(tmp_path):
     # space limit that ends as a MemoryError traceback, now one line at line 2
     p = subprocess.run(f"ulimit -v 3000000; (echo t,tag,A0,A1,A2; cat /dev/zero) | {uwb_executable()} localize - "
                        f"--site {SIM / 'site.json'} --algo ils", shell=True, capture_output=True, timeout=60)
-    assert p.returncode == 1 and p.stdout == b"t,tag,x,y,rejected,sx,sy,status\n"  # a live pipe's header at once
+    assert p.returncode == 1 and p.stdout == b""  # no row: no header either (it goes out with the first row)
     assert p.stderr.decode() == "uwb: error: <stdin>:2: a line longer than 64 MiB (no line break): not a CSV row\n"
 
 

@@ -172,3 +172,17 @@ def test_output_that_is_a_directory_and_a_tag_height_on_a_2d_site(uwb, tmp_path)
     r = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "--tag-height", "1")
     assert r.returncode == 1 and b"--tag-height: a tag height needs anchors with z" in r.stderr
     assert b"Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("log", ["", "t,tag,A0,A1,A2\n", "t,tag,A0,A1,A9\n1.0,T0,3.4,7.8,7.8\n"])
+def test_a_log_that_fails_before_its_first_row_writes_nothing_to_stdout(uwb, tmp_path, log):
+    """An empty log, one without rows, or one ranging to an anchor the site lacks: exit 1 as before, and stdout
+    empty, as `-o FILE` is left unwritten (before, stdout got the track's header: `> track.csv` made a header-only
+    track next to the error). A good log's output is unchanged, header first."""
+    bad = tmp_path / "bad.csv"
+    bad.write_text(log)
+    site = SAMPLES / "sim" / "site.json"
+    done = uwb("localize", bad, "--site", site, "--algo", "ils")
+    assert done.returncode == 1 and done.stdout == b"", done.stdout
+    good = uwb("localize", SAMPLES / "sim" / "walk.csv", "--site", site, "--algo", "ils")
+    assert good.returncode == 0 and good.stdout.startswith(b"t,tag,x,y,rejected,sx,sy,status\n1765584000.000691,")

@@ -99,21 +99,27 @@ def _row_template(columns: list[str]) -> tuple[Callable, Callable, str] | None:
 
 
 class CsvTrackWriter:
-    """Rows to CSV; ``flush_each_row`` for live use (a pipe downstream sees each epoch at once)."""
+    """Rows to CSV; ``flush_each_row`` for live use (a pipe downstream sees each epoch at once). The header goes
+    out with the first row (or at :meth:`finish`): a log that fails before its first epoch (empty, a bad header,
+    an anchor the site lacks) leaves stdout empty, as it leaves ``-o FILE`` unwritten, not a header-only track."""
 
     def __init__(self, out: IO[str], columns: list[str], flush_each_row: bool = False) -> None:
         self._out = out
         self.columns = list(columns)
         self._flush = flush_each_row
         self._writer = csv.writer(out, lineterminator="\n")
-        self._writer.writerow(self.columns)
+        self._header = True  # still to write
         self._cells = [(c, _cell_formatter(c)) for c in self.columns]
         self._fast = _row_template(self.columns)
         self._safe: dict[Any, None] = {}  # text cells seen that need no CSV quoting
-        if flush_each_row:
-            out.flush()
+
+    def _write_header(self) -> None:
+        self._header = False
+        self._writer.writerow(self.columns)
 
     def write(self, row: dict[str, Any]) -> None:
+        if self._header:
+            self._write_header()
         fast = self._fast
         if fast is not None:  # the common row: every number finite, text that needs no quoting
             get, ok, template = fast
@@ -145,6 +151,8 @@ class CsvTrackWriter:
         import numpy as np
 
         n = len(block["t"])
+        if self._header and n:
+            self._write_header()
         if n > WRITE_BLOCK_ROWS:  # a whole log's block (--smooth) in slices: its text temporaries stay bounded
             flush, self._flush = self._flush, False
             try:
@@ -205,6 +213,8 @@ class CsvTrackWriter:
         self._out.flush()
 
     def finish(self) -> None:
+        if self._header:  # a track of no row is still a CSV with its header
+            self._write_header()
         self._out.flush()
 
 
