@@ -70,7 +70,9 @@ def test_a_calibration_table_for_another_tag_is_an_error_everywhere(uwb, tmp_pat
         p = uwb(*args, "--site", site, "--calibration", other)
         assert p.returncode == 1, (args, p.stderr.decode())
         errors = [ln for ln in p.stderr.decode().splitlines() if ln.startswith("uwb: error:")]
-        assert errors == [expected] and b"warning" not in p.stderr, args  # -o DIR/: before the closing line
+        many = str(args[-1]).endswith("/")  # -o DIR/: the log it failed for named first, before the closing line
+        want = expected.replace("uwb: error: ", f"uwb: error: {log}: ") if many else expected
+        assert errors == [want] and b"warning" not in p.stderr, args
         assert not out.exists() and not (tmp_path / "many" / "walk.csv").exists()
 
 
