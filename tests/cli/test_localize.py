@@ -186,3 +186,22 @@ def test_a_log_that_fails_before_its_first_row_writes_nothing_to_stdout(uwb, tmp
     assert done.returncode == 1 and done.stdout == b"", done.stdout
     good = uwb("localize", SAMPLES / "sim" / "walk.csv", "--site", site, "--algo", "ils")
     assert good.returncode == 0 and good.stdout.startswith(b"t,tag,x,y,rejected,sx,sy,status\n1765584000.000691,")
+
+
+@pytest.mark.parametrize("method, unused", [
+    ("ils", ["--accel-psd", "--bias-walk", "--gate"]),
+    ("ekf", ["--bias-walk"]),
+    ("selfcal", ["--bias-walk", "--gate"]),
+    ("ekf-c", []),
+])
+def test_a_tuning_option_the_method_does_not_use_is_warned(uwb, method, unused):
+    """`--accel-psd 3` with ils (or `--bias-walk` with ekf, `--gate` with selfcal) changed nothing, byte for byte,
+    and said nothing; --robust on a filter was already warned. Each unused option given is now one warning, and the
+    track is still what the method gives without it."""
+    args = ["localize", SAMPLES / "sim" / "walk.csv", "--site", SAMPLES / "sim" / "site.json", "--algo", method]
+    done = uwb(*args, "--accel-psd", "3", "--gate", "2", "--bias-walk", "0.1")
+    assert done.returncode == 0, done.stderr
+    warned = [ln.split(":")[2].strip() for ln in done.stderr.decode().splitlines() if "does not use it" in ln]
+    assert warned == unused
+    if unused == ["--accel-psd", "--bias-walk", "--gate"]:  # every option unused: the same track
+        assert done.stdout == uwb(*args).stdout

@@ -193,6 +193,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
              "is --gate)")
     # the site and the calibration read once, here: a bad one is one error (not one per log), stdin read once
     site = read_site_for_ranges(site_path, tag_height)
+    _warn_unused_tuning(method, site, tuning)
     calibration = None
     if calibration_path:
         from uwbcli.io.calibration_file import read_calibration
@@ -309,6 +310,29 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     print_summary(loc.summary, time.perf_counter() - start, note)
     if stopped is not None:
         raise stopped
+
+
+_MOTION_OPTIONS = ("accel_psd", "velocity_sigma", "gate")  # the constant-velocity model's (filters; selfcal: q)
+_BIAS_OPTIONS = ("bias_prior", "bias_sigma", "bias_walk")  # a bias state's (ekf-c, ckf-c, ekf-ec)
+
+
+def _warn_unused_tuning(method: str, site: Any, tuning: Tuning) -> None:
+    """One warning per tuning option given on the command line that ``method`` does not use (its track is the
+    same whatever the value), as ``--robust`` on a filter is warned: a value that changes nothing is not taken
+    for one that did."""
+    from click.core import ParameterSource
+
+    from uwbcli.localize.methods import track_columns
+
+    family = method_family(method)
+    unused = {"model-free": _MOTION_OPTIONS + _BIAS_OPTIONS, "batch": _MOTION_OPTIONS[1:] + _BIAS_OPTIONS}.get(family)
+    if unused is None:  # a filter: the bias options need a bias state
+        has_bias = any(c == "bias" or c.startswith("bias_") for c in track_columns(method, site, tuning))
+        unused = () if has_bias else _BIAS_OPTIONS
+    ctx = click.get_current_context()
+    for flag in [p.opts[0] for p in ctx.command.params  # given on the command line, not defaults
+                 if p.name in unused and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE]:
+        warn(f"{flag}: {method} does not use it; the track is the same without it")
 
 
 def _warn_missing(channels: list[tuple[str, str]]) -> None:
