@@ -171,7 +171,8 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
     logs = _logs(log)
     site_path = _path(site, "site")
     cal = read_cal(_path(calibration, "calibration")) if calibration is not None else None
-    return track_frame(localize_table(load_range_table(logs, require=True), read_site_for_ranges(site_path, tag_height), method,
+    site_read = read_site_for_ranges(site_path, tag_height)
+    return track_frame(localize_table(load_range_table(logs, require=True), site_read, method,
                                       calibration=cal, tag_height=tag_height, smooth=smooth,
                                       source=_log_name(logs)))
 
