@@ -77,3 +77,18 @@ def test_a_3d_site_without_a_tag_height_is_named(command) -> None:
     assert done.stderr.decode().splitlines() == [
         f"uwb: error: {site}: the site's anchors have z but no tag height is known: add \"tag_height\" to the site "
         "file or pass --tag-height"]
+
+
+@pytest.mark.parametrize("command", [("localize", "--algo", "ils"), ("convert", "-o", "-"), ("doctor",)])
+def test_a_track_given_as_a_range_log_is_named_a_track(tmp_path, command) -> None:
+    """A CSV track where a range log belongs read its x, y, ... columns as anchors: `track.csv:2: status: 'ok' is
+    not a number`, a line about a column no range log has. It says what the file is now."""
+    track = tmp_path / "track.csv"
+    made = run_uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", track)
+    assert made.returncode == 0, made.stderr
+    args = [command[0], track, *command[1:]] + ([] if command[0] == "convert" else ["--site", SIM / "site.json"])
+    done = run_uwb(*args)
+    assert done.returncode == 1 and done.stdout == b""
+    assert done.stderr.decode().splitlines() == [
+        f"uwb: error: {track}:1: a track (uwb localize's output: t,tag,x,y,...,status), not a range log: give the "
+        "range log it was made from"]

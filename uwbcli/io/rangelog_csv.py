@@ -92,6 +92,9 @@ def csv_layout(header: list[str], source: str) -> CsvLayout:
         header[0] = header[0][1:]
     if header[:2] != ["t", "tag"]:
         raise UwbError(f"header must start with 't,tag', found {','.join(header[:2])!r}", source=source, line=1)
+    if header[2:4] == ["x", "y"] and header[-1] == "status":  # docs/formats.md's track: t,tag,x,y,...,status
+        raise UwbError("a track (uwb localize's output: t,tag,x,y,...,status), not a range log: give the range log "
+                       "it was made from", source=source, line=1)
     has_point = len(header) > 2 and header[2] == "point"
     has_raw = header[-1] == "raw"
     anchor_cols = header[2 + has_point: len(header) - has_raw]
