@@ -92,3 +92,17 @@ def test_a_track_given_as_a_range_log_is_named_a_track(tmp_path, command) -> Non
     assert done.stderr.decode().splitlines() == [
         f"uwb: error: {track}:1: a track (uwb localize's output: t,tag,x,y,...,status), not a range log: give the "
         "range log it was made from"]
+
+
+def test_info_says_a_bench_mcap_is_not_a_range_log(tmp_path) -> None:
+    """`uwb info report.mcap` (bench --mcap) said `mcap, 0 epochs, 0.000 s` over empty tables, exit 0, as if the
+    log had lost its ranges; it says what the file is now."""
+    report = tmp_path / "report.mcap"
+    done = run_uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo",
+                   "ils", "--repeat", "1", "--mcap", report)
+    assert done.returncode == 0, done.stderr
+    info = run_uwb("info", report)
+    assert info.returncode == 0
+    assert info.stdout.decode().splitlines()[:2] == [
+        f"{report}: mcap, 0 epochs, 0.000 s",
+        "  not a range log: a `uwb bench --mcap` file (every method's track and the truth, for Foxglove)"]
