@@ -49,3 +49,14 @@ def test_one_candidate_row_is_enough_and_a_trajectory_is_pointed_to_at(tmp_path)
     assert [s["position"] for s in json.loads(out.read_text())["suggestions"]] == [[5.0, 9.0]]
     line = one_error(run_uwb("plan", "--site", SITE, "--candidates", SAMPLES / "sim" / "truth.csv"))
     assert line.endswith("this is a trajectory, not candidate positions (evaluate at it with --at)")
+
+
+def test_a_map_suffix_that_names_no_image_format_is_refused_before_the_work(tmp_path):
+    """`uwb plan --site lias.json --suggest 4 --bias per_channel -o map.txt` computed for 3.7 s, printed its whole
+    report on stdout, then failed on the suffix (exit 1): a script reading stdout took the report for a result.
+    The suffix is checked first (1.0 s here, the imports): one line, nothing on stdout, no file."""
+    out = tmp_path / "map.txt"
+    done = run_uwb("plan", "--site", SAMPLES / "sim" / "site.json", "--suggest", "1", "-o", out)
+    assert done.returncode == 1 and done.stdout == b"" and not out.exists()
+    assert done.stderr.decode().splitlines() == [
+        f"uwb: error: {out}: cannot tell an image format from the suffix .txt (png, svg, pdf)"]

@@ -113,13 +113,15 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
     from uwbcli.io.site import read_site
     from uwbcli.io.streams import display_name, refuse_input_as_output, refuse_shared_output
     from uwbcli.plan.maps import BoundModel
-    from uwbcli.plan.plot import have_matplotlib, write_map
+    from uwbcli.plan.plot import have_matplotlib, map_format, write_map
     from uwbcli.plan.run import PlanOptions, plan
 
     refuse_shared_output({"-o": output, "--json": json_path})  # a PNG and JSON in one file or stream
     refuse_input_as_output(output, [site_path, candidates_path, at_path], what="-o")
     refuse_input_as_output("-", [site_path, candidates_path, at_path])  # the report on stdout (`>> site.json`)
     refuse_input_as_output(json_path, [site_path, candidates_path, at_path], what="--json")
+    if output and have_matplotlib():
+        map_format(output)  # a suffix that names no image format: refused before the bound is computed
     site = read_site(site_path)
     cand, labels = None, None
     if candidates_path:

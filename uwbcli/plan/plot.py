@@ -19,19 +19,27 @@ def have_matplotlib() -> bool:
     return True
 
 
-def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchors: np.ndarray,
-              anchor_ids: Sequence[str], added: np.ndarray, title: str) -> None:
-    """A heat map of ``bound`` (ny, nx) over the cell centres x, y; the format from the suffix (png, svg, pdf).
-    Drawn on a :class:`~matplotlib.figure.Figure` directly: the global backend is left alone."""
+def map_format(path: str) -> str:
+    """The image format of the map at ``path``, from its suffix (none: png); one matplotlib cannot write is a
+    :class:`UwbError` naming the file (the CLI asks before the bound is computed, as other outputs are checked)."""
     import os
 
     from matplotlib.figure import Figure
 
-
-    fig = Figure(figsize=(7, 5.5), dpi=110)
     fmt = os.path.splitext(path)[1].lower().lstrip(".") or "png"
-    if fmt not in fig.canvas.get_supported_filetypes():
+    if fmt not in Figure().canvas.get_supported_filetypes():
         raise UwbError(f"cannot tell an image format from the suffix .{fmt} (png, svg, pdf)", source=path)
+    return fmt
+
+
+def write_map(path: str, x: np.ndarray, y: np.ndarray, bound: np.ndarray, anchors: np.ndarray,
+              anchor_ids: Sequence[str], added: np.ndarray, title: str) -> None:
+    """A heat map of ``bound`` (ny, nx) over the cell centres x, y; the format from the suffix (png, svg, pdf).
+    Drawn on a :class:`~matplotlib.figure.Figure` directly: the global backend is left alone."""
+    from matplotlib.figure import Figure
+
+    fmt = map_format(path)
+    fig = Figure(figsize=(7, 5.5), dpi=110)
     ax = fig.subplots()
     dx = (x[1] - x[0]) if len(x) > 1 else 1.0
     dy = (y[1] - y[0]) if len(y) > 1 else 1.0
