@@ -108,6 +108,8 @@ def test_info_counts_the_anchor_ranges(uwb, sim6: Path) -> None:
     (["walk.mcap", "--fix", "A9=1,2"], "--fix names anchor(s) A9"),
     (["walk.mcap", "--no-walk"], "no anchor-anchor ranges"),
     (["walk.mcap", "--fix", "A0=0,0"], "a walk alone needs >= 3 anchors"),
+    # three on one line (the LIAS site's A0, A1, A2 along its north wall): said "needs >= 3 ... known: A0, A1, A2"
+    (["walk.mcap", "--fix", "A0=0,0", "--fix", "A1=5,0.01", "--fix", "A2=10,0"], "known: A0, A1, A2 (collinear)"),
     (["walk.mcap", "--height", "A7=2"], "--height names anchor(s) A7"),
 ])
 def test_bad_input_is_one_line_and_exit_1(uwb, sim6: Path, args: list[str], message: str, tmp_path: Path) -> None:

@@ -319,8 +319,10 @@ def _walk_stage(inp: SurveyInputs, ids: list[str], xy: np.ndarray, free: np.ndar
                        f"channel's bias and scale need ({len(inp.walk)} epochs); record a longer walk")
     has = np.isfinite(xy).all(axis=1)
     if int(has.sum()) < 3 or observe.collinear(xy[has]):
+        known = ", ".join(a for a, h in zip(ids, has) if h) or "none"
+        why = f"known: {known} (collinear)" if int(has.sum()) >= 3 else f"known: {known}"
         raise UwbError(f"a walk alone needs >= 3 anchors at known coordinates, not collinear (--fix), or "
-                       f"anchor-anchor ranges; known: {', '.join(a for a, h in zip(ids, has) if h) or 'none'}")
+                       f"anchor-anchor ranges; {why}")
     tuning = opts.tuning
     work.plan(("start", sum(joint.start_weights(data, has))), ("joint fit", sum(w for _, w in joint.joint_steps())))
     start = joint.start_anchors(data, np.nan_to_num(xy, nan=0.0) if has.all() else np.where(has[:, None], xy, 0.0),
