@@ -205,3 +205,17 @@ def test_a_tuning_option_the_method_does_not_use_is_warned(uwb, method, unused):
     assert warned == unused
     if unused == ["--accel-psd", "--bias-walk", "--gate"]:  # every option unused: the same track
         assert done.stdout == uwb(*args).stdout
+
+
+@pytest.mark.parametrize("fmt", ["tum", "ros2", "ros1"])
+def test_a_ros_or_tum_format_into_a_folder_is_a_usage_error(uwb, tmp_path, fmt):
+    """`uwb localize a.mcap b.mcap --format tum -o tracks/` wrote CSV tracks named tracks/a.tum (a `t,tag,x,y`
+    header, 601 lines: no TUM reader or evo takes it), `--format ros2` CSV named .ros2, exit 0. The folder form
+    writes csv or mcap; the others are one log's (-o FILE), a usage error now, nothing written."""
+    sim = SAMPLES / "sim"
+    out = tmp_path / "tracks"
+    done = uwb("localize", sim / "walk.mcap", sim / "calibration" / "calibration.mcap", "--site", sim / "site.json",
+               "--algo", "ils", "--format", fmt, "-o", f"{out}/")
+    assert done.returncode == 2, done.stderr
+    assert f"--format {fmt} writes one log's track (-o FILE)".encode() in done.stderr
+    assert not out.exists() or not any(out.iterdir())

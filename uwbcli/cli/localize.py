@@ -373,6 +373,9 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
     from uwbcli.localize.files import localize_file
 
     fmt = choose_format("", fmt)
+    if fmt in ("ros2", "ros1", "tum"):  # localize_file writes CSV or MCAP: these were CSV under a .tum name
+        raise click.UsageError(f"--format {fmt} writes one log's track (-o FILE); with -o DIR/ each track is csv "
+                               "or mcap")
     refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
     outputs = output_paths(inputs, folder, fmt, read)
     job = replace(job, fmt=fmt)
