@@ -219,3 +219,12 @@ def test_a_ros_or_tum_format_into_a_folder_is_a_usage_error(uwb, tmp_path, fmt):
     assert done.returncode == 2, done.stderr
     assert f"--format {fmt} writes one log's track (-o FILE)".encode() in done.stderr
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_solve_z_on_a_2d_site_says_the_site_is_2d(uwb):
+    """`--solve-z` on the simulated (2D) site said `their z spread 0.00 m (below 0.3 m: coplanar anchors ...)`, as
+    if the anchors had heights that happened to be equal."""
+    sim = SAMPLES / "sim"
+    done = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "--solve-z")
+    assert done.returncode == 1 and done.stdout == b""
+    assert done.stderr.decode() == "uwb: error: --solve-z: needs anchors with z (the site's anchors are 2D)\n"

@@ -40,7 +40,7 @@ from uwbcli.cli.common import (
 )
 from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
-from uwbcli.errors import reader_left
+from uwbcli.errors import UwbError, reader_left
 
 if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
@@ -193,6 +193,8 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
              "is --gate)")
     # the site and the calibration read once, here: a bad one is one error (not one per log), stdin read once
     site = read_site_for_ranges(site_path, tag_height)
+    if solve_z and site.dim == 2:  # (ils.py would say "their z spread 0.00 m": a 2D site has no z at all)
+        raise UwbError("needs anchors with z (the site's anchors are 2D)", field="--solve-z")
     _warn_unused_tuning(method, site, tuning)
     calibration = None
     if calibration_path:
