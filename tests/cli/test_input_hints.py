@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import SAMPLES, run_uwb
+from tests.conftest import DATASETS, SAMPLES, run_uwb
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import read_range_log
 
@@ -56,3 +56,53 @@ def test_a_truth_file_in_mm_is_named(tmp_path) -> None:
     assert warnings[0].endswith("are they in mm? (uwb reads metres)")
     clean = run_uwb(*args, SIM / "truth.csv")
     assert clean.returncode == 0 and b"truth positions" not in clean.stderr
+
+
+LIAS_FAST = DATASETS / "lias-dynamic-fast"  # a real 3D site file without "tag_height"
+
+
+@pytest.mark.parametrize("command", [
+    ("localize", LIAS_FAST / "ranges.csv", "--algo", "ils"),
+    ("bench", LIAS_FAST / "ranges.csv", "--truth", LIAS_FAST / "truth.csv", "--algo", "ils"),
+    ("doctor", LIAS_FAST / "ranges.csv"),
+    ("calibrate", "--from-walk", LIAS_FAST / "ranges.csv"),
+    ("plan",),
+])
+def test_a_3d_site_without_a_tag_height_is_named(command) -> None:
+    """The LIAS dataset's site.json has anchors with z and no tag_height: every stage's one line named no file
+    (`uwb: error: the site's anchors have z but no tag height is known ...`); it names the site file now."""
+    site = LIAS_FAST / "site.json"
+    done = run_uwb(*command, "--site", site)
+    assert done.returncode == 1
+    assert done.stderr.decode().splitlines() == [
+        f"uwb: error: {site}: the site's anchors have z but no tag height is known: add \"tag_height\" to the site "
+        "file or pass --tag-height"]
+
+
+@pytest.mark.parametrize("command", [("localize", "--algo", "ils"), ("convert", "-o", "-"), ("doctor",)])
+def test_a_track_given_as_a_range_log_is_named_a_track(tmp_path, command) -> None:
+    """A CSV track where a range log belongs read its x, y, ... columns as anchors: `track.csv:2: status: 'ok' is
+    not a number`, a line about a column no range log has. It says what the file is now."""
+    track = tmp_path / "track.csv"
+    made = run_uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", track)
+    assert made.returncode == 0, made.stderr
+    args = [command[0], track, *command[1:]] + ([] if command[0] == "convert" else ["--site", SIM / "site.json"])
+    done = run_uwb(*args)
+    assert done.returncode == 1 and done.stdout == b""
+    assert done.stderr.decode().splitlines() == [
+        f"uwb: error: {track}:1: a track (uwb localize's output: t,tag,x,y,...,status), not a range log: give the "
+        "range log it was made from"]
+
+
+def test_info_says_a_bench_mcap_is_not_a_range_log(tmp_path) -> None:
+    """`uwb info report.mcap` (bench --mcap) said `mcap, 0 epochs, 0.000 s` over empty tables, exit 0, as if the
+    log had lost its ranges; it says what the file is now."""
+    report = tmp_path / "report.mcap"
+    done = run_uwb("bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo",
+                   "ils", "--repeat", "1", "--mcap", report)
+    assert done.returncode == 0, done.stderr
+    info = run_uwb("info", report)
+    assert info.returncode == 0
+    assert info.stdout.decode().splitlines()[:2] == [
+        f"{report}: mcap, 0 epochs, 0.000 s",
+        "  not a range log: a `uwb bench --mcap` file (every method's track and the truth, for Foxglove)"]

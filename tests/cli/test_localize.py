@@ -172,3 +172,59 @@ def test_output_that_is_a_directory_and_a_tag_height_on_a_2d_site(uwb, tmp_path)
     r = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "--tag-height", "1")
     assert r.returncode == 1 and b"--tag-height: a tag height needs anchors with z" in r.stderr
     assert b"Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("log", ["", "t,tag,A0,A1,A2\n", "t,tag,A0,A1,A9\n1.0,T0,3.4,7.8,7.8\n"])
+def test_a_log_that_fails_before_its_first_row_writes_nothing_to_stdout(uwb, tmp_path, log):
+    """An empty log, one without rows, or one ranging to an anchor the site lacks: exit 1 as before, and stdout
+    empty, as `-o FILE` is left unwritten (before, stdout got the track's header: `> track.csv` made a header-only
+    track next to the error). A good log's output is unchanged, header first."""
+    bad = tmp_path / "bad.csv"
+    bad.write_text(log)
+    site = SAMPLES / "sim" / "site.json"
+    done = uwb("localize", bad, "--site", site, "--algo", "ils")
+    assert done.returncode == 1 and done.stdout == b"", done.stdout
+    good = uwb("localize", SAMPLES / "sim" / "walk.csv", "--site", site, "--algo", "ils")
+    assert good.returncode == 0 and good.stdout.startswith(b"t,tag,x,y,rejected,sx,sy,status\n1765584000.000691,")
+
+
+@pytest.mark.parametrize("method, unused", [
+    ("ils", ["--accel-psd", "--bias-walk", "--gate"]),
+    ("ekf", ["--bias-walk"]),
+    ("selfcal", ["--bias-walk", "--gate"]),
+    ("ekf-c", []),
+])
+def test_a_tuning_option_the_method_does_not_use_is_warned(uwb, method, unused):
+    """`--accel-psd 3` with ils (or `--bias-walk` with ekf, `--gate` with selfcal) changed nothing, byte for byte,
+    and said nothing; --robust on a filter was already warned. Each unused option given is now one warning, and the
+    track is still what the method gives without it."""
+    args = ["localize", SAMPLES / "sim" / "walk.csv", "--site", SAMPLES / "sim" / "site.json", "--algo", method]
+    done = uwb(*args, "--accel-psd", "3", "--gate", "2", "--bias-walk", "0.1")
+    assert done.returncode == 0, done.stderr
+    warned = [ln.split(":")[2].strip() for ln in done.stderr.decode().splitlines() if "does not use it" in ln]
+    assert warned == unused
+    if unused == ["--accel-psd", "--bias-walk", "--gate"]:  # every option unused: the same track
+        assert done.stdout == uwb(*args).stdout
+
+
+@pytest.mark.parametrize("fmt", ["tum", "ros2", "ros1"])
+def test_a_ros_or_tum_format_into_a_folder_is_a_usage_error(uwb, tmp_path, fmt):
+    """`uwb localize a.mcap b.mcap --format tum -o tracks/` wrote CSV tracks named tracks/a.tum (a `t,tag,x,y`
+    header, 601 lines: no TUM reader or evo takes it), `--format ros2` CSV named .ros2, exit 0. The folder form
+    writes csv or mcap; the others are one log's (-o FILE), a usage error now, nothing written."""
+    sim = SAMPLES / "sim"
+    out = tmp_path / "tracks"
+    done = uwb("localize", sim / "walk.mcap", sim / "calibration" / "calibration.mcap", "--site", sim / "site.json",
+               "--algo", "ils", "--format", fmt, "-o", f"{out}/")
+    assert done.returncode == 2, done.stderr
+    assert f"--format {fmt} writes one log's track (-o FILE)".encode() in done.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_solve_z_on_a_2d_site_says_the_site_is_2d(uwb):
+    """`--solve-z` on the simulated (2D) site said `their z spread 0.00 m (below 0.3 m: coplanar anchors ...)`, as
+    if the anchors had heights that happened to be equal."""
+    sim = SAMPLES / "sim"
+    done = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "--solve-z")
+    assert done.returncode == 1 and done.stdout == b""
+    assert done.stderr.decode() == "uwb: error: --solve-z: needs anchors with z (the site's anchors are 2D)\n"

@@ -40,7 +40,7 @@ from uwbcli.cli.common import (
 )
 from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
-from uwbcli.errors import reader_left
+from uwbcli.errors import UwbError, reader_left
 
 if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
@@ -165,7 +165,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     """
     from uwbcli.cli.progress import solved_then_rows
     from uwbcli.io.many import expand_inputs, output_folder
-    from uwbcli.io.site import read_site
+    from uwbcli.io.site import read_site_for_ranges
     from uwbcli.io.stops import Stopped, interruption, signal_of, writing
     from uwbcli.io.streams import (
         is_stream,
@@ -192,7 +192,10 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         warn(f"--robust: {method} is a filter; the loss is used for its first fix only (its outlier defence "
              "is --gate)")
     # the site and the calibration read once, here: a bad one is one error (not one per log), stdin read once
-    site = read_site(site_path)
+    site = read_site_for_ranges(site_path, tag_height)
+    if solve_z and site.dim == 2:  # (ils.py would say "their z spread 0.00 m": a 2D site has no z at all)
+        raise UwbError("needs anchors with z (the site's anchors are 2D)", field="--solve-z")
+    _warn_unused_tuning(method, site, tuning)
     calibration = None
     if calibration_path:
         from uwbcli.io.calibration_file import read_calibration
@@ -311,6 +314,29 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
         raise stopped
 
 
+_MOTION_OPTIONS = ("accel_psd", "velocity_sigma", "gate")  # the constant-velocity model's (filters; selfcal: q)
+_BIAS_OPTIONS = ("bias_prior", "bias_sigma", "bias_walk")  # a bias state's (ekf-c, ckf-c, ekf-ec)
+
+
+def _warn_unused_tuning(method: str, site: Any, tuning: Tuning) -> None:
+    """One warning per tuning option given on the command line that ``method`` does not use (its track is the
+    same whatever the value), as ``--robust`` on a filter is warned: a value that changes nothing is not taken
+    for one that did."""
+    from click.core import ParameterSource
+
+    from uwbcli.localize.methods import track_columns
+
+    family = method_family(method)
+    unused = {"model-free": _MOTION_OPTIONS + _BIAS_OPTIONS, "batch": _MOTION_OPTIONS[1:] + _BIAS_OPTIONS}.get(family)
+    if unused is None:  # a filter: the bias options need a bias state
+        has_bias = any(c == "bias" or c.startswith("bias_") for c in track_columns(method, site, tuning))
+        unused = () if has_bias else _BIAS_OPTIONS
+    ctx = click.get_current_context()
+    for flag in [p.opts[0] for p in ctx.command.params  # given on the command line, not defaults
+                 if p.name in unused and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE]:
+        warn(f"{flag}: {method} does not use it; the track is the same without it")
+
+
 def _warn_missing(channels: list[tuple[str, str]]) -> None:
     """One line for the channels the calibration table lacks, if any (model.calibration: loaded only then)."""
     if channels:
@@ -349,6 +375,9 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
     from uwbcli.localize.files import localize_file
 
     fmt = choose_format("", fmt)
+    if fmt in ("ros2", "ros1", "tum"):  # localize_file writes CSV or MCAP: these were CSV under a .tum name
+        raise click.UsageError(f"--format {fmt} writes one log's track (-o FILE); with -o DIR/ each track is csv "
+                               "or mcap")
     refuse_unless_mcap(fmt, "mcap_compression", "foxglove")
     outputs = output_paths(inputs, folder, fmt, read)
     job = replace(job, fmt=fmt)
