@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.conftest import run_uwb
 from uwbcli.io.rangelog import load_range_table
@@ -186,7 +187,7 @@ def test_simulate_and_bench_take_the_preset(uwb, tmp_path):
                                    "spike_m": 10.0}
     assert uwb("simulate", "--scenario", "high-anchors", "--anchors", "5", "-d", tmp_path).returncode == 2
     r = uwb("simulate", "--near-zero", "A9:0.1", "-d", tmp_path / "fresh")
-    assert r.returncode == 1 and b"unknown anchor 'A9'" in r.stderr
+    assert r.returncode == 2 and b"--near-zero: unknown anchor 'A9'" in r.stderr
     r = uwb("bench", "--simulate", "--scenario", "high-anchors", "--algo", "ils", "--repeat", "1", "--json", "-")
     assert r.returncode == 0, r.stderr
     assert "high-anchors" in r.stdout.decode()
@@ -209,10 +210,23 @@ def test_a_misplaced_anchor_moves_in_the_site_file_only(uwb, tmp_path):
     assert faults == [{"kind": "misplaced", "anchor": "A2", "dx_m": 0.4, "dy_m": -0.25}]
 
 
+@pytest.mark.parametrize("option,value", [("--near-zero", "A9:0.1"), ("--spike-burst", "A9:1:2"),
+                                          ("--blocked", "A9:20:40"), ("--stale", "A9:1:2"), ("--swap", "A0,A9"),
+                                          ("--misplace", "A9:0.4,0")])
+def test_a_fault_on_an_anchor_the_site_lacks_is_a_usage_error_naming_the_option(uwb, tmp_path, option, value):
+    """It was the scenario's error (exit 1) naming its fault ("blocked anchor: unknown anchor 'A9'"), not the
+    option; with --scenario too. Nothing is written."""
+    for preset in ((), ("--scenario", "high-anchors")):
+        r = uwb("simulate", "-d", tmp_path / "out", *preset, option, value)
+        assert r.returncode == 2, r.stderr
+        assert f"Invalid value for {option}: unknown anchor 'A9' (anchors: A0, A1, A2" in r.stderr.decode()
+        assert not (tmp_path / "out").exists()
+
+
 def test_misplace_needs_a_known_anchor_and_two_offsets(uwb, tmp_path):
     r = uwb("simulate", "-d", tmp_path, "--misplace", "A1:0.4")
     assert r.returncode == 2 and b"--misplace" in r.stderr
     r = uwb("simulate", "-d", tmp_path, "--misplace", "A7:0.4,0")
-    assert r.returncode == 1 and r.stderr.decode().startswith("uwb: error: misplaced anchor: unknown anchor 'A7'")
+    assert r.returncode == 2 and "Invalid value for --misplace: unknown anchor 'A7'" in r.stderr.decode()
     r = uwb("simulate", "-d", tmp_path, "--mode", "calibration", "--misplace", "A1:0.4,0")
     assert r.returncode == 2  # a fault: walks only

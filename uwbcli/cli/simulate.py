@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING, get_args
 
 import click
@@ -50,6 +52,26 @@ def _num(text: str, name: str) -> float:
         return parse_finite(text, minimum=-MAX_SECONDS, maximum=MAX_SECONDS)
     except ValueError as err:
         raise click.BadParameter(str(err), param_hint=name) from None
+
+
+# a fault's name in the scenario's errors (UwbError.field: simulate/scenario.py) -> the option that gave it
+_FAULT_OPTIONS = {"near-zero ranges": "--near-zero", "spike burst": "--spike-burst", "stale ranges": "--stale",
+                  "blocked anchor": "--blocked", "swapped anchors": "--swap", "misplaced anchor": "--misplace"}
+
+
+@contextmanager
+def _fault_options() -> Iterator[None]:
+    """A fault option naming an anchor the site lacks is a usage error naming the option (exit 2), not the
+    scenario's error (exit 1) naming its fault."""
+    from uwbcli.errors import UwbError
+
+    try:
+        yield
+    except UwbError as err:
+        option = _FAULT_OPTIONS.get(err.field or "")
+        if option is None:
+            raise
+        raise click.BadParameter(err.message, param_hint=option) from None
 
 
 def faults_from_options(near_zero: tuple[str, ...], spike_burst: tuple[str, ...], blocked: tuple[str, ...],
@@ -242,11 +264,12 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
                 given[0], given[0]).replace("_", "-")
             raise click.UsageError(f"{flag} cannot be combined with --scenario {preset} (the scenario fixes the "
                                    "anchors and the channel errors)")
-        scn = scenario_preset(preset, tags=[f"T{k}" for k in range(tag_count)], rate_hz=rate, duration_s=duration,
-                              speed_mps=speed, nlos_rate=nlos_rate, nlos_mean_m=nlos_mean, dropout_rate=dropout,
-                              epoch_loss_rate=epoch_loss, time_jitter_s=jitter, seed=seed,
-                              **({"t0": start_s} if start_s is not None else {}),
-                              **faults)
+        with _fault_options():
+            scn = scenario_preset(preset, tags=[f"T{k}" for k in range(tag_count)], rate_hz=rate, duration_s=duration,
+                                  speed_mps=speed, nlos_rate=nlos_rate, nlos_mean_m=nlos_mean, dropout_rate=dropout,
+                                  epoch_loss_rate=epoch_loss, time_jitter_s=jitter, seed=seed,
+                                  **({"t0": start_s} if start_s is not None else {}),
+                                  **faults)
         _write(scn, mode, out_dir, log_format, output, seed, points, epochs_per_point, aa, mcap_compression, force)
         return
 
@@ -260,10 +283,11 @@ def command(ctx: click.Context, out_dir: str, mode: SimMode, log_format: LogForm
         raise click.UsageError("--tag-height needs --anchor-height (a 3D site)")
     tags = [f"T{k}" for k in range(tag_count)]
     w, h = room
-    scn = Scenario(anchors=anchors, tags=tags, rate_hz=rate, duration_s=duration, speed_mps=speed,
-                   loop=(0.2 * w, 0.19 * h, 0.8 * w, 0.69 * h), nlos_rate=nlos_rate, nlos_mean_m=nlos_mean,
-                   dropout_rate=dropout, epoch_loss_rate=epoch_loss, time_jitter_s=jitter,
-                   tag_height=tag_height, seed=seed, **faults)
+    with _fault_options():
+        scn = Scenario(anchors=anchors, tags=tags, rate_hz=rate, duration_s=duration, speed_mps=speed,
+                       loop=(0.2 * w, 0.19 * h, 0.8 * w, 0.69 * h), nlos_rate=nlos_rate, nlos_mean_m=nlos_mean,
+                       dropout_rate=dropout, epoch_loss_rate=epoch_loss, time_jitter_s=jitter,
+                       tag_height=tag_height, seed=seed, **faults)
     if start_s is not None:
         scn.t0 = start_s
     noise_list, sf_list, bias_list = (_floats(noise, "--noise"), _floats(sf_text, "--scale-factor-error"),

@@ -145,7 +145,7 @@ class Scenario:
     def _check_faults(self) -> None:
         def known(anchor: str, what: str) -> None:
             if anchor not in self.anchors:
-                raise UwbError(f"{what}: unknown anchor {anchor!r} (anchors: {', '.join(self.anchors)})")
+                raise UwbError(f"unknown anchor {anchor!r} (anchors: {', '.join(self.anchors)})", field=what)
 
         for f in self.near_zero:
             known(f.anchor, "near-zero ranges")
