@@ -84,10 +84,13 @@ def test_a_partial_calibration_table_warns_once_listing_the_channels(uwb, tmp_pa
     doc["channels"] = [c for c in doc["channels"] if c["anchor"] == "A0"]
     part = tmp_path / "part.json"
     part.write_text(json.dumps(doc))
-    line = "calibration table has no channels T0-A1, T0-A2 (2): their ranges {} used uncompensated"
+    # the table's file named (it was "calibration table has no channels ...": which table, with several given?)
+    line = f"calibration table {part} has no channels T0-A1, T0-A2 (2): their ranges {{}} used uncompensated"
     p = uwb("localize", log, "--site", site, "--calibration", part, "--algo", "ekf-c", "-o", tmp_path / "t.csv")
     assert p.returncode == 0, p.stderr.decode()
-    assert p.stderr.decode().count("calibration table has no") == 1 and line.format("are").encode() in p.stderr
+    assert p.stderr.decode().count(" has no channel") == 1 and line.format("are").encode() in p.stderr
+    p = uwb("localize", log, "--site", site, "--calibration", part, "--algo", "ekf-c", "-o", f"{tmp_path}/many/")
+    assert p.returncode == 0 and line.format("are").encode() in p.stderr, p.stderr.decode()
     p = uwb("bench", log, "--site", site, "--calibration", part, "--algo", "ils", "--truth", tmp_path / "truth.csv")
     assert p.returncode == 0 and line.format("were").encode() in p.stderr, p.stderr.decode()
 

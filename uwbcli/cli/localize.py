@@ -228,7 +228,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     start = time.perf_counter()
 
     def missing() -> None:
-        _warn_missing(loc.new_missing_channels())
+        _warn_missing(loc.new_missing_channels(), calibration.source if calibration is not None else None)
         swapped = loc.new_swap_warning() if live else None  # live: once the swap test is made (else: the summary)
         if swapped:
             warn(swapped)
@@ -337,20 +337,23 @@ def _warn_unused_tuning(method: str, site: Any, tuning: Tuning) -> None:
         warn(f"{flag}: {method} does not use it; the track is the same without it")
 
 
-def _warn_missing(channels: list[tuple[str, str]]) -> None:
-    """One line for the channels the calibration table lacks, if any (model.calibration: loaded only then)."""
+def _warn_missing(channels: list[tuple[str, str]], table: str | None) -> None:
+    """One line for the channels the calibration table (file ``table``) lacks, if any (model.calibration: loaded
+    only then)."""
     if channels:
         from uwbcli.model.calibration import missing_channels_warning
 
-        line = missing_channels_warning(channels)
+        line = missing_channels_warning(channels, table=table)
         if line:
             warn(line)
 
 
-def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False) -> None:
-    """A run's warnings (``missing``: also the channels the calibration table lacks) and its summary line."""
+def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False,
+                  table: str | None = None) -> None:
+    """A run's warnings (``missing``: also the channels the calibration table, file ``table``, lacks) and its
+    summary line."""
     if missing:
-        _warn_missing(s.missing_channels)
+        _warn_missing(s.missing_channels, table)
     for line in s.notes:  # what the method found (selfcal's verdict)
         warn(line)
     for line in s.damage:
@@ -384,7 +387,8 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
     start = time.perf_counter()
 
     def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
-        print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True)
+        print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True,
+                      table=job.calibration.source if job.calibration is not None else None)
 
     units = [(p, o, job) for p, o in zip(inputs, outputs)]
     _, failures = run_logs(localize_file, units, inputs, workers, done, paths=2)
