@@ -228,3 +228,13 @@ def test_solve_z_on_a_2d_site_says_the_site_is_2d(uwb):
     done = uwb("localize", sim / "walk.csv", "--site", sim / "site.json", "--algo", "ils", "--solve-z")
     assert done.returncode == 1 and done.stdout == b""
     assert done.stderr.decode() == "uwb: error: --solve-z: needs anchors with z (the site's anchors are 2D)\n"
+
+
+def test_a_missing_algo_lists_the_methods_on_one_readable_line(uwb):
+    """click lists a missing choice option's values one a line; made one line they read as literal "\\n\\t"
+    ("Choose from:\\n\\tils,\\n\\tds, ..."): the list is now on the line."""
+    done = uwb("localize", SAMPLES / "sim" / "walk.csv", "--site", SAMPLES / "sim" / "site.json")
+    assert done.returncode == 2
+    last = done.stderr.decode().splitlines()[-1]
+    assert last.startswith("Error: Missing option '--algo'. Choose from: ils, ds, dsrm, ils-c, ekf,"), last
+    assert "\\n" not in last and "\\t" not in last

@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> None:
         _exit(exc.exit_code)
     except click.ClickException as exc:
         if not isinstance(exc, _HELP_AS_ERROR):  # the help text of a bare `uwb` keeps its lines
-            message = one_line(exc.format_message())  # an option's value named in it: one line, no terminal escape
+            message = one_line(_choices_inline(exc.format_message()))  # an option's value in it: one line, no escape
             exc.format_message = lambda: message  # type: ignore[method-assign]
         exc.show()
         _exit(exc.exit_code)
@@ -217,6 +217,13 @@ def main(argv: list[str] | None = None) -> None:
     except (_BrokenPipe, BrokenPipeError):
         _quiet_broken_pipe()
     _exit(rc if isinstance(rc, int) else 0)
+
+
+def _choices_inline(message: str) -> str:
+    """click lists a missing choice option's values one a line ("Choose from:\\n\\tils,\\n\\tds"), which
+    :func:`one_line` would show as literal ``\\n\\t``: the list on the line instead ("Choose from: ils, ds")."""
+    at = message.find("Choose from:\n\t")
+    return message if at < 0 else message[:at] + message[at:].replace("\n\t", " ")
 
 
 def _reopen_closed_std_streams() -> None:
