@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import SAMPLES
+
 
 @pytest.fixture(scope="module", params=["2d", "3d"])
 def sim(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -88,3 +90,17 @@ def test_bad_input(uwb, sim: Path) -> None:
     assert p.returncode == 1 and "--remove names anchor(s) A9" in p.stderr.decode()
     assert uwb("plan", "--site", sim / "site.json", "--add", "1,x").returncode == 2
     assert uwb("plan").returncode == 2
+
+
+def test_a_tag_height_on_a_2d_site_is_an_error_as_in_localize(uwb, tmp_path):
+    """`uwb plan --site 2D.json --tag-height 1` drew the 2D bound and ignored the height without a word; localize
+    refuses it (Site.resolve_tag_height, the one check): so does plan now, before any output."""
+    site = SAMPLES / "sim" / "site.json"
+    walk = SAMPLES / "sim" / "walk.csv"
+    for command in (("plan", "--site", site, "-o", tmp_path / "map.png"),
+                    ("localize", walk, "--site", site, "--algo", "ils", "-o", tmp_path / "t.csv")):
+        done = uwb(*command, "--tag-height", "1.0")
+        assert done.returncode == 1 and done.stdout == b"", command
+        assert done.stderr.decode() == ("uwb: error: --tag-height: a tag height needs anchors with z (the site's "
+                                        "anchors are 2D)\n"), command
+    assert not (tmp_path / "map.png").exists()

@@ -137,8 +137,9 @@ def command(site_path: str, output: str | None, room: tuple[float, float] | None
         from uwbcli.io.truth import read_truth_csv
         truth = read_truth_csv(at_path, reference_path="--at takes a trajectory t,x,y[,z] (plan has no --path)")
         at = np.vstack([xyz[:, :2] for _, xyz in truth.tracks.values()])
-    # a 3D site's tag height, as every stage checks it (an error naming the site file); a 2D site's bound has none
-    h = site.resolve_tag_height(tag_height, display_name(site_path)) if site.dim == 3 else None
+    # the tag height as every stage checks it: a 3D site's (an error naming the site file), none on a 2D site (a
+    # --tag-height given there is an error, as localize's: it was ignored without a word)
+    h = site.resolve_tag_height(tag_height, display_name(site_path))
     opts = PlanOptions(room=(0.0, 0.0, room[0], room[1]) if room else None, cell_m=cell,
                        model=BoundModel(range_sigma, bias, bias_sigma, h),  # type: ignore[arg-type]
                        remove=list(remove), add=[_coords(a) for a in add], suggest=suggest, candidates=cand,
