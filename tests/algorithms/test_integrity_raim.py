@@ -72,10 +72,11 @@ def test_protection_level_is_the_worst_shift_of_a_fault_at_the_threshold(seed: i
 
 @examples(40)
 @given(st.integers(0, 10_000), st.sampled_from([3, 4, 5]))
-def test_zero_bias_protection_level_is_the_worst_shift_both_tests_pass(seed: int, m: int) -> None:
-    """With ILS-C's zero-bias test (calibrated ranges) a fault on range i passes while both the residual test
-    (S_ii f^2 <= thr(dof) sigma^2) and the bias test (A[b, i]^2 f^2 <= thr(1) sigma^2 [(H^T H)^-1]_bb) do: the
-    largest move of the fix by such a fault is the protection level, finite on 3 ranges (no spare one)."""
+def test_zero_bias_protection_level_bounds_a_fix_without_a_spare_range(seed: int, m: int) -> None:
+    """With ILS-C's zero-bias test (calibrated ranges) and no spare range (3 ranges) a fault on range i passes
+    while the bias test (A[b, i]^2 f^2 <= thr(1) sigma^2 [(H^T H)^-1]_bb) does: the largest move of the fix by
+    such a fault is the protection level, finite. With spare ranges it is the residual test's alone (the smaller
+    of the two made ILS-C fixes that had excluded an NLOS range ok 1.4-1.5 m off on 6 and 8 anchors)."""
     rng = np.random.default_rng(seed)
     anchors = rng.uniform(0, 10, (m, 2))
     p = rng.uniform(2, 8, 2)
@@ -92,14 +93,13 @@ def test_zero_bias_protection_level_is_the_worst_shift_both_tests_pass(seed: int
     var_b = np.linalg.inv(H.T @ H)[2, 2]
     shifts = []
     for i in range(m):
-        sizes = [sigma * np.sqrt(chi2_threshold(1, alpha) * var_b) / abs(A[2, i])]
-        if m > 3:
-            sizes.append(sigma * np.sqrt(chi2_threshold(m - 3, alpha) / S[i, i]))
-        shifts.append(float(np.hypot(*A[:2, i])) * min(sizes))
+        size = (sigma * np.sqrt(chi2_threshold(1, alpha) * var_b) / abs(A[2, i]) if m == 3
+                else sigma * np.sqrt(chi2_threshold(m - 3, alpha) / S[i, i]))
+        shifts.append(float(np.hypot(*A[:2, i])) * size)
     hpl = protection_level(anchors, np.append(p, 0.0)[None], used, 3, sigma, alpha, zero_bias=True)[0]
     assert hpl == pytest.approx(max(shifts), rel=1e-9)
     plain = protection_level(anchors, np.append(p, 0.0)[None], used, 3, sigma, alpha)[0]
-    assert np.isinf(plain) if m == 3 else hpl <= plain * (1 + 1e-12)
+    assert np.isinf(plain) if m == 3 else hpl == pytest.approx(plain, rel=1e-12)
 
 
 def test_no_redundancy_left_has_an_infinite_protection_level() -> None:

@@ -67,6 +67,15 @@ def test_three_anchors_nlos_is_held_to_the_protection_limit(tmp_path):
         assert tight[name]["ok_fixes"] > 130, name  # 149-186 of 600 (259-368 before, any limit)
 
 
+def test_eight_anchors_nlos_excluded_fix_keeps_the_residual_protection_level(tmp_path):
+    """Eight anchors on a circle, 30 % NLOS (seed 4), calibrated: an ILS-C fix that excluded a range is held to
+    the residual test's protection level; the smaller of it and the zero-bias test's (the 3-range bound) made
+    7 more fixes ok, the worst ok 0.61 -> 1.53 m off."""
+    methods = bench(tmp_path, "--anchors", "8", "--layout", "circle", "--nlos-rate", "0.3", algo="ils-c", seed=4)
+    assert methods["ils-c"]["max_ok_error_m"] < 1.0
+    assert methods["ils-c"]["ok_fixes"] >= 440  # 450
+
+
 def test_clean_calibrated_walks_keep_their_ok_fixes(tmp_path):
     """Clean walks, calibrated: the tighter test keeps ILS, ILS-C and DSRM's ok fixes on four corners (600 of
     600) and DS's within 8 % (the ones it lost were up to 0.78 m off, on 0.1 m noise). On three anchors, whose

@@ -42,11 +42,13 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     still passes the test 30-50 % of the time (dof 6 to 1); the published HPL for a missed-detection rate of
     1e-3 is 1.6-1.9x this one, which the limits it is held to (``--alert-limit``, ``--protection-limit``) were
     tuned with. ``zero_bias`` (calibrated ranges, a bias unknown: :func:`~uwbcli.algorithms.integrity.zero_bias`):
-    the fault also moves the bias estimate, by ``A[b, i]`` per metre, against its own threshold
-    ``b^2 <= chi2_isf(alpha, 1) sigma^2 [(H^T H)^-1]_bb``; a fault passes when it passes both tests, so range i's
-    bound is the smaller of ``|A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))`` and
-    ``|A[:2, i]| / |A[b, i]| * sqrt([(H^T H)^-1]_bb) * sigma * sqrt(chi2_isf(alpha, 1))``: finite without a spare
-    range too (ILS-C on 3 ranges, where S = 0)."""
+    where no spare range is left (dof = 0: ILS-C on 3 ranges, S = 0) the fault moves the bias estimate, by
+    ``A[b, i]`` per metre, against its own threshold ``b^2 <= chi2_isf(alpha, 1) sigma^2 [(H^T H)^-1]_bb``, so
+    range i's bound is ``|A[:2, i]| / |A[b, i]| * sqrt([(H^T H)^-1]_bb) * sigma * sqrt(chi2_isf(alpha, 1))``. With
+    spare ranges the residual test's bound alone: the smaller of the two (the fault passing both tests) is the
+    one-fault bound, but the bias test sees one combination of the ranges (``A[b, :]``, entries of either sign)
+    and the epochs it freed held more than one fault: on 6 and 8 anchors with 30 % NLOS it made 60 and 7 ILS-C
+    fixes `ok` that had excluded a range, up to 1.42 and 1.53 m off (worst `ok` 0.99 -> 1.42, 0.61 -> 1.53 m)."""
     k = anchors.shape[1]
     bias_tested = zero_bias and unknowns > k
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
@@ -57,7 +59,7 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     slope = np.zeros(used.shape)
     bias_slope = np.zeros(used.shape)  # |A[:2, i]| / |A[b, i]| sqrt([(H^T H)^-1]_bb): the zero-bias test's slope
     a = np.empty(Ht.shape[1:])
-    ok = (dof > 0) | bias_tested
+    ok = (dof > 0) | (bias_tested & (dof == 0))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if bias_tested:  # [(H^T H)^-1]_bb, N^-1 e_b's last entry
             e_b = np.zeros(Ht.shape[1:])
@@ -79,11 +81,10 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
     pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
     worst = slope.max(axis=1, initial=0.0)
-    if bias_tested:  # per range the smaller fault the two tests let pass, then the worst range
-        with np.errstate(invalid="ignore"):  # inf * 0 where dof = 0: masked
-            bound = np.where(dof[:, None] > 0, slope * pbias[:, None], np.inf)
-        bound = np.minimum(bound, bias_slope * (sigma * np.sqrt(chi2_threshold(1, alpha))))
-        worst, pbias = bound.max(axis=1, initial=0.0), np.ones(len(dof))
+    if bias_tested:  # no spare range: the zero-bias test's bound per range, then the worst range
+        bare = dof == 0
+        worst[bare] = bias_slope[bare].max(axis=1, initial=0.0)
+        pbias[bare] = sigma * np.sqrt(chi2_threshold(1, alpha))
     hpl = np.full(len(worst), np.inf)  # the product only where it is a bound: inf * 0 (no dof) is no number
     np.multiply(worst, pbias, out=hpl, where=ok & np.isfinite(worst))
     return hpl
