@@ -29,7 +29,8 @@ Two parts, both vectorised over epochs:
   left ILS-C's 3 ranges 1.6 m off, ok; with 3 of 4 ranges left ILS picked the wrong 3 and was 3.2 m off, ok).
   A fix that excluded none needs its protection level within ``protection_limit_m`` where it used 4 or more
   ranges (a near-zero range that ILS-C's bias absorbed left it 2-2.4 m off with small residuals, ok: its
-  protection level was 2.7-3.1 m); on 3 or 4 ranges (2D) the fix must not lie beyond the line of two of their
+  protection level was 2.7-3.1 m), on calibrated ranges 3 or more (ILS-C's through its zero-bias test); on 3 or 4
+  ranges (2D) the fix must not lie beyond the line of two of their
   anchors, on the far side from the others, by more than half the ambiguity distance
   (:func:`uwbcli.algorithms.raim.mirror_ambiguous`): its mirror image there fits the same ranges with a
   positive (NLOS) fault on each other range as well (the paper's room with one NLOS range in five left ok

@@ -269,8 +269,8 @@ def integrity_options(command: Callable) -> Callable:
         click.option("--protection-limit", type=_FINITE_POSITIVE, default=d.PROTECTION_LIMIT_M, show_default=True,
                      metavar="M", callback=_finite,
                      help="A fix that excluded no range is suspect unless one fault the consistency test misses "
-                          "could move it at most this far (its protection level; fixes on 3 ranges: not "
-                          "tested)."),
+                          "could move it at most this far (its protection level; fixes on 3 ranges: only "
+                          "on calibrated ranges)."),
         click.option("--no-swap-check", is_flag=True,
                      help="Skip the swap test (two anchors' ids exchanged in the site: every fix suspect; "
                           "docs/algorithms.md)."),
