@@ -21,3 +21,16 @@ def test_a_site_and_a_calibration_with_a_bom_are_read(tmp_path):
     twice.write_bytes(b"\xef\xbb\xbf" * 2 + (SIM / "site.json").read_bytes())
     proc = run_uwb("localize", SIM / "walk.csv", "--site", twice, "--algo", "ils")
     assert proc.returncode == 1 and proc.stderr.startswith(f"uwb: error: {twice}:1: not valid JSON".encode())
+
+
+def test_a_json_input_that_is_not_utf8_is_refused_naming_its_line(tmp_path):
+    """A site saved as Latin-1 (a name "Küche") was decoded with U+FFFD for the byte, without a word, and a
+    calibration's or site's text changed under the user; JSON is UTF-8 (RFC 8259): one line, file and line."""
+    text = (SIM / "site.json").read_text().replace('"anchors"', '"name": "K\u00fcche", "anchors"', 1)
+    latin, utf8 = tmp_path / "latin.json", tmp_path / "utf8.json"
+    latin.write_bytes(text.encode("latin-1"))
+    utf8.write_bytes(text.encode("utf-8"))
+    proc = run_uwb("localize", SIM / "walk.csv", "--site", latin, "--algo", "ils")
+    assert proc.returncode == 1 and proc.stdout == b""
+    assert proc.stderr.decode() == f"uwb: error: {latin}:2: not UTF-8 text (byte 0xfc): save the file as UTF-8\n"
+    assert run_uwb("localize", SIM / "walk.csv", "--site", utf8, "--algo", "ils").returncode == 0

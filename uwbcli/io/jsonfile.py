@@ -76,7 +76,12 @@ def read_json(path: str) -> tuple[Any, str]:
     if len(data) > MAX_JSON_BYTES:
         raise UwbError(f"larger than {MAX_JSON_BYTES >> 20} MiB: not a site, calibration table or report",
                        source=source)
-    text = data.decode("utf-8-sig", errors="replace")  # a BOM (Notepad) is no error
+    try:
+        text = data.decode("utf-8-sig")  # a BOM (Notepad) is no error
+    except UnicodeDecodeError as err:  # JSON is UTF-8 (RFC 8259): a replaced byte would change an anchor's id
+        line = data[:err.start].count(b"\n") + 1
+        raise UwbError(f"not UTF-8 text (byte 0x{data[err.start]:02x}): save the file as UTF-8", source=source,
+                       line=line) from None
     return parse_json_text(text, source), source
 
 
