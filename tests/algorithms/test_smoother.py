@@ -167,3 +167,32 @@ def test_a_smoothed_row_is_re_tested_with_the_forward_test_s_exclusion(method):
     two = r.copy()
     two[0] += 1.0  # two faults: one excluded, the other still fails
     assert smoothed_statuses(est, out, two[None]) == ["suspect"]
+
+
+@pytest.mark.parametrize("method", ["ekf-ec", "ekf-c", "ckf-c"])
+def test_a_smoothed_row_whose_bias_state_the_table_does_not_allow_is_not_ok(method):
+    """The forward pass's test of a bias state on calibrated ranges (epochs.table_biases: b^2 <= chi2_1 (P_bb +
+    s_b^2), s_b = hypot(0.05, 0.1) m, 0.37 m at P_bb = 0) is also the smoothed row's: ranges that a 1 m bias state
+    on A fits exactly were ok (the re-test had no such test; A1 blocked 0.3-0.8 m for 20 s, seeds 2, 3: 38 and
+    48 smoothed ekf-ec rows ok with the state beyond it), now suspect; a 0.2 m state (a table from another
+    session) stays ok, and so does a 0.4 m one whose smoothed variance (0.2 m sigma) allows it."""
+    from uwbcli.algorithms.smoother import smoothed_statuses
+    from uwbcli.localize.methods import estimator_tuning, method_class
+
+    anchors = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0], [5.0, 9.0]])
+    est = method_class(method)(anchors, estimator_tuning(Tuning(), True), ["A", "B", "C", "D", "E"])
+    p = np.array([4.0, 3.0])
+    per_channel = len(est.bias_columns) > 1
+
+    def status(b: float, var: float = 0.0) -> str:
+        biases = np.zeros(len(est.bias_columns))
+        biases[0] = b
+        r = np.hypot(*(p - anchors).T) + (biases if per_channel else b)
+        out = {"x": [p[0]], "vx": [0.0], "y": [p[1]], "vy": [0.0], "sx": [0.05], "sy": [0.05], "status": ["ok"],
+               **{name: [v] for name, v in zip(est.bias_columns, biases)}}
+        return smoothed_statuses(est, out, r[None], np.full((1, len(biases)), var))[0]
+
+    assert status(1.0) == "suspect"
+    assert status(0.2) == "ok"
+    assert status(0.4) == "suspect"
+    assert status(0.4, 0.2 ** 2) == "ok"

@@ -29,6 +29,7 @@ from uwbcli.algorithms.epochs import (
     make_scratch,
     outvoted,
     plausible_state,
+    table_biases,
     track_epochs,
 )
 from uwbcli.algorithms.jit import njit, overload
@@ -138,10 +139,12 @@ def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray
                 az2: np.ndarray, bias_col: np.ndarray, r2: float, gate2: float, stats: np.ndarray, chi2: np.ndarray,
                 limits: Limits, s: Scratch, ok: np.ndarray) -> None:
     """Each smoothed row i with ``check[i]`` re-tested as an update at it would be (smoother.smoothed_statuses):
-    ok[i] when some ranges at X[i] (position variances var[i]) pass the gate, the NIS test (:func:`tested`, the
-    forward update's: on calibrated ranges with its one-range exclusion), outvote the ones rejected and the state
-    is plausible. S = H P H^T + r2 I with P = diag(var[i]) on x and y only."""
-    h, H, S = s.h, s.H, s.S
+    ok[i] when some ranges at X[i] (variances var[i]: x, y, then the bias states) pass the gate, the NIS test
+    (:func:`tested`, the forward update's: on calibrated ranges with its one-range exclusion), outvote the ones
+    rejected, the state is plausible and its bias states are ones the calibration table allows
+    (epochs.table_biases, at their smoothed variances: a forward-ok row whose smoothed bias state took in a
+    blocked anchor's excess is not ok). S = H P H^T + r2 I with P = diag(var[i]) on x and y only."""
+    h, H, S, P = s.h, s.H, s.S, s.P
     m = len(ax)
     y = np.empty(m)
     for i in range(len(check)):
@@ -161,8 +164,11 @@ def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray
         passed = 0
         if k > 0:
             k, rejected, passed = tested(y, S, k, rejected, stats, chi2, s)
+        for c in range(4, len(x)):
+            P[c, c] = var[i, c - 2]
         ok[i] = (passed == 1 and not outvoted(k, rejected)
-                 and plausible_state(x, limits[4], limits[5], limits[6], limits[7], limits[8]))
+                 and plausible_state(x, limits[4], limits[5], limits[6], limits[7], limits[8])
+                 and table_biases(x, P, bias_col, stats, chi2))
 
 
 @njit

@@ -20,7 +20,8 @@ an initialisation stores the new start as its prior). Epochs without a step (bef
 Statuses: a smoothed row is re-tested against its epoch's ranges with the forward pass's test
 (:func:`smoothed_statuses`): the gate, the chi-square test on the residuals (the gate's final channel
 statistics, S from the smoothed position variances; on calibrated ranges with its one-range exclusion,
-ekf.tested), the outvoted rule and a plausible state; an ``ok`` row stays ``ok`` only if it passes (before,
+ekf.tested), the outvoted rule, a plausible state and, on calibrated ranges, bias states the table allows
+(epochs.table_biases, at their smoothed variances); an ``ok`` row stays ``ok`` only if it passes (before,
 the rows copied the forward statuses while the smoother moved the positions: a swapped-id log had 169 ``+rts``
 ok fixes > 1.5 m). A forward ``suspect`` row stays ``suspect``:
 the test cannot promote it (with 3 anchors and one stale, a smoothed track on the mirror image of the walk
@@ -73,8 +74,8 @@ def segment_starts(steps: Sequence[Any], rtol: float = 1e-9) -> list[int]:
 def rts_pass(dt: np.ndarray, start: np.ndarray, F: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray,
              x: np.ndarray, P: np.ndarray, xs: np.ndarray, var: np.ndarray, Ps: np.ndarray) -> None:
     """The RTS backward pass over a whole history, each segment on its own, into ``xs`` (N, n) and the
-    position variances of P^s ``var`` (N, 2: P^s[0, 0], P^s[2, 2]) (and P^s itself into ``Ps`` (N, n, n)
-    unless it is empty: (0, n, n)).
+    variances of P^s ``var`` (N, 2 or n - 2: P^s[0, 0], P^s[2, 2], then, where it has the columns, the bias
+    states' P^s[4 + j, 4 + j]) (and P^s itself into ``Ps`` (N, n, n) unless it is empty: (0, n, n)).
 
     ``start`` (N,) bool: the steps that begin a segment (the last step before one is a segment's end, where
     x^s = x, P^s = P). F[k] (or, when ``F`` is empty, the CV model's F(dt[k])) and the prior of step k are those
@@ -102,6 +103,8 @@ def rts_pass(dt: np.ndarray, start: np.ndarray, F: np.ndarray, x_prior: np.ndarr
             Pk = (Pn + Pn.T) / 2
         var[k, 0] = Pk[0, 0]
         var[k, 1] = Pk[2, 2]
+        for j in range(2, var.shape[1]):  # the bias states (smoothed_statuses' test of them: epochs.table_biases)
+            var[k, j] = Pk[j + 2, j + 2]
         if full:
             Ps[k] = Pk
 
@@ -114,7 +117,7 @@ def smooth_steps(steps: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
     x = np.array([s.x for s in steps], dtype=float)
     start = np.zeros(len(steps), dtype=bool)
     start[segment_starts(steps)] = True
-    xs, var, Ps = np.empty_like(x), np.empty((len(x), 2)), np.empty_like(F)
+    xs, var, Ps = np.empty_like(x), np.empty((len(x), max(x.shape[1] - 2, 2))), np.empty_like(F)
     rts_pass(np.zeros(len(steps)), start, F, np.array([s.x_prior for s in steps], dtype=float),
              np.array([s.P_prior for s in steps], dtype=float), x, np.array([s.P for s in steps], dtype=float),
              xs, var, Ps)
@@ -136,22 +139,25 @@ def array_segment_starts(h: dict[str, np.ndarray], rtol: float = 1e-9) -> np.nda
 
 
 def _smoothed(estimator: Any) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """x^s (N, n), the position variances of P^s (N, 2) and the status of every history step: from the filter's
-    ``smoother_arrays()`` when it has them (no per-step object, no F or P^s per step), else from its steps."""
+    """x^s (N, n), the variances of P^s (N, n - 2: x, y, the bias states; :func:`rts_pass`) and the status of
+    every history step: from the filter's ``smoother_arrays()`` when it has them (no per-step object, no F or P^s
+    per step), else from its steps."""
     arrays = getattr(estimator, "smoother_arrays", None)
     if callable(arrays):
         from uwbcli.algorithms.epochs import STATUS_NAMES
 
         h = arrays()
-        xs, var = np.empty_like(h["x"]), np.empty((len(h["x"]), 2))
         n = h["x"].shape[1]
+        xs, var = np.empty_like(h["x"]), np.empty((len(h["x"]), max(n - 2, 2)))
         if len(xs):
             rts_pass(h["dt"], array_segment_starts(h), np.zeros((0, n, n)), h["x_prior"], h["P_prior"], h["x"],
                      h["P"], xs, var, np.zeros((0, n, n)))
         return xs, var, [STATUS_NAMES[s] for s in h["status"].tolist()]
     steps = _history(estimator)
     xs, Ps = smooth_steps(steps)
-    var = Ps[:, [0, 2], [0, 2]] if len(steps) else np.zeros((0, 2))
+    n = xs.shape[1] if len(steps) else 4
+    keep = [0, 2, *range(4, n)]  # x, y and the bias states
+    var = Ps[:, keep, keep] if len(steps) else np.zeros((0, 2))
     return xs, var, [s.status for s in steps]
 
 
@@ -164,6 +170,13 @@ def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[st
     ``rows`` (n,): for each output row the index of its history step, -1 for a row without one (before the
     first fix: NaN); default one row per step.
     """
+    return _smoothed_track(estimator, rows, causal)[0]
+
+
+def _smoothed_track(estimator: Any, rows: np.ndarray | None, causal: dict[str, Any] | None
+                    ) -> tuple[dict[str, Any], np.ndarray]:
+    """:func:`smooth_track`'s columns and, per output row, the smoothed variances of the bias states (n, biases;
+    NaN without a step): what :func:`smoothed_statuses` tests the smoothed bias states with."""
     xs, var, statuses = _smoothed(estimator)
     if rows is None:
         rows = np.arange(len(xs))
@@ -174,7 +187,7 @@ def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[st
     out: dict[str, Any] = {} if causal is None else dict(causal)
 
     def column(values: np.ndarray) -> np.ndarray:
-        col = np.full(n, math.nan)
+        col = np.full((n, *values.shape[1:]), math.nan)
         col[have] = values[rows[have]]
         return col
 
@@ -190,7 +203,8 @@ def smooth_track(estimator: Any, rows: np.ndarray | None = None, causal: dict[st
     if causal is None:
         out["status"] = [statuses[i] if i >= 0 else "waiting_for_fix" for i in rows.tolist()]
     keys = ["x", "y"] + list(estimator.columns)  # a causal column not given (rejected, without causal): blank
-    return {k: out[k] if k in out else np.full(n, math.nan) for k in keys}
+    bias_var = column(var[:, 2:2 + len(bias_names)]) if len(xs) else np.full((n, len(bias_names)), math.nan)
+    return {k: out[k] if k in out else np.full(n, math.nan) for k in keys}, bias_var
 
 
 def step_rows(t: np.ndarray, status: Sequence[str], steps: Sequence[Any]) -> np.ndarray:
@@ -226,15 +240,17 @@ def smooth_run(estimator: Any, t: np.ndarray, ranges: np.ndarray) -> dict[str, A
             causal.pop(name, None)  # replaced by the smoothed ones: not held while smoothing
     else:
         rows = step_rows(t, causal["status"], _history(estimator))
-    out = smooth_track(estimator, rows, causal)
+    out, bias_var = _smoothed_track(estimator, rows, causal)
     if hasattr(estimator, "_model"):  # a tracking filter's range model: the rows' own statuses
-        out["status"] = smoothed_statuses(estimator, out, np.asarray(ranges, dtype=float))
+        out["status"] = smoothed_statuses(estimator, out, np.asarray(ranges, dtype=float), bias_var)
     return out
 
 
-def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray) -> list[str]:
+def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray, bias_var: np.ndarray | None = None
+                      ) -> list[str]:
     """The statuses of smoothed rows ``out`` (x, vx, y, vy, biases, sx, sy, status) of a tracking filter
-    ``est`` on its ranges R (N, m): each ``ok`` row re-tested, ``suspect`` if it fails (module docstring)."""
+    ``est`` on its ranges R (N, m), the smoothed bias states' variances ``bias_var`` (N, biases; None: 0): each
+    ``ok`` row re-tested, ``suspect`` if it fails (module docstring)."""
     from uwbcli.algorithms.ekf import smoothed_ok
     from uwbcli.algorithms.epochs import make_scratch
 
@@ -242,7 +258,10 @@ def smoothed_statuses(est: Any, out: dict[str, Any], R: np.ndarray) -> list[str]
     status = list(out["status"])
     X = np.ascontiguousarray(np.column_stack([out[c] for c in ("x", "vx", "y", "vy", *est.bias_columns)]),
                              dtype=float)
-    var = np.ascontiguousarray(np.column_stack([out["sx"], out["sy"]]) ** 2, dtype=float)
+    if bias_var is None:
+        bias_var = np.zeros((len(status), len(est.bias_columns)))
+    var = np.ascontiguousarray(np.column_stack([np.column_stack([out["sx"], out["sy"]]) ** 2, bias_var]),
+                               dtype=float)
     check = np.array([st == "ok" for st in status], dtype=bool) & np.isfinite(X).all(axis=1)
     ok = np.zeros(len(status), dtype=bool)
     smoothed_ok(check, X, var, np.ascontiguousarray(R, dtype=float), ax, ay, az2, bias_col, float(r2), float(gate2),
