@@ -77,12 +77,12 @@ def test_filters_test_calibrated_ranges_at_the_calibrated_sigma(tmp_path):
         assert clean[name]["ok_fixes"] >= 597, name
 
 
-def ekf_ec_track(tmp: Path, table: Path) -> tuple[list[dict[str, str]], np.ndarray, np.ndarray]:
-    """ekf-ec's track of the walk in tmp (`uwb localize`, calibrated with ``table``): its rows, each row's error
-    against truth.csv and its sigma hypot(sx, sy)."""
+def ekf_ec_track(tmp: Path, table: Path, *options: str) -> tuple[list[dict[str, str]], np.ndarray, np.ndarray]:
+    """ekf-ec's track of the walk in tmp (`uwb localize`, calibrated with ``table``, and ``options``): its rows,
+    each row's error against truth.csv and its sigma hypot(sx, sy)."""
     out = tmp / "track.csv"
     done = run_uwb("localize", tmp / "walk.csv", "--site", tmp / "site.json", "--calibration", table,
-                   "--algo", "ekf-ec", "-o", out)
+                   "--algo", "ekf-ec", "-o", out, *options)
     assert done.returncode == 0, done.stderr.decode()
     truth = np.genfromtxt(tmp / "truth.csv", delimiter=",", names=True)
     rows = list(csv.DictReader(out.open()))
@@ -127,6 +127,14 @@ def test_ekf_ec_table_off_by_a_session_drift_keeps_the_run(tmp_path):
     assert ok.sum() >= 590  # of 600 (597 with the walk's own table)
     assert sum(r["status"] == "reinitialised" for r in rows) == 0
     assert np.sum(ok & (error > 3 * sigma)) <= 0.02 * ok.sum()
+    # --calibration-drift (IntegrityLimits.calibration_drift_m, no option before): 0 for a table of the log's own
+    # session tests the states at the table's 0.05 m, and A1's 0.2 m is then beyond it
+    rows, _, _ = ekf_ec_track(tmp_path, drifted, "--calibration-drift", "0")
+    assert sum(r["status"] == "ok" for r in rows) < 300  # 192
+    assert sum(r["status"] == "reinitialised" for r in rows) == 0
+    done = run_uwb("localize", tmp_path / "walk.csv", "--site", tmp_path / "site.json", "--algo", "ekf-ec",
+                   "--calibration", drifted, "--calibration-drift", "-1")
+    assert done.returncode == 2 and b"--calibration-drift" in done.stderr, done.stderr.decode()
 
 
 def test_streamed_localize_tests_at_the_calibrated_sigma(tmp_path):

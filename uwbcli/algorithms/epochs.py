@@ -263,9 +263,10 @@ def settle(k: int, result: EpochResult, dt: float, now: float, x: np.ndarray, P:
         status = SUSPECT if status != PREDICTED else status
         clock[RESTART] = 1.0  # off the site, or a bias no UWB channel has: restart at the next fix that passes
     elif status == OK and not table_biases(s.x, s.P, model[3], model[8], model[9]):
-        # a bias state the calibration table does not allow: suspect, but no restart and not a failed update
-        # (the gate's run, the probation): a restart starts the bias states over, and on LIAS a table from another
-        # session made the smoother worse for it (a zero-bias test that restarted: ekf-ec+rts 0.049 -> 0.080 m)
+        # a bias state the calibration table does not allow: suspect, but no restart and no step of the gate's run
+        # (which asks for one): a restart starts the bias states over, and on LIAS a table from another session
+        # made the smoother worse for it (a zero-bias test that restarted: ekf-ec+rts 0.049 -> 0.080 m). As any
+        # suspect epoch with ranges it ends a coast (coasting) and counts as faulted in a probation (below)
         status = SUSPECT
     if used + rejected:
         clock[HELD] = 1.0 if used > rejected else 0.0

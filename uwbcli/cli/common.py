@@ -271,6 +271,10 @@ def integrity_options(command: Callable) -> Callable:
                      help="A fix that excluded no range is suspect unless one fault the consistency test misses "
                           "could move it at most this far (its protection level; fixes on 3 ranges: not "
                           "tested)."),
+        click.option("--calibration-drift", type=_NON_NEGATIVE_FINITE, default=d.CALIBRATION_DRIFT_M,
+                     show_default=True, metavar="M", callback=_finite,
+                     help="With --calibration: a channel's bias drift (1 sigma) since the table's session; a filter "
+                          "bias state beyond 3.3 hypot(--channel-sigma's bias, this) (0.37 m) makes its fix suspect."),
         click.option("--no-swap-check", is_flag=True,
                      help="Skip the swap test (two anchors' ids exchanged in the site: every fix suspect; "
                           "docs/algorithms.md)."),
@@ -282,18 +286,19 @@ def integrity_options(command: Callable) -> Callable:
 
 def integrity_limits(integrity_alpha: float, integrity_sigma_floor: float, site_margin: float, max_bias: float,
                      max_scale_error: float, max_common_bias: float, alert_limit: float,
-                     protection_limit: float, no_swap_check: bool = False) -> Any:
+                     protection_limit: float, calibration_drift: float, no_swap_check: bool = False) -> Any:
     """The :class:`~uwbcli.algorithms.integrity.IntegrityLimits` of :func:`integrity_options`' values."""
     from uwbcli.algorithms.integrity import IntegrityLimits
 
     return IntegrityLimits(alpha=integrity_alpha, sigma_floor_m=integrity_sigma_floor, margin_m=site_margin,
                            max_bias_m=max_bias, max_scale_error=max_scale_error,
                            max_common_bias_m=max_common_bias, alert_limit_m=alert_limit,
-                           protection_limit_m=protection_limit, swap_check=not no_swap_check)
+                           protection_limit_m=protection_limit, swap_check=not no_swap_check,
+                           calibration_drift_m=calibration_drift)
 
 
 INTEGRITY_KEYS = ("integrity_alpha", "integrity_sigma_floor", "site_margin", "max_bias", "max_scale_error",
-                  "max_common_bias", "alert_limit", "protection_limit", "no_swap_check")
+                  "max_common_bias", "alert_limit", "protection_limit", "no_swap_check", "calibration_drift")
 
 
 # ---------------------------------------------------------------------------------------------- many files
