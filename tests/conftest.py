@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import compileall
+import functools
 import os
 import shutil
 import subprocess
@@ -75,8 +76,29 @@ def _cli_settings_restored():
     provenance._run.update(run)
 
 
+@functools.cache
+def build_kernels_first() -> None:
+    """Build the compiled (AOT) kernel module for the current sources, once a test process, before its first `uwb`
+    process (uwb_executable), with no timeout: ``python -m uwbcli.algorithms.aot``, a no-op when it is built.
+
+    Without it the first `uwb bench` after an edit of uwbcli/algorithms (bench compiles whatever the log's length:
+    numba's JIT, 43 s of CPU with its cache cold) or the first run of 4096 epochs (which builds the module, 1.5-3
+    min of CPU) paid that inside its test's timeout (run_uwb: 120 s): on the shared 2-core machine under load
+    two `-n 2` workers' first bench tests (test_filters_test_calibrated_ranges_at_the_calibrated_sigma,
+    test_three_anchors_a_restart_does_not_take_the_mirror_fix) timed out once and passed on a rerun. A build
+    that fails is left to the runs (jit.build_kernels: one line, then the JIT)."""
+    from uwbcli.algorithms import jit
+    from uwbcli.algorithms.exports import failed_note_path, kernels_path
+
+    if jit.ENABLED and jit.AOT and not kernels_path().is_file() and not failed_note_path().is_file():
+        subprocess.run([sys.executable, "-m", "uwbcli.algorithms.aot"], cwd=REPO, stdin=subprocess.DEVNULL,
+                       capture_output=True, check=False)
+
+
 def uwb_executable() -> str:
-    """The installed console script (next to this Python first, so a venv's `uwb` wins)."""
+    """The installed console script (next to this Python first, so a venv's `uwb` wins); the compiled kernels
+    are built first (:func:`build_kernels_first`)."""
+    build_kernels_first()
     beside = Path(sys.executable).with_name("uwb")
     if beside.exists():
         return str(beside)
