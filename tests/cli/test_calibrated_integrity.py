@@ -281,3 +281,16 @@ def test_channel_sigma_is_the_calibrated_test_sigma_and_its_help_says_so(tmp_pat
         option = " ".join(" ".join(lines[start:end]).split())  # the option's own help, rewrapped
         assert "statuses do not change." not in option, command
         assert "integrity test" in option, command
+
+
+def test_bias_filters_start_on_calibrated_ranges_with_a_blocked_anchor(tmp_path):
+    """Five anchors, A1 blocked for the whole walk, calibrated: ekf-c and ckf-c started from ILS-C's fix, whose
+    common-bias unknown left one spare range after excluding A1 where RAIM asks two, so they never started (600
+    of 600 `waiting_for_fix`, ekf ok 596); a common bias state now starts at 0 from ILS's fix (first_fix.bias_prior):
+    596 ok, worst 0.22 m."""
+    methods = bench(tmp_path, "--anchors", "5", "--layout", "circle", "--blocked", "A1", algo="ekf,ekf-c,ckf-c")
+    for name in ("ekf-c", "ckf-c"):
+        assert methods[name]["ok_fixes"] >= 590, name
+        assert methods[name]["max_ok_error_m"] < 0.3, name
+        assert methods[name]["sigma_beyond3_share"] < 0.01, name
+    assert methods["ekf"]["ok_fixes"] >= 590

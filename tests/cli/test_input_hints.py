@@ -4,9 +4,11 @@ nothing to say why)."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
-from tests.conftest import DATASETS, SAMPLES, run_uwb
+from tests.conftest import SAMPLES, run_uwb
 from uwbcli.errors import UwbError
 from uwbcli.io.rangelog import read_range_log
 
@@ -58,20 +60,23 @@ def test_a_truth_file_in_mm_is_named(tmp_path) -> None:
     assert clean.returncode == 0 and b"truth positions" not in clean.stderr
 
 
-LIAS_FAST = DATASETS / "lias-dynamic-fast"  # a real 3D site file without "tag_height"
+LIAS = SAMPLES / "lias"  # the real LIAS-CUHKSZ clip: its site.json has tag_height 0.97, the dataset's has none
 
 
 @pytest.mark.parametrize("command", [
-    ("localize", LIAS_FAST / "ranges.csv", "--algo", "ils"),
-    ("bench", LIAS_FAST / "ranges.csv", "--truth", LIAS_FAST / "truth.csv", "--algo", "ils"),
-    ("doctor", LIAS_FAST / "ranges.csv"),
-    ("calibrate", "--from-walk", LIAS_FAST / "ranges.csv"),
+    ("localize", LIAS / "dynamic-ranges.csv", "--algo", "ils"),
+    ("bench", LIAS / "dynamic-ranges.csv", "--truth", LIAS / "dynamic-truth.csv", "--algo", "ils"),
+    ("doctor", LIAS / "dynamic-ranges.csv"),
+    ("calibrate", "--from-walk", LIAS / "dynamic-ranges.csv"),
     ("plan",),
 ])
-def test_a_3d_site_without_a_tag_height_is_named(command) -> None:
+def test_a_3d_site_without_a_tag_height_is_named(tmp_path, command) -> None:
     """The LIAS dataset's site.json has anchors with z and no tag_height: every stage's one line named no file
     (`uwb: error: the site's anchors have z but no tag height is known ...`); it names the site file now."""
-    site = LIAS_FAST / "site.json"
+    doc = json.loads((LIAS / "site.json").read_text())
+    del doc["tag_height"]
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps(doc))
     done = run_uwb(*command, "--site", site)
     assert done.returncode == 1
     assert done.stderr.decode().splitlines() == [

@@ -3,7 +3,14 @@ passed ILS's integrity test (status ``ok``, :mod:`uwbcli.algorithms.integrity`) 
 a filter never starts on a bad fix.
 
 Position covariance from ILS's (H^T H)^-1 sigma^2, velocity 0 +- ``velocity_sigma_mps``, biases from ILS-C (or
-``bias_prior_m`` when given) +- ``bias_sigma_m``; with 3D anchors on the slant ranges of Eq. 2.
+``bias_prior_m`` when given) +- ``bias_sigma_m``; with 3D anchors on the slant ranges of Eq. 2. On calibrated
+ranges (a table covering the tag: ``IntegrityLimits.calibrated_sigma_m`` set) a common bias state (ekf-c, ckf-c)
+starts at 0, what Eq. 5 leaves, from plain ILS's fix (:func:`bias_prior`): ILS-C's common-bias unknown costs the
+spare range an exclusion needs (5 anchors, one blocked: ILS-C's fix excluding it keeps one spare range, not the
+two RAIM asks, so ekf-c and ckf-c never started, 600 of 600 epochs ``waiting_for_fix``, while ekf was ``ok`` 596;
+now 596 ``ok``, worst 0.22 m). ekf-ec's per-channel states keep ILS-C's start: at 0 its calibrated sweep moved the
+wrong way (an anchor misplaced by 0.58 m: ``ok`` 1250 -> 1787, 38 -> 42 % beyond 3 sigma; 5 anchors, 20 % NLOS:
+0.9 -> 1.5 %), and where the zero start pays, a blocked anchor fails its bias-state test (epochs.table_biases).
 """
 
 from __future__ import annotations
@@ -86,7 +93,7 @@ def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray,
     rows = np.flatnonzero(np.count_nonzero(np.isfinite(ranges), axis=1) >= MIN_RANGES)
     if len(rows) == 0:
         return [], None
-    prior = tuning.bias_prior_m
+    prior = bias_prior(tuning, n_bias)
     with_bias = n_bias > 0 and prior is None
     r = ranges[rows] if prior is None or n_bias == 0 else ranges[rows] - prior
     sol, cov, status = ils_solve(anchors, r, tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
@@ -103,10 +110,21 @@ def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray,
     return found, first
 
 
+def bias_prior(tuning: Tuning, n_bias: int) -> float | None:
+    """The bias states' start (m), or None for ILS-C's estimate at the first fix: ``bias_prior_m`` when given,
+    else for one common bias state (``n_bias`` 1) 0 on calibrated ranges (the table took the biases out: Eq. 5;
+    module text), else None; None without bias states."""
+    if n_bias == 0:
+        return None
+    if tuning.bias_prior_m is not None:
+        return float(tuning.bias_prior_m)
+    return 0.0 if n_bias == 1 and tuning.integrity.calibrated_sigma_m is not None else None
+
+
 def _start(sol: np.ndarray, cov: np.ndarray, tuning: Tuning, n_bias: int, with_bias: bool, dim_x: int,
            limits: Limits) -> tuple[np.ndarray, np.ndarray] | None:
     """The filter state (x, P) of one ILS fix ``sol`` with covariance ``cov``, or None if not plausible."""
-    prior = tuning.bias_prior_m
+    prior = bias_prior(tuning, n_bias)
     x = np.zeros(dim_x)
     P = np.zeros((dim_x, dim_x))
     x[[0, 2]] = sol[:2]
