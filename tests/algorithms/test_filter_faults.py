@@ -115,3 +115,39 @@ def test_a_track_lost_on_two_ranges_restarts_not_ok_metres_off(name):
     scn = Scenario(seed=51, stale=[StaleRange("A0", 20.0, 20.0)])
     err, dropped = ok_errors(scn, name, calibrated=True)
     assert dropped > 100 and err.max() < 1.0 and len(err) > 400
+
+
+def raw_ok_sigmas(scn: Scenario, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The errors (m) of a filter's ok fixes on the scenario's raw (uncalibrated) walk and each one's error in its
+    reported sigmas, ``max(|ex| / sx, |ey| / sy)`` (bench's sigma_ratios; sx, sy with the channel term, as
+    ``uwb localize`` writes them)."""
+    from uwbcli.algorithms.channel_sigma import add_channel_term
+
+    sim = simulate_walk(scn)
+    prep = prepare_ranges(RangeTable.from_epochs(sim.epochs), sim.site)
+    cls, tuning = REGISTRY[name], Tuning()
+    out = cls(prep.anchors_xy, tuning, prep.anchor_ids).run(prep.t, prep.ranges)
+    add_channel_term(out, prep.ranges, prep.anchors_xy, None, cls, tuning, False, tags=["T0"] * len(prep.t),
+                     carry={})
+    ok = np.array(out["status"]) == "ok"
+    ex, ey = out["x"] - sim.truth_xyz[:, 0], out["y"] - sim.truth_xyz[:, 1]
+    ratio = np.maximum(np.abs(ex) / out["sx"], np.abs(ey) / out["sy"])
+    return np.hypot(ex, ey)[ok], ratio[ok]
+
+
+@pytest.mark.parametrize("name", ["ekf", "ckf"])
+def test_errors_ignored_filters_on_raw_nlos_ranges_are_not_ok_beyond_their_sigma(name):
+    """The paper's 3 anchors, 20 % NLOS, raw ranges: the consistency test's per-channel robust scale had learnt the
+    NLOS ranges the gate kept (0.5-0.76 m), so one 2.3 m long passed and dragged the state, ok 2-4.3 m off at sigma
+    0.6 m (ekf 5.9 %, ckf 5.5 % of ok fixes beyond 3 sigma, worst 2.14 / 4.30 m). The filters without bias states
+    cap that scale at the integrity floor now (ekf.consistent): 1.1-1.2 %, worst 1.63 m."""
+    err, ratio = raw_ok_sigmas(Scenario(nlos_rate=0.2, seed=2), name)
+    assert len(err) > 200
+    assert np.mean(ratio > 3.0) < 0.02 and err.max() < 2.0
+
+
+@pytest.mark.parametrize("name", ["ekf", "ckf"])
+def test_errors_ignored_filters_keep_a_clean_raw_walk_ok(name):
+    """The same walk without NLOS: its raw channels' biases (Table 1) pass the floor, every fix but the start's ok."""
+    err, ratio = raw_ok_sigmas(Scenario(seed=2), name)
+    assert len(err) > 590 and np.mean(ratio > 3.0) == 0.0

@@ -85,7 +85,14 @@ def gate(z: np.ndarray, y: np.ndarray, S: np.ndarray, gate2: float, stats: np.nd
 def consistent(y: np.ndarray, S: np.ndarray, k: int, stats: np.ndarray, chi2: np.ndarray, s: Scratch) -> int:
     """1 when the innovations of the k ranges kept (s.kept[:k]) pass the chi-square test (NIS):
     ``e^T S_r^-1 e <= chi2[k]``; else 0. On uncalibrated ranges e = y - c (the channels' robust centres), S_r = S
-    with each diagonal raised to the channel's robust variance (:func:`gate_variance`): the filters' floor. On
+    with each diagonal raised to the channel's robust variance (:func:`gate_variance`): the bias filters' floor;
+    for the filters that estimate no channel error (EKF, CKF, Eq. 18-21, 27-30: stats[4, i] >= 0) that variance is
+    at most S_ii + f, f = test_sigma^2 - R: the model-free methods' 0.25 m floor in place of R. Their robust scale
+    learns the faults it should find: NLOS ranges the gate kept enter it at up to GATE_CLIP sigmas, which on the
+    paper's 3 anchors with 20 % NLOS grew it from 0.21-0.37 m (clean walk) to 0.5-0.76 m, so one range 2.3 m long
+    passed (T 11.3, chi2[3] 16.3) and, their gain ~0.45 (P 0.09 m, R 0.1 m), dragged the state 1.1 m, whose next
+    ranges passed about it: ok fixes 2-3.4 m off at sigma 0.6 m. A quiet channel keeps its tighter scale, and a
+    clean raw walk's innovations pass the cap. On
     calibrated ranges (stats[2, i] = s_c^2 >= 0, the variance the table left) e = y and S_r = S + s_c^2 I, the
     model-free methods' sqrt(range_sigma^2 + s_c^2) (integrity.IntegrityLimits.test_sigma). e and S_r stay in
     s.e, s.Sr (:func:`exclude_one` reads them)."""
@@ -96,7 +103,12 @@ def consistent(y: np.ndarray, S: np.ndarray, k: int, stats: np.ndarray, chi2: np
         e[a, 0] = y[i] if calibrated else y[i] - stats[0, i]
         for b in range(k):
             Sr[a, b] = S[i, kept[b]]
-        Sr[a, a] = S[i, i] + stats[2, i] if calibrated else gate_variance(S[i, i], stats[1, i])
+        if calibrated:
+            Sr[a, a] = S[i, i] + stats[2, i]
+        elif stats[4, i] >= 0.0:  # errors ignored (Eq. 21, 30): the robust scale, at most the floor
+            Sr[a, a] = min(gate_variance(S[i, i], stats[1, i]), S[i, i] + stats[4, i])
+        else:
+            Sr[a, a] = gate_variance(S[i, i], stats[1, i])
     T = 0.0
     w = spd_solve_into(Sr, e, s.C[:k, :k], s.w[:k])
     for a in range(k):

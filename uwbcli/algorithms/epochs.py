@@ -29,10 +29,12 @@ EpochResult = tuple[int, int, int]  # used, rejected, consistent (1: the ranges 
 # their innovations, or none was used); x^-, P^-, x, P are in the Scratch
 # What the epoch kernels take: anchor x, anchor y, each anchor's squared height above the tag (0: 2D), bias column
 # per anchor (-1: none), accel_psd, bias_walk, R = sigma^2, the gate K^2 (inf: none), the gate's running
-# per-channel statistics (3, m) (row 0: robust centre of the innovations, row 1: their mean absolute
+# per-channel statistics (5, m) (row 0: robust centre of the innovations, row 1: their mean absolute
 # deviation about it, the kernels update both in place; row 2: on calibrated ranges the error variance the table
 # left, -1 on uncalibrated ones: ekf.consistent; row 3: on calibrated ranges the variance a bias state may hold
-# about zero, -1 on uncalibrated ones: table_biases), the chi-square thresholds by degrees of freedom (m + 1,)
+# about zero, -1 on uncalibrated ones: table_biases; row 4: on uncalibrated ranges, for a filter without bias
+# states, f: the consistency test's robust variance is at most S_ii + f (the sigma floor), -1 otherwise), the
+# chi-square thresholds by degrees of freedom (m + 1,)
 Model = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float, float, np.ndarray, np.ndarray]
 # max_gap_s, gate_reset_epochs, gate_reset_s, max_back_s, then the plausible state: x_min, x_max, y_min, y_max
 # (integrity.site_box) and max |bias| (m)

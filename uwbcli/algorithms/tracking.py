@@ -137,13 +137,19 @@ class TrackingFilter(FilterState, Estimator):
         self._gate2 = self.gate_sigma ** 2
         # the gate's running per-channel statistics: robust centre and mean absolute deviation of the innovations
         limits = self.tuning.integrity
-        self._stats = np.zeros((4, m))
+        self._stats = np.zeros((5, m))
         self._stats[1] = GATE_SCALE0_M / MAD_TO_SIGMA
         # on calibrated ranges, the error variance the table left per channel (the consistency test's); -1: none
         left = limits.calibrated_sigma_m
         self._stats[2] = -1.0 if left is None else float(left) ** 2
         # and the variance a bias state may hold about zero (epochs.table_biases); -1: no test
         self._stats[3] = -1.0 if left is None else limits.bias_state_sigma() ** 2
+        # and on uncalibrated ranges, for a filter that estimates no channel error (EKF, CKF: Eq. 18-21, 27-30,
+        # the errors ignored), the cap on the channel's running robust variance in the consistency test: the
+        # model-free methods' sigma floor, S_ii - R + test_sigma^2 (integrity.IntegrityLimits.test_sigma), which
+        # f = test_sigma^2 - R adds to S_ii (ekf.consistent); -1: no cap (the bias filters) or calibrated (row 2)
+        floor = limits.test_sigma(self.tuning.range_sigma_m) ** 2 - self.r2
+        self._stats[4] = max(floor, 0.0) if left is None and self.bias_mode == "none" else -1.0
         self._chi2 = np.array([chi2_threshold(d, limits.alpha) for d in range(m + 1)])
         self.site_box = site_box(self.anchors, limits)
         # what the epoch kernels (and first_fix) take: the model, the limits of the restarts and of a plausible state
