@@ -322,3 +322,21 @@ def test_no_command_but_survey_writes_over_a_site_file(tmp_path, writer):
         survey = run_uwb("survey", SAMPLES / "sim" / "walk.mcap", *_FIX, "-q", "-o", site)
         assert survey.returncode == 0, survey.stderr
         assert site.read_bytes() != SITE.read_bytes() and b'"uwb survey"' in site.read_bytes()
+
+
+def test_a_site_file_is_told_by_its_anchors_not_by_its_first_key(tmp_path):
+    """A site file is a JSON object with "anchors" (docs/formats.md): one whose first key is "tag_height" was
+    replaced by a track, exit 0; and `uwb plan --json plan.json` run twice refused its own report (it lists the
+    anchors first: 'plan.json is a site file'), though a re-run's report is no survey."""
+    site = tmp_path / "site.json"
+    site.write_text('\ufeff{"tag_height": 0.0,\n "anchors": {"A0": [0, 0], "A1": [10, 0], "A2": [5, 8]}}\n')
+    before = site.read_bytes()
+    r = run_uwb("localize", WALK, "--site", SITE, "--algo", "ils", "--format", "csv", "-o", site)
+    assert r.returncode == 1 and r.stderr.decode().splitlines()[-1].startswith(
+        f"uwb: error: {site} is a site file; it is not replaced ("), r.stderr.decode()
+    assert site.read_bytes() == before
+    report = tmp_path / "plan.json"
+    for _ in range(2):
+        r = run_uwb("plan", "--site", SITE, "--json", report)
+        assert r.returncode == 0, r.stderr.decode()
+    assert b'"stage": "plan"' in report.read_bytes()

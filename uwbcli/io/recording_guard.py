@@ -20,6 +20,7 @@ files (a FIFO, ``/dev/stdout``) are never read, nor a FIFO waited on.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import stat
@@ -105,8 +106,8 @@ def recording_stage(head: bytes) -> str | None:
     return None
 
 
-def _head(path: str) -> bytes | None:
-    """A regular file's first :data:`HEAD_BYTES` bytes; None when missing, unreadable or not a regular file (a
+def _head(path: str, size: int = HEAD_BYTES) -> bytes | None:
+    """A regular file's first ``size`` bytes; None when missing, unreadable or not a regular file (a
     device is never opened, and a FIFO swapped in after the check is never waited on)."""
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_BINARY", 0)
     try:
@@ -114,7 +115,7 @@ def _head(path: str) -> bytes | None:
             return None
         fd = os.open(path, flags)  # non-blocking: a FIFO swapped in after the stat reads as nothing
         try:
-            return os.read(fd, HEAD_BYTES)
+            return os.read(fd, size)
         finally:
             os.close(fd)
     except OSError:
@@ -161,7 +162,31 @@ def _range_log_kind(head: bytes, path: str) -> str | None:
     return "a CSV range log"
 
 
-_SITE_HEAD = re.compile(rb"\A(?:\xef\xbb\xbf)?\s*\{\s*\"anchors\"\s*:\s*\{")  # a site file's start (docs/formats.md)
+_SITE_HEAD = re.compile(rb"\A(?:\xef\xbb\xbf)?\s*\{\s*\"anchors\"\s*:\s*\{")  # a site file's usual start
+SITE_STAGES = ("survey", "simulate")  # the uwb stages whose JSON output is a site file
+SITE_BYTES = 1 << 20  # a site file is read whole up to this size (a few anchors and points: a few KB)
+
+
+def _is_site(head: bytes, path: str) -> bool:
+    """Whether ``path`` (first bytes ``head``) holds a site file: a JSON object (a BOM or not) whose ``"anchors"``
+    is an object, in any key order (docs/formats.md), naming no other ``"format"`` (a calibration table, a bench
+    report) and written by no uwb stage but one that writes sites (its ``"metadata"`` record: ``uwb plan --json``'s
+    report lists the anchors too, and a re-run replaces it). A file that does not parse is judged by its start
+    alone (``{"anchors": {``: a site with a typo is still the user's survey)."""
+    if not head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"{"):
+        return False
+    whole = _head(path, SITE_BYTES + 1)
+    try:
+        if whole is None or len(whole) > SITE_BYTES:
+            raise ValueError("not read whole")
+        doc = json.loads(whole.decode("utf-8-sig"))
+    except ValueError:  # not read whole, not UTF-8, not JSON
+        return bool(_SITE_HEAD.match(head))
+    if not isinstance(doc, dict) or not isinstance(doc.get("anchors"), dict) or "format" in doc:
+        return False
+    meta = doc.get("metadata")
+    stage = meta.get("stage") if isinstance(meta, dict) else None
+    return stage is None or stage in SITE_STAGES
 
 
 def refuse_replacing_log(path: str, target: str | None = None, *, range_log: bool = False,
@@ -171,7 +196,7 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
     CSV or MCAP that reads as one (:func:`_range_log_kind`); one line naming the file. A
     writer of range logs (``range_log`` true: ``convert``, ``simulate``, ``record``) replaces only an MCAP that
     uwb convert or simulate wrote (a re-run), not a CSV range log, a ROS bag or another tool's MCAP. A site file
-    (a JSON object whose first key is ``"anchors"``: the surveyed anchors every stage reads) is refused too, but
+    (:func:`_is_site`: the surveyed anchors every stage reads) is refused too, but
     to a writer of sites (``site`` true: ``uwb survey``, whose job that is). One read of
     the first :data:`HEAD_BYTES` bytes (an MCAP with no uwb record: its summary too); a missing, unreadable or
     special file is never refused."""
@@ -191,7 +216,7 @@ def refuse_replacing_log(path: str, target: str | None = None, *, range_log: boo
     kind = _range_log_kind(head, where)
     if range_log and kind in _RERUN_KINDS:
         kind = None  # a range-log writer's re-run replaces what uwb convert / simulate wrote
-    if kind is None and not site and _SITE_HEAD.match(head):
+    if kind is None and not site and _is_site(head, where):
         kind = "a site file"
     if kind is not None:
         raise UwbError(f"{path} is {kind}; it is not replaced ({how})")
