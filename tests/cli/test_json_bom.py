@@ -34,3 +34,14 @@ def test_a_json_input_that_is_not_utf8_is_refused_naming_its_line(tmp_path):
     assert proc.returncode == 1 and proc.stdout == b""
     assert proc.stderr.decode() == f"uwb: error: {latin}:2: not UTF-8 text (byte 0xfc): save the file as UTF-8\n"
     assert run_uwb("localize", SIM / "walk.csv", "--site", utf8, "--algo", "ils").returncode == 0
+
+
+def test_a_json_input_with_a_bom_that_is_not_utf8_names_the_byte_and_line_it_has(tmp_path):
+    """With a BOM, the offset of the bad byte was the decoder's (after the BOM's 3 bytes) but read in the whole
+    file: `byte 0x20` (a space 3 bytes before the 0xfc of "Küche"), and the line of that earlier byte."""
+    text = (SIM / "site.json").read_text().replace('"anchors"', '"name":\n"K\u00fcche", "anchors"', 1)
+    latin = tmp_path / "latin.json"
+    latin.write_bytes(b"\xef\xbb\xbf" + text.encode("latin-1"))
+    proc = run_uwb("localize", SIM / "walk.csv", "--site", latin, "--algo", "ils")
+    assert proc.returncode == 1 and proc.stdout == b""
+    assert proc.stderr.decode() == f"uwb: error: {latin}:3: not UTF-8 text (byte 0xfc): save the file as UTF-8\n"

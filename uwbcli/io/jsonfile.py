@@ -76,11 +76,12 @@ def read_json(path: str) -> tuple[Any, str]:
     if len(data) > MAX_JSON_BYTES:
         raise UwbError(f"larger than {MAX_JSON_BYTES >> 20} MiB: not a site, calibration table or report",
                        source=source)
+    body = data.removeprefix(b"\xef\xbb\xbf")  # a BOM (Notepad) is no error; offsets below are the body's
     try:
-        text = data.decode("utf-8-sig")  # a BOM (Notepad) is no error
+        text = body.decode("utf-8")
     except UnicodeDecodeError as err:  # JSON is UTF-8 (RFC 8259): a replaced byte would change an anchor's id
-        line = data[:err.start].count(b"\n") + 1
-        raise UwbError(f"not UTF-8 text (byte 0x{data[err.start]:02x}): save the file as UTF-8", source=source,
+        line = body[:err.start].count(b"\n") + 1
+        raise UwbError(f"not UTF-8 text (byte 0x{body[err.start]:02x}): save the file as UTF-8", source=source,
                        line=line) from None
     return parse_json_text(text, source), source
 
