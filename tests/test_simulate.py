@@ -230,3 +230,25 @@ def test_misplace_needs_a_known_anchor_and_two_offsets(uwb, tmp_path):
     assert r.returncode == 2 and "Invalid value for --misplace: unknown anchor 'A7'" in r.stderr.decode()
     r = uwb("simulate", "-d", tmp_path, "--mode", "calibration", "--misplace", "A1:0.4,0")
     assert r.returncode == 2  # a fault: walks only
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--blocked", "A0:5:2"], "--blocked: A0: needs start < end"),
+    (["--spike-burst", "A0:20:-1"], "--spike-burst: A0: the duration must be positive, got -1.0"),
+    (["--stale", "A0:5:0"], "--stale: A0: the duration must be positive, got 0.0"),
+    (["--near-zero", "A0:2"], "--near-zero: A0: share must be in (0, 1)"),
+    (["--gap", "30:-8"], "--gap: at 30.0 s: the duration must be positive"),
+    (["--time-jump", "45:-20"], "--time-jump: at 45.0 s: the jump back must be positive"),
+    (["--swap", "A0,A0"], "--swap: A0 with itself"),
+    (["--misplace", "A0:1,1", "--misplace", "A0:1,2"], "--misplace: each anchor at most once"),
+])
+def test_a_fault_option_value_the_scenario_refuses_is_a_usage_error_naming_the_option(uwb, tmp_path, options,
+                                                                                      message):
+    """The unknown anchor of a fault option was made a usage error (exit 2 naming the option); its other values
+    the scenario refuses (a window ending before it starts, a swap of an anchor with itself) were still exit 1
+    naming the fault, not the option ('uwb: error: swapped anchors: A0 with itself'). With --scenario too."""
+    for preset in ((), ("--scenario", "high-anchors")):
+        r = uwb("simulate", "-d", tmp_path / "out", *preset, *options)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.decode().splitlines()[-1].startswith(f"Error: Invalid value for {message}"), r.stderr
+        assert not (tmp_path / "out").exists()

@@ -254,9 +254,10 @@ def test_plan_refuses_an_anchor_removed_or_added_twice(uwb):
 def test_simulate_refuses_an_anchor_in_two_swaps(uwb, tmp_path):
     for swaps in (("A0,A1", "A0,A1"), ("A0,A1", "A1,A0"), ("A0,A1", "A1,A2")):  # a pair swapped twice: no swap in the
         p = uwb("simulate", "-d", tmp_path / "sim", "--swap", swaps[0], "--swap", swaps[1])  # log, exit 0
-        assert p.returncode == 1 and not (tmp_path / "sim").exists()
-        assert p.stderr.decode() == (f"uwb: error: swapped anchors: {'A0, A1' if swaps[1] != 'A1,A2' else 'A1'} in "
-                                     "more than one swap: each anchor at most once\n")
+        assert p.returncode == 2 and not (tmp_path / "sim").exists()  # an option's value: a usage error
+        assert p.stderr.decode().splitlines()[-1] == (f"Error: Invalid value for --swap: "
+                                                      f"{'A0, A1' if swaps[1] != 'A1,A2' else 'A1'} in more than one "
+                                                      "swap: each anchor at most once")
 
 
 def test_a_warning_naming_a_file_is_one_line_too(uwb, tmp_path):

@@ -56,13 +56,15 @@ def _num(text: str, name: str) -> float:
 
 # a fault's name in the scenario's errors (UwbError.field: simulate/scenario.py) -> the option that gave it
 _FAULT_OPTIONS = {"near-zero ranges": "--near-zero", "spike burst": "--spike-burst", "stale ranges": "--stale",
-                  "blocked anchor": "--blocked", "swapped anchors": "--swap", "misplaced anchor": "--misplace"}
+                  "blocked anchor": "--blocked", "swapped anchors": "--swap", "misplaced anchor": "--misplace",
+                  "gap": "--gap", "time jump": "--time-jump"}
 
 
 @contextmanager
 def _fault_options() -> Iterator[None]:
-    """A fault option naming an anchor the site lacks is a usage error naming the option (exit 2), not the
-    scenario's error (exit 1) naming its fault."""
+    """A fault option naming an anchor the site lacks, or with values the scenario refuses (a window that ends
+    before it starts, an anchor swapped with itself or twice), is a usage error naming the option (exit 2), not
+    the scenario's error (exit 1) naming its fault."""
     from uwbcli.errors import UwbError
 
     try:

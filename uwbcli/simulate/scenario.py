@@ -150,36 +150,37 @@ class Scenario:
         for f in self.near_zero:
             known(f.anchor, "near-zero ranges")
             if not 0.0 < f.share < 1.0 or f.value_m < 0:
-                raise UwbError(f"near-zero ranges on {f.anchor}: share must be in (0, 1) and the value >= 0")
+                raise UwbError(f"{f.anchor}: share must be in (0, 1) and the value >= 0", field="near-zero ranges")
         windows: list[tuple[str, SpikeBurst | StaleRange]] = [("spike burst", b) for b in self.bursts]
         for what, w in windows + [("stale ranges", st) for st in self.stale]:
             known(w.anchor, what)
             if w.duration_s <= 0:
-                raise UwbError(f"{what} on {w.anchor}: the duration must be positive, got {w.duration_s}")
+                raise UwbError(f"{w.anchor}: the duration must be positive, got {w.duration_s}", field=what)
         for k in self.blocked:
             known(k.anchor, "blocked anchor")
             if not k.end_s > k.start_s or not 0 <= k.low_m <= k.high_m or k.shape not in ("uniform", "exponential"):
-                raise UwbError(f"blocked anchor {k.anchor}: needs start < end, 0 <= low <= high and a shape "
-                               "uniform or exponential")
+                raise UwbError(f"{k.anchor}: needs start < end, 0 <= low <= high and a shape uniform or "
+                               "exponential", field="blocked anchor")
         for g in self.gaps:
             if g.duration_s <= 0:
-                raise UwbError(f"gap at {g.start_s} s: the duration must be positive, got {g.duration_s}")
+                raise UwbError(f"at {g.start_s} s: the duration must be positive, got {g.duration_s}", field="gap")
         for j in self.time_jumps:
             if j.back_s <= 0:
-                raise UwbError(f"time jump at {j.at_s} s: the jump back must be positive, got {j.back_s}")
+                raise UwbError(f"at {j.at_s} s: the jump back must be positive, got {j.back_s}", field="time jump")
         for sw in self.swaps:
             known(sw.first, "swapped anchors")
             known(sw.second, "swapped anchors")
             if sw.first == sw.second:
-                raise UwbError(f"swapped anchors: {sw.first} with itself")
+                raise UwbError(f"{sw.first} with itself", field="swapped anchors")
         swapped = [a for sw in self.swaps for a in (sw.first, sw.second)]
         again = sorted({a for a in swapped if swapped.count(a) > 1})
         if again:  # `--swap A0,A1 --swap A0,A1` undid the first: a log with no swap, and a scenario saying there is one
-            raise UwbError(f"swapped anchors: {', '.join(again)} in more than one swap: each anchor at most once")
+            raise UwbError(f"{', '.join(again)} in more than one swap: each anchor at most once",
+                           field="swapped anchors")
         for mp in self.misplaced:
             known(mp.anchor, "misplaced anchor")
         if len({mp.anchor for mp in self.misplaced}) < len(self.misplaced):
-            raise UwbError("misplaced anchor: each anchor at most once")
+            raise UwbError("each anchor at most once", field="misplaced anchor")
 
     def channel_errors(self, tag: str, anchor: str) -> ChannelErrors:
         """The errors of one channel: given, else Table 1 (cycled over anchors; other tags perturbed)."""
