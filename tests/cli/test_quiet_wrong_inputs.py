@@ -93,6 +93,15 @@ def test_a_partial_calibration_table_warns_once_listing_the_channels(uwb, tmp_pa
     assert p.returncode == 0 and line.format("are").encode() in p.stderr, p.stderr.decode()
     p = uwb("bench", log, "--site", site, "--calibration", part, "--algo", "ils", "--truth", tmp_path / "truth.csv")
     assert p.returncode == 0 and line.format("were").encode() in p.stderr, p.stderr.decode()
+    # many logs: each line names its log, as bench's do (it was the same line twice, after which log unsaid)
+    other = tmp_path / "other.csv"
+    other.write_bytes(log.read_bytes())
+    for jobs in ("1", "2"):
+        p = uwb("localize", log, other, "--site", site, "--calibration", part, "--algo", "ekf-c", "-o",
+                f"{tmp_path}/many{jobs}/", "--jobs", jobs)
+        warned = [ln for ln in p.stderr.decode().splitlines() if " has no channel" in ln]
+        assert p.returncode == 0 and warned == [f"uwb: warning: {name}: " + line.format("are")
+                                                for name in (log, other)], p.stderr.decode()
 
 
 def test_a_site_anchor_that_never_ranged_is_not_a_channel_used_uncompensated(uwb, tmp_path):

@@ -337,15 +337,15 @@ def _warn_unused_tuning(method: str, site: Any, tuning: Tuning) -> None:
         warn(f"{flag}: {method} does not use it; the track is the same without it")
 
 
-def _warn_missing(channels: list[tuple[str, str]], table: str | None) -> None:
+def _warn_missing(channels: list[tuple[str, str]], table: str | None, log: str | None = None) -> None:
     """One line for the channels the calibration table (file ``table``) lacks, if any (model.calibration: loaded
-    only then)."""
+    only then); ``log``: the log it is about, named first (one of many logs, as bench names it)."""
     if channels:
         from uwbcli.model.calibration import missing_channels_warning
 
         line = missing_channels_warning(channels, table=table)
         if line:
-            warn(line)
+            warn(f"{log}: {line}" if log else line)
 
 
 def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False,
@@ -353,7 +353,7 @@ def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: b
     """A run's warnings (``missing``: also the channels the calibration table, file ``table``, lacks) and its
     summary line."""
     if missing:
-        _warn_missing(s.missing_channels, table)
+        _warn_missing(s.missing_channels, table, s.source)
     for line in s.notes:  # what the method found (selfcal's verdict)
         warn(line)
     for line in s.damage:
