@@ -294,3 +294,12 @@ def test_bias_filters_start_on_calibrated_ranges_with_a_blocked_anchor(tmp_path)
         assert methods[name]["max_ok_error_m"] < 0.3, name
         assert methods[name]["sigma_beyond3_share"] < 0.01, name
     assert methods["ekf"]["ok_fixes"] >= 590
+
+
+def test_bias_prior_help_says_what_a_calibrated_common_bias_starts_at():
+    """--bias-prior's help said 'default: ILS-C's at the first fix' after a common bias state on calibrated
+    ranges started at 0 (first_fix.bias_prior, docs/algorithms.md's table)."""
+    done = run_uwb("localize", "--help")
+    assert done.returncode == 0
+    text = " ".join(done.stdout.decode().split())
+    assert "initial bias (default: ILS-C's at the first fix; on calibrated ranges, ekf-c and ckf-c: 0)" in text

@@ -115,7 +115,8 @@ See `uwb methods` for the methods and docs/algorithms.md for their equations."""
 @click.option("--accel-psd", type=finite(0.0, 1e6, lo_open=True), default=_D.accel_psd, show_default=True, metavar="Q",
               help="Filters: white-acceleration PSD of the constant-velocity model (m^2/s^3).")
 @click.option("--bias-prior", type=finite(-1e3, 1e3), default=None, metavar="M",
-              help="Bias filters: initial bias (default: ILS-C's at the first fix).")
+              help="Bias filters: initial bias (default: ILS-C's at the first fix; on calibrated ranges, "
+                   "ekf-c and ckf-c: 0).")
 @click.option("--bias-sigma", type=SIGMA, default=_D.bias_sigma_m, show_default=True, metavar="M",
               help="Bias filters: 1-sigma of the initial bias.")
 @click.option("--bias-walk", type=finite(0.0, 1e3), default=_D.bias_walk, show_default=True, metavar="PSD",
