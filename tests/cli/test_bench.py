@@ -288,3 +288,21 @@ def test_a_site_that_cannot_fix_a_position_is_warned_and_in_the_report(uwb, tmp_
     assert done.returncode == 0, done.stderr
     assert b"uwb: warning: anchors A0, A1, A2 are collinear" in done.stderr
     assert "- anchors A0, A1, A2 are collinear" in report.read_text()
+
+
+@pytest.mark.parametrize("algo, warned", [("ils,ds", True), ("selfcal", True), ("ils,ekf", False)])
+def test_a_gate_no_method_uses_is_warned(uwb, algo, warned):
+    """`uwb localize --algo ils --gate 2` warns that ils does not use it; `uwb bench --algo ils,ds --gate 2` gave
+    the same numbers as without it and no word. With no filter among the methods it is one warning now."""
+    args = ["bench", SIM / "walk.csv", "--site", SIM / "site.json", "--truth", SIM / "truth.csv", "--algo", algo]
+    done = uwb(*args, "--gate", "2", "--json", "-")
+    assert done.returncode == 0, done.stderr
+    line = f"uwb: warning: --gate: none of {algo.replace(',', ', ')} is a filter; the results are the same without it"
+    assert (line in done.stderr.decode().splitlines()) is warned, done.stderr.decode()
+    if algo == "ils,ds":  # and it is so
+        plain = json.loads(uwb(*args, "--json", "-").stdout)["methods"]
+        gated = json.loads(done.stdout)["methods"]
+        for m in (plain, gated):
+            for row in m:
+                row.pop("time_per_epoch_us", None)
+        assert gated == plain

@@ -221,7 +221,7 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
 
     from uwbcli.algorithms.base import Tuning
     from uwbcli.bench.files import bench_job
-    from uwbcli.localize import can_smooth
+    from uwbcli.localize import can_smooth, method_class
 
     tuning = Tuning(gate_sigma=gate, robust_loss=robust_loss_value(robust),
                     integrity=integrity_limits(**{k: integrity[k] for k in INTEGRITY_KEYS}),
@@ -230,6 +230,8 @@ def command(log_paths: tuple[str, ...], site_path: str | None, truth_path: str |
         tuning = tuning.replace(range_sigma_m=range_sigma)
     if smooth and not any(can_smooth(m) for m in methods):
         warn("--smooth: none of the methods is a filter; no +rts row")
+    if gate is not None and not any(method_class(m).family == "filter" for m in methods):  # as localize warns
+        warn(f"--gate: none of {', '.join(methods)} is a filter; the results are the same without it")
     workers = workers_of(jobs, dask_address)
     if simulated and (runs or 1) > 1:
         return _monte_carlo(methods, gates, tuning, runs or 1, seed, duration, rate, noise, nlos_rate, repeat,
