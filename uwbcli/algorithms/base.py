@@ -51,7 +51,7 @@ class Tuning(Record):
 
     range_sigma_m: float = 0.10  # 1-sigma ranging noise, R = sigma^2 I
     accel_psd: float = 0.5  # white-acceleration PSD q (m^2/s^3) of the constant-velocity model
-    bias_prior_m: float | None = None  # initial bias (-C, -EC filters); None: ILS-C's at the first fix
+    bias_prior_m: float | None = None  # initial bias (-C, -EC); None: ILS-C's at the first fix (calibrated, -C: 0)
     bias_sigma_m: float = 0.5  # 1-sigma of that prior
     bias_walk: float = 1e-4  # bias random-walk PSD (m^2/s)
     velocity_sigma_mps: float = 1.0  # 1-sigma of the initial velocity
