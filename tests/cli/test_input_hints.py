@@ -111,3 +111,6 @@ def test_info_says_a_bench_mcap_is_not_a_range_log(tmp_path) -> None:
     assert info.stdout.decode().splitlines()[:2] == [
         f"{report}: mcap, 0 epochs, 0.000 s",
         "  not a range log: a `uwb bench --mcap` file (every method's track and the truth, for Foxglove)"]
+    # and for a script: --json says it too (its warnings were empty, the stage was the only hint)
+    assert json.loads(run_uwb("info", report, "--json").stdout)["not_range_log"].startswith("a `uwb bench --mcap`")
+    assert json.loads(run_uwb("info", SIM / "walk.mcap", "--json").stdout)["not_range_log"] is None

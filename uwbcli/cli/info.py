@@ -83,8 +83,8 @@ def _print_range_log(summary: dict, tables: dict[str, TextTable]) -> None:
     order = "" if summary["in_time_order"] else " (span max-min: the log is not in time order)"
     click.echo(f"{summary['source']}: {summary['format']}, {summary['epochs']} epochs, "
                f"{summary['duration_s']:.3f} s{order}")
-    if not summary["epochs"] and summary["metadata"].get("uwb", {}).get("stage") == "bench":
-        click.echo("  not a range log: a `uwb bench --mcap` file (every method's track and the truth, for Foxglove)")
+    if summary["not_range_log"]:  # in --json too
+        click.echo(f"  not a range log: {summary['not_range_log']}")
     if not summary["in_time_order"]:
         click.echo(f"  first epoch t={summary['first_t']:.3f}, last epoch t={summary['last_t']:.3f}")
     for line in summary["time_warnings"]:

@@ -20,6 +20,9 @@ if TYPE_CHECKING:
     from uwbcli.io.spool import StdinCopy
 
 
+BENCH_MCAP = "a `uwb bench --mcap` file (every method's track and the truth, for Foxglove)"
+
+
 def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
     """One pass over the epochs; gaps are steps longer than 3x the tag's median step (each tag's forward steps in
     file order; a tag's rate is its epochs over the sum of those steps).
@@ -57,9 +60,12 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
                      "gap_threshold_s": threshold, "gaps": int(len(gaps)),
                      "longest_gap_s": float(dt.max()) if len(dt) else 0.0}
     flat = np.concatenate(all_t) if all_t else np.zeros(0)
+    metadata = dict(info.mcap.metadata)
     return {
         "source": info.source,
         "format": info.format,
+        # what a file without ranges is, when uwb wrote it (a bench --mcap file: tracks and truth, for Foxglove)
+        "not_range_log": (BENCH_MCAP if not count and metadata.get("uwb", {}).get("stage") == "bench" else None),
         "epochs": count,
         "start_t": float(flat.min()) if len(flat) else None,
         "duration_s": float(flat.max() - flat.min()) if len(flat) else 0.0,
@@ -73,7 +79,7 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "points": list(points),
         "other_topics": dict(info.other_topics),
         "ros_topics": dict(info.ros_topics),  # a ROS bag's range topics: type, ranges mapped, skipped, map
-        "metadata": dict(info.mcap.metadata),
+        "metadata": metadata,
         "library": info.mcap.library,
         "truncated": info.mcap.truncated,
         "damaged": info.mcap.damaged,
