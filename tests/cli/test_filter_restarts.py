@@ -54,7 +54,9 @@ def test_an_inconsistent_update_opens_a_probation(tmp_path):
                     "--nlos-rate", "0.2", "--nlos-mean", "2")
     for name, m in methods.items():
         assert m["max_ok_error_m"] < 3.0, name
-        assert m["ok_fixes"] >= 300, name  # 326 ekf, 323 ckf, 312 ekf-c and ckf-c of 600 (341, 338, 317 before)
+        # 312 ekf-c and ckf-c of 600 (317 before); ekf, ckf 110 since their raw consistency test's variance is
+        # capped at the floor (fourteenth round: 326, 323 before, worst ok 2.55 -> 1.2 m)
+        assert m["ok_fixes"] >= (100 if name in ("ekf", "ckf") else 300), name
 
 
 @pytest.mark.parametrize("anchors", ["3", "4"])
