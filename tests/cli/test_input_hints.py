@@ -114,3 +114,22 @@ def test_info_says_a_bench_mcap_is_not_a_range_log(tmp_path) -> None:
     # and for a script: --json says it too (its warnings were empty, the stage was the only hint)
     assert json.loads(run_uwb("info", report, "--json").stdout)["not_range_log"].startswith("a `uwb bench --mcap`")
     assert json.loads(run_uwb("info", SIM / "walk.mcap", "--json").stdout)["not_range_log"] is None
+
+
+def test_convert_with_a_site_names_the_anchors_it_lacks(tmp_path) -> None:
+    """`uwb convert walk.mcap --site S -o walk.csv` with S naming A2 "B2" (a typo, another site's file) kept A2's
+    column after the site's without a word: the columns are kept (nothing the log holds is dropped), and said."""
+    doc = json.loads((SIM / "site.json").read_text())
+    doc["anchors"]["B2"] = doc["anchors"].pop("A2")
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps(doc))
+    done = run_uwb("convert", SIM / "walk.mcap", "--site", site, "-o", tmp_path / "walk.csv")
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "walk.csv").read_text().splitlines()[0] == "t,tag,A0,A1,B2,A2"
+    assert (f"uwb: warning: {SIM / 'walk.mcap'}: anchor A2 ranged but not in the site: kept, after the site's "
+            "columns") in done.stderr.decode()
+    (tmp_path / "logs").mkdir()
+    done = run_uwb("convert", SIM / "walk.mcap", "--site", site, "-o", f"{tmp_path}/logs/", "--format", "csv")
+    assert done.returncode == 0 and b"anchor A2 ranged but not in the site" in done.stderr, done.stderr
+    done = run_uwb("convert", SIM / "walk.mcap", "--site", SIM / "site.json", "-o", tmp_path / "same.csv")
+    assert done.returncode == 0 and b"warning" not in done.stderr

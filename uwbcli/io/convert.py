@@ -33,4 +33,9 @@ def convert_file(log_path: str, output: str, out_format: str, site_anchors: Sequ
     epochs = list(require_epochs(read_range_log(log_path, info), info))
     columns = csv_anchor_columns(epochs, site_anchors, info.anchors) if out_format == "csv" else None
     count = write_range_log(epochs, output, "mcap" if out_format == "mcap" else "csv", columns, compression)
-    return Converted(count, info.format, bool(info.mcap.truncated), info.damage_warnings())
+    warnings = info.damage_warnings()
+    extra = [a for a in columns or () if site_anchors is not None and a not in site_anchors]
+    if extra:  # kept (nothing the log holds is dropped), but a typo'd site or another site's log says so here
+        warnings.append(f"{info.source}: {'anchors' if len(extra) > 1 else 'anchor'} {', '.join(extra)} ranged "
+                        "but not in the site: kept, after the site's columns")
+    return Converted(count, info.format, bool(info.mcap.truncated), warnings)
