@@ -139,6 +139,7 @@ def tested(y: np.ndarray, S: np.ndarray, k: int, rejected: int, stats: np.ndarra
     drops its range of the largest normalised innovation (:func:`exclude_one`, counted as rejected) and is tested
     again, once, and only while a spare range is left (more than POSITION_DOF kept)."""
     ok = consistent(y, S, k, stats, chi2, s)
+    # stats[2, 0] stands for the whole epoch: the calibrated flag row is filled for every channel at once
     if not ok and stats[2, 0] >= 0.0 and k - 1 > POSITION_DOF:
         k = exclude_one(k, s)
         ok = consistent(y, S, k, stats, chi2, s)
@@ -176,7 +177,7 @@ def smoothed_ok(check: np.ndarray, X: np.ndarray, var: np.ndarray, R: np.ndarray
         passed = 0
         if k > 0:
             k, rejected, passed = tested(y, S, k, rejected, stats, chi2, s)
-        for c in range(4, len(x)):
+        for c in range(4, len(x)):  # only the bias diagonal: all that table_biases reads of P
             P[c, c] = var[i, c - 2]
         ok[i] = (passed == 1 and not outvoted(k, rejected)
                  and plausible_state(x, limits[4], limits[5], limits[6], limits[7], limits[8])

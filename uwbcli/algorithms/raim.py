@@ -50,11 +50,11 @@ def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unkno
     and the epochs it freed held more than one fault: on 6 and 8 anchors with 30 % NLOS it made 60 and 7 ILS-C
     fixes `ok` that had excluded a range, up to 1.42 and 1.53 m off (worst `ok` 0.99 -> 1.42, 0.61 -> 1.53 m)."""
     k = anchors.shape[1]
-    bias_tested = zero_bias and unknowns > k
+    dof = used.sum(axis=1) - unknowns
+    bias_tested = zero_bias and unknowns > k and bool((dof == 0).any())  # its bound is used only where dof = 0
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
     H = H * used[..., None]
     N = np.einsum("nmi,nmj->nij", H, H)
-    dof = used.sum(axis=1) - unknowns
     N, Ht = np.moveaxis(N, 0, -1), np.moveaxis(H, 0, -1)  # (u, u, n) and (m, u, n): solve_normal's layout
     slope = np.zeros(used.shape)
     bias_slope = np.zeros(used.shape)  # |A[:2, i]| / |A[b, i]| sqrt([(H^T H)^-1]_bb): the zero-bias test's slope

@@ -233,8 +233,7 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
     result.warnings.extend(f"{name} not run: {why}" for name, why in not_run.items())
     from uwbcli.model.calibration import missing_channels_warning
 
-    missing = missing_channels_warning(prepared.missing_channels, past=True,
-                                       table=calibration.source if calibration is not None else None)
+    missing = missing_channels_warning(prepared.missing_channels, past=True, table=calibration)
     if missing:
         result.warnings.append(missing)
     swapped = swap.warning(log) if swap is not None else None

@@ -44,6 +44,7 @@ from uwbcli.errors import UwbError, reader_left
 
 if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
+    from uwbcli.model.calibration import CalibrationTable
     from uwbcli.localize import LocalizeSummary
     from uwbcli.localize.files import LocalizeJob
     from uwbcli.parallel import Workers
@@ -229,7 +230,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     start = time.perf_counter()
 
     def missing() -> None:
-        _warn_missing(loc.new_missing_channels(), calibration.source if calibration is not None else None)
+        _warn_missing(loc.new_missing_channels(), calibration)
         swapped = loc.new_swap_warning() if live else None  # live: once the swap test is made (else: the summary)
         if swapped:
             warn(swapped)
@@ -338,8 +339,8 @@ def _warn_unused_tuning(method: str, site: Any, tuning: Tuning) -> None:
         warn(f"{flag}: {method} does not use it; the track is the same without it")
 
 
-def _warn_missing(channels: list[tuple[str, str]], table: str | None, log: str | None = None) -> None:
-    """One line for the channels the calibration table (file ``table``) lacks, if any (model.calibration: loaded
+def _warn_missing(channels: list[tuple[str, str]], table: CalibrationTable | None, log: str | None = None) -> None:
+    """One line for the channels the calibration ``table`` lacks, if any (model.calibration: loaded
     only then); ``log``: the log it is about, named first (one of many logs, as bench names it)."""
     if channels:
         from uwbcli.model.calibration import missing_channels_warning
@@ -350,8 +351,8 @@ def _warn_missing(channels: list[tuple[str, str]], table: str | None, log: str |
 
 
 def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False,
-                  table: str | None = None) -> None:
-    """A run's warnings (``missing``: also the channels the calibration table, file ``table``, lacks) and its
+                  table: CalibrationTable | None = None) -> None:
+    """A run's warnings (``missing``: also the channels the calibration ``table`` lacks) and its
     summary line."""
     if missing:
         _warn_missing(s.missing_channels, table, s.source)
@@ -389,7 +390,7 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
 
     def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
         print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True,
-                      table=job.calibration.source if job.calibration is not None else None)
+                      table=job.calibration)
 
     units = [(p, o, job) for p, o in zip(inputs, outputs)]
     _, failures = run_logs(localize_file, units, inputs, workers, done, paths=2)

@@ -159,6 +159,11 @@ class LocalizeRun:
         return self._loc.columns
 
     @property
+    def _log_source(self) -> str | None:
+        """The log's name, for a line about it (None before a log is read)."""
+        return self._info.source if self._info is not None else None
+
+    @property
     def tag_height(self) -> float | None:
         """The tag height the ranges are reduced with (None on a 2D site)."""
         return self._loc.prepare.tag_height
@@ -227,7 +232,7 @@ class LocalizeRun:
             loc = self._loc
             self._loc = Localizer(self._site, loc.method, self._tuning, self._calibration, self._tag_height,
                                   history=False, anchors=chosen)
-        self._loc.prepare.source = self._info.source if self._info is not None else None  # an error names the log
+        self._loc.prepare.source = self._log_source  # an error names the log
         if self._check_swaps:
             from uwbcli.localize.swapwatch import SwapWatch
 
@@ -284,8 +289,7 @@ class LocalizeRun:
             s.missing_channels, s.notes = self._loc.missing_channels, list(self._loc.prepare.notes)
             swap = self._loc.swap
             if swap is not None and not swap.warned:  # a live run warned as soon as the test was made
-                source = self._info.source if self._info is not None else None
-                s.notes += [line for line in [swap.warning(source)] if line]
+                s.notes += [line for line in [swap.warning(self._log_source)] if line]
         if self._info is not None:
             s.source, s.truncated = self._info.source, bool(self._info.mcap.truncated)
             s.damage = self._info.damage_warnings()
@@ -297,7 +301,7 @@ class LocalizeRun:
     def new_swap_warning(self) -> str | None:
         """The swap test's warning (swapcheck.py), once, as soon as it found a swapped pair (live: mid-run)."""
         swap = self._loc.swap
-        return swap.new_warning(self._info.source if self._info is not None else None) if swap else None
+        return swap.new_warning(self._log_source) if swap else None
 
     def new_missing_channels(self) -> list[tuple[str, str]]:
         """Channels found missing from the calibration table since the last call (warn once each)."""

@@ -142,14 +142,14 @@ class CalibrationApplier:
 
 
 def missing_channels_warning(channels: list[tuple[str, str]], past: bool = False,
-                             table: str | None = None) -> str | None:
+                             table: CalibrationTable | None = None) -> str | None:
     """One line for every channel the calibration table lacks (ranges passed through uncompensated), or
-    None; ``past``: of a run that is done ("were used"); ``table``: the table's file, named in the line."""
+    None; ``past``: of a run that is done ("were used"); ``table``: the table, its file named in the line."""
     if not channels:
         return None
     verb = "were" if past else "are"
     names = listed([f"{tag}-{anchor}" for tag, anchor in channels], 12)
-    what = f"calibration table {table}" if table else "calibration table"
+    what = f"calibration table {table.source}" if table is not None and table.source else "calibration table"
     if len(channels) == 1:
         return f"{what} has no channel {names}: its ranges {verb} used uncompensated"
     return f"{what} has no channels {names} ({len(channels)}): their ranges {verb} used uncompensated"
