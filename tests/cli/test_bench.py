@@ -306,3 +306,21 @@ def test_a_gate_no_method_uses_is_warned(uwb, algo, warned):
             for row in m:
                 row.pop("time_per_epoch_us", None)
         assert gated == plain
+
+
+def test_a_shared_site_warning_is_said_once_for_several_logs(uwb, tmp_path):
+    """The collinear site's warning is about the one site every log shares: `bench A B` and `localize A B -o DIR/`
+    said it once per log (prefixed with each log's name), now once."""
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps({"anchors": {"A0": [0, 0], "A1": [10, 0], "A2": [20, 0]}}))
+    logs = []
+    for name in ("a.csv", "b.csv"):
+        logs.append(tmp_path / name)
+        logs[-1].write_text("t,tag,A0,A1,A2\n0,T,3,8,18\n1,T,3,8,18\n")
+    truth = tmp_path / "truth.csv"
+    truth.write_text("t,x,y\n0,2,2\n1,2,2\n")
+    bench = uwb("bench", *logs, "--site", site, "--truth", truth, "--algo", "ils", "--repeat", "1")
+    many = uwb("localize", *logs, "--site", site, "--algo", "ils", "-o", f"{tmp_path / 'out'}/")
+    for done in (bench, many):
+        assert done.returncode == 0, done.stderr
+        assert done.stderr.count(b"are collinear") == 1, done.stderr.decode()

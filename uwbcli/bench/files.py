@@ -251,7 +251,8 @@ def pool_results(results: Sequence[BenchResult]) -> BenchResult:
                       matched=sum(r.truth.matched for r in results), epochs=sum(r.truth.epochs for r in results),
                       tolerance_s=first.truth.tolerance_s)
     tags = list(dict.fromkeys(t for r in results for t in r.tag_list))
-    warnings = [f"{r.log}: {w}" for r in results for w in r.warnings]
+    shared = [w for w in first.warnings if all(w in r.warnings for r in results)]  # the site's: said once
+    warnings = shared + [f"{r.log}: {w}" for r in results for w in r.warnings if w not in shared]
     return BenchResult(log=f"{len(results)} logs pooled", site=first.site, truth=truth, methods=methods,
                        anchors=first.anchors, anchor_ids=list(first.anchor_ids),
                        epochs=sum(r.epochs for r in results), tag_list=tags, repeat=first.repeat,

@@ -38,6 +38,7 @@ from uwbcli.cli.common import (
     warn_calibration_site,
     workers_of,
 )
+from uwbcli.cli.localize_summary import print_summary, warn_missing
 from uwbcli.cli.parsing import Command
 from uwbcli.cli.ros_options import ros_read_options
 from uwbcli.errors import UwbError, reader_left
@@ -46,7 +47,6 @@ if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.localize import LocalizeSummary
     from uwbcli.localize.files import LocalizeJob
-    from uwbcli.model.calibration import CalibrationTable
     from uwbcli.parallel import Workers
 
 _D = Tuning()
@@ -230,7 +230,7 @@ def command(log_paths: tuple[str, ...], site_path: str, method: str, calibration
     start = time.perf_counter()
 
     def missing() -> None:
-        _warn_missing(loc.new_missing_channels(), calibration)
+        warn_missing(loc.new_missing_channels(), calibration)
         swapped = loc.new_swap_warning() if live else None  # live: once the swap test is made (else: the summary)
         if swapped:
             warn(swapped)
@@ -339,37 +339,6 @@ def _warn_unused_tuning(method: str, site: Any, tuning: Tuning) -> None:
         warn(f"{flag}: {method} does not use it; the track is the same without it")
 
 
-def _warn_missing(channels: list[tuple[str, str]], table: CalibrationTable | None, log: str | None = None) -> None:
-    """One line for the channels the calibration ``table`` lacks, if any (model.calibration: loaded
-    only then); ``log``: the log it is about, named first (one of many logs, as bench names it)."""
-    if channels:
-        from uwbcli.model.calibration import missing_channels_warning
-
-        line = missing_channels_warning(channels, table=table)
-        if line:
-            warn(f"{log}: {line}" if log else line)
-
-
-def print_summary(s: LocalizeSummary, seconds: float, note: str = "", missing: bool = False,
-                  table: CalibrationTable | None = None) -> None:
-    """A run's warnings (``missing``: also the channels the calibration ``table`` lacks) and its
-    summary line."""
-    if missing:
-        _warn_missing(s.missing_channels, table, s.source)
-    for line in s.notes:  # what the method found (selfcal's verdict)
-        warn(line)
-    for line in s.damage:
-        warn(line)
-    if s.truncated:
-        warn(f"{s.source} was cut short: used its {s.epochs} complete epochs")
-    for line in s.time_warnings:
-        warn(f"{s.source}: {line}")
-    share = f" ({100.0 * s.fixes / s.epochs:.1f}%)" if s.epochs else ""
-    counts = "".join(f", {n} {status}" for status, n in s.status_counts().items() if status != "ok")
-    log(f"uwb: localize {s.name}: {s.epochs} epochs, {len(s.tags)} tag(s), {s.fixes} fixes{share}{counts}, "
-        f"{seconds:.2f} s{note}")
-
-
 def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, read: list[str | None],
           workers: Workers) -> None:
     """Each log to folder/<name>.<format>, run as ``workers`` says; the summaries in input order. ``read``: the
@@ -387,10 +356,15 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
     outputs = output_paths(inputs, folder, fmt, read)
     job = replace(job, fmt=fmt)
     start = time.perf_counter()
+    from uwbcli.io.site import geometry_warnings
+
+    site_notes = geometry_warnings(job.site)  # about the one site all logs share: said once, not once a log
+    for line in site_notes:
+        warn(line)
 
     def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
-        print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True,
-                      table=job.calibration)
+        print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True, table=job.calibration,
+                      said=site_notes)
 
     units = [(p, o, job) for p, o in zip(inputs, outputs)]
     _, failures = run_logs(localize_file, units, inputs, workers, done, paths=2)
