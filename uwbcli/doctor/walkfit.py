@@ -137,32 +137,61 @@ def fit_walk(data: WalkData, anchors_xy: np.ndarray, scale: float, free: int | N
     w, cost = total(res, g)
     lam = 1e-3
     cov_g = np.zeros((g_count, g_count))
-    def jacobians(d: np.ndarray, u: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        jp = k[:, :, None] * u  # d pred / d p_t: (n, m, 2)
-        jg = np.zeros((n, m, g_count))  # d pred / d globals
-        if free is not None:
-            jg[:, free, :2] = -jp[:, free, :]
-        if nc:
-            jg[rows, np.arange(m)[None, :], na + data.channel] = d
-            jg[rows, np.arange(m)[None, :], na + nc + data.channel] = 1.0
-        return jp, jg
+    channel = data.channel
+
+    def normal(w: np.ndarray, u: np.ndarray, d: np.ndarray, k: np.ndarray, res: np.ndarray
+               ) -> tuple[np.ndarray, ...]:
+        """The normal equations' blocks J^T W J and J^T W r: per epoch U_t (2, 2) and W_t (2, g), the globals'
+        V (g, g), and the right-hand sides, from the Jacobian's sparsity. d pred / d p_t = k u (jp); a range
+        depends on its channel's s_c (by d) and b_c (by 1) and, on the free anchor's row, on that anchor (by
+        -jp): one global of each kind a range, each channel once an epoch."""
+        jp = k[:, :, None] * u  # (n, m, 2)
+        wjp = w[:, :, None] * jp
+        wjp_t = wjp.transpose(0, 2, 1)
+        u_blk = np.matmul(wjp_t, jp)  # "tja,tjb->tab": batched matmul (einsum unoptimised: 3-5x slower here)
+        rp = np.matmul(wjp_t, res[:, :, None])[:, :, 0]  # "tja,tj->ta"
+        w_blk = np.zeros((n, 2, g_count))
+        v_blk = np.diag(prior)
+        rg = np.zeros(g_count)
+        if free is not None:  # the free anchor's 2 columns: -jp on its own range
+            jf, wf = jp[:, free], wjp[:, free]
+            w_blk[:, :, :2] = -wf[:, :, None] * jf[:, None, :]
+            v_blk[:2, :2] += wf.T @ jf
+            rg[:2] = -wf.T @ res[:, free]
+        if nc:  # s_c by d, b_c by 1: a channel appears once an epoch, so assignment, not accumulation
+            w_blk[rows, :, na + channel] = wjp * d[:, :, None]
+            w_blk[rows, :, na + nc + channel] = wjp
+            flat, wd = channel.ravel(), w * d
+            sums = [np.bincount(flat, weights=x.ravel(), minlength=nc) for x in (wd * d, wd, w)]
+            s_idx, b_idx = na + np.arange(nc), na + nc + np.arange(nc)
+            v_blk[s_idx, s_idx] += sums[0]
+            v_blk[s_idx, b_idx] += sums[1]
+            v_blk[b_idx, s_idx] += sums[1]
+            v_blk[b_idx, b_idx] += sums[2]
+            rg[s_idx] = np.bincount(flat, weights=(wd * res).ravel(), minlength=nc)
+            rg[b_idx] = np.bincount(flat, weights=(w * res).ravel(), minlength=nc)
+            if free is not None:  # the anchor's cross terms with the channels of its range
+                cf = channel[:, free]
+                for a in range(2):
+                    by_scale = np.bincount(cf, weights=-wf[:, a] * d[:, free], minlength=nc)
+                    by_bias = np.bincount(cf, weights=-wf[:, a], minlength=nc)
+                    v_blk[a, s_idx] = v_blk[s_idx, a] = by_scale
+                    v_blk[a, b_idx] = v_blk[b_idx, a] = by_bias
+        return u_blk, w_blk, v_blk, rp, rg
 
     for _ in range(MAX_ITERATIONS):
-        jp, jg = jacobians(d, u, k)
-        wjp = w[:, :, None] * jp
-        u_blk = np.einsum("tja,tjb->tab", wjp, jp)
-        w_blk = np.matmul(wjp.transpose(0, 2, 1), jg)  # "tja,tjg->tag"
-        v_blk = np.tensordot(w[:, :, None] * jg, jg, axes=([0, 1], [0, 1])) + np.diag(prior)  # "tjg,tjh->gh" (BLAS)
-        rp = np.einsum("tja,tj->ta", wjp, res)
-        rg = np.einsum("tjg,tj->g", w[:, :, None] * jg, res) - prior * (g - centre)
+        u_blk, w_blk, v_blk, rp, rg = normal(w, u, d, k, res)
+        rg -= prior * (g - centre)
         while True:
             ud = u_blk + lam * (np.eye(2)[None] * (u_blk[:, [0, 1], [0, 1]][:, :, None] + 1e-9))
             uinv = np.linalg.inv(ud)
-            wt_uinv = np.matmul(w_blk.transpose(0, 2, 1), uinv)  # "tag,tab->tgb"
-            schur = v_blk + lam * np.diag(np.diag(v_blk)) - np.tensordot(wt_uinv, w_blk, axes=([0, 2], [0, 1]))
-            rhs = rg - np.einsum("tgb,tb->g", wt_uinv, rp)
+            # U_t^-1 W_t (U_t symmetric, so is its inverse): the Schur complement V - sum_t W_t^T U_t^-1 W_t and its
+            # right-hand side as products over (t, a) rows of contiguous (n, 2, g) arrays (BLAS, no copies)
+            uinv_w = np.matmul(uinv, w_blk).reshape(2 * n, g_count)
+            schur = v_blk + lam * np.diag(np.diag(v_blk)) - w_blk.reshape(2 * n, g_count).T @ uinv_w
+            rhs = rg - uinv_w.T @ rp.reshape(2 * n)
             dg = np.linalg.solve(schur, rhs) if g_count else np.zeros(0)
-            dp = np.einsum("tab,tb->ta", uinv, rp - np.einsum("tag,g->ta", w_blk, dg))
+            dp = np.matmul(uinv, (rp - w_blk @ dg)[:, :, None])[:, :, 0]  # "tab,tb->ta" of rp - "tag,g->ta"
             res2, d2, u2, k2 = evaluate(p + dp, g + dg)
             w2, cost2 = total(res2, g + dg)
             if cost2 <= cost or lam > 1e8:
@@ -176,12 +205,9 @@ def fit_walk(data: WalkData, anchors_xy: np.ndarray, scale: float, free: int | N
         if done:
             break
     if g_count:  # the covariance of the globals (undamped), the per-epoch blocks eliminated
-        jp, jg = jacobians(d, u, k)
-        wjp = w[:, :, None] * jp
-        uinv = np.linalg.pinv(np.einsum("tja,tjb->tab", wjp, jp))
-        w_blk = np.einsum("tja,tjg->tag", wjp, jg)
-        schur = (np.tensordot(w[:, :, None] * jg, jg, axes=([0, 1], [0, 1])) + np.diag(prior)
-                 - np.einsum("tag,tab,tbh->gh", w_blk, uinv, w_blk))
+        u_blk, w_blk, v_blk, _, _ = normal(w, u, d, k, res)
+        uinv_w = np.matmul(np.linalg.pinv(u_blk), w_blk).reshape(2 * n, g_count)
+        schur = v_blk - w_blk.reshape(2 * n, g_count).T @ uinv_w
         cov_g = scale * scale * np.linalg.pinv(schur)
     residuals = np.where(have, res, np.nan)
     return WalkFit(cost, residuals, g[na:na + nc].copy(), g[na + nc:].copy(),
