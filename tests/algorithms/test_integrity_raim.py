@@ -164,3 +164,62 @@ def test_the_common_bias_bound_only_applies_to_the_common_bias() -> None:
     assert row["status"] == "ok"
     assert np.allclose(range_residuals(anchors, r[None], np.array([[row["x"], row["y"]]]), np.array([row["bias"]])),
                        0.0, atol=1e-6)
+
+
+def _with_fault_term(anchors: np.ndarray, p: np.ndarray, unknowns: int, tuning: Tuning) -> tuple[float, float]:
+    """(sx, sy) 0.1, 0.2 m of one epoch whose fix p used every range, after add_fault_term."""
+    from uwbcli.algorithms.raim import add_fault_term
+
+    out = {"sx": np.array([0.1]), "sy": np.array([0.2])}
+    m = len(anchors)
+    x = np.append(p, 0.0)[None, :unknowns]
+    ranges = np.linalg.norm(p - anchors, axis=1)[None]
+    add_fault_term(out, anchors, ranges, x, np.ones((1, m)), unknowns, tuning)
+    return float(out["sx"][0]), float(out["sy"][0])
+
+
+@examples(40)
+@given(st.integers(0, 10_000), st.sampled_from([(3, False), (3, True), (4, True)]))
+def test_fault_term_is_each_axis_largest_move_of_a_one_sigma_fault(seed: int, case) -> None:
+    """Calibrated, one spare range (ILS on 3, ILS-C on 4) or none (ILS-C on 3: its zero-bias test): each axis's
+    sigma gains the largest move along it of one range's fault that adds one test sigma to the square root of
+    the statistic it is tested by (the residuals', or the bias's), ``sigma_t max_i |A[x, i]| / sqrt(S_ii)``: 3 of
+    it is 0.91 of that axis's protection level at alpha = 1e-3 (3 / sqrt(chi2_isf(1e-3, 1)))."""
+    m, with_bias = case
+    rng = np.random.default_rng(seed)
+    anchors = rng.uniform(0, 10, (m, 2))
+    p = rng.uniform(2, 8, 2)
+    if np.linalg.svd(anchors - anchors.mean(0), compute_uv=False)[-1] < 1.0:
+        return
+    d = np.linalg.norm(p - anchors, axis=1)
+    H = (p - anchors) / d[:, None]
+    if with_bias:
+        H = np.column_stack([H, np.ones(m)])
+    if np.linalg.cond(H) > 1e6:
+        return
+    tuning = Tuning(integrity=IntegrityLimits(calibrated_sigma_m=0.05))
+    sigma_t = tuning.integrity.test_sigma(tuning.range_sigma_m)
+    A = np.linalg.pinv(H)
+    S = np.eye(m) - H @ A
+    moves = []
+    for i in range(m):  # the fault on range i that raises the tested statistic's square root by one
+        seen = abs(A[2, i]) / np.sqrt(np.linalg.inv(H.T @ H)[2, 2]) if H.shape[1] == m else np.sqrt(S[i, i])
+        f = np.zeros(m)
+        f[i] = sigma_t / seen
+        moves.append(np.abs(A[:2] @ f))
+    sx, sy = _with_fault_term(anchors, p, H.shape[1], tuning)
+    assert np.sqrt([sx ** 2 - 0.1 ** 2, sy ** 2 - 0.2 ** 2]) == pytest.approx(np.max(moves, axis=0), rel=1e-6)
+
+
+def test_fault_term_leaves_two_spare_ranges_and_uncalibrated_ranges_alone() -> None:
+    """Two spare ranges or more (ILS on 4 and 8 anchors, ILS-C on 8) see a fault the size of the noise: their
+    sigma is the noise's; so is every sigma on uncalibrated ranges (the floor's test, 2-5 m protection levels)."""
+    rng = np.random.default_rng(3)
+    calibrated = Tuning(integrity=IntegrityLimits(calibrated_sigma_m=0.05))
+    for m, unknowns in ((4, 2), (8, 2), (8, 3)):
+        anchors = rng.uniform(0, 10, (m, 2))
+        assert _with_fault_term(anchors, np.array([4.0, 5.0]), unknowns, calibrated) == (0.1, 0.2)
+    anchors = np.array([[0.0, 0.0], [10.0, 0.0], [5.0, 8.0]])
+    assert _with_fault_term(anchors, np.array([4.0, 3.0]), 2, Tuning()) == (0.1, 0.2)
+    sx, sy = _with_fault_term(anchors, np.array([4.0, 3.0]), 2, calibrated)
+    assert sx > 0.12 and sy > 0.22

@@ -240,7 +240,8 @@ def test_statuses_counted_scored_set_explicit_and_worst_ok_fix_gated(uwb):
 def test_honest_sigmas_on_a_simulated_walk(uwb):
     # the shipped simulated walk (3 anchors, Table 1's channel errors): with its true errors as the calibration
     # every method's ok fixes stay within their sigmas as honest Gaussian ones do (at most 0.54 % beyond 3
-    # sigma, median max(|ex|/sx, |ey|/sy) 0.67-1.05; the term is then the calibration's residual, 0.05 m);
+    # sigma, median max(|ex|/sx, |ey|/sy) 0.67-1.05 for the filters; the term is then the calibration's residual,
+    # 0.05 m; ILS's below: conservative, fault-free);
     # uncalibrated, the sigmas now carry Table 1's channel errors too (algorithms/channel_sigma.py), and with
     # --channel-sigma 0,0 (the range noise only, as before) most ok fixes are beyond 3 sigma
     names = "ils,ekf,ekf-c,ekf-ec"
@@ -252,7 +253,10 @@ def test_honest_sigmas_on_a_simulated_walk(uwb):
     now, before, calibrated = ({m["name"]: m for m in json.loads(p.stdout)["methods"]} for p in (raw, noise_only, cal))
     for name in names.split(","):
         assert now[name]["sigma_beyond3_share"] <= 0.01, name
-        assert 0.67 <= calibrated[name]["sigma_ratio_median"] <= 1.05, name
+        # ILS's one spare range: its calibrated sigma carries the fault the test cannot tell from the noise
+        # (raim.add_fault_term), which this clean walk does not have: 2x the noise's, median 0.85 -> 0.41
+        assert (0.35 <= calibrated[name]["sigma_ratio_median"] <= 0.5 if name == "ils"
+                else 0.67 <= calibrated[name]["sigma_ratio_median"] <= 1.05), name
         assert now[name]["ok_fixes"] == before[name]["ok_fixes"] and now[name]["rmse_m"] == before[name]["rmse_m"]
     for name in ("ils", "ekf", "ekf-c"):
         assert before[name]["sigma_beyond3_share"] > 0.5 and before[name]["sigma_ratio_median"] > 1.5, name

@@ -67,6 +67,18 @@ def test_three_anchors_nlos_is_held_to_the_protection_limit(tmp_path):
         assert tight[name]["ok_fixes"] > 130, name  # 149-186 of 600 (259-368 before, any limit)
 
 
+def test_three_anchors_sigma_carries_the_fault_one_spare_range_cannot_see(tmp_path):
+    """The paper's three anchors, 20 % NLOS (seed 2), calibrated: a 0.3-0.6 m NLOS excess passes a test with one
+    spare range and moves the fix 0.4-0.7 m, so bench's share beyond 3 sigma (per axis) was 7.2/7.7/3.1/6.7 %
+    (ils, ils-c, ds, dsrm) at a sigma of 0.14 m; with the fault the test cannot tell from the noise in the sigma
+    (raim.add_fault_term) 0 %, the ok fixes and their errors as they were (221/233/193/223, worst 0.74-1.04 m)."""
+    methods = bench(tmp_path, "--anchors", "3", "--nlos-rate", "0.2", seed=2)
+    for name, m in methods.items():
+        assert m["sigma_beyond3_share"] < 0.01, name
+        assert m["ok_fixes"] > 180, name
+        assert m["max_ok_error_m"] < 1.1, name
+
+
 def test_eight_anchors_nlos_excluded_fix_keeps_the_residual_protection_level(tmp_path):
     """Eight anchors on a circle, 30 % NLOS (seed 4), calibrated: an ILS-C fix that excluded a range is held to
     the residual test's protection level; the smaller of it and the zero-bias test's (the 3-range bound) made

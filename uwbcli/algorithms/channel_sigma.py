@@ -11,6 +11,9 @@ the scale-factor sigma, d_i the range), independent of the noise, so the varianc
 
     reported covariance = own position block + G S G^T
 
+(A model-free fix on calibrated ranges with one spare range or none also carries the range fault its integrity
+test cannot tell from the noise: that is the test's concern, raim.add_fault_term, added by the method.)
+
 What a method estimates is not in its term: one common bias (``-c``: H gets a column of ones, Eq. 14, so only
 the channels' spread is left), one bias per channel (``-ec``, Eq. 24: the scale errors only, sb = 0, on
 uncalibrated ranges; a calibration's residual is not a constant per channel, so calibrated it keeps sb), every

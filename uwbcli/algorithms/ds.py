@@ -55,7 +55,7 @@ from uwbcli.algorithms.geometry import (
     slant_dz,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
-from uwbcli.algorithms.raim import ambiguous, integrity, verified
+from uwbcli.algorithms.raim import add_fault_term, ambiguous, integrity, verified
 from uwbcli.algorithms.robust import REJECT_WEIGHT
 
 STATUS_RED_SEA = "red_sea_zone"
@@ -183,6 +183,7 @@ class DS(ModelFreeEstimator):
             if plain.any():
                 cov[plain] = fix_covariance(self.anchors, source[rows[plain]], chosen[rows[plain]], sigma, dz=dz)
             self.fill_sigmas(out, rows, cov)
+            add_fault_term(out, self.anchors, ranges, chosen, w, 2, self.tuning, dz)
         separation = np.sqrt(((cand[:, 0] - cand[:, 1]) ** 2).sum(axis=1))
         red_sea = (disc < 0) | (separation < RED_SEA_SEPARATION_SIGMAS * sigma)
         status = out["status"]

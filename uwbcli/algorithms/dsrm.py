@@ -47,7 +47,7 @@ from uwbcli.algorithms.geometry import (
     slant_dz,
 )
 from uwbcli.algorithms.integrity import plausible, site_box
-from uwbcli.algorithms.raim import ambiguous, integrity, verified
+from uwbcli.algorithms.raim import add_fault_term, ambiguous, integrity, verified
 from uwbcli.algorithms.robust import REJECT_WEIGHT, reweighting_loop
 
 _MIN_RANGE = 1e-3  # a zero range would make Q singular
@@ -215,6 +215,7 @@ class DSRM(ModelFreeEstimator):
         out["x"], out["y"] = p[:, 0], p[:, 1]
         count_rejected(out, ranges, w)
         self.fill_sigmas(out, np.arange(len(ranges)), cov)
+        add_fault_term(out, self.anchors, ranges, p, w, 2, self.tuning, dz)
         status = out["status"]
         for i in np.flatnonzero(enough).tolist():
             status[i] = STATUS_OK if solved[i] else STATUS_SINGULAR

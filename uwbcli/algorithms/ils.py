@@ -52,7 +52,7 @@ from uwbcli.algorithms.geometry import (
     leave_one_out,
     slant_dz,
 )
-from uwbcli.algorithms.raim import ambiguous, integrity, verified
+from uwbcli.algorithms.raim import add_fault_term, ambiguous, integrity, verified
 from uwbcli.errors import UwbError
 
 ROBUST_ITERATIONS_FACTOR = 3  # IRLS converges linearly: a robust ILS may take 3 x max_iterations
@@ -244,6 +244,7 @@ class ILS(ModelFreeEstimator):
         if self.with_bias:
             out["bias"] = x[:, model.npos]
         self.fill_sigmas(out, np.arange(len(ranges)), cov)
+        add_fault_term(out, model.anchors, ranges, x, w, model.unknowns, self.tuning, model.dz)
         out["status"] = status
         return out
 

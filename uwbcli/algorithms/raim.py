@@ -30,64 +30,120 @@ MIRROR_MAX_RANGES = 4  # the mirror test (mirror_ambiguous): epochs of up to thi
 _MIRROR_CHUNK = 1 << 16  # mirror_ambiguous: (rows, anchor pairs) elements at a time
 
 
-def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, sigma: float,
-                     alpha: float, dz: np.ndarray | None = None, zero_bias: bool = False) -> np.ndarray:
-    """A horizontal protection level per epoch (n,), RAIM's slope form (Brown 1992; Walter & Enge 1995) without
-    their missed-detection margin: the largest horizontal error that one range fault can cause, to first order
-    and noise-free, while the test statistic stays at its threshold. With ``A = (H^T H)^-1 H^T`` over the
-    ``used`` ranges and ``S = I - H A``, a fault on range i moves the fix by ``|A[:2, i]|`` per metre and the
-    test statistic by ``S_ii`` per metre squared, so
-    ``HPL = max_i |A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))``. inf without redundancy, and
-    where a range's fault moves the fix but leaves no residual (S_ii = 0). With noise a fault of that size
-    still passes the test 30-50 % of the time (dof 6 to 1); the published HPL for a missed-detection rate of
-    1e-3 is 1.6-1.9x this one, which the limits it is held to (``--alert-limit``, ``--protection-limit``) were
-    tuned with. ``zero_bias`` (calibrated ranges, a bias unknown: :func:`~uwbcli.algorithms.integrity.zero_bias`):
-    where no spare range is left (dof = 0: ILS-C on 3 ranges, S = 0) the fault moves the bias estimate, by
-    ``A[b, i]`` per metre, against its own threshold ``b^2 <= chi2_isf(alpha, 1) sigma^2 [(H^T H)^-1]_bb``, so
-    range i's bound is ``|A[:2, i]| / |A[b, i]| * sqrt([(H^T H)^-1]_bb) * sigma * sqrt(chi2_isf(alpha, 1))``. With
-    spare ranges the residual test's bound alone: the smaller of the two (the fault passing both tests) is the
-    one-fault bound, but the bias test sees one combination of the ranges (``A[b, :]``, entries of either sign)
-    and the epochs it freed held more than one fault: on 6 and 8 anchors with 30 % NLOS it made 60 and 7 ILS-C
-    fixes `ok` that had excluded a range, up to 1.42 and 1.53 m off (worst `ok` 0.99 -> 1.42, 0.61 -> 1.53 m)."""
+def fault_slopes(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, dz: np.ndarray | None = None,
+                 zero_bias: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RAIM's slopes (Brown 1992; Walter & Enge 1995) per epoch and range: ``(move, tested, bare)``. ``move``
+    (n, m, 2): the horizontal move of the fix p (n, >= 2) that a fault on range i (of the ``used`` ones) causes
+    per unit of the test statistic's square root it leaves, in test sigmas: with ``A = (H^T H)^-1 H^T`` and
+    ``S = I - H A``, a fault f moves the fix by ``A[:2, i] f`` and the statistic by ``S_ii f^2 / sigma^2``, so
+    ``move_i = A[:2, i] / sqrt(S_ii)`` (metres per test sigma; its norm is the slope). ``tested`` (n,): where
+    the slopes are bounds at all (a spare range, or the zero-bias test: the conditioning of H^T H good);
+    ``bare`` (n,): the epochs without a spare range whose slopes are the zero-bias test's (``zero_bias``:
+    calibrated ranges, a bias unknown, :func:`~uwbcli.algorithms.integrity.zero_bias`): the fault moves the bias
+    estimate by ``A[b, i]`` per metre against ``b^2 <= chi2 sigma^2 [(H^T H)^-1]_bb``, so
+    ``move_i = A[:2, i] sqrt([(H^T H)^-1]_bb) / |A[b, i]|``. A fault that moves the fix and leaves no statistic
+    (S_ii = 0, or A[b, i] = 0) has an infinite move (no bound); a range not used, zero."""
     k = anchors.shape[1]
     dof = used.sum(axis=1) - unknowns
-    bias_tested = zero_bias and unknowns > k and bool((dof == 0).any())  # its bound is used only where dof = 0
+    bare = np.zeros(len(used), dtype=bool)
+    if zero_bias and unknowns > k:  # the zero-bias test's slopes only where dof = 0 (the only rows using them)
+        bare = dof == 0
     _, H = jacobian(anchors, np.nan_to_num(p[:, :k]), unknowns > k, dz)
     H = H * used[..., None]
     N = np.einsum("nmi,nmj->nij", H, H)
     N, Ht = np.moveaxis(N, 0, -1), np.moveaxis(H, 0, -1)  # (u, u, n) and (m, u, n): solve_normal's layout
-    slope = np.zeros(used.shape)
-    bias_slope = np.zeros(used.shape)  # |A[:2, i]| / |A[b, i]| sqrt([(H^T H)^-1]_bb): the zero-bias test's slope
+    move = np.zeros(used.shape + (2,))
     a = np.empty(Ht.shape[1:])
-    ok = (dof > 0) | (bias_tested & (dof == 0))
+    tested = (dof > 0) | bare
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        if bias_tested:  # [(H^T H)^-1]_bb, N^-1 e_b's last entry
+        if bare.any():  # [(H^T H)^-1]_bb, N^-1 e_b's last entry
             e_b = np.zeros(Ht.shape[1:])
             e_b[-1] = 1.0
             n_bb = solve_normal_into(N, e_b, np.empty_like(e_b))[0][-1].copy()
         for i in range(len(Ht)):  # A's column i, N^-1 h_i, in closed form for all epochs at once
             _, well = solve_normal_into(N, Ht[i], a)  # the same N each time: its conditioning once
             if i == 0:
-                ok = ok & well
+                tested = tested & well
             s_ii = 1.0 - np.einsum("un,un->n", Ht[i], a)
-            moves = np.hypot(a[0], a[1])
-            # a fault that leaves no residual (S_ii = 0) but moves the fix cannot be seen: no bound (inf)
-            slope[:, i] = np.where(used[:, i] & (s_ii > 1e-9), moves / np.sqrt(np.maximum(s_ii, 1e-9)),
-                                   np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
-            if bias_tested:  # ... nor one that leaves the bias at zero (A[b, i] = 0)
-                in_bias = np.abs(a[-1])
-                bias_slope[:, i] = np.where(used[:, i] & (in_bias > 1e-9), moves * np.sqrt(n_bb) / in_bias,
-                                            np.where(used[:, i] & (moves > 1e-9), np.inf, 0.0))
+            moves = np.hypot(a[0], a[1]) > 1e-9
+            # what the fault leaves to see: sqrt(S_ii), or on a bare epoch |A[b, i]| / sqrt([(H^T H)^-1]_bb)
+            visible, seen = s_ii > 1e-9, np.sqrt(np.maximum(s_ii, 1e-9))
+            if bare.any():
+                visible = np.where(bare, np.abs(a[-1]) > 1e-9, visible)
+                seen = np.where(bare, np.abs(a[-1]) / np.sqrt(n_bb), seen)
+            for axis in (0, 1):
+                move[:, i, axis] = np.where(used[:, i] & visible, a[axis] / np.where(visible, seen, 1.0),
+                                            np.where(used[:, i] & moves, np.inf, 0.0))
+    return move, tested, bare
+
+
+def _test_factor(used: np.ndarray, unknowns: int, bare: np.ndarray, alpha: float) -> np.ndarray:
+    """Per epoch (n,): ``sqrt(chi2_isf(alpha, dof))``, the test's threshold in sigmas of the statistic it
+    applies to :func:`fault_slopes`' moves (dof 1 on a bare epoch: the zero-bias test); 0 without a test."""
+    dof = np.where(bare, 1, used.sum(axis=1) - unknowns)
     thresholds = np.array([0.0] + [chi2_threshold(d, alpha) for d in range(1, int(dof.max(initial=0)) + 1)])
-    pbias = sigma * np.sqrt(thresholds[np.maximum(dof, 0)])
-    worst = slope.max(axis=1, initial=0.0)
-    if bias_tested:  # no spare range: the zero-bias test's bound per range, then the worst range
-        bare = dof == 0
-        worst[bare] = bias_slope[bare].max(axis=1, initial=0.0)
-        pbias[bare] = sigma * np.sqrt(chi2_threshold(1, alpha))
+    return np.sqrt(thresholds[np.maximum(dof, 0)])
+
+
+def protection_level(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns: int, sigma: float,
+                     alpha: float, dz: np.ndarray | None = None, zero_bias: bool = False) -> np.ndarray:
+    """A horizontal protection level per epoch (n,), RAIM's slope form (Brown 1992; Walter & Enge 1995) without
+    their missed-detection margin: the largest horizontal error that one range fault can cause, to first order
+    and noise-free, while the test statistic stays at its threshold,
+    ``HPL = max_i |A[:2, i]| / sqrt(S_ii) * sigma * sqrt(chi2_isf(alpha, dof))`` (:func:`fault_slopes`). inf
+    without redundancy, and where a range's fault moves the fix but leaves no residual (S_ii = 0). With noise a
+    fault of that size still passes the test 30-50 % of the time (dof 6 to 1); the published HPL for a
+    missed-detection rate of 1e-3 is 1.6-1.9x this one, which the limits it is held to (``--alert-limit``,
+    ``--protection-limit``) were tuned with. ``zero_bias`` (calibrated ranges, a bias unknown): where no spare
+    range is left (dof = 0: ILS-C on 3 ranges, S = 0) the bound is the zero-bias test's (``fault_slopes``),
+    ``|A[:2, i]| / |A[b, i]| * sqrt([(H^T H)^-1]_bb) * sigma * sqrt(chi2_isf(alpha, 1))``. With spare ranges the
+    residual test's bound alone: the smaller of the two (the fault passing both tests) is the one-fault bound,
+    but the bias test sees one combination of the ranges (``A[b, :]``, entries of either sign) and the epochs it
+    freed held more than one fault: on 6 and 8 anchors with 30 % NLOS it made 60 and 7 ILS-C fixes `ok` that
+    had excluded a range, up to 1.42 and 1.53 m off (worst `ok` 0.99 -> 1.42, 0.61 -> 1.53 m)."""
+    move, tested, bare = fault_slopes(anchors, p, used, unknowns, dz, zero_bias)
+    worst = np.hypot(move[..., 0], move[..., 1]).max(axis=1, initial=0.0)
     hpl = np.full(len(worst), np.inf)  # the product only where it is a bound: inf * 0 (no dof) is no number
-    np.multiply(worst, pbias, out=hpl, where=ok & np.isfinite(worst))
+    np.multiply(worst, sigma * _test_factor(used, unknowns, bare, alpha), out=hpl, where=tested & np.isfinite(worst))
     return hpl
+
+
+def add_fault_term(out: dict, anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray,
+                   unknowns: int, tuning: Tuning, dz: np.ndarray | None = None) -> None:
+    """``out``'s ``sx``, ``sy`` (n,) with the range fault that a fix's test cannot tell from the noise, in place,
+    on calibrated ranges (``calibrated_sigma_m`` set) where the fix has one spare range (dof = 1) or, with a bias
+    unknown, none (ILS-C on 3 ranges: its zero-bias test): per axis, the largest move along it that one range's
+    fault causes while adding one test sigma to the test's statistic's square root (the noise's own size: the
+    statistic's mean is 1 per spare range), ``s_x^2 += (sigma_t max_i |A[x, i]| / sqrt(S_ii))^2`` (
+    :func:`fault_slopes`; on a bare epoch the zero-bias test's slopes), so 3 sigma covers ``3 / sqrt(chi2_isf(
+    alpha, dof))`` = 0.91 of each axis's protection level (:func:`protection_level`, per axis). One spare
+    range passes a 0.3-0.6 m NLOS excess anywhere in a 3-anchor room (it moves the fix 0.4-0.7 m, beyond 3 x
+    the noise's 0.14 m: 4.7-5.5 % of ILS's, ILS-C's and DSRM's `ok` fixes on 3 anchors with 20 % NLOS beyond 3
+    sigma, docs/algorithms.md); with two spare ranges or more the test sees such faults (4 and 5 anchors: 1-4
+    %; 8 anchors (LIAS) 0-0.06 %) and the term would be the noise's size again or more, so they keep the noise's
+    sigma. Epochs whose slopes are no bound (no test, a fault that leaves no statistic) keep theirs: they are
+    not `ok` (:func:`verified`). The channels' term (channel_sigma.py) is added after, at the localize stage."""
+    limits = tuning.integrity
+    if limits.calibrated_sigma_m is None or not len(p):
+        return
+    used = _used(anchors, ranges, p, weights)[1]
+    dof = used.sum(axis=1) - unknowns
+    zero_bias = unknowns > anchors.shape[1]
+    rows = np.flatnonzero((dof == 1) | (zero_bias & (dof == 0)))
+    if not len(rows):
+        return
+    move, tested, _ = fault_slopes(anchors, p[rows], used[rows], unknowns, dz, zero_bias)
+    bounded = tested & np.isfinite(move).all(axis=(1, 2))
+    rows = rows[bounded]
+    fault = np.abs(move[bounded]).max(axis=1) * limits.test_sigma(tuning.range_sigma_m)  # (n, 2): x, y
+    out["sx"][rows] = np.hypot(out["sx"][rows], fault[:, 0])
+    out["sy"][rows] = np.hypot(out["sy"][rows], fault[:, 1])
+
+
+def _used(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(valid, used) (n, m): the ranges of epochs with a fix, and those the fix used (weight >= REJECT_WEIGHT)."""
+    valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
+    return valid, valid & (weights >= REJECT_WEIGHT)
 
 
 def integrity(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np.ndarray, unknowns: int,
@@ -136,12 +192,13 @@ def verified(anchors: np.ndarray, ranges: np.ndarray, p: np.ndarray, weights: np
     the error either). Calibrated (a test sigma 0.44x the floor's, and so its protection level) it is: its one
     spare range, or ILS-C's zero-bias test (``protection_level``'s ``zero_bias``), bounds it to 2 m over most
     of a 3-anchor room, and where it cannot (near the line of two anchors, the fix moving across it for the
-    third's fault) one NLOS range took `ok` fixes 1-2 m off at a sigma of 0.14 m (docs/algorithms.md)."""
+    third's fault) one NLOS range took `ok` fixes 1-2 m off at a sigma of 0.14 m (docs/algorithms.md). Such a
+    fix's sigma carries the fault its test cannot see (:func:`add_fault_term`); with it a higher limit keeps its
+    sigmas honest but not its tail (3 m: ILS's `ok` > 1 m 1 -> 9 on 3 anchors with 20 % NLOS), so 2 m stays."""
     limits = tuning.integrity
     calibrated = limits.calibrated_sigma_m is not None
     zero_bias = calibrated and unknowns > anchors.shape[1]
-    valid = np.isfinite(ranges) & np.isfinite(p[:, :anchors.shape[1]]).all(axis=1)[:, None]
-    used = valid & (weights >= REJECT_WEIGHT)
+    valid, used = _used(anchors, ranges, p, weights)
     excluded = (valid & ~used).sum(axis=1)
     n_used = used.sum(axis=1)
     dof = n_used - unknowns
