@@ -47,7 +47,6 @@ if TYPE_CHECKING:
     from uwbcli.io.mcap_write_fast import Compression
     from uwbcli.localize import LocalizeSummary
     from uwbcli.localize.files import LocalizeJob
-    from uwbcli.model.calibration import CalibrationTable
     from uwbcli.parallel import Workers
 
 _D = Tuning()
