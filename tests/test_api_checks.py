@@ -180,3 +180,29 @@ def test_a_numpy_max_gap_is_a_number():
         result = api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils",
                            max_gap=value)
         assert [m.name for m in result.methods] == ["ils"]
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda f: api.localize(SIM / "walk.csv", f, algo="ils"), "site"),
+    (lambda f: api.bench(SIM / "walk.csv", SIM / "site.json", truth=f, methods="ils"), "truth"),
+    (lambda f: api.localize(SIM / "walk.csv", SIM / "site.json", algo="ils", calibration=f), "calibration"),
+])
+def test_a_dataframe_given_for_a_file_names_that_file_not_the_log(call, name):
+    """Before: 'site: needs a file path ..., got a DataFrame (the API reads files: give the log's path)'."""
+    frame = api.read_ranges(SIM / "walk.csv")
+    with pytest.raises(UwbError) as err:
+        call(frame)
+    assert str(err.value) == (f"{name}: needs a file path (str or pathlib.Path), got a DataFrame (the API reads "
+                              f"files: give the {name} file's path)")
+
+
+def test_a_numpy_whole_number_is_a_repeat():
+    """A notebook's repeat from numpy (np.int64(2)) was 'repeat: must be a whole number of runs, got np.int64(2)'."""
+    import numpy as np
+
+    result = api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils",
+                       repeat=np.int64(2))
+    assert result.repeat == 2 and type(result.repeat) is int
+    with pytest.raises(UwbError, match=r"^repeat: must be a whole number of runs, got np\.float64\(2\.0\)"):
+        api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils",
+                  repeat=np.float64(2.0))

@@ -78,8 +78,8 @@ def _path(value: Any, name: str) -> str:
         if path:
             return path
         raise UwbError("an empty path", field=name)
-    what = "a DataFrame (the API reads files: give the log's path)" if hasattr(value, "columns") else \
-        type(value).__name__
+    file = "the file's path" if name == "path" else f"the {name} file's path"  # site: "the site file's path"
+    what = f"a DataFrame (the API reads files: give {file})" if hasattr(value, "columns") else type(value).__name__
     raise UwbError(f"needs a file path (str or pathlib.Path), got {what}", field=name)
 
 

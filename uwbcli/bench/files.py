@@ -66,7 +66,7 @@ def bench_job(site_path: str, methods: Sequence[str], tuning: Tuning, truth_path
 
     check_truth_choice(truth_path, path_path, max_gap)
     methods = method_names(methods)
-    check_repeat(repeat)
+    repeat = check_repeat(repeat)
     smooth = check_smooth_flag(smooth)
     site = read_site_for_ranges(site_path, tag_height)
     calibration = read_calibration(calibration_path) if calibration_path else None
@@ -101,12 +101,12 @@ def check_truth_choice(truth_path: str | None, path_path: str | None, max_gap: f
 
 
 def check_repeat(repeat: object) -> int:
-    """``--repeat``: a whole number of timed runs, 1..MAX_REPEAT."""
-    if isinstance(repeat, bool) or not isinstance(repeat, int):
+    """``--repeat``: a whole number of timed runs, 1..MAX_REPEAT, as an ``int`` (the API's ``np.int64(2)`` is 2)."""
+    if isinstance(repeat, bool) or not isinstance(repeat, numbers.Integral):
         raise UwbUsageError(f"must be a whole number of runs, got {repeat!r}", field="--repeat")
     if not 1 <= repeat <= MAX_REPEAT:
         raise UwbUsageError(f"must be 1..{MAX_REPEAT} timed runs, got {repeat}", field="--repeat")
-    return repeat
+    return int(repeat)
 
 
 def method_names(methods: str | Sequence[str]) -> tuple[str, ...]:
