@@ -242,3 +242,28 @@ def test_the_range_types_the_output_guard_knows_are_the_ones_read() -> None:
     from uwbcli.io.schemas import ROS_RANGE_TYPES
 
     assert tuple(KNOWN_TYPES) == ROS_RANGE_TYPES
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+def test_header_stamps_left_at_zero_say_ros_time_log(tmp_path, kind) -> None:
+    """A driver that never sets header.stamp (every stamp 0, the receive times right): before, every epoch was at
+    t=0 with only 'duplicated rows, or a clock that did not advance?', nothing pointing at --ros-time log."""
+    epochs = walk_epochs(30)
+    path = tmp_path / ("zero.bag" if kind == "ros1" else "zero")
+    with BagWriter(path, kind) as bag:
+        for t, _tag, ranges in epochs:
+            for anchor, value in ranges.items():
+                bag.sensor_range(f"/uwb/range_{anchor}", 0.0, anchor, value, log_time_ns=int(round(t * 1e9)))
+    log = path if kind == "ros1" else next(path.glob("*.mcap"))
+    out = run_uwb("localize", log, "--site", SITE, "--algo", "ils", "-o", tmp_path / "t.csv")
+    assert out.returncode == 0, out.stderr
+    lines = out.stderr.decode().splitlines()
+    for anchor in ("A0", "A1", "A2"):
+        assert f"uwb: warning: {log}: topic /uwb/range_{anchor}: every header stamp is 0 (30 messages: the driver " \
+               "did not set it?): their epochs are all at t=0; --ros-time log reads the bag's receive time" in lines
+    by_log = run_uwb("localize", log, "--site", SITE, "--algo", "ils", "--ros-time", "log", "-o", tmp_path / "l.csv")
+    assert by_log.returncode == 0 and b"header stamp" not in by_log.stderr, by_log.stderr
+    times = [float(r.split(",")[0]) for r in (tmp_path / "l.csv").read_text().splitlines()[1:]]
+    assert times == pytest.approx([t for t, _, _ in epochs], abs=1e-6)
+    info = run_uwb("info", log)
+    assert b"every header stamp is 0" in info.stderr + info.stdout

@@ -167,3 +167,19 @@ def ns_to_seconds(ns: int) -> float:
 def stamp_ns(stamp: Any) -> int:
     """Nanoseconds from a ROS time (``sec`` / ``nanosec``)."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def zero_stamp_note(topic: str, messages: int) -> str:
+    """The warning for a topic whose every header stamp is 0: a driver that never set it (ROS's unset time),
+    whose epochs would all be at t=0 (the receive times, ``--ros-time log``, are the bag's own)."""
+    return (f"topic {topic}: every header stamp is 0 ({messages} messages: the driver did not set it?): their "
+            "epochs are all at t=0; --ros-time log reads the bag's receive time")
+
+
+def shortest_float32(number: float) -> float:
+    """A float32 value (sensor_msgs/Range's range) as its shortest decimal: 3.471, not 3.4709999561309814;
+    any other float unchanged."""
+    import numpy as np
+
+    single = np.float32(number)
+    return float(str(single)) if float(single) == number else number

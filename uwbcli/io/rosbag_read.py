@@ -42,8 +42,10 @@ from uwbcli.io.ros_types import (  # noqa: F401  (ROS1_MAGIC .. ros_kind: told a
     ns_to_seconds,
     ros_kind,
     rosbags,
+    shortest_float32,
     stamp_ns,
     typestore,
+    zero_stamp_note,
 )
 from uwbcli.io.stops import received
 from uwbcli.model import Epoch
@@ -206,15 +208,6 @@ def _range_value(msg: Any, path: str, rep117: bool, where: str | None) -> float 
     return check_range(shortest_float32(number), repr(number), where, None, path)
 
 
-def shortest_float32(number: float) -> float:
-    """A float32 value (sensor_msgs/Range's range) as its shortest decimal: 3.471, not 3.4709999561309814;
-    any other float unchanged."""
-    import numpy as np
-
-    single = np.float32(number)
-    return float(str(single)) if float(single) == number else number
-
-
 @dataclass
 class _Open:
     t: float
@@ -328,6 +321,7 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
         return Epoch(t=e.t, tag=tag, ranges=e.ranges, log_time_ns=e.log_ns)
 
     defaults: dict[str, str] = {}  # the tag of a topic's messages that name none
+    stamped: dict[str, list[int]] = {}  # a topic timed by its headers: [messages, zero stamps]
     for connection, log_ns, raw in messages:
         topic = connection.topic
         topic_info = info.mcap.topics[topic]
@@ -349,7 +343,10 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
                 default_tag = defaults[topic] = topic_part(options.tag, topic, None) \
                     if is_topic_part(options.tag) else options.tag
             use_header = (m.time or options.time) == "header" and hasattr(msg, "header")
-            t = ns_to_seconds(stamp_ns(_field(msg, "header.stamp", None)) if use_header else log_ns)
+            stamp = stamp_ns(_field(msg, "header.stamp", None)) if use_header else log_ns
+            if use_header:  # messages, zero stamps
+                stamped[topic] = [stamped.get(topic, [0, 0])[0] + 1, stamped.get(topic, [0, 0])[1] + (stamp == 0)]
+            t = ns_to_seconds(stamp)
             check_time(t, repr(t), None, None)
             items = _field(msg, m.items, None) if m.items else [msg]
             if not isinstance(items, (list, tuple)):
@@ -386,6 +383,7 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
             e.ranges[anchor] = value
     for tag in sorted(open_epochs, key=lambda k: open_epochs[k].t):
         yield close(tag)
+    info.notes.extend(zero_stamp_note(topic, n) for topic, (n, zeros) in stamped.items() if zeros == n)
 
 
 def read_ros_bag(path: str, stream: BinaryIO | None, kind: str, source: str, info: Any,
