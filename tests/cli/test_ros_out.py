@@ -208,3 +208,13 @@ def test_without_the_ros_extra(tmp_path) -> None:
     tum = run_uwb(*LOCALIZE, "-o", tmp_path / "t.tum", env=env)
     assert tum.returncode == 0 and len((tmp_path / "t.tum").read_text().splitlines()) == OK_ROWS
     assert run_uwb("info", SIM / "walk.mcap", env=env).returncode == 0
+
+
+def test_an_unknown_extension_names_every_track_format(tmp_path) -> None:
+    """`-o track.db3` (a ROS 2 sqlite3 name) said 'pass --format csv or --format mcap', hiding ros2, ros1, tum."""
+    out = run_uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "t.db3")
+    assert out.returncode == 1 and not (tmp_path / "t.db3").exists()
+    assert out.stderr.decode() == (f"uwb: error: {tmp_path / 't.db3'}: cannot tell the format from extension '.db3'; "
+                                   "pass --format csv, mcap, ros2, ros1 or tum\n")
+    conv = run_uwb("convert", SIM / "walk.csv", "-o", tmp_path / "t.db3")  # convert writes range logs: csv, mcap
+    assert conv.returncode == 1 and conv.stderr.decode().endswith("pass --format csv or mcap\n")

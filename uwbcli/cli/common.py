@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 import click
@@ -57,8 +57,10 @@ OutputFormat = Literal["csv", "mcap"]  # what a track (or converted log) is writ
 OUTPUT_FORMATS: tuple[str, ...] = get_args(OutputFormat)
 
 
-def choose_format(path: str, explicit: str | None, default: OutputFormat = "csv") -> OutputFormat:
-    """``csv`` or ``mcap``: explicit ``--format`` wins, else the file extension, else ``default``."""
+def choose_format(path: str, explicit: str | None, default: OutputFormat = "csv",
+                  choices: Sequence[str] = OUTPUT_FORMATS) -> OutputFormat:
+    """``csv`` or ``mcap``: explicit ``--format`` wins, else the file extension, else ``default``; an unknown
+    extension is an error naming the command's ``--format`` ``choices``."""
     if explicit:
         return cast(OutputFormat, explicit.lower())
     ext = os.path.splitext(path)[1].lower()
@@ -68,8 +70,8 @@ def choose_format(path: str, explicit: str | None, default: OutputFormat = "csv"
         return "csv"
     if path == "-" or not ext:
         return default
-    raise UwbError(f"cannot tell the format from extension {ext!r}; pass --format csv or --format mcap",
-                   source=path)
+    named = ", ".join(choices[:-1]) + f" or {choices[-1]}" if len(choices) > 1 else choices[0]
+    raise UwbError(f"cannot tell the format from extension {ext!r}; pass --format {named}", source=path)
 
 
 format_option = click.option(

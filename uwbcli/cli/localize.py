@@ -81,7 +81,7 @@ def track_format(output: str, explicit: str | None) -> str:
     """--format, else .tum / .bag, else :func:`choose_format` (csv, mcap)."""
     if explicit:
         return explicit.lower()
-    return _EXTENSIONS.get(os.path.splitext(output)[1].lower()) or choose_format(output, None)
+    return _EXTENSIONS.get(os.path.splitext(output)[1].lower()) or choose_format(output, None, choices=TRACK_FORMATS)
 
 
 def method_family(method: str) -> str:
