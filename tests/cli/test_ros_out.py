@@ -218,3 +218,26 @@ def test_an_unknown_extension_names_every_track_format(tmp_path) -> None:
                                    "pass --format csv, mcap, ros2, ros1 or tum\n")
     conv = run_uwb("convert", SIM / "walk.csv", "-o", tmp_path / "t.db3")  # convert writes range logs: csv, mcap
     assert conv.returncode == 1 and conv.stderr.decode().endswith("pass --format csv or mcap\n")
+
+
+@pytest.mark.parametrize("fmt, name", [("ros2", "track.mcap"), ("ros1", "track.bag")])
+def test_uwbs_own_ros_track_is_said_to_be_a_track_not_a_foreign_bag(tmp_path, fmt, name) -> None:
+    """`uwb info track.bag` (localize --format ros1) listed its topics as `not uwb's, skipped` with the hint
+    `name one with --ros-topic`; `uwb localize track.bag` said `no topic of a known range type (name one with
+    --ros-topic ...)`: advice for a foreign bag. The track is named as one, as a CSV track is."""
+    track = tmp_path / name
+    made = run_uwb("localize", SIM / "walk.csv", "--site", SIM / "site.json", "--algo", "ekf-c", "--format", fmt,
+                   "-o", track)
+    assert made.returncode == 0, made.stderr
+    info = run_uwb("info", track)
+    assert info.returncode == 0, info.stderr
+    text = info.stdout.decode()
+    assert "  not a range log: a track `uwb localize --format ros2|ros1` wrote (a pose per ok fix, for evo, RViz " \
+           "and Foxglove)\n" in text
+    assert "not uwb's" not in text and "--ros-topic" not in text
+    assert "  topic /uwb/pose/T0: 597 messages (geometry_msgs/msg/PoseStamped)\n" in text
+    again = run_uwb("localize", track, "--site", SIM / "site.json", "--algo", "ils", "-o", tmp_path / "t.csv")
+    assert again.returncode == 1 and not (tmp_path / "t.csv").exists()
+    assert again.stderr.decode() == (f"uwb: error: {track}: no epochs: not a range log: a track `uwb localize "
+                                     "--format ros2|ros1` wrote (a pose per ok fix, for evo, RViz and Foxglove): "
+                                     "give the range log it was made from\n")

@@ -64,13 +64,11 @@ def choose_format(path: str, explicit: str | None, default: OutputFormat = "csv"
     if explicit:
         return cast(OutputFormat, explicit.lower())
     ext = os.path.splitext(path)[1].lower()
-    if ext == ".mcap":
-        return "mcap"
-    if ext == ".csv":
-        return "csv"
+    if ext in (".mcap", ".csv"):
+        return cast(OutputFormat, ext[1:])
     if path == "-" or not ext:
         return default
-    named = ", ".join(choices[:-1]) + f" or {choices[-1]}" if len(choices) > 1 else choices[0]
+    named = f"{', '.join(choices[:-1])} or {choices[-1]}"  # choices: two or more
     raise UwbError(f"cannot tell the format from extension {ext!r}; pass --format {named}", source=path)
 
 

@@ -107,10 +107,13 @@ def _print_mcap(summary: dict) -> None:
                        f"read as {ros['map']}{skipped}")
         elif t["uwb"] and summary["format"] not in ("ros1", "ros2"):
             click.echo(f"  topic {t['topic']}: {t['messages']} messages")
+        elif summary["not_range_log"]:  # uwb's own ROS track: its topics are uwb's
+            click.echo(f"  topic {t['topic']}: {t['messages']} messages ({t['schema']})")
         else:
             click.echo(f"  topic {t['topic']}: {t['messages']} messages (schema {t['schema'] or '-'}, "
                        f"{t['message_encoding'] or '-'}): not uwb's, skipped")
-    if summary["format"] in ("ros1", "ros2") and not summary["ros_topics"] and not summary["truncated"]:
+    if summary["format"] in ("ros1", "ros2") and not summary["ros_topics"] and not summary["truncated"] and \
+            not summary["not_range_log"]:
         click.echo("  no topic of a known range type: name one with --ros-topic TOPIC:range=FIELD,anchor=FIELD "
                    "(docs/ros.md)")
     if "anchor_ranges" in summary:

@@ -29,7 +29,7 @@ from uwbcli.io.rangelog_csv import (
     numbered_rows,
     parse_number,
 )
-from uwbcli.io.ros_types import is_ros2_dir, ros_kind
+from uwbcli.io.ros_types import ROS_TRACK, is_ros2_dir, is_ros_track, ros_kind
 from uwbcli.io.schemas import (
     RANGES_SCHEMA_NAME,
     TOPIC_ANCHOR_RANGES,
@@ -337,6 +337,8 @@ def no_epochs_reason(info: RangeLogInfo) -> str:
             return f"{len(info.mcap.damage)} damaged chunk(s) skipped{orphans}: no range message could be read"
         if info.mcap.truncated:
             return f"{info.mcap.cut_warning()}: no range message was in it"
+        if not info.ros_topics and is_ros_track({t.topic: t.schema for t in info.mcap.topics.values()}):
+            return f"not a range log: {ROS_TRACK}: give the range log it was made from"
         if not info.ros_topics:
             topics = ", ".join(f"{t.topic} ({t.schema})" for t in info.mcap.topics.values()) or "none"
             return (f"no topic of a known range type (name one with --ros-topic, docs/ros.md); its topics: "

@@ -183,3 +183,19 @@ def shortest_float32(number: float) -> float:
 
     single = np.float32(number)
     return float(str(single)) if float(single) == number else number
+
+
+# what a bag `uwb localize --format ros2|ros1` wrote is (io/track_ros.py), when it is given as a range log
+ROS_TRACK = "a track `uwb localize --format ros2|ros1` wrote (a pose per ok fix, for evo, RViz and Foxglove)"
+ROS_TRACK_TYPES = {"/uwb/pose/": "geometry_msgs/msg/PoseStamped", "/uwb/path/": "nav_msgs/msg/Path",
+                   "/uwb/anchors": "visualization_msgs/msg/MarkerArray"}  # topic (or its prefix): type
+
+
+def is_ros_track(topics: dict[str, str]) -> bool:
+    """A bag (``topics``: topic -> message type) holding a ``/uwb/pose/<tag>`` pose topic and nothing but the
+    topics of uwb's ROS track (:data:`ROS_TRACK_TYPES`)."""
+    def kind(topic: str) -> str:
+        return topic if topic == "/uwb/anchors" else topic[:topic.rfind("/") + 1]
+
+    return any(kind(t) == "/uwb/pose/" for t in topics) and \
+        all(ROS_TRACK_TYPES.get(kind(t)) == msgtype for t, msgtype in topics.items())

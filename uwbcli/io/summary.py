@@ -9,6 +9,7 @@ from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from uwbcli.io.rangelog import RangeLogInfo, is_uwb_topic
+from uwbcli.io.ros_types import ROS_TRACK, is_ros_track
 from uwbcli.io.timecheck import TimeCheck, epoch_seq
 from uwbcli.model import Epoch
 from uwbcli.model.median import median
@@ -21,6 +22,19 @@ if TYPE_CHECKING:
 
 
 BENCH_MCAP = "a `uwb bench --mcap` file (every method's track and the truth, for Foxglove)"
+
+
+def not_range_log(info: RangeLogInfo, epochs: int, metadata: dict[str, Any]) -> str | None:
+    """What a file without ranges is when uwb wrote it: a bench --mcap file (tracks and truth, for Foxglove), a
+    ROS track (localize --format ros2|ros1); None for a range log, or a file uwb did not write."""
+    if epochs:
+        return None
+    if metadata.get("uwb", {}).get("stage") == "bench":
+        return BENCH_MCAP
+    if info.format in ("ros1", "ros2") and not info.ros_topics and \
+            is_ros_track({t.topic: t.schema for t in info.mcap.topics.values()}):
+        return ROS_TRACK
+    return None
 
 
 def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
@@ -65,7 +79,7 @@ def summarise(epochs: Iterable[Epoch], info: RangeLogInfo) -> dict[str, Any]:
         "source": info.source,
         "format": info.format,
         # what a file without ranges is, when uwb wrote it (a bench --mcap file: tracks and truth, for Foxglove)
-        "not_range_log": (BENCH_MCAP if not count and metadata.get("uwb", {}).get("stage") == "bench" else None),
+        "not_range_log": not_range_log(info, count, metadata),
         "epochs": count,
         "start_t": float(flat.min()) if len(flat) else None,
         "duration_s": float(flat.max() - flat.min()) if len(flat) else 0.0,
