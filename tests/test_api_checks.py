@@ -206,3 +206,32 @@ def test_a_numpy_whole_number_is_a_repeat():
     with pytest.raises(UwbError, match=r"^repeat: must be a whole number of runs, got np\.float64\(2\.0\)"):
         api.bench(SIM / "walk.csv", SIM / "site.json", truth=SIM / "truth.csv", methods="ils",
                   repeat=np.float64(2.0))
+
+
+def test_localize_gives_the_warnings_the_cli_prints(tmp_path):
+    """api.localize said nothing where `uwb localize` warns: a log cut short (its last line without a line end),
+    9 gaps over 5 s, a site's collinear anchors. Each is a UwbWarning and in the frame's attrs["warnings"]."""
+    import warnings
+
+    from uwbcli.errors import UwbWarning
+
+    log = tmp_path / "cal.csv"
+    log.write_text((SIM / "calibration" / "calibration.csv").read_text().rstrip("\n"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        track = api.localize(log, SIM / "site.json", algo="ils")
+    said = track.attrs["warnings"]
+    assert [str(w.message) for w in caught if w.category is UwbWarning] == said
+    assert f"{log}: the last line has no line end: if the file was cut short (a crash, a copy in progress) its " \
+           "last row's numbers may be cut too (check it, or delete the row)" in said
+    assert f"{log}: 9 gap(s) longer than 5 s (largest 20.1 s, first at t=1765584006.899)" in said
+    site = tmp_path / "line.json"
+    site.write_text(json.dumps({"anchors": {"A0": [0, 0], "A1": [5, 0], "A2": [10, 0]}}))
+    with pytest.warns(UwbWarning, match="are collinear"):
+        api.localize(SIM / "walk.csv", site, algo="ils")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a clean log: no warning at all
+        assert api.localize(SIM / "walk.csv", SIM / "site.json", algo="ils").attrs["warnings"] == []
+
+    with pytest.warns(UwbWarning, match="last line has no line end"):
+        api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils")

@@ -23,7 +23,7 @@ import re
 from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from uwbcli.errors import UwbError
+from uwbcli.errors import UwbError, UwbWarning
 from uwbcli.parallel import absolute
 
 if TYPE_CHECKING:
@@ -31,7 +31,9 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from uwbcli.bench.result import BenchResult
-    from uwbcli.model import Track
+    from uwbcli.io.rangelog import RangeLogInfo
+    from uwbcli.model import RangeTable, Site, Track
+    from uwbcli.model.calibration import CalibrationTable
 
 __all__ = ["bench", "bench_figures", "bench_table", "localize", "read_bench_report", "read_calibration",
            "read_ranges", "read_track", "track_frame", "write_bench_report"]
@@ -172,9 +174,38 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
     site_path = _path(site, "site")
     cal = read_cal(_path(calibration, "calibration")) if calibration is not None else None
     site_read = read_site_for_ranges(site_path, tag_height)
-    return track_frame(localize_table(load_range_table(logs, require=True), site_read, method,
-                                      calibration=cal, tag_height=tag_height, smooth=smooth,
-                                      source=_log_name(logs)))
+    infos: list[RangeLogInfo] = []
+    table = load_range_table(logs, infos=infos, require=True)
+    track = localize_table(table, site_read, method, calibration=cal, tag_height=tag_height, smooth=smooth,
+                           source=_log_name(logs))
+    frame = track_frame(track)
+    frame.attrs["warnings"] = _warn(_localize_warnings(infos, site_read, table, track, cal, _log_name(logs)))
+    return frame
+
+
+def _localize_warnings(infos: list[RangeLogInfo], site: Site, table: RangeTable, track: Track,
+                      calibration: CalibrationTable | None, source: str) -> list[str]:
+    """The lines `uwb localize` prints as warnings for a whole log: the reader's (a damaged or cut-short file),
+    the site's geometry, the log's time (gaps, jumps back), the channels the calibration lacks, the track's
+    notes (stale repeats dropped, a swap)."""
+    from uwbcli.io.site import geometry_warnings
+    from uwbcli.io.timecheck import TimeCheck
+    from uwbcli.model.calibration import missing_channels_warning
+
+    time = TimeCheck()
+    time.steps(table.t, table.tags, table.seq)
+    missing = missing_channels_warning(track.missing_channels, past=True, table=calibration)
+    return [*(w for info in infos for w in info.warnings()), *geometry_warnings(site),
+            *(f"{source}: {w}" for w in time.warnings()), *([missing] if missing else []), *track.notes]
+
+
+def _warn(lines: list[str]) -> list[str]:
+    """Each line as a :class:`~uwbcli.errors.UwbWarning` (what the CLI prints as ``uwb: warning:``)."""
+    import warnings
+
+    for line in lines:
+        warnings.warn(line, UwbWarning, stacklevel=3)
+    return lines
 
 
 @_api_errors
@@ -263,12 +294,14 @@ def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | N
     cal_path = None if calibration is None else _path(calibration, "calibration")
     job = bench_job(site_path, methods, Tuning(), truth_path, path_path, max_gap, cal_path, None, tag_height, repeat,
                     smooth, scoring)  # type: ignore[arg-type]
-    result = run_bench(load_range_table(logs, require=True), job.site, job.spec, list(job.methods),
+    infos: list[RangeLogInfo] = []
+    result = run_bench(load_range_table(logs, infos=infos, require=True), job.site, job.spec, list(job.methods),
                        log=_log_name(logs), site_name=job.site_name, tuning=job.tuning, calibration=job.calibration,
                        calibration_name=job.calibration_name, tag_height=job.tag_height, repeat=job.repeat,
                        smooth=job.smooth, scoring=job.scoring)
     # absolute: write_bench_report finds them again after an os.chdir
     result.inputs = [absolute(p) for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
+    _warn([w for info in infos for w in info.warnings()] + result.warnings)  # the CLI's `uwb: warning:` lines
     return result
 
 

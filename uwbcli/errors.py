@@ -72,3 +72,8 @@ def reader_left(err: BaseException) -> bool:
 
 CLOSED_STDOUT = ("standard output is closed (>&-): what this command writes there would be lost; give -o FILE, or "
                  "leave stdout open")  # data for a stdout the caller closed (cli.main, io.streams)
+
+
+class UwbWarning(UserWarning):
+    """What the CLI prints as ``uwb: warning: ...``, issued by the Python API (:mod:`uwbcli.api`) with
+    :func:`warnings.warn`: a notebook shows it, ``warnings.simplefilter("error")`` makes it an error."""

@@ -104,9 +104,10 @@ def check_repeat(repeat: object) -> int:
     """``--repeat``: a whole number of timed runs, 1..MAX_REPEAT, as an ``int`` (the API's ``np.int64(2)`` is 2)."""
     if isinstance(repeat, bool) or not isinstance(repeat, numbers.Integral):
         raise UwbUsageError(f"must be a whole number of runs, got {repeat!r}", field="--repeat")
-    if not 1 <= repeat <= MAX_REPEAT:
+    runs = int(repeat)
+    if not 1 <= runs <= MAX_REPEAT:
         raise UwbUsageError(f"must be 1..{MAX_REPEAT} timed runs, got {repeat}", field="--repeat")
-    return int(repeat)
+    return runs
 
 
 def method_names(methods: str | Sequence[str]) -> tuple[str, ...]:
