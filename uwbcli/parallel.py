@@ -49,6 +49,12 @@ class Workers:
         was given in an error all the same."""
         return absolute(path) if self.dask else path
 
+    def as_given(self, line: str, given: str) -> str:
+        """A unit's line (a warning, a summary's log name) that starts with the input as :meth:`path` sent it,
+        naming it as it was ``given`` (a Dask run's ``/home/me/logs/a.csv: ...`` is ``logs/a.csv: ...``)."""
+        sent = self.path(given)
+        return given + line[len(sent):] if sent != given and line.startswith(sent) else line
+
     def unit(self, unit: tuple[Any, ...], paths: int) -> tuple[Any, ...]:
         """``unit`` as it is sent: its first ``paths`` items (file paths: the input, then any output) by
         :meth:`path`, the rest as they are."""

@@ -297,3 +297,19 @@ def test_dask_relative_paths_are_the_users_files(uwb, tmp_path, dask_cluster):
     empty = uwb("info", "logs/a.csv", "--dask", "", cwd=tmp_path)  # not a silent sequential run
     assert empty.returncode == 2
     assert b"the Dask scheduler's address is empty" in empty.stderr
+
+
+def test_dask_warnings_name_the_log_as_given(uwb, tmp_path, dask_cluster):
+    """`localize logs/cal.csv -o out/ --dask` warned `uwb: warning: /abs/path/logs/cal.csv: 9 gap(s) ...` (the path
+    the unit was sent as), where a sequential or --jobs run says `logs/cal.csv: 9 gap(s) ...`."""
+    (tmp_path / "logs").mkdir()
+    shutil.copy(SIM / "walk.csv", tmp_path / "logs" / "a.csv")
+    shutil.copy(SIM / "calibration" / "calibration.csv", tmp_path / "logs" / "cal.csv")
+    args = ["localize", "logs/a.csv", "logs/cal.csv", "--site", SITE, "--algo", "ils"]
+    seq = uwb(*args, "-o", "seq/", cwd=tmp_path)
+    dsk = uwb(*args, "-o", "dsk/", "--dask", dask_cluster, cwd=tmp_path)
+    assert seq.returncode == dsk.returncode == 0, dsk.stderr.decode()
+    warned = [line for line in dsk.stderr.decode().splitlines() if line.startswith("uwb: warning:")]
+    assert warned == [line for line in seq.stderr.decode().splitlines() if line.startswith("uwb: warning:")]
+    assert warned == ["uwb: warning: logs/cal.csv: 9 gap(s) longer than 5 s (largest 20.1 s, first at "
+                      "t=1765584006.899)"]

@@ -363,8 +363,10 @@ def _many(inputs: list[str], folder: str, fmt: str | None, job: LocalizeJob, rea
         warn(line)
 
     def done(i: int, result: tuple[LocalizeSummary, float]) -> None:
-        print_summary(result[0], result[1], f" -> {outputs[i]}", missing=True, table=job.calibration,
-                      said=site_notes)
+        s, given = result[0], inputs[i]  # the log named as given, not as a Dask unit was sent it (absolute)
+        s.source = workers.as_given(s.source, given) if s.source else s.source
+        s.damage, s.notes = ([workers.as_given(line, given) for line in lines] for lines in (s.damage, s.notes))
+        print_summary(s, result[1], f" -> {outputs[i]}", missing=True, table=job.calibration, said=site_notes)
 
     units = [(p, o, job) for p, o in zip(inputs, outputs)]
     _, failures = run_logs(localize_file, units, inputs, workers, done, paths=2)
