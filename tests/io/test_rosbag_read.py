@@ -267,3 +267,22 @@ def test_header_stamps_left_at_zero_say_ros_time_log(tmp_path, kind) -> None:
     assert times == pytest.approx([t for t, _, _ in epochs], abs=1e-6)
     info = run_uwb("info", log)
     assert b"every header stamp is 0" in info.stderr + info.stdout
+
+
+def test_a_sweep_longer_than_the_window_says_ros_window(tmp_path) -> None:
+    """A per-anchor driver whose three ranges of a sweep come 30 ms apart (60 ms a sweep, over the 50 ms
+    --ros-window): every epoch was split (60 sweeps: 90 epochs of 2 ranges, 0 fixes; the 600-epoch walk: 901) and ils said nothing, ekf-c
+    blamed 'too few anchors in range, or in the site file?'. A warning names --ros-window now."""
+    path = tmp_path / "stagger.bag"
+    with BagWriter(path, "ros1") as bag:
+        for t, _tag, ranges in walk_epochs(60):
+            for k, (anchor, value) in enumerate(ranges.items()):
+                bag.sensor_range(f"/uwb/range_{anchor}", t + 0.03 * k, anchor, value)
+    out = run_uwb("localize", path, "--site", SITE, "--algo", "ils", "-o", tmp_path / "t.csv")
+    assert out.returncode == 0, out.stderr
+    assert f"uwb: warning: {path}: 89 of 90 epochs were closed by --ros-window 0.05 s before a range to an anchor " \
+           "they lacked (up to 0.0748 s after the epoch's first range): if one sweep of the anchors takes longer, " \
+           "pass a larger --ros-window" in out.stderr.decode().splitlines()
+    wide = run_uwb("localize", path, "--site", SITE, "--algo", "ils", "--ros-window", "0.09", "-o", tmp_path / "w.csv")
+    assert wide.returncode == 0 and b"--ros-window" not in wide.stderr, wide.stderr
+    assert len((tmp_path / "w.csv").read_text().splitlines()) == 61

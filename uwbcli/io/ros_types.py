@@ -199,3 +199,26 @@ def is_ros_track(topics: dict[str, str]) -> bool:
 
     return any(kind(t) == "/uwb/pose/" for t in topics) and \
         all(ROS_TRACK_TYPES.get(kind(t)) == msgtype for t, msgtype in topics.items())
+
+
+def reader_error(err: Exception) -> str:
+    """What a reader's error says, in one line (a YAML error spans several, with a caret); a built-in error's
+    type first (``KeyError: 1006632961``, ``MemoryError``), which alone says little."""
+    text = " ".join(str(err).split())
+    if type(err).__module__ == "builtins":
+        return f"{type(err).__name__}: {text}" if text else type(err).__name__
+    return text or type(err).__name__
+
+
+SPLIT_SHARE = 0.05  # epochs closed by the window before an anchor they lacked: a warning from this share on
+
+
+def window_note(epochs: int, split: int, largest_s: float, window_s: float) -> str | None:
+    """The warning for single-range messages whose epochs the ``--ros-window`` closed before a range to an
+    anchor they lacked (a sweep of the anchors longer than the window splits every epoch: no fix), or None
+    below :data:`SPLIT_SHARE` of the epochs (an anchor that misses a sweep splits one now and then)."""
+    if not epochs or split < SPLIT_SHARE * epochs:
+        return None
+    return (f"{split} of {epochs} epochs were closed by --ros-window {window_s:g} s before a range to an anchor they "
+            f"lacked (up to {largest_s:.3g} s after the epoch's first range): if one sweep of the anchors takes "
+            "longer, pass a larger --ros-window")

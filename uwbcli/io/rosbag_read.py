@@ -40,11 +40,13 @@ from uwbcli.io.ros_types import (  # noqa: F401  (ROS1_MAGIC .. ros_kind: told a
     SQLITE_MAGIC,
     is_ros2_dir,
     ns_to_seconds,
+    reader_error,
     ros_kind,
     rosbags,
     shortest_float32,
     stamp_ns,
     typestore,
+    window_note,
     zero_stamp_note,
 )
 from uwbcli.io.stops import received
@@ -283,15 +285,6 @@ def iter_ros_epochs(path: Path, source: str, kind: str, info: Any, first: McapRe
     info.other_topics = {t: ti.messages for t, ti in info.mcap.topics.items() if t not in maps}
 
 
-def reader_error(err: Exception) -> str:
-    """What a reader's error says, in one line (a YAML error spans several, with a caret); a built-in error's
-    type first (``KeyError: 1006632961``, ``MemoryError``), which alone says little."""
-    text = " ".join(str(err).split())
-    if type(err).__module__ == "builtins":
-        return f"{type(err).__name__}: {text}" if text else type(err).__name__
-    return text or type(err).__name__
-
-
 def _read_messages(reader: Any, connections: list[Any], source: str) -> Iterator[Any]:
     """``reader.messages()``, any error of its parsers on damaged bytes (a size field, a corrupt sqlite3 page, an
     unindexed MCAP out of order ...) one line, after the epochs before it (yielded already)."""
@@ -318,10 +311,12 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
 
     def close(tag: str) -> Epoch:
         e = open_epochs.pop(tag)
+        split[0] += 1
         return Epoch(t=e.t, tag=tag, ranges=e.ranges, log_time_ns=e.log_ns)
 
     defaults: dict[str, str] = {}  # the tag of a topic's messages that name none
     stamped: dict[str, list[int]] = {}  # a topic timed by its headers: [messages, zero stamps]
+    split = [0, 0, 0.0]  # epochs grouped; of them closed by the window before an anchor they lacked; its largest gap
     for connection, log_ns, raw in messages:
         topic = connection.topic
         topic_info = info.mcap.topics[topic]
@@ -376,6 +371,8 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
         for tag, anchor, value in found:
             e = open_epochs.get(tag)
             if e is not None and (anchor in e.ranges or abs(t - e.t) > window):
+                if anchor not in e.ranges:
+                    split[1:] = [split[1] + 1, max(split[2], abs(t - e.t))]
                 yield close(tag)
                 e = None
             if e is None:
@@ -384,6 +381,7 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
     for tag in sorted(open_epochs, key=lambda k: open_epochs[k].t):
         yield close(tag)
     info.notes.extend(zero_stamp_note(topic, n) for topic, (n, zeros) in stamped.items() if zeros == n)
+    info.notes.extend(note for note in [window_note(int(split[0]), int(split[1]), split[2], window)] if note)
 
 
 def read_ros_bag(path: str, stream: BinaryIO | None, kind: str, source: str, info: Any,
