@@ -235,3 +235,5 @@ def test_localize_gives_the_warnings_the_cli_prints(tmp_path):
 
     with pytest.warns(UwbWarning, match="last line has no line end"):
         api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils")
+    with pytest.warns(UwbWarning, match="last line has no line end"):
+        assert len(api.read_ranges(log).attrs["warnings"]) == 1

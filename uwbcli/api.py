@@ -118,10 +118,12 @@ def read_ranges(path: PathArg | Iterable[PathArg]) -> pd.DataFrame:
 
     from uwbcli.io.rangelog import load_range_table
 
-    table = load_range_table(_logs(path, "path"), require=True)
+    infos: list[RangeLogInfo] = []
+    table = load_range_table(_logs(path, "path"), infos=infos, require=True)
     frame = pd.DataFrame({"t": table.t, "tag": table.tags, "point": table.points})
     for j, anchor in enumerate(table.anchors):
         frame[anchor] = table.ranges[:, j]
+    frame.attrs["warnings"] = _warn([w for info in infos for w in info.warnings()])  # a cut-short or damaged file
     return frame
 
 
