@@ -271,8 +271,8 @@ def test_header_stamps_left_at_zero_say_ros_time_log(tmp_path, kind) -> None:
 
 def test_a_sweep_longer_than_the_window_says_ros_window(tmp_path) -> None:
     """A per-anchor driver whose three ranges of a sweep come 30 ms apart (60 ms a sweep, over the 50 ms
-    --ros-window): every epoch was split (60 sweeps: 90 epochs of 2 ranges, 0 fixes; the 600-epoch walk: 901) and ils said nothing, ekf-c
-    blamed 'too few anchors in range, or in the site file?'. A warning names --ros-window now."""
+    --ros-window): every epoch was split (60 sweeps: 90 epochs of 2 ranges, 0 fixes; the 600-epoch walk: 901),
+    ils said nothing, ekf-c blamed 'too few anchors in range, or in the site file?'. A warning names --ros-window."""
     path = tmp_path / "stagger.bag"
     with BagWriter(path, "ros1") as bag:
         for t, _tag, ranges in walk_epochs(60):
