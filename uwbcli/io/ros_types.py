@@ -167,3 +167,58 @@ def ns_to_seconds(ns: int) -> float:
 def stamp_ns(stamp: Any) -> int:
     """Nanoseconds from a ROS time (``sec`` / ``nanosec``)."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def zero_stamp_note(topic: str, messages: int) -> str:
+    """The warning for a topic whose every header stamp is 0: a driver that never set it (ROS's unset time),
+    whose epochs would all be at t=0 (the receive times, ``--ros-time log``, are the bag's own)."""
+    return (f"topic {topic}: every header stamp is 0 ({messages} messages: the driver did not set it?): their "
+            "epochs are all at t=0; --ros-time log reads the bag's receive time")
+
+
+def shortest_float32(number: float) -> float:
+    """A float32 value (sensor_msgs/Range's range) as its shortest decimal: 3.471, not 3.4709999561309814;
+    any other float unchanged."""
+    import numpy as np
+
+    single = np.float32(number)
+    return float(str(single)) if float(single) == number else number
+
+
+# what a bag `uwb localize --format ros2|ros1` wrote is (io/track_ros.py), when it is given as a range log
+ROS_TRACK = "a track `uwb localize --format ros2|ros1` wrote (a pose per ok fix, for evo, RViz and Foxglove)"
+ROS_TRACK_TYPES = {"/uwb/pose/": "geometry_msgs/msg/PoseStamped", "/uwb/path/": "nav_msgs/msg/Path",
+                   "/uwb/anchors": "visualization_msgs/msg/MarkerArray"}  # topic (or its prefix): type
+
+
+def is_ros_track(topics: dict[str, str]) -> bool:
+    """A bag (``topics``: topic -> message type) holding a ``/uwb/pose/<tag>`` pose topic and nothing but the
+    topics of uwb's ROS track (:data:`ROS_TRACK_TYPES`)."""
+    def kind(topic: str) -> str:
+        return topic if topic == "/uwb/anchors" else topic[:topic.rfind("/") + 1]
+
+    return any(kind(t) == "/uwb/pose/" for t in topics) and \
+        all(ROS_TRACK_TYPES.get(kind(t)) == msgtype for t, msgtype in topics.items())
+
+
+def reader_error(err: Exception) -> str:
+    """What a reader's error says, in one line (a YAML error spans several, with a caret); a built-in error's
+    type first (``KeyError: 1006632961``, ``MemoryError``), which alone says little."""
+    text = " ".join(str(err).split())
+    if type(err).__module__ == "builtins":
+        return f"{type(err).__name__}: {text}" if text else type(err).__name__
+    return text or type(err).__name__
+
+
+SPLIT_SHARE = 0.05  # epochs closed by the window before an anchor they lacked: a warning from this share on
+
+
+def window_note(epochs: int, split: int, largest_s: float, window_s: float) -> str | None:
+    """The warning for single-range messages whose epochs the ``--ros-window`` closed before a range to an
+    anchor they lacked (a sweep of the anchors longer than the window splits every epoch: no fix), or None
+    below :data:`SPLIT_SHARE` of the epochs (an anchor that misses a sweep splits one now and then)."""
+    if not epochs or split < SPLIT_SHARE * epochs:
+        return None
+    return (f"{split} of {epochs} epochs were closed by --ros-window {window_s:g} s before a range to an anchor they "
+            f"lacked (up to {largest_s:.3g} s after the epoch's first range): if one sweep of the anchors takes "
+            "longer, pass a larger --ros-window")
