@@ -119,10 +119,13 @@ def add_fault_term(out: dict, anchors: np.ndarray, ranges: np.ndarray, p: np.nda
     alpha, dof))`` = 0.91 of each axis's protection level (:func:`protection_level`, per axis). One spare
     range passes a 0.3-0.6 m NLOS excess anywhere in a 3-anchor room (it moves the fix 0.4-0.7 m, beyond 3 x
     the noise's 0.14 m: 4.7-5.5 % of ILS's, ILS-C's and DSRM's `ok` fixes on 3 anchors with 20 % NLOS beyond 3
-    sigma, docs/algorithms.md); with two spare ranges or more the test sees such faults (4 and 5 anchors: 1-4
-    %; 8 anchors (LIAS) 0-0.06 %) and the term would be the noise's size again or more, so they keep the noise's
-    sigma. Epochs whose slopes are no bound (no test, a fault that leaves no statistic) keep theirs: they are
-    not `ok` (:func:`verified`). The channels' term (channel_sigma.py) is added after, at the localize stage."""
+    sigma, docs/algorithms.md); with two spare ranges or more the test sees such faults (what stays beyond:
+    4 corners with 25 % NLOS 4-6 %, two faults at once; 5 anchors with 20 % 1-7 %; 8 anchors (LIAS) 0-0.06 %)
+    and the term would be the noise's size again or more, so they keep the noise's sigma. DS's and DSRM's slopes
+    are least squares' at their fix, as their protection level's (their term 0.8-4x the one of their own
+    first-order response). Epochs whose slopes are no bound (no test, a fault that leaves no statistic) keep
+    theirs: they are not `ok` (:func:`verified`). The channels' term (channel_sigma.py) is added after, at the
+    localize stage."""
     limits = tuning.integrity
     if limits.calibrated_sigma_m is None or not len(p):
         return
