@@ -36,8 +36,8 @@ def fault_slopes(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns:
     (n, m, 2): the horizontal move of the fix p (n, >= 2) that a fault on range i (of the ``used`` ones) causes
     per unit of the test statistic's square root it leaves, in test sigmas: with ``A = (H^T H)^-1 H^T`` and
     ``S = I - H A``, a fault f moves the fix by ``A[:2, i] f`` and the statistic by ``S_ii f^2 / sigma^2``, so
-    ``move_i = A[:2, i] / sqrt(S_ii)`` (metres per test sigma; its norm is the slope). ``tested`` (n,): where
-    the slopes are bounds at all (a spare range, or the zero-bias test: the conditioning of H^T H good);
+    ``move_i = A[:2, i] / sqrt(S_ii)`` (in test sigmas: times sigma, metres; its norm is the slope). ``tested``
+    (n,): where the slopes are bounds at all (a spare range, or the zero-bias test: the conditioning of H^T H good);
     ``bare`` (n,): the epochs without a spare range whose slopes are the zero-bias test's (``zero_bias``:
     calibrated ranges, a bias unknown, :func:`~uwbcli.algorithms.integrity.zero_bias`): the fault moves the bias
     estimate by ``A[b, i]`` per metre against ``b^2 <= chi2 sigma^2 [(H^T H)^-1]_bb``, so
