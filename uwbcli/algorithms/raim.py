@@ -36,8 +36,8 @@ def fault_slopes(anchors: np.ndarray, p: np.ndarray, used: np.ndarray, unknowns:
     (n, m, 2): the horizontal move of the fix p (n, >= 2) that a fault on range i (of the ``used`` ones) causes
     per unit of the test statistic's square root it leaves, in test sigmas: with ``A = (H^T H)^-1 H^T`` and
     ``S = I - H A``, a fault f moves the fix by ``A[:2, i] f`` and the statistic by ``S_ii f^2 / sigma^2``, so
-    ``move_i = A[:2, i] / sqrt(S_ii)`` (metres per test sigma; its norm is the slope). ``tested`` (n,): where
-    the slopes are bounds at all (a spare range, or the zero-bias test: the conditioning of H^T H good);
+    ``move_i = A[:2, i] / sqrt(S_ii)`` (in test sigmas: times sigma, metres; its norm is the slope). ``tested``
+    (n,): where the slopes are bounds at all (a spare range, or the zero-bias test: the conditioning of H^T H good);
     ``bare`` (n,): the epochs without a spare range whose slopes are the zero-bias test's (``zero_bias``:
     calibrated ranges, a bias unknown, :func:`~uwbcli.algorithms.integrity.zero_bias`): the fault moves the bias
     estimate by ``A[b, i]`` per metre against ``b^2 <= chi2 sigma^2 [(H^T H)^-1]_bb``, so
@@ -119,10 +119,13 @@ def add_fault_term(out: dict, anchors: np.ndarray, ranges: np.ndarray, p: np.nda
     alpha, dof))`` = 0.91 of each axis's protection level (:func:`protection_level`, per axis). One spare
     range passes a 0.3-0.6 m NLOS excess anywhere in a 3-anchor room (it moves the fix 0.4-0.7 m, beyond 3 x
     the noise's 0.14 m: 4.7-5.5 % of ILS's, ILS-C's and DSRM's `ok` fixes on 3 anchors with 20 % NLOS beyond 3
-    sigma, docs/algorithms.md); with two spare ranges or more the test sees such faults (4 and 5 anchors: 1-4
-    %; 8 anchors (LIAS) 0-0.06 %) and the term would be the noise's size again or more, so they keep the noise's
-    sigma. Epochs whose slopes are no bound (no test, a fault that leaves no statistic) keep theirs: they are
-    not `ok` (:func:`verified`). The channels' term (channel_sigma.py) is added after, at the localize stage."""
+    sigma, docs/algorithms.md); with two spare ranges or more the test sees such faults (what stays beyond:
+    4 corners with 25 % NLOS 4-6 %, two faults at once; 5 anchors with 20 % 1-7 %; 8 anchors (LIAS) 0-0.06 %)
+    and the term would be the noise's size again or more, so they keep the noise's sigma. DS's and DSRM's slopes
+    are least squares' at their fix, as their protection level's (their term 0.8-4x the one of their own
+    first-order response). Epochs whose slopes are no bound (no test, a fault that leaves no statistic) keep
+    theirs: they are not `ok` (:func:`verified`). The channels' term (channel_sigma.py) is added after, at the
+    localize stage."""
     limits = tuning.integrity
     if limits.calibrated_sigma_m is None or not len(p):
         return
