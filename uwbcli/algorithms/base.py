@@ -64,8 +64,9 @@ class Tuning(Record):
     robust_scale_sigmas: float | None = None  # the loss's scale c = k * test sigma; None: k of the loss
     solve_z: bool = False  # ils, ils-c: the tag height is a third unknown (full 3D; non-coplanar anchors)
     integrity: IntegrityLimits  # what a fix must pass to be "ok"
-    # the reported sx, sy only: (bias sigma m, scale-factor sigma) of Eq. 2's channel errors a method does not
-    # estimate, added to its own covariance (channel_sigma.py); None: its defaults, by calibration; (0, 0): none
+    # the reported sx, sy: (bias sigma m, scale-factor sigma) of Eq. 2's channel errors a method does not
+    # estimate, added to its own covariance (channel_sigma.py); None: its defaults, by calibration; (0, 0): none.
+    # Calibrated, its bias sigma is also integrity.calibrated_sigma_m (localize/methods.estimator_tuning)
     channel_sigma: tuple[float, float] | None = None
 
     def __init__(self, range_sigma_m: float = 0.10, accel_psd: float = 0.5, bias_prior_m: float | None = None,

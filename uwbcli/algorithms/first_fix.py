@@ -22,10 +22,9 @@ from typing import Protocol
 import numpy as np
 
 from uwbcli.algorithms.base import STATUS_OK, Tuning
-from uwbcli.algorithms.channel_sigma import channel_sigmas
 from uwbcli.algorithms.epochs import Limits, plausible_state
 from uwbcli.algorithms.geometry import MIN_RANGES, jacobian
-from uwbcli.algorithms.ils import ils_solve
+from uwbcli.algorithms.ils import ils_robust
 
 POS = (0, 2)  # indices of x and y in the state
 FIRST_BLOCK = 8  # first_fix_scan: the epochs of its first batched attempt; each further block twice as many ...
@@ -99,16 +98,17 @@ def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray,
     prior = bias_prior(tuning, n_bias)
     with_bias = n_bias > 0 and prior is None
     # on calibrated ranges, the sigma of each channel's error the table left (channel_start_covariance)
-    table_left = channel_sigmas(tuning, True)[0] if tuning.integrity.calibrated_sigma_m is not None else None
+    table_left = tuning.integrity.calibrated_sigma_m
     r = ranges[rows] if prior is None or n_bias == 0 else ranges[rows] - prior
-    sol, cov, status = ils_solve(anchors, r, tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
+    sol, cov, status, w = ils_robust(anchors, r, tuning, with_bias, anchor_dz)  # slant ranges, Eq. 2
     found: list[int] = []
     first = None
     for i in range(len(rows)):
         if status[i] == STATUS_OK:  # else ILS's own integrity test failed (suspect), or it did not solve
             start = _start(sol[i], cov[i], tuning, n_bias, with_bias, dim_x, limits)
             if start is not None and with_bias and n_bias == len(anchors) and table_left is not None:
-                start[1][:] = channel_start_covariance(sol[i], cov[i], np.isfinite(r[i]), anchors, anchor_dz,
+                weights = np.where(np.isfinite(r[i]), w[i], 0.0)  # ILS-C's final ones: its cov's W
+                start[1][:] = channel_start_covariance(sol[i], cov[i], weights, anchors, anchor_dz,
                                                        tuning.range_sigma_m, table_left, tuning.velocity_sigma_mps)
             if start is not None:
                 found.append(int(rows[i]))
@@ -118,19 +118,23 @@ def _first_fixes(ranges: np.ndarray, anchors: np.ndarray, anchor_dz: np.ndarray,
     return found, first
 
 
-def channel_start_covariance(sol: np.ndarray, cov: np.ndarray, valid: np.ndarray, anchors: np.ndarray,
+def channel_start_covariance(sol: np.ndarray, cov: np.ndarray, weights: np.ndarray, anchors: np.ndarray,
                              anchor_dz: np.ndarray, sigma_r: float, sigma_d: float, velocity_sigma: float
                              ) -> np.ndarray:
     """The covariance of a per-channel bias filter's start (EKF-EC, Eq. 22) from ILS-C's fix (x, y, c) on
-    calibrated ranges ``valid`` (m,): every bias state starts at the common c, and each channel's own bias is
-    b_i = c + d_i, d_i ~ N(0, sigma_d^2) what the table left (channel_sigma.channel_sigmas). ILS-C's fix is
-    the least-squares L (z - rho), L = (H^T H)^-1 H^T over the unknowns x, y, c (Eq. 10), so its error is
-    L (n + S d) (S: the rows of the ranges used) and the state's error e = (e_p, 1 e_c - d):
+    calibrated ranges with ILS-C's final robust ``weights`` (m,; 0: no range, or a rejected one): every bias
+    state starts at the common c, and each channel's own bias is b_i = c + d_i, d_i ~ N(0, sigma_d^2) what the
+    table left (``IntegrityLimits.calibrated_sigma_m``: channel_sigma.channel_sigmas' bias sigma). ILS-C's fix
+    is the weighted least-squares L (z - rho), L = (H^T W H)^-1 H^T W over the unknowns x, y, c (Eq. 10; its
+    IRLS weights held at the fix), so its error is L (n + d) and the state's error e = (e_p, 1 e_c - d):
 
-        P = [[C_pp, C_pc 1^T], [1 C_cp, C_cc 1 1^T]] + sigma_d^2 M_d M_d^T,  M_d = [L_p S; 1 L_c S - I]
+        P = [[C_pp, C_pc 1^T], [1 C_cp, C_cc 1 1^T]] + sigma_d^2 M_d M_d^T,  M_d = [L_p; 1 L_c - I]
 
-    (C = sigma_r^2 (H^T H)^-1, ILS-C's noise covariance). The start before (_start: each bias state 0.5 m about c,
-    independent of the position) let the bias states, free of the fix, keep its position error: calibrated
+    (C = sigma_r^2 (H^T W H)^-1, ILS-C's noise covariance; a down-weighted range moves the fix by its weight,
+    a rejected one not at all: with the plain (H^T H)^-1 H^T beside it, L H was not I).
+    tests/algorithms/test_channel_start.py checks P against an independent solve, symmetric positive definite.
+    The start before (_start: each bias state 0.5 m about c, independent of the position) let the bias states,
+    free of the fix, keep its position error: calibrated
     sweep (3 seeds), 4 corners with an anchor misplaced 42 -> 30 % of ok fixes beyond 3 sigma, 5 anchors with 20 %
     NLOS 1537 -> 1625 ok; LIAS dynamic calibrated ekf-ec RMSE 0.071 -> 0.062 m (fast), 0.081 -> 0.066 m (mid).
     Not on raw ranges: there sigma_d is the spread of uncalibrated channels, scale-factor errors with it (LIAS:
@@ -139,8 +143,8 @@ def channel_start_covariance(sol: np.ndarray, cov: np.ndarray, valid: np.ndarray
     NLOS (seed 1) from 4.1 to 0 % beyond 3 sigma."""
     m, n = len(anchors), 4 + len(anchors)
     _, H = jacobian(anchors, sol[None, :2], True, anchor_dz)  # (1, m, 3): [u_x, u_y, 1] per anchor (Eq. 10)
-    used = np.flatnonzero(valid)
-    L = cov @ H[0, used].T / sigma_r ** 2  # (3, k): (H^T H)^-1 H^T
+    used = np.flatnonzero(weights > 0)
+    L = cov @ (H[0, used] * weights[used, None]).T / sigma_r ** 2  # (3, k): (H^T W H)^-1 H^T W
     pos, bias = np.array([0, 2]), np.arange(4, n)
     P = np.zeros((n, n))
     E = np.zeros((n, 3))  # the state's error per unit error of the fix's (x, y, c)

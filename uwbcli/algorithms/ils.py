@@ -81,14 +81,6 @@ def min_ranges(model: RangeModel) -> int:
     return MIN_RANGES if model.npos == 2 else model.unknowns + 1
 
 
-def ils_solve(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
-              anchor_dz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """ILS (or ILS-C) for every epoch: solutions (n, 2 or 3), covariances (n, k, k), statuses (``suspect``
-    where the fix failed its integrity test: a filter must not start on it). ``anchor_dz``: slant ranges."""
-    x, cov, status, _ = ils_robust(anchors, ranges, tuning, with_bias, anchor_dz)
-    return x, cov, status
-
-
 def _starts(model: RangeModel, ranges: np.ndarray, tuning: Tuning) -> np.ndarray:
     """Gauss-Newton starts (n, unknowns): the plain DSRM fix (at the nominal tag height), the bias the mean
     residual there (the robust iterations and the consensus restarts deal with outliers)."""
@@ -116,11 +108,13 @@ def ils_fixes(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias
 def ils_robust(anchors: np.ndarray, ranges: np.ndarray, tuning: Tuning, with_bias: bool,
                anchor_dz: np.ndarray | None = None, model: RangeModel | None = None, fixes_only: bool = False
                ) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:
-    """:func:`ils_solve` plus the final robust weights (n, m) (all 1 without a robust loss): the start is then
-    the robust DSRM fix, every Gauss-Newton iterate reweights (IRLS), the epochs with a rejected range or a
-    failed integrity test are restarted from their leave-one-out fixes, and the covariance is
-    (H^T W H)^-1 sigma^2. Statuses include ``suspect`` (integrity test failed). ``fixes_only``: the same
-    solutions, the covariances NaN and no statuses (:func:`ils_fixes`)."""
+    """ILS (or ILS-C) for every epoch: solutions (n, 2 or 3), covariances (n, k, k), statuses (``suspect``
+    where the fix failed its integrity test: a filter must not start on it; ``anchor_dz``: slant ranges) and the
+    final robust weights (n, m) (all 1 without a robust loss; a filter's start reads them: first_fix). The
+    start is the robust DSRM fix, every Gauss-Newton iterate reweights (IRLS), the epochs with a rejected range
+    or a failed integrity test are restarted from their leave-one-out fixes, and the covariance is
+    (H^T W H)^-1 sigma^2. ``fixes_only``: the same solutions, the covariances NaN and no statuses
+    (:func:`ils_fixes`)."""
     if model is None:
         model = model_for(anchors, anchor_dz, with_bias)
     sigma = tuning.range_sigma_m

@@ -202,7 +202,8 @@ channel_sigma_option = click.option(
     help="The reported sx, sy also carry the channels' constant errors (Eq. 2) a method does not estimate: "
          "bias and scale-factor 1-sigma [default: 0.43,0.03 (Table 1) uncalibrated, 0.05,0 with --calibration]; "
          "0,0: the range noise only. With --calibration the bias sigma is also what the table leaves in the "
-         "integrity test's sigma, sqrt(range sigma^2 + BIAS_M^2), and the robust loss's scale, so statuses and "
+         "integrity test's sigma, sqrt(range sigma^2 + BIAS_M^2), the robust loss's scale and ekf-ec's start "
+         "covariance, so statuses and "
          "positions follow it; uncalibrated they do not change.")
 
 
