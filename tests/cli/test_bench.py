@@ -328,3 +328,13 @@ def test_a_shared_site_warning_is_said_once_for_several_logs(uwb, tmp_path):
     for done in (bench, many):
         assert done.returncode == 0, done.stderr
         assert done.stderr.count(b"are collinear") == 1, done.stderr.decode()
+
+
+def test_a_logs_time_gaps_are_warned_as_localize_warns_them(uwb):
+    """The LIAS static clip's sessions are minutes apart: `uwb localize` warned its 33 gaps longer than 5 s,
+    `uwb bench` on the same log said nothing of them (reported by the user review)."""
+    lias = SAMPLES / "lias"
+    done = uwb("bench", lias / "static-ranges.csv", "--site", lias / "static-site.json", "--algo", "ils",
+               "--repeat", "1")
+    assert done.returncode == 0, done.stderr
+    assert b"uwb: warning: 33 gap(s) longer than 5 s (largest 841.6 s" in done.stderr
