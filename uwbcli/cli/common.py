@@ -203,8 +203,7 @@ channel_sigma_option = click.option(
          "bias and scale-factor 1-sigma [default: 0.43,0.03 (Table 1) uncalibrated, 0.05,0 with --calibration]; "
          "0,0: the range noise only. With --calibration the bias sigma is also what the table leaves in the "
          "integrity test's sigma, sqrt(range sigma^2 + BIAS_M^2), the robust loss's scale and ekf-ec's start "
-         "covariance, so statuses and "
-         "positions follow it; uncalibrated they do not change.")
+         "covariance, so statuses and positions follow it; uncalibrated they do not change.")
 
 
 gate_option = click.option(
