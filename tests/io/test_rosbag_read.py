@@ -286,3 +286,23 @@ def test_a_sweep_longer_than_the_window_says_ros_window(tmp_path) -> None:
     wide = run_uwb("localize", path, "--site", SITE, "--algo", "ils", "--ros-window", "0.09", "-o", tmp_path / "w.csv")
     assert wide.returncode == 0 and b"--ros-window" not in wide.stderr, wide.stderr
     assert len((tmp_path / "w.csv").read_text().splitlines()) == 61
+
+
+def test_real_dropouts_are_not_a_window_split(tmp_path) -> None:
+    """A range that drops out now and then (20 %, seeded) is no sweep longer than the window: the next sweep's
+    first range, 0.1 s on, closes an epoch that lacked its anchor, but not a window's length after the epoch's
+    latest range. Before: '119 of 595 epochs were closed by --ros-window' at 20 % dropouts, 35 of 600 at 5 %,
+    and the advice (a larger --ros-window) would merge ranges a sweep apart."""
+    import random
+
+    rng = random.Random(3)
+    path = tmp_path / "drop.bag"
+    with BagWriter(path, "ros1") as bag:
+        for t, _tag, ranges in walk_epochs():
+            for k, (anchor, value) in enumerate(ranges.items()):
+                if rng.random() >= 0.2:
+                    bag.sensor_range(f"/uwb/range_{anchor}", t + 0.01 * k, anchor, value)
+    info = RangeLogInfo(str(path))
+    epochs = list(read_range_log(str(path), info))
+    assert len(epochs) > 500
+    assert not [n for n in info.notes if "--ros-window" in n], info.notes

@@ -215,8 +215,9 @@ SPLIT_SHARE = 0.05  # epochs closed by the window before an anchor they lacked: 
 
 def window_note(epochs: int, split: int, largest_s: float, window_s: float) -> str | None:
     """The warning for single-range messages whose epochs the ``--ros-window`` closed before a range to an
-    anchor they lacked (a sweep of the anchors longer than the window splits every epoch: no fix), or None
-    below :data:`SPLIT_SHARE` of the epochs (an anchor that misses a sweep splits one now and then)."""
+    anchor they lacked, within the window of their latest range (a sweep of the anchors longer than the window
+    splits every epoch: no fix; a range that dropped out is not counted: its anchor comes with the next sweep), or
+    None below :data:`SPLIT_SHARE` of the epochs."""
     if not epochs or split < SPLIT_SHARE * epochs:
         return None
     return (f"{split} of {epochs} epochs were closed by --ros-window {window_s:g} s before a range to an anchor they "

@@ -215,6 +215,7 @@ class _Open:
     t: float
     log_ns: int
     ranges: dict[str, float]
+    last: float = 0.0  # the time of its latest range
 
 
 def _maps(connections: list[Any], options: RosReadOptions, source: str) -> dict[str, TopicMap]:
@@ -371,13 +372,13 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
         for tag, anchor, value in found:
             e = open_epochs.get(tag)
             if e is not None and (anchor in e.ranges or abs(t - e.t) > window):
-                if anchor not in e.ranges:
+                if anchor not in e.ranges and abs(t - e.last) <= window:  # the sweep went on: not a dropout's gap
                     split[1:] = [split[1] + 1, max(split[2], abs(t - e.t))]
                 yield close(tag)
                 e = None
             if e is None:
                 e = open_epochs[tag] = _Open(t, log_ns, {})
-            e.ranges[anchor] = value
+            e.ranges[anchor], e.last = value, t
     for tag in sorted(open_epochs, key=lambda k: open_epochs[k].t):
         yield close(tag)
     info.notes.extend(zero_stamp_note(topic, n) for topic, (n, zeros) in stamped.items() if zeros == n)
