@@ -237,3 +237,22 @@ def test_localize_gives_the_warnings_the_cli_prints(tmp_path):
         api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils")
     with pytest.warns(UwbWarning, match="last line has no line end"):
         assert len(api.read_ranges(log).attrs["warnings"]) == 1
+
+
+def test_a_warning_names_the_callers_line(tmp_path):
+    """A UwbWarning points at the user's call (as numpy's and pandas' do), not at api.py's error wrapper (it said
+    uwbcli/api.py line 59 for localize, bench and read_ranges alike): a notebook names the cell's line, and
+    ``filterwarnings(..., module=...)`` matches the caller's module."""
+    import inspect
+    import warnings
+
+    log = tmp_path / "cut.csv"
+    log.write_text((SIM / "walk.csv").read_text().rstrip("\n"))
+    calls = [lambda: api.localize(log, SIM / "site.json", algo="ils"),
+             lambda: api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils"),
+             lambda: api.read_ranges(log)]
+    for call in calls:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            call()
+        assert [(w.filename, w.lineno) for w in caught] == [(__file__, inspect.getsourcelines(call)[1])]

@@ -202,11 +202,16 @@ def _localize_warnings(infos: list[RangeLogInfo], site: Site, table: RangeTable,
 
 
 def _warn(lines: list[str]) -> list[str]:
-    """Each line as a :class:`~uwbcli.errors.UwbWarning` (what the CLI prints as ``uwb: warning:``)."""
+    """Each line as a :class:`~uwbcli.errors.UwbWarning` (what the CLI prints as ``uwb: warning:``), at the user's
+    line: the first frame outside uwbcli (through :func:`_api_errors`' wrapper; ``skip_file_prefixes`` is 3.12's)."""
+    import sys
     import warnings
 
+    package, frame, level = os.path.dirname(os.path.abspath(__file__)) + os.sep, sys._getframe(0), 1
+    while frame.f_back is not None and frame.f_code.co_filename.startswith(package):
+        frame, level = frame.f_back, level + 1
     for line in lines:
-        warnings.warn(line, UwbWarning, stacklevel=3)
+        warnings.warn(line, UwbWarning, stacklevel=level)
     return lines
 
 
