@@ -313,3 +313,17 @@ def test_dask_warnings_name_the_log_as_given(uwb, tmp_path, dask_cluster):
     assert warned == [line for line in seq.stderr.decode().splitlines() if line.startswith("uwb: warning:")]
     assert warned == ["uwb: warning: logs/cal.csv: 9 gap(s) longer than 5 s (largest 20.1 s, first at "
                       "t=1765584006.899)"]
+
+
+def test_dask_bench_warnings_name_the_log_as_given(uwb, tmp_path, dask_cluster):
+    """`bench logs/cut.csv ... --dask` warned `uwb: warning: /abs/path/logs/cut.csv: the last line has no line
+    end ...` (the path its unit was sent as); a sequential run says `logs/cut.csv: ...`, as localize's --dask."""
+    (tmp_path / "logs").mkdir()
+    shutil.copy(SIM / "walk.csv", tmp_path / "logs" / "a.csv")
+    (tmp_path / "logs" / "cut.csv").write_text((SIM / "walk.csv").read_text().rstrip("\n"))
+    args = ["bench", "logs/a.csv", "logs/cut.csv", "--site", SITE, "--path", SIM / "path.csv", "--algo", "ils"]
+    seq, dsk = uwb(*args, cwd=tmp_path), uwb(*args, "--dask", dask_cluster, cwd=tmp_path)
+    assert seq.returncode == dsk.returncode == 0, dsk.stderr.decode()
+    warned = [line for line in dsk.stderr.decode().splitlines() if line.startswith("uwb: warning:")]
+    assert warned == [line for line in seq.stderr.decode().splitlines() if line.startswith("uwb: warning:")]
+    assert [line[:40] for line in warned] == ["uwb: warning: logs/cut.csv: the last lin"]

@@ -179,7 +179,9 @@ def bench_logs(logs: Sequence[str], job: BenchJob, points: Sequence[str | None],
 
     units = [(path, job, point) for path, point in zip(logs, points)]
     out, failures = run_each(bench_log, units, list(logs), workers,
-                             None if on_done is None else lambda i, r: on_done(i, r[1]), contexts, report, paths=1)
+                             None if on_done is None else  # its warnings naming the log as given (Workers.as_given)
+                             lambda i, r: on_done(i, [workers.as_given(w, logs[i]) for w in r[1]]), contexts, report,
+                             paths=1)
     results = [r for _, (r, _) in out]
     for (i, _), r in zip(out, results):  # named as given (a Dask worker was given it absolute: Workers.path)
         r.log = logs[i]
