@@ -306,3 +306,19 @@ def test_real_dropouts_are_not_a_window_split(tmp_path) -> None:
     epochs = list(read_range_log(str(path), info))
     assert len(epochs) > 500
     assert not [n for n in info.notes if "--ros-window" in n], info.notes
+
+
+def test_a_few_header_stamps_at_zero_are_named_too(tmp_path) -> None:
+    """Three of 100 sweeps with header.stamp 0 (a driver that sometimes leaves it unset) said only '2 backward
+    time jump(s) ... (a spliced log?)' and '2 gap(s) longer than 5 s': the zero stamps are named now, per topic."""
+    path = tmp_path / "few.bag"
+    with BagWriter(path, "ros1") as bag:
+        for i, (t, _tag, ranges) in enumerate(walk_epochs(100)):
+            for anchor, value in ranges.items():
+                bag.sensor_range(f"/uwb/range_{anchor}", 0.0 if i in (10, 50, 51) else t, anchor, value,
+                                 log_time_ns=int(round(t * 1e9)))
+    info = RangeLogInfo(str(path))
+    list(read_range_log(str(path), info))
+    assert [n for n in info.notes if "stamp" in n] == [
+        f"topic /uwb/range_{a}: 3 of 100 header stamps are 0 (the driver did not set them?): their epochs are at "
+        "t=0; --ros-time log reads the bag's receive time" for a in ("A0", "A1", "A2")]

@@ -169,9 +169,15 @@ def stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def zero_stamp_note(topic: str, messages: int) -> str:
-    """The warning for a topic whose every header stamp is 0: a driver that never set it (ROS's unset time),
-    whose epochs would all be at t=0 (the receive times, ``--ros-time log``, are the bag's own)."""
+def zero_stamp_note(topic: str, messages: int, zeros: int) -> str | None:
+    """The warning for a topic whose header stamps are 0 (``zeros`` of ``messages``; None for none): a driver that
+    did not set it (ROS's unset time), whose epochs are at t=0 (the receive times, ``--ros-time log``, are the
+    bag's own); a few of them look like a spliced log's jumps back, which the time checks say alone."""
+    if not zeros:
+        return None
+    if zeros < messages:
+        return (f"topic {topic}: {zeros} of {messages} header stamps are 0 (the driver did not set them?): their "
+                "epochs are at t=0; --ros-time log reads the bag's receive time")
     return (f"topic {topic}: every header stamp is 0 ({messages} messages: the driver did not set it?): their "
             "epochs are all at t=0; --ros-time log reads the bag's receive time")
 

@@ -381,7 +381,7 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
             e.ranges[anchor], e.last = value, t
     for tag in sorted(open_epochs, key=lambda k: open_epochs[k].t):
         yield close(tag)
-    info.notes.extend(zero_stamp_note(topic, n) for topic, (n, zeros) in stamped.items() if zeros == n)
+    info.notes.extend(note for topic, (n, zeros) in stamped.items() if (note := zero_stamp_note(topic, n, zeros)))
     info.notes.extend(note for note in [window_note(int(split[0]), int(split[1]), split[2], window)] if note)
 
 
