@@ -256,3 +256,26 @@ def test_a_warning_names_the_callers_line(tmp_path):
             warnings.simplefilter("always")
             call()
         assert [(w.filename, w.lineno) for w in caught] == [(__file__, inspect.getsourcelines(call)[1])]
+
+
+def test_a_calibration_fitted_on_another_site_is_warned_as_the_cli_does(tmp_path):
+    """`uwb localize/bench --calibration` warns a table fitted on another site (its site's sha256 differs); the API
+    said nothing (the CLI's other warnings were UwbWarnings since 2428387, this one was not)."""
+    from uwbcli.errors import UwbWarning
+
+    from tests.conftest import run_uwb
+
+    cal = tmp_path / "cal.json"
+    made = run_uwb("calibrate", SIM / "calibration" / "calibration.csv", "--site", SIM / "site.json", "-o", cal)
+    assert made.returncode == 0, made.stderr
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps(json.loads((SIM / "site.json").read_text()), indent=4))  # the same anchors, reformatted
+    cli = run_uwb("localize", SIM / "walk.csv", "--site", site, "--calibration", cal, "--algo", "ils-c", "-o", "-")
+    said = [line.removeprefix("uwb: warning: ") for line in cli.stderr.decode().splitlines() if "warning" in line]
+    assert len(said) == 1 and "fitted on another site" in said[0]
+    with pytest.warns(UwbWarning) as caught:
+        track = api.localize(SIM / "walk.csv", site, algo="ils-c", calibration=cal)
+    assert [str(w.message) for w in caught] == track.attrs["warnings"] == said
+    with pytest.warns(UwbWarning) as caught:
+        api.bench(SIM / "walk.csv", site, methods="ils-c", truth=SIM / "truth.csv", calibration=cal)
+    assert [str(w.message) for w in caught] == said

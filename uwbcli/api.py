@@ -181,7 +181,8 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
     track = localize_table(table, site_read, method, calibration=cal, tag_height=tag_height, smooth=smooth,
                            source=_log_name(logs))
     frame = track_frame(track)
-    frame.attrs["warnings"] = _warn(_localize_warnings(infos, site_read, table, track, cal, _log_name(logs)))
+    frame.attrs["warnings"] = _warn(_site_warning(cal, site_path) +
+                                    _localize_warnings(infos, site_read, table, track, cal, _log_name(logs)))
     return frame
 
 
@@ -199,6 +200,14 @@ def _localize_warnings(infos: list[RangeLogInfo], site: Site, table: RangeTable,
     missing = missing_channels_warning(track.missing_channels, past=True, table=calibration)
     return [*(w for info in infos for w in info.warnings()), *geometry_warnings(site),
             *(f"{source}: {w}" for w in time.warnings()), *([missing] if missing else []), *track.notes]
+
+
+def _site_warning(calibration: CalibrationTable | None, site_path: str) -> list[str]:
+    """The warning ``--calibration`` gives first when the table was fitted on another site file."""
+    from uwbcli.io.calibration_file import site_mismatch_warning
+
+    line = None if calibration is None else site_mismatch_warning(calibration, site_path)
+    return [line] if line else []
 
 
 def _warn(lines: list[str]) -> list[str]:
@@ -308,7 +317,8 @@ def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | N
                        smooth=job.smooth, scoring=job.scoring)
     # absolute: write_bench_report finds them again after an os.chdir
     result.inputs = [absolute(p) for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
-    _warn([w for info in infos for w in info.warnings()] + result.warnings)  # the CLI's `uwb: warning:` lines
+    _warn(_site_warning(job.calibration, site_path) + [w for info in infos for w in info.warnings()] +
+          result.warnings)  # the CLI's `uwb: warning:` lines
     return result
 
 
