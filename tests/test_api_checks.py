@@ -261,9 +261,8 @@ def test_a_warning_names_the_callers_line(tmp_path):
 def test_a_calibration_fitted_on_another_site_is_warned_as_the_cli_does(tmp_path):
     """`uwb localize/bench --calibration` warns a table fitted on another site (its site's sha256 differs); the API
     said nothing (the CLI's other warnings were UwbWarnings since 2428387, this one was not)."""
-    from uwbcli.errors import UwbWarning
-
     from tests.conftest import run_uwb
+    from uwbcli.errors import UwbWarning
 
     cal = tmp_path / "cal.json"
     made = run_uwb("calibrate", SIM / "calibration" / "calibration.csv", "--site", SIM / "site.json", "-o", cal)
