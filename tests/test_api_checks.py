@@ -237,3 +237,44 @@ def test_localize_gives_the_warnings_the_cli_prints(tmp_path):
         api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils")
     with pytest.warns(UwbWarning, match="last line has no line end"):
         assert len(api.read_ranges(log).attrs["warnings"]) == 1
+
+
+def test_a_warning_names_the_callers_line(tmp_path):
+    """A UwbWarning points at the user's call (as numpy's and pandas' do), not at api.py's error wrapper (it said
+    uwbcli/api.py line 59 for localize, bench and read_ranges alike): a notebook names the cell's line, and
+    ``filterwarnings(..., module=...)`` matches the caller's module."""
+    import inspect
+    import warnings
+
+    log = tmp_path / "cut.csv"
+    log.write_text((SIM / "walk.csv").read_text().rstrip("\n"))
+    calls = [lambda: api.localize(log, SIM / "site.json", algo="ils"),
+             lambda: api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils"),
+             lambda: api.read_ranges(log)]
+    for call in calls:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            call()
+        assert [(w.filename, w.lineno) for w in caught] == [(__file__, inspect.getsourcelines(call)[1])]
+
+
+def test_a_calibration_fitted_on_another_site_is_warned_as_the_cli_does(tmp_path):
+    """`uwb localize/bench --calibration` warns a table fitted on another site (its site's sha256 differs); the API
+    said nothing (the CLI's other warnings were UwbWarnings since 2428387, this one was not)."""
+    from tests.conftest import run_uwb
+    from uwbcli.errors import UwbWarning
+
+    cal = tmp_path / "cal.json"
+    made = run_uwb("calibrate", SIM / "calibration" / "calibration.csv", "--site", SIM / "site.json", "-o", cal)
+    assert made.returncode == 0, made.stderr
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps(json.loads((SIM / "site.json").read_text()), indent=4))  # the same anchors, reformatted
+    cli = run_uwb("localize", SIM / "walk.csv", "--site", site, "--calibration", cal, "--algo", "ils-c", "-o", "-")
+    said = [line.removeprefix("uwb: warning: ") for line in cli.stderr.decode().splitlines() if "warning" in line]
+    assert len(said) == 1 and "fitted on another site" in said[0]
+    with pytest.warns(UwbWarning) as caught:
+        track = api.localize(SIM / "walk.csv", site, algo="ils-c", calibration=cal)
+    assert [str(w.message) for w in caught] == track.attrs["warnings"] == said
+    with pytest.warns(UwbWarning) as caught:
+        api.bench(SIM / "walk.csv", site, methods="ils-c", truth=SIM / "truth.csv", calibration=cal)
+    assert [str(w.message) for w in caught] == said

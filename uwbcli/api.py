@@ -181,7 +181,8 @@ def localize(log: PathArg | Iterable[PathArg], site: PathArg, algo: str = "ckf-c
     track = localize_table(table, site_read, method, calibration=cal, tag_height=tag_height, smooth=smooth,
                            source=_log_name(logs))
     frame = track_frame(track)
-    frame.attrs["warnings"] = _warn(_localize_warnings(infos, site_read, table, track, cal, _log_name(logs)))
+    frame.attrs["warnings"] = _warn(_site_warning(cal, site_path) +
+                                    _localize_warnings(infos, site_read, table, track, cal, _log_name(logs)))
     return frame
 
 
@@ -201,12 +202,25 @@ def _localize_warnings(infos: list[RangeLogInfo], site: Site, table: RangeTable,
             *(f"{source}: {w}" for w in time.warnings()), *([missing] if missing else []), *track.notes]
 
 
+def _site_warning(calibration: CalibrationTable | None, site_path: str) -> list[str]:
+    """The warning ``--calibration`` gives first when the table was fitted on another site file."""
+    from uwbcli.io.calibration_file import site_mismatch_warning
+
+    line = None if calibration is None else site_mismatch_warning(calibration, site_path)
+    return [line] if line else []
+
+
 def _warn(lines: list[str]) -> list[str]:
-    """Each line as a :class:`~uwbcli.errors.UwbWarning` (what the CLI prints as ``uwb: warning:``)."""
+    """Each line as a :class:`~uwbcli.errors.UwbWarning` (what the CLI prints as ``uwb: warning:``), at the user's
+    line: the first frame outside uwbcli (through :func:`_api_errors`' wrapper; ``skip_file_prefixes`` is 3.12's)."""
+    import sys
     import warnings
 
+    package, frame, level = os.path.dirname(os.path.abspath(__file__)) + os.sep, sys._getframe(0), 1
+    while frame.f_back is not None and frame.f_code.co_filename.startswith(package):
+        frame, level = frame.f_back, level + 1
     for line in lines:
-        warnings.warn(line, UwbWarning, stacklevel=3)
+        warnings.warn(line, UwbWarning, stacklevel=level)
     return lines
 
 
@@ -303,7 +317,8 @@ def bench(log: PathArg | Iterable[PathArg], site: PathArg, *, truth: PathArg | N
                        smooth=job.smooth, scoring=job.scoring)
     # absolute: write_bench_report finds them again after an os.chdir
     result.inputs = [absolute(p) for p in (*logs, site_path, truth_path, path_path, cal_path) if p]
-    _warn([w for info in infos for w in info.warnings()] + result.warnings)  # the CLI's `uwb: warning:` lines
+    _warn(_site_warning(job.calibration, site_path) + [w for info in infos for w in info.warnings()] +
+          result.warnings)  # the CLI's `uwb: warning:` lines
     return result
 
 

@@ -169,9 +169,15 @@ def stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def zero_stamp_note(topic: str, messages: int) -> str:
-    """The warning for a topic whose every header stamp is 0: a driver that never set it (ROS's unset time),
-    whose epochs would all be at t=0 (the receive times, ``--ros-time log``, are the bag's own)."""
+def zero_stamp_note(topic: str, messages: int, zeros: int) -> str | None:
+    """The warning for a topic whose header stamps are 0 (``zeros`` of ``messages``; None for none): a driver that
+    did not set it (ROS's unset time), whose epochs are at t=0 (the receive times, ``--ros-time log``, are the
+    bag's own); a few of them look like a spliced log's jumps back, which the time checks say alone."""
+    if not zeros:
+        return None
+    if zeros < messages:
+        return (f"topic {topic}: {zeros} of {messages} header stamps are 0 (the driver did not set them?): their "
+                "epochs are at t=0; --ros-time log reads the bag's receive time")
     return (f"topic {topic}: every header stamp is 0 ({messages} messages: the driver did not set it?): their "
             "epochs are all at t=0; --ros-time log reads the bag's receive time")
 
@@ -215,8 +221,9 @@ SPLIT_SHARE = 0.05  # epochs closed by the window before an anchor they lacked: 
 
 def window_note(epochs: int, split: int, largest_s: float, window_s: float) -> str | None:
     """The warning for single-range messages whose epochs the ``--ros-window`` closed before a range to an
-    anchor they lacked (a sweep of the anchors longer than the window splits every epoch: no fix), or None
-    below :data:`SPLIT_SHARE` of the epochs (an anchor that misses a sweep splits one now and then)."""
+    anchor they lacked, within the window of their latest range (a sweep of the anchors longer than the window
+    splits every epoch: no fix; a range that dropped out is not counted: its anchor comes with the next sweep), or
+    None below :data:`SPLIT_SHARE` of the epochs."""
     if not epochs or split < SPLIT_SHARE * epochs:
         return None
     return (f"{split} of {epochs} epochs were closed by --ros-window {window_s:g} s before a range to an anchor they "
