@@ -233,8 +233,12 @@ def test_localize_gives_the_warnings_the_cli_prints(tmp_path):
         warnings.simplefilter("error")  # a clean log: no warning at all
         assert api.localize(SIM / "walk.csv", SIM / "site.json", algo="ils").attrs["warnings"] == []
 
-    with pytest.warns(UwbWarning, match="last line has no line end"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         api.bench(log, SIM / "site.json", path=SIM / "path.csv", methods="ils")
+    said = [str(w.message) for w in caught if w.category is UwbWarning]
+    assert any("the last line has no line end" in line for line in said), said
+    assert "9 gap(s) longer than 5 s (largest 20.1 s, first at t=1765584006.899)" in said  # as `uwb bench` says
     with pytest.warns(UwbWarning, match="last line has no line end"):
         assert len(api.read_ranges(log).attrs["warnings"]) == 1
 
