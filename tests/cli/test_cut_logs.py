@@ -81,3 +81,17 @@ def test_a_ros2_bag_whose_metadata_is_not_yaml_is_one_line(tmp_path):
     assert line.startswith(f"uwb: warning: {bag}: the bag's metadata.yaml does not read (cut short?: Could not load "
                            "YAML") and line.endswith("): read its .mcap file(s) instead: walk.mcap"), line
     assert proc.stdout.decode().splitlines()[1:] == WALK.read_text().splitlines()[1:]
+
+
+def test_every_anchor_the_site_lacks_is_named_as_bench_names_them(tmp_path):
+    """A log ranging two anchors the site lacks: `uwb localize` (a file, a pipe) named only the first
+    ("a range to anchor 'B7', which the site does not have"), `uwb bench` and `uwb calibrate` both; now each
+    command names both, in the log's order (reported by the user review)."""
+    odd = tmp_path / "odd.csv"
+    odd.write_text(WALK.read_text().replace("t,tag,A0,A1,A2", "t,tag,A0,B7,B9", 1))
+    expected = "the log has ranges to anchor(s) B7, B9 that the site does not define (site anchors: A0, A1, A2)"
+    for args, stdin in ((["localize", odd], None), (["localize", "-"], odd.read_bytes()),
+                        (["bench", odd, "--truth", SAMPLES / "sim" / "truth.csv"], None)):
+        proc = run_uwb(*args, "--site", SITE, "--algo", "ils", input=stdin)
+        assert proc.returncode == 1, args
+        assert proc.stderr.decode().strip().endswith(expected), (args, proc.stderr.decode())

@@ -110,7 +110,7 @@ def test_unknown_anchor_is_one_line_exit_1(uwb, walk, tmp_path):
     log.write_text("t,tag,A0,A1,A2,A9\n0.0,T0,1,2,3,4\n")
     r = uwb("localize", log, "--site", d / "site.json", "--algo", "ils")
     assert r.returncode == 1
-    assert r.stderr.decode().strip().count("\n") == 0 and "'A9'" in r.stderr.decode()
+    assert r.stderr.decode().strip().count("\n") == 0 and "anchor(s) A9 that the site" in r.stderr.decode()
 
 
 def test_calibration_warns_once_listing_the_missing_channels(uwb, walk, tmp_path):

@@ -97,10 +97,7 @@ def reference_distances(table: RangeTable, site: Site, source: str | None = None
     share one session set; a point without z stands at the site's ``tag_height`` (:func:`_point_xyz`).
     Errors name an unknown point label or an anchor of the log that the site lacks.
     """
-    unknown_anchors = [a for a in table.anchors if a not in site.anchors]
-    if unknown_anchors:
-        raise UwbError(f"the log has ranges to anchor(s) {', '.join(unknown_anchors)} that the site does not "
-                       f"define (site anchors: {', '.join(site.anchor_ids)})", source=source)
+    site.check_anchors(table.anchors, source)
     labels = [p for p in dict.fromkeys(table.points) if p is not None]
     for label in labels:
         if label not in site.reference_points:

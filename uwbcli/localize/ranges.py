@@ -218,6 +218,8 @@ class RangePreparer:
     def table(self, table: RangeTable, slant: bool = False) -> np.ndarray:
         """A whole table's ranges in site order, calibrated; reduced to horizontal unless ``slant``."""
         r = np.full((len(table), len(self.anchor_ids)), np.nan)
+        if any(a not in self.site.anchors for a in table.anchors):  # every ranged one named, not the first
+            self.site.check_ranged_anchors(table.anchors, table.ranges, self.source)
         for k, a in enumerate(table.anchors):
             j = self.column(a, ranged=bool(np.isfinite(table.ranges[:, k]).any()))
             if j is not None:
