@@ -338,3 +338,24 @@ def test_a_logs_time_gaps_are_warned_as_localize_warns_them(uwb):
                "--repeat", "1")
     assert done.returncode == 0, done.stderr
     assert b"uwb: warning: 33 gap(s) longer than 5 s (largest 841.6 s" in done.stderr
+
+
+def test_a_line_every_log_has_about_itself_still_names_each_log(uwb, tmp_path):
+    """Only the site's warnings are said once for several logs: two logs each with the same 10 s gap (the same
+    recorder, the same session plan) are two logs with a gap, each named, not one unnamed line that reads as
+    the site's or the pooled table's."""
+    site = tmp_path / "site.json"
+    site.write_text(json.dumps({"anchors": {"A0": [0, 0], "A1": [10, 0], "A2": [5, 8]}}))
+    rows = "".join(f"{t},T,2.83,8.54,6.71\n" for t in (0, 1, 2, 12, 13))
+    logs = []
+    for name in ("a.csv", "b.csv"):
+        logs.append(tmp_path / name)
+        logs[-1].write_text("t,tag,A0,A1,A2\n" + rows)
+    truth = tmp_path / "truth.csv"
+    truth.write_text("t,x,y\n" + "".join(f"{t},2,2\n" for t in (0, 1, 2, 12, 13)))
+    done = uwb("bench", *logs, "--site", site, "--truth", truth, "--algo", "ils", "--repeat", "1")
+    assert done.returncode == 0, done.stderr
+    err = done.stderr.decode()
+    for log in logs:
+        assert f"{log}: 1 gap(s) longer than 5 s" in err, err
+    assert err.count("gap(s) longer than 5 s") == 2, err

@@ -185,7 +185,9 @@ def bench_logs(logs: Sequence[str], job: BenchJob, points: Sequence[str | None],
     results = [r for _, (r, _) in out]
     for (i, _), r in zip(out, results):  # named as given (a Dask worker was given it absolute: Workers.path)
         r.log = logs[i]
-    return results, pool_results(results) if results else None, failures
+    from uwbcli.io.site import geometry_warnings
+
+    return results, pool_results(results, geometry_warnings(job.site)) if results else None, failures
 
 
 def files_gate_failures(results: Sequence[BenchResult], pooled: BenchResult,
@@ -235,9 +237,11 @@ def _pool_method(name: str, parts: Sequence[MethodResult]) -> MethodResult:
                         sigma_ratio=sigma_ratio)
 
 
-def pool_results(results: Sequence[BenchResult]) -> BenchResult:
+def pool_results(results: Sequence[BenchResult], site_notes: Sequence[str] = ()) -> BenchResult:
     """Several logs' results as one (see the module's notes); the logs must share their truth kind. A method not
-    run on some log (:attr:`BenchResult.not_run`) is not pooled: it is not run in the pooled result either."""
+    run on some log (:attr:`BenchResult.not_run`) is not pooled: it is not run in the pooled result either.
+    ``site_notes``: the warnings about the one site the logs share (``geometry_warnings``), said once; every
+    other warning is a log's and names it, even one every log has (two logs with the same gap are two gaps)."""
     first = results[0]
     reasons: dict[str, list[str]] = {}  # every log's reason, in the logs' order (one log's alone read as the only one)
     for r in results:
@@ -254,7 +258,7 @@ def pool_results(results: Sequence[BenchResult]) -> BenchResult:
                       matched=sum(r.truth.matched for r in results), epochs=sum(r.truth.epochs for r in results),
                       tolerance_s=first.truth.tolerance_s)
     tags = list(dict.fromkeys(t for r in results for t in r.tag_list))
-    shared = [w for w in first.warnings if all(w in r.warnings for r in results)]  # the site's: said once
+    shared = [w for w in site_notes if all(w in r.warnings for r in results)]  # the site's: said once
     warnings = shared + [f"{r.log}: {w}" for r in results for w in r.warnings if w not in shared]
     return BenchResult(log=f"{len(results)} logs pooled", site=first.site, truth=truth, methods=methods,
                        anchors=first.anchors, anchor_ids=list(first.anchor_ids),
