@@ -33,25 +33,39 @@ def _gauss_newton(anchors: np.ndarray, r: np.ndarray, p: np.ndarray, with_bias: 
     return x
 
 
+def _spread_geometry(seed: int, m: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """``m`` anchors in a 10 m square and a tag inside (seeded), or None when the anchors are nearly on a line."""
+    rng = np.random.default_rng(seed)
+    anchors = rng.uniform(0, 10, (m, 2))
+    p = rng.uniform(2, 8, 2)
+    if np.linalg.svd(anchors - anchors.mean(0), compute_uv=False)[-1] < 1.0:
+        return None
+    return anchors, p
+
+
+def _range_jacobian(anchors: np.ndarray, p: np.ndarray, with_bias: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The distances to ``p`` and their Jacobian (unit vectors; a column of ones for a common bias), written out
+    here, independently of the package's."""
+    d = np.linalg.norm(p - anchors, axis=1)
+    H = (p - anchors) / d[:, None]
+    return d, np.column_stack([H, np.ones(len(d))]) if with_bias else H
+
+
 @examples(40)
 @given(st.integers(0, 10_000), st.sampled_from([(4, False), (5, False), (5, True), (6, True)]))
 def test_protection_level_is_the_worst_shift_of_a_fault_at_the_threshold(seed: int, case) -> None:
     """A fault on range i sized so that the test statistic reaches its threshold moves the (linearised) fix by
     slope_i * pbias: the largest such move over i is the protection level."""
     m, with_bias = case
-    rng = np.random.default_rng(seed)
-    anchors = rng.uniform(0, 10, (m, 2))
-    p = rng.uniform(2, 8, 2)
-    if np.linalg.svd(anchors - anchors.mean(0), compute_uv=False)[-1] < 1.0:
+    geometry = _spread_geometry(seed, m)
+    if geometry is None:
         return
+    anchors, p = geometry
     unknowns = 3 if with_bias else 2
     sigma, alpha = 0.25, 1e-3
     used = np.ones((1, m), dtype=bool)
     hpl = protection_level(anchors, np.append(p, 0.0)[None, :unknowns], used, unknowns, sigma, alpha)[0]
-    d = np.linalg.norm(p - anchors, axis=1)
-    H = (p - anchors) / d[:, None]
-    if with_bias:
-        H = np.column_stack([H, np.ones(m)])
+    d, H = _range_jacobian(anchors, p, with_bias)
     A = np.linalg.pinv(H)
     S = np.eye(m) - H @ A
     th = chi2_threshold(m - unknowns, alpha)
@@ -186,15 +200,11 @@ def test_fault_term_is_each_axis_largest_move_of_a_one_sigma_fault(seed: int, ca
     the statistic it is tested by (the residuals', or the bias's), ``sigma_t max_i |A[x, i]| / sqrt(S_ii)``: 3 of
     it is 0.91 of that axis's protection level at alpha = 1e-3 (3 / sqrt(chi2_isf(1e-3, 1)))."""
     m, with_bias = case
-    rng = np.random.default_rng(seed)
-    anchors = rng.uniform(0, 10, (m, 2))
-    p = rng.uniform(2, 8, 2)
-    if np.linalg.svd(anchors - anchors.mean(0), compute_uv=False)[-1] < 1.0:
+    geometry = _spread_geometry(seed, m)
+    if geometry is None:
         return
-    d = np.linalg.norm(p - anchors, axis=1)
-    H = (p - anchors) / d[:, None]
-    if with_bias:
-        H = np.column_stack([H, np.ones(m)])
+    anchors, p = geometry
+    d, H = _range_jacobian(anchors, p, with_bias)
     if np.linalg.cond(H) > 1e6:
         return
     tuning = Tuning(integrity=IntegrityLimits(calibrated_sigma_m=0.05))
