@@ -145,17 +145,15 @@ def channel_start_covariance(sol: np.ndarray, cov: np.ndarray, weights: np.ndarr
     _, H = jacobian(anchors, sol[None, :2], True, anchor_dz)  # (1, m, 3): [u_x, u_y, 1] per anchor (Eq. 10)
     used = np.flatnonzero(weights > 0)
     L = cov @ (H[0, used] * weights[used, None]).T / sigma_r ** 2  # (3, k): (H^T W H)^-1 H^T W
-    pos, bias = np.array([0, 2]), np.arange(4, n)
-    P = np.zeros((n, n))
+    bias = np.arange(4, n)
     E = np.zeros((n, 3))  # the state's error per unit error of the fix's (x, y, c)
-    E[0, 0] = E[2, 1] = 1.0
-    E[4:, 2] = 1.0
-    P[:] = E @ cov @ E.T
+    E[POS, [0, 1]] = 1.0
+    E[bias, 2] = 1.0
     Md = np.zeros((n, m))
-    Md[np.ix_(pos, used)] = L[:2]
+    Md[np.ix_(np.array(POS), used)] = L[:2]
     Md[np.ix_(bias, used)] = L[2]
     Md[bias, bias - 4] -= 1.0
-    P += sigma_d ** 2 * Md @ Md.T
+    P = E @ cov @ E.T + sigma_d ** 2 * Md @ Md.T
     P[1, 1] = P[3, 3] = velocity_sigma ** 2  # velocity: 0 +- velocity_sigma_mps, as every start
     return P
 
