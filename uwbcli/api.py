@@ -192,14 +192,12 @@ def _localize_warnings(infos: list[RangeLogInfo], site: Site, table: RangeTable,
     the site's geometry, the log's time (gaps, jumps back), the channels the calibration lacks, the track's
     notes (stale repeats dropped, a swap)."""
     from uwbcli.io.site import geometry_warnings
-    from uwbcli.io.timecheck import TimeCheck
+    from uwbcli.io.timecheck import table_time_warnings
     from uwbcli.model.calibration import missing_channels_warning
 
-    time = TimeCheck()
-    time.steps(table.t, table.tags, table.seq)
     missing = missing_channels_warning(track.missing_channels, past=True, table=calibration)
     return [*(w for info in infos for w in info.warnings()), *geometry_warnings(site),
-            *(f"{source}: {w}" for w in time.warnings()), *([missing] if missing else []), *track.notes]
+            *(f"{source}: {w}" for w in table_time_warnings(table)), *([missing] if missing else []), *track.notes]
 
 
 def _site_warning(calibration: CalibrationTable | None, site_path: str) -> list[str]:

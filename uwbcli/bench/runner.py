@@ -230,11 +230,9 @@ def run_bench(table: RangeTable, site: Site, spec: TruthSpec, methods: Sequence[
                           calibration=calibration_name, tag_height=prepared.tag_height,
                           available=np.isfinite(prepared.ranges), applied=calibration, scoring=scoring)
     result.not_run = not_run
-    from uwbcli.io.timecheck import TimeCheck
+    from uwbcli.io.timecheck import table_time_warnings
 
-    time = TimeCheck()  # the log's backward jumps, long gaps and seq wraps, as `uwb localize` warns them
-    time.steps(table.t, table.tags, table.seq)
-    result.warnings.extend(time.warnings())
+    result.warnings.extend(table_time_warnings(table))  # backward jumps, long gaps, seq wraps, as localize warns
     result.warnings.extend(f"{name} not run: {why}" for name, why in not_run.items())
     from uwbcli.model.calibration import missing_channels_warning
 

@@ -36,7 +36,9 @@ from uwbcli.model.record import Record
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["LONG_GAP_S", "SEQ_MODULO", "AnomalyCount", "TimeCheck", "epoch_seq"]
+    from uwbcli.model import RangeTable
+
+__all__ = ["LONG_GAP_S", "SEQ_MODULO", "AnomalyCount", "TimeCheck", "epoch_seq", "table_time_warnings"]
 
 LONG_GAP_S = 5.0  # the filters' restart limit (uwbcli.algorithms.tracking.MAX_GAP_S); a test keeps them equal
 SEQ_MODULO = 256  # TREK1000 RSEQ: 8 bits
@@ -277,3 +279,11 @@ class TimeCheck:
         if self.repeats.count:
             parts.append(f"{self.repeats.count} repeated times")
         return ", ".join(parts)
+
+
+def table_time_warnings(table: RangeTable) -> list[str]:
+    """:meth:`TimeCheck.warnings` of a whole range table, its epochs in file order (bench's log, the Python
+    API's)."""
+    check = TimeCheck()
+    check.steps(table.t, table.tags, table.seq)
+    return check.warnings()
