@@ -341,7 +341,9 @@ def _epochs(messages: Iterator[Any], reader: Any, maps: dict[str, TopicMap], opt
             use_header = (m.time or options.time) == "header" and hasattr(msg, "header")
             stamp = stamp_ns(_field(msg, "header.stamp", None)) if use_header else log_ns
             if use_header:  # messages, zero stamps
-                stamped[topic] = [stamped.get(topic, [0, 0])[0] + 1, stamped.get(topic, [0, 0])[1] + (stamp == 0)]
+                counts = stamped.setdefault(topic, [0, 0])
+                counts[0] += 1
+                counts[1] += stamp == 0
             t = ns_to_seconds(stamp)
             check_time(t, repr(t), None, None)
             items = _field(msg, m.items, None) if m.items else [msg]
