@@ -157,6 +157,16 @@ def pipeline(logs: dict[str, Path], repeat: int) -> dict:
           f"{w / f:.2f} (target <= 2); CPU {_cpu(run):.2f} s against {_cpu(decode):.2f} s: "
           f"{_cpu(run) / max(_cpu(decode), 1e-9):.2f}")
     results["whole_over_decode"] = w / f
+    plain_run = _uwb() + ["localize", str(hour / "walk.csv"), "--site", str(hour / "site.json"), "--algo", "ekf-c",
+                          "-o", str(hour / "track.csv")]
+    smooth_run = plain_run + ["--smooth"]
+    for _ in range(repeat):  # interleaved; _cpu: the median CPU of each command's runs
+        _wall(plain_run)
+        _wall(smooth_run)
+    smooth_us = (_cpu(smooth_run) - _cpu(plain_run)) / n_hour * 1e6
+    print(f"  --smooth on the 1 h ekf-c CSV run: {smooth_us:.1f} us an epoch of CPU over the same run without it "
+          f"(medians of {repeat} interleaved runs; RTS, the smoothed rows' status re-test; target <= 15 us)")
+    results["smooth_us_per_epoch"] = smooth_us
     return results
 
 
